@@ -1,0 +1,204 @@
+"""Physical parameters, uncertain-parameter sets and their presets.
+
+Sources
+-------
+- Quadrotor nominal values: thesis §5.2.3 / §6.2.1 (m = 1.113 kg, J = (0.015, 0.015, 0.007) kg m²);
+  arm length l = 0.23 m, k_f = 5.9e-4 N/(rad/s)², yaw drag k_f·k_τ = 1e-5 N m/(rad/s)²,
+  g = 9.81 m/s² from the thesis's code (swasiela/CAMP_code, ``quadrotor_model_CoM.py``, ``p_aux``).
+- Differential drive: thesis §4.1.5.1 (r = 0.1 m, d = 0.4 m, δp = 3 %).
+- δp presets: Chapter 6 (§6.2.1) and Chapter 4 (§4.1.5.2, §4.2.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+#: Every quadrotor parameter that may be declared uncertain, in the thesis's order (§3.2.2.1).
+QUADROTOR_UNCERTAIN_NAMES = ("m", "x_cx", "x_cy", "x_cz", "J_x", "J_y", "J_z", "k_f", "k_tau")
+#: Every differential-drive parameter that may be declared uncertain (§3.2.1.1).
+DIFF_DRIVE_UNCERTAIN_NAMES = ("r", "d")
+
+
+class _Vectorisable:
+    """Mix-in: read and replace named scalar fields as a vector."""
+
+    def vector(self, names) -> np.ndarray:
+        """The values of ``names`` as a float array."""
+        own = {f.name for f in fields(self)}
+        for n in names:
+            if n not in own:
+                raise KeyError(f"{type(self).__name__} has no parameter {n!r}; known: {sorted(own)}")
+        return np.array([getattr(self, n) for n in names], dtype=float)
+
+    def with_values(self, names, values):
+        """A copy with ``names`` set to ``values``."""
+        values = np.asarray(values, dtype=float).ravel()
+        if len(values) != len(names):
+            raise ValueError(f"{len(names)} names but {len(values)} values")
+        return replace(self, **{n: float(v) for n, v in zip(names, values)})
+
+
+@dataclass(frozen=True)
+class QuadrotorParams(_Vectorisable):
+    """Rigid-body and rotor parameters of the quadrotor (thesis §3.2.2.1).
+
+    Attributes
+    ----------
+    m : float
+        Total mass, kg.
+    x_cx, x_cy, x_cz : float
+        Centre-of-mass offset from the geometric centre O_B, m, body FLU.
+    J_x, J_y, J_z : float
+        Principal moments of inertia **about O_B** (body FLU axes), kg m².
+    k_f : float
+        Rotor thrust coefficient, N/(rad/s)²: thrust of rotor i is k_f u_i.
+    k_tau : float
+        Drag-to-thrust ratio, m: the yaw reaction torque of rotor i is ±k_f k_tau u_i.
+    l : float
+        Arm length (O_B to each rotor axis), m.
+    g : float
+        Gravity, m/s² (acts along −z of world ENU).
+    """
+
+    m: float = 1.113
+    x_cx: float = 0.0
+    x_cy: float = 0.0
+    x_cz: float = 0.0
+    J_x: float = 0.015
+    J_y: float = 0.015
+    J_z: float = 0.007
+    k_f: float = 5.9e-4
+    k_tau: float = 1e-5 / 5.9e-4
+    l: float = 0.23
+    g: float = 9.81
+
+    def __post_init__(self) -> None:
+        for name in ("m", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"quadrotor parameter {name} must be positive and finite, got {v}")
+        for name in ("x_cx", "x_cy", "x_cz"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"quadrotor parameter {name} must be finite")
+
+
+@dataclass(frozen=True)
+class DiffDriveParams(_Vectorisable):
+    """Differential-drive parameters (thesis §3.2.1.1, §4.1.5.1).
+
+    Attributes
+    ----------
+    r : float
+        Wheel radius, m.
+    d : float
+        Distance between the wheels, m (eq. 3.10 uses ω = r (ω_r − ω_l) / (2 d)).
+    """
+
+    r: float = 0.1
+    d: float = 0.4
+
+    def __post_init__(self) -> None:
+        for name in ("r", "d"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"diff-drive parameter {name} must be positive and finite, got {v}")
+
+
+@dataclass(frozen=True)
+class UncertainParameters:
+    """The uncertain parameters p, their nominal values p_n and ranges δp (eq. 3.5).
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names, a subset of the model's uncertain names, in the order of Π's columns.
+    nominal : ndarray, shape (n_p,)
+        p_n, SI units.
+    delta : ndarray, shape (n_p,)
+        δp (absolute, SI units): p_i ∈ [p_n,i − δp_i, p_n,i + δp_i].
+    """
+
+    names: tuple[str, ...]
+    nominal: np.ndarray
+    delta: np.ndarray
+
+    def __post_init__(self) -> None:
+        names = tuple(self.names)
+        nominal = np.asarray(self.nominal, dtype=float).ravel()
+        delta = np.asarray(self.delta, dtype=float).ravel()
+        if len(set(names)) != len(names):
+            raise ValueError(f"uncertain parameter names repeat: {names}")
+        if not (len(names) == len(nominal) == len(delta)):
+            raise ValueError(f"{len(names)} names, {len(nominal)} nominal values, {len(delta)} ranges")
+        if not (np.all(np.isfinite(delta)) and np.all(delta >= 0)):
+            raise ValueError(f"delta p must be finite and non-negative, got {delta}")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "nominal", nominal)
+        object.__setattr__(self, "delta", delta)
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    @property
+    def W(self) -> np.ndarray:
+        """Weight matrix W = diag(δp²) of eq. 3.5."""
+        return np.diag(self.delta**2)
+
+    @classmethod
+    def relative(cls, base, names, spec) -> UncertainParameters:
+        """Ranges from ``base`` (a params dataclass): a float in ``spec`` is a fraction of the nominal
+        value; a ``("abs", value)`` pair is absolute (for parameters whose nominal value is 0)."""
+        nominal = base.vector(names)
+        delta = []
+        for n, s, v in zip(names, spec, nominal):
+            if isinstance(s, tuple):
+                delta.append(float(s[1]))
+            else:
+                if v == 0:
+                    raise ValueError(f"relative range for {n} whose nominal value is 0; give an absolute one")
+                delta.append(abs(v) * float(s))
+        return cls(tuple(names), nominal, np.array(delta))
+
+    def sample_ellipsoid(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` parameter vectors drawn uniformly inside the ellipsoid Δpᵀ W⁻¹ Δp ≤ 1 (§4.1.5.1).
+
+        Returns
+        -------
+        ndarray, shape (n, n_p)
+        """
+        d = self.n
+        z = rng.standard_normal((n, d))
+        z /= np.linalg.norm(z, axis=1, keepdims=True)
+        radius = rng.random(n) ** (1.0 / d)
+        return self.nominal + z * radius[:, None] * self.delta
+
+    def sample_box(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` parameter vectors drawn uniformly in the box p_n ± δp, shape (n, n_p)."""
+        return self.nominal + rng.uniform(-1.0, 1.0, (n, self.n)) * self.delta
+
+
+def chapter6_uncertainty(base: QuadrotorParams | None = None) -> UncertainParameters:
+    """p = [m, x_cx, x_cy, J_x, J_y, J_z], δp = [7 %, 3 cm, 3 cm, 10 %, 10 %, 10 %] (thesis §6.2.1)."""
+    base = base or QuadrotorParams()
+    return UncertainParameters.relative(
+        base, ("m", "x_cx", "x_cy", "J_x", "J_y", "J_z"), (0.07, ("abs", 0.03), ("abs", 0.03), 0.10, 0.10, 0.10)
+    )
+
+
+def chapter4_uncertainty(level: str = "high", base: QuadrotorParams | None = None) -> UncertainParameters:
+    """p = [k_f, k_τ, x_cx, x_cy] with δp_low = [10 %, 10 %, 5 cm, 5 cm] or δp_high = [25 %, 25 %, 10 cm, 10 cm]
+    (thesis §4.1.5.2, §4.2.3)."""
+    base = base or QuadrotorParams()
+    specs = {"low": (0.10, 0.10, ("abs", 0.05), ("abs", 0.05)), "high": (0.25, 0.25, ("abs", 0.10), ("abs", 0.10))}
+    if level not in specs:
+        raise ValueError(f"chapter-4 uncertainty level must be 'low' or 'high', got {level!r}")
+    return UncertainParameters.relative(base, ("k_f", "k_tau", "x_cx", "x_cy"), specs[level])
+
+
+def diff_drive_uncertainty(base: DiffDriveParams | None = None) -> UncertainParameters:
+    """p = [r, d], δp = [3 %, 3 %] (thesis §4.1.5.1)."""
+    base = base or DiffDriveParams()
+    return UncertainParameters.relative(base, ("r", "d"), (0.03, 0.03))
