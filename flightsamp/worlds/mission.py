@@ -1,0 +1,841 @@
+"""Mission files: schema, loading and validation (format ``flightsamp-mission``, version 1).
+
+A mission describes a world (bounds, named obstacles, windows, rings with their stands), the robot
+(system, collision shape, optional perch), the uncertain model (p_n, δp), controller gains, input and
+steering limits, the time step, planner defaults, and the states to connect (``start``/``goal`` or a
+list of desired states ``list_d``, thesis §6.1). The format is documented in ``README_mission.md``.
+
+:func:`load_mission` returns a frozen :class:`Mission` or raises :class:`MissionError`, whose message is
+one line: *file: key: problem*. No other exception escapes it for any file content.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flightsamp.dynamics.params import (
+    DIFF_DRIVE_UNCERTAIN_NAMES,
+    QUADROTOR_UNCERTAIN_NAMES,
+    DiffDriveParams,
+    QuadrotorParams,
+    UncertainParameters,
+    chapter4_uncertainty,
+    chapter6_uncertainty,
+    diff_drive_uncertainty,
+)
+from flightsamp.layout import DIFF_DRIVE_DESIRED, DIFF_DRIVE_STATE, QUADROTOR_DESIRED, QUADROTOR_STATE, Layout
+from flightsamp.worlds._reader import MissionError, Table
+from flightsamp.worlds.geometry import (
+    Box,
+    Cylinder,
+    ForkSupport,
+    Mesh,
+    Shape,
+    Sphere,
+    aabb,
+    fork_support_boxes,
+    obj_vertex_bounds,
+    window_wall,
+)
+
+log = logging.getLogger(__name__)
+
+FORMAT = "flightsamp-mission"
+#: Format versions this loader reads. Bump on incompatible schema changes and keep reading old ones.
+SUPPORTED_VERSIONS = (1,)
+SYSTEMS = ("quadrotor", "diff_drive")
+
+#: Thesis defaults (§4.1.5.2, §6.2.1; §4.1.5.1 for the differential drive).
+DEFAULT_LEE_GAINS = {"k_x": (20.0, 20.0, 25.0), "k_v": (9.0, 9.0, 12.0), "k_R": (4.6, 4.6, 0.8), "k_omega": (0.5, 0.5, 0.08)}
+DEFAULT_DFL_GAINS = {"k_p": 1.5, "k_v": 8.0, "k_i": 0.2}
+#: Kinospline limits per axis [v, a, j, s] (m/s, m/s², m/s³, m/s⁴; rad/s… for yaw), thesis §4.1.5.2 and
+#: the arena's planner yaml (camp-flights README §6.4).
+DEFAULT_KINOSPLINE_LIMITS = {"x": (5.0, 1.5, 15.0, 30.0), "y": (5.0, 1.5, 15.0, 30.0), "z": (5.0, 1.5, 15.0, 30.0), "yaw": (0.5, 0.25, 8.0, 16.0)}
+#: Input limits: squared rotor speeds in (rad/s)² (§6.2.1), wheel speeds in rad/s (§4.1.5.1).
+DEFAULT_INPUT_LIMITS = {"quadrotor": (0.0, 10000.0), "diff_drive": (-60.0, 60.0)}
+UNCERTAINTY_PRESETS = ("chapter6", "chapter4_low", "chapter4_high", "diff_drive")
+
+
+# ------------------------------------------------------------------------------------------ dataclasses
+@dataclass(frozen=True)
+class World:
+    """Planning bounds and obstacles (primitives, world ENU).
+
+    Attributes
+    ----------
+    bounds_min_m, bounds_max_m : ndarray, shape (d,)
+        Bounds of the robot reference point O_B, m (d = 3 for the quadrotor, 2 for the differential drive).
+    obstacles : tuple of Shape
+        Every obstacle as a primitive; names are unique (composites are named ``window/left`` …).
+    """
+
+    bounds_min_m: np.ndarray
+    bounds_max_m: np.ndarray
+    obstacles: tuple[Shape, ...] = ()
+
+    @property
+    def obstacle_names(self) -> tuple[str, ...]:
+        return tuple(o.name for o in self.obstacles)
+
+    def inside(self, pos) -> np.ndarray:
+        """Whether positions (…, d) lie within the bounds."""
+        p = np.asarray(pos, dtype=float)[..., : len(self.bounds_min_m)]
+        return np.all((p >= self.bounds_min_m) & (p <= self.bounds_max_m), axis=-1)
+
+
+@dataclass(frozen=True)
+class Perch:
+    """A rigid rod fixed to the quadrotor body (thesis §6.3.2; camp-flights README §6.3).
+
+    Attributes
+    ----------
+    length_m : float
+        Length in the body x-y plane from O_B, m.
+    angle_rad : float
+        Angle from body +x towards body +y, rad.
+    tip_z_m : float
+        Height of the tip in the body frame, m (negative: below O_B).
+    collides : bool
+        Whether the rod is part of the robot's collision shape.
+    rod_width_m : float
+        Square cross-section of the rod's collision box, m.
+    """
+
+    length_m: float = 0.5
+    angle_rad: float = math.pi / 4
+    tip_z_m: float = -0.0875
+    collides: bool = True
+    rod_width_m: float = 0.01
+
+    @property
+    def tip_body_m(self) -> np.ndarray:
+        """The tip in the body frame (FLU), m, shape (3,)."""
+        return np.array([self.length_m * math.cos(self.angle_rad), self.length_m * math.sin(self.angle_rad), self.tip_z_m])
+
+    def rod_box(self) -> Box:
+        """Collision box of the rod, from O_B (at the tip's height) to the tip, body frame."""
+        tip = self.tip_body_m
+        mid = 0.5 * np.array([tip[0], tip[1], 0.0])
+        mid[2] = tip[2]
+        return Box("perch", tuple(mid.tolist()), (self.length_m, self.rod_width_m, self.rod_width_m), (0.0, 0.0, self.angle_rad))
+
+
+@dataclass(frozen=True)
+class Robot:
+    """The robot's geometry.
+
+    Attributes
+    ----------
+    collision : tuple of Shape
+        Convex parts in the body frame (a mesh part is used through its convex hull).
+    perch : Perch or None
+    """
+
+    collision: tuple[Shape, ...]
+    perch: Perch | None = None
+
+    def parts(self) -> tuple[Shape, ...]:
+        """Every collision part, the perch rod included when it collides."""
+        if self.perch is not None and self.perch.collides:
+            return self.collision + (self.perch.rod_box(),)
+        return self.collision
+
+
+@dataclass(frozen=True)
+class Ring:
+    """A ring to thread with the perch (thesis §6.3.2).
+
+    Attributes
+    ----------
+    name : str
+    center_m : ndarray, shape (3,)
+        Ring centre, world ENU, m.
+    normal : ndarray, shape (3,)
+        Unit axis of the ring (perpendicular to its plane), the direction the perch travels through it.
+    inner_radius_m, outer_radius_m, thickness_m : float
+        Torus geometry, m (``ring_2cm.obj``: 0.020, 0.034, 0.010).
+    mass_kg : tuple of 2 floats
+        Range of the ring's mass, kg.
+    approach_speed_m_s : float
+        Speed of the perch tip along ``normal`` at the ring, m/s.
+    collides : bool
+        Whether the torus itself is an obstacle (off by default: the perch goes through it).
+    support : tuple of Box
+        The ring's stand (obstacles), world ENU.
+    """
+
+    name: str
+    center_m: np.ndarray
+    normal: np.ndarray
+    inner_radius_m: float
+    outer_radius_m: float
+    thickness_m: float
+    mass_kg: tuple[float, float]
+    approach_speed_m_s: float
+    collides: bool = False
+    support: tuple[Box, ...] = ()
+
+    @property
+    def yaw_rad(self) -> float:
+        """Heading of the ring axis, rad."""
+        return math.atan2(float(self.normal[1]), float(self.normal[0]))
+
+    def torus_box(self) -> Box:
+        """The ring as a box obstacle (used only when ``collides``)."""
+        d = 2 * self.outer_radius_m
+        return Box(f"{self.name}/torus", tuple(self.center_m.tolist()), (self.thickness_m, d, d), (0.0, 0.0, self.yaw_rad))
+
+
+@dataclass(frozen=True)
+class InputLimits:
+    """Box input limits u_min ≤ u ≤ u_max (per input; (rad/s)² for rotors, rad/s for wheels)."""
+
+    u_min: np.ndarray
+    u_max: np.ndarray
+    names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class SteeringSpec:
+    """Steering method and its limits.
+
+    ``kind`` is ``"kinospline"`` (quadrotor; ``limits[axis] = (v, a, j, s)`` for axes x, y, z, yaw) or
+    ``"dubins"`` (differential drive; ``speed_m_s``, ``turning_radius_m``).
+    """
+
+    kind: str
+    limits: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
+    speed_m_s: float | None = None
+    turning_radius_m: float | None = None
+
+
+@dataclass(frozen=True)
+class PlannerDefaults:
+    """Defaults a planner front-end may take from the mission (all optional in the file)."""
+
+    algorithm: str = "deep_sarrt_star"
+    time_limit_s: float = 120.0
+    max_local_length: float = 1.0
+    goal_bias: float = 0.05
+    cost_convergence: float = 0.05
+    fixed_altitude_m: float | None = None
+    seed: int = 0
+    options: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One desired state of ``list_d``.
+
+    Attributes
+    ----------
+    label : str
+        ``"start"``, ``"goal"``, ``"list_d[2]"`` or the ring's name.
+    q_d : ndarray
+        Desired state in ``Mission.desired_layout`` (QUADROTOR_DESIRED or DIFF_DRIVE_DESIRED).
+    heading_rad : float
+        Yaw (quadrotor, equal to q_d's yaw) or heading θ (differential drive), rad.
+    ring : str or None
+        Name of the ring this state threads.
+    """
+
+    label: str
+    q_d: np.ndarray
+    heading_rad: float
+    ring: str | None = None
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A loaded, validated mission. See ``README_mission.md`` for the file format."""
+
+    name: str
+    description: str
+    version: int
+    system: str
+    source: str
+    dt_s: float
+    world: World
+    robot: Robot
+    rings: tuple[Ring, ...]
+    params: QuadrotorParams | DiffDriveParams
+    uncertainty: UncertainParameters
+    gains: dict[str, np.ndarray]
+    input_limits: InputLimits
+    steering: SteeringSpec
+    planner: PlannerDefaults
+    list_d: tuple[Waypoint, ...]
+
+    @property
+    def start(self) -> Waypoint:
+        return self.list_d[0]
+
+    @property
+    def goal(self) -> Waypoint:
+        return self.list_d[-1]
+
+    @property
+    def state_layout(self) -> Layout:
+        return QUADROTOR_STATE if self.system == "quadrotor" else DIFF_DRIVE_STATE
+
+    @property
+    def desired_layout(self) -> Layout:
+        return QUADROTOR_DESIRED if self.system == "quadrotor" else DIFF_DRIVE_DESIRED
+
+    def ring(self, name: str) -> Ring:
+        for r in self.rings:
+            if r.name == name:
+                return r
+        raise KeyError(f"mission {self.name} has no ring {name!r}; rings: {[r.name for r in self.rings]}")
+
+    def controller_gains(self):
+        """The gains as the controller's dataclass (``LeeGains`` or ``DFLGains``), imported lazily."""
+        if self.system == "quadrotor":
+            from flightsamp.control.lee import LeeGains
+
+            return LeeGains(**{k: tuple(float(x) for x in v) for k, v in self.gains.items()})
+        from flightsamp.control.dfl import DFLGains
+
+        return DFLGains(**{k: float(v[0]) for k, v in self.gains.items()})
+
+    def obstacles_with_rings(self) -> tuple[Shape, ...]:
+        """World obstacles, ring stands, and ring tori that collide."""
+        out = list(self.world.obstacles)
+        for r in self.rings:
+            out.extend(r.support)
+            if r.collides:
+                out.append(r.torus_box())
+        return tuple(out)
+
+
+# ----------------------------------------------------------------------------------------------- loading
+def load_mission(path, *, check_collisions: bool = True) -> Mission:
+    """Read, validate and return the mission in ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.toml`` mission file.
+    check_collisions : bool
+        Also build the collision world (pybullet) and reject start, goal or ring states whose robot pose
+        collides with an obstacle.
+
+    Raises
+    ------
+    MissionError
+        On any problem, with a one-line message naming the file, the key and the problem.
+    """
+    path = Path(path)
+    file = str(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise MissionError(file, "(file)", "no such file") from None
+    except IsADirectoryError:
+        raise MissionError(file, "(file)", "is a directory, not a mission file") from None
+    except UnicodeDecodeError as e:
+        raise MissionError(file, "(file)", f"not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise MissionError(file, "(file)", f"cannot read: {e.strerror or e}") from None
+    return loads_mission(text, source=file, base_dir=path.parent, check_collisions=check_collisions)
+
+
+def loads_mission(text: str, *, source: str = "<string>", base_dir=".", check_collisions: bool = True) -> Mission:
+    """Like :func:`load_mission` for TOML text; relative mesh paths resolve against ``base_dir``."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise MissionError(source, "(syntax)", f"malformed TOML: {e}") from None
+    except (ValueError, TypeError, RecursionError) as e:  # pragma: no cover - tomllib raises TOMLDecodeError
+        raise MissionError(source, "(syntax)", f"malformed TOML: {e}") from None
+    try:
+        mission = _build(Table(data, "", source), source, Path(base_dir))
+    except MissionError:
+        raise
+    except RecursionError:
+        raise MissionError(source, "(top level)", "document nested too deeply") from None
+    if check_collisions:
+        _check_collisions(mission)
+    return mission
+
+
+def _build(top: Table, source: str, base_dir: Path) -> Mission:
+    fmt = top.string("format")
+    if fmt != FORMAT:
+        raise top.error("format", f"must be {FORMAT!r}, got {fmt!r}")
+    version = top.integer("version")
+    if version not in SUPPORTED_VERSIONS:
+        raise top.error("version", f"unsupported version {version} (this flightsamp reads {list(SUPPORTED_VERSIONS)})")
+    name = top.string("name")
+    description = top.string("description", default="")
+    system = top.string("system", choices=SYSTEMS)
+    dt_s = top.number("dt_s", default=0.05, positive=True, unit="s")
+    dim = 3 if system == "quadrotor" else 2
+
+    world = _read_world(top.table("world"), dim, base_dir)
+    robot = _read_robot(top.table("robot"), system, base_dir)
+    rings = tuple(_read_ring(t, system, robot) for t in top.tables("rings"))
+    _unique([o.name for o in world.obstacles] + [b.name for r in rings for b in r.support], top, "world.obstacles")
+    _unique([r.name for r in rings], top, "rings")
+
+    params = _read_params(top.table("parameters", required=False), system)
+    uncertainty = _read_uncertainty(top.table("uncertainty", required=False), system, params)
+    gains = _read_gains(top.table("gains", required=False), system)
+    limits = _read_inputs(top.table("inputs", required=False), system)
+    steering = _read_steering(top.table("steering", required=False), system)
+    planner = _read_planner(top.table("planner", required=False))
+
+    list_d = _read_states(top, system, rings, robot, params)
+    mission = Mission(
+        name=name,
+        description=description,
+        version=version,
+        system=system,
+        source=source,
+        dt_s=dt_s,
+        world=world,
+        robot=robot,
+        rings=rings,
+        params=params,
+        uncertainty=uncertainty,
+        gains=gains,
+        input_limits=limits,
+        steering=steering,
+        planner=planner,
+        list_d=list_d,
+    )
+    top.done()
+    _check_bounds(mission, top)
+    return mission
+
+
+def _unique(names, t: Table, key: str) -> None:
+    seen = set()
+    for n in names:
+        if n in seen:
+            raise t.error(key, f"name {n!r} is used twice")
+        seen.add(n)
+
+
+# ---------------------------------------------------------------------------------------------- world
+def _read_world(t: Table, dim: int, base_dir: Path) -> World:
+    lo = t.vector("bounds_min_m", dim, unit="m")
+    hi = t.vector("bounds_max_m", dim, unit="m")
+    for i in range(dim):
+        if not hi[i] > lo[i]:
+            raise t.error(f"bounds_max_m[{i}]", f"must be greater than bounds_min_m[{i}] ({hi[i]:g} <= {lo[i]:g})")
+    obstacles: list[Shape] = []
+    for ot in t.tables("obstacles"):
+        obstacles.extend(_read_shape(ot, base_dir, allow_window=True))
+    t.done()
+    return World(lo, hi, tuple(obstacles))
+
+
+def _rotation(t: Table) -> tuple[float, float, float]:
+    if t.has("rpy_rad") and t.has("yaw_rad"):
+        raise t.error("yaw_rad", "give either rpy_rad or yaw_rad, not both")
+    if t.has("rpy_rad"):
+        return tuple(t.vector("rpy_rad", 3, unit="rad").tolist())
+    return (0.0, 0.0, t.number("yaw_rad", default=0.0, unit="rad"))
+
+
+def _read_shape(t: Table, base_dir: Path, *, allow_window: bool) -> list[Shape]:
+    kinds = ("box", "cylinder", "sphere", "mesh") + (("window",) if allow_window else ())
+    kind = t.string("kind", choices=kinds)
+    name = t.string("name")
+    if not name or "/" in name:
+        raise t.error("name", "must be a non-empty name without '/'")
+    out: list[Shape]
+    if kind == "window":
+        wall_c = t.vector("wall_center_m", 3, unit="m")
+        wall_s = t.vector("wall_size_m", 3, unit="m", positive=True)
+        open_c = t.vector("opening_center_m", 2, unit="m")
+        open_s = t.vector("opening_size_m", 2, unit="m", positive=True)
+        yaw = t.number("yaw_rad", default=0.0, unit="rad")
+        half_w = wall_s[1] / 2
+        z0, z1 = wall_c[2] - wall_s[2] / 2, wall_c[2] + wall_s[2] / 2
+        if open_c[0] - open_s[0] / 2 < -half_w - 1e-9 or open_c[0] + open_s[0] / 2 > half_w + 1e-9:
+            raise t.error("opening_size_m", "the opening sticks out of the wall's width")
+        if open_c[1] - open_s[1] / 2 < z0 - 1e-9 or open_c[1] + open_s[1] / 2 > z1 + 1e-9:
+            raise t.error("opening_size_m", "the opening sticks out of the wall's height")
+        out = list(window_wall(name, wall_c, wall_s, open_c, open_s, yaw))
+    else:
+        center = tuple(t.vector("center_m", 3, unit="m", default=[0.0, 0.0, 0.0]).tolist())
+        if kind == "box":
+            out = [Box(name, center, tuple(t.vector("size_m", 3, unit="m", positive=True).tolist()), _rotation(t))]
+        elif kind == "cylinder":
+            r = t.number("radius_m", positive=True, unit="m")
+            h = t.number("height_m", positive=True, unit="m")
+            out = [Cylinder(name, center, r, h, _rotation(t))]
+        elif kind == "sphere":
+            out = [Sphere(name, center, t.number("radius_m", positive=True, unit="m"))]
+        else:
+            rel = t.string("file")
+            file = (base_dir / rel).resolve()
+            if not file.is_file():
+                raise t.error("file", f"mesh file {rel!r} not found (relative to {base_dir})")
+            if file.suffix.lower() != ".obj":
+                raise t.error("file", "only Wavefront .obj meshes are supported")
+            scale = t.vector("scale", 3, default=[1.0, 1.0, 1.0], positive=True, broadcast=True)
+            try:
+                vlo, vhi = obj_vertex_bounds(file)
+            except (OSError, ValueError) as e:
+                raise t.error("file", f"cannot read mesh: {e}") from None
+            vlo, vhi = np.minimum(vlo * scale, vhi * scale), np.maximum(vlo * scale, vhi * scale)
+            out = [Mesh(name, str(file), center, tuple(scale.tolist()), _rotation(t), tuple(vlo.tolist()), tuple(vhi.tolist()))]
+    t.done()
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- robot
+def _read_robot(t: Table, system: str, base_dir: Path) -> Robot:
+    parts: list[Shape] = []
+    for ct in t.tables("collision", required=True):
+        parts.extend(_read_shape(ct, base_dir, allow_window=False))
+    if not parts:
+        raise t.error("collision", "the robot needs at least one collision shape")
+    perch = None
+    pt = t.table("perch", required=False)
+    if pt is not None:
+        if system != "quadrotor":
+            raise pt.error("length_m", "a perch is only supported on the quadrotor")
+        perch = Perch(
+            length_m=pt.number("length_m", positive=True, unit="m"),
+            angle_rad=pt.number("angle_rad", unit="rad"),
+            tip_z_m=pt.number("tip_z_m", unit="m"),
+            collides=pt.boolean("collides", default=True),
+            rod_width_m=pt.number("rod_width_m", default=0.01, positive=True, unit="m"),
+        )
+        pt.done()
+    t.done()
+    return Robot(tuple(parts), perch)
+
+
+def _read_ring(t: Table, system: str, robot: Robot) -> Ring:
+    name = t.string("name")
+    if not name or "/" in name:
+        raise t.error("name", "must be a non-empty name without '/'")
+    if system != "quadrotor":
+        raise t.error("name", "rings need a quadrotor with a perch")
+    if robot.perch is None:
+        raise t.error("name", "ring unreachable: the robot has no [robot.perch]")
+    center = t.vector("center_m", 3, unit="m")
+    if t.has("normal") and t.has("yaw_rad"):
+        raise t.error("normal", "give either normal or yaw_rad, not both")
+    if t.has("normal"):
+        n = t.vector("normal", 3)
+        norm = float(np.linalg.norm(n))
+        if norm < 1e-9:
+            raise t.error("normal", "must be a non-zero vector")
+        n = n / norm
+        if abs(n[2]) > 1e-6:
+            raise t.error(
+                "normal",
+                f"ring unreachable by the perch: its axis must be horizontal (the perch is level when the "
+                f"acceleration is zero), got a vertical component {n[2]:.3g}",
+            )
+        n[2] = 0.0
+        n /= np.linalg.norm(n)
+    else:
+        yaw = t.number("yaw_rad", unit="rad")
+        n = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    r_in = t.number("inner_radius_m", default=0.020, positive=True, unit="m")
+    r_out = t.number("outer_radius_m", default=0.034, positive=True, unit="m")
+    if r_out <= r_in:
+        raise t.error("outer_radius_m", f"must be greater than inner_radius_m ({r_out:g} <= {r_in:g})")
+    thick = t.number("thickness_m", default=0.010, positive=True, unit="m")
+    mass = t.vector("mass_kg", 2, default=[0.010, 0.050], nonneg=True, unit="kg")
+    if mass[1] < mass[0]:
+        raise t.error("mass_kg", f"must be [min, max] with min <= max, got {mass.tolist()}")
+    speed = t.number("approach_speed_m_s", default=0.5, nonneg=True, unit="m/s")
+    collides = t.boolean("collides", default=False)
+    support: tuple[Box, ...] = ()
+    st = t.table("support", required=False)
+    if st is not None:
+        kind = st.string("kind", choices=("fork", "none"))
+        if kind == "fork":
+            d = ForkSupport()
+            fs = ForkSupport(
+                drop_m=st.number("drop_m", default=d.drop_m, positive=True, unit="m"),
+                pole_width_m=st.number("pole_width_m", default=d.pole_width_m, positive=True, unit="m"),
+                fork_half_width_m=st.number("fork_half_width_m", default=d.fork_half_width_m, positive=True, unit="m"),
+                tine_width_m=st.number("tine_width_m", default=d.tine_width_m, positive=True, unit="m"),
+                tine_top_m=st.number("tine_top_m", default=d.tine_top_m, unit="m"),
+                floor_z_m=st.number("floor_z_m", default=d.floor_z_m, unit="m"),
+            )
+            if fs.fork_half_width_m <= r_out:
+                raise st.error("fork_half_width_m", f"the tines ({fs.fork_half_width_m:g} m) must stand outside the ring ({r_out:g} m)")
+            support = fork_support_boxes(name, center, math.atan2(n[1], n[0]), fs)
+        st.done()
+    t.done()
+    return Ring(name, center, n, r_in, r_out, thick, (float(mass[0]), float(mass[1])), speed, collides, support)
+
+
+# ------------------------------------------------------------------------------------ model and limits
+def _read_params(t: Table | None, system: str):
+    cls = QuadrotorParams if system == "quadrotor" else DiffDriveParams
+    if t is None:
+        return cls()
+    from dataclasses import fields
+
+    values = {}
+    for f in fields(cls):
+        v = t.number(f.name, required=False)
+        if v is not None:
+            values[f.name] = v
+    t.done()
+    try:
+        return cls(**values)
+    except ValueError as e:
+        raise t.error(next(iter(values), "(table)"), str(e)) from None
+
+
+def _read_uncertainty(t: Table | None, system: str, params) -> UncertainParameters:
+    allowed = QUADROTOR_UNCERTAIN_NAMES if system == "quadrotor" else DIFF_DRIVE_UNCERTAIN_NAMES
+    if t is None:
+        return chapter6_uncertainty(params) if system == "quadrotor" else diff_drive_uncertainty(params)
+    preset = t.string("preset", required=False, choices=UNCERTAINTY_PRESETS)
+    dt = t.table("delta", required=False)
+    if (preset is None) == (dt is None):
+        raise t.error("preset", "give exactly one of preset = '…' or an [uncertainty.delta] table")
+    t.done()
+    if preset is not None:
+        if (preset == "diff_drive") != (system == "diff_drive"):
+            raise t.error("preset", f"preset {preset!r} does not fit system {system!r}")
+        if preset == "chapter6":
+            return chapter6_uncertainty(params)
+        if preset == "diff_drive":
+            return diff_drive_uncertainty(params)
+        return chapter4_uncertainty(preset.split("_")[1], params)
+    names, spec = [], []
+    for k, v in dt.data.items():
+        if k not in allowed:
+            raise dt.error(k, f"not an uncertain parameter of the {system} (known: {', '.join(allowed)})")
+        item = dt.table(k)
+        has_rel, has_abs = item.has("rel"), item.has("abs")
+        if has_rel == has_abs:
+            raise item.error("rel", "give exactly one of rel = fraction of the nominal value, or abs = value in SI units")
+        if has_rel:
+            rel = item.number("rel", nonneg=True)
+            if params.vector([k])[0] == 0:
+                raise item.error("rel", f"{k} has nominal value 0: give abs = … instead")
+            spec.append(rel)
+        else:
+            spec.append(("abs", item.number("abs", nonneg=True)))
+        item.done()
+        names.append(k)
+    if not names:
+        raise dt.error("(table)", "no uncertain parameter given")
+    return UncertainParameters.relative(params, tuple(names), tuple(spec))
+
+
+def _read_gains(t: Table | None, system: str) -> dict[str, np.ndarray]:
+    if system == "quadrotor":
+        out = {k: np.array(v, dtype=float) for k, v in DEFAULT_LEE_GAINS.items()}
+        if t is not None:
+            for k in DEFAULT_LEE_GAINS:
+                v = t.vector(k, 3, required=False, positive=True)
+                if v is not None:
+                    out[k] = v
+    else:
+        out = {k: np.array([v], dtype=float) for k, v in DEFAULT_DFL_GAINS.items()}
+        if t is not None:
+            for k in DEFAULT_DFL_GAINS:
+                v = t.number(k, required=False, positive=True)
+                if v is not None:
+                    out[k] = np.array([v])
+    if t is not None:
+        t.done()
+    return out
+
+
+def _read_inputs(t: Table | None, system: str) -> InputLimits:
+    n = 4 if system == "quadrotor" else 2
+    names = ("u1", "u2", "u3", "u4") if system == "quadrotor" else ("w_r", "w_l")
+    unit = "(rad/s)^2" if system == "quadrotor" else "rad/s"
+    lo, hi = DEFAULT_INPUT_LIMITS[system]
+    u_min, u_max = np.full(n, lo), np.full(n, hi)
+    if t is not None:
+        v = t.vector("u_min", n, required=False, unit=unit, broadcast=True)
+        u_min = u_min if v is None else v
+        v = t.vector("u_max", n, required=False, unit=unit, broadcast=True)
+        u_max = u_max if v is None else v
+        for i in range(n):
+            if not u_max[i] > u_min[i]:
+                raise t.error(f"u_max[{i}]", f"must be greater than u_min[{i}] ({u_max[i]:g} <= {u_min[i]:g})")
+        if system == "quadrotor" and np.any(u_min < 0):
+            raise t.error("u_min", "squared rotor speeds cannot be negative")
+        t.done()
+    return InputLimits(u_min, u_max, names)
+
+
+def _read_steering(t: Table | None, system: str) -> SteeringSpec:
+    if system == "quadrotor":
+        limits = dict(DEFAULT_KINOSPLINE_LIMITS)
+        if t is not None:
+            t.string("kind", default="kinospline", choices=("kinospline",))
+            lt = t.table("limits", required=False)
+            if lt is not None:
+                for axis in DEFAULT_KINOSPLINE_LIMITS:
+                    v = lt.vector(axis, 4, required=False, positive=True)
+                    if v is not None:
+                        limits[axis] = tuple(v.tolist())
+                lt.done()
+            t.done()
+        return SteeringSpec("kinospline", limits)
+    speed, radius = 1.0, 0.5
+    if t is not None:
+        t.string("kind", default="dubins", choices=("dubins",))
+        speed = t.number("speed_m_s", default=speed, positive=True, unit="m/s")
+        radius = t.number("turning_radius_m", default=radius, positive=True, unit="m")
+        t.done()
+    return SteeringSpec("dubins", {}, speed, radius)
+
+
+def _read_planner(t: Table | None) -> PlannerDefaults:
+    if t is None:
+        return PlannerDefaults()
+    d = PlannerDefaults()
+    opts = t.table("options", required=False)
+    options = {}
+    if opts is not None:
+        for k, v in opts.data.items():
+            if not isinstance(v, bool | int | float | str):
+                raise opts.error(k, "planner options must be numbers, strings or booleans")
+            options[k] = v
+            opts.raw(k)
+        opts.done()
+    out = PlannerDefaults(
+        algorithm=t.string("algorithm", default=d.algorithm),
+        time_limit_s=t.number("time_limit_s", default=d.time_limit_s, positive=True, unit="s"),
+        max_local_length=t.number("max_local_length", default=d.max_local_length, positive=True),
+        goal_bias=t.number("goal_bias", default=d.goal_bias, lo=0.0, hi=1.0),
+        cost_convergence=t.number("cost_convergence", default=d.cost_convergence, lo=0.0, hi=1.0),
+        fixed_altitude_m=t.number("fixed_altitude_m", required=False, unit="m"),
+        seed=t.integer("seed", default=d.seed, nonneg=True),
+        options=options,
+    )
+    t.done()
+    return out
+
+
+# --------------------------------------------------------------------------------------------- states
+def _read_state(t: Table, label: str, system: str) -> Waypoint:
+    if system == "quadrotor":
+        pos = t.vector("pos_m", 3, unit="m")
+        vel = t.vector("vel_m_s", 3, default=[0.0, 0.0, 0.0], unit="m/s")
+        acc = t.vector("acc_m_s2", 3, default=[0.0, 0.0, 0.0], unit="m/s^2")
+        yaw = t.number("yaw_rad", default=0.0, unit="rad")
+        yaw_rate = t.number("yaw_rate_rad_s", default=0.0, unit="rad/s")
+        q = np.concatenate([pos, vel, acc, [yaw, yaw_rate]])
+        t.done()
+        return Waypoint(label, q, yaw)
+    pos = t.vector("pos_m", 2, unit="m")
+    vel = t.vector("vel_m_s", 2, default=[0.0, 0.0], unit="m/s")
+    acc = t.vector("acc_m_s2", 2, default=[0.0, 0.0], unit="m/s^2")
+    heading = t.number("heading_rad", default=0.0, unit="rad")
+    t.done()
+    return Waypoint(label, np.concatenate([pos, vel, acc]), heading)
+
+
+def _read_states(top: Table, system: str, rings, robot: Robot, params) -> tuple[Waypoint, ...]:
+    from flightsamp.worlds.rings import ring_waypoint
+
+    has_list = top.has("list_d")
+    has_sg = top.has("start") or top.has("goal")
+    if has_list and has_sg:
+        raise top.error("list_d", "give either [start] and [goal] or [[list_d]], not both")
+    if not has_list and not has_sg:
+        raise top.error("start", "missing required key (or give [[list_d]])")
+    if has_sg:
+        return (_read_state(top.table("start"), "start", system), _read_state(top.table("goal"), "goal", system))
+    entries = top.tables("list_d")
+    if len(entries) < 2:
+        raise top.error("list_d", f"needs at least 2 desired states, got {len(entries)}")
+    by_name = {r.name: r for r in rings}
+    out = []
+    used = set()
+    for i, et in enumerate(entries):
+        if et.has("ring"):
+            rname = et.string("ring")
+            if rname not in by_name:
+                raise et.error("ring", f"no ring named {rname!r} (rings: {', '.join(by_name) or 'none'})")
+            if rname in used:
+                raise et.error("ring", f"ring {rname!r} appears twice in list_d")
+            used.add(rname)
+            et.done()
+            out.append(ring_waypoint(by_name[rname], robot.perch, g=params.g))
+        else:
+            out.append(_read_state(et, f"list_d[{i}]", system))
+    for label, w in ((out[0], "first"), (out[-1], "last")):
+        if label.ring is not None:
+            raise top.error("list_d", f"the {w} desired state cannot be a ring (start and end at a free state)")
+    return tuple(out)
+
+
+def _check_bounds(m: Mission, top: Table) -> None:
+    dim = len(m.world.bounds_min_m)
+    for w in m.list_d:
+        p = w.q_d[:dim]
+        if not m.world.inside(p):
+            what = f"ring {w.ring!r} is unreachable by the perch: the quadrotor would be at" if w.ring else f"{w.label} at"
+            raise MissionError(
+                m.source, _state_key(w), f"{what} {np.round(p, 4).tolist()} m, outside the world bounds "
+                f"{m.world.bounds_min_m.tolist()} .. {m.world.bounds_max_m.tolist()}"
+            )
+    if m.planner.fixed_altitude_m is not None and dim == 3:
+        z = m.planner.fixed_altitude_m
+        if not m.world.bounds_min_m[2] <= z <= m.world.bounds_max_m[2]:
+            raise MissionError(m.source, "planner.fixed_altitude_m", f"{z:g} m is outside the world's z bounds")
+        for w in m.list_d:
+            if abs(w.q_d[2] - z) > 1e-9:
+                raise MissionError(m.source, _state_key(w), f"z = {w.q_d[2]:g} m differs from planner.fixed_altitude_m = {z:g} m")
+    # obstacles entirely outside the bounds are harmless; an obstacle with a NaN-free AABB is all we need
+    for o in m.obstacles_with_rings():
+        lo, hi = aabb(o)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):  # pragma: no cover - inputs are finite
+            raise MissionError(m.source, "world.obstacles", f"obstacle {o.name!r} has a non-finite extent")
+
+
+def _state_key(w: Waypoint) -> str:
+    if w.ring is not None:
+        return f"rings[{w.ring}]"
+    return {"start": "start.pos_m", "goal": "goal.pos_m"}.get(w.label, f"{w.label}.pos_m")
+
+
+def _check_collisions(m: Mission) -> None:
+    from flightsamp.worlds.feasibility import CollisionWorld
+
+    with CollisionWorld.from_mission(m) as cw:
+        for w in m.list_d:
+            pos, quat = waypoint_pose(m, w)
+            hit = cw.pose_collision(pos, quat)
+            if hit is not None:
+                if w.ring is not None:
+                    problem = f"ring {w.ring!r} is unreachable by the perch: the robot threading it collides with {hit!r}"
+                else:
+                    problem = f"{w.label} state collides with obstacle {hit!r}"
+                raise MissionError(m.source, _state_key(w), problem)
+
+
+def waypoint_pose(m: Mission, w: Waypoint) -> tuple[np.ndarray, np.ndarray]:
+    """Position (3,) and attitude quaternion (qw, qx, qy, qz) of the robot at a desired state.
+
+    The quadrotor's attitude is the one that produces the desired acceleration with the desired yaw
+    (:func:`flightsamp.worlds.rings.desired_rotation`); the differential drive stands on z = 0.
+    """
+    from flightsamp.worlds.geometry import matrix_to_quat, yaw_quat
+    from flightsamp.worlds.rings import desired_rotation
+
+    if m.system == "quadrotor":
+        s = QUADROTOR_DESIRED
+        R = desired_rotation(w.q_d[s["acc"]], float(w.q_d[s["yaw"]][0]), m.params.g)
+        return w.q_d[s["pos"]].copy(), matrix_to_quat(R)
+    pos = np.array([w.q_d[0], w.q_d[1], 0.0])
+    return pos, yaw_quat(w.heading_rad)
