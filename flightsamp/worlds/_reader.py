@@ -74,6 +74,9 @@ class Table:
         self._known.add(k)
         if k not in self.data:
             if required:
+                for other in self.data:
+                    if other != k and _stem(other) == _stem(k):
+                        raise self.error(other, f"wrong unit or spelling: this key is {k!r} (SI units in the key name)")
                 raise self.error(k, "missing required key")
             return None
         return self.data[k]

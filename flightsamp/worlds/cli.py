@@ -56,5 +56,6 @@ def run_mission(args, *, out=None, err=None) -> int:
             continue
         if not args.quiet:
             n_obs = len(m.obstacles_with_rings())
-            print(f"{f}: ok ({m.name}, {m.system}, {n_obs} obstacles, {len(m.rings)} rings, {len(m.list_d)} desired states)", file=out)
+            summary = f"{m.name}, {m.system}, {n_obs} obstacles, {len(m.rings)} rings, {len(m.list_d)} desired states"
+            print(f"{f}: ok ({summary})", file=out)
     return status

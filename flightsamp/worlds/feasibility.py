@@ -158,11 +158,8 @@ class CollisionWorld:
     """
 
     def __init__(self, obstacles, robot_parts, *, planar: bool = False):
-        import pybullet
-
-        self._p = pybullet
+        self._p, self._cid = _connect_quietly()
         self.planar = planar
-        self._cid = pybullet.connect(pybullet.DIRECT)
         try:
             self.obstacles: tuple[_Obstacle, ...] = tuple(self._add_obstacle(o) for o in obstacles)
             self.parts: tuple[_Part, ...] = tuple(self._add_part(s) for s in robot_parts)
@@ -331,7 +328,7 @@ class CollisionWorld:
         for i in samples:
             ri = None if r is None else r[i]
             hit = None
-            for j, k in zip(*np.nonzero(cand[i])):
+            for j, k in zip(*np.nonzero(cand[i]), strict=True):
                 n_narrow += 1
                 part, obs = self.parts[j], self.obstacles[k]
                 if self._pair_collides(part, obs, pos[i], R[i], ri, offsets):
@@ -454,7 +451,9 @@ class FeasibilityChecker:
             r[:, :dim] = _tube(r_q, (n, dim), "r_q")
         if not np.all(np.isfinite(pos)) or not np.all(np.isfinite(R)):
             i = int(np.flatnonzero(~(np.isfinite(pos).all(axis=1) & np.isfinite(R).all(axis=(1, 2))))[0])
-            return FeasibilityResult(Status.OUT_OF_BOUNDS, index=i, input_name="state", bound="max", value=math.nan, limit=math.nan, n_samples=n)
+            return FeasibilityResult(
+                Status.OUT_OF_BOUNDS, index=i, input_name="state", bound="max", value=math.nan, limit=math.nan, n_samples=n
+            )
         if self.bounds is not None:
             res = self._check_bounds(pos[:, :dim], None if r is None else r[:, :dim])
             if res is not None:
@@ -501,6 +500,42 @@ class FeasibilityChecker:
     def check_plain(self, q_n, u_n=None) -> FeasibilityResult:
         """Vanilla check: no tubes."""
         return self.check(q_n, None, u_n, None)
+
+
+def _connect_quietly():
+    """pybullet and a DIRECT client, without the banner its C code prints (the CLI's output is ours)."""
+    import ctypes
+    import os
+    import sys
+
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = (os.dup(1), os.dup(2))
+    except (OSError, ValueError, AttributeError):  # no usable fds: connect and let it print
+        import pybullet
+
+        return pybullet, pybullet.connect(pybullet.DIRECT)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        import pybullet
+
+        cid = pybullet.connect(pybullet.DIRECT)
+        try:
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):  # pragma: no cover - no C runtime symbols to flush
+            pass
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        os.close(saved[0])
+        os.close(saved[1])
+        os.close(null)
+    if cid < 0:
+        raise RuntimeError("pybullet could not open a DIRECT client")
+    return pybullet, cid
 
 
 def _tube(r, shape, name) -> np.ndarray:

@@ -56,7 +56,12 @@ DEFAULT_LEE_GAINS = {"k_x": (20.0, 20.0, 25.0), "k_v": (9.0, 9.0, 12.0), "k_R": 
 DEFAULT_DFL_GAINS = {"k_p": 1.5, "k_v": 8.0, "k_i": 0.2}
 #: Kinospline limits per axis [v, a, j, s] (m/s, m/s², m/s³, m/s⁴; rad/s… for yaw), thesis §4.1.5.2 and
 #: the arena's planner yaml (camp-flights README §6.4).
-DEFAULT_KINOSPLINE_LIMITS = {"x": (5.0, 1.5, 15.0, 30.0), "y": (5.0, 1.5, 15.0, 30.0), "z": (5.0, 1.5, 15.0, 30.0), "yaw": (0.5, 0.25, 8.0, 16.0)}
+DEFAULT_KINOSPLINE_LIMITS = {
+    "x": (5.0, 1.5, 15.0, 30.0),
+    "y": (5.0, 1.5, 15.0, 30.0),
+    "z": (5.0, 1.5, 15.0, 30.0),
+    "yaw": (0.5, 0.25, 8.0, 16.0),
+}
 #: Input limits: squared rotor speeds in (rad/s)² (§6.2.1), wheel speeds in rad/s (§4.1.5.1).
 DEFAULT_INPUT_LIMITS = {"quadrotor": (0.0, 10000.0), "diff_drive": (-60.0, 60.0)}
 UNCERTAINTY_PRESETS = ("chapter6", "chapter4_low", "chapter4_high", "diff_drive")
@@ -570,7 +575,8 @@ def _read_ring(t: Table, system: str, robot: Robot) -> Ring:
                 floor_z_m=st.number("floor_z_m", default=d.floor_z_m, unit="m"),
             )
             if fs.fork_half_width_m <= r_out:
-                raise st.error("fork_half_width_m", f"the tines ({fs.fork_half_width_m:g} m) must stand outside the ring ({r_out:g} m)")
+                problem = f"the tines ({fs.fork_half_width_m:g} m) must stand outside the ring ({r_out:g} m)"
+                raise st.error("fork_half_width_m", problem)
             support = fork_support_boxes(name, center, math.atan2(n[1], n[0]), fs)
         st.done()
     t.done()
@@ -614,7 +620,7 @@ def _read_uncertainty(t: Table | None, system: str, params) -> UncertainParamete
             return diff_drive_uncertainty(params)
         return chapter4_uncertainty(preset.split("_")[1], params)
     names, spec = [], []
-    for k, v in dt.data.items():
+    for k in dt.data:
         if k not in allowed:
             raise dt.error(k, f"not an uncertain parameter of the {system} (known: {', '.join(allowed)})")
         item = dt.table(k)
@@ -706,8 +712,13 @@ def _read_planner(t: Table | None) -> PlannerDefaults:
     options = {}
     if opts is not None:
         for k, v in opts.data.items():
-            if not isinstance(v, bool | int | float | str):
-                raise opts.error(k, "planner options must be numbers, strings or booleans")
+            scalar = (bool, int, float, str)
+            if isinstance(v, list) and all(isinstance(x, scalar) for x in v):
+                v = tuple(v)
+            elif not isinstance(v, scalar):
+                raise opts.error(k, "planner options must be numbers, strings, booleans or arrays of them")
+            if isinstance(v, float) and not math.isfinite(v):
+                raise opts.error(k, f"must be finite, got {v}")
             options[k] = v
             opts.raw(k)
         opts.done()
