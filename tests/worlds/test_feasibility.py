@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from worlds_testdata import MINIMAL, MISSIONS_DIR
+from worlds_testdata import MINIMAL, MINIMAL_BLOCK, MISSIONS_DIR
 
 from flightsamp.layout import QUADROTOR_STATE
 from flightsamp.worlds import load_mission, loads_mission
@@ -210,7 +210,7 @@ def test_diff_drive_world():
 
 
 def test_empty_world_and_close():
-    m = loads_mission(MINIMAL.replace('[[world.obstacles]]\nname = "block"\nkind = "box"\ncenter_m = [0.0, 0.0, 1.0]\nsize_m = [0.4, 0.4, 2.0]\n', ""))
+    m = loads_mission(MINIMAL.replace('[[world.obstacles]]\nname = "block"\n' + MINIMAL_BLOCK, ""))
     fc = FeasibilityChecker.from_mission(m)
     assert fc.check_states(states((0.0, 0.0, 1.0)), tube(1, 0.5)).feasible
     fc.close()

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from worlds_testdata import MINIMAL, MISSIONS_DIR, SHIPPED
+from worlds_testdata import MINIMAL, MINIMAL_BLOCK, MISSIONS_DIR, SHIPPED
 
 from flightsamp.dynamics.params import chapter4_uncertainty, chapter6_uncertainty
 from flightsamp.layout import QUADROTOR_DESIRED
@@ -96,6 +96,9 @@ def _replace(text: str, old: str, new: str) -> str:
     return text.replace(old, new, 1)
 
 
+UNC = "\n[uncertainty]\n"
+
+
 def _top(text: str, line: str) -> str:
     """Add a top-level key (before the first table)."""
     return _replace(text, 'system = "quadrotor"', 'system = "quadrotor"\n' + line)
@@ -118,14 +121,16 @@ BAD = [
     (lambda s: _replace(s, "pos_m = [-1.5, 0.0, 1.0]", "pos_m = [-3.5, 0.0, 1.0]"), "start.pos_m", "outside the world bounds"),
     (lambda s: _replace(s, "pos_m = [1.5, 0.0, 1.0]", "pos_m = [0.2, 0.0, 1.0]"), "goal.pos_m", "collides with obstacle 'block'"),
     (lambda s: _replace(s, "[goal]\npos_m = [1.5, 0.0, 1.0]\n", ""), "goal", "missing required key"),
-    (lambda s: _replace(s, "bounds_max_m = [2.0, 2.0, 2.0]", "bounds_max_m = [2.0, -3.0, 2.0]"), "world.bounds_max_m[1]", "greater"),
+    (lambda s: _replace(s, "bounds_max_m = [2.0, 2.0, 2.0]", "bounds_max_m = [2, -3, 2]"), "world.bounds_max_m[1]", "greater"),
     (lambda s: s + "\n[inputs]\nu_min = 0.0\nu_max = -1.0\n", "inputs.u_max[0]", "greater than u_min"),
     (lambda s: s + "\n[gains]\nk_x = [20.0, 0.0, 25.0]\n", "gains.k_x[1]", "> 0"),
     (lambda s: s + "\n[parameters]\nm = -1.0\n", "parameters.m", "positive"),
     (lambda s: s + "\n[parameters]\nmass = 1.0\n", "parameters.mass", "unknown key"),
-    (lambda s: s + "\n[uncertainty]\npreset = \"chapter4_low\"\n[uncertainty.delta]\nm = { rel = 0.1 }\n", "uncertainty.preset", "exactly one"),
-    (lambda s: s + "\n[uncertainty]\n[uncertainty.delta]\nwind = { rel = 0.1 }\n", "uncertainty.delta.wind", "not an uncertain parameter"),
-    (lambda s: s + "\n[uncertainty]\n[uncertainty.delta]\nx_cx = { rel = 0.1 }\n", "uncertainty.delta.x_cx.rel", "nominal value 0"),
+    (lambda s: s + UNC + 'preset = "chapter4_low"\n[uncertainty.delta]\nm = {rel = 0.1}\n', "uncertainty.preset", "exactly one"),
+    (lambda s: s + UNC + "[uncertainty.delta]\nwind = { rel = 0.1 }\n", "uncertainty.delta.wind", "not an uncertain parameter"),
+    (lambda s: s + UNC + "[uncertainty.delta]\nx_cx = { rel = 0.1 }\n", "uncertainty.delta.x_cx.rel", "nominal value 0"),
+    (lambda s: s + UNC + "[uncertainty.delta]\nm = { rel = 0.1, abs = 0.1 }\n", "uncertainty.delta.m.rel", "exactly one"),
+    (lambda s: s + UNC + 'preset = "diff_drive"\n', "uncertainty.preset", "does not fit"),
     (lambda s: _top(s, 'dt_s = "0.05 s"'), "dt_s", "expected a number in s"),
     (lambda s: _top(s, "dt_s = true"), "dt_s", "expected a number"),
     (lambda s: _top(s, "dt_s = nan"), "dt_s", "finite"),
@@ -167,7 +172,7 @@ def test_mesh_obstacle_resolves_relative_to_the_file(tmp_path):
         "o c\n" + "".join(f"v {x} {y} {z}\n" for x in (-0.2, 0.2) for y in (-0.2, 0.2) for z in (0.0, 2.0))
         + "f 1 2 4 3\nf 5 6 8 7\nf 1 2 6 5\nf 3 4 8 7\nf 1 3 7 5\nf 2 4 8 6\n"
     )
-    text = _replace(MINIMAL, 'kind = "box"\ncenter_m = [0.0, 0.0, 1.0]\nsize_m = [0.4, 0.4, 2.0]', 'kind = "mesh"\nfile = "cube.obj"')
+    text = _replace(MINIMAL, MINIMAL_BLOCK, 'kind = "mesh"\nfile = "cube.obj"\n')
     f = tmp_path / "m.toml"
     f.write_text(text)
     m = load_mission(f)

@@ -37,3 +37,6 @@ pos_m = [-1.5, 0.0, 1.0]
 [goal]
 pos_m = [1.5, 0.0, 1.0]
 """
+
+#: The obstacle block of MINIMAL, for tests that replace or remove it.
+MINIMAL_BLOCK = 'kind = "box"\ncenter_m = [0.0, 0.0, 1.0]\nsize_m = [0.4, 0.4, 2.0]\n'
