@@ -1,0 +1,204 @@
+"""Quadrotor rigid-body dynamics with a centre-of-mass offset (thesis §3.2.2.1, eq. 3.15-3.17).
+
+Conventions
+-----------
+- World frame ENU (z up, gravity −g z), body frame FLU, origin O_B at the geometric centre.
+- State q = [x, v, ρ, ω] (:data:`~flightsamp.layout.QUADROTOR_STATE`): position and velocity of O_B in
+  world ENU, scalar-first quaternion ρ = [qw, qx, qy, qz] rotating body vectors into the world
+  (R(ρ) maps body → world), angular velocity ω in body FLU.
+- Input u = squared rotor speeds, (rad/s)².
+- Rotor layout (plus configuration, the thesis's code ``quadrotor_model_CoM.py``): rotor 1 on +x_B,
+  rotor 2 on +y_B, rotor 3 on −x_B, rotor 4 on −y_B, each at distance l from O_B; thrust k_f u_i along
+  +z_B; yaw reaction torque +k_f k_τ u_i for rotors 1 and 3, −k_f k_τ u_i for rotors 2 and 4.
+
+Newton–Euler about O_B
+----------------------
+With c = x_c the CoM offset (body), J the inertia about O_B, α = Rᵀ v̇ and η = ω̇, the body-frame
+balance of linear and angular momentum about O_B is (eq. 3.16 and the spatial inertia S)::
+
+    m α − m [c]× η = f e₃ − m g Rᵀ e₃ − m ω×(ω×c)          (f_tot)
+    m [c]× α + J η = τ − m g c×(Rᵀ e₃) − ω×(J ω)           (τ_tot)
+
+We solve it by block elimination instead of inverting S: η = J_c⁻¹ (τ_tot − c × f_tot) with
+J_c = J + m [c]×² the inertia about the CoM (parallel-axis theorem), then α = f_tot / m + c × η,
+and v̇ = R α (eq. 3.17). The thesis's code writes the weight moment and the fictitious terms with
+mixed frames and signs; this module follows the equations above, and ``tests/dynamics`` checks it
+against the same rigid body written about its CoM.
+
+Every kernel here is written over plain scalars and a math namespace ``M`` (``math`` for floats, the
+tracer of :mod:`flightsamp.sensitivity.autodiff` for code generation), so the same readable model is
+simulated, differentiated and compiled.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightsamp.dynamics.params import QuadrotorParams
+from flightsamp.layout import QUADROTOR_STATE
+
+# ----------------------------------------------------------------------------- small vector algebra
+
+
+def cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def matvec(A, x):
+    return tuple(A[i][0] * x[0] + A[i][1] * x[1] + A[i][2] * x[2] for i in range(3))
+
+
+def matTvec(A, x):
+    return tuple(A[0][i] * x[0] + A[1][i] * x[1] + A[2][i] * x[2] for i in range(3))
+
+
+def rotation_matrix(quat):
+    """R(ρ) (body → world) of a scalar-first quaternion; scale-invariant (divides by ‖ρ‖²), so a
+    drifting norm under explicit integration never distorts the rotation."""
+    w, x, y, z = quat
+    s = 1.0 / (w * w + x * x + y * y + z * z)
+    return (
+        ((w * w + x * x - y * y - z * z) * s, 2.0 * (x * y - w * z) * s, 2.0 * (x * z + w * y) * s),
+        (2.0 * (x * y + w * z) * s, (w * w - x * x + y * y - z * z) * s, 2.0 * (y * z - w * x) * s),
+        (2.0 * (x * z - w * y) * s, 2.0 * (y * z + w * x) * s, (w * w - x * x - y * y + z * z) * s),
+    )
+
+
+def quat_derivative(quat, omega):
+    """ρ̇ = ½ ρ ⊗ [0, ω] (eq. 3.17), ω in body FLU."""
+    w, x, y, z = quat
+    p, q, r = omega
+    return (
+        -0.5 * (x * p + y * q + z * r),
+        0.5 * (w * p + y * r - z * q),
+        0.5 * (w * q + z * p - x * r),
+        0.5 * (w * r + x * q - y * p),
+    )
+
+
+def inverse_sym3(a11, a22, a33, a12, a13, a23):
+    """Inverse of a symmetric 3×3 matrix, returned as a nested tuple."""
+    c11 = a22 * a33 - a23 * a23
+    c12 = a13 * a23 - a12 * a33
+    c13 = a12 * a23 - a13 * a22
+    c22 = a11 * a33 - a13 * a13
+    c23 = a12 * a13 - a11 * a23
+    c33 = a11 * a22 - a12 * a12
+    inv_det = 1.0 / (a11 * c11 + a12 * c12 + a13 * c13)
+    return (
+        (c11 * inv_det, c12 * inv_det, c13 * inv_det),
+        (c12 * inv_det, c22 * inv_det, c23 * inv_det),
+        (c13 * inv_det, c23 * inv_det, c33 * inv_det),
+    )
+
+
+# ----------------------------------------------------------------------------- model (eq. 3.15-3.17)
+
+#: Rotor positions in body FLU relative to O_B, in units of the arm length l (plus configuration).
+ROTOR_DIRECTIONS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
+#: Sign of each rotor's yaw reaction torque (+z_B).
+ROTOR_YAW_SIGNS = (1.0, -1.0, 1.0, -1.0)
+
+
+def allocation(u, l, k_f, k_tau):
+    """[f, τ_x, τ_y, τ_z] = T(l, k_f, k_τ) u (eq. 3.15): total thrust (N, +z_B) and torques about O_B (N m, body FLU)."""
+    f = k_f * (u[0] + u[1] + u[2] + u[3])
+    tau_x = k_f * l * (u[1] - u[3])
+    tau_y = k_f * l * (u[2] - u[0])
+    tau_z = k_f * k_tau * (u[0] - u[1] + u[2] - u[3])
+    return f, (tau_x, tau_y, tau_z)
+
+
+def allocation_inverse(f, tau, l, k_f, k_tau):
+    """u = T⁻¹ [f, τ] (eq. 3.24), the closed-form inverse of :func:`allocation`."""
+    s = f / k_f
+    a = tau[0] / (k_f * l)
+    b = tau[1] / (k_f * l)
+    c = tau[2] / (k_f * k_tau)
+    return (0.25 * (s + c) - 0.5 * b, 0.25 * (s - c) + 0.5 * a, 0.25 * (s + c) + 0.5 * b, 0.25 * (s - c) - 0.5 * a)
+
+
+def allocation_matrix(l: float, k_f: float, k_tau: float) -> np.ndarray:
+    """T(l, k_f, k_τ) as a 4×4 array (rows f, τ_x, τ_y, τ_z)."""
+    cols = [allocation(tuple(np.eye(4)[i]), l, k_f, k_tau) for i in range(4)]
+    return np.array([[c[0], *c[1]] for c in cols]).T
+
+
+def com_inertia_inverse(p):
+    """J_c⁻¹ with J_c = J + m [c]×² the inertia about the CoM (parallel-axis theorem), J diagonal about O_B."""
+    cx, cy, cz = p.x_cx, p.x_cy, p.x_cz
+    m = p.m
+    # [c]×² = c cᵀ − ‖c‖² I
+    return inverse_sym3(
+        p.J_x - m * (cy * cy + cz * cz),
+        p.J_y - m * (cx * cx + cz * cz),
+        p.J_z - m * (cx * cx + cy * cy),
+        m * cx * cy,
+        m * cx * cz,
+        m * cy * cz,
+    )
+
+
+def dynamics(q, u, p, M=math):
+    """q̇ = f(q, u, p) (eq. 3.16-3.17).
+
+    Parameters
+    ----------
+    q : sequence of 13 scalars, layout QUADROTOR_STATE.
+    u : sequence of 4 scalars, squared rotor speeds (rad/s)².
+    p : QuadrotorParams-like (attributes m, x_cx, …, g), true parameters.
+    M : math namespace (unused here; kept for a uniform kernel signature).
+
+    Returns
+    -------
+    tuple of 13 scalars, q̇.
+    """
+    pos_v = (q[3], q[4], q[5])
+    quat = (q[6], q[7], q[8], q[9])
+    omega = (q[10], q[11], q[12])
+    R = rotation_matrix(quat)
+    f, tau = allocation(u, p.l, p.k_f, p.k_tau)
+    c = (p.x_cx, p.x_cy, p.x_cz)
+    m = p.m
+    g_body = (R[2][0], R[2][1], R[2][2])  # Rᵀ e₃: world up in body axes
+    wwc = cross(omega, cross(omega, c))
+    f_tot = (-m * p.g * g_body[0] - m * wwc[0], -m * p.g * g_body[1] - m * wwc[1], f - m * p.g * g_body[2] - m * wwc[2])
+    weight_moment = cross(c, g_body)
+    Jw = (p.J_x * omega[0], p.J_y * omega[1], p.J_z * omega[2])
+    gyro = cross(omega, Jw)
+    tau_tot = tuple(tau[i] - m * p.g * weight_moment[i] - gyro[i] for i in range(3))
+    Jc_inv = com_inertia_inverse(p)
+    cf = cross(c, f_tot)
+    eta = matvec(Jc_inv, (tau_tot[0] - cf[0], tau_tot[1] - cf[1], tau_tot[2] - cf[2]))
+    ce = cross(c, eta)
+    alpha = (f_tot[0] / m + ce[0], f_tot[1] / m + ce[1], f_tot[2] / m + ce[2])
+    acc_world = matvec(R, alpha)
+    qdot = quat_derivative(quat, omega)
+    return (*pos_v, *acc_world, *qdot, *eta)
+
+
+def dynamics_np(q: np.ndarray, u: np.ndarray, p: QuadrotorParams) -> np.ndarray:
+    """NumPy convenience wrapper of :func:`dynamics` for one state, shape (13,)."""
+    q = np.asarray(q, dtype=float)
+    if q.shape != (QUADROTOR_STATE.size,):
+        raise ValueError(f"quadrotor state must have shape (13,), got {q.shape}")
+    return np.array(dynamics(tuple(q), tuple(np.asarray(u, dtype=float)), p))
+
+
+def hover_input(p: QuadrotorParams) -> np.ndarray:
+    """Squared rotor speeds that hover the vehicle with CoM at O_B, (rad/s)² (about 4 716 for the defaults)."""
+    return np.full(4, p.m * p.g / (4.0 * p.k_f))
+
+
+def hover_state(position_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> np.ndarray:
+    """Quadrotor state at rest at ``position_m`` (world ENU) with the given yaw."""
+    q = np.zeros(QUADROTOR_STATE.size)
+    q[QUADROTOR_STATE["pos"]] = position_m
+    q[QUADROTOR_STATE["quat"]] = (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
+    return q

@@ -1,0 +1,277 @@
+"""Tracing the readable model into straight-line forward-mode code.
+
+The model kernels (:mod:`flightsamp.dynamics`, :mod:`flightsamp.control`) are written over plain
+scalars and a math namespace. Called with :class:`Var` objects and :data:`TRACE_MATH` they record a tape
+of scalar operations. :func:`emit` turns the tape into Python source lines that compute each value and,
+for every value that depends on the uncertain parameters (directly, or through the state whose tangents
+are the sensitivity Π), its ``n_tan`` tangents: value + tangents per scalar, the forward mode of
+differentiation, so the generated code evaluates the exact derivative of the same arithmetic.
+
+Each node also knows whether it depends on time-varying inputs (state, desired state). Nodes that do
+not (functions of p, p_n and the gains only, such as the inverse CoM inertia) are emitted separately so
+the drivers hoist them out of the time loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+_Number = (int, float)
+
+
+@dataclass
+class Node:
+    op: str
+    args: tuple
+    varying: bool
+    has_tan: bool
+    source: str = ""  # for inputs: value expression
+    tan_source: tuple = ()  # for inputs with tangents: tangent expressions
+
+
+@dataclass
+class Tape:
+    """The recorded operations; identical operations on identical operands are recorded once
+    (hash-consing), so a rotation matrix used by both the controller and the plant costs one."""
+
+    nodes: list[Node] = field(default_factory=list)
+    _index: dict = field(default_factory=dict)
+
+    def add(self, node: Node) -> Var:
+        key = None if node.op == "in" else (node.op, node.args)
+        if key is not None and key in self._index:
+            return Var(self, self._index[key])
+        self.nodes.append(node)
+        if key is not None:
+            self._index[key] = len(self.nodes) - 1
+        return Var(self, len(self.nodes) - 1)
+
+    def input(self, source: str, varying: bool, tan_source: tuple = ()) -> Var:
+        """A leaf read from ``source``; ``tan_source`` gives its tangent expressions (empty: no tangent)."""
+        return self.add(Node("in", (), varying, bool(tan_source), source, tuple(tan_source)))
+
+
+class Var:
+    """A traced scalar."""
+
+    __slots__ = ("tape", "i")
+
+    def __init__(self, tape: Tape, i: int):
+        self.tape = tape
+        self.i = i
+
+    @property
+    def node(self) -> Node:
+        return self.tape.nodes[self.i]
+
+    def _bin(self, op: str, a, b) -> Var | float:
+        na = a.node if isinstance(a, Var) else None
+        nb = b.node if isinstance(b, Var) else None
+        varying = (na is not None and na.varying) or (nb is not None and nb.varying)
+        has_tan = (na is not None and na.has_tan) or (nb is not None and nb.has_tan)
+        ka = a.i if isinstance(a, Var) else float(a)
+        kb = b.i if isinstance(b, Var) else float(b)
+        return self.tape.add(Node(op, (ka, kb), varying, has_tan))
+
+    # Constant folding keeps the tape free of the zeros of the model (allocation, planar heading, …).
+    def __add__(self, o):
+        if isinstance(o, _Number) and o == 0:
+            return self
+        return self._bin("add", self, o)
+
+    def __radd__(self, o):
+        if isinstance(o, _Number) and o == 0:
+            return self
+        return self._bin("add", o, self)
+
+    def __sub__(self, o):
+        if isinstance(o, _Number) and o == 0:
+            return self
+        return self._bin("sub", self, o)
+
+    def __rsub__(self, o):
+        if isinstance(o, _Number) and o == 0:
+            return -self
+        return self._bin("sub", o, self)
+
+    def __mul__(self, o):
+        if isinstance(o, _Number):
+            if o == 0:
+                return 0.0
+            if o == 1:
+                return self
+        return self._bin("mul", self, o)
+
+    def __rmul__(self, o):
+        return self.__mul__(o)
+
+    def __truediv__(self, o):
+        if isinstance(o, _Number) and o == 1:
+            return self
+        return self._bin("div", self, o)
+
+    def __rtruediv__(self, o):
+        if isinstance(o, _Number) and o == 0:
+            return 0.0
+        return self._bin("div", o, self)
+
+    def __neg__(self):
+        n = self.node
+        return self.tape.add(Node("neg", (self.i,), n.varying, n.has_tan))
+
+    def __pos__(self):
+        return self
+
+
+def _unary(op: str, fallback):
+    def f(x):
+        if isinstance(x, Var):
+            n = x.node
+            return x.tape.add(Node(op, (x.i,), n.varying, n.has_tan))
+        return fallback(x)
+
+    return f
+
+
+class _TraceMath:
+    """The math namespace of the tracer: ``sqrt``, ``sin``, ``cos`` over :class:`Var` or floats."""
+
+    sqrt = staticmethod(_unary("sqrt", math.sqrt))
+    sin = staticmethod(_unary("sin", math.sin))
+    cos = staticmethod(_unary("cos", math.cos))
+
+
+TRACE_MATH = _TraceMath()
+
+
+@dataclass
+class Emitted:
+    """Source lines of a traced function.
+
+    ``static``: lines computing the loop-invariant nodes; ``body``: lines computing the rest and
+    assigning the outputs.
+    """
+
+    static: list[str]
+    body: list[str]
+
+
+def _val(a) -> str:
+    return f"v{a}" if isinstance(a, int) else repr(float(a))
+
+
+def emit(tape: Tape, outputs: list[tuple[str, object, tuple[str, ...]]], n_tan: int) -> Emitted:
+    """Generate forward-mode source for ``outputs``.
+
+    Parameters
+    ----------
+    tape : the recorded tape.
+    outputs : list of (value target, Var or float, tangent targets (n_tan strings, or empty to skip)).
+    n_tan : number of tangent directions.
+
+    Returns
+    -------
+    Emitted with static (loop-invariant) and body lines.
+    """
+    nodes = tape.nodes
+    # reachability from the outputs
+    need = [False] * len(nodes)
+    stack = [o[1].i for o in outputs if isinstance(o[1], Var)]
+    while stack:
+        i = stack.pop()
+        if need[i]:
+            continue
+        need[i] = True
+        for a in nodes[i].args:
+            if isinstance(a, int):
+                stack.append(a)
+
+    static: list[str] = []
+    body: list[str] = []
+
+    def tan(a, j):
+        if isinstance(a, int) and nodes[a].has_tan:
+            return f"d{a}_{j}"
+        return None
+
+    for i, n in enumerate(nodes):
+        if not need[i]:
+            continue
+        out = body if n.varying else static
+        v = f"v{i}"
+        if n.op == "in":
+            out.append(f"{v} = {n.source}")
+            for j, ts in enumerate(n.tan_source):
+                out.append(f"d{i}_{j} = {ts}")
+            continue
+        args = n.args
+        if n.op in ("add", "sub"):
+            sign = "+" if n.op == "add" else "-"
+            out.append(f"{v} = {_val(args[0])} {sign} {_val(args[1])}")
+            if n.has_tan:
+                for j in range(n_tan):
+                    ta, tb = tan(args[0], j), tan(args[1], j)
+                    if ta and tb:
+                        out.append(f"d{i}_{j} = {ta} {sign} {tb}")
+                    elif ta:
+                        out.append(f"d{i}_{j} = {ta}")
+                    else:
+                        out.append(f"d{i}_{j} = {'-' if sign == '-' else ''}{tb}")
+        elif n.op == "mul":
+            out.append(f"{v} = {_val(args[0])} * {_val(args[1])}")
+            if n.has_tan:
+                for j in range(n_tan):
+                    ta, tb = tan(args[0], j), tan(args[1], j)
+                    terms = []
+                    if ta:
+                        terms.append(f"{ta} * {_val(args[1])}")
+                    if tb:
+                        terms.append(f"{_val(args[0])} * {tb}")
+                    out.append(f"d{i}_{j} = {' + '.join(terms)}")
+        elif n.op == "div":
+            out.append(f"{v} = {_val(args[0])} / {_val(args[1])}")
+            if n.has_tan:
+                tb_any = isinstance(args[1], int) and nodes[args[1]].has_tan
+                r = f"r{i}"
+                out.append(f"{r} = 1.0 / {_val(args[1])}")
+                for j in range(n_tan):
+                    ta, tb = tan(args[0], j), tan(args[1], j)
+                    if ta and tb_any:
+                        out.append(f"d{i}_{j} = ({ta} - {v} * {tb}) * {r}")
+                    elif ta:
+                        out.append(f"d{i}_{j} = {ta} * {r}")
+                    else:
+                        out.append(f"d{i}_{j} = -{v} * {tb} * {r}")
+        elif n.op == "neg":
+            out.append(f"{v} = -{_val(args[0])}")
+            if n.has_tan:
+                for j in range(n_tan):
+                    out.append(f"d{i}_{j} = -{tan(args[0], j)}")
+        elif n.op in ("sqrt", "sin", "cos"):
+            a = _val(args[0])
+            out.append(f"{v} = math.{n.op}({a})")
+            if n.has_tan:
+                g = f"g{i}"
+                if n.op == "sqrt":
+                    out.append(f"{g} = 0.5 / {v}")
+                elif n.op == "sin":
+                    out.append(f"{g} = math.cos({a})")
+                else:
+                    out.append(f"{g} = -math.sin({a})")
+                for j in range(n_tan):
+                    out.append(f"d{i}_{j} = {g} * {tan(args[0], j)}")
+        else:  # pragma: no cover - the tracer creates no other op
+            raise AssertionError(f"unknown op {n.op}")
+
+    for target, var, tan_targets in outputs:
+        if isinstance(var, Var):
+            body.append(f"{target} = v{var.i}")
+            for j, tt in enumerate(tan_targets):
+                body.append(f"{tt} = {tan(var.i, j) or '0.0'}")
+        else:
+            body.append(f"{target} = {float(var)!r}")
+            for tt in tan_targets:
+                body.append(f"{tt} = 0.0")
+    return Emitted(static, body)
+

@@ -1,0 +1,507 @@
+"""Closed-loop rollouts with exact sensitivity Π, Π_ξ, Θ and uncertainty tubes (thesis §3.1).
+
+:class:`ClosedLoop` binds a model (plant + controller), the uncertain parameters (p, p_n, δp), the
+controller gains and an integration scheme. Its :meth:`~ClosedLoop.tubes` runs the nominal closed loop
+along a desired trajectory and returns the nominal states and inputs, the tube radii r_q, r_u
+(eq. 3.8) and the final conditions S_F that the next segment starts from (§4.1); :meth:`~ClosedLoop.tubes_batch`
+does the same for B trajectories at once; :meth:`~ClosedLoop.simulate` runs the closed loop with *true*
+parameters p ≠ p_n (the controller still uses p_n), for finite differences and Monte Carlo.
+
+Time grid: a desired trajectory of N samples at t_k = t0 + k dt covers N steps; the outputs are given at
+the N sample times (state q_k, input u_k = μ(q_k, q_d,k)), and the final conditions at t0 + N dt, which is
+where a concatenated next segment starts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightsamp.control.dfl import DFLGains
+from flightsamp.control.lee import LeeGains
+from flightsamp.dynamics.params import (
+    DiffDriveParams,
+    QuadrotorParams,
+    UncertainParameters,
+    chapter6_uncertainty,
+    diff_drive_uncertainty,
+)
+from flightsamp.layout import (
+    DIFF_DRIVE_CONTROLLER_STATE,
+    DIFF_DRIVE_DESIRED,
+    DIFF_DRIVE_INPUT,
+    DIFF_DRIVE_STATE,
+    QUADROTOR_DESIRED,
+    QUADROTOR_INPUT,
+    QUADROTOR_STATE,
+    Layout,
+)
+from flightsamp.sensitivity import kernels as _kernels
+from flightsamp.sensitivity.models import DIFF_DRIVE_DFL, QUADROTOR_LEE
+from flightsamp.trajectory import DesiredTrajectory
+
+INTEGRATORS = ("euler", "rk4")
+
+
+@dataclass(frozen=True)
+class SensitivityConditions:
+    """Closed-loop conditions at one instant: the S₀ / S_F of a tree node (§4.1).
+
+    Attributes
+    ----------
+    state : ndarray (n_q,)      plant state q.
+    controller_state : ndarray (n_ξ,)  controller state ξ (empty for Lee).
+    Pi : ndarray (n_q, n_p)     Π = ∂q/∂p.
+    Pi_xi : ndarray (n_ξ, n_p)  Π_ξ = ∂ξ/∂p.
+    t_s : float                 time, s.
+    """
+
+    state: np.ndarray
+    controller_state: np.ndarray
+    Pi: np.ndarray
+    Pi_xi: np.ndarray
+    t_s: float = 0.0
+
+    def stacked(self) -> tuple[np.ndarray, np.ndarray]:
+        """(s, S) with s = [q, ξ] and S = [Π; Π_ξ]."""
+        return np.concatenate([self.state, self.controller_state]), np.vstack([self.Pi, self.Pi_xi])
+
+
+@dataclass(frozen=True)
+class TubeResult:
+    """Nominal closed loop and tubes along one desired trajectory.
+
+    Attributes
+    ----------
+    time_s : (N,)           sample times, s.
+    q_n : (N, n_q)          nominal plant states (layout ``state_layout``).
+    xi_n : (N, n_ξ)         nominal controller states.
+    u_n : (N, n_u)          nominal inputs, unclipped (layout ``input_layout``).
+    r_q : (N, n_q)          state tube radii r_q,i = √(n_iᵀ Π W Πᵀ n_i) (eq. 3.8), units of the state.
+    r_xi : (N, n_ξ)         controller-state tube radii.
+    r_u : (N, n_u)          input tube radii.
+    final : SensitivityConditions  S_F at t0 + N dt.
+    Pi, Pi_xi, Theta : (N, ·, n_p) or None   sensitivities, when requested.
+    uncertainty : UncertainParameters
+    state_layout, input_layout : Layout
+    """
+
+    time_s: np.ndarray
+    q_n: np.ndarray
+    xi_n: np.ndarray
+    u_n: np.ndarray
+    r_q: np.ndarray
+    r_xi: np.ndarray
+    r_u: np.ndarray
+    final: SensitivityConditions
+    uncertainty: UncertainParameters
+    state_layout: Layout
+    input_layout: Layout
+    Pi: np.ndarray | None = None
+    Pi_xi: np.ndarray | None = None
+    Theta: np.ndarray | None = None
+
+    @property
+    def r_pos(self) -> np.ndarray:
+        """Position tube radii (N, 3 or 2), m."""
+        return self.r_q[:, self.state_layout["pos"]]
+
+
+@dataclass(frozen=True)
+class BatchTubeResult:
+    """:class:`TubeResult` arrays for B trajectories, padded to the longest (``lengths`` gives each N).
+
+    Arrays have a leading batch axis; samples past ``lengths[b]`` are undefined.
+    Use :meth:`item` for one trajectory as a :class:`TubeResult`.
+    """
+
+    lengths: np.ndarray
+    t0_s: np.ndarray
+    dt_s: float
+    s_n: np.ndarray
+    u_n: np.ndarray
+    r_s: np.ndarray
+    r_u: np.ndarray
+    s_final: np.ndarray
+    S_final: np.ndarray
+    n_q: int
+    uncertainty: UncertainParameters
+    state_layout: Layout
+    input_layout: Layout
+    S: np.ndarray | None = None
+    Theta: np.ndarray | None = None
+
+    @property
+    def q_n(self) -> np.ndarray:
+        return self.s_n[..., : self.n_q]
+
+    @property
+    def r_q(self) -> np.ndarray:
+        return self.r_s[..., : self.n_q]
+
+    def item(self, b: int) -> TubeResult:
+        n, nq = int(self.lengths[b]), self.n_q
+        final = SensitivityConditions(
+            self.s_final[b, :nq].copy(),
+            self.s_final[b, nq:].copy(),
+            self.S_final[b, :nq].copy(),
+            self.S_final[b, nq:].copy(),
+            float(self.t0_s[b] + n * self.dt_s),
+        )
+        sens = self.S is not None
+        return TubeResult(
+            time_s=self.t0_s[b] + self.dt_s * np.arange(n),
+            q_n=self.s_n[b, :n, :nq],
+            xi_n=self.s_n[b, :n, nq:],
+            u_n=self.u_n[b, :n],
+            r_q=self.r_s[b, :n, :nq],
+            r_xi=self.r_s[b, :n, nq:],
+            r_u=self.r_u[b, :n],
+            final=final,
+            uncertainty=self.uncertainty,
+            state_layout=self.state_layout,
+            input_layout=self.input_layout,
+            Pi=self.S[b, :n, :nq] if sens else None,
+            Pi_xi=self.S[b, :n, nq:] if sens else None,
+            Theta=self.Theta[b, :n] if sens else None,
+        )
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Closed-loop rollouts with true parameters (no sensitivity).
+
+    Attributes
+    ----------
+    q : (B, N, n_q) plant states at the sample times;  xi : (B, N, n_ξ);  u : (B, N, n_u) inputs (unclipped);
+    q_final : (B, n_q) state at t0 + N dt;  xi_final : (B, n_ξ).
+    """
+
+    q: np.ndarray
+    xi: np.ndarray
+    u: np.ndarray
+    q_final: np.ndarray
+    xi_final: np.ndarray
+
+
+@dataclass(frozen=True)
+class _SystemInfo:
+    spec: _kernels.KernelSpec
+    params_type: type
+    gains_type: type
+    state_layout: Layout
+    controller_layout: Layout | None
+    input_layout: Layout
+    desired_layout: Layout
+
+
+_QUAD = _SystemInfo(QUADROTOR_LEE, QuadrotorParams, LeeGains, QUADROTOR_STATE, None, QUADROTOR_INPUT, QUADROTOR_DESIRED)
+_DD = _SystemInfo(
+    DIFF_DRIVE_DFL, DiffDriveParams, DFLGains, DIFF_DRIVE_STATE, DIFF_DRIVE_CONTROLLER_STATE, DIFF_DRIVE_INPUT, DIFF_DRIVE_DESIRED
+)
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """A robot/controller pair with its uncertain parameters, ready to compute tubes.
+
+    Build with :func:`quadrotor_lee` or :func:`diff_drive_dfl`.
+
+    Attributes
+    ----------
+    system : _SystemInfo  model description.
+    uncertainty : UncertainParameters  p (names), p_n, δp.
+    nominal : QuadrotorParams | DiffDriveParams  all nominal parameters (p_n fills the uncertain ones).
+    gains : LeeGains | DFLGains
+    integrator : "euler" (one step per sample, the thesis) or "rk4".
+    substeps : int  RK4 sub-steps per sample (ignored by Euler).
+    """
+
+    system: _SystemInfo
+    uncertainty: UncertainParameters
+    nominal: object
+    gains: object
+    integrator: str = "euler"
+    substeps: int = 1
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {self.substeps}")
+        if not isinstance(self.nominal, self.system.params_type):
+            raise TypeError(f"nominal parameters must be {self.system.params_type.__name__}")
+        if not isinstance(self.gains, self.system.gains_type):
+            raise TypeError(f"gains must be {self.system.gains_type.__name__}")
+        for n in self.uncertainty.names:
+            if n not in self.system.spec.param_fields:
+                raise ValueError(f"unknown uncertain parameter {n!r} for {self.system.spec.name}")
+        object.__setattr__(self, "nominal", self.nominal.with_values(self.uncertainty.names, self.uncertainty.nominal))
+
+    # ------------------------------------------------------------------ configuration helpers
+    def with_options(self, **changes) -> ClosedLoop:
+        """A copy with other ``integrator``, ``substeps``, ``gains``, ``uncertainty`` or ``nominal``."""
+        kw = dict(
+            system=self.system,
+            uncertainty=self.uncertainty,
+            nominal=self.nominal,
+            gains=self.gains,
+            integrator=self.integrator,
+            substeps=self.substeps,
+        )
+        kw.update(changes)
+        return ClosedLoop(**kw)
+
+    @property
+    def n_q(self) -> int:
+        return self.system.state_layout.size
+
+    @property
+    def n_xi(self) -> int:
+        return 0 if self.system.controller_layout is None else self.system.controller_layout.size
+
+    @property
+    def n_p(self) -> int:
+        return self.uncertainty.n
+
+    def kernels(self, with_tangents: bool = True):
+        names = self.uncertainty.names if with_tangents else ()
+        key = ("k", names)
+        if key not in self._cache:
+            self._cache[key] = _kernels.build_kernels(self.system.spec, tuple(names))
+        return self._cache[key]
+
+    def parameter_vector(self, true_params=None, gains=None) -> np.ndarray:
+        """pv = [p (true), p_n, k_c] as the kernels read it."""
+        spec = self.system.spec
+        true_params = self.nominal if true_params is None else true_params
+        gains = self.gains if gains is None else gains
+        return np.concatenate(
+            [true_params.vector(spec.param_fields), self.nominal.vector(spec.param_fields), np.asarray(gains.vector(), dtype=float)]
+        )
+
+    # ------------------------------------------------------------------ initial conditions
+    def initial_conditions(self, trajectory: DesiredTrajectory) -> SensitivityConditions:
+        """S₀ on the desired trajectory's first sample with zero sensitivity (a tree root)."""
+        qd0 = trajectory.samples[0]
+        if self.system is _QUAD:
+            q0 = quadrotor_state_from_desired(qd0, self.nominal)
+            xi0 = np.zeros(0)
+        else:
+            q0, xi0 = diff_drive_state_from_desired(qd0)
+        return SensitivityConditions(q0, xi0, np.zeros((self.n_q, self.n_p)), np.zeros((self.n_xi, self.n_p)), trajectory.t0_s)
+
+    def _check_traj(self, trajectory: DesiredTrajectory) -> None:
+        if not isinstance(trajectory, DesiredTrajectory):
+            raise TypeError(f"expected a DesiredTrajectory, got {type(trajectory).__name__}")
+        if trajectory.layout is not self.system.desired_layout:
+            raise ValueError(f"{self.system.spec.name} tracks {self.system.desired_layout.name}, got {trajectory.layout.name}")
+
+    def _check_conditions(self, S0: SensitivityConditions) -> tuple[np.ndarray, np.ndarray]:
+        s, S = S0.stacked()
+        ns = self.n_q + self.n_xi
+        if s.shape != (ns,) or S.shape != (ns, self.n_p):
+            raise ValueError(f"initial conditions must have a state of size {ns} and sensitivity ({ns}, {self.n_p}); got {s.shape}, {S.shape}")
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(S))):
+            raise ValueError("initial conditions contain NaN or inf")
+        if self.system is _QUAD and np.linalg.norm(s[6:10]) < 1e-9:
+            raise ValueError("initial quaternion has zero norm")
+        if self.system is _DD and abs(s[3]) < 1e-9:
+            raise ValueError("DFL needs a non-zero initial speed state xi_v (the law is singular at 0)")
+        return np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(S, dtype=float)
+
+    # ------------------------------------------------------------------ tubes
+    def tubes(
+        self, trajectory: DesiredTrajectory, initial: SensitivityConditions | None = None, store_sensitivity: bool = False
+    ) -> TubeResult:
+        """Nominal closed loop, sensitivities and tubes along ``trajectory`` from ``initial`` (S₀)."""
+        self._check_traj(trajectory)
+        initial = self.initial_conditions(trajectory) if initial is None else initial
+        s0, S0 = self._check_conditions(initial)
+        res = self._run(
+            trajectory.samples[None], np.array([len(trajectory)]), trajectory.dt_s, s0[None], S0[None],
+            self.parameter_vector()[None], store_sensitivity, batched=False,
+        )
+        out = BatchTubeResult(
+            lengths=np.array([len(trajectory)]), t0_s=np.array([trajectory.t0_s]), dt_s=trajectory.dt_s,
+            n_q=self.n_q, uncertainty=self.uncertainty, state_layout=self.system.state_layout,
+            input_layout=self.system.input_layout, **res,
+        )
+        return out.item(0)
+
+    def tubes_batch(
+        self,
+        trajectories,
+        initial: list[SensitivityConditions] | None = None,
+        store_sensitivity: bool = False,
+        gains: list | None = None,
+    ) -> BatchTubeResult:
+        """Tubes of B desired trajectories (same dt; lengths may differ) in parallel.
+
+        Parameters
+        ----------
+        trajectories : list of DesiredTrajectory.
+        initial : list of S₀ (default: each trajectory's root conditions).
+        store_sensitivity : also return S = [Π; Π_ξ] and Θ per sample.
+        gains : optional list of per-trajectory gains (for gain optimisation).
+        """
+        if len(trajectories) == 0:
+            raise ValueError("tubes_batch needs at least one trajectory")
+        for t in trajectories:
+            self._check_traj(t)
+        dt = trajectories[0].dt_s
+        if any(not math.isclose(t.dt_s, dt) for t in trajectories):
+            raise ValueError("all trajectories of a batch must share dt")
+        B = len(trajectories)
+        lengths = np.array([len(t) for t in trajectories], dtype=np.int64)
+        qd = np.zeros((B, lengths.max(), self.system.desired_layout.size))
+        for b, t in enumerate(trajectories):
+            qd[b, : lengths[b]] = t.samples
+        initial = [self.initial_conditions(t) for t in trajectories] if initial is None else initial
+        if len(initial) != B:
+            raise ValueError(f"{B} trajectories but {len(initial)} initial conditions")
+        s0 = np.empty((B, self.n_q + self.n_xi))
+        S0 = np.empty((B, self.n_q + self.n_xi, self.n_p))
+        for b, ic in enumerate(initial):
+            s0[b], S0[b] = self._check_conditions(ic)
+        if gains is None:
+            pv = np.broadcast_to(self.parameter_vector(), (B, self.system.spec.n_pv)).copy()
+        else:
+            pv = np.stack([self.parameter_vector(gains=g) for g in gains])
+        res = self._run(qd, lengths, dt, s0, S0, pv, store_sensitivity, batched=True)
+        return BatchTubeResult(
+            lengths=lengths, t0_s=np.array([t.t0_s for t in trajectories]), dt_s=dt, n_q=self.n_q,
+            uncertainty=self.uncertainty, state_layout=self.system.state_layout, input_layout=self.system.input_layout, **res,
+        )
+
+    def _run(self, qd, lengths, dt, s0, S0, pv, store, batched, with_tangents=True):
+        k = self.kernels(with_tangents)
+        B, N = qd.shape[0], qd.shape[1]
+        ns, nu = s0.shape[1], self.system.input_layout.size
+        npar = S0.shape[2]
+        dp2 = self.uncertainty.delta**2 if with_tangents else np.zeros(0)
+        s_n = np.empty((B, N, ns))
+        u_n = np.empty((B, N, nu))
+        r_s = np.empty((B, N, ns))
+        r_u = np.empty((B, N, nu))
+        S_out = np.empty((B, N if store else 1, ns, npar))
+        U_out = np.empty((B, N if store else 1, nu, npar))
+        s_f = np.empty((B, ns))
+        S_f = np.empty((B, ns, npar))
+        dt = float(dt)
+        if not batched:
+            if self.integrator == "euler":
+                k.euler(pv[0], qd[0], dt, s0[0], S0[0], dp2, s_n[0], u_n[0], r_s[0], r_u[0], S_out[0], U_out[0], store, s_f[0], S_f[0])
+            else:
+                k.rk4(pv[0], qd[0], dt, int(self.substeps), s0[0], S0[0], dp2, s_n[0], u_n[0], r_s[0], r_u[0], S_out[0], U_out[0],
+                      store, s_f[0], S_f[0])
+        elif self.integrator == "euler":
+            k.euler_batch(pv, qd, lengths, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)
+        else:
+            k.rk4_batch(pv, qd, lengths, dt, int(self.substeps), s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)
+        return dict(s_n=s_n, u_n=u_n, r_s=r_s, r_u=r_u, s_final=s_f, S_final=S_f,
+                    S=S_out if store else None, Theta=U_out if store else None)
+
+    # ------------------------------------------------------------------ simulation with true parameters
+    def simulate(
+        self, trajectory: DesiredTrajectory, true_params: np.ndarray, initial: SensitivityConditions | None = None,
+        gains=None,
+    ) -> SimulationResult:
+        """Closed-loop rollouts with true uncertain parameters ``true_params`` (B, n_p) (controller on p_n).
+
+        The same scheme (integrator, sub-steps) as :meth:`tubes`, without tangents, B rollouts in parallel.
+        """
+        self._check_traj(trajectory)
+        P = np.atleast_2d(np.asarray(true_params, dtype=float))
+        if P.shape[1] != self.n_p or not np.all(np.isfinite(P)):
+            raise ValueError(f"true parameters must be a finite array of shape (B, {self.n_p}), got {P.shape}")
+        B = P.shape[0]
+        initial = self.initial_conditions(trajectory) if initial is None else initial
+        s0, _ = self._check_conditions(initial)
+        pv = np.stack([self.parameter_vector(self.nominal.with_values(self.uncertainty.names, p), gains) for p in P])
+        qd = np.broadcast_to(trajectory.samples, (B, *trajectory.samples.shape)).copy()
+        res = self._run(
+            qd, np.full(B, len(trajectory), dtype=np.int64), trajectory.dt_s, np.broadcast_to(s0, (B, len(s0))).copy(),
+            np.zeros((B, len(s0), 0)), pv, False, batched=True, with_tangents=False,
+        )
+        nq = self.n_q
+        return SimulationResult(
+            res["s_n"][..., :nq], res["s_n"][..., nq:], res["u_n"], res["s_final"][:, :nq], res["s_final"][:, nq:]
+        )
+
+
+# ---------------------------------------------------------------------- builders
+
+
+def quadrotor_lee(
+    uncertainty: UncertainParameters | None = None,
+    nominal: QuadrotorParams | None = None,
+    gains: LeeGains | None = None,
+    integrator: str = "euler",
+    substeps: int = 1,
+) -> ClosedLoop:
+    """Quadrotor + Lee controller; defaults: Chapter 6 uncertainty and gains (§6.2.1)."""
+    return ClosedLoop(_QUAD, uncertainty or chapter6_uncertainty(), nominal or QuadrotorParams(), gains or LeeGains(), integrator, substeps)
+
+
+def diff_drive_dfl(
+    uncertainty: UncertainParameters | None = None,
+    nominal: DiffDriveParams | None = None,
+    gains: DFLGains | None = None,
+    integrator: str = "euler",
+    substeps: int = 1,
+) -> ClosedLoop:
+    """Differential drive + DFL controller; defaults of §4.1.5.1."""
+    return ClosedLoop(_DD, uncertainty or diff_drive_uncertainty(), nominal or DiffDriveParams(), gains or DFLGains(), integrator, substeps)
+
+
+# ---------------------------------------------------------------------- states consistent with a desired sample
+
+
+def quadrotor_state_from_desired(qd0: np.ndarray, params: QuadrotorParams) -> np.ndarray:
+    """The quadrotor state on a desired sample: position and velocity as desired, attitude from the
+    differential flatness (thrust along a_d + g e₃, yaw ψ_d), zero angular velocity."""
+    L = QUADROTOR_DESIRED
+    thrust = np.asarray(qd0[L["acc"]]) + np.array([0.0, 0.0, params.g])
+    b3 = thrust / np.linalg.norm(thrust)
+    yaw = float(qd0[L["yaw"]][0])
+    b2 = np.cross(b3, [math.cos(yaw), math.sin(yaw), 0.0])
+    b2 /= np.linalg.norm(b2)
+    b1 = np.cross(b2, b3)
+    q = np.zeros(QUADROTOR_STATE.size)
+    q[QUADROTOR_STATE["pos"]] = qd0[L["pos"]]
+    q[QUADROTOR_STATE["vel"]] = qd0[L["vel"]]
+    q[QUADROTOR_STATE["quat"]] = quaternion_from_matrix(np.column_stack([b1, b2, b3]))
+    return q
+
+
+def diff_drive_state_from_desired(qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Diff-drive state on a desired sample: heading and speed state ξ_v from the desired velocity."""
+    L = DIFF_DRIVE_DESIRED
+    v = np.asarray(qd0[L["vel"]])
+    speed = float(np.linalg.norm(v))
+    if speed < 1e-9:
+        raise ValueError("the DFL controller needs a non-zero desired speed at the start (singular at rest)")
+    return np.array([qd0[0], qd0[1], math.atan2(v[1], v[0])]), np.array([speed, 0.0, 0.0])
+
+
+def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Scalar-first unit quaternion of a rotation matrix (Shepperd's method), qw ≥ 0."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q

@@ -1,0 +1,315 @@
+"""Generation, compilation and caching of closed-loop sensitivity kernels.
+
+For a closed-loop model (plant + controller, written once in readable form) and a choice of uncertain
+parameters, :func:`build_kernels` traces one evaluation of the closed-loop right-hand side
+
+    (ṡ, u) = F(s, q_d, p, p_n, k_c),   s = [q, ξ]
+
+into forward-mode straight-line code (:mod:`flightsamp.sensitivity.autodiff`) whose tangents are
+[Π; Π_ξ] for the state and Θ for the input (eq. 3.4 / 3.25), and wraps it in numba drivers:
+
+- ``euler``: one explicit Euler step per desired sample (the thesis's scheme, §4.1.5); the tangent
+  recursion is the exact derivative of the Euler map.
+- ``rk4``: classical Runge–Kutta with ``n_sub`` sub-steps per sample, the desired state linearly
+  interpolated between samples and the feedback evaluated at every stage (continuous-time closed loop).
+- ``euler_batch`` / ``rk4_batch``: the same over B trajectories in parallel (``numba.prange``).
+
+Generated sources go to a cache folder (``$FLIGHTSAMP_CACHE_DIR``, default
+``~/.cache/flightsamp/kernels``) under a content hash, so numba's own cache (``cache=True``) makes every
+later process start in milliseconds. Nobody edits the generated files: change the model instead.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType, SimpleNamespace
+
+from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
+
+GENERATOR_VERSION = "1"
+#: LLVM fast-math flags for the kernels (contraction into FMA, reassociation; no NaN/inf assumptions).
+FASTMATH = True
+
+_DRIVERS = '''
+# Tangent arrays are flat, row-major (component i, direction j at i * NP + j): the generated body then
+# addresses constant offsets only.
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pad(S0, S):
+    for i in range(S0.shape[0]):
+        for j in range(NP):
+            S[i * NP + j] = S0[i, j]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _record(k, s, S, u, U, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store):
+    for i in range(NS):
+        q_out[k, i] = s[i]
+        acc = 0.0
+        for j in range(NP):
+            acc += S[i * NP + j] * S[i * NP + j] * dp2[j]
+        rq_out[k, i] = math.sqrt(acc)
+    for i in range(NU):
+        u_out[k, i] = u[i]
+        acc = 0.0
+        for j in range(NP):
+            acc += U[i * NP + j] * U[i * NP + j] * dp2[j]
+        ru_out[k, i] = math.sqrt(acc)
+    if store:
+        for i in range(NS):
+            for j in range(NP):
+                S_out[k, i, j] = S[i * NP + j]
+        for i in range(NU):
+            for j in range(NP):
+                U_out[k, i, j] = U[i * NP + j]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _unpad(S, S_f):
+    for i in range(S_f.shape[0]):
+        for j in range(NP):
+            S_f[i, j] = S[i * NP + j]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    n = qd.shape[0]
+    s = s0.copy()
+    S = np.zeros(NS * NP)
+    _pad(S0, S)
+    sdot = np.empty(NS)
+    Sdot = np.zeros(NS * NP)
+    u = np.empty(NU)
+    U = np.zeros(NU * NP)
+    xs = s
+    XS = S
+{static}
+    for k in range(n):
+        qi = qd[k]
+{body}
+        _record(k, s, S, u, U, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store)
+        for i in range(NS):
+            s[i] += dt * sdot[i]
+        for i in range(NS * NP):
+            S[i] += dt * Sdot[i]
+    s_f[:] = s
+    _unpad(S, S_f)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def rk4(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    n = qd.shape[0]
+    s = s0.copy()
+    S = np.zeros(NS * NP)
+    _pad(S0, S)
+    xs = np.empty(NS)
+    XS = np.zeros(NS * NP)
+    qi = np.empty(ND)
+    ks = np.empty((4, NS))
+    KS = np.zeros((4, NS * NP))
+    sdot = np.empty(NS)
+    Sdot = np.zeros(NS * NP)
+    u = np.empty(NU)
+    U = np.zeros(NU * NP)
+    h = dt / n_sub
+{static}
+    for k in range(n):
+        kb = k + 1 if k + 1 < n else k
+        for sub in range(n_sub):
+            for st in range(4):
+                if st == 0:
+                    a = 0.0
+                    tau = sub / n_sub
+                elif st == 3:
+                    a = h
+                    tau = (sub + 1.0) / n_sub
+                else:
+                    a = 0.5 * h
+                    tau = (sub + 0.5) / n_sub
+                if st == 0:
+                    for i in range(NS):
+                        xs[i] = s[i]
+                    for i in range(NS * NP):
+                        XS[i] = S[i]
+                else:
+                    for i in range(NS):
+                        xs[i] = s[i] + a * ks[st - 1, i]
+                    for i in range(NS * NP):
+                        XS[i] = S[i] + a * KS[st - 1, i]
+                for i in range(ND):
+                    qi[i] = qd[k, i] + tau * (qd[kb, i] - qd[k, i])
+{body_rk}
+                for i in range(NS):
+                    ks[st, i] = sdot[i]
+                for i in range(NS * NP):
+                    KS[st, i] = Sdot[i]
+                if sub == 0 and st == 0:
+                    _record(k, s, S, u, U, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store)
+            for i in range(NS):
+                s[i] += h / 6.0 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
+            for i in range(NS * NP):
+                S[i] += h / 6.0 * (KS[0, i] + 2.0 * KS[1, i] + 2.0 * KS[2, i] + KS[3, i])
+    s_f[:] = s
+    _unpad(S, S_f)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+def euler_batch(pv, qd, lengths, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    for b in numba.prange(qd.shape[0]):
+        n = lengths[b]
+        euler(pv[b], qd[b, :n], dt, s0[b], S0[b], dp2, q_out[b], u_out[b], rq_out[b], ru_out[b],
+              S_out[b], U_out[b], store, s_f[b], S_f[b])
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+def rk4_batch(pv, qd, lengths, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    for b in numba.prange(qd.shape[0]):
+        n = lengths[b]
+        rk4(pv[b], qd[b, :n], dt, n_sub, s0[b], S0[b], dp2, q_out[b], u_out[b], rq_out[b], ru_out[b],
+            S_out[b], U_out[b], store, s_f[b], S_f[b])
+
+
+def rhs(pv, s, S0, qi, sdot, Sdot0, u, U0):
+    # The closed-loop right-hand side with tangents (sdot, Sdot, u, Theta), for tests and solve_ivp.
+    xs = s
+    XS = np.zeros(NS * NP)
+    _pad(S0, XS)
+    Sdot = np.zeros(NS * NP)
+    U = np.zeros(NU * NP)
+{static_rhs}
+{body_rhs}
+    _unpad(Sdot, Sdot0)
+    _unpad(U, U0)
+
+
+rhs_jit = numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)(rhs)
+'''
+
+
+@dataclass(frozen=True)
+class KernelSpec:
+    """What a closed-loop kernel is generated from.
+
+    Attributes
+    ----------
+    name : str
+        Model name, part of the cache key.
+    n_state, n_input, n_desired : int
+        Sizes of s = [q, ξ], u and q_d.
+    param_fields : tuple of str
+        Fields of the true-parameter record, in the order of the parameter vector.
+    n_gains : int
+        Number of controller gains.
+    rhs : callable
+        ``rhs(s, qd, p, pn, k, M) -> (sdot, u)`` over scalars (the readable model).
+    source_files : tuple of str
+        Model source files whose text enters the cache key.
+    """
+
+    name: str
+    n_state: int
+    n_input: int
+    n_desired: int
+    param_fields: tuple[str, ...]
+    n_gains: int
+    rhs: Callable
+    source_files: tuple[str, ...]
+
+    @property
+    def n_pv(self) -> int:
+        """Length of the runtime parameter vector pv = [p (true), p_n, k_c]."""
+        return 2 * len(self.param_fields) + self.n_gains
+
+
+def _indent(lines: list[str], n: int) -> str:
+    pad = " " * n
+    return "\n".join(pad + line for line in lines) if lines else pad + "pass"
+
+
+def generate_source(spec: KernelSpec, uncertain: tuple[str, ...]) -> str:
+    """Python source of the kernels of ``spec`` with tangents w.r.t. the true parameters ``uncertain``."""
+    for name in uncertain:
+        if name not in spec.param_fields:
+            raise ValueError(f"{spec.name}: unknown uncertain parameter {name!r}; choose from {spec.param_fields}")
+    n_tan = len(uncertain)
+    tape = Tape()
+    nf = len(spec.param_fields)
+
+    def seed(j_hot: int) -> tuple[str, ...]:
+        return tuple("1.0" if j == j_hot else "0.0" for j in range(n_tan))
+
+    p = SimpleNamespace(
+        **{
+            f: tape.input(f"pv[{i}]", False, seed(uncertain.index(f)) if f in uncertain else ())
+            for i, f in enumerate(spec.param_fields)
+        }
+    )
+    pn = SimpleNamespace(**{f: tape.input(f"pv[{nf + i}]", False) for i, f in enumerate(spec.param_fields)})
+    k = [tape.input(f"pv[{2 * nf + i}]", False) for i in range(spec.n_gains)]
+    s = [tape.input(f"xs[{i}]", True, tuple(f"XS[{i * n_tan + j}]" for j in range(n_tan))) for i in range(spec.n_state)]
+    qd = [tape.input(f"qi[{i}]", True) for i in range(spec.n_desired)]
+    sdot, u = spec.rhs(s, qd, p, pn, k, TRACE_MATH)
+    if len(sdot) != spec.n_state or len(u) != spec.n_input:
+        raise AssertionError(f"{spec.name}: rhs returned {len(sdot)} state derivatives and {len(u)} inputs")
+    outputs = [(f"sdot[{i}]", v, tuple(f"Sdot[{i * n_tan + j}]" for j in range(n_tan))) for i, v in enumerate(sdot)]
+    outputs += [(f"u[{i}]", v, tuple(f"U[{i * n_tan + j}]" for j in range(n_tan))) for i, v in enumerate(u)]
+    em = emit(tape, outputs, n_tan)
+    header = (
+        f'"""Generated by flightsamp.sensitivity.kernels (v{GENERATOR_VERSION}) from {spec.name}; '
+        f'tangents w.r.t. {list(uncertain)}. Do not edit."""\n'
+        "import math\n\nimport numba\nimport numpy as np\n\n"
+        f"NS = {spec.n_state}\nNU = {spec.n_input}\nND = {spec.n_desired}\nNP = {n_tan}\n"
+
+        f"UNCERTAIN = {tuple(uncertain)!r}\n"
+        f"FASTMATH = {FASTMATH!r}\n"
+    )
+    return header + _DRIVERS.format(
+        static=_indent(em.static, 4),
+        body=_indent(em.body, 8),
+        body_rk=_indent(em.body, 16),
+        static_rhs=_indent(em.static, 4),
+        body_rhs=_indent(em.body, 4),
+    )
+
+
+def cache_dir() -> Path:
+    d = Path(os.environ.get("FLIGHTSAMP_CACHE_DIR", Path.home() / ".cache" / "flightsamp" / "kernels"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+_loaded: dict[tuple[str, tuple[str, ...]], ModuleType] = {}
+_lock = threading.Lock()
+
+
+def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...]) -> ModuleType:
+    """The compiled kernel module of ``spec`` for the tangent set ``uncertain`` (generated once, cached)."""
+    key = (spec.name, tuple(uncertain))
+    with _lock:
+        if key in _loaded:
+            return _loaded[key]
+        model_text = "".join(Path(f).read_text() for f in spec.source_files)
+        digest = hashlib.sha256(
+            (GENERATOR_VERSION + repr(FASTMATH) + spec.name + repr(uncertain) + model_text + _DRIVERS).encode()
+        ).hexdigest()[:16]
+        path = cache_dir() / f"{spec.name}_{len(uncertain)}p_{digest}.py"
+        if not path.exists():
+            src = generate_source(spec, tuple(uncertain))
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(src)
+            os.replace(tmp, path)  # atomic: concurrent processes never import a half-written file
+        mod_name = f"flightsamp_kernels_{path.stem}"
+        ispec = importlib.util.spec_from_file_location(mod_name, path)
+        module = importlib.util.module_from_spec(ispec)
+        sys.modules[mod_name] = module
+        ispec.loader.exec_module(module)
+        _loaded[key] = module
+        return module
