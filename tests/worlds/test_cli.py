@@ -10,6 +10,8 @@ from worlds_testdata import MINIMAL, SHIPPED
 
 from flightsamp.worlds.cli import EXIT_INVALID, EXIT_OK, add_mission_parser, run_mission
 
+GOAL_IN_BLOCK = MINIMAL.replace("pos_m = [1.5, 0.0, 1.0]", "pos_m = [0.0, 0.0, 1.0]")
+
 
 def run(argv):
     parser = argparse.ArgumentParser(prog="flightsamp")
@@ -34,7 +36,7 @@ def test_shipped_missions_pass(capfd):
         ("not toml at all [", "(syntax)"),
         (MINIMAL.replace("version = 1", "version = 2"), "version: unsupported version 2"),
         (MINIMAL.replace("size_m = [0.4, 0.4, 2.0]", "size_m = [0.4, 0.4, -2.0]"), "world.obstacles[0].size_m[2]: must be > 0"),
-        (MINIMAL.replace("pos_m = [1.5, 0.0, 1.0]", "pos_m = [0.0, 0.0, 1.0]"), "goal.pos_m: goal state collides with 'block'"),
+        (GOAL_IN_BLOCK, "goal.pos_m: goal state collides with obstacle 'block'"),
     ],
 )
 def test_bad_file_exits_2_with_one_line(tmp_path, text, needle):
