@@ -1,0 +1,621 @@
+"""Numba kernels of the snap-limited kinospline (thesis §3.2.2.2, after [BCS19]).
+
+Pure functions over floats and small arrays; :mod:`flightsamp.steering.kinospline` wraps them.
+
+One axis is a chain of four integrators x' = v, v' = a, a' = j, j' = s with |v| ≤ V, |a| ≤ A,
+|j| ≤ J, |s| ≤ S, from (x0, v0, a0, j=0) to (x1, v1, a1, j=0). A profile is a list of
+``NPIECE`` pieces of constant snap: ``dur[k]`` (s) and ``snap[k]`` (m/s⁴); pieces of zero duration
+are padding.
+
+Building blocks
+---------------
+*Jerk pulse* JP(a → b): snap σS for τ, 0 for t_j (jerk held at σJ), −σS for τ, with σ = sign(b − a),
+τ = √(|b − a|/S) and t_j = 0 when |b − a| ≤ J²/S, else τ = J/S and t_j = |b − a|/J − J/S. It takes
+the acceleration from a to b with zero jerk at both ends in minimum time; its mean acceleration is
+(a + b)/2, so it changes the velocity by dur·(a + b)/2.
+
+*Velocity change* (v, a) → (v', a'): JP(a → p), plateau at p (only when |p| = A), JP(p → a'):
+the time-optimal snap-limited transfer of the (v, a, j) sub-chain (the third-order problem one
+derivative up, as solved by ruckig for jerk). ``_vsolve`` finds the peak p.
+
+Families (candidates; the solver keeps the fastest one within all bounds)
+-------------------------------------------------------------------------
+* ``S2`` — JP(a0 → p1), plateau, JP(p1 → p2), plateau, JP(p2 → a1): three jerk pulses whose middle
+  one crosses a = 0 with jerk ≠ 0. Without active bounds this is the bang-bang snap profile with
+  three switchings (+, −, +, − of durations τ1, τ1+τ2, τ2+τ3, τ3), the time-optimal structure of a
+  fourth-order chain. p1 (or the plateau length) is scanned and refined so that x(T) = x1; p2 is
+  set by the velocity condition.
+* ``S1`` — velocity change to (±V, 0), cruise at ±V, velocity change to (v1, a1).
+* ``F3`` — the nested structure of the thesis (Fig. 3.6): velocity change to (vc, 0), cruise for
+  tc ≥ 0, velocity change; vc is scanned. Used as a fallback when S1 and S2 give nothing valid,
+  and, with the duration fixed, to synchronise axes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Pieces per axis profile: 4 jerk pulses × 3, 2 acceleration plateaus and 1 cruise.
+NPIECE = 15
+
+# Status codes of the kernels (mapped to messages in kinospline.py).
+OK = 0
+INFEASIBLE_START = 1
+INFEASIBLE_GOAL = 2
+NO_SOLUTION = 3
+BAD_LIMITS = 4
+
+_N_SCAN_S2 = 41
+_N_SCAN_F3 = 49
+
+
+@njit(cache=True)
+def _prop(x, v, a, j, s, t):
+    """State (x, v, a, j) after t seconds of constant snap s."""
+    t2 = t * t
+    t3 = t2 * t
+    return (
+        x + v * t + 0.5 * a * t2 + j * t3 / 6.0 + s * t2 * t2 / 24.0,
+        v + a * t + 0.5 * j * t2 + s * t3 / 6.0,
+        a + j * t + 0.5 * s * t2,
+        j + s * t,
+    )
+
+
+@njit(cache=True)
+def _jp_times(da, s_max, j_max):
+    """(τ, t_j) of a jerk pulse changing the acceleration by da ≥ 0."""
+    if da * s_max <= j_max * j_max:
+        return math.sqrt(da / s_max), 0.0
+    tau = j_max / s_max
+    return tau, da / j_max - tau
+
+
+@njit(cache=True)
+def _jp_dur(da, s_max, j_max):
+    """Duration of a jerk pulse changing the acceleration by |da| and its derivative in |da|."""
+    da = abs(da)
+    if da * s_max <= j_max * j_max:
+        r = math.sqrt(da / s_max)
+        d = 1.0 / math.sqrt(s_max * da) if da > 0.0 else 1e300
+        return 2.0 * r, d
+    return da / j_max + j_max / s_max, 1.0 / j_max
+
+
+@njit(cache=True)
+def _f_dv(p, a, at, s_max, j_max):
+    """Velocity change of JP(a → p) + JP(p → at) and its derivative in p."""
+    t1, d1 = _jp_dur(p - a, s_max, j_max)
+    t2, d2 = _jp_dur(at - p, s_max, j_max)
+    g1 = d1 if p >= a else -d1
+    g2 = d2 if p >= at else -d2
+    f = 0.5 * (t1 * (a + p) + t2 * (p + at))
+    df = 0.5 * (g1 * (a + p) + t1 + g2 * (p + at) + t2)
+    return f, df
+
+
+@njit(cache=True)
+def _vsolve(v, a, vt, at, a_max, j_max, s_max):
+    """Peak acceleration p and plateau length of the time-optimal (v, a) → (vt, at) transfer.
+
+    Up-down (p ≥ max(a, at)) when the velocity must grow more than a direct JP(a → at) gives,
+    down-up otherwise; on that branch the velocity change is monotone beyond its first crossing,
+    so a bracketed Newton iteration finds the unique root.
+    """
+    dv = vt - v
+    t0, _ = _jp_dur(at - a, s_max, j_max)
+    dvd = 0.5 * t0 * (a + at)
+    if dv >= dvd:
+        sg = 1.0
+        lo = max(a, at)
+        hi = a_max
+    else:
+        sg = -1.0
+        lo = min(a, at)
+        hi = -a_max
+    fhi, _ = _f_dv(hi, a, at, s_max, j_max)
+    if sg * (fhi - dv) <= 0.0:
+        return hi, max((dv - fhi) / hi, 0.0)
+    flo, _ = _f_dv(lo, a, at, s_max, j_max)
+    if sg * (flo - dv) >= 0.0:
+        return lo, 0.0
+    pl = lo
+    ph = hi
+    p = hi
+    tol = 1e-15 * (1.0 + abs(dv))
+    for _ in range(80):
+        f, df = _f_dv(p, a, at, s_max, j_max)
+        phi = sg * (f - dv)
+        if phi > 0.0:
+            ph = p
+        else:
+            pl = p
+        if abs(phi) <= tol or abs(ph - pl) <= 1e-16 * (1.0 + abs(p)):
+            break
+        pn = 0.5 * (pl + ph)
+        if df != 0.0 and abs(df) < 1e299:
+            cand = p - (f - dv) / df
+            if (cand - pl) * (cand - ph) < 0.0:
+                pn = cand
+        p = pn
+    return p, 0.0
+
+
+@njit(cache=True)
+def _emit_jp(dur, snap, k, a, b, s_max, j_max):
+    """Write JP(a → b) into pieces k, k+1, k+2."""
+    da = b - a
+    sg = 1.0 if da >= 0.0 else -1.0
+    tau, tj = _jp_times(abs(da), s_max, j_max)
+    dur[k] = tau
+    snap[k] = sg * s_max
+    dur[k + 1] = tj
+    snap[k + 1] = 0.0
+    dur[k + 2] = tau
+    snap[k + 2] = -sg * s_max
+
+
+@njit(cache=True)
+def _run(x, v, a, dur, snap, k0, k1):
+    """Propagate (x, v, a, j=0) through pieces k0 … k1-1; returns (x, v, a, j, elapsed)."""
+    j = 0.0
+    t = 0.0
+    for k in range(k0, k1):
+        d = dur[k]
+        if d > 0.0:
+            x, v, a, j = _prop(x, v, a, j, snap[k], d)
+            t += d
+    return x, v, a, j, t
+
+
+@njit(cache=True)
+def _extrema(x, v, a, dur, snap, n):
+    """Largest |v|, |a|, |j| reached over the pieces, exactly (piecewise polynomials)."""
+    j = 0.0
+    vm = abs(v)
+    am = abs(a)
+    jm = 0.0
+    for k in range(n):
+        d = dur[k]
+        if d <= 0.0:
+            continue
+        s = snap[k]
+        # v' = a + j t + s t²/2 = 0 inside the piece
+        if s != 0.0:
+            disc = j * j - 2.0 * s * a
+            if disc >= 0.0:
+                r = math.sqrt(disc)
+                for t in ((-j + r) / s, (-j - r) / s):
+                    if 0.0 < t < d:
+                        vm = max(vm, abs(_prop(x, v, a, j, s, t)[1]))
+            t = -j / s
+            if 0.0 < t < d:
+                am = max(am, abs(a + j * t + 0.5 * s * t * t))
+        elif j != 0.0:
+            t = -a / j
+            if 0.0 < t < d:
+                vm = max(vm, abs(v + a * t + 0.5 * j * t * t))
+        x, v, a, j = _prop(x, v, a, j, s, d)
+        vm = max(vm, abs(v))
+        am = max(am, abs(a))
+        jm = max(jm, abs(j))
+    return vm, am, jm
+
+
+@njit(cache=True)
+def _within(v0, a0, dur, snap, lim):
+    vm, am, jm = _extrema(0.0, v0, a0, dur, snap, NPIECE)
+    tol = 1e-10
+    return vm <= lim[0] * (1.0 + tol) and am <= lim[1] * (1.0 + tol) and jm <= lim[2] * (1.0 + tol)
+
+
+@njit(cache=True)
+def _total(dur):
+    t = 0.0
+    for k in range(NPIECE):
+        t += dur[k]
+    return t
+
+
+# --------------------------------------------------------------------------------------------
+# Family S2: three jerk pulses
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _s2_build(q, v0, a0, v1, a1, lim, dur, snap):
+    """Fill an S2 profile for scan parameter q ∈ [−2, 2]; returns x(T) − x0."""
+    vmax, amax, jmax, smax = lim[0], lim[1], lim[2], lim[3]
+    if abs(q) <= 1.0:
+        p1 = q * amax
+        t1 = 0.0
+    else:
+        p1 = amax if q > 0.0 else -amax
+        t1 = (abs(q) - 1.0) * 2.0 * vmax / amax
+    _emit_jp(dur, snap, 0, a0, p1, smax, jmax)
+    dur[3] = t1
+    snap[3] = 0.0
+    d1, _ = _jp_dur(p1 - a0, smax, jmax)
+    vp = v0 + 0.5 * d1 * (a0 + p1) + p1 * t1
+    p2, t2 = _vsolve(vp, p1, v1, a1, amax, jmax, smax)
+    _emit_jp(dur, snap, 4, p1, p2, smax, jmax)
+    dur[7] = t2
+    snap[7] = 0.0
+    _emit_jp(dur, snap, 8, p2, a1, smax, jmax)
+    for k in range(11, NPIECE):
+        dur[k] = 0.0
+        snap[k] = 0.0
+    x, _, _, _, _ = _run(0.0, v0, a0, dur, snap, 0, NPIECE)
+    return x
+
+
+@njit(cache=True)
+def _s2_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best):
+    """Scan and refine S2; keeps in best_* the fastest valid profile faster than t_best."""
+    dur = np.zeros(NPIECE)
+    snap = np.zeros(NPIECE)
+    xtol = 1e-13 * (1.0 + abs(dx) + abs(v0) + abs(v1))
+    q_prev = 0.0
+    g_prev = 0.0
+    for i in range(_N_SCAN_S2):
+        q = -2.0 + 4.0 * i / (_N_SCAN_S2 - 1)
+        g = _s2_build(q, v0, a0, v1, a1, lim, dur, snap) - dx
+        root = False
+        if g == 0.0:
+            root = True
+        elif i > 0 and (g > 0.0) != (g_prev > 0.0) and g_prev != 0.0:
+            # Illinois refinement on [q_prev, q]
+            ql, gl, qh, gh = q_prev, g_prev, q, g
+            side = 0
+            gm = g
+            for _ in range(100):
+                qm = (ql * gh - qh * gl) / (gh - gl)
+                if not (min(ql, qh) < qm < max(ql, qh)):
+                    qm = 0.5 * (ql + qh)
+                gm = _s2_build(qm, v0, a0, v1, a1, lim, dur, snap) - dx
+                if abs(gm) <= xtol or abs(qh - ql) < 1e-16:
+                    break
+                if (gm > 0.0) == (gh > 0.0):
+                    qh, gh = qm, gm
+                    if side == 1:
+                        gl *= 0.5
+                    side = 1
+                else:
+                    ql, gl = qm, gm
+                    if side == -1:
+                        gh *= 0.5
+                    side = -1
+            root = abs(gm) <= 1e3 * xtol  # dur/snap hold the refined profile
+        if root:
+            t = _total(dur)
+            if t < t_best and _within(v0, a0, dur, snap, lim):
+                t_best = t
+                best_dur[:] = dur
+                best_snap[:] = snap
+        q_prev = q
+        g_prev = g
+    return t_best
+
+
+# --------------------------------------------------------------------------------------------
+# Families S1 / F3: velocity change, cruise, velocity change
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _f3_build(vc, v0, a0, v1, a1, lim, dur, snap):
+    """Fill the two velocity changes around a cruise at vc (cruise length left 0).
+
+    Returns (DA, DB, tA, tB): distances and durations of the two velocity changes.
+    """
+    amax, jmax, smax = lim[1], lim[2], lim[3]
+    pa, ta = _vsolve(v0, a0, vc, 0.0, amax, jmax, smax)
+    _emit_jp(dur, snap, 0, a0, pa, smax, jmax)
+    dur[3] = ta
+    snap[3] = 0.0
+    _emit_jp(dur, snap, 4, pa, 0.0, smax, jmax)
+    dur[7] = 0.0
+    snap[7] = 0.0
+    pb, tb = _vsolve(vc, 0.0, v1, a1, amax, jmax, smax)
+    _emit_jp(dur, snap, 8, 0.0, pb, smax, jmax)
+    dur[11] = tb
+    snap[11] = 0.0
+    _emit_jp(dur, snap, 12, pb, a1, smax, jmax)
+    xa, _, _, _, t_a = _run(0.0, v0, a0, dur, snap, 0, 7)
+    xb, _, _, _, t_b = _run(0.0, vc, 0.0, dur, snap, 8, NPIECE)
+    return xa, xb, t_a, t_b
+
+
+@njit(cache=True)
+def _s1_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best):
+    dur = np.zeros(NPIECE)
+    snap = np.zeros(NPIECE)
+    for sg in (1.0, -1.0):
+        vc = sg * lim[0]
+        xa, xb, ta, tb = _f3_build(vc, v0, a0, v1, a1, lim, dur, snap)
+        tc = (dx - xa - xb) / vc
+        if tc < -1e-14 * (1.0 + abs(dx)):
+            continue
+        dur[7] = max(tc, 0.0)
+        t = ta + tb + dur[7]
+        if t < t_best and _within(v0, a0, dur, snap, lim):
+            t_best = t
+            best_dur[:] = dur
+            best_snap[:] = snap
+    return t_best
+
+
+@njit(cache=True)
+def _f3_eval(vc, v0, a0, dx, v1, a1, lim, dur, snap, t_fix):
+    """Residual of F3 at cruise velocity vc.
+
+    Free duration (t_fix < 0): residual of the zero-cruise condition, dx − DA − DB; the profile's
+    cruise is set from it when it has the sign of vc. Fixed duration: tc = t_fix − tA − tB and the
+    residual is DA + DB + vc·tc − dx. Returns (residual, tc).
+    """
+    xa, xb, ta, tb = _f3_build(vc, v0, a0, v1, a1, lim, dur, snap)
+    if t_fix < 0.0:
+        r = dx - xa - xb
+        tc = r / vc if vc != 0.0 else (0.0 if r == 0.0 else -1.0)
+        return r, tc
+    tc = t_fix - ta - tb
+    return xa + xb + vc * tc - dx, tc
+
+
+@njit(cache=True)
+def _f3_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best, t_fix):
+    """Scan the cruise velocity of F3 (free duration: fastest member; fixed: any member)."""
+    dur = np.zeros(NPIECE)
+    snap = np.zeros(NPIECE)
+    vmax = lim[0]
+    tol = 1e-13 * (1.0 + abs(dx) + abs(v0) + abs(v1))
+    n = _N_SCAN_F3
+    r_prev = 0.0
+    c_prev = 0.0
+    ok_prev = False
+    for i in range(n):
+        u = -1.0 + 2.0 * i / (n - 1)
+        vc = vmax * u * abs(u)  # denser near zero cruise velocity
+        r, tc = _f3_eval(vc, v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
+        okc = tc >= 0.0
+        # a member with positive cruise (free duration only)
+        if t_fix < 0.0 and okc:
+            dur[7] = tc
+            t = _total(dur)
+            if t < t_best and _within(v0, a0, dur, snap, lim):
+                t_best = t
+                best_dur[:] = dur
+                best_snap[:] = snap
+        use = okc if t_fix >= 0.0 else True
+        if i > 0 and use and (ok_prev or t_fix < 0.0) and r != 0.0 and r_prev != 0.0 and (r > 0.0) != (r_prev > 0.0):
+            cl, rl, ch, rh = c_prev, r_prev, vc, r
+            side = 0
+            rm = r
+            tcm = tc
+            for _ in range(100):
+                cm = (cl * rh - ch * rl) / (rh - rl)
+                if not (min(cl, ch) < cm < max(cl, ch)):
+                    cm = 0.5 * (cl + ch)
+                rm, tcm = _f3_eval(cm, v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
+                if abs(rm) <= tol or abs(ch - cl) < 1e-16:
+                    break
+                if (rm > 0.0) == (rh > 0.0):
+                    ch, rh = cm, rm
+                    if side == 1:
+                        rl *= 0.5
+                    side = 1
+                else:
+                    cl, rl = cm, rm
+                    if side == -1:
+                        rh *= 0.5
+                    side = -1
+            if abs(rm) <= 1e3 * tol:
+                dur[7] = max(tcm, 0.0) if t_fix >= 0.0 else 0.0
+                if tcm >= -1e-12:
+                    t = _total(dur)
+                    if (t < t_best or t_fix >= 0.0) and _within(v0, a0, dur, snap, lim):
+                        t_best = t
+                        best_dur[:] = dur
+                        best_snap[:] = snap
+                        if t_fix >= 0.0:
+                            return t_best
+        elif use and r == 0.0 and t_fix >= 0.0:
+            dur[7] = tc
+            if _within(v0, a0, dur, snap, lim):
+                best_dur[:] = dur
+                best_snap[:] = snap
+                return _total(dur)
+        r_prev = r
+        c_prev = vc
+        ok_prev = okc
+    return t_best
+
+
+# --------------------------------------------------------------------------------------------
+# One axis
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def check_boundary(v0, a0, v1, a1, lim):
+    """Status of the boundary states: both must be able to come to zero acceleration within |v| ≤ V."""
+    vmax, amax, jmax, smax = lim[0], lim[1], lim[2], lim[3]
+    if not (vmax > 0.0 and amax > 0.0 and jmax > 0.0 and smax > 0.0):
+        return BAD_LIMITS
+    tol = 1e-12
+    if abs(v0) > vmax * (1 + tol) or abs(a0) > amax * (1 + tol):
+        return INFEASIBLE_START
+    if abs(v1) > vmax * (1 + tol) or abs(a1) > amax * (1 + tol):
+        return INFEASIBLE_GOAL
+    d0, _ = _jp_dur(a0, smax, jmax)
+    if abs(v0 + 0.5 * d0 * a0) > vmax * (1 + tol):
+        return INFEASIBLE_START
+    d1, _ = _jp_dur(a1, smax, jmax)
+    if abs(v1 - 0.5 * d1 * a1) > vmax * (1 + tol):
+        return INFEASIBLE_GOAL
+    return OK
+
+
+@njit(cache=True)
+def solve_opt(v0, a0, dx, v1, a1, lim, dur, snap):
+    """Time-optimal profile of one axis (relative position dx); returns (T, status)."""
+    st = check_boundary(v0, a0, v1, a1, lim)
+    if st != OK:
+        return -1.0, st
+    if dx == 0.0 and v0 == v1 and a0 == a1:
+        dur[:] = 0.0
+        snap[:] = 0.0
+        return 0.0, OK
+    t_best = 1e300
+    t_best = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best)
+    t_best = _s1_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best)
+    if t_best >= 1e299:
+        t_best = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, -1.0)
+    if t_best >= 1e299:
+        return -1.0, NO_SOLUTION
+    return t_best, OK
+
+
+@njit(cache=True)
+def solve_fixed(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap):
+    """A profile of one axis lasting exactly t_fix ≥ t_opt; returns (T, status, t_next).
+
+    First F3 with the cruise velocity as unknown; then the time-optimal profile under a reduced
+    snap bound λS, with λ found by a bracketed secant on log λ (the optimal duration grows as the
+    snap bound shrinks). When neither reaches t_fix (a blocked interval), ``t_next`` is the
+    shortest duration above t_fix that was met, or −1.
+    """
+    if t_fix - t_opt <= 1e-13 * (1.0 + t_fix):
+        t, st = solve_opt(v0, a0, dx, v1, a1, lim, dur, snap)
+        return t, st, -1.0
+    t = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, 1e300, t_fix)
+    if t < 1e299 and abs(t - t_fix) <= 1e-11 * (1.0 + t_fix):
+        return t, OK, -1.0
+    lim2 = lim.copy()
+    # bracket: log(λ) in [ll, lh] with T(ll) ≥ t_fix ≥ T(lh)
+    lh = 0.0
+    th = t_opt
+    ll = 4.0 * math.log(max(t_opt, 1e-9) / t_fix) - 1.0
+    tl = -1.0
+    for _ in range(8):
+        lim2[3] = lim[3] * math.exp(ll)
+        tl, st = solve_opt(v0, a0, dx, v1, a1, lim2, dur, snap)
+        if st != OK:
+            return -1.0, NO_SOLUTION, -1.0
+        if tl >= t_fix:
+            break
+        lh = ll
+        th = tl
+        ll -= 4.0
+    if tl < t_fix:
+        return -1.0, NO_SOLUTION, -1.0
+    side = 0
+    gl = tl - t_fix
+    gh = th - t_fix
+    for _ in range(100):
+        lm = (ll * gh - lh * gl) / (gh - gl)
+        if not (min(ll, lh) < lm < max(ll, lh)):
+            lm = 0.5 * (ll + lh)
+        lim2[3] = lim[3] * math.exp(lm)
+        tm, st = solve_opt(v0, a0, dx, v1, a1, lim2, dur, snap)
+        gm = tm - t_fix
+        if abs(gm) <= 1e-13 * (1.0 + t_fix):
+            return tm, OK, -1.0
+        if abs(lh - ll) < 1e-15:
+            break
+        if gm > 0.0:
+            ll, gl = lm, gm
+            if side == -1:
+                gh *= 0.5
+            side = -1
+        else:
+            lh, gh = lm, gm
+            if side == 1:
+                gl *= 0.5
+            side = 1
+    # a jump of T(λ) across t_fix: report the duration just above it
+    lim2[3] = lim[3] * math.exp(ll)
+    tm, st = solve_opt(v0, a0, dx, v1, a1, lim2, dur, snap)
+    return -1.0, NO_SOLUTION, tm
+
+
+# --------------------------------------------------------------------------------------------
+# Several axes, evaluation
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def steer_axes(start, goal, lim, dur, snap, t_axis):
+    """Synchronised profiles of all axes; returns (T, status, failing axis).
+
+    start, goal: (n, 3) rows (x, v, a); lim: (n, 4); dur, snap: (n, NPIECE) outputs; t_axis: (n,)
+    output of each axis's own optimal duration.
+    """
+    n = start.shape[0]
+    t_sync = 0.0
+    for i in range(n):
+        t, st = solve_opt(start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2], lim[i], dur[i], snap[i])
+        if st != OK:
+            return -1.0, st, i
+        t_axis[i] = t
+        t_sync = max(t_sync, t)
+    for it in range(20):
+        bump = -1.0
+        for i in range(n):
+            if t_sync - t_axis[i] <= 1e-13 * (1.0 + t_sync):
+                if t_axis[i] != _total(dur[i]):
+                    solve_opt(start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2], lim[i], dur[i], snap[i])
+                continue
+            t, st, t_next = solve_fixed(
+                start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2], lim[i], t_sync, t_axis[i], dur[i], snap[i]
+            )
+            if st != OK:
+                bump = max(bump, t_next if t_next > t_sync else t_sync * (1.0 + 1e-3 * 2.0**it))
+        if bump < 0.0:
+            return t_sync, OK, -1
+        t_sync = bump
+    return -1.0, NO_SOLUTION, -1
+
+
+@njit(cache=True)
+def knots(x0, v0, a0, dur, snap):
+    """Start times and states (x, v, a, j) of every piece; (NPIECE+1,) and (NPIECE+1, 4)."""
+    tk = np.zeros(NPIECE + 1)
+    st = np.zeros((NPIECE + 1, 4))
+    x, v, a, j = x0, v0, a0, 0.0
+    st[0, 0], st[0, 1], st[0, 2], st[0, 3] = x, v, a, j
+    t = 0.0
+    for k in range(NPIECE):
+        d = dur[k]
+        if d > 0.0:
+            x, v, a, j = _prop(x, v, a, j, snap[k], d)
+        t += d
+        tk[k + 1] = t
+        st[k + 1, 0], st[k + 1, 1], st[k + 1, 2], st[k + 1, 3] = x, v, a, j
+    return tk, st
+
+
+@njit(cache=True)
+def evaluate(tk, st, snap, t_end, ts, out):
+    """(x, v, a, j, s) at the times ts (clamped to [0, t_end]) into out (len(ts), 5)."""
+    for m in range(ts.shape[0]):
+        t = min(max(ts[m], 0.0), t_end)
+        kk = -1
+        for k in range(NPIECE):
+            if tk[k + 1] > tk[k] and t <= tk[k + 1]:
+                kk = k
+                break
+        if kk < 0:
+            x, v, a, j = _prop(st[NPIECE, 0], st[NPIECE, 1], st[NPIECE, 2], st[NPIECE, 3], 0.0, t - tk[NPIECE])
+            s = 0.0
+        else:
+            s = snap[kk]
+            x, v, a, j = _prop(st[kk, 0], st[kk, 1], st[kk, 2], st[kk, 3], s, t - tk[kk])
+        out[m, 0] = x
+        out[m, 1] = v
+        out[m, 2] = a
+        out[m, 3] = j
+        out[m, 4] = s

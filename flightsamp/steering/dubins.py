@@ -1,0 +1,309 @@
+"""Dubins curves: shortest forward-only paths of bounded curvature (thesis §3.2.1.2, [Dub57]).
+
+A path joins two poses (x, y, θ) by three segments — left turn L, right turn R, straight S — of
+turning radius ρ; the shortest is one of the six words LSL, RSR, LSR, RSL, RLR, LRL (closed forms
+of Shkel & Lumelsky 2001 in the normalised frame). The robot follows it at the constant speed
+v_magn (1 m/s default); sampling gives positions every dt with finite-difference velocities and
+zero desired acceleration, as the thesis does (the velocity of a Dubins curve is continuous but not
+differentiable), and the heading θ in ``extras["heading"]``.
+
+>>> p = shortest_path([0.0, 0.0, 0.0], [4.0, 0.0, 0.0], turning_radius=1.0)
+>>> p.word, round(p.length, 6)
+('LSL', 4.0)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from flightsamp.layout import DIFF_DRIVE_DESIRED
+from flightsamp.steering.base import LocalTrajectory, Steering
+from flightsamp.trajectory import DesiredTrajectory
+
+#: The six words, in the order of the kernel's index. Each letter: +1 left, 0 straight, −1 right.
+WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
+_TURNS = np.array([[1, 0, 1], [-1, 0, -1], [1, 0, -1], [-1, 0, 1], [-1, 1, -1], [1, -1, 1]], dtype=np.float64)
+#: Default speed along the path, m/s (§4.1.5.1).
+V_MAGN = 1.0
+#: Default maximum local length, m (§4.1.5.1).
+MAX_LOCAL_LENGTH_M = 1.0
+
+_TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True)
+def _mod2pi(a):
+    r = a - _TWO_PI * math.floor(a / _TWO_PI)
+    return 0.0 if r >= _TWO_PI else r
+
+
+@njit(cache=True)
+def word_lengths(alpha, beta, d, out):
+    """Normalised segment lengths (t, p, q) of the six words; NaN rows where a word does not exist.
+
+    alpha, beta: start and goal headings relative to the start→goal direction, rad; d: distance / ρ.
+    out: (6, 3).
+    """
+    sa = math.sin(alpha)
+    sb = math.sin(beta)
+    ca = math.cos(alpha)
+    cb = math.cos(beta)
+    cab = math.cos(alpha - beta)
+    nan = math.nan
+    for i in range(6):
+        out[i, 0] = nan
+        out[i, 1] = nan
+        out[i, 2] = nan
+    # LSL
+    p2 = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sa - sb)
+    if p2 >= 0.0:
+        th = math.atan2(cb - ca, d + sa - sb)
+        out[0, 0] = _mod2pi(-alpha + th)
+        out[0, 1] = math.sqrt(p2)
+        out[0, 2] = _mod2pi(beta - th)
+    # RSR
+    p2 = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa)
+    if p2 >= 0.0:
+        th = math.atan2(ca - cb, d - sa + sb)
+        out[1, 0] = _mod2pi(alpha - th)
+        out[1, 1] = math.sqrt(p2)
+        out[1, 2] = _mod2pi(-beta + th)
+    # LSR
+    p2 = -2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb)
+    if p2 >= 0.0:
+        p = math.sqrt(p2)
+        th = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, p)
+        out[2, 0] = _mod2pi(-alpha + th)
+        out[2, 1] = p
+        out[2, 2] = _mod2pi(-beta + th)
+    # RSL
+    p2 = -2.0 + d * d + 2.0 * cab - 2.0 * d * (sa + sb)
+    if p2 >= 0.0:
+        p = math.sqrt(p2)
+        th = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)
+        out[3, 0] = _mod2pi(alpha - th)
+        out[3, 1] = p
+        out[3, 2] = _mod2pi(beta - th)
+    # RLR
+    c = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0
+    if abs(c) <= 1.0:
+        p = _mod2pi(_TWO_PI - math.acos(c))
+        t = _mod2pi(alpha - math.atan2(ca - cb, d - sa + sb) + 0.5 * p)
+        out[4, 0] = t
+        out[4, 1] = p
+        out[4, 2] = _mod2pi(alpha - beta - t + p)
+    # LRL
+    c = (6.0 - d * d + 2.0 * cab - 2.0 * d * (sa - sb)) / 8.0
+    if abs(c) <= 1.0:
+        p = _mod2pi(_TWO_PI - math.acos(c))
+        t = _mod2pi(-alpha + math.atan2(-ca + cb, d + sa - sb) + 0.5 * p)
+        out[5, 0] = t
+        out[5, 1] = p
+        out[5, 2] = _mod2pi(beta - alpha - t + p)
+
+
+@njit(cache=True)
+def _shortest(x0, y0, th0, x1, y1, th1, rho, seg):
+    """Index of the shortest word and its segment lengths (m) into seg (3,); -1 if none."""
+    dx = x1 - x0
+    dy = y1 - y0
+    phi = math.atan2(dy, dx)
+    d = math.hypot(dx, dy) / rho
+    alpha = _mod2pi(th0 - phi)
+    beta = _mod2pi(th1 - phi)
+    lens = np.empty((6, 3))
+    word_lengths(alpha, beta, d, lens)
+    best = -1
+    best_len = math.inf
+    for i in range(6):
+        s = lens[i, 0] + lens[i, 1] + lens[i, 2]
+        if s == s and s < best_len:
+            best_len = s
+            best = i
+    if best >= 0:
+        for k in range(3):
+            seg[k] = lens[best, k] * rho
+    return best
+
+
+@njit(cache=True)
+def _poses(x0, y0, th0, rho, turns, seg, s_arr, out):
+    """Poses (x, y, θ) at arc lengths s_arr (clamped to the path) into out (n, 3)."""
+    total = seg[0] + seg[1] + seg[2]
+    for m in range(s_arr.shape[0]):
+        s = min(max(s_arr[m], 0.0), total)
+        x, y, th = x0, y0, th0
+        for k in range(3):
+            ds = min(s, seg[k])
+            if turns[k] == 0.0:
+                x += ds * math.cos(th)
+                y += ds * math.sin(th)
+            else:
+                w = turns[k] / rho
+                th1 = th + w * ds
+                x += (math.sin(th1) - math.sin(th)) / w
+                y -= (math.cos(th1) - math.cos(th)) / w
+                th = th1
+            s -= ds
+            if s <= 0.0:
+                break
+        out[m, 0] = x
+        out[m, 1] = y
+        out[m, 2] = th
+
+
+@dataclass(frozen=True, eq=False)
+class DubinsPath(LocalTrajectory):
+    """A Dubins path followed at constant speed.
+
+    Attributes
+    ----------
+    start : ndarray, shape (3,)
+        Start pose (x m, y m, θ rad), world ENU plane.
+    turning_radius : float
+        ρ, m.
+    word : str
+        One of :data:`WORDS`.
+    segments : ndarray, shape (3,)
+        Segment lengths, m.
+    speed : float
+        v_magn, m/s.
+    max_length : float
+        Path is cut at this arc length, m (after :meth:`truncated`); the full length otherwise.
+    """
+
+    start: np.ndarray
+    turning_radius: float
+    word: str
+    segments: np.ndarray
+    speed: float = V_MAGN
+    max_length: float = math.inf
+
+    @property
+    def full_length(self) -> float:
+        """Length of the uncut path, m."""
+        return float(self.segments.sum())
+
+    @property
+    def length(self) -> float:
+        """Arc length of the (possibly truncated) path, m; the distance of §4.1.5.1."""
+        return min(self.full_length, self.max_length)
+
+    @property
+    def duration(self) -> float:
+        """Time to follow the path at ``speed``, s."""
+        return self.length / self.speed
+
+    def pose_at_length(self, s) -> np.ndarray:
+        """(x, y, θ) at arc length(s) s, m; shape (3,) or (len(s), 3)."""
+        ss = np.minimum(np.atleast_1d(np.asarray(s, dtype=np.float64)), self.length)
+        out = np.empty((ss.shape[0], 3))
+        turns = _TURNS[WORDS.index(self.word)]
+        _poses(float(self.start[0]), float(self.start[1]), float(self.start[2]), self.turning_radius, turns, self.segments, ss, out)
+        return out[0] if np.ndim(s) == 0 else out
+
+    def evaluate(self, t) -> np.ndarray:
+        """Exact (x, y, θ, vx, vy) at time(s) t, s; shape (5,) or (len(t), 5)."""
+        p = self.pose_at_length(self.speed * np.asarray(t, dtype=np.float64))
+        v = self.speed * np.stack([np.cos(p[..., 2]), np.sin(p[..., 2])], axis=-1)
+        return np.concatenate([p, v], axis=-1)
+
+    @property
+    def end_state(self) -> np.ndarray:
+        """Pose (x, y, θ) at the end, θ wrapped to [−π, π)."""
+        p = self.pose_at_length(self.length)
+        p[2] = (p[2] + math.pi) % (2 * math.pi) - math.pi
+        return p
+
+    def truncated(self, max_length: float = MAX_LOCAL_LENGTH_M) -> DubinsPath:
+        """The same path cut at arc length ``max_length``, m (the local bound of §4.1.5.1 is a length)."""
+        if not max_length > 0:
+            raise ValueError(f"max_length must be > 0, got {max_length}")
+        if max_length >= self.length:
+            return self
+        return DubinsPath(self.start, self.turning_radius, self.word, self.segments, self.speed, float(max_length))
+
+    def sample(self, dt: float = 0.05, velocity: str = "finite_difference") -> DesiredTrajectory:
+        """Desired states on t = k·dt in :data:`~flightsamp.layout.DIFF_DRIVE_DESIRED` (§3.2.1.2).
+
+        velocity: ``"finite_difference"`` (the thesis: second-order differences of the sampled
+        positions, one-sided at the ends) or ``"exact"`` (v_magn along the heading). The desired
+        acceleration is zero. Extras: ``"heading"`` (N,) rad, ``"time"`` (N,) s.
+        """
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be positive, got {dt}")
+        n = int(np.floor(self.duration / dt + 1e-9)) + 1
+        ts = dt * np.arange(n)
+        p = self.pose_at_length(self.speed * ts)
+        if velocity == "exact" or n < 2:
+            vel = self.speed * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=1)
+        elif velocity == "finite_difference":
+            vel = np.gradient(p[:, :2], dt, axis=0, edge_order=2 if n > 2 else 1)
+        else:
+            raise ValueError(f"velocity must be 'finite_difference' or 'exact', got {velocity!r}")
+        q = np.zeros((n, DIFF_DRIVE_DESIRED.size))
+        q[:, DIFF_DRIVE_DESIRED["pos"]] = p[:, :2]
+        q[:, DIFF_DRIVE_DESIRED["vel"]] = vel
+        return DesiredTrajectory(q, dt, DIFF_DRIVE_DESIRED, 0.0, {"heading": p[:, 2].copy(), "time": ts})
+
+
+def shortest_path(start, goal, turning_radius: float, speed: float = V_MAGN) -> DubinsPath:
+    """Shortest Dubins path between two poses.
+
+    Parameters
+    ----------
+    start, goal : array_like, shape (3,)
+        Poses (x m, y m, θ rad).
+    turning_radius : float
+        ρ > 0, m.
+    speed : float
+        v_magn > 0, m/s (used for timing only).
+    """
+    s = np.asarray(start, dtype=np.float64)
+    g = np.asarray(goal, dtype=np.float64)
+    if s.shape != (3,) or g.shape != (3,):
+        raise ValueError(f"poses must have shape (3,) as (x, y, theta), got {np.shape(start)} and {np.shape(goal)}")
+    if not (turning_radius > 0 and speed > 0):
+        raise ValueError(f"turning_radius and speed must be > 0, got {turning_radius}, {speed}")
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(g))):
+        raise ValueError("poses must be finite")
+    seg = np.zeros(3)
+    w = _shortest(s[0], s[1], s[2], g[0], g[1], g[2], float(turning_radius), seg)
+    if w < 0:  # cannot happen: LSL or RSR always exists; kept as a guard
+        raise ValueError(f"no Dubins word found from {s.tolist()} to {g.tolist()}")
+    return DubinsPath(s.copy(), float(turning_radius), WORDS[w], seg, float(speed))
+
+
+class DubinsSteering(Steering):
+    """Dubins steering of the differential-drive robot (§3.2.1.2, §4.1.5.1).
+
+    Parameters
+    ----------
+    turning_radius : float
+        ρ, m.
+    speed : float
+        v_magn, m/s.
+    max_length : float or None
+        Local paths are truncated to this length, m (1 m default; None: no truncation).
+
+    States are poses (x, y, θ); :meth:`distance` is the Dubins length, m.
+    """
+
+    def __init__(self, turning_radius: float, speed: float = V_MAGN, max_length: float | None = MAX_LOCAL_LENGTH_M):
+        self.turning_radius = float(turning_radius)
+        self.speed = float(speed)
+        self.max_length = max_length
+
+    def steer(self, start, goal) -> DubinsPath:
+        p = shortest_path(start, goal, self.turning_radius, self.speed)
+        return p if self.max_length is None else p.truncated(self.max_length)
+
+    def distance(self, start, goal) -> float:
+        return shortest_path(start, goal, self.turning_radius, self.speed).full_length
+
+
+__all__ = ["DubinsPath", "DubinsSteering", "MAX_LOCAL_LENGTH_M", "V_MAGN", "WORDS", "shortest_path", "word_lengths"]

@@ -1,0 +1,390 @@
+"""Kinosplines: time-optimal snap-limited trajectories, axis by axis, synchronised (thesis §3.2.2.2).
+
+Each axis of γ = [x, y, z, ψ] is a chain of four integrators driven by a bang-bang snap, from
+(x0, v0, a0, jerk 0) to (x1, v1, a1, jerk 0) under |v| ≤ v_max, |a| ≤ a_max, |j| ≤ j_max,
+|s| ≤ s_max. The axis profile is the fastest valid member of three families of jerk pulses
+(see :mod:`flightsamp.steering._kinospline_kernels`): three pulses with the middle one crossing
+a = 0 at nonzero jerk (the bang-bang structure of a fourth-order chain, with acceleration and
+jerk plateaus where bounds bind), a cruise at ±v_max, and, as a fallback, the nested structure of
+the thesis's Fig. 3.6 (velocity change, cruise at any velocity, velocity change). All axes are
+then given the duration T of the slowest one exactly: a faster axis either cruises at a lower
+velocity (the thesis's own way) or, when T is too close to its optimum for that, takes the
+time-optimal profile under a reduced snap bound that lasts T.
+
+Entry points
+------------
+``solve_axis(start, goal, limits)`` → :class:`AxisProfile` (one axis); ``steer(start, goal, limits)``
+→ :class:`Kinospline` (several axes, synchronised); ``distance(start, goal, limits)`` — the
+quasi-metric of §4.1.5.2 (the largest per-axis optimal duration); :class:`KinosplineSteering` —
+the :class:`~flightsamp.steering.base.Steering` used by the planners (yaw wrapping, 1 s truncation).
+
+>>> import numpy as np
+>>> p = solve_axis([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [5.0, 1.5, 15.0, 30.0])
+>>> round(p.duration, 4)
+2.0904
+>>> x, v, a, j = p.evaluate(p.duration)
+>>> bool(abs(x - 1.0) < 1e-9 and abs(v) < 1e-9)
+True
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsamp.layout import QUADROTOR_DESIRED
+from flightsamp.steering import _kinospline_kernels as _k
+from flightsamp.steering.base import LocalTrajectory, Steering
+from flightsamp.trajectory import DesiredTrajectory
+
+logger = logging.getLogger(__name__)
+
+#: Default bounds [v_max, a_max, j_max, s_max] of the x, y, z axes (m/s, m/s², m/s³, m/s⁴), thesis §4.1.5.2.
+POSITION_LIMITS = np.array([5.0, 1.5, 15.0, 30.0])
+#: Default bounds of the yaw axis (rad/s, rad/s², rad/s³, rad/s⁴), from the thesis's code.
+YAW_LIMITS = np.array([0.5, 0.25, 8.0, 16.0])
+#: Default limits of the four axes (x, y, z, ψ), shape (4, 4).
+DEFAULT_LIMITS = np.vstack([POSITION_LIMITS, POSITION_LIMITS, POSITION_LIMITS, YAW_LIMITS])
+#: Maximum local duration of a kinospline in the planners, s (§4.1.5.1).
+MAX_LOCAL_DURATION_S = 1.0
+
+_MESSAGES = {
+    _k.INFEASIBLE_START: "start state infeasible",
+    _k.INFEASIBLE_GOAL: "goal state infeasible",
+    _k.NO_SOLUTION: "no profile found",
+    _k.BAD_LIMITS: "limits must be positive",
+}
+
+
+def _as_states(x, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim == 1:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (axes, 3) with rows (x, v, a), got {np.shape(x)}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a.tolist()}")
+    return np.ascontiguousarray(a)
+
+
+def _as_limits(limits, n: int) -> np.ndarray:
+    lim = np.asarray(limits, dtype=np.float64)
+    if lim.ndim == 1:
+        lim = np.broadcast_to(lim, (n, lim.shape[0]))
+    if lim.shape != (n, 4):
+        raise ValueError(f"limits must have shape (4,) or ({n}, 4) with columns (v, a, j, s), got {np.shape(limits)}")
+    if not (np.all(np.isfinite(lim)) and np.all(lim > 0)):
+        raise ValueError(f"limits must be positive and finite, got {lim.tolist()}")
+    return np.ascontiguousarray(lim)
+
+
+def _explain(status: int, axis: int, start: np.ndarray, goal: np.ndarray, lim: np.ndarray) -> str:
+    v_max, a_max, j_max, s_max = lim[axis]
+    msg = _MESSAGES.get(status, f"status {status}")
+    if status == _k.INFEASIBLE_START:
+        state = start[axis]
+        why = "its velocity overshoots v_max before its acceleration can be brought to zero"
+    elif status == _k.INFEASIBLE_GOAL:
+        state = goal[axis]
+        why = "it cannot be reached from zero acceleration without exceeding v_max"
+    else:
+        state = goal[axis]
+        why = "internal solver failure"
+    if abs(state[1]) > v_max or abs(state[2]) > a_max:
+        why = f"|v| ≤ {v_max} and |a| ≤ {a_max} are required"
+    return f"kinospline axis {axis}: {msg} (x, v, a) = {state.tolist()} under (v, a, j, s) ≤ {lim[axis].tolist()}: {why}"
+
+
+@dataclass(frozen=True, eq=False)
+class AxisProfile:
+    """Bang-bang snap profile of one axis.
+
+    Attributes
+    ----------
+    start : ndarray, shape (3,)
+        (x0, v0, a0); the jerk starts at 0.
+    durations : ndarray, shape (NPIECE,)
+        Piece durations, s (zero-length pieces are padding).
+    snaps : ndarray, shape (NPIECE,)
+        Constant snap of each piece, unit/s⁴ (one of −s_max, 0, s_max).
+    duration : float
+        Length of the profile, s.
+    """
+
+    start: np.ndarray
+    durations: np.ndarray
+    snaps: np.ndarray
+    duration: float
+
+    def __post_init__(self) -> None:
+        tk, st = _k.knots(float(self.start[0]), float(self.start[1]), float(self.start[2]), self.durations, self.snaps)
+        object.__setattr__(self, "_tk", tk)
+        object.__setattr__(self, "_st", st)
+
+    @property
+    def switch_times(self) -> np.ndarray:
+        """Start times of the pieces and the end time, s, shape (NPIECE + 1,)."""
+        return self._tk.copy()
+
+    def state(self, t) -> np.ndarray:
+        """(x, v, a, j, s) at time(s) t clamped to [0, duration]; shape (5,) or (len(t), 5)."""
+        ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        out = np.empty((ts.shape[0], 5))
+        _k.evaluate(self._tk, self._st, self.snaps, self._tk[-1], ts, out)
+        return out[0] if np.ndim(t) == 0 else out
+
+    def evaluate(self, t):
+        """(x, v, a, j) at time(s) t, exact (piecewise quartic); floats or arrays like t."""
+        s = self.state(t)
+        if s.ndim == 1:
+            return float(s[0]), float(s[1]), float(s[2]), float(s[3])
+        return s[:, 0], s[:, 1], s[:, 2], s[:, 3]
+
+
+def solve_axis(start, goal, limits) -> AxisProfile:
+    """Time-optimal snap-limited profile of one axis.
+
+    Parameters
+    ----------
+    start, goal : array_like, shape (3,)
+        (x, v, a) at both ends (the jerk is zero at both ends), SI units of the axis.
+    limits : array_like, shape (4,)
+        (v_max, a_max, j_max, s_max), > 0.
+
+    Returns
+    -------
+    AxisProfile
+
+    Raises
+    ------
+    ValueError
+        If a boundary state is infeasible: |v| > v_max, |a| > a_max, or a velocity that must overshoot
+        v_max before the acceleration can reach (or leave) zero.
+    """
+    s = _as_states(start, "start")
+    g = _as_states(goal, "goal")
+    if s.shape[0] != 1 or g.shape[0] != 1:
+        raise ValueError("solve_axis takes one axis; use steer() for several")
+    lim = _as_limits(limits, 1)
+    dur = np.zeros(_k.NPIECE)
+    snap = np.zeros(_k.NPIECE)
+    t, st = _k.solve_opt(s[0, 1], s[0, 2], g[0, 0] - s[0, 0], g[0, 1], g[0, 2], lim[0], dur, snap)
+    if st != _k.OK:
+        raise ValueError(_explain(st, 0, s, g, lim))
+    return AxisProfile(s[0].copy(), dur, snap, float(dur.sum()))
+
+
+@dataclass(frozen=True, eq=False)
+class Kinospline(LocalTrajectory):
+    """Synchronised multi-axis kinospline on [0, duration].
+
+    Attributes
+    ----------
+    axes : tuple of AxisProfile
+        One profile per axis, all lasting ``duration`` (to 1e-13 relative).
+    duration : float
+        Common duration T, s; possibly shorter than the profiles after :meth:`truncated`.
+    optimal_durations : ndarray, shape (axes,)
+        Each axis's own time-optimal duration, s (``duration`` ≥ their maximum before truncation).
+    goal : ndarray, shape (axes, 3)
+        The (x, v, a) the profiles reach at their end.
+    """
+
+    axes: tuple[AxisProfile, ...]
+    duration: float
+    optimal_durations: np.ndarray
+    goal: np.ndarray
+
+    @property
+    def n_axes(self) -> int:
+        return len(self.axes)
+
+    @property
+    def start(self) -> np.ndarray:
+        """(x, v, a) of every axis at t = 0, shape (axes, 3)."""
+        return np.array([a.start for a in self.axes])
+
+    def state(self, t) -> np.ndarray:
+        """(x, v, a, j, s) of every axis at time(s) t; shape (axes, 5) or (len(t), axes, 5)."""
+        ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        ts = np.clip(ts, 0.0, self.duration)
+        out = np.stack([a.state(ts) for a in self.axes], axis=1)
+        return out[0] if np.ndim(t) == 0 else out
+
+    def evaluate(self, t) -> np.ndarray:
+        """(x, v, a, j) of every axis at time(s) t; shape (axes, 4) or (len(t), axes, 4)."""
+        return self.state(t)[..., :4]
+
+    @property
+    def end_state(self) -> np.ndarray:
+        """(x, v, a) of every axis at ``duration``, shape (axes, 3) (jerk may be ≠ 0 after truncation)."""
+        return self.evaluate(self.duration)[:, :3].copy()
+
+    def truncated(self, max_duration: float = MAX_LOCAL_DURATION_S) -> Kinospline:
+        """The same kinospline on [0, min(duration, max_duration)] (§4.1.5.1).
+
+        The jerk at the new end is generally not zero; a kinospline steered on from the end state
+        starts at zero jerk, so a chain of truncated segments is continuous up to the acceleration.
+        """
+        if not max_duration > 0:
+            raise ValueError(f"max_duration must be > 0, got {max_duration}")
+        if max_duration >= self.duration:
+            return self
+        end = self.evaluate(max_duration)[:, :3].copy()
+        return Kinospline(self.axes, float(max_duration), self.optimal_durations, end)
+
+    def sample(self, dt: float = 0.05, yaw_axis: int | None = None) -> DesiredTrajectory:
+        """Desired states q_d on t = k·dt, k = 0 … ⌊duration/dt⌋ (thesis §3.2.2.2).
+
+        Axes 0–2 (as many as there are, up to three) fill pos/vel/acc of
+        :data:`~flightsamp.layout.QUADROTOR_DESIRED`; ``yaw_axis`` (default: axis 3 when there are four
+        axes) gives yaw and yaw_rate. Extras: ``"jerk"``, ``"snap"`` (N, 3), ``"yaw_acc"`` (N,), ``"time"``.
+        """
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be positive, got {dt}")
+        n = int(np.floor(self.duration / dt + 1e-9)) + 1
+        ts = dt * np.arange(n)
+        st = self.state(ts)  # (n, axes, 5)
+        if yaw_axis is None:
+            yaw_axis = 3 if self.n_axes >= 4 else -1
+        pos_axes = [i for i in range(self.n_axes) if i != yaw_axis][:3]
+        lay = QUADROTOR_DESIRED
+        q = np.zeros((n, lay.size))
+        jerk = np.zeros((n, 3))
+        snap = np.zeros((n, 3))
+        for c, i in enumerate(pos_axes):
+            q[:, lay["pos"].start + c] = st[:, i, 0]
+            q[:, lay["vel"].start + c] = st[:, i, 1]
+            q[:, lay["acc"].start + c] = st[:, i, 2]
+            jerk[:, c] = st[:, i, 3]
+            snap[:, c] = st[:, i, 4]
+        extras = {"jerk": jerk, "snap": snap, "time": ts}
+        if yaw_axis >= 0:
+            q[:, lay["yaw"].start] = st[:, yaw_axis, 0]
+            q[:, lay["yaw_rate"].start] = st[:, yaw_axis, 1]
+            extras["yaw_acc"] = st[:, yaw_axis, 2].copy()
+        return DesiredTrajectory(q, dt, lay, 0.0, extras)
+
+
+def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
+    """Synchronised time-optimal kinospline between two multi-axis states.
+
+    Parameters
+    ----------
+    start, goal : array_like, shape (axes, 3)
+        (x, v, a) per axis at both ends; the jerk is zero at both ends.
+    limits : array_like, shape (axes, 4) or (4,)
+        (v_max, a_max, j_max, s_max) per axis, > 0 (default: :data:`DEFAULT_LIMITS`, four axes).
+
+    Returns
+    -------
+    Kinospline
+        All axes last the same ``duration`` = the slowest axis's optimal duration, unless a faster axis
+        cannot last exactly that long (a blocked interval), in which case the smallest longer duration
+        found for which every axis can.
+
+    Raises
+    ------
+    ValueError
+        On infeasible boundary states (see :func:`solve_axis`) or mismatched shapes.
+    """
+    s = _as_states(start, "start")
+    g = _as_states(goal, "goal")
+    if s.shape != g.shape:
+        raise ValueError(f"start and goal must have the same shape, got {s.shape} and {g.shape}")
+    n = s.shape[0]
+    lim = _as_limits(limits, n)
+    dur = np.zeros((n, _k.NPIECE))
+    snap = np.zeros((n, _k.NPIECE))
+    t_axis = np.zeros(n)
+    t, st, axis = _k.steer_axes(s, g, lim, dur, snap, t_axis)
+    if st != _k.OK:
+        if axis < 0:
+            raise ValueError(f"kinospline: axes could not be synchronised from {s.tolist()} to {g.tolist()} under {lim.tolist()}")
+        raise ValueError(_explain(st, axis, s, g, lim))
+    axes = tuple(AxisProfile(s[i].copy(), dur[i], snap[i], float(dur[i].sum())) for i in range(n))
+    return Kinospline(axes, float(t), t_axis, g.copy())
+
+
+def distance(start, goal, limits=DEFAULT_LIMITS) -> float:
+    """Quasi-metric of §4.1.5.2: max over axes of the axis's time-optimal duration, s.
+
+    It is the duration of :func:`steer` except where a blocked interval forces a longer one, so it is
+    a lower bound of the true cost-to-go in time; it is zero iff start = goal and is not symmetric.
+    """
+    s = _as_states(start, "start")
+    g = _as_states(goal, "goal")
+    lim = _as_limits(limits, s.shape[0])
+    dur = np.zeros(_k.NPIECE)
+    snap = np.zeros(_k.NPIECE)
+    out = 0.0
+    for i in range(s.shape[0]):
+        t, st = _k.solve_opt(s[i, 1], s[i, 2], g[i, 0] - s[i, 0], g[i, 1], g[i, 2], lim[i], dur, snap)
+        if st != _k.OK:
+            raise ValueError(_explain(st, i, s, g, lim))
+        out = max(out, t)
+    return out
+
+
+def wrap_angle(a):
+    """Angle(s) wrapped to [−π, π), rad."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class KinosplineSteering(Steering):
+    """Kinospline steering of a quadrotor (x, y, z, ψ) for the planners (§3.2.2.2, §4.1.5.2).
+
+    Parameters
+    ----------
+    limits : array_like, shape (4, 4) or (4,)
+        Per-axis (v, a, j, s) bounds; default :data:`DEFAULT_LIMITS`.
+    max_duration : float or None
+        Local trajectories are truncated to this duration, s (default 1 s; None: no truncation).
+    yaw_axis : int or None
+        Axis whose goal angle is moved by a multiple of 2π to the one closest to the start (None: no axis).
+    planar : bool
+        2-D missions: the z axis (index 2) keeps the start's altitude, zero velocity and acceleration.
+
+    States are arrays of shape (axes, 3) with rows (x, v, a).
+    """
+
+    def __init__(self, limits=DEFAULT_LIMITS, max_duration: float | None = MAX_LOCAL_DURATION_S, yaw_axis: int | None = 3, planar: bool = False):
+        self.limits = np.array(limits, dtype=float)
+        self.max_duration = max_duration
+        self.yaw_axis = yaw_axis
+        self.planar = planar
+
+    def _goal(self, start: np.ndarray, goal) -> np.ndarray:
+        g = np.array(goal, dtype=float, copy=True)
+        if self.yaw_axis is not None and self.yaw_axis < g.shape[0]:
+            y = self.yaw_axis
+            g[y, 0] = start[y, 0] + wrap_angle(g[y, 0] - start[y, 0])
+        if self.planar:
+            g[2] = [start[2, 0], 0.0, 0.0]
+        return g
+
+    def steer(self, start, goal) -> Kinospline:
+        s = _as_states(start, "start")
+        traj = steer(s, self._goal(s, goal), self.limits)
+        return traj if self.max_duration is None else traj.truncated(self.max_duration)
+
+    def distance(self, start, goal) -> float:
+        s = _as_states(start, "start")
+        return distance(s, self._goal(s, goal), self.limits)
+
+
+__all__ = [
+    "AxisProfile",
+    "DEFAULT_LIMITS",
+    "Kinospline",
+    "KinosplineSteering",
+    "MAX_LOCAL_DURATION_S",
+    "POSITION_LIMITS",
+    "YAW_LIMITS",
+    "distance",
+    "solve_axis",
+    "steer",
+    "wrap_angle",
+]

@@ -1,0 +1,312 @@
+"""Kinosplines: bounds, boundary conditions, continuity, optimality (ruckig, LP), synchronisation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import ruckig
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from kino_reference import exact_extrema, lp_duration, piece_states
+
+from flightsamp.layout import QUADROTOR_DESIRED
+from flightsamp.steering import _kinospline_kernels as kk
+from flightsamp.steering import kinospline as ks
+
+BC_TOL = 1e-9  # boundary conditions, relative to the scale of the move
+BOUND_TOL = 1e-9  # bounds, relative
+LIM = ks.POSITION_LIMITS
+
+
+def feasible(start, goal, lim) -> bool:
+    return kk.check_boundary(start[1], start[2], goal[1], goal[2], np.asarray(lim, float)) == kk.OK
+
+
+def random_case(rng, lim=LIM, dx_scale=3.0):
+    """A random feasible (start, goal) pair of one axis, with states anywhere inside the bounds."""
+    v_max, a_max = lim[0], lim[1]
+    while True:
+        start = np.array([rng.uniform(-1, 1), rng.uniform(-v_max, v_max), rng.uniform(-a_max, a_max)])
+        goal = np.array([start[0] + dx_scale * rng.standard_normal(), rng.uniform(-v_max, v_max), rng.uniform(-a_max, a_max)])
+        k = rng.integers(4)  # sometimes states at rest or at the bounds
+        if k == 1:
+            start[1:] = 0.0
+            goal[1:] = 0.0
+        elif k == 2:
+            start[2] = a_max * np.sign(start[2])
+        if feasible(start, goal, lim):
+            return start, goal
+
+
+def check_profile(p, start, goal, lim):
+    """Boundary conditions, bounds and continuity of one axis profile."""
+    scale = 1.0 + abs(goal[0] - start[0]) + abs(start[1]) + abs(goal[1])
+    x, v, a, j = p.evaluate(0.0)
+    assert np.allclose([x, v, a, j], [*start, 0.0], rtol=0, atol=BC_TOL * scale)
+    x, v, a, j = p.evaluate(p.duration)
+    assert abs(x - goal[0]) <= BC_TOL * scale
+    assert abs(v - goal[1]) <= BC_TOL * scale
+    assert abs(a - goal[2]) <= BC_TOL * scale
+    assert abs(j) <= BC_TOL * scale * lim[2]
+    # end state of an independent numpy integration of the pieces agrees
+    _, end = piece_states(p)
+    assert np.allclose(end, [goal[0], goal[1], goal[2], 0.0], rtol=0, atol=BC_TOL * scale * max(1.0, lim[2]))
+    vm, am, jm, sm = exact_extrema(p)
+    assert vm <= lim[0] * (1 + BOUND_TOL)
+    assert am <= lim[1] * (1 + BOUND_TOL)
+    assert jm <= lim[2] * (1 + BOUND_TOL)
+    assert sm <= lim[3] * (1 + BOUND_TOL)
+    # continuity of x, v, a, j across every switching time
+    for t in p.switch_times[1:-1]:
+        if 0 < t < p.duration:
+            left = np.array(p.evaluate(t - 1e-10))
+            right = np.array(p.evaluate(t + 1e-10))
+            assert np.allclose(left, right, rtol=0, atol=1e-8 * max(1.0, lim[3]))
+
+
+def ruckig_duration(start, goal, lim):
+    otg = ruckig.Ruckig(1)
+    inp = ruckig.InputParameter(1)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = [start[0]], [start[1]], [start[2]]
+    inp.target_position, inp.target_velocity, inp.target_acceleration = [goal[0]], [goal[1]], [goal[2]]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [lim[0]], [lim[1]], [lim[2]]
+    traj = ruckig.Trajectory(1)
+    res = otg.calculate(inp, traj)
+    assert res in (ruckig.Result.Working, ruckig.Result.Finished)
+    return traj.duration
+
+
+# ----------------------------------------------------------------------------------------------
+# One axis: contracts
+# ----------------------------------------------------------------------------------------------
+
+state = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(s=state, g=state, dx=st.floats(-6, 6), lim_k=st.sampled_from([0, 1, 2, 3]))
+def test_bounds_boundary_conditions_continuity(s, g, dx, lim_k):
+    lim = [LIM, ks.YAW_LIMITS, np.array([2.0, 3.0, 4.0, 50.0]), np.array([1.0, 0.5, 0.4, 0.3])][lim_k]
+    start = np.array([0.3, s[1] * lim[0], s[2] * lim[1]])
+    goal = np.array([0.3 + dx, g[1] * lim[0], g[2] * lim[1]])
+    if not feasible(start, goal, lim):
+        with pytest.raises(ValueError, match="infeasible"):
+            ks.solve_axis(start, goal, lim)
+        return
+    p = ks.solve_axis(start, goal, lim)
+    check_profile(p, start, goal, lim)
+
+
+@pytest.mark.parametrize(
+    "start, goal",
+    [
+        ([0, 0, 0], [0, 0, 0]),  # no move
+        ([0, 2, 0], [0, 2, 0]),  # same state while moving: zero duration
+        ([0, 0, 0], [1e-9, 0, 0]),  # tiny move
+        ([0, 0, 0], [100, 0, 0]),  # long move, cruise at v_max
+        ([0, 5, 0], [30, 5, 0]),  # start and end at v_max
+        ([0, -5, 0], [30, 5, 0]),  # reverse from -v_max
+        ([0, 4, 0], [0.1, 4, 0]),  # overshoot and come back
+        ([0, 0, 1.5], [0, 0, -1.5]),  # accelerations at the bounds
+        ([0, -2.51, 1.08], [-0.17, 2.13, 1.13]),
+        ([0, 4.9, 0.5], [1, -4.9, 0.5]),
+    ],
+)
+def test_edge_cases(start, goal):
+    start, goal = np.array(start, float), np.array(goal, float)
+    p = ks.solve_axis(start, goal, LIM)
+    check_profile(p, start, goal, LIM)
+
+
+def test_long_move_is_analytic():
+    # rest to rest over 100 m: T = 100/v + time of one velocity change 0 → v_max
+    p = ks.solve_axis([0, 0, 0], [100, 0, 0], LIM)
+    v_max, a_max, _, s_max = LIM
+    tau = np.sqrt(a_max / s_max)  # jerk pulse to a_max (jerk peak 6.7 < 15: no jerk plateau)
+    t_vel_change = 2 * (2 * tau) + (v_max / a_max - 2 * tau)
+    assert p.duration == pytest.approx(100 / v_max + t_vel_change, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "start, goal, lim, what",
+    [
+        ([0, 6, 0], [1, 0, 0], LIM, "start state infeasible"),
+        ([0, 0, 2], [1, 0, 0], LIM, "start state infeasible"),
+        ([0, 0, 0], [1, 0, -1.6], LIM, "goal state infeasible"),
+        ([0, 4.99, 1.5], [1, 0, 0], LIM, "start state infeasible"),  # overshoots v_max while braking the acceleration
+        ([0, 0, 0], [1, 4.99, -1.5], LIM, "goal state infeasible"),
+        ([0, 0, 0], [1, 0, 0], [5, 1.5, 0, 30], "positive"),
+    ],
+)
+def test_infeasible_raises(start, goal, lim, what):
+    with pytest.raises(ValueError, match=what):
+        ks.solve_axis(start, goal, lim)
+
+
+def test_bad_shapes_raise():
+    with pytest.raises(ValueError, match="shape"):
+        ks.steer(np.zeros((4, 2)), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="limits"):
+        ks.steer(np.zeros((2, 3)), np.zeros((2, 3)), np.ones((3, 4)))
+
+
+# ----------------------------------------------------------------------------------------------
+# Optimality
+# ----------------------------------------------------------------------------------------------
+
+
+def test_ruckig_is_a_lower_bound_and_limit():
+    """Same v/a/j: ruckig's jerk-limited optimum ≤ ours; with s_max → 1e6, ours ≤ 1.005 × ruckig."""
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(150):
+        start, goal = random_case(rng)
+        t_r = ruckig_duration(start, goal, LIM)
+        t = ks.solve_axis(start, goal, LIM).duration
+        assert t >= t_r * (1 - 1e-9)
+        lim_hi = np.array([LIM[0], LIM[1], LIM[2], 1e6])
+        if not feasible(start, goal, lim_hi):
+            continue
+        t_hi = ks.solve_axis(start, goal, lim_hi).duration
+        assert t_hi >= t_r * (1 - 1e-9)
+        worst = max(worst, t_hi / t_r)
+    assert worst <= 1.005
+
+
+def test_within_one_percent_of_lp_optimum():
+    """Against the discretised LP optimum: within 1 % on ≥ 95 % of random cases, never far off."""
+    rng = np.random.default_rng(11)
+    ratios = []
+    for i in range(24):
+        lim = LIM if i % 3 else np.array([2.0, 1.0, 1.5, 4.0])  # the second set makes the jerk bound bind
+        start, goal = random_case(rng, lim, dx_scale=1.5)
+        t = ks.solve_axis(start, goal, lim).duration
+        if t < 1e-6:
+            continue
+        ratios.append(t / lp_duration(start, goal, lim, t))
+    ratios = np.array(ratios)
+    assert np.mean(ratios <= 1.01) >= 0.95, ratios
+    assert ratios.max() <= 1.1, ratios
+
+
+def test_never_slower_than_the_nested_thesis_structure():
+    """Fig. 3.6's structure (velocity change, cruise at any velocity, velocity change) is never faster."""
+    rng = np.random.default_rng(3)
+    dur, snap = np.zeros(kk.NPIECE), np.zeros(kk.NPIECE)
+    for _ in range(300):
+        start, goal = random_case(rng)
+        t = ks.solve_axis(start, goal, LIM).duration
+        t_nested = kk._f3_best(start[1], start[2], goal[0] - start[0], goal[1], goal[2], LIM, dur, snap, 1e300, -1.0)
+        assert t <= t_nested * (1 + 1e-9)
+
+
+def test_short_move_beats_zero_jerk_at_zero_acceleration():
+    """Rest to rest over a short move: the acceleration crosses zero at nonzero jerk (≈ 7 % faster)."""
+    dur, snap = np.zeros(kk.NPIECE), np.zeros(kk.NPIECE)
+    p = ks.solve_axis([0, 0, 0], [0.05, 0, 0], LIM)
+    t_nested = kk._f3_best(0.0, 0.0, 0.05, 0.0, 0.0, LIM, dur, snap, 1e300, -1.0)
+    assert p.duration < 0.95 * t_nested
+    # bang-bang snap with three switchings: arcs τ, (1+√2)τ, (1+√2)τ, τ (a(T) = 0 needs τ2 = √2 τ1)
+    arcs = []
+    for d, s in zip(p.durations, p.snaps, strict=True):
+        if d > 0:
+            if arcs and arcs[-1][1] == s:
+                arcs[-1][0] += d
+            else:
+                arcs.append([d, s])
+    assert [s for _, s in arcs] == [LIM[3], -LIM[3], LIM[3], -LIM[3]]
+    tau = arcs[0][0]
+    assert np.allclose([d for d, _ in arcs], np.array([1, 1 + 2**0.5, 1 + 2**0.5, 1]) * tau, rtol=1e-9)
+
+
+# ----------------------------------------------------------------------------------------------
+# Several axes
+# ----------------------------------------------------------------------------------------------
+
+
+def random_multi(rng, n_axes=4):
+    lims = ks.DEFAULT_LIMITS[:n_axes]
+    pairs = [random_case(rng, lims[i], dx_scale=1.0) for i in range(n_axes)]
+    return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs]), lims
+
+
+def test_synchronised_axes():
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        start, goal, lims = random_multi(rng)
+        k = ks.steer(start, goal, lims)
+        assert k.duration >= k.optimal_durations.max() * (1 - 1e-12)
+        for i, p in enumerate(k.axes):
+            assert abs(p.duration - k.duration) <= 1e-12 * (1 + k.duration)
+            check_profile(p, start[i], goal[i], lims[i])
+        end = k.evaluate(k.duration)
+        scale = 1 + np.abs(goal - start).max()
+        assert np.allclose(end[:, :3], goal, rtol=0, atol=BC_TOL * scale)
+        assert ks.distance(start, goal, lims) == pytest.approx(k.optimal_durations.max(), rel=1e-12)
+
+
+def test_faster_axes_are_stretched_exactly():
+    start = np.array([[0, 0, 0], [0, 1, 0], [0, 0, 0.5], [0, 0, 0]], float)
+    goal = np.array([[3, 0, 0], [0.2, 0, 0], [0, 0, 0], [0.1, 0, 0]], float)
+    k = ks.steer(start, goal)
+    assert k.optimal_durations[0] == k.optimal_durations.max()
+    assert k.duration == pytest.approx(k.optimal_durations[0], rel=1e-13)
+    assert np.allclose(k.evaluate(k.duration)[:, :3], goal, atol=1e-9)
+
+
+def test_sample_layout_and_exact_evaluation():
+    rng = np.random.default_rng(9)
+    start, goal, lims = random_multi(rng)
+    k = ks.steer(start, goal, lims)
+    tr = k.sample(0.05)
+    assert tr.layout is QUADROTOR_DESIRED
+    assert len(tr) == int(np.floor(k.duration / 0.05 + 1e-9)) + 1
+    t = tr.time_s
+    ev = k.evaluate(t)
+    assert np.allclose(tr["pos"], ev[:, :3, 0])
+    assert np.allclose(tr["vel"], ev[:, :3, 1])
+    assert np.allclose(tr["acc"], ev[:, :3, 2])
+    assert np.allclose(tr["yaw"][:, 0], ev[:, 3, 0])
+    assert np.allclose(tr["yaw_rate"][:, 0], ev[:, 3, 1])
+    assert np.allclose(tr.extras["jerk"], ev[:, :3, 3])
+    assert tr.extras["snap"].shape == (len(tr), 3)
+    # velocity is the derivative of position (exact evaluation between samples)
+    h = 1e-6
+    tm = 0.37 * k.duration
+    fd = (k.evaluate(tm + h) - k.evaluate(tm - h)) / (2 * h)
+    assert np.allclose(fd[:, 0], k.evaluate(tm)[:, 1], atol=1e-6)
+
+
+def test_truncation():
+    start = np.zeros((4, 3))
+    goal = np.array([[4, 0, 0], [1, 0, 0], [0, 0, 0], [0.5, 0, 0]], float)
+    k = ks.steer(start, goal)
+    assert k.duration > 1.0
+    kt = k.truncated(1.0)
+    assert kt.duration == 1.0
+    assert np.allclose(kt.end_state, k.evaluate(1.0)[:, :3])
+    assert len(kt.sample(0.05)) == 21
+    steering = ks.KinosplineSteering()
+    assert steering.steer(start, goal).duration == 1.0
+    assert ks.KinosplineSteering(max_duration=None).steer(start, goal).duration == pytest.approx(k.duration)
+
+
+def test_yaw_wrap_and_planar():
+    steering = ks.KinosplineSteering(planar=True)
+    start = np.array([[0, 0, 0], [0, 0, 0], [1.0, 0, 0], [3.0, 0, 0]], float)
+    goal = np.array([[0.5, 0, 0], [0, 0, 0], [2.0, 0.1, 0], [-3.0, 0, 0]], float)
+    k = steering.steer(start, goal)
+    end = ks.KinosplineSteering(planar=True, max_duration=None).steer(start, goal).end_state
+    assert end[2, 0] == pytest.approx(1.0)  # z kept
+    assert end[3, 0] == pytest.approx(-3.0 + 2 * np.pi)  # the short way round
+    assert k.duration <= 1.0
+
+
+def test_quasi_metric():
+    a = np.array([[0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]], float)
+    b = np.array([[1, 1, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]], float)
+    assert ks.distance(a, a) == 0.0
+    assert ks.distance(b, b) == 0.0
+    d_ab, d_ba = ks.distance(a, b), ks.distance(b, a)
+    assert d_ab > 0 and d_ba > 0 and d_ab != pytest.approx(d_ba)  # not symmetric
+    assert ks.steer(a, b).duration == pytest.approx(d_ab)
