@@ -25,6 +25,7 @@ pybullet is imported only here, and each :class:`CollisionWorld` owns its own DI
 from __future__ import annotations
 
 import enum
+import functools
 import itertools
 import logging
 import math
@@ -136,12 +137,15 @@ class _Part:
     box_half_part: np.ndarray  # its half extents, part frame
 
 
+@functools.lru_cache(maxsize=8)
 def _surface_offsets(points_per_edge: int) -> np.ndarray:
-    """Unit offsets in {−1 … 1}³ on the surface of the cube [−1, 1]³ (grid ``points_per_edge``³)."""
+    """Unit offsets on the surface of the cube [−1, 1]³ (grid ``points_per_edge``³), read-only, shape (K, 3)."""
     g = np.linspace(-1.0, 1.0, points_per_edge)
     pts = np.array(list(itertools.product(g, g, g)))
     on_surface = np.any(np.isclose(np.abs(pts), 1.0), axis=1)
-    return pts[on_surface]
+    out = pts[on_surface]
+    out.setflags(write=False)
+    return out
 
 
 class CollisionWorld:
@@ -276,17 +280,19 @@ class CollisionWorld:
         )
 
     # ------------------------------------------------------------------ narrow phase
-    def _place(self, part: _Part, pos: np.ndarray, R: np.ndarray) -> None:
+    def _place(self, part: _Part, pos: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, list[float]]:
+        """Put ``part`` at body pose (pos, R); returns its world position and pybullet quaternion."""
         wp = pos + R @ part.offset_body
         quat = _matrix_quat_xyzw(R @ part.rot_body)
         self._p.resetBasePositionAndOrientation(part.body, wp.tolist(), quat, physicsClientId=self._cid)
+        return wp, quat
 
     def _closest(self, part: _Part, obs: _Obstacle, distance: float):
         return self._p.getClosestPoints(part.body, obs.body, distance, physicsClientId=self._cid)
 
     def _pair_collides(self, part: _Part, obs: _Obstacle, pos, R, r, offsets) -> bool:
         """Whether ``part`` at pose (pos, R), shifted anywhere on the tube box surface, touches ``obs``."""
-        self._place(part, pos, R)
+        wp, quat = self._place(part, pos, R)
         reach = float(np.linalg.norm(r)) if r is not None else 0.0
         pts = self._closest(part, obs, reach + 1e-9)
         if not pts:
@@ -300,10 +306,10 @@ class CollisionWorld:
         n = np.asarray(best[7], dtype=float)  # from the obstacle towards the part
         if obs.convex and d > float(np.abs(n) @ r):
             return False
-        worst = -np.sign(n) * r
-        shifts = [worst] + [o * r for o in offsets]
-        for t in shifts:
-            self._place(part, pos + t, R)
+        shifts = np.vstack([-np.sign(n) * r, offsets * r])  # the corner towards the obstacle first
+        reset, cid = self._p.resetBasePositionAndOrientation, self._cid
+        for t in wp + shifts:
+            reset(part.body, t.tolist(), quat, physicsClientId=cid)
             if self._closest(part, obs, 0.0):
                 return True
         return False
@@ -415,9 +421,10 @@ class FeasibilityChecker:
             raise ValueError(f"u_n has {u.shape[1]} inputs, the limits {len(lim.u_max)}")
         r = np.zeros_like(u) if r_u is None else _tube(r_u, u.shape, "r_u")
         hi, lo = u + r, u - r
-        bad = (hi > lim.u_max) | (lo < lim.u_min) | ~np.isfinite(u)
-        if not bad.any():
+        ok = (hi <= lim.u_max) & (lo >= lim.u_min)  # NaN compares False: infeasible
+        if ok.all():
             return FeasibilityResult(Status.FEASIBLE, n_samples=len(u))
+        bad = ~ok
         i = int(np.flatnonzero(bad.any(axis=1))[0])
         j = int(np.flatnonzero(bad[i])[0])
         over = not hi[i, j] <= lim.u_max[j]
@@ -542,7 +549,7 @@ def _tube(r, shape, name) -> np.ndarray:
     a = np.asarray(r, dtype=float)
     if a.shape != tuple(shape):
         raise ValueError(f"{name} must have shape {tuple(shape)}, got {a.shape}")
-    if not np.all(np.isfinite(a)) or np.any(a < 0):
+    if a.size and not (a.min() >= 0.0 and a.max() < np.inf):  # NaN fails both comparisons
         raise ValueError(f"{name} must be finite and >= 0")
     return a
 

@@ -43,32 +43,48 @@ def yaw_matrix(yaw_rad: float) -> np.ndarray:
     return rpy_matrix((0.0, 0.0, yaw_rad))
 
 
+def _quat_tensor() -> np.ndarray:
+    """T with R_ij = Σ_ab q_a q_b T_abij / ‖q‖² (homogeneous form of the quaternion rotation matrix)."""
+    T = np.zeros((4, 4, 3, 3))
+    w, x, y, z = range(4)
+
+    def put(i, j, terms):
+        for coef, a, b in terms:
+            T[a, b, i, j] += coef
+
+    put(0, 0, [(1, w, w), (1, x, x), (-1, y, y), (-1, z, z)])
+    put(1, 1, [(1, w, w), (-1, x, x), (1, y, y), (-1, z, z)])
+    put(2, 2, [(1, w, w), (-1, x, x), (-1, y, y), (1, z, z)])
+    put(0, 1, [(2, x, y), (-2, w, z)])
+    put(0, 2, [(2, x, z), (2, w, y)])
+    put(1, 0, [(2, x, y), (2, w, z)])
+    put(1, 2, [(2, y, z), (-2, w, x)])
+    put(2, 0, [(2, x, z), (-2, w, y)])
+    put(2, 1, [(2, y, z), (2, w, x)])
+    return T.reshape(16, 9)
+
+
+_QUAT_T = _quat_tensor()
+
+
 def quat_to_matrix(quat_wxyz) -> np.ndarray:
-    """Rotation matrices of unit quaternions (qw, qx, qy, qz), body → world.
+    """Rotation matrices of quaternions (qw, qx, qy, qz), body → world.
 
     Parameters
     ----------
     quat_wxyz : array, shape (..., 4)
-        Need not be normalised (it is normalised here).
+        Need not be normalised (the homogeneous formula divides by ‖q‖²).
 
     Returns
     -------
     ndarray, shape (..., 3, 3)
     """
     q = np.asarray(quat_wxyz, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = np.empty(q.shape[:-1] + (3, 3))
-    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    out[..., 0, 1] = 2 * (x * y - w * z)
-    out[..., 0, 2] = 2 * (x * z + w * y)
-    out[..., 1, 0] = 2 * (x * y + w * z)
-    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    out[..., 1, 2] = 2 * (y * z - w * x)
-    out[..., 2, 0] = 2 * (x * z - w * y)
-    out[..., 2, 1] = 2 * (y * z + w * x)
-    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
+    lead = q.shape[:-1]
+    q2 = q.reshape(-1, 4)
+    outer = (q2[:, :, None] * q2[:, None, :]).reshape(-1, 16)
+    R = (outer @ _QUAT_T) / np.einsum("ni,ni->n", q2, q2)[:, None]
+    return R.reshape(lead + (3, 3))
 
 
 def matrix_to_quat(R) -> np.ndarray:
