@@ -215,3 +215,16 @@ def test_empty_world_and_close():
     assert fc.check_states(states((0.0, 0.0, 1.0)), tube(1, 0.5)).feasible
     fc.close()
     fc.close()  # idempotent
+
+
+def test_rotated_box_is_not_its_bounding_box():
+    """A box turned 45°: a point inside its AABB but outside the box is free (broad phase only nominates it)."""
+    diamond = Box("diamond", (0.0, 0.0, 1.0), (1.0, 1.0, 2.0), (0.0, 0.0, math.pi / 4))
+    with CollisionWorld([diamond], [Sphere("robot", (0, 0, 0), 0.05)]) as w:
+        fc = FeasibilityChecker(w)
+        corner = states((0.6, 0.6, 1.0))  # |x| + |y| = 1.2 > 0.707 + 0.05·√2: outside the diamond
+        assert w.broad_phase(*w.poses(corner)).any()
+        assert fc.check_states(corner).feasible
+        assert not fc.check_states(states((0.7, 0.0, 1.0))).feasible  # vertex at x = 0.707
+        assert fc.check_states(states((0.8, 0.0, 1.0))).feasible
+        assert not fc.check_states(states((0.8, 0.0, 1.0)), tube(1, 0.06)).feasible
