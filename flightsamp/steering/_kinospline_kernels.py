@@ -472,8 +472,7 @@ def solve_opt(v0, a0, dx, v1, a1, lim, dur, snap):
     t_best = 1e300
     t_best = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best)
     t_best = _s1_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best)
-    if t_best >= 1e299:
-        t_best = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, -1.0)
+    t_best = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, -1.0)
     if t_best >= 1e299:
         return -1.0, NO_SOLUTION
     return t_best, OK

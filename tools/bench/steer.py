@@ -1,0 +1,132 @@
+"""Benchmark of the steering methods: kinosplines (4 axes) against ruckig, and Dubins curves.
+
+    python tools/bench/steer.py --json OUT.json [--cases 300] [--repeat 5]
+
+Numbers (µs per call, median over the cases of the best of ``repeat`` runs):
+
+* ``kinospline_4axis_us`` — ``steer`` + truncation to 1 s + sampling at 0.05 s (21 desired states);
+* ``ruckig_4axis_us`` — ruckig's jerk-limited ``calculate`` on the same boundary states (same v/a/j
+  bounds) + 21 ``at_time`` samples of its first second, in the same run;
+* ``kinospline_over_ruckig`` — the ratio of the two;
+* ``kinospline_4axis_solve_us`` / ``ruckig_4axis_solve_us`` — the same without sampling;
+* ``dubins_us`` — shortest of the six words + truncation to 1 m + sampling at 0.05 s.
+
+Boundary states: positions uniform in a 4 m box, velocities and accelerations uniform within half
+their bounds (yaw within half of its own), a mix of local-planner queries; seeded (``--seed``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import numpy as np
+
+
+def _time(fn, repeat: int) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best * 1e6
+
+
+def _cases(rng, n, lims):
+    from flightsamp.steering import _kinospline_kernels as kk
+
+    out = []
+    while len(out) < n:
+        s = np.zeros((4, 3))
+        g = np.zeros((4, 3))
+        for i in range(4):
+            v, a = lims[i, 0], lims[i, 1]
+            s[i] = [rng.uniform(-2, 2), rng.uniform(-v, v) / 2, rng.uniform(-a, a) / 2]
+            g[i] = [rng.uniform(-2, 2), rng.uniform(-v, v) / 2, rng.uniform(-a, a) / 2]
+        if all(kk.check_boundary(s[i, 1], s[i, 2], g[i, 1], g[i, 2], lims[i]) == kk.OK for i in range(4)):
+            out.append((s, g))
+    return out
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", help="write the results to this file")
+    ap.add_argument("--cases", type=int, default=300)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    import ruckig
+
+    from flightsamp.steering import dubins, kinospline
+
+    lims = kinospline.DEFAULT_LIMITS
+    rng = np.random.default_rng(args.seed)
+    cases = _cases(rng, args.cases, lims)
+    t_grid = 0.05 * np.arange(21)
+
+    # warm-up (numba compilation or cache load)
+    t0 = time.perf_counter()
+    kinospline.steer(*cases[0], lims).truncated(1.0).sample(0.05)
+    dubins.shortest_path([0, 0, 0], [1, 1, 1], 0.5).truncated(1.0).sample(0.05)
+    warmup_s = time.perf_counter() - t0
+
+    otg = ruckig.Ruckig(4)
+    inp = ruckig.InputParameter(4)
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = list(lims[:, 0]), list(lims[:, 1]), list(lims[:, 2])
+    traj = ruckig.Trajectory(4)
+
+    def ruckig_solve(s, g):
+        inp.current_position, inp.current_velocity, inp.current_acceleration = list(s[:, 0]), list(s[:, 1]), list(s[:, 2])
+        inp.target_position, inp.target_velocity, inp.target_acceleration = list(g[:, 0]), list(g[:, 1]), list(g[:, 2])
+        otg.calculate(inp, traj)
+
+    def ruckig_full(s, g):
+        ruckig_solve(s, g)
+        end = traj.duration
+        np.array([traj.at_time(min(t, end)) for t in t_grid])
+
+    ks, ks_solve, rk, rk_solve, ratio_t = [], [], [], [], []
+    for s, g in cases:
+        ks.append(_time(lambda s=s, g=g: kinospline.steer(s, g, lims).truncated(1.0).sample(0.05), args.repeat))
+        ks_solve.append(_time(lambda s=s, g=g: kinospline.steer(s, g, lims), args.repeat))
+        rk.append(_time(lambda s=s, g=g: ruckig_full(s, g), args.repeat))
+        rk_solve.append(_time(lambda s=s, g=g: ruckig_solve(s, g), args.repeat))
+        ruckig_solve(s, g)
+        ratio_t.append(kinospline.steer(s, g, lims).duration / traj.duration)
+
+    dub = []
+    for _ in range(args.cases):
+        a = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi)])
+        b = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi)])
+        dub.append(_time(lambda a=a, b=b: dubins.shortest_path(a, b, 0.5).truncated(1.0).sample(0.05), args.repeat))
+
+    res = {
+        "kinospline_4axis_us": float(np.median(ks)),
+        "ruckig_4axis_us": float(np.median(rk)),
+        "kinospline_over_ruckig": float(np.median(ks) / np.median(rk)),
+        "kinospline_4axis_solve_us": float(np.median(ks_solve)),
+        "ruckig_4axis_solve_us": float(np.median(rk_solve)),
+        "dubins_us": float(np.median(dub)),
+        "kinospline_4axis_p90_us": float(np.percentile(ks, 90)),
+        "duration_over_ruckig_median": float(np.median(ratio_t)),
+        "warmup_s": warmup_s,
+        "cases": len(cases),
+        "python": platform.python_version(),
+        "machine": platform.processor() or platform.machine(),
+    }
+    targets = {"kinospline_4axis_us": "<= 30", "kinospline_over_ruckig": "<= 10", "dubins_us": "<= 10"}
+    print(f"{'metric':32s} {'value':>12s}  target")
+    for k, v in res.items():
+        val = f"{v:12.3f}" if isinstance(v, float) else f"{v!s:>12s}"
+        print(f"{k:32s} {val}  {targets.get(k, '')}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+    return res
+
+
+if __name__ == "__main__":
+    main()
