@@ -11,11 +11,19 @@ continuously:
 
    * *broad phase*, vectorised over the whole segment in numpy: each robot part's world AABB at the
      nominal pose, grown by r, against the obstacles' AABBs;
-   * *narrow phase*, in pybullet, only for the (sample, part, obstacle) triples the broad phase keeps:
-     the nominal distance d and normal n from ``getClosestPoints``. d > ‖r‖ (no point within reach) or,
-     for convex obstacles, d > Σ_k |n_k| r_k (the separating plane survives every shift in the box) proves
-     the pair free. Otherwise the part is placed at the box corner that pushes it towards the obstacle and
-     at samples on the box surface (a 3 × 3 × 3 grid by default, appendix A), and any contact is a collision.
+   * *narrow phase*, only for the (sample, part, obstacle) triples the broad phase keeps: the nominal
+     distance d and normal n from pybullet's ``getClosestPoints``. d ≤ 0 is a collision; d > ‖r‖ (no point
+     within reach) or, for convex obstacles, d > Σ_k |n_k| r_k (the separating plane survives every shift in
+     the box) proves the pair free. What remains is decided by one of two methods:
+
+     - ``narrow_phase="exact"`` (default) for box parts against box and cylinder obstacles: the part swept
+       over the tube box is the Minkowski sum part ⊕ box, a zonotope, and it meets the obstacle (a box, or a
+       cylinder's circumscribed 16-gon prism, at most 2 % of the radius larger) iff the separating-axis test
+       over all cross products of generators fails. Exact, hence monotone in r.
+     - ``narrow_phase="samples"`` (appendix A, and the fallback for spheres, meshes and non-box parts): the
+       part is placed at the box corner that pushes it towards the obstacle and at samples on the box
+       surface (a 3 × 3 × 3 grid by default); any contact is a collision. It can miss an obstacle thinner
+       than the spacing of the samples, so it is not strictly monotone in r.
 
 With no tubes (r = 0) the same code is the plain collision check of vanilla planners.
 
@@ -125,6 +133,8 @@ class _Obstacle:
     name: str
     body: int
     convex: bool
+    center: np.ndarray | None = None  # zonotope centre, world, m (None: no exact test)
+    generators: np.ndarray | None = None  # (K, 3) half-generators, world, m
 
 
 @dataclass(frozen=True)
@@ -135,6 +145,7 @@ class _Part:
     rot_body: np.ndarray  # part frame → body frame rotation
     box_center_part: np.ndarray  # centre of the part's bounding box, part frame
     box_half_part: np.ndarray  # its half extents, part frame
+    generators_part: np.ndarray | None = None  # (K, 3) zonotope half-generators in the part frame (None: sampling)
 
 
 @functools.lru_cache(maxsize=8)
@@ -161,7 +172,10 @@ class CollisionWorld:
         True for the differential drive (positions (x, y), heading; tubes (r_x, r_y)).
     """
 
-    def __init__(self, obstacles, robot_parts, *, planar: bool = False):
+    def __init__(self, obstacles, robot_parts, *, planar: bool = False, narrow_phase: str = "exact"):
+        if narrow_phase not in ("exact", "samples"):
+            raise ValueError(f"narrow_phase must be 'exact' or 'samples', got {narrow_phase!r}")
+        self.narrow_phase = narrow_phase
         self._p, self._cid = _connect_quietly()
         self.planar = planar
         try:
@@ -186,9 +200,9 @@ class CollisionWorld:
         self._part_box_h = np.array([p.box_half_part for p in self.parts])
 
     @classmethod
-    def from_mission(cls, mission) -> CollisionWorld:
+    def from_mission(cls, mission, *, narrow_phase: str = "exact") -> CollisionWorld:
         """The world of a :class:`~flightsamp.worlds.mission.Mission` (obstacles, ring stands, robot with perch)."""
-        return cls(mission.obstacles_with_rings(), mission.robot.parts(), planar=mission.system == "diff_drive")
+        return cls(mission.obstacles_with_rings(), mission.robot.parts(), planar=mission.system == "diff_drive", narrow_phase=narrow_phase)
 
     # ------------------------------------------------------------------ construction
     def _shape(self, s: Shape, *, concave: bool) -> int:
@@ -210,7 +224,12 @@ class CollisionWorld:
             raise ValueError(f"pybullet could not build obstacle {s.name!r}")
         quat = quat_wxyz_to_xyzw(_rpy_quat(s.rpy_rad))
         body = self._p.createMultiBody(0.0, shape, -1, list(map(float, s.center_m)), quat, physicsClientId=self._cid)
-        return _Obstacle(s.name, body, convex=not isinstance(s, Mesh))
+        zono = _zonotope(s)
+        if zono is None:
+            return _Obstacle(s.name, body, convex=not isinstance(s, Mesh))
+        g_local, c_local = zono
+        R = rpy_matrix(s.rpy_rad)
+        return _Obstacle(s.name, body, True, np.asarray(s.center_m, dtype=float) + R @ c_local, g_local @ R.T)
 
     def _add_part(self, s: Shape) -> _Part:
         shape = self._shape(s, concave=False)
@@ -220,7 +239,10 @@ class CollisionWorld:
         c, h = shape_local_box(s)
         rot = rpy_matrix(s.rpy_rad)
         centre_part = rot.T @ (c - np.asarray(s.center_m, dtype=float))
-        return _Part(s.name, body, np.asarray(s.center_m, dtype=float), rot, centre_part, h)
+        zono = _zonotope(s)
+        if zono is None or not isinstance(s, Box):  # exact only for box parts; others use sampling
+            return _Part(s.name, body, np.asarray(s.center_m, dtype=float), rot, centre_part, h)
+        return _Part(s.name, body, np.asarray(s.center_m, dtype=float), rot, centre_part, h, zono[0])
 
     def close(self) -> None:
         """Disconnect the pybullet client (idempotent)."""
@@ -306,6 +328,11 @@ class CollisionWorld:
         n = np.asarray(best[7], dtype=float)  # from the obstacle towards the part
         if obs.convex and d > float(np.abs(n) @ r):
             return False
+        if self.narrow_phase == "exact" and part.generators_part is not None and obs.generators is not None:
+            Rw = R @ part.rot_body
+            c_part = pos + R @ part.offset_body + Rw @ part.box_center_part
+            gens = np.vstack([part.generators_part @ Rw.T, np.diag(r), obs.generators])
+            return _zonotope_contains(gens, obs.center - c_part)
         shifts = np.vstack([-np.sign(n) * r, offsets * r])  # the corner towards the obstacle first
         reset, cid = self._p.resetBasePositionAndOrientation, self._cid
         for t in wp + shifts:
@@ -385,8 +412,9 @@ class FeasibilityChecker:
         self._owns_world = owns_world
 
     @classmethod
-    def from_mission(cls, mission, *, points_per_edge: int = 3) -> FeasibilityChecker:
-        world = CollisionWorld.from_mission(mission)
+    def from_mission(cls, mission, *, points_per_edge: int = 3, narrow_phase: str = "exact") -> FeasibilityChecker:
+        """A checker that owns a new :class:`CollisionWorld` of ``mission`` (close it, or use ``with``)."""
+        world = CollisionWorld.from_mission(mission, narrow_phase=narrow_phase)
         bounds = (mission.world.bounds_min_m, mission.world.bounds_max_m)
         return cls(world, mission.input_limits, bounds, points_per_edge=points_per_edge, owns_world=True)
 
@@ -507,6 +535,43 @@ class FeasibilityChecker:
     def check_plain(self, q_n, u_n=None) -> FeasibilityResult:
         """Vanilla check: no tubes."""
         return self.check(q_n, None, u_n, None)
+
+
+#: Half-generators of a regular 16-gon of apothem 1 (a zonotope of 8 segments): it circumscribes the unit
+#: circle, exceeding it by at most 1/cos(π/16) − 1 ≈ 2 % of the radius.
+_K_POLY = 8
+
+
+def _unit_polygon_generators() -> np.ndarray:
+    ang = np.pi / 2 + np.arange(_K_POLY) * np.pi / _K_POLY
+    g = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(_K_POLY)])
+    normals = np.column_stack([np.cos(ang - np.pi / 2), np.sin(ang - np.pi / 2), np.zeros(_K_POLY)])
+    apothem = np.min(np.abs(normals @ g.T).sum(axis=1))
+    return g / apothem
+
+
+_POLY_G = _unit_polygon_generators()
+
+
+def _zonotope(s: Shape):
+    """(half-generators (K, 3), centre) of a zonotope enclosing ``s`` in its own frame, or None (sphere, mesh)."""
+    if isinstance(s, Box):
+        return np.diag(0.5 * np.asarray(s.size_m, dtype=float)), np.zeros(3)
+    if isinstance(s, Cylinder):
+        return np.vstack([s.radius_m * _POLY_G, [0.0, 0.0, 0.5 * s.height_m]]), np.zeros(3)
+    return None
+
+
+def _zonotope_contains(gens: np.ndarray, d: np.ndarray, tol: float = 1e-12) -> bool:
+    """Whether d lies in the zonotope {Σ λ_k g_k : |λ_k| ≤ 1} (3-D): the separating-axis test over all
+    facet normals g_i × g_j. Touching counts as inside."""
+    g = gens[np.linalg.norm(gens, axis=1) > 1e-15]
+    i, j = np.triu_indices(len(g), 1)
+    n = np.cross(g[i], g[j])
+    n = n[np.linalg.norm(n, axis=1) > 1e-12 * np.max(np.linalg.norm(g, axis=1)) ** 2]
+    if len(n) == 0:  # pragma: no cover - the obstacle's generators always span 3-D
+        return False
+    return bool(np.all(np.abs(n @ d) <= np.abs(n @ g.T).sum(axis=1) * (1 + tol) + tol))
 
 
 def _connect_quietly():

@@ -228,3 +228,45 @@ def test_rotated_box_is_not_its_bounding_box():
         assert not fc.check_states(states((0.7, 0.0, 1.0))).feasible  # vertex at x = 0.707
         assert fc.check_states(states((0.8, 0.0, 1.0))).feasible
         assert not fc.check_states(states((0.8, 0.0, 1.0)), tube(1, 0.06)).feasible
+
+
+def test_monotone_with_thin_geometry():
+    """Perch rod (1 cm) and fork tines (1 cm) near the ring stands: the exact narrow phase stays monotone."""
+    m = load_mission(MISSIONS_DIR / "ring_catching.toml")
+    rng = np.random.default_rng(7)
+    centre = m.list_d[1].q_d[:3]
+    checked = grew = 0
+    with FeasibilityChecker.from_mission(m) as fc:
+        for _ in range(600):
+            q = states(centre + rng.uniform(-0.25, 0.25, 3), -0.75 + rng.uniform(-0.5, 0.5))
+            if not fc.check_states(q).feasible:
+                continue
+            r = rng.uniform(0.0, 0.1, (1, 3))
+            small, large = fc.check_states(q, r), fc.check_states(q, r * (1.0 + rng.uniform(0.0, 1.0)))
+            assert small.feasible or not large.feasible
+            checked += 1
+            grew += small.feasible and not large.feasible
+    assert checked > 100 and grew > 10
+
+
+def test_sampling_narrow_phase_of_appendix_a(window_mission):
+    """The thesis's placements on the tube-box surface agree with the exact test on the known poses."""
+    with FeasibilityChecker.from_mission(window_mission, narrow_phase="samples") as fc:
+        for pos, r, hit in KNOWN:
+            res = fc.check_states(states(pos), tube(1, r) if r else None)
+            assert (res.obstacle if not res.feasible else None) == hit, (pos, r, res.reason)
+    with pytest.raises(ValueError, match="narrow_phase"):
+        CollisionWorld([], [Box("b", (0, 0, 0), (1, 1, 1))], narrow_phase="magic")
+
+
+def test_cylinder_exact_test_is_conservative_by_at_most_two_percent():
+    post = Cylinder("post", (0.0, 0.0, 1.0), 0.5, 2.0)
+    with CollisionWorld([post], [Box("robot", (0, 0, 0), (0.02, 0.02, 0.02))]) as w:
+        fc = FeasibilityChecker(w)
+        for ang in np.linspace(0.0, 2 * np.pi, 17):
+            d = np.array([math.cos(ang), math.sin(ang), 0.0])
+            # robot centre 0.71 m from the axis (0.2 m gap); the 16-gon prism is at most 0.0098 m outside the
+            # 0.5 m cylinder, the robot's corner 0.0141 m from its centre
+            q = states(d * 0.71 + [0, 0, 1.0])
+            assert fc.check_states(q, (np.abs(d) * 0.17)[None]).feasible  # reaches 0.54 - 0.014 > 0.51
+            assert not fc.check_states(q, (np.abs(d) * 0.22)[None]).feasible  # reaches 0.49 - … < 0.5
