@@ -76,7 +76,9 @@ class DesiredTrajectory:
         return self.dt_s * (len(self) - 1)
 
     @classmethod
-    def from_fields(cls, dt_s: float, layout: Layout = QUADROTOR_DESIRED, t0_s: float = 0.0, **fields: np.ndarray) -> DesiredTrajectory:
+    def from_fields(
+        cls, dt_s: float, layout: Layout = QUADROTOR_DESIRED, t0_s: float = 0.0, **fields: np.ndarray
+    ) -> DesiredTrajectory:
         """Build from named fields (``pos=…, vel=…``); missing fields are zero."""
         n = max(len(np.atleast_1d(v)) for v in fields.values())
         out = np.zeros((n, layout.size))

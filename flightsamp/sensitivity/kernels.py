@@ -9,7 +9,8 @@ into forward-mode straight-line code (:mod:`flightsamp.sensitivity.autodiff`) wh
 [Π; Π_ξ] for the state and Θ for the input (eq. 3.4 / 3.25), and wraps it in numba drivers:
 
 - ``euler``: one explicit Euler step per desired sample (the thesis's scheme, §4.1.5); the tangent
-  recursion is the exact derivative of the Euler map.
+  recursion is the exact derivative of the Euler map. A unit block of the state (the quaternion) is
+  renormalised after every step, with its derivative, so the reported states stay valid.
 - ``rk4``: classical Runge–Kutta with ``n_sub`` sub-steps per sample, the desired state linearly
   interpolated between samples and the feedback evaluated at every stage (continuous-time closed loop).
 - ``euler_batch`` / ``rk4_batch``: the same over B trajectories in parallel (``numba.prange``).
@@ -79,6 +80,26 @@ def _unpad(S, S_f):
             S_f[i, j] = S[i * NP + j]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _project(s, S):
+    # Renormalise the unit block (the quaternion) after a step, with the exact derivative of the
+    # normalisation x -> x/|x|: dx_hat = (dx - x_hat (x_hat . dx)) / |x|. The rotation R(x) of the model
+    # is scale-invariant and x' = x (x) w/2 is linear in x, so this changes nothing but the norm.
+    if UNIT_STOP > UNIT_START:
+        nrm = 0.0
+        for i in range(UNIT_START, UNIT_STOP):
+            nrm += s[i] * s[i]
+        nrm = math.sqrt(nrm)
+        for i in range(UNIT_START, UNIT_STOP):
+            s[i] /= nrm
+        for j in range(NP):
+            dot = 0.0
+            for i in range(UNIT_START, UNIT_STOP):
+                dot += s[i] * S[i * NP + j]
+            for i in range(UNIT_START, UNIT_STOP):
+                S[i * NP + j] = (S[i * NP + j] - s[i] * dot) / nrm
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
     n = qd.shape[0]
@@ -100,6 +121,7 @@ def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, s
             s[i] += dt * sdot[i]
         for i in range(NS * NP):
             S[i] += dt * Sdot[i]
+        _project(s, S)
     s_f[:] = s
     _unpad(S, S_f)
 
@@ -157,6 +179,7 @@ def rk4(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_o
                 s[i] += h / 6.0 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
             for i in range(NS * NP):
                 S[i] += h / 6.0 * (KS[0, i] + 2.0 * KS[1, i] + 2.0 * KS[2, i] + KS[3, i])
+            _project(s, S)
     s_f[:] = s
     _unpad(S, S_f)
 
@@ -212,6 +235,8 @@ class KernelSpec:
         ``rhs(s, qd, p, pn, k, M) -> (sdot, u)`` over scalars (the readable model).
     source_files : tuple of str
         Model source files whose text enters the cache key.
+    unit_block : (start, stop) or None
+        A block of the state kept at unit norm after every step (the quaternion).
     """
 
     name: str
@@ -222,6 +247,7 @@ class KernelSpec:
     n_gains: int
     rhs: Callable
     source_files: tuple[str, ...]
+    unit_block: tuple[int, int] | None = None
 
     @property
     def n_pv(self) -> int:
@@ -269,6 +295,7 @@ def generate_source(spec: KernelSpec, uncertain: tuple[str, ...]) -> str:
         f"NS = {spec.n_state}\nNU = {spec.n_input}\nND = {spec.n_desired}\nNP = {n_tan}\n"
 
         f"UNCERTAIN = {tuple(uncertain)!r}\n"
+        f"UNIT_START, UNIT_STOP = {spec.unit_block or (0, 0)}\n"
         f"FASTMATH = {FASTMATH!r}\n"
     )
     return header + _DRIVERS.format(

@@ -35,6 +35,7 @@ QUADROTOR_LEE = KernelSpec(
     n_gains=12,
     rhs=quadrotor_lee_rhs,
     source_files=(quadrotor.__file__, lee.__file__, __file__),
+    unit_block=(6, 10),
 )
 
 DIFF_DRIVE_DFL = KernelSpec(

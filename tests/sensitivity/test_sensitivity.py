@@ -1,0 +1,183 @@
+"""Exactness of Π, Π_ξ and Θ: central finite differences of closed-loop rollouts, chaining, batching,
+integrators."""
+
+import numpy as np
+import pytest
+
+from flightsamp.dynamics.params import QUADROTOR_UNCERTAIN_NAMES, QuadrotorParams, UncertainParameters, chapter6_uncertainty
+from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight
+from flightsamp.sensitivity.closed_loop import SensitivityConditions, diff_drive_dfl, quadrotor_lee
+
+FD_RTOL = 1e-6
+
+
+def all_nine():
+    base = QuadrotorParams()
+    spec = (0.07, ("abs", 0.03), ("abs", 0.03), ("abs", 0.01), 0.1, 0.1, 0.1, 0.1, 0.1)
+    return UncertainParameters.relative(base, QUADROTOR_UNCERTAIN_NAMES, spec)
+
+
+def central_differences(cl, traj, initial=None, rel_step=1e-5):
+    """∂(q, ξ, u)/∂p_j by central differences of rollouts with true p = p_n ± h e_j (controller on p_n)."""
+    pn = cl.uncertainty.nominal
+    h = rel_step * np.maximum(np.abs(pn), 0.01)
+    P = np.concatenate([pn + np.diag(h), pn - np.diag(h)])
+    sim = cl.simulate(traj, P, initial)
+    n = cl.n_p
+    d = lambda a: (a[:n] - a[n:]) / (2 * h)[:, None, None]
+    return d(sim.q), d(sim.xi), d(sim.u), (sim.q_final[:n] - sim.q_final[n:]) / (2 * h)[:, None]
+
+
+def assert_close_rel(actual, expected, rtol=FD_RTOL):
+    """Max error relative to the magnitude of the whole array (FD noise floor ~1e-10 of it)."""
+    scale = np.max(np.abs(expected))
+    assert scale > 0
+    err = np.max(np.abs(actual - expected)) / scale
+    assert err <= rtol, f"relative error {err:.2e} > {rtol:.0e}"
+    return err
+
+
+@pytest.mark.parametrize("integrator,substeps", [("euler", 1), ("rk4", 2)])
+def test_quadrotor_sensitivity_equals_finite_differences(integrator, substeps):
+    cl = quadrotor_lee(integrator=integrator, substeps=substeps)
+    traj = quadrotor_figure_eight(60)
+    res = cl.tubes(traj, store_sensitivity=True)
+    dq, _, du, dqf = central_differences(cl, traj)
+    for j in range(cl.n_p):
+        assert_close_rel(res.Pi[:, :, j], dq[j])
+        assert_close_rel(res.Theta[:, :, j], du[j])
+        assert_close_rel(res.final.Pi[:, j], dqf[j])
+    # the tubes are the projection eq. 3.8 of the stored sensitivity
+    np.testing.assert_allclose(res.r_q, np.sqrt(((res.Pi * cl.uncertainty.delta) ** 2).sum(-1)), rtol=1e-12)
+    np.testing.assert_allclose(res.r_u, np.sqrt(((res.Theta * cl.uncertainty.delta) ** 2).sum(-1)), rtol=1e-12)
+    assert res.r_q[-1, :3].min() > 1e-3  # non-trivial: centimetre-scale position tubes
+
+
+def test_all_nine_quadrotor_parameters_equal_finite_differences():
+    cl = quadrotor_lee(uncertainty=all_nine(), nominal=QuadrotorParams())
+    traj = quadrotor_figure_eight(40)
+    res = cl.tubes(traj, store_sensitivity=True)
+    dq, _, du, _ = central_differences(cl, traj)
+    for j, name in enumerate(cl.uncertainty.names):
+        assert np.max(np.abs(res.Pi[:, :, j])) > 0, f"no sensitivity to {name}"
+        assert_close_rel(res.Pi[:, :, j], dq[j])
+        assert_close_rel(res.Theta[:, :, j], du[j])
+
+
+def test_chained_segments_equal_one_segment_and_finite_differences():
+    cl = quadrotor_lee()
+    full = quadrotor_figure_eight(80)
+    a = type(full)(full.samples[:35], full.dt_s)
+    b = type(full)(full.samples[35:], full.dt_s, t0_s=35 * full.dt_s)
+    ra = cl.tubes(a)
+    rb = cl.tubes(b, ra.final, store_sensitivity=True)
+    rf = cl.tubes(full, store_sensitivity=True)
+    assert rb.final.t_s == pytest.approx(80 * full.dt_s)
+    np.testing.assert_allclose(rb.q_n, rf.q_n[35:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rb.Pi, rf.Pi[35:], rtol=0, atol=1e-9 * np.abs(rf.Pi).max())
+    # finite differences of segment b alone, started from segment a's perturbed final states
+    pn = cl.uncertainty.nominal
+    h = 1e-5 * np.maximum(np.abs(pn), 0.01)
+    for j in range(cl.n_p):
+        qb = []
+        for sign in (1, -1):
+            p = pn.copy()
+            p[j] += sign * h[j]
+            sa = cl.simulate(a, p[None])
+            start = SensitivityConditions(sa.q_final[0], sa.xi_final[0], np.zeros((13, cl.n_p)), np.zeros((0, cl.n_p)))
+            qb.append(cl.simulate(b, p[None], start).q[0])
+        assert_close_rel(rb.Pi[:, :, j], (qb[0] - qb[1]) / (2 * h[j]))
+
+
+def test_diff_drive_sensitivity_equals_finite_differences():
+    cl = diff_drive_dfl()
+    traj = diff_drive_slalom(80)
+    res = cl.tubes(traj, store_sensitivity=True)
+    dq, dxi, du, _ = central_differences(cl, traj)
+    for j in range(cl.n_p):
+        assert_close_rel(res.Pi[:, :, j], dq[j])
+        assert_close_rel(res.Pi_xi[:, :, j], dxi[j])
+        assert_close_rel(res.Theta[:, :, j], du[j])
+    assert res.r_q[-1, :2].max() > 1e-3
+
+
+def test_diff_drive_chained_segments():
+    cl = diff_drive_dfl()
+    full = diff_drive_slalom(60)
+    a = type(full)(full.samples[:25], full.dt_s, full.layout)
+    b = type(full)(full.samples[25:], full.dt_s, full.layout, 25 * full.dt_s)
+    rb = cl.tubes(b, cl.tubes(a).final)
+    rf = cl.tubes(full)
+    np.testing.assert_allclose(rb.r_q, rf.r_q[25:], rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(rb.xi_n, rf.xi_n[25:], rtol=1e-12, atol=1e-14)
+
+
+def test_batched_equals_single_with_different_lengths():
+    cl = quadrotor_lee()
+    trajs = [quadrotor_figure_eight(n, t0_s=0.1 * n) for n in (30, 55, 41)]
+    batch = cl.tubes_batch(trajs, store_sensitivity=True)
+    for b, t in enumerate(trajs):
+        single = cl.tubes(t, store_sensitivity=True)
+        item = batch.item(b)
+        np.testing.assert_allclose(item.q_n, single.q_n, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(item.r_q, single.r_q, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(item.r_u, single.r_u, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(item.Pi, single.Pi, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(item.final.Pi, single.final.Pi, rtol=1e-12, atol=1e-15)
+
+
+def test_rk4_converges_to_the_continuous_time_tubes():
+    traj = quadrotor_figure_eight(60)
+    ref = quadrotor_lee(integrator="rk4", substeps=64).tubes(traj)
+    errs = []
+    for n in (1, 2, 4, 8):
+        r = quadrotor_lee(integrator="rk4", substeps=n).tubes(traj)
+        errs.append(np.max(np.abs(r.r_q[:, :3] - ref.r_q[:, :3])) / np.max(ref.r_q[:, :3]))
+    assert errs[-1] < 1e-5
+    assert all(e2 < e1 / 8 for e1, e2 in zip(errs, errs[1:]))  # fourth order: ~16× per halving
+    euler = quadrotor_lee().tubes(traj)
+    assert np.max(np.abs(euler.r_q[:, :3] - ref.r_q[:, :3])) / np.max(ref.r_q[:, :3]) > 10 * errs[0]
+
+
+def test_solve_ivp_on_the_augmented_ode_agrees_with_converged_rk4():
+    from scipy.integrate import solve_ivp
+
+    cl = quadrotor_lee(integrator="rk4", substeps=32)
+    traj = quadrotor_figure_eight(40)
+    ref = cl.tubes(traj, store_sensitivity=True)
+    k = cl.kernels()
+    pv = cl.parameter_vector()
+    qd = traj.samples
+    n_s, n_p = 13, cl.n_p
+
+    def f(t, y):
+        kf = min(int(t / traj.dt_s), len(traj) - 1)
+        kb = min(kf + 1, len(traj) - 1)
+        tau = t / traj.dt_s - kf
+        qi = qd[kf] + tau * (qd[kb] - qd[kf])
+        sdot, Sdot, u, U = np.empty(n_s), np.empty((n_s, n_p)), np.empty(4), np.empty((4, n_p))
+        k.rhs_jit(pv, y[:n_s].copy(), y[n_s:].reshape(n_s, n_p).copy(), qi, sdot, Sdot, u, U)
+        return np.concatenate([sdot, Sdot.ravel()])
+
+    s0, S0 = cl.initial_conditions(traj).stacked()
+    sol = solve_ivp(f, (0, traj.duration_s), np.concatenate([s0, S0.ravel()]), t_eval=traj.time_s, rtol=1e-10, atol=1e-12)
+    Pi = sol.y[n_s:].T.reshape(-1, n_s, n_p)
+    np.testing.assert_allclose(Pi, ref.Pi, atol=2e-6 * np.abs(ref.Pi).max())
+
+
+def test_chapter4_uncertainty_runs_and_has_tubes():
+    from flightsamp.dynamics.params import chapter4_uncertainty
+
+    for level in ("low", "high"):
+        cl = quadrotor_lee(uncertainty=chapter4_uncertainty(level))
+        r = cl.tubes(quadrotor_figure_eight(40))
+        assert r.r_q.shape == (40, 13) and np.all(np.isfinite(r.r_q)) and r.r_pos[-1].max() > 1e-3
+    low = quadrotor_lee(uncertainty=chapter4_uncertainty("low")).tubes(quadrotor_figure_eight(40))
+    high = quadrotor_lee(uncertainty=chapter4_uncertainty("high")).tubes(quadrotor_figure_eight(40))
+    assert np.all(high.r_pos[5:] > low.r_pos[5:]) and np.all(high.r_pos >= low.r_pos)
+
+
+def test_default_is_chapter6():
+    cl = quadrotor_lee()
+    assert cl.uncertainty.names == chapter6_uncertainty().names
+    np.testing.assert_allclose(cl.uncertainty.delta, [0.07 * 1.113, 0.03, 0.03, 0.0015, 0.0015, 0.0007])
