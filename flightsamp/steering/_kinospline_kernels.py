@@ -48,8 +48,8 @@ INFEASIBLE_GOAL = 2
 NO_SOLUTION = 3
 BAD_LIMITS = 4
 
-_N_SCAN_S2 = 41
-_N_SCAN_F3 = 49
+_N_SCAN_S2 = 29
+_N_SCAN_F3 = 25
 
 
 @njit(cache=True)
@@ -618,3 +618,12 @@ def evaluate(tk, st, snap, t_end, ts, out):
         out[m, 2] = a
         out[m, 3] = j
         out[m, 4] = s
+
+
+@njit(cache=True)
+def evaluate_axes(tks, sts, snaps, t_ends, ts, out):
+    """All axes at the times ts into out (len(ts), axes, 5); tks (axes, NPIECE+1), sts (axes, NPIECE+1, 4)."""
+    row = np.empty((ts.shape[0], 5))
+    for i in range(tks.shape[0]):
+        evaluate(tks[i], sts[i], snaps[i], t_ends[i], ts, row)
+        out[:, i, :] = row

@@ -156,6 +156,39 @@ def _poses(x0, y0, th0, rho, turns, seg, s_arr, out):
         out[m, 2] = th
 
 
+@njit(cache=True)
+def _sample(x0, y0, th0, rho, turns, seg, length, speed, dt, n, exact, out):
+    """Desired states on t = k·dt into out (n, 7): x, y, vx, vy, ax (= 0), ay (= 0), θ.
+
+    Velocities: second-order finite differences of the positions (one-sided at the ends), or the
+    exact v_magn along the heading when ``exact``.
+    """
+    s_arr = np.empty(n)
+    for k in range(n):
+        s_arr[k] = min(speed * dt * k, length)
+    poses = np.empty((n, 3))
+    _poses(x0, y0, th0, rho, turns, seg, s_arr, poses)
+    for k in range(n):
+        out[k, 0] = poses[k, 0]
+        out[k, 1] = poses[k, 1]
+        out[k, 4] = 0.0
+        out[k, 5] = 0.0
+        out[k, 6] = poses[k, 2]
+    for c in range(2):
+        if exact or n < 2:
+            for k in range(n):
+                out[k, 2 + c] = speed * (math.cos(poses[k, 2]) if c == 0 else math.sin(poses[k, 2]))
+        elif n == 2:
+            d = (poses[1, c] - poses[0, c]) / dt
+            out[0, 2 + c] = d
+            out[1, 2 + c] = d
+        else:
+            for k in range(1, n - 1):
+                out[k, 2 + c] = (poses[k + 1, c] - poses[k - 1, c]) / (2.0 * dt)
+            out[0, 2 + c] = (-3.0 * poses[0, c] + 4.0 * poses[1, c] - poses[2, c]) / (2.0 * dt)
+            out[n - 1, 2 + c] = (3.0 * poses[n - 1, c] - 4.0 * poses[n - 2, c] + poses[n - 3, c]) / (2.0 * dt)
+
+
 @dataclass(frozen=True, eq=False)
 class DubinsPath(LocalTrajectory):
     """A Dubins path followed at constant speed.
@@ -234,21 +267,17 @@ class DubinsPath(LocalTrajectory):
         positions, one-sided at the ends) or ``"exact"`` (v_magn along the heading). The desired
         acceleration is zero. Extras: ``"heading"`` (N,) rad, ``"time"`` (N,) s.
         """
-        if not (np.isfinite(dt) and dt > 0):
+        if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive, got {dt}")
-        n = int(np.floor(self.duration / dt + 1e-9)) + 1
-        ts = dt * np.arange(n)
-        p = self.pose_at_length(self.speed * ts)
-        if velocity == "exact" or n < 2:
-            vel = self.speed * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=1)
-        elif velocity == "finite_difference":
-            vel = np.gradient(p[:, :2], dt, axis=0, edge_order=2 if n > 2 else 1)
-        else:
+        if velocity not in ("finite_difference", "exact"):
             raise ValueError(f"velocity must be 'finite_difference' or 'exact', got {velocity!r}")
-        q = np.zeros((n, DIFF_DRIVE_DESIRED.size))
-        q[:, DIFF_DRIVE_DESIRED["pos"]] = p[:, :2]
-        q[:, DIFF_DRIVE_DESIRED["vel"]] = vel
-        return DesiredTrajectory(q, dt, DIFF_DRIVE_DESIRED, 0.0, {"heading": p[:, 2].copy(), "time": ts})
+        n = int(math.floor(self.duration / dt + 1e-9)) + 1
+        out = np.empty((n, 7))
+        _sample(
+            float(self.start[0]), float(self.start[1]), float(self.start[2]), self.turning_radius, _TURNS[WORDS.index(self.word)],
+            self.segments, self.length, self.speed, float(dt), n, velocity == "exact", out,
+        )  # fmt: skip
+        return DesiredTrajectory(out[:, :6], dt, DIFF_DRIVE_DESIRED, 0.0, {"heading": out[:, 6].copy(), "time": dt * np.arange(n)})
 
 
 def shortest_path(start, goal, turning_radius: float, speed: float = V_MAGN) -> DubinsPath:
@@ -263,19 +292,19 @@ def shortest_path(start, goal, turning_radius: float, speed: float = V_MAGN) -> 
     speed : float
         v_magn > 0, m/s (used for timing only).
     """
-    s = np.asarray(start, dtype=np.float64)
-    g = np.asarray(goal, dtype=np.float64)
-    if s.shape != (3,) or g.shape != (3,):
+    if len(start) != 3 or len(goal) != 3:
         raise ValueError(f"poses must have shape (3,) as (x, y, theta), got {np.shape(start)} and {np.shape(goal)}")
+    x0, y0, th0 = (float(v) for v in start)
+    x1, y1, th1 = (float(v) for v in goal)
     if not (turning_radius > 0 and speed > 0):
         raise ValueError(f"turning_radius and speed must be > 0, got {turning_radius}, {speed}")
-    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(g))):
+    if not math.isfinite(x0 + y0 + th0 + x1 + y1 + th1):
         raise ValueError("poses must be finite")
     seg = np.zeros(3)
-    w = _shortest(s[0], s[1], s[2], g[0], g[1], g[2], float(turning_radius), seg)
+    w = _shortest(x0, y0, th0, x1, y1, th1, float(turning_radius), seg)
     if w < 0:  # cannot happen: LSL or RSR always exists; kept as a guard
-        raise ValueError(f"no Dubins word found from {s.tolist()} to {g.tolist()}")
-    return DubinsPath(s.copy(), float(turning_radius), WORDS[w], seg, float(speed))
+        raise ValueError(f"no Dubins word found from {start} to {goal}")
+    return DubinsPath(np.array([x0, y0, th0]), float(turning_radius), WORDS[w], seg, float(speed))
 
 
 class DubinsSteering(Steering):

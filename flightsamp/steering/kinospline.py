@@ -206,11 +206,17 @@ class Kinospline(LocalTrajectory):
         """(x, v, a) of every axis at t = 0, shape (axes, 3)."""
         return np.array([a.start for a in self.axes])
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_tks", np.stack([a._tk for a in self.axes]))
+        object.__setattr__(self, "_sts", np.stack([a._st for a in self.axes]))
+        object.__setattr__(self, "_snaps", np.stack([a.snaps for a in self.axes]))
+        object.__setattr__(self, "_ends", np.array([a._tk[-1] for a in self.axes]))
+
     def state(self, t) -> np.ndarray:
         """(x, v, a, j, s) of every axis at time(s) t; shape (axes, 5) or (len(t), axes, 5)."""
-        ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        ts = np.clip(ts, 0.0, self.duration)
-        out = np.stack([a.state(ts) for a in self.axes], axis=1)
+        ts = np.clip(np.atleast_1d(np.asarray(t, dtype=np.float64)), 0.0, self.duration)
+        out = np.empty((ts.shape[0], self.n_axes, 5))
+        _k.evaluate_axes(self._tks, self._sts, self._snaps, self._ends, ts, out)
         return out[0] if np.ndim(t) == 0 else out
 
     def evaluate(self, t) -> np.ndarray:
