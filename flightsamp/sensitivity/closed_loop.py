@@ -301,36 +301,72 @@ class ClosedLoop:
             raise ValueError(f"{self.system.spec.name} tracks {self.system.desired_layout.name}, got {trajectory.layout.name}")
 
     def _check_conditions(self, S0: SensitivityConditions) -> tuple[np.ndarray, np.ndarray]:
-        s, S = S0.stacked()
+        if self.n_xi:
+            s, S = S0.stacked()
+        else:
+            s, S = S0.state, S0.Pi
         ns = self.n_q + self.n_xi
         if s.shape != (ns,) or S.shape != (ns, self.n_p):
-            raise ValueError(f"initial conditions must have a state of size {ns} and sensitivity ({ns}, {self.n_p}); got {s.shape}, {S.shape}")
-        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(S))):
+            raise ValueError(
+                f"initial conditions must have a state of size {ns} and sensitivity ({ns}, {self.n_p}); got {s.shape}, {S.shape}"
+            )
+        if not (math.isfinite(s.sum()) and math.isfinite(S.sum())):
             raise ValueError("initial conditions contain NaN or inf")
-        if self.system is _QUAD and np.linalg.norm(s[6:10]) < 1e-9:
+        if self.system is _QUAD and s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9] < 1e-18:
             raise ValueError("initial quaternion has zero norm")
         if self.system is _DD and abs(s[3]) < 1e-9:
             raise ValueError("DFL needs a non-zero initial speed state xi_v (the law is singular at 0)")
         return np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(S, dtype=float)
 
+    def _nominal_vector(self) -> np.ndarray:
+        if "pv" not in self._cache:
+            self._cache["pv"] = self.parameter_vector()
+            self._cache["dp2"] = self.uncertainty.delta**2
+        return self._cache["pv"]
+
     # ------------------------------------------------------------------ tubes
     def tubes(
         self, trajectory: DesiredTrajectory, initial: SensitivityConditions | None = None, store_sensitivity: bool = False
     ) -> TubeResult:
-        """Nominal closed loop, sensitivities and tubes along ``trajectory`` from ``initial`` (S₀)."""
-        self._check_traj(trajectory)
+        """Nominal closed loop, sensitivities and tubes along ``trajectory`` from ``initial`` (S₀).
+
+        Parameters
+        ----------
+        trajectory : DesiredTrajectory in the model's desired layout.
+        initial : S₀ (default: the root conditions on the first desired sample, zero sensitivity).
+        store_sensitivity : also return Π, Π_ξ and Θ at every sample.
+        """
+        if trajectory.layout is not self.system.desired_layout:
+            self._check_traj(trajectory)
         initial = self.initial_conditions(trajectory) if initial is None else initial
         s0, S0 = self._check_conditions(initial)
-        res = self._run(
-            trajectory.samples[None], np.array([len(trajectory)]), trajectory.dt_s, s0[None], S0[None],
-            self.parameter_vector()[None], store_sensitivity, batched=False,
+        pv = self._nominal_vector()
+        dp2 = self._cache["dp2"]
+        k = self.kernels()
+        qd = trajectory.samples
+        N, ns, nu, npar, nq = len(qd), len(s0), self.system.input_layout.size, self.n_p, self.n_q
+        s_n = np.empty((N, ns))
+        u_n = np.empty((N, nu))
+        r_s = np.empty((N, ns))
+        r_u = np.empty((N, nu))
+        S_out = np.empty((N if store_sensitivity else 1, ns, npar))
+        U_out = np.empty((N if store_sensitivity else 1, nu, npar))
+        s_f = np.empty(ns)
+        S_f = np.empty((ns, npar))
+        dt = float(trajectory.dt_s)
+        if self.integrator == "euler":
+            k.euler(pv, qd, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
+        else:
+            k.rk4(pv, qd, dt, self.substeps, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
+        final = SensitivityConditions(s_f[:nq], s_f[nq:], S_f[:nq], S_f[nq:], trajectory.t0_s + N * dt)
+        return TubeResult(
+            time_s=trajectory.time_s, q_n=s_n[:, :nq], xi_n=s_n[:, nq:], u_n=u_n, r_q=r_s[:, :nq], r_xi=r_s[:, nq:], r_u=r_u,
+            final=final, uncertainty=self.uncertainty, state_layout=self.system.state_layout,
+            input_layout=self.system.input_layout,
+            Pi=S_out[:, :nq] if store_sensitivity else None,
+            Pi_xi=S_out[:, nq:] if store_sensitivity else None,
+            Theta=U_out if store_sensitivity else None,
         )
-        out = BatchTubeResult(
-            lengths=np.array([len(trajectory)]), t0_s=np.array([trajectory.t0_s]), dt_s=trajectory.dt_s,
-            n_q=self.n_q, uncertainty=self.uncertainty, state_layout=self.system.state_layout,
-            input_layout=self.system.input_layout, **res,
-        )
-        return out.item(0)
 
     def tubes_batch(
         self,
@@ -368,16 +404,16 @@ class ClosedLoop:
         for b, ic in enumerate(initial):
             s0[b], S0[b] = self._check_conditions(ic)
         if gains is None:
-            pv = np.broadcast_to(self.parameter_vector(), (B, self.system.spec.n_pv)).copy()
+            pv = np.broadcast_to(self._nominal_vector(), (B, self.system.spec.n_pv)).copy()
         else:
             pv = np.stack([self.parameter_vector(gains=g) for g in gains])
-        res = self._run(qd, lengths, dt, s0, S0, pv, store_sensitivity, batched=True)
+        res = self._run(qd, lengths, dt, s0, S0, pv, store_sensitivity)
         return BatchTubeResult(
             lengths=lengths, t0_s=np.array([t.t0_s for t in trajectories]), dt_s=dt, n_q=self.n_q,
             uncertainty=self.uncertainty, state_layout=self.system.state_layout, input_layout=self.system.input_layout, **res,
         )
 
-    def _run(self, qd, lengths, dt, s0, S0, pv, store, batched, with_tangents=True):
+    def _run(self, qd, lengths, dt, s0, S0, pv, store, with_tangents=True):
         k = self.kernels(with_tangents)
         B, N = qd.shape[0], qd.shape[1]
         ns, nu = s0.shape[1], self.system.input_layout.size
@@ -392,13 +428,7 @@ class ClosedLoop:
         s_f = np.empty((B, ns))
         S_f = np.empty((B, ns, npar))
         dt = float(dt)
-        if not batched:
-            if self.integrator == "euler":
-                k.euler(pv[0], qd[0], dt, s0[0], S0[0], dp2, s_n[0], u_n[0], r_s[0], r_u[0], S_out[0], U_out[0], store, s_f[0], S_f[0])
-            else:
-                k.rk4(pv[0], qd[0], dt, int(self.substeps), s0[0], S0[0], dp2, s_n[0], u_n[0], r_s[0], r_u[0], S_out[0], U_out[0],
-                      store, s_f[0], S_f[0])
-        elif self.integrator == "euler":
+        if self.integrator == "euler":
             k.euler_batch(pv, qd, lengths, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)
         else:
             k.rk4_batch(pv, qd, lengths, dt, int(self.substeps), s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)
@@ -425,7 +455,7 @@ class ClosedLoop:
         qd = np.broadcast_to(trajectory.samples, (B, *trajectory.samples.shape)).copy()
         res = self._run(
             qd, np.full(B, len(trajectory), dtype=np.int64), trajectory.dt_s, np.broadcast_to(s0, (B, len(s0))).copy(),
-            np.zeros((B, len(s0), 0)), pv, False, batched=True, with_tangents=False,
+            np.zeros((B, len(s0), 0)), pv, False, with_tangents=False,
         )
         nq = self.n_q
         return SimulationResult(

@@ -1,0 +1,48 @@
+"""The command line: the quick-start job, exit codes, JSON output."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flightsamp import cli
+
+
+def test_demo_prints_tubes_and_monte_carlo(capsys):
+    assert cli.main(["demo", "--samples", "40", "--rollouts", "50", "--seed", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "max position radius" in out and "Monte Carlo (seed 3, 50 rollouts" in out
+
+
+def test_json_summary_is_consistent(tmp_path, capsys):
+    path = tmp_path / "s.json"
+    assert cli.main(["tubes", "--samples", "60", "--rollouts", "40", "--json", str(path), "--json-stdout"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    written = json.loads(path.read_text())
+    assert printed == written
+    assert written["samples"] == 60 and written["system"] == "quadrotor_lee"
+    assert 0.01 < written["max_position_radius_m"]["x"] < 0.2
+    assert written["monte_carlo"]["position_samples_inside_1.05r"] >= 0.99
+    # same seed, same numbers
+    assert cli.main(["tubes", "--samples", "60", "--rollouts", "40", "--json-stdout"]) == 0
+    assert json.loads(capsys.readouterr().out)["monte_carlo"] == written["monte_carlo"]
+
+
+@pytest.mark.parametrize("argv", [["tubes", "--samples", "1"], ["tubes", "--dt", "-1"], ["demo", "--rollouts", "-1"]])
+def test_bad_arguments_exit_2(argv, capsys):
+    assert cli.main(argv) == 2
+    assert "flightsamp tubes:" in capsys.readouterr().err
+
+
+def test_version_and_usage_errors_from_a_subprocess():
+    r = subprocess.run([sys.executable, "-m", "flightsamp.cli", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.startswith("flightsamp ")
+    r = subprocess.run([sys.executable, "-m", "flightsamp.cli", "tubes", "--system", "boat"], capture_output=True, text=True)
+    assert r.returncode == 2 and "invalid choice" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_mission_check_is_wired(capsys):
+    assert cli.main(["mission", "check", str(Path(__file__).parents[2] / "missions" / "free_space.toml")]) == 0
+    assert "ok" in capsys.readouterr().out

@@ -1,0 +1,138 @@
+"""Benchmark of the exact sensitivity engine (issue: core engine).
+
+Prints a table and writes JSON with, measured in the same run:
+
+- ``quadrotor_{100,200,300}_single_ms``: ``ClosedLoop.tubes`` on 100/200/300 desired samples (Chapter 6:
+  6 parameters, Euler, dt = 0.05 s), from given S₀ as a planner calls it, Python API included;
+  ``quadrotor_100_kernel_ms``: the compiled kernel alone on the same input.
+- ``quadrotor_100_batched_ms_per_traj``: ``tubes_batch`` on B = 512 trajectories of 100 samples, per trajectory.
+- ``solve_ivp_100_ms``: scipy ``solve_ivp`` RK45 (rtol 1e-6) on the same augmented ODE (state + Π, the
+  compiled right-hand side), and ``speedup_vs_solve_ivp`` = solve_ivp / single.
+- ``quadrotor_100_accurate_single_ms``: RK4 with the fewest sub-steps whose position tubes are within 1 %
+  of the converged continuous-time tubes (RK4, 64 sub-steps), ``accurate_substeps``, and
+  ``euler_vs_converged_tube_error``: relative max difference of the thesis's one-Euler-step tubes.
+- ``diffdrive_100_single_ms``.
+
+Timings are the median of repeated runs (these machines are noisy); compile time is excluded (kernels are
+warmed first and cached on disk).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight  # noqa: E402
+from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee  # noqa: E402
+
+TARGETS = {
+    "quadrotor_100_single_ms": ("<=", 0.03),
+    "quadrotor_100_batched_ms_per_traj": ("<=", 0.015),
+    "quadrotor_100_accurate_single_ms": ("<=", 0.15),
+    "speedup_vs_solve_ivp": (">=", 1000.0),
+}
+
+
+def median_time_ms(fn, repeat: int, number: int) -> float:
+    fn()
+    samples = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        samples.append((time.perf_counter() - t0) / number * 1e3)
+    return statistics.median(samples)
+
+
+def solve_ivp_ms(cl, traj, repeat: int) -> float:
+    from scipy.integrate import solve_ivp
+
+    k = cl.kernels()
+    pv = cl.parameter_vector()
+    qd = traj.samples
+    n_s, n_p = 13, cl.n_p
+    sdot, Sdot, u, U = np.empty(n_s), np.empty((n_s, n_p)), np.empty(4), np.empty((4, n_p))
+
+    def f(t, y):
+        kf = min(int(t / traj.dt_s), len(traj) - 1)
+        kb = min(kf + 1, len(traj) - 1)
+        tau = t / traj.dt_s - kf
+        k.rhs_jit(pv, y[:n_s].copy(), y[n_s:].reshape(n_s, n_p).copy(), qd[kf] + tau * (qd[kb] - qd[kf]), sdot, Sdot, u, U)
+        return np.concatenate([sdot, Sdot.ravel()])
+
+    s0, S0 = cl.initial_conditions(traj).stacked()
+    y0 = np.concatenate([s0, S0.ravel()])
+    run = lambda: solve_ivp(f, (0, traj.duration_s + traj.dt_s), y0, method="RK45", rtol=1e-6, t_eval=traj.time_s)
+    return median_time_ms(run, repeat, 1)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
+    args = ap.parse_args(argv)
+    rep, num = (3, 50) if args.quick else (9, 400)
+    out: dict[str, float] = {}
+
+    cl = quadrotor_lee()
+    for n in (100, 200, 300):
+        traj = quadrotor_figure_eight(n)
+        ic = cl.initial_conditions(traj)
+        out[f"quadrotor_{n}_single_ms"] = median_time_ms(lambda: cl.tubes(traj, ic), rep, num)
+    traj = quadrotor_figure_eight(100)
+    ic = cl.initial_conditions(traj)
+    k = cl.kernels()
+    pv, dp2 = cl.parameter_vector(), cl.uncertainty.delta**2
+    s0, S0 = ic.stacked()
+    bufs = [np.empty((100, 13)), np.empty((100, 4)), np.empty((100, 13)), np.empty((100, 4)), np.empty((1, 13, 6)), np.empty((1, 4, 6))]
+    sf, Sf = np.empty(13), np.empty((13, 6))
+    out["quadrotor_100_kernel_ms"] = median_time_ms(lambda: k.euler(pv, traj.samples, 0.05, s0, S0, dp2, *bufs, False, sf, Sf), rep, num)
+
+    B = 512
+    trajs = [quadrotor_figure_eight(100, t0_s=0.01 * b) for b in range(B)]
+    ics = [cl.initial_conditions(t) for t in trajs]
+    out["quadrotor_100_batched_ms_per_traj"] = median_time_ms(lambda: cl.tubes_batch(trajs, ics), rep, 2 if args.quick else 5) / B
+
+    out["solve_ivp_100_ms"] = solve_ivp_ms(cl, traj, 2 if args.quick else 5)
+    out["speedup_vs_solve_ivp"] = out["solve_ivp_100_ms"] / out["quadrotor_100_single_ms"]
+
+    converged = quadrotor_lee(integrator="rk4", substeps=64).tubes(traj).r_q[:, :3]
+    rel = lambda r: float(np.max(np.abs(r[:, :3] - converged)) / np.max(converged))
+    out["euler_vs_converged_tube_error"] = rel(cl.tubes(traj).r_q)
+    for n_sub in (1, 2, 3, 4, 6, 8):
+        acc = quadrotor_lee(integrator="rk4", substeps=n_sub)
+        if rel(acc.tubes(traj).r_q) <= 0.01:
+            break
+    out["accurate_substeps"] = n_sub
+    out["accurate_vs_converged_tube_error"] = rel(acc.tubes(traj).r_q)
+    out["quadrotor_100_accurate_single_ms"] = median_time_ms(lambda: acc.tubes(traj, ic), rep, num)
+
+    dd = diff_drive_dfl()
+    dtraj = diff_drive_slalom(100)
+    dic = dd.initial_conditions(dtraj)
+    out["diffdrive_100_single_ms"] = median_time_ms(lambda: dd.tubes(dtraj, dic), rep, num)
+
+    print(f"{'metric':40s} {'value':>12s}  target")
+    for key, val in out.items():
+        tgt = TARGETS.get(key)
+        mark = ""
+        if tgt:
+            ok = val <= tgt[1] if tgt[0] == "<=" else val >= tgt[1]
+            mark = f"{tgt[0]} {tgt[1]:g} {'ok' if ok else 'MISSED'}"
+        print(f"{key:40s} {val:12.5g}  {mark}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
