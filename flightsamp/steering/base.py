@@ -58,3 +58,20 @@ class Steering(ABC):
     @abstractmethod
     def distance(self, start, goal) -> float:
         """Quasi-metric from ``start`` to ``goal`` (≥ 0, 0 iff equal; need not be symmetric)."""
+
+
+def _desired_unchecked(samples: np.ndarray, dt_s: float, layout, t0_s: float, extras: dict) -> DesiredTrajectory:
+    """A :class:`DesiredTrajectory` without its input validation, for the steering methods' own output.
+
+    ``samples`` must already be a finite C-contiguous float64 array of shape (N ≥ 1, layout.size),
+    ``dt_s`` > 0 and every extra channel N rows long: the steering kernels guarantee it. Skips the
+    ~5–9 µs of the public constructor's checks on every local trajectory.
+    """
+    tr = object.__new__(DesiredTrajectory)
+    samples.setflags(write=False)
+    object.__setattr__(tr, "samples", samples)
+    object.__setattr__(tr, "dt_s", dt_s)
+    object.__setattr__(tr, "layout", layout)
+    object.__setattr__(tr, "t0_s", t0_s)
+    object.__setattr__(tr, "extras", extras)
+    return tr

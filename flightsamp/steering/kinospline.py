@@ -36,7 +36,7 @@ import numpy as np
 
 from flightsamp.layout import QUADROTOR_DESIRED
 from flightsamp.steering import _kinospline_kernels as _k
-from flightsamp.steering.base import LocalTrajectory, Steering
+from flightsamp.steering.base import LocalTrajectory, Steering, _desired_unchecked
 from flightsamp.trajectory import DesiredTrajectory
 
 logger = logging.getLogger(__name__)
@@ -50,12 +50,21 @@ DEFAULT_LIMITS = np.vstack([POSITION_LIMITS, POSITION_LIMITS, POSITION_LIMITS, Y
 #: Maximum local duration of a kinospline in the planners, s (§4.1.5.1).
 MAX_LOCAL_DURATION_S = 1.0
 
+_LAY = QUADROTOR_DESIRED
+_LAY_ARGS = np.array([_LAY.size, _LAY["pos"].start, _LAY["vel"].start, _LAY["acc"].start, _LAY["yaw"].start, _LAY["yaw_rate"].start], dtype=np.int64)
+_POS_AXES = {n: np.array([i for i in range(n) if i != (3 if n >= 4 else -1)][:3], dtype=np.int64) for n in range(1, 9)}
+
 _MESSAGES = {
     _k.INFEASIBLE_START: "start state infeasible",
     _k.INFEASIBLE_GOAL: "goal state infeasible",
     _k.NO_SOLUTION: "no profile found",
     _k.BAD_LIMITS: "limits must be positive",
 }
+
+
+def _fast_states(x, n: int) -> bool:
+    """Whether x is already a float64 C-contiguous (n, 3) array (finiteness is checked by the kernel)."""
+    return type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n, 3) and x.flags.c_contiguous
 
 
 def _as_states(x, name: str) -> np.ndarray:
@@ -122,6 +131,18 @@ class AxisProfile:
         tk, st = _k.knots(float(self.start[0]), float(self.start[1]), float(self.start[2]), self.durations, self.snaps)
         object.__setattr__(self, "_tk", tk)
         object.__setattr__(self, "_st", st)
+
+    @classmethod
+    def _fast(cls, start: np.ndarray, durations: np.ndarray, snaps: np.ndarray, tk: np.ndarray, st: np.ndarray) -> AxisProfile:
+        """Profile from already computed knots (no validation, no recomputation)."""
+        p = object.__new__(cls)
+        object.__setattr__(p, "start", start)
+        object.__setattr__(p, "durations", durations)
+        object.__setattr__(p, "snaps", snaps)
+        object.__setattr__(p, "duration", float(durations.sum()))
+        object.__setattr__(p, "_tk", tk)
+        object.__setattr__(p, "_st", st)
+        return p
 
     @property
     def switch_times(self) -> np.ndarray:
@@ -199,18 +220,46 @@ class Kinospline(LocalTrajectory):
 
     @property
     def n_axes(self) -> int:
-        return len(self.axes)
+        return self._tks.shape[0]
 
     @property
     def start(self) -> np.ndarray:
         """(x, v, a) of every axis at t = 0, shape (axes, 3)."""
-        return np.array([a.start for a in self.axes])
+        return self._sts[:, 0, :3].copy()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_tks", np.stack([a._tk for a in self.axes]))
         object.__setattr__(self, "_sts", np.stack([a._st for a in self.axes]))
         object.__setattr__(self, "_snaps", np.stack([a.snaps for a in self.axes]))
+        object.__setattr__(self, "_durs", np.stack([a.durations for a in self.axes]))
         object.__setattr__(self, "_ends", np.array([a._tk[-1] for a in self.axes]))
+
+    @classmethod
+    def _fast(cls, durs, snaps, tks, sts, duration: float, optimal_durations, goal) -> Kinospline:
+        """Kinospline from the arrays of :func:`_kinospline_kernels.steer_knots`; ``axes`` is built on first use."""
+        k = object.__new__(cls)
+        d = k.__dict__
+        d["duration"] = duration
+        d["optimal_durations"] = optimal_durations
+        d["goal"] = goal
+        d["_tks"] = tks
+        d["_sts"] = sts
+        d["_snaps"] = snaps
+        d["_durs"] = durs
+        d["_ends"] = tks[:, -1].copy()
+        return k
+
+    def __getattr__(self, name: str):
+        # only reached for attributes not set: ``axes`` of a kinospline built by _fast
+        if name == "axes" and "_tks" in self.__dict__:
+            d = self.__dict__
+            axes = tuple(
+                AxisProfile._fast(d["_sts"][i, 0, :3].copy(), d["_durs"][i], d["_snaps"][i], d["_tks"][i], d["_sts"][i])
+                for i in range(d["_tks"].shape[0])
+            )
+            d["axes"] = axes
+            return axes
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def state(self, t) -> np.ndarray:
         """(x, v, a, j, s) of every axis at time(s) t; shape (axes, 5) or (len(t), axes, 5)."""
@@ -226,7 +275,7 @@ class Kinospline(LocalTrajectory):
     @property
     def end_state(self) -> np.ndarray:
         """(x, v, a) of every axis at ``duration``, shape (axes, 3) (jerk may be ≠ 0 after truncation)."""
-        return self.evaluate(self.duration)[:, :3].copy()
+        return _k.end_states(self._tks, self._sts, self._snaps, self.duration)
 
     def truncated(self, max_duration: float = MAX_LOCAL_DURATION_S) -> Kinospline:
         """The same kinospline on [0, min(duration, max_duration)] (§4.1.5.1).
@@ -238,8 +287,12 @@ class Kinospline(LocalTrajectory):
             raise ValueError(f"max_duration must be > 0, got {max_duration}")
         if max_duration >= self.duration:
             return self
-        end = self.evaluate(max_duration)[:, :3].copy()
-        return Kinospline(self.axes, float(max_duration), self.optimal_durations, end)
+        k = object.__new__(Kinospline)
+        d = k.__dict__
+        d.update(self.__dict__)
+        d["duration"] = float(max_duration)
+        d["goal"] = _k.end_states(self._tks, self._sts, self._snaps, float(max_duration))
+        return k
 
     def sample(self, dt: float = 0.05, yaw_axis: int | None = None) -> DesiredTrajectory:
         """Desired states q_d on t = k·dt, k = 0 … ⌊duration/dt⌋ (thesis §3.2.2.2).
@@ -251,27 +304,27 @@ class Kinospline(LocalTrajectory):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive, got {dt}")
         n = int(np.floor(self.duration / dt + 1e-9)) + 1
-        ts = dt * np.arange(n)
-        st = self.state(ts)  # (n, axes, 5)
+        na = self.n_axes
         if yaw_axis is None:
-            yaw_axis = 3 if self.n_axes >= 4 else -1
-        pos_axes = [i for i in range(self.n_axes) if i != yaw_axis][:3]
-        lay = QUADROTOR_DESIRED
-        q = np.zeros((n, lay.size))
-        jerk = np.zeros((n, 3))
-        snap = np.zeros((n, 3))
-        for c, i in enumerate(pos_axes):
-            q[:, lay["pos"].start + c] = st[:, i, 0]
-            q[:, lay["vel"].start + c] = st[:, i, 1]
-            q[:, lay["acc"].start + c] = st[:, i, 2]
-            jerk[:, c] = st[:, i, 3]
-            snap[:, c] = st[:, i, 4]
+            yaw_axis = 3 if na >= 4 else -1
+            pos_axes = _POS_AXES.get(na)
+        else:
+            pos_axes = None
+        if pos_axes is None:
+            pos_axes = np.array([i for i in range(na) if i != yaw_axis][:3], dtype=np.int64)
+        size = _LAY.size
+        nq = n * size
+        buf = np.empty(nq + 8 * n)
+        _k.sample_desired(self._tks, self._sts, self._snaps, float(self.duration), float(dt), n, pos_axes, int(yaw_axis), _LAY_ARGS, buf)
+        q = buf[:nq].reshape(n, size)
+        jerk = buf[nq : nq + 3 * n].reshape(n, 3)
+        snap = buf[nq + 3 * n : nq + 6 * n].reshape(n, 3)
+        yaw_acc = buf[nq + 6 * n : nq + 7 * n]
+        ts = buf[nq + 7 * n :]
         extras = {"jerk": jerk, "snap": snap, "time": ts}
         if yaw_axis >= 0:
-            q[:, lay["yaw"].start] = st[:, yaw_axis, 0]
-            q[:, lay["yaw_rate"].start] = st[:, yaw_axis, 1]
-            extras["yaw_acc"] = st[:, yaw_axis, 2].copy()
-        return DesiredTrajectory(q, dt, lay, 0.0, extras)
+            extras["yaw_acc"] = yaw_acc
+        return _desired_unchecked(q, float(dt), _LAY, 0.0, extras)
 
 
 def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
@@ -296,22 +349,36 @@ def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
     ValueError
         On infeasible boundary states (see :func:`solve_axis`) or mismatched shapes.
     """
-    s = _as_states(start, "start")
-    g = _as_states(goal, "goal")
-    if s.shape != g.shape:
-        raise ValueError(f"start and goal must have the same shape, got {s.shape} and {g.shape}")
-    n = s.shape[0]
-    lim = _as_limits(limits, n)
+    n = start.shape[0] if type(start) is np.ndarray and start.ndim == 2 else -1
+    if (
+        n > 0
+        and _fast_states(start, n)
+        and _fast_states(goal, n)
+        and type(limits) is np.ndarray
+        and limits.dtype == np.float64
+        and limits.shape == (n, 4)
+        and limits.flags.c_contiguous
+        and _k.all_finite_positive(start, goal, limits)
+    ):
+        s, g, lim = start, goal, limits
+    else:
+        s = _as_states(start, "start")
+        g = _as_states(goal, "goal")
+        if s.shape != g.shape:
+            raise ValueError(f"start and goal must have the same shape, got {s.shape} and {g.shape}")
+        n = s.shape[0]
+        lim = _as_limits(limits, n)
     dur = np.zeros((n, _k.NPIECE))
     snap = np.zeros((n, _k.NPIECE))
     t_axis = np.zeros(n)
-    t, st, axis = _k.steer_axes(s, g, lim, dur, snap, t_axis)
+    tks = np.empty((n, _k.NPIECE + 1))
+    sts = np.empty((n, _k.NPIECE + 1, 4))
+    t, st, axis = _k.steer_knots(s, g, lim, dur, snap, t_axis, tks, sts)
     if st != _k.OK:
         if axis < 0:
             raise ValueError(f"kinospline: axes could not be synchronised from {s.tolist()} to {g.tolist()} under {lim.tolist()}")
         raise ValueError(_explain(st, axis, s, g, lim))
-    axes = tuple(AxisProfile(s[i].copy(), dur[i], snap[i], float(dur[i].sum())) for i in range(n))
-    return Kinospline(axes, float(t), t_axis, g.copy())
+    return Kinospline._fast(dur, snap, tks, sts, float(t), t_axis, g.copy())
 
 
 def distance(start, goal, limits=DEFAULT_LIMITS) -> float:
