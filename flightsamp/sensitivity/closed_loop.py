@@ -318,6 +318,28 @@ class ClosedLoop:
             raise ValueError("DFL needs a non-zero initial speed state xi_v (the law is singular at 0)")
         return np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(S, dtype=float)
 
+    def _stack_conditions(self, initial: list[SensitivityConditions]) -> tuple[np.ndarray, np.ndarray]:
+        """(s₀, S₀) of a batch, shapes (B, n_s) and (B, n_s, n_p), validated once for the whole batch."""
+        ns = self.n_q + self.n_xi
+        try:
+            if self.n_xi:
+                s0 = np.stack([np.concatenate([ic.state, ic.controller_state]) for ic in initial])
+                S0 = np.stack([np.vstack([ic.Pi, ic.Pi_xi]) for ic in initial])
+            else:
+                s0 = np.stack([ic.state for ic in initial])
+                S0 = np.stack([ic.Pi for ic in initial])
+        except ValueError:
+            raise ValueError(f"every initial condition needs a state of size {ns} and sensitivity ({ns}, {self.n_p})") from None
+        if s0.shape[1:] != (ns,) or S0.shape[1:] != (ns, self.n_p):
+            raise ValueError(f"initial conditions must have a state of size {ns} and sensitivity ({ns}, {self.n_p})")
+        if not (math.isfinite(s0.sum()) and math.isfinite(S0.sum())):
+            raise ValueError("initial conditions contain NaN or inf")
+        if self.system is _QUAD and np.min(np.sum(s0[:, 6:10] ** 2, axis=1)) < 1e-18:
+            raise ValueError("initial quaternion has zero norm")
+        if self.system is _DD and np.min(np.abs(s0[:, 3])) < 1e-9:
+            raise ValueError("DFL needs a non-zero initial speed state xi_v (the law is singular at 0)")
+        return np.ascontiguousarray(s0, dtype=float), np.ascontiguousarray(S0, dtype=float)
+
     def _nominal_vector(self) -> np.ndarray:
         if "pv" not in self._cache:
             self._cache["pv"] = self.parameter_vector()
@@ -393,16 +415,16 @@ class ClosedLoop:
             raise ValueError("all trajectories of a batch must share dt")
         B = len(trajectories)
         lengths = np.array([len(t) for t in trajectories], dtype=np.int64)
-        qd = np.zeros((B, lengths.max(), self.system.desired_layout.size))
-        for b, t in enumerate(trajectories):
-            qd[b, : lengths[b]] = t.samples
+        if np.all(lengths == lengths[0]):
+            qd = np.stack([t.samples for t in trajectories])
+        else:
+            qd = np.zeros((B, lengths.max(), self.system.desired_layout.size))
+            for b, t in enumerate(trajectories):
+                qd[b, : lengths[b]] = t.samples
         initial = [self.initial_conditions(t) for t in trajectories] if initial is None else initial
         if len(initial) != B:
             raise ValueError(f"{B} trajectories but {len(initial)} initial conditions")
-        s0 = np.empty((B, self.n_q + self.n_xi))
-        S0 = np.empty((B, self.n_q + self.n_xi, self.n_p))
-        for b, ic in enumerate(initial):
-            s0[b], S0[b] = self._check_conditions(ic)
+        s0, S0 = self._stack_conditions(initial)
         if gains is None:
             pv = np.broadcast_to(self._nominal_vector(), (B, self.system.spec.n_pv)).copy()
         else:
@@ -428,7 +450,14 @@ class ClosedLoop:
         s_f = np.empty((B, ns))
         S_f = np.empty((B, ns, npar))
         dt = float(dt)
-        if self.integrator == "euler":
+        if B == 1:  # no thread-pool launch for a single trajectory: the dedicated path
+            n = int(lengths[0])
+            args = (s0[0], S0[0], dp2, s_n[0, :n], u_n[0, :n], r_s[0, :n], r_u[0, :n], S_out[0], U_out[0], store, s_f[0], S_f[0])
+            if self.integrator == "euler":
+                k.euler(pv[0], qd[0, :n], dt, *args)
+            else:
+                k.rk4(pv[0], qd[0, :n], dt, int(self.substeps), *args)
+        elif self.integrator == "euler":
             k.euler_batch(pv, qd, lengths, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)
         else:
             k.rk4_batch(pv, qd, lengths, dt, int(self.substeps), s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)

@@ -86,7 +86,7 @@ def main(argv=None) -> int:
     for n in (100, 200, 300):
         traj = quadrotor_figure_eight(n)
         ic = cl.initial_conditions(traj)
-        out[f"quadrotor_{n}_single_ms"] = median_time_ms(lambda: cl.tubes(traj, ic), rep, num)
+        out[f"quadrotor_{n}_single_ms"] = median_time_ms(lambda t=traj, i=ic: cl.tubes(t, i), rep, num)
     traj = quadrotor_figure_eight(100)
     ic = cl.initial_conditions(traj)
     k = cl.kernels()
