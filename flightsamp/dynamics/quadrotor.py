@@ -70,6 +70,14 @@ def rotation_matrix(quat):
     )
 
 
+def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Scalar-first unit quaternion [qw, qx, qy, qz] of a rotation matrix (body → world), qw ≥ 0 (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.from_matrix(np.asarray(R, dtype=float)).as_quat(scalar_first=True)
+    return q if q[0] >= 0 else -q
+
+
 def quat_derivative(quat, omega):
     """ρ̇ = ½ ρ ⊗ [0, ω] (eq. 3.17), ω in body FLU."""
     w, x, y, z = quat

@@ -28,6 +28,7 @@ from flightsamp.dynamics.params import (
     chapter6_uncertainty,
     diff_drive_uncertainty,
 )
+from flightsamp.dynamics.quadrotor import quaternion_from_matrix
 from flightsamp.layout import (
     DIFF_DRIVE_CONTROLLER_STATE,
     DIFF_DRIVE_DESIRED,
@@ -545,22 +546,3 @@ def diff_drive_state_from_desired(qd0: np.ndarray) -> tuple[np.ndarray, np.ndarr
     if speed < 1e-9:
         raise ValueError("the DFL controller needs a non-zero desired speed at the start (singular at rest)")
     return np.array([qd0[0], qd0[1], math.atan2(v[1], v[0])]), np.array([speed, 0.0, 0.0])
-
-
-def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Scalar-first unit quaternion of a rotation matrix (Shepperd's method), qw ≥ 0."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q

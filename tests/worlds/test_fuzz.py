@@ -51,7 +51,7 @@ def _dump(v) -> str:
 
 
 def _key(k: str) -> str:
-    return "".join(c for c in k if c.isalnum() or c == "_") or "k"
+    return "".join(c for c in str(k) if c.isalnum() or c == "_") or "k"
 
 
 def dumps(doc: dict) -> str:
