@@ -21,11 +21,12 @@ import numpy as np
 from numba import njit
 
 from flightsamp.layout import DIFF_DRIVE_DESIRED
-from flightsamp.steering.base import LocalTrajectory, Steering
+from flightsamp.steering.base import LocalTrajectory, Steering, _desired_unchecked
 from flightsamp.trajectory import DesiredTrajectory
 
 #: The six words, in the order of the kernel's index. Each letter: +1 left, 0 straight, −1 right.
 WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
+_WORD_INDEX = {w: i for i, w in enumerate(WORDS)}
 _TURNS = np.array([[1, 0, 1], [-1, 0, -1], [1, 0, -1], [-1, 0, 1], [-1, 1, -1], [1, -1, 1]], dtype=np.float64)
 #: Default speed along the path, m/s (§4.1.5.1).
 V_MAGN = 1.0
@@ -157,8 +158,8 @@ def _poses(x0, y0, th0, rho, turns, seg, s_arr, out):
 
 
 @njit(cache=True)
-def _sample(x0, y0, th0, rho, turns, seg, length, speed, dt, n, exact, out):
-    """Desired states on t = k·dt into out (n, 7): x, y, vx, vy, ax (= 0), ay (= 0), θ.
+def _sample(x0, y0, th0, rho, turns, seg, length, speed, dt, n, exact, out, heading, times):
+    """Desired states on t = k·dt into out (n, 6): x, y, vx, vy, ax (= 0), ay (= 0); θ into heading (n,), t into times (n,).
 
     Velocities: second-order finite differences of the positions (one-sided at the ends), or the
     exact v_magn along the heading when ``exact``.
@@ -173,7 +174,8 @@ def _sample(x0, y0, th0, rho, turns, seg, length, speed, dt, n, exact, out):
         out[k, 1] = poses[k, 1]
         out[k, 4] = 0.0
         out[k, 5] = 0.0
-        out[k, 6] = poses[k, 2]
+        heading[k] = poses[k, 2]
+        times[k] = dt * k
     for c in range(2):
         if exact or n < 2:
             for k in range(n):
@@ -216,15 +218,34 @@ class DubinsPath(LocalTrajectory):
     speed: float = V_MAGN
     max_length: float = math.inf
 
+    def __post_init__(self) -> None:
+        self.__dict__["_full"] = float(self.segments.sum())
+        self.__dict__["_start3"] = (float(self.start[0]), float(self.start[1]), float(self.start[2]))
+
+    @classmethod
+    def _fast(cls, start3: tuple, turning_radius: float, word: str, segments: np.ndarray, speed: float) -> DubinsPath:
+        """Path from already validated floats (no checks; what :func:`shortest_path` builds)."""
+        p = object.__new__(cls)
+        d = p.__dict__
+        d["start"] = np.array(start3)
+        d["turning_radius"] = turning_radius
+        d["word"] = word
+        d["segments"] = segments
+        d["speed"] = speed
+        d["max_length"] = math.inf
+        d["_full"] = float(segments[0] + segments[1] + segments[2])
+        d["_start3"] = start3
+        return p
+
     @property
     def full_length(self) -> float:
         """Length of the uncut path, m."""
-        return float(self.segments.sum())
+        return self._full
 
     @property
     def length(self) -> float:
         """Arc length of the (possibly truncated) path, m; the distance of §4.1.5.1."""
-        return min(self.full_length, self.max_length)
+        return min(self._full, self.max_length)
 
     @property
     def duration(self) -> float:
@@ -235,7 +256,7 @@ class DubinsPath(LocalTrajectory):
         """(x, y, θ) at arc length(s) s, m; shape (3,) or (len(s), 3)."""
         ss = np.minimum(np.atleast_1d(np.asarray(s, dtype=np.float64)), self.length)
         out = np.empty((ss.shape[0], 3))
-        turns = _TURNS[WORDS.index(self.word)]
+        turns = _TURNS[_WORD_INDEX[self.word]]
         _poses(float(self.start[0]), float(self.start[1]), float(self.start[2]), self.turning_radius, turns, self.segments, ss, out)
         return out[0] if np.ndim(s) == 0 else out
 
@@ -258,7 +279,10 @@ class DubinsPath(LocalTrajectory):
             raise ValueError(f"max_length must be > 0, got {max_length}")
         if max_length >= self.length:
             return self
-        return DubinsPath(self.start, self.turning_radius, self.word, self.segments, self.speed, float(max_length))
+        p = object.__new__(DubinsPath)
+        p.__dict__.update(self.__dict__)
+        p.__dict__["max_length"] = float(max_length)
+        return p
 
     def sample(self, dt: float = 0.05, velocity: str = "finite_difference") -> DesiredTrajectory:
         """Desired states on t = k·dt in :data:`~flightsamp.layout.DIFF_DRIVE_DESIRED` (§3.2.1.2).
@@ -271,13 +295,17 @@ class DubinsPath(LocalTrajectory):
             raise ValueError(f"dt must be positive, got {dt}")
         if velocity not in ("finite_difference", "exact"):
             raise ValueError(f"velocity must be 'finite_difference' or 'exact', got {velocity!r}")
-        n = int(math.floor(self.duration / dt + 1e-9)) + 1
-        out = np.empty((n, 7))
+        length = self.length
+        n = int(math.floor(length / self.speed / dt + 1e-9)) + 1
+        out = np.empty((n, 6))
+        heading = np.empty(n)
+        times = np.empty(n)
+        x0, y0, th0 = self._start3
         _sample(
-            float(self.start[0]), float(self.start[1]), float(self.start[2]), self.turning_radius, _TURNS[WORDS.index(self.word)],
-            self.segments, self.length, self.speed, float(dt), n, velocity == "exact", out,
+            x0, y0, th0, self.turning_radius, _TURNS[_WORD_INDEX[self.word]],
+            self.segments, length, self.speed, float(dt), n, velocity == "exact", out, heading, times,
         )  # fmt: skip
-        return DesiredTrajectory(out[:, :6], dt, DIFF_DRIVE_DESIRED, 0.0, {"heading": out[:, 6].copy(), "time": dt * np.arange(n)})
+        return _desired_unchecked(out, float(dt), DIFF_DRIVE_DESIRED, 0.0, {"heading": heading, "time": times})
 
 
 def shortest_path(start, goal, turning_radius: float, speed: float = V_MAGN) -> DubinsPath:
@@ -304,7 +332,7 @@ def shortest_path(start, goal, turning_radius: float, speed: float = V_MAGN) -> 
     w = _shortest(x0, y0, th0, x1, y1, th1, float(turning_radius), seg)
     if w < 0:  # cannot happen: LSL or RSR always exists; kept as a guard
         raise ValueError(f"no Dubins word found from {start} to {goal}")
-    return DubinsPath(np.array([x0, y0, th0]), float(turning_radius), WORDS[w], seg, float(speed))
+    return DubinsPath._fast((x0, y0, th0), float(turning_radius), WORDS[w], seg, float(speed))
 
 
 class DubinsSteering(Steering):
