@@ -434,6 +434,82 @@ def _f3_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best, t_fix):
     return t_best
 
 
+@njit(cache=True)
+def _f3_fixed(v0, a0, dx, v1, a1, lim, dur, snap, t_fix):
+    """An F3 member lasting exactly t_fix, written into dur/snap; returns its duration or 1e300.
+
+    The same grid of cruise velocities and the same bracket conditions as :func:`_f3_best` with a
+    fixed duration, but the brackets are tried outward from the mean velocity dx / t_fix, where the
+    cruise of a stretched axis usually lies, so only a few grid points are evaluated.
+    """
+    vmax = lim[0]
+    tol = 1e-13 * (1.0 + abs(dx) + abs(v0) + abs(v1))
+    n = _N_SCAN_F3
+    rs = np.empty(n)
+    tcs = np.empty(n)
+    done = np.zeros(n, np.bool_)
+    # fractional grid index of the mean velocity (vc = vmax·u|u|, u = −1 + 2i/(n − 1))
+    w = max(-1.0, min(1.0, dx / t_fix / vmax))
+    u0 = math.copysign(math.sqrt(abs(w)), w)
+    pos = 0.5 * (u0 + 1.0) * (n - 1)
+    lo = min(max(int(math.floor(pos)), 0), n - 2)
+    hi = lo + 1
+    use_lo = True
+    for _ in range(n - 1):
+        # next interval [k, k + 1], alternating below and above the start
+        if (use_lo and lo >= 0) or hi > n - 2:
+            k = lo
+            lo -= 1
+        else:
+            k = hi
+            hi += 1
+        use_lo = not use_lo
+        for e in (k, k + 1):
+            if not done[e]:
+                u = -1.0 + 2.0 * e / (n - 1)
+                rs[e], tcs[e] = _f3_eval(vmax * u * abs(u), v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
+                done[e] = True
+        for e in (k, k + 1):
+            if rs[e] == 0.0 and tcs[e] >= 0.0:
+                u = -1.0 + 2.0 * e / (n - 1)
+                _f3_eval(vmax * u * abs(u), v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
+                dur[7] = tcs[e]
+                if _within(v0, a0, dur, snap, lim):
+                    return _total(dur)
+        rl, rh = rs[k], rs[k + 1]
+        if not (tcs[k] >= 0.0 and tcs[k + 1] >= 0.0 and rl != 0.0 and rh != 0.0 and (rl > 0.0) != (rh > 0.0)):
+            continue
+        ul = -1.0 + 2.0 * k / (n - 1)
+        uh = -1.0 + 2.0 * (k + 1) / (n - 1)
+        cl = vmax * ul * abs(ul)
+        ch = vmax * uh * abs(uh)
+        side = 0
+        rm = rh
+        tcm = tcs[k + 1]
+        for _ in range(100):
+            cm = (cl * rh - ch * rl) / (rh - rl)
+            if not (min(cl, ch) < cm < max(cl, ch)):
+                cm = 0.5 * (cl + ch)
+            rm, tcm = _f3_eval(cm, v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
+            if abs(rm) <= tol or abs(ch - cl) < 1e-16:
+                break
+            if (rm > 0.0) == (rh > 0.0):
+                ch, rh = cm, rm
+                if side == 1:
+                    rl *= 0.5
+                side = 1
+            else:
+                cl, rl = cm, rm
+                if side == -1:
+                    rh *= 0.5
+                side = -1
+        if abs(rm) <= 1e3 * tol and tcm >= -1e-12:
+            dur[7] = max(tcm, 0.0)
+            if _within(v0, a0, dur, snap, lim):
+                return _total(dur)
+    return 1e300
+
+
 # --------------------------------------------------------------------------------------------
 # One axis
 # --------------------------------------------------------------------------------------------
@@ -475,7 +551,7 @@ def solve_opt(v0, a0, dx, v1, a1, lim, dur, snap):
     t_best = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, -1.0)
     if t_best >= 1e299:
         return -1.0, NO_SOLUTION
-    return t_best, OK
+    return _total(dur), OK  # = t_best up to rounding; exactly the profile's length
 
 
 @njit(cache=True)
@@ -490,7 +566,7 @@ def solve_fixed(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap):
     if t_fix - t_opt <= 1e-13 * (1.0 + t_fix):
         t, st = solve_opt(v0, a0, dx, v1, a1, lim, dur, snap)
         return t, st, -1.0
-    t = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, 1e300, t_fix)
+    t = _f3_fixed(v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
     if t < 1e299 and abs(t - t_fix) <= 1e-11 * (1.0 + t_fix):
         return t, OK, -1.0
     lim2 = lim.copy()
