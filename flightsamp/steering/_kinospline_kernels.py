@@ -278,6 +278,10 @@ def _s2_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best):
                 gm = _s2_build(qm, v0, a0, v1, a1, lim, dur, snap) - dx
                 if abs(gm) <= xtol or abs(qh - ql) < 1e-16:
                     break
+                # a jump of x(T) across dx, not a root: the bracket has collapsed and the residual stays
+                # large (a root with even a square-root slope has |g| ≤ 1e6·xtol at this width)
+                if abs(qh - ql) < 1e-12 * (1.0 + abs(qm)) and abs(gm) > 1e6 * xtol:
+                    break
                 if (gm > 0.0) == (gh > 0.0):
                     qh, gh = qm, gm
                     if side == 1:
