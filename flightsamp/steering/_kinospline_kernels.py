@@ -86,6 +86,21 @@ def _jp_dur(da, s_max, j_max):
 
 
 @njit(cache=True)
+def _jp_len(da, s_max, j_max):
+    """Duration of a jerk pulse changing the acceleration by |da| (the value of :func:`_jp_dur`)."""
+    da = abs(da)
+    if da * s_max <= j_max * j_max:
+        return 2.0 * math.sqrt(da / s_max)
+    return da / j_max + j_max / s_max
+
+
+@njit(cache=True)
+def _f_val(p, a, at, s_max, j_max):
+    """Velocity change of JP(a → p) + JP(p → at) (the value of :func:`_f_dv`)."""
+    return 0.5 * (_jp_len(p - a, s_max, j_max) * (a + p) + _jp_len(at - p, s_max, j_max) * (p + at))
+
+
+@njit(cache=True)
 def _f_dv(p, a, at, s_max, j_max):
     """Velocity change of JP(a → p) + JP(p → at) and its derivative in p."""
     t1, d1 = _jp_dur(p - a, s_max, j_max)
@@ -106,7 +121,7 @@ def _vsolve(v, a, vt, at, a_max, j_max, s_max):
     so a bracketed Newton iteration finds the unique root.
     """
     dv = vt - v
-    t0, _ = _jp_dur(at - a, s_max, j_max)
+    t0 = _jp_len(at - a, s_max, j_max)
     dvd = 0.5 * t0 * (a + at)
     if dv >= dvd:
         sg = 1.0
@@ -116,11 +131,11 @@ def _vsolve(v, a, vt, at, a_max, j_max, s_max):
         sg = -1.0
         lo = min(a, at)
         hi = -a_max
-    fhi, _ = _f_dv(hi, a, at, s_max, j_max)
+    fhi = _f_val(hi, a, at, s_max, j_max)
     if sg * (fhi - dv) <= 0.0:
         return hi, max((dv - fhi) / hi, 0.0)
-    flo, _ = _f_dv(lo, a, at, s_max, j_max)
-    if sg * (flo - dv) >= 0.0:
+    # at p = lo one pulse vanishes and the other is JP(a → at): f(lo) = dvd (bit for bit)
+    if sg * (dvd - dv) >= 0.0:
         return lo, 0.0
     pl = lo
     ph = hi
@@ -238,7 +253,7 @@ def _s2_build(q, v0, a0, v1, a1, lim, dur, snap):
     _emit_jp(dur, snap, 0, a0, p1, smax, jmax)
     dur[3] = t1
     snap[3] = 0.0
-    d1, _ = _jp_dur(p1 - a0, smax, jmax)
+    d1 = _jp_len(p1 - a0, smax, jmax)
     vp = v0 + 0.5 * d1 * (a0 + p1) + p1 * t1
     p2, t2 = _vsolve(vp, p1, v1, a1, amax, jmax, smax)
     _emit_jp(dur, snap, 4, p1, p2, smax, jmax)
@@ -530,10 +545,10 @@ def check_boundary(v0, a0, v1, a1, lim):
         return INFEASIBLE_START
     if abs(v1) > vmax * (1 + tol) or abs(a1) > amax * (1 + tol):
         return INFEASIBLE_GOAL
-    d0, _ = _jp_dur(a0, smax, jmax)
+    d0 = _jp_len(a0, smax, jmax)
     if abs(v0 + 0.5 * d0 * a0) > vmax * (1 + tol):
         return INFEASIBLE_START
-    d1, _ = _jp_dur(a1, smax, jmax)
+    d1 = _jp_len(a1, smax, jmax)
     if abs(v1 - 0.5 * d1 * a1) > vmax * (1 + tol):
         return INFEASIBLE_GOAL
     return OK
