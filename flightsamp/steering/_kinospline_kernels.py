@@ -80,7 +80,7 @@ def _jp_dur(da, s_max, j_max):
     da = abs(da)
     if da * s_max <= j_max * j_max:
         r = math.sqrt(da / s_max)
-        d = 1.0 / math.sqrt(s_max * da) if da > 0.0 else 1e300
+        d = 1.0 / (s_max * r) if r > 0.0 else 1e300  # 1/√(S·da)
         return 2.0 * r, d
     return da / j_max + j_max / s_max, 1.0 / j_max
 
