@@ -620,6 +620,9 @@ def solve_fixed(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap):
             return tm, OK, -1.0
         if abs(lh - ll) < 1e-15:
             break
+        # a jump of T(λ) across t_fix: a continuous T (|dT/dlog λ| ≤ T) would be within 1e-10·T here
+        if abs(lh - ll) < 1e-10 and abs(gm) > 1e-7 * (1.0 + t_fix):
+            break
         if gm > 0.0:
             ll, gl = lm, gm
             if side == -1:
