@@ -40,3 +40,28 @@ def test_steering_contract(make):
     # the end state of the truncated trajectory is a valid start of the next one
     nxt = steering.steer(traj.end_state, goal)
     assert nxt.duration > 0
+
+
+@pytest.mark.parametrize("make", [kino_case, dubins_case], ids=["kinospline", "dubins"])
+def test_fast_construction_matches_the_public_constructors(make):
+    """The steering methods build their objects without re-validation; the results must be the same."""
+    import copy
+    import dataclasses
+    import pickle
+
+    steering, start, goal = make()
+    traj = steering.steer(start, goal)
+    tr = traj.sample(0.05)
+    ref = DesiredTrajectory(tr.samples.copy(), tr.dt_s, tr.layout, tr.t0_s, {k: v.copy() for k, v in tr.extras.items()})
+    assert tr.samples.flags.c_contiguous and not tr.samples.flags.writeable
+    assert np.array_equal(tr.samples, ref.samples) and tr.extras.keys() == ref.extras.keys()
+    assert all(v.flags.c_contiguous and len(v) == len(tr) for v in tr.extras.values())
+    assert np.array_equal(tr.extras["time"], 0.05 * np.arange(len(tr)))
+    # the same trajectory through the dataclass constructor, a copy and a pickle round trip
+    rebuilt = dataclasses.replace(traj)
+    for other in (rebuilt, copy.deepcopy(traj), pickle.loads(pickle.dumps(traj))):
+        assert other.duration == traj.duration
+        ts = np.linspace(0.0, traj.duration, 7)
+        assert np.array_equal(other.evaluate(ts), traj.evaluate(ts))
+        assert np.array_equal(other.sample(0.05).samples, tr.samples)
+        assert np.array_equal(other.end_state, traj.end_state)
