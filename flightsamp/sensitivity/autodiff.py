@@ -168,6 +168,7 @@ def emit(tape: Tape, outputs: list[tuple[str, object, tuple[str, ...]]], n_tan: 
     ----------
     tape : the recorded tape.
     outputs : list of (value target, Var or float, tangent targets (n_tan strings, or empty to skip)).
+        A target is a variable or element (``"sdot[3]"``) or a template with ``{}`` for the value.
     n_tan : number of tangent directions.
 
     Returns
@@ -264,14 +265,18 @@ def emit(tape: Tape, outputs: list[tuple[str, object, tuple[str, ...]]], n_tan: 
         else:  # pragma: no cover - the tracer creates no other op
             raise AssertionError(f"unknown op {n.op}")
 
+    def assign(target: str, expr: str) -> str:
+        # a target with "{}" is a template (e.g. a fused update "s[3] = s[3] + dt * {}")
+        return target.format(expr) if "{}" in target else f"{target} = {expr}"
+
     for target, var, tan_targets in outputs:
         if isinstance(var, Var):
-            body.append(f"{target} = v{var.i}")
+            body.append(assign(target, f"v{var.i}"))
             for j, tt in enumerate(tan_targets):
-                body.append(f"{tt} = {tan(var.i, j) or '0.0'}")
+                body.append(assign(tt, tan(var.i, j) or "0.0"))
         else:
-            body.append(f"{target} = {float(var)!r}")
+            body.append(assign(target, repr(float(var))))
             for tt in tan_targets:
-                body.append(f"{tt} = 0.0")
+                body.append(assign(tt, "0.0"))
     return Emitted(static, body)
 
