@@ -1,0 +1,369 @@
+"""Compiled simulator kernels: the readable models traced into numba code, and the rollout driver.
+
+:func:`build` traces two readable kernels with the tracer of :mod:`flightsamp.sensitivity.autodiff`
+(no tangents): the plant :func:`sim.rigid_body.dynamics` (the planning model with a full inertia, so a
+caught ring can join the body) and the controller :func:`flightsamp.control.lee.lee_control`. Around
+them a hand-written numba driver integrates one rollout:
+
+- RK4 (or explicit Euler) with step h = 1 / rate, the desired state linearly interpolated between its
+  samples (after the last sample + one period: the last position held at rest);
+- the controller either at its own rate with zero-order hold (every ``ctrl_every`` steps), or evaluated at
+  every stage (``ctrl_every = 0``, the continuous-time closed loop of the core engine's ``rk4``);
+- commands clipped to [u_min, u_max] (optional) with every out-of-limit command counted as saturation;
+- optional first-order motor lag u̇ = (u_cmd − u)/τ (integrated with the state);
+- optional mocap latency (whole steps) and noise (pre-drawn per controller tick by the caller's
+  ``np.random.Generator``: position, velocity, small attitude rotation, angular velocity);
+- ring catching: when the perch tip crosses a ring plane (along the ring axis) within the inner radius,
+  the ring's mass joins the body at the tip (:func:`sim.rigid_body.attach_point_mass`, done in place);
+- the quaternion renormalised after every step (as the core engine).
+
+``rollouts`` runs a batch in parallel (``numba.prange``, one rollout per iteration, no cross-rollout
+reduction: the results do not depend on the thread count). Generated sources are cached like the core
+engine's (``$FLIGHTSAMP_CACHE_DIR``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+import threading
+from pathlib import Path
+from types import ModuleType
+
+from flightsamp.control import lee
+from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
+from flightsamp.sensitivity.kernels import FASTMATH, cache_dir
+from sim import rigid_body
+
+GENERATOR_VERSION = "1"
+
+#: Fields of the nominal-parameter vector the controller reads (QuadrotorParams order).
+PN_FIELDS = ("m", "x_cx", "x_cy", "x_cz", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g")
+#: Columns of the per-rollout info array.
+INFO_FIELDS = ("n_saturated", "first_saturation_step", "u_min_commanded", "u_max_commanded", "diverged_step")
+#: Columns of the ring array: centre (3, m), unit axis (3), inner radius (m).
+RING_FIELDS = ("cx", "cy", "cz", "nx", "ny", "nz", "r_in")
+
+_DRIVER = '''
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def desired_at(qd, i, c, S, qi):
+    # q_d at time (i + c) h, h = dt / S: linear interpolation of the samples; past t0 + N dt the last
+    # position at rest.
+    n = qd.shape[0]
+    k = i // S
+    if k >= n:
+        for j in range(ND):
+            qi[j] = qd[n - 1, j]
+        for j in range(3, 9):
+            qi[j] = 0.0
+        qi[10] = 0.0
+        return
+    kb = k + 1 if k + 1 < n else k
+    fr = ((i % S) + c) / S
+    for j in range(ND):
+        qi[j] = qd[k, j] + fr * (qd[kb, j] - qd[k, j])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def command(pn, k, y, qi, clip, u_min, u_max, uraw, ucmd):
+    # One controller evaluation; returns whether the raw command leaves the limits.
+    control(pn, k, y, qi, uraw)
+    sat = False
+    for j in range(NU):
+        v = uraw[j]
+        if not (v >= u_min[j] and v <= u_max[j]):
+            sat = True
+        if clip:
+            v = min(max(v, u_min[j]), u_max[j])
+        ucmd[j] = v
+    return sat
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def tip_position(x, tip, out):
+    w, a, b2, c = x[6], x[7], x[8], x[9]
+    s = 1.0 / (w * w + a * a + b2 * b2 + c * c)
+    r00 = (w * w + a * a - b2 * b2 - c * c) * s
+    r01 = 2.0 * (a * b2 - w * c) * s
+    r02 = 2.0 * (a * c + w * b2) * s
+    r10 = 2.0 * (a * b2 + w * c) * s
+    r11 = (w * w - a * a + b2 * b2 - c * c) * s
+    r12 = 2.0 * (b2 * c - w * a) * s
+    r20 = 2.0 * (a * c - w * b2) * s
+    r21 = 2.0 * (b2 * c + w * a) * s
+    r22 = (w * w - a * a - b2 * b2 + c * c) * s
+    out[0] = x[0] + r00 * tip[0] + r01 * tip[1] + r02 * tip[2]
+    out[1] = x[1] + r10 * tip[0] + r11 * tip[1] + r12 * tip[2]
+    out[2] = x[2] + r20 * tip[0] + r21 * tip[1] + r22 * tip[2]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def attach(b, mr, r):
+    # sim.rigid_body.attach_point_mass, in place.
+    m0 = b[0]
+    m1 = m0 + mr
+    for j in range(3):
+        b[1 + j] = (m0 * b[1 + j] + mr * r[j]) / m1
+    b[0] = m1
+    b[4] += mr * (r[1] * r[1] + r[2] * r[2])
+    b[5] += mr * (r[0] * r[0] + r[2] * r[2])
+    b[6] += mr * (r[0] * r[0] + r[1] * r[1])
+    b[7] -= mr * r[0] * r[1]
+    b[8] -= mr * r[0] * r[2]
+    b[9] -= mr * r[1] * r[2]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def rollout(x0, qd, S, n_steps, h, rk4, ctrl_every, clip, body0, pn, k, u_min, u_max, motor_tau,
+            noise, latency, rings, ring_mass, tip, rec_every, out_x, out_u, info, ring_step, ring_miss):
+    x = x0.copy()
+    b = body0.copy()
+    lag = motor_tau > 0.0
+    xs = np.empty(NX)
+    ks = np.empty((4, NX))
+    w = np.zeros(NU)
+    ws = np.empty(NU)
+    kw = np.zeros((4, NU))
+    qi = np.empty(ND)
+    y = np.empty(NX)
+    uraw = np.empty(NU)
+    ucmd = np.empty(NU)
+    uin = np.empty(NU)
+    hist = np.empty((latency + 1, NX))
+    for r in range(latency + 1):
+        for j in range(NX):
+            hist[r, j] = x[j]
+    tip_prev = np.empty(3)
+    tip_now = np.empty(3)
+    tip_position(x, tip, tip_prev)
+    n_rings = rings.shape[0]
+    n_stages = 4 if rk4 else 1
+    n_sat = 0
+    first_sat = -1
+    umin_seen = np.inf
+    umax_seen = -np.inf
+    diverged = -1
+    tick = 0
+    n_noise = noise.shape[0]
+    for i in range(n_steps + 1):
+        if ctrl_every > 0 and i % ctrl_every == 0:
+            slot = i % (latency + 1)
+            for j in range(NX):
+                hist[slot, j] = x[j]
+            old = (i + 1) % (latency + 1)
+            for j in range(NX):
+                y[j] = hist[old, j]
+            if tick < n_noise:
+                nz = noise[tick]
+                for j in range(6):
+                    y[j] += nz[j]
+                qw, qx, qy, qz = y[6], y[7], y[8], y[9]
+                ax, ay, az = 0.5 * nz[6], 0.5 * nz[7], 0.5 * nz[8]
+                y[6] = qw - qx * ax - qy * ay - qz * az
+                y[7] = qx + qw * ax + qy * az - qz * ay
+                y[8] = qy + qw * ay + qz * ax - qx * az
+                y[9] = qz + qw * az + qx * ay - qy * ax
+                for j in range(3):
+                    y[10 + j] += nz[9 + j]
+            desired_at(qd, i, 0.0, S, qi)
+            sat = command(pn, k, y, qi, clip, u_min, u_max, uraw, ucmd)
+            tick += 1
+            if i < n_steps:
+                for j in range(NU):
+                    umin_seen = min(umin_seen, uraw[j])
+                    umax_seen = max(umax_seen, uraw[j])
+                if sat:
+                    n_sat += 1
+                    if first_sat < 0:
+                        first_sat = i
+            if i == 0 and lag:
+                for j in range(NU):
+                    w[j] = ucmd[j]
+        if i % rec_every == 0:
+            r = i // rec_every
+            for j in range(NX):
+                out_x[r, j] = x[j]
+            if ctrl_every > 0:
+                for j in range(NU):
+                    out_u[r, j] = w[j] if lag else ucmd[j]
+        if i == n_steps:
+            break
+        for st in range(n_stages):
+            if st == 0:
+                a = 0.0
+                c = 0.0
+            elif st == 3:
+                a = h
+                c = 1.0
+            else:
+                a = 0.5 * h
+                c = 0.5
+            if st == 0:
+                for j in range(NX):
+                    xs[j] = x[j]
+                for j in range(NU):
+                    ws[j] = w[j]
+            else:
+                for j in range(NX):
+                    xs[j] = x[j] + a * ks[st - 1, j]
+                for j in range(NU):
+                    ws[j] = w[j] + a * kw[st - 1, j]
+            if ctrl_every == 0:
+                desired_at(qd, i, c, S, qi)
+                sat = command(pn, k, xs, qi, clip, u_min, u_max, uraw, ucmd)
+                if st == 0:
+                    if i == 0 and lag:
+                        for j in range(NU):
+                            w[j] = ucmd[j]
+                            ws[j] = ucmd[j]
+                    for j in range(NU):
+                        umin_seen = min(umin_seen, uraw[j])
+                        umax_seen = max(umax_seen, uraw[j])
+                    if sat:
+                        n_sat += 1
+                        if first_sat < 0:
+                            first_sat = i
+                    if i % rec_every == 0:
+                        for j in range(NU):
+                            out_u[i // rec_every, j] = ws[j] if lag else ucmd[j]
+            for j in range(NU):
+                uin[j] = ws[j] if lag else ucmd[j]
+            plant(b, xs, uin, ks[st])
+            if lag:
+                for j in range(NU):
+                    kw[st, j] = (ucmd[j] - ws[j]) / motor_tau
+        if rk4:
+            for j in range(NX):
+                x[j] += h / 6.0 * (ks[0, j] + 2.0 * ks[1, j] + 2.0 * ks[2, j] + ks[3, j])
+            if lag:
+                for j in range(NU):
+                    w[j] += h / 6.0 * (kw[0, j] + 2.0 * kw[1, j] + 2.0 * kw[2, j] + kw[3, j])
+        else:
+            for j in range(NX):
+                x[j] += h * ks[0, j]
+            if lag:
+                for j in range(NU):
+                    w[j] += h * kw[0, j]
+        nrm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+        finite = nrm > 0.0 and nrm < 1e300
+        for j in range(NX):
+            if not (x[j] == x[j]) or abs(x[j]) > 1e12:
+                finite = False
+        if not finite:
+            diverged = i + 1
+            break
+        for j in range(6, 10):
+            x[j] /= nrm
+        if n_rings > 0:
+            tip_position(x, tip, tip_now)
+            for rj in range(n_rings):
+                if ring_step[rj] >= 0:
+                    continue
+                sp = 0.0
+                sn = 0.0
+                for j in range(3):
+                    sp += rings[rj, 3 + j] * (tip_prev[j] - rings[rj, j])
+                    sn += rings[rj, 3 + j] * (tip_now[j] - rings[rj, j])
+                if sp < 0.0 and sn >= 0.0:
+                    lam = sp / (sp - sn)
+                    d = np.empty(3)
+                    along = 0.0
+                    for j in range(3):
+                        d[j] = tip_prev[j] + lam * (tip_now[j] - tip_prev[j]) - rings[rj, j]
+                        along += d[j] * rings[rj, 3 + j]
+                    rad = 0.0
+                    for j in range(3):
+                        e = d[j] - along * rings[rj, 3 + j]
+                        rad += e * e
+                    rad = math.sqrt(rad)
+                    if rad < ring_miss[rj]:
+                        ring_miss[rj] = rad
+                    if rad <= rings[rj, 6]:
+                        ring_step[rj] = i + 1
+                        attach(b, ring_mass[rj], tip)
+            for j in range(3):
+                tip_prev[j] = tip_now[j]
+    info[0] = n_sat
+    info[1] = first_sat
+    info[2] = umin_seen
+    info[3] = umax_seen
+    info[4] = diverged
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+def rollouts(x0, qd, S, n_steps, h, rk4, ctrl_every, clip, bodies, pn, k, u_min, u_max, motor_tau,
+             noise, latency, rings, ring_mass, tip, rec_every, out_x, out_u, info, ring_step, ring_miss):
+    for bi in numba.prange(x0.shape[0]):
+        rollout(x0[bi], qd, S, n_steps, h, rk4, ctrl_every, clip, bodies[bi], pn, k, u_min, u_max, motor_tau,
+                noise[bi], latency, rings, ring_mass[bi], tip, rec_every, out_x[bi], out_u[bi], info[bi],
+                ring_step[bi], ring_miss[bi])
+'''
+
+
+class _Rec:
+    """Attribute access to traced inputs ``name[i]`` for the fields of a record."""
+
+    def __init__(self, tape: Tape, name: str, fields):
+        for i, f in enumerate(fields):
+            setattr(self, f, tape.input(f"{name}[{i}]", True))
+
+
+def _function(name: str, args: str, em) -> str:
+    lines = ["@numba.njit(cache=True, nogil=True, error_model='numpy', fastmath=FASTMATH)", f"def {name}({args}):"]
+    lines += ["    " + s for s in em.static + em.body] or ["    pass"]
+    return "\n".join(lines) + "\n"
+
+
+def generate_source() -> str:
+    """Python source of the simulator kernels (traced plant and controller, then the driver)."""
+    tape = Tape()
+    b = [tape.input(f"b[{i}]", True) for i in range(rigid_body.BODY_SIZE)]
+    x = [tape.input(f"x[{i}]", True) for i in range(13)]
+    u = [tape.input(f"u[{i}]", True) for i in range(4)]
+    xdot = rigid_body.dynamics(x, u, b, TRACE_MATH)
+    plant = _function("plant", "b, x, u, xdot", emit(tape, [(f"xdot[{i}]", v, ()) for i, v in enumerate(xdot)], 0))
+    tape = Tape()
+    pn = _Rec(tape, "pn", PN_FIELDS)
+    k = [tape.input(f"k[{i}]", True) for i in range(12)]
+    y = [tape.input(f"y[{i}]", True) for i in range(13)]
+    qi = [tape.input(f"qi[{i}]", True) for i in range(11)]
+    uc = lee.lee_control(y, qi, pn, k, TRACE_MATH)
+    control = _function("control", "pn, k, y, qi, u", emit(tape, [(f"u[{i}]", v, ()) for i, v in enumerate(uc)], 0))
+    header = (
+        f'"""Generated by sim.kernels (v{GENERATOR_VERSION}) from sim/rigid_body.py and flightsamp/control/lee.py. '
+        'Do not edit."""\nimport math\n\nimport numba\nimport numpy as np\n\n'
+        f"NX = 13\nNU = 4\nND = 11\nFASTMATH = {FASTMATH!r}\n\n\n"
+    )
+    return header + plant + "\n\n" + control + _DRIVER
+
+
+_loaded: dict[str, ModuleType] = {}
+_lock = threading.Lock()
+
+
+def build() -> ModuleType:
+    """The compiled simulator module (generated once per model version, cached on disk)."""
+    with _lock:
+        if "quad" in _loaded:
+            return _loaded["quad"]
+        from flightsamp.dynamics import quadrotor
+        from flightsamp.sensitivity import autodiff
+
+        sources = (rigid_body.__file__, lee.__file__, quadrotor.__file__, autodiff.__file__, __file__)
+        text = "".join(Path(f).read_text() for f in sources)
+        digest = hashlib.sha256((GENERATOR_VERSION + repr(FASTMATH) + text).encode()).hexdigest()[:16]
+        path = cache_dir() / f"sim_quadrotor_{digest}.py"
+        if not path.exists():
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(generate_source())
+            os.replace(tmp, path)
+        mod_name = f"flightsamp_sim_{path.stem}"
+        spec = importlib.util.spec_from_file_location(mod_name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[mod_name] = module
+        spec.loader.exec_module(module)
+        _loaded["quad"] = module
+        return module
