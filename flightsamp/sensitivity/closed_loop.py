@@ -70,13 +70,13 @@ class SensitivityConditions:
         return np.concatenate([self.state, self.controller_state]), np.vstack([self.Pi, self.Pi_xi])
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class TubeResult:
     """Nominal closed loop and tubes along one desired trajectory.
 
     Attributes
     ----------
-    time_s : (N,)           sample times, s.
+    t0_s, dt_s : float      first sample time and period, s (``time_s`` gives the (N,) sample times).
     q_n : (N, n_q)          nominal plant states (layout ``state_layout``).
     xi_n : (N, n_ξ)         nominal controller states.
     u_n : (N, n_u)          nominal inputs, unclipped (layout ``input_layout``).
@@ -89,7 +89,8 @@ class TubeResult:
     state_layout, input_layout : Layout
     """
 
-    time_s: np.ndarray
+    t0_s: float
+    dt_s: float
     q_n: np.ndarray
     xi_n: np.ndarray
     u_n: np.ndarray
@@ -108,6 +109,11 @@ class TubeResult:
     def r_pos(self) -> np.ndarray:
         """Position tube radii (N, 3 or 2), m."""
         return self.r_q[:, self.state_layout["pos"]]
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """Sample times, s, shape (N,)."""
+        return self.t0_s + self.dt_s * np.arange(len(self.q_n))
 
 
 @dataclass(frozen=True)
@@ -153,7 +159,8 @@ class BatchTubeResult:
         )
         sens = self.S is not None
         return TubeResult(
-            time_s=self.t0_s[b] + self.dt_s * np.arange(n),
+            t0_s=float(self.t0_s[b]),
+            dt_s=self.dt_s,
             q_n=self.s_n[b, :n, :nq],
             xi_n=self.s_n[b, :n, nq:],
             u_n=self.u_n[b, :n],
@@ -301,7 +308,7 @@ class ClosedLoop:
         if trajectory.layout is not self.system.desired_layout:
             raise ValueError(f"{self.system.spec.name} tracks {self.system.desired_layout.name}, got {trajectory.layout.name}")
 
-    def _check_conditions(self, S0: SensitivityConditions) -> tuple[np.ndarray, np.ndarray]:
+    def _check_conditions(self, S0: SensitivityConditions, check_values: bool = True) -> tuple[np.ndarray, np.ndarray]:
         if self.n_xi:
             s, S = S0.stacked()
         else:
@@ -311,12 +318,13 @@ class ClosedLoop:
             raise ValueError(
                 f"initial conditions must have a state of size {ns} and sensitivity ({ns}, {self.n_p}); got {s.shape}, {S.shape}"
             )
-        if not (math.isfinite(s.sum()) and math.isfinite(S.sum())):
-            raise ValueError("initial conditions contain NaN or inf")
-        if self.system is _QUAD and s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9] < 1e-18:
-            raise ValueError("initial quaternion has zero norm")
-        if self.system is _DD and abs(s[3]) < 1e-9:
-            raise ValueError("DFL needs a non-zero initial speed state xi_v (the law is singular at 0)")
+        if check_values:
+            if not (math.isfinite(s.sum()) and math.isfinite(S.sum())):
+                raise ValueError("initial conditions contain NaN or inf")
+            if self.system is _QUAD and s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9] < 1e-18:
+                raise ValueError("initial quaternion has zero norm")
+            if self.system is _DD and abs(s[3]) < 1e-9:
+                raise ValueError("DFL needs a non-zero initial speed state xi_v (the law is singular at 0)")
         return np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(S, dtype=float)
 
     def _stack_conditions(self, initial: list[SensitivityConditions]) -> tuple[np.ndarray, np.ndarray]:
@@ -362,7 +370,7 @@ class ClosedLoop:
         if trajectory.layout is not self.system.desired_layout:
             self._check_traj(trajectory)
         initial = self.initial_conditions(trajectory) if initial is None else initial
-        s0, S0 = self._check_conditions(initial)
+        s0, S0 = self._check_conditions(initial, check_values=False)  # the kernel checks the values
         pv = self._nominal_vector()
         dp2 = self._cache["dp2"]
         k = self.kernels()
@@ -378,12 +386,14 @@ class ClosedLoop:
         S_f = np.empty((ns, npar))
         dt = float(trajectory.dt_s)
         if self.integrator == "euler":
-            k.euler(pv, qd, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
+            status = k.euler(pv, qd, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
         else:
-            k.rk4(pv, qd, dt, self.substeps, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
+            status = k.rk4(pv, qd, dt, self.substeps, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
+        if status:
+            self._check_conditions(initial)  # raises the precise error
         final = SensitivityConditions(s_f[:nq], s_f[nq:], S_f[:nq], S_f[nq:], trajectory.t0_s + N * dt)
         return TubeResult(
-            time_s=trajectory.time_s, q_n=s_n[:, :nq], xi_n=s_n[:, nq:], u_n=u_n, r_q=r_s[:, :nq], r_xi=r_s[:, nq:], r_u=r_u,
+            t0_s=trajectory.t0_s, dt_s=dt, q_n=s_n[:, :nq], xi_n=s_n[:, nq:], u_n=u_n, r_q=r_s[:, :nq], r_xi=r_s[:, nq:], r_u=r_u,
             final=final, uncertainty=self.uncertainty, state_layout=self.system.state_layout,
             input_layout=self.system.input_layout,
             Pi=S_out[:, :nq] if store_sensitivity else None,

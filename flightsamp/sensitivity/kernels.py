@@ -35,12 +35,35 @@ from types import ModuleType, SimpleNamespace
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
 
 GENERATOR_VERSION = "1"
-#: LLVM fast-math flags for the kernels (contraction into FMA, reassociation; no NaN/inf assumptions).
-FASTMATH = True
+#: LLVM fast-math flags: FMA contraction, reassociation, reciprocals, signed zeros. Not "nnan"/"ninf": the
+#: kernels must keep NaN and inf semantics, so bad values are detected and never silently propagate.
+FASTMATH = {"contract", "reassoc", "arcp", "nsz"}
 
 _DRIVERS = '''
 # Tangent arrays are flat, row-major (component i, direction j at i * NP + j): the generated body then
 # addresses constant offsets only.
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _invalid(s0, S0):
+    # 1 when the initial conditions hold NaN/inf, or the unit block (quaternion) or the DFL speed state
+    # (SINGULAR_INDEX) is zero: the caller turns it into a precise error
+    acc = 0.0
+    for i in range(s0.shape[0]):
+        acc += s0[i]
+        for j in range(NP):
+            acc += S0[i, j]
+    if not math.isfinite(acc):
+        return 1
+    if UNIT_STOP > UNIT_START:
+        nrm = 0.0
+        for i in range(UNIT_START, UNIT_STOP):
+            nrm += s0[i] * s0[i]
+        if nrm < 1e-18:
+            return 1
+    if SINGULAR_INDEX >= 0 and abs(s0[SINGULAR_INDEX]) < 1e-9:
+        return 1
+    return 0
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -113,6 +136,8 @@ def _project(s, S):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    if _invalid(s0, S0):
+        return 1
     n = qd.shape[0]
     s = s0.copy()
     S = np.zeros(NS * NP)
@@ -131,10 +156,13 @@ def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, s
         _project(s, S)
     s_f[:] = s
     _unpad(S, S_f)
+    return 0
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def rk4(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    if _invalid(s0, S0):
+        return 1
     n = qd.shape[0]
     s = s0.copy()
     S = np.zeros(NS * NP)
@@ -189,6 +217,7 @@ def rk4(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_o
             _project(s, S)
     s_f[:] = s
     _unpad(S, S_f)
+    return 0
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
@@ -244,6 +273,8 @@ class KernelSpec:
         Model source files whose text enters the cache key.
     unit_block : (start, stop) or None
         A block of the state kept at unit norm after every step (the quaternion).
+    singular_index : int or None
+        A state component that must not start at 0 (the DFL speed state ξ_v).
     """
 
     name: str
@@ -255,6 +286,7 @@ class KernelSpec:
     rhs: Callable
     source_files: tuple[str, ...]
     unit_block: tuple[int, int] | None = None
+    singular_index: int | None = None
 
     @property
     def n_pv(self) -> int:
@@ -307,6 +339,7 @@ def generate_source(spec: KernelSpec, uncertain: tuple[str, ...]) -> str:
 
         f"UNCERTAIN = {tuple(uncertain)!r}\n"
         f"UNIT_START, UNIT_STOP = {spec.unit_block or (0, 0)}\n"
+        f"SINGULAR_INDEX = {-1 if spec.singular_index is None else spec.singular_index}\n"
         f"FASTMATH = {FASTMATH!r}\n"
     )
     return header + _DRIVERS.format(
@@ -336,7 +369,7 @@ def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...]) -> ModuleType:
             return _loaded[key]
         model_text = "".join(Path(f).read_text() for f in spec.source_files)
         digest = hashlib.sha256(
-            (GENERATOR_VERSION + repr(FASTMATH) + spec.name + repr(uncertain) + model_text + _DRIVERS).encode()
+            (GENERATOR_VERSION + repr(sorted(FASTMATH)) + spec.name + repr(uncertain) + model_text + _DRIVERS).encode()
         ).hexdigest()[:16]
         path = cache_dir() / f"{spec.name}_{len(uncertain)}p_{digest}.py"
         if not path.exists():

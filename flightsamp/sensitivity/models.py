@@ -47,4 +47,5 @@ DIFF_DRIVE_DFL = KernelSpec(
     n_gains=3,
     rhs=diff_drive_dfl_rhs,
     source_files=(diff_drive.__file__, dfl.__file__, __file__),
+    singular_index=3,
 )
