@@ -1,0 +1,331 @@
+"""Monte Carlo validation of a plan in the SIL simulator (thesis §4.1.5, §6.2.3, §6.3).
+
+>>> report = run_monte_carlo(problem, rollouts=1000, seed=0, executor="dask")   # doctest: +SKIP
+>>> report.success_rate, report["tube_coverage"]                                 # doctest: +SKIP
+
+Inputs are plain objects, no plan file: a :class:`ValidationProblem` holds the mission (world, rings,
+limits), the desired trajectory, the gains, the uncertainty to draw from, and optionally the plan's
+nominal states and tubes.
+
+Determinism: the parent process draws every rollout's parameters and ring masses from
+``np.random.default_rng(seed)`` and gives rollout i its own noise generator
+(``SeedSequence(seed, spawn_key=(i,))``); rollouts are cut into fixed chunks of ``chunk_size`` whatever the
+executor, each rollout is integrated alone (no reduction across rollouts inside the kernels), and the
+report is assembled in rollout order. The same seed therefore gives the same report on ``serial``
+(in-process, numba threads), ``process`` (a local process pool) or ``dask`` (a LocalCluster, or an existing
+cluster at ``scheduler``), with any number of workers.
+
+Tube coverage: the deviation of each rollout from the simulated nominal rollout (p = p_n, rings of zero
+mass, no noise) at the desired sample times, against the plan's r_q, on the components
+``tube_components`` (position by default). Samples whose radius is below ``tube_floor`` are skipped (the
+start, where both are 0). ``tube_reference="plan"`` measures against the plan's own q_n instead, which
+adds the difference between the plan's integrator and the simulator's.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from flightsamp.control.lee import LeeGains
+from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
+from flightsamp.layout import QUADROTOR_STATE
+from flightsamp.trajectory import DesiredTrajectory
+from sim.draws import draw_parameters, draw_ring_masses
+from sim.report import ValidationReport
+from sim.simulator import SimConfig, Simulator
+from sim.success import OUTCOME_CODES, Outcome, collision_world, evaluate
+
+log = logging.getLogger(__name__)
+
+EXECUTORS = ("serial", "process", "dask")
+
+
+@dataclass(frozen=True)
+class ValidationProblem:
+    """What to validate.
+
+    Attributes
+    ----------
+    mission : Mission   world, robot shape with perch, rings, input limits (quadrotor).
+    desired : DesiredTrajectory   the plan's desired trajectory (QUADROTOR_DESIRED).
+    gains : LeeGains   the controller gains of the plan.
+    uncertainty : UncertainParameters   p_n and δp the true parameters are drawn from.
+    nominal : QuadrotorParams or None   all nominal parameters (default: the mission's, with p_n).
+    q_n, r_q : (N, 13) or None   the plan's nominal states and state tubes at the desired samples.
+    goal_tolerance_m : float   success radius at the goal, m.
+    """
+
+    mission: object
+    desired: DesiredTrajectory
+    gains: LeeGains
+    uncertainty: UncertainParameters
+    nominal: QuadrotorParams | None = None
+    q_n: np.ndarray | None = None
+    r_q: np.ndarray | None = None
+    goal_tolerance_m: float = 0.10
+
+    def __post_init__(self) -> None:
+        nominal = self.nominal or self.mission.params
+        object.__setattr__(self, "nominal", nominal.with_values(self.uncertainty.names, self.uncertainty.nominal))
+        n = len(self.desired)
+        for name in ("q_n", "r_q"):
+            v = getattr(self, name)
+            if v is not None:
+                v = np.asarray(v, dtype=float)
+                if v.shape != (n, QUADROTOR_STATE.size):
+                    raise ValueError(f"{name} must have shape ({n}, {QUADROTOR_STATE.size}) like the desired trajectory, got {v.shape}")
+                object.__setattr__(self, name, v)
+
+    def simulator(self, config: SimConfig) -> Simulator:
+        return Simulator.from_mission(self.mission, self.gains, config, nominal=self.nominal)
+
+
+@dataclass(frozen=True)
+class MonteCarloConfig:
+    """Settings of a Monte Carlo run (see the module docstring).
+
+    Attributes
+    ----------
+    sim : SimConfig   simulator settings (default: RK4 500 Hz, controller 500 Hz, 1 s hold at the goal).
+    draws : "ellipsoid" (default, §4.1.5.1) or "box".
+    chunk_size : int   rollouts per task.
+    keep_paths : int   rollouts whose paths are kept for the plot.
+    tube_components : tuple of QUADROTOR_STATE field or component names.
+    tube_reference : "simulated" or "plan".
+    tube_floor : float   radii below it are not checked.
+    check_collisions : bool
+    """
+
+    sim: SimConfig = field(default_factory=lambda: SimConfig(hold_s=1.0))
+    draws: str = "ellipsoid"
+    chunk_size: int = 50
+    keep_paths: int = 100
+    tube_components: tuple[str, ...] = ("pos",)
+    tube_reference: str = "simulated"
+    tube_floor: float = 1e-6
+    check_collisions: bool = True
+
+    def __post_init__(self) -> None:
+        if self.chunk_size < 1:
+            raise ValueError("chunk_size must be >= 1")
+        if self.tube_reference not in ("simulated", "plan"):
+            raise ValueError(f"tube_reference must be 'simulated' or 'plan', got {self.tube_reference!r}")
+
+
+# ---------------------------------------------------------------------------------------------- a chunk
+def _noise(config: SimConfig, sim: Simulator, desired, seed: int, indices) -> np.ndarray | None:
+    if not config.mocap.noisy:
+        return None
+    g = sim.grid(desired)
+    ticks = g["n_steps"] // g["ctrl_every"] + 1
+    sig = config.mocap.sigmas()
+    return np.stack([np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(i),))).standard_normal((ticks, 12)) * sig
+                     for i in indices])
+
+
+def run_chunk(problem: ValidationProblem, config: MonteCarloConfig, seed: int, start: int, P: np.ndarray,
+              ring_mass: np.ndarray, reference: np.ndarray | None, threads: int | None = None) -> dict:
+    """Simulate and judge rollouts ``start … start + len(P) − 1`` (a task of every executor)."""
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    sim = problem.simulator(config.sim)
+    desired = problem.desired
+    noise = _noise(config.sim, sim, desired, seed, range(start, start + len(P)))
+    batch = sim.run(desired, sim.bodies_from_draws(problem.uncertainty.names, P), ring_mass_kg=ring_mass, noise=noise)
+    world = collision_world(problem.mission) if config.check_collisions else None
+    out = evaluate(batch, world, desired.samples[-1, 0:3], problem.goal_tolerance_m)
+    res = dict(
+        outcome=out.outcome, collided=out.collided, obstacle=out.obstacle, saturated=out.saturated,
+        n_saturated=batch.n_saturated, rings_caught=out.rings_caught, ring_miss_m=batch.ring_miss_m,
+        goal_error_m=out.goal_error_m, diverged=out.diverged, u_max_commanded=batch.u_max_commanded,
+        u_min_commanded=batch.u_min_commanded,
+    )
+    if reference is not None and problem.r_q is not None:
+        comps = QUADROTOR_STATE.indices(config.tube_components)
+        dev = np.abs(batch.q_samples[..., comps] - reference[None, :, comps])  # (B, N, n_c)
+        dev = np.where(np.isfinite(dev), dev, np.inf)
+        r = problem.r_q[:, comps]
+        mask = r > config.tube_floor
+        ratio = np.where(mask[None], dev / np.where(mask, r, 1.0)[None], 0.0)
+        res["worst_tube_ratio"] = ratio.max(axis=(1, 2))
+        res["deviation_max"] = dev.max(axis=0)
+    keep = max(0, min(len(P), config.keep_paths - start))
+    res["paths"] = batch.q[:keep, :, 0:3].copy()
+    res["path_time_s"] = batch.time_s
+    return res
+
+
+# ---------------------------------------------------------------------------------------------- executors
+def _init_process_worker() -> None:
+    import numba
+
+    numba.set_num_threads(1)
+
+
+def _map_serial(tasks):
+    return [run_chunk(*t) for t in tasks]
+
+
+def _map_process(tasks, workers: int):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("spawn")  # numba's threads do not survive fork
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_process_worker) as pool:
+        futures = [pool.submit(run_chunk, *t[:-1], 1) for t in tasks]
+        return [f.result() for f in futures]
+
+
+def _map_dask(tasks, workers: int, scheduler: str | None):
+    from dask.distributed import Client, LocalCluster
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.WARNING)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        problem, config = client.scatter([tasks[0][0], tasks[0][1]], broadcast=True)
+        futures = [client.submit(run_chunk, problem, config, *t[2:-1], 1, pure=False) for t in tasks]
+        return client.gather(futures)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# ---------------------------------------------------------------------------------------------- the run
+def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int = 0, *, config: MonteCarloConfig | None = None,
+                    executor: str = "serial", workers: int | None = None, scheduler: str | None = None) -> ValidationReport:
+    """Simulate ``rollouts`` draws of the true parameters along the plan and report (see the module docstring).
+
+    Parameters
+    ----------
+    executor : "serial" (in-process, numba threads), "process" (local process pool) or "dask"
+        (LocalCluster of ``workers`` processes, or the cluster at ``scheduler``, e.g. "tcp://host:8786").
+    workers : number of processes (default: the CPU count).
+    """
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+    if rollouts < 1:
+        raise ValueError("rollouts must be >= 1")
+    config = config or MonteCarloConfig()
+    import os
+
+    workers = int(workers or os.cpu_count() or 1)
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    P = draw_parameters(problem.uncertainty, rng, rollouts, config.draws)
+    rings = problem.mission.rings
+    ring_mass = draw_ring_masses(rings, rng, rollouts) if rings else np.zeros((rollouts, 0))
+
+    reference = None
+    sim = problem.simulator(config.sim)
+    nominal_cfg = replace(config.sim, mocap=type(config.sim.mocap)())
+    nom_sim = problem.simulator(nominal_cfg)
+    nom = nom_sim.run(problem.desired, nom_sim.bodies_from_params([problem.nominal]), ring_mass_kg=np.zeros((1, len(rings))))
+    if problem.r_q is not None:
+        reference = problem.q_n if (config.tube_reference == "plan" and problem.q_n is not None) else nom.q_samples[0]
+    del sim
+
+    cs = config.chunk_size
+    tasks = [(problem, config, seed, s, P[s : s + cs], ring_mass[s : s + cs], reference, None) for s in range(0, rollouts, cs)]
+    log.info("Monte Carlo: %d rollouts in %d chunks on %s (%d workers)", rollouts, len(tasks), executor, workers)
+    if executor == "serial":
+        parts = _map_serial(tasks)
+    elif executor == "process":
+        parts = _map_process(tasks, workers)
+    else:
+        parts = _map_dask(tasks, workers, scheduler)
+    wall = time.perf_counter() - t_start
+    return _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, scheduler, wall)
+
+
+def _cat(parts, key):
+    return np.concatenate([p[key] for p in parts])
+
+
+def _rate(x) -> float:
+    return float(np.mean(x)) if len(x) else math.nan
+
+
+def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, scheduler, wall) -> ValidationReport:
+    outcome = _cat(parts, "outcome")
+    success = outcome == OUTCOME_CODES.index(Outcome.SUCCESS)
+    rings = problem.mission.rings
+    caught = _cat(parts, "rings_caught")
+    miss = _cat(parts, "ring_miss_m")
+    obstacles = [o for p in parts for o in p["obstacle"]]
+    goal_err = _cat(parts, "goal_error_m")
+    s = {
+        "rollouts": int(rollouts),
+        "seed": int(seed),
+        "success_rate": _rate(success),
+        "collision_rate": _rate(_cat(parts, "collided")),
+        "saturation_rate": _rate(_cat(parts, "saturated")),
+    }
+    if rings:
+        s["ring_success_rate"] = _rate(caught.all(axis=1))
+        s["ring_catch_rate"] = {r.name: _rate(caught[:, j]) for j, r in enumerate(rings)}
+        s["ring_miss_m"] = {
+            r.name: {"median": float(np.median(miss[:, j])), "p90": float(np.quantile(miss[:, j], 0.9)),
+                     "max": float(np.max(miss[:, j])) if np.all(np.isfinite(miss[:, j])) else None}
+            for j, r in enumerate(rings)
+        }
+    tube = None
+    dev_max = np.zeros((len(problem.desired), 0))
+    comps = QUADROTOR_STATE.indices(config.tube_components)
+    if problem.r_q is not None:
+        worst = _cat(parts, "worst_tube_ratio")
+        s["tube_coverage"] = _rate(worst <= 1.0)
+        s["worst_tube_ratio"] = float(worst.max()) if np.all(np.isfinite(worst)) else None
+        dev_max = np.max(np.stack([p["deviation_max"] for p in parts]), axis=0)
+        tube = problem.r_q[:, comps]
+    else:
+        worst = np.full(rollouts, np.nan)
+        s["tube_coverage"] = None
+        s["worst_tube_ratio"] = None
+    s["wall_s"] = float(wall)
+    s["goal_rate"] = _rate(goal_err <= problem.goal_tolerance_m)
+    s["goal_error_m"] = {"median": float(np.median(goal_err)), "max": float(np.max(goal_err)) if np.all(np.isfinite(goal_err)) else None}
+    s["divergence_rate"] = _rate(_cat(parts, "diverged"))
+    s["outcomes"] = {o.value: int(np.sum(outcome == i)) for i, o in enumerate(OUTCOME_CODES)}
+    hit = {}
+    for o in obstacles:
+        if o is not None:
+            hit[o] = hit.get(o, 0) + 1
+    s["obstacles_hit"] = dict(sorted(hit.items()))
+    s["u_commanded_range"] = [float(_cat(parts, "u_min_commanded").min()), float(_cat(parts, "u_max_commanded").max())]
+    c = config.sim
+    s["mission"] = problem.mission.name
+    s["duration_s"] = float(len(problem.desired) * problem.desired.dt_s)
+    s["uncertainty"] = dict(zip(problem.uncertainty.names, problem.uncertainty.delta.tolist()))
+    s["draws"] = config.draws
+    s["goal_tolerance_m"] = problem.goal_tolerance_m
+    s["tube_components"] = list(config.tube_components)
+    s["tube_reference"] = config.tube_reference
+    s["simulator"] = {
+        "integrator": c.integrator, "rate_hz": c.rate_hz, "controller_rate_hz": c.controller_rate_hz,
+        "clip_inputs": c.clip_inputs, "motor_tau_s": c.motor_tau_s, "hold_s": c.hold_s, "record_rate_hz": c.record_rate_hz,
+        "mocap": {"latency_s": c.mocap.latency_s, "pos_sigma_m": c.mocap.pos_sigma_m, "vel_sigma_m_s": c.mocap.vel_sigma_m_s,
+                  "att_sigma_rad": c.mocap.att_sigma_rad, "omega_sigma_rad_s": c.mocap.omega_sigma_rad_s},
+    }
+    s["executor"] = executor if scheduler is None else f"dask@{scheduler}"
+    s["workers"] = workers
+    paths = np.concatenate([p["paths"] for p in parts]) if parts else np.zeros((0, 0, 3))
+    d = problem.desired
+    return ValidationReport(
+        summary=s, time_s=d.time_s, desired_pos=d.samples[:, 0:3], nominal_pos=nom.q_samples[0, :, 0:3],
+        paths=paths, path_time_s=parts[0]["path_time_s"], path_success=success[: len(paths)], deviation_max=dev_max,
+        tube=tube, tube_components=tuple(QUADROTOR_STATE.components[i] for i in comps),
+        per_rollout={"outcome": outcome, "success": success, "goal_error_m": goal_err, "worst_tube_ratio": worst, "ring_miss_m": miss},
+    )

@@ -1,0 +1,119 @@
+"""Collision and success of simulated rollouts (thesis §4.1.5, §6.3.2).
+
+A rollout **succeeds** when, along the whole simulated path (the recorded states, 100 Hz by default):
+
+1. it stays finite (no divergence);
+2. the robot's collision shape (frame and perch) touches no obstacle of the mission world, ring stands
+   included (pybullet, :class:`~flightsamp.worlds.feasibility.CollisionWorld`, no tubes);
+3. no controller command leaves [u_min, u_max] (saturation is a failure, as in the thesis, even though
+   the simulator clips the command);
+4. every ring of the mission is caught (the perch tip crosses the ring plane within its inner radius);
+5. the goal is reached: at the end of the run (the trajectory plus the hold time) the position is within
+   ``goal_tolerance_m`` of the last desired position.
+
+The first failing check in that order is the rollout's :class:`Outcome`.
+"""
+
+from __future__ import annotations
+
+import enum
+import hashlib
+import pickle
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsamp.worlds.geometry import quat_to_matrix
+
+
+class Outcome(enum.Enum):
+    """Outcome of one rollout; the value is a readable message."""
+
+    SUCCESS = "success"
+    DIVERGED = "diverged"
+    COLLISION = "collision"
+    SATURATION = "input saturation"
+    RING_MISSED = "ring not caught"
+    GOAL_MISSED = "goal not reached"
+
+
+OUTCOME_CODES = tuple(Outcome)
+
+
+@dataclass(frozen=True)
+class Outcomes:
+    """Per-rollout verdicts of a batch (B rollouts, R rings).
+
+    Attributes
+    ----------
+    outcome : (B,) int   index into :data:`OUTCOME_CODES`.
+    collided : (B,) bool;  obstacle : list of str or None (first obstacle hit);  collision_s : (B,) time, s.
+    saturated : (B,) bool;  rings_caught : (B, R) bool;  goal_error_m : (B,);  diverged : (B,) bool.
+    """
+
+    outcome: np.ndarray
+    collided: np.ndarray
+    obstacle: list
+    collision_s: np.ndarray
+    saturated: np.ndarray
+    rings_caught: np.ndarray
+    goal_error_m: np.ndarray
+    diverged: np.ndarray
+
+    @property
+    def success(self) -> np.ndarray:
+        return self.outcome == OUTCOME_CODES.index(Outcome.SUCCESS)
+
+
+_worlds: dict[str, object] = {}
+
+
+def collision_world(mission):
+    """The pybullet world of ``mission``, built once per process (cached by content)."""
+    key = hashlib.sha256(pickle.dumps((mission.obstacles_with_rings(), mission.robot.parts(), mission.system))).hexdigest()
+    if key not in _worlds:
+        from flightsamp.worlds.feasibility import CollisionWorld
+
+        _worlds[key] = CollisionWorld.from_mission(mission)
+    return _worlds[key]
+
+
+def first_collision(world, q: np.ndarray, time_s: np.ndarray):
+    """(time s, obstacle name) of the first recorded state (T, 13) whose robot pose touches an obstacle, or None."""
+    ok = np.all(np.isfinite(q), axis=1)
+    q = q[ok]
+    if len(q) == 0:
+        return None
+    hits, _ = world.collide(q[:, 0:3], quat_to_matrix(q[:, 6:10]), None, first_only=True)
+    if not hits:
+        return None
+    i, _, obstacle = hits[0]
+    return float(time_s[ok][i]), obstacle
+
+
+def evaluate(batch, world, goal_pos_m, goal_tolerance_m: float) -> Outcomes:
+    """Verdicts of a :class:`~sim.simulator.RolloutBatch` (``world`` None: no collision check)."""
+    B = batch.q.shape[0]
+    collided = np.zeros(B, dtype=bool)
+    collision_s = np.full(B, np.nan)
+    obstacle: list = [None] * B
+    if world is not None:
+        for b in range(B):
+            hit = first_collision(world, batch.q[b], batch.time_s)
+            if hit is not None:
+                collided[b], collision_s[b], obstacle[b] = True, hit[0], hit[1]
+    rings_caught = np.isfinite(batch.ring_caught_s)
+    final = batch.q[:, -1, 0:3]
+    goal_error = np.linalg.norm(final - np.asarray(goal_pos_m, dtype=float), axis=1)
+    goal_error = np.where(np.isfinite(goal_error), goal_error, np.inf)
+    code = np.full(B, OUTCOME_CODES.index(Outcome.SUCCESS))
+    checks = (
+        (Outcome.GOAL_MISSED, ~(goal_error <= goal_tolerance_m)),
+        (Outcome.RING_MISSED, ~rings_caught.all(axis=1)),
+        (Outcome.SATURATION, batch.saturated),
+        (Outcome.COLLISION, collided),
+        (Outcome.DIVERGED, batch.diverged),
+    )
+    for o, bad in checks:  # the last assignment wins: the first check in the documented order
+        code = np.where(bad, OUTCOME_CODES.index(o), code)
+    return Outcomes(code, collided, obstacle, collision_s, batch.saturated.copy(), rings_caught, goal_error, batch.diverged.copy())
