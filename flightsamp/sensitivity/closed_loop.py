@@ -43,7 +43,7 @@ from flightsamp.sensitivity import kernels as _kernels
 from flightsamp.sensitivity.models import DIFF_DRIVE_DFL, QUADROTOR_LEE
 from flightsamp.trajectory import DesiredTrajectory
 
-INTEGRATORS = ("euler", "rk4")
+INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
 
 
 @dataclass(frozen=True)
@@ -223,8 +223,8 @@ class ClosedLoop:
     uncertainty : UncertainParameters  p (names), p_n, δp.
     nominal : QuadrotorParams | DiffDriveParams  all nominal parameters (p_n fills the uncertain ones).
     gains : LeeGains | DFLGains
-    integrator : "euler" (one step per sample, the thesis) or "rk4".
-    substeps : int  RK4 sub-steps per sample (ignored by Euler).
+    integrator : "euler" (one step per sample, the thesis) or "rk2", "rk3", "rk4" (continuous-time closed loop).
+    substeps : int  Runge–Kutta sub-steps per sample (ignored by Euler).
     """
 
     system: _SystemInfo
@@ -388,7 +388,9 @@ class ClosedLoop:
         if self.integrator == "euler":
             status = k.euler(pv, qd, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
         else:
-            status = k.rk4(pv, qd, dt, self.substeps, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
+            status = getattr(k, self.integrator)(
+                pv, qd, dt, self.substeps, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f
+            )
         if status:
             self._check_conditions(initial)  # raises the precise error
         final = SensitivityConditions(s_f[:nq], s_f[nq:], S_f[:nq], S_f[nq:], trajectory.t0_s + N * dt)
@@ -467,11 +469,13 @@ class ClosedLoop:
             if self.integrator == "euler":
                 k.euler(pv[0], qd[0, :n], dt, *args)
             else:
-                k.rk4(pv[0], qd[0, :n], dt, int(self.substeps), *args)
+                getattr(k, self.integrator)(pv[0], qd[0, :n], dt, int(self.substeps), *args)
         elif self.integrator == "euler":
             k.euler_batch(pv, qd, lengths, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)
         else:
-            k.rk4_batch(pv, qd, lengths, dt, int(self.substeps), s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)
+            getattr(k, self.integrator + "_batch")(
+                pv, qd, lengths, dt, int(self.substeps), s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f
+            )
         return dict(s_n=s_n, u_n=u_n, r_s=r_s, r_u=r_u, s_final=s_f, S_final=S_f,
                     S=S_out if store else None, Theta=U_out if store else None)
 

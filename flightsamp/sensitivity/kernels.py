@@ -11,9 +11,11 @@ into forward-mode straight-line code (:mod:`flightsamp.sensitivity.autodiff`) wh
 - ``euler``: one explicit Euler step per desired sample (the thesis's scheme, §4.1.5); the tangent
   recursion is the exact derivative of the Euler map. A unit block of the state (the quaternion) is
   renormalised after every step, with its derivative, so the reported states stay valid.
-- ``rk4``: classical Runge–Kutta with ``n_sub`` sub-steps per sample, the desired state linearly
-  interpolated between samples and the feedback evaluated at every stage (continuous-time closed loop).
-- ``euler_batch`` / ``rk4_batch``: the same over B trajectories in parallel (``numba.prange``).
+- ``rk2``, ``rk3``, ``rk4``: explicit Runge–Kutta (tableaus in :data:`TABLEAUS`, written into the code
+  as literals) with ``n_sub`` sub-steps per sample, the desired state linearly interpolated between
+  samples and the feedback evaluated at every stage (the continuous-time closed loop).
+- ``*_batch``: the same over B trajectories in parallel (``numba.prange``). Numba compiles a driver
+  the first time it is called, so unused schemes cost nothing.
 
 Generated sources go to a cache folder (``$FLIGHTSAMP_CACHE_DIR``, default
 ``~/.cache/flightsamp/kernels``) under a content hash, so numba's own cache (``cache=True``) makes every
@@ -31,6 +33,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType, SimpleNamespace
+
+import numpy as np
 
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
 
@@ -159,81 +163,12 @@ def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, s
     return 0
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def rk4(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
-    if _invalid(s0, S0):
-        return 1
-    n = qd.shape[0]
-    s = s0.copy()
-    S = np.zeros(NS * NP)
-    _pad(S0, S)
-    xs = np.empty(NS)
-    XS = np.zeros(NS * NP)
-    qi = np.empty(ND)
-    ks = np.empty((4, NS))
-    KS = np.zeros((4, NS * NP))
-    sdot = np.empty(NS)
-    Sdot = np.zeros(NS * NP)
-    u = np.empty(NU)
-    U = np.zeros(NU * NP)
-    h = dt / n_sub
-{static}
-    for k in range(n):
-        kb = k + 1 if k + 1 < n else k
-        for sub in range(n_sub):
-            for st in range(4):
-                if st == 0:
-                    a = 0.0
-                    tau = sub / n_sub
-                elif st == 3:
-                    a = h
-                    tau = (sub + 1.0) / n_sub
-                else:
-                    a = 0.5 * h
-                    tau = (sub + 0.5) / n_sub
-                if st == 0:
-                    for i in range(NS):
-                        xs[i] = s[i]
-                    for i in range(NS * NP):
-                        XS[i] = S[i]
-                else:
-                    for i in range(NS):
-                        xs[i] = s[i] + a * ks[st - 1, i]
-                    for i in range(NS * NP):
-                        XS[i] = S[i] + a * KS[st - 1, i]
-                for i in range(ND):
-                    qi[i] = qd[k, i] + tau * (qd[kb, i] - qd[k, i])
-{body_rk}
-                for i in range(NS):
-                    ks[st, i] = sdot[i]
-                for i in range(NS * NP):
-                    KS[st, i] = Sdot[i]
-                if sub == 0 and st == 0:
-                    _record(k, s, S, u, U, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store)
-            for i in range(NS):
-                s[i] += h / 6.0 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
-            for i in range(NS * NP):
-                S[i] += h / 6.0 * (KS[0, i] + 2.0 * KS[1, i] + 2.0 * KS[2, i] + KS[3, i])
-            _project(s, S)
-    s_f[:] = s
-    _unpad(S, S_f)
-    return 0
-
-
-@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+{rk_drivers}@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def euler_batch(pv, qd, lengths, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
     for b in numba.prange(qd.shape[0]):
         n = lengths[b]
         euler(pv[b], qd[b, :n], dt, s0[b], S0[b], dp2, q_out[b], u_out[b], rq_out[b], ru_out[b],
               S_out[b], U_out[b], store, s_f[b], S_f[b])
-
-
-@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
-def rk4_batch(pv, qd, lengths, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
-    for b in numba.prange(qd.shape[0]):
-        n = lengths[b]
-        rk4(pv[b], qd[b, :n], dt, n_sub, s0[b], S0[b], dp2, q_out[b], u_out[b], rq_out[b], ru_out[b],
-            S_out[b], U_out[b], store, s_f[b], S_f[b])
 
 
 def rhs(pv, s, S0, qi, sdot, Sdot0, u, U0):
@@ -294,6 +229,84 @@ class KernelSpec:
         return 2 * len(self.param_fields) + self.n_gains
 
 
+def _lin(base: str, terms: list[tuple[float, str]]) -> str:
+    """``base + c1*x1 + …`` with the zero terms left out (coefficients as literals)."""
+    return " + ".join([base] + [f"{c!r} * h * {x}" for c, x in terms if c != 0.0])
+
+
+def _rk_driver(name: str, A, B, C) -> str:
+    """Source of an explicit Runge–Kutta driver ``name`` and its batched twin, the tableau (A, B, C)
+    written as literals so LLVM folds it; ``{{static}}`` and ``{{body_rk}}`` are filled in later."""
+    n_st = len(B)
+    lines = []
+    for st in range(n_st):
+        kw = "if" if st == 0 else "elif"
+        lines.append(f"                {kw} st == {st}:")
+        xs_terms = [(float(A[st][m]), f"ks[{m}, i]") for m in range(st)]
+        XS_terms = [(float(A[st][m]), f"KS[{m}, i]") for m in range(st)]
+        lines.append("                    for i in range(NS):")
+        lines.append(f"                        xs[i] = {_lin('s[i]', xs_terms)}")
+        lines.append("                    for i in range(NS * NP):")
+        lines.append(f"                        XS[i] = {_lin('S[i]', XS_terms)}")
+        lines.append(f"                    tau = (sub + {float(C[st])!r}) / n_sub")
+    prologue = "\n".join(lines)
+    upd_s = _lin("s[i]", [(float(B[m]), f"ks[{m}, i]") for m in range(n_st)])
+    upd_S = _lin("S[i]", [(float(B[m]), f"KS[{m}, i]") for m in range(n_st)])
+    return f'''
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def {name}(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    if _invalid(s0, S0):
+        return 1
+    n = qd.shape[0]
+    s = s0.copy()
+    S = np.zeros(NS * NP)
+    _pad(S0, S)
+    xs = np.empty(NS)
+    XS = np.zeros(NS * NP)
+    qi = np.empty(ND)
+    ks = np.empty(({n_st}, NS))
+    KS = np.zeros(({n_st}, NS * NP))
+    sdot = np.empty(NS)
+    Sdot = np.zeros(NS * NP)
+    u = np.empty(NU)
+    U = np.zeros(NU * NP)
+    h = dt / n_sub
+    tau = 0.0
+{{static}}
+    for k in range(n):
+        kb = k + 1 if k + 1 < n else k
+        for sub in range(n_sub):
+            for st in range({n_st}):
+{prologue}
+                for i in range(ND):
+                    qi[i] = qd[k, i] + tau * (qd[kb, i] - qd[k, i])
+{{body_rk}}
+                for i in range(NS):
+                    ks[st, i] = sdot[i]
+                for i in range(NS * NP):
+                    KS[st, i] = Sdot[i]
+                if sub == 0 and st == 0:
+                    _record(k, s, S, u, U, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store)
+            for i in range(NS):
+                s[i] = {upd_s}
+            for i in range(NS * NP):
+                S[i] = {upd_S}
+            _project(s, S)
+    s_f[:] = s
+    _unpad(S, S_f)
+    return 0
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+def {name}_batch(pv, qd, lengths, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    for b in numba.prange(qd.shape[0]):
+        n = lengths[b]
+        {name}(pv[b], qd[b, :n], dt, n_sub, s0[b], S0[b], dp2, q_out[b], u_out[b], rq_out[b], ru_out[b],
+            S_out[b], U_out[b], store, s_f[b], S_f[b])
+
+'''
+
+
 def _indent(lines: list[str], n: int) -> str:
     pad = " " * n
     return "\n".join(pad + line for line in lines) if lines else pad + "pass"
@@ -342,13 +355,26 @@ def generate_source(spec: KernelSpec, uncertain: tuple[str, ...]) -> str:
         f"SINGULAR_INDEX = {-1 if spec.singular_index is None else spec.singular_index}\n"
         f"FASTMATH = {FASTMATH!r}\n"
     )
-    return header + _DRIVERS.format(
+    rk_drivers = "".join(_rk_driver(name, *tab) for name, tab in TABLEAUS.items())
+    return header + _DRIVERS.replace("{rk_drivers}", rk_drivers).format(
         static=_indent(em.static, 4),
         body_euler=_indent(em_euler.body, 8),
         body_rk=_indent(em.body, 16),
         static_rhs=_indent(em.static, 4),
         body_rhs=_indent(em.body, 4),
     )
+
+
+def _tableau(A, B, C):
+    return np.array(A, dtype=float), np.array(B, dtype=float), np.array(C, dtype=float)
+
+
+#: Butcher tableaus (A, B, C) of the explicit Runge–Kutta schemes the ``rk`` kernel runs.
+TABLEAUS = {
+    "rk2": _tableau([[0, 0], [0.5, 0]], [0, 1], [0, 0.5]),  # explicit midpoint
+    "rk3": _tableau([[0, 0, 0], [0.5, 0, 0], [-1, 2, 0]], [1 / 6, 2 / 3, 1 / 6], [0, 0.5, 1]),  # Kutta's third order
+    "rk4": _tableau([[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 0]], [1 / 6, 1 / 3, 1 / 3, 1 / 6], [0, 0.5, 0.5, 1]),
+}
 
 
 def cache_dir() -> Path:
@@ -369,7 +395,7 @@ def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...]) -> ModuleType:
             return _loaded[key]
         model_text = "".join(Path(f).read_text() for f in spec.source_files)
         digest = hashlib.sha256(
-            (GENERATOR_VERSION + repr(sorted(FASTMATH)) + spec.name + repr(uncertain) + model_text + _DRIVERS).encode()
+            (GENERATOR_VERSION + repr(sorted(FASTMATH)) + spec.name + repr(uncertain) + model_text + _DRIVERS + repr(TABLEAUS)).encode()
         ).hexdigest()[:16]
         path = cache_dir() / f"{spec.name}_{len(uncertain)}p_{digest}.py"
         if not path.exists():

@@ -37,7 +37,7 @@ def assert_close_rel(actual, expected, rtol=FD_RTOL):
     return err
 
 
-@pytest.mark.parametrize("integrator,substeps", [("euler", 1), ("rk4", 2)])
+@pytest.mark.parametrize("integrator,substeps", [("euler", 1), ("rk3", 1), ("rk4", 2)])
 def test_quadrotor_sensitivity_equals_finite_differences(integrator, substeps):
     cl = quadrotor_lee(integrator=integrator, substeps=substeps)
     traj = quadrotor_figure_eight(60)

@@ -8,8 +8,8 @@ Prints a table and writes JSON with, measured in the same run:
 - ``quadrotor_100_batched_ms_per_traj``: ``tubes_batch`` on B = 512 trajectories of 100 samples, per trajectory.
 - ``solve_ivp_100_ms``: scipy ``solve_ivp`` RK45 (rtol 1e-6) on the same augmented ODE (state + Π, the
   compiled right-hand side), and ``speedup_vs_solve_ivp`` = solve_ivp / single.
-- ``quadrotor_100_accurate_single_ms``: RK4 with the fewest sub-steps whose position tubes are within 1 %
-  of the converged continuous-time tubes (RK4, 64 sub-steps), ``accurate_substeps``, and
+- ``quadrotor_100_accurate_single_ms``: the cheapest Runge–Kutta scheme and sub-step count whose position
+  tubes are within 1 % of the converged continuous-time tubes (RK4, 64 sub-steps), ``accurate_scheme``, and
   ``euler_vs_converged_tube_error``: relative max difference of the thesis's one-Euler-step tubes.
 - ``diffdrive_100_single_ms``.
 
@@ -42,6 +42,7 @@ TARGETS = {
 
 
 def median_time_ms(fn, repeat: int, number: int) -> float:
+    """Median over ``repeat`` runs of the mean time of ``number`` calls, ms."""
     fn()
     samples = []
     for _ in range(repeat):
@@ -107,13 +108,18 @@ def main(argv=None) -> int:
     converged = quadrotor_lee(integrator="rk4", substeps=64).tubes(traj).r_q[:, :3]
     rel = lambda r: float(np.max(np.abs(r[:, :3] - converged)) / np.max(converged))
     out["euler_vs_converged_tube_error"] = rel(cl.tubes(traj).r_q)
-    for n_sub in (1, 2, 3, 4, 6, 8):
-        acc = quadrotor_lee(integrator="rk4", substeps=n_sub)
-        if rel(acc.tubes(traj).r_q) <= 0.01:
+    # the cheapest scheme (fewest right-hand-side evaluations per sample) within 1 % of the converged tubes
+    candidates = [("rk2", 1), ("rk3", 1), ("rk4", 1), ("rk2", 2), ("rk3", 2), ("rk4", 2), ("rk4", 4)]
+    for scheme, n_sub in candidates:
+        acc = quadrotor_lee(integrator=scheme, substeps=n_sub)
+        err = rel(acc.tubes(traj).r_q)
+        if err <= 0.01:
             break
-    out["accurate_substeps"] = n_sub
-    out["accurate_vs_converged_tube_error"] = rel(acc.tubes(traj).r_q)
+    out["accurate_scheme"] = f"{scheme} x{n_sub}"
+    out["accurate_vs_converged_tube_error"] = err
     out["quadrotor_100_accurate_single_ms"] = median_time_ms(lambda: acc.tubes(traj, ic), rep, num)
+    rk4 = quadrotor_lee(integrator="rk4", substeps=1)
+    out["quadrotor_100_rk4_single_ms"] = median_time_ms(lambda: rk4.tubes(traj, ic), rep, num)
 
     dd = diff_drive_dfl()
     dtraj = diff_drive_slalom(100)
@@ -122,6 +128,9 @@ def main(argv=None) -> int:
 
     print(f"{'metric':40s} {'value':>12s}  target")
     for key, val in out.items():
+        if isinstance(val, str):
+            print(f"{key:40s} {val:>12s}")
+            continue
         tgt = TARGETS.get(key)
         mark = ""
         if tgt:
