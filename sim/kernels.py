@@ -34,10 +34,13 @@ from types import ModuleType
 
 from flightsamp.control import lee
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
-from flightsamp.sensitivity.kernels import FASTMATH, cache_dir
+from flightsamp.sensitivity.kernels import cache_dir
 from sim import rigid_body
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "3"
+#: LLVM fast-math flags: contraction into FMA, reciprocals, no signed zeros; *no* reassociation, whose
+#: vectorised reductions would make the results depend on the arrays' alignment (hence on the executor).
+FASTMATH = {"contract", "arcp", "nsz"}
 
 #: Fields of the nominal-parameter vector the controller reads (QuadrotorParams order).
 PN_FIELDS = ("m", "x_cx", "x_cy", "x_cz", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g")
@@ -118,7 +121,7 @@ def attach(b, mr, r):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def rollout(x0, qd, S, n_steps, h, rk4, ctrl_every, clip, body0, pn, k, u_min, u_max, motor_tau,
-            noise, latency, rings, ring_mass, tip, rec_every, out_x, out_u, info, ring_step, ring_miss):
+            noise, latency, rings, ring_mass, tip, rec_every, out_x, out_u, info, ring_step, ring_miss, body_out):
     x = x0.copy()
     b = body0.copy()
     lag = motor_tau > 0.0
@@ -291,15 +294,17 @@ def rollout(x0, qd, S, n_steps, h, rk4, ctrl_every, clip, body0, pn, k, u_min, u
     info[2] = umin_seen
     info[3] = umax_seen
     info[4] = diverged
+    for j in range(b.shape[0]):
+        body_out[j] = b[j]
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def rollouts(x0, qd, S, n_steps, h, rk4, ctrl_every, clip, bodies, pn, k, u_min, u_max, motor_tau,
-             noise, latency, rings, ring_mass, tip, rec_every, out_x, out_u, info, ring_step, ring_miss):
+             noise, latency, rings, ring_mass, tip, rec_every, out_x, out_u, info, ring_step, ring_miss, body_out):
     for bi in numba.prange(x0.shape[0]):
         rollout(x0[bi], qd, S, n_steps, h, rk4, ctrl_every, clip, bodies[bi], pn, k, u_min, u_max, motor_tau,
                 noise[bi], latency, rings, ring_mass[bi], tip, rec_every, out_x[bi], out_u[bi], info[bi],
-                ring_step[bi], ring_miss[bi])
+                ring_step[bi], ring_miss[bi], body_out[bi])
 '''
 
 

@@ -125,7 +125,7 @@ class RolloutBatch:
     diverged : (B,) bool     the state left the finite range.
     ring_caught_s : (B, R)   time each ring was caught, s (NaN: not caught).
     ring_miss_m : (B, R)     smallest distance of the perch tip to a ring's centre when crossing its plane, m (inf: never).
-    bodies_final : None      (not recorded)
+    bodies_final : (B, 14)   the bodies at the end (caught rings included), :data:`~sim.rigid_body.BODY_FIELDS`.
     """
 
     time_s: np.ndarray
@@ -139,6 +139,7 @@ class RolloutBatch:
     diverged: np.ndarray
     ring_caught_s: np.ndarray
     ring_miss_m: np.ndarray
+    bodies_final: np.ndarray
 
     @property
     def saturated(self) -> np.ndarray:
@@ -229,7 +230,7 @@ class Simulator:
         rng : Generator for the mocap noise (required when the mocap model is noisy), or
         noise : (B, ticks, 12) pre-drawn noise (overrides ``rng``).
         """
-        if desired.layout is not QUADROTOR_DESIRED:
+        if desired.layout.name != QUADROTOR_DESIRED.name:
             raise ValueError(f"the quadrotor simulator tracks {QUADROTOR_DESIRED.name}, got {desired.layout.name}")
         bodies = np.ascontiguousarray(np.atleast_2d(bodies), dtype=float)
         if bodies.shape[1] != BODY_SIZE or not np.all(np.isfinite(bodies)):
@@ -257,16 +258,17 @@ class Simulator:
         info = np.zeros((B, len(kernels.INFO_FIELDS)))
         ring_step = np.full((B, R), -1, dtype=np.int64)
         ring_miss = np.full((B, R), np.inf)
+        body_out = np.empty_like(bodies)
         pn = self.nominal.vector(kernels.PN_FIELDS)
         k = np.asarray(self.gains.vector(), dtype=float)
         args = (g["S"], g["n_steps"], g["h"], c.integrator == "rk4", g["ctrl_every"], c.clip_inputs)
         tail = (pn, k, self.u_min, self.u_max, float(c.motor_tau_s))
         if B == 1:
             self._k.rollout(X0[0], desired.samples, *args, bodies[0], *tail, noise[0], g["latency"], rings, ring_mass[0],
-                            tip, g["rec_every"], out_x[0], out_u[0], info[0], ring_step[0], ring_miss[0])
+                            tip, g["rec_every"], out_x[0], out_u[0], info[0], ring_step[0], ring_miss[0], body_out[0])
         else:
             self._k.rollouts(X0, desired.samples, *args, bodies, *tail, noise, g["latency"], rings, ring_mass, tip,
-                             g["rec_every"], out_x, out_u, info, ring_step, ring_miss)
+                             g["rec_every"], out_x, out_u, info, ring_step, ring_miss, body_out)
         h = g["h"]
         t = desired.t0_s + h * g["rec_every"] * np.arange(n_rec)
         step_s = lambda s: np.where(s >= 0, desired.t0_s + h * s, np.nan)  # noqa: E731
@@ -275,7 +277,7 @@ class Simulator:
             sample_index=np.arange(len(desired)) * (g["S"] // g["rec_every"]),
             n_saturated=info[:, 0].astype(np.int64), first_saturation_s=step_s(info[:, 1]),
             u_min_commanded=info[:, 2], u_max_commanded=info[:, 3], diverged=info[:, 4] >= 0,
-            ring_caught_s=step_s(ring_step.astype(float)), ring_miss_m=ring_miss,
+            ring_caught_s=step_s(ring_step.astype(float)), ring_miss_m=ring_miss, bodies_final=body_out,
         )
 
 

@@ -1,0 +1,130 @@
+"""``flightsamp validate PLAN.json``: Monte Carlo validation of a plan in the SIL simulator (edge module).
+
+Wire into the ``flightsamp`` parser with ``add_validate_parser(subparsers)``; the handler is
+``run_validate(args) -> exit code`` (0 ok, 1 success rate below ``--min-success``, 2 bad input).
+The plan file is read by :func:`flightsamp.planning.plan_file.load_plan`, imported only when used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def add_validate_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("validate", help="Monte Carlo validation of a plan in the SIL simulator",
+                              description="Simulate a plan under drawn parameters (mass, CoM, inertia, rotor "
+                              "coefficients) with the controller in the loop; report success, collisions, saturation, "
+                              "rings and tube coverage (docs/validate.md).")
+    p.add_argument("plan", help="plan file (JSON)")
+    p.add_argument("--rollouts", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="REPORT.json", help="write the report")
+    p.add_argument("--plot", metavar="REPORT.png", help="plot the rollouts on the world and the deviations against the tubes")
+    p.add_argument("--executor", choices=("serial", "process", "dask"), default="dask",
+                   help="dask (default: a LocalCluster, or --scheduler), a local process pool, or in-process")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--draws", choices=("ellipsoid", "box"), default="ellipsoid")
+    p.add_argument("--rate-hz", type=float, default=500.0)
+    p.add_argument("--integrator", choices=("rk4", "euler"), default="rk4")
+    p.add_argument("--controller-rate-hz", type=float, default=500.0)
+    p.add_argument("--motor-tau-s", type=float, default=0.0)
+    p.add_argument("--mocap-latency-s", type=float, default=0.0)
+    p.add_argument("--mocap-pos-sigma-m", type=float, default=0.0)
+    p.add_argument("--mocap-att-sigma-rad", type=float, default=0.0)
+    p.add_argument("--hold-s", type=float, default=1.0)
+    p.add_argument("--goal-tolerance-m", type=float, default=0.10)
+    p.add_argument("--chunk-size", type=int, default=50)
+    p.add_argument("--no-collisions", action="store_true", help="skip the collision check")
+    p.add_argument("--min-success", type=float, default=None, help="exit 1 when the success rate is below")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=run_validate)
+    return p
+
+
+def _load_plan(path):
+    from flightsamp.planning.plan_file import load_plan
+
+    return load_plan(path)
+
+
+def _gains(g):
+    from flightsamp.control.lee import LeeGains
+
+    if isinstance(g, LeeGains):
+        return g
+    if isinstance(g, dict):
+        return LeeGains(**{k: tuple(float(x) for x in v) for k, v in g.items()})
+    return LeeGains.from_vector(g)
+
+
+def problem_from_plan(plan, plan_path, goal_tolerance_m: float = 0.10):
+    """A :class:`~sim.monte_carlo.ValidationProblem` from a loaded plan (its mission, desired trajectory,
+    gains, uncertainty, nominal parameters and tubes); a relative ``mission_path`` resolves against the plan's folder."""
+    from flightsamp.worlds import load_mission
+    from sim.monte_carlo import ValidationProblem
+
+    mpath = Path(plan.mission_path)
+    if not mpath.is_absolute() and not mpath.exists():
+        mpath = Path(plan_path).resolve().parent / mpath
+    mission = load_mission(mpath, check_collisions=False)
+    gains = _gains(plan.gains) if getattr(plan, "gains", None) is not None else mission.controller_gains()
+    unc = getattr(plan, "uncertainty", None) or mission.uncertainty
+    return ValidationProblem(mission, plan.desired, gains, unc, nominal=getattr(plan, "params", None),
+                             q_n=getattr(plan, "q_n", None), r_q=getattr(plan, "r_q", None), goal_tolerance_m=goal_tolerance_m)
+
+
+def _print(s: dict) -> None:
+    pct = lambda x: "n/a" if x is None else f"{100 * x:.1f} %"  # noqa: E731
+    print(f"{s['mission']}: {s['rollouts']} rollouts of {s['duration_s']:.2f} s (seed {s['seed']}, {s['executor']}, "
+          f"{s['workers']} workers) in {s['wall_s']:.2f} s")
+    print(f"  success {pct(s['success_rate'])}   collision {pct(s['collision_rate'])}   saturation {pct(s['saturation_rate'])}"
+          f"   goal {pct(s['goal_rate'])}")
+    if "ring_success_rate" in s:
+        rings = ", ".join(f"{k} {pct(v)}" for k, v in s["ring_catch_rate"].items())
+        print(f"  rings caught {pct(s['ring_success_rate'])} ({rings})")
+    if s["tube_coverage"] is not None:
+        print(f"  inside the tubes {pct(s['tube_coverage'])}   worst |dq|/r = {s['worst_tube_ratio']}")
+    fails = {k: v for k, v in s["outcomes"].items() if k != "success" and v}
+    if fails:
+        print("  failures: " + ", ".join(f"{k} {v}" for k, v in fails.items()))
+
+
+def run_validate(args) -> int:
+    from flightsamp.worlds import MissionError
+    from sim.monte_carlo import MonteCarloConfig, run_monte_carlo
+    from sim.simulator import MocapModel, SimConfig
+
+    if args.rollouts < 1:
+        print("flightsamp validate: --rollouts must be >= 1", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        plan = _load_plan(args.plan)
+        problem = problem_from_plan(plan, args.plan, args.goal_tolerance_m)
+        sim = SimConfig(rate_hz=args.rate_hz, integrator=args.integrator, controller_rate_hz=args.controller_rate_hz,
+                        motor_tau_s=args.motor_tau_s, hold_s=args.hold_s,
+                        mocap=MocapModel(latency_s=args.mocap_latency_s, pos_sigma_m=args.mocap_pos_sigma_m,
+                                         att_sigma_rad=args.mocap_att_sigma_rad))
+        config = MonteCarloConfig(sim=sim, draws=args.draws, chunk_size=args.chunk_size, check_collisions=not args.no_collisions)
+        problem.simulator(sim).grid(problem.desired)
+    except (OSError, ValueError, KeyError, TypeError, MissionError) as e:
+        print(f"flightsamp validate: {args.plan}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    executor = "dask" if args.scheduler else args.executor
+    report = run_monte_carlo(problem, args.rollouts, args.seed, config=config, executor=executor, workers=args.workers,
+                             scheduler=args.scheduler)
+    if args.json:
+        report.to_json(args.json)
+    if args.plot:
+        from sim.plot import plot_report
+
+        plot_report(report, problem.mission, args.plot)
+    if not args.quiet:
+        _print(report.summary)
+    if args.min_success is not None and report.success_rate < args.min_success:
+        return EXIT_NO_RESULT
+    return EXIT_OK
