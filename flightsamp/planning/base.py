@@ -1,0 +1,569 @@
+"""Planning problem, planner interface and result objects (thesis §4.1, §4.2).
+
+The split follows OMPL: a :class:`Problem` binds a mission to everything a planner needs (closed loop and
+its tubes, steering, feasibility checker, start/goal, sampling space, cost), a :class:`Planner` is built on a
+problem and :meth:`Planner.solve` returns a :class:`PlanResult` (status, segments, desired trajectory, nominal
+states and inputs, tubes, cost, stats).
+
+Conventions
+-----------
+* Tree states are kinospline states: an array (4, 3) with rows x, y, z, ψ and columns (value, rate,
+  acceleration), world ENU, SI units (m, m/s, m/s²; rad, rad/s, rad/s²).
+* Time grid. An edge of duration T is sampled at local times k·dt, k = 0 … N−1 with N = ⌈T/dt⌉: N samples
+  covering N controller steps, so the sensitivity conditions S_F of the edge (§4.1) are those at N·dt, which is
+  where the child's outgoing edges start. Concatenating edges therefore concatenates sample arrays exactly;
+  the end state of an edge is reached N·dt − T ∈ [0, dt) later than the kinospline says (a time stretch of at
+  most one step per edge). An edge into the goal also carries the goal state as a last sample, so a plan ends
+  on the goal.
+* Robust planners store S_F in every node and chain the next edge from it; the tubes of a stored plan are
+  therefore exactly the tubes of its whole desired trajectory from the root conditions.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
+from flightsamp.sensitivity.closed_loop import ClosedLoop, SensitivityConditions, TubeResult, quadrotor_lee
+from flightsamp.steering import kinospline
+from flightsamp.trajectory import DesiredTrajectory
+
+log = logging.getLogger(__name__)
+
+_DL = QUADROTOR_DESIRED
+_SL = QUADROTOR_STATE
+AXES = ("x", "y", "z", "yaw")
+#: Phases timed by every planner (the categories of the thesis's Fig. 4.7 and 4.10).
+PHASES = ("sampling", "steer", "nn", "tubes", "collision", "cost", "tree")
+
+
+class PlanStatus(enum.Enum):
+    """Outcome of a planner run; the value is a readable message."""
+
+    SOLVED = "solved"
+    NO_SOLUTION = "no solution found"
+
+
+# ---------------------------------------------------------------------------------------------- states
+def desired_to_state(q_d: np.ndarray) -> np.ndarray:
+    """Kinospline state (4, 3) of a desired sample in QUADROTOR_DESIRED (yaw acceleration 0)."""
+    q = np.asarray(q_d, dtype=float)
+    s = np.zeros((4, 3))
+    s[:3, 0] = q[_DL["pos"]]
+    s[:3, 1] = q[_DL["vel"]]
+    s[:3, 2] = q[_DL["acc"]]
+    s[3, 0] = q[_DL["yaw"]][0]
+    s[3, 1] = q[_DL["yaw_rate"]][0]
+    return s
+
+
+def state_to_desired(s: np.ndarray) -> np.ndarray:
+    """Desired sample (QUADROTOR_DESIRED) of a kinospline state (4, 3)."""
+    q = np.zeros(_DL.size)
+    q[_DL["pos"]] = s[:3, 0]
+    q[_DL["vel"]] = s[:3, 1]
+    q[_DL["acc"]] = s[:3, 2]
+    q[_DL["yaw"]] = s[3, 0]
+    q[_DL["yaw_rate"]] = s[3, 1]
+    return q
+
+
+def flat_states(samples: np.ndarray, g: float = 9.81) -> np.ndarray:
+    """Quadrotor states (N, 13) on desired samples by differential flatness (thrust along a_d + g e₃, yaw ψ_d,
+    zero angular velocity): what a vanilla planner collision-checks, as the thesis's planners check the
+    desired trajectory. Vectorised version of ``closed_loop.quadrotor_state_from_desired``."""
+    x = np.asarray(samples)
+    n = len(x)
+    thrust = x[:, _DL["acc"]].copy()
+    thrust[:, 2] += g
+    b3 = thrust / np.linalg.norm(thrust, axis=1, keepdims=True)
+    yaw = x[:, _DL["yaw"]][:, 0]
+    c = np.stack([np.cos(yaw), np.sin(yaw), np.zeros(n)], axis=1)
+    b2 = np.cross(b3, c)
+    b2 /= np.linalg.norm(b2, axis=1, keepdims=True)
+    b1 = np.cross(b2, b3)
+    # quaternion (scalar first) from R = [b1 b2 b3], Shepperd's method on the trace branch with fallbacks
+    R = np.stack([b1, b2, b3], axis=2)
+    q = _quat_from_matrices(R)
+    out = np.zeros((n, _SL.size))
+    out[:, _SL["pos"]] = x[:, _DL["pos"]]
+    out[:, _SL["vel"]] = x[:, _DL["vel"]]
+    out[:, _SL["quat"]] = q
+    return out
+
+
+def _quat_from_matrices(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    xyzw = Rotation.from_matrix(R).as_quat()
+    return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
+
+
+# --------------------------------------------------------------------------------------------- segments
+@dataclass(frozen=True, eq=False)
+class Segment:
+    """One local trajectory of a plan: ``kinospline.steer(start, goal, limits).truncated(duration)``.
+
+    Attributes
+    ----------
+    start, goal : ndarray (4, 3)   kinospline states given to the steering (goal as steered to, the end state
+                                   differs when the segment is truncated).
+    limits : ndarray (4, 4)        (v, a, j, s) bounds per axis.
+    duration : float               length of the segment, s.
+    spline : Kinospline            the local trajectory.
+    desired : DesiredTrajectory    its N = ⌈duration/dt⌉ samples (plus the goal sample for an edge into the goal).
+    terminal : bool                whether the goal sample was appended.
+    """
+
+    start: np.ndarray
+    goal: np.ndarray
+    limits: np.ndarray
+    duration: float
+    spline: kinospline.Kinospline
+    desired: DesiredTrajectory
+    terminal: bool = False
+
+    @property
+    def end_state(self) -> np.ndarray:
+        return self.spline.end_state
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.desired)
+
+
+def n_steps(duration: float, dt: float) -> int:
+    """Samples of an edge of ``duration`` at ``dt``: ⌈duration/dt⌉, at least 1."""
+    return max(1, int(math.ceil(duration / dt - 1e-9)))
+
+
+def build_segment(start, goal, limits, duration: float, dt: float, terminal_sample: np.ndarray | None = None,
+                  spline: kinospline.Kinospline | None = None) -> Segment:
+    """The segment that ``kinospline.steer(start, goal, limits).truncated(duration)`` gives, sampled at ``dt``."""
+    if spline is None:
+        spline = kinospline.steer(np.ascontiguousarray(start, dtype=float), np.ascontiguousarray(goal, dtype=float), limits)
+        spline = spline.truncated(duration)
+    n = n_steps(duration, dt)
+    smp = spline.sample(dt).samples
+    if len(smp) < n:  # the grid point at T itself (duration a multiple of dt) is the next segment's first sample
+        smp = np.vstack([smp, np.repeat(smp[-1:], n - len(smp), axis=0)])
+    smp = smp[:n]
+    terminal = terminal_sample is not None
+    if terminal:
+        smp = np.vstack([smp, np.asarray(terminal_sample, dtype=float)[None, :]])
+    return Segment(np.array(start, dtype=float), np.array(goal, dtype=float), limits, float(duration), spline,
+                   DesiredTrajectory(np.ascontiguousarray(smp), dt, _DL), terminal)
+
+
+def concatenate(segments) -> DesiredTrajectory:
+    """The desired trajectory of a chain of segments (samples joined, t0 = 0)."""
+    dt = segments[0].desired.dt_s
+    return DesiredTrajectory(np.vstack([s.desired.samples for s in segments]), dt, _DL)
+
+
+# ------------------------------------------------------------------------------------------------ stats
+class PhaseTimer:
+    """Accumulates wall time per phase: ``with timer("steer"): ...``."""
+
+    def __init__(self):
+        self.times = dict.fromkeys(PHASES, 0.0)
+        self._phase = None
+        self._t0 = 0.0
+
+    def __call__(self, phase: str):
+        self._phase = phase
+        return self
+
+    def __enter__(self):
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.times[self._phase] += time.perf_counter() - self._t0
+
+
+@dataclass
+class PlanStats:
+    """What a run did. Counts are deterministic for a seed; times are not (they stay out of plan files).
+
+    Attributes
+    ----------
+    iterations : int             planner iterations (samples drawn).
+    nodes : int                  nodes in the tree at the end (alive).
+    tube_calls : int             closed-loop ODE solves (SolveODEs), edges or whole paths.
+    checks : int                 feasibility checks (plain or robust).
+    rewires : int                accepted rewires.
+    reconnects : int             RobustReconnect calls (lazy planners).
+    solutions : int              improving solutions found.
+    first_solution_iteration : int or None
+    wall_time_s : float          total.
+    first_solution_time_s : float or None
+    phase_times_s : dict         time per phase (PHASES), s.
+    cost_history : list          (iteration, wall time s, cost) of each improving solution.
+    extra : dict                 planner-specific counters.
+    """
+
+    iterations: int = 0
+    nodes: int = 0
+    tube_calls: int = 0
+    checks: int = 0
+    rewires: int = 0
+    reconnects: int = 0
+    solutions: int = 0
+    first_solution_iteration: int | None = None
+    wall_time_s: float = 0.0
+    first_solution_time_s: float | None = None
+    phase_times_s: dict = field(default_factory=lambda: dict.fromkeys(PHASES, 0.0))
+    cost_history: list = field(default_factory=list)
+    extra: dict = field(default_factory=dict)
+
+    def counts(self) -> dict:
+        """The deterministic part (what a plan file stores)."""
+        d = {k: getattr(self, k) for k in ("iterations", "nodes", "tube_calls", "checks", "rewires", "reconnects", "solutions",
+                                           "first_solution_iteration")}
+        d["cost_history"] = [[int(i), float(c)] for i, _, c in self.cost_history]
+        d.update({k: v for k, v in sorted(self.extra.items())})
+        return d
+
+    def as_dict(self) -> dict:
+        """Everything, times included (``flightsamp plan --stats``)."""
+        d = self.counts()
+        d["wall_time_s"] = self.wall_time_s
+        d["first_solution_time_s"] = self.first_solution_time_s
+        d["phase_times_s"] = dict(self.phase_times_s)
+        d["cost_history"] = [[int(i), float(t), float(c)] for i, t, c in self.cost_history]
+        return d
+
+
+@dataclass(frozen=True)
+class StopCondition:
+    """When a planner stops (whichever comes first).
+
+    Attributes
+    ----------
+    max_iterations : int or None
+    time_limit_s : float or None     wall-clock limit (runs stopped by it are not reproducible).
+    cost_convergence : float or None relative improvement between two consecutive solutions below which an
+                                     optimising planner stops (0.05: 5 %, §4.1.5); None: never.
+    first_solution : bool            stop at the first solution (non-optimal planners always do).
+    """
+
+    max_iterations: int | None = 10000
+    time_limit_s: float | None = 120.0
+    cost_convergence: float | None = 0.05
+    first_solution: bool = False
+
+    def __post_init__(self):
+        if self.max_iterations is None and self.time_limit_s is None:
+            raise ValueError("a stop condition needs max_iterations or time_limit_s")
+
+
+# ---------------------------------------------------------------------------------------------- problem
+@dataclass(eq=False)
+class Problem:
+    """A planning problem: mission, closed loop, steering limits, feasibility checker, start/goal, sampler.
+
+    Build with :meth:`from_mission`; close with :meth:`close` (or ``with``), which frees the pybullet world.
+
+    Attributes
+    ----------
+    mission : Mission
+    closed_loop : ClosedLoop        tubes and rollouts (controller on p_n).
+    checker : FeasibilityChecker    robust and plain feasibility (appendix A).
+    limits : ndarray (4, 4)         kinospline limits of x, y, z, ψ.
+    dt_s : float                    planning and checking time step, s.
+    start, goal : ndarray (4, 3)    kinospline states.
+    max_local_duration_s : float    maximum duration of a tree edge, s (§4.1.5.1).
+    planar_altitude_m : float or None  2-D problems: every state keeps this altitude (zero vertical rates).
+    sample_speed_m_s : float        sampled velocities are uniform in ±this per axis (accelerations 0).
+    nn_velocity_weight_s : float    nearest neighbours use the embedding [x, τ v] with τ = this.
+    goal_bias : float               probability of sampling the goal.
+    """
+
+    mission: object
+    closed_loop: ClosedLoop
+    checker: object
+    limits: np.ndarray
+    dt_s: float
+    start: np.ndarray
+    goal: np.ndarray
+    bounds_min: np.ndarray
+    bounds_max: np.ndarray
+    max_local_duration_s: float = 1.0
+    planar_altitude_m: float | None = None
+    sample_speed_m_s: float = 1.0
+    nn_velocity_weight_s: float = 0.3
+    goal_bias: float = 0.05
+    mission_path: str = ""
+
+    @classmethod
+    def from_mission(cls, mission, *, integrator: str = "euler", substeps: int = 1, mission_path: str = "", **overrides) -> Problem:
+        """The problem of a quadrotor mission (kinospline steering).
+
+        ``overrides`` set any other attribute (``sample_speed_m_s``, ``goal_bias``, …).
+        """
+        from flightsamp.worlds.feasibility import FeasibilityChecker
+
+        if mission.system != "quadrotor" or mission.steering.kind != "kinospline":
+            raise ValueError(f"mission {mission.name}: the planners support quadrotor missions with kinospline steering, got "
+                             f"{mission.system} with {mission.steering.kind}")
+        if len(mission.list_d) != 2:
+            raise ValueError(f"mission {mission.name}: the planners connect a start and a goal, got {len(mission.list_d)} states")
+        cl = quadrotor_lee(uncertainty=mission.uncertainty, nominal=mission.params, gains=mission.controller_gains(),
+                           integrator=integrator, substeps=substeps)
+        limits = np.ascontiguousarray([mission.steering.limits[a] for a in AXES], dtype=float)
+        kw = dict(
+            max_local_duration_s=mission.planner.max_local_length,
+            planar_altitude_m=mission.planner.fixed_altitude_m,
+            goal_bias=mission.planner.goal_bias,
+        )
+        kw.update(overrides)
+        checker = FeasibilityChecker.from_mission(mission)
+        return cls(mission, cl, checker, limits, float(mission.dt_s), desired_to_state(mission.start.q_d),
+                   desired_to_state(mission.goal.q_d), np.asarray(mission.world.bounds_min_m, dtype=float),
+                   np.asarray(mission.world.bounds_max_m, dtype=float), mission_path=mission_path, **kw)
+
+    def close(self) -> None:
+        self.checker.close()
+
+    def __enter__(self) -> Problem:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def goal_sample(self) -> np.ndarray:
+        return state_to_desired(self.goal)
+
+    @property
+    def root_conditions(self) -> SensitivityConditions:
+        """S₀ of the root: the quadrotor on the start state, zero sensitivity."""
+        return self.closed_loop.initial_conditions(DesiredTrajectory(state_to_desired(self.start)[None, :], self.dt_s, _DL))
+
+    @property
+    def n_embedding(self) -> int:
+        return 6
+
+    def embed(self, s: np.ndarray) -> np.ndarray:
+        """Nearest-neighbour coordinates [x, y, z, τ v_x, τ v_y, τ v_z] of a state (4, 3)."""
+        return np.concatenate([s[:3, 0], self.nn_velocity_weight_s * s[:3, 1]])
+
+    @property
+    def state_dimension(self) -> int:
+        """Dimension d of the sampled space (positions and velocities; 4 when planar)."""
+        return 4 if self.planar_altitude_m is not None else 6
+
+    def is_goal(self, s: np.ndarray, tol: float = 1e-6) -> bool:
+        return bool(np.max(np.abs(s[:3] - self.goal[:3])) < tol)
+
+    def sample_state(self, rng: np.random.Generator) -> np.ndarray:
+        """A random state: position uniform in the bounds, velocity uniform in ±sample_speed, zero acceleration,
+        the start's yaw (kept constant)."""
+        s = np.zeros((4, 3))
+        s[:3, 0] = rng.uniform(self.bounds_min, self.bounds_max)
+        s[:3, 1] = rng.uniform(-self.sample_speed_m_s, self.sample_speed_m_s, 3)
+        s[3, 0] = self.start[3, 0]
+        return self.project(s)
+
+    def sample_near(self, rng: np.random.Generator, center: np.ndarray, radius_m: float) -> np.ndarray:
+        """A random state whose position is uniform in the ball of ``radius_m`` around ``center``'s, clipped to the
+        bounds (SST's Sample(q, d_max))."""
+        s = self.sample_state(rng)
+        d = rng.standard_normal(3)
+        d *= radius_m * rng.random() ** (1 / 3) / max(np.linalg.norm(d), 1e-12)
+        s[:3, 0] = np.clip(center[:3, 0] + d, self.bounds_min, self.bounds_max)
+        return self.project(s)
+
+    def project(self, s: np.ndarray) -> np.ndarray:
+        if self.planar_altitude_m is not None:
+            s[2] = (self.planar_altitude_m, 0.0, 0.0)
+        return s
+
+    # ------------------------------------------------------------------ steering
+    def steer_goal(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The goal handed to the kinospline: yaw moved by 2π k next to the start's, planar altitude kept."""
+        g = np.array(goal, dtype=float)
+        g[3, 0] = start[3, 0] + float(kinospline.wrap_angle(g[3, 0] - start[3, 0]))
+        return self.project(g)
+
+    def steer(self, start: np.ndarray, goal: np.ndarray, *, truncate: bool = True, exact: bool = False,
+              max_duration: float | None = None, terminal: bool = False) -> Segment | None:
+        """The local trajectory from ``start`` towards ``goal``, sampled; None if the steering fails.
+
+        truncate : cut at ``max_local_duration_s`` (tree extension); exact : return None unless the goal is reached
+        within that duration (connection and rewiring); terminal : append the goal sample (edge into the goal).
+        """
+        g = self.steer_goal(start, goal)
+        lim = self.max_local_duration_s if max_duration is None else max_duration
+        if exact and self.duration_lower_bound(start, g) > lim + 1e-9:
+            return None
+        try:
+            sp = kinospline.steer(np.ascontiguousarray(start), g, self.limits)
+        except ValueError:
+            return None
+        dur = sp.duration
+        if exact and dur > lim + 1e-12:
+            return None
+        if truncate and dur > lim:
+            sp = sp.truncated(lim)
+            dur = lim
+            terminal = False
+        if not dur > 1e-9:
+            return None
+        return build_segment(start, g, self.limits, dur, self.dt_s, self.goal_sample if terminal else None, spline=sp)
+
+    def duration_lower_bound(self, start: np.ndarray, goal: np.ndarray) -> float:
+        """A lower bound of the kinospline duration from ``start`` to ``goal``, s: on every axis |Δv| ≤ a_max T,
+        |Δx| ≤ v_max T and |Δx| ≤ |v₀| T + a_max T²/2 (|a| ≤ a_max). Lets the optimal planners skip steers that cannot
+        be exact within the maximum local duration or cannot lower a duration cost."""
+        v = self.limits[:, 0]
+        a = self.limits[:, 1]
+        dx = np.abs(goal[:, 0] - start[:, 0])
+        v0 = np.abs(start[:, 1])
+        t_v = np.abs(goal[:, 1] - start[:, 1]) / a
+        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
+        return float(max(t_v.max(), t_x.max(), (dx / v).max()))
+
+    # ------------------------------------------------------------------ checks
+    def tubes(self, desired: DesiredTrajectory, S0: SensitivityConditions, store_sensitivity: bool = False) -> TubeResult:
+        return self.closed_loop.tubes(desired, S0, store_sensitivity=store_sensitivity)
+
+    def robust_check(self, res: TubeResult):
+        """IsRobust: inputs u_n ± r_u within limits, position tube inside bounds and free of obstacles."""
+        return self.checker.check(res.q_n, res.r_pos, res.u_n, res.r_u)
+
+    def plain_check(self, desired: DesiredTrajectory):
+        """Vanilla collision/bounds check of the desired trajectory (flat states, no tubes, no inputs)."""
+        return self.checker.check_states(flat_states(desired.samples, self.mission.params.g))
+
+
+# ----------------------------------------------------------------------------------------------- result
+@dataclass(frozen=True)
+class PlanResult:
+    """What a planner returns.
+
+    Attributes
+    ----------
+    status : PlanStatus
+    planner : str                   registry name (``"sarrt_star"``).
+    message : str                   one line (why there is no solution, or a summary).
+    segments : tuple of Segment     root to goal (empty without a solution).
+    desired : DesiredTrajectory or None   the concatenated samples (t0 = 0).
+    tubes : TubeResult or None      nominal q_n, u_n and tubes r_q, r_u of ``desired`` from the root conditions.
+    cost : dict                     ``duration_s`` (Σ segment durations), ``sensitivity_m2s`` (eq. 4.2 on the position
+                                    block of Π W Πᵀ, p = 8), ``objective`` (the planner's own cost) and its name.
+    robust : bool or None           whether the whole plan passes the robust check.
+    stats : PlanStats
+    options : dict                  planner options used.
+    """
+
+    status: PlanStatus
+    planner: str
+    message: str
+    segments: tuple = ()
+    desired: DesiredTrajectory | None = None
+    tubes: TubeResult | None = None
+    cost: dict = field(default_factory=dict)
+    robust: bool | None = None
+    stats: PlanStats = field(default_factory=PlanStats)
+    options: dict = field(default_factory=dict)
+
+    @property
+    def solved(self) -> bool:
+        return self.status is PlanStatus.SOLVED
+
+
+class Planner(ABC):
+    """A planner on a :class:`Problem`. Subclasses set ``name`` and implement :meth:`_solve`.
+
+    Parameters
+    ----------
+    problem : Problem
+    cost : Cost             objective (default: duration).
+    options : planner options (documented per planner).
+    """
+
+    name = "planner"
+    robust = False
+    optimal = False
+
+    def __init__(self, problem: Problem, cost=None, **options):
+        from flightsamp.planning.costs import DurationCost
+
+        self.problem = problem
+        self.cost = cost if cost is not None else DurationCost()
+        unknown = set(options) - set(self.default_options())
+        if unknown:
+            raise ValueError(f"{self.name}: unknown options {sorted(unknown)}; known: {sorted(self.default_options())}")
+        self.options = {**self.default_options(), **options}
+        if self.cost.needs_tubes and not self.robust:
+            raise ValueError(f"{self.name} is a vanilla planner: its cost cannot need tubes ({self.cost.name})")
+
+    @classmethod
+    def default_options(cls) -> dict:
+        return {}
+
+    def solve(self, rng: np.random.Generator, stop: StopCondition | None = None) -> PlanResult:
+        """Plan from the problem's start to its goal; deterministic for a given ``rng`` state when the run is not
+        stopped by its time limit."""
+        stop = stop or StopCondition()
+        if not self.optimal:
+            stop = StopCondition(stop.max_iterations, stop.time_limit_s, None, True)
+        self.stats = PlanStats()
+        self.timer = PhaseTimer()
+        self._t_start = time.perf_counter()
+        segments, message = self._solve(rng, stop)
+        self.stats.wall_time_s = time.perf_counter() - self._t_start
+        self.stats.phase_times_s = dict(self.timer.times)
+        return finish_result(self.problem, self.name, segments, message, self.stats, self.cost, self.options)
+
+    @abstractmethod
+    def _solve(self, rng: np.random.Generator, stop: StopCondition) -> tuple[list | None, str]:
+        """Returns (segments or None, one-line message)."""
+
+    # ------------------------------------------------------------------ helpers for subclasses
+    def elapsed(self) -> float:
+        return time.perf_counter() - self._t_start
+
+    def out_of_budget(self, stop: StopCondition) -> bool:
+        if stop.max_iterations is not None and self.stats.iterations >= stop.max_iterations:
+            return True
+        return stop.time_limit_s is not None and self.elapsed() >= stop.time_limit_s
+
+    def record_solution(self, cost: float, stop: StopCondition, previous: float) -> bool:
+        """Book an improving solution; True when the run should stop (first solution wanted, or converged)."""
+        st = self.stats
+        st.solutions += 1
+        if st.first_solution_iteration is None:
+            st.first_solution_iteration = st.iterations
+            st.first_solution_time_s = self.elapsed()
+        st.cost_history.append((st.iterations, self.elapsed(), cost))
+        if stop.first_solution:
+            return True
+        if stop.cost_convergence is not None and math.isfinite(previous):
+            return (previous - cost) < stop.cost_convergence * abs(previous)
+        return False
+
+
+def finish_result(problem: Problem, name: str, segments, message: str, stats: PlanStats, cost, options) -> PlanResult:
+    """Assemble a :class:`PlanResult`: tubes of the whole path from the root, costs, robust flag."""
+    if not segments:
+        return PlanResult(PlanStatus.NO_SOLUTION, name, message, stats=stats, options=dict(options))
+    from flightsamp.planning.costs import path_costs
+
+    desired = concatenate(segments)
+    res = problem.tubes(desired, problem.root_conditions, store_sensitivity=True)
+    robust = problem.robust_check(res).feasible
+    costs = path_costs(problem, segments, res)
+    costs["objective_name"] = cost.name
+    costs["objective"] = costs[cost.key]
+    return PlanResult(PlanStatus.SOLVED, name, message, tuple(segments), desired, res, costs, robust, stats, dict(options))

@@ -1,0 +1,96 @@
+"""``flightsamp plan MISSION.toml --planner NAME --seed N --time-limit S -o PLAN.json`` (edge module).
+
+Exit codes: 0 plan written, 1 no solution within the budget (one line on stderr; ``--stats`` still written),
+2 bad input (unreadable mission, unknown planner or option).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def add_plan_parser(subparsers) -> None:
+    p = subparsers.add_parser("plan", help="plan a robust trajectory for a mission and write a plan file")
+    p.add_argument("mission", help="mission file (.toml)")
+    p.add_argument("--planner", help="planner name (default: the mission's [planner] algorithm)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the mission's, else 0)")
+    p.add_argument("--time-limit", type=float, default=None, help="wall-clock budget, s (default: the mission's)")
+    p.add_argument("--max-iterations", type=int, default=None, help="iteration budget (runs stopped by it are reproducible)")
+    p.add_argument("--cost", choices=("duration", "sensitivity"), default=None,
+                   help="objective (default: duration; sensitivity for sasst_star)")
+    p.add_argument("--cost-convergence", type=float, default=None, help="relative improvement that stops optimal planners")
+    p.add_argument("--integrator", choices=("euler", "rk4"), default="euler")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="planner option (repeatable)")
+    p.add_argument("-o", "--output", help="plan file to write (JSON)")
+    p.add_argument("--stats", metavar="FILE", help="write the run's stats (times included) as JSON")
+    p.add_argument("-q", "--quiet", action="store_true")
+
+
+def _parse_option(text: str):
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ValueError(f"--option {text!r}: expected KEY=VALUE")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def run_plan(args) -> int:
+    import numpy as np
+
+    from flightsamp.planning.base import Problem, StopCondition
+    from flightsamp.planning.costs import make_cost
+    from flightsamp.planning.plan_file import write_plan
+    from flightsamp.planning.registry import planner_class
+    from flightsamp.worlds import MissionError, load_mission
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as e:
+        print(f"flightsamp plan: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    name = args.planner or mission.planner.algorithm
+    try:
+        cls = planner_class(name)
+        options = dict(_parse_option(o) for o in args.option)
+        cost_name = args.cost or ("sensitivity" if name == "sasst_star" else "duration")
+        cost = make_cost(cost_name)
+        for v, label in ((args.time_limit, "--time-limit"), (args.cost_convergence, "--cost-convergence")):
+            if v is not None and not v > 0:
+                raise ValueError(f"{label} must be positive")
+        if args.max_iterations is not None and args.max_iterations < 1:
+            raise ValueError("--max-iterations must be at least 1")
+        problem = Problem.from_mission(mission, integrator=args.integrator, mission_path=str(args.mission))
+    except ValueError as e:
+        print(f"flightsamp plan: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    seed = mission.planner.seed if args.seed is None else args.seed
+    time_limit = mission.planner.time_limit_s if args.time_limit is None else args.time_limit
+    conv = mission.planner.cost_convergence if args.cost_convergence is None else args.cost_convergence
+    stop = StopCondition(max_iterations=args.max_iterations, time_limit_s=time_limit, cost_convergence=conv)
+    with problem:
+        try:
+            planner = cls(problem, cost=cost, **options)
+        except (ValueError, TypeError) as e:
+            print(f"flightsamp plan: {e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        result = planner.solve(np.random.default_rng(seed), stop)
+        if args.stats:
+            Path(args.stats).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.stats).write_text(json.dumps({"planner": name, "seed": seed, "status": result.status.name,
+                                                    "message": result.message, **result.stats.as_dict()}, indent=2))
+        if not result.solved:
+            print(f"flightsamp plan: no solution: {result.message}", file=sys.stderr)
+            return EXIT_NO_RESULT
+        if args.output:
+            write_plan(args.output, result, problem, seed=seed, mission_path=str(args.mission))
+    if not args.quiet:
+        c = result.cost
+        print(f"{name} (seed {seed}): {result.message}; duration {c['duration_s']:.3f} s, sensitivity {c['sensitivity_m2s']:.4g} m² s, "
+              f"robust {result.robust}, {result.stats.wall_time_s:.2f} s" + (f" -> {args.output}" if args.output else ""))
+    return EXIT_OK

@@ -1,0 +1,28 @@
+"""Planners by name (the CLI edge's registry; library code passes classes explicitly)."""
+
+from __future__ import annotations
+
+import importlib
+
+#: name → (module, class) of every planner ``flightsamp plan --planner`` knows.
+PLANNERS = {
+    "rrt": ("flightsamp.planning.rrt", "RRT"),
+    "rrt_star": ("flightsamp.planning.rrt_star", "RRTStar"),
+    "sarrt": ("flightsamp.planning.sarrt", "SARRT"),
+    "sarrt_star": ("flightsamp.planning.sarrt", "SARRTStar"),
+    "lazy_sarrt": ("flightsamp.planning.lazy", "LazySARRT"),
+    "lazy_sarrt_star": ("flightsamp.planning.lazy", "LazySARRTStar"),
+    "decoupled": ("flightsamp.planning.shortcut", "Decoupled"),
+    "sst_star": ("flightsamp.planning.sst", "SSTStar"),
+    "sasst_star": ("flightsamp.planning.sasst", "SASSTStar"),
+    "randup_rrt": ("flightsamp.planning.randup", "RandUPRRT"),
+}
+
+
+def planner_class(name: str):
+    """The planner class registered as ``name``; ValueError listing the known names otherwise."""
+    try:
+        mod, cls = PLANNERS[name]
+    except KeyError:
+        raise ValueError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}") from None
+    return getattr(importlib.import_module(mod), cls)

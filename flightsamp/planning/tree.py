@@ -1,0 +1,299 @@
+"""Tree, nodes and nearest neighbours shared by the tree planners (§4.1).
+
+A :class:`Node` carries its kinospline state, its incoming :class:`~flightsamp.planning.base.Segment`, its cost
+from the root and, for robust planners, the sensitivity conditions S_F at the end of its incoming edge (§4.1):
+the S₀ its outgoing edges start from. :class:`NearestNeighbors` is a scipy ``cKDTree`` over the embedding
+[x, τ v] rebuilt in batches (new points wait in a small brute-force buffer until the next rebuild); removed nodes
+stay in it and are filtered out by the caller's predicate.
+
+:class:`TreePlanner` holds the edge machinery every tree planner uses: steer, check (plain, robust or by
+particles), edge cost, all timed per phase.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from flightsamp.planning.base import Planner, Segment
+
+
+class Node:
+    """A tree node.
+
+    Attributes
+    ----------
+    id : int                index in the tree (and in the nearest-neighbour structure).
+    state : ndarray (4, 3)  kinospline state.
+    parent : Node or None;  children : list of Node.
+    segment : Segment or None   incoming edge.
+    edge_cost, cost : float     cost of the incoming edge; cost from the root.
+    cond : SensitivityConditions or None   S_F of the incoming edge (robust planners; the root's S₀).
+    payload : object        planner data (RandUP particles).
+    is_goal : bool          the node is the goal (its edge ends with the goal sample; never a parent).
+    alive, connected : bool removed nodes are dead; lazy reconnection detaches subtrees for a while.
+    collide : set of int    ids of parents found non-robust for this node (LazySAMP's Q_collide).
+    """
+
+    __slots__ = ("id", "state", "parent", "children", "segment", "edge_cost", "cost", "cond", "payload", "is_goal", "alive",
+                 "connected", "collide", "tubes")
+
+    def __init__(self, id, state, parent=None, segment=None, edge_cost=0.0, cost=0.0, cond=None, payload=None, is_goal=False):
+        self.id = id
+        self.state = state
+        self.parent = parent
+        self.children = []
+        self.segment = segment
+        self.edge_cost = edge_cost
+        self.cost = cost
+        self.cond = cond
+        self.payload = payload
+        self.is_goal = is_goal
+        self.alive = True
+        self.connected = True
+        self.collide = set()
+        self.tubes = None
+
+    def __repr__(self):
+        return f"Node({self.id}, cost={self.cost:.4g}, goal={self.is_goal})"
+
+
+class NearestNeighbors:
+    """k-nearest and radius queries over points added one by one (cKDTree rebuilt in batches)."""
+
+    def __init__(self, dim: int, capacity: int = 1024):
+        self.points = np.empty((capacity, dim))
+        self.n = 0
+        self.n_kd = 0
+        self.kd = None
+        self.rebuilds = 0
+
+    def add(self, x: np.ndarray) -> int:
+        if self.n == len(self.points):
+            self.points = np.vstack([self.points, np.empty_like(self.points)])
+        self.points[self.n] = x
+        self.n += 1
+        if self.n - self.n_kd > max(128, self.n_kd // 8):
+            self.kd = cKDTree(self.points[: self.n].copy())
+            self.n_kd = self.n
+            self.rebuilds += 1
+        return self.n - 1
+
+    def _candidates(self, x, kq):
+        d_list, i_list = [], []
+        if self.n_kd:
+            d, i = self.kd.query(x, k=min(kq, self.n_kd))
+            d_list.append(np.atleast_1d(d))
+            i_list.append(np.atleast_1d(i))
+        if self.n > self.n_kd:
+            p = self.points[self.n_kd : self.n]
+            d_list.append(np.sqrt(np.sum((p - x) ** 2, axis=1)))
+            i_list.append(np.arange(self.n_kd, self.n))
+        d = np.concatenate(d_list)
+        i = np.concatenate(i_list)
+        order = np.lexsort((i, d))  # ties broken by index: deterministic
+        return d[order], i[order]
+
+    def nearest(self, x: np.ndarray, k: int, accept) -> list[int]:
+        """Up to ``k`` indices accepted by ``accept(i)``, nearest first."""
+        kq = k + 8
+        while True:
+            d, idx = self._candidates(x, kq)
+            out = [int(i) for i in idx if accept(int(i))][:k]
+            if len(out) >= k or kq >= self.n_kd:
+                return out
+            kq *= 4
+
+    def within(self, x: np.ndarray, r: float, accept) -> list[int]:
+        """Accepted indices within distance ``r``, nearest first."""
+        idx = []
+        if self.n_kd:
+            idx.extend(self.kd.query_ball_point(x, r))
+        if self.n > self.n_kd:
+            p = self.points[self.n_kd : self.n]
+            idx.extend((np.flatnonzero(np.sum((p - x) ** 2, axis=1) <= r * r) + self.n_kd).tolist())
+        idx = [int(i) for i in idx if accept(int(i))]
+        d = np.sqrt(np.sum((self.points[idx] - x) ** 2, axis=1)) if idx else np.zeros(0)
+        return [idx[j] for j in np.lexsort((np.array(idx), d))] if idx else []
+
+
+def subtree(node: Node) -> list[Node]:
+    """``node`` and its descendants, breadth first."""
+    out, q = [], deque([node])
+    while q:
+        n = q.popleft()
+        out.append(n)
+        q.extend(n.children)
+    return out
+
+
+def path_to(node: Node) -> list[Node]:
+    """Root … node."""
+    out = []
+    while node is not None:
+        out.append(node)
+        node = node.parent
+    return out[::-1]
+
+
+class TreePlanner(Planner):
+    """Tree bookkeeping and the edge machinery of the tree planners.
+
+    Options (all planners built on it): ``goal_bias`` (None: the problem's), ``k_nearest`` (None: k_RRG log n for
+    the optimal planners).
+    """
+
+    check_mode = "plain"  # "plain", "robust" or "particles"
+
+    @classmethod
+    def default_options(cls) -> dict:
+        return {"goal_bias": None, "k_nearest": None}
+
+    # ------------------------------------------------------------------ tree
+    def init_tree(self) -> Node:
+        p = self.problem
+        self.nodes: list[Node] = []
+        self.nn = NearestNeighbors(p.n_embedding)
+        self.goal_nodes: list[Node] = []
+        root = Node(0, p.start.copy(), cond=p.root_conditions, payload=self.root_payload())
+        self._add(root)
+        return root
+
+    def root_payload(self):
+        return None
+
+    def _add(self, node: Node) -> Node:
+        node.id = len(self.nodes)
+        self.nodes.append(node)
+        with self.timer("nn"):
+            self.nn.add(self.problem.embed(node.state))
+        if node.is_goal:
+            self.goal_nodes.append(node)
+        return node
+
+    def add_node(self, parent: Node, state, segment: Segment, edge_cost: float, cond, payload, tubes, is_goal: bool) -> Node:
+        with self.timer("tree"):
+            n = Node(-1, state, parent, segment, edge_cost, parent.cost + edge_cost, cond, payload, is_goal)
+            n.tubes = tubes
+            parent.children.append(n)
+        return self._add(n)
+
+    def parent_ok(self, node: Node | None = None):
+        """Predicate on node ids: alive, connected, not a goal, not a known non-robust parent of ``node``."""
+        nodes = self.nodes
+        bad = node.collide if node is not None else ()
+        return lambda i: (n := nodes[i]).alive and n.connected and not n.is_goal and i not in bad
+
+    def k_near(self, n_nodes: int) -> int:
+        k = self.options.get("k_nearest")
+        if k:
+            return int(k)
+        d = self.problem.state_dimension
+        return max(2, int(math.ceil(math.e * (1.0 + 1.0 / d) * math.log(max(n_nodes, 2)))))
+
+    def nearest(self, state, k: int, accept) -> list[Node]:
+        with self.timer("nn"):
+            return [self.nodes[i] for i in self.nn.nearest(self.problem.embed(state), k, accept)]
+
+    def sample(self, rng) -> tuple[np.ndarray, bool]:
+        gb = self.options.get("goal_bias")
+        gb = self.problem.goal_bias if gb is None else gb
+        with self.timer("sampling"):
+            if rng.random() < gb:
+                return self.problem.goal.copy(), True
+            return self.problem.sample_state(rng), False
+
+    def best_goal(self) -> Node | None:
+        best = None
+        for g in self.goal_nodes:
+            if g.alive and g.connected and (best is None or g.cost < best.cost):
+                best = g
+        return best
+
+    # ------------------------------------------------------------------ edges
+    def steer(self, start, goal, **kw) -> Segment | None:
+        with self.timer("steer"):
+            return self.problem.steer(start, goal, **kw)
+
+    def check_edge(self, parent: Node, seg: Segment):
+        """IsRobust / CollisionFree of one edge from ``parent``: (ok, S_F or None, payload, tubes, edge cost)."""
+        p = self.problem
+        st = self.stats
+        if self.check_mode == "robust":
+            with self.timer("tubes"):
+                res = p.tubes(seg.desired, parent.cond, store_sensitivity=self.cost.needs_tubes)
+            st.tube_calls += 1
+            with self.timer("collision"):
+                ok = p.robust_check(res).feasible
+            st.checks += 1
+            if not ok:
+                return False, None, None, None, math.inf
+            with self.timer("cost"):
+                c = self.cost.edge(seg, res)
+            return True, res.final, None, res, c
+        if self.check_mode == "particles":
+            ok, payload = self.check_particles(parent, seg)
+            if not ok:
+                return False, None, None, None, math.inf
+            with self.timer("cost"):
+                c = self.cost.edge(seg, None)
+            return True, None, payload, None, c
+        with self.timer("collision"):
+            ok = p.plain_check(seg.desired).feasible
+        st.checks += 1
+        if not ok:
+            return False, None, None, None, math.inf
+        with self.timer("cost"):
+            c = self.cost.edge(seg, None)
+        return True, None, None, None, c
+
+    def check_particles(self, parent: Node, seg: Segment):
+        raise NotImplementedError
+
+    def path_segments(self, node: Node) -> list[Segment]:
+        return [n.segment for n in path_to(node)[1:]]
+
+    def finish_stats(self) -> None:
+        self.stats.nodes = sum(1 for n in self.nodes if n.alive)
+        self.stats.extra["nn_rebuilds"] = self.nn.rebuilds
+
+    # ------------------------------------------------------------------ subtree updates after a rewire
+    def stage_subtree(self, node: Node, new_parent: Node, seg: Segment, edge_cost: float, cond, tubes):
+        """New (cost, cond, tubes, edge cost) for ``node`` under ``new_parent`` and every descendant (robust planners
+        re-solve the ODEs of each child edge and re-check it, §4.1.2); None if a descendant is no longer robust."""
+        staged = {node.id: (new_parent.cost + edge_cost, cond, tubes, edge_cost)}
+        if self.check_mode != "robust" and not self.cost.needs_tubes:
+            # costs shift; nothing else changes
+            delta = staged[node.id][0] - node.cost
+            for n in subtree(node)[1:]:
+                staged[n.id] = (n.cost + delta, n.cond, n.tubes, n.edge_cost)
+            return staged
+        p = self.problem
+        for n in subtree(node)[1:]:
+            pc = staged[n.parent.id]
+            with self.timer("tubes"):
+                res = p.tubes(n.segment.desired, pc[1], store_sensitivity=self.cost.needs_tubes)
+            self.stats.tube_calls += 1
+            with self.timer("collision"):
+                ok = p.robust_check(res).feasible
+            self.stats.checks += 1
+            if not ok:
+                return None
+            with self.timer("cost"):
+                ec = self.cost.edge(n.segment, res)
+            staged[n.id] = (pc[0] + ec, res.final, res, ec)
+        return staged
+
+    def commit_rewire(self, node: Node, new_parent: Node, seg: Segment, staged) -> None:
+        with self.timer("tree"):
+            if node.parent is not None:
+                node.parent.children.remove(node)
+            node.parent = new_parent
+            new_parent.children.append(node)
+            node.segment = seg
+            for n in subtree(node):
+                n.cost, n.cond, n.tubes, n.edge_cost = staged[n.id]
+        self.stats.rewires += 1
