@@ -145,6 +145,9 @@ def build_parser() -> argparse.ArgumentParser:
     from flightsamp.worlds.cli import add_mission_parser
 
     add_mission_parser(sub)
+    from flightsamp.planning.cli import add_plan_parser
+
+    add_plan_parser(sub)
     return parser
 
 
@@ -157,6 +160,10 @@ def main(argv=None) -> int:
         from flightsamp.worlds.cli import run_mission
 
         return run_mission(args)
+    if args.command == "plan":
+        from flightsamp.planning.cli import run_plan
+
+        return run_plan(args)
     parser.print_help()
     return EXIT_BAD_INPUT
 
