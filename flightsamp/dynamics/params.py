@@ -15,10 +15,23 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-#: Every quadrotor parameter that may be declared uncertain, in the thesis's order (§3.2.2.1).
+#: The quadrotor's model parameters that may be declared uncertain, in the thesis's order (§3.2.2.1).
 QUADROTOR_UNCERTAIN_NAMES = ("m", "x_cx", "x_cy", "x_cz", "J_x", "J_y", "J_z", "k_f", "k_tau")
+#: Constant external disturbances (beyond the thesis, its future work §7.2): force on the CoM (N, world
+#: ENU), torque (N m, body FLU) and a linear drag coefficient (N s/m, force −c_drag v on the CoM).
+QUADROTOR_DISTURBANCE_NAMES = ("f_ext_x", "f_ext_y", "f_ext_z", "tau_ext_x", "tau_ext_y", "tau_ext_z", "c_drag")
+#: Initial-state offsets of the quadrotor: position (m, world), velocity (m/s, world), attitude (rad, small
+#: rotations about the body FLU axes) and angular rate (rad/s, body). Their nominal value is 0.
+QUADROTOR_INITIAL_OFFSET_NAMES = ("x0", "y0", "z0", "vx0", "vy0", "vz0", "roll0", "pitch0", "yaw0", "wx0", "wy0", "wz0")
+#: Every uncertainty source of the quadrotor.
+QUADROTOR_UNCERTAIN_SOURCES = QUADROTOR_UNCERTAIN_NAMES + QUADROTOR_DISTURBANCE_NAMES + QUADROTOR_INITIAL_OFFSET_NAMES
 #: Every differential-drive parameter that may be declared uncertain (§3.2.1.1).
 DIFF_DRIVE_UNCERTAIN_NAMES = ("r", "d")
+#: Initial-state offsets of the differential drive: position (m) and heading (rad).
+DIFF_DRIVE_INITIAL_OFFSET_NAMES = ("x0", "y0", "theta0")
+DIFF_DRIVE_UNCERTAIN_SOURCES = DIFF_DRIVE_UNCERTAIN_NAMES + DIFF_DRIVE_INITIAL_OFFSET_NAMES
+#: Names that are initial-state offsets (not model parameters), for either system.
+INITIAL_OFFSET_NAMES = frozenset(QUADROTOR_INITIAL_OFFSET_NAMES + DIFF_DRIVE_INITIAL_OFFSET_NAMES)
 
 
 class _Vectorisable:
@@ -60,6 +73,12 @@ class QuadrotorParams(_Vectorisable):
         Arm length (O_B to each rotor axis), m.
     g : float
         Gravity, m/s² (acts along −z of world ENU).
+    f_ext_x, f_ext_y, f_ext_z : float
+        Constant external force on the CoM, N, world ENU (0: the thesis's model).
+    tau_ext_x, tau_ext_y, tau_ext_z : float
+        Constant external torque, N m, body FLU.
+    c_drag : float
+        Linear drag coefficient, N s/m: force −c_drag v (v of O_B, world) on the CoM.
     """
 
     m: float = 1.113
@@ -73,15 +92,29 @@ class QuadrotorParams(_Vectorisable):
     k_tau: float = 1e-5 / 5.9e-4
     l: float = 0.23
     g: float = 9.81
+    f_ext_x: float = 0.0
+    f_ext_y: float = 0.0
+    f_ext_z: float = 0.0
+    tau_ext_x: float = 0.0
+    tau_ext_y: float = 0.0
+    tau_ext_z: float = 0.0
+    c_drag: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("m", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g"):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"quadrotor parameter {name} must be positive and finite, got {v}")
-        for name in ("x_cx", "x_cy", "x_cz"):
+        for name in ("x_cx", "x_cy", "x_cz", *QUADROTOR_DISTURBANCE_NAMES):
             if not np.isfinite(getattr(self, name)):
                 raise ValueError(f"quadrotor parameter {name} must be finite")
+        if self.c_drag < 0:
+            raise ValueError(f"quadrotor parameter c_drag must be non-negative, got {self.c_drag}")
+
+    @property
+    def has_disturbances(self) -> bool:
+        """True when any external force, torque or drag is non-zero."""
+        return any(getattr(self, n) != 0.0 for n in QUADROTOR_DISTURBANCE_NAMES)
 
 
 @dataclass(frozen=True)
@@ -147,11 +180,22 @@ class UncertainParameters:
         """Weight matrix W = diag(δp²) of eq. 3.5."""
         return np.diag(self.delta**2)
 
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """The model parameters among the sources (in order)."""
+        return tuple(n for n in self.names if n not in INITIAL_OFFSET_NAMES)
+
+    @property
+    def initial_offset_names(self) -> tuple[str, ...]:
+        """The initial-state offsets among the sources (in order)."""
+        return tuple(n for n in self.names if n in INITIAL_OFFSET_NAMES)
+
     @classmethod
     def relative(cls, base, names, spec) -> UncertainParameters:
         """Ranges from ``base`` (a params dataclass): a float in ``spec`` is a fraction of the nominal
-        value; a ``("abs", value)`` pair is absolute (for parameters whose nominal value is 0)."""
-        nominal = base.vector(names)
+        value; a ``("abs", value)`` pair is absolute (for parameters whose nominal value is 0, and for
+        initial-state offsets, whose nominal value is 0)."""
+        nominal = np.array([0.0 if n in INITIAL_OFFSET_NAMES else base.vector([n])[0] for n in names])
         delta = []
         for n, s, v in zip(names, spec, nominal):
             if isinstance(s, tuple):

@@ -153,15 +153,18 @@ def com_inertia_inverse(p):
     )
 
 
-def dynamics(q, u, p, M=math):
-    """q̇ = f(q, u, p) (eq. 3.16-3.17).
+def dynamics(q, u, p, M=math, disturbances: bool = True):
+    """q̇ = f(q, u, p) (eq. 3.16-3.17), plus optional constant external disturbances.
 
     Parameters
     ----------
     q : sequence of 13 scalars, layout QUADROTOR_STATE.
     u : sequence of 4 scalars, squared rotor speeds (rad/s)².
-    p : QuadrotorParams-like (attributes m, x_cx, …, g), true parameters.
+    p : QuadrotorParams-like (attributes m, x_cx, …, g, f_ext_*, tau_ext_*, c_drag), true parameters.
     M : math namespace (unused here; kept for a uniform kernel signature).
+    disturbances : include the external force f_ext − c_drag v (world, applied at the CoM) and torque
+        tau_ext (body). False drops the terms (the thesis's model; the compiled kernels use it when
+        every disturbance is zero and certain).
 
     Returns
     -------
@@ -181,6 +184,13 @@ def dynamics(q, u, p, M=math):
     Jw = (p.J_x * omega[0], p.J_y * omega[1], p.J_z * omega[2])
     gyro = cross(omega, Jw)
     tau_tot = tuple(tau[i] - m * p.g * weight_moment[i] - gyro[i] for i in range(3))
+    if disturbances:
+        f_ext_world = (p.f_ext_x - p.c_drag * pos_v[0], p.f_ext_y - p.c_drag * pos_v[1], p.f_ext_z - p.c_drag * pos_v[2])
+        f_ext = matTvec(R, f_ext_world)  # in body axes, applied at the CoM
+        f_ext_moment = cross(c, f_ext)
+        f_tot = tuple(f_tot[i] + f_ext[i] for i in range(3))
+        tau_ext = (p.tau_ext_x, p.tau_ext_y, p.tau_ext_z)
+        tau_tot = tuple(tau_tot[i] + tau_ext[i] + f_ext_moment[i] for i in range(3))
     Jc_inv = com_inertia_inverse(p)
     cf = cross(c, f_tot)
     eta = matvec(Jc_inv, (tau_tot[0] - cf[0], tau_tot[1] - cf[1], tau_tot[2] - cf[2]))

@@ -219,6 +219,12 @@ def emit(tape: Tape, outputs: list[tuple[str, object, tuple[str, ...]]], n_tan: 
                         out.append(f"d{i}_{j} = {ta}")
                     else:
                         out.append(f"d{i}_{j} = {'-' if sign == '-' else ''}{tb}")
+        elif n.op == "mul" and args[0] == args[1] and isinstance(args[0], int):  # a square: d(a²) = 2a da
+            out.append(f"{v} = {_val(args[0])} * {_val(args[0])}")
+            if n.has_tan:
+                out.append(f"t{i} = 2.0 * {_val(args[0])}")
+                for j in range(n_tan):
+                    out.append(f"d{i}_{j} = t{i} * {tan(args[0], j)}")
         elif n.op == "mul":
             out.append(f"{v} = {_val(args[0])} * {_val(args[1])}")
             if n.has_tan:

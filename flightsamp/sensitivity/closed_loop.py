@@ -22,6 +22,7 @@ import numpy as np
 from flightsamp.control.dfl import DFLGains
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import (
+    QUADROTOR_DISTURBANCE_NAMES,
     DiffDriveParams,
     QuadrotorParams,
     UncertainParameters,
@@ -203,12 +204,34 @@ class _SystemInfo:
     controller_layout: Layout | None
     input_layout: Layout
     desired_layout: Layout
+    #: initial-state offset name -> ("add", state index) or ("rot", body axis)
+    initial_offsets: dict
 
 
-_QUAD = _SystemInfo(QUADROTOR_LEE, QuadrotorParams, LeeGains, QUADROTOR_STATE, None, QUADROTOR_INPUT, QUADROTOR_DESIRED)
-_DD = _SystemInfo(
-    DIFF_DRIVE_DFL, DiffDriveParams, DFLGains, DIFF_DRIVE_STATE, DIFF_DRIVE_CONTROLLER_STATE, DIFF_DRIVE_INPUT, DIFF_DRIVE_DESIRED
+_QUAD_OFFSETS = {
+    **{n: ("add", i) for i, n in enumerate(("x0", "y0", "z0", "vx0", "vy0", "vz0"))},
+    **{n: ("rot", i) for i, n in enumerate(("roll0", "pitch0", "yaw0"))},
+    **{n: ("add", 10 + i) for i, n in enumerate(("wx0", "wy0", "wz0"))},
+}
+_QUAD = _SystemInfo(
+    QUADROTOR_LEE, QuadrotorParams, LeeGains, QUADROTOR_STATE, None, QUADROTOR_INPUT, QUADROTOR_DESIRED, _QUAD_OFFSETS
 )
+_DD = _SystemInfo(
+    DIFF_DRIVE_DFL, DiffDriveParams, DFLGains, DIFF_DRIVE_STATE, DIFF_DRIVE_CONTROLLER_STATE, DIFF_DRIVE_INPUT, DIFF_DRIVE_DESIRED,
+    {"x0": ("add", 0), "y0": ("add", 1), "theta0": ("add", 2)},
+)
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of scalar-first quaternions."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ])
 
 
 @dataclass(frozen=True)
@@ -244,10 +267,20 @@ class ClosedLoop:
             raise TypeError(f"nominal parameters must be {self.system.params_type.__name__}")
         if not isinstance(self.gains, self.system.gains_type):
             raise TypeError(f"gains must be {self.system.gains_type.__name__}")
-        for n in self.uncertainty.names:
-            if n not in self.system.spec.param_fields:
-                raise ValueError(f"unknown uncertain parameter {n!r} for {self.system.spec.name}")
-        object.__setattr__(self, "nominal", self.nominal.with_values(self.uncertainty.names, self.uncertainty.nominal))
+        unc = self.uncertainty
+        for n in unc.names:
+            if n not in self.system.spec.param_fields and n not in self.system.initial_offsets:
+                raise ValueError(
+                    f"unknown uncertain parameter {n!r} for {self.system.spec.name}; "
+                    f"known: {self.system.spec.param_fields + tuple(self.system.initial_offsets)}"
+                )
+        # model parameters first, initial-state offsets after: the order of Π's columns
+        order = [unc.names.index(n) for n in unc.parameter_names + unc.initial_offset_names]
+        if order != list(range(unc.n)):
+            unc = UncertainParameters(tuple(unc.names[i] for i in order), unc.nominal[order], unc.delta[order])
+            object.__setattr__(self, "uncertainty", unc)
+        params = unc.parameter_names
+        object.__setattr__(self, "nominal", self.nominal.with_values(params, unc.nominal[: len(params)]))
 
     # ------------------------------------------------------------------ configuration helpers
     def with_options(self, **changes) -> ClosedLoop:
@@ -276,10 +309,16 @@ class ClosedLoop:
         return self.uncertainty.n
 
     def kernels(self, with_tangents: bool = True):
-        names = self.uncertainty.names if with_tangents else ()
-        key = ("k", names)
+        """The compiled kernels: tangents w.r.t. the model parameters, then the initial-state offsets."""
+        unc = self.uncertainty
+        names = unc.parameter_names if with_tangents else ()
+        n_extra = len(unc.initial_offset_names) if with_tangents else 0
+        options = ()
+        if self.system is _QUAD and (self.nominal.has_disturbances or any(n in QUADROTOR_DISTURBANCE_NAMES for n in unc.names)):
+            options = (("disturbances", True),)
+        key = ("k", names, n_extra, options)
         if key not in self._cache:
-            self._cache[key] = _kernels.build_kernels(self.system.spec, tuple(names))
+            self._cache[key] = _kernels.build_kernels(self.system.spec, tuple(names), n_extra, options)
         return self._cache[key]
 
     def parameter_vector(self, true_params=None, gains=None) -> np.ndarray:
@@ -300,7 +339,39 @@ class ClosedLoop:
             xi0 = np.zeros(0)
         else:
             q0, xi0 = diff_drive_state_from_desired(qd0)
-        return SensitivityConditions(q0, xi0, np.zeros((self.n_q, self.n_p)), np.zeros((self.n_xi, self.n_p)), trajectory.t0_s)
+        Pi0 = np.zeros((self.n_q, self.n_p))
+        n_par = len(self.uncertainty.parameter_names)
+        for j, name in enumerate(self.uncertainty.initial_offset_names):
+            Pi0[:, n_par + j] = self.offset_direction(q0, name)
+        return SensitivityConditions(q0, xi0, Pi0, np.zeros((self.n_xi, self.n_p)), trajectory.t0_s)
+
+    def offset_direction(self, q: np.ndarray, name: str) -> np.ndarray:
+        """∂q/∂(offset ``name``) at state q: a unit vector, or ½ ρ ⊗ [0, e_j] for a small body rotation."""
+        kind, index = self.system.initial_offsets[name]
+        d = np.zeros(self.n_q)
+        if kind == "add":
+            d[index] = 1.0
+        else:  # attitude: body-axis rotation
+            e = np.zeros(3)
+            e[index] = 0.5
+            d[6:10] = _quat_mul(q[6:10], np.array([0.0, *e]))
+        return d
+
+    def apply_offsets(self, q: np.ndarray, names, values) -> np.ndarray:
+        """The state q moved by initial-state offsets (additive; attitude ρ ⊗ exp(½ δθ))."""
+        q = np.array(q, dtype=float)
+        rot = np.zeros(3)
+        for name, v in zip(names, values):
+            kind, index = self.system.initial_offsets[name]
+            if kind == "add":
+                q[index] += v
+            else:
+                rot[index] = v
+        if np.any(rot):
+            angle = float(np.linalg.norm(rot))
+            dq = np.array([math.cos(angle / 2), *(math.sin(angle / 2) * rot / angle)])
+            q[6:10] = _quat_mul(q[6:10], dq)
+        return q
 
     def _check_traj(self, trajectory: DesiredTrajectory) -> None:
         if not isinstance(trajectory, DesiredTrajectory):
@@ -495,10 +566,16 @@ class ClosedLoop:
         B = P.shape[0]
         initial = self.initial_conditions(trajectory) if initial is None else initial
         s0, _ = self._check_conditions(initial)
-        pv = np.stack([self.parameter_vector(self.nominal.with_values(self.uncertainty.names, p), gains) for p in P])
+        unc = self.uncertainty
+        n_par = len(unc.parameter_names)
+        pv = np.stack([self.parameter_vector(self.nominal.with_values(unc.parameter_names, p[:n_par]), gains) for p in P])
+        s0b = np.broadcast_to(s0, (B, len(s0))).copy()
+        if unc.initial_offset_names:
+            for b in range(B):
+                s0b[b, : self.n_q] = self.apply_offsets(s0[: self.n_q], unc.initial_offset_names, P[b, n_par:])
         qd = np.broadcast_to(trajectory.samples, (B, *trajectory.samples.shape)).copy()
         res = self._run(
-            qd, np.full(B, len(trajectory), dtype=np.int64), trajectory.dt_s, np.broadcast_to(s0, (B, len(s0))).copy(),
+            qd, np.full(B, len(trajectory), dtype=np.int64), trajectory.dt_s, s0b,
             np.zeros((B, len(s0), 0)), pv, False, with_tangents=False,
         )
         nq = self.n_q

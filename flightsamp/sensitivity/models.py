@@ -14,10 +14,11 @@ from flightsamp.dynamics.params import DiffDriveParams, QuadrotorParams
 from flightsamp.sensitivity.kernels import KernelSpec
 
 
-def quadrotor_lee_rhs(s, qd, p, pn, k, M):
-    """Quadrotor (eq. 3.17) under the Lee controller (eq. 3.24); no controller state."""
+def quadrotor_lee_rhs(s, qd, p, pn, k, M, disturbances=False):
+    """Quadrotor (eq. 3.17) under the Lee controller (eq. 3.24); no controller state.
+    ``disturbances`` adds the external force/torque/drag terms (see quadrotor.dynamics)."""
     u = lee.lee_control(s, qd, pn, k, M)
-    return quadrotor.dynamics(s, u, p, M), u
+    return quadrotor.dynamics(s, u, p, M, disturbances), u
 
 
 def diff_drive_dfl_rhs(s, qd, p, pn, k, M):

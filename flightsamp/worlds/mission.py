@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from flightsamp.dynamics.params import (
-    DIFF_DRIVE_UNCERTAIN_NAMES,
-    QUADROTOR_UNCERTAIN_NAMES,
+    DIFF_DRIVE_UNCERTAIN_SOURCES,
+    INITIAL_OFFSET_NAMES,
+    QUADROTOR_UNCERTAIN_SOURCES,
     DiffDriveParams,
     QuadrotorParams,
     UncertainParameters,
@@ -603,7 +604,7 @@ def _read_params(t: Table | None, system: str):
 
 
 def _read_uncertainty(t: Table | None, system: str, params) -> UncertainParameters:
-    allowed = QUADROTOR_UNCERTAIN_NAMES if system == "quadrotor" else DIFF_DRIVE_UNCERTAIN_NAMES
+    allowed = QUADROTOR_UNCERTAIN_SOURCES if system == "quadrotor" else DIFF_DRIVE_UNCERTAIN_SOURCES
     if t is None:
         return chapter6_uncertainty(params) if system == "quadrotor" else diff_drive_uncertainty(params)
     preset = t.string("preset", required=False, choices=UNCERTAINTY_PRESETS)
@@ -629,7 +630,7 @@ def _read_uncertainty(t: Table | None, system: str, params) -> UncertainParamete
             raise item.error("rel", "give exactly one of rel = fraction of the nominal value, or abs = value in SI units")
         if has_rel:
             rel = item.number("rel", nonneg=True)
-            if params.vector([k])[0] == 0:
+            if k in INITIAL_OFFSET_NAMES or params.vector([k])[0] == 0:
                 raise item.error("rel", f"{k} has nominal value 0: give abs = … instead")
             spec.append(rel)
         else:

@@ -36,6 +36,11 @@ def test_hover_is_an_equilibrium():
 
 
 def _com_formulation_rhs(p, u_of_t):
+    """See below; external force (world, at the CoM, minus drag on v of O_B) and torque (body) included."""
+    return _com_rhs(p, u_of_t)
+
+
+def _com_rhs(p, u_of_t):
     """Newton–Euler about the CoM: state [p_C (world), v_C (world), quat, ω]; J_C by the parallel-axis
     theorem; each rotor force applied at its position relative to the CoM."""
     c = np.array([p.x_cx, p.x_cy, p.x_cz])
@@ -49,8 +54,10 @@ def _com_formulation_rhs(p, u_of_t):
         quat, w = x[6:10], x[10:13]
         R = Rotation.from_quat([quat[1], quat[2], quat[3], quat[0]]).as_matrix()
         forces = [np.array([0.0, 0.0, p.k_f * ui]) for ui in u]
-        F_world = R @ sum(forces) - np.array([0.0, 0.0, p.m * p.g])
-        tau_C = sum(np.cross(r - c, f) for r, f in zip(rotors, forces))
+        v_O = x[3:6] - R @ np.cross(w, c)  # velocity of O_B from that of the CoM
+        f_ext = np.array([p.f_ext_x, p.f_ext_y, p.f_ext_z]) - p.c_drag * v_O
+        F_world = R @ sum(forces) - np.array([0.0, 0.0, p.m * p.g]) + f_ext
+        tau_C = sum(np.cross(r - c, f) for r, f in zip(rotors, forces)) + np.array([p.tau_ext_x, p.tau_ext_y, p.tau_ext_z])
         tau_C = tau_C + np.array([0.0, 0.0, sum(s * p.k_f * p.k_tau * ui for s, ui in zip(quad.ROTOR_YAW_SIGNS, u))])
         wdot = J_C_inv @ (tau_C - np.cross(w, J_C @ w))
         return np.concatenate([x[3:6], F_world / p.m, quad.quat_derivative(quat, w), wdot])
@@ -58,8 +65,13 @@ def _com_formulation_rhs(p, u_of_t):
     return rhs
 
 
-def test_geometric_centre_model_equals_centre_of_mass_model():
+@pytest.mark.parametrize("disturbed", [False, True])
+def test_geometric_centre_model_equals_centre_of_mass_model(disturbed):
     p = QuadrotorParams(x_cx=0.03, x_cy=-0.02, x_cz=0.015, m=1.2, J_x=0.016, J_y=0.014, J_z=0.008)
+    if disturbed:  # wind-like force, a torque and linear drag
+        p = p.with_values(
+            ("f_ext_x", "f_ext_y", "f_ext_z", "tau_ext_x", "tau_ext_y", "tau_ext_z", "c_drag"), (0.8, -0.5, 0.3, 0.01, -0.02, 0.005, 0.4)
+        )
     hover_u = p.m * p.g / (4 * p.k_f)
 
     def u_of_t(t):  # asymmetric open-loop inputs: the vehicle rolls, pitches and yaws

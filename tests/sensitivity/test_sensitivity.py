@@ -183,3 +183,40 @@ def test_default_is_chapter6():
     cl = quadrotor_lee()
     assert cl.uncertainty.names == chapter6_uncertainty().names
     np.testing.assert_allclose(cl.uncertainty.delta, [0.07 * 1.113, 0.03, 0.03, 0.0015, 0.0015, 0.0007])
+
+
+def all_sources():
+    """Model parameters, external disturbances and initial-state offsets together (issue: honest tubes)."""
+    base = QuadrotorParams(c_drag=0.2)
+    names = ("m", "x_cx", "J_x", "f_ext_x", "f_ext_z", "tau_ext_y", "c_drag", "x0", "vy0", "roll0", "yaw0", "wz0")
+    spec = (0.07, ("abs", 0.03), 0.1, ("abs", 0.3), ("abs", 0.3), ("abs", 0.01), 0.5,
+            ("abs", 0.05), ("abs", 0.1), ("abs", 0.05), ("abs", 0.05), ("abs", 0.1))
+    return base, UncertainParameters.relative(base, names, spec)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk3"])
+def test_disturbance_and_initial_state_sensitivities_equal_finite_differences(integrator):
+    base, unc = all_sources()
+    cl = quadrotor_lee(uncertainty=unc, nominal=base, integrator=integrator)
+    assert cl.uncertainty.initial_offset_names == ("x0", "vy0", "roll0", "yaw0", "wz0")
+    traj = quadrotor_figure_eight(50)
+    res = cl.tubes(traj, store_sensitivity=True)
+    dq, _, du, _ = central_differences(cl, traj)
+    for j, name in enumerate(cl.uncertainty.names):
+        assert np.max(np.abs(res.Pi[:, :, j])) > 0, name
+        assert_close_rel(res.Pi[:, :, j], dq[j])
+        assert_close_rel(res.Theta[:, :, j], du[j])
+    # the tube starts at the initial-offset ranges instead of zero
+    np.testing.assert_allclose(res.r_q[0, 0], 0.05, rtol=1e-12)
+    np.testing.assert_allclose(res.r_q[0, 4], 0.1, rtol=1e-12)
+    assert res.r_q[0, 1] == 0.0
+
+
+def test_parameter_order_puts_model_parameters_first():
+    base, unc = all_sources()
+    shuffled = UncertainParameters(unc.names[::-1], unc.nominal[::-1], unc.delta[::-1])
+    cl = quadrotor_lee(uncertainty=shuffled, nominal=base)
+    assert cl.uncertainty.names[:7] == unc.names[:7][::-1]
+    assert set(cl.uncertainty.names[7:]) == set(unc.initial_offset_names)
+    ref = quadrotor_lee(uncertainty=unc, nominal=base).tubes(quadrotor_figure_eight(30))
+    np.testing.assert_allclose(cl.tubes(quadrotor_figure_eight(30)).r_q, ref.r_q, rtol=1e-10, atol=1e-14)

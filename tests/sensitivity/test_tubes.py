@@ -144,3 +144,24 @@ def test_bad_inputs_raise_clear_errors():
         quadrotor_lee(uncertainty=UncertainParameters(("mass",), [1.0], [0.1]))
     with pytest.raises(ValueError, match="non-zero desired speed"):
         diff_drive_dfl().tubes(DesiredTrajectory(np.zeros((5, 6)), 0.05, diff_drive_slalom(2).layout))
+
+
+def test_tubes_with_disturbances_and_initial_offsets_bound_monte_carlo():
+    from flightsamp.dynamics.params import UncertainParameters
+
+    base = QuadrotorParams(c_drag=0.2)
+    names = ("m", "x_cx", "x_cy", "J_x", "J_y", "J_z", "f_ext_x", "f_ext_y", "f_ext_z", "x0", "y0", "z0", "vx0", "vy0")
+    spec = (0.07, ("abs", 0.03), ("abs", 0.03), 0.1, 0.1, 0.1, ("abs", 0.2), ("abs", 0.2), ("abs", 0.2),
+            ("abs", 0.05), ("abs", 0.05), ("abs", 0.05), ("abs", 0.1), ("abs", 0.1))
+    cl = quadrotor_lee(uncertainty=UncertainParameters.relative(base, names, spec), nominal=base)
+    traj = quadrotor_figure_eight(100)
+    res = cl.tubes(traj)
+    sim = cl.simulate(traj, cl.uncertainty.sample_ellipsoid(np.random.default_rng(7), 300))
+    pos = res.state_layout["pos"]
+    share, worst = coverage(res.r_q[:, pos], (sim.q - res.q_n)[..., pos])
+    print(f"all sources: position share {share:.4f} worst {worst:.3f}")
+    # 14 sources: uniform draws in a 14-ball rarely reach its rim in the worst direction (measured 0.78)
+    assert share >= 0.99 and worst > 0.6
+    # the tube is wider than the parameters-only tube everywhere (more sources, same parameters)
+    only = quadrotor_lee(nominal=base).tubes(traj)
+    assert np.all(res.r_q[:, pos] >= only.r_q[:, pos] - 1e-15)
