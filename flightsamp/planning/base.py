@@ -505,8 +505,8 @@ class Planner(ABC):
         if unknown:
             raise ValueError(f"{self.name}: unknown options {sorted(unknown)}; known: {sorted(self.default_options())}")
         self.options = {**self.default_options(), **options}
-        if self.cost.needs_tubes and not self.robust:
-            raise ValueError(f"{self.name} is a vanilla planner: its cost cannot need tubes ({self.cost.name})")
+        if self.cost.needs_tubes and not getattr(self, "tube_costs", self.robust):
+            raise ValueError(f"{self.name} builds its tree without tubes: it cannot optimise the {self.cost.name} cost")
 
     @classmethod
     def default_options(cls) -> dict:

@@ -60,8 +60,7 @@ class RRTStar(TreePlanner):
         parent, seg, c, cond, payload, tubes = best
         new = self.add_node(parent, state, seg, c, cond, payload, tubes, is_goal)
         if not is_goal:
-            nodes = self.nodes
-            self.rewire(new, self.nearest(state, k, lambda i: (n := nodes[i]).alive and n.connected))
+            self.rewire(new, self.nearest(state, k, self.connected_ok()))
         return new
 
     def rewire(self, new, near) -> None:

@@ -187,6 +187,11 @@ class TreePlanner(Planner):
         bad = node.collide if node is not None else ()
         return lambda i: (n := nodes[i]).alive and n.connected and not n.is_goal and i not in bad
 
+    def connected_ok(self):
+        """Predicate on node ids: alive and connected (goal nodes included: rewiring candidates)."""
+        nodes = self.nodes
+        return lambda i: (n := nodes[i]).alive and n.connected
+
     def k_near(self, n_nodes: int) -> int:
         k = self.options.get("k_nearest")
         if k:
