@@ -37,10 +37,11 @@ from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
 from flightsamp.sensitivity.kernels import cache_dir
 from sim import rigid_body
 
-GENERATOR_VERSION = "3"
-#: LLVM fast-math flags: contraction into FMA, reciprocals, no signed zeros; *no* reassociation, whose
-#: vectorised reductions would make the results depend on the arrays' alignment (hence on the executor).
-FASTMATH = {"contract", "arcp", "nsz"}
+GENERATOR_VERSION = "4"
+#: No fast-math: reassociation, FMA contraction and reciprocals may differ between a loop's vectorised body
+#: and its alignment-dependent scalar remainder, which made results differ in the last bit between
+#: executors. Strict IEEE arithmetic keeps the same seed → the same report everywhere.
+FASTMATH = False
 
 #: Fields of the nominal-parameter vector the controller reads (QuadrotorParams order).
 PN_FIELDS = ("m", "x_cx", "x_cy", "x_cz", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g")
