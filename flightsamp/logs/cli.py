@@ -1,0 +1,267 @@
+"""CLI edge of the logs package: ``log info|recover``, ``import-genom``, ``review``, ``conformance``.
+
+``add_log_parsers(subparsers)`` adds the commands; ``run_log_command(args)`` runs one and returns its exit
+code (0 ok, 1 no result, 2 bad input with a one-line error), or ``None`` for another package's command.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
+COMMANDS = ("log", "import-genom", "review", "conformance")
+
+
+def add_log_parsers(sub) -> None:
+    lg = sub.add_parser("log", help="MCAP flight logs: info, recover")
+    lsub = lg.add_subparsers(dest="log_command", metavar="ACTION")
+    i = lsub.add_parser("info", help="channels, message counts, time span and metadata of a log")
+    i.add_argument("file")
+    i.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    r = lsub.add_parser("recover", help="rewrite an unfinished log (writer killed) as a complete MCAP file")
+    r.add_argument("file")
+    r.add_argument("-o", "--output", required=True, metavar="FIXED.mcap")
+
+    g = sub.add_parser("import-genom", help="convert a Genom3 flight folder (the thesis's real flights) into an MCAP log")
+    g.add_argument("folder", metavar="DIR")
+    g.add_argument("-o", "--output", required=True, metavar="FLIGHT.mcap")
+    g.add_argument("--mission", help="mission file for the scene (default: guessed from the folder name)")
+
+    v = sub.add_parser("review", help="rerun recording (.rrd) of a log, a Genom3 folder, a plan file or a Monte Carlo report")
+    v.add_argument("input", metavar="INPUT", help="LOG.mcap, a Genom3 flight folder, PLAN.json or a Monte Carlo report .json")
+    v.add_argument("-o", "--output", required=True, metavar="OUT.rrd")
+    v.add_argument("--spawn", action="store_true", help="also open the rerun viewer")
+    v.add_argument("--mission", help="mission file (default: the log's or plan's)")
+    v.add_argument("--delta-p", default="chapter6", help="δp for tubes recomputed when the input has none (default chapter6)")
+    v.add_argument("--no-tubes", action="store_true", help="do not recompute tubes")
+
+    c = sub.add_parser("conformance", help="share of a flight's measured samples inside the tubes of its desired trajectory")
+    c.add_argument("log", metavar="LOG.mcap", help="MCAP log (or a Genom3 flight folder)")
+    c.add_argument("--plan", metavar="PLAN.json", help="take the tubes from a plan file")
+    c.add_argument("--delta-p", help="recompute the tubes with this δp: chapter6 | chapter4-low | chapter4-high | m=7%%,x_cx=0.03,...")
+    c.add_argument("--gains", help="Lee gains as JSON {\"k_x\": [..], \"k_v\": [..], \"k_R\": [..], \"k_omega\": [..]} (default: thesis)")
+    c.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="euler")
+    c.add_argument("--start", choices=("desired", "measured"), default="desired",
+                   help="tubes start on the desired first sample (thesis) or on the measured state")
+    c.add_argument("--measured", choices=("mocap", "state"), default="mocap")
+    c.add_argument("--radius-floor", type=float, default=1e-3, help="m; smaller radii are left out of the worst ratio")
+    c.add_argument("--json", metavar="OUT.json", help="write the result as JSON")
+    c.add_argument("--plot", metavar="OUT.png", help="plot deviation against tube radius per axis")
+
+
+def _err(cmd: str, msg: str) -> int:
+    print(f"flightsamp {cmd}: {msg}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def run_log_command(args) -> int | None:
+    if getattr(args, "command", None) not in COMMANDS:
+        return None
+    try:
+        return {"log": _cmd_log, "import-genom": _cmd_import, "review": _cmd_review, "conformance": _cmd_conformance}[args.command](args)
+    except KeyboardInterrupt:
+        return EXIT_NO_RESULT
+
+
+# ------------------------------------------------------------------------------------------- log
+def _cmd_log(args) -> int:
+    from flightsamp.logs.mcap_log import LogError, format_info, log_info, recover_log
+
+    if args.log_command is None:
+        return _err("log", "choose an action: info or recover")
+    try:
+        if args.log_command == "info":
+            info = log_info(args.file)
+            print(json.dumps(info, indent=2) if args.json else format_info(info))
+            return EXIT_OK
+        res = recover_log(args.file, args.output)
+    except LogError as e:
+        return _err(f"log {args.log_command}", str(e))
+    except OSError as e:
+        return _err(f"log {args.log_command}", f"{e.filename or args.file}: {e.strerror or e}")
+    if res["messages"] == 0:
+        print(f"flightsamp log recover: {args.file}: no complete message to recover", file=sys.stderr)
+        return EXIT_NO_RESULT
+    state = "complete" if res["input_complete"] else f"unfinished, read {res['bytes_readable']} of {res['bytes']} bytes"
+    print(f"recovered {res['messages']} messages ({state}) into {res['output']}")
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------------------------------- import
+def _cmd_import(args) -> int:
+    from flightsamp.logs.genom import GenomError, import_genom
+    from flightsamp.worlds import MissionError
+
+    try:
+        res = import_genom(args.folder, args.output, mission=args.mission)
+    except (GenomError, MissionError) as e:
+        return _err("import-genom", str(e).splitlines()[0])
+    except OSError as e:
+        return _err("import-genom", f"{e.filename or args.output}: {e.strerror or e}")
+    n = sum(res["messages"].values())
+    print(f"{res['flight']}: {n} messages, reference {res['desired_duration_s']:.3f} s from {res['desired_source']}, "
+          f"span {res['time_span_s'][0]:.3f} .. {res['time_span_s'][1]:.3f} s -> {res['output']}")
+    for topic, k in res["messages"].items():
+        print(f"  {topic:<14} {k:>7}")
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------------------------------- shared
+def _load_flight(path: str):
+    """A Flight from an MCAP log or a Genom3 folder."""
+    p = Path(path)
+    if p.is_dir():
+        from flightsamp.logs.genom import read_genom_flight
+
+        return read_genom_flight(p)
+    from flightsamp.logs.flight import read_flight
+
+    return read_flight(p)
+
+
+def _mission(path: str | None, flight=None):
+    from flightsamp.worlds import load_mission
+
+    path = path or (flight.metadata.get("mission") if flight is not None else None)
+    if flight is not None and not path:
+        from flightsamp.logs.genom import guess_mission
+
+        path = guess_mission(flight.name)
+    if not path or not Path(path).is_file():
+        return None
+    return load_mission(path, check_collisions=False)
+
+
+def _plan_tubes(plan):
+    return {"time_s": plan.desired.time_s, "q_n": plan.q_n, "r_q": plan.r_q, "u_n": plan.u_n, "r_u": plan.r_u}
+
+
+def _load_plan(path: str):
+    try:
+        from flightsamp.planning.plan_file import load_plan
+    except ImportError:
+        raise ValueError("plan files need flightsamp.planning.plan_file, which this checkout does not have") from None
+    return load_plan(path)
+
+
+def _flight_plan_tubes(flight):
+    pl = flight.plan or {}
+    if flight.desired is not None and pl.get("q_n") is not None and pl.get("r_q") is not None:
+        out = {"time_s": flight.desired.time_s, "q_n": pl["q_n"], "r_q": pl["r_q"]}
+        if pl.get("u_n") is not None:
+            out["u_n"], out["r_u"] = pl["u_n"], pl.get("r_u")
+        return out
+    return None
+
+
+def _gains(text: str | None):
+    from flightsamp.control.lee import LeeGains
+
+    if not text:
+        return None
+    d = json.loads(text)
+    return LeeGains(**{k: tuple(v) for k, v in d.items()})
+
+
+# ------------------------------------------------------------------------------------------- conformance
+def _cmd_conformance(args) -> int:
+    from flightsamp.logs.conformance import conformance_plot, flight_tubes, parse_delta_p, tube_conformance
+    from flightsamp.logs.genom import GenomError
+    from flightsamp.logs.mcap_log import LogError
+
+    try:
+        flight = _load_flight(args.log)
+        if flight.desired is None:
+            print(f"flightsamp conformance: {args.log}: the log has no desired trajectory (/plan)", file=sys.stderr)
+            return EXIT_NO_RESULT
+        settings = {"measured": args.measured, "radius_floor_m": args.radius_floor}
+        tubes = None
+        if args.plan:
+            plan = _load_plan(args.plan)
+            tubes, source = _plan_tubes(plan), f"plan {args.plan}"
+        elif not args.delta_p and (tubes := _flight_plan_tubes(flight)) is not None:
+            source = "the log's plan"
+        if tubes is None:
+            unc = parse_delta_p(args.delta_p or "chapter6")
+            gains = _gains(args.gains)
+            res = flight_tubes(flight, uncertainty=unc, gains=gains, integrator=args.integrator, start=args.start)
+            tubes = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}
+            source = "recomputed"
+            settings.update({"delta_p": dict(zip(unc.names, unc.delta.tolist())), "integrator": args.integrator, "start": args.start,
+                             "gains": None if gains is None else {k: list(getattr(gains, k)) for k in gains.NAMES}})
+        c = tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=args.measured, radius_floor_m=args.radius_floor,
+                             tube_source=source, settings=settings)
+    except (LogError, GenomError, ValueError, KeyError, TypeError) as e:
+        return _err("conformance", str(e).splitlines()[0] if str(e) else type(e).__name__)
+    except OSError as e:
+        return _err("conformance", f"{e.filename or args.log}: {e.strerror or e}")
+    d = c.to_dict()
+    print(f"{d['flight']}: {d['n_samples']} {d['measured']} samples against {source} tubes")
+    print("inside per axis: " + ", ".join(f"{ax} {100 * v:.1f} %" for ax, v in d["share_inside"].items())
+          + f"; all axes {100 * d['share_inside_all']:.1f} %")
+    print(f"worst |Δ|/r {d['worst_ratio']:.2f} ({d['worst_ratio_axis']} at t = {d['worst_ratio_time_s']:.3f} s); first exit "
+          + ("never" if d["first_exit_time_s"] is None else f"at t = {d['first_exit_time_s']:.3f} s"))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(d, indent=2) + "\n")
+    if args.plot:
+        conformance_plot(c, args.plot)
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------------------------------- review
+def _cmd_review(args) -> int:
+    from flightsamp.logs.genom import GenomError
+    from flightsamp.logs.mcap_log import LogError
+    from flightsamp.logs.review import ReviewInput, conformance_markdown, write_review
+
+    p = Path(args.input)
+    try:
+        if p.suffix == ".json" and p.is_file():
+            inp = _review_json(p, args)
+        elif p.is_dir() or p.suffix == ".mcap" or p.is_file():
+            flight = _load_flight(args.input)
+            mission = _mission(args.mission, flight)
+            tubes = _flight_plan_tubes(flight)
+            text = f"# {flight.name}"
+            if tubes is None and flight.desired is not None and not args.no_tubes:
+                from flightsamp.logs.conformance import flight_tubes, parse_delta_p
+                from flightsamp.logs.review import tubes_dict
+
+                res = flight_tubes(flight, uncertainty=parse_delta_p(args.delta_p))
+                tubes = tubes_dict(res)
+            if tubes is not None and (flight.mocap is not None or flight.state is not None):
+                from flightsamp.logs.conformance import tube_conformance
+
+                meas = "mocap" if flight.mocap is not None and len(flight.mocap) else "state"
+                text = conformance_markdown(tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=meas,
+                                                             tube_source="plan" if flight.plan else "recomputed"))
+            lim = mission.input_limits if mission is not None else None
+            inp = ReviewInput(flight=flight, tubes=tubes, mission=mission, u_min=None if lim is None else lim.u_min,
+                              u_max=None if lim is None else lim.u_max, text=text, name=flight.name)
+        else:
+            return _err("review", f"{args.input}: no such file or folder")
+        counts = write_review(inp, args.output, spawn=args.spawn)
+    except (LogError, GenomError, ValueError, KeyError, TypeError) as e:
+        return _err("review", str(e).splitlines()[0] if str(e) else type(e).__name__)
+    except OSError as e:
+        return _err("review", f"{e.filename or args.input}: {e.strerror or e}")
+    print(f"wrote {args.output} ({counts['bytes']} bytes, {counts['columns']} column sends)")
+    return EXIT_OK
+
+
+def _review_json(p: Path, args):
+    """A plan file or a Monte Carlo report (told apart by their keys)."""
+    from flightsamp.logs.review import ReviewInput, monte_carlo_markdown
+
+    d = json.loads(p.read_text())
+    if isinstance(d, dict) and "success_rate" in d and "rollouts" in d:
+        mission = _mission(args.mission) if args.mission else None
+        return ReviewInput(mission=mission, text=monte_carlo_markdown(d), name=p.stem)
+    plan = _load_plan(str(p))
+    mission = _mission(args.mission or getattr(plan, "mission_path", None))
+    lim = mission.input_limits if mission is not None else None
+    return ReviewInput(desired=plan.desired, tubes=_plan_tubes(plan), mission=mission, u_min=None if lim is None else lim.u_min,
+                       u_max=None if lim is None else lim.u_max, text=f"# plan {p.name}", name=p.stem)

@@ -1,0 +1,494 @@
+"""Crash-safe MCAP logs: writing, reading (complete or unfinished files), ``info`` and ``recover``.
+
+>>> with LogWriter("flight.mcap", source="sitl") as log:          # doctest: +SKIP
+...     log.write("/state", {"pos": [0, 0, 1], "vel": [0, 0, 0], "quat": [1, 0, 0, 0], "omega": [0, 0, 0]}, t_ns)
+...     log.write("/events", log_message("armed"), t_ns)
+
+Crash safety: a background thread closes the open chunk and flushes the file at least every
+``flush_period_s`` (0.25 s by default), so after ``kill -9`` everything written more than that long ago
+is on disk as complete chunks. Such a file has no summary or footer; :func:`iter_messages` and
+:func:`log_info` read it sequentially up to the last complete record, and :func:`recover_log` rewrites it
+as a finished file. Schemas and channels are written inside the chunks (mcap's chunked writer), so every
+complete chunk is self-describing.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flightsamp.logs.schemas import (
+    JSON_SCHEMAS,
+    LAYOUT_VERSION,
+    METADATA_NAME,
+    PROTO_SCHEMAS,
+    TOPICS,
+    json_schema_bytes,
+    proto_class,
+)
+
+log = logging.getLogger(__name__)
+
+
+class LogError(ValueError):
+    """A file that is not a readable MCAP log (message: one line, for the CLI)."""
+
+
+def _sanitize(obj):
+    """NaN/inf → None, recursively (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _sanitize(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_sanitize(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _sanitize(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _sanitize(obj.item())
+    return obj
+
+
+def encode_json(obj) -> bytes:
+    """Compact JSON bytes; NaN and inf become null, numpy arrays lists."""
+    try:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+    except (ValueError, TypeError):
+        return json.dumps(_sanitize(obj), separators=(",", ":"), allow_nan=False).encode()
+
+
+def _column_template(fields: dict[str, np.ndarray]) -> tuple[str, np.ndarray]:
+    parts, cols = [], []
+    for k, a in fields.items():
+        a = np.asarray(a, dtype=float)
+        if a.ndim == 1:
+            parts.append(f'"{k}":%r')
+            cols.append(a[:, None])
+        else:
+            parts.append(f'"{k}":[' + ",".join(["%r"] * a.shape[1]) + "]")
+            cols.append(a)
+    return "{" + ",".join(parts) + "}", np.hstack(cols)
+
+
+def encode_json_columns(fields: dict[str, np.ndarray]) -> list[bytes]:
+    """One compact JSON object per row of column arrays ((n,) → number, (n, k) → list); NaN → null."""
+    tmpl, M = _column_template(fields)
+    finite = np.isfinite(M).all(axis=1)
+    null_tmpl = tmpl.replace("%r", "%s")
+    out = []
+    for ok, row in zip(finite.tolist(), M.tolist()):
+        if ok:
+            out.append((tmpl % tuple(row)).encode())
+        else:
+            out.append((null_tmpl % tuple(repr(v) if math.isfinite(v) else "null" for v in row)).encode())
+    return out
+
+
+def log_message(message: str, level: str = "INFO", name: str = "flightsamp", t_ns: int | None = None):
+    """A ``foxglove.Log`` message (for ``/events``)."""
+    Log = proto_class("foxglove.Log")
+    m = Log(level=getattr(Log.Level, level.upper()), message=message, name=name)
+    _stamp(m.timestamp, time.time_ns() if t_ns is None else t_ns)
+    return m
+
+
+def _stamp(ts, t_ns: int) -> None:
+    ts.seconds, ts.nanos = divmod(int(t_ns), 1_000_000_000)
+
+
+def pose_message(t_ns: int, pos, quat_wxyz, frame_id: str = "world"):
+    """A ``foxglove.PoseInFrame`` (quaternion given scalar-first)."""
+    m = proto_class("foxglove.PoseInFrame")(frame_id=frame_id)
+    _stamp(m.timestamp, t_ns)
+    p, q = m.pose.position, m.pose.orientation
+    p.x, p.y, p.z = (float(v) for v in pos)
+    q.w, q.x, q.y, q.z = (float(v) for v in quat_wxyz)
+    return m
+
+
+def transform_message(t_ns: int, pos, quat_wxyz, parent: str = "world", child: str = "base_link"):
+    """A ``foxglove.FrameTransform`` parent → child (quaternion scalar-first)."""
+    m = proto_class("foxglove.FrameTransform")(parent_frame_id=parent, child_frame_id=child)
+    _stamp(m.timestamp, t_ns)
+    m.translation.x, m.translation.y, m.translation.z = (float(v) for v in pos)
+    m.rotation.w, m.rotation.x, m.rotation.y, m.rotation.z = (float(v) for v in quat_wxyz)
+    return m
+
+
+# ------------------------------------------------------------------------------------------- writing
+class LogWriter:
+    """Crash-safe MCAP writer of the flightsamp layout.
+
+    Parameters
+    ----------
+    path : output file (overwritten).
+    source : what produced the log (``"sitl"``, ``"fly"``, ``"import-genom"``…), metadata ``source``.
+    metadata : more ``flightsamp`` metadata (values converted to strings; dicts and lists to JSON).
+    t0_ns : the log's time origin, ns (metadata ``t0_ns``; relative times in ``/plan`` count from it).
+    clock : ``"unix"`` (log_time is Unix epoch ns) or ``"sim"`` (simulation time).
+    flush_period_s : the open chunk is closed and the file flushed at least this often, s (≤ 0: only on close).
+    chunk_size : bytes of a chunk before it is closed regardless of time.
+    compression : ``"zstd"``, ``"lz4"`` or ``"none"``.
+    """
+
+    def __init__(self, path, *, source: str = "", metadata: dict | None = None, t0_ns: int | None = None, clock: str = "unix",
+                 flush_period_s: float = 0.25, chunk_size: int = 1 << 20, compression: str = "zstd"):
+        from mcap.writer import CompressionType, Writer
+
+        import flightsamp
+
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        self.path = Path(path)
+        self._file = open(self.path, "wb")
+        self._w = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        self._w.start(profile="", library=f"flightsamp {flightsamp.__version__}")
+        meta = {
+            "layout_version": str(LAYOUT_VERSION),
+            "flightsamp_version": flightsamp.__version__,
+            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "source": source,
+            "clock": clock,
+            "t0_ns": str(int(t0_ns) if t0_ns is not None else time.time_ns()),
+        }
+        for k, v in (metadata or {}).items():
+            meta[k] = v if isinstance(v, str) else json.dumps(_sanitize(v))
+        self._w.add_metadata(METADATA_NAME, meta)
+        self._file.flush()
+        self.metadata = meta
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._dirty = False
+        self._closed = False
+        self.messages_written = 0
+        self._stop = threading.Event()
+        self._thread = None
+        if flush_period_s > 0:
+            self._period = float(flush_period_s)
+            self._thread = threading.Thread(target=self._flusher, name="mcap-flush", daemon=True)
+            self._thread.start()
+
+    # -------------------------------------------------------------- channels
+    def channel(self, topic: str, schema: str | None = None, json_schema: dict | None = None) -> int:
+        """The channel id of ``topic``, registered on first use (layout topics know their schema)."""
+        cid = self._channels.get(topic)
+        if cid is not None:
+            return cid
+        if schema is None:
+            if topic not in TOPICS:
+                raise KeyError(f"topic {topic!r} is not in the log layout; give its schema")
+            schema = TOPICS[topic].schema
+        with self._lock:
+            sid = self._schemas.get(schema)
+            if schema in PROTO_SCHEMAS:
+                if sid is None:
+                    from mcap_protobuf.schema import build_file_descriptor_set
+
+                    fds = build_file_descriptor_set(proto_class(schema))
+                    sid = self._w.register_schema(schema, "protobuf", fds.SerializeToString())
+                encoding = "protobuf"
+            else:
+                if sid is None:
+                    data = json_schema_bytes(schema) if schema in JSON_SCHEMAS else json.dumps(json_schema or {"type": "object"}).encode()
+                    sid = self._w.register_schema(schema, "jsonschema", data)
+                encoding = "json"
+            self._schemas[schema] = sid
+            cid = self._w.register_channel(topic, encoding, sid)
+            self._channels[topic] = cid
+        return cid
+
+    # -------------------------------------------------------------- messages
+    def write(self, topic: str, message, log_time_ns: int | None = None) -> None:
+        """Write one message: a dict (JSON topics) or a protobuf message (Foxglove topics)."""
+        t = time.time_ns() if log_time_ns is None else int(log_time_ns)
+        data = message.SerializeToString() if hasattr(message, "SerializeToString") else encode_json(message)
+        self.write_bytes(topic, data, t)
+
+    def write_bytes(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self.channel(topic)
+        with self._lock:
+            if self._closed:
+                raise ValueError("log is closed")
+            self._w.add_message(cid, log_time_ns, data, log_time_ns)
+            self._dirty = True
+            self.messages_written += 1
+
+    def write_many(self, items: Iterable[tuple[str, int, bytes]], batch: int = 2048) -> int:
+        """Write pre-encoded ``(topic, log_time_ns, data)`` items in order; returns the count."""
+        n = 0
+        pending: list[tuple[int, int, bytes]] = []
+
+        def drain():
+            with self._lock:
+                for cid, t, d in pending:
+                    self._w.add_message(cid, t, d, t)
+                self._dirty = True
+                self.messages_written += len(pending)
+            pending.clear()
+
+        for topic, t, data in items:
+            cid = self._channels.get(topic)
+            if cid is None:
+                cid = self.channel(topic)
+            pending.append((cid, int(t), data))
+            n += 1
+            if len(pending) >= batch:
+                drain()
+        if pending:
+            drain()
+        return n
+
+    def add_metadata(self, name: str, data: dict) -> None:
+        with self._lock:
+            self._w.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(_sanitize(v)) for k, v in data.items()})
+            self._file.flush()
+
+    def flush(self) -> None:
+        """Close the open chunk and flush the file now."""
+        with self._lock:
+            if not self._closed and self._dirty:
+                self._w.flush()
+                self._dirty = False
+
+    def _flusher(self) -> None:
+        while not self._stop.wait(self._period / 2):
+            self.flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        with self._lock:
+            self._w.finish()
+            self._closed = True
+            self._file.close()
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ------------------------------------------------------------------------------------------- reading
+@dataclass
+class LogContents:
+    """Everything of a log read sequentially (see :func:`scan_log`)."""
+
+    header_library: str = ""
+    schemas: dict = field(default_factory=dict)          # id -> mcap Schema
+    channels: dict = field(default_factory=dict)         # id -> mcap Channel
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    complete: bool = False                               # footer reached
+    error: str = ""                                      # why reading stopped early
+    bytes_read: int = 0
+    file_size: int = 0
+
+
+def _open(path):
+    p = Path(path)
+    if not p.is_file():
+        raise LogError(f"{path}: no such file")
+    f = open(p, "rb")
+    if f.read(8) != b"\x89MCAP0\r\n":
+        f.close()
+        raise LogError(f"{path}: not an MCAP file")
+    f.seek(0)
+    return f
+
+
+def _records(path, contents: LogContents) -> Iterator:
+    """Records of a (possibly unfinished) MCAP file in file order; stops quietly at a truncation."""
+    from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    f = _open(path)
+    contents.file_size = Path(path).stat().st_size
+    try:
+        reader = StreamReader(f, record_size_limit=max(contents.file_size, 1 << 20))
+        it = reader.records
+        while True:
+            try:
+                rec = next(it)
+            except StopIteration:
+                break
+            except Exception as e:  # truncated or corrupt tail: EndOfFile, struct/zstd errors, oversized record
+                contents.error = f"{type(e).__name__}: {e}".strip(": ")
+                break
+            if isinstance(rec, Message):
+                yield rec
+            elif isinstance(rec, Schema):
+                contents.schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                contents.channels[rec.id] = rec
+            elif isinstance(rec, Metadata):
+                contents.metadata[rec.name] = dict(rec.metadata)
+            elif isinstance(rec, Header):
+                contents.header_library = rec.library
+            elif isinstance(rec, Footer):
+                contents.complete = True
+            contents.bytes_read = f.tell()
+    finally:
+        f.close()
+
+
+class Decoder:
+    """Decodes messages by schema: JSON → dict, Foxglove protobuf → message, anything else → bytes."""
+
+    def __init__(self, contents: LogContents):
+        self.contents = contents
+        self._by_channel: dict[int, tuple[str, object]] = {}
+
+    def topic(self, channel_id: int) -> str:
+        return self.contents.channels[channel_id].topic
+
+    def decode(self, msg):
+        entry = self._by_channel.get(msg.channel_id)
+        if entry is None:
+            ch = self.contents.channels[msg.channel_id]
+            schema = self.contents.schemas.get(ch.schema_id)
+            name = schema.name if schema is not None else ""
+            if ch.message_encoding == "json":
+                fn = json.loads
+            elif ch.message_encoding == "protobuf" and name in PROTO_SCHEMAS:
+                fn = proto_class(name).FromString
+            else:
+                fn = bytes
+            entry = (ch.topic, fn)
+            self._by_channel[msg.channel_id] = entry
+        return entry[1](msg.data)
+
+
+def iter_messages(path, topics: Iterable[str] | None = None, contents: LogContents | None = None) -> Iterator[tuple[str, int, object]]:
+    """``(topic, log_time_ns, decoded)`` of every message in file order; works on unfinished files.
+
+    Pass ``contents`` (a :class:`LogContents`) to get the metadata, channels and completeness after iterating.
+    """
+    contents = LogContents() if contents is None else contents
+    dec = Decoder(contents)
+    wanted = None if topics is None else set(topics)
+    for msg in _records(path, contents):
+        topic = contents.channels[msg.channel_id].topic
+        if wanted is None or topic in wanted:
+            yield topic, msg.log_time, dec.decode(msg)
+
+
+def read_metadata(path) -> dict[str, dict[str, str]]:
+    """Metadata records of a log (name → key → value)."""
+    contents = LogContents()
+    for _ in iter_messages(path, topics=(), contents=contents):
+        pass
+    return contents.metadata
+
+
+def log_info(path) -> dict:
+    """Channels (schema, encoding, message count, first/last time), metadata, time span, completeness."""
+    contents = LogContents()
+    stats: dict[int, list] = {}
+    for msg in _records(path, contents):
+        s = stats.get(msg.channel_id)
+        if s is None:
+            stats[msg.channel_id] = [1, msg.log_time, msg.log_time]
+        else:
+            s[0] += 1
+            s[1] = min(s[1], msg.log_time)
+            s[2] = max(s[2], msg.log_time)
+    channels = []
+    for cid, ch in sorted(contents.channels.items()):
+        n, t0, t1 = stats.get(cid, [0, None, None])
+        schema = contents.schemas.get(ch.schema_id)
+        channels.append({"topic": ch.topic, "schema": schema.name if schema else "", "encoding": ch.message_encoding,
+                         "messages": n, "start_ns": t0, "end_ns": t1})
+    starts = [c["start_ns"] for c in channels if c["messages"]]
+    ends = [c["end_ns"] for c in channels if c["messages"]]
+    return {
+        "path": str(path),
+        "complete": contents.complete,
+        "stopped_at": contents.error or None,
+        "bytes": contents.file_size,
+        "bytes_readable": contents.bytes_read,
+        "library": contents.header_library,
+        "messages": sum(c["messages"] for c in channels),
+        "start_ns": min(starts) if starts else None,
+        "end_ns": max(ends) if ends else None,
+        "duration_s": (max(ends) - min(starts)) * 1e-9 if starts else 0.0,
+        "channels": channels,
+        "metadata": contents.metadata,
+    }
+
+
+def format_info(info: dict) -> str:
+    """The ``flightsamp log info`` text."""
+    lines = [f"{info['path']}: {'complete' if info['complete'] else 'UNFINISHED (no footer; run flightsamp log recover)'}, "
+             f"{info['messages']} messages, {info['duration_s']:.3f} s, {info['bytes']} bytes"]
+    if info["start_ns"] is not None:
+        t0 = info["start_ns"]
+        lines.append(f"time span: {t0} .. {info['end_ns']} ns ({time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(t0 * 1e-9))} UTC if Unix time)")
+    for name, md in info["metadata"].items():
+        for k, v in md.items():
+            lines.append(f"metadata {name}.{k} = {v if len(v) <= 100 else v[:97] + '...'}")
+    w = max([len(c["topic"]) for c in info["channels"]] + [5])
+    lines.append(f"{'topic':<{w}}  {'schema':<28} {'enc':<8} {'messages':>9} {'span s':>9} {'rate Hz':>9}")
+    for c in info["channels"]:
+        span = (c["end_ns"] - c["start_ns"]) * 1e-9 if c["messages"] else 0.0
+        rate = (c["messages"] - 1) / span if span > 0 else 0.0
+        lines.append(f"{c['topic']:<{w}}  {c['schema']:<28} {c['encoding']:<8} {c['messages']:>9} {span:>9.3f} {rate:>9.1f}")
+    return "\n".join(lines)
+
+
+def recover_log(path, out_path) -> dict:
+    """Rewrite a (possibly unfinished) log as a complete MCAP file; returns counts.
+
+    Every message of every complete record is kept, in file order, with its channel, schema and the metadata.
+    """
+    from mcap.writer import Writer
+
+    contents = LogContents()
+    out_path = Path(out_path)
+    if out_path.resolve() == Path(path).resolve():
+        raise LogError(f"{out_path}: the output must differ from the input")
+    n = 0
+    t_last = None
+    with open(out_path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="", library=contents.header_library or "flightsamp recover")
+        schema_map: dict[int, int] = {}
+        channel_map: dict[int, int] = {}
+        written_meta: set[str] = set()
+        for msg in _records(path, contents):
+            for name, md in contents.metadata.items():
+                if name not in written_meta:
+                    w.add_metadata(name, md)
+                    written_meta.add(name)
+            cid = channel_map.get(msg.channel_id)
+            if cid is None:
+                ch = contents.channels[msg.channel_id]
+                sid = 0
+                if ch.schema_id:
+                    sid = schema_map.get(ch.schema_id)
+                    if sid is None:
+                        s = contents.schemas[ch.schema_id]
+                        sid = schema_map[ch.schema_id] = w.register_schema(s.name, s.encoding, s.data)
+                cid = channel_map[msg.channel_id] = w.register_channel(ch.topic, ch.message_encoding, sid, dict(ch.metadata))
+            w.add_message(cid, msg.log_time, msg.data, msg.publish_time, msg.sequence)
+            n += 1
+            t_last = msg.log_time if t_last is None else max(t_last, msg.log_time)
+        for name, md in contents.metadata.items():
+            if name not in written_meta:
+                w.add_metadata(name, md)
+        w.finish()
+    return {"input": str(path), "output": str(out_path), "messages": n, "input_complete": contents.complete,
+            "stopped_at": contents.error or None, "bytes_readable": contents.bytes_read, "bytes": contents.file_size,
+            "last_log_time_ns": t_last}

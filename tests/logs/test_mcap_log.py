@@ -1,0 +1,174 @@
+"""MCAP layer: round trip of every schema, info, recovery after kill -9."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from flightsamp.logs import schemas
+from flightsamp.logs.mcap_log import (
+    LogContents,
+    LogError,
+    LogWriter,
+    encode_json_columns,
+    iter_messages,
+    log_info,
+    log_message,
+    pose_message,
+    recover_log,
+    transform_message,
+)
+from flightsamp.logs.scene import mission_scene
+from flightsamp.worlds import load_mission
+
+from .logs_testdata import ROOT
+
+T0 = 1_700_000_000_000_000_000
+
+JSON_EXAMPLES = {
+    "/plan": {"dt_s": 0.05, "t0_s": 0.0, "layout": "quadrotor_desired", "desired": [[0.0] * 11] * 2, "q_n": None, "r_q": None,
+              "u_n": None, "r_u": None, "u_min": [0, 0, 0, 0], "u_max": [1e4] * 4, "gains": {"k_x": [20, 20, 25]},
+              "uncertainty": {"names": ["m"], "nominal": [1.113], "delta": [0.078]}, "mission_path": "missions/window.toml"},
+    "/desired": {"pos": [1.0, 2.0, 3.0], "vel": [0.1, 0.2, 0.3], "acc": [0.0, 0.0, 0.0], "yaw": 0.5, "yaw_rate": 0.0},
+    "/setpoint": {"pos": [1.0, 2.0, 3.0], "vel": [0.0, 0.0, 0.0], "acc": [0.0, 0.0, 0.0], "yaw": 0.0, "yaw_rate": 0.0, "type_mask": 2048},
+    "/state": {"pos": [1.0, 2.0, 3.0], "vel": [0.0, 0.0, 0.0], "quat": [1.0, 0.0, 0.0, 0.0], "omega": [0.0, 0.0, 0.1]},
+    "/controller": {"e_pos": [0.01, 0.0, 0.0], "e_vel": [0.0] * 3, "e_rot": [0.0] * 3, "e_omega": [0.0] * 3, "force_body": [0, 0, 11.4],
+                    "torque_body": [0.0] * 3},
+    "/motors": {"u": [4600.0] * 4, "cmd_hz": [68.0] * 4, "meas_hz": [67.0, None, None, 66.0], "battery_v": 15.5},
+    "/imu": {"gyro": [0.0, 0.0, 0.0], "accel": [0.0, 0.0, 9.81]},
+    "/vision": {"pos": [1.0, 2.0, 3.0], "quat": [1.0, 0.0, 0.0, 0.0], "message": "ODOMETRY"},
+    "/montecarlo/summary": {"rollouts": 10, "seed": 0, "success_rate": 1.0},
+}
+
+
+def _proto_examples():
+    mission = load_mission(ROOT / "missions" / "window.toml", check_collisions=False)
+    return {
+        "/state/pose": pose_message(T0, [1.0, 2.0, 3.0], [0.5, 0.5, 0.5, 0.5]),
+        "/mocap/pose": pose_message(T0, [-1.0, 0.25, 1.5], [1.0, 0.0, 0.0, 0.0]),
+        "/tf": transform_message(T0, [1.0, 2.0, 3.0], [0.0, 0.0, 0.0, 1.0]),
+        "/events": log_message("armed", "WARNING", t_ns=T0),
+        "/scene": mission_scene(mission, T0),
+    }
+
+
+def test_every_layout_topic_round_trips(tmp_path):
+    protos = _proto_examples()
+    assert set(JSON_EXAMPLES) | set(protos) == set(schemas.TOPICS), "an example per layout topic"
+    path = tmp_path / "all.mcap"
+    with LogWriter(path, source="test", metadata={"mission": "window", "parameters": {"m": 1.113}}, t0_ns=T0) as w:
+        for i, (topic, msg) in enumerate([*JSON_EXAMPLES.items(), *protos.items()]):
+            w.write(topic, msg, T0 + i)
+    contents = LogContents()
+    got = {topic: (t, m) for topic, t, m in iter_messages(path, contents=contents)}
+    assert contents.complete and not contents.error
+    for topic, msg in JSON_EXAMPLES.items():
+        assert got[topic][1] == msg
+    for topic, msg in protos.items():
+        assert got[topic][1] == msg, topic
+        assert type(got[topic][1]).DESCRIPTOR.full_name == schemas.TOPICS[topic].schema
+    assert [got[t][0] for t in [*JSON_EXAMPLES, *protos]] == [T0 + i for i in range(len(got))]
+    md = contents.metadata["flightsamp"]
+    assert md["layout_version"] == str(schemas.LAYOUT_VERSION) and md["source"] == "test" and md["t0_ns"] == str(T0)
+    assert md["mission"] == "window" and md["parameters"] == '{"m": 1.113}'
+    # schemas are stored with the file: JSON schemas as jsonschema, Foxglove ones as protobuf descriptor sets
+    by_topic = {ch.topic: contents.schemas[ch.schema_id] for ch in contents.channels.values()}
+    assert by_topic["/state"].encoding == "jsonschema" and b"VehicleState" in by_topic["/state"].data
+    assert by_topic["/mocap/pose"].encoding == "protobuf" and by_topic["/mocap/pose"].name == "foxglove.PoseInFrame"
+
+
+def test_json_never_contains_nan(tmp_path):
+    path = tmp_path / "nan.mcap"
+    with LogWriter(path, flush_period_s=0) as w:
+        w.write("/motors", {"u": [1.0, float("nan"), 2.0, 3.0], "cmd_hz": np.array([1.0, 2.0, 3.0, np.inf])}, T0)
+    (_, _, m), = list(iter_messages(path))
+    assert m == {"u": [1.0, None, 2.0, 3.0], "cmd_hz": [1.0, 2.0, 3.0, None]}
+    rows = encode_json_columns({"u": np.array([[1.0, np.nan], [0.5, 2.0]]), "v": np.array([3.0, 4.0])})
+    assert rows == [b'{"u":[1.0,null],"v":3.0}', b'{"u":[0.5,2.0],"v":4.0}']
+
+
+def test_info_counts_and_span(tmp_path):
+    path = tmp_path / "info.mcap"
+    with LogWriter(path, t0_ns=T0) as w:
+        for k in range(200):
+            w.write("/imu", {"gyro": [0, 0, 0], "accel": [0, 0, 9.81]}, T0 + k * 5_000_000)
+        for k in range(50):
+            w.write("/mocap/pose", pose_message(T0, [0, 0, k], [1, 0, 0, 0]), T0 + k * 20_000_000)
+    info = log_info(path)
+    ch = {c["topic"]: c for c in info["channels"]}
+    assert info["complete"] and info["messages"] == 250
+    assert ch["/imu"]["messages"] == 200 and ch["/mocap/pose"]["messages"] == 50
+    assert info["start_ns"] == T0 and info["end_ns"] == T0 + 995_000_000
+    assert math.isclose(info["duration_s"], 0.995)
+
+
+def test_not_mcap_is_a_log_error(tmp_path):
+    p = tmp_path / "x.mcap"
+    p.write_text("hello")
+    with pytest.raises(LogError, match="not an MCAP file"):
+        log_info(p)
+    with pytest.raises(LogError, match="no such file"):
+        log_info(tmp_path / "missing.mcap")
+
+
+_CHILD = textwrap.dedent("""
+    import sys, time
+    from flightsamp.logs.mcap_log import LogWriter
+    w = LogWriter(sys.argv[1], source="kill-test")
+    k = 0
+    t_start = time.time()
+    while True:
+        for _ in range(50):
+            w.write("/state", {"pos": [k, 0.0, 1.0], "vel": [0.0, 0.0, 0.0], "quat": [1.0, 0.0, 0.0, 0.0], "omega": [0.0, 0.0, 0.0]})
+            k += 1
+        if k == 5000:
+            print("ready", flush=True)
+        time.sleep(0.005)
+""")
+
+
+def test_kill_9_loses_at_most_the_last_quarter_second(tmp_path):
+    path = tmp_path / "killed.mcap"
+    child = subprocess.Popen([sys.executable, "-c", _CHILD, str(path)], stdout=subprocess.PIPE, text=True,
+                             env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        time.sleep(0.6)
+        t_kill = time.time_ns()
+        os.kill(child.pid, signal.SIGKILL)
+    finally:
+        child.wait(timeout=10)
+    info = log_info(path)
+    assert not info["complete"]
+    msgs = list(iter_messages(path, ["/state"]))
+    seq = [int(m["pos"][0]) for _, _, m in msgs]
+    assert seq == list(range(len(seq))), "a contiguous prefix of what was written"
+    lag_s = (t_kill - msgs[-1][1]) * 1e-9
+    assert 0 <= lag_s <= 0.25, f"lost the last {lag_s:.3f} s"
+    fixed = tmp_path / "fixed.mcap"
+    res = recover_log(path, fixed)
+    assert res["messages"] == len(msgs) and not res["input_complete"]
+    info2 = log_info(fixed)
+    assert info2["complete"] and info2["messages"] == len(msgs)
+    assert info2["metadata"]["flightsamp"]["source"] == "kill-test"
+    from mcap.reader import make_reader  # the finished file has a summary any MCAP reader uses
+
+    with open(fixed, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.statistics.message_count == len(msgs)
+
+
+def test_recover_refuses_to_overwrite_its_input(tmp_path):
+    p = tmp_path / "a.mcap"
+    with LogWriter(p) as w:
+        w.write("/imu", {"gyro": [0, 0, 0], "accel": [0, 0, 0]}, T0)
+    with pytest.raises(LogError):
+        recover_log(p, p)
