@@ -148,6 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     from flightsamp.planning.cli import add_plan_parser
 
     add_plan_parser(sub)
+    from flightsamp.logs.cli import add_log_parsers
+
+    add_log_parsers(sub)
     return parser
 
 
@@ -164,6 +167,11 @@ def main(argv=None) -> int:
         from flightsamp.planning.cli import run_plan
 
         return run_plan(args)
+    from flightsamp.logs.cli import run_log_command
+
+    rc = run_log_command(args)
+    if rc is not None:
+        return rc
     parser.print_help()
     return EXIT_BAD_INPUT
 
