@@ -312,10 +312,13 @@ def _indent(lines: list[str], n: int) -> str:
     return "\n".join(pad + line for line in lines) if lines else pad + "pass"
 
 
-def generate_source(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0, options: tuple = ()) -> str:
-    """Python source of the kernels of ``spec`` with tangents w.r.t. the true parameters ``uncertain``,
-    followed by ``n_extra`` directions with no parameter seed (initial-state offsets: their tangents
-    enter through S₀ only). ``options`` are keyword arguments of the model's rhs, as (name, value) pairs."""
+def trace(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: tuple, state_tangent: Callable[[int], tuple]):
+    """Record one evaluation of the model's closed-loop rhs on a :class:`~flightsamp.sensitivity.autodiff.Tape`.
+
+    The inputs are read from ``pv`` (true parameters, nominal parameters, gains; loop-invariant), ``xs``
+    (state) and ``qi`` (desired state). ``state_tangent(i)`` gives the tangent source of state i (backend
+    specific). Returns (tape, sdot, u, n_tan).
+    """
     for name in uncertain:
         if name not in spec.param_fields:
             raise ValueError(f"{spec.name}: unknown uncertain parameter {name!r}; choose from {spec.param_fields}")
@@ -334,11 +337,21 @@ def generate_source(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int =
     )
     pn = SimpleNamespace(**{f: tape.input(f"pv[{nf + i}]", False) for i, f in enumerate(spec.param_fields)})
     k = [tape.input(f"pv[{2 * nf + i}]", False) for i in range(spec.n_gains)]
-    s = [tape.input(f"xs[{i}]", True, tuple(f"XS[{i * n_tan + j}]" for j in range(n_tan))) for i in range(spec.n_state)]
+    s = [tape.input(f"xs[{i}]", True, state_tangent(i) if n_tan else ()) for i in range(spec.n_state)]
     qd = [tape.input(f"qi[{i}]", True) for i in range(spec.n_desired)]
     sdot, u = spec.rhs(s, qd, p, pn, k, TRACE_MATH, **dict(options))
     if len(sdot) != spec.n_state or len(u) != spec.n_input:
         raise AssertionError(f"{spec.name}: rhs returned {len(sdot)} state derivatives and {len(u)} inputs")
+    return tape, sdot, u, n_tan
+
+
+def generate_source(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0, options: tuple = ()) -> str:
+    """Python (numba) source of the kernels of ``spec`` with tangents w.r.t. the true parameters
+    ``uncertain``, followed by ``n_extra`` directions with no parameter seed (initial-state offsets: their
+    tangents enter through S₀ only). ``options`` are keyword arguments of the model's rhs, as (name, value)
+    pairs."""
+    n_tan = len(uncertain) + n_extra
+    tape, sdot, u, n_tan = trace(spec, uncertain, n_extra, options, lambda i: tuple(f"XS[{i * n_tan + j}]" for j in range(n_tan)))
     outputs = [(f"sdot[{i}]", v, tuple(f"Sdot[{i * n_tan + j}]" for j in range(n_tan))) for i, v in enumerate(sdot)]
     outputs += [(f"u[{i}]", v, tuple(f"U[{i * n_tan + j}]" for j in range(n_tan))) for i, v in enumerate(u)]
     em = emit(tape, outputs, n_tan)
@@ -356,6 +369,7 @@ def generate_source(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int =
         f"UNIT_START, UNIT_STOP = {spec.unit_block or (0, 0)}\n"
         f"SINGULAR_INDEX = {-1 if spec.singular_index is None else spec.singular_index}\n"
         f"FASTMATH = {FASTMATH!r}\n"
+        'BACKEND = "numba"\n'
     )
     rk_drivers = "".join(_rk_driver(name, *tab) for name, tab in TABLEAUS.items())
     return header + _DRIVERS.replace("{rk_drivers}", rk_drivers).format(
@@ -379,6 +393,18 @@ TABLEAUS = {
 }
 
 
+def backend() -> str:
+    """``"c"`` (SIMD tangents, needs a C compiler) or ``"numba"``; ``$FLIGHTSAMP_KERNEL_BACKEND`` overrides."""
+    choice = os.environ.get("FLIGHTSAMP_KERNEL_BACKEND", "auto")
+    if choice not in ("auto", "c", "numba"):
+        raise ValueError(f"FLIGHTSAMP_KERNEL_BACKEND must be auto, c or numba, got {choice!r}")
+    if choice == "auto":
+        from flightsamp.sensitivity import ckernels
+
+        return "c" if ckernels.compiler() else "numba"
+    return choice
+
+
 def cache_dir() -> Path:
     d = Path(os.environ.get("FLIGHTSAMP_CACHE_DIR", Path.home() / ".cache" / "flightsamp" / "kernels"))
     d.mkdir(parents=True, exist_ok=True)
@@ -392,7 +418,7 @@ _lock = threading.Lock()
 def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0, options: tuple = ()) -> ModuleType:
     """The compiled kernel module of ``spec`` for the tangent set ``uncertain`` (+ ``n_extra`` unseeded
     directions) and model ``options`` (generated once, cached)."""
-    key = (spec.name, tuple(uncertain), n_extra, tuple(options))
+    key = (spec.name, tuple(uncertain), n_extra, tuple(options), backend())
     with _lock:
         if key in _loaded:
             return _loaded[key]
@@ -401,12 +427,17 @@ def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0
             (GENERATOR_VERSION + repr(sorted(FASTMATH)) + spec.name + repr((uncertain, n_extra, tuple(options)))
              + model_text + _DRIVERS + repr(TABLEAUS)).encode()
         ).hexdigest()[:16]
-        path = cache_dir() / f"{spec.name}_{len(uncertain) + n_extra}p_{digest}.py"
-        if not path.exists():
-            src = generate_source(spec, tuple(uncertain), n_extra, tuple(options))
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(src)
-            os.replace(tmp, path)  # atomic: concurrent processes never import a half-written file
+        if backend() == "c":
+            from flightsamp.sensitivity import ckernels
+
+            path = ckernels.build(spec, uncertain, n_extra, options, digest, cache_dir(), TABLEAUS)
+        else:
+            path = cache_dir() / f"{spec.name}_{len(uncertain) + n_extra}p_{digest}.py"
+            if not path.exists():
+                src = generate_source(spec, tuple(uncertain), n_extra, tuple(options))
+                tmp = path.with_suffix(f".{os.getpid()}.tmp")
+                tmp.write_text(src)
+                os.replace(tmp, path)  # atomic: concurrent processes never import a half-written file
         mod_name = f"flightsamp_kernels_{path.stem}"
         ispec = importlib.util.spec_from_file_location(mod_name, path)
         module = importlib.util.module_from_spec(ispec)

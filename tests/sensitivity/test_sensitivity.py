@@ -220,3 +220,23 @@ def test_parameter_order_puts_model_parameters_first():
     assert set(cl.uncertainty.names[7:]) == set(unc.initial_offset_names)
     ref = quadrotor_lee(uncertainty=unc, nominal=base).tubes(quadrotor_figure_eight(30))
     np.testing.assert_allclose(cl.tubes(quadrotor_figure_eight(30)).r_q, ref.r_q, rtol=1e-10, atol=1e-14)
+
+
+def test_c_and_numba_backends_agree(monkeypatch):
+    """The SIMD C kernels and the numba kernels are two compilations of the same traced model."""
+    from flightsamp.sensitivity import ckernels
+
+    if ckernels.compiler() is None:
+        pytest.fail("no C compiler: the C backend (the default where one exists) cannot be checked")
+    traj = quadrotor_figure_eight(60)
+    out = {}
+    for be in ("c", "numba"):
+        monkeypatch.setenv("FLIGHTSAMP_KERNEL_BACKEND", be)
+        cl = quadrotor_lee(integrator="euler")
+        assert getattr(cl.kernels(), "BACKEND", "numba") == be
+        out[be] = (cl.tubes(traj, store_sensitivity=True), cl.tubes_batch([traj, traj]).item(1))
+    for a, b in zip(out["c"], out["numba"]):
+        np.testing.assert_allclose(a.q_n, b.q_n, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(a.r_q, b.r_q, rtol=1e-9, atol=1e-13)
+        np.testing.assert_allclose(a.r_u, b.r_u, rtol=1e-9, atol=1e-8)
+    np.testing.assert_allclose(out["c"][0].Pi, out["numba"][0].Pi, rtol=1e-9, atol=1e-13)
