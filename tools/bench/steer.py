@@ -20,9 +20,14 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
+from pathlib import Path
 
-import numpy as np
+# tools/bench/logging.py would shadow the standard library's logging: drop this folder from the path
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import numpy as np  # noqa: E402
 
 
 def _time(fn, repeat: int) -> float:

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+# tools/bench/logging.py would shadow the standard library's logging: drop this folder from the path
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight  # noqa: E402
@@ -41,15 +43,18 @@ TARGETS = {
 }
 
 
+CLOCK = time.perf_counter
+
+
 def median_time_ms(fn, repeat: int, number: int) -> float:
-    """Median over ``repeat`` runs of the mean time of ``number`` calls, ms."""
+    """Median over ``repeat`` runs of the mean time of ``number`` calls, ms (``--clock``: wall or process CPU)."""
     fn()
     samples = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         for _ in range(number):
             fn()
-        samples.append((time.perf_counter() - t0) / number * 1e3)
+        samples.append((CLOCK() - t0) / number * 1e3)
     return statistics.median(samples)
 
 
@@ -79,9 +84,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", type=Path, help="write the results here")
     ap.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="wall: elapsed time (default); cpu: this process's CPU time (summed over threads), for a loaded machine")
     args = ap.parse_args(argv)
+    global CLOCK
+    CLOCK = time.perf_counter if args.clock == "wall" else time.process_time
     rep, num = (3, 50) if args.quick else (9, 400)
     out: dict[str, float] = {}
+    from flightsamp.sensitivity.kernels import backend
+
+    out["backend"] = backend()
+    out["clock"] = args.clock
 
     cl = quadrotor_lee()
     for n in (100, 200, 300):
