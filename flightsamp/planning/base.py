@@ -280,7 +280,9 @@ class Problem:
     limits : ndarray (4, 4)         kinospline limits of x, y, z, ψ.
     dt_s : float                    planning and checking time step, s.
     start, goal : ndarray (4, 3)    kinospline states.
-    max_local_duration_s : float    maximum duration of a tree edge, s (§4.1.5.1).
+    max_local_duration_s : float    maximum duration of an extension edge, s (§4.1.5.1).
+    max_connection_duration_s : float  maximum duration of an exact connection or rewiring edge, s (as OMPL's RRT*, which
+                                    limits only the extension: between snap-limited states 1 s is almost never enough).
     planar_altitude_m : float or None  2-D problems: every state keeps this altitude (zero vertical rates).
     sample_speed_m_s : float        sampled velocities are uniform in ±this per axis (accelerations 0).
     nn_velocity_weight_s : float    nearest neighbours use the embedding [x, τ v] with τ = this.
@@ -297,6 +299,7 @@ class Problem:
     bounds_min: np.ndarray
     bounds_max: np.ndarray
     max_local_duration_s: float = 1.0
+    max_connection_duration_s: float = 3.0
     planar_altitude_m: float | None = None
     sample_speed_m_s: float = 1.0
     nn_velocity_weight_s: float = 0.3
@@ -400,10 +403,12 @@ class Problem:
         """The local trajectory from ``start`` towards ``goal``, sampled; None if the steering fails.
 
         truncate : cut at ``max_local_duration_s`` (tree extension); exact : return None unless the goal is reached
-        within that duration (connection and rewiring); terminal : append the goal sample (edge into the goal).
+        within ``max_connection_duration_s`` (connection and rewiring); terminal : append the goal sample (edge into the goal).
         """
         g = self.steer_goal(start, goal)
         lim = self.max_local_duration_s if max_duration is None else max_duration
+        if exact:
+            lim = self.max_connection_duration_s if max_duration is None else max_duration
         if exact and self.duration_lower_bound(start, g) > lim + 1e-9:
             return None
         try:

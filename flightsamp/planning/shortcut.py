@@ -72,7 +72,8 @@ class SAShortcut:
         """(best segments, best cost, stats) starting from the robust chain ``segments``."""
         stop = stop or StopCondition(max_iterations=500, time_limit_s=60.0, cost_convergence=0.01)
         conv = 0.01 if stop.cost_convergence is None else stop.cost_convergence
-        self.stats = stats if stats is not None else PlanStats()
+        own = stats is None
+        self.stats = PlanStats() if own else stats
         self.timer = PhaseTimer()
         t_start = time.perf_counter()
         p = self.problem
@@ -89,7 +90,6 @@ class SAShortcut:
                 break
             it += 1
             since += 1
-            self.stats.iterations += 1
             total = sum(s.duration for s in best)
             with self.timer("sampling"):
                 t1, t2 = np.sort(rng.uniform(0.0, total, 2))
@@ -108,12 +108,14 @@ class SAShortcut:
                 continue
             best, best_cost = cand, c
             self.stats.solutions += 1
-            self.stats.cost_history.append((self.stats.iterations, time.perf_counter() - t_start, c))
+            self.stats.cost_history.append((self.stats.iterations + it, time.perf_counter() - t_start, c))
             if ref_cost - c >= conv * abs(ref_cost):
                 ref_cost, since = c, 0
         for k, v in self.timer.times.items():
             self.stats.phase_times_s[k] = self.stats.phase_times_s.get(k, 0.0) + v
         self.stats.extra["shortcut_iterations"] = it
+        if own:
+            self.stats.iterations = it
         self.stats.extra["shortcut_time_s"] = time.perf_counter() - t_start
         return best, best_cost, self.stats
 
