@@ -94,3 +94,32 @@ def test_unfinished_log_with_nothing_to_recover(tmp_path, capsys):
     w._file.flush()          # header and metadata only, as if killed before the first chunk
     assert run("log", "recover", p, "-o", tmp_path / "f.mcap") == 1
     w.close()
+
+
+def test_plan_file_review_and_conformance(tmp_path, capsys):
+    """A plan from ``flightsamp plan`` reviews, and a flight that follows its nominal exactly is inside its tubes."""
+    import numpy as np
+
+    from flightsamp.cli import main
+    from flightsamp.logs.flight import Flight, Series, write_flight
+    from flightsamp.planning.plan_file import load_plan
+
+    from .logs_testdata import ROOT
+
+    plan_path = tmp_path / "plan.json"
+    assert main(["plan", str(ROOT / "missions" / "free_space.toml"), "--planner", "rrt", "--max-iterations", "200", "-o", str(plan_path), "-q"]) == 0
+    assert run("review", plan_path, "-o", tmp_path / "plan.rrd") == 0
+    plan = load_plan(plan_path)
+    t = plan.desired.time_s
+    mocap = Series(t, {"pos": plan.q_n[:, :3], "quat": plan.q_n[:, 6:10]})
+    log = tmp_path / "flight.mcap"
+    write_flight(Flight(name="follows-nominal", epoch_ns=0, desired=plan.desired, mocap=mocap), log)
+    out = tmp_path / "c.json"
+    assert run("conformance", log, "--plan", plan_path, "--json", out) == 0
+    d = json.loads(out.read_text())
+    assert d["share_inside_all"] == 1.0 and d["worst_ratio"] < 1e-6 and d["tube_source"].startswith("plan")
+    shifted = Series(t, {"pos": plan.q_n[:, :3] + 2 * np.maximum(plan.r_q[:, :3], 1e-3), "quat": plan.q_n[:, 6:10]})
+    write_flight(Flight(name="outside", epoch_ns=0, desired=plan.desired, mocap=shifted), log)
+    assert run("conformance", log, "--plan", plan_path, "--json", out) == 0
+    d = json.loads(out.read_text())
+    assert d["share_inside_all"] == 0.0 and d["first_exit_time_s"] == 0.0
