@@ -151,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
     from flightsamp.logs.cli import add_log_parsers
 
     add_log_parsers(sub)
+    from sim.cli import add_validate_parser
+
+    add_validate_parser(sub)
     return parser
 
 
@@ -167,6 +170,10 @@ def main(argv=None) -> int:
         from flightsamp.planning.cli import run_plan
 
         return run_plan(args)
+    if args.command == "validate":
+        from sim.cli import run_validate
+
+        return run_validate(args)
     from flightsamp.logs.cli import run_log_command
 
     rc = run_log_command(args)

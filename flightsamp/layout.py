@@ -44,10 +44,28 @@ class Field:
     components: tuple[str, ...]
 
 
+_REGISTRY: dict[str, Layout] = {}
+
+
+def layout_by_name(name: str) -> Layout:
+    """The declared layout called ``name``."""
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"no layout named {name!r}; known: {sorted(_REGISTRY)}") from None
+
+
 class Layout:
-    """An ordered set of :class:`Field` with slice look-up by name."""
+    """An ordered set of :class:`Field` with slice look-up by name.
+
+    Layouts are declared once (module constants below) and compared by identity; pickling returns the
+    declared instance, so objects sent to worker processes (Dask, process pools) keep comparing equal.
+    """
 
     def __init__(self, name: str, fields: tuple[Field, ...]):
+        if name in _REGISTRY:
+            raise ValueError(f"layout {name!r} is already declared")
+        _REGISTRY[name] = self
         self.name = name
         self.fields = fields
         self._slices: dict[str, slice] = {}
@@ -83,6 +101,9 @@ class Layout:
             else:
                 out.append(self.index(n))
         return out
+
+    def __reduce__(self):
+        return layout_by_name, (self.name,)
 
     def __repr__(self) -> str:
         return f"Layout({self.name}: " + ", ".join(f"{f.name}[{f.size}]" for f in self.fields) + ")"
