@@ -2,7 +2,7 @@
 
 :mod:`flightsamp.sensitivity.kernels` emits the traced closed-loop rhs as scalar Python for numba, one
 line per tangent direction. Here the same tape is emitted as C in which every scalar carries its n_p
-tangents in one GCC vector (``vt``, n_p padded to 2, 4, 8 or 16 doubles), so a product costs a couple
+tangents in one GCC vector (``vt``, n_p padded to a power of two), so a product costs a couple
 of vector instructions instead of 2 n_p scalar ones. The drivers (Euler, the Runge–Kutta schemes of
 :data:`~flightsamp.sensitivity.kernels.TABLEAUS`) are C too; thin numba wrappers with the exact
 signatures of the numba backend call them (``numba.types.ExternalFunction``, cacheable), so the batched
@@ -33,13 +33,13 @@ CC_FLAGS = (
 
 
 def lanes(n_tan: int) -> int:
-    """Doubles per tangent vector: n_p rounded up to 2, 4, 8 or a multiple of 8 (1 without tangents)."""
+    """Doubles per tangent vector: n_p rounded up to a power of two ≥ 2 (GCC vector sizes; 1 without tangents)."""
     if n_tan == 0:
         return 1
-    for w in (2, 4, 8):
-        if n_tan <= w:
-            return w
-    return 8 * ((n_tan + 7) // 8)
+    w = 2
+    while w < n_tan:
+        w *= 2
+    return w
 
 
 @functools.cache
@@ -449,7 +449,8 @@ def build(spec, uncertain, n_extra, options, digest: str, cache: Path, tableaus:
         tmp_so = so.with_suffix(f".{os.getpid()}.so")
         r = subprocess.run([compiler(), *CC_FLAGS, "-o", str(tmp_so), str(c_path), "-lm"], capture_output=True, text=True)
         if r.returncode != 0:
-            raise RuntimeError(f"C kernel compilation failed ({c_path}): {r.stderr.strip().splitlines()[-1:]}")
+            first = next((line for line in r.stderr.splitlines() if "error" in line), r.stderr.strip()[-200:])
+            raise RuntimeError(f"C kernel compilation failed ({c_path}): {first}")
         os.replace(tmp_so, so)
     if not py.exists():
         rk_ext = "\n".join(f'_c_{name} = _t.ExternalFunction("{prefix}_{name}", _sig_rk)' for name in tableaus)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import logging
 import os
 import sys
 import threading
@@ -37,6 +38,8 @@ from types import ModuleType, SimpleNamespace
 import numpy as np
 
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
+
+log = logging.getLogger(__name__)
 
 GENERATOR_VERSION = "1"
 #: LLVM fast-math flags: FMA contraction, reassociation, reciprocals, signed zeros. Not "nnan"/"ninf": the
@@ -427,11 +430,15 @@ def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0
             (GENERATOR_VERSION + repr(sorted(FASTMATH)) + spec.name + repr((uncertain, n_extra, tuple(options)))
              + model_text + _DRIVERS + repr(TABLEAUS)).encode()
         ).hexdigest()[:16]
+        path = None
         if backend() == "c":
             from flightsamp.sensitivity import ckernels
 
-            path = ckernels.build(spec, uncertain, n_extra, options, digest, cache_dir(), TABLEAUS)
-        else:
+            try:
+                path = ckernels.build(spec, uncertain, n_extra, options, digest, cache_dir(), TABLEAUS)
+            except (RuntimeError, OSError) as e:  # a broken toolchain must not stop the engine
+                log.warning("C kernels unavailable (%s); using the numba backend", e)
+        if path is None:
             path = cache_dir() / f"{spec.name}_{len(uncertain) + n_extra}p_{digest}.py"
             if not path.exists():
                 src = generate_source(spec, tuple(uncertain), n_extra, tuple(options))
