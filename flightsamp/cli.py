@@ -154,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     from sim.cli import add_validate_parser
 
     add_validate_parser(sub)
+    from flightsamp.calibration.cli import add_calibrate_parser
+
+    add_calibrate_parser(sub)
     return parser
 
 
@@ -174,6 +177,10 @@ def main(argv=None) -> int:
         from sim.cli import run_validate
 
         return run_validate(args)
+    if args.command == "calibrate":
+        from flightsamp.calibration.cli import run_calibrate
+
+        return run_calibrate(args)
     from flightsamp.logs.cli import run_log_command
 
     rc = run_log_command(args)

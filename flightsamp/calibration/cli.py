@@ -1,0 +1,90 @@
+"""``flightsamp calibrate LOG… --json RANGES.json [--target-coverage 0.95]`` (edge module).
+
+Inputs are MCAP logs of our layout or Genom3 flight folders (the thesis's real flights). Exit codes: 0 ok,
+1 no ranges reach the target, 2 bad input (one line, no traceback).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def add_calibrate_parser(subparsers):
+    p = subparsers.add_parser(
+        "calibrate",
+        help="fit uncertainty ranges (initial state, disturbances) so tubes bound flown logs",
+        description="Recompute each flight's tubes with the parametric ranges plus initial-state and disturbance "
+        "sources, fit the smallest ranges reaching the target coverage on every flight, report before/after "
+        "and leave-one-out coverage.",
+    )
+    p.add_argument("logs", nargs="+", metavar="LOG", help="MCAP flight logs or Genom3 flight folders")
+    p.add_argument("--json", metavar="RANGES.json", help="write the ranges and the report here")
+    p.add_argument("--target-coverage", type=float, default=0.95, help="share of samples inside the tubes (0-1)")
+    p.add_argument("--gains", choices=("thesis", "identified"), default="thesis",
+                   help="controller gains of the closed loop: the thesis's (default), or least squares on the logs' "
+                   "controller data (reported either way when the logs have it)")
+    p.add_argument("--dt", type=float, default=0.05, help="tube sample period, s (a multiple of the log's)")
+    p.add_argument("--no-loo", action="store_true", help="skip the leave-one-out report")
+    return p
+
+
+def _load(path: str):
+    from flightsamp.logs.flight import read_flight
+    from flightsamp.logs.genom import read_genom_flight
+
+    p = Path(path)
+    if p.is_dir():
+        return read_genom_flight(p)
+    if p.is_file():
+        return read_flight(p)
+    raise ValueError(f"{path}: no such log file or flight folder")
+
+
+def run_calibrate(args) -> int:
+    from flightsamp.calibration.gains import identify_gains
+    from flightsamp.calibration.ranges import fit_ranges, flight_sensitivity, leave_one_out
+    from flightsamp.control.lee import LeeGains
+    from flightsamp.dynamics.params import QuadrotorParams
+
+    try:
+        if not 0 < args.target_coverage < 1:
+            raise ValueError(f"--target-coverage must be in (0, 1), got {args.target_coverage}")
+        flights = [_load(p) for p in args.logs]
+        for f in flights:
+            if f.desired is None or f.mocap is None:
+                raise ValueError(f"{f.name}: the log needs a desired trajectory and mocap poses")
+        ident = identify_gains(flights) if all(f.controller is not None for f in flights) else None
+        if args.gains == "identified":
+            if ident is None:
+                raise ValueError("--gains identified needs controller logs in every flight")
+            gains, nominal = ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg)
+        else:
+            gains, nominal = LeeGains(), QuadrotorParams()
+        sens = [flight_sensitivity(f, gains, nominal, dt_s=args.dt) for f in flights]
+    except (ValueError, KeyError, OSError) as e:
+        print(f"flightsamp calibrate: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+    try:
+        fit = fit_ranges(sens, args.target_coverage)
+    except ValueError as e:
+        print(f"flightsamp calibrate: {e}", file=sys.stderr)
+        return 1
+    report = {"gains_source": args.gains, "nominal_mass_kg": nominal.m, **fit.as_dict()}
+    if ident is not None:
+        report["identified_gains"] = ident.as_dict()
+    print(f"{'flight':32s} {'parametric':>10s} {'calibrated':>10s}")
+    for name in fit.coverage:
+        print(f"{name:32s} {fit.parametric_coverage[name]:10.3f} {fit.coverage[name]:10.3f}")
+    print("ranges: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.ranges.items()))
+    print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}")
+    if not args.no_loo and len(sens) > 1:
+        loo = leave_one_out(sens, args.target_coverage)
+        report["leave_one_out"] = loo
+        print("leave-one-out coverage: " + ", ".join(f"{k} {v['coverage']:.3f}" for k, v in loo.items()))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report, indent=2))
+        print(f"ranges written to {args.json}")
+    return 0
