@@ -1,0 +1,453 @@
+"""Flying a plan: handshake, preflight, the setpoint streaming loop, monitors and safe actions.
+
+>>> result = fly(plan, link, FlyConfig(mode="position"), log=LogWriter("f.mcap", source="fly"))   # doctest: +SKIP
+
+Sequence (:meth:`Bridge.run`): wait for the autopilot's HEARTBEAT (component 1, autopilot 12) and pin its
+sysid/compid; ask for the streams the flight needs (SET_MESSAGE_INTERVAL); read the pose; preflight (the plan inside
+the geofence and the setpoint limits at every sample, the start within ``max_start_offset_m`` horizontally of the
+vehicle, the plan hash logged); build the approach (a kinospline from the vehicle at rest to the plan's start: the
+take-off); stream the first setpoint for ``stream_before_offboard_s`` (PX4 refuses OFFBOARD otherwise); OFFBOARD; arm;
+fly approach + plan at ``rate_hz`` on deadlines of the bridge clock; then hold ``hold_after_s`` and land (or hold).
+A monitor fault stops the plan and runs the safe action (hold: AUTO.LOITER, land: AUTO.LAND). Ctrl-C: hold, then land.
+
+Setpoints: position mode sends SET_POSITION_TARGET_LOCAL_NED with position, velocity, acceleration, yaw and yaw rate
+evaluated exactly from the kinosplines; attitude mode runs the Lee outer loop on the vehicle's ODOMETRY
+(:mod:`flightsamp.bridge.attitude`) and sends SET_ATTITUDE_TARGET. A setpoint that fails validation is never sent:
+the last valid one is repeated and the failure counted.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightsamp.bridge import frames, px4
+from flightsamp.bridge.attitude import attitude_command, max_thrust_n
+from flightsamp.bridge.clock import WallClock
+from flightsamp.bridge.link import mavlink
+from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor
+from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, position_target
+
+log = logging.getLogger(__name__)
+
+APPROACH_LIMITS = np.array([[1.0, 1.0, 5.0, 10.0]] * 3 + [[0.5, 0.25, 8.0, 16.0]])
+
+
+class FlightStatus(enum.Enum):
+    COMPLETED = "plan flown"
+    FAULT = "a monitor stopped the flight; safe action sent"
+    HANDSHAKE_FAILED = "no PX4 autopilot answered as expected"
+    PREFLIGHT_FAILED = "preflight checks failed"
+    INTERRUPTED = "interrupted (hold, then land)"
+
+
+@dataclass(frozen=True)
+class FlyConfig:
+    """Options of a flight (SI units). ``rate_hz`` None: 100 Hz in position mode, 250 Hz in attitude mode."""
+
+    mode: str = "position"
+    rate_hz: float | None = None
+    stream_before_offboard_s: float = 1.0
+    handshake_timeout_s: float = 5.0
+    command_timeout_s: float = 0.5
+    command_retries: int = 5
+    max_start_offset_m: float = 0.5
+    takeoff: bool = True
+    hold_after_s: float = 1.0
+    end_action: str = "land"
+    land_timeout_s: float = 15.0
+    telemetry_rate_hz: float = 100.0
+    monitors: MonitorConfig = field(default_factory=MonitorConfig)
+    use_yaw_rate: bool = True
+
+    def __post_init__(self):
+        if self.mode not in ("position", "attitude"):
+            raise ValueError(f"mode must be 'position' or 'attitude', got {self.mode!r}")
+        if self.end_action not in ("land", "hold"):
+            raise ValueError(f"end_action must be 'land' or 'hold', got {self.end_action!r}")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / (self.rate_hz or (100.0 if self.mode == "position" else 250.0))
+
+
+@dataclass
+class FlightResult:
+    """What happened. ``flown_t``/``flown_pos``: plan time (s) and ENU position (m) of every telemetry sample during the
+    plan; ``send_times_s``: bridge-clock time of every setpoint sent; ``fault_t``: bridge-clock time the fault was
+    detected; ``plan_start_s``: bridge-clock time at plan time 0."""
+
+    status: FlightStatus
+    message: str = ""
+    fault: str | None = None
+    fault_t: float | None = None
+    plan_start_s: float | None = None
+    send_times_s: list = field(default_factory=list)
+    flown_t: list = field(default_factory=list)
+    flown_pos: list = field(default_factory=list)
+    setpoints_sent: int = 0
+    setpoints_invalid: int = 0
+    vision_sent: int = 0
+    worst_tube_ratio: float = 0.0
+    events: list = field(default_factory=list)
+    link_stats: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status is FlightStatus.COMPLETED
+
+
+class Bridge:
+    """One flight of ``plan`` (:class:`~flightsamp.bridge.reference.FlightPlan`) over ``link``.
+
+    ``mocap``: a mocap source forwarded as vision (``vision_message`` "odometry" or "vision"); ``log``: a
+    :class:`~flightsamp.logs.mcap_log.LogWriter`; ``clock``: the bridge's clock (WallClock(speed) to match a faster SIL).
+    """
+
+    def __init__(self, plan, link, config: FlyConfig | None = None, *, clock=None, log=None, mocap=None, vision_message: str = "odometry"):
+        self.plan, self.link = plan, link
+        self.cfg = config or FlyConfig()
+        self.clock = clock or WallClock()
+        self.log = log
+        self.mocap = mocap
+        self.vision_message = vision_message
+        self.limits = SetpointLimits(plan.bounds_min_m, plan.bounds_max_m)
+        self.target = (1, 1)
+        self.heartbeat = None
+        self.pos_enu = None
+        self.vel_enu = None
+        self.quat_enu = None
+        self.omega_flu = None
+        self.state_t = None
+        self.acks: dict[int, int] = {}
+        self.link_mon = LinkMonitor(self.cfg.monitors)
+        self.mocap_mon = MocapMonitor(self.cfg.monitors)
+        self.track_mon = TrackingMonitor(self.cfg.monitors, plan)
+        from flightsamp.bridge.mocap import TimeSync
+
+        self.timesync = TimeSync()
+        self.result = FlightResult(FlightStatus.COMPLETED)
+        self._stop = threading.Event()
+        self._mocap_thread = None
+        self.forwarder = None
+        self.f_max = max_thrust_n(plan.params, plan.u_max)
+        self._last_valid = None
+        self.interrupt = threading.Event()
+
+    # ------------------------------------------------------------------ helpers
+    def _event(self, text: str, level: str = "INFO") -> None:
+        t = self.clock.now()
+        self.result.events.append((t, text))
+        log.info("bridge: %s", text)
+        if self.log is not None:
+            from flightsamp.logs.mcap_log import log_message
+
+            self.log.write("/events", log_message(text, level, name="bridge"))
+
+    def _boot_ms(self) -> int:
+        return int(self.clock.now() * 1000)
+
+    def _pump(self, timeout_s: float = 0.0) -> None:
+        """Read everything waiting and update the vehicle state and monitors."""
+        for m in self.link.recv(timeout_s):
+            now = self.clock.now()
+            t = m.get_type()
+            if self.heartbeat is not None:
+                self.link_mon.update(now, m)
+            if t == "HEARTBEAT":
+                if m.get_srcComponent() == 1 and m.autopilot == px4.MAV_AUTOPILOT_PX4:
+                    if self.heartbeat is None:
+                        self.target = (m.get_srcSystem(), m.get_srcComponent())
+                    self.heartbeat = m
+            elif t == "LOCAL_POSITION_NED":
+                self.pos_enu = frames.ned_to_enu([m.x, m.y, m.z])
+                self.vel_enu = frames.ned_to_enu([m.vx, m.vy, m.vz])
+                self.state_t = now
+                self._record(now)
+            elif t == "ODOMETRY":
+                q = frames.quat_ned_frd_to_enu_flu([m.q[0], m.q[1], m.q[2], m.q[3]])
+                self.quat_enu = q
+                self.pos_enu = frames.ned_to_enu([m.x, m.y, m.z])
+                from flightsamp.dynamics.quadrotor import rotation_matrix
+
+                R_ned = np.array(rotation_matrix(tuple(m.q)))
+                self.vel_enu = frames.ned_to_enu(R_ned @ np.array([m.vx, m.vy, m.vz]))  # body FRD → NED → ENU
+                self.omega_flu = frames.frd_to_flu([m.rollspeed, m.pitchspeed, m.yawspeed])
+                self.state_t = now
+            elif t == "ATTITUDE_QUATERNION":
+                self.quat_enu = frames.quat_ned_frd_to_enu_flu([m.q1, m.q2, m.q3, m.q4])
+                self.omega_flu = frames.frd_to_flu([m.rollspeed, m.pitchspeed, m.yawspeed])
+            elif t == "COMMAND_ACK":
+                self.acks[m.command] = m.result
+            elif t == "TIMESYNC":
+                ans = self.timesync.handle(m)
+                if ans is not None:
+                    self.link.send(ans)
+
+    def _record(self, now: float) -> None:
+        if self.log is not None and self.quat_enu is not None:
+            self.log.write("/state", {"pos": self.pos_enu.tolist(), "vel": self.vel_enu.tolist(), "quat": self.quat_enu.tolist(),
+                                      "omega": (self.omega_flu if self.omega_flu is not None else np.zeros(3)).tolist()})
+        if self._plan_t0 is not None:
+            pt = now - self._plan_t0
+            if 0.0 <= pt <= self.plan.duration_s:
+                self.result.flown_t.append(pt)
+                self.result.flown_pos.append(self.pos_enu.copy())
+                self.track_mon.update(now, pt, self.pos_enu)
+
+    _plan_t0 = None
+
+    def command(self, cmd: int, *params, wait: bool = True) -> int | None:
+        """COMMAND_LONG with retries; the COMMAND_ACK result (None: no answer)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(self.cfg.command_retries):
+            self.acks.pop(cmd, None)
+            self.link.send(mavlink.MAVLink_command_long_message(self.target[0], self.target[1], cmd, attempt, *p))
+            if not wait:
+                return None
+            deadline = time.monotonic() + self.cfg.command_timeout_s
+            while time.monotonic() < deadline:
+                self._pump(0.01)
+                self._stream_tick()
+                if cmd in self.acks:
+                    return self.acks[cmd]
+        return None
+
+    def set_mode(self, cm: int, wait: bool = True) -> int | None:
+        main, sub = px4.decode_custom_mode(cm)
+        return self.command(px4.MAV_CMD_DO_SET_MODE, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, wait=wait)
+
+    def set_interval(self, msg_id: int, rate_hz: float) -> None:
+        self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+
+    # ------------------------------------------------------------------ setpoints
+    _pre_sp = None
+
+    def _stream_tick(self) -> None:
+        """While waiting for acks before the plan runs: keep the setpoint stream alive (≥ 2 Hz as PX4 needs)."""
+        if self._pre_sp is not None and time.monotonic() - self._pre_sent > 0.02:
+            self.link.send(self._pre_sp.message(self.link.mav, self._boot_ms(), *self.target))
+            self._pre_sent = time.monotonic()
+
+    def _setpoint(self, qd) -> object:
+        try:
+            if self.cfg.mode == "position":
+                sp = position_target(qd, self.limits, use_yaw_rate=self.cfg.use_yaw_rate)
+            else:
+                if self.pos_enu is None or self.quat_enu is None or self.vel_enu is None:
+                    raise SetpointError("no state estimate yet")
+                x = np.concatenate([self.pos_enu, self.vel_enu, self.quat_enu, self.omega_flu if self.omega_flu is not None else np.zeros(3)])
+                q, thr, _ = attitude_command(x, qd, self.plan.params, self.plan.gains, self.f_max)
+                sp = attitude_target(q, min(max(thr, 0.0), 1.0), self.limits)
+            self._last_valid = sp
+            return sp
+        except SetpointError as e:
+            self.result.setpoints_invalid += 1
+            if self.result.setpoints_invalid <= 5:
+                self._event(f"setpoint not sent: {e}", "WARNING")
+            return self._last_valid
+
+    def _send_setpoint(self, sp, qd) -> None:
+        if sp is None:
+            return
+        self.link.send(sp.message(self.link.mav, self._boot_ms(), *self.target))
+        self.result.setpoints_sent += 1
+        self.result.send_times_s.append(self.clock.now())
+        if self.log is not None:
+            self.log.write("/setpoint", {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(),
+                                         "yaw": float(qd[9]), "yaw_rate": float(qd[10]), "type_mask": int(sp.type_mask)})
+
+    # ------------------------------------------------------------------ phases
+    def handshake(self) -> bool:
+        deadline = time.monotonic() + self.cfg.handshake_timeout_s
+        self.link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))   # GCS, invalid autopilot
+        while self.heartbeat is None and time.monotonic() < deadline:
+            self.link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))
+            self._pump(0.1)
+        if self.heartbeat is None:
+            return False
+        self.link.pin_to(*self.target)
+        self._event(f"autopilot sysid {self.target[0]} compid {self.target[1]} (PX4), mode {px4.mode_name(self.heartbeat.custom_mode)}")
+        r = self.cfg.telemetry_rate_hz
+        for msg_id, rate in ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, r), (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, r),
+                             (mavlink.MAVLINK_MSG_ID_ODOMETRY, 1.0 / self.cfg.period_s if self.cfg.mode == "attitude" else 30.0)):
+            self.set_interval(msg_id, rate)
+        while (self.pos_enu is None or self.quat_enu is None) and time.monotonic() < deadline + 2.0:
+            self._pump(0.05)
+        return self.pos_enu is not None and self.quat_enu is not None
+
+    def preflight(self) -> str | None:
+        d = self.plan.desired.samples
+        for k in range(0, len(d)):
+            try:
+                position_target(d[k], self.limits)
+            except SetpointError as e:
+                return f"plan sample {k} (t = {k * self.plan.desired.dt_s:.2f} s): {e}"
+        off = float(np.linalg.norm(d[0, 0:2] - self.pos_enu[0:2]))
+        if off > self.cfg.max_start_offset_m:
+            return f"the plan starts {off:.2f} m (horizontally) from the vehicle (limit {self.cfg.max_start_offset_m} m)"
+        if not self.cfg.takeoff and abs(d[0, 2] - self.pos_enu[2]) > self.cfg.max_start_offset_m:
+            return f"the plan starts {abs(d[0, 2] - self.pos_enu[2]):.2f} m above or below the vehicle and take-off is off"
+        self._event(f"preflight ok: plan {self.plan.name} hash {self.plan.hash()}, {len(d)} samples, {self.plan.duration_s:.2f} s")
+        return None
+
+    def _approach(self):
+        from flightsamp.steering.kinospline import steer
+
+        yaw = math.atan2(2 * (self.quat_enu[0] * self.quat_enu[3] + self.quat_enu[1] * self.quat_enu[2]),
+                         1 - 2 * (self.quat_enu[2] ** 2 + self.quat_enu[3] ** 2))
+        start = np.array([[self.pos_enu[i], 0.0, 0.0] for i in range(3)] + [[yaw, 0.0, 0.0]])
+        q0 = self.plan.desired.samples[0]
+        goal = np.array([[q0[i], q0[3 + i], q0[6 + i]] for i in range(3)] + [[q0[9], q0[10], 0.0]])
+        if np.linalg.norm(start[:, 0] - goal[:, 0]) < 1e-3:
+            return None
+        return steer(start, goal, APPROACH_LIMITS)
+
+    def run(self) -> FlightResult:
+        try:
+            return self._run()
+        except KeyboardInterrupt:
+            self._event("interrupted: hold, then land", "WARNING")
+            self.set_mode(px4.HOLD)
+            time.sleep(0.5)
+            self.set_mode(px4.LAND)
+            self.result.status = FlightStatus.INTERRUPTED
+            return self.result
+        finally:
+            self._stop.set()
+            if self._mocap_thread is not None:
+                self._mocap_thread.join(1.0)
+            s = self.link.stats
+            self.result.link_stats = dict(vars(s))
+            self.result.worst_tube_ratio = self.track_mon.worst_ratio
+            if self.forwarder is not None:
+                self.result.vision_sent = self.forwarder.sent
+
+    def _fail(self, status: FlightStatus, msg: str) -> FlightResult:
+        self.result.status, self.result.message = status, msg
+        self._event(msg, "ERROR")
+        return self.result
+
+    def _start_mocap(self) -> None:
+        if self.mocap is None:
+            return
+        from flightsamp.bridge.mocap import VisionForwarder
+
+        self.forwarder = VisionForwarder(self.link, self.vision_message, log_writer=self.log)
+
+        def loop():
+            while not self._stop.is_set():
+                f = self.mocap.next_frame(0.05)
+                if f is None:
+                    continue
+                moving = self.vel_enu is not None and float(np.linalg.norm(self.vel_enu)) > 0.2
+                self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)
+                self.forwarder.send(f)
+
+        self._mocap_thread = threading.Thread(target=loop, name="mocap-forward", daemon=True)
+        self._mocap_thread.start()
+
+    def _run(self) -> FlightResult:
+        c = self.cfg
+        if not self.handshake():
+            return self._fail(FlightStatus.HANDSHAKE_FAILED, "no HEARTBEAT from a PX4 autopilot (component 1, autopilot 12) or no pose")
+        why = self.preflight()
+        if why:
+            return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
+        if self.log is not None:
+            from flightsamp.logs.flight import plan_message
+
+            self.log.write("/plan", plan_message(self.plan.desired, {"q_n": self.plan.q_n, "r_q": self.plan.r_q,
+                                                                     "gains": {n: list(getattr(self.plan.gains, n)) for n in self.plan.gains.NAMES}}))
+        self._start_mocap()
+        approach = self._approach() if c.takeoff else None
+        t_app = approach.duration if approach is not None else 0.0
+
+        def reference(t):
+            if approach is not None and t < t_app:
+                e = approach.evaluate(np.array([max(t, 0.0)]))[0]
+                return np.array([*e[:3, 0], *e[:3, 1], *e[:3, 2], e[3, 0], e[3, 1]])
+            return self.plan.reference(t - t_app)
+
+        # stream before OFFBOARD, then switch and arm (PX4 refuses OFFBOARD without a running stream)
+        q_first = reference(0.0)
+        self._pre_sp = position_target(q_first, self.limits) if c.mode == "position" or True else None
+        self._pre_sent = 0.0
+        t_end = time.monotonic() + self.clock.wall_seconds(c.stream_before_offboard_s)
+        while time.monotonic() < t_end:
+            self._stream_tick()
+            self._pump(0.005)
+        res = self.set_mode(px4.OFFBOARD)
+        if res != px4.MAV_RESULT_ACCEPTED:
+            return self._fail(FlightStatus.HANDSHAKE_FAILED, f"OFFBOARD refused (COMMAND_ACK {res})")
+        res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if res != px4.MAV_RESULT_ACCEPTED:
+            return self._fail(FlightStatus.HANDSHAKE_FAILED, f"arming refused (COMMAND_ACK {res})")
+        self._event(f"offboard and armed; flying ({c.mode} mode at {1 / c.period_s:.0f} Hz, approach {t_app:.2f} s)")
+        self._pre_sp = None
+        # streaming loop on deadlines
+        t0 = self.clock.now()
+        self._plan_t0 = t0 + t_app
+        self.result.plan_start_s = self._plan_t0
+        self.link_mon.last_rx = t0
+        dt = c.period_s
+        t_stop = t_app + self.plan.duration_s + c.hold_after_s
+        k = 0
+        while True:
+            t_k = t0 + k * dt
+            self.clock.sleep_until(t_k)
+            self._pump(0.0)
+            if self.interrupt.is_set():
+                raise KeyboardInterrupt
+            now = self.clock.now()
+            for mon in (self.link_mon, self.mocap_mon if self.mocap is not None else None, self.track_mon):
+                if mon is not None and mon.check(now):
+                    return self._safe_action(mon)
+            t = k * dt
+            if t > t_stop:
+                break
+            qd = reference(t)
+            self._send_setpoint(self._setpoint(qd), qd)
+            if self.log is not None and k % 5 == 0:
+                self.log.write("/desired", {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(),
+                                            "yaw": float(qd[9]), "yaw_rate": float(qd[10])})
+            k += 1
+        self._plan_t0 = None
+        self._event("plan flown")
+        self._end()
+        return self.result
+
+    def _safe_action(self, mon) -> FlightResult:
+        self._plan_t0 = None
+        self.result.status = FlightStatus.FAULT
+        self.result.fault, self.result.fault_t = mon.fault, mon.fault_t
+        action = self.cfg.monitors.safe_action
+        self._event(f"fault: {mon.fault}; safe action {action}", "ERROR")
+        self.set_mode(px4.LAND if action == "land" else px4.HOLD, wait=False)
+        self.result.message = f"{mon.fault} -> {action}"
+        return self.result
+
+    def _end(self) -> None:
+        if self.cfg.end_action == "hold":
+            self.set_mode(px4.HOLD)
+            return
+        r = self.set_mode(px4.LAND)
+        self._event(f"land (COMMAND_ACK {r})")
+        deadline = time.monotonic() + self.clock.wall_seconds(self.cfg.land_timeout_s)
+        while time.monotonic() < deadline:
+            self._pump(0.05)
+            if self.heartbeat is not None and not self.heartbeat.base_mode & px4.MAV_MODE_FLAG_SAFETY_ARMED:
+                self._event("landed and disarmed")
+                return
+        self._event("landing not confirmed within the timeout", "WARNING")
+
+
+def fly(plan, link, config: FlyConfig | None = None, **kw) -> FlightResult:
+    """Fly ``plan`` over ``link`` (see :class:`Bridge`)."""
+    return Bridge(plan, link, config, **kw).run()

@@ -1,0 +1,257 @@
+"""Motion-capture sources and their forwarding to PX4 as VISION_POSITION_ESTIMATE or ODOMETRY.
+
+Sources (:class:`MocapSource`: ``next_frame(timeout_s) -> MocapFrame | None``, ``close()``):
+
+- :class:`MotionCaptureSource`: libmotioncapture (``motioncapture``: vicon, optitrack, qualisys, vrpn, mock);
+- :class:`SilMocapSource`: the SIL vehicle's simulated mocap stream (UDP datagrams, :data:`SIL_MOCAP`);
+- :class:`ReplaySource`: the mocap poses of a log (:func:`flightsamp.logs.flight.read_flight`: MCAP logs and the
+  thesis's Genom3 flights once imported), replayed at their own pace.
+
+Frames arrive in world ENU / body FLU (the mocap frame is assumed aligned with ENU: the thesis's OptiTrack arena is
+Z-up); :class:`VisionForwarder` converts them to NED/FRD and sends them with ``time_usec`` in the companion's clock —
+PX4 maps it into its own clock with its TIMESYNC estimate, so the companion must answer PX4's TIMESYNC requests
+(:class:`TimeSync`, pymavlink does not by itself).
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsamp.bridge import frames, px4
+
+log = logging.getLogger(__name__)
+
+#: SIL mocap datagram: magic, sequence, capture time in the vehicle's clock (s), wall send time (CLOCK_MONOTONIC s),
+#: position (3, m, world ENU), quaternion (4, scalar-first body FLU → ENU).
+SIL_MOCAP = struct.Struct("<4sIdd3d4d")
+SIL_MOCAP_MAGIC = b"FSMC"
+
+
+def monotonic_us() -> int:
+    """The companion's clock for time_usec: CLOCK_MONOTONIC, µs."""
+    return time.monotonic_ns() // 1000
+
+
+@dataclass(frozen=True)
+class MocapFrame:
+    """One rigid-body pose: ``t_us`` capture time in the companion's clock (µs), ``pos`` (3, m, ENU), ``quat`` (4, FLU → ENU),
+    ``seq``, ``source_time_s`` (the source's own stamp, when it has one)."""
+
+    t_us: int
+    pos: np.ndarray
+    quat: np.ndarray
+    seq: int = 0
+    source_time_s: float = float("nan")
+
+
+class MotionCaptureSource:
+    """libmotioncapture: ``motioncapture.connect(kind, options)``; ``body`` names the rigid body (default: the first)."""
+
+    def __init__(self, kind: str, options: dict | None = None, body: str | None = None):
+        import motioncapture
+
+        self._mc = motioncapture.connect(kind, {k: str(v) for k, v in (options or {}).items()})
+        self.body = body
+        self._seq = 0
+
+    def next_frame(self, timeout_s: float = 0.1) -> MocapFrame | None:
+        self._mc.waitForNextFrame()
+        t = monotonic_us()
+        bodies = self._mc.rigidBodies
+        if not bodies:
+            return None
+        rb = bodies.get(self.body) if self.body else next(iter(bodies.values()))
+        if rb is None:
+            return None
+        q = rb.rotation
+        self._seq += 1
+        return MocapFrame(t, np.array(rb.position, dtype=float), np.array([q.w, q.x, q.y, q.z], dtype=float), self._seq)
+
+    def close(self) -> None:
+        self._mc = None
+
+
+class SilMocapSource:
+    """Listens for the SIL vehicle's mocap datagrams on ``bind`` (port 0: any; see ``.port``)."""
+
+    def __init__(self, bind=("127.0.0.1", 0)):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(bind)
+        self.port = self.sock.getsockname()[1]
+        self.bad = 0
+
+    def next_frame(self, timeout_s: float = 0.1) -> MocapFrame | None:
+        self.sock.settimeout(max(timeout_s, 1e-4))
+        try:
+            data = self.sock.recv(256)
+        except (TimeoutError, OSError):
+            return None
+        t = monotonic_us()
+        if len(data) != SIL_MOCAP.size or not data.startswith(SIL_MOCAP_MAGIC):
+            self.bad += 1
+            return None
+        _, seq, t_src, _, *v = SIL_MOCAP.unpack(data)
+        a = np.array(v, dtype=float)
+        if not np.all(np.isfinite(a)):
+            self.bad += 1
+            return None
+        return MocapFrame(t, a[0:3], a[3:7], seq, t_src)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class ReplaySource:
+    """Poses of a recorded flight (``Flight.mocap``: time_s, pos, quat) replayed in real time × ``speed``."""
+
+    def __init__(self, flight_or_path, speed: float = 1.0, loop: bool = False):
+        if isinstance(flight_or_path, (str, bytes)) or hasattr(flight_or_path, "__fspath__"):
+            from flightsamp.logs.flight import read_flight
+
+            flight_or_path = read_flight(flight_or_path)
+        s = flight_or_path.mocap
+        if s is None or not len(s):
+            raise ValueError("the flight has no mocap poses to replay")
+        self.t = s.time_s - s.time_s[0]
+        self.pos, self.quat = np.asarray(s["pos"], float), np.asarray(s["quat"], float)
+        self.speed, self.loop = float(speed), loop
+        self.i = 0
+        self._t0 = time.perf_counter()
+
+    def next_frame(self, timeout_s: float = 0.1) -> MocapFrame | None:
+        if self.i >= len(self.t):
+            if not self.loop:
+                time.sleep(timeout_s)
+                return None
+            self.i = 0
+            self._t0 = time.perf_counter()
+        wait = self._t0 + self.t[self.i] / self.speed - time.perf_counter()
+        if wait > timeout_s:
+            time.sleep(timeout_s)
+            return None
+        if wait > 0:
+            time.sleep(wait)
+        i = self.i
+        self.i += 1
+        return MocapFrame(monotonic_us(), self.pos[i], self.quat[i], i + 1, float(self.t[i]))
+
+    def close(self) -> None:
+        pass
+
+
+def open_source(spec: str | None, **kw):
+    """A source from a CLI spec: ``sil`` (needs the vehicle's stream), ``mock``/``vicon:HOST``/``optitrack:HOST``/
+    ``qualisys:HOST``/``vrpn:HOST`` (libmotioncapture), ``replay:LOG.mcap``."""
+    if spec is None or spec == "none":
+        return None
+    kind, _, arg = spec.partition(":")
+    if kind == "sil":
+        return SilMocapSource(**kw)
+    if kind == "replay":
+        return ReplaySource(arg)
+    if kind == "mock":
+        opts = {"rigid_bodies": arg or "vehicle(0,0,0,1,0,0,0)", "frequency": "100"}
+        return MotionCaptureSource("mock", opts)
+    if kind in ("vicon", "optitrack", "qualisys", "vrpn", "nokov", "motionanalysis"):
+        host, _, body = arg.partition("/")
+        return MotionCaptureSource(kind, {"hostname": host or "localhost"}, body or None)
+    raise ValueError(f"unknown mocap source {spec!r} (sil, mock, vicon:HOST[/BODY], optitrack:…, qualisys:…, vrpn:…, replay:LOG.mcap)")
+
+
+# ------------------------------------------------------------------------------------------ timesync
+class TimeSync:
+    """Both halves of MAVLink TIMESYNC.
+
+    - :meth:`handle` answers a peer's request (``tc1 == 0``) with ``tc1 = our time ns``, ``ts1`` echoed (PX4 needs
+      this to map our ``time_usec``), and uses answers to our own requests to estimate the offset.
+    - ``offset_ns`` is (peer clock − our clock), the mean over round trips shorter than ``max_rtt_ns``.
+    """
+
+    def __init__(self, now_ns=time.monotonic_ns, max_rtt_ns: int = 10_000_000):
+        self.now_ns = now_ns
+        self.max_rtt_ns = max_rtt_ns
+        self.offset_ns: float | None = None
+        self.answered = 0
+        self.samples = 0
+        self.last_rtt_ns: int | None = None
+
+    def request(self):
+        from flightsamp.bridge.link import mavlink
+
+        return mavlink.MAVLink_timesync_message(0, self.now_ns())
+
+    def handle(self, msg):
+        """A TIMESYNC message received; returns the answer to send, or None."""
+        from flightsamp.bridge.link import mavlink
+
+        now = self.now_ns()
+        if msg.tc1 == 0:
+            self.answered += 1
+            return mavlink.MAVLink_timesync_message(now, msg.ts1)
+        rtt = now - msg.ts1
+        if 0 <= rtt < self.max_rtt_ns:
+            off = msg.tc1 - (msg.ts1 + now) / 2
+            self.samples += 1
+            self.last_rtt_ns = rtt
+            a = 1.0 / min(self.samples, 20)
+            self.offset_ns = off if self.offset_ns is None else (1 - a) * self.offset_ns + a * off
+        return None
+
+
+class VisionForwarder:
+    """Sends mocap frames to the vehicle as VISION_POSITION_ESTIMATE (102) or ODOMETRY (331, frame LOCAL_FRD/NED,
+    estimator VISION), ``time_usec`` in the companion's clock; velocities in ODOMETRY by finite difference (NaN for
+    the first frame: "unknown" to PX4)."""
+
+    def __init__(self, link, message: str = "odometry", frame: int = px4.MAV_FRAME_LOCAL_NED, log_writer=None):
+        if message not in ("vision", "odometry"):
+            raise ValueError(f"vision message must be 'vision' or 'odometry', got {message!r}")
+        self.link, self.kind, self.frame = link, message, frame
+        self.log = log_writer
+        self._prev: MocapFrame | None = None
+        self.sent = 0
+        self.latencies_us: list[int] = []
+        self._lock = threading.Lock()
+
+    def send(self, f: MocapFrame) -> None:
+        from flightsamp.bridge.link import mavlink
+
+        if not (np.all(np.isfinite(f.pos)) and np.all(np.isfinite(f.quat))):
+            return
+        p = frames.enu_to_ned(f.pos)
+        q = frames.quat_enu_flu_to_ned_frd(f.quat)
+        if self.kind == "vision":
+            roll, pitch, yaw = _euler_zyx(q)
+            msg = mavlink.MAVLink_vision_position_estimate_message(f.t_us, float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw)
+        else:
+            v = np.full(3, np.nan)
+            if self._prev is not None and f.t_us > self._prev.t_us:
+                v = frames.enu_to_ned((f.pos - self._prev.pos) / ((f.t_us - self._prev.t_us) * 1e-6))
+            nan21 = [float("nan")] * 21
+            msg = mavlink.MAVLink_odometry_message(f.t_us, self.frame, 12 if self.frame == px4.MAV_FRAME_LOCAL_NED else 12,
+                                                   float(p[0]), float(p[1]), float(p[2]), [float(x) for x in q],
+                                                   float(v[0]), float(v[1]), float(v[2]), float("nan"), float("nan"), float("nan"),
+                                                   nan21, nan21, 0, px4.MAV_ESTIMATOR_TYPE_VISION, 100)
+        self.link.send(msg)
+        done = monotonic_us()
+        with self._lock:
+            self.sent += 1
+            self.latencies_us.append(done - f.t_us)
+        self._prev = f
+        if self.log is not None:
+            self.log.write("/vision", {"pos": f.pos.tolist(), "quat": f.quat.tolist(), "message": self.kind}, time.time_ns())
+
+
+def _euler_zyx(q) -> tuple[float, float, float]:
+    w, x, y, z = (float(v) for v in q)
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return float(roll), float(pitch), float(yaw)

@@ -1,0 +1,152 @@
+"""The plan as a function of time: exact kinospline evaluation, nominal states and tubes.
+
+:class:`FlightPlan` holds what the bridge needs from a plan file (:func:`flightsamp.planning.plan_file.load_plan`)
+or from kinosplines built in code: the segments (each evaluated exactly at any time, not interpolated between
+samples), the sampled desired trajectory, the nominal states q_n and tube radii r_q on the sample grid, the
+controller gains and the nominal parameters the tubes were computed for, the input limits and the geofence.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightsamp.control.lee import LeeGains
+from flightsamp.dynamics.params import QuadrotorParams
+from flightsamp.layout import QUADROTOR_DESIRED
+from flightsamp.trajectory import DesiredTrajectory
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """A plan ready to fly.
+
+    Attributes
+    ----------
+    splines : tuple of kinosplines (``.duration``, ``.evaluate(t)`` → (n, 4 axes, ≥3 derivatives)), in order.
+    t0_s : (S,) start time of each spline, s (plan time, 0 at the first sample).
+    desired : DesiredTrajectory   the sampled desired states (QUADROTOR_DESIRED, world ENU).
+    q_n, r_q : (N, 13) or None     nominal states and tube radii on the sample grid.
+    gains : LeeGains;  params : QuadrotorParams (p_n)
+    u_min, u_max : (4,) input limits, (rad/s)².
+    bounds_min_m, bounds_max_m : (3,) or None   geofence (mission bounds), world ENU.
+    name : str
+    """
+
+    splines: tuple
+    t0_s: np.ndarray
+    desired: DesiredTrajectory
+    q_n: np.ndarray | None = None
+    r_q: np.ndarray | None = None
+    gains: LeeGains = field(default_factory=LeeGains)
+    params: QuadrotorParams = field(default_factory=QuadrotorParams)
+    u_min: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    u_max: np.ndarray = field(default_factory=lambda: np.full(4, 10000.0))
+    bounds_min_m: np.ndarray | None = None
+    bounds_max_m: np.ndarray | None = None
+    name: str = "plan"
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t0_s[-1] + self.splines[-1].duration) if self.splines else self.desired.duration_s
+
+    def reference(self, t: float) -> np.ndarray:
+        """The desired state (11, QUADROTOR_DESIRED) at plan time ``t``, exact; before 0 the start, after the end the
+        last position at rest."""
+        if not self.splines:
+            return self.desired.samples[min(max(int(round(t / self.desired.dt_s)), 0), len(self.desired) - 1)].copy()
+        if t <= 0.0:
+            j, tau = 0, 0.0
+        else:
+            j = int(np.searchsorted(self.t0_s, t, side="right")) - 1
+            tau = t - self.t0_s[j]
+            if tau >= self.splines[j].duration:
+                if j == len(self.splines) - 1:
+                    e = self.splines[j].evaluate(np.array([self.splines[j].duration]))[0]
+                    q = np.zeros(QUADROTOR_DESIRED.size)
+                    q[0:3] = e[:3, 0]
+                    q[9] = e[3, 0]
+                    return q
+                tau = self.splines[j].duration
+        e = self.splines[j].evaluate(np.array([tau]))[0]
+        return np.array([*e[:3, 0], *e[:3, 1], *e[:3, 2], e[3, 0], e[3, 1]])
+
+    def tube_at(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(nominal position (3,), position radius (3,)) at plan time t (linear interpolation; held after the end)."""
+        if self.q_n is None or self.r_q is None:
+            return None
+        ts = self.desired.time_s
+        pos = np.array([np.interp(t, ts, self.q_n[:, i]) for i in range(3)])
+        r = np.array([np.interp(t, ts, self.r_q[:, i]) for i in range(3)])
+        return pos, r
+
+    def hash(self) -> str:
+        """Hash of the desired samples and tubes (logged and checked by preflight)."""
+        h = hashlib.sha256(np.ascontiguousarray(self.desired.samples).tobytes())
+        for a in (self.q_n, self.r_q):
+            if a is not None:
+                h.update(np.ascontiguousarray(a).tobytes())
+        h.update(json.dumps(self.gains.vector().tolist()).encode())
+        return h.hexdigest()[:16]
+
+    # -------------------------------------------------------------- constructors
+    @classmethod
+    def from_plan(cls, plan, mission=None) -> FlightPlan:
+        """From a loaded plan file (:class:`~flightsamp.planning.plan_file.Plan`); ``mission`` adds the geofence."""
+        splines = tuple(s.spline() for s in plan.segments)
+        t0 = np.array([s.t0_s for s in plan.segments], dtype=float)
+        bmin = bmax = None
+        if mission is not None:
+            bmin, bmax = np.asarray(mission.world.bounds_min_m, float), np.asarray(mission.world.bounds_max_m, float)
+        return cls(splines, t0, plan.desired, np.asarray(plan.q_n), np.asarray(plan.r_q), plan.gains, plan.params,
+                   u_min=np.asarray(getattr(plan, "u_min", np.zeros(4)), float), u_max=np.asarray(getattr(plan, "u_max", np.full(4, 1e4)), float),
+                   bounds_min_m=bmin, bounds_max_m=bmax, name=plan.mission_name)
+
+    @classmethod
+    def from_splines(cls, splines, dt_s: float, *, params: QuadrotorParams | None = None, gains: LeeGains | None = None,
+                     uncertainty=None, with_tubes: bool = True, **kw) -> FlightPlan:
+        """From kinosplines flown one after the other, sampled every ``dt_s``; tubes from the core engine (RK4)."""
+        params = params or QuadrotorParams()
+        gains = gains or LeeGains()
+        splines = tuple(splines)
+        t0 = np.cumsum([0.0] + [s.duration for s in splines[:-1]])
+        total = float(t0[-1] + splines[-1].duration)
+        n = int(np.floor(total / dt_s + 1e-9)) + 1
+        tmp = cls(splines, t0, DesiredTrajectory(np.zeros((1, QUADROTOR_DESIRED.size)), dt_s))
+        samples = np.array([tmp.reference(k * dt_s) for k in range(n)])
+        desired = DesiredTrajectory(samples, dt_s)
+        q_n = r_q = None
+        if with_tubes:
+            from flightsamp.dynamics.params import chapter6_uncertainty
+            from flightsamp.sensitivity.closed_loop import quadrotor_lee
+
+            cl = quadrotor_lee(uncertainty or chapter6_uncertainty(params), params, gains, integrator="rk4", substeps=2)
+            res = cl.tubes(desired)
+            q_n, r_q = res.q_n, res.r_q
+        return cls(splines, t0, desired, q_n, r_q, gains, params, **kw)
+
+
+def load_flight_plan(path, mission=None) -> FlightPlan:
+    """A plan file as a :class:`FlightPlan`; the mission (its bounds: the geofence) is loaded from the plan's path when
+    ``mission`` is None and the file exists."""
+    from pathlib import Path
+
+    from flightsamp.planning.plan_file import load_plan
+
+    plan = load_plan(path)
+    if mission is None and plan.mission_path:
+        mp = Path(plan.mission_path)
+        if mp.is_file():
+            from flightsamp.worlds import load_mission
+
+            mission = load_mission(mp, check_collisions=False)
+    raw = json.loads(Path(path).read_text(encoding="utf-8"))
+    lim = raw.get("model", {}).get("input_limits", {})
+    fp = FlightPlan.from_plan(plan, mission)
+    if lim:
+        object.__setattr__(fp, "u_min", np.broadcast_to(np.asarray(lim["u_min"], float), (4,)).copy())
+        object.__setattr__(fp, "u_max", np.broadcast_to(np.asarray(lim["u_max"], float), (4,)).copy())
+    return fp

@@ -1,0 +1,12 @@
+"""``python -m sim.sitl`` = ``flightsamp sitl`` (the SIL vehicle as its own process)."""
+
+import argparse
+import sys
+
+from flightsamp.bridge.cli import add_bridge_parsers, run_bridge_command
+
+p = argparse.ArgumentParser(prog="python -m sim.sitl")
+sub = p.add_subparsers(dest="command")
+add_bridge_parsers(sub)
+args = p.parse_args(["sitl", *sys.argv[1:]])
+raise SystemExit(run_bridge_command(args))

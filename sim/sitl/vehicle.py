@@ -1,0 +1,526 @@
+"""A SIL vehicle that speaks MAVLink 2 over UDP like PX4 (the parts the bridge and MAVSDK use).
+
+- HEARTBEAT 1 Hz: type quadrotor, autopilot 12 (PX4), PX4 custom modes, ``base_mode & 0x80`` armed; from (sysid, 1).
+- COMMAND_LONG / COMMAND_INT with COMMAND_ACK: ARM_DISARM (400), DO_SET_MODE (176; OFFBOARD denied unless a setpoint
+  stream has run ≥ ``offboard_min_stream_s`` and is fresh), NAV_LAND (21), SET_MESSAGE_INTERVAL (511),
+  REQUEST_MESSAGE (512: AUTOPILOT_VERSION, HOME_POSITION, any streamed message); unknown commands UNSUPPORTED.
+- SET_POSITION_TARGET_LOCAL_NED (frames LOCAL_NED, BODY_NED; PX4 type masks; force bit rejected) and
+  SET_ATTITUDE_TARGET (quaternion, body rates, thrust 0..1).
+- Streams (rates as PX4's onboard link, changeable): LOCAL_POSITION_NED 30, ATTITUDE_QUATERNION 50, ODOMETRY 30,
+  EXTENDED_SYS_STATE 5, SYS_STATUS 1, TIMESYNC 10, ALTITUDE-free.
+- PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET: COM_OF_LOSS_T, COM_OBL_RC_ACT, EKF2_EV_CTRL, EKF2_HGT_REF,
+  COM_RC_IN_MODE (REAL32 / INT32 as PX4).
+- Offboard loss: no setpoint for COM_OF_LOSS_T s in OFFBOARD → COM_OBL_RC_ACT (0 position/5 hold: hold here,
+  4 land, 7 disarm; others: hold) — the event is recorded in ``events``.
+- TIMESYNC both ways (answers requests; its own requests estimate the companion's offset, as PX4) and vision input
+  (VISION_POSITION_ESTIMATE, ODOMETRY with estimator VISION): counted, time-mapped, compared with the true pose.
+- A simulated mocap stream (UDP datagrams :data:`flightsamp.bridge.mocap.SIL_MOCAP`) of the true pose.
+
+The state estimate sent is the true state (no EKF). Time: a :class:`~flightsamp.bridge.clock.WallClock` (real time,
+``speed`` > 1 faster) in :meth:`SitlVehicle.start` (a thread) or driven step by step (lockstep) with
+:meth:`SitlVehicle.advance_to` and :meth:`SitlVehicle.poll`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightsamp.bridge import frames, px4
+from flightsamp.bridge.clock import WallClock
+from flightsamp.bridge.link import Link, UdpTransport, mavlink
+from flightsamp.bridge.mocap import SIL_MOCAP, SIL_MOCAP_MAGIC, TimeSync
+from sim.sitl.plant import Plant, VehicleModel
+
+log = logging.getLogger(__name__)
+
+#: Default stream rates, Hz (PX4 onboard link).
+DEFAULT_STREAMS = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "LOCAL_POSITION_NED": 30.0, "ATTITUDE_QUATERNION": 50.0, "ODOMETRY": 30.0,
+    "EXTENDED_SYS_STATE": 5.0, "TIMESYNC": 10.0,
+}
+#: Parameters: name → (value, MAV_PARAM_TYPE: 9 REAL32, 6 INT32).
+DEFAULT_PARAMS = {"COM_OF_LOSS_T": (1.0, 9), "COM_OBL_RC_ACT": (0, 6), "EKF2_EV_CTRL": (0, 6), "EKF2_HGT_REF": (1, 6),
+                  "COM_RC_IN_MODE": (0, 6), "EKF2_EV_DELAY": (0.0, 9)}
+
+
+@dataclass
+class VehicleConfig:
+    """How the SIL vehicle behaves on the link.
+
+    sysid : its system id (component 1 = autopilot).  bind : UDP address it listens on (port 0: any free one).
+    remotes : addresses it also sends to before anyone spoke (PX4 SITL sends to 14540).
+    speed : clock speed (1: real time).  offboard_min_stream_s : setpoint stream needed before OFFBOARD, s.
+    mocap_target : (host, port) of the simulated mocap stream (None: off); mocap_rate_hz.
+    land_speed_m_s : AUTO.LAND descent rate.  signing_key : 32 bytes (sign and require signatures).
+    start_pos_enu, start_yaw_rad : initial pose (on the ground at z = 0).
+    """
+
+    sysid: int = 1
+    bind: tuple = ("127.0.0.1", 0)
+    remotes: tuple = ()
+    speed: float = 1.0
+    offboard_min_stream_s: float = 0.5
+    mocap_target: tuple | None = None
+    mocap_rate_hz: float = 100.0
+    land_speed_m_s: float = 0.7
+    signing_key: bytes | None = None
+    start_pos_enu: tuple = (0.0, 0.0, 0.0)
+    start_yaw_rad: float = 0.0
+    streams: dict = field(default_factory=lambda: dict(DEFAULT_STREAMS))
+    params: dict = field(default_factory=lambda: dict(DEFAULT_PARAMS))
+
+
+class SitlVehicle:
+    """The vehicle (see the module docstring). ``port`` is its UDP port; ``events`` a list of (t, text)."""
+
+    def __init__(self, model: VehicleModel | None = None, config: VehicleConfig | None = None, clock=None):
+        self.model = model or VehicleModel()
+        self.cfg = config or VehicleConfig()
+        self.clock = clock or WallClock(self.cfg.speed)
+        self.plant = Plant(self.model, self.cfg.start_pos_enu, self.cfg.start_yaw_rad)
+        self.plant.t = self.clock.now()
+        self.transport = _MultiPeerUdp(self.cfg.bind, self.cfg.remotes)
+        self.link = Link(self.transport, sysid=self.cfg.sysid, compid=1, signing_key=self.cfg.signing_key)
+        self.port = self.transport.local_address[1]
+        self.params = {k: [float(v), t] for k, (v, t) in self.cfg.params.items()}
+        self.intervals = {k: 1.0 / r for k, r in self.cfg.streams.items() if r > 0}
+        self._next = {k: self.plant.t for k in self.intervals}
+        self.armed = False
+        self.mode = px4.POSCTL
+        self.events: list[tuple[float, str]] = []
+        self.home_enu = np.array(self.cfg.start_pos_enu, dtype=float)
+        self.hold_qd = self._hold_here()
+        self.sp_kind = None            # "position" | "attitude"
+        self.sp_qd = None              # position setpoint as a desired state (ENU)
+        self.sp_att = None             # (quat_enu_flu, thrust, rates_flu or None)
+        self.sp_first_t = None
+        self.sp_last_t = None
+        self.sp_count = 0
+        self.sp_rejected = 0
+        self.timesync = TimeSync(now_ns=lambda: int(self.clock.now() * 1e9))
+        self.vision_count = 0
+        self.vision_last_t = None
+        self.vision_errors_m: list[float] = []
+        self.vision_latency_s: list[float] = []
+        self._mocap_sent: dict[int, float] = {}
+        self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if self.cfg.mocap_target else None
+        self._mocap_seq = 0
+        self._next_mocap = self.plant.t
+        self.mocap_frozen = False
+        self.land_target_z = None
+        self.command_log: list[tuple[int, int]] = []
+        self._stop = threading.Event()
+        self._thread = None
+        self._lock = threading.RLock()
+
+    # ------------------------------------------------------------------ running
+    def start(self) -> SitlVehicle:
+        self._thread = threading.Thread(target=self._run, name="sitl-vehicle", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        self.link.close()
+        if self._mocap_sock is not None:
+            self._mocap_sock.close()
+
+    def __enter__(self) -> SitlVehicle:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def _run(self) -> None:
+        h = self.plant.h
+        try:
+            while not self._stop.is_set():
+                now = self.clock.now()
+                self.advance_to(now)
+                wait = (self.plant.t + h - self.clock.now()) / self.clock.speed
+                self.poll(min(max(wait, 0.0), 0.002))
+        except Exception:  # the thread must never die silently: record, then stop
+            log.exception("SIL vehicle stopped")
+            self.events.append((self.clock.now(), "vehicle crashed"))
+
+    def poll(self, timeout_s: float = 0.0) -> int:
+        """Handle every message waiting (within timeout_s); returns how many."""
+        msgs = self.link.recv(timeout_s)
+        for m in msgs:
+            try:
+                with self._lock:
+                    self._handle(m)
+            except Exception as e:  # a malformed but parseable message must not stop the vehicle
+                log.debug("SIL vehicle ignored %s: %s", m.get_type(), e)
+        return len(msgs)
+
+    def advance_to(self, t: float) -> None:
+        """Step physics, failsafes and streams up to time t."""
+        h = self.plant.h
+        with self._lock:
+            while self.plant.t + h <= t + 1e-12:
+                self._failsafes()
+                self._physics()
+                self._streams()
+                self._mocap()
+
+    # ------------------------------------------------------------------ physics and modes
+    def _hold_here(self) -> np.ndarray:
+        qd = np.zeros(11)
+        qd[0:3] = self.plant.x[0:3]
+        qd[9] = self.plant.yaw_rad
+        return qd
+
+    def _set_mode(self, cm: int, why: str) -> None:
+        if cm != self.mode:
+            self.events.append((self.plant.t, f"mode {px4.mode_name(self.mode)} -> {px4.mode_name(cm)} ({why})"))
+        if cm in (px4.HOLD, px4.POSCTL) and cm != self.mode:
+            self.hold_qd = self._hold_here()
+        if cm == px4.LAND:
+            self.hold_qd = self._hold_here()
+        self.mode = cm
+
+    def _physics(self) -> None:
+        p = self.plant
+        if not self.armed:
+            p.rest()
+            return
+        if self.mode == px4.OFFBOARD and self.sp_kind == "attitude" and self.sp_att is not None:
+            q, thr, rates = self.sp_att
+            u = p.attitude_command(q, thr, rates)
+        elif self.mode == px4.OFFBOARD and self.sp_kind == "position" and self.sp_qd is not None:
+            u = p.position_command(self.sp_qd)
+        elif self.mode == px4.LAND:
+            qd = self.hold_qd.copy()
+            qd[2] = max(p.x[2] - 0.3, -0.2)
+            qd[5] = -self.cfg.land_speed_m_s
+            u = p.position_command(qd)
+            if p.on_ground:
+                self._disarm("landed")
+                return
+        else:
+            u = p.position_command(self.hold_qd)
+        p.step(u)
+
+    def _failsafes(self) -> None:
+        if self.mode != px4.OFFBOARD or not self.armed:
+            return
+        loss_t = self.params["COM_OF_LOSS_T"][0]
+        if self.sp_last_t is None or self.plant.t - self.sp_last_t > loss_t:
+            act = int(self.params["COM_OBL_RC_ACT"][0])
+            name = px4.OFFBOARD_LOSS_ACTIONS.get(act, "hold")
+            self.events.append((self.plant.t, f"offboard lost: {name}"))
+            if act == 4:
+                self._set_mode(px4.LAND, "offboard lost")
+            elif act == 7:
+                self._disarm("offboard lost")
+            else:
+                self._set_mode(px4.HOLD, "offboard lost")
+
+    def _disarm(self, why: str) -> None:
+        if self.armed:
+            self.events.append((self.plant.t, f"disarmed ({why})"))
+        self.armed = False
+        if self.mode in (px4.OFFBOARD, px4.LAND):
+            self.mode = px4.POSCTL
+
+    def _stream_ok(self) -> bool:
+        t = self.plant.t
+        return (self.sp_last_t is not None and t - self.sp_last_t <= 0.5
+                and self.sp_last_t - self.sp_first_t >= self.cfg.offboard_min_stream_s)
+
+    # ------------------------------------------------------------------ telemetry
+    def _time_boot_ms(self) -> int:
+        return int(self.plant.t * 1000) & 0xFFFFFFFF
+
+    def _send(self, msg) -> None:
+        self.link.send(msg)
+
+    def _message(self, name: str):
+        p = self.plant
+        x = p.x
+        t_ms = self._time_boot_ms()
+        pos, vel = frames.enu_to_ned(x[0:3]), frames.enu_to_ned(x[3:6])
+        q = frames.quat_enu_flu_to_ned_frd(x[6:10])
+        w = frames.flu_to_frd(x[10:13])
+        if name == "HEARTBEAT":
+            base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (px4.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+            return mavlink.MAVLink_heartbeat_message(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, base, self.mode,
+                                                     px4.MAV_STATE_ACTIVE if self.armed else px4.MAV_STATE_STANDBY, 3)
+        if name == "LOCAL_POSITION_NED":
+            return mavlink.MAVLink_local_position_ned_message(t_ms, *map(float, pos), *map(float, vel))
+        if name == "ATTITUDE_QUATERNION":
+            return mavlink.MAVLink_attitude_quaternion_message(t_ms, *map(float, q), *map(float, w))
+        if name == "ODOMETRY":
+            nan21 = [float("nan")] * 21
+            v_body = _rotate_inv(q, vel)
+            return mavlink.MAVLink_odometry_message(int(p.t * 1e6), px4.MAV_FRAME_LOCAL_NED, 12, *map(float, pos), [float(v) for v in q],
+                                                    *map(float, v_body), *map(float, w), nan21, nan21, 0, 1, 100)
+        if name == "EXTENDED_SYS_STATE":
+            landed = px4.MAV_LANDED_STATE_ON_GROUND if p.on_ground else (px4.MAV_LANDED_STATE_LANDING if self.mode == px4.LAND
+                                                                          else px4.MAV_LANDED_STATE_IN_AIR)
+            return mavlink.MAVLink_extended_sys_state_message(0, landed)
+        if name == "SYS_STATUS":
+            return mavlink.MAVLink_sys_status_message(0, 0, 0, 500, 16000, -1, 100, 0, 0, 0, 0, 0, 0)
+        if name == "TIMESYNC":
+            return self.timesync.request()
+        if name == "HOME_POSITION":
+            h = frames.enu_to_ned(self.home_enu)
+            return mavlink.MAVLink_home_position_message(0, 0, 0, float(h[0]), float(h[1]), float(h[2]), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+        if name == "AUTOPILOT_VERSION":
+            caps = 0x1 | 0x4 | 0x8 | 0x80 | 0x100 | 0x400 | 0x800 | 0x2000 | 0x8000 | 0x10000  # MAV_PROTOCOL_CAPABILITY_* bits
+            return mavlink.MAVLink_autopilot_version_message(caps, 0x010F0000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x1234, [0] * 18)
+        return None
+
+    def _streams(self) -> None:
+        t = self.plant.t
+        for name, iv in self.intervals.items():
+            if t + 1e-9 >= self._next[name]:
+                self._next[name] = max(self._next[name] + iv, t)
+                m = self._message(name)
+                if m is not None:
+                    self._send(m)
+
+    def _mocap(self) -> None:
+        if self._mocap_sock is None or self.mocap_frozen:
+            return
+        t = self.plant.t
+        if t + 1e-9 < self._next_mocap:
+            return
+        self._next_mocap = max(self._next_mocap + 1.0 / self.cfg.mocap_rate_hz, t)
+        self._mocap_seq += 1
+        wall = time.monotonic()
+        x = self.plant.x
+        data = SIL_MOCAP.pack(SIL_MOCAP_MAGIC, self._mocap_seq & 0xFFFFFFFF, t, wall, *map(float, x[0:3]), *map(float, x[6:10]))
+        self._mocap_sent[self._mocap_seq] = wall
+        if len(self._mocap_sent) > 4096:
+            for k in sorted(self._mocap_sent)[:2048]:
+                del self._mocap_sent[k]
+        try:
+            self._mocap_sock.sendto(data, self.cfg.mocap_target)
+        except OSError:
+            pass
+
+    # ------------------------------------------------------------------ incoming
+    def _ack(self, cmd: int, result: int, msg) -> None:
+        self._send(mavlink.MAVLink_command_ack_message(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _handle(self, m) -> None:
+        kind = m.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if getattr(m, "target_system", self.cfg.sysid) not in (0, self.cfg.sysid):
+                return
+            self._command(m)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._position_target(m)
+        elif kind == "SET_ATTITUDE_TARGET":
+            self._attitude_target(m)
+        elif kind == "TIMESYNC":
+            ans = self.timesync.handle(m)
+            if ans is not None:
+                self._send(ans)
+        elif kind in ("VISION_POSITION_ESTIMATE", "ODOMETRY"):
+            self._vision(m)
+        elif kind == "PARAM_REQUEST_READ":
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            name = name.rstrip("\x00")
+            if m.param_index >= 0 and not name:
+                names = list(self.params)
+                if m.param_index < len(names):
+                    self._param_value(names[m.param_index])
+            elif name in self.params:
+                self._param_value(name)
+        elif kind == "PARAM_REQUEST_LIST":
+            for n in self.params:
+                self._param_value(n)
+        elif kind == "PARAM_SET":
+            name = (m.param_id if isinstance(m.param_id, str) else m.param_id.decode()).rstrip("\x00")
+            if name in self.params and math.isfinite(m.param_value):
+                self.params[name][0] = float(m.param_value)
+                self._param_value(name)
+
+    def _param_value(self, name: str) -> None:
+        names = list(self.params)
+        v, t = self.params[name]
+        self._send(mavlink.MAVLink_param_value_message(name.encode(), float(v), t, len(names), names.index(name)))
+
+    def _command(self, m) -> None:
+        cmd = m.command
+        self.command_log.append((cmd, int(self.plant.t * 1000)))
+        p1, p2, p3 = m.param1, m.param2, m.param3
+        if cmd == px4.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p1 >= 0.5:
+                if not self.armed:
+                    if self.mode == px4.OFFBOARD and not self._stream_ok():
+                        return self._ack(cmd, px4.MAV_RESULT_DENIED, m)
+                    self.armed = True
+                    self.hold_qd = self._hold_here()
+                    self.events.append((self.plant.t, "armed"))
+            else:
+                self._disarm("commanded")
+            return self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
+        if cmd == px4.MAV_CMD_DO_SET_MODE:
+            if not (int(p1) & px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+                return self._ack(cmd, px4.MAV_RESULT_DENIED, m)
+            main, sub = int(p2), int(p3)
+            if main == px4.MainMode.AUTO and sub == 0:
+                sub = px4.AutoSubMode.LOITER
+            cm = px4.custom_mode(main, sub if main == px4.MainMode.AUTO else 0)
+            if cm == px4.OFFBOARD:
+                if not self._stream_ok():
+                    return self._ack(cmd, px4.MAV_RESULT_DENIED, m)
+            elif cm not in (px4.POSCTL, px4.HOLD, px4.LAND, px4.custom_mode(px4.MainMode.ALTCTL)):
+                return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED, m)
+            self._set_mode(cm, "commanded")
+            return self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
+        if cmd == px4.MAV_CMD_NAV_LAND:
+            self._set_mode(px4.LAND, "commanded")
+            return self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
+        if cmd == px4.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = _msg_name(int(p1))
+            if name is None or name not in DEFAULT_STREAMS and name not in ("HOME_POSITION",):
+                return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED if name is None else px4.MAV_RESULT_ACCEPTED, m)
+            if p2 < 0:
+                self.intervals.pop(name, None)
+            elif p2 == 0:
+                self.intervals[name] = 1.0 / DEFAULT_STREAMS.get(name, 1.0)
+            else:
+                self.intervals[name] = max(p2 * 1e-6, 1e-3)
+            self._next[name] = self.plant.t
+            return self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
+        if cmd in (px4.MAV_CMD_REQUEST_MESSAGE, 520):
+            name = "AUTOPILOT_VERSION" if cmd == 520 else _msg_name(int(p1))
+            msg = self._message(name) if name else None
+            if msg is None:
+                return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED, m)
+            self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
+            self._send(msg)
+            return None
+        return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED, m)
+
+    def _setpoint_received(self) -> None:
+        t = self.plant.t
+        if self.sp_last_t is None or t - self.sp_last_t > 0.5:
+            self.sp_first_t = t
+        self.sp_last_t = t
+        self.sp_count += 1
+
+    def _position_target(self, m) -> None:
+        mask = int(m.type_mask)
+        vals = np.array([m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw, m.yaw_rate], dtype=float)
+        if m.coordinate_frame not in (px4.MAV_FRAME_LOCAL_NED, px4.MAV_FRAME_BODY_NED) or mask & px4.FORCE_SET:
+            self.sp_rejected += 1
+            return
+        use = lambda bits: (mask & bits) == 0  # noqa: E731
+        x = self.plant.x
+        pos_ned, vel_ned, acc_ned = vals[0:3], vals[3:6], vals[6:9]
+        if m.coordinate_frame == px4.MAV_FRAME_BODY_NED:
+            c, s = math.cos(-self.plant.yaw_rad + math.pi / 2), math.sin(-self.plant.yaw_rad + math.pi / 2)
+            rot = lambda v: np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])  # noqa: E731
+            pos_ned = frames.enu_to_ned(x[0:3]) + rot(pos_ned)
+            vel_ned, acc_ned = rot(vel_ned), rot(acc_ned)
+        qd = np.zeros(11)
+        if use(px4.IGNORE_POSITION):
+            qd[0:3] = frames.ned_to_enu(pos_ned)
+        else:
+            qd[0:3] = x[0:3]
+        if use(px4.IGNORE_VELOCITY):
+            qd[3:6] = frames.ned_to_enu(vel_ned)
+        if use(px4.IGNORE_ACCELERATION):
+            qd[6:9] = frames.ned_to_enu(acc_ned)
+        prev_yaw = self.sp_qd[9] if self.sp_qd is not None else self.plant.yaw_rad
+        qd[9] = float(frames.yaw_ned_to_enu(vals[9])) if use(px4.IGNORE_YAW) else prev_yaw
+        if use(px4.IGNORE_YAW_RATE):
+            qd[10] = float(frames.yaw_rate_ned_to_enu(vals[10]))
+        if not np.all(np.isfinite(qd)):
+            self.sp_rejected += 1
+            return
+        self.sp_kind, self.sp_qd = "position", qd
+        self._setpoint_received()
+
+    def _attitude_target(self, m) -> None:
+        mask = int(m.type_mask)
+        q = np.array(m.q, dtype=float)
+        rates = np.array([m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate], dtype=float)
+        thrust = float(m.thrust)
+        if not (np.all(np.isfinite(q)) and 0.5 < np.linalg.norm(q) < 1.5 and math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+            self.sp_rejected += 1
+            return
+        q_enu = frames.quat_ned_frd_to_enu_flu(q) if not mask & px4.ATT_IGNORE_ATTITUDE else self.plant.x[6:10].copy()
+        r = None
+        if (mask & px4.ATT_IGNORE_RATES) != px4.ATT_IGNORE_RATES and np.all(np.isfinite(rates)):
+            r = frames.frd_to_flu(np.where([(mask & b) == 0 for b in (1, 2, 4)], rates, 0.0))
+        self.sp_kind, self.sp_att = "attitude", (q_enu, thrust, r)
+        self._setpoint_received()
+
+    def _vision(self, m) -> None:
+        t = self.plant.t
+        if m.get_type() == "ODOMETRY":
+            if m.estimator_type != px4.MAV_ESTIMATOR_TYPE_VISION and m.estimator_type != 3:
+                return
+            pos = np.array([m.x, m.y, m.z])
+        else:
+            pos = np.array([m.x, m.y, m.z])
+        if not np.all(np.isfinite(pos)):
+            return
+        self.vision_count += 1
+        self.vision_last_t = t
+        self.vision_errors_m.append(float(np.linalg.norm(frames.ned_to_enu(pos) - self.plant.x[0:3])))
+        off = self.timesync.offset_ns
+        if off is not None:
+            t_capture_vehicle = (m.time_usec * 1000 + off) * 1e-9   # companion time → vehicle time (PX4's mapping)
+            self.vision_latency_s.append(t - t_capture_vehicle)
+
+
+class _MultiPeerUdp(UdpTransport):
+    """The vehicle's socket: sends to every peer that spoke (and configured remotes), like PX4's UDP broadcast to partners."""
+
+    def __init__(self, bind, remotes=()):
+        super().__init__(bind=bind)
+        self.peers = list(remotes)
+
+    def send(self, data: bytes) -> bool:
+        ok = False
+        for p in self.peers:
+            try:
+                self.sock.sendto(data, p)
+                ok = True
+            except OSError:
+                pass
+        return ok
+
+    def read(self) -> list[bytes]:
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:
+                return out
+            if addr not in self.peers:
+                self.peers.append(addr)
+                if len(self.peers) > 8:
+                    self.peers.pop(0)
+            out.append(data)
+
+
+def _msg_name(msg_id: int) -> str | None:
+    cls = mavlink.mavlink_map.get(msg_id)
+    return cls.msgname if cls is not None else None
+
+
+def _rotate_inv(q, v):
+    """Rᵀ(q) v for a scalar-first quaternion."""
+    from flightsamp.dynamics.quadrotor import matTvec, rotation_matrix
+
+    return np.array(matTvec(rotation_matrix(tuple(q)), tuple(v)))
