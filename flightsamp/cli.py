@@ -157,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     from flightsamp.calibration.cli import add_calibrate_parser
 
     add_calibrate_parser(sub)
+    from flightsamp.bridge.cli import add_bridge_parsers
+
+    add_bridge_parsers(sub)
     return parser
 
 
@@ -181,6 +184,10 @@ def main(argv=None) -> int:
         from flightsamp.calibration.cli import run_calibrate
 
         return run_calibrate(args)
+    if args.command in ("fly", "sitl"):
+        from flightsamp.bridge.cli import run_bridge_command
+
+        return run_bridge_command(args)
     from flightsamp.logs.cli import run_log_command
 
     rc = run_log_command(args)
