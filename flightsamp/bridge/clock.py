@@ -31,7 +31,9 @@ class WallClock:
             rem = target - time.perf_counter()
             if rem <= 0:
                 return
-            if rem > self.spin_s:
+            if rem <= self.spin_s:
+                time.sleep(0)  # yields the GIL: a bare spin would hold it for the whole switch interval (5 ms)
+            else:
                 if stop is not None:
                     if stop.wait(rem - self.spin_s):
                         return

@@ -1,0 +1,47 @@
+"""The bridge flies a plan end to end against the SIL vehicle (its own process) over UDP on loopback, 2× real time."""
+
+import numpy as np
+import pytest
+
+from flightsamp.bridge.clock import WallClock
+from flightsamp.bridge.fly import FlightStatus, FlyConfig, fly
+from flightsamp.bridge.link import Link
+from flightsamp.bridge.mocap import SilMocapSource
+from flightsamp.bridge.monitors import MonitorConfig
+from flightsamp.logs.mcap_log import LogWriter, log_info
+from sim.sitl.process import SitlProcess
+
+SPEED = 2.0
+#: Staleness thresholds are in clock seconds: at 2× the defaults (60-80 ms) are 30-40 ms of wall time, less than the
+#: scheduling jitter of two busy processes on two cores; the real-time fault tests use the defaults.
+RELAXED = MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4)
+
+
+@pytest.mark.parametrize("mode", ["position"])  # attitude mode: not yet within the tubes end to end (see docs/flying.md)
+def test_plan_flown_end_to_end_within_tubes_and_logged(short_plan, tmp_path, mode):
+    d0 = short_plan.desired.samples[0]
+    mocap = SilMocapSource()
+    with SitlProcess("--speed", str(SPEED), f"--start={d0[0]},{d0[1]},0", "--mocap-to", f"127.0.0.1:{mocap.port}") as v:
+        link = Link.open(f"udpout://127.0.0.1:{v.port}")
+        path = tmp_path / "flight.mcap"
+        with LogWriter(path, source="sitl") as log:
+            cfg = FlyConfig(mode=mode, hold_after_s=0.5, handshake_timeout_s=10.0, monitors=RELAXED)
+            res = fly(short_plan, link, cfg, clock=WallClock(SPEED), log=log,
+                      mocap=mocap)
+        link.close()
+    mocap.close()
+    assert res.status is FlightStatus.COMPLETED, res.events
+    assert any("landed and disarmed" in e for _, e in res.events)
+    assert res.setpoints_invalid == 0 and res.vision_sent > 100
+    # the flown path against the nominal states and tubes
+    P, T = np.array(res.flown_pos), np.array(res.flown_t)
+    assert len(T) > 50
+    ts = short_plan.desired.time_s
+    qn = np.stack([np.interp(T, ts, short_plan.q_n[:, i]) for i in range(3)], 1)
+    rq = np.stack([np.interp(T, ts, short_plan.r_q[:, i]) for i in range(3)], 1)
+    err = np.abs(P - qn)
+    tol = 0.03 if mode == "position" else 0.06   # ZOH of 100/250 Hz setpoints, telemetry timing at 2×
+    assert np.all(err <= rq + tol), (err - rq).max(0)
+    info = log_info(path)
+    counts = {c["topic"]: c["messages"] for c in info["channels"]}
+    assert counts["/setpoint"] == res.setpoints_sent and counts["/state"] > 50 and counts["/vision"] > 100 and counts["/plan"] == 1

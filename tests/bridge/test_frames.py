@@ -1,0 +1,45 @@
+import math
+
+import numpy as np
+import pytest
+
+from flightsamp.bridge import frames
+from flightsamp.dynamics.quadrotor import rotation_matrix
+
+
+def _rand_quat(rng):
+    q = rng.normal(size=4)
+    return q / np.linalg.norm(q)
+
+
+def test_enu_ned_round_trip_and_axes():
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(50, 3))
+    assert np.allclose(frames.ned_to_enu(frames.enu_to_ned(v)), v)
+    assert frames.enu_to_ned([1.0, 0.0, 0.0]).tolist() == [0.0, 1.0, 0.0]   # east is NED y
+    assert frames.enu_to_ned([0.0, 0.0, 1.0]).tolist() == [0.0, 0.0, -1.0]  # up is −down
+    assert np.allclose(frames.frd_to_flu(frames.flu_to_frd(v)), v)
+
+
+def test_quaternion_conversion_matches_matrices():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        q = _rand_quat(rng)
+        R = np.array(rotation_matrix(tuple(q)))
+        qn = frames.quat_enu_flu_to_ned_frd(q)
+        Rn = np.array(rotation_matrix(tuple(qn)))
+        assert np.allclose(Rn, frames.T_ENU_NED @ R @ frames.T_FLU_FRD, atol=1e-12)
+        back = frames.quat_ned_frd_to_enu_flu(qn)
+        assert np.allclose(np.array(rotation_matrix(tuple(back))), R, atol=1e-12)
+        # a body vector mapped to the world agrees in both conventions
+        b = rng.normal(size=3)
+        assert np.allclose(Rn @ frames.flu_to_frd(b), frames.enu_to_ned(R @ b), atol=1e-12)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.3, math.pi / 2, -2.5, 3.1])
+def test_yaw_conversion_agrees_with_quaternion(yaw):
+    q = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
+    qn = frames.quat_enu_flu_to_ned_frd(q)
+    yaw_ned = math.atan2(2 * (qn[0] * qn[3] + qn[1] * qn[2]), 1 - 2 * (qn[2] ** 2 + qn[3] ** 2))
+    assert float(frames.wrap_angle(yaw_ned - frames.yaw_enu_to_ned(yaw))) == pytest.approx(0.0, abs=1e-12)
+    assert float(frames.wrap_angle(frames.yaw_ned_to_enu(frames.yaw_enu_to_ned(yaw)) - yaw)) == pytest.approx(0.0, abs=1e-12)

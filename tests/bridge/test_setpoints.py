@@ -1,0 +1,86 @@
+import math
+
+import numpy as np
+import pytest
+
+from flightsamp.bridge import px4
+from flightsamp.bridge.attitude import lee_inner, lee_outer
+from flightsamp.bridge.fly import Bridge
+from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, hold_target, position_target
+from flightsamp.control.lee import LeeGains, lee_control
+from flightsamp.dynamics.params import QuadrotorParams
+
+LIM = SetpointLimits(np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 2.0]))
+
+
+def test_position_target_fields_and_mask():
+    q = np.array([0.5, -0.2, 1.0, 0.1, 0.2, 0.3, 0.0, 0.5, -0.1, 0.0, 0.2])
+    t = position_target(q, LIM)
+    assert t.type_mask == px4.MASK_ALL
+    assert t.pos_ned.tolist() == [-0.2, 0.5, -1.0]
+    assert t.vel_ned.tolist() == [0.2, 0.1, -0.3]
+    assert t.yaw_ned == pytest.approx(math.pi / 2) and t.yaw_rate_ned == pytest.approx(-0.2)
+    assert position_target(q, LIM, use_yaw_rate=False).type_mask == 0x0800
+
+
+@pytest.mark.parametrize("bad", [
+    (0, math.nan), (3, math.inf), (9, math.nan),      # NaN / inf anywhere
+    (0, 1.5), (2, -0.2),                               # outside the geofence (+5 cm)
+    (3, 6.0), (6, 20.0), (10, 5.0),                    # speed, acceleration, yaw rate
+])
+def test_position_target_rejects_non_finite_and_out_of_limit(bad):
+    q = np.zeros(11)
+    q[2] = 1.0
+    q[bad[0]] = bad[1]
+    with pytest.raises(SetpointError):
+        position_target(q, LIM)
+
+
+def test_attitude_target_validation():
+    ok = attitude_target([1.0, 0, 0, 0], 0.5, LIM)
+    assert ok.type_mask == px4.ATT_IGNORE_RATES and ok.thrust == 0.5
+    for q, thr in (([math.nan, 0, 0, 0], 0.5), ([1.0, 0, 0, 0], 1.2), ([1.0, 0, 0, 0], math.nan), ([0.0, 1.0, 0, 0], 0.5)):
+        with pytest.raises(SetpointError):
+            attitude_target(q, thr, LIM)
+
+
+def test_hold_target_clamped_into_the_geofence():
+    t = hold_target([5.0, 0.0, 3.0], 0.0, LIM)
+    assert t.desired_enu[0:3].tolist() == [1.0, 0.0, 2.0] and t.type_mask == px4.MASK_POS_YAW
+
+
+def test_outer_plus_inner_loop_is_the_lee_controller():
+    rng = np.random.default_rng(3)
+    p, g = QuadrotorParams(), LeeGains()
+    for _ in range(20):
+        q = rng.normal(size=13)
+        q[6:10] /= np.linalg.norm(q[6:10])
+        qd = rng.normal(size=11)
+        Rd, f = lee_outer(q, qd, p, g.vector())
+        assert np.allclose(lee_inner(q[6:10], q[10:13], Rd, f, p, g.k_R, g.k_omega), lee_control(q, qd, p, g.vector()), rtol=1e-12, atol=1e-9)
+
+
+class _Sink:
+    """A link that records what would be sent."""
+
+    def __init__(self):
+        self.sent = []
+        self.mav = None
+
+    def send(self, msg):
+        self.sent.append(msg)
+
+
+def test_nan_setpoints_are_never_sent(short_plan):
+    link = _Sink()
+    b = Bridge(short_plan, link)
+    good = short_plan.reference(0.5)
+    b._send_setpoint(b._setpoint(good), good)
+    for k in (0, 3, 9):
+        bad = good.copy()
+        bad[k] = math.nan
+        b._send_setpoint(b._setpoint(bad), bad)
+    assert b.result.setpoints_invalid == 3 and len(link.sent) == 4
+    for m in link.sent:
+        vals = [m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw, m.yaw_rate]
+        assert all(math.isfinite(v) for v in vals)
