@@ -138,9 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flightsamp", description="Robust motion planning from closed-loop sensitivity.")
     parser.add_argument("--version", action="version", version=f"flightsamp {flightsamp.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    d = sub.add_parser("demo", help="the quick-start job: tubes of the built-in example, checked by Monte Carlo")
-    _add_tubes_args(d, rollouts_default=200)
-    t = sub.add_parser("tubes", help="uncertainty tubes of a built-in example trajectory")
+    from flightsamp.demo import add_demo_parser
+
+    add_demo_parser(sub)
+    t = sub.add_parser("tubes", help="uncertainty tubes of a built-in example trajectory, optionally checked by Monte Carlo")
     _add_tubes_args(t, rollouts_default=0)
     from flightsamp.worlds.cli import add_mission_parser
 
@@ -166,7 +167,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command in ("demo", "tubes"):
+    if args.command == "demo":
+        from flightsamp.demo import run_demo
+
+        return run_demo(args)
+    if args.command == "tubes":
         return _cmd_tubes(args)
     if args.command == "mission":
         from flightsamp.worlds.cli import run_mission

@@ -10,10 +10,23 @@ import pytest
 from flightsamp import cli
 
 
-def test_demo_prints_tubes_and_monte_carlo(capsys):
-    assert cli.main(["demo", "--samples", "40", "--rollouts", "50", "--seed", "3"]) == 0
+def test_tubes_prints_tubes_and_monte_carlo(capsys):
+    assert cli.main(["tubes", "--samples", "40", "--rollouts", "50", "--seed", "3"]) == 0
     out = capsys.readouterr().out
     assert "max position radius" in out and "Monte Carlo (seed 3, 50 rollouts" in out
+
+
+def test_demo_runs_the_window_mission_end_to_end(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--out", str(out), "--rollouts", "20", "--seed", "1", "--no-fly"]) == 0  # fly: tests/bridge
+    text = capsys.readouterr().out
+    assert "flightsamp demo finished" in text
+    report = json.loads((out / "validation.json").read_text())
+    assert report["rollouts"] == 20 and report["success_rate"] >= 0.9
+    assert (out / "window_plan.json").stat().st_size > 0 and (out / "window.rrd").stat().st_size > 0
+    assert (out / "validation.png").stat().st_size > 0
 
 
 def test_json_summary_is_consistent(tmp_path, capsys):
@@ -30,7 +43,7 @@ def test_json_summary_is_consistent(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["monte_carlo"] == written["monte_carlo"]
 
 
-@pytest.mark.parametrize("argv", [["tubes", "--samples", "1"], ["tubes", "--dt", "-1"], ["demo", "--rollouts", "-1"]])
+@pytest.mark.parametrize("argv", [["tubes", "--samples", "1"], ["tubes", "--dt", "-1"], ["tubes", "--rollouts", "-1"]])
 def test_bad_arguments_exit_2(argv, capsys):
     assert cli.main(argv) == 2
     assert "flightsamp tubes:" in capsys.readouterr().err

@@ -1,0 +1,74 @@
+"""``flightsamp demo``: the window mission end to end on embedded defaults (the README's first command).
+
+Each step is one of the public commands, run in-process in order, writing under ``--out`` (default
+``out/demo``): plan a robust trajectory with accurate (RK4) tubes → validate it by Monte Carlo in the SIL
+simulator (success table and plot) → fly it in the SIL vehicle through the MAVLink bridge with the mocap
+feed into an MCAP log (when the bridge is installed) → build the rerun recording. It prints where every
+output is. Deterministic for ``--seed`` (the planner runs on an iteration budget).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import time
+from pathlib import Path
+
+import flightsamp
+
+DEFAULT_MISSION = Path(flightsamp.__file__).resolve().parents[1] / "missions" / "window.toml"
+
+
+def add_demo_parser(subparsers):
+    p = subparsers.add_parser("demo", help="the quick-start job: plan, validate, fly (SIL) and review the window mission",
+                              description=__doc__.split("\n\n")[1])
+    p.add_argument("--mission", default=str(DEFAULT_MISSION), help="mission file (default: the thesis's window experiment)")
+    p.add_argument("--planner", default="sarrt", help="robust planner (default sarrt)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the planner and of the Monte Carlo draws")
+    p.add_argument("--max-iterations", type=int, default=20000, help="planner iteration budget")
+    p.add_argument("--rollouts", type=int, default=100, help="Monte Carlo rollouts (≥ 100 for the thesis's tables)")
+    p.add_argument("--out", default="out/demo", help="output folder")
+    p.add_argument("--no-fly", action="store_true", help="skip the SIL flight")
+    return p
+
+
+def _step(name: str, argv: list[str]) -> tuple[int, float]:
+    from flightsamp import cli
+
+    t0 = time.perf_counter()
+    print(f"\n== {name}: flightsamp {' '.join(argv)}", flush=True)
+    rc = cli.main(argv)
+    return rc, time.perf_counter() - t0
+
+
+def run_demo(args) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = out / "window_plan.json"
+    report, plot, log, rrd = out / "validation.json", out / "validation.png", out / "flight.mcap", out / "window.rrd"
+    t_start = time.perf_counter()
+    steps = []
+    rc, dt = _step("plan", ["plan", args.mission, "--planner", args.planner, "--seed", str(args.seed),
+                            "--max-iterations", str(args.max_iterations), "--time-limit", "60", "--integrator", "rk4",
+                            "-o", str(plan)])
+    steps.append(("plan", rc, dt, plan))
+    if rc != 0:
+        print(f"demo: planning failed (exit {rc})")
+        return rc
+    rc, dt = _step("validate", ["validate", str(plan), "--rollouts", str(args.rollouts), "--seed", str(args.seed),
+                                "--executor", "process", "--json", str(report), "--plot", str(plot)])
+    steps.append(("validate", rc, dt, report))
+    review_input = plan
+    if not args.no_fly and importlib.util.find_spec("flightsamp.bridge.cli") is not None:
+        rc, dt = _step("fly", ["fly", str(plan), "--log", str(log)])
+        steps.append(("fly (SIL over MAVLink)", rc, dt, log))
+        if rc == 0:
+            review_input = log
+    rc_r, dt = _step("review", ["review", str(review_input), "-o", str(rrd)])
+    steps.append(("review", rc_r, dt, rrd))
+    print(f"\nflightsamp demo finished in {time.perf_counter() - t_start:.1f} s")
+    for name, rc, dt, path in steps:
+        print(f"  {name:24s} exit {rc}  {dt:6.1f} s  {path}")
+    if plot.exists():
+        print(f"  validation plot          {plot}")
+    print(f"open the recording with: rerun {rrd}")
+    return max(rc for _, rc, _, _ in steps)
