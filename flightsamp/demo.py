@@ -59,7 +59,7 @@ def run_demo(args) -> int:
     steps.append(("validate", rc, dt, report))
     review_input = plan
     if not args.no_fly and importlib.util.find_spec("flightsamp.bridge.cli") is not None:
-        rc, dt = _step("fly", ["fly", str(plan), "--log", str(log)])
+        rc, dt = _step("fly", ["fly", str(plan), "--mocap", "sil", "--log", str(log)])
         steps.append(("fly (SIL over MAVLink)", rc, dt, log))
         if rc == 0:
             review_input = log
