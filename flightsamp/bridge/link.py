@@ -182,6 +182,37 @@ def load_signing_key(path) -> bytes:
     raise LinkError(f"{path}: a signing key is 64 hex digits or 32 bytes, got {len(raw)} bytes")
 
 
+class _MAVLink(mavlink.MAVLink):
+    """pymavlink's MAVLink 2 parser with the signature checked before its timestamp is trusted.
+
+    pymavlink (``check_signature``) records a stream's timestamp *before* it compares the signature, so one forged
+    packet (any key) with a far-future timestamp and the victim's (link id, sysid, compid) makes every genuine packet
+    after it "old" and rejected: a denial of service by anyone on the link. Here a packet moves the stream's
+    timestamp only once its signature is valid (MAVLink 2 signing spec: the timestamp of *accepted* packets).
+    """
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        import hashlib
+
+        s = self.signing
+        h = hashlib.new("sha256")
+        h.update(s.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        key = (msgbuf[-13], srcSystem, srcComponent)
+        last = s.stream_timestamps.get(key)
+        if last is not None and timestamp <= last:
+            return False                       # replayed or reordered
+        if last is None and timestamp + 6000 * 1000 < s.timestamp:
+            return False                       # a new stream more than a minute old
+        s.stream_timestamps[key] = timestamp
+        s.timestamp = max(s.timestamp, timestamp)
+        return True
+
+
 class _Writer:
     def __init__(self, link):
         self.link = link
@@ -207,7 +238,7 @@ class Link:
     def __init__(self, transport, *, sysid: int = 255, compid: int = 190, signing_key: bytes | None = None, link_id: int = 0,
                  pin: tuple[int, int] | None = None):
         self.transport = transport
-        self.mav = mavlink.MAVLink(_Writer(self), srcSystem=sysid, srcComponent=compid)
+        self.mav = _MAVLink(_Writer(self), srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.stats = LinkStats()
         self._send_lock = threading.Lock()
