@@ -1,0 +1,380 @@
+"""Robust local accuracy optimisation: problem, candidates, accuracy cost and the optimiser interface (thesis §6.1.2).
+
+A :class:`AccuracyProblem` binds a planning :class:`~flightsamp.planning.base.Problem` (closed loop, steering,
+feasibility checker) to the ``list_d`` states whose accuracy matters. A :class:`Candidate` is a chain of kinospline
+segments cut into *pieces* (piece k joins ``list_d[k]`` to ``list_d[k+1]``) plus the controller gains k_c, constant
+along the trajectory (§6.1). Its cost is eq. 6.1 on the radii of interest at the target states (position,
+orientation and angular velocity by default, §6.2.4): c = w₁ E[L] + w₂ V[L], L = [λ_k], λ_k the p-norm of the
+radii of interest at the k-th target.
+
+Every optimiser (:class:`LocalOptimizer`) starts from a robust candidate and accepts a new best only when it has a
+lower cost **and** passes the robust feasibility check (inputs u_n ± r_u within limits, position tube inside the
+bounds and clear of obstacles, appendix A): the output is robust whenever the input is. Results follow scipy's
+``OptimizeResult`` conventions (``x``, ``fun``, ``nit``, ``nfev``, ``status``, ``success``, ``message``).
+
+Stop (whichever first): ``max_iterations``, ``time_limit_s``, or convergence: ``patience`` consecutive iterations
+without a new best that improves the reference cost by at least ``convergence`` (1 %, §6.2.4); the reference is
+the best cost at the last such improvement. (The thesis stops when "the improvement in cost between consecutive
+best solutions is less than 1 %"; read literally, the first small improvement would stop a random search, so the
+patience window makes it a statement about the best cost over ``patience`` iterations.)
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import OptimizeResult
+
+from flightsamp.control.lee import LeeGains
+from flightsamp.layout import QUADROTOR_STATE
+from flightsamp.planning.base import concatenate
+from flightsamp.sensitivity.tubes import accuracy_cost
+
+log = logging.getLogger(__name__)
+
+_SL = QUADROTOR_STATE
+#: Radii of interest a cost can use: position (m, world), attitude (rad, small rotation about the body axes),
+#: angular velocity (rad/s, body).
+INTERESTS = ("pos", "att", "omega")
+
+
+class OptimizeStatus(enum.Enum):
+    """Why an optimiser stopped; the value is a readable message."""
+
+    CONVERGED = "cost converged"
+    TIME_LIMIT = "time limit reached"
+    MAX_ITERATIONS = "iteration limit reached"
+
+
+@dataclass(frozen=True)
+class OptimizeStop:
+    """Stop condition of a local optimiser.
+
+    Attributes
+    ----------
+    max_iterations : int or None
+    time_limit_s : float or None      wall clock, s (a run cut by it is not reproducible).
+    convergence : float               relative improvement of the best cost that resets the patience (0.01 = 1 %).
+    patience : int                    iterations without such an improvement before stopping.
+    """
+
+    max_iterations: int | None = 500
+    time_limit_s: float | None = 60.0
+    convergence: float = 0.01
+    patience: int = 50
+
+    def __post_init__(self):
+        if self.max_iterations is None and self.time_limit_s is None:
+            raise ValueError("a stop condition needs max_iterations or time_limit_s")
+        if not (0.0 <= self.convergence < 1.0) or self.patience < 1:
+            raise ValueError("convergence must be in [0, 1) and patience >= 1")
+
+
+# ----------------------------------------------------------------------------------------- candidates
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """A trajectory (segments cut into pieces between ``list_d`` states) and the controller gains.
+
+    Attributes
+    ----------
+    segments : tuple of Segment      root to goal.
+    pieces : tuple of int            segments per piece (sum = len(segments)); piece k ends at ``list_d[k+1]``.
+    gains : LeeGains
+    """
+
+    segments: tuple
+    pieces: tuple
+    gains: LeeGains
+
+    def __post_init__(self):
+        if sum(self.pieces) != len(self.segments) or min(self.pieces) < 1:
+            raise ValueError(f"pieces {self.pieces} do not cut {len(self.segments)} segments")
+
+    @property
+    def desired(self):
+        return concatenate(self.segments)
+
+    def piece_bounds(self) -> list[tuple[int, int]]:
+        """(first, last + 1) segment index of each piece."""
+        out, a = [], 0
+        for n in self.pieces:
+            out.append((a, a + n))
+            a += n
+        return out
+
+    def piece_start_samples(self) -> list[int]:
+        """Sample index where each piece starts (the sample of ``list_d[k]``)."""
+        out, k = [], 0
+        for a, b in self.piece_bounds():
+            out.append(k)
+            k += sum(s.n_samples for s in self.segments[a:b])
+        return out
+
+    def target_samples(self) -> list[int]:
+        """Sample index of every ``list_d`` state: piece starts, then the last sample (the goal)."""
+        return [*self.piece_start_samples(), sum(s.n_samples for s in self.segments) - 1]
+
+    def replace_piece(self, k: int, new_segments) -> Candidate:
+        a, b = self.piece_bounds()[k]
+        segs = (*self.segments[:a], *new_segments, *self.segments[b:])
+        pieces = (*self.pieces[:k], len(new_segments), *self.pieces[k + 1 :])
+        return Candidate(segs, pieces, self.gains)
+
+    def with_gains(self, gains: LeeGains) -> Candidate:
+        return Candidate(self.segments, self.pieces, gains)
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """Tubes and cost of a candidate (``tubes``: TubeResult from the root conditions with the candidate's gains)."""
+
+    candidate: Candidate
+    tubes: object
+    radii: np.ndarray      # (n_targets, n_interest) radii of interest at the targets
+    cost: float
+    penalty: float = 0.0   # SASTOMP's feasibility penalty (0 unless computed)
+
+
+def attitude_radii(q_n: np.ndarray, Pi_quat: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Radii of the small body-frame rotation δθ = 2 [q̄ ⊗ δq]_vec (rad) of the attitude tube.
+
+    Parameters
+    ----------
+    q_n : (..., 4) nominal quaternions [w, x, y, z].  Pi_quat : (..., 4, n_p) their sensitivity.  delta : (n_p,).
+
+    Returns
+    -------
+    (..., 3) radii about the body x, y, z axes, rad (eq. 3.8 applied to ∂δθ/∂p).
+    """
+    w = q_n[..., 0]
+    v = q_n[..., 1:]
+    G = np.zeros((*q_n.shape[:-1], 3, 4))
+    G[..., :, 0] = -v
+    eye = np.eye(3)
+    vx = np.zeros((*q_n.shape[:-1], 3, 3))
+    vx[..., 0, 1], vx[..., 0, 2], vx[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    vx[..., 1, 0], vx[..., 2, 0], vx[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    G[..., :, 1:] = w[..., None, None] * eye - vx
+    S = 2.0 * (G @ Pi_quat) * np.asarray(delta)
+    return np.sqrt(np.sum(S * S, axis=-1))
+
+
+@dataclass(frozen=True)
+class AccuracyCost:
+    """Eq. 6.1 on the radii of interest at the target ``list_d`` states.
+
+    Attributes
+    ----------
+    interest : subset of INTERESTS (default all three, §6.2.4).
+    w1, w2 : weights of the mean and the variance of L.
+    p : p-norm exponent of λ_k (8 as eq. 4.1).
+    """
+
+    interest: tuple = INTERESTS
+    w1: float = 1.0
+    w2: float = 1.0
+    p: float = 8.0
+
+    def __post_init__(self):
+        bad = set(self.interest) - set(INTERESTS)
+        if bad or not self.interest:
+            raise ValueError(f"radii of interest must be a non-empty subset of {INTERESTS}, got {self.interest}")
+
+    def radii(self, tubes, index: int) -> np.ndarray:
+        """Radii of interest (n_interest,) at sample ``index`` (tubes with Π stored for the attitude)."""
+        out = []
+        for name in self.interest:
+            if name == "att":
+                out.append(attitude_radii(tubes.q_n[index, _SL["quat"]], tubes.Pi[index, _SL["quat"]], tubes.uncertainty.delta))
+            else:
+                out.append(tubes.r_q[index, _SL[name]])
+        return np.concatenate(out)
+
+    def __call__(self, r_at_targets: np.ndarray) -> float:
+        return accuracy_cost(r_at_targets, self.w1, self.w2, self.p)
+
+
+# ------------------------------------------------------------------------------------------- problem
+@dataclass(eq=False)
+class AccuracyProblem:
+    """What a local optimiser needs: the planning problem, the root conditions, the targets and the cost.
+
+    Attributes
+    ----------
+    problem : Problem               closed loop (nominal gains), steering, checker, dt (shared, not owned).
+    root : SensitivityConditions    S₀ of the whole trajectory (the quadrotor on list_d[0], zero sensitivity).
+    targets : tuple of int          which ``list_d`` states count in L (indices into ``Candidate.target_samples()``).
+    cost : AccuracyCost
+    nominal_gains : LeeGains        k_c^init; gain sampling is relative to it.
+    """
+
+    problem: object
+    root: object
+    targets: tuple
+    cost: AccuracyCost = field(default_factory=AccuracyCost)
+    nominal_gains: LeeGains | None = None
+
+    def __post_init__(self):
+        if self.nominal_gains is None:
+            self.nominal_gains = self.problem.closed_loop.gains
+        self.targets = tuple(int(t) for t in self.targets)
+        if not self.targets:
+            raise ValueError("the accuracy cost needs at least one target state")
+
+    @property
+    def dt_s(self) -> float:
+        return self.problem.dt_s
+
+    def evaluate(self, candidates) -> list[Evaluation]:
+        """Tubes (one parallel batch over trajectories and gains) and cost of every candidate (SolveODEs)."""
+        cands = list(candidates)
+        if not cands:
+            return []
+        cl = self.problem.closed_loop
+        batch = cl.tubes_batch([c.desired for c in cands], [self.root] * len(cands), store_sensitivity=True,
+                               gains=[c.gains for c in cands])
+        out = []
+        for b, c in enumerate(cands):
+            res = batch.item(b)
+            idx = c.target_samples()
+            r = np.stack([self.cost.radii(res, idx[t]) for t in self.targets])
+            cost = self.cost(r)
+            if not math.isfinite(cost):
+                cost = math.inf
+            out.append(Evaluation(c, res, r, cost))
+        return out
+
+    def is_robust(self, ev: Evaluation) -> bool:
+        """IsRobust on the whole trajectory (inputs, bounds, obstacles with tubes)."""
+        t = ev.tubes
+        if not (np.all(np.isfinite(t.q_n)) and np.all(np.isfinite(t.r_q)) and np.all(np.isfinite(t.u_n))):
+            return False
+        return self.problem.checker.check(t.q_n, t.r_pos, t.u_n, t.r_u).feasible
+
+    def collision_free(self, segment) -> bool:
+        """CollisionFree: plain check of a new segment's desired trajectory (no tubes)."""
+        return self.problem.plain_check(segment.desired).feasible
+
+    def sample_gains(self, rng: np.random.Generator, gain_range=(0.5, 1.5)) -> LeeGains:
+        """Gains uniform in [lo, hi] × k_c^init, each of the 12 independently (§6.2.4)."""
+        k = self.nominal_gains.vector()
+        return LeeGains.from_vector(k * rng.uniform(gain_range[0], gain_range[1], k.shape))
+
+
+# ------------------------------------------------------------------------------------------- results
+class LocalResult(OptimizeResult):
+    """scipy-style result of a local optimiser.
+
+    Keys: ``x`` (best gains vector, 12), ``fun`` (best cost), ``candidate`` (best :class:`Candidate`), ``evaluation``
+    (its :class:`Evaluation`), ``initial_cost``, ``nit`` (iterations), ``nfev`` (trajectories whose ODEs were solved),
+    ``nrobust`` (robust checks), ``naccepted``, ``status`` (:class:`OptimizeStatus`), ``success`` (True: every
+    optimiser output is robust when its input is), ``message``, ``history`` ([iteration, time s, cost] of each new
+    best, the initial one first), ``time_s``.
+    """
+
+
+class LocalOptimizer(ABC):
+    """A robust local optimiser of the accuracy cost. Subclasses set ``name`` and implement :meth:`_iterate`.
+
+    Parameters
+    ----------
+    optimize_trajectory : change the trajectory (default True).
+    optimize_gains : sample controller gains too (§6.2.4).
+    gain_range : gains are drawn in [lo, hi] × nominal (50–150 %).
+    callback : called as ``callback(evaluation)`` on every accepted candidate (tests use it).
+    """
+
+    name = "local"
+
+    def __init__(self, optimize_trajectory: bool = True, optimize_gains: bool = False, gain_range=(0.5, 1.5), callback=None):
+        if not (optimize_trajectory or optimize_gains):
+            raise ValueError(f"{self.name}: optimise the trajectory, the gains or both")
+        lo, hi = (float(v) for v in gain_range)
+        if not 0 < lo <= hi:
+            raise ValueError(f"gain_range must satisfy 0 < lo <= hi, got {gain_range}")
+        self.optimize_trajectory = bool(optimize_trajectory)
+        self.optimize_gains = bool(optimize_gains)
+        self.gain_range = (lo, hi)
+        self.callback = callback
+
+    def minimize(self, problem: AccuracyProblem, start: Candidate, rng: np.random.Generator,
+                 stop: OptimizeStop | None = None) -> LocalResult:
+        """Optimise from the robust candidate ``start``; deterministic for an ``rng`` state unless cut by the time limit."""
+        stop = stop or OptimizeStop()
+        self.problem, self.rng, self.stop = problem, rng, stop
+        self._t0 = time.perf_counter()
+        self.nfev, self.nrobust, self.naccepted, self.it = 0, 0, 0, 0
+        (ev,) = self.evaluate([start])
+        self.best = ev
+        self.initial_cost = ev.cost
+        self.history = [[0, 0.0, ev.cost]]
+        self._ref, self._since = ev.cost, 0
+        self._setup()
+        status = None
+        while status is None:
+            if stop.max_iterations is not None and self.it >= stop.max_iterations:
+                status = OptimizeStatus.MAX_ITERATIONS
+            elif stop.time_limit_s is not None and self.elapsed() >= stop.time_limit_s:
+                status = OptimizeStatus.TIME_LIMIT
+            elif self._since >= stop.patience or self._finished():
+                status = OptimizeStatus.CONVERGED
+            else:
+                self.it += 1
+                self._since += 1
+                self._iterate()
+        b = self.best
+        return LocalResult(x=b.candidate.gains.vector(), fun=b.cost, candidate=b.candidate, evaluation=b,
+                           initial_cost=self.initial_cost, nit=self.it, nfev=self.nfev, nrobust=self.nrobust,
+                           naccepted=self.naccepted, status=status, success=True,
+                           message=f"{self.name}: {status.value} after {self.it} iterations, cost {self.initial_cost:.6g} -> {b.cost:.6g}",
+                           history=self.history, time_s=self.elapsed())
+
+    # ------------------------------------------------------------------ helpers for subclasses
+    def elapsed(self) -> float:
+        return time.perf_counter() - self._t0
+
+    def evaluate(self, candidates) -> list[Evaluation]:
+        evs = self.problem.evaluate(candidates)
+        self.nfev += len(evs)
+        return evs
+
+    def offer(self, evaluations) -> bool:
+        """Lines 16–18 of Algorithm 6.4: the lowest-cost candidates below the best are robust-checked in cost order;
+        the first robust one becomes the best. Returns whether one was accepted."""
+        for ev in sorted((e for e in evaluations if e.cost < self.best.cost), key=lambda e: e.cost):
+            self.nrobust += 1
+            if self.problem.is_robust(ev):
+                self.accept(ev)
+                return True
+        return False
+
+    def accept(self, ev: Evaluation) -> None:
+        """Make the (robust, cheaper) ``ev`` the best."""
+        self.best = ev
+        self.naccepted += 1
+        self.history.append([self.it, self.elapsed(), ev.cost])
+        if self.callback is not None:
+            self.callback(ev)
+        if self._ref - ev.cost >= self.stop.convergence * abs(self._ref):
+            self._ref, self._since = ev.cost, 0
+
+    def draw_gains(self) -> LeeGains:
+        return self.problem.sample_gains(self.rng, self.gain_range) if self.optimize_gains else self.best.candidate.gains
+
+    def _setup(self) -> None:
+        """Called once after the initial evaluation (default: nothing to prepare)."""
+        return None
+
+    def _finished(self) -> bool:
+        """Optimiser-specific convergence (COBYLA's own end)."""
+        return False
+
+    @abstractmethod
+    def _iterate(self) -> None:
+        """One iteration: build candidates, evaluate them, :meth:`offer` them."""

@@ -1,0 +1,127 @@
+"""SAShortcut on the accuracy cost, with controller gains (thesis §6.1.2.2 "Shortcut", §6.2.4).
+
+Each iteration draws two times t₁ < t₂ inside one piece of the current best trajectory (a piece joins two
+successive ``list_d`` states, which a shortcut must not skip) and builds the candidate: the piece up to t₁ (the
+segment holding t₁ truncated there), a kinospline q(t₁) → q(t₂), a kinospline q(t₂) → the end of the segment
+holding t₂, the rest unchanged. With ``optimize_gains`` the candidate also gets gains drawn uniformly within
+50–150 % of the nominal ones (§6.2.4); with ``optimize_trajectory=False`` only the gains are drawn. The new pieces
+are plainly checked (CollisionFree), the whole candidate is tracked from the root conditions (SolveODEs) and, if
+cheaper, robustly checked before it replaces the best. ``batch`` candidates are drawn per iteration and solved
+in one parallel call (``batch=1`` is the thesis's algorithm).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flightsamp.optimize.base import Candidate, LocalOptimizer
+from flightsamp.planning.base import build_segment
+
+
+def locate(segments, t: float):
+    """(index, local time) of time ``t`` along a chain of segments."""
+    acc = 0.0
+    for i, s in enumerate(segments):
+        if t < acc + s.duration or i == len(segments) - 1:
+            return i, min(max(t - acc, 0.0), s.duration)
+        acc += s.duration
+    raise ValueError("empty chain")
+
+
+def state_at(seg, t_local: float) -> np.ndarray:
+    """Kinospline state (4, 3) of a segment at local time ``t_local``."""
+    return np.ascontiguousarray(seg.spline.state(t_local)[:, :3])
+
+
+def piece_end(problem, cand: Candidate, k: int) -> np.ndarray:
+    """The ``list_d`` state piece ``k`` ends at (the goal for the last piece)."""
+    if k == len(cand.pieces) - 1:
+        return problem.problem.goal
+    a, b = cand.piece_bounds()[k]
+    return cand.segments[b - 1].end_state
+
+
+def truncate_segment(seg, t_local: float, dt: float):
+    """The segment cut at ``t_local`` (not terminal)."""
+    return build_segment(seg.start, seg.goal, seg.limits, t_local, dt, spline=seg.spline.truncated(t_local))
+
+
+def shortcut_piece(aprob, cand: Candidate, k: int, t1: float, t2: float, q1=None, q2=None, check=True):
+    """The segments of piece ``k`` with a shortcut from local time t₁ to t₂ (states q₁, q₂ if given: the extended
+    shortcut's samples off the trajectory); None when steering or the plain check fails."""
+    p = aprob.problem
+    a, b = cand.piece_bounds()[k]
+    segs = cand.segments[a:b]
+    last_piece = k == len(cand.pieces) - 1
+    i, l1 = locate(segs, t1)
+    j, l2 = locate(segs, t2)
+    q1 = state_at(segs[i], l1) if q1 is None else q1
+    q2 = state_at(segs[j], l2) if q2 is None else q2
+    if segs[j].duration - l2 < 1e-6:
+        return None
+    terminal = last_piece and j == len(segs) - 1
+    end = p.goal if terminal else segs[j].end_state
+    short = p.steer(q1, q2, truncate=False)
+    rest = None if short is None else p.steer(q2, end, truncate=False, terminal=terminal)
+    if rest is None:
+        return None
+    if check and not (aprob.collision_free(short) and aprob.collision_free(rest)):
+        return None
+    out = list(segs[:i])
+    if l1 > 1e-9:
+        out.append(truncate_segment(segs[i], l1, p.dt_s))
+    out += [short, rest]
+    out += list(segs[j + 1 :])
+    return out
+
+
+def piece_durations(cand: Candidate) -> np.ndarray:
+    return np.array([sum(s.duration for s in cand.segments[a:b]) for a, b in cand.piece_bounds()])
+
+
+def draw_times(rng: np.random.Generator, cand: Candidate, min_gap_s: float):
+    """(piece, t₁, t₂): a piece drawn with probability ∝ its duration, two sorted uniform times in it."""
+    d = piece_durations(cand)
+    k = int(rng.choice(len(d), p=d / d.sum()))
+    t1, t2 = np.sort(rng.uniform(0.0, d[k], 2))
+    if t2 - t1 < min_gap_s:
+        return None
+    return k, float(t1), float(t2)
+
+
+class SAShortcutGains(LocalOptimizer):
+    """Robust shortcut of trajectory and/or gains on the accuracy cost.
+
+    Parameters
+    ----------
+    batch : candidates per iteration, solved in one parallel ODE call.
+    min_gap_s : shortest t₂ − t₁, s.
+    (and :class:`LocalOptimizer`'s optimize_trajectory, optimize_gains, gain_range, callback)
+    """
+
+    name = "shortcut"
+
+    def __init__(self, batch: int = 1, min_gap_s: float = 0.1, **kw):
+        super().__init__(**kw)
+        if batch < 1:
+            raise ValueError("batch must be >= 1")
+        self.batch = int(batch)
+        self.min_gap_s = float(min_gap_s)
+
+    def _iterate(self) -> None:
+        best = self.best.candidate
+        cands = []
+        for _ in range(self.batch):
+            gains = self.draw_gains()
+            if not self.optimize_trajectory:
+                cands.append(best.with_gains(gains))
+                continue
+            drawn = draw_times(self.rng, best, self.min_gap_s)
+            if drawn is None:
+                continue
+            k, t1, t2 = drawn
+            segs = shortcut_piece(self.problem, best, k, t1, t2)
+            if segs is not None:
+                cands.append(Candidate(best.replace_piece(k, segs).segments, best.replace_piece(k, segs).pieces, gains))
+        if cands:
+            self.offer(self.evaluate(cands))
