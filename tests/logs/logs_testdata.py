@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-CAMP = Path(os.environ.get("FLIGHTSAMP_CAMP_FLIGHTS", ROOT.parent / "shared" / "data" / "camp-flights"))
+CAMP = Path(os.environ.get("FLIGHTSAMP_CAMP_FLIGHTS", ROOT / "data" / "camp-flights"))
 FLIGHTS = (
     "window/RRTstar/Traj_0", "window/RRTstar/Traj_1", "window/SARRTstar/Traj_0", "window/SARRTstar/Traj_1",
     "rings2/Opti/Traj_0", "rings2/Opti/Traj_1", "rings2/No_opti/Traj_0", "rings2/No_opti/Traj_1",

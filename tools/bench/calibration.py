@@ -26,7 +26,7 @@ from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from flightsamp.logs.genom import read_genom_flight  # noqa: E402
 
-FLIGHTS = ROOT.parent / "shared" / "data" / "camp-flights"
+FLIGHTS = ROOT / "data" / "camp-flights"
 
 
 def main(argv=None) -> int:
