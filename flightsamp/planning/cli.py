@@ -25,6 +25,10 @@ def add_plan_parser(subparsers) -> None:
     p.add_argument("--cost-convergence", type=float, default=None, help="relative improvement that stops optimal planners")
     p.add_argument("--integrator", choices=("euler", "rk4"), default="euler")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="planner option (repeatable)")
+    p.add_argument("--optimize", choices=("none", "shortcut", "stomp", "extended_shortcut", "cobyla"), default="none",
+                   help="A-Optim (Algorithm 6.1): plan list_d piece by piece, then optimise the accuracy at the list_d states")
+    p.add_argument("--optimize-gains", action="store_true", help="A-Optim also optimises the controller gains (50-150 %%)")
+    p.add_argument("--optimize-time-limit", type=float, default=60.0, help="A-Optim wall-clock budget, s")
     p.add_argument("-o", "--output", help="plan file to write (JSON)")
     p.add_argument("--stats", metavar="FILE", help="write the run's stats (times included) as JSON")
     p.add_argument("-q", "--quiet", action="store_true")
@@ -65,7 +69,9 @@ def run_plan(args) -> int:
                 raise ValueError(f"{label} must be positive")
         if args.max_iterations is not None and args.max_iterations < 1:
             raise ValueError("--max-iterations must be at least 1")
-        problem = Problem.from_mission(mission, integrator=args.integrator, mission_path=str(args.mission))
+        staged = args.optimize != "none" or args.optimize_gains or len(mission.list_d) > 2
+        if not staged:
+            problem = Problem.from_mission(mission, integrator=args.integrator, mission_path=str(args.mission))
     except ValueError as e:
         print(f"flightsamp plan: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -73,13 +79,27 @@ def run_plan(args) -> int:
     time_limit = mission.planner.time_limit_s if args.time_limit is None else args.time_limit
     conv = mission.planner.cost_convergence if args.cost_convergence is None else args.cost_convergence
     stop = StopCondition(max_iterations=args.max_iterations, time_limit_s=time_limit, cost_convergence=conv)
-    with problem:
+    if staged:  # Algorithm 6.1 (flightsamp.optimize.aoptim); the stop applies to each list_d piece
+        from flightsamp.optimize.aoptim import plan_and_optimize
+        from flightsamp.optimize.base import OptimizeStop
+
         try:
-            planner = cls(problem, cost=cost, **options)
+            result, problem, _ = plan_and_optimize(
+                mission, cls, np.random.default_rng(seed), stop, cost=cost, options=options,
+                optimize="shortcut" if args.optimize == "none" and args.optimize_gains else args.optimize,
+                optimize_gains=args.optimize_gains, optimize_stop=OptimizeStop(max_iterations=None, time_limit_s=args.optimize_time_limit),
+                integrator=args.integrator, mission_path=str(args.mission))
         except (ValueError, TypeError) as e:
             print(f"flightsamp plan: {e}", file=sys.stderr)
             return EXIT_BAD_INPUT
-        result = planner.solve(np.random.default_rng(seed), stop)
+    with problem:
+        if not staged:
+            try:
+                planner = cls(problem, cost=cost, **options)
+            except (ValueError, TypeError) as e:
+                print(f"flightsamp plan: {e}", file=sys.stderr)
+                return EXIT_BAD_INPUT
+            result = planner.solve(np.random.default_rng(seed), stop)
         if args.stats:
             Path(args.stats).parent.mkdir(parents=True, exist_ok=True)
             Path(args.stats).write_text(json.dumps({"planner": name, "seed": seed, "status": result.status.name,
