@@ -142,3 +142,41 @@ def to_plan_result(problem: Problem, candidate: Candidate, name: str, message: s
     p = dataclasses.replace(problem, closed_loop=problem.closed_loop.with_options(gains=candidate.gains))
     res = finish_result(p, name, list(candidate.segments), message, stats, DurationCost(), options)
     return res, p
+
+
+def plan_and_optimize(mission, planner_cls, rng: np.random.Generator, stop: StopCondition, *, cost=None,
+                      options: dict | None = None, optimize: str = "shortcut", optimize_gains: bool = False,
+                      optimize_stop: OptimizeStop | None = None, integrator: str = "euler", mission_path: str = "",
+                      bounds_margin_m: float = 0.0, **piece_overrides):
+    """Algorithm 6.1 end to end: (PlanResult, problem for ``write_plan``, LocalResult or None).
+
+    ``optimize="none"`` only plans and concatenates. The problem (and its pybullet world) is the caller's to close.
+    """
+    problem = base_problem(mission, integrator=integrator, mission_path=mission_path, bounds_margin_m=bounds_margin_m)
+    lp = plan_list_d(problem, mission.list_d, planner_cls, rng, stop, cost=cost, options=options, **piece_overrides)
+    from flightsamp.planning.base import PlanStats
+
+    stats = PlanStats()
+    for r in lp.results:
+        for k in ("iterations", "tube_calls", "checks", "solutions"):
+            setattr(stats, k, getattr(stats, k) + getattr(r.stats, k))
+    stats.extra["pieces"] = len(lp.results)
+    stats.wall_time_s = lp.time_s
+    if not lp.solved:
+        return finish_result(problem, planner_cls.name, None, lp.message, stats, cost, options or {}), problem, None
+    cand, local = lp.candidate, None
+    ap = accuracy_problem(problem, mission)
+    stats.extra["accuracy_cost_initial"] = ap.evaluate([cand])[0].cost
+    name = planner_cls.name
+    if optimize != "none":
+        opt = optimizer_class(optimize)(optimize_gains=optimize_gains)
+        local = opt.minimize(ap, cand, rng, optimize_stop)
+        cand = local.candidate
+        stats.extra.update({"optimizer": optimize, "optimize_gains": bool(optimize_gains),
+                            "optimizer_iterations": int(local.nit), "optimizer_accepted": int(local.naccepted),
+                            "accuracy_cost": float(local.fun)})
+        name = f"{name}+{optimize}"
+    msg = lp.message + ("" if local is None else f"; {local.message}")
+    res, p = to_plan_result(problem, cand, name, msg, stats, {**(options or {}), "optimize": optimize,
+                                                                "optimize_gains": bool(optimize_gains)})
+    return res, p, local
