@@ -1,0 +1,216 @@
+"""Benchmark of the robust local accuracy optimisers and of the ring-catching mission (issue 7), JSON out.
+
+    python tools/bench/optimizers.py --json OUT.json [--quick] [--plot OUT.png] [--runs N] [--time-limit S]
+                                     [--ring] [--ring-time-limit S] [--rollouts N]
+
+Every number is measured in this run. Initial plans: SARRT (exact tubes, the thesis uses DeepSARRT), seeds 0 … runs−1,
+RK3 tubes; cost eq. 6.1 at the goal (position, attitude and angular-velocity radii, §6.2.4); stop at 1 % convergence
+(patience 50 iterations) or the time limit (thesis Figs. 6.5–6.7).
+
+Keys:
+- ``final_cost_<opt>_<world>`` / ``time_s_<opt>_<world>``: mean over the runs of the best cost and of the time to the
+  last improvement, for opt in shortcut, stomp, extended_shortcut (Gaussian, K = 1, δ = 0.1 m), cobyla, and world in
+  free_space, window_obstacle, corridor (``--quick``: free_space and corridor, 2 runs, 4 s); ``initial_cost_<world>``;
+  ``curves``: per optimiser and world, the best cost of each run on a common time grid (mean and std).
+- ``gains_study``: SAShortcut on free_space with the trajectory only, the gains only and both (Fig. 6.8): final cost and
+  goal position radius (max over x, y, z) of each.
+- ``--ring`` (not with --quick): ``ring_radius_reduction`` (1 − max position radius at the rings after A-Optim
+  (SAShortcut, trajectory and gains) / before), ``ring_success_optimized``, ``ring_success_unoptimized``
+  (``sim`` Monte Carlo, ``--rollouts`` ≥ 100, ring masses drawn per rollout), ``ring_miss_m_*``, or ``ring_error``
+  when the list_d pieces could not be planned robustly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+# tools/bench/logging.py would shadow the standard library: keep this folder off the path
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path[:0] = [str(ROOT)]
+
+OPTIMIZERS = {
+    "shortcut": {},
+    "stomp": {"rollouts": 10, "sigma": 0.2},
+    "extended_shortcut": {"k": 1, "delta": 0.1, "sampling": "gaussian"},
+    "cobyla": {},
+}
+
+
+def _initial(problem, mission, seed):
+    from flightsamp.optimize.aoptim import plan_list_d
+    from flightsamp.planning.base import StopCondition
+    from flightsamp.planning.sarrt import SARRT
+
+    for s in range(seed, seed + 20):  # the next seed when SARRT fails within its budget
+        lp = plan_list_d(problem, mission.list_d, SARRT, np.random.default_rng(s), StopCondition(max_iterations=6000, time_limit_s=20))
+        if lp.solved:
+            return lp.candidate
+    raise RuntimeError(f"{mission.name}: no robust initial plan")
+
+
+def compare(worlds, runs, time_limit, grid_n=40):
+    from flightsamp.optimize.aoptim import accuracy_problem, base_problem, optimizer_class
+    from flightsamp.optimize.base import OptimizeStop
+    from flightsamp.worlds import load_mission
+
+    out, curves = {}, {}
+    for w in worlds:
+        m = load_mission(ROOT / "missions" / f"{w}.toml")
+        with base_problem(m, integrator="rk3") as p:
+            ap = accuracy_problem(p, m)
+            starts = [_initial(p, m, 100 * r) for r in range(runs)]
+            out[f"initial_cost_{w}"] = float(np.mean([ap.evaluate([s])[0].cost for s in starts]))
+            grid = np.linspace(0.0, time_limit, grid_n)
+            for name, kw in OPTIMIZERS.items():
+                finals, times, rows = [], [], []
+                for r, s in enumerate(starts):
+                    res = optimizer_class(name)(**kw).minimize(ap, s, np.random.default_rng(r),
+                                                               OptimizeStop(max_iterations=None, time_limit_s=time_limit))
+                    h = np.array(res.history)
+                    finals.append(res.fun)
+                    times.append(float(h[-1, 1]))
+                    rows.append([float(h[h[:, 1] <= t, 2].min()) for t in grid])
+                rows = np.array(rows)
+                out[f"final_cost_{name}_{w}"] = float(np.mean(finals))
+                out[f"final_cost_std_{name}_{w}"] = float(np.std(finals))
+                out[f"time_s_{name}_{w}"] = float(np.mean(times))
+                curves[f"{name}_{w}"] = {"t_s": grid.tolist(), "mean": rows.mean(0).tolist(), "std": rows.std(0).tolist()}
+                print(f"{w:16s} {name:18s} cost {out[f'initial_cost_{w}']:.4f} -> {np.mean(finals):.4f} "
+                      f"(± {np.std(finals):.4f}), last improvement at {np.mean(times):.2f} s", flush=True)
+    out["curves"] = curves
+    return out
+
+
+def gains_study(time_limit):
+    from flightsamp.optimize.aoptim import accuracy_problem, base_problem
+    from flightsamp.optimize.base import OptimizeStop
+    from flightsamp.optimize.shortcut_gains import SAShortcutGains
+    from flightsamp.worlds import load_mission
+
+    m = load_mission(ROOT / "missions" / "free_space.toml")
+    out = {}
+    with base_problem(m, integrator="rk3") as p:
+        ap = accuracy_problem(p, m)
+        s = _initial(p, m, 0)
+        ev = ap.evaluate([s])[0]
+        k = s.target_samples()[-1]
+        out["initial"] = {"cost": ev.cost, "goal_position_radius_m": float(ev.tubes.r_pos[k].max())}
+        for label, ot, og in (("trajectory", True, False), ("gains", False, True), ("both", True, True)):
+            res = SAShortcutGains(optimize_trajectory=ot, optimize_gains=og, batch=4).minimize(
+                ap, s, np.random.default_rng(0), OptimizeStop(max_iterations=None, time_limit_s=time_limit))
+            out[label] = {"cost": float(res.fun), "goal_position_radius_m": float(res.evaluation.tubes.r_pos[k].max()),
+                          "iterations": int(res.nit)}
+            print(f"gains study {label:10s}: cost {res.fun:.4f}, goal position radius {out[label]['goal_position_radius_m']:.4f} m")
+    return out
+
+
+def ring(time_limit, rollouts, piece_time_s):
+    from flightsamp.optimize.aoptim import accuracy_problem, base_problem, plan_list_d
+    from flightsamp.optimize.base import OptimizeStop
+    from flightsamp.optimize.shortcut_gains import SAShortcutGains
+    from flightsamp.planning.base import StopCondition
+    from flightsamp.planning.sarrt import SARRT
+    from flightsamp.worlds import load_mission
+    from sim.monte_carlo import ValidationProblem, run_monte_carlo
+
+    m = load_mission(ROOT / "missions" / "ring_catching.toml")
+    out = {}
+    with base_problem(m, integrator="rk4", bounds_margin_m=0.1) as p:
+        t0 = time.perf_counter()
+        lp = plan_list_d(p, m.list_d, SARRT, np.random.default_rng(0), StopCondition(max_iterations=None, time_limit_s=piece_time_s),
+                         max_local_duration_s=0.3, goal_bias=0.2)
+        out["ring_plan_time_s"] = time.perf_counter() - t0
+        if not lp.solved:
+            out["ring_error"] = lp.message
+            print("ring:", lp.message)
+            return out
+        ap = accuracy_problem(p, m)
+        res = SAShortcutGains(optimize_gains=True, batch=8).minimize(ap, lp.candidate, np.random.default_rng(0),
+                                                                    OptimizeStop(max_iterations=None, time_limit_s=time_limit))
+        evs = {"unoptimized": ap.evaluate([lp.candidate])[0], "optimized": res.evaluation}
+        rmax = {}
+        for key, ev in evs.items():
+            idx = [ev.candidate.target_samples()[t] for t in ap.targets]
+            rmax[key] = float(ev.tubes.r_pos[idx].max())
+            t = ev.tubes
+            vp = ValidationProblem(m, ev.candidate.desired, ev.candidate.gains, m.uncertainty, q_n=t.q_n, r_q=t.r_q)
+            rep = run_monte_carlo(vp, rollouts=rollouts, seed=0)
+            out[f"ring_success_{key}"] = float(rep["ring_success_rate"])
+            out[f"success_rate_{key}"] = float(rep["success_rate"])
+            out[f"ring_miss_m_{key}"] = rep["ring_miss_m"]
+            out[f"ring_position_radius_m_{key}"] = rmax[key]
+            out[f"outcomes_{key}"] = rep["outcomes"]
+        out["ring_radius_reduction"] = 1.0 - rmax["optimized"] / rmax["unoptimized"]
+        out["ring_accuracy_cost"] = {"unoptimized": evs["unoptimized"].cost, "optimized": res.fun}
+        out["ring_rollouts"] = rollouts
+        print(f"ring: position radius {rmax['unoptimized']:.4f} -> {rmax['optimized']:.4f} m, success "
+              f"{out['ring_success_unoptimized']:.2f} -> {out['ring_success_optimized']:.2f}")
+    return out
+
+
+def plot(report, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = report["curves"]
+    worlds = sorted({k.split("_", 1)[1] if not k.startswith("extended") else k.split("_", 2)[2] for k in curves})
+    fig, axes = plt.subplots(1, len(worlds), figsize=(5 * len(worlds), 4), squeeze=False)
+    colors = {"stomp": "red", "shortcut": "black", "extended_shortcut": "purple", "cobyla": "blue"}
+    for ax, w in zip(axes[0], worlds):
+        for name, c in colors.items():
+            cv = curves.get(f"{name}_{w}")
+            if cv is None:
+                continue
+            t, mu, sd = (np.array(cv[k]) for k in ("t_s", "mean", "std"))
+            ax.plot(t, mu, color=c, label=name)
+            ax.fill_between(t, mu - sd, mu + sd, color=c, alpha=0.2)
+        ax.set_title(w)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("cost eq. 6.1")
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", required=True)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--plot")
+    ap.add_argument("--runs", type=int, default=None)
+    ap.add_argument("--time-limit", type=float, default=None)
+    ap.add_argument("--ring", action="store_true")
+    ap.add_argument("--ring-time-limit", type=float, default=60.0)
+    ap.add_argument("--ring-piece-time", type=float, default=150.0)
+    ap.add_argument("--rollouts", type=int, default=200)
+    a = ap.parse_args(argv)
+    worlds = ("free_space", "corridor") if a.quick else ("free_space", "window_obstacle", "corridor")
+    runs = a.runs or (2 if a.quick else 10)
+    tl = a.time_limit or (4.0 if a.quick else 30.0)
+    t0 = time.perf_counter()
+    report = {"quick": a.quick, "runs": runs, "time_limit_s": tl}
+    report.update(compare(worlds, runs, tl))
+    report["gains_study"] = gains_study(tl)
+    if a.ring and not a.quick:
+        if a.rollouts < 100:
+            ap.error("--rollouts must be at least 100")
+        report.update(ring(a.ring_time_limit, a.rollouts, a.ring_piece_time))
+    report["wall_s"] = time.perf_counter() - t0
+    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.json).write_text(json.dumps(report, indent=2, default=float))
+    if a.plot:
+        plot(report, a.plot)
+    print(f"wrote {a.json} in {report['wall_s']:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
