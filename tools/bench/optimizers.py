@@ -105,7 +105,8 @@ def gains_study(time_limit):
         for label, ot, og in (("trajectory", True, False), ("gains", False, True), ("both", True, True)):
             res = SAShortcutGains(optimize_trajectory=ot, optimize_gains=og, batch=4).minimize(
                 ap, s, np.random.default_rng(0), OptimizeStop(max_iterations=None, time_limit_s=time_limit))
-            out[label] = {"cost": float(res.fun), "goal_position_radius_m": float(res.evaluation.tubes.r_pos[k].max()),
+            kr = res.candidate.target_samples()[-1]
+            out[label] = {"cost": float(res.fun), "goal_position_radius_m": float(res.evaluation.tubes.r_pos[kr].max()),
                           "iterations": int(res.nit)}
             print(f"gains study {label:10s}: cost {res.fun:.4f}, goal position radius {out[label]['goal_position_radius_m']:.4f} m")
     return out
