@@ -86,7 +86,7 @@ RING_1 = '[[rings]]\nname = "ring_1"\n{}\n'
     [
         ("center_m = [-1.17, 1.055, 1.147]\nnormal = [1.0, 0.0, 0.3]", "rings[0].normal", "must be horizontal"),
         ("center_m = [-1.17, 1.055, 1.147]\nnormal = [0.0, 0.0, 0.0]", "rings[0].normal", "non-zero"),
-        ("center_m = [-2.4, 1.055, 1.147]\nyaw_rad = 0.0", "rings[ring_1]", "outside the world bounds"),
+        ("center_m = [-2.7, 1.055, 1.147]\nyaw_rad = 0.0", "rings[ring_1]", "outside the world bounds"),
         ("center_m = [-1.17, 1.055, 1.147]\nyaw_rad = 0.0\nouter_radius_m = 0.01", "rings[0].outer_radius_m", "greater"),
         ("center_m = [-1.17, 1.055, 1.147]\nyaw_rad = 0.0\nmass_kg = [0.05, 0.01]", "rings[0].mass_kg", "min <= max"),
         ("center_m = [-1.17, 1.055, 1.147]\nyaw_rad = 0.0\nyaw_deg = 0.0", "rings[0].yaw_deg", "wrong unit"),
