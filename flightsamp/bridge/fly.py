@@ -81,7 +81,8 @@ class FlyConfig:
 class FlightResult:
     """What happened. ``flown_t``/``flown_pos``: plan time (s) and ENU position (m) of every telemetry sample during the
     plan; ``send_times_s``: bridge-clock time of every setpoint sent; ``fault_t``: bridge-clock time the fault was
-    detected; ``plan_start_s``: bridge-clock time at plan time 0."""
+    detected; ``plan_start_s``: bridge-clock time at plan time 0; ``safe_action_ack``: the vehicle's COMMAND_ACK result
+    of the safe action's mode switch (None: none arrived)."""
 
     status: FlightStatus
     message: str = ""
@@ -95,6 +96,8 @@ class FlightResult:
     setpoints_invalid: int = 0
     vision_sent: int = 0
     worst_tube_ratio: float = 0.0
+    safe_action_ack: int | None = None
+    telemetry_rejected: int = 0
     events: list = field(default_factory=list)
     link_stats: dict = field(default_factory=dict)
 
@@ -157,38 +160,59 @@ class Bridge:
         """Read everything waiting and update the vehicle state and monitors."""
         for m in self.link.recv(timeout_s):
             now = self.clock.now()
-            t = m.get_type()
             if self.heartbeat is not None:
                 self.link_mon.update(now, m)
-            if t == "HEARTBEAT":
-                if m.get_srcComponent() == 1 and m.autopilot == px4.MAV_AUTOPILOT_PX4:
-                    if self.heartbeat is None:
-                        self.target = (m.get_srcSystem(), m.get_srcComponent())
-                    self.heartbeat = m
-            elif t == "LOCAL_POSITION_NED":
-                self.pos_enu = frames.ned_to_enu([m.x, m.y, m.z])
-                self.vel_enu = frames.ned_to_enu([m.vx, m.vy, m.vz])
-                self.state_t = now
-                self._record(now)
-            elif t == "ODOMETRY":
-                q = frames.quat_ned_frd_to_enu_flu([m.q[0], m.q[1], m.q[2], m.q[3]])
-                self.quat_enu = q
-                self.pos_enu = frames.ned_to_enu([m.x, m.y, m.z])
-                from flightsamp.dynamics.quadrotor import rotation_matrix
+            try:
+                self._handle(m, now)
+            except Exception as e:  # a parseable but absurd message (fuzzing, a broken peer) must not stop the bridge
+                self.result.telemetry_rejected += 1
+                log.debug("bridge ignored %s: %s", m.get_type(), e)
 
-                R_ned = np.array(rotation_matrix(tuple(m.q)))
-                self.vel_enu = frames.ned_to_enu(R_ned @ np.array([m.vx, m.vy, m.vz]))  # body FRD → NED → ENU
-                self.omega_flu = frames.frd_to_flu([m.rollspeed, m.pitchspeed, m.yawspeed])
-                self.state_t = now
-            elif t == "ATTITUDE_QUATERNION":
-                self.quat_enu = frames.quat_ned_frd_to_enu_flu([m.q1, m.q2, m.q3, m.q4])
-                self.omega_flu = frames.frd_to_flu([m.rollspeed, m.pitchspeed, m.yawspeed])
-            elif t == "COMMAND_ACK":
-                self.acks[m.command] = m.result
-            elif t == "TIMESYNC":
-                ans = self.timesync.handle(m)
-                if ans is not None:
-                    self.link.send(ans)
+    def _handle(self, m, now: float) -> None:
+        t = m.get_type()
+        if t == "HEARTBEAT":
+            if m.get_srcComponent() == 1 and m.autopilot == px4.MAV_AUTOPILOT_PX4:
+                if self.heartbeat is None:
+                    self.target = (m.get_srcSystem(), m.get_srcComponent())
+                self.heartbeat = m
+        elif t == "LOCAL_POSITION_NED":
+            pos, vel = np.array([m.x, m.y, m.z]), np.array([m.vx, m.vy, m.vz])
+            if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+                raise ValueError("non-finite position or velocity")
+            self.pos_enu, self.vel_enu = frames.ned_to_enu(pos), frames.ned_to_enu(vel)
+            self.state_t = now
+            self._record(now)
+        elif t == "ODOMETRY":
+            q_ned = np.array(m.q, dtype=float)
+            vals = np.array([m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed])
+            if not (np.all(np.isfinite(vals)) and np.all(np.isfinite(q_ned)) and 0.5 < np.linalg.norm(q_ned) < 1.5):
+                raise ValueError("non-finite odometry or not a unit quaternion")
+            if m.frame_id != px4.MAV_FRAME_LOCAL_NED:
+                raise ValueError(f"odometry frame {m.frame_id} (expected LOCAL_NED)")
+            from flightsamp.dynamics.quadrotor import rotation_matrix
+
+            q_ned = q_ned / np.linalg.norm(q_ned)
+            self.quat_enu = frames.quat_ned_frd_to_enu_flu(q_ned)
+            self.pos_enu = frames.ned_to_enu(vals[0:3])
+            if m.child_frame_id == px4.MAV_FRAME_LOCAL_NED:       # velocity already in the world frame
+                self.vel_enu = frames.ned_to_enu(vals[3:6])
+            else:                                                 # body FRD (PX4's default) → NED → ENU
+                self.vel_enu = frames.ned_to_enu(np.array(rotation_matrix(tuple(q_ned))) @ vals[3:6])
+            self.omega_flu = frames.frd_to_flu(vals[6:9])
+            self.state_t = now
+        elif t == "ATTITUDE_QUATERNION":
+            q_ned = np.array([m.q1, m.q2, m.q3, m.q4])
+            w = np.array([m.rollspeed, m.pitchspeed, m.yawspeed])
+            if not (np.all(np.isfinite(q_ned)) and np.all(np.isfinite(w)) and 0.5 < np.linalg.norm(q_ned) < 1.5):
+                raise ValueError("non-finite attitude or not a unit quaternion")
+            self.quat_enu = frames.quat_ned_frd_to_enu_flu(q_ned / np.linalg.norm(q_ned))
+            self.omega_flu = frames.frd_to_flu(w)
+        elif t == "COMMAND_ACK":
+            self.acks[m.command] = m.result
+        elif t == "TIMESYNC":
+            ans = self.timesync.handle(m)
+            if ans is not None:
+                self.link.send(ans)
 
     def _record(self, now: float) -> None:
         if self.log is not None and self.quat_enu is not None:
@@ -429,7 +453,10 @@ class Bridge:
         self.result.fault, self.result.fault_t = mon.fault, mon.fault_t
         action = self.cfg.monitors.safe_action
         self._event(f"fault: {mon.fault}; safe action {action}", "ERROR")
-        self.set_mode(px4.LAND if action == "land" else px4.HOLD, wait=False)
+        # retried until acknowledged (a lossy link may drop the first); over a dead link the vehicle's own
+        # COM_OF_LOSS_T failsafe takes over once the setpoints stop
+        self.result.safe_action_ack = self.set_mode(px4.LAND if action == "land" else px4.HOLD)
+        self._event(f"safe action {action}: COMMAND_ACK {self.result.safe_action_ack}")
         self.result.message = f"{mon.fault} -> {action}"
         return self.result
 

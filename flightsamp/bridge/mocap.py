@@ -235,7 +235,9 @@ class VisionForwarder:
             if self._prev is not None and f.t_us > self._prev.t_us:
                 v = frames.enu_to_ned((f.pos - self._prev.pos) / ((f.t_us - self._prev.t_us) * 1e-6))
             nan21 = [float("nan")] * 21
-            msg = mavlink.MAVLink_odometry_message(f.t_us, self.frame, 12 if self.frame == px4.MAV_FRAME_LOCAL_NED else 12,
+            # child_frame_id = the pose's frame: the velocity is a world-frame finite difference (PX4 reads
+            # child_frame_id BODY_FRD (12) as body-frame velocity, LOCAL_NED/LOCAL_FRD as world-frame)
+            msg = mavlink.MAVLink_odometry_message(f.t_us, self.frame, self.frame,
                                                    float(p[0]), float(p[1]), float(p[2]), [float(x) for x in q],
                                                    float(v[0]), float(v[1]), float(v[2]), float("nan"), float("nan"), float("nan"),
                                                    nan21, nan21, 0, px4.MAV_ESTIMATOR_TYPE_VISION, 100)

@@ -4,9 +4,11 @@ A monitor has ``update(now_s, ...)`` calls and ``check(now_s) -> str | None`` (t
 detected). Times are the bridge's clock, s. Thresholds are chosen so that each fault of the fault-injection tests
 is seen within 100 ms on loopback (tests/bridge/test_faults.py measures it):
 
-- :class:`LinkMonitor`: no message from the vehicle for ``stale_s`` (80 ms; the streams run at ≥ 100 Hz in
+- :class:`LinkMonitor`: no message from the vehicle for ``stale_s`` (60 ms; the streams run at ≥ 100 Hz in
   flight), HEARTBEAT older than ``heartbeat_s``, ≥ ``loss_count`` sequence gaps within ``loss_window_s``
-  (packet loss), a vehicle restart (its boot time going back); duplicates and reordering are counted, not faults.
+  (packet loss), ≥ ``anomaly_count`` duplicated or reordered packets within ``loss_window_s`` (a link that
+  replays or takes two routes), a vehicle restart (its boot time going back). A packet that arrives late fills its
+  gap: it counts as reordered, not lost.
 - :class:`MocapMonitor`: no mocap frame for ``stale_s``, or the same pose ``frozen_frames`` times in a row while the
   vehicle's estimate says it moves.
 - :class:`TrackingMonitor`: position error beyond k × tube radius (+ margin) on any axis.
@@ -22,10 +24,11 @@ import numpy as np
 
 @dataclass(frozen=True)
 class MonitorConfig:
-    link_stale_s: float = 0.08
+    link_stale_s: float = 0.06
     heartbeat_s: float = 1.5
     loss_window_s: float = 0.1
     loss_count: int = 2
+    anomaly_count: int = 3
     mocap_stale_s: float = 0.06
     mocap_frozen_frames: int = 5
     tracking_k: float = 3.0
@@ -39,9 +42,12 @@ class LinkMonitor:
         self.last_rx = None
         self.last_heartbeat = None
         self.last_seq = None
-        self.gaps: deque = deque()
+        self.gaps: deque = deque()        # (time, seq) of each sequence number not (yet) seen
+        self.anomalies: deque = deque()   # time of each duplicate or reordered packet
+        self.seen: deque = deque(maxlen=128)
         self.lost = 0
         self.duplicates = 0
+        self.reordered = 0
         self.last_boot_ms = None
         self.fault: str | None = None
         self.fault_t: float | None = None
@@ -51,21 +57,29 @@ class LinkMonitor:
         t = msg.get_type()
         if t == "HEARTBEAT":
             self.last_heartbeat = now
-        seq = msg.get_seq()
-        if self.last_seq is not None:
-            d = (seq - self.last_seq) & 0xFF
-            if d == 0 or d > 200:
-                self.duplicates += 1
-                return
-            if d > 1:
-                self.lost += d - 1
-                self.gaps.append((now, d - 1))
-        self.last_seq = seq
         boot = getattr(msg, "time_boot_ms", None)
         if boot is not None and t in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
             if self.last_boot_ms is not None and boot + 500 < self.last_boot_ms:
                 self._set(now, f"vehicle restarted (boot time {self.last_boot_ms} -> {boot} ms)")
             self.last_boot_ms = boot if self.last_boot_ms is None else max(boot, self.last_boot_ms) if boot + 500 >= self.last_boot_ms else boot
+        seq = msg.get_seq()
+        if self.last_seq is not None:
+            d = (seq - self.last_seq) & 0xFF
+            if d == 0 or d > 128:                      # behind the newest: a late packet or a copy
+                late = next((g for g in self.gaps if g[1] == seq), None)
+                if late is not None:
+                    self.gaps.remove(late)
+                    self.lost -= 1
+                    self.reordered += 1
+                elif seq in self.seen:
+                    self.duplicates += 1
+                self.anomalies.append(now)
+                return
+            for k in range(1, d):
+                self.lost += 1
+                self.gaps.append((now, (self.last_seq + k) & 0xFF))
+        self.last_seq = seq
+        self.seen.append(seq)
 
     def _set(self, now: float, why: str) -> None:
         if self.fault is None:
@@ -79,9 +93,13 @@ class LinkMonitor:
             self._set(now, f"heartbeat lost for {now - self.last_heartbeat:.2f} s")
         while self.gaps and now - self.gaps[0][0] > c.loss_window_s:
             self.gaps.popleft()
-        n = sum(g for _, g in self.gaps)
+        while self.anomalies and now - self.anomalies[0] > c.loss_window_s:
+            self.anomalies.popleft()
+        n = len(self.gaps)
         if n >= c.loss_count:
             self._set(now, f"packet loss: {n} lost within {1000 * c.loss_window_s:.0f} ms")
+        if len(self.anomalies) >= c.anomaly_count:
+            self._set(now, f"link duplicates or reorders packets: {len(self.anomalies)} within {1000 * c.loss_window_s:.0f} ms")
         return self.fault
 
 

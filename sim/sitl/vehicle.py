@@ -10,6 +10,9 @@
   EXTENDED_SYS_STATE 5, SYS_STATUS 1, TIMESYNC 10, ALTITUDE-free.
 - PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET: COM_OF_LOSS_T, COM_OBL_RC_ACT, EKF2_EV_CTRL, EKF2_HGT_REF,
   COM_RC_IN_MODE (REAL32 / INT32 as PX4).
+- MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (246, param1 = 1): acknowledged, then an instant reboot — disarmed on the ground at
+  the start pose, POSCTL, default streams and parameters kept, boot time and sequence numbers from 0, peers forgotten
+  (as a rebooted PX4 sends to its configured remotes until someone speaks).
 - Offboard loss: no setpoint for COM_OF_LOSS_T s in OFFBOARD → COM_OBL_RC_ACT (0 position/5 hold: hold here,
   4 land, 7 disarm; others: hold) — the event is recorded in ``events``.
 - TIMESYNC both ways (answers requests; its own requests estimate the companion's offset, as PX4) and vision input
@@ -104,7 +107,8 @@ class SitlVehicle:
         self.sp_last_t = None
         self.sp_count = 0
         self.sp_rejected = 0
-        self.timesync = TimeSync(now_ns=lambda: int(self.clock.now() * 1e9))
+        self.t_boot = self.plant.t     # vehicle time of the last (re)boot: time_boot_ms, time_usec and TIMESYNC count from it
+        self.timesync = TimeSync(now_ns=lambda: int((self.clock.now() - self.t_boot) * 1e9))
         self.vision_count = 0
         self.vision_last_t = None
         self.vision_errors_m: list[float] = []
@@ -173,6 +177,25 @@ class SitlVehicle:
                 self._streams()
                 self._mocap()
 
+    def reboot(self) -> None:
+        """Start over as a freshly booted vehicle (see the module docstring); the clock keeps running."""
+        with self._lock:
+            t = self.plant.t
+            self.plant = Plant(self.model, self.cfg.start_pos_enu, self.cfg.start_yaw_rad)
+            self.plant.t = t
+            self.t_boot = t
+            self.armed, self.mode = False, px4.POSCTL
+            self.hold_qd = self._hold_here()
+            self.sp_kind = self.sp_qd = self.sp_att = self.sp_first_t = self.sp_last_t = None
+            self.land_target_z = None
+            self.intervals = {k: 1.0 / r for k, r in self.cfg.streams.items() if r > 0}
+            self._next = {k: t for k in self.intervals}
+            self.timesync.offset_ns = None
+            self.timesync.samples = 0
+            self.link.mav.seq = 0
+            self.transport.peers = list(self.cfg.remotes)
+            self.events.append((t, "rebooted"))
+
     # ------------------------------------------------------------------ physics and modes
     def _hold_here(self) -> np.ndarray:
         qd = np.zeros(11)
@@ -240,7 +263,7 @@ class SitlVehicle:
 
     # ------------------------------------------------------------------ telemetry
     def _time_boot_ms(self) -> int:
-        return int(self.plant.t * 1000) & 0xFFFFFFFF
+        return int((self.plant.t - self.t_boot) * 1000) & 0xFFFFFFFF
 
     def _send(self, msg) -> None:
         self.link.send(msg)
@@ -263,7 +286,8 @@ class SitlVehicle:
         if name == "ODOMETRY":
             nan21 = [float("nan")] * 21
             v_body = _rotate_inv(q, vel)
-            return mavlink.MAVLink_odometry_message(int(p.t * 1e6), px4.MAV_FRAME_LOCAL_NED, 12, *map(float, pos), [float(v) for v in q],
+            return mavlink.MAVLink_odometry_message(int((p.t - self.t_boot) * 1e6), px4.MAV_FRAME_LOCAL_NED, 12,   # child: body FRD velocity
+                                                    *map(float, pos), [float(v) for v in q],
                                                     *map(float, v_body), *map(float, w), nan21, nan21, 0, 1, 100)
         if name == "EXTENDED_SYS_STATE":
             landed = px4.MAV_LANDED_STATE_ON_GROUND if p.on_ground else (px4.MAV_LANDED_STATE_LANDING if self.mode == px4.LAND
@@ -382,6 +406,12 @@ class SitlVehicle:
                 return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED, m)
             self._set_mode(cm, "commanded")
             return self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
+        if cmd == px4.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            if int(p1) != 1:
+                return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED, m)
+            self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
+            self.reboot()
+            return None
         if cmd == px4.MAV_CMD_NAV_LAND:
             self._set_mode(px4.LAND, "commanded")
             return self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
@@ -477,8 +507,8 @@ class SitlVehicle:
         self.vision_errors_m.append(float(np.linalg.norm(frames.ned_to_enu(pos) - self.plant.x[0:3])))
         off = self.timesync.offset_ns
         if off is not None:
-            t_capture_vehicle = (m.time_usec * 1000 + off) * 1e-9   # companion time → vehicle time (PX4's mapping)
-            self.vision_latency_s.append(t - t_capture_vehicle)
+            t_capture_vehicle = (m.time_usec * 1000 + off) * 1e-9   # companion time → vehicle time since boot (PX4's mapping)
+            self.vision_latency_s.append(t - self.t_boot - t_capture_vehicle)
 
 
 class _MultiPeerUdp(UdpTransport):
