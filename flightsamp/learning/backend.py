@@ -1,0 +1,191 @@
+"""The learned tube backend: a trained :class:`~flightsamp.learning.models.TubeNet` as a drop-in for the exact
+engine's tubes in a tree planner (thesis §6.1.1).
+
+``LearnedTubeBackend.load(path, closed_loop=cl, dt_s=dt)`` loads a checkpoint (default: the shipped Chapter-6
+quadrotor model, :data:`SHIPPED_MODEL`) and refuses, with :class:`ModelMismatchError`, a closed loop whose system,
+uncertain parameters (names, p_n, δp), gains, nominal parameters, integration scheme or dt differ from the ones
+its training data were annotated with — the network is only valid for those (§6.2.2).
+
+``predict(desired, h0)`` returns the predicted r_q (position radii), r_u, u along the desired samples and the
+final hidden state h_F. A tree node stores h_F (a NumPy vector) as its conditions; predicting an edge from its
+parent's h_F is the same computation as one pass over the concatenated desired trajectory from the root.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from flightsamp.learning.dataset import Scaling, TubeDataset, closed_loop_signature
+from flightsamp.learning.metrics import tube_metrics
+from flightsamp.learning.train import Checkpoint
+from flightsamp.trajectory import DesiredTrajectory
+
+#: The shipped model (Chapter-6 quadrotor, Lee gains of §6.2.1, dt = 0.05 s, Euler annotation) and its card.
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+SHIPPED_MODEL = MODELS_DIR / "gru_quadrotor_ch6.pt"
+SHIPPED_CARD = MODELS_DIR / "gru_quadrotor_ch6.card.json"
+
+
+class ModelMismatchError(ValueError):
+    """The closed loop (or dt) a learned model is asked to serve differs from the one it was trained for."""
+
+
+@dataclass(frozen=True)
+class LearnedTubes:
+    """Predictions along N desired samples.
+
+    Attributes
+    ----------
+    r_q : (N, n_pos)  position tube radii, m.
+    r_u : (N, n_u)    input tube radii (quadrotor: squared rotor speeds, (rad/s)²).
+    u : (N, n_u)      nominal inputs (same units).
+    final : (state_size,)  hidden state h_F after the last sample (float32): the S_F of a learned tree node.
+    """
+
+    r_q: np.ndarray
+    r_u: np.ndarray
+    u: np.ndarray
+    final: np.ndarray
+
+
+def _diff(a, b, path="") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                out.append(f"{path}{k}: {'missing in the model' if k not in a else 'missing in the mission'}")
+            else:
+                out.extend(_diff(a[k], b[k], f"{path}{k}."))
+        return out
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        if len(a) != len(b):
+            return [f"{path[:-1]}: model {list(a)} vs mission {list(b)}"]
+        if all(isinstance(x, (int, float)) for x in (*a, *b)):
+            return [] if np.allclose(a, b, rtol=1e-9, atol=1e-12) else [f"{path[:-1]}: model {list(a)} vs mission {list(b)}"]
+        return [] if list(a) == list(b) else [f"{path[:-1]}: model {list(a)} vs mission {list(b)}"]
+    if isinstance(a, float) or isinstance(b, float):
+        try:
+            return [] if np.isclose(float(a), float(b), rtol=1e-9, atol=1e-12) else [f"{path[:-1]}: model {a} vs mission {b}"]
+        except (TypeError, ValueError):
+            pass
+    return [] if a == b else [f"{path[:-1]}: model {a!r} vs mission {b!r}"]
+
+
+class LearnedTubeBackend:
+    """A trained tube model ready for inference (torch, at most ``threads`` threads, no gradients)."""
+
+    def __init__(self, checkpoint: Checkpoint, path: Path | None = None, threads: int = 1):
+        self.checkpoint = checkpoint
+        self.model = checkpoint.model.eval()
+        self.scaling: Scaling = checkpoint.scaling
+        self.path = Path(path) if path is not None else None
+        self.dt_s = checkpoint.dt_s
+        if threads:
+            torch.set_num_threads(max(1, min(int(threads), 2)))
+        self._in_bound = torch.tensor(self.scaling.in_bound, dtype=torch.float32)
+        from flightsamp.learning.dataset import feature_slices
+
+        cols = np.concatenate([np.arange(s.start, s.stop) for s in feature_slices(self.scaling.system)])
+        self._cols = torch.from_numpy(cols)
+        self._mean = self.scaling.out_mean
+        self._std = self.scaling.out_std
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def load(cls, path=None, *, closed_loop=None, dt_s: float | None = None, threads: int = 1) -> LearnedTubeBackend:
+        """Load ``path`` (default :data:`SHIPPED_MODEL`); with ``closed_loop``/``dt_s``, check they are the model's."""
+        path = Path(path) if path is not None else SHIPPED_MODEL
+        if not path.exists():
+            raise FileNotFoundError(f"no tube model at {path}")
+        b = cls(Checkpoint.load(path), path, threads)
+        if closed_loop is not None or dt_s is not None:
+            b.check_compatible(closed_loop, dt_s)
+        return b
+
+    def check_compatible(self, closed_loop=None, dt_s: float | None = None) -> None:
+        """Raise :class:`ModelMismatchError` listing every difference from the model's training configuration."""
+        problems = []
+        if closed_loop is not None:
+            problems += _diff(self.checkpoint.signature, closed_loop_signature(closed_loop))
+        if dt_s is not None and not np.isclose(dt_s, self.dt_s, rtol=1e-12, atol=0):
+            problems.append(f"dt_s: model {self.dt_s} vs mission {dt_s}")
+        if problems:
+            name = self.path.name if self.path else "the tube model"
+            raise ModelMismatchError(f"{name} was trained for another closed loop; it is only valid for what it was trained on "
+                                     f"(§6.2.2): " + "; ".join(problems))
+
+    @property
+    def state_size(self) -> int:
+        return self.model.state_size
+
+    def initial_state(self) -> np.ndarray:
+        """h₀ of a tree root on a hovering start (the dataset's initial state): zeros."""
+        return np.zeros(self.state_size, dtype=np.float32)
+
+    # ------------------------------------------------------------------ inference
+    def _samples(self, desired) -> np.ndarray:
+        if isinstance(desired, DesiredTrajectory):
+            if not np.isclose(desired.dt_s, self.dt_s, rtol=1e-12, atol=0):
+                raise ModelMismatchError(f"desired trajectory at dt {desired.dt_s} s; the model was trained at {self.dt_s} s")
+            return desired.samples
+        return np.asarray(desired)
+
+    def _unscale(self, y: np.ndarray):
+        y = y.astype(np.float64) * self._std + self._mean
+        a, b = self.scaling.n_pos, self.scaling.n_pos + self.scaling.n_u
+        return y[..., :a], y[..., a:b], y[..., b:]
+
+    def predict(self, desired, h0: np.ndarray | None = None) -> LearnedTubes:
+        """Tubes and inputs along ``desired`` (DesiredTrajectory or samples (N, n_d)) from hidden state ``h0``."""
+        smp = self._samples(desired)
+        with torch.inference_mode():
+            x = torch.from_numpy(np.ascontiguousarray(smp, dtype=np.float32))[:, self._cols].div_(self._in_bound)
+            h = None if h0 is None or self.state_size == 0 else torch.from_numpy(np.asarray(h0, dtype=np.float32)).reshape(1, -1)
+            y, hf = self.model(x.unsqueeze(0), h)
+        r_q, r_u, u = self._unscale(y[0].numpy())
+        return LearnedTubes(r_q, r_u, u, hf[0].numpy().copy())
+
+    def predict_batch(self, desired: list, h0: list | None = None) -> list[LearnedTubes]:
+        """:meth:`predict` for several trajectories in one call (grouped by length)."""
+        smps = [self._samples(d) for d in desired]
+        h0 = [None] * len(smps) if h0 is None else h0
+        out: list = [None] * len(smps)
+        groups: dict = {}
+        for i, s in enumerate(smps):
+            groups.setdefault(len(s), []).append(i)
+        for idx in groups.values():
+            with torch.inference_mode():
+                x = torch.from_numpy(np.stack([smps[i] for i in idx]).astype(np.float32))[:, :, self._cols].div_(self._in_bound)
+                if self.state_size:
+                    h = torch.from_numpy(np.stack([np.zeros(self.state_size, np.float32) if h0[i] is None else
+                                                   np.asarray(h0[i], np.float32) for i in idx]))
+                else:
+                    h = None
+                y, hf = self.model(x, h)
+            r_q, r_u, u = self._unscale(y.numpy())
+            for j, i in enumerate(idx):
+                out[i] = LearnedTubes(r_q[j], r_u[j], u[j], hf[j].numpy().copy())
+        return out
+
+    def evaluate(self, ds: TubeDataset, batch: int = 256) -> dict:
+        """Eq. 5.2 metrics on a dataset split, every trajectory from the hovering state."""
+        problems = _diff(self.checkpoint.signature, ds.meta.get("closed_loop", {}))
+        if problems:
+            raise ModelMismatchError("dataset annotated with another closed loop than the model's: " + "; ".join(problems))
+        preds = []
+        for i in range(0, len(ds), batch):
+            preds.extend(self.predict_batch(list(ds.desired[i : i + batch])))
+        return tube_metrics(ds.r_q, ds.r_u, ds.u, np.stack([p.r_q for p in preds]), np.stack([p.r_u for p in preds]),
+                            np.stack([p.u for p in preds]))
+
+
+def file_sha256(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+__all__ = ["LearnedTubeBackend", "LearnedTubes", "ModelMismatchError", "SHIPPED_CARD", "SHIPPED_MODEL", "file_sha256"]

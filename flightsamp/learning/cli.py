@@ -1,0 +1,200 @@
+"""``flightsamp dataset``, ``flightsamp train``, ``flightsamp eval-model`` (edge module; torch imported on use).
+
+    flightsamp dataset OUT_DIR [--system quadrotor|diff_drive] [--train N --val N --test N] [--seed N]
+                       [--workers N | --scheduler ADDRESS | --serial]
+    flightsamp train DATA_DIR -o MODEL.pt [--kind gru|lstm|rnn|mlp] [--hidden H] [--epochs N] [--time-limit S]
+                     [--tbptt K] [--lr LR] [--seed N] [--curves CURVES.json] [--card CARD.json]
+    flightsamp eval-model [MODEL.pt] [--data DIR | --fresh N --seed N] [--json OUT.json]
+
+Exit codes: 0 ok, 1 no result, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
+COMMANDS = ("dataset", "train", "eval-model")
+
+
+def add_learning_parsers(subparsers) -> None:
+    p = subparsers.add_parser("dataset", help="generate a learned-tube dataset (§5.2.3) on Dask")
+    p.add_argument("out", help="output directory (train.npz, val.npz, test.npz)")
+    p.add_argument("--system", choices=("quadrotor", "diff_drive"), default="quadrotor")
+    p.add_argument("--train", type=int, default=8000, help="training trajectories (thesis: 8000)")
+    p.add_argument("--val", type=int, default=2000, help="validation trajectories (thesis: 2000)")
+    p.add_argument("--test", type=int, default=1000, help="test trajectories (thesis: 1000)")
+    p.add_argument("--seed", type=int, default=0)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS", help="an existing Dask scheduler")
+    g.add_argument("--serial", action="store_true", help="no Dask: generate in this process")
+    p.add_argument("--chunk-size", type=int, default=50, help="trajectories per Dask task")
+
+    t = subparsers.add_parser("train", help="train a tube model (§5.3.2)")
+    t.add_argument("data", help="dataset directory (train.npz, val.npz)")
+    t.add_argument("-o", "--output", required=True, help="checkpoint to write (.pt)")
+    t.add_argument("--kind", choices=("gru", "lstm", "rnn", "mlp"), default="gru")
+    t.add_argument("--hidden", type=int, default=128)
+    t.add_argument("--epochs", type=int, default=200)
+    t.add_argument("--time-limit", type=float, default=None, help="wall-clock budget, s")
+    t.add_argument("--max-steps", type=int, default=None)
+    t.add_argument("--batch-size", type=int, default=128)
+    t.add_argument("--lr", type=float, default=None, help="default: 1e-3 (1e-4 for rnn)")
+    t.add_argument("--lr-decay", type=float, default=1.0, help="cosine decay of the lr to lr*this over --epochs")
+    t.add_argument("--tbptt", type=int, default=None, help="truncated back-propagation chunk, samples")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=1)
+    t.add_argument("--train-size", type=int, default=None, help="use only the first N training trajectories")
+    t.add_argument("--curves", help="learning curves (JSON; a PNG beside it when matplotlib is present)")
+    t.add_argument("--card", help="also write a model card (JSON) with test metrics when DATA/test.npz exists")
+    t.add_argument("-q", "--quiet", action="store_true")
+
+    e = subparsers.add_parser("eval-model", help="metrics (eq. 5.2) of a tube model on a test set")
+    e.add_argument("model", nargs="?", default=None, help="checkpoint (default: the shipped model)")
+    e.add_argument("--data", help="dataset directory or .npz (default: a fresh test set)")
+    e.add_argument("--fresh", type=int, default=100, help="size of the fresh test set")
+    e.add_argument("--split", choices=("train", "val", "test"), default="test")
+    e.add_argument("--seed", type=int, default=12345)
+    e.add_argument("--json", help="write the metrics as JSON")
+
+
+def run_learning_command(args) -> int | None:
+    """Run ``args.command`` when it is one of ours (exit code), None otherwise."""
+    cmd = getattr(args, "command", None)
+    if cmd not in COMMANDS:
+        return None
+    try:
+        if cmd == "dataset":
+            return _dataset(args)
+        if cmd == "train":
+            return _train(args)
+        return _eval(args)
+    except (ValueError, FileNotFoundError, OSError) as e:
+        print(f"flightsamp {cmd}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def _dataset(args) -> int:
+    from flightsamp.learning.dataset import DatasetConfig, generate_dataset, local_client
+
+    sizes = {k: v for k, v in (("train", args.train), ("val", args.val), ("test", args.test)) if v > 0}
+    if not sizes:
+        raise ValueError("nothing to generate: every split size is 0")
+    cfg = DatasetConfig(system=args.system)
+    client = None if args.serial else local_client(args.workers, args.scheduler)
+    try:
+        out = generate_dataset(args.out, sizes, cfg, args.seed, client, args.chunk_size)
+    finally:
+        if client is not None:
+            cluster = client.cluster
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    for split, (path, wall) in out.items():
+        print(f"{split}: {sizes[split]} trajectories -> {path} ({wall:.2f} s)")
+    return EXIT_OK
+
+
+class _Bar:
+    def __init__(self, total: int, quiet: bool):
+        self.bar = None
+        if not quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="epoch", file=sys.stderr)
+
+    def __call__(self, rec: dict) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix(train=f"{rec['train_loss']:.3g}", val=f"{rec['val_loss']:.3g}", best=f"{rec['best_val_loss']:.3g}")
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _train(args) -> int:
+    from flightsamp.learning.dataset import TubeDataset
+    from flightsamp.learning.train import TrainConfig, evaluate, train
+
+    data = Path(args.data)
+    tr = TubeDataset.load(data / "train.npz")
+    va = TubeDataset.load(data / "val.npz")
+    if args.train_size:
+        tr = tr.subset(args.train_size)
+    cfg = TrainConfig(kind=args.kind, hidden=args.hidden, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                      time_limit_s=args.time_limit, max_steps=args.max_steps, seed=args.seed, threads=args.threads,
+                      tbptt=args.tbptt, lr_decay_final=args.lr_decay)
+    bar = _Bar(args.epochs, args.quiet)
+    try:
+        ck = train(tr, va, cfg, progress=bar)
+    finally:
+        bar.close()
+    ck.info["metrics_val"] = evaluate(ck.model, ck.scaling, va)
+    test_path = data / "test.npz"
+    te = TubeDataset.load(test_path) if test_path.exists() else None
+    if te is not None:
+        ck.info["metrics_test"] = evaluate(ck.model, ck.scaling, te)
+    ck.info["command"] = "flightsamp " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
+    ck.info["dataset_sizes"] = {"train": len(tr), "val": len(va), "test": len(te) if te is not None else 0}
+    ck.save(args.output)
+    if args.curves:
+        write_curves(args.curves, ck.curves)
+    if args.card:
+        from flightsamp.learning.card import write_card
+
+        write_card(args.card, ck, Path(args.output))
+    m = ck.info.get("metrics_test", ck.info["metrics_val"])
+    if not args.quiet:
+        print(f"{args.kind} h={args.hidden}: {ck.info['epochs_run']} epochs in {ck.info['train_time_s']:.0f} s, best val loss "
+              f"{ck.info['best_val_loss']:.4g}; MAE r_q {m['mae_rq_m']:.3g} m, u {m['mae_u']:.4g}, r_u {m['mae_ru']:.4g} -> {args.output}")
+    return EXIT_OK
+
+
+def write_curves(path, curves: list) -> None:
+    """Learning curves as JSON, and a PNG beside it (log-scale train/val losses) when matplotlib is installed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(curves, indent=1))
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ep = [c["epoch"] for c in curves]
+    ax.semilogy(ep, [c["train_loss"] for c in curves], label="train")
+    ax.semilogy(ep, [c["val_loss"] for c in curves], label="val")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (scaled outputs)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path.with_suffix(".png"), dpi=100)
+    plt.close(fig)
+
+
+def _eval(args) -> int:
+    from flightsamp.learning.backend import LearnedTubeBackend
+    from flightsamp.learning.dataset import DatasetConfig, TubeDataset, generate_split
+
+    backend = LearnedTubeBackend.load(args.model)
+    if args.data:
+        p = Path(args.data)
+        ds = TubeDataset.load(p / f"{args.split}.npz" if p.is_dir() else p)
+    else:
+        dc = backend.checkpoint.dataset_config
+        cfg = DatasetConfig(**{**dc, "limits": tuple(map(tuple, dc["limits"]))})
+        ds = generate_split(cfg, args.split, args.fresh, args.seed)
+    m = backend.evaluate(ds)
+    m.update({"model": str(backend.path), "n": len(ds), "split": args.split})
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(m, indent=2))
+    print(f"{backend.path.name} on {len(ds)} {args.split} trajectories: MAE r_q {m['mae_rq_m']:.3g} m, u {m['mae_u']:.4g}, "
+          f"r_u {m['mae_ru']:.4g}")
+    return EXIT_OK

@@ -1,0 +1,63 @@
+"""Training (§5.3.2): a tiny dataset and a few steps lower the loss, for every architecture; checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+from flightsamp.learning.dataset import DatasetConfig, Scaling, generate_split, targets
+from flightsamp.learning.metrics import norm_mae
+from flightsamp.learning.models import TubeNet
+from flightsamp.learning.train import Checkpoint, TrainConfig, evaluate, train
+
+SMALL = DatasetConfig(d_max=2.0)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return generate_split(SMALL, "train", 24, seed=0), generate_split(SMALL, "val", 8, seed=0)
+
+
+def _val_mse(model, sc, ds):
+    x = torch.from_numpy(sc.inputs(ds.desired))
+    y = torch.from_numpy(sc.scale_targets(targets(ds)))
+    with torch.no_grad():
+        return float(torch.mean((model(x)[0] - y) ** 2))
+
+
+@pytest.mark.parametrize("kind", ["gru", "lstm", "rnn", "mlp"])
+def test_a_few_steps_lower_the_loss(tiny, kind):
+    tr, va = tiny
+    torch.manual_seed(0)
+    sc = Scaling.fit(tr)
+    init = TubeNet(kind, 7, 11, 16)
+    before = _val_mse(init, sc, va)
+    ck = train(tr, va, TrainConfig(kind=kind, hidden=16, epochs=30, batch_size=8, lr=3e-3, seed=0))
+    after = ck.info["best_val_loss"]
+    assert ck.curves[-1]["train_loss"] < ck.curves[0]["train_loss"]
+    assert after < 0.8 * before, (before, after)
+    assert ck.info["epochs_run"] == 30 and ck.info["steps"] == 90
+
+
+def test_best_validation_checkpoint_and_round_trip(tiny, tmp_path):
+    tr, va = tiny
+    ck = train(tr, va, TrainConfig(kind="gru", hidden=8, epochs=4, batch_size=8, tbptt=10, seed=1))
+    best = min(c["val_loss"] for c in ck.curves)
+    assert ck.info["best_val_loss"] == best
+    assert _val_mse(ck.model, ck.scaling, va) == pytest.approx(best, rel=1e-4)
+    p = ck.save(tmp_path / "m.pt")
+    back = Checkpoint.load(p)
+    m1, m2 = evaluate(ck.model, ck.scaling, va), evaluate(back.model, back.scaling, va)
+    assert m1 == m2 and back.signature == ck.signature and back.dt_s == 0.05
+
+
+def test_training_is_reproducible(tiny):
+    tr, va = tiny
+    a = train(tr, va, TrainConfig(kind="gru", hidden=8, epochs=2, batch_size=8, seed=5))
+    b = train(tr, va, TrainConfig(kind="gru", hidden=8, epochs=2, batch_size=8, seed=5))
+    assert [c["val_loss"] for c in a.curves] == [c["val_loss"] for c in b.curves]
+
+
+def test_norm_mae_eq_5_2():
+    t = np.array([[[3.0, 4.0]], [[0.0, 1.0]]])
+    p = np.array([[[0.0, 5.0]], [[0.0, 3.0]]])
+    assert norm_mae(t, p) == pytest.approx(1.0)  # |5-5| and |1-3| averaged
