@@ -157,6 +157,19 @@ class Emitted:
     body: list[str]
 
 
+def reachable(tape: Tape, outputs) -> list[bool]:
+    """Which nodes of ``tape`` the ``outputs`` (Vars or floats) depend on (dead code is not emitted)."""
+    need = [False] * len(tape.nodes)
+    stack = [v.i for v in outputs if isinstance(v, Var)]
+    while stack:
+        i = stack.pop()
+        if need[i]:
+            continue
+        need[i] = True
+        stack.extend(a for a in tape.nodes[i].args if isinstance(a, int))
+    return need
+
+
 def _val(a) -> str:
     return f"v{a}" if isinstance(a, int) else repr(float(a))
 
@@ -176,17 +189,7 @@ def emit(tape: Tape, outputs: list[tuple[str, object, tuple[str, ...]]], n_tan: 
     Emitted with static (loop-invariant) and body lines.
     """
     nodes = tape.nodes
-    # reachability from the outputs
-    need = [False] * len(nodes)
-    stack = [o[1].i for o in outputs if isinstance(o[1], Var)]
-    while stack:
-        i = stack.pop()
-        if need[i]:
-            continue
-        need[i] = True
-        for a in nodes[i].args:
-            if isinstance(a, int):
-                stack.append(a)
+    need = reachable(tape, [o[1] for o in outputs])
 
     static: list[str] = []
     body: list[str] = []

@@ -24,7 +24,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from flightsamp.sensitivity.autodiff import Tape, Var
+from flightsamp.sensitivity.autodiff import Tape, Var, reachable
 
 CC_FLAGS = (
     "-O3", "-march=native", "-ffp-contract=fast", "-fno-math-errno", "-fno-trapping-math", "-freciprocal-math", "-fno-signed-zeros",
@@ -77,14 +77,7 @@ def emit_c(tape: Tape, outputs: list[tuple[str, object, str]]) -> tuple[list[str
     outputs : (value target, Var or float, tangent target or "") triples, e.g. ``("sdot[3]", v, "Sdot[3]")``.
     """
     nodes = tape.nodes
-    need = [False] * len(nodes)
-    stack = [o[1].i for o in outputs if isinstance(o[1], Var)]
-    while stack:
-        i = stack.pop()
-        if need[i]:
-            continue
-        need[i] = True
-        stack.extend(a for a in nodes[i].args if isinstance(a, int))
+    need = reachable(tape, [o[1] for o in outputs])
 
     fields: list[str] = []
     init: list[str] = []

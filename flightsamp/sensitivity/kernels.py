@@ -81,31 +81,27 @@ def _pad(S0, S):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _record_state(k, s, S, dp2, q_out, rq_out, S_out, store):
-    for i in range(NS):
-        q_out[k, i] = s[i]
+def _record_rows(k, n_rows, x, X, dp2, out, r_out, X_out, store):
+    # values, tube radii r_i = sqrt(sum_j X_ij^2 dp_j^2) (eq. 3.8) and, when asked, the sensitivities
+    for i in range(n_rows):
+        out[k, i] = x[i]
         acc = 0.0
         for j in range(NP):
-            acc += S[i * NP + j] * S[i * NP + j] * dp2[j]
-        rq_out[k, i] = math.sqrt(acc)
-    if store:
-        for i in range(NS):
+            acc += X[i * NP + j] * X[i * NP + j] * dp2[j]
+        r_out[k, i] = math.sqrt(acc)
+        if store:
             for j in range(NP):
-                S_out[k, i, j] = S[i * NP + j]
+                X_out[k, i, j] = X[i * NP + j]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _record_state(k, s, S, dp2, q_out, rq_out, S_out, store):
+    _record_rows(k, NS, s, S, dp2, q_out, rq_out, S_out, store)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _record_input(k, u, U, dp2, u_out, ru_out, U_out, store):
-    for i in range(NU):
-        u_out[k, i] = u[i]
-        acc = 0.0
-        for j in range(NP):
-            acc += U[i * NP + j] * U[i * NP + j] * dp2[j]
-        ru_out[k, i] = math.sqrt(acc)
-    if store:
-        for i in range(NU):
-            for j in range(NP):
-                U_out[k, i, j] = U[i * NP + j]
+    _record_rows(k, NU, u, U, dp2, u_out, ru_out, U_out, store)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
