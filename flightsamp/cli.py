@@ -161,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     from flightsamp.bridge.cli import add_bridge_parsers
 
     add_bridge_parsers(sub)
+    from flightsamp.learning.cli import add_learning_parsers
+
+    add_learning_parsers(sub)
     return parser
 
 
@@ -193,6 +196,10 @@ def main(argv=None) -> int:
         from flightsamp.bridge.cli import run_bridge_command
 
         return run_bridge_command(args)
+    if args.command in ("dataset", "train", "eval-model"):
+        from flightsamp.learning.cli import run_learning_command
+
+        return run_learning_command(args)
     from flightsamp.logs.cli import run_log_command
 
     rc = run_log_command(args)
