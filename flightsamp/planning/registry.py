@@ -16,6 +16,8 @@ PLANNERS = {
     "sst_star": ("flightsamp.planning.sst", "SSTStar"),
     "sasst_star": ("flightsamp.planning.sasst", "SASSTStar"),
     "randup_rrt": ("flightsamp.planning.randup", "RandUPRRT"),
+    "deep_sarrt": ("flightsamp.planning.deep", "DeepSARRT"),
+    "deep_sarrt_star": ("flightsamp.planning.deep", "DeepSARRTStar"),
 }
 
 
