@@ -164,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     from flightsamp.learning.cli import add_learning_parsers
 
     add_learning_parsers(sub)
+    from flightsamp.bench import add_bench_parser
+
+    add_bench_parser(sub)
     return parser
 
 
@@ -192,6 +195,10 @@ def main(argv=None) -> int:
         from flightsamp.calibration.cli import run_calibrate
 
         return run_calibrate(args)
+    if args.command == "bench":
+        from flightsamp.bench import run_bench
+
+        return run_bench(args)
     if args.command in ("fly", "sitl"):
         from flightsamp.bridge.cli import run_bridge_command
 

@@ -59,3 +59,11 @@ def test_version_and_usage_errors_from_a_subprocess():
 def test_mission_check_is_wired(capsys):
     assert cli.main(["mission", "check", str(Path(__file__).parents[2] / "missions" / "free_space.toml")]) == 0
     assert "ok" in capsys.readouterr().out
+
+
+def test_bench_report_collects_a_benchmark(tmp_path, capsys):
+    report = tmp_path / "REPORT.md"
+    assert cli.main(["bench", "calibration", "-o", str(report)]) == 0
+    text = report.read_text()
+    assert "## calibration" in text and "`loo_coverage_min`" in text and "≥ 0.95" in text
+    assert cli.main(["bench", "no_such_bench", "-o", str(report)]) == 2
