@@ -33,6 +33,8 @@ def add_bridge_parsers(subparsers) -> None:
     f.add_argument("--sysid", type=int, default=255, help="our system id")
     f.add_argument("--speed", type=float, default=1.0, help="embedded SIL only: clock speed (> 1 faster than real time)")
     f.add_argument("--json", metavar="OUT", help="write the flight summary as JSON")
+    f.add_argument("--rt-priority", type=int, default=0, metavar="PRIO",
+                   help="stream under SCHED_FIFO at this priority (needs CAP_SYS_NICE; 0: normal scheduling)")
     s = subparsers.add_parser("sitl", help="run the SIL vehicle (MAVLink 2 over UDP, like PX4 SITL)")
     s.add_argument("--port", type=int, default=18570, help="UDP port it listens on (0: any)")
     s.add_argument("--remote", default="127.0.0.1:14540", help="HOST:PORT it sends to before anyone speaks (PX4 SITL: 14540); '' none")
@@ -108,7 +110,7 @@ def _fly(args) -> int:
     try:
         plan = load_flight_plan(args.plan)
         key = load_signing_key(args.signing_key) if args.signing_key else None
-        cfg = FlyConfig(mode=args.mode, rate_hz=args.rate, end_action=args.end,
+        cfg = FlyConfig(mode=args.mode, rate_hz=args.rate, end_action=args.end, rt_priority=args.rt_priority,
                         monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k))
     except (PlanFileError, LinkError, ValueError, OSError) as e:
         print(f"flightsamp fly: {e}", file=sys.stderr)

@@ -49,7 +49,13 @@ class FlightStatus(enum.Enum):
 
 @dataclass(frozen=True)
 class FlyConfig:
-    """Options of a flight (SI units). ``rate_hz`` None: 100 Hz in position mode, 250 Hz in attitude mode."""
+    """Options of a flight (SI units). ``rate_hz`` None: 100 Hz in position mode, 250 Hz in attitude mode.
+
+    ``rt_priority`` > 0: run the flight (the streaming loop and the mocap thread, which inherits it) under
+    SCHED_FIFO at that priority, as PX4 runs its own tasks; needs CAP_SYS_NICE (refused: a warning event, normal
+    scheduling). On a machine shared with other work this is what keeps the setpoint period within 1 ms
+    (``tools/bench/bridge.py``).
+    """
 
     mode: str = "position"
     rate_hz: float | None = None
@@ -65,6 +71,7 @@ class FlyConfig:
     telemetry_rate_hz: float = 100.0
     monitors: MonitorConfig = field(default_factory=MonitorConfig)
     use_yaw_rate: bool = True
+    rt_priority: int = 0
 
     def __post_init__(self):
         if self.mode not in ("position", "attitude"):
@@ -333,7 +340,26 @@ class Bridge:
             return None
         return steer(start, goal, APPROACH_LIMITS)
 
+    def _realtime(self):
+        """Switch this thread to SCHED_FIFO (``rt_priority``); returns the policy and parameters to restore, or None."""
+        import os
+
+        prio = self.cfg.rt_priority
+        if prio <= 0 or not hasattr(os, "sched_setscheduler"):
+            return None
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        except OSError as e:
+            self._event(f"SCHED_FIFO priority {prio} refused ({e}); normal scheduling", "WARNING")
+            return None
+        self._event(f"streaming under SCHED_FIFO priority {prio}")
+        return old
+
     def run(self) -> FlightResult:
+        import os
+
+        restore = self._realtime()
         try:
             return self._run()
         except KeyboardInterrupt:
@@ -347,6 +373,8 @@ class Bridge:
             self._stop.set()
             if self._mocap_thread is not None:
                 self._mocap_thread.join(1.0)
+            if restore is not None:
+                os.sched_setscheduler(0, restore[0], restore[1])
             s = self.link.stats
             self.result.link_stats = dict(vars(s))
             self.result.worst_tube_ratio = self.track_mon.worst_ratio

@@ -3,7 +3,8 @@
 Sources (:class:`MocapSource`: ``next_frame(timeout_s) -> MocapFrame | None``, ``close()``):
 
 - :class:`MotionCaptureSource`: libmotioncapture (``motioncapture``: vicon, optitrack, qualisys, vrpn, mock);
-- :class:`SilMocapSource`: the SIL vehicle's simulated mocap stream (UDP datagrams, :data:`SIL_MOCAP`);
+- :class:`SilMocapSource`: the SIL vehicle's simulated mocap stream (UDP datagrams, :data:`SIL_MOCAP`; capture time =
+  the vehicle's CLOCK_MONOTONIC stamp);
 - :class:`ReplaySource`: the mocap poses of a log (:func:`flightsamp.logs.flight.read_flight`: MCAP logs and the
   thesis's Genom3 flights once imported), replayed at their own pace.
 
@@ -16,6 +17,7 @@ PX4 maps it into its own clock with its TIMESYNC estimate, so the companion must
 from __future__ import annotations
 
 import logging
+import math
 import socket
 import struct
 import threading
@@ -86,6 +88,7 @@ class SilMocapSource:
         self.sock.bind(bind)
         self.port = self.sock.getsockname()[1]
         self.bad = 0
+        self.skipped = 0
 
     def next_frame(self, timeout_s: float = 0.1) -> MocapFrame | None:
         self.sock.settimeout(max(timeout_s, 1e-4))
@@ -93,16 +96,29 @@ class SilMocapSource:
             data = self.sock.recv(256)
         except (TimeoutError, OSError):
             return None
+        # only the newest frame matters: a backlog (frames queued before the forwarder started, or while it was held
+        # up) would reach PX4 late; skip it and count what was skipped
+        self.sock.setblocking(False)
+        try:
+            while True:
+                data = self.sock.recv(256)
+                self.skipped += 1
+        except (BlockingIOError, InterruptedError, OSError):
+            pass
         t = monotonic_us()
         if len(data) != SIL_MOCAP.size or not data.startswith(SIL_MOCAP_MAGIC):
             self.bad += 1
             return None
-        _, seq, t_src, _, *v = SIL_MOCAP.unpack(data)
+        _, seq, t_src, wall_s, *v = SIL_MOCAP.unpack(data)
         a = np.array(v, dtype=float)
         if not np.all(np.isfinite(a)):
             self.bad += 1
             return None
-        return MocapFrame(t, a[0:3], a[3:7], seq, t_src)
+        # the capture time is the vehicle's CLOCK_MONOTONIC stamp (one clock for every process on this machine), so
+        # time_usec and the forwarding latency count from the capture, not from our receipt; a stamp from the future
+        # or older than 1 s (another machine) falls back to the receipt time
+        cap = int(wall_s * 1e6) if math.isfinite(wall_s) and 0 <= t - wall_s * 1e6 < 1e6 else t
+        return MocapFrame(cap, a[0:3], a[3:7], seq, t_src)
 
     def close(self) -> None:
         self.sock.close()
