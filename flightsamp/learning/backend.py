@@ -41,8 +41,8 @@ class LearnedTubes:
 
     Attributes
     ----------
-    r_q : (N, n_pos)  position tube radii, m.
-    r_u : (N, n_u)    input tube radii (quadrotor: squared rotor speeds, (rad/s)²).
+    r_q : (N, n_pos)  position tube radii, m (network outputs clipped at 0).
+    r_u : (N, n_u)    input tube radii (clipped at 0) (quadrotor: squared rotor speeds, (rad/s)²).
     u : (N, n_u)      nominal inputs (same units).
     final : (state_size,)  hidden state h_F after the last sample (float32): the S_F of a learned tree node.
     """
@@ -138,7 +138,7 @@ class LearnedTubeBackend:
     def _unscale(self, y: np.ndarray):
         y = y.astype(np.float64) * self._std + self._mean
         a, b = self.scaling.n_pos, self.scaling.n_pos + self.scaling.n_u
-        return y[..., :a], y[..., a:b], y[..., b:]
+        return np.maximum(y[..., :a], 0.0), np.maximum(y[..., a:b], 0.0), y[..., b:]  # radii are >= 0
 
     def predict(self, desired, h0: np.ndarray | None = None) -> LearnedTubes:
         """Tubes and inputs along ``desired`` (DesiredTrajectory or samples (N, n_d)) from hidden state ``h0``."""

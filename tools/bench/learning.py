@@ -1,0 +1,192 @@
+"""Benchmark of the learned tubes (issue 6; thesis Tables 5.2, 5.3, 6.1), JSON out. Every number is measured in this run.
+
+    python tools/bench/learning.py --json OUT.json [--quick] [--model MODEL.pt] [--baseline-time S]
+
+Keys:
+- ``dataset_8000_s``: generation + annotation of 8000 training trajectories (§5.2.3) on a Dask LocalCluster of one
+  worker per core (cluster start excluded; ``--quick``: 1000, key ``dataset_1000_s``).
+- ``gru_test_mae_rq_m`` / ``_u`` / ``_ru``: eq. 5.2 of the model (default: the shipped one) on a fresh test set of
+  1000 trajectories (d_l = 2 s; ``--quick``: 200), seed 777 (not the card's).
+- ``baselines``: GRU, LSTM, RNN and MLP trained here with the same budget (``--baseline-time`` s each, same data,
+  hidden 64) and their test MAEs; ``ordering_ok``: GRU ≤ LSTM < RNN < MLP in test MAE_{r_q} (Table 5.2).
+- ``infer_ms``: single-trajectory inference time of the shipped GRU and of the trained baselines for 100, 200 and
+  300 states, beside the exact engine (``exact_*``, Euler, tubes from S₀) and scipy ``solve_ivp`` RK45 (dopri5, the
+  same augmented ODE); ``gru_100_cpu_ms``, ``exact_100_ms``; ``gru_100_batched_ms_per_traj`` (B = 512) beside
+  ``exact_100_batched_ms_per_traj``. The exact engine is usually *faster* than the GRU here (it is compiled
+  straight-line code; the thesis's ODEs were JiTCODE at 26 ms).
+- ``window_deep_sarrt_time_s`` and ``window_sarrt_time_s``: median planning time on missions/window.toml over the
+  seeds (same iteration budget and cap), with ``*_solved``, the DeepSARRT input-filter share and the exact robust
+  flag of the DeepSARRT plans.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path[0] = str(ROOT)  # not tools/bench itself: tools/bench/logging.py would shadow the standard library
+
+from flightsamp.learning.dataset import DatasetConfig, generate_split, local_client  # noqa: E402
+
+
+def median_ms(fn, repeat: int, number: int) -> tuple[float, float]:
+    fn()
+    s = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        s.append((time.perf_counter() - t0) / number * 1e3)
+    return statistics.median(s), (statistics.pstdev(s) if len(s) > 1 else 0.0)
+
+
+def solve_ivp_ms(cl, traj, repeat: int) -> float:
+    from scipy.integrate import solve_ivp
+
+    k = cl.kernels()
+    pv = cl.parameter_vector()
+    qd = traj.samples
+    n_s, n_p = 13, cl.n_p
+    sdot, Sdot, u, U = np.empty(n_s), np.empty((n_s, n_p)), np.empty(4), np.empty((4, n_p))
+
+    def f(t, y):
+        kf = min(int(t / traj.dt_s), len(traj) - 1)
+        kb = min(kf + 1, len(traj) - 1)
+        tau = t / traj.dt_s - kf
+        k.rhs_jit(pv, y[:n_s].copy(), y[n_s:].reshape(n_s, n_p).copy(), qd[kf] + tau * (qd[kb] - qd[kf]), sdot, Sdot, u, U)
+        return np.concatenate([sdot, Sdot.ravel()])
+
+    s0, S0 = cl.initial_conditions(traj).stacked()
+    y0 = np.concatenate([s0, S0.ravel()])
+    return median_ms(lambda: solve_ivp(f, (0, traj.duration_s), y0, method="RK45", rtol=1e-6, t_eval=traj.time_s), repeat, 1)[0]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", required=True)
+    ap.add_argument("--quick", action="store_true", help="about 3 minutes: smaller sets, short baseline training")
+    ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    ap.add_argument("--baseline-time", type=float, default=None, help="training budget per baseline, s (default 150; quick 20)")
+    ap.add_argument("--seeds", type=int, default=None, help="window plans per planner (default 5; quick 2)")
+    a = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    from flightsamp.learning.backend import LearnedTubeBackend
+    from flightsamp.learning.train import TrainConfig, train
+    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+    from flightsamp.trajectory import DesiredTrajectory
+
+    quick = a.quick
+    out: dict = {"quick": quick, "machine_cores": os.cpu_count(), "torch_threads": 1}
+    t_start = time.perf_counter()
+    cfg = DatasetConfig()
+
+    # ---- dataset generation on Dask
+    n_data = 1000 if quick else 8000
+    client = local_client()
+    try:
+        generate_split(DatasetConfig(d_max=1.0), "train", 4, seed=0, client=client, chunk_size=1)  # warm the workers
+        t0 = time.perf_counter()
+        generate_split(cfg, "train", n_data, seed=0, client=client)
+        out[f"dataset_{n_data}_s"] = time.perf_counter() - t0
+        out["dataset_workers"] = len(client.scheduler_info()["workers"])
+        n_test = 200 if quick else 1000
+        test = generate_split(cfg, "test", n_test, seed=777, client=client)
+        n_tr, n_va = (256, 64) if quick else (2000, 500)
+        tr = generate_split(cfg, "train", n_tr, seed=778, client=client)
+        va = generate_split(cfg, "val", n_va, seed=778, client=client)
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
+
+    # ---- the shipped (or given) model on a fresh test set
+    be = LearnedTubeBackend.load(a.model)
+    m = be.evaluate(test)
+    out.update({"model": str(be.path.relative_to(ROOT) if be.path.is_relative_to(ROOT) else be.path), "test_n": n_test,
+                "gru_test_mae_rq_m": m["mae_rq_m"], "gru_test_mae_u": m["mae_u"], "gru_test_mae_ru": m["mae_ru"],
+                "test_mean_norm_rq_m": m["mean_norm_rq_m"], "test_mean_norm_u": m["mean_norm_u"], "test_mean_norm_ru": m["mean_norm_ru"]})
+
+    # ---- baselines at equal budget
+    budget = a.baseline_time or (20.0 if quick else 150.0)
+    base, nets = {}, {}
+    for kind in ("gru", "lstm", "rnn", "mlp"):
+        ck = train(tr, va, TrainConfig(kind=kind, hidden=64, epochs=10_000, time_limit_s=budget, tbptt=60, seed=0))
+        bk = LearnedTubeBackend(ck)
+        mm = bk.evaluate(test)
+        base[kind] = {"test_mae_rq_m": mm["mae_rq_m"], "test_mae_u": mm["mae_u"], "test_mae_ru": mm["mae_ru"],
+                      "epochs": ck.info["epochs_run"], "best_val_loss": ck.info["best_val_loss"], "train_time_s": ck.info["train_time_s"]}
+        nets[kind] = bk
+    e = {k: v["test_mae_rq_m"] for k, v in base.items()}
+    out["baselines"] = {"budget_s": budget, "train_n": n_tr, "val_n": n_va, "hidden": 64, **base}
+    out["ordering_ok"] = bool(e["gru"] <= e["lstm"] < e["rnn"] < e["mlp"])
+    out["ordering"] = sorted(e, key=e.get)
+
+    # ---- inference times (single trajectory; batched)
+    cl = quadrotor_lee()
+    rep, num = (5, 20) if quick else (7, 50)
+    infer = {}
+    for n in (100, 200, 300):
+        traj = DesiredTrajectory(test.desired[0, :n].astype(np.float64), 0.05)
+        S0 = cl.initial_conditions(traj)
+        infer[f"exact_{n}"] = median_ms(lambda traj=traj, S0=S0: cl.tubes(traj, S0), rep, num)
+        infer[f"gru_shipped_{n}"] = median_ms(lambda traj=traj: be.predict(traj), rep, num)
+        for kind, bk in nets.items():
+            infer[f"{kind}_h64_{n}"] = median_ms(lambda bk=bk, traj=traj: bk.predict(traj), rep, num)
+        infer[f"dopri5_{n}"] = (solve_ivp_ms(cl, traj, 1 if quick else 3), 0.0)
+    out["infer_ms"] = {k: {"median": v[0], "std": v[1]} for k, v in infer.items()}
+    out["gru_100_cpu_ms"] = infer["gru_shipped_100"][0]
+    out["exact_100_ms"] = infer["exact_100"][0]
+    B = 512
+    trajs = [DesiredTrajectory(test.desired[i % n_test, :100].astype(np.float64), 0.05) for i in range(B)]
+    out["gru_100_batched_ms_per_traj"] = median_ms(lambda: be.predict_batch(trajs), 3, 1)[0] / B
+    out["exact_100_batched_ms_per_traj"] = median_ms(lambda: cl.tubes_batch(trajs), 3, 1)[0] / B
+
+    # ---- window: DeepSARRT beside SARRT
+    from flightsamp.planning.base import Problem, StopCondition
+    from flightsamp.planning.registry import planner_class
+    from flightsamp.worlds import load_mission
+
+    seeds = list(range(a.seeds or (2 if quick else 5)))
+    max_it, cap = (20000, 60.0) if quick else (40000, 120.0)
+    with Problem.from_mission(load_mission(ROOT / "missions/window.toml")) as p:
+        planner_class("sarrt")(p).solve(np.random.default_rng(0), StopCondition(5, None))
+        for name in ("deep_sarrt", "sarrt"):
+            times, solved, extra, robust = [], 0, [], []
+            for s in seeds:
+                kw = {"model": a.model} if name == "deep_sarrt" else {}
+                r = planner_class(name)(p, **kw).solve(np.random.default_rng(s), StopCondition(max_it, cap))
+                if r.solved:
+                    solved += 1
+                    times.append(r.stats.wall_time_s)
+                    robust.append(bool(r.robust))
+                extra.append(r.stats.extra)
+            out[f"window_{name}_time_s"] = statistics.median(times) if times else None
+            out[f"window_{name}_times_s"] = times
+            out[f"window_{name}_solved"] = f"{solved}/{len(seeds)}"
+            if name == "deep_sarrt":
+                pred = sum(x.get("predictions", 0) for x in extra)
+                out["window_deep_sarrt_input_filter_share"] = sum(x.get("input_rejections", 0) for x in extra) / max(pred, 1)
+                out["window_deep_sarrt_exact_robust"] = robust
+    out["window_budget"] = {"max_iterations": max_it, "time_cap_s": cap, "seeds": len(seeds)}
+    out["wall_s"] = time.perf_counter() - t_start
+    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.json).write_text(json.dumps(out, indent=2))
+    for k in ("dataset_8000_s", "dataset_1000_s", "gru_test_mae_rq_m", "gru_100_cpu_ms", "exact_100_ms", "gru_100_batched_ms_per_traj",
+              "exact_100_batched_ms_per_traj", "ordering", "ordering_ok", "window_deep_sarrt_time_s", "window_sarrt_time_s"):
+        if k in out:
+            print(f"{k:34s} {out[k]}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
