@@ -89,7 +89,8 @@ class FlightResult:
     """What happened. ``flown_t``/``flown_pos``: plan time (s) and ENU position (m) of every telemetry sample during the
     plan; ``send_times_s``: bridge-clock time of every setpoint sent; ``fault_t``: bridge-clock time the fault was
     detected; ``plan_start_s``: bridge-clock time at plan time 0; ``safe_action_ack``: the vehicle's COMMAND_ACK result
-    of the safe action's mode switch (None: none arrived)."""
+    of the safe action's mode switch (None: none arrived); ``ticks_skipped``: streaming deadlines missed and skipped
+    (overruns); ``telemetry_rejected``: telemetry messages ignored as absurd (non-finite, wrong frame)."""
 
     status: FlightStatus
     message: str = ""
@@ -105,6 +106,7 @@ class FlightResult:
     worst_tube_ratio: float = 0.0
     safe_action_ack: int | None = None
     telemetry_rejected: int = 0
+    ticks_skipped: int = 0
     events: list = field(default_factory=list)
     link_stats: dict = field(default_factory=dict)
 
@@ -461,7 +463,8 @@ class Bridge:
             for mon in (self.link_mon, self.mocap_mon if self.mocap is not None else None, self.track_mon):
                 if mon is not None and mon.check(now):
                     return self._safe_action(mon)
-            t = k * dt
+            # the reference at the present, not at the deadline: a tick that runs late must not send the past
+            t = now - t0
             if t > t_stop:
                 break
             qd = reference(t)
@@ -470,6 +473,13 @@ class Bridge:
                 self.log.write("/desired", {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(),
                                             "yaw": float(qd[9]), "yaw_rate": float(qd[10])})
             k += 1
+            # overrun (the CPU was taken from us): skip the deadlines already missed rather than catch up with a
+            # burst; a loop that catches up tick by tick falls further behind the clock under a steady shortfall,
+            # and the vehicle then flies the plan late (the 0.2-0.3 m "lag" of attitude mode at 2x on loaded cores)
+            behind = int((self.clock.now() - t0) / dt) - k
+            if behind > 0:
+                k += behind
+                self.result.ticks_skipped += behind
         self._plan_t0 = None
         self._event("plan flown")
         self._end()

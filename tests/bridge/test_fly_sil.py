@@ -1,4 +1,5 @@
-"""The bridge flies a plan end to end against the SIL vehicle (its own process) over UDP on loopback, 2× real time."""
+"""The bridge flies a plan end to end against the SIL vehicle (its own process) over UDP on loopback, 2× real time, in
+position mode (PX4's position controller: here the onboard Lee) and attitude mode (our Lee outer loop at 250 Hz)."""
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ SPEED = 2.0
 RELAXED = MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4)
 
 
-@pytest.mark.parametrize("mode", ["position"])  # attitude mode: not yet within the tubes end to end (see docs/flying.md)
+@pytest.mark.parametrize("mode", ["position", "attitude"])
 def test_plan_flown_end_to_end_within_tubes_and_logged(short_plan, tmp_path, mode):
     d0 = short_plan.desired.samples[0]
     mocap = SilMocapSource()

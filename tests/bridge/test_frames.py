@@ -43,3 +43,30 @@ def test_yaw_conversion_agrees_with_quaternion(yaw):
     yaw_ned = math.atan2(2 * (qn[0] * qn[3] + qn[1] * qn[2]), 1 - 2 * (qn[2] ** 2 + qn[3] ** 2))
     assert float(frames.wrap_angle(yaw_ned - frames.yaw_enu_to_ned(yaw))) == pytest.approx(0.0, abs=1e-12)
     assert float(frames.wrap_angle(frames.yaw_ned_to_enu(frames.yaw_enu_to_ned(yaw)) - yaw)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_vehicle_telemetry_read_back_by_the_bridge_is_the_true_state(short_plan):
+    """ODOMETRY (velocity in body FRD, child_frame_id 12), LOCAL_POSITION_NED and ATTITUDE_QUATERNION as the SIL vehicle
+    sends them, parsed by the bridge: the vehicle's ENU/FLU state comes back, for a tilted, turned, moving vehicle."""
+    from flightsamp.bridge.clock import ManualClock
+    from flightsamp.bridge.fly import Bridge
+    from flightsamp.bridge.link import Link
+    from sim.sitl.vehicle import SitlVehicle
+
+    rng = np.random.default_rng(5)
+    v = SitlVehicle(clock=ManualClock())
+    b = Bridge(short_plan, Link.open("udpin://127.0.0.1:0"))
+    try:
+        for _ in range(10):
+            q = _rand_quat(rng)
+            v.plant.x[0:3], v.plant.x[3:6], v.plant.x[6:10], v.plant.x[10:13] = rng.normal(size=3), rng.normal(size=3), q, rng.normal(size=3)
+            for name in ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"):
+                msg = v._message(name)
+                b._handle(b.link.mav.decode(bytearray(msg.pack(v.link.mav))), 0.0)
+                assert np.allclose(b.pos_enu, v.plant.x[0:3], atol=1e-5) and np.allclose(b.vel_enu, v.plant.x[3:6], atol=1e-5), name
+                assert np.allclose(np.array(rotation_matrix(tuple(b.quat_enu))), np.array(rotation_matrix(tuple(q))), atol=1e-5), name
+                assert np.allclose(b.omega_flu, v.plant.x[10:13], atol=1e-5), name
+        assert b.result.telemetry_rejected == 0
+    finally:
+        b.link.close()
+        v.stop()
