@@ -21,6 +21,7 @@ from __future__ import annotations
 import enum
 import logging
 import math
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -54,7 +55,8 @@ class FlyConfig:
     ``rt_priority`` > 0: run the flight (the streaming loop and the mocap thread, which inherits it) under
     SCHED_FIFO at that priority, as PX4 runs its own tasks; needs CAP_SYS_NICE (refused: a warning event, normal
     scheduling). On a machine shared with other work this is what keeps the setpoint period within 1 ms
-    (``tools/bench/bridge.py``).
+    (``tools/bench/bridge.py``). ``gil_switch_s``: the interpreter's thread switch interval during the flight
+    (``sys.setswitchinterval``, restored after), the longest a deadline waits for the GIL.
     """
 
     mode: str = "position"
@@ -72,6 +74,7 @@ class FlyConfig:
     monitors: MonitorConfig = field(default_factory=MonitorConfig)
     use_yaw_rate: bool = True
     rt_priority: int = 0
+    gil_switch_s: float = 0.0005
 
     def __post_init__(self):
         if self.mode not in ("position", "attitude"):
@@ -362,6 +365,15 @@ class Bridge:
         import os
 
         restore = self._realtime()
+        # the GIL: a thread that wakes for its deadline waits until the holder lets go, at the latest after the switch
+        # interval (5 ms by default); with the mocap, log-drain and flush threads about, 0.5 ms bounds that wait
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch, self.cfg.gil_switch_s))
+        sink = self.log
+        if sink is not None:
+            from flightsamp.bridge.logqueue import QueuedLog
+
+            self.log = QueuedLog(sink)   # created after _realtime: the drain thread shares the streaming priority
         try:
             return self._run()
         except KeyboardInterrupt:
@@ -375,6 +387,10 @@ class Bridge:
             self._stop.set()
             if self._mocap_thread is not None:
                 self._mocap_thread.join(1.0)
+            if sink is not None:
+                self.log.close()
+                self.log = sink
+            sys.setswitchinterval(switch)
             if restore is not None:
                 os.sched_setscheduler(0, restore[0], restore[1])
             s = self.link.stats

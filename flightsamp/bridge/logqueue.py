@@ -1,0 +1,42 @@
+"""MCAP logging off the streaming thread: :class:`QueuedLog` stamps and queues, a thread encodes and writes.
+
+The streaming loop must not wait for the log: :class:`~flightsamp.logs.mcap_log.LogWriter` encodes JSON and, when
+its flusher closes a chunk (zstd), holds its lock for a while; a streaming thread under SCHED_FIFO that waits for
+that lock waits for a normal-priority thread (priority inversion). ``write`` here only stamps the log time and
+appends to a deque (thread-safe, no lock taken); the drain thread writes every ``period_s``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+
+class QueuedLog:
+    """Same ``write(topic, message, log_time_ns=None)`` as the writer it wraps; ``close()`` drains (the writer stays open)."""
+
+    def __init__(self, writer, period_s: float = 0.02):
+        self.writer = writer
+        self.period_s = period_s
+        self._q: deque = deque()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="log-drain", daemon=True)
+        self._thread.start()
+
+    def write(self, topic: str, message, log_time_ns: int | None = None) -> None:
+        self._q.append((topic, message, time.time_ns() if log_time_ns is None else int(log_time_ns)))
+
+    def _drain(self) -> None:
+        while self._q:
+            topic, message, t = self._q.popleft()
+            self.writer.write(topic, message, t)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self._drain()
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        self._thread.join(timeout_s)
+        self._drain()
