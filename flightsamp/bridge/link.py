@@ -350,6 +350,9 @@ class Link:
                     if "signature" not in str(getattr(m, "reason", "")).lower():
                         self.stats.bad_data += 1
                     continue
+                if isinstance(m, mavlink.MAVLink_unknown):   # an id outside the dialect: its CRC cannot be checked
+                    self.stats.bad_data += 1
+                    continue
                 if self.pinned is not None and (m.get_srcSystem(), m.get_srcComponent()) != self.pinned:
                     self.stats.foreign += 1
                     continue

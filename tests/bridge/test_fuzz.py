@@ -52,7 +52,6 @@ def test_random_bytes_never_crash_the_vehicle():
             ls.vehicle.poll(1.0)
             ls.run(0.02)
         st = ls.vehicle.link.stats
-        print(st, ls.vehicle.sp_rejected, ls.vehicle.events[-5:])
         assert st.bad_data > 100 and st.received > 1000                 # garbage counted, absurd frames parsed and handled
         assert np.all(np.isfinite(ls.vehicle.plant.x))
         assert not any("crashed" in e for _, e in ls.vehicle.events)
@@ -73,8 +72,8 @@ def test_random_bytes_never_crash_the_bridge(short_plan):
             b._pump(0.02)
         for _ in range(20):                                                  # the genuine stream takes over again
             b._pump(0.01)
-        print(link.stats, b.result.telemetry_rejected)
         assert link.stats.bad_data > 100 and b.result.telemetry_rejected > 0
+        assert link.stats.foreign == 0          # garbage that parses as an unknown message id is bad data, not a foreign system
         assert all(np.all(np.isfinite(a)) for a in (b.pos_enu, b.vel_enu, b.quat_enu))
         assert np.linalg.norm(b.pos_enu[0:2] - d0[0:2]) < 1e-6                # the vehicle's pose, not a fuzzed one
         for mode in ("position", "attitude"):                                # whatever arrived, no invalid setpoint goes out
