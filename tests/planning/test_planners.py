@@ -17,7 +17,8 @@ from flightsamp.worlds import load_mission
 
 FREE = "missions/free_space.toml"
 ITER = {"rrt": 400, "sarrt": 400, "lazy_sarrt": 400, "randup_rrt": 400, "rrt_star": 250, "sarrt_star": 250,
-        "lazy_sarrt_star": 250, "decoupled": 250, "sst_star": 4000, "sasst_star": 4000}
+        "lazy_sarrt_star": 250, "decoupled": 250, "sst_star": 4000, "sasst_star": 4000, "deep_sarrt": 400,
+        "deep_sarrt_star": 250}
 SEED = {"randup_rrt": 1}
 SOLVES = {"rrt", "sarrt", "lazy_sarrt", "randup_rrt", "rrt_star", "sarrt_star", "lazy_sarrt_star", "decoupled", "sst_star"}
 
