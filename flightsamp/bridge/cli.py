@@ -46,6 +46,8 @@ def add_bridge_parsers(subparsers) -> None:
     s.add_argument("--plan", metavar="PLAN.json", help="take the nominal parameters, gains and input limits from a plan file")
     s.add_argument("--com-of-loss-t", type=float, default=None, help="COM_OF_LOSS_T, s")
     s.add_argument("--com-obl-rc-act", type=int, default=None, help="COM_OBL_RC_ACT")
+    s.add_argument("--rt-priority", type=int, default=0, metavar="PRIO",
+                   help="run under SCHED_FIFO at this priority (needs CAP_SYS_NICE; refused: a warning, normal scheduling)")
 
 
 def _addr(text: str):
@@ -85,6 +87,13 @@ def _sitl(args) -> int:
         cfg.params["COM_OF_LOSS_T"] = (args.com_of_loss_t, 9)
     if args.com_obl_rc_act is not None:
         cfg.params["COM_OBL_RC_ACT"] = (args.com_obl_rc_act, 6)
+    if args.rt_priority > 0:
+        import os
+
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))   # the vehicle thread inherits it
+        except (OSError, AttributeError) as e:
+            print(f"flightsamp sitl: SCHED_FIFO priority {args.rt_priority} refused ({e}); normal scheduling", file=sys.stderr)
     v = SitlVehicle(model, config=cfg)
     print(f"SIL vehicle on UDP {v.port} (sysid {cfg.sysid}), sending to {args.remote or 'peers'}", flush=True)
     v.start()

@@ -20,6 +20,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import logging
+import os
 import select
 import socket
 import threading
@@ -69,10 +70,11 @@ class UdpFaultProxy:
     """Forward UDP between whoever sends to ``port`` (the client, learned) and ``server`` (host, port).
 
     ``up``/``down``: :class:`Faults` towards the server / towards the client. ``injected_at``: ``time.perf_counter()``
-    of the last :meth:`set`. Start with :meth:`start` (a thread) or use as a context manager.
+    of the last :meth:`set`. Start with :meth:`start` (a thread) or use as a context manager; ``rt_priority`` > 0:
+    the forwarding thread runs under SCHED_FIFO (where permitted), so that the proxy is not the link's weak point.
     """
 
-    def __init__(self, server, bind=("127.0.0.1", 0), rng: np.random.Generator | None = None):
+    def __init__(self, server, bind=("127.0.0.1", 0), rng: np.random.Generator | None = None, rt_priority: int = 0):
         self.server = tuple(server)
         up_rng, down_rng = (rng if rng is not None else np.random.default_rng(0)).spawn(2)
         self._client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -91,6 +93,7 @@ class UdpFaultProxy:
         self._stop = threading.Event()
         self._thread = None
         self.injected_at: float | None = None
+        self.rt_priority = rt_priority
 
     # ---------------------------------------------------------------- control
     def set(self, up: Faults | None = None, down: Faults | None = None) -> float:
@@ -128,6 +131,11 @@ class UdpFaultProxy:
 
     # ---------------------------------------------------------------- forwarding
     def _run(self) -> None:
+        if self.rt_priority > 0:   # this thread only (Linux: the calling thread); refused: normal scheduling
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            except (OSError, AttributeError) as e:
+                log.warning("fault proxy: SCHED_FIFO refused (%s)", e)
         socks = [self._client_side, self._server_side]
         while not self._stop.is_set():
             now = time.perf_counter()

@@ -19,6 +19,10 @@ from sim.sitl.faults import Faults, UdpFaultProxy
 from sim.sitl.process import SitlProcess
 
 DETECT_WITHIN_S = 0.1
+#: Bridge and vehicle under SCHED_FIFO (where permitted; else normal scheduling, with a warning event), as a companion
+#: computer runs them: on the shared, loaded cores here a normal-priority vehicle process was once silent for 60 ms
+#: in a nominal flight (a false "link stale").
+RT_PRIORITY = 10
 INJECT_AFTER_S = 0.8
 LATENCIES: dict[str, float] = {}
 
@@ -29,8 +33,9 @@ class Env:
     def __init__(self, plan):
         d0 = plan.desired.samples[0]
         self.mocap = SilMocapSource()
-        self.mocap_proxy = UdpFaultProxy(("127.0.0.1", self.mocap.port)).start()
-        self.vehicle = SitlProcess(f"--start={d0[0]},{d0[1]},0", "--mocap-to", f"127.0.0.1:{self.mocap_proxy.port}")
+        self.mocap_proxy = UdpFaultProxy(("127.0.0.1", self.mocap.port), rt_priority=RT_PRIORITY).start()
+        self.vehicle = SitlProcess(f"--start={d0[0]},{d0[1]},0", "--mocap-to", f"127.0.0.1:{self.mocap_proxy.port}",
+                                   "--rt-priority", str(RT_PRIORITY))
         self.ctrl = Link.open(f"udpout://127.0.0.1:{self.vehicle.port}", sysid=250, compid=190)
 
     def close(self):
@@ -84,9 +89,9 @@ def _fly_with_fault(env, plan, inject, safe_action="hold", seed=1):
     """Fly through a fresh link proxy; ``inject(proxy)`` runs INJECT_AFTER_S into the streaming loop.
     Returns (FlightResult, bridge-clock time of the injection)."""
     env.reboot()
-    with UdpFaultProxy(("127.0.0.1", env.vehicle.port), rng=np.random.default_rng(seed)) as proxy:
+    with UdpFaultProxy(("127.0.0.1", env.vehicle.port), rng=np.random.default_rng(seed), rt_priority=RT_PRIORITY) as proxy:
         link = Link.open(f"udpout://127.0.0.1:{proxy.port}")
-        cfg = FlyConfig(monitors=MonitorConfig(safe_action=safe_action), end_action="hold", hold_after_s=0.2)
+        cfg = FlyConfig(monitors=MonitorConfig(safe_action=safe_action), end_action="hold", hold_after_s=0.2, rt_priority=RT_PRIORITY)
         b = Bridge(plan, link, cfg, clock=WallClock(), mocap=env.mocap)
         injected = {}
         done = threading.Event()
