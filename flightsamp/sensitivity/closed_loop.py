@@ -310,6 +310,13 @@ class ClosedLoop:
 
     def kernels(self, with_tangents: bool = True):
         """The compiled kernels: tangents w.r.t. the model parameters, then the initial-state offsets."""
+        hit = self._cache.get(with_tangents)  # fast path: every tubes() call asks
+        if hit is not None:
+            return hit
+        hit = self._cache[with_tangents] = self._build_kernels(with_tangents)
+        return hit
+
+    def _build_kernels(self, with_tangents: bool):
         unc = self.uncertainty
         names = unc.parameter_names if with_tangents else ()
         n_extra = len(unc.initial_offset_names) if with_tangents else 0
@@ -412,6 +419,10 @@ class ClosedLoop:
             raise ValueError(f"every initial condition needs a state of size {ns} and sensitivity ({ns}, {self.n_p})") from None
         if s0.shape[1:] != (ns,) or S0.shape[1:] != (ns, self.n_p):
             raise ValueError(f"initial conditions must have a state of size {ns} and sensitivity ({ns}, {self.n_p})")
+        return self._check_stacked(s0, S0)
+
+    def _check_stacked(self, s0: np.ndarray, S0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values of stacked initial conditions (B, n_s), (B, n_s, n_p): finite, non-zero quaternion / speed state."""
         if not (math.isfinite(s0.sum()) and math.isfinite(S0.sum())):
             raise ValueError("initial conditions contain NaN or inf")
         if self.system is _QUAD and np.min(np.sum(s0[:, 6:10] ** 2, axis=1)) < 1e-18:
@@ -447,10 +458,8 @@ class ClosedLoop:
         k = self.kernels()
         qd = trajectory.samples
         N, ns, nu, npar, nq = len(qd), len(s0), self.system.input_layout.size, self.n_p, self.n_q
-        s_n = np.empty((N, ns))
-        u_n = np.empty((N, nu))
-        r_s = np.empty((N, ns))
-        r_u = np.empty((N, nu))
+        s_n, r_s = np.empty((2, N, ns))  # contiguous halves (the C kernels take raw row-major pointers)
+        u_n, r_u = np.empty((2, N, nu))
         S_out = np.empty((N if store_sensitivity else 1, ns, npar))
         U_out = np.empty((N if store_sensitivity else 1, nu, npar))
         s_f = np.empty(ns)
@@ -519,20 +528,69 @@ class ClosedLoop:
             uncertainty=self.uncertainty, state_layout=self.system.state_layout, input_layout=self.system.input_layout, **res,
         )
 
-    def _run(self, qd, lengths, dt, s0, S0, pv, store, with_tangents=True):
+    def tubes_batch_arrays(
+        self,
+        qd: np.ndarray,
+        s0: np.ndarray,
+        S0: np.ndarray,
+        dt_s: float,
+        lengths: np.ndarray | None = None,
+        t0_s: np.ndarray | None = None,
+        store_sensitivity: bool = False,
+        out: BatchTubeResult | None = None,
+    ) -> BatchTubeResult:
+        """:meth:`tubes_batch` on stacked arrays, for callers that evaluate batches in a loop (planners,
+        optimisers).
+
+        Parameters
+        ----------
+        qd : (B, N, n_d) desired samples (rows past ``lengths[b]`` ignored).
+        s0 : (B, n_s) initial [q, ξ];  S0 : (B, n_s, n_p) initial [Π; Π_ξ].
+        dt_s : sample period, s.  lengths : (B,) samples per trajectory (default N).  t0_s : (B,) start times.
+        out : a previous result of the same shapes whose arrays are **overwritten** and returned (no new
+            memory: fresh pages cost about as much as the kernel itself at B = 512). Don't keep using a
+            result you pass as ``out``.
+        """
+        qd = np.ascontiguousarray(qd, dtype=float)
+        B, N = qd.shape[0], qd.shape[1]
+        if qd.ndim != 3 or qd.shape[2] != self.system.desired_layout.size:
+            raise ValueError(f"qd must have shape (B, N, {self.system.desired_layout.size}), got {qd.shape}")
+        if not math.isfinite(qd.sum()):
+            raise ValueError("desired samples contain NaN or inf")
+        ns = self.n_q + self.n_xi
+        s0 = np.ascontiguousarray(s0, dtype=float)
+        S0 = np.ascontiguousarray(S0, dtype=float)
+        if s0.shape != (B, ns) or S0.shape != (B, ns, self.n_p):
+            raise ValueError(f"s0 and S0 must have shapes ({B}, {ns}) and ({B}, {ns}, {self.n_p}), got {s0.shape}, {S0.shape}")
+        lengths = np.full(B, N, dtype=np.int64) if lengths is None else np.asarray(lengths, dtype=np.int64)
+        if lengths.shape != (B,) or lengths.min() < 1 or lengths.max() > N:
+            raise ValueError(f"lengths must be {B} integers in [1, {N}]")
+        s0, S0 = self._check_stacked(s0, S0)
+        pv = np.broadcast_to(self._nominal_vector(), (B, self.system.spec.n_pv))
+        res = self._run(qd, lengths, dt_s, s0, S0, np.ascontiguousarray(pv), store_sensitivity, out=out)
+        return BatchTubeResult(
+            lengths=lengths, t0_s=np.zeros(B) if t0_s is None else np.asarray(t0_s, dtype=float), dt_s=float(dt_s), n_q=self.n_q,
+            uncertainty=self.uncertainty, state_layout=self.system.state_layout, input_layout=self.system.input_layout, **res,
+        )
+
+    def _run(self, qd, lengths, dt, s0, S0, pv, store, with_tangents=True, out: BatchTubeResult | None = None):
         k = self.kernels(with_tangents)
         B, N = qd.shape[0], qd.shape[1]
         ns, nu = s0.shape[1], self.system.input_layout.size
         npar = S0.shape[2]
         dp2 = self.uncertainty.delta**2 if with_tangents else np.zeros(0)
-        s_n = np.empty((B, N, ns))
-        u_n = np.empty((B, N, nu))
-        r_s = np.empty((B, N, ns))
-        r_u = np.empty((B, N, nu))
-        S_out = np.empty((B, N if store else 1, ns, npar))
-        U_out = np.empty((B, N if store else 1, nu, npar))
-        s_f = np.empty((B, ns))
-        S_f = np.empty((B, ns, npar))
+        shapes = {"s_n": (B, N, ns), "u_n": (B, N, nu), "r_s": (B, N, ns), "r_u": (B, N, nu), "s_final": (B, ns), "S_final": (B, ns, npar)}
+        reuse = out is not None and all(getattr(out, n).shape == sh for n, sh in shapes.items())
+        if reuse and store and (out.S is None or out.S.shape != (B, N, ns, npar)):
+            reuse = False
+        if reuse:
+            s_n, u_n, r_s, r_u, s_f, S_f = (getattr(out, n) for n in shapes)
+            S_out = out.S if store else np.empty((B, 1, ns, npar))
+            U_out = out.Theta if store else np.empty((B, 1, nu, npar))
+        else:
+            s_n, u_n, r_s, r_u, s_f, S_f = (np.empty(sh) for sh in shapes.values())
+            S_out = np.empty((B, N if store else 1, ns, npar))
+            U_out = np.empty((B, N if store else 1, nu, npar))
         dt = float(dt)
         if B == 1:  # no thread-pool launch for a single trajectory: the dedicated path
             n = int(lengths[0])

@@ -240,3 +240,27 @@ def test_c_and_numba_backends_agree(monkeypatch):
         np.testing.assert_allclose(a.r_q, b.r_q, rtol=1e-9, atol=1e-13)
         np.testing.assert_allclose(a.r_u, b.r_u, rtol=1e-9, atol=1e-8)
     np.testing.assert_allclose(out["c"][0].Pi, out["numba"][0].Pi, rtol=1e-9, atol=1e-13)
+
+
+def test_batch_arrays_with_reused_outputs_equal_the_list_api():
+    cl = quadrotor_lee()
+    trajs = [quadrotor_figure_eight(40, t0_s=0.1 * b) for b in range(5)]
+    ics = [cl.initial_conditions(t) for t in trajs]
+    ref = cl.tubes_batch(trajs, ics)
+    qd = np.stack([t.samples for t in trajs])
+    s0, S0 = np.stack([ic.state for ic in ics]), np.stack([ic.Pi for ic in ics])
+    first = cl.tubes_batch_arrays(qd, s0, S0, 0.05)
+    again = cl.tubes_batch_arrays(qd[::-1].copy(), s0[::-1].copy(), S0[::-1].copy(), 0.05, out=first)
+    assert again.r_s is first.r_s  # the memory was reused ...
+    np.testing.assert_allclose(again.r_q[::-1], ref.r_q, rtol=1e-12)  # ... and overwritten with the new batch
+    np.testing.assert_allclose(again.q_n[::-1], ref.q_n, rtol=1e-12, atol=1e-14)
+    with pytest.raises(ValueError, match="shape"):
+        cl.tubes_batch_arrays(qd[:, :, :5], s0, S0, 0.05)
+    bad = qd.copy()
+    bad[2, 3, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        cl.tubes_batch_arrays(bad, s0, S0, 0.05)
+    s0_bad = s0.copy()
+    s0_bad[1, 0] = np.inf
+    with pytest.raises(ValueError, match="NaN or inf"):
+        cl.tubes_batch_arrays(qd, s0_bad, S0, 0.05)

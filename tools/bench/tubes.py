@@ -5,7 +5,9 @@ Prints a table and writes JSON with, measured in the same run:
 - ``quadrotor_{100,200,300}_single_ms``: ``ClosedLoop.tubes`` on 100/200/300 desired samples (Chapter 6:
   6 parameters, Euler, dt = 0.05 s), from given S₀ as a planner calls it, Python API included;
   ``quadrotor_100_kernel_ms``: the compiled kernel alone on the same input.
-- ``quadrotor_100_batched_ms_per_traj``: ``tubes_batch`` on B = 512 trajectories of 100 samples, per trajectory.
+- ``quadrotor_100_batched_ms_per_traj``: ``tubes_batch_arrays`` on B = 512 stacked trajectories of 100 samples,
+  per trajectory, reusing its output arrays (``out=``) as a planner's loop does; ``..._list_ms_per_traj``: the
+  list API ``tubes_batch`` (stacking and fresh output memory included).
 - ``solve_ivp_100_ms``: scipy ``solve_ivp`` RK45 (rtol 1e-6) on the same augmented ODE (state + Π, the
   compiled right-hand side), and ``speedup_vs_solve_ivp`` = solve_ivp / single.
 - ``quadrotor_100_accurate_single_ms``: the cheapest Runge–Kutta scheme and sub-step count whose position
@@ -113,7 +115,14 @@ def main(argv=None) -> int:
     B = 512
     trajs = [quadrotor_figure_eight(100, t0_s=0.01 * b) for b in range(B)]
     ics = [cl.initial_conditions(t) for t in trajs]
-    out["quadrotor_100_batched_ms_per_traj"] = median_time_ms(lambda: cl.tubes_batch(trajs, ics), rep, 2 if args.quick else 5) / B
+    out["quadrotor_100_batched_list_ms_per_traj"] = median_time_ms(lambda: cl.tubes_batch(trajs, ics), rep, 2 if args.quick else 5) / B
+    qd_b = np.stack([t.samples for t in trajs])
+    s0_b = np.stack([ic.state for ic in ics])
+    S0_b = np.stack([ic.Pi for ic in ics])
+    work = cl.tubes_batch_arrays(qd_b, s0_b, S0_b, 0.05)
+    out["quadrotor_100_batched_ms_per_traj"] = median_time_ms(
+        lambda: cl.tubes_batch_arrays(qd_b, s0_b, S0_b, 0.05, out=work), rep, 2 if args.quick else 5
+    ) / B
 
     out["solve_ivp_100_ms"] = solve_ivp_ms(cl, traj, 2 if args.quick else 5)
     out["speedup_vs_solve_ivp"] = out["solve_ivp_100_ms"] / out["quadrotor_100_single_ms"]
