@@ -1,7 +1,8 @@
 """``flightsamp demo``: the window mission end to end on embedded defaults (the README's first command).
 
 Each step is one of the public commands, run in-process in order, writing under ``--out`` (default
-``out/demo``): plan a robust trajectory with accurate (RK4) tubes → validate it by Monte Carlo in the SIL
+``out/demo``): plan a robust trajectory with accurate (RK4) tubes and optimise its accuracy and the
+controller gains (A-Optim, robust shortcut) → validate it by Monte Carlo in the SIL
 simulator (success table and plot) → fly it in the SIL vehicle through the MAVLink bridge with the mocap
 feed into an MCAP log (when the bridge is installed) → build the rerun recording. It prints where every
 output is. Deterministic for ``--seed`` (the planner runs on an iteration budget).
@@ -19,7 +20,7 @@ DEFAULT_MISSION = Path(flightsamp.__file__).resolve().parents[1] / "missions" / 
 
 
 def add_demo_parser(subparsers):
-    p = subparsers.add_parser("demo", help="the quick-start job: plan, validate, fly (SIL) and review the window mission",
+    p = subparsers.add_parser("demo", help="the quick-start job: plan + A-Optim, validate, fly (SIL) and review the window mission",
                               description=__doc__.split("\n\n")[1])
     p.add_argument("--mission", default=str(DEFAULT_MISSION), help="mission file (default: the thesis's window experiment)")
     p.add_argument("--planner", default="sarrt", help="robust planner (default sarrt)")
@@ -49,7 +50,7 @@ def run_demo(args) -> int:
     steps = []
     rc, dt = _step("plan", ["plan", args.mission, "--planner", args.planner, "--seed", str(args.seed),
                             "--max-iterations", str(args.max_iterations), "--time-limit", "60", "--integrator", "rk4",
-                            "-o", str(plan)])
+                            "--optimize", "shortcut", "--optimize-gains", "--optimize-time-limit", "20", "-o", str(plan)])
     steps.append(("plan", rc, dt, plan))
     if rc != 0:
         print(f"demo: planning failed (exit {rc})")
