@@ -608,6 +608,27 @@ class ClosedLoop:
         return dict(s_n=s_n, u_n=u_n, r_s=r_s, r_u=r_u, s_final=s_f, S_final=S_f,
                     S=S_out if store else None, Theta=U_out if store else None)
 
+    def augmented_ode(self, trajectory: DesiredTrajectory, initial: SensitivityConditions | None = None):
+        """The continuous-time augmented ODE [s; vec(S)]' = [F; ∂F/∂s S + ∂F/∂p] (eq. 3.4) along ``trajectory``
+        (desired state linearly interpolated, as the Runge–Kutta kernels), for an independent integrator such as
+        scipy's ``solve_ivp``. Returns ``(f, y0)`` with f(t, y), t measured from the first sample."""
+        k = self.kernels()
+        pv = self.parameter_vector()
+        qd = trajectory.samples
+        n_s, n_p, n_u = self.n_q + self.n_xi, self.n_p, self.system.input_layout.size
+        sdot, Sdot, u, U = np.empty(n_s), np.empty((n_s, n_p)), np.empty(n_u), np.empty((n_u, n_p))
+        last, dt = len(trajectory) - 1, trajectory.dt_s
+
+        def f(t, y):
+            kf = min(int(t / dt), last)
+            kb = min(kf + 1, last)
+            tau = t / dt - kf
+            k.rhs_jit(pv, y[:n_s].copy(), y[n_s:].reshape(n_s, n_p).copy(), qd[kf] + tau * (qd[kb] - qd[kf]), sdot, Sdot, u, U)
+            return np.concatenate([sdot, Sdot.ravel()])
+
+        s0, S0 = (self.initial_conditions(trajectory) if initial is None else initial).stacked()
+        return f, np.concatenate([s0, S0.ravel()])
+
     # ------------------------------------------------------------------ simulation with true parameters
     def simulate(
         self, trajectory: DesiredTrajectory, true_params: np.ndarray, initial: SensitivityConditions | None = None,

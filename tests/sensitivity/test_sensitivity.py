@@ -147,22 +147,9 @@ def test_solve_ivp_on_the_augmented_ode_agrees_with_converged_rk4():
     cl = quadrotor_lee(integrator="rk4", substeps=32)
     traj = quadrotor_figure_eight(40)
     ref = cl.tubes(traj, store_sensitivity=True)
-    k = cl.kernels()
-    pv = cl.parameter_vector()
-    qd = traj.samples
+    f, y0 = cl.augmented_ode(traj)
     n_s, n_p = 13, cl.n_p
-
-    def f(t, y):
-        kf = min(int(t / traj.dt_s), len(traj) - 1)
-        kb = min(kf + 1, len(traj) - 1)
-        tau = t / traj.dt_s - kf
-        qi = qd[kf] + tau * (qd[kb] - qd[kf])
-        sdot, Sdot, u, U = np.empty(n_s), np.empty((n_s, n_p)), np.empty(4), np.empty((4, n_p))
-        k.rhs_jit(pv, y[:n_s].copy(), y[n_s:].reshape(n_s, n_p).copy(), qi, sdot, Sdot, u, U)
-        return np.concatenate([sdot, Sdot.ravel()])
-
-    s0, S0 = cl.initial_conditions(traj).stacked()
-    sol = solve_ivp(f, (0, traj.duration_s), np.concatenate([s0, S0.ravel()]), t_eval=traj.time_s, rtol=1e-10, atol=1e-12)
+    sol = solve_ivp(f, (0, traj.duration_s), y0, t_eval=traj.time_s, rtol=1e-10, atol=1e-12)
     Pi = sol.y[n_s:].T.reshape(-1, n_s, n_p)
     np.testing.assert_allclose(Pi, ref.Pi, atol=2e-6 * np.abs(ref.Pi).max())
 

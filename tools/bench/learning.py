@@ -51,21 +51,7 @@ def median_ms(fn, repeat: int, number: int) -> tuple[float, float]:
 def solve_ivp_ms(cl, traj, repeat: int) -> float:
     from scipy.integrate import solve_ivp
 
-    k = cl.kernels()
-    pv = cl.parameter_vector()
-    qd = traj.samples
-    n_s, n_p = 13, cl.n_p
-    sdot, Sdot, u, U = np.empty(n_s), np.empty((n_s, n_p)), np.empty(4), np.empty((4, n_p))
-
-    def f(t, y):
-        kf = min(int(t / traj.dt_s), len(traj) - 1)
-        kb = min(kf + 1, len(traj) - 1)
-        tau = t / traj.dt_s - kf
-        k.rhs_jit(pv, y[:n_s].copy(), y[n_s:].reshape(n_s, n_p).copy(), qd[kf] + tau * (qd[kb] - qd[kf]), sdot, Sdot, u, U)
-        return np.concatenate([sdot, Sdot.ravel()])
-
-    s0, S0 = cl.initial_conditions(traj).stacked()
-    y0 = np.concatenate([s0, S0.ravel()])
+    f, y0 = cl.augmented_ode(traj)
     return median_ms(lambda: solve_ivp(f, (0, traj.duration_s), y0, method="RK45", rtol=1e-6, t_eval=traj.time_s), repeat, 1)[0]
 
 
