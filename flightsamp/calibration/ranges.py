@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters, chapter6_uncertainty
+from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, QuadrotorParams, UncertainParameters, chapter6_uncertainty
 
 #: Extra uncertainty sources, grouped; every group has one range θ_g (SI units of its members).
 SOURCE_GROUPS: dict[str, tuple[str, ...]] = {
@@ -82,15 +82,7 @@ def flight_sensitivity(
     from flightsamp.sensitivity.closed_loop import quadrotor_lee
 
     parametric = parametric or chapter6_uncertainty(nominal)
-    names = list(parametric.names)
-    nom = list(parametric.nominal)
-    delta = list(parametric.delta)
-    for members in groups.values():
-        for n in members:
-            names.append(n)
-            nom.append(0.0 if n.endswith("0") else nominal.vector([n])[0])
-            delta.append(1.0)
-    unc = UncertainParameters(tuple(names), np.array(nom), np.array(delta))
+    unc = extend_uncertainty(parametric, nominal, {g: 1.0 for g in groups}, groups)
     cl = quadrotor_lee(uncertainty=unc, nominal=nominal, gains=gains, integrator=integrator)
     traj = resample_desired(flight.desired, dt_s)
     res = cl.tubes(traj, store_sensitivity=True)
@@ -224,14 +216,21 @@ def leave_one_out(flights: list[FlightSensitivity], target: float = 0.95) -> dic
     return out
 
 
+def extend_uncertainty(parametric: UncertainParameters, nominal: QuadrotorParams, ranges: dict[str, float],
+                       groups: dict[str, tuple[str, ...]] = SOURCE_GROUPS) -> UncertainParameters:
+    """The parametric model plus every member of each group with a positive range (initial-state offsets
+    have nominal 0, disturbances the nominal parameter's value)."""
+    names, nom, delta = list(parametric.names), list(parametric.nominal), list(parametric.delta)
+    for g, members in groups.items():
+        if ranges.get(g, 0.0) > 0:
+            for n in members:
+                names.append(n)
+                nom.append(0.0 if n in INITIAL_OFFSET_NAMES else nominal.vector([n])[0])
+                delta.append(ranges[g])
+    return UncertainParameters(tuple(names), np.array(nom), np.array(delta))
+
+
 def uncertainty_with_ranges(parametric: UncertainParameters, fit: RangeFit, nominal: QuadrotorParams,
                             groups: dict[str, tuple[str, ...]] = SOURCE_GROUPS) -> UncertainParameters:
     """The parametric model extended with the calibrated sources (for planning with honest tubes)."""
-    names, nom, delta = list(parametric.names), list(parametric.nominal), list(parametric.delta)
-    for g, members in groups.items():
-        if fit.ranges.get(g, 0.0) > 0:
-            for n in members:
-                names.append(n)
-                nom.append(0.0 if n.endswith("0") else nominal.vector([n])[0])
-                delta.append(fit.ranges[g])
-    return UncertainParameters(tuple(names), np.array(nom), np.array(delta))
+    return extend_uncertainty(parametric, nominal, fit.ranges, groups)
