@@ -15,6 +15,9 @@ import flightsamp
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 
 UNCERTAINTY_PRESETS = ("chapter6", "chapter4-low", "chapter4-high")
+#: Input limits of the built-in examples: squared rotor speeds in [0, 10 000] (rad/s)² (thesis §6.2.1),
+#: wheel speeds in ±60 rad/s (§4.1.5.1).
+INPUT_LIMITS = {"quadrotor_lee": (0.0, 10000.0), "diff_drive_dfl": (-60.0, 60.0)}
 
 
 def _closed_loop(args):
@@ -39,7 +42,7 @@ def _tubes_summary(cl, traj, res, rollouts: int, seed: int) -> dict:
 
     pos = res.state_layout["pos"]
     r_pos = res.r_q[:, pos]
-    u_max = 10000.0 if cl.system.spec.name == "quadrotor_lee" else 60.0
+    u_min, u_max = INPUT_LIMITS[cl.system.spec.name]
     summary = {
         "system": cl.system.spec.name,
         "uncertain_parameters": dict(zip(cl.uncertainty.names, cl.uncertainty.delta.tolist())),
@@ -52,8 +55,8 @@ def _tubes_summary(cl, traj, res, rollouts: int, seed: int) -> dict:
         "max_tracking_error_m": float(np.linalg.norm(res.q_n[:, pos] - traj["pos"], axis=1).max()),
         "nominal_input_range": [float(res.u_n.min()), float(res.u_n.max())],
         "max_input_radius": float(res.r_u.max()),
-        "input_limits": [0.0, u_max] if u_max == 10000.0 else [-u_max, u_max],
-        "robust_input_margin": float(min(u_max - (res.u_n + res.r_u).max(), (res.u_n - res.r_u).min() - (0.0 if u_max == 10000.0 else -u_max))),
+        "input_limits": [u_min, u_max],
+        "robust_input_margin": float(min(u_max - (res.u_n + res.r_u).max(), (res.u_n - res.r_u).min() - u_min)),
         "sensitivity_integral_cost_m2s": T.integral_cost(
             T.sensitivity_norm(res.Pi, cl.uncertainty.delta, p=8.0, indices=range(pos.start, pos.stop)), traj.dt_s
         ),

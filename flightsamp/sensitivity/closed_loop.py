@@ -522,10 +522,13 @@ class ClosedLoop:
             pv = np.broadcast_to(self._nominal_vector(), (B, self.system.spec.n_pv)).copy()
         else:
             pv = np.stack([self.parameter_vector(gains=g) for g in gains])
-        res = self._run(qd, lengths, dt, s0, S0, pv, store_sensitivity)
+        return self._batch(qd, lengths, np.array([t.t0_s for t in trajectories]), dt, s0, S0, pv, store_sensitivity)
+
+    def _batch(self, qd, lengths, t0_s, dt, s0, S0, pv, store, out=None) -> BatchTubeResult:
+        res = self._run(qd, lengths, dt, s0, S0, pv, store, out=out)
         return BatchTubeResult(
-            lengths=lengths, t0_s=np.array([t.t0_s for t in trajectories]), dt_s=dt, n_q=self.n_q,
-            uncertainty=self.uncertainty, state_layout=self.system.state_layout, input_layout=self.system.input_layout, **res,
+            lengths=lengths, t0_s=t0_s, dt_s=float(dt), n_q=self.n_q, uncertainty=self.uncertainty,
+            state_layout=self.system.state_layout, input_layout=self.system.input_layout, **res,
         )
 
     def tubes_batch_arrays(
@@ -566,12 +569,9 @@ class ClosedLoop:
         if lengths.shape != (B,) or lengths.min() < 1 or lengths.max() > N:
             raise ValueError(f"lengths must be {B} integers in [1, {N}]")
         s0, S0 = self._check_stacked(s0, S0)
-        pv = np.broadcast_to(self._nominal_vector(), (B, self.system.spec.n_pv))
-        res = self._run(qd, lengths, dt_s, s0, S0, np.ascontiguousarray(pv), store_sensitivity, out=out)
-        return BatchTubeResult(
-            lengths=lengths, t0_s=np.zeros(B) if t0_s is None else np.asarray(t0_s, dtype=float), dt_s=float(dt_s), n_q=self.n_q,
-            uncertainty=self.uncertainty, state_layout=self.system.state_layout, input_layout=self.system.input_layout, **res,
-        )
+        pv = np.ascontiguousarray(np.broadcast_to(self._nominal_vector(), (B, self.system.spec.n_pv)))
+        t0 = np.zeros(B) if t0_s is None else np.asarray(t0_s, dtype=float)
+        return self._batch(qd, lengths, t0, dt_s, s0, S0, pv, store_sensitivity, out=out)
 
     def _run(self, qd, lengths, dt, s0, S0, pv, store, with_tangents=True, out: BatchTubeResult | None = None):
         k = self.kernels(with_tangents)
