@@ -35,8 +35,9 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--motor-tau-s", type=float, default=0.0)
     p.add_argument("--mocap-latency-s", type=float, default=0.0)
     p.add_argument("--mocap-pos-sigma-m", type=float, default=0.0)
-    p.add_argument("--mocap-att-sigma-rad", type=float, default=0.0)
-    p.add_argument("--hold-s", type=float, default=1.0)
+    p.add_argument("--mocap-att-sigma-rad", type=float, default=0.0, help="attitude noise (the diff drive: heading θ), rad")
+    p.add_argument("--hold-s", type=float, default=None,
+                   help="time simulated at the goal after the plan, s (default 1 for a quadrotor, 0 for a diff drive: DFL cannot stop)")
     p.add_argument("--goal-tolerance-m", type=float, default=0.10)
     p.add_argument("--chunk-size", type=int, default=50)
     p.add_argument("--no-collisions", action="store_true", help="skip the collision check")
@@ -52,11 +53,14 @@ def _load_plan(path):
     return load_plan(path)
 
 
-def _gains(g):
+def _gains(g, system: str = "quadrotor"):
+    from flightsamp.control.dfl import DFLGains
     from flightsamp.control.lee import LeeGains
 
-    if isinstance(g, LeeGains):
+    if isinstance(g, (LeeGains, DFLGains)):
         return g
+    if system == "diff_drive":
+        return DFLGains(**{k: float(v) for k, v in g.items()}) if isinstance(g, dict) else DFLGains.from_vector(g)
     if isinstance(g, dict):
         return LeeGains(**{k: tuple(float(x) for x in v) for k, v in g.items()})
     return LeeGains.from_vector(g)
@@ -72,7 +76,10 @@ def problem_from_plan(plan, plan_path, goal_tolerance_m: float = 0.10):
     if not mpath.is_absolute() and not mpath.exists():
         mpath = Path(plan_path).resolve().parent / mpath
     mission = load_mission(mpath, check_collisions=False)
-    gains = _gains(plan.gains) if getattr(plan, "gains", None) is not None else mission.controller_gains()
+    system = getattr(plan, "system", mission.system)
+    if system != mission.system:
+        raise ValueError(f"the plan is for a {system}, its mission {mission.name} for a {mission.system}")
+    gains = _gains(plan.gains, system) if getattr(plan, "gains", None) is not None else mission.controller_gains()
     unc = getattr(plan, "uncertainty", None) or mission.uncertainty
     return ValidationProblem(mission, plan.desired, gains, unc, nominal=getattr(plan, "params", None),
                              q_n=getattr(plan, "q_n", None), r_q=getattr(plan, "r_q", None), goal_tolerance_m=goal_tolerance_m)
@@ -96,7 +103,7 @@ def _print(s: dict) -> None:
 
 def run_validate(args) -> int:
     from flightsamp.worlds import MissionError
-    from sim.monte_carlo import MonteCarloConfig, run_monte_carlo
+    from sim.monte_carlo import MonteCarloConfig, default_sim_config, run_monte_carlo
     from sim.simulator import MocapModel, SimConfig
 
     if args.rollouts < 1:
@@ -105,8 +112,9 @@ def run_validate(args) -> int:
     try:
         plan = _load_plan(args.plan)
         problem = problem_from_plan(plan, args.plan, args.goal_tolerance_m)
+        hold_s = default_sim_config(problem.system).hold_s if args.hold_s is None else args.hold_s
         sim = SimConfig(rate_hz=args.rate_hz, integrator=args.integrator, controller_rate_hz=args.controller_rate_hz,
-                        motor_tau_s=args.motor_tau_s, hold_s=args.hold_s,
+                        motor_tau_s=args.motor_tau_s, hold_s=hold_s,
                         mocap=MocapModel(latency_s=args.mocap_latency_s, pos_sigma_m=args.mocap_pos_sigma_m,
                                          att_sigma_rad=args.mocap_att_sigma_rad))
         config = MonteCarloConfig(sim=sim, draws=args.draws, chunk_size=args.chunk_size, check_collisions=not args.no_collisions)

@@ -5,7 +5,8 @@
 
 Inputs are plain objects, no plan file: a :class:`ValidationProblem` holds the mission (world, rings,
 limits), the desired trajectory, the gains, the uncertainty to draw from, and optionally the plan's
-nominal states and tubes.
+nominal states and tubes. Both systems of the missions are simulated: the quadrotor (:class:`~sim.simulator.Simulator`,
+Lee controller) and the differential drive (:class:`~sim.diff_drive.DiffDriveSimulator`, DFL controller).
 
 Determinism: the parent process draws every rollout's parameters and ring masses from
 ``np.random.default_rng(seed)`` and gives rollout i its own noise generator
@@ -27,13 +28,13 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from flightsamp.control.dfl import DFLGains
 from flightsamp.control.lee import LeeGains
-from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
-from flightsamp.layout import QUADROTOR_STATE
+from flightsamp.dynamics.params import DiffDriveParams, QuadrotorParams, UncertainParameters
 from flightsamp.trajectory import DesiredTrajectory
 from sim.draws import draw_parameters, draw_ring_masses
 from sim.report import ValidationReport
@@ -51,38 +52,67 @@ class ValidationProblem:
 
     Attributes
     ----------
-    mission : Mission   world, robot shape with perch, rings, input limits (quadrotor).
-    desired : DesiredTrajectory   the plan's desired trajectory (QUADROTOR_DESIRED).
-    gains : LeeGains   the controller gains of the plan.
-    uncertainty : UncertainParameters   p_n and δp the true parameters are drawn from.
-    nominal : QuadrotorParams or None   all nominal parameters (default: the mission's, with p_n).
-    q_n, r_q : (N, 13) or None   the plan's nominal states and state tubes at the desired samples.
+    mission : Mission   world, robot shape (with perch), rings, input limits; quadrotor or diff_drive.
+    desired : DesiredTrajectory   the plan's desired trajectory (the mission's desired layout).
+    gains : LeeGains or DFLGains   the controller gains of the plan.
+    uncertainty : UncertainParameters   p_n and δp the true parameters (and initial-state offsets) are drawn from.
+    nominal : QuadrotorParams, DiffDriveParams or None   all nominal parameters (default: the mission's, with p_n).
+    q_n, r_q : (N, n_q) or None   the plan's nominal states and state tubes at the desired samples (n_q = 13 or 3).
     goal_tolerance_m : float   success radius at the goal, m.
     """
 
     mission: object
     desired: DesiredTrajectory
-    gains: LeeGains
+    gains: LeeGains | DFLGains
     uncertainty: UncertainParameters
-    nominal: QuadrotorParams | None = None
+    nominal: QuadrotorParams | DiffDriveParams | None = None
     q_n: np.ndarray | None = None
     r_q: np.ndarray | None = None
     goal_tolerance_m: float = 0.10
 
     def __post_init__(self) -> None:
         nominal = self.nominal or self.mission.params
-        object.__setattr__(self, "nominal", nominal.with_values(self.uncertainty.names, self.uncertainty.nominal))
-        n = len(self.desired)
+        unc = self.uncertainty
+        names = unc.parameter_names
+        object.__setattr__(self, "nominal", nominal.with_values(names, [unc.nominal[unc.names.index(k)] for k in names]))
+        if self.desired.layout.name != self.mission.desired_layout.name:
+            raise ValueError(f"a {self.mission.system} plan tracks {self.mission.desired_layout.name}, got {self.desired.layout.name}")
+        n, n_q = len(self.desired), self.state_layout.size
         for name in ("q_n", "r_q"):
             v = getattr(self, name)
             if v is not None:
                 v = np.asarray(v, dtype=float)
-                if v.shape != (n, QUADROTOR_STATE.size):
-                    raise ValueError(f"{name} must have shape ({n}, {QUADROTOR_STATE.size}) like the desired trajectory, got {v.shape}")
+                if v.shape != (n, n_q):
+                    raise ValueError(f"{name} must have shape ({n}, {n_q}) like the desired trajectory, got {v.shape}")
                 object.__setattr__(self, name, v)
 
-    def simulator(self, config: SimConfig) -> Simulator:
+    @property
+    def system(self) -> str:
+        return self.mission.system
+
+    @property
+    def state_layout(self):
+        return self.mission.state_layout
+
+    @property
+    def goal_record(self) -> int | None:
+        """Where the goal is judged: the end of the run (quadrotor, after the hold), or the last desired sample
+        (the differential drive, which cannot stop)."""
+        return None if self.system == "quadrotor" else -1
+
+    def simulator(self, config: SimConfig):
+        """The system's simulator (:class:`~sim.simulator.Simulator` or :class:`~sim.diff_drive.DiffDriveSimulator`)."""
+        if self.system == "diff_drive":
+            from sim.diff_drive import DiffDriveSimulator
+
+            return DiffDriveSimulator.from_mission(self.mission, self.gains, config, nominal=self.nominal)
         return Simulator.from_mission(self.mission, self.gains, config, nominal=self.nominal)
+
+
+def default_sim_config(system: str) -> SimConfig:
+    """The simulator settings of a Monte Carlo run: RK4 at 500 Hz, controller at 500 Hz, and a 1 s hold at the
+    goal for the quadrotor (none for the differential drive, whose DFL controller cannot stop)."""
+    return SimConfig(hold_s=1.0 if system == "quadrotor" else 0.0)
 
 
 @dataclass(frozen=True)
@@ -91,17 +121,18 @@ class MonteCarloConfig:
 
     Attributes
     ----------
-    sim : SimConfig   simulator settings (default: RK4 500 Hz, controller 500 Hz, 1 s hold at the goal).
+    sim : SimConfig or None   simulator settings (default :func:`default_sim_config`: RK4 500 Hz, controller
+        500 Hz, a 1 s hold at the goal for the quadrotor, none for the differential drive).
     draws : "ellipsoid" (default, §4.1.5.1) or "box".
     chunk_size : int   rollouts per task.
     keep_paths : int   rollouts whose paths are kept for the plot.
-    tube_components : tuple of QUADROTOR_STATE field or component names.
+    tube_components : tuple of field or component names of the state layout (``pos``: x, y, z or x, y).
     tube_reference : "simulated" or "plan".
     tube_floor : float   radii below it are not checked.
     check_collisions : bool
     """
 
-    sim: SimConfig = field(default_factory=lambda: SimConfig(hold_s=1.0))
+    sim: SimConfig | None = None
     draws: str = "ellipsoid"
     chunk_size: int = 50
     keep_paths: int = 100
@@ -118,13 +149,13 @@ class MonteCarloConfig:
 
 
 # ---------------------------------------------------------------------------------------------- a chunk
-def _noise(config: SimConfig, sim: Simulator, desired, seed: int, indices) -> np.ndarray | None:
+def _noise(config: SimConfig, sim, desired, seed: int, indices) -> np.ndarray | None:
     if not config.mocap.noisy:
         return None
     g = sim.grid(desired)
     ticks = g["n_steps"] // g["ctrl_every"] + 1
-    sig = config.mocap.sigmas()
-    return np.stack([np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(i),))).standard_normal((ticks, 12)) * sig
+    sig = sim.noise_sigmas()
+    return np.stack([np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(i),))).standard_normal((ticks, len(sig))) * sig
                      for i in indices])
 
 
@@ -138,9 +169,13 @@ def run_chunk(problem: ValidationProblem, config: MonteCarloConfig, seed: int, s
     sim = problem.simulator(config.sim)
     desired = problem.desired
     noise = _noise(config.sim, sim, desired, seed, range(start, start + len(P)))
-    batch = sim.run(desired, sim.bodies_from_draws(problem.uncertainty.names, P), ring_mass_kg=ring_mass, noise=noise)
+    names = problem.uncertainty.names
+    batch = sim.run(desired, sim.bodies_from_draws(names, P), ring_mass_kg=ring_mass, noise=noise,
+                    x0=sim.initial_states(desired, names, P))
     world = collision_world(problem.mission) if config.check_collisions else None
-    out = evaluate(batch, world, desired.samples[-1, 0:3], problem.goal_tolerance_m)
+    pos = problem.state_layout["pos"]
+    goal_record = -1 if problem.goal_record is None else int(batch.sample_index[problem.goal_record])
+    out = evaluate(batch, world, desired.samples[-1, desired.layout["pos"]], problem.goal_tolerance_m, goal_record)
     res = dict(
         outcome=out.outcome, collided=out.collided, obstacle=out.obstacle, saturated=out.saturated,
         n_saturated=batch.n_saturated, rings_caught=out.rings_caught, ring_miss_m=batch.ring_miss_m,
@@ -148,7 +183,7 @@ def run_chunk(problem: ValidationProblem, config: MonteCarloConfig, seed: int, s
         u_min_commanded=batch.u_min_commanded,
     )
     if reference is not None and problem.r_q is not None:
-        comps = QUADROTOR_STATE.indices(config.tube_components)
+        comps = problem.state_layout.indices(config.tube_components)
         dev = np.abs(batch.q_samples[..., comps] - reference[None, :, comps])  # (B, N, n_c)
         dev = np.where(np.isfinite(dev), dev, np.inf)
         r = problem.r_q[:, comps]
@@ -157,7 +192,7 @@ def run_chunk(problem: ValidationProblem, config: MonteCarloConfig, seed: int, s
         res["worst_tube_ratio"] = ratio.max(axis=(1, 2))
         res["deviation_max"] = dev.max(axis=0)
     keep = max(0, min(len(P), config.keep_paths - start))
-    res["paths"] = batch.q[:keep, :, 0:3].copy()
+    res["paths"] = batch.q[:keep, :, pos].copy()
     res["path_time_s"] = batch.time_s
     return res
 
@@ -219,6 +254,8 @@ def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int =
     if rollouts < 1:
         raise ValueError("rollouts must be >= 1")
     config = config or MonteCarloConfig()
+    if config.sim is None:
+        config = replace(config, sim=default_sim_config(problem.system))
     import os
 
     workers = int(workers or os.cpu_count() or 1)
@@ -283,7 +320,7 @@ def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, sc
         }
     tube = None
     dev_max = np.zeros((len(problem.desired), 0))
-    comps = QUADROTOR_STATE.indices(config.tube_components)
+    comps = problem.state_layout.indices(config.tube_components)
     if problem.r_q is not None:
         worst = _cat(parts, "worst_tube_ratio")
         s["tube_coverage"] = _rate(worst <= 1.0)
@@ -307,6 +344,7 @@ def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, sc
     s["u_commanded_range"] = [float(_cat(parts, "u_min_commanded").min()), float(_cat(parts, "u_max_commanded").max())]
     c = config.sim
     s["mission"] = problem.mission.name
+    s["system"] = problem.system
     s["duration_s"] = float(len(problem.desired) * problem.desired.dt_s)
     s["uncertainty"] = dict(zip(problem.uncertainty.names, problem.uncertainty.delta.tolist()))
     s["draws"] = config.draws
@@ -323,9 +361,10 @@ def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, sc
     s["workers"] = workers
     paths = np.concatenate([p["paths"] for p in parts]) if parts else np.zeros((0, 0, 3))
     d = problem.desired
+    pos = problem.state_layout["pos"]
     return ValidationReport(
-        summary=s, time_s=d.time_s, desired_pos=d.samples[:, 0:3], nominal_pos=nom.q_samples[0, :, 0:3],
+        summary=s, time_s=d.time_s, desired_pos=d.samples[:, d.layout["pos"]], nominal_pos=nom.q_samples[0, :, pos],
         paths=paths, path_time_s=parts[0]["path_time_s"], path_success=success[: len(paths)], deviation_max=dev_max,
-        tube=tube, tube_components=tuple(QUADROTOR_STATE.components[i] for i in comps),
+        tube=tube, tube_components=tuple(problem.state_layout.components[i] for i in comps),
         per_rollout={"outcome": outcome, "success": success, "goal_error_m": goal_err, "worst_tube_ratio": worst, "ring_miss_m": miss},
     )

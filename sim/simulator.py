@@ -1,7 +1,7 @@
 """The SIL quadrotor simulator: batched closed-loop rollouts with the true (drawn) parameters.
 
 >>> from flightsamp.examples import quadrotor_figure_eight
->>> from flightsamp.dynamics.params import QuadrotorParams
+>>> from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, QuadrotorParams
 >>> sim = Simulator(QuadrotorParams())
 >>> res = sim.run(quadrotor_figure_eight(20), sim.bodies_from_params([QuadrotorParams()]))
 >>> res.q.shape[0], bool(res.saturated[0])
@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.control.lee import LeeGains
-from flightsamp.dynamics.params import QuadrotorParams
+from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, QuadrotorParams
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
-from flightsamp.sensitivity.closed_loop import quadrotor_state_from_desired
+from flightsamp.sensitivity.closed_loop import quadrotor_lee, quadrotor_state_from_desired
 from flightsamp.trajectory import DesiredTrajectory
 from sim import kernels
 from sim.rigid_body import BODY_SIZE, body_vector
@@ -101,6 +101,34 @@ class SimConfig:
             raise ValueError("a mocap model needs a controller at its own rate (controller_rate_hz)")
 
 
+def initial_states_with_offsets(closed_loop, q0: np.ndarray, names, P) -> np.ndarray:
+    """(B, n_q) copies of q0, each moved by the initial-state offsets among ``names`` (values: rows of P)."""
+    P = np.atleast_2d(np.asarray(P, dtype=float))
+    cols = [i for i, n in enumerate(names) if n in INITIAL_OFFSET_NAMES]
+    X0 = np.broadcast_to(np.asarray(q0, dtype=float), (len(P), len(q0))).copy()
+    if cols:
+        off = [names[i] for i in cols]
+        for b in range(len(P)):
+            X0[b] = closed_loop.apply_offsets(q0, off, P[b, cols])
+    return X0
+
+
+def run_grid(config: SimConfig, desired: DesiredTrajectory) -> dict:
+    """Step counts of a run of ``desired`` under ``config``: steps per desired sample ``S``, step ``h`` (s),
+    ``n_steps`` (the samples, then ``hold_s``), controller period ``ctrl_every`` (steps; 0: every stage),
+    record period ``rec_every`` (steps) and mocap ``latency`` (steps)."""
+    c = config
+    S = _ratio(c.rate_hz * desired.dt_s, 1.0, "rate_hz * dt_s (steps per desired sample)")
+    h = desired.dt_s / S
+    n_steps = len(desired) * S + int(round(c.hold_s / h))
+    ctrl = 0 if c.controller_rate_hz is None else _ratio(c.rate_hz, c.controller_rate_hz, "rate_hz / controller_rate_hz")
+    rec_rate = max(c.record_rate_hz or 0.0, 1.0 / desired.dt_s)
+    rec = _ratio(c.rate_hz, rec_rate, "rate_hz / record_rate_hz")
+    if S % rec:
+        raise ValueError(f"the record period ({rec} steps) must divide the steps per desired sample ({S})")
+    return dict(S=S, h=h, n_steps=n_steps, ctrl_every=ctrl, rec_every=rec, latency=int(round(c.mocap.latency_s / h)))
+
+
 def _ratio(a: float, b: float, what: str) -> int:
     r = a / b
     n = int(round(r))
@@ -125,7 +153,9 @@ class RolloutBatch:
     diverged : (B,) bool     the state left the finite range.
     ring_caught_s : (B, R)   time each ring was caught, s (NaN: not caught).
     ring_miss_m : (B, R)     smallest distance of the perch tip to a ring's centre when crossing its plane, m (inf: never).
-    bodies_final : (B, 14)   the bodies at the end (caught rings included), :data:`~sim.rigid_body.BODY_FIELDS`.
+    bodies_final : (B, 14)   the bodies at the end (caught rings included), :data:`~sim.rigid_body.BODY_FIELDS`
+        (the differential drive: (B, 2) [r, d]).
+    xi : (B, T, 3) or None   controller states at the record times (the differential drive's DFL ξ; None for Lee).
     """
 
     time_s: np.ndarray
@@ -140,6 +170,7 @@ class RolloutBatch:
     ring_caught_s: np.ndarray
     ring_miss_m: np.ndarray
     bodies_final: np.ndarray
+    xi: np.ndarray | None = None
 
     @property
     def saturated(self) -> np.ndarray:
@@ -195,9 +226,17 @@ class Simulator:
         return np.stack([body_vector(p) for p in params])
 
     def bodies_from_draws(self, names, P) -> np.ndarray:
-        """Body vectors (B, 14) with the uncertain parameters ``names`` set to the rows of ``P`` (B, n_p)."""
+        """Body vectors (B, 14) with the uncertain parameters ``names`` set to the rows of ``P`` (B, n_p);
+        initial-state offsets among ``names`` are left to :meth:`initial_states`."""
         P = np.atleast_2d(np.asarray(P, dtype=float))
-        return np.stack([body_vector(self.nominal.with_values(names, p)) for p in P])
+        cols = [i for i, n in enumerate(names) if n not in INITIAL_OFFSET_NAMES]
+        names = [names[i] for i in cols]
+        return np.stack([body_vector(self.nominal.with_values(names, p[cols])) for p in P])
+
+    def initial_states(self, desired: DesiredTrajectory, names, P) -> np.ndarray:
+        """Initial states (B, 13): :meth:`initial_state` moved by the initial-state offsets among ``names``
+        (``x0 … wz0``, as :meth:`ClosedLoop.apply_offsets <flightsamp.sensitivity.closed_loop.ClosedLoop.apply_offsets>`)."""
+        return initial_states_with_offsets(quadrotor_lee(), self.initial_state(desired), names, P)
 
     def initial_state(self, desired: DesiredTrajectory) -> np.ndarray:
         """The state on the first desired sample (as the core engine's S₀): hover-consistent attitude, ω = 0."""
@@ -205,16 +244,11 @@ class Simulator:
 
     def grid(self, desired: DesiredTrajectory) -> dict:
         """Step counts of a run: steps per sample S, steps, controller and record periods (in steps)."""
-        c = self.config
-        S = _ratio(c.rate_hz * desired.dt_s, 1.0, "rate_hz * dt_s (steps per desired sample)")
-        h = desired.dt_s / S
-        n_steps = len(desired) * S + int(round(c.hold_s / h))
-        ctrl = 0 if c.controller_rate_hz is None else _ratio(c.rate_hz, c.controller_rate_hz, "rate_hz / controller_rate_hz")
-        rec_rate = max(c.record_rate_hz or 0.0, 1.0 / desired.dt_s)
-        rec = _ratio(c.rate_hz, rec_rate, "rate_hz / record_rate_hz")
-        if S % rec:
-            raise ValueError(f"the record period ({rec} steps) must divide the steps per desired sample ({S})")
-        return dict(S=S, h=h, n_steps=n_steps, ctrl_every=ctrl, rec_every=rec, latency=int(round(c.mocap.latency_s / h)))
+        return run_grid(self.config, desired)
+
+    def noise_sigmas(self) -> np.ndarray:
+        """Standard deviations of the mocap noise channels (12: position, velocity, attitude, ω)."""
+        return self.config.mocap.sigmas()
 
     # ------------------------------------------------------------------ run
     def run(self, desired: DesiredTrajectory, bodies: np.ndarray, *, ring_mass_kg=None, x0=None,

@@ -9,7 +9,11 @@ A rollout **succeeds** when, along the whole simulated path (the recorded states
    the simulator clips the command);
 4. every ring of the mission is caught (the perch tip crosses the ring plane within its inner radius);
 5. the goal is reached: at the end of the run (the trajectory plus the hold time) the position is within
-   ``goal_tolerance_m`` of the last desired position.
+   ``goal_tolerance_m`` of the last desired position. The differential drive has no hold (its DFL controller
+   is singular at rest): its position at the last desired sample's time is compared with that sample.
+
+The differential drive is checked the same way, with its collision shape standing on z = 0 and yawed by θ
+(rule 4 does not apply: it catches no rings).
 
 The first failing check in that order is the rollout's :class:`Outcome`.
 """
@@ -22,8 +26,6 @@ import pickle
 from dataclasses import dataclass
 
 import numpy as np
-
-from flightsamp.worlds.geometry import quat_to_matrix
 
 
 class Outcome(enum.Enum):
@@ -79,20 +81,27 @@ def collision_world(mission):
 
 
 def first_collision(world, q: np.ndarray, time_s: np.ndarray):
-    """(time s, obstacle name) of the first recorded state (T, 13) whose robot pose touches an obstacle, or None."""
+    """(time s, obstacle name) of the first recorded state whose robot pose touches an obstacle, or None.
+
+    ``q``: (T, 13) QUADROTOR_STATE, or (T, 3) [x, y, θ] for a planar (diff-drive) world (the robot on z = 0,
+    yawed by θ)."""
     ok = np.all(np.isfinite(q), axis=1)
     q = q[ok]
     if len(q) == 0:
         return None
-    hits, _ = world.collide(q[:, 0:3], quat_to_matrix(q[:, 6:10]), None, first_only=True)
+    pos, R = world.poses(q)
+    hits, _ = world.collide(pos, R, None, first_only=True)
     if not hits:
         return None
     i, _, obstacle = hits[0]
     return float(time_s[ok][i]), obstacle
 
 
-def evaluate(batch, world, goal_pos_m, goal_tolerance_m: float) -> Outcomes:
-    """Verdicts of a :class:`~sim.simulator.RolloutBatch` (``world`` None: no collision check)."""
+def evaluate(batch, world, goal_pos_m, goal_tolerance_m: float, goal_record: int = -1) -> Outcomes:
+    """Verdicts of a :class:`~sim.simulator.RolloutBatch` (``world`` None: no collision check).
+
+    The goal error is the distance of the position at record ``goal_record`` (default: the end of the run) to
+    ``goal_pos_m`` (3 coordinates for the quadrotor, 2 for the differential drive)."""
     B = batch.q.shape[0]
     collided = np.zeros(B, dtype=bool)
     collision_s = np.full(B, np.nan)
@@ -103,8 +112,9 @@ def evaluate(batch, world, goal_pos_m, goal_tolerance_m: float) -> Outcomes:
             if hit is not None:
                 collided[b], collision_s[b], obstacle[b] = True, hit[0], hit[1]
     rings_caught = np.isfinite(batch.ring_caught_s)
-    final = batch.q[:, -1, 0:3]
-    goal_error = np.linalg.norm(final - np.asarray(goal_pos_m, dtype=float), axis=1)
+    goal_pos_m = np.asarray(goal_pos_m, dtype=float)
+    final = batch.q[:, goal_record, 0 : len(goal_pos_m)]
+    goal_error = np.linalg.norm(final - goal_pos_m, axis=1)
     goal_error = np.where(np.isfinite(goal_error), goal_error, np.inf)
     code = np.full(B, OUTCOME_CODES.index(Outcome.SUCCESS))
     checks = (
