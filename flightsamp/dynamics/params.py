@@ -5,6 +5,12 @@ Sources
 - Quadrotor nominal values: thesis §5.2.3 / §6.2.1 (m = 1.113 kg, J = (0.015, 0.015, 0.007) kg m²);
   arm length l = 0.23 m, k_f = 5.9e-4 N/(rad/s)², yaw drag k_f·k_τ = 1e-5 N m/(rad/s)²,
   g = 9.81 m/s² from the thesis's code (swasiela/CAMP_code, ``quadrotor_model_CoM.py``, ``p_aux``).
+- Units of u and k_f: the thesis labels u = ω² in (rad/s)² (§3.2.2.1, Table 5.1) and we keep that label
+  in names and docs. Numerically, hover needs u = m g / (4 k_f) ≈ 4 630, i.e. ω ≈ 68 per second: a
+  plausible rotor speed for this 1.1 kg frame only in rev/s. The LAAS Genom3 logs of the thesis's flights
+  (``data/camp-flights``, ``rotorcraft`` motor commands) hover at 69.3 Hz, u = 4 807 Hz² (window/RRTstar
+  Traj_0, median), matching our u; so k_f = 5.9e-4 is N/Hz² and u_max = 10 000 is (100 Hz)². Everything in flightsamp is consistent
+  with that reading (calibration compares logged Hz² with u directly); only the label follows the thesis.
 - Differential drive: thesis §4.1.5.1 (r = 0.1 m, d = 0.4 m, δp = 3 %).
 - δp presets: Chapter 6 (§6.2.1) and Chapter 4 (§4.1.5.2, §4.2.3).
 """
