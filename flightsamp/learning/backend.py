@@ -77,11 +77,19 @@ def _diff(a, b, path="") -> list[str]:
 
 
 class LearnedTubeBackend:
-    """A trained tube model ready for inference (torch, at most ``threads`` threads, no gradients)."""
+    """A trained tube model ready for inference, no gradients.
 
-    def __init__(self, checkpoint: Checkpoint, path: Path | None = None, threads: int = 1):
+    ``engine``: ``"numpy"`` (default) runs :class:`~flightsamp.learning.inference.NumpyTubeNet` — the same function
+    on exported weights, compiled recurrence, ≈ 10× faster than torch at this size and equal to it within torch's
+    own float32 rounding —; ``"torch"`` runs the ``TubeNet`` (at most ``threads`` threads).
+    """
+
+    def __init__(self, checkpoint: Checkpoint, path: Path | None = None, threads: int = 1, engine: str = "numpy"):
+        if engine not in ("numpy", "torch"):
+            raise ValueError(f"engine must be 'numpy' or 'torch', got {engine!r}")
         self.checkpoint = checkpoint
         self.model = checkpoint.model.eval()
+        self.engine = engine
         self.scaling: Scaling = checkpoint.scaling
         self.path = Path(path) if path is not None else None
         self.dt_s = checkpoint.dt_s
@@ -92,17 +100,25 @@ class LearnedTubeBackend:
 
         cols = np.concatenate([np.arange(s.start, s.stop) for s in feature_slices(self.scaling.system)])
         self._cols = torch.from_numpy(cols)
+        self._cols_np = cols
+        self._in_bound_np = np.asarray(self.scaling.in_bound, dtype=np.float32)
         self._mean = self.scaling.out_mean
         self._std = self.scaling.out_std
+        self.fast = None
+        if engine == "numpy":
+            from flightsamp.learning.inference import NumpyTubeNet
+
+            self.fast = NumpyTubeNet(self.model, blas="torch")  # MKL's products through torch (one thread): 3x OpenBLAS here
 
     # ------------------------------------------------------------------ loading
     @classmethod
-    def load(cls, path=None, *, closed_loop=None, dt_s: float | None = None, threads: int = 1) -> LearnedTubeBackend:
+    def load(cls, path=None, *, closed_loop=None, dt_s: float | None = None, threads: int = 1,
+             engine: str = "numpy") -> LearnedTubeBackend:
         """Load ``path`` (default :data:`SHIPPED_MODEL`); with ``closed_loop``/``dt_s``, check they are the model's."""
         path = Path(path) if path is not None else SHIPPED_MODEL
         if not path.exists():
             raise FileNotFoundError(f"no tube model at {path}")
-        b = cls(Checkpoint.load(path), path, threads)
+        b = cls(Checkpoint.load(path), path, threads, engine)
         if closed_loop is not None or dt_s is not None:
             b.check_compatible(closed_loop, dt_s)
         return b
@@ -143,6 +159,12 @@ class LearnedTubeBackend:
     def predict(self, desired, h0: np.ndarray | None = None) -> LearnedTubes:
         """Tubes and inputs along ``desired`` (DesiredTrajectory or samples (N, n_d)) from hidden state ``h0``."""
         smp = self._samples(desired)
+        if self.fast is not None:
+            x = np.asarray(smp[:, self._cols_np], dtype=np.float32) / self._in_bound_np
+            h = None if h0 is None or self.state_size == 0 else np.asarray(h0, dtype=np.float32).reshape(-1)
+            y, hf = self.fast(x, h)
+            r_q, r_u, u = self._unscale(y)
+            return LearnedTubes(r_q, r_u, u, np.array(hf, dtype=np.float32))
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(smp, dtype=np.float32))[:, self._cols].div_(self._in_bound)
             h = None if h0 is None or self.state_size == 0 else torch.from_numpy(np.asarray(h0, dtype=np.float32)).reshape(1, -1)
@@ -159,6 +181,15 @@ class LearnedTubeBackend:
         for i, s in enumerate(smps):
             groups.setdefault(len(s), []).append(i)
         for idx in groups.values():
+            if self.fast is not None:
+                x = np.stack([smps[i] for i in idx])[:, :, self._cols_np].astype(np.float32) / self._in_bound_np
+                h = np.stack([np.zeros(self.state_size, np.float32) if h0[i] is None else np.asarray(h0[i], np.float32).reshape(-1)
+                              for i in idx]) if self.state_size else None
+                y, hf = self.fast(x, h)
+                r_q, r_u, u = self._unscale(y)
+                for j, i in enumerate(idx):
+                    out[i] = LearnedTubes(r_q[j], r_u[j], u[j], np.array(hf[j], dtype=np.float32))
+                continue
             with torch.inference_mode():
                 x = torch.from_numpy(np.stack([smps[i] for i in idx]).astype(np.float32))[:, :, self._cols].div_(self._in_bound)
                 if self.state_size:

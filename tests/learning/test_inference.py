@@ -1,0 +1,95 @@
+"""The NumPy/numba inference path computes the torch model's function (≤ 1e-5), for every kind, single and batched."""
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from flightsamp.learning.backend import LearnedTubeBackend
+from flightsamp.learning.dataset import DatasetConfig, generate_split
+from flightsamp.learning.inference import NumpyTubeNet, _exp
+from flightsamp.learning.models import TubeNet
+from flightsamp.trajectory import DesiredTrajectory
+
+TOL = 1e-5  # on standard-scaled outputs and hidden states (torch's own float32 error vs float64 is ≈ 1e-5 here)
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return LearnedTubeBackend.load(engine="torch")
+
+
+@pytest.fixture(scope="module")
+def scaled_inputs(shipped):
+    ds = generate_split(DatasetConfig(), "test", 6, seed=31)
+    return shipped.scaling.inputs(ds.desired)  # (6, 300, 7) float32, what the network sees
+
+
+def _torch(model, x, h0):
+    with torch.inference_mode():
+        y, h = model(torch.from_numpy(x), None if h0 is None else torch.from_numpy(h0))
+    return y.numpy(), h.numpy()
+
+
+def test_exponential_is_accurate_where_the_activations_use_it():
+    y = np.linspace(-30.0, 30.0, 20001)
+    got = np.array([_exp(v) for v in y])
+    np.testing.assert_allclose(got, np.exp(y), rtol=1e-9)
+
+
+@pytest.mark.parametrize("blas", ["numpy", "torch"])
+def test_shipped_gru_equals_torch_single_batched_and_chained(shipped, scaled_inputs, blas):
+    f = NumpyTubeNet(shipped.model, blas=blas)
+    x = scaled_inputs
+    y_t, h_t = _torch(shipped.model, x, None)
+    y, h = f(x)
+    assert y.shape == y_t.shape and h.shape == h_t.shape
+    np.testing.assert_allclose(y, y_t, atol=TOL)
+    np.testing.assert_allclose(h, h_t, atol=TOL)
+    # one trajectory at a time, chained over tree edges of several lengths from the previous edge's h_F
+    hh = None
+    parts = []
+    for a, b in ((0, 1), (1, 40), (40, 137), (137, 300)):
+        yy, hh = f(x[2, a:b], hh)
+        parts.append(yy)
+    np.testing.assert_allclose(np.concatenate(parts), y_t[2], atol=TOL)
+    np.testing.assert_allclose(hh, h_t[2], atol=TOL)
+    # and torch's own float32 rounding is of the same size: both are within 2e-5 of the float64 model
+    y64, _ = _torch(copy.deepcopy(shipped.model).double(), x.astype(np.float64), None)
+    assert np.abs(y - y64).max() <= 2e-5 and np.abs(y_t - y64).max() <= 2e-5
+
+
+@pytest.mark.parametrize("kind", ["gru", "lstm", "rnn", "mlp"])
+def test_every_kind_equals_torch_from_nonzero_hidden_states(kind, scaled_inputs):
+    torch.manual_seed(3)
+    m = TubeNet(kind, 7, 11, 32).eval()
+    rng = np.random.default_rng(5)
+    x = scaled_inputs[:, :120]
+    h0 = rng.normal(0.0, 0.5, (len(x), m.state_size)).astype(np.float32) if m.state_size else None
+    y_t, h_t = _torch(m, x, h0)
+    f = NumpyTubeNet(m)
+    h0_before = None if h0 is None else h0.copy()
+    y, h = f(x, h0)
+    np.testing.assert_allclose(y, y_t, atol=TOL)
+    np.testing.assert_allclose(h, h_t, atol=TOL)
+    y1, h1 = f(x[4], None if h0 is None else h0[4])
+    np.testing.assert_allclose(y1, y_t[4], atol=TOL)
+    np.testing.assert_allclose(h1, h_t[4], atol=TOL)
+    if h0 is not None:
+        assert np.array_equal(h0, h0_before)  # the caller's hidden states are not updated in place
+
+
+def test_backend_engines_agree_in_physical_units(shipped, scaled_inputs):
+    fast = LearnedTubeBackend.load()
+    assert fast.engine == "numpy" and shipped.engine == "torch"
+    ds = generate_split(DatasetConfig(), "test", 3, seed=32)
+    trajs = [DesiredTrajectory(d.astype(np.float64)[:n], 0.05) for d, n in zip(ds.desired, (100, 200, 300))]
+    sc = shipped.scaling
+    std = {"r_q": sc.out_std[: sc.n_pos], "r_u": sc.out_std[sc.n_pos : sc.n_pos + sc.n_u], "u": sc.out_std[sc.n_pos + sc.n_u :]}
+    for a, b in zip(fast.predict_batch(trajs), [shipped.predict(t) for t in trajs]):
+        for k in ("r_q", "r_u", "u"):
+            np.testing.assert_allclose(getattr(a, k), getattr(b, k), atol=TOL * std[k].max())
+        np.testing.assert_allclose(a.final, b.final, atol=TOL)
+    with pytest.raises(ValueError, match="engine"):
+        LearnedTubeBackend.load(engine="jax")
