@@ -27,10 +27,21 @@ class QueuedLog:
     def write(self, topic: str, message, log_time_ns: int | None = None) -> None:
         self._q.append((topic, message, time.time_ns() if log_time_ns is None else int(log_time_ns)))
 
+    #: messages per ``write_batch`` call: encoded outside the writer's lock, added under one acquisition; small enough
+    #: that a backlog is written in pieces that stay in the CPU caches
+    batch_size = 512
+
     def _drain(self) -> None:
-        while self._q:
-            topic, message, t = self._q.popleft()
-            self.writer.write(topic, message, t)
+        q = self._q
+        write_batch = getattr(self.writer, "write_batch", None)
+        while q:
+            if write_batch is None:
+                topic, message, t = q.popleft()
+                self.writer.write(topic, message, t)
+                continue
+            pop = q.popleft
+            batch = [pop() for _ in range(min(len(q), self.batch_size))]
+            write_batch(batch)
 
     def _run(self) -> None:
         while not self._stop.wait(self.period_s):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import struct
 import threading
 import time
 from collections.abc import Iterable, Iterator
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import orjson
 
 from flightsamp.logs.schemas import (
     JSON_SCHEMAS,
@@ -36,6 +38,12 @@ from flightsamp.logs.schemas import (
 )
 
 log = logging.getLogger(__name__)
+
+_orjson_dumps = orjson.dumps
+_ORJSON_NUMPY = orjson.OPT_SERIALIZE_NUMPY
+#: MCAP Message record header: opcode 0x05, record length, channel id, sequence, log time, publish time (all LE).
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+_MESSAGE_OPCODE = 0x05
 
 
 class LogError(ValueError):
@@ -58,10 +66,15 @@ def _sanitize(obj):
 
 
 def encode_json(obj) -> bytes:
-    """Compact JSON bytes; NaN and inf become null, numpy arrays lists."""
+    """Compact JSON bytes; NaN and inf become null, numpy arrays and scalars numbers.
+
+    orjson (C, 10-15x the standard library on our messages, NaN → null natively) does the live path; what it
+    refuses (non-contiguous arrays, non-string keys, integers beyond 64 bits) goes through :func:`_sanitize` and
+    the standard library.
+    """
     try:
-        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
-    except (ValueError, TypeError):
+        return _orjson_dumps(obj, option=_ORJSON_NUMPY)
+    except TypeError:
         return json.dumps(_sanitize(obj), separators=(",", ":"), allow_nan=False).encode()
 
 
@@ -123,6 +136,145 @@ def transform_message(t_ns: int, pos, quat_wxyz, parent: str = "world", child: s
     return m
 
 
+def _varint(v: int) -> bytes:
+    v &= (1 << 64) - 1   # int64 two's complement, as protobuf encodes negative numbers
+    out = bytearray()
+    while v > 0x7F:
+        out.append((v & 0x7F) | 0x80)
+        v >>= 7
+    out.append(v)
+    return bytes(out)
+
+
+#: foxglove.PoseInFrame field 3 (Pose): position (Vector3 x y z: fields 1-3) and orientation (Quaternion x y z w: 1-4),
+#: every double written (tag, value), lengths 27 and 36; one pack per message.
+_POSE_FIELD = struct.Struct("<BBBBBdBdBdBBBdBdBdBd")
+_FRAME_FIELDS: dict[str, bytes] = {}
+_SECONDS_FIELD: dict[int, bytes] = {}
+
+
+def pose_bytes(t_ns: int, pos, quat_wxyz, frame_id: str = "world") -> bytes:
+    """``pose_message(t_ns, pos, quat_wxyz, frame_id).SerializeToString()`` without building the message (the live path).
+
+    The protobuf wire format of ``foxglove.PoseInFrame``, written directly: 7-10x faster than the generated class. Every
+    double is written even when 0 (the generated serialiser omits zeros; both decode to the same message).
+    """
+    prefix = _FRAME_FIELDS.get(frame_id)
+    if prefix is None:
+        b = frame_id.encode()
+        prefix = _FRAME_FIELDS[frame_id] = (b"\x12" + _varint(len(b)) + b) if b else b""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    if type(pos) is np.ndarray:
+        pos = pos.tolist()
+    if type(quat_wxyz) is np.ndarray:
+        quat_wxyz = quat_wxyz.tolist()
+    sec_field = _SECONDS_FIELD.get(sec)
+    if sec_field is None:
+        if len(_SECONDS_FIELD) > 64:
+            _SECONDS_FIELD.clear()
+        sec_field = _SECONDS_FIELD[sec] = b"\x08" + _varint(sec) if sec else b""
+    ts = sec_field + (b"\x10" + _varint(nsec) if nsec >= 0x80 else b"\x10" + bytes((nsec,)) if nsec else b"")
+    w, x, y, z = quat_wxyz
+    return b"".join((b"\x0a", _varint(len(ts)), ts, prefix,
+                     _POSE_FIELD.pack(0x1A, 67, 0x0A, 27, 0x09, pos[0], 0x11, pos[1], 0x19, pos[2],
+                                      0x12, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
+
+
+class PoseSample:
+    """A pose for a ``foxglove.PoseInFrame`` topic, encoded (:func:`pose_bytes`) only when the log writes it: what a
+    live thread queues instead of building the protobuf message. ``t_ns`` stamp (ns), ``pos`` (3, m), ``quat``
+    (4, scalar-first)."""
+
+    __slots__ = ("t_ns", "pos", "quat", "frame_id")
+
+    def __init__(self, t_ns: int, pos, quat_wxyz, frame_id: str = "world"):
+        self.t_ns, self.pos, self.quat, self.frame_id = int(t_ns), pos, quat_wxyz, frame_id
+
+    def SerializeToString(self) -> bytes:  # noqa: N802 (the protobuf method name LogWriter.encode calls)
+        return pose_bytes(self.t_ns, self.pos, self.quat, self.frame_id)
+
+
+_BATCH_WRITER = None
+
+
+def _batch_writer_class():
+    """mcap's ``Writer`` with :meth:`add_messages`: message records packed straight into the open chunk.
+
+    ``Writer.add_message`` builds a record object and writes it field by field (≈ 4 µs a message in CPython, more than
+    the JSON encoding with orjson); here one ``struct.pack`` writes the record header. The chunk builder, its message
+    indexes and the statistics are mcap's own (mcap is pinned in pyproject.toml): chunks, indexes and the summary are
+    written by mcap as before. Without the attributes of that version it falls back to ``add_message``.
+    """
+    global _BATCH_WRITER
+    if _BATCH_WRITER is not None:
+        return _BATCH_WRITER
+    from mcap.opcode import Opcode
+    from mcap.records import MessageIndex
+    from mcap.writer import Writer
+
+    class PackedMessageIndex(MessageIndex):
+        """mcap's MessageIndex written with one pack of its (log time, offset) pairs (mcap writes them 8 bytes at a time)."""
+
+        def write(self, stream) -> None:
+            stream.start_record(Opcode.MESSAGE_INDEX)
+            stream.write2(self.channel_id)
+            stream.write4(len(self.records) * 16)
+            stream.write(np.array(self.records, dtype="<u8").tobytes())
+            stream.finish_record()
+
+    class BatchWriter(Writer):
+        def add_messages(self, batch) -> None:
+            """Add ``(channel_id, log_time_ns, data)`` messages in order (publish time = log time, sequence 0)."""
+            try:
+                cb = self._Writer__chunk_builder
+                st = self._Writer__statistics
+                limit = self._Writer__chunk_size
+                buf = cb.record_writer._buffer
+            except AttributeError:
+                cb = None
+            if cb is None:
+                for cid, t, data in batch:
+                    self.add_message(cid, t, data, t)
+                return
+            pack, indices, counts = _MESSAGE_HEADER.pack, cb.message_indices, st.channel_message_counts
+            write, tell = buf.write, buf.tell
+            n, lo, hi = cb.num_messages, cb.message_start_time, cb.message_end_time
+            total, slo, shi = st.message_count, st.message_start_time, st.message_end_time
+            for cid, t, data in batch:
+                mi = indices.get(cid)
+                if mi is None:
+                    mi = indices[cid] = PackedMessageIndex(channel_id=cid, records=[])
+                mi.records.append((t, tell()))
+                write(pack(_MESSAGE_OPCODE, 22 + len(data), cid, 0, t, t))
+                write(data)
+                counts[cid] += 1
+                if n == 0:
+                    lo = hi = t
+                elif t < lo:
+                    lo = t
+                elif t > hi:
+                    hi = t
+                n += 1
+                if total == 0:
+                    slo = shi = t
+                elif t < slo:
+                    slo = t
+                elif t > shi:
+                    shi = t
+                total += 1
+                if tell() > limit:
+                    cb.num_messages, cb.message_start_time, cb.message_end_time = n, lo, hi
+                    self._Writer__maybe_finalize_chunk()          # compresses, writes chunk and indexes, resets
+                    buf = cb.record_writer._buffer
+                    write, tell = buf.write, buf.tell
+                    n, lo, hi = cb.num_messages, cb.message_start_time, cb.message_end_time
+            cb.num_messages, cb.message_start_time, cb.message_end_time = n, lo, hi
+            st.message_count, st.message_start_time, st.message_end_time = total, slo, shi
+
+    _BATCH_WRITER = BatchWriter
+    return BatchWriter
+
+
 # ------------------------------------------------------------------------------------------- writing
 class LogWriter:
     """Crash-safe MCAP writer of the flightsamp layout.
@@ -141,14 +293,14 @@ class LogWriter:
 
     def __init__(self, path, *, source: str = "", metadata: dict | None = None, t0_ns: int | None = None, clock: str = "unix",
                  flush_period_s: float = 0.25, chunk_size: int = 1 << 20, compression: str = "zstd"):
-        from mcap.writer import CompressionType, Writer
+        from mcap.writer import CompressionType
 
         import flightsamp
 
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
         self.path = Path(path)
         self._file = open(self.path, "wb")
-        self._w = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        self._w = _batch_writer_class()(self._file, chunk_size=chunk_size, compression=comp)
         self._w.start(profile="", library=f"flightsamp {flightsamp.__version__}")
         meta = {
             "layout_version": str(LAYOUT_VERSION),
@@ -206,11 +358,21 @@ class LogWriter:
         return cid
 
     # -------------------------------------------------------------- messages
+    @staticmethod
+    def encode(message) -> bytes:
+        """The bytes of a message: a dict (or list) as JSON, a protobuf message serialised, bytes as they are."""
+        if isinstance(message, dict):
+            return encode_json(message)
+        if isinstance(message, bytes):
+            return message
+        if hasattr(message, "SerializeToString"):
+            return message.SerializeToString()
+        return encode_json(message)
+
     def write(self, topic: str, message, log_time_ns: int | None = None) -> None:
-        """Write one message: a dict (JSON topics) or a protobuf message (Foxglove topics)."""
+        """Write one message: a dict (JSON topics), a protobuf message (Foxglove topics) or its encoded bytes."""
         t = time.time_ns() if log_time_ns is None else int(log_time_ns)
-        data = message.SerializeToString() if hasattr(message, "SerializeToString") else encode_json(message)
-        self.write_bytes(topic, data, t)
+        self.write_bytes(topic, self.encode(message), t)
 
     def write_bytes(self, topic: str, data: bytes, log_time_ns: int) -> None:
         cid = self._channels.get(topic)
@@ -219,23 +381,42 @@ class LogWriter:
         with self._lock:
             if self._closed:
                 raise ValueError("log is closed")
-            self._w.add_message(cid, log_time_ns, data, log_time_ns)
+            self._w.add_messages(((cid, log_time_ns, data),))
             self._dirty = True
             self.messages_written += 1
+
+    def write_batch(self, items) -> int:
+        """Write ``(topic, message, log_time_ns)`` items in order (messages as :meth:`write` takes them), encoded
+        outside the lock and added under one acquisition; returns the count."""
+        batch = []
+        append, channels, encode, dumps, opt = batch.append, self._channels, self.encode, _orjson_dumps, _ORJSON_NUMPY
+        for topic, message, t in items:
+            cid = channels.get(topic) or self.channel(topic)     # channel ids start at 1
+            if type(message) is dict:
+                try:
+                    data = dumps(message, option=opt)
+                except TypeError:
+                    data = encode_json(message)
+            else:
+                data = encode(message)
+            append((cid, t, data))
+        self._add(batch)
+        return len(batch)
+
+    def _add(self, batch: list) -> None:
+        if not batch:
+            return
+        with self._lock:
+            if self._closed:
+                raise ValueError("log is closed")
+            self._w.add_messages(batch)
+            self._dirty = True
+            self.messages_written += len(batch)
 
     def write_many(self, items: Iterable[tuple[str, int, bytes]], batch: int = 2048) -> int:
         """Write pre-encoded ``(topic, log_time_ns, data)`` items in order; returns the count."""
         n = 0
         pending: list[tuple[int, int, bytes]] = []
-
-        def drain():
-            with self._lock:
-                for cid, t, d in pending:
-                    self._w.add_message(cid, t, d, t)
-                self._dirty = True
-                self.messages_written += len(pending)
-            pending.clear()
-
         for topic, t, data in items:
             cid = self._channels.get(topic)
             if cid is None:
@@ -243,9 +424,9 @@ class LogWriter:
             pending.append((cid, int(t), data))
             n += 1
             if len(pending) >= batch:
-                drain()
-        if pending:
-            drain()
+                self._add(pending)
+                pending = []
+        self._add(pending)
         return n
 
     def add_metadata(self, name: str, data: dict) -> None:
@@ -361,7 +542,7 @@ class Decoder:
             schema = self.contents.schemas.get(ch.schema_id)
             name = schema.name if schema is not None else ""
             if ch.message_encoding == "json":
-                fn = json.loads
+                fn = orjson.loads
             elif ch.message_encoding == "protobuf" and name in PROTO_SCHEMAS:
                 fn = proto_class(name).FromString
             else:

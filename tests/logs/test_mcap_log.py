@@ -172,3 +172,58 @@ def test_recover_refuses_to_overwrite_its_input(tmp_path):
         w.write("/imu", {"gyro": [0, 0, 0], "accel": [0, 0, 0]}, T0)
     with pytest.raises(LogError):
         recover_log(p, p)
+
+
+def test_pose_bytes_decodes_to_the_generated_message():
+    """The live path's hand-written PoseInFrame wire format decodes to the message the generated class builds."""
+    from flightsamp.logs.mcap_log import PoseSample, pose_bytes
+
+    cls = schemas.proto_class("foxglove.PoseInFrame")
+    rng = np.random.default_rng(3)
+    cases = [(T0 + 123_456_789, rng.standard_normal(3), rng.standard_normal(4)), (0, np.zeros(3), [1.0, 0.0, 0.0, 0.0]),
+             (5, [0.0, -0.0, 1e300], [0.0, 0.0, 0.0, 1.0]), (-1_500_000_000, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0]),
+             (T0 + 127, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0]), (T0 + 128, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0])]
+    for t, p, q in cases:
+        for frame in ("world", "", "mocap/arena"):
+            assert cls.FromString(pose_bytes(t, p, q, frame)) == pose_message(t, p, q, frame)
+        assert PoseSample(t, p, q).SerializeToString() == pose_bytes(t, p, q)
+
+
+def test_batched_writes_keep_indexes_statistics_and_order(tmp_path):
+    """write / write_batch / write_many through the packed record path: mcap's own indexed reader finds every message
+    by topic and time range, the summary statistics match, and small chunks split batches correctly."""
+    from mcap.reader import make_reader
+
+    from flightsamp.bridge.logqueue import QueuedLog
+    from flightsamp.logs.mcap_log import PoseSample
+
+    path = tmp_path / "batch.mcap"
+    n = 3000
+    sent = []
+    with LogWriter(path, source="test", chunk_size=2048) as w:   # many chunks: a batch crosses chunk boundaries
+        q = QueuedLog(w, period_s=0.001)
+        for k in range(n):
+            t = T0 + k * 1_000_000
+            state = {"pos": [k, 0.5, float("nan")], "vel": np.array([0.0, 1.0, 2.0]), "quat": [1, 0, 0, 0], "omega": [0, 0, 0]}
+            q.write("/state", state, t)
+            q.write("/mocap/pose", PoseSample(t, [k * 1e-3, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0]), t + 1)
+            sent += [("/state", t), ("/mocap/pose", t + 1)]
+        q.close()
+        w.write_batch([("/setpoint", JSON_EXAMPLES["/setpoint"], T0 + n * 1_000_000)])
+        w.write_many([("/events", T0 + n * 1_000_000 + 1, log_message("done", t_ns=T0).SerializeToString())])
+        sent += [("/setpoint", T0 + n * 1_000_000), ("/events", T0 + n * 1_000_000 + 1)]
+    got = [(topic, t) for topic, t, _ in iter_messages(path)]
+    assert got == sent
+    with open(path, "rb") as f:
+        r = make_reader(f)
+        s = r.get_summary()
+        assert s.statistics.message_count == len(sent) and len(s.chunk_indexes) > 10
+        assert s.statistics.message_start_time == T0 and s.statistics.message_end_time == sent[-1][1]
+        counts = {s.channels[c].topic: v for c, v in s.statistics.channel_message_counts.items()}
+        assert counts == {"/state": n, "/mocap/pose": n, "/setpoint": 1, "/events": 1}
+        lo, hi = T0 + 1000 * 1_000_000, T0 + 1999 * 1_000_000
+        ts = [m.log_time for _, _, m in r.iter_messages(topics=["/state"], starting_at=lo, ending_at=hi)]
+        assert ts == [T0 + k * 1_000_000 for k in range(1000, 2000)]
+    decoded = [m for topic, _, m in iter_messages(path, topics=["/state", "/mocap/pose"])]
+    assert decoded[0]["pos"] == [0, 0.5, None] and decoded[0]["vel"] == [0.0, 1.0, 2.0]
+    assert decoded[-1].pose.position.x == pytest.approx((n - 1) * 1e-3)

@@ -3,16 +3,23 @@
     python tools/bench/logging.py --json OUT.json [--quick]
 
 Keys (every number measured in this run):
-- ``mcap_msgs_per_s``: sustained rate of the live path, ``LogWriter.write(topic, dict, t)`` (JSON encoding
-  included) with the crash-safe flusher on (chunks closed every ≤ 0.25 s), over ``mcap_live_messages``
-  messages of a 200 Hz telemetry mix (/state, /controller, /motors, /imu) in ≥ 2 s.
-- ``mcap_proto_msgs_per_s``: the same with ``foxglove.PoseInFrame`` messages built and serialised per call.
+- ``mcap_msgs_per_s``: sustained rate of the bridge's live path with the crash-safe flusher on (chunks closed every
+  ≤ 0.25 s): :class:`flightsamp.bridge.logqueue.QueuedLog` (what the streaming loop calls) draining into
+  ``LogWriter``, over ``mcap_live_messages`` messages (≥ 2 s) of the channel mix of a flight at 100 Hz: ``/setpoint``,
+  ``/state``, ``/vision`` (JSON dicts), ``/mocap/pose`` (Foxglove PoseInFrame, :class:`PoseSample`) and ``/desired``
+  every 5th tick. Encoding is inside the timing, building the dicts is not. Median of 3 runs, messages / wall s;
+  ``mcap_msgs_per_cpu_s`` the same over the process CPU time (all threads; robust to other load on the machine).
+- ``mcap_msgs_per_s_baseline``: the same mix through the path before (standard-library JSON, the protobuf class'
+  serialiser, mcap's ``Writer.add_message`` one message at a time), same run; ``mcap_speedup`` the ratio.
+- ``mcap_direct_msgs_per_s``: ``LogWriter.write(topic, message, t)`` one call per message (no queue), same mix.
+- ``mcap_proto_msgs_per_s``: ``foxglove.PoseInFrame`` messages built with the generated class and serialised per call.
 - ``mcap_raw_msgs_per_s``: ``LogWriter.write_bytes`` of pre-encoded messages (the writer alone, flusher on).
 - ``mcap_bulk_msgs_per_s``: ``write_flight`` of a flight's arrays (column encoding, time merge), per message.
 - ``review_10min_flight_s``: ``flightsamp review LOG.mcap -o OUT.rrd`` in-process on a synthetic 10-minute
   flight log (200 Hz reference, state, controller, motors; 120 Hz mocap; 1 kHz IMU): read the MCAP, recompute
   the tubes of the 120 000-sample reference, conformance, rerun recording. ``review_read_s``,
   ``review_tubes_s``, ``review_rrd_s`` split it; ``ten_min_log_messages``, ``ten_min_log_bytes``, ``rrd_bytes``.
+  ``--quick`` measures it too (the 10-minute flight is the target); it only shortens the live runs.
 """
 
 import sys
@@ -46,26 +53,102 @@ def _raw_rate(path: Path, n: int) -> float:
     return n / wall
 
 
-def _live_rate(path: Path, n: int, proto: bool) -> float:
+def _baseline_writer_class():
+    """The writer before the fast path, for the same-run ratio: standard-library JSON and mcap's ``Writer.add_message``
+    one message at a time (as ``LogWriter.write`` did; ``QueuedLog`` then drains it message by message)."""
+    from mcap.writer import CompressionType, Writer
+
+    from flightsamp.logs.mcap_log import LogWriter
+
+    class BaselineWriter(LogWriter):
+        write_batch = None     # QueuedLog falls back to one write per message
+
+        def __init__(self, path, **kw):
+            super().__init__(path, **kw)
+            with self._lock:   # a plain mcap Writer, same file position semantics: start a fresh file with it
+                self._file.seek(0)
+                self._file.truncate()
+                self._w = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+                self._w.start(profile="", library="baseline")
+
+        def write(self, topic, message, log_time_ns=None):
+            t = time.time_ns() if log_time_ns is None else int(log_time_ns)
+            data = message.SerializeToString() if hasattr(message, "SerializeToString") else \
+                json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+            cid = self._channels.get(topic)
+            if cid is None:
+                cid = self.channel(topic)
+            with self._lock:
+                self._w.add_message(cid, t, data, t)
+                self._dirty = True
+                self.messages_written += 1
+
+    return BaselineWriter
+
+
+def flight_mix(n: int, baseline: bool) -> list:
+    """``n`` messages ``(topic, message, log_time_ns)`` of a 100 Hz flight as the bridge hands them to the log.
+
+    Per tick: /setpoint, /state, /vision (dicts as the bridge builds them from its arrays), /mocap/pose (a
+    :class:`PoseSample`, encoded when written; the baseline: the generated protobuf message) and /desired every 5th.
+    """
+    from flightsamp.logs.mcap_log import PoseSample, pose_message
+
+    rng = np.random.default_rng(0)
+    out, k, t0 = [], 0, 1_700_000_000_000_000_000
+    while len(out) < n:
+        t = t0 + k * 10_000_000
+        qd = rng.standard_normal(11)
+        x = rng.standard_normal(13)
+        sp = {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(), "yaw": float(qd[9]),
+              "yaw_rate": float(qd[10]), "type_mask": 3072}
+        out.append(("/setpoint", sp, t))
+        out.append(("/state", {"pos": x[0:3].tolist(), "vel": x[3:6].tolist(), "quat": x[6:10].tolist(), "omega": x[10:13].tolist()}, t + 1_000))
+        pose = pose_message(t + 2_000, x[0:3], x[6:10]) if baseline else PoseSample(t + 2_000, x[0:3], x[6:10])
+        out.append(("/mocap/pose", pose, t + 2_000))
+        out.append(("/vision", {"pos": x[0:3].tolist(), "quat": x[6:10].tolist(), "message": "odometry"}, t + 3_000))
+        if k % 5 == 0:
+            out.append(("/desired", {k2: sp[k2] for k2 in ("pos", "vel", "acc", "yaw", "yaw_rate")}, t + 4_000))
+        k += 1
+    return out[:n]
+
+
+def _mix_rate(path: Path, items: list, baseline: bool, queued: bool) -> tuple[float, float]:
+    """(messages per wall s, messages per process CPU s) of ``items`` through QueuedLog (or direct ``write``)."""
+    from flightsamp.bridge.logqueue import QueuedLog
+    from flightsamp.logs.mcap_log import LogWriter
+
+    cls = _baseline_writer_class() if baseline else LogWriter
+    with cls(path, source="bench") as w:
+        c0, start = time.process_time(), time.perf_counter()
+        if queued:
+            q = QueuedLog(w)
+            for topic, msg, t in items:
+                q.write(topic, msg, t)
+            q.close(timeout_s=600.0)
+        else:
+            for topic, msg, t in items:
+                w.write(topic, msg, t)
+        w.flush()
+        wall, cpu = time.perf_counter() - start, time.process_time() - c0
+        assert w.messages_written == len(items)
+    return len(items) / wall, len(items) / cpu
+
+
+def _median_rate(path: Path, items: list, baseline: bool, queued: bool, repeats: int = 3) -> tuple[float, float]:
+    runs = [_mix_rate(path, items, baseline, queued) for _ in range(repeats)]
+    return float(np.median([r[0] for r in runs])), float(np.median([r[1] for r in runs]))
+
+
+def _proto_rate(path: Path, n: int) -> float:
     from flightsamp.logs.mcap_log import LogWriter, pose_message
 
-    state = {"pos": [1.0, 2.0, 1.5], "vel": [0.1, 0.2, 0.0], "quat": [0.99, 0.01, 0.02, 0.1], "omega": [0.01, 0.02, 0.03]}
-    ctrl = {"e_pos": [0.01, 0.02, 0.0], "e_vel": [0.0, 0.1, 0.0], "e_rot": [0.0, 0.0, 0.01], "e_omega": [0.0, 0.0, 0.0],
-            "force_body": [0.0, 0.0, 11.4], "torque_body": [0.01, 0.0, 0.0]}
-    motors = {"u": [4600.0, 4700.0, 4650.0, 4500.0], "cmd_hz": [67.8, 68.5, 68.2, 67.1], "meas_hz": [None] * 4, "battery_v": 15.5}
-    imu = {"gyro": [0.01, 0.02, 0.03], "accel": [0.1, 0.0, 9.81]}
-    mix = [("/state", state), ("/controller", ctrl), ("/motors", motors), ("/imu", imu)]
     t0 = 1_700_000_000_000_000_000
     with LogWriter(path, source="bench") as w:
         start = time.perf_counter()
-        if proto:
-            for k in range(n):
-                t = t0 + k * 1_000_000
-                w.write("/mocap/pose", pose_message(t, (1.0, 2.0, k * 1e-6), (1.0, 0.0, 0.0, 0.0)), t)
-        else:
-            for k in range(n):
-                topic, msg = mix[k & 3]
-                w.write(topic, msg, t0 + k * 1_000_000)
+        for k in range(n):
+            t = t0 + k * 1_000_000
+            w.write("/mocap/pose", pose_message(t, (1.0, 2.0, k * 1e-6), (1.0, 0.0, 0.0, 0.0)), t)
         wall = time.perf_counter() - start
     return n / wall
 
@@ -106,7 +189,7 @@ def synthetic_flight(duration_s: float):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True, metavar="OUT.json")
-    ap.add_argument("--quick", action="store_true", help="fewer live messages, 2-minute flight")
+    ap.add_argument("--quick", action="store_true", help="fewer live messages (the 10-minute review is measured either way)")
     args = ap.parse_args()
 
     from flightsamp.cli import main as cli_main
@@ -114,14 +197,26 @@ def main() -> int:
     from flightsamp.logs.mcap_log import log_info
 
     out: dict = {}
-    n_live = 200_000 if args.quick else 600_000
-    duration = 120.0 if args.quick else 600.0
+    n_live = 300_000 if args.quick else 600_000
+    n_base = n_live // 4
+    duration = 600.0
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         out["mcap_live_messages"] = n_live
-        out["mcap_msgs_per_s"] = round(_live_rate(tmp / "live.mcap", n_live, proto=False))
-        out["mcap_proto_msgs_per_s"] = round(_live_rate(tmp / "proto.mcap", n_live // 4, proto=True))
+        items, base_items = flight_mix(n_live, baseline=False), flight_mix(n_base, baseline=True)
+        rate, rate_cpu = _median_rate(tmp / "live.mcap", items, baseline=False, queued=True)
+        base, base_cpu = _median_rate(tmp / "base.mcap", base_items, baseline=True, queued=True)
+        out["mcap_msgs_per_s"] = round(rate)
+        out["mcap_msgs_per_cpu_s"] = round(rate_cpu)
+        out["mcap_msgs_per_s_baseline"] = round(base)
+        out["mcap_msgs_per_cpu_s_baseline"] = round(base_cpu)
+        out["mcap_speedup"] = round(rate / base, 2)
+        out["mcap_direct_msgs_per_s"] = round(_median_rate(tmp / "direct.mcap", items, baseline=False, queued=False, repeats=1)[0])
+        out["mcap_proto_msgs_per_s"] = round(_proto_rate(tmp / "proto.mcap", n_live // 4))
         out["mcap_raw_msgs_per_s"] = round(_raw_rate(tmp / "raw.mcap", n_live))
+        from flightsamp.logs.mcap_log import log_info as _info
+
+        assert _info(tmp / "live.mcap")["messages"] == n_live
 
         flight = synthetic_flight(duration)
         log_path = tmp / "ten_min.mcap"
@@ -144,8 +239,7 @@ def main() -> int:
         rrd = tmp / "review.rrd"
         start = time.perf_counter()
         rc = cli_main(["review", str(log_path), "-o", str(rrd)])
-        key = "review_10min_flight_s" if not args.quick else "review_2min_flight_s"
-        out[key] = round(time.perf_counter() - start, 3)
+        out["review_10min_flight_s"] = round(time.perf_counter() - start, 3)
         assert rc == 0
         out["rrd_bytes"] = rrd.stat().st_size
         # the split (same work, again, stage by stage)
