@@ -155,8 +155,9 @@ def test_plain_check_with_sphere_and_cylinder():
 def test_perch_is_part_of_the_robot():
     m = load_mission(MISSIONS_DIR / "ring_catching.toml")
     with FeasibilityChecker.from_mission(m) as fc:
-        assert {p.name for p in fc.world.parts} == {"frame", "perch"}
-        # the perch tip (0.354, 0.354) hits a post that the frame (±0.25) misses
+        names = {p.name for p in fc.world.parts}
+        assert "perch" in names and names == {s.name for s in m.robot.parts()}
+        # the perch tip (0.354, 0.354) hits a post that the body (hub, arms, rotors, landers) misses
         post = (-1.0 + 0.33, 0.0 + 0.33, 1.0 + 0.0)
         with CollisionWorld([Cylinder("post", (post[0], post[1], 1.0), 0.02, 2.0)], m.robot.parts()) as w:
             res = FeasibilityChecker(w).check_states(states((-1.0, 0.0, 1.0)))

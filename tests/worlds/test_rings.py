@@ -90,8 +90,8 @@ RING_1 = '[[rings]]\nname = "ring_1"\n{}\n'
         ("center_m = [-1.17, 1.055, 1.147]\nyaw_rad = 0.0\nouter_radius_m = 0.01", "rings[0].outer_radius_m", "greater"),
         ("center_m = [-1.17, 1.055, 1.147]\nyaw_rad = 0.0\nmass_kg = [0.05, 0.01]", "rings[0].mass_kg", "min <= max"),
         ("center_m = [-1.17, 1.055, 1.147]\nyaw_rad = 0.0\nyaw_deg = 0.0", "rings[0].yaw_deg", "wrong unit"),
-        # ring axis along y with the stand of ring 2 right where the quadrotor must be
-        ("center_m = [1.71, -0.412, 1.2125]\nyaw_rad = 0.0", "rings[ring_1]", "collides with 'ring_2/"),
+        # the hub of the quadrotor threading this ring would sit on a tine of ring 2's stand
+        ("center_m = [1.71, -0.327, 1.1125]\nyaw_rad = 0.0", "rings[ring_1]", "collides with 'ring_2/"),
     ],
 )
 def test_unreachable_or_malformed_rings(tmp_path, lines, key, problem):
