@@ -26,6 +26,14 @@ def add_calibrate_parser(subparsers):
                    help="controller gains of the closed loop: the thesis's (default), or least squares on the logs' "
                    "controller data (reported either way when the logs have it)")
     p.add_argument("--dt", type=float, default=0.05, help="tube sample period, s (a multiple of the log's)")
+    p.add_argument("--sources", choices=("shaped", "legacy"), default="shaped",
+                   help="uncertainty sources: one range per source and axis with settled constant forces, drag and "
+                   "initial offsets (shaped, default), or the first model's shared groups (legacy)")
+    p.add_argument("--method", choices=("lp", "greedy"), default="lp",
+                   help="range fit: smallest mean radius by linear programming (default) or per-group bisection")
+    p.add_argument("--margin", default="1", metavar="SCALE|loo",
+                   help="scale >= 1 on the fitted ranges for unseen flights, or 'loo': the smallest scale with which "
+                   "every log, left out of a fit on the others, reaches the target (needs 3 logs)")
     p.add_argument("--no-loo", action="store_true", help="skip the leave-one-out report")
     return p
 
@@ -42,15 +50,32 @@ def _load(path: str):
     raise ValueError(f"{path}: no such log file or flight folder")
 
 
+def _margin(text: str, n_logs: int) -> float | str:
+    if text == "loo":
+        if n_logs < 3:
+            raise ValueError(f"--margin loo needs at least 3 logs, got {n_logs}")
+        return "loo"
+    try:
+        m = float(text)
+    except ValueError:
+        raise ValueError(f"--margin must be a number >= 1 or 'loo', got {text!r}") from None
+    if not m >= 1:
+        raise ValueError(f"--margin must be a number >= 1 or 'loo', got {text!r}")
+    return m
+
+
 def run_calibrate(args) -> int:
     from flightsamp.calibration.gains import identify_gains
-    from flightsamp.calibration.ranges import fit_ranges, flight_sensitivity, leave_one_out
+    from flightsamp.calibration.ranges import (
+        SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, fit_ranges, flight_sensitivity, leave_one_out,
+    )
     from flightsamp.control.lee import LeeGains
     from flightsamp.dynamics.params import QuadrotorParams
 
     try:
         if not 0 < args.target_coverage < 1:
             raise ValueError(f"--target-coverage must be in (0, 1), got {args.target_coverage}")
+        margin = _margin(args.margin, len(args.logs))
         flights = [_load(p) for p in args.logs]
         for f in flights:
             if f.desired is None or f.mocap is None:
@@ -62,25 +87,33 @@ def run_calibrate(args) -> int:
             gains, nominal = ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg)
         else:
             gains, nominal = LeeGains(), QuadrotorParams()
-        sens = [flight_sensitivity(f, gains, nominal, dt_s=args.dt) for f in flights]
+        model = (dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES) if args.sources == "shaped" else
+                 dict(groups=SOURCE_GROUPS))
+        sens = [flight_sensitivity(f, gains, nominal, dt_s=args.dt, **model) for f in flights]
     except (ValueError, KeyError, OSError) as e:
         print(f"flightsamp calibrate: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     try:
-        fit = fit_ranges(sens, args.target_coverage)
+        fit = fit_ranges(sens, args.target_coverage, method=args.method, margin=margin)
     except ValueError as e:
         print(f"flightsamp calibrate: {e}", file=sys.stderr)
         return 1
-    report = {"gains_source": args.gains, "nominal_mass_kg": nominal.m, **fit.as_dict()}
+    report = {"gains_source": args.gains, "nominal_mass_kg": nominal.m, "sources": args.sources,
+              "groups": {g: list(m) for g, m in model["groups"].items()}, **fit.as_dict()}
     if ident is not None:
         report["identified_gains"] = ident.as_dict()
     print(f"{'flight':32s} {'parametric':>10s} {'calibrated':>10s}")
     for name in fit.coverage:
         print(f"{name:32s} {fit.parametric_coverage[name]:10.3f} {fit.coverage[name]:10.3f}")
-    print("ranges: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.ranges.items()))
+    print("ranges: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.ranges.items())
+          + (f" (margin {fit.margin:.3g} included)" if fit.margin != 1 else ""))
     print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}")
-    if not args.no_loo and len(sens) > 1:
-        loo = leave_one_out(sens, args.target_coverage)
+    if not args.no_loo and len(sens) > (3 if margin == "loo" else 1):
+        try:
+            loo = leave_one_out(sens, args.target_coverage, method=args.method, margin=margin)
+        except ValueError as e:
+            print(f"flightsamp calibrate: leave-one-out: {e}", file=sys.stderr)
+            return 1
         report["leave_one_out"] = loo
         print("leave-one-out coverage: " + ", ".join(f"{k} {v['coverage']:.3f}" for k, v in loo.items()))
     if args.json:

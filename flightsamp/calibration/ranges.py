@@ -1,25 +1,49 @@
 """Calibration of uncertainty ranges from flown logs (issue: tubes that bound real flights).
 
 For each flight, the engine recomputes the tubes of its logged desired trajectory with the thesis's
-parametric ranges δp *and* unit ranges for the extra sources (initial-state offsets, constant external
-forces: :data:`SOURCE_GROUPS`). Because W is diagonal, the squared radius of every position component is
+parametric ranges δp *and* unit ranges for the extra sources (initial-state offsets, external forces and
+torques, linear drag). Because W is diagonal, the squared radius of every position component is
 
     r²(t; θ) = r²_param(t) + Σ_g θ_g² b_g(t),     b_g = Σ_{j ∈ g} Π_j(t)²
 
-so the tubes of any ranges θ (one scalar per group, shared by the group's components) follow from one
-sensitivity run per flight. :func:`fit_ranges` finds small θ whose tubes hold the measured (mocap)
-deviations from the nominal closed loop on at least ``target`` of the samples of *every* flight: start
-from ranges large enough, then shrink one group at a time by bisection while the constraint holds, over
-a few sweeps (the tubes only shrink, and never below the parametric ones).
+so the tubes of any ranges θ (one scalar per group, shared by the group's members) follow from one
+sensitivity run per flight, and r ≥ r_param for every θ: calibration never shrinks a tube below the
+parametric one.
+
+Sources
+-------
+:data:`SOURCE_GROUPS` is the first, coarse model (shared ranges for x/y/z). :data:`SHAPED_SOURCES` gives
+every axis its own range, so each axis picks the sources whose *time profile* follows its deviation:
+offsets decay, drag follows the velocity, and a constant disturbance named in :data:`SETTLED_SOURCES`
+is *settled*: it already acts while the vehicle hovers at the start before the trajectory begins, so its
+sensitivity starts at the hover equilibrium ∂q*/∂d (for a force, Δx = f/k_x from t = 0, e.g. 5 cm/N with
+the thesis's k_x = 20 N/m) instead of 0 (:func:`settled_conditions`). The real flights of
+``data/camp-flights`` start that way: their deviation at t = 0 is already the per-flight bias.
+
+Fitting
+-------
+:func:`fit_ranges` minimises the mean tube radius over all samples and axes subject to "at least
+``target`` of the samples of *every* flight inside the tube on all three axes": in the variances
+v_g = θ_g² the constraints dev² ≤ r²(v) are linear, the mean radius is concave, so each step solves a
+linear programme (HiGHS) with the objective linearised at the current radii (majorise-minimise), and the
+samples allowed outside (the 1 − target share of each flight) are re-chosen as the worst-fitting ones
+between steps (``method="lp"``, default). ``method="greedy"`` is the first bisection-per-group shrink.
+``margin`` scales the ranges to generalise to unseen flights: a number ≥ 1, or ``"loo"`` for the smallest
+scale with which every flight of the training set, left out of an inner fit, reaches the target
+(a cross-validated margin from the spread across flights).
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linprog
 
 from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, QuadrotorParams, UncertainParameters, chapter6_uncertainty
+
+log = logging.getLogger(__name__)
 
 #: Extra uncertainty sources, grouped; every group has one range θ_g (SI units of its members).
 SOURCE_GROUPS: dict[str, tuple[str, ...]] = {
@@ -29,6 +53,19 @@ SOURCE_GROUPS: dict[str, tuple[str, ...]] = {
     "force_xy_N": ("f_ext_x", "f_ext_y"),
     "force_z_N": ("f_ext_z",),
 }
+
+#: One range per source and axis (group name = source name): settled constant forces (N, world ENU), linear
+#: drag (N s/m), position (m), velocity (m/s) and roll/pitch (rad) offsets. Yaw and the body torques are
+#: left out: to first order they barely move the position, so a coverage fit would give them huge ranges.
+SHAPED_SOURCES: dict[str, tuple[str, ...]] = {
+    n: (n,) for n in ("f_ext_x", "f_ext_y", "f_ext_z", "c_drag", "x0", "y0", "z0", "vx0", "vy0", "vz0", "roll0", "pitch0")
+}
+
+#: Constant disturbances whose sensitivity starts at the hover equilibrium in the shaped model.
+SETTLED_SOURCES: tuple[str, ...] = ("f_ext_x", "f_ext_y", "f_ext_z")
+
+#: The constant disturbances that can be settled (an equilibrium exists for them at hover).
+SETTLEABLE = ("f_ext_x", "f_ext_y", "f_ext_z", "tau_ext_x", "tau_ext_y", "tau_ext_z", "m", "x_cx", "x_cy", "x_cz", "k_f", "k_tau")
 
 
 @dataclass(frozen=True)
@@ -43,6 +80,7 @@ class FlightSensitivity:
     r2_param : (N, 3) squared parametric radii.
     r2_unit : (G, N, 3) squared radius of each source group at unit range.
     groups : tuple of group names.
+    settled : tuple of the sources whose sensitivity starts at the hover equilibrium.
     """
 
     name: str
@@ -51,6 +89,7 @@ class FlightSensitivity:
     r2_param: np.ndarray
     r2_unit: np.ndarray
     groups: tuple[str, ...]
+    settled: tuple[str, ...] = ()
 
     def radii(self, theta: np.ndarray) -> np.ndarray:
         """(N, 3) position radii for group ranges ``theta`` (G,)."""
@@ -69,6 +108,64 @@ def resample_desired(desired, dt_s: float):
     return type(desired)(desired.samples[::k], desired.dt_s * k, desired.layout, desired.t0_s)
 
 
+def settled_conditions(cl, trajectory, names, duration_s: float = 10.0, tol: float = 1e-6):
+    """S₀ on the first desired sample with the columns of ``names`` at the hover equilibrium.
+
+    The vehicle hovers at the start before the trajectory begins, so a constant disturbance d has already
+    moved it to the closed loop's equilibrium: ∂q(t₀)/∂d = ∂q*/∂d instead of 0. It is obtained with the
+    exact sensitivity machinery itself: the desired first sample held for ``duration_s`` (s) from the root
+    conditions, whose final Π converges to ∂q*/∂d because the closed loop is exponentially stable at
+    hover; the other columns (parameters not named, initial-state offsets) keep the root conditions.
+
+    Parameters
+    ----------
+    cl : ClosedLoop (quadrotor) whose uncertainty model contains ``names``.
+    trajectory : DesiredTrajectory starting at rest (|v| ≤ 0.05 m/s, |a| ≤ 0.5 m/s², |ψ̇| ≤ 0.1 rad/s; the hover
+        holds its first position and yaw with these set to 0).
+    names : sources to settle (a subset of :data:`SETTLEABLE`).
+    duration_s : hover time, s (10 s: the thesis's gains settle in ≈ 3 s).
+    tol : largest change of the settled columns over the last second, relative to their size.
+
+    Returns
+    -------
+    SensitivityConditions
+    """
+    from flightsamp.sensitivity.closed_loop import SensitivityConditions
+
+    base = cl.initial_conditions(trajectory)
+    names = tuple(names)
+    if not names:
+        return base
+    bad = [n for n in names if n not in SETTLEABLE or n not in cl.uncertainty.names]
+    if bad:
+        raise ValueError(f"cannot settle {bad}: settleable constant sources of the model are "
+                         f"{[n for n in SETTLEABLE if n in cl.uncertainty.names]}")
+    lay = trajectory.layout
+    q0 = trajectory.samples[0].copy()
+    v, a, w = (float(np.max(np.abs(q0[lay[k]]))) for k in ("vel", "acc", "yaw_rate"))
+    if v > 0.05 or a > 0.5 or w > 0.1:
+        raise ValueError("settled sources need a trajectory that starts at rest (hover): the first desired sample has "
+                         f"|v| {v:.3g} m/s, |a| {a:.3g} m/s², |yaw rate| {w:.3g} rad/s (limits 0.05, 0.5, 0.1)")
+    for k in ("vel", "acc", "yaw_rate"):
+        q0[lay[k]] = 0.0
+    dt = float(trajectory.dt_s)
+    n = max(2, int(round(duration_s / dt)))
+    hover = type(trajectory)(np.repeat(q0[None], n, axis=0), dt, lay, trajectory.t0_s - n * dt)
+    pre = cl.tubes(hover, cl.initial_conditions(hover), store_sensitivity=True)
+    cols = [cl.uncertainty.names.index(n) for n in names]
+    last = pre.Pi[-1][:, cols]
+    before = pre.Pi[max(0, n - 1 - int(round(1.0 / dt)))][:, cols]
+    change = np.max(np.abs(last - before)) / max(np.max(np.abs(last)), 1e-12)
+    if not np.isfinite(change) or change > tol:
+        raise ValueError(f"the hover before the start does not settle in {duration_s} s (relative change {change:.2g} "
+                         "over the last second): the closed loop is not stable at hover")
+    Pi0 = base.Pi.copy()
+    Pi0[:, cols] = pre.final.Pi[:, cols]
+    Pi_xi0 = base.Pi_xi.copy()
+    Pi_xi0[:, cols] = pre.final.Pi_xi[:, cols]
+    return SensitivityConditions(base.state, base.controller_state, Pi0, Pi_xi0, base.t_s)
+
+
 def flight_sensitivity(
     flight,
     gains,
@@ -77,11 +174,19 @@ def flight_sensitivity(
     groups: dict[str, tuple[str, ...]] = SOURCE_GROUPS,
     dt_s: float = 0.05,
     integrator: str = "rk3",
+    settled: tuple[str, ...] = (),
 ) -> FlightSensitivity:
-    """Sensitivities of one flight's desired trajectory (nominal closed loop from its first desired sample)."""
+    """Sensitivities of one flight's desired trajectory (nominal closed loop from its first desired sample).
+
+    ``settled`` names the members of ``groups`` whose sensitivity starts at the hover equilibrium
+    (:func:`settled_conditions`); the parametric tube is always the thesis's, from zero sensitivity.
+    """
     from flightsamp.sensitivity.closed_loop import quadrotor_lee
 
     parametric = parametric or chapter6_uncertainty(nominal)
+    members_all = {n for m in groups.values() for n in m}
+    if set(settled) - members_all:
+        raise ValueError(f"settled sources {sorted(set(settled) - members_all)} are not in the source groups")
     unc = extend_uncertainty(parametric, nominal, {g: 1.0 for g in groups}, groups)
     cl = quadrotor_lee(uncertainty=unc, nominal=nominal, gains=gains, integrator=integrator)
     traj = resample_desired(flight.desired, dt_s)
@@ -89,6 +194,11 @@ def flight_sensitivity(
     col = {n: j for j, n in enumerate(cl.uncertainty.names)}
     Pi = res.Pi[:, 0:3, :]
     r2_param = np.sum((Pi[:, :, [col[n] for n in parametric.names]] * parametric.delta) ** 2, axis=2)
+    if settled:
+        Pi = Pi.copy()
+        Pi_s = cl.tubes(traj, settled_conditions(cl, traj, settled), store_sensitivity=True).Pi[:, 0:3, :]
+        cs = [col[n] for n in settled]
+        Pi[:, :, cs] = Pi_s[:, :, cs]
     r2_unit = np.stack([np.sum(Pi[:, :, [col[n] for n in members]] ** 2, axis=2) for members in groups.values()])
     t = res.time_s
     mo = flight.mocap
@@ -96,7 +206,7 @@ def flight_sensitivity(
     meas = np.column_stack([np.interp(t[inside], mo.time_s, mo["pos"][:, i]) for i in range(3)])
     return FlightSensitivity(
         name=flight.name, time_s=t[inside], dev_m=meas - res.q_n[inside, 0:3], r2_param=r2_param[inside],
-        r2_unit=r2_unit[:, inside], groups=tuple(groups),
+        r2_unit=r2_unit[:, inside], groups=tuple(groups), settled=tuple(settled),
     )
 
 
@@ -106,12 +216,15 @@ class RangeFit:
 
     Attributes
     ----------
-    ranges : dict group → θ_g (SI units: see :data:`SOURCE_GROUPS` names).
+    ranges : dict group → θ_g (SI units: see :data:`SOURCE_GROUPS` / :data:`SHAPED_SOURCES` names), margin included.
     target_coverage : float
     coverage : dict flight → share inside with the calibrated tubes.
     parametric_coverage : dict flight → share inside with the parametric tubes alone.
     mean_radius_m : float  mean position radius over all samples and axes.
-    rms_deviation_m : float  RMS of the measured deviations.
+    rms_deviation_m : float  RMS of the measured deviations (from the nominal closed loop, the tubes' centre).
+    method : str  "lp" or "greedy".
+    margin : float  the scale applied to the fitted ranges (1: none).
+    settled : tuple of the sources whose sensitivity starts at the hover equilibrium.
     """
 
     ranges: dict[str, float]
@@ -120,6 +233,9 @@ class RangeFit:
     parametric_coverage: dict[str, float]
     mean_radius_m: float
     rms_deviation_m: float
+    method: str = "greedy"
+    margin: float = 1.0
+    settled: tuple[str, ...] = ()
 
     @property
     def theta(self) -> np.ndarray:
@@ -130,6 +246,7 @@ class RangeFit:
             "ranges": self.ranges, "target_coverage": self.target_coverage, "coverage": self.coverage,
             "parametric_coverage": self.parametric_coverage, "mean_radius_m": self.mean_radius_m,
             "rms_deviation_m": self.rms_deviation_m, "mean_radius_over_rms_dev": self.mean_radius_m / self.rms_deviation_m,
+            "method": self.method, "margin": self.margin, "settled": list(self.settled),
         }
 
 
@@ -161,19 +278,7 @@ def _shrink(flights, theta, order, target, sweeps, tol):
     return theta
 
 
-def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: int = 4, tol: float = 1e-3,
-               orders: int = 8, seed: int = 0) -> RangeFit:
-    """Small group ranges θ whose tubes hold ≥ ``target`` of the deviations of every flight.
-
-    The greedy shrinking depends on the order of the groups: ``orders`` orders (the given one, then random
-    ones from ``seed``) are tried and the one with the smallest mean radius is kept (deterministic).
-    Raises ValueError when even very large ranges cannot reach the target (deviations the sources cannot
-    explain, e.g. a flight that leaves its reference on purpose).
-    """
-    if not flights:
-        raise ValueError("no flights to calibrate on")
-    if not 0 < target < 1:
-        raise ValueError(f"target coverage must be in (0, 1), got {target}")
+def _greedy_theta(flights, target, sweeps, tol, orders, seed):
     groups = flights[0].groups
     start = np.full(len(groups), 0.01)
     while _min_coverage(flights, start) < target:
@@ -188,10 +293,134 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         r = np.mean([f.radii(theta).mean() for f in flights])
         if r < best_r:
             best, best_r = theta, r
-    theta = best
+    return best
+
+
+def _lp_theta(flights, target, iters: int = 8, mm_steps: int = 3):
+    """Ranges of the smallest mean radius with ≥ target of every flight's samples inside (see the module doc)."""
+    G = len(flights[0].groups)
+    P = np.concatenate([f.r2_param.ravel() for f in flights])  # (M,) entries = sample × axis
+    B = np.concatenate([f.r2_unit.reshape(G, -1) for f in flights], axis=1).T  # (M, G)
+    D = np.concatenate([(f.dev_m**2).ravel() for f in flights])
+    n_s = [len(f.dev_m) for f in flights]
+    flight_of = np.repeat(np.arange(len(flights)), n_s)  # per sample
+    allowed = [int(np.floor((1 - target) * n + 1e-9)) for n in n_s]
+    excess = D > P
+    coverable = B.max(axis=1) > 0
+    never = np.any((excess & ~coverable).reshape(-1, 3), axis=1)  # samples no range can bring inside
+    for i, f in enumerate(flights):
+        if never[flight_of == i].sum() > allowed[i]:
+            raise ValueError(f"no ranges of the sources {list(f.groups)} reach {target:.0%} coverage on {f.name}: "
+                             f"{never[flight_of == i].sum()} samples lie outside where no source moves the position")
+    gap = np.where(excess, D - P, 1.0)
+    drop = never.copy()
+    best, best_r, seen = None, np.inf, set()
+    v = np.zeros(G)
+    w = np.ones(len(D))
+    for _ in range(iters):
+        need = excess & ~np.repeat(drop, 3)
+        A = B[need] / gap[need, None]  # rows: A v ≥ 1
+        scale = A.max(axis=0) if len(A) else np.zeros(G)
+        live = scale > 0
+        for _ in range(mm_steps):
+            c = (w[:, None] * B).sum(axis=0)
+            v = np.zeros(G)
+            if len(A) and live.any():
+                As = A[:, live] / scale[live]
+                cs = c[live] / scale[live]
+                res = linprog(cs / cs.max(), A_ub=-As, b_ub=-np.ones(len(As)), bounds=(0, None), method="highs")
+                if res.status != 0:
+                    raise ValueError(f"range fit: linear programme failed ({res.message})")
+                v[live] = res.x / scale[live]
+            v *= 1 + 1e-6  # the solver's feasibility tolerance: keep the required samples strictly inside
+            r = np.sqrt(P + B @ v)
+            w = 1.0 / (2.0 * np.maximum(r, 1e-9))
+        theta = np.sqrt(v)
+        if _min_coverage(flights, theta) >= target and r.mean() < best_r:
+            best, best_r = theta, r.mean()
+        # the samples allowed outside: each flight's worst-fitting ones under the present radii
+        rho = (D / np.maximum(P + B @ v, 1e-30)).reshape(-1, 3).max(axis=1)
+        rho[never] = np.inf
+        new = np.zeros_like(drop)
+        for i in range(len(flights)):
+            idx = np.flatnonzero(flight_of == i)
+            if allowed[i]:
+                new[idx[np.argsort(-rho[idx], kind="stable")[: allowed[i]]]] = True
+        key = new.tobytes()
+        if key in seen:
+            break
+        seen.add(key)
+        drop = new
+    if best is None:
+        raise ValueError(f"no ranges of the sources {list(flights[0].groups)} reach {target:.0%} coverage on every flight")
+    return best
+
+
+def _needed_scale(flight: FlightSensitivity, theta: np.ndarray, target: float, s_max: float = 10.0) -> float:
+    """The smallest s ≥ 1 with coverage(s θ) ≥ target (coverage grows with s), at most ``s_max``."""
+    if flight.coverage(theta) >= target:
+        return 1.0
+    if flight.coverage(theta * s_max) < target:
+        return s_max
+    lo, hi = 1.0, s_max
+    while hi - lo > 1e-3:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if flight.coverage(theta * mid) >= target else (mid, hi)
+    return hi
+
+
+def loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: str = "lp", **kw) -> float:
+    """Cross-validated margin: the largest, over the flights, of the scale that the ranges fitted on the
+    *other* flights need to reach ``target`` on the one left out (≥ 1; at least 3 flights)."""
+    if len(flights) < 3:
+        raise ValueError(f"a leave-one-out margin needs at least 3 flights, got {len(flights)}")
+    scales = []
+    for i, f in enumerate(flights):
+        theta = _fit_theta(flights[:i] + flights[i + 1 :], target, method, **kw)
+        scales.append(_needed_scale(f, theta, target))
+    return float(max(scales))
+
+
+def _fit_theta(flights, target, method, sweeps=4, tol=1e-3, orders=8, seed=0):
+    if method == "lp":
+        return _lp_theta(flights, target)
+    if method == "greedy":
+        return _greedy_theta(flights, target, sweeps, tol, orders, seed)
+    raise ValueError(f"unknown range-fit method {method!r} (lp, greedy)")
+
+
+def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: int = 4, tol: float = 1e-3,
+               orders: int = 8, seed: int = 0, method: str = "lp", margin: float | str = 1.0) -> RangeFit:
+    """Small group ranges θ whose tubes hold ≥ ``target`` of the deviations of every flight.
+
+    ``method``: "lp" (default, smallest mean radius by linear programming, see the module doc) or "greedy"
+    (bisection per group; it depends on the order of the groups: ``orders`` orders, the given one then
+    random ones from ``seed``, are tried and the one with the smallest mean radius is kept).
+    ``margin``: a scale ≥ 1 applied to the fitted ranges, or "loo" (:func:`loo_margin`).
+    Zero ranges when the parametric tubes already reach the target on every flight.
+    Raises ValueError when no ranges reach the target (deviations the sources cannot explain, e.g. a flight
+    that leaves its reference on purpose).
+    """
+    if not flights:
+        raise ValueError("no flights to calibrate on")
+    if not 0 < target < 1:
+        raise ValueError(f"target coverage must be in (0, 1), got {target}")
+    groups = flights[0].groups
+    if any(f.groups != groups for f in flights):
+        raise ValueError("flights computed with different source groups")
+    zero = np.zeros(len(groups))
+    if _min_coverage(flights, zero) >= target:
+        theta = zero
+    else:
+        theta = _fit_theta(flights, target, method, sweeps, tol, orders, seed)
+    if margin == "loo":
+        margin = loo_margin(flights, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
+    margin = float(margin)
+    if not (np.isfinite(margin) and margin >= 1.0):
+        raise ValueError(f"margin must be a number >= 1 or 'loo', got {margin}")
+    theta = theta * margin
     radii = np.concatenate([f.radii(theta).ravel() for f in flights])
     devs = np.concatenate([f.dev_m.ravel() for f in flights])
-    zero = np.zeros_like(theta)
     return RangeFit(
         ranges=dict(zip(groups, map(float, theta))),
         target_coverage=target,
@@ -199,18 +428,20 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         parametric_coverage={f.name: f.coverage(zero) for f in flights},
         mean_radius_m=float(radii.mean()),
         rms_deviation_m=float(np.sqrt(np.mean(devs**2))),
+        method=method, margin=margin, settled=flights[0].settled,
     )
 
 
-def leave_one_out(flights: list[FlightSensitivity], target: float = 0.95) -> dict[str, dict]:
-    """Fit on every flight but one and report coverage on the one left out."""
+def leave_one_out(flights: list[FlightSensitivity], target: float = 0.95, **fit_kw) -> dict[str, dict]:
+    """Fit on every flight but one (``fit_kw`` as :func:`fit_ranges`) and report coverage on the one left out."""
     out = {}
     for i, f in enumerate(flights):
-        fit = fit_ranges(flights[:i] + flights[i + 1 :], target)
+        fit = fit_ranges(flights[:i] + flights[i + 1 :], target, **fit_kw)
         out[f.name] = {
             "coverage": f.coverage(fit.theta),
             "parametric_coverage": f.coverage(np.zeros_like(fit.theta)),
             "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
+            "margin": fit.margin,
             "ranges": fit.ranges,
         }
     return out

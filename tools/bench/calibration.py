@@ -1,10 +1,15 @@
 """Calibration of tubes on the thesis's real flights (issue: tubes that bound real flights).
 
-Prints a table and writes JSON: ``parametric_only_coverage`` (min over flights, the thesis's model),
-``calibrated_coverage_min`` (fitted on all flights), ``loo_coverage_min`` (fit on all flights but one,
-coverage on the one left out; target ≥ 0.95), ``mean_radius_over_rms_dev`` (target ≤ 1.5; per-axis mean
-radius over per-axis RMS deviation), the calibrated ranges, the identified gains with their residuals,
-and the wall time.
+Prints a table and writes JSON. The calibrated model is the shaped one (``flightsamp.calibration.ranges``:
+one range per source and axis, constant forces settled at the hover before the start, drag, initial offsets;
+smallest-mean-radius fit by linear programming; a leave-one-out margin for unseen flights). Keys:
+``parametric_only_coverage`` (min over flights, the thesis's model), ``calibrated_coverage_min`` (fitted on all
+flights), ``loo_coverage_min`` (fit on all flights but one, coverage on the one left out; target ≥ 0.95),
+``mean_radius_over_rms_dev`` (target ≤ 1.5; mean position radius over all samples and axes of the fit on all
+flights, over the RMS of the deviations from the nominal closed loop), ``mean_radius_m``; ``tradeoff``: ratio
+and leave-one-out coverage for fixed margins; ``legacy``: the first model (shared x/y groups, greedy fit) in
+the same run; ``bounds``: what no shared model can beat (each flight fitted alone, a constant per-flight
+radius, the parametric floor); the identified gains with their residuals, and the model fitted with them.
 """
 
 from __future__ import annotations
@@ -20,13 +25,63 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
+
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
-from flightsamp.calibration.ranges import fit_ranges, flight_sensitivity, leave_one_out  # noqa: E402
+from flightsamp.calibration.ranges import (  # noqa: E402
+    SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, fit_ranges, flight_sensitivity, leave_one_out,
+)
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from flightsamp.logs.genom import read_genom_flight  # noqa: E402
 
 FLIGHTS = ROOT / "data" / "camp-flights"
+MARGINS = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5)
+
+
+def _ratio(sens, theta) -> float:
+    radii = np.concatenate([f.radii(theta).ravel() for f in sens])
+    devs = np.concatenate([f.dev_m.ravel() for f in sens])
+    return float(radii.mean() / np.sqrt(np.mean(devs**2)))
+
+
+def evaluate(sens, target, **fit_kw) -> dict:
+    fit = fit_ranges(sens, target, **fit_kw)
+    loo = leave_one_out(sens, target, **fit_kw)
+    cov = [v["coverage"] for v in loo.values()]
+    return {
+        "parametric_only_coverage": min(fit.parametric_coverage.values()),
+        "calibrated_coverage_min": min(fit.coverage.values()),
+        "loo_coverage_min": min(cov),
+        "loo_flights_at_target": int(sum(c >= target for c in cov)),
+        "mean_radius_over_rms_dev": fit.mean_radius_m / fit.rms_deviation_m,
+        "mean_radius_m": fit.mean_radius_m,
+        "rms_deviation_m": fit.rms_deviation_m,
+        "margin": fit.margin,
+        "loo_coverage": {k: v["coverage"] for k, v in loo.items()},
+        "loo_margins": {k: v["margin"] for k, v in loo.items()},
+        "ranges": fit.ranges,
+    }
+
+
+def bounds(sens, target) -> dict:
+    """Ratios that no shared model of these sources can beat on these flights."""
+    alone = [f.radii(fit_ranges([f], target).theta).ravel() for f in sens]
+    const = []
+    for f in sens:  # each flight its own constant radius per axis (joint coverage ≥ target)
+        a = np.abs(f.dev_m)
+        for q in np.linspace(target, 1.0, 201):
+            c = np.quantile(a, q, axis=0)
+            if np.mean(np.all(a <= c, axis=1)) >= target:
+                break
+        const.append(np.broadcast_to(c, a.shape).ravel())
+    rms = np.sqrt(np.mean(np.concatenate([f.dev_m.ravel() for f in sens]) ** 2))
+    floor = np.concatenate([np.sqrt(f.r2_param).ravel() for f in sens])
+    return {
+        "ratio_each_flight_fitted_alone": float(np.concatenate(alone).mean() / rms),
+        "ratio_constant_radius_per_flight": float(np.concatenate(const).mean() / rms),
+        "ratio_parametric_floor": float(floor.mean() / rms),
+    }
 
 
 def main(argv=None) -> int:
@@ -36,33 +91,51 @@ def main(argv=None) -> int:
     ap.add_argument("--target", type=float, default=0.95)
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     flights = [read_genom_flight(d) for d in sorted(args.flights.glob("*/*/Traj_*"))]
     ident = identify_gains(flights)
     out: dict = {"flights": [f.name for f in flights]}
-    for label, gains, nominal in (("thesis_gains", LeeGains(), QuadrotorParams()),
-                                  ("identified_gains", ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg))):
-        sens = [flight_sensitivity(f, gains, nominal) for f in flights]
-        fit = fit_ranges(sens, args.target)
-        loo = leave_one_out(sens, args.target)
-        out[label] = {
-            "parametric_only_coverage": min(fit.parametric_coverage.values()),
-            "calibrated_coverage_min": min(fit.coverage.values()),
-            "loo_coverage_min": min(v["coverage"] for v in loo.values()),
-            "loo_coverage": {k: v["coverage"] for k, v in loo.items()},
-            "mean_radius_over_rms_dev": fit.mean_radius_m / fit.rms_deviation_m,
-            "ranges": fit.ranges,
-        }
-    out.update({k: out["thesis_gains"][k] for k in ("parametric_only_coverage", "loo_coverage_min", "mean_radius_over_rms_dev")})
-    out["identified_gains"] = {**out["identified_gains"], **ident.as_dict()}
+    shaped = dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES)
+    sens = [flight_sensitivity(f, LeeGains(), QuadrotorParams(), **shaped) for f in flights]
+    main_ = evaluate(sens, args.target, margin="loo")
+    out.update({k: main_[k] for k in ("parametric_only_coverage", "calibrated_coverage_min", "loo_coverage_min",
+                                      "loo_flights_at_target", "mean_radius_over_rms_dev", "mean_radius_m", "margin")})
+    out["model"] = {"sources": list(SHAPED_SOURCES), "settled": list(SETTLED_SOURCES), "method": "lp", "margin": "loo",
+                    "gains": "thesis", **main_}
+    # trade-off: fixed margins (the fit on all flights gives the ratio, leave-one-out the coverage)
+    tradeoff = []
+    for m in MARGINS:
+        e = evaluate(sens, args.target, margin=m)
+        tradeoff.append({"margin": m, **{k: e[k] for k in ("mean_radius_over_rms_dev", "loo_coverage_min",
+                                                          "loo_flights_at_target", "mean_radius_m")}})
+    tradeoff.append({"margin": "loo", **{k: main_[k] for k in ("mean_radius_over_rms_dev", "loo_coverage_min",
+                                                              "loo_flights_at_target", "mean_radius_m")}})
+    out["tradeoff"] = tradeoff
+    legacy_sens = [flight_sensitivity(f, LeeGains(), QuadrotorParams(), groups=SOURCE_GROUPS) for f in flights]
+    out["legacy"] = evaluate(legacy_sens, args.target, method="greedy")
+    out["bounds"] = bounds(sens, args.target)
+    id_sens = [flight_sensitivity(f, ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg), **shaped) for f in flights]
+    out["identified_gains"] = {**ident.as_dict(), "model": evaluate(id_sens, args.target, margin="loo")}
     out["wall_s"] = time.perf_counter() - t0
-    print(f"{'metric':40s} {'thesis gains':>14s} {'identified':>12s}  target")
+    out["cpu_s"] = time.process_time() - c0
+
+    lg, idm = out["legacy"], out["identified_gains"]["model"]
+    print(f"{'metric':34s} {'shaped':>9s} {'legacy':>9s} {'ident.':>9s}  target")
     for key, tgt in (("parametric_only_coverage", ""), ("calibrated_coverage_min", ""), ("loo_coverage_min", ">= 0.95"),
-                     ("mean_radius_over_rms_dev", "<= 1.5")):
-        print(f"{key:40s} {out['thesis_gains'][key]:14.3f} {out['identified_gains'][key]:12.3f}  {tgt}")
+                     ("loo_flights_at_target", f"{len(flights)}"), ("mean_radius_over_rms_dev", "<= 1.5"),
+                     ("mean_radius_m", ""), ("margin", "")):
+        print(f"{key:34s} {main_[key]:9.3f} {lg[key]:9.3f} {idm[key]:9.3f}  {tgt}")
+    print("\ntrade-off (shaped model, thesis gains): margin, ratio, LOO min coverage, flights >= target, mean radius m")
+    for r in tradeoff:
+        m = r["margin"] if isinstance(r["margin"], str) else f"{r['margin']:.1f}"
+        print(f"  {m:>5s}  {r['mean_radius_over_rms_dev']:.3f}  {r['loo_coverage_min']:.3f}  {r['loo_flights_at_target']}"
+              f"  {r['mean_radius_m']:.4f}")
+    print("bounds (no shared model beats these):", {k: round(v, 3) for k, v in out["bounds"].items()})
+    print("ranges:", {k: round(v, 4) for k, v in main_["ranges"].items() if v > 0})
     print("identified k_x", [round(x, 2) for x in ident.gains.k_x], "k_v", [round(x, 2) for x in ident.gains.k_v],
           "k_R", [round(x, 3) for x in ident.gains.k_R], "k_w", [round(x, 3) for x in ident.gains.k_omega],
-          f"m_c {ident.mass_feedforward_kg:.3f} kg, thrust R² {ident.force_r2:.3f}, torque R² {[round(x, 3) for x in ident.torque_r2]}")
-    print(f"wall {out['wall_s']:.1f} s")
+          f"m_c {ident.mass_feedforward_kg:.3f} kg, thrust R² {ident.force_r2:.3f}, torque R² {[round(float(x), 3) for x in ident.torque_r2]}")
+    print(f"wall {out['wall_s']:.1f} s, cpu {out['cpu_s']:.1f} s")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2))

@@ -1,0 +1,161 @@
+"""Shaped calibration: settled disturbances (exact sensitivity from the hover equilibrium), the linear-programming
+range fit, the leave-one-out margin, and the command on the thesis's real flights."""
+
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from flightsamp.calibration.ranges import (
+    SHAPED_SOURCES, fit_ranges, flight_sensitivity, loo_margin, settled_conditions,
+)
+from flightsamp.control.lee import LeeGains
+from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters, chapter6_uncertainty
+from flightsamp.logs.flight import Series
+from flightsamp.sensitivity.closed_loop import quadrotor_lee
+from flightsamp.steering.kinospline import steer
+from flightsamp.trajectory import DesiredTrajectory
+
+FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"
+HOVER_S = 10.0
+SOURCES = {n: (n,) for n in ("f_ext_x", "f_ext_y", "f_ext_z", "c_drag", "x0", "y0", "vx0", "vy0")}
+SETTLED = ("f_ext_x", "f_ext_y", "f_ext_z")
+WIND_N = (0.6, 0.4, 0.3)
+
+
+def rest_to_rest(goal=(2.0, 1.0, 0.5), dt=0.05):
+    """A 4-axis kinospline from rest at (0, 0, 1.5, 0) to rest at (0, 0, 1.5) + goal: the start is a hover."""
+    start = np.zeros((4, 3))
+    start[2, 0] = 1.5
+    end = start.copy()
+    end[:3, 0] += goal
+    return steer(start, end).sample(dt)
+
+
+def with_hover(traj, seconds=HOVER_S):
+    """The trajectory preceded by a hover at its first position (the vehicle waits there before the start)."""
+    n = int(round(seconds / traj.dt_s))
+    q0 = traj.samples[0].copy()
+    q0[3:9] = 0.0
+    q0[10] = 0.0
+    return DesiredTrajectory(np.vstack([np.repeat(q0[None], n, axis=0), traj.samples]), traj.dt_s, traj.layout, traj.t0_s - n * traj.dt_s), n
+
+
+def test_settled_sensitivity_is_the_derivative_of_flights_that_hover_in_the_disturbance_first():
+    """Π from settled_conditions equals central differences of rollouts that hover 10 s with the disturbance and
+    then fly (the vehicle reaches the disturbance's equilibrium before t0)."""
+    base = QuadrotorParams()
+    unc = UncertainParameters(("m", "f_ext_x", "f_ext_z", "x0"), np.array([base.m, 0.0, 0.0, 0.0]), np.array([0.07, 1, 1, 1]))
+    cl = quadrotor_lee(uncertainty=unc, nominal=base, integrator="rk3")
+    traj = rest_to_rest()
+    res = cl.tubes(traj, settled_conditions(cl, traj, ("f_ext_x", "f_ext_z")), store_sensitivity=True)
+    long, n = with_hover(traj)
+    eps = 1e-3
+    for j, name in ((1, "f_ext_x"), (2, "f_ext_z")):
+        P = np.tile(unc.nominal, (2, 1))
+        P[0, j] += eps
+        P[1, j] -= eps
+        sim = cl.simulate(long, P)
+        fd = (sim.q[0, n:, :6] - sim.q[1, n:, :6]) / (2 * eps)
+        np.testing.assert_allclose(res.Pi[:, :6, j], fd, atol=1e-6, err_msg=name)
+        # at t0 the position is already displaced by f/k_x (the equilibrium of the Lee loop)
+        k = LeeGains().k_x[0 if name == "f_ext_x" else 2]
+        assert res.Pi[0, 0 if name == "f_ext_x" else 2, j] == pytest.approx(1 / k, rel=1e-4)
+    # unsettled columns keep the root conditions: the mass tube starts at zero, the offset at its unit direction
+    assert np.all(res.Pi[0, :, 0] == 0) and res.Pi[0, 0, 3] == 1.0
+
+
+def test_settled_conditions_reject_a_moving_start():
+    unc = UncertainParameters(("f_ext_x",), np.zeros(1), np.ones(1))
+    cl = quadrotor_lee(uncertainty=unc)
+    from flightsamp.examples import quadrotor_figure_eight
+
+    with pytest.raises(ValueError, match="starts at rest"):
+        settled_conditions(cl, quadrotor_figure_eight(40), ("f_ext_x",))
+    with pytest.raises(ValueError, match="cannot settle"):
+        settled_conditions(cl, rest_to_rest(), ("x0",))
+
+
+def synthetic_settled_flights(n, seed, goals=((2.0, 1.0, 0.5), (-1.5, 2.0, 0.0))):
+    """Rest-to-rest flights simulated by the engine at the nominal parameters with a constant wind force drawn in
+    the box |f| ≤ (0.6, 0.4, 0.3) N that already blows during the 10 s hover before the start; mocap = the
+    simulated positions."""
+    unc = UncertainParameters(("f_ext_x", "f_ext_y", "f_ext_z"), np.zeros(3), np.array(WIND_N))
+    cl = quadrotor_lee(uncertainty=unc, integrator="rk3")
+    rng = np.random.default_rng(seed)
+    out = []
+    for i, goal in enumerate(goals):
+        traj = rest_to_rest(goal)
+        long, k = with_hover(traj)
+        sim = cl.simulate(long, unc.sample_box(rng, n))
+        out += [SimpleNamespace(name=f"settled_{seed}_{i}_{b}", desired=traj, mocap=Series(traj.time_s, {"pos": sim.q[b, k:, :3]}),
+                                controller=None) for b in range(n)]
+    return out
+
+
+#: a small parametric model (mass ±2 %) so that the wind, not the thesis's wide parametric tube, explains x and y
+SMALL_PARAMETRIC = UncertainParameters(("m",), np.array([QuadrotorParams().m]), np.array([0.02 * QuadrotorParams().m]))
+
+
+def sens(flights, settled):
+    return [flight_sensitivity(f, LeeGains(), QuadrotorParams(), parametric=SMALL_PARAMETRIC, groups=SOURCES, settled=settled)
+            for f in flights]
+
+
+def test_settled_model_recovers_the_wind_and_beats_the_zero_start_model():
+    flights = synthetic_settled_flights(4, 5)
+    held_out = synthetic_settled_flights(2, 6, goals=((1.0, -2.0, -0.5),))
+    shaped, zero_start = sens(flights, SETTLED), sens(flights, ())
+    fit = fit_ranges(shaped, 0.95)
+    fit0 = fit_ranges(zero_start, 0.95)
+    print("settled", {k: round(v, 3) for k, v in fit.ranges.items()}, fit.mean_radius_m, "zero-start", fit0.mean_radius_m)
+    assert min(fit.parametric_coverage.values()) < 0.95 and min(fit.coverage.values()) >= 0.95
+    # the wind is found on its axes, within its true ranges (the true ranges cover every draw: the fit needs no more)
+    for name, true in zip(SETTLED, WIND_N):
+        assert 0.3 * true < fit.ranges[name] <= 1.02 * true, (name, fit.ranges[name])
+    assert fit.ranges["c_drag"] < 0.05 and fit.ranges["x0"] < 0.005
+    # a tube that starts at the equilibrium follows these deviations: smaller than the zero-start sources need
+    assert fit.mean_radius_m < 0.9 * fit0.mean_radius_m
+    # flights it has not seen: the leave-one-out margin covers them
+    robust = fit_ranges(shaped, 0.95, margin="loo")
+    test = sens(held_out, SETTLED)
+    cover = [f.coverage(robust.theta) for f in test]
+    print("margin", robust.margin, "held-out coverage", cover, "plain fit", [f.coverage(fit.theta) for f in test])
+    assert np.mean(cover) >= 0.9
+    for f in shaped + test:  # never below the parametric tube
+        assert np.all(f.radii(fit.theta) >= f.radii(np.zeros_like(fit.theta)) - 1e-15)
+
+
+def test_lp_fit_is_no_wider_than_the_greedy_fit_and_the_loo_margin_covers_every_left_out_flight():
+    flights = sens(synthetic_settled_flights(2, 7), SETTLED)
+    lp, greedy = fit_ranges(flights, 0.95, method="lp"), fit_ranges(flights, 0.95, method="greedy")
+    print("mean radius lp", lp.mean_radius_m, "greedy", greedy.mean_radius_m)
+    assert min(lp.coverage.values()) >= 0.95 and min(greedy.coverage.values()) >= 0.95
+    assert lp.mean_radius_m <= greedy.mean_radius_m * (1 + 1e-6)
+    m = loo_margin(flights, 0.95)
+    assert m >= 1.0
+    for i, f in enumerate(flights):  # the definition: the others' ranges, scaled by m, hold the one left out
+        theta = fit_ranges(flights[:i] + flights[i + 1 :], 0.95).theta
+        assert f.coverage(theta * m) >= 0.95
+    robust = fit_ranges(flights, 0.95, margin="loo")
+    assert robust.margin == pytest.approx(m) and robust.mean_radius_m >= lp.mean_radius_m
+    with pytest.raises(ValueError, match="margin"):
+        fit_ranges(flights, 0.95, margin=0.5)
+
+
+def test_calibrate_command_on_the_window_flights(tmp_path, capsys):
+    from flightsamp import cli
+
+    dirs = sorted(str(d) for d in FLIGHTS.glob("window/*/Traj_*"))
+    if len(dirs) != 4:
+        pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
+    out = tmp_path / "ranges.json"
+    assert cli.main(["calibrate", *dirs, "--no-loo", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["sources"] == "shaped" and rep["settled"] == ["f_ext_x", "f_ext_y", "f_ext_z"] and rep["method"] == "lp"
+    assert set(rep["ranges"]) == set(SHAPED_SOURCES) and min(rep["coverage"].values()) >= 0.95
+    assert cli.main(["calibrate", *dirs, "--margin", "0.5"]) == 2
+    assert "--margin must be" in capsys.readouterr().err
+    assert cli.main(["calibrate", *dirs[:2], "--margin", "loo"]) == 2
