@@ -38,7 +38,7 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--mocap-att-sigma-rad", type=float, default=0.0, help="attitude noise (the diff drive: heading θ), rad")
     p.add_argument("--hold-s", type=float, default=None,
                    help="time simulated at the goal after the plan, s (default 1 for a quadrotor, 0 for a diff drive: DFL cannot stop)")
-    p.add_argument("--goal-tolerance-m", type=float, default=0.10)
+    p.add_argument("--goal-tolerance-m", type=float, default=None, help="success radius at the goal, m (default 0.10 quadrotor, 0.25 diff drive)")
     p.add_argument("--chunk-size", type=int, default=50)
     p.add_argument("--no-collisions", action="store_true", help="skip the collision check")
     p.add_argument("--min-success", type=float, default=None, help="exit 1 when the success rate is below")
@@ -66,7 +66,7 @@ def _gains(g, system: str = "quadrotor"):
     return LeeGains.from_vector(g)
 
 
-def problem_from_plan(plan, plan_path, goal_tolerance_m: float = 0.10):
+def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
     """A :class:`~sim.monte_carlo.ValidationProblem` from a loaded plan (its mission, desired trajectory,
     gains, uncertainty, nominal parameters and tubes); a relative ``mission_path`` resolves against the plan's folder."""
     from flightsamp.worlds import load_mission

@@ -44,6 +44,8 @@ from sim.success import OUTCOME_CODES, Outcome, collision_world, evaluate
 log = logging.getLogger(__name__)
 
 EXECUTORS = ("serial", "process", "dask")
+#: Default success radius at the goal per system, m (see :class:`ValidationProblem`).
+GOAL_TOLERANCE_M = {"quadrotor": 0.10, "diff_drive": 0.25}
 
 
 @dataclass(frozen=True)
@@ -58,7 +60,9 @@ class ValidationProblem:
     uncertainty : UncertainParameters   p_n and δp the true parameters (and initial-state offsets) are drawn from.
     nominal : QuadrotorParams, DiffDriveParams or None   all nominal parameters (default: the mission's, with p_n).
     q_n, r_q : (N, n_q) or None   the plan's nominal states and state tubes at the desired samples (n_q = 13 or 3).
-    goal_tolerance_m : float   success radius at the goal, m.
+    goal_tolerance_m : float or None   success radius at the goal, m (default :data:`GOAL_TOLERANCE_M` of the system:
+        0.10 m for the quadrotor after its hold; 0.25 m, about half the robot's length, for the differential
+        drive, whose DFL controller with the §4.1.5.1 gains lags its Dubins reference by up to 0.2 m).
     """
 
     mission: object
@@ -68,9 +72,11 @@ class ValidationProblem:
     nominal: QuadrotorParams | DiffDriveParams | None = None
     q_n: np.ndarray | None = None
     r_q: np.ndarray | None = None
-    goal_tolerance_m: float = 0.10
+    goal_tolerance_m: float | None = None
 
     def __post_init__(self) -> None:
+        if self.goal_tolerance_m is None:
+            object.__setattr__(self, "goal_tolerance_m", GOAL_TOLERANCE_M[self.mission.system])
         nominal = self.nominal or self.mission.params
         unc = self.uncertainty
         names = unc.parameter_names

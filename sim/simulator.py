@@ -32,6 +32,9 @@ from sim.rigid_body import BODY_SIZE, body_vector
 log = logging.getLogger(__name__)
 
 INTEGRATORS = ("rk4", "euler")
+#: Largest step / motor time constant h/τ each explicit integrator takes on the lag u̇ = (u_cmd − u)/τ (RK4's real
+#: stability bound is 2.785, Euler's 2; kept below them so that the lag is not only stable but also damped).
+MOTOR_LAG_STABILITY = {"rk4": 2.5, "euler": 1.0}
 
 
 @dataclass(frozen=True)
@@ -126,6 +129,10 @@ def run_grid(config: SimConfig, desired: DesiredTrajectory) -> dict:
     rec = _ratio(c.rate_hz, rec_rate, "rate_hz / record_rate_hz")
     if S % rec:
         raise ValueError(f"the record period ({rec} steps) must divide the steps per desired sample ({S})")
+    limit = MOTOR_LAG_STABILITY[c.integrator]
+    if c.motor_tau_s > 0 and h > limit * c.motor_tau_s:
+        raise ValueError(f"motor_tau_s = {c.motor_tau_s:g} s is too short for {c.integrator} at {c.rate_hz:g} Hz "
+                         f"(explicit stability needs tau >= {h / limit:.3g} s; raise rate_hz)")
     return dict(S=S, h=h, n_steps=n_steps, ctrl_every=ctrl, rec_every=rec, latency=int(round(c.mocap.latency_s / h)))
 
 

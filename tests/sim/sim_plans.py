@@ -1,5 +1,5 @@
-"""Plans for the simulator tests, built from the mission files with the kinospline steering and tubes
-from the core engine (no planner, no plan file)."""
+"""Plans for the simulator tests, built from the mission files with the kinospline steering (quadrotor) or
+Dubins paths (differential drive) and tubes from the core engine (no planner, no plan file)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flightsamp.layout import QUADROTOR_DESIRED
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
+from flightsamp.layout import DIFF_DRIVE_DESIRED, QUADROTOR_DESIRED
+from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
 from flightsamp.steering.kinospline import steer
 from flightsamp.trajectory import DesiredTrajectory
 from flightsamp.worlds import load_mission
@@ -68,3 +68,40 @@ def ring_problem(with_tubes=True) -> ValidationProblem:
     m = load_mission(MISSIONS / "ring_catching.toml", check_collisions=False)
     states = [w.q_d for w in m.list_d]
     return problem_for(m, through(states, m.steering.limits, m.dt_s), with_tubes=with_tubes)
+
+
+# ---------------------------------------------------------------------------------------------- diff drive
+#: A robust way through diff_drive_corridor.toml (Dubins, ρ 0.5 m, 1 m/s; 21.8 s): north round the west divider,
+#: south between the shelves and the east divider, under it, north past slab_c and slab_f to the goal. Nominally
+#: collision-free with its RK4 tubes (checked in test_diff_drive_sim). Poses (x m, y m, θ rad), world ENU.
+CORRIDOR_ROBUST_POSES = (
+    (-4.0, -2.0, np.pi / 2), (-3.4, 2.35, 0.0), (-1.6, 2.3, 0.0), (-0.5, 1.4, 0.0), (1.35, 0.4, -np.pi / 2), (1.35, -1.8, -np.pi / 2),
+    (2.6, -2.5, 0.0), (3.6, -2.45, 0.0), (4.3, -1.2, np.pi / 2), (4.3, -0.3, np.pi / 2), (3.3, 0.7, np.pi / 2), (3.0, 1.5, np.pi / 2),
+    (4.0, 2.0, -np.pi / 2),
+)
+#: The shortcut of Fig. 4.6: turning into the 0.45 m corridor above the east divider (y in [2.55, 3.0]) with the
+#: 0.40 m wide robot (2.5 cm clearance per side), the kind of way a planner without tubes takes.
+CORRIDOR_SHORTCUT_POSES = ((0.5, 2.2, 0.0), (1.6, 2.775, 0.0), (3.4, 2.775, 0.0))
+
+
+def dubins_through(poses, turning_radius: float, speed: float, dt: float) -> DesiredTrajectory:
+    """Desired trajectory (DIFF_DRIVE_DESIRED) along the shortest Dubins paths between consecutive poses, each
+    sampled every dt (the thesis's finite-difference velocities), joined without repeating the joints."""
+    from flightsamp.steering.dubins import shortest_path
+
+    parts = [shortest_path(a, b, turning_radius, speed).sample(dt).samples for a, b in zip(poses[:-1], poses[1:])]
+    rows = np.vstack([p[:-1] for p in parts] + [parts[-1][-1:]])
+    return DesiredTrajectory(rows, dt, layout=DIFF_DRIVE_DESIRED)
+
+
+def diff_drive_problem(poses=CORRIDOR_ROBUST_POSES, uncertainty=None, *, with_tubes=True, mission=None) -> ValidationProblem:
+    """A diff-drive plan of diff_drive_corridor.toml through ``poses`` with RK4 tubes (2 sub-steps) from the core engine."""
+    m = mission or load_mission(MISSIONS / "diff_drive_corridor.toml", check_collisions=False)
+    desired = dubins_through(poses, m.steering.turning_radius_m, m.steering.speed_m_s, m.dt_s)
+    unc = uncertainty or m.uncertainty
+    gains = m.controller_gains()
+    q_n = r_q = None
+    if with_tubes:
+        res = diff_drive_dfl(unc, m.params, gains, integrator="rk4", substeps=2).tubes(desired)
+        q_n, r_q = res.q_n, res.r_q
+    return ValidationProblem(m, desired, gains, unc, q_n=q_n, r_q=r_q)
