@@ -50,6 +50,7 @@ BAD_LIMITS = 4
 
 _N_SCAN_S2 = 29
 _N_SCAN_F3 = 25
+MIRROR_ALWAYS = False
 
 
 @njit(cache=True)
@@ -174,6 +175,14 @@ def _emit_jp(dur, snap, k, a, b, s_max, j_max):
 
 
 @njit(cache=True)
+def _emit_jp_hold(dur, snap, k, a, b, t_hold, s_max, j_max):
+    """Write JP(a → b) into pieces k … k+2 and a hold of t_hold at zero snap and jerk into piece k+3."""
+    _emit_jp(dur, snap, k, a, b, s_max, j_max)
+    dur[k + 3] = t_hold
+    snap[k + 3] = 0.0
+
+
+@njit(cache=True)
 def _run(x, v, a, dur, snap, k0, k1):
     """Propagate (x, v, a, j=0) through pieces k0 … k1-1; returns (x, v, a, j, elapsed)."""
     j = 0.0
@@ -235,30 +244,77 @@ def _total(dur):
     return t
 
 
+@njit(cache=True)
+def _keep(v0, a0, lim, dur, snap, best_dur, best_snap, t_best):
+    """t_best, replaced by the duration of dur/snap (copied into best_*) when shorter and within the bounds."""
+    t = _total(dur)
+    if t < t_best and _within(v0, a0, dur, snap, lim):
+        best_dur[:] = dur
+        best_snap[:] = snap
+        return t
+    return t_best
+
+
+# --------------------------------------------------------------------------------------------
+# Bracketed root refinement (Illinois), shared by the families and the synchronisation
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _illinois_point(xl, gl, xh, gh):
+    """Next trial point of the bracket [xl, xh] with residuals gl, gh of opposite signs."""
+    xm = (xl * gh - xh * gl) / (gh - gl)
+    if not (min(xl, xh) < xm < max(xl, xh)):
+        xm = 0.5 * (xl + xh)
+    return xm
+
+
+@njit(cache=True)
+def _illinois_update(xl, gl, xh, gh, side, xm, gm):
+    """The bracket after a trial (xm, gm): the end with the sign of gm moves there; the other end's
+    residual is halved when the same end moved twice in a row (Illinois). Returns (xl, gl, xh, gh, side)."""
+    if (gm > 0.0) == (gh > 0.0):
+        if side == 1:
+            gl *= 0.5
+        return xl, gl, xm, gm, 1
+    if side == -1:
+        gh *= 0.5
+    return xm, gm, xh, gh, -1
+
+
 # --------------------------------------------------------------------------------------------
 # Family S2: three jerk pulses
 # --------------------------------------------------------------------------------------------
 
 
 @njit(cache=True)
-def _s2_build(q, v0, a0, v1, a1, lim, dur, snap):
-    """Fill an S2 profile for scan parameter q ∈ [−2, 2]; returns x(T) − x0."""
+def _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror):
+    """Fill an S2 profile for scan parameter q ∈ [−2, 2]; returns x(T) − x0.
+
+    q sets the first peak p1 = q·a_max (|q| ≤ 1) or p1 = ±a_max with a hold of (|q| − 1)·2v_max/a_max;
+    the time-optimal velocity change (v, p1) → (v1, a1) gives p2 and its hold. Mirrored (``mirror``):
+    q sets p2 and its hold, and the velocity change (v0, a0) → (v, p2) gives p1. The velocity change
+    of a given Δv can have several peaks; each parametrisation keeps only the time-optimal one for
+    its solved part, so a profile whose second (first) part is not a time-optimal velocity change
+    on its own is only in the other one.
+    """
     vmax, amax, jmax, smax = lim[0], lim[1], lim[2], lim[3]
     if abs(q) <= 1.0:
-        p1 = q * amax
-        t1 = 0.0
+        pq = q * amax
+        tq = 0.0
     else:
-        p1 = amax if q > 0.0 else -amax
-        t1 = (abs(q) - 1.0) * 2.0 * vmax / amax
-    _emit_jp(dur, snap, 0, a0, p1, smax, jmax)
-    dur[3] = t1
-    snap[3] = 0.0
-    d1 = _jp_len(p1 - a0, smax, jmax)
-    vp = v0 + 0.5 * d1 * (a0 + p1) + p1 * t1
-    p2, t2 = _vsolve(vp, p1, v1, a1, amax, jmax, smax)
-    _emit_jp(dur, snap, 4, p1, p2, smax, jmax)
-    dur[7] = t2
-    snap[7] = 0.0
+        pq = amax if q > 0.0 else -amax
+        tq = (abs(q) - 1.0) * 2.0 * vmax / amax
+    if mirror:
+        p2, t2 = pq, tq
+        vq = v1 - 0.5 * _jp_len(a1 - p2, smax, jmax) * (p2 + a1) - p2 * t2
+        p1, t1 = _vsolve(v0, a0, vq, p2, amax, jmax, smax)
+    else:
+        p1, t1 = pq, tq
+        vp = v0 + 0.5 * _jp_len(p1 - a0, smax, jmax) * (a0 + p1) + p1 * t1
+        p2, t2 = _vsolve(vp, p1, v1, a1, amax, jmax, smax)
+    _emit_jp_hold(dur, snap, 0, a0, p1, t1, smax, jmax)
+    _emit_jp_hold(dur, snap, 4, p1, p2, t2, smax, jmax)
     _emit_jp(dur, snap, 8, p2, a1, smax, jmax)
     for k in range(11, NPIECE):
         dur[k] = 0.0
@@ -268,55 +324,46 @@ def _s2_build(q, v0, a0, v1, a1, lim, dur, snap):
 
 
 @njit(cache=True)
-def _s2_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best):
-    """Scan and refine S2; keeps in best_* the fastest valid profile faster than t_best."""
+def _s2_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best, mirror):
+    """Scan and refine S2 (or its mirror); keeps in best_* the fastest valid profile faster than t_best.
+
+    Returns (t_best, jumps): jumps counts the sign changes of x(T) − dx that are jumps, not roots
+    (where the solved velocity change switches between its up-down and down-up peaks).
+    """
     dur = np.zeros(NPIECE)
     snap = np.zeros(NPIECE)
     xtol = 1e-13 * (1.0 + abs(dx) + abs(v0) + abs(v1))
     q_prev = 0.0
     g_prev = 0.0
+    jumps = 0
     for i in range(_N_SCAN_S2):
         q = -2.0 + 4.0 * i / (_N_SCAN_S2 - 1)
-        g = _s2_build(q, v0, a0, v1, a1, lim, dur, snap) - dx
+        g = _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror) - dx
         root = False
         if g == 0.0:
             root = True
         elif i > 0 and (g > 0.0) != (g_prev > 0.0) and g_prev != 0.0:
-            # Illinois refinement on [q_prev, q]
             ql, gl, qh, gh = q_prev, g_prev, q, g
             side = 0
             gm = g
             for _ in range(100):
-                qm = (ql * gh - qh * gl) / (gh - gl)
-                if not (min(ql, qh) < qm < max(ql, qh)):
-                    qm = 0.5 * (ql + qh)
-                gm = _s2_build(qm, v0, a0, v1, a1, lim, dur, snap) - dx
+                qm = _illinois_point(ql, gl, qh, gh)
+                gm = _s2_build(qm, v0, a0, v1, a1, lim, dur, snap, mirror) - dx
                 if abs(gm) <= xtol or abs(qh - ql) < 1e-16:
                     break
                 # a jump of x(T) across dx, not a root: the bracket has collapsed and the residual stays
                 # large (a root with even a square-root slope has |g| ≤ 1e6·xtol at this width)
                 if abs(qh - ql) < 1e-12 * (1.0 + abs(qm)) and abs(gm) > 1e6 * xtol:
                     break
-                if (gm > 0.0) == (gh > 0.0):
-                    qh, gh = qm, gm
-                    if side == 1:
-                        gl *= 0.5
-                    side = 1
-                else:
-                    ql, gl = qm, gm
-                    if side == -1:
-                        gh *= 0.5
-                    side = -1
+                ql, gl, qh, gh, side = _illinois_update(ql, gl, qh, gh, side, qm, gm)
             root = abs(gm) <= 1e3 * xtol  # dur/snap hold the refined profile
+            if not root:
+                jumps += 1
         if root:
-            t = _total(dur)
-            if t < t_best and _within(v0, a0, dur, snap, lim):
-                t_best = t
-                best_dur[:] = dur
-                best_snap[:] = snap
+            t_best = _keep(v0, a0, lim, dur, snap, best_dur, best_snap, t_best)
         q_prev = q
         g_prev = g
-    return t_best
+    return t_best, jumps
 
 
 # --------------------------------------------------------------------------------------------
@@ -332,16 +379,10 @@ def _f3_build(vc, v0, a0, v1, a1, lim, dur, snap):
     """
     amax, jmax, smax = lim[1], lim[2], lim[3]
     pa, ta = _vsolve(v0, a0, vc, 0.0, amax, jmax, smax)
-    _emit_jp(dur, snap, 0, a0, pa, smax, jmax)
-    dur[3] = ta
-    snap[3] = 0.0
-    _emit_jp(dur, snap, 4, pa, 0.0, smax, jmax)
-    dur[7] = 0.0
-    snap[7] = 0.0
+    _emit_jp_hold(dur, snap, 0, a0, pa, ta, smax, jmax)
+    _emit_jp_hold(dur, snap, 4, pa, 0.0, 0.0, smax, jmax)  # piece 7: the cruise
     pb, tb = _vsolve(vc, 0.0, v1, a1, amax, jmax, smax)
-    _emit_jp(dur, snap, 8, 0.0, pb, smax, jmax)
-    dur[11] = tb
-    snap[11] = 0.0
+    _emit_jp_hold(dur, snap, 8, 0.0, pb, tb, smax, jmax)
     _emit_jp(dur, snap, 12, pb, a1, smax, jmax)
     xa, _, _, _, t_a = _run(0.0, v0, a0, dur, snap, 0, 7)
     xb, _, _, _, t_b = _run(0.0, vc, 0.0, dur, snap, 8, NPIECE)
@@ -359,11 +400,7 @@ def _s1_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best):
         if tc < -1e-14 * (1.0 + abs(dx)):
             continue
         dur[7] = max(tc, 0.0)
-        t = ta + tb + dur[7]
-        if t < t_best and _within(v0, a0, dur, snap, lim):
-            t_best = t
-            best_dur[:] = dur
-            best_snap[:] = snap
+        t_best = _keep(v0, a0, lim, dur, snap, best_dur, best_snap, t_best)
     return t_best
 
 
@@ -385,6 +422,24 @@ def _f3_eval(vc, v0, a0, dx, v1, a1, lim, dur, snap, t_fix):
 
 
 @njit(cache=True)
+def _f3_refine(cl, rl, ch, rh, v0, a0, dx, v1, a1, lim, dur, snap, t_fix, tol):
+    """Illinois refinement of the F3 residual on the cruise-velocity bracket [cl, ch].
+
+    Returns (residual, tc) of the last trial, whose profile dur/snap hold (cruise length not set).
+    """
+    side = 0
+    rm = rh
+    tcm = -1.0
+    for _ in range(100):
+        cm = _illinois_point(cl, rl, ch, rh)
+        rm, tcm = _f3_eval(cm, v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
+        if abs(rm) <= tol or abs(ch - cl) < 1e-16:
+            break
+        cl, rl, ch, rh, side = _illinois_update(cl, rl, ch, rh, side, cm, rm)
+    return rm, tcm
+
+
+@njit(cache=True)
 def _f3_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best, t_fix):
     """Scan the cruise velocity of F3 (free duration: fastest member; fixed: any member)."""
     dur = np.zeros(NPIECE)
@@ -403,44 +458,19 @@ def _f3_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best, t_fix):
         # a member with positive cruise (free duration only)
         if t_fix < 0.0 and okc:
             dur[7] = tc
-            t = _total(dur)
-            if t < t_best and _within(v0, a0, dur, snap, lim):
-                t_best = t
-                best_dur[:] = dur
-                best_snap[:] = snap
+            t_best = _keep(v0, a0, lim, dur, snap, best_dur, best_snap, t_best)
         use = okc if t_fix >= 0.0 else True
         if i > 0 and use and (ok_prev or t_fix < 0.0) and r != 0.0 and r_prev != 0.0 and (r > 0.0) != (r_prev > 0.0):
-            cl, rl, ch, rh = c_prev, r_prev, vc, r
-            side = 0
-            rm = r
-            tcm = tc
-            for _ in range(100):
-                cm = (cl * rh - ch * rl) / (rh - rl)
-                if not (min(cl, ch) < cm < max(cl, ch)):
-                    cm = 0.5 * (cl + ch)
-                rm, tcm = _f3_eval(cm, v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
-                if abs(rm) <= tol or abs(ch - cl) < 1e-16:
-                    break
-                if (rm > 0.0) == (rh > 0.0):
-                    ch, rh = cm, rm
-                    if side == 1:
-                        rl *= 0.5
-                    side = 1
-                else:
-                    cl, rl = cm, rm
-                    if side == -1:
-                        rh *= 0.5
-                    side = -1
-            if abs(rm) <= 1e3 * tol:
+            rm, tcm = _f3_refine(c_prev, r_prev, vc, r, v0, a0, dx, v1, a1, lim, dur, snap, t_fix, tol)
+            if abs(rm) <= 1e3 * tol and tcm >= -1e-12:
                 dur[7] = max(tcm, 0.0) if t_fix >= 0.0 else 0.0
-                if tcm >= -1e-12:
-                    t = _total(dur)
-                    if (t < t_best or t_fix >= 0.0) and _within(v0, a0, dur, snap, lim):
-                        t_best = t
+                if t_fix >= 0.0:
+                    if _within(v0, a0, dur, snap, lim):
                         best_dur[:] = dur
                         best_snap[:] = snap
-                        if t_fix >= 0.0:
-                            return t_best
+                        return _total(dur)
+                else:
+                    t_best = _keep(v0, a0, lim, dur, snap, best_dur, best_snap, t_best)
         elif use and r == 0.0 and t_fix >= 0.0:
             dur[7] = tc
             if _within(v0, a0, dur, snap, lim):
@@ -454,15 +484,68 @@ def _f3_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best, t_fix):
 
 
 @njit(cache=True)
-def _f3_fixed(v0, a0, dx, v1, a1, lim, dur, snap, t_fix):
-    """An F3 member lasting exactly t_fix, written into dur/snap; returns its duration or 1e300.
+def _f3_fixed_secant(v0, a0, dx, v1, a1, lim, dur, snap, t_fix, tol):
+    """F3 lasting t_fix by a secant on the cruise velocity from the mean velocity dx / t_fix.
 
-    The same grid of cruise velocities and the same bracket conditions as :func:`_f3_best` with a
-    fixed duration, but the brackets are tried outward from the mean velocity dx / t_fix, where the
-    cruise of a stretched axis usually lies, so only a few grid points are evaluated.
+    The residual r = DA + DB + vc·tc − dx grows with vc at a rate close to tc + (tA + tB)/2 (the
+    cruise, plus about half of each velocity change), which gives the first step; once two trials
+    bracket the root the secant becomes Illinois. Returns the duration (dur/snap hold the member,
+    cruise set) or 1e300 when it does not reach a valid member within a few trials (the caller
+    then scans).
+    """
+    vmax = lim[0]
+    cl = max(-vmax, min(vmax, dx / t_fix))
+    rl, tcl = _f3_eval(cl, v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
+    c, r, tc = cl, rl, tcl  # the last trial, whose profile dur/snap hold
+    ch, rh = cl, rl
+    bracket = False
+    side = 0
+    for it in range(12):
+        if abs(r) <= tol:
+            break
+        if it == 0:
+            cm = cl - rl / max(0.5 * (t_fix + tcl), 1e-3 * t_fix)
+        elif bracket:
+            cm = _illinois_point(cl, rl, ch, rh)
+        else:
+            cm = ch - rh * (ch - cl) / (rh - rl) if rh != rl else ch
+        cm = max(-vmax, min(vmax, cm))
+        if cm == c:
+            return 1e300
+        rm, tcm = _f3_eval(cm, v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
+        c, r, tc = cm, rm, tcm
+        if it == 0:
+            ch, rh = cm, rm
+            bracket = rm != 0.0 and (rm > 0.0) != (rl > 0.0)
+        elif bracket:
+            cl, rl, ch, rh, side = _illinois_update(cl, rl, ch, rh, side, cm, rm)
+            if abs(ch - cl) < 1e-16:
+                break
+        else:
+            bracket = rm != 0.0 and (rm > 0.0) != (rh > 0.0)
+            cl, rl = ch, rh
+            ch, rh = cm, rm
+    if not (abs(r) <= 1e3 * tol and tc >= -1e-12):
+        return 1e300
+    dur[7] = max(tc, 0.0)
+    if _within(v0, a0, dur, snap, lim):
+        return _total(dur)
+    return 1e300
+
+
+@njit(cache=True)
+def _f3_fixed(v0, a0, dx, v1, a1, lim, dur, snap, t_fix):
+    """An F3 member lasting exactly t_fix > 0, written into dur/snap; returns its duration or 1e300.
+
+    First :func:`_f3_fixed_secant`; failing that, the same grid of cruise velocities and the same
+    bracket conditions as :func:`_f3_best` with a fixed duration, the brackets tried outward from the
+    mean velocity dx / t_fix, where the cruise of a stretched axis usually lies.
     """
     vmax = lim[0]
     tol = 1e-13 * (1.0 + abs(dx) + abs(v0) + abs(v1))
+    t = _f3_fixed_secant(v0, a0, dx, v1, a1, lim, dur, snap, t_fix, tol)
+    if t < 1e299:
+        return t
     n = _N_SCAN_F3
     rs = np.empty(n)
     tcs = np.empty(n)
@@ -500,28 +583,7 @@ def _f3_fixed(v0, a0, dx, v1, a1, lim, dur, snap, t_fix):
             continue
         ul = -1.0 + 2.0 * k / (n - 1)
         uh = -1.0 + 2.0 * (k + 1) / (n - 1)
-        cl = vmax * ul * abs(ul)
-        ch = vmax * uh * abs(uh)
-        side = 0
-        rm = rh
-        tcm = tcs[k + 1]
-        for _ in range(100):
-            cm = (cl * rh - ch * rl) / (rh - rl)
-            if not (min(cl, ch) < cm < max(cl, ch)):
-                cm = 0.5 * (cl + ch)
-            rm, tcm = _f3_eval(cm, v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
-            if abs(rm) <= tol or abs(ch - cl) < 1e-16:
-                break
-            if (rm > 0.0) == (rh > 0.0):
-                ch, rh = cm, rm
-                if side == 1:
-                    rl *= 0.5
-                side = 1
-            else:
-                cl, rl = cm, rm
-                if side == -1:
-                    rh *= 0.5
-                side = -1
+        rm, tcm = _f3_refine(vmax * ul * abs(ul), rl, vmax * uh * abs(uh), rh, v0, a0, dx, v1, a1, lim, dur, snap, t_fix, tol)
         if abs(rm) <= 1e3 * tol and tcm >= -1e-12:
             dur[7] = max(tcm, 0.0)
             if _within(v0, a0, dur, snap, lim):
@@ -556,7 +618,12 @@ def check_boundary(v0, a0, v1, a1, lim):
 
 @njit(cache=True)
 def solve_opt(v0, a0, dx, v1, a1, lim, dur, snap):
-    """Time-optimal profile of one axis (relative position dx); returns (T, status)."""
+    """Time-optimal profile of one axis (relative position dx); returns (T, status).
+
+    S2 and S1 hold the optimum wherever a valid member exists (a cruise below v_max is never faster
+    than going faster, and F3 without cruise is S2 with the middle pulse stopped at a = 0), so the
+    nested family F3 is only scanned when neither has one.
+    """
     st = check_boundary(v0, a0, v1, a1, lim)
     if st != OK:
         return -1.0, st
@@ -565,29 +632,25 @@ def solve_opt(v0, a0, dx, v1, a1, lim, dur, snap):
         snap[:] = 0.0
         return 0.0, OK
     t_best = 1e300
-    t_best = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best)
+    t_best, jumps = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, False)
+    if jumps > 0 or t_best >= 1e299 or MIRROR_ALWAYS:
+        t_best, _ = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, True)
     t_best = _s1_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best)
-    t_best = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, -1.0)
+    if t_best >= 1e299:
+        t_best = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, -1.0)
     if t_best >= 1e299:
         return -1.0, NO_SOLUTION
     return _total(dur), OK  # = t_best up to rounding; exactly the profile's length
 
 
 @njit(cache=True)
-def solve_fixed(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap):
-    """A profile of one axis lasting exactly t_fix ≥ t_opt; returns (T, status, t_next).
+def _snap_scaled(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap):
+    """A profile lasting exactly t_fix > t_opt: the time-optimal one under a reduced snap bound λS.
 
-    First F3 with the cruise velocity as unknown; then the time-optimal profile under a reduced
-    snap bound λS, with λ found by a bracketed secant on log λ (the optimal duration grows as the
-    snap bound shrinks). When neither reaches t_fix (a blocked interval), ``t_next`` is the
-    shortest duration above t_fix that was met, or −1.
+    λ is found by a bracketed secant on log λ (the optimal duration grows as the snap bound shrinks).
+    Returns (T, status, t_next); when no λ gives t_fix (a jump of T(λ) across it: a blocked interval),
+    ``t_next`` is the shortest duration above t_fix that was met, or −1.
     """
-    if t_fix - t_opt <= 1e-13 * (1.0 + t_fix):
-        t, st = solve_opt(v0, a0, dx, v1, a1, lim, dur, snap)
-        return t, st, -1.0
-    t = _f3_fixed(v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
-    if t < 1e299 and abs(t - t_fix) <= 1e-11 * (1.0 + t_fix):
-        return t, OK, -1.0
     lim2 = lim.copy()
     # bracket: log(λ) in [ll, lh] with T(ll) ≥ t_fix ≥ T(lh)
     lh = 0.0
@@ -610,9 +673,7 @@ def solve_fixed(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap):
     gl = tl - t_fix
     gh = th - t_fix
     for _ in range(100):
-        lm = (ll * gh - lh * gl) / (gh - gl)
-        if not (min(ll, lh) < lm < max(ll, lh)):
-            lm = 0.5 * (ll + lh)
+        lm = _illinois_point(ll, gl, lh, gh)
         lim2[3] = lim[3] * math.exp(lm)
         tm, st = solve_opt(v0, a0, dx, v1, a1, lim2, dur, snap)
         gm = tm - t_fix
@@ -623,20 +684,28 @@ def solve_fixed(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap):
         # a jump of T(λ) across t_fix: a continuous T (|dT/dlog λ| ≤ T) would be within 1e-10·T here
         if abs(lh - ll) < 1e-10 and abs(gm) > 1e-7 * (1.0 + t_fix):
             break
-        if gm > 0.0:
-            ll, gl = lm, gm
-            if side == -1:
-                gh *= 0.5
-            side = -1
-        else:
-            lh, gh = lm, gm
-            if side == 1:
-                gl *= 0.5
-            side = 1
-    # a jump of T(λ) across t_fix: report the duration just above it
+        ll, gl, lh, gh, side = _illinois_update(ll, gl, lh, gh, side, lm, gm)
+    # a jump of T(λ) across t_fix: report the duration just above it (ll is the end with T ≥ t_fix)
     lim2[3] = lim[3] * math.exp(ll)
     tm, st = solve_opt(v0, a0, dx, v1, a1, lim2, dur, snap)
     return -1.0, NO_SOLUTION, tm
+
+
+@njit(cache=True)
+def solve_fixed(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap):
+    """A profile of one axis lasting exactly t_fix ≥ t_opt; returns (T, status, t_next).
+
+    First F3 with the cruise velocity as unknown; then the time-optimal profile under a reduced
+    snap bound (:func:`_snap_scaled`). When neither reaches t_fix (a blocked interval), ``t_next`` is
+    the shortest duration above t_fix that was met, or −1.
+    """
+    if t_fix - t_opt <= 1e-13 * (1.0 + t_fix):
+        t, st = solve_opt(v0, a0, dx, v1, a1, lim, dur, snap)
+        return t, st, -1.0
+    t = _f3_fixed(v0, a0, dx, v1, a1, lim, dur, snap, t_fix)
+    if t < 1e299 and abs(t - t_fix) <= 1e-11 * (1.0 + t_fix):
+        return t, OK, -1.0
+    return _snap_scaled(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap)
 
 
 # --------------------------------------------------------------------------------------------
@@ -645,31 +714,116 @@ def solve_fixed(v0, a0, dx, v1, a1, lim, t_fix, t_opt, dur, snap):
 
 
 @njit(cache=True)
+def _t2_opt(v0, dx, v1, vmax, amax):
+    """Time-optimal duration of the double integrator (0, v0) → (dx, v1) under |v| ≤ vmax, |a| ≤ amax, s.
+
+    Bang-bang acceleration (±a_max, cruise at ±v_max if reached, ∓a_max); a lower bound of the
+    snap-limited optimum (every snap-limited profile is such a double-integrator trajectory).
+    """
+    best = 1e300
+    for sg in (1.0, -1.0):
+        vp2 = 0.5 * (v0 * v0 + v1 * v1) + sg * amax * dx
+        if vp2 < 0.0:
+            continue
+        vp = sg * math.sqrt(vp2)
+        if sg * (vp - v0) < -1e-12 * (1.0 + abs(v0)) or sg * (vp - v1) < -1e-12 * (1.0 + abs(v1)):
+            continue
+        if abs(vp) <= vmax:
+            t = sg * (2.0 * vp - v0 - v1) / amax
+        else:
+            vc = sg * vmax
+            d = dx - sg * (2.0 * vc * vc - v0 * v0 - v1 * v1) / (2.0 * amax)
+            t = sg * (2.0 * vc - v0 - v1) / amax + d / vc
+        best = min(best, t)
+    return best
+
+
+@njit(cache=True)
+def duration_lower_bound(v0, a0, dx, v1, a1, lim):
+    """A lower bound of the optimal duration of one axis, s (cheap: one velocity change).
+
+    The larger of the time-optimal (v0, a0) → (v1, a1) velocity change (position ignored) and the
+    double-integrator optimum of :func:`_t2_opt` (jerk and snap ignored).
+    """
+    vmax, amax, jmax, smax = lim[0], lim[1], lim[2], lim[3]
+    p, tp = _vsolve(v0, a0, v1, a1, amax, jmax, smax)
+    t_v = _jp_len(p - a0, smax, jmax) + tp + _jp_len(a1 - p, smax, jmax)
+    return max(t_v, _t2_opt(v0, dx, v1, vmax, amax))
+
+
+@njit(cache=True)
 def steer_axes(start, goal, lim, dur, snap, t_axis):
     """Synchronised profiles of all axes; returns (T, status, failing axis).
 
     start, goal: (n, 3) rows (x, v, a); lim: (n, 4); dur, snap: (n, NPIECE) outputs; t_axis: (n,)
-    output of each axis's own optimal duration.
+    output of each axis's own optimal duration, or −1 where it was not needed.
+
+    Axes are taken in decreasing order of an estimate of their duration (:func:`duration_lower_bound`
+    plus one jerk pulse to a_max); the first is solved, T is its optimum. Every other axis is fitted
+    to T directly (F3 with the cruise velocity as unknown: a member of duration T proves the axis's
+    optimum ≤ T, so it need not be solved). Only an axis that F3 cannot fit, or whose lower bound
+    exceeds T, is solved on its own: it may be slower (T grows to its optimum and the axes are
+    fitted again) or need the reduced-snap stretch of :func:`_snap_scaled`.
     """
     n = start.shape[0]
-    t_sync = 0.0
+    lbs = np.empty(n)
+    est = np.empty(n)
     for i in range(n):
-        t, st = solve_opt(start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2], lim[i], dur[i], snap[i])
+        v0, a0, dx, v1, a1 = start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2]
+        st = check_boundary(v0, a0, v1, a1, lim[i])
         if st != OK:
             return -1.0, st, i
-        t_axis[i] = t
-        t_sync = max(t_sync, t)
-    for it in range(20):
+        t_axis[i] = -1.0
+        lbs[i] = duration_lower_bound(v0, a0, dx, v1, a1, lim[i])
+        est[i] = lbs[i] + _jp_len(lim[i, 1], lim[i, 3], lim[i, 2]) if dx != 0.0 or v0 != v1 or a0 != a1 else 0.0
+    order = np.argsort(-est)
+    # fitted[i]: the duration the profile in dur[i] lasts (−1: none yet)
+    fitted = np.full(n, -1.0)
+    i0 = order[0]
+    t_sync, st = solve_opt(start[i0, 1], start[i0, 2], goal[i0, 0] - start[i0, 0], goal[i0, 1], goal[i0, 2], lim[i0], dur[i0], snap[i0])
+    if st != OK:
+        return -1.0, st, i0
+    t_axis[i0] = t_sync
+    fitted[i0] = t_sync
+    for it in range(40):
         bump = -1.0
-        for i in range(n):
-            if t_sync - t_axis[i] <= 1e-13 * (1.0 + t_sync):
-                if t_axis[i] != _total(dur[i]):
-                    solve_opt(start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2], lim[i], dur[i], snap[i])
+        for k in range(n):
+            i = order[k]
+            if fitted[i] == t_sync:
                 continue
-            t, st, t_next = solve_fixed(
-                start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2], lim[i], t_sync, t_axis[i], dur[i], snap[i]
-            )
-            if st != OK:
+            v0, a0, dx, v1, a1 = start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2]
+            tol = 1e-13 * (1.0 + t_sync)
+            if t_axis[i] >= 0.0 and t_sync - t_axis[i] <= tol:
+                if fitted[i] != t_axis[i]:
+                    solve_opt(v0, a0, dx, v1, a1, lim[i], dur[i], snap[i])
+                    fitted[i] = t_axis[i]
+                if t_axis[i] > t_sync:
+                    bump = t_axis[i]
+                    break
+                fitted[i] = t_sync
+                continue
+            if t_sync > 0.0 and lbs[i] <= t_sync:
+                t = _f3_fixed(v0, a0, dx, v1, a1, lim[i], dur[i], snap[i], t_sync)
+                if t < 1e299 and abs(t - t_sync) <= 1e-11 * (1.0 + t_sync):
+                    fitted[i] = t_sync
+                    continue
+            if t_axis[i] < 0.0:
+                t, st = solve_opt(v0, a0, dx, v1, a1, lim[i], dur[i], snap[i])
+                if st != OK:
+                    return -1.0, st, i
+                t_axis[i] = t
+                fitted[i] = t
+                if t_sync - t <= tol:
+                    if t > t_sync:  # slower: T becomes its optimum, the others are fitted again
+                        bump = t
+                        break
+                    fitted[i] = t_sync
+                    continue
+            t, st, t_next = _snap_scaled(v0, a0, dx, v1, a1, lim[i], t_sync, t_axis[i], dur[i], snap[i])
+            if st == OK:
+                fitted[i] = t_sync
+            else:
+                fitted[i] = -1.0
                 bump = max(bump, t_next if t_next > t_sync else t_sync * (1.0 + 1e-3 * 2.0**it))
         if bump < 0.0:
             return t_sync, OK, -1

@@ -235,12 +235,20 @@ class Kinospline(LocalTrajectory):
         object.__setattr__(self, "_ends", np.array([a._tk[-1] for a in self.axes]))
 
     @classmethod
-    def _fast(cls, durs, snaps, tks, sts, duration: float, optimal_durations, goal) -> Kinospline:
-        """Kinospline from the arrays of :func:`_kinospline_kernels.steer_knots`; ``axes`` is built on first use."""
+    def _fast(cls, durs, snaps, tks, sts, duration: float, t_axis, goal, limits) -> Kinospline:
+        """Kinospline from the arrays of :func:`_kinospline_kernels.steer_knots`.
+
+        ``axes`` is built on first use, and so is ``optimal_durations`` where t_axis is −1 (the axes the
+        synchronisation fitted to the common duration without solving them).
+        """
         k = object.__new__(cls)
         d = k.__dict__
         d["duration"] = duration
-        d["optimal_durations"] = optimal_durations
+        if np.all(t_axis >= 0.0):
+            d["optimal_durations"] = t_axis
+        else:
+            d["_t_axis"] = t_axis
+            d["_lim"] = limits.copy()
         d["goal"] = goal
         d["_tks"] = tks
         d["_sts"] = sts
@@ -250,15 +258,25 @@ class Kinospline(LocalTrajectory):
         return k
 
     def __getattr__(self, name: str):
-        # only reached for attributes not set: ``axes`` of a kinospline built by _fast
-        if name == "axes" and "_tks" in self.__dict__:
-            d = self.__dict__
+        # only reached for attributes not set: ``axes`` and ``optimal_durations`` of a kinospline built by _fast
+        d = self.__dict__
+        if name == "axes" and "_tks" in d:
             axes = tuple(
                 AxisProfile._fast(d["_sts"][i, 0, :3].copy(), d["_durs"][i], d["_snaps"][i], d["_tks"][i], d["_sts"][i])
                 for i in range(d["_tks"].shape[0])
             )
             d["axes"] = axes
             return axes
+        if name == "optimal_durations" and "_t_axis" in d:
+            # the synchronisation solves only the axes it needs: the others are solved here, on first use
+            t_axis = d["_t_axis"].copy()
+            s, g, lim = d["_sts"][:, 0, :3], d["goal"], d["_lim"]
+            dur = np.zeros(_k.NPIECE)
+            snap = np.zeros(_k.NPIECE)
+            for i in np.flatnonzero(t_axis < 0.0):
+                t_axis[i], _ = _k.solve_opt(s[i, 1], s[i, 2], g[i, 0] - s[i, 0], g[i, 1], g[i, 2], lim[i], dur, snap)
+            d["optimal_durations"] = t_axis
+            return t_axis
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def state(self, t) -> np.ndarray:
@@ -378,7 +396,7 @@ def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
         if axis < 0:
             raise ValueError(f"kinospline: axes could not be synchronised from {s.tolist()} to {g.tolist()} under {lim.tolist()}")
         raise ValueError(_explain(st, axis, s, g, lim))
-    return Kinospline._fast(dur, snap, tks, sts, float(t), t_axis, g.copy())
+    return Kinospline._fast(dur, snap, tks, sts, float(t), t_axis, g.copy(), lim)
 
 
 def distance(start, goal, limits=DEFAULT_LIMITS) -> float:
