@@ -79,10 +79,6 @@ CORRIDOR_ROBUST_POSES = (
     (2.6, -2.5, 0.0), (3.6, -2.45, 0.0), (4.3, -1.2, np.pi / 2), (4.3, -0.3, np.pi / 2), (3.3, 0.7, np.pi / 2), (3.0, 1.5, np.pi / 2),
     (4.0, 2.0, -np.pi / 2),
 )
-#: The shortcut of Fig. 4.6: turning into the 0.45 m corridor above the east divider (y in [2.55, 3.0]) with the
-#: 0.40 m wide robot (2.5 cm clearance per side), the kind of way a planner without tubes takes.
-CORRIDOR_SHORTCUT_POSES = ((0.5, 2.2, 0.0), (1.6, 2.775, 0.0), (3.4, 2.775, 0.0))
-
 
 def dubins_through(poses, turning_radius: float, speed: float, dt: float) -> DesiredTrajectory:
     """Desired trajectory (DIFF_DRIVE_DESIRED) along the shortest Dubins paths between consecutive poses, each

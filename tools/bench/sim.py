@@ -12,6 +12,11 @@ Keys (every number measured in this run):
 - ``single_rollout_realtime_factor``: simulated seconds per wall second, one rollout (median of 5).
 - ``rotorpy_realtime_factor``: rotorpy 3.0 ``Multirotor`` + ``SE3Control`` flying a 15 s circle at the
   same 500 Hz step (and ``rotorpy_100hz_realtime_factor`` at its usual 100 Hz), in this run.
+- ``diff_drive_rollouts_1000_wall_s``: run_monte_carlo of 1000 rollouts (r, d ± 3 %, ellipsoid) of the robust
+  21.8 s Dubins plan through missions/diff_drive_corridor.toml (tests/sim/sim_plans.py) at 500 Hz RK4, DFL at
+  500 Hz, with pybullet collision checks, in-process; ``--quick``: 100 rollouts, ``diff_drive_rollouts_100_wall_s``.
+  With ``diff_drive_plan_duration_s``, ``diff_drive_success_rate``, ``diff_drive_tube_coverage``,
+  ``diff_drive_rollouts_sim_only_wall_s`` (the kernel alone) and ``diff_drive_single_rollout_realtime_factor``.
 - ``--dask``: also ``rollouts_dask_wall_s`` on a LocalCluster of one worker per core (its start included).
 """
 
@@ -67,6 +72,36 @@ def _rotorpy_factor(rate_hz: float, duration_s: float = 15.0) -> float:
     return duration_s / wall
 
 
+def _diff_drive(n: int) -> dict:
+    from sim_plans import diff_drive_problem
+
+    from sim.draws import draw_parameters
+    from sim.monte_carlo import default_sim_config, run_monte_carlo
+
+    out: dict = {}
+    pb = diff_drive_problem()
+    out["diff_drive_plan_duration_s"] = len(pb.desired) * pb.desired.dt_s
+    run_monte_carlo(pb, 8, seed=0)  # compile / load the kernels, build the pybullet world
+    rep = run_monte_carlo(pb, n, seed=0)
+    out[f"diff_drive_rollouts_{n}_wall_s"] = rep["wall_s"]
+    out["diff_drive_success_rate"] = rep["success_rate"]
+    out["diff_drive_tube_coverage"] = rep["tube_coverage"]
+    out["diff_drive_worst_tube_ratio"] = rep["worst_tube_ratio"]
+    sim = pb.simulator(default_sim_config("diff_drive"))
+    bodies = sim.bodies_from_draws(pb.uncertainty.names, draw_parameters(pb.uncertainty, np.random.default_rng(0), n))
+    sim.run(pb.desired, bodies[:2])
+    t0 = time.perf_counter()
+    sim.run(pb.desired, bodies)
+    out["diff_drive_rollouts_sim_only_wall_s"] = time.perf_counter() - t0
+    walls = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        sim.run(pb.desired, bodies[:1])
+        walls.append(time.perf_counter() - t0)
+    out["diff_drive_single_rollout_realtime_factor"] = out["diff_drive_plan_duration_s"] / statistics.median(walls)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", required=True)
@@ -112,6 +147,8 @@ def main(argv=None) -> int:
     out["window_rollouts"] = n
     out["window_rollouts_wall_s"] = rep["wall_s"]
     out["window_success_rate"] = rep["success_rate"]
+
+    out.update(_diff_drive(n))
 
     if args.dask:
         rep = run_monte_carlo(pb, n, seed=0, config=cfg, executor="dask")
