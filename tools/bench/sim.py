@@ -6,7 +6,8 @@ Keys (every number measured in this run):
 - ``rollouts_1000x15s_wall_s``: run_monte_carlo of 1000 rollouts (chapter-6 draws) of a 15 s plan (the
   built-in figure of eight, 300 samples, in missions/free_space.toml) at 500 Hz RK4 with the controller at
   500 Hz: simulation, success, tube coverage, report; in-process executor (numba threads on every core).
-  ``--quick``: 100 rollouts, key ``rollouts_100x15s_wall_s``.
+  ``--quick``: 100 rollouts, key ``rollouts_100x15s_wall_s``. No hold at the end (``hold_s`` 0): the figure of
+  eight ends moving, so ``figure_eight_success_rate`` counts goal misses (≈ 10 cm); it is not a validation.
 - ``rollouts_sim_only_wall_s``: the simulator kernel alone for the same rollouts.
 - ``window_rollouts_wall_s``: the window plan (4 s + 1 s hold) with pybullet collision checks.
 - ``single_rollout_realtime_factor``: simulated seconds per wall second, one rollout (median of 5).
