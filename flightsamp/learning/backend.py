@@ -203,6 +203,38 @@ class LearnedTubeBackend:
                 out[i] = LearnedTubes(r_q[j], r_u[j], u[j], hf[j].numpy().copy())
         return out
 
+    @property
+    def margins(self) -> dict | None:
+        """Error margins measured on validation data (:meth:`error_margins`), stored with the model; None if absent."""
+        return self.checkpoint.info.get("margins")
+
+    def error_margins(self, ds: TubeDataset, quantile: float = 0.999, batch: int = 256) -> dict:
+        """Per-output inflation margins from the model's errors on a split (every trajectory from hover).
+
+        ``r_q`` (n_pos,), m: the ``quantile`` over samples of (r_q − r̂_q)⁺ per axis — how much the predicted position
+        radius falls short of the exact one. ``u_r_u`` (n_u,): the ``quantile`` of (|u − û| + r_u − r̂_u)⁺ per input —
+        how far the exact input tube u ± r_u reaches beyond the predicted û ± r̂_u on either side. Adding them to r̂_q
+        and r̂_u (:class:`~flightsamp.planning.deep.LearnedTubes`) makes a predicted check as strict as the exact one
+        on all but a fraction (1 − quantile) of the samples; the exact re-check of a plan handles the rest. ``max`` holds
+        the largest errors, for reference.
+        """
+        if not 0.0 < quantile <= 1.0:
+            raise ValueError("quantile must be in (0, 1]")
+        problems = _diff(self.checkpoint.signature, ds.meta.get("closed_loop", {}))
+        if problems:
+            raise ModelMismatchError("dataset annotated with another closed loop than the model's: " + "; ".join(problems))
+        preds = []
+        for i in range(0, len(ds), batch):
+            preds.extend(self.predict_batch(list(ds.desired[i : i + batch])))
+        rq = np.stack([p.r_q for p in preds])
+        ru = np.stack([p.r_u for p in preds])
+        u = np.stack([p.u for p in preds])
+        e_q = np.maximum(ds.r_q - rq, 0.0).reshape(-1, rq.shape[-1])
+        e_u = np.maximum(np.abs(ds.u - u) + ds.r_u - ru, 0.0).reshape(-1, u.shape[-1])
+        return {"quantile": float(quantile), "split": ds.meta.get("split"), "n_trajectories": len(ds),
+                "r_q": np.quantile(e_q, quantile, axis=0).tolist(), "u_r_u": np.quantile(e_u, quantile, axis=0).tolist(),
+                "max": {"r_q": e_q.max(axis=0).tolist(), "u_r_u": e_u.max(axis=0).tolist()}}
+
     def evaluate(self, ds: TubeDataset, batch: int = 256) -> dict:
         """Eq. 5.2 metrics on a dataset split, every trajectory from the hovering state."""
         problems = _diff(self.checkpoint.signature, ds.meta.get("closed_loop", {}))

@@ -3,6 +3,8 @@
 Fields: ``model`` (file, bytes, sha256, network config, parameters), ``valid_for`` (the closed-loop signature and
 dt: loading it for anything else is an error), ``data`` (dataset config, sizes, seed, command), ``training``
 (config, epochs, best epoch, time, command, curves file), ``metrics`` (eq. 5.2 on val and test, physical units),
+``margins`` (per-output error margins on the val split, :meth:`LearnedTubeBackend.error_margins`; the DeepSARRT
+planners inflate the learned tubes by them),
 ``versions`` (python, torch, numpy, flightsamp) and ``notes``.
 """
 
@@ -36,6 +38,7 @@ def build_card(checkpoint, model_path, *, data_command: str = "", notes: str = "
                      "command": info.get("command", ""), "curves": curves_file,
                      "best_val_loss_scaled_mse": info.get("best_val_loss")},
         "metrics": {"val": info.get("metrics_val"), "test": info.get("metrics_test")},
+        "margins": info.get("margins"),
         "versions": {"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__,
                      "flightsamp": flightsamp.__version__},
         "notes": notes,

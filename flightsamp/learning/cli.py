@@ -134,6 +134,9 @@ def _train(args) -> int:
     finally:
         bar.close()
     ck.info["metrics_val"] = evaluate(ck.model, ck.scaling, va)
+    from flightsamp.learning.backend import LearnedTubeBackend
+
+    ck.info["margins"] = LearnedTubeBackend(ck).error_margins(va, 0.999)  # inflation of the learned tubes (DeepSARRT)
     test_path = data / "test.npz"
     te = TubeDataset.load(test_path) if test_path.exists() else None
     if te is not None:

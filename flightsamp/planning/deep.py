@@ -18,7 +18,23 @@ Planners
 same check for extensions, connections and rewirings; a rewire re-predicts (and re-checks) every descendant edge
 from the new hidden states, as SARRT* re-solves the ODEs (a rewire that breaks a descendant is refused).
 
-Options: ``model`` (checkpoint path; default the shipped model), ``backend`` (``"learned"`` or ``"exact"``).
+Robustness of the output
+------------------------
+A prediction can be smaller than the exact tube. Two safeguards make the plan robust for certain:
+
+- **inflation** (option ``inflate``, default True): the learned radii are enlarged by the model's error margins
+  measured on validation data and stored with it
+  (:meth:`~flightsamp.learning.backend.LearnedTubeBackend.error_margins`, per output: r_q per axis, and for the
+  inputs the reach of the exact u ± r_u beyond the predicted one per rotor; quantile 0.999), so edges whose tubes
+  graze an obstacle or a limit are refused early;
+- **exact verification** (option ``verify``, default True): when a path reaches the goal (DeepSARRT) or improves
+  the solution (DeepSARRT*), the exact engine computes its tubes from the root and checks them; if the path fails,
+  the first failing edge and its subtree are pruned from the tree and planning goes on. The thesis's Algorithm 6.2
+  predicts then checks on predictions only; here a plan is only returned when its exact tubes pass, so the returned
+  ``robust`` flag is always True (stats ``exact_path_checks``, ``exact_path_rejections``, ``pruned_nodes``).
+
+Options: ``model`` (checkpoint path; default the shipped model), ``backend`` (``"learned"`` or ``"exact"``),
+``inflate``, ``verify``.
 The learned model is loaded for the problem's closed loop and dt, and refuses any other
 (:class:`~flightsamp.learning.backend.ModelMismatchError`). A start that is not at rest is handled as the
 thesis suggests (§5.4.3): the hidden state of the root is that of a kinospline from rest at the start position to
@@ -34,9 +50,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flightsamp.planning.base import concatenate
 from flightsamp.planning.rrt import RRT
 from flightsamp.planning.rrt_star import RRTStar
-from flightsamp.planning.tree import subtree
+from flightsamp.planning.tree import path_to, subtree
 from flightsamp.sensitivity.closed_loop import SensitivityConditions
 from flightsamp.trajectory import DesiredTrajectory
 
@@ -101,11 +118,12 @@ class LearnedTubes(TubeBackend):
     ----------
     model : checkpoint path or None (the shipped model) or a loaded ``LearnedTubeBackend``.
     problem : the planning problem whose closed loop and dt the model must match.
+    inflate : add the model's validation error margins to r_q and r_u (zero when the model stores none).
     """
 
     name = "learned"
 
-    def __init__(self, problem, model=None):
+    def __init__(self, problem, model=None, inflate: bool = True):
         from flightsamp.learning.backend import LearnedTubeBackend
 
         if isinstance(model, LearnedTubeBackend):
@@ -117,6 +135,10 @@ class LearnedTubes(TubeBackend):
         unc = cl.uncertainty
         self._p_nominal = np.concatenate([unc.nominal[: len(unc.parameter_names)], np.zeros(len(unc.initial_offset_names))])[None]
         self._zeros = (np.zeros((cl.n_q, cl.n_p)), np.zeros(cl.n_xi), np.zeros((cl.n_xi, cl.n_p)))
+        m = self.model.margins if inflate else None
+        n_pos, n_u = self.model.scaling.n_pos, self.model.scaling.n_u
+        self.margin_r_q = np.asarray(m["r_q"], dtype=float) if m else np.zeros(n_pos)
+        self.margin_r_u = np.asarray(m["u_r_u"], dtype=float) if m else np.zeros(n_u)
 
     def root(self, problem):
         from flightsamp.planning.base import build_segment
@@ -135,7 +157,7 @@ class LearnedTubes(TubeBackend):
 
     def predict(self, problem, desired, cond) -> EdgeTubes:
         p = self.model.predict(desired, cond.hidden)
-        return EdgeTubes(p.r_q, p.r_u, p.u, p.final)
+        return EdgeTubes(p.r_q + self.margin_r_q, p.r_u + self.margin_r_u, p.u, p.final)
 
     def nominal(self, problem, desired, cond, tubes):
         Pi, xi, Pi_xi = self._zeros
@@ -143,9 +165,9 @@ class LearnedTubes(TubeBackend):
         return sim.q[0], DeepConditions(tubes.final, sim.q_final[0])
 
 
-def make_backend(problem, backend: str = "learned", model=None) -> TubeBackend:
+def make_backend(problem, backend: str = "learned", model=None, inflate: bool = True) -> TubeBackend:
     if backend == "learned":
-        return LearnedTubes(problem, model)
+        return LearnedTubes(problem, model, inflate)
     if backend == "exact":
         return ExactTubes()
     raise ValueError(f"backend must be 'learned' or 'exact', got {backend!r}")
@@ -160,16 +182,56 @@ class _DeepChecks:
 
     @classmethod
     def default_options(cls) -> dict:
-        return {**super().default_options(), "model": None, "backend": "learned"}
+        return {**super().default_options(), "model": None, "backend": "learned", "inflate": True, "verify": True}
 
     def init_tree(self):
         if not hasattr(self, "tube_backend"):
-            self.tube_backend = make_backend(self.problem, self.options["backend"], self.options["model"])
+            self.tube_backend = make_backend(self.problem, self.options["backend"], self.options["model"],
+                                             bool(self.options["inflate"]))
         root = super().init_tree()
         root.cond = self.tube_backend.root(self.problem)
-        for k in ("predictions", "input_rejections", "state_rejections", "nominal_sims"):
+        for k in ("predictions", "input_rejections", "state_rejections", "nominal_sims", "exact_path_checks",
+                  "exact_path_rejections", "pruned_nodes"):
             self.stats.extra.setdefault(k, 0)
         return root
+
+    # ------------------------------------------------------------------ exact verification of a path to the goal
+    def exact_verify(self, goal_node) -> bool:
+        """Exact tubes of the root → ``goal_node`` path; on failure prune the first failing edge's subtree (False)."""
+        if not self.options["verify"] or isinstance(self.tube_backend, ExactTubes):
+            return True
+        p, ex = self.problem, self.stats.extra
+        nodes = path_to(goal_node)[1:]
+        with self.timer("tubes"):
+            res = p.tubes(concatenate([n.segment for n in nodes]), p.root_conditions)
+        self.stats.tube_calls += 1
+        ex["exact_path_checks"] += 1
+        with self.timer("collision"):
+            if p.robust_check(res).feasible:
+                return True
+            ex["exact_path_rejections"] += 1
+            a, bad = 0, nodes[-1]
+            for n in nodes:  # the first edge whose exact tubes fail (the prefix before it is exact and passes)
+                b = a + len(n.segment.desired.samples)
+                if not p.checker.check(res.q_n[a:b], res.r_pos[a:b], res.u_n[a:b], res.r_u[a:b]).feasible:
+                    bad = n
+                    break
+                a = b
+        with self.timer("tree"):
+            if bad.parent is not None:
+                bad.parent.children.remove(bad)
+                bad.collide.add(bad.parent.id)
+            for n in subtree(bad):
+                n.alive = False
+                n.connected = False
+                ex["pruned_nodes"] += 1
+        return False
+
+    def on_goal(self, node):  # DeepSARRT: the first path to the goal that passes the exact check
+        return super().on_goal(node) if self.exact_verify(node) else None
+
+    def on_solution(self, goal_node):  # DeepSARRT*: every improving solution passes the exact check
+        return super().on_solution(goal_node) if self.exact_verify(goal_node) else None
 
     def _deep_check(self, desired, cond):
         """(ok, final conditions, EdgeTubes or None)."""

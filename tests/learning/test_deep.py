@@ -8,7 +8,7 @@ import pytest
 from flightsamp.control.lee import LeeGains
 from flightsamp.learning.backend import ModelMismatchError
 from flightsamp.planning.base import Problem, StopCondition, concatenate
-from flightsamp.planning.deep import DeepConditions, DeepSARRT, DeepSARRTStar
+from flightsamp.planning.deep import DeepConditions, DeepSARRT, DeepSARRTStar, EdgeTubes, LearnedTubes
 from flightsamp.planning.registry import planner_class
 from flightsamp.planning.tree import path_to
 from flightsamp.sensitivity.closed_loop import quadrotor_lee
@@ -54,3 +54,46 @@ def test_mission_with_other_gains_refuses_the_model(free_space):
     other = dataclasses.replace(free_space, closed_loop=quadrotor_lee(gains=LeeGains(k_v=(5.0, 5.0, 12.0))))
     with pytest.raises(ModelMismatchError, match="k_v"):
         DeepSARRT(other).solve(np.random.default_rng(0), StopCondition(5, None))
+
+
+class _ZeroRadii(LearnedTubes):
+    """A learned backend that always under-predicts (zero radii): every learned check passes on the nominal alone."""
+
+    def predict(self, problem, desired, cond):
+        t = super().predict(problem, desired, cond)
+        return EdgeTubes(np.zeros_like(t.r_pos), np.zeros_like(t.r_u), t.u, t.final)
+
+
+def test_exact_verification_prunes_paths_whose_exact_tubes_fail():
+    # with zero predicted radii the tree reaches the goal through the window on paths whose exact tubes collide: the
+    # exact check must refuse them and prune the first failing edge, so no non-robust plan is ever returned
+    with Problem.from_mission(load_mission("missions/window.toml")) as p:
+        pl = DeepSARRT(p)
+        pl.tube_backend = _ZeroRadii(p, inflate=False)
+        r = pl.solve(np.random.default_rng(7), StopCondition(4000, 60.0))
+        ex = r.stats.extra
+        assert ex["exact_path_rejections"] >= 1 and ex["pruned_nodes"] >= ex["exact_path_rejections"]
+        assert not r.solved or r.robust
+        dead = [n for n in pl.nodes if not n.alive]
+        assert len(dead) == ex["pruned_nodes"]
+        assert all(n not in n.parent.children for n in dead if n.parent is not None and n.parent.alive)  # cut off
+        g = pl.best_goal()
+        if g is not None:  # an alive goal node is reachable only through alive nodes
+            assert all(n.alive for n in path_to(g))
+
+
+def test_learned_tubes_are_inflated_by_the_stored_margins(free_space):
+    from flightsamp.learning.backend import SHIPPED_CARD
+    from flightsamp.learning.card import load_card
+
+    inflated, plain = LearnedTubes(free_space), LearnedTubes(free_space, inflate=False)
+    m = inflated.model.margins
+    assert m == load_card(SHIPPED_CARD)["margins"] and m["quantile"] == 0.999
+    assert np.all(np.asarray(m["r_q"]) > 0) and np.all(np.asarray(m["u_r_u"]) > 0)
+    assert np.all(np.asarray(m["max"]["r_q"]) >= np.asarray(m["r_q"]))
+    seg = free_space.steer(free_space.start, free_space.goal, truncate=True)
+    root = inflated.root(free_space)
+    a, b = inflated.predict(free_space, seg.desired, root), plain.predict(free_space, seg.desired, root)
+    np.testing.assert_allclose(a.r_pos - b.r_pos, np.broadcast_to(m["r_q"], b.r_pos.shape))
+    np.testing.assert_allclose(a.r_u - b.r_u, np.broadcast_to(m["u_r_u"], b.r_u.shape))
+    np.testing.assert_array_equal(a.u, b.u)
