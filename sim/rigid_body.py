@@ -6,7 +6,9 @@ inertia. This module writes the same Newton–Euler equations about O_B with a f
 (``J12, J13, J23`` ≠ 0); with zero products it is the planning model term by term (``tests/sim`` checks it).
 
 Body vector ``b`` (:data:`BODY_FIELDS`, SI units): m (kg), c = x_c (m, body FLU), J about O_B
-(kg m²: J11, J22, J33, J12, J13, J23), k_f (N/(rad/s)²), k_τ (m), l (m), g (m/s²).
+(kg m², tensor entries: J11, J22, J33, J12, J13, J23, so J12 = −∫xy dm), k_f (N/(rad/s)²), k_τ (m), l (m), g (m/s²),
+and the planning model's constant external disturbances: force f_ext (N, world ENU, on the CoM), torque τ_ext
+(N m, body FLU) and linear drag c_drag (N s/m, −c_drag v on the CoM), zero unless the uncertainty model names them.
 
 Like the planning model, :func:`dynamics` is written over plain scalars, so :mod:`sim.kernels` traces it
 into numba code.
@@ -18,26 +20,29 @@ import math
 
 import numpy as np
 
-from flightsamp.dynamics.params import QuadrotorParams
-from flightsamp.dynamics.quadrotor import allocation, cross, inverse_sym3, matvec, quat_derivative, rotation_matrix
+from flightsamp.dynamics.params import QUADROTOR_DISTURBANCE_NAMES, QuadrotorParams
+from flightsamp.dynamics.quadrotor import allocation, cross, inverse_sym3, matTvec, matvec, quat_derivative, rotation_matrix
 
-#: Layout of the body vector b.
-BODY_FIELDS = ("m", "x_cx", "x_cy", "x_cz", "J11", "J22", "J33", "J12", "J13", "J23", "k_f", "k_tau", "l", "g")
+#: Layout of the body vector b (the disturbances last, as QUADROTOR_DISTURBANCE_NAMES).
+BODY_FIELDS = ("m", "x_cx", "x_cy", "x_cz", "J11", "J22", "J33", "J12", "J13", "J23", "k_f", "k_tau", "l", "g",
+               *QUADROTOR_DISTURBANCE_NAMES)
 BODY_SIZE = len(BODY_FIELDS)
 
 
 def body_vector(p: QuadrotorParams) -> np.ndarray:
-    """b of the planning parameters ``p`` (diagonal inertia), shape (14,)."""
-    return np.array([p.m, p.x_cx, p.x_cy, p.x_cz, p.J_x, p.J_y, p.J_z, 0.0, 0.0, 0.0, p.k_f, p.k_tau, p.l, p.g])
+    """b of the planning parameters ``p`` (diagonal inertia), shape (BODY_SIZE,)."""
+    return np.array([p.m, p.x_cx, p.x_cy, p.x_cz, p.J_x, p.J_y, p.J_z, 0.0, 0.0, 0.0, p.k_f, p.k_tau, p.l, p.g,
+                     *(getattr(p, n) for n in QUADROTOR_DISTURBANCE_NAMES)])
 
 
 def dynamics(q, u, b, M=math):
-    """q̇ = f(q, u, b) for the rigid body b (eq. 3.16-3.17 with a full inertia about O_B).
+    """q̇ = f(q, u, b) for the rigid body b (eq. 3.16-3.17 with a full inertia about O_B, and the planning
+    model's external disturbances, :func:`flightsamp.dynamics.quadrotor.dynamics`).
 
     Parameters
     ----------
     q : 13 scalars, QUADROTOR_STATE.  u : 4 scalars, squared rotor speeds (rad/s)².
-    b : 14 scalars, :data:`BODY_FIELDS`.  M : math namespace (unused; uniform kernel signature).
+    b : BODY_SIZE scalars, :data:`BODY_FIELDS`.  M : math namespace (unused; uniform kernel signature).
 
     Returns
     -------
@@ -47,6 +52,7 @@ def dynamics(q, u, b, M=math):
     c = (b[1], b[2], b[3])
     J11, J22, J33, J12, J13, J23 = b[4], b[5], b[6], b[7], b[8], b[9]
     k_f, k_tau, l, g = b[10], b[11], b[12], b[13]
+    f_ext_w, tau_ext, c_drag = (b[14], b[15], b[16]), (b[17], b[18], b[19]), b[20]
     pos_v = (q[3], q[4], q[5])
     quat = (q[6], q[7], q[8], q[9])
     omega = (q[10], q[11], q[12])
@@ -62,11 +68,11 @@ def dynamics(q, u, b, M=math):
         J13 * omega[0] + J23 * omega[1] + J33 * omega[2],
     )
     gyro = cross(omega, Jw)
-    tau_tot = (
-        tau[0] - m * g * weight_moment[0] - gyro[0],
-        tau[1] - m * g * weight_moment[1] - gyro[1],
-        tau[2] - m * g * weight_moment[2] - gyro[2],
-    )
+    # external force (world, on the CoM, drag on the velocity of O_B) in body axes, and its moment about O_B
+    f_ext = matTvec(R, (f_ext_w[0] - c_drag * pos_v[0], f_ext_w[1] - c_drag * pos_v[1], f_ext_w[2] - c_drag * pos_v[2]))
+    f_ext_moment = cross(c, f_ext)
+    f_tot = (f_tot[0] + f_ext[0], f_tot[1] + f_ext[1], f_tot[2] + f_ext[2])
+    tau_tot = tuple(tau[i] - m * g * weight_moment[i] - gyro[i] + tau_ext[i] + f_ext_moment[i] for i in range(3))
     # J_c = J + m [c]×², [c]×² = c cᵀ − ‖c‖² I (parallel-axis theorem)
     Jc_inv = inverse_sym3(
         J11 - m * (c[1] * c[1] + c[2] * c[2]),

@@ -160,7 +160,7 @@ class RolloutBatch:
     diverged : (B,) bool     the state left the finite range.
     ring_caught_s : (B, R)   time each ring was caught, s (NaN: not caught).
     ring_miss_m : (B, R)     smallest distance of the perch tip to a ring's centre when crossing its plane, m (inf: never).
-    bodies_final : (B, 14)   the bodies at the end (caught rings included), :data:`~sim.rigid_body.BODY_FIELDS`
+    bodies_final : (B, BODY_SIZE)   the bodies at the end (caught rings included), :data:`~sim.rigid_body.BODY_FIELDS`
         (the differential drive: (B, 2) [r, d]).
     xi : (B, T, 3) or None   controller states at the record times (the differential drive's DFL ξ; None for Lee).
     """
@@ -223,17 +223,19 @@ class Simulator:
         """Simulator of a :class:`~flightsamp.worlds.mission.Mission` (its p_n, gains, limits, rings, perch)."""
         if mission.system != "quadrotor":
             raise ValueError(f"the SIL simulator flies quadrotors; mission {mission.name} is {mission.system}")
-        nominal = nominal or mission.params.with_values(mission.uncertainty.names, mission.uncertainty.nominal)
+        unc = mission.uncertainty
+        names = unc.parameter_names
+        nominal = nominal or mission.params.with_values(names, [unc.nominal[unc.names.index(n)] for n in names])
         return cls(nominal, gains or mission.controller_gains(), config, u_min=mission.input_limits.u_min,
                    u_max=mission.input_limits.u_max, rings=mission.rings, perch=mission.robot.perch)
 
     # ------------------------------------------------------------------ helpers
     def bodies_from_params(self, params) -> np.ndarray:
-        """Body vectors (B, 14) of a list of QuadrotorParams."""
+        """Body vectors (B, BODY_SIZE) of a list of QuadrotorParams."""
         return np.stack([body_vector(p) for p in params])
 
     def bodies_from_draws(self, names, P) -> np.ndarray:
-        """Body vectors (B, 14) with the uncertain parameters ``names`` set to the rows of ``P`` (B, n_p);
+        """Body vectors (B, BODY_SIZE) with the uncertain parameters ``names`` set to the rows of ``P`` (B, n_p);
         initial-state offsets among ``names`` are left to :meth:`initial_states`."""
         P = np.atleast_2d(np.asarray(P, dtype=float))
         cols = [i for i, n in enumerate(names) if n not in INITIAL_OFFSET_NAMES]
@@ -265,7 +267,7 @@ class Simulator:
         Parameters
         ----------
         desired : DesiredTrajectory (QUADROTOR_DESIRED).
-        bodies : (B, 14) true bodies (:meth:`bodies_from_draws`).
+        bodies : (B, BODY_SIZE) true bodies (disturbances included) (:meth:`bodies_from_draws`).
         ring_mass_kg : (B, R) mass of each ring per rollout, kg (default: the middle of each ring's range).
         x0 : (13,) or (B, 13) initial states (default :meth:`initial_state`).
         rng : Generator for the mocap noise (required when the mocap model is noisy), or

@@ -43,6 +43,36 @@ def test_full_inertia_body_is_the_planning_model_with_zero_products():
         np.testing.assert_allclose(rigid_body.dynamics(q, u, b), quadrotor.dynamics(q, u, p), rtol=1e-12, atol=1e-12)
 
 
+def test_external_disturbances_are_the_planning_model_s():
+    rng = np.random.default_rng(1)
+    p = QuadrotorParams(m=1.2, x_cx=0.02, x_cy=-0.03, x_cz=0.01, f_ext_x=0.3, f_ext_y=-0.2, f_ext_z=0.5, tau_ext_x=0.01,
+                        tau_ext_y=-0.02, tau_ext_z=0.005, c_drag=0.4)
+    b = rigid_body.body_vector(p)
+    for _ in range(20):
+        q = rng.normal(size=13)
+        u = rng.uniform(0, 9000, 4)
+        np.testing.assert_allclose(rigid_body.dynamics(q, u, b), quadrotor.dynamics(q, u, p, disturbances=True), rtol=1e-12, atol=1e-12)
+
+
+def test_drawn_disturbances_and_initial_offsets_fly_as_in_the_core_engine():
+    """A calibrated-style uncertainty (mass, a constant wind force, drag, initial position and yaw offsets): the
+    simulator at the engine's scheme equals ClosedLoop.simulate, which draws the same sources."""
+    from flightsamp.dynamics.params import UncertainParameters
+
+    unc = UncertainParameters.relative(QuadrotorParams(), ("m", "f_ext_x", "c_drag", "x0", "yaw0"),
+                                       (0.07, ("abs", 0.4), ("abs", 0.2), ("abs", 0.05), ("abs", 0.05)))
+    cl = quadrotor_lee(uncertainty=unc)
+    traj = quadrotor_figure_eight(60)
+    P = unc.sample_box(np.random.default_rng(4), 3)
+    P[:, 2] = np.abs(P[:, 2])  # drag ≥ 0
+    ref = cl.simulate(traj, P)
+    sim = _sim(cl, rate_hz=20, integrator="euler", controller_rate_hz=20, clip_inputs=False, record_rate_hz=None)
+    res = sim.run(traj, sim.bodies_from_draws(unc.names, P), x0=sim.initial_states(traj, unc.names, P))
+    np.testing.assert_allclose(res.q_samples, ref.q, atol=EXACT_ATOL, rtol=0)
+    free = sim.run(traj, sim.bodies_from_params([cl.nominal] * 3))
+    assert np.abs(free.q_samples[:, -1, 0:3] - res.q_samples[:, -1, 0:3]).max() > 1e-3  # the sources do act
+
+
 @pytest.mark.parametrize("scheme", ["euler", "rk4"])
 def test_same_integrator_and_step_as_the_core_engine(setup, scheme):
     cl, traj, P = setup
