@@ -253,12 +253,18 @@ class StopCondition:
     cost_convergence : float or None relative improvement between two consecutive solutions below which an
                                      optimising planner stops (0.05: 5 %, §4.1.5); None: never.
     first_solution : bool            stop at the first solution (non-optimal planners always do).
+    convergence_patience : int or None  with ``cost_convergence`` set, an optimising planner also stops after this many
+                                     iterations without an improving solution since the last one (None: as many as the
+                                     first solution took, at least 500). Two consecutive solutions are the thesis's test
+                                     (§4.1.5); without the patience a run whose first solution is already near-optimal
+                                     never sees a second one and always runs to its time limit.
     """
 
     max_iterations: int | None = 10000
     time_limit_s: float | None = 120.0
     cost_convergence: float | None = 0.05
     first_solution: bool = False
+    convergence_patience: int | None = None
 
     def __post_init__(self):
         if self.max_iterations is None and self.time_limit_s is None:
@@ -426,6 +432,28 @@ class Problem:
             return None
         return build_segment(start, g, self.limits, dur, self.dt_s, self.goal_sample if terminal else None, spline=sp)
 
+    def duration_lower_bounds(self, starts: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """:meth:`duration_lower_bound` from each of ``starts`` (K, 4, 3) to ``goal`` (4, 3), s (K,)."""
+        v = self.limits[:, 0]
+        a = self.limits[:, 1]
+        st = np.asarray(starts, dtype=float)
+        dx = np.abs(goal[None, :, 0] - st[:, :, 0])
+        v0 = np.abs(st[:, :, 1])
+        t_v = np.abs(goal[None, :, 1] - st[:, :, 1]) / a
+        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
+        return np.maximum(np.maximum(t_v.max(axis=1), t_x.max(axis=1)), (dx / v).max(axis=1))
+
+    def duration_lower_bounds_from(self, start: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """:meth:`duration_lower_bound` from ``start`` (4, 3) to each of ``goals`` (K, 4, 3), s (K,)."""
+        v = self.limits[:, 0]
+        a = self.limits[:, 1]
+        gs = np.asarray(goals, dtype=float)
+        dx = np.abs(gs[:, :, 0] - start[None, :, 0])
+        v0 = np.abs(start[:, 1])[None, :]
+        t_v = np.abs(gs[:, :, 1] - start[None, :, 1]) / a
+        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
+        return np.maximum(np.maximum(t_v.max(axis=1), t_x.max(axis=1)), (dx / v).max(axis=1))
+
     def duration_lower_bound(self, start: np.ndarray, goal: np.ndarray) -> float:
         """A lower bound of the kinospline duration from ``start`` to ``goal``, s: on every axis |Δv| ≤ a_max T,
         |Δx| ≤ v_max T and |Δx| ≤ |v₀| T + a_max T²/2 (|a| ≤ a_max). Lets the optimal planners skip steers that cannot
@@ -522,10 +550,11 @@ class Planner(ABC):
         stopped by its time limit."""
         stop = stop or StopCondition()
         if not self.optimal:
-            stop = StopCondition(stop.max_iterations, stop.time_limit_s, None, True)
+            stop = StopCondition(stop.max_iterations, stop.time_limit_s, None, True, stop.convergence_patience)
         self.stats = PlanStats()
         self.timer = PhaseTimer()
         self._t_start = time.perf_counter()
+        self._deadline = None if stop.time_limit_s is None else self._t_start + stop.time_limit_s
         segments, message = self._solve(rng, stop)
         self.stats.wall_time_s = time.perf_counter() - self._t_start
         self.stats.phase_times_s = dict(self.timer.times)
@@ -539,10 +568,29 @@ class Planner(ABC):
     def elapsed(self) -> float:
         return time.perf_counter() - self._t_start
 
+    def timed_out(self) -> bool:
+        """Whether the wall-clock limit of the running :meth:`solve` has passed. Long inner loops (rewiring a subtree,
+        RobustReconnect, lazy verification) check it so that every planner returns within its time limit."""
+        return self._deadline is not None and time.perf_counter() >= self._deadline
+
     def out_of_budget(self, stop: StopCondition) -> bool:
         if stop.max_iterations is not None and self.stats.iterations >= stop.max_iterations:
             return True
-        return stop.time_limit_s is not None and self.elapsed() >= stop.time_limit_s
+        return self.timed_out()
+
+    def stalled(self, stop: StopCondition) -> bool:
+        """Cost convergence by patience (see :class:`StopCondition`): a solution exists and none improved it for the
+        patience window of iterations."""
+        st = self.stats
+        if stop.cost_convergence is None or stop.first_solution or not st.cost_history:
+            return False
+        w = stop.convergence_patience
+        if w is None:
+            w = max(500, int(st.first_solution_iteration or 0))
+        if st.iterations - st.cost_history[-1][0] >= w:
+            st.extra["stopped_by_patience"] = 1
+            return True
+        return False
 
     def record_solution(self, cost: float, stop: StopCondition, previous: float) -> bool:
         """Book an improving solution; True when the run should stop (first solution wanted, or converged)."""

@@ -23,7 +23,9 @@ def add_plan_parser(subparsers) -> None:
     p.add_argument("--cost", choices=("duration", "sensitivity"), default=None,
                    help="objective (default: duration; sensitivity for sasst_star)")
     p.add_argument("--cost-convergence", type=float, default=None, help="relative improvement that stops optimal planners")
-    p.add_argument("--integrator", choices=("euler", "rk4"), default="euler")
+    p.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default=None,
+                   help="tube integrator, one step per sample (default: rk4, the accurate tubes; the DeepSARRT planners: "
+                        "the integrator their learned model was trained on)")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="planner option (repeatable)")
     p.add_argument("--optimize", choices=("none", "shortcut", "stomp", "extended_shortcut", "cobyla"), default="none",
                    help="A-Optim (Algorithm 6.1): plan list_d piece by piece, then optimise the accuracy at the list_d states")
@@ -50,7 +52,7 @@ def run_plan(args) -> int:
     from flightsamp.planning.base import Problem, StopCondition
     from flightsamp.planning.costs import make_cost
     from flightsamp.planning.plan_file import write_plan
-    from flightsamp.planning.registry import planner_class
+    from flightsamp.planning.registry import default_integrator, planner_class
     from flightsamp.worlds import MissionError, load_mission
 
     try:
@@ -61,6 +63,7 @@ def run_plan(args) -> int:
     name = args.planner or mission.planner.algorithm
     try:
         cls = planner_class(name)
+        integrator = args.integrator or default_integrator(name)
         options = dict(_parse_option(o) for o in args.option)
         cost_name = args.cost or ("sensitivity" if name == "sasst_star" else "duration")
         cost = make_cost(cost_name)
@@ -71,7 +74,7 @@ def run_plan(args) -> int:
             raise ValueError("--max-iterations must be at least 1")
         staged = args.optimize != "none" or args.optimize_gains or len(mission.list_d) > 2
         if not staged:
-            problem = Problem.from_mission(mission, integrator=args.integrator, mission_path=str(args.mission))
+            problem = Problem.from_mission(mission, integrator=integrator, mission_path=str(args.mission))
     except ValueError as e:
         print(f"flightsamp plan: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -88,7 +91,7 @@ def run_plan(args) -> int:
                 mission, cls, np.random.default_rng(seed), stop, cost=cost, options=options,
                 optimize="shortcut" if args.optimize == "none" and args.optimize_gains else args.optimize,
                 optimize_gains=args.optimize_gains, optimize_stop=OptimizeStop(max_iterations=None, time_limit_s=args.optimize_time_limit),
-                integrator=args.integrator, mission_path=str(args.mission))
+                integrator=integrator, mission_path=str(args.mission))
         except (ValueError, TypeError) as e:
             print(f"flightsamp plan: {e}", file=sys.stderr)
             return EXIT_BAD_INPUT

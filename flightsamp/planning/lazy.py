@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from flightsamp.planning.rrt import RRT
 from flightsamp.planning.rrt_star import RRTStar
 from flightsamp.planning.tree import path_to, subtree
@@ -48,6 +50,8 @@ class _LazyMixin:
         """Verify the best candidate solutions until one is robust; (segments, cost) or None."""
         g = goal_node
         while g is not None:
+            if self.timed_out():
+                return None
             ok, out = self.verify(g)
             if ok:
                 return out, g.cost
@@ -70,10 +74,17 @@ class _LazyMixin:
         k = self.k_near(len(self.nodes))
         best = None
         c_min = math.inf
-        for qn in self.nearest(node.state, k, self.parent_ok(node)):
-            if optimal and not self.cost.needs_tubes and qn.cost + self.problem.duration_lower_bound(qn.state, node.state) >= c_min:
-                continue
-            seg = self.steer(qn.state, node.state, truncate=False, exact=True, terminal=node.is_goal)
+        near = self.nearest(node.state, k, self.parent_ok(node))
+        if optimal:  # sorted by lower-bound cost: break at the first candidate that cannot beat c_min
+            bounds = self._cost_bounds_to(near, node.state)
+            order = np.argsort(bounds, kind="stable")
+            near, bounds = [near[j] for j in order], bounds[order]
+        for j, qn in enumerate(near):
+            if self.timed_out():
+                break
+            if optimal and bounds[j] >= c_min:
+                break
+            seg = self.exact_steer(qn, node.id, node.state, node.is_goal)
             if seg is None:
                 continue
             ok, _, _, _, c = self.check_edge(qn, seg)
@@ -128,6 +139,8 @@ class LazySARRTStar(_LazyMixin, RRTStar):
                 n.children = []
                 n.connected = False
         for n in nodes:
+            if self.timed_out():
+                break  # the run ends: what is still detached stays out of the tree
             found = self.find_parent(n, optimal=True)
             if found is None:
                 self.delete(n)
@@ -153,7 +166,7 @@ class LazySARRT(_LazyMixin, RRT):
         self.stats.reconnects += 1
         child.collide.add(child.parent.id)
         work = [child]
-        while work:
+        while work and not self.timed_out():
             n = work.pop(0)
             self.detach(n)
             found = self.find_parent(n, optimal=False)

@@ -1,28 +1,52 @@
 """RRT* (Karaman & Frazzoli 2011) with kinospline steering: the vanilla baseline of Tables 4.2 and 6.2.
 
 Each iteration extends the nearest node towards a sample (edge truncated at the maximum local duration), then
-connects the new node to the best parent among its k = ⌈k_RRG log n⌉ nearest neighbours (k_RRG = e (1 + 1/d)),
+connects the new node to the best parent among its k = ⌈k_RRT* log n⌉ nearest neighbours (k_RRT* = e (1 + 1/d)),
 and rewires those neighbours through it when that lowers their cost. Connection and rewiring edges must reach
-their end state exactly within the maximum local duration. The run stops on its budget or when two consecutive
-improving solutions differ by less than the cost-convergence threshold.
+their end state exactly (within ``max_connection_duration_s``). The run stops on its budget or when two consecutive
+improving solutions differ by less than the cost-convergence threshold (5 %, §4.1.5).
 
-:class:`~flightsamp.planning.sarrt.SARRTStar` is the same loop with robust checks (Algorithms 4.1–4.3); here the
-hook :meth:`RRTStar.rewire_subtree` lets it re-solve and re-check every child of a rewired node.
+What keeps an iteration cheap (the thesis's §4.1.5 setup: steering was 90 % of our RRT* time before):
+
+* **quasi-metric prefilter**: a candidate edge is steered only when the lower bound of its kinospline duration
+  (:meth:`~flightsamp.planning.base.Problem.duration_lower_bounds`, per-axis velocity/acceleration limits) can still
+  beat the best cost; candidate parents are **sorted by that lower-bound cost** and the loop **breaks** at the first
+  one that cannot win (for the sensitivity cost, whose edge cost is ≥ 0, the bound is the parent's cost);
+* **steering reuse**: exact steers are cached by node pair (``steer_cache`` entries), so RobustReconnect and later
+  connections reuse what an earlier connection computed;
+* **goal connection** (option ``goal_connection``, on by default): a new node whose lower-bound cost through the goal
+  can beat the best solution tries one exact steer to the goal. Without it an improving solution needs a goal sample
+  (5 %) whose nearest node also happens to reach the goal within 1 s, and the runs rarely produced the two improving
+  solutions the convergence test needs.
+
+:class:`~flightsamp.planning.sarrt.SARRTStar` is the same loop with robust checks (Algorithms 4.1–4.3); the hook
+:meth:`RRTStar.rewire_subtree` lets it re-solve and re-check every child of a rewired node.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from flightsamp.planning.tree import TreePlanner
 
 
 class RRTStar(TreePlanner):
-    """Vanilla RRT* (plain collision checks, duration cost by default)."""
+    """Vanilla RRT* (plain collision checks, duration cost by default).
+
+    Options (besides TreePlanner's): ``goal_connection`` (try an exact edge to the goal from every promising new
+    node, default True).
+    """
 
     name = "rrt_star"
     optimal = True
 
+    @classmethod
+    def default_options(cls) -> dict:
+        return {**super().default_options(), "goal_connection": True}
+
+    # ------------------------------------------------------------------ iteration
     def extend(self, rng, target=None, to_goal=False):
         """Extend, RobustOptimalConnection (Alg. 4.2) and RobustRewire (Alg. 4.3); returns the new node or None."""
         if target is None:
@@ -39,16 +63,17 @@ class RRTStar(TreePlanner):
             return None
         is_goal = seg.terminal
         state = self.problem.goal.copy() if is_goal else seg.end_state
+        new_id = len(self.nodes)  # the id add_node gives the new node (nothing else adds nodes in between)
         k = self.k_near(len(self.nodes))
-        near = self.nearest(state, k, self.parent_ok())
+        near = [q for q in self.nearest(state, k, self.parent_ok()) if q is not nearest]
         best = (nearest, seg, c, cond, payload, tubes)
         c_min = nearest.cost + c
-        for qn in near:
-            if qn is nearest:
-                continue
-            if not self.cost.needs_tubes and qn.cost + self.problem.duration_lower_bound(qn.state, state) >= c_min:
-                continue
-            s2 = self.steer(qn.state, state, truncate=False, exact=True, terminal=is_goal)
+        bounds = self._cost_bounds_to(near, state)
+        for j in np.argsort(bounds, kind="stable"):
+            if bounds[j] >= c_min:
+                break  # sorted: no later candidate can beat c_min
+            qn = near[j]
+            s2 = self.exact_steer(qn, new_id, state, is_goal)
             if s2 is None:
                 continue
             if not self.cost.needs_tubes and qn.cost + self.cost.edge(s2) >= c_min:
@@ -61,17 +86,46 @@ class RRTStar(TreePlanner):
         new = self.add_node(parent, state, seg, c, cond, payload, tubes, is_goal)
         if not is_goal:
             self.rewire(new, self.nearest(state, k, self.connected_ok()))
+            if self.options["goal_connection"] and not self.timed_out():
+                self.connect_goal(new)
         return new
+
+    def connect_goal(self, new) -> None:
+        """One exact edge new → goal when its lower-bound cost beats the best solution (a new goal node)."""
+        p = self.problem
+        lb = p.duration_lower_bound(new.state, p.goal)
+        if lb > p.max_connection_duration_s + 1e-9:
+            return
+        best = self.best_goal()
+        bound = new.cost + (0.0 if self.cost.needs_tubes else lb)
+        if best is not None and bound >= best.cost - 1e-12:
+            return
+        self.stats.extra["goal_connections"] = self.stats.extra.get("goal_connections", 0) + 1
+        seg = self.steer(new.state, p.goal, truncate=False, exact=True, terminal=True)
+        if seg is None or not seg.terminal:
+            return
+        if best is not None and not self.cost.needs_tubes and new.cost + self.cost.edge(seg) >= best.cost - 1e-12:
+            return
+        ok, cond, payload, tubes, c = self.check_edge(new, seg)
+        if not ok or (best is not None and new.cost + c >= best.cost - 1e-12):
+            return
+        self.add_node(new, p.goal.copy(), seg, c, cond, payload, tubes, True)
 
     def rewire(self, new, near) -> None:
         seen = set()
+        cands = []
         for qn in near:
             if qn is new.parent or qn is new or qn.id in seen or not qn.alive or not qn.connected or new.id in qn.collide:
                 continue
             seen.add(qn.id)
-            if not self.cost.needs_tubes and new.cost + self.problem.duration_lower_bound(new.state, qn.state) >= qn.cost - 1e-12:
+            cands.append(qn)
+        bounds = self._cost_bounds_from(new, cands)
+        for qn, b in zip(cands, bounds):
+            if b >= qn.cost - 1e-12:
                 continue
-            s3 = self.steer(new.state, qn.state, truncate=False, exact=True, terminal=qn.is_goal)
+            if self.timed_out():
+                return
+            s3 = self.exact_steer(new, qn.id, qn.state, qn.is_goal)
             if s3 is None:
                 continue
             if not self.cost.needs_tubes and new.cost + self.cost.edge(s3) >= qn.cost - 1e-12:
@@ -105,6 +159,8 @@ class RRTStar(TreePlanner):
                 prev, best_cost, best_segments = best_cost, sol[1], sol[0]
                 if self.record_solution(best_cost, stop, prev):
                     break
+            elif self.stalled(stop):
+                break
         self.finish_stats()
         if best_segments is None:
             return None, f"{self.name}: no path to the goal in {self.stats.iterations} iterations ({self.stats.nodes} nodes)"

@@ -170,8 +170,8 @@ class Decoupled(Planner):
 
     @classmethod
     def default_options(cls) -> dict:
-        return {"goal_bias": None, "k_nearest": None, "shortcut_iterations": 300, "shortcut_time_limit_s": 60.0,
-                "shortcut_convergence": 0.01, "patience": 100}
+        return {"goal_bias": None, "k_nearest": None, "goal_connection": True, "steer_cache": 20000, "shortcut_iterations": 300,
+                "shortcut_time_limit_s": 60.0, "shortcut_convergence": 0.01, "patience": 100}
 
     def __init__(self, problem, cost=None, **options):
         super().__init__(problem, cost if cost is not None else SensitivityCost(), **options)
@@ -181,7 +181,8 @@ class Decoupled(Planner):
         from flightsamp.planning.lazy import LazySARRTStar
 
         o = self.options
-        lazy = LazySARRTStar(self.problem, DurationCost(), goal_bias=o["goal_bias"], k_nearest=o["k_nearest"])
+        lazy = LazySARRTStar(self.problem, DurationCost(), goal_bias=o["goal_bias"], k_nearest=o["k_nearest"],
+                             goal_connection=o["goal_connection"], steer_cache=o["steer_cache"])
         first = lazy.solve(rng, stop)
         self.stats = first.stats
         self.stats.extra["lazy_time_s"] = first.stats.wall_time_s
@@ -190,8 +191,14 @@ class Decoupled(Planner):
         if not first.solved:
             return None, f"decoupled: LazySARRT* found no robust path ({first.message})"
         sc = SAShortcut(self.problem, self.cost, patience=o["patience"])
+        t_sc = o["shortcut_time_limit_s"]
+        if stop.time_limit_s is not None:  # the whole run respects the time limit: the shortcut gets what is left
+            left = max(stop.time_limit_s - self.elapsed(), 0.0)
+            t_sc = left if t_sc is None else min(t_sc, left)
+        if t_sc is not None and t_sc <= 0.0:
+            self.stats.extra["shortcut_iterations"] = 0
+            return list(first.segments), "decoupled: LazySARRT* used the whole time limit, no SAShortcut"
         segs, c, st = sc.optimize(list(first.segments), rng,
-                                  StopCondition(o["shortcut_iterations"], o["shortcut_time_limit_s"], o["shortcut_convergence"]),
-                                  self.stats)
+                                  StopCondition(o["shortcut_iterations"], t_sc, o["shortcut_convergence"]), self.stats)
         self.timer.times.update({k: v for k, v in st.phase_times_s.items()})
         return segs, f"decoupled: LazySARRT* then {st.extra['shortcut_iterations']} SAShortcut iterations"

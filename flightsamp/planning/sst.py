@@ -26,7 +26,8 @@ class SSTStar(TreePlanner):
 
     @classmethod
     def default_options(cls) -> dict:
-        return {**super().default_options(), "delta_bn_m": 0.5, "delta_s_m": 0.25, "n0": 1000, "xi": 0.9, "d_max_m": 1.0}
+        return {**super().default_options(), "delta_bn_m": 0.5, "delta_s_m": 0.25, "n0": 1000, "xi": 0.9, "d_max_m": 1.0,
+                "goal_connection": True}
 
     def _solve(self, rng, stop):
         o = self.options
@@ -58,12 +59,16 @@ class SSTStar(TreePlanner):
                     x = p.sample_near(rng, selected.state, float(o["d_max_m"]))
             seg = self.steer(selected.state, x, truncate=True, terminal=to_goal)
             if seg is not None:
-                self._propagate(selected, seg, d_s)
+                new = self._propagate(selected, seg, d_s)
+                if new is not None and not new.is_goal and o["goal_connection"]:
+                    self._connect_goal(new, d_s)
             g = self.best_goal()
             if g is not None and g.cost < best_cost - 1e-12:
                 prev, best_cost, best_segments = best_cost, g.cost, self.path_segments(g)
                 if self.record_solution(best_cost, stop, prev):
                     break
+            elif self.stalled(stop):
+                break
             if count >= N:
                 d_s *= xi
                 d_bn *= xi
@@ -82,7 +87,23 @@ class SSTStar(TreePlanner):
         self.reps.append(node)
         return w
 
-    def _propagate(self, selected, seg, d_s) -> None:
+    def _connect_goal(self, new, d_s) -> None:
+        """One exact edge new → goal (within the maximum connection duration) when its lower-bound cost beats the best
+        solution, propagated like any edge (witness test, pruning): as RRT*'s goal connection."""
+        p = self.problem
+        lb = p.duration_lower_bound(new.state, p.goal)
+        if lb > p.max_connection_duration_s + 1e-9:
+            return
+        best = self.best_goal()
+        if best is not None and new.cost + (0.0 if self.cost.needs_tubes else lb) >= best.cost - 1e-12:
+            return
+        self.stats.extra["goal_connections"] = self.stats.extra.get("goal_connections", 0) + 1
+        seg = self.steer(new.state, p.goal, truncate=False, exact=True, terminal=True)
+        if seg is not None and seg.terminal:
+            self._propagate(new, seg, d_s)
+
+    def _propagate(self, selected, seg, d_s):
+        """Check and add the edge ``selected`` → end of ``seg`` if it beats its witness; the new node or None."""
         p = self.problem
         state = p.goal.copy() if seg.terminal else seg.end_state
         # IsNodeLocallyTheBest before the (expensive) check: a node that cannot win is not checked
@@ -91,12 +112,12 @@ class SSTStar(TreePlanner):
         w = near[0] if near else None
         rep = self.reps[w] if w is not None else None
         if rep is not None and rep.alive and selected.cost + self.lower_bound(seg) >= rep.cost:
-            return
+            return None
         ok, cond, payload, tubes, c = self.check_edge(selected, seg)
         if not ok:
-            return
+            return None
         if rep is not None and rep.alive and selected.cost + c >= rep.cost:
-            return
+            return None
         new = self.add_node(selected, state, seg, c, cond, payload, tubes, seg.terminal)
         self.active.add(new.id)
         if w is None:
@@ -105,6 +126,7 @@ class SSTStar(TreePlanner):
             self.reps[w] = new
             if rep is not None and rep.alive:
                 self._prune(rep)
+        return new
 
     def lower_bound(self, seg) -> float:
         return self.cost.edge(seg) if not self.cost.needs_tubes else 0.0

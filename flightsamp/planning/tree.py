@@ -142,19 +142,20 @@ def path_to(node: Node) -> list[Node]:
 class TreePlanner(Planner):
     """Tree bookkeeping and the edge machinery of the tree planners.
 
-    Options (all planners built on it): ``goal_bias`` (None: the problem's), ``k_nearest`` (None: k_RRG log n for
-    the optimal planners).
+    Options (all planners built on it): ``goal_bias`` (None: the problem's), ``k_nearest`` (None: k_RRT* log n for
+    the optimal planners), ``steer_cache`` (exact steers kept by node pair, default 20000; 0 disables).
     """
 
     check_mode = "plain"  # "plain", "robust" or "particles"
 
     @classmethod
     def default_options(cls) -> dict:
-        return {"goal_bias": None, "k_nearest": None}
+        return {"goal_bias": None, "k_nearest": None, "steer_cache": 20000}
 
     # ------------------------------------------------------------------ tree
     def init_tree(self) -> Node:
         p = self.problem
+        self._steer_cache = {}
         self.nodes: list[Node] = []
         self.nn = NearestNeighbors(p.n_embedding)
         self.goal_nodes: list[Node] = []
@@ -199,6 +200,19 @@ class TreePlanner(Planner):
         d = self.problem.state_dimension
         return max(2, int(math.ceil(math.e * (1.0 + 1.0 / d) * math.log(max(n_nodes, 2)))))
 
+    def _cost_bounds_to(self, parents, state) -> np.ndarray:
+        """Lower bounds of cost(root → parent → state) for each parent (K,)."""
+        c = np.array([q.cost for q in parents], dtype=float)
+        if self.cost.needs_tubes or not parents:
+            return c
+        return c + self.problem.duration_lower_bounds(np.stack([q.state for q in parents]), state)
+
+    def _cost_bounds_from(self, node, targets) -> np.ndarray:
+        """Lower bounds of cost(root → node → target) for each target (K,)."""
+        if self.cost.needs_tubes or not targets:
+            return np.full(len(targets), node.cost)
+        return node.cost + self.problem.duration_lower_bounds_from(node.state, np.stack([q.state for q in targets]))
+
     def nearest(self, state, k: int, accept) -> list[Node]:
         with self.timer("nn"):
             return [self.nodes[i] for i in self.nn.nearest(self.problem.embed(state), k, accept)]
@@ -222,6 +236,26 @@ class TreePlanner(Planner):
     def steer(self, start, goal, **kw) -> Segment | None:
         with self.timer("steer"):
             return self.problem.steer(start, goal, **kw)
+
+    def exact_steer(self, parent: Node, child_id: int, child_state, terminal: bool) -> Segment | None:
+        """The exact edge ``parent`` → node ``child_id`` (state ``child_state``), cached by node pair.
+
+        A node's state never changes, so the edge between two nodes is computed once (the rewiring and the
+        RobustReconnect of the lazy planners ask for the same pairs again). Option ``steer_cache`` bounds the entries
+        (oldest dropped first); 0 disables the cache."""
+        cap = int(self.options.get("steer_cache") or 0)
+        if cap <= 0:
+            return self.steer(parent.state, child_state, truncate=False, exact=True, terminal=terminal)
+        cache = self.__dict__.setdefault("_steer_cache", {})
+        key = (parent.id, child_id, bool(terminal))
+        if key in cache:
+            self.stats.extra["steer_cache_hits"] = self.stats.extra.get("steer_cache_hits", 0) + 1
+            return cache[key]
+        seg = self.steer(parent.state, child_state, truncate=False, exact=True, terminal=terminal)
+        if len(cache) >= cap:
+            del cache[next(iter(cache))]
+        cache[key] = seg
+        return seg
 
     def check_edge(self, parent: Node, seg: Segment):
         """IsRobust / CollisionFree of one edge from ``parent``: (ok, S_F or None, payload, tubes, edge cost)."""
@@ -278,6 +312,8 @@ class TreePlanner(Planner):
             return staged
         p = self.problem
         for n in subtree(node)[1:]:
+            if self.timed_out():
+                return None  # refuse the rewire rather than overrun the time limit
             pc = staged[n.parent.id]
             with self.timer("tubes"):
                 res = p.tubes(n.segment.desired, pc[1], store_sensitivity=self.cost.needs_tubes)

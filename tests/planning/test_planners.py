@@ -69,7 +69,7 @@ def test_conformance(name, problem, results):
 def test_optimal_planners_do_not_lose_to_their_first_solution(results):
     for name in ("rrt_star", "sarrt_star", "lazy_sarrt_star", "sst_star"):
         h = results[name].stats.cost_history
-        assert h and all(b[1] < a[1] for a, b in zip(h, h[1:]))
+        assert h and all(b[2] < a[2] for a, b in zip(h, h[1:]))  # (iteration, time, cost): costs decrease
 
 
 def test_decoupled_improves_the_sensitivity(results):
