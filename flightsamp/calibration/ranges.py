@@ -35,8 +35,10 @@ scale with which every flight of the training set, left out of an inner fit, rea
 
 from __future__ import annotations
 
+import hashlib
 import logging
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import linprog
@@ -81,6 +83,7 @@ class FlightSensitivity:
     r2_unit : (G, N, 3) squared radius of each source group at unit range.
     groups : tuple of group names.
     settled : tuple of the sources whose sensitivity starts at the hover equilibrium.
+    reference_delay_s : the latency of the reference in the closed loop (0: none).
     """
 
     name: str
@@ -90,6 +93,16 @@ class FlightSensitivity:
     r2_unit: np.ndarray
     groups: tuple[str, ...]
     settled: tuple[str, ...] = ()
+    reference_delay_s: float = 0.0
+
+    @cached_property
+    def fingerprint(self) -> str:
+        """A digest of everything a fit reads (memoises fits on the same flights)."""
+        h = hashlib.blake2b(digest_size=16)
+        for a in (self.dev_m, self.r2_param, self.r2_unit):
+            h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+        h.update(repr((self.groups, self.settled, self.reference_delay_s)).encode())
+        return h.hexdigest()
 
     def radii(self, theta: np.ndarray) -> np.ndarray:
         """(N, 3) position radii for group ranges ``theta`` (G,)."""
@@ -106,6 +119,20 @@ def resample_desired(desired, dt_s: float):
     if k < 1 or abs(k * desired.dt_s - dt_s) > 1e-9:
         raise ValueError(f"tube step {dt_s} s is not a multiple of the log's {desired.dt_s} s")
     return type(desired)(desired.samples[::k], desired.dt_s * k, desired.layout, desired.t0_s)
+
+
+def delay_reference(desired, delay_s: float):
+    """The desired trajectory as a controller that receives it ``delay_s`` (s) late sees it: q_d(t − τ) on the same
+    time grid, the first sample held for the first τ (τ a multiple of the trajectory's dt, ≥ 0)."""
+    k = int(round(delay_s / desired.dt_s))
+    if delay_s < 0 or abs(k * desired.dt_s - delay_s) > 1e-9:
+        raise ValueError(f"reference delay {delay_s} s is not a non-negative multiple of the log's {desired.dt_s} s")
+    if k == 0:
+        return desired
+    if k >= len(desired):
+        raise ValueError(f"reference delay {delay_s} s is longer than the trajectory")
+    samples = np.vstack([np.repeat(desired.samples[:1], k, axis=0), desired.samples[:-k]])
+    return type(desired)(samples, desired.dt_s, desired.layout, desired.t0_s)
 
 
 def settled_conditions(cl, trajectory, names, duration_s: float = 10.0, tol: float = 1e-6):
@@ -175,11 +202,14 @@ def flight_sensitivity(
     dt_s: float = 0.05,
     integrator: str = "rk3",
     settled: tuple[str, ...] = (),
+    reference_delay_s: float = 0.0,
 ) -> FlightSensitivity:
     """Sensitivities of one flight's desired trajectory (nominal closed loop from its first desired sample).
 
     ``settled`` names the members of ``groups`` whose sensitivity starts at the hover equilibrium
     (:func:`settled_conditions`); the parametric tube is always the thesis's, from zero sensitivity.
+    ``reference_delay_s``: the closed loop follows the reference that late (:func:`delay_reference`; an
+    unmodelled actuator and estimation latency of the real vehicle), on the log's fine grid before resampling.
     """
     from flightsamp.sensitivity.closed_loop import quadrotor_lee
 
@@ -189,7 +219,7 @@ def flight_sensitivity(
         raise ValueError(f"settled sources {sorted(set(settled) - members_all)} are not in the source groups")
     unc = extend_uncertainty(parametric, nominal, {g: 1.0 for g in groups}, groups)
     cl = quadrotor_lee(uncertainty=unc, nominal=nominal, gains=gains, integrator=integrator)
-    traj = resample_desired(flight.desired, dt_s)
+    traj = resample_desired(delay_reference(flight.desired, reference_delay_s), dt_s)
     res = cl.tubes(traj, store_sensitivity=True)
     col = {n: j for j, n in enumerate(cl.uncertainty.names)}
     Pi = res.Pi[:, 0:3, :]
@@ -206,7 +236,7 @@ def flight_sensitivity(
     meas = np.column_stack([np.interp(t[inside], mo.time_s, mo["pos"][:, i]) for i in range(3)])
     return FlightSensitivity(
         name=flight.name, time_s=t[inside], dev_m=meas - res.q_n[inside, 0:3], r2_param=r2_param[inside],
-        r2_unit=r2_unit[:, inside], groups=tuple(groups), settled=tuple(settled),
+        r2_unit=r2_unit[:, inside], groups=tuple(groups), settled=tuple(settled), reference_delay_s=float(reference_delay_s),
     )
 
 
@@ -225,6 +255,7 @@ class RangeFit:
     method : str  "lp" or "greedy".
     margin : float  the scale applied to the fitted ranges (1: none).
     settled : tuple of the sources whose sensitivity starts at the hover equilibrium.
+    reference_delay_s : the reference latency of the closed loop the ranges were fitted with, s.
     """
 
     ranges: dict[str, float]
@@ -236,6 +267,7 @@ class RangeFit:
     method: str = "greedy"
     margin: float = 1.0
     settled: tuple[str, ...] = ()
+    reference_delay_s: float = 0.0
 
     @property
     def theta(self) -> np.ndarray:
@@ -247,6 +279,7 @@ class RangeFit:
             "parametric_coverage": self.parametric_coverage, "mean_radius_m": self.mean_radius_m,
             "rms_deviation_m": self.rms_deviation_m, "mean_radius_over_rms_dev": self.mean_radius_m / self.rms_deviation_m,
             "method": self.method, "margin": self.margin, "settled": list(self.settled),
+            "reference_delay_s": self.reference_delay_s,
         }
 
 
@@ -296,7 +329,7 @@ def _greedy_theta(flights, target, sweeps, tol, orders, seed):
     return best
 
 
-def _lp_theta(flights, target, iters: int = 8, mm_steps: int = 3):
+def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
     """Ranges of the smallest mean radius with ≥ target of every flight's samples inside (see the module doc)."""
     G = len(flights[0].groups)
     P = np.concatenate([f.r2_param.ravel() for f in flights])  # (M,) entries = sample × axis
@@ -381,12 +414,21 @@ def loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: s
     return float(max(scales))
 
 
+#: fits already made in this process, keyed on the flights' fingerprints and the fit's settings (leave-one-out and
+#: its margins refit the same subsets many times); bounded, cleared when full
+_FITS: dict[tuple, np.ndarray] = {}
+_FITS_MAX = 4096
+
+
 def _fit_theta(flights, target, method, sweeps=4, tol=1e-3, orders=8, seed=0):
-    if method == "lp":
-        return _lp_theta(flights, target)
-    if method == "greedy":
-        return _greedy_theta(flights, target, sweeps, tol, orders, seed)
-    raise ValueError(f"unknown range-fit method {method!r} (lp, greedy)")
+    if method not in ("lp", "greedy"):
+        raise ValueError(f"unknown range-fit method {method!r} (lp, greedy)")
+    key = (tuple(f.fingerprint for f in flights), float(target), method, sweeps, tol, orders, seed)
+    if key not in _FITS:
+        if len(_FITS) >= _FITS_MAX:
+            _FITS.clear()
+        _FITS[key] = _lp_theta(flights, target) if method == "lp" else _greedy_theta(flights, target, sweeps, tol, orders, seed)
+    return _FITS[key].copy()
 
 
 def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: int = 4, tol: float = 1e-3,
@@ -406,8 +448,9 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
     if not 0 < target < 1:
         raise ValueError(f"target coverage must be in (0, 1), got {target}")
     groups = flights[0].groups
-    if any(f.groups != groups for f in flights):
-        raise ValueError("flights computed with different source groups")
+    if any(f.groups != groups or f.settled != flights[0].settled or f.reference_delay_s != flights[0].reference_delay_s
+           for f in flights):
+        raise ValueError("flights computed with different source groups, settled sources or reference delays")
     zero = np.zeros(len(groups))
     if _min_coverage(flights, zero) >= target:
         theta = zero
@@ -428,7 +471,7 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         parametric_coverage={f.name: f.coverage(zero) for f in flights},
         mean_radius_m=float(radii.mean()),
         rms_deviation_m=float(np.sqrt(np.mean(devs**2))),
-        method=method, margin=margin, settled=flights[0].settled,
+        method=method, margin=margin, settled=flights[0].settled, reference_delay_s=flights[0].reference_delay_s,
     )
 
 
@@ -443,6 +486,49 @@ def leave_one_out(flights: list[FlightSensitivity], target: float = 0.95, **fit_
             "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
             "margin": fit.margin,
             "ranges": fit.ranges,
+        }
+    return out
+
+
+def select_reference_delay(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, method: str = "lp") -> float:
+    """The reference delay (s) among ``candidates`` (delay → the flights' sensitivities computed with it) whose
+    fit without margin has the smallest mean radius: the latency that lets the sources explain the flights best."""
+    if not candidates:
+        raise ValueError("no reference delays to choose from")
+    if len(candidates) == 1:
+        return next(iter(candidates))
+    size = {}
+    for tau, flights in candidates.items():
+        try:
+            size[tau] = fit_ranges(flights, target, method=method).mean_radius_m
+        except ValueError:
+            continue
+    if not size:
+        raise ValueError(f"no reference delay of {sorted(candidates)} s reaches {target:.0%} coverage on every flight")
+    return min(size, key=size.get)
+
+
+def calibrate_ranges(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, method: str = "lp",
+                     margin: float | str = 1.0) -> RangeFit:
+    """:func:`select_reference_delay`, then :func:`fit_ranges` with ``margin`` at the chosen delay."""
+    tau = select_reference_delay(candidates, target, method)
+    return fit_ranges(candidates[tau], target, method=method, margin=margin)
+
+
+def leave_one_out_calibration(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, **kw) -> dict[str, dict]:
+    """Leave-one-out of the whole pipeline (:func:`calibrate_ranges`: the delay, the ranges and the margin chosen on
+    the other flights), coverage on the flight left out at the chosen delay."""
+    taus = list(candidates)
+    n = len(candidates[taus[0]])
+    out = {}
+    for i in range(n):
+        fit = calibrate_ranges({t: fl[:i] + fl[i + 1 :] for t, fl in candidates.items()}, target, **kw)
+        f = candidates[fit.reference_delay_s][i]
+        out[f.name] = {
+            "coverage": f.coverage(fit.theta),
+            "parametric_coverage": f.coverage(np.zeros_like(fit.theta)),
+            "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
+            "margin": fit.margin, "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges,
         }
     return out
 

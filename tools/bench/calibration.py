@@ -29,7 +29,8 @@ import numpy as np  # noqa: E402
 
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
 from flightsamp.calibration.ranges import (  # noqa: E402
-    SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, fit_ranges, flight_sensitivity, leave_one_out,
+    SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, calibrate_ranges, fit_ranges, flight_sensitivity,
+    leave_one_out_calibration,
 )
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
@@ -37,17 +38,13 @@ from flightsamp.logs.genom import read_genom_flight  # noqa: E402
 
 FLIGHTS = ROOT / "data" / "camp-flights"
 MARGINS = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5)
+DELAYS_S = (0.0, 0.01, 0.02, 0.03, 0.04)
 
 
-def _ratio(sens, theta) -> float:
-    radii = np.concatenate([f.radii(theta).ravel() for f in sens])
-    devs = np.concatenate([f.dev_m.ravel() for f in sens])
-    return float(radii.mean() / np.sqrt(np.mean(devs**2)))
-
-
-def evaluate(sens, target, **fit_kw) -> dict:
-    fit = fit_ranges(sens, target, **fit_kw)
-    loo = leave_one_out(sens, target, **fit_kw)
+def evaluate(cands, target, **fit_kw) -> dict:
+    """The pipeline (delay chosen among ``cands``, ranges, margin) fitted on all flights and in leave-one-out."""
+    fit = calibrate_ranges(cands, target, **fit_kw)
+    loo = leave_one_out_calibration(cands, target, **fit_kw)
     cov = [v["coverage"] for v in loo.values()]
     return {
         "parametric_only_coverage": min(fit.parametric_coverage.values()),
@@ -58,10 +55,30 @@ def evaluate(sens, target, **fit_kw) -> dict:
         "mean_radius_m": fit.mean_radius_m,
         "rms_deviation_m": fit.rms_deviation_m,
         "margin": fit.margin,
+        "reference_delay_s": fit.reference_delay_s,
         "loo_coverage": {k: v["coverage"] for k, v in loo.items()},
         "loo_margins": {k: v["margin"] for k, v in loo.items()},
+        "loo_reference_delays_s": {k: v["reference_delay_s"] for k, v in loo.items()},
         "ranges": fit.ranges,
     }
+
+
+def tradeoff(cands, target, margins) -> list[dict]:
+    """Fixed margins: the margin-1 pipeline (delay and ranges chosen on the training flights) scaled by m."""
+    fit = calibrate_ranges(cands, target)
+    sens = cands[fit.reference_delay_s]
+    folds = []
+    for i in range(len(sens)):
+        f = calibrate_ranges({t: fl[:i] + fl[i + 1 :] for t, fl in cands.items()}, target)
+        folds.append((cands[f.reference_delay_s][i], f.theta))
+    rms = np.sqrt(np.mean(np.concatenate([f.dev_m.ravel() for f in sens]) ** 2))
+    rows = []
+    for m in margins:
+        radius = float(np.concatenate([f.radii(fit.theta * m).ravel() for f in sens]).mean())
+        cov = [f.coverage(th * m) for f, th in folds]
+        rows.append({"margin": m, "mean_radius_over_rms_dev": radius / rms, "loo_coverage_min": min(cov),
+                     "loo_flights_at_target": int(sum(c >= target for c in cov)), "mean_radius_m": radius})
+    return rows
 
 
 def bounds(sens, target) -> dict:
@@ -96,37 +113,41 @@ def main(argv=None) -> int:
     ident = identify_gains(flights)
     out: dict = {"flights": [f.name for f in flights]}
     shaped = dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES)
-    sens = [flight_sensitivity(f, LeeGains(), QuadrotorParams(), **shaped) for f in flights]
-    main_ = evaluate(sens, args.target, margin="loo")
-    out.update({k: main_[k] for k in ("parametric_only_coverage", "calibrated_coverage_min", "loo_coverage_min",
-                                      "loo_flights_at_target", "mean_radius_over_rms_dev", "mean_radius_m", "margin")})
+
+    def candidates(gains, nominal, delays=DELAYS_S, **model):
+        return {tau: [flight_sensitivity(f, gains, nominal, reference_delay_s=tau, **model) for f in flights] for tau in delays}
+
+    cands = candidates(LeeGains(), QuadrotorParams(), **shaped)
+    main_ = evaluate(cands, args.target, margin="loo")
+    out.update({k: main_[k] for k in ("calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
+                                      "mean_radius_over_rms_dev", "mean_radius_m", "margin", "reference_delay_s")})
     out["model"] = {"sources": list(SHAPED_SOURCES), "settled": list(SETTLED_SOURCES), "method": "lp", "margin": "loo",
-                    "gains": "thesis", **main_}
-    # trade-off: fixed margins (the fit on all flights gives the ratio, leave-one-out the coverage)
-    tradeoff = []
-    for m in MARGINS:
-        e = evaluate(sens, args.target, margin=m)
-        tradeoff.append({"margin": m, **{k: e[k] for k in ("mean_radius_over_rms_dev", "loo_coverage_min",
+                    "reference_delays_s": list(DELAYS_S), "gains": "thesis", **main_}
+    rows = tradeoff(cands, args.target, MARGINS)
+    rows.append({"margin": "loo", **{k: main_[k] for k in ("mean_radius_over_rms_dev", "loo_coverage_min",
                                                           "loo_flights_at_target", "mean_radius_m")}})
-    tradeoff.append({"margin": "loo", **{k: main_[k] for k in ("mean_radius_over_rms_dev", "loo_coverage_min",
-                                                              "loo_flights_at_target", "mean_radius_m")}})
-    out["tradeoff"] = tradeoff
-    legacy_sens = [flight_sensitivity(f, LeeGains(), QuadrotorParams(), groups=SOURCE_GROUPS) for f in flights]
-    out["legacy"] = evaluate(legacy_sens, args.target, method="greedy")
-    out["bounds"] = bounds(sens, args.target)
-    id_sens = [flight_sensitivity(f, ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg), **shaped) for f in flights]
-    out["identified_gains"] = {**ident.as_dict(), "model": evaluate(id_sens, args.target, margin="loo")}
+    out["tradeoff"] = rows
+    out["no_delay"] = evaluate({0.0: cands[0.0]}, args.target, margin="loo")
+    # the thesis's model: parametric tubes from zero sensitivity, reference on time
+    out["parametric_only_coverage"] = out["no_delay"]["parametric_only_coverage"]
+    legacy = candidates(LeeGains(), QuadrotorParams(), delays=(0.0,), groups=SOURCE_GROUPS)
+    out["legacy"] = evaluate(legacy, args.target, method="greedy")
+    out["bounds"] = bounds(cands[main_["reference_delay_s"]], args.target)
+    id_cands = candidates(ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg), **shaped)
+    out["identified_gains"] = {**ident.as_dict(), "model": evaluate(id_cands, args.target, margin="loo")}
     out["wall_s"] = time.perf_counter() - t0
     out["cpu_s"] = time.process_time() - c0
 
-    lg, idm = out["legacy"], out["identified_gains"]["model"]
-    print(f"{'metric':34s} {'shaped':>9s} {'legacy':>9s} {'ident.':>9s}  target")
-    for key, tgt in (("parametric_only_coverage", ""), ("calibrated_coverage_min", ""), ("loo_coverage_min", ">= 0.95"),
+    nd, lg, idm = out["no_delay"], out["legacy"], out["identified_gains"]["model"]
+    print(f"{'metric':34s} {'shaped':>9s} {'no delay':>9s} {'legacy':>9s} {'ident.':>9s}  target")
+    print(f"{'parametric_only_coverage (thesis)':34s} {out['parametric_only_coverage']:9.3f}")
+    for key, tgt in (("calibrated_coverage_min", ""), ("loo_coverage_min", ">= 0.95"),
                      ("loo_flights_at_target", f"{len(flights)}"), ("mean_radius_over_rms_dev", "<= 1.5"),
-                     ("mean_radius_m", ""), ("margin", "")):
-        print(f"{key:34s} {main_[key]:9.3f} {lg[key]:9.3f} {idm[key]:9.3f}  {tgt}")
-    print("\ntrade-off (shaped model, thesis gains): margin, ratio, LOO min coverage, flights >= target, mean radius m")
-    for r in tradeoff:
+                     ("mean_radius_m", ""), ("margin", ""), ("reference_delay_s", "")):
+        print(f"{key:34s} {main_[key]:9.3f} {nd[key]:9.3f} {lg[key]:9.3f} {idm[key]:9.3f}  {tgt}")
+    print("\ntrade-off (shaped, thesis gains, delay chosen on the training flights): margin, ratio, LOO min coverage, "
+          "flights >= target, mean radius m")
+    for r in rows:
         m = r["margin"] if isinstance(r["margin"], str) else f"{r['margin']:.1f}"
         print(f"  {m:>5s}  {r['mean_radius_over_rms_dev']:.3f}  {r['loo_coverage_min']:.3f}  {r['loo_flights_at_target']}"
               f"  {r['mean_radius_m']:.4f}")
