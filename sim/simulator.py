@@ -151,8 +151,10 @@ class RolloutBatch:
     Attributes
     ----------
     time_s : (T,)            record times, s (t0 of the trajectory first).
-    q : (B, T, 13)           states at the record times (NaN after a divergence), QUADROTOR_STATE.
-    u : (B, T, 4)            inputs applied at the record times (clipped; the motor state with lag), (rad/s)².
+    q : (B, T, 13)           states at the record times (NaN after a divergence), QUADROTOR_STATE
+                             (the differential drive: (B, T, 3), DIFF_DRIVE_STATE).
+    u : (B, T, 4)            inputs applied at the record times (clipped; the motor state with lag), (rad/s)²
+                             (the differential drive: (B, T, 2) wheel speeds, rad/s).
     sample_index : (N,)      record index of each desired sample time (for tubes).
     n_saturated : (B,)       controller commands outside [u_min, u_max].
     first_saturation_s : (B,)  time of the first one, s (NaN: none).
@@ -185,7 +187,7 @@ class RolloutBatch:
 
     @property
     def q_samples(self) -> np.ndarray:
-        """States at the desired sample times, (B, N, 13)."""
+        """States at the desired sample times, (B, N, n_q)."""
         return self.q[:, self.sample_index]
 
     @property
