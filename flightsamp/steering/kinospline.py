@@ -211,12 +211,16 @@ class Kinospline(LocalTrajectory):
         Each axis's own time-optimal duration, s (``duration`` ≥ their maximum before truncation).
     goal : ndarray, shape (axes, 3)
         The (x, v, a) the profiles reach at their end.
+    limits : ndarray, shape (axes, 4) or None
+        The (v, a, j, s) bounds the kinospline was steered under (None: not known; needed by
+        :meth:`truncated` with ``zero_jerk=True``).
     """
 
     axes: tuple[AxisProfile, ...]
     duration: float
     optimal_durations: np.ndarray
     goal: np.ndarray
+    limits: np.ndarray | None = None
 
     @property
     def n_axes(self) -> int:
@@ -248,7 +252,7 @@ class Kinospline(LocalTrajectory):
             d["optimal_durations"] = t_axis
         else:
             d["_t_axis"] = t_axis
-            d["_lim"] = limits.copy()
+        d["limits"] = limits
         d["goal"] = goal
         d["_tks"] = tks
         d["_sts"] = sts
@@ -270,7 +274,7 @@ class Kinospline(LocalTrajectory):
         if name == "optimal_durations" and "_t_axis" in d:
             # the synchronisation solves only the axes it needs: the others are solved here, on first use
             t_axis = d["_t_axis"].copy()
-            s, g, lim = d["_sts"][:, 0, :3], d["goal"], d["_lim"]
+            s, g, lim = d["_sts"][:, 0, :3], d["goal"], d["limits"]
             dur = np.zeros(_k.NPIECE)
             snap = np.zeros(_k.NPIECE)
             for i in np.flatnonzero(t_axis < 0.0):
@@ -295,21 +299,50 @@ class Kinospline(LocalTrajectory):
         """(x, v, a) of every axis at ``duration``, shape (axes, 3) (jerk may be ≠ 0 after truncation)."""
         return _k.end_states(self._tks, self._sts, self._snaps, self.duration)
 
-    def truncated(self, max_duration: float = MAX_LOCAL_DURATION_S) -> Kinospline:
-        """The same kinospline on [0, min(duration, max_duration)] (§4.1.5.1).
+    def truncated(self, max_duration: float = MAX_LOCAL_DURATION_S, *, zero_jerk: bool = False) -> Kinospline:
+        """The kinospline cut at T' = min(duration, max_duration) (§4.1.5.1).
 
-        The jerk at the new end is generally not zero; a kinospline steered on from the end state
-        starts at zero jerk, so a chain of truncated segments is continuous up to the acceleration.
+        ``zero_jerk=False`` (default): the same kinospline on [0, T'], exactly; its end state is the
+        state at T', whose jerk is generally not zero. A kinospline steered on from there starts at
+        zero jerk, so a chain of such segments is continuous up to the acceleration only.
+
+        ``zero_jerk=True`` (tree extension): the result still lasts exactly T' and starts like the
+        original, but every axis whose jerk at T' is not zero follows the original only up to the
+        time t_b ≤ T' from which a full-snap ramp brings the jerk to zero exactly at T', and then takes
+        that ramp (:func:`_kinospline_kernels.truncate_zero_jerk`). The end state (``end_state``) then
+        differs slightly from the original's state at T' but has zero jerk, so the next kinospline
+        steered from it continues the path continuously up to the jerk. The bounds hold (the
+        acceleration of the ramp lies between a(t_b) and the original's; the velocity is checked, and
+        an axis whose ramp would break it keeps the exact cut). Re-steering to the state reached at
+        T' with zero jerk was the alternative: on random truncations at 1 s it is reachable within
+        1 s on almost no axis whose jerk is nonzero there (the state lies inside a jerk pulse). Needs
+        ``limits`` (set by :func:`steer`).
         """
         if not max_duration > 0:
             raise ValueError(f"max_duration must be > 0, got {max_duration}")
         if max_duration >= self.duration:
             return self
+        t_end = float(max_duration)
         k = object.__new__(Kinospline)
         d = k.__dict__
         d.update(self.__dict__)
-        d["duration"] = float(max_duration)
-        d["goal"] = _k.end_states(self._tks, self._sts, self._snaps, float(max_duration))
+        d["duration"] = t_end
+        if zero_jerk:
+            lim = self.limits
+            if lim is None:
+                raise ValueError("truncated(zero_jerk=True) needs the kinospline's limits (steer() sets them)")
+            n, m = self._durs.shape
+            durs = np.empty((n, m))
+            snaps = np.empty((n, m))
+            tks = np.empty((n, m + 1))
+            sts = np.empty((n, m + 1, 4))
+            mode = np.empty(n, np.int64)
+            _k.truncate_zero_jerk(self._tks, self._sts, self._snaps, self._durs, lim, self._sts[:, 0, 0].copy(), t_end, durs, snaps, tks, sts, mode)
+            d["_durs"], d["_snaps"], d["_tks"], d["_sts"] = durs, snaps, tks, sts
+            d["_ends"] = tks[:, -1].copy()
+            d.pop("axes", None)
+            d["_truncation_modes"] = mode  # per axis: 0 exact (jerk already 0), 1 ramp, 2 exact (ramp left a bound)
+        d["goal"] = _k.end_states(d["_tks"], d["_sts"], d["_snaps"], t_end)
         return k
 
     def sample(self, dt: float = 0.05, yaw_axis: int | None = None) -> DesiredTrajectory:
@@ -396,7 +429,7 @@ def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
         if axis < 0:
             raise ValueError(f"kinospline: axes could not be synchronised from {s.tolist()} to {g.tolist()} under {lim.tolist()}")
         raise ValueError(_explain(st, axis, s, g, lim))
-    return Kinospline._fast(dur, snap, tks, sts, float(t), t_axis, g.copy(), lim)
+    return Kinospline._fast(dur, snap, tks, sts, float(t), t_axis, g.copy(), lim.copy())
 
 
 def distance(start, goal, limits=DEFAULT_LIMITS) -> float:
@@ -432,7 +465,8 @@ class KinosplineSteering(Steering):
     limits : array_like, shape (4, 4) or (4,)
         Per-axis (v, a, j, s) bounds; default :data:`DEFAULT_LIMITS`.
     max_duration : float or None
-        Local trajectories are truncated to this duration, s (default 1 s; None: no truncation).
+        Local trajectories are truncated to this duration, s (default 1 s; None: no truncation), with
+        zero jerk at the new end (:meth:`Kinospline.truncated` with ``zero_jerk=True``).
     yaw_axis : int or None
         Axis whose goal angle is moved by a multiple of 2π to the one closest to the start (None: no axis).
     planar : bool
@@ -459,7 +493,7 @@ class KinosplineSteering(Steering):
     def steer(self, start, goal) -> Kinospline:
         s = _as_states(start, "start")
         traj = steer(s, self._goal(s, goal), self.limits)
-        return traj if self.max_duration is None else traj.truncated(self.max_duration)
+        return traj if self.max_duration is None else traj.truncated(self.max_duration, zero_jerk=True)
 
     def distance(self, start, goal) -> float:
         s = _as_states(start, "start")

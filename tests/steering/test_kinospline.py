@@ -158,8 +158,8 @@ def test_bad_shapes_raise():
 def test_ruckig_is_a_lower_bound_and_limit():
     """Same v/a/j: ruckig's jerk-limited optimum ≤ ours; with s_max → 1e6, ours → ruckig's.
 
-    Measured on 600 cases (seed 7): 599 within 0.5 %, the worst 0.59 % (a profile with four jerk
-    pulses and no cruise, which none of our families holds).
+    Measured on 600 cases (seed 7): all within 0.5 %, the worst 0.0053 % (before the mirrored S2
+    family: 599, the worst 0.59 %).
     """
     rng = np.random.default_rng(7)
     ratios = []
@@ -175,8 +175,36 @@ def test_ruckig_is_a_lower_bound_and_limit():
         assert t_hi >= t_r * (1 - 1e-9)
         ratios.append(t_hi / t_r)
     ratios = np.array(ratios)
-    assert np.mean(ratios <= 1.005) >= 0.99, np.sort(ratios)[-5:]
-    assert ratios.max() <= 1.01
+    assert ratios.max() <= 1.005, np.sort(ratios)[-5:]
+
+
+@pytest.mark.parametrize(
+    "start, goal",
+    [
+        # an a_max hold, then a dip below zero and back up: the velocity change after the hold is not
+        # the time-optimal one on its own (its up-down peak is faster for that Δv), so only the
+        # mirrored S2 (the first change solved, the dip scanned) holds it; was 8.6 % above ruckig
+        ([0.2890432460469494, 2.209727918099774, 1.490313495093941], [3.182040350630235, 3.4302506684158622, 0.831347427159546]),
+        # the same with the roles swapped; was 20 % above ruckig without the F3 fallback scan
+        ([-0.051553427822365494, 1.0560264601159544, -1.5], [1.5926079308929713, 2.1554603149552607, 1.308707473689703]),
+        # a reversal from −4 m/s to +4.5 m/s: neither S2 nor S1 has a member, F3 (cruise) was 0.59 % above
+        ([0.2358256837689039, -3.996193075960747, -0.7190817995098957], [1.6164484625835445, 4.522319384229336, 0.9513958262351125]),
+    ],
+)
+def test_ruckig_limit_regressions(start, goal):
+    """The cases of the seed-7 set that were more than 0.5 % above ruckig with s_max = 1e6."""
+    start, goal = np.array(start), np.array(goal)
+    lim_hi = np.array([LIM[0], LIM[1], LIM[2], 1e6])
+    p = ks.solve_axis(start, goal, lim_hi)
+    check_profile(p, start, goal, lim_hi)
+    t_r = ruckig_duration(start, goal, LIM)
+    assert t_r * (1 - 1e-9) <= p.duration <= 1.001 * t_r
+    # and at the default snap bound: never slower than the nested structure, within bounds
+    p = ks.solve_axis(start, goal, LIM)
+    check_profile(p, start, goal, LIM)
+    dur, snap = np.zeros(kk.NPIECE), np.zeros(kk.NPIECE)
+    t_nested = kk._f3_best(start[1], start[2], goal[0] - start[0], goal[1], goal[2], LIM, dur, snap, 1e300, -1.0)
+    assert p.duration <= t_nested * (1 + 1e-9)
 
 
 def test_within_one_percent_of_lp_optimum():
@@ -295,6 +323,57 @@ def test_truncation():
     steering = ks.KinosplineSteering()
     assert steering.steer(start, goal).duration == 1.0
     assert ks.KinosplineSteering(max_duration=None).steer(start, goal).duration == pytest.approx(k.duration)
+
+
+def test_zero_jerk_truncation_is_continuous_up_to_the_jerk():
+    """A node at a truncated end: the next kinospline starts at zero jerk, and so does the cut's end.
+
+    Over random long moves cut at random times: the cut lasts exactly T, starts like the original and
+    follows it up to where its jerk ramp begins, keeps every bound (exact extrema), and ends at zero
+    jerk; the kinospline steered on from its end state joins it continuously in x, v, a and j.
+    """
+    rng = np.random.default_rng(21)
+    lims = ks.DEFAULT_LIMITS
+    ramped = 0
+    for _ in range(60):
+        start, goal, _ = random_multi(rng)
+        goal[:, 0] = start[:, 0] + 4 * (goal[:, 0] - start[:, 0])
+        k = ks.steer(start, goal, lims)
+        if k.duration <= 1.0:
+            continue
+        t_cut = float(rng.uniform(0.2, 1.0))
+        kt = k.truncated(t_cut, zero_jerk=True)
+        assert kt.duration == t_cut
+        ramped += int(np.sum(kt._truncation_modes == 1))
+        assert np.allclose(kt.evaluate(0.0), k.evaluate(0.0), rtol=0, atol=1e-12)
+        end = kt.state(t_cut)
+        modes = kt._truncation_modes
+        assert np.all(np.abs(end[modes != 2, 3]) <= 1e-9 * lims[modes != 2, 2])
+        assert np.allclose(kt.end_state, end[:, :3], rtol=0, atol=1e-12)
+        for i, p in enumerate(kt.axes):
+            cut = np.diff(np.minimum(np.concatenate([[0.0], np.cumsum(p.durations)]), t_cut))
+            vm, am, jm, sm = exact_extrema(ks.AxisProfile(p.start, cut, p.snaps, t_cut))
+            assert vm <= lims[i, 0] * (1 + BOUND_TOL) and am <= lims[i, 1] * (1 + BOUND_TOL)
+            assert jm <= lims[i, 2] * (1 + BOUND_TOL) and sm <= lims[i, 3] * (1 + BOUND_TOL)
+            # the cut follows the original until its ramp begins (at least up to the last knot before it)
+            t_same = p.switch_times[p.switch_times < t_cut - 1e-12]
+            t_same = t_same[-2] if len(t_same) >= 2 else 0.0
+            ts = np.linspace(0.0, t_same, 5)
+            assert np.allclose(kt.state(ts)[:, i], k.state(ts)[:, i], rtol=0, atol=1e-9)
+        try:
+            nxt = ks.steer(kt.end_state, goal, lims)
+        except ValueError:
+            continue  # an end state that cannot stop its acceleration within v_max: no next edge
+        junction = np.abs(nxt.state(0.0)[:, :4] - end[:, :4])
+        assert np.all(junction <= 1e-9 * (1 + np.abs(end[:, :4]))), junction
+    assert ramped >= 20  # the ramp is exercised, not only cuts that already had zero jerk
+    # the planners' Steering uses it; the default cut stays the exact restriction
+    steering = ks.KinosplineSteering()
+    start, goal, _ = random_multi(np.random.default_rng(4))
+    goal[:, 0] += 5.0
+    assert abs(steering.steer(start, goal).state(1.0)[:, 3]).max() <= 1e-9 * lims[:, 2].max()
+    k = ks.steer(start, goal, lims)
+    assert np.array_equal(k.truncated(0.7).state(0.7), k.state(0.7))
 
 
 def test_yaw_wrap_and_planar():
