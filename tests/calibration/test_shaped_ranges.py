@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flightsamp.calibration.ranges import (
-    SHAPED_SOURCES, fit_ranges, flight_sensitivity, loo_margin, settled_conditions,
+    SHAPED_SOURCES, extend_uncertainty, fit_ranges, flight_sensitivity, loo_margin, settled_conditions,
 )
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters, chapter6_uncertainty
@@ -23,6 +23,8 @@ HOVER_S = 10.0
 SOURCES = {n: (n,) for n in ("f_ext_x", "f_ext_y", "f_ext_z", "c_drag", "x0", "y0", "vx0", "vy0")}
 SETTLED = ("f_ext_x", "f_ext_y", "f_ext_z")
 WIND_N = (0.6, 0.4, 0.3)
+#: a small parametric model (mass ±2 %) so that the wind, not the thesis's wide parametric tube, explains x and y
+SMALL_PARAMETRIC = UncertainParameters(("m",), np.array([QuadrotorParams().m]), np.array([0.02 * QuadrotorParams().m]))
 
 
 def rest_to_rest(goal=(2.0, 1.0, 0.5), dt=0.05):
@@ -43,17 +45,32 @@ def with_hover(traj, seconds=HOVER_S):
     return DesiredTrajectory(np.vstack([np.repeat(q0[None], n, axis=0), traj.samples]), traj.dt_s, traj.layout, traj.t0_s - n * traj.dt_s), n
 
 
+def model():
+    """The closed loop with the sources of these tests (the model flight_sensitivity builds: one kernel)."""
+    base = QuadrotorParams()
+    unc = extend_uncertainty(SMALL_PARAMETRIC, base, {g: 1.0 for g in SOURCES}, SOURCES)
+    return quadrotor_lee(uncertainty=unc, nominal=base, integrator="rk3")
+
+
+def wind_draws(cl, rng, n):
+    """n true-parameter vectors of ``cl``: nominal, with a wind force drawn in the box |f| ≤ WIND_N."""
+    P = np.tile(cl.uncertainty.nominal, (n, 1))
+    for name, d in zip(SETTLED, WIND_N):
+        P[:, cl.uncertainty.names.index(name)] = rng.uniform(-d, d, n)
+    return P
+
+
 def test_settled_sensitivity_is_the_derivative_of_flights_that_hover_in_the_disturbance_first():
     """Π from settled_conditions equals central differences of rollouts that hover 10 s with the disturbance and
     then fly (the vehicle reaches the disturbance's equilibrium before t0)."""
-    base = QuadrotorParams()
-    unc = UncertainParameters(("m", "f_ext_x", "f_ext_z", "x0"), np.array([base.m, 0.0, 0.0, 0.0]), np.array([0.07, 1, 1, 1]))
-    cl = quadrotor_lee(uncertainty=unc, nominal=base, integrator="rk3")
+    cl = model()
+    unc = cl.uncertainty
     traj = rest_to_rest()
     res = cl.tubes(traj, settled_conditions(cl, traj, ("f_ext_x", "f_ext_z")), store_sensitivity=True)
     long, n = with_hover(traj)
     eps = 1e-3
-    for j, name in ((1, "f_ext_x"), (2, "f_ext_z")):
+    for name in ("f_ext_x", "f_ext_z"):
+        j = unc.names.index(name)
         P = np.tile(unc.nominal, (2, 1))
         P[0, j] += eps
         P[1, j] -= eps
@@ -64,12 +81,11 @@ def test_settled_sensitivity_is_the_derivative_of_flights_that_hover_in_the_dist
         k = LeeGains().k_x[0 if name == "f_ext_x" else 2]
         assert res.Pi[0, 0 if name == "f_ext_x" else 2, j] == pytest.approx(1 / k, rel=1e-4)
     # unsettled columns keep the root conditions: the mass tube starts at zero, the offset at its unit direction
-    assert np.all(res.Pi[0, :, 0] == 0) and res.Pi[0, 0, 3] == 1.0
+    assert np.all(res.Pi[0, :, unc.names.index("m")] == 0) and res.Pi[0, 0, unc.names.index("x0")] == 1.0
 
 
 def test_settled_conditions_reject_a_moving_start():
-    unc = UncertainParameters(("f_ext_x",), np.zeros(1), np.ones(1))
-    cl = quadrotor_lee(uncertainty=unc)
+    cl = model()
     from flightsamp.examples import quadrotor_figure_eight
 
     with pytest.raises(ValueError, match="starts at rest"):
@@ -82,21 +98,16 @@ def synthetic_settled_flights(n, seed, goals=((2.0, 1.0, 0.5), (-1.5, 2.0, 0.0))
     """Rest-to-rest flights simulated by the engine at the nominal parameters with a constant wind force drawn in
     the box |f| ≤ (0.6, 0.4, 0.3) N that already blows during the 10 s hover before the start; mocap = the
     simulated positions."""
-    unc = UncertainParameters(("f_ext_x", "f_ext_y", "f_ext_z"), np.zeros(3), np.array(WIND_N))
-    cl = quadrotor_lee(uncertainty=unc, integrator="rk3")
+    cl = model()
     rng = np.random.default_rng(seed)
     out = []
     for i, goal in enumerate(goals):
         traj = rest_to_rest(goal)
         long, k = with_hover(traj)
-        sim = cl.simulate(long, unc.sample_box(rng, n))
+        sim = cl.simulate(long, wind_draws(cl, rng, n))
         out += [SimpleNamespace(name=f"settled_{seed}_{i}_{b}", desired=traj, mocap=Series(traj.time_s, {"pos": sim.q[b, k:, :3]}),
                                 controller=None) for b in range(n)]
     return out
-
-
-#: a small parametric model (mass ±2 %) so that the wind, not the thesis's wide parametric tube, explains x and y
-SMALL_PARAMETRIC = UncertainParameters(("m",), np.array([QuadrotorParams().m]), np.array([0.02 * QuadrotorParams().m]))
 
 
 def sens(flights, settled):
@@ -159,3 +170,38 @@ def test_calibrate_command_on_the_window_flights(tmp_path, capsys):
     assert cli.main(["calibrate", *dirs, "--margin", "0.5"]) == 2
     assert "--margin must be" in capsys.readouterr().err
     assert cli.main(["calibrate", *dirs[:2], "--margin", "loo"]) == 2
+
+
+def test_reference_delay_is_found_on_flights_that_follow_their_reference_late():
+    """Flights whose controller receives the reference 30 ms late (plus the settled wind): the pipeline picks 30 ms
+    among 0-40 ms, and its nominal is the on-time nominal shifted by the delay."""
+    from flightsamp.calibration.ranges import calibrate_ranges, delay_reference, leave_one_out_calibration, resample_desired
+
+    fine = rest_to_rest(dt=0.005)
+    late = delay_reference(fine, 0.03)
+    np.testing.assert_array_equal(late.samples[6:], fine.samples[:-6])
+    np.testing.assert_array_equal(late.samples[:6], np.repeat(fine.samples[:1], 6, axis=0))
+    with pytest.raises(ValueError, match="multiple"):
+        delay_reference(fine, 0.0123)
+    wind = model()
+    on_time = wind.tubes(resample_desired(fine, 0.05)).q_n
+    delayed = wind.tubes(resample_desired(delay_reference(fine, 0.05), 0.05)).q_n
+    np.testing.assert_allclose(delayed[1:], on_time[:-1], atol=1e-12)  # nominal: at rest until the reference moves
+
+    rng = np.random.default_rng(11)
+    flights = []
+    for i, goal in enumerate([(2.0, 1.0, 0.5), (-1.5, 2.0, 0.0), (1.0, -2.0, -0.5)]):
+        traj = rest_to_rest(goal, dt=0.005)
+        long, k = with_hover(resample_desired(delay_reference(traj, 0.03), 0.05))
+        sim = wind.simulate(long, wind_draws(wind, rng, 2))
+        t = traj.t0_s + 0.05 * np.arange(len(sim.q[0]) - k)
+        flights += [SimpleNamespace(name=f"late_{i}_{b}", desired=traj, mocap=Series(t, {"pos": sim.q[b, k:, :3]}), controller=None)
+                    for b in range(2)]
+    cands = {tau: [flight_sensitivity(f, LeeGains(), QuadrotorParams(), parametric=SMALL_PARAMETRIC, groups=SOURCES,
+                                      settled=SETTLED, reference_delay_s=tau) for f in flights]
+             for tau in (0.0, 0.01, 0.02, 0.03, 0.04)}
+    fit = calibrate_ranges(cands, 0.95)
+    assert fit.reference_delay_s == 0.03 and fit.as_dict()["reference_delay_s"] == 0.03
+    assert min(fit.coverage.values()) >= 0.95
+    loo = leave_one_out_calibration(cands, 0.95)
+    assert all(v["reference_delay_s"] == 0.03 for v in loo.values())
