@@ -40,8 +40,11 @@ log = logging.getLogger(__name__)
 
 _SL = QUADROTOR_STATE
 #: Radii of interest a cost can use: position (m, world), attitude (rad, small rotation about the body axes),
-#: angular velocity (rad/s, body).
-INTERESTS = ("pos", "att", "omega")
+#: angular velocity (rad/s, body), and the position of a point fixed to the body (m, world: the perch tip, the
+#: end effector whose uncertainty the ring-catching task minimises, Fig. 6.9b).
+INTERESTS = ("pos", "att", "omega", "tip")
+#: The thesis's radii of interest for the optimiser comparison (§6.2.4).
+DEFAULT_INTERESTS = ("pos", "att", "omega")
 
 
 class OptimizeStatus(enum.Enum):
@@ -152,17 +155,50 @@ def attitude_radii(q_n: np.ndarray, Pi_quat: np.ndarray, delta: np.ndarray) -> n
     -------
     (..., 3) radii about the body x, y, z axes, rad (eq. 3.8 applied to ∂δθ/∂p).
     """
-    w = q_n[..., 0]
-    v = q_n[..., 1:]
+    S = _attitude_sensitivity(q_n, Pi_quat) * np.asarray(delta)
+    return np.sqrt(np.sum(S * S, axis=-1))
+
+
+def _attitude_sensitivity(q_n: np.ndarray, Pi_quat: np.ndarray) -> np.ndarray:
+    """∂δθ/∂p (..., 3, n_p) of the small body rotation δθ = 2 [q̄ ⊗ δq]_vec."""
+    w, v = q_n[..., 0], q_n[..., 1:]
     G = np.zeros((*q_n.shape[:-1], 3, 4))
     G[..., :, 0] = -v
-    eye = np.eye(3)
-    vx = np.zeros((*q_n.shape[:-1], 3, 3))
-    vx[..., 0, 1], vx[..., 0, 2], vx[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    vx[..., 1, 0], vx[..., 2, 0], vx[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
-    G[..., :, 1:] = w[..., None, None] * eye - vx
-    S = 2.0 * (G @ Pi_quat) * np.asarray(delta)
+    G[..., :, 1:] = w[..., None, None] * np.eye(3) - _skew(v)
+    return 2.0 * (G @ Pi_quat)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[v]× (..., 3, 3)."""
+    out = np.zeros((*v.shape[:-1], 3, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return out
+
+
+def body_point_radii(q_n: np.ndarray, Pi_pos: np.ndarray, Pi_quat: np.ndarray, delta: np.ndarray, point_body_m) -> np.ndarray:
+    """Radii (..., 3), m, world axes, of a point fixed to the body at ``point_body_m`` (FLU, m), e.g. the perch tip.
+
+    The point is x + R(q) t_B; with the true attitude R (I + [δθ]×), its deviation is δx − R [t_B]× δθ, so its
+    sensitivity is Π_x − R [t_B]× ∂δθ/∂p and eq. 3.8 gives the radii.
+
+    Parameters
+    ----------
+    q_n : (..., 13) nominal states.  Pi_pos : (..., 3, n_p), Pi_quat : (..., 4, n_p) rows of Π.  delta : (n_p,).
+    """
+    from flightsamp.worlds.geometry import quat_to_matrix
+
+    S = body_point_sensitivity(q_n, Pi_pos, Pi_quat, point_body_m) * np.asarray(delta)
     return np.sqrt(np.sum(S * S, axis=-1))
+
+
+def body_point_sensitivity(q_n: np.ndarray, Pi_pos: np.ndarray, Pi_quat: np.ndarray, point_body_m) -> np.ndarray:
+    """∂(x + R t_B)/∂p (..., 3, n_p) of a point fixed to the body (see :func:`body_point_radii`)."""
+    from flightsamp.worlds.geometry import quat_to_matrix
+
+    quat = q_n[..., _SL["quat"]]
+    t = np.asarray(point_body_m, dtype=float)
+    return Pi_pos - quat_to_matrix(quat) @ _skew(t) @ _attitude_sensitivity(quat, Pi_quat)
 
 
 @dataclass(frozen=True)
@@ -171,30 +207,56 @@ class AccuracyCost:
 
     Attributes
     ----------
-    interest : subset of INTERESTS (default all three, §6.2.4).
+    interest : subset of INTERESTS (default position, attitude and angular velocity, §6.2.4).
     w1, w2 : weights of the mean and the variance of L.
     p : p-norm exponent of λ_k (8 as eq. 4.1).
+    tip_body_m : 3 floats or None   the body point (FLU, m) of the ``"tip"`` radii (the perch tip).
+    tip_targets : tuple or None      per target, (centre (3,), axis (3,)) of a ring, world ENU: the ``"tip"`` values
+        at that target become the tip's worst-case error in the ring plane, |u·(tip_n − c)| + r_u along the lateral
+        and the vertical in-plane directions u (bias of the nominal tip plus its radius); the component along the
+        axis, which does not decide whether the perch threads the ring, is left out. None: the radii along x, y, z.
     """
 
-    interest: tuple = INTERESTS
+    interest: tuple = DEFAULT_INTERESTS
     w1: float = 1.0
     w2: float = 1.0
     p: float = 8.0
+    tip_body_m: tuple | None = None
+    tip_targets: tuple | None = None
 
     def __post_init__(self):
         bad = set(self.interest) - set(INTERESTS)
         if bad or not self.interest:
             raise ValueError(f"radii of interest must be a non-empty subset of {INTERESTS}, got {self.interest}")
+        if "tip" in self.interest and (self.tip_body_m is None or len(self.tip_body_m) != 3):
+            raise ValueError("the 'tip' radii need tip_body_m, the point in the body frame (3 floats, m)")
 
-    def radii(self, tubes, index: int) -> np.ndarray:
-        """Radii of interest (n_interest,) at sample ``index`` (tubes with Π stored for the attitude)."""
+    def radii(self, tubes, index: int, target: int | None = None) -> np.ndarray:
+        """Radii of interest (n_interest,) at sample ``index``, the ``target``-th target (tubes with Π stored)."""
         out = []
         for name in self.interest:
             if name == "att":
                 out.append(attitude_radii(tubes.q_n[index, _SL["quat"]], tubes.Pi[index, _SL["quat"]], tubes.uncertainty.delta))
+            elif name == "tip":
+                out.append(self._tip(tubes, index, target))
             else:
                 out.append(tubes.r_q[index, _SL[name]])
         return np.concatenate(out)
+
+    def _tip(self, tubes, index: int, target: int | None) -> np.ndarray:
+        q, Pi, delta = tubes.q_n[index], tubes.Pi[index], tubes.uncertainty.delta
+        if self.tip_targets is None or target is None:
+            return body_point_radii(q, Pi[_SL["pos"]], Pi[_SL["quat"]], delta, self.tip_body_m)
+        from flightsamp.worlds.geometry import quat_to_matrix
+
+        centre, axis = (np.asarray(v, dtype=float) for v in self.tip_targets[target])
+        lateral = np.cross([0.0, 0.0, 1.0], axis)
+        lateral /= np.linalg.norm(lateral)
+        U = np.stack([lateral, np.cross(axis, lateral)])  # lateral and vertical in the ring plane
+        tip = q[_SL["pos"]] + quat_to_matrix(q[_SL["quat"]]) @ np.asarray(self.tip_body_m, dtype=float)
+        S = body_point_sensitivity(q, Pi[_SL["pos"]], Pi[_SL["quat"]], self.tip_body_m)
+        r = np.sqrt(np.sum((U @ S * np.asarray(delta)) ** 2, axis=-1))
+        return np.abs(U @ (tip - centre)) + r
 
     def __call__(self, r_at_targets: np.ndarray) -> float:
         return accuracy_cost(r_at_targets, self.w1, self.w2, self.p)
@@ -243,7 +305,7 @@ class AccuracyProblem:
         for b, c in enumerate(cands):
             res = batch.item(b)
             idx = c.target_samples()
-            r = np.stack([self.cost.radii(res, idx[t]) for t in self.targets])
+            r = np.stack([self.cost.radii(res, idx[t], j) for j, t in enumerate(self.targets)])
             cost = self.cost(r)
             if not math.isfinite(cost):
                 cost = math.inf

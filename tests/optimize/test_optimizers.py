@@ -21,7 +21,10 @@ def setup():
     """A robust SARRT plan around the corridor divider (obstacles make robust checks fail)."""
     m = load_mission("missions/corridor.toml")
     p = base_problem(m)
-    lp = plan_list_d(p, m.list_d, SARRT, np.random.default_rng(2), StopCondition(max_iterations=4000, time_limit_s=60))
+    for seed in range(2, 8):  # the first seed whose plan SARRT finds within the budget (it depends on the steering)
+        lp = plan_list_d(p, m.list_d, SARRT, np.random.default_rng(seed), StopCondition(max_iterations=4000, time_limit_s=60))
+        if lp.solved:
+            break
     assert lp.solved, lp.message
     ap = AccuracyProblem(p, p.root_conditions, (1,), AccuracyCost())
     yield m, p, ap, lp.candidate
@@ -70,12 +73,12 @@ def test_shortcut_improves_and_converges(setup):
     _, _, ap, start = setup
     accepted = []
     opt = optimizer_class("shortcut")(optimize_gains=True, batch=8, callback=accepted.append)
-    res = opt.minimize(ap, start, np.random.default_rng(1), OptimizeStop(max_iterations=400, time_limit_s=60, patience=15))
+    res = opt.minimize(ap, start, np.random.default_rng(1), OptimizeStop(max_iterations=400, time_limit_s=60, patience=40))
     assert res.status is OptimizeStatus.CONVERGED
     assert res.fun < 0.9 * res.initial_cost
     # converged: the last `patience` iterations brought no 1 % improvement
     last_big = max(i for i, _, c in res.history)
-    assert res.nit - last_big >= 15 or res.history[-1][2] > (1 - 0.01) * res.history[-2][2]
+    assert res.nit - last_big >= 40 or res.history[-1][2] > (1 - 0.01) * res.history[-2][2]
 
 
 def test_time_limit_stops():

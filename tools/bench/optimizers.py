@@ -81,6 +81,7 @@ def compare(worlds, runs, time_limit, grid_n=40):
                 out[f"final_cost_{name}_{w}"] = float(np.mean(finals))
                 out[f"final_cost_std_{name}_{w}"] = float(np.std(finals))
                 out[f"time_s_{name}_{w}"] = float(np.mean(times))
+                out[f"time_s_std_{name}_{w}"] = float(np.std(times))
                 curves[f"{name}_{w}"] = {"t_s": grid.tolist(), "mean": rows.mean(0).tolist(), "std": rows.std(0).tolist()}
                 print(f"{w:16s} {name:18s} cost {out[f'initial_cost_{w}']:.4f} -> {np.mean(finals):.4f} "
                       f"(± {np.std(finals):.4f}), last improvement at {np.mean(times):.2f} s", flush=True)
@@ -112,47 +113,73 @@ def gains_study(time_limit):
     return out
 
 
-def ring(time_limit, rollouts, piece_time_s):
+def in_plane_radius(r_pos, normal) -> float:
+    """Half-width of the position box ``r_pos`` (x, y, z, m) in the ring plane: the larger of its lateral extent
+    Σ|l_i| r_i along l = e_z × n and its vertical extent r_z (what threading the ring depends on)."""
+    n = np.asarray(normal, dtype=float)
+    lateral = abs(n[1]) * r_pos[0] + abs(n[0]) * r_pos[1]
+    return float(max(lateral, r_pos[2]))
+
+
+def ring(time_limit, rollouts, piece_time_s, seed=0):
+    """Ring catching (§6.3.2): robust pieces by SARRT* (first solution), A-Optim by SAShortcut on trajectory and
+    gains, then the SIL Monte Carlo of both plans with parameters uniform in the δp box and ring masses uniform
+    in their ranges."""
     from flightsamp.optimize.aoptim import accuracy_problem, base_problem, plan_list_d
     from flightsamp.optimize.base import OptimizeStop
     from flightsamp.optimize.shortcut_gains import SAShortcutGains
     from flightsamp.planning.base import StopCondition
-    from flightsamp.planning.sarrt import SARRT
+    from flightsamp.planning.sarrt import SARRTStar
     from flightsamp.worlds import load_mission
-    from sim.monte_carlo import ValidationProblem, run_monte_carlo
+    from sim.monte_carlo import MonteCarloConfig, ValidationProblem, run_monte_carlo
 
     m = load_mission(ROOT / "missions" / "ring_catching.toml")
-    out = {}
-    with base_problem(m, integrator="rk4", bounds_margin_m=0.1) as p:
-        t0 = time.perf_counter()
-        lp = plan_list_d(p, m.list_d, SARRT, np.random.default_rng(0), StopCondition(max_iterations=None, time_limit_s=piece_time_s),
-                         max_local_duration_s=0.3, goal_bias=0.2)
+    out = {"ring_planner": "sarrt_star (first solution per piece)", "ring_draws": "box"}
+    with base_problem(m, integrator="rk4") as p:
+        t0, c0 = time.perf_counter(), time.process_time()
+        lp = plan_list_d(p, m.list_d, SARRTStar, np.random.default_rng(seed),
+                         StopCondition(max_iterations=20000, time_limit_s=piece_time_s, first_solution=True))
         out["ring_plan_time_s"] = time.perf_counter() - t0
+        out["ring_plan_cpu_s"] = time.process_time() - c0
         if not lp.solved:
             out["ring_error"] = lp.message
             print("ring:", lp.message)
             return out
         ap = accuracy_problem(p, m)
-        res = SAShortcutGains(optimize_gains=True, batch=8).minimize(ap, lp.candidate, np.random.default_rng(0),
-                                                                    OptimizeStop(max_iterations=None, time_limit_s=time_limit))
+        c0 = time.process_time()
+        res = SAShortcutGains(optimize_gains=True).minimize(ap, lp.candidate, np.random.default_rng(seed),
+                                                            OptimizeStop(max_iterations=None, time_limit_s=time_limit))
+        out["ring_optimize_cpu_s"] = time.process_time() - c0
+        out["ring_optimizer"] = {"message": res.message, "iterations": int(res.nit), "accepted": int(res.naccepted)}
         evs = {"unoptimized": ap.evaluate([lp.candidate])[0], "optimized": res.evaluation}
-        rmax = {}
+        rings = [m.ring(m.list_d[t].ring) for t in ap.targets]
+        rmax, rplane, miss = {}, {}, {}
         for key, ev in evs.items():
             idx = [ev.candidate.target_samples()[t] for t in ap.targets]
-            rmax[key] = float(ev.tubes.r_pos[idx].max())
             t = ev.tubes
+            assert p.checker.check(t.q_n, t.r_pos, t.u_n, t.r_u).feasible, f"{key} plan is not robust"
+            rmax[key] = float(t.r_pos[idx].max())
+            rplane[key] = max(in_plane_radius(t.r_pos[k], r.normal) for k, r in zip(idx, rings))
             vp = ValidationProblem(m, ev.candidate.desired, ev.candidate.gains, m.uncertainty, q_n=t.q_n, r_q=t.r_q)
-            rep = run_monte_carlo(vp, rollouts=rollouts, seed=0)
+            rep = run_monte_carlo(vp, rollouts=rollouts, seed=seed, config=MonteCarloConfig(draws="box"))
             out[f"ring_success_{key}"] = float(rep["ring_success_rate"])
             out[f"success_rate_{key}"] = float(rep["success_rate"])
+            out[f"ring_catch_rate_{key}"] = rep["ring_catch_rate"]
             out[f"ring_miss_m_{key}"] = rep["ring_miss_m"]
-            out[f"ring_position_radius_m_{key}"] = rmax[key]
+            out[f"ring_position_radius_m_{key}"] = t.r_pos[idx].tolist()
+            out[f"ring_in_plane_radius_m_{key}"] = rplane[key]
             out[f"outcomes_{key}"] = rep["outcomes"]
+            out[f"ring_gains_{key}"] = {f: list(getattr(ev.candidate.gains, f)) for f in ("k_x", "k_v", "k_R", "k_omega")}
+            miss[key] = np.asarray(rep.per_rollout["ring_miss_m"], dtype=float).tolist()
         out["ring_radius_reduction"] = 1.0 - rmax["optimized"] / rmax["unoptimized"]
+        out["ring_in_plane_radius_reduction"] = 1.0 - rplane["optimized"] / rplane["unoptimized"]
         out["ring_accuracy_cost"] = {"unoptimized": evs["unoptimized"].cost, "optimized": res.fun}
         out["ring_rollouts"] = rollouts
-        print(f"ring: position radius {rmax['unoptimized']:.4f} -> {rmax['optimized']:.4f} m, success "
-              f"{out['ring_success_unoptimized']:.2f} -> {out['ring_success_optimized']:.2f}")
+        out["ring_inner_radius_m"] = [r.inner_radius_m for r in rings]
+        out["ring_miss_per_rollout_m"] = miss
+        print(f"ring: position radius {rmax['unoptimized']:.4f} -> {rmax['optimized']:.4f} m "
+              f"(in the ring plane {rplane['unoptimized']:.4f} -> {rplane['optimized']:.4f}), success "
+              f"{out['ring_success_unoptimized']:.2f} -> {out['ring_success_optimized']:.2f} ({rollouts} rollouts)")
     return out
 
 
@@ -162,24 +189,55 @@ def plot(report, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    curves = report["curves"]
-    worlds = sorted({k.split("_", 1)[1] if not k.startswith("extended") else k.split("_", 2)[2] for k in curves})
-    fig, axes = plt.subplots(1, len(worlds), figsize=(5 * len(worlds), 4), squeeze=False)
-    colors = {"stomp": "red", "shortcut": "black", "extended_shortcut": "purple", "cobyla": "blue"}
-    for ax, w in zip(axes[0], worlds):
-        for name, c in colors.items():
-            cv = curves.get(f"{name}_{w}")
-            if cv is None:
-                continue
-            t, mu, sd = (np.array(cv[k]) for k in ("t_s", "mean", "std"))
-            ax.plot(t, mu, color=c, label=name)
-            ax.fill_between(t, mu - sd, mu + sd, color=c, alpha=0.2)
-        ax.set_title(w)
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("cost eq. 6.1")
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(path)
+    curves = report.get("curves")
+    if curves:  # Figs. 6.5-6.7
+        worlds = sorted({k.split("_", 1)[1] if not k.startswith("extended") else k.split("_", 2)[2] for k in curves})
+        fig, axes = plt.subplots(1, len(worlds), figsize=(5 * len(worlds), 4), squeeze=False)
+        colors = {"stomp": "red", "shortcut": "black", "extended_shortcut": "purple", "cobyla": "blue"}
+        for ax, w in zip(axes[0], worlds):
+            for name, c in colors.items():
+                cv = curves.get(f"{name}_{w}")
+                if cv is None:
+                    continue
+                t, mu, sd = (np.array(cv[k]) for k in ("t_s", "mean", "std"))
+                ax.plot(t, mu, color=c, label=name)
+                ax.fill_between(t, mu - sd, mu + sd, color=c, alpha=0.2)
+            ax.set_title(w)
+            ax.set_xlabel("time (s)")
+            ax.set_ylabel("cost eq. 6.1")
+            ax.legend()
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
+    stem = Path(path)
+    gs = report.get("gains_study")
+    if gs:  # Fig. 6.8: goal position radius of the initial plan and of the three optimisations
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        labels = ["initial", "trajectory", "gains", "both"]
+        vals = [gs[k]["goal_position_radius_m"] * 100 for k in labels]
+        ax.bar(labels, vals, color=["red", "gold", "tab:blue", "green"])
+        ax.set_ylabel("goal position radius (cm)")
+        ax.set_title("SAShortcut: trajectory / gains / both (free space)")
+        fig.tight_layout()
+        fig.savefig(stem.with_name(stem.stem + "_gains" + stem.suffix))
+        plt.close(fig)
+    miss = report.get("ring_miss_per_rollout_m")
+    if miss:  # Fig. 6.12: where the perch tip crosses ring 2, as distance from its centre
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
+        r_in = report["ring_inner_radius_m"]
+        for j, ax in enumerate(axes):
+            for key, c in (("unoptimized", "red"), ("optimized", "green")):
+                d = np.asarray(miss[key], dtype=float)[:, j]
+                d = d[np.isfinite(d)] * 100
+                ax.hist(d, bins=np.linspace(0, 10, 41), color=c, alpha=0.5,
+                        label=f"{key} (caught {report[f'ring_catch_rate_{key}'][f'ring_{j + 1}']:.0%})")
+            ax.axvline(r_in[j] * 100, color="black", ls="--", label="inner radius")
+            ax.set_xlabel(f"perch tip to ring {j + 1} centre at its plane (cm)")
+            ax.legend(fontsize=8)
+        axes[0].set_ylabel("rollouts")
+        fig.tight_layout()
+        fig.savefig(stem.with_name(stem.stem + "_ring" + stem.suffix))
+        plt.close(fig)
 
 
 def main(argv=None):
@@ -190,8 +248,9 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=None)
     ap.add_argument("--time-limit", type=float, default=None)
     ap.add_argument("--ring", action="store_true")
-    ap.add_argument("--ring-time-limit", type=float, default=60.0)
-    ap.add_argument("--ring-piece-time", type=float, default=150.0)
+    ap.add_argument("--ring-time-limit", type=float, default=120.0)
+    ap.add_argument("--ring-piece-time", type=float, default=300.0)
+    ap.add_argument("--ring-only", action="store_true", help="only the ring-catching part (with --ring implied)")
     ap.add_argument("--rollouts", type=int, default=200)
     a = ap.parse_args(argv)
     worlds = ("free_space", "corridor") if a.quick else ("free_space", "window_obstacle", "corridor")
@@ -199,9 +258,10 @@ def main(argv=None):
     tl = a.time_limit or (4.0 if a.quick else 30.0)
     t0 = time.perf_counter()
     report = {"quick": a.quick, "runs": runs, "time_limit_s": tl}
-    report.update(compare(worlds, runs, tl))
-    report["gains_study"] = gains_study(tl)
-    if a.ring and not a.quick:
+    if not a.ring_only:
+        report.update(compare(worlds, runs, tl))
+        report["gains_study"] = gains_study(tl)
+    if (a.ring or a.ring_only) and not a.quick:
         if a.rollouts < 100:
             ap.error("--rollouts must be at least 100")
         report.update(ring(a.ring_time_limit, a.rollouts, a.ring_piece_time))

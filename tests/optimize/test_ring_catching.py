@@ -1,0 +1,118 @@
+"""Ring catching (thesis §6.3.2): the mission plans robustly piece by piece, A-Optim keeps it robust and keeps
+threading the rings, and the SIL simulator at the nominal parameters catches both rings along the plan."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flightsamp.layout import QUADROTOR_DESIRED as D
+from flightsamp.optimize.aoptim import accuracy_problem, base_problem, plan_list_d
+from flightsamp.optimize.base import OptimizeStop
+from flightsamp.optimize.shortcut_gains import SAShortcutGains
+from flightsamp.planning.base import StopCondition
+from flightsamp.planning.sarrt import SARRTStar
+from flightsamp.worlds import load_mission
+from flightsamp.worlds.rings import perch_tip_from_desired, perch_tip_from_state
+
+
+@pytest.fixture(scope="module")
+def ring_plan():
+    m = load_mission("missions/ring_catching.toml")
+    p = base_problem(m, integrator="rk4")
+    # first solution per piece, iteration budget (reproducible): the three pieces take a few hundred iterations
+    lp = plan_list_d(p, m.list_d, SARRTStar, np.random.default_rng(0),
+                     StopCondition(max_iterations=3000, time_limit_s=120, first_solution=True))
+    yield m, p, lp
+    p.close()
+
+
+def robust(p, cand):
+    """Tubes of ``cand`` recomputed from the root with its own gains, and the robust check on them."""
+    t = p.closed_loop.with_options(gains=cand.gains).tubes(cand.desired, p.root_conditions)
+    return t, p.checker.check(t.q_n, t.r_pos, t.u_n, t.r_u)
+
+
+def threads_the_rings(m, cand):
+    """The desired trajectory puts the perch tip at each ring centre, moving along the ring axis."""
+    d = cand.desired.samples
+    for k, w in zip(cand.target_samples(), m.list_d):
+        if w.ring is None:
+            continue
+        ring = m.ring(w.ring)
+        np.testing.assert_allclose(perch_tip_from_desired(d[k], m.robot.perch), ring.center_m, atol=1e-9)
+        np.testing.assert_allclose(d[k][D["vel"]], ring.approach_speed_m_s * ring.normal, atol=1e-9)
+        np.testing.assert_allclose(d[k][D["acc"]], 0.0, atol=1e-9)
+
+
+def test_ring_mission_plans_robustly(ring_plan):
+    m, p, lp = ring_plan
+    assert lp.solved, lp.message
+    assert len(lp.candidate.pieces) == len(m.list_d) - 1 == 3
+    threads_the_rings(m, lp.candidate)
+    _, res = robust(p, lp.candidate)
+    assert res.feasible, res.reason
+    # the stands are obstacles: with the tip 8.2 cm to the side of ring 1's centre and 10 cm past its plane, the perch
+    # lies on a fork tine
+    t, _ = robust(p, lp.candidate)
+    k = lp.candidate.target_samples()[1]
+    ring = m.ring("ring_1")
+    q = t.q_n[k : k + 1].copy()
+    want = ring.center_m + 0.082 * np.array([-ring.normal[1], ring.normal[0], 0.0]) + 0.1 * ring.normal
+    q[0, :3] += want - perch_tip_from_state(q[0], m.robot.perch)
+    hit = p.checker.check_states(q)
+    assert not hit.feasible and hit.part == "perch" and hit.obstacle.startswith("ring_1/tine"), hit.reason
+
+
+def test_aoptim_keeps_the_ring_plan_robust_and_catches_both_rings(ring_plan):
+    from sim.simulator import SimConfig, Simulator
+
+    m, p, lp = ring_plan
+    ap = accuracy_problem(p, m)
+    assert ap.targets == (1, 2)
+    accepted = []
+    res = SAShortcutGains(optimize_gains=True, callback=accepted.append).minimize(
+        ap, lp.candidate, np.random.default_rng(1), OptimizeStop(max_iterations=25, time_limit_s=60, patience=25))
+    assert res.fun <= res.initial_cost and res.naccepted >= 1
+    for ev in accepted + [res.evaluation]:
+        t, chk = robust(p, ev.candidate)
+        assert chk.feasible, chk.reason
+        np.testing.assert_allclose(t.r_q, ev.tubes.r_q, rtol=1e-9, atol=1e-12)
+    threads_the_rings(m, res.candidate)
+    gains = np.concatenate([np.asarray(getattr(res.candidate.gains, f)) for f in ("k_x", "k_v", "k_R", "k_omega")])
+    nominal = np.concatenate([np.asarray(getattr(m.controller_gains(), f)) for f in ("k_x", "k_v", "k_R", "k_omega")])
+    assert np.all(gains >= 0.5 * nominal - 1e-12) and np.all(gains <= 1.5 * nominal + 1e-12)
+    # at the nominal parameters the SIL closed loop (500 Hz RK4) threads both rings with the optimised gains
+    sim = Simulator.from_mission(m, res.candidate.gains, SimConfig())
+    nominal_params = m.params.with_values(m.uncertainty.names, m.uncertainty.nominal)
+    batch = sim.run(res.candidate.desired, sim.bodies_from_params([nominal_params]), ring_mass_kg=np.zeros((1, 2)))
+    assert np.all(np.isfinite(batch.ring_caught_s)), batch.ring_miss_m
+    assert np.all(batch.ring_miss_m < [r.inner_radius_m for r in m.rings])
+
+
+def test_perch_tip_sensitivity_matches_finite_differences():
+    """∂(x + R t_B)/∂p from Π (body_point_sensitivity) against central differences of closed-loop rollouts."""
+    from flightsamp.optimize.base import body_point_radii, body_point_sensitivity
+    from flightsamp.planning.base import desired_to_state
+
+    m = load_mission("missions/ring_catching.toml")
+    with base_problem(m, integrator="rk4") as p:
+        cl = p.closed_loop
+        seg = p.steer(desired_to_state(m.list_d[0].q_d), desired_to_state(m.list_d[1].q_d), truncate=False)
+        traj = seg.desired
+        res = cl.tubes(traj, store_sensitivity=True)
+        tip_b = m.robot.perch.tip_body_m
+        ks = [len(traj) // 2, len(traj) - 1]
+        S = body_point_sensitivity(res.q_n[ks], res.Pi[ks][:, 0:3], res.Pi[ks][:, 6:10], tip_b)
+        pn, delta = cl.uncertainty.nominal, cl.uncertainty.delta
+        h = 1e-3 * delta
+        P = np.concatenate([pn + np.diag(h), pn - np.diag(h)])
+        q = cl.simulate(traj, P).q[:, ks]
+        tips = np.stack([perch_tip_from_state(q[b], m.robot.perch) for b in range(len(P))])  # (2 n_p, len(ks), 3)
+        n = len(pn)
+        fd = (tips[:n] - tips[n:]) / (2 * h[:, None, None])  # (n_p, len(ks), 3)
+        np.testing.assert_allclose(np.moveaxis(fd, 0, -1), S, rtol=2e-3, atol=1e-4 * np.abs(S).max())
+        # radii by eq. 3.8; the tip moves more than the body origin (attitude errors times the 0.5 m lever arm)
+        r_tip = body_point_radii(res.q_n[ks], res.Pi[ks][:, 0:3], res.Pi[ks][:, 6:10], delta, tip_b)
+        np.testing.assert_allclose(r_tip, np.sqrt(((S * delta) ** 2).sum(-1)), rtol=1e-12)
+        assert np.linalg.norm(r_tip[-1]) > np.linalg.norm(res.r_pos[ks[-1]])
