@@ -34,6 +34,9 @@ def add_calibrate_parser(subparsers):
     p.add_argument("--margin", default="1", metavar="SCALE|loo",
                    help="scale >= 1 on the fitted ranges for unseen flights, or 'loo': the smallest scale with which "
                    "every log, left out of a fit on the others, reaches the target (needs 3 logs)")
+    p.add_argument("--reference-delays", default="0", metavar="S,S,…",
+                   help="candidate latencies of the closed loop behind its reference, s (multiples of the log's step, e.g. "
+                   "0,0.01,0.02,0.03,0.04): the one whose fit has the smallest tubes is kept (default 0: on time)")
     p.add_argument("--no-loo", action="store_true", help="skip the leave-one-out report")
     return p
 
@@ -64,10 +67,22 @@ def _margin(text: str, n_logs: int) -> float | str:
     return m
 
 
+def _delays(text: str) -> tuple[float, ...]:
+    try:
+        out = tuple(sorted({float(x) for x in text.split(",") if x.strip()}))
+    except ValueError:
+        raise ValueError(f"--reference-delays must be comma-separated seconds, got {text!r}") from None
+    if not out or min(out) < 0:
+        raise ValueError(f"--reference-delays must be non-negative seconds, got {text!r}")
+    return out
+
+
 def run_calibrate(args) -> int:
+    import numpy as np
+
     from flightsamp.calibration.gains import identify_gains
     from flightsamp.calibration.ranges import (
-        SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, fit_ranges, flight_sensitivity, leave_one_out,
+        SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, calibrate_ranges, flight_sensitivity, leave_one_out_calibration,
     )
     from flightsamp.control.lee import LeeGains
     from flightsamp.dynamics.params import QuadrotorParams
@@ -76,6 +91,7 @@ def run_calibrate(args) -> int:
         if not 0 < args.target_coverage < 1:
             raise ValueError(f"--target-coverage must be in (0, 1), got {args.target_coverage}")
         margin = _margin(args.margin, len(args.logs))
+        delays = _delays(args.reference_delays)
         flights = [_load(p) for p in args.logs]
         for f in flights:
             if f.desired is None or f.mocap is None:
@@ -89,28 +105,33 @@ def run_calibrate(args) -> int:
             gains, nominal = LeeGains(), QuadrotorParams()
         model = (dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES) if args.sources == "shaped" else
                  dict(groups=SOURCE_GROUPS))
-        sens = [flight_sensitivity(f, gains, nominal, dt_s=args.dt, **model) for f in flights]
+        cands = {tau: [flight_sensitivity(f, gains, nominal, dt_s=args.dt, reference_delay_s=tau, **model) for f in flights]
+                 for tau in {0.0, *delays}}  # delay 0: the parametric model's own coverage, reported either way
+        on_time = cands[0.0] if 0.0 in delays else cands.pop(0.0)
     except (ValueError, KeyError, OSError) as e:
         print(f"flightsamp calibrate: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     try:
-        fit = fit_ranges(sens, args.target_coverage, method=args.method, margin=margin)
+        fit = calibrate_ranges(cands, args.target_coverage, method=args.method, margin=margin)
     except ValueError as e:
         print(f"flightsamp calibrate: {e}", file=sys.stderr)
         return 1
     report = {"gains_source": args.gains, "nominal_mass_kg": nominal.m, "sources": args.sources,
               "groups": {g: list(m) for g, m in model["groups"].items()}, **fit.as_dict()}
+    # the parametric tubes alone, on time (the thesis's model), beside those at the chosen delay
+    report["parametric_coverage_on_time"] = {f.name: f.coverage(np.zeros(len(f.groups))) for f in on_time}
     if ident is not None:
         report["identified_gains"] = ident.as_dict()
     print(f"{'flight':32s} {'parametric':>10s} {'calibrated':>10s}")
     for name in fit.coverage:
-        print(f"{name:32s} {fit.parametric_coverage[name]:10.3f} {fit.coverage[name]:10.3f}")
+        print(f"{name:32s} {report['parametric_coverage_on_time'][name]:10.3f} {fit.coverage[name]:10.3f}")
     print("ranges: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.ranges.items())
           + (f" (margin {fit.margin:.3g} included)" if fit.margin != 1 else ""))
-    print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}")
-    if not args.no_loo and len(sens) > (3 if margin == "loo" else 1):
+    print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}"
+          + (f" (reference delay {fit.reference_delay_s * 1e3:.0f} ms)" if len(delays) > 1 or delays[0] else ""))
+    if not args.no_loo and len(flights) > (3 if margin == "loo" else 1):
         try:
-            loo = leave_one_out(sens, args.target_coverage, method=args.method, margin=margin)
+            loo = leave_one_out_calibration(cands, args.target_coverage, method=args.method, margin=margin)
         except ValueError as e:
             print(f"flightsamp calibrate: leave-one-out: {e}", file=sys.stderr)
             return 1
