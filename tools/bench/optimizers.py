@@ -14,10 +14,12 @@ Keys:
   ``curves``: per optimiser and world, the best cost of each run on a common time grid (mean and std).
 - ``gains_study``: SAShortcut on free_space with the trajectory only, the gains only and both (Fig. 6.8): final cost and
   goal position radius (max over x, y, z) of each.
-- ``--ring`` (not with --quick): ``ring_radius_reduction`` (1 − max position radius at the rings after A-Optim
-  (SAShortcut, trajectory and gains) / before), ``ring_success_optimized``, ``ring_success_unoptimized``
-  (``sim`` Monte Carlo, ``--rollouts`` ≥ 100, ring masses drawn per rollout), ``ring_miss_m_*``, or ``ring_error``
-  when the list_d pieces could not be planned robustly.
+- ``--ring`` (not with --quick; ``--ring-only`` skips the rest): pieces by SARRT* (first solution), A-Optim by
+  SAShortcut on trajectory and gains with the perch-tip cost; ``ring_radius_reduction`` (1 − max body-origin position
+  radius at the rings after / before), ``ring_in_plane_radius_reduction`` (the same in the ring planes),
+  ``ring_tip_error_reduction`` (the perch tip's worst-case in-plane error, the cost's λ), ``ring_success_optimized``,
+  ``ring_success_unoptimized`` (``sim`` Monte Carlo, ``--rollouts`` ≥ 100, parameters uniform in the δp box, ring
+  masses uniform in their ranges), ``ring_miss_m_*``, or ``ring_error`` when the list_d pieces could not be planned.
 """
 
 from __future__ import annotations
@@ -168,11 +170,22 @@ def ring(time_limit, rollouts, piece_time_s, seed=0):
             out[f"ring_miss_m_{key}"] = rep["ring_miss_m"]
             out[f"ring_position_radius_m_{key}"] = t.r_pos[idx].tolist()
             out[f"ring_in_plane_radius_m_{key}"] = rplane[key]
+            out[f"ring_tip_error_m_{key}"] = ev.radii.tolist()  # per ring: lateral, vertical |offset| + radius of the tip
             out[f"outcomes_{key}"] = rep["outcomes"]
             out[f"ring_gains_{key}"] = {f: list(getattr(ev.candidate.gains, f)) for f in ("k_x", "k_v", "k_R", "k_omega")}
             miss[key] = np.asarray(rep.per_rollout["ring_miss_m"], dtype=float).tolist()
+            # what the ring size makes of it: the rollouts that would succeed with a larger inner radius (both tips within
+            # it, and nothing else failed: no divergence, collision or saturation)
+            from sim.success import OUTCOME_CODES, Outcome
+
+            o = np.asarray(rep.per_rollout["outcome"])
+            other = np.isin(o, [OUTCOME_CODES.index(x) for x in (Outcome.DIVERGED, Outcome.COLLISION, Outcome.SATURATION)])
+            d = np.asarray(rep.per_rollout["ring_miss_m"], dtype=float).max(axis=1)
+            out[f"ring_success_vs_inner_radius_{key}"] = {f"{r:.3f}": float(np.mean((d <= r) & ~other))
+                                                          for r in (0.02, 0.025, 0.03, 0.04, 0.05)}
         out["ring_radius_reduction"] = 1.0 - rmax["optimized"] / rmax["unoptimized"]
         out["ring_in_plane_radius_reduction"] = 1.0 - rplane["optimized"] / rplane["unoptimized"]
+        out["ring_tip_error_reduction"] = 1.0 - evs["optimized"].radii.max() / evs["unoptimized"].radii.max()
         out["ring_accuracy_cost"] = {"unoptimized": evs["unoptimized"].cost, "optimized": res.fun}
         out["ring_rollouts"] = rollouts
         out["ring_inner_radius_m"] = [r.inner_radius_m for r in rings]
