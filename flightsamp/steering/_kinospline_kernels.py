@@ -913,12 +913,18 @@ def _knots_into(x0, v0, a0, dur, snap, tk, st):
 
 @njit(cache=True)
 def steer_knots(start, goal, lim, dur, snap, t_axis, tks, sts):
-    """:func:`steer_axes`, then the knots of every axis into tks (n, NPIECE+1), sts (n, NPIECE+1, 4)."""
+    """:func:`steer_axes`, then the knots of every axis into tks (n, NPIECE+1), sts (n, NPIECE+1, 4).
+
+    Returns (T, status, failing axis, number of axes whose optimal duration t_axis holds).
+    """
     t, st, axis = steer_axes(start, goal, lim, dur, snap, t_axis)
+    n_solved = 0
     if st == OK:
         for i in range(start.shape[0]):
             _knots_into(start[i, 0], start[i, 1], start[i, 2], dur[i], snap[i], tks[i], sts[i])
-    return t, st, axis
+            if t_axis[i] >= 0.0:
+                n_solved += 1
+    return t, st, axis, n_solved
 
 
 @njit(cache=True)

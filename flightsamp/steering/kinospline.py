@@ -30,6 +30,7 @@ True
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -239,7 +240,7 @@ class Kinospline(LocalTrajectory):
         object.__setattr__(self, "_ends", np.array([a._tk[-1] for a in self.axes]))
 
     @classmethod
-    def _fast(cls, durs, snaps, tks, sts, duration: float, t_axis, goal, limits) -> Kinospline:
+    def _fast(cls, durs, snaps, tks, sts, duration: float, t_axis, goal, limits, all_solved: bool = True) -> Kinospline:
         """Kinospline from the arrays of :func:`_kinospline_kernels.steer_knots`.
 
         ``axes`` is built on first use, and so is ``optimal_durations`` where t_axis is −1 (the axes the
@@ -248,10 +249,11 @@ class Kinospline(LocalTrajectory):
         k = object.__new__(cls)
         d = k.__dict__
         d["duration"] = duration
-        if np.all(t_axis >= 0.0):
+        if all_solved:
             d["optimal_durations"] = t_axis
         else:
             d["_t_axis"] = t_axis
+            d["_goal0"] = goal
         d["limits"] = limits
         d["goal"] = goal
         d["_tks"] = tks
@@ -271,10 +273,14 @@ class Kinospline(LocalTrajectory):
             )
             d["axes"] = axes
             return axes
+        if name == "goal" and "_tks" in d:
+            goal = _k.end_states(d["_tks"], d["_sts"], d["_snaps"], d["duration"])
+            d["goal"] = goal
+            return goal
         if name == "optimal_durations" and "_t_axis" in d:
             # the synchronisation solves only the axes it needs: the others are solved here, on first use
             t_axis = d["_t_axis"].copy()
-            s, g, lim = d["_sts"][:, 0, :3], d["goal"], d["limits"]
+            s, g, lim = d["_sts"][:, 0, :3], d["_goal0"], d["limits"]  # the goal steered to, not a cut's end
             dur = np.zeros(_k.NPIECE)
             snap = np.zeros(_k.NPIECE)
             for i in np.flatnonzero(t_axis < 0.0):
@@ -342,7 +348,7 @@ class Kinospline(LocalTrajectory):
             d["_ends"] = tks[:, -1].copy()
             d.pop("axes", None)
             d["_truncation_modes"] = mode  # per axis: 0 exact (jerk already 0), 1 ramp, 2 exact (ramp left a bound)
-        d["goal"] = _k.end_states(d["_tks"], d["_sts"], d["_snaps"], t_end)
+        d.pop("goal", None)  # the state at t_end: computed on first use (__getattr__)
         return k
 
     def sample(self, dt: float = 0.05, yaw_axis: int | None = None) -> DesiredTrajectory:
@@ -352,9 +358,9 @@ class Kinospline(LocalTrajectory):
         :data:`~flightsamp.layout.QUADROTOR_DESIRED`; ``yaw_axis`` (default: axis 3 when there are four
         axes) gives yaw and yaw_rate. Extras: ``"jerk"``, ``"snap"`` (N, 3), ``"yaw_acc"`` (N,), ``"time"``.
         """
-        if not (np.isfinite(dt) and dt > 0):
+        if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive, got {dt}")
-        n = int(np.floor(self.duration / dt + 1e-9)) + 1
+        n = math.floor(self.duration / dt + 1e-9) + 1
         na = self.n_axes
         if yaw_axis is None:
             yaw_axis = 3 if na >= 4 else -1
@@ -424,12 +430,12 @@ def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
     t_axis = np.zeros(n)
     tks = np.empty((n, _k.NPIECE + 1))
     sts = np.empty((n, _k.NPIECE + 1, 4))
-    t, st, axis = _k.steer_knots(s, g, lim, dur, snap, t_axis, tks, sts)
+    t, st, axis, n_solved = _k.steer_knots(s, g, lim, dur, snap, t_axis, tks, sts)
     if st != _k.OK:
         if axis < 0:
             raise ValueError(f"kinospline: axes could not be synchronised from {s.tolist()} to {g.tolist()} under {lim.tolist()}")
         raise ValueError(_explain(st, axis, s, g, lim))
-    return Kinospline._fast(dur, snap, tks, sts, float(t), t_axis, g.copy(), lim.copy())
+    return Kinospline._fast(dur, snap, tks, sts, t, t_axis, g.copy(), lim.copy(), n_solved == n)
 
 
 def distance(start, goal, limits=DEFAULT_LIMITS) -> float:

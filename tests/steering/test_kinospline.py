@@ -319,6 +319,12 @@ def test_truncation():
     kt = k.truncated(1.0)
     assert kt.duration == 1.0
     assert np.allclose(kt.end_state, k.evaluate(1.0)[:, :3])
+    assert np.allclose(kt.goal, kt.end_state)
+    # each axis's own optimum (solved on first use for the axes the synchronisation only fitted)
+    # refers to the goal steered to, also after a cut
+    own = [ks.solve_axis(start[i], goal[i], ks.DEFAULT_LIMITS[i]).duration for i in range(4)]
+    for kk_ in (kt, k.truncated(1.0, zero_jerk=True), k):
+        assert np.allclose(kk_.optimal_durations, own, rtol=1e-12)
     assert len(kt.sample(0.05)) == 21
     steering = ks.KinosplineSteering()
     assert steering.steer(start, goal).duration == 1.0

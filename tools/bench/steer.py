@@ -2,13 +2,16 @@
 
     python tools/bench/steer.py --json OUT.json [--cases 300] [--repeat 5]
 
-Numbers (µs per call, median over the cases of the best of ``repeat`` runs):
+Numbers (µs of process CPU time per call, median over the cases of the best of ``repeat`` runs of
+10 calls):
 
 * ``kinospline_4axis_us`` — ``steer`` + truncation to 1 s + sampling at 0.05 s (21 desired states);
 * ``ruckig_4axis_us`` — ruckig's jerk-limited ``calculate`` on the same boundary states (same v/a/j
   bounds) + 21 ``at_time`` samples of its first second, in the same run;
 * ``kinospline_over_ruckig`` — the ratio of the two;
 * ``kinospline_4axis_solve_us`` / ``ruckig_4axis_solve_us`` — the same without sampling;
+* ``kinospline_4axis_zero_jerk_us`` — as ``kinospline_4axis_us`` with the tree-extension cut
+  ``truncated(1.0, zero_jerk=True)`` (zero jerk at the new end; absent on older versions);
 * ``dubins_us`` — shortest of the six words + truncation to 1 m + sampling at 0.05 s.
 
 Boundary states: positions uniform in a 4 m box, velocities and accelerations uniform within half
@@ -30,12 +33,18 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 import numpy as np  # noqa: E402
 
 
-def _time(fn, repeat: int) -> float:
+def _time(fn, repeat: int, inner: int = 10) -> float:
+    """Best over ``repeat`` runs of the process CPU time of ``inner`` calls, µs per call.
+
+    CPU time (``time.process_time``), not wall time: the machine is shared, and a descheduled
+    process would otherwise be charged for other processes' work.
+    """
     best = np.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
+        t0 = time.process_time()
+        for _ in range(inner):
+            fn()
+        best = min(best, (time.process_time() - t0) / inner)
     return best * 1e6
 
 
@@ -93,9 +102,14 @@ def main(argv=None) -> dict:
         end = traj.duration
         np.array([traj.at_time(min(t, end)) for t in t_grid])
 
-    ks, ks_solve, rk, rk_solve, ratio_t = [], [], [], [], []
+    import inspect
+
+    zero_jerk = "zero_jerk" in inspect.signature(kinospline.Kinospline.truncated).parameters
+    ks, ks_solve, ks_zj, rk, rk_solve, ratio_t = [], [], [], [], [], []
     for s, g in cases:
         ks.append(_time(lambda s=s, g=g: kinospline.steer(s, g, lims).truncated(1.0).sample(0.05), args.repeat))
+        if zero_jerk:
+            ks_zj.append(_time(lambda s=s, g=g: kinospline.steer(s, g, lims).truncated(1.0, zero_jerk=True).sample(0.05), args.repeat))
         ks_solve.append(_time(lambda s=s, g=g: kinospline.steer(s, g, lims), args.repeat))
         rk.append(_time(lambda s=s, g=g: ruckig_full(s, g), args.repeat))
         rk_solve.append(_time(lambda s=s, g=g: ruckig_solve(s, g), args.repeat))
@@ -113,6 +127,7 @@ def main(argv=None) -> dict:
         "ruckig_4axis_us": float(np.median(rk)),
         "kinospline_over_ruckig": float(np.median(ks) / np.median(rk)),
         "kinospline_4axis_solve_us": float(np.median(ks_solve)),
+        **({"kinospline_4axis_zero_jerk_us": float(np.median(ks_zj))} if zero_jerk else {}),
         "ruckig_4axis_solve_us": float(np.median(rk_solve)),
         "dubins_us": float(np.median(dub)),
         "kinospline_4axis_p90_us": float(np.percentile(ks, 90)),
