@@ -407,7 +407,8 @@ class Bridge:
     def _start_mocap(self) -> None:
         if self.mocap is None:
             return
-        from flightsamp.bridge.mocap import VisionForwarder
+        from flightsamp.bridge.mocap import VisionForwarder, monotonic_us
+        from flightsamp.logs.mcap_log import PoseSample
 
         self.forwarder = VisionForwarder(self.link, self.vision_message, log_writer=self.log)
 
@@ -419,6 +420,9 @@ class Bridge:
                 moving = self.vel_enu is not None and float(np.linalg.norm(self.vel_enu)) > 0.2
                 self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)
                 self.forwarder.send(f)
+                if self.log is not None:   # the raw pose at its capture time (what flightsamp replay feeds back)
+                    t_ns = time.time_ns() - (monotonic_us() - f.t_us) * 1000
+                    self.log.write("/mocap/pose", PoseSample(t_ns, f.pos, f.quat), t_ns)
 
         self._mocap_thread = threading.Thread(target=loop, name="mocap-forward", daemon=True)
         self._mocap_thread.start()

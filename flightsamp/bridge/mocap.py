@@ -156,7 +156,12 @@ class ReplaySource:
             time.sleep(wait)
         i = self.i
         self.i += 1
-        return MocapFrame(monotonic_us(), self.pos[i], self.quat[i], i + 1, float(self.t[i]))
+        return self.frame_at(i)
+
+    def frame_at(self, i: int, t_us: int | None = None) -> MocapFrame:
+        """Pose ``i`` as a frame captured at ``t_us`` (companion clock, µs; None: now), for replays that keep their own
+        schedule (:mod:`flightsamp.bridge.replay`)."""
+        return MocapFrame(monotonic_us() if t_us is None else int(t_us), self.pos[i], self.quat[i], i + 1, float(self.t[i]))
 
     def close(self) -> None:
         pass

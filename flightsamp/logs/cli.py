@@ -1,4 +1,4 @@
-"""CLI edge of the logs package: ``log info|recover``, ``import-genom``, ``review``, ``conformance``.
+"""CLI edge of the logs package: ``log info|recover``, ``import-genom``, ``review``, ``conformance``, ``replay``.
 
 ``add_log_parsers(subparsers)`` adds the commands; ``run_log_command(args)`` runs one and returns its exit
 code (0 ok, 1 no result, 2 bad input with a one-line error), or ``None`` for another package's command.
@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
-COMMANDS = ("log", "import-genom", "review", "conformance")
+COMMANDS = ("log", "import-genom", "review", "conformance", "replay")
 
 
 def add_log_parsers(sub) -> None:
@@ -50,6 +50,29 @@ def add_log_parsers(sub) -> None:
     c.add_argument("--json", metavar="OUT.json", help="write the result as JSON")
     c.add_argument("--plot", metavar="OUT.png", help="plot deviation against tube radius per axis")
 
+    p = sub.add_parser("replay", help="feed a log's setpoints and mocap poses back to the SIL vehicle (or a vehicle over MAVLink)",
+                       description="Send a log's setpoints and mocap poses again on their recorded schedule: to the embedded SIL "
+                                   "vehicle in lockstep (deterministic) or, with --connect, to PX4 over MAVLink. The session is "
+                                   "logged on the recording's time base.")
+    p.add_argument("log", metavar="LOG.mcap")
+    p.add_argument("-o", "--output", metavar="OUT.mcap", help="log of the replayed session (default: LOG-replay.mcap beside the input)")
+    p.add_argument("--connect", metavar="URL", help="udp://:14540, udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600 "
+                   "(default: the embedded SIL vehicle, in lockstep)")
+    p.add_argument("--speed", default="1", help="replay speed (1: as recorded); max: as fast as possible (embedded vehicle only)")
+    p.add_argument("--start-offset", type=float, default=0.0, metavar="S", help="skip the first S seconds of the log")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="replay S seconds (default: to the end)")
+    p.add_argument("--setpoints", choices=("auto", "setpoint", "desired", "none"), default="auto",
+                   help="what to send as setpoints: /setpoint, /desired (imported real flights), none (auto: /setpoint, else /desired)")
+    p.add_argument("--mocap", choices=("auto", "pose", "vision", "none"), default="auto",
+                   help="mocap poses: /mocap/pose, /vision (what the bridge forwarded), none (auto: /mocap/pose, else /vision)")
+    p.add_argument("--vision-message", choices=("odometry", "vision"), default="odometry")
+    p.add_argument("--end", choices=("land", "hold", "none"), default="land", help="after the last setpoint")
+    p.add_argument("--plan", metavar="PLAN.json", help="embedded vehicle: nominal parameters, gains and input limits from a plan file "
+                   "(default: the log's gains)")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (with --connect)")
+    p.add_argument("--sysid", type=int, default=255, help="our system id (with --connect)")
+    p.add_argument("--json", metavar="OUT.json", help="write the replay summary as JSON")
+
 
 def _err(cmd: str, msg: str) -> int:
     print(f"flightsamp {cmd}: {msg}", file=sys.stderr)
@@ -60,7 +83,8 @@ def run_log_command(args) -> int | None:
     if getattr(args, "command", None) not in COMMANDS:
         return None
     try:
-        return {"log": _cmd_log, "import-genom": _cmd_import, "review": _cmd_review, "conformance": _cmd_conformance}[args.command](args)
+        return {"log": _cmd_log, "import-genom": _cmd_import, "review": _cmd_review, "conformance": _cmd_conformance,
+                "replay": _cmd_replay}[args.command](args)
     except KeyboardInterrupt:
         return EXIT_NO_RESULT
 
@@ -265,3 +289,66 @@ def _review_json(p: Path, args):
     lim = mission.input_limits if mission is not None else None
     return ReviewInput(desired=plan.desired, tubes=_plan_tubes(plan), mission=mission, u_min=None if lim is None else lim.u_min,
                        u_max=None if lim is None else lim.u_max, text=f"# plan {p.name}", name=p.stem)
+
+
+# ------------------------------------------------------------------------------------------- replay
+def _cmd_replay(args) -> int:
+    from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link, replay_log_metadata
+    from flightsamp.logs.mcap_log import LogWriter
+
+    speed_text = str(args.speed).strip().lower()
+    try:
+        speed = None if speed_text == "max" else float(speed_text)
+    except ValueError:
+        return _err("replay", f"--speed must be a positive number or max, got {args.speed!r}")
+    if speed is None and args.connect:
+        return _err("replay", "--speed max needs the embedded vehicle: a vehicle over --connect runs in real time")
+    if args.duration is not None and not args.duration > 0:
+        return _err("replay", f"--duration must be positive, got {args.duration}")
+    out = Path(args.output) if args.output else Path(args.log).with_name(Path(args.log).stem + "-replay.mcap")
+    try:
+        if out.resolve() == Path(args.log).resolve():
+            return _err("replay", f"{out}: the output must differ from the input")
+        cfg = ReplayConfig(speed=speed, vision_message=args.vision_message, end_action=args.end)
+        streams = load_replay(args.log, setpoints=args.setpoints, mocap=args.mocap, start_s=args.start_offset,
+                              end_s=None if args.duration is None else args.start_offset + args.duration)
+        model = None
+        if args.plan:
+            from flightsamp.bridge.reference import load_flight_plan
+            from sim.sitl.plant import VehicleModel
+
+            plan = load_flight_plan(args.plan)
+            model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))
+        link = None
+        if args.connect:
+            from flightsamp.bridge.link import Link, load_signing_key
+
+            key = load_signing_key(args.signing_key) if args.signing_key else None
+            link = Link.open(args.connect, sysid=args.sysid, compid=191, signing_key=key)
+        vehicle = args.connect or "embedded SIL vehicle (lockstep)"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        writer = LogWriter(out, source="replay", metadata=replay_log_metadata(streams, cfg, vehicle), t0_ns=streams.flight.epoch_ns,
+                           clock=streams.flight.metadata.get("clock", "unix"))
+    except (ReplayError, ValueError, OSError) as e:   # LinkError, PlanFileError are ValueErrors
+        msg = f"{e.filename}: {e.strerror}" if isinstance(e, OSError) and e.filename else str(e).splitlines()[0]
+        return _err("replay", msg)
+    try:
+        if link is not None:
+            res = replay_link(streams, link, cfg, log=writer, vehicle=vehicle)
+        else:
+            from sim.sitl.replay import replay_embedded
+
+            res = replay_embedded(streams, cfg, log=writer, model=model)
+    finally:
+        writer.close()
+        if link is not None:
+            link.close()
+    summary = res.summary() | {"input": args.log, "output": str(out)}
+    print(f"flightsamp replay: {res.message}: {res.setpoints_sent} setpoints ({streams.setpoint_topic or 'none'}), "
+          f"{res.mocap_sent} mocap poses ({streams.mocap_topic or 'none'}) over {res.duration_s:.2f} s of log to {vehicle}"
+          + ("" if res.landed is None else ("; landed" if res.landed else "; landing not confirmed"))
+          + (f"; mocap monitor: {res.mocap_fault}" if res.mocap_fault else "") + f"; log {out}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(summary, indent=2))
+    return EXIT_OK if res.ok else EXIT_NO_RESULT

@@ -1,0 +1,159 @@
+"""``flightsamp replay``: a SIL flight recorded by the bridge, replayed into the embedded SIL vehicle in lockstep.
+
+The replayed setpoints and mocap poses are the recorded ones (count, times, values), two replays give the same session
+bit for bit, and the replayed vehicle flies the recorded flight again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from flightsamp.bridge.clock import WallClock
+from flightsamp.bridge.fly import FlightStatus, FlyConfig, fly
+from flightsamp.bridge.link import Link
+from flightsamp.bridge.mocap import SilMocapSource
+from flightsamp.bridge.monitors import MonitorConfig
+from flightsamp.bridge.reference import FlightPlan
+from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link
+from flightsamp.logs.cli import add_log_parsers, run_log_command
+from flightsamp.logs.flight import Flight, Series, write_flight
+from flightsamp.logs.mcap_log import LogContents, LogWriter, _records, iter_messages, log_info
+from flightsamp.steering.kinospline import steer
+from sim.sitl.process import SitlProcess
+
+LIMITS = np.array([[5.0, 1.5, 15.0, 30.0]] * 3 + [[0.5, 0.25, 8.0, 16.0]])
+SP_FIELDS = ("pos", "vel", "acc", "yaw", "yaw_rate")
+
+
+def run(*argv):
+    p = argparse.ArgumentParser(prog="flightsamp")
+    sub = p.add_subparsers(dest="command")
+    add_log_parsers(sub)
+    return run_log_command(p.parse_args([str(a) for a in argv]))
+
+
+def _axes(pos):
+    return np.array([[p, 0.0, 0.0] for p in pos] + [[0.0, 0.0, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A short SIL flight flown by the bridge in real time (the vehicle in its own process, SIL mocap forwarded), logged."""
+    plan = FlightPlan.from_splines([steer(_axes((0.0, 0.0, 0.6)), _axes((0.5, 0.3, 0.8)), LIMITS)], 0.05,
+                                   bounds_min_m=np.array([-2.5, -2.0, 0.0]), bounds_max_m=np.array([2.5, 2.0, 2.5]), name="replay-short")
+    path = tmp_path_factory.mktemp("replay") / "flight.mcap"
+    mocap = SilMocapSource()
+    with SitlProcess("--start=0.0,0.0,0", "--mocap-to", f"127.0.0.1:{mocap.port}") as v:
+        link = Link.open(f"udpout://127.0.0.1:{v.port}")
+        with LogWriter(path, source="sitl") as log:
+            cfg = FlyConfig(hold_after_s=0.3, handshake_timeout_s=10.0,
+                            monitors=MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4, tracking_k=20.0))
+            res = fly(plan, link, cfg, clock=WallClock(1.0), log=log, mocap=mocap)
+        link.close()
+    mocap.close()
+    assert res.status is FlightStatus.COMPLETED, res.events
+    return path
+
+
+def _messages(path, topics=None):
+    contents = LogContents()
+    out = []
+    for m in _records(path, contents):
+        topic = contents.channels[m.channel_id].topic
+        if topics is None or topic in topics:
+            out.append((topic, m.log_time, m.data))
+    return out
+
+
+def test_replay_sends_the_recorded_streams_deterministically_and_flies_the_flight_again(recorded, tmp_path):
+    outs = [tmp_path / "replay1.mcap", tmp_path / "replay2.mcap"]
+    for out in outs:
+        assert run("replay", recorded, "--speed", "max", "-o", out, "--json", out.with_suffix(".json")) == 0
+    summary = json.loads(outs[0].with_suffix(".json").read_text())
+    assert summary["ok"] and summary["landed"] and summary["setpoints_invalid"] == 0
+
+    # what was sent is what was recorded: count, times (in order) and values
+    rec_sp = [(t, m) for _, t, m in iter_messages(recorded, topics=["/setpoint"])]
+    rep_sp = [(t, m) for _, t, m in iter_messages(outs[0], topics=["/setpoint"])]
+    assert len(rep_sp) == len(rec_sp) == summary["setpoints_sent"] > 100
+    assert [t for t, _ in rep_sp] == [t for t, _ in rec_sp] and all(np.diff([t for t, _ in rep_sp]) > 0)
+    assert all(a[k] == b[k] for (_, a), (_, b) in zip(rec_sp, rep_sp) for k in SP_FIELDS)
+    assert {m["type_mask"] for _, m in rep_sp} == {m["type_mask"] for _, m in rec_sp}    # position mode: the same mask
+    rec_mc = [(t, m.pose) for _, t, m in iter_messages(recorded, topics=["/mocap/pose"])]
+    rep_mc = [(t, m.pose) for _, t, m in iter_messages(outs[0], topics=["/mocap/pose"])]
+    assert len(rep_mc) == len(rec_mc) == summary["mocap_sent"] > 100
+    assert [t for t, _ in rep_mc] == [t for t, _ in rec_mc] and [p for _, p in rep_mc] == [p for _, p in rec_mc]
+    vision = [m for _, _, m in iter_messages(outs[0], topics=["/vision"])]
+    assert [v["pos"] for v in vision] == [[p.position.x, p.position.y, p.position.z] for _, p in rec_mc]
+
+    # deterministic: the second replay is the same session, message for message and byte for byte, telemetry included
+    first, second = _messages(outs[0]), _messages(outs[1])
+    assert first == second and sum(1 for m in first if m[0] == "/state") > 100
+
+    # the replayed vehicle flies the recorded flight: its positions follow the recorded ones while the setpoints play
+    def states(path):
+        rows = [(t, m["pos"]) for _, t, m in iter_messages(path, topics=["/state"])]
+        return np.array([t for t, _ in rows], dtype=np.int64), np.array([p for _, p in rows])
+
+    (t_rec, p_rec), (t_rep, p_rep) = states(recorded), states(outs[0])
+    sp_t = np.array([t for t, _ in rec_sp], dtype=np.int64)
+    inside = (t_rep >= sp_t[0] + 500_000_000) & (t_rep <= sp_t[-1])   # once airborne, until the last setpoint
+    p_ref = np.stack([np.interp(t_rep[inside] - sp_t[0], t_rec - sp_t[0], p_rec[:, i]) for i in range(3)], 1)
+    assert inside.sum() > 100
+    assert np.abs(p_rep[inside] - p_ref).max() < 0.05, np.abs(p_rep[inside] - p_ref).max(0)
+    assert p_rep[inside][:, 2].max() > 0.7
+
+    info = log_info(outs[0])
+    md = info["metadata"]["flightsamp"]
+    assert info["complete"] and md["source"] == "replay" and md["replay_of"] == str(recorded) and md["replay_mocap"] == "/mocap/pose"
+    assert md["t0_ns"] == log_info(recorded)["metadata"]["flightsamp"]["t0_ns"]
+    assert {c["topic"] for c in info["channels"]} >= {"/plan", "/setpoint", "/mocap/pose", "/vision", "/state", "/events"}
+
+
+def test_replay_window_and_no_vehicle(recorded, tmp_path):
+    full = load_replay(recorded)
+    part = load_replay(recorded, start_s=0.5, end_s=1.0)
+    assert part.t_first_ns >= full.t_first_ns + 500_000_000 and part.duration_s <= 0.5
+    sel = (full.setpoint_t_ns >= full.t_first_ns + 500_000_000) & (full.setpoint_t_ns <= full.t_first_ns + 1_000_000_000)
+    assert np.array_equal(part.setpoint_t_ns, full.setpoint_t_ns[sel]) and np.array_equal(part.setpoints, full.setpoints[sel])
+    # nobody answers: no result (exit 1 on the CLI), nothing sent
+    link = Link.open("udpout://127.0.0.1:9")
+    res = replay_link(part, link, ReplayConfig(handshake_timeout_s=0.3))
+    link.close()
+    assert not res.ok and res.setpoints_sent == 0 and "HEARTBEAT" in res.message
+
+
+def test_replay_falls_back_to_desired_and_vision_and_refuses_bad_input(tmp_path, recorded, capsys):
+    # an imported-style flight: a reference (/desired) and mocap poses, no /setpoint
+    t = np.arange(50) * 0.01
+    pos = np.column_stack([0.1 * t, np.zeros(50), np.full(50, 1.0)])
+    zeros = np.zeros((50, 3))
+    flight = Flight(name="f", epoch_ns=1_700_000_000_000_000_000,
+                    reference=Series(t, {"pos": pos, "vel": zeros, "acc": zeros, "yaw": np.zeros(50), "yaw_rate": np.zeros(50)}),
+                    mocap=Series(t + 0.005, {"pos": pos, "quat": np.tile([1.0, 0, 0, 0], (50, 1))}))
+    write_flight(flight, tmp_path / "imported.mcap")
+    s = load_replay(tmp_path / "imported.mcap")
+    assert s.setpoint_topic == "/desired" and s.mocap_topic == "/mocap/pose"
+    assert np.allclose(s.setpoints[:, 0:3], pos) and len(s.mocap_t_ns) == 50
+    assert [k for _, k, _ in s.timeline()][:2] == [0, 1]          # setpoint, then the pose 5 ms later
+    # a bridge log without raw poses: the forwarded /vision poses
+    with LogWriter(tmp_path / "vision.mcap") as w:
+        for k in range(5):
+            w.write("/vision", {"pos": [k, 0.0, 1.0], "quat": [1.0, 0.0, 0.0, 0.0], "message": "odometry"}, 10**18 + k * 10**7)
+    s = load_replay(tmp_path / "vision.mcap")
+    assert s.mocap_topic == "/vision" and not s.setpoint_topic and s.mocap.pos[:, 0].tolist() == [0, 1, 2, 3, 4]
+    with pytest.raises(ReplayError, match="no /setpoint"):
+        load_replay(tmp_path / "vision.mcap", setpoints="setpoint")
+    with LogWriter(tmp_path / "empty.mcap") as w:
+        w.write("/imu", {"gyro": [0, 0, 0], "accel": [0, 0, 9.81]}, 10**18)
+    capsys.readouterr()
+    for argv in (("replay", tmp_path / "empty.mcap"), ("replay", tmp_path / "missing.mcap"),
+                 ("replay", recorded, "--speed", "fast"), ("replay", recorded, "--speed", "max", "--connect", "udp://:14550"),
+                 ("replay", recorded, "-o", recorded), ("replay", recorded, "--start-offset", "1000")):
+        assert run(*argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("flightsamp replay: ") and len(err.splitlines()) == 1, err
