@@ -35,7 +35,7 @@ def body_vector(p: QuadrotorParams) -> np.ndarray:
                      *(getattr(p, n) for n in QUADROTOR_DISTURBANCE_NAMES)])
 
 
-def dynamics(q, u, b, M=math):
+def dynamics(q, u, b, M=math, disturbances=None):
     """q̇ = f(q, u, b) for the rigid body b (eq. 3.16-3.17 with a full inertia about O_B, and the planning
     model's external disturbances, :func:`flightsamp.dynamics.quadrotor.dynamics`).
 
@@ -43,6 +43,8 @@ def dynamics(q, u, b, M=math):
     ----------
     q : 13 scalars, QUADROTOR_STATE.  u : 4 scalars, squared rotor speeds (rad/s)².
     b : BODY_SIZE scalars, :data:`BODY_FIELDS`.  M : math namespace (unused; uniform kernel signature).
+    disturbances : include the external force, torque and drag terms; None (default): unless they are all plain
+        zeros (so the SIL vehicle's per-step Python evaluation costs nothing for them; traced kernels keep them).
 
     Returns
     -------
@@ -52,7 +54,8 @@ def dynamics(q, u, b, M=math):
     c = (b[1], b[2], b[3])
     J11, J22, J33, J12, J13, J23 = b[4], b[5], b[6], b[7], b[8], b[9]
     k_f, k_tau, l, g = b[10], b[11], b[12], b[13]
-    f_ext_w, tau_ext, c_drag = (b[14], b[15], b[16]), (b[17], b[18], b[19]), b[20]
+    if disturbances is None:
+        disturbances = not all(isinstance(v, (int, float)) and v == 0.0 for v in b[14:21])
     pos_v = (q[3], q[4], q[5])
     quat = (q[6], q[7], q[8], q[9])
     omega = (q[10], q[11], q[12])
@@ -68,11 +71,18 @@ def dynamics(q, u, b, M=math):
         J13 * omega[0] + J23 * omega[1] + J33 * omega[2],
     )
     gyro = cross(omega, Jw)
-    # external force (world, on the CoM, drag on the velocity of O_B) in body axes, and its moment about O_B
-    f_ext = matTvec(R, (f_ext_w[0] - c_drag * pos_v[0], f_ext_w[1] - c_drag * pos_v[1], f_ext_w[2] - c_drag * pos_v[2]))
-    f_ext_moment = cross(c, f_ext)
-    f_tot = (f_tot[0] + f_ext[0], f_tot[1] + f_ext[1], f_tot[2] + f_ext[2])
-    tau_tot = tuple(tau[i] - m * g * weight_moment[i] - gyro[i] + tau_ext[i] + f_ext_moment[i] for i in range(3))
+    tau_tot = (
+        tau[0] - m * g * weight_moment[0] - gyro[0],
+        tau[1] - m * g * weight_moment[1] - gyro[1],
+        tau[2] - m * g * weight_moment[2] - gyro[2],
+    )
+    if disturbances:
+        # external force (world, on the CoM, drag on the velocity of O_B) in body axes, and its moment about O_B
+        f_ext_w, tau_ext, c_drag = (b[14], b[15], b[16]), (b[17], b[18], b[19]), b[20]
+        f_ext = matTvec(R, (f_ext_w[0] - c_drag * pos_v[0], f_ext_w[1] - c_drag * pos_v[1], f_ext_w[2] - c_drag * pos_v[2]))
+        f_ext_moment = cross(c, f_ext)
+        f_tot = (f_tot[0] + f_ext[0], f_tot[1] + f_ext[1], f_tot[2] + f_ext[2])
+        tau_tot = tuple(tau_tot[i] + tau_ext[i] + f_ext_moment[i] for i in range(3))
     # J_c = J + m [c]×², [c]×² = c cᵀ − ‖c‖² I (parallel-axis theorem)
     Jc_inv = inverse_sym3(
         J11 - m * (c[1] * c[1] + c[2] * c[2]),
