@@ -2,8 +2,9 @@
 
 Each iteration samples a state (the goal with probability ``goal_bias``), extends its nearest node towards it by
 a kinospline truncated at the maximum local duration (1 s, §4.1.5.1) and keeps the edge when it passes the
-plain check (the desired trajectory's flat states against obstacles and bounds). The run stops at the first edge
-into the goal. :class:`~flightsamp.planning.sarrt.SARRT` is the same loop with the robust check.
+plain check (the desired trajectory's flat states against obstacles and bounds). A new node within reach of the goal
+also tries one exact edge to it (option ``goal_connection``, default on; off gives the thesis's OMPL RRT). The run
+stops at the first edge into the goal. :class:`~flightsamp.planning.sarrt.SARRT` is the same loop with the robust check.
 """
 
 from __future__ import annotations
@@ -29,8 +30,13 @@ class RRT(TreePlanner):
         ok, cond, payload, tubes, c = self.check_edge(parent, seg)
         if not ok:
             return None
-        return self.add_node(parent, seg.end_state if not seg.terminal else self.problem.goal.copy(), seg, c, cond, payload,
+        node = self.add_node(parent, seg.end_state if not seg.terminal else self.problem.goal.copy(), seg, c, cond, payload,
                              tubes, seg.terminal)
+        if not node.is_goal and self.options["goal_connection"]:
+            goal = self.connect_goal(node)
+            if goal is not None:
+                return goal
+        return node
 
     def _solve(self, rng, stop):
         self.init_tree()

@@ -33,18 +33,10 @@ from flightsamp.planning.tree import TreePlanner
 
 
 class RRTStar(TreePlanner):
-    """Vanilla RRT* (plain collision checks, duration cost by default).
-
-    Options (besides TreePlanner's): ``goal_connection`` (try an exact edge to the goal from every promising new
-    node, default True).
-    """
+    """Vanilla RRT* (plain collision checks, duration cost by default)."""
 
     name = "rrt_star"
     optimal = True
-
-    @classmethod
-    def default_options(cls) -> dict:
-        return {**super().default_options(), "goal_connection": True}
 
     # ------------------------------------------------------------------ iteration
     def extend(self, rng, target=None, to_goal=False):
@@ -89,27 +81,6 @@ class RRTStar(TreePlanner):
             if self.options["goal_connection"] and not self.timed_out():
                 self.connect_goal(new)
         return new
-
-    def connect_goal(self, new) -> None:
-        """One exact edge new → goal when its lower-bound cost beats the best solution (a new goal node)."""
-        p = self.problem
-        lb = p.duration_lower_bound(new.state, p.goal)
-        if lb > p.max_connection_duration_s + 1e-9:
-            return
-        best = self.best_goal()
-        bound = new.cost + (0.0 if self.cost.needs_tubes else lb)
-        if best is not None and bound >= best.cost - 1e-12:
-            return
-        self.stats.extra["goal_connections"] = self.stats.extra.get("goal_connections", 0) + 1
-        seg = self.steer(new.state, p.goal, truncate=False, exact=True, terminal=True)
-        if seg is None or not seg.terminal:
-            return
-        if best is not None and not self.cost.needs_tubes and new.cost + self.cost.edge(seg) >= best.cost - 1e-12:
-            return
-        ok, cond, payload, tubes, c = self.check_edge(new, seg)
-        if not ok or (best is not None and new.cost + c >= best.cost - 1e-12):
-            return
-        self.add_node(new, p.goal.copy(), seg, c, cond, payload, tubes, True)
 
     def rewire(self, new, near) -> None:
         seen = set()

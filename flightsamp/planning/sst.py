@@ -7,6 +7,11 @@ if it beats the representative of its nearest witness within δ_s (a new witness
 close); the beaten representative becomes inactive and is pruned, with its inactive childless ancestors. After
 every N iterations δ_s and δ_BN shrink by ξ and N = (1 + log j) ξ^{−(d+1) j} N₀ (Algorithm 4.4, lines 19–21).
 
+As RRT* here, a new node whose lower-bound cost through the goal beats the best solution also tries one exact edge to
+the goal (option ``goal_connection``), propagated like any other edge (witness test, pruning): with goal samples alone
+the goal is reached only from a node within one truncated 1 s edge of it, and SST* rarely found a solution on free space
+in 4000 iterations.
+
 Distances are Euclidean in the nearest-neighbour embedding [x, τ v] (m), not the kinospline quasi-metric, so the
 radii are in metres. :class:`~flightsamp.planning.sasst.SASSTStar` is the robust variant.
 """
@@ -26,8 +31,7 @@ class SSTStar(TreePlanner):
 
     @classmethod
     def default_options(cls) -> dict:
-        return {**super().default_options(), "delta_bn_m": 0.5, "delta_s_m": 0.25, "n0": 1000, "xi": 0.9, "d_max_m": 1.0,
-                "goal_connection": True}
+        return {**super().default_options(), "delta_bn_m": 0.5, "delta_s_m": 0.25, "n0": 1000, "xi": 0.9, "d_max_m": 1.0}
 
     def _solve(self, rng, stop):
         o = self.options

@@ -143,14 +143,15 @@ class TreePlanner(Planner):
     """Tree bookkeeping and the edge machinery of the tree planners.
 
     Options (all planners built on it): ``goal_bias`` (None: the problem's), ``k_nearest`` (None: k_RRT* log n for
-    the optimal planners), ``steer_cache`` (exact steers kept by node pair, default 20000; 0 disables).
+    the optimal planners), ``steer_cache`` (exact steers kept by node pair, default 20000; 0 disables),
+    ``goal_connection`` (try an exact edge to the goal from every promising new node, default True).
     """
 
     check_mode = "plain"  # "plain", "robust" or "particles"
 
     @classmethod
     def default_options(cls) -> dict:
-        return {"goal_bias": None, "k_nearest": None, "steer_cache": 20000}
+        return {"goal_bias": None, "k_nearest": None, "steer_cache": 20000, "goal_connection": True}
 
     # ------------------------------------------------------------------ tree
     def init_tree(self) -> Node:
@@ -256,6 +257,29 @@ class TreePlanner(Planner):
             del cache[next(iter(cache))]
         cache[key] = seg
         return seg
+
+    def connect_goal(self, new: Node) -> Node | None:
+        """Goal connection: one exact edge ``new`` → goal (within ``max_connection_duration_s``) when its lower-bound
+        cost beats the best solution so far; the new goal node or None. Without it a solution needs a goal sample
+        (5 %) whose nearest node happens to reach the goal within one truncated 1 s edge."""
+        p = self.problem
+        lb = p.duration_lower_bound(new.state, p.goal)
+        if lb > p.max_connection_duration_s + 1e-9:
+            return None
+        best = self.best_goal()
+        bound = new.cost + (0.0 if self.cost.needs_tubes else lb)
+        if best is not None and bound >= best.cost - 1e-12:
+            return None
+        self.stats.extra["goal_connections"] = self.stats.extra.get("goal_connections", 0) + 1
+        seg = self.steer(new.state, p.goal, truncate=False, exact=True, terminal=True)
+        if seg is None or not seg.terminal:
+            return None
+        if best is not None and not self.cost.needs_tubes and new.cost + self.cost.edge(seg) >= best.cost - 1e-12:
+            return None
+        ok, cond, payload, tubes, c = self.check_edge(new, seg)
+        if not ok or (best is not None and new.cost + c >= best.cost - 1e-12):
+            return None
+        return self.add_node(new, p.goal.copy(), seg, c, cond, payload, tubes, True)
 
     def check_edge(self, parent: Node, seg: Segment):
         """IsRobust / CollisionFree of one edge from ``parent``: (ok, S_F or None, payload, tubes, edge cost)."""

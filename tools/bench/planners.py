@@ -1,12 +1,26 @@
-"""Planner benchmarks at reduced scale (thesis Tables 4.1–4.4, 6.1, 6.2): planning time and Monte Carlo success.
+"""Planner benchmarks at reduced scale (thesis Tables 4.1–4.4, 6.1, 6.2): planning time and SIL Monte Carlo success.
 
     python tools/bench/planners.py --json OUT.json [--quick] [--plans N] [--rollouts N] [--max-iterations N]
+                                   [--integrator rk4|euler]
 
-For each planner and seed the window mission is planned with an iteration budget (and a wall-clock cap); every
-plan is then flown by ``--rollouts`` closed-loop rollouts with parameters drawn uniformly inside the δp
-ellipsoid (the exact closed loop, controller on p_n) and a rollout succeeds when its states stay collision-free
-and inside the bounds. Times are medians over the solved plans; success is over all rollouts of solved plans.
-The decoupled sub-optimality compares SAShortcut's sensitivity cost with SASST*'s on free space.
+Window mission (Fig. 6.9a). Each planner plans ``--plans`` seeds with an iteration budget, a wall-clock cap and the
+5 % cost convergence (§4.1.5); tubes use ``--integrator`` (default RK4, the planners' default). Every solved plan is
+flown ``--rollouts`` (≥ 30) times in the SIL simulator (``sim/``: RK4 at 500 Hz, controller at 500 Hz on p_n, inputs
+clipped, 1 s hold at the goal) with true parameters drawn uniformly inside the δp ellipsoid; a rollout succeeds when
+it does not collide, saturate or diverge and ends within 0.10 m of the goal. Times are **process CPU time** medians
+over the solved plans (the development machine's two cores are shared, so wall time is reported beside it but not used
+for the ratios); the ratios are SARRT/RRT and SARRT*/RRT* medians of the same run and seeds.
+
+Goal connection: by default the tree planners also try one exact edge to the goal from every promising new node
+(docs/plans.md); the ``*_no_goal_connection`` rows run RRT and SARRT without it (the thesis's OMPL trees, the goal only
+through 5 % goal samples) on the same seeds.
+
+Decoupled sub-optimality (§4.2, Table 4.4): the sensitivity cost (eq. 4.2) of the decoupled approach (LazySARRT*
+with 5 % convergence, then SAShortcut with 1 %) on the window, mean over the seeds, against the best-known robust cost:
+the minimum over SASST* run with 4x the iteration budget and 2x the time, and SAShortcut continued 10x longer (0.1 %,
+patience 1000) on each decoupled result. The thesis divides by SASST*'s cost, which took it 2–7 hours to converge; at
+this reduced scale SASST* does not converge (its cost is reported as ``decoupled_suboptimality_vs_sasst_star``, negative
+when the decoupled result is better).
 """
 
 from __future__ import annotations
@@ -27,31 +41,44 @@ from flightsamp.planning.registry import planner_class  # noqa: E402
 from flightsamp.worlds import load_mission  # noqa: E402
 
 
-def success_rate(problem, result, rollouts: int, rng) -> float:
+def sil_validation(problem, result, rollouts: int, seed: int) -> dict:
+    """SIL Monte Carlo of a plan (success, tube coverage) with the validator of ``flightsamp validate``."""
+    from sim.monte_carlo import ValidationProblem, run_monte_carlo
+
     cl = problem.closed_loop
-    P = cl.uncertainty.sample_ellipsoid(rng, rollouts)
-    sim = cl.simulate(result.desired, P, problem.root_conditions)
-    ok = [problem.checker.check_states(sim.q[b]).feasible for b in range(rollouts)]
-    return float(np.mean(ok))
+    vp = ValidationProblem(problem.mission, result.desired, cl.gains, cl.uncertainty, nominal=cl.nominal,
+                           q_n=result.tubes.q_n, r_q=result.tubes.r_q)
+    rep = run_monte_carlo(vp, rollouts=rollouts, seed=seed, executor="serial").to_dict()
+    return {k: rep.get(k) for k in ("success_rate", "collision_rate", "saturation_rate", "tube_coverage", "worst_tube_ratio")}
 
 
 def run(problem, name, seeds, max_iterations, time_limit, rollouts, conv=0.05, **options):
-    times, succ, costs, solved = [], [], [], 0
+    """Plan every seed; ``time_s`` is the median CPU time over **all** seeds, an unsolved run counting with the time it
+    used (a lower bound of its time to solve: the median stays exact while fewer than half are unsolved)."""
+    cpu, wall, sil, costs, solved, iters, results = [], [], [], [], 0, [], []
     for s in seeds:
         pl = planner_class(name)(problem, **options)
+        t0 = time.process_time()
         r = pl.solve(np.random.default_rng(s), StopCondition(max_iterations, time_limit, conv))
+        t_cpu = time.process_time() - t0
+        cpu.append(t_cpu)
+        wall.append(r.stats.wall_time_s)
+        iters.append(r.stats.iterations)
         if not r.solved:
             continue
         solved += 1
-        times.append(r.stats.wall_time_s)
         costs.append(r.cost)
+        results.append(r)
         if rollouts:
-            succ.append(success_rate(problem, r, rollouts, np.random.default_rng(1000 + s)))
+            sil.append(sil_validation(problem, r, rollouts, 1000 + s))
+    med = lambda x: float(np.median(x)) if x else None
     return {
-        "plans": len(seeds), "solved": solved,
-        "time_s": float(np.median(times)) if times else None,
-        "times_s": times,
-        "success": float(np.mean(succ)) if succ else None,
+        "plans": len(seeds), "solved": solved, "results": results,
+        "time_s": med(cpu) if 2 * solved > len(seeds) else None, "cpu_times_s": cpu, "wall_time_s": med(wall),
+        "iterations": iters,
+        "success": float(np.mean([v["success_rate"] for v in sil])) if sil else None,
+        "tube_coverage": float(np.mean([v["tube_coverage"] for v in sil])) if sil and all(v["tube_coverage"] is not None for v in sil) else None,
+        "sil": sil,
         "duration_s": [c["duration_s"] for c in costs],
         "sensitivity_m2s": [c["sensitivity_m2s"] for c in costs],
     }
@@ -60,31 +87,44 @@ def run(problem, name, seeds, max_iterations, time_limit, rollouts, conv=0.05, *
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True)
-    ap.add_argument("--quick", action="store_true", help="< 60 s: 3 plans per planner, small budgets")
+    ap.add_argument("--quick", action="store_true", help="a few minutes: 3 plans per planner, small budgets")
     ap.add_argument("--plans", type=int, default=None)
     ap.add_argument("--rollouts", type=int, default=30)
     ap.add_argument("--max-iterations", type=int, default=None)
+    ap.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="rk4")
     a = ap.parse_args(argv)
     quick = a.quick
-    plans = a.plans or (3 if quick else 10)
+    plans = a.plans or (3 if quick else 8)
     it_basic = a.max_iterations or (12000 if quick else 40000)
-    it_star = 1500 if quick else 6000
-    tl = 8.0 if quick else 120.0
+    it_star = 3000 if quick else 10000
+    tl = 20.0 if quick else 120.0
     seeds = list(range(plans))
     t0 = time.perf_counter()
     out = {"quick": quick, "plans": plans, "rollouts": a.rollouts, "max_iterations": it_basic, "max_iterations_star": it_star,
-           "time_limit_s": tl}
+           "time_limit_s": tl, "integrator": a.integrator, "clock": "process CPU time"}
     window = load_mission(ROOT / "missions/window.toml")
-    with Problem.from_mission(window) as p:
+    with Problem.from_mission(window, integrator=a.integrator) as p:
         # warm the kernels (compile/cache load is not planning time)
         planner_class("sarrt")(p).solve(np.random.default_rng(0), StopCondition(5, None))
-        names = ("rrt", "sarrt", "randup_rrt") if quick else ("rrt", "sarrt", "lazy_sarrt", "randup_rrt")
+        names = ("rrt", "sarrt", "lazy_sarrt", "randup_rrt")
         basic = {n: run(p, n, seeds, it_basic, tl, a.rollouts) for n in names}
-        n_star = 1 if quick else max(2, plans // 2)
-        star = {n: run(p, n, seeds[:n_star], it_star, 5.0 if quick else tl, a.rollouts) for n in ("rrt_star", "sarrt_star")}
-        if quick:
-            basic["lazy_sarrt"] = {"time_s": None, "success": None, "skipped": "not in --quick"}
-    out["window"] = {**basic, **star}
+        star = {n: run(p, n, seeds, it_star, tl, a.rollouts) for n in ("rrt_star", "sarrt_star", "lazy_sarrt_star")}
+        # the thesis's OMPL-like trees (no goal connection: the goal only through 5 % goal samples)
+        plain = {f"{n}_no_goal_connection": run(p, n, seeds, it_basic, tl, a.rollouts, goal_connection=False)
+                 for n in ("rrt", "sarrt")}
+        # decoupled (§4.2) on the window: LazySARRT* 5 % then SAShortcut 1 %, sensitivity cost of the result
+        dec = run(p, "decoupled", seeds, it_star, tl, 0, shortcut_iterations=600)
+        # best-known robust sensitivity cost: SASST* with a larger budget, and SAShortcut run 10x longer on each
+        # decoupled result (its own convergence at 0.1 %, patience 1000)
+        ref = run(p, "sasst_star", seeds[: 2 if quick else 3], 4 * it_star, 2 * tl, 0, conv=None)
+        long_costs = []
+        from flightsamp.planning.shortcut import SAShortcut
+
+        for s, r in zip(seeds, dec["results"]):
+            sc = SAShortcut(p, patience=1000)
+            _, c, _ = sc.optimize(list(r.segments), np.random.default_rng(5000 + s), StopCondition(6000, 10 * tl, 0.001))
+            long_costs.append(float(c))  # eq. 4.2 of the whole path, as path_costs
+    out["window"] = {**basic, **star, **plain, "decoupled": dec, "sasst_star": ref}
     w = out["window"]
     ratio = lambda x, y: (w[x]["time_s"] / w[y]["time_s"]) if w[x]["time_s"] and w[y]["time_s"] else None
     out.update({
@@ -96,23 +136,38 @@ def main(argv=None) -> int:
         "window_rrt_star_time_s": w["rrt_star"]["time_s"], "window_sarrt_star_time_s": w["sarrt_star"]["time_s"],
         "window_robust_star_over_vanilla": ratio("sarrt_star", "rrt_star"),
         "window_rrt_star_success": w["rrt_star"]["success"], "window_sarrt_star_success": w["sarrt_star"]["success"],
+        "window_lazy_sarrt_star_time_s": w["lazy_sarrt_star"]["time_s"],
+        "window_lazy_sarrt_star_success": w["lazy_sarrt_star"]["success"],
+        "window_sarrt_tube_coverage": w["sarrt"]["tube_coverage"], "window_sarrt_star_tube_coverage": w["sarrt_star"]["tube_coverage"],
     })
-    free = load_mission(ROOT / "missions/free_space.toml")
-    with Problem.from_mission(free) as p:
-        n_ref = 1 if quick else 2
-        dec = run(p, "decoupled", seeds[:n_ref], 250 if quick else 1500, tl, 0, shortcut_iterations=200 if quick else 600)
-        ref = run(p, "sasst_star", seeds[:n_ref], 4000 if quick else 40000, tl, 0, conv=None)
-    out["free_space"] = {"decoupled": dec, "sasst_star": ref}
-    if dec["sensitivity_m2s"] and ref["sensitivity_m2s"]:
-        out["decoupled_suboptimality"] = float(np.mean(dec["sensitivity_m2s"]) / np.min(ref["sensitivity_m2s"]) - 1.0)
+    best_known = min(ref["sensitivity_m2s"] + long_costs) if (ref["sensitivity_m2s"] or long_costs) else None
+    if dec["sensitivity_m2s"] and best_known:
+        m_dec = float(np.mean(dec["sensitivity_m2s"]))
+        out["decoupled_suboptimality"] = m_dec / best_known - 1.0
+        out["decoupled_suboptimality_vs_sasst_star"] = (m_dec / float(np.mean(ref["sensitivity_m2s"])) - 1.0
+                                                        if ref["sensitivity_m2s"] else None)
+        out["decoupled_cost_m2s"], out["best_known_cost_m2s"] = m_dec, best_known
+        out["sasst_star_cost_m2s"] = float(np.mean(ref["sensitivity_m2s"])) if ref["sensitivity_m2s"] else None
+        out["long_shortcut_cost_m2s"] = long_costs
+        out["decoupled_time_s"], out["decoupled_sasst_star_time_s"] = dec["time_s"], ref["time_s"]
     else:
         out["decoupled_suboptimality"] = None
+    out.update({
+        "window_rrt_no_goal_connection_time_s": w["rrt_no_goal_connection"]["time_s"],
+        "window_sarrt_no_goal_connection_time_s": w["sarrt_no_goal_connection"]["time_s"],
+        "window_robust_over_vanilla_no_goal_connection": ratio("sarrt_no_goal_connection", "rrt_no_goal_connection"),
+        "window_rrt_no_goal_connection_success": w["rrt_no_goal_connection"]["success"],
+        "window_sarrt_no_goal_connection_success": w["sarrt_no_goal_connection"]["success"],
+    })
+    for v in out["window"].values():
+        v.pop("results", None)
     out["bench_wall_time_s"] = time.perf_counter() - t0
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(out, indent=2))
+    print(f"{'key':40s} value")
     for k, v in out.items():
         if not isinstance(v, dict):
-            print(f"{k}: {v}")
+            print(f"{k:40s} {v}")
     return 0
 
 
