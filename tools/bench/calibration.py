@@ -2,14 +2,17 @@
 
 Prints a table and writes JSON. The calibrated model is the shaped one (``flightsamp.calibration.ranges``:
 one range per source and axis, constant forces settled at the hover before the start, drag, initial offsets;
-smallest-mean-radius fit by linear programming; a leave-one-out margin for unseen flights). Keys:
+smallest-mean-radius fit by linear programming; the closed loop's latency behind its reference chosen among
+0-40 ms on the training flights; a leave-one-out margin for unseen flights). Keys:
 ``parametric_only_coverage`` (min over flights, the thesis's model), ``calibrated_coverage_min`` (fitted on all
 flights), ``loo_coverage_min`` (fit on all flights but one, coverage on the one left out; target ≥ 0.95),
 ``mean_radius_over_rms_dev`` (target ≤ 1.5; mean position radius over all samples and axes of the fit on all
-flights, over the RMS of the deviations from the nominal closed loop), ``mean_radius_m``; ``tradeoff``: ratio
-and leave-one-out coverage for fixed margins; ``legacy``: the first model (shared x/y groups, greedy fit) in
-the same run; ``bounds``: what no shared model can beat (each flight fitted alone, a constant per-flight
-radius, the parametric floor); the identified gains with their residuals, and the model fitted with them.
+flights, over the RMS of the deviations from the nominal closed loop), ``mean_radius_m``, ``margin``, ``reference_delay_s``;
+``tradeoff``: ratio and leave-one-out coverage for fixed margins; ``no_delay``: the same model on time;
+``legacy``: the first model (shared x/y groups, greedy fit) in the same run; ``bounds``: references for the
+ratio (each flight fitted alone: no shared model of these sources does better; a constant radius per flight
+and axis; the parametric floor that calibration never goes below); the identified gains with their
+residuals, and the model fitted with them.
 """
 
 from __future__ import annotations
@@ -137,6 +140,9 @@ def main(argv=None) -> int:
     out["identified_gains"] = {**ident.as_dict(), "model": evaluate(id_cands, args.target, margin="loo")}
     out["wall_s"] = time.perf_counter() - t0
     out["cpu_s"] = time.process_time() - c0
+    first = ("flights", "parametric_only_coverage", "calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
+             "mean_radius_over_rms_dev", "mean_radius_m", "margin", "reference_delay_s")
+    out = {**{k: out[k] for k in first}, **{k: v for k, v in out.items() if k not in first}}
 
     nd, lg, idm = out["no_delay"], out["legacy"], out["identified_gains"]["model"]
     print(f"{'metric':34s} {'shaped':>9s} {'no delay':>9s} {'legacy':>9s} {'ident.':>9s}  target")
