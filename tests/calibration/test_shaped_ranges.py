@@ -170,6 +170,10 @@ def test_calibrate_command_on_the_window_flights(tmp_path, capsys):
     assert cli.main(["calibrate", *dirs, "--margin", "0.5"]) == 2
     assert "--margin must be" in capsys.readouterr().err
     assert cli.main(["calibrate", *dirs[:2], "--margin", "loo"]) == 2
+    assert cli.main(["calibrate", *dirs, "--reference-delays", "0.0123"]) == 2
+    assert cli.main(["calibrate", *dirs, "--reference-delays", "0,0.02", "--no-loo", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["reference_delay_s"] in (0.0, 0.02) and min(rep["parametric_coverage_on_time"].values()) < 0.95
 
 
 def test_reference_delay_is_found_on_flights_that_follow_their_reference_late():
