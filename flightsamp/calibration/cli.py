@@ -82,7 +82,12 @@ def run_calibrate(args) -> int:
 
     from flightsamp.calibration.gains import identify_gains
     from flightsamp.calibration.ranges import (
-        SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, calibrate_ranges, flight_sensitivity, leave_one_out_calibration,
+        SETTLED_SOURCES,
+        SHAPED_SOURCES,
+        SOURCE_GROUPS,
+        calibrate_ranges,
+        flight_sensitivity,
+        leave_one_out_calibration,
     )
     from flightsamp.control.lee import LeeGains
     from flightsamp.dynamics.params import QuadrotorParams

@@ -9,10 +9,15 @@ import numpy as np
 import pytest
 
 from flightsamp.calibration.ranges import (
-    SHAPED_SOURCES, extend_uncertainty, fit_ranges, flight_sensitivity, loo_margin, settled_conditions,
+    SHAPED_SOURCES,
+    extend_uncertainty,
+    fit_ranges,
+    flight_sensitivity,
+    loo_margin,
+    settled_conditions,
 )
 from flightsamp.control.lee import LeeGains
-from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters, chapter6_uncertainty
+from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
 from flightsamp.logs.flight import Series
 from flightsamp.sensitivity.closed_loop import quadrotor_lee
 from flightsamp.steering.kinospline import steer

@@ -32,7 +32,12 @@ import numpy as np  # noqa: E402
 
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
 from flightsamp.calibration.ranges import (  # noqa: E402
-    SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, calibrate_ranges, fit_ranges, flight_sensitivity,
+    SETTLED_SOURCES,
+    SHAPED_SOURCES,
+    SOURCE_GROUPS,
+    calibrate_ranges,
+    fit_ranges,
+    flight_sensitivity,
     leave_one_out_calibration,
 )
 from flightsamp.control.lee import LeeGains  # noqa: E402
