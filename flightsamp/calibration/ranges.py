@@ -549,5 +549,10 @@ def extend_uncertainty(parametric: UncertainParameters, nominal: QuadrotorParams
 
 def uncertainty_with_ranges(parametric: UncertainParameters, fit: RangeFit, nominal: QuadrotorParams,
                             groups: dict[str, tuple[str, ...]] = SOURCE_GROUPS) -> UncertainParameters:
-    """The parametric model extended with the calibrated sources (for planning with honest tubes)."""
+    """The parametric model extended with the calibrated sources (for planning with honest tubes).
+
+    The tubes of the fit are those of this model's closed loop along the reference delayed by
+    ``fit.reference_delay_s`` (:func:`delay_reference`), from ``settled_conditions(cl, trajectory, fit.settled)``
+    at a start in hover.
+    """
     return extend_uncertainty(parametric, nominal, fit.ranges, groups)
