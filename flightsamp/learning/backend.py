@@ -29,6 +29,9 @@ from flightsamp.trajectory import DesiredTrajectory
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 SHIPPED_MODEL = MODELS_DIR / "gru_quadrotor_ch6.pt"
 SHIPPED_CARD = MODELS_DIR / "gru_quadrotor_ch6.card.json"
+#: The shipped differential-drive model (§5.5: p = [r, d], δp 3 %, DFL gains [1.5, 8.0, 0.2], dt = 0.05 s) and its card.
+SHIPPED_DD_MODEL = MODELS_DIR / "gru_diff_drive.pt"
+SHIPPED_DD_CARD = MODELS_DIR / "gru_diff_drive.card.json"
 
 
 class ModelMismatchError(ValueError):
@@ -251,4 +254,5 @@ def file_sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-__all__ = ["LearnedTubeBackend", "LearnedTubes", "ModelMismatchError", "SHIPPED_CARD", "SHIPPED_MODEL", "file_sha256"]
+__all__ = ["LearnedTubeBackend", "LearnedTubes", "ModelMismatchError", "SHIPPED_CARD", "SHIPPED_DD_CARD", "SHIPPED_DD_MODEL",
+           "SHIPPED_MODEL", "file_sha256"]

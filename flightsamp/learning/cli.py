@@ -141,7 +141,7 @@ def _train(args) -> int:
     te = TubeDataset.load(test_path) if test_path.exists() else None
     if te is not None:
         ck.info["metrics_test"] = evaluate(ck.model, ck.scaling, te)
-    ck.info["command"] = "flightsamp " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
+    ck.info["command"] = "flightsamp " + " ".join(sys.argv[1:]) if len(sys.argv) > 1 else ""
     ck.info["dataset_sizes"] = {"train": len(tr), "val": len(va), "test": len(te) if te is not None else 0}
     ck.save(args.output)
     if args.curves:

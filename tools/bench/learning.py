@@ -38,13 +38,14 @@ from flightsamp.learning.dataset import DatasetConfig, generate_split, local_cli
 
 
 def median_ms(fn, repeat: int, number: int) -> tuple[float, float]:
+    """Median and spread over ``repeat`` rounds of the process CPU time per call, ms (every timed path is one thread)."""
     fn()
     s = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for _ in range(number):
             fn()
-        s.append((time.perf_counter() - t0) / number * 1e3)
+        s.append((time.process_time() - t0) / number * 1e3)
     return statistics.median(s), (statistics.pstdev(s) if len(s) > 1 else 0.0)
 
 
@@ -55,41 +56,70 @@ def solve_ivp_ms(cl, traj, repeat: int) -> float:
     return median_ms(lambda: solve_ivp(f, (0, traj.duration_s), y0, method="RK45", rtol=1e-6, t_eval=traj.time_s), repeat, 1)[0]
 
 
+def worker_cpu_s(client) -> float:
+    """Process CPU time summed over the Dask workers, s."""
+    return float(sum(client.run(time.process_time).values()))
+
+
+def inference_table(prefix: str, cl, desired, models: dict, rep: int, num: int, dopri_repeat: int, layout=None) -> dict:
+    """Single-trajectory times for 100/200/300 states: exact engine, each model, scipy RK45 (Tables 5.3, 5.7)."""
+    from flightsamp.layout import QUADROTOR_DESIRED
+    from flightsamp.trajectory import DesiredTrajectory
+
+    infer = {}
+    for n in (100, 200, 300):
+        traj = DesiredTrajectory(desired[:n].astype(np.float64), 0.05, layout or QUADROTOR_DESIRED)
+        S0 = cl.initial_conditions(traj)
+        infer[f"{prefix}exact_{n}"] = median_ms(lambda traj=traj, S0=S0: cl.tubes(traj, S0), rep, num)
+        for name, bk in models.items():
+            infer[f"{prefix}{name}_{n}"] = median_ms(lambda bk=bk, traj=traj: bk.predict(traj), rep, num)
+        infer[f"{prefix}dopri5_{n}"] = (solve_ivp_ms(cl, traj, dopri_repeat), 0.0)
+    return infer
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True)
-    ap.add_argument("--quick", action="store_true", help="about 3 minutes: smaller sets, short baseline training")
+    ap.add_argument("--quick", action="store_true", help="about 4 minutes: smaller sets, short baseline training")
     ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
-    ap.add_argument("--baseline-time", type=float, default=None, help="training budget per baseline, s (default 150; quick 20)")
+    ap.add_argument("--dd-model", default=None, help="diff-drive checkpoint (default: the shipped one)")
+    ap.add_argument("--baseline-epochs", type=int, default=None, help="epochs per baseline, the same for all (default 12; quick 15)")
     ap.add_argument("--seeds", type=int, default=None, help="window plans per planner (default 5; quick 2)")
+    ap.add_argument("--skip-baselines", action="store_true")
+    ap.add_argument("--skip-window", action="store_true")
     a = ap.parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
-    from flightsamp.learning.backend import LearnedTubeBackend
+    from flightsamp.learning.backend import SHIPPED_DD_MODEL, LearnedTubeBackend
     from flightsamp.learning.train import TrainConfig, train
-    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+    from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
     from flightsamp.trajectory import DesiredTrajectory
 
     quick = a.quick
-    out: dict = {"quick": quick, "machine_cores": os.cpu_count(), "torch_threads": 1}
+    out: dict = {"quick": quick, "machine_cores": os.cpu_count(), "torch_threads": 1,
+                 "timing": "process CPU time (single-threaded paths), median of rounds"}
     t_start = time.perf_counter()
     cfg = DatasetConfig()
+    dd_cfg = DatasetConfig(system="diff_drive")
 
     # ---- dataset generation on Dask
     n_data = 1000 if quick else 8000
     client = local_client()
     try:
         generate_split(DatasetConfig(d_max=1.0), "train", 4, seed=0, client=client, chunk_size=1)  # warm the workers
-        t0 = time.perf_counter()
+        c0, t0 = worker_cpu_s(client), time.perf_counter()
         generate_split(cfg, "train", n_data, seed=0, client=client)
         out[f"dataset_{n_data}_s"] = time.perf_counter() - t0
+        out[f"dataset_{n_data}_worker_cpu_s"] = worker_cpu_s(client) - c0
         out["dataset_workers"] = len(client.scheduler_info()["workers"])
         n_test = 200 if quick else 1000
         test = generate_split(cfg, "test", n_test, seed=777, client=client)
         n_tr, n_va = (256, 64) if quick else (2000, 500)
         tr = generate_split(cfg, "train", n_tr, seed=778, client=client)
         va = generate_split(cfg, "val", n_va, seed=778, client=client)
+        dd_val = generate_split(dd_cfg, "val", n_test, seed=777, client=client)
+        dd_test = generate_split(dd_cfg, "test", n_test, seed=777, client=client)
     finally:
         cluster = client.cluster
         client.close()
@@ -102,75 +132,104 @@ def main(argv=None) -> int:
                 "gru_test_mae_rq_m": m["mae_rq_m"], "gru_test_mae_u": m["mae_u"], "gru_test_mae_ru": m["mae_ru"],
                 "test_mean_norm_rq_m": m["mean_norm_rq_m"], "test_mean_norm_u": m["mean_norm_u"], "test_mean_norm_ru": m["mean_norm_ru"]})
 
-    # ---- baselines at equal budget
-    budget = a.baseline_time or (20.0 if quick else 150.0)
-    base, nets = {}, {}
-    for kind in ("gru", "lstm", "rnn", "mlp"):
-        ck = train(tr, va, TrainConfig(kind=kind, hidden=64, epochs=10_000, time_limit_s=budget, tbptt=60, seed=0))
-        bk = LearnedTubeBackend(ck)
-        mm = bk.evaluate(test)
-        base[kind] = {"test_mae_rq_m": mm["mae_rq_m"], "test_mae_u": mm["mae_u"], "test_mae_ru": mm["mae_ru"],
-                      "epochs": ck.info["epochs_run"], "best_val_loss": ck.info["best_val_loss"], "train_time_s": ck.info["train_time_s"]}
-        nets[kind] = bk
-    e = {k: v["test_mae_rq_m"] for k, v in base.items()}
-    out["baselines"] = {"budget_s": budget, "train_n": n_tr, "val_n": n_va, "hidden": 64, **base}
-    out["ordering_ok"] = bool(e["gru"] <= e["lstm"] < e["rnn"] < e["mlp"])
-    out["ordering"] = sorted(e, key=e.get)
+    # ---- baselines at an equal budget: the same data, hidden size, epochs and schedule for every kind
+    nets = {}
+    if not a.skip_baselines:
+        epochs = a.baseline_epochs or (15 if quick else 12)
+        base = {}
+        for kind in ("gru", "lstm", "rnn", "mlp"):
+            ck = train(tr, va, TrainConfig(kind=kind, hidden=64, epochs=epochs, tbptt=60, seed=0))
+            bk = LearnedTubeBackend(ck)
+            mm = bk.evaluate(test)
+            base[kind] = {"test_mae_rq_m": mm["mae_rq_m"], "test_mae_u": mm["mae_u"], "test_mae_ru": mm["mae_ru"],
+                          "epochs": ck.info["epochs_run"], "best_epoch": ck.info["best_epoch"], "steps": ck.info["steps"],
+                          "best_val_loss": ck.info["best_val_loss"], "train_time_s": ck.info["train_time_s"],
+                          "lr": ck.info["lr"], "n_parameters": ck.info["n_parameters"]}
+            nets[kind] = bk
+        e = {k: v["test_mae_rq_m"] for k, v in base.items()}
+        out["baselines"] = {"budget": f"{epochs} epochs each (same data, batch 128, TBPTT 60, lr of §5.3.2, seed 0)",
+                            "train_n": n_tr, "val_n": n_va, "hidden": 64, **base}
+        out["ordering_ok"] = bool(e["gru"] <= e["lstm"] < e["rnn"] < e["mlp"])
+        out["ordering"] = sorted(e, key=e.get)
 
-    # ---- inference times (single trajectory; batched)
+    # ---- inference times (single trajectory; batched), Tables 5.3 / 5.7
     cl = quadrotor_lee()
     rep, num = (5, 20) if quick else (7, 50)
-    infer = {}
-    for n in (100, 200, 300):
-        traj = DesiredTrajectory(test.desired[0, :n].astype(np.float64), 0.05)
-        S0 = cl.initial_conditions(traj)
-        infer[f"exact_{n}"] = median_ms(lambda traj=traj, S0=S0: cl.tubes(traj, S0), rep, num)
-        infer[f"gru_shipped_{n}"] = median_ms(lambda traj=traj: be.predict(traj), rep, num)
-        for kind, bk in nets.items():
-            infer[f"{kind}_h64_{n}"] = median_ms(lambda bk=bk, traj=traj: bk.predict(traj), rep, num)
-        infer[f"dopri5_{n}"] = (solve_ivp_ms(cl, traj, 1 if quick else 3), 0.0)
+    models = {"gru_shipped": be, "gru_shipped_torch": LearnedTubeBackend.load(a.model, engine="torch")}
+    models.update({f"{k}_h64": v for k, v in nets.items()})
+    infer = inference_table("", cl, test.desired[0], models, rep, num, 1 if quick else 3)
     out["infer_ms"] = {k: {"median": v[0], "std": v[1]} for k, v in infer.items()}
     out["gru_100_cpu_ms"] = infer["gru_shipped_100"][0]
+    out["gru_100_torch_cpu_ms"] = infer["gru_shipped_torch_100"][0]
     out["exact_100_ms"] = infer["exact_100"][0]
+    out["dopri5_100_ms"] = infer["dopri5_100"][0]
     B = 512
     trajs = [DesiredTrajectory(test.desired[i % n_test, :100].astype(np.float64), 0.05) for i in range(B)]
     out["gru_100_batched_ms_per_traj"] = median_ms(lambda: be.predict_batch(trajs), 3, 1)[0] / B
+    out["gru_100_batched_torch_ms_per_traj"] = median_ms(lambda: models["gru_shipped_torch"].predict_batch(trajs), 3, 1)[0] / B
     out["exact_100_batched_ms_per_traj"] = median_ms(lambda: cl.tubes_batch(trajs), 3, 1)[0] / B
 
-    # ---- window: DeepSARRT beside SARRT
-    from flightsamp.planning.base import Problem, StopCondition
-    from flightsamp.planning.registry import planner_class
-    from flightsamp.worlds import load_mission
+    # ---- differential drive (Tables 5.6, 5.7): the shipped diff-drive model on fresh val / test (v_magn 1.0 / 1.1)
+    dd_path = a.dd_model or SHIPPED_DD_MODEL
+    if Path(dd_path).exists():
+        dd = LearnedTubeBackend.load(dd_path)
+        mv, mt = dd.evaluate(dd_val), dd.evaluate(dd_test)
+        out["dd_model"] = str(Path(dd_path).relative_to(ROOT) if Path(dd_path).is_relative_to(ROOT) else dd_path)
+        for split, mm in (("val", mv), ("test", mt)):
+            for k in ("mae_rq_m", "mae_u", "mae_ru", "mean_norm_rq_m", "mean_norm_u", "mean_norm_ru"):
+                out[f"dd_gru_{split}_{k}"] = mm[k]
+        dcl = diff_drive_dfl()
+        from flightsamp.layout import DIFF_DRIVE_DESIRED
 
-    seeds = list(range(a.seeds or (2 if quick else 5)))
-    max_it, cap = (20000, 60.0) if quick else (40000, 120.0)
-    with Problem.from_mission(load_mission(ROOT / "missions/window.toml")) as p:
-        planner_class("sarrt")(p).solve(np.random.default_rng(0), StopCondition(5, None))
-        for name in ("deep_sarrt", "sarrt"):
-            times, solved, extra, robust = [], 0, [], []
-            for s in seeds:
-                kw = {"model": a.model} if name == "deep_sarrt" else {}
-                r = planner_class(name)(p, **kw).solve(np.random.default_rng(s), StopCondition(max_it, cap))
-                if r.solved:
-                    solved += 1
-                    times.append(r.stats.wall_time_s)
-                    robust.append(bool(r.robust))
-                extra.append(r.stats.extra)
-            out[f"window_{name}_time_s"] = statistics.median(times) if times else None
-            out[f"window_{name}_times_s"] = times
-            out[f"window_{name}_solved"] = f"{solved}/{len(seeds)}"
-            if name == "deep_sarrt":
-                pred = sum(x.get("predictions", 0) for x in extra)
-                out["window_deep_sarrt_input_filter_share"] = sum(x.get("input_rejections", 0) for x in extra) / max(pred, 1)
-                out["window_deep_sarrt_exact_robust"] = robust
-    out["window_budget"] = {"max_iterations": max_it, "time_cap_s": cap, "seeds": len(seeds)}
+        dinf = inference_table("dd_", dcl, dd_val.desired[0], {"gru": dd}, rep, num, 1 if quick else 3, DIFF_DRIVE_DESIRED)
+        out["dd_infer_ms"] = {k: {"median": v[0], "std": v[1]} for k, v in dinf.items()}
+        out["dd_gru_100_cpu_ms"] = dinf["dd_gru_100"][0]
+        out["dd_exact_100_ms"] = dinf["dd_exact_100"][0]
+
+    # ---- window: DeepSARRT beside SARRT
+    if not a.skip_window:
+        from flightsamp.planning.base import Problem, StopCondition
+        from flightsamp.planning.registry import planner_class
+        from flightsamp.worlds import load_mission
+
+        seeds = list(range(a.seeds or (2 if quick else 5)))
+        max_it, cap = (20000, 60.0) if quick else (40000, 60.0)
+        with Problem.from_mission(load_mission(ROOT / "missions/window.toml")) as p:
+            planner_class("sarrt")(p).solve(np.random.default_rng(0), StopCondition(5, None))
+            for name in ("deep_sarrt", "sarrt"):
+                times, cpus, solved, extra, robust = [], [], 0, [], []
+                for s in seeds:
+                    kw = {"model": a.model} if name == "deep_sarrt" else {}
+                    c0 = time.process_time()
+                    r = planner_class(name)(p, **kw).solve(np.random.default_rng(s), StopCondition(max_it, cap))
+                    if r.solved:
+                        solved += 1
+                        times.append(r.stats.wall_time_s)
+                        cpus.append(time.process_time() - c0)
+                        robust.append(bool(r.robust))
+                    extra.append(r.stats.extra)
+                out[f"window_{name}_time_s"] = statistics.median(times) if times else None
+                out[f"window_{name}_cpu_s"] = statistics.median(cpus) if cpus else None
+                out[f"window_{name}_times_s"] = times
+                out[f"window_{name}_solved"] = f"{solved}/{len(seeds)}"
+                out[f"window_{name}_exact_robust"] = robust
+                if name == "deep_sarrt":
+                    pred = sum(x.get("predictions", 0) for x in extra)
+                    out["window_deep_sarrt_input_filter_share"] = sum(x.get("input_rejections", 0) for x in extra) / max(pred, 1)
+                    out["window_deep_sarrt_exact_path_checks"] = [x.get("exact_path_checks", 0) for x in extra]
+                    out["window_deep_sarrt_exact_path_rejections"] = [x.get("exact_path_rejections", 0) for x in extra]
+                    out["window_deep_sarrt_exact_pass_rate"] = (sum(robust) / len(robust)) if robust else None
+        out["window_budget"] = {"max_iterations": max_it, "time_cap_s": cap, "seeds": len(seeds)}
     out["wall_s"] = time.perf_counter() - t_start
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(out, indent=2))
-    for k in ("dataset_8000_s", "dataset_1000_s", "gru_test_mae_rq_m", "gru_100_cpu_ms", "exact_100_ms", "gru_100_batched_ms_per_traj",
-              "exact_100_batched_ms_per_traj", "ordering", "ordering_ok", "window_deep_sarrt_time_s", "window_sarrt_time_s"):
+    for k in ("dataset_8000_s", "dataset_8000_worker_cpu_s", "dataset_1000_s", "dataset_1000_worker_cpu_s", "gru_test_mae_rq_m",
+              "gru_100_cpu_ms", "gru_100_torch_cpu_ms", "exact_100_ms", "dopri5_100_ms", "gru_100_batched_ms_per_traj",
+              "gru_100_batched_torch_ms_per_traj", "exact_100_batched_ms_per_traj", "ordering", "ordering_ok", "dd_gru_test_mae_rq_m",
+              "dd_gru_100_cpu_ms", "dd_exact_100_ms", "window_deep_sarrt_time_s", "window_sarrt_time_s", "window_deep_sarrt_solved",
+              "window_sarrt_solved", "window_deep_sarrt_exact_pass_rate"):
         if k in out:
-            print(f"{k:34s} {out[k]}")
+            print(f"{k:36s} {out[k]}")
     return 0
 
 
