@@ -556,3 +556,20 @@ def uncertainty_with_ranges(parametric: UncertainParameters, fit: RangeFit, nomi
     at a start in hover.
     """
     return extend_uncertainty(parametric, nominal, fit.ranges, groups)
+
+
+def calibrated_tubes(fit: RangeFit, trajectory, parametric: UncertainParameters, nominal: QuadrotorParams, gains,
+                     groups: dict[str, tuple[str, ...]] = SHAPED_SOURCES, integrator: str = "rk3"):
+    """The engine's tubes of ``trajectory`` under the calibrated model: :func:`uncertainty_with_ranges`, the
+    reference delayed by the fit's latency, the fit's settled sources from the hover equilibrium.
+
+    Returns the :class:`~flightsamp.sensitivity.closed_loop.TubeResult` (its ``r_q[:, :3]`` are the radii the fit
+    was made with) and the closed loop.
+    """
+    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+
+    unc = uncertainty_with_ranges(parametric, fit, nominal, groups)
+    cl = quadrotor_lee(uncertainty=unc, nominal=nominal, gains=gains, integrator=integrator)
+    traj = delay_reference(trajectory, fit.reference_delay_s)
+    settled = tuple(n for n in fit.settled if n in unc.names)
+    return cl.tubes(traj, settled_conditions(cl, traj, settled)), cl

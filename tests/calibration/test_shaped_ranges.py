@@ -214,3 +214,19 @@ def test_reference_delay_is_found_on_flights_that_follow_their_reference_late():
     assert min(fit.coverage.values()) >= 0.95
     loo = leave_one_out_calibration(cands, 0.95)
     assert all(v["reference_delay_s"] == 0.03 for v in loo.values())
+
+
+def test_calibrated_model_gives_the_engine_the_fitted_tubes():
+    """Round trip: the model built from a fit (ranges, settled sources, delay) has, in the engine, exactly the radii
+    the fit was made with."""
+    from flightsamp.calibration.ranges import calibrated_tubes
+
+    flights = synthetic_settled_flights(2, 8)
+    sens_ = [flight_sensitivity(f, LeeGains(), QuadrotorParams(), parametric=SMALL_PARAMETRIC, groups=SOURCES, settled=SETTLED,
+                                reference_delay_s=0.05) for f in flights]
+    fit = fit_ranges(sens_, 0.95)
+    assert fit.reference_delay_s == 0.05
+    assert sum(v > 0 for v in fit.ranges.values()) >= 2
+    for f, s in zip(flights, sens_):
+        res, _ = calibrated_tubes(fit, f.desired, SMALL_PARAMETRIC, QuadrotorParams(), LeeGains(), groups=SOURCES)
+        np.testing.assert_allclose(res.r_q[:, :3], s.radii(fit.theta), rtol=1e-9, atol=1e-12)
