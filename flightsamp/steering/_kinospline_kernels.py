@@ -29,7 +29,7 @@ Families (candidates; the solver keeps the fastest one within all bounds)
   condition. A velocity change of a given Δv can have several peaks; S2 keeps the time-optimal one
   for its second part, so a profile whose second part is not time-optimal on its own (an a_max
   hold, then a dip below zero and back up) is only here. Scanned where the S2 scan jumps (its
-  velocity change switches peak there) or has no member.
+  velocity change switches peak there) or neither S2 nor S1 has a member.
 * ``S1`` — velocity change to (±V, 0), cruise at ±V, velocity change to (v1, a1).
 * ``F3`` — the nested structure of the thesis (Fig. 3.6): velocity change to (vc, 0), cruise for
   tc ≥ 0, velocity change; vc is scanned. Used as a fallback when S1 and S2 give nothing valid,
@@ -124,11 +124,18 @@ def _f_dv(p, a, at, s_max, j_max):
 
 @njit(cache=True)
 def _vsolve(v, a, vt, at, a_max, j_max, s_max):
-    """Peak acceleration p and plateau length of the time-optimal (v, a) → (vt, at) transfer.
+    """Peak acceleration p and plateau length of the time-optimal (v, a) → (vt, at) transfer."""
+    return _vsolve_from(v, a, vt, at, a_max, j_max, s_max, math.nan)
+
+
+@njit(cache=True)
+def _vsolve_from(v, a, vt, at, a_max, j_max, s_max, guess):
+    """:func:`_vsolve` with the Newton iteration started at ``guess`` where it lies inside the bracket.
 
     Up-down (p ≥ max(a, at)) when the velocity must grow more than a direct JP(a → at) gives,
-    down-up otherwise; on that branch the velocity change is monotone beyond its first crossing,
-    so a bracketed Newton iteration finds the unique root.
+    down-up otherwise; a bracketed Newton iteration (bisection where a step leaves the bracket)
+    finds the root. The scans call it with the peak of their previous trial (a warm start: a few
+    iterations instead of about six from the bracket end).
     """
     dv = vt - v
     t0 = _jp_len(at - a, s_max, j_max)
@@ -149,7 +156,7 @@ def _vsolve(v, a, vt, at, a_max, j_max, s_max):
         return lo, 0.0
     pl = lo
     ph = hi
-    p = hi
+    p = guess if (guess - lo) * (guess - hi) < 0.0 else hi
     tol = 1e-15 * (1.0 + abs(dv))
     for _ in range(80):
         f, df = _f_dv(p, a, at, s_max, j_max)
@@ -297,7 +304,7 @@ def _illinois_update(xl, gl, xh, gh, side, xm, gm):
 
 
 @njit(cache=True)
-def _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror):
+def _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror, guess):
     """Fill an S2 profile for scan parameter q ∈ [−2, 2]; returns x(T) − x0.
 
     q sets the first peak p1 = q·a_max (|q| ≤ 1) or p1 = ±a_max with a hold of (|q| − 1)·2v_max/a_max;
@@ -305,7 +312,8 @@ def _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror):
     q sets p2 and its hold, and the velocity change (v0, a0) → (v, p2) gives p1. The velocity change
     of a given Δv can have several peaks; each parametrisation keeps only the time-optimal one for
     its solved part, so a profile whose second (first) part is not a time-optimal velocity change
-    on its own is only in the other one.
+    on its own is only in the other one. ``guess``: a start for the solved peak (NaN: none).
+    Returns (x(T) − x0, the solved peak).
     """
     vmax, amax, jmax, smax = lim[0], lim[1], lim[2], lim[3]
     if abs(q) <= 1.0:
@@ -317,11 +325,13 @@ def _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror):
     if mirror:
         p2, t2 = pq, tq
         vq = v1 - 0.5 * _jp_len(a1 - p2, smax, jmax) * (p2 + a1) - p2 * t2
-        p1, t1 = _vsolve(v0, a0, vq, p2, amax, jmax, smax)
+        p1, t1 = _vsolve_from(v0, a0, vq, p2, amax, jmax, smax, guess)
+        ps = p1
     else:
         p1, t1 = pq, tq
         vp = v0 + 0.5 * _jp_len(p1 - a0, smax, jmax) * (a0 + p1) + p1 * t1
-        p2, t2 = _vsolve(vp, p1, v1, a1, amax, jmax, smax)
+        p2, t2 = _vsolve_from(vp, p1, v1, a1, amax, jmax, smax, guess)
+        ps = p2
     _emit_jp_hold(dur, snap, 0, a0, p1, t1, smax, jmax)
     _emit_jp_hold(dur, snap, 4, p1, p2, t2, smax, jmax)
     _emit_jp(dur, snap, 8, p2, a1, smax, jmax)
@@ -329,7 +339,7 @@ def _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror):
         dur[k] = 0.0
         snap[k] = 0.0
     x, _, _, _, _ = _run(0.0, v0, a0, dur, snap, 0, NPIECE)
-    return x
+    return x, ps
 
 
 @njit(cache=True)
@@ -345,9 +355,11 @@ def _s2_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best, mirror):
     q_prev = 0.0
     g_prev = 0.0
     jumps = 0
+    p_prev = math.nan
     for i in range(_N_SCAN_S2):
         q = -2.0 + 4.0 * i / (_N_SCAN_S2 - 1)
-        g = _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror) - dx
+        x, p_prev = _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror, p_prev)
+        g = x - dx
         root = False
         if g == 0.0:
             root = True
@@ -355,9 +367,11 @@ def _s2_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best, mirror):
             ql, gl, qh, gh = q_prev, g_prev, q, g
             side = 0
             gm = g
+            p_m = p_prev
             for _ in range(100):
                 qm = _illinois_point(ql, gl, qh, gh)
-                gm = _s2_build(qm, v0, a0, v1, a1, lim, dur, snap, mirror) - dx
+                x, p_m = _s2_build(qm, v0, a0, v1, a1, lim, dur, snap, mirror, p_m)
+                gm = x - dx
                 if abs(gm) <= xtol or abs(qh - ql) < 1e-16:
                     break
                 # a jump of x(T) across dx, not a root: the bracket has collapsed and the residual stays
@@ -629,9 +643,12 @@ def check_boundary(v0, a0, v1, a1, lim):
 def solve_opt(v0, a0, dx, v1, a1, lim, dur, snap):
     """Time-optimal profile of one axis (relative position dx); returns (T, status).
 
-    S2 (with its mirror where the S2 scan jumps) and S1 hold the optimum wherever a valid member
-    exists (a cruise below v_max is never faster than going faster, and F3 without cruise is S2 with
-    the middle pulse stopped at a = 0), so the nested family F3 is only scanned when none has one.
+    S2 and S1, with the mirrored S2 where the S2 scan jumps or neither has a member, hold the
+    optimum wherever a valid member exists (a cruise below v_max is never faster than going faster,
+    and F3 without cruise is S2 with the middle pulse stopped at a = 0), so the nested family F3 is
+    only scanned when none has one. On 2,700 random axes the mirror, scanned always, would be faster
+    on 11 more (by 0.01–0.6 %, once 5 % with a binding jerk bound): the price of scanning it only
+    where needed (it doubles the cost of a solve).
     """
     st = check_boundary(v0, a0, v1, a1, lim)
     if st != OK:
@@ -642,9 +659,9 @@ def solve_opt(v0, a0, dx, v1, a1, lim, dur, snap):
         return 0.0, OK
     t_best = 1e300
     t_best, jumps = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, False)
+    t_best = _s1_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best)
     if jumps > 0 or t_best >= 1e299:
         t_best, _ = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, True)
-    t_best = _s1_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best)
     if t_best >= 1e299:
         t_best = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, -1.0)
     if t_best >= 1e299:
