@@ -123,7 +123,7 @@ def in_plane_radius(r_pos, normal) -> float:
     return float(max(lateral, r_pos[2]))
 
 
-def ring(time_limit, rollouts, piece_time_s, seed=0):
+def ring(time_limit, rollouts, piece_time_s, seed=0, patience=50):
     """Ring catching (§6.3.2): robust pieces by SARRT* (first solution), A-Optim by SAShortcut on trajectory and
     gains, then the SIL Monte Carlo of both plans with parameters uniform in the δp box and ring masses uniform
     in their ranges."""
@@ -150,7 +150,7 @@ def ring(time_limit, rollouts, piece_time_s, seed=0):
         ap = accuracy_problem(p, m)
         c0 = time.process_time()
         res = SAShortcutGains(optimize_gains=True).minimize(ap, lp.candidate, np.random.default_rng(seed),
-                                                            OptimizeStop(max_iterations=None, time_limit_s=time_limit))
+                                                            OptimizeStop(max_iterations=None, time_limit_s=time_limit, patience=patience))
         out["ring_optimize_cpu_s"] = time.process_time() - c0
         out["ring_optimizer"] = {"message": res.message, "iterations": int(res.nit), "accepted": int(res.naccepted)}
         evs = {"unoptimized": ap.evaluate([lp.candidate])[0], "optimized": res.evaluation}
@@ -264,6 +264,7 @@ def main(argv=None):
     ap.add_argument("--ring-time-limit", type=float, default=120.0)
     ap.add_argument("--ring-piece-time", type=float, default=300.0)
     ap.add_argument("--ring-only", action="store_true", help="only the ring-catching part (with --ring implied)")
+    ap.add_argument("--ring-patience", type=int, default=50, help="A-Optim stops after this many iterations without a 1 %% gain")
     ap.add_argument("--rollouts", type=int, default=200)
     a = ap.parse_args(argv)
     worlds = ("free_space", "corridor") if a.quick else ("free_space", "window_obstacle", "corridor")
@@ -277,7 +278,7 @@ def main(argv=None):
     if (a.ring or a.ring_only) and not a.quick:
         if a.rollouts < 100:
             ap.error("--rollouts must be at least 100")
-        report.update(ring(a.ring_time_limit, a.rollouts, a.ring_piece_time))
+        report.update(ring(a.ring_time_limit, a.rollouts, a.ring_piece_time, patience=a.ring_patience))
     report["wall_s"] = time.perf_counter() - t0
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(report, indent=2, default=float))
