@@ -862,16 +862,7 @@ def knots(x0, v0, a0, dur, snap):
     """Start times and states (x, v, a, j) of every piece; (NPIECE+1,) and (NPIECE+1, 4)."""
     tk = np.zeros(NPIECE + 1)
     st = np.zeros((NPIECE + 1, 4))
-    x, v, a, j = x0, v0, a0, 0.0
-    st[0, 0], st[0, 1], st[0, 2], st[0, 3] = x, v, a, j
-    t = 0.0
-    for k in range(NPIECE):
-        d = dur[k]
-        if d > 0.0:
-            x, v, a, j = _prop(x, v, a, j, snap[k], d)
-        t += d
-        tk[k + 1] = t
-        st[k + 1, 0], st[k + 1, 1], st[k + 1, 2], st[k + 1, 3] = x, v, a, j
+    _knots_into(x0, v0, a0, dur, snap, tk, st)
     return tk, st
 
 
