@@ -116,3 +116,16 @@ def test_perch_tip_sensitivity_matches_finite_differences():
         r_tip = body_point_radii(res.q_n[ks], res.Pi[ks][:, 0:3], res.Pi[ks][:, 6:10], delta, tip_b)
         np.testing.assert_allclose(r_tip, np.sqrt(((S * delta) ** 2).sum(-1)), rtol=1e-12)
         assert np.linalg.norm(r_tip[-1]) > np.linalg.norm(res.r_pos[ks[-1]])
+
+
+def test_ring_missions_optimise_the_perch_tip_in_the_ring_planes():
+    from flightsamp.optimize.aoptim import default_cost
+    from flightsamp.optimize.base import DEFAULT_INTERESTS, AccuracyCost
+
+    m = load_mission("missions/ring_catching.toml")
+    c = default_cost(m)
+    assert c.interest == ("tip",) and np.allclose(c.tip_body_m, m.robot.perch.tip_body_m)
+    assert [tuple(n) for _, n in c.tip_targets] == [tuple(r.normal) for r in m.rings]
+    assert default_cost(load_mission("missions/free_space.toml")).interest == DEFAULT_INTERESTS
+    with pytest.raises(ValueError, match="tip_body_m"):
+        AccuracyCost(interest=("tip",))
