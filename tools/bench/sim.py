@@ -9,6 +9,8 @@ Keys (every number measured in this run):
   ``--quick``: 100 rollouts, key ``rollouts_100x15s_wall_s``. No hold at the end (``hold_s`` 0): the figure of
   eight ends moving, so ``figure_eight_success_rate`` counts goal misses (≈ 10 cm); it is not a validation.
 - ``rollouts_sim_only_wall_s``: the simulator kernel alone for the same rollouts.
+- ``*_cpu_s``: the process CPU time of the same runs (every numba thread; in-process executor), which the
+  machine's other load does not inflate: on 2 cores the wall time is at best about half of it.
 - ``window_rollouts_wall_s``: the window plan (4 s + 1 s hold) with pybullet collision checks.
 - ``single_rollout_realtime_factor``: simulated seconds per wall second, one rollout (median of 5).
 - ``rotorpy_realtime_factor``: rotorpy 3.0 ``Multirotor`` + ``SE3Control`` flying a 15 s circle at the
@@ -83,7 +85,9 @@ def _diff_drive(n: int) -> dict:
     pb = diff_drive_problem()
     out["diff_drive_plan_duration_s"] = len(pb.desired) * pb.desired.dt_s
     run_monte_carlo(pb, 8, seed=0)  # compile / load the kernels, build the pybullet world
+    c0 = time.process_time()
     rep = run_monte_carlo(pb, n, seed=0)
+    out[f"diff_drive_rollouts_{n}_cpu_s"] = time.process_time() - c0
     out[f"diff_drive_rollouts_{n}_wall_s"] = rep["wall_s"]
     out["diff_drive_success_rate"] = rep["success_rate"]
     out["diff_drive_tube_coverage"] = rep["tube_coverage"]
@@ -121,7 +125,9 @@ def main(argv=None) -> int:
     cfg = MonteCarloConfig(sim=SimConfig(hold_s=0.0))
     out["plan_duration_s"] = len(pb.desired) * pb.desired.dt_s
     run_monte_carlo(pb, 8, seed=0, config=cfg)  # compile / load the kernels
+    c0 = time.process_time()
     rep = run_monte_carlo(pb, n, seed=0, config=cfg)
+    out[f"rollouts_{n}x15s_cpu_s"] = time.process_time() - c0
     out[f"rollouts_{n}x15s_wall_s"] = rep["wall_s"]
     out["figure_eight_success_rate"] = rep["success_rate"]
     out["figure_eight_tube_coverage"] = rep["tube_coverage"]
