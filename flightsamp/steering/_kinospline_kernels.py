@@ -870,18 +870,7 @@ def knots(x0, v0, a0, dur, snap):
 def evaluate(tk, st, snap, t_end, ts, out):
     """(x, v, a, j, s) at the times ts (clamped to [0, t_end]) into out (len(ts), 5)."""
     for m in range(ts.shape[0]):
-        t = min(max(ts[m], 0.0), t_end)
-        kk = -1
-        for k in range(NPIECE):
-            if tk[k + 1] > tk[k] and t <= tk[k + 1]:
-                kk = k
-                break
-        if kk < 0:
-            x, v, a, j = _prop(st[NPIECE, 0], st[NPIECE, 1], st[NPIECE, 2], st[NPIECE, 3], 0.0, t - tk[NPIECE])
-            s = 0.0
-        else:
-            s = snap[kk]
-            x, v, a, j = _prop(st[kk, 0], st[kk, 1], st[kk, 2], st[kk, 3], s, t - tk[kk])
+        x, v, a, j, s = _eval1(tk, st, snap, min(max(ts[m], 0.0), t_end))
         out[m, 0] = x
         out[m, 1] = v
         out[m, 2] = a
