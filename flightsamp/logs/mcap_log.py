@@ -271,8 +271,45 @@ def _batch_writer_class():
             cb.num_messages, cb.message_start_time, cb.message_end_time = n, lo, hi
             st.message_count, st.message_start_time, st.message_end_time = total, slo, shi
 
+    _use_zstd_level(BatchWriter, ZSTD_LEVEL)
     _BATCH_WRITER = BatchWriter
     return BatchWriter
+
+
+#: zstd level of our chunks: mcap compresses at zstd's default 3, 2.6x slower than level 1 on our messages for chunks
+#: only 3 % smaller (measured on the bridge's channel mix: 10.1 vs 4.0 ms per 2.2 MB chunk)
+ZSTD_LEVEL = 1
+
+
+class _ZstdAtLevel:
+    """``zstandard.compress`` at a fixed level, one compressor per thread (a ZstdCompressor is not thread-safe)."""
+
+    def __init__(self, zstandard, level: int):
+        self._z, self._level, self._local = zstandard, level, threading.local()
+
+    def compress(self, data) -> bytes:
+        c = getattr(self._local, "c", None)
+        if c is None:
+            c = self._local.c = self._z.ZstdCompressor(level=self._level)
+        return c.compress(data)
+
+    def __getattr__(self, name):
+        return getattr(self._z, name)
+
+
+def _use_zstd_level(cls, level: int) -> None:
+    """Have ``cls`` (a subclass of mcap's Writer) finalise chunks with mcap's own code, its ``zstandard`` global bound to
+    :class:`_ZstdAtLevel`: the same function object's code with other globals, nothing changed in mcap's module."""
+    import types
+
+    import mcap.writer as mw
+
+    fin = getattr(mw.Writer, "_Writer__finalize_chunk", None)
+    if fin is None or getattr(mw, "zstandard", None) is None:
+        return
+    g = dict(fin.__globals__)
+    g["zstandard"] = _ZstdAtLevel(mw.zstandard, level)
+    cls._Writer__finalize_chunk = types.FunctionType(fin.__code__, g, fin.__name__, fin.__defaults__, fin.__closure__)
 
 
 # ------------------------------------------------------------------------------------------- writing
