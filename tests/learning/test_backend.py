@@ -68,7 +68,7 @@ def test_batched_equals_single(shipped, fresh_test):
     batch = shipped.predict_batch(trajs)
     for t, b in zip(trajs, batch):
         s = shipped.predict(t)
-        np.testing.assert_allclose(b.r_q, s.r_q, rtol=1e-5, atol=1e-8)
+        np.testing.assert_allclose(b.r_q, s.r_q, rtol=1e-5, atol=1e-7)  # float32: BLAS batch vs matrix-vector single
         np.testing.assert_allclose(b.final, s.final, atol=1e-6)
 
 

@@ -64,22 +64,37 @@ class _ZeroRadii(LearnedTubes):
         return EdgeTubes(np.zeros_like(t.r_pos), np.zeros_like(t.r_u), t.u, t.final)
 
 
-def test_exact_verification_prunes_paths_whose_exact_tubes_fail():
-    # with zero predicted radii the tree reaches the goal through the window on paths whose exact tubes collide: the
-    # exact check must refuse them and prune the first failing edge, so no non-robust plan is ever returned
+def test_exact_verification_prunes_the_first_failing_edge():
+    # a chain of edges straight from the start to the goal of the window mission: it hits the window frame on its
+    # second edge (sample 35 of 86); the exact check of the path must fail there and prune that edge's subtree only
+    from flightsamp.planning.base import PhaseTimer, PlanStats
+
+    with Problem.from_mission(load_mission("missions/window.toml")) as p:
+        pl = DeepSARRT(p)
+        pl.stats, pl.timer = PlanStats(), PhaseTimer()
+        node = pl.init_tree()
+        while not node.is_goal:
+            seg = p.steer(node.state, p.goal, truncate=True, terminal=True)
+            node = pl.add_node(node, p.goal.copy() if seg.terminal else seg.end_state, seg, 1.0, None, None, None, seg.terminal)
+        nodes = path_to(node)
+        assert pl.exact_verify(nodes[1])  # the first edge alone is robust
+        assert not pl.exact_verify(node)
+        ex = pl.stats.extra
+        assert ex["exact_path_checks"] == 2 and ex["exact_path_rejections"] == 1
+        assert [n.alive for n in nodes] == [True, True] + [False] * (len(nodes) - 2) and ex["pruned_nodes"] == len(nodes) - 2
+        assert nodes[2] not in nodes[1].children and nodes[1].id in nodes[2].collide
+        assert pl.best_goal() is None and pl.on_goal(nodes[1]) is not None  # the dead goal is gone; on_goal verifies
+
+
+def test_underpredicting_model_never_yields_a_non_robust_plan():
+    # zero predicted radii: the learned checks see the nominal alone; whatever the tree finds, the returned plan's
+    # exact tubes pass (the exact check refuses the others)
     with Problem.from_mission(load_mission("missions/window.toml")) as p:
         pl = DeepSARRT(p)
         pl.tube_backend = _ZeroRadii(p, inflate=False)
-        r = pl.solve(np.random.default_rng(7), StopCondition(4000, 60.0))
-        ex = r.stats.extra
-        assert ex["exact_path_rejections"] >= 1 and ex["pruned_nodes"] >= ex["exact_path_rejections"]
+        r = pl.solve(np.random.default_rng(7), StopCondition(2000, 60.0))
         assert not r.solved or r.robust
-        dead = [n for n in pl.nodes if not n.alive]
-        assert len(dead) == ex["pruned_nodes"]
-        assert all(n not in n.parent.children for n in dead if n.parent is not None and n.parent.alive)  # cut off
-        g = pl.best_goal()
-        if g is not None:  # an alive goal node is reachable only through alive nodes
-            assert all(n.alive for n in path_to(g))
+        assert r.stats.extra["pruned_nodes"] >= r.stats.extra["exact_path_rejections"]
 
 
 def test_learned_tubes_are_inflated_by_the_stored_margins(free_space):

@@ -1,22 +1,30 @@
-"""Benchmark of the learned tubes (issue 6; thesis Tables 5.2, 5.3, 6.1), JSON out. Every number is measured in this run.
+"""Benchmark of the learned tubes (issue 6; thesis Tables 5.2, 5.3, 5.6, 5.7, 6.1), JSON out. Every number is measured in this run.
 
-    python tools/bench/learning.py --json OUT.json [--quick] [--model MODEL.pt] [--baseline-time S]
+    python tools/bench/learning.py --json OUT.json [--quick] [--model MODEL.pt] [--dd-model MODEL.pt]
+                                   [--baseline-epochs N] [--seeds N] [--skip-baselines] [--skip-window]
 
-Keys:
-- ``dataset_8000_s``: generation + annotation of 8000 training trajectories (§5.2.3) on a Dask LocalCluster of one
-  worker per core (cluster start excluded; ``--quick``: 1000, key ``dataset_1000_s``).
+Times are process CPU time (every timed path runs on one thread; the development machine is shared, so wall clock
+mostly measures the other users), medians of repeated rounds. Keys:
+- ``dataset_8000_s``: wall time of the generation + annotation of 8000 training trajectories (§5.2.3) on a Dask
+  LocalCluster of one worker per core (cluster start excluded), and ``dataset_8000_worker_cpu_s``, the CPU time the
+  workers spent (``--quick``: 1000).
 - ``gru_test_mae_rq_m`` / ``_u`` / ``_ru``: eq. 5.2 of the model (default: the shipped one) on a fresh test set of
   1000 trajectories (d_l = 2 s; ``--quick``: 200), seed 777 (not the card's).
-- ``baselines``: GRU, LSTM, RNN and MLP trained here with the same budget (``--baseline-time`` s each, same data,
-  hidden 64) and their test MAEs; ``ordering_ok``: GRU ≤ LSTM < RNN < MLP in test MAE_{r_q} (Table 5.2).
-- ``infer_ms``: single-trajectory inference time of the shipped GRU and of the trained baselines for 100, 200 and
-  300 states, beside the exact engine (``exact_*``, Euler, tubes from S₀) and scipy ``solve_ivp`` RK45 (dopri5, the
-  same augmented ODE); ``gru_100_cpu_ms``, ``exact_100_ms``; ``gru_100_batched_ms_per_traj`` (B = 512) beside
-  ``exact_100_batched_ms_per_traj``. The exact engine is usually *faster* than the GRU here (it is compiled
-  straight-line code; the thesis's ODEs were JiTCODE at 26 ms).
-- ``window_deep_sarrt_time_s`` and ``window_sarrt_time_s``: median planning time on missions/window.toml over the
-  seeds (same iteration budget and cap), with ``*_solved``, the DeepSARRT input-filter share and the exact robust
-  flag of the DeepSARRT plans.
+- ``baselines``: GRU, LSTM, RNN and MLP trained here with an equal budget — the same data (2000 / 500 trajectories;
+  quick 256 / 64), hidden 64, batch 128, TBPTT 60, the lr of §5.3.2 and the same number of epochs
+  (``--baseline-epochs``, default 12; quick 15), best-validation weights — and their test MAEs; ``ordering_ok``:
+  GRU ≤ LSTM < RNN < MLP in test MAE_{r_q} (Table 5.2).
+- ``infer_ms``: single-trajectory inference CPU time of the shipped GRU (NumPy/numba engine, the default, and
+  ``_torch``) and of the trained baselines for 100, 200 and 300 states, beside the exact engine (``exact_*``, Euler,
+  tubes from S₀) and scipy ``solve_ivp`` RK45 (dopri5, the same augmented ODE); ``gru_100_cpu_ms``,
+  ``exact_100_ms``; ``gru_100_batched_ms_per_traj`` (B = 512) beside the torch engine and
+  ``exact_100_batched_ms_per_traj``.
+- ``dd_*``: the shipped diff-drive GRU on fresh val (v_magn 1.0) and test (1.1) sets, and its inference times beside
+  the exact engine and dopri5 (Tables 5.6, 5.7).
+- ``window_deep_sarrt_time_s`` / ``_cpu_s`` and ``window_sarrt_time_s`` / ``_cpu_s``: median planning time on
+  missions/window.toml over the seeds (same iteration budget and cap), with ``*_solved``, the DeepSARRT input-filter
+  share, its exact path checks and rejections, and ``window_deep_sarrt_exact_pass_rate`` (the exact robust flag of
+  the returned plans).
 """
 
 from __future__ import annotations
