@@ -22,9 +22,10 @@ mostly measures the other users), medians of repeated rounds. Keys:
 - ``dd_*``: the shipped diff-drive GRU on fresh val (v_magn 1.0) and test (1.1) sets, and its inference times beside
   the exact engine and dopri5 (Tables 5.6, 5.7).
 - ``window_deep_sarrt_time_s`` / ``_cpu_s`` and ``window_sarrt_time_s`` / ``_cpu_s``: median planning time on
-  missions/window.toml over the seeds (same iteration budget and cap), with ``*_solved``, the DeepSARRT input-filter
-  share, its exact path checks and rejections, and ``window_deep_sarrt_exact_pass_rate`` (the exact robust flag of
-  the returned plans).
+  missions/window.toml over the seeds (same iteration budget and cap; DeepSARRT gets the loaded model), with
+  ``*_solved``, the DeepSARRT input-filter share, its exact path checks and rejections, and ``*_exact_pass_rate``
+  (share of the returned plans whose exact tubes pass); ``window_deep_sarrt_alg62_*`` is DeepSARRT with the thesis's
+  checks only (no inflation, no exact verification), for the pass rate without our safeguards.
 """
 
 from __future__ import annotations
@@ -85,6 +86,47 @@ def inference_table(prefix: str, cl, desired, models: dict, rep: int, num: int, 
     return infer
 
 
+def window(out: dict, a, model) -> None:
+    """DeepSARRT beside SARRT on missions/window.toml: the same seeds, iteration budget and cap (keys in the docstring).
+
+    DeepSARRT gets the loaded model (``model``), so its times exclude loading the checkpoint (≈ 0.1 s)."""
+    from flightsamp.planning.base import Problem, StopCondition
+    from flightsamp.planning.registry import planner_class
+    from flightsamp.worlds import load_mission
+
+    seeds = list(range(a.seeds or (2 if a.quick else 5)))
+    max_it, cap = (20000, 60.0) if a.quick else (40000, 60.0)
+    with Problem.from_mission(load_mission(ROOT / "missions/window.toml")) as p:
+        planner_class("sarrt")(p).solve(np.random.default_rng(0), StopCondition(5, None))
+        runs = (("deep_sarrt", "deep_sarrt", {"model": model}),
+                ("deep_sarrt_alg62", "deep_sarrt", {"model": model, "inflate": False, "verify": False}),  # the thesis's checks only
+                ("sarrt", "sarrt", {}))
+        for name, planner, kw in runs:
+            times, cpus, solved, extra, robust = [], [], 0, [], []
+            for s in seeds:
+                c0 = time.process_time()
+                r = planner_class(planner)(p, **kw).solve(np.random.default_rng(s), StopCondition(max_it, cap))
+                if r.solved:
+                    solved += 1
+                    times.append(r.stats.wall_time_s)
+                    cpus.append(time.process_time() - c0)
+                    robust.append(bool(r.robust))
+                extra.append(r.stats.extra)
+            out[f"window_{name}_time_s"] = statistics.median(times) if times else None
+            out[f"window_{name}_cpu_s"] = statistics.median(cpus) if cpus else None
+            out[f"window_{name}_times_s"] = times
+            out[f"window_{name}_solved"] = f"{solved}/{len(seeds)}"
+            out[f"window_{name}_cpu_s_per_seed"] = cpus
+            out[f"window_{name}_exact_robust"] = robust
+            out[f"window_{name}_exact_pass_rate"] = (sum(robust) / len(robust)) if robust else None
+            if name == "deep_sarrt":
+                pred = sum(x.get("predictions", 0) for x in extra)
+                out["window_deep_sarrt_input_filter_share"] = sum(x.get("input_rejections", 0) for x in extra) / max(pred, 1)
+                out["window_deep_sarrt_exact_path_checks"] = [x.get("exact_path_checks", 0) for x in extra]
+                out["window_deep_sarrt_exact_path_rejections"] = [x.get("exact_path_rejections", 0) for x in extra]
+    out["window_budget"] = {"max_iterations": max_it, "time_cap_s": cap, "seeds": len(seeds)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True)
@@ -95,6 +137,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=None, help="window plans per planner (default 5; quick 2)")
     ap.add_argument("--skip-baselines", action="store_true")
     ap.add_argument("--skip-window", action="store_true")
+    ap.add_argument("--window-only", action="store_true", help="only the window planning comparison")
     a = ap.parse_args(argv)
     import torch
 
@@ -105,6 +148,14 @@ def main(argv=None) -> int:
     from flightsamp.trajectory import DesiredTrajectory
 
     quick = a.quick
+    if a.window_only:
+        out = {"quick": quick, "machine_cores": os.cpu_count(), "timing": "process CPU time (*_cpu_s) and wall time (*_time_s)"}
+        window(out, a, LearnedTubeBackend.load(a.model))
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(out, indent=2))
+        for k, v in out.items():
+            print(f"{k:36s} {v}")
+        return 0
     out: dict = {"quick": quick, "machine_cores": os.cpu_count(), "torch_threads": 1,
                  "timing": "process CPU time (single-threaded paths), median of rounds"}
     t_start = time.perf_counter()
@@ -196,38 +247,7 @@ def main(argv=None) -> int:
 
     # ---- window: DeepSARRT beside SARRT
     if not a.skip_window:
-        from flightsamp.planning.base import Problem, StopCondition
-        from flightsamp.planning.registry import planner_class
-        from flightsamp.worlds import load_mission
-
-        seeds = list(range(a.seeds or (2 if quick else 5)))
-        max_it, cap = (20000, 60.0) if quick else (40000, 60.0)
-        with Problem.from_mission(load_mission(ROOT / "missions/window.toml")) as p:
-            planner_class("sarrt")(p).solve(np.random.default_rng(0), StopCondition(5, None))
-            for name in ("deep_sarrt", "sarrt"):
-                times, cpus, solved, extra, robust = [], [], 0, [], []
-                for s in seeds:
-                    kw = {"model": a.model} if name == "deep_sarrt" else {}
-                    c0 = time.process_time()
-                    r = planner_class(name)(p, **kw).solve(np.random.default_rng(s), StopCondition(max_it, cap))
-                    if r.solved:
-                        solved += 1
-                        times.append(r.stats.wall_time_s)
-                        cpus.append(time.process_time() - c0)
-                        robust.append(bool(r.robust))
-                    extra.append(r.stats.extra)
-                out[f"window_{name}_time_s"] = statistics.median(times) if times else None
-                out[f"window_{name}_cpu_s"] = statistics.median(cpus) if cpus else None
-                out[f"window_{name}_times_s"] = times
-                out[f"window_{name}_solved"] = f"{solved}/{len(seeds)}"
-                out[f"window_{name}_exact_robust"] = robust
-                if name == "deep_sarrt":
-                    pred = sum(x.get("predictions", 0) for x in extra)
-                    out["window_deep_sarrt_input_filter_share"] = sum(x.get("input_rejections", 0) for x in extra) / max(pred, 1)
-                    out["window_deep_sarrt_exact_path_checks"] = [x.get("exact_path_checks", 0) for x in extra]
-                    out["window_deep_sarrt_exact_path_rejections"] = [x.get("exact_path_rejections", 0) for x in extra]
-                    out["window_deep_sarrt_exact_pass_rate"] = (sum(robust) / len(robust)) if robust else None
-        out["window_budget"] = {"max_iterations": max_it, "time_cap_s": cap, "seeds": len(seeds)}
+        window(out, a, be)
     out["wall_s"] = time.perf_counter() - t_start
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(out, indent=2))
@@ -235,7 +255,7 @@ def main(argv=None) -> int:
               "gru_100_cpu_ms", "gru_100_torch_cpu_ms", "exact_100_ms", "dopri5_100_ms", "gru_100_batched_ms_per_traj",
               "gru_100_batched_torch_ms_per_traj", "exact_100_batched_ms_per_traj", "ordering", "ordering_ok", "dd_gru_test_mae_rq_m",
               "dd_gru_100_cpu_ms", "dd_exact_100_ms", "window_deep_sarrt_time_s", "window_sarrt_time_s", "window_deep_sarrt_solved",
-              "window_sarrt_solved", "window_deep_sarrt_exact_pass_rate"):
+              "window_sarrt_solved", "window_deep_sarrt_exact_pass_rate", "window_deep_sarrt_alg62_exact_pass_rate"):
         if k in out:
             print(f"{k:36s} {out[k]}")
     return 0
