@@ -527,38 +527,137 @@ def _open(path):
     return f
 
 
+class RawMessage:
+    """A message record as read: ``channel_id``, ``sequence``, ``log_time``, ``publish_time`` (ns), ``data`` (bytes)."""
+
+    __slots__ = ("channel_id", "sequence", "log_time", "publish_time", "data")
+
+    def __init__(self, channel_id: int, sequence: int, log_time: int, publish_time: int, data: bytes):
+        self.channel_id, self.sequence, self.log_time, self.publish_time, self.data = channel_id, sequence, log_time, publish_time, data
+
+
+#: MCAP opcodes read here (the others — indexes, statistics, summary offsets, attachments — are skipped).
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_METADATA = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x0C
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+_CHUNK_HEAD = struct.Struct("<QQQII")
+
+
+class _Truncated(Exception):
+    pass
+
+
 def _records(path, contents: LogContents) -> Iterator:
-    """Records of a (possibly unfinished) MCAP file in file order; stops quietly at a truncation."""
-    from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    """Records of a (possibly unfinished) MCAP file in file order; stops quietly at a truncation.
+
+    A sequential reader of the MCAP record framing (opcode, length, body): message records (top level or inside
+    chunks) are unpacked with one ``struct.unpack_from`` each and yielded as :class:`RawMessage`; schemas, channels,
+    metadata and the header are parsed with mcap's record classes. mcap's ``StreamReader`` builds every record through
+    its field-by-field stream (and parses the message indexes it then drops): 3-4x slower on long flights. A record
+    cut short, or a chunk that does not decompress, ends the reading with ``contents.error``; everything before it is
+    yielded.
+    """
+    import mmap
+    from io import BytesIO
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Channel, Header, Metadata, Schema
 
     f = _open(path)
-    contents.file_size = Path(path).stat().st_size
-    try:
-        reader = StreamReader(f, record_size_limit=max(contents.file_size, 1 << 20))
-        it = reader.records
-        while True:
-            try:
-                rec = next(it)
-            except StopIteration:
-                break
-            except Exception as e:  # truncated or corrupt tail: EndOfFile, struct/zstd errors, oversized record
-                contents.error = f"{type(e).__name__}: {e}".strip(": ")
-                break
-            if isinstance(rec, Message):
-                yield rec
-            elif isinstance(rec, Schema):
+    contents.file_size = size = Path(path).stat().st_size
+    if size <= 8:
+        f.close()
+        return
+    buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    decompressors: dict = {}
+
+    def parse(cls, body):
+        return cls.read(ReadDataStream(BytesIO(body)))
+
+    def inner(data, n):
+        """Schema, channel and message records of a chunk's records (bytes); messages yielded."""
+        p = 0
+        while p < n:
+            if p + 9 > n:
+                raise _Truncated("chunk record cut short")
+            op, length = head(data, p)
+            b, e = p + 9, p + 9 + length
+            if e > n:
+                raise _Truncated("chunk record cut short")
+            if op == _OP_MESSAGE:
+                cid, seq, lt, pt = msg_head(data, b)
+                yield RawMessage(cid, seq, lt, pt, bytes(data[b + 22:e]))
+            elif op == _OP_SCHEMA:
+                rec = parse(Schema, data[b:e])
                 contents.schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
+            elif op == _OP_CHANNEL:
+                rec = parse(Channel, data[b:e])
                 contents.channels[rec.id] = rec
-            elif isinstance(rec, Metadata):
+            p = e
+
+    def decompress(kind: str, data, usize: int) -> bytes:
+        if kind == "":
+            return bytes(data)
+        if kind == "zstd":
+            d = decompressors.get(kind)
+            if d is None:
+                import zstandard
+
+                d = decompressors[kind] = zstandard.ZstdDecompressor()
+            return d.decompress(data, max_output_size=usize)
+        if kind == "lz4":
+            import lz4.frame
+
+            return lz4.frame.decompress(data)
+        raise _Truncated(f"unsupported chunk compression {kind!r}")
+
+    try:
+        pos = 8
+        while pos < size:
+            if pos + 9 > size:
+                raise _Truncated(f"record header cut short at byte {pos}")
+            op, length = head(buf, pos)
+            b, e = pos + 9, pos + 9 + length
+            if e > size:
+                raise _Truncated(f"record at byte {pos} cut short ({size - b} of {length} bytes)")
+            if op == _OP_CHUNK:
+                _, _, usize, _, clen = _CHUNK_HEAD.unpack_from(buf, b)
+                q = b + _CHUNK_HEAD.size
+                kind = bytes(buf[q:q + clen]).decode()
+                q += clen
+                (rlen,) = struct.unpack_from("<Q", buf, q)
+                q += 8
+                if q + rlen > e:
+                    raise _Truncated(f"chunk at byte {pos} inconsistent")
+                data = decompress(kind, buf[q:q + rlen], usize)
+                yield from inner(data, len(data))
+            elif op == _OP_MESSAGE:
+                cid, seq, lt, pt = msg_head(buf, b)
+                yield RawMessage(cid, seq, lt, pt, bytes(buf[b + 22:e]))
+            elif op == _OP_SCHEMA:
+                rec = parse(Schema, buf[b:e])
+                contents.schemas[rec.id] = rec
+            elif op == _OP_CHANNEL:
+                rec = parse(Channel, buf[b:e])
+                contents.channels[rec.id] = rec
+            elif op == _OP_METADATA:
+                rec = parse(Metadata, buf[b:e])
                 contents.metadata[rec.name] = dict(rec.metadata)
-            elif isinstance(rec, Header):
-                contents.header_library = rec.library
-            elif isinstance(rec, Footer):
+            elif op == _OP_HEADER:
+                contents.header_library = parse(Header, buf[b:e]).library
+            elif op == _OP_FOOTER:
                 contents.complete = True
-            contents.bytes_read = f.tell()
+            pos = e
+            contents.bytes_read = pos
+            if contents.complete:
+                break
+    except _Truncated as err:
+        contents.error = str(err)
+    except Exception as err:  # a corrupt tail: zstd/struct/decode errors
+        contents.error = f"{type(err).__name__}: {err}".strip(": ")
     finally:
+        buf.close()
         f.close()
 
 
