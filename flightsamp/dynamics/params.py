@@ -29,6 +29,12 @@ QUADROTOR_DISTURBANCE_NAMES = ("f_ext_x", "f_ext_y", "f_ext_z", "tau_ext_x", "ta
 #: Initial-state offsets of the quadrotor: position (m, world), velocity (m/s, world), attitude (rad, small
 #: rotations about the body FLU axes) and angular rate (rad/s, body). Their nominal value is 0.
 QUADROTOR_INITIAL_OFFSET_NAMES = ("x0", "y0", "z0", "vx0", "vy0", "vz0", "roll0", "pitch0", "yaw0", "wx0", "wy0", "wz0")
+#: Products of inertia of a rigid body about O_B, kg m², body FLU: the off-diagonal **tensor entries**
+#: J_xy = −∫ x y dm, J_xz = −∫ x z dm, J_yz = −∫ y z dm (so a point mass m_r at r adds −m_r r_x r_y to J_xy).
+#: The planning parameters (:class:`QuadrotorParams`, the thesis's model) have a diagonal J: zero products.
+#: The simulated body (:mod:`sim.rigid_body`: a ring caught at the perch tip) carries them; the
+#: dynamics (:func:`flightsamp.dynamics.quadrotor.dynamics`) reads them from any params-like object that has them.
+INERTIA_PRODUCT_NAMES = ("J_xy", "J_xz", "J_yz")
 #: Every uncertainty source of the quadrotor.
 QUADROTOR_UNCERTAIN_SOURCES = QUADROTOR_UNCERTAIN_NAMES + QUADROTOR_DISTURBANCE_NAMES + QUADROTOR_INITIAL_OFFSET_NAMES
 #: Every differential-drive parameter that may be declared uncertain (§3.2.1.1).
@@ -38,6 +44,19 @@ DIFF_DRIVE_INITIAL_OFFSET_NAMES = ("x0", "y0", "theta0")
 DIFF_DRIVE_UNCERTAIN_SOURCES = DIFF_DRIVE_UNCERTAIN_NAMES + DIFF_DRIVE_INITIAL_OFFSET_NAMES
 #: Names that are initial-state offsets (not model parameters), for either system.
 INITIAL_OFFSET_NAMES = frozenset(QUADROTOR_INITIAL_OFFSET_NAMES + DIFF_DRIVE_INITIAL_OFFSET_NAMES)
+
+
+def check_inertia(J_x: float, J_y: float, J_z: float, J_xy: float = 0.0, J_xz: float = 0.0, J_yz: float = 0.0) -> None:
+    """Raise a one-line ValueError unless the inertia tensor about O_B (kg m², body FLU; products as tensor
+    entries, :data:`INERTIA_PRODUCT_NAMES`) is finite and positive definite (Sylvester: its leading principal
+    minors are positive)."""
+    v = (J_x, J_y, J_z, J_xy, J_xz, J_yz)
+    if not all(np.isfinite(x) for x in v):
+        raise ValueError(f"inertia tensor must be finite, got J_x, J_y, J_z, J_xy, J_xz, J_yz = {v}")
+    m2 = J_x * J_y - J_xy * J_xy
+    det = J_x * (J_y * J_z - J_yz * J_yz) - J_xy * (J_xy * J_z - J_yz * J_xz) + J_xz * (J_xy * J_yz - J_y * J_xz)
+    if not (J_x > 0 and m2 > 0 and det > 0):
+        raise ValueError(f"inertia tensor about O_B must be positive definite, got J_x, J_y, J_z, J_xy, J_xz, J_yz = {v} kg m2")
 
 
 class _Vectorisable:

@@ -13,7 +13,7 @@ Conventions
 
 Newton–Euler about O_B
 ----------------------
-With c = x_c the CoM offset (body), J the inertia about O_B, α = Rᵀ v̇ and η = ω̇, the body-frame
+With c = x_c the CoM offset (body), J the inertia tensor about O_B, α = Rᵀ v̇ and η = ω̇, the body-frame
 balance of linear and angular momentum about O_B is (eq. 3.16 and the spatial inertia S)::
 
     m α − m [c]× η = f e₃ − m g Rᵀ e₃ − m ω×(ω×c)          (f_tot)
@@ -24,6 +24,13 @@ J_c = J + m [c]×² the inertia about the CoM (parallel-axis theorem), then α =
 and v̇ = R α (eq. 3.17). The thesis's code writes the weight moment and the fictitious terms with
 mixed frames and signs; this module follows the equations above, and ``tests/dynamics`` checks it
 against the same rigid body written about its CoM.
+
+J is the full symmetric tensor [[J_x, J_xy, J_xz], [J_xy, J_y, J_yz], [J_xz, J_yz, J_z]], products as tensor
+entries (J_xy = −∫ x y dm, :data:`~flightsamp.dynamics.params.INERTIA_PRODUCT_NAMES`). The planning parameters
+(:class:`~flightsamp.dynamics.params.QuadrotorParams`, the thesis's model) have no products: J is diagonal. The
+simulated body (:mod:`sim.rigid_body`, a ring caught at the perch tip) has them. Products that are plain
+numeric zeros (or absent) are left out of the arithmetic, so a diagonal body costs nothing for them and
+gives bit-identical results to the diagonal formulas; traced products (symbols) are always kept.
 
 Every kernel here is written over plain scalars and a math namespace ``M`` (``math`` for floats, the
 tracer of :mod:`flightsamp.sensitivity.autodiff` for code generation), so the same readable model is
@@ -36,7 +43,7 @@ import math
 
 import numpy as np
 
-from flightsamp.dynamics.params import QuadrotorParams
+from flightsamp.dynamics.params import INERTIA_PRODUCT_NAMES, QuadrotorParams
 from flightsamp.layout import QUADROTOR_STATE
 
 # ----------------------------------------------------------------------------- small vector algebra
@@ -138,19 +145,56 @@ def allocation_matrix(l: float, k_f: float, k_tau: float) -> np.ndarray:
     return np.array([[c[0], *c[1]] for c in cols]).T
 
 
-def com_inertia_inverse(p):
-    """J_c⁻¹ with J_c = J + m [c]×² the inertia about the CoM (parallel-axis theorem), J diagonal about O_B."""
+def _plain_zero(v) -> bool:
+    return isinstance(v, (int, float)) and v == 0.0
+
+
+_J_XY, _J_XZ, _J_YZ = INERTIA_PRODUCT_NAMES
+#: "not computed yet" for the ``prods`` argument of the inertia helpers.
+_UNKNOWN = object()
+
+
+def inertia_products(p):
+    """(J_xy, J_xz, J_yz) of ``p`` (kg m², tensor entries about O_B, body FLU), or None when J is diagonal:
+    ``p`` has no products (:class:`QuadrotorParams`) or they are plain numeric zeros."""
+    xy, xz, yz = getattr(p, _J_XY, 0.0), getattr(p, _J_XZ, 0.0), getattr(p, _J_YZ, 0.0)
+    if _plain_zero(xy) and _plain_zero(xz) and _plain_zero(yz):
+        return None
+    return (xy, xz, yz)
+
+
+def inertia_times(p, w, prods=_UNKNOWN):
+    """J w, J the inertia tensor of ``p`` about O_B; ``prods``: :func:`inertia_products` of ``p`` if already known."""
+    if prods is _UNKNOWN:
+        prods = inertia_products(p)
+    if prods is None:
+        return (p.J_x * w[0], p.J_y * w[1], p.J_z * w[2])
+    J_xy, J_xz, J_yz = prods
+    return (
+        p.J_x * w[0] + J_xy * w[1] + J_xz * w[2],
+        J_xy * w[0] + p.J_y * w[1] + J_yz * w[2],
+        J_xz * w[0] + J_yz * w[1] + p.J_z * w[2],
+    )
+
+
+def com_inertia_inverse(p, prods=_UNKNOWN):
+    """J_c⁻¹ with J_c = J + m [c]×² the inertia about the CoM (parallel-axis theorem), J the tensor of ``p``
+    about O_B; ``prods``: :func:`inertia_products` of ``p`` if already known."""
+    if prods is _UNKNOWN:
+        prods = inertia_products(p)
     cx, cy, cz = p.x_cx, p.x_cy, p.x_cz
     m = p.m
     # [c]×² = c cᵀ − ‖c‖² I
-    return inverse_sym3(
-        p.J_x - m * (cy * cy + cz * cz),
-        p.J_y - m * (cx * cx + cz * cz),
-        p.J_z - m * (cx * cx + cy * cy),
-        m * cx * cy,
-        m * cx * cz,
-        m * cy * cz,
-    )
+    a11 = p.J_x - m * (cy * cy + cz * cz)
+    a22 = p.J_y - m * (cx * cx + cz * cz)
+    a33 = p.J_z - m * (cx * cx + cy * cy)
+    if prods is None:
+        a12, a13, a23 = m * cx * cy, m * cx * cz, m * cy * cz
+    else:
+        a12 = prods[0] + m * cx * cy
+        a13 = prods[1] + m * cx * cz
+        a23 = prods[2] + m * cy * cz
+    return inverse_sym3(a11, a22, a33, a12, a13, a23)
 
 
 def dynamics(q, u, p, M=math, disturbances: bool = True):
@@ -160,7 +204,8 @@ def dynamics(q, u, p, M=math, disturbances: bool = True):
     ----------
     q : sequence of 13 scalars, layout QUADROTOR_STATE.
     u : sequence of 4 scalars, squared rotor speeds (rad/s)².
-    p : QuadrotorParams-like (attributes m, x_cx, …, g, f_ext_*, tau_ext_*, c_drag), true parameters.
+    p : QuadrotorParams-like (attributes m, x_cx, …, g, f_ext_*, tau_ext_*, c_drag), true parameters;
+        optionally J_xy, J_xz, J_yz (products of inertia about O_B, tensor entries; absent: diagonal J).
     M : math namespace (unused here; kept for a uniform kernel signature).
     disturbances : include the external force f_ext − c_drag v (world, applied at the CoM) and torque
         tau_ext (body). False drops the terms (the thesis's model; the compiled kernels use it when
@@ -177,21 +222,22 @@ def dynamics(q, u, p, M=math, disturbances: bool = True):
     f, tau = allocation(u, p.l, p.k_f, p.k_tau)
     c = (p.x_cx, p.x_cy, p.x_cz)
     m = p.m
+    g = p.g
+    prods = inertia_products(p)
     g_body = (R[2][0], R[2][1], R[2][2])  # Rᵀ e₃: world up in body axes
     wwc = cross(omega, cross(omega, c))
-    f_tot = (-m * p.g * g_body[0] - m * wwc[0], -m * p.g * g_body[1] - m * wwc[1], f - m * p.g * g_body[2] - m * wwc[2])
-    weight_moment = cross(c, g_body)
-    Jw = (p.J_x * omega[0], p.J_y * omega[1], p.J_z * omega[2])
-    gyro = cross(omega, Jw)
-    tau_tot = tuple(tau[i] - m * p.g * weight_moment[i] - gyro[i] for i in range(3))
+    f_tot = (-m * g * g_body[0] - m * wwc[0], -m * g * g_body[1] - m * wwc[1], f - m * g * g_body[2] - m * wwc[2])
+    wm = cross(c, g_body)  # moment arm of the weight
+    gyro = cross(omega, inertia_times(p, omega, prods))
+    tau_tot = (tau[0] - m * g * wm[0] - gyro[0], tau[1] - m * g * wm[1] - gyro[1], tau[2] - m * g * wm[2] - gyro[2])
     if disturbances:
-        f_ext_world = (p.f_ext_x - p.c_drag * pos_v[0], p.f_ext_y - p.c_drag * pos_v[1], p.f_ext_z - p.c_drag * pos_v[2])
+        c_drag = p.c_drag
+        f_ext_world = (p.f_ext_x - c_drag * pos_v[0], p.f_ext_y - c_drag * pos_v[1], p.f_ext_z - c_drag * pos_v[2])
         f_ext = matTvec(R, f_ext_world)  # in body axes, applied at the CoM
-        f_ext_moment = cross(c, f_ext)
-        f_tot = tuple(f_tot[i] + f_ext[i] for i in range(3))
-        tau_ext = (p.tau_ext_x, p.tau_ext_y, p.tau_ext_z)
-        tau_tot = tuple(tau_tot[i] + tau_ext[i] + f_ext_moment[i] for i in range(3))
-    Jc_inv = com_inertia_inverse(p)
+        fm = cross(c, f_ext)  # its moment about O_B
+        f_tot = (f_tot[0] + f_ext[0], f_tot[1] + f_ext[1], f_tot[2] + f_ext[2])
+        tau_tot = (tau_tot[0] + p.tau_ext_x + fm[0], tau_tot[1] + p.tau_ext_y + fm[1], tau_tot[2] + p.tau_ext_z + fm[2])
+    Jc_inv = com_inertia_inverse(p, prods)
     cf = cross(c, f_tot)
     eta = matvec(Jc_inv, (tau_tot[0] - cf[0], tau_tot[1] - cf[1], tau_tot[2] - cf[2]))
     ce = cross(c, eta)

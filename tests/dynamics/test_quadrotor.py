@@ -1,6 +1,9 @@
 """The quadrotor model against physics: allocation, hover equilibrium, and the same rigid body written
 about its centre of mass (an independent Newton–Euler formulation)."""
 
+from dataclasses import asdict
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -44,7 +47,8 @@ def _com_rhs(p, u_of_t):
     """Newton–Euler about the CoM: state [p_C (world), v_C (world), quat, ω]; J_C by the parallel-axis
     theorem; each rotor force applied at its position relative to the CoM."""
     c = np.array([p.x_cx, p.x_cy, p.x_cz])
-    J_O = np.diag([p.J_x, p.J_y, p.J_z])
+    J_xy, J_xz, J_yz = (getattr(p, n, 0.0) for n in ("J_xy", "J_xz", "J_yz"))  # tensor entries (−∫xy dm)
+    J_O = np.array([[p.J_x, J_xy, J_xz], [J_xy, p.J_y, J_yz], [J_xz, J_yz, p.J_z]])
     J_C = J_O - p.m * (c @ c * np.eye(3) - np.outer(c, c))
     J_C_inv = np.linalg.inv(J_C)
     rotors = [np.array([p.l * dx, p.l * dy, 0.0]) for dx, dy in quad.ROTOR_DIRECTIONS]
@@ -65,13 +69,15 @@ def _com_rhs(p, u_of_t):
     return rhs
 
 
-@pytest.mark.parametrize("disturbed", [False, True])
-def test_geometric_centre_model_equals_centre_of_mass_model(disturbed):
+@pytest.mark.parametrize("disturbed, products", [(False, False), (True, False), (False, True), (True, True)])
+def test_geometric_centre_model_equals_centre_of_mass_model(disturbed, products):
     p = QuadrotorParams(x_cx=0.03, x_cy=-0.02, x_cz=0.015, m=1.2, J_x=0.016, J_y=0.014, J_z=0.008)
     if disturbed:  # wind-like force, a torque and linear drag
         p = p.with_values(
             ("f_ext_x", "f_ext_y", "f_ext_z", "tau_ext_x", "tau_ext_y", "tau_ext_z", "c_drag"), (0.8, -0.5, 0.3, 0.01, -0.02, 0.005, 0.4)
         )
+    if products:  # a full inertia tensor about O_B (a 60 g ring at (0.3, 0.05, -0.1) m adds about these)
+        p = SimpleNamespace(**asdict(p), J_xy=-9e-4, J_xz=1.8e-3, J_yz=3e-4)
     hover_u = p.m * p.g / (4 * p.k_f)
 
     def u_of_t(t):  # asymmetric open-loop inputs: the vehicle rolls, pitches and yaws
@@ -93,6 +99,10 @@ def test_geometric_centre_model_equals_centre_of_mass_model(disturbed):
         np.testing.assert_allclose(qO[6:13], xC[6:13], atol=1e-8)
     # and the motion is not trivial: it moved and rotated noticeably
     assert np.linalg.norm(sol_O.sol(1.5)[0:3] - q0[0:3]) > 0.5
+    if products:  # the products matter: the diagonal body ends elsewhere
+        p_diag = QuadrotorParams(**{k: v for k, v in vars(p).items() if k not in ("J_xy", "J_xz", "J_yz")})
+        sol_d = solve_ivp(lambda t, q: quad.dynamics_np(q, u_of_t(t), p_diag), (0, 1.5), q0, rtol=1e-11, atol=1e-12)
+        assert np.linalg.norm(sol_d.y[10:13, -1] - sol_O.sol(1.5)[10:13]) > 1e-2
 
 
 def test_rotation_matrix_is_scale_invariant_and_orthonormal():
