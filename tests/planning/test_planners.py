@@ -124,6 +124,7 @@ def test_plan_file_round_trip_and_byte_identical(tmp_path, capsys):
     assert "phase_times_s" in json.loads((tmp_path / "s.json").read_text())
     plan = load_plan(tmp_path / "a.json")
     assert plan.planner == "sarrt" and plan.seed == 2 and plan.mission_name == "free_space" and plan.robust
+    assert (plan.integrator, plan.substeps) == ("rk4", 1)  # the accurate tubes by default
     n = len(plan.desired)
     assert plan.q_n.shape == (n, 13) and plan.u_n.shape == (n, 4) and plan.r_q.shape == (n, 13) and plan.r_u.shape == (n, 4)
     # segments reproduce the samples exactly, and the tubes recomputed from the file equal the stored ones
@@ -151,3 +152,35 @@ def test_cli_exit_codes(tmp_path, capsys):
     assert main(["plan", FREE, "--planner", "nope"]) == 2
     assert main(["plan", str(tmp_path / "missing.toml")]) == 2
     assert main(["plan", FREE, "--planner", "rrt", "--option", "bogus=1"]) == 2
+
+
+def test_integrator_is_selectable_and_recorded(tmp_path):
+    args = ["plan", FREE, "--planner", "sarrt", "--seed", "2", "--max-iterations", "400", "-q", "--integrator", "euler"]
+    assert main(args + ["-o", str(tmp_path / "e.json")]) == 0
+    plan = load_plan(tmp_path / "e.json")
+    assert plan.integrator == "euler"
+    res = plan.closed_loop().tubes(plan.desired)  # the recorded scheme reproduces the stored tubes
+    np.testing.assert_allclose(res.r_q, plan.r_q, rtol=1e-12, atol=1e-15)
+
+
+def test_deep_planners_default_to_their_models_integrator():
+    from importlib import resources
+
+    from flightsamp.planning.registry import default_integrator
+
+    card = json.loads(resources.files("flightsamp.learning").joinpath("models/gru_quadrotor_ch6.card.json").read_text())
+    trained = card["valid_for"]["closed_loop"]["integrator"]
+    assert default_integrator("deep_sarrt") == default_integrator("deep_sarrt_star") == trained
+    assert default_integrator("sarrt") == "rk4"
+
+
+@pytest.mark.parametrize("name", ["rrt_star", "sarrt_star"])
+def test_optimal_planners_stop_on_cost_convergence(problem, name):
+    """5 % convergence (§4.1.5): two consecutive improving solutions within 5 %, or none for the patience window."""
+    stop = StopCondition(max_iterations=20000, time_limit_s=None, cost_convergence=0.05)
+    r = planner_class(name)(problem).solve(np.random.default_rng(0), stop)
+    st = r.stats
+    assert r.solved and st.iterations < stop.max_iterations
+    h = [c for _, _, c in st.cost_history]
+    patience = max(500, st.first_solution_iteration)
+    assert (len(h) >= 2 and h[-2] - h[-1] < 0.05 * h[-2]) or st.iterations - st.cost_history[-1][0] >= patience

@@ -17,8 +17,8 @@ through 5 % goal samples) on the same seeds.
 
 Decoupled sub-optimality (§4.2, Table 4.4): the sensitivity cost (eq. 4.2) of the decoupled approach (LazySARRT*
 with 5 % convergence, then SAShortcut with 1 %) on the window, mean over the seeds, against the best-known robust cost:
-the minimum over SASST* run with 4x the iteration budget and 2x the time, and SAShortcut continued 10x longer (0.1 %,
-patience 1000) on each decoupled result. The thesis divides by SASST*'s cost, which took it 2–7 hours to converge; at
+the minimum over SASST* run with 2x the iteration budget of the optimal planners (two seeds), and SAShortcut continued
+5x longer (3000 iterations, 0.1 %, patience 1000) on each decoupled result. The thesis divides by SASST*'s cost, which took it 2–7 hours to converge; at
 this reduced scale SASST* does not converge (its cost is reported as ``decoupled_suboptimality_vs_sasst_star``, negative
 when the decoupled result is better).
 """
@@ -84,6 +84,13 @@ def run(problem, name, seeds, max_iterations, time_limit, rollouts, conv=0.05, *
     }
 
 
+def _partial(path, out, window) -> None:
+    """Write what is measured so far (a long run cut short still leaves its numbers)."""
+    d = {**out, "partial": True, "window": {k: {kk: vv for kk, vv in v.items() if kk != "results"} for k, v in window.items()}}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(d, indent=2))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True)
@@ -94,7 +101,7 @@ def main(argv=None) -> int:
     ap.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="rk4")
     a = ap.parse_args(argv)
     quick = a.quick
-    plans = a.plans or (3 if quick else 8)
+    plans = a.plans or (3 if quick else 6)
     it_basic = a.max_iterations or (12000 if quick else 40000)
     it_star = 3000 if quick else 10000
     tl = 20.0 if quick else 120.0
@@ -110,19 +117,20 @@ def main(argv=None) -> int:
         basic = {n: run(p, n, seeds, it_basic, tl, a.rollouts) for n in names}
         star = {n: run(p, n, seeds, it_star, tl, a.rollouts) for n in ("rrt_star", "sarrt_star", "lazy_sarrt_star")}
         # the thesis's OMPL-like trees (no goal connection: the goal only through 5 % goal samples)
-        plain = {f"{n}_no_goal_connection": run(p, n, seeds, it_basic, tl, a.rollouts, goal_connection=False)
+        plain = {f"{n}_no_goal_connection": run(p, n, seeds, it_basic, tl / 2, a.rollouts, goal_connection=False)
                  for n in ("rrt", "sarrt")}
+        _partial(a.json, out, {**basic, **star, **plain})
         # decoupled (§4.2) on the window: LazySARRT* 5 % then SAShortcut 1 %, sensitivity cost of the result
         dec = run(p, "decoupled", seeds, it_star, tl, 0, shortcut_iterations=600)
         # best-known robust sensitivity cost: SASST* with a larger budget, and SAShortcut run 10x longer on each
         # decoupled result (its own convergence at 0.1 %, patience 1000)
-        ref = run(p, "sasst_star", seeds[: 2 if quick else 3], 4 * it_star, 2 * tl, 0, conv=None)
+        ref = run(p, "sasst_star", seeds[:2], 2 * it_star, tl, 0, conv=None)
         long_costs = []
         from flightsamp.planning.shortcut import SAShortcut
 
         for s, r in zip(seeds, dec["results"]):
             sc = SAShortcut(p, patience=1000)
-            _, c, _ = sc.optimize(list(r.segments), np.random.default_rng(5000 + s), StopCondition(6000, 10 * tl, 0.001))
+            _, c, _ = sc.optimize(list(r.segments), np.random.default_rng(5000 + s), StopCondition(3000, tl, 0.001))
             long_costs.append(float(c))  # eq. 4.2 of the whole path, as path_costs
     out["window"] = {**basic, **star, **plain, "decoupled": dec, "sasst_star": ref}
     w = out["window"]
