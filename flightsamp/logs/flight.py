@@ -195,8 +195,12 @@ def write_flight(flight: Flight, path, *, source: str = "", metadata: dict | Non
 
 # ---------------------------------------------------------------------------------------- reading
 def _arr(rows: list, name: str) -> np.ndarray:
-    return np.array([np.nan if v is None else v for v in rows], dtype=float) if rows and not isinstance(rows[0], list) else \
-        np.array([[np.nan if x is None else x for x in r] for r in rows], dtype=float)
+    """Rows of a JSON field as floats; ``null`` → NaN (numpy converts None to NaN for a float dtype)."""
+    try:
+        return np.array(rows, dtype=float)
+    except (TypeError, ValueError):   # ragged rows or odd values: element by element
+        return np.array([np.nan if v is None else v for v in rows], dtype=float) if rows and not isinstance(rows[0], list) else \
+            np.array([[np.nan if x is None else x for x in r] for r in rows], dtype=float)
 
 
 def read_flight(path, name: str | None = None) -> Flight:
