@@ -25,7 +25,8 @@ mostly measures the other users), medians of repeated rounds. Keys:
   missions/window.toml over the seeds (same iteration budget and cap; DeepSARRT gets the loaded model), with
   ``*_solved``, the DeepSARRT input-filter share, its exact path checks and rejections, and ``*_exact_pass_rate``
   (share of the returned plans whose exact tubes pass); ``window_deep_sarrt_alg62_*`` is DeepSARRT with the thesis's
-  checks only (no inflation, no exact verification), for the pass rate without our safeguards.
+  checks only (no inflation, no exact verification), for the pass rate without our safeguards; ``*_ompl``: the
+  same planners without goal connection (the thesis's OMPL trees, ``--seeds-ompl`` seeds).
 """
 
 from __future__ import annotations
@@ -98,12 +99,19 @@ def window(out: dict, a, model) -> None:
     max_it, cap = (20000, 60.0) if a.quick else (40000, 60.0)
     with Problem.from_mission(load_mission(ROOT / "missions/window.toml")) as p:
         planner_class("sarrt")(p).solve(np.random.default_rng(0), StopCondition(5, None))
-        runs = (("deep_sarrt", "deep_sarrt", {"model": model}),
-                ("deep_sarrt_alg62", "deep_sarrt", {"model": model, "inflate": False, "verify": False}),  # the thesis's checks only
-                ("sarrt", "sarrt", {}))
-        for name, planner, kw in runs:
+        runs = [("deep_sarrt", "deep_sarrt", {"model": model}, seeds),
+                ("deep_sarrt_alg62", "deep_sarrt", {"model": model, "inflate": False, "verify": False}, seeds),  # the thesis's checks only
+                ("sarrt", "sarrt", {}, seeds)]
+        n_og = a.seeds_ompl if a.seeds_ompl is not None else (0 if a.quick else 5)
+        og = list(range(n_og))
+        if og:  # the same without goal connection: the thesis's OMPL trees (where the unverified plan failed before)
+            runs += [("deep_sarrt_ompl", "deep_sarrt", {"model": model, "goal_connection": False}, og),
+                     ("deep_sarrt_alg62_ompl", "deep_sarrt", {"model": model, "inflate": False, "verify": False,
+                                                              "goal_connection": False}, og),
+                     ("sarrt_ompl", "sarrt", {"goal_connection": False}, og)]
+        for name, planner, kw, seeds_run in runs:
             times, cpus, solved, extra, robust = [], [], 0, [], []
-            for s in seeds:
+            for s in seeds_run:
                 c0 = time.process_time()
                 r = planner_class(planner)(p, **kw).solve(np.random.default_rng(s), StopCondition(max_it, cap))
                 if r.solved:
@@ -115,16 +123,16 @@ def window(out: dict, a, model) -> None:
             out[f"window_{name}_time_s"] = statistics.median(times) if times else None
             out[f"window_{name}_cpu_s"] = statistics.median(cpus) if cpus else None
             out[f"window_{name}_times_s"] = times
-            out[f"window_{name}_solved"] = f"{solved}/{len(seeds)}"
+            out[f"window_{name}_solved"] = f"{solved}/{len(seeds_run)}"
             out[f"window_{name}_cpu_s_per_seed"] = cpus
             out[f"window_{name}_exact_robust"] = robust
             out[f"window_{name}_exact_pass_rate"] = (sum(robust) / len(robust)) if robust else None
-            if name == "deep_sarrt":
+            if name.startswith("deep_sarrt"):
                 pred = sum(x.get("predictions", 0) for x in extra)
-                out["window_deep_sarrt_input_filter_share"] = sum(x.get("input_rejections", 0) for x in extra) / max(pred, 1)
-                out["window_deep_sarrt_exact_path_checks"] = [x.get("exact_path_checks", 0) for x in extra]
-                out["window_deep_sarrt_exact_path_rejections"] = [x.get("exact_path_rejections", 0) for x in extra]
-    out["window_budget"] = {"max_iterations": max_it, "time_cap_s": cap, "seeds": len(seeds)}
+                out[f"window_{name}_input_filter_share"] = sum(x.get("input_rejections", 0) for x in extra) / max(pred, 1)
+                out[f"window_{name}_exact_path_checks"] = [x.get("exact_path_checks", 0) for x in extra]
+                out[f"window_{name}_exact_path_rejections"] = [x.get("exact_path_rejections", 0) for x in extra]
+    out["window_budget"] = {"max_iterations": max_it, "time_cap_s": cap, "seeds": len(seeds), "seeds_ompl": n_og}
 
 
 def main(argv=None) -> int:
@@ -138,6 +146,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-baselines", action="store_true")
     ap.add_argument("--skip-window", action="store_true")
     ap.add_argument("--window-only", action="store_true", help="only the window planning comparison")
+    ap.add_argument("--seeds-ompl", type=int, default=None, help="window plans without goal connection (default 5; quick 0)")
     a = ap.parse_args(argv)
     import torch
 
