@@ -270,18 +270,28 @@ def main(argv=None):
     worlds = ("free_space", "corridor") if a.quick else ("free_space", "window_obstacle", "corridor")
     runs = a.runs or (2 if a.quick else 10)
     tl = a.time_limit or (4.0 if a.quick else 30.0)
+    ring_on = (a.ring or a.ring_only) and not a.quick
+    if ring_on and a.rollouts < 100:
+        ap.error("--rollouts must be at least 100")
+    import flightsamp.optimize.aoptim  # noqa: F401  (every module imported now: one version of the code per run)
+    import sim.monte_carlo  # noqa: F401
+
     t0 = time.perf_counter()
     report = {"quick": a.quick, "runs": runs, "time_limit_s": tl}
+    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+
+    def save():  # after every part, so a late failure keeps the earlier numbers
+        report["wall_s"] = time.perf_counter() - t0
+        Path(a.json).write_text(json.dumps(report, indent=2, default=float))
+
+    if ring_on:
+        report.update(ring(a.ring_time_limit, a.rollouts, a.ring_piece_time, patience=a.ring_patience))
+        save()
     if not a.ring_only:
         report.update(compare(worlds, runs, tl))
+        save()
         report["gains_study"] = gains_study(tl)
-    if (a.ring or a.ring_only) and not a.quick:
-        if a.rollouts < 100:
-            ap.error("--rollouts must be at least 100")
-        report.update(ring(a.ring_time_limit, a.rollouts, a.ring_piece_time, patience=a.ring_patience))
-    report["wall_s"] = time.perf_counter() - t0
-    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.json).write_text(json.dumps(report, indent=2, default=float))
+    save()
     if a.plot:
         plot(report, a.plot)
     print(f"wrote {a.json} in {report['wall_s']:.1f} s")
