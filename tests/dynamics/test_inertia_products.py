@@ -92,7 +92,7 @@ def test_torque_free_body_with_products_keeps_its_angular_momentum_and_energy():
 
 def test_compiled_sim_plant_is_the_python_model():
     # sim.rigid_body traced into numba (no fast-math): with zero products it is the planning model bit for bit;
-    # with the products of a caught ring it is the Python full-tensor evaluation.
+    # with the products of a caught ring it is the Python full-tensor evaluation, also bit for bit.
     from sim import kernels, rigid_body
 
     plant = kernels.build().plant
@@ -108,4 +108,4 @@ def test_compiled_sim_plant_is_the_python_model():
             plant(b0, q, u, xdot)
             np.testing.assert_array_equal(xdot, quad.dynamics_np(q, u, p))
             plant(b1, q, u, xdot)
-            np.testing.assert_allclose(xdot, rigid_body.dynamics(tuple(q), tuple(u), b1), rtol=1e-13, atol=1e-13)
+            np.testing.assert_array_equal(xdot, rigid_body.dynamics(tuple(q), tuple(u), b1))
