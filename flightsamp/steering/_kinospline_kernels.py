@@ -850,7 +850,11 @@ def steer_axes(start, goal, lim, dur, snap, t_axis):
                 fitted[i] = t_sync
             else:
                 fitted[i] = -1.0
-                bump = max(bump, t_next if t_next > t_sync else t_sync * (1.0 + 1e-3 * 2.0**it))
+                # the next duration known to work, but no more than a growing step (≤ 26 %) above T: a
+                # duration between may work with F3 (an axis that must loop back to a moving start state
+                # has t_opt = 0 and a snap-scaled duration far above the shortest loop)
+                step = t_sync * (1.0 + 1e-3 * 2.0 ** min(it, 8))
+                bump = max(bump, min(t_next, step) if t_next > t_sync else step)
         if bump < 0.0:
             return t_sync, OK, -1
         t_sync = bump

@@ -288,6 +288,22 @@ def test_faster_axes_are_stretched_exactly():
     assert np.allclose(k.evaluate(k.duration)[:, :3], goal, atol=1e-9)
 
 
+def test_axis_looping_back_to_its_moving_start_state():
+    """An axis whose goal is its start state while moving: optimal duration 0, but lasting T > 0 needs a loop
+    (ahead, back and through again), which no duration below some T_min allows. The common duration stays
+    that of a short loop (was 425 s: the search stepped to the snap-scaled duration far above it)."""
+    start = np.zeros((4, 3))
+    start[:, 1] = [1.0, 0.2, 0.0, 0.1]
+    goal = start.copy()
+    goal[0, 0] = 0.5
+    k = ks.steer(start, goal)
+    assert k.optimal_durations[1] == 0.0 and k.optimal_durations[3] == 0.0
+    assert k.duration < 6.0
+    for i, p in enumerate(k.axes):
+        assert abs(p.duration - k.duration) <= 1e-12 * (1 + k.duration)
+        check_profile(p, start[i], goal[i], ks.DEFAULT_LIMITS[i])
+
+
 def test_sample_layout_and_exact_evaluation():
     rng = np.random.default_rng(9)
     start, goal, lims = random_multi(rng)
