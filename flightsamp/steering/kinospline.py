@@ -337,15 +337,8 @@ class Kinospline(LocalTrajectory):
             lim = self.limits
             if lim is None:
                 raise ValueError("truncated(zero_jerk=True) needs the kinospline's limits (steer() sets them)")
-            n, m = self._durs.shape
-            durs = np.empty((n, m))
-            snaps = np.empty((n, m))
-            tks = np.empty((n, m + 1))
-            sts = np.empty((n, m + 1, 4))
-            mode = np.empty(n, np.int64)
-            _k.truncate_zero_jerk(self._tks, self._sts, self._snaps, self._durs, lim, self._sts[:, 0, 0].copy(), t_end, durs, snaps, tks, sts, mode)
-            d["_durs"], d["_snaps"], d["_tks"], d["_sts"] = durs, snaps, tks, sts
-            d["_ends"] = tks[:, -1].copy()
+            durs, snaps, tks, sts, mode, ends = _k.truncated_zero_jerk(self._tks, self._sts, self._snaps, self._durs, lim, t_end)
+            d["_durs"], d["_snaps"], d["_tks"], d["_sts"], d["_ends"] = durs, snaps, tks, sts, ends
             d.pop("axes", None)
             d["_truncation_modes"] = mode  # per axis: 0 exact (jerk already 0), 1 ramp, 2 exact (ramp left a bound)
         d.pop("goal", None)  # the state at t_end: computed on first use (__getattr__)
