@@ -223,6 +223,18 @@ def test_within_one_percent_of_lp_optimum():
     assert ratios.max() <= 1.1, ratios
 
 
+def test_roots_next_to_the_vanishing_first_pulse():
+    """x(T) of S2 has a square-root cusp where its first pulse vanishes (p1 = a0); roots on both sides of it
+    fell into one scan interval and were missed. This bench case (x axis) took 5.94 s instead of 0.544 s,
+    the LP optimum within 1 %."""
+    start = np.array([0.3632489945880195, -1.965115070342995, -0.6174208455150481])
+    goal = np.array([-0.7469550759006998, -2.0555820455361182, -0.18238092911865111])
+    p = ks.solve_axis(start, goal, LIM)
+    check_profile(p, start, goal, LIM)
+    assert p.duration < 0.55
+    assert p.duration <= 1.01 * lp_duration(start, goal, LIM, p.duration)
+
+
 def test_never_slower_than_the_nested_thesis_structure():
     """Fig. 3.6's structure (velocity change, cruise at any velocity, velocity change) is never faster."""
     rng = np.random.default_rng(3)
