@@ -15,15 +15,17 @@ def _same(a: TubeDataset, b: TubeDataset) -> bool:
 def test_same_seed_same_dataset_with_1_and_2_workers():
     serial = generate_split(SMALL, "train", 6, seed=3, chunk_size=2)
     results = []
-    for n in (1, 2):
-        client = local_client(n)
-        try:
-            assert len(client.scheduler_info()["workers"]) == n
-            results.append(generate_split(SMALL, "train", 6, seed=3, client=client, chunk_size=2 if n == 2 else 3))
-        finally:
-            cluster = client.cluster
-            client.close()
-            cluster.close()
+    client = local_client(2)  # one cluster (worker start-up dominates this test): 2 workers, then one retired
+    try:
+        assert len(client.scheduler_info()["workers"]) == 2
+        results.append(generate_split(SMALL, "train", 6, seed=3, client=client, chunk_size=2))
+        client.retire_workers(workers=[next(iter(client.scheduler_info()["workers"]))], close_workers=True)
+        assert len(client.scheduler_info()["workers"]) == 1
+        results.append(generate_split(SMALL, "train", 6, seed=3, client=client, chunk_size=3))
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
     assert _same(serial, results[0]) and _same(serial, results[1])
     other = generate_split(SMALL, "train", 6, seed=4, chunk_size=2)
     assert not np.array_equal(other.desired, serial.desired)
