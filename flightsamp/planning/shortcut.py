@@ -162,7 +162,11 @@ class _Whole:
 class Decoupled(Planner):
     """The decoupled approach (§4.2): LazySARRT* (duration) for a robust near time-optimal plan, then SAShortcut
     on the sensitivity cost. The stop condition applies to LazySARRT*; the shortcut has its own
-    (``shortcut_iterations``, ``shortcut_time_limit_s``, ``shortcut_convergence``, ``patience``)."""
+    (``shortcut_iterations``, ``shortcut_time_limit_s``, ``shortcut_convergence``, ``patience``).
+
+    Defaults: 1 % convergence over ``patience`` = 500 iterations, at most 3000 iterations. Measured on the window
+    (6 seeds, RK4 tubes): the mean sensitivity cost is 13 % above the best-known robust cost with (600, 100), 7.7 % with
+    (2000, 300) and 6.5 % with (3000, 500), for 2–4× the shortcut time (≈ 6 s CPU per plan)."""
 
     name = "decoupled"
     robust = True
@@ -170,8 +174,8 @@ class Decoupled(Planner):
 
     @classmethod
     def default_options(cls) -> dict:
-        return {"goal_bias": None, "k_nearest": None, "goal_connection": True, "steer_cache": 20000, "shortcut_iterations": 300,
-                "shortcut_time_limit_s": 60.0, "shortcut_convergence": 0.01, "patience": 100}
+        return {"goal_bias": None, "k_nearest": None, "goal_connection": True, "steer_cache": 20000, "shortcut_iterations": 3000,
+                "shortcut_time_limit_s": 60.0, "shortcut_convergence": 0.01, "patience": 500}
 
     def __init__(self, problem, cost=None, **options):
         super().__init__(problem, cost if cost is not None else SensitivityCost(), **options)

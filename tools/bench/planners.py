@@ -18,7 +18,7 @@ through 5 % goal samples) on the same seeds.
 Decoupled sub-optimality (§4.2, Table 4.4): the sensitivity cost (eq. 4.2) of the decoupled approach (LazySARRT*
 with 5 % convergence, then SAShortcut with 1 %) on the window, mean over the seeds, against the best-known robust cost:
 the minimum over SASST* run with 2x the iteration budget of the optimal planners (two seeds), and SAShortcut continued
-5x longer (3000 iterations, 0.1 %, patience 1000) on each decoupled result. The thesis divides by SASST*'s cost, which took it 2–7 hours to converge; at
+longer (6000 iterations, 0.1 %, patience 1500) on each decoupled result. The thesis divides by SASST*'s cost, which took it 2–7 hours to converge; at
 this reduced scale SASST* does not converge (its cost is reported as ``decoupled_suboptimality_vs_sasst_star``, negative
 when the decoupled result is better).
 """
@@ -121,7 +121,7 @@ def main(argv=None) -> int:
                  for n in ("rrt", "sarrt")}
         _partial(a.json, out, {**basic, **star, **plain})
         # decoupled (§4.2) on the window: LazySARRT* 5 % then SAShortcut 1 %, sensitivity cost of the result
-        dec = run(p, "decoupled", seeds, it_star, tl, 0, shortcut_iterations=600)
+        dec = run(p, "decoupled", seeds, it_star, tl, 0)
         # best-known robust sensitivity cost: SASST* with a larger budget, and SAShortcut run 10x longer on each
         # decoupled result (its own convergence at 0.1 %, patience 1000)
         ref = run(p, "sasst_star", seeds[:2], 2 * it_star, tl, 0, conv=None)
@@ -129,8 +129,8 @@ def main(argv=None) -> int:
         from flightsamp.planning.shortcut import SAShortcut
 
         for s, r in zip(seeds, dec["results"]):
-            sc = SAShortcut(p, patience=1000)
-            _, c, _ = sc.optimize(list(r.segments), np.random.default_rng(5000 + s), StopCondition(3000, tl, 0.001))
+            sc = SAShortcut(p, patience=1500)
+            _, c, _ = sc.optimize(list(r.segments), np.random.default_rng(5000 + s), StopCondition(6000, tl, 0.001))
             long_costs.append(float(c))  # eq. 4.2 of the whole path, as path_costs
     out["window"] = {**basic, **star, **plain, "decoupled": dec, "sasst_star": ref}
     w = out["window"]
