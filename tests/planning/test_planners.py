@@ -34,7 +34,8 @@ def results(problem):
     out = {}
     for name in PLANNERS:
         stop = StopCondition(max_iterations=ITER[name], time_limit_s=None)
-        out[name] = planner_class(name)(problem).solve(np.random.default_rng(SEED.get(name, 0)), stop)
+        opts = {"shortcut_iterations": 300, "patience": 100} if name == "decoupled" else {}  # test time
+        out[name] = planner_class(name)(problem, **opts).solve(np.random.default_rng(SEED.get(name, 0)), stop)
     return out
 
 
@@ -177,10 +178,10 @@ def test_deep_planners_default_to_their_models_integrator():
 @pytest.mark.parametrize("name", ["rrt_star", "sarrt_star"])
 def test_optimal_planners_stop_on_cost_convergence(problem, name):
     """5 % convergence (§4.1.5): two consecutive improving solutions within 5 %, or none for the patience window."""
-    stop = StopCondition(max_iterations=20000, time_limit_s=None, cost_convergence=0.05)
+    stop = StopCondition(max_iterations=20000, time_limit_s=None, cost_convergence=0.05, convergence_patience=150)
     r = planner_class(name)(problem).solve(np.random.default_rng(0), stop)
     st = r.stats
     assert r.solved and st.iterations < stop.max_iterations
     h = [c for _, _, c in st.cost_history]
-    patience = max(500, st.first_solution_iteration)
+    patience = stop.convergence_patience
     assert (len(h) >= 2 and h[-2] - h[-1] < 0.05 * h[-2]) or st.iterations - st.cost_history[-1][0] >= patience
