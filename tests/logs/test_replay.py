@@ -46,15 +46,20 @@ def recorded(tmp_path_factory):
     plan = FlightPlan.from_splines([steer(_axes((0.0, 0.0, 0.6)), _axes((0.5, 0.3, 0.8)), LIMITS)], 0.05,
                                    bounds_min_m=np.array([-2.5, -2.0, 0.0]), bounds_max_m=np.array([2.5, 2.0, 2.5]), name="replay-short")
     path = tmp_path_factory.mktemp("replay") / "flight.mcap"
-    mocap = SilMocapSource()
-    with SitlProcess("--start=0.0,0.0,0", "--mocap-to", f"127.0.0.1:{mocap.port}") as v:
-        link = Link.open(f"udpout://127.0.0.1:{v.port}")
-        with LogWriter(path, source="sitl") as log:
-            cfg = FlyConfig(hold_after_s=0.3, handshake_timeout_s=10.0,
-                            monitors=MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4, tracking_k=20.0))
-            res = fly(plan, link, cfg, clock=WallClock(1.0), log=log, mocap=mocap)
-        link.close()
-    mocap.close()
+    # the recording is the input here, not what is tested (tests/bridge test the bridge): on a machine starved by
+    # other work (OFFBOARD refused, a stale link) the flight is flown once more
+    for _ in range(2):
+        mocap = SilMocapSource()
+        with SitlProcess("--start=0.0,0.0,0", "--mocap-to", f"127.0.0.1:{mocap.port}") as v:
+            link = Link.open(f"udpout://127.0.0.1:{v.port}")
+            with LogWriter(path, source="sitl") as log:
+                cfg = FlyConfig(hold_after_s=0.3, handshake_timeout_s=10.0,
+                                monitors=MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4, tracking_k=20.0))
+                res = fly(plan, link, cfg, clock=WallClock(1.0), log=log, mocap=mocap)
+            link.close()
+        mocap.close()
+        if res.status is FlightStatus.COMPLETED:
+            break
     assert res.status is FlightStatus.COMPLETED, res.events
     return path
 
