@@ -186,7 +186,6 @@ def body_point_radii(q_n: np.ndarray, Pi_pos: np.ndarray, Pi_quat: np.ndarray, d
     ----------
     q_n : (..., 13) nominal states.  Pi_pos : (..., 3, n_p), Pi_quat : (..., 4, n_p) rows of Π.  delta : (n_p,).
     """
-    from flightsamp.worlds.geometry import quat_to_matrix
 
     S = body_point_sensitivity(q_n, Pi_pos, Pi_quat, point_body_m) * np.asarray(delta)
     return np.sqrt(np.sum(S * S, axis=-1))
