@@ -4,13 +4,20 @@ At the size of the shipped model (hidden 64, 100-sample edges) torch's per-call 
 the inference time (≈ 2 ms for 100 samples, of which the arithmetic, ≈ 2.3 M multiply-adds, is a few per cent).
 :class:`NumpyTubeNet` computes the same function from the exported weights:
 
+One trajectory (the planners' edges):
+
 1. input projections of all samples in one matrix product, gi = X W_ihᵀ + b_ih (T, G·H) (G = 3 gates for the GRU,
    4 for the LSTM, 1 for the RNN);
-2. the recurrence in one compiled loop (numba): per sample, the hidden projection W_hh h (a matrix–vector product
-   for one trajectory; one BLAS matrix product over the batch for several) and the fused gate update of PyTorch's
-   cells (``torch.nn.GRU``: r = σ(·), z = σ(·), n = tanh(gi_n + r ⊙ (W_hn h + b_hn)), h' = (1 − z) ⊙ n + z ⊙ h;
-   ``torch.nn.LSTM``: i, f, g, o; ``torch.nn.RNN``: tanh);
+2. the recurrence in one compiled loop (numba): per sample the hidden projection W_hh h (matrix–vector product)
+   and the fused gate update of PyTorch's cells (``torch.nn.GRU``: r = σ(·), z = σ(·),
+   n = tanh(gi_n + r ⊙ (W_hn h + b_hn)), h' = (1 − z) ⊙ n + z ⊙ h; ``torch.nn.LSTM``: i, f, g, o; ``torch.nn.RNN``:
+   tanh);
 3. the 3-layer MLP head on all samples at once (three matrix products).
+
+A batch (B, T) of GRU trajectories goes step by step so that a step's data stays in cache: one BLAS product
+gh = H_t W_hhᵀ (B × 3H), one compiled kernel with the input projection fused into the gate update (range-reduced
+exponential, below), then the head's three products on the step's B new states. Other kinds (baselines) use
+steps 1–3 with one BLAS product per step.
 
 Weights and activations are float32 (as torch's); σ and tanh are evaluated in float64 from an exponential written
 as straight-line arithmetic (e^y = (Taylor₅(y / 2¹⁰))^(2¹⁰), relative error < 1e-9 for |y| ≤ 30, arguments clamped
@@ -130,6 +137,79 @@ def _recur_single(kind, gi, W_hh, b_hh, h0, hs):
     return hs[T - 1].copy()
 
 
+# ------------------------------------------------------------------ kernels of the batched GRU path
+# Over a batch the recurrence is one BLAS product per step and the gates are B·H independent evaluations, so the
+# gate kernel must run at vector speed: e^(−a) by range reduction, a = k ln 2 − r, e^(−a) = 2^(−k) e^(r),
+# |r| ≤ ln 2 / 2, e^r − 1 from its degree-7 Taylor polynomial (truncation < 6e-9), 2^(−k) as a product of six
+# exact powers of two selected by the bits of k (no bit casts, which do not vectorise in numba); relative error
+# < 1e-8 (3e-8 for 1 − e^(−a); float32's ulp is 6e-8), 1 − e^(−a) without cancellation near 0 (tanh of small arguments). Float64 arithmetic from the
+# float32 products: all-float32 gates (twice the vector lanes, ≈ 2x faster) double the hidden-state error over
+# 300 steps (2.8e-6 against torch's 1.4e-6 from the float64 model) and break the 1e-5 agreement with torch.
+# The fast-math flags exclude reassociation, which would undo the split of ln 2 and the cancellation-free 1 − e^(−a).
+_NO_REASSOC = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
+
+
+@numba.njit(inline="always", fastmath=_NO_REASSOC, error_model="numpy", cache=True)
+def _expm(a):
+    """(e^(−a), 1 − e^(−a)) for 0 ≤ a ≤ 30 (callers clamp)."""
+    k = np.int64(a * 1.4426950408889634 + 0.5)
+    kf = np.float64(k)
+    r = (kf * 0.693359375 - a) + kf * -2.1219444005469057e-4  # k (ln 2)_hi + k (ln 2)_lo − a
+    q = r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))))
+    s = 0.5 if k & 1 else 1.0
+    s = s * (0.25 if k & 2 else 1.0)
+    s = s * (2.0**-4 if k & 4 else 1.0)
+    s = s * (2.0**-8 if k & 8 else 1.0)
+    s = s * (2.0**-16 if k & 16 else 1.0)
+    s = s * (2.0**-32 if k & 32 else 1.0)
+    return s + s * q, (1.0 - s) - s * q
+
+
+@numba.njit(inline="always", fastmath=_NO_REASSOC, error_model="numpy", cache=True)
+def _sigmoid_v(x):
+    e, _ = _expm(min(abs(x), 30.0))  # σ(±30) is 1 or 9e-14: the clamp changes σ by < 1e-13
+    d = 1.0 / (1.0 + e)
+    return d if x >= 0 else e * d
+
+
+@numba.njit(inline="always", fastmath=_NO_REASSOC, error_model="numpy", cache=True)
+def _tanh_v(x):
+    e, om = _expm(min(2.0 * abs(x), 30.0))
+    t = om / (1.0 + e)
+    return t if x >= 0 else -t
+
+
+@numba.njit(fastmath=_NO_REASSOC, error_model="numpy", cache=True)
+def _gru_step_batch(x, W_ih_T, bias, gh, h, out):
+    """One GRU step for a batch, input projection fused in: x (B, n_in), W_ih_T (n_in, 3H), bias (4H,) float64 =
+    [b_ir + b_hr, b_iz + b_hz, b_in, b_hn], gh (B, 3H) = h W_hhᵀ (no bias), h (B, H) → out (B, H)."""
+    B, H = h.shape
+    n_in = x.shape[1]
+    G = 3 * H
+    pre = np.empty(G, np.float64)
+    for b in range(B):
+        for j in range(G):
+            pre[j] = bias[j]
+        for k in range(n_in):
+            xk = np.float64(x[b, k])
+            for j in range(G):
+                pre[j] += xk * W_ih_T[k, j]
+        for j in range(H):
+            r = _sigmoid_v(pre[j] + gh[b, j])
+            z = _sigmoid_v(pre[H + j] + gh[b, H + j])
+            n = _tanh_v(pre[2 * H + j] + r * (gh[b, 2 * H + j] + bias[G + j]))
+            out[b, j] = n + z * (h[b, j] - n)
+
+
+@numba.njit(fastmath=_NO_REASSOC, error_model="numpy", cache=True)
+def _bias_relu(a, b):
+    """a ← max(a + b, 0) in place (a (N, M), b (M,))."""
+    N, M = a.shape
+    for i in range(N):
+        for j in range(M):
+            a[i, j] = max(a[i, j] + b[j], np.float32(0.0))
+
+
 _KIND_ID = {"gru": 0, "lstm": 1, "rnn": 2}
 _GATES = {"gru": 3, "lstm": 4, "rnn": 1}
 
@@ -167,6 +247,11 @@ class NumpyTubeNet:
             self.W_hh, self.b_hh = c(sd["cell.weight_hh_l0"]), c(sd["cell.bias_hh_l0"])
             self.W_hh_T = c(self.W_hh.T)
             self._kid = _KIND_ID[self.kind]
+            if self.kind == "gru":
+                H = self.hidden
+                b_i, b_h = self.b_ih, self.b_hh
+                b = (b_i.astype(np.float64), b_h.astype(np.float64))
+                self._gru_bias = np.concatenate((b[0][: 2 * H] + b[1][: 2 * H], b[0][2 * H :], b[1][2 * H :]))
         self.head = [(c(sd[f"head.{i}.weight"].T), c(sd[f"head.{i}.bias"])) for i in (0, 2, 4)]
 
     def _head(self, hs: np.ndarray) -> np.ndarray:
@@ -221,6 +306,8 @@ class NumpyTubeNet:
             e += self.b_in
             np.maximum(e, 0.0, out=e)
             return self._head(e).reshape(B, T, -1), np.zeros((B, 0), _F32)
+        if self.kind == "gru":
+            return self._forward_batch_gru(x, h0)
         # time-major buffers: the rows of step t are contiguous for the BLAS product and the gate kernel
         xt = np.ascontiguousarray(x.transpose(1, 0, 2)).reshape(T * B, -1)
         gi = self._mm(xt, self.W_ih_T).reshape(T, B, -1)
@@ -242,6 +329,31 @@ class NumpyTubeNet:
         y = self._head(hs.reshape(T * B, H)).reshape(T, B, -1).transpose(1, 0, 2)
         hf = np.concatenate([hs[T - 1], cst], axis=1) if self.kind == "lstm" else hs[T - 1].copy()
         return np.ascontiguousarray(y), hf
+
+    def _forward_batch_gru(self, x, h0):
+        """The GRU over a batch, step by step with everything of a step in cache: gh = h W_hhᵀ (BLAS), the fused
+        float32 gate kernel (input projection included), then the head on the step's B new states."""
+        B, T, _ = x.shape
+        H = self.hidden
+        (W1, b1), (W2, b2), (W3, b3) = self.head
+        mm = self._mm
+        xt = np.ascontiguousarray(x.transpose(1, 0, 2))  # (T, B, n_in): the rows of step t are contiguous
+        hs = np.empty((T + 1, B, H), _F32)
+        hs[0] = self._h0(h0, B)
+        gh = np.empty((B, 3 * H), _F32)
+        a1 = np.empty((B, W1.shape[1]), _F32)
+        a2 = np.empty((B, W2.shape[1]), _F32)
+        y = np.empty((T, B, self.n_out), _F32)
+        for t in range(T):
+            mm(hs[t], self.W_hh_T, out=gh)
+            _gru_step_batch(xt[t], self.W_ih_T, self._gru_bias, gh, hs[t], hs[t + 1])
+            mm(hs[t + 1], W1, out=a1)
+            _bias_relu(a1, b1)
+            mm(a1, W2, out=a2)
+            _bias_relu(a2, b2)
+            mm(a2, W3, out=y[t])
+        y += b3
+        return np.ascontiguousarray(y.transpose(1, 0, 2)), hs[T].copy()
 
 
 __all__ = ["NumpyTubeNet"]

@@ -8,7 +8,7 @@ import torch
 
 from flightsamp.learning.backend import LearnedTubeBackend
 from flightsamp.learning.dataset import DatasetConfig, generate_split
-from flightsamp.learning.inference import NumpyTubeNet, _exp
+from flightsamp.learning.inference import NumpyTubeNet, _exp, _expm
 from flightsamp.learning.models import TubeNet
 from flightsamp.trajectory import DesiredTrajectory
 
@@ -36,6 +36,13 @@ def test_exponential_is_accurate_where_the_activations_use_it():
     y = np.linspace(-30.0, 30.0, 20001)
     got = np.array([_exp(v) for v in y])
     np.testing.assert_allclose(got, np.exp(y), rtol=1e-9)
+
+
+def test_range_reduced_exponential_of_the_batched_gates_is_accurate():
+    a = np.concatenate((np.linspace(0.0, 30.0, 20001), np.geomspace(1e-9, 1e-2, 200)))
+    got = np.array([_expm(v) for v in a])
+    np.testing.assert_allclose(got[:, 0], np.exp(-a), rtol=1e-8)
+    np.testing.assert_allclose(got[:, 1], -np.expm1(-a), rtol=3e-8)  # 1 − e^(−a) keeps its digits near a = 0
 
 
 @pytest.mark.parametrize("blas", ["numpy", "torch"])
