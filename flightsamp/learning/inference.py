@@ -221,7 +221,13 @@ class NumpyTubeNet:
     None (zeros) and returns (y scaled outputs (…, T, n_out), h_F (…, state_size)), like ``TubeNet.forward``.
     """
 
-    def __init__(self, model, blas: str = "numpy"):
+    def __init__(self, model, blas: str = "numpy", batch_min: int = 12):
+        """``blas``: whose matrix products ("numpy" or "torch", MKL on one thread); ``batch_min``: batches of fewer
+        trajectories go one by one through the compiled single-trajectory loop (the batched path pays Python calls
+        per step, ≈ 0.6 ms per 100 steps; the crossover measured here is at 8–16 trajectories)."""
+        if batch_min < 1:
+            raise ValueError(f"batch_min must be ≥ 1, got {batch_min}")
+        self.batch_min = int(batch_min)
         if blas == "torch":
             import torch
 
@@ -274,6 +280,11 @@ class NumpyTubeNet:
             return y, hf
         if x.ndim != 3:
             raise ValueError(f"inputs must be (T, n_in) or (B, T, n_in), got shape {x.shape}")
+        if self.kind != "mlp" and len(x) < self.batch_min:
+            h = self._h0(h0, len(x))
+            res = [self._forward_single(xb, hb) for xb, hb in zip(x, h)]
+            return (np.stack([r[0] for r in res]).reshape(x.shape[:2] + (self.n_out,)),
+                    np.stack([r[1] for r in res]).reshape(len(x), self.state_size))
         return self._forward_batch(x, h0)
 
     __call__ = forward
@@ -331,8 +342,9 @@ class NumpyTubeNet:
         return np.ascontiguousarray(y), hf
 
     def _forward_batch_gru(self, x, h0):
-        """The GRU over a batch, step by step with everything of a step in cache: gh = h W_hhᵀ (BLAS), the fused
-        float32 gate kernel (input projection included), then the head on the step's B new states."""
+        """The GRU over a batch, step by step with a step's data in cache: gh = h W_hhᵀ (BLAS), the fused gate
+        kernel (input projection included); the head's products every few steps on their ≈ 4096 new states (few
+        Python calls for small batches, activations within L2 for large ones)."""
         B, T, _ = x.shape
         H = self.hidden
         (W1, b1), (W2, b2), (W3, b3) = self.head
@@ -341,19 +353,23 @@ class NumpyTubeNet:
         hs = np.empty((T + 1, B, H), _F32)
         hs[0] = self._h0(h0, B)
         gh = np.empty((B, 3 * H), _F32)
-        a1 = np.empty((B, W1.shape[1]), _F32)
-        a2 = np.empty((B, W2.shape[1]), _F32)
+        chunk = max(1, 4096 // B)  # steps per head evaluation
+        a1 = np.empty((chunk * B, W1.shape[1]), _F32)
+        a2 = np.empty((chunk * B, W2.shape[1]), _F32)
         y = np.empty((T, B, self.n_out), _F32)
-        for t in range(T):
-            mm(hs[t], self.W_hh_T, out=gh)
-            _gru_step_batch(xt[t], self.W_ih_T, self._gru_bias, gh, hs[t], hs[t + 1])
-            mm(hs[t + 1], W1, out=a1)
-            _bias_relu(a1, b1)
-            mm(a1, W2, out=a2)
-            _bias_relu(a2, b2)
-            mm(a2, W3, out=y[t])
+        flat_h, flat_y = hs.reshape((T + 1) * B, H), y.reshape(T * B, -1)
+        for t0 in range(0, T, chunk):
+            t1 = min(T, t0 + chunk)
+            for t in range(t0, t1):
+                mm(hs[t], self.W_hh_T, out=gh)
+                _gru_step_batch(xt[t], self.W_ih_T, self._gru_bias, gh, hs[t], hs[t + 1])
+            n = (t1 - t0) * B
+            mm(flat_h[(t0 + 1) * B : (t1 + 1) * B], W1, out=a1[:n])
+            _bias_relu(a1[:n], b1)
+            mm(a1[:n], W2, out=a2[:n])
+            _bias_relu(a2[:n], b2)
+            mm(a2[:n], W3, out=flat_y[t0 * B : t1 * B])
         y += b3
         return np.ascontiguousarray(y.transpose(1, 0, 2)), hs[T].copy()
-
 
 __all__ = ["NumpyTubeNet"]

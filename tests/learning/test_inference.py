@@ -47,13 +47,16 @@ def test_range_reduced_exponential_of_the_batched_gates_is_accurate():
 
 @pytest.mark.parametrize("blas", ["numpy", "torch"])
 def test_shipped_gru_equals_torch_single_batched_and_chained(shipped, scaled_inputs, blas):
-    f = NumpyTubeNet(shipped.model, blas=blas)
+    f = NumpyTubeNet(shipped.model, blas=blas, batch_min=1)  # the batched kernels even for 6 trajectories
     x = scaled_inputs
     y_t, h_t = _torch(shipped.model, x, None)
     y, h = f(x)
     assert y.shape == y_t.shape and h.shape == h_t.shape
     np.testing.assert_allclose(y, y_t, atol=TOL)
     np.testing.assert_allclose(h, h_t, atol=TOL)
+    y1, h1 = NumpyTubeNet(shipped.model, blas=blas, batch_min=len(x) + 1)(x)  # one by one
+    np.testing.assert_allclose(y1, y_t, atol=TOL)
+    np.testing.assert_allclose(h1, h_t, atol=TOL)
     # one trajectory at a time, chained over tree edges of several lengths from the previous edge's h_F
     hh = None
     parts = []
@@ -75,11 +78,12 @@ def test_every_kind_equals_torch_from_nonzero_hidden_states(kind, scaled_inputs)
     x = scaled_inputs[:, :120]
     h0 = rng.normal(0.0, 0.5, (len(x), m.state_size)).astype(np.float32) if m.state_size else None
     y_t, h_t = _torch(m, x, h0)
-    f = NumpyTubeNet(m)
+    f = NumpyTubeNet(m, batch_min=1)
     h0_before = None if h0 is None else h0.copy()
-    y, h = f(x, h0)
-    np.testing.assert_allclose(y, y_t, atol=TOL)
-    np.testing.assert_allclose(h, h_t, atol=TOL)
+    for g in (f, NumpyTubeNet(m, batch_min=len(x) + 1)):  # batched kernels; one trajectory at a time
+        y, h = g(x, h0)
+        np.testing.assert_allclose(y, y_t, atol=TOL)
+        np.testing.assert_allclose(h, h_t, atol=TOL)
     y1, h1 = f(x[4], None if h0 is None else h0[4])
     np.testing.assert_allclose(y1, y_t[4], atol=TOL)
     np.testing.assert_allclose(h1, h_t[4], atol=TOL)
