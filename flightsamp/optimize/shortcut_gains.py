@@ -2,8 +2,9 @@
 
 Each iteration draws two times t₁ < t₂ inside one piece of the current best trajectory (a piece joins two
 successive ``list_d`` states, which a shortcut must not skip) and builds the candidate: the piece up to t₁ (the
-segment holding t₁ truncated there), a kinospline q(t₁) → q(t₂), a kinospline q(t₂) → the end of the segment
-holding t₂, the rest unchanged. With ``optimize_gains`` the candidate also gets gains drawn uniformly within
+segment holding t₁ truncated there with a zero-jerk cut), a kinospline from that cut's end state to q(t₂), a
+kinospline q(t₂) → the end of the segment holding t₂, the rest unchanged (continuous up to the jerk).
+With ``optimize_gains`` the candidate also gets gains drawn uniformly within
 50–150 % of the nominal ones (§6.2.4); with ``optimize_trajectory=False`` only the gains are drawn. The new pieces
 are plainly checked (CollisionFree), the whole candidate is tracked from the root conditions (SolveODEs) and, if
 cheaper, robustly checked before it replaces the best. ``batch`` candidates are drawn per iteration and solved
@@ -15,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from flightsamp.optimize.base import Candidate, LocalOptimizer
-from flightsamp.planning.base import build_segment
+from flightsamp.planning.base import cut_segment
 
 
 def locate(segments, t: float):
@@ -41,9 +42,10 @@ def piece_end(problem, cand: Candidate, k: int) -> np.ndarray:
     return cand.segments[b - 1].end_state
 
 
-def truncate_segment(seg, t_local: float, dt: float):
-    """The segment cut at ``t_local`` (not terminal)."""
-    return build_segment(seg.start, seg.goal, seg.limits, t_local, dt, spline=seg.spline.truncated(t_local))
+def truncate_segment(seg, t_local: float, dt: float, zero_jerk: bool = False):
+    """The segment cut at ``t_local`` (not terminal): the exact restriction, or with ``zero_jerk`` the zero-jerk cut
+    (:func:`~flightsamp.planning.base.cut_segment`), whose end state a jerk-continuous shortcut starts from."""
+    return cut_segment(seg, t_local, dt, zero_jerk=zero_jerk)
 
 
 def shortcut_piece(aprob, cand: Candidate, k: int, t1: float, t2: float, q1=None, q2=None, check=True):
@@ -55,7 +57,13 @@ def shortcut_piece(aprob, cand: Candidate, k: int, t1: float, t2: float, q1=None
     last_piece = k == len(cand.pieces) - 1
     i, l1 = locate(segs, t1)
     j, l2 = locate(segs, t2)
-    q1 = state_at(segs[i], l1) if q1 is None else q1
+    # on-trajectory shortcut: the head ends with a zero-jerk cut and the shortcut starts from its end state, so the path
+    # is continuous up to the jerk; a given q₁ (extended shortcut, joined to the state at t₁ by its own link) keeps the
+    # exact cut, whose end is the state at t₁
+    zero_jerk = q1 is None
+    head = truncate_segment(segs[i], l1, p.dt_s, zero_jerk=zero_jerk) if l1 > 1e-9 else None
+    if q1 is None:
+        q1 = state_at(segs[i], l1) if head is None else np.ascontiguousarray(head.end_state)
     q2 = state_at(segs[j], l2) if q2 is None else q2
     if segs[j].duration - l2 < 1e-6:
         return None
@@ -68,8 +76,8 @@ def shortcut_piece(aprob, cand: Candidate, k: int, t1: float, t2: float, q1=None
     if check and not (aprob.collision_free(short) and aprob.collision_free(rest)):
         return None
     out = list(segs[:i])
-    if l1 > 1e-9:
-        out.append(truncate_segment(segs[i], l1, p.dt_s))
+    if head is not None:
+        out.append(head)
     out += [short, rest]
     out += list(segs[j + 1 :])
     return out

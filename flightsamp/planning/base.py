@@ -109,7 +109,7 @@ def _quat_from_matrices(R: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------- segments
 @dataclass(frozen=True, eq=False)
 class Segment:
-    """One local trajectory of a plan: ``kinospline.steer(start, goal, limits).truncated(duration)``.
+    """One local trajectory of a plan: ``kinospline.steer(start, goal, limits)`` cut by ``cuts`` in order.
 
     Attributes
     ----------
@@ -120,6 +120,10 @@ class Segment:
     spline : Kinospline            the local trajectory.
     desired : DesiredTrajectory    its N = ⌈duration/dt⌉ samples (plus the goal sample for an edge into the goal).
     terminal : bool                whether the goal sample was appended.
+    cuts : tuple of (float, bool)  the truncations applied to the steered kinospline, in order: (duration s, zero_jerk)
+                                   for ``Kinospline.truncated(duration, zero_jerk=…)``; empty when it is not truncated.
+                                   Tree extensions cut once with ``zero_jerk=True`` (the node's state then has zero jerk,
+                                   so the path is continuous up to the jerk); a shortcut may cut a cut segment again.
     """
 
     start: np.ndarray
@@ -129,6 +133,7 @@ class Segment:
     spline: kinospline.Kinospline
     desired: DesiredTrajectory
     terminal: bool = False
+    cuts: tuple = ()
 
     @property
     def end_state(self) -> np.ndarray:
@@ -145,11 +150,17 @@ def n_steps(duration: float, dt: float) -> int:
 
 
 def build_segment(start, goal, limits, duration: float, dt: float, terminal_sample: np.ndarray | None = None,
-                  spline: kinospline.Kinospline | None = None) -> Segment:
-    """The segment that ``kinospline.steer(start, goal, limits).truncated(duration)`` gives, sampled at ``dt``."""
+                  spline: kinospline.Kinospline | None = None, cuts=None) -> Segment:
+    """The segment of ``kinospline.steer(start, goal, limits)`` cut by ``cuts`` ((duration s, zero_jerk) pairs applied
+    in order; None: one exact cut at ``duration`` when ``spline`` is not given, none when it is), sampled at ``dt``.
+    A given ``spline`` must be that steered kinospline cut by ``cuts``."""
     if spline is None:
         spline = kinospline.steer(np.ascontiguousarray(start, dtype=float), np.ascontiguousarray(goal, dtype=float), limits)
-        spline = spline.truncated(duration)
+        if cuts is None:
+            cuts = ((float(duration), False),)
+        for t_cut, zj in cuts:
+            spline = spline.truncated(t_cut, zero_jerk=bool(zj))
+    cuts = tuple((float(t), bool(z)) for t, z in (cuts or ()))
     n = n_steps(duration, dt)
     smp = spline.sample(dt).samples
     if len(smp) < n:  # the grid point at T itself (duration a multiple of dt) is the next segment's first sample
@@ -159,7 +170,17 @@ def build_segment(start, goal, limits, duration: float, dt: float, terminal_samp
     if terminal:
         smp = np.vstack([smp, np.asarray(terminal_sample, dtype=float)[None, :]])
     return Segment(np.array(start, dtype=float), np.array(goal, dtype=float), limits, float(duration), spline,
-                   DesiredTrajectory(np.ascontiguousarray(smp), dt, _DL), terminal)
+                   DesiredTrajectory(np.ascontiguousarray(smp), dt, _DL), terminal, cuts)
+
+
+def cut_segment(seg: Segment, t_local: float, dt: float, zero_jerk: bool = True) -> Segment:
+    """``seg`` cut at local time ``t_local`` s (not terminal), with ``Kinospline.truncated(t_local, zero_jerk=…)``.
+
+    With ``zero_jerk`` (default) the cut ends at zero jerk: a kinospline steered from its ``end_state`` (which differs
+    slightly from ``seg``'s state at ``t_local``) continues the path continuously up to the jerk."""
+    t_local = float(t_local)
+    sp = seg.spline.truncated(t_local, zero_jerk=zero_jerk)
+    return build_segment(seg.start, seg.goal, seg.limits, t_local, dt, spline=sp, cuts=(*seg.cuts, (t_local, bool(zero_jerk))))
 
 
 def concatenate(segments) -> DesiredTrajectory:
@@ -424,13 +445,16 @@ class Problem:
         dur = sp.duration
         if exact and dur > lim + 1e-12:
             return None
+        cuts = ()
         if truncate and dur > lim:
-            sp = sp.truncated(lim)
+            # zero-jerk cut: the node at its end has zero jerk like the start of the next kinospline (jerk-continuous tree)
+            sp = sp.truncated(lim, zero_jerk=True)
+            cuts = ((float(lim), True),)
             dur = lim
             terminal = False
         if not dur > 1e-9:
             return None
-        return build_segment(start, g, self.limits, dur, self.dt_s, self.goal_sample if terminal else None, spline=sp)
+        return build_segment(start, g, self.limits, dur, self.dt_s, self.goal_sample if terminal else None, spline=sp, cuts=cuts)
 
     def duration_lower_bounds(self, starts: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """:meth:`duration_lower_bound` from each of ``starts`` (K, 4, 3) to ``goal`` (4, 3), s (K,)."""

@@ -1,6 +1,6 @@
 """Plan files: the versioned JSON a planner run writes and the validator, simulator and bridge read.
 
-Format ``flightsamp-plan``, version 1, documented in ``docs/plans.md``. :func:`write_plan` writes a
+Format ``flightsamp-plan``, version 2 (version 1 files are read too), documented in ``docs/plans.md``. :func:`write_plan` writes a
 :class:`~flightsamp.planning.base.PlanResult`; :func:`load_plan` returns a frozen :class:`Plan`. The file holds only
 deterministic data (no wall times, no host names), with keys sorted and floats written as their shortest
 round-trip repr, so the same mission, planner, options and seed give a byte-identical file.
@@ -21,8 +21,8 @@ from flightsamp.layout import QUADROTOR_DESIRED
 from flightsamp.trajectory import DesiredTrajectory
 
 FORMAT = "flightsamp-plan"
-VERSION = 1
-SUPPORTED_VERSIONS = (1,)
+VERSION = 2
+SUPPORTED_VERSIONS = (1, 2)
 
 
 class PlanFileError(ValueError):
@@ -31,10 +31,12 @@ class PlanFileError(ValueError):
 
 @dataclass(frozen=True)
 class PlanSegment:
-    """One kinospline of the plan: ``kinospline.steer(start, goal, limits).truncated(duration)``.
+    """One kinospline of the plan: ``kinospline.steer(start, goal, limits)`` cut by ``cuts`` in order.
 
     start, goal : (4, 3) (value, rate, acceleration) of x, y, z, ψ;  limits : (4, 4);  duration : s;
-    n_samples : samples it contributes (the goal sample included for the last one);  t0_s : time of its first sample.
+    n_samples : samples it contributes (the goal sample included for the last one);  t0_s : time of its first sample;
+    cuts : tuple of (duration s, zero_jerk) — ``Kinospline.truncated(duration, zero_jerk=…)`` applied in order (a
+    version 1 file: one exact cut at ``duration``).
     """
 
     start: np.ndarray
@@ -44,12 +46,16 @@ class PlanSegment:
     n_samples: int
     t0_s: float
     terminal: bool
+    cuts: tuple = ()
 
     def spline(self):
         """The kinospline, recomputed."""
         from flightsamp.steering import kinospline
 
-        return kinospline.steer(self.start, self.goal, self.limits).truncated(self.duration)
+        sp = kinospline.steer(self.start, self.goal, self.limits)
+        for t_cut, zero_jerk in self.cuts:
+            sp = sp.truncated(t_cut, zero_jerk=zero_jerk)
+        return sp.truncated(self.duration)
 
 
 @dataclass(frozen=True)
@@ -138,6 +144,7 @@ def plan_to_dict(result, problem, *, seed: int, mission_path: str | None = None)
         segs.append({
             "start": _arr(s.start), "goal": _arr(s.goal), "limits": _arr(s.limits), "duration_s": _f(s.duration),
             "n_samples": int(s.n_samples), "first_sample": k0, "t0_s": _f(t0), "terminal": bool(s.terminal),
+            "cuts": [{"duration_s": _f(t), "zero_jerk": bool(z)} for t, z in s.cuts],
         })
         k0 += s.n_samples
         t0 = k0 * d.dt_s
@@ -212,6 +219,22 @@ def load_plan(path) -> Plan:
         raise PlanFileError(f"{path}: malformed plan: {type(e).__name__}: {e}") from None
 
 
+def _cuts(g: dict, version: int) -> tuple:
+    """A segment's truncations ((duration s, zero_jerk), …): version 1 files cut exactly at ``duration_s``."""
+    if version == 1:
+        return ((float(g["duration_s"]), False),)
+    cuts = g["cuts"]
+    if not isinstance(cuts, list):
+        raise PlanFileError("segments[].cuts: expected a list of {duration_s, zero_jerk}")
+    out = []
+    for c in cuts:
+        z = c["zero_jerk"]
+        if not isinstance(z, bool):
+            raise PlanFileError(f"segments[].cuts[].zero_jerk: expected true or false, got {z!r}")
+        out.append((float(c["duration_s"]), z))
+    return tuple(out)
+
+
 def plan_from_dict(obj: dict) -> Plan:
     if not isinstance(obj, dict) or obj.get("format") != FORMAT:
         raise PlanFileError(f"format: expected {FORMAT!r}")
@@ -235,7 +258,8 @@ def plan_from_dict(obj: dict) -> Plan:
                               np.asarray(mod["uncertainty"]["delta"]))
     segs = tuple(
         PlanSegment(np.asarray(g["start"], dtype=float), np.asarray(g["goal"], dtype=float), np.asarray(g["limits"], dtype=float),
-                    float(g["duration_s"]), int(g["n_samples"]), float(g["t0_s"]), bool(g["terminal"]))
+                    float(g["duration_s"]), int(g["n_samples"]), float(g["t0_s"]), bool(g["terminal"]),
+                    _cuts(g, int(obj["version"])))
         for g in obj["segments"]
     )
     if sum(g.n_samples for g in segs) != n:

@@ -2,8 +2,9 @@
 
 SAShortcut improves a robust plan for the sensitivity cost (eq. 4.2). Each iteration draws two times
 t₁ < t₂ on the current best trajectory and builds a candidate: the trajectory up to t₁ (the segment holding t₁ is
-truncated there), a kinospline q(t₁) → q(t₂) (the shortcut), a kinospline q(t₂) → the end of the segment holding
-t₂, then the remaining segments unchanged. The two new pieces are checked plainly first (CollisionFree, line 6);
+truncated there with a zero-jerk cut), a kinospline from that cut's end state to q(t₂) (the shortcut), a kinospline
+q(t₂) → the end of the segment holding t₂, then the remaining segments unchanged, so the candidate is continuous up
+to the jerk. The two new pieces are checked plainly first (CollisionFree, line 6);
 then the whole candidate is tracked by the closed loop from the root conditions (lines 10–12) and, if its cost
 is lower, robustly checked (line 14) before it replaces the best. Robustness is therefore preserved: the output
 is robust whenever the input is.
@@ -19,7 +20,7 @@ import time
 
 import numpy as np
 
-from flightsamp.planning.base import PhaseTimer, Planner, PlanStats, StopCondition, build_segment, concatenate
+from flightsamp.planning.base import PhaseTimer, Planner, PlanStats, StopCondition, concatenate, cut_segment
 from flightsamp.planning.costs import SensitivityCost
 
 
@@ -123,7 +124,10 @@ class SAShortcut:
         p = self.problem
         i, l1 = _locate(segs, t1)
         j, l2 = _locate(segs, t2)
-        q1 = _state_at(segs[i], l1)
+        # the path up to t1 ends with a zero-jerk cut and the shortcut starts from that cut's end (jerk-continuous)
+        with self.timer("steer"):
+            head = cut_segment(segs[i], l1, p.dt_s) if l1 > 1e-9 else None
+        q1 = _state_at(segs[i], l1) if head is None else np.ascontiguousarray(head.end_state)
         q2 = _state_at(segs[j], l2)
         last = j == len(segs) - 1
         end = p.goal if last else segs[j].end_state
@@ -142,10 +146,8 @@ class SAShortcut:
         if not ok:
             return None
         out = list(segs[:i])
-        if l1 > 1e-9:
-            s = segs[i]
-            with self.timer("steer"):
-                out.append(build_segment(s.start, s.goal, s.limits, l1, p.dt_s, spline=s.spline.truncated(l1)))
+        if head is not None:
+            out.append(head)
         out.append(short)
         out.append(rest)
         out.extend(segs[j + 1 :])
