@@ -139,43 +139,38 @@ def _recur_single(kind, gi, W_hh, b_hh, h0, hs):
 
 # ------------------------------------------------------------------ kernels of the batched GRU path
 # Over a batch the recurrence is one BLAS product per step and the gates are B·H independent evaluations, so the
-# gate kernel must run at vector speed: e^(−a) by range reduction, a = k ln 2 − r, e^(−a) = 2^(−k) e^(r),
-# |r| ≤ ln 2 / 2, e^r − 1 from its degree-7 Taylor polynomial (truncation < 6e-9), 2^(−k) as a product of six
-# exact powers of two selected by the bits of k (no bit casts, which do not vectorise in numba); relative error
-# < 1e-8 (3e-8 for 1 − e^(−a); float32's ulp is 6e-8), 1 − e^(−a) without cancellation near 0 (tanh of small arguments). Float64 arithmetic from the
-# float32 products: all-float32 gates (twice the vector lanes, ≈ 2x faster) double the hidden-state error over
-# 300 steps (2.8e-6 against torch's 1.4e-6 from the float64 model) and break the 1e-5 agreement with torch.
-# The fast-math flags exclude reassociation, which would undo the split of ln 2 and the cancellation-free 1 − e^(−a).
+# gate kernel must run at vector speed. e^(−a) by range reduction: a = k ln 2 − r, |r| ≤ ln 2 / 2,
+# e^(−a) = e^r / 2^k with e^r − 1 = q from its degree-7 Taylor polynomial (truncation < 6e-9) and 2^k = 1 << k an
+# exact integer (k ≤ 44): σ and tanh are then one quotient each, σ(x) = 2^k / (2^k + e^r) (x ≥ 0; e^r / (2^k + e^r)
+# below 0), tanh|x| = (2^k − 1 − q) / (2^k + 1 + q), which keeps its digits near 0 (relative errors < 2e-8, far
+# below float32's 6e-8; no selects or bit casts, which numba does not vectorise). Float64 arithmetic from the float32
+# products: all-float32 gates (twice the vector lanes, ≈ 2x faster) double the hidden-state error over 300 steps
+# (2.8e-6 against torch's 1.4e-6 from the float64 model) and break the 1e-5 agreement with torch. The fast-math
+# flags exclude reassociation, which would undo the split of ln 2 and the cancellation-free numerators.
 _NO_REASSOC = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 
 
 @numba.njit(inline="always", fastmath=_NO_REASSOC, error_model="numpy", cache=True)
 def _expm(a):
-    """(e^(−a), 1 − e^(−a)) for 0 ≤ a ≤ 30 (callers clamp)."""
+    """e^(−a) = (1 + q) / p for 0 ≤ a ≤ 30 (callers clamp): returns (p = 2^k, q = e^r − 1)."""
     k = np.int64(a * 1.4426950408889634 + 0.5)
     kf = np.float64(k)
     r = (kf * 0.693359375 - a) + kf * -2.1219444005469057e-4  # k (ln 2)_hi + k (ln 2)_lo − a
     q = r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))))
-    s = 0.5 if k & 1 else 1.0
-    s = s * (0.25 if k & 2 else 1.0)
-    s = s * (2.0**-4 if k & 4 else 1.0)
-    s = s * (2.0**-8 if k & 8 else 1.0)
-    s = s * (2.0**-16 if k & 16 else 1.0)
-    s = s * (2.0**-32 if k & 32 else 1.0)
-    return s + s * q, (1.0 - s) - s * q
+    return np.float64(np.int64(1) << k), q
 
 
 @numba.njit(inline="always", fastmath=_NO_REASSOC, error_model="numpy", cache=True)
 def _sigmoid_v(x):
-    e, _ = _expm(min(abs(x), 30.0))  # σ(±30) is 1 or 9e-14: the clamp changes σ by < 1e-13
-    d = 1.0 / (1.0 + e)
-    return d if x >= 0 else e * d
+    p, q = _expm(min(abs(x), 30.0))  # σ(±30) is 1 or 9e-14: the clamp changes σ by < 1e-13
+    e = 1.0 + q
+    return (p if x >= 0 else e) / (p + e)
 
 
 @numba.njit(inline="always", fastmath=_NO_REASSOC, error_model="numpy", cache=True)
 def _tanh_v(x):
-    e, om = _expm(min(2.0 * abs(x), 30.0))
-    t = om / (1.0 + e)
+    p, q = _expm(min(2.0 * abs(x), 30.0))
+    t = ((p - 1.0) - q) / ((p + 1.0) + q)
     return t if x >= 0 else -t
 
 

@@ -40,9 +40,10 @@ def test_exponential_is_accurate_where_the_activations_use_it():
 
 def test_range_reduced_exponential_of_the_batched_gates_is_accurate():
     a = np.concatenate((np.linspace(0.0, 30.0, 20001), np.geomspace(1e-9, 1e-2, 200)))
-    got = np.array([_expm(v) for v in a])
-    np.testing.assert_allclose(got[:, 0], np.exp(-a), rtol=1e-8)
-    np.testing.assert_allclose(got[:, 1], -np.expm1(-a), rtol=3e-8)  # 1 − e^(−a) keeps its digits near a = 0
+    p, q = np.array([_expm(v) for v in a]).T
+    assert np.array_equal(p, 2.0 ** np.round(np.log2(p)))  # exact powers of two
+    np.testing.assert_allclose((1.0 + q) / p, np.exp(-a), rtol=1e-8)
+    np.testing.assert_allclose((p - 1.0 - q) / p, -np.expm1(-a), rtol=3e-8)  # 1 − e^(−a) keeps its digits near a = 0
 
 
 @pytest.mark.parametrize("blas", ["numpy", "torch"])
