@@ -143,9 +143,10 @@ def _recur_single(kind, gi, W_hh, b_hh, h0, hs):
 # e^(−a) = e^r / 2^k with e^r − 1 = q from its degree-7 Taylor polynomial (truncation < 6e-9) and 2^k = 1 << k an
 # exact integer (k ≤ 44): σ and tanh are then one quotient each, σ(x) = 2^k / (2^k + e^r) (x ≥ 0; e^r / (2^k + e^r)
 # below 0), tanh|x| = (2^k − 1 − q) / (2^k + 1 + q), which keeps its digits near 0 (relative errors < 2e-8, far
-# below float32's 6e-8; no selects or bit casts, which numba does not vectorise). Float64 arithmetic from the float32
-# products: all-float32 gates (twice the vector lanes, ≈ 2x faster) double the hidden-state error over 300 steps
-# (2.8e-6 against torch's 1.4e-6 from the float64 model) and break the 1e-5 agreement with torch. The fast-math
+# below float32's 6e-8; no selects or bit casts, which numba does not vectorise). Gate arithmetic in float64 from
+# the float32 products: float32 activations (twice the vector lanes, ≈ 1.5x faster kernel) double the hidden-state
+# error over 300 steps (2.8e-6 against torch's 1.4e-6 from the float64 model) and break the 1e-5 agreement with
+# torch; a float32 input projection does not (measured: 0.8e-6). The fast-math
 # flags exclude reassociation, which would undo the split of ln 2 and the cancellation-free numerators.
 _NO_REASSOC = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 
@@ -181,18 +182,18 @@ def _gru_step_batch(x, W_ih_T, bias, gh, h, out):
     B, H = h.shape
     n_in = x.shape[1]
     G = 3 * H
-    pre = np.empty(G, np.float64)
+    pre = np.empty(G, np.float32)  # input projection in float32, as torch's (its rounding is not what matters)
     for b in range(B):
         for j in range(G):
-            pre[j] = bias[j]
+            pre[j] = np.float32(bias[j])
         for k in range(n_in):
-            xk = np.float64(x[b, k])
+            xk = x[b, k]
             for j in range(G):
                 pre[j] += xk * W_ih_T[k, j]
         for j in range(H):
-            r = _sigmoid_v(pre[j] + gh[b, j])
-            z = _sigmoid_v(pre[H + j] + gh[b, H + j])
-            n = _tanh_v(pre[2 * H + j] + r * (gh[b, 2 * H + j] + bias[G + j]))
+            r = _sigmoid_v(np.float64(pre[j]) + gh[b, j])
+            z = _sigmoid_v(np.float64(pre[H + j]) + gh[b, H + j])
+            n = _tanh_v(np.float64(pre[2 * H + j]) + r * (gh[b, 2 * H + j] + bias[G + j]))
             out[b, j] = n + z * (h[b, j] - n)
 
 
