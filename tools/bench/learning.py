@@ -18,7 +18,7 @@ mostly measures the other users), medians of repeated rounds. Keys:
   ``_torch``) and of the trained baselines for 100, 200 and 300 states, beside the exact engine (``exact_*``, Euler,
   tubes from S₀) and scipy ``solve_ivp`` RK45 (dopri5, the same augmented ODE); ``gru_100_cpu_ms``,
   ``exact_100_ms``; ``gru_100_batched_ms_per_traj`` (B = 512) beside the torch engine and
-  ``exact_100_batched_ms_per_traj``.
+  ``exact_100_batched_ms_per_traj``; ``gru_100_batched_forward_ms_per_traj``: the network alone (scaled inputs in).
 - ``dd_*``: the shipped diff-drive GRU on fresh val (v_magn 1.0) and test (1.1) sets, and its inference times beside
   the exact engine and dopri5 (Tables 5.6, 5.7).
 - ``window_deep_sarrt_time_s`` / ``_cpu_s`` and ``window_sarrt_time_s`` / ``_cpu_s``: median planning time on
@@ -234,6 +234,9 @@ def main(argv=None) -> int:
     B = 512
     trajs = [DesiredTrajectory(test.desired[i % n_test, :100].astype(np.float64), 0.05) for i in range(B)]
     out["gru_100_batched_ms_per_traj"] = median_ms(lambda: be.predict_batch(trajs), 3, 1)[0] / B
+    if be.fast is not None:  # the network alone on the scaled inputs (the rest is the backend's sampling and unscaling)
+        xs = be.scaling.inputs(np.stack([test.desired[i % n_test, :100] for i in range(B)]))
+        out["gru_100_batched_forward_ms_per_traj"] = median_ms(lambda: be.fast(xs), 3, 1)[0] / B
     out["gru_100_batched_torch_ms_per_traj"] = median_ms(lambda: models["gru_shipped_torch"].predict_batch(trajs), 3, 1)[0] / B
     out["exact_100_batched_ms_per_traj"] = median_ms(lambda: cl.tubes_batch(trajs), 3, 1)[0] / B
 
@@ -262,7 +265,7 @@ def main(argv=None) -> int:
     Path(a.json).write_text(json.dumps(out, indent=2))
     for k in ("dataset_8000_s", "dataset_8000_worker_cpu_s", "dataset_1000_s", "dataset_1000_worker_cpu_s", "gru_test_mae_rq_m",
               "gru_100_cpu_ms", "gru_100_torch_cpu_ms", "exact_100_ms", "dopri5_100_ms", "gru_100_batched_ms_per_traj",
-              "gru_100_batched_torch_ms_per_traj", "exact_100_batched_ms_per_traj", "ordering", "ordering_ok", "dd_gru_test_mae_rq_m",
+              "gru_100_batched_forward_ms_per_traj", "gru_100_batched_torch_ms_per_traj", "exact_100_batched_ms_per_traj", "ordering", "ordering_ok", "dd_gru_test_mae_rq_m",
               "dd_gru_100_cpu_ms", "dd_exact_100_ms", "window_deep_sarrt_time_s", "window_sarrt_time_s", "window_deep_sarrt_solved",
               "window_sarrt_solved", "window_deep_sarrt_exact_pass_rate", "window_deep_sarrt_alg62_exact_pass_rate"):
         if k in out:
