@@ -276,7 +276,7 @@ class NumpyTubeNet:
             return y, hf
         if x.ndim != 3:
             raise ValueError(f"inputs must be (T, n_in) or (B, T, n_in), got shape {x.shape}")
-        if self.kind != "mlp" and len(x) < self.batch_min:
+        if self.kind != "mlp" and 0 < len(x) < self.batch_min:
             h = self._h0(h0, len(x))
             res = [self._forward_single(xb, hb) for xb, hb in zip(x, h)]
             return (np.stack([r[0] for r in res]).reshape(x.shape[:2] + (self.n_out,)),
@@ -299,6 +299,8 @@ class NumpyTubeNet:
             e += self.b_in
             np.maximum(e, 0.0, out=e)
             return self._head(e), np.zeros(0, _F32)
+        if T == 0:  # no step: the state is h0 (the compiled loop reads hs[T − 1])
+            return np.empty((0, self.n_out), _F32), self._h0(h0, None)
         gi = self._mm(x, self.W_ih_T)
         gi += self.b_ih
         hs = np.empty((T, self.hidden), _F32)
@@ -349,11 +351,11 @@ class NumpyTubeNet:
         hs = np.empty((T + 1, B, H), _F32)
         hs[0] = self._h0(h0, B)
         gh = np.empty((B, 3 * H), _F32)
-        chunk = max(1, 4096 // B)  # steps per head evaluation
+        chunk = max(1, 4096 // max(B, 1))  # steps per head evaluation
         a1 = np.empty((chunk * B, W1.shape[1]), _F32)
         a2 = np.empty((chunk * B, W2.shape[1]), _F32)
         y = np.empty((T, B, self.n_out), _F32)
-        flat_h, flat_y = hs.reshape((T + 1) * B, H), y.reshape(T * B, -1)
+        flat_h, flat_y = hs.reshape((T + 1) * B, H), y.reshape(T * B, self.n_out)
         for t0 in range(0, T, chunk):
             t1 = min(T, t0 + chunk)
             for t in range(t0, t1):

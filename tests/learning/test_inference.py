@@ -105,3 +105,13 @@ def test_backend_engines_agree_in_physical_units(shipped, scaled_inputs):
         np.testing.assert_allclose(a.final, b.final, atol=TOL)
     with pytest.raises(ValueError, match="engine"):
         LearnedTubeBackend.load(engine="jax")
+
+
+@pytest.mark.parametrize("batch", [0, 3, 20])  # empty; one by one; the batched kernels
+def test_zero_length_sequences_keep_the_hidden_state(shipped, batch):
+    f = NumpyTubeNet(shipped.model)
+    h0 = np.random.default_rng(7).normal(0.0, 0.5, (batch, f.state_size)).astype(np.float32)
+    y, h = f(np.zeros((batch, 0, f.n_in), np.float32), h0)
+    assert y.shape == (batch, 0, f.n_out) and np.array_equal(h, h0)
+    y, h = f(np.zeros((batch, 4, f.n_in), np.float32), h0)
+    assert y.shape == (batch, 4, f.n_out) and h.shape == h0.shape and np.isfinite(y).all()
