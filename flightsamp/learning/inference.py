@@ -16,14 +16,15 @@ One trajectory (the planners' edges):
 
 A batch (B, T) of GRU trajectories goes step by step so that a step's data stays in cache: one BLAS product
 gh = H_t W_hhᵀ (B × 3H), one compiled kernel with the input projection fused into the gate update (range-reduced
-exponential, below), then the head's three products on the step's B new states. Other kinds (baselines) use
-steps 1–3 with one BLAS product per step.
+exponential, below), then the head's three products every ≈ 4096 new states. Batches of fewer than ``batch_min``
+trajectories go one by one; other kinds (baselines) use steps 1–3 with one BLAS product per step.
 
 Weights and activations are float32 (as torch's); σ and tanh are evaluated in float64 from an exponential written
 as straight-line arithmetic (e^y = (Taylor₅(y / 2¹⁰))^(2¹⁰), relative error < 1e-9 for |y| ≤ 30, arguments clamped
 there: the clamp changes σ and tanh by < 1e-13) so the compiler vectorises it — numba has no vector math library
-here and a scalar tanh costs ≈ 35 ns. The outputs equal torch's to ≈ 1e-6 (``tests/learning/test_inference.py``
-checks ≤ 1e-5 on scaled outputs and hidden states). BLAS runs on the threads the process allows.
+here and a scalar tanh costs ≈ 35 ns (the batched GRU kernel has its own, below). The outputs equal torch's to
+< 1e-5 (8e-6 measured; ``tests/learning/test_inference.py`` checks ≤ 1e-5 on scaled outputs and hidden states).
+BLAS runs on the threads the process allows.
 """
 
 from __future__ import annotations
