@@ -186,7 +186,7 @@ def cut_segment(seg: Segment, t_local: float, dt: float, zero_jerk: bool = True)
 def concatenate(segments) -> DesiredTrajectory:
     """The desired trajectory of a chain of segments (samples joined, t0 = 0)."""
     dt = segments[0].desired.dt_s
-    return DesiredTrajectory(np.vstack([s.desired.samples for s in segments]), dt, _DL)
+    return DesiredTrajectory(np.vstack([s.desired.samples for s in segments]), dt, segments[0].desired.layout)
 
 
 # ------------------------------------------------------------------------------------------------ stats
@@ -335,14 +335,21 @@ class Problem:
 
     @classmethod
     def from_mission(cls, mission, *, integrator: str = "euler", substeps: int = 1, mission_path: str = "", **overrides) -> Problem:
-        """The problem of a quadrotor mission (kinospline steering).
+        """The problem of a quadrotor mission (kinospline steering), or of a differential-drive mission (Dubins
+        steering: a :class:`~flightsamp.planning.diff_drive.DiffDriveProblem`).
 
         ``overrides`` set any other attribute (``sample_speed_m_s``, ``goal_bias``, …).
         """
         from flightsamp.worlds.feasibility import FeasibilityChecker
 
+        if cls is Problem and mission.system == "diff_drive" and mission.steering.kind == "dubins":
+            from flightsamp.planning.diff_drive import DiffDriveProblem
+
+            return DiffDriveProblem.from_mission(mission, integrator=integrator, substeps=substeps, mission_path=mission_path,
+                                                 **overrides)
         if mission.system != "quadrotor" or mission.steering.kind != "kinospline":
-            raise ValueError(f"mission {mission.name}: the planners support quadrotor missions with kinospline steering, got "
+            raise ValueError(f"mission {mission.name}: the planners support quadrotor missions with kinospline steering and "
+                             f"differential-drive missions with dubins steering, got "
                              f"{mission.system} with {mission.steering.kind}")
         if len(mission.list_d) != 2:
             raise ValueError(f"mission {mission.name}: the planners connect a start and a goal, got {len(mission.list_d)} states")

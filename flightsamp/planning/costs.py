@@ -37,7 +37,8 @@ class SensitivityCost:
     needs_tubes: bool = True
 
     def lambdas(self, tubes, delta) -> np.ndarray:
-        return T.sensitivity_norm(tubes.Pi, delta, p=self.p, indices=range(3))
+        pos = tubes.state_layout["pos"]  # x, y, z (quadrotor) or x, y (differential drive)
+        return T.sensitivity_norm(tubes.Pi, delta, p=self.p, indices=range(pos.start, pos.stop))
 
     def edge(self, segment, tubes=None) -> float:
         if tubes is None or tubes.Pi is None:

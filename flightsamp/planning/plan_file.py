@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from flightsamp.control.dfl import DFLGains
 from flightsamp.control.lee import LeeGains
-from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
-from flightsamp.layout import QUADROTOR_DESIRED
+from flightsamp.dynamics.params import DiffDriveParams, QuadrotorParams, UncertainParameters
+from flightsamp.layout import DIFF_DRIVE_DESIRED, QUADROTOR_DESIRED
 from flightsamp.trajectory import DesiredTrajectory
 
 FORMAT = "flightsamp-plan"
@@ -37,6 +38,8 @@ class PlanSegment:
     n_samples : samples it contributes (the goal sample included for the last one);  t0_s : time of its first sample;
     cuts : tuple of (duration s, zero_jerk) — ``Kinospline.truncated(duration, zero_jerk=…)`` applied in order (a
     version 1 file: one exact cut at ``duration``).
+    system : ``"quadrotor"`` or ``"diff_drive"``. A diff-drive segment is a Dubins path: start, goal are poses (3,)
+    (x m, y m, θ rad), ``limits`` is [ρ m, v_magn m/s], ``cuts`` is ((length m, False),) when it was truncated.
     """
 
     start: np.ndarray
@@ -47,11 +50,19 @@ class PlanSegment:
     t0_s: float
     terminal: bool
     cuts: tuple = ()
+    system: str = "quadrotor"
 
     def spline(self):
-        """The kinospline, recomputed."""
+        """The kinospline (a Dubins path for a diff-drive plan), recomputed."""
         from flightsamp.steering import kinospline
 
+        if self.system == "diff_drive":
+            from flightsamp.steering import dubins
+
+            path = dubins.shortest_path(self.start, self.goal, float(self.limits[0]), float(self.limits[1]))
+            for length_m, _ in self.cuts:
+                path = path.truncated(length_m)
+            return path  # sampled as planned: path.sample(dt, velocity="exact")
         sp = kinospline.steer(self.start, self.goal, self.limits)
         for t_cut, zero_jerk in self.cuts:
             sp = sp.truncated(t_cut, zero_jerk=zero_jerk)
@@ -64,16 +75,17 @@ class Plan:
 
     Attributes
     ----------
-    version : int;  mission_name, mission_path : str;  system : str ("quadrotor");  planner : str;  seed : int
+    version : int;  mission_name, mission_path : str;  system : str ("quadrotor" or "diff_drive");  planner : str;  seed : int
     options : dict                planner options and the cost name.
     dt_s : float                  sample period, s.
     integrator : str; substeps : int   scheme of the tubes.
-    params : QuadrotorParams      nominal parameters (p_n filled in).
+    params : QuadrotorParams or DiffDriveParams   nominal parameters (p_n filled in).
     uncertainty : UncertainParameters   p names, p_n, δp.
-    gains : LeeGains
+    gains : LeeGains or DFLGains
     segments : tuple of PlanSegment
-    desired : DesiredTrajectory   (N, 11) samples QUADROTOR_DESIRED, t = k dt, world ENU.
-    q_n : (N, 13);  u_n : (N, 4);  r_q : (N, 13);  r_u : (N, 4)   nominal states, inputs and tube radii.
+    desired : DesiredTrajectory   (N, 11) samples QUADROTOR_DESIRED, t = k dt, world ENU (diff drive: (N, 6) DIFF_DRIVE_DESIRED).
+    q_n : (N, 13);  u_n : (N, 4);  r_q : (N, 13);  r_u : (N, 4)   nominal states, inputs and tube radii (diff drive: (N, 3),
+                                  (N, 2), (N, 3), (N, 2)).
     cost : dict;  stats : dict;  robust : bool
     """
 
@@ -110,7 +122,11 @@ class Plan:
 
     def closed_loop(self):
         """The :class:`~flightsamp.sensitivity.closed_loop.ClosedLoop` the tubes were computed with."""
-        from flightsamp.sensitivity.closed_loop import quadrotor_lee
+        from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
+
+        if self.system == "diff_drive":
+            return diff_drive_dfl(uncertainty=self.uncertainty, nominal=self.params, gains=self.gains, integrator=self.integrator,
+                                  substeps=self.substeps)
 
         return quadrotor_lee(uncertainty=self.uncertainty, nominal=self.params, gains=self.gains, integrator=self.integrator,
                              substeps=self.substeps)
@@ -129,26 +145,34 @@ def _arr(a) -> list:
 
 
 def plan_to_dict(result, problem, *, seed: int, mission_path: str | None = None) -> dict:
-    """The JSON object of a solved :class:`PlanResult`."""
+    """The JSON object of a solved :class:`PlanResult` (a quadrotor or a differential-drive plan)."""
     if not result.solved:
         raise ValueError("only a solved plan can be written")
     cl = problem.closed_loop
     m = problem.mission
     d = result.desired
     tb = result.tubes
-    L = QUADROTOR_DESIRED
+    dd = m.system == "diff_drive"
     segs = []
     t0 = 0.0
     k0 = 0
     for s in result.segments:
+        cuts = ([{"length_m": _f(t)} for t, _ in s.cuts] if dd else
+                [{"duration_s": _f(t), "zero_jerk": bool(z)} for t, z in s.cuts])
         segs.append({
             "start": _arr(s.start), "goal": _arr(s.goal), "limits": _arr(s.limits), "duration_s": _f(s.duration),
-            "n_samples": int(s.n_samples), "first_sample": k0, "t0_s": _f(t0), "terminal": bool(s.terminal),
-            "cuts": [{"duration_s": _f(t), "zero_jerk": bool(z)} for t, z in s.cuts],
+            "n_samples": int(s.n_samples), "first_sample": k0, "t0_s": _f(t0), "terminal": bool(s.terminal), "cuts": cuts,
         })
         k0 += s.n_samples
         t0 = k0 * d.dt_s
     nominal = {f.name: _f(getattr(cl.nominal, f.name)) for f in fields(cl.nominal)}
+    gains = ({n: _f(getattr(cl.gains, n)) for n in ("k_p", "k_v", "k_i")} if dd else
+             {n: _arr(getattr(cl.gains, n)) for n in LeeGains.NAMES})
+    samples = {"frame": "world ENU (plane)" if dd else "world ENU", "t_s": _arr(d.time_s),
+               "pos_m": _arr(d["pos"]), "vel_m_s": _arr(d["vel"]), "acc_m_s2": _arr(d["acc"])}
+    if not dd:
+        L = QUADROTOR_DESIRED
+        samples.update(yaw_rad=_arr(d.samples[:, L["yaw"]][:, 0]), yaw_rate_rad_s=_arr(d.samples[:, L["yaw_rate"]][:, 0]))
     return {
         "format": FORMAT,
         "version": VERSION,
@@ -161,16 +185,11 @@ def plan_to_dict(result, problem, *, seed: int, mission_path: str | None = None)
             "nominal_parameters": nominal,
             "uncertainty": {"names": list(cl.uncertainty.names), "nominal": _arr(cl.uncertainty.nominal),
                             "delta": _arr(cl.uncertainty.delta)},
-            "gains": {n: _arr(getattr(cl.gains, n)) for n in LeeGains.NAMES},
+            "gains": gains,
             "input_limits": {"u_min": _arr(m.input_limits.u_min), "u_max": _arr(m.input_limits.u_max)},
         },
         "segments": segs,
-        "samples": {
-            "frame": "world ENU",
-            "t_s": _arr(d.time_s),
-            "pos_m": _arr(d["pos"]), "vel_m_s": _arr(d["vel"]), "acc_m_s2": _arr(d["acc"]),
-            "yaw_rad": _arr(d.samples[:, L["yaw"]][:, 0]), "yaw_rate_rad_s": _arr(d.samples[:, L["yaw_rate"]][:, 0]),
-        },
+        "samples": samples,
         "nominal": {"q_n": _arr(tb.q_n), "u_n": _arr(tb.u_n)},
         "tubes": {"r_q": _arr(tb.r_q), "r_u": _arr(tb.r_u)},
         "robust": bool(result.robust),
@@ -219,13 +238,16 @@ def load_plan(path) -> Plan:
         raise PlanFileError(f"{path}: malformed plan: {type(e).__name__}: {e}") from None
 
 
-def _cuts(g: dict, version: int) -> tuple:
-    """A segment's truncations ((duration s, zero_jerk), …): version 1 files cut exactly at ``duration_s``."""
+def _cuts(g: dict, version: int, system: str = "quadrotor") -> tuple:
+    """A segment's truncations ((duration s, zero_jerk), …): version 1 files cut exactly at ``duration_s``; a
+    diff-drive segment's are ((length m, False), …)."""
     if version == 1:
         return ((float(g["duration_s"]), False),)
     cuts = g["cuts"]
     if not isinstance(cuts, list):
-        raise PlanFileError("segments[].cuts: expected a list of {duration_s, zero_jerk}")
+        raise PlanFileError("segments[].cuts: expected a list")
+    if system == "diff_drive":
+        return tuple((float(c["length_m"]), False) for c in cuts)
     out = []
     for c in cuts:
         z = c["zero_jerk"]
@@ -240,15 +262,25 @@ def plan_from_dict(obj: dict) -> Plan:
         raise PlanFileError(f"format: expected {FORMAT!r}")
     if obj.get("version") not in SUPPORTED_VERSIONS:
         raise PlanFileError(f"version: unsupported version {obj.get('version')!r} (this release reads {SUPPORTED_VERSIONS})")
+    system = obj.get("system", "quadrotor")
+    if system not in ("quadrotor", "diff_drive"):
+        raise PlanFileError(f"system: expected 'quadrotor' or 'diff_drive', got {system!r}")
+    dd = system == "diff_drive"
+    if dd and obj["version"] < 2:
+        raise PlanFileError("a diff-drive plan needs format version 2")
     mod = obj["model"]
     dt = float(mod["dt_s"])
     s = obj["samples"]
     pos, vel, acc = (np.asarray(s[k], dtype=float) for k in ("pos_m", "vel_m_s", "acc_m_s2"))
-    yaw, yaw_rate = np.asarray(s["yaw_rad"], dtype=float), np.asarray(s["yaw_rate_rad_s"], dtype=float)
-    desired = DesiredTrajectory.from_fields(dt, QUADROTOR_DESIRED, pos=pos, vel=vel, acc=acc, yaw=yaw, yaw_rate=yaw_rate)
+    if dd:
+        desired = DesiredTrajectory.from_fields(dt, DIFF_DRIVE_DESIRED, pos=pos, vel=vel, acc=acc)
+    else:
+        yaw, yaw_rate = np.asarray(s["yaw_rad"], dtype=float), np.asarray(s["yaw_rate_rad_s"], dtype=float)
+        desired = DesiredTrajectory.from_fields(dt, QUADROTOR_DESIRED, pos=pos, vel=vel, acc=acc, yaw=yaw, yaw_rate=yaw_rate)
     n = len(desired)
     arrays = {}
-    for group, key, width in (("nominal", "q_n", 13), ("nominal", "u_n", 4), ("tubes", "r_q", 13), ("tubes", "r_u", 4)):
+    n_q, n_u = (3, 2) if dd else (13, 4)
+    for group, key, width in (("nominal", "q_n", n_q), ("nominal", "u_n", n_u), ("tubes", "r_q", n_q), ("tubes", "r_u", n_u)):
         a = np.asarray(obj[group][key], dtype=float)
         if a.shape != (n, width):
             raise PlanFileError(f"{group}.{key}: expected shape ({n}, {width}), got {a.shape}")
@@ -259,7 +291,7 @@ def plan_from_dict(obj: dict) -> Plan:
     segs = tuple(
         PlanSegment(np.asarray(g["start"], dtype=float), np.asarray(g["goal"], dtype=float), np.asarray(g["limits"], dtype=float),
                     float(g["duration_s"]), int(g["n_samples"]), float(g["t0_s"]), bool(g["terminal"]),
-                    _cuts(g, int(obj["version"])))
+                    _cuts(g, int(obj["version"]), system), system)
         for g in obj["segments"]
     )
     if sum(g.n_samples for g in segs) != n:
@@ -267,8 +299,10 @@ def plan_from_dict(obj: dict) -> Plan:
     return Plan(
         version=int(obj["version"]), mission_name=obj["mission"]["name"], mission_path=obj["mission"]["path"], system=obj["system"],
         planner=obj["planner"]["name"], seed=int(obj["planner"]["seed"]), options=dict(obj["planner"]["options"]), dt_s=dt,
-        integrator=mod["integrator"], substeps=int(mod["substeps"]), params=QuadrotorParams(**mod["nominal_parameters"]),
-        uncertainty=unc, gains=LeeGains(**{k: tuple(v) for k, v in mod["gains"].items()}), segments=segs, desired=desired,
+        integrator=mod["integrator"], substeps=int(mod["substeps"]),
+        params=(DiffDriveParams if dd else QuadrotorParams)(**mod["nominal_parameters"]), uncertainty=unc,
+        gains=(DFLGains(**{k: float(v) for k, v in mod["gains"].items()}) if dd else
+               LeeGains(**{k: tuple(v) for k, v in mod["gains"].items()})), segments=segs, desired=desired,
         q_n=arrays["q_n"], u_n=arrays["u_n"], r_q=arrays["r_q"], r_u=arrays["r_u"], cost=dict(obj["cost"]),
         stats=dict(obj["stats"]), robust=bool(obj["robust"]),
     )
