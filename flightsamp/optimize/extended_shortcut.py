@@ -80,8 +80,9 @@ class SAExtendedShortcut(LocalOptimizer):
         p = self.problem.problem
         a, b = best.piece_bounds()[kp]
         i, l1 = locate(best.segments[a:b], t1)
-        q_on = state_at(best.segments[a + i], l1)
         n_before = i + (1 if l1 > 1e-9 else 0)
+        # from the end of the head's zero-jerk cut (shortcut_piece), so the link starts at jerk 0 where the path is
+        q_on = np.ascontiguousarray(new[n_before - 1].end_state) if l1 > 1e-9 else state_at(best.segments[a + i], l1)
         link = p.steer(q_on, q1, truncate=False)
         if link is None or not self.problem.collision_free(link):
             return None

@@ -57,11 +57,9 @@ def shortcut_piece(aprob, cand: Candidate, k: int, t1: float, t2: float, q1=None
     last_piece = k == len(cand.pieces) - 1
     i, l1 = locate(segs, t1)
     j, l2 = locate(segs, t2)
-    # on-trajectory shortcut: the head ends with a zero-jerk cut and the shortcut starts from its end state, so the path
-    # is continuous up to the jerk; a given q₁ (extended shortcut, joined to the state at t₁ by its own link) keeps the
-    # exact cut, whose end is the state at t₁
-    zero_jerk = q1 is None
-    head = truncate_segment(segs[i], l1, p.dt_s, zero_jerk=zero_jerk) if l1 > 1e-9 else None
+    # the head ends with a zero-jerk cut and the shortcut starts from its end state, so the path is continuous up to
+    # the jerk; a given q₁ (extended shortcut) is joined to the head's end state by its own link (``_join``)
+    head = truncate_segment(segs[i], l1, p.dt_s, zero_jerk=True) if l1 > 1e-9 else None
     if q1 is None:
         q1 = state_at(segs[i], l1) if head is None else np.ascontiguousarray(head.end_state)
     q2 = state_at(segs[j], l2) if q2 is None else q2

@@ -124,9 +124,10 @@ def test_plan_file_v2_records_the_cuts_and_v1_still_loads(tmp_path):
         load_plan(tmp_path / "bad.json")
 
 
-def test_optimize_shortcut_plan_is_jerk_continuous(tmp_path):
+@pytest.mark.parametrize("optimizer", ["shortcut", "extended_shortcut"])
+def test_optimized_plan_is_jerk_continuous(tmp_path, optimizer):
     out = tmp_path / "o.json"
-    assert main(["plan", WINDOW, "--planner", "sarrt", "--seed", "0", "--max-iterations", "400", "-q", "--optimize", "shortcut",
+    assert main(["plan", WINDOW, "--planner", "sarrt", "--seed", "0", "--max-iterations", "400", "-q", "--optimize", optimizer,
                  "--optimize-time-limit", "3", "-o", str(out)]) == 0
     plan = load_plan(out)
     _segments_reproduce_samples(plan)
