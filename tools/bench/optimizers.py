@@ -19,7 +19,8 @@ Keys:
   radius at the rings after / before), ``ring_in_plane_radius_reduction`` (the same in the ring planes),
   ``ring_tip_error_reduction`` (the perch tip's worst-case in-plane error, the cost's λ), ``ring_success_optimized``,
   ``ring_success_unoptimized`` (``sim`` Monte Carlo, ``--rollouts`` ≥ 100, parameters uniform in the δp box, ring
-  masses uniform in their ranges), ``ring_miss_m_*``, or ``ring_error`` when the list_d pieces could not be planned.
+  masses uniform in their ranges; ``ring_success_*_ellipsoid`` with draws in the δp ellipsoid, which the tubes bound),
+  ``ring_miss_m_*``, or ``ring_error`` when the list_d pieces could not be planned.
 """
 
 from __future__ import annotations
@@ -163,6 +164,10 @@ def ring(time_limit, rollouts, piece_time_s, seed=0, patience=50):
             rmax[key] = float(t.r_pos[idx].max())
             rplane[key] = max(in_plane_radius(t.r_pos[k], r.normal) for k, r in zip(idx, rings))
             vp = ValidationProblem(m, ev.candidate.desired, ev.candidate.gains, m.uncertainty, q_n=t.q_n, r_q=t.r_q)
+            # the tubes bound the δp ellipsoid (W = diag δ², §4.1.5.1), the draws of the other benches; the box (its
+            # corners √n times farther out) is the harsher check the keys keep
+            ell = run_monte_carlo(vp, rollouts=rollouts, seed=seed, config=MonteCarloConfig(draws="ellipsoid"))
+            out[f"ring_success_{key}_ellipsoid"] = float(ell["ring_success_rate"])
             rep = run_monte_carlo(vp, rollouts=rollouts, seed=seed, config=MonteCarloConfig(draws="box"))
             out[f"ring_success_{key}"] = float(rep["ring_success_rate"])
             out[f"success_rate_{key}"] = float(rep["success_rate"])
@@ -192,7 +197,8 @@ def ring(time_limit, rollouts, piece_time_s, seed=0, patience=50):
         out["ring_miss_per_rollout_m"] = miss
         print(f"ring: position radius {rmax['unoptimized']:.4f} -> {rmax['optimized']:.4f} m "
               f"(in the ring plane {rplane['unoptimized']:.4f} -> {rplane['optimized']:.4f}), success "
-              f"{out['ring_success_unoptimized']:.2f} -> {out['ring_success_optimized']:.2f} ({rollouts} rollouts)")
+              f"{out['ring_success_unoptimized']:.2f} -> {out['ring_success_optimized']:.2f} ({rollouts} rollouts, box draws; "
+              f"ellipsoid {out['ring_success_unoptimized_ellipsoid']:.2f} -> {out['ring_success_optimized_ellipsoid']:.2f})")
     return out
 
 
