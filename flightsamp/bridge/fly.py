@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightsamp.bridge import frames, px4
+from flightsamp.bridge import px4, telemetry
 from flightsamp.bridge.attitude import attitude_command, max_thrust_n
 from flightsamp.bridge.clock import WallClock
 from flightsamp.bridge.link import mavlink
@@ -183,42 +183,19 @@ class Bridge:
     def _handle(self, m, now: float) -> None:
         t = m.get_type()
         if t == "HEARTBEAT":
-            if m.get_srcComponent() == 1 and m.autopilot == px4.MAV_AUTOPILOT_PX4:
+            if telemetry.is_autopilot_heartbeat(m):
                 if self.heartbeat is None:
                     self.target = (m.get_srcSystem(), m.get_srcComponent())
                 self.heartbeat = m
         elif t == "LOCAL_POSITION_NED":
-            pos, vel = np.array([m.x, m.y, m.z]), np.array([m.vx, m.vy, m.vz])
-            if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
-                raise ValueError("non-finite position or velocity")
-            self.pos_enu, self.vel_enu = frames.ned_to_enu(pos), frames.ned_to_enu(vel)
+            self.pos_enu, self.vel_enu = telemetry.local_position(m)
             self.state_t = now
             self._record(now)
         elif t == "ODOMETRY":
-            q_ned = np.array(m.q, dtype=float)
-            vals = np.array([m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed])
-            if not (np.all(np.isfinite(vals)) and np.all(np.isfinite(q_ned)) and 0.5 < np.linalg.norm(q_ned) < 1.5):
-                raise ValueError("non-finite odometry or not a unit quaternion")
-            if m.frame_id != px4.MAV_FRAME_LOCAL_NED:
-                raise ValueError(f"odometry frame {m.frame_id} (expected LOCAL_NED)")
-            from flightsamp.dynamics.quadrotor import rotation_matrix
-
-            q_ned = q_ned / np.linalg.norm(q_ned)
-            self.quat_enu = frames.quat_ned_frd_to_enu_flu(q_ned)
-            self.pos_enu = frames.ned_to_enu(vals[0:3])
-            if m.child_frame_id == px4.MAV_FRAME_LOCAL_NED:       # velocity already in the world frame
-                self.vel_enu = frames.ned_to_enu(vals[3:6])
-            else:                                                 # body FRD (PX4's default) → NED → ENU
-                self.vel_enu = frames.ned_to_enu(np.array(rotation_matrix(tuple(q_ned))) @ vals[3:6])
-            self.omega_flu = frames.frd_to_flu(vals[6:9])
+            self.pos_enu, self.vel_enu, self.quat_enu, self.omega_flu = telemetry.odometry(m)
             self.state_t = now
         elif t == "ATTITUDE_QUATERNION":
-            q_ned = np.array([m.q1, m.q2, m.q3, m.q4])
-            w = np.array([m.rollspeed, m.pitchspeed, m.yawspeed])
-            if not (np.all(np.isfinite(q_ned)) and np.all(np.isfinite(w)) and 0.5 < np.linalg.norm(q_ned) < 1.5):
-                raise ValueError("non-finite attitude or not a unit quaternion")
-            self.quat_enu = frames.quat_ned_frd_to_enu_flu(q_ned / np.linalg.norm(q_ned))
-            self.omega_flu = frames.frd_to_flu(w)
+            self.quat_enu, self.omega_flu = telemetry.attitude_quaternion(m)
         elif t == "COMMAND_ACK":
             self.acks[m.command] = m.result
         elif t == "TIMESYNC":

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from flightsamp.bridge import frames, px4
+from flightsamp.bridge import px4, telemetry
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
 from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
@@ -328,19 +328,15 @@ class Replayer:
     def _handle(self, m) -> None:
         t = m.get_type()
         if t == "HEARTBEAT":
-            if m.get_srcComponent() == 1 and m.autopilot == px4.MAV_AUTOPILOT_PX4:
+            if telemetry.is_autopilot_heartbeat(m):
                 if self.heartbeat is None:
                     self.target = (m.get_srcSystem(), m.get_srcComponent())
                 self.heartbeat = m
         elif t == "LOCAL_POSITION_NED":
-            pos, vel = np.array([m.x, m.y, m.z]), np.array([m.vx, m.vy, m.vz])
-            if np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)):
-                self.pos, self.vel = frames.ned_to_enu(pos), frames.ned_to_enu(vel)
-                self._record_state()
+            self.pos, self.vel = telemetry.local_position(m)  # a rejected message: ValueError, ignored by pump()
+            self._record_state()
         elif t == "ATTITUDE_QUATERNION":
-            q, w = np.array([m.q1, m.q2, m.q3, m.q4]), np.array([m.rollspeed, m.pitchspeed, m.yawspeed])
-            if np.all(np.isfinite(q)) and np.all(np.isfinite(w)) and 0.5 < np.linalg.norm(q) < 1.5:
-                self.quat, self.omega = frames.quat_ned_frd_to_enu_flu(q / np.linalg.norm(q)), frames.frd_to_flu(w)
+            self.quat, self.omega = telemetry.attitude_quaternion(m)
         elif t == "COMMAND_ACK":
             self.acks[m.command] = m.result
         elif t == "TIMESYNC":
