@@ -9,6 +9,7 @@ Exit codes: 0 flown, 1 not flown or stopped by a fault, 2 bad input.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 
@@ -29,6 +30,9 @@ def add_bridge_parsers(subparsers) -> None:
     f.add_argument("--end", choices=("land", "hold"), default="land", help="after the plan")
     f.add_argument("--safe-action", choices=("hold", "land"), default="hold", help="on a monitor fault")
     f.add_argument("--tube-k", type=float, default=3.0, help="tracking fault beyond k x tube radius (+5 cm)")
+    f.add_argument("--stale-ms", type=float, default=60.0, metavar="MS",
+                   help="link and mocap staleness fault thresholds, ms (default 60, for a real vehicle; the demo's "
+                        "embedded SIL flight on a shared machine uses 250)")
     f.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
     f.add_argument("--sysid", type=int, default=255, help="our system id")
     f.add_argument("--speed", type=float, default=1.0, help="embedded SIL only: clock speed (> 1 faster than real time)")
@@ -119,8 +123,12 @@ def _fly(args) -> int:
     try:
         plan = load_flight_plan(args.plan)
         key = load_signing_key(args.signing_key) if args.signing_key else None
+        if not (math.isfinite(args.stale_ms) and args.stale_ms > 0):
+            raise ValueError(f"--stale-ms must be a positive number of ms, got {args.stale_ms}")
+        stale_s = args.stale_ms / 1000.0
         cfg = FlyConfig(mode=args.mode, rate_hz=args.rate, end_action=args.end, rt_priority=args.rt_priority,
-                        monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k))
+                        monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k,
+                                               link_stale_s=stale_s, mocap_stale_s=stale_s))
     except (PlanFileError, LinkError, ValueError, OSError) as e:
         print(f"flightsamp fly: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

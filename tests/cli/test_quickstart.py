@@ -71,7 +71,8 @@ def test_quick_start_commands_as_written_in_a_fresh_venv(tmp_path):
                                   if not os.environ.get("VIRTUAL_ENV") or not p.startswith(os.environ["VIRTUAL_ENV"]))
 
     demo = subprocess.run(demo_cmd, shell=True, cwd=tree, env=env, capture_output=True, text=True, timeout=600)
-    tail = (demo.stdout + demo.stderr)[-3000:]
+    noise = ("WARNING: Location", "BuildBackendWarning")
+    tail = demo.stdout[-2500:] + "\n".join(l for l in demo.stderr.splitlines() if not l.startswith(noise))[-1500:]
     assert demo.returncode == 0, tail
     python = tree / ".venv" / "bin" / "python"
     assert python.exists(), "make demo did not create .venv"
