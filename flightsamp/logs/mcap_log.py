@@ -575,6 +575,15 @@ def _records(path, contents: LogContents) -> Iterator:
     def parse(cls, body):
         return cls.read(ReadDataStream(BytesIO(body)))
 
+    def register(op, body) -> None:
+        """A schema or channel record (in a chunk or outside one) into ``contents``; other records are skipped."""
+        if op == _OP_SCHEMA:
+            rec = parse(Schema, body)
+            contents.schemas[rec.id] = rec
+        elif op == _OP_CHANNEL:
+            rec = parse(Channel, body)
+            contents.channels[rec.id] = rec
+
     def inner(data, n):
         """Schema, channel and message records of a chunk's records (bytes); messages yielded."""
         p = 0
@@ -588,12 +597,8 @@ def _records(path, contents: LogContents) -> Iterator:
             if op == _OP_MESSAGE:
                 cid, seq, lt, pt = msg_head(data, b)
                 yield RawMessage(cid, seq, lt, pt, bytes(data[b + 22:e]))
-            elif op == _OP_SCHEMA:
-                rec = parse(Schema, data[b:e])
-                contents.schemas[rec.id] = rec
-            elif op == _OP_CHANNEL:
-                rec = parse(Channel, data[b:e])
-                contents.channels[rec.id] = rec
+            else:
+                register(op, data[b:e])
             p = e
 
     def decompress(kind: str, data, usize: int) -> bytes:
@@ -635,12 +640,8 @@ def _records(path, contents: LogContents) -> Iterator:
             elif op == _OP_MESSAGE:
                 cid, seq, lt, pt = msg_head(buf, b)
                 yield RawMessage(cid, seq, lt, pt, bytes(buf[b + 22:e]))
-            elif op == _OP_SCHEMA:
-                rec = parse(Schema, buf[b:e])
-                contents.schemas[rec.id] = rec
-            elif op == _OP_CHANNEL:
-                rec = parse(Channel, buf[b:e])
-                contents.channels[rec.id] = rec
+            elif op in (_OP_SCHEMA, _OP_CHANNEL):
+                register(op, buf[b:e])
             elif op == _OP_METADATA:
                 rec = parse(Metadata, buf[b:e])
                 contents.metadata[rec.name] = dict(rec.metadata)
