@@ -41,6 +41,10 @@ REFERENCE = {
     "attitude_250hz_p99_period_error_ms": ("≤ 1", "", ""),
     "mocap_to_vision_p99_latency_ms": ("≤ 1", "", ""),
     "ring_radius_reduction": ("≥ 0.30", "", ""),
+    "ring_success_optimized": ("≥ 0.9", "0.9 (9/10 real flights)", "§6.3.2"),
+    "ring_success_unoptimized": ("≤ 0.4", "0.3 (3/10 real flights)", "§6.3.2"),
+    "gru_100_batched_ms_per_traj": ("≤ 0.05", "", ""),
+    "dataset_8000_s": ("≤ 60", "", ""),
 }
 
 
