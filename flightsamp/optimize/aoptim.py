@@ -126,14 +126,17 @@ def default_targets(mission) -> tuple:
 def default_cost(mission, targets=None) -> AccuracyCost:
     """Eq. 6.1 on the perch tip for a mission whose targets are rings (the ring task minimises "the uncertainty on the
     position of the perch end-effector", Fig. 6.9b, §6.3.2): at each ring the tip's worst-case error in the ring plane
-    (nominal offset from the centre plus tube radius, lateral and vertical); otherwise on the position, attitude and
-    angular-velocity radii (§6.2.4)."""
+    (nominal offset from the centre plus tube radius, lateral and vertical), the offset at a ring taken with the rings
+    caught before it on the perch (their mass range, :attr:`~flightsamp.optimize.base.AccuracyCost.payloads`);
+    otherwise on the position, attitude and angular-velocity radii (§6.2.4)."""
     targets = default_targets(mission) if targets is None else tuple(targets)
     perch = mission.robot.perch if mission.system == "quadrotor" else None
     rings = [mission.list_d[t].ring for t in targets]
     if perch is not None and rings and all(r is not None for r in rings):
         planes = tuple((tuple(mission.ring(r).center_m.tolist()), tuple(mission.ring(r).normal.tolist())) for r in rings)
-        return AccuracyCost(interest=("tip",), tip_body_m=tuple(float(v) for v in perch.tip_body_m), tip_targets=planes)
+        payloads = tuple(tuple(float(v) for v in mission.ring(r).mass_kg) for r in rings)
+        return AccuracyCost(interest=("tip",), tip_body_m=tuple(float(v) for v in perch.tip_body_m), tip_targets=planes,
+                            payloads=payloads)
     return AccuracyCost()
 
 

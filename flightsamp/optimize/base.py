@@ -142,6 +142,25 @@ class Evaluation:
     radii: np.ndarray      # (n_targets, n_interest) radii of interest at the targets
     cost: float
     penalty: float = 0.0   # SASTOMP's feasibility penalty (0 unless computed)
+    payload: PayloadRollouts | None = None  # the nominal flight with caught payloads attached (AccuracyCost.payloads)
+
+
+@dataclass(frozen=True, eq=False)
+class PayloadRollouts:
+    """The nominal closed loop of a candidate with its payloads attached (:attr:`AccuracyCost.payloads`).
+
+    Attributes
+    ----------
+    start : int             sample where the first payload joins (rows below start there).
+    q : (2, N − start, n_q) plant states: every payload at its lightest, and at its heaviest.
+    u : (2, N − start, n_u) their inputs (unclipped).
+    tips : dict             target index → (2, 3) tip positions (world ENU, m) at the targets after ``start``.
+    """
+
+    start: int
+    q: np.ndarray
+    u: np.ndarray
+    tips: dict
 
 
 def attitude_radii(q_n: np.ndarray, Pi_quat: np.ndarray, delta: np.ndarray) -> np.ndarray:
@@ -191,6 +210,28 @@ def body_point_radii(q_n: np.ndarray, Pi_pos: np.ndarray, Pi_quat: np.ndarray, d
     return np.sqrt(np.sum(S * S, axis=-1))
 
 
+def body_point(q: np.ndarray, point_body_m) -> np.ndarray:
+    """World position (..., 3), m, of a point fixed to the body at ``point_body_m`` (FLU, m): x + R(q) t_B."""
+    from flightsamp.worlds.geometry import quat_to_matrix
+
+    return q[..., _SL["pos"]] + quat_to_matrix(q[..., _SL["quat"]]) @ np.asarray(point_body_m, dtype=float)
+
+
+def attach_payload(params, mass_kg: float, point_body_m):
+    """Parameters after rigidly attaching a point mass at ``point_body_m`` (body FLU, from O_B): m' = m + m_r,
+    c' = (m c + m_r r) / m', J'_O = J_O + m_r (‖r‖² − r_i²) on the diagonal (about O_B, as the model's J). The
+    products of inertia, which the planning model does not have, are left out (:func:`sim.rigid_body.attach_point_mass`
+    keeps them)."""
+    r = np.asarray(point_body_m, dtype=float)
+    m0, m1 = params.m, params.m + mass_kg
+    c = (m0 * np.array([params.x_cx, params.x_cy, params.x_cz]) + mass_kg * r) / m1
+    return params.with_values(
+        ("m", "x_cx", "x_cy", "x_cz", "J_x", "J_y", "J_z"),
+        (m1, *c, params.J_x + mass_kg * (r[1] ** 2 + r[2] ** 2), params.J_y + mass_kg * (r[0] ** 2 + r[2] ** 2),
+         params.J_z + mass_kg * (r[0] ** 2 + r[1] ** 2)),
+    )
+
+
 def body_point_sensitivity(q_n: np.ndarray, Pi_pos: np.ndarray, Pi_quat: np.ndarray, point_body_m) -> np.ndarray:
     """∂(x + R t_B)/∂p (..., 3, n_p) of a point fixed to the body (see :func:`body_point_radii`)."""
     from flightsamp.worlds.geometry import quat_to_matrix
@@ -214,6 +255,13 @@ class AccuracyCost:
         at that target become the tip's worst-case error in the ring plane, |u·(tip_n − c)| + r_u along the lateral
         and the vertical in-plane directions u (bias of the nominal tip plus its radius); the component along the
         axis, which does not decide whether the perch threads the ring, is left out. None: the radii along x, y, z.
+    payloads : tuple or None         per target, (m_lo, m_hi) kg of a mass that joins the body at ``tip_body_m`` when the
+        target is reached (a caught ring, §6.3.2), or None. A catch changes mass, CoM and inertia in mid-flight, a step
+        the tubes (parameters constant from the start) do not describe, and its transient decides the next ring (the
+        SIL simulator attaches the ring there). At every later ``tip_targets`` target the bias term then uses the nominal
+        closed loop with the payloads attached at their catch samples (all at m_lo, and all at m_hi; the effect is
+        close to linear in the mass): the larger |u·(tip − c)| of the two. The planning model has a diagonal inertia,
+        so the payload's products of inertia (−m_r r_x r_y …) are left out there.
     """
 
     interest: tuple = DEFAULT_INTERESTS
@@ -222,6 +270,7 @@ class AccuracyCost:
     p: float = 8.0
     tip_body_m: tuple | None = None
     tip_targets: tuple | None = None
+    payloads: tuple | None = None
 
     def __post_init__(self):
         bad = set(self.interest) - set(INTERESTS)
@@ -229,33 +278,43 @@ class AccuracyCost:
             raise ValueError(f"radii of interest must be a non-empty subset of {INTERESTS}, got {self.interest}")
         if "tip" in self.interest and (self.tip_body_m is None or len(self.tip_body_m) != 3):
             raise ValueError("the 'tip' radii need tip_body_m, the point in the body frame (3 floats, m)")
+        if self.payloads is not None:
+            if self.tip_body_m is None or self.tip_targets is None or len(self.payloads) != len(self.tip_targets):
+                raise ValueError("payloads need tip_body_m and one entry (or None) per tip target")
+            for pl in self.payloads:
+                if pl is not None and not (len(pl) == 2 and 0.0 <= pl[0] <= pl[1] and math.isfinite(pl[1])):
+                    raise ValueError(f"a payload is a mass range (m_lo, m_hi) with 0 <= m_lo <= m_hi, kg; got {pl}")
 
-    def radii(self, tubes, index: int, target: int | None = None) -> np.ndarray:
-        """Radii of interest (n_interest,) at sample ``index``, the ``target``-th target (tubes with Π stored)."""
+    @property
+    def has_payload_steps(self) -> bool:
+        """Whether some payload joins before a later target (only then do the payload rollouts matter)."""
+        return self.payloads is not None and any(p is not None for p in self.payloads[:-1])
+
+    def radii(self, tubes, index: int, target: int | None = None, payload_tips: np.ndarray | None = None) -> np.ndarray:
+        """Radii of interest (n_interest,) at sample ``index``, the ``target``-th target (tubes with Π stored);
+        ``payload_tips`` (n_scenarios, 3): the nominal tip there with the earlier payloads attached (:attr:`payloads`)."""
         out = []
         for name in self.interest:
             if name == "att":
                 out.append(attitude_radii(tubes.q_n[index, _SL["quat"]], tubes.Pi[index, _SL["quat"]], tubes.uncertainty.delta))
             elif name == "tip":
-                out.append(self._tip(tubes, index, target))
+                out.append(self._tip(tubes, index, target, payload_tips))
             else:
                 out.append(tubes.r_q[index, _SL[name]])
         return np.concatenate(out)
 
-    def _tip(self, tubes, index: int, target: int | None) -> np.ndarray:
+    def _tip(self, tubes, index: int, target: int | None, payload_tips=None) -> np.ndarray:
         q, Pi, delta = tubes.q_n[index], tubes.Pi[index], tubes.uncertainty.delta
         if self.tip_targets is None or target is None:
             return body_point_radii(q, Pi[_SL["pos"]], Pi[_SL["quat"]], delta, self.tip_body_m)
-        from flightsamp.worlds.geometry import quat_to_matrix
-
         centre, axis = (np.asarray(v, dtype=float) for v in self.tip_targets[target])
         lateral = np.cross([0.0, 0.0, 1.0], axis)
         lateral /= np.linalg.norm(lateral)
         U = np.stack([lateral, np.cross(axis, lateral)])  # lateral and vertical in the ring plane
-        tip = q[_SL["pos"]] + quat_to_matrix(q[_SL["quat"]]) @ np.asarray(self.tip_body_m, dtype=float)
+        tips = body_point(q, self.tip_body_m)[None] if payload_tips is None else np.atleast_2d(payload_tips)
         S = body_point_sensitivity(q, Pi[_SL["pos"]], Pi[_SL["quat"]], self.tip_body_m)
         r = np.sqrt(np.sum((U @ S * np.asarray(delta)) ** 2, axis=-1))
-        return np.abs(U @ (tip - centre)) + r
+        return np.abs((tips - centre) @ U.T).max(axis=0) + r
 
     def __call__(self, r_at_targets: np.ndarray) -> float:
         return accuracy_cost(r_at_targets, self.w1, self.w2, self.p)
@@ -300,15 +359,64 @@ class AccuracyProblem:
         cl = self.problem.closed_loop
         batch = cl.tubes_batch([c.desired for c in cands], [self.root] * len(cands), store_sensitivity=True,
                                gains=[c.gains for c in cands])
+        items = [batch.item(b) for b in range(len(cands))]
+        loads = self._payload_rollouts(cands, items) if self.cost.has_payload_steps else [None] * len(cands)
         out = []
         for b, c in enumerate(cands):
-            res = batch.item(b)
+            res = items[b]
             idx = c.target_samples()
-            r = np.stack([self.cost.radii(res, idx[t], j) for j, t in enumerate(self.targets)])
+            tips = {} if loads[b] is None else loads[b].tips
+            r = np.stack([self.cost.radii(res, idx[t], j, tips.get(j)) for j, t in enumerate(self.targets)])
             cost = self.cost(r)
             if not math.isfinite(cost):
                 cost = math.inf
-            out.append(Evaluation(c, res, r, cost))
+            out.append(Evaluation(c, res, r, cost, payload=loads[b]))
+        return out
+
+    def _payload_rollouts(self, cands, items) -> list[PayloadRollouts]:
+        """Per candidate, the nominal closed loop with the payloads of :attr:`AccuracyCost.payloads` attached at their
+        targets' samples (all at their lightest, and all at their heaviest), from the first such sample to the end.
+
+        One batched rollout of the planning model (no tangents) per scenario and leg between successive payloads,
+        from the nominal state where the first payload joins."""
+        cl = self.problem.closed_loop
+        pl, tip_b = self.cost.payloads, self.cost.tip_body_m
+        B, nt = len(cands), len(self.targets)
+        idx = np.array([[c.target_samples()[t] for t in self.targets] for c in cands])  # (B, n_targets)
+        if np.any(np.diff(idx, axis=1) <= 0):
+            raise ValueError("payload targets must come in time order")
+        samples = [c.desired.samples for c in cands]
+        n_samples = np.array([len(x) for x in samples])
+        joins = [j for j in range(nt) if pl[j] is not None]
+        k0 = idx[:, joins[0]]
+        paths = [[None, None] for _ in range(B)]
+        for scn in (0, 1):
+            params = [cl.nominal] * B
+            state = np.stack([np.concatenate([it.q_n[k], it.xi_n[k]]) for it, k in zip(items, k0)])
+            legs_s, legs_u = [[] for _ in range(B)], [[] for _ in range(B)]
+            for n, j in enumerate(joins):
+                params = [attach_payload(p, pl[j][scn], tip_b) for p in params]
+                start = idx[:, j]
+                stop = idx[:, joins[n + 1]] if n + 1 < len(joins) else n_samples - 1
+                lengths = stop - start + 1
+                qd = np.zeros((B, int(lengths.max()), samples[0].shape[1]))
+                for b in range(B):
+                    qd[b, : lengths[b]] = samples[b][start[b] : stop[b] + 1]
+                s_n, u_n = cl.simulate_arrays(qd, state, self.problem.dt_s, params, [c.gains for c in cands], lengths)
+                for b in range(B):  # the leg's last row starts the next leg
+                    last = n + 1 == len(joins)
+                    legs_s[b].append(s_n[b, : lengths[b] if last else lengths[b] - 1])
+                    legs_u[b].append(u_n[b, : lengths[b] if last else lengths[b] - 1])
+                state = s_n[np.arange(B), lengths - 1]
+            for b in range(B):
+                paths[b][scn] = (np.concatenate(legs_s[b])[:, : cl.n_q], np.concatenate(legs_u[b]))
+        out = []
+        for b in range(B):
+            q = np.stack([paths[b][0][0], paths[b][1][0]])  # (2, N − k0, n_q)
+            u = np.stack([paths[b][0][1], paths[b][1][1]])
+            with np.errstate(invalid="ignore"):  # a diverged rollout gives NaN tips, hence an infinite cost
+                tips = {j: body_point(q[:, idx[b, j] - k0[b]], tip_b) for j in range(nt) if idx[b, j] > k0[b]}
+            out.append(PayloadRollouts(int(k0[b]), q, u, tips))
         return out
 
     def is_robust(self, ev: Evaluation) -> bool:
@@ -316,7 +424,15 @@ class AccuracyProblem:
         t = ev.tubes
         if not (np.all(np.isfinite(t.q_n)) and np.all(np.isfinite(t.r_q)) and np.all(np.isfinite(t.u_n))):
             return False
-        return self.problem.checker.check(t.q_n, t.r_pos, t.u_n, t.r_u).feasible
+        if not self.problem.checker.check(t.q_n, t.r_pos, t.u_n, t.r_u).feasible:
+            return False
+        pr = ev.payload
+        if pr is None:
+            return True
+        # after a catch the flight follows the payload rollouts, not q_n: the same tubes around them must be clear too
+        k = pr.start
+        return all(np.all(np.isfinite(q)) and np.all(np.isfinite(u))
+                   and self.problem.checker.check(q, t.r_pos[k:], u, t.r_u[k:]).feasible for q, u in zip(pr.q, pr.u))
 
     def collision_free(self, segment) -> bool:
         """CollisionFree: plain check of a new segment's desired trajectory (no tubes)."""
@@ -427,6 +543,17 @@ class LocalOptimizer(ABC):
 
     def draw_gains(self) -> LeeGains:
         return self.problem.sample_gains(self.rng, self.gain_range) if self.optimize_gains else self.best.candidate.gains
+
+    def step_gains(self, sigma: float = 0.1, share: float = 0.3) -> LeeGains:
+        """The best gains with a local step: each of the 12 with probability ``share`` (at least one) multiplied by
+        exp(σ ξ), ξ ~ N(0, 1), then clipped to the gain range (a (1+1)-evolution-strategy move)."""
+        k0 = self.problem.nominal_gains.vector()
+        k = self.best.candidate.gains.vector()
+        mask = self.rng.random(k.shape) < share
+        if not mask.any():
+            mask[self.rng.integers(len(k))] = True
+        k = np.where(mask, k * np.exp(sigma * self.rng.standard_normal(k.shape)), k)
+        return LeeGains.from_vector(np.clip(k, self.gain_range[0] * k0, self.gain_range[1] * k0))
 
     def _setup(self) -> None:
         """Called once after the initial evaluation (default: nothing to prepare)."""

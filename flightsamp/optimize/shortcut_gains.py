@@ -9,6 +9,14 @@ With ``optimize_gains`` the candidate also gets gains drawn uniformly within
 are plainly checked (CollisionFree), the whole candidate is tracked from the root conditions (SolveODEs) and, if
 cheaper, robustly checked before it replaces the best. ``batch`` candidates are drawn per iteration and solved
 in one parallel call (``batch=1`` is the thesis's algorithm).
+
+Gain moves (``gain_moves``): ``"uniform"`` is the thesis's rule, fresh uniform gains with every candidate. A
+trajectory shortcut is then kept only if the random gains drawn with it happen not to undo its gain, and the 12 gains
+are a pure random search: on the ring mission, 5 of 13 486 candidates were accepted in 90 s. ``"mixed"`` (default)
+makes each candidate, with equal probability, the thesis's move, a shortcut with the best gains, or the best
+trajectory with a local gain step (:meth:`~flightsamp.optimize.base.LocalOptimizer.step_gains`, σ = 0.1 on about
+30 % of the gains, clipped to the range): the same search space and acceptance rule, with moves that can descend
+(310 accepted in 60 s there, eq. 6.1 cost 0.066 → 0.024 instead of → 0.034).
 """
 
 from __future__ import annotations
@@ -107,18 +115,30 @@ class SAShortcutGains(LocalOptimizer):
 
     name = "shortcut"
 
-    def __init__(self, batch: int = 1, min_gap_s: float = 0.1, **kw):
+    GAIN_MOVES = ("mixed", "uniform")
+
+    def __init__(self, batch: int = 1, min_gap_s: float = 0.1, gain_moves: str = "mixed", **kw):
         super().__init__(**kw)
         if batch < 1:
             raise ValueError("batch must be >= 1")
+        if gain_moves not in self.GAIN_MOVES:
+            raise ValueError(f"gain_moves must be one of {self.GAIN_MOVES}, got {gain_moves!r}")
         self.batch = int(batch)
         self.min_gap_s = float(min_gap_s)
+        self.gain_moves = gain_moves
 
     def _iterate(self) -> None:
         best = self.best.candidate
         cands = []
         for _ in range(self.batch):
-            gains = self.draw_gains()
+            if self.gain_moves == "uniform" or not self.optimize_gains:
+                move = 0
+            else:  # gains only: no "best gains" move (it would repeat the best)
+                move = int(self.rng.integers(3)) if self.optimize_trajectory else 2 * int(self.rng.integers(2))
+            if move == 2:  # the best trajectory, a local gain step
+                cands.append(best.with_gains(self.step_gains()))
+                continue
+            gains = self.draw_gains() if move == 0 else best.gains
             if not self.optimize_trajectory:
                 cands.append(best.with_gains(gains))
                 continue

@@ -662,6 +662,37 @@ class ClosedLoop:
             res["s_n"][..., :nq], res["s_n"][..., nq:], res["u_n"], res["s_final"][:, :nq], res["s_final"][:, nq:]
         )
 
+    def simulate_arrays(self, qd: np.ndarray, s0: np.ndarray, dt_s: float, true_params, gains=None, lengths=None):
+        """Closed-loop rollouts on stacked arrays with *full* true parameter sets (controller on p_n).
+
+        Unlike :meth:`simulate`, each rollout's true plant is a whole parameter object
+        (:class:`~flightsamp.dynamics.params.QuadrotorParams` …), so any model field can differ from p_n, not only the
+        uncertain ones: e.g. a payload attached mid-flight moves the CoM height x_cz as well.
+
+        Parameters
+        ----------
+        qd : (B, N, n_d) desired samples (rows past ``lengths[b]`` ignored).  s0 : (B, n_s) initial [q, ξ].
+        dt_s : sample period, s.  true_params : B parameter objects.  gains : None (the closed loop's) or B gain sets.
+        lengths : (B,) samples per rollout (default N).
+
+        Returns
+        -------
+        (states (B, N, n_s) [q, ξ] at the samples (row 0 is s0), inputs u (B, N, n_u), unclipped); rows past
+        ``lengths[b]`` undefined.
+        """
+        qd = np.ascontiguousarray(qd, dtype=float)
+        if qd.ndim != 3 or qd.shape[2] != self.system.desired_layout.size or not math.isfinite(qd.sum()):
+            raise ValueError(f"qd must be finite with shape (B, N, {self.system.desired_layout.size}), got {qd.shape}")
+        B, N = qd.shape[:2]
+        s0 = np.ascontiguousarray(s0, dtype=float)
+        if s0.shape != (B, self.n_q + self.n_xi) or len(true_params) != B:
+            raise ValueError(f"s0 must have shape ({B}, {self.n_q + self.n_xi}) and true_params {B} entries")
+        gains = [None] * B if gains is None else list(gains)
+        pv = np.stack([self.parameter_vector(p, g) for p, g in zip(true_params, gains)])
+        lengths = np.full(B, N, dtype=np.int64) if lengths is None else np.asarray(lengths, dtype=np.int64)
+        res = self._run(qd, lengths, float(dt_s), s0, np.zeros((B, s0.shape[1], 0)), pv, False, with_tangents=False)
+        return res["s_n"], res["u_n"]
+
 
 # ---------------------------------------------------------------------- builders
 

@@ -118,3 +118,27 @@ def test_attitude_radii_match_finite_differences():
     Pi = (q1 - q)[:, None] / 1.0  # one "parameter" with delta = 1
     r = attitude_radii(q, Pi, np.array([1.0]))
     np.testing.assert_allclose(r, np.abs(theta), rtol=1e-4)
+
+
+def test_gain_moves_stay_in_range_and_are_validated(setup):
+    """SAShortcut's local gain steps stay inside 50–150 % of the nominal gains; "uniform" is the thesis's rule."""
+    from flightsamp.optimize.shortcut_gains import SAShortcutGains
+
+    _, _, ap, start = setup
+    with pytest.raises(ValueError, match="gain_moves"):
+        SAShortcutGains(gain_moves="local")
+    k0 = ap.nominal_gains.vector()
+    for moves in ("mixed", "uniform"):
+        accepted = []
+        res = SAShortcutGains(optimize_gains=True, gain_moves=moves, batch=4, callback=accepted.append).minimize(
+            ap, start, np.random.default_rng(3), OptimizeStop(max_iterations=30, time_limit_s=60, patience=30))
+        for ev in accepted + [res.evaluation]:
+            k = ev.candidate.gains.vector()
+            assert np.all(k >= 0.5 * k0 - 1e-12) and np.all(k <= 1.5 * k0 + 1e-12)
+    opt = SAShortcutGains(optimize_gains=True)
+    opt.problem, opt.rng, opt.gain_range = ap, np.random.default_rng(0), (0.5, 1.5)
+    opt.best = ap.evaluate([start.with_gains(type(start.gains).from_vector(1.5 * k0))])[0]
+    steps = np.stack([opt.step_gains().vector() for _ in range(200)])
+    assert np.all(steps <= 1.5 * k0 + 1e-12) and np.all(steps >= 0.5 * k0 - 1e-12)
+    changed = np.mean(~np.isclose(steps, 1.5 * k0), axis=0)
+    assert 0.05 < changed.min() and changed.max() < 0.4  # local: about 30 % of the gains move per step

@@ -72,12 +72,16 @@ def test_aoptim_keeps_the_ring_plan_robust_and_catches_both_rings(ring_plan):
     assert ap.targets == (1, 2)
     accepted = []
     res = SAShortcutGains(optimize_gains=True, callback=accepted.append).minimize(
-        ap, lp.candidate, np.random.default_rng(1), OptimizeStop(max_iterations=25, time_limit_s=60, patience=25))
+        ap, lp.candidate, np.random.default_rng(1), OptimizeStop(max_iterations=100, time_limit_s=60, patience=100))
     assert res.fun <= res.initial_cost and res.naccepted >= 1
     for ev in accepted + [res.evaluation]:
         t, chk = robust(p, ev.candidate)
         assert chk.feasible, chk.reason
         np.testing.assert_allclose(t.r_q, ev.tubes.r_q, rtol=1e-9, atol=1e-12)
+        # and the flight with the caught rings on the perch stays clear with the same tubes around it
+        for q, u in zip(ev.payload.q, ev.payload.u):
+            k = ev.payload.start
+            assert p.checker.check(q, t.r_pos[k:], u, t.r_u[k:]).feasible
     threads_the_rings(m, res.candidate)
     gains = np.concatenate([np.asarray(getattr(res.candidate.gains, f)) for f in ("k_x", "k_v", "k_R", "k_omega")])
     nominal = np.concatenate([np.asarray(getattr(m.controller_gains(), f)) for f in ("k_x", "k_v", "k_R", "k_omega")])
@@ -129,3 +133,38 @@ def test_ring_missions_optimise_the_perch_tip_in_the_ring_planes():
     assert default_cost(load_mission("missions/free_space.toml")).interest == DEFAULT_INTERESTS
     with pytest.raises(ValueError, match="tip_body_m"):
         AccuracyCost(interest=("tip",))
+
+
+def test_payload_rollouts_match_the_sil_ring_catch(ring_plan):
+    """The cost's rollouts with ring 1 on the perch (planning model, RK4 at dt, diagonal inertia) move the tip at ring 2
+    as the SIL simulator (500 Hz, ring attached at the plane crossing, with its products of inertia) does. The residual
+    is the products of inertia the planning model lacks (measured with the SIL alone, 50 g attached from the start:
+    full tensor vs diagonal 1.0 cm at ring 2, against a 4.4 cm displacement; 10 g: 1 mm)."""
+    from flightsamp.optimize.base import attach_payload
+    from sim.rigid_body import attach_point_mass, body_vector
+    from sim.simulator import SimConfig, Simulator
+
+    m, p, lp = ring_plan
+    ap = accuracy_problem(p, m)
+    assert ap.cost.payloads == tuple(tuple(r.mass_kg) for r in m.rings)
+    ev = ap.evaluate([lp.candidate])[0]
+    pr = ev.payload
+    k1, k2 = (lp.candidate.target_samples()[t] for t in ap.targets)
+    assert pr.start == k1 and pr.q.shape == (2, len(ev.tubes.q_n) - k1, 13) and set(pr.tips) == {1}
+    np.testing.assert_allclose(pr.q[:, 0], ev.tubes.q_n[[k1, k1]], atol=1e-12)  # the catch starts on the nominal
+    sim = Simulator.from_mission(m, lp.candidate.gains, SimConfig())
+    nominal = m.params.with_values(m.uncertainty.names, m.uncertainty.nominal)
+    tip_nominal = perch_tip_from_state(ev.tubes.q_n[k2], m.robot.perch)
+    for scn, ring_kg in enumerate((m.rings[0].mass_kg[0], m.rings[0].mass_kg[1])):
+        batch = sim.run(lp.candidate.desired, sim.bodies_from_params([nominal]), ring_mass_kg=np.array([[ring_kg, 0.0]]))
+        assert np.isfinite(batch.ring_caught_s[0, 0])
+        sil_dev = perch_tip_from_state(batch.q_samples[0, k2], m.robot.perch) - tip_nominal
+        plan_dev = pr.tips[1][scn] - tip_nominal
+        assert np.linalg.norm(plan_dev - sil_dev) < 0.3 * np.linalg.norm(sil_dev) + 2e-3
+        if scn == 1:  # 50 g at the tip moves it by centimetres: the check has teeth
+            assert np.linalg.norm(sil_dev) > 2e-2
+    # the payload model is the SIL's point mass without the products of inertia
+    tip_b = m.robot.perch.tip_body_m
+    a = attach_payload(nominal, 0.03, tip_b)
+    b = attach_point_mass(body_vector(nominal), 0.03, tip_b)
+    np.testing.assert_allclose([a.m, a.x_cx, a.x_cy, a.x_cz, a.J_x, a.J_y, a.J_z], b[:7], rtol=1e-12)

@@ -87,6 +87,29 @@ def test_nominal_closed_loop_holds_hover_and_tracks():
     assert drift < 1e-12
 
 
+def test_simulate_arrays_restarts_the_nominal_and_takes_full_parameters():
+    """simulate_arrays from a mid-trajectory nominal state continues the nominal exactly; with full parameter objects it
+    reaches fields outside the uncertain set (the CoM height x_cz), and it matches simulate() on the uncertain ones."""
+    cl = quadrotor_lee(integrator="rk4")
+    eight = quadrotor_figure_eight(160)
+    res = cl.tubes(eight)
+    k = 70
+    s0 = np.concatenate([res.q_n[k], res.xi_n[k]])
+    qd = eight.samples[None, k:]
+    s, u = cl.simulate_arrays(qd, s0[None], eight.dt_s, [cl.nominal])
+    np.testing.assert_allclose(s[0, :, :13], res.q_n[k:], atol=1e-12)
+    np.testing.assert_allclose(u[0], res.u_n[k:], rtol=1e-12)
+    heavy = cl.nominal.with_values(("m", "x_cx"), (1.2, 0.02))
+    s_h, _ = cl.simulate_arrays(eight.samples[None], np.concatenate([res.q_n[0], res.xi_n[0]])[None], eight.dt_s, [heavy])
+    ref = cl.simulate(eight, np.array([[1.2, 0.02, 0.0, 0.015, 0.015, 0.007]])).q[0]
+    np.testing.assert_allclose(s_h[0, :, :13], ref, atol=1e-12)
+    low = cl.nominal.with_values(("x_cz",), (-0.05,))  # not an uncertain parameter: simulate() cannot reach it
+    s_z, _ = cl.simulate_arrays(qd, s0[None], eight.dt_s, [low])
+    assert np.abs(s_z[0, -1, :3] - res.q_n[-1, :3]).max() > 1e-4
+    with pytest.raises(ValueError, match="s0 must have shape"):
+        cl.simulate_arrays(qd, s0[None], eight.dt_s, [cl.nominal, cl.nominal])
+
+
 def test_diff_drive_nominal_tracks():
     cl = diff_drive_dfl()
     traj = diff_drive_slalom(200)
