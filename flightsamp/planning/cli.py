@@ -21,7 +21,7 @@ def add_plan_parser(subparsers) -> None:
     p.add_argument("--time-limit", type=float, default=None, help="wall-clock budget, s (default: the mission's)")
     p.add_argument("--max-iterations", type=int, default=None, help="iteration budget (runs stopped by it are reproducible)")
     p.add_argument("--cost", choices=("duration", "sensitivity"), default=None,
-                   help="objective (default: duration; sensitivity for sasst_star)")
+                   help="objective (default: duration; sensitivity for sasst_star and decoupled)")
     p.add_argument("--cost-convergence", type=float, default=None, help="relative improvement that stops optimal planners")
     p.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default=None,
                    help="tube integrator, one step per sample (default: rk4, the accurate tubes; the DeepSARRT planners: "
@@ -65,7 +65,7 @@ def run_plan(args) -> int:
         cls = planner_class(name)
         integrator = args.integrator or default_integrator(name)
         options = dict(_parse_option(o) for o in args.option)
-        cost_name = args.cost or ("sensitivity" if name == "sasst_star" else "duration")
+        cost_name = args.cost or ("sensitivity" if name in ("sasst_star", "decoupled") else "duration")
         cost = make_cost(cost_name)
         for v, label in ((args.time_limit, "--time-limit"), (args.cost_convergence, "--cost-convergence")):
             if v is not None and not v > 0:

@@ -1,13 +1,26 @@
 """SAShortcut (Algorithm 4.6) and the decoupled approach (LazySARRT* then SAShortcut, §4.2).
 
 SAShortcut improves a robust plan for the sensitivity cost (eq. 4.2). Each iteration draws two times
-t₁ < t₂ on the current best trajectory and builds a candidate: the trajectory up to t₁ (the segment holding t₁ is
-truncated there with a zero-jerk cut), a kinospline from that cut's end state to q(t₂) (the shortcut), a kinospline
-q(t₂) → the end of the segment holding t₂, then the remaining segments unchanged, so the candidate is continuous up
-to the jerk. The two new pieces are checked plainly first (CollisionFree, line 6);
-then the whole candidate is tracked by the closed loop from the root conditions (lines 10–12) and, if its cost
-is lower, robustly checked (line 14) before it replaces the best. Robustness is therefore preserved: the output
-is robust whenever the input is.
+t₁ < t₂ uniformly on the current best trajectory (SampleOnTraj, line 4) and builds a candidate through q(t₁) and
+q(t₂), continuous up to the jerk:
+
+* head, the part before q(t₁): either the current trajectory up to t₁ (the segment holding t₁ truncated there with a
+  zero-jerk cut, the shortcut then starting from that cut's end state), or one kinospline from the start to q(t₁)
+  (Algorithm 4.6 line 7, Steer(q_init, q₁));
+* the shortcut, a kinospline to q(t₂) (line 5);
+* tail, the part after q(t₂): either a kinospline q(t₂) → the end of the segment holding t₂ followed by the remaining
+  segments unchanged, or one kinospline q(t₂) → goal (line 8, Steer(q₂, q_goal)).
+
+Each of head and tail is re-steered with probability ``resteer`` (default 0.5) and kept otherwise. Algorithm 4.6 as
+written re-steers both (``resteer=1``); keeping them (``resteer=0``) is the classic shortcut of [GO07], which only
+replaces the piece between the two states. The classic one is local: it must meet the current trajectory's velocity
+and acceleration at both states and stalls on the window in a detour of the LazySARRT* path (mean cost 18 % above
+the best known over 6 seeds); re-steering the ends lets a candidate leave it (1.9 %, measured in docs/plans.md), and
+the mixture beats both pure forms (``resteer`` 1: 2.4 %, 0.25: 2.2 %, 0.5: 1.9 % against the best of each run).
+
+The new pieces are checked plainly first (CollisionFree, line 6); then the whole candidate is tracked by the closed
+loop from the root conditions (lines 10–12) and, if its cost is lower, robustly checked (line 14) before it replaces
+the best. Robustness is therefore preserved: the output is robust whenever the input is.
 
 Stop: iterations, time, or no relative improvement of at least ``cost_convergence`` (1 %, §4.2.3) over
 ``patience`` consecutive iterations.
@@ -47,15 +60,20 @@ class SAShortcut:
     cost : Cost (default: SensitivityCost, eq. 4.2)
     patience : iterations without an improvement of ``cost_convergence`` before stopping.
     min_gap_s : shortest t₂ − t₁ tried, s.
+    resteer : probability that the head (tail) of a candidate is one kinospline from the start to q(t₁) (from q(t₂) to
+        the goal) instead of the current trajectory (module docstring); 0 is the classic shortcut, 1 Algorithm 4.6.
     """
 
     name = "sashortcut"
 
-    def __init__(self, problem, cost=None, patience: int = 100, min_gap_s: float = 0.1):
+    def __init__(self, problem, cost=None, patience: int = 100, min_gap_s: float = 0.1, resteer: float = 0.5):
         self.problem = problem
         self.cost = cost or SensitivityCost()
         self.patience = int(patience)
         self.min_gap_s = float(min_gap_s)
+        if not 0.0 <= resteer <= 1.0:
+            raise ValueError(f"resteer must be a probability in [0, 1], got {resteer}")
+        self.resteer = float(resteer)
 
     def _evaluate(self, segments):
         p = self.problem
@@ -96,7 +114,11 @@ class SAShortcut:
                 t1, t2 = np.sort(rng.uniform(0.0, total, 2))
             if t2 - t1 < self.min_gap_s:
                 continue
-            cand = self._candidate(best, t1, t2)
+            head_steer = tail_steer = False
+            if self.resteer > 0.0:
+                with self.timer("sampling"):
+                    head_steer, tail_steer = (rng.random(2) < self.resteer).tolist()
+            cand = self._candidate(best, t1, t2, head_steer, tail_steer)
             if cand is None:
                 continue
             res, c = self._evaluate(cand)
@@ -117,41 +139,58 @@ class SAShortcut:
         self.stats.extra["shortcut_iterations"] = it
         if own:
             self.stats.iterations = it
-        self.stats.extra["shortcut_time_s"] = time.perf_counter() - t_start
+        self.shortcut_time_s = time.perf_counter() - t_start  # not in stats.extra: plan files store its counts only
         return best, best_cost, self.stats
 
-    def _candidate(self, segs, t1, t2):
+    def _candidate(self, segs, t1, t2, head_steer: bool = False, tail_steer: bool = False):
+        """The candidate path through q(t₁) and q(t₂); None when a piece cannot be steered or is not collision-free.
+
+        head: the path up to t₁ (``head_steer`` False: the segment holding t₁ cut there with a zero-jerk cut, the
+        shortcut starting from that cut's end state) or one kinospline start → q(t₁) (True: Algorithm 4.6 line 7).
+        tail: a kinospline q(t₂) → the end of the segment holding t₂ then the remaining segments (False), or one
+        kinospline q(t₂) → goal (True: line 8). Every piece starts and ends at zero jerk or continues a zero-jerk cut,
+        so the candidate is continuous up to the jerk."""
         p = self.problem
         i, l1 = _locate(segs, t1)
         j, l2 = _locate(segs, t2)
-        # the path up to t1 ends with a zero-jerk cut and the shortcut starts from that cut's end (jerk-continuous)
-        with self.timer("steer"):
-            head = cut_segment(segs[i], l1, p.dt_s) if l1 > 1e-9 else None
-        q1 = _state_at(segs[i], l1) if head is None else np.ascontiguousarray(head.end_state)
-        q2 = _state_at(segs[j], l2)
         last = j == len(segs) - 1
-        end = p.goal if last else segs[j].end_state
         if segs[j].duration - l2 < 1e-6:
             return None
+        head = []
+        if head_steer and (i > 0 or l1 > 1e-9):
+            q1 = _state_at(segs[i], l1)
+            with self.timer("steer"):
+                first = p.steer(p.start, q1, truncate=False)
+            if first is None:
+                return None
+            head = [first]
+        else:
+            # the path up to t1 ends with a zero-jerk cut and the shortcut starts from that cut's end (jerk-continuous)
+            with self.timer("steer"):
+                cut = cut_segment(segs[i], l1, p.dt_s) if l1 > 1e-9 else None
+            q1 = _state_at(segs[i], l1) if cut is None else np.ascontiguousarray(cut.end_state)
+            head = list(segs[:i]) + ([cut] if cut is not None else [])
+        q2 = _state_at(segs[j], l2)
+        tail_steer = tail_steer and not last
+        end = p.goal if (last or tail_steer) else segs[j].end_state
         with self.timer("steer"):
             short = p.steer(q1, q2, truncate=False)
-            rest = None if short is None else p.steer(q2, end, truncate=False, terminal=last)
-        if rest is None or rest.terminal != last:
+            rest = None if short is None else p.steer(q2, end, truncate=False, terminal=last or tail_steer)
+        if rest is None or rest.terminal != (last or tail_steer):
             return None
-        if not self.cost.needs_tubes and not short.duration + rest.duration < (t2 - t1) + (segs[j].duration - l2) - 1e-9:
-            return None
+        tail = [] if tail_steer else list(segs[j + 1 :])
+        if not self.cost.needs_tubes:
+            old = float(sum(s.duration for s in segs))
+            new = float(sum(s.duration for s in head)) + short.duration + rest.duration + float(sum(s.duration for s in tail))
+            if not new < old - 1e-9:
+                return None
+        new_pieces = ([head[0]] if head_steer and head else []) + [short, rest]
         with self.timer("collision"):
-            ok = p.plain_check(short.desired).feasible and p.plain_check(rest.desired).feasible
-        self.stats.checks += 2
+            ok = all(p.plain_check(s.desired).feasible for s in new_pieces)
+        self.stats.checks += len(new_pieces)
         if not ok:
             return None
-        out = list(segs[:i])
-        if head is not None:
-            out.append(head)
-        out.append(short)
-        out.append(rest)
-        out.extend(segs[j + 1 :])
-        return out
+        return head + [short, rest] + tail
 
 
 class _Whole:
@@ -166,9 +205,11 @@ class Decoupled(Planner):
     on the sensitivity cost. The stop condition applies to LazySARRT*; the shortcut has its own
     (``shortcut_iterations``, ``shortcut_time_limit_s``, ``shortcut_convergence``, ``patience``).
 
-    Defaults: 1 % convergence over ``patience`` = 500 iterations, at most 3000 iterations. Measured on the window
-    (6 seeds, RK4 tubes): the mean sensitivity cost is 13 % above the best-known robust cost with (600, 100), 7.7 % with
-    (2000, 300) and 6.5 % with (3000, 500), for 2–4× the shortcut time (≈ 6 s CPU per plan)."""
+    Defaults: 1 % convergence over ``patience`` = 500 iterations, at most 3000 iterations, ``resteer`` = 0.5 (each end
+    of a candidate re-steered from the start / to the goal with probability 0.5, see :class:`SAShortcut`). Measured on
+    the window (6 seeds, RK4 tubes, ``tools/bench/planners.py --only decoupled``): the mean sensitivity cost is 2.1 %
+    above the best-known robust cost (≈ 6.7 s CPU per plan); with the classic shortcut (``resteer`` 0) it was 18 %
+    (seed 3 stalled at +52 % in a detour of the LazySARRT* path)."""
 
     name = "decoupled"
     robust = True
@@ -177,7 +218,7 @@ class Decoupled(Planner):
     @classmethod
     def default_options(cls) -> dict:
         return {"goal_bias": None, "k_nearest": None, "goal_connection": True, "steer_cache": 20000, "shortcut_iterations": 3000,
-                "shortcut_time_limit_s": 60.0, "shortcut_convergence": 0.01, "patience": 500}
+                "shortcut_time_limit_s": 60.0, "shortcut_convergence": 0.01, "patience": 500, "resteer": 0.5}
 
     def __init__(self, problem, cost=None, **options):
         super().__init__(problem, cost if cost is not None else SensitivityCost(), **options)
@@ -191,12 +232,12 @@ class Decoupled(Planner):
                              goal_connection=o["goal_connection"], steer_cache=o["steer_cache"])
         first = lazy.solve(rng, stop)
         self.stats = first.stats
-        self.stats.extra["lazy_time_s"] = first.stats.wall_time_s
+        self.lazy_time_s = first.stats.wall_time_s  # times stay out of stats.extra (plan files: same seed, same bytes)
         self.stats.extra["lazy_duration_s"] = first.cost.get("duration_s", math.nan) if first.solved else None
         self.stats.extra["lazy_sensitivity_m2s"] = first.cost.get("sensitivity_m2s", math.nan) if first.solved else None
         if not first.solved:
             return None, f"decoupled: LazySARRT* found no robust path ({first.message})"
-        sc = SAShortcut(self.problem, self.cost, patience=o["patience"])
+        sc = SAShortcut(self.problem, self.cost, patience=o["patience"], resteer=o["resteer"])
         t_sc = o["shortcut_time_limit_s"]
         if stop.time_limit_s is not None:  # the whole run respects the time limit: the shortcut gets what is left
             left = max(stop.time_limit_s - self.elapsed(), 0.0)

@@ -1,7 +1,7 @@
 """Planner benchmarks at reduced scale (thesis Tables 4.1–4.4, 6.1, 6.2): planning time and SIL Monte Carlo success.
 
     python tools/bench/planners.py --json OUT.json [--quick] [--plans N] [--rollouts N] [--max-iterations N]
-                                   [--integrator rk4|euler]
+                                   [--integrator rk4|euler] [--only all|decoupled]
 
 Window mission (Fig. 6.9a). Each planner plans ``--plans`` seeds with an iteration budget, a wall-clock cap and the
 5 % cost convergence (§4.1.5); tubes use ``--integrator`` (default RK4, the planners' default). Every solved plan is
@@ -17,8 +17,11 @@ through 5 % goal samples) on the same seeds.
 
 Decoupled sub-optimality (§4.2, Table 4.4): the sensitivity cost (eq. 4.2) of the decoupled approach (LazySARRT*
 with 5 % convergence, then SAShortcut with 1 %) on the window, mean over the seeds, against the best-known robust cost:
-the minimum over SASST* run with 2x the iteration budget of the optimal planners (two seeds), and SAShortcut continued
-longer (6000 iterations, 0.1 %, patience 1500) on each decoupled result. The thesis divides by SASST*'s cost, which took it 2–7 hours to converge; at
+the minimum over SASST* run with 2x the iteration budget of the optimal planners (two seeds), the decoupled results
+themselves, and SAShortcut continued longer (6000 iterations, 0.1 %, patience 1500) on each decoupled result, once
+classic (``resteer=0``) and once re-steering as the decoupled approach (``resteer=0.5``). ``decoupled_per_seed`` lists
+each seed's LazySARRT* and final costs and its continued shortcuts. ``--only decoupled`` runs this part alone (the
+other keys are then absent). The thesis divides by SASST*'s cost, which took it 2–7 hours to converge; at
 this reduced scale SASST* does not converge (its cost is reported as ``decoupled_suboptimality_vs_sasst_star``, negative
 when the decoupled result is better).
 """
@@ -55,7 +58,7 @@ def sil_validation(problem, result, rollouts: int, seed: int) -> dict:
 def run(problem, name, seeds, max_iterations, time_limit, rollouts, conv=0.05, **options):
     """Plan every seed; ``time_s`` is the median CPU time over **all** seeds, an unsolved run counting with the time it
     used (a lower bound of its time to solve: the median stays exact while fewer than half are unsolved)."""
-    cpu, wall, sil, costs, solved, iters, results = [], [], [], [], 0, [], []
+    cpu, wall, sil, costs, solved, iters, results, solved_seeds = [], [], [], [], 0, [], [], []
     for s in seeds:
         pl = planner_class(name)(problem, **options)
         t0 = time.process_time()
@@ -69,11 +72,12 @@ def run(problem, name, seeds, max_iterations, time_limit, rollouts, conv=0.05, *
         solved += 1
         costs.append(r.cost)
         results.append(r)
+        solved_seeds.append(s)
         if rollouts:
             sil.append(sil_validation(problem, r, rollouts, 1000 + s))
     med = lambda x: float(np.median(x)) if x else None
     return {
-        "plans": len(seeds), "solved": solved, "results": results,
+        "plans": len(seeds), "solved": solved, "results": results, "solved_seeds": solved_seeds,
         "time_s": med(cpu) if 2 * solved > len(seeds) else None, "cpu_times_s": cpu, "wall_time_s": med(wall),
         "iterations": iters,
         "success": float(np.mean([v["success_rate"] for v in sil])) if sil else None,
@@ -99,6 +103,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rollouts", type=int, default=30)
     ap.add_argument("--max-iterations", type=int, default=None)
     ap.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="rk4")
+    ap.add_argument("--only", choices=("all", "decoupled"), default="all",
+                    help="decoupled: only the decoupled sub-optimality (its keys alone)")
     a = ap.parse_args(argv)
     quick = a.quick
     plans = a.plans or (3 if quick else 6)
@@ -108,47 +114,57 @@ def main(argv=None) -> int:
     seeds = list(range(plans))
     t0 = time.perf_counter()
     out = {"quick": quick, "plans": plans, "rollouts": a.rollouts, "max_iterations": it_basic, "max_iterations_star": it_star,
-           "time_limit_s": tl, "integrator": a.integrator, "clock": "process CPU time"}
+           "time_limit_s": tl, "integrator": a.integrator, "clock": "process CPU time", "only": a.only}
     window = load_mission(ROOT / "missions/window.toml")
     with Problem.from_mission(window, integrator=a.integrator) as p:
         # warm the kernels (compile/cache load is not planning time)
         planner_class("sarrt")(p).solve(np.random.default_rng(0), StopCondition(5, None))
-        names = ("rrt", "sarrt", "lazy_sarrt", "randup_rrt")
-        basic = {n: run(p, n, seeds, it_basic, tl, a.rollouts) for n in names}
-        star = {n: run(p, n, seeds, it_star, tl, a.rollouts) for n in ("rrt_star", "sarrt_star", "lazy_sarrt_star")}
-        # the thesis's OMPL-like trees (no goal connection: the goal only through 5 % goal samples)
-        plain = {f"{n}_no_goal_connection": run(p, n, seeds, it_basic, tl / 2, a.rollouts, goal_connection=False)
-                 for n in ("rrt", "sarrt")}
-        _partial(a.json, out, {**basic, **star, **plain})
+        basic, star, plain = {}, {}, {}
+        if a.only == "all":
+            names = ("rrt", "sarrt", "lazy_sarrt", "randup_rrt")
+            basic = {n: run(p, n, seeds, it_basic, tl, a.rollouts) for n in names}
+            star = {n: run(p, n, seeds, it_star, tl, a.rollouts) for n in ("rrt_star", "sarrt_star", "lazy_sarrt_star")}
+            # the thesis's OMPL-like trees (no goal connection: the goal only through 5 % goal samples)
+            plain = {f"{n}_no_goal_connection": run(p, n, seeds, it_basic, tl / 2, a.rollouts, goal_connection=False)
+                     for n in ("rrt", "sarrt")}
+            _partial(a.json, out, {**basic, **star, **plain})
         # decoupled (§4.2) on the window: LazySARRT* 5 % then SAShortcut 1 %, sensitivity cost of the result
         dec = run(p, "decoupled", seeds, it_star, tl, 0)
-        # best-known robust sensitivity cost: SASST* with a larger budget, and SAShortcut run 10x longer on each
-        # decoupled result (its own convergence at 0.1 %, patience 1000)
+        # best-known robust sensitivity cost: SASST* with a larger budget, and SAShortcut continued on each decoupled
+        # result (6000 iterations, its own convergence at 0.1 %, patience 1500), classic and re-steering
         ref = run(p, "sasst_star", seeds[:2], 2 * it_star, tl, 0, conv=None)
-        long_costs = []
+        long_costs, long_resteer, per_seed = [], [], []
         from flightsamp.planning.shortcut import SAShortcut
 
-        for s, r in zip(seeds, dec["results"]):
-            sc = SAShortcut(p, patience=1500)
-            _, c, _ = sc.optimize(list(r.segments), np.random.default_rng(5000 + s), StopCondition(6000, tl, 0.001))
-            long_costs.append(float(c))  # eq. 4.2 of the whole path, as path_costs
+        for s, r in zip(dec["solved_seeds"], dec["results"]):
+            row = {"seed": s, "lazy_duration_s": r.stats.extra.get("lazy_duration_s"),
+                   "lazy_sensitivity_m2s": r.stats.extra.get("lazy_sensitivity_m2s"), "duration_s": r.cost["duration_s"],
+                   "sensitivity_m2s": r.cost["sensitivity_m2s"], "shortcut_iterations": r.stats.extra.get("shortcut_iterations")}
+            for key, rs, dest in (("long_classic_m2s", 0.0, long_costs), ("long_resteer_m2s", 0.5, long_resteer)):
+                sc = SAShortcut(p, patience=1500, resteer=rs)
+                _, c, _ = sc.optimize(list(r.segments), np.random.default_rng(5000 + s), StopCondition(6000, tl, 0.001))
+                dest.append(float(c))  # eq. 4.2 of the whole path, as path_costs
+                row[key] = float(c)
+            per_seed.append(row)
     out["window"] = {**basic, **star, **plain, "decoupled": dec, "sasst_star": ref}
     w = out["window"]
     ratio = lambda x, y: (w[x]["time_s"] / w[y]["time_s"]) if w[x]["time_s"] and w[y]["time_s"] else None
-    out.update({
-        "window_rrt_time_s": w["rrt"]["time_s"], "window_sarrt_time_s": w["sarrt"]["time_s"],
-        "window_robust_over_vanilla": ratio("sarrt", "rrt"),
-        "window_rrt_success": w["rrt"]["success"], "window_sarrt_success": w["sarrt"]["success"],
-        "window_lazy_sarrt_time_s": w["lazy_sarrt"]["time_s"], "window_lazy_sarrt_success": w["lazy_sarrt"]["success"],
-        "window_randup_rrt_time_s": w["randup_rrt"]["time_s"], "window_randup_rrt_success": w["randup_rrt"]["success"],
-        "window_rrt_star_time_s": w["rrt_star"]["time_s"], "window_sarrt_star_time_s": w["sarrt_star"]["time_s"],
-        "window_robust_star_over_vanilla": ratio("sarrt_star", "rrt_star"),
-        "window_rrt_star_success": w["rrt_star"]["success"], "window_sarrt_star_success": w["sarrt_star"]["success"],
-        "window_lazy_sarrt_star_time_s": w["lazy_sarrt_star"]["time_s"],
-        "window_lazy_sarrt_star_success": w["lazy_sarrt_star"]["success"],
-        "window_sarrt_tube_coverage": w["sarrt"]["tube_coverage"], "window_sarrt_star_tube_coverage": w["sarrt_star"]["tube_coverage"],
-    })
-    best_known = min(ref["sensitivity_m2s"] + long_costs) if (ref["sensitivity_m2s"] or long_costs) else None
+    if a.only == "all":
+        out.update({
+            "window_rrt_time_s": w["rrt"]["time_s"], "window_sarrt_time_s": w["sarrt"]["time_s"],
+            "window_robust_over_vanilla": ratio("sarrt", "rrt"),
+            "window_rrt_success": w["rrt"]["success"], "window_sarrt_success": w["sarrt"]["success"],
+            "window_lazy_sarrt_time_s": w["lazy_sarrt"]["time_s"], "window_lazy_sarrt_success": w["lazy_sarrt"]["success"],
+            "window_randup_rrt_time_s": w["randup_rrt"]["time_s"], "window_randup_rrt_success": w["randup_rrt"]["success"],
+            "window_rrt_star_time_s": w["rrt_star"]["time_s"], "window_sarrt_star_time_s": w["sarrt_star"]["time_s"],
+            "window_robust_star_over_vanilla": ratio("sarrt_star", "rrt_star"),
+            "window_rrt_star_success": w["rrt_star"]["success"], "window_sarrt_star_success": w["sarrt_star"]["success"],
+            "window_lazy_sarrt_star_time_s": w["lazy_sarrt_star"]["time_s"],
+            "window_lazy_sarrt_star_success": w["lazy_sarrt_star"]["success"],
+            "window_sarrt_tube_coverage": w["sarrt"]["tube_coverage"], "window_sarrt_star_tube_coverage": w["sarrt_star"]["tube_coverage"],
+        })
+    known = ref["sensitivity_m2s"] + long_costs + long_resteer + dec["sensitivity_m2s"]  # the best any method found
+    best_known = min(known) if known else None
     if dec["sensitivity_m2s"] and best_known:
         m_dec = float(np.mean(dec["sensitivity_m2s"]))
         out["decoupled_suboptimality"] = m_dec / best_known - 1.0
@@ -156,17 +172,20 @@ def main(argv=None) -> int:
                                                         if ref["sensitivity_m2s"] else None)
         out["decoupled_cost_m2s"], out["best_known_cost_m2s"] = m_dec, best_known
         out["sasst_star_cost_m2s"] = float(np.mean(ref["sensitivity_m2s"])) if ref["sensitivity_m2s"] else None
-        out["long_shortcut_cost_m2s"] = long_costs
+        out["long_shortcut_cost_m2s"] = long_costs  # classic shortcut continued (resteer 0)
+        out["long_shortcut_resteer_cost_m2s"] = long_resteer
+        out["decoupled_per_seed"] = per_seed
         out["decoupled_time_s"], out["decoupled_sasst_star_time_s"] = dec["time_s"], ref["time_s"]
     else:
         out["decoupled_suboptimality"] = None
-    out.update({
-        "window_rrt_no_goal_connection_time_s": w["rrt_no_goal_connection"]["time_s"],
-        "window_sarrt_no_goal_connection_time_s": w["sarrt_no_goal_connection"]["time_s"],
-        "window_robust_over_vanilla_no_goal_connection": ratio("sarrt_no_goal_connection", "rrt_no_goal_connection"),
-        "window_rrt_no_goal_connection_success": w["rrt_no_goal_connection"]["success"],
-        "window_sarrt_no_goal_connection_success": w["sarrt_no_goal_connection"]["success"],
-    })
+    if a.only == "all":
+        out.update({
+            "window_rrt_no_goal_connection_time_s": w["rrt_no_goal_connection"]["time_s"],
+            "window_sarrt_no_goal_connection_time_s": w["sarrt_no_goal_connection"]["time_s"],
+            "window_robust_over_vanilla_no_goal_connection": ratio("sarrt_no_goal_connection", "rrt_no_goal_connection"),
+            "window_rrt_no_goal_connection_success": w["rrt_no_goal_connection"]["success"],
+            "window_sarrt_no_goal_connection_success": w["sarrt_no_goal_connection"]["success"],
+        })
     for v in out["window"].values():
         v.pop("results", None)
     out["bench_wall_time_s"] = time.perf_counter() - t0
