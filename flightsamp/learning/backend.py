@@ -17,6 +17,7 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 
@@ -149,7 +150,8 @@ class LearnedTubeBackend:
     # ------------------------------------------------------------------ inference
     def _samples(self, desired) -> np.ndarray:
         if isinstance(desired, DesiredTrajectory):
-            if not np.isclose(desired.dt_s, self.dt_s, rtol=1e-12, atol=0):
+            # np.isclose(dt, self.dt_s, rtol=1e-12, atol=0) on two floats, without its ≈ 7 µs of array machinery
+            if not abs(desired.dt_s - self.dt_s) <= 1e-12 * abs(self.dt_s):
                 raise ModelMismatchError(f"desired trajectory at dt {desired.dt_s} s; the model was trained at {self.dt_s} s")
             return desired.samples
         return np.asarray(desired)
@@ -185,13 +187,17 @@ class LearnedTubeBackend:
             groups.setdefault(len(s), []).append(i)
         for idx in groups.values():
             if self.fast is not None:
-                x = np.stack([smps[i] for i in idx])[:, :, self._cols_np].astype(np.float32) / self._in_bound_np
-                h = np.stack([np.zeros(self.state_size, np.float32) if h0[i] is None else np.asarray(h0[i], np.float32).reshape(-1)
-                              for i in idx]) if self.state_size else None
+                x = _scaled_inputs(np.stack([smps[i] for i in idx]), self._cols_np, self._in_bound_np)
+                h = None  # every state h0: zeros, which the network starts from without a copy
+                if self.state_size and any(h0[i] is not None for i in idx):
+                    h = np.stack([np.zeros(self.state_size, np.float32) if h0[i] is None else
+                                  np.asarray(h0[i], np.float32).reshape(-1) for i in idx])
                 y, hf = self.fast(x, h)
-                r_q, r_u, u = self._unscale(y)
+                hf = np.array(hf, dtype=np.float32)  # a fresh array: the items' final states are its rows
+                sc = self.scaling
+                r_q, r_u, u = _unscale_batch(y, self._std, self._mean, sc.n_pos, sc.n_u)
                 for j, i in enumerate(idx):
-                    out[i] = LearnedTubes(r_q[j], r_u[j], u[j], np.array(hf[j], dtype=np.float32))
+                    out[i] = LearnedTubes(r_q[j], r_u[j], u[j], hf[j])
                 continue
             with torch.inference_mode():
                 x = torch.from_numpy(np.stack([smps[i] for i in idx]).astype(np.float32))[:, :, self._cols].div_(self._in_bound)
@@ -248,6 +254,44 @@ class LearnedTubeBackend:
             preds.extend(self.predict_batch(list(ds.desired[i : i + batch])))
         return tube_metrics(ds.r_q, ds.r_u, ds.u, np.stack([p.r_q for p in preds]), np.stack([p.r_u for p in preds]),
                             np.stack([p.u for p in preds]))
+
+
+@numba.njit(cache=True)
+def _scaled_inputs(s, cols, in_bound):
+    """Network inputs of stacked samples s (B, T, n_d): float32(s[..., cols]) / in_bound (float32), as :meth:`predict`
+    computes them, in one pass."""
+    B, T, _ = s.shape
+    x = np.empty((B, T, cols.shape[0]), np.float32)
+    for b in range(B):
+        for t in range(T):
+            for k in range(cols.shape[0]):
+                x[b, t, k] = np.float32(s[b, t, cols[k]]) / in_bound[k]
+    return x
+
+
+@numba.njit(cache=True)
+def _unscale_batch(y, std, mean, n_pos, n_u):
+    """:meth:`LearnedTubeBackend._unscale` of y (B, T, n_out) float32 in one pass, to the same bits: y · std + mean in
+    float64 (two roundings, no fused multiply-add), radii through np.maximum(·, 0) (NaN and −0 kept)."""
+    B, T, n_out = y.shape
+    a, c = n_pos, n_pos + n_u
+    r_q = np.empty((B, T, a))
+    r_u = np.empty((B, T, c - a))
+    u = np.empty((B, T, n_out - c))
+    for b in range(B):
+        for t in range(T):
+            for k in range(n_out):
+                v = np.float64(y[b, t, k]) * std[k]
+                v = v + mean[k]
+                if k < c:
+                    v = v if (v >= 0.0 or v != v) else 0.0
+                    if k < a:
+                        r_q[b, t, k] = v
+                    else:
+                        r_u[b, t, k - a] = v
+                else:
+                    u[b, t, k - c] = v
+    return r_q, r_u, u
 
 
 def file_sha256(path) -> str:

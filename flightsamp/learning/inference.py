@@ -14,23 +14,29 @@ One trajectory (the planners' edges):
    tanh);
 3. the 3-layer MLP head on all samples at once (three matrix products).
 
-A batch (B, T) of GRU trajectories goes step by step so that a step's data stays in cache: one BLAS product
-gh = H_t W_hhᵀ (B × 3H), one compiled kernel with the input projection fused into the gate update (range-reduced
-exponential, below), then the head's three products every ≈ 4096 new states. Batches of fewer than ``batch_min``
-trajectories go one by one; other kinds (baselines) use steps 1–3 with one BLAS product per step.
+A batch (B, T) of GRU trajectories goes step by step so that a step's data stays in cache: one matrix product
+[h_t, x_t, 1] M (B × (3H + W)) gives the gates' hidden and input projections with their biases and the head's first
+layer of h_t, one compiled float32 kernel (below) computes the gates and the input projection of n, and the head's
+other two layers run every ≈ 2048 new states. With torch's MKL the whole loop is compiled (``sgemm_`` called from
+numba), else it runs step by step in Python. Batches of fewer than ``batch_min`` trajectories go one by one; other
+kinds (baselines) use steps 1–3 with one BLAS product per step.
 
-Weights and activations are float32 (as torch's); σ and tanh are evaluated in float64 from an exponential written
-as straight-line arithmetic (e^y = (Taylor₅(y / 2¹⁰))^(2¹⁰), relative error < 1e-9 for |y| ≤ 30, arguments clamped
-there: the clamp changes σ and tanh by < 1e-13) so the compiler vectorises it — numba has no vector math library
-here and a scalar tanh costs ≈ 35 ns (the batched GRU kernel has its own, below). The outputs equal torch's to
-< 1e-5 (8e-6 measured; ``tests/learning/test_inference.py`` checks ≤ 1e-5 on scaled outputs and hidden states).
-BLAS runs on the threads the process allows.
+Weights and activations are float32 (as torch's). On the single-trajectory path σ and tanh are evaluated in float64
+from an exponential written as straight-line arithmetic (e^y = (Taylor₅(y / 2¹⁰))^(2¹⁰), relative error < 1e-9 for
+|y| ≤ 30, arguments clamped there: the clamp changes σ and tanh by < 1e-13) so the compiler vectorises it — numba has
+no vector math library here and a scalar tanh costs ≈ 35 ns; the batched GRU kernel evaluates them in float32 with
+a range-reduced exponential and keeps 1 − z to its digits (below). The outputs equal torch's to < 1e-5 (8e-6
+measured; ``tests/learning/test_inference.py`` checks ≤ 1e-5 on scaled outputs and hidden states, and that the
+batched kernel is no further from the float64 model than torch). BLAS runs on the threads the process allows.
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 _F32 = np.float32
 
@@ -139,72 +145,178 @@ def _recur_single(kind, gi, W_hh, b_hh, h0, hs):
 
 
 # ------------------------------------------------------------------ kernels of the batched GRU path
-# Over a batch the recurrence is one BLAS product per step and the gates are B·H independent evaluations, so the
-# gate kernel must run at vector speed. e^(−a) by range reduction: a = k ln 2 − r, |r| ≤ ln 2 / 2,
-# e^(−a) = e^r / 2^k with e^r − 1 = q from its degree-7 Taylor polynomial (truncation < 6e-9) and 2^k = 1 << k an
-# exact integer (k ≤ 44): σ and tanh are then one quotient each, σ(x) = 2^k / (2^k + e^r) (x ≥ 0; e^r / (2^k + e^r)
-# below 0), tanh|x| = (2^k − 1 − q) / (2^k + 1 + q), which keeps its digits near 0 (relative errors < 2e-8, far
-# below float32's 6e-8; no selects or bit casts, which numba does not vectorise). Gate arithmetic in float64 from
-# the float32 products: float32 activations (twice the vector lanes, ≈ 1.5x faster kernel) double the hidden-state
-# error over 300 steps (2.8e-6 against torch's 1.4e-6 from the float64 model) and break the 1e-5 agreement with
-# torch; a float32 input projection does not (measured: 0.8e-6). The fast-math
-# flags exclude reassociation, which would undo the split of ln 2 and the cancellation-free numerators.
-_NO_REASSOC = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
+# Over a batch the recurrence is one matrix product per step and the gates are B·H independent evaluations, so the
+# gate kernel must run at vector speed: it is float32 (8 lanes per 256-bit vector), and σ, tanh come from
+# e^(−a) by range reduction: a = k ln 2 − r, |r| ≤ ln 2 / 2, e^(−a) = e^r / 2^k with e^r − 1 = q from a degree-6
+# minimax polynomial (relative error < 4e-9 with its float32 coefficients, 1/16 ulp) and 2^k built from its bits
+# (k ≤ 29): σ and tanh are one quotient each, σ(x) = 2^k / (2^k + e^r) (x ≥ 0; e^r / (2^k + e^r) below 0),
+# tanh|x| = (2^k − 1 − q) / (2^k + 1 + q), which keeps its digits near 0 (errors ≈ 1 ulp of float32, as torch's).
+# The update is written h' = h + (1 − z) ⊙ (n − h) with 1 − z = σ(−pre_z) evaluated directly: z is near 1 on the
+# units that hold their state, and z rounded to float32 there (what torch does) loses the digits of 1 − z —
+# computed that way the float32 kernel drifts from the float64 model by 4x torch's own error over 300 steps; as
+# written it stays within torch's (64 trajectories of 300 steps: hidden states 1.8e-6 from the float64 model, torch
+# 2.4e-6). The fast-math flags exclude reassociation, which would undo the split of ln 2 and the cancellation-free
+# numerators, and approximate reciprocals (a division is one instruction; reciprocal + Newton step are four).
+_GATE_FLAGS = {"nnan", "ninf", "nsz", "contract"}
+_LOG2E, _HALF, _ONE, _TWO, _ZERO = _F32(1.4426950408889634), _F32(0.5), _F32(1.0), _F32(2.0), _F32(0.0)
+_LN2_HI, _LN2_LO = _F32(0.693359375), _F32(-2.1219444005469057e-4)  # ln 2 = hi + lo, k·hi exact for k < 2¹⁵
+# e^r − 1 ≈ r (1 + r (c2 + r (c3 + r (c4 + r (c5 + r c6))))) on |r| ≤ ln 2 / 2 (Lawson-iterated least squares)
+_C2, _C3, _C4, _C5, _C6 = (_F32(c) for c in (0.4999999403953552, 0.1666652113199234, 0.04166838899254799,
+                                             0.008368710055947304, 0.0013814616249874234))
+_AMAX = _F32(20.0)  # σ(−20) = 2e-9 and 1 − tanh(10) = 4e-9: the clamp changes σ and tanh by < 1/30 ulp
 
 
-@numba.njit(inline="always", fastmath=_NO_REASSOC, error_model="numpy", cache=True)
-def _expm(a):
-    """e^(−a) = (1 + q) / p for 0 ≤ a ≤ 30 (callers clamp): returns (p = 2^k, q = e^r − 1)."""
-    k = np.int64(a * 1.4426950408889634 + 0.5)
-    kf = np.float64(k)
-    r = (kf * 0.693359375 - a) + kf * -2.1219444005469057e-4  # k (ln 2)_hi + k (ln 2)_lo − a
-    q = r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))))
-    return np.float64(np.int64(1) << k), q
+@intrinsic
+def _pow2(typingctx, k):
+    """2^k as float32 for an int32 k in [−126, 127], from its bits ((k + 127) << 23); vectorises."""
+    if k != types.int32:
+        return None
+
+    def codegen(context, builder, sig, args):
+        i32 = ir.IntType(32)
+        e = builder.shl(builder.add(args[0], ir.Constant(i32, 127)), ir.Constant(i32, 23))
+        return builder.bitcast(e, ir.FloatType())
+
+    return types.float32(types.int32), codegen
 
 
-@numba.njit(inline="always", fastmath=_NO_REASSOC, error_model="numpy", cache=True)
-def _sigmoid_v(x):
-    p, q = _expm(min(abs(x), 30.0))  # σ(±30) is 1 or 9e-14: the clamp changes σ by < 1e-13
-    e = 1.0 + q
-    return (p if x >= 0 else e) / (p + e)
+@numba.njit(inline="always", fastmath=_GATE_FLAGS, error_model="numpy", cache=True)
+def _expm32(a):
+    """e^(−a) = (1 + q) / p for 0 ≤ a ≤ 20 (float32; callers clamp): returns (p = 2^k, q = e^r − 1)."""
+    k = np.int32(a * _LOG2E + _HALF)
+    kf = _F32(k)
+    r = (kf * _LN2_HI - a) + kf * _LN2_LO  # k (ln 2)_hi + k (ln 2)_lo − a
+    q = r * (_ONE + r * (_C2 + r * (_C3 + r * (_C4 + r * (_C5 + r * _C6)))))
+    return _pow2(k), q
 
 
-@numba.njit(inline="always", fastmath=_NO_REASSOC, error_model="numpy", cache=True)
-def _tanh_v(x):
-    p, q = _expm(min(2.0 * abs(x), 30.0))
-    t = ((p - 1.0) - q) / ((p + 1.0) + q)
-    return t if x >= 0 else -t
+@numba.njit(inline="always", fastmath=_GATE_FLAGS, error_model="numpy", cache=True)
+def _sigmoid32(x):
+    p, q = _expm32(min(abs(x), _AMAX))
+    e = _ONE + q
+    return (p if x >= _ZERO else e) / (p + e)
 
 
-@numba.njit(fastmath=_NO_REASSOC, error_model="numpy", cache=True)
-def _gru_step_batch(x, W_ih_T, bias, gh, h, out):
-    """One GRU step for a batch, input projection fused in: x (B, n_in), W_ih_T (n_in, 3H), bias (4H,) float64 =
-    [b_ir + b_hr, b_iz + b_hz, b_in, b_hn], gh (B, 3H) = h W_hhᵀ (no bias), h (B, H) → out (B, H)."""
-    B, H = h.shape
-    n_in = x.shape[1]
-    G = 3 * H
-    pre = np.empty(G, np.float32)  # input projection in float32, as torch's (its rounding is not what matters)
-    for b in range(B):
-        for j in range(G):
-            pre[j] = np.float32(bias[j])
-        for k in range(n_in):
-            xk = x[b, k]
-            for j in range(G):
-                pre[j] += xk * W_ih_T[k, j]
+@numba.njit(inline="always", fastmath=_GATE_FLAGS, error_model="numpy", cache=True)
+def _tanh32(x):
+    p, q = _expm32(min(_TWO * abs(x), _AMAX))
+    t = ((p - _ONE) - q) / ((p + _ONE) + q)
+    return t if x >= _ZERO else -t
+
+
+@numba.njit(fastmath=_GATE_FLAGS, error_model="numpy", cache=True)
+def _gru_gates32(g, zin, zout, a1, W_in, b_in):
+    """One GRU step of a batch from its products g (B, 3H + W) = [h, x, 1] M (columns: pre_r, pre_z, W_hn h + b_hn,
+    head layer 1 of h): the new state into zout[:, :H] (zin, zout (B, K) rows [h, x, 1]), ReLU(head layer 1) into
+    a1 (B, W). W_in x + b_in (W_in (n_in, H)) is computed here: in the product its columns would be 8/9 zeros."""
+    B = g.shape[0]
+    n_in, H = W_in.shape
+    acc = np.empty(H, np.float32)
+    for b in range(B):  # one view per operand: unit-stride loads the vectoriser sees (no gathers)
+        gr, gz, gn, ga = g[b, :H], g[b, H : 2 * H], g[b, 2 * H : 3 * H], g[b, 3 * H :]
+        hi, ho, xb, ab = zin[b, :H], zout[b, :H], zin[b, H : H + n_in], a1[b]
         for j in range(H):
-            r = _sigmoid_v(np.float64(pre[j]) + gh[b, j])
-            z = _sigmoid_v(np.float64(pre[H + j]) + gh[b, H + j])
-            n = _tanh_v(np.float64(pre[2 * H + j]) + r * (gh[b, 2 * H + j] + bias[G + j]))
-            out[b, j] = n + z * (h[b, j] - n)
+            acc[j] = b_in[j]
+        for k in range(n_in):
+            xk, wk = xb[k], W_in[k]
+            for j in range(H):
+                acc[j] += xk * wk[j]
+        for j in range(H):
+            r = _sigmoid32(gr[j])
+            w = _sigmoid32(-gz[j])  # 1 − z with its digits (see above)
+            n = _tanh32(acc[j] + r * gn[j])
+            h = hi[j]
+            ho[j] = h + w * (n - h)
+        for j in range(ab.shape[0]):
+            ab[j] = max(ga[j], _ZERO)
 
 
-@numba.njit(fastmath=_NO_REASSOC, error_model="numpy", cache=True)
-def _bias_relu(a, b):
+@numba.njit(error_model="numpy", cache=True)
+def _sgemm(f, ch, dims, sc, a, lda, b, ldb, c, ldc, m, n, k):
+    """Row-major c (m, n) = a (m, k) b (k, n) through the Fortran ``sgemm_`` ``f`` (column-major: cᵀ = bᵀ aᵀ);
+    a, b, c are float32 arrays (views) whose first elements are the matrices', ld* the row strides (elements)."""
+    dims[0], dims[1], dims[2], dims[3], dims[4], dims[5] = n, m, k, ldb, lda, ldc
+    f(ch.ctypes, ch.ctypes, dims[0:].ctypes, dims[1:].ctypes, dims[2:].ctypes, sc.ctypes, b.ctypes, dims[3:].ctypes,
+      a.ctypes, dims[4:].ctypes, sc[1:].ctypes, c.ctypes, dims[5:].ctypes)
+
+
+@numba.njit(fastmath=_GATE_FLAGS, error_model="numpy", cache=True)
+def _bias_relu_rows(a, b):
     """a ← max(a + b, 0) in place (a (N, M), b (M,))."""
-    N, M = a.shape
-    for i in range(N):
-        for j in range(M):
-            a[i, j] = max(a[i, j] + b[j], np.float32(0.0))
+    for i in range(a.shape[0]):
+        ai = a[i]
+        for j in range(ai.shape[0]):
+            ai[j] = max(ai[j] + b[j], _ZERO)
+
+
+@numba.njit(fastmath=_GATE_FLAGS, error_model="numpy", cache=True)
+def _add_bias_to(y3, b3, y, t0, B):
+    """y[b, t0 + i // B] = y3[i] + b3 for the rows i of y3 (step-major, batches of B)."""
+    for i in range(y3.shape[0]):
+        yi, src = y[i % B, t0 + i // B], y3[i]
+        for j in range(src.shape[0]):
+            yi[j] = src[j] + b3[j]
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _gru_batch_mkl(f, Z, M, W_in, b_in, W2, b2, W3, b3, y, chunk):
+    """The batched GRU with head, all steps in one compiled loop (BLAS through ``f``): Z (T + 1, B, K) rows
+    [h, x_t, 1] with h0 in Z[0] and x filled in, M (K, 3H + W) the fused weights; states into Z[1:], y (B, T, n_out).
+    Every ``chunk`` steps the head's layers 2 and 3 run on their new states."""
+    T1, B, K = Z.shape
+    T = T1 - 1
+    N = M.shape[1]
+    H = W_in.shape[1]
+    Wd, W2o, n_out = W2.shape[0], W2.shape[1], W3.shape[1]
+    ch = np.array([78], np.uint8)  # 'N'
+    dims = np.empty(6, np.int32)
+    sc = np.array([1.0, 0.0], np.float32)
+    g = np.empty((B, N), np.float32)
+    a1 = np.empty((chunk * B, Wd), np.float32)
+    a2 = np.empty((chunk * B, W2o), np.float32)
+    y3 = np.empty((chunk * B, n_out), np.float32)
+    fill, s0 = 0, 0  # a1 holds head layer 1 of the states of steps s0 … s0 + fill − 1
+    for t in range(T + 1):
+        if t > 0 and fill == chunk:
+            n = fill * B
+            _sgemm(f, ch, dims, sc, a1, Wd, W2, W2o, a2, W2o, n, W2o, Wd)
+            _bias_relu_rows(a2[:n], b2)
+            _sgemm(f, ch, dims, sc, a2, W2o, W3, n_out, y3, n_out, n, n_out, W2o)
+            _add_bias_to(y3[:n], b3, y, s0, B)
+            s0, fill = s0 + fill, 0
+        zt, rows = Z[t], a1[fill * B : (fill + 1) * B]
+        if t < T:
+            _sgemm(f, ch, dims, sc, zt, K, M, N, g, N, B, N, K)
+            _gru_gates32(g, zt, Z[t + 1], rows, W_in, b_in)  # rows: ReLU(head layer 1) of h_t, output of step t − 1
+        else:  # the last state: head layer 1 only
+            _sgemm(f, ch, dims, sc, zt, K, M[0, 3 * H :], N, g, N, B, Wd, K)
+            for b in range(B):
+                for j in range(Wd):
+                    rows[b, j] = max(g[b, j], _ZERO)
+        if t > 0:
+            fill += 1
+    n = fill * B
+    _sgemm(f, ch, dims, sc, a1, Wd, W2, W2o, a2, W2o, n, W2o, Wd)
+    _bias_relu_rows(a2[:n], b2)
+    _sgemm(f, ch, dims, sc, a2, W2o, W3, n_out, y3, n_out, n, n_out, W2o)
+    _add_bias_to(y3[:n], b3, y, s0, B)
+
+
+def _mkl_sgemm():
+    """MKL's ``sgemm_`` from the loaded torch (the products torch.matmul runs, on torch's threads), or None."""
+    try:
+        import ctypes
+        import os
+
+        import torch
+
+        lib = ctypes.CDLL(os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so"))
+        f = lib.sgemm_
+    except (ImportError, OSError, AttributeError):
+        return None
+    f.restype = None
+    f.argtypes = [ctypes.c_void_p] * 13
+    return f
 
 
 _KIND_ID = {"gru": 0, "lstm": 1, "rnn": 2}
@@ -250,12 +362,30 @@ class NumpyTubeNet:
             self.W_hh, self.b_hh = c(sd["cell.weight_hh_l0"]), c(sd["cell.bias_hh_l0"])
             self.W_hh_T = c(self.W_hh.T)
             self._kid = _KIND_ID[self.kind]
-            if self.kind == "gru":
-                H = self.hidden
-                b_i, b_h = self.b_ih, self.b_hh
-                b = (b_i.astype(np.float64), b_h.astype(np.float64))
-                self._gru_bias = np.concatenate((b[0][: 2 * H] + b[1][: 2 * H], b[0][2 * H :], b[1][2 * H :]))
         self.head = [(c(sd[f"head.{i}.weight"].T), c(sd[f"head.{i}.bias"])) for i in (0, 2, 4)]
+        self._sgemm_f = None
+        if self.kind == "gru":
+            self._M = self._fused_gru_weights()
+            if blas == "torch":
+                self._sgemm_f = _mkl_sgemm()  # None where torch has no MKL: the batched loop stays in Python
+
+    def _fused_gru_weights(self) -> np.ndarray:
+        """M (K, 3H + W), K = H + n_in + 1, with [h, x, 1] M = [pre_r, pre_z, W_hn h + b_hn, head layer 1 of h]
+        (pre_r = W_ir x + W_hr h + b_ir + b_hr, likewise z): a batched step is one product and the gate kernel."""
+        H, n_in = self.hidden, self.n_in
+        W1, b1 = self.head[0]
+        W_ih, W_hh = self.W_ih_T.T, self.W_hh
+        b_i, b_h = self.b_ih.astype(np.float64), self.b_hh.astype(np.float64)
+        M = np.zeros((H + n_in + 1, 3 * H + W1.shape[1]), _F32)
+        M[:H, : 3 * H] = W_hh.T
+        M[:H, 3 * H :] = W1
+        M[H : H + n_in, : 2 * H] = W_ih[: 2 * H].T
+        M[H + n_in, : 2 * H] = b_i[: 2 * H] + b_h[: 2 * H]
+        M[H + n_in, 2 * H : 3 * H] = b_h[2 * H :]
+        M[H + n_in, 3 * H :] = b1
+        self._W_in_T = np.ascontiguousarray(W_ih[2 * H :].T)  # (n_in, H): W_in x + b_in in the gate kernel
+        self._b_in = np.ascontiguousarray(self.b_ih[2 * H :])
+        return M
 
     def _head(self, hs: np.ndarray) -> np.ndarray:
         (W1, b1), (W2, b2), (W3, b3) = self.head
@@ -341,34 +471,51 @@ class NumpyTubeNet:
         return np.ascontiguousarray(y), hf
 
     def _forward_batch_gru(self, x, h0):
-        """The GRU over a batch, step by step with a step's data in cache: gh = h W_hhᵀ (BLAS), the fused gate
-        kernel (input projection included); the head's products every few steps on their ≈ 4096 new states (few
-        Python calls for small batches, activations within L2 for large ones)."""
+        """The GRU over a batch: per step one product [h_t, x_t, 1] M (the gates' hidden and input projections and the
+        head's first layer of h_t at once) and the float32 gate kernel; the head's other two layers every few steps on
+        their ≈ 2048 new states. With MKL (``blas="torch"``) all of it runs in one compiled loop, else step by step
+        here."""
         B, T, _ = x.shape
-        H = self.hidden
-        (W1, b1), (W2, b2), (W3, b3) = self.head
-        mm = self._mm
-        xt = np.ascontiguousarray(x.transpose(1, 0, 2))  # (T, B, n_in): the rows of step t are contiguous
-        hs = np.empty((T + 1, B, H), _F32)
-        hs[0] = self._h0(h0, B)
-        gh = np.empty((B, 3 * H), _F32)
-        chunk = max(1, 4096 // max(B, 1))  # steps per head evaluation
-        a1 = np.empty((chunk * B, W1.shape[1]), _F32)
+        H, n_in = self.hidden, self.n_in
+        if T == 0 or B == 0:  # no step (the state stays h0) or no trajectory
+            return np.empty((B, T, self.n_out), _F32), self._h0(h0, B)
+        Z = np.empty((T + 1, B, H + n_in + 1), _F32)  # rows [h_t, x_t, 1]
+        Z[0, :, :H] = self._h0(h0, B)
+        Z[:T, :, H : H + n_in] = x.transpose(1, 0, 2)
+        Z[T, :, H : H + n_in] = 0.0
+        Z[:, :, H + n_in] = 1.0
+        (_, _), (W2, b2), (W3, b3) = self.head
+        chunk = max(1, 2048 // B)  # steps per evaluation of the head's last layers (their activations stay in L2)
+        y = np.empty((B, T, self.n_out), _F32)
+        if self._sgemm_f is not None:
+            _gru_batch_mkl(self._sgemm_f, Z, self._M, self._W_in_T, self._b_in, W2, b2, W3, b3, y, chunk)
+            return y, Z[T, :, :H].copy()
+        mm, M = self._mm, self._M
+        Wd = W2.shape[0]
+        g = np.empty((B, M.shape[1]), _F32)
+        a1 = np.empty((chunk * B, Wd), _F32)
         a2 = np.empty((chunk * B, W2.shape[1]), _F32)
-        y = np.empty((T, B, self.n_out), _F32)
-        flat_h, flat_y = hs.reshape((T + 1) * B, H), y.reshape(T * B, self.n_out)
-        for t0 in range(0, T, chunk):
-            t1 = min(T, t0 + chunk)
-            for t in range(t0, t1):
-                mm(hs[t], self.W_hh_T, out=gh)
-                _gru_step_batch(xt[t], self.W_ih_T, self._gru_bias, gh, hs[t], hs[t + 1])
-            n = (t1 - t0) * B
-            mm(flat_h[(t0 + 1) * B : (t1 + 1) * B], W1, out=a1[:n])
-            _bias_relu(a1[:n], b1)
-            mm(a1[:n], W2, out=a2[:n])
-            _bias_relu(a2[:n], b2)
-            mm(a2[:n], W3, out=flat_y[t0 * B : t1 * B])
-        y += b3
-        return np.ascontiguousarray(y.transpose(1, 0, 2)), hs[T].copy()
+        y3 = np.empty((chunk * B, self.n_out), _F32)
+        fill, s0 = 0, 0  # a1 holds head layer 1 of the states of steps s0 … s0 + fill − 1
+        for t in range(T + 2):
+            if t > 0 and (fill == chunk or t == T + 1):
+                n = fill * B
+                mm(a1[:n], W2, out=a2[:n])
+                _bias_relu_rows(a2[:n], b2)
+                mm(a2[:n], W3, out=y3[:n])
+                _add_bias_to(y3[:n], b3, y, s0, B)
+                s0, fill = s0 + fill, 0
+            if t == T + 1:
+                break
+            rows = a1[fill * B : (fill + 1) * B]
+            mm(Z[t], M, out=g)
+            if t < T:
+                _gru_gates32(g, Z[t], Z[t + 1], rows, self._W_in_T, self._b_in)  # rows: ReLU(head layer 1) of h_t
+            else:  # the last state: its head layer 1 only
+                np.maximum(g[:, 3 * H :], 0.0, out=rows)
+            if t > 0:
+                fill += 1
+        return y, Z[T, :, :H].copy()
+
 
 __all__ = ["NumpyTubeNet"]

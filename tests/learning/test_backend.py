@@ -72,6 +72,32 @@ def test_batched_equals_single(shipped, fresh_test):
         np.testing.assert_allclose(b.final, s.final, atol=1e-6)
 
 
+def test_batched_kernels_scale_and_unscale_like_predict(shipped, fresh_test):
+    """A batch on the batched kernels (≥ batch_min trajectories, mixed lengths and hidden states): the backend's
+    one-pass input scaling and unscaling give predict's bits on the same network outputs, and the predictions agree
+    with one-by-one predict to float32 rounding."""
+    n = shipped.fast.batch_min + 4
+    trajs = [DesiredTrajectory(fresh_test.desired[i, : 40 + 30 * (i % 2)].astype(np.float64), 0.05) for i in range(n)]
+    h_start = shipped.predict(DesiredTrajectory(fresh_test.desired[-1, :25].astype(np.float64), 0.05)).final
+    h0 = [None if i % 3 else h_start for i in range(n)]  # some from a tree node's state, the others from the root
+    batch = shipped.predict_batch(trajs, h0)
+    for length in (40, 70):
+        idx = [i for i in range(n) if len(trajs[i]) == length]
+        x = np.stack([trajs[i].samples[:, shipped._cols_np].astype(np.float32) / shipped._in_bound_np for i in idx])
+        h = np.stack([np.zeros(shipped.state_size, np.float32) if h0[i] is None else h0[i] for i in idx])
+        y, hf = shipped.fast(x, h)
+        r_q, r_u, u = shipped._unscale(y)
+        for j, i in enumerate(idx):
+            b = batch[i]
+            assert np.array_equal(b.r_q, r_q[j]) and np.array_equal(b.r_u, r_u[j]) and np.array_equal(b.u, u[j])
+            assert np.array_equal(b.final, hf[j]) and b.final.dtype == np.float32
+            s = shipped.predict(trajs[i], h0[i])
+            sc = shipped.scaling
+            np.testing.assert_allclose(b.r_q, s.r_q, atol=2e-5 * sc.out_std[: sc.n_pos].max())
+            np.testing.assert_allclose(b.u, s.u, atol=2e-5 * sc.out_std[sc.n_pos + sc.n_u :].max())
+            np.testing.assert_allclose(b.final, s.final, atol=2e-6)
+
+
 @pytest.mark.parametrize("change", ["mass", "delta", "gains", "rotor_coefficient", "integrator"])
 def test_mismatched_closed_loop_is_a_clear_error(change):
     unc = chapter6_uncertainty()

@@ -2,13 +2,14 @@
 
 import copy
 
+import numba
 import numpy as np
 import pytest
 import torch
 
 from flightsamp.learning.backend import LearnedTubeBackend
 from flightsamp.learning.dataset import DatasetConfig, generate_split
-from flightsamp.learning.inference import NumpyTubeNet, _exp, _expm
+from flightsamp.learning.inference import _GATE_FLAGS, NumpyTubeNet, _exp, _expm32, _sigmoid32, _tanh32
 from flightsamp.learning.models import TubeNet
 from flightsamp.trajectory import DesiredTrajectory
 
@@ -38,12 +39,34 @@ def test_exponential_is_accurate_where_the_activations_use_it():
     np.testing.assert_allclose(got, np.exp(y), rtol=1e-9)
 
 
-def test_range_reduced_exponential_of_the_batched_gates_is_accurate():
-    a = np.concatenate((np.linspace(0.0, 30.0, 20001), np.geomspace(1e-9, 1e-2, 200)))
-    p, q = np.array([_expm(v) for v in a]).T
-    assert np.array_equal(p, 2.0 ** np.round(np.log2(p)))  # exact powers of two
-    np.testing.assert_allclose((1.0 + q) / p, np.exp(-a), rtol=1e-8)
-    np.testing.assert_allclose((p - 1.0 - q) / p, -np.expm1(-a), rtol=3e-8)  # 1 − e^(−a) keeps its digits near a = 0
+@numba.njit(fastmath=_GATE_FLAGS, error_model="numpy")
+def _gate_functions(x):  # compiled as in the gate kernel: the same flags, vectorised over x
+    s, t, p, q = np.empty_like(x), np.empty_like(x), np.empty_like(x), np.empty_like(x)
+    for i in range(x.shape[0]):
+        s[i] = _sigmoid32(x[i])
+        t[i] = _tanh32(x[i])
+        p[i], q[i] = _expm32(min(abs(x[i]), np.float32(20.0)))
+    return s, t, p, q
+
+
+def test_float32_activations_of_the_batched_gates_are_accurate():
+    x = np.concatenate((np.linspace(-25.0, 25.0, 400001), np.geomspace(1e-8, 1e-2, 300), -np.geomspace(1e-8, 1e-2, 300)))
+    x = x.astype(np.float32)
+    xd = x.astype(np.float64)
+    s, t, p, q = _gate_functions(x)
+    a = np.minimum(np.abs(xd), 20.0)
+    assert np.array_equal(p, 2.0 ** np.round(np.log2(p)))  # exact powers of two, built from their bits
+    np.testing.assert_allclose((1.0 + q.astype(np.float64)) / p, np.exp(-a), rtol=1e-7)  # e^(−a) = (1 + q) / 2^k
+    eps = np.finfo(np.float32).eps
+    sig = 1.0 / (1.0 + np.exp(-xd))
+    assert np.abs(s - sig).max() <= 1.5 * eps  # ≈ 1 ulp of values up to 1, as torch's float32 sigmoid (0.75 measured)
+    # σ(−x) keeps its relative digits where it is small (1 − z of a gate near 1: what the kernel computes it for)
+    small = (xd < -1.0) & (xd > -20.0)
+    assert (np.abs(s[small] - sig[small]) / sig[small]).max() <= 3 * eps  # 1.4 measured
+    assert np.abs(t - np.tanh(xd)).max() <= 1.5 * eps  # 0.9 measured
+    tiny = (np.abs(xd) < 1e-2) & (xd != 0)  # tanh keeps its digits near 0
+    assert (np.abs(t[tiny] - np.tanh(xd[tiny])) / np.abs(np.tanh(xd[tiny]))).max() <= 3 * eps  # 1.0 measured
+    assert np.all(np.sign(t) == np.sign(xd)) and np.all((s > 0) & (s <= 1))
 
 
 @pytest.mark.parametrize("blas", ["numpy", "torch"])
@@ -69,6 +92,24 @@ def test_shipped_gru_equals_torch_single_batched_and_chained(shipped, scaled_inp
     # and torch's own float32 rounding is of the same size: both are within 2e-5 of the float64 model
     y64, _ = _torch(copy.deepcopy(shipped.model).double(), x.astype(np.float64), None)
     assert np.abs(y - y64).max() <= 2e-5 and np.abs(y_t - y64).max() <= 2e-5
+
+
+def test_batched_gru_float32_kernel_stays_within_torchs_own_rounding(shipped, scaled_inputs):
+    """The batched kernel computes in float32; written with 1 − z = σ(−pre_z) it is no further from the float64 model
+    than torch's float32 GRU (with z rounded near 1 it drifted to 4x torch's error over 300 steps)."""
+    x = scaled_inputs
+    y_t, h_t = _torch(shipped.model, x, None)
+    m64 = copy.deepcopy(shipped.model).double()
+    y64, h64 = _torch(m64, x.astype(np.float64), None)
+    ref_y, ref_h = np.abs(y_t - y64).max(), np.abs(h_t - h64).max()
+    mkl = NumpyTubeNet(shipped.model, blas="torch", batch_min=1)
+    loop = NumpyTubeNet(shipped.model, blas="torch", batch_min=1)
+    loop._sgemm_f = None  # the same kernels, one step per Python iteration (where torch has no MKL)
+    for f in (mkl, loop):
+        y, h = f(x)
+        assert np.abs(y - y64).max() <= 1.25 * ref_y and np.abs(h - h64).max() <= 1.25 * ref_h
+    if mkl._sgemm_f is not None:  # this torch has MKL: both loops agree to the products' rounding
+        np.testing.assert_allclose(mkl(x)[0], loop(x)[0], atol=1e-6)
 
 
 @pytest.mark.parametrize("kind", ["gru", "lstm", "rnn", "mlp"])
