@@ -187,12 +187,12 @@ class LearnedTubeBackend:
             groups.setdefault(len(s), []).append(i)
         for idx in groups.values():
             if self.fast is not None:
-                x = _scaled_inputs(np.stack([smps[i] for i in idx]), self._cols_np, self._in_bound_np)
+                smp = np.stack([smps[i] for i in idx])
                 h = None  # every state h0: zeros, which the network starts from without a copy
                 if self.state_size and any(h0[i] is not None for i in idx):
                     h = np.stack([np.zeros(self.state_size, np.float32) if h0[i] is None else
                                   np.asarray(h0[i], np.float32).reshape(-1) for i in idx])
-                y, hf = self.fast(x, h)
+                y, hf = self.fast.forward_samples(smp, self._cols_np, self._in_bound_np, h)  # predict's scaling
                 hf = np.array(hf, dtype=np.float32)  # a fresh array: the items' final states are its rows
                 sc = self.scaling
                 r_q, r_u, u = _unscale_batch(y, self._std, self._mean, sc.n_pos, sc.n_u)
@@ -254,19 +254,6 @@ class LearnedTubeBackend:
             preds.extend(self.predict_batch(list(ds.desired[i : i + batch])))
         return tube_metrics(ds.r_q, ds.r_u, ds.u, np.stack([p.r_q for p in preds]), np.stack([p.r_u for p in preds]),
                             np.stack([p.u for p in preds]))
-
-
-@numba.njit(cache=True)
-def _scaled_inputs(s, cols, in_bound):
-    """Network inputs of stacked samples s (B, T, n_d): float32(s[..., cols]) / in_bound (float32), as :meth:`predict`
-    computes them, in one pass."""
-    B, T, _ = s.shape
-    x = np.empty((B, T, cols.shape[0]), np.float32)
-    for b in range(B):
-        for t in range(T):
-            for k in range(cols.shape[0]):
-                x[b, t, k] = np.float32(s[b, t, cols[k]]) / in_bound[k]
-    return x
 
 
 @numba.njit(cache=True)

@@ -205,26 +205,18 @@ def _tanh32(x):
 
 
 @numba.njit(fastmath=_GATE_FLAGS, error_model="numpy", cache=True)
-def _gru_gates32(g, zin, zout, a1, W_in, b_in):
+def _gru_gates32(g, gi, zin, zout, a1):
     """One GRU step of a batch from its products g (B, 3H + W) = [h, x, 1] M (columns: pre_r, pre_z, W_hn h + b_hn,
-    head layer 1 of h): the new state into zout[:, :H] (zin, zout (B, K) rows [h, x, 1]), ReLU(head layer 1) into
-    a1 (B, W). W_in x + b_in (W_in (n_in, H)) is computed here: in the product its columns would be 8/9 zeros."""
-    B = g.shape[0]
-    n_in, H = W_in.shape
-    acc = np.empty(H, np.float32)
+    head layer 1 of h) and gi (B, H) = W_in x + b_in: the new state into zout[:, :H] (zin, zout (B, K) rows
+    [h, x, 1]), ReLU(head layer 1) into a1 (B, W)."""
+    B, H = gi.shape
     for b in range(B):  # one view per operand: unit-stride loads the vectoriser sees (no gathers)
-        gr, gz, gn, ga = g[b, :H], g[b, H : 2 * H], g[b, 2 * H : 3 * H], g[b, 3 * H :]
-        hi, ho, xb, ab = zin[b, :H], zout[b, :H], zin[b, H : H + n_in], a1[b]
-        for j in range(H):
-            acc[j] = b_in[j]
-        for k in range(n_in):
-            xk, wk = xb[k], W_in[k]
-            for j in range(H):
-                acc[j] += xk * wk[j]
+        gr, gz, gn, ga, gib = g[b, :H], g[b, H : 2 * H], g[b, 2 * H : 3 * H], g[b, 3 * H :], gi[b]
+        hi, ho, ab = zin[b, :H], zout[b, :H], a1[b]
         for j in range(H):
             r = _sigmoid32(gr[j])
             w = _sigmoid32(-gz[j])  # 1 − z with its digits (see above)
-            n = _tanh32(acc[j] + r * gn[j])
+            n = _tanh32(gib[j] + r * gn[j])
             h = hi[j]
             ho[j] = h + w * (n - h)
         for j in range(ab.shape[0]):
@@ -259,19 +251,20 @@ def _add_bias_to(y3, b3, y, t0, B):
 
 
 @numba.njit(error_model="numpy", cache=True)
-def _gru_batch_mkl(f, Z, M, W_in, b_in, W2, b2, W3, b3, y, chunk):
+def _gru_batch_mkl(f, Z, M, M_in, W2, b2, W3, b3, y, chunk):
     """The batched GRU with head, all steps in one compiled loop (BLAS through ``f``): Z (T + 1, B, K) rows
-    [h, x_t, 1] with h0 in Z[0] and x filled in, M (K, 3H + W) the fused weights; states into Z[1:], y (B, T, n_out).
-    Every ``chunk`` steps the head's layers 2 and 3 run on their new states."""
+    [h, x_t, 1] with h0 in Z[0] and x filled in, M (K, 3H + W) and M_in (n_in + 1, H) the fused weights; states into
+    Z[1:], y (B, T, n_out). Every ``chunk`` steps the head's layers 2 and 3 run on their new states."""
     T1, B, K = Z.shape
     T = T1 - 1
     N = M.shape[1]
-    H = W_in.shape[1]
+    K_in, H = M_in.shape
     Wd, W2o, n_out = W2.shape[0], W2.shape[1], W3.shape[1]
     ch = np.array([78], np.uint8)  # 'N'
     dims = np.empty(6, np.int32)
     sc = np.array([1.0, 0.0], np.float32)
     g = np.empty((B, N), np.float32)
+    gi = np.empty((B, H), np.float32)
     a1 = np.empty((chunk * B, Wd), np.float32)
     a2 = np.empty((chunk * B, W2o), np.float32)
     y3 = np.empty((chunk * B, n_out), np.float32)
@@ -287,7 +280,8 @@ def _gru_batch_mkl(f, Z, M, W_in, b_in, W2, b2, W3, b3, y, chunk):
         zt, rows = Z[t], a1[fill * B : (fill + 1) * B]
         if t < T:
             _sgemm(f, ch, dims, sc, zt, K, M, N, g, N, B, N, K)
-            _gru_gates32(g, zt, Z[t + 1], rows, W_in, b_in)  # rows: ReLU(head layer 1) of h_t, output of step t − 1
+            _sgemm(f, ch, dims, sc, zt[0, H:], K, M_in, H, gi, H, B, H, K_in)  # [x, 1] M_in
+            _gru_gates32(g, gi, zt, Z[t + 1], rows)  # rows: ReLU(head layer 1) of h_t, the output of step t − 1
         else:  # the last state: head layer 1 only
             _sgemm(f, ch, dims, sc, zt, K, M[0, 3 * H :], N, g, N, B, Wd, K)
             for b in range(B):
@@ -300,6 +294,29 @@ def _gru_batch_mkl(f, Z, M, W_in, b_in, W2, b2, W3, b3, y, chunk):
     _bias_relu_rows(a2[:n], b2)
     _sgemm(f, ch, dims, sc, a2, W2o, W3, n_out, y3, n_out, n, n_out, W2o)
     _add_bias_to(y3[:n], b3, y, s0, B)
+
+
+@numba.njit(cache=True)
+def scaled_inputs(s, cols, in_bound):
+    """Network inputs of stacked desired samples s (B, T, n_d): float32(s[..., cols]) / in_bound (float32), in one
+    pass (the bits of ``s[..., cols].astype(np.float32) / in_bound``)."""
+    B, T, _ = s.shape
+    x = np.empty((B, T, cols.shape[0]), np.float32)
+    for b in range(B):
+        for t in range(T):
+            for k in range(cols.shape[0]):
+                x[b, t, k] = np.float32(s[b, t, cols[k]]) / in_bound[k]
+    return x
+
+
+@numba.njit(cache=True)
+def _fill_inputs(s, cols, in_bound, Z, H):
+    """Z[t, b, H + k] = :func:`scaled_inputs` (s)[b, t, k] for the T steps of s (B, T, n_d)."""
+    B, T, _ = s.shape
+    for t in range(T):
+        for b in range(B):
+            for k in range(cols.shape[0]):
+                Z[t, b, H + k] = np.float32(s[b, t, cols[k]]) / in_bound[k]
 
 
 def _mkl_sgemm():
@@ -383,8 +400,8 @@ class NumpyTubeNet:
         M[H + n_in, : 2 * H] = b_i[: 2 * H] + b_h[: 2 * H]
         M[H + n_in, 2 * H : 3 * H] = b_h[2 * H :]
         M[H + n_in, 3 * H :] = b1
-        self._W_in_T = np.ascontiguousarray(W_ih[2 * H :].T)  # (n_in, H): W_in x + b_in in the gate kernel
-        self._b_in = np.ascontiguousarray(self.b_ih[2 * H :])
+        # [x, 1] M_in = W_in x + b_in, a product of its own: as columns of M it would be 8/9 zeros (the h rows)
+        self._M_in = np.ascontiguousarray(np.vstack((W_ih[2 * H :].T, self.b_ih[None, 2 * H :])))
         return M
 
     def _head(self, hs: np.ndarray) -> np.ndarray:
@@ -415,6 +432,14 @@ class NumpyTubeNet:
         return self._forward_batch(x, h0)
 
     __call__ = forward
+
+    def forward_samples(self, s: np.ndarray, cols: np.ndarray, in_bound: np.ndarray, h0: np.ndarray | None = None):
+        """:meth:`forward` of the inputs float32(s[..., cols]) / in_bound — stacked desired samples s (B, T, n_d),
+        float64, scaled as :class:`~flightsamp.learning.backend.LearnedTubeBackend` scales them (in_bound float32) —
+        which the batched GRU writes straight into its step buffer."""
+        if self.kind == "gru" and s.ndim == 3 and len(s) >= self.batch_min and s.shape[1] > 0:
+            return self._forward_batch_gru(s, h0, raw=(cols, in_bound))
+        return self.forward(scaled_inputs(s, cols, in_bound), h0)
 
     def _h0(self, h0, batch: int | None):
         S = self.state_size
@@ -470,29 +495,33 @@ class NumpyTubeNet:
         hf = np.concatenate([hs[T - 1], cst], axis=1) if self.kind == "lstm" else hs[T - 1].copy()
         return np.ascontiguousarray(y), hf
 
-    def _forward_batch_gru(self, x, h0):
+    def _forward_batch_gru(self, x, h0, raw=None):
         """The GRU over a batch: per step one product [h_t, x_t, 1] M (the gates' hidden and input projections and the
         head's first layer of h_t at once) and the float32 gate kernel; the head's other two layers every few steps on
         their ≈ 2048 new states. With MKL (``blas="torch"``) all of it runs in one compiled loop, else step by step
-        here."""
+        here. ``raw`` = (cols, in_bound): x are unscaled samples (:meth:`forward_samples`)."""
         B, T, _ = x.shape
         H, n_in = self.hidden, self.n_in
         if T == 0 or B == 0:  # no step (the state stays h0) or no trajectory
             return np.empty((B, T, self.n_out), _F32), self._h0(h0, B)
         Z = np.empty((T + 1, B, H + n_in + 1), _F32)  # rows [h_t, x_t, 1]
         Z[0, :, :H] = self._h0(h0, B)
-        Z[:T, :, H : H + n_in] = x.transpose(1, 0, 2)
+        if raw is None:
+            Z[:T, :, H : H + n_in] = x.transpose(1, 0, 2)
+        else:
+            _fill_inputs(x, raw[0], raw[1], Z, H)
         Z[T, :, H : H + n_in] = 0.0
         Z[:, :, H + n_in] = 1.0
         (_, _), (W2, b2), (W3, b3) = self.head
         chunk = max(1, 2048 // B)  # steps per evaluation of the head's last layers (their activations stay in L2)
         y = np.empty((B, T, self.n_out), _F32)
         if self._sgemm_f is not None:
-            _gru_batch_mkl(self._sgemm_f, Z, self._M, self._W_in_T, self._b_in, W2, b2, W3, b3, y, chunk)
+            _gru_batch_mkl(self._sgemm_f, Z, self._M, self._M_in, W2, b2, W3, b3, y, chunk)
             return y, Z[T, :, :H].copy()
         mm, M = self._mm, self._M
         Wd = W2.shape[0]
         g = np.empty((B, M.shape[1]), _F32)
+        gi = np.empty((B, H), _F32)
         a1 = np.empty((chunk * B, Wd), _F32)
         a2 = np.empty((chunk * B, W2.shape[1]), _F32)
         y3 = np.empty((chunk * B, self.n_out), _F32)
@@ -510,7 +539,8 @@ class NumpyTubeNet:
             rows = a1[fill * B : (fill + 1) * B]
             mm(Z[t], M, out=g)
             if t < T:
-                _gru_gates32(g, Z[t], Z[t + 1], rows, self._W_in_T, self._b_in)  # rows: ReLU(head layer 1) of h_t
+                mm(Z[t, :, H:], self._M_in, out=gi)
+                _gru_gates32(g, gi, Z[t], Z[t + 1], rows)  # rows: ReLU(head layer 1) of h_t
             else:  # the last state: its head layer 1 only
                 np.maximum(g[:, 3 * H :], 0.0, out=rows)
             if t > 0:
@@ -518,4 +548,4 @@ class NumpyTubeNet:
         return y, Z[T, :, :H].copy()
 
 
-__all__ = ["NumpyTubeNet"]
+__all__ = ["NumpyTubeNet", "scaled_inputs"]
