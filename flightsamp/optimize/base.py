@@ -217,6 +217,19 @@ def body_point(q: np.ndarray, point_body_m) -> np.ndarray:
     return q[..., _SL["pos"]] + quat_to_matrix(q[..., _SL["quat"]]) @ np.asarray(point_body_m, dtype=float)
 
 
+def plane_crossing(points: np.ndarray, near: int, centre, normal):
+    """Where the polyline ``points`` (M, 3) crosses the plane (``centre``, unit ``normal``) in the +normal direction,
+    nearest to index ``near``: (i, λ) with the crossing at (1 − λ) points[i] + λ points[i + 1], or None."""
+    s = (np.asarray(points) - centre) @ np.asarray(normal)
+    with np.errstate(invalid="ignore"):
+        idx = np.flatnonzero((s[:-1] <= 0.0) & (s[1:] > 0.0))
+    if idx.size == 0:
+        return None
+    lam = -s[idx] / (s[idx + 1] - s[idx])
+    best = int(np.argmin(np.abs(idx + lam - near)))
+    return int(idx[best]), float(lam[best])
+
+
 def attach_payload(params, mass_kg: float, point_body_m):
     """Parameters after rigidly attaching a point mass at ``point_body_m`` (body FLU, from O_B): m' = m + m_r,
     c' = (m c + m_r r) / m', J'_O = J_O + m_r (‖r‖² − r_i²) on the diagonal (about O_B, as the model's J). The
@@ -290,31 +303,60 @@ class AccuracyCost:
         """Whether some payload joins before a later target (only then do the payload rollouts matter)."""
         return self.payloads is not None and any(p is not None for p in self.payloads[:-1])
 
-    def radii(self, tubes, index: int, target: int | None = None, payload_tips: np.ndarray | None = None) -> np.ndarray:
+    def radii(self, tubes, index: int, target: int | None = None, payload=None) -> np.ndarray:
         """Radii of interest (n_interest,) at sample ``index``, the ``target``-th target (tubes with Π stored);
-        ``payload_tips`` (n_scenarios, 3): the nominal tip there with the earlier payloads attached (:attr:`payloads`)."""
+        ``payload``: the candidate's :class:`PayloadRollouts` (:attr:`payloads`), or None."""
         out = []
         for name in self.interest:
             if name == "att":
                 out.append(attitude_radii(tubes.q_n[index, _SL["quat"]], tubes.Pi[index, _SL["quat"]], tubes.uncertainty.delta))
             elif name == "tip":
-                out.append(self._tip(tubes, index, target, payload_tips))
+                out.append(self._tip(tubes, index, target, payload))
             else:
                 out.append(tubes.r_q[index, _SL[name]])
         return np.concatenate(out)
 
-    def _tip(self, tubes, index: int, target: int | None, payload_tips=None) -> np.ndarray:
+    #: how far (samples) from a ring's list_d sample the crossing of its plane by the nominal tip is searched
+    CROSSING_WINDOW = 10
+
+    def _tip(self, tubes, index: int, target: int | None, payload=None) -> np.ndarray:
         q, Pi, delta = tubes.q_n[index], tubes.Pi[index], tubes.uncertainty.delta
         if self.tip_targets is None or target is None:
             return body_point_radii(q, Pi[_SL["pos"]], Pi[_SL["quat"]], delta, self.tip_body_m)
+        # A ring is threaded where the tip crosses its plane, not at the list_d sample: a tip that lags along the axis
+        # and moves across it at 0.3 m/s passes 2 cm off the centre while the sample shows 3 mm (seen on the ring
+        # mission). So the bias and the radius are taken at the crossing of the nominal tip, between the two samples
+        # around it: bias linearly interpolated; radius from the interpolated tip sensitivity projected along the tip
+        # velocity onto the plane, (I − v nᵀ / n·v) S, since an along-axis deviation moves the crossing in time.
         centre, axis = (np.asarray(v, dtype=float) for v in self.tip_targets[target])
         lateral = np.cross([0.0, 0.0, 1.0], axis)
         lateral /= np.linalg.norm(lateral)
         U = np.stack([lateral, np.cross(axis, lateral)])  # lateral and vertical in the ring plane
-        tips = body_point(q, self.tip_body_m)[None] if payload_tips is None else np.atleast_2d(payload_tips)
-        S = body_point_sensitivity(q, Pi[_SL["pos"]], Pi[_SL["quat"]], self.tip_body_m)
-        r = np.sqrt(np.sum((U @ S * np.asarray(delta)) ** 2, axis=-1))
-        return np.abs((tips - centre) @ U.T).max(axis=0) + r
+        w = self.CROSSING_WINDOW
+        lo, hi = max(index - w, 0), min(index + w + 1, len(tubes.q_n))
+        tips = body_point(tubes.q_n[lo:hi], self.tip_body_m)
+        c = plane_crossing(tips, index - lo, centre, axis)
+        if c is None:
+            return np.full(2, np.inf)
+        i, lam = c
+        k = lo + i
+        S = [body_point_sensitivity(tubes.q_n[j], tubes.Pi[j][_SL["pos"]], tubes.Pi[j][_SL["quat"]], self.tip_body_m) for j in (k, k + 1)]
+        v = tips[i + 1] - tips[i]  # ∝ the tip velocity across the plane
+        P = np.eye(3) - np.outer(v, axis) / (axis @ v)
+        r = np.sqrt(np.sum((U @ P @ ((1.0 - lam) * S[0] + lam * S[1]) * np.asarray(delta)) ** 2, axis=-1))
+        points = [(1.0 - lam) * tips[i] + lam * tips[i + 1]]
+        if payload is not None and index > payload.start:
+            for qs in payload.q:  # the nominal with the earlier rings on the perch (lightest, heaviest)
+                j0 = index - payload.start
+                plo, phi = max(j0 - w, 0), min(j0 + w + 1, len(qs))
+                with np.errstate(invalid="ignore"):
+                    pt = body_point(qs[plo:phi], self.tip_body_m)
+                cs = plane_crossing(pt, j0 - plo, centre, axis)
+                if cs is None:
+                    return np.full(2, np.inf)
+                points.append((1.0 - cs[1]) * pt[cs[0]] + cs[1] * pt[cs[0] + 1])
+            points = points[1:]
+        return np.abs((np.stack(points) - centre) @ U.T).max(axis=0) + r
 
     def __call__(self, r_at_targets: np.ndarray) -> float:
         return accuracy_cost(r_at_targets, self.w1, self.w2, self.p)
@@ -365,9 +407,9 @@ class AccuracyProblem:
         for b, c in enumerate(cands):
             res = items[b]
             idx = c.target_samples()
-            tips = {} if loads[b] is None else loads[b].tips
-            r = np.stack([self.cost.radii(res, idx[t], j, tips.get(j)) for j, t in enumerate(self.targets)])
-            cost = self.cost(r)
+            r = np.stack([self.cost.radii(res, idx[t], j, loads[b]) for j, t in enumerate(self.targets)])
+            with np.errstate(invalid="ignore"):  # an infinite radius (a ring plane not crossed) gives an infinite cost
+                cost = self.cost(r)
             if not math.isfinite(cost):
                 cost = math.inf
             out.append(Evaluation(c, res, r, cost, payload=loads[b]))

@@ -31,6 +31,8 @@ def add_plan_parser(subparsers) -> None:
                    help="A-Optim (Algorithm 6.1): plan list_d piece by piece, then optimise the accuracy at the list_d states")
     p.add_argument("--optimize-gains", action="store_true", help="A-Optim also optimises the controller gains (50-150 %%)")
     p.add_argument("--optimize-time-limit", type=float, default=60.0, help="A-Optim wall-clock budget, s")
+    p.add_argument("--optimize-patience", type=int, default=50, metavar="N",
+                   help="A-Optim stops after N iterations without a 1 %% cost improvement (default 50)")
     p.add_argument("-o", "--output", help="plan file to write (JSON)")
     p.add_argument("--stats", metavar="FILE", help="write the run's stats (times included) as JSON")
     p.add_argument("-q", "--quiet", action="store_true")
@@ -90,7 +92,8 @@ def run_plan(args) -> int:
             result, problem, _ = plan_and_optimize(
                 mission, cls, np.random.default_rng(seed), stop, cost=cost, options=options,
                 optimize="shortcut" if args.optimize == "none" and args.optimize_gains else args.optimize,
-                optimize_gains=args.optimize_gains, optimize_stop=OptimizeStop(max_iterations=None, time_limit_s=args.optimize_time_limit),
+                optimize_gains=args.optimize_gains, optimize_stop=OptimizeStop(max_iterations=None, time_limit_s=args.optimize_time_limit,
+                                                                                    patience=args.optimize_patience),
                 integrator=integrator, mission_path=str(args.mission))
         except (ValueError, TypeError) as e:
             print(f"flightsamp plan: {e}", file=sys.stderr)

@@ -168,3 +168,42 @@ def test_payload_rollouts_match_the_sil_ring_catch(ring_plan):
     a = attach_payload(nominal, 0.03, tip_b)
     b = attach_point_mass(body_vector(nominal), 0.03, tip_b)
     np.testing.assert_allclose([a.m, a.x_cx, a.x_cy, a.x_cz, a.J_x, a.J_y, a.J_z], b[:7], rtol=1e-12)
+
+
+def test_plane_crossing_finds_the_forward_crossing_nearest_the_sample():
+    from flightsamp.optimize.base import plane_crossing
+
+    n, c = np.array([1.0, 0.0, 0.0]), np.zeros(3)
+    x = np.linspace(-0.35, 0.65, 11)  # crosses x = 0 between samples 3 (−0.05) and 4 (+0.05)
+    pts = np.c_[x, 0.1 * x, np.zeros(11)]
+    i, lam = plane_crossing(pts, 8, c, n)
+    assert i == 3 and lam == pytest.approx(0.5)
+    assert plane_crossing(pts[::-1], 5, c, n) is None  # backwards through the plane: not threading it
+    assert plane_crossing(pts + [1.0, 0, 0], 5, c, n) is None
+    back = np.r_[pts, pts[::-1][1:], pts[1:]]  # forward at 3.5, back, forward again at 23.5: the nearest wins
+    assert plane_crossing(back, 22, c, n)[0] == 23 and plane_crossing(back, 2, c, n)[0] == 3
+
+
+def test_ring_cost_is_taken_where_the_nominal_tip_crosses_the_ring_plane(ring_plan):
+    """The SIL judges a catch where the tip crosses the ring plane; the cost's bias is taken there too: at p_n and
+    without ring masses the SIL's miss at ring 1 equals the planning nominal's in-plane offset at its crossing."""
+    from flightsamp.optimize.base import body_point, plane_crossing
+    from sim.simulator import SimConfig, Simulator
+
+    m, p, lp = ring_plan
+    ap = accuracy_problem(p, m)
+    ev = ap.evaluate([lp.candidate])[0]
+    k1 = lp.candidate.target_samples()[1]
+    ring = m.ring("ring_1")
+    tips = body_point(ev.tubes.q_n, m.robot.perch.tip_body_m)
+    i, lam = plane_crossing(tips, k1, ring.center_m, ring.normal)
+    at = (1 - lam) * tips[i] + lam * tips[i + 1] - ring.center_m
+    sim = Simulator.from_mission(m, lp.candidate.gains, SimConfig())
+    nominal = m.params.with_values(m.uncertainty.names, m.uncertainty.nominal)
+    batch = sim.run(lp.candidate.desired, sim.bodies_from_params([nominal]), ring_mass_kg=np.zeros((1, 2)))
+    assert abs(np.linalg.norm(at) - batch.ring_miss_m[0, 0]) < 2e-3
+    # the cost's ring-1 values are at least that offset along the lateral and the vertical directions
+    lateral = np.cross([0.0, 0.0, 1.0], ring.normal)
+    lateral /= np.linalg.norm(lateral)
+    U = np.stack([lateral, np.cross(ring.normal, lateral)])
+    assert np.all(ev.radii[0] >= np.abs(U @ at) - 1e-12)
