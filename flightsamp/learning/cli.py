@@ -38,6 +38,7 @@ def add_learning_parsers(subparsers) -> None:
     t.add_argument("-o", "--output", required=True, help="checkpoint to write (.pt)")
     t.add_argument("--kind", choices=("gru", "lstm", "rnn", "mlp"), default="gru")
     t.add_argument("--hidden", type=int, default=128)
+    t.add_argument("--head", type=int, default=None, help="width of the MLP head's hidden layers (default: --hidden)")
     t.add_argument("--epochs", type=int, default=200)
     t.add_argument("--time-limit", type=float, default=None, help="wall-clock budget, s")
     t.add_argument("--max-steps", type=int, default=None)
@@ -125,7 +126,7 @@ def _train(args) -> int:
     va = TubeDataset.load(data / "val.npz")
     if args.train_size:
         tr = tr.subset(args.train_size)
-    cfg = TrainConfig(kind=args.kind, hidden=args.hidden, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+    cfg = TrainConfig(kind=args.kind, hidden=args.hidden, head=args.head, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                       time_limit_s=args.time_limit, max_steps=args.max_steps, seed=args.seed, threads=args.threads,
                       tbptt=args.tbptt, lr_decay_final=args.lr_decay)
     bar = _Bar(args.epochs, args.quiet)
