@@ -8,8 +8,9 @@ mostly measures the other users), medians of repeated rounds. Keys:
 - ``dataset_8000_s``: wall time of the generation + annotation of 8000 training trajectories (§5.2.3) on a Dask
   LocalCluster of one worker per core (cluster start excluded), and ``dataset_8000_worker_cpu_s``, the CPU time the
   workers spent (``--quick``: 1000).
-- ``gru_test_mae_rq_m`` / ``_u`` / ``_ru``: eq. 5.2 of the model (default: the shipped one) on a fresh test set of
-  1000 trajectories (d_l = 2 s; ``--quick``: 200), seed 777 (not the card's).
+- ``gru_test_mae_rq_m`` / ``_u`` / ``_ru``: eq. 5.2 of the model (default: the shipped one; ``model_network``: its
+  kind, hidden size and head width) on a fresh test set of 1000 trajectories (d_l = 2 s; ``--quick``: 200), seed
+  777 (not the card's).
 - ``baselines``: GRU, LSTM, RNN and MLP trained here with an equal budget — the same data (2000 / 500 trajectories;
   quick 256 / 64), hidden 64, batch 128, TBPTT 60, the lr of §5.3.2 and the same number of epochs
   (``--baseline-epochs``, default 12; quick 15), best-validation weights — and their test MAEs; ``ordering_ok``:
@@ -18,7 +19,8 @@ mostly measures the other users), medians of repeated rounds. Keys:
   ``_torch``) and of the trained baselines for 100, 200 and 300 states, beside the exact engine (``exact_*``, Euler,
   tubes from S₀) and scipy ``solve_ivp`` RK45 (dopri5, the same augmented ODE); ``gru_100_cpu_ms``,
   ``exact_100_ms``; ``gru_100_batched_ms_per_traj`` (B = 512) beside the torch engine and
-  ``exact_100_batched_ms_per_traj``; ``gru_100_batched_forward_ms_per_traj``: the network alone (scaled inputs in).
+  ``exact_100_batched_ms_per_traj``; ``gru_100_batched_forward_ms_per_traj``: the network alone (scaled inputs in;
+  the batched keys are medians of 5 calls).
 - ``dd_*``: the shipped diff-drive GRU on fresh val (v_magn 1.0) and test (1.1) sets, and its inference times beside
   the exact engine and dopri5 (Tables 5.6, 5.7).
 - ``window_deep_sarrt_time_s`` / ``_cpu_s`` and ``window_sarrt_time_s`` / ``_cpu_s``: median planning time on
@@ -197,6 +199,7 @@ def main(argv=None) -> int:
     be = LearnedTubeBackend.load(a.model)
     m = be.evaluate(test)
     out.update({"model": str(be.path.relative_to(ROOT) if be.path.is_relative_to(ROOT) else be.path), "test_n": n_test,
+                "model_network": be.model.config(),
                 "gru_test_mae_rq_m": m["mae_rq_m"], "gru_test_mae_u": m["mae_u"], "gru_test_mae_ru": m["mae_ru"],
                 "test_mean_norm_rq_m": m["mean_norm_rq_m"], "test_mean_norm_u": m["mean_norm_u"], "test_mean_norm_ru": m["mean_norm_ru"]})
 
@@ -233,10 +236,10 @@ def main(argv=None) -> int:
     out["dopri5_100_ms"] = infer["dopri5_100"][0]
     B = 512
     trajs = [DesiredTrajectory(test.desired[i % n_test, :100].astype(np.float64), 0.05) for i in range(B)]
-    out["gru_100_batched_ms_per_traj"] = median_ms(lambda: be.predict_batch(trajs), 3, 1)[0] / B
+    out["gru_100_batched_ms_per_traj"] = median_ms(lambda: be.predict_batch(trajs), 5, 1)[0] / B
     if be.fast is not None:  # the network alone on the scaled inputs (the rest is the backend's sampling and unscaling)
         xs = be.scaling.inputs(np.stack([test.desired[i % n_test, :100] for i in range(B)]))
-        out["gru_100_batched_forward_ms_per_traj"] = median_ms(lambda: be.fast(xs), 3, 1)[0] / B
+        out["gru_100_batched_forward_ms_per_traj"] = median_ms(lambda: be.fast(xs), 5, 1)[0] / B
     out["gru_100_batched_torch_ms_per_traj"] = median_ms(lambda: models["gru_shipped_torch"].predict_batch(trajs), 3, 1)[0] / B
     out["exact_100_batched_ms_per_traj"] = median_ms(lambda: cl.tubes_batch(trajs), 3, 1)[0] / B
 
@@ -265,7 +268,8 @@ def main(argv=None) -> int:
     Path(a.json).write_text(json.dumps(out, indent=2))
     for k in ("dataset_8000_s", "dataset_8000_worker_cpu_s", "dataset_1000_s", "dataset_1000_worker_cpu_s", "gru_test_mae_rq_m",
               "gru_100_cpu_ms", "gru_100_torch_cpu_ms", "exact_100_ms", "dopri5_100_ms", "gru_100_batched_ms_per_traj",
-              "gru_100_batched_forward_ms_per_traj", "gru_100_batched_torch_ms_per_traj", "exact_100_batched_ms_per_traj", "ordering", "ordering_ok", "dd_gru_test_mae_rq_m",
+              "gru_100_batched_forward_ms_per_traj", "gru_100_batched_torch_ms_per_traj", "exact_100_batched_ms_per_traj",
+              "ordering", "ordering_ok", "dd_gru_test_mae_rq_m",
               "dd_gru_100_cpu_ms", "dd_exact_100_ms", "window_deep_sarrt_time_s", "window_sarrt_time_s", "window_deep_sarrt_solved",
               "window_sarrt_solved", "window_deep_sarrt_exact_pass_rate", "window_deep_sarrt_alg62_exact_pass_rate"):
         if k in out:
