@@ -57,6 +57,20 @@ def test_training_is_reproducible(tiny):
     assert [c["val_loss"] for c in a.curves] == [c["val_loss"] for c in b.curves]
 
 
+def test_train_command_takes_the_head_width(tiny, tmp_path):
+    from flightsamp.cli import main
+
+    tr, va = tiny
+    tr.save(tmp_path / "train.npz")
+    va.save(tmp_path / "val.npz")
+    out = tmp_path / "m.pt"
+    args = ["train", str(tmp_path), "-o", str(out), "--hidden", "8", "--head", "4", "--epochs", "1", "--batch-size", "8", "-q"]
+    assert main(args) == 0
+    m = Checkpoint.load(out).model
+    assert m.config()["hidden"] == 8 and m.config()["head"] == 4
+    assert [layer.out_features for layer in m.head if hasattr(layer, "out_features")] == [4, 4, 11]
+
+
 def test_norm_mae_eq_5_2():
     t = np.array([[[3.0, 4.0]], [[0.0, 1.0]]])
     p = np.array([[[0.0, 5.0]], [[0.0, 3.0]]])
