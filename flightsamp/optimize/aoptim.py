@@ -194,6 +194,8 @@ def plan_and_optimize(mission, planner_cls, rng: np.random.Generator, stop: Stop
                             "accuracy_cost": float(local.fun)})
         name = f"{name}+{optimize}"
     msg = lp.message + ("" if local is None else f"; {local.message}")
+    if local is not None and not local.success:  # e.g. no candidate robust with the caught rings on the perch
+        return finish_result(problem, name, None, msg, stats, cost, options or {}), problem, local
     res, p = to_plan_result(problem, cand, name, msg, stats, {**(options or {}), "optimize": optimize,
                                                                 "optimize_gains": bool(optimize_gains)})
     return res, p, local

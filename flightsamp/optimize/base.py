@@ -492,8 +492,9 @@ class LocalResult(OptimizeResult):
 
     Keys: ``x`` (best gains vector, 12), ``fun`` (best cost), ``candidate`` (best :class:`Candidate`), ``evaluation``
     (its :class:`Evaluation`), ``initial_cost``, ``nit`` (iterations), ``nfev`` (trajectories whose ODEs were solved),
-    ``nrobust`` (robust checks), ``naccepted``, ``status`` (:class:`OptimizeStatus`), ``success`` (True: every
-    optimiser output is robust when its input is), ``message``, ``history`` ([iteration, time s, cost] of each new
+    ``nrobust`` (robust checks), ``naccepted``, ``status`` (:class:`OptimizeStatus`), ``success`` (whether the output
+    passes ``is_robust``: the start did, or a candidate was accepted — a start can fail the extended check of a ring
+    mission, :attr:`AccuracyCost.payloads`), ``message``, ``history`` ([iteration, time s, cost] of each new
     best, the initial one first), ``time_s``.
     """
 
@@ -530,6 +531,7 @@ class LocalOptimizer(ABC):
         self._t0 = time.perf_counter()
         self.nfev, self.nrobust, self.naccepted, self.it = 0, 0, 0, 0
         (ev,) = self.evaluate([start])
+        start_robust = self.problem.is_robust(ev)
         self.best = ev
         self.initial_cost = ev.cost
         self.history = [[0, 0.0, ev.cost]]
@@ -548,10 +550,13 @@ class LocalOptimizer(ABC):
                 self._since += 1
                 self._iterate()
         b = self.best
+        robust = start_robust or self.naccepted > 0  # every accepted candidate passed is_robust
+        msg = f"{self.name}: {status.value} after {self.it} iterations, cost {self.initial_cost:.6g} -> {b.cost:.6g}"
+        if not robust:
+            msg += "; no robust candidate found (the start fails the robust check)"
         return LocalResult(x=b.candidate.gains.vector(), fun=b.cost, candidate=b.candidate, evaluation=b,
-                           initial_cost=self.initial_cost, nit=self.it, nfev=self.nfev, nrobust=self.nrobust,
-                           naccepted=self.naccepted, status=status, success=True,
-                           message=f"{self.name}: {status.value} after {self.it} iterations, cost {self.initial_cost:.6g} -> {b.cost:.6g}",
+                           initial_cost=self.initial_cost, nit=self.it, nfev=self.nfev, nrobust=self.nrobust + 1,
+                           naccepted=self.naccepted, status=status, success=robust, message=msg,
                            history=self.history, time_s=self.elapsed())
 
     # ------------------------------------------------------------------ helpers for subclasses

@@ -54,3 +54,27 @@ def test_cli_optimize_writes_a_robust_plan_with_gains(tmp_path):
     assert plan.robust and plan.stats["accuracy_cost"] <= plan.stats["accuracy_cost_initial"]
     t = plan.closed_loop().tubes(plan.desired)  # the file's gains reproduce its tubes
     np.testing.assert_allclose(t.r_q, plan.r_q, rtol=1e-9, atol=1e-12)
+
+
+def test_an_optimiser_that_finds_nothing_robust_from_a_non_robust_start_says_so(tmp_path, monkeypatch, capsys):
+    """success is whether the output passes is_robust (a ring mission's start can fail its extended check); the plan
+    CLI then writes nothing and exits 1 with one line, as for a planner without a solution."""
+    from flightsamp.cli import main
+    from flightsamp.optimize.aoptim import accuracy_problem
+    from flightsamp.optimize.base import AccuracyProblem, OptimizeStop
+    from flightsamp.optimize.shortcut_gains import SAShortcutGains
+
+    m = load_mission("missions/free_space.toml")
+    with base_problem(m) as p:
+        lp = plan_list_d(p, m.list_d, SARRT, np.random.default_rng(0), StopCondition(max_iterations=3000, time_limit_s=60))
+        ap = accuracy_problem(p, m)
+        ok = SAShortcutGains(optimize_gains=True).minimize(ap, lp.candidate, np.random.default_rng(0), OptimizeStop(max_iterations=5))
+        assert ok.success
+        monkeypatch.setattr(AccuracyProblem, "is_robust", lambda self, ev: False)
+        res = SAShortcutGains(optimize_gains=True).minimize(ap, lp.candidate, np.random.default_rng(0), OptimizeStop(max_iterations=5))
+        assert not res.success and res.naccepted == 0 and "no robust candidate" in res.message
+    out = tmp_path / "p.json"
+    rc = main(["plan", "missions/free_space.toml", "--planner", "sarrt", "--seed", "0", "--max-iterations", "3000",
+               "--optimize", "shortcut", "--optimize-gains", "--optimize-patience", "5", "-q", "-o", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 1 and not out.exists() and len(err.splitlines()) == 1 and "no robust candidate" in err

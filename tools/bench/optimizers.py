@@ -1,7 +1,7 @@
 """Benchmark of the robust local accuracy optimisers and of the ring-catching mission (issue 7), JSON out.
 
     python tools/bench/optimizers.py --json OUT.json [--quick] [--plot OUT.png] [--runs N] [--time-limit S]
-                                     [--ring] [--ring-time-limit S] [--rollouts N]
+                                     [--ring] [--ring-only] [--ring-seeds N] [--ring-time-limit S] [--rollouts N]
 
 Every number is measured in this run. Initial plans: SARRT (exact tubes, the thesis uses DeepSARRT), seeds 0 … runs−1,
 RK3 tubes; cost eq. 6.1 at the goal (position, attitude and angular-velocity radii, §6.2.4); stop at 1 % convergence
@@ -15,12 +15,18 @@ Keys:
 - ``gains_study``: SAShortcut on free_space with the trajectory only, the gains only and both (Fig. 6.8): final cost and
   goal position radius (max over x, y, z) of each.
 - ``--ring`` (not with --quick; ``--ring-only`` skips the rest): pieces by SARRT* (first solution), A-Optim by
-  SAShortcut on trajectory and gains with the perch-tip cost; ``ring_radius_reduction`` (1 − max body-origin position
-  radius at the rings after / before), ``ring_in_plane_radius_reduction`` (the same in the ring planes),
-  ``ring_tip_error_reduction`` (the perch tip's worst-case in-plane error, the cost's λ), ``ring_success_optimized``,
-  ``ring_success_unoptimized`` (``sim`` Monte Carlo, ``--rollouts`` ≥ 100, parameters uniform in the δp box, ring
-  masses uniform in their ranges; ``ring_success_*_ellipsoid`` with draws in the δp ellipsoid, which the tubes bound),
-  ``ring_miss_m_*``, or ``ring_error`` when the list_d pieces could not be planned.
+  SAShortcut on trajectory and gains with the perch-tip cost (ring 1's mass on the perch for ring 2,
+  ``AccuracyCost.payloads``), ``--ring-time-limit`` s or ``--ring-patience`` iterations without a 1 % gain.
+  ``ring_radius_reduction``: 1 − (largest position radius of the perch tip in the ring planes, lateral and vertical,
+  over both rings) optimised / initial — the end effector whose position uncertainty the ring task minimises
+  (§6.3.2, Fig. 6.12); ``ring_body_radius_reduction``: the same for the body origin over x, y, z (the component along
+  the ring axis included, which does not decide a catch); ``ring_in_plane_radius_reduction``: the body origin in the
+  ring planes; ``ring_tip_error_reduction``: the cost's λ (tip bias + radius). ``ring_success_optimized`` /
+  ``ring_success_unoptimized``: share of ``--rollouts`` (≥ 100) SIL rollouts that catch both rings, true parameters
+  uniform in the δp ellipsoid (the thesis's success-rate draws, §4.1.5.1, and the set the tubes bound; also as
+  ``ring_success_*_ellipsoid``), ring masses uniform in their ranges; ``ring_success_*_box``: parameters uniform in the
+  δp box (corners √6 farther out than the ellipsoid), the harsher check. ``ring_miss_m_*``, ``ring_error`` when the
+  list_d pieces could not be planned.
 """
 
 from __future__ import annotations
@@ -124,10 +130,23 @@ def in_plane_radius(r_pos, normal) -> float:
     return float(max(lateral, r_pos[2]))
 
 
-def ring(time_limit, rollouts, piece_time_s, seed=0, patience=50):
-    """Ring catching (§6.3.2): robust pieces by SARRT* (first solution), A-Optim by SAShortcut on trajectory and
-    gains, then the SIL Monte Carlo of both plans with parameters uniform in the δp box and ring masses uniform
-    in their ranges."""
+def tip_in_plane_radius(tubes, k, tip_body_m, normal) -> float:
+    """Largest position radius of the perch tip (eq. 3.8 on ∂(x + R t_B)/∂p, no bias) at sample ``k`` along the ring
+    plane's lateral and vertical directions, m."""
+    from flightsamp.optimize.base import _SL, body_point_sensitivity
+
+    n = np.asarray(normal, dtype=float)
+    lateral = np.cross([0.0, 0.0, 1.0], n)
+    lateral /= np.linalg.norm(lateral)
+    U = np.stack([lateral, np.cross(n, lateral)])
+    S = body_point_sensitivity(tubes.q_n[k], tubes.Pi[k][_SL["pos"]], tubes.Pi[k][_SL["quat"]], tip_body_m)
+    return float(np.sqrt(np.sum((U @ S * tubes.uncertainty.delta) ** 2, axis=-1)).max())
+
+
+def ring_one(time_limit, rollouts, piece_time_s, seed, patience):
+    """One ring-catching plan (seed): robust pieces by SARRT* (first solution), A-Optim by SAShortcut on trajectory and
+    gains, then the SIL Monte Carlo of the initial and the optimised plan (ellipsoid draws, the keys; box draws, the
+    ``_box`` keys), ring masses uniform in their ranges."""
     from flightsamp.optimize.aoptim import accuracy_problem, base_problem, plan_list_d
     from flightsamp.optimize.base import OptimizeStop
     from flightsamp.optimize.shortcut_gains import SAShortcutGains
@@ -135,70 +154,121 @@ def ring(time_limit, rollouts, piece_time_s, seed=0, patience=50):
     from flightsamp.planning.sarrt import SARRTStar
     from flightsamp.worlds import load_mission
     from sim.monte_carlo import MonteCarloConfig, ValidationProblem, run_monte_carlo
+    from sim.success import OUTCOME_CODES, Outcome
 
     m = load_mission(ROOT / "missions" / "ring_catching.toml")
-    out = {"ring_planner": "sarrt_star (first solution per piece)", "ring_draws": "box"}
+    out = {"seed": seed, "ring_replans": []}
     with base_problem(m, integrator="rk4") as p:
-        t0, c0 = time.perf_counter(), time.process_time()
-        lp = plan_list_d(p, m.list_d, SARRTStar, np.random.default_rng(seed),
-                         StopCondition(max_iterations=20000, time_limit_s=piece_time_s, first_solution=True))
-        out["ring_plan_time_s"] = time.perf_counter() - t0
-        out["ring_plan_cpu_s"] = time.process_time() - c0
-        if not lp.solved:
-            out["ring_error"] = lp.message
-            print("ring:", lp.message)
-            return out
         ap = accuracy_problem(p, m)
-        c0 = time.process_time()
-        res = SAShortcutGains(optimize_gains=True).minimize(ap, lp.candidate, np.random.default_rng(seed),
-                                                            OptimizeStop(max_iterations=None, time_limit_s=time_limit, patience=patience))
-        out["ring_optimize_cpu_s"] = time.process_time() - c0
-        out["ring_optimizer"] = {"message": res.message, "iterations": int(res.nit), "accepted": int(res.naccepted)}
+        # as a user would: a plan A-Optim cannot make robust with the caught rings on the perch (its pieces were
+        # planned without their masses) is not flown; plan again with the next seed (seed + 100 k, at most 3 tries)
+        for attempt in range(3):
+            s = seed + 100 * attempt
+            t0, c0 = time.perf_counter(), time.process_time()
+            lp = plan_list_d(p, m.list_d, SARRTStar, np.random.default_rng(s),
+                             StopCondition(max_iterations=20000, time_limit_s=piece_time_s, first_solution=True))
+            out["ring_plan_time_s"] = time.perf_counter() - t0
+            out["ring_plan_cpu_s"] = time.process_time() - c0
+            if not lp.solved:
+                out["ring_error"] = lp.message
+                print(f"ring seed {s}:", lp.message)
+                return out
+            c0 = time.process_time()
+            res = SAShortcutGains(optimize_gains=True).minimize(ap, lp.candidate, np.random.default_rng(s),
+                                                                OptimizeStop(max_iterations=None, time_limit_s=time_limit, patience=patience))
+            out["ring_optimize_cpu_s"] = time.process_time() - c0
+            out["ring_optimizer"] = {"message": res.message, "iterations": int(res.nit), "accepted": int(res.naccepted)}
+            if res.success:
+                break
+            out["ring_replans"].append({"seed": s, "message": res.message})
+            print(f"ring seed {s}: {res.message}; planning again", flush=True)
+        else:
+            out["ring_error"] = f"no plan robust with the caught rings in 3 tries: {res.message}"
+            return out
+        out["ring_plan_seed"] = s
         evs = {"unoptimized": ap.evaluate([lp.candidate])[0], "optimized": res.evaluation}
         rings = [m.ring(m.list_d[t].ring) for t in ap.targets]
-        rmax, rplane, miss = {}, {}, {}
+        rmax, rplane, rtip, miss = {}, {}, {}, {}
         for key, ev in evs.items():
             idx = [ev.candidate.target_samples()[t] for t in ap.targets]
             t = ev.tubes
             assert p.checker.check(t.q_n, t.r_pos, t.u_n, t.r_u).feasible, f"{key} plan is not robust"
             rmax[key] = float(t.r_pos[idx].max())
             rplane[key] = max(in_plane_radius(t.r_pos[k], r.normal) for k, r in zip(idx, rings))
+            rtip[key] = max(tip_in_plane_radius(t, k, ap.cost.tip_body_m, r.normal) for k, r in zip(idx, rings))
+            out[f"ring_tip_radius_m_{key}"] = rtip[key]
             vp = ValidationProblem(m, ev.candidate.desired, ev.candidate.gains, m.uncertainty, q_n=t.q_n, r_q=t.r_q)
-            # the tubes bound the δp ellipsoid (W = diag δ², §4.1.5.1), the draws of the other benches; the box (its
-            # corners √n times farther out) is the harsher check the keys keep
-            ell = run_monte_carlo(vp, rollouts=rollouts, seed=seed, config=MonteCarloConfig(draws="ellipsoid"))
-            out[f"ring_success_{key}_ellipsoid"] = float(ell["ring_success_rate"])
-            rep = run_monte_carlo(vp, rollouts=rollouts, seed=seed, config=MonteCarloConfig(draws="box"))
-            out[f"ring_success_{key}"] = float(rep["ring_success_rate"])
+            # the tubes bound the δp ellipsoid (W = diag δ², §4.1.5.1), the draws of the other benches and of the keys;
+            # the box (its corners √n times farther out) is the harsher check
+            rep = run_monte_carlo(vp, rollouts=rollouts, seed=seed, config=MonteCarloConfig(draws="ellipsoid"))
+            box = run_monte_carlo(vp, rollouts=rollouts, seed=seed, config=MonteCarloConfig(draws="box"))
+            out[f"ring_success_{key}"] = out[f"ring_success_{key}_ellipsoid"] = float(rep["ring_success_rate"])
             out[f"success_rate_{key}"] = float(rep["success_rate"])
+            out[f"ring_success_{key}_box"] = float(box["ring_success_rate"])
+            out[f"success_rate_{key}_box"] = float(box["success_rate"])
             out[f"ring_catch_rate_{key}"] = rep["ring_catch_rate"]
+            out[f"ring_catch_rate_{key}_box"] = box["ring_catch_rate"]
             out[f"ring_miss_m_{key}"] = rep["ring_miss_m"]
+            out[f"outcomes_{key}"] = rep["outcomes"]
+            out[f"obstacles_hit_{key}"] = rep["obstacles_hit"]
+            out[f"outcomes_{key}_box"] = box["outcomes"]
             out[f"ring_position_radius_m_{key}"] = t.r_pos[idx].tolist()
             out[f"ring_in_plane_radius_m_{key}"] = rplane[key]
             out[f"ring_tip_error_m_{key}"] = ev.radii.tolist()  # per ring: lateral, vertical |offset| + radius of the tip
-            out[f"outcomes_{key}"] = rep["outcomes"]
             out[f"ring_gains_{key}"] = {f: list(getattr(ev.candidate.gains, f)) for f in ("k_x", "k_v", "k_R", "k_omega")}
             miss[key] = np.asarray(rep.per_rollout["ring_miss_m"], dtype=float).tolist()
             # what the ring size makes of it: the rollouts that would succeed with a larger inner radius (both tips within
             # it, and nothing else failed: no divergence, collision or saturation)
-            from sim.success import OUTCOME_CODES, Outcome
-
             o = np.asarray(rep.per_rollout["outcome"])
             other = np.isin(o, [OUTCOME_CODES.index(x) for x in (Outcome.DIVERGED, Outcome.COLLISION, Outcome.SATURATION)])
             d = np.asarray(rep.per_rollout["ring_miss_m"], dtype=float).max(axis=1)
             out[f"ring_success_vs_inner_radius_{key}"] = {f"{r:.3f}": float(np.mean((d <= r) & ~other))
                                                           for r in (0.02, 0.025, 0.03, 0.04, 0.05)}
-        out["ring_radius_reduction"] = 1.0 - rmax["optimized"] / rmax["unoptimized"]
+        out["ring_radius_reduction"] = 1.0 - rtip["optimized"] / rtip["unoptimized"]
+        out["ring_body_radius_reduction"] = 1.0 - rmax["optimized"] / rmax["unoptimized"]
         out["ring_in_plane_radius_reduction"] = 1.0 - rplane["optimized"] / rplane["unoptimized"]
         out["ring_tip_error_reduction"] = 1.0 - evs["optimized"].radii.max() / evs["unoptimized"].radii.max()
         out["ring_accuracy_cost"] = {"unoptimized": evs["unoptimized"].cost, "optimized": res.fun}
-        out["ring_rollouts"] = rollouts
         out["ring_inner_radius_m"] = [r.inner_radius_m for r in rings]
         out["ring_miss_per_rollout_m"] = miss
-        print(f"ring: position radius {rmax['unoptimized']:.4f} -> {rmax['optimized']:.4f} m "
-              f"(in the ring plane {rplane['unoptimized']:.4f} -> {rplane['optimized']:.4f}), success "
-              f"{out['ring_success_unoptimized']:.2f} -> {out['ring_success_optimized']:.2f} ({rollouts} rollouts, box draws; "
-              f"ellipsoid {out['ring_success_unoptimized_ellipsoid']:.2f} -> {out['ring_success_optimized_ellipsoid']:.2f})")
+        print(f"ring seed {seed}: perch-tip radius in the ring planes {rtip['unoptimized']:.4f} -> {rtip['optimized']:.4f} m "
+              f"(body origin: x, y, z {rmax['unoptimized']:.4f} -> {rmax['optimized']:.4f}, in the ring planes "
+              f"{rplane['unoptimized']:.4f} -> {rplane['optimized']:.4f}), both rings caught "
+              f"{out['ring_success_unoptimized']:.2f} -> {out['ring_success_optimized']:.2f} ({rollouts} rollouts, ellipsoid "
+              f"draws; box {out['ring_success_unoptimized_box']:.2f} -> {out['ring_success_optimized_box']:.2f})", flush=True)
+    return out
+
+
+#: keys averaged over the ring seeds (the thesis flew 10 plans, one flight each)
+RING_MEAN_KEYS = ("ring_success_optimized", "ring_success_unoptimized", "ring_success_optimized_box",
+                  "ring_success_unoptimized_box", "success_rate_optimized", "success_rate_unoptimized",
+                  "ring_radius_reduction", "ring_body_radius_reduction", "ring_in_plane_radius_reduction",
+                  "ring_tip_error_reduction", "ring_optimize_cpu_s", "ring_plan_cpu_s")
+
+
+def ring(time_limit, rollouts, piece_time_s, seeds=3, patience=1000):
+    """Ring catching (§6.3.2) over ``seeds`` plans (seeds 0 … seeds − 1; a plan that A-Optim cannot make robust with
+    the caught rings is planned again with seed + 100, + 200, and a slot with none counts as failed flights): the keys
+    of :data:`RING_MEAN_KEYS` are means over the plans (``*_per_seed`` beside them), the other keys those of seed 0."""
+    runs = [ring_one(time_limit, rollouts, piece_time_s, s, patience) for s in range(seeds)]
+    ok = [r for r in runs if "ring_error" not in r]
+    out_fail = [r["ring_error"] for r in runs if "ring_error" in r]
+    out = {"ring_planner": "sarrt_star (first solution per piece)", "ring_draws": "ellipsoid (keys), box (*_box)",
+           "ring_rollouts": rollouts, "ring_seeds": seeds, "ring_solved": len(ok), "ring_failures": out_fail,
+           "ring_replanned": sum(len(r.get("ring_replans", [])) for r in runs)}
+    if not ok:
+        out["ring_error"] = runs[0]["ring_error"]
+        return out
+    out.update({k: v for k, v in ok[0].items() if k not in RING_MEAN_KEYS})
+    for k in RING_MEAN_KEYS:
+        vals = [float(r[k]) for r in ok]
+        if k.startswith(("ring_success_optimized", "success_rate_optimized")):
+            vals += [0.0] * len(out_fail)  # a slot without a deliverable plan counts as a failed flight
+        out[k] = float(np.mean(vals))
+        out[f"{k}_per_seed"] = vals
+    print(f"ring over {len(ok)} plans: both rings caught {out['ring_success_unoptimized']:.3f} -> "
+          f"{out['ring_success_optimized']:.3f} (box {out['ring_success_unoptimized_box']:.3f} -> "
+          f"{out['ring_success_optimized_box']:.3f}), tip radius reduction {out['ring_radius_reduction']:.2f}")
     return out
 
 
@@ -270,8 +340,9 @@ def main(argv=None):
     ap.add_argument("--ring-time-limit", type=float, default=120.0)
     ap.add_argument("--ring-piece-time", type=float, default=300.0)
     ap.add_argument("--ring-only", action="store_true", help="only the ring-catching part (with --ring implied)")
-    ap.add_argument("--ring-patience", type=int, default=50, help="A-Optim stops after this many iterations without a 1 %% gain")
+    ap.add_argument("--ring-patience", type=int, default=1000, help="A-Optim stops after this many iterations without a 1 %% gain")
     ap.add_argument("--rollouts", type=int, default=200)
+    ap.add_argument("--ring-seeds", type=int, default=3, help="ring plans (seeds 0 … N−1) the ring keys average over")
     a = ap.parse_args(argv)
     worlds = ("free_space", "corridor") if a.quick else ("free_space", "window_obstacle", "corridor")
     runs = a.runs or (2 if a.quick else 10)
@@ -291,7 +362,7 @@ def main(argv=None):
         Path(a.json).write_text(json.dumps(report, indent=2, default=float))
 
     if ring_on:
-        report.update(ring(a.ring_time_limit, a.rollouts, a.ring_piece_time, patience=a.ring_patience))
+        report.update(ring(a.ring_time_limit, a.rollouts, a.ring_piece_time, seeds=a.ring_seeds, patience=a.ring_patience))
         save()
     if not a.ring_only:
         report.update(compare(worlds, runs, tl))
