@@ -217,6 +217,14 @@ def body_point(q: np.ndarray, point_body_m) -> np.ndarray:
     return q[..., _SL["pos"]] + quat_to_matrix(q[..., _SL["quat"]]) @ np.asarray(point_body_m, dtype=float)
 
 
+def ring_plane_basis(axis) -> np.ndarray:
+    """(2, 3) unit lateral (horizontal) and vertical directions of the plane of a ring with horizontal ``axis``."""
+    axis = np.asarray(axis, dtype=float)
+    lateral = np.cross([0.0, 0.0, 1.0], axis)
+    lateral /= np.linalg.norm(lateral)
+    return np.stack([lateral, np.cross(axis, lateral)])
+
+
 def plane_crossing(points: np.ndarray, near: int, centre, normal):
     """Where the polyline ``points`` (M, 3) crosses the plane (``centre``, unit ``normal``) in the +normal direction,
     nearest to index ``near``: (i, λ) with the crossing at (1 − λ) points[i] + λ points[i + 1], or None."""
@@ -329,9 +337,7 @@ class AccuracyCost:
         # around it: bias linearly interpolated; radius from the interpolated tip sensitivity projected along the tip
         # velocity onto the plane, (I − v nᵀ / n·v) S, since an along-axis deviation moves the crossing in time.
         centre, axis = (np.asarray(v, dtype=float) for v in self.tip_targets[target])
-        lateral = np.cross([0.0, 0.0, 1.0], axis)
-        lateral /= np.linalg.norm(lateral)
-        U = np.stack([lateral, np.cross(axis, lateral)])  # lateral and vertical in the ring plane
+        U = ring_plane_basis(axis)
         w = self.CROSSING_WINDOW
         lo, hi = max(index - w, 0), min(index + w + 1, len(tubes.q_n))
         tips = body_point(tubes.q_n[lo:hi], self.tip_body_m)

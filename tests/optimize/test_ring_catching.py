@@ -187,7 +187,7 @@ def test_plane_crossing_finds_the_forward_crossing_nearest_the_sample():
 def test_ring_cost_is_taken_where_the_nominal_tip_crosses_the_ring_plane(ring_plan):
     """The SIL judges a catch where the tip crosses the ring plane; the cost's bias is taken there too: at p_n and
     without ring masses the SIL's miss at ring 1 equals the planning nominal's in-plane offset at its crossing."""
-    from flightsamp.optimize.base import body_point, plane_crossing
+    from flightsamp.optimize.base import body_point, plane_crossing, ring_plane_basis
     from sim.simulator import SimConfig, Simulator
 
     m, p, lp = ring_plan
@@ -203,7 +203,5 @@ def test_ring_cost_is_taken_where_the_nominal_tip_crosses_the_ring_plane(ring_pl
     batch = sim.run(lp.candidate.desired, sim.bodies_from_params([nominal]), ring_mass_kg=np.zeros((1, 2)))
     assert abs(np.linalg.norm(at) - batch.ring_miss_m[0, 0]) < 2e-3
     # the cost's ring-1 values are at least that offset along the lateral and the vertical directions
-    lateral = np.cross([0.0, 0.0, 1.0], ring.normal)
-    lateral /= np.linalg.norm(lateral)
-    U = np.stack([lateral, np.cross(ring.normal, lateral)])
+    U = ring_plane_basis(ring.normal)
     assert np.all(ev.radii[0] >= np.abs(U @ at) - 1e-12)

@@ -133,12 +133,9 @@ def in_plane_radius(r_pos, normal) -> float:
 def tip_in_plane_radius(tubes, k, tip_body_m, normal) -> float:
     """Largest position radius of the perch tip (eq. 3.8 on ∂(x + R t_B)/∂p, no bias) at sample ``k`` along the ring
     plane's lateral and vertical directions, m."""
-    from flightsamp.optimize.base import _SL, body_point_sensitivity
+    from flightsamp.optimize.base import _SL, body_point_sensitivity, ring_plane_basis
 
-    n = np.asarray(normal, dtype=float)
-    lateral = np.cross([0.0, 0.0, 1.0], n)
-    lateral /= np.linalg.norm(lateral)
-    U = np.stack([lateral, np.cross(n, lateral)])
+    U = ring_plane_basis(normal)
     S = body_point_sensitivity(tubes.q_n[k], tubes.Pi[k][_SL["pos"]], tubes.Pi[k][_SL["quat"]], tip_body_m)
     return float(np.sqrt(np.sum((U @ S * tubes.uncertainty.delta) ** 2, axis=-1)).max())
 
