@@ -1,7 +1,7 @@
 """Benchmark of the robust local accuracy optimisers and of the ring-catching mission (issue 7), JSON out.
 
     python tools/bench/optimizers.py --json OUT.json [--quick] [--plot OUT.png] [--runs N] [--time-limit S]
-                                     [--ring] [--ring-only] [--ring-seeds N] [--ring-time-limit S] [--rollouts N]
+                                     [--no-ring | --ring-only] [--ring-seeds N] [--ring-time-limit S] [--rollouts N]
 
 Every number is measured in this run. Initial plans: SARRT (exact tubes, the thesis uses DeepSARRT), seeds 0 … runs−1,
 RK3 tubes; cost eq. 6.1 at the goal (position, attitude and angular-velocity radii, §6.2.4); stop at 1 % convergence
@@ -14,7 +14,7 @@ Keys:
   ``curves``: per optimiser and world, the best cost of each run on a common time grid (mean and std).
 - ``gains_study``: SAShortcut on free_space with the trajectory only, the gains only and both (Fig. 6.8): final cost and
   goal position radius (max over x, y, z) of each.
-- ``--ring`` (not with --quick; ``--ring-only`` skips the rest): pieces by SARRT* (first solution), A-Optim by
+- ring catching (every run but ``--quick`` and ``--no-ring``; ``--ring-only`` skips the rest): pieces by SARRT* (first solution), A-Optim by
   SAShortcut on trajectory and gains with the perch-tip cost (ring 1's mass on the perch for ring 2,
   ``AccuracyCost.payloads``), ``--ring-time-limit`` s or ``--ring-patience`` iterations without a 1 % gain.
   ``ring_radius_reduction``: 1 − (largest position radius of the perch tip in the ring planes, lateral and vertical,
@@ -333,7 +333,8 @@ def main(argv=None):
     ap.add_argument("--plot")
     ap.add_argument("--runs", type=int, default=None)
     ap.add_argument("--time-limit", type=float, default=None)
-    ap.add_argument("--ring", action="store_true")
+    ap.add_argument("--ring", action="store_true", help="(the default without --quick; kept for old command lines)")
+    ap.add_argument("--no-ring", action="store_true", help="skip the ring-catching part")
     ap.add_argument("--ring-time-limit", type=float, default=120.0)
     ap.add_argument("--ring-piece-time", type=float, default=300.0)
     ap.add_argument("--ring-only", action="store_true", help="only the ring-catching part (with --ring implied)")
@@ -344,7 +345,7 @@ def main(argv=None):
     worlds = ("free_space", "corridor") if a.quick else ("free_space", "window_obstacle", "corridor")
     runs = a.runs or (2 if a.quick else 10)
     tl = a.time_limit or (4.0 if a.quick else 30.0)
-    ring_on = (a.ring or a.ring_only) and not a.quick
+    ring_on = a.ring_only or not (a.quick or a.no_ring)
     if ring_on and a.rollouts < 100:
         ap.error("--rollouts must be at least 100")
     import flightsamp.optimize.aoptim  # noqa: F401  (every module imported now: one version of the code per run)
