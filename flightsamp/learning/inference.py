@@ -347,13 +347,13 @@ class NumpyTubeNet:
     None (zeros) and returns (y scaled outputs (…, T, n_out), h_F (…, state_size)), like ``TubeNet.forward``.
     """
 
-    def __init__(self, model, blas: str = "numpy", batch_min: int = 12):
+    def __init__(self, model, blas: str = "numpy", batch_min: int | None = None):
         """``blas``: whose matrix products ("numpy" or "torch", MKL on one thread); ``batch_min``: batches of fewer
-        trajectories go one by one through the compiled single-trajectory loop (the batched path pays Python calls
-        per step, ≈ 0.6 ms per 100 steps; the crossover measured here is at 8–16 trajectories)."""
-        if batch_min < 1:
+        trajectories go one by one through the compiled single-trajectory loop. Default: 2 for a GRU whose batched
+        loop is compiled (MKL: 100 steps of 2 trajectories 0.14 ms against 0.27 one by one), else 12 (the batched
+        path pays Python calls per step, ≈ 0.6 ms per 100 steps; the crossover measured there is at 8–16)."""
+        if batch_min is not None and batch_min < 1:
             raise ValueError(f"batch_min must be ≥ 1, got {batch_min}")
-        self.batch_min = int(batch_min)
         if blas == "torch":
             import torch
 
@@ -385,6 +385,7 @@ class NumpyTubeNet:
             self._M = self._fused_gru_weights()
             if blas == "torch":
                 self._sgemm_f = _mkl_sgemm()  # None where torch has no MKL: the batched loop stays in Python
+        self.batch_min = int(batch_min) if batch_min is not None else (2 if self._sgemm_f is not None else 12)
 
     def _fused_gru_weights(self) -> np.ndarray:
         """M (K, 3H + W), K = H + n_in + 1, with [h, x, 1] M = [pre_r, pre_z, W_hn h + b_hn, head layer 1 of h]
