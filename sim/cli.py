@@ -95,7 +95,8 @@ def _print(s: dict) -> None:
         rings = ", ".join(f"{k} {pct(v)}" for k, v in s["ring_catch_rate"].items())
         print(f"  rings caught {pct(s['ring_success_rate'])} ({rings})")
     if s["tube_coverage"] is not None:
-        print(f"  inside the tubes {pct(s['tube_coverage'])}   worst |dq|/r = {s['worst_tube_ratio']}")
+        window = "" if s.get("tube_window", "whole plan") == "whole plan" else f" ({s['tube_window']})"
+        print(f"  inside the tubes {pct(s['tube_coverage'])}{window}   worst |dq|/r = {s['worst_tube_ratio']}")
     fails = {k: v for k, v in s["outcomes"].items() if k != "success" and v}
     if fails:
         print("  failures: " + ", ".join(f"{k} {v}" for k, v in fails.items()))

@@ -18,7 +18,8 @@ cluster at ``scheduler``), with any number of workers.
 
 Tube coverage: the deviation of each rollout from the simulated nominal rollout (p = p_n, rings of zero
 mass, no noise) at the desired sample times, against the plan's r_q, on the components
-``tube_components`` (position by default). Samples whose radius is below ``tube_floor`` are skipped (the
+``tube_components`` (position by default); on a ring mission only up to the rollout's first catch (``tube_window``):
+a caught ring's mass is outside the parametric model the tubes bound. Samples whose radius is below ``tube_floor`` are skipped (the
 start, where both are 0). ``tube_reference="plan"`` measures against the plan's own q_n instead, which
 adds the difference between the plan's integrator and the simulator's.
 """
@@ -192,6 +193,9 @@ def run_chunk(problem: ValidationProblem, config: MonteCarloConfig, seed: int, s
         comps = problem.state_layout.indices(config.tube_components)
         dev = np.abs(batch.q_samples[..., comps] - reference[None, :, comps])  # (B, N, n_c)
         dev = np.where(np.isfinite(dev), dev, np.inf)
+        if batch.ring_caught_s.size:  # the tubes bound the vehicle without payload: samples before the first catch
+            first = np.nanmin(np.where(np.isfinite(batch.ring_caught_s), batch.ring_caught_s, np.inf), axis=1)
+            dev = np.where((desired.time_s[None, :] < first[:, None])[..., None], dev, 0.0)
         r = problem.r_q[:, comps]
         mask = r > config.tube_floor
         ratio = np.where(mask[None], dev / np.where(mask, r, 1.0)[None], 0.0)
@@ -357,6 +361,7 @@ def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, sc
     s["goal_tolerance_m"] = problem.goal_tolerance_m
     s["tube_components"] = list(config.tube_components)
     s["tube_reference"] = config.tube_reference
+    s["tube_window"] = "until the first ring is caught" if rings else "whole plan"
     s["simulator"] = {
         "integrator": c.integrator, "rate_hz": c.rate_hz, "controller_rate_hz": c.controller_rate_hz,
         "clip_inputs": c.clip_inputs, "motor_tau_s": c.motor_tau_s, "hold_s": c.hold_s, "record_rate_hz": c.record_rate_hz,

@@ -205,3 +205,38 @@ def test_ring_cost_is_taken_where_the_nominal_tip_crosses_the_ring_plane(ring_pl
     # the cost's ring-1 values are at least that offset along the lateral and the vertical directions
     U = ring_plane_basis(ring.normal)
     assert np.all(ev.radii[0] >= np.abs(U @ at) - 1e-12)
+
+
+def test_validation_measures_tube_coverage_until_the_first_catch(ring_plan):
+    """The tubes bound the vehicle without payload: a rollout's tube ratio counts the samples before its first catch
+    only (after it, the caught ring's mass is outside the parametric model)."""
+    from sim.monte_carlo import MonteCarloConfig, ValidationProblem, default_sim_config, run_monte_carlo
+
+    m, p, lp = ring_plan
+    t = p.closed_loop.tubes(lp.candidate.desired, p.root_conditions)
+    vp = ValidationProblem(m, lp.candidate.desired, lp.candidate.gains, m.uncertainty, q_n=t.q_n, r_q=t.r_q)
+    cfg = MonteCarloConfig(keep_paths=0)
+    rep = run_monte_carlo(vp, rollouts=12, seed=3, config=cfg)
+    assert rep["tube_window"] == "until the first ring is caught"
+    # recompute one caught rollout's ratio by hand from the simulator, before and after its catch
+    from sim.draws import draw_parameters, draw_ring_masses
+
+    rng = np.random.default_rng(3)
+    P = draw_parameters(m.uncertainty, rng, 12, "ellipsoid")
+    masses = draw_ring_masses(m.rings, rng, 12)
+    sim = vp.simulator(default_sim_config("quadrotor"))
+    names = m.uncertainty.names
+    batch = sim.run(vp.desired, sim.bodies_from_draws(names, P), ring_mass_kg=masses, x0=sim.initial_states(vp.desired, names, P))
+    nom = sim.run(vp.desired, sim.bodies_from_params([m.params.with_values(names, m.uncertainty.nominal)]),
+                  ring_mass_kg=np.zeros((1, 2))).q_samples[0]
+    caught = np.flatnonzero(np.isfinite(batch.ring_caught_s[:, 0]))
+    assert caught.size
+    r = t.r_q[:, :3]
+    ok = r > 1e-6
+    after_exceeds = 0
+    for b in caught:
+        before = vp.desired.time_s < batch.ring_caught_s[b, 0]
+        ratio = np.where(ok, np.abs(batch.q_samples[b, :, :3] - nom[:, :3]) / np.where(ok, r, 1.0), 0.0)
+        assert rep.per_rollout["worst_tube_ratio"][b] == pytest.approx(ratio[before].max(), rel=1e-9)
+        after_exceeds += ratio[~before].max() > ratio[before].max() + 0.05
+    assert after_exceeds  # the window matters: after a catch some rollout leaves its tube by more
