@@ -11,12 +11,10 @@ import numpy as np
 import pytest
 
 from flightsamp.cli import main
-from flightsamp.planning.base import Problem, StopCondition, concatenate
+from flightsamp.planning.base import StopCondition, concatenate
 from flightsamp.planning.costs import SensitivityCost
 from flightsamp.planning.plan_file import VERSION, load_plan
-from flightsamp.planning.registry import planner_class
 from flightsamp.planning.shortcut import SAShortcut
-from flightsamp.worlds import load_mission
 
 WINDOW = "missions/window.toml"
 
@@ -37,21 +35,8 @@ def assert_jerk_continuous(splines):
     assert g[:, 1].max() <= 1e-6, g
 
 
-@pytest.fixture(scope="module")
-def window():
-    with Problem.from_mission(load_mission(WINDOW), mission_path=WINDOW) as p:
-        yield p
-
-
-@pytest.fixture(scope="module")
-def sarrt_plan(window):
-    r = planner_class("sarrt")(window).solve(np.random.default_rng(0), StopCondition(400, None))
-    assert r.solved
-    return r
-
-
-def test_tree_edges_are_zero_jerk_cuts_and_the_path_is_jerk_continuous(window, sarrt_plan):
-    segs = sarrt_plan.segments
+def test_tree_edges_are_zero_jerk_cuts_and_the_path_is_jerk_continuous(window, window_sarrt_plan):
+    segs = window_sarrt_plan.segments
     cut = [s for s in segs if s.cuts]
     assert cut, "the plan has no truncated edge: the test would not test anything"
     for s in cut:
@@ -68,9 +53,9 @@ def test_tree_edges_are_zero_jerk_cuts_and_the_path_is_jerk_continuous(window, s
     assert np.abs(exact.state(s.duration)[:, 3]).max() > 1e-3
 
 
-def test_sashortcut_keeps_the_path_jerk_continuous(window, sarrt_plan):
+def test_sashortcut_keeps_the_path_jerk_continuous(window, window_sarrt_plan):
     sc = SAShortcut(window, SensitivityCost(), patience=60)
-    segs, cost, st = sc.optimize(list(sarrt_plan.segments), np.random.default_rng(3), StopCondition(120, None))
+    segs, cost, st = sc.optimize(list(window_sarrt_plan.segments), np.random.default_rng(3), StopCondition(120, None))
     assert st.solutions >= 1, "no shortcut accepted: the test would not test the shortcut"
     assert any(len(s.cuts) >= 1 and s.cuts[-1][0] < window.max_local_duration_s for s in segs)  # a shortcut's head cut
     assert_jerk_continuous([s.spline for s in segs])

@@ -7,26 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flightsamp.planning.base import Problem, StopCondition, concatenate
+from flightsamp.planning.base import StopCondition, concatenate
 from flightsamp.planning.costs import SensitivityCost, path_costs
-from flightsamp.planning.registry import planner_class
 from flightsamp.planning.shortcut import SAShortcut
-from flightsamp.worlds import load_mission
-
-WINDOW = "missions/window.toml"
-
-
-@pytest.fixture(scope="module")
-def window():
-    with Problem.from_mission(load_mission(WINDOW), mission_path=WINDOW) as p:
-        yield p
-
-
-@pytest.fixture(scope="module")
-def plan(window):
-    r = planner_class("sarrt")(window).solve(np.random.default_rng(0), StopCondition(400, None))
-    assert r.solved and r.robust
-    return r
 
 
 def _gaps(segs):
@@ -37,9 +20,9 @@ def _gaps(segs):
     return np.array(out).reshape(-1, 2)
 
 
-def test_resteered_shortcut_is_robust_continuous_and_ends_on_the_goal(window, plan):
+def test_resteered_shortcut_is_robust_continuous_and_ends_on_the_goal(window, window_sarrt_plan):
     sc = SAShortcut(window, SensitivityCost(), patience=10_000, resteer=1.0)
-    segs, cost, st = sc.optimize(list(plan.segments), np.random.default_rng(1), StopCondition(80, None))
+    segs, cost, st = sc.optimize(list(window_sarrt_plan.segments), np.random.default_rng(1), StopCondition(80, None))
     assert st.solutions >= 1, "no candidate accepted: the test would not test anything"
     # Algorithm 4.6 with both ends re-steered: start → q1, q1 → q2, q2 → goal, three kinosplines, none cut
     assert len(segs) == 3 and all(not s.cuts for s in segs)
@@ -55,13 +38,13 @@ def test_resteered_shortcut_is_robust_continuous_and_ends_on_the_goal(window, pl
     assert all(b < a for a, b in zip(h, h[1:]))
 
 
-def test_resteering_beats_the_classic_shortcut_on_the_window(window, plan):
+def test_resteering_beats_the_classic_shortcut_on_the_window(window, window_sarrt_plan):
     # the classic shortcut must meet the plan's velocity and acceleration at both states and stays near the SARRT
     # plan's detours; measured (150 iterations, seeds 2-4): classic 5.7 / 6.5 / 7.0e-3, re-steering 5.8 / 5.9 / 5.7e-3
     mean = {}
     for rs in (0.0, 0.5):
         mean[rs] = np.mean([SAShortcut(window, SensitivityCost(), patience=10_000, resteer=rs).optimize(
-            list(plan.segments), np.random.default_rng(seed), StopCondition(150, None))[1] for seed in (2, 3, 4)])
+            list(window_sarrt_plan.segments), np.random.default_rng(seed), StopCondition(150, None))[1] for seed in (2, 3, 4)])
     assert mean[0.5] < 0.95 * mean[0.0], mean
 
 
