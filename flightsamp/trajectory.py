@@ -94,10 +94,18 @@ class DesiredTrajectory:
         return DesiredTrajectory(np.vstack([self.samples, other.samples]), self.dt_s, self.layout, self.t0_s, extras)
 
 
+def hold_last(samples: np.ndarray, n: int) -> np.ndarray:
+    """The first ``n`` rows of ``samples``, the last row repeated when there are fewer (a spline sampled on the grid
+    t = k dt stops at its end; a segment of N = ⌈T/dt⌉ samples holds that state for the missing grid points)."""
+    if len(samples) < n:
+        samples = np.vstack([samples, np.repeat(samples[-1:], n - len(samples), axis=0)])
+    return samples[:n]
+
+
 def hover(position_m, n_samples: int, dt_s: float = 0.05, yaw_rad: float = 0.0) -> DesiredTrajectory:
     """Quadrotor hover at ``position_m`` (world ENU) for ``n_samples`` samples."""
     pos = np.broadcast_to(np.asarray(position_m, dtype=float), (n_samples, 3))
     return DesiredTrajectory.from_fields(dt_s, QUADROTOR_DESIRED, pos=pos, yaw=np.full(n_samples, yaw_rad))
 
 
-__all__ = ["DesiredTrajectory", "hover", "QUADROTOR_DESIRED", "DIFF_DRIVE_DESIRED"]
+__all__ = ["DesiredTrajectory", "hold_last", "hover", "QUADROTOR_DESIRED", "DIFF_DRIVE_DESIRED"]

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from flightsamp.layout import DIFF_DRIVE_DESIRED, QUADROTOR_DESIRED
-from flightsamp.trajectory import DesiredTrajectory
+from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 log = logging.getLogger(__name__)
 
@@ -167,10 +167,7 @@ def quadrotor_desired(cfg: DatasetConfig, rng: np.random.Generator, d_local: flo
             if ok or k == 1:
                 break
             k -= 1
-        smp = tr.sample(dt).samples
-        if len(smp) < k:
-            smp = np.vstack([smp, np.repeat(smp[-1:], k - len(smp), axis=0)])
-        parts.append(smp[:k])
+        parts.append(hold_last(tr.sample(dt).samples, k))
         n += k
         if not ok:  # one step is still too long: go on from the end with its acceleration dropped
             end[:, 2] = 0.0

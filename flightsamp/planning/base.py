@@ -33,7 +33,7 @@ import numpy as np
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
 from flightsamp.sensitivity.closed_loop import ClosedLoop, SensitivityConditions, TubeResult, quadrotor_lee
 from flightsamp.steering import kinospline
-from flightsamp.trajectory import DesiredTrajectory
+from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 log = logging.getLogger(__name__)
 
@@ -162,10 +162,7 @@ def build_segment(start, goal, limits, duration: float, dt: float, terminal_samp
             spline = spline.truncated(t_cut, zero_jerk=bool(zj))
     cuts = tuple((float(t), bool(z)) for t, z in (cuts or ()))
     n = n_steps(duration, dt)
-    smp = spline.sample(dt).samples
-    if len(smp) < n:  # the grid point at T itself (duration a multiple of dt) is the next segment's first sample
-        smp = np.vstack([smp, np.repeat(smp[-1:], n - len(smp), axis=0)])
-    smp = smp[:n]
+    smp = hold_last(spline.sample(dt).samples, n)  # the grid point at T itself is the next segment's first sample
     terminal = terminal_sample is not None
     if terminal:
         smp = np.vstack([smp, np.asarray(terminal_sample, dtype=float)[None, :]])

@@ -27,7 +27,7 @@ import numpy as np
 from flightsamp.layout import DIFF_DRIVE_DESIRED
 from flightsamp.planning.base import Problem, Segment, n_steps
 from flightsamp.steering import dubins
-from flightsamp.trajectory import DesiredTrajectory
+from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 _DD = DIFF_DRIVE_DESIRED
 
@@ -59,10 +59,7 @@ def build_dubins_segment(start, goal, turning_radius_m: float, speed_m_s: float,
     cut = path.length < path.full_length
     duration = path.duration
     n = n_steps(duration, dt)
-    smp = path.sample(dt, velocity="exact").samples
-    if len(smp) < n:
-        smp = np.vstack([smp, np.repeat(smp[-1:], n - len(smp), axis=0)])
-    smp = smp[:n]
+    smp = hold_last(path.sample(dt, velocity="exact").samples, n)
     terminal = terminal_sample is not None
     if terminal:
         smp = np.vstack([smp, np.asarray(terminal_sample, dtype=float)[None, :]])

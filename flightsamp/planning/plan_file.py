@@ -19,7 +19,7 @@ from flightsamp.control.dfl import DFLGains
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import DiffDriveParams, QuadrotorParams, UncertainParameters
 from flightsamp.layout import DIFF_DRIVE_DESIRED, QUADROTOR_DESIRED
-from flightsamp.trajectory import DesiredTrajectory
+from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 FORMAT = "flightsamp-plan"
 VERSION = 2
@@ -67,6 +67,13 @@ class PlanSegment:
         for t_cut, zero_jerk in self.cuts:
             sp = sp.truncated(t_cut, zero_jerk=zero_jerk)
         return sp.truncated(self.duration)
+
+    def samples(self, dt_s: float) -> np.ndarray:
+        """The desired rows this segment contributes, recomputed from :meth:`spline` at ``dt_s`` (the goal sample of a
+        terminal segment is the plan's last row, not included)."""
+        sp = self.spline()
+        smp = sp.sample(dt_s, velocity="exact").samples if self.system == "diff_drive" else sp.sample(dt_s).samples
+        return hold_last(smp, self.n_samples - (1 if self.terminal else 0))
 
 
 @dataclass(frozen=True)
@@ -119,6 +126,11 @@ class Plan:
     @property
     def r_pos(self) -> np.ndarray:
         return self.r_q[:, 0:3]
+
+    def samples_from_segments(self) -> np.ndarray:
+        """The desired samples recomputed from the exact segments (N, n_d): equal to ``desired.samples`` for a file
+        that was not edited (the round trip the plan format promises)."""
+        return np.vstack([s.samples(self.dt_s) for s in self.segments] + [self.desired.samples[-1:]])
 
     def closed_loop(self):
         """The :class:`~flightsamp.sensitivity.closed_loop.ClosedLoop` the tubes were computed with."""

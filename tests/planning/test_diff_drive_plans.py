@@ -78,13 +78,7 @@ def test_diff_drive_plan_file_round_trip_and_validation(tmp_path):
     assert plan.q_n.shape == (n, 3) and plan.r_q.shape == (n, 3) and plan.u_n.shape == (n, 2) and plan.r_u.shape == (n, 2)
     assert (plan.params.r, plan.params.d) == (0.1, 0.4)
     # segments (Dubins paths) reproduce the samples; the tubes recomputed from the file equal the stored ones
-    rows = []
-    for s in plan.segments:
-        smp = s.spline().sample(plan.dt_s, velocity="exact").samples
-        k = s.n_samples - (1 if s.terminal else 0)
-        rows.append(np.vstack([smp, np.repeat(smp[-1:], max(0, k - len(smp)), axis=0)])[:k])
-    rows.append(plan.desired.samples[-1:])
-    np.testing.assert_allclose(np.vstack(rows), plan.desired.samples, atol=1e-12)
+    np.testing.assert_allclose(plan.samples_from_segments(), plan.desired.samples, atol=1e-12)
     cl = plan.closed_loop()
     res = cl.tubes(plan.desired)
     np.testing.assert_allclose(res.r_q, plan.r_q, rtol=1e-10, atol=1e-14)

@@ -69,13 +69,7 @@ def test_sashortcut_keeps_the_path_jerk_continuous(window, window_sarrt_plan):
 
 
 def _segments_reproduce_samples(plan):
-    rows = []
-    for s in plan.segments:
-        smp = s.spline().sample(plan.dt_s).samples
-        k = s.n_samples - (1 if s.terminal else 0)
-        rows.append(np.vstack([smp, np.repeat(smp[-1:], max(0, k - len(smp)), axis=0)])[:k])
-    rows.append(plan.desired.samples[-1:])
-    np.testing.assert_allclose(np.vstack(rows), plan.desired.samples, atol=1e-12)
+    np.testing.assert_allclose(plan.samples_from_segments(), plan.desired.samples, atol=1e-12)
 
 
 def test_plan_file_v2_records_the_cuts_and_v1_still_loads(tmp_path):

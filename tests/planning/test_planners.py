@@ -129,13 +129,7 @@ def test_plan_file_round_trip_and_byte_identical(tmp_path, capsys):
     n = len(plan.desired)
     assert plan.q_n.shape == (n, 13) and plan.u_n.shape == (n, 4) and plan.r_q.shape == (n, 13) and plan.r_u.shape == (n, 4)
     # segments reproduce the samples exactly, and the tubes recomputed from the file equal the stored ones
-    rows = []
-    for s in plan.segments:
-        smp = s.spline().sample(plan.dt_s).samples
-        k = s.n_samples - (1 if s.terminal else 0)
-        rows.append(np.vstack([smp, np.repeat(smp[-1:], max(0, k - len(smp)), axis=0)])[:k])
-    rows.append(plan.desired.samples[-1:])
-    np.testing.assert_allclose(np.vstack(rows), plan.desired.samples, atol=1e-12)
+    np.testing.assert_allclose(plan.samples_from_segments(), plan.desired.samples, atol=1e-12)
     cl = plan.closed_loop()
     res = cl.tubes(plan.desired)
     np.testing.assert_allclose(res.r_q, plan.r_q, rtol=1e-12, atol=1e-15)
