@@ -154,13 +154,11 @@ class PayloadRollouts:
     start : int             sample where the first payload joins (rows below start there).
     q : (2, N − start, n_q) plant states: every payload at its lightest, and at its heaviest.
     u : (2, N − start, n_u) their inputs (unclipped).
-    tips : dict             target index → (2, 3) tip positions (world ENU, m) at the targets after ``start``.
     """
 
     start: int
     q: np.ndarray
     u: np.ndarray
-    tips: dict
 
 
 def attitude_radii(q_n: np.ndarray, Pi_quat: np.ndarray, delta: np.ndarray) -> np.ndarray:
@@ -338,31 +336,32 @@ class AccuracyCost:
         # velocity onto the plane, (I − v nᵀ / n·v) S, since an along-axis deviation moves the crossing in time.
         centre, axis = (np.asarray(v, dtype=float) for v in self.tip_targets[target])
         U = ring_plane_basis(axis)
-        w = self.CROSSING_WINDOW
-        lo, hi = max(index - w, 0), min(index + w + 1, len(tubes.q_n))
-        tips = body_point(tubes.q_n[lo:hi], self.tip_body_m)
-        c = plane_crossing(tips, index - lo, centre, axis)
+        c = self._crossing(tubes.q_n, index, centre, axis)
         if c is None:
             return np.full(2, np.inf)
-        i, lam = c
-        k = lo + i
+        k, lam, tips = c
         S = [body_point_sensitivity(tubes.q_n[j], tubes.Pi[j][_SL["pos"]], tubes.Pi[j][_SL["quat"]], self.tip_body_m) for j in (k, k + 1)]
-        v = tips[i + 1] - tips[i]  # ∝ the tip velocity across the plane
-        P = np.eye(3) - np.outer(v, axis) / (axis @ v)
+        P = np.eye(3) - np.outer(tips[1] - tips[0], axis) / (axis @ (tips[1] - tips[0]))  # along the tip velocity
         r = np.sqrt(np.sum((U @ P @ ((1.0 - lam) * S[0] + lam * S[1]) * np.asarray(delta)) ** 2, axis=-1))
-        points = [(1.0 - lam) * tips[i] + lam * tips[i + 1]]
-        if payload is not None and index > payload.start:
-            for qs in payload.q:  # the nominal with the earlier rings on the perch (lightest, heaviest)
-                j0 = index - payload.start
-                plo, phi = max(j0 - w, 0), min(j0 + w + 1, len(qs))
-                with np.errstate(invalid="ignore"):
-                    pt = body_point(qs[plo:phi], self.tip_body_m)
-                cs = plane_crossing(pt, j0 - plo, centre, axis)
+        if payload is None or index <= payload.start:
+            points = [(1.0 - lam) * tips[0] + lam * tips[1]]
+        else:  # after a catch the flight follows the nominal with the earlier rings on the perch (lightest, heaviest)
+            points = []
+            for qs in payload.q:
+                cs = self._crossing(qs, index - payload.start, centre, axis)
                 if cs is None:
                     return np.full(2, np.inf)
-                points.append((1.0 - cs[1]) * pt[cs[0]] + cs[1] * pt[cs[0] + 1])
-            points = points[1:]
+                points.append((1.0 - cs[1]) * cs[2][0] + cs[1] * cs[2][1])
         return np.abs((np.stack(points) - centre) @ U.T).max(axis=0) + r
+
+    def _crossing(self, q: np.ndarray, index: int, centre, axis):
+        """(k, λ, tips (2, 3)): the tip crosses the ring plane between samples k and k + 1 of the states ``q``, at
+        (1 − λ) tips[0] + λ tips[1], the forward crossing nearest ``index`` within :attr:`CROSSING_WINDOW`; or None."""
+        lo, hi = max(index - self.CROSSING_WINDOW, 0), min(index + self.CROSSING_WINDOW + 1, len(q))
+        with np.errstate(invalid="ignore"):  # a diverged rollout has NaN states: no crossing
+            tips = body_point(q[lo:hi], self.tip_body_m)
+        c = plane_crossing(tips, index - lo, centre, axis)
+        return None if c is None else (lo + c[0], c[1], tips[c[0] : c[0] + 2])
 
     def __call__(self, r_at_targets: np.ndarray) -> float:
         return accuracy_cost(r_at_targets, self.w1, self.w2, self.p)
@@ -408,12 +407,12 @@ class AccuracyProblem:
         batch = cl.tubes_batch([c.desired for c in cands], [self.root] * len(cands), store_sensitivity=True,
                                gains=[c.gains for c in cands])
         items = [batch.item(b) for b in range(len(cands))]
-        loads = self._payload_rollouts(cands, items) if self.cost.has_payload_steps else [None] * len(cands)
+        idx = np.array([[c.target_samples()[t] for t in self.targets] for c in cands])  # (B, n_targets) samples
+        loads = self._payload_rollouts(cands, items, idx) if self.cost.has_payload_steps else [None] * len(cands)
         out = []
         for b, c in enumerate(cands):
             res = items[b]
-            idx = c.target_samples()
-            r = np.stack([self.cost.radii(res, idx[t], j, loads[b]) for j, t in enumerate(self.targets)])
+            r = np.stack([self.cost.radii(res, idx[b, j], j, loads[b]) for j in range(len(self.targets))])
             with np.errstate(invalid="ignore"):  # an infinite radius (a ring plane not crossed) gives an infinite cost
                 cost = self.cost(r)
             if not math.isfinite(cost):
@@ -421,7 +420,7 @@ class AccuracyProblem:
             out.append(Evaluation(c, res, r, cost, payload=loads[b]))
         return out
 
-    def _payload_rollouts(self, cands, items) -> list[PayloadRollouts]:
+    def _payload_rollouts(self, cands, items, idx) -> list[PayloadRollouts]:
         """Per candidate, the nominal closed loop with the payloads of :attr:`AccuracyCost.payloads` attached at their
         targets' samples (all at their lightest, and all at their heaviest), from the first such sample to the end.
 
@@ -430,19 +429,18 @@ class AccuracyProblem:
         cl = self.problem.closed_loop
         pl, tip_b = self.cost.payloads, self.cost.tip_body_m
         B, nt = len(cands), len(self.targets)
-        idx = np.array([[c.target_samples()[t] for t in self.targets] for c in cands])  # (B, n_targets)
         if np.any(np.diff(idx, axis=1) <= 0):
             raise ValueError("payload targets must come in time order")
         samples = [c.desired.samples for c in cands]
         n_samples = np.array([len(x) for x in samples])
         joins = [j for j in range(nt) if pl[j] is not None]
         k0 = idx[:, joins[0]]
-        paths = [[None, None] for _ in range(B)]
+        q = [np.empty((2, n - k, cl.n_q)) for n, k in zip(n_samples, k0)]
+        u = [np.empty((2, n - k, cl.system.input_layout.size)) for n, k in zip(n_samples, k0)]
         for scn in (0, 1):
             params = [cl.nominal] * B
             state = np.stack([np.concatenate([it.q_n[k], it.xi_n[k]]) for it, k in zip(items, k0)])
-            legs_s, legs_u = [[] for _ in range(B)], [[] for _ in range(B)]
-            for n, j in enumerate(joins):
+            for n, j in enumerate(joins):  # one leg per payload, from its catch to the next one's (or the end)
                 params = [attach_payload(p, pl[j][scn], tip_b) for p in params]
                 start = idx[:, j]
                 stop = idx[:, joins[n + 1]] if n + 1 < len(joins) else n_samples - 1
@@ -451,21 +449,11 @@ class AccuracyProblem:
                 for b in range(B):
                     qd[b, : lengths[b]] = samples[b][start[b] : stop[b] + 1]
                 s_n, u_n = cl.simulate_arrays(qd, state, self.problem.dt_s, params, [c.gains for c in cands], lengths)
-                for b in range(B):  # the leg's last row starts the next leg
-                    last = n + 1 == len(joins)
-                    legs_s[b].append(s_n[b, : lengths[b] if last else lengths[b] - 1])
-                    legs_u[b].append(u_n[b, : lengths[b] if last else lengths[b] - 1])
+                for b in range(B):  # rows start … stop; the next leg rewrites its first row (the same state)
+                    q[b][scn, start[b] - k0[b] : stop[b] - k0[b] + 1] = s_n[b, : lengths[b], : cl.n_q]
+                    u[b][scn, start[b] - k0[b] : stop[b] - k0[b] + 1] = u_n[b, : lengths[b]]
                 state = s_n[np.arange(B), lengths - 1]
-            for b in range(B):
-                paths[b][scn] = (np.concatenate(legs_s[b])[:, : cl.n_q], np.concatenate(legs_u[b]))
-        out = []
-        for b in range(B):
-            q = np.stack([paths[b][0][0], paths[b][1][0]])  # (2, N − k0, n_q)
-            u = np.stack([paths[b][0][1], paths[b][1][1]])
-            with np.errstate(invalid="ignore"):  # a diverged rollout gives NaN tips, hence an infinite cost
-                tips = {j: body_point(q[:, idx[b, j] - k0[b]], tip_b) for j in range(nt) if idx[b, j] > k0[b]}
-            out.append(PayloadRollouts(int(k0[b]), q, u, tips))
-        return out
+        return [PayloadRollouts(int(k0[b]), q[b], u[b]) for b in range(B)]
 
     def is_robust(self, ev: Evaluation) -> bool:
         """IsRobust on the whole trajectory (inputs, bounds, obstacles with tubes)."""
@@ -538,6 +526,7 @@ class LocalOptimizer(ABC):
         self.nfev, self.nrobust, self.naccepted, self.it = 0, 0, 0, 0
         (ev,) = self.evaluate([start])
         start_robust = self.problem.is_robust(ev)
+        self.nrobust += 1
         self.best = ev
         self.initial_cost = ev.cost
         self.history = [[0, 0.0, ev.cost]]
@@ -561,7 +550,7 @@ class LocalOptimizer(ABC):
         if not robust:
             msg += "; no robust candidate found (the start fails the robust check)"
         return LocalResult(x=b.candidate.gains.vector(), fun=b.cost, candidate=b.candidate, evaluation=b,
-                           initial_cost=self.initial_cost, nit=self.it, nfev=self.nfev, nrobust=self.nrobust + 1,
+                           initial_cost=self.initial_cost, nit=self.it, nfev=self.nfev, nrobust=self.nrobust,
                            naccepted=self.naccepted, status=status, success=robust, message=msg,
                            history=self.history, time_s=self.elapsed())
 

@@ -150,7 +150,7 @@ def test_payload_rollouts_match_the_sil_ring_catch(ring_plan):
     ev = ap.evaluate([lp.candidate])[0]
     pr = ev.payload
     k1, k2 = (lp.candidate.target_samples()[t] for t in ap.targets)
-    assert pr.start == k1 and pr.q.shape == (2, len(ev.tubes.q_n) - k1, 13) and set(pr.tips) == {1}
+    assert pr.start == k1 and pr.q.shape == (2, len(ev.tubes.q_n) - k1, 13) and pr.u.shape == (2, len(ev.tubes.q_n) - k1, 4)
     np.testing.assert_allclose(pr.q[:, 0], ev.tubes.q_n[[k1, k1]], atol=1e-12)  # the catch starts on the nominal
     sim = Simulator.from_mission(m, lp.candidate.gains, SimConfig())
     nominal = m.params.with_values(m.uncertainty.names, m.uncertainty.nominal)
@@ -159,7 +159,7 @@ def test_payload_rollouts_match_the_sil_ring_catch(ring_plan):
         batch = sim.run(lp.candidate.desired, sim.bodies_from_params([nominal]), ring_mass_kg=np.array([[ring_kg, 0.0]]))
         assert np.isfinite(batch.ring_caught_s[0, 0])
         sil_dev = perch_tip_from_state(batch.q_samples[0, k2], m.robot.perch) - tip_nominal
-        plan_dev = pr.tips[1][scn] - tip_nominal
+        plan_dev = perch_tip_from_state(pr.q[scn, k2 - k1], m.robot.perch) - tip_nominal
         assert np.linalg.norm(plan_dev - sil_dev) < 0.3 * np.linalg.norm(sil_dev) + 2e-3
         if scn == 1:  # 50 g at the tip moves it by centimetres: the check has teeth
             assert np.linalg.norm(sil_dev) > 2e-2
