@@ -16,7 +16,8 @@ are a pure random search: on the ring mission, 5 of 13 486 candidates were accep
 makes each candidate, with equal probability, the thesis's move, a shortcut with the best gains, or the best
 trajectory with a local gain step (:meth:`~flightsamp.optimize.base.LocalOptimizer.step_gains`, σ = 0.1 on about
 30 % of the gains, clipped to the range): the same search space and acceptance rule, with moves that can descend
-(310 accepted in 60 s there, eq. 6.1 cost 0.066 → 0.024 instead of → 0.034).
+(ring mission seed 0, 90 s each, the tip cost at the list_d samples as it was then: uniform 5 accepted, cost
+0.064 → 0.034; mixed 837 accepted, → 0.020).
 """
 
 from __future__ import annotations
