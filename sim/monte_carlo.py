@@ -194,7 +194,7 @@ def run_chunk(problem: ValidationProblem, config: MonteCarloConfig, seed: int, s
         dev = np.abs(batch.q_samples[..., comps] - reference[None, :, comps])  # (B, N, n_c)
         dev = np.where(np.isfinite(dev), dev, np.inf)
         if batch.ring_caught_s.size:  # the tubes bound the vehicle without payload: samples before the first catch
-            first = np.nanmin(np.where(np.isfinite(batch.ring_caught_s), batch.ring_caught_s, np.inf), axis=1)
+            first = np.where(np.isfinite(batch.ring_caught_s), batch.ring_caught_s, np.inf).min(axis=1)
             dev = np.where((desired.time_s[None, :] < first[:, None])[..., None], dev, 0.0)
         r = problem.r_q[:, comps]
         mask = r > config.tube_floor
