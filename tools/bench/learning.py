@@ -1,7 +1,8 @@
 """Benchmark of the learned tubes (issue 6; thesis Tables 5.2, 5.3, 5.6, 5.7, 6.1), JSON out. Every number is measured in this run.
 
     python tools/bench/learning.py --json OUT.json [--quick] [--model MODEL.pt] [--dd-model MODEL.pt]
-                                   [--baseline-epochs N] [--seeds N] [--skip-baselines] [--skip-window]
+                                   [--baseline-epochs N] [--baseline-seeds N] [--baseline-train N] [--baseline-val N]
+                                   [--baseline-head N] [--baseline-lr-decay F] [--seeds N] [--skip-baselines] [--skip-window]
 
 Times are process CPU time (every timed path runs on one thread; the development machine is shared, so wall clock
 mostly measures the other users), medians of repeated rounds. Keys:
@@ -11,10 +12,16 @@ mostly measures the other users), medians of repeated rounds. Keys:
 - ``gru_test_mae_rq_m`` / ``_u`` / ``_ru``: eq. 5.2 of the model (default: the shipped one; ``model_network``: its
   kind, hidden size and head width) on a fresh test set of 1000 trajectories (d_l = 2 s; ``--quick``: 200), seed
   777 (not the card's).
-- ``baselines``: GRU, LSTM, RNN and MLP trained here with an equal budget — the same data (2000 / 500 trajectories;
-  quick 256 / 64), hidden 64, batch 128, TBPTT 60, the lr of §5.3.2 and the same number of epochs
-  (``--baseline-epochs``, default 12; quick 15), best-validation weights — and their test MAEs; ``ordering_ok``:
-  GRU ≤ LSTM < RNN < MLP in test MAE_{r_q} (Table 5.2).
+- ``baselines``: GRU, LSTM, RNN and MLP trained here with an equal budget — the same data (``--baseline-train`` /
+  ``--baseline-val`` trajectories, default 2000 / 500; quick 256 / 64), hidden 64 (head ``--baseline-head``, default
+  64), batch 128, TBPTT 60, the lr of §5.3.2 (cosine decay to ``--baseline-lr-decay`` × lr, default 1: constant as the
+  thesis) and the same number of epochs (``--baseline-epochs``, default 12; quick 15), best-validation weights — each
+  kind once per training seed (``--baseline-seeds``, default 1: seed 0), and their val and test MAEs (per seed, mean,
+  sample std); ``ordering`` / ``ordering_val``: the kinds by mean test / val MAE_{r_q}; ``ordering_ok``: GRU ≤ LSTM <
+  RNN < MLP in mean test MAE_{r_q} (Table 5.2); ``gru_minus_lstm_test_mae_rq_m``: the mean difference with its
+  standard error over the seeds (``_se``; null for one seed), to tell an ordering from training noise. The
+  shipped model's recipe, for a converged comparison: ``--baseline-train 8000 --baseline-val 2000 --baseline-epochs 70
+  --baseline-head 32 --baseline-lr-decay 0.05`` (about 20 CPU-minutes per GRU).
 - ``infer_ms``: single-trajectory inference CPU time of the shipped GRU (NumPy/numba engine, the default, and
   ``_torch``) and of the trained baselines for 100, 200 and 300 states, beside the exact engine (``exact_*``, Euler,
   tubes from S₀) and scipy ``solve_ivp`` RK45 (dopri5, the same augmented ODE); ``gru_100_cpu_ms``,
@@ -35,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import sys
@@ -137,6 +145,51 @@ def window(out: dict, a, model) -> None:
     out["window_budget"] = {"max_iterations": max_it, "time_cap_s": cap, "seeds": len(seeds), "seeds_ompl": n_og}
 
 
+def baselines(a, tr, va, test, nets: dict, train, TrainConfig, LearnedTubeBackend) -> dict:
+    """Table 5.2 at an equal budget: every kind trained once per seed on the same data (keys in the docstring).
+    ``nets`` receives each kind's seed-0 backend (for the inference table)."""
+    epochs = a.baseline_epochs or (15 if a.quick else 12)
+    seeds = list(range(max(1, a.baseline_seeds)))
+    base = {}
+    for kind in ("gru", "lstm", "rnn", "mlp"):
+        runs = []
+        for seed in seeds:
+            ck = train(tr, va, TrainConfig(kind=kind, hidden=64, head=a.baseline_head, epochs=epochs, tbptt=60, seed=seed,
+                                           lr_decay_final=a.baseline_lr_decay))
+            bk = LearnedTubeBackend(ck)
+            mt, mv = bk.evaluate(test), bk.evaluate(va)
+            runs.append({"seed": seed, "test_mae_rq_m": mt["mae_rq_m"], "test_mae_u": mt["mae_u"], "test_mae_ru": mt["mae_ru"],
+                         "val_mae_rq_m": mv["mae_rq_m"], "val_mae_u": mv["mae_u"], "val_mae_ru": mv["mae_ru"],
+                         "epochs": ck.info["epochs_run"], "best_epoch": ck.info["best_epoch"], "steps": ck.info["steps"],
+                         "best_val_loss": ck.info["best_val_loss"], "train_time_s": ck.info["train_time_s"]})
+            if seed == 0:
+                nets[kind] = bk
+        summary = {"lr": ck.info["lr"], "n_parameters": ck.info["n_parameters"], "runs": runs}
+        for key in ("test_mae_rq_m", "test_mae_u", "test_mae_ru", "val_mae_rq_m", "val_mae_u", "val_mae_ru"):
+            vals = [r[key] for r in runs]
+            summary[key] = statistics.fmean(vals)
+            summary[key + "_std"] = statistics.stdev(vals) if len(vals) > 1 else None
+        base[kind] = summary
+    e = {k: v["test_mae_rq_m"] for k, v in base.items()}
+    ev = {k: v["val_mae_rq_m"] for k, v in base.items()}
+    n = len(seeds)
+    diff = e["gru"] - e["lstm"]
+    se = None
+    if n > 1:
+        se = math.sqrt((base["gru"]["test_mae_rq_m_std"] ** 2 + base["lstm"]["test_mae_rq_m_std"] ** 2) / n)
+    head = a.baseline_head or 64
+    return {
+        "baselines": {"budget": f"{epochs} epochs each (same data, batch 128, TBPTT 60, lr of §5.3.2 with cosine decay to "
+                                f"{a.baseline_lr_decay:g} x lr, seeds {seeds})",
+                      "train_n": len(tr), "val_n": len(va), "hidden": 64, "head": head, "seeds": n, **base},
+        "ordering_ok": bool(e["gru"] <= e["lstm"] < e["rnn"] < e["mlp"]),
+        "ordering": sorted(e, key=e.get),
+        "ordering_val": sorted(ev, key=ev.get),
+        "gru_minus_lstm_test_mae_rq_m": diff,
+        "gru_minus_lstm_test_mae_rq_m_se": se,
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True)
@@ -144,6 +197,11 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     ap.add_argument("--dd-model", default=None, help="diff-drive checkpoint (default: the shipped one)")
     ap.add_argument("--baseline-epochs", type=int, default=None, help="epochs per baseline, the same for all (default 12; quick 15)")
+    ap.add_argument("--baseline-seeds", type=int, default=1, help="training seeds per baseline kind (default 1)")
+    ap.add_argument("--baseline-train", type=int, default=None, help="baseline training trajectories (default 2000; quick 256)")
+    ap.add_argument("--baseline-val", type=int, default=None, help="baseline validation trajectories (default 500; quick 64)")
+    ap.add_argument("--baseline-head", type=int, default=None, help="width of the baselines' MLP head (default: hidden, 64)")
+    ap.add_argument("--baseline-lr-decay", type=float, default=1.0, help="cosine lr decay to lr * F over the epochs (default 1: constant)")
     ap.add_argument("--seeds", type=int, default=None, help="window plans per planner (default 5; quick 2)")
     ap.add_argument("--skip-baselines", action="store_true")
     ap.add_argument("--skip-window", action="store_true")
@@ -185,7 +243,8 @@ def main(argv=None) -> int:
         out["dataset_workers"] = len(client.scheduler_info()["workers"])
         n_test = 200 if quick else 1000
         test = generate_split(cfg, "test", n_test, seed=777, client=client)
-        n_tr, n_va = (256, 64) if quick else (2000, 500)
+        n_tr = a.baseline_train or (256 if quick else 2000)
+        n_va = a.baseline_val or (64 if quick else 500)
         tr = generate_split(cfg, "train", n_tr, seed=778, client=client)
         va = generate_split(cfg, "val", n_va, seed=778, client=client)
         dd_val = generate_split(dd_cfg, "val", n_test, seed=777, client=client)
@@ -206,22 +265,7 @@ def main(argv=None) -> int:
     # ---- baselines at an equal budget: the same data, hidden size, epochs and schedule for every kind
     nets = {}
     if not a.skip_baselines:
-        epochs = a.baseline_epochs or (15 if quick else 12)
-        base = {}
-        for kind in ("gru", "lstm", "rnn", "mlp"):
-            ck = train(tr, va, TrainConfig(kind=kind, hidden=64, epochs=epochs, tbptt=60, seed=0))
-            bk = LearnedTubeBackend(ck)
-            mm = bk.evaluate(test)
-            base[kind] = {"test_mae_rq_m": mm["mae_rq_m"], "test_mae_u": mm["mae_u"], "test_mae_ru": mm["mae_ru"],
-                          "epochs": ck.info["epochs_run"], "best_epoch": ck.info["best_epoch"], "steps": ck.info["steps"],
-                          "best_val_loss": ck.info["best_val_loss"], "train_time_s": ck.info["train_time_s"],
-                          "lr": ck.info["lr"], "n_parameters": ck.info["n_parameters"]}
-            nets[kind] = bk
-        e = {k: v["test_mae_rq_m"] for k, v in base.items()}
-        out["baselines"] = {"budget": f"{epochs} epochs each (same data, batch 128, TBPTT 60, lr of §5.3.2, seed 0)",
-                            "train_n": n_tr, "val_n": n_va, "hidden": 64, **base}
-        out["ordering_ok"] = bool(e["gru"] <= e["lstm"] < e["rnn"] < e["mlp"])
-        out["ordering"] = sorted(e, key=e.get)
+        out.update(baselines(a, tr, va, test, nets, train, TrainConfig, LearnedTubeBackend))
 
     # ---- inference times (single trajectory; batched), Tables 5.3 / 5.7
     cl = quadrotor_lee()
@@ -269,7 +313,8 @@ def main(argv=None) -> int:
     for k in ("dataset_8000_s", "dataset_8000_worker_cpu_s", "dataset_1000_s", "dataset_1000_worker_cpu_s", "gru_test_mae_rq_m",
               "gru_100_cpu_ms", "gru_100_torch_cpu_ms", "exact_100_ms", "dopri5_100_ms", "gru_100_batched_ms_per_traj",
               "gru_100_batched_forward_ms_per_traj", "gru_100_batched_torch_ms_per_traj", "exact_100_batched_ms_per_traj",
-              "ordering", "ordering_ok", "dd_gru_test_mae_rq_m",
+              "ordering", "ordering_val", "ordering_ok", "gru_minus_lstm_test_mae_rq_m", "gru_minus_lstm_test_mae_rq_m_se",
+              "dd_gru_test_mae_rq_m",
               "dd_gru_100_cpu_ms", "dd_exact_100_ms", "window_deep_sarrt_time_s", "window_sarrt_time_s", "window_deep_sarrt_solved",
               "window_sarrt_solved", "window_deep_sarrt_exact_pass_rate", "window_deep_sarrt_alg62_exact_pass_rate"):
         if k in out:
