@@ -16,12 +16,12 @@ mostly measures the other users), medians of repeated rounds. Keys:
   ``--baseline-val`` trajectories, default 2000 / 500; quick 256 / 64), hidden 64 (head ``--baseline-head``, default
   64), batch 128, TBPTT 60, the lr of §5.3.2 (cosine decay to ``--baseline-lr-decay`` × lr, default 1: constant as the
   thesis) and the same number of epochs (``--baseline-epochs``, default 12; quick 15), best-validation weights — each
-  kind once per training seed (``--baseline-seeds``, default 1: seed 0), and their val and test MAEs (per seed, mean,
-  sample std); ``ordering`` / ``ordering_val``: the kinds by mean test / val MAE_{r_q}; ``ordering_ok``: GRU ≤ LSTM <
-  RNN < MLP in mean test MAE_{r_q} (Table 5.2); ``gru_minus_lstm_test_mae_rq_m``: the mean difference with its
-  standard error over the seeds (``_se``; null for one seed), to tell an ordering from training noise. The
-  shipped model's recipe, for a converged comparison: ``--baseline-train 8000 --baseline-val 2000 --baseline-epochs 70
-  --baseline-head 32 --baseline-lr-decay 0.05`` (about 20 CPU-minutes per GRU).
+  kind once per training seed (``--baseline-seeds``, default 3: seeds 0, 1, 2; quick 1), and their val and test
+  MAEs (per seed, mean, sample std); ``ordering`` / ``ordering_val``: the kinds by mean test / val MAE_{r_q};
+  ``ordering_ok``: GRU ≤ LSTM < RNN < MLP in mean test MAE_{r_q} (Table 5.2); ``gru_minus_lstm_test_mae_rq_m``: the
+  mean difference with its standard error over the seeds (``_se``; null for one seed), to tell an ordering from
+  training noise. The shipped model's recipe, for a converged comparison: ``--baseline-train 8000 --baseline-val
+  2000 --baseline-epochs 70 --baseline-head 32 --baseline-lr-decay 0.05`` (20–30 CPU-minutes per recurrent model).
 - ``infer_ms``: single-trajectory inference CPU time of the shipped GRU (NumPy/numba engine, the default, and
   ``_torch``) and of the trained baselines for 100, 200 and 300 states, beside the exact engine (``exact_*``, Euler,
   tubes from S₀) and scipy ``solve_ivp`` RK45 (dopri5, the same augmented ODE); ``gru_100_cpu_ms``,
@@ -149,7 +149,7 @@ def baselines(a, tr, va, test, nets: dict, train, TrainConfig, LearnedTubeBacken
     """Table 5.2 at an equal budget: every kind trained once per seed on the same data (keys in the docstring).
     ``nets`` receives each kind's seed-0 backend (for the inference table)."""
     epochs = a.baseline_epochs or (15 if a.quick else 12)
-    seeds = list(range(max(1, a.baseline_seeds)))
+    seeds = list(range(max(1, a.baseline_seeds or (1 if a.quick else 3))))
     base = {}
     for kind in ("gru", "lstm", "rnn", "mlp"):
         runs = []
@@ -197,7 +197,7 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     ap.add_argument("--dd-model", default=None, help="diff-drive checkpoint (default: the shipped one)")
     ap.add_argument("--baseline-epochs", type=int, default=None, help="epochs per baseline, the same for all (default 12; quick 15)")
-    ap.add_argument("--baseline-seeds", type=int, default=1, help="training seeds per baseline kind (default 1)")
+    ap.add_argument("--baseline-seeds", type=int, default=None, help="training seeds per baseline kind (default 3; quick 1)")
     ap.add_argument("--baseline-train", type=int, default=None, help="baseline training trajectories (default 2000; quick 256)")
     ap.add_argument("--baseline-val", type=int, default=None, help="baseline validation trajectories (default 500; quick 64)")
     ap.add_argument("--baseline-head", type=int, default=None, help="width of the baselines' MLP head (default: hidden, 64)")
