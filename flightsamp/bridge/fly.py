@@ -52,6 +52,11 @@ class FlightStatus(enum.Enum):
 class FlyConfig:
     """Options of a flight (SI units). ``rate_hz`` None: 100 Hz in position mode, 250 Hz in attitude mode.
 
+    ``offboard_attempts``: OFFBOARD requests before giving up; after a refusal the first setpoint is streamed for
+    another ``stream_before_offboard_s`` and the switch asked again (the vehicle is still disarmed on the ground: PX4
+    refuses until its offboard-signal check has seen the stream long enough, which a slow link or a loaded companion
+    computer can delay past the first request).
+
     ``rt_priority`` > 0: run the flight (the streaming loop and the mocap thread, which inherits it) under
     SCHED_FIFO at that priority, as PX4 runs its own tasks; needs CAP_SYS_NICE (refused: a warning event, normal
     scheduling). On a machine shared with other work this is what keeps the setpoint period within 1 ms
@@ -62,6 +67,7 @@ class FlyConfig:
     mode: str = "position"
     rate_hz: float | None = None
     stream_before_offboard_s: float = 1.0
+    offboard_attempts: int = 3
     handshake_timeout_s: float = 5.0
     command_timeout_s: float = 0.5
     command_retries: int = 5
@@ -81,6 +87,8 @@ class FlyConfig:
             raise ValueError(f"mode must be 'position' or 'attitude', got {self.mode!r}")
         if self.end_action not in ("land", "hold"):
             raise ValueError(f"end_action must be 'land' or 'hold', got {self.end_action!r}")
+        if self.offboard_attempts < 1:
+            raise ValueError(f"offboard_attempts must be at least 1, got {self.offboard_attempts}")
 
     @property
     def period_s(self) -> float:
@@ -430,13 +438,19 @@ class Bridge:
         q_first = reference(0.0)
         self._pre_sp = position_target(q_first, self.limits) if c.mode == "position" or True else None
         self._pre_sent = 0.0
-        t_end = time.monotonic() + self.clock.wall_seconds(c.stream_before_offboard_s)
-        while time.monotonic() < t_end:
-            self._stream_tick()
-            self._pump(0.005)
-        res = self.set_mode(px4.OFFBOARD)
-        if res != px4.MAV_RESULT_ACCEPTED:
-            return self._fail(FlightStatus.HANDSHAKE_FAILED, f"OFFBOARD refused (COMMAND_ACK {res})")
+        for attempt in range(1, c.offboard_attempts + 1):
+            t_end = time.monotonic() + self.clock.wall_seconds(c.stream_before_offboard_s)
+            while time.monotonic() < t_end:
+                self._stream_tick()
+                self._pump(0.005)
+            res = self.set_mode(px4.OFFBOARD)
+            if res == px4.MAV_RESULT_ACCEPTED:
+                break
+            if res is None or attempt >= c.offboard_attempts:
+                return self._fail(FlightStatus.HANDSHAKE_FAILED,
+                                  f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)")
+            self._event(f"OFFBOARD refused (COMMAND_ACK {res}); streaming {c.stream_before_offboard_s:g} s more, "
+                        f"attempt {attempt + 1} of {c.offboard_attempts}")
         res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         if res != px4.MAV_RESULT_ACCEPTED:
             return self._fail(FlightStatus.HANDSHAKE_FAILED, f"arming refused (COMMAND_ACK {res})")

@@ -46,3 +46,23 @@ def test_plan_flown_end_to_end_within_tubes_and_logged(short_plan, tmp_path, mod
     info = log_info(path)
     counts = {c["topic"]: c["messages"] for c in info["channels"]}
     assert counts["/setpoint"] == res.setpoints_sent and counts["/state"] > 50 and counts["/vision"] > 100 and counts["/plan"] == 1
+
+
+def test_offboard_refused_is_retried_while_streaming(short_plan):
+    """The SIL vehicle (as PX4) refuses OFFBOARD until it has seen 0.5 s of setpoints: a bridge that streamed only
+    0.3 s gives up with one attempt and, with three, streams on, asks again and flies the plan."""
+    d0 = short_plan.desired.samples[0]
+    mocap = SilMocapSource()
+    with SitlProcess("--speed", str(SPEED), f"--start={d0[0]},{d0[1]},0", "--mocap-to", f"127.0.0.1:{mocap.port}") as v:
+        link = Link.open(f"udpout://127.0.0.1:{v.port}")
+        loose = MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4, tracking_margin_m=0.5)  # the handshake is tested here
+        base = dict(stream_before_offboard_s=0.3, hold_after_s=0.2, handshake_timeout_s=10.0, monitors=loose)
+        once = fly(short_plan, link, FlyConfig(offboard_attempts=1, **base), clock=WallClock(SPEED), mocap=mocap)
+        assert once.status is FlightStatus.HANDSHAKE_FAILED
+        assert "OFFBOARD refused" in once.message and "1 of 1 attempts" in once.message, once.message
+        again = fly(short_plan, link, FlyConfig(offboard_attempts=3, **base), clock=WallClock(SPEED), mocap=mocap)
+        link.close()
+    mocap.close()
+    assert again.status is FlightStatus.COMPLETED, again.events
+    retried = [e for _, e in again.events if e.startswith("OFFBOARD refused")]
+    assert retried and "attempt 2 of 3" in retried[0], again.events
