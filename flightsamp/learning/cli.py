@@ -48,6 +48,7 @@ def add_learning_parsers(subparsers) -> None:
     t.add_argument("--tbptt", type=int, default=None, help="truncated back-propagation chunk, samples")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=1)
+    t.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda; default cpu)")
     t.add_argument("--train-size", type=int, default=None, help="use only the first N training trajectories")
     t.add_argument("--curves", help="learning curves (JSON; a PNG beside it when matplotlib is present)")
     t.add_argument("--card", help="also write a model card (JSON) with test metrics when DATA/test.npz exists")
@@ -128,7 +129,7 @@ def _train(args) -> int:
         tr = tr.subset(args.train_size)
     cfg = TrainConfig(kind=args.kind, hidden=args.hidden, head=args.head, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                       time_limit_s=args.time_limit, max_steps=args.max_steps, seed=args.seed, threads=args.threads,
-                      tbptt=args.tbptt, lr_decay_final=args.lr_decay)
+                      tbptt=args.tbptt, lr_decay_final=args.lr_decay, device=args.device)
     bar = _Bar(args.epochs, args.quiet)
     try:
         ck = train(tr, va, cfg, progress=bar)

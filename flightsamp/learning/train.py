@@ -4,7 +4,9 @@ Inputs min–max scaled by the steering limits, outputs standard-scaled on the t
 (:class:`~flightsamp.learning.dataset.Scaling`); MSE loss, Adam, batch 128, learning rate 1e-3 (1e-4 for the
 RNN); the validation loss is evaluated after every epoch and the best-validation weights are kept. Training
 stops after ``epochs`` or ``time_limit_s`` (checked between batches), whichever first. Randomness (weights
-and batch order) comes from ``seed`` only; torch uses at most ``threads`` threads.
+and batch order) comes from ``seed`` only; torch uses at most ``threads`` threads. ``device`` ("cpu", or "cuda" for
+the thesis-scale runs, hidden 512 and 200 epochs, that a CPU cannot afford) is where the network trains; the data
+stay in host memory and go over by batch, and the checkpoint always holds CPU weights.
 
 A :class:`Checkpoint` holds what inference needs: network config and weights, scaling, the closed-loop
 signature and dt the data were annotated with, the dataset config, and the learning curves.
@@ -50,6 +52,7 @@ class TrainConfig:
     tbptt: int | None = None  # truncated back-propagation: one optimiser step per chunk of this many samples, the
     # hidden state carried (detached) from chunk to chunk, so every chunk still starts from its true h (None: full)
     lr_decay_final: float = 1.0  # cosine decay of the lr to lr * this over the run's epochs (1: constant, as the thesis)
+    device: str = "cpu"  # torch device the network trains on ("cuda", "cuda:1", …); the checkpoint is on the CPU
 
 
 @dataclass
@@ -125,7 +128,12 @@ def train(train_ds: TubeDataset, val_ds: TubeDataset, cfg: TrainConfig, progress
     sc = Scaling.fit(train_ds)
     xt, yt = _tensors(train_ds, sc)
     xv, yv = _tensors(val_ds, sc)
-    model = TubeNet(cfg.kind, xt.shape[2], yt.shape[2], cfg.hidden, cfg.head)
+    try:
+        dev = torch.device(cfg.device)
+        torch.empty(0, device=dev)
+    except (RuntimeError, AssertionError) as e:  # torch raises AssertionError for a CUDA device on a CPU-only build
+        raise ValueError(f"training device {cfg.device!r} is not available here: {str(e).splitlines()[0]}") from None
+    model = TubeNet(cfg.kind, xt.shape[2], yt.shape[2], cfg.hidden, cfg.head).to(dev)
     lr = cfg.lr if cfg.lr is not None else LEARNING_RATES[cfg.kind]
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     loss_fn = torch.nn.MSELoss()
@@ -136,7 +144,8 @@ def train(train_ds: TubeDataset, val_ds: TubeDataset, cfg: TrainConfig, progress
     def val_loss() -> float:
         model.eval()
         with torch.no_grad():
-            tot = sum(loss_fn(model(xv[i : i + 512])[0], yv[i : i + 512]).item() * len(xv[i : i + 512]) for i in range(0, len(xv), 512))
+            tot = sum(loss_fn(model(xv[i : i + 512].to(dev))[0], yv[i : i + 512].to(dev)).item() * len(xv[i : i + 512])
+                      for i in range(0, len(xv), 512))
         return tot / len(xv)
 
     for epoch in range(cfg.epochs):
@@ -149,7 +158,7 @@ def train(train_ds: TubeDataset, val_ds: TubeDataset, cfg: TrainConfig, progress
         tot, cnt = 0.0, 0
         for i in range(0, len(xt), cfg.batch_size):
             idx = perm[i : i + cfg.batch_size]
-            xb, yb = xt[idx], yt[idx]
+            xb, yb = xt[idx].to(dev), yt[idx].to(dev)
             T = xb.shape[1]
             chunk = cfg.tbptt or T
             h = None
@@ -171,7 +180,7 @@ def train(train_ds: TubeDataset, val_ds: TubeDataset, cfg: TrainConfig, progress
         vl = val_loss()
         if vl < best:
             best, best_epoch = vl, epoch
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            best_state = {k: v.detach().to("cpu", copy=True) for k, v in model.state_dict().items()}
         rec = {"epoch": epoch, "step": step, "train_loss": tot / max(cnt, 1), "val_loss": vl, "best_val_loss": best,
                "time_s": time.perf_counter() - t0, "lr": opt.param_groups[0]["lr"]}
         curves.append(rec)
@@ -180,6 +189,7 @@ def train(train_ds: TubeDataset, val_ds: TubeDataset, cfg: TrainConfig, progress
             progress(rec)
         if stop:
             break
+    model.to("cpu")
     model.load_state_dict(best_state)
     model.eval()
     info = {"best_epoch": best_epoch, "best_val_loss": best, "epochs_run": len(curves), "steps": step,

@@ -57,6 +57,24 @@ def test_training_is_reproducible(tiny):
     assert [c["val_loss"] for c in a.curves] == [c["val_loss"] for c in b.curves]
 
 
+def test_training_device_cpu_is_the_default_and_a_missing_device_is_a_clear_error(tiny, tmp_path, capsys):
+    from flightsamp.cli import main
+
+    tr, va = tiny
+    cfg = dict(kind="gru", hidden=8, epochs=2, batch_size=8, tbptt=10, seed=5)
+    a = train(tr, va, TrainConfig(**cfg))
+    b = train(tr, va, TrainConfig(device="cpu", **cfg))
+    assert [c["val_loss"] for c in a.curves] == [c["val_loss"] for c in b.curves]
+    assert all(v.device.type == "cpu" for v in b.model.state_dict().values()) and b.train_config["device"] == "cpu"
+    with pytest.raises(ValueError, match="training device 'cuda:99' is not available"):
+        train(tr, va, TrainConfig(device="cuda:99", **cfg))
+    tr.save(tmp_path / "train.npz")
+    va.save(tmp_path / "val.npz")
+    assert main(["train", str(tmp_path), "-o", str(tmp_path / "m.pt"), "--hidden", "8", "--epochs", "1", "--device", "cuda:99", "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cuda:99" in err[0] and not (tmp_path / "m.pt").exists()
+
+
 def test_train_command_takes_the_head_width(tiny, tmp_path):
     from flightsamp.cli import main
 

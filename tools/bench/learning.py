@@ -2,7 +2,8 @@
 
     python tools/bench/learning.py --json OUT.json [--quick] [--model MODEL.pt] [--dd-model MODEL.pt]
                                    [--baseline-epochs N] [--baseline-seeds N] [--baseline-train N] [--baseline-val N]
-                                   [--baseline-head N] [--baseline-lr-decay F] [--seeds N] [--skip-baselines] [--skip-window]
+                                   [--baseline-hidden N] [--baseline-head N] [--baseline-lr-decay F] [--baseline-device DEV]
+                                   [--seeds N] [--skip-baselines] [--skip-window]
 
 Times are process CPU time (every timed path runs on one thread; the development machine is shared, so wall clock
 mostly measures the other users), medians of repeated rounds. Keys:
@@ -13,15 +14,19 @@ mostly measures the other users), medians of repeated rounds. Keys:
   kind, hidden size and head width) on a fresh test set of 1000 trajectories (d_l = 2 s; ``--quick``: 200), seed
   777 (not the card's).
 - ``baselines``: GRU, LSTM, RNN and MLP trained here with an equal budget — the same data (``--baseline-train`` /
-  ``--baseline-val`` trajectories, default 2000 / 500; quick 256 / 64), hidden 64 (head ``--baseline-head``, default
-  64), batch 128, TBPTT 60, the lr of §5.3.2 (cosine decay to ``--baseline-lr-decay`` × lr, default 1: constant as the
-  thesis) and the same number of epochs (``--baseline-epochs``, default 12; quick 15), best-validation weights — each
-  kind once per training seed (``--baseline-seeds``, default 3: seeds 0, 1, 2; quick 1), and their val and test
-  MAEs (per seed, mean, sample std); ``ordering`` / ``ordering_val``: the kinds by mean test / val MAE_{r_q};
-  ``ordering_ok``: GRU ≤ LSTM < RNN < MLP in mean test MAE_{r_q} (Table 5.2); ``gru_minus_lstm_test_mae_rq_m``: the
-  mean difference with its standard error over the seeds (``_se``; null for one seed), to tell an ordering from
-  training noise. The shipped model's recipe, for a converged comparison: ``--baseline-train 8000 --baseline-val
-  2000 --baseline-epochs 70 --baseline-head 32 --baseline-lr-decay 0.05`` (20–30 CPU-minutes per recurrent model).
+  ``--baseline-val`` trajectories, default 2000 / 500; quick 256 / 64), hidden ``--baseline-hidden`` (default 64;
+  head ``--baseline-head``, default the hidden size), batch 128, TBPTT 60, the lr of §5.3.2 (cosine decay to
+  ``--baseline-lr-decay`` × lr, default 1: constant as the thesis) and the same number of epochs
+  (``--baseline-epochs``, default 12; quick 15), best-validation weights — each kind once per training seed
+  (``--baseline-seeds``, default 3: seeds 0, 1, 2; quick 1), on ``--baseline-device`` (default cpu), and their val
+  and test MAEs (per seed, mean, sample std); ``ordering`` / ``ordering_val``: the kinds by mean test / val
+  MAE_{r_q}; ``ordering_ok``: GRU ≤ LSTM < RNN < MLP in mean test MAE_{r_q} (Table 5.2);
+  ``gru_minus_lstm_test_mae_rq_m``: the mean difference with its standard error over the seeds (``_se``; null for
+  one seed), to tell an ordering from training noise. The shipped model's recipe, for a converged comparison:
+  ``--baseline-train 8000 --baseline-val 2000 --baseline-epochs 70 --baseline-head 32 --baseline-lr-decay 0.05``
+  (20–30 CPU-minutes per recurrent model); the thesis's: ``--baseline-train 8000 --baseline-val 2000
+  --baseline-hidden 512 --baseline-epochs 200 --baseline-device cuda`` (≈ 560 CPU-s per epoch and model at hidden
+  512 here: a GPU job).
 - ``infer_ms``: single-trajectory inference CPU time of the shipped GRU (NumPy/numba engine, the default, and
   ``_torch``) and of the trained baselines for 100, 200 and 300 states, beside the exact engine (``exact_*``, Euler,
   tubes from S₀) and scipy ``solve_ivp`` RK45 (dopri5, the same augmented ODE); ``gru_100_cpu_ms``,
@@ -154,8 +159,8 @@ def baselines(a, tr, va, test, nets: dict, train, TrainConfig, LearnedTubeBacken
     for kind in ("gru", "lstm", "rnn", "mlp"):
         runs = []
         for seed in seeds:
-            ck = train(tr, va, TrainConfig(kind=kind, hidden=64, head=a.baseline_head, epochs=epochs, tbptt=60, seed=seed,
-                                           lr_decay_final=a.baseline_lr_decay))
+            ck = train(tr, va, TrainConfig(kind=kind, hidden=a.baseline_hidden, head=a.baseline_head, epochs=epochs, tbptt=60,
+                                           seed=seed, lr_decay_final=a.baseline_lr_decay, device=a.baseline_device))
             bk = LearnedTubeBackend(ck)
             mt, mv = bk.evaluate(test), bk.evaluate(va)
             runs.append({"seed": seed, "test_mae_rq_m": mt["mae_rq_m"], "test_mae_u": mt["mae_u"], "test_mae_ru": mt["mae_ru"],
@@ -177,11 +182,12 @@ def baselines(a, tr, va, test, nets: dict, train, TrainConfig, LearnedTubeBacken
     se = None
     if n > 1:
         se = math.sqrt((base["gru"]["test_mae_rq_m_std"] ** 2 + base["lstm"]["test_mae_rq_m_std"] ** 2) / n)
-    head = a.baseline_head or 64
+    head = a.baseline_head or a.baseline_hidden
     return {
         "baselines": {"budget": f"{epochs} epochs each (same data, batch 128, TBPTT 60, lr of §5.3.2 with cosine decay to "
                                 f"{a.baseline_lr_decay:g} x lr, seeds {seeds})",
-                      "train_n": len(tr), "val_n": len(va), "hidden": 64, "head": head, "seeds": n, **base},
+                      "train_n": len(tr), "val_n": len(va), "hidden": a.baseline_hidden, "head": head, "seeds": n,
+                      "device": a.baseline_device, **base},
         "ordering_ok": bool(e["gru"] <= e["lstm"] < e["rnn"] < e["mlp"]),
         "ordering": sorted(e, key=e.get),
         "ordering_val": sorted(ev, key=ev.get),
@@ -200,7 +206,9 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline-seeds", type=int, default=None, help="training seeds per baseline kind (default 3; quick 1)")
     ap.add_argument("--baseline-train", type=int, default=None, help="baseline training trajectories (default 2000; quick 256)")
     ap.add_argument("--baseline-val", type=int, default=None, help="baseline validation trajectories (default 500; quick 64)")
-    ap.add_argument("--baseline-head", type=int, default=None, help="width of the baselines' MLP head (default: hidden, 64)")
+    ap.add_argument("--baseline-hidden", type=int, default=64, help="hidden size of the baselines (default 64; thesis 512)")
+    ap.add_argument("--baseline-head", type=int, default=None, help="width of the baselines' MLP head (default: hidden)")
+    ap.add_argument("--baseline-device", default="cpu", help="torch device the baselines train on (default cpu; cuda)")
     ap.add_argument("--baseline-lr-decay", type=float, default=1.0, help="cosine lr decay to lr * F over the epochs (default 1: constant)")
     ap.add_argument("--seeds", type=int, default=None, help="window plans per planner (default 5; quick 2)")
     ap.add_argument("--skip-baselines", action="store_true")
@@ -271,7 +279,7 @@ def main(argv=None) -> int:
     cl = quadrotor_lee()
     rep, num = (5, 20) if quick else (7, 50)
     models = {"gru_shipped": be, "gru_shipped_torch": LearnedTubeBackend.load(a.model, engine="torch")}
-    models.update({f"{k}_h64": v for k, v in nets.items()})
+    models.update({f"{k}_h{a.baseline_hidden}": v for k, v in nets.items()})
     infer = inference_table("", cl, test.desired[0], models, rep, num, 1 if quick else 3)
     out["infer_ms"] = {k: {"median": v[0], "std": v[1]} for k, v in infer.items()}
     out["gru_100_cpu_ms"] = infer["gru_shipped_100"][0]
