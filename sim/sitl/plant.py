@@ -1,7 +1,8 @@
 """The SIL vehicle's physics and onboard controllers, one step at a time.
 
-Physics: the simulator's rigid body (:func:`sim.rigid_body.dynamics`, true parameters, full inertia) integrated with
-RK4 at ``rate_hz`` (500 Hz), inputs clipped to [u_min, u_max], optional first-order motor lag, a flat ground at
+Physics: the simulator's rigid body (:func:`sim.rigid_body.dynamics`, true parameters, full inertia; evaluated by its
+compiled trace in :mod:`sim.kernels`, bit-identical and ≈ 20× faster, so a 2× clock leaves the cores to the bridge)
+integrated with RK4 at ``rate_hz`` (500 Hz), inputs clipped to [u_min, u_max], optional first-order motor lag, a flat ground at
 z = 0 (the vehicle rests on it until the thrust lifts it). The onboard controllers know only the nominal parameters:
 
 - position (offboard position setpoints, hold, land): the full Lee controller
@@ -22,7 +23,8 @@ from flightsamp.bridge.attitude import lee_inner, max_thrust_n
 from flightsamp.control.lee import LeeGains, lee_control
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.dynamics.quadrotor import hover_state
-from sim.rigid_body import body_vector, dynamics
+from sim import kernels
+from sim.rigid_body import body_vector
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,9 @@ class Plant:
     def __init__(self, model: VehicleModel, position_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0):
         self.model = model
         self.b = tuple(body_vector(model.body).tolist())
+        self._b_arr = np.array(self.b)
+        self._plant = kernels.build().plant   # compiled (cached on disk) before the first physics step
+        self._f(np.asarray(hover_state(position_m, yaw_rad), dtype=float), np.zeros(4))
         self.pn = model.nominal
         self.k = tuple(model.gains.vector().tolist())
         self.h = 1.0 / model.rate_hz
@@ -92,7 +97,9 @@ class Plant:
 
     # -------------------------------------------------------------- physics
     def _f(self, x, w):
-        return np.array(dynamics(tuple(x), tuple(w), self.b))
+        xdot = np.empty(13)
+        self._plant(self._b_arr, np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(w, dtype=float), xdot)
+        return xdot
 
     def step(self, u_cmd) -> None:
         """Advance one period h with the command u_cmd (clipped)."""
