@@ -72,8 +72,7 @@ class Plant:
         self.model = model
         self.b = tuple(body_vector(model.body).tolist())
         self._b_arr = np.array(self.b)
-        self._plant = kernels.build().plant   # compiled (cached on disk) before the first physics step
-        self._f(np.asarray(hover_state(position_m, yaw_rad), dtype=float), np.zeros(4))
+        self._plant = kernels.build().plant   # compiled (cached on disk); called once below, before the first step
         self.pn = model.nominal
         self.k = tuple(model.gains.vector().tolist())
         self.h = 1.0 / model.rate_hz
@@ -82,6 +81,7 @@ class Plant:
         self.u_cmd = np.zeros(4)
         self.t = 0.0
         self.on_ground = position_m[2] <= 0.0
+        self._f(self.x, self.w)
 
     # -------------------------------------------------------------- controllers
     def position_command(self, qd) -> np.ndarray:

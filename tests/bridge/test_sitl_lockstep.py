@@ -1,6 +1,7 @@
 """The SIL vehicle's offboard rules in lockstep (vehicle time moves only in the test): OFFBOARD refused without a
 setpoint stream, the COM_OF_LOSS_T failsafe and its COM_OBL_RC_ACT actions, as PX4 does them."""
 
+import numpy as np
 import pytest
 from sitl_harness import Lockstep, hover_setpoint
 
@@ -70,3 +71,17 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(action, loss_t, expect):
             assert abs(ls.vehicle.plant.x[2] - z) < 0.05 and ls.vehicle.armed              # holds where it was
         else:
             assert not ls.vehicle.armed and not hb.base_mode & px4.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_sil_plant_compiled_dynamics_equal_the_rigid_body_model():
+    """The vehicle's physics calls the compiled trace of sim.rigid_body.dynamics: the same numbers, bit for bit."""
+    from sim.rigid_body import dynamics
+    from sim.sitl.plant import Plant, VehicleModel
+
+    p = Plant(VehicleModel(), (0.0, 0.0, 1.0), 0.3)
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        x = p.x + rng.normal(0.0, 0.5, 13)
+        x[6:10] /= np.linalg.norm(x[6:10])
+        w = rng.uniform(0.0, 9000.0, 4)
+        assert np.array_equal(p._f(x, w), np.array(dynamics(tuple(x), tuple(w), p.b)))
