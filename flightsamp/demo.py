@@ -62,7 +62,7 @@ def run_demo(args) -> int:
     if not args.no_fly and importlib.util.find_spec("flightsamp.bridge.cli") is not None:
         # the embedded SIL vehicle shares this machine's cores with the bridge: staleness faults at 250 ms instead of
         # a real vehicle's 60 ms, so a busy laptop does not abort the demo (the fault tests use the defaults)
-        rc, dt = _step("fly", ["fly", str(plan), "--mocap", "sil", "--stale-ms", "250", "--log", str(log)])
+        rc, dt = _step("fly", ["fly", str(plan), "--mocap", "sil", "--stale-ms", "250", "--late-ms", "250", "--log", str(log)])
         steps.append(("fly (SIL over MAVLink)", rc, dt, log))
         if rc == 0:
             review_input = log

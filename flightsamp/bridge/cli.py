@@ -33,6 +33,9 @@ def add_bridge_parsers(subparsers) -> None:
     f.add_argument("--stale-ms", type=float, default=60.0, metavar="MS",
                    help="link and mocap staleness fault thresholds, ms (default 60, for a real vehicle; the demo's "
                         "embedded SIL flight on a shared machine uses 250)")
+    f.add_argument("--late-ms", type=float, default=100.0, metavar="MS",
+                   help="fault when a state sample arrives this much later than the fastest one did (its vehicle stamp "
+                        "against our clock), ms (default 100; the demo's embedded SIL flight uses 250)")
     f.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
     f.add_argument("--sysid", type=int, default=255, help="our system id")
     f.add_argument("--speed", type=float, default=1.0, help="embedded SIL only: clock speed (> 1 faster than real time)")
@@ -125,10 +128,13 @@ def _fly(args) -> int:
         key = load_signing_key(args.signing_key) if args.signing_key else None
         if not (math.isfinite(args.stale_ms) and args.stale_ms > 0):
             raise ValueError(f"--stale-ms must be a positive number of ms, got {args.stale_ms}")
+        if not (math.isfinite(args.late_ms) and args.late_ms > 0):
+            raise ValueError(f"--late-ms must be a positive number of ms, got {args.late_ms}")
         stale_s = args.stale_ms / 1000.0
         cfg = FlyConfig(mode=args.mode, rate_hz=args.rate, end_action=args.end, rt_priority=args.rt_priority,
                         monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k,
-                                               link_stale_s=stale_s, mocap_stale_s=stale_s))
+                                               link_stale_s=stale_s, mocap_stale_s=stale_s,
+                                               state_delay_s=args.late_ms / 1000.0))
     except (PlanFileError, LinkError, ValueError, OSError) as e:
         print(f"flightsamp fly: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -68,3 +68,31 @@ class ManualClock:
 
     def wall_seconds(self, dt: float) -> float:
         return 0.0
+
+
+class StampMap:
+    """The vehicle's telemetry stamps (s since its boot) on the bridge clock, and how late each sample arrived.
+
+    The offset (bridge − vehicle) is the smallest (arrival − stamp) seen: the sample that travelled fastest bounds the
+    clock offset from above, and every other sample's delay is measured against it (a one-way delay estimate with no
+    round trip, as NTP's minimum filter; a constant transport delay is folded into the offset and not counted). The
+    vehicle's clock going back by more than ``reboot_s`` (a reboot) starts over. Clock drift (ppm between two
+    crystals) accumulates into the delay at µs per second: negligible over a flight.
+    """
+
+    def __init__(self, reboot_s: float = 0.5):
+        self.reboot_s = reboot_s
+        self.offset_s: float | None = None
+        self.last_stamp_s: float | None = None
+        self.last_delay_s = 0.0
+
+    def measured_at(self, stamp_s: float, now_s: float) -> float:
+        """Bridge-clock time at which the sample stamped ``stamp_s`` (vehicle clock) was taken; updates the delay."""
+        if self.last_stamp_s is not None and stamp_s + self.reboot_s < self.last_stamp_s:
+            self.offset_s = None
+        self.last_stamp_s = stamp_s
+        d = now_s - stamp_s
+        if self.offset_s is None or d < self.offset_s:
+            self.offset_s = d
+        self.last_delay_s = d - self.offset_s
+        return stamp_s + self.offset_s

@@ -12,8 +12,15 @@ A monitor fault stops the plan and runs the safe action (hold: AUTO.LOITER, land
 
 Setpoints: position mode sends SET_POSITION_TARGET_LOCAL_NED with position, velocity, acceleration, yaw and yaw rate
 evaluated exactly from the kinosplines; attitude mode runs the Lee outer loop on the vehicle's ODOMETRY
-(:mod:`flightsamp.bridge.attitude`) and sends SET_ATTITUDE_TARGET. A setpoint that fails validation is never sent:
-the last valid one is repeated and the failure counted.
+(:mod:`flightsamp.bridge.attitude`) and sends SET_ATTITUDE_TARGET, its thrust vector tilt-limited to
+``max_tilt_rad`` as PX4's own position controller limits it (MPC_TILTMAX_AIR). A setpoint that fails validation is
+never sent: the last valid one is repeated and the failure counted.
+
+Telemetry is judged at the time it was measured: the vehicle's stamps (``time_boot_ms``, ``time_usec``) are mapped
+onto the bridge clock (:class:`~flightsamp.bridge.clock.StampMap`), so the flown path and the tracking monitor use
+the pose where the vehicle was when it measured it, and a state that arrives more than ``state_delay_s`` late (a
+backlog, a slow link) is a fault rather than something to close a loop on. The state stream is LOCAL_POSITION_NED in
+position mode and ODOMETRY (at the outer loop's rate) in attitude mode.
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ import numpy as np
 
 from flightsamp.bridge import px4, telemetry
 from flightsamp.bridge.attitude import attitude_command, max_thrust_n
-from flightsamp.bridge.clock import WallClock
+from flightsamp.bridge.clock import StampMap, WallClock
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, position_target
@@ -62,6 +69,9 @@ class FlyConfig:
     scheduling). On a machine shared with other work this is what keeps the setpoint period within 1 ms
     (``tools/bench/bridge.py``). ``gil_switch_s``: the interpreter's thread switch interval during the flight
     (``sys.setswitchinterval``, restored after), the longest a deadline waits for the GIL.
+
+    ``max_tilt_rad``: attitude mode's thrust-vector tilt limit (PX4's MPC_TILTMAX_AIR default, 45°), below the
+    setpoint validator's 50° (:class:`~flightsamp.bridge.setpoints.SetpointLimits`), which stays the last line.
     """
 
     mode: str = "position"
@@ -81,6 +91,7 @@ class FlyConfig:
     use_yaw_rate: bool = True
     rt_priority: int = 0
     gil_switch_s: float = 0.0005
+    max_tilt_rad: float = math.radians(45.0)
 
     def __post_init__(self):
         if self.mode not in ("position", "attitude"):
@@ -101,7 +112,9 @@ class FlightResult:
     plan; ``send_times_s``: bridge-clock time of every setpoint sent; ``fault_t``: bridge-clock time the fault was
     detected; ``plan_start_s``: bridge-clock time at plan time 0; ``safe_action_ack``: the vehicle's COMMAND_ACK result
     of the safe action's mode switch (None: none arrived); ``ticks_skipped``: streaming deadlines missed and skipped
-    (overruns); ``telemetry_rejected``: telemetry messages ignored as absurd (non-finite, wrong frame)."""
+    (overruns); ``telemetry_rejected``: telemetry messages ignored as absurd (non-finite, wrong frame);
+    ``tilt_limited``: attitude setpoints whose thrust vector was tilt-limited; ``state_delay_max_s``: the latest a state
+    sample arrived during the plan (beyond the fastest one, :class:`~flightsamp.bridge.clock.StampMap`), s."""
 
     status: FlightStatus
     message: str = ""
@@ -118,6 +131,8 @@ class FlightResult:
     safe_action_ack: int | None = None
     telemetry_rejected: int = 0
     ticks_skipped: int = 0
+    tilt_limited: int = 0
+    state_delay_max_s: float = 0.0
     events: list = field(default_factory=list)
     link_stats: dict = field(default_factory=dict)
 
@@ -148,6 +163,8 @@ class Bridge:
         self.quat_enu = None
         self.omega_flu = None
         self.state_t = None
+        self.stamps = StampMap()
+        self._state_msg = "ODOMETRY" if self.cfg.mode == "attitude" else "LOCAL_POSITION_NED"
         self.acks: dict[int, int] = {}
         self.link_mon = LinkMonitor(self.cfg.monitors)
         self.mocap_mon = MocapMonitor(self.cfg.monitors)
@@ -196,14 +213,18 @@ class Bridge:
                     self.target = (m.get_srcSystem(), m.get_srcComponent())
                 self.heartbeat = m
         elif t == "LOCAL_POSITION_NED":
-            self.pos_enu, self.vel_enu = telemetry.local_position(m)
-            self.state_t = now
-            self._record(now)
+            lp = telemetry.local_position(m)
+            self.pos_enu, self.vel_enu = lp.pos_enu, lp.vel_enu
+            if t == self._state_msg:
+                self._state(now, lp.time_s)
         elif t == "ODOMETRY":
-            self.pos_enu, self.vel_enu, self.quat_enu, self.omega_flu = telemetry.odometry(m)
-            self.state_t = now
+            od = telemetry.odometry(m)
+            self.pos_enu, self.vel_enu, self.quat_enu, self.omega_flu = od.pos_enu, od.vel_enu, od.quat_enu, od.omega_flu
+            if t == self._state_msg:
+                self._state(now, od.time_s)
         elif t == "ATTITUDE_QUATERNION":
-            self.quat_enu, self.omega_flu = telemetry.attitude_quaternion(m)
+            att = telemetry.attitude_quaternion(m)
+            self.quat_enu, self.omega_flu = att.quat_enu, att.omega_flu
         elif t == "COMMAND_ACK":
             self.acks[m.command] = m.result
         elif t == "TIMESYNC":
@@ -211,15 +232,20 @@ class Bridge:
             if ans is not None:
                 self.link.send(ans)
 
-    def _record(self, now: float) -> None:
+    def _state(self, now: float, stamp_s: float) -> None:
+        """A state sample (the mode's state message) stamped ``stamp_s`` by the vehicle, arrived at ``now``."""
+        measured = self.stamps.measured_at(stamp_s, now)
+        self.state_t = measured
+        self.link_mon.delay(now, self.stamps.last_delay_s)
         if self.log is not None and self.quat_enu is not None:
             self.log.write("/state", {"pos": self.pos_enu.tolist(), "vel": self.vel_enu.tolist(), "quat": self.quat_enu.tolist(),
                                       "omega": (self.omega_flu if self.omega_flu is not None else np.zeros(3)).tolist()})
         if self._plan_t0 is not None:
-            pt = now - self._plan_t0
+            pt = measured - self._plan_t0
             if 0.0 <= pt <= self.plan.duration_s:
                 self.result.flown_t.append(pt)
                 self.result.flown_pos.append(self.pos_enu.copy())
+                self.result.state_delay_max_s = max(self.result.state_delay_max_s, self.stamps.last_delay_s)
                 self.track_mon.update(now, pt, self.pos_enu)
 
     _plan_t0 = None
@@ -264,8 +290,13 @@ class Bridge:
                 if self.pos_enu is None or self.quat_enu is None or self.vel_enu is None:
                     raise SetpointError("no state estimate yet")
                 x = np.concatenate([self.pos_enu, self.vel_enu, self.quat_enu, self.omega_flu if self.omega_flu is not None else np.zeros(3)])
-                q, thr, _ = attitude_command(x, qd, self.plan.params, self.plan.gains, self.f_max)
-                sp = attitude_target(q, min(max(thr, 0.0), 1.0), self.limits)
+                cmd = attitude_command(x, qd, self.plan.params, self.plan.gains, self.f_max, self.cfg.max_tilt_rad)
+                if cmd.tilt_limited:
+                    self.result.tilt_limited += 1
+                    if self.result.tilt_limited == 1:
+                        self._event(f"attitude setpoint tilt-limited to {math.degrees(self.cfg.max_tilt_rad):.0f}° "
+                                    "(the thrust vector asked for more)", "WARNING")
+                sp = attitude_target(cmd.quat_enu, min(max(cmd.thrust, 0.0), 1.0), self.limits)
             self._last_valid = sp
             return sp
         except SetpointError as e:
@@ -295,9 +326,13 @@ class Bridge:
             return False
         self.link.pin_to(*self.target)
         self._event(f"autopilot sysid {self.target[0]} compid {self.target[1]} (PX4), mode {px4.mode_name(self.heartbeat.custom_mode)}")
+        # the state stream at the telemetry rate (attitude mode: ODOMETRY at the outer loop's rate, which carries the
+        # whole state; the other two slow, for the log and the link monitor)
         r = self.cfg.telemetry_rate_hz
-        for msg_id, rate in ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, r), (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, r),
-                             (mavlink.MAVLINK_MSG_ID_ODOMETRY, 1.0 / self.cfg.period_s if self.cfg.mode == "attitude" else 30.0)):
+        att = self.cfg.mode == "attitude"
+        for msg_id, rate in ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0 if att else r),
+                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 10.0 if att else r),
+                             (mavlink.MAVLINK_MSG_ID_ODOMETRY, 1.0 / self.cfg.period_s if att else 30.0)):
             self.set_interval(msg_id, rate)
         while (self.pos_enu is None or self.quat_enu is None) and time.monotonic() < deadline + 2.0:
             self._pump(0.05)

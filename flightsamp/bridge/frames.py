@@ -61,6 +61,22 @@ def quat_multiply(a, b) -> np.ndarray:
                      aw * bz + ax * by - ay * bx + az * bw], axis=-1)
 
 
+def quat_frame_swap(w: float, x: float, y: float, z: float) -> tuple:
+    """q_T ⊗ q ⊗ q_F on plain floats, normalised, scalar ≥ 0: the same map as :func:`quat_enu_flu_to_ned_frd` (and its
+    inverse) in closed form, for one attitude at telemetry rate (a few µs, where the array version costs ~100 µs).
+
+    With q_T = (0, √½, √½, 0) and q_F = (0, 1, 0, 0) the product is √½ (−(w + z), −(x + y), y − x, z − w).
+    Raises ``ValueError`` for a zero or non-finite quaternion."""
+    a, b, c, d = -(w + z), -(x + y), y - x, z - w
+    n2 = a * a + b * b + c * c + d * d
+    if not (n2 > 0.0 and math.isfinite(n2)):
+        raise ValueError("zero or non-finite quaternion")
+    s = 1.0 / math.sqrt(n2)
+    if a < 0.0:
+        s = -s
+    return a * s, b * s, c * s, d * s
+
+
 def _canonical(q: np.ndarray) -> np.ndarray:
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0, -q, q)

@@ -244,23 +244,31 @@ class VisionForwarder:
     def send(self, f: MocapFrame) -> None:
         from flightsamp.bridge.link import mavlink
 
-        if not (np.all(np.isfinite(f.pos)) and np.all(np.isfinite(f.quat))):
+        # plain floats: this runs at the mocap rate, in a thread that shares the interpreter with the streaming loop
+        e, n, u = (float(c) for c in f.pos)
+        qf = [float(c) for c in f.quat]
+        if not all(math.isfinite(c) for c in (e, n, u, *qf)):
             return
-        p = frames.enu_to_ned(f.pos)
-        q = frames.quat_enu_flu_to_ned_frd(f.quat)
+        try:
+            q = frames.quat_frame_swap(*qf)
+        except ValueError:
+            return
+        p = (n, e, -u)                                       # ENU → NED
         if self.kind == "vision":
             roll, pitch, yaw = _euler_zyx(q)
-            msg = mavlink.MAVLink_vision_position_estimate_message(f.t_us, float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw)
+            msg = mavlink.MAVLink_vision_position_estimate_message(f.t_us, p[0], p[1], p[2], roll, pitch, yaw)
         else:
-            v = np.full(3, np.nan)
+            nan = float("nan")
+            v = (nan, nan, nan)
             if self._prev is not None and f.t_us > self._prev.t_us:
-                v = frames.enu_to_ned((f.pos - self._prev.pos) / ((f.t_us - self._prev.t_us) * 1e-6))
-            nan21 = [float("nan")] * 21
+                dt = (f.t_us - self._prev.t_us) * 1e-6
+                pe, pn, pu = (float(c) for c in self._prev.pos)
+                v = ((n - pn) / dt, (e - pe) / dt, -(u - pu) / dt)
+            nan21 = [nan] * 21
             # child_frame_id = the pose's frame: the velocity is a world-frame finite difference (PX4 reads
             # child_frame_id BODY_FRD (12) as body-frame velocity, LOCAL_NED/LOCAL_FRD as world-frame)
-            msg = mavlink.MAVLink_odometry_message(f.t_us, self.frame, self.frame,
-                                                   float(p[0]), float(p[1]), float(p[2]), [float(x) for x in q],
-                                                   float(v[0]), float(v[1]), float(v[2]), float("nan"), float("nan"), float("nan"),
+            msg = mavlink.MAVLink_odometry_message(f.t_us, self.frame, self.frame, p[0], p[1], p[2], list(q),
+                                                   v[0], v[1], v[2], nan, nan, nan,
                                                    nan21, nan21, 0, px4.MAV_ESTIMATOR_TYPE_VISION, 100)
         self.link.send(msg)
         done = monotonic_us()
@@ -274,7 +282,7 @@ class VisionForwarder:
 
 def _euler_zyx(q) -> tuple[float, float, float]:
     w, x, y, z = (float(v) for v in q)
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return float(roll), float(pitch), float(yaw)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(min(1.0, max(-1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw

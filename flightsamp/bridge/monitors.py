@@ -7,8 +7,10 @@ is seen within 100 ms on loopback (tests/bridge/test_faults.py measures it):
 - :class:`LinkMonitor`: no message from the vehicle for ``stale_s`` (60 ms; the streams run at ≥ 100 Hz in
   flight), HEARTBEAT older than ``heartbeat_s``, ≥ ``loss_count`` sequence gaps within ``loss_window_s``
   (packet loss), ≥ ``anomaly_count`` duplicated or reordered packets within ``loss_window_s`` (a link that
-  replays or takes two routes), a vehicle restart (its boot time going back). A packet that arrives late fills its
-  gap: it counts as reordered, not lost.
+  replays or takes two routes), a vehicle restart (its boot time going back), a state sample that arrives more than
+  ``state_delay_s`` (100 ms) later than the fastest one did (its vehicle stamp against the bridge clock,
+  :class:`~flightsamp.bridge.clock.StampMap`: a backlog in the bridge, a link that buffers — a loop closed on such
+  a state is closed on the past). A packet that arrives late fills its gap: it counts as reordered, not lost.
 - :class:`MocapMonitor`: no mocap frame for ``stale_s``, or the same pose ``frozen_frames`` times in a row while the
   vehicle's estimate says it moves.
 - :class:`TrackingMonitor`: position error beyond k × tube radius (+ margin) on any axis.
@@ -29,6 +31,7 @@ class MonitorConfig:
     loss_window_s: float = 0.1
     loss_count: int = 2
     anomaly_count: int = 3
+    state_delay_s: float = 0.1
     mocap_stale_s: float = 0.06
     mocap_frozen_frames: int = 5
     tracking_k: float = 3.0
@@ -80,6 +83,12 @@ class LinkMonitor:
                 self.gaps.append((now, (self.last_seq + k) & 0xFF))
         self.last_seq = seq
         self.seen.append(seq)
+
+    def delay(self, now: float, delay_s: float) -> None:
+        """A state sample arrived ``delay_s`` later than the fastest one (:class:`~flightsamp.bridge.clock.StampMap`)."""
+        if delay_s > self.cfg.state_delay_s:
+            self._set(now, f"telemetry delayed: a state sample arrived {1000 * delay_s:.0f} ms late "
+                           f"(limit {1000 * self.cfg.state_delay_s:.0f} ms)")
 
     def _set(self, now: float, why: str) -> None:
         if self.fault is None:

@@ -333,10 +333,10 @@ class Replayer:
                     self.target = (m.get_srcSystem(), m.get_srcComponent())
                 self.heartbeat = m
         elif t == "LOCAL_POSITION_NED":
-            self.pos, self.vel = telemetry.local_position(m)  # a rejected message: ValueError, ignored by pump()
+            self.pos, self.vel, _ = telemetry.local_position(m)  # a rejected message: ValueError, ignored by pump()
             self._record_state()
         elif t == "ATTITUDE_QUATERNION":
-            self.quat, self.omega = telemetry.attitude_quaternion(m)
+            self.quat, self.omega, _ = telemetry.attitude_quaternion(m)
         elif t == "COMMAND_ACK":
             self.acks[m.command] = m.result
         elif t == "TIMESYNC":

@@ -96,23 +96,29 @@ def position_target(desired_enu, limits: SetpointLimits, *, use_yaw_rate: bool =
 
     Position, velocity, acceleration and yaw always; yaw rate when ``use_yaw_rate`` (mask 0x0000, else 0x0800).
     """
-    q = _finite("desired state", desired_enu)
+    q = np.array(desired_enu, dtype=float)
     if q.shape != (11,):
         raise SetpointError(f"a desired state has 11 entries, got {q.shape}")
-    pos, vel, acc, yaw, yaw_rate = q[0:3], q[3:6], q[6:9], float(q[9]), float(q[10])
-    if limits.bounds_min_m is not None and np.any(pos < np.asarray(limits.bounds_min_m) - limits.margin_m):
-        raise SetpointError(f"position {pos.tolist()} below the geofence {np.asarray(limits.bounds_min_m).tolist()}")
-    if limits.bounds_max_m is not None and np.any(pos > np.asarray(limits.bounds_max_m) + limits.margin_m):
-        raise SetpointError(f"position {pos.tolist()} above the geofence {np.asarray(limits.bounds_max_m).tolist()}")
-    if np.linalg.norm(vel) > limits.max_speed_m_s:
-        raise SetpointError(f"speed {np.linalg.norm(vel):.3f} m/s above {limits.max_speed_m_s}")
-    if np.linalg.norm(acc) > limits.max_accel_m_s2:
-        raise SetpointError(f"acceleration {np.linalg.norm(acc):.3f} m/s² above {limits.max_accel_m_s2}")
+    v = q.tolist()   # plain floats from here: this runs at the streaming rate
+    if not all(math.isfinite(c) for c in v):
+        raise SetpointError(f"desired state is not finite: {v}")
+    pos, (vx, vy, vz), (ax, ay, az), yaw, yaw_rate = v[0:3], v[3:6], v[6:9], v[9], v[10]
+    lo, hi = limits.bounds_min_m, limits.bounds_max_m
+    if lo is not None and any(p < float(b) - limits.margin_m for p, b in zip(pos, lo)):
+        raise SetpointError(f"position {pos} below the geofence {np.asarray(lo).tolist()}")
+    if hi is not None and any(p > float(b) + limits.margin_m for p, b in zip(pos, hi)):
+        raise SetpointError(f"position {pos} above the geofence {np.asarray(hi).tolist()}")
+    speed, accel = math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(ax * ax + ay * ay + az * az)
+    if speed > limits.max_speed_m_s:
+        raise SetpointError(f"speed {speed:.3f} m/s above {limits.max_speed_m_s}")
+    if accel > limits.max_accel_m_s2:
+        raise SetpointError(f"acceleration {accel:.3f} m/s² above {limits.max_accel_m_s2}")
     if abs(yaw_rate) > limits.max_yaw_rate_rad_s:
         raise SetpointError(f"yaw rate {yaw_rate:.3f} rad/s above {limits.max_yaw_rate_rad_s}")
     mask = px4.MASK_ALL if use_yaw_rate else px4.MASK_POS_VEL_ACC_YAW
-    return PositionTarget(frames.enu_to_ned(pos), frames.enu_to_ned(vel), frames.enu_to_ned(acc), float(frames.yaw_enu_to_ned(yaw)),
-                          float(frames.yaw_rate_enu_to_ned(yaw_rate)), mask, q.copy())
+    yaw_ned = (0.5 * math.pi - yaw + math.pi) % (2.0 * math.pi) - math.pi   # frames.yaw_enu_to_ned on a float
+    return PositionTarget(np.array((pos[1], pos[0], -pos[2])), np.array((vy, vx, -vz)), np.array((ay, ax, -az)), yaw_ned,
+                          -yaw_rate, mask, q)
 
 
 def hold_target(pos_enu, yaw_enu: float, limits: SetpointLimits) -> PositionTarget:
@@ -132,16 +138,23 @@ def hold_target(pos_enu, yaw_enu: float, limits: SetpointLimits) -> PositionTarg
 def attitude_target(quat_enu_flu, thrust: float, limits: SetpointLimits, rates_flu=None) -> AttitudeTarget:
     """Validated attitude target: attitude body FLU → ENU (scalar-first), normalised thrust in [0, 1], optional body
     rates (FLU, rad/s; None: ignored)."""
-    q = _finite("attitude", quat_enu_flu)
-    n = float(np.linalg.norm(q))
-    if q.shape != (4,) or not 0.5 < n < 1.5:
+    # on plain floats: this runs at the outer loop's rate (250 Hz)
+    q = quat_enu_flu if isinstance(quat_enu_flu, np.ndarray) else np.asarray(quat_enu_flu, dtype=float)
+    if q.shape != (4,):
         raise SetpointError(f"attitude must be a (near) unit quaternion, got {q.tolist()}")
-    q = q / n
-    thrust = float(_finite("thrust", thrust))
+    w, x, y, z = q.tolist()
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n):
+        raise SetpointError(f"attitude is not finite: {q.tolist()}")
+    if not 0.5 < n < 1.5:
+        raise SetpointError(f"attitude must be a (near) unit quaternion, got {q.tolist()}")
+    thrust = float(thrust)
+    if not math.isfinite(thrust):
+        raise SetpointError(f"thrust is not finite: {thrust}")
     if not limits.thrust_min <= thrust <= limits.thrust_max:
         raise SetpointError(f"thrust {thrust:.4f} outside [{limits.thrust_min}, {limits.thrust_max}]")
-    # tilt: angle between body z and world z = acos(R[2, 2]), R[2, 2] = 1 − 2 (qx² + qy²)
-    cos_tilt = 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2)
+    # tilt: angle between body z and world z = acos(R[2, 2]), R[2, 2] = 1 − 2 (qx² + qy²) for a unit quaternion
+    cos_tilt = 1.0 - 2.0 * (x * x + y * y) / (n * n)
     if cos_tilt < math.cos(limits.max_tilt_rad):
         raise SetpointError(f"tilt {math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt)))):.1f}° above {math.degrees(limits.max_tilt_rad):.1f}°")
     mask = px4.ATT_IGNORE_RATES
@@ -149,4 +162,4 @@ def attitude_target(quat_enu_flu, thrust: float, limits: SetpointLimits, rates_f
     if rates_flu is not None:
         rates = frames.flu_to_frd(_finite("body rates", rates_flu))
         mask = 0
-    return AttitudeTarget(frames.quat_enu_flu_to_ned_frd(q), rates, thrust, mask)
+    return AttitudeTarget(np.array(frames.quat_frame_swap(w, x, y, z)), rates, thrust, mask)

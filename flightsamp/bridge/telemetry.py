@@ -3,14 +3,18 @@
 One parser for every bridge loop (``fly``, ``replay``): each function takes a pymavlink message and returns the
 converted values, or raises ``ValueError`` with a one-line reason for a message that must not reach the controller
 (non-finite values, a quaternion far from unit norm, an unexpected frame). The caller decides what a rejected message
-costs (``fly`` counts it as ``telemetry_rejected``).
+costs (``fly`` counts it as ``telemetry_rejected``). Each result carries the vehicle's own stamp (``time_s``, seconds
+since its boot: ``time_boot_ms`` or ``time_usec``) so the bridge can judge a sample at the time it was measured.
 
 Frames: PX4 sends LOCAL_NED positions/velocities and FRD body rates with a quaternion body FRD → NED; flightsamp keeps
-world ENU and body FLU (:mod:`flightsamp.bridge.frames`).
+world ENU and body FLU (:mod:`flightsamp.bridge.frames`). The conversions run on plain floats: in attitude mode the
+bridge reads ODOMETRY at the outer loop's rate (250 Hz), where numpy's per-call overhead on 3- and 4-vectors cost
+≈ 0.25 ms a message on a loaded 2-core machine.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -21,11 +25,13 @@ from flightsamp.bridge import frames, px4
 class LocalPosition(NamedTuple):
     pos_enu: np.ndarray  #: (3,) m, world ENU
     vel_enu: np.ndarray  #: (3,) m/s, world ENU
+    time_s: float  #: vehicle time since boot, s
 
 
 class Attitude(NamedTuple):
     quat_enu: np.ndarray  #: (4,) scalar-first, body FLU → world ENU, unit norm
     omega_flu: np.ndarray  #: (3,) rad/s, body FLU
+    time_s: float
 
 
 class Odometry(NamedTuple):
@@ -33,6 +39,7 @@ class Odometry(NamedTuple):
     vel_enu: np.ndarray
     quat_enu: np.ndarray
     omega_flu: np.ndarray
+    time_s: float
 
 
 def is_autopilot_heartbeat(m) -> bool:
@@ -40,28 +47,33 @@ def is_autopilot_heartbeat(m) -> bool:
     return m.get_srcComponent() == 1 and m.autopilot == px4.MAV_AUTOPILOT_PX4
 
 
-def _unit_quaternion(q_ned: np.ndarray, what: str) -> np.ndarray:
-    n = float(np.linalg.norm(q_ned))
-    if not (np.all(np.isfinite(q_ned)) and 0.5 < n < 1.5):
+def _finite(*vals) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+def _attitude_enu(w, x, y, z, what: str) -> tuple:
+    """A PX4 quaternion body FRD → NED as body FLU → ENU (unit, scalar ≥ 0); near-unit norm required."""
+    n2 = w * w + x * x + y * y + z * z
+    if not (_finite(w, x, y, z) and 0.25 < n2 < 2.25):
         raise ValueError(f"non-finite {what} or not a unit quaternion")
-    return q_ned / n
+    return frames.quat_frame_swap(w, x, y, z)
 
 
 def local_position(m) -> LocalPosition:
     """LOCAL_POSITION_NED (32) → position and velocity in world ENU."""
-    pos, vel = np.array([m.x, m.y, m.z], dtype=float), np.array([m.vx, m.vy, m.vz], dtype=float)
-    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+    x, y, z, vx, vy, vz = float(m.x), float(m.y), float(m.z), float(m.vx), float(m.vy), float(m.vz)
+    if not _finite(x, y, z, vx, vy, vz):
         raise ValueError("non-finite position or velocity")
-    return LocalPosition(frames.ned_to_enu(pos), frames.ned_to_enu(vel))
+    return LocalPosition(np.array((y, x, -z)), np.array((vy, vx, -vz)), m.time_boot_ms * 1e-3)
 
 
 def attitude_quaternion(m) -> Attitude:
     """ATTITUDE_QUATERNION (31) → attitude body FLU → ENU and body rates FLU."""
-    w = np.array([m.rollspeed, m.pitchspeed, m.yawspeed], dtype=float)
-    if not np.all(np.isfinite(w)):
+    p, q, r = float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
+    if not _finite(p, q, r):
         raise ValueError("non-finite attitude or not a unit quaternion")
-    q_ned = _unit_quaternion(np.array([m.q1, m.q2, m.q3, m.q4], dtype=float), "attitude")
-    return Attitude(frames.quat_ned_frd_to_enu_flu(q_ned), frames.frd_to_flu(w))
+    quat = _attitude_enu(float(m.q1), float(m.q2), float(m.q3), float(m.q4), "attitude")
+    return Attitude(np.array(quat), np.array((p, -q, -r)), m.time_boot_ms * 1e-3)
 
 
 def odometry(m) -> Odometry:
@@ -69,15 +81,15 @@ def odometry(m) -> Odometry:
     default, or LOCAL_NED)."""
     from flightsamp.dynamics.quadrotor import rotation_matrix
 
-    vals = np.array([m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed], dtype=float)
-    if not np.all(np.isfinite(vals)):
+    x, y, z, vx, vy, vz = float(m.x), float(m.y), float(m.z), float(m.vx), float(m.vy), float(m.vz)
+    p, q, r = float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
+    if not _finite(x, y, z, vx, vy, vz, p, q, r):
         raise ValueError("non-finite odometry or not a unit quaternion")
-    q_ned = _unit_quaternion(np.array(m.q, dtype=float), "odometry")
+    qw, qx, qy, qz = (float(c) for c in m.q)
+    quat = _attitude_enu(qw, qx, qy, qz, "odometry")
     if m.frame_id != px4.MAV_FRAME_LOCAL_NED:
         raise ValueError(f"odometry frame {m.frame_id} (expected LOCAL_NED)")
-    if m.child_frame_id == px4.MAV_FRAME_LOCAL_NED:  # velocity already in the world frame
-        vel_enu = frames.ned_to_enu(vals[3:6])
-    else:  # body FRD → NED → ENU
-        vel_enu = frames.ned_to_enu(np.array(rotation_matrix(tuple(q_ned))) @ vals[3:6])
-    return Odometry(frames.ned_to_enu(vals[0:3]), vel_enu, frames.quat_ned_frd_to_enu_flu(q_ned),
-                    frames.frd_to_flu(vals[6:9]))
+    if m.child_frame_id != px4.MAV_FRAME_LOCAL_NED:  # body FRD → NED (else already in the world frame)
+        R = rotation_matrix((qw, qx, qy, qz))
+        vx, vy, vz = (R[i][0] * vx + R[i][1] * vy + R[i][2] * vz for i in range(3))
+    return Odometry(np.array((y, x, -z)), np.array((vy, vx, -vz)), np.array(quat), np.array((p, -q, -r)), m.time_usec * 1e-6)

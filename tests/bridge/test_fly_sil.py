@@ -1,5 +1,10 @@
-"""The bridge flies a plan end to end against the SIL vehicle (its own process) over UDP on loopback, 2× real time, in
-position mode (PX4's position controller: here the onboard Lee) and attitude mode (our Lee outer loop at 250 Hz)."""
+"""The bridge flies a plan end to end against the SIL vehicle (its own process) over UDP on loopback, in real time as a
+flight is flown, in position mode (PX4's position controller: here the onboard Lee) and attitude mode (our Lee outer
+loop at 250 Hz).
+
+Real time, not faster: at 2× the bridge's 250 Hz loop is 500 ticks per wall second, and a 2-core CI machine with one
+more busy process delivered state samples 100-210 ms (clock) late — a loop closed on that state flies off (the late-state
+monitor now faults on it, ``tests/bridge/test_telemetry.py``); at 1× the same machine flew every flight."""
 
 import numpy as np
 import pytest
@@ -12,10 +17,10 @@ from flightsamp.bridge.monitors import MonitorConfig
 from flightsamp.logs.mcap_log import LogWriter, log_info
 from sim.sitl.process import SitlProcess
 
-SPEED = 2.0
-#: Staleness thresholds are in clock seconds: at 2× the defaults (60-80 ms) are 30-40 ms of wall time, less than the
-#: scheduling jitter of two busy processes on two cores; the real-time fault tests use the defaults.
-RELAXED = MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4)
+SPEED = 1.0
+#: The demo's thresholds (250 ms): the vehicle, the bridge and pytest share two cores here; the fault tests
+#: (tests/bridge/test_faults.py) check the defaults detect each fault.
+RELAXED = MonitorConfig(link_stale_s=0.25, mocap_stale_s=0.25, state_delay_s=0.25)
 
 
 @pytest.mark.parametrize("mode", ["position", "attitude"])
@@ -33,7 +38,7 @@ def test_plan_flown_end_to_end_within_tubes_and_logged(short_plan, tmp_path, mod
     mocap.close()
     assert res.status is FlightStatus.COMPLETED, res.events
     assert any("landed and disarmed" in e for _, e in res.events)
-    assert res.setpoints_invalid == 0 and res.vision_sent > 100
+    assert res.setpoints_invalid == 0 and res.vision_sent > 100 and 0.0 <= res.state_delay_max_s <= RELAXED.state_delay_s
     # the flown path against the nominal states and tubes
     P, T = np.array(res.flown_pos), np.array(res.flown_t)
     assert len(T) > 50
@@ -41,7 +46,7 @@ def test_plan_flown_end_to_end_within_tubes_and_logged(short_plan, tmp_path, mod
     qn = np.stack([np.interp(T, ts, short_plan.q_n[:, i]) for i in range(3)], 1)
     rq = np.stack([np.interp(T, ts, short_plan.r_q[:, i]) for i in range(3)], 1)
     err = np.abs(P - qn)
-    tol = 0.03 if mode == "position" else 0.06   # ZOH of 100/250 Hz setpoints, telemetry timing at 2×
+    tol = 0.03 if mode == "position" else 0.06   # ZOH of 100/250 Hz setpoints, the state's delay in attitude mode
     assert np.all(err <= rq + tol), (err - rq).max(0)
     info = log_info(path)
     counts = {c["topic"]: c["messages"] for c in info["channels"]}
@@ -55,7 +60,7 @@ def test_offboard_refused_is_retried_while_streaming(short_plan):
     mocap = SilMocapSource()
     with SitlProcess("--speed", str(SPEED), f"--start={d0[0]},{d0[1]},0", "--mocap-to", f"127.0.0.1:{mocap.port}") as v:
         link = Link.open(f"udpout://127.0.0.1:{v.port}")
-        loose = MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4, tracking_margin_m=0.5)  # the handshake is tested here
+        loose = MonitorConfig(link_stale_s=0.25, mocap_stale_s=0.25, state_delay_s=0.25, tracking_margin_m=0.5)  # the handshake is tested here
         base = dict(stream_before_offboard_s=0.3, hold_after_s=0.2, handshake_timeout_s=10.0, monitors=loose)
         once = fly(short_plan, link, FlyConfig(offboard_attempts=1, **base), clock=WallClock(SPEED), mocap=mocap)
         assert once.status is FlightStatus.HANDSHAKE_FAILED

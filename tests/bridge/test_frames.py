@@ -70,3 +70,14 @@ def test_vehicle_telemetry_read_back_by_the_bridge_is_the_true_state(short_plan)
     finally:
         b.link.close()
         v.stop()
+
+
+def test_scalar_quaternion_swap_is_the_array_map():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        q = rng.normal(size=4) * rng.uniform(0.5, 2.0)
+        ref = frames.quat_enu_flu_to_ned_frd(q)
+        assert np.allclose(frames.quat_frame_swap(*q.tolist()), ref, atol=1e-12)
+        assert np.allclose(frames.quat_frame_swap(*ref.tolist()), q / np.linalg.norm(q) * np.sign(q[0]), atol=1e-12)
+    with pytest.raises(ValueError):
+        frames.quat_frame_swap(float("nan"), 0.0, 0.0, 1.0)

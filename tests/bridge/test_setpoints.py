@@ -84,3 +84,65 @@ def test_nan_setpoints_are_never_sent(short_plan):
     for m in link.sent:
         vals = [m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw, m.yaw_rate]
         assert all(math.isfinite(v) for v in vals)
+
+
+def _tilt_deg(F):
+    return math.degrees(math.atan2(math.hypot(F[0], F[1]), F[2]))
+
+
+def test_tilt_limit_keeps_lift_first_and_leaves_small_tilts_alone():
+    from flightsamp.bridge.attitude import limit_tilt
+
+    rng = np.random.default_rng(3)
+    lim, lift = math.radians(45.0), 0.3
+    for _ in range(500):
+        F = tuple(rng.normal(scale=8.0, size=3))
+        G, limited = limit_tilt(F, lim, lift)
+        assert _tilt_deg(G) <= 45.0 + 1e-9 and G[2] >= lift
+        if F[2] >= lift and _tilt_deg(F) <= 45.0:
+            assert G == F and not limited
+        else:
+            assert limited
+            if F[2] >= lift:
+                assert G[2] == F[2]          # the vertical component is kept; only the horizontal part shrinks
+            assert math.atan2(G[1], G[0]) == pytest.approx(math.atan2(F[1], F[0]), abs=1e-12) or math.hypot(F[0], F[1]) == 0
+
+
+def test_outer_loop_tilt_limited_far_from_the_plan_and_unchanged_near_it():
+    """Far off the reference (a climb-out overshoot: the law asks to fall faster than gravity, F_z < 0, a thrust vector
+    pointing down, "tilt 180°") the bridge still sends an upright-ish attitude within the limit; near it the command
+    is the plain Lee law (what the tubes were computed for)."""
+    from flightsamp.bridge.attitude import attitude_command, lee_outer
+
+    p, g = QuadrotorParams(), LeeGains()
+    qd = np.zeros(11)
+    qd[2] = 1.0
+    x = np.zeros(13)
+    x[6] = 1.0
+    x[2], x[5] = 3.0, 2.0            # 2 m above, climbing at 2 m/s
+    Rd, f = lee_outer(x, qd, p, g.vector())
+    assert Rd[2, 2] < 0              # the plain law flips the vehicle
+    cmd = attitude_command(x, qd, p, g, 23.6, math.radians(45.0))
+    tgt = attitude_target(cmd.quat_enu, min(max(cmd.thrust, 0.0), 1.0), SetpointLimits())
+    assert cmd.tilt_limited and 1 - 2 * (tgt.quat_ned_frd[1] ** 2 + tgt.quat_ned_frd[2] ** 2) > math.cos(math.radians(45.0)) - 1e-9
+    x[2], x[5] = 1.02, 0.05          # near the reference
+    x[0] = 0.03
+    Rd0, f0 = lee_outer(x, qd, p, g.vector())
+    Rd1, f1 = lee_outer(x, qd, p, g.vector(), math.radians(45.0))
+    assert np.array_equal(Rd0, Rd1) and f0 == f1
+
+
+def test_quaternion_of_axes_matches_scipy_on_every_branch():
+    from flightsamp.bridge.attitude import quaternion_of_axes
+    from flightsamp.dynamics.quadrotor import quaternion_from_matrix, rotation_matrix
+
+    rng = np.random.default_rng(4)
+    quats = [rng.normal(size=4) for _ in range(200)]
+    quats += [np.array(v, float) for v in ([1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0.01, 1, 0.02, 0],
+                                           [0.01, 0, 1, 0.03], [0.02, 0, 0.01, 1])]          # half turns: each branch
+    for q in quats:
+        R = np.array(rotation_matrix(tuple(q / np.linalg.norm(q))))
+        mine = np.array(quaternion_of_axes(R[:, 0], R[:, 1], R[:, 2]))
+        ref = quaternion_from_matrix(R)
+        assert mine[0] >= 0 and abs(np.linalg.norm(mine) - 1) < 1e-12
+        assert min(np.abs(mine - ref).max(), np.abs(mine + ref).max()) < 1e-12   # ±q when qw = 0

@@ -57,3 +57,41 @@ def test_bad_telemetry_is_refused_in_one_line():
                                          [float("nan")] * 21, [float("nan")] * 21, 0, 0, 0)
     with pytest.raises(ValueError, match="expected LOCAL_NED"):
         telemetry.odometry(m)
+
+
+def test_vehicle_stamps_mapped_onto_the_bridge_clock_and_delays_measured():
+    """A vehicle clock 123.4 s behind the bridge's, a 2 ms transport delay and a random queueing delay on top: the
+    fastest sample fixes the offset, each sample's measurement time comes back within the fastest one's delay, and
+    the delays beyond it are what the queue added; a reboot (the stamps going back) starts over."""
+    from flightsamp.bridge.clock import StampMap
+
+    rng = np.random.default_rng(6)
+    sm = StampMap()
+    stamps = np.arange(0.0, 2.0, 0.01) + 5.0
+    queue = rng.exponential(0.003, stamps.size)
+    queue[17] = 0.0                                   # one sample travels with no queueing at all
+    arrive = stamps + 123.4 + 0.002 + queue
+    got = [sm.measured_at(s, a) for s, a in zip(stamps, arrive)]
+    assert sm.offset_s == pytest.approx(123.402, abs=1e-9)
+    np.testing.assert_allclose(np.array(got)[17:], stamps[17:] + 123.402, atol=1e-9)
+    assert sm.last_delay_s == pytest.approx(queue[-1], abs=1e-9)
+    sm.measured_at(0.01, arrive[-1] + 0.01)            # rebooted: boot time back to 0
+    assert sm.offset_s == pytest.approx(arrive[-1], abs=1e-9) and sm.last_delay_s == 0.0
+
+
+def test_link_monitor_faults_on_a_late_state_only_beyond_the_limit():
+    from flightsamp.bridge.monitors import LinkMonitor, MonitorConfig
+
+    mon = LinkMonitor(MonitorConfig(state_delay_s=0.1))
+    mon.delay(1.0, 0.099)
+    assert mon.check(1.0) is None
+    mon.delay(1.01, 0.15)
+    assert mon.check(1.01).startswith("telemetry delayed: a state sample arrived 150 ms late") and mon.fault_t == 1.01
+
+
+def test_telemetry_carries_the_vehicle_stamp():
+    lp = telemetry.local_position(mavlink.MAVLink_local_position_ned_message(12345, 0, 0, 0, 0, 0, 0))
+    att = telemetry.attitude_quaternion(mavlink.MAVLink_attitude_quaternion_message(678, 1.0, 0, 0, 0, 0, 0, 0))
+    od = telemetry.odometry(mavlink.MAVLink_odometry_message(9_876_543, px4.MAV_FRAME_LOCAL_NED, 12, 0, 0, 0, [1.0, 0, 0, 0],
+                                                             0, 0, 0, 0, 0, 0, [float("nan")] * 21, [float("nan")] * 21, 0, 1, 100))
+    assert (lp.time_s, att.time_s, od.time_s) == (12.345, 0.678, 9.876543)

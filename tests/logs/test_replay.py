@@ -54,7 +54,7 @@ def recorded(tmp_path_factory):
             link = Link.open(f"udpout://127.0.0.1:{v.port}")
             with LogWriter(path, source="sitl") as log:
                 cfg = FlyConfig(hold_after_s=0.3, handshake_timeout_s=10.0,
-                                monitors=MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4, tracking_k=20.0))
+                                monitors=MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4, state_delay_s=0.4, tracking_k=20.0))
                 res = fly(plan, link, cfg, clock=WallClock(1.0), log=log, mocap=mocap)
             link.close()
         mocap.close()
