@@ -221,7 +221,8 @@ class PlanStats:
     reconnects : int             RobustReconnect calls (lazy planners).
     solutions : int              improving solutions found.
     first_solution_iteration : int or None
-    wall_time_s : float          total.
+    wall_time_s : float          total (after the warm-up).
+    warm_up_s : float            :meth:`Problem.warm_up` before a time-limited run's clock started (compilation), s.
     first_solution_time_s : float or None
     phase_times_s : dict         time per phase (PHASES), s.
     cost_history : list          (iteration, wall time s, cost) of each improving solution.
@@ -237,6 +238,7 @@ class PlanStats:
     solutions: int = 0
     first_solution_iteration: int | None = None
     wall_time_s: float = 0.0
+    warm_up_s: float = 0.0
     first_solution_time_s: float | None = None
     phase_times_s: dict = field(default_factory=lambda: dict.fromkeys(PHASES, 0.0))
     cost_history: list = field(default_factory=list)
@@ -254,6 +256,7 @@ class PlanStats:
         """Everything, times included (``flightsamp plan --stats``)."""
         d = self.counts()
         d["wall_time_s"] = self.wall_time_s
+        d["warm_up_s"] = self.warm_up_s
         d["first_solution_time_s"] = self.first_solution_time_s
         d["phase_times_s"] = dict(self.phase_times_s)
         d["cost_history"] = [[int(i), float(t), float(c)] for i, t, c in self.cost_history]
@@ -495,6 +498,21 @@ class Problem:
         return float(max(t_v.max(), t_x.max(), (dx / v).max()))
 
     # ------------------------------------------------------------------ checks
+    def warm_up(self) -> float:
+        """Run each part of a planning iteration once — steering (truncated and exact), the tubes, the robust and
+        plain checks — on an edge from the start towards the goal; returns its wall time, s. The first call of a
+        numba-compiled function compiles it (≈ 100 s on a fresh install of a slow 2-core machine, cached after), and a
+        wall-clock planning budget must not be spent compiling: :meth:`Planner.solve` calls this before its clock
+        starts. Idempotent: later calls cost one edge."""
+        t0 = time.perf_counter()
+        seg = self.steer(self.start, self.goal)
+        self.steer(self.start, self.goal, exact=True, terminal=True)
+        self.duration_lower_bounds(self.start[None], self.goal)
+        if seg is not None:
+            self.plain_check(seg.desired)
+            self.robust_check(self.tubes(seg.desired, self.root_conditions))
+        return time.perf_counter() - t0
+
     def tubes(self, desired: DesiredTrajectory, S0: SensitivityConditions, store_sensitivity: bool = False) -> TubeResult:
         return self.closed_loop.tubes(desired, S0, store_sensitivity=store_sensitivity)
 
@@ -581,6 +599,8 @@ class Planner(ABC):
             stop = StopCondition(stop.max_iterations, stop.time_limit_s, None, True, stop.convergence_patience)
         self.stats = PlanStats()
         self.timer = PhaseTimer()
+        if stop.time_limit_s is not None:   # compile before the clock starts (an iteration budget needs no warm-up)
+            self.stats.warm_up_s = self.problem.warm_up()
         self._t_start = time.perf_counter()
         self._deadline = None if stop.time_limit_s is None else self._t_start + stop.time_limit_s
         segments, message = self._solve(rng, stop)

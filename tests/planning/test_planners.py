@@ -179,3 +179,25 @@ def test_optimal_planners_stop_on_cost_convergence(problem, name):
     h = [c for _, _, c in st.cost_history]
     patience = stop.convergence_patience
     assert (len(h) >= 2 and h[-2] - h[-1] < 0.05 * h[-2]) or st.iterations - st.cost_history[-1][0] >= patience
+
+
+def test_a_time_limited_run_compiles_before_its_clock_starts(problem, monkeypatch, results):
+    """The wall-clock budget is for planning: a warm-up that takes longer than the whole budget (as numba's first
+    compile does on a fresh install: 60 s of a demo's 60 s) leaves the run its iterations, and the plan is the one the
+    iteration budget alone gives (the warm-up draws no random numbers and changes no state)."""
+    import time
+
+    warm = problem.warm_up
+
+    def slow_warm_up():
+        t0 = time.perf_counter()
+        time.sleep(1.5)
+        warm()
+        return time.perf_counter() - t0
+
+    monkeypatch.setattr(problem, "warm_up", slow_warm_up)
+    res = planner_class("sarrt")(problem).solve(np.random.default_rng(0), StopCondition(max_iterations=ITER["sarrt"], time_limit_s=1.0))
+    ref = results["sarrt"]
+    assert res.stats.warm_up_s >= 1.5 and ref.stats.warm_up_s == 0.0
+    assert res.solved and res.stats.iterations == ref.stats.iterations
+    assert res.cost == ref.cost
