@@ -13,8 +13,8 @@ would have them) into a temporary folder without any ``.venv``, then runs:
 
 It takes about 2.5 minutes (1.5 of them pip installing torch and the rest from the local registries), so
 it is marked ``quickstart``; CI runs it (``make test`` selects every marker). Skip locally with
-``-m "not quickstart"``. The compiled-kernel cache (``FLIGHTSAMP_CACHE_DIR``) is inherited to keep it
-inside the time budget: compilation itself is covered by the rest of the suite.
+``-m "not quickstart"``. The compiled-kernel cache (``FLIGHTSAMP_CACHE_DIR``) is inherited and numba's cache files
+copied with the sources to keep it inside the time budget: compilation itself is covered by the rest of the suite.
 """
 
 from __future__ import annotations
@@ -55,6 +55,14 @@ def _copy_working_tree(dest: Path) -> None:
             target = dest / os.fsdecode(name)
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, target)
+    # numba's on-disk cache of the copied sources (index + object files in __pycache__, keyed by the source's mtime and
+    # size, which copy2 keeps): like the kernel cache, compilation is covered by the rest of the suite (and a
+    # time-limited plan compiles before its clock starts), and recompiling costs 60 s of a slow machine's CI here
+    for cache in ROOT.glob("**/__pycache__/*.nb[ic]"):
+        rel = cache.relative_to(ROOT)
+        if rel.parts[0] != ".venv" and (dest / rel.parent.parent).is_dir():
+            (dest / rel.parent).mkdir(exist_ok=True)
+            shutil.copy2(cache, dest / rel)
 
 
 @pytest.mark.quickstart
