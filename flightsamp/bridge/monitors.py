@@ -60,8 +60,8 @@ class LinkMonitor:
         t = msg.get_type()
         if t == "HEARTBEAT":
             self.last_heartbeat = now
-        boot = getattr(msg, "time_boot_ms", None)
-        if boot is not None and t in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
+        boot = msg.time_usec // 1000 if t == "ODOMETRY" else getattr(msg, "time_boot_ms", None)   # ODOMETRY: attitude mode's state
+        if boot is not None and t in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY"):
             if self.last_boot_ms is not None and boot + 500 < self.last_boot_ms:
                 self._set(now, f"vehicle restarted (boot time {self.last_boot_ms} -> {boot} ms)")
             self.last_boot_ms = boot if self.last_boot_ms is None else max(boot, self.last_boot_ms) if boot + 500 >= self.last_boot_ms else boot

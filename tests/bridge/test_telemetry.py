@@ -95,3 +95,18 @@ def test_telemetry_carries_the_vehicle_stamp():
     od = telemetry.odometry(mavlink.MAVLink_odometry_message(9_876_543, px4.MAV_FRAME_LOCAL_NED, 12, 0, 0, 0, [1.0, 0, 0, 0],
                                                              0, 0, 0, 0, 0, 0, [float("nan")] * 21, [float("nan")] * 21, 0, 1, 100))
     assert (lp.time_s, att.time_s, od.time_s) == (12.345, 0.678, 9.876543)
+
+
+def test_a_vehicle_restart_is_seen_in_the_odometry_stream_alone():
+    """Attitude mode's state stream is ODOMETRY (the other two come at 10 Hz): its time_usec going back is a restart."""
+    from flightsamp.bridge.monitors import LinkMonitor, MonitorConfig
+
+    tx, rx = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None, 255, 190)
+    mon = LinkMonitor(MonitorConfig())
+    nan21 = [float("nan")] * 21
+    for k, t_us in enumerate((40_000_000, 40_004_000, 40_008_000, 4_000)):
+        m = mavlink.MAVLink_odometry_message(t_us, px4.MAV_FRAME_LOCAL_NED, 12, 0, 0, 0, [1.0, 0, 0, 0], 0, 0, 0, 0, 0, 0,
+                                             nan21, nan21, 0, 1, 100)
+        mon.update(0.004 * k, rx.parse_buffer(m.pack(tx))[0])
+        assert (mon.check(0.004 * k) is None) == (k < 3)
+    assert mon.fault == "vehicle restarted (boot time 40008 -> 4 ms)"
