@@ -11,6 +11,10 @@ computed for; ``tests/bridge`` checks that composing the two gives :func:`lee_co
 Thrust normalisation: thrust = f / f_max with f_max = 4 k_f,n u_max (all rotors at the input limit, nominal k_f),
 23.6 N for the defaults (hover ≈ 0.46). On a real PX4 the normalised thrust maps to motor commands through
 THR_MDL_FAC and the battery: calibrate f_max (hover thrust MPC_THR_HOVER × f_max = m g) before flying it.
+
+Tilt: the bridge limits F_d's tilt (:func:`limit_tilt`) as PX4's position controller limits its own thrust vector
+(MPC_TILTMAX_AIR), so a large error (a late state, a gust) gives a saturated but upright command, never a flip; within
+the limit the law is unchanged. Everything here runs on plain floats, once per tick at 250 Hz.
 """
 
 from __future__ import annotations
