@@ -469,23 +469,21 @@ class Bridge:
                 return np.array([*e[:3, 0], *e[:3, 1], *e[:3, 2], e[3, 0], e[3, 1]])
             return self.plan.reference(t - t_app)
 
-        # stream before OFFBOARD, then switch and arm (PX4 refuses OFFBOARD without a running stream)
-        q_first = reference(0.0)
-        self._pre_sp = position_target(q_first, self.limits) if c.mode == "position" or True else None
+        # stream before OFFBOARD, then switch and arm (PX4 refuses OFFBOARD without a running stream); the stream is a
+        # position setpoint at the approach's start in either mode (the vehicle is on the ground, disarmed)
+        self._pre_sp = position_target(reference(0.0), self.limits)
         self._pre_sent = 0.0
-        for attempt in range(1, c.offboard_attempts + 1):
-            t_end = time.monotonic() + self.clock.wall_seconds(c.stream_before_offboard_s)
+
+        def stream_for(seconds: float) -> None:
+            t_end = time.monotonic() + self.clock.wall_seconds(seconds)
             while time.monotonic() < t_end:
                 self._stream_tick()
                 self._pump(0.005)
-            res = self.set_mode(px4.OFFBOARD)
-            if res == px4.MAV_RESULT_ACCEPTED:
-                break
-            if res is None or attempt >= c.offboard_attempts:
-                return self._fail(FlightStatus.HANDSHAKE_FAILED,
-                                  f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)")
-            self._event(f"OFFBOARD refused (COMMAND_ACK {res}); streaming {c.stream_before_offboard_s:g} s more, "
-                        f"attempt {attempt + 1} of {c.offboard_attempts}")
+
+        res, attempt = px4.request_offboard(self.set_mode, stream_for, c.offboard_attempts, c.stream_before_offboard_s, self._event)
+        if res != px4.MAV_RESULT_ACCEPTED:
+            return self._fail(FlightStatus.HANDSHAKE_FAILED,
+                              f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)")
         res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         if res != px4.MAV_RESULT_ACCEPTED:
             return self._fail(FlightStatus.HANDSHAKE_FAILED, f"arming refused (COMMAND_ACK {res})")

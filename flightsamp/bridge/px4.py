@@ -98,3 +98,21 @@ LAND = custom_mode(MainMode.AUTO, AutoSubMode.LAND)
 
 #: COM_OBL_RC_ACT values (action after offboard loss).
 OFFBOARD_LOSS_ACTIONS = {0: "position", 1: "altitude", 2: "stabilized", 3: "return", 4: "land", 5: "hold", 6: "terminate", 7: "disarm"}
+
+
+def request_offboard(set_mode, stream_for, attempts: int, stream_s: float, event=None) -> tuple[int | None, int]:
+    """Switch to OFFBOARD as PX4 wants it: stream the first setpoint for ``stream_s`` (``stream_for(seconds)`` keeps
+    the stream alive meanwhile), ask (``set_mode(OFFBOARD)`` → COMMAND_ACK result or None), and after a refusal stream
+    ``stream_s`` more and ask again, ``attempts`` requests in all — PX4's offboard-signal check refuses until it has
+    seen the stream long enough, which a slow link or a loaded companion computer can delay past the first request.
+    ``event(text)`` hears of each refusal that is retried. No answer at all is not retried (nobody is listening).
+    Returns (the last result, the attempts made)."""
+    res = None
+    for attempt in range(1, attempts + 1):
+        stream_for(stream_s)
+        res = set_mode(OFFBOARD)
+        if res == MAV_RESULT_ACCEPTED or res is None or attempt >= attempts:
+            return res, attempt
+        if event is not None:
+            event(f"OFFBOARD refused (COMMAND_ACK {res}); streaming {stream_s:g} s more, attempt {attempt + 1} of {attempts}")
+    return res, attempts

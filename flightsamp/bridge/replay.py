@@ -201,6 +201,7 @@ class ReplayConfig:
     vision_message : ``odometry`` or ``vision``.  end_action : ``land``, ``hold`` or ``none`` after the last message
     (only when setpoints are replayed).  limits : the setpoints' validation (default: no geofence, the bridge's speed
     and acceleration limits).  stream_before_offboard_s : first setpoint streamed before OFFBOARD.
+    offboard_attempts : OFFBOARD requests before giving up, the stream kept up between them (as ``fly``).
     telemetry_rate_hz : LOCAL_POSITION_NED and ATTITUDE_QUATERNION asked for (as a flight does).
     """
 
@@ -209,6 +210,7 @@ class ReplayConfig:
     end_action: str = "land"
     limits: SetpointLimits = field(default_factory=SetpointLimits)
     stream_before_offboard_s: float = 1.0
+    offboard_attempts: int = 3
     handshake_timeout_s: float = 5.0
     command_timeout_s: float = 0.5
     command_retries: int = 5
@@ -223,6 +225,8 @@ class ReplayConfig:
             raise ValueError(f"end action must be land, hold or none, got {self.end_action!r}")
         if self.vision_message not in ("odometry", "vision"):
             raise ValueError(f"vision message must be odometry or vision, got {self.vision_message!r}")
+        if self.offboard_attempts < 1:
+            raise ValueError(f"offboard_attempts must be at least 1, got {self.offboard_attempts}")
 
 
 @dataclass
@@ -413,10 +417,10 @@ class Replayer:
                 r.message = "the first setpoints of the log fail validation"
                 return r
             self._stream_sp, self._stream_last = first, -math.inf
-            self.wait_until(self.clock.now() + c.stream_before_offboard_s)
-            res = self.set_mode(px4.OFFBOARD)
+            res, attempt = px4.request_offboard(self.set_mode, lambda s: self.wait_until(self.clock.now() + s),
+                                                c.offboard_attempts, c.stream_before_offboard_s, self._event)
             if res != px4.MAV_RESULT_ACCEPTED:
-                r.message = f"OFFBOARD refused (COMMAND_ACK {res})"
+                r.message = f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)"
                 self._event(r.message, "ERROR")
                 return r
             res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)

@@ -162,3 +162,19 @@ def test_replay_falls_back_to_desired_and_vision_and_refuses_bad_input(tmp_path,
         assert run(*argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert err.startswith("flightsamp replay: ") and len(err.splitlines()) == 1, err
+
+
+def test_replay_retries_offboard_while_streaming(recorded):
+    """The replay switches to OFFBOARD as the flight did (px4.request_offboard): the SIL vehicle refuses until it has
+    seen 0.5 s of setpoints, so 0.3 s of stream and one request fail, and three requests replay the flight."""
+    from sim.sitl.replay import replay_embedded
+
+    s = load_replay(recorded)
+    once = replay_embedded(s, ReplayConfig(speed=None, stream_before_offboard_s=0.3, offboard_attempts=1))
+    assert not once.ok and once.message == "OFFBOARD refused (COMMAND_ACK 2, 1 of 1 attempts)", once.message
+    again = replay_embedded(s, ReplayConfig(speed=None, stream_before_offboard_s=0.3, offboard_attempts=3))
+    assert again.ok and again.setpoints_sent > 100, again.message
+    retried = [e for _, e in again.events if e.startswith("OFFBOARD refused")]
+    assert retried and "attempt 2 of 3" in retried[0], again.events
+    with pytest.raises(ValueError, match="offboard_attempts"):
+        ReplayConfig(offboard_attempts=0)
