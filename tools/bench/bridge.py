@@ -17,6 +17,12 @@ run; the bridge's clock is ``time.perf_counter``):
 - ``*_rt_p99_*``: the same three p99 with the flight under SCHED_FIFO priority 10 (``FlyConfig.rt_priority``; the vehicle
   process keeps normal scheduling): what a companion computer shared with other work needs.
 - ``*_inprocess_p99_*``: the same three p99 with the vehicle as a thread of the bridge's process (one GIL for both).
+- ``state_delay_max_ms``: the latest a state sample arrived during a plan (beyond the fastest, ``FlightResult``), max
+  over the flights per mode; ``ticks_skipped``: streaming deadlines missed, summed.
+- ``position_tick_cpu_us``, ``attitude_tick_cpu_us``: CPU time of one streaming tick's own work, no I/O (the reference,
+  the setpoint — attitude mode: the Lee outer loop on the state — its validation and the packed MAVLink message),
+  mean over 3000 ticks along the plan; ``odometry_message_cpu_us``: one ODOMETRY parsed (pymavlink) and converted;
+  ``attitude_tick_budget_fraction``: (tick + one ODOMETRY) / the 4 ms period.
 - ``cpu_count``, ``load_avg_1min``: the machine as it was (the bridge shares it with the vehicle and anything else).
 
 ``--quick``: one flight per mode and configuration instead of three, no in-process run. About 40 s (quick) and
@@ -91,7 +97,45 @@ def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) ->
     T = b.cfg.period_s
     err = np.abs(np.diff(np.asarray(res.send_times_s)) - T)
     lat = np.asarray(b.forwarder.latencies_us, dtype=float) * 1e-3
-    return {"period_error_ms": err * 1e3, "latency_ms": lat}
+    return {"period_error_ms": err * 1e3, "latency_ms": lat, "state_delay_max_ms": res.state_delay_max_s * 1e3,
+            "ticks_skipped": res.ticks_skipped}
+
+
+def _tick_costs(plan, n: int = 3000) -> dict:
+    from flightsamp.bridge import telemetry
+    from flightsamp.bridge.fly import Bridge, FlyConfig
+    from flightsamp.bridge.link import mavlink
+
+    class Sink:
+        mav = mavlink.MAVLink(None, 255, 190)
+
+        def send(self, msg):
+            msg.pack(self.mav)
+
+    out = {}
+    ts = np.linspace(0.0, plan.duration_s, n)
+    idx = np.minimum(np.round(ts / plan.desired.dt_s).astype(int), len(plan.q_n) - 1)
+    for mode in ("position", "attitude"):
+        b = Bridge(plan, Sink(), FlyConfig(mode=mode))
+        t0 = time.process_time()
+        for t, k in zip(ts, idx):
+            q = plan.q_n[k]
+            b.pos_enu, b.vel_enu, b.quat_enu, b.omega_flu = q[0:3], q[3:6], q[6:10], q[10:13]
+            qd = plan.reference(t)
+            b._send_setpoint(b._setpoint(qd), qd)
+        out[f"{mode}_tick_cpu_us"] = round((time.process_time() - t0) / n * 1e6, 1)
+        if b.result.setpoints_invalid:
+            raise RuntimeError(f"{mode}: {b.result.setpoints_invalid} setpoints refused on the nominal states")
+    tx, rx = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None, 255, 190)
+    nan21 = [float("nan")] * 21
+    buf = mavlink.MAVLink_odometry_message(1000, 1, 12, 1.0, 2.0, -1.0, [0.99, 0.01, 0.1, 0.02], 0.1, 0.2, 0.3, 0.01, 0.02,
+                                           0.03, nan21, nan21, 0, 1, 100).pack(tx)
+    t0 = time.process_time()
+    for _ in range(n):
+        telemetry.odometry(rx.parse_buffer(buf)[0])
+    out["odometry_message_cpu_us"] = round((time.process_time() - t0) / n * 1e6, 1)
+    out["attitude_tick_budget_fraction"] = round((out["attitude_tick_cpu_us"] + out["odometry_message_cpu_us"]) / 4000.0, 4)
+    return out
 
 
 def _stats(prefix: str, x: np.ndarray, out: dict, key_p99: str) -> None:
@@ -122,9 +166,13 @@ def main(argv=None) -> int:
                 out[f"attitude_250hz{suffix}_p99_period_error_ms"] = round(float(np.percentile(att, 99)), 3)
                 out[f"mocap_to_vision{suffix}_p99_latency_ms"] = round(float(np.percentile(lat, 99)), 3)
             else:
+                for m in ("position", "attitude"):
+                    out[f"{m}_state_delay_max_ms"] = round(max(r["state_delay_max_ms"] for r in runs[m]), 2)
+                    out[f"{m}_ticks_skipped"] = int(sum(r["ticks_skipped"] for r in runs[m]))
                 _stats("position_100hz_period_error", pos, out, "position_100hz_p99_period_error_ms")
                 _stats("attitude_250hz_period_error", att, out, "attitude_250hz_p99_period_error_ms")
                 _stats("mocap_to_vision_latency", lat, out, "mocap_to_vision_p99_latency_ms")
+    out.update(_tick_costs(plan))
     out["wall_s"] = round(time.perf_counter() - t0, 1)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
