@@ -63,7 +63,7 @@ def test_mission_check_is_wired(capsys):
 
 def test_bench_report_collects_a_benchmark(tmp_path, capsys):
     report = tmp_path / "REPORT.md"
-    assert cli.main(["bench", "calibration", "-o", str(report)]) == 0
+    assert cli.main(["bench", "feasibility", "-o", str(report)]) == 0   # the quickest benchmark with a target (≈ 6 s)
     text = report.read_text()
-    assert "## calibration" in text and "`loo_coverage_min`" in text and "≥ 0.95" in text
+    assert "## feasibility" in text and "`robust_check_20_samples_ms`" in text and "≤ 0.2" in text
     assert cli.main(["bench", "no_such_bench", "-o", str(report)]) == 2
