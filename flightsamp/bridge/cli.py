@@ -34,8 +34,9 @@ def add_bridge_parsers(subparsers) -> None:
                    help="link and mocap staleness fault thresholds, ms (default 60, for a real vehicle; the demo's "
                         "embedded SIL flight on a shared machine uses 250)")
     f.add_argument("--late-ms", type=float, default=100.0, metavar="MS",
-                   help="fault when a state sample arrives this much later than the fastest one did (its vehicle stamp "
-                        "against our clock), ms (default 100; the demo's embedded SIL flight uses 250)")
+                   help="attitude mode (the bridge closes the loop on the state): fault when a state sample arrives this "
+                        "much later than the fastest one did (its vehicle stamp against our clock), ms (default 100; the "
+                        "demo's embedded SIL flight uses 250)")
     f.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
     f.add_argument("--sysid", type=int, default=255, help="our system id")
     f.add_argument("--speed", type=float, default=1.0, help="embedded SIL only: clock speed (> 1 faster than real time)")

@@ -18,8 +18,8 @@ never sent: the last valid one is repeated and the failure counted.
 
 Telemetry is judged at the time it was measured: the vehicle's stamps (``time_boot_ms``, ``time_usec``) are mapped
 onto the bridge clock (:class:`~flightsamp.bridge.clock.StampMap`), so the flown path and the tracking monitor use
-the pose where the vehicle was when it measured it, and a state that arrives more than ``state_delay_s`` late (a
-backlog, a slow link) is a fault rather than something to close a loop on. The state stream is LOCAL_POSITION_NED in
+the pose where the vehicle was when it measured it, and in attitude mode a state that arrives more than
+``state_delay_s`` late (a backlog, a slow link) is a fault rather than something to close a loop on. The state stream is LOCAL_POSITION_NED in
 position mode and ODOMETRY (at the outer loop's rate) in attitude mode.
 """
 
@@ -236,7 +236,11 @@ class Bridge:
         """A state sample (the mode's state message) stamped ``stamp_s`` by the vehicle, arrived at ``now``."""
         measured = self.stamps.measured_at(stamp_s, now)
         self.state_t = measured
-        self.link_mon.delay(now, self.stamps.last_delay_s)
+        if self._streaming and self.cfg.mode == "attitude":
+            # judged where the bridge closes the loop on the state (attitude mode; in position mode PX4 closes it on
+            # its own estimate), while the loop runs (before, the bridge plans the take-off and checks the plan between
+            # reads, the vehicle on the ground)
+            self.link_mon.delay(now, self.stamps.last_delay_s)
         if self.log is not None and self.quat_enu is not None:
             self.log.write("/state", {"pos": self.pos_enu.tolist(), "vel": self.vel_enu.tolist(), "quat": self.quat_enu.tolist(),
                                       "omega": (self.omega_flu if self.omega_flu is not None else np.zeros(3)).tolist()})
@@ -249,6 +253,7 @@ class Bridge:
                 self.track_mon.update(now, pt, self.pos_enu)
 
     _plan_t0 = None
+    _streaming = False
 
     def command(self, cmd: int, *params, wait: bool = True) -> int | None:
         """COMMAND_LONG with retries; the COMMAND_ACK result (None: no answer)."""
@@ -494,6 +499,8 @@ class Bridge:
         self._plan_t0 = t0 + t_app
         self.result.plan_start_s = self._plan_t0
         self.link_mon.last_rx = t0
+        self._pump(0.0)          # what queued during the arming command is not late for the loop
+        self._streaming = True
         dt = c.period_s
         t_stop = t_app + self.plan.duration_s + c.hold_after_s
         k = 0
@@ -524,13 +531,13 @@ class Bridge:
             if behind > 0:
                 k += behind
                 self.result.ticks_skipped += behind
-        self._plan_t0 = None
+        self._plan_t0, self._streaming = None, False
         self._event("plan flown")
         self._end()
         return self.result
 
     def _safe_action(self, mon) -> FlightResult:
-        self._plan_t0 = None
+        self._plan_t0, self._streaming = None, False
         self.result.status = FlightStatus.FAULT
         self.result.fault, self.result.fault_t = mon.fault, mon.fault_t
         action = self.cfg.monitors.safe_action

@@ -7,8 +7,8 @@ is seen within 100 ms on loopback (tests/bridge/test_faults.py measures it):
 - :class:`LinkMonitor`: no message from the vehicle for ``stale_s`` (60 ms; the streams run at ≥ 100 Hz in
   flight), HEARTBEAT older than ``heartbeat_s``, ≥ ``loss_count`` sequence gaps within ``loss_window_s``
   (packet loss), ≥ ``anomaly_count`` duplicated or reordered packets within ``loss_window_s`` (a link that
-  replays or takes two routes), a vehicle restart (its boot time going back), a state sample that arrives more than
-  ``state_delay_s`` (100 ms) later than the fastest one did (its vehicle stamp against the bridge clock,
+  replays or takes two routes), a vehicle restart (its boot time going back), in attitude mode a state sample that
+  arrives more than ``state_delay_s`` (100 ms) later than the fastest one did (its vehicle stamp against the bridge clock,
   :class:`~flightsamp.bridge.clock.StampMap`: a backlog in the bridge, a link that buffers — a loop closed on such
   a state is closed on the past). A packet that arrives late fills its gap: it counts as reordered, not lost.
 - :class:`MocapMonitor`: no mocap frame for ``stale_s``, or the same pose ``frozen_frames`` times in a row while the

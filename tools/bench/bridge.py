@@ -70,6 +70,7 @@ def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) ->
     from flightsamp.bridge.fly import Bridge, FlyConfig
     from flightsamp.bridge.link import Link
     from flightsamp.bridge.mocap import SilMocapSource
+    from flightsamp.bridge.monitors import MonitorConfig
     from flightsamp.logs.mcap_log import LogWriter
     from sim.sitl.process import SitlProcess
     from sim.sitl.vehicle import SitlVehicle, VehicleConfig
@@ -83,7 +84,9 @@ def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) ->
     try:
         link = Link.open(f"udpout://127.0.0.1:{vehicle.port}")
         with LogWriter(tmp / f"{mode}-{in_process}.mcap", source="sitl") as log:
-            cfg = FlyConfig(mode=mode, end_action="hold", hold_after_s=0.5, rt_priority=rt_priority)
+            # late states at the demo's 250 ms: the vehicle shares the cores (the delay is reported either way)
+            cfg = FlyConfig(mode=mode, end_action="hold", hold_after_s=0.5, rt_priority=rt_priority,
+                            monitors=MonitorConfig(state_delay_s=0.25))
             b = Bridge(plan, link, cfg, clock=WallClock(), log=log, mocap=mocap)
             res = b.run()
         link.close()
