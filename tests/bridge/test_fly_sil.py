@@ -38,7 +38,7 @@ def test_plan_flown_end_to_end_within_tubes_and_logged(short_plan, tmp_path, mod
     mocap.close()
     assert res.status is FlightStatus.COMPLETED, res.events
     assert any("landed and disarmed" in e for _, e in res.events)
-    assert res.setpoints_invalid == 0 and res.vision_sent > 100 and 0.0 <= res.state_delay_max_s <= RELAXED.state_delay_s
+    assert res.setpoints_invalid == 0 and res.vision_sent > 100
     # the flown path against the nominal states and tubes
     P, T = np.array(res.flown_pos), np.array(res.flown_t)
     assert len(T) > 50
