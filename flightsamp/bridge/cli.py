@@ -187,6 +187,8 @@ def _fly(args) -> int:
     summary = {"status": res.status.name, "message": res.message or res.status.value, "fault": res.fault,
                "setpoints_sent": res.setpoints_sent, "setpoints_invalid": res.setpoints_invalid, "vision_sent": res.vision_sent,
                "worst_tracking_over_allowed": res.worst_tube_ratio, "period_mean_ms": 1e3 * float(periods.mean()),
+               "ticks_skipped": res.ticks_skipped, "tilt_limited": res.tilt_limited,
+               "state_delay_max_ms": 1e3 * res.state_delay_max_s, "telemetry_rejected": res.telemetry_rejected,
                "link": res.link_stats}
     print(f"flightsamp fly: {summary['status']}: {summary['message']}; {res.setpoints_sent} setpoints "
           f"({res.setpoints_invalid} invalid not sent), {res.vision_sent} vision messages, worst tracking {res.worst_tube_ratio:.2f} of allowed"

@@ -71,3 +71,26 @@ def test_offboard_refused_is_retried_while_streaming(short_plan):
     assert again.status is FlightStatus.COMPLETED, again.events
     retried = [e for _, e in again.events if e.startswith("OFFBOARD refused")]
     assert retried and "attempt 2 of 3" in retried[0], again.events
+
+
+def test_fly_command_flies_a_plan_file_in_attitude_mode(tmp_path, capsys):
+    """``flightsamp plan`` then ``flightsamp fly --mode attitude`` on the embedded SIL vehicle (its own process) with the SIL
+    mocap: exit 0, the summary JSON (a flight's record for scripts) and the log agree with what was flown."""
+    import json
+
+    from flightsamp.cli import main
+
+    plan = tmp_path / "plan.json"
+    assert main(["plan", "missions/free_space.toml", "--planner", "sarrt", "--seed", "0", "--max-iterations", "400",
+                 "-o", str(plan)]) == 0
+    out, log = tmp_path / "fly.json", tmp_path / "fly.mcap"
+    rc = main(["fly", str(plan), "--mode", "attitude", "--mocap", "sil", "--stale-ms", "250", "--late-ms", "250",
+               "--log", str(log), "--json", str(out)])
+    s = json.loads(out.read_text())
+    assert rc == 0 and s["status"] == "COMPLETED", s
+    assert s["setpoints_invalid"] == 0 and s["vision_sent"] > 100 and s["telemetry_rejected"] == 0
+    assert 3.6 < s["period_mean_ms"] < 4.4                        # 250 Hz
+    assert s["state_delay_max_ms"] > 0.0 and s["worst_tracking_over_allowed"] > 0.0   # measured, not defaults
+    counts = {c["topic"]: c["messages"] for c in log_info(log)["channels"]}
+    assert counts["/setpoint"] == s["setpoints_sent"] and counts["/vision"] == s["vision_sent"]
+    assert "flightsamp fly: COMPLETED" in capsys.readouterr().out
