@@ -212,19 +212,23 @@ class Bridge:
                 if self.heartbeat is None:
                     self.target = (m.get_srcSystem(), m.get_srcComponent())
                 self.heartbeat = m
+        # one state source per mode (position: LOCAL_POSITION_NED + ATTITUDE_QUATERNION; attitude: ODOMETRY, the
+        # whole state at the loop rate): a slower stream must not put an older sample under the loop. The others are
+        # still parsed, so an absurd one is counted (telemetry_rejected).
         elif t == "LOCAL_POSITION_NED":
             lp = telemetry.local_position(m)
-            self.pos_enu, self.vel_enu = lp.pos_enu, lp.vel_enu
             if t == self._state_msg:
+                self.pos_enu, self.vel_enu = lp.pos_enu, lp.vel_enu
                 self._state(now, lp.time_s)
         elif t == "ODOMETRY":
             od = telemetry.odometry(m)
-            self.pos_enu, self.vel_enu, self.quat_enu, self.omega_flu = od.pos_enu, od.vel_enu, od.quat_enu, od.omega_flu
             if t == self._state_msg:
+                self.pos_enu, self.vel_enu, self.quat_enu, self.omega_flu = od.pos_enu, od.vel_enu, od.quat_enu, od.omega_flu
                 self._state(now, od.time_s)
         elif t == "ATTITUDE_QUATERNION":
             att = telemetry.attitude_quaternion(m)
-            self.quat_enu, self.omega_flu = att.quat_enu, att.omega_flu
+            if self._state_msg == "LOCAL_POSITION_NED":
+                self.quat_enu, self.omega_flu = att.quat_enu, att.omega_flu
         elif t == "COMMAND_ACK":
             self.acks[m.command] = m.result
         elif t == "TIMESYNC":

@@ -45,27 +45,37 @@ def test_yaw_conversion_agrees_with_quaternion(yaw):
     assert float(frames.wrap_angle(frames.yaw_ned_to_enu(frames.yaw_enu_to_ned(yaw)) - yaw)) == pytest.approx(0.0, abs=1e-12)
 
 
-def test_vehicle_telemetry_read_back_by_the_bridge_is_the_true_state(short_plan):
+@pytest.mark.parametrize("mode, names", [("position", ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION")), ("attitude", ("ODOMETRY",))])
+def test_vehicle_telemetry_read_back_by_the_bridge_is_the_true_state(short_plan, mode, names):
     """ODOMETRY (velocity in body FRD, child_frame_id 12), LOCAL_POSITION_NED and ATTITUDE_QUATERNION as the SIL vehicle
     sends them, parsed by the bridge: the vehicle's ENU/FLU state comes back, for a tilted, turned, moving vehicle."""
     from flightsamp.bridge.clock import ManualClock
-    from flightsamp.bridge.fly import Bridge
+    from flightsamp.bridge.fly import Bridge, FlyConfig
     from flightsamp.bridge.link import Link
     from sim.sitl.vehicle import SitlVehicle
 
     rng = np.random.default_rng(5)
     v = SitlVehicle(clock=ManualClock())
-    b = Bridge(short_plan, Link.open("udpin://127.0.0.1:0"))
+    b = Bridge(short_plan, Link.open("udpin://127.0.0.1:0"), FlyConfig(mode=mode))
     try:
-        for _ in range(10):
+        def vehicle_state():
             q = _rand_quat(rng)
             v.plant.x[0:3], v.plant.x[3:6], v.plant.x[6:10], v.plant.x[10:13] = rng.normal(size=3), rng.normal(size=3), q, rng.normal(size=3)
-            for name in ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"):
-                msg = v._message(name)
-                b._handle(b.link.mav.decode(bytearray(msg.pack(v.link.mav))), 0.0)
-                assert np.allclose(b.pos_enu, v.plant.x[0:3], atol=1e-5) and np.allclose(b.vel_enu, v.plant.x[3:6], atol=1e-5), name
-                assert np.allclose(np.array(rotation_matrix(tuple(b.quat_enu))), np.array(rotation_matrix(tuple(q))), atol=1e-5), name
-                assert np.allclose(b.omega_flu, v.plant.x[10:13], atol=1e-5), name
+            return v.plant.x.copy()
+
+        def send(names_):
+            for name in names_:
+                b._handle(b.link.mav.decode(bytearray(v._message(name).pack(v.link.mav))), 0.0)
+
+        others = [n for n in ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION") if n not in names]
+        for _ in range(10):
+            x = vehicle_state()
+            send(names)
+            vehicle_state()
+            send(others)        # parsed (and checked) but not the mode's state source: the state stays the first one
+            assert np.allclose(b.pos_enu, x[0:3], atol=1e-5) and np.allclose(b.vel_enu, x[3:6], atol=1e-5), mode
+            assert np.allclose(np.array(rotation_matrix(tuple(b.quat_enu))), np.array(rotation_matrix(tuple(x[6:10]))), atol=1e-5), mode
+            assert np.allclose(b.omega_flu, x[10:13], atol=1e-5), mode
         assert b.result.telemetry_rejected == 0
     finally:
         b.link.close()
