@@ -56,11 +56,12 @@ def lee_outer(q, qd, pn, k, max_tilt_rad: float | None = None) -> tuple[np.ndarr
 
     ``max_tilt_rad``: limit the desired thrust vector's tilt (:func:`limit_tilt`) as the vehicle's own position
     controller would; None: the plain law (what the tubes were computed for; identical while within the limit)."""
-    f, Rd, _ = _outer(q, qd, pn, k, max_tilt_rad)
-    return Rd, f
+    f, (b1, b2, b3), _ = _outer(q, qd, pn, k, max_tilt_rad)
+    return np.array([[b1[0], b2[0], b3[0]], [b1[1], b2[1], b3[1]], [b1[2], b2[2], b3[2]]]), f
 
 
 def _outer(q, qd, pn, k, max_tilt_rad):
+    """(f N, the desired body axes (b1, b2, b3) in the world — R_d's columns —, whether the tilt was limited)."""
     e_x = (q[0] - qd[0], q[1] - qd[1], q[2] - qd[2])
     e_v = (q[3] - qd[3], q[4] - qd[4], q[5] - qd[5])
     F = (-k[0] * e_x[0] - k[3] * e_v[0] + pn.m * qd[6],
@@ -75,10 +76,9 @@ def _outer(q, qd, pn, k, max_tilt_rad):
     n2 = math.sqrt(b2r[0] ** 2 + b2r[1] ** 2 + b2r[2] ** 2)
     b2 = (b2r[0] / n2, b2r[1] / n2, b2r[2] / n2)
     b1 = cross(b2, b3)
-    Rd = np.array([[b1[0], b2[0], b3[0]], [b1[1], b2[1], b3[1]], [b1[2], b2[2], b3[2]]])
     R = rotation_matrix((q[6], q[7], q[8], q[9]))
     f = F[0] * R[0][2] + F[1] * R[1][2] + F[2] * R[2][2]
-    return float(f), Rd, limited
+    return float(f), (b1, b2, b3), limited
 
 
 def lee_inner(quat, omega, Rd, f, pn, k_R, k_omega) -> tuple:
@@ -94,7 +94,7 @@ def quaternion_of_axes(b1, b2, b3) -> tuple:
     """Scalar-first unit quaternion (qw ≥ 0) of the rotation with columns b1, b2, b3 (body axes in the world), on plain
     floats: Shepperd's method (the largest of 1 + tr R, 1 + 2 R_ii − tr R taken under the root, so no division by a
     small number). The same numbers as :func:`~flightsamp.dynamics.quadrotor.quaternion_from_matrix` (scipy; tested)
-    at ≈ 2 µs instead of ≈ 100 µs, which at the outer loop's 250 Hz is the bridge's whole budget on a loaded core."""
+    at 2.1 µs instead of 377 µs (measured on the 2-core development machine), a tenth of the 4 ms tick at 250 Hz."""
     r00, r10, r20 = b1
     r01, r11, r21 = b2
     r02, r12, r22 = b3
@@ -126,6 +126,5 @@ class AttitudeCommand(NamedTuple):
 
 def attitude_command(q, qd, pn, gains, f_max: float, max_tilt_rad: float | None = None) -> AttitudeCommand:
     """What the bridge sends in attitude mode: the Lee outer loop at state q, desired state qd."""
-    f, Rd, limited = _outer(q, qd, pn, gains.vector(), max_tilt_rad)
-    quat = quaternion_of_axes(Rd[:, 0].tolist(), Rd[:, 1].tolist(), Rd[:, 2].tolist())
-    return AttitudeCommand(np.array(quat), f / f_max, f, limited)
+    f, axes, limited = _outer(q, qd, pn, gains.vector(), max_tilt_rad)
+    return AttitudeCommand(np.array(quaternion_of_axes(*axes)), f / f_max, f, limited)
