@@ -93,17 +93,18 @@ def quat_ned_frd_to_enu_flu(q) -> np.ndarray:
 
 
 def wrap_angle(a):
-    """Angle(s) wrapped to [−π, π)."""
-    return (np.asarray(a, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
+    """Angle(s) wrapped to [−π, π); a float stays a float (no array round trip at setpoint rate)."""
+    if not isinstance(a, float):
+        a = np.asarray(a, dtype=float)
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def yaw_enu_to_ned(yaw_rad):
     """Yaw about ENU z (from x east, counter-clockwise) → PX4 yaw about NED z (from north, clockwise), wrapped."""
-    return wrap_angle(0.5 * math.pi - np.asarray(yaw_rad, dtype=float))
+    return wrap_angle(0.5 * math.pi - (yaw_rad if isinstance(yaw_rad, float) else np.asarray(yaw_rad, dtype=float)))
 
 
-def yaw_ned_to_enu(yaw_rad):
-    return wrap_angle(0.5 * math.pi - np.asarray(yaw_rad, dtype=float))
+yaw_ned_to_enu = yaw_enu_to_ned   # the map is its own inverse (as ENU ↔ NED)
 
 
 def yaw_rate_enu_to_ned(rate_rad_s):

@@ -116,9 +116,8 @@ def position_target(desired_enu, limits: SetpointLimits, *, use_yaw_rate: bool =
     if abs(yaw_rate) > limits.max_yaw_rate_rad_s:
         raise SetpointError(f"yaw rate {yaw_rate:.3f} rad/s above {limits.max_yaw_rate_rad_s}")
     mask = px4.MASK_ALL if use_yaw_rate else px4.MASK_POS_VEL_ACC_YAW
-    yaw_ned = (0.5 * math.pi - yaw + math.pi) % (2.0 * math.pi) - math.pi   # frames.yaw_enu_to_ned on a float
-    return PositionTarget(np.array((pos[1], pos[0], -pos[2])), np.array((vy, vx, -vz)), np.array((ay, ax, -az)), yaw_ned,
-                          -yaw_rate, mask, q)
+    return PositionTarget(np.array((pos[1], pos[0], -pos[2])), np.array((vy, vx, -vz)), np.array((ay, ax, -az)),
+                          frames.yaw_enu_to_ned(yaw), -yaw_rate, mask, q)
 
 
 def hold_target(pos_enu, yaw_enu: float, limits: SetpointLimits) -> PositionTarget:
@@ -139,7 +138,7 @@ def attitude_target(quat_enu_flu, thrust: float, limits: SetpointLimits, rates_f
     """Validated attitude target: attitude body FLU → ENU (scalar-first), normalised thrust in [0, 1], optional body
     rates (FLU, rad/s; None: ignored)."""
     # on plain floats: this runs at the outer loop's rate (250 Hz)
-    q = quat_enu_flu if isinstance(quat_enu_flu, np.ndarray) else np.asarray(quat_enu_flu, dtype=float)
+    q = np.asarray(quat_enu_flu, dtype=float)
     if q.shape != (4,):
         raise SetpointError(f"attitude must be a (near) unit quaternion, got {q.tolist()}")
     w, x, y, z = q.tolist()
