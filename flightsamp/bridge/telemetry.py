@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from flightsamp.bridge import frames, px4
+from flightsamp.dynamics.quadrotor import rotation_matrix
 
 
 class LocalPosition(NamedTuple):
@@ -79,8 +80,6 @@ def attitude_quaternion(m) -> Attitude:
 def odometry(m) -> Odometry:
     """ODOMETRY (331), frame LOCAL_NED → the full state in ENU/FLU; the velocity in the child frame (body FRD, PX4's
     default, or LOCAL_NED)."""
-    from flightsamp.dynamics.quadrotor import rotation_matrix
-
     x, y, z, vx, vy, vz = float(m.x), float(m.y), float(m.z), float(m.vx), float(m.vy), float(m.vz)
     p, q, r = float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
     if not _finite(x, y, z, vx, vy, vz, p, q, r):
