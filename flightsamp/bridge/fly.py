@@ -19,8 +19,8 @@ never sent: the last valid one is repeated and the failure counted.
 Telemetry is judged at the time it was measured: the vehicle's stamps (``time_boot_ms``, ``time_usec``) are mapped
 onto the bridge clock (:class:`~flightsamp.bridge.clock.StampMap`), so the flown path and the tracking monitor use
 the pose where the vehicle was when it measured it, and in attitude mode a state that arrives more than
-``state_delay_s`` late (a backlog, a slow link) is a fault rather than something to close a loop on. The state stream is LOCAL_POSITION_NED in
-position mode and ODOMETRY (at the outer loop's rate) in attitude mode.
+``state_delay_s`` late (a backlog, a slow link) is a fault rather than something to close a loop on. The state stream
+is LOCAL_POSITION_NED + ATTITUDE_QUATERNION in position mode and ODOMETRY (at the outer loop's rate) in attitude mode.
 """
 
 from __future__ import annotations
@@ -162,7 +162,6 @@ class Bridge:
         self.vel_enu = None
         self.quat_enu = None
         self.omega_flu = None
-        self.state_t = None
         self.stamps = StampMap()
         self._state_msg = "ODOMETRY" if self.cfg.mode == "attitude" else "LOCAL_POSITION_NED"
         self.acks: dict[int, int] = {}
@@ -239,8 +238,7 @@ class Bridge:
     def _state(self, now: float, stamp_s: float) -> None:
         """A state sample (the mode's state message) stamped ``stamp_s`` by the vehicle, arrived at ``now``."""
         measured = self.stamps.measured_at(stamp_s, now)
-        self.state_t = measured
-        if self._streaming and self.cfg.mode == "attitude":
+        if self._plan_t0 is not None and self.cfg.mode == "attitude":
             # judged where the bridge closes the loop on the state (attitude mode; in position mode PX4 closes it on
             # its own estimate), while the loop runs (before, the bridge plans the take-off and checks the plan between
             # reads, the vehicle on the ground)
@@ -256,8 +254,7 @@ class Bridge:
                 self.result.state_delay_max_s = max(self.result.state_delay_max_s, self.stamps.last_delay_s)
                 self.track_mon.update(now, pt, self.pos_enu)
 
-    _plan_t0 = None
-    _streaming = False
+    _plan_t0 = None   # bridge-clock time of plan time 0 while the streaming loop runs, else None
 
     def command(self, cmd: int, *params, wait: bool = True) -> int | None:
         """COMMAND_LONG with retries; the COMMAND_ACK result (None: no answer)."""
@@ -499,12 +496,11 @@ class Bridge:
         self._event(f"offboard and armed; flying ({c.mode} mode at {1 / c.period_s:.0f} Hz, approach {t_app:.2f} s)")
         self._pre_sp = None
         # streaming loop on deadlines
+        self._pump(0.0)          # what queued during the arming command is not late for the loop
         t0 = self.clock.now()
         self._plan_t0 = t0 + t_app
         self.result.plan_start_s = self._plan_t0
         self.link_mon.last_rx = t0
-        self._pump(0.0)          # what queued during the arming command is not late for the loop
-        self._streaming = True
         dt = c.period_s
         t_stop = t_app + self.plan.duration_s + c.hold_after_s
         k = 0
@@ -535,13 +531,13 @@ class Bridge:
             if behind > 0:
                 k += behind
                 self.result.ticks_skipped += behind
-        self._plan_t0, self._streaming = None, False
+        self._plan_t0 = None
         self._event("plan flown")
         self._end()
         return self.result
 
     def _safe_action(self, mon) -> FlightResult:
-        self._plan_t0, self._streaming = None, False
+        self._plan_t0 = None
         self.result.status = FlightStatus.FAULT
         self.result.fault, self.result.fault_t = mon.fault, mon.fault_t
         action = self.cfg.monitors.safe_action

@@ -116,7 +116,7 @@ def test_the_bridge_judges_late_states_only_while_its_own_loop_runs_on_them(shor
     """Before the streaming loop the bridge reads between other work (preflight over every plan sample, the take-off
     leg, the plan written to the log): samples queue, on the ground, disarmed. Late then is no fault (the benchmark's
     first 1x flight faulted on a 135 ms backlog from there); late while the loop runs on the state is."""
-    from flightsamp.bridge.fly import Bridge
+    from flightsamp.bridge.fly import Bridge, FlyConfig
 
     class Quiet:
         mav = None
@@ -124,10 +124,9 @@ def test_the_bridge_judges_late_states_only_while_its_own_loop_runs_on_them(shor
         def send(self, msg):
             pass
 
-    from flightsamp.bridge.fly import FlyConfig
-
     pos_mode = Bridge(short_plan, Quiet())          # position mode: PX4 closes the loop; a late state is only reported
-    pos_mode.pos_enu, pos_mode.vel_enu, pos_mode._streaming = np.zeros(3), np.zeros(3), True
+    pos_mode.pos_enu, pos_mode.vel_enu = np.zeros(3), np.zeros(3)
+    pos_mode._plan_t0 = 0.0                         # the streaming loop runs (plan time 0 long before these samples)
     pos_mode._state(10.0, 0.0)
     pos_mode._state(10.6, 0.1)
     assert pos_mode.link_mon.check(10.6) is None and pos_mode.stamps.last_delay_s == pytest.approx(0.5)
@@ -136,7 +135,7 @@ def test_the_bridge_judges_late_states_only_while_its_own_loop_runs_on_them(shor
     b._state(10.0, 0.0)                 # the offset: 10 s
     b._state(10.6, 0.1)                 # 0.5 s late, before the loop
     assert b.link_mon.check(10.6) is None
-    b._streaming = True
+    b._plan_t0 = 0.0                    # the streaming loop starts
     b._state(10.75, 0.7)                # 50 ms late: within the 100 ms limit
     assert b.link_mon.check(10.75) is None
     b._state(11.0, 0.8)                 # 200 ms late, in the loop
