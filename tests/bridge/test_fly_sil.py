@@ -2,9 +2,10 @@
 flight is flown, in position mode (PX4's position controller: here the onboard Lee) and attitude mode (our Lee outer
 loop at 250 Hz).
 
-Real time, not faster: at 2× the bridge's 250 Hz loop is 500 ticks per wall second, and a 2-core CI machine with one
-more busy process delivered state samples 100-210 ms (clock) late — a loop closed on that state flies off (the late-state
-monitor now faults on it, ``tests/bridge/test_telemetry.py``); at 1× the same machine flew every flight."""
+Real time, not faster: at 2× the bridge's 250 Hz loop is 500 ticks per wall second, and the 2-core development machine
+with one CPU burner beside the test delivered state samples 100-210 ms (clock) late — a loop closed on that state flies
+off (the late-state monitor now faults on it, ``tests/bridge/test_telemetry.py``); at 1× the same machine and burner
+passed the three flight tests."""
 
 import numpy as np
 import pytest
