@@ -1,7 +1,9 @@
 """``flightsamp fly`` and ``flightsamp sitl`` (edge module: argument parsing and printing).
 
 ``flightsamp fly PLAN.json [--connect URL] [--mode position|attitude] [--mocap SOURCE] [--log LOG.mcap]``: without
-``--connect`` it starts the SIL vehicle itself (embedded, on loopback). ``flightsamp sitl [--port N]`` runs the SIL
+``--connect`` it flies the SIL vehicle of this process in lockstep (:func:`sim.sitl.lockstep.fly_embedded`:
+deterministic, as fast as the CPU allows, ``--speed`` paces it), or with ``--realtime`` the SIL vehicle as its own
+process on the wall clock × ``--speed`` (as PX4 SITL runs). ``flightsamp sitl [--port N]`` runs the SIL
 vehicle alone for MAVSDK or QGroundControl (it sends to UDP 14540 like PX4 SITL's API link).
 Exit codes: 0 flown, 1 not flown or stopped by a fault, 2 bad input.
 """
@@ -20,7 +22,7 @@ def add_bridge_parsers(subparsers) -> None:
     f = subparsers.add_parser("fly", help="fly a plan on PX4 (or the embedded SIL vehicle) over MAVLink")
     f.add_argument("plan", help="plan file (JSON, flightsamp plan -o)")
     f.add_argument("--connect", metavar="URL", help="udp://:14540, udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600 "
-                   "(default: start the SIL vehicle)")
+                   "(default: the embedded SIL vehicle, in lockstep)")
     f.add_argument("--mode", choices=("position", "attitude"), default="position")
     f.add_argument("--rate", type=float, default=None, help="setpoint rate, Hz (default 100 position, 250 attitude)")
     f.add_argument("--mocap", default=None, help="sil (embedded vehicle's stream), mock, vicon:HOST[/BODY], optitrack:HOST, "
@@ -39,7 +41,10 @@ def add_bridge_parsers(subparsers) -> None:
                         "demo's embedded SIL flight uses 250)")
     f.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
     f.add_argument("--sysid", type=int, default=255, help="our system id")
-    f.add_argument("--speed", type=float, default=1.0, help="embedded SIL only: clock speed (> 1 faster than real time)")
+    f.add_argument("--speed", type=float, default=None, help="embedded SIL only: clock speed against the wall clock (lockstep "
+                   "default: as fast as the CPU allows; --realtime default 1)")
+    f.add_argument("--realtime", action="store_true", help="embedded SIL only: the vehicle as its own process on the wall clock "
+                   "(x --speed), not in lockstep")
     f.add_argument("--json", metavar="OUT", help="write the flight summary as JSON")
     f.add_argument("--rt-priority", type=int, default=0, metavar="PRIO",
                    help="stream under SCHED_FIFO at this priority (needs CAP_SYS_NICE; 0: normal scheduling)")
@@ -136,23 +141,33 @@ def _fly(args) -> int:
                         monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k,
                                                link_stale_s=stale_s, mocap_stale_s=stale_s,
                                                state_delay_s=args.late_ms / 1000.0))
+        if args.realtime and args.connect is not None:
+            raise ValueError("--realtime is for the embedded SIL vehicle (no --connect)")
+        if args.connect is None and not args.realtime and args.mocap not in (None, "none", "sil"):
+            raise ValueError(f"--mocap {args.mocap}: the lockstep SIL flight forwards the SIL mocap only (--mocap sil; "
+                             "another source needs --realtime or --connect)")
     except (PlanFileError, LinkError, ValueError, OSError) as e:
         print(f"flightsamp fly: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    lockstep = args.connect is None and not args.realtime
+    speed = args.speed if args.speed is not None else (None if lockstep else 1.0)
+    vehicle_name = ("embedded SIL (lockstep)" if lockstep else "embedded SIL (real time)") if args.connect is None else args.connect
     vehicle = mocap = writer = None
     try:
         if args.mocap and args.mocap != "sil":
             from flightsamp.bridge.mocap import open_source
 
             mocap = open_source(args.mocap)
-        if args.connect is None:
+        if lockstep:
+            url = "embedded (lockstep)"
+        elif args.connect is None:
             from flightsamp.bridge.mocap import SilMocapSource
             from sim.sitl.process import SitlProcess
 
             if args.mocap == "sil":
                 mocap = SilMocapSource()
             d0 = plan.desired.samples[0]
-            extra = ["--speed", str(args.speed), f"--start={d0[0]},{d0[1]},0", "--plan", args.plan]
+            extra = ["--speed", str(speed), f"--start={d0[0]},{d0[1]},0", "--plan", args.plan]
             if args.mocap == "sil":
                 extra += ["--mocap-to", f"127.0.0.1:{mocap.port}"]
             if args.signing_key:
@@ -163,14 +178,21 @@ def _fly(args) -> int:
             if args.mocap == "sil":
                 raise ValueError("--mocap sil needs the embedded SIL vehicle (no --connect)")
             url = args.connect
-        link = Link.open(url, sysid=args.sysid, compid=191, signing_key=key)
         if args.log:
             from flightsamp.logs.mcap_log import LogWriter
 
             writer = LogWriter(args.log, source="fly" if args.connect else "sitl", metadata={"plan_hash": plan.hash(), "mission": plan.name,
-                                                                                               "connect": url, "mode": args.mode})
-        res = fly(plan, link, cfg, clock=WallClock(args.speed if args.connect is None else 1.0), log=writer, mocap=mocap,
-                  vision_message=args.vision_message)
+                                                                                               "connect": url, "mode": args.mode,
+                                                                                               "vehicle": vehicle_name})
+        if lockstep:
+            from sim.sitl.lockstep import fly_embedded
+
+            res = fly_embedded(plan, cfg, mocap=args.mocap == "sil", log=writer, speed=speed, signing_key=key, sysid=args.sysid,
+                               vision_message=args.vision_message)
+        else:
+            link = Link.open(url, sysid=args.sysid, compid=191, signing_key=key)
+            res = fly(plan, link, cfg, clock=WallClock(speed if args.connect is None else 1.0), log=writer, mocap=mocap,
+                      vision_message=args.vision_message)
     except (LinkError, ValueError, OSError) as e:
         print(f"flightsamp fly: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -184,7 +206,7 @@ def _fly(args) -> int:
     import numpy as np
 
     periods = np.diff(res.send_times_s) if len(res.send_times_s) > 2 else np.zeros(1)
-    summary = {"status": res.status.name, "message": res.message or res.status.value, "fault": res.fault,
+    summary = {"status": res.status.name, "message": res.message or res.status.value, "fault": res.fault, "vehicle": vehicle_name,
                "setpoints_sent": res.setpoints_sent, "setpoints_invalid": res.setpoints_invalid, "vision_sent": res.vision_sent,
                "worst_tracking_over_allowed": res.worst_tube_ratio, "period_mean_ms": 1e3 * float(periods.mean()),
                "ticks_skipped": res.ticks_skipped, "tilt_limited": res.tilt_limited,

@@ -8,6 +8,7 @@ the geofence and the setpoint limits at every sample, the start within ``max_sta
 vehicle, the plan hash logged); build the approach (a kinospline from the vehicle at rest to the plan's start: the
 take-off); stream the first setpoint for ``stream_before_offboard_s`` (PX4 refuses OFFBOARD otherwise); OFFBOARD; arm;
 fly approach + plan at ``rate_hz`` on deadlines of the bridge clock; then hold ``hold_after_s`` and land (or hold).
+Every timeout and deadline is bridge-clock time.
 A monitor fault stops the plan and runs the safe action (hold: AUTO.LOITER, land: AUTO.LAND). Ctrl-C: hold, then land.
 
 Setpoints: position mode sends SET_POSITION_TARGET_LOCAL_NED with position, velocity, acceleration, yaw and yaw rate
@@ -21,6 +22,11 @@ onto the bridge clock (:class:`~flightsamp.bridge.clock.StampMap`), so the flown
 the pose where the vehicle was when it measured it, and in attitude mode a state that arrives more than
 ``state_delay_s`` late (a backlog, a slow link) is a fault rather than something to close a loop on. The state stream
 is LOCAL_POSITION_NED + ATTITUDE_QUATERNION in position mode and ODOMETRY (at the outer loop's rate) in attitude mode.
+
+How time passes is the ``step`` object's (:class:`WallSteps` by default: the bridge clock is the wall clock × speed and
+the link is read as data arrives). :func:`sim.sitl.lockstep.fly_embedded` passes a lockstep one instead: the SIL
+vehicle in this process on a :class:`~flightsamp.bridge.clock.ManualClock`, advanced one physics period at a time
+while the bridge waits, and the mocap read in the same thread — the same flight code, deterministic.
 """
 
 from __future__ import annotations
@@ -45,6 +51,32 @@ from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_
 log = logging.getLogger(__name__)
 
 APPROACH_LIMITS = np.array([[1.0, 1.0, 5.0, 10.0]] * 3 + [[0.5, 0.25, 8.0, 16.0]])
+
+
+class WallSteps:
+    """How time passes on a link to a vehicle that runs by itself (PX4, the SIL vehicle as a process): the bridge clock
+    (wall time × speed) sleeps, the link is read as data arrives, the mocap runs in its own thread.
+
+    The step interface (:class:`Bridge` uses nothing else to let time pass): ``wait(dt_s, pump)``: let up to ``dt_s``
+    of clock time pass reading what arrives (``pump(timeout_wall_s)``); ``run_to(t, pump)``: return at clock time ``t``
+    (``pump()`` handles what arrived meanwhile, where the step can); ``lockstep``: False (a lockstep step polls the
+    mocap in the bridge's thread); ``monotonic_ns()``: the companion's clock (mocap capture times, TIMESYNC answers);
+    ``time_ns()``: the log's clock (Unix epoch ns).
+    """
+
+    lockstep = False
+
+    def __init__(self, clock):
+        self.clock = clock
+
+    def wait(self, dt_s: float, pump) -> None:
+        pump(self.clock.wall_seconds(dt_s))
+
+    def run_to(self, t: float, pump) -> None:
+        self.clock.sleep_until(t)
+
+    monotonic_ns = staticmethod(time.monotonic_ns)
+    time_ns = staticmethod(time.time_ns)
 
 
 class FlightStatus(enum.Enum):
@@ -145,13 +177,16 @@ class Bridge:
     """One flight of ``plan`` (:class:`~flightsamp.bridge.reference.FlightPlan`) over ``link``.
 
     ``mocap``: a mocap source forwarded as vision (``vision_message`` "odometry" or "vision"); ``log``: a
-    :class:`~flightsamp.logs.mcap_log.LogWriter`; ``clock``: the bridge's clock (WallClock(speed) to match a faster SIL).
+    :class:`~flightsamp.logs.mcap_log.LogWriter`; ``clock``: the bridge's clock (WallClock(speed) to match a faster SIL);
+    ``step``: how time passes (default :class:`WallSteps` on ``clock``; see the module docstring).
     """
 
-    def __init__(self, plan, link, config: FlyConfig | None = None, *, clock=None, log=None, mocap=None, vision_message: str = "odometry"):
+    def __init__(self, plan, link, config: FlyConfig | None = None, *, clock=None, log=None, mocap=None, vision_message: str = "odometry",
+                 step=None):
         self.plan, self.link = plan, link
         self.cfg = config or FlyConfig()
         self.clock = clock or WallClock()
+        self.step = step or WallSteps(self.clock)
         self.log = log
         self.mocap = mocap
         self.vision_message = vision_message
@@ -170,7 +205,7 @@ class Bridge:
         self.track_mon = TrackingMonitor(self.cfg.monitors, plan)
         from flightsamp.bridge.mocap import TimeSync
 
-        self.timesync = TimeSync()
+        self.timesync = TimeSync(now_ns=self.step.monotonic_ns)
         self.result = FlightResult(FlightStatus.COMPLETED)
         self._stop = threading.Event()
         self._mocap_thread = None
@@ -194,6 +229,8 @@ class Bridge:
 
     def _pump(self, timeout_s: float = 0.0) -> None:
         """Read everything waiting and update the vehicle state and monitors."""
+        if self._mocap_polled:
+            self._poll_mocap()
         for m in self.link.recv(timeout_s):
             now = self.clock.now()
             if self.heartbeat is not None:
@@ -203,6 +240,10 @@ class Bridge:
             except Exception as e:  # a parseable but absurd message (fuzzing, a broken peer) must not stop the bridge
                 self.result.telemetry_rejected += 1
                 log.debug("bridge ignored %s: %s", m.get_type(), e)
+
+    def _wait(self, dt_s: float) -> None:
+        """Let up to ``dt_s`` of clock time pass, handling what arrives (the step's way)."""
+        self.step.wait(dt_s, self._pump)
 
     def _handle(self, m, now: float) -> None:
         t = m.get_type()
@@ -264,9 +305,9 @@ class Bridge:
             self.link.send(mavlink.MAVLink_command_long_message(self.target[0], self.target[1], cmd, attempt, *p))
             if not wait:
                 return None
-            deadline = time.monotonic() + self.cfg.command_timeout_s
-            while time.monotonic() < deadline:
-                self._pump(0.01)
+            deadline = self.clock.now() + self.cfg.command_timeout_s
+            while self.clock.now() < deadline:
+                self._wait(0.01)
                 self._stream_tick()
                 if cmd in self.acks:
                     return self.acks[cmd]
@@ -284,9 +325,9 @@ class Bridge:
 
     def _stream_tick(self) -> None:
         """While waiting for acks before the plan runs: keep the setpoint stream alive (≥ 2 Hz as PX4 needs)."""
-        if self._pre_sp is not None and time.monotonic() - self._pre_sent > 0.02:
+        if self._pre_sp is not None and self.clock.now() - self._pre_sent > 0.02:
             self.link.send(self._pre_sp.message(self.link.mav, self._boot_ms(), *self.target))
-            self._pre_sent = time.monotonic()
+            self._pre_sent = self.clock.now()
 
     def _setpoint(self, qd) -> object:
         try:
@@ -323,11 +364,11 @@ class Bridge:
 
     # ------------------------------------------------------------------ phases
     def handshake(self) -> bool:
-        deadline = time.monotonic() + self.cfg.handshake_timeout_s
+        deadline = self.clock.now() + self.cfg.handshake_timeout_s
         self.link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))   # GCS, invalid autopilot
-        while self.heartbeat is None and time.monotonic() < deadline:
+        while self.heartbeat is None and self.clock.now() < deadline:
             self.link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))
-            self._pump(0.1)
+            self._wait(0.1)
         if self.heartbeat is None:
             return False
         self.link.pin_to(*self.target)
@@ -340,8 +381,8 @@ class Bridge:
                              (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 10.0 if att else r),
                              (mavlink.MAVLINK_MSG_ID_ODOMETRY, 1.0 / self.cfg.period_s if att else 30.0)):
             self.set_interval(msg_id, rate)
-        while (self.pos_enu is None or self.quat_enu is None) and time.monotonic() < deadline + 2.0:
-            self._pump(0.05)
+        while (self.pos_enu is None or self.quat_enu is None) and self.clock.now() < deadline + 2.0:
+            self._wait(0.05)
         return self.pos_enu is not None and self.quat_enu is not None
 
     def preflight(self) -> str | None:
@@ -399,13 +440,13 @@ class Bridge:
         if sink is not None:
             from flightsamp.bridge.logqueue import QueuedLog
 
-            self.log = QueuedLog(sink)   # created after _realtime: the drain thread shares the streaming priority
+            self.log = QueuedLog(sink, time_ns=self.step.time_ns)   # after _realtime: the drain thread shares the streaming priority
         try:
             return self._run()
         except KeyboardInterrupt:
             self._event("interrupted: hold, then land", "WARNING")
             self.set_mode(px4.HOLD)
-            time.sleep(0.5)
+            self._wait(0.5)
             self.set_mode(px4.LAND)
             self.result.status = FlightStatus.INTERRUPTED
             return self.result
@@ -430,28 +471,42 @@ class Bridge:
         self._event(msg, "ERROR")
         return self.result
 
+    _mocap_polled = False   # lockstep: the mocap is read in _pump, in the bridge's thread
+
     def _start_mocap(self) -> None:
         if self.mocap is None:
             return
-        from flightsamp.bridge.mocap import VisionForwarder, monotonic_us
-        from flightsamp.logs.mcap_log import PoseSample
+        from flightsamp.bridge.mocap import VisionForwarder
 
-        self.forwarder = VisionForwarder(self.link, self.vision_message, log_writer=self.log)
+        step = self.step
+        self.forwarder = VisionForwarder(self.link, self.vision_message, log_writer=self.log,
+                                         monotonic_us=lambda: step.monotonic_ns() // 1000, time_ns=step.time_ns)
+        if step.lockstep:
+            self._mocap_polled = True
+            return
 
         def loop():
             while not self._stop.is_set():
                 f = self.mocap.next_frame(0.05)
-                if f is None:
-                    continue
-                moving = self.vel_enu is not None and float(np.linalg.norm(self.vel_enu)) > 0.2
-                self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)
-                self.forwarder.send(f)
-                if self.log is not None:   # the raw pose at its capture time (what flightsamp replay feeds back)
-                    t_ns = time.time_ns() - (monotonic_us() - f.t_us) * 1000
-                    self.log.write("/mocap/pose", PoseSample(t_ns, f.pos, f.quat), t_ns)
+                if f is not None:
+                    self._mocap_frame(f)
 
         self._mocap_thread = threading.Thread(target=loop, name="mocap-forward", daemon=True)
         self._mocap_thread.start()
+
+    def _poll_mocap(self) -> None:
+        while (f := self.mocap.next_frame(0.0)) is not None:
+            self._mocap_frame(f)
+
+    def _mocap_frame(self, f) -> None:
+        from flightsamp.logs.mcap_log import PoseSample
+
+        moving = self.vel_enu is not None and float(np.linalg.norm(self.vel_enu)) > 0.2
+        self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)
+        self.forwarder.send(f)
+        if self.log is not None:   # the raw pose at its capture time (what flightsamp replay feeds back)
+            t_ns = self.step.time_ns() - (self.step.monotonic_ns() // 1000 - f.t_us) * 1000
+            self.log.write("/mocap/pose", PoseSample(t_ns, f.pos, f.quat), t_ns)
 
     def _run(self) -> FlightResult:
         c = self.cfg
@@ -481,10 +536,10 @@ class Bridge:
         self._pre_sent = 0.0
 
         def stream_for(seconds: float) -> None:
-            t_end = time.monotonic() + self.clock.wall_seconds(seconds)
-            while time.monotonic() < t_end:
+            t_end = self.clock.now() + seconds
+            while self.clock.now() < t_end:
                 self._stream_tick()
-                self._pump(0.005)
+                self._wait(0.005)
 
         res, attempt = px4.request_offboard(self.set_mode, stream_for, c.offboard_attempts, c.stream_before_offboard_s, self._event)
         if res != px4.MAV_RESULT_ACCEPTED:
@@ -506,7 +561,7 @@ class Bridge:
         k = 0
         while True:
             t_k = t0 + k * dt
-            self.clock.sleep_until(t_k)
+            self.step.run_to(t_k, self._pump)
             self._pump(0.0)
             if self.interrupt.is_set():
                 raise KeyboardInterrupt
@@ -555,9 +610,9 @@ class Bridge:
             return
         r = self.set_mode(px4.LAND)
         self._event(f"land (COMMAND_ACK {r})")
-        deadline = time.monotonic() + self.clock.wall_seconds(self.cfg.land_timeout_s)
-        while time.monotonic() < deadline:
-            self._pump(0.05)
+        deadline = self.clock.now() + self.cfg.land_timeout_s
+        while self.clock.now() < deadline:
+            self._wait(0.05)
             if self.heartbeat is not None and not self.heartbeat.base_mode & px4.MAV_MODE_FLAG_SAFETY_ARMED:
                 self._event("landed and disarmed")
                 return

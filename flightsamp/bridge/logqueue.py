@@ -14,10 +14,12 @@ from collections import deque
 
 
 class QueuedLog:
-    """Same ``write(topic, message, log_time_ns=None)`` as the writer it wraps; ``close()`` drains (the writer stays open)."""
+    """Same ``write(topic, message, log_time_ns=None)`` as the writer it wraps; ``close()`` drains (the writer stays open).
+    ``time_ns``: the clock a message without a log time is stamped with (Unix epoch ns; a lockstep flight's is its own)."""
 
-    def __init__(self, writer, period_s: float = 0.02):
+    def __init__(self, writer, period_s: float = 0.02, time_ns=time.time_ns):
         self.writer = writer
+        self.time_ns = time_ns
         self.period_s = period_s
         self._q: deque = deque()
         self._stop = threading.Event()
@@ -25,7 +27,7 @@ class QueuedLog:
         self._thread.start()
 
     def write(self, topic: str, message, log_time_ns: int | None = None) -> None:
-        self._q.append((topic, message, time.time_ns() if log_time_ns is None else int(log_time_ns)))
+        self._q.append((topic, message, self.time_ns() if log_time_ns is None else int(log_time_ns)))
 
     #: messages per ``write_batch`` call: encoded outside the writer's lock, added under one acquisition; small enough
     #: that a backlog is written in pieces that stay in the CPU caches

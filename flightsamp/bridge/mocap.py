@@ -91,7 +91,8 @@ class SilMocapSource:
         self.skipped = 0
 
     def next_frame(self, timeout_s: float = 0.1) -> MocapFrame | None:
-        self.sock.settimeout(max(timeout_s, 1e-4))
+        """The newest frame waiting or arriving within ``timeout_s`` (0: only one already waiting; None: none)."""
+        self.sock.settimeout(timeout_s if timeout_s > 0 else 0.0)
         try:
             data = self.sock.recv(256)
         except (TimeoutError, OSError):
@@ -229,9 +230,11 @@ class TimeSync:
 class VisionForwarder:
     """Sends mocap frames to the vehicle as VISION_POSITION_ESTIMATE (102) or ODOMETRY (331, frame LOCAL_FRD/NED,
     estimator VISION), ``time_usec`` in the companion's clock; velocities in ODOMETRY by finite difference (NaN for
-    the first frame: "unknown" to PX4)."""
+    the first frame: "unknown" to PX4). ``monotonic_us``: the companion's clock (µs, the frames' ``t_us`` clock) for the
+    forwarding latency; ``time_ns``: the log's clock (Unix epoch ns) for ``/vision``."""
 
-    def __init__(self, link, message: str = "odometry", frame: int = px4.MAV_FRAME_LOCAL_NED, log_writer=None):
+    def __init__(self, link, message: str = "odometry", frame: int = px4.MAV_FRAME_LOCAL_NED, log_writer=None,
+                 monotonic_us=monotonic_us, time_ns=time.time_ns):
         if message not in ("vision", "odometry"):
             raise ValueError(f"vision message must be 'vision' or 'odometry', got {message!r}")
         self.link, self.kind, self.frame = link, message, frame
@@ -240,6 +243,7 @@ class VisionForwarder:
         self.sent = 0
         self.latencies_us: list[int] = []
         self._lock = threading.Lock()
+        self._monotonic_us, self._time_ns = monotonic_us, time_ns
 
     def send(self, f: MocapFrame) -> None:
         from flightsamp.bridge.link import mavlink
@@ -271,13 +275,13 @@ class VisionForwarder:
                                                    v[0], v[1], v[2], nan, nan, nan,
                                                    nan21, nan21, 0, px4.MAV_ESTIMATOR_TYPE_VISION, 100)
         self.link.send(msg)
-        done = monotonic_us()
+        done = self._monotonic_us()
         with self._lock:
             self.sent += 1
             self.latencies_us.append(done - f.t_us)
         self._prev = f
         if self.log is not None:
-            self.log.write("/vision", {"pos": f.pos.tolist(), "quat": f.quat.tolist(), "message": self.kind}, time.time_ns())
+            self.log.write("/vision", {"pos": f.pos.tolist(), "quat": f.quat.tolist(), "message": self.kind}, self._time_ns())
 
 
 def _euler_zyx(q) -> tuple[float, float, float]:

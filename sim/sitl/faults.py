@@ -69,12 +69,17 @@ class _Direction:
 class UdpFaultProxy:
     """Forward UDP between whoever sends to ``port`` (the client, learned) and ``server`` (host, port).
 
-    ``up``/``down``: :class:`Faults` towards the server / towards the client. ``injected_at``: ``time.perf_counter()``
-    of the last :meth:`set`. Start with :meth:`start` (a thread) or use as a context manager; ``rt_priority`` > 0:
-    the forwarding thread runs under SCHED_FIFO (where permitted), so that the proxy is not the link's weak point.
+    ``up``/``down``: :class:`Faults` towards the server / towards the client. ``injected_at``: ``now()`` of the last
+    :meth:`set`. Start with :meth:`start` (a thread) or use as a context manager; ``rt_priority`` > 0: the forwarding
+    thread runs under SCHED_FIFO (where permitted), so that the proxy is not the link's weak point.
+
+    ``now``: the proxy's clock, s (default ``time.perf_counter``; delays are due on it). In lockstep (a
+    :class:`~flightsamp.bridge.clock.ManualClock`'s ``now``) run no thread: the lockstep calls :meth:`pump`, which
+    forwards what waits and what is due at that clock time.
     """
 
-    def __init__(self, server, bind=("127.0.0.1", 0), rng: np.random.Generator | None = None, rt_priority: int = 0):
+    def __init__(self, server, bind=("127.0.0.1", 0), rng: np.random.Generator | None = None, rt_priority: int = 0,
+                 now=time.perf_counter):
         self.server = tuple(server)
         up_rng, down_rng = (rng if rng is not None else np.random.default_rng(0)).spawn(2)
         self._client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -94,15 +99,16 @@ class UdpFaultProxy:
         self._thread = None
         self.injected_at: float | None = None
         self.rt_priority = rt_priority
+        self._now = now
 
     # ---------------------------------------------------------------- control
     def set(self, up: Faults | None = None, down: Faults | None = None) -> float:
-        """Replace the faults of one or both directions now; returns ``time.perf_counter()`` of the switch."""
+        """Replace the faults of one or both directions now; returns ``now()`` of the switch."""
         with self._lock:
             for name, f in (("up", up), ("down", down)):
                 if f is not None:
                     self._dir[name].faults = f   # a freeze repeats what was forwarded last
-            self.injected_at = time.perf_counter()
+            self.injected_at = self._now()
             return self.injected_at
 
     def clear(self) -> None:
@@ -129,6 +135,12 @@ class UdpFaultProxy:
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    def pump(self) -> None:
+        """Without a thread (lockstep): read both sides and forward what is due at ``now()``."""
+        self._read(self._client_side)
+        self._read(self._server_side)
+        self._flush(self._now())
+
     # ---------------------------------------------------------------- forwarding
     def _run(self) -> None:
         if self.rt_priority > 0:   # this thread only (Linux: the calling thread); refused: normal scheduling
@@ -138,7 +150,7 @@ class UdpFaultProxy:
                 log.warning("fault proxy: SCHED_FIFO refused (%s)", e)
         socks = [self._client_side, self._server_side]
         while not self._stop.is_set():
-            now = time.perf_counter()
+            now = self._now()
             with self._lock:
                 wait = min(0.02, max(0.0, self._queue[0][0] - now)) if self._queue else 0.02
             try:
@@ -147,7 +159,7 @@ class UdpFaultProxy:
                 return
             for s in readable:
                 self._read(s)
-            self._flush(time.perf_counter())
+            self._flush(self._now())
 
     def _read(self, sock) -> None:
         while True:
@@ -190,7 +202,7 @@ class UdpFaultProxy:
             if d.held is not None:
                 out.append(d.held)
                 d.held = None
-            due = time.perf_counter() + f.delay_s
+            due = self._now() + f.delay_s
             for x in out:
                 heapq.heappush(self._queue, (due, next(self._count), name, x))
 
