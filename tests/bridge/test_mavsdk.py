@@ -1,19 +1,24 @@
 """MAVSDK (the native ``mavsdk`` 4.x library, the outside client) flies the SIL vehicle as it would fly PX4: it finds
 the autopilot, reads PX4 flight modes, parameters and telemetry, arms, starts offboard, moves with position setpoints
-and lands. Real time over UDP on loopback; every wait is bounded."""
+and lands. Real time over UDP on loopback (MAVSDK runs its own threads and clock): every wait is bounded, its bound
+the nominal duration stretched by the scheduling jitter measured at the start of the test (:mod:`jitter`) and three
+times that for margin; the commands MAVSDK itself retries (COMMAND_LONG, parameters) are asked again when they time out."""
 
 import math
 import socket
 import time
 
 import pytest
+from jitter import measure
 from mavsdk import ComponentType, Configuration, Mavsdk
-from mavsdk.plugins.action import Action
-from mavsdk.plugins.offboard import Offboard, PositionNedYaw
-from mavsdk.plugins.param import Param
+from mavsdk.plugins.action import Action, ActionError
+from mavsdk.plugins.offboard import Offboard, OffboardError, PositionNedYaw
+from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
 from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+
+pytestmark = pytest.mark.realtime
 
 
 def _free_udp_port() -> int:
@@ -24,23 +29,50 @@ def _free_udp_port() -> int:
     return port
 
 
-def _wait(predicate, timeout_s: float, step_s: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step_s)
-    return predicate()
+class Patience:
+    """Wall-clock bounds for waits on a real-time vehicle: nominal × 3 × the measured stretch of a periodic task."""
+
+    def __init__(self):
+        self.jitter = measure(0.004, 100)
+        self.factor = 3.0 * self.jitter.stretch
+
+    def s(self, nominal_s: float) -> float:
+        return nominal_s * self.factor
+
+    def wait(self, predicate, nominal_s: float, step_s: float = 0.02) -> bool:
+        deadline = time.monotonic() + self.s(nominal_s)
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(step_s)
+        return predicate()
+
+    def retry(self, call, errors, attempts: int = 3):
+        """``call()``, asked again (up to ``attempts``) when MAVSDK reports an error such as a timeout."""
+        for k in range(attempts):
+            try:
+                return call()
+            except errors:
+                if k == attempts - 1:
+                    raise
+                time.sleep(self.s(0.1))
 
 
 @pytest.fixture
-def mavsdk_and_vehicle():
+def patience():
+    p = Patience()
+    print(f"\nscheduling jitter: {p.jitter}; waits x{p.factor:.1f}")
+    return p
+
+
+@pytest.fixture
+def mavsdk_and_vehicle(patience):
     port = _free_udp_port()   # MAVSDK listens (udpin), the vehicle sends there first, as PX4 SITL sends to 14540
     vehicle = SitlVehicle(config=VehicleConfig(remotes=(("127.0.0.1", port),), start_pos_enu=(0.5, -0.2, 0.0))).start()
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         assert int(m.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0   # ConnectionResult.SUCCESS
-        system = m.first_autopilot(5.0)
+        system = m.first_autopilot(patience.s(5.0))
         assert system is not None, "MAVSDK found no autopilot (HEARTBEAT from component 1, autopilot 12)"
         yield m, system, vehicle
     finally:
@@ -48,33 +80,39 @@ def mavsdk_and_vehicle():
         vehicle.stop()
 
 
-def test_mavsdk_flies_the_sil_vehicle_like_px4(mavsdk_and_vehicle):
+def test_mavsdk_flies_the_sil_vehicle_like_px4(mavsdk_and_vehicle, patience):
     _, system, v = mavsdk_and_vehicle
     tel, act, off, par = Telemetry(system), Action(system), Offboard(system), Param(system)
-    assert _wait(lambda: tel.flight_mode() == FlightMode.POSCTL, 3.0)      # PX4 custom mode decoded
-    assert _wait(lambda: tel.landed_state() == LandedState.ON_GROUND, 1.0) and not tel.armed()   # EXTENDED_SYS_STATE, 5 Hz
-    assert par.get_param_float("COM_OF_LOSS_T") == pytest.approx(1.0)
-    par.set_param_float("COM_OF_LOSS_T", 0.5)
+    wait, retry = patience.wait, patience.retry
+    assert wait(lambda: tel.flight_mode() == FlightMode.POSCTL, 3.0)      # PX4 custom mode decoded
+    assert wait(lambda: tel.landed_state() == LandedState.ON_GROUND, 1.0) and not tel.armed()   # EXTENDED_SYS_STATE, 5 Hz
+    assert retry(lambda: par.get_param_float("COM_OF_LOSS_T"), ParamError) == pytest.approx(1.0)
+    retry(lambda: par.set_param_float("COM_OF_LOSS_T", 0.5), ParamError)
     assert v.params["COM_OF_LOSS_T"][0] == pytest.approx(0.5)
     # telemetry in NED: the vehicle starts at ENU (0.5, -0.2, 0) = NED (-0.2, 0.5, 0)
-    assert _wait(lambda: abs(tel.position_velocity_ned().position.east_m - 0.5) < 1e-6, 2.0)
+    assert wait(lambda: abs(tel.position_velocity_ned().position.east_m - 0.5) < 1e-6, 2.0)
     assert tel.position_velocity_ned().position.north_m == pytest.approx(-0.2, abs=1e-6)
-    # offboard: setpoints first (MAVSDK re-sends the last one at ~20 Hz), PX4 needs the stream before the switch
+    # offboard: setpoints first (MAVSDK re-sends the last one at ~20 Hz), PX4 needs the stream before the switch:
+    # wait until the vehicle has seen it long enough (its own clock), then switch (asked again if refused or unanswered)
     off.set_position_ned(PositionNedYaw(-0.2, 0.5, -1.0, 90.0))
-    time.sleep(1.0)
-    off.start()
-    act.arm()
-    assert _wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD and tel.armed(), 2.0)
-    assert _wait(lambda: tel.position_velocity_ned().position.down_m < -0.95, 6.0), tel.position_velocity_ned()
-    assert _wait(lambda: tel.landed_state() == LandedState.IN_AIR, 1.0)
+
+    def streamed():
+        return v.sp_first_t is not None and v.sp_last_t - v.sp_first_t >= v.cfg.offboard_min_stream_s + 0.1
+
+    assert wait(streamed, 1.0), (v.sp_count, v.sp_first_t, v.sp_last_t)
+    retry(off.start, OffboardError)
+    retry(act.arm, ActionError)
+    assert wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD and tel.armed(), 2.0)
+    assert wait(lambda: tel.position_velocity_ned().position.down_m < -0.95, 6.0), tel.position_velocity_ned()
+    assert wait(lambda: tel.landed_state() == LandedState.IN_AIR, 1.0)
     off.set_position_ned(PositionNedYaw(0.3, 0.5, -1.0, 90.0))               # 0.5 m north
-    assert _wait(lambda: abs(tel.position_velocity_ned().position.north_m - 0.3) < 0.03, 6.0), tel.position_velocity_ned()
+    assert wait(lambda: abs(tel.position_velocity_ned().position.north_m - 0.3) < 0.03, 6.0), tel.position_velocity_ned()
     # attitude in NED/FRD: heading 90° (east) is ENU yaw 0, the vehicle's start heading
     q = tel.attitude_quaternion()
     yaw_ned = math.degrees(math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y ** 2 + q.z ** 2)))
     assert yaw_ned == pytest.approx(90.0, abs=2.0)
     assert abs(v.plant.x[1] - 0.3) < 0.05 and abs(v.plant.x[2] - 1.0) < 0.05   # the true state agrees (ENU y = north)
-    act.land()
-    assert _wait(lambda: not tel.armed(), 6.0), v.events
+    retry(act.land, ActionError)
+    assert wait(lambda: not tel.armed(), 6.0), v.events
     assert v.plant.on_ground and any(e == "disarmed (landed)" for _, e in v.events)
     assert v.sp_rejected == 0 and v.sp_count > 20

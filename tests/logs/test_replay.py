@@ -12,18 +12,15 @@ import json
 import numpy as np
 import pytest
 
-from flightsamp.bridge.clock import WallClock
-from flightsamp.bridge.fly import FlightStatus, FlyConfig, fly
+from flightsamp.bridge.fly import FlightStatus, FlyConfig
 from flightsamp.bridge.link import Link
-from flightsamp.bridge.mocap import SilMocapSource
-from flightsamp.bridge.monitors import MonitorConfig
 from flightsamp.bridge.reference import FlightPlan
 from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link
 from flightsamp.logs.cli import add_log_parsers, run_log_command
 from flightsamp.logs.flight import Flight, Series, write_flight
 from flightsamp.logs.mcap_log import LogContents, LogWriter, _records, iter_messages, log_info
 from flightsamp.steering.kinospline import steer
-from sim.sitl.process import SitlProcess
+from sim.sitl.lockstep import fly_embedded
 
 LIMITS = np.array([[5.0, 1.5, 15.0, 30.0]] * 3 + [[0.5, 0.25, 8.0, 16.0]])
 SP_FIELDS = ("pos", "vel", "acc", "yaw", "yaw_rate")
@@ -42,24 +39,13 @@ def _axes(pos):
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """A short SIL flight flown by the bridge in real time (the vehicle in its own process, SIL mocap forwarded), logged."""
+    """A short SIL flight flown by the bridge (lockstep, :func:`sim.sitl.lockstep.fly_embedded`, the SIL mocap
+    forwarded), logged: the same recording on every run."""
     plan = FlightPlan.from_splines([steer(_axes((0.0, 0.0, 0.6)), _axes((0.5, 0.3, 0.8)), LIMITS)], 0.05,
                                    bounds_min_m=np.array([-2.5, -2.0, 0.0]), bounds_max_m=np.array([2.5, 2.0, 2.5]), name="replay-short")
     path = tmp_path_factory.mktemp("replay") / "flight.mcap"
-    # the recording is the input here, not what is tested (tests/bridge test the bridge): on a machine starved by
-    # other work (OFFBOARD refused, a stale link) the flight is flown once more
-    for _ in range(2):
-        mocap = SilMocapSource()
-        with SitlProcess("--start=0.0,0.0,0", "--mocap-to", f"127.0.0.1:{mocap.port}") as v:
-            link = Link.open(f"udpout://127.0.0.1:{v.port}")
-            with LogWriter(path, source="sitl") as log:
-                cfg = FlyConfig(hold_after_s=0.3, handshake_timeout_s=10.0,
-                                monitors=MonitorConfig(link_stale_s=0.4, mocap_stale_s=0.4, state_delay_s=0.4, tracking_k=20.0))
-                res = fly(plan, link, cfg, clock=WallClock(1.0), log=log, mocap=mocap)
-            link.close()
-        mocap.close()
-        if res.status is FlightStatus.COMPLETED:
-            break
+    with LogWriter(path, source="sitl") as log:
+        res = fly_embedded(plan, FlyConfig(hold_after_s=0.3), mocap=True, log=log)
     assert res.status is FlightStatus.COMPLETED, res.events
     return path
 
