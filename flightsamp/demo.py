@@ -60,9 +60,9 @@ def run_demo(args) -> int:
     steps.append(("validate", rc, dt, report))
     review_input = plan
     if not args.no_fly and importlib.util.find_spec("flightsamp.bridge.cli") is not None:
-        # the embedded SIL vehicle shares this machine's cores with the bridge: staleness faults at 250 ms instead of
-        # a real vehicle's 60 ms, so a busy laptop does not abort the demo (the fault tests use the defaults)
-        rc, dt = _step("fly", ["fly", str(plan), "--mocap", "sil", "--stale-ms", "250", "--late-ms", "250", "--log", str(log)])
+        # the embedded SIL vehicle in lockstep (the default without --connect): the same flight on any machine, so the
+        # default monitor thresholds hold however busy the machine is
+        rc, dt = _step("fly", ["fly", str(plan), "--mocap", "sil", "--log", str(log)])
         steps.append(("fly (SIL over MAVLink)", rc, dt, log))
         if rc == 0:
             review_input = log
