@@ -130,6 +130,11 @@ def _fly(args) -> int:
     from flightsamp.planning.plan_file import PlanFileError
 
     try:
+        if args.realtime and args.connect is not None:
+            raise ValueError("--realtime is for the embedded SIL vehicle (no --connect)")
+        if args.connect is None and not args.realtime and args.mocap not in (None, "none", "sil"):
+            raise ValueError(f"--mocap {args.mocap}: the lockstep SIL flight forwards the SIL mocap only (--mocap sil; "
+                             "another source needs --realtime or --connect)")
         plan = load_flight_plan(args.plan)
         key = load_signing_key(args.signing_key) if args.signing_key else None
         if not (math.isfinite(args.stale_ms) and args.stale_ms > 0):
@@ -141,11 +146,6 @@ def _fly(args) -> int:
                         monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k,
                                                link_stale_s=stale_s, mocap_stale_s=stale_s,
                                                state_delay_s=args.late_ms / 1000.0))
-        if args.realtime and args.connect is not None:
-            raise ValueError("--realtime is for the embedded SIL vehicle (no --connect)")
-        if args.connect is None and not args.realtime and args.mocap not in (None, "none", "sil"):
-            raise ValueError(f"--mocap {args.mocap}: the lockstep SIL flight forwards the SIL mocap only (--mocap sil; "
-                             "another source needs --realtime or --connect)")
     except (PlanFileError, LinkError, ValueError, OSError) as e:
         print(f"flightsamp fly: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

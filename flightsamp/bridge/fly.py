@@ -186,6 +186,8 @@ class Bridge:
         self.plan, self.link = plan, link
         self.cfg = config or FlyConfig()
         self.clock = clock or WallClock()
+        if step is None and math.isinf(getattr(self.clock, "speed", 1.0)):
+            raise ValueError("a manual clock moves only in lockstep: pass its step (sim.sitl.lockstep)")
         self.step = step or WallSteps(self.clock)
         self.log = log
         self.mocap = mocap

@@ -100,3 +100,38 @@ def test_fly_command_flies_a_plan_file_in_attitude_mode(tmp_path, capsys):
     counts = {c["topic"]: c["messages"] for c in log_info(log)["channels"]}
     assert counts["/setpoint"] == s["setpoints_sent"] and counts["/vision"] == s["vision_sent"]
     assert "flightsamp fly: COMPLETED" in capsys.readouterr().out
+
+
+def test_fly_command_refuses_what_lockstep_cannot_fly(tmp_path, capsys):
+    """Lockstep forwards the SIL mocap only, and --realtime is the embedded vehicle's: exit 2, one line naming the flag,
+    before anything else is read or flown."""
+    from flightsamp.cli import main
+
+    for argv, flag in ((["--mocap", "mock"], "--mocap mock"), (["--realtime", "--connect", "udp://:14540"], "--realtime")):
+        assert main(["fly", str(tmp_path / "plan.json"), *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("flightsamp fly: " + flag), err
+
+
+def test_a_manual_clock_needs_its_lockstep(short_plan):
+    from flightsamp.bridge.clock import ManualClock
+    from flightsamp.bridge.fly import Bridge
+    from flightsamp.bridge.link import Link
+
+    link = Link.open("udpout://127.0.0.1:9")
+    try:
+        with pytest.raises(ValueError, match="lockstep"):
+            Bridge(short_plan, link, clock=ManualClock())        # no step: its waits would never end
+    finally:
+        link.close()
+
+
+def test_lockstep_paced_by_speed_is_never_faster_than_its_pace(short_plan):
+    import time
+
+    model, vcfg = plan_vehicle(short_plan)
+    with LockstepWorld(model, vcfg, speed=4.0) as world:
+        t0 = time.perf_counter()
+        world.run(0.6)
+        wall = time.perf_counter() - t0
+    assert world.t == pytest.approx(0.6) and wall >= 0.6 / 4.0 - 0.002     # one physics period of rounding
