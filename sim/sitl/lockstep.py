@@ -3,7 +3,7 @@
 The bridge's own flight code (:class:`~flightsamp.bridge.fly.Bridge`: handshake, stream requests, preflight, OFFBOARD,
 arming, take-off, the streaming loop, monitors, safe actions, landing) flies a :class:`~sim.sitl.vehicle.SitlVehicle`
 over UDP on loopback, both on one :class:`~flightsamp.bridge.clock.ManualClock`. Whenever the bridge lets time pass
-(waiting for an acknowledgement, for the next setpoint deadline) :class:`LockstepSteps` advances the vehicle one physics
+(waiting for an acknowledgement, for the next setpoint deadline) :class:`FlightSteps` advances the vehicle one physics
 period at a time (``plant.h``, 2 ms): the vehicle handles what the bridge sent, steps its failsafes, physics and
 streams, and the bridge then reads the telemetry (and the mocap frames) at that clock time. Loopback UDP puts a
 datagram in the receiver's queue during ``sendto``, so every message is handled at the clock time it was sent, one
@@ -54,7 +54,7 @@ class ClockedMocap:
         self.source.close()
 
 
-class LockstepSteps:
+class FlightSteps:
     """How time passes for a :class:`~flightsamp.bridge.fly.Bridge` flying the vehicle of ``world`` (the step interface
     of :class:`~flightsamp.bridge.fly.WallSteps`). ``speed``: pace the clock against the wall clock (None: as fast as
     the CPU allows)."""
@@ -112,7 +112,7 @@ class LockstepWorld:
     its ``mocap_target`` is set here when ``mocap``). ``mocap``: the simulated mocap stream, read by the bridge
     (``self.mocap``). ``link_faults``/``mocap_faults``: a fault proxy on the link (``self.link_proxy``) / the mocap
     stream (``self.mocap_proxy``), their randomness from ``rng`` (a seeded Generator). ``t0_ns``: Unix epoch ns of clock
-    time 0 (log times; default now). ``speed``: see :class:`LockstepSteps`.
+    time 0 (log times; default now). ``speed``: see :class:`FlightSteps`.
     """
 
     def __init__(self, model: VehicleModel | None = None, config: VehicleConfig | None = None, *, mocap: bool = False,
@@ -144,7 +144,7 @@ class LockstepWorld:
             self.relays.append(self.link_proxy)
             port = self.link_proxy.port
         self.url = f"udpout://127.0.0.1:{port}"
-        self.steps = LockstepSteps(self, speed)
+        self.steps = FlightSteps(self, speed)
 
     @property
     def t(self) -> float:
