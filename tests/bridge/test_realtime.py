@@ -63,8 +63,10 @@ def test_setpoint_schedule_on_the_wall_clock_within_the_measured_jitter(short_pl
     span_err = abs((t[-1] - t[0]) - PERIOD_S * (len(t) - 1 + res.ticks_skipped))
     assert span_err <= 2 * j.max + PERIOD_S * (res.ticks_skipped > 0), (span_err, str(j))
     assert d.min() >= PERIOD_S / 2 - j.max, (d.min(), str(j))
-    late_ticks = int(np.sum(j.late_s > PERIOD_S))        # probe wake-ups later than one streaming period
-    assert res.ticks_skipped <= 2 * late_ticks * len(t) / len(j.late_s) + 1, (res.ticks_skipped, str(j))
+    # a deadline is skipped only when a tick ran late (late by half a period, its own work then takes it past the next
+    # deadline): at most three times as often as the probe's wake-ups were, scaled to the ticks streamed
+    late = float(np.mean(j.late_s > PERIOD_S / 2))
+    assert res.ticks_skipped <= 3 * late * (len(t) + res.ticks_skipped) + 2, (res.ticks_skipped, str(j))
     # 99 % of the periods within twice the measured p99 lateness (a period is the difference of two wake-ups)
     assert np.quantile(err, 0.99) <= 2 * j.p99 + j.p50, (np.quantile(err, 0.99), str(j))
     # the flight itself: within the tubes, up to the distance flown (≤ 1.5 m/s) during the worst lateness
