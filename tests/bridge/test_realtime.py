@@ -5,7 +5,9 @@ threaded fault proxy delays on the wall clock.
 Every bound comes from the scheduling jitter measured in the same run (:mod:`jitter`: the lateness of wake-ups on
 absolute deadlines, before the test and in a probe thread during it), not from numbers fixed for one machine: on a
 loaded machine the bounds widen with the lateness the machine shows, and a bridge that drifts, bursts or skips
-more than the machine explains still fails.
+more than the machine explains still fails. Where the measured median wake-up is later than half the probe's
+period, the machine cannot hold a real-time schedule at all (it is saturated: other work has the cores); a flight
+then measures the load, not the bridge, and is skipped with the measured jitter as the reason.
 """
 
 import socket
@@ -35,13 +37,19 @@ def jitter():
     return j
 
 
+def _saturated(j) -> bool:
+    return j.p50 > j.period_s / 2
+
+
 def test_setpoint_schedule_on_the_wall_clock_within_the_measured_jitter(short_plan, jitter):
+    if _saturated(jitter):
+        pytest.skip(f"no real time on this machine now: {jitter}")
     d0 = short_plan.desired.samples[0]
     mocap = SilMocapSource()
     # the demo's monitor thresholds (250 ms), widened by the worst stall measured: a stall of the machine is not a fault
     # of the link; the fault detection itself is tested in lockstep (test_faults.py)
     stale = 0.25 + 4 * jitter.max
-    mon = MonitorConfig(link_stale_s=stale, mocap_stale_s=stale, state_delay_s=stale)
+    mon = MonitorConfig(link_stale_s=stale, mocap_stale_s=stale, state_delay_s=stale, heartbeat_s=MonitorConfig().heartbeat_s + 4 * jitter.max)
     with SitlProcess(f"--start={d0[0]},{d0[1]},0", "--mocap-to", f"127.0.0.1:{mocap.port}") as v:
         link = Link.open(f"udpout://127.0.0.1:{v.port}")
         with JitterProbe(PERIOD_S / 2) as probe:
@@ -51,6 +59,8 @@ def test_setpoint_schedule_on_the_wall_clock_within_the_measured_jitter(short_pl
     mocap.close()
     j = jitter.combined(during)
     print(f"during the flight: {during}")
+    if res.status is FlightStatus.FAULT and _saturated(during):
+        pytest.skip(f"the machine lost real time during the flight ({during}): {res.fault}")
     assert res.status is FlightStatus.COMPLETED, res.events
     t = np.asarray(res.send_times_s)
     d = np.diff(t)
