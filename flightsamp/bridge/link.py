@@ -1,13 +1,26 @@
-"""A MAVLink 2 connection by URL: UDP (listen or send), TCP, serial; signing; sysid/compid pinning.
+"""A MAVLink 2 connection by URL: UDP (listen or send), TCP, serial; signing; sysid/compid pinning; partner latching.
 
 We use pymavlink's generated MAVLink 2 ``common`` dialect (``pymavlink.dialects.v20.common``) for packing and
-parsing, and our own transports, so no process-wide state of ``pymavlink.mavutil`` changes (``mavutil`` switches
-the dialect globally on import and with ``dialect=``). The only global we touch is ``MAVLINK20=1`` in the
-environment, set (if unset) before pymavlink is imported, as pymavlink needs it for MAVLink 2.
+decoding, and our own transports and framing (:mod:`flightsamp.bridge.transport`), so no process-wide state of
+``pymavlink.mavutil`` changes (``mavutil`` switches the dialect globally on import and with ``dialect=``). The only
+global we touch is ``MAVLINK20=1`` in the environment, set (if unset) before pymavlink is imported, as pymavlink
+needs it for MAVLink 2. The SIL vehicle (:mod:`sim.sitl.vehicle`) is a :class:`Link` over the same
+:class:`~flightsamp.bridge.transport.UdpTransport`, with ``latch="first"``.
+
+Who is heard
+------------
+Only *valid* frames count: a valid CRC and, when a signing key is set, a valid signature. Garbage (bytes outside
+such frames), refused signatures and frames from others are dropped and counted (:class:`LinkStats`); none of them
+ever changes where we send. A listening link latches its partner from valid frames only: ``latch="heartbeat"`` (the
+default for ``udp://``/``udpin://``, the bridge's PX4 link) on the first valid HEARTBEAT from the pinned
+(sysid, compid), or without a pin from an autopilot (component 1, autopilot not MAV_AUTOPILOT_INVALID);
+``latch="first"`` (the vehicle, as PX4) on the first valid frame of any kind. Once a partner is latched, frames from
+other addresses or another system id are *foreign*: counted, not delivered. A ``udpout`` link sends to its fixed
+remote whatever arrives; what it accepts is filtered by signature and pin (:meth:`Link.pin_to`).
 
 URLs
 ----
-``udp://:14540`` or ``udpin://HOST:PORT``   listen, reply to whoever spoke last (the PX4 SITL API link: PX4 sends to 14540).
+``udp://:14540`` or ``udpin://HOST:PORT``   listen, latch the vehicle (above) and send to it (PX4 SITL's API link: PX4 sends to 14540).
 ``udpout://HOST:PORT``                     send to HOST:PORT from an ephemeral port (``udpout://127.0.0.1:0`` is invalid).
 ``tcp://HOST:PORT``                        TCP client (PX4 SITL's TCP port, a serial-to-TCP bridge).
 ``serial:///dev/ttyACM0:921600``           serial port at a baud rate (needs ``pyserial``).
@@ -19,16 +32,13 @@ URLs
 from __future__ import annotations
 
 import logging
-import os
 import select
-import socket
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from flightsamp.bridge.transport import FrameParser, LinkError, SerialTransport, TcpTransport, UdpTransport, mavlink
 
 log = logging.getLogger(__name__)
 
@@ -36,136 +46,39 @@ log = logging.getLogger(__name__)
 SIGNING_EPOCH_S = 1420070400
 
 
-class LinkError(ValueError):
-    """A URL or key that cannot be used (one line)."""
-
-
-# ------------------------------------------------------------------------------------------- transports
-class UdpTransport:
-    """A UDP socket: bound (listen) or connected to a fixed remote; replies go to the last sender when listening."""
-
-    def __init__(self, bind=("0.0.0.0", 0), remote=None):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.sock.bind(bind)
-        self.sock.setblocking(False)
-        self.fixed_remote = remote
-        self.peer = remote
-
-    @property
-    def local_address(self):
-        return self.sock.getsockname()
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
-    def send(self, data: bytes) -> bool:
-        if self.peer is None:
-            return False
-        try:
-            self.sock.sendto(data, self.peer)
-            return True
-        except OSError:  # ECONNREFUSED from an earlier datagram, buffer full: UDP may lose packets
-            return False
-
-    def read(self) -> list[bytes]:
-        out = []
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return out
-            except OSError:  # ICMP port unreachable reported on a later call
-                return out
-            if self.fixed_remote is None:
-                self.peer = addr
-            out.append(data)
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-class TcpTransport:
-    def __init__(self, host: str, port: int, timeout_s: float = 5.0):
-        self.sock = socket.create_connection((host, port), timeout=timeout_s)
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.sock.setblocking(False)
-        self.peer = (host, port)
-        self._lock = threading.Lock()
-
-    @property
-    def local_address(self):
-        return self.sock.getsockname()
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
-    def send(self, data: bytes) -> bool:
-        with self._lock:
-            try:
-                self.sock.setblocking(True)
-                self.sock.sendall(data)
-                return True
-            except OSError:
-                return False
-            finally:
-                self.sock.setblocking(False)
-
-    def read(self) -> list[bytes]:
-        out = []
-        while True:
-            try:
-                data = self.sock.recv(65535)
-            except (BlockingIOError, InterruptedError):
-                return out
-            if not data:
-                return out
-            out.append(data)
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-class SerialTransport:
-    def __init__(self, device: str, baud: int):
-        try:
-            import serial
-        except ImportError:
-            raise LinkError("serial links need pyserial (pip install pyserial)") from None
-        self.port = serial.Serial(device, baud, timeout=0, write_timeout=0.1)
-        self.peer = device
-        self.local_address = device
-
-    def fileno(self) -> int:
-        return self.port.fileno()
-
-    def send(self, data: bytes) -> bool:
-        try:
-            self.port.write(data)
-            return True
-        except Exception:  # serial.SerialTimeoutException and OS errors
-            return False
-
-    def read(self) -> list[bytes]:
-        n = self.port.in_waiting
-        return [self.port.read(n)] if n else []
-
-    def close(self) -> None:
-        self.port.close()
-
-
 # ------------------------------------------------------------------------------------------------- link
 @dataclass
 class LinkStats:
-    """Counters of a link (monotone)."""
+    """Counters of a link (monotone), ``fly``'s ``link`` in its result and ``--json``.
+
+    sent, send_failed : messages handed to the transport, and those it could not send.
+    received : valid messages delivered (from the partner / pinned system).
+    datagrams : datagrams (UDP) or reads (TCP, serial) received.
+    garbage_datagrams, garbage_bytes : datagrams/reads holding bytes outside any frame with a valid CRC, and those
+        bytes (stray start bytes, corrupted frames, unknown message ids, a frame cut by the datagram's end).
+    bad_data : runs of garbage bytes and valid-CRC frames pymavlink cannot decode.
+    bad_signature : frames signed with another key, replayed or reordered.  unsigned_rejected : unsigned frames while
+        a key is set.
+    foreign : valid frames from a system/component other than the pinned one, or (once a partner is latched) from
+        another address or system id than the partner's.
+    foreign_peers : source addresses other than the partner that sent anything (garbage included; the first 4096).
+    """
 
     sent: int = 0
     send_failed: int = 0
     received: int = 0
-    bad_data: int = 0          # CRC errors, garbage, unknown messages
-    bad_signature: int = 0     # signed with another key, or replayed
+    datagrams: int = 0
+    garbage_datagrams: int = 0
+    garbage_bytes: int = 0
+    bad_data: int = 0
+    bad_signature: int = 0
     unsigned_rejected: int = 0
-    foreign: int = 0           # from a sysid/compid other than the pinned one
+    foreign: int = 0
+    foreign_peers: int = 0
+
+
+#: How many distinct source addresses a link remembers for ``LinkStats.foreign_peers``.
+MAX_TRACKED_PEERS = 4096
 
 
 def load_signing_key(path) -> bytes:
@@ -233,16 +146,28 @@ class Link:
     link_id : signing link id.
     pin : (sysid, compid) of the peer whose messages are accepted (others dropped and counted); None accepts all
         (use :meth:`pin_to` after the handshake).
+    latch : how a listening UDP transport learns its partner from valid frames (module docstring): "heartbeat",
+        "first", or None (the default: "heartbeat" for a listening UDP transport; nothing to latch otherwise).
     """
 
+    LATCH_MODES = ("heartbeat", "first")
+
     def __init__(self, transport, *, sysid: int = 255, compid: int = 190, signing_key: bytes | None = None, link_id: int = 0,
-                 pin: tuple[int, int] | None = None):
+                 pin: tuple[int, int] | None = None, latch: str | None = None):
         self.transport = transport
         self.mav = _MAVLink(_Writer(self), srcSystem=sysid, srcComponent=compid)
-        self.mav.robust_parsing = True
+        self.parser = FrameParser(self.mav)
         self.stats = LinkStats()
         self._send_lock = threading.Lock()
         self.pinned = pin
+        listening = bool(getattr(transport, "listening", False))
+        if latch is None:
+            latch = "heartbeat" if listening else None
+        if latch is not None and latch not in self.LATCH_MODES:
+            raise LinkError(f"latch must be one of {self.LATCH_MODES} or None, got {latch!r}")
+        self.latch = latch if listening else None
+        self.partner_sysids: dict = {}      # latched partner address -> its system id
+        self._seen: set = set()             # source addresses (for LinkStats.foreign_peers)
         if signing_key is not None:
             self.enable_signing(signing_key, link_id)
 
@@ -328,37 +253,73 @@ class Link:
         r, _, _ = select.select([self.transport], [], [], max(0.0, timeout_s))
         return bool(r)
 
+    @property
+    def partner(self):
+        """Where this link sends (a fixed remote or the first latched partner); None while none is latched."""
+        return getattr(self.transport, "peer", None)
+
+    def unlatch(self) -> None:
+        """Forget the latched partners (a rebooted vehicle does): the next valid sender is latched again."""
+        if hasattr(self.transport, "unlatch"):
+            self.transport.unlatch()
+        self.partner_sysids.clear()
+
     def recv(self, timeout_s: float = 0.0) -> list:
-        """Messages received within ``timeout_s`` (all that are waiting; [] on timeout). Never raises on bad input."""
+        """Valid messages received within ``timeout_s`` (all that are waiting; [] on timeout). Never raises on bad input.
+
+        Each UDP datagram is parsed on its own; garbage, refused signatures and foreign frames are counted in
+        :attr:`stats` and dropped (module docstring).
+        """
         if timeout_s > 0 and not self.wait_readable(timeout_s):
             return []
         out = []
-        sig = self.mav.signing
-        for data in self.transport.read():
-            bad0, rej0 = sig.badsig_count, sig.reject_count
-            try:
-                msgs = self.mav.parse_buffer(data) or []
-            except Exception:  # pymavlink raises on some malformed inputs even with robust parsing
-                self.stats.bad_data += 1
-                self.mav.buf = bytearray()
-                self.mav.buf_index = 0
-                continue
-            self.stats.bad_signature += sig.badsig_count - bad0
-            self.stats.unsigned_rejected += max(0, sig.reject_count - rej0 - (sig.badsig_count - bad0))
-            for m in msgs:
-                if m.get_type() == "BAD_DATA":
-                    if "signature" not in str(getattr(m, "reason", "")).lower():
-                        self.stats.bad_data += 1
-                    continue
-                if isinstance(m, mavlink.MAVLink_unknown):   # an id outside the dialect: its CRC cannot be checked
-                    self.stats.bad_data += 1
-                    continue
-                if self.pinned is not None and (m.get_srcSystem(), m.get_srcComponent()) != self.pinned:
-                    self.stats.foreign += 1
-                    continue
-                self.stats.received += 1
-                out.append(m)
+        st = self.stats
+        datagrams = bool(getattr(self.transport, "datagrams", False))
+        for data, addr in self.transport.read():
+            st.datagrams += 1
+            p = self.parser.feed(data, datagram=datagrams)
+            if p.garbage_bytes:
+                st.garbage_datagrams += 1
+                st.garbage_bytes += p.garbage_bytes
+            st.bad_data += p.garbage_runs + p.undecodable
+            st.bad_signature += p.bad_signature
+            st.unsigned_rejected += p.unsigned_rejected
+            for m in p.messages:
+                if self._accept(m, addr):
+                    st.received += 1
+                    out.append(m)
+            if addr not in self._seen and len(self._seen) < MAX_TRACKED_PEERS:
+                self._seen.add(addr)
+        if self._seen:
+            st.foreign_peers = sum(1 for a in self._seen if not self.transport.is_partner(a))
         return out
+
+    def _accept(self, m, addr) -> bool:
+        """Whether a valid message ``m`` from ``addr`` is delivered (latching its sender first if it may)."""
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        t = self.transport
+        if self.latch is not None:
+            if not t.is_partner(addr) and t.can_latch() and self._latches(m, src):
+                t.latch(addr)
+                self.partner_sysids[addr] = src[0]
+                log.info("link: partner %s:%s latched (sysid %d compid %d, %s)", addr[0], addr[1], src[0], src[1], m.get_type())
+            if t.partners:
+                if not t.is_partner(addr) or self.partner_sysids.get(addr, src[0]) != src[0]:
+                    self.stats.foreign += 1
+                    return False
+        if self.pinned is not None and src != self.pinned:
+            self.stats.foreign += 1
+            return False
+        return True
+
+    def _latches(self, m, src) -> bool:
+        if self.latch == "first":
+            return self.pinned is None or src == self.pinned
+        if m.get_type() != "HEARTBEAT":
+            return False
+        if self.pinned is not None:
+            return src == self.pinned
+        return src[1] == mavlink.MAV_COMP_ID_AUTOPILOT1 and m.autopilot != mavlink.MAV_AUTOPILOT_INVALID
 
     def close(self) -> None:
         self.transport.close()
@@ -370,4 +331,4 @@ class Link:
         self.close()
 
 
-__all__ = ["Link", "LinkError", "LinkStats", "UdpTransport", "TcpTransport", "SerialTransport", "load_signing_key", "mavlink"]
+__all__ = ["Link", "LinkError", "LinkStats", "FrameParser", "UdpTransport", "TcpTransport", "SerialTransport", "load_signing_key", "mavlink"]

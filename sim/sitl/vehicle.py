@@ -9,10 +9,17 @@
 - Streams (rates as PX4's onboard link, changeable): LOCAL_POSITION_NED 30, ATTITUDE_QUATERNION 50, ODOMETRY 30,
   EXTENDED_SYS_STATE 5, SYS_STATUS 1, TIMESYNC 10, ALTITUDE-free.
 - PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET: COM_OF_LOSS_T, COM_OBL_RC_ACT, EKF2_EV_CTRL, EKF2_HGT_REF,
-  COM_RC_IN_MODE (REAL32 / INT32 as PX4).
+  COM_RC_IN_MODE, EKF2_EV_DELAY (REAL32 / INT32 as PX4), bounded by PX4's metadata (:mod:`sim.sitl.params`): a
+  PARAM_SET outside it, not finite, or addressed to another system is refused, answered with the unchanged
+  PARAM_VALUE and recorded in ``events``.
+- The link (:class:`~flightsamp.bridge.link.Link` over :class:`~flightsamp.bridge.transport.UdpTransport`, the
+  bridge's own endpoint): each datagram parsed on its own, the partner latched as PX4 does — the first sender of a
+  *valid* frame (valid signature when a key is set), up to ``max_partners`` (PX4: 1), never evicted; before that
+  it sends to ``remotes``. Garbage, unsigned frames when signing and frames from other addresses or system ids are
+  counted (``link.stats``) and ignored: they never become a partner, and never command the vehicle.
 - MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (246, param1 = 1): acknowledged, then an instant reboot — disarmed on the ground at
-  the start pose, POSCTL, default streams and parameters kept, boot time and sequence numbers from 0, peers forgotten
-  (as a rebooted PX4 sends to its configured remotes until someone speaks).
+  the start pose, POSCTL, default streams and parameters kept, boot time and sequence numbers from 0, partners
+  forgotten (as a rebooted PX4 sends to its configured remotes until someone speaks).
 - Offboard loss: no setpoint for COM_OF_LOSS_T s in OFFBOARD → COM_OBL_RC_ACT (0 position/5 hold: hold here,
   4 land, 7 disarm; others: hold) — the event is recorded in ``events``.
 - TIMESYNC both ways (answers requests; its own requests estimate the companion's offset, as PX4) and vision input
@@ -37,8 +44,10 @@ import numpy as np
 
 from flightsamp.bridge import frames, px4
 from flightsamp.bridge.clock import WallClock
-from flightsamp.bridge.link import Link, UdpTransport, mavlink
+from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.mocap import SIL_MOCAP, SIL_MOCAP_MAGIC, TimeSync
+from flightsamp.bridge.transport import UdpTransport
+from sim.sitl import params as px4_params
 from sim.sitl.plant import Plant, VehicleModel
 
 log = logging.getLogger(__name__)
@@ -48,9 +57,8 @@ DEFAULT_STREAMS = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "LOCAL_POSITION_NED": 30.0, "ATTITUDE_QUATERNION": 50.0, "ODOMETRY": 30.0,
     "EXTENDED_SYS_STATE": 5.0, "TIMESYNC": 10.0,
 }
-#: Parameters: name → (value, MAV_PARAM_TYPE: 9 REAL32, 6 INT32).
-DEFAULT_PARAMS = {"COM_OF_LOSS_T": (1.0, 9), "COM_OBL_RC_ACT": (0, 6), "EKF2_EV_CTRL": (0, 6), "EKF2_HGT_REF": (1, 6),
-                  "COM_RC_IN_MODE": (0, 6), "EKF2_EV_DELAY": (0.0, 9)}
+#: Parameters: name → (value, MAV_PARAM_TYPE: 9 REAL32, 6 INT32); metadata and sources in :mod:`sim.sitl.params`.
+DEFAULT_PARAMS = px4_params.defaults()
 
 
 @dataclass
@@ -58,7 +66,8 @@ class VehicleConfig:
     """How the SIL vehicle behaves on the link.
 
     sysid : its system id (component 1 = autopilot).  bind : UDP address it listens on (port 0: any free one).
-    remotes : addresses it also sends to before anyone spoke (PX4 SITL sends to 14540).
+    remotes : addresses it sends to before a partner is latched (PX4 SITL sends to 14540).
+    max_partners : how many senders of valid frames it latches as partners (PX4: 1); telemetry goes to them.
     speed : clock speed (1: real time).  offboard_min_stream_s : setpoint stream needed before OFFBOARD, s.
     mocap_target : (host, port) of the simulated mocap stream (None: off); mocap_rate_hz.
     land_speed_m_s : AUTO.LAND descent rate.  signing_key : 32 bytes (sign and require signatures).
@@ -68,6 +77,7 @@ class VehicleConfig:
     sysid: int = 1
     bind: tuple = ("127.0.0.1", 0)
     remotes: tuple = ()
+    max_partners: int = 1
     speed: float = 1.0
     offboard_min_stream_s: float = 0.5
     mocap_target: tuple | None = None
@@ -89,10 +99,11 @@ class SitlVehicle:
         self.clock = clock or WallClock(self.cfg.speed)
         self.plant = Plant(self.model, self.cfg.start_pos_enu, self.cfg.start_yaw_rad)
         self.plant.t = self.clock.now()
-        self.transport = _MultiPeerUdp(self.cfg.bind, self.cfg.remotes)
-        self.link = Link(self.transport, sysid=self.cfg.sysid, compid=1, signing_key=self.cfg.signing_key)
+        self.params = {k: [px4_params.check(k, v), int(t)] for k, (v, t) in self.cfg.params.items()}   # ParamError: refused
+        self.transport = UdpTransport(self.cfg.bind, remotes=self.cfg.remotes, max_partners=self.cfg.max_partners)
+        self.link = Link(self.transport, sysid=self.cfg.sysid, compid=1, signing_key=self.cfg.signing_key, latch="first")
         self.port = self.transport.local_address[1]
-        self.params = {k: [float(v), t] for k, (v, t) in self.cfg.params.items()}
+        self.params_refused = 0
         self.intervals = {k: 1.0 / r for k, r in self.cfg.streams.items() if r > 0}
         self._next = {k: self.plant.t for k in self.intervals}
         self.armed = False
@@ -193,7 +204,7 @@ class SitlVehicle:
             self.timesync.offset_ns = None
             self.timesync.samples = 0
             self.link.mav.seq = 0
-            self.transport.peers = list(self.cfg.remotes)
+            self.link.unlatch()
             self.events.append((t, "rebooted"))
 
     # ------------------------------------------------------------------ physics and modes
@@ -367,10 +378,24 @@ class SitlVehicle:
             for n in self.params:
                 self._param_value(n)
         elif kind == "PARAM_SET":
-            name = (m.param_id if isinstance(m.param_id, str) else m.param_id.decode()).rstrip("\x00")
-            if name in self.params and math.isfinite(m.param_value):
-                self.params[name][0] = float(m.param_value)
-                self._param_value(name)
+            self._param_set(m)
+
+    def _param_set(self, m) -> None:
+        """PARAM_SET (MAVLink parameter protocol): the new value in PARAM_VALUE, or the unchanged one if refused."""
+        name = (m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")).rstrip("\x00")
+        if m.target_system != self.cfg.sysid or m.target_component not in (0, 1) or name not in self.params:
+            self.params_refused += 1
+            self.events.append((self.plant.t, f"PARAM_SET {name!r} from sysid {m.get_srcSystem()} to "
+                                              f"{m.target_system}/{m.target_component} refused: not ours"))
+            return
+        try:
+            v = px4_params.check(name, m.param_value)
+        except px4_params.ParamError as e:
+            self.params_refused += 1
+            self.events.append((self.plant.t, f"PARAM_SET refused: {e}"))
+        else:
+            self.params[name][0] = v
+        self._param_value(name)
 
     def _param_value(self, name: str) -> None:
         names = list(self.params)
@@ -509,39 +534,6 @@ class SitlVehicle:
         if off is not None:
             t_capture_vehicle = (m.time_usec * 1000 + off) * 1e-9   # companion time → vehicle time since boot (PX4's mapping)
             self.vision_latency_s.append(t - self.t_boot - t_capture_vehicle)
-
-
-class _MultiPeerUdp(UdpTransport):
-    """The vehicle's socket: sends to every peer that spoke (and configured remotes), like PX4's UDP broadcast to partners."""
-
-    def __init__(self, bind, remotes=()):
-        super().__init__(bind=bind)
-        self.peers = list(remotes)
-
-    def send(self, data: bytes) -> bool:
-        ok = False
-        for p in self.peers:
-            try:
-                self.sock.sendto(data, p)
-                ok = True
-            except OSError:
-                pass
-        return ok
-
-    def read(self) -> list[bytes]:
-        out = []
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return out
-            except OSError:
-                return out
-            if addr not in self.peers:
-                self.peers.append(addr)
-                if len(self.peers) > 8:
-                    self.peers.pop(0)
-            out.append(data)
 
 
 def _msg_name(msg_id: int) -> str | None:
