@@ -52,8 +52,10 @@ def add_bridge_parsers(subparsers) -> None:
     s.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     s.add_argument("--start", default="0,0,0", help="start position x,y,z (ENU, m)")
     s.add_argument("--plan", metavar="PLAN.json", help="take the nominal parameters, gains and input limits from a plan file")
-    s.add_argument("--com-of-loss-t", type=float, default=None, help="COM_OF_LOSS_T, s")
-    s.add_argument("--com-obl-rc-act", type=int, default=None, help="COM_OBL_RC_ACT")
+    s.add_argument("--com-of-loss-t", type=float, default=None, help="COM_OF_LOSS_T, s (PX4: 0 to 60, default 1)")
+    s.add_argument("--com-obl-rc-act", type=int, default=None, help="COM_OBL_RC_ACT (PX4: 0 to 7, default 0)")
+    s.add_argument("--partners", type=int, default=1, metavar="N",
+                   help="how many senders of valid frames it latches and sends telemetry to (PX4: 1, the first)")
     s.add_argument("--rt-priority", type=int, default=0, metavar="PRIO",
                    help="run under SCHED_FIFO at this priority (needs CAP_SYS_NICE; refused: a warning, normal scheduling)")
 
@@ -73,14 +75,22 @@ def run_bridge_command(args) -> int | None:
 
 def _sitl(args) -> int:
     from flightsamp.bridge.link import LinkError, load_signing_key
+    from sim.sitl import params as px4_params
     from sim.sitl.vehicle import SitlVehicle, VehicleConfig
 
     try:
+        overrides = {name: (px4_params.check(name, value), px4_params.spec(name).type)
+                     for name, value in (("COM_OF_LOSS_T", args.com_of_loss_t), ("COM_OBL_RC_ACT", args.com_obl_rc_act))
+                     if value is not None}
+        if args.partners < 1:
+            raise ValueError(f"--partners must be at least 1, got {args.partners}")
         key = load_signing_key(args.signing_key) if args.signing_key else None
         start = tuple(float(v) for v in args.start.split(","))
         remotes = (_addr(args.remote),) if args.remote else ()
         cfg = VehicleConfig(bind=("127.0.0.1" if args.port == 0 else "0.0.0.0", args.port), remotes=remotes, speed=args.speed,
-                            mocap_target=_addr(args.mocap_to) if args.mocap_to else None, signing_key=key, start_pos_enu=start)
+                            mocap_target=_addr(args.mocap_to) if args.mocap_to else None, signing_key=key, start_pos_enu=start,
+                            max_partners=args.partners)
+        cfg.params.update(overrides)
     except (LinkError, ValueError, OSError) as e:
         print(f"flightsamp sitl: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -91,10 +101,6 @@ def _sitl(args) -> int:
 
         plan = load_flight_plan(args.plan)
         model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))
-    if args.com_of_loss_t is not None:
-        cfg.params["COM_OF_LOSS_T"] = (args.com_of_loss_t, 9)
-    if args.com_obl_rc_act is not None:
-        cfg.params["COM_OBL_RC_ACT"] = (args.com_obl_rc_act, 6)
     if args.rt_priority > 0:
         import os
 

@@ -35,7 +35,7 @@ class Env:
         self.mocap = SilMocapSource()
         self.mocap_proxy = UdpFaultProxy(("127.0.0.1", self.mocap.port), rt_priority=RT_PRIORITY).start()
         self.vehicle = SitlProcess(f"--start={d0[0]},{d0[1]},0", "--mocap-to", f"127.0.0.1:{self.mocap_proxy.port}",
-                                   "--rt-priority", str(RT_PRIORITY))
+                                   "--rt-priority", str(RT_PRIORITY), "--partners", "2")   # ctrl and the bridge (via a proxy)
         self.ctrl = Link.open(f"udpout://127.0.0.1:{self.vehicle.port}", sysid=250, compid=190)
 
     def close(self):
