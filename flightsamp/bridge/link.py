@@ -11,12 +11,12 @@ Who is heard
 ------------
 Only *valid* frames count: a valid CRC and, when a signing key is set, a valid signature. Garbage (bytes outside
 such frames), refused signatures and frames from others are dropped and counted (:class:`LinkStats`); none of them
-ever changes where we send. A listening link latches its partner from valid frames only: ``latch="heartbeat"`` (the
-default for ``udp://``/``udpin://``, the bridge's PX4 link) on the first valid HEARTBEAT from the pinned
-(sysid, compid), or without a pin from an autopilot (component 1, autopilot not MAV_AUTOPILOT_INVALID);
-``latch="first"`` (the vehicle, as PX4) on the first valid frame of any kind. Once a partner is latched, frames from
-other addresses or another system id are *foreign*: counted, not delivered. A ``udpout`` link sends to its fixed
-remote whatever arrives; what it accepts is filtered by signature and pin (:meth:`Link.pin_to`).
+ever changes where we send. A UDP link latches its partner from valid frames only: ``latch="heartbeat"`` (the
+default, the bridge's link to PX4) on the first valid HEARTBEAT from the pinned (sysid, compid), or without a pin
+from an autopilot (component 1, autopilot not MAV_AUTOPILOT_INVALID); ``latch="first"`` (the vehicle, as PX4) on
+the first valid frame of any kind. Until then valid frames from anyone are delivered (pin permitting); once a
+partner is latched, frames from other addresses or another system id are *foreign*: counted, not delivered. A
+listening link (``udp://``, ``udpin://``) sends to its partner; ``udpout`` always sends to its fixed remote.
 
 URLs
 ----
@@ -146,8 +146,8 @@ class Link:
     link_id : signing link id.
     pin : (sysid, compid) of the peer whose messages are accepted (others dropped and counted); None accepts all
         (use :meth:`pin_to` after the handshake).
-    latch : how a listening UDP transport learns its partner from valid frames (module docstring): "heartbeat",
-        "first", or None (the default: "heartbeat" for a listening UDP transport; nothing to latch otherwise).
+    latch : how a UDP transport learns its partner from valid frames (module docstring): "heartbeat", "first", or
+        None (the default: "heartbeat" over UDP; TCP and serial have one peer and nothing to latch).
     """
 
     LATCH_MODES = ("heartbeat", "first")
@@ -160,12 +160,12 @@ class Link:
         self.stats = LinkStats()
         self._send_lock = threading.Lock()
         self.pinned = pin
-        listening = bool(getattr(transport, "listening", False))
+        latches = hasattr(transport, "latch")
         if latch is None:
-            latch = "heartbeat" if listening else None
+            latch = "heartbeat" if latches else None
         if latch is not None and latch not in self.LATCH_MODES:
             raise LinkError(f"latch must be one of {self.LATCH_MODES} or None, got {latch!r}")
-        self.latch = latch if listening else None
+        self.latch = latch if latches else None
         self.partner_sysids: dict = {}      # latched partner address -> its system id
         self._seen: set = set()             # source addresses (for LinkStats.foreign_peers)
         if signing_key is not None:
@@ -255,8 +255,11 @@ class Link:
 
     @property
     def partner(self):
-        """Where this link sends (a fixed remote or the first latched partner); None while none is latched."""
-        return getattr(self.transport, "peer", None)
+        """The first latched partner's address (None: none yet; TCP, serial: the peer)."""
+        t = self.transport
+        if hasattr(t, "partners"):
+            return t.partners[0] if t.partners else None
+        return getattr(t, "peer", None)
 
     def unlatch(self) -> None:
         """Forget the latched partners (a rebooted vehicle does): the next valid sender is latched again."""

@@ -16,11 +16,13 @@ start byte in front of a genuine frame never hides it. Bytes that are not part o
 
 Partners
 --------
-A listening :class:`UdpTransport` (no fixed remote) sends to its *partners*: up to ``max_partners`` source addresses,
-latched by :class:`~flightsamp.bridge.link.Link` from valid frames only and never evicted (PX4's UDP link latches
-the first sender and sends only there until it restarts, ``/work/shared/FIELD_NOTES.md``). Before a partner is
-latched it sends to its configured ``remotes`` (PX4 SITL: UDP 14540). A transport with a fixed remote (``udpout``)
-always sends there.
+A :class:`UdpTransport` has *partners*: up to ``max_partners`` source addresses, latched by
+:class:`~flightsamp.bridge.link.Link` from valid frames only and never evicted (PX4's UDP link latches the first
+sender and sends only there until it restarts, ``/work/shared/FIELD_NOTES.md``); once one is latched, frames from
+other addresses are foreign. A listening transport (no fixed remote) sends to its partners, and before one is latched
+to its configured ``remotes`` (PX4 SITL: UDP 14540). A transport with a fixed remote (``udpout``) always sends there;
+its partner (the address the vehicle answers from, which a host name, a broadcast address or a router may make
+differ from the remote) only filters what is received.
 """
 
 from __future__ import annotations
@@ -173,11 +175,11 @@ def _next_magic(buf: bytes, i: int) -> int:
 
 # ------------------------------------------------------------------------------------------- transports
 class UdpTransport:
-    """One UDP socket: ``remote`` fixed (udpout: always send there), or listening with latched partners.
+    """One UDP socket with latched partners (module docstring): ``remote`` fixed (udpout: always send there), or listening.
 
     bind : (host, port) to bind (port 0: any free one).  remote : (host, port) to send to, or None (listen).
     remotes : where a listening transport sends before a partner is latched (PX4 SITL: 127.0.0.1:14540).
-    max_partners : how many partners a listening transport latches (PX4: 1); the first ones stay, never evicted.
+    max_partners : how many partners it latches (PX4: 1); the first ones stay, never evicted.
     """
 
     datagrams = True
@@ -209,13 +211,13 @@ class UdpTransport:
         return self.partners[0] if self.partners else None
 
     def is_partner(self, addr) -> bool:
-        return addr == self.fixed_remote if self.fixed_remote is not None else addr in self.partners
+        return addr in self.partners
 
     def can_latch(self) -> bool:
-        return self.listening and len(self.partners) < self.max_partners
+        return len(self.partners) < self.max_partners
 
     def latch(self, addr) -> bool:
-        """Make ``addr`` a partner (a listening transport with a free slot); whether it is one now."""
+        """Make ``addr`` a partner (if a slot is free); whether it is one now."""
         with self._lock:
             if addr in self.partners:
                 return True
@@ -225,7 +227,7 @@ class UdpTransport:
             return True
 
     def unlatch(self) -> None:
-        """Forget every partner (a reboot): send to the configured remotes again until someone valid speaks."""
+        """Forget every partner (a reboot): listening, send to the configured remotes again until someone valid speaks."""
         with self._lock:
             self.partners = []
 

@@ -1,6 +1,7 @@
 """Random bytes into both endpoints never crash them: garbage datagrams, bit-flipped frames and — the hard case —
 MAVLink 2 frames of every known message id with a valid CRC around a random payload (parseable, absurd values),
-sent from the peer's own sysid/compid so that pinning does not filter them. Seeded, so the same inputs every run."""
+sent from the peer's own socket and sysid/compid so that neither partner latching nor pinning filters them. Seeded,
+so the same inputs every run."""
 
 import struct
 
@@ -65,10 +66,10 @@ def test_random_bytes_never_crash_the_bridge(short_plan):
         link = Link.open(f"udpout://127.0.0.1:{v.port}")
         b = Bridge(short_plan, link)
         assert b.handshake()
-        fuzzer = Link.open(f"udpout://127.0.0.1:{link.local_address[1]}", sysid=b.target[0], compid=b.target[1])
+        bridge_addr = ("127.0.0.1", link.local_address[1])
         for _ in range(30):
-            for _ in range(100):
-                fuzzer.transport.send(_garbage(rng, b.target[0], b.target[1], []))
+            for _ in range(100):                                             # from the vehicle's own socket: the partner
+                v.transport.sock.sendto(_garbage(rng, b.target[0], b.target[1], []), bridge_addr)
             b._pump(0.02)
         for _ in range(20):                                                  # the genuine stream takes over again
             b._pump(0.01)
@@ -80,5 +81,4 @@ def test_random_bytes_never_crash_the_bridge(short_plan):
             b.cfg = type(b.cfg)(mode=mode)
             sp = b._setpoint(short_plan.reference(0.0))
             assert sp is not None
-        fuzzer.close()
         link.close()

@@ -84,7 +84,7 @@ def test_a_stray_start_byte_costs_no_genuine_message(endpoint):
         assert [m.get_type() for m in got] == ["HEARTBEAT"] * 20
         st = rx.stats
         assert (st.received, st.datagrams, st.garbage_datagrams, st.garbage_bytes) == (20, 40, 20, 20)
-        assert st.foreign == 0 and st.foreign_peers == (2 if endpoint == "bridge-udpout" else 1)   # udpout: the remote is elsewhere
+        assert st.foreign == 0 and st.foreign_peers == 1
     finally:
         raw.close()
         sender.close() if ls is None else ls.close()
@@ -279,3 +279,23 @@ def test_remotes_get_telemetry_only_until_a_partner_is_latched():
         ls.run(1.1)
         assert _drain(remote) == [] and ls.heartbeat is not None
     remote.close()
+
+
+def test_the_bridge_ignores_telemetry_forged_from_another_socket(short_plan):
+    """udpout (the SIL flight's link): after the handshake a third socket sending valid LOCAL_POSITION_NED under
+    the autopilot's own ids is foreign: the bridge's state stays the vehicle's."""
+    from flightsamp.bridge.fly import Bridge
+
+    d0 = short_plan.desired.samples[0]
+    with SitlVehicle(config=VehicleConfig(start_pos_enu=(d0[0], d0[1], 0.0))) as v:
+        link = Link.open(f"udpout://127.0.0.1:{v.port}")
+        b = Bridge(short_plan, link)
+        assert b.handshake()
+        forger = Link.open(f"udpout://127.0.0.1:{link.local_address[1]}", sysid=b.target[0], compid=b.target[1])
+        for k in range(50):
+            forger.send(mavlink.MAVLink_local_position_ned_message(k, 10.0, 10.0, -5.0, 0.0, 0.0, 0.0))
+            b._pump(0.005)
+        assert link.stats.foreign >= 50 and link.partner == ("127.0.0.1", v.port)
+        assert np.linalg.norm(b.pos_enu[0:2] - d0[0:2]) < 1e-6 and abs(b.pos_enu[2]) < 1e-6
+        forger.close()
+        link.close()
