@@ -24,9 +24,18 @@ run; the bridge's clock is ``time.perf_counter``):
   mean over 3000 ticks along the plan; ``odometry_message_cpu_us``: one ODOMETRY parsed (pymavlink) and converted;
   ``attitude_tick_budget_fraction``: (tick + one ODOMETRY) / the 4 ms period.
 - ``cpu_count``, ``load_avg_1min``: the machine as it was (the bridge shares it with the vehicle and anything else).
+- ``flood``: the plan flown (position mode, 1×, vehicle in this process so both ends' counters can be read, the
+  demo's 250 ms monitor thresholds) while another process floods the bridge's and the vehicle's UDP ports with
+  ``rate_hz`` datagrams per second *each* from ``senders`` sockets, started once the vehicle has latched the bridge:
+  a lone 0xFD start byte, random bytes (1–300, seeded), a header claiming a 212-byte ODOMETRY, and valid-CRC frames
+  under the other end's own ids (HEARTBEAT as the autopilot to the bridge, SET_POSITION_TARGET_LOCAL_NED as the
+  bridge to the vehicle). Reported: the flight's status, the flood datagrams sent, each end's ``LinkStats``
+  (garbage datagrams and bytes, foreign frames, foreign peers) and the genuine messages lost each way — sent by one
+  end (``LinkStats.sent``) and not received by the other (``LinkStats.received``), counted after both stopped and
+  drained. The flight must complete with 0 lost each way, else the bench fails.
 
 ``--quick``: one flight per mode and configuration instead of three, no in-process run. About 40 s (quick) and
-150 s (full) of wall time.
+150 s (full) of wall time. ``--flood-only``: only the flood section (about 15 s).
 """
 
 from __future__ import annotations
@@ -104,6 +113,112 @@ def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) ->
             "ticks_skipped": res.ticks_skipped}
 
 
+def _flooder(bridge_port: int, vehicle_port: int, bridge_ids, rate_hz: float, senders: int, seed: int, go, stop, sent) -> None:
+    """Child process: flood both ports at ``rate_hz`` datagrams/s each once ``go`` is set, until ``stop`` (see ``flood``)."""
+    import socket
+
+    from flightsamp.bridge import px4
+    from flightsamp.bridge.link import mavlink
+
+    rng = np.random.default_rng(seed)
+    socks = []
+    for _ in range(senders):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    as_autopilot, as_bridge = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None, *bridge_ids)
+    bogus = bytes([0xFD, 200, 0, 0, 0, 1, 1]) + mavlink.MAVLINK_MSG_ID_ODOMETRY.to_bytes(3, "little")
+
+    def payload(k: int, to_bridge: bool) -> bytes:
+        kind = k % 4
+        if kind == 0:
+            return b"\xfd"
+        if kind == 1:
+            return rng.integers(0, 256, int(rng.integers(1, 301)), dtype=np.uint8).tobytes()
+        if kind == 2:
+            return bogus + rng.integers(0, 256, 40, dtype=np.uint8).tobytes()
+        if to_bridge:
+            return bytes(mavlink.MAVLink_heartbeat_message(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, 0, px4.HOLD,
+                                                           px4.MAV_STATE_ACTIVE, 3).pack(as_autopilot))
+        return bytes(mavlink.MAVLink_set_position_target_local_ned_message(k, 1, 1, 1, 0, 5.0, 5.0, -3.0, *[0.0] * 8).pack(as_bridge))
+
+    go.wait(30.0)
+    period = 1.0 / rate_hz
+    t_next = time.perf_counter()
+    k = 0
+    while not stop.is_set():
+        for port, to_bridge in ((bridge_port, True), (vehicle_port, False)):
+            try:
+                socks[k % senders].sendto(payload(k, to_bridge), ("127.0.0.1", port))
+                sent.value += 1
+            except OSError:
+                pass
+        k += 1
+        t_next += period
+        dt = t_next - time.perf_counter()
+        if dt > 0:
+            time.sleep(dt)
+    for s in socks:
+        s.close()
+
+
+def _flood_flight(plan, rate_hz: float = 1000.0, senders: int = 16, seed: int = 19) -> dict:
+    import multiprocessing as mp
+    import threading
+
+    from flightsamp.bridge.clock import WallClock
+    from flightsamp.bridge.fly import Bridge, FlyConfig
+    from flightsamp.bridge.link import Link
+    from flightsamp.bridge.monitors import MonitorConfig
+    from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+
+    d0 = plan.desired.samples[0]
+    vehicle = SitlVehicle(config=VehicleConfig(start_pos_enu=(d0[0], d0[1], 0.0))).start()
+    link = Link.open(f"udpout://127.0.0.1:{vehicle.port}", sysid=255, compid=191)
+    ctx = mp.get_context("spawn")
+    go, stop, sent = ctx.Event(), ctx.Event(), ctx.Value("q", 0)
+    child = ctx.Process(target=_flooder, args=(link.local_address[1], vehicle.port, (255, 191), rate_hz, senders, seed, go, stop, sent),
+                        daemon=True)
+    child.start()
+
+    def release():   # the flood starts once the vehicle has latched the bridge (as an attacker joining a flight)
+        deadline = time.monotonic() + 30.0
+        while not vehicle.transport.partners and time.monotonic() < deadline:
+            time.sleep(0.005)
+        go.set()
+
+    threading.Thread(target=release, daemon=True).start()
+    try:
+        cfg = FlyConfig(mode="position", end_action="hold", hold_after_s=0.5, handshake_timeout_s=10.0,
+                        monitors=MonitorConfig(link_stale_s=0.25, mocap_stale_s=0.25, state_delay_s=0.25))
+        res = Bridge(plan, link, cfg, clock=WallClock()).run()
+    finally:
+        stop.set()
+        child.join(5.0)
+        time.sleep(0.1)
+        vehicle._stop.set()                     # stop its thread, keep its socket: drain both ends, then count
+        vehicle._thread.join(2.0)
+        while vehicle.poll(0.05):
+            pass
+        while link.recv(0.05):
+            pass
+    vst, bst = vehicle.link.stats, link.stats
+    out = {"rate_hz_per_port": rate_hz, "senders": senders, "status": res.status.name, "message": res.message,
+           "flood_datagrams_sent": int(sent.value),
+           "bridge": {k: getattr(bst, k) for k in ("received", "datagrams", "garbage_datagrams", "garbage_bytes", "bad_data",
+                                                    "foreign", "foreign_peers")},
+           "vehicle": {k: getattr(vst, k) for k in ("received", "datagrams", "garbage_datagrams", "garbage_bytes", "bad_data",
+                                                     "foreign", "foreign_peers")},
+           "genuine_lost_vehicle_to_bridge": vst.sent - bst.received,
+           "genuine_lost_bridge_to_vehicle": bst.sent - vst.received,
+           "setpoints_sent": res.setpoints_sent}
+    vehicle.stop()
+    link.close()
+    if not res.ok or out["genuine_lost_vehicle_to_bridge"] or out["genuine_lost_bridge_to_vehicle"]:
+        raise RuntimeError(f"flood flight: {json.dumps(out)}")
+    return out
+
+
 def _tick_costs(plan, n: int = 3000) -> dict:
     from flightsamp.bridge import telemetry
     from flightsamp.bridge.fly import Bridge, FlyConfig
@@ -152,8 +267,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", required=True)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--flood-only", action="store_true", help="only the garbage-flood flight")
     args = ap.parse_args(argv)
     plan = _plan()
+    if args.flood_only:
+        out = {"cpu_count": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2), "flood": _flood_flight(plan)}
+        _write(args.json, out)
+        return 0
     flights = 1 if args.quick else 3
     out: dict = {"flights": flights, "cpu_count": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2)}
     t0 = time.perf_counter()
@@ -176,11 +296,24 @@ def main(argv=None) -> int:
                 _stats("attitude_250hz_period_error", att, out, "attitude_250hz_p99_period_error_ms")
                 _stats("mocap_to_vision_latency", lat, out, "mocap_to_vision_p99_latency_ms")
     out.update(_tick_costs(plan))
+    out["flood"] = _flood_flight(plan)
     out["wall_s"] = round(time.perf_counter() - t0, 1)
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
-    print(json.dumps(out, indent=2))
+    _write(args.json, out)
     return 0
+
+
+def _write(path, out: dict) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(out, indent=2) + "\n")
+    print(json.dumps(out, indent=2))
+    f = out.get("flood")
+    if f:
+        print(f"\n| garbage flood, {f['rate_hz_per_port']:.0f} datagrams/s per port, {f['senders']} sockets | bridge | vehicle |\n"
+              f"|---|---|---|")
+        for k in ("garbage_datagrams", "garbage_bytes", "foreign", "foreign_peers", "received"):
+            print(f"| {k} | {f['bridge'][k]} | {f['vehicle'][k]} |")
+        print(f"| genuine messages lost (to it) | {f['genuine_lost_vehicle_to_bridge']} | {f['genuine_lost_bridge_to_vehicle']} |")
+        print(f"flight: {f['status']}")
 
 
 if __name__ == "__main__":
