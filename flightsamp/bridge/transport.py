@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import os
 import socket
-import struct
 import threading
 from dataclasses import dataclass
 
@@ -42,8 +41,6 @@ SIGNATURE_LEN = 13
 IFLAG_SIGNED = 0x01
 #: The longest MAVLink frame, bytes (MAVLink 2, 255-byte payload, signed).
 MAX_FRAME = HEADER_V2 + 255 + 2 + SIGNATURE_LEN
-
-_CRC = struct.Struct("<H")
 
 
 class LinkError(ValueError):
@@ -100,7 +97,7 @@ class FrameParser:
                 if not datagram:
                     break                          # a stream: wait for the rest
                 size = 0                           # a datagram: it never comes
-            if size <= 0:                          # not a frame here: one byte on
+            if size <= 0 or not self._decode(buf[i:i + size], out):   # not a frame here: one byte on
                 run += 1
                 i += 1
                 continue
@@ -108,7 +105,6 @@ class FrameParser:
                 out.garbage_bytes += run
                 out.garbage_runs += 1
                 run = 0
-            self._decode(bytearray(buf[i:i + size]), out)
             i += size
         if run:
             out.garbage_bytes += run
@@ -118,7 +114,8 @@ class FrameParser:
 
     @staticmethod
     def _candidate(buf: bytes, i: int) -> int | None:
-        """Size of a frame with a valid CRC at ``buf[i]`` (a start byte); 0: none there; None: buf ends too soon."""
+        """Size of the frame a start byte at ``buf[i]`` announces, if its header is plausible (a known message id, a
+        payload no longer than that message's); 0: not a frame; None: ``buf`` ends before the frame does."""
         n = len(buf) - i
         if buf[i] == MAGIC_V2:
             if n < HEADER_V2:
@@ -127,41 +124,41 @@ class FrameParser:
             if iflags & ~IFLAG_SIGNED:
                 return 0
             msg_id = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
-            header = HEADER_V2
             size = HEADER_V2 + plen + 2 + (SIGNATURE_LEN if iflags & IFLAG_SIGNED else 0)
         else:
             if n < HEADER_V1:
                 return None
             plen, msg_id = buf[i + 1], buf[i + 5]
-            header = HEADER_V1
             size = HEADER_V1 + plen + 2
         cls = mavlink.mavlink_map.get(msg_id)
         if cls is None or plen > cls.unpacker.size:
             return 0                               # an id outside the dialect, or a payload longer than the message's
-        if n < size:
-            return None
-        end = i + header + plen
-        crc = mavlink.x25crc(buf[i + 1:end])
-        crc.accumulate(bytes((cls.crc_extra,)))
-        return size if crc.crc == _CRC.unpack_from(buf, end)[0] else 0
+        return None if n < size else size
 
-    def _decode(self, frame: bytearray, out: Parsed) -> None:
+    def _decode(self, frame: bytes, out: Parsed) -> bool:
+        """Decode one candidate frame into ``out``; False if its CRC is wrong (not a frame: the caller moves on).
+
+        pymavlink's ``decode`` checks the CRC (with CRC_EXTRA) before the signature, so a corrupted candidate never
+        touches the signing state."""
         try:
-            m = self.mav.decode(frame)
+            m = self.mav.decode(bytearray(frame))
         except mavlink.MAVError as e:
-            if "signature" in str(e).lower():
-                signed = frame[0] == MAGIC_V2 and frame[2] & IFLAG_SIGNED
-                if signed:
+            text = str(e)
+            if "CRC" in text:
+                return False
+            if "signature" in text.lower():
+                if frame[0] == MAGIC_V2 and frame[2] & IFLAG_SIGNED:
                     out.bad_signature += 1
                 else:
                     out.unsigned_rejected += 1
             else:
                 out.undecodable += 1
-            return
-        except Exception:  # pymavlink raises others on some absurd payloads
+            return True
+        except Exception:  # pymavlink raises others on some absurd payloads (valid CRC)
             out.undecodable += 1
-            return
+            return True
         out.messages.append(m)
+        return True
 
 
 def _next_magic(buf: bytes, i: int) -> int:
