@@ -4,7 +4,10 @@ Edge package: pymavlink, motioncapture and sockets are imported only here, never
 
 - :mod:`~flightsamp.bridge.frames`: ENU/FLU ↔ NED/FRD (positions, vectors, quaternions, yaw).
 - :mod:`~flightsamp.bridge.px4`: PX4 custom modes, type masks, parameters we use.
-- :mod:`~flightsamp.bridge.link`: a MAVLink 2 connection by URL (udp/tcp/serial), signing, sysid/compid pinning.
+- :mod:`~flightsamp.bridge.link`: a MAVLink 2 connection by URL (udp/tcp/serial), signing, sysid/compid pinning,
+  partner latching and foreign-traffic counters.
+- :mod:`~flightsamp.bridge.transport`: the UDP/TCP/serial transports and the frame parser (one datagram at a time)
+  that the bridge and the SIL vehicle share.
 - :mod:`~flightsamp.bridge.reference`: the plan as a time function (exact kinospline evaluation).
 - :mod:`~flightsamp.bridge.setpoints`: validated position and attitude setpoints (never NaN, never out of limits).
 - :mod:`~flightsamp.bridge.attitude`: the Lee controller's outer loop → attitude/thrust targets.
