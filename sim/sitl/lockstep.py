@@ -112,21 +112,23 @@ class LockstepWorld:
     its ``mocap_target`` is set here when ``mocap``). ``mocap``: the simulated mocap stream, read by the bridge
     (``self.mocap``). ``link_faults``/``mocap_faults``: a fault proxy on the link (``self.link_proxy``) / the mocap
     stream (``self.mocap_proxy``), their randomness from ``rng`` (a seeded Generator). ``t0_ns``: Unix epoch ns of clock
-    time 0 (log times; default now). ``speed``: see :class:`FlightSteps`.
+    time 0 (log times; default now). ``speed``: see :class:`FlightSteps`. ``partners``: senders the vehicle latches
+    (PX4: 1; 2 when a test commands the vehicle from its own ground station, :meth:`send_to_vehicle`, beside the bridge).
     """
 
     def __init__(self, model: VehicleModel | None = None, config: VehicleConfig | None = None, *, mocap: bool = False,
                  link_faults: bool = False, mocap_faults: bool = False, rng: np.random.Generator | None = None,
-                 t0_ns: int | None = None, speed: float | None = None):
+                 t0_ns: int | None = None, speed: float | None = None, partners: int = 1):
         self.clock = ManualClock()
         self.t0_ns = time.time_ns() if t0_ns is None else int(t0_ns)
         rng = rng if rng is not None else np.random.default_rng(0)
         link_rng, mocap_rng = rng.spawn(2)
-        cfg = config or VehicleConfig()
+        cfg = dataclasses.replace(config or VehicleConfig(), max_partners=int(partners))
         self.relays: list[UdpFaultProxy] = []
         self.hooks: list = []
         self.mocap = self.mocap_proxy = self.link_proxy = None
         self._ctrl = None
+        self._bridge_port = 0
         self.bridge: Bridge | None = None
         if mocap:
             src = SilMocapSource()
@@ -155,7 +157,9 @@ class LockstepWorld:
             vision_message: str = "odometry") -> FlightResult:
         """One flight of ``plan`` by the bridge over a new link to the vehicle (through the link proxy if any).
         ``self.bridge`` is the flying :class:`~flightsamp.bridge.fly.Bridge` (hooks may read its result)."""
-        link = Link.open(self.url, sysid=sysid, compid=191, signing_key=signing_key)
+        # one companion port for every flight of this world: the vehicle latches its first sender, as PX4 does
+        link = Link.open(self.url, sysid=sysid, compid=191, signing_key=signing_key, local_port=self._bridge_port)
+        self._bridge_port = link.transport.local_address[1]
         try:
             self.bridge = Bridge(plan, link, config, clock=self.clock, log=log, mocap=self.mocap,
                                  vision_message=vision_message, step=self.steps)

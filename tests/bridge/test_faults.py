@@ -28,7 +28,8 @@ def fly_with_fault(short_plan):
 
     def fly(inject, safe_action="hold", seed=1):
         model, vcfg = plan_vehicle(short_plan)
-        world = LockstepWorld(model, vcfg, mocap=True, link_faults=True, mocap_faults=True, rng=np.random.default_rng(seed))
+        world = LockstepWorld(model, vcfg, mocap=True, link_faults=True, mocap_faults=True, rng=np.random.default_rng(seed),
+                              partners=2)   # the bridge (through the proxy) and send_to_vehicle's ground station
         worlds.append(world)
         injected = {}
 
