@@ -88,7 +88,7 @@ def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
 def _print(s: dict) -> None:
     pct = lambda x: "n/a" if x is None else f"{100 * x:.1f} %"  # noqa: E731
     print(f"{s['mission']}: {s['rollouts']} rollouts of {s['duration_s']:.2f} s (seed {s['seed']}, {s['executor']}, "
-          f"{s['workers']} workers) in {s['wall_s']:.2f} s")
+          f"{s['workers']} workers) in {s['wall_s']:.2f} s" + (f"; plan hash {s['plan_hash']}" if s.get("plan_hash") else ""))
     print(f"  success {pct(s['success_rate'])}   collision {pct(s['collision_rate'])}   saturation {pct(s['saturation_rate'])}"
           f"   goal {pct(s['goal_rate'])}")
     if "ring_success_rate" in s:
@@ -126,6 +126,8 @@ def run_validate(args) -> int:
     executor = "dask" if args.scheduler else args.executor
     report = run_monte_carlo(problem, args.rollouts, args.seed, config=config, executor=executor, workers=args.workers,
                              scheduler=args.scheduler)
+    if getattr(plan, "content_hash", ""):
+        report.summary["plan_hash"] = plan.content_hash  # the hash fly logs and review prints (docs/plans.md)
     if args.json:
         report.to_json(args.json)
     if args.plot:

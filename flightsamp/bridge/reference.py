@@ -34,6 +34,8 @@ class FlightPlan:
     u_min, u_max : (4,) input limits, (rad/s)².
     bounds_min_m, bounds_max_m : (3,) or None   geofence (mission bounds), world ENU.
     name : str
+    content_hash : str   the plan file's content hash (:func:`flightsamp.planning.plan_file.content_hash`), "" when the
+                         plan was built in code.
     """
 
     splines: tuple
@@ -48,6 +50,7 @@ class FlightPlan:
     bounds_min_m: np.ndarray | None = None
     bounds_max_m: np.ndarray | None = None
     name: str = "plan"
+    content_hash: str = ""
 
     @property
     def duration_s(self) -> float:
@@ -84,7 +87,10 @@ class FlightPlan:
         return pos, r
 
     def hash(self) -> str:
-        """Hash of the desired samples and tubes (logged and checked by preflight)."""
+        """The plan's hash (printed by preflight, logged as ``plan_hash``): the plan file's content hash, the one
+        ``flightsamp validate`` and ``review`` print; for a plan built in code, a hash of its samples, tubes and gains."""
+        if self.content_hash:
+            return self.content_hash
         h = hashlib.sha256(np.ascontiguousarray(self.desired.samples).tobytes())
         for a in (self.q_n, self.r_q):
             if a is not None:
@@ -101,9 +107,11 @@ class FlightPlan:
         bmin = bmax = None
         if mission is not None:
             bmin, bmax = np.asarray(mission.world.bounds_min_m, float), np.asarray(mission.world.bounds_max_m, float)
-        return cls(splines, t0, plan.desired, np.asarray(plan.q_n), np.asarray(plan.r_q), plan.gains, plan.params,
-                   u_min=np.asarray(getattr(plan, "u_min", np.zeros(4)), float), u_max=np.asarray(getattr(plan, "u_max", np.full(4, 1e4)), float),
-                   bounds_min_m=bmin, bounds_max_m=bmax, name=plan.mission_name)
+        u_min, u_max = getattr(plan, "u_min", None), getattr(plan, "u_max", None)
+        u_min = np.zeros(4) if u_min is None else np.asarray(u_min, float)
+        u_max = np.full(4, 1e4) if u_max is None else np.asarray(u_max, float)
+        return cls(splines, t0, plan.desired, np.asarray(plan.q_n), np.asarray(plan.r_q), plan.gains, plan.params, u_min=u_min, u_max=u_max,
+                   bounds_min_m=bmin, bounds_max_m=bmax, name=plan.mission_name, content_hash=getattr(plan, "content_hash", ""))
 
     @classmethod
     def from_splines(cls, splines, dt_s: float, *, params: QuadrotorParams | None = None, gains: LeeGains | None = None,
@@ -143,10 +151,4 @@ def load_flight_plan(path, mission=None) -> FlightPlan:
             from flightsamp.worlds import load_mission
 
             mission = load_mission(mp, check_collisions=False)
-    raw = json.loads(Path(path).read_text(encoding="utf-8"))
-    lim = raw.get("model", {}).get("input_limits", {})
-    fp = FlightPlan.from_plan(plan, mission)
-    if lim:
-        object.__setattr__(fp, "u_min", np.broadcast_to(np.asarray(lim["u_min"], float), (4,)).copy())
-        object.__setattr__(fp, "u_max", np.broadcast_to(np.asarray(lim["u_max"], float), (4,)).copy())
-    return fp
+    return FlightPlan.from_plan(plan, mission)

@@ -242,9 +242,10 @@ def _cmd_review(args) -> int:
     from flightsamp.logs.review import ReviewInput, conformance_markdown, write_review
 
     p = Path(args.input)
+    plan_hash = ""  # the plan's content hash (docs/plans.md): of the plan file, or as the flight's log recorded it
     try:
         if p.suffix == ".json" and p.is_file():
-            inp = _review_json(p, args)
+            inp, plan_hash = _review_json(p, args)
         elif p.is_dir() or p.suffix == ".mcap" or p.is_file():
             flight = _load_flight(args.input)
             mission = _mission(args.mission, flight)
@@ -262,6 +263,9 @@ def _cmd_review(args) -> int:
                 meas = "mocap" if flight.mocap is not None and len(flight.mocap) else "state"
                 text = conformance_markdown(tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=meas,
                                                              tube_source="plan" if flight.plan else "recomputed"))
+            plan_hash = str(flight.metadata.get("plan_hash", ""))
+            if plan_hash:
+                text += f"\n\nplan hash `{plan_hash}`"
             lim = mission.input_limits if mission is not None else None
             inp = ReviewInput(flight=flight, tubes=tubes, mission=mission, u_min=None if lim is None else lim.u_min,
                               u_max=None if lim is None else lim.u_max, text=text, name=flight.name)
@@ -272,23 +276,25 @@ def _cmd_review(args) -> int:
         return _err("review", str(e).splitlines()[0] if str(e) else type(e).__name__)
     except OSError as e:
         return _err("review", f"{e.filename or args.input}: {e.strerror or e}")
-    print(f"wrote {args.output} ({counts['bytes']} bytes, {counts['columns']} column sends)")
+    print(f"wrote {args.output} ({counts['bytes']} bytes, {counts['columns']} column sends)" + (f"; plan hash {plan_hash}" if plan_hash else ""))
     return EXIT_OK
 
 
 def _review_json(p: Path, args):
-    """A plan file or a Monte Carlo report (told apart by their keys)."""
+    """(ReviewInput, plan hash) of a plan file or a Monte Carlo report (told apart by their keys; a report's plan hash
+    is the one ``validate`` recorded, "" when none)."""
     from flightsamp.logs.review import ReviewInput, monte_carlo_markdown
 
     d = json.loads(p.read_text())
     if isinstance(d, dict) and "success_rate" in d and "rollouts" in d:
         mission = _mission(args.mission) if args.mission else None
-        return ReviewInput(mission=mission, text=monte_carlo_markdown(d), name=p.stem)
+        return ReviewInput(mission=mission, text=monte_carlo_markdown(d), name=p.stem), str(d.get("plan_hash", ""))
     plan = _load_plan(str(p))
     mission = _mission(args.mission or getattr(plan, "mission_path", None))
     lim = mission.input_limits if mission is not None else None
     return ReviewInput(desired=plan.desired, tubes=_plan_tubes(plan), mission=mission, u_min=None if lim is None else lim.u_min,
-                       u_max=None if lim is None else lim.u_max, text=f"# plan {p.name}", name=p.stem)
+                       u_max=None if lim is None else lim.u_max, text=f"# plan {p.name}\n\nplan hash `{plan.content_hash}`",
+                       name=p.stem), plan.content_hash
 
 
 # ------------------------------------------------------------------------------------------- replay

@@ -1,13 +1,19 @@
 """Plan files: the versioned JSON a planner run writes and the validator, simulator and bridge read.
 
-Format ``flightsamp-plan``, version 2 (version 1 files are read too), documented in ``docs/plans.md``. :func:`write_plan` writes a
-:class:`~flightsamp.planning.base.PlanResult`; :func:`load_plan` returns a frozen :class:`Plan`. The file holds only
-deterministic data (no wall times, no host names), with keys sorted and floats written as their shortest
-round-trip repr, so the same mission, planner, options and seed give a byte-identical file.
+Format ``flightsamp-plan``, version 3 (version 1 and 2 files are read too), documented in ``docs/plans.md``.
+:func:`write_plan` writes a :class:`~flightsamp.planning.base.PlanResult`; :func:`load_plan` returns a frozen
+:class:`Plan`. The file holds only deterministic data (no wall times, no host names), with keys sorted and floats written
+as their shortest round-trip repr, so the same mission, planner, options and seed give a byte-identical file.
+
+:func:`load_plan` checks the whole file against the format (JSON types, known keys, shapes, finite numbers, bounds), rebuilds
+the samples from the segments and refuses a file where they disagree, and computes the plan's :func:`content_hash` over
+what is flown or judged (segments, samples, nominal states, tubes, model and gains), the hash ``fly``, ``validate`` and
+``review`` print and log; a version 3 file stores it and must match it.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass, fields
@@ -17,13 +23,39 @@ import numpy as np
 
 from flightsamp.control.dfl import DFLGains
 from flightsamp.control.lee import LeeGains
-from flightsamp.dynamics.params import DiffDriveParams, QuadrotorParams, UncertainParameters
+from flightsamp.dynamics.params import (
+    DIFF_DRIVE_UNCERTAIN_SOURCES,
+    QUADROTOR_UNCERTAIN_SOURCES,
+    DiffDriveParams,
+    QuadrotorParams,
+    UncertainParameters,
+)
 from flightsamp.layout import DIFF_DRIVE_DESIRED, QUADROTOR_DESIRED
 from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 FORMAT = "flightsamp-plan"
-VERSION = 2
-SUPPORTED_VERSIONS = (1, 2)
+VERSION = 3
+SUPPORTED_VERSIONS = (1, 2, 3)
+#: The groups of a plan object its :func:`content_hash` covers (what is flown or judged).
+HASHED_KEYS = ("format", "system", "model", "segments", "samples", "nominal", "tubes")
+#: Prefix of the hashed text: names the hash definition (a new definition gets a new prefix and a new version).
+HASH_DOMAIN = "flightsamp-plan-content-1\n"
+#: Largest difference allowed between a sample of the file and the same sample rebuilt from the segments, in the
+#: sample's own unit (m, m/s, m/s², rad, rad/s). The writer stores the rebuilt samples, so an unedited file agrees
+#: to the last bit; 1e-6 leaves room for another libm's rounding and is far below anything a vehicle can fly.
+SAMPLE_TOLERANCE = 1e-6
+#: Bound on every position in a plan (samples, segment states, nominal states), m: the MAVLink local setpoints are
+#: float32, whose resolution at 10 km is 1 mm (the same bound as mission files, ``docs/missions.md``).
+MAX_COORD_M = 1e4
+#: Bounds of ``model.dt_s`` (s), of the samples in a plan, of ``model.substeps``, of a segment's cuts, of the steering
+#: limits and cut durations (SI), and of the nesting of the free-form groups (planner options, cost, stats).
+MIN_DT_S, MAX_DT_S = 1e-4, 10.0
+MAX_SAMPLES = 1_000_000
+MAX_SUBSTEPS = 1000
+MAX_CUTS = 64
+MAX_LIMIT = 1e6
+MAX_FREE_DEPTH = 32
+INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
 
 
 class PlanFileError(ValueError):
@@ -94,6 +126,8 @@ class Plan:
     q_n : (N, 13);  u_n : (N, 4);  r_q : (N, 13);  r_u : (N, 4)   nominal states, inputs and tube radii (diff drive: (N, 3),
                                   (N, 2), (N, 3), (N, 2)).
     cost : dict;  stats : dict;  robust : bool
+    content_hash : str            :func:`content_hash` of the file (16 hex digits): what fly, validate and review print.
+    u_min, u_max : (4,) or (2,)   input limits (``model.input_limits``): (rad/s)² for rotors, rad/s for wheels.
     """
 
     version: int
@@ -118,6 +152,9 @@ class Plan:
     cost: dict
     stats: dict
     robust: bool
+    content_hash: str = ""
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
 
     @property
     def time_s(self) -> np.ndarray:
@@ -157,7 +194,9 @@ def _arr(a) -> list:
 
 
 def plan_to_dict(result, problem, *, seed: int, mission_path: str | None = None) -> dict:
-    """The JSON object of a solved :class:`PlanResult` (a quadrotor or a differential-drive plan)."""
+    """The JSON object of a solved :class:`PlanResult` (a quadrotor or a differential-drive plan), with its
+    ``content_hash``; raises ValueError when the object would not be a valid plan file (a non-finite number, no
+    mission path…)."""
     if not result.solved:
         raise ValueError("only a solved plan can be written")
     cl = problem.closed_loop
@@ -185,7 +224,7 @@ def plan_to_dict(result, problem, *, seed: int, mission_path: str | None = None)
     if not dd:
         L = QUADROTOR_DESIRED
         samples.update(yaw_rad=_arr(d.samples[:, L["yaw"]][:, 0]), yaw_rate_rad_s=_arr(d.samples[:, L["yaw_rate"]][:, 0]))
-    return {
+    obj = {
         "format": FORMAT,
         "version": VERSION,
         "mission": {"name": m.name, "path": mission_path if mission_path is not None else problem.mission_path},
@@ -207,7 +246,13 @@ def plan_to_dict(result, problem, *, seed: int, mission_path: str | None = None)
         "robust": bool(result.robust),
         "cost": {k: (v if isinstance(v, str) else (_arr(v) if isinstance(v, list) else _f(v))) for k, v in result.cost.items()},
         "stats": _jsonable(result.stats.counts()),
+        "content_hash": "0" * 16,
     }
+    try:
+        obj["content_hash"] = content_hash(normalize_plan(obj))
+    except PlanFileError as e:
+        raise ValueError(f"the plan cannot be written: {e}") from None
+    return obj
 
 
 def _jsonable(o):
@@ -236,85 +281,425 @@ def write_plan(path, result, problem, *, seed: int, mission_path: str | None = N
 
 # ------------------------------------------------------------------------------------------------- load
 def load_plan(path) -> Plan:
-    """Read a plan file; raises :class:`PlanFileError` (one line) when it is not a readable plan."""
+    """Read a plan file; raises :class:`PlanFileError` (one line) when it is not a readable plan.
+
+    Every number must be a finite JSON number of the documented type and every key known for the file's version; the
+    samples must be what the segments rebuild (within :data:`SAMPLE_TOLERANCE`) and a version 3 file's
+    ``content_hash`` its content's (``docs/plans.md``, "What load_plan refuses")."""
     path = Path(path)
     try:
-        obj = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
         raise PlanFileError(f"{path}: cannot read a plan: {e}") from None
+    try:
+        obj = json.loads(text)
+    except RecursionError:
+        raise PlanFileError(f"{path}: not a plan file: JSON nested too deeply") from None
+    except ValueError as e:  # JSONDecodeError, and int()'s limit on the digits of an integer
+        raise PlanFileError(f"{path}: not a plan file: {' '.join(str(e).split())}") from None
     try:
         return plan_from_dict(obj)
     except PlanFileError as e:
         raise PlanFileError(f"{path}: {e}") from None
-    except (KeyError, TypeError, ValueError, IndexError) as e:
-        raise PlanFileError(f"{path}: malformed plan: {type(e).__name__}: {e}") from None
 
 
-def _cuts(g: dict, version: int, system: str = "quadrotor") -> tuple:
-    """A segment's truncations ((duration s, zero_jerk), …): version 1 files cut exactly at ``duration_s``; a
-    diff-drive segment's are ((length m, False), …)."""
-    if version == 1:
-        return ((float(g["duration_s"]), False),)
-    cuts = g["cuts"]
-    if not isinstance(cuts, list):
-        raise PlanFileError("segments[].cuts: expected a list")
-    if system == "diff_drive":
-        return tuple((float(c["length_m"]), False) for c in cuts)
-    out = []
-    for c in cuts:
-        z = c["zero_jerk"]
-        if not isinstance(z, bool):
-            raise PlanFileError(f"segments[].cuts[].zero_jerk: expected true or false, got {z!r}")
-        out.append((float(c["duration_s"]), z))
-    return tuple(out)
-
-
-def plan_from_dict(obj: dict) -> Plan:
-    if not isinstance(obj, dict) or obj.get("format") != FORMAT:
-        raise PlanFileError(f"format: expected {FORMAT!r}")
-    if obj.get("version") not in SUPPORTED_VERSIONS:
-        raise PlanFileError(f"version: unsupported version {obj.get('version')!r} (this release reads {SUPPORTED_VERSIONS})")
-    system = obj.get("system", "quadrotor")
-    if system not in ("quadrotor", "diff_drive"):
-        raise PlanFileError(f"system: expected 'quadrotor' or 'diff_drive', got {system!r}")
+def plan_from_dict(obj) -> Plan:
+    """A :class:`Plan` from the parsed JSON object of a plan file (every check of :func:`load_plan`)."""
+    norm, arr = _normalize(obj)
+    version, system = norm["version"], norm["system"]
     dd = system == "diff_drive"
-    if dd and obj["version"] < 2:
-        raise PlanFileError("a diff-drive plan needs format version 2")
-    mod = obj["model"]
-    dt = float(mod["dt_s"])
-    s = obj["samples"]
-    pos, vel, acc = (np.asarray(s[k], dtype=float) for k in ("pos_m", "vel_m_s", "acc_m_s2"))
+    mod = norm["model"]
+    dt = mod["dt_s"]
+    s = arr["samples"]
     if dd:
-        desired = DesiredTrajectory.from_fields(dt, DIFF_DRIVE_DESIRED, pos=pos, vel=vel, acc=acc)
+        desired = DesiredTrajectory.from_fields(dt, DIFF_DRIVE_DESIRED, pos=s["pos_m"], vel=s["vel_m_s"], acc=s["acc_m_s2"])
     else:
-        yaw, yaw_rate = np.asarray(s["yaw_rad"], dtype=float), np.asarray(s["yaw_rate_rad_s"], dtype=float)
-        desired = DesiredTrajectory.from_fields(dt, QUADROTOR_DESIRED, pos=pos, vel=vel, acc=acc, yaw=yaw, yaw_rate=yaw_rate)
-    n = len(desired)
-    arrays = {}
-    n_q, n_u = (3, 2) if dd else (13, 4)
-    for group, key, width in (("nominal", "q_n", n_q), ("nominal", "u_n", n_u), ("tubes", "r_q", n_q), ("tubes", "r_u", n_u)):
-        a = np.asarray(obj[group][key], dtype=float)
-        if a.shape != (n, width):
-            raise PlanFileError(f"{group}.{key}: expected shape ({n}, {width}), got {a.shape}")
+        desired = DesiredTrajectory.from_fields(dt, QUADROTOR_DESIRED, pos=s["pos_m"], vel=s["vel_m_s"], acc=s["acc_m_s2"],
+                                                yaw=s["yaw_rad"], yaw_rate=s["yaw_rate_rad_s"])
+    desired.samples.setflags(write=False)
+    for a in arr["nominal"].values():
         a.setflags(write=False)
-        arrays[key] = a
-    unc = UncertainParameters(tuple(mod["uncertainty"]["names"]), np.asarray(mod["uncertainty"]["nominal"]),
-                              np.asarray(mod["uncertainty"]["delta"]))
-    segs = tuple(
-        PlanSegment(np.asarray(g["start"], dtype=float), np.asarray(g["goal"], dtype=float), np.asarray(g["limits"], dtype=float),
-                    float(g["duration_s"]), int(g["n_samples"]), float(g["t0_s"]), bool(g["terminal"]),
-                    _cuts(g, int(obj["version"]), system), system)
-        for g in obj["segments"]
+    un = mod["uncertainty"]
+    try:
+        unc = UncertainParameters(tuple(un["names"]), np.array(un["nominal"]), np.array(un["delta"]))
+    except ValueError as e:
+        raise PlanFileError(f"model.uncertainty: {e}") from None
+    try:
+        params = (DiffDriveParams if dd else QuadrotorParams)(**mod["nominal_parameters"])
+    except ValueError as e:
+        raise PlanFileError(f"model.nominal_parameters: {e}") from None
+    g = mod["gains"]
+    try:
+        gains = DFLGains(**g) if dd else LeeGains(**{k: tuple(v) for k, v in g.items()})
+    except ValueError as e:
+        raise PlanFileError(f"model.gains: {e}") from None
+    segs = tuple(PlanSegment(np.array(sg["start"]), np.array(sg["goal"]), np.array(sg["limits"]), sg["duration_s"], sg["n_samples"],
+                             sg["t0_s"], sg["terminal"],
+                             tuple((c["length_m"], False) if dd else (c["duration_s"], c["zero_jerk"]) for c in sg["cuts"]), system)
+                 for sg in norm["segments"])
+    for sg in segs:
+        for a in (sg.start, sg.goal, sg.limits):
+            a.setflags(write=False)
+    plan = Plan(
+        version=version, mission_name=norm["mission"]["name"], mission_path=norm["mission"]["path"], system=system,
+        planner=norm["planner"]["name"], seed=norm["planner"]["seed"], options=dict(norm["planner"]["options"]), dt_s=dt,
+        integrator=mod["integrator"], substeps=mod["substeps"], params=params, uncertainty=unc, gains=gains, segments=segs,
+        desired=desired, q_n=arr["nominal"]["q_n"], u_n=arr["nominal"]["u_n"], r_q=arr["nominal"]["r_q"], r_u=arr["nominal"]["r_u"],
+        cost=dict(norm["cost"]), stats=dict(norm["stats"]), robust=norm["robust"], content_hash=content_hash(norm),
+        u_min=np.array(mod["input_limits"]["u_min"]), u_max=np.array(mod["input_limits"]["u_max"]),
     )
-    if sum(g.n_samples for g in segs) != n:
-        raise PlanFileError(f"segments: their samples add up to {sum(g.n_samples for g in segs)}, the plan has {n}")
-    return Plan(
-        version=int(obj["version"]), mission_name=obj["mission"]["name"], mission_path=obj["mission"]["path"], system=obj["system"],
-        planner=obj["planner"]["name"], seed=int(obj["planner"]["seed"]), options=dict(obj["planner"]["options"]), dt_s=dt,
-        integrator=mod["integrator"], substeps=int(mod["substeps"]),
-        params=(DiffDriveParams if dd else QuadrotorParams)(**mod["nominal_parameters"]), uncertainty=unc,
-        gains=(DFLGains(**{k: float(v) for k, v in mod["gains"].items()}) if dd else
-               LeeGains(**{k: tuple(v) for k, v in mod["gains"].items()})), segments=segs, desired=desired,
-        q_n=arrays["q_n"], u_n=arrays["u_n"], r_q=arrays["r_q"], r_u=arrays["r_u"], cost=dict(obj["cost"]),
-        stats=dict(obj["stats"]), robust=bool(obj["robust"]),
-    )
+    _check_segments_rebuild_samples(plan)
+    if version >= 3 and norm["content_hash"] != plan.content_hash:
+        raise PlanFileError(f"content_hash: the file says {norm['content_hash']}, its content hashes to {plan.content_hash}: "
+                            "the plan was changed after it was written (plan it again)")
+    return plan
+
+
+def content_hash(obj: dict) -> str:
+    """The plan's content hash: the first 16 hex digits of the SHA-256 of :data:`HASH_DOMAIN` followed by the canonical
+    JSON (sorted keys, no spaces, shortest round-trip floats) of the :data:`HASHED_KEYS` groups of ``obj``, a
+    normalized plan object (:func:`normalize_plan`: numbers as float or int by the schema, version 1 segments with
+    their implied cuts). What is flown or judged is hashed; the mission reference, planner, cost, stats, ``robust``
+    and the format version are not."""
+    content = {k: obj[k] for k in HASHED_KEYS}
+    text = json.dumps(content, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+    return hashlib.sha256((HASH_DOMAIN + text).encode("ascii")).hexdigest()[:16]
+
+
+def normalize_plan(obj) -> dict:
+    """The checked, normalized copy of a parsed plan object (types, keys, shapes, finiteness, bounds and the sample
+    grid; not the segment rebuild nor the stored hash); raises :class:`PlanFileError`."""
+    return _normalize(obj)[0]
+
+
+def _check_segments_rebuild_samples(plan: Plan) -> None:
+    """Refuse a plan whose segments (what ``fly`` flies) do not rebuild its samples (what ``validate`` judges and the
+    tubes were computed on) within :data:`SAMPLE_TOLERANCE`, the goal row included (the terminal segment's end)."""
+    dd = plan.system == "diff_drive"
+    file_rows = plan.desired.samples
+    k = 0
+    for i, sg in enumerate(plan.segments):
+        try:
+            sp = sg.spline()
+            if sp.duration > sg.duration + SAMPLE_TOLERANCE:
+                raise PlanFileError(f"segments[{i}]: its path lasts {sp.duration:.6g} s, duration_s says {sg.duration:.6g} s")
+            rows = sg.samples(plan.dt_s)
+            if sg.terminal:
+                rows = np.vstack([rows, _end_row(sp, sg, dd)])
+        except PlanFileError:
+            raise
+        except Exception as e:  # a kinospline/Dubins path the file's numbers cannot build
+            raise PlanFileError(f"segments[{i}]: cannot rebuild the segment: {type(e).__name__}: {' '.join(str(e).split())}"[:300]) from None
+        got = file_rows[k:k + len(rows)]
+        if not np.all(np.isfinite(rows)):
+            raise PlanFileError(f"segments[{i}]: rebuilds non-finite samples")
+        err = np.abs(rows - got)
+        if err.max(initial=0.0) > SAMPLE_TOLERANCE:
+            r, c = np.unravel_index(int(np.argmax(err)), err.shape)
+            pos = float(np.linalg.norm(rows[:, plan.desired.layout["pos"]] - got[:, plan.desired.layout["pos"]], axis=1).max())
+            raise PlanFileError(f"segments[{i}]: rebuilds samples {k}..{k + len(rows) - 1} up to {pos:.3g} m away in position "
+                                f"({err[r, c]:.3g} in {plan.desired.layout.components[c]} at sample {k + r}; tolerance "
+                                f"{SAMPLE_TOLERANCE:g}): the segments (flown) and the samples (validated) disagree")
+        k += len(rows)
+
+
+def _end_row(sp, sg: PlanSegment, dd: bool) -> np.ndarray:
+    """The desired row of a terminal segment's end (the plan's goal row)."""
+    if dd:
+        from flightsamp.planning.diff_drive import pose_to_desired
+
+        return pose_to_desired(np.asarray(sp.end_state, dtype=float), float(sg.limits[1]))[None, :]
+    e = sp.evaluate(np.array([sp.duration]))[0]
+    return np.array([[*e[:3, 0], *e[:3, 1], *e[:3, 2], e[3, 0], e[3, 1]]])
+
+
+# ---------------------------------------------------------------------------------------- the schema
+def _where(path: str, key) -> str:
+    return f"{path}[{key}]" if isinstance(key, int) else (f"{path}.{key}" if path else str(key))
+
+
+def _describe(v) -> str:
+    if isinstance(v, bool):
+        return "a boolean"
+    if v is None:
+        return "null"
+    if isinstance(v, str):
+        return f"the string {v[:40]!r}"
+    if isinstance(v, dict):
+        return "an object"
+    if isinstance(v, list):
+        return f"an array of {len(v)}"
+    if isinstance(v, int) and abs(v) >= 10**15:
+        return f"a {len(str(abs(v)))}-digit integer"
+    return f"{type(v).__name__} {v!r}"[:60]
+
+
+def _obj(v, where: str, required, optional=()) -> dict:
+    if not isinstance(v, dict):
+        raise PlanFileError(f"{where or '(top level)'}: expected an object, got {_describe(v)}")
+    for k in required:
+        if k not in v:
+            raise PlanFileError(f"{_where(where, k)}: missing")
+    known = set(required) | set(optional)
+    for k in v:
+        if k not in known:
+            raise PlanFileError(f"{_where(where, k)}: unknown key (known here: {', '.join(sorted(known))})")
+    return v
+
+
+def _num(v, where: str, *, lo=None, hi=None, positive=False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise PlanFileError(f"{where}: expected a number, got {_describe(v)}")
+    try:
+        x = float(v)
+    except OverflowError:
+        raise PlanFileError(f"{where}: number out of range ({_describe(v)})") from None
+    if not math.isfinite(x):
+        raise PlanFileError(f"{where}: must be finite, got {x}")
+    if positive and not x > 0:
+        raise PlanFileError(f"{where}: must be > 0, got {x:g}")
+    if lo is not None and x < lo:
+        raise PlanFileError(f"{where}: must be >= {lo:g}, got {x:g}")
+    if hi is not None and x > hi:
+        raise PlanFileError(f"{where}: must be <= {hi:g}, got {x:g}")
+    return x
+
+
+def _int(v, where: str, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise PlanFileError(f"{where}: expected an integer, got {_describe(v)}")
+    if not lo <= v <= hi:
+        raise PlanFileError(f"{where}: must be an integer in [{lo}, {hi}], got {_describe(v) if abs(v) >= 10**15 else v}")
+    return int(v)
+
+
+def _str(v, where: str, choices=None) -> str:
+    if not isinstance(v, str):
+        raise PlanFileError(f"{where}: expected a string, got {_describe(v)}")
+    if choices is not None and v not in choices:
+        raise PlanFileError(f"{where}: must be one of {', '.join(repr(c) for c in choices)}, got {v[:40]!r}")
+    return v
+
+
+def _bool(v, where: str) -> bool:
+    if not isinstance(v, bool):
+        raise PlanFileError(f"{where}: expected true or false, got {_describe(v)}")
+    return v
+
+
+def _array(v, where: str, shape: tuple, *, lo=None, hi=None, positive=False) -> np.ndarray:
+    """A nested JSON array of numbers of ``shape`` (None: any length) as a float ndarray; every element a finite
+    number (booleans and strings refused), within [lo, hi] and > 0 when asked."""
+    def walk(x, depth: int, at: str):
+        if not isinstance(x, list):
+            raise PlanFileError(f"{at}: expected an array{f' of {shape[depth]}' if shape[depth] is not None else ''}, got {_describe(x)}")
+        if shape[depth] is not None and len(x) != shape[depth]:
+            raise PlanFileError(f"{at}: expected {shape[depth]} elements, got {len(x)}")
+        if depth + 1 < len(shape):
+            for i, e in enumerate(x):
+                walk(e, depth + 1, f"{at}[{i}]")
+        else:
+            for i, e in enumerate(x):
+                if type(e) is not float:
+                    _num(e, f"{at}[{i}]")  # a bool, a string, an integer too large for a float… is refused here
+
+    walk(v, 0, where)
+    a = np.array(v, dtype=float)
+    if a.ndim != len(shape):  # an empty outer array
+        a = a.reshape(tuple(0 if d is None else d for d in shape))
+    bad = ~np.isfinite(a)
+    if positive:
+        bad |= ~(a > 0)
+    if lo is not None:
+        bad |= a < lo
+    if hi is not None:
+        bad |= a > hi
+    if bad.any():
+        idx = np.unravel_index(int(np.argmax(bad)), a.shape)
+        x = float(a[idx])
+        at = where + "".join(f"[{i}]" for i in idx)
+        if not math.isfinite(x):
+            raise PlanFileError(f"{at}: must be finite, got {x}")
+        if positive and not x > 0:
+            raise PlanFileError(f"{at}: must be > 0, got {x:g}")
+        raise PlanFileError(f"{at}: must be within [{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}], got {x:g}")
+    return a
+
+
+def _free(v, where: str, depth: int = 0):
+    """A free-form JSON value (planner options, cost, stats): objects, arrays, strings, booleans, null, integers of
+    at most 64 bits and finite numbers, nested at most :data:`MAX_FREE_DEPTH` deep."""
+    if depth > MAX_FREE_DEPTH:
+        raise PlanFileError(f"{where}: nested deeper than {MAX_FREE_DEPTH} levels")
+    if isinstance(v, dict):
+        return {k: _free(x, _where(where, k), depth + 1) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_free(x, _where(where, i), depth + 1) for i, x in enumerate(v)]
+    if v is None or isinstance(v, bool | str):
+        return v
+    if isinstance(v, int):
+        return _int(v, where, -(2**63), 2**64 - 1)
+    return _num(v, where)
+
+
+def _free_obj(v, where: str) -> dict:
+    if not isinstance(v, dict):
+        raise PlanFileError(f"{where}: expected an object, got {_describe(v)}")
+    return _free(v, where)
+
+
+def _normalize(obj) -> tuple[dict, dict]:
+    """(the normalized plan object, its arrays): see :func:`normalize_plan`."""
+    if not isinstance(obj, dict):
+        raise PlanFileError(f"(top level): expected a plan object, got {_describe(obj)}")
+    if obj.get("format") != FORMAT:
+        raise PlanFileError(f"format: expected {FORMAT!r}, got {_describe(obj.get('format'))}")
+    version = obj.get("version")
+    if isinstance(version, bool) or not isinstance(version, int) or version not in SUPPORTED_VERSIONS:
+        raise PlanFileError(f"version: unsupported version {_describe(version)} (this release reads {', '.join(map(str, SUPPORTED_VERSIONS))})")
+    top = ("format", "version", "mission", "planner", "model", "segments", "samples", "nominal", "tubes", "robust", "cost", "stats")
+    _obj(obj, "", top + (("system",) if version >= 2 else ()) + (("content_hash",) if version >= 3 else ()),
+         ("system",) if version == 1 else ())
+    system = _str(obj.get("system", "quadrotor"), "system", ("quadrotor", "diff_drive"))
+    dd = system == "diff_drive"
+    if dd and version < 2:
+        raise PlanFileError("system: a diff-drive plan needs format version 2 or later")
+    out: dict = {"format": FORMAT, "version": version, "system": system}
+    arr: dict = {}
+    if version >= 3:
+        h = _str(obj["content_hash"], "content_hash")
+        if len(h) != 16 or any(c not in "0123456789abcdef" for c in h):
+            raise PlanFileError(f"content_hash: expected 16 lowercase hex digits, got {h[:40]!r}")
+        out["content_hash"] = h
+
+    m = _obj(obj["mission"], "mission", ("name", "path"))
+    out["mission"] = {"name": _str(m["name"], "mission.name"), "path": _str(m["path"], "mission.path")}
+    if not out["mission"]["path"]:
+        raise PlanFileError("mission.path: must name the mission file, got an empty string")
+
+    p = _obj(obj["planner"], "planner", ("name", "seed", "options", "objective"))
+    options = _free_obj(p["options"], "planner.options")
+    objective = p["objective"] if p["objective"] is None else _str(p["objective"], "planner.objective")
+    out["planner"] = {"name": _str(p["name"], "planner.name"), "seed": _int(p["seed"], "planner.seed", 0, 2**64 - 1),
+                      "options": options, "objective": objective}
+
+    n_q, n_u = (3, 2) if dd else (13, 4)
+    mo = _obj(obj["model"], "model", ("integrator", "substeps", "dt_s", "nominal_parameters", "uncertainty", "gains", "input_limits"))
+    dt = _num(mo["dt_s"], "model.dt_s", lo=MIN_DT_S, hi=MAX_DT_S)
+    pcls = DiffDriveParams if dd else QuadrotorParams
+    pnames = tuple(f.name for f in fields(pcls))
+    npar = _obj(mo["nominal_parameters"], "model.nominal_parameters", pnames)
+    un = _obj(mo["uncertainty"], "model.uncertainty", ("names", "nominal", "delta"))
+    names = un["names"]
+    allowed = DIFF_DRIVE_UNCERTAIN_SOURCES if dd else QUADROTOR_UNCERTAIN_SOURCES
+    if not isinstance(names, list):
+        raise PlanFileError(f"model.uncertainty.names: expected an array of names, got {_describe(names)}")
+    for i, nm in enumerate(names):
+        _str(nm, f"model.uncertainty.names[{i}]", allowed)
+    n_p = len(names)
+    if dd:
+        gk = ("k_p", "k_v", "k_i")
+        g = _obj(mo["gains"], "model.gains", gk)
+        gains = {k: _num(g[k], f"model.gains.{k}", lo=0.0) for k in gk}
+    else:
+        g = _obj(mo["gains"], "model.gains", LeeGains.NAMES)
+        gains = {k: _array(g[k], f"model.gains.{k}", (3,), positive=True).tolist() for k in LeeGains.NAMES}
+    lim = _obj(mo["input_limits"], "model.input_limits", ("u_min", "u_max"))
+    u_min = _array(lim["u_min"], "model.input_limits.u_min", (n_u,))
+    u_max = _array(lim["u_max"], "model.input_limits.u_max", (n_u,))
+    if not np.all(u_max > u_min):
+        raise PlanFileError(f"model.input_limits.u_max: must be greater than u_min, got {u_max.tolist()} and {u_min.tolist()}")
+    out["model"] = {
+        "integrator": _str(mo["integrator"], "model.integrator", INTEGRATORS),
+        "substeps": _int(mo["substeps"], "model.substeps", 1, MAX_SUBSTEPS), "dt_s": dt,
+        "nominal_parameters": {k: _num(npar[k], f"model.nominal_parameters.{k}") for k in pnames},
+        "uncertainty": {"names": list(names), "nominal": _array(un["nominal"], "model.uncertainty.nominal", (n_p,)).tolist(),
+                        "delta": _array(un["delta"], "model.uncertainty.delta", (n_p,), lo=0.0).tolist()},
+        "gains": gains,
+        "input_limits": {"u_min": u_min.tolist(), "u_max": u_max.tolist()},
+    }
+
+    sm = _obj(obj["samples"], "samples", ("frame", "t_s", "pos_m", "vel_m_s", "acc_m_s2") + (() if dd else ("yaw_rad", "yaw_rate_rad_s")))
+    frame = "world ENU (plane)" if dd else "world ENU"
+    _str(sm["frame"], "samples.frame", (frame,))
+    t_s = _array(sm["t_s"], "samples.t_s", (None,))
+    n = len(t_s)
+    if not 1 <= n <= MAX_SAMPLES:
+        raise PlanFileError(f"samples.t_s: a plan has 1 to {MAX_SAMPLES} samples, got {n}")
+    dim = 2 if dd else 3
+    samples = {"pos_m": _array(sm["pos_m"], "samples.pos_m", (n, dim), lo=-MAX_COORD_M, hi=MAX_COORD_M),
+               "vel_m_s": _array(sm["vel_m_s"], "samples.vel_m_s", (n, dim)),
+               "acc_m_s2": _array(sm["acc_m_s2"], "samples.acc_m_s2", (n, dim))}
+    if not dd:
+        samples["yaw_rad"] = _array(sm["yaw_rad"], "samples.yaw_rad", (n,))
+        samples["yaw_rate_rad_s"] = _array(sm["yaw_rate_rad_s"], "samples.yaw_rate_rad_s", (n,))
+    grid = np.arange(n) * dt
+    off = np.abs(t_s - grid)
+    if off.max() > SAMPLE_TOLERANCE:
+        k = int(np.argmax(off))
+        raise PlanFileError(f"samples.t_s[{k}]: sample {k} must be at k dt = {grid[k]:.6g} s, got {t_s[k]:.6g} s")
+    arr["samples"] = samples
+    out["samples"] = {"frame": frame, "t_s": t_s.tolist(), **{k: v.tolist() for k, v in samples.items()}}
+
+    nom = _obj(obj["nominal"], "nominal", ("q_n", "u_n"))
+    tub = _obj(obj["tubes"], "tubes", ("r_q", "r_u"))
+    arr["nominal"] = {"q_n": _array(nom["q_n"], "nominal.q_n", (n, n_q)), "u_n": _array(nom["u_n"], "nominal.u_n", (n, n_u)),
+                      "r_q": _array(tub["r_q"], "tubes.r_q", (n, n_q), lo=0.0), "r_u": _array(tub["r_u"], "tubes.r_u", (n, n_u), lo=0.0)}
+    qpos = np.abs(arr["nominal"]["q_n"][:, :dim])
+    if qpos.max() > MAX_COORD_M:
+        raise PlanFileError(f"nominal.q_n: positions must be within ±{MAX_COORD_M:g} m, got {qpos.max():g}")
+    out["nominal"] = {"q_n": arr["nominal"]["q_n"].tolist(), "u_n": arr["nominal"]["u_n"].tolist()}
+    out["tubes"] = {"r_q": arr["nominal"]["r_q"].tolist(), "r_u": arr["nominal"]["r_u"].tolist()}
+
+    segs = obj["segments"]
+    if not isinstance(segs, list) or not segs:
+        raise PlanFileError(f"segments: expected a non-empty array of segments, got {_describe(segs)}")
+    seg_keys = ("start", "goal", "limits", "duration_s", "n_samples", "first_sample", "t0_s", "terminal") + (("cuts",) if version >= 2 else ())
+    out["segments"] = []
+    k0 = 0
+    for i, sg in enumerate(segs):
+        at = f"segments[{i}]"
+        sg = _obj(sg, at, seg_keys)
+        state_shape, lim_shape = ((3,), (2,)) if dd else ((4, 3), (4, 4))
+        start = _array(sg["start"], f"{at}.start", state_shape, lo=-MAX_COORD_M, hi=MAX_COORD_M)
+        goal = _array(sg["goal"], f"{at}.goal", state_shape, lo=-MAX_COORD_M, hi=MAX_COORD_M)
+        limits = _array(sg["limits"], f"{at}.limits", lim_shape, positive=True, hi=MAX_LIMIT)
+        n_s = _int(sg["n_samples"], f"{at}.n_samples", 1, MAX_SAMPLES)
+        dur = _num(sg["duration_s"], f"{at}.duration_s", positive=True, hi=(n_s + 1) * dt)
+        first = _int(sg["first_sample"], f"{at}.first_sample", 0, MAX_SAMPLES)
+        if first != k0:
+            raise PlanFileError(f"{at}.first_sample: must be {k0} (the samples of the segments before it), got {first}")
+        t0 = _num(sg["t0_s"], f"{at}.t0_s")
+        if abs(t0 - first * dt) > SAMPLE_TOLERANCE:
+            raise PlanFileError(f"{at}.t0_s: must be first_sample dt = {first * dt:.6g} s, got {t0:.6g} s")
+        terminal = _bool(sg["terminal"], f"{at}.terminal")
+        if terminal != (i == len(segs) - 1):
+            raise PlanFileError(f"{at}.terminal: only the last segment is terminal (it holds the goal sample), got {terminal}")
+        if version == 1:
+            cuts = [{"duration_s": dur, "zero_jerk": False}]
+        else:
+            cl = sg["cuts"]
+            if not isinstance(cl, list):
+                raise PlanFileError(f"{at}.cuts: expected an array, got {_describe(cl)}")
+            if len(cl) > MAX_CUTS:
+                raise PlanFileError(f"{at}.cuts: at most {MAX_CUTS} cuts, got {len(cl)}")
+            cuts = []
+            for j, c in enumerate(cl):
+                ca = f"{at}.cuts[{j}]"
+                if dd:
+                    c = _obj(c, ca, ("length_m",))
+                    cuts.append({"length_m": _num(c["length_m"], f"{ca}.length_m", positive=True, hi=MAX_COORD_M)})
+                else:
+                    c = _obj(c, ca, ("duration_s", "zero_jerk"))
+                    cuts.append({"duration_s": _num(c["duration_s"], f"{ca}.duration_s", positive=True, hi=MAX_LIMIT),
+                                 "zero_jerk": _bool(c["zero_jerk"], f"{ca}.zero_jerk")})
+        out["segments"].append({"start": start.tolist(), "goal": goal.tolist(), "limits": limits.tolist(), "duration_s": dur,
+                                "n_samples": n_s, "first_sample": first, "t0_s": t0, "terminal": terminal, "cuts": cuts})
+        k0 += n_s
+    if k0 != n:
+        raise PlanFileError(f"segments: their samples add up to {k0}, the plan has {n}")
+
+    out["robust"] = _bool(obj["robust"], "robust")
+    out["cost"] = _free_obj(obj["cost"], "cost")
+    out["stats"] = _free_obj(obj["stats"], "stats")
+    return out, arr
