@@ -2,6 +2,10 @@
 
 Each :class:`Table` remembers its dotted path (``world.obstacles[2]``) and the keys it has read, so
 :meth:`Table.done` can reject unknown keys, and every problem is reported as *file: key: problem*.
+
+Every number read is finite and at most :data:`MAX_MAGNITUDE` in absolute value, every length (unit ``m``) at most
+:data:`MAX_COORD_M`, every integer a signed 64-bit one; an integer too large for a float is refused, not an
+OverflowError.
 """
 
 from __future__ import annotations
@@ -10,6 +14,15 @@ import math
 import re
 
 import numpy as np
+
+#: Bound on every length of a mission (positions, bounds, sizes, radii), m: the MAVLink local position setpoints are
+#: float32, whose resolution at 10 km is 1 mm, and no arena of ours is larger.
+MAX_COORD_M = 1e4
+#: Bound on every other number of a mission (SI units): far above any physical parameter, limit or gain of a quadrotor
+#: or a ground robot (u_max of a 3000 rad/s motor is 9e6 (rad/s)²), low enough that squares and products stay finite.
+MAX_MAGNITUDE = 1e9
+#: Integers (version, seed, planner options) are signed 64-bit.
+INT_MIN, INT_MAX = -(2**63), 2**63 - 1
 
 #: Unit suffixes recognised when an unknown key looks like a known key in another unit.
 _UNIT_SUFFIX = re.compile(r"_(m|cm|mm|km|rad|deg|s|ms|kg|g|m_s|m_s2|rad_s|deg_s|hz|percent|pct)$")
@@ -45,7 +58,17 @@ def _describe(v) -> str:
         return "a table"
     if isinstance(v, list):
         return f"an array of {len(v)}"
+    if isinstance(v, int) and abs(v) >= 10**15:
+        return f"a {len(str(abs(v)))}-digit integer"
     return f"{type(v).__name__} {v!r}"[:60]
+
+
+def as_float(v) -> float | None:
+    """``float(v)`` of a TOML number, None when it does not fit a float (an integer of more than 308 digits)."""
+    try:
+        return float(v)
+    except OverflowError:
+        return None
 
 
 class Table:
@@ -88,12 +111,21 @@ class Table:
             return default
         if not _is_number(v):
             raise self.error(k, f"expected a number{' in ' + unit if unit else ''}, got {_describe(v)}")
-        return self._check_number(k, float(v), unit, positive, nonneg, lo, hi)
+        return self._check_number(k, self._float(k, v), unit, positive, nonneg, lo, hi)
+
+    def _float(self, k, v) -> float:
+        x = as_float(v)
+        if x is None:
+            raise self.error(k, f"number out of range ({_describe(v)})")
+        return x
 
     def _check_number(self, k, v, unit, positive, nonneg, lo, hi):
         u = f" {unit}" if unit else ""
         if not math.isfinite(v):
             raise self.error(k, f"must be finite, got {v}")
+        bound = MAX_COORD_M if unit == "m" else MAX_MAGNITUDE
+        if abs(v) > bound:
+            raise self.error(k, f"must be within ±{bound:g}{u}, got {v:g}")
         if positive and v <= 0:
             raise self.error(k, f"must be > 0{u}, got {v:g}")
         if nonneg and v < 0:
@@ -110,6 +142,8 @@ class Table:
             return default
         if not isinstance(v, int) or isinstance(v, bool):
             raise self.error(k, f"expected an integer, got {_describe(v)}")
+        if not INT_MIN <= v <= INT_MAX:
+            raise self.error(k, f"must be a 64-bit integer, got {_describe(v)}")
         if nonneg and v < 0:
             raise self.error(k, f"must be >= 0, got {v}")
         return int(v)
@@ -151,7 +185,7 @@ class Table:
         for i, x in enumerate(v):
             if not _is_number(x):
                 raise self.error(f"{k}[{i}]", f"expected a number{' in ' + unit if unit else ''}, got {_describe(x)}")
-            out.append(self._check_number(f"{k}[{i}]", float(x), unit, positive, nonneg, None, None))
+            out.append(self._check_number(f"{k}[{i}]", self._float(f"{k}[{i}]", x), unit, positive, nonneg, None, None))
         return np.array(out, dtype=float)
 
     def strings(self, k, *, required=True, default=None):

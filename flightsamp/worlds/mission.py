@@ -31,7 +31,7 @@ from flightsamp.dynamics.params import (
     diff_drive_uncertainty,
 )
 from flightsamp.layout import DIFF_DRIVE_DESIRED, DIFF_DRIVE_STATE, QUADROTOR_DESIRED, QUADROTOR_STATE, Layout
-from flightsamp.worlds._reader import MissionError, Table
+from flightsamp.worlds._reader import INT_MAX, INT_MIN, MAX_MAGNITUDE, MissionError, Table, _describe
 from flightsamp.worlds.geometry import (
     Box,
     Cylinder,
@@ -51,6 +51,8 @@ FORMAT = "flightsamp-mission"
 #: Format versions this loader reads. Bump on incompatible schema changes and keep reading old ones.
 SUPPORTED_VERSIONS = (1,)
 SYSTEMS = ("quadrotor", "diff_drive")
+#: Bounds of ``dt_s``, s (the plan files' bounds: a mission must give a plan that can be written).
+MIN_DT_S, MAX_DT_S = 1e-4, 10.0
 
 #: Thesis defaults (§4.1.5.2, §6.2.1; §4.1.5.1 for the differential drive).
 DEFAULT_LEE_GAINS = {"k_x": (20.0, 20.0, 25.0), "k_v": (9.0, 9.0, 12.0), "k_R": (4.6, 4.6, 0.8), "k_omega": (0.5, 0.5, 0.08)}
@@ -358,7 +360,9 @@ def loads_mission(text: str, *, source: str = "<string>", base_dir=".", check_co
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise MissionError(source, "(syntax)", f"malformed TOML: {e}") from None
-    except (ValueError, TypeError, RecursionError) as e:  # pragma: no cover - tomllib raises TOMLDecodeError
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise MissionError(source, "(syntax)", "malformed TOML: nested too deeply") from None
+    except (ValueError, TypeError) as e:  # an integer of more than 4300 digits (int()'s limit)
         raise MissionError(source, "(syntax)", f"malformed TOML: {e}") from None
     try:
         mission = _build(Table(data, "", source), source, Path(base_dir))
@@ -381,7 +385,7 @@ def _build(top: Table, source: str, base_dir: Path) -> Mission:
     name = top.string("name")
     description = top.string("description", default="")
     system = top.string("system", choices=SYSTEMS)
-    dt_s = top.number("dt_s", default=0.05, positive=True, unit="s")
+    dt_s = top.number("dt_s", default=0.05, lo=MIN_DT_S, hi=MAX_DT_S, unit="s")
     dim = 3 if system == "quadrotor" else 2
 
     world = _read_world(top.table("world"), dim, base_dir)
@@ -718,8 +722,11 @@ def _read_planner(t: Table | None) -> PlannerDefaults:
                 v = tuple(v)
             elif not isinstance(v, scalar):
                 raise opts.error(k, "planner options must be numbers, strings, booleans or arrays of them")
-            if isinstance(v, float) and not math.isfinite(v):
-                raise opts.error(k, f"must be finite, got {v}")
+            for x in v if isinstance(v, tuple) else (v,):
+                if isinstance(x, float) and not (math.isfinite(x) and abs(x) <= MAX_MAGNITUDE):
+                    raise opts.error(k, f"must be finite and within ±{MAX_MAGNITUDE:g}, got {x}")
+                if isinstance(x, int) and not isinstance(x, bool) and not INT_MIN <= x <= INT_MAX:
+                    raise opts.error(k, f"must be a 64-bit integer, got {_describe(x)}")
             options[k] = v
             opts.raw(k)
         opts.done()
