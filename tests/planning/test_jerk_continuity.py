@@ -13,7 +13,7 @@ import pytest
 from flightsamp.cli import main
 from flightsamp.planning.base import StopCondition, concatenate
 from flightsamp.planning.costs import SensitivityCost
-from flightsamp.planning.plan_file import VERSION, load_plan
+from flightsamp.planning.plan_file import VERSION, PlanSegment, load_plan
 from flightsamp.planning.shortcut import SAShortcut
 
 WINDOW = "missions/window.toml"
@@ -78,17 +78,29 @@ def test_plan_file_v2_records_the_cuts_and_v1_still_loads(tmp_path):
     assert main(args + ["-o", str(tmp_path / "b.json")]) == 0
     assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
     obj = json.loads((tmp_path / "a.json").read_text())
-    assert obj["version"] == VERSION == 2
+    assert obj["version"] == VERSION == 3
     assert any(g["cuts"] == [{"duration_s": 1.0, "zero_jerk": True}] for g in obj["segments"])
     plan = load_plan(tmp_path / "a.json")
     _segments_reproduce_samples(plan)
     assert_jerk_continuous([s.spline() for s in plan.segments])
-    # a version 1 file (no cuts: every segment is the exact restriction at duration_s) still loads and reads as such
+    # a version 1 file (no cuts: every segment is the exact restriction at duration_s) still loads and reads as such;
+    # with the zero-jerk samples it disagrees with its own segments and is refused, with the samples a version 1
+    # writer stored (the exact cuts sampled) it loads
     v1 = dict(obj, version=1, segments=[{k: v for k, v in g.items() if k != "cuts"} for g in obj["segments"]])
+    del v1["content_hash"]
+    (tmp_path / "v1.json").write_text(json.dumps(v1))
+    with pytest.raises(ValueError, match=r"segments\[0\]: rebuilds samples .* disagree"):
+        load_plan(tmp_path / "v1.json")
+    exact = np.vstack([PlanSegment(np.array(g["start"]), np.array(g["goal"]), np.array(g["limits"]), g["duration_s"], g["n_samples"],
+                                   g["t0_s"], g["terminal"], ((g["duration_s"], False),)).samples(plan.dt_s) for g in obj["segments"]]
+                      + [plan.desired.samples[-1:]])
+    L = plan.desired.layout
+    v1["samples"] = dict(v1["samples"], pos_m=exact[:, L["pos"]].tolist(), vel_m_s=exact[:, L["vel"]].tolist(), acc_m_s2=exact[:, L["acc"]].tolist(),
+                         yaw_rad=exact[:, L["yaw"]][:, 0].tolist(), yaw_rate_rad_s=exact[:, L["yaw_rate"]][:, 0].tolist())
     (tmp_path / "v1.json").write_text(json.dumps(v1))
     old = load_plan(tmp_path / "v1.json")
     assert old.version == 1 and all(s.cuts == ((s.duration, False),) for s in old.segments)
-    np.testing.assert_array_equal(old.desired.samples, plan.desired.samples)
+    np.testing.assert_allclose(old.samples_from_segments(), old.desired.samples, atol=1e-12)
     end_jerks = []
     for s_new, s_old in zip(plan.segments, old.segments):
         sp_old = s_old.spline()
