@@ -71,7 +71,7 @@ def test_diff_drive_plan_file_round_trip_and_validation(tmp_path):
     assert main(args + ["-o", str(tmp_path / "b.json")]) == 0
     assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
     obj = json.loads((tmp_path / "a.json").read_text())
-    assert obj["version"] == 2 and obj["system"] == "diff_drive" and set(obj["model"]["gains"]) == {"k_p", "k_v", "k_i"}
+    assert obj["version"] == 3 and obj["system"] == "diff_drive" and set(obj["model"]["gains"]) == {"k_p", "k_v", "k_i"}
     plan = load_plan(tmp_path / "a.json")
     n = len(plan.desired)
     assert plan.system == "diff_drive" and plan.robust and plan.desired.layout is DIFF_DRIVE_DESIRED
