@@ -385,7 +385,7 @@ def _build(top: Table, source: str, base_dir: Path) -> Mission:
     name = top.string("name")
     description = top.string("description", default="")
     system = top.string("system", choices=SYSTEMS)
-    dt_s = top.number("dt_s", default=0.05, lo=MIN_DT_S, hi=MAX_DT_S, unit="s")
+    dt_s = top.number("dt_s", default=0.05, positive=True, lo=MIN_DT_S, hi=MAX_DT_S, unit="s")
     dim = 3 if system == "quadrotor" else 2
 
     world = _read_world(top.table("world"), dim, base_dir)
