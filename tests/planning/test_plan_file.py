@@ -150,7 +150,7 @@ def test_a_sample_moved_beyond_the_tolerance_is_refused_within_it_accepted(tmp_p
     (lambda o: o["segments"][1].__setitem__("first_sample", 3), r"segments\[1\]\.first_sample: must be 20"),
     (lambda o: o["segments"][0].__setitem__("terminal", True), r"segments\[0\]\.terminal: only the last segment is terminal"),
     (lambda o: o["samples"]["t_s"].__setitem__(4, 0.25), r"samples\.t_s\[4\]: sample 4 must be at k dt"),
-    (lambda o: o["segments"][0].__setitem__("n_samples", 21), "segments: their samples add up to"),
+    (lambda o: o["segments"][-1].__setitem__("n_samples", o["segments"][-1]["n_samples"] + 1), "segments: their samples add up to"),
     (lambda o: o.__setitem__("segments", []), "segments: expected a non-empty array"),
 ])
 def test_inconsistent_segment_bookkeeping_is_refused(tmp_path, obj, edit, match):
