@@ -48,12 +48,12 @@ SAMPLE_TOLERANCE = 1e-6
 #: float32, whose resolution at 10 km is 1 mm (the same bound as mission files, ``docs/missions.md``).
 MAX_COORD_M = 1e4
 #: Bounds of ``model.dt_s`` (s), of the samples in a plan, of ``model.substeps``, of a segment's cuts, of the steering
-#: limits and cut durations (SI), and of the nesting of the free-form groups (planner options, cost, stats).
+#: limits, cut durations and cut lengths (SI), and of the nesting of the free-form groups (planner options, cost, stats).
 MIN_DT_S, MAX_DT_S = 1e-4, 10.0
 MAX_SAMPLES = 1_000_000
 MAX_SUBSTEPS = 1000
 MAX_CUTS = 64
-MAX_LIMIT = 1e6
+MIN_LIMIT, MAX_LIMIT = 1e-6, 1e6
 MAX_FREE_DEPTH = 32
 INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
 
@@ -663,7 +663,7 @@ def _normalize(obj) -> tuple[dict, dict]:
         state_shape, lim_shape = ((3,), (2,)) if dd else ((4, 3), (4, 4))
         start = _array(sg["start"], f"{at}.start", state_shape, lo=-MAX_COORD_M, hi=MAX_COORD_M)
         goal = _array(sg["goal"], f"{at}.goal", state_shape, lo=-MAX_COORD_M, hi=MAX_COORD_M)
-        limits = _array(sg["limits"], f"{at}.limits", lim_shape, positive=True, hi=MAX_LIMIT)
+        limits = _array(sg["limits"], f"{at}.limits", lim_shape, lo=MIN_LIMIT, hi=MAX_LIMIT)
         n_s = _int(sg["n_samples"], f"{at}.n_samples", 1, MAX_SAMPLES)
         dur = _num(sg["duration_s"], f"{at}.duration_s", positive=True, hi=(n_s + 1) * dt)
         first = _int(sg["first_sample"], f"{at}.first_sample", 0, MAX_SAMPLES)
@@ -688,7 +688,7 @@ def _normalize(obj) -> tuple[dict, dict]:
                 ca = f"{at}.cuts[{j}]"
                 if dd:
                     c = _obj(c, ca, ("length_m",))
-                    cuts.append({"length_m": _num(c["length_m"], f"{ca}.length_m", positive=True, hi=MAX_COORD_M)})
+                    cuts.append({"length_m": _num(c["length_m"], f"{ca}.length_m", positive=True, hi=MAX_LIMIT)})
                 else:
                     c = _obj(c, ca, ("duration_s", "zero_jerk"))
                     cuts.append({"duration_s": _num(c["duration_s"], f"{ca}.duration_s", positive=True, hi=MAX_LIMIT),

@@ -51,8 +51,10 @@ FORMAT = "flightsamp-mission"
 #: Format versions this loader reads. Bump on incompatible schema changes and keep reading old ones.
 SUPPORTED_VERSIONS = (1,)
 SYSTEMS = ("quadrotor", "diff_drive")
-#: Bounds of ``dt_s``, s (the plan files' bounds: a mission must give a plan that can be written).
+#: Bounds of ``dt_s`` (s) and of the steering limits (SI: kinospline v, a, j, s; Dubins speed and turning radius): the
+#: plan files' bounds (``flightsamp.planning.plan_file``), so that a mission gives a plan that can be written.
 MIN_DT_S, MAX_DT_S = 1e-4, 10.0
+MIN_STEERING_LIMIT, MAX_STEERING_LIMIT = 1e-6, 1e6
 
 #: Thesis defaults (§4.1.5.2, §6.2.1; §4.1.5.1 for the differential drive).
 DEFAULT_LEE_GAINS = {"k_x": (20.0, 20.0, 25.0), "k_v": (9.0, 9.0, 12.0), "k_R": (4.6, 4.6, 0.8), "k_omega": (0.5, 0.5, 0.08)}
@@ -695,6 +697,8 @@ def _read_steering(t: Table | None, system: str) -> SteeringSpec:
             if lt is not None:
                 for axis in DEFAULT_KINOSPLINE_LIMITS:
                     v = lt.vector(axis, 4, required=False, positive=True)
+                    if v is not None and not np.all((v >= MIN_STEERING_LIMIT) & (v <= MAX_STEERING_LIMIT)):
+                        raise lt.error(axis, f"limits must be within [{MIN_STEERING_LIMIT:g}, {MAX_STEERING_LIMIT:g}], got {v.tolist()}")
                     if v is not None:
                         limits[axis] = tuple(v.tolist())
                 lt.done()
@@ -703,8 +707,8 @@ def _read_steering(t: Table | None, system: str) -> SteeringSpec:
     speed, radius = 1.0, 0.5
     if t is not None:
         t.string("kind", default="dubins", choices=("dubins",))
-        speed = t.number("speed_m_s", default=speed, positive=True, unit="m/s")
-        radius = t.number("turning_radius_m", default=radius, positive=True, unit="m")
+        speed = t.number("speed_m_s", default=speed, lo=MIN_STEERING_LIMIT, hi=MAX_STEERING_LIMIT, positive=True, unit="m/s")
+        radius = t.number("turning_radius_m", default=radius, lo=MIN_STEERING_LIMIT, positive=True, unit="m")
         t.done()
     return SteeringSpec("dubins", {}, speed, radius)
 

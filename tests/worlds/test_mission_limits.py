@@ -51,6 +51,7 @@ def check(path):
     (WINDOW.replace("time_limit_s = 120.0", "time_limit_s = 1e300"), "planner.time_limit_s: must be within ±1e+09 s"),
     (WINDOW.replace("dt_s = 0.05 ", "dt_s = 20.0 "), "dt_s: must be <= 10 s, got 20"),
     (WINDOW + "\n[planner.options]\nx = 1e308\n", "planner.options.x: must be finite and within ±1e+09"),
+    (WINDOW.replace("x = [5.0, 1.5, 15.0, 30.0]", "x = [5.0, 1.5, 15.0, 1e7]"), "steering.limits.x: limits must be within [1e-06, 1e+06]"),
     (WINDOW.replace("version = 1", "version = true"), "version: expected an integer, got a boolean"),
     (WINDOW.replace('name = "window"', "name = 5"), "name: expected a string, got int 5"),
     (WINDOW.replace("pos_m = [1.0, 1.0, 1.0]", 'pos_m = [1.0, "1.0", 1.0]'), "goal.pos_m[1]: expected a number in m, got the string '1.0'"),
