@@ -85,12 +85,19 @@ def _mission_numbers(m) -> np.ndarray:
     return np.concatenate([np.ravel(np.asarray(v, dtype=float)) for v in vals])
 
 
+def _nested(depth: int):
+    v = 1
+    for _ in range(depth):
+        v = [v]
+    return v
+
+
 junk = st.one_of(
     st.sampled_from([10**400, -(10**400), 2**63, 10**20, 1e38, -1e38, 1e300, float("nan"), float("inf"), -float("inf"), 0, -1, True, "1.0"]),
     st.floats(allow_nan=True, allow_infinity=True),
     st.integers(),
     st.lists(st.sampled_from([10**400, 1e38, float("nan"), 1.0]), min_size=1, max_size=4),
-    st.recursive(st.just(1), lambda c: st.lists(c, min_size=1, max_size=1), max_leaves=60),  # [[[…1…]]]
+    st.integers(1, 60).map(lambda depth: _nested(depth)),  # [[[…1…]]]
 )
 
 
