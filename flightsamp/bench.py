@@ -15,6 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from flightsamp import cli_args as A
+
 BENCH_DIR = Path(__file__).resolve().parents[1] / "tools" / "bench"
 
 #: metric → (target as text, thesis value as text, source in the thesis)
@@ -57,8 +59,8 @@ def add_bench_parser(subparsers):
                               description=__doc__.split("\n\n")[1])
     p.add_argument("names", nargs="*", default=["all"], metavar="NAME", help=f"all, or some of: {', '.join(available())}")
     p.add_argument("--quick", action="store_true", help="the scripts' quick modes")
-    p.add_argument("-o", "--output", default="out/bench/REPORT.md", help="markdown report")
-    p.add_argument("--timeout", type=float, default=900.0, help="per benchmark, s")
+    p.add_argument("-o", "--output", type=A.output_file, default="out/bench/REPORT.md", help="markdown report")
+    p.add_argument("--timeout", type=A.positive_float, default=900.0, help="per benchmark, s")
     return p
 
 

@@ -1,6 +1,7 @@
 """The ``flightsamp`` command line (edge module: argument parsing and printing only).
 
-Exit codes: 0 ok, 1 no result, 2 bad input.
+Exit codes: 0 ok, 1 no result, 2 bad input (one line on stderr, no traceback). Every option is typed by a validator
+of :mod:`flightsamp.cli_args` and checked when the command line is parsed, before any work.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import sys
 from pathlib import Path
 
 import flightsamp
+from flightsamp import cli_args as A
 
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -100,15 +102,6 @@ def _print_summary(s: dict, res) -> None:
 
 
 def _cmd_tubes(args) -> int:
-    if args.samples < 2:
-        print("flightsamp tubes: --samples must be at least 2", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if not args.dt > 0:
-        print("flightsamp tubes: --dt must be positive", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if args.rollouts < 0 or args.substeps < 1:
-        print("flightsamp tubes: --rollouts must be >= 0 and --substeps >= 1", file=sys.stderr)
-        return EXIT_BAD_INPUT
     cl, traj = _closed_loop(args)
     res = cl.tubes(traj, store_sensitivity=True)
     summary = _tubes_summary(cl, traj, res, args.rollouts, args.seed)
@@ -128,17 +121,17 @@ def _add_tubes_args(p, rollouts_default: int) -> None:
     p.add_argument("--system", choices=("quadrotor", "diff_drive"), default="quadrotor")
     p.add_argument("--uncertainty", choices=UNCERTAINTY_PRESETS, default="chapter6", help="δp preset (quadrotor)")
     p.add_argument("--integrator", choices=("euler", "rk4"), default="euler")
-    p.add_argument("--substeps", type=int, default=1, help="RK4 sub-steps per sample")
-    p.add_argument("--samples", type=int, default=100, help="desired samples of the example trajectory")
-    p.add_argument("--dt", type=float, default=0.05, help="sample period, s")
-    p.add_argument("--rollouts", type=int, default=rollouts_default, help="Monte Carlo rollouts checking the tubes (0: none)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo parameter draws")
-    p.add_argument("--json", metavar="OUT", help="also write the summary as JSON to OUT")
+    p.add_argument("--substeps", type=A.positive_int, default=1, help="RK4 sub-steps per sample")
+    p.add_argument("--samples", type=A.int_range(2), default=100, help="desired samples of the example trajectory (>= 2)")
+    p.add_argument("--dt", type=A.positive_float, default=0.05, help="sample period, s")
+    p.add_argument("--rollouts", type=A.nonnegative_int, default=rollouts_default, help="Monte Carlo rollouts checking the tubes (0: none)")
+    p.add_argument("--seed", type=A.seed, default=0, help="seed of the Monte Carlo parameter draws")
+    p.add_argument("--json", metavar="OUT", type=A.output_file, help="also write the summary as JSON to OUT")
     p.add_argument("--json-stdout", action="store_true", help="print the summary as JSON instead of the table")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flightsamp", description="Robust motion planning from closed-loop sensitivity.")
+    parser = A.OneLineParser(prog="flightsamp", description="Robust motion planning from closed-loop sensitivity.")
     parser.add_argument("--version", action="version", version=f"flightsamp {flightsamp.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     from flightsamp.demo import add_demo_parser
@@ -175,7 +168,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:   # a usage error (one line, exit 2), --help or --version: the code, also in-process
+        return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
+    try:
+        A.make_output_folders(args)
+    except OSError as e:
+        print(f"flightsamp {args.command}: {e.filename}: cannot create the folder ({e.strerror or e})", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if args.command == "demo":
         from flightsamp.demo import run_demo
 

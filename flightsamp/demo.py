@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import flightsamp
+from flightsamp import cli_args as A
 
 DEFAULT_MISSION = Path(flightsamp.__file__).resolve().parents[1] / "missions" / "window.toml"
 
@@ -22,12 +23,12 @@ DEFAULT_MISSION = Path(flightsamp.__file__).resolve().parents[1] / "missions" / 
 def add_demo_parser(subparsers):
     p = subparsers.add_parser("demo", help="the quick-start job: plan + A-Optim, validate, fly (SIL) and review the window mission",
                               description=__doc__.split("\n\n")[1])
-    p.add_argument("--mission", default=str(DEFAULT_MISSION), help="mission file (default: the thesis's window experiment)")
+    p.add_argument("--mission", type=A.input_file, default=str(DEFAULT_MISSION), help="mission file (default: the thesis's window experiment)")
     p.add_argument("--planner", default="sarrt", help="robust planner (default sarrt)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the planner and of the Monte Carlo draws")
-    p.add_argument("--max-iterations", type=int, default=20000, help="planner iteration budget")
-    p.add_argument("--rollouts", type=int, default=100, help="Monte Carlo rollouts (≥ 100 for the thesis's tables)")
-    p.add_argument("--out", default="out/demo", help="output folder")
+    p.add_argument("--seed", type=A.seed, default=0, help="seed of the planner and of the Monte Carlo draws")
+    p.add_argument("--max-iterations", type=A.positive_int, default=20000, help="planner iteration budget")
+    p.add_argument("--rollouts", type=A.positive_int, default=100, help="Monte Carlo rollouts (≥ 100 for the thesis's tables)")
+    p.add_argument("--out", type=A.output_dir, default="out/demo", help="output folder")
     p.add_argument("--no-fly", action="store_true", help="skip the SIL flight")
     return p
 

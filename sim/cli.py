@@ -11,6 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from flightsamp import cli_args as A
+
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 
 
@@ -19,29 +21,31 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
                               description="Simulate a plan under drawn parameters (mass, CoM, inertia, rotor "
                               "coefficients) with the controller in the loop; report success, collisions, saturation, "
                               "rings and tube coverage (docs/validate.md).")
-    p.add_argument("plan", help="plan file (JSON)")
-    p.add_argument("--rollouts", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", metavar="REPORT.json", help="write the report")
-    p.add_argument("--plot", metavar="REPORT.png", help="plot the rollouts on the world and the deviations against the tubes")
+    p.add_argument("plan", type=A.input_file, help="plan file (JSON)")
+    p.add_argument("--rollouts", type=A.positive_int, default=100)
+    p.add_argument("--seed", type=A.seed, default=0)
+    p.add_argument("--json", metavar="REPORT.json", type=A.output_file, help="write the report")
+    p.add_argument("--plot", metavar="REPORT.png", type=A.plot_file, help="plot the rollouts on the world and the deviations against the tubes")
     p.add_argument("--executor", choices=("serial", "process", "dask"), default="dask",
                    help="dask (default: a LocalCluster, or --scheduler), a local process pool, or in-process")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--workers", type=A.positive_int, default=None, help="processes (default: CPU count)")
+    p.add_argument("--scheduler", metavar="ADDRESS", type=A.dask_address,
+                   help="an existing Dask scheduler, e.g. tcp://host:8786 (refused, exit 2, when it does not answer within 3 s)")
     p.add_argument("--draws", choices=("ellipsoid", "box"), default="ellipsoid")
-    p.add_argument("--rate-hz", type=float, default=500.0)
+    p.add_argument("--rate-hz", type=A.positive_float, default=500.0, help="simulation rate, Hz")
     p.add_argument("--integrator", choices=("rk4", "euler"), default="rk4")
-    p.add_argument("--controller-rate-hz", type=float, default=500.0)
-    p.add_argument("--motor-tau-s", type=float, default=0.0)
-    p.add_argument("--mocap-latency-s", type=float, default=0.0)
-    p.add_argument("--mocap-pos-sigma-m", type=float, default=0.0)
-    p.add_argument("--mocap-att-sigma-rad", type=float, default=0.0, help="attitude noise (the diff drive: heading θ), rad")
-    p.add_argument("--hold-s", type=float, default=None,
+    p.add_argument("--controller-rate-hz", type=A.positive_float, default=500.0, help="controller rate, Hz")
+    p.add_argument("--motor-tau-s", type=A.nonnegative_float, default=0.0, help="motor time constant, s (0: instantaneous)")
+    p.add_argument("--mocap-latency-s", type=A.nonnegative_float, default=0.0, help="mocap latency, s")
+    p.add_argument("--mocap-pos-sigma-m", type=A.nonnegative_float, default=0.0, help="mocap position noise (standard deviation), m")
+    p.add_argument("--mocap-att-sigma-rad", type=A.nonnegative_float, default=0.0, help="attitude noise (the diff drive: heading θ), rad")
+    p.add_argument("--hold-s", type=A.nonnegative_float, default=None,
                    help="time simulated at the goal after the plan, s (default 1 for a quadrotor, 0 for a diff drive: DFL cannot stop)")
-    p.add_argument("--goal-tolerance-m", type=float, default=None, help="success radius at the goal, m (default 0.10 quadrotor, 0.25 diff drive)")
-    p.add_argument("--chunk-size", type=int, default=50)
+    p.add_argument("--goal-tolerance-m", type=A.positive_float, default=None,
+                   help="success radius at the goal, m (default 0.10 quadrotor, 0.25 diff drive)")
+    p.add_argument("--chunk-size", type=A.positive_int, default=50, help="rollouts per task")
     p.add_argument("--no-collisions", action="store_true", help="skip the collision check")
-    p.add_argument("--min-success", type=float, default=None, help="exit 1 when the success rate is below")
+    p.add_argument("--min-success", type=A.fraction, default=None, help="exit 1 when the success rate is below (0-1)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=run_validate)
     return p
@@ -107,8 +111,8 @@ def run_validate(args) -> int:
     from sim.monte_carlo import MonteCarloConfig, default_sim_config, run_monte_carlo
     from sim.simulator import MocapModel, SimConfig
 
-    if args.rollouts < 1:
-        print("flightsamp validate: --rollouts must be >= 1", file=sys.stderr)
+    if args.scheduler and (why := A.check_reachable(args.scheduler)):
+        print(f"flightsamp validate: {why}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
         plan = _load_plan(args.plan)

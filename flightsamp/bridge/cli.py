@@ -3,64 +3,76 @@
 ``flightsamp fly PLAN.json [--connect URL] [--mode position|attitude] [--mocap SOURCE] [--log LOG.mcap]``: without
 ``--connect`` it starts the SIL vehicle itself (embedded, on loopback). ``flightsamp sitl [--port N]`` runs the SIL
 vehicle alone for MAVSDK or QGroundControl (it sends to UDP 14540 like PX4 SITL's API link).
-Exit codes: 0 flown, 1 not flown or stopped by a fault, 2 bad input.
+Exit codes: 0 flown, 1 not flown or stopped by a fault, 2 bad input (every option checked by :mod:`flightsamp.cli_args`
+when the command line is parsed, before the vehicle is started).
 """
 
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 
+from flightsamp import cli_args as A
+
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
+
+#: setpoint rate: PX4 leaves OFFBOARD below 2 Hz (its offboard-signal check); 1 kHz is its fastest controller rate
+RATE_HZ = A.float_range(2.0, 1000.0, lo_open=True, unit="Hz")
+#: tracking fault at k x tube radius: k beyond 100 is no tracking monitor at all
+TUBE_K = A.float_range(0.0, 100.0, lo_open=True)
+#: staleness / lateness thresholds: 10 s is far beyond any link the monitors are meant to catch
+DELAY_MS = A.float_range(0.0, 10000.0, lo_open=True, unit="ms")
+#: SIL clock speed factor
+SPEED = A.float_range(0.0, 100.0, lo_open=True)
+#: SIL start position, ENU, m
+START_ENU_M = A.float_vector(3, 1e4, "m")
 
 
 def add_bridge_parsers(subparsers) -> None:
     f = subparsers.add_parser("fly", help="fly a plan on PX4 (or the embedded SIL vehicle) over MAVLink")
-    f.add_argument("plan", help="plan file (JSON, flightsamp plan -o)")
-    f.add_argument("--connect", metavar="URL", help="udp://:14540, udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600 "
+    f.add_argument("plan", type=A.input_file, help="plan file (JSON, flightsamp plan -o)")
+    f.add_argument("--connect", metavar="URL", type=A.link_url,
+                   help="udp://:14540, udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600 "
                    "(default: start the SIL vehicle)")
     f.add_argument("--mode", choices=("position", "attitude"), default="position")
-    f.add_argument("--rate", type=float, default=None, help="setpoint rate, Hz (default 100 position, 250 attitude)")
-    f.add_argument("--mocap", default=None, help="sil (embedded vehicle's stream), mock, vicon:HOST[/BODY], optitrack:HOST, "
+    f.add_argument("--rate", type=RATE_HZ, default=None,
+                   help="setpoint rate, Hz, > 2 (PX4's offboard minimum) and <= 1000 (default 100 position, 250 attitude)")
+    f.add_argument("--mocap", type=A.mocap_spec, default=None, help="sil (embedded vehicle's stream), mock, vicon:HOST[/BODY], optitrack:HOST, "
                    "qualisys:HOST, vrpn:HOST, replay:LOG.mcap, none")
     f.add_argument("--vision-message", choices=("odometry", "vision"), default="odometry")
-    f.add_argument("--log", metavar="LOG.mcap", help="MCAP flight log")
+    f.add_argument("--log", metavar="LOG.mcap", type=A.output_file, help="MCAP flight log")
     f.add_argument("--end", choices=("land", "hold"), default="land", help="after the plan")
     f.add_argument("--safe-action", choices=("hold", "land"), default="hold", help="on a monitor fault")
-    f.add_argument("--tube-k", type=float, default=3.0, help="tracking fault beyond k x tube radius (+5 cm)")
-    f.add_argument("--stale-ms", type=float, default=60.0, metavar="MS",
-                   help="link and mocap staleness fault thresholds, ms (default 60, for a real vehicle; the demo's "
+    f.add_argument("--tube-k", type=TUBE_K, default=3.0, help="tracking fault beyond k x tube radius (+5 cm); 0 < k <= 100")
+    f.add_argument("--stale-ms", type=DELAY_MS, default=60.0, metavar="MS",
+                   help="link and mocap staleness fault thresholds, ms, 0 < MS <= 10000 (default 60, for a real vehicle; the demo's "
                         "embedded SIL flight on a shared machine uses 250)")
-    f.add_argument("--late-ms", type=float, default=100.0, metavar="MS",
+    f.add_argument("--late-ms", type=DELAY_MS, default=100.0, metavar="MS",
                    help="attitude mode (the bridge closes the loop on the state): fault when a state sample arrives this "
-                        "much later than the fastest one did (its vehicle stamp against our clock), ms (default 100; the "
+                        "much later than the fastest one did (its vehicle stamp against our clock), ms, 0 < MS <= 10000 (default 100; the "
                         "demo's embedded SIL flight uses 250)")
-    f.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
-    f.add_argument("--sysid", type=int, default=255, help="our system id")
-    f.add_argument("--speed", type=float, default=1.0, help="embedded SIL only: clock speed (> 1 faster than real time)")
-    f.add_argument("--json", metavar="OUT", help="write the flight summary as JSON")
-    f.add_argument("--rt-priority", type=int, default=0, metavar="PRIO",
-                   help="stream under SCHED_FIFO at this priority (needs CAP_SYS_NICE; 0: normal scheduling)")
+    f.add_argument("--signing-key", metavar="FILE", type=A.input_file, help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
+    f.add_argument("--sysid", type=A.sysid, default=255, help="our MAVLink system id, 1-255")
+    f.add_argument("--speed", type=SPEED, default=1.0, help="embedded SIL only: clock speed, 0 < X <= 100 (> 1 faster than real time)")
+    f.add_argument("--json", metavar="OUT", type=A.output_file, help="write the flight summary as JSON")
+    f.add_argument("--rt-priority", type=A.rt_priority, default=0, metavar="PRIO",
+                   help="stream under SCHED_FIFO at this priority, 0-99 (needs CAP_SYS_NICE; 0: normal scheduling)")
     s = subparsers.add_parser("sitl", help="run the SIL vehicle (MAVLink 2 over UDP, like PX4 SITL)")
-    s.add_argument("--port", type=int, default=18570, help="UDP port it listens on (0: any)")
-    s.add_argument("--remote", default="127.0.0.1:14540", help="HOST:PORT it sends to before anyone speaks (PX4 SITL: 14540); '' none")
-    s.add_argument("--speed", type=float, default=1.0)
-    s.add_argument("--mocap-to", metavar="HOST:PORT", help="send the simulated mocap stream there")
-    s.add_argument("--signing-key", metavar="FILE")
-    s.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
-    s.add_argument("--start", default="0,0,0", help="start position x,y,z (ENU, m)")
-    s.add_argument("--plan", metavar="PLAN.json", help="take the nominal parameters, gains and input limits from a plan file")
+    s.add_argument("--port", type=A.port, default=18570, help="UDP port it listens on, 0-65535 (0: any)")
+    s.add_argument("--remote", type=A.host_port_or_none, default="127.0.0.1:14540",
+                   help="HOST:PORT it sends to before anyone speaks (PX4 SITL: 14540); '' none")
+    s.add_argument("--speed", type=SPEED, default=1.0, help="clock speed, 0 < X <= 100 (> 1 faster than real time)")
+    s.add_argument("--mocap-to", metavar="HOST:PORT", type=A.host_port, help="send the simulated mocap stream there")
+    s.add_argument("--signing-key", metavar="FILE", type=A.input_file, help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
+    s.add_argument("--duration", type=A.positive_float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    s.add_argument("--start", type=START_ENU_M, default="0,0,0", help="start position x,y,z (ENU, m; finite, within ±10 km)")
+    s.add_argument("--plan", metavar="PLAN.json", type=A.input_file, help="take the nominal parameters, gains and input limits from a plan file")
     s.add_argument("--com-of-loss-t", type=float, default=None, help="COM_OF_LOSS_T, s")
-    s.add_argument("--com-obl-rc-act", type=int, default=None, help="COM_OBL_RC_ACT")
-    s.add_argument("--rt-priority", type=int, default=0, metavar="PRIO",
-                   help="run under SCHED_FIFO at this priority (needs CAP_SYS_NICE; refused: a warning, normal scheduling)")
-
-
-def _addr(text: str):
-    host, _, port = text.rpartition(":")
-    return (host or "127.0.0.1", int(port))
+    s.add_argument("--com-obl-rc-act", type=A.int_range(0, 7), default=None,
+                   help="COM_OBL_RC_ACT, 0-7 (PX4: 0 position, 1 altitude, 2 manual, 3 return, 4 land, 5 hold, 6 terminate, 7 disarm)")
+    s.add_argument("--rt-priority", type=A.rt_priority, default=0, metavar="PRIO",
+                   help="run under SCHED_FIFO at this priority, 0-99 (needs CAP_SYS_NICE; refused: a warning, normal scheduling)")
 
 
 def run_bridge_command(args) -> int | None:
@@ -75,22 +87,21 @@ def _sitl(args) -> int:
     from flightsamp.bridge.link import LinkError, load_signing_key
     from sim.sitl.vehicle import SitlVehicle, VehicleConfig
 
-    try:
-        key = load_signing_key(args.signing_key) if args.signing_key else None
-        start = tuple(float(v) for v in args.start.split(","))
-        remotes = (_addr(args.remote),) if args.remote else ()
-        cfg = VehicleConfig(bind=("127.0.0.1" if args.port == 0 else "0.0.0.0", args.port), remotes=remotes, speed=args.speed,
-                            mocap_target=_addr(args.mocap_to) if args.mocap_to else None, signing_key=key, start_pos_enu=start)
-    except (LinkError, ValueError, OSError) as e:
-        print(f"flightsamp sitl: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     model = None
-    if args.plan:
-        from flightsamp.bridge.reference import load_flight_plan
-        from sim.sitl.plant import VehicleModel
+    try:   # --start, --remote, --mocap-to, --port: parsed and range-checked by cli_args
+        key = load_signing_key(args.signing_key) if args.signing_key else None
+        remotes = (args.remote,) if args.remote else ()
+        cfg = VehicleConfig(bind=("127.0.0.1" if args.port == 0 else "0.0.0.0", args.port), remotes=remotes, speed=args.speed,
+                            mocap_target=args.mocap_to, signing_key=key, start_pos_enu=args.start)
+        if args.plan:
+            from flightsamp.bridge.reference import load_flight_plan
+            from sim.sitl.plant import VehicleModel
 
-        plan = load_flight_plan(args.plan)
-        model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))
+            plan = load_flight_plan(args.plan)
+            model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))
+    except (LinkError, ValueError, TypeError, KeyError, OSError) as e:   # PlanFileError is a ValueError
+        print(f"flightsamp sitl: {' '.join(str(e).split())}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if args.com_of_loss_t is not None:
         cfg.params["COM_OF_LOSS_T"] = (args.com_of_loss_t, 9)
     if args.com_obl_rc_act is not None:
@@ -103,7 +114,8 @@ def _sitl(args) -> int:
         except (OSError, AttributeError) as e:
             print(f"flightsamp sitl: SCHED_FIFO priority {args.rt_priority} refused ({e}); normal scheduling", file=sys.stderr)
     v = SitlVehicle(model, config=cfg)
-    print(f"SIL vehicle on UDP {v.port} (sysid {cfg.sysid}), sending to {args.remote or 'peers'}", flush=True)
+    remote = f"{args.remote[0]}:{args.remote[1]}" if args.remote else "peers"
+    print(f"SIL vehicle on UDP {v.port} (sysid {cfg.sysid}), sending to {remote}", flush=True)
     v.start()
     try:
         t0 = time.monotonic()
@@ -124,13 +136,11 @@ def _fly(args) -> int:
     from flightsamp.bridge.reference import load_flight_plan
     from flightsamp.planning.plan_file import PlanFileError
 
-    try:
+    try:   # every option range-checked by cli_args when parsed
+        if args.mocap == "sil" and args.connect is not None:
+            raise ValueError("--mocap sil needs the embedded SIL vehicle (no --connect)")
         plan = load_flight_plan(args.plan)
         key = load_signing_key(args.signing_key) if args.signing_key else None
-        if not (math.isfinite(args.stale_ms) and args.stale_ms > 0):
-            raise ValueError(f"--stale-ms must be a positive number of ms, got {args.stale_ms}")
-        if not (math.isfinite(args.late_ms) and args.late_ms > 0):
-            raise ValueError(f"--late-ms must be a positive number of ms, got {args.late_ms}")
         stale_s = args.stale_ms / 1000.0
         cfg = FlyConfig(mode=args.mode, rate_hz=args.rate, end_action=args.end, rt_priority=args.rt_priority,
                         monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k,

@@ -10,6 +10,8 @@ import json
 import sys
 from pathlib import Path
 
+from flightsamp import cli_args as A
+
 
 def add_calibrate_parser(subparsers):
     p = subparsers.add_parser(
@@ -19,22 +21,23 @@ def add_calibrate_parser(subparsers):
         "sources, fit the smallest ranges reaching the target coverage on every flight, report before/after "
         "and leave-one-out coverage.",
     )
-    p.add_argument("logs", nargs="+", metavar="LOG", help="MCAP flight logs or Genom3 flight folders")
-    p.add_argument("--json", metavar="RANGES.json", help="write the ranges and the report here")
-    p.add_argument("--target-coverage", type=float, default=0.95, help="share of samples inside the tubes (0-1)")
+    p.add_argument("logs", nargs="+", metavar="LOG", type=A.input_path, help="MCAP flight logs or Genom3 flight folders")
+    p.add_argument("--json", metavar="RANGES.json", type=A.output_file, help="write the ranges and the report here")
+    p.add_argument("--target-coverage", type=A.float_range(0.0, 1.0, lo_open=True, hi_open=True), default=0.95,
+                   help="share of samples inside the tubes (0-1)")
     p.add_argument("--gains", choices=("thesis", "identified"), default="thesis",
                    help="controller gains of the closed loop: the thesis's (default), or least squares on the logs' "
                    "controller data (reported either way when the logs have it)")
-    p.add_argument("--dt", type=float, default=0.05, help="tube sample period, s (a multiple of the log's)")
+    p.add_argument("--dt", type=A.positive_float, default=0.05, help="tube sample period, s (a multiple of the log's)")
     p.add_argument("--sources", choices=("shaped", "legacy"), default="shaped",
                    help="uncertainty sources: one range per source and axis with settled constant forces, drag and "
                    "initial offsets (shaped, default), or the first model's shared groups (legacy)")
     p.add_argument("--method", choices=("lp", "greedy"), default="lp",
                    help="range fit: smallest mean radius by linear programming (default) or per-group bisection")
-    p.add_argument("--margin", default="1", metavar="SCALE|loo",
+    p.add_argument("--margin", type=_margin_arg, default="1", metavar="SCALE|loo",
                    help="scale >= 1 on the fitted ranges for unseen flights, or 'loo': the smallest scale with which "
                    "every log, left out of a fit on the others, reaches the target (needs 3 logs)")
-    p.add_argument("--reference-delays", default="0", metavar="S,S,…",
+    p.add_argument("--reference-delays", type=A.float_list(0.0, "s"), default="0", metavar="S,S,…",
                    help="candidate latencies of the closed loop behind its reference, s (multiples of the log's step, e.g. "
                    "0,0.01,0.02,0.03,0.04): the one whose fit has the smallest tubes is kept (default 0: on time)")
     p.add_argument("--no-loo", action="store_true", help="skip the leave-one-out report")
@@ -53,28 +56,17 @@ def _load(path: str):
     raise ValueError(f"{path}: no such log file or flight folder")
 
 
-def _margin(text: str, n_logs: int) -> float | str:
-    if text == "loo":
-        if n_logs < 3:
-            raise ValueError(f"--margin loo needs at least 3 logs, got {n_logs}")
+def _margin_arg(text: str) -> float | str:
+    """--margin: ``loo`` or a finite scale >= 1."""
+    if str(text).strip() == "loo":
         return "loo"
-    try:
-        m = float(text)
-    except ValueError:
-        raise ValueError(f"--margin must be a number >= 1 or 'loo', got {text!r}") from None
-    if not m >= 1:
-        raise ValueError(f"--margin must be a number >= 1 or 'loo', got {text!r}")
-    return m
+    return A.float_range(1.0)(text)
 
 
-def _delays(text: str) -> tuple[float, ...]:
-    try:
-        out = tuple(sorted({float(x) for x in text.split(",") if x.strip()}))
-    except ValueError:
-        raise ValueError(f"--reference-delays must be comma-separated seconds, got {text!r}") from None
-    if not out or min(out) < 0:
-        raise ValueError(f"--reference-delays must be non-negative seconds, got {text!r}")
-    return out
+def _margin(margin: float | str, n_logs: int) -> float | str:
+    if margin == "loo" and n_logs < 3:
+        raise ValueError(f"--margin loo needs at least 3 logs, got {n_logs}")
+    return margin
 
 
 def run_calibrate(args) -> int:
@@ -93,10 +85,8 @@ def run_calibrate(args) -> int:
     from flightsamp.dynamics.params import QuadrotorParams
 
     try:
-        if not 0 < args.target_coverage < 1:
-            raise ValueError(f"--target-coverage must be in (0, 1), got {args.target_coverage}")
         margin = _margin(args.margin, len(args.logs))
-        delays = _delays(args.reference_delays)
+        delays = args.reference_delays   # sorted, finite, >= 0 (cli_args.float_list)
         flights = [_load(p) for p in args.logs]
         for f in flights:
             if f.desired is None or f.mocap is None:

@@ -15,52 +15,54 @@ import json
 import sys
 from pathlib import Path
 
+from flightsamp import cli_args as A
+
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 COMMANDS = ("dataset", "train", "eval-model")
 
 
 def add_learning_parsers(subparsers) -> None:
     p = subparsers.add_parser("dataset", help="generate a learned-tube dataset (§5.2.3) on Dask")
-    p.add_argument("out", help="output directory (train.npz, val.npz, test.npz)")
+    p.add_argument("out", type=A.output_dir, help="output directory (train.npz, val.npz, test.npz)")
     p.add_argument("--system", choices=("quadrotor", "diff_drive"), default="quadrotor")
-    p.add_argument("--train", type=int, default=8000, help="training trajectories (thesis: 8000)")
-    p.add_argument("--val", type=int, default=2000, help="validation trajectories (thesis: 2000)")
-    p.add_argument("--test", type=int, default=1000, help="test trajectories (thesis: 1000)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--train", type=A.nonnegative_int, default=8000, help="training trajectories (thesis: 8000)")
+    p.add_argument("--val", type=A.nonnegative_int, default=2000, help="validation trajectories (thesis: 2000)")
+    p.add_argument("--test", type=A.nonnegative_int, default=1000, help="test trajectories (thesis: 1000)")
+    p.add_argument("--seed", type=A.seed, default=0)
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS", help="an existing Dask scheduler")
+    g.add_argument("--workers", type=A.positive_int, default=None, help="LocalCluster workers (default: one per core)")
+    g.add_argument("--scheduler", type=A.dask_address, default=None, metavar="ADDRESS", help="an existing Dask scheduler")
     g.add_argument("--serial", action="store_true", help="no Dask: generate in this process")
-    p.add_argument("--chunk-size", type=int, default=50, help="trajectories per Dask task")
+    p.add_argument("--chunk-size", type=A.positive_int, default=50, help="trajectories per Dask task")
 
     t = subparsers.add_parser("train", help="train a tube model (§5.3.2)")
-    t.add_argument("data", help="dataset directory (train.npz, val.npz)")
-    t.add_argument("-o", "--output", required=True, help="checkpoint to write (.pt)")
+    t.add_argument("data", type=A.input_dir, help="dataset directory (train.npz, val.npz)")
+    t.add_argument("-o", "--output", required=True, type=A.output_file, help="checkpoint to write (.pt)")
     t.add_argument("--kind", choices=("gru", "lstm", "rnn", "mlp"), default="gru")
-    t.add_argument("--hidden", type=int, default=128)
-    t.add_argument("--head", type=int, default=None, help="width of the MLP head's hidden layers (default: --hidden)")
-    t.add_argument("--epochs", type=int, default=200)
-    t.add_argument("--time-limit", type=float, default=None, help="wall-clock budget, s")
-    t.add_argument("--max-steps", type=int, default=None)
-    t.add_argument("--batch-size", type=int, default=128)
-    t.add_argument("--lr", type=float, default=None, help="default: 1e-3 (1e-4 for rnn)")
-    t.add_argument("--lr-decay", type=float, default=1.0, help="cosine decay of the lr to lr*this over --epochs")
-    t.add_argument("--tbptt", type=int, default=None, help="truncated back-propagation chunk, samples")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--threads", type=int, default=1)
-    t.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda; default cpu)")
-    t.add_argument("--train-size", type=int, default=None, help="use only the first N training trajectories")
-    t.add_argument("--curves", help="learning curves (JSON; a PNG beside it when matplotlib is present)")
-    t.add_argument("--card", help="also write a model card (JSON) with test metrics when DATA/test.npz exists")
+    t.add_argument("--hidden", type=A.positive_int, default=128)
+    t.add_argument("--head", type=A.positive_int, default=None, help="width of the MLP head's hidden layers (default: --hidden)")
+    t.add_argument("--epochs", type=A.positive_int, default=200)
+    t.add_argument("--time-limit", type=A.positive_float, default=None, help="wall-clock budget, s")
+    t.add_argument("--max-steps", type=A.positive_int, default=None)
+    t.add_argument("--batch-size", type=A.positive_int, default=128)
+    t.add_argument("--lr", type=A.positive_float, default=None, help="default: 1e-3 (1e-4 for rnn)")
+    t.add_argument("--lr-decay", type=A.positive_float, default=1.0, help="cosine decay of the lr to lr*this over --epochs")
+    t.add_argument("--tbptt", type=A.positive_int, default=None, help="truncated back-propagation chunk, samples")
+    t.add_argument("--seed", type=A.seed, default=0)
+    t.add_argument("--threads", type=A.positive_int, default=1)
+    t.add_argument("--device", type=A.torch_device, default="cpu", help="torch device to train on (cpu, cuda; default cpu)")
+    t.add_argument("--train-size", type=A.positive_int, default=None, help="use only the first N training trajectories")
+    t.add_argument("--curves", type=A.output_file, help="learning curves (JSON; a PNG beside it when matplotlib is present)")
+    t.add_argument("--card", type=A.output_file, help="also write a model card (JSON) with test metrics when DATA/test.npz exists")
     t.add_argument("-q", "--quiet", action="store_true")
 
     e = subparsers.add_parser("eval-model", help="metrics (eq. 5.2) of a tube model on a test set")
-    e.add_argument("model", nargs="?", default=None, help="checkpoint (default: the shipped model)")
-    e.add_argument("--data", help="dataset directory or .npz (default: a fresh test set)")
-    e.add_argument("--fresh", type=int, default=100, help="size of the fresh test set")
+    e.add_argument("model", nargs="?", type=A.input_file, default=None, help="checkpoint (default: the shipped model)")
+    e.add_argument("--data", type=A.input_path, help="dataset directory or .npz (default: a fresh test set)")
+    e.add_argument("--fresh", type=A.positive_int, default=100, help="size of the fresh test set")
     e.add_argument("--split", choices=("train", "val", "test"), default="test")
-    e.add_argument("--seed", type=int, default=12345)
-    e.add_argument("--json", help="write the metrics as JSON")
+    e.add_argument("--seed", type=A.seed, default=12345)
+    e.add_argument("--json", type=A.output_file, help="write the metrics as JSON")
 
 
 def run_learning_command(args) -> int | None:
@@ -85,6 +87,8 @@ def _dataset(args) -> int:
     sizes = {k: v for k, v in (("train", args.train), ("val", args.val), ("test", args.test)) if v > 0}
     if not sizes:
         raise ValueError("nothing to generate: every split size is 0")
+    if args.scheduler and (why := A.check_reachable(args.scheduler)):
+        raise ValueError(why)
     cfg = DatasetConfig(system=args.system)
     client = None if args.serial else local_client(args.workers, args.scheduler)
     try:

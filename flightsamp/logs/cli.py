@@ -6,9 +6,12 @@ code (0 ok, 1 no result, 2 bad input with a one-line error), or ``None`` for ano
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
+
+from flightsamp import cli_args as A
 
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 COMMANDS = ("log", "import-genom", "review", "conformance", "replay")
@@ -18,60 +21,67 @@ def add_log_parsers(sub) -> None:
     lg = sub.add_parser("log", help="MCAP flight logs: info, recover")
     lsub = lg.add_subparsers(dest="log_command", metavar="ACTION")
     i = lsub.add_parser("info", help="channels, message counts, time span and metadata of a log")
-    i.add_argument("file")
+    i.add_argument("file", type=A.input_file)
     i.add_argument("--json", action="store_true", help="print JSON instead of the table")
     r = lsub.add_parser("recover", help="rewrite an unfinished log (writer killed) as a complete MCAP file")
-    r.add_argument("file")
-    r.add_argument("-o", "--output", required=True, metavar="FIXED.mcap")
+    r.add_argument("file", type=A.input_file)
+    r.add_argument("-o", "--output", required=True, metavar="FIXED.mcap", type=A.output_file)
 
     g = sub.add_parser("import-genom", help="convert a Genom3 flight folder (the thesis's real flights) into an MCAP log")
-    g.add_argument("folder", metavar="DIR")
-    g.add_argument("-o", "--output", required=True, metavar="FLIGHT.mcap")
-    g.add_argument("--mission", help="mission file for the scene (default: guessed from the folder name)")
+    g.add_argument("folder", metavar="DIR", type=A.input_dir)
+    g.add_argument("-o", "--output", required=True, metavar="FLIGHT.mcap", type=A.output_file)
+    g.add_argument("--mission", type=A.input_file, help="mission file for the scene (default: guessed from the folder name)")
 
     v = sub.add_parser("review", help="rerun recording (.rrd) of a log, a Genom3 folder, a plan file or a Monte Carlo report")
-    v.add_argument("input", metavar="INPUT", help="LOG.mcap, a Genom3 flight folder, PLAN.json or a Monte Carlo report .json")
-    v.add_argument("-o", "--output", required=True, metavar="OUT.rrd")
+    v.add_argument("input", metavar="INPUT", type=A.input_path, help="LOG.mcap, a Genom3 flight folder, PLAN.json or a Monte Carlo report .json")
+    v.add_argument("-o", "--output", required=True, metavar="OUT.rrd", type=A.output_file)
     v.add_argument("--spawn", action="store_true", help="also open the rerun viewer")
-    v.add_argument("--mission", help="mission file (default: the log's or plan's)")
-    v.add_argument("--delta-p", default="chapter6", help="δp for tubes recomputed when the input has none (default chapter6)")
+    v.add_argument("--mission", type=A.input_file, help="mission file (default: the log's or plan's)")
+    v.add_argument("--delta-p", type=A.delta_p, default="chapter6", help="δp for tubes recomputed when the input has none (default chapter6)")
     v.add_argument("--no-tubes", action="store_true", help="do not recompute tubes")
 
     c = sub.add_parser("conformance", help="share of a flight's measured samples inside the tubes of its desired trajectory")
-    c.add_argument("log", metavar="LOG.mcap", help="MCAP log (or a Genom3 flight folder)")
-    c.add_argument("--plan", metavar="PLAN.json", help="take the tubes from a plan file")
-    c.add_argument("--delta-p", help="recompute the tubes with this δp: chapter6 | chapter4-low | chapter4-high | m=7%%,x_cx=0.03,...")
-    c.add_argument("--gains", help="Lee gains as JSON {\"k_x\": [..], \"k_v\": [..], \"k_R\": [..], \"k_omega\": [..]} (default: thesis)")
+    c.add_argument("log", metavar="LOG.mcap", type=A.input_path, help="MCAP log (or a Genom3 flight folder)")
+    c.add_argument("--plan", metavar="PLAN.json", type=A.input_file, help="take the tubes from a plan file")
+    c.add_argument("--delta-p", type=A.delta_p,
+                   help="recompute the tubes with this δp: chapter6 | chapter4-low | chapter4-high | m=7%%,x_cx=0.03,...")
+    c.add_argument("--gains", type=A.lee_gains_json,
+                   help="recompute the tubes with these Lee gains, JSON {\"k_x\": [..], \"k_v\": [..], \"k_R\": [..], \"k_omega\": [..]} "
+                        "(default: thesis)")
     c.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="euler")
     c.add_argument("--start", choices=("desired", "measured"), default="desired",
                    help="tubes start on the desired first sample (thesis) or on the measured state")
     c.add_argument("--measured", choices=("mocap", "state"), default="mocap")
-    c.add_argument("--radius-floor", type=float, default=1e-3, help="m; smaller radii are left out of the worst ratio")
-    c.add_argument("--json", metavar="OUT.json", help="write the result as JSON")
-    c.add_argument("--plot", metavar="OUT.png", help="plot deviation against tube radius per axis")
+    c.add_argument("--radius-floor", type=A.nonnegative_float, default=1e-3, help="m; smaller radii are left out of the worst ratio")
+    c.add_argument("--json", metavar="OUT.json", type=A.output_file, help="write the result as JSON")
+    c.add_argument("--plot", metavar="OUT.png", type=A.plot_file, help="plot deviation against tube radius per axis")
 
     p = sub.add_parser("replay", help="feed a log's setpoints and mocap poses back to the SIL vehicle (or a vehicle over MAVLink)",
                        description="Send a log's setpoints and mocap poses again on their recorded schedule: to the embedded SIL "
                                    "vehicle in lockstep (deterministic) or, with --connect, to PX4 over MAVLink. The session is "
                                    "logged on the recording's time base.")
-    p.add_argument("log", metavar="LOG.mcap")
-    p.add_argument("-o", "--output", metavar="OUT.mcap", help="log of the replayed session (default: LOG-replay.mcap beside the input)")
-    p.add_argument("--connect", metavar="URL", help="udp://:14540, udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600 "
+    p.add_argument("log", metavar="LOG.mcap", type=A.input_file)
+    p.add_argument("-o", "--output", metavar="OUT.mcap", type=A.output_file,
+                   help="log of the replayed session (default: LOG-replay.mcap beside the input)")
+    p.add_argument("--connect", metavar="URL", type=A.link_url,
+                   help="udp://:14540, udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600 "
                    "(default: the embedded SIL vehicle, in lockstep)")
-    p.add_argument("--speed", default="1", help="replay speed (1: as recorded); max: as fast as possible (embedded vehicle only)")
-    p.add_argument("--start-offset", type=float, default=0.0, metavar="S", help="skip the first S seconds of the log")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="replay S seconds (default: to the end)")
+    p.add_argument("--speed", type=A.speed_or_max, default="1",
+                   help="replay speed (1: as recorded); max: as fast as possible (embedded vehicle only)")
+    p.add_argument("--start-offset", type=A.nonnegative_float, default=0.0, metavar="S", help="skip the first S seconds of the log")
+    p.add_argument("--duration", type=A.positive_float, default=None, metavar="S", help="replay S seconds (default: to the end)")
     p.add_argument("--setpoints", choices=("auto", "setpoint", "desired", "none"), default="auto",
                    help="what to send as setpoints: /setpoint, /desired (imported real flights), none (auto: /setpoint, else /desired)")
     p.add_argument("--mocap", choices=("auto", "pose", "vision", "none"), default="auto",
                    help="mocap poses: /mocap/pose, /vision (what the bridge forwarded), none (auto: /mocap/pose, else /vision)")
     p.add_argument("--vision-message", choices=("odometry", "vision"), default="odometry")
     p.add_argument("--end", choices=("land", "hold", "none"), default="land", help="after the last setpoint")
-    p.add_argument("--plan", metavar="PLAN.json", help="embedded vehicle: nominal parameters, gains and input limits from a plan file "
+    p.add_argument("--plan", metavar="PLAN.json", type=A.input_file,
+                   help="embedded vehicle: nominal parameters, gains and input limits from a plan file "
                    "(default: the log's gains)")
-    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (with --connect)")
-    p.add_argument("--sysid", type=int, default=255, help="our system id (with --connect)")
-    p.add_argument("--json", metavar="OUT.json", help="write the replay summary as JSON")
+    p.add_argument("--signing-key", metavar="FILE", type=A.input_file, help="MAVLink 2 signing key (with --connect)")
+    p.add_argument("--sysid", type=A.sysid, default=255, help="our system id (with --connect)")
+    p.add_argument("--json", metavar="OUT.json", type=A.output_file, help="write the replay summary as JSON")
 
 
 def _err(cmd: str, msg: str) -> int:
@@ -180,21 +190,14 @@ def _flight_plan_tubes(flight):
     return None
 
 
-def _gains(text: str | None):
-    from flightsamp.control.lee import LeeGains
-
-    if not text:
-        return None
-    d = json.loads(text)
-    return LeeGains(**{k: tuple(v) for k, v in d.items()})
-
-
 # ------------------------------------------------------------------------------------------- conformance
 def _cmd_conformance(args) -> int:
     from flightsamp.logs.conformance import conformance_plot, flight_tubes, parse_delta_p, tube_conformance
     from flightsamp.logs.genom import GenomError
     from flightsamp.logs.mcap_log import LogError
 
+    if args.plan and (args.delta_p or args.gains):
+        return _err("conformance", "--plan takes the plan's tubes; --delta-p and --gains recompute them: give one or the other")
     try:
         flight = _load_flight(args.log)
         if flight.desired is None:
@@ -205,11 +208,11 @@ def _cmd_conformance(args) -> int:
         if args.plan:
             plan = _load_plan(args.plan)
             tubes, source = _plan_tubes(plan), f"plan {args.plan}"
-        elif not args.delta_p and (tubes := _flight_plan_tubes(flight)) is not None:
+        elif not args.delta_p and args.gains is None and (tubes := _flight_plan_tubes(flight)) is not None:
             source = "the log's plan"
         if tubes is None:
             unc = parse_delta_p(args.delta_p or "chapter6")
-            gains = _gains(args.gains)
+            gains = args.gains   # LeeGains or None (cli_args.lee_gains_json)
             res = flight_tubes(flight, uncertainty=unc, gains=gains, integrator=args.integrator, start=args.start)
             tubes = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}
             source = "recomputed"
@@ -296,16 +299,15 @@ def _cmd_replay(args) -> int:
     from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link, replay_log_metadata
     from flightsamp.logs.mcap_log import LogWriter
 
-    speed_text = str(args.speed).strip().lower()
-    try:
-        speed = None if speed_text == "max" else float(speed_text)
-    except ValueError:
-        return _err("replay", f"--speed must be a positive number or max, got {args.speed!r}")
+    speed = args.speed   # None: max (cli_args.speed_or_max)
     if speed is None and args.connect:
         return _err("replay", "--speed max needs the embedded vehicle: a vehicle over --connect runs in real time")
-    if args.duration is not None and not args.duration > 0:
-        return _err("replay", f"--duration must be positive, got {args.duration}")
     out = Path(args.output) if args.output else Path(args.log).with_name(Path(args.log).stem + "-replay.mcap")
+    if not args.output:
+        try:
+            A.output_file(str(out))
+        except argparse.ArgumentTypeError as e:
+            return _err("replay", str(e))
     try:
         if out.resolve() == Path(args.log).resolve():
             return _err("replay", f"{out}: the output must differ from the input")

@@ -10,42 +10,34 @@ import json
 import sys
 from pathlib import Path
 
+from flightsamp import cli_args as A
+
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def add_plan_parser(subparsers) -> None:
     p = subparsers.add_parser("plan", help="plan a robust trajectory for a mission and write a plan file")
-    p.add_argument("mission", help="mission file (.toml)")
+    p.add_argument("mission", type=A.input_file, help="mission file (.toml)")
     p.add_argument("--planner", help="planner name (default: the mission's [planner] algorithm)")
-    p.add_argument("--seed", type=int, default=None, help="random seed (default: the mission's, else 0)")
-    p.add_argument("--time-limit", type=float, default=None, help="wall-clock budget, s (default: the mission's)")
-    p.add_argument("--max-iterations", type=int, default=None, help="iteration budget (runs stopped by it are reproducible)")
+    p.add_argument("--seed", type=A.seed, default=None, help="random seed (default: the mission's, else 0)")
+    p.add_argument("--time-limit", type=A.positive_float, default=None, help="wall-clock budget, s (default: the mission's)")
+    p.add_argument("--max-iterations", type=A.positive_int, default=None, help="iteration budget (runs stopped by it are reproducible)")
     p.add_argument("--cost", choices=("duration", "sensitivity"), default=None,
                    help="objective (default: duration; sensitivity for sasst_star and decoupled)")
-    p.add_argument("--cost-convergence", type=float, default=None, help="relative improvement that stops optimal planners")
+    p.add_argument("--cost-convergence", type=A.positive_float, default=None, help="relative improvement that stops optimal planners")
     p.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default=None,
                    help="tube integrator, one step per sample (default: rk4, the accurate tubes; the DeepSARRT planners: "
                         "the integrator their learned model was trained on)")
-    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="planner option (repeatable)")
+    p.add_argument("--option", type=A.key_value, action="append", default=[], metavar="KEY=VALUE", help="planner option (repeatable)")
     p.add_argument("--optimize", choices=("none", "shortcut", "stomp", "extended_shortcut", "cobyla"), default="none",
                    help="A-Optim (Algorithm 6.1): plan list_d piece by piece, then optimise the accuracy at the list_d states")
     p.add_argument("--optimize-gains", action="store_true", help="A-Optim also optimises the controller gains (50-150 %%)")
-    p.add_argument("--optimize-time-limit", type=float, default=60.0, help="A-Optim wall-clock budget, s")
-    p.add_argument("--optimize-patience", type=int, default=50, metavar="N",
+    p.add_argument("--optimize-time-limit", type=A.positive_float, default=60.0, help="A-Optim wall-clock budget, s")
+    p.add_argument("--optimize-patience", type=A.positive_int, default=50, metavar="N",
                    help="A-Optim stops after N iterations without a 1 %% cost improvement (default 50)")
-    p.add_argument("-o", "--output", help="plan file to write (JSON)")
-    p.add_argument("--stats", metavar="FILE", help="write the run's stats (times included) as JSON")
+    p.add_argument("-o", "--output", type=A.output_file, help="plan file to write (JSON)")
+    p.add_argument("--stats", metavar="FILE", type=A.output_file, help="write the run's stats (times included) as JSON")
     p.add_argument("-q", "--quiet", action="store_true")
-
-
-def _parse_option(text: str):
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise ValueError(f"--option {text!r}: expected KEY=VALUE")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
 
 
 def run_plan(args) -> int:
@@ -66,14 +58,9 @@ def run_plan(args) -> int:
     try:
         cls = planner_class(name)
         integrator = args.integrator or default_integrator(name)
-        options = dict(_parse_option(o) for o in args.option)
+        options = dict(args.option)   # (KEY, value) pairs (cli_args.key_value)
         cost_name = args.cost or ("sensitivity" if name in ("sasst_star", "decoupled") else "duration")
         cost = make_cost(cost_name)
-        for v, label in ((args.time_limit, "--time-limit"), (args.cost_convergence, "--cost-convergence")):
-            if v is not None and not v > 0:
-                raise ValueError(f"{label} must be positive")
-        if args.max_iterations is not None and args.max_iterations < 1:
-            raise ValueError("--max-iterations must be at least 1")
         staged = args.optimize != "none" or args.optimize_gains or len(mission.list_d) > 2
         if not staged:
             problem = Problem.from_mission(mission, integrator=integrator, mission_path=str(args.mission))

@@ -1,11 +1,12 @@
-"""``python -m sim.sitl`` = ``flightsamp sitl`` (the SIL vehicle as its own process)."""
+"""``python -m sim.sitl`` = ``flightsamp sitl`` (the SIL vehicle as its own process); the same options, validators and
+exit codes (a bad option: one line on stderr, exit 2)."""
 
-import argparse
 import sys
 
 from flightsamp.bridge.cli import add_bridge_parsers, run_bridge_command
+from flightsamp.cli_args import OneLineParser
 
-p = argparse.ArgumentParser(prog="python -m sim.sitl")
+p = OneLineParser(prog="python -m sim.sitl")
 sub = p.add_subparsers(dest="command")
 add_bridge_parsers(sub)
 args = p.parse_args(["sitl", *sys.argv[1:]])
