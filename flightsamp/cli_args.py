@@ -260,8 +260,14 @@ def check_reachable(address: str, timeout_s: float = 3.0) -> str | None:
 
 
 # ------------------------------------------------------------------------------------------- files
+def _no_nul(text) -> None:
+    if "\x00" in str(text):
+        raise _fail("a path without NUL characters", text)
+
+
 def input_file(text) -> str:
     """An existing regular file (or a named pipe / device one can read, e.g. /dev/stdin); returns the text."""
+    _no_nul(text)
     p = Path(str(text))
     if str(text) == "":
         raise _fail("a file", text)
@@ -276,6 +282,7 @@ def input_file(text) -> str:
 
 def input_dir(text) -> str:
     """An existing directory."""
+    _no_nul(text)
     p = Path(str(text))
     if str(text) == "" or not p.exists():
         raise argparse.ArgumentTypeError(f"{text}: no such directory")
@@ -286,6 +293,7 @@ def input_dir(text) -> str:
 
 def input_path(text) -> str:
     """An existing file or directory (a log or a Genom3 flight folder)."""
+    _no_nul(text)
     p = Path(str(text))
     if str(text) == "" or not p.exists():
         raise argparse.ArgumentTypeError(f"{text}: no such file or directory")
@@ -316,6 +324,7 @@ def output_file(text) -> str:
     """A file the command may write: not an existing directory, writable if it exists, and the nearest existing
     folder above it a writable directory (the missing folders are created by :func:`make_output_folders` when the
     command starts). Returns an :class:`OutputPath`."""
+    _no_nul(text)
     t = str(text)
     if t == "" or t.endswith(("/", os.sep)):
         raise _fail("a file path", text)
@@ -340,6 +349,7 @@ def make_output_folders(args: argparse.Namespace) -> None:
 def output_dir(text) -> str:
     """A folder the command may write into: an existing writable directory, or a path whose nearest existing folder
     is a writable directory (created by the command); an existing file refused."""
+    _no_nul(text)
     t = str(text)
     if t == "":
         raise _fail("a directory", text)

@@ -24,7 +24,9 @@ def add_demo_parser(subparsers):
     p = subparsers.add_parser("demo", help="the quick-start job: plan + A-Optim, validate, fly (SIL) and review the window mission",
                               description=__doc__.split("\n\n")[1])
     p.add_argument("--mission", type=A.input_file, default=str(DEFAULT_MISSION), help="mission file (default: the thesis's window experiment)")
-    p.add_argument("--planner", default="sarrt", help="robust planner (default sarrt)")
+    from flightsamp.planning.registry import PLANNERS
+
+    p.add_argument("--planner", choices=sorted(PLANNERS), default="sarrt", help="robust planner (default sarrt)")
     p.add_argument("--seed", type=A.seed, default=0, help="seed of the planner and of the Monte Carlo draws")
     p.add_argument("--max-iterations", type=A.positive_int, default=20000, help="planner iteration budget")
     p.add_argument("--rollouts", type=A.positive_int, default=100, help="Monte Carlo rollouts (≥ 100 for the thesis's tables)")

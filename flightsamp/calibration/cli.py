@@ -6,6 +6,7 @@ Inputs are MCAP logs of our layout or Genom3 flight folders (the thesis's real f
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -60,7 +61,10 @@ def _margin_arg(text: str) -> float | str:
     """--margin: ``loo`` or a finite scale >= 1."""
     if str(text).strip() == "loo":
         return "loo"
-    return A.float_range(1.0)(text)
+    try:
+        return A.float_range(1.0)(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"--margin must be a finite number >= 1 or 'loo', got {text!r}") from None
 
 
 def _margin(margin: float | str, n_logs: int) -> float | str:

@@ -18,7 +18,9 @@ EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 def add_plan_parser(subparsers) -> None:
     p = subparsers.add_parser("plan", help="plan a robust trajectory for a mission and write a plan file")
     p.add_argument("mission", type=A.input_file, help="mission file (.toml)")
-    p.add_argument("--planner", help="planner name (default: the mission's [planner] algorithm)")
+    from flightsamp.planning.registry import PLANNERS
+
+    p.add_argument("--planner", choices=sorted(PLANNERS), help="planner name (default: the mission's [planner] algorithm)")
     p.add_argument("--seed", type=A.seed, default=None, help="random seed (default: the mission's, else 0)")
     p.add_argument("--time-limit", type=A.positive_float, default=None, help="wall-clock budget, s (default: the mission's)")
     p.add_argument("--max-iterations", type=A.positive_int, default=None, help="iteration budget (runs stopped by it are reproducible)")

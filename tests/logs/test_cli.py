@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import pytest
 
+from flightsamp.cli_args import OneLineParser
 from flightsamp.logs.cli import add_log_parsers, run_log_command
 from flightsamp.logs.mcap_log import log_info
 
@@ -16,11 +16,15 @@ FLIGHT = CAMP / "window/SARRTstar/Traj_1"
 
 
 def run(*argv):
-    p = argparse.ArgumentParser(prog="flightsamp")
+    p = OneLineParser(prog="flightsamp")   # as flightsamp.cli builds it: option errors are one line, exit 2
     sub = p.add_subparsers(dest="command")
     add_log_parsers(sub)
     sub.add_parser("other")
-    return run_log_command(p.parse_args([str(a) for a in argv]))
+    try:
+        args = p.parse_args([str(a) for a in argv])
+    except SystemExit as e:
+        return e.code
+    return run_log_command(args)
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ bit for bit, and the replayed vehicle flies the recorded flight again.
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import numpy as np
@@ -19,6 +18,7 @@ from flightsamp.bridge.mocap import SilMocapSource
 from flightsamp.bridge.monitors import MonitorConfig
 from flightsamp.bridge.reference import FlightPlan
 from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link
+from flightsamp.cli_args import OneLineParser
 from flightsamp.logs.cli import add_log_parsers, run_log_command
 from flightsamp.logs.flight import Flight, Series, write_flight
 from flightsamp.logs.mcap_log import LogContents, LogWriter, _records, iter_messages, log_info
@@ -30,10 +30,14 @@ SP_FIELDS = ("pos", "vel", "acc", "yaw", "yaw_rate")
 
 
 def run(*argv):
-    p = argparse.ArgumentParser(prog="flightsamp")
+    p = OneLineParser(prog="flightsamp")   # as flightsamp.cli builds it: option errors are one line, exit 2
     sub = p.add_subparsers(dest="command")
     add_log_parsers(sub)
-    return run_log_command(p.parse_args([str(a) for a in argv]))
+    try:
+        args = p.parse_args([str(a) for a in argv])
+    except SystemExit as e:
+        return e.code
+    return run_log_command(args)
 
 
 def _axes(pos):
