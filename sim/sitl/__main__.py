@@ -9,5 +9,6 @@ from flightsamp.cli_args import OneLineParser
 p = OneLineParser(prog="python -m sim.sitl")
 sub = p.add_subparsers(dest="command")
 add_bridge_parsers(sub)
+sub.choices["sitl"].prog = "python -m sim.sitl"   # its errors read "python -m sim.sitl: argument --port: …"
 args = p.parse_args(["sitl", *sys.argv[1:]])
 raise SystemExit(run_bridge_command(args))

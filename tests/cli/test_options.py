@@ -141,6 +141,91 @@ RANGES = {
     (("tubes",), "--samples"): lambda v: v >= 2,
 }
 
+def _file(v) -> bool:
+    return v is None or (Path(v).exists() and not Path(v).is_dir())
+
+
+def _exists(v) -> bool:
+    return v is None or all(Path(x).exists() for x in (v if isinstance(v, list) else [v]))
+
+
+def _nearest_existing(p: Path) -> Path:
+    p = p.absolute()
+    while not p.exists() and p.parent != p:
+        p = p.parent
+    return p
+
+
+def _output(v) -> bool:
+    return v is None or (not Path(v).is_dir() and _nearest_existing(Path(v).parent).is_dir())
+
+
+def _output_dir(v) -> bool:
+    return (Path(v).is_dir() or not Path(v).exists()) and _nearest_existing(Path(v)).is_dir()
+
+
+def _url(v) -> bool:
+    from flightsamp.bridge.link import Link, LinkError
+
+    try:
+        return v is None or bool(Link.parse_url(v))
+    except LinkError:
+        return False
+
+
+def _address(v) -> bool:
+    if v is None:
+        return True
+    scheme, sep, rest = v.partition("://")
+    if sep and scheme in ("inproc", "ucx"):
+        return True
+    host, _, port = (rest if sep else v).rpartition(":")
+    return bool(host) and port.isdigit() and 0 < int(port) < 65536
+
+
+def _delta_p(v) -> bool:
+    import numpy as np
+
+    from flightsamp.logs.conformance import parse_delta_p
+
+    return v is None or bool(np.all(np.isfinite(parse_delta_p(v).delta)))
+
+
+def _planner(v) -> bool:
+    from flightsamp.planning.registry import PLANNERS
+
+    return v is None or v in PLANNERS
+
+
+for _cmd, _opt in [(("demo",), "--mission"), (("plan",), "mission"), (("log", "info"), "file"), (("log", "recover"), "file"),
+                   (("import-genom",), "--mission"), (("review",), "--mission"), (("conformance",), "--plan"),
+                   (("replay",), "log"), (("replay",), "--plan"), (("replay",), "--signing-key"), (("validate",), "plan"),
+                   (("fly",), "plan"), (("fly",), "--signing-key"), (("sitl",), "--signing-key"), (("sitl",), "--plan"),
+                   (("eval-model",), "model")]:
+    RANGES[(_cmd, _opt)] = _file
+for _cmd, _opt in [(("import-genom",), "folder"), (("train",), "data")]:
+    RANGES[(_cmd, _opt)] = lambda v: Path(v).is_dir()
+for _cmd, _opt in [(("review",), "input"), (("conformance",), "log"), (("calibrate",), "logs"), (("eval-model",), "--data")]:
+    RANGES[(_cmd, _opt)] = _exists
+RANGES.update({
+    (("demo",), "--out"): _output_dir, (("dataset",), "out"): _output_dir,
+    (("fly",), "--connect"): _url, (("replay",), "--connect"): _url,
+    (("validate",), "--scheduler"): _address, (("dataset",), "--scheduler"): _address,
+    (("review",), "--delta-p"): _delta_p, (("conformance",), "--delta-p"): _delta_p,
+    (("demo",), "--planner"): _planner, (("plan",), "--planner"): _planner,
+    (("conformance",), "--gains"): lambda v: v is None or hasattr(v, "vector"),
+    (("replay",), "--speed"): lambda v: v is None or (isinstance(v, float) and v > 0),
+    (("fly",), "--mocap"): lambda v: v is None or v.partition(":")[0] in (
+        "sil", "none", "mock", "replay", "vicon", "optitrack", "qualisys", "vrpn", "nokov", "motionanalysis"),
+    (("sitl",), "--remote"): lambda v: v is None or (isinstance(v, tuple) and 0 < v[1] < 65536),
+    (("sitl",), "--mocap-to"): lambda v: v is None or (isinstance(v, tuple) and 0 < v[1] < 65536),
+    (("calibrate",), "--margin"): lambda v: v == "loo" or (isinstance(v, float) and v >= 1),
+    (("calibrate",), "--reference-delays"): lambda v: isinstance(v, tuple) and len(v) > 0 and min(v) >= 0,
+    (("train",), "--device"): lambda v: v in ("cpu", "mps", "cuda") or (v.startswith("cuda:") and v[5:].isdigit()),
+})
+# every output file path: not a directory, the nearest existing folder above it a directory
+
+
 VALUES = st.one_of(
     st.sampled_from(["nan", "NaN", "inf", "-inf", "1e309", "-1", "0", "-0", "1", "2", "3", "100", "255", "256", "999",
                      "65535", "65536", "99999", "1,2", "1,2,3", "nan,0,0", "0,0,inf", "1e38,0,0", "", " ", "max",
@@ -169,7 +254,7 @@ def test_an_option_value_parses_finite_and_in_range_or_is_one_line_exit_2(files,
         return
     assert not any(_non_finite(v) for v in vars(args).values()), (argv, vars(args))
     dest = action.dest
-    check = RANGES.get((path, opt))
+    check = RANGES.get((path, opt), _output if (path, opt) in OUTPUTS else None)
     if check is not None:
         assert check(getattr(args, dest)), (argv, getattr(args, dest))
 
