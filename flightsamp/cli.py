@@ -1,13 +1,15 @@
 """The ``flightsamp`` command line (edge module: argument parsing and printing only).
 
 Exit codes: 0 ok, 1 no result, 2 bad input (one line on stderr, no traceback). Every option is typed by a validator
-of :mod:`flightsamp.cli_args` and checked when the command line is parsed, before any work.
+of :mod:`flightsamp.cli_args` and checked when the command line is parsed, before any work. An interrupt (Ctrl-C)
+is exit 1 with one line; so is an exception no command handles (a bug), unless ``FLIGHTSAMP_TRACEBACK`` is set.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -177,6 +179,21 @@ def main(argv=None) -> int:
     except OSError as e:
         print(f"flightsamp {args.command}: {e.filename}: cannot create the folder ({e.strerror or e})", file=sys.stderr)
         return EXIT_BAD_INPUT
+    try:
+        return _dispatch(parser, args)
+    except KeyboardInterrupt:
+        print(f"flightsamp {args.command}: interrupted", file=sys.stderr)
+        return EXIT_NO_RESULT
+    except Exception as e:   # a bug of ours: one line and exit 1 too (FLIGHTSAMP_TRACEBACK=1: the traceback)
+        if os.environ.get("FLIGHTSAMP_TRACEBACK"):
+            raise
+        text = " ".join(str(e).split())
+        print(f"flightsamp {args.command}: internal error: {type(e).__name__}{': ' + text[:300] if text else ''} "
+              "(a bug; FLIGHTSAMP_TRACEBACK=1 shows where)", file=sys.stderr)
+        return EXIT_NO_RESULT
+
+
+def _dispatch(parser, args) -> int:
     if args.command == "demo":
         from flightsamp.demo import run_demo
 

@@ -321,3 +321,27 @@ def test_a_mocap_replay_source_must_exist_and_a_scheduler_needs_a_port(files):
         assert args is None and code == 2 and err.count("\n") == 1 and needle in err, (argv, err)
     args, _, err = _parse(["plan", str(files / "in.toml"), "--option", "step=0.5", "--option", "name=abc"])
     assert args is not None and dict(args.option) == {"step": 0.5, "name": "abc"}, err
+
+
+# ------------------------------------------------------------------------------------------- the promise of main()
+def test_a_bug_or_an_interrupt_inside_a_command_is_one_line_and_exit_1(monkeypatch, capsys):
+    for exc, needle in ((ZeroDivisionError("division by zero\nsecond line"), "internal error: ZeroDivisionError: division by zero"),
+                        (KeyboardInterrupt(), "interrupted")):
+        def boom(args, exc=exc):
+            raise exc
+
+        monkeypatch.setattr(cli, "_cmd_tubes", boom)
+        monkeypatch.delenv("FLIGHTSAMP_TRACEBACK", raising=False)
+        capsys.readouterr()
+        assert cli.main(["tubes"]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("flightsamp tubes: ") and needle in err, err
+    monkeypatch.setenv("FLIGHTSAMP_TRACEBACK", "1")
+    monkeypatch.setattr(cli, "_cmd_tubes", lambda args: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        cli.main(["tubes"])
+
+
+def test_usage_errors_help_and_version_return_their_code_in_process(capsys):
+    assert cli.main(["fly"]) == 2 and capsys.readouterr().err.count("\n") == 1   # the plan is required
+    assert cli.main(["--version"]) == 0 and cli.main(["tubes", "--help"]) == 0
