@@ -14,6 +14,8 @@ from pathlib import Path
 from flightsamp import cli_args as A
 
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
+#: simulation and controller rates: above 100 kHz a rollout of a few seconds is millions of steps
+RATE_HZ = A.float_range(0.0, 100_000.0, lo_open=True, unit="Hz")
 
 
 def add_validate_parser(subparsers) -> argparse.ArgumentParser:
@@ -32,15 +34,15 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", type=A.dask_address,
                    help="an existing Dask scheduler, e.g. tcp://host:8786 (refused, exit 2, when it does not answer within 3 s)")
     p.add_argument("--draws", choices=("ellipsoid", "box"), default="ellipsoid")
-    p.add_argument("--rate-hz", type=A.positive_float, default=500.0, help="simulation rate, Hz")
+    p.add_argument("--rate-hz", type=RATE_HZ, default=500.0, help="simulation rate, Hz, (0, 100000]")
     p.add_argument("--integrator", choices=("rk4", "euler"), default="rk4")
-    p.add_argument("--controller-rate-hz", type=A.positive_float, default=500.0, help="controller rate, Hz")
+    p.add_argument("--controller-rate-hz", type=RATE_HZ, default=500.0, help="controller rate, Hz, (0, 100000]")
     p.add_argument("--motor-tau-s", type=A.nonnegative_float, default=0.0, help="motor time constant, s (0: instantaneous)")
-    p.add_argument("--mocap-latency-s", type=A.nonnegative_float, default=0.0, help="mocap latency, s")
+    p.add_argument("--mocap-latency-s", type=A.float_range(0.0, 10.0), default=0.0, help="mocap latency, s, 0-10")
     p.add_argument("--mocap-pos-sigma-m", type=A.nonnegative_float, default=0.0, help="mocap position noise (standard deviation), m")
     p.add_argument("--mocap-att-sigma-rad", type=A.nonnegative_float, default=0.0, help="attitude noise (the diff drive: heading θ), rad")
-    p.add_argument("--hold-s", type=A.nonnegative_float, default=None,
-                   help="time simulated at the goal after the plan, s (default 1 for a quadrotor, 0 for a diff drive: DFL cannot stop)")
+    p.add_argument("--hold-s", type=A.float_range(0.0, 3600.0), default=None,
+                   help="time simulated at the goal after the plan, s, 0-3600 (default 1 for a quadrotor, 0 for a diff drive: DFL cannot stop)")
     p.add_argument("--goal-tolerance-m", type=A.positive_float, default=None,
                    help="success radius at the goal, m (default 0.10 quadrotor, 0.25 diff drive)")
     p.add_argument("--chunk-size", type=A.positive_int, default=50, help="rollouts per task")

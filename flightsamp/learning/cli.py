@@ -191,7 +191,12 @@ def _eval(args) -> int:
     from flightsamp.learning.backend import LearnedTubeBackend
     from flightsamp.learning.dataset import DatasetConfig, TubeDataset, generate_split
 
-    backend = LearnedTubeBackend.load(args.model)
+    try:
+        backend = LearnedTubeBackend.load(args.model)
+    except FileNotFoundError:
+        raise
+    except Exception as e:   # torch's unpickler: any error of a file that is no checkpoint of ours
+        raise ValueError(f"{args.model}: not a tube model checkpoint ({type(e).__name__})") from None
     if args.data:
         p = Path(args.data)
         ds = TubeDataset.load(p / f"{args.split}.npz" if p.is_dir() else p)

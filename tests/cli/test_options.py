@@ -135,10 +135,14 @@ RANGES = {
     (("validate",), "--mocap-att-sigma-rad"): lambda v: v >= 0,
     (("validate",), "--mocap-latency-s"): lambda v: v >= 0,
     (("validate",), "--motor-tau-s"): lambda v: v >= 0,
-    (("validate",), "--rate-hz"): lambda v: v > 0,
+    (("validate",), "--rate-hz"): lambda v: 0 < v <= 1e5,
     (("validate",), "--rollouts"): lambda v: v >= 1,
     (("calibrate",), "--target-coverage"): lambda v: 0 < v < 1,
-    (("tubes",), "--samples"): lambda v: v >= 2,
+    (("tubes",), "--samples"): lambda v: 2 <= v <= 100_000,
+    (("tubes",), "--dt"): lambda v: 1e-4 <= v <= 1,
+    (("tubes",), "--substeps"): lambda v: 1 <= v <= 1000,
+    (("validate",), "--hold-s"): lambda v: v is None or 0 <= v <= 3600,
+    (("validate",), "--controller-rate-hz"): lambda v: 0 < v <= 1e5,
 }
 
 def _file(v) -> bool:

@@ -84,3 +84,23 @@ def test_an_unreachable_scheduler_is_refused_before_the_plan_is_even_read(files)
     r = _run("validate", files / "plan.json", "--scheduler", address)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and f"scheduler {address} not reachable" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_a_file_that_is_no_model_checkpoint_is_bad_input(files, capsys):
+    from flightsamp import cli
+
+    capsys.readouterr()
+    assert cli.main(["eval-model", str(files / "plan.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a tube model checkpoint" in err, err
+
+
+def test_an_unreachable_dataset_scheduler_is_refused_before_any_trajectory(files, capsys):
+    from flightsamp import cli
+
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    capsys.readouterr()
+    assert cli.main(["dataset", str(files / "ds"), "--train", "2", "--val", "0", "--test", "0", "--scheduler", address]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"scheduler {address} not reachable" in err, err
+    assert not (files / "ds" / "train.npz").exists()
