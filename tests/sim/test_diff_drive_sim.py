@@ -232,6 +232,7 @@ def test_validate_cli_on_a_diff_drive_plan(robust, tmp_path, monkeypatch, capsys
     plan = SimpleNamespace(system="diff_drive", mission_path=str(MISSIONS / "diff_drive_corridor.toml"), desired=robust.desired,
                            gains=robust.gains, uncertainty=robust.uncertainty, params=robust.nominal, q_n=robust.q_n, r_q=robust.r_q)
     monkeypatch.setattr(cli, "_load_plan", lambda path: plan)
+    (tmp_path / "plan.json").write_text("{}")   # the command line names an existing file (read by the patched loader)
     out, png = tmp_path / "r.json", tmp_path / "r.png"
     rc = main(["validate", str(tmp_path / "plan.json"), "--rollouts", "8", "--seed", "3", "--executor", "serial",
                "--json", str(out), "--plot", str(png), "--min-success", "1.0"])
