@@ -1,12 +1,12 @@
 """``flightsamp validate`` (sim.cli) on a plan object built here (the plan file loader is replaced)."""
 
-import argparse
 import json
 from types import SimpleNamespace
 
 import pytest
 from sim_plans import MISSIONS, window_problem
 
+from flightsamp.cli_args import OneLineParser
 from sim import cli
 
 
@@ -17,10 +17,20 @@ def plan():
                            gains=pb.gains, uncertainty=pb.uncertainty, params=pb.nominal)
 
 
+@pytest.fixture(autouse=True)
+def plan_json(tmp_path, monkeypatch):
+    """The command lines name PLAN.json: an existing file in the working folder (its loader is replaced)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "PLAN.json").write_text("{}")
+
+
 def _run(argv):
-    parser = argparse.ArgumentParser(prog="flightsamp")
+    parser = OneLineParser(prog="flightsamp")   # as flightsamp.cli builds it: option errors are one line, exit 2
     cli.add_validate_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:
+        return e.code
     return args.func(args)
 
 
@@ -35,7 +45,10 @@ def test_validate_writes_the_report_and_the_plot(tmp_path, monkeypatch, plan, ca
     assert rep["rollouts"] == 8 and rep["seed"] == 3 and rep["success_rate"] == 1.0
     assert png.stat().st_size > 10_000
     assert "success 100.0 %" in capsys.readouterr().out
-    assert _run(["validate", "PLAN.json", "--rollouts", "4", "--executor", "serial", "--min-success", "1.01", "-q"]) == cli.EXIT_NO_RESULT
+    # a goal tolerance no rollout meets: success 0 < --min-success 1
+    assert _run(["validate", "PLAN.json", "--rollouts", "4", "--executor", "serial", "--min-success", "1", "--goal-tolerance-m", "1e-9",
+                 "-q"]) == cli.EXIT_NO_RESULT
+    assert _run(["validate", "PLAN.json", "--min-success", "1.01"]) == cli.EXIT_BAD_INPUT   # a share is in [0, 1]
 
 
 def test_validate_rejects_bad_input(monkeypatch, plan, capsys):
