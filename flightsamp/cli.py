@@ -175,6 +175,10 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as e:   # a usage error (one line, exit 2), --help or --version: the code, also in-process
         return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
+    clash = A.overwritten_input(args)
+    if clash:
+        print(f"flightsamp {args.command}: {clash}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         A.make_output_folders(args)
     except OSError as e:

@@ -12,8 +12,9 @@ stderr and exit 2 (:class:`OneLineParser`), never a traceback and never a result
 - files: :func:`input_file`, :func:`input_dir`, :func:`input_path` (must exist), :func:`output_file`,
   :func:`output_dir` (writable; missing folders above them are created by the command, the nearest existing one must
   be a writable directory; an existing directory is refused as a file path and an existing file as a folder),
-  :func:`plot_file` (an output file whose extension matplotlib can write); :func:`make_output_folders` creates the
-  missing folders above the output files of a parsed command line;
+  :func:`plot_file` (an output file whose extension matplotlib can write); on a parsed command line,
+  :func:`overwritten_input` finds an output that would overwrite an input (or another output) and
+  :func:`make_output_folders` creates the missing folders above the output files;
 - text: :func:`json_object`, :func:`key_value` (``KEY=JSON``, non-finite numbers refused), :func:`lee_gains_json`,
   :func:`delta_p`, :func:`speed_or_max`, :func:`torch_device`.
 
@@ -265,8 +266,14 @@ def _no_nul(text) -> None:
         raise _fail("a path without NUL characters", text)
 
 
+class InputPath(str):
+    """The text of an input path checked by :func:`input_file`, :func:`input_dir` or :func:`input_path` (a ``str``);
+    :func:`overwritten_input` compares the outputs of a command line with them."""
+
+
 def input_file(text) -> str:
-    """An existing regular file (or a named pipe / device one can read, e.g. /dev/stdin); returns the text."""
+    """An existing regular file (or a named pipe / device one can read, e.g. /dev/stdin); returns an
+    :class:`InputPath`."""
     _no_nul(text)
     p = Path(str(text))
     if str(text) == "":
@@ -277,7 +284,7 @@ def input_file(text) -> str:
         raise argparse.ArgumentTypeError(f"{text}: no such file")
     if not os.access(p, os.R_OK):
         raise argparse.ArgumentTypeError(f"{text}: not readable")
-    return str(text)
+    return InputPath(text)
 
 
 def input_dir(text) -> str:
@@ -288,7 +295,7 @@ def input_dir(text) -> str:
         raise argparse.ArgumentTypeError(f"{text}: no such directory")
     if not p.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: not a directory")
-    return str(text)
+    return InputPath(text)
 
 
 def input_path(text) -> str:
@@ -299,7 +306,7 @@ def input_path(text) -> str:
         raise argparse.ArgumentTypeError(f"{text}: no such file or directory")
     if not os.access(p, os.R_OK):
         raise argparse.ArgumentTypeError(f"{text}: not readable")
-    return str(text)
+    return InputPath(text)
 
 
 def _writable_base(p: Path, text) -> None:
@@ -335,6 +342,30 @@ def output_file(text) -> str:
         raise argparse.ArgumentTypeError(f"{text}: not writable")
     _writable_base(p.parent, text)
     return OutputPath(t)
+
+
+def _paths(args: argparse.Namespace, kind: type) -> list[tuple[str, str]]:
+    """(option dest, value) of every ``kind`` path in ``args``."""
+    out = []
+    for k, v in vars(args).items():
+        out += [(k, x) for x in (v if isinstance(v, list) else [v]) if isinstance(x, kind)]
+    return out
+
+
+def overwritten_input(args: argparse.Namespace) -> str | None:
+    """Why the outputs of a parsed command line would destroy a file it reads or writes (an output that is one of
+    its input files, or two outputs that are the same file), as one line; None when they do not."""
+    outputs = _paths(args, OutputPath)
+    seen: dict[Path, str] = {}
+    for dest, out in outputs:
+        target = Path(out).resolve()
+        for idest, inp in _paths(args, InputPath):
+            if Path(inp).is_file() and Path(inp).resolve() == target:
+                return f"{out}: the output ({dest}) must differ from the input ({idest}): it would overwrite it"
+        if target in seen:
+            return f"{out}: {seen[target]} and {dest} name the same file"
+        seen[target] = dest
+    return None
 
 
 def make_output_folders(args: argparse.Namespace) -> None:

@@ -349,3 +349,19 @@ def test_a_bug_or_an_interrupt_inside_a_command_is_one_line_and_exit_1(monkeypat
 def test_usage_errors_help_and_version_return_their_code_in_process(capsys):
     assert cli.main(["fly"]) == 2 and capsys.readouterr().err.count("\n") == 1   # the plan is required
     assert cli.main(["--version"]) == 0 and cli.main(["tubes", "--help"]) == 0
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["validate", "{plan}", "--json", "{plan}"], "must differ from the input"),
+    (["plan", "{mission}", "-o", "{mission}"], "must differ from the input"),
+    (["fly", "{plan}", "--log", "{tmp}/o.mcap", "--json", "{tmp}/../{tmpname}/o.mcap"], "name the same file"),
+    (["conformance", "{plan}", "--json", "{tmp}/c.json", "--plot", "{tmp}/c.json"], "--plot"),   # not a plot extension
+])
+def test_an_output_that_would_overwrite_an_input_or_another_output_is_refused_before_the_work(files, capsys, argv, needle):
+    argv = [a.format(plan=files / "in.json", mission=files / "in.toml", tmp=files, tmpname=files.name) for a in argv]
+    before = (files / "in.json").read_text(), (files / "in.toml").read_text()
+    capsys.readouterr()
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err, err
+    assert ((files / "in.json").read_text(), (files / "in.toml").read_text()) == before and not (files / "o.mcap").exists()
