@@ -238,7 +238,7 @@ def _dispatch(parser, args) -> int:
     rc = run_log_command(args)
     if rc is not None:
         return rc
-    parser.print_help()
+    print("flightsamp: choose a command (see flightsamp --help)", file=sys.stderr)
     return EXIT_BAD_INPUT
 
 
