@@ -17,7 +17,7 @@ from flightsamp import cli_args as A
 
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 
-#: setpoint rate: PX4 leaves OFFBOARD below 2 Hz (its offboard-signal check); 1 kHz is its fastest controller rate
+#: setpoint rate: PX4 wants the offboard stream above 2 Hz (shared/FIELD_NOTES.md); 1 kHz is our cap (4 x attitude mode's 250 Hz)
 RATE_HZ = A.float_range(2.0, 1000.0, lo_open=True, unit="Hz")
 #: tracking fault at k x tube radius: k beyond 100 is no tracking monitor at all
 TUBE_K = A.float_range(0.0, 100.0, lo_open=True)
