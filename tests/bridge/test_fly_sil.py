@@ -104,11 +104,13 @@ def test_fly_command_flies_a_plan_file_in_attitude_mode(tmp_path, capsys):
 
 def test_fly_command_refuses_what_lockstep_cannot_fly(tmp_path, capsys):
     """Lockstep forwards the SIL mocap only, and --realtime is the embedded vehicle's: exit 2, one line naming the flag,
-    before anything else is read or flown."""
+    before the plan is read or anything flown (the plan file exists but is not read)."""
     from flightsamp.cli import main
 
+    plan = tmp_path / "plan.json"
+    plan.write_text("{}")
     for argv, flag in ((["--mocap", "mock"], "--mocap mock"), (["--realtime", "--connect", "udp://:14540"], "--realtime")):
-        assert main(["fly", str(tmp_path / "plan.json"), *argv]) == 2
+        assert main(["fly", str(plan), *argv]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("flightsamp fly: " + flag), err
 

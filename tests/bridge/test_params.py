@@ -90,7 +90,7 @@ def test_a_vehicle_configured_outside_the_metadata_is_not_built(params):
 
 @pytest.mark.parametrize("value", ["nan", "-1", "1e30", "inf", "60.01"])
 def test_sitl_com_of_loss_t_out_of_range_exits_2_with_one_line(value, capsys):
-    assert main(["sitl", "--port", "0", "--remote", "", "--duration", "0", f"--com-of-loss-t={value}"]) == 2
+    assert main(["sitl", "--port", "0", "--remote", "", "--duration", "0.01", f"--com-of-loss-t={value}"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("flightsamp sitl: COM_OF_LOSS_T")
 
