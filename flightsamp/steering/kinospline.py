@@ -7,9 +7,13 @@ Each axis of γ = [x, y, z, ψ] is a chain of four integrators driven by a bang-
 a = 0 at nonzero jerk (the bang-bang structure of a fourth-order chain, with acceleration and
 jerk plateaus where bounds bind), a cruise at ±v_max, and, as a fallback, the nested structure of
 the thesis's Fig. 3.6 (velocity change, cruise at any velocity, velocity change). All axes are
-then given the duration T of the slowest one exactly: a faster axis either cruises at a lower
-velocity (the thesis's own way) or, when T is too close to its optimum for that, takes the
-time-optimal profile under a reduced snap bound that lasts T.
+then given one duration T exactly: a faster axis either cruises at a lower velocity (the thesis's
+own way) or, when T is too close to its optimum for that, takes the time-optimal profile under a
+reduced snap bound that lasts T. T is the slowest axis's optimum unless an axis cannot last it (an
+axis moving at both ends may be blocked: one moving at 2 m/s that must come back to the same state
+lasts 0 s or at least the duration of a loop), and then the smallest duration above it that every
+axis can last, from each axis's set of feasible durations (its optimum, the intervals its cruise
+family covers, the durations its reduced-snap optimum takes).
 
 Entry points
 ------------
@@ -390,9 +394,10 @@ def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
     Returns
     -------
     Kinospline
-        All axes last the same ``duration`` = the slowest axis's optimal duration, unless a faster axis
+        All axes last the same ``duration`` = the slowest axis's optimal duration, unless an axis
         cannot last exactly that long (a blocked interval), in which case the smallest longer duration
-        found for which every axis can.
+        that every axis can last (the smallest common point of the axes' feasible-duration sets,
+        :func:`_kinospline_kernels.steer_axes`).
 
     Raises
     ------

@@ -7,7 +7,7 @@ import pytest
 import ruckig
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from kino_reference import exact_extrema, lp_duration, piece_states
+from kino_reference import brute_force_common_duration, exact_extrema, lp_duration, piece_states
 
 from flightsamp.layout import QUADROTOR_DESIRED
 from flightsamp.steering import _kinospline_kernels as kk
@@ -314,6 +314,116 @@ def test_axis_looping_back_to_its_moving_start_state():
     for i, p in enumerate(k.axes):
         assert abs(p.duration - k.duration) <= 1e-12 * (1 + k.duration)
         check_profile(p, start[i], goal[i], ks.DEFAULT_LIMITS[i])
+
+
+def check_synchronised(k, start, goal, lims):
+    """Every axis lasts the common duration, starts and ends exactly in its states, within its bounds."""
+    for i, p in enumerate(k.axes):
+        assert abs(p.duration - k.duration) <= 1e-12 * (1 + k.duration)
+        check_profile(p, start[i], goal[i], lims[i])
+    scale = 1 + np.abs(goal - start).max()
+    assert np.allclose(k.evaluate(k.duration)[:, :3], goal, rtol=0, atol=BC_TOL * scale)
+
+
+def test_blocked_axis_takes_the_shortest_loop():
+    """Issue 23: y moves at 2 m/s and must come back to the same state, so it lasts 0 s or a loop of at
+    least 6.228 s (decelerate to −2 m/s and back, the thesis's synchronisation); x alone takes 3.718 s.
+    The common duration is that loop, not the 7.493 s the stepped search reached."""
+    start = np.array([[0, 0, 0], [1, 2, 0], [0, 0, 0], [0, 0, 0]], float)
+    goal = np.array([[4, 0, 0], [1, 2, 0], [1, 0, 0], [0.5, 0, 0]], float)
+    lims = ks.DEFAULT_LIMITS
+    k = ks.steer(start, goal, lims)
+    assert np.allclose(k.optimal_durations, [3.7183, 0.0, 2.0904, 3.0803], atol=1e-4)
+    assert k.optimal_durations.max() < k.duration <= 6.23
+    check_synchronised(k, start, goal, lims)
+    # no common duration below it on a fine scan: the loop is the shortest one
+    t_bf = brute_force_common_duration(start, goal, lims, 1.01 * k.duration)
+    assert t_bf is not None and k.duration <= 1.001 * t_bf
+    assert t_bf >= k.duration * (1 - 2.5e-4)
+
+
+def moving_multi(rng, lims=ks.DEFAULT_LIMITS):
+    """A 4-axis case whose axes often move at both ends: per axis the goal is the start state moved a
+    little, or that with the velocity reversed, or an independent state."""
+    while True:
+        start, goal = np.zeros((4, 3)), np.zeros((4, 3))
+        for i in range(4):
+            v, a = lims[i, 0], lims[i, 1]
+            start[i] = [rng.uniform(-2, 2), rng.uniform(-v, v) / 2, rng.uniform(-a, a) / 2]
+            kind = rng.integers(4)
+            if kind < 3:
+                goal[i] = [start[i, 0] + 0.04 * v * rng.standard_normal(), start[i, 1] * (1 if kind < 2 else -1), start[i, 2]]
+            else:
+                goal[i] = [rng.uniform(-2, 2), rng.uniform(-v, v) / 2, rng.uniform(-a, a) / 2]
+        if all(feasible(start[i], goal[i], lims[i]) for i in range(4)):
+            return start, goal
+
+
+def test_synchronised_duration_against_brute_force():
+    """Seeded cases with blocked axes: the common duration is within 0.1 % of the smallest one a brute-force
+    scan of every axis's feasible durations finds (relative grid step 2.5e-4), never far below
+    it (that would be a duration the scan says some axis cannot last), and every axis fits it exactly."""
+    rng = np.random.default_rng(23)
+    lims = ks.DEFAULT_LIMITS
+    blocked = 0
+    for _ in range(400):
+        start, goal = moving_multi(rng)
+        k = ks.steer(start, goal, lims)
+        check_synchronised(k, start, goal, lims)
+        t_lo = k.optimal_durations.max()
+        assert k.duration >= t_lo * (1 - 1e-12)
+        if k.duration <= t_lo * (1 + 1e-12):
+            continue
+        blocked += 1
+        t_bf = brute_force_common_duration(start, goal, lims, 1.02 * k.duration)
+        assert t_bf is not None
+        assert t_bf * (1 - 1e-3) <= k.duration <= 1.001 * t_bf, (start.tolist(), goal.tolist(), k.duration, t_bf)
+        if blocked == 4:
+            break
+    assert blocked == 4
+
+
+def test_moving_starts_equal_to_goals():
+    """Axes that must come back to their moving start state: each lasts 0 s or at least its own shortest
+    loop, so the common duration is the longest of those loops (each measured next to an axis at rest)."""
+    lims = ks.DEFAULT_LIMITS
+    start = np.array([[0.5, 2.0, 0.0], [-1.0, -1.0, 0.0], [1.0, 0.5, 0.3], [0.2, 0.1, 0.0]])
+    goal = start.copy()
+    goal[2, 0] += 0.0  # the same state exactly
+    loops = []
+    for i in range(4):
+        s2 = np.array([start[i], [0.0, 0.0, 0.0]])
+        g2 = np.array([goal[i], [1e-3, 0.0, 0.0]])
+        k2 = ks.steer(s2, g2, lims[[i, 0]])
+        assert k2.optimal_durations[0] == 0.0 and k2.duration > 1.0
+        check_synchronised(k2, s2, g2, lims[[i, 0]])
+        loops.append(k2.duration)
+    # all four together, and then with one of them moving on: the longest loop
+    goal[0, 0] += 1e-3
+    k = ks.steer(start, goal, lims)
+    check_synchronised(k, start, goal, lims)
+    t_bf = brute_force_common_duration(start, goal, lims, 1.02 * k.duration)
+    assert t_bf is not None and k.duration <= 1.001 * t_bf
+    assert k.duration >= max(loops[1:]) * (1 - 1e-9)
+
+
+def test_zero_displacement_axes_with_opposite_velocities():
+    """An axis from +v to −v over no displacement can cruise at rest for any time: never blocked; here two
+    of them next to an axis that must loop back to its moving state, which sets the duration."""
+    lims = ks.DEFAULT_LIMITS
+    start = np.array([[0.0, 2.0, 0.0], [0.0, -1.5, 0.0], [0.3, 1.0, 0.0], [0.0, 0.2, 0.0]])
+    goal = np.array([[0.0, -2.0, 0.0], [0.0, 1.5, 0.0], [0.3, 1.0, 0.0], [0.0, -0.2, 0.0]])
+    k = ks.steer(start, goal, lims)
+    check_synchronised(k, start, goal, lims)
+    s2, g2 = np.array([start[2], [0, 0, 0]]), np.array([goal[2], [1e-3, 0, 0]])
+    t_loop = ks.steer(s2, g2, lims[[2, 0]]).duration
+    assert k.duration == pytest.approx(max(t_loop, k.optimal_durations.max()), rel=1e-9)
+    t_bf = brute_force_common_duration(start, goal, lims, 1.02 * k.duration)
+    assert t_bf is not None and k.duration <= 1.001 * t_bf
+    # on their own (no blocked axis) they take the slowest optimum exactly
+    k = ks.steer(start[[0, 1, 3]], goal[[0, 1, 3]], lims[[0, 1, 3]])
+    check_synchronised(k, start[[0, 1, 3]], goal[[0, 1, 3]], lims[[0, 1, 3]])
+    assert k.duration == pytest.approx(k.optimal_durations.max(), rel=1e-12)
 
 
 def test_sample_layout_and_exact_evaluation():

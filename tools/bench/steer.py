@@ -12,7 +12,16 @@ Numbers (µs of process CPU time per call, median over the cases of the best of 
 * ``kinospline_4axis_solve_us`` / ``ruckig_4axis_solve_us`` — the same without sampling;
 * ``kinospline_4axis_zero_jerk_us`` — as ``kinospline_4axis_us`` with the tree-extension cut
   ``truncated(1.0, zero_jerk=True)`` (zero jerk at the new end; absent on older versions);
-* ``dubins_us`` — shortest of the six words + truncation to 1 m + sampling at 0.05 s.
+* ``dubins_us`` — shortest of the six words + truncation to 1 m + sampling at 0.05 s;
+* ``sync_over_bruteforce_max`` — the synchronised duration of ``steer`` over the smallest common
+  duration found by a brute-force scan (``tests/steering/kino_reference.py``: every axis tested on
+  a grid of relative step 2.5e-4 from the largest optimal axis duration T_lo, with a dense scan of the
+  nested family's cruise velocity and of the reduced snap bound), maximum over the bench's cases and
+  ``--sync-cases`` extra seeded cases whose axes move at both ends (goal = start state, or the
+  velocity reversed, over a short displacement: where durations are blocked). A case whose
+  duration is T_lo is at the lower bound, ratio 1, and is not scanned;
+* ``sync_blocked_cases`` — the number of cases above T_lo (both sets), ``kinospline_blocked_solve_us``
+  — the median ``steer`` time over them.
 
 Boundary states: positions uniform in a 4 m box, velocities and accelerations uniform within half
 their bounds (yaw within half of its own), a mix of local-planner queries; seeded (``--seed``).
@@ -64,12 +73,58 @@ def _cases(rng, n, lims):
     return out
 
 
+def _moving_cases(rng, n, lims):
+    """Cases whose axes often move at both ends: per axis, the goal is the start state moved by a short
+    displacement (0.04·v_max·N(0, 1)), or that with the velocity reversed, or an independent state."""
+    from flightsamp.steering import _kinospline_kernels as kk
+
+    out = []
+    while len(out) < n:
+        s = np.zeros((4, 3))
+        g = np.zeros((4, 3))
+        for i in range(4):
+            v, a = lims[i, 0], lims[i, 1]
+            s[i] = [rng.uniform(-2, 2), rng.uniform(-v, v) / 2, rng.uniform(-a, a) / 2]
+            kind = rng.integers(4)
+            if kind == 0:
+                g[i] = [s[i, 0] + 0.04 * v * rng.standard_normal(), s[i, 1], s[i, 2]]
+            elif kind == 1:
+                g[i] = [s[i, 0] + 0.04 * v * rng.standard_normal(), -s[i, 1], s[i, 2]]
+            else:
+                g[i] = [rng.uniform(-2, 2), rng.uniform(-v, v) / 2, rng.uniform(-a, a) / 2]
+        if all(kk.check_boundary(s[i, 1], s[i, 2], g[i, 1], g[i, 2], lims[i]) == kk.OK for i in range(4)):
+            out.append((s, g))
+    return out
+
+
+def _sync_check(cases, lims, repeat):
+    """(ratios of the synchronised duration to the brute-force one, steer times in µs) of the blocked cases."""
+    ref = str(Path(__file__).resolve().parents[2] / "tests" / "steering")
+    if ref not in sys.path:
+        sys.path.append(ref)
+    from kino_reference import brute_force_common_duration
+
+    from flightsamp.steering import kinospline
+
+    ratios, times = [], []
+    for s, g in cases:
+        k = kinospline.steer(s, g, lims)
+        t_lo = float(k.optimal_durations.max())
+        if k.duration <= t_lo * (1.0 + 1e-12):
+            continue
+        t_bf = brute_force_common_duration(s, g, lims, 1.02 * k.duration)
+        ratios.append(k.duration / t_bf if t_bf is not None else 1.0)
+        times.append(_time(lambda s=s, g=g: kinospline.steer(s, g, lims), repeat, inner=3))
+    return ratios, times
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the results to this file")
     ap.add_argument("--cases", type=int, default=300)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sync-cases", type=int, default=100, help="extra seeded cases moving at both ends")
     args = ap.parse_args(argv)
 
     import ruckig
@@ -122,6 +177,8 @@ def main(argv=None) -> dict:
         b = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi)])
         dub.append(_time(lambda a=a, b=b: dubins.shortest_path(a, b, 0.5).truncated(1.0).sample(0.05), args.repeat))
 
+    sync_ratios, sync_times = _sync_check(cases + _moving_cases(np.random.default_rng(args.seed + 1), args.sync_cases, lims), lims, args.repeat)
+
     res = {
         "kinospline_4axis_us": float(np.median(ks)),
         "ruckig_4axis_us": float(np.median(rk)),
@@ -132,12 +189,15 @@ def main(argv=None) -> dict:
         "dubins_us": float(np.median(dub)),
         "kinospline_4axis_p90_us": float(np.percentile(ks, 90)),
         "duration_over_ruckig_median": float(np.median(ratio_t)),
+        "sync_over_bruteforce_max": float(max(sync_ratios, default=1.0)),
+        "sync_blocked_cases": len(sync_ratios),
+        "kinospline_blocked_solve_us": float(np.median(sync_times)) if sync_times else float("nan"),
         "warmup_s": warmup_s,
         "cases": len(cases),
         "python": platform.python_version(),
         "machine": platform.processor() or platform.machine(),
     }
-    targets = {"kinospline_4axis_us": "<= 30", "kinospline_over_ruckig": "<= 10", "dubins_us": "<= 10"}
+    targets = {"kinospline_4axis_us": "<= 30", "kinospline_over_ruckig": "<= 2", "dubins_us": "<= 10", "sync_over_bruteforce_max": "<= 1.001"}
     print(f"{'metric':32s} {'value':>12s}  target")
     for k, v in res.items():
         val = f"{v:12.3f}" if isinstance(v, float) else f"{v!s:>12s}"
