@@ -839,9 +839,11 @@ def duration_set(v0, a0, dx, v1, a1, lim, lo, hi, clo, chi):
     through rest already cover it, every duration above theirs is one (the cruise at rest). clo[k],
     chi[k]: the cruise velocities where the duration is lo[k] and hi[k] (for :func:`fit_in_set`).
 
-    The intervals are a certified inner bracket of the family's feasible durations: every duration in
-    them has a member (its cruise velocity lies between clo and chi), and they miss only runs
-    narrower than the grid and the last digits of extrema. Returns their number (≤ :data:`MAX_RUNS`).
+    The intervals are an inner bracket of the family's feasible durations: a duration in one has a
+    member with its cruise velocity between clo and chi wherever membership holds between the grid
+    points of the run (:func:`fit_in_set` checks the member it fits, so a duration that has none is
+    refused, not returned); they miss only runs narrower than the grid and the last digits of the
+    extrema. Returns their number (≤ :data:`MAX_RUNS`).
     """
     n = _N_SET
     vmax = lim[0]
@@ -1056,7 +1058,7 @@ def steer_axes(start, goal, lim, dur, snap, t_axis):
     searched once). Every axis is blocked below its candidate, so the common duration is at least
     their maximum: T moves there and all axes are fitted again (an axis whose set holds T by
     :func:`fit_in_set`), until one pass fits all. The result is the smallest common duration of the
-    sets (to their certified brackets), ≥ the slowest axis's optimum.
+    sets (to the precision of their brackets), ≥ the slowest axis's optimum.
     """
     n = start.shape[0]
     lbs = np.empty(n)
