@@ -8,7 +8,14 @@ the geofence and the setpoint limits at every sample, the start within ``max_sta
 vehicle, the plan hash logged); build the approach (a kinospline from the vehicle at rest to the plan's start: the
 take-off); stream the first setpoint for ``stream_before_offboard_s`` (PX4 refuses OFFBOARD otherwise); OFFBOARD; arm;
 fly approach + plan at ``rate_hz`` on deadlines of the bridge clock; then hold ``hold_after_s`` and land (or hold).
-A monitor fault stops the plan and runs the safe action (hold: AUTO.LOITER, land: AUTO.LAND). Ctrl-C: hold, then land.
+A monitor fault stops the plan and runs the safe action (hold: AUTO.LOITER, land: AUTO.LAND); when the vehicle itself
+reports a mode the pilot flies (an RC override) or the safe action's mode, nothing is commanded (the bridge never takes
+the vehicle back from its pilot). Ctrl-C: hold, then land.
+
+From the arming ACK to the end of the streaming loop (the take-off leg included) the vehicle monitor
+(:class:`~flightsamp.bridge.monitors.VehicleMonitor`) asks for a HEARTBEAT every ``vehicle_poll_s`` (20 ms) and faults
+when the vehicle reports a mode other than OFFBOARD, reports itself disarmed, or stops answering while its telemetry
+still arrives (uplink lost); the take-off leg is tracked against its kinospline (``takeoff_tracking_m``).
 
 Setpoints: position mode sends SET_POSITION_TARGET_LOCAL_NED with position, velocity, acceleration, yaw and yaw rate
 evaluated exactly from the kinosplines; attitude mode runs the Lee outer loop on the vehicle's ODOMETRY
@@ -39,7 +46,7 @@ from flightsamp.bridge import px4, telemetry
 from flightsamp.bridge.attitude import attitude_command, max_thrust_n
 from flightsamp.bridge.clock import StampMap, WallClock
 from flightsamp.bridge.link import mavlink
-from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor
+from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, position_target
 
 log = logging.getLogger(__name__)
@@ -114,7 +121,11 @@ class FlightResult:
     of the safe action's mode switch (None: none arrived); ``ticks_skipped``: streaming deadlines missed and skipped
     (overruns); ``telemetry_rejected``: telemetry messages ignored as absurd (non-finite, wrong frame);
     ``tilt_limited``: attitude setpoints whose thrust vector was tilt-limited; ``state_delay_max_s``: the latest a state
-    sample arrived during the plan (beyond the fastest one, :class:`~flightsamp.bridge.clock.StampMap`), s."""
+    sample arrived during the plan (beyond the fastest one, :class:`~flightsamp.bridge.clock.StampMap`), s;
+    ``fault_monitor``: the monitor that stopped the flight ("link", "mocap", "tracking", "vehicle"); ``vehicle_answer_max_s``:
+    the longest one of the vehicle monitor's HEARTBEAT requests waited for its COMMAND_ACK while flying, s;
+    ``takeoff_worst_m``: the largest deviation on the take-off leg as its monitor judges it (horizontal error, or height
+    outside the climb), m."""
 
     status: FlightStatus
     message: str = ""
@@ -133,6 +144,9 @@ class FlightResult:
     ticks_skipped: int = 0
     tilt_limited: int = 0
     state_delay_max_s: float = 0.0
+    fault_monitor: str | None = None
+    vehicle_answer_max_s: float = 0.0
+    takeoff_worst_m: float = 0.0
     events: list = field(default_factory=list)
     link_stats: dict = field(default_factory=dict)
 
@@ -168,6 +182,8 @@ class Bridge:
         self.link_mon = LinkMonitor(self.cfg.monitors)
         self.mocap_mon = MocapMonitor(self.cfg.monitors)
         self.track_mon = TrackingMonitor(self.cfg.monitors, plan)
+        self.vehicle_mon = VehicleMonitor(self.cfg.monitors, link.mav.srcSystem, link.mav.srcComponent)
+        self._takeoff = None   # (kinospline, duration s) of the take-off leg while the streaming loop runs
         from flightsamp.bridge.mocap import TimeSync
 
         self.timesync = TimeSync()
@@ -198,6 +214,7 @@ class Bridge:
             now = self.clock.now()
             if self.heartbeat is not None:
                 self.link_mon.update(now, m)
+                self.vehicle_mon.update(now, m)
             try:
                 self._handle(m, now)
             except Exception as e:  # a parseable but absurd message (fuzzing, a broken peer) must not stop the bridge
@@ -253,6 +270,12 @@ class Bridge:
                 self.result.flown_pos.append(self.pos_enu.copy())
                 self.result.state_delay_max_s = max(self.result.state_delay_max_s, self.stamps.last_delay_s)
                 self.track_mon.update(now, pt, self.pos_enu)
+            elif pt < 0.0 and self._takeoff is not None:
+                leg, t_leg = self._takeoff
+                tau = pt + t_leg
+                if tau >= 0.0:
+                    e = leg.evaluate(np.array([tau, 0.0]))
+                    self.track_mon.update_takeoff(now, tau, self.pos_enu, e[0][:3, 0], e[1][:3, 0])
 
     _plan_t0 = None   # bridge-clock time of plan time 0 while the streaming loop runs, else None
 
@@ -351,6 +374,9 @@ class Bridge:
                 position_target(d[k], self.limits)
             except SetpointError as e:
                 return f"plan sample {k} (t = {k * self.plan.desired.dt_s:.2f} s): {e}"
+        for name, a in (("nominal states q_n", self.plan.q_n), ("tube radii r_q", self.plan.r_q)):
+            if a is not None and not np.all(np.isfinite(a)):
+                return f"the plan's {name} are not all finite (the tracking monitor judges the flight against them)"
         off = float(np.linalg.norm(d[0, 0:2] - self.pos_enu[0:2]))
         if off > self.cfg.max_start_offset_m:
             return f"the plan starts {off:.2f} m (horizontally) from the vehicle (limit {self.cfg.max_start_offset_m} m)"
@@ -422,6 +448,8 @@ class Bridge:
             s = self.link.stats
             self.result.link_stats = dict(vars(s))
             self.result.worst_tube_ratio = self.track_mon.worst_ratio
+            self.result.takeoff_worst_m = self.track_mon.takeoff_worst_m
+            self.result.vehicle_answer_max_s = self.vehicle_mon.answer_wait_max_s
             if self.forwarder is not None:
                 self.result.vision_sent = self.forwarder.sent
 
@@ -493,6 +521,7 @@ class Bridge:
         res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         if res != px4.MAV_RESULT_ACCEPTED:
             return self._fail(FlightStatus.HANDSHAKE_FAILED, f"arming refused (COMMAND_ACK {res})")
+        self.vehicle_mon.expect(self.clock.now(), px4.OFFBOARD)   # from the arming ACK on: OFFBOARD and armed
         self._event(f"offboard and armed; flying ({c.mode} mode at {1 / c.period_s:.0f} Hz, approach {t_app:.2f} s)")
         self._pre_sp = None
         # streaming loop on deadlines
@@ -500,6 +529,7 @@ class Bridge:
         t0 = self.clock.now()
         self._plan_t0 = t0 + t_app
         self.result.plan_start_s = self._plan_t0
+        self._takeoff = (approach, t_app) if approach is not None else None
         self.link_mon.last_rx = t0
         dt = c.period_s
         t_stop = t_app + self.plan.duration_s + c.hold_after_s
@@ -511,9 +541,12 @@ class Bridge:
             if self.interrupt.is_set():
                 raise KeyboardInterrupt
             now = self.clock.now()
-            for mon in (self.link_mon, self.mocap_mon if self.mocap is not None else None, self.track_mon):
+            for mon in (self.link_mon, self.vehicle_mon, self.mocap_mon if self.mocap is not None else None, self.track_mon):
                 if mon is not None and mon.check(now):
                     return self._safe_action(mon)
+            if self.vehicle_mon.poll_due(now):
+                self.link.send(self.vehicle_mon.request(self.link.mav, *self.target))
+                self.vehicle_mon.polled(now)
             # the reference at the present, not at the deadline: a tick that runs late must not send the past
             t = now - t0
             if t > t_stop:
@@ -531,20 +564,32 @@ class Bridge:
             if behind > 0:
                 k += behind
                 self.result.ticks_skipped += behind
-        self._plan_t0 = None
+        self._plan_t0 = self._takeoff = None
+        self.vehicle_mon.release()
         self._event("plan flown")
         self._end()
         return self.result
 
     def _safe_action(self, mon) -> FlightResult:
-        self._plan_t0 = None
+        self._plan_t0 = self._takeoff = None
+        self.vehicle_mon.release()
         self.result.status = FlightStatus.FAULT
         self.result.fault, self.result.fault_t = mon.fault, mon.fault_t
+        self.result.fault_monitor = mon.name
         action = self.cfg.monitors.safe_action
+        target = px4.LAND if action == "land" else px4.HOLD
         self._event(f"fault: {mon.fault}; safe action {action}", "ERROR")
+        vm = self.vehicle_mon
+        if mon is vm and vm.armed and (vm.pilot_has_control or vm.mode == target):
+            # an RC override: the pilot flies it now, and a mode command would take it back; or the vehicle is
+            # already where the safe action would put it (a PX4 failsafe or a GCS did it)
+            why = "the pilot has control" if vm.pilot_has_control else "the vehicle is already there"
+            self._event(f"safe action {action} not sent: {why} ({px4.mode_name(vm.mode)})", "WARNING")
+            self.result.message = f"{mon.fault} -> {action} not sent ({why})"
+            return self.result
         # retried until acknowledged (a lossy link may drop the first); over a dead link the vehicle's own
         # COM_OF_LOSS_T failsafe takes over once the setpoints stop
-        self.result.safe_action_ack = self.set_mode(px4.LAND if action == "land" else px4.HOLD)
+        self.result.safe_action_ack = self.set_mode(target)
         self._event(f"safe action {action}: COMMAND_ACK {self.result.safe_action_ack}")
         self.result.message = f"{mon.fault} -> {action}"
         return self.result

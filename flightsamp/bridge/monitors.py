@@ -13,19 +13,47 @@ is seen within 100 ms on loopback (tests/bridge/test_faults.py measures it):
   a state is closed on the past). A packet that arrives late fills its gap: it counts as reordered, not lost.
 - :class:`MocapMonitor`: no mocap frame for ``stale_s``, or the same pose ``frozen_frames`` times in a row while the
   vehicle's estimate says it moves.
-- :class:`TrackingMonitor`: position error beyond k × tube radius (+ margin) on any axis.
+- :class:`TrackingMonitor`: position error beyond k × tube radius (+ margin) on any axis during the plan; during the
+  take-off leg (the kinospline from the ground to the plan's start, which has no tube) beyond ``takeoff_tracking_m``
+  horizontally or outside the climb (:meth:`TrackingMonitor.update_takeoff`).
+- :class:`VehicleMonitor`: what the vehicle says of itself — it left OFFBOARD (an RC override, a PX4 failsafe, a
+  GCS), it disarmed, or it stopped hearing us (uplink lost while its telemetry still arrives). A vehicle that
+  rebooted reports itself disarmed in its boot mode; the LinkMonitor names the restart from its boot time.
+
+Fail closed: every comparison is written so that a NaN input (a tube radius, a position, a threshold) is a fault,
+never a pass (``not err <= allowed`` rather than ``err > allowed``), and :class:`MonitorConfig` refuses non-finite
+or non-positive thresholds.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
+
+from flightsamp.bridge import px4
+
+#: REQUEST_MESSAGE param1 for HEARTBEAT (message id 0).
+_HEARTBEAT_ID = 0
+#: PX4 main modes a pilot flies with the sticks: leaving OFFBOARD into one of them is an RC override.
+PILOT_MODES = frozenset(int(m) for m in (px4.MainMode.MANUAL, px4.MainMode.ALTCTL, px4.MainMode.POSCTL,
+                                         px4.MainMode.ACRO, px4.MainMode.STABILIZED))
 
 
 @dataclass(frozen=True)
 class MonitorConfig:
+    """Thresholds of the monitors (s, m; counts). Non-finite or non-positive values are refused (``ValueError``):
+    a NaN threshold would switch its monitor off (every comparison with NaN is false).
+
+    The vehicle monitor: ``vehicle_poll_s``, how often the bridge asks for a HEARTBEAT while it flies (PX4 streams it
+    at 1 Hz and refuses another rate); ``vehicle_confirm_s``, how soon after the arming ACK the vehicle must report
+    OFFBOARD and armed; ``vehicle_answer_s``, how long our requests may go unanswered (no COMMAND_ACK) while the
+    vehicle is still heard (a message within ``uplink_heard_s``) before the uplink counts as lost.
+    ``takeoff_tracking_m``: the take-off leg's tracking bound on each axis (it has no tube).
+    """
+
     link_stale_s: float = 0.06
     heartbeat_s: float = 1.5
     loss_window_s: float = 0.1
@@ -36,10 +64,31 @@ class MonitorConfig:
     mocap_frozen_frames: int = 5
     tracking_k: float = 3.0
     tracking_margin_m: float = 0.05
+    takeoff_tracking_m: float = 0.3
+    vehicle_poll_s: float = 0.02
+    vehicle_confirm_s: float = 0.1
+    vehicle_answer_s: float = 0.05
+    uplink_heard_s: float = 0.02
     safe_action: str = "hold"   # or "land"
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "safe_action":
+                if v not in ("hold", "land"):
+                    raise ValueError(f"safe_action must be 'hold' or 'land', got {v!r}")
+            elif f.type == "int":   # annotations are strings here (from __future__ import annotations)
+                if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                    raise ValueError(f"monitor threshold {f.name} must be a whole number >= 1, got {v!r}")
+            else:
+                ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                if not ok or v < 0 or (v == 0 and f.name != "tracking_margin_m"):
+                    raise ValueError(f"monitor threshold {f.name} must be a finite positive number, got {v!r}")
 
 
 class LinkMonitor:
+    name = "link"
+
     def __init__(self, cfg: MonitorConfig):
         self.cfg = cfg
         self.last_rx = None
@@ -86,7 +135,7 @@ class LinkMonitor:
 
     def delay(self, now: float, delay_s: float) -> None:
         """A state sample arrived ``delay_s`` later than the fastest one (:class:`~flightsamp.bridge.clock.StampMap`)."""
-        if delay_s > self.cfg.state_delay_s:
+        if not delay_s <= self.cfg.state_delay_s:   # NaN: a fault
             self._set(now, f"telemetry delayed: a state sample arrived {1000 * delay_s:.0f} ms late "
                            f"(limit {1000 * self.cfg.state_delay_s:.0f} ms)")
 
@@ -113,6 +162,8 @@ class LinkMonitor:
 
 
 class MocapMonitor:
+    name = "mocap"
+
     def __init__(self, cfg: MonitorConfig):
         self.cfg = cfg
         self.last_t = None
@@ -124,6 +175,8 @@ class MocapMonitor:
     def update(self, now: float, pos, quat, moving: bool = True) -> None:
         """A frame arrived; ``moving``: the vehicle's own estimate says it moves (a still vehicle may repeat a pose)."""
         pose = np.concatenate([pos, quat])
+        if self.fault is None and not np.all(np.isfinite(pose)):
+            self.fault, self.fault_t = f"mocap pose not finite: {np.round(pose, 3).tolist()}", now
         if moving and self.last_pose is not None and np.array_equal(pose, self.last_pose):
             self.repeats += 1
         else:
@@ -141,23 +194,188 @@ class MocapMonitor:
 
 
 class TrackingMonitor:
+    """Position error against the plan's tube (plan time) and against the take-off leg (no tube: a fixed bound).
+
+    A non-finite error or bound (a NaN tube radius or nominal state, a NaN position) is a fault, not a pass."""
+
+    name = "tracking"
+
     def __init__(self, cfg: MonitorConfig, plan):
         self.cfg, self.plan = cfg, plan
         self.fault: str | None = None
         self.fault_t: float | None = None
         self.worst_ratio = 0.0
+        self.takeoff_worst_m = 0.0
+
+    def _judge(self, now: float, err, allowed, what: str) -> None:
+        ratio = err / allowed
+        worst = float(np.max(ratio)) if np.all(np.isfinite(ratio)) else math.inf
+        if what == "plan":
+            self.worst_ratio = max(self.worst_ratio, worst)
+        if not np.all(err <= allowed):          # NaN anywhere: a fault
+            self.fault, self.fault_t = f"tracking error {np.round(err, 3).tolist()} m beyond {what}", now
 
     def update(self, now: float, plan_t: float, pos_enu) -> None:
+        """A position (m, ENU) measured at plan time ``plan_t`` (s), judged against k × tube radius + margin."""
         tube = self.plan.tube_at(plan_t)
         if tube is None or self.fault is not None:
             return
         pn, r = tube
-        err = np.abs(np.asarray(pos_enu) - pn)
-        allowed = self.cfg.tracking_k * r + self.cfg.tracking_margin_m
-        self.worst_ratio = max(self.worst_ratio, float(np.max(err / allowed)))
-        if np.any(err > allowed):
-            self.fault, self.fault_t = (f"tracking error {np.round(err, 3).tolist()} m beyond {self.cfg.tracking_k:g} x tube "
-                                        f"+ {self.cfg.tracking_margin_m} m at plan t = {plan_t:.2f} s"), now
+        err = np.abs(np.asarray(pos_enu, dtype=float) - pn)
+        allowed = self.cfg.tracking_k * np.asarray(r, dtype=float) + self.cfg.tracking_margin_m
+        if not (np.all(np.isfinite(pn)) and np.all(np.isfinite(allowed))):
+            self.worst_ratio = math.inf
+            self.fault, self.fault_t = (f"tracking: the plan's tube is not finite at plan t = {plan_t:.2f} s "
+                                        f"(nominal {np.round(pn, 3).tolist()}, radius {np.round(r, 3).tolist()})"), now
+            return
+        self._judge(now, err, allowed, f"{self.cfg.tracking_k:g} x tube + {self.cfg.tracking_margin_m} m at plan t = {plan_t:.2f} s")
+
+    def update_takeoff(self, now: float, leg_t: float, pos_enu, ref_enu, start_enu) -> None:
+        """A position (m, ENU) measured ``leg_t`` s into the take-off leg, against that leg's reference ``ref_enu``.
+
+        Horizontally the error is bounded by ``takeoff_tracking_m``; vertically the vehicle may lag anywhere between
+        the leg's start height (``start_enu``) and the reference (PX4 spools up and ramps its climb after arming,
+        MPC_SPOOLUP_TIME, MPC_TKO_RAMP_T), but not leave that span by more than the bound (a vehicle that never
+        climbs meets the plan's tube at plan time 0)."""
+        if self.fault is not None:
+            return
+        p, ref, z0 = np.asarray(pos_enu, dtype=float), np.asarray(ref_enu, dtype=float), float(start_enu[2])
+        dev = np.array([abs(p[0] - ref[0]), abs(p[1] - ref[1]),
+                        max(min(z0, ref[2]) - p[2], p[2] - max(z0, ref[2]), 0.0) if np.all(np.isfinite(p)) else math.nan])
+        if np.all(np.isfinite(dev)):
+            self.takeoff_worst_m = max(self.takeoff_worst_m, float(np.max(dev)))
+        if not np.all(dev <= self.cfg.takeoff_tracking_m):   # NaN: a fault
+            self.fault, self.fault_t = (f"tracking error {np.round(p - ref, 3).tolist()} m on the take-off leg at t = {leg_t:.2f} s "
+                                        f"(beyond {self.cfg.takeoff_tracking_m} m horizontally, or outside the climb)"), now
 
     def check(self, now: float) -> str | None:
         return self.fault
+
+
+class VehicleMonitor:
+    """The vehicle's own reports: its mode and arming state, and whether it still hears us.
+
+    PX4 streams HEARTBEAT (``custom_mode``, ``base_mode`` & 0x80 armed) at 1 Hz and refuses SET_MESSAGE_INTERVAL for
+    it (``MavlinkReceiver::set_message_interval`` returns an error for message 0), EXTENDED_SYS_STATE (5 Hz) carries
+    the landed and VTOL states but neither mode nor arming, and ODOMETRY/ATTITUDE carry no mode. So while it flies
+    the bridge asks: REQUEST_MESSAGE (512, param1 0 = HEARTBEAT) every ``vehicle_poll_s``, which PX4 answers with a
+    COMMAND_ACK addressed to us and a HEARTBEAT at once (``MavlinkReceiver::handle_request_message_command``).
+
+    - :meth:`expect` (at the arming ACK): from now on the vehicle must be in ``custom_mode`` (OFFBOARD) and armed.
+      Its first report that says so confirms it; none within ``vehicle_confirm_s`` is a fault (a HEARTBEAT that was
+      already under way before the switch does not count against it).
+    - After that, a HEARTBEAT that reports another mode ("vehicle left OFFBOARD": an RC override, a PX4 failsafe, a
+      GCS) or disarmed ("vehicle disarmed"; a rebooted vehicle too) is a fault at once.
+    - Uplink: each COMMAND_ACK to one of our requests proves the vehicle hears us. Requests unanswered for
+      ``vehicle_answer_s`` while the vehicle is still heard (a message within ``uplink_heard_s``: the downlink
+      works) are a fault ("uplink lost"); a silent vehicle is the link monitor's (link stale).
+
+    ``sysid``/``compid``: ours (a COMMAND_ACK addressed elsewhere is not an answer to us); None: any.
+    ``answer_wait_max_s``: the longest a request of ours waited for an answer while flying.
+    """
+
+    name = "vehicle"
+
+    def __init__(self, cfg: MonitorConfig, sysid: int | None = None, compid: int | None = None):
+        self.cfg = cfg
+        self.sysid, self.compid = sysid, compid
+        self.expected_mode: int | None = None
+        self.expect_t: float | None = None
+        self.confirmed = False
+        self.mode: int | None = None           # the last reported custom_mode
+        self.armed: bool | None = None
+        self.report_t: float | None = None
+        self.last_rx: float | None = None
+        self.last_poll_t: float | None = None
+        self.pending_since: float | None = None   # send time of the oldest request not answered since the last answer
+        self.requests = 0
+        self.answers = 0
+        self.answer_wait_max_s = 0.0
+        self.fault: str | None = None
+        self.fault_t: float | None = None
+
+    # ---------------------------------------------------------------- inputs
+    def expect(self, now: float, custom_mode: int = px4.OFFBOARD) -> None:
+        """From ``now`` the vehicle must report ``custom_mode`` and armed."""
+        self.expected_mode, self.expect_t, self.confirmed = int(custom_mode), now, False
+
+    def release(self) -> None:
+        """Stop expecting a mode (the flight ended or a safe action changes it); the last reports stay readable."""
+        self.expected_mode = None
+        self.pending_since = None
+
+    def poll_due(self, now: float) -> bool:
+        """Time to ask for a HEARTBEAT (only while expecting a mode)."""
+        return self.expected_mode is not None and (self.last_poll_t is None or now - self.last_poll_t >= self.cfg.vehicle_poll_s - 1e-9)
+
+    def request(self, mav, target_system: int, target_component: int):
+        """The REQUEST_MESSAGE (HEARTBEAT) to send (a pymavlink message built with ``mav``)."""
+        return mav.command_long_encode(target_system, target_component, px4.MAV_CMD_REQUEST_MESSAGE, 0,
+                                       _HEARTBEAT_ID, 0, 0, 0, 0, 0, 0)
+
+    def polled(self, now: float) -> None:
+        """A request was sent at ``now``."""
+        self.last_poll_t = now
+        self.requests += 1
+        if self.pending_since is None:
+            self.pending_since = now
+
+    def update(self, now: float, msg) -> None:
+        """Any message from the vehicle (pinned to the autopilot), arrived at ``now``."""
+        self.last_rx = now
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            if msg.get_srcComponent() != 1 or msg.autopilot != px4.MAV_AUTOPILOT_PX4:
+                return
+            self.mode = int(msg.custom_mode)
+            self.armed = bool(msg.base_mode & px4.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.report_t = now
+            self._judge(now)
+        elif t == "COMMAND_ACK" and msg.command == px4.MAV_CMD_REQUEST_MESSAGE and self._to_us(msg):
+            self.answers += 1
+            if self.pending_since is not None:
+                self.answer_wait_max_s = max(self.answer_wait_max_s, now - self.pending_since)
+            self.pending_since = None
+
+    def _to_us(self, msg) -> bool:
+        ts, tc = getattr(msg, "target_system", 0), getattr(msg, "target_component", 0)
+        return (self.sysid is None or ts in (0, self.sysid)) and (self.compid is None or tc in (0, self.compid))
+
+    def _judge(self, now: float) -> None:
+        if self.expected_mode is None or self.fault is not None:
+            return
+        ok = self.armed and self.mode == self.expected_mode
+        if not self.confirmed:
+            self.confirmed = bool(ok)   # a report that does not match yet may predate the switch
+            return
+        if not self.armed:
+            self._set(now, f"vehicle disarmed (it reports {px4.mode_name(self.mode)}, disarmed)")
+        elif self.mode != self.expected_mode:
+            main, _ = px4.decode_custom_mode(self.mode)
+            who = "the pilot's mode: an RC override" if main in PILOT_MODES else "a failsafe or a GCS"
+            self._set(now, f"vehicle left {px4.mode_name(self.expected_mode)}: it reports {px4.mode_name(self.mode)} ({who})")
+
+    def _set(self, now: float, why: str) -> None:
+        if self.fault is None:
+            self.fault, self.fault_t = why, now
+
+    # ---------------------------------------------------------------- verdict
+    def check(self, now: float) -> str | None:
+        c = self.cfg
+        if self.fault is not None or self.expected_mode is None:
+            return self.fault
+        if not self.confirmed and not now - self.expect_t <= c.vehicle_confirm_s:
+            said = ("no report" if self.mode is None else
+                    f"it reports {px4.mode_name(self.mode)}, {'armed' if self.armed else 'disarmed'}")
+            self._set(now, f"vehicle did not report {px4.mode_name(self.expected_mode)} and armed within "
+                           f"{1000 * c.vehicle_confirm_s:.0f} ms ({said})")
+        if (self.pending_since is not None and not now - self.pending_since <= c.vehicle_answer_s
+                and self.last_rx is not None and now - self.last_rx <= c.uplink_heard_s):
+            self._set(now, f"uplink lost: the vehicle answered none of our requests for {1000 * (now - self.pending_since):.0f} ms "
+                           "while its telemetry kept arriving")
+        return self.fault
+
+    @property
+    def pilot_has_control(self) -> bool:
+        """The vehicle reports a mode the pilot flies with the sticks (the bridge must not take it back)."""
+        return self.mode is not None and px4.decode_custom_mode(self.mode)[0] in PILOT_MODES

@@ -2,8 +2,9 @@
 
 - HEARTBEAT 1 Hz: type quadrotor, autopilot 12 (PX4), PX4 custom modes, ``base_mode & 0x80`` armed; from (sysid, 1).
 - COMMAND_LONG / COMMAND_INT with COMMAND_ACK: ARM_DISARM (400), DO_SET_MODE (176; OFFBOARD denied unless a setpoint
-  stream has run ≥ ``offboard_min_stream_s`` and is fresh), NAV_LAND (21), SET_MESSAGE_INTERVAL (511),
-  REQUEST_MESSAGE (512: AUTOPILOT_VERSION, HOME_POSITION, any streamed message); unknown commands UNSUPPORTED.
+  stream has run ≥ ``offboard_min_stream_s`` and is fresh), NAV_LAND (21), SET_MESSAGE_INTERVAL (511; FAILED for
+  HEARTBEAT, which PX4 keeps at 1 Hz), REQUEST_MESSAGE (512: AUTOPILOT_VERSION, HOME_POSITION, any streamed message);
+  unknown commands UNSUPPORTED.
 - SET_POSITION_TARGET_LOCAL_NED (frames LOCAL_NED, BODY_NED; PX4 type masks; force bit rejected) and
   SET_ATTITUDE_TARGET (quaternion, body rates, thrust 0..1).
 - Streams (rates as PX4's onboard link, changeable): LOCAL_POSITION_NED 30, ATTITUDE_QUATERNION 50, ODOMETRY 30,
@@ -417,6 +418,8 @@ class SitlVehicle:
             return self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
         if cmd == px4.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = _msg_name(int(p1))
+            if name == "HEARTBEAT":   # PX4 keeps it at 1 Hz (MavlinkReceiver::set_message_interval refuses message 0)
+                return self._ack(cmd, px4.MAV_RESULT_FAILED, m)
             if name is None or name not in DEFAULT_STREAMS and name not in ("HOME_POSITION",):
                 return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED if name is None else px4.MAV_RESULT_ACCEPTED, m)
             if p2 < 0:
