@@ -1,0 +1,370 @@
+"""The bridge watches the vehicle: OFFBOARD left (RC override, PX4 failsafe, a GCS), disarmed, rebooted, the uplink
+lost — each seen within 100 ms of vehicle time, on the take-off leg and during the plan; and every monitor fails
+closed on NaN.
+
+The flights run in lockstep: the bridge (:class:`~flightsamp.bridge.fly.Bridge`, unchanged) and the SIL vehicle share
+one manual clock; :class:`LockstepLink` hands each datagram the bridge sends to the vehicle at once (loopback UDP
+queues it during ``sendto``) and, when the bridge reads, steps the vehicle's physics and streams up to the bridge's
+clock (and, for a read that may wait, physics period by physics period until something arrives). ``fly.time`` is
+pointed at the same clock, so the bridge's command timeouts and pre-OFFBOARD stream run in vehicle time too. Nothing
+depends on the machine's load: latencies are vehicle time, from the fault to the monitor's verdict.
+"""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import flightsamp.bridge.fly as fly_mod
+from flightsamp.bridge import px4
+from flightsamp.bridge.clock import ManualClock
+from flightsamp.bridge.fly import Bridge, FlightStatus, FlyConfig
+from flightsamp.bridge.link import Link, mavlink
+from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
+from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+
+DETECT_WITHIN_S = 0.1
+TAKEOFF_S = 0.8          # into the streaming loop: the vehicle is climbing on the take-off leg
+RECV_WAIT_S = 0.5        # the longest the vehicle waits for a datagram the bridge has just sent
+
+
+class LockstepClock(ManualClock):
+    """The manual clock, whose "wall" seconds are its own: ``fly.time.monotonic`` reads it in these tests."""
+
+    def wall_seconds(self, dt: float) -> float:
+        return dt
+
+
+class LockstepLink:
+    """The bridge's link to a SitlVehicle on the same clock (see the module docstring).
+
+    ``uplink`` False: what the bridge sends is lost on the way (the vehicle stops hearing it; its telemetry still
+    arrives). ``hook(t)`` runs before each step of the vehicle to clock time t (fault injection)."""
+
+    def __init__(self, vehicle: SitlVehicle, clock: LockstepClock):
+        self.vehicle, self.clock = vehicle, clock
+        self.link = Link.open(f"udpout://127.0.0.1:{vehicle.port}")
+        self.mav, self.stats = self.link.mav, self.link.stats
+        self.uplink = True
+        self.dropped = 0
+        self.hook = None
+
+    def pin_to(self, sysid: int, compid: int) -> None:
+        self.link.pin_to(sysid, compid)
+
+    def send(self, msg) -> None:
+        if not self.uplink:
+            self.dropped += 1
+            return
+        self.link.send(msg)
+        self.vehicle.poll(RECV_WAIT_S)
+
+    def _step_to(self, t: float) -> None:
+        if self.hook is not None:
+            self.hook(t)
+        self.vehicle.advance_to(t)
+
+    def recv(self, timeout_s: float = 0.0) -> list:
+        self._step_to(self.clock.now())
+        msgs = self.link.recv(0.0)
+        t_end = self.clock.now() + timeout_s
+        h = self.vehicle.plant.h
+        while not msgs and self.clock.now() + h <= t_end + 1e-12:
+            self.clock.advance(h)
+            self._step_to(self.clock.now())
+            msgs = self.link.recv(0.0)
+        return msgs
+
+    def close(self) -> None:
+        self.link.close()
+
+
+class Flight:
+    """One lockstep flight of ``plan``; ``inject(flight)`` runs once, ``after_s`` into the streaming loop (or, with
+    ``at_plan_s``, at that plan time)."""
+
+    def __init__(self, plan, monkeypatch, *, cfg: FlyConfig | None = None, inject=None, after_s: float = TAKEOFF_S,
+                 at_plan_s: float | None = None):
+        d0 = plan.desired.samples[0]
+        self.clock = LockstepClock()
+        self.vehicle = SitlVehicle(config=VehicleConfig(start_pos_enu=(float(d0[0]), float(d0[1]), 0.0)), clock=self.clock)
+        self.link = LockstepLink(self.vehicle, self.clock)
+        monkeypatch.setattr(fly_mod, "time", SimpleNamespace(monotonic=self.clock.now, sleep=self.clock.advance))
+        self.bridge = Bridge(plan, self.link, cfg or FlyConfig(end_action="hold", hold_after_s=0.2), clock=self.clock)
+        self.gcs = None
+        self.t_inject = None
+        self._t_stream = None
+
+        def hook(t: float) -> None:
+            b = self.bridge
+            if self._t_stream is None and b.result.setpoints_sent > 0:
+                self._t_stream = t
+            if at_plan_s is not None:
+                due = b._plan_t0 is not None and t >= b._plan_t0 + at_plan_s
+            else:
+                due = self._t_stream is not None and t >= self._t_stream + after_s
+            if inject is not None and self.t_inject is None and due:
+                self.t_inject = self.vehicle.plant.t       # the vehicle's time of the fault (it then steps on to t)
+                inject(self)
+
+        self.link.hook = hook
+
+    def run(self):
+        try:
+            return self.bridge.run()
+        finally:
+            self.link.close()
+            if self.gcs is not None:
+                self.gcs.close()
+            self.vehicle.stop()
+
+    # ---------------------------------------------------------------- what happens to the vehicle
+    def vehicle_sets_mode(self, cm: int, why: str) -> None:
+        """The vehicle changes mode by itself (PX4's commander on an RC override or a failsafe)."""
+        with self.vehicle._lock:
+            self.vehicle._set_mode(cm, why)
+
+    def gcs_command(self, cmd: int, *params: float) -> None:
+        """A ground station (sysid 250) sends a COMMAND_LONG to the vehicle, which handles it now."""
+        if self.gcs is None:
+            self.gcs = Link.open(f"udpout://127.0.0.1:{self.vehicle.port}", sysid=250, compid=190)
+        p = list(params) + [0.0] * (7 - len(params))
+        self.gcs.send(mavlink.MAVLink_command_long_message(self.vehicle.cfg.sysid, 1, cmd, 0, *p))
+        self.vehicle.poll(RECV_WAIT_S)
+
+
+def _fly(plan, monkeypatch, inject=None, after_s=TAKEOFF_S, at_plan_s=None, **cfg_kw):
+    kw = dict(end_action="hold", hold_after_s=0.2)
+    kw.update(cfg_kw)
+    f = Flight(plan, monkeypatch, cfg=FlyConfig(**kw), inject=inject, after_s=after_s, at_plan_s=at_plan_s)
+    return f, f.run()
+
+
+def _detected(f, res, expect: str, monitor: str) -> float:
+    assert f.t_inject is not None, f"the flight ended before the fault: {res.status} {res.events}"
+    assert res.status is FlightStatus.FAULT and expect in res.fault, (res.fault, res.events)
+    assert res.fault_monitor == monitor, (res.fault_monitor, res.fault)
+    latency = res.fault_t - f.t_inject
+    print(f"\n{expect}: detected after {1000 * latency:.0f} ms (vehicle time): {res.fault}")
+    assert 0.0 <= latency <= DETECT_WITHIN_S, (latency, res.fault)
+    return latency
+
+
+def _plan_t_of(f, res) -> float:
+    return f.t_inject - res.plan_start_s
+
+
+# ------------------------------------------------------------------ the control
+def test_a_lockstep_flight_without_faults_completes_and_the_vehicle_answers(short_plan, monkeypatch):
+    f, res = _fly(short_plan, monkeypatch)
+    assert res.status is FlightStatus.COMPLETED and res.fault is None, (res.fault, res.events)
+    vm = f.bridge.vehicle_mon
+    # a HEARTBEAT asked for every 20 ms while flying, each answered (COMMAND_ACK) within one 10 ms tick
+    assert vm.requests > 200 and vm.answers >= vm.requests - 1, (vm.requests, vm.answers)
+    assert 0.0 < res.vehicle_answer_max_s <= 0.0105
+    assert 0.0 < res.takeoff_worst_m < 0.05 and res.worst_tube_ratio < 1.0
+    assert f.vehicle.mode == px4.HOLD and f.vehicle.armed
+
+
+# ------------------------------------------------------------------ the vehicle leaves OFFBOARD
+@pytest.mark.parametrize("at_plan_s", [None, 1.0], ids=["take-off", "plan"])
+def test_a_gcs_mode_switch_is_detected_within_100ms_and_the_vehicle_holds(short_plan, monkeypatch, at_plan_s):
+    """A GCS switches the vehicle to AUTO.LAND (on the take-off leg, and 1 s into the plan); the bridge sees it from the
+    vehicle's HEARTBEAT and sends its safe action (hold), as for every other fault."""
+    f, res = _fly(short_plan, monkeypatch, lambda f: f.gcs_command(px4.MAV_CMD_DO_SET_MODE, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                                                   px4.MainMode.AUTO, px4.AutoSubMode.LAND), at_plan_s=at_plan_s)
+    _detected(f, res, "vehicle left OFFBOARD: it reports AUTO.LAND", "vehicle")
+    assert (_plan_t_of(f, res) < 0) == (at_plan_s is None)
+    assert res.safe_action_ack == px4.MAV_RESULT_ACCEPTED and f.vehicle.mode == px4.HOLD
+
+
+def test_a_px4_failsafe_is_detected_within_100ms_and_the_safe_action_lands(short_plan, monkeypatch):
+    f, res = _fly(short_plan, monkeypatch, lambda f: f.vehicle_sets_mode(px4.HOLD, "failsafe: geofence"),
+                  monitors=MonitorConfig(safe_action="land"))
+    _detected(f, res, "vehicle left OFFBOARD: it reports AUTO.LOITER (a failsafe or a GCS)", "vehicle")
+    assert res.safe_action_ack == px4.MAV_RESULT_ACCEPTED and f.vehicle.mode == px4.LAND
+
+
+def test_a_failsafe_into_the_safe_mode_is_left_alone(short_plan, monkeypatch):
+    f, res = _fly(short_plan, monkeypatch, lambda f: f.vehicle_sets_mode(px4.HOLD, "failsafe"))
+    _detected(f, res, "vehicle left OFFBOARD", "vehicle")
+    assert res.safe_action_ack is None and "not sent (the vehicle is already there)" in res.message
+    assert f.vehicle.mode == px4.HOLD and f.vehicle.armed
+
+
+def test_an_rc_override_is_detected_within_100ms_and_the_pilot_keeps_control(short_plan, monkeypatch):
+    """The pilot takes over (PX4 switches to POSCTL on stick movement): the bridge stops streaming and does not take
+    the vehicle back with a mode command."""
+    f, res = _fly(short_plan, monkeypatch, lambda f: f.vehicle_sets_mode(px4.POSCTL, "RC override"))
+    _detected(f, res, "vehicle left OFFBOARD: it reports POSCTL (the pilot's mode: an RC override)", "vehicle")
+    assert res.safe_action_ack is None and "not sent (the pilot has control)" in res.message
+    assert f.vehicle.mode == px4.POSCTL and f.vehicle.armed
+    assert not any(cmd == px4.MAV_CMD_DO_SET_MODE and t_ms > 1000 * f.t_inject for cmd, t_ms in f.vehicle.command_log)
+
+
+# ------------------------------------------------------------------ disarmed, rebooted
+def test_a_disarm_is_detected_within_100ms(short_plan, monkeypatch):
+    f, res = _fly(short_plan, monkeypatch, lambda f: f.gcs_command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0))
+    _detected(f, res, "vehicle disarmed", "vehicle")
+    assert not f.vehicle.armed
+
+
+def test_a_reboot_is_detected_within_100ms(short_plan, monkeypatch):
+    f, res = _fly(short_plan, monkeypatch, lambda f: f.vehicle.reboot())
+    assert f.t_inject is not None and res.status is FlightStatus.FAULT, res.events
+    assert ("vehicle restarted" in res.fault) or ("vehicle disarmed (it reports POSCTL" in res.fault), res.fault
+    print(f"\nreboot: detected after {1000 * (res.fault_t - f.t_inject):.0f} ms (vehicle time): {res.fault}")
+    assert 0.0 <= res.fault_t - f.t_inject <= DETECT_WITHIN_S, res.fault
+    assert not f.vehicle.armed
+
+
+# ------------------------------------------------------------------ the uplink
+@pytest.mark.parametrize("mode", ["position", "attitude"])
+def test_uplink_loss_is_detected_from_the_vehicles_reports_within_100ms(short_plan, monkeypatch, mode):
+    """The vehicle stops hearing us while its telemetry keeps arriving: its COMMAND_ACKs stop. Detected within 100 ms,
+    long before its own offboard-loss failsafe (COM_OF_LOSS_T, 1 s) and before any tracking error."""
+
+    def cut(f):
+        f.link.uplink = False
+
+    f, res = _fly(short_plan, monkeypatch, cut, mode=mode)
+    _detected(f, res, "uplink lost", "vehicle")
+    # the safe action cannot reach it (retried, unanswered); once the setpoints stop its own failsafe holds it
+    assert res.safe_action_ack is None and f.link.dropped > 0
+    lost = [t for t, e in f.vehicle.events if e.startswith("offboard lost")]
+    assert lost and lost[0] > res.fault_t and f.vehicle.mode == px4.HOLD and f.vehicle.armed, f.vehicle.events
+
+
+def test_a_dead_link_is_link_stale_not_uplink(short_plan, monkeypatch):
+    """Both directions dead: the link monitor's verdict (nothing from the vehicle), not the uplink's."""
+
+    def cut(f):
+        f.link.uplink = False
+        f.vehicle.transport.peers = []          # it sends to no one
+
+    f, res = _fly(short_plan, monkeypatch, cut)
+    _detected(f, res, "link stale", "link")
+
+
+# ------------------------------------------------------------------ fail closed on NaN
+def _nan_plan(plan, field: str):
+    import dataclasses
+
+    a = getattr(plan, field).copy()
+    a[:] = np.nan
+    return dataclasses.replace(plan, **{field: a})
+
+
+@pytest.mark.parametrize("field", ["r_q", "q_n"])
+def test_a_plan_with_nan_tubes_is_refused_before_take_off(short_plan, monkeypatch, field):
+    f, res = _fly(_nan_plan(short_plan, field), monkeypatch)
+    assert res.status is FlightStatus.PREFLIGHT_FAILED and "not all finite" in res.message, res.message
+    assert f.vehicle.sp_count == 0 and not f.vehicle.armed
+
+
+@pytest.mark.parametrize("field", ["r_q", "q_n"])
+def test_tracking_monitor_fails_closed_on_a_nan_tube(short_plan, field):
+    mon = TrackingMonitor(MonitorConfig(), _nan_plan(short_plan, field))
+    mon.update(1.0, 0.5, short_plan.tube_at(0.5)[0])       # exactly on the nominal path
+    assert mon.check(1.0) is not None and "not finite" in mon.fault and mon.worst_ratio == np.inf
+
+
+def test_tracking_monitor_fails_closed_on_a_nan_position(short_plan):
+    mon = TrackingMonitor(MonitorConfig(), short_plan)
+    mon.update(1.0, 0.5, np.array([np.nan, 0.0, 1.0]))
+    assert mon.check(1.0) is not None and "tracking error" in mon.fault
+    take = TrackingMonitor(MonitorConfig(), short_plan)
+    take.update_takeoff(1.0, 0.3, np.array([0.0, np.nan, 0.5]), np.zeros(3), np.zeros(3))
+    assert take.check(1.0) is not None and "take-off" in take.fault
+
+
+def test_tracking_monitor_takeoff_bounds():
+    cfg = MonitorConfig(takeoff_tracking_m=0.3)
+    start, ref = np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.8])
+    lagging = TrackingMonitor(cfg, None)
+    lagging.update_takeoff(0.0, 0.5, np.array([0.1, -0.1, 0.05]), ref, start)   # still near the ground: a lag, allowed
+    assert lagging.check(0.0) is None and lagging.takeoff_worst_m == pytest.approx(0.1)
+    for pos in ([0.35, 0.0, 0.5], [0.0, 0.0, 1.15], [0.0, 0.0, -0.35]):         # sideways, above the reference, below the start
+        m = TrackingMonitor(cfg, None)
+        m.update_takeoff(0.0, 0.5, np.array(pos), ref, start)
+        assert m.check(0.0) is not None, pos
+
+
+def test_link_and_mocap_monitors_fail_closed_on_nan():
+    link = LinkMonitor(MonitorConfig())
+    link.delay(1.0, float("nan"))
+    assert link.check(1.0) is not None and "telemetry delayed" in link.fault
+    mocap = MocapMonitor(MonitorConfig())
+    mocap.update(1.0, np.array([0.0, np.nan, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]))
+    assert mocap.check(1.0) is not None and "not finite" in mocap.fault
+
+
+@pytest.mark.parametrize("kw", [dict(tracking_k=float("nan")), dict(tracking_k=-1.0), dict(tracking_margin_m=float("inf")),
+                                dict(link_stale_s=float("nan")), dict(state_delay_s=0.0), dict(vehicle_answer_s=float("nan")),
+                                dict(takeoff_tracking_m=-0.1), dict(loss_count=0), dict(mocap_frozen_frames=2.5),
+                                dict(safe_action="pray")])
+def test_monitor_config_refuses_thresholds_that_switch_a_monitor_off(kw):
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        MonitorConfig(**kw)
+
+
+# ------------------------------------------------------------------ the vehicle monitor on its own
+def _heartbeat(mode: int, armed: bool):
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    m = mavlink.MAVLink_heartbeat_message(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4,
+                                          px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (px4.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0),
+                                          mode, px4.MAV_STATE_ACTIVE, 3)
+    return mav.decode(bytearray(m.pack(mav)))
+
+
+def _ack(cmd: int, target=(255, 190)):
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    return mav.decode(bytearray(mavlink.MAVLink_command_ack_message(cmd, 0, 0, 0, *target).pack(mav)))
+
+
+def test_vehicle_monitor_waits_for_the_vehicle_to_confirm_offboard():
+    """A HEARTBEAT that left before the switch (still POSCTL) is not a fault; no confirmation within 100 ms is."""
+    vm = VehicleMonitor(MonitorConfig(), 255, 190)
+    vm.expect(0.0)
+    vm.update(0.01, _heartbeat(px4.POSCTL, False))
+    assert vm.check(0.05) is None and not vm.confirmed
+    assert vm.check(0.11) is not None and "did not report OFFBOARD and armed" in vm.fault and "POSCTL, disarmed" in vm.fault
+    ok = VehicleMonitor(MonitorConfig(), 255, 190)
+    ok.expect(0.0)
+    ok.update(0.01, _heartbeat(px4.OFFBOARD, True))
+    assert ok.check(0.5) is None and ok.confirmed
+    ok.update(0.6, _heartbeat(px4.OFFBOARD, False))
+    assert ok.check(0.6) == "vehicle disarmed (it reports OFFBOARD, disarmed)" and ok.fault_t == 0.6
+
+
+def test_vehicle_monitor_uplink_needs_our_acks_and_a_live_downlink():
+    cfg = MonitorConfig()
+    vm = VehicleMonitor(cfg, 255, 190)
+    vm.expect(0.0)
+    vm.update(0.0, _heartbeat(px4.OFFBOARD, True))
+    vm.polled(0.0)
+    vm.update(0.03, _ack(px4.MAV_CMD_REQUEST_MESSAGE, target=(250, 190)))   # another GCS's answer: not ours
+    vm.polled(0.04)
+    vm.update(0.045, _heartbeat(px4.OFFBOARD, True))
+    assert vm.check(0.045) is None
+    vm.update(0.06, _heartbeat(px4.OFFBOARD, True))                         # still heard, never answered: 60 ms
+    assert vm.check(0.06) is not None and vm.fault.startswith("uplink lost") and vm.answers == 0
+    quiet = VehicleMonitor(cfg, 255, 190)
+    quiet.expect(0.0)
+    quiet.update(0.0, _heartbeat(px4.OFFBOARD, True))
+    quiet.polled(0.0)
+    assert quiet.check(0.2) is None                                          # nothing heard for 200 ms: the link monitor's
+    quiet.update(0.21, _ack(px4.MAV_CMD_REQUEST_MESSAGE))
+    assert quiet.answers == 1 and quiet.pending_since is None and quiet.answer_wait_max_s == pytest.approx(0.21)
+
+
+def test_sil_vehicle_refuses_a_heartbeat_interval_as_px4_does():
+    from sitl_harness import Lockstep
+
+    with Lockstep() as ls:
+        assert ls.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 20_000) == px4.MAV_RESULT_FAILED
+        assert ls.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 20_000) == px4.MAV_RESULT_ACCEPTED
+        n = sum(m.get_type() == "HEARTBEAT" for m in ls.received)
+        ls.run(2.0)
+        assert sum(m.get_type() == "HEARTBEAT" for m in ls.received) - n in (2, 3)                       # still 1 Hz
+        assert ls.request(0).custom_mode == px4.POSCTL                                                      # but on request at once
