@@ -182,7 +182,8 @@ class Bridge:
         self.link_mon = LinkMonitor(self.cfg.monitors)
         self.mocap_mon = MocapMonitor(self.cfg.monitors)
         self.track_mon = TrackingMonitor(self.cfg.monitors, plan)
-        self.vehicle_mon = VehicleMonitor(self.cfg.monitors, link.mav.srcSystem, link.mav.srcComponent)
+        mav = getattr(link, "mav", None)   # our ids: a COMMAND_ACK to someone else is no answer to us
+        self.vehicle_mon = VehicleMonitor(self.cfg.monitors, getattr(mav, "srcSystem", None), getattr(mav, "srcComponent", None))
         self._takeoff = None   # (kinospline, duration s) of the take-off leg while the streaming loop runs
         from flightsamp.bridge.mocap import TimeSync
 

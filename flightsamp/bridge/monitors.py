@@ -49,7 +49,7 @@ class MonitorConfig:
 
     The vehicle monitor: ``vehicle_poll_s``, how often the bridge asks for a HEARTBEAT while it flies (PX4 streams it
     at 1 Hz and refuses another rate); ``vehicle_confirm_s``, how soon after the arming ACK the vehicle must report
-    OFFBOARD and armed; ``vehicle_answer_s``, how long our requests may go unanswered (no COMMAND_ACK) while the
+    OFFBOARD and armed (timed from the first request); ``vehicle_answer_s``, how long our requests may go unanswered (no COMMAND_ACK) while the
     vehicle is still heard (a message within ``uplink_heard_s``) before the uplink counts as lost.
     ``takeoff_tracking_m``: the take-off leg's tracking bound on each axis (it has no tube).
     """
@@ -262,8 +262,9 @@ class VehicleMonitor:
     COMMAND_ACK addressed to us and a HEARTBEAT at once (``MavlinkReceiver::handle_request_message_command``).
 
     - :meth:`expect` (at the arming ACK): from now on the vehicle must be in ``custom_mode`` (OFFBOARD) and armed.
-      Its first report that says so confirms it; none within ``vehicle_confirm_s`` is a fault (a HEARTBEAT that was
-      already under way before the switch does not count against it).
+      Its first report that says so confirms it; none within ``vehicle_confirm_s`` of our first request is a fault
+      (a HEARTBEAT that was already under way before the switch does not count against it; timed from the request,
+      so a bridge that was busy between the arming ACK and its first tick is not mistaken for a silent vehicle).
     - After that, a HEARTBEAT that reports another mode ("vehicle left OFFBOARD": an RC override, a PX4 failsafe, a
       GCS) or disarmed ("vehicle disarmed"; a rebooted vehicle too) is a fault at once.
     - Uplink: each COMMAND_ACK to one of our requests proves the vehicle hears us. Requests unanswered for
@@ -287,6 +288,7 @@ class VehicleMonitor:
         self.report_t: float | None = None
         self.last_rx: float | None = None
         self.last_poll_t: float | None = None
+        self.first_poll_t: float | None = None    # our first request since expect()
         self.pending_since: float | None = None   # send time of the oldest request not answered since the last answer
         self.requests = 0
         self.answers = 0
@@ -298,6 +300,7 @@ class VehicleMonitor:
     def expect(self, now: float, custom_mode: int = px4.OFFBOARD) -> None:
         """From ``now`` the vehicle must report ``custom_mode`` and armed."""
         self.expected_mode, self.expect_t, self.confirmed = int(custom_mode), now, False
+        self.first_poll_t = None
 
     def release(self) -> None:
         """Stop expecting a mode (the flight ended or a safe action changes it); the last reports stay readable."""
@@ -316,6 +319,8 @@ class VehicleMonitor:
     def polled(self, now: float) -> None:
         """A request was sent at ``now``."""
         self.last_poll_t = now
+        if self.first_poll_t is None:
+            self.first_poll_t = now
         self.requests += 1
         if self.pending_since is None:
             self.pending_since = now
@@ -364,7 +369,7 @@ class VehicleMonitor:
         c = self.cfg
         if self.fault is not None or self.expected_mode is None:
             return self.fault
-        if not self.confirmed and not now - self.expect_t <= c.vehicle_confirm_s:
+        if not self.confirmed and self.first_poll_t is not None and not now - self.first_poll_t <= c.vehicle_confirm_s:
             said = ("no report" if self.mode is None else
                     f"it reports {px4.mode_name(self.mode)}, {'armed' if self.armed else 'disarmed'}")
             self._set(now, f"vehicle did not report {px4.mode_name(self.expected_mode)} and armed within "

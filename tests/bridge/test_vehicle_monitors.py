@@ -327,8 +327,10 @@ def test_vehicle_monitor_waits_for_the_vehicle_to_confirm_offboard():
     vm = VehicleMonitor(MonitorConfig(), 255, 190)
     vm.expect(0.0)
     vm.update(0.01, _heartbeat(px4.POSCTL, False))
-    assert vm.check(0.05) is None and not vm.confirmed
-    assert vm.check(0.11) is not None and "did not report OFFBOARD and armed" in vm.fault and "POSCTL, disarmed" in vm.fault
+    assert vm.check(0.3) is None and not vm.confirmed          # nothing asked yet (the bridge was busy): no verdict
+    vm.polled(0.3)
+    assert vm.check(0.35) is None
+    assert vm.check(0.41) is not None and "did not report OFFBOARD and armed" in vm.fault and "POSCTL, disarmed" in vm.fault
     ok = VehicleMonitor(MonitorConfig(), 255, 190)
     ok.expect(0.0)
     ok.update(0.01, _heartbeat(px4.OFFBOARD, True))
