@@ -183,7 +183,8 @@ class Bridge:
         self.mocap_mon = MocapMonitor(self.cfg.monitors)
         self.track_mon = TrackingMonitor(self.cfg.monitors, plan)
         mav = getattr(link, "mav", None)   # our ids: a COMMAND_ACK to someone else is no answer to us
-        self.vehicle_mon = VehicleMonitor(self.cfg.monitors, getattr(mav, "srcSystem", None), getattr(mav, "srcComponent", None))
+        self.vehicle_mon = VehicleMonitor(self.cfg.monitors, getattr(mav, "srcSystem", None), getattr(mav, "srcComponent", None),
+                                         self.cfg.period_s)
         self._takeoff = None   # (kinospline, duration s) of the take-off leg while the streaming loop runs
         from flightsamp.bridge.mocap import TimeSync
 

@@ -49,8 +49,9 @@ class MonitorConfig:
 
     The vehicle monitor: ``vehicle_poll_s``, how often the bridge asks for a HEARTBEAT while it flies (PX4 streams it
     at 1 Hz and refuses another rate); ``vehicle_confirm_s``, how soon after the arming ACK the vehicle must report
-    OFFBOARD and armed (timed from the first request); ``vehicle_answer_s``, how long our requests may go unanswered (no COMMAND_ACK) while the
-    vehicle is still heard (a message within ``uplink_heard_s``) before the uplink counts as lost.
+    OFFBOARD and armed (timed from the first request); ``vehicle_answer_s``, how long our requests may go unanswered
+    (no COMMAND_ACK) while the vehicle is heard throughout (no gap in its telemetry longer than ``uplink_heard_s``, or
+    two streaming periods of the bridge where that is longer) before the uplink counts as lost.
     ``takeoff_tracking_m``: the take-off leg's tracking bound on each axis (it has no tube).
     """
 
@@ -268,17 +269,21 @@ class VehicleMonitor:
     - After that, a HEARTBEAT that reports another mode ("vehicle left OFFBOARD": an RC override, a PX4 failsafe, a
       GCS) or disarmed ("vehicle disarmed"; a rebooted vehicle too) is a fault at once.
     - Uplink: each COMMAND_ACK to one of our requests proves the vehicle hears us. Requests unanswered for
-      ``vehicle_answer_s`` while the vehicle is still heard (a message within ``uplink_heard_s``: the downlink
-      works) are a fault ("uplink lost"); a silent vehicle is the link monitor's (link stale).
+      ``vehicle_answer_s`` while the vehicle was heard throughout that time (its messages never more than the heard
+      gap apart: the downlink works, the vehicle runs) are a fault ("uplink lost"). A silent vehicle is the link
+      monitor's (link stale); one that stalled and then catches up (its streams resume a moment before it reads
+      what queued for it) is neither.
 
     ``sysid``/``compid``: ours (a COMMAND_ACK addressed elsewhere is not an answer to us); None: any.
+    ``tick_s``: the bridge's streaming period (it reads the link once a tick, so arrivals are that far apart).
     ``answer_wait_max_s``: the longest a request of ours waited for an answer while flying.
     """
 
     name = "vehicle"
 
-    def __init__(self, cfg: MonitorConfig, sysid: int | None = None, compid: int | None = None):
+    def __init__(self, cfg: MonitorConfig, sysid: int | None = None, compid: int | None = None, tick_s: float = 0.0):
         self.cfg = cfg
+        self.heard_gap_s = max(cfg.uplink_heard_s, 2.0 * tick_s)
         self.sysid, self.compid = sysid, compid
         self.expected_mode: int | None = None
         self.expect_t: float | None = None
@@ -287,6 +292,7 @@ class VehicleMonitor:
         self.armed: bool | None = None
         self.report_t: float | None = None
         self.last_rx: float | None = None
+        self.heard_since: float | None = None     # start of the current run of messages with no gap > heard_gap_s
         self.last_poll_t: float | None = None
         self.first_poll_t: float | None = None    # our first request since expect()
         self.pending_since: float | None = None   # send time of the oldest request not answered since the last answer
@@ -327,6 +333,8 @@ class VehicleMonitor:
 
     def update(self, now: float, msg) -> None:
         """Any message from the vehicle (pinned to the autopilot), arrived at ``now``."""
+        if self.last_rx is None or not now - self.last_rx <= self.heard_gap_s:
+            self.heard_since = now
         self.last_rx = now
         t = msg.get_type()
         if t == "HEARTBEAT":
@@ -375,7 +383,8 @@ class VehicleMonitor:
             self._set(now, f"vehicle did not report {px4.mode_name(self.expected_mode)} and armed within "
                            f"{1000 * c.vehicle_confirm_s:.0f} ms ({said})")
         if (self.pending_since is not None and not now - self.pending_since <= c.vehicle_answer_s
-                and self.last_rx is not None and now - self.last_rx <= c.uplink_heard_s):
+                and self.last_rx is not None and now - self.last_rx <= self.heard_gap_s
+                and self.heard_since <= self.pending_since):
             self._set(now, f"uplink lost: the vehicle answered none of our requests for {1000 * (now - self.pending_since):.0f} ms "
                            "while its telemetry kept arriving")
         return self.fault

@@ -341,23 +341,45 @@ def test_vehicle_monitor_waits_for_the_vehicle_to_confirm_offboard():
 
 def test_vehicle_monitor_uplink_needs_our_acks_and_a_live_downlink():
     cfg = MonitorConfig()
+    hb = _heartbeat(px4.OFFBOARD, True)
+
+    def heard(vm, t0, t1, step=0.01):
+        for t in np.arange(t0, t1 + 1e-9, step):
+            vm.update(float(t), hb)
+
     vm = VehicleMonitor(cfg, 255, 190)
     vm.expect(0.0)
-    vm.update(0.0, _heartbeat(px4.OFFBOARD, True))
-    vm.polled(0.0)
-    vm.update(0.03, _ack(px4.MAV_CMD_REQUEST_MESSAGE, target=(250, 190)))   # another GCS's answer: not ours
-    vm.polled(0.04)
-    vm.update(0.045, _heartbeat(px4.OFFBOARD, True))
-    assert vm.check(0.045) is None
-    vm.update(0.06, _heartbeat(px4.OFFBOARD, True))                         # still heard, never answered: 60 ms
-    assert vm.check(0.06) is not None and vm.fault.startswith("uplink lost") and vm.answers == 0
+    heard(vm, 0.0, 0.02)
+    vm.polled(0.02)
+    heard(vm, 0.03, 0.05)
+    vm.update(0.05, _ack(px4.MAV_CMD_REQUEST_MESSAGE, target=(250, 190)))   # another GCS's answer: not ours
+    vm.polled(0.06)
+    heard(vm, 0.06, 0.07)
+    assert vm.check(0.07) is None                                          # 50 ms unanswered: not yet
+    heard(vm, 0.08, 0.08)
+    assert vm.check(0.08) is not None and vm.fault.startswith("uplink lost") and vm.answers == 0
+
+    stalled = VehicleMonitor(cfg, 255, 190)                                 # the vehicle stalls 60 ms, then catches up
+    stalled.expect(0.0)
+    heard(stalled, 0.0, 0.02)
+    stalled.polled(0.02)
+    heard(stalled, 0.08, 0.09, 0.002)                                       # its streams resume first ...
+    assert stalled.check(0.09) is None
+    stalled.update(0.092, _ack(px4.MAV_CMD_REQUEST_MESSAGE))                # ... then it answers what queued
+    assert stalled.answers == 1 and stalled.pending_since is None and stalled.answer_wait_max_s == pytest.approx(0.072)
+
     quiet = VehicleMonitor(cfg, 255, 190)
     quiet.expect(0.0)
-    quiet.update(0.0, _heartbeat(px4.OFFBOARD, True))
+    quiet.update(0.0, hb)
     quiet.polled(0.0)
     assert quiet.check(0.2) is None                                          # nothing heard for 200 ms: the link monitor's
-    quiet.update(0.21, _ack(px4.MAV_CMD_REQUEST_MESSAGE))
-    assert quiet.answers == 1 and quiet.pending_since is None and quiet.answer_wait_max_s == pytest.approx(0.21)
+
+    slow = VehicleMonitor(cfg, 255, 190, tick_s=0.05)                        # a 20 Hz bridge reads every 50 ms
+    slow.expect(0.0)
+    heard(slow, 0.0, 0.05, 0.05)
+    slow.polled(0.05)
+    heard(slow, 0.1, 0.15, 0.05)
+    assert slow.check(0.15) is not None and slow.fault.startswith("uplink lost")
 
 
 def test_sil_vehicle_refuses_a_heartbeat_interval_as_px4_does():
