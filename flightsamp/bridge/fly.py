@@ -13,7 +13,7 @@ reports a mode the pilot flies (an RC override) or the safe action's mode, nothi
 the vehicle back from its pilot). Ctrl-C: hold, then land.
 
 From the arming ACK to the end of the streaming loop (the take-off leg included) the vehicle monitor
-(:class:`~flightsamp.bridge.monitors.VehicleMonitor`) asks for a HEARTBEAT every ``vehicle_poll_s`` (20 ms) and faults
+(:class:`~flightsamp.bridge.monitors.VehicleMonitor`) asks for a HEARTBEAT every ``vehicle_poll_s`` (10 ms) and faults
 when the vehicle reports a mode other than OFFBOARD, reports itself disarmed, or stops answering while its telemetry
 still arrives (uplink lost); the take-off leg is tracked against its kinospline (``takeoff_tracking_m``).
 

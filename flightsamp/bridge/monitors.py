@@ -49,9 +49,11 @@ class MonitorConfig:
 
     The vehicle monitor: ``vehicle_poll_s``, how often the bridge asks for a HEARTBEAT while it flies (PX4 streams it
     at 1 Hz and refuses another rate); ``vehicle_confirm_s``, how soon after the arming ACK the vehicle must report
-    OFFBOARD and armed (timed from the first request); ``vehicle_answer_s``, how long our requests may go unanswered
-    (no COMMAND_ACK) while the vehicle is heard throughout (no gap in its telemetry longer than ``uplink_heard_s``, or
-    two streaming periods of the bridge where that is longer) before the uplink counts as lost.
+    OFFBOARD and armed (timed from the first request; None: 2 × ``link_stale_s``); ``vehicle_answer_s``, how long our
+    requests may go unanswered (no COMMAND_ACK) while the vehicle is heard throughout (no gap in its telemetry longer
+    than ``uplink_heard_s``, or two streaming periods of the bridge where that is longer) before the uplink counts as
+    lost (None: ``link_stale_s``, the silence the link is allowed — so a setup that relaxes the one relaxes the other).
+    :attr:`confirm_s` and :attr:`answer_s` are the values in force.
     ``takeoff_tracking_m``: the take-off leg's tracking bound on each axis (it has no tube).
     """
 
@@ -66,15 +68,17 @@ class MonitorConfig:
     tracking_k: float = 3.0
     tracking_margin_m: float = 0.05
     takeoff_tracking_m: float = 0.3
-    vehicle_poll_s: float = 0.02
-    vehicle_confirm_s: float = 0.1
-    vehicle_answer_s: float = 0.05
+    vehicle_poll_s: float = 0.01
+    vehicle_confirm_s: float | None = None
+    vehicle_answer_s: float | None = None
     uplink_heard_s: float = 0.02
     safe_action: str = "hold"   # or "land"
 
     def __post_init__(self):
         for f in fields(self):
             v = getattr(self, f.name)
+            if v is None and f.name in ("vehicle_confirm_s", "vehicle_answer_s"):
+                continue
             if f.name == "safe_action":
                 if v not in ("hold", "land"):
                     raise ValueError(f"safe_action must be 'hold' or 'land', got {v!r}")
@@ -85,6 +89,14 @@ class MonitorConfig:
                 ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
                 if not ok or v < 0 or (v == 0 and f.name != "tracking_margin_m"):
                     raise ValueError(f"monitor threshold {f.name} must be a finite positive number, got {v!r}")
+
+    @property
+    def confirm_s(self) -> float:
+        return self.vehicle_confirm_s if self.vehicle_confirm_s is not None else 2.0 * self.link_stale_s
+
+    @property
+    def answer_s(self) -> float:
+        return self.vehicle_answer_s if self.vehicle_answer_s is not None else self.link_stale_s
 
 
 class LinkMonitor:
@@ -263,13 +275,13 @@ class VehicleMonitor:
     COMMAND_ACK addressed to us and a HEARTBEAT at once (``MavlinkReceiver::handle_request_message_command``).
 
     - :meth:`expect` (at the arming ACK): from now on the vehicle must be in ``custom_mode`` (OFFBOARD) and armed.
-      Its first report that says so confirms it; none within ``vehicle_confirm_s`` of our first request is a fault
+      Its first report that says so confirms it; none within ``confirm_s`` of our first request is a fault
       (a HEARTBEAT that was already under way before the switch does not count against it; timed from the request,
       so a bridge that was busy between the arming ACK and its first tick is not mistaken for a silent vehicle).
     - After that, a HEARTBEAT that reports another mode ("vehicle left OFFBOARD": an RC override, a PX4 failsafe, a
       GCS) or disarmed ("vehicle disarmed"; a rebooted vehicle too) is a fault at once.
     - Uplink: each COMMAND_ACK to one of our requests proves the vehicle hears us. Requests unanswered for
-      ``vehicle_answer_s`` while the vehicle was heard throughout that time (its messages never more than the heard
+      ``answer_s`` while the vehicle was heard throughout that time (its messages never more than the heard
       gap apart: the downlink works, the vehicle runs) are a fault ("uplink lost"). A silent vehicle is the link
       monitor's (link stale); one that stalled and then catches up (its streams resume a moment before it reads
       what queued for it) is neither.
@@ -377,12 +389,12 @@ class VehicleMonitor:
         c = self.cfg
         if self.fault is not None or self.expected_mode is None:
             return self.fault
-        if not self.confirmed and self.first_poll_t is not None and not now - self.first_poll_t <= c.vehicle_confirm_s:
+        if not self.confirmed and self.first_poll_t is not None and not now - self.first_poll_t <= c.confirm_s:
             said = ("no report" if self.mode is None else
                     f"it reports {px4.mode_name(self.mode)}, {'armed' if self.armed else 'disarmed'}")
             self._set(now, f"vehicle did not report {px4.mode_name(self.expected_mode)} and armed within "
-                           f"{1000 * c.vehicle_confirm_s:.0f} ms ({said})")
-        if (self.pending_since is not None and not now - self.pending_since <= c.vehicle_answer_s
+                           f"{1000 * c.confirm_s:.0f} ms ({said})")
+        if (self.pending_since is not None and not now - self.pending_since <= c.answer_s
                 and self.last_rx is not None and now - self.last_rx <= self.heard_gap_s
                 and self.heard_since <= self.pending_since):
             self._set(now, f"uplink lost: the vehicle answered none of our requests for {1000 * (now - self.pending_since):.0f} ms "

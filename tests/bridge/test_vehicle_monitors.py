@@ -159,8 +159,8 @@ def test_a_lockstep_flight_without_faults_completes_and_the_vehicle_answers(shor
     f, res = _fly(short_plan, monkeypatch)
     assert res.status is FlightStatus.COMPLETED and res.fault is None, (res.fault, res.events)
     vm = f.bridge.vehicle_mon
-    # a HEARTBEAT asked for every 20 ms while flying, each answered (COMMAND_ACK) within one 10 ms tick
-    assert vm.requests > 200 and vm.answers >= vm.requests - 1, (vm.requests, vm.answers)
+    # a HEARTBEAT asked for every 10 ms (each tick) while flying, each answered (COMMAND_ACK) within one 10 ms tick
+    assert vm.requests > 400 and vm.answers >= vm.requests - 1, (vm.requests, vm.answers)
     assert 0.0 < res.vehicle_answer_max_s <= 0.0105
     assert 0.0 < res.takeoff_worst_m < 0.05 and res.worst_tube_ratio < 1.0
     assert f.vehicle.mode == px4.HOLD and f.vehicle.armed
@@ -219,15 +219,16 @@ def test_a_reboot_is_detected_within_100ms(short_plan, monkeypatch):
 
 
 # ------------------------------------------------------------------ the uplink
-@pytest.mark.parametrize("mode", ["position", "attitude"])
-def test_uplink_loss_is_detected_from_the_vehicles_reports_within_100ms(short_plan, monkeypatch, mode):
+@pytest.mark.parametrize("mode, after_s", [("position", TAKEOFF_S)] + [("attitude", TAKEOFF_S + k * 0.004) for k in range(3)])
+def test_uplink_loss_is_detected_from_the_vehicles_reports_within_100ms(short_plan, monkeypatch, mode, after_s):
     """The vehicle stops hearing us while its telemetry keeps arriving: its COMMAND_ACKs stop. Detected within 100 ms,
-    long before its own offboard-loss failsafe (COM_OF_LOSS_T, 1 s) and before any tracking error."""
+    long before its own offboard-loss failsafe (COM_OF_LOSS_T, 1 s) and before any tracking error. Attitude mode: cut
+    at each of the three 4 ms ticks of one 12 ms request period (position mode asks every 10 ms tick)."""
 
     def cut(f):
         f.link.uplink = False
 
-    f, res = _fly(short_plan, monkeypatch, cut, mode=mode)
+    f, res = _fly(short_plan, monkeypatch, cut, after_s=after_s, mode=mode)
     _detected(f, res, "uplink lost", "vehicle")
     # the safe action cannot reach it (retried, unanswered); once the setpoints stop its own failsafe holds it
     assert res.safe_action_ack is None and f.link.dropped > 0
@@ -324,7 +325,7 @@ def _ack(cmd: int, target=(255, 190)):
 
 def test_vehicle_monitor_waits_for_the_vehicle_to_confirm_offboard():
     """A HEARTBEAT that left before the switch (still POSCTL) is not a fault; no confirmation within 100 ms is."""
-    vm = VehicleMonitor(MonitorConfig(), 255, 190)
+    vm = VehicleMonitor(MonitorConfig(vehicle_confirm_s=0.1), 255, 190)
     vm.expect(0.0)
     vm.update(0.01, _heartbeat(px4.POSCTL, False))
     assert vm.check(0.3) is None and not vm.confirmed          # nothing asked yet (the bridge was busy): no verdict
@@ -339,8 +340,14 @@ def test_vehicle_monitor_waits_for_the_vehicle_to_confirm_offboard():
     assert ok.check(0.6) == "vehicle disarmed (it reports OFFBOARD, disarmed)" and ok.fault_t == 0.6
 
 
+def test_vehicle_monitor_windows_follow_the_link_staleness_unless_set():
+    assert (MonitorConfig().answer_s, MonitorConfig().confirm_s) == (0.06, 0.12)
+    assert (MonitorConfig(link_stale_s=0.25).answer_s, MonitorConfig(link_stale_s=0.25).confirm_s) == (0.25, 0.5)
+    assert (MonitorConfig(vehicle_answer_s=0.03).answer_s, MonitorConfig(vehicle_confirm_s=0.2).confirm_s) == (0.03, 0.2)
+
+
 def test_vehicle_monitor_uplink_needs_our_acks_and_a_live_downlink():
-    cfg = MonitorConfig()
+    cfg = MonitorConfig(vehicle_answer_s=0.05)
     hb = _heartbeat(px4.OFFBOARD, True)
 
     def heard(vm, t0, t1, step=0.01):
