@@ -189,7 +189,8 @@ def _fly(args) -> int:
                "worst_tracking_over_allowed": res.worst_tube_ratio, "period_mean_ms": 1e3 * float(periods.mean()),
                "ticks_skipped": res.ticks_skipped, "tilt_limited": res.tilt_limited,
                "state_delay_max_ms": 1e3 * res.state_delay_max_s, "telemetry_rejected": res.telemetry_rejected,
-               "link": res.link_stats}
+               "fault_monitor": res.fault_monitor, "vehicle_answer_max_ms": 1e3 * res.vehicle_answer_max_s,
+               "takeoff_worst_m": res.takeoff_worst_m, "link": res.link_stats}
     print(f"flightsamp fly: {summary['status']}: {summary['message']}; {res.setpoints_sent} setpoints "
           f"({res.setpoints_invalid} invalid not sent), {res.vision_sent} vision messages, worst tracking {res.worst_tube_ratio:.2f} of allowed"
           + (f"; log {args.log}" if args.log else ""))
