@@ -275,16 +275,17 @@ class VehicleMonitor:
     COMMAND_ACK addressed to us and a HEARTBEAT at once (``MavlinkReceiver::handle_request_message_command``).
 
     - :meth:`expect` (at the arming ACK): from now on the vehicle must be in ``custom_mode`` (OFFBOARD) and armed.
-      Its first report that says so confirms it; none within ``confirm_s`` of our first request is a fault
-      (a HEARTBEAT that was already under way before the switch does not count against it; timed from the request,
-      so a bridge that was busy between the arming ACK and its first tick is not mistaken for a silent vehicle).
+      Its first report that says so confirms it; none within ``confirm_s`` of our first request, the vehicle heard
+      throughout, is a fault (a HEARTBEAT that was already under way before the switch does not count against it;
+      timed from the request, so a bridge that was busy between the arming ACK and its first tick is not mistaken
+      for a silent vehicle).
     - After that, a HEARTBEAT that reports another mode ("vehicle left OFFBOARD": an RC override, a PX4 failsafe, a
       GCS) or disarmed ("vehicle disarmed"; a rebooted vehicle too) is a fault at once.
-    - Uplink: each COMMAND_ACK to one of our requests proves the vehicle hears us. Requests unanswered for
-      ``answer_s`` while the vehicle was heard throughout that time (its messages never more than the heard
-      gap apart: the downlink works, the vehicle runs) are a fault ("uplink lost"). A silent vehicle is the link
-      monitor's (link stale); one that stalled and then catches up (its streams resume a moment before it reads
-      what queued for it) is neither.
+    - Uplink: each COMMAND_ACK to one of our requests proves the vehicle hears us. A request unanswered for
+      ``answer_s`` while the vehicle was heard (its messages never more than the heard gap apart: the downlink
+      works, the vehicle runs; after a gap the time counts from the vehicle's return) is a fault ("uplink lost").
+      A silent vehicle is the link monitor's (link stale); one that stalled and then catches up (its streams resume
+      a moment before it reads what queued for it) is neither.
 
     ``sysid``/``compid``: ours (a COMMAND_ACK addressed elsewhere is not an answer to us); None: any.
     ``tick_s``: the bridge's streaming period (it reads the link once a tick, so arrivals are that far apart).
@@ -389,16 +390,18 @@ class VehicleMonitor:
         c = self.cfg
         if self.fault is not None or self.expected_mode is None:
             return self.fault
-        if not self.confirmed and self.first_poll_t is not None and not now - self.first_poll_t <= c.confirm_s:
+        if self.last_rx is None or not now - self.last_rx <= self.heard_gap_s:
+            return self.fault      # the vehicle is silent now: the link monitor's to judge; these windows wait
+        if not self.confirmed and self.first_poll_t is not None and not now - max(self.first_poll_t, self.heard_since) <= c.confirm_s:
             said = ("no report" if self.mode is None else
                     f"it reports {px4.mode_name(self.mode)}, {'armed' if self.armed else 'disarmed'}")
             self._set(now, f"vehicle did not report {px4.mode_name(self.expected_mode)} and armed within "
                            f"{1000 * c.confirm_s:.0f} ms ({said})")
-        if (self.pending_since is not None and not now - self.pending_since <= c.answer_s
-                and self.last_rx is not None and now - self.last_rx <= self.heard_gap_s
-                and self.heard_since <= self.pending_since):
-            self._set(now, f"uplink lost: the vehicle answered none of our requests for {1000 * (now - self.pending_since):.0f} ms "
-                           "while its telemetry kept arriving")
+        if self.pending_since is not None:
+            waited = now - max(self.pending_since, self.heard_since)   # unanswered while the vehicle was heard
+            if not waited <= c.answer_s:
+                self._set(now, f"uplink lost: the vehicle answered none of our requests for {1000 * waited:.0f} ms "
+                               "while its telemetry kept arriving")
         return self.fault
 
     @property

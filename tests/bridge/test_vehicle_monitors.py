@@ -327,10 +327,15 @@ def test_vehicle_monitor_waits_for_the_vehicle_to_confirm_offboard():
     """A HEARTBEAT that left before the switch (still POSCTL) is not a fault; no confirmation within 100 ms is."""
     vm = VehicleMonitor(MonitorConfig(vehicle_confirm_s=0.1), 255, 190)
     vm.expect(0.0)
-    vm.update(0.01, _heartbeat(px4.POSCTL, False))
-    assert vm.check(0.3) is None and not vm.confirmed          # nothing asked yet (the bridge was busy): no verdict
-    vm.polled(0.3)
-    assert vm.check(0.35) is None
+    for t in np.arange(0.01, 0.42, 0.01):                          # heard all along, still POSCTL and disarmed
+        vm.update(float(t), _heartbeat(px4.POSCTL, False))
+        if t > 0.3:
+            vm.update(float(t), _ack(px4.MAV_CMD_REQUEST_MESSAGE))
+        if abs(t - 0.3) < 1e-9:
+            assert vm.check(0.3) is None and not vm.confirmed  # nothing asked yet (the bridge was busy): no verdict
+            vm.polled(0.3)
+        if abs(t - 0.35) < 1e-9:
+            assert vm.check(0.35) is None
     assert vm.check(0.41) is not None and "did not report OFFBOARD and armed" in vm.fault and "POSCTL, disarmed" in vm.fault
     ok = VehicleMonitor(MonitorConfig(), 255, 190)
     ok.expect(0.0)
@@ -374,12 +379,28 @@ def test_vehicle_monitor_uplink_needs_our_acks_and_a_live_downlink():
     assert stalled.check(0.09) is None
     stalled.update(0.092, _ack(px4.MAV_CMD_REQUEST_MESSAGE))                # ... then it answers what queued
     assert stalled.answers == 1 and stalled.pending_since is None and stalled.answer_wait_max_s == pytest.approx(0.072)
+    stalled.polled(0.1)                                                     # a later stall hides a real uplink loss:
+    heard(stalled, 0.1, 0.1)
+    heard(stalled, 0.2, 0.25)                                               # back at 0.2, never answering
+    assert stalled.check(0.25) is None
+    heard(stalled, 0.26, 0.27)
+    assert stalled.check(0.27) is not None and "for 70 ms" in stalled.fault   # judged from its return
 
     quiet = VehicleMonitor(cfg, 255, 190)
     quiet.expect(0.0)
     quiet.update(0.0, hb)
     quiet.polled(0.0)
     assert quiet.check(0.2) is None                                          # nothing heard for 200 ms: the link monitor's
+    unconfirmed = VehicleMonitor(MonitorConfig(vehicle_confirm_s=0.1), 255, 190)
+    unconfirmed.expect(0.0)
+    unconfirmed.polled(0.0)
+    posctl = _heartbeat(px4.POSCTL, True)
+    for t in np.arange(0.15, 0.265, 0.01):                                   # silent 150 ms, then heard (answering)
+        unconfirmed.update(float(t), posctl)
+        unconfirmed.update(float(t), _ack(px4.MAV_CMD_REQUEST_MESSAGE))
+        if abs(t - 0.24) < 1e-9:
+            assert unconfirmed.check(0.24) is None                           # 90 ms heard: not yet
+    assert unconfirmed.check(0.26) is not None and "did not report OFFBOARD" in unconfirmed.fault
 
     slow = VehicleMonitor(cfg, 255, 190, tick_s=0.05)                        # a 20 Hz bridge reads every 50 ms
     slow.expect(0.0)
