@@ -186,6 +186,7 @@ class Bridge:
         self.vehicle_mon = VehicleMonitor(self.cfg.monitors, getattr(mav, "srcSystem", None), getattr(mav, "srcComponent", None),
                                          self.cfg.period_s)
         self._takeoff = None   # (kinospline, duration s) of the take-off leg while the streaming loop runs
+        self._takeoff_z0 = 0.0  # its start height, m ENU
         from flightsamp.bridge.mocap import TimeSync
 
         self.timesync = TimeSync()
@@ -276,8 +277,8 @@ class Bridge:
                 leg, t_leg = self._takeoff
                 tau = pt + t_leg
                 if tau >= 0.0:
-                    e = leg.evaluate(np.array([tau, 0.0]))
-                    self.track_mon.update_takeoff(now, tau, self.pos_enu, e[0][:3, 0], e[1][:3, 0])
+                    ref = leg.evaluate(np.array([tau]))[0][:3, 0]
+                    self.track_mon.update_takeoff(now, tau, self.pos_enu, ref, self._takeoff_z0)
 
     _plan_t0 = None   # bridge-clock time of plan time 0 while the streaming loop runs, else None
 
@@ -532,6 +533,7 @@ class Bridge:
         self._plan_t0 = t0 + t_app
         self.result.plan_start_s = self._plan_t0
         self._takeoff = (approach, t_app) if approach is not None else None
+        self._takeoff_z0 = float(approach.evaluate(np.array([0.0]))[0][2, 0]) if approach is not None else 0.0
         self.link_mon.last_rx = t0
         dt = c.period_s
         t_stop = t_app + self.plan.duration_s + c.hold_after_s

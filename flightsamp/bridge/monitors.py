@@ -243,23 +243,27 @@ class TrackingMonitor:
             return
         self._judge(now, err, allowed, f"{self.cfg.tracking_k:g} x tube + {self.cfg.tracking_margin_m} m at plan t = {plan_t:.2f} s")
 
-    def update_takeoff(self, now: float, leg_t: float, pos_enu, ref_enu, start_enu) -> None:
+    def update_takeoff(self, now: float, leg_t: float, pos_enu, ref_enu, start_z_m: float) -> None:
         """A position (m, ENU) measured ``leg_t`` s into the take-off leg, against that leg's reference ``ref_enu``.
 
         Horizontally the error is bounded by ``takeoff_tracking_m``; vertically the vehicle may lag anywhere between
-        the leg's start height (``start_enu``) and the reference (PX4 spools up and ramps its climb after arming,
+        the leg's start height ``start_z_m`` and the reference (PX4 spools up and ramps its climb after arming,
         MPC_SPOOLUP_TIME, MPC_TKO_RAMP_T), but not leave that span by more than the bound (a vehicle that never
-        climbs meets the plan's tube at plan time 0)."""
+        climbs meets the plan's tube at plan time 0). Plain floats: it runs on every state sample (250 Hz in
+        attitude mode)."""
         if self.fault is not None:
             return
-        p, ref, z0 = np.asarray(pos_enu, dtype=float), np.asarray(ref_enu, dtype=float), float(start_enu[2])
-        dev = np.array([abs(p[0] - ref[0]), abs(p[1] - ref[1]),
-                        max(min(z0, ref[2]) - p[2], p[2] - max(z0, ref[2]), 0.0) if np.all(np.isfinite(p)) else math.nan])
-        if np.all(np.isfinite(dev)):
-            self.takeoff_worst_m = max(self.takeoff_worst_m, float(np.max(dev)))
-        if not np.all(dev <= self.cfg.takeoff_tracking_m):   # NaN: a fault
-            self.fault, self.fault_t = (f"tracking error {np.round(p - ref, 3).tolist()} m on the take-off leg at t = {leg_t:.2f} s "
-                                        f"(beyond {self.cfg.takeoff_tracking_m} m horizontally, or outside the climb)"), now
+        x, y, z = float(pos_enu[0]), float(pos_enu[1]), float(pos_enu[2])
+        rx, ry, rz = float(ref_enu[0]), float(ref_enu[1]), float(ref_enu[2])
+        lo, hi = min(start_z_m, rz), max(start_z_m, rz)
+        dev = max(abs(x - rx), abs(y - ry), lo - z, z - hi, 0.0)   # max() may drop a NaN: finiteness checked apart
+        b = self.cfg.takeoff_tracking_m
+        if not (math.isfinite(x + y + z + rx + ry + rz + start_z_m) and dev <= b):   # NaN, inf: a fault
+            self.fault, self.fault_t = (f"tracking error {[round(x - rx, 3), round(y - ry, 3), round(z - rz, 3)]} m on the "
+                                        f"take-off leg at t = {leg_t:.2f} s (beyond {b} m horizontally, or outside the climb)"), now
+            return
+        if dev > self.takeoff_worst_m:
+            self.takeoff_worst_m = dev
 
     def check(self, now: float) -> str | None:
         return self.fault

@@ -275,19 +275,19 @@ def test_tracking_monitor_fails_closed_on_a_nan_position(short_plan):
     mon.update(1.0, 0.5, np.array([np.nan, 0.0, 1.0]))
     assert mon.check(1.0) is not None and "tracking error" in mon.fault
     take = TrackingMonitor(MonitorConfig(), short_plan)
-    take.update_takeoff(1.0, 0.3, np.array([0.0, np.nan, 0.5]), np.zeros(3), np.zeros(3))
+    take.update_takeoff(1.0, 0.3, np.array([0.0, np.nan, 0.5]), np.zeros(3), 0.0)
     assert take.check(1.0) is not None and "take-off" in take.fault
 
 
 def test_tracking_monitor_takeoff_bounds():
     cfg = MonitorConfig(takeoff_tracking_m=0.3)
-    start, ref = np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.8])
+    start_z, ref = 0.0, np.array([0.0, 0.0, 0.8])
     lagging = TrackingMonitor(cfg, None)
-    lagging.update_takeoff(0.0, 0.5, np.array([0.1, -0.1, 0.05]), ref, start)   # still near the ground: a lag, allowed
+    lagging.update_takeoff(0.0, 0.5, np.array([0.1, -0.1, 0.05]), ref, start_z)   # still near the ground: a lag, allowed
     assert lagging.check(0.0) is None and lagging.takeoff_worst_m == pytest.approx(0.1)
     for pos in ([0.35, 0.0, 0.5], [0.0, 0.0, 1.15], [0.0, 0.0, -0.35]):         # sideways, above the reference, below the start
         m = TrackingMonitor(cfg, None)
-        m.update_takeoff(0.0, 0.5, np.array(pos), ref, start)
+        m.update_takeoff(0.0, 0.5, np.array(pos), ref, start_z)
         assert m.check(0.0) is not None, pos
 
 
