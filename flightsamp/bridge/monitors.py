@@ -223,8 +223,7 @@ class TrackingMonitor:
     def _judge(self, now: float, err, allowed, what: str) -> None:
         ratio = err / allowed
         worst = float(np.max(ratio)) if np.all(np.isfinite(ratio)) else math.inf
-        if what == "plan":
-            self.worst_ratio = max(self.worst_ratio, worst)
+        self.worst_ratio = max(self.worst_ratio, worst)
         if not np.all(err <= allowed):          # NaN anywhere: a fault
             self.fault, self.fault_t = f"tracking error {np.round(err, 3).tolist()} m beyond {what}", now
 

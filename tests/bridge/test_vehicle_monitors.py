@@ -162,7 +162,7 @@ def test_a_lockstep_flight_without_faults_completes_and_the_vehicle_answers(shor
     # a HEARTBEAT asked for every 10 ms (each tick) while flying, each answered (COMMAND_ACK) within one 10 ms tick
     assert vm.requests > 400 and vm.answers >= vm.requests - 1, (vm.requests, vm.answers)
     assert 0.0 < res.vehicle_answer_max_s <= 0.0105
-    assert 0.0 < res.takeoff_worst_m < 0.05 and res.worst_tube_ratio < 1.0
+    assert 0.0 < res.takeoff_worst_m < 0.05 and 0.0 < res.worst_tube_ratio < 1.0          # both measured, within bounds
     assert f.vehicle.mode == px4.HOLD and f.vehicle.armed
 
 
