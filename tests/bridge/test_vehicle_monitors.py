@@ -89,7 +89,7 @@ class Flight:
         self.clock = LockstepClock()
         self.vehicle = SitlVehicle(config=VehicleConfig(start_pos_enu=(float(d0[0]), float(d0[1]), 0.0)), clock=self.clock)
         self.link = LockstepLink(self.vehicle, self.clock)
-        monkeypatch.setattr(fly_mod, "time", SimpleNamespace(monotonic=self.clock.now, sleep=self.clock.advance))
+        monkeypatch.setattr(fly_mod, "time", SimpleNamespace(monotonic=self.clock.now, sleep=self.clock.advance), raising=False)
         self.bridge = Bridge(plan, self.link, cfg or FlyConfig(end_action="hold", hold_after_s=0.2), clock=self.clock)
         self.gcs = None
         self.t_inject = None
@@ -155,13 +155,16 @@ def _plan_t_of(f, res) -> float:
 
 
 # ------------------------------------------------------------------ the control
-def test_a_lockstep_flight_without_faults_completes_and_the_vehicle_answers(short_plan, monkeypatch):
-    f, res = _fly(short_plan, monkeypatch)
+@pytest.mark.parametrize("mode", ["position", "attitude"])
+def test_a_lockstep_flight_without_faults_completes_and_the_vehicle_answers(short_plan, monkeypatch, mode):
+    f, res = _fly(short_plan, monkeypatch, mode=mode)
     assert res.status is FlightStatus.COMPLETED and res.fault is None, (res.fault, res.events)
     vm = f.bridge.vehicle_mon
-    # a HEARTBEAT asked for every 10 ms (each tick) while flying, each answered (COMMAND_ACK) within one 10 ms tick
+    # a HEARTBEAT asked for every 10 ms (position: each 10 ms tick; attitude: every third 4 ms tick) while flying,
+    # each answered (COMMAND_ACK) by the next tick
+    tick = f.bridge.cfg.period_s
     assert vm.requests > 400 and vm.answers >= vm.requests - 1, (vm.requests, vm.answers)
-    assert 0.0 < res.vehicle_answer_max_s <= 0.0105
+    assert 0.0 < res.vehicle_answer_max_s <= tick + 1e-6
     assert 0.0 < res.takeoff_worst_m < 0.05 and 0.0 < res.worst_tube_ratio < 1.0          # both measured, within bounds
     assert f.vehicle.mode == px4.HOLD and f.vehicle.armed
 
