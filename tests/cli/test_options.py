@@ -244,7 +244,7 @@ VALUES = st.one_of(
 
 @pytest.mark.parametrize("path, opt, action", [
     pytest.param(p, o, a, id=f"{' '.join(p)} {o}",
-                 marks=[pytest.mark.skip(reason="checked against PX4 metadata (sim.sitl.params) when the command starts: tests/bridge/test_params.py")] if (*p, o) in ELSEWHERE else [])
+                 marks=[pytest.mark.skip(reason="checked when sitl starts: tests/bridge/test_params.py")] if (*p, o) in ELSEWHERE else [])
     for p, o, a in OPTIONS])
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(value=VALUES)
