@@ -13,7 +13,8 @@ What is replayed (:func:`load_replay`):
 - **mocap**: ``/mocap/pose`` (raw poses at their capture time), else ``/vision`` (the poses the bridge forwarded),
   through :class:`~flightsamp.bridge.mocap.ReplaySource` and the bridge's
   :class:`~flightsamp.bridge.mocap.VisionForwarder` (NED/FRD conversion, ODOMETRY or VISION_POSITION_ESTIMATE) with
-  the bridge's mocap monitor watching (stale or frozen streams are reported as events, the replay goes on).
+  the bridge's mocap monitor watching (stale or frozen streams are reported as events, the replay goes on). Records
+  that are not poses (drop-outs with a zero quaternion, non-finite values) are left out and counted, never sent.
 
 Sequence: handshake (the autopilot's HEARTBEAT, telemetry streams asked for as a flight does); with setpoints, the first
 one streamed for ``stream_before_offboard_s``, OFFBOARD and arming; then every message at ``t_first + (t - t_first) /
@@ -47,6 +48,7 @@ from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
 from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, position_target
+from flightsamp.logs.flight import pose_is_valid
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +72,8 @@ class ReplayStreams:
     setpoint_t_ns : (n,) int64 log times, ns.   setpoints : (n, 11) desired states ``[pos vel acc yaw yaw_rate]``, ENU.
     mocap_topic : ``"/mocap/pose"``, ``"/vision"`` or ``""``.
     mocap_t_ns : (m,) int64 log times, ns.      mocap : ReplaySource or None (pos (m, 3) m, quat (m, 4) scalar-first).
+    mocap_invalid : poses of the log left out: not poses (drop-outs with a zero quaternion, non-finite values;
+        :func:`flightsamp.logs.flight.valid_pose_mask`), never sent.
     """
 
     path: str
@@ -80,6 +84,7 @@ class ReplayStreams:
     mocap_topic: str
     mocap_t_ns: np.ndarray
     mocap: ReplaySource | None
+    mocap_invalid: int = 0
 
     @property
     def t_first_ns(self) -> int:
@@ -133,7 +138,7 @@ def load_replay(path, *, setpoints: str = "auto", mocap: str = "auto", start_s: 
     (``/mocap/pose``, else ``/vision``), ``pose``, ``vision`` or ``none``. ``start_s``/``end_s``: the window, s from the
     first message of the chosen streams. Raises :class:`ReplayError` when nothing is left to replay.
     """
-    from flightsamp.logs.flight import Series, read_flight
+    from flightsamp.logs.flight import Series, read_flight, valid_pose_mask
     from flightsamp.logs.mcap_log import LogError
 
     if setpoints not in ("auto", "setpoint", "desired", "none") or mocap not in ("auto", "pose", "vision", "none"):
@@ -179,8 +184,12 @@ def load_replay(path, *, setpoints: str = "auto", mocap: str = "auto", start_s: 
         if not n:
             sp_topic = ""
     source = None
+    n_invalid = 0
     if mc_topic:
         keep = (mc_t >= lo) & (mc_t <= hi)
+        valid = valid_pose_mask(mc["pos"], mc["quat"])
+        n_invalid = int((keep & ~valid).sum())
+        keep &= valid
         mc_t = mc_t[keep]
         if len(mc_t):
             sub = Series(mc.time_s[keep], {"pos": np.asarray(mc["pos"], float)[keep], "quat": np.asarray(mc["quat"], float)[keep]})
@@ -190,7 +199,7 @@ def load_replay(path, *, setpoints: str = "auto", mocap: str = "auto", start_s: 
     if not sp_topic and not mc_topic:
         raise ReplayError(f"{path}: no message to replay from {start_s} s" + (f" to {end_s} s" if end_s is not None else "")
                           + f" (the log has {(max(a[-1] for a in (sp_t, mc_t) if len(a)) - t_first) * 1e-9:.2f} s)")
-    return ReplayStreams(str(path), flight, sp_topic, sp_t, Q, mc_topic, mc_t, source)
+    return ReplayStreams(str(path), flight, sp_topic, sp_t, Q, mc_topic, mc_t, source, n_invalid)
 
 
 @dataclass(frozen=True)
@@ -239,6 +248,7 @@ class ReplayResult:
     setpoints_sent: int = 0
     setpoints_invalid: int = 0
     mocap_sent: int = 0
+    mocap_invalid: int = 0
     duration_s: float = 0.0
     vehicle: str = ""
     landed: bool | None = None
@@ -247,7 +257,8 @@ class ReplayResult:
 
     def summary(self) -> dict:
         return {"ok": self.ok, "message": self.message, "vehicle": self.vehicle, "setpoints_sent": self.setpoints_sent,
-                "setpoints_invalid": self.setpoints_invalid, "mocap_sent": self.mocap_sent, "duration_s": self.duration_s,
+                "setpoints_invalid": self.setpoints_invalid, "mocap_sent": self.mocap_sent, "mocap_invalid": self.mocap_invalid,
+                "duration_s": self.duration_s,
                 "landed": self.landed, "mocap_fault": self.mocap_fault}
 
 
@@ -460,6 +471,9 @@ class Replayer:
             else:
                 t_us = self.t_us() if self.t_us is not None else None
                 f = s.mocap.frame_at(i, t_us)
+                if not pose_is_valid(f.pos, f.quat):    # not a pose (drop-out, NaN): never sent nor shown to the monitor
+                    r.mocap_invalid += 1
+                    continue
                 moving = self.vel is not None and float(np.linalg.norm(self.vel)) > 0.2
                 self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)
                 fault = self.mocap_mon.check(self.clock.now())

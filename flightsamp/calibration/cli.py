@@ -1,7 +1,8 @@
 """``flightsamp calibrate LOG… --json RANGES.json [--target-coverage 0.95]`` (edge module).
 
 Inputs are MCAP logs of our layout or Genom3 flight folders (the thesis's real flights). Exit codes: 0 ok,
-1 no ranges reach the target, 2 bad input (one line, no traceback).
+1 no ranges reach the target or a log is partial (damaged, unfinished; ``--allow-partial`` fits on what is left),
+2 bad input (one line, no traceback).
 """
 
 from __future__ import annotations
@@ -38,6 +39,9 @@ def add_calibrate_parser(subparsers):
                    help="candidate latencies of the closed loop behind its reference, s (multiples of the log's step, e.g. "
                    "0,0.01,0.02,0.03,0.04): the one whose fit has the smallest tubes is kept (default 0: on time)")
     p.add_argument("--no-loo", action="store_true", help="skip the leave-one-out report")
+    from flightsamp.logs.cli import PARTIAL_HELP
+
+    p.add_argument("--allow-partial", action="store_true", help=PARTIAL_HELP)
     return p
 
 
@@ -98,6 +102,11 @@ def run_calibrate(args) -> int:
         margin = _margin(args.margin, len(args.logs))
         delays = _delays(args.reference_delays)
         flights = [_load(p) for p in args.logs]
+        from flightsamp.logs.cli import partial_refusal
+
+        for path, f in zip(args.logs, flights):
+            if (refused := partial_refusal("calibrate", path, f, getattr(args, "allow_partial", False))) is not None:
+                return refused
         for f in flights:
             if f.desired is None or f.mocap is None:
                 raise ValueError(f"{f.name}: the log needs a desired trajectory and mocap poses")

@@ -11,6 +11,9 @@ import sys
 from pathlib import Path
 
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
+#: ``--allow-partial`` of the commands that judge or replay a log (conformance, review, replay, calibrate).
+PARTIAL_HELP = ("judge a partial log anyway (damaged chunks skipped, unfinished, or recovered from such a log; default: "
+                "refuse it, exit 1, saying what is missing)")
 COMMANDS = ("log", "import-genom", "review", "conformance", "replay")
 
 
@@ -36,6 +39,7 @@ def add_log_parsers(sub) -> None:
     v.add_argument("--mission", help="mission file (default: the log's or plan's)")
     v.add_argument("--delta-p", default="chapter6", help="δp for tubes recomputed when the input has none (default chapter6)")
     v.add_argument("--no-tubes", action="store_true", help="do not recompute tubes")
+    v.add_argument("--allow-partial", action="store_true", help=PARTIAL_HELP)
 
     c = sub.add_parser("conformance", help="share of a flight's measured samples inside the tubes of its desired trajectory")
     c.add_argument("log", metavar="LOG.mcap", help="MCAP log (or a Genom3 flight folder)")
@@ -49,6 +53,7 @@ def add_log_parsers(sub) -> None:
     c.add_argument("--radius-floor", type=float, default=1e-3, help="m; smaller radii are left out of the worst ratio")
     c.add_argument("--json", metavar="OUT.json", help="write the result as JSON")
     c.add_argument("--plot", metavar="OUT.png", help="plot deviation against tube radius per axis")
+    c.add_argument("--allow-partial", action="store_true", help=PARTIAL_HELP)
 
     p = sub.add_parser("replay", help="feed a log's setpoints and mocap poses back to the SIL vehicle (or a vehicle over MAVLink)",
                        description="Send a log's setpoints and mocap poses again on their recorded schedule: to the embedded SIL "
@@ -72,11 +77,39 @@ def add_log_parsers(sub) -> None:
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (with --connect)")
     p.add_argument("--sysid", type=int, default=255, help="our system id (with --connect)")
     p.add_argument("--json", metavar="OUT.json", help="write the replay summary as JSON")
+    p.add_argument("--allow-partial", action="store_true", help="replay a partial log anyway (its damaged regions leave gaps in "
+                   "the setpoint and mocap streams; default: refuse it, exit 1, saying what is missing)")
 
 
 def _err(cmd: str, msg: str) -> int:
     print(f"flightsamp {cmd}: {msg}", file=sys.stderr)
     return EXIT_BAD_INPUT
+
+
+def _one_line(e: Exception) -> str:
+    """An exception as one line for the CLI (a KeyError's message alone is only the missing key)."""
+    if isinstance(e, KeyError):
+        return f"missing {e.args[0]!r}" if e.args else "KeyError"
+    text = str(e)
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def partial_refusal(cmd: str, path, flight, allow: bool) -> int | None:
+    """None when ``flight`` may be judged; else EXIT_NO_RESULT after one line on stderr saying what is missing.
+
+    A flight read from an MCAP log carries ``integrity`` (:class:`~flightsamp.logs.mcap_log.LogIntegrity`); a partial
+    one (damaged chunks skipped, unfinished, or recovered from such a log) is refused unless ``allow``
+    (``--allow-partial``), which prints the same line as a warning and goes on.
+    """
+    integ = getattr(flight, "integrity", None)
+    if integ is None or not integ.partial:
+        return None
+    if allow:
+        print(f"flightsamp {cmd}: warning: {path}: partial log, judged as it is: {integ.summary()}", file=sys.stderr)
+        return None
+    print(f"flightsamp {cmd}: {path}: partial log: {integ.summary()}; rerun with --allow-partial to judge what is left",
+          file=sys.stderr)
+    return EXIT_NO_RESULT
 
 
 def run_log_command(args) -> int | None:
@@ -110,6 +143,9 @@ def _cmd_log(args) -> int:
         return EXIT_NO_RESULT
     state = "complete" if res["input_complete"] else f"unfinished, read {res['bytes_readable']} of {res['bytes']} bytes"
     print(f"recovered {res['messages']} messages ({state}) into {res['output']}")
+    if res["integrity"]["partial"]:
+        print(f"flightsamp log recover: {args.file}: partial log: {res['integrity']['summary']}; damaged chunks dropped, "
+              f"{res['output']} is marked partial (metadata flightsamp_recover)", file=sys.stderr)
     return EXIT_OK
 
 
@@ -129,6 +165,9 @@ def _cmd_import(args) -> int:
           f"span {res['time_span_s'][0]:.3f} .. {res['time_span_s'][1]:.3f} s -> {res['output']}")
     for topic, k in res["messages"].items():
         print(f"  {topic:<14} {k:>7}")
+    bad = {k: v for k, v in res.get("invalid_samples", {}).items() if v}
+    if bad:
+        print("  invalid samples dropped (drop-outs, non-finite): " + ", ".join(f"{k} {v}" for k, v in bad.items()))
     return EXIT_OK
 
 
@@ -197,6 +236,8 @@ def _cmd_conformance(args) -> int:
 
     try:
         flight = _load_flight(args.log)
+        if (refused := partial_refusal("conformance", args.log, flight, getattr(args, "allow_partial", False))) is not None:
+            return refused
         if flight.desired is None:
             print(f"flightsamp conformance: {args.log}: the log has no desired trajectory (/plan)", file=sys.stderr)
             return EXIT_NO_RESULT
@@ -218,11 +259,15 @@ def _cmd_conformance(args) -> int:
         c = tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=args.measured, radius_floor_m=args.radius_floor,
                              tube_source=source, settings=settings)
     except (LogError, GenomError, ValueError, KeyError, TypeError) as e:
-        return _err("conformance", str(e).splitlines()[0] if str(e) else type(e).__name__)
+        return _err("conformance", _one_line(e))
     except OSError as e:
         return _err("conformance", f"{e.filename or args.log}: {e.strerror or e}")
     d = c.to_dict()
-    print(f"{d['flight']}: {d['n_samples']} {d['measured']} samples against {source} tubes")
+    integ = getattr(flight, "integrity", None)
+    if integ is not None:
+        d["log_integrity"] = integ.to_dict()
+    print(f"{d['flight']}: {d['n_samples']} {d['measured']} samples against {source} tubes"
+          + (f" (PARTIAL LOG: {integ.summary()})" if integ is not None and integ.partial else ""))
     print("inside per axis: " + ", ".join(f"{ax} {100 * v:.1f} %" for ax, v in d["share_inside"].items())
           + f"; all axes {100 * d['share_inside_all']:.1f} %")
     print(f"worst |Δ|/r {d['worst_ratio']:.2f} ({d['worst_ratio_axis']} at t = {d['worst_ratio_time_s']:.3f} s); first exit "
@@ -247,6 +292,8 @@ def _cmd_review(args) -> int:
             inp = _review_json(p, args)
         elif p.is_dir() or p.suffix == ".mcap" or p.is_file():
             flight = _load_flight(args.input)
+            if (refused := partial_refusal("review", args.input, flight, getattr(args, "allow_partial", False))) is not None:
+                return refused
             mission = _mission(args.mission, flight)
             tubes = _flight_plan_tubes(flight)
             text = f"# {flight.name}"
@@ -262,6 +309,8 @@ def _cmd_review(args) -> int:
                 meas = "mocap" if flight.mocap is not None and len(flight.mocap) else "state"
                 text = conformance_markdown(tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=meas,
                                                              tube_source="plan" if flight.plan else "recomputed"))
+            if flight.integrity is not None and flight.integrity.partial:
+                text += f"\n\n**Partial log** (judged with --allow-partial): {flight.integrity.summary()}\n"
             lim = mission.input_limits if mission is not None else None
             inp = ReviewInput(flight=flight, tubes=tubes, mission=mission, u_min=None if lim is None else lim.u_min,
                               u_max=None if lim is None else lim.u_max, text=text, name=flight.name)
@@ -269,7 +318,7 @@ def _cmd_review(args) -> int:
             return _err("review", f"{args.input}: no such file or folder")
         counts = write_review(inp, args.output, spawn=args.spawn)
     except (LogError, GenomError, ValueError, KeyError, TypeError) as e:
-        return _err("review", str(e).splitlines()[0] if str(e) else type(e).__name__)
+        return _err("review", _one_line(e))
     except OSError as e:
         return _err("review", f"{e.filename or args.input}: {e.strerror or e}")
     print(f"wrote {args.output} ({counts['bytes']} bytes, {counts['columns']} column sends)")
@@ -312,6 +361,8 @@ def _cmd_replay(args) -> int:
         cfg = ReplayConfig(speed=speed, vision_message=args.vision_message, end_action=args.end)
         streams = load_replay(args.log, setpoints=args.setpoints, mocap=args.mocap, start_s=args.start_offset,
                               end_s=None if args.duration is None else args.start_offset + args.duration)
+        if (refused := partial_refusal("replay", args.log, streams.flight, getattr(args, "allow_partial", False))) is not None:
+            return refused
         model = None
         if args.plan:
             from flightsamp.bridge.reference import load_flight_plan
@@ -343,9 +394,11 @@ def _cmd_replay(args) -> int:
         writer.close()
         if link is not None:
             link.close()
-    summary = res.summary() | {"input": args.log, "output": str(out)}
+    summary = res.summary() | {"input": args.log, "output": str(out), "mocap_invalid_in_log": streams.mocap_invalid}
+    bad = streams.mocap_invalid + res.mocap_invalid
     print(f"flightsamp replay: {res.message}: {res.setpoints_sent} setpoints ({streams.setpoint_topic or 'none'}), "
-          f"{res.mocap_sent} mocap poses ({streams.mocap_topic or 'none'}) over {res.duration_s:.2f} s of log to {vehicle}"
+          f"{res.mocap_sent} mocap poses ({streams.mocap_topic or 'none'}"
+          + (f"; {bad} invalid left out" if bad else "") + f") over {res.duration_s:.2f} s of log to {vehicle}"
           + ("" if res.landed is None else ("; landed" if res.landed else "; landing not confirmed"))
           + (f"; mocap monitor: {res.mocap_fault}" if res.mocap_fault else "") + f"; log {out}")
     if args.json:

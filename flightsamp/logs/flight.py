@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -92,6 +93,8 @@ class Flight:
         ``gains``, ``uncertainty``, ``u_min``, ``u_max``, ``mission_path`` when known.
     events : list of (time_s, level, message)
     metadata : dict of str
+    integrity : :class:`~flightsamp.logs.mcap_log.LogIntegrity` of the MCAP log read (None: not read from one);
+        ``integrity.partial`` says that part of the recording is missing, ``integrity.summary()`` what.
     """
 
     name: str
@@ -107,6 +110,7 @@ class Flight:
     plan: dict | None = None
     events: list = field(default_factory=list)
     metadata: dict = field(default_factory=dict)
+    integrity: object = None
 
     @property
     def time_span_s(self) -> tuple[float, float]:
@@ -118,6 +122,33 @@ class Flight:
         if not ts:
             return (0.0, 0.0)
         return (min(float(t.min()) for t in ts), max(float(t.max()) for t in ts))
+
+
+#: A motion-capture quaternion is a unit quaternion to rounding (the thesis's OptiTrack logs: |‖q‖ − 1| < 1e-6); a
+#: pose whose quaternion norm is farther from 1 than this is not a pose (a drop-out is logged as (0, 0, 0), (0, 0, 0, 0)).
+QUAT_NORM_TOLERANCE = 1e-2
+
+
+def valid_pose_mask(pos, quat_wxyz) -> np.ndarray:
+    """(n,) bool: the rows of ``pos`` (n, 3) m and ``quat_wxyz`` (n, 4) that are poses: every value finite and the
+    quaternion's norm within :data:`QUAT_NORM_TOLERANCE` of 1. A drop-out (zero quaternion) or a NaN row is not."""
+    p = np.asarray(pos, dtype=float).reshape(-1, 3)
+    q = np.asarray(quat_wxyz, dtype=float).reshape(-1, 4)
+    finite = np.isfinite(p).all(axis=1) & np.isfinite(q).all(axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        unit = np.abs(np.sqrt(np.sum(np.where(np.isfinite(q), q, 0.0) ** 2, axis=1)) - 1.0) <= QUAT_NORM_TOLERANCE
+    return finite & unit
+
+
+def pose_is_valid(pos, quat_wxyz) -> bool:
+    """One pose (3 m, 4 scalar-first) as :func:`valid_pose_mask` judges it, on plain floats."""
+    try:
+        vals = [float(v) for v in pos] + [float(v) for v in quat_wxyz]
+    except (TypeError, ValueError):
+        return False
+    if len(vals) != 7 or not all(math.isfinite(v) for v in vals):
+        return False
+    return abs(math.sqrt(sum(v * v for v in vals[3:])) - 1.0) <= QUAT_NORM_TOLERANCE
 
 
 # ---------------------------------------------------------------------------------------- writing
@@ -204,7 +235,11 @@ def _arr(rows: list, name: str) -> np.ndarray:
 
 
 def read_flight(path, name: str | None = None) -> Flight:
-    """Read an MCAP log of the layout (complete or unfinished) into a :class:`Flight`."""
+    """Read an MCAP log of the layout (complete, unfinished or damaged) into a :class:`Flight`.
+
+    Damaged chunks are skipped (:func:`~flightsamp.logs.mcap_log.iter_messages`); ``Flight.integrity`` says what is
+    missing. A layout topic whose message is not a JSON object is counted as undecodable there and skipped.
+    """
     from flightsamp.logs.mcap_log import LogContents, iter_messages
 
     contents = LogContents()
@@ -213,6 +248,9 @@ def read_flight(path, name: str | None = None) -> Flight:
     events, plan_msg = [], None
     for topic, t_ns, m in iter_messages(path, contents=contents):
         if topic in rows:
+            if type(m) is not dict:
+                contents.undecodable[topic] = contents.undecodable.get(topic, 0) + 1
+                continue
             ts, cols = rows[topic]
             ts.append(t_ns)
             for k, v in m.items():
@@ -254,5 +292,6 @@ def read_flight(path, name: str | None = None) -> Flight:
                 plan[k] = plan_msg[k]
     return Flight(
         name=name or meta.get("flight", Path(path).stem), epoch_ns=epoch, desired=desired, plan=plan or None,
-        events=[((t - epoch) * 1e-9, lvl, msg) for t, lvl, msg in events], metadata=meta, **series,
+        events=[((t - epoch) * 1e-9, lvl, msg) for t, lvl, msg in events], metadata=meta, integrity=contents.integrity(),
+        **series,
     )

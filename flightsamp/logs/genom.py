@@ -23,6 +23,10 @@ Conversions (README §3):
   k_f = 5.9e-4 N/Hz² (README §3, checked against nhfc's thrust), which is flightsamp's nominal k_f.
 - pom_meas rows are sorted by ``ts + delay``; ``mid == 1`` rows are the mocap, ``mid == 0`` the IMU; both
   are sorted by ``ts``. A blank line (dropped records) is skipped and counted in ``metadata["gaps"]``.
+- Invalid samples are not poses and are dropped, counted in ``metadata["invalid_samples"]`` (``mocap``, ``state``):
+  mocap drop-outs (position (0, 0, 0) with quaternion (0, 0, 0, 0), shared camp-flights README §10), any mocap
+  record with a non-finite field or a quaternion that is not unit (:func:`~flightsamp.logs.flight.valid_pose_mask`),
+  and pom rows with a non-finite time, position or attitude.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from flightsamp.layout import QUADROTOR_DESIRED
-from flightsamp.logs.flight import Flight, Series, write_flight
+from flightsamp.logs.flight import Flight, Series, valid_pose_mask, write_flight
 from flightsamp.trajectory import DesiredTrajectory
 
 log = logging.getLogger(__name__)
@@ -189,14 +193,19 @@ def flight_from_tables(tables: dict[str, GenomTable], name: str = "") -> Flight:
 
     mid = meas["mid"]
     mo = mid == 1
+    n_mocap = int(mo.sum())
+    mo &= valid_pose_mask(meas.cols("x", "y", "z"), meas.cols("qw", "qx", "qy", "qz")) & np.isfinite(meas["ts"])
     t, p, q = _sorted(rel(meas["ts"][mo]), meas.cols("x", "y", "z")[mo], meas.cols("qw", "qx", "qy", "qz")[mo])
     mocap = Series(t, {"pos": p, "quat": _quat_sign(q), "delay_s": _sorted(rel(meas["ts"][mo]), meas["delay"][mo])[1]})
+    invalid = {"mocap": n_mocap - int(mo.sum())}
     im = mid == 0
     t, g, acc = _sorted(rel(meas["ts"][im]), meas.cols("wx", "wy", "wz")[im], meas.cols("ax", "ay", "az")[im])
     imu = Series(t, {"gyro": g, "accel": acc})
 
-    t, pp, rpy, vv, ww = _sorted(rel(pom["ts"]), pom.cols("x", "y", "z"), pom.cols("roll", "pitch", "yaw"), pom.cols("vx", "vy", "vz"),
-                                 pom.cols("wx", "wy", "wz"))
+    ok = np.isfinite(pom.cols("ts", "x", "y", "z", "roll", "pitch", "yaw")).all(axis=1)
+    invalid["state"] = int((~ok).sum())
+    t, pp, rpy, vv, ww = _sorted(rel(pom["ts"][ok]), pom.cols("x", "y", "z")[ok], pom.cols("roll", "pitch", "yaw")[ok],
+                                 pom.cols("vx", "vy", "vz")[ok], pom.cols("wx", "wy", "wz")[ok])
     quat, R = _rpy_to_quat_matrix(rpy)
     omega_body = np.einsum("nji,nj->ni", R, ww)  # Rᵀ w
     state = Series(t, {"pos": pp, "vel": vv, "quat": quat, "omega": omega_body, "omega_world": ww})
@@ -218,6 +227,7 @@ def flight_from_tables(tables: dict[str, GenomTable], name: str = "") -> Flight:
         "epoch_utc": np.datetime_as_string(np.datetime64(epoch_ns, "ns"), unit="ms") + "Z",
         "rows": {k: len(tb) for k, tb in tables.items()},
         "gaps": {k: tb.gaps for k, tb in tables.items() if tb.gaps},
+        "invalid_samples": invalid,
         "frames": "arena OptiTrack frame (Z-up) taken as world ENU; body FLU; u = cmd_v^2 (Hz^2)",
     }
     return Flight(name=name, epoch_ns=epoch_ns, desired=desired, reference=reference, mocap=mocap, state=state,
@@ -266,4 +276,4 @@ def import_genom(folder, out_path, mission: str | None = None) -> dict:
     t0, t1 = flight.time_span_s
     return {"flight": flight.name, "output": str(out_path), "messages": counts, "time_span_s": [t0, t1],
             "desired_duration_s": flight.desired.duration_s, "desired_source": flight.metadata["desired_source"],
-            "mission": mission}
+            "mission": mission, "invalid_samples": dict(flight.metadata["invalid_samples"])}

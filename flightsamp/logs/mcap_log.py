@@ -501,18 +501,146 @@ class LogWriter:
 
 
 # ------------------------------------------------------------------------------------------- reading
+#: Metadata record :func:`recover_log` writes into a file recovered from an unfinished or damaged log: what it lacks.
+RECOVER_METADATA = "flightsamp_recover"
+
+
+@dataclass(frozen=True)
+class Damage:
+    """A region of a log that could not be read.
+
+    ``offset``: byte of the damaged record (or of the first byte that frames no record), ``length``: bytes skipped,
+    ``reason``: one line. ``messages``: messages it held, from the message index records that follow a damaged chunk
+    (None: unknown). ``start_ns``/``end_ns``: the damaged chunk's message time range, from its header (None: unknown).
+    """
+
+    offset: int
+    length: int
+    reason: str
+    messages: int | None = None
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+    def to_dict(self) -> dict:
+        return {"offset": self.offset, "length": self.length, "reason": self.reason, "messages": self.messages,
+                "start_ns": self.start_ns, "end_ns": self.end_ns}
+
+
 @dataclass
 class LogContents:
-    """Everything of a log read sequentially (see :func:`scan_log`)."""
+    """Everything of a log read sequentially (:func:`_records`); :meth:`integrity` says what the reading lacks."""
 
     header_library: str = ""
     schemas: dict = field(default_factory=dict)          # id -> mcap Schema
     channels: dict = field(default_factory=dict)         # id -> mcap Channel
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     complete: bool = False                               # footer reached
-    error: str = ""                                      # why reading stopped early
+    error: str = ""                                      # why reading stopped before the end of the file
     bytes_read: int = 0
     file_size: int = 0
+    damage: list[Damage] = field(default_factory=list)   # regions skipped (bad chunks, broken record framing)
+    unknown_channels: dict[int, int] = field(default_factory=dict)   # channel id -> messages no channel record defines
+    undecodable: dict[str, int] = field(default_factory=dict)        # topic -> messages that do not decode by schema
+    messages: int = 0                                    # messages yielded
+    statistics: object = None                            # the summary's mcap Statistics record, when read
+    tail_cut: int = 0                                    # bytes at the end that form no complete record
+
+    def integrity(self) -> LogIntegrity:
+        """What this reading lacks (call after iterating)."""
+        stats = self.statistics
+        bad = sum(self.undecodable.values())         # read, not usable
+        lost: int | None
+        if stats is not None and self.complete:      # a finished file's summary counts every message written
+            lost = max(0, int(stats.message_count) - self.messages) + bad
+        elif self.tail_cut or any(d.messages is None for d in self.damage):
+            lost = None
+        else:
+            lost = sum(d.messages for d in self.damage) + sum(self.unknown_channels.values()) + bad
+        prior = self.metadata.get(RECOVER_METADATA)
+        if prior is not None and prior.get("partial") == "true" and lost is not None:   # what the recovered input lacked
+            lost = lost + int(prior["messages_lost"]) if prior.get("messages_lost", "").isdigit() else None
+        spans = [(d.start_ns, d.end_ns) for d in self.damage if d.start_ns is not None and d.end_ns is not None]
+        t0 = self.metadata.get(METADATA_NAME, {}).get("t0_ns")
+        return LogIntegrity(
+            complete=self.complete, messages_read=self.messages, messages_lost=lost,
+            time_lost_s=sum((b - a) * 1e-9 for a, b in spans) if spans and len(spans) == len(self.damage) else None,
+            bytes_unreadable=sum(d.length for d in self.damage) + self.tail_cut, damage=tuple(self.damage),
+            unknown_channels=dict(self.unknown_channels), undecodable=dict(self.undecodable), tail_cut_bytes=self.tail_cut,
+            recovered=prior, t0_ns=int(t0) if t0 and t0.lstrip("-").isdigit() else None)
+
+
+@dataclass(frozen=True)
+class LogIntegrity:
+    """What a reading of a log lacks (:meth:`LogContents.integrity`).
+
+    A log is ``partial`` when something of the recording is known or likely to be missing: a damaged region was
+    skipped (a chunk whose CRC or decompression fails, a record framing that does not hold), messages name a channel
+    no record defines or do not decode, the file has no footer (the writer stopped: the end of the recording may be
+    missing), or the file was written by :func:`recover_log` from such a log (its ``flightsamp_recover`` metadata).
+    ``messages_lost``: exact for a finished file (its summary's statistics), the message indexes' count for damaged
+    chunks of an unfinished one, None when unknown. ``time_lost_s``: summed time spans of the damaged chunks (their
+    headers), None when unknown.
+    """
+
+    complete: bool
+    messages_read: int
+    messages_lost: int | None
+    time_lost_s: float | None
+    bytes_unreadable: int
+    damage: tuple[Damage, ...] = ()
+    unknown_channels: dict = field(default_factory=dict)
+    undecodable: dict = field(default_factory=dict)
+    tail_cut_bytes: int = 0
+    recovered: dict | None = None
+    t0_ns: int | None = None
+
+    @property
+    def partial(self) -> bool:
+        return bool(not self.complete or self.damage or self.unknown_channels or self.undecodable or self.messages_lost
+                    or (self.recovered is not None and self.recovered.get("partial") == "true"))
+
+    def _t(self, t_ns: int) -> str:
+        return f"t = {(t_ns - self.t0_ns) * 1e-9:.2f} s" if self.t0_ns is not None else f"{t_ns} ns"
+
+    def summary(self) -> str:
+        """One line: what is missing and why (empty for a whole log)."""
+        if not self.partial:
+            return ""
+        parts = []
+        if self.damage:
+            first = self.damage[0]
+            more = f" and {len(self.damage) - 1} more" if len(self.damage) > 1 else ""
+            parts.append(f"{len(self.damage)} damaged region{'s' * (len(self.damage) > 1)} skipped ({first.reason}{more})")
+            spans = [d for d in self.damage if d.start_ns is not None and d.end_ns is not None]
+            if spans:
+                parts.append("messages between " + ", ".join(f"{self._t(d.start_ns)} and {self._t(d.end_ns)}" for d in spans[:3])
+                             + (" …" if len(spans) > 3 else "") + " lost")
+        if self.unknown_channels:
+            parts.append(", ".join(f"{n} messages on channel id {c}" for c, n in sorted(self.unknown_channels.items()))
+                         + ", which no channel record defines")
+        if self.undecodable:
+            parts.append(", ".join(f"{n} {t} messages" for t, n in sorted(self.undecodable.items())) + " do not decode")
+        if not self.complete:
+            parts.append("unfinished (no footer" + (f"; the last {self.tail_cut_bytes} bytes form no complete record" if self.tail_cut_bytes
+                                                    else "") + "): the end of the recording may be missing")
+        if self.recovered is not None and self.recovered.get("partial") == "true":
+            prior = (f"written by flightsamp log recover from {self.recovered.get('input', '?')}, which was partial: "
+                     f"{self.recovered.get('summary', '')}")
+            if not parts:
+                return prior
+            parts.append(prior)
+        total = self.messages_read + self.messages_lost if self.messages_lost is not None else None
+        count = (f"{self.messages_lost} of {total} messages lost" if self.messages_lost else
+                 f"{self.messages_read} messages read, how many are lost is unknown" if self.messages_lost is None else
+                 f"{self.messages_read} messages read")
+        return f"{count}; " + "; ".join(parts)
+
+    def to_dict(self) -> dict:
+        return {"partial": self.partial, "complete": self.complete, "messages_read": self.messages_read,
+                "messages_lost": self.messages_lost, "time_lost_s": self.time_lost_s, "bytes_unreadable": self.bytes_unreadable,
+                "damage": [d.to_dict() for d in self.damage], "unknown_channels": {str(k): v for k, v in self.unknown_channels.items()},
+                "undecodable": dict(self.undecodable), "tail_cut_bytes": self.tail_cut_bytes, "recovered": self.recovered,
+                "summary": self.summary()}
 
 
 def _open(path):
@@ -520,7 +648,7 @@ def _open(path):
     if not p.is_file():
         raise LogError(f"{path}: no such file")
     f = open(p, "rb")
-    if f.read(8) != b"\x89MCAP0\r\n":
+    if f.read(8) != _MAGIC:
         f.close()
         raise LogError(f"{path}: not an MCAP file")
     f.seek(0)
@@ -536,32 +664,112 @@ class RawMessage:
         self.channel_id, self.sequence, self.log_time, self.publish_time, self.data = channel_id, sequence, log_time, publish_time, data
 
 
-#: MCAP opcodes read here (the others — indexes, statistics, summary offsets, attachments — are skipped).
+_MAGIC = b"\x89MCAP0\r\n"
+#: MCAP opcodes read here (the others — chunk indexes, summary offsets, attachments — are skipped).
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_METADATA = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x0C
+_OP_MESSAGE_INDEX, _OP_STATISTICS, _OP_DATA_END = 0x07, 0x0B, 0x0F
+#: Opcodes of the MCAP specification; 0x80-0xFF are private records (skipped), the others frame no record.
+_KNOWN_OPS = frozenset(range(0x01, 0x10)) | frozenset(range(0x80, 0x100))
 _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")
 _CHUNK_HEAD = struct.Struct("<QQQII")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_COMPRESSIONS = (b"", b"zstd", b"lz4")
 
 
-class _Truncated(Exception):
+class _Damaged(Exception):
     pass
 
 
+def _chunk_layout(buf, pos: int, size: int):
+    """``(start_ns, end_ns, uncompressed_size, crc, compression, records_offset, records_length)`` of a chunk record at
+    ``pos`` whose header is consistent with its length, or None."""
+    if pos + 9 + 40 > size:
+        return None
+    op, length = _RECORD_HEAD.unpack_from(buf, pos)
+    if op != _OP_CHUNK or length < 40 or pos + 9 + length > size:
+        return None
+    start, end, usize, crc, clen = _CHUNK_HEAD.unpack_from(buf, pos + 9)
+    if clen > 4:
+        return None
+    q = pos + 9 + _CHUNK_HEAD.size
+    kind = bytes(buf[q:q + clen])
+    if kind not in _COMPRESSIONS:
+        return None
+    (rlen,) = _U64.unpack_from(buf, q + clen)
+    if rlen != length - 40 - clen:
+        return None
+    return start, end, usize, crc, kind.decode(), q + clen + 8, rlen
+
+
+def _plausible(buf, p: int, op: int, size: int) -> bool:
+    """Whether a record of opcode ``op`` plausibly starts at ``p`` (resynchronisation after a damaged region)."""
+    if p + 9 > size:
+        return False
+    _, length = _RECORD_HEAD.unpack_from(buf, p)
+    if p + 9 + length > size:
+        return False
+    if op == _OP_CHUNK:
+        return _chunk_layout(buf, p, size) is not None
+    if op == _OP_METADATA:
+        if length < 8:
+            return False
+        (n,) = _U32.unpack_from(buf, p + 9)
+        if 8 + n > length:
+            return False
+        try:
+            bytes(buf[p + 13:p + 13 + n]).decode()
+        except UnicodeDecodeError:
+            return False
+        (m,) = _U32.unpack_from(buf, p + 13 + n)
+        return 8 + n + m == length
+    if op == _OP_DATA_END:
+        q = p + 13
+        return length == 4 and (q == size or (q + 9 <= size and buf[q] in _KNOWN_OPS
+                                              and q + 9 + _RECORD_HEAD.unpack_from(buf, q)[1] <= size))
+    if op == _OP_FOOTER:
+        return length == 20 and p + 29 + 8 == size and bytes(buf[size - 8:size]) == _MAGIC
+    return False
+
+
+def _resync(buf, start: int, size: int) -> int | None:
+    """The first offset ≥ ``start`` where a chunk, metadata, data-end or footer record plausibly starts, or None."""
+    ops = (_OP_CHUNK, _OP_METADATA, _OP_DATA_END, _OP_FOOTER)
+    nxt = {op: buf.find(bytes((op,)), start) for op in ops}
+    while True:
+        live = [(p, op) for op, p in nxt.items() if p >= 0]
+        if not live:
+            return None
+        p, op = min(live)
+        if _plausible(buf, p, op, size):
+            return p
+        nxt[op] = buf.find(bytes((op,)), p + 1)
+
+
 def _records(path, contents: LogContents) -> Iterator:
-    """Records of a (possibly unfinished) MCAP file in file order; stops quietly at a truncation.
+    """Message records of a (possibly unfinished or damaged) MCAP file in file order.
 
     A sequential reader of the MCAP record framing (opcode, length, body): message records (top level or inside
     chunks) are unpacked with one ``struct.unpack_from`` each and yielded as :class:`RawMessage`; schemas, channels,
-    metadata and the header are parsed with mcap's record classes. mcap's ``StreamReader`` builds every record through
-    its field-by-field stream (and parses the message indexes it then drops): 3-4x slower on long flights. A record
-    cut short, or a chunk that does not decompress, ends the reading with ``contents.error``; everything before it is
-    yielded.
+    metadata, the header and the summary's statistics are parsed with mcap's record classes. mcap's ``StreamReader``
+    builds every record through its field-by-field stream (and parses the message indexes it then drops): 3-4x slower
+    on long flights.
+
+    Integrity: a chunk is used only when its records decompress and match the chunk's CRC (a CRC of 0, "not computed",
+    is trusted) and parse whole; then its schemas and channels are registered and its messages yielded. A chunk that
+    fails is skipped as a :class:`Damage` (its messages counted from the message index records after it), and reading
+    goes on after it. A record whose framing does not hold (an unknown opcode, a length beyond the file) starts a
+    damaged region that ends at the next plausible chunk, metadata, data-end or footer record (:func:`_resync`); with
+    none left, the rest of the file is a cut tail (``contents.tail_cut``, ``contents.error``). Messages on a channel no
+    record defines are counted in ``contents.unknown_channels`` and not yielded.
     """
     import mmap
+    import zlib
     from io import BytesIO
 
     from mcap.data_stream import ReadDataStream
-    from mcap.records import Channel, Header, Metadata, Schema
+    from mcap.records import Channel, Header, Metadata, Schema, Statistics
 
     f = _open(path)
     contents.file_size = size = Path(path).stat().st_size
@@ -571,6 +779,7 @@ def _records(path, contents: LogContents) -> Iterator:
     buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
     decompressors: dict = {}
+    channels = contents.channels
 
     def parse(cls, body):
         return cls.read(ReadDataStream(BytesIO(body)))
@@ -582,24 +791,7 @@ def _records(path, contents: LogContents) -> Iterator:
             contents.schemas[rec.id] = rec
         elif op == _OP_CHANNEL:
             rec = parse(Channel, body)
-            contents.channels[rec.id] = rec
-
-    def inner(data, n):
-        """Schema, channel and message records of a chunk's records (bytes); messages yielded."""
-        p = 0
-        while p < n:
-            if p + 9 > n:
-                raise _Truncated("chunk record cut short")
-            op, length = head(data, p)
-            b, e = p + 9, p + 9 + length
-            if e > n:
-                raise _Truncated("chunk record cut short")
-            if op == _OP_MESSAGE:
-                cid, seq, lt, pt = msg_head(data, b)
-                yield RawMessage(cid, seq, lt, pt, bytes(data[b + 22:e]))
-            else:
-                register(op, data[b:e])
-            p = e
+            channels[rec.id] = rec
 
     def decompress(kind: str, data, usize: int) -> bytes:
         if kind == "":
@@ -611,52 +803,146 @@ def _records(path, contents: LogContents) -> Iterator:
 
                 d = decompressors[kind] = zstandard.ZstdDecompressor()
             return d.decompress(data, max_output_size=usize)
-        if kind == "lz4":
-            import lz4.frame
+        import lz4.frame
 
-            return lz4.frame.decompress(data)
-        raise _Truncated(f"unsupported chunk compression {kind!r}")
+        return lz4.frame.decompress(data)
 
+    def chunk_messages(kind: str, view, usize: int, crc: int) -> list:
+        """The messages of a chunk's records, checked whole before any is used; schemas and channels registered."""
+        try:
+            data = decompress(kind, view, usize)
+        except Exception as err:  # zstd/lz4 errors on damaged data
+            raise _Damaged(f"{kind} data do not decompress ({type(err).__name__})") from None
+        if crc:
+            got = zlib.crc32(data)
+            if got != crc:
+                raise _Damaged(f"CRC mismatch (records {got:08x}, chunk header {crc:08x})")
+        elif len(data) != usize:
+            raise _Damaged(f"{len(data)} bytes of records, the chunk header says {usize}")
+        out, defs = [], []
+        append = out.append
+        p, n = 0, len(data)
+        while p < n:
+            if p + 9 > n:
+                raise _Damaged("a record inside the chunk is cut short")
+            op, length = head(data, p)
+            b, e = p + 9, p + 9 + length
+            if e > n:
+                raise _Damaged("a record inside the chunk is cut short")
+            if op == _OP_MESSAGE:
+                if length < 22:
+                    raise _Damaged("a message record inside the chunk is too short")
+                cid, seq, lt, pt = msg_head(data, b)
+                append(RawMessage(cid, seq, lt, pt, data[b + 22:e]))
+            elif op in (_OP_SCHEMA, _OP_CHANNEL):
+                defs.append((op, data[b:e]))
+            p = e
+        try:
+            for op, body in defs:
+                register(op, body)
+        except Exception as err:
+            raise _Damaged(f"a schema or channel record does not parse ({type(err).__name__})") from None
+        return out
+
+    def damaged(offset: int, length: int, reason: str, start=None, end=None, messages=None) -> None:
+        ok_times = start is not None and end is not None and start <= end
+        contents.damage.append(Damage(offset, length, reason, messages, start if ok_times else None, end if ok_times else None))
+
+    def framing_broken(pos: int, what: str, tail: str) -> int | None:
+        """A damaged region from ``pos`` to the next plausible record (returns its offset), or a cut tail (None)."""
+        nxt = _resync(buf, pos + 1, size)
+        if nxt is None:
+            contents.tail_cut = size - pos
+            contents.error = tail
+            return None
+        damaged(pos, nxt - pos, f"{what}: {nxt - pos} bytes skipped to the record at byte {nxt}")
+        return nxt
+
+    lost_counts: list | None = None          # message index counts of the damaged chunk just skipped
+    unknown = contents.unknown_channels
     try:
         pos = 8
         while pos < size:
             if pos + 9 > size:
-                raise _Truncated(f"record header cut short at byte {pos}")
+                contents.tail_cut = size - pos
+                contents.error = f"record header cut short at byte {pos}"
+                break
             op, length = head(buf, pos)
             b, e = pos + 9, pos + 9 + length
-            if e > size:
-                raise _Truncated(f"record at byte {pos} cut short ({size - b} of {length} bytes)")
+            if op not in _KNOWN_OPS or e > size:
+                nxt = framing_broken(pos, f"record framing broken at byte {pos} (opcode 0x{op:02x}, length {length})",
+                                     f"record at byte {pos} cut short ({size - b} of {length} bytes)" if op in _KNOWN_OPS
+                                     else f"no record at byte {pos} (opcode 0x{op:02x}) nor after it")
+                lost_counts = None
+                if nxt is None:
+                    break
+                pos = contents.bytes_read = nxt
+                continue
+            if op == _OP_MESSAGE_INDEX:
+                if lost_counts is not None and length >= 6:
+                    lost_counts.append(_U32.unpack_from(buf, b + 2)[0] // 16)
+            else:
+                if lost_counts is not None:
+                    d = contents.damage[-1]
+                    contents.damage[-1] = Damage(d.offset, d.length, d.reason, sum(lost_counts) if lost_counts else None,
+                                                 d.start_ns, d.end_ns)
+                lost_counts = None
             if op == _OP_CHUNK:
-                _, _, usize, _, clen = _CHUNK_HEAD.unpack_from(buf, b)
-                q = b + _CHUNK_HEAD.size
-                kind = bytes(buf[q:q + clen]).decode()
-                q += clen
-                (rlen,) = struct.unpack_from("<Q", buf, q)
-                q += 8
-                if q + rlen > e:
-                    raise _Truncated(f"chunk at byte {pos} inconsistent")
-                data = decompress(kind, buf[q:q + rlen], usize)
-                yield from inner(data, len(data))
+                lay = _chunk_layout(buf, pos, size)
+                if lay is None:
+                    nxt = framing_broken(pos, f"chunk at byte {pos} has an inconsistent header",
+                                         f"chunk at byte {pos} cut short or inconsistent, no complete record after it")
+                    if nxt is None:
+                        break
+                    pos = contents.bytes_read = nxt
+                    continue
+                start, end, usize, crc, kind, q, rlen = lay
+                try:
+                    msgs = chunk_messages(kind, buf[q:q + rlen], usize, crc)
+                except _Damaged as err:
+                    damaged(pos, e - pos, f"chunk at byte {pos}: {err}", start, end)
+                    lost_counts = []
+                else:
+                    n_ok = 0
+                    for m in msgs:
+                        if m.channel_id in channels:
+                            n_ok += 1
+                            yield m
+                        else:
+                            unknown[m.channel_id] = unknown.get(m.channel_id, 0) + 1
+                    contents.messages += n_ok
             elif op == _OP_MESSAGE:
-                cid, seq, lt, pt = msg_head(buf, b)
-                yield RawMessage(cid, seq, lt, pt, bytes(buf[b + 22:e]))
-            elif op in (_OP_SCHEMA, _OP_CHANNEL):
-                register(op, buf[b:e])
-            elif op == _OP_METADATA:
-                rec = parse(Metadata, buf[b:e])
-                contents.metadata[rec.name] = dict(rec.metadata)
-            elif op == _OP_HEADER:
-                contents.header_library = parse(Header, buf[b:e]).library
+                if length < 22:
+                    damaged(pos, e - pos, f"message record at byte {pos} too short")
+                else:
+                    cid, seq, lt, pt = msg_head(buf, b)
+                    if cid in channels:
+                        contents.messages += 1
+                        yield RawMessage(cid, seq, lt, pt, bytes(buf[b + 22:e]))
+                    else:
+                        unknown[cid] = unknown.get(cid, 0) + 1
+            elif op in (_OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_HEADER, _OP_STATISTICS):
+                try:
+                    if op == _OP_METADATA:
+                        rec = parse(Metadata, buf[b:e])
+                        contents.metadata[rec.name] = dict(rec.metadata)
+                    elif op == _OP_HEADER:
+                        contents.header_library = parse(Header, buf[b:e]).library
+                    elif op == _OP_STATISTICS:
+                        contents.statistics = parse(Statistics, buf[b:e])
+                    else:
+                        register(op, buf[b:e])
+                except Exception as err:  # a record that does not parse: mcap raises struct, Unicode and its own errors
+                    damaged(pos, e - pos, f"record 0x{op:02x} at byte {pos} does not parse ({type(err).__name__})")
             elif op == _OP_FOOTER:
                 contents.complete = True
             pos = e
             contents.bytes_read = pos
             if contents.complete:
                 break
-    except _Truncated as err:
-        contents.error = str(err)
-    except Exception as err:  # a corrupt tail: zstd/struct/decode errors
-        contents.error = f"{type(err).__name__}: {err}".strip(": ")
+        if lost_counts is not None:
+            d = contents.damage[-1]
+            contents.damage[-1] = Damage(d.offset, d.length, d.reason, sum(lost_counts) if lost_counts else None, d.start_ns, d.end_ns)
     finally:
         buf.close()
         f.close()
@@ -690,17 +976,25 @@ class Decoder:
 
 
 def iter_messages(path, topics: Iterable[str] | None = None, contents: LogContents | None = None) -> Iterator[tuple[str, int, object]]:
-    """``(topic, log_time_ns, decoded)`` of every message in file order; works on unfinished files.
+    """``(topic, log_time_ns, decoded)`` of every message in file order; works on unfinished and damaged files.
 
-    Pass ``contents`` (a :class:`LogContents`) to get the metadata, channels and completeness after iterating.
+    Pass ``contents`` (a :class:`LogContents`) to get the metadata, channels, completeness and
+    :meth:`~LogContents.integrity` after iterating. Damaged chunks are skipped (see :func:`_records`); a message that
+    does not decode by its schema is skipped and counted in ``contents.undecodable``.
     """
     contents = LogContents() if contents is None else contents
     dec = Decoder(contents)
     wanted = None if topics is None else set(topics)
+    channels = contents.channels
     for msg in _records(path, contents):
-        topic = contents.channels[msg.channel_id].topic
+        topic = channels[msg.channel_id].topic
         if wanted is None or topic in wanted:
-            yield topic, msg.log_time, dec.decode(msg)
+            try:
+                m = dec.decode(msg)
+            except Exception:  # orjson, protobuf DecodeError: the record's bytes are not a message of its schema
+                contents.undecodable[topic] = contents.undecodable.get(topic, 0) + 1
+                continue
+            yield topic, msg.log_time, m
 
 
 def read_metadata(path) -> dict[str, dict[str, str]]:
@@ -712,7 +1006,7 @@ def read_metadata(path) -> dict[str, dict[str, str]]:
 
 
 def log_info(path) -> dict:
-    """Channels (schema, encoding, message count, first/last time), metadata, time span, completeness."""
+    """Channels (schema, encoding, message count, first/last time), metadata, time span, completeness, integrity."""
     contents = LogContents()
     stats: dict[int, list] = {}
     for msg in _records(path, contents):
@@ -731,9 +1025,11 @@ def log_info(path) -> dict:
                          "messages": n, "start_ns": t0, "end_ns": t1})
     starts = [c["start_ns"] for c in channels if c["messages"]]
     ends = [c["end_ns"] for c in channels if c["messages"]]
+    integrity = contents.integrity()
     return {
         "path": str(path),
         "complete": contents.complete,
+        "partial": integrity.partial,
         "stopped_at": contents.error or None,
         "bytes": contents.file_size,
         "bytes_readable": contents.bytes_read,
@@ -744,13 +1040,21 @@ def log_info(path) -> dict:
         "duration_s": (max(ends) - min(starts)) * 1e-9 if starts else 0.0,
         "channels": channels,
         "metadata": contents.metadata,
+        "integrity": integrity.to_dict(),
     }
 
 
 def format_info(info: dict) -> str:
     """The ``flightsamp log info`` text."""
-    lines = [f"{info['path']}: {'complete' if info['complete'] else 'UNFINISHED (no footer; run flightsamp log recover)'}, "
-             f"{info['messages']} messages, {info['duration_s']:.3f} s, {info['bytes']} bytes"]
+    integ = info.get("integrity") or {}
+    state = ("complete" if info["complete"] else "UNFINISHED (no footer; run flightsamp log recover)")
+    if integ.get("damage") or integ.get("unknown_channels") or integ.get("undecodable"):
+        state += ", DAMAGED"
+    lines = [f"{info['path']}: {state}, {info['messages']} messages, {info['duration_s']:.3f} s, {info['bytes']} bytes"]
+    if integ.get("partial"):
+        lines.append(f"PARTIAL: {integ['summary']}")
+    for d in integ.get("damage", []):
+        lines.append(f"damaged: {d['reason']}" + ("" if d["messages"] is None else f" ({d['messages']} messages)"))
     if info["start_ns"] is not None:
         t0 = info["start_ns"]
         lines.append(f"time span: {t0} .. {info['end_ns']} ns ({time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(t0 * 1e-9))} UTC if Unix time)")
@@ -767,9 +1071,13 @@ def format_info(info: dict) -> str:
 
 
 def recover_log(path, out_path) -> dict:
-    """Rewrite a (possibly unfinished) log as a complete MCAP file; returns counts.
+    """Rewrite a (possibly unfinished or damaged) log as a complete MCAP file; returns counts and the input's integrity.
 
-    Every message of every complete record is kept, in file order, with its channel, schema and the metadata.
+    Every message of every intact chunk is kept, in file order, with its channel, schema and the metadata; damaged
+    chunks and regions are dropped (never rewritten with fresh CRCs). When the input was partial
+    (:attr:`LogIntegrity.partial`: damaged, unfinished, or itself recovered from a partial log) the output carries a
+    ``flightsamp_recover`` metadata record saying so — ``partial``, ``input``, ``messages_lost`` (a number or
+    ``unknown``), ``summary``, ``damage`` (JSON) — and reading it reports it partial in turn.
     """
     from mcap.writer import Writer
 
@@ -784,7 +1092,7 @@ def recover_log(path, out_path) -> dict:
         w.start(profile="", library=contents.header_library or "flightsamp recover")
         schema_map: dict[int, int] = {}
         channel_map: dict[int, int] = {}
-        written_meta: set[str] = set()
+        written_meta: set[str] = {RECOVER_METADATA}     # written last, from this recovery (with the input's own merged)
         for msg in _records(path, contents):
             for name, md in contents.metadata.items():
                 if name not in written_meta:
@@ -806,7 +1114,17 @@ def recover_log(path, out_path) -> dict:
         for name, md in contents.metadata.items():
             if name not in written_meta:
                 w.add_metadata(name, md)
+        integrity = contents.integrity()
+        if integrity.partial:
+            lost = integrity.messages_lost
+            prior = integrity.recovered or {}
+            if prior.get("partial") == "true":
+                lost = None if lost is None or not prior.get("messages_lost", "").isdigit() else lost + int(prior["messages_lost"])
+            w.add_metadata(RECOVER_METADATA, {
+                "partial": "true", "input": str(path), "input_complete": str(contents.complete).lower(),
+                "messages_lost": "unknown" if lost is None else str(lost), "summary": integrity.summary(),
+                "damage": json.dumps([d.to_dict() for d in integrity.damage]), "tail_cut_bytes": str(integrity.tail_cut_bytes)})
         w.finish()
     return {"input": str(path), "output": str(out_path), "messages": n, "input_complete": contents.complete,
             "stopped_at": contents.error or None, "bytes_readable": contents.bytes_read, "bytes": contents.file_size,
-            "last_log_time_ns": t_last}
+            "last_log_time_ns": t_last, "integrity": integrity.to_dict()}
