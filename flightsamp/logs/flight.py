@@ -170,11 +170,12 @@ def _times_ns(epoch_ns: int, time_s: np.ndarray) -> np.ndarray:
     return epoch_ns + np.round(np.asarray(time_s, dtype=float) * 1e9).astype(np.int64)
 
 
-def write_flight(flight: Flight, path, *, source: str = "", metadata: dict | None = None, scene=None) -> dict:
+def write_flight(flight: Flight, path, *, source: str = "", metadata: dict | None = None, scene=None, chunk_size: int = 1 << 20,
+                 compression: str = "zstd") -> dict:
     """Write a :class:`Flight` to an MCAP log of the layout, every topic merged in time order.
 
-    ``scene`` is an optional ``foxglove.SceneUpdate`` (obstacles, rings) written once at the first time.
-    Returns ``{topic: message count}``.
+    ``scene`` is an optional ``foxglove.SceneUpdate`` (obstacles, rings) written once at the first time; ``chunk_size``
+    (bytes) and ``compression`` as :class:`~flightsamp.logs.mcap_log.LogWriter` takes them. Returns ``{topic: message count}``.
     """
     from flightsamp.logs.mcap_log import LogWriter, encode_json, encode_json_columns, log_message, pose_message, transform_message
 
@@ -208,7 +209,7 @@ def write_flight(flight: Flight, path, *, source: str = "", metadata: dict | Non
     if scene is not None:
         chunks.append(("/scene", np.array([t_first], dtype=np.int64), [scene.SerializeToString()]))
     counts = {}
-    with LogWriter(path, source=source, metadata=meta, t0_ns=flight.epoch_ns) as w:
+    with LogWriter(path, source=source, metadata=meta, t0_ns=flight.epoch_ns, chunk_size=chunk_size, compression=compression) as w:
         for topic, _, _ in chunks:  # register channels in layout order, stable ids
             w.channel(topic)
         if chunks:

@@ -21,7 +21,7 @@ import struct
 import threading
 import time
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -1115,11 +1115,12 @@ def recover_log(path, out_path) -> dict:
             if name not in written_meta:
                 w.add_metadata(name, md)
         integrity = contents.integrity()
-        if integrity.partial:
-            lost = integrity.messages_lost
-            prior = integrity.recovered or {}
-            if prior.get("partial") == "true":
-                lost = None if lost is None or not prior.get("messages_lost", "").isdigit() else lost + int(prior["messages_lost"])
+        prior = integrity.recovered or {}
+        own = replace(contents, metadata={k: v for k, v in contents.metadata.items() if k != RECOVER_METADATA}).integrity()
+        if prior.get("partial") == "true" and not own.partial:    # an intact copy of a recovered partial log: its mark
+            w.add_metadata(RECOVER_METADATA, prior)
+        elif integrity.partial:
+            lost = integrity.messages_lost                          # the prior mark's count included
             w.add_metadata(RECOVER_METADATA, {
                 "partial": "true", "input": str(path), "input_complete": str(contents.complete).lower(),
                 "messages_lost": "unknown" if lost is None else str(lost), "summary": integrity.summary(),

@@ -1,0 +1,230 @@
+"""Damaged MCAP logs: chunk CRCs checked, reading resynchronised after a bad chunk, recover drops and marks the damage,
+and the commands that judge or replay a log refuse a partial one (exit 1) unless told ``--allow-partial``.
+
+Every damaged file is built here from an intact one: a byte flipped inside a chunk's records, a chunk's opcode or
+length overwritten, a message's channel id changed, the file cut. Expected messages come from mcap's own reader of the
+intact file, chunk by chunk.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import struct
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from flightsamp.logs.cli import add_log_parsers, run_log_command
+from flightsamp.logs.flight import Flight, Series, read_flight, write_flight
+from flightsamp.logs.mcap_log import RECOVER_METADATA, LogContents, iter_messages, log_info, recover_log
+from flightsamp.trajectory import hover
+
+T0 = 1_700_000_000_000_000_000
+N = 1390                      # 13.9 s at 100 Hz, as the flight of the issue
+
+
+def run(*argv):
+    from flightsamp.calibration.cli import add_calibrate_parser, run_calibrate
+
+    p = argparse.ArgumentParser(prog="flightsamp")
+    sub = p.add_subparsers(dest="command")
+    add_log_parsers(sub)
+    add_calibrate_parser(sub)
+    args = p.parse_args([str(a) for a in argv])
+    return run_calibrate(args) if args.command == "calibrate" else run_log_command(args)
+
+
+def _flight() -> Flight:
+    """A 13.9 s hover at (0, 0, 1) with its plan tubes (5 cm), mocap and state 1-3 cm off the nominal."""
+    dt = 0.01
+    t = np.arange(N) * dt
+    pos = np.column_stack([0.01 * np.sin(t), 0.02 * np.cos(0.5 * t), 1.0 + 0.03 * np.sin(2 * t)])
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (N, 1))
+    q_n = np.zeros((N, 13))
+    q_n[:, 2], q_n[:, 6] = 1.0, 1.0
+    r_q = np.full((N, 13), 0.05)
+    zeros = np.zeros((N, 3))
+    return Flight(name="hover", epoch_ns=T0, desired=hover([0, 0, 1], N, dt), plan={"q_n": q_n, "r_q": r_q},
+                  mocap=Series(t + 0.002, {"pos": pos, "quat": quat}),
+                  state=Series(t, {"pos": pos, "vel": zeros, "quat": quat, "omega": zeros}))
+
+
+@pytest.fixture(scope="module", params=["none", "zstd"])
+def intact(request, tmp_path_factory):
+    path = tmp_path_factory.mktemp("integrity") / f"flight-{request.param}.mcap"
+    write_flight(_flight(), path, source="test", chunk_size=16384, compression=request.param)
+    return path
+
+
+def _chunks(path):
+    """(chunk index, [(topic, log_time)] of its messages) in file order, read with mcap's own reader."""
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        s = make_reader(f).get_summary()
+    out = []
+    for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        chunk = next(iter(StreamReader(io.BytesIO(data[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length]),
+                                       skip_magic=True, emit_chunks=True).records))
+        msgs = [(s.channels[r.channel_id].topic, r.log_time) for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
+        out.append((ci, msgs))
+    return out
+
+
+def _records_start(data: bytes, offset: int) -> int:
+    clen = struct.unpack_from("<I", data, offset + 9 + 28)[0]
+    return offset + 9 + 32 + clen + 8
+
+
+def _read(path):
+    contents = LogContents()
+    got = [(topic, t) for topic, t, _ in iter_messages(path, contents=contents)]
+    return got, contents.integrity()
+
+
+def _damaged(intact, tmp_path, k: int, how: str):
+    """A copy of ``intact`` with chunk ``k`` damaged ``how``; returns (path, expected messages, lost messages)."""
+    chunks = _chunks(intact)
+    data = bytearray(intact.read_bytes())
+    ci, lost = chunks[k]
+    o = ci.chunk_start_offset
+    if how == "flip":                               # one byte inside the chunk's (compressed) records
+        q = _records_start(data, o)
+        data[q + (o + ci.chunk_length - q) // 2] ^= 0x10
+    elif how == "opcode":
+        data[o] = 0x66
+    elif how == "length":
+        data[o + 1:o + 9] = struct.pack("<Q", 1 << 40)
+    out = tmp_path / f"{how}.mcap"
+    out.write_bytes(bytes(data))
+    expected = [m for i, (_, msgs) in enumerate(chunks) if i != k for m in msgs]
+    return out, expected, lost
+
+
+@pytest.mark.parametrize("how", ["flip", "opcode", "length"])
+def test_reading_skips_the_damaged_chunk_and_goes_on(intact, tmp_path, how):
+    chunks = _chunks(intact)
+    total = sum(len(m) for _, m in chunks)
+    assert len(chunks) > 20 and total == 4 * N + 1          # /state, /state/pose, /tf, /mocap/pose; /plan
+    bad, expected, lost = _damaged(intact, tmp_path, 3, how)
+    got, integ = _read(bad)
+    assert got == expected and len(got) == total - len(lost)
+    assert integ.partial and integ.complete and integ.messages_lost == len(lost) and len(integ.damage) == 1
+    d = integ.damage[0]
+    assert d.offset == chunks[3][0].chunk_start_offset
+    if how == "flip":
+        assert d.messages == len(lost) and d.start_ns == chunks[3][0].message_start_time
+        assert "CRC mismatch" in d.reason or "decompress" in d.reason
+    else:
+        assert "framing" in d.reason and d.offset + d.length == chunks[4][0].chunk_start_offset
+    assert f"{len(lost)} of {total} messages lost" in integ.summary()
+    info = log_info(bad)
+    assert info["partial"] and info["messages"] == total - len(lost)
+    if how == "flip":
+        with open(bad, "rb") as f, pytest.raises(Exception):   # mcap's own reader refuses the damaged file too
+            for _ in make_reader(f, validate_crcs=True).iter_messages():
+                pass
+
+
+def test_recover_drops_and_marks_the_damaged_chunk(intact, tmp_path):
+    bad, expected, lost = _damaged(intact, tmp_path, 5, "flip")
+    fixed = tmp_path / "fixed.mcap"
+    res = recover_log(bad, fixed)
+    assert res["messages"] == len(expected) and res["integrity"]["messages_lost"] == len(lost)
+    with open(fixed, "rb") as f:                           # mcap's reader accepts the output, CRCs checked
+        r = make_reader(f, validate_crcs=True)
+        got = [(ch.topic, m.log_time) for _, ch, m in r.iter_messages(log_time_order=False)]
+        mark = {m.name: m.metadata for m in r.iter_metadata()}[RECOVER_METADATA]
+    assert got == expected, "the damaged chunk's messages are dropped, not rewritten with fresh CRCs"
+    assert mark["partial"] == "true" and mark["messages_lost"] == str(len(lost)) and "CRC" in mark["summary"] + mark["damage"]
+    again, integ = _read(fixed)
+    assert again == expected and integ.partial and integ.messages_lost == len(lost)
+    assert "written by flightsamp log recover" in integ.summary()
+    # the recovered file is still judged partial: the mark cannot be laundered by recovering it once more
+    assert run("conformance", fixed) == 1
+    twice = tmp_path / "twice.mcap"
+    recover_log(fixed, twice)
+    assert _read(twice)[1].messages_lost == len(lost) and _read(twice)[1].recovered["input"] == str(bad)
+    # an intact log recovers unmarked
+    recover_log(intact, tmp_path / "clean.mcap")
+    assert not _read(tmp_path / "clean.mcap")[1].partial
+
+
+def test_an_unfinished_file_counts_what_its_message_indexes_say(intact, tmp_path):
+    chunks = _chunks(intact)
+    bad, expected, lost = _damaged(intact, tmp_path, 2, "flip")
+    last = chunks[-1][0]
+    cut = tmp_path / "unfinished.mcap"                     # no summary, no footer: the writer was killed after a flush
+    cut.write_bytes(bad.read_bytes()[:last.chunk_start_offset + last.chunk_length + last.message_index_length])
+    got, integ = _read(cut)
+    assert got == expected and not integ.complete and integ.tail_cut_bytes == 0
+    assert integ.messages_lost == len(lost) == integ.damage[0].messages
+    # cut inside a chunk: the chunks before it, and the rest of the file is a cut tail
+    j = len(chunks) - 4
+    mid = tmp_path / "truncated.mcap"
+    mid.write_bytes(intact.read_bytes()[:chunks[j][0].chunk_start_offset + chunks[j][0].chunk_length // 2])
+    got, integ = _read(mid)
+    assert got == [m for _, msgs in chunks[:j] for m in msgs]
+    assert integ.partial and integ.tail_cut_bytes > 0 and integ.messages_lost is None and not integ.damage
+    assert "unfinished" in integ.summary()
+
+
+def test_commands_refuse_a_partial_log_unless_allowed(intact, tmp_path, capsys):
+    bad, expected, lost = _damaged(intact, tmp_path, 4, "flip")
+    total = len(expected) + len(lost)
+    capsys.readouterr()
+    for argv in (("conformance", bad), ("review", bad, "-o", tmp_path / "r.rrd"), ("replay", bad, "--speed", "max"),
+                 ("calibrate", bad, "--json", tmp_path / "ranges.json")):
+        assert run(*argv) == 1, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "partial log" in err and f"{len(lost)} of {total} messages lost" in err, err
+        assert "--allow-partial" in err
+    assert not (tmp_path / "r.rrd").exists() and not (tmp_path / "ranges.json").exists()
+    out = tmp_path / "c.json"
+    assert run("conformance", bad, "--allow-partial", "--json", out) == 0
+    captured = capsys.readouterr()
+    assert "warning" in captured.err and "PARTIAL LOG" in captured.out
+    d = json.loads(out.read_text())
+    n_mocap = sum(1 for topic, _ in expected if topic == "/mocap/pose")
+    assert d["log_integrity"]["partial"] and d["log_integrity"]["messages_lost"] == len(lost)
+    assert d["n_samples"] == n_mocap - 1 < N               # the last pose (2 ms after the last desired sample) is outside
+    assert run("conformance", intact, "--json", out) == 0   # an intact log as before
+    assert not json.loads(out.read_text())["log_integrity"]["partial"]
+    # a truncated log (cut inside a chunk) is partial too
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(intact.read_bytes()[: intact.stat().st_size // 2])
+    assert run("conformance", cut) == 1
+    assert "unfinished" in capsys.readouterr().err
+    assert run("conformance", cut, "--allow-partial") == 0
+
+
+def test_a_corrupted_channel_id_is_named(tmp_path, capsys):
+    path = tmp_path / "plain.mcap"
+    write_flight(_flight(), path, source="test", chunk_size=16384, compression="none")
+    chunks = _chunks(path)
+    ci, msgs = chunks[6]
+    data = bytearray(path.read_bytes())
+    p = _records_start(data, ci.chunk_start_offset)
+    while data[p] != 0x05:                                # the chunk's first message record
+        p += 9 + struct.unpack_from("<Q", data, p + 1)[0]
+    data[p + 9:p + 11] = struct.pack("<H", 999)
+    crc_kept = tmp_path / "channel-crc.mcap"
+    crc_kept.write_bytes(bytes(data))
+    data[ci.chunk_start_offset + 9 + 24:ci.chunk_start_offset + 9 + 28] = b"\0\0\0\0"   # CRC 0: "not computed"
+    no_crc = tmp_path / "channel-nocrc.mcap"
+    no_crc.write_bytes(bytes(data))
+    total = sum(len(m) for _, m in chunks)
+
+    got, integ = _read(crc_kept)                          # the chunk's CRC catches it: the chunk is skipped
+    assert len(got) == total - len(msgs) and "CRC mismatch" in integ.damage[0].reason
+    got, integ = _read(no_crc)                            # without a CRC: that one message is skipped and named
+    assert len(got) == total - 1 and integ.unknown_channels == {999: 1} and integ.messages_lost == 1
+    capsys.readouterr()
+    assert run("review", no_crc, "-o", tmp_path / "r.rrd") == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "1 messages on channel id 999, which no channel record defines" in err, err
+    assert read_flight(no_crc).integrity.partial
