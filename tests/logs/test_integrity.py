@@ -81,9 +81,10 @@ def _records_start(data: bytes, offset: int) -> int:
 
 
 def _read(path):
+    """(topic, log_time) of every message read, and the reading's LogContents."""
     contents = LogContents()
     got = [(topic, t) for topic, t, _ in iter_messages(path, contents=contents)]
-    return got, contents.integrity()
+    return got, contents
 
 
 def _damaged(intact, tmp_path, k: int, how: str):
@@ -111,8 +112,9 @@ def test_reading_skips_the_damaged_chunk_and_goes_on(intact, tmp_path, how):
     total = sum(len(m) for _, m in chunks)
     assert len(chunks) > 20 and total == 4 * N + 1          # /state, /state/pose, /tf, /mocap/pose; /plan
     bad, expected, lost = _damaged(intact, tmp_path, 3, how)
-    got, integ = _read(bad)
+    got, contents = _read(bad)
     assert got == expected and len(got) == total - len(lost)
+    integ = contents.integrity()
     assert integ.partial and integ.complete and integ.messages_lost == len(lost) and len(integ.damage) == 1
     d = integ.damage[0]
     assert d.offset == chunks[3][0].chunk_start_offset
@@ -125,7 +127,10 @@ def test_reading_skips_the_damaged_chunk_and_goes_on(intact, tmp_path, how):
     info = log_info(bad)
     assert info["partial"] and info["messages"] == total - len(lost)
     if how == "flip":
-        with open(bad, "rb") as f, pytest.raises(Exception):   # mcap's own reader refuses the damaged file too
+        import zstandard
+        from mcap.stream_reader import CRCValidationError
+
+        with open(bad, "rb") as f, pytest.raises((CRCValidationError, zstandard.ZstdError)):   # mcap's reader refuses it too
             for _ in make_reader(f, validate_crcs=True).iter_messages():
                 pass
 
@@ -141,17 +146,19 @@ def test_recover_drops_and_marks_the_damaged_chunk(intact, tmp_path):
         mark = {m.name: m.metadata for m in r.iter_metadata()}[RECOVER_METADATA]
     assert got == expected, "the damaged chunk's messages are dropped, not rewritten with fresh CRCs"
     assert mark["partial"] == "true" and mark["messages_lost"] == str(len(lost)) and "CRC" in mark["summary"] + mark["damage"]
-    again, integ = _read(fixed)
+    again, contents = _read(fixed)
+    integ = contents.integrity()
     assert again == expected and integ.partial and integ.messages_lost == len(lost)
     assert "written by flightsamp log recover" in integ.summary()
     # the recovered file is still judged partial: the mark cannot be laundered by recovering it once more
     assert run("conformance", fixed) == 1
     twice = tmp_path / "twice.mcap"
     recover_log(fixed, twice)
-    assert _read(twice)[1].messages_lost == len(lost) and _read(twice)[1].recovered["input"] == str(bad)
+    integ = _read(twice)[1].integrity()
+    assert integ.messages_lost == len(lost) and integ.recovered["input"] == str(bad)
     # an intact log recovers unmarked
     recover_log(intact, tmp_path / "clean.mcap")
-    assert not _read(tmp_path / "clean.mcap")[1].partial
+    assert not _read(tmp_path / "clean.mcap")[1].integrity().partial
 
 
 def test_an_unfinished_file_counts_what_its_message_indexes_say(intact, tmp_path):
@@ -160,15 +167,18 @@ def test_an_unfinished_file_counts_what_its_message_indexes_say(intact, tmp_path
     last = chunks[-1][0]
     cut = tmp_path / "unfinished.mcap"                     # no summary, no footer: the writer was killed after a flush
     cut.write_bytes(bad.read_bytes()[:last.chunk_start_offset + last.chunk_length + last.message_index_length])
-    got, integ = _read(cut)
-    assert got == expected and not integ.complete and integ.tail_cut_bytes == 0
+    got, contents = _read(cut)
+    assert got == expected
+    integ = contents.integrity()
+    assert not integ.complete and integ.tail_cut_bytes == 0
     assert integ.messages_lost == len(lost) == integ.damage[0].messages
     # cut inside a chunk: the chunks before it, and the rest of the file is a cut tail
     j = len(chunks) - 4
     mid = tmp_path / "truncated.mcap"
     mid.write_bytes(intact.read_bytes()[:chunks[j][0].chunk_start_offset + chunks[j][0].chunk_length // 2])
-    got, integ = _read(mid)
+    got, contents = _read(mid)
     assert got == [m for _, msgs in chunks[:j] for m in msgs]
+    integ = contents.integrity()
     assert integ.partial and integ.tail_cut_bytes > 0 and integ.messages_lost is None and not integ.damage
     assert "unfinished" in integ.summary()
 
@@ -219,9 +229,10 @@ def test_a_corrupted_channel_id_is_named(tmp_path, capsys):
     no_crc.write_bytes(bytes(data))
     total = sum(len(m) for _, m in chunks)
 
-    got, integ = _read(crc_kept)                          # the chunk's CRC catches it: the chunk is skipped
-    assert len(got) == total - len(msgs) and "CRC mismatch" in integ.damage[0].reason
-    got, integ = _read(no_crc)                            # without a CRC: that one message is skipped and named
+    got, contents = _read(crc_kept)                       # the chunk's CRC catches it: the chunk is skipped
+    assert len(got) == total - len(msgs) and "CRC mismatch" in contents.integrity().damage[0].reason
+    got, contents = _read(no_crc)                         # without a CRC: that one message is skipped and named
+    integ = contents.integrity()
     assert len(got) == total - 1 and integ.unknown_channels == {999: 1} and integ.messages_lost == 1
     capsys.readouterr()
     assert run("review", no_crc, "-o", tmp_path / "r.rrd") == 1
