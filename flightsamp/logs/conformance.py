@@ -42,6 +42,7 @@ class Conformance:
     deviation_m: np.ndarray
     radius_m: np.ndarray
     settings: dict
+    n_invalid: int = 0
 
     def to_dict(self) -> dict:
         return {
@@ -50,6 +51,7 @@ class Conformance:
             "worst_ratio_axis": self.worst_ratio_axis, "worst_ratio_time_s": self.worst_ratio_time_s,
             "first_exit_time_s": self.first_exit_time_s, "radius_floor_m": self.radius_floor_m, "n_below_floor": self.n_below_floor,
             "max_radius_m": self.max_radius_m, "rms_deviation_m": self.rms_deviation_m, "settings": self.settings,
+            "n_invalid_samples": self.n_invalid,
         }
 
 
@@ -109,12 +111,21 @@ def flight_tubes(flight, uncertainty=None, gains=None, nominal=None, integrator:
 
 def tube_conformance(flight, q_n: np.ndarray, r_q: np.ndarray, tube_time_s: np.ndarray, *, measured: str = "mocap",
                      radius_floor_m: float = 1e-3, tube_source: str = "", settings: dict | None = None) -> Conformance:
-    """Compare the flight's measured positions with the position tubes ``q_n``/``r_q`` (N, ≥3) at ``tube_time_s`` (N,)."""
+    """Compare the flight's measured positions with the position tubes ``q_n``/``r_q`` (N, ≥3) at ``tube_time_s`` (N,).
+
+    Samples that are not poses (drop-outs with a zero quaternion, non-finite values:
+    :func:`~flightsamp.logs.flight.valid_pose_mask`) are left out and counted in ``n_invalid``.
+    """
+    from flightsamp.logs.flight import valid_pose_mask
+
     series = getattr(flight, measured, None)
     if series is None or not len(series):
         raise ValueError(f"flight {flight.name} has no {measured} samples")
     t_tube = np.asarray(tube_time_s, dtype=float)
     m = (series.time_s >= t_tube[0]) & (series.time_s <= t_tube[-1])
+    valid = valid_pose_mask(series["pos"], series["quat"]) if "quat" in series else np.isfinite(series["pos"]).all(axis=1)
+    n_invalid = int((m & ~valid).sum())
+    m &= valid
     t = series.time_s[m]
     if len(t) == 0:
         raise ValueError(f"no {measured} sample of {flight.name} lies inside the desired time span")
@@ -135,7 +146,7 @@ def tube_conformance(flight, q_n: np.ndarray, r_q: np.ndarray, tube_time_s: np.n
         radius_floor_m=radius_floor_m, n_below_floor=int((~ok).any(axis=1).sum()),
         max_radius_m={ax: float(r_q[:, i].max()) for i, ax in enumerate(AXES)},
         rms_deviation_m={ax: float(np.sqrt(np.mean(dev[:, i] ** 2))) for i, ax in enumerate(AXES)},
-        time_s=t, deviation_m=dev, radius_m=r, settings=settings or {},
+        time_s=t, deviation_m=dev, radius_m=r, settings=settings or {}, n_invalid=n_invalid,
     )
 
 

@@ -114,3 +114,16 @@ def test_replay_never_sends_an_invalid_pose(tmp_path):
     s.mocap.quat[3] = 0.0
     res = replay_embedded(s, ReplayConfig(speed=None))
     assert res.mocap_invalid == 1 and res.mocap_sent == 60 - n_bad - 1
+
+
+def test_conformance_leaves_out_samples_that_are_not_poses():
+    """A log written before the importer dropped them (or by another tool) still holds drop-outs: not judged."""
+    flight, n_bad = _flight_with_dropouts()
+    t = np.arange(60) * 0.01
+    q_n = np.zeros((60, 13))
+    q_n[:, 0:3] = flight.mocap["pos"][1]
+    q_n[:, 0] = 0.5 + 0.1 * (t + 0.005)
+    r_q = np.full((60, 13), 0.02)
+    c = tube_conformance(flight, q_n, r_q, t)
+    assert c.n_invalid == n_bad and c.n_samples == 60 - n_bad - 1       # the last pose is 5 ms after the tubes end
+    assert c.share_inside_all == 1.0 and c.worst_ratio < 0.1 and c.to_dict()["n_invalid_samples"] == n_bad
