@@ -21,7 +21,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from flightsamp.logs.cli import add_log_parsers, run_log_command
 from flightsamp.logs.flight import Flight, Series, read_flight, write_flight
-from flightsamp.logs.mcap_log import RECOVER_METADATA, LogContents, iter_messages, log_info, recover_log
+from flightsamp.logs.mcap_log import RECOVER_METADATA, LogContents, LogError, _records, iter_messages, log_info, recover_log
 from flightsamp.trajectory import hover
 
 T0 = 1_700_000_000_000_000_000
@@ -239,3 +239,56 @@ def test_a_corrupted_channel_id_is_named(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "1 messages on channel id 999, which no channel record defines" in err, err
     assert read_flight(no_crc).integrity.partial
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """A 2 s flight in chunks of 4 kB (zstd), and its messages as mcap's reader gives them."""
+    f = _flight()
+    n = 200
+    cut = lambda s: Series(s.time_s[:n], {k: v[:n] for k, v in s.fields.items()})   # noqa: E731
+    flight = Flight(name="small", epoch_ns=T0, desired=hover([0, 0, 1], n, 0.01),
+                    plan={"q_n": f.plan["q_n"][:n], "r_q": f.plan["r_q"][:n]}, mocap=cut(f.mocap), state=cut(f.state),
+                    events=[(0.5, "INFO", "armed")])
+    path = tmp_path_factory.mktemp("small") / "small.mcap"
+    write_flight(flight, path, chunk_size=4096)
+    with open(path, "rb") as fh:
+        original = {(ch.topic, m.log_time, bytes(m.data)) for _, ch, m in make_reader(fh).iter_messages()}
+    return path.read_bytes(), original
+
+
+def test_damage_anywhere_is_never_read_as_data(small, tmp_path_factory):
+    """Property: whatever bytes are overwritten or cut, reading raises nothing but LogError, yields only messages of the
+    original, byte for byte, says the log is partial when it lost any, and recover writes a file mcap's reader
+    accepts with its CRCs checked."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    data, original = small
+    tmp = tmp_path_factory.mktemp("prop")
+
+    @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(st.integers(8, len(data) - 1), st.binary(min_size=1, max_size=8), st.booleans())
+    def check(at, junk, truncate):
+        b = bytearray(data)
+        if truncate:
+            b = b[:at]
+        else:
+            b[at:at + len(junk)] = junk
+        path = tmp / "x.mcap"
+        path.write_bytes(bytes(b))
+        contents = LogContents()
+        try:
+            decoded = list(iter_messages(path, contents=contents))
+        except LogError:                                 # the magic overwritten: "not an MCAP file"
+            return
+        raw_contents = LogContents()
+        raw = [(raw_contents.channels[m.channel_id].topic, m.log_time, bytes(m.data)) for m in _records(path, raw_contents)]
+        assert set(raw) <= original and len(decoded) <= len(raw)
+        if len(raw) < len(original):
+            assert contents.integrity().partial
+        recover_log(path, tmp / "y.mcap")
+        with open(tmp / "y.mcap", "rb") as fh:
+            assert {(ch.topic, m.log_time, bytes(m.data)) for _, ch, m in make_reader(fh, validate_crcs=True).iter_messages()} == set(raw)
+
+    check()
