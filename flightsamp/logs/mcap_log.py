@@ -780,6 +780,7 @@ def _records(path, contents: LogContents) -> Iterator:
     head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
     decompressors: dict = {}
     channels = contents.channels
+    unknown = contents.unknown_channels
 
     def parse(cls, body):
         return cls.read(ReadDataStream(BytesIO(body)))
@@ -808,7 +809,8 @@ def _records(path, contents: LogContents) -> Iterator:
         return lz4.frame.decompress(data)
 
     def chunk_messages(kind: str, view, usize: int, crc: int) -> list:
-        """The messages of a chunk's records, checked whole before any is used; schemas and channels registered."""
+        """The messages of a chunk's records on known channels, checked whole before any is used: its schemas and
+        channels are registered, and messages on channels no record defines counted, only when the whole chunk parses."""
         try:
             data = decompress(kind, view, usize)
         except Exception as err:  # zstd/lz4 errors on damaged data
@@ -819,29 +821,43 @@ def _records(path, contents: LogContents) -> Iterator:
                 raise _Damaged(f"CRC mismatch (records {got:08x}, chunk header {crc:08x})")
         elif len(data) != usize:
             raise _Damaged(f"{len(data)} bytes of records, the chunk header says {usize}")
-        out, defs = [], []
+        out = []
         append = out.append
+        known = dict(channels)                  # this chunk's channels join these once the chunk has parsed whole
+        schemas: dict = {}
+        missing: dict[int, int] = {}
         p, n = 0, len(data)
-        while p < n:
-            if p + 9 > n:
-                raise _Damaged("a record inside the chunk is cut short")
-            op, length = head(data, p)
-            b, e = p + 9, p + 9 + length
-            if e > n:
-                raise _Damaged("a record inside the chunk is cut short")
-            if op == _OP_MESSAGE:
-                if length < 22:
-                    raise _Damaged("a message record inside the chunk is too short")
-                cid, seq, lt, pt = msg_head(data, b)
-                append(RawMessage(cid, seq, lt, pt, data[b + 22:e]))
-            elif op in (_OP_SCHEMA, _OP_CHANNEL):
-                defs.append((op, data[b:e]))
-            p = e
         try:
-            for op, body in defs:
-                register(op, body)
-        except Exception as err:
+            while p < n:
+                if p + 9 > n:
+                    raise _Damaged("a record inside the chunk is cut short")
+                op, length = head(data, p)
+                b, e = p + 9, p + 9 + length
+                if e > n:
+                    raise _Damaged("a record inside the chunk is cut short")
+                if op == _OP_MESSAGE:
+                    if length < 22:
+                        raise _Damaged("a message record inside the chunk is too short")
+                    cid, seq, lt, pt = msg_head(data, b)
+                    if cid in known:
+                        append(RawMessage(cid, seq, lt, pt, data[b + 22:e]))
+                    else:
+                        missing[cid] = missing.get(cid, 0) + 1
+                elif op == _OP_CHANNEL:
+                    rec = parse(Channel, data[b:e])
+                    known[rec.id] = rec
+                elif op == _OP_SCHEMA:
+                    rec = parse(Schema, data[b:e])
+                    schemas[rec.id] = rec
+                p = e
+        except _Damaged:
+            raise
+        except Exception as err:  # a schema or channel record that does not parse
             raise _Damaged(f"a schema or channel record does not parse ({type(err).__name__})") from None
+        contents.schemas.update(schemas)
+        channels.update(known)
+        for cid, k in missing.items():
+            unknown[cid] = unknown.get(cid, 0) + k
         return out
 
     def damaged(offset: int, length: int, reason: str, start=None, end=None, messages=None) -> None:
@@ -859,7 +875,6 @@ def _records(path, contents: LogContents) -> Iterator:
         return nxt
 
     lost_counts: list | None = None          # message index counts of the damaged chunk just skipped
-    unknown = contents.unknown_channels
     try:
         pos = 8
         while pos < size:
@@ -903,14 +918,8 @@ def _records(path, contents: LogContents) -> Iterator:
                     damaged(pos, e - pos, f"chunk at byte {pos}: {err}", start, end)
                     lost_counts = []
                 else:
-                    n_ok = 0
-                    for m in msgs:
-                        if m.channel_id in channels:
-                            n_ok += 1
-                            yield m
-                        else:
-                            unknown[m.channel_id] = unknown.get(m.channel_id, 0) + 1
-                    contents.messages += n_ok
+                    contents.messages += len(msgs)
+                    yield from msgs
             elif op == _OP_MESSAGE:
                 if length < 22:
                     damaged(pos, e - pos, f"message record at byte {pos} too short")
