@@ -550,7 +550,7 @@ class LogContents:
         stats = self.statistics
         bad = sum(self.undecodable.values())         # read, not usable
         lost: int | None
-        if stats is not None and self.complete:      # a finished file's summary counts every message written
+        if stats is not None:                        # a finished file's summary counts every message written
             lost = max(0, int(stats.message_count) - self.messages) + bad
         elif self.tail_cut or any(d.messages is None for d in self.damage):
             lost = None
@@ -562,7 +562,7 @@ class LogContents:
         spans = [(d.start_ns, d.end_ns) for d in self.damage if d.start_ns is not None and d.end_ns is not None]
         t0 = self.metadata.get(METADATA_NAME, {}).get("t0_ns")
         return LogIntegrity(
-            complete=self.complete, messages_read=self.messages, messages_lost=lost,
+            complete=self.complete, finished=self.complete or stats is not None, messages_read=self.messages, messages_lost=lost,
             time_lost_s=sum((b - a) * 1e-9 for a, b in spans) if spans and len(spans) == len(self.damage) else None,
             bytes_unreadable=sum(d.length for d in self.damage) + self.tail_cut, damage=tuple(self.damage),
             unknown_channels=dict(self.unknown_channels), undecodable=dict(self.undecodable), tail_cut_bytes=self.tail_cut,
@@ -575,14 +575,16 @@ class LogIntegrity:
 
     A log is ``partial`` when something of the recording is known or likely to be missing: a damaged region was
     skipped (a chunk whose CRC or decompression fails, a record framing that does not hold), messages name a channel
-    no record defines or do not decode, the file has no footer (the writer stopped: the end of the recording may be
-    missing), or the file was written by :func:`recover_log` from such a log (its ``flightsamp_recover`` metadata).
+    no record defines or do not decode, the file is not ``finished`` (neither its footer nor its summary's statistics
+    were reached: the writer stopped, the end of the recording may be missing), or the file was written by
+    :func:`recover_log` from such a log (its ``flightsamp_recover`` metadata). ``complete``: the footer was reached.
     ``messages_lost``: exact for a finished file (its summary's statistics), the message indexes' count for damaged
     chunks of an unfinished one, None when unknown. ``time_lost_s``: summed time spans of the damaged chunks (their
     headers), None when unknown.
     """
 
     complete: bool
+    finished: bool
     messages_read: int
     messages_lost: int | None
     time_lost_s: float | None
@@ -596,7 +598,7 @@ class LogIntegrity:
 
     @property
     def partial(self) -> bool:
-        return bool(not self.complete or self.damage or self.unknown_channels or self.undecodable or self.messages_lost
+        return bool(not self.finished or self.damage or self.unknown_channels or self.undecodable or self.messages_lost
                     or (self.recovered is not None and self.recovered.get("partial") == "true"))
 
     def _t(self, t_ns: int) -> str:
@@ -620,7 +622,7 @@ class LogIntegrity:
                          + ", which no channel record defines")
         if self.undecodable:
             parts.append(", ".join(f"{n} {t} messages" for t, n in sorted(self.undecodable.items())) + " do not decode")
-        if not self.complete:
+        if not self.finished:
             parts.append("unfinished (no footer" + (f"; the last {self.tail_cut_bytes} bytes form no complete record" if self.tail_cut_bytes
                                                     else "") + "): the end of the recording may be missing")
         if self.recovered is not None and self.recovered.get("partial") == "true":
@@ -636,7 +638,7 @@ class LogIntegrity:
         return f"{count}; " + "; ".join(parts)
 
     def to_dict(self) -> dict:
-        return {"partial": self.partial, "complete": self.complete, "messages_read": self.messages_read,
+        return {"partial": self.partial, "complete": self.complete, "finished": self.finished, "messages_read": self.messages_read,
                 "messages_lost": self.messages_lost, "time_lost_s": self.time_lost_s, "bytes_unreadable": self.bytes_unreadable,
                 "damage": [d.to_dict() for d in self.damage], "unknown_channels": {str(k): v for k, v in self.unknown_channels.items()},
                 "undecodable": dict(self.undecodable), "tail_cut_bytes": self.tail_cut_bytes, "recovered": self.recovered,

@@ -292,3 +292,15 @@ def test_damage_anywhere_is_never_read_as_data(small, tmp_path_factory):
             assert {(ch.topic, m.log_time, bytes(m.data)) for _, ch, m in make_reader(fh, validate_crcs=True).iter_messages()} == set(raw)
 
     check()
+
+
+def test_a_damaged_footer_loses_nothing(intact, tmp_path):
+    """The summary's statistics were read before the footer: every message is there, the log is whole."""
+    data = bytearray(intact.read_bytes())
+    data[-8 - 29] = 0x77                                   # the footer's opcode
+    bad = tmp_path / "footer.mcap"
+    bad.write_bytes(bytes(data))
+    got, contents = _read(bad)
+    assert got == [m for _, msgs in _chunks(intact) for m in msgs]
+    integ = contents.integrity()
+    assert not integ.complete and integ.finished and integ.messages_lost == 0 and not integ.partial
