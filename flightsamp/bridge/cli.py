@@ -137,6 +137,18 @@ def _sitl(args) -> int:
     return EXIT_OK
 
 
+def _mission_metadata(plan) -> dict:
+    """The log's mission fields: ``mission`` (the file's path, so review finds the arena; the name when the file is
+    unknown), ``mission_name`` and ``mission_sha256`` (of the file's bytes, so a review can tell an edited arena)."""
+    import hashlib
+    from pathlib import Path
+
+    out = {"mission": plan.mission_path or plan.name, "mission_name": plan.name}
+    if plan.mission_path and Path(plan.mission_path).is_file():
+        out["mission_sha256"] = hashlib.sha256(Path(plan.mission_path).read_bytes()).hexdigest()
+    return out
+
+
 def _fly(args) -> int:
     from flightsamp.bridge.clock import WallClock
     from flightsamp.bridge.fly import FlyConfig, fly
@@ -195,7 +207,7 @@ def _fly(args) -> int:
         if args.log:
             from flightsamp.logs.mcap_log import LogWriter
 
-            writer = LogWriter(args.log, source="fly" if args.connect else "sitl", metadata={"plan_hash": plan.hash(), "mission": plan.name,
+            writer = LogWriter(args.log, source="fly" if args.connect else "sitl", metadata={"plan_hash": plan.hash(), **_mission_metadata(plan),
                                                                                                "connect": url, "mode": args.mode,
                                                                                                "vehicle": vehicle_name})
         if lockstep:

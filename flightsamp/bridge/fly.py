@@ -541,6 +541,22 @@ class Bridge:
             t_ns = self.step.time_ns() - (self.step.monotonic_ns() // 1000 - f.t_us) * 1000
             self.log.write("/mocap/pose", PoseSample(t_ns, f.pos, f.quat), t_ns)
 
+    def _log_plan(self, t_app: float) -> None:
+        """``/plan`` once the streaming loop starts: its ``t0_s`` is plan time 0 on the log's clock (s after the log's
+        ``t0_ns``; the take-off leg of ``t_app`` s comes first), so a review compares each sample with its own time."""
+        import dataclasses
+
+        from flightsamp.logs.flight import plan_message
+
+        sink = getattr(self.log, "writer", self.log)
+        t0_ns = getattr(sink, "metadata", {}).get("t0_ns")
+        start_ns = self.step.time_ns() + round(t_app * 1e9)
+        t0_s = (start_ns - int(t0_ns)) * 1e-9 if t0_ns is not None else 0.0
+        desired = dataclasses.replace(self.plan.desired, t0_s=float(t0_s))
+        p = self.plan
+        self.log.write("/plan", plan_message(desired, {"q_n": p.q_n, "r_q": p.r_q, "mission_path": p.mission_path or None,
+                                                       "gains": {n: list(getattr(p.gains, n)) for n in p.gains.NAMES}}))
+
     def _run(self) -> FlightResult:
         c = self.cfg
         if not self.handshake():
@@ -548,11 +564,6 @@ class Bridge:
         why = self.preflight()
         if why:
             return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
-        if self.log is not None:
-            from flightsamp.logs.flight import plan_message
-
-            self.log.write("/plan", plan_message(self.plan.desired, {"q_n": self.plan.q_n, "r_q": self.plan.r_q,
-                                                                     "gains": {n: list(getattr(self.plan.gains, n)) for n in self.plan.gains.NAMES}}))
         self._start_mocap()
         approach = self._approach() if c.takeoff else None
         t_app = approach.duration if approach is not None else 0.0
@@ -589,6 +600,8 @@ class Bridge:
         t0 = self.clock.now()
         self._plan_t0 = t0 + t_app
         self.result.plan_start_s = self._plan_t0
+        if self.log is not None:
+            self._log_plan(t_app)
         self._takeoff = (approach, t_app) if approach is not None else None
         self._takeoff_z0 = float(approach.evaluate(np.array([0.0]))[0][2, 0]) if approach is not None else 0.0
         self.link_mon.last_rx = t0

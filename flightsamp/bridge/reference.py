@@ -33,7 +33,8 @@ class FlightPlan:
     gains : LeeGains;  params : QuadrotorParams (p_n)
     u_min, u_max : (4,) input limits, (rad/s)².
     bounds_min_m, bounds_max_m : (3,) or None   geofence (mission bounds), world ENU.
-    name : str
+    name : str   the mission's name.
+    mission_path : str   the mission file the plan was made for ("" when unknown or built in code).
     content_hash : str   the plan file's content hash (:func:`flightsamp.planning.plan_file.content_hash`), "" when the
                          plan was built in code.
     """
@@ -51,6 +52,7 @@ class FlightPlan:
     bounds_max_m: np.ndarray | None = None
     name: str = "plan"
     content_hash: str = ""
+    mission_path: str = ""
 
     @property
     def duration_s(self) -> float:
@@ -100,8 +102,9 @@ class FlightPlan:
 
     # -------------------------------------------------------------- constructors
     @classmethod
-    def from_plan(cls, plan, mission=None) -> FlightPlan:
-        """From a loaded plan file (:class:`~flightsamp.planning.plan_file.Plan`); ``mission`` adds the geofence."""
+    def from_plan(cls, plan, mission=None, mission_path: str = "") -> FlightPlan:
+        """From a loaded plan file (:class:`~flightsamp.planning.plan_file.Plan`); ``mission`` adds the geofence;
+        ``mission_path``: where its file was found (default: the plan's own reference)."""
         splines = tuple(s.spline() for s in plan.segments)
         t0 = np.array([s.t0_s for s in plan.segments], dtype=float)
         bmin = bmax = None
@@ -111,7 +114,8 @@ class FlightPlan:
         u_min = np.zeros(4) if u_min is None else np.asarray(u_min, float)
         u_max = np.full(4, 1e4) if u_max is None else np.asarray(u_max, float)
         return cls(splines, t0, plan.desired, np.asarray(plan.q_n), np.asarray(plan.r_q), plan.gains, plan.params, u_min=u_min, u_max=u_max,
-                   bounds_min_m=bmin, bounds_max_m=bmax, name=plan.mission_name, content_hash=getattr(plan, "content_hash", ""))
+                   bounds_min_m=bmin, bounds_max_m=bmax, name=plan.mission_name, content_hash=getattr(plan, "content_hash", ""),
+                   mission_path=mission_path or getattr(plan, "mission_path", "") or "")
 
     @classmethod
     def from_splines(cls, splines, dt_s: float, *, params: QuadrotorParams | None = None, gains: LeeGains | None = None,
@@ -145,10 +149,11 @@ def load_flight_plan(path, mission=None) -> FlightPlan:
     from flightsamp.planning.plan_file import load_plan
 
     plan = load_plan(path)
-    if mission is None and plan.mission_path:
-        mp = Path(plan.mission_path)
-        if mp.is_file():
+    found = ""
+    if plan.mission_path and Path(plan.mission_path).is_file():
+        found = str(Path(plan.mission_path).resolve())
+        if mission is None:
             from flightsamp.worlds import load_mission
 
-            mission = load_mission(mp, check_collisions=False)
-    return FlightPlan.from_plan(plan, mission)
+            mission = load_mission(found, check_collisions=False)
+    return FlightPlan.from_plan(plan, mission, mission_path=found)
