@@ -174,8 +174,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from flightsamp.learning import TorchMissingError
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        return _run_command(parser, args)
+    except TorchMissingError as e:  # a command (or a .pt model) that needs the flightsamp[learn] extra
+        print(f"flightsamp {args.command}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def _run_command(parser, args) -> int:
     if args.command == "demo":
         from flightsamp.demo import run_demo
 

@@ -1,10 +1,14 @@
 """The learned tube backend: a trained :class:`~flightsamp.learning.models.TubeNet` as a drop-in for the exact
 engine's tubes in a tree planner (thesis §6.1.1).
 
-``LearnedTubeBackend.load(path, closed_loop=cl, dt_s=dt)`` loads a checkpoint (default: the shipped Chapter-6
+``LearnedTubeBackend.load(path, closed_loop=cl, dt_s=dt)`` loads a model (default: the shipped Chapter-6
 quadrotor model, :data:`SHIPPED_MODEL`) and refuses, with :class:`ModelMismatchError`, a closed loop whose system,
 uncertain parameters (names, p_n, δp), gains, nominal parameters, integration scheme or dt differ from the ones
 its training data were annotated with — the network is only valid for those (§6.2.2).
+
+Models are ``.npz`` weights (:class:`~flightsamp.learning.weights.TubeWeights`, read by NumPy: the shipped models
+and what ``flightsamp train -o MODEL.npz`` writes) or torch checkpoints (``.pt``, which need torch, the
+``flightsamp[learn]`` extra). This module and the default NumPy/numba engine never import torch.
 
 ``predict(desired, h0)`` returns the predicted r_q (position radii), r_u, u along the desired samples and the
 final hidden state h_F. A tree node stores h_F (a NumPy vector) as its conditions; predicting an edge from its
@@ -19,19 +23,22 @@ from pathlib import Path
 
 import numba
 import numpy as np
-import torch
 
 from flightsamp.learning.dataset import Scaling, TubeDataset, closed_loop_signature
 from flightsamp.learning.metrics import tube_metrics
-from flightsamp.learning.train import Checkpoint
+from flightsamp.learning.weights import TubeWeights, require_torch
 from flightsamp.trajectory import DesiredTrajectory
 
-#: The shipped model (Chapter-6 quadrotor, Lee gains of §6.2.1, dt = 0.05 s, Euler annotation) and its card.
+#: The shipped models (torch-free ``.npz`` weights converted from the ``.pt`` checkpoints beside them by
+#: ``tools/export_weights.py``; wheels ship the ``.npz`` only) and their cards. Chapter-6 quadrotor: Lee gains of
+#: §6.2.1, dt = 0.05 s, Euler annotation.
 MODELS_DIR = Path(__file__).resolve().parent / "models"
-SHIPPED_MODEL = MODELS_DIR / "gru_quadrotor_ch6.pt"
+SHIPPED_MODEL = MODELS_DIR / "gru_quadrotor_ch6.npz"
+SHIPPED_CHECKPOINT = MODELS_DIR / "gru_quadrotor_ch6.pt"
 SHIPPED_CARD = MODELS_DIR / "gru_quadrotor_ch6.card.json"
 #: The shipped differential-drive model (§5.5: p = [r, d], δp 3 %, DFL gains [1.5, 8.0, 0.2], dt = 0.05 s) and its card.
-SHIPPED_DD_MODEL = MODELS_DIR / "gru_diff_drive.pt"
+SHIPPED_DD_MODEL = MODELS_DIR / "gru_diff_drive.npz"
+SHIPPED_DD_CHECKPOINT = MODELS_DIR / "gru_diff_drive.pt"
 SHIPPED_DD_CARD = MODELS_DIR / "gru_diff_drive.card.json"
 
 
@@ -83,27 +90,32 @@ def _diff(a, b, path="") -> list[str]:
 class LearnedTubeBackend:
     """A trained tube model ready for inference, no gradients.
 
-    ``engine``: ``"numpy"`` (default) runs :class:`~flightsamp.learning.inference.NumpyTubeNet` — the same function
-    on exported weights, compiled recurrence, ≈ 10× faster than torch at this size and equal to it within torch's
-    own float32 rounding —; ``"torch"`` runs the ``TubeNet`` (at most ``threads`` threads).
+    ``checkpoint``: :class:`~flightsamp.learning.weights.TubeWeights` or a torch
+    :class:`~flightsamp.learning.train.Checkpoint` (both give ``scaling``, ``signature``, ``dt_s``, ``info``,
+    ``dataset_config``). ``engine``: ``"numpy"`` (default) runs :class:`~flightsamp.learning.inference.NumpyTubeNet`
+    — the same function on the float32 weights, NumPy's BLAS and a compiled recurrence, ≈ 10× faster than torch at
+    this size and equal to it within torch's own float32 rounding; the same weights give the same bits whether they
+    came from the ``.npz`` or the ``.pt`` —; ``"torch"`` runs the ``TubeNet`` (needs torch; at most ``threads``
+    threads). ``model`` is the ``TubeNet`` when there is one (torch engine, or a torch checkpoint), else the weights.
     """
 
-    def __init__(self, checkpoint: Checkpoint, path: Path | None = None, threads: int = 1, engine: str = "numpy"):
+    def __init__(self, checkpoint, path: Path | None = None, threads: int = 1, engine: str = "numpy"):
         if engine not in ("numpy", "torch"):
             raise ValueError(f"engine must be 'numpy' or 'torch', got {engine!r}")
         self.checkpoint = checkpoint
-        self.model = checkpoint.model.eval()
         self.engine = engine
+        if isinstance(checkpoint, TubeWeights):
+            self.weights = checkpoint
+            self.model = checkpoint.to_torch() if engine == "torch" else checkpoint
+        else:
+            self.model = checkpoint.model.eval()
+            self.weights = TubeWeights.from_checkpoint(checkpoint)
         self.scaling: Scaling = checkpoint.scaling
         self.path = Path(path) if path is not None else None
         self.dt_s = checkpoint.dt_s
-        if threads:
-            torch.set_num_threads(max(1, min(int(threads), 2)))
-        self._in_bound = torch.tensor(self.scaling.in_bound, dtype=torch.float32)
         from flightsamp.learning.dataset import feature_slices
 
         cols = np.concatenate([np.arange(s.start, s.stop) for s in feature_slices(self.scaling.system)])
-        self._cols = torch.from_numpy(cols)
         self._cols_np = cols
         self._in_bound_np = np.asarray(self.scaling.in_bound, dtype=np.float32)
         self._mean = self.scaling.out_mean
@@ -112,17 +124,31 @@ class LearnedTubeBackend:
         if engine == "numpy":
             from flightsamp.learning.inference import NumpyTubeNet
 
-            self.fast = NumpyTubeNet(self.model, blas="torch")  # MKL's products through torch (one thread): 3x OpenBLAS here
+            self.fast = NumpyTubeNet(self.weights)
+        else:
+            torch = require_torch("the torch inference engine")
+            if threads:
+                torch.set_num_threads(max(1, min(int(threads), 2)))
+            self._in_bound = torch.tensor(self.scaling.in_bound, dtype=torch.float32)
+            self._cols = torch.from_numpy(cols)
 
     # ------------------------------------------------------------------ loading
     @classmethod
     def load(cls, path=None, *, closed_loop=None, dt_s: float | None = None, threads: int = 1,
              engine: str = "numpy") -> LearnedTubeBackend:
-        """Load ``path`` (default :data:`SHIPPED_MODEL`); with ``closed_loop``/``dt_s``, check they are the model's."""
+        """Load ``path`` (``.npz`` weights or a ``.pt`` checkpoint; default :data:`SHIPPED_MODEL`); with
+        ``closed_loop``/``dt_s``, check they are the model's. A ``.pt`` without torch: :class:`TorchMissingError`."""
         path = Path(path) if path is not None else SHIPPED_MODEL
         if not path.exists():
             raise FileNotFoundError(f"no tube model at {path}")
-        b = cls(Checkpoint.load(path), path, threads, engine)
+        if path.suffix == ".npz":
+            ck = TubeWeights.load(path)
+        else:
+            require_torch(f"the torch checkpoint {path.name}")
+            from flightsamp.learning.train import Checkpoint
+
+            ck = Checkpoint.load(path)
+        b = cls(ck, path, threads, engine)
         if closed_loop is not None or dt_s is not None:
             b.check_compatible(closed_loop, dt_s)
         return b
@@ -141,7 +167,7 @@ class LearnedTubeBackend:
 
     @property
     def state_size(self) -> int:
-        return self.model.state_size
+        return self.weights.state_size
 
     def initial_state(self) -> np.ndarray:
         """h₀ of a tree root on a hovering start (the dataset's initial state): zeros."""
@@ -170,6 +196,8 @@ class LearnedTubeBackend:
             y, hf = self.fast(x, h)
             r_q, r_u, u = self._unscale(y)
             return LearnedTubes(r_q, r_u, u, np.array(hf, dtype=np.float32))
+        import torch
+
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(smp, dtype=np.float32))[:, self._cols].div_(self._in_bound)
             h = None if h0 is None or self.state_size == 0 else torch.from_numpy(np.asarray(h0, dtype=np.float32)).reshape(1, -1)
@@ -199,6 +227,8 @@ class LearnedTubeBackend:
                 for j, i in enumerate(idx):
                     out[i] = LearnedTubes(r_q[j], r_u[j], u[j], hf[j])
                 continue
+            import torch
+
             with torch.inference_mode():
                 x = torch.from_numpy(np.stack([smps[i] for i in idx]).astype(np.float32))[:, :, self._cols].div_(self._in_bound)
                 if self.state_size:
@@ -285,5 +315,5 @@ def file_sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-__all__ = ["LearnedTubeBackend", "LearnedTubes", "ModelMismatchError", "SHIPPED_CARD", "SHIPPED_DD_CARD", "SHIPPED_DD_MODEL",
-           "SHIPPED_MODEL", "file_sha256"]
+__all__ = ["LearnedTubeBackend", "LearnedTubes", "ModelMismatchError", "SHIPPED_CARD", "SHIPPED_CHECKPOINT", "SHIPPED_DD_CARD",
+           "SHIPPED_DD_CHECKPOINT", "SHIPPED_DD_MODEL", "SHIPPED_MODEL", "file_sha256"]

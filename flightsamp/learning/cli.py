@@ -1,12 +1,14 @@
-"""``flightsamp dataset``, ``flightsamp train``, ``flightsamp eval-model`` (edge module; torch imported on use).
+"""``flightsamp dataset``, ``flightsamp train``, ``flightsamp eval-model`` (edge module).
 
     flightsamp dataset OUT_DIR [--system quadrotor|diff_drive] [--train N --val N --test N] [--seed N]
                        [--workers N | --scheduler ADDRESS | --serial]
-    flightsamp train DATA_DIR -o MODEL.pt [--kind gru|lstm|rnn|mlp] [--hidden H] [--epochs N] [--time-limit S]
-                     [--tbptt K] [--lr LR] [--seed N] [--curves CURVES.json] [--card CARD.json]
-    flightsamp eval-model [MODEL.pt] [--data DIR | --fresh N --seed N] [--json OUT.json]
+    flightsamp train DATA_DIR -o MODEL.pt|MODEL.npz [--kind gru|lstm|rnn|mlp] [--hidden H] [--epochs N]
+                     [--time-limit S] [--tbptt K] [--lr LR] [--seed N] [--curves CURVES.json] [--card CARD.json]
+    flightsamp eval-model [MODEL.npz|MODEL.pt] [--data DIR | --fresh N --seed N] [--json OUT.json]
 
-Exit codes: 0 ok, 1 no result, 2 bad input.
+Only ``train`` (and reading a ``.pt`` checkpoint) needs torch, the ``flightsamp[learn]`` extra; without it they exit
+2 with a one-line error naming the extra. ``train -o MODEL.npz`` writes torch-free weights, which the planners load
+without torch. Exit codes: 0 ok, 1 no result, 2 bad input or missing extra.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ def add_learning_parsers(subparsers) -> None:
 
     t = subparsers.add_parser("train", help="train a tube model (§5.3.2)")
     t.add_argument("data", help="dataset directory (train.npz, val.npz)")
-    t.add_argument("-o", "--output", required=True, help="checkpoint to write (.pt)")
+    t.add_argument("-o", "--output", required=True, help="model to write: .pt (torch checkpoint) or .npz (torch-free weights)")
     t.add_argument("--kind", choices=("gru", "lstm", "rnn", "mlp"), default="gru")
     t.add_argument("--hidden", type=int, default=128)
     t.add_argument("--head", type=int, default=None, help="width of the MLP head's hidden layers (default: --hidden)")
@@ -55,7 +57,7 @@ def add_learning_parsers(subparsers) -> None:
     t.add_argument("-q", "--quiet", action="store_true")
 
     e = subparsers.add_parser("eval-model", help="metrics (eq. 5.2) of a tube model on a test set")
-    e.add_argument("model", nargs="?", default=None, help="checkpoint (default: the shipped model)")
+    e.add_argument("model", nargs="?", default=None, help="model, .npz or .pt (default: the shipped model)")
     e.add_argument("--data", help="dataset directory or .npz (default: a fresh test set)")
     e.add_argument("--fresh", type=int, default=100, help="size of the fresh test set")
     e.add_argument("--split", choices=("train", "val", "test"), default="test")
@@ -65,6 +67,8 @@ def add_learning_parsers(subparsers) -> None:
 
 def run_learning_command(args) -> int | None:
     """Run ``args.command`` when it is one of ours (exit code), None otherwise."""
+    from flightsamp.learning.weights import TorchMissingError
+
     cmd = getattr(args, "command", None)
     if cmd not in COMMANDS:
         return None
@@ -74,7 +78,7 @@ def run_learning_command(args) -> int | None:
         if cmd == "train":
             return _train(args)
         return _eval(args)
-    except (ValueError, FileNotFoundError, OSError) as e:
+    except (ValueError, FileNotFoundError, OSError, TorchMissingError) as e:
         print(f"flightsamp {cmd}: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
@@ -119,6 +123,11 @@ class _Bar:
 
 
 def _train(args) -> int:
+    from flightsamp.learning.weights import require_torch
+
+    require_torch("flightsamp train")
+    if Path(args.output).suffix not in (".pt", ".npz"):
+        raise ValueError(f"-o {args.output}: the model file must end in .pt (torch checkpoint) or .npz (torch-free weights)")
     from flightsamp.learning.dataset import TubeDataset
     from flightsamp.learning.train import TrainConfig, evaluate, train
 
@@ -145,7 +154,10 @@ def _train(args) -> int:
         ck.info["metrics_test"] = evaluate(ck.model, ck.scaling, te)
     ck.info["command"] = "flightsamp " + " ".join(sys.argv[1:]) if len(sys.argv) > 1 else ""
     ck.info["dataset_sizes"] = {"train": len(tr), "val": len(va), "test": len(te) if te is not None else 0}
-    ck.save(args.output)
+    if Path(args.output).suffix == ".npz":
+        ck.save_npz(args.output)
+    else:
+        ck.save(args.output)
     if args.curves:
         write_curves(args.curves, ck.curves)
     if args.card:

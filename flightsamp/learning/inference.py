@@ -17,8 +17,9 @@ One trajectory (the planners' edges):
 A batch (B, T) of GRU trajectories goes step by step so that a step's data stays in cache: one matrix product
 [h_t, x_t, 1] M (B × (3H + W)) gives the gates' hidden and input projections with their biases and the head's first
 layer of h_t, one compiled float32 kernel (below) computes the gates and the input projection of n, and the head's
-other two layers run every ≈ 2048 new states. With torch's MKL the whole loop is compiled (``sgemm_`` called from
-numba), else it runs step by step in Python. Batches of fewer than ``batch_min`` trajectories go one by one; other
+other two layers run every ≈ 2048 new states. With torch's MKL (``blas="torch"``) the whole loop is compiled
+(``sgemm_`` called from numba), else (NumPy's BLAS, the default: what the backend uses, so that inference never
+imports torch) it runs step by step in Python. Batches of fewer than ``batch_min`` trajectories go one by one; other
 kinds (baselines) use steps 1–3 with one BLAS product per step.
 
 Weights and activations are float32 (as torch's). On the single-trajectory path σ and tanh are evaluated in float64
@@ -343,6 +344,9 @@ _GATES = {"gru": 3, "lstm": 4, "rnn": 1}
 class NumpyTubeNet:
     """The function of a :class:`~flightsamp.learning.models.TubeNet` (eval mode) on exported float32 weights.
 
+    ``model``: a ``TubeNet`` or its :class:`~flightsamp.learning.weights.TubeWeights` (the same parameters give the
+    same outputs, bit for bit); only ``blas="torch"`` imports torch.
+
     ``forward(x, h0)`` takes scaled inputs x (T, n_in) or (B, T, n_in) and h0 (state_size,) / (B, state_size) or
     None (zeros) and returns (y scaled outputs (…, T, n_out), h_F (…, state_size)), like ``TubeNet.forward``.
     """
@@ -368,7 +372,8 @@ class NumpyTubeNet:
         else:
             raise ValueError(f"blas must be 'numpy' or 'torch', got {blas!r}")
         self._mm, self.blas = mm, blas
-        sd = {k: v.detach().cpu().numpy().astype(_F32) for k, v in model.state_dict().items()}
+        sd = {k: np.asarray(v.detach().cpu().numpy() if hasattr(v, "detach") else v, dtype=_F32)
+              for k, v in model.state_dict().items()}
         self.kind, self.hidden, self.n_in, self.n_out = model.kind, model.hidden, model.n_in, model.n_out
         self.state_size = model.state_size
         c = np.ascontiguousarray

@@ -9,12 +9,14 @@ the thesis-scale runs, hidden 512 and 200 epochs, that a CPU cannot afford) is w
 stay in host memory and go over by batch, and the checkpoint always holds CPU weights.
 
 A :class:`Checkpoint` holds what inference needs: network config and weights, scaling, the closed-loop
-signature and dt the data were annotated with, the dataset config, and the learning curves.
+signature and dt the data were annotated with, the dataset config, and the learning curves. It is saved as a torch
+file (``.pt``, :meth:`Checkpoint.save`) or, for inference without torch, as ``.npz`` weights
+(:meth:`Checkpoint.save_npz`, :class:`~flightsamp.learning.weights.TubeWeights`). This module needs torch (the
+``flightsamp[learn]`` extra).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -27,6 +29,7 @@ import torch
 from flightsamp.learning.dataset import Scaling, TubeDataset, targets
 from flightsamp.learning.metrics import tube_metrics
 from flightsamp.learning.models import TubeNet, n_parameters
+from flightsamp.learning.weights import plain as _plain
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +83,12 @@ class Checkpoint:
         }, path)
         return path
 
+    def save_npz(self, path, source: dict | None = None) -> Path:
+        """The torch-free weights file (:class:`~flightsamp.learning.weights.TubeWeights`) of this checkpoint."""
+        from flightsamp.learning.weights import TubeWeights
+
+        return TubeWeights.from_checkpoint(self, source).save(path)
+
     @classmethod
     def load(cls, path) -> Checkpoint:
         d = torch.load(Path(path), map_location="cpu", weights_only=True)
@@ -90,11 +99,6 @@ class Checkpoint:
         model.eval()
         return cls(model, Scaling.from_dict(d["scaling"]), d["signature"], float(d["dt_s"]), d["dataset_config"],
                    d["train_config"], d.get("curves", []), d.get("info", {}))
-
-
-def _plain(d: dict) -> dict:
-    """Metadata as plain JSON types (what ``torch.load(weights_only=True)`` accepts)."""
-    return json.loads(json.dumps(d, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
 
 
 def _tensors(ds: TubeDataset, sc: Scaling) -> tuple[torch.Tensor, torch.Tensor]:

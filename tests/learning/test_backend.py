@@ -8,7 +8,7 @@ import torch
 
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, chapter6_uncertainty
-from flightsamp.learning.backend import SHIPPED_CARD, SHIPPED_MODEL, LearnedTubeBackend, ModelMismatchError, file_sha256
+from flightsamp.learning.backend import SHIPPED_CARD, SHIPPED_CHECKPOINT, SHIPPED_MODEL, LearnedTubeBackend, ModelMismatchError, file_sha256
 from flightsamp.learning.card import load_card
 from flightsamp.learning.dataset import DatasetConfig, Scaling, generate_split
 from flightsamp.learning.models import TubeNet
@@ -51,8 +51,10 @@ def test_chaining_hidden_states_equals_one_pass(kind, fresh_test):
 
 def test_shipped_model_meets_its_card(shipped, fresh_test):
     card = load_card(SHIPPED_CARD)
-    assert SHIPPED_MODEL.stat().st_size <= 5 * 2**20 and card["model"]["bytes"] == SHIPPED_MODEL.stat().st_size
-    assert card["model"]["sha256"] == file_sha256(SHIPPED_MODEL)
+    # the card's checkpoint (.pt) and the torch-free weights converted from it (.npz, what is loaded by default)
+    assert SHIPPED_CHECKPOINT.stat().st_size <= 5 * 2**20 and card["model"]["bytes"] == SHIPPED_CHECKPOINT.stat().st_size
+    assert card["model"]["sha256"] == file_sha256(SHIPPED_CHECKPOINT)
+    assert shipped.path == SHIPPED_MODEL and card["weights"]["sha256"] == file_sha256(SHIPPED_MODEL)
     m = shipped.evaluate(fresh_test)
     ref = card["metrics"]["test"]
     # a 40-trajectory draw of the card's 1000-trajectory test distribution: within 50 % of the card, and the target

@@ -5,7 +5,7 @@ import pytest
 
 from flightsamp.control.dfl import DFLGains
 from flightsamp.layout import DIFF_DRIVE_DESIRED
-from flightsamp.learning.backend import SHIPPED_DD_CARD, SHIPPED_DD_MODEL, LearnedTubeBackend, ModelMismatchError, file_sha256
+from flightsamp.learning.backend import SHIPPED_DD_CARD, SHIPPED_DD_CHECKPOINT, SHIPPED_DD_MODEL, LearnedTubeBackend, ModelMismatchError, file_sha256
 from flightsamp.learning.card import load_card
 from flightsamp.learning.dataset import DatasetConfig, generate_split
 from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
@@ -19,7 +19,8 @@ def dd():
 
 def test_card_describes_the_file_and_the_closed_loop(dd):
     card = load_card(SHIPPED_DD_CARD)
-    assert card["model"]["sha256"] == file_sha256(SHIPPED_DD_MODEL) and card["model"]["bytes"] <= 5 * 2**20
+    assert card["model"]["sha256"] == file_sha256(SHIPPED_DD_CHECKPOINT) and card["model"]["bytes"] <= 5 * 2**20
+    assert card["weights"]["sha256"] == file_sha256(SHIPPED_DD_MODEL) and card["weights"]["converted_from"] == SHIPPED_DD_CHECKPOINT.name
     assert card["valid_for"]["closed_loop"]["system"] == dd.checkpoint.signature["system"] == diff_drive_dfl().system.spec.name
     assert card["data"]["config"]["system"] == "diff_drive" and card["data"]["config"]["v_magn_test"] == 1.1
     assert dd.model.n_in == 2 and dd.model.n_out == 6  # [v_d] in; r_q (2), r_u (2), u (2) out
