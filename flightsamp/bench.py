@@ -4,6 +4,9 @@ Each benchmark is a script ``tools/bench/NAME.py`` that prints a table and write
 command runs the chosen ones in subprocesses (``--quick`` where the script has it), collects their JSON and
 writes one markdown report: every metric with its target, and the thesis's value beside ours where the
 thesis measured the same thing.
+
+The scripts are part of the source tree, not of the installed package: ``flightsamp bench`` runs from a source
+checkout (a clone, installed with ``pip install -e .`` or ``make``); from a wheel install it exits 2 and says so.
 """
 
 from __future__ import annotations
@@ -15,7 +18,14 @@ import tempfile
 import time
 from pathlib import Path
 
-BENCH_DIR = Path(__file__).resolve().parents[1] / "tools" / "bench"
+SOURCE_ROOT = Path(__file__).resolve().parents[1]
+BENCH_DIR = SOURCE_ROOT / "tools" / "bench"
+
+
+def in_source_checkout() -> bool:
+    """Whether this flightsamp runs from a source tree that has the benchmark scripts (not from a wheel install,
+    whose parent folder is site-packages)."""
+    return (SOURCE_ROOT / "pyproject.toml").is_file() and BENCH_DIR.is_dir()
 
 #: metric → (target as text, thesis value as text, source in the thesis)
 REFERENCE = {
@@ -49,6 +59,8 @@ REFERENCE = {
 
 
 def available() -> list[str]:
+    if not in_source_checkout():
+        return []
     return sorted(p.stem for p in BENCH_DIR.glob("*.py") if not p.stem.startswith("_"))
 
 
@@ -72,6 +84,10 @@ def _fmt(v) -> str:
 
 
 def run_bench(args) -> int:
+    if not in_source_checkout():
+        print(f"flightsamp bench: the benchmarks are scripts of a source checkout (tools/bench/), which the installed package "
+              f"{Path(__file__).resolve().parent} does not have; run it from a clone installed with pip install -e .", file=sys.stderr)
+        return 2
     names = available() if args.names == ["all"] else args.names
     unknown = [n for n in names if n not in available()]
     if unknown:

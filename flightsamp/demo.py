@@ -14,9 +14,9 @@ import importlib.util
 import time
 from pathlib import Path
 
-import flightsamp
+from flightsamp.bundled import missions_dir
 
-DEFAULT_MISSION = Path(flightsamp.__file__).resolve().parents[1] / "missions" / "window.toml"
+DEFAULT_MISSION = missions_dir() / "window.toml"  # the bundled missions (package data of a wheel, or the checkout's)
 
 
 def add_demo_parser(subparsers):

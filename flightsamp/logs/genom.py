@@ -239,7 +239,9 @@ def read_genom_flight(folder, name: str | None = None) -> Flight:
 
 def guess_mission(flight_name_: str) -> str | None:
     """The bundled mission of a camp-flights scenario (``missions/window.toml``, ``missions/ring_catching.toml``)."""
-    root = Path(__file__).resolve().parents[2] / "missions"
+    from flightsamp.bundled import missions_dir
+
+    root = missions_dir()
     if "window" in flight_name_:
         p = root / "window.toml"
     elif "ring" in flight_name_.lower():
