@@ -125,7 +125,7 @@ class _Bar:
 def _train(args) -> int:
     from flightsamp.learning.weights import require_torch
 
-    require_torch("flightsamp train")
+    require_torch("training")
     if Path(args.output).suffix not in (".pt", ".npz"):
         raise ValueError(f"-o {args.output}: the model file must end in .pt (torch checkpoint) or .npz (torch-free weights)")
     from flightsamp.learning.dataset import TubeDataset

@@ -106,7 +106,7 @@ def test_what_needs_torch_is_a_one_line_error_naming_the_extra(tmp_path, monkeyp
 
     monkeypatch.setitem(sys.modules, "torch", None)  # as where the flightsamp[learn] extra is not installed
     cases = [
-        (["train", str(tmp_path), "-o", str(tmp_path / "m.pt")], "flightsamp train needs torch"),
+        (["train", str(tmp_path), "-o", str(tmp_path / "m.pt")], "flightsamp train: training needs torch"),
         (["eval-model", str(SHIPPED_CHECKPOINT), "--fresh", "1"], f"the torch checkpoint {SHIPPED_CHECKPOINT.name} needs torch"),
     ]
     for argv, what in cases:
