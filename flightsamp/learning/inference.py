@@ -17,10 +17,10 @@ One trajectory (the planners' edges):
 A batch (B, T) of GRU trajectories goes step by step so that a step's data stays in cache: one matrix product
 [h_t, x_t, 1] M (B × (3H + W)) gives the gates' hidden and input projections with their biases and the head's first
 layer of h_t, one compiled float32 kernel (below) computes the gates and the input projection of n, and the head's
-other two layers run every ≈ 2048 new states. With torch's MKL (``blas="torch"``) the whole loop is compiled
-(``sgemm_`` called from numba), else (NumPy's BLAS, the default: what the backend uses, so that inference never
-imports torch) it runs step by step in Python. Batches of fewer than ``batch_min`` trajectories go one by one; other
-kinds (baselines) use steps 1–3 with one BLAS product per step.
+other two layers run every ≈ 2048 new states. The whole loop is compiled, ``sgemm_`` called from numba: SciPy's
+BLAS (``scipy.linalg.cython_blas``) with ``blas="numpy"``, the default and what the backend uses, so that inference
+never imports torch; torch's MKL with ``blas="torch"``; step by step in Python where neither is found. Batches of
+fewer than ``batch_min`` trajectories go one by one; other kinds (baselines) use steps 1–3 with one BLAS product per step.
 
 Weights and activations are float32 (as torch's). On the single-trajectory path σ and tanh are evaluated in float64
 from an exponential written as straight-line arithmetic (e^y = (Taylor₅(y / 2¹⁰))^(2¹⁰), relative error < 1e-9 for
@@ -337,6 +337,25 @@ def _mkl_sgemm():
     return f
 
 
+def _scipy_sgemm():
+    """SciPy's BLAS ``sgemm`` (``scipy.linalg.cython_blas``, the Fortran calling convention of ``sgemm_``, LP64) as a
+    ctypes function numba can call, or None where SciPy does not export it."""
+    try:
+        import ctypes
+
+        from scipy.linalg import cython_blas
+
+        capsule = cython_blas.__pyx_capi__["sgemm"]
+        api = ctypes.pythonapi
+        api.PyCapsule_GetName.restype, api.PyCapsule_GetName.argtypes = ctypes.c_char_p, [ctypes.py_object]
+        api.PyCapsule_GetPointer.restype = ctypes.c_void_p
+        api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+        address = api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
+    except (ImportError, AttributeError, KeyError, ValueError):
+        return None
+    return ctypes.CFUNCTYPE(None, *[ctypes.c_void_p] * 13)(address) if address else None
+
+
 _KIND_ID = {"gru": 0, "lstm": 1, "rnn": 2}
 _GATES = {"gru": 3, "lstm": 4, "rnn": 1}
 
@@ -352,7 +371,8 @@ class NumpyTubeNet:
     """
 
     def __init__(self, model, blas: str = "numpy", batch_min: int | None = None):
-        """``blas``: whose matrix products ("numpy" or "torch", MKL on one thread); ``batch_min``: batches of fewer
+        """``blas``: whose matrix products ("numpy": NumPy's, and SciPy's ``sgemm`` in the compiled batched loop; or
+        "torch", MKL on one thread); ``batch_min``: batches of fewer
         trajectories go one by one through the compiled single-trajectory loop. Default: 2 for a GRU whose batched
         loop is compiled (MKL: 100 steps of 2 trajectories 0.14 ms against 0.27 one by one), else 12 (the batched
         path pays Python calls per step, ≈ 0.6 ms per 100 steps; the crossover measured there is at 8–16)."""
@@ -388,8 +408,9 @@ class NumpyTubeNet:
         self._sgemm_f = None
         if self.kind == "gru":
             self._M = self._fused_gru_weights()
-            if blas == "torch":
-                self._sgemm_f = _mkl_sgemm()  # None where torch has no MKL: the batched loop stays in Python
+            # the compiled batched loop calls sgemm_ itself: MKL's through torch, else SciPy's BLAS (None where neither
+            # exports it: the loop stays in Python)
+            self._sgemm_f = _mkl_sgemm() if blas == "torch" else _scipy_sgemm()
         self.batch_min = int(batch_min) if batch_min is not None else (2 if self._sgemm_f is not None else 12)
 
     def _fused_gru_weights(self) -> np.ndarray:

@@ -103,11 +103,14 @@ def test_batched_gru_float32_kernel_stays_within_torchs_own_rounding(shipped, sc
     y64, h64 = _torch(m64, x.astype(np.float64), None)
     ref_y, ref_h = np.abs(y_t - y64).max(), np.abs(h_t - h64).max()
     mkl = NumpyTubeNet(shipped.model, blas="torch", batch_min=1)
+    scipy_blas = NumpyTubeNet(shipped.model, blas="numpy", batch_min=1)  # the default: compiled on SciPy's sgemm
+    assert scipy_blas._sgemm_f is not None
     loop = NumpyTubeNet(shipped.model, blas="torch", batch_min=1)
-    loop._sgemm_f = None  # the same kernels, one step per Python iteration (where torch has no MKL)
-    for f in (mkl, loop):
+    loop._sgemm_f = None  # the same kernels, one step per Python iteration (where no sgemm_ is found)
+    for f in (mkl, scipy_blas, loop):
         y, h = f(x)
         assert np.abs(y - y64).max() <= 1.25 * ref_y and np.abs(h - h64).max() <= 1.25 * ref_h
+    np.testing.assert_allclose(scipy_blas(x)[0], loop(x)[0], atol=1e-6)  # the compiled loop is the Python one
     if mkl._sgemm_f is not None:  # this torch has MKL: both loops agree to the products' rounding
         np.testing.assert_allclose(mkl(x)[0], loop(x)[0], atol=1e-6)
 
