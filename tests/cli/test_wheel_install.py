@@ -110,3 +110,34 @@ def test_wheel_in_a_fresh_venv_without_torch_plans_from_its_package_data(tmp_pat
     assert train.returncode == 2 and train.stderr.strip() == expected, train.stderr
     bench = run(flightsamp, "bench")
     assert bench.returncode == 2 and "source checkout" in bench.stderr and len(bench.stderr.strip().splitlines()) == 1, bench.stderr
+
+
+# ----------------------------------------------------------------------------------------------- fast checks (unmarked)
+def test_bundled_missions_come_from_package_data_when_installed_else_from_the_checkout(tmp_path, monkeypatch):
+    from flightsamp import bundled, demo
+    from flightsamp.logs.genom import guess_mission
+
+    assert bundled.missions_dir() == ROOT / "missions" and demo.DEFAULT_MISSION == ROOT / "missions" / "window.toml"
+    assert bundled.bundled_mission("window") == ROOT / "missions" / "window.toml"
+    assert guess_mission("Traj_3_window") == str(ROOT / "missions" / "window.toml")
+    with pytest.raises(FileNotFoundError, match="no bundled mission 'nowhere'.*available: corridor"):
+        bundled.bundled_mission("nowhere")
+    # a wheel's layout: the missions are package data beside the package's modules
+    pkg = tmp_path / "site-packages" / "flightsamp"
+    (pkg / "missions").mkdir(parents=True)
+    (pkg / "missions" / "window.toml").write_text("# packaged\n")
+    monkeypatch.setattr(bundled.resources, "files", lambda name: pkg if name == "flightsamp" else None)
+    assert bundled.missions_dir() == pkg / "missions" and bundled.bundled_mission("window").read_text() == "# packaged\n"
+
+
+def test_bench_outside_a_source_checkout_says_it_needs_one(tmp_path, monkeypatch, capsys):
+    from flightsamp import bench, cli
+
+    assert bench.in_source_checkout() and "feasibility" in bench.available()
+    monkeypatch.setattr(bench, "SOURCE_ROOT", tmp_path)  # site-packages: neither pyproject.toml nor tools/bench
+    monkeypatch.setattr(bench, "BENCH_DIR", tmp_path / "tools" / "bench")
+    assert not bench.in_source_checkout() and bench.available() == []
+    assert cli.main(["bench", "-o", str(tmp_path / "r.md")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "source checkout (tools/bench/)" in err[0] and "pip install -e ." in err[0], err
+    assert not (tmp_path / "r.md").exists()
