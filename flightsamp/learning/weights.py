@@ -82,6 +82,10 @@ class TubeWeights:
         """Length of the stored hidden state (2H for the LSTM, 0 for the MLP), as ``TubeNet.state_size``."""
         return {"lstm": 2 * self.hidden, "mlp": 0}.get(self.kind, self.hidden)
 
+    def config(self) -> dict:
+        """The network config (kind, n_in, n_out, hidden, head), as ``TubeNet.config()``."""
+        return dict(self.net)
+
     def state_dict(self) -> dict:
         """The parameters (float32 arrays) under their ``TubeNet.state_dict()`` names."""
         return dict(self.params)

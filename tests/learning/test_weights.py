@@ -30,6 +30,22 @@ ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = [(SHIPPED_MODEL, SHIPPED_CHECKPOINT, SHIPPED_CARD, "quadrotor"), (SHIPPED_DD_MODEL, SHIPPED_DD_CHECKPOINT, SHIPPED_DD_CARD, "diff_drive")]
 
 
+class _NoTorch:
+    """A meta-path finder that fails every import of torch, as where the flightsamp[learn] extra is not installed."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" or name.startswith("torch."):
+            raise ModuleNotFoundError(f"No module named {name!r}")
+        return None
+
+
+@pytest.fixture
+def no_torch(monkeypatch):
+    """`import torch` fails (torch out of sys.modules, which libraries such as SciPy inspect, and its import blocked)."""
+    monkeypatch.delitem(sys.modules, "torch", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [_NoTorch(), *sys.meta_path])
+
+
 def _trajectories(system: str) -> list[DesiredTrajectory]:
     ds = generate_split(DatasetConfig(system=system), "test", 12, seed=77)
     layout = DIFF_DRIVE_DESIRED if system == "diff_drive" else QUADROTOR_DESIRED
@@ -85,7 +101,7 @@ def test_shipped_npz_weights_give_the_checkpoints_inference_bit_for_bit(npz, pt,
     assert again.read_bytes() == npz.read_bytes()
 
 
-def test_train_writes_torch_free_weights_that_load_without_torch(tmp_path, monkeypatch):
+def test_train_writes_torch_free_weights_that_load_without_torch(tmp_path, request):
     pytest.importorskip("torch")
     from flightsamp.cli import main
 
@@ -94,26 +110,30 @@ def test_train_writes_torch_free_weights_that_load_without_torch(tmp_path, monke
     generate_split(small, "val", 4, seed=0).save(tmp_path / "val.npz")
     out = tmp_path / "m.npz"
     assert main(["train", str(tmp_path), "-o", str(out), "--hidden", "8", "--epochs", "1", "--batch-size", "8", "-q"]) == 0
-    monkeypatch.setitem(sys.modules, "torch", None)  # `import torch` now fails: loading and inference must not try
+    request.getfixturevalue("no_torch")  # from here `import torch` fails: loading and inference must not try
     be = LearnedTubeBackend.load(out)
     assert be.weights.hidden == 8 and be.margins is not None
     p = be.predict(_trajectories("quadrotor")[0])
     assert p.r_q.shape == (100, 3) and np.all(np.isfinite(p.u))
 
 
-def test_what_needs_torch_is_a_one_line_error_naming_the_extra(tmp_path, monkeypatch, capsys):
+def test_what_needs_torch_is_a_one_line_error_naming_the_extra(tmp_path, no_torch, capsys):
     from flightsamp.cli import main
 
-    monkeypatch.setitem(sys.modules, "torch", None)  # as where the flightsamp[learn] extra is not installed
     cases = [
         (["train", str(tmp_path), "-o", str(tmp_path / "m.pt")], "flightsamp train: training needs torch"),
         (["eval-model", str(SHIPPED_CHECKPOINT), "--fresh", "1"], f"the torch checkpoint {SHIPPED_CHECKPOINT.name} needs torch"),
+        (["plan", str(ROOT / "missions" / "free_space.toml"), "--planner", "deep_sarrt", "--option", f"model={SHIPPED_CHECKPOINT}",
+          "--max-iterations", "5", "-q"], f"flightsamp plan: the torch checkpoint {SHIPPED_CHECKPOINT.name} needs torch"),
     ]
     for argv, what in cases:
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and what in err[0] and 'pip install "flightsamp[learn]"' in err[0], err
     assert not (tmp_path / "m.pt").exists()
+    # the shipped (.npz) model needs none of it
+    assert main(["eval-model", "--fresh", "2", "--seed", "3", "--json", str(tmp_path / "m.json")]) == 0
+    assert (tmp_path / "m.json").exists() and "gru_quadrotor_ch6.npz" in capsys.readouterr().out
 
 
 def test_inference_and_deep_planning_never_import_torch():

@@ -1,6 +1,6 @@
 """Benchmark of the learned tubes (issue 6; thesis Tables 5.2, 5.3, 5.6, 5.7, 6.1), JSON out. Every number is measured in this run.
 
-    python tools/bench/learning.py --json OUT.json [--quick] [--model MODEL.pt] [--dd-model MODEL.pt]
+    python tools/bench/learning.py --json OUT.json [--quick] [--model MODEL.npz|MODEL.pt] [--dd-model MODEL.npz|MODEL.pt]
                                    [--baseline-epochs N] [--baseline-seeds N] [--baseline-train N] [--baseline-val N]
                                    [--baseline-hidden N] [--baseline-head N] [--baseline-lr-decay F] [--baseline-device DEV]
                                    [--seeds N] [--skip-baselines] [--skip-window]
@@ -200,8 +200,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True)
     ap.add_argument("--quick", action="store_true", help="about 4 minutes: smaller sets, short baseline training")
-    ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
-    ap.add_argument("--dd-model", default=None, help="diff-drive checkpoint (default: the shipped one)")
+    ap.add_argument("--model", default=None, help="model, .npz or .pt (default: the shipped model)")
+    ap.add_argument("--dd-model", default=None, help="diff-drive model, .npz or .pt (default: the shipped one)")
     ap.add_argument("--baseline-epochs", type=int, default=None, help="epochs per baseline, the same for all (default 12; quick 15)")
     ap.add_argument("--baseline-seeds", type=int, default=None, help="training seeds per baseline kind (default 3; quick 1)")
     ap.add_argument("--baseline-train", type=int, default=None, help="baseline training trajectories (default 2000; quick 256)")
