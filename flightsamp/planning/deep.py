@@ -33,7 +33,8 @@ A prediction can be smaller than the exact tube. Two safeguards make the plan ro
   predicts then checks on predictions only; here a plan is only returned when its exact tubes pass, so the returned
   ``robust`` flag is always True (stats ``exact_path_checks``, ``exact_path_rejections``, ``pruned_nodes``).
 
-Options: ``model`` (checkpoint path; default the shipped model), ``backend`` (``"learned"`` or ``"exact"``),
+Options: ``model`` (``.npz`` weights, or a ``.pt`` checkpoint where torch is installed; default the shipped model, loaded
+without torch), ``backend`` (``"learned"`` or ``"exact"``),
 ``inflate``, ``verify``.
 The learned model is loaded for the problem's closed loop and dt, and refuses any other
 (:class:`~flightsamp.learning.backend.ModelMismatchError`). A start that is not at rest is handled as the
@@ -116,7 +117,7 @@ class LearnedTubes(TubeBackend):
 
     Parameters
     ----------
-    model : checkpoint path or None (the shipped model) or a loaded ``LearnedTubeBackend``.
+    model : model path (``.npz`` or ``.pt``) or None (the shipped model) or a loaded ``LearnedTubeBackend``.
     problem : the planning problem whose closed loop and dt the model must match.
     inflate : add the model's validation error margins to r_q and r_u (zero when the model stores none).
     """
