@@ -15,7 +15,7 @@ nothing of the source tree can be imported):
   ``sys.modules`` afterwards;
 - ``train`` exits 2 with one line naming the extra, ``bench`` exits 2 saying it needs a source checkout.
 
-It takes about 2 minutes (the pip install from the local registries, and numba compiling the installed package's
+It takes 2–3 minutes (the pip install from the local registries, and numba compiling the installed package's
 functions: a fresh install has no numba cache), so it is marked ``wheel``; CI runs it (``make test``
 selects every marker). Skip locally with ``-m "not wheel"``. The generated-kernel cache (``FLIGHTSAMP_CACHE_DIR``)
 is inherited: it is keyed by the generated code, not by where flightsamp is installed.
