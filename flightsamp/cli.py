@@ -170,6 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from flightsamp.learning import TorchMissingError
+
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -186,6 +188,9 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     try:
         return _dispatch(parser, args)
+    except TorchMissingError as e:  # a command (or a .pt model) that needs the flightsamp[learn] extra
+        print(f"flightsamp {args.command}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"flightsamp {args.command}: interrupted", file=sys.stderr)
         return EXIT_NO_RESULT
