@@ -49,6 +49,7 @@ from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.mocap import SIL_MOCAP, SIL_MOCAP_MAGIC, TimeSync
 from flightsamp.bridge.transport import UdpTransport
 from sim.sitl import params as px4_params
+from sim.sitl.logserver import LogServer
 from sim.sitl.plant import Plant, VehicleModel
 
 log = logging.getLogger(__name__)
@@ -73,6 +74,7 @@ class VehicleConfig:
     mocap_target : (host, port) of the simulated mocap stream (None: off); mocap_rate_hz.
     land_speed_m_s : AUTO.LAND descent rate.  signing_key : 32 bytes (sign and require signatures).
     start_pos_enu, start_yaw_rad : initial pose (on the ground at z = 0).
+    log_dir : folder of ``.ulg`` files served over MAVLink's log protocol (:mod:`sim.sitl.logserver`; None: none).
     """
 
     sysid: int = 1
@@ -89,6 +91,7 @@ class VehicleConfig:
     start_yaw_rad: float = 0.0
     streams: dict = field(default_factory=lambda: dict(DEFAULT_STREAMS))
     params: dict = field(default_factory=lambda: dict(DEFAULT_PARAMS))
+    log_dir: str | None = None
 
 
 class SitlVehicle:
@@ -135,6 +138,7 @@ class SitlVehicle:
         self._stop = threading.Event()
         self._thread = None
         self._lock = threading.RLock()
+        self.log_server = LogServer(self.cfg.log_dir) if self.cfg.log_dir else None   # LOG_* requests (log fetch)
 
     # ------------------------------------------------------------------ running
     def start(self) -> SitlVehicle:
@@ -188,6 +192,9 @@ class SitlVehicle:
                 self._physics()
                 self._streams()
                 self._mocap()
+                if self.log_server is not None:
+                    for msg in self.log_server.due(self.plant.t):
+                        self._send(msg)
 
     def reboot(self) -> None:
         """Start over as a freshly booted vehicle (see the module docstring); the clock keeps running."""
@@ -380,6 +387,10 @@ class SitlVehicle:
                 self._param_value(n)
         elif kind == "PARAM_SET":
             self._param_set(m)
+        elif kind in ("LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END") and self.log_server is not None:
+            if getattr(m, "target_system", self.cfg.sysid) in (0, self.cfg.sysid):
+                for msg in self.log_server.handle(m, self.plant.t):
+                    self._send(msg)
 
     def _param_set(self, m) -> None:
         """PARAM_SET (MAVLink parameter protocol): the new value in PARAM_VALUE, or the unchanged one if refused."""

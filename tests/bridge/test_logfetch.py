@@ -1,0 +1,138 @@
+"""``flightsamp log fetch``: MAVLink's log protocol (LOG_REQUEST_LIST → LOG_ENTRY, LOG_REQUEST_DATA → LOG_DATA 90-byte
+packets, missing ranges asked again, LOG_REQUEST_END) against the SIL vehicle's log server, in lockstep: the vehicle's
+clock moves only while the client waits, so the exchange and the packets lost on purpose are the same every run."""
+
+from __future__ import annotations
+
+import lzma
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flightsamp.bridge.logfetch import LOG_DATA_BYTES, LogFetchError, fetch_log, find_autopilot, list_logs
+from sim.sitl.logserver import LogServer
+from sim.sitl.vehicle import VehicleConfig
+
+from sitl_harness import Lockstep
+
+EXCERPT = Path(__file__).parents[1] / "logs" / "data" / "px4_sih_offboard_hover_excerpt.ulg.xz"
+
+
+def _pump(ls: Lockstep, drop=None):
+    """(recv, clock) for the fetcher: each wait moves the vehicle's clock by up to 10 ms in physics periods (the vehicle
+    handles what the client sent, then steps and sends); ``drop(msg)`` True loses a message on the way."""
+    h = ls.vehicle.plant.h
+
+    def recv(timeout_s: float) -> list:
+        ls.vehicle.poll(0.0)
+        for _ in range(max(1, int(round(min(timeout_s, 0.01) / h)))):
+            ls.clock.advance(h)
+            ls.vehicle.advance_to(ls.clock.now())
+        return [m for m in ls.client.recv(0.0) if drop is None or not drop(m)]
+
+    return recv, ls.clock.now
+
+
+@pytest.fixture
+def log_dir(tmp_path):
+    """Three logs, by name as PX4 names them: an excerpt of a real PX4 ULog (885 kB, 9 800+ packets), a short file whose
+    size is not a multiple of 90 bytes, and 60 kB of random bytes (the transport does not read what it carries)."""
+    d = tmp_path / "log"
+    d.mkdir()
+    rng = np.random.default_rng(7)
+    (d / "2026-12-21_08_25_17.ulg").write_bytes(lzma.decompress(EXCERPT.read_bytes()))
+    (d / "2026-12-21_09_00_00.ulg").write_bytes(rng.integers(0, 256, size=1001, dtype=np.uint8).tobytes())
+    (d / "2026-12-21_09_10_00.ulg").write_bytes(rng.integers(0, 256, size=60_000, dtype=np.uint8).tobytes())
+    (d / "notes.txt").write_text("not a log")
+    return d
+
+
+def test_list_then_fetch_every_log_byte_for_byte(log_dir, tmp_path):
+    with Lockstep(VehicleConfig(log_dir=str(log_dir))) as ls:
+        recv, clock = _pump(ls)
+        target = find_autopilot(ls.client, recv=recv, clock=clock)
+        assert target == (ls.vehicle.cfg.sysid, 1)
+        entries = list_logs(ls.client, target, recv=recv, clock=clock)
+        files = sorted(log_dir.glob("*.ulg"))
+        assert [e.id for e in entries] == [0, 1, 2] and [e.size for e in entries] == [f.stat().st_size for f in files]
+        for e, f in zip(entries, files):
+            res = fetch_log(ls.client, e, tmp_path / f"got{e.id}.ulg", target, recv=recv, clock=clock)
+            assert (tmp_path / f"got{e.id}.ulg").read_bytes() == f.read_bytes()
+            assert res.packets == -(-e.size // LOG_DATA_BYTES) and res.rerequests == 0 and res.duplicates == 0
+            assert res.requests == [(0, 0xFFFFFFFF)]
+    import pyulog
+
+    u = pyulog.ULog(str(tmp_path / "got0.ulg"))
+    assert len(u.get_dataset("trajectory_setpoint").data["timestamp"]) == 119
+
+
+def test_lost_log_data_packets_are_asked_again_until_the_file_is_whole(log_dir, tmp_path):
+    """12 % of LOG_DATA lost at random (seeded), and the last packet of the file lost the first time: the client finds
+    the holes when the stream goes quiet, asks for each missing range, and writes the same bytes as the vehicle's."""
+    rng = np.random.default_rng(42)
+    lost_last = []
+
+    def drop(m):
+        if m.get_type() != "LOG_DATA":
+            return False
+        if m.ofs + m.count == size and not lost_last:
+            lost_last.append(m.ofs)
+            return True
+        return bool(rng.random() < 0.12)
+
+    src = sorted(log_dir.glob("*.ulg"))[2]
+    size = src.stat().st_size
+    with Lockstep(VehicleConfig(log_dir=str(log_dir))) as ls:
+        recv, clock = _pump(ls, drop)
+        entries = list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock)
+        res = fetch_log(ls.client, entries[2], tmp_path / "got.ulg", (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock)
+        server_requests = list(ls.vehicle.log_server.requests)
+    assert (tmp_path / "got.ulg").read_bytes() == src.read_bytes()
+    assert lost_last and res.rerequests > 10 and res.rounds >= 1
+    # every re-request asks for a missing range only: aligned on packets, inside the file, never the whole file again
+    again = res.requests[1:]
+    assert all(ofs % LOG_DATA_BYTES == 0 and 0 < count and ofs + count <= size for ofs, count in again)
+    assert (lost_last[0], size - lost_last[0]) in again or any(o <= lost_last[0] < o + c for o, c in again)
+    assert [(o, c) for _, o, c in server_requests] == res.requests   # the vehicle got every request
+
+
+def test_a_vehicle_that_never_completes_is_a_clear_error_and_nothing_is_written(log_dir, tmp_path):
+    with Lockstep(VehicleConfig(log_dir=str(log_dir))) as ls:
+        recv, clock = _pump(ls, drop=lambda m: m.get_type() == "LOG_DATA" and m.ofs >= 900)
+        entries = list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock)
+        with pytest.raises(LogFetchError, match="still missing after"):
+            fetch_log(ls.client, entries[0], tmp_path / "got.ulg", (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock, max_rounds=3)
+    assert not (tmp_path / "got.ulg").exists()
+
+
+def test_no_logs_and_no_log_server():
+    with Lockstep(VehicleConfig(log_dir="/nonexistent-folder")) as ls:
+        recv, clock = _pump(ls)
+        assert list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock) == []
+    with Lockstep(VehicleConfig()) as ls:   # no log_dir: the vehicle does not answer LOG_* (as a vehicle without logs)
+        recv, clock = _pump(ls)
+        with pytest.raises(LogFetchError, match="no LOG_ENTRY"):
+            list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock, timeout_s=0.2, attempts=2)
+
+
+def test_the_server_answers_as_px4_past_the_end_and_ranges():
+    from flightsamp.bridge.link import mavlink
+
+    class M:
+        def __init__(self, kind, **kw):
+            self.kind, self.__dict__ = kind, {**kw, "kind": kind}
+
+        def get_type(self):
+            return self.kind
+
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        (Path(d) / "a.ulg").write_bytes(bytes(range(200)))
+        s = LogServer(d, bytes_per_s=90 / 0.002)
+        assert [type(m) for m in s.handle(M("LOG_REQUEST_DATA", id=0, ofs=200, count=10), 0.0)] == [mavlink.MAVLink_log_data_message]
+        assert s.handle(M("LOG_REQUEST_DATA", id=0, ofs=95, count=100), 0.0) == []
+        pk = s.due(0.0) + s.due(0.002) + s.due(1.0)
+        assert [(p.ofs, p.count) for p in pk] == [(95, 90), (185, 10)] and bytes(pk[1].data[:10]) == bytes(range(185, 195))
