@@ -1,4 +1,5 @@
-"""CLI edge of the logs package: ``log info|recover``, ``import-genom``, ``review``, ``conformance``, ``replay``.
+"""CLI edge of the logs package: ``log info|recover|fetch``, ``import-genom``, ``import-ulog``, ``review``, ``conformance``,
+``replay``.
 
 ``add_log_parsers(subparsers)`` adds the commands; ``run_log_command(args)`` runs one and returns its exit
 code (0 ok, 1 no result, 2 bad input with a one-line error), or ``None`` for another package's command.
@@ -17,11 +18,13 @@ EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 #: ``--allow-partial`` of the commands that judge or replay a log (conformance, review, replay, calibrate).
 PARTIAL_HELP = ("judge a partial log anyway (damaged chunks skipped, unfinished, or recovered from such a log; default: "
                 "refuse it, exit 1, saying what is missing)")
-COMMANDS = ("log", "import-genom", "review", "conformance", "replay")
+COMMANDS = ("log", "import-genom", "import-ulog", "review", "conformance", "replay")
+#: ``log fetch``'s default link: PX4's ground-station link sends to UDP 14550 (QGroundControl's port).
+FETCH_DEFAULT_URL = "udp://:14550"
 
 
 def add_log_parsers(sub) -> None:
-    lg = sub.add_parser("log", help="MCAP flight logs: info, recover")
+    lg = sub.add_parser("log", help="MCAP flight logs: info, recover; fetch a PX4 log (ULog) over MAVLink")
     lsub = lg.add_subparsers(dest="log_command", metavar="ACTION")
     i = lsub.add_parser("info", help="channels, message counts, time span and metadata of a log")
     i.add_argument("file", type=A.input_file)
@@ -29,11 +32,33 @@ def add_log_parsers(sub) -> None:
     r = lsub.add_parser("recover", help="rewrite an unfinished log (writer killed) as a complete MCAP file")
     r.add_argument("file", type=A.input_file)
     r.add_argument("-o", "--output", required=True, metavar="FIXED.mcap", type=A.output_file)
+    f = lsub.add_parser("fetch", help="list the vehicle's flight logs, or download one (ULog) over MAVLink's log protocol",
+                        description="LOG_REQUEST_LIST / LOG_REQUEST_DATA: list the logs on the vehicle (--list) or download "
+                                    "one (default: the last) to OUT.ulg, asking again for every range lost on the way.")
+    f.add_argument("--connect", metavar="URL", type=A.link_url, default=FETCH_DEFAULT_URL,
+                   help=f"the vehicle's MAVLink link (default {FETCH_DEFAULT_URL}: PX4's ground-station link; udpin://, "
+                        "udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600)")
+    f.add_argument("-o", "--output", metavar="OUT.ulg", type=A.output_file, help="where to write the log")
+    f.add_argument("--list", action="store_true", help="list the logs (id, size, date) and download nothing")
+    f.add_argument("--id", type=A.int_range(0, 65535), help="the log to download (default: the last one listed)")
+    f.add_argument("--timeout", type=A.float_range(0.1, 86400.0), default=600.0, metavar="S",
+                   help="give up when the download takes longer, s (default 600)")
+    f.add_argument("--sysid", type=A.sysid, default=255, help="our system id")
 
     g = sub.add_parser("import-genom", help="convert a Genom3 flight folder (the thesis's real flights) into an MCAP log")
     g.add_argument("folder", metavar="DIR", type=A.input_dir)
     g.add_argument("-o", "--output", required=True, metavar="FLIGHT.mcap", type=A.output_file)
     g.add_argument("--mission", type=A.input_file, help="mission file for the scene (default: guessed from the folder name)")
+
+    u = sub.add_parser("import-ulog", help="convert a PX4 flight log (ULog .ulg) into an MCAP log of the layout (ENU/FLU)")
+    u.add_argument("file", metavar="FLIGHT.ulg", type=A.input_file)
+    u.add_argument("-o", "--output", required=True, metavar="FLIGHT.mcap", type=A.output_file)
+    u.add_argument("--plan", metavar="PLAN.json", type=A.input_file,
+                   help="the plan flown: written as /plan, its start (found in the logged setpoints) the log's time origin")
+    u.add_argument("--plan-start", metavar="S", type=A.nonnegative_float,
+                   help="with --plan: the autopilot's boot time of the plan's first sample, s (default: where the logged "
+                        "trajectory_setpoint follows the plan best)")
+    u.add_argument("--json", metavar="OUT.json", type=A.output_file, help="write the import summary as JSON")
 
     v = sub.add_parser("review", help="rerun recording (.rrd) of a log, a Genom3 folder, a plan file or a Monte Carlo report")
     v.add_argument("input", metavar="INPUT", type=A.input_path, help="LOG.mcap, a Genom3 flight folder, PLAN.json or a Monte Carlo report .json")
@@ -126,7 +151,7 @@ def run_log_command(args) -> int | None:
     if getattr(args, "command", None) not in COMMANDS:
         return None
     try:
-        return {"log": _cmd_log, "import-genom": _cmd_import, "review": _cmd_review, "conformance": _cmd_conformance,
+        return {"log": _cmd_log, "import-genom": _cmd_import, "import-ulog": _cmd_import_ulog, "review": _cmd_review, "conformance": _cmd_conformance,
                 "replay": _cmd_replay}[args.command](args)
     except KeyboardInterrupt:
         return EXIT_NO_RESULT
@@ -137,7 +162,9 @@ def _cmd_log(args) -> int:
     from flightsamp.logs.mcap_log import LogError, format_info, log_info, recover_log
 
     if args.log_command is None:
-        return _err("log", "choose an action: info or recover")
+        return _err("log", "choose an action: info, recover or fetch")
+    if args.log_command == "fetch":
+        return _cmd_log_fetch(args)
     try:
         if args.log_command == "info":
             info = log_info(args.file)
@@ -178,6 +205,71 @@ def _cmd_import(args) -> int:
     bad = {k: v for k, v in res.get("invalid_samples", {}).items() if v}
     if bad:
         print("  invalid samples dropped (drop-outs, non-finite): " + ", ".join(f"{k} {v}" for k, v in bad.items()))
+    return EXIT_OK
+
+
+def _cmd_import_ulog(args) -> int:
+    from flightsamp.logs.ulog import UlogError, import_ulog, summary_json
+
+    if args.plan_start is not None and not args.plan:
+        return _err("import-ulog", "--plan-start places a plan: give --plan PLAN.json with it")
+    try:
+        res = import_ulog(args.file, args.output, plan_path=args.plan, plan_start_s=args.plan_start)
+    except UlogError as e:
+        return _err("import-ulog", _one_line(e))
+    except OSError as e:
+        return _err("import-ulog", f"{e.filename or args.output}: {e.strerror or e}")
+    n = sum(res.messages.values())
+    print(f"{res.flight}: {n} messages from {len(res.ulog_topics)} ULog topics over {res.duration_s:.2f} s (clock {res.clock})"
+          + (f"; measured pose from {res.measured_source}" if res.measured_source else "; no measured pose (no vision, no ground truth)")
+          + (f"; plan starts at {res.plan_start_s:.2f} s of boot time (setpoints {res.plan_alignment_rms_m:.3f} m RMS from it)"
+             if res.plan_start_s is not None else "") + f" -> {res.output}")
+    for topic, k in res.messages.items():
+        print(f"  {topic:<24} {k:>7}")
+    if res.missing:
+        print("  not in the log: " + ", ".join(res.missing))
+    if args.json:
+        Path(args.json).write_text(summary_json(res) + "\n")
+    return EXIT_OK
+
+
+def _cmd_log_fetch(args) -> int:
+    from flightsamp.bridge.link import Link, LinkError
+    from flightsamp.bridge.logfetch import LogFetchError, fetch_log, find_autopilot, list_logs
+
+    if not args.list and not args.output:
+        return _err("log fetch", "give -o OUT.ulg to download a log, or --list to list them")
+    try:
+        link = Link.open(args.connect, sysid=args.sysid, compid=190)
+    except (LinkError, ValueError, OSError) as e:
+        return _err("log fetch", f"{args.connect}: {_one_line(e)}")
+    try:
+        target = find_autopilot(link)
+        entries = list_logs(link, target)
+        if args.list:
+            import time as _time
+
+            print(f"{len(entries)} logs on system {target[0]}")
+            for e in entries:
+                when = _time.strftime("%Y-%m-%d %H:%M:%S UTC", _time.gmtime(e.time_utc)) if e.time_utc else "time unknown"
+                print(f"  {e.id:>5}  {e.size:>12} bytes  {when}")
+            return EXIT_OK
+        if not entries:
+            print(f"flightsamp log fetch: system {target[0]} has no log", file=sys.stderr)
+            return EXIT_NO_RESULT
+        entry = entries[-1] if args.id is None else next((e for e in entries if e.id == args.id), None)
+        if entry is None:
+            return _err("log fetch", f"no log {args.id} on system {target[0]} (ids {entries[0].id}..{entries[-1].id})")
+        res = fetch_log(link, entry, args.output, target, timeout_s=args.timeout)
+    except LogFetchError as e:
+        print(f"flightsamp log fetch: {_one_line(e)}", file=sys.stderr)
+        return EXIT_NO_RESULT
+    except OSError as e:
+        return _err("log fetch", f"{e.filename or args.output}: {e.strerror or e}")
+    finally:
+        link.close()
+    print(f"log {entry.id}: {entry.size} bytes in {res.duration_s:.1f} s ({res.packets} packets, {res.rerequests} ranges asked again) "
+          f"-> {res.path}")
     return EXIT_OK
 
 

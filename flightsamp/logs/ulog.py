@@ -369,10 +369,11 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
         prev_nav = prev_arm = None
         for tu, nav, arm in zip(np.asarray(status["timestamp"], dtype=np.int64).tolist(), np.asarray(status["nav_state"]).tolist(),
                                 np.asarray(status["arming_state"]).tolist()):
+            t_ev = tu * 1000 + offset_ns
             if nav != prev_nav:
-                events.append((tu * 1000 + offset_ns, "INFO", f"PX4 mode {NAV_STATES.get(nav, 'nav_state ' + str(nav))} (nav_state {nav})", "px4.vehicle_status"))
+                events.append((t_ev, "INFO", f"PX4 mode {NAV_STATES.get(nav, 'unknown')} (nav_state {nav})", "px4.vehicle_status"))
             if arm != prev_arm:
-                events.append((tu * 1000 + offset_ns, "INFO", f"PX4 {ARMING_STATES.get(arm, 'arming_state ' + str(arm))}", "px4.vehicle_status"))
+                events.append((t_ev, "INFO", f"PX4 {ARMING_STATES.get(arm, 'arming_state ' + str(arm))}", "px4.vehicle_status"))
             prev_nav, prev_arm = nav, arm
     for m in ulog.logged_messages:
         text = " ".join(str(m.message).replace("\x1b[0m", "").split())

@@ -9,12 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sitl_harness import Lockstep
 
 from flightsamp.bridge.logfetch import LOG_DATA_BYTES, LogFetchError, fetch_log, find_autopilot, list_logs
 from sim.sitl.logserver import LogServer
 from sim.sitl.vehicle import VehicleConfig
-
-from sitl_harness import Lockstep
 
 EXCERPT = Path(__file__).parents[1] / "logs" / "data" / "px4_sih_offboard_hover_excerpt.ulg.xz"
 
