@@ -98,10 +98,11 @@ def test_lost_log_data_packets_are_asked_again_until_the_file_is_whole(log_dir, 
 
 def test_a_vehicle_that_never_completes_is_a_clear_error_and_nothing_is_written(log_dir, tmp_path):
     with Lockstep(VehicleConfig(log_dir=str(log_dir))) as ls:
-        recv, clock = _pump(ls, drop=lambda m: m.get_type() == "LOG_DATA" and m.ofs >= 900)
+        recv, clock = _pump(ls, drop=lambda m: m.get_type() == "LOG_DATA" and m.ofs >= 900)   # the last packet never comes
         entries = list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock)
-        with pytest.raises(LogFetchError, match="still missing after"):
-            fetch_log(ls.client, entries[0], tmp_path / "got.ulg", (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock, max_rounds=3)
+        with pytest.raises(LogFetchError, match=r"1 ranges \(101 bytes\) still missing after 3 rounds"):
+            fetch_log(ls.client, entries[1], tmp_path / "got.ulg", (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock, max_rounds=3,
+                      idle_s=0.1)
     assert not (tmp_path / "got.ulg").exists()
 
 
@@ -135,3 +136,25 @@ def test_the_server_answers_as_px4_past_the_end_and_ranges():
         assert s.handle(M("LOG_REQUEST_DATA", id=0, ofs=95, count=100), 0.0) == []
         pk = s.due(0.0) + s.due(0.002) + s.due(1.0)
         assert [(p.ofs, p.count) for p in pk] == [(95, 90), (185, 10)] and bytes(pk[1].data[:10]) == bytes(range(185, 195))
+
+
+def test_the_cli_lists_and_fetches_from_a_vehicle_over_udp(log_dir, tmp_path, capsys):
+    """``flightsamp log fetch`` against the SIL vehicle running on its own thread (real time, loopback UDP); each command is
+    a new client (a new port), so the vehicle takes several partners (PX4's onboard link latches onto the first one)."""
+    from flightsamp.cli import main
+    from sim.sitl.vehicle import SitlVehicle
+
+    with SitlVehicle(config=VehicleConfig(log_dir=str(log_dir), max_partners=8)) as v:
+        url = f"udpout://127.0.0.1:{v.port}"
+        capsys.readouterr()
+        assert main(["log", "fetch", "--connect", url, "--list"]) == 0
+        out = capsys.readouterr().out
+        assert out.startswith("3 logs on system 1") and " 1001 bytes" in out
+        assert main(["log", "fetch", "--connect", url, "-o", str(tmp_path / "last.ulg")]) == 0   # default: the last log
+        assert main(["log", "fetch", "--connect", url, "--id", "1", "-o", str(tmp_path / "one.ulg")]) == 0
+        assert main(["log", "fetch", "--connect", url, "--id", "7", "-o", str(tmp_path / "no.ulg")]) == 2
+        assert "no log 7" in capsys.readouterr().err
+    files = sorted(log_dir.glob("*.ulg"))
+    assert (tmp_path / "last.ulg").read_bytes() == files[2].read_bytes() and (tmp_path / "one.ulg").read_bytes() == files[1].read_bytes()
+    assert not (tmp_path / "no.ulg").exists()
+    assert main(["log", "fetch", "--connect", url]) == 2 and "--list" in capsys.readouterr().err

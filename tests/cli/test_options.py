@@ -74,6 +74,7 @@ def _spec(path: tuple, files: Path) -> tuple[dict, dict]:
         ("log", "info"): ({"file": f}, {}),
         ("log", "recover"): ({"file": f}, {"--output": out}),
         ("import-genom",): ({"folder": str(files / "indir")}, {"--output": out}),
+        ("import-ulog",): ({"file": f}, {"--output": out}),
         ("review",): ({"input": f}, {"--output": out}),
         ("conformance",): ({"log": f}, {}),
         ("replay",): ({"log": f}, {}),
@@ -143,6 +144,10 @@ RANGES = {
     (("tubes",), "--substeps"): lambda v: 1 <= v <= 1000,
     (("validate",), "--hold-s"): lambda v: v is None or 0 <= v <= 3600,
     (("validate",), "--controller-rate-hz"): lambda v: 0 < v <= 1e5,
+    (("import-ulog",), "--plan-start"): lambda v: v is None or v >= 0,
+    (("log", "fetch"), "--id"): lambda v: v is None or (isinstance(v, int) and 0 <= v <= 65535),
+    (("log", "fetch"), "--timeout"): lambda v: 0.1 <= v <= 86400,
+    (("log", "fetch"), "--sysid"): lambda v: isinstance(v, int) and 1 <= v <= 255,
 }
 
 def _file(v) -> bool:
@@ -203,7 +208,8 @@ def _planner(v) -> bool:
 
 for _cmd, _opt in [(("demo",), "--mission"), (("plan",), "mission"), (("log", "info"), "file"), (("log", "recover"), "file"),
                    (("import-genom",), "--mission"), (("review",), "--mission"), (("conformance",), "--plan"),
-                   (("replay",), "log"), (("replay",), "--plan"), (("replay",), "--signing-key"), (("validate",), "plan"),
+                   (("replay",), "log"), (("replay",), "--plan"),
+                   (("import-ulog",), "file"), (("import-ulog",), "--plan"), (("replay",), "--signing-key"), (("validate",), "plan"),
                    (("fly",), "plan"), (("fly",), "--signing-key"), (("sitl",), "--signing-key"), (("sitl",), "--plan"),
                    (("eval-model",), "model")]:
     RANGES[(_cmd, _opt)] = _file
@@ -213,7 +219,7 @@ for _cmd, _opt in [(("review",), "input"), (("conformance",), "log"), (("calibra
     RANGES[(_cmd, _opt)] = _exists
 RANGES.update({
     (("demo",), "--out"): _output_dir, (("dataset",), "out"): _output_dir,
-    (("fly",), "--connect"): _url, (("replay",), "--connect"): _url,
+    (("fly",), "--connect"): _url, (("replay",), "--connect"): _url, (("log", "fetch"), "--connect"): _url,
     (("validate",), "--scheduler"): _address, (("dataset",), "--scheduler"): _address,
     (("review",), "--delta-p"): _delta_p, (("conformance",), "--delta-p"): _delta_p,
     (("demo",), "--planner"): _planner, (("plan",), "--planner"): _planner,
@@ -277,7 +283,8 @@ def test_every_option_that_takes_a_value_is_typed_or_has_choices():
 # ------------------------------------------------------------------------------------------- output paths
 OUTPUTS = [(("tubes",), "--json"), (("plan",), "--output"), (("plan",), "--stats"), (("validate",), "--json"),
            (("validate",), "--plot"), (("fly",), "--log"), (("fly",), "--json"), (("log", "recover"), "--output"),
-           (("import-genom",), "--output"), (("review",), "--output"), (("conformance",), "--json"),
+           (("import-genom",), "--output"), (("import-ulog",), "--output"), (("import-ulog",), "--json"),
+           (("log", "fetch"), "--output"), (("review",), "--output"), (("conformance",), "--json"),
            (("conformance",), "--plot"), (("replay",), "--output"), (("replay",), "--json"), (("calibrate",), "--json"),
            (("train",), "--output"), (("train",), "--curves"), (("train",), "--card"), (("eval-model",), "--json"),
            (("bench",), "--output")]
