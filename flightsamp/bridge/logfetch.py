@@ -6,9 +6,9 @@ The LOG_* messages of MAVLink's common set (PX4 serves them from its log folder,
    (:func:`list_logs`; asked again when an answer is missing);
 2. ``LOG_REQUEST_DATA(id, ofs 0, count 0xFFFFFFFF)`` → ``LOG_DATA(id, ofs, count, data[90])`` packets, 90 bytes each;
    every packet is placed at its offset, so order does not matter; packets lost on the way leave holes, found when the
-   stream goes quiet (``idle_s``) or has reached the end, and asked for again one missing range at a time
-   (``LOG_REQUEST_DATA(id, ofs, count)``) until the file is whole (:func:`fetch_log`); a round without any new byte counts
-   against ``max_rounds``;
+   stream goes quiet (``idle_s``) or has reached the end, and asked for again one range at a time (holes closer than
+   :data:`MERGE_PACKETS` in one range; ``LOG_REQUEST_DATA(id, ofs, count)``) until the file is whole (:func:`fetch_log`);
+   a round without any new byte counts against ``max_rounds``;
 3. ``LOG_REQUEST_END`` ends the transfer (also on failure).
 
 The file is written only when every byte arrived (to a temporary name, then renamed). Time: ``recv(timeout_s)`` gives
@@ -29,6 +29,9 @@ from flightsamp.bridge.link import mavlink
 LOG_DATA_BYTES = 90
 ALL = 0xFFFFFFFF
 LIST_ALL_END = 0xFFFF
+#: Holes closer than this many packets are asked for in one range (its packets already held come again as duplicates):
+#: the vehicle serves one transfer at a time, so each range costs a round trip, and a lossy link leaves many small holes.
+MERGE_PACKETS = 64
 
 
 class LogFetchError(RuntimeError):
@@ -108,9 +111,10 @@ def list_logs(link, target: tuple[int, int] = (1, 1), *, timeout_s: float = 3.0,
     raise LogFetchError(f"the vehicle listed {expected} logs but only {len(entries)} entries arrived ({attempts} requests)")
 
 
-def _missing(have: bytearray, size: int) -> list[tuple[int, int]]:
-    """Missing byte ranges (ofs, count) of a transfer, from the per-packet flags ``have`` (packet k: bytes 90 k …)."""
-    out, k, n = [], 0, len(have)
+def _missing(have: bytearray, size: int, merge: int = MERGE_PACKETS) -> list[tuple[int, int]]:
+    """Byte ranges (ofs, count) to ask for again, from the per-packet flags ``have`` (packet k: bytes 90 k …): every
+    missing packet, holes less than ``merge`` packets apart in one range."""
+    runs, k, n = [], 0, len(have)
     while k < n:
         if have[k]:
             k += 1
@@ -118,10 +122,12 @@ def _missing(have: bytearray, size: int) -> list[tuple[int, int]]:
         j = k
         while j < n and not have[j]:
             j += 1
-        ofs = k * LOG_DATA_BYTES
-        out.append((ofs, min(size, j * LOG_DATA_BYTES) - ofs))
+        if runs and k - runs[-1][1] < merge:
+            runs[-1][1] = j
+        else:
+            runs.append([k, j])
         k = j
-    return out
+    return [(a * LOG_DATA_BYTES, min(size, b * LOG_DATA_BYTES) - a * LOG_DATA_BYTES) for a, b in runs]
 
 
 def fetch_log(link, entry: LogEntry, out_path, target: tuple[int, int] = (1, 1), *, idle_s: float = 0.5, max_rounds: int = 20,

@@ -68,7 +68,8 @@ def test_list_then_fetch_every_log_byte_for_byte(log_dir, tmp_path):
 
 def test_lost_log_data_packets_are_asked_again_until_the_file_is_whole(log_dir, tmp_path):
     """12 % of LOG_DATA lost at random (seeded), and the last packet of the file lost the first time: the client finds
-    the holes when the stream goes quiet, asks for each missing range, and writes the same bytes as the vehicle's."""
+    the holes when the stream goes quiet, asks for the missing ranges (near holes merged), and writes the same bytes as
+    the vehicle's."""
     rng = np.random.default_rng(42)
     lost_last = []
 
@@ -88,7 +89,8 @@ def test_lost_log_data_packets_are_asked_again_until_the_file_is_whole(log_dir, 
         res = fetch_log(ls.client, entries[2], tmp_path / "got.ulg", (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock)
         server_requests = list(ls.vehicle.log_server.requests)
     assert (tmp_path / "got.ulg").read_bytes() == src.read_bytes()
-    assert lost_last and res.rerequests > 10 and res.rounds >= 1
+    assert lost_last and res.rerequests >= 2 and res.rounds >= 2 and res.duplicates > 0   # merged holes bring held packets again
+    assert sum(c for _, c in res.requests[1:]) < 2 * size                                  # but not the file over and over
     # every re-request asks for a missing range only: aligned on packets, inside the file, never the whole file again
     again = res.requests[1:]
     assert all(ofs % LOG_DATA_BYTES == 0 and 0 < count and ofs + count <= size for ofs, count in again)
