@@ -6,7 +6,7 @@ The LOG_* messages of MAVLink's common set (PX4 serves them from its log folder,
    (:func:`list_logs`; asked again when an answer is missing);
 2. ``LOG_REQUEST_DATA(id, ofs 0, count 0xFFFFFFFF)`` → ``LOG_DATA(id, ofs, count, data[90])`` packets, 90 bytes each;
    every packet is placed at its offset, so order does not matter; packets lost on the way leave holes, found when the
-   stream goes quiet (``idle_s``) or has reached the end, and asked for again one range at a time (holes closer than
+   range's last packet came or the stream went quiet (``idle_s``), and asked for again one range at a time (holes closer than
    :data:`MERGE_PACKETS` in one range; ``LOG_REQUEST_DATA(id, ofs, count)``) until the file is whole (:func:`fetch_log`);
    a round without any new byte counts against ``max_rounds``;
 3. ``LOG_REQUEST_END`` ends the transfer (also on failure).
@@ -145,14 +145,15 @@ def fetch_log(link, entry: LogEntry, out_path, target: tuple[int, int] = (1, 1),
         res.requests.append((ofs, count))
         io.send(mavlink.MAVLink_log_request_data_message(*target, entry.id, ofs, count))
 
-    def receive(until_complete_of: tuple[int, int] | None) -> int:
-        """Take LOG_DATA until the stream is quiet for idle_s or the requested range is whole; new packets."""
-        new, t_last = 0, io.clock()
+    def receive(lo: int, count: int) -> int:
+        """Take LOG_DATA of the range requested until its last packet came (the vehicle sends in order: what is missing
+        then was lost) or the stream was quiet for idle_s; how many new packets."""
+        new, t_last, end = 0, io.clock(), lo + count
         while io.clock() - t_last < idle_s:
             if io.clock() - t_start > timeout_s:
                 raise LogFetchError(f"log {entry.id}: transfer not complete after {timeout_s:g} s "
                                     f"({sum(have)} of {len(have)} packets)")
-            before = new
+            done = False
             for m in io.recv(0.02):
                 if m.get_type() != "LOG_DATA" or m.id != entry.id or m.get_srcSystem() != target[0]:
                     continue
@@ -160,6 +161,7 @@ def fetch_log(link, entry: LogEntry, out_path, target: tuple[int, int] = (1, 1),
                 n = min(int(m.count), LOG_DATA_BYTES, max(0, size - int(m.ofs)))
                 if n <= 0 or m.ofs % LOG_DATA_BYTES:
                     continue   # an empty answer (past the end) or an offset we never ask for
+                done = done or m.ofs + n >= end
                 k = m.ofs // LOG_DATA_BYTES
                 if have[k]:
                     res.duplicates += 1
@@ -168,16 +170,14 @@ def fetch_log(link, entry: LogEntry, out_path, target: tuple[int, int] = (1, 1),
                 have[k] = 1
                 new += 1
                 res.packets += 1
-            if until_complete_of is not None and new > before:
-                lo, cnt = until_complete_of
-                if all(have[lo // LOG_DATA_BYTES:math.ceil((lo + cnt) / LOG_DATA_BYTES)]):
-                    break
+            if done:
+                break
         return new
 
     try:
         if size > 0:
             request(0, ALL)
-            receive((0, size))
+            receive(0, size)
         stalled = 0
         while (gaps := _missing(have, size)):
             res.rounds += 1
@@ -188,7 +188,7 @@ def fetch_log(link, entry: LogEntry, out_path, target: tuple[int, int] = (1, 1),
             for ofs, count in gaps:
                 request(ofs, count)
                 res.rerequests += 1
-                got += receive((ofs, count))
+                got += receive(ofs, count)
             stalled = 0 if got else stalled + 1
     finally:
         io.send(mavlink.MAVLink_log_request_end_message(*target))

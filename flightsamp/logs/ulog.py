@@ -2,7 +2,7 @@
 
 The ULog is read with pyulog (PX4's own parser). PX4 logs uORB topics in its local frame, world NED and body FRD; every
 vector and attitude is converted here to world ENU and body FLU (:mod:`flightsamp.bridge.frames`), so that the log reads
-as our fly logs do and ``review``, ``conformance``, ``replay`` and ``calibrate`` take it. The log's world frame is PX4's
+as our fly logs do and ``review``, ``conformance`` and ``calibrate`` take it. The log's world frame is PX4's
 local frame (its origin where EKF2 put it) seen as ENU.
 
 =====================================  ===============================  ==========================================
