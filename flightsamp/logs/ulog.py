@@ -152,6 +152,11 @@ def _cols(d: dict, keys) -> np.ndarray:
     return np.stack([np.asarray(d[k], dtype=float) if k in d else np.full(n, np.nan) for k in keys], axis=-1)
 
 
+def _field(d: dict, key: str) -> np.ndarray:
+    """Field ``key`` as floats (NaN when this PX4 version's message lacks it)."""
+    return np.asarray(d[key], dtype=float) if key in d else np.full(len(d["timestamp"]), np.nan)
+
+
 def _vec(d: dict, prefix: str, n: int = 3) -> np.ndarray:
     return _cols(d, [f"{prefix}[{i}]" for i in range(n)])
 
@@ -271,17 +276,17 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
         sp_pos = ned_to_enu(_vec(d, "position"))
         sp_t = ts(d)
         cols = {"pos": sp_pos, "vel": ned_to_enu(_vec(d, "velocity")), "acc": ned_to_enu(_vec(d, "acceleration")),
-                "yaw": yaw_ned_to_enu(np.asarray(d["yaw"], dtype=float)), "yaw_rate": yaw_rate_ned_to_enu(d["yawspeed"])}
+                "yaw": yaw_ned_to_enu(_field(d, "yaw")), "yaw_rate": yaw_rate_ned_to_enu(_field(d, "yawspeed"))}
         chunks.append(("/setpoint", t_ns(d), encode_json_columns(cols)))
     if (d := ds.get("vehicle_local_position_setpoint")) is not None:
         cols = {"pos": ned_to_enu(_cols(d, ("x", "y", "z"))), "vel": ned_to_enu(_cols(d, ("vx", "vy", "vz"))),
-                "acc": ned_to_enu(_vec(d, "acceleration")), "yaw": yaw_ned_to_enu(np.asarray(d["yaw"], dtype=float)),
-                "yaw_rate": yaw_rate_ned_to_enu(d["yawspeed"])}
+                "acc": ned_to_enu(_vec(d, "acceleration")), "yaw": yaw_ned_to_enu(_field(d, "yaw")),
+                "yaw_rate": yaw_rate_ned_to_enu(_field(d, "yawspeed"))}
         chunks.append(("/desired", t_ns(d), encode_json_columns(cols)))
     if (d := ds.get("vehicle_attitude_setpoint")) is not None:
         thrust = frd_to_flu(_vec(d, "thrust_body"))
         cols = {"quat_d": _quat_enu(_vec(d, "q_d", 4)), "thrust_body": thrust,
-                "yaw_d": yaw_ned_to_enu(np.asarray(d.get("yaw_body", np.full(len(thrust), np.nan)), dtype=float))}
+                "yaw_d": yaw_ned_to_enu(_field(d, "yaw_body"))}
         chunks.append((ATTITUDE_SETPOINT_TOPIC, t_ns(d), encode_json_columns(cols)))
 
     # estimate
@@ -360,7 +365,7 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
         else:
             cols["outputs"] = _vec(outputs, "output", 4)
         if (b := ds.get("battery_status")) is not None and "voltage_v" in b:
-            cols["battery_v"] = _hold(ts(b), np.asarray(b["voltage_v"], dtype=float), tb)
+            cols["battery_v"] = _hold(ts(b), _field(b, "voltage_v"), tb)
         chunks.append(("/motors", t_ns(base), encode_json_columns(cols)))
 
     # modes and messages
