@@ -406,6 +406,9 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
     for k in ("ver_sw", "ver_sw_release", "ver_hw", "sys_name", "sys_uuid"):
         if k in info:
             meta[f"px4_{k}"] = str(info[k])
+    rel = info.get("ver_sw_release")
+    if isinstance(rel, int) and rel > 0:   # 0xMMmmpp tt: major, minor, patch, release type
+        meta["px4_version"] = f"v{(rel >> 24) & 0xFF}.{(rel >> 16) & 0xFF}.{(rel >> 8) & 0xFF}"
     meta["parameters"] = {k: (v if math.isfinite(float(v)) else None) for k, v in sorted(ulog.initial_parameters.items())}
     if truth_offset is not None:
         meta["truth_offset_m"] = list(truth_offset)

@@ -43,6 +43,7 @@ def test_a_real_px4_sitl_flight_imports_in_enu_with_its_modes_and_truth(real_ulo
     res = import_ulog(real_ulog, out)
     f = read_flight(out)
     assert not f.integrity.partial and f.metadata["source"] == "import-ulog" and f.metadata["clock"] == "px4_boot"
+    assert f.metadata["px4_version"] == "v1.15.4" and f.metadata["px4_ver_hw"] == "PX4_SITL"
     assert res.messages["/setpoint"] == 119 and res.messages["/state"] > 1000 and res.messages["/mocap/pose"] == 1218
     assert res.measured_source == "vehicle_local_position_groundtruth" and "vehicle_visual_odometry" in res.missing
     # the modes in the order of the flight (README of the data: arm, OFFBOARD, AUTO.LAND, disarmed by landing)
