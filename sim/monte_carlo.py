@@ -38,7 +38,7 @@ from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import DiffDriveParams, QuadrotorParams, UncertainParameters
 from flightsamp.trajectory import DesiredTrajectory
 from sim.draws import draw_parameters, draw_ring_masses
-from sim.report import ValidationReport
+from sim.report import ValidationReport, tube_warnings
 from sim.simulator import SimConfig, Simulator
 from sim.success import OUTCOME_CODES, Outcome, collision_world, evaluate
 
@@ -201,10 +201,37 @@ def run_chunk(problem: ValidationProblem, config: MonteCarloConfig, seed: int, s
         ratio = np.where(mask[None], dev / np.where(mask, r, 1.0)[None], 0.0)
         res["worst_tube_ratio"] = ratio.max(axis=(1, 2))
         res["deviation_max"] = dev.max(axis=0)
+        res["ratio_max"] = ratio.max(axis=0)  # (N, n_c) max over the chunk's rollouts of |Δq_i| / r_q,i
     keep = max(0, min(len(P), config.keep_paths - start))
     res["paths"] = batch.q[:keep, :, pos].copy()
     res["path_time_s"] = batch.time_s
     return res
+
+
+# ---------------------------------------------------------------------------------------------- draws
+#: Rollouts drawn together from one generator (see :func:`draw_rollouts`).
+DRAW_BLOCK = 64
+#: First word of the spawn key of the draw blocks' generators (the mocap noise of rollout i uses ``(i,)``).
+DRAW_KEY = 0xD4A5
+
+
+def draw_rollouts(problem: ValidationProblem, seed: int, start: int, stop: int, kind: str = "ellipsoid"):
+    """(P (n, n_p), ring masses (n, R) kg) of rollouts ``start … stop − 1``.
+
+    Rollout i belongs to block b = i // :data:`DRAW_BLOCK`, whose :data:`DRAW_BLOCK` parameter vectors and ring
+    masses are drawn from ``default_rng(SeedSequence(seed, spawn_key=(DRAW_KEY, b)))``: a rollout's draw depends
+    only on the seed and its index, not on how many rollouts are run or in which batches."""
+    rings = problem.mission.rings
+    b0, b1 = start // DRAW_BLOCK, (stop - 1) // DRAW_BLOCK + 1 if stop > start else start // DRAW_BLOCK
+    Ps, Ms = [], []
+    for b in range(b0, b1):
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(DRAW_KEY, b)))
+        Ps.append(draw_parameters(problem.uncertainty, rng, DRAW_BLOCK, kind))
+        Ms.append(draw_ring_masses(rings, rng, DRAW_BLOCK) if rings else np.zeros((DRAW_BLOCK, 0)))
+    if not Ps:
+        return np.zeros((0, len(problem.uncertainty.names))), np.zeros((0, len(rings)))
+    lo, hi = start - b0 * DRAW_BLOCK, stop - b0 * DRAW_BLOCK
+    return np.concatenate(Ps)[lo:hi], np.concatenate(Ms)[lo:hi]
 
 
 # ---------------------------------------------------------------------------------------------- executors
@@ -214,43 +241,75 @@ def _init_process_worker() -> None:
     numba.set_num_threads(1)
 
 
-def _map_serial(tasks):
-    return [run_chunk(*t) for t in tasks]
+class _Executor:
+    """Runs lists of :func:`run_chunk` tasks, keeping its pool (process pool, Dask cluster) across batches."""
 
+    def __init__(self, kind: str, workers: int, scheduler: str | None):
+        self.kind, self.workers, self.scheduler = kind, workers, scheduler
+        self._pool = self._client = self._cluster = self._scattered = None
 
-def _map_process(tasks, workers: int):
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    def map(self, tasks) -> list:
+        if self.kind == "serial":
+            return [run_chunk(*t) for t in tasks]
+        if self.kind == "process":
+            return self._map_process(tasks)
+        return self._map_dask(tasks)
 
-    ctx = multiprocessing.get_context("spawn")  # numba's threads do not survive fork
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_process_worker) as pool:
-        futures = [pool.submit(run_chunk, *t[:-1], 1) for t in tasks]
+    def _map_process(self, tasks):
+        if self._pool is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            ctx = multiprocessing.get_context("spawn")  # numba's threads do not survive fork
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=_init_process_worker)
+        futures = [self._pool.submit(run_chunk, *t[:-1], 1) for t in tasks]
         return [f.result() for f in futures]
 
+    def _map_dask(self, tasks):
+        if self._client is None:
+            from dask.distributed import Client, LocalCluster
 
-def _map_dask(tasks, workers: int, scheduler: str | None):
-    from dask.distributed import Client, LocalCluster
+            if self.scheduler is None:
+                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                             silence_logs=logging.WARNING)
+                self._client = Client(self._cluster)
+            else:
+                self._client = Client(self.scheduler)
+            self._scattered = self._client.scatter([tasks[0][0], tasks[0][1]], broadcast=True)
+        problem, config = self._scattered
+        futures = [self._client.submit(run_chunk, problem, config, *t[2:-1], 1, pure=False) for t in tasks]
+        return self._client.gather(futures)
 
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.WARNING)
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
-    try:
-        problem, config = client.scatter([tasks[0][0], tasks[0][1]], broadcast=True)
-        futures = [client.submit(run_chunk, problem, config, *t[2:-1], 1, pure=False) for t in tasks]
-        return client.gather(futures)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+        if self._client is not None:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self._pool = self._client = self._cluster = None
 
 
 # ---------------------------------------------------------------------------------------------- the run
+@dataclass(frozen=True)
+class SequentialRule:
+    """Keep drawing batches of rollouts until the success rate's Clopper–Pearson lower bound (two-sided, ``level``)
+    reaches ``until_lower``, or ``max_rollouts`` are spent (see :func:`run_monte_carlo`)."""
+
+    until_lower: float
+    max_rollouts: int
+    level: float = 0.95
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.until_lower < 1.0:
+            raise ValueError(f"until_lower must be in (0, 1), got {self.until_lower}")
+        if self.max_rollouts < 1:
+            raise ValueError("max_rollouts must be >= 1")
+
+
 def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int = 0, *, config: MonteCarloConfig | None = None,
-                    executor: str = "serial", workers: int | None = None, scheduler: str | None = None) -> ValidationReport:
+                    executor: str = "serial", workers: int | None = None, scheduler: str | None = None,
+                    sequential: SequentialRule | None = None, level: float = 0.95, on_batch=None) -> ValidationReport:
     """Simulate ``rollouts`` draws of the true parameters along the plan and report (see the module docstring).
 
     Parameters
@@ -258,7 +317,15 @@ def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int =
     executor : "serial" (in-process, numba threads), "process" (local process pool) or "dask"
         (LocalCluster of ``workers`` processes, or the cluster at ``scheduler``, e.g. "tcp://host:8786").
     workers : number of processes (default: the CPU count).
+    sequential : with a :class:`SequentialRule`, ``rollouts`` is the batch size: batches are drawn until the lower
+        bound of the success rate's interval reaches ``sequential.until_lower`` (checked after every batch) or
+        ``sequential.max_rollouts`` are spent. Rollout i is the same whatever the batch size (:func:`draw_rollouts`),
+        so a run that stops at n rollouts reports what a fixed run of n rollouts reports.
+    level : confidence level of the reported intervals (two-sided Clopper–Pearson).
+    on_batch : called as ``on_batch(n_done, successes, SuccessInterval)`` after every batch (progress).
     """
+    from sim.success import success_interval
+
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     if rollouts < 1:
@@ -270,31 +337,58 @@ def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int =
 
     workers = int(workers or os.cpu_count() or 1)
     t_start = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    P = draw_parameters(problem.uncertainty, rng, rollouts, config.draws)
     rings = problem.mission.rings
-    ring_mass = draw_ring_masses(rings, rng, rollouts) if rings else np.zeros((rollouts, 0))
-
     reference = None
-    sim = problem.simulator(config.sim)
     nominal_cfg = replace(config.sim, mocap=type(config.sim.mocap)())
     nom_sim = problem.simulator(nominal_cfg)
     nom = nom_sim.run(problem.desired, nom_sim.bodies_from_params([problem.nominal]), ring_mass_kg=np.zeros((1, len(rings))))
     if problem.r_q is not None:
         reference = problem.q_n if (config.tube_reference == "plan" and problem.q_n is not None) else nom.q_samples[0]
-    del sim
 
+    batch, budget = (rollouts, rollouts) if sequential is None else (rollouts, sequential.max_rollouts)
     cs = config.chunk_size
-    tasks = [(problem, config, seed, s, P[s : s + cs], ring_mass[s : s + cs], reference, None) for s in range(0, rollouts, cs)]
-    log.info("Monte Carlo: %d rollouts in %d chunks on %s (%d workers)", rollouts, len(tasks), executor, workers)
-    if executor == "serial":
-        parts = _map_serial(tasks)
-    elif executor == "process":
-        parts = _map_process(tasks, workers)
-    else:
-        parts = _map_dask(tasks, workers, scheduler)
+    parts: list = []
+    n = successes = looks = 0
+    stop_reason = None
+    pool = _Executor(executor, workers, scheduler)
+    try:
+        while n < budget:
+            m = min(batch, budget - n)
+            P, ring_mass = draw_rollouts(problem, seed, n, n + m, config.draws)
+            tasks = [(problem, config, seed, n + s, P[s : s + cs], ring_mass[s : s + cs], reference, None) for s in range(0, m, cs)]
+            log.info("Monte Carlo: rollouts %d-%d in %d chunks on %s (%d workers)", n, n + m - 1, len(tasks), executor, workers)
+            new = pool.map(tasks)
+            parts += new
+            n += m
+            looks += 1
+            successes += int(sum(np.sum(p["outcome"] == OUTCOME_CODES.index(Outcome.SUCCESS)) for p in new))
+            ci = success_interval(successes, n, level if sequential is None else sequential.level)
+            if on_batch is not None:
+                on_batch(n, successes, ci)
+            if sequential is not None and ci.lower >= sequential.until_lower:
+                stop_reason = "reached"
+                break
+        else:
+            stop_reason = "budget"
+    finally:
+        pool.close()
     wall = time.perf_counter() - t_start
-    return _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, scheduler, wall)
+    report = _assemble(problem, config, parts, n, seed, nom, executor, workers, scheduler, wall, level)
+    if sequential is not None:
+        from sim.success import sequential_lower_bound
+
+        planned = math.ceil(sequential.max_rollouts / batch)
+        report.summary["sequential"] = {
+            "until_ci_lower": sequential.until_lower, "max_rollouts": sequential.max_rollouts, "batch": batch, "level": sequential.level,
+            "looks": looks, "planned_looks": planned, "stopped": stop_reason,
+            "valid_lower": sequential_lower_bound(successes, n, sequential.level, planned),
+        }
+        if stop_reason == "budget":
+            report.summary.setdefault("warnings", []).append(
+                f"the budget of {sequential.max_rollouts} rollouts was spent before the success rate's "
+                f"{100 * sequential.level:g} % lower bound reached {sequential.until_lower:g} "
+                f"(it is {report.summary['success_ci']['lower']:.3f})")
+    return report
 
 
 def _cat(parts, key):
@@ -305,7 +399,9 @@ def _rate(x) -> float:
     return float(np.mean(x)) if len(x) else math.nan
 
 
-def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, scheduler, wall) -> ValidationReport:
+def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, scheduler, wall, level=0.95) -> ValidationReport:
+    from sim.success import success_interval
+
     outcome = _cat(parts, "outcome")
     success = outcome == OUTCOME_CODES.index(Outcome.SUCCESS)
     rings = problem.mission.rings
@@ -317,11 +413,13 @@ def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, sc
         "rollouts": int(rollouts),
         "seed": int(seed),
         "success_rate": _rate(success),
+        "success_ci": success_interval(int(success.sum()), len(success), level).to_dict(),
         "collision_rate": _rate(_cat(parts, "collided")),
         "saturation_rate": _rate(_cat(parts, "saturated")),
     }
     if rings:
         s["ring_success_rate"] = _rate(caught.all(axis=1))
+        s["ring_success_ci"] = success_interval(int(caught.all(axis=1).sum()), len(caught), level).to_dict()
         s["ring_catch_rate"] = {r.name: _rate(caught[:, j]) for j, r in enumerate(rings)}
         s["ring_miss_m"] = {
             r.name: {"median": float(np.median(miss[:, j])), "p90": float(np.quantile(miss[:, j], 0.9)),
@@ -330,12 +428,15 @@ def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, sc
         }
     tube = None
     dev_max = np.zeros((len(problem.desired), 0))
+    ratio_max = np.zeros((len(problem.desired), 0))
     comps = problem.state_layout.indices(config.tube_components)
     if problem.r_q is not None:
         worst = _cat(parts, "worst_tube_ratio")
         s["tube_coverage"] = _rate(worst <= 1.0)
+        s["tube_coverage_ci"] = success_interval(int(np.sum(worst <= 1.0)), len(worst), level).to_dict()
         s["worst_tube_ratio"] = float(worst.max()) if np.all(np.isfinite(worst)) else None
         dev_max = np.max(np.stack([p["deviation_max"] for p in parts]), axis=0)
+        ratio_max = np.max(np.stack([p["ratio_max"] for p in parts]), axis=0)
         tube = problem.r_q[:, comps]
     else:
         worst = np.full(rollouts, np.nan)
@@ -368,6 +469,7 @@ def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, sc
         "mocap": {"latency_s": c.mocap.latency_s, "pos_sigma_m": c.mocap.pos_sigma_m, "vel_sigma_m_s": c.mocap.vel_sigma_m_s,
                   "att_sigma_rad": c.mocap.att_sigma_rad, "omega_sigma_rad_s": c.mocap.omega_sigma_rad_s},
     }
+    s["warnings"] = tube_warnings(s)
     s["executor"] = executor if scheduler is None else f"dask@{scheduler}"
     s["workers"] = workers
     paths = np.concatenate([p["paths"] for p in parts]) if parts else np.zeros((0, 0, 3))
@@ -376,6 +478,7 @@ def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, sc
     return ValidationReport(
         summary=s, time_s=d.time_s, desired_pos=d.samples[:, d.layout["pos"]], nominal_pos=nom.q_samples[0, :, pos],
         paths=paths, path_time_s=parts[0]["path_time_s"], path_success=success[: len(paths)], deviation_max=dev_max,
+        ratio_max=ratio_max,
         tube=tube, tube_components=tuple(problem.state_layout.components[i] for i in comps),
         per_rollout={"outcome": outcome, "success": success, "goal_error_m": goal_err, "worst_tube_ratio": worst, "ring_miss_m": miss},
     )

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import enum
 import hashlib
+import math
 import pickle
 from dataclasses import dataclass
 
@@ -127,3 +128,56 @@ def evaluate(batch, world, goal_pos_m, goal_tolerance_m: float, goal_record: int
     for o, bad in checks:  # the last assignment wins: the first check in the documented order
         code = np.where(bad, OUTCOME_CODES.index(o), code)
     return Outcomes(code, collided, obstacle, collision_s, batch.saturated.copy(), rings_caught, goal_error, batch.diverged.copy())
+
+
+# ---------------------------------------------------------------------------------------------- confidence intervals
+@dataclass(frozen=True)
+class SuccessInterval:
+    """A two-sided Clopper–Pearson ("exact") confidence interval of a success probability from ``successes`` of ``n``
+    independent rollouts (the Beta quantiles of the binomial; the same as ``scipy.stats.binomtest(k, n)
+    .proportion_ci(level, "exact")``). Each side misses with probability at most (1 − level)/2 at a fixed n."""
+
+    successes: int
+    n: int
+    level: float
+    lower: float
+    upper: float
+    method: str = "clopper-pearson"
+
+    @property
+    def rate(self) -> float:
+        return self.successes / self.n if self.n else math.nan
+
+    def to_dict(self) -> dict:
+        return {"successes": self.successes, "n": self.n, "level": self.level, "lower": self.lower, "upper": self.upper,
+                "method": self.method}
+
+    def text(self) -> str:
+        """``"96.7 % (95 % CI 82.8–99.9 %, 29/30)"``."""
+        return (f"{100 * self.rate:.1f} % ({100 * self.level:g} % CI {100 * self.lower:.1f}–{100 * self.upper:.1f} %, "
+                f"{self.successes}/{self.n})")
+
+
+def success_interval(successes: int, n: int, level: float = 0.95) -> SuccessInterval:
+    """The two-sided Clopper–Pearson interval at ``level`` of ``successes`` out of ``n`` (see :class:`SuccessInterval`):
+    lower = Beta⁻¹((1 − level)/2; k, n − k + 1) (0 when k = 0), upper = Beta⁻¹((1 + level)/2; k + 1, n − k) (1 when
+    k = n). With no failure the lower bound is ((1 − level)/2)^(1/n): 0.884 for 30 rollouts at 95 %."""
+    from scipy.stats import beta
+
+    k, n = int(successes), int(n)
+    if n < 1 or not 0 <= k <= n:
+        raise ValueError(f"need 0 <= successes <= n and n >= 1, got {k} of {n}")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level}")
+    a = 1.0 - level
+    lower = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    upper = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return SuccessInterval(k, n, float(level), lower, upper)
+
+
+def sequential_lower_bound(successes: int, n: int, level: float, planned_looks: int) -> float:
+    """A lower bound of the success probability that stays valid under a stopping rule looking at the data at most
+    ``planned_looks`` times (Bonferroni): the Clopper–Pearson lower bound at level 1 − (1 − level)/looks. Its miss
+    probability over all the looks together is at most (1 − level)/2, that of the nominal bound at one fixed n."""
+    looks = max(1, int(planned_looks))
+    return success_interval(successes, n, 1.0 - (1.0 - level) / looks).lower
