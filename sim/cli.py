@@ -16,6 +16,10 @@ from flightsamp import cli_args as A
 EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 #: simulation and controller rates: above 100 kHz a rollout of a few seconds is millions of steps
 RATE_HZ = A.float_range(0.0, 100_000.0, lo_open=True, unit="Hz")
+#: a two-sided confidence level
+CI_LEVEL = A.float_range(0.5, 1.0, lo_open=True, hi_open=True)
+#: a lower bound of a success probability to reach
+LOWER_BOUND = A.float_range(0.0, 1.0, lo_open=True, hi_open=True)
 
 
 def add_validate_parser(subparsers) -> argparse.ArgumentParser:
@@ -24,12 +28,13 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
                               "coefficients) with the controller in the loop; report success, collisions, saturation, "
                               "rings and tube coverage (docs/validate.md).")
     p.add_argument("plan", type=A.input_file, help="plan file (JSON)")
-    p.add_argument("--rollouts", type=A.positive_int, default=100)
+    p.add_argument("--rollouts", type=A.positive_int, default=100,
+                   help="rollouts (default 100); with --until-ci-lower, the size of each batch")
     p.add_argument("--seed", type=A.seed, default=0)
     p.add_argument("--json", metavar="REPORT.json", type=A.output_file, help="write the report")
     p.add_argument("--plot", metavar="REPORT.png", type=A.plot_file, help="plot the rollouts on the world and the deviations against the tubes")
-    p.add_argument("--executor", choices=("serial", "process", "dask"), default="dask",
-                   help="dask (default: a LocalCluster, or --scheduler), a local process pool, or in-process")
+    p.add_argument("--executor", choices=("serial", "process", "dask"), default="process",
+                   help="a local process pool (default), dask (a LocalCluster, or --scheduler), or in-process")
     p.add_argument("--workers", type=A.positive_int, default=None, help="processes (default: CPU count)")
     p.add_argument("--scheduler", metavar="ADDRESS", type=A.dask_address,
                    help="an existing Dask scheduler, e.g. tcp://host:8786 (refused, exit 2, when it does not answer within 3 s)")
@@ -48,6 +53,12 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--chunk-size", type=A.positive_int, default=50, help="rollouts per task")
     p.add_argument("--no-collisions", action="store_true", help="skip the collision check")
     p.add_argument("--min-success", type=A.fraction, default=None, help="exit 1 when the success rate is below (0-1)")
+    p.add_argument("--ci-level", type=CI_LEVEL, default=0.95,
+                   help="confidence level of the two-sided Clopper-Pearson intervals, (0.5, 1) (default 0.95)")
+    p.add_argument("--until-ci-lower", type=LOWER_BOUND, default=None, metavar="LEVEL",
+                   help="draw batches of --rollouts until the success rate's lower confidence bound reaches LEVEL, (0, 1), "
+                        "or --max-rollouts are spent (docs/validate.md)")
+    p.add_argument("--max-rollouts", type=A.positive_int, default=2000, help="budget of --until-ci-lower (default 2000)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=run_validate)
     return p
@@ -72,15 +83,22 @@ def _gains(g, system: str = "quadrotor"):
     return LeeGains.from_vector(g)
 
 
+def mission_path(plan, plan_path) -> Path:
+    """The mission file of a plan: its ``mission_path``, resolved against the plan's folder when relative and not
+    found from the working folder."""
+    mpath = Path(plan.mission_path)
+    if not mpath.is_absolute() and not mpath.exists():
+        mpath = Path(plan_path).resolve().parent / mpath
+    return mpath
+
+
 def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
     """A :class:`~sim.monte_carlo.ValidationProblem` from a loaded plan (its mission, desired trajectory,
     gains, uncertainty, nominal parameters and tubes); a relative ``mission_path`` resolves against the plan's folder."""
     from flightsamp.worlds import load_mission
     from sim.monte_carlo import ValidationProblem
 
-    mpath = Path(plan.mission_path)
-    if not mpath.is_absolute() and not mpath.exists():
-        mpath = Path(plan_path).resolve().parent / mpath
+    mpath = mission_path(plan, plan_path)
     mission = load_mission(mpath, check_collisions=False)
     system = getattr(plan, "system", mission.system)
     if system != mission.system:
@@ -91,18 +109,28 @@ def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
                              q_n=getattr(plan, "q_n", None), r_q=getattr(plan, "r_q", None), goal_tolerance_m=goal_tolerance_m)
 
 
+def _ci(d: dict) -> str:
+    return f"{100 * d['level']:g} % CI {100 * d['lower']:.1f}–{100 * d['upper']:.1f} %"
+
+
 def _print(s: dict) -> None:
     pct = lambda x: "n/a" if x is None else f"{100 * x:.1f} %"  # noqa: E731
     print(f"{s['mission']}: {s['rollouts']} rollouts of {s['duration_s']:.2f} s (seed {s['seed']}, {s['executor']}, "
-          f"{s['workers']} workers) in {s['wall_s']:.2f} s" + (f"; plan hash {s['plan_hash']}" if s.get("plan_hash") else ""))
-    print(f"  success {pct(s['success_rate'])}   collision {pct(s['collision_rate'])}   saturation {pct(s['saturation_rate'])}"
-          f"   goal {pct(s['goal_rate'])}")
+          f"{s['workers']} workers) in {s['wall_s']:.1f} s" + (f"; plan hash {s['plan_hash']}" if s.get("plan_hash") else ""))
+    ci = s["success_ci"]
+    print(f"  success {pct(s['success_rate'])} ({ci['successes']}/{ci['n']}, {_ci(ci)})   collision {pct(s['collision_rate'])}"
+          f"   saturation {pct(s['saturation_rate'])}   goal {pct(s['goal_rate'])}")
+    if (q := s.get("sequential")) is not None:
+        how = "reached" if q["stopped"] == "reached" else "not reached: budget spent"
+        print(f"  sequential: lower bound ≥ {q['until_ci_lower']:g} {how} after {q['looks']} batches of {q['batch']}; "
+              f"the interval is nominal (approximate under the stopping rule); a bound valid under it: {q['valid_lower']:.3f}")
     if "ring_success_rate" in s:
         rings = ", ".join(f"{k} {pct(v)}" for k, v in s["ring_catch_rate"].items())
         print(f"  rings caught {pct(s['ring_success_rate'])} ({rings})")
     if s["tube_coverage"] is not None:
         window = "" if s.get("tube_window", "whole plan") == "whole plan" else f" ({s['tube_window']})"
-        print(f"  inside the tubes {pct(s['tube_coverage'])}{window}   worst |dq|/r = {s['worst_tube_ratio']}")
+        worst = "inf" if s["worst_tube_ratio"] is None else f"{s['worst_tube_ratio']:.3f}"
+        print(f"  inside the tubes {pct(s['tube_coverage'])}{window} ({_ci(s['tube_coverage_ci'])})   worst |dq|/r = {worst}")
     fails = {k: v for k, v in s["outcomes"].items() if k != "success" and v}
     if fails:
         print("  failures: " + ", ".join(f"{k} {v}" for k, v in fails.items()))
@@ -110,7 +138,7 @@ def _print(s: dict) -> None:
 
 def run_validate(args) -> int:
     from flightsamp.worlds import MissionError
-    from sim.monte_carlo import MonteCarloConfig, default_sim_config, run_monte_carlo
+    from sim.monte_carlo import MonteCarloConfig, SequentialRule, default_sim_config, run_monte_carlo
     from sim.simulator import MocapModel, SimConfig
 
     if args.scheduler and (why := A.check_reachable(args.scheduler)):
@@ -130,10 +158,20 @@ def run_validate(args) -> int:
         print(f"flightsamp validate: {args.plan}: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     executor = "dask" if args.scheduler else args.executor
+    sequential = None
+    if args.until_ci_lower is not None:
+        sequential = SequentialRule(args.until_ci_lower, args.max_rollouts, args.ci_level)
+
+    def on_batch(n, k, ci):
+        if sequential is not None and not args.quiet:
+            print(f"  {n} rollouts: {k} succeeded, {100 * ci.level:g} % lower bound {ci.lower:.3f} "
+                  f"(target {sequential.until_lower:g})", file=sys.stderr)
+
     report = run_monte_carlo(problem, args.rollouts, args.seed, config=config, executor=executor, workers=args.workers,
-                             scheduler=args.scheduler)
+                             scheduler=args.scheduler, sequential=sequential, level=args.ci_level, on_batch=on_batch)
     if getattr(plan, "content_hash", ""):
         report.summary["plan_hash"] = plan.content_hash  # the hash fly logs and review prints (docs/plans.md)
+    report.summary["mission_path"] = str(mission_path(plan, args.plan))   # review's world (docs/validate.md)
     if args.json:
         report.to_json(args.json)
     if args.plot:
@@ -142,6 +180,8 @@ def run_validate(args) -> int:
         plot_report(report, problem.mission, args.plot)
     if not args.quiet:
         _print(report.summary)
+    for w in report.warnings:   # shown with -q too
+        print(f"flightsamp validate: WARNING: {w}", file=sys.stderr)
     if args.min_success is not None and report.success_rate < args.min_success:
         return EXIT_NO_RESULT
     return EXIT_OK

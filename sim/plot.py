@@ -1,9 +1,18 @@
 """Plots of a validation report (the only matplotlib importer of ``sim``).
 
-:func:`plot_report`: left, the world seen from above (obstacle boxes, rings) with the rollouts in green
-(success) or red (failure) and the desired path in black, like thesis Figs. 4.6/6.3; right, per tube
-component, the largest deviation over the rollouts against the tube radius r_q over time. Quadrotor and
-differential-drive reports alike (the diff drive's rollouts are its planar paths).
+:func:`figure_report` (written by :func:`plot_report`):
+
+- left, top: the world seen from above (obstacle footprints, rings) with the rollouts in green (success) or red
+  (failure), the desired path in black, start and goal markers and the goal tolerance, like thesis Figs. 4.6/6.3;
+- left, bottom (quadrotor): the x–z side view of the obstacles the desired path crosses in the top view (the window's
+  bars above and below its opening, the floor; not the posts beside the path), with the rollouts' x–z;
+- right, per tube component: the largest |Δq_i| / r_q,i over the rollouts against time with the tube edge 1.0, and
+  the radius r_q,i (mm, right axis): a ratio shows violations at tiny radii that deviations in metres hide;
+- the title: success rate with its confidence interval; the report's warnings (rollouts leaving their tubes, a
+  sequential budget spent) in red above the panels.
+
+Units: m (world ENU) on the maps, s on time axes, the ratio is dimensionless. Differential-drive reports have no
+side view (their rollouts are planar paths).
 """
 
 from __future__ import annotations
@@ -11,6 +20,10 @@ from __future__ import annotations
 import numpy as np
 
 from flightsamp.worlds.geometry import Box, aabb, rpy_matrix
+
+#: colours of the plot (matplotlib names)
+COLORS = {"success": "tab:green", "failure": "tab:red", "desired": "black", "nominal": "tab:blue", "obstacle": "0.6",
+          "ring": "tab:orange", "start": "tab:blue", "goal": "gold", "ratio": "tab:red", "radius": "0.45"}
 
 
 def footprint(shape) -> np.ndarray:
@@ -35,47 +48,165 @@ def footprint(shape) -> np.ndarray:
     return np.array(hull)
 
 
-def plot_report(report, mission, path) -> None:
-    """Write the figure of ``report`` (a :class:`~sim.report.ValidationReport`) on ``mission``'s world to ``path``."""
+def path_obstacles(mission, desired_pos: np.ndarray, step_m: float = 0.01) -> list:
+    """The obstacles of ``mission`` whose top-view bounding rectangle contains a point of the desired path (positions
+    (N, 2 or 3), m, resampled every ``step_m`` so thin walls are not stepped over): those a side view along the path
+    shows (the bars above and below a window; not the posts beside the opening)."""
+    p = np.asarray(desired_pos, dtype=float)[:, :2]
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] > 0:
+        t = np.linspace(0.0, s[-1], max(2, int(np.ceil(s[-1] / step_m)) + 1))
+        p = np.column_stack([np.interp(t, s, p[:, 0]), np.interp(t, s, p[:, 1])])
+    out = []
+    for o in mission.obstacles_with_rings():
+        lo, hi = aabb(o)
+        if np.any((p[:, 0] >= lo[0]) & (p[:, 0] <= hi[0]) & (p[:, 1] >= lo[1]) & (p[:, 1] <= hi[1])):
+            out.append(o)
+    return out
+
+
+def _ci_text(d: dict) -> str:
+    return f"{100 * d['level']:g} % CI {100 * d['lower']:.1f}–{100 * d['upper']:.1f} %"
+
+
+def figure_report(report, mission):
+    """The matplotlib Figure of ``report`` (a :class:`~sim.report.ValidationReport`) on ``mission``'s world (see
+    the module docstring); axes are labelled ``top view``, ``side view`` and ``ratio <component>`` (``Axes.get_label``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Polygon
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle, Patch, Polygon, Rectangle
 
-    n_c = report.deviation_max.shape[1]
-    fig = plt.figure(figsize=(12, 6))
-    ax = fig.add_subplot(1, 2, 1)
-    top = mission.world.bounds_max_m[2] if len(mission.world.bounds_max_m) > 2 else np.inf  # planar worlds: no ceiling
+    s = report.summary
+    n_c = report.ratio_max.shape[1] if report.ratio_max is not None else 0
+    planar = report.desired_pos.shape[1] < 3
+    lo_w, hi_w = np.asarray(mission.world.bounds_min_m, dtype=float), np.asarray(mission.world.bounds_max_m, dtype=float)
+    warnings = list(s.get("warnings", []))
+    fig = plt.figure(figsize=(14, 8.5 if not planar else 7.5))
+    top_margin = 0.9 - 0.03 * len(warnings)
+    gs = fig.add_gridspec(max(n_c, 1), 2, width_ratios=[1.15, 1.0], left=0.06, right=0.94, bottom=0.07, top=top_margin,
+                          wspace=0.22, hspace=0.35)
+    if planar:
+        ax = fig.add_subplot(gs[:, 0], label="top view")
+        side = None
+    else:
+        heights = [hi_w[1] - lo_w[1] + 1.0, hi_w[2] - lo_w[2] + 0.6]
+        left = gs[:, 0].subgridspec(2, 1, height_ratios=heights, hspace=0.3)
+        ax = fig.add_subplot(left[0], label="top view")
+        side = fig.add_subplot(left[1], label="side view", sharex=ax)
+
+    # ---- top view
+    ceiling = hi_w[2] if len(hi_w) > 2 else np.inf  # planar worlds: no ceiling
     for o in mission.obstacles_with_rings():
         lo, hi = aabb(o)
-        if hi[2] - lo[2] > 0 and lo[2] < top and (hi[0] - lo[0]) * (hi[1] - lo[1]) < 10:
-            ax.add_patch(Polygon(footprint(o), closed=True, color="0.6", alpha=0.6, lw=0))
+        if hi[2] - lo[2] > 0 and lo[2] < ceiling and (hi[0] - lo[0]) * (hi[1] - lo[1]) < 10:
+            ax.add_patch(Polygon(footprint(o), closed=True, color=COLORS["obstacle"], alpha=0.6, lw=0))
     for r in mission.rings:
-        ax.plot(*r.center_m[:2], "o", color="tab:blue", ms=6)
+        ax.plot(*r.center_m[:2], "o", color=COLORS["ring"], ms=6)
     for p, ok in zip(report.paths, report.path_success):
         good = np.isfinite(p[:, 0])
-        ax.plot(p[good, 0], p[good, 1], color="tab:green" if ok else "tab:red", lw=0.6, alpha=0.5)
-    ax.plot(report.desired_pos[:, 0], report.desired_pos[:, 1], "k", lw=1.5, label="desired")
-    lo, hi = mission.world.bounds_min_m, mission.world.bounds_max_m
-    ax.set_xlim(lo[0] - 0.5, hi[0] + 0.5)
-    ax.set_ylim(lo[1] - 0.5, hi[1] + 0.5)
+        ax.plot(p[good, 0], p[good, 1], color=COLORS["success" if ok else "failure"], lw=0.6, alpha=0.5)
+    d = report.desired_pos
+    ax.plot(d[:, 0], d[:, 1], color=COLORS["desired"], lw=1.5)
+    ax.plot(*d[0, :2], "^", color=COLORS["start"], ms=10, mec="k", zorder=5)
+    ax.plot(*d[-1, :2], "*", color=COLORS["goal"], ms=16, mec="k", zorder=5)
+    tol = s.get("goal_tolerance_m")
+    if tol:
+        ax.add_patch(Circle(d[-1, :2], tol, fill=False, ec="k", lw=0.8, ls=":"))
+    ax.set_xlim(lo_w[0] - 0.5, hi_w[0] + 0.5)
+    ax.set_ylim(lo_w[1] - 0.5, hi_w[1] + 0.5)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, ENU)")
     ax.set_ylabel("y (m, ENU)")
-    s = report.summary
-    ax.set_title(f"{s['mission']}: {s['rollouts']} rollouts, success {100 * s['success_rate']:.1f} %")
+    ax.set_title("top view")
+    n_fail = int(np.sum(~np.asarray(report.path_success, dtype=bool)))
+    handles = [Line2D([], [], color=COLORS["desired"], lw=1.5, label="desired path"),
+               Line2D([], [], color=COLORS["success"], lw=1, label=f"rollout, success ({len(report.paths) - n_fail} shown)"),
+               Line2D([], [], color=COLORS["failure"], lw=1, label=f"rollout, failure ({n_fail} shown)"),
+               Line2D([], [], marker="^", ls="", color=COLORS["start"], mec="k", ms=9, label="start"),
+               Line2D([], [], marker="*", ls="", color=COLORS["goal"], mec="k", ms=13,
+                      label="goal" + (f" (tolerance {100 * tol:.0f} cm)" if tol else "")),
+               Patch(color=COLORS["obstacle"], alpha=0.6, label="obstacle")]
+    if mission.rings:
+        handles.append(Line2D([], [], marker="o", ls="", color=COLORS["ring"], label="ring"))
+    ax.legend(handles=handles, fontsize=8, loc="best", framealpha=0.85)
+
+    # ---- side view through the path
+    if side is not None:
+        for o in path_obstacles(mission, d):
+            lo, hi = aabb(o)
+            side.add_patch(Rectangle((lo[0], lo[2]), hi[0] - lo[0], hi[2] - lo[2], color=COLORS["obstacle"], alpha=0.6, lw=0,
+                                     label=getattr(o, "name", "obstacle")))
+        for r in mission.rings:
+            side.plot(r.center_m[0], r.center_m[2], "o", color=COLORS["ring"], ms=6)
+        for p, ok in zip(report.paths, report.path_success):
+            good = np.isfinite(p[:, 0])
+            side.plot(p[good, 0], p[good, 2], color=COLORS["success" if ok else "failure"], lw=0.6, alpha=0.5)
+        side.plot(d[:, 0], d[:, 2], color=COLORS["desired"], lw=1.5, label="desired path")
+        side.plot(d[0, 0], d[0, 2], "^", color=COLORS["start"], ms=10, mec="k", zorder=5, label="start")
+        side.plot(d[-1, 0], d[-1, 2], "*", color=COLORS["goal"], ms=16, mec="k", zorder=5, label="goal")
+        side.set_ylim(lo_w[2] - 0.1, hi_w[2] + 0.3)
+        side.set_aspect("equal")
+        side.set_xlabel("x (m, ENU)")
+        side.set_ylabel("z (m, ENU)")
+        side.set_title("side view (x–z) of the obstacles the path crosses from above")
+        side.legend(handles=[Line2D([], [], color=COLORS["desired"], lw=1.5, label="desired path"),
+                             Patch(color=COLORS["obstacle"], alpha=0.6, label="obstacle on the path (section)")],
+                    fontsize=8, loc="upper left", framealpha=0.85)
+
+    # ---- |Δ|/r per tube component
+    t = report.time_s
     for i in range(n_c):
-        a = fig.add_subplot(n_c, 2, 2 * i + 2)
-        a.plot(report.time_s, report.deviation_max[:, i], color="tab:red", label="max |Δq| over rollouts")
+        a = fig.add_subplot(gs[i, 1], label=f"ratio {report.tube_components[i]}")
+        ratio = np.asarray(report.ratio_max[:, i], dtype=float)
+        shown = np.where(np.isfinite(ratio), ratio, np.nan)
+        a.plot(t, shown, color=COLORS["ratio"], lw=1.2, label="max over rollouts of |Δ|/r")
+        a.axhline(1.0, color="k", ls="--", lw=1.0, label="tube edge |Δ| = r")
+        over = shown > 1.0
+        if np.any(over):
+            a.fill_between(t, 1.0, shown, where=over, color=COLORS["ratio"], alpha=0.3, label="outside the tube")
+        peak = np.nanmax(shown) if np.any(np.isfinite(shown)) else 1.0
+        a.set_ylim(0.0, max(1.25, 1.1 * min(peak, 10.0)))
+        a.set_ylabel(f"|Δ{report.tube_components[i]}| / r (–)")
         if report.tube is not None:
-            a.plot(report.time_s, report.tube[:, i], "k--", label="tube r_q")
-        a.set_ylabel(report.tube_components[i])
+            b = a.twinx()
+            b.plot(t, 1e3 * report.tube[:, i], color=COLORS["radius"], ls=":", lw=1.0)
+            b.set_ylabel(f"r_{report.tube_components[i]} (mm)", color=COLORS["radius"])
+            b.tick_params(axis="y", colors=COLORS["radius"])
+            b.set_ylim(bottom=0.0)
+            a.plot([], [], color=COLORS["radius"], ls=":", label="tube radius r (mm, right)")
         if i == 0:
-            a.legend(fontsize=8)
-            a.set_title("deviation from the nominal rollout vs tube")
-    if n_c:
-        a.set_xlabel("t (s)")
-    fig.tight_layout()
+            a.legend(fontsize=8, loc="lower right", framealpha=0.85)
+            a.set_title("deviation from the nominal rollout over the tube radius")
+        if i < n_c - 1:
+            a.tick_params(labelbottom=False)
+        else:
+            a.set_xlabel("t (s)")
+    if n_c == 0:
+        a = fig.add_subplot(gs[0, 1], label="no tubes")
+        a.text(0.5, 0.5, "the plan carries no tubes", ha="center", va="center", transform=a.transAxes)
+        a.set_axis_off()
+
+    ci = s.get("success_ci")
+    title = f"{s['mission']}: {s['rollouts']} rollouts, success {100 * s['success_rate']:.1f} %"
+    if ci:
+        title += f" ({ci['successes']}/{ci['n']}, {_ci_text(ci)})"
+    if s.get("tube_coverage") is not None:
+        title += f"; inside the tubes {100 * s['tube_coverage']:.1f} %"
+    fig.suptitle(title, fontsize=13, y=0.985)
+    for j, w in enumerate(warnings):
+        fig.text(0.5, 0.95 - 0.03 * j, "WARNING: " + w, ha="center", va="top", color="white", fontsize=10, fontweight="bold",
+                 bbox={"facecolor": "tab:red", "edgecolor": "none", "pad": 4}, gid="warning")
+    return fig
+
+
+def plot_report(report, mission, path) -> None:
+    """Write :func:`figure_report` of ``report`` on ``mission``'s world to ``path`` (any format matplotlib writes)."""
+    import matplotlib.pyplot as plt
+
+    fig = figure_report(report, mission)
     fig.savefig(path, dpi=110)
     plt.close(fig)

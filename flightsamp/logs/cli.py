@@ -334,12 +334,12 @@ def _cmd_review(args) -> int:
 def _review_json(p: Path, args):
     """(ReviewInput, plan hash) of a plan file or a Monte Carlo report (told apart by their keys; a report's plan hash
     is the one ``validate`` recorded, "" when none)."""
-    from flightsamp.logs.review import ReviewInput, monte_carlo_markdown
+    from flightsamp.logs.review import ReviewInput, monte_carlo_input
 
     d = json.loads(p.read_text())
     if isinstance(d, dict) and "success_rate" in d and "rollouts" in d:
         mission = _mission(args.mission) if args.mission else None
-        return ReviewInput(mission=mission, text=monte_carlo_markdown(d), name=p.stem), str(d.get("plan_hash", ""))
+        return monte_carlo_input(p, d, mission), str(d.get("plan_hash", ""))
     plan = _load_plan(str(p))
     mission = _mission(args.mission or getattr(plan, "mission_path", None))
     lim = mission.input_limits if mission is not None else None

@@ -10,6 +10,10 @@ Entities (timeline ``t``: s from the flight's origin):
 - ``error/{x,y,z}/deviation`` (measured − nominal), ``error/{x,y,z}/upper`` (+r), ``error/{x,y,z}/lower`` (−r).
 - ``inputs/u{1..4}/flown``, ``inputs/u{i}/nominal``, ``inputs/u{i}/upper`` (u_n + r_u), ``inputs/u{i}/lower``, ``inputs/u_max``, ``inputs/u_min``.
 - ``events`` (TextLog), ``report`` (TextDocument: conformance or Monte Carlo summary).
+- Monte Carlo reports (:func:`monte_carlo_input`, with the report's ``.rollouts.npz`` sidecar): ``world/rollouts/success``,
+  ``world/rollouts/failure`` (LineStrips3D, one strip per kept rollout), ``world/rollouts/points`` (Points3D of every
+  kept rollout at each time, green or red), ``world/plan/desired``, ``world/plan/nominal`` (the simulated nominal
+  rollout), ``ratio/{x,y,z}/max`` (max over the rollouts of |Δ|/r per axis) and ``ratio/{x,y,z}/edge`` (1.0).
 
 Bulk data go through ``rr.send_columns`` (one call per entity, not one ``rr.log`` per sample).
 """
@@ -38,7 +42,10 @@ class ReviewInput:
     mission : Mission or None.
     u_min, u_max : input limits (4,) or None.
     text : markdown shown in the ``report`` view (conformance, Monte Carlo summary).
-    rollouts : (K, T, 3) positions with ``rollout_time_s`` (T,), or None.
+    rollouts : (K, T, 3) positions, m (K, T, 2 for a planar robot, shown at z = 0), with ``rollout_time_s`` (T,), s,
+        and ``rollout_success`` (K,) bool, or None.
+    strips : {name: (N, 3) positions, m} shown as ``world/plan/<name>`` paths, or None.
+    ratios : ``{"time_s": (N,), "ratio_max": (N, n_c), "components": [...]}`` (|Δ|/r over time), or None.
     """
 
     flight: object = None
@@ -51,13 +58,18 @@ class ReviewInput:
     rollouts: np.ndarray | None = None
     rollout_time_s: np.ndarray | None = None
     name: str = "flightsamp"
+    rollout_success: np.ndarray | None = None
+    strips: dict | None = None
+    ratios: dict | None = None
 
 
-def blueprint(has_inputs: bool = True):
-    """3D world on the left; position error vs tube radius and inputs vs limits on the right."""
+def blueprint(has_inputs: bool = True, has_error: bool = True, has_ratio: bool = False):
+    """3D world on the left; position error vs tube radius, |Δ|/r per axis and inputs vs limits on the right."""
     import rerun.blueprint as rrb
 
-    right = [rrb.TimeSeriesView(origin="/error", name="position error vs tube radius [m]")]
+    right = [rrb.TimeSeriesView(origin="/error", name="position error vs tube radius [m]")] if has_error else []
+    if has_ratio:
+        right.append(rrb.TimeSeriesView(origin="/ratio", name="|Δ|/r per axis (1 = tube edge)"))
     if has_inputs:
         right.append(rrb.TimeSeriesView(origin="/inputs", name="inputs vs limits"))
     right.append(rrb.Tabs(rrb.TextDocumentView(origin="/report", name="report"), rrb.TextLogView(origin="/events", name="events")))
@@ -90,7 +102,8 @@ def write_review(inp: ReviewInput, out_path, spawn: bool = False) -> dict:
     desired = inp.desired if inp.desired is not None else (flight.desired if flight is not None else None)
     has_inputs = (flight is not None and flight.motors is not None) or (inp.tubes is not None and "u_n" in inp.tubes)
     rec = rr.RecordingStream("flightsamp_review")
-    bp = blueprint(has_inputs)
+    bp = blueprint(has_inputs, has_error=flight is not None or inp.tubes is not None or inp.ratios is None,
+                   has_ratio=inp.ratios is not None)
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     rec.save(str(out_path), default_blueprint=bp)
     counts = {"columns": 0}
@@ -188,8 +201,15 @@ def write_review(inp: ReviewInput, out_path, spawn: bool = False) -> dict:
                 _scalars(rec, rr, f"inputs/{name}", np.array([t0, t1]), np.array([v, v]), (230, 40, 40), name, 2.0)
 
     if inp.rollouts is not None and len(inp.rollouts):
-        rec.log("world/rollouts", rr.LineStrips3D(list(np.asarray(inp.rollouts, dtype=np.float32)), colors=[(120, 120, 120, 80)],
-                                                  radii=[0.002]), static=True)
+        counts["columns"] += _rollouts(rec, rr, inp)
+    for name, pts in (inp.strips or {}).items():
+        _strip(rec, rr, f"world/plan/{name}", _xyz(pts), STRIP_COLORS.get(name, (200, 200, 200)), 0.004)
+    if inp.ratios is not None:
+        rt, ratio = np.asarray(inp.ratios["time_s"], dtype=float), np.asarray(inp.ratios["ratio_max"], dtype=float)
+        for i, c in enumerate(inp.ratios["components"]):
+            _scalars(rec, rr, f"ratio/{c}/max", rt, ratio[:, i], (230, 40, 40), f"max |Δ{c}|/r", 1.5)
+            _scalars(rec, rr, f"ratio/{c}/edge", rt[[0, -1]], np.ones(2), (0, 0, 0), "tube edge", 1.0)
+            counts["columns"] += 2
     rec.log("report", rr.TextDocument(inp.text or f"# {inp.name}", media_type=rr.MediaType.MARKDOWN), static=True)
     rec.flush()
     if spawn:
@@ -197,6 +217,40 @@ def write_review(inp: ReviewInput, out_path, spawn: bool = False) -> dict:
     rec.disconnect()
     counts["bytes"] = Path(out_path).stat().st_size
     return counts
+
+
+ROLLOUT_COLORS = {True: (40, 180, 80), False: (230, 40, 40)}
+STRIP_COLORS = {"desired": (255, 170, 0), "nominal": (60, 160, 255)}
+
+
+def _xyz(p) -> np.ndarray:
+    """Positions (…, 3) float32; planar (…, 2) ones at z = 0."""
+    p = np.asarray(p, dtype=np.float32)
+    return p if p.shape[-1] == 3 else np.concatenate([p, np.zeros((*p.shape[:-1], 1), dtype=np.float32)], axis=-1)
+
+
+def _rollouts(rec, rr, inp: ReviewInput) -> int:
+    """The Monte Carlo rollouts: static strips (success, failure) and their positions over time (one send_columns)."""
+    R = _xyz(inp.rollouts)
+    ok = np.ones(len(R), dtype=bool) if inp.rollout_success is None else np.asarray(inp.rollout_success, dtype=bool)
+    for name, sel in (("success", ok), ("failure", ~ok)):
+        strips = [r[np.all(np.isfinite(r), axis=1)] for r in R[sel]]
+        strips = [r for r in strips if len(r) >= 2]
+        if strips:
+            color = ROLLOUT_COLORS[name == "success"]
+            rec.log(f"world/rollouts/{name}", rr.LineStrips3D(strips, colors=[(*color, 110)], radii=[0.002]), static=True)
+    if inp.rollout_time_s is None:
+        return 0
+    t = np.asarray(inp.rollout_time_s, dtype=np.float64)
+    per_t = np.transpose(R, (1, 0, 2))                                  # (T, K, 3)
+    fin = np.all(np.isfinite(per_t), axis=2)                            # diverged rollouts leave the view
+    colors = np.array([ROLLOUT_COLORS[bool(b)] for b in ok], dtype=np.uint8)
+    pos = per_t[fin]
+    cols = np.broadcast_to(colors[None], (len(t), len(R), 3))[fin]
+    rec.log("world/rollouts/points", rr.Points3D.from_fields(radii=[0.015]), static=True)
+    rec.send_columns("world/rollouts/points", indexes=[rr.TimeColumn("t", duration=t)],
+                     columns=rr.Points3D.columns(positions=pos, colors=cols).partition(fin.sum(axis=1).tolist()))
+    return 1
 
 
 def _span(inp: ReviewInput, desired) -> tuple[float, float]:
@@ -226,11 +280,57 @@ def conformance_markdown(c) -> str:
 
 
 def monte_carlo_markdown(summary: dict) -> str:
-    lines = ["# Monte Carlo report", "", "| key | value |", "|---|---|"]
+    """The report as markdown: success with its interval, the warnings, then every scalar key."""
+    lines = ["# Monte Carlo report", ""]
+    ci = summary.get("success_ci")
+    if isinstance(ci, dict) and {"lower", "upper", "level"} <= ci.keys():
+        lines += [f"**success {100 * summary['success_rate']:.1f} %** ({ci.get('successes')}/{ci.get('n')}, "
+                  f"{100 * ci['level']:g} % Clopper–Pearson interval {100 * ci['lower']:.1f}–{100 * ci['upper']:.1f} %)", ""]
+    for w in summary.get("warnings", []) or []:
+        lines += [f"> **WARNING**: {w}", ""]
+    lines += ["| key | value |", "|---|---|"]
     for k, v in summary.items():
         if isinstance(v, int | float | str | bool) or v is None:
             lines.append(f"| {k} | {v} |")
     return "\n".join(lines)
+
+
+def _existing(path, folder: Path) -> Path | None:
+    """``path`` as given, or relative to ``folder``, when it is a file."""
+    if not path:
+        return None
+    for p in (Path(path), folder / path):
+        if p.is_file():
+            return p
+    return None
+
+
+def monte_carlo_input(report_path, summary: dict, mission=None) -> ReviewInput:
+    """What a review of a Monte Carlo report (``flightsamp validate --json``) shows: its summary, and from its
+    ``rollouts_file`` sidecar (docs/validate.md) the kept rollouts, the desired path, the nominal rollout and the
+    per-axis |Δ|/r; the world from ``mission``, else the report's ``mission_path`` (as written, or relative to the
+    report's folder) when the file exists. Without the sidecar only the text."""
+    from sim.report import load_rollouts, rollouts_path
+
+    folder = Path(report_path).resolve().parent
+    if mission is None and (mp := _existing(summary.get("mission_path"), folder)) is not None:
+        from flightsamp.worlds import load_mission
+
+        mission = load_mission(mp, check_collisions=False)
+    inp = ReviewInput(mission=mission, text=monte_carlo_markdown(summary), name=Path(report_path).stem)
+    side = _existing(summary.get("rollouts_file"), folder)
+    if side is None and summary.get("rollouts_file") is None and rollouts_path(report_path).is_file():
+        side = rollouts_path(report_path)
+    if side is None:
+        if summary.get("rollouts_file"):
+            log.warning("%s: its rollouts file %s is missing: text only", report_path, summary["rollouts_file"])
+        return inp
+    z = load_rollouts(side)
+    inp.rollouts, inp.rollout_time_s, inp.rollout_success = z["paths"], z["path_time_s"], z["path_success"]
+    inp.strips = {"desired": z["desired_pos"], "nominal": z["nominal_pos"]}
+    if z["ratio_max"].shape[1]:
+        inp.ratios = {"time_s": z["time_s"], "ratio_max": z["ratio_max"], "components": [str(c) for c in z["tube_components"]]}
+    return inp
 
 
 def load_json(path) -> dict:
