@@ -8,13 +8,16 @@ limits), the desired trajectory, the gains, the uncertainty to draw from, and op
 nominal states and tubes. Both systems of the missions are simulated: the quadrotor (:class:`~sim.simulator.Simulator`,
 Lee controller) and the differential drive (:class:`~sim.diff_drive.DiffDriveSimulator`, DFL controller).
 
-Determinism: the parent process draws every rollout's parameters and ring masses from
-``np.random.default_rng(seed)`` and gives rollout i its own noise generator
-(``SeedSequence(seed, spawn_key=(i,))``); rollouts are cut into fixed chunks of ``chunk_size`` whatever the
-executor, each rollout is integrated alone (no reduction across rollouts inside the kernels), and the
-report is assembled in rollout order. The same seed therefore gives the same report on ``serial``
-(in-process, numba threads), ``process`` (a local process pool) or ``dask`` (a LocalCluster, or an existing
-cluster at ``scheduler``), with any number of workers.
+Determinism: the parent process draws rollout i's parameters and ring masses from the generator of its block of
+:data:`DRAW_BLOCK` rollouts (:func:`draw_rollouts`, ``SeedSequence(seed, spawn_key=(DRAW_KEY, i // DRAW_BLOCK))``)
+and gives rollout i its own noise generator (``SeedSequence(seed, spawn_key=(i,))``); each rollout is integrated
+alone (no reduction across rollouts inside the kernels), and the report is assembled in rollout order. Rollout i
+therefore depends only on the seed and i: the same seed gives the same report on ``serial`` (in-process, numba
+threads), ``process`` (a local process pool) or ``dask`` (a LocalCluster, or an existing cluster at
+``scheduler``), with any number of workers, and a sequential run (:class:`SequentialRule`) that stops at n
+rollouts reports what a fixed run of n reports, whatever its batch size.
+
+Intervals: every success rate comes with its two-sided Clopper–Pearson interval (:func:`sim.success.success_interval`).
 
 Tube coverage: the deviation of each rollout from the simulated nominal rollout (p = p_n, rings of zero
 mass, no noise) at the desired sample times, against the plan's r_q, on the components

@@ -219,11 +219,9 @@ def test_validation_measures_tube_coverage_until_the_first_catch(ring_plan):
     rep = run_monte_carlo(vp, rollouts=12, seed=3, config=cfg)
     assert rep["tube_window"] == "until the first ring is caught"
     # recompute one caught rollout's ratio by hand from the simulator, before and after its catch
-    from sim.draws import draw_parameters, draw_ring_masses
+    from sim.monte_carlo import draw_rollouts
 
-    rng = np.random.default_rng(3)
-    P = draw_parameters(m.uncertainty, rng, 12, "ellipsoid")
-    masses = draw_ring_masses(m.rings, rng, 12)
+    P, masses = draw_rollouts(vp, 3, 0, 12, "ellipsoid")   # the run's draws
     sim = vp.simulator(default_sim_config("quadrotor"))
     names = m.uncertainty.names
     batch = sim.run(vp.desired, sim.bodies_from_draws(names, P), ring_mass_kg=masses, x0=sim.initial_states(vp.desired, names, P))

@@ -15,8 +15,7 @@ from flightsamp.worlds import load_mission
 from flightsamp.worlds.feasibility import CollisionWorld
 from flightsamp.worlds.mission import InputLimits
 from sim.diff_drive import DiffDriveSimulator
-from sim.draws import draw_parameters
-from sim.monte_carlo import MonteCarloConfig, ValidationProblem, run_monte_carlo
+from sim.monte_carlo import MonteCarloConfig, ValidationProblem, draw_rollouts, run_monte_carlo
 from sim.simulator import MocapModel, SimConfig
 from sim.success import OUTCOME_CODES, Outcome
 
@@ -143,7 +142,7 @@ def test_monte_carlo_coverage_is_what_the_first_order_tubes_predict(mission):
         for draws in ("ellipsoid", "box"):
             rep = run_monte_carlo(pb, 100, seed=0, config=MonteCarloConfig(check_collisions=False, draws=draws))
             assert rep["success_rate"] == 1.0
-            P = draw_parameters(unc, np.random.default_rng(0), 100, draws)  # the run's draws (drawn first from the seed)
+            P = draw_rollouts(pb, 0, 0, 100, draws)[0]  # the run's draws
             lin = np.abs(np.einsum("nij,bj->bni", tb.Pi[:, 0:2], P - unc.nominal))
             r = tb.r_q[:, 0:2]
             mask = r > 1e-6
@@ -181,7 +180,8 @@ def test_a_robust_plan_succeeds_and_a_grazing_one_is_reported_failing(robust):
     s = rep.summary
     assert s["system"] == "diff_drive" and "ring_success_rate" not in s
     assert s["success_rate"] == 1.0 and s["collision_rate"] == 0.0 and s["saturation_rate"] == 0.0
-    assert s["tube_coverage"] >= 0.8 and s["worst_tube_ratio"] < 1.5  # 3 % δp over 22 s: second-order excess
+    # 3 % δp over 22 s: second-order excess (88-93 % inside over 200 rollouts); 30 rollouts do not reject 85 %
+    assert s["tube_coverage_ci"]["upper"] >= 0.85 and s["worst_tube_ratio"] < 1.5
     assert s["goal_error_m"]["max"] < robust.goal_tolerance_m == 0.25
     assert rep.paths.shape[2] == 2
     json.loads(rep.to_json())
@@ -200,7 +200,7 @@ def test_a_robust_plan_succeeds_and_a_grazing_one_is_reported_failing(robust):
 def test_saturation_fails_a_diff_drive_rollout():
     bad = diff_drive_problem(GRAZING_POSES)
     sim = bad.simulator(SimConfig())
-    P = draw_parameters(bad.uncertainty, np.random.default_rng(2), 30)  # the run's draws
+    P = draw_rollouts(bad, 2, 0, 30)[0]  # the run's draws
     top = np.median(sim.run(bad.desired, sim.bodies_from_draws(bad.uncertainty.names, P)).u_max_commanded)
     tight = replace(bad, mission=replace(bad.mission, input_limits=InputLimits(np.full(2, -60.0), np.full(2, top), ("w_r", "w_l"))))
     rep = run_monte_carlo(tight, 30, seed=2, config=MonteCarloConfig(check_collisions=False))
