@@ -171,7 +171,7 @@ def run_validate(args) -> int:
                              scheduler=args.scheduler, sequential=sequential, level=args.ci_level, on_batch=on_batch)
     if getattr(plan, "content_hash", ""):
         report.summary["plan_hash"] = plan.content_hash  # the hash fly logs and review prints (docs/plans.md)
-    report.summary["mission_path"] = str(mission_path(plan, args.plan))   # review's world (docs/validate.md)
+    report.summary["mission_path"] = str(mission_path(plan, args.plan).resolve())   # review's world (docs/validate.md)
     if args.json:
         report.to_json(args.json)
     if args.plot:

@@ -168,6 +168,8 @@ def figure_report(report, mission):
         over = shown > 1.0
         if np.any(over):
             a.fill_between(t, 1.0, shown, where=over, color=COLORS["ratio"], alpha=0.3, label="outside the tube")
+        elif i == 0:
+            a.fill_between([], [], [], color=COLORS["ratio"], alpha=0.3, label="outside the tube")   # for the legend
         peak = np.nanmax(shown) if np.any(np.isfinite(shown)) else 1.0
         a.set_ylim(0.0, max(1.25, 1.1 * min(peak, 10.0)))
         a.set_ylabel(f"|Δ{report.tube_components[i]}| / r (–)")
