@@ -85,9 +85,9 @@ def figure_report(report, mission):
     planar = report.desired_pos.shape[1] < 3
     lo_w, hi_w = np.asarray(mission.world.bounds_min_m, dtype=float), np.asarray(mission.world.bounds_max_m, dtype=float)
     warnings = list(s.get("warnings", []))
-    fig = plt.figure(figsize=(14, 8.5 if not planar else 7.5))
+    fig = plt.figure(figsize=(14, 9 if not planar else 8))
     top_margin = 0.9 - 0.03 * len(warnings)
-    gs = fig.add_gridspec(max(n_c, 1), 2, width_ratios=[1.15, 1.0], left=0.06, right=0.94, bottom=0.07, top=top_margin,
+    gs = fig.add_gridspec(max(n_c, 1), 2, width_ratios=[1.15, 1.0], left=0.06, right=0.94, bottom=0.13, top=top_margin,
                           wspace=0.22, hspace=0.35)
     if planar:
         ax = fig.add_subplot(gs[:, 0], label="top view")
@@ -132,7 +132,8 @@ def figure_report(report, mission):
                Patch(color=COLORS["obstacle"], alpha=0.6, label="obstacle")]
     if mission.rings:
         handles.append(Line2D([], [], marker="o", ls="", color=COLORS["ring"], label="ring"))
-    ax.legend(handles=handles, fontsize=8, loc="best", framealpha=0.85)
+    # below the maps, so it hides no start, goal or path
+    fig.legend(handles=handles, fontsize=8, loc="lower center", ncol=4, bbox_to_anchor=(0.3, 0.005), framealpha=0.85)
 
     # ---- side view through the path
     if side is not None:

@@ -140,7 +140,8 @@ def test_the_figure_has_a_side_view_through_the_window_markers_legends_units_and
     top, side = ax["top view"], ax["side view"]
     assert top.get_xlabel() == "x (m, ENU)" and top.get_ylabel() == "y (m, ENU)"
     assert side.get_xlabel() == "x (m, ENU)" and side.get_ylabel() == "z (m, ENU)"
-    labels = [t.get_text() for t in top.get_legend().get_texts()]
+    assert len(fig.legends) == 1   # the maps' legend, below them
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
     for needle in ("desired path", "start", "goal", "obstacle", "success", "failure"):
         assert any(needle in s for s in labels), (needle, labels)
     assert side.get_legend() is not None
