@@ -556,6 +556,24 @@ class Bridge:
         p = self.plan
         self.log.write("/plan", plan_message(desired, {"q_n": p.q_n, "r_q": p.r_q, "mission_path": p.mission_path or None,
                                                        "gains": {n: list(getattr(p.gains, n)) for n in p.gains.NAMES}}))
+        self.log.write("/scene", self._scene(start_ns))
+
+    def _scene(self, t_ns: int):
+        """``/scene`` (foxglove.SceneUpdate, frame 'world'): the mission's obstacles and rings when its file is known, the
+        desired path and the position tubes, so Foxglove's 3D panel shows the arena, the plan and the flown path."""
+        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+        from flightsamp.logs.scene import mission_scene, plan_scene
+
+        su = SceneUpdate()
+        if self.plan.mission_path:
+            from flightsamp.worlds import load_mission
+
+            try:
+                su = mission_scene(load_mission(self.plan.mission_path, check_collisions=False), t_ns)
+            except (OSError, ValueError) as e:   # the mission file changed since preflight: the scene without it
+                self._event(f"log: no arena in /scene ({e})", "WARNING")
+        return plan_scene(su, self.plan.desired.samples[:, :3], self.plan.q_n, self.plan.r_q, t_ns)
 
     def _run(self) -> FlightResult:
         c = self.cfg

@@ -200,10 +200,9 @@ def write_curves(path, curves: list) -> None:
 
 
 def _eval(args) -> int:
+    from flightsamp.learning import TorchMissingError
     from flightsamp.learning.backend import LearnedTubeBackend
     from flightsamp.learning.dataset import DatasetConfig, TubeDataset, generate_split
-
-    from flightsamp.learning import TorchMissingError
 
     try:
         backend = LearnedTubeBackend.load(args.model)

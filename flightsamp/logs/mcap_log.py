@@ -136,6 +136,19 @@ def transform_message(t_ns: int, pos, quat_wxyz, parent: str = "world", child: s
     return m
 
 
+def _state_views(state: dict, t_ns: int) -> tuple:
+    """The Foxglove views of a ``/state`` message (``pos`` world ENU m, ``quat`` w x y z): ``("/state/pose", bytes)``
+    (PoseInFrame in ``world``) and ``("/tf", bytes)`` (FrameTransform world → base_link), so Foxglove's 3D panel and
+    rerun's MCAP importer show the vehicle; none when the pose is missing or not finite."""
+    pos, quat = state.get("pos"), state.get("quat")
+    if pos is None or quat is None or len(pos) != 3 or len(quat) != 4:
+        return ()
+    if not all(math.isfinite(v) for v in (*pos, *quat)):
+        return ()
+    return (("/state/pose", pose_message(t_ns, pos, quat).SerializeToString()),
+            ("/tf", transform_message(t_ns, pos, quat).SerializeToString()))
+
+
 def _varint(v: int) -> bytes:
     v &= (1 << 64) - 1   # int64 two's complement, as protobuf encodes negative numbers
     out = bytearray()
@@ -407,8 +420,12 @@ class LogWriter:
         return encode_json(message)
 
     def write(self, topic: str, message, log_time_ns: int | None = None) -> None:
-        """Write one message: a dict (JSON topics), a protobuf message (Foxglove topics) or its encoded bytes."""
+        """Write one message: a dict (JSON topics), a protobuf message (Foxglove topics) or its encoded bytes. A
+        ``/state`` dict also writes its Foxglove views, ``/state/pose`` and ``/tf`` (world → base_link)."""
         t = time.time_ns() if log_time_ns is None else int(log_time_ns)
+        if topic == "/state" and type(message) is dict:
+            self.write_batch(((topic, message, t),))
+            return
         self.write_bytes(topic, self.encode(message), t)
 
     def write_bytes(self, topic: str, data: bytes, log_time_ns: int) -> None:
@@ -437,6 +454,9 @@ class LogWriter:
             else:
                 data = encode(message)
             append((cid, t, data))
+            if topic == "/state" and type(message) is dict:
+                for view in _state_views(message, t):
+                    append(((channels.get(view[0]) or self.channel(view[0])), t, view[1]))
         self._add(batch)
         return len(batch)
 

@@ -65,3 +65,34 @@ def mission_scene(mission, t_ns: int):
             pt.x, pt.y, pt.z = p.tolist()
         line.color.r, line.color.g, line.color.b, line.color.a = 1.0, 0.5, 0.0, 1.0
     return su
+
+
+def plan_scene(su, desired_pos_m: np.ndarray, q_n: np.ndarray | None, r_q: np.ndarray | None, t_ns: int, *,
+               every: int = 5):
+    """Add the plan to a ``foxglove.SceneUpdate`` ``su`` (frame 'world', ENU m): ``plan/desired`` (the desired path, a
+    blue line strip) and, with tubes, ``plan/tube``: one axis-aligned ellipsoid per ``every`` samples, centred on the
+    nominal position ``q_n[:, :3]`` with semi-axes the position tube radii ``r_q[:, :3]`` (eq. 3.5), translucent green."""
+    sec, nanos = divmod(int(t_ns), 1_000_000_000)
+    e = su.entities.add()
+    e.frame_id, e.id = "world", "plan/desired"
+    e.timestamp.seconds, e.timestamp.nanos = sec, nanos
+    line = e.lines.add()
+    line.type = line.Type.LINE_STRIP
+    line.thickness = 0.01
+    line.pose.orientation.w = 1.0
+    for p in np.asarray(desired_pos_m, float):
+        pt = line.points.add()
+        pt.x, pt.y, pt.z = p.tolist()
+    line.color.r, line.color.g, line.color.b, line.color.a = 0.1, 0.4, 1.0, 1.0
+    if q_n is None or r_q is None:
+        return su
+    t = su.entities.add()
+    t.frame_id, t.id = "world", "plan/tube"
+    t.timestamp.seconds, t.timestamp.nanos = sec, nanos
+    for c, r in zip(np.asarray(q_n, float)[::every, :3], np.asarray(r_q, float)[::every, :3]):
+        sp = t.spheres.add()
+        sp.pose.position.x, sp.pose.position.y, sp.pose.position.z = c.tolist()
+        sp.pose.orientation.w = 1.0
+        sp.size.x, sp.size.y, sp.size.z = (2.0 * np.maximum(r, 1e-4)).tolist()
+        sp.color.r, sp.color.g, sp.color.b, sp.color.a = 0.2, 0.8, 0.3, 0.25
+    return su

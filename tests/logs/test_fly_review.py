@@ -58,3 +58,35 @@ def test_conformance_of_the_flight_agrees_with_the_bridges_monitor(window_flight
     assert {"/world/obstacles", "/world/plan/desired", "/world/plan/tube", "/world/flight/mocap_path", "/report"} <= static
     rows = sum(c.num_rows for c in chunks if not c.is_static and c.entity_path == "/error/x/deviation")
     assert rows == c["n_samples"]        # every mocap sample of the plan's span judged, as conformance did
+
+
+def test_the_fly_log_has_the_foxglove_views(window_flight):
+    """/state/pose and /tf follow /state one for one (world → base_link); /scene holds the arena, the plan and its
+    tubes (docs/logs.md), read back with the mcap library's own protobuf decoder."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    proto = DecoderFactory()
+
+    _, _, log, _ = window_flight
+    counts, scene, first_state, first_pose = {}, None, None, None
+    with open(log, "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.message_encoding == "protobuf":
+                decoded = proto.decoder_for("protobuf", schema)(message.data)
+            if channel.topic == "/scene":
+                scene = decoded
+            elif channel.topic == "/state" and first_state is None:
+                first_state = json.loads(message.data)
+            elif channel.topic == "/state/pose" and first_pose is None:
+                first_pose = decoded
+    assert counts["/state"] == counts["/state/pose"] == counts["/tf"] > 100
+    p = first_pose.pose.position
+    assert [p.x, p.y, p.z] == pytest.approx(first_state["pos"]) and first_pose.frame_id == "world"
+    ids = {e.id for e in scene.entities}
+    assert {"mission/obstacles", "plan/desired", "plan/tube"} <= ids
+    obstacles = next(e for e in scene.entities if e.id == "mission/obstacles")
+    tube = next(e for e in scene.entities if e.id == "plan/tube")
+    assert len(obstacles.cubes) >= 3 and len(tube.spheres) > 10
+    assert all(0.0 < s.size.x < 0.5 for s in tube.spheres)      # 2 r: centimetres, not metres

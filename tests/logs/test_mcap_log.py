@@ -155,9 +155,10 @@ def test_kill_9_loses_at_most_the_last_quarter_second(tmp_path):
     assert 0 <= lag_s <= 0.25, f"lost the last {lag_s:.3f} s"
     fixed = tmp_path / "fixed.mcap"
     res = recover_log(path, fixed)
-    assert res["messages"] == len(msgs) and not res["input_complete"]
+    n_all = len(list(iter_messages(path)))              # each /state with its /state/pose and /tf views
+    assert n_all == 3 * len(msgs) and res["messages"] == n_all and not res["input_complete"]
     info2 = log_info(fixed)
-    assert info2["complete"] and info2["messages"] == len(msgs)
+    assert info2["complete"] and info2["messages"] == n_all
     assert info2["metadata"]["flightsamp"]["source"] == "kill-test"
     from mcap.reader import make_reader  # the finished file has a summary any MCAP reader uses
 
