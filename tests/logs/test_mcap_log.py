@@ -164,7 +164,7 @@ def test_kill_9_loses_at_most_the_last_quarter_second(tmp_path):
 
     with open(fixed, "rb") as f:
         summary = make_reader(f).get_summary()
-    assert summary.statistics.message_count == len(msgs)
+    assert summary.statistics.message_count == n_all
 
 
 def test_recover_refuses_to_overwrite_its_input(tmp_path):
