@@ -131,7 +131,10 @@ def _mix_rate(path: Path, items: list, baseline: bool, queued: bool) -> tuple[fl
                 w.write(topic, msg, t)
         w.flush()
         wall, cpu = time.perf_counter() - start, time.process_time() - c0
-        assert w.messages_written == len(items)
+        # our writer adds each /state's Foxglove views (/state/pose, /tf): the rate counts the input messages, so their
+        # cost is in it
+        views = 0 if baseline else 2 * sum(1 for topic, _, _ in items if topic == "/state")
+        assert w.messages_written == len(items) + views
     return len(items) / wall, len(items) / cpu
 
 
@@ -216,7 +219,7 @@ def main() -> int:
         out["mcap_raw_msgs_per_s"] = round(_raw_rate(tmp / "raw.mcap", n_live))
         from flightsamp.logs.mcap_log import log_info as _info
 
-        assert _info(tmp / "live.mcap")["messages"] == n_live
+        assert _info(tmp / "live.mcap")["messages"] == n_live + 2 * sum(1 for topic, _, _ in items if topic == "/state")
 
         flight = synthetic_flight(duration)
         log_path = tmp / "ten_min.mcap"
