@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.bridge import px4, telemetry
+from flightsamp.bridge.arena import ArenaAlignment
 from flightsamp.bridge.attitude import attitude_command, max_thrust_n
 from flightsamp.bridge.clock import StampMap, WallClock
 from flightsamp.bridge.link import mavlink
@@ -111,6 +112,14 @@ class FlyConfig:
 
     ``max_tilt_rad``: attitude mode's thrust-vector tilt limit (PX4's MPC_TILTMAX_AIR default, 45°), below the
     setpoint validator's 50° (:class:`~flightsamp.bridge.setpoints.SetpointLimits`), which stays the last line.
+
+    ``vehicle_at``: where the vehicle stands in the arena, (x, y, z[, yaw]) ENU m and rad (``fly --vehicle-at``):
+    the arena is aligned with the vehicle's local frame so that its position estimate at the handshake is that point,
+    the arena rotated by yaw about z against the local frame's ENU axes
+    (:meth:`~flightsamp.bridge.arena.ArenaAlignment.from_vehicle_at`). None: the local frame is the arena (the mocap
+    frame when a mocap source is forwarded as vision and fused by EKF2). ``vision_settle_s``: with a mocap source,
+    how long the vision stream runs before the pose the alignment and preflight use is read (EKF2 resets its local
+    frame onto the vision frame when it starts fusing it).
     """
 
     mode: str = "position"
@@ -131,8 +140,15 @@ class FlyConfig:
     rt_priority: int = 0
     gil_switch_s: float = 0.0005
     max_tilt_rad: float = math.radians(45.0)
+    vehicle_at: tuple | None = None
+    vision_settle_s: float = 0.2
 
     def __post_init__(self):
+        if self.vehicle_at is not None:
+            v = tuple(float(c) for c in self.vehicle_at)
+            if len(v) not in (3, 4) or not all(math.isfinite(c) for c in v):
+                raise ValueError(f"vehicle_at must be x,y,z[,yaw] (finite; m, rad), got {self.vehicle_at!r}")
+            object.__setattr__(self, "vehicle_at", v if len(v) == 4 else (*v, 0.0))
         if self.mode not in ("position", "attitude"):
             raise ValueError(f"mode must be 'position' or 'attitude', got {self.mode!r}")
         if self.end_action not in ("land", "hold"):
@@ -206,7 +222,8 @@ class Bridge:
         self.log = log
         self.mocap = mocap
         self.vision_message = vision_message
-        self.limits = SetpointLimits(plan.bounds_min_m, plan.bounds_max_m)
+        self.limits = SetpointLimits(plan.bounds_min_m, plan.bounds_max_m)   # arena frame
+        self.align: ArenaAlignment | None = None   # arena ↔ local, set at the handshake (None: telemetry stays local)
         self.target = (1, 1)
         self.heartbeat = None
         self.pos_enu = None
@@ -278,17 +295,17 @@ class Bridge:
         # whole state at the loop rate): a slower stream must not put an older sample under the loop. The others are
         # still parsed, so an absurd one is counted (telemetry_rejected).
         elif t == "LOCAL_POSITION_NED":
-            lp = telemetry.local_position(m)
+            lp = telemetry.local_position(m, self.align)
             if t == self._state_msg:
                 self.pos_enu, self.vel_enu = lp.pos_enu, lp.vel_enu
                 self._state(now, lp.time_s)
         elif t == "ODOMETRY":
-            od = telemetry.odometry(m)
+            od = telemetry.odometry(m, self.align)
             if t == self._state_msg:
                 self.pos_enu, self.vel_enu, self.quat_enu, self.omega_flu = od.pos_enu, od.vel_enu, od.quat_enu, od.omega_flu
                 self._state(now, od.time_s)
         elif t == "ATTITUDE_QUATERNION":
-            att = telemetry.attitude_quaternion(m)
+            att = telemetry.attitude_quaternion(m, self.align)
             if self._state_msg == "LOCAL_POSITION_NED":
                 self.quat_enu, self.omega_flu = att.quat_enu, att.omega_flu
         elif t == "COMMAND_ACK":
@@ -359,8 +376,8 @@ class Bridge:
 
     def _setpoint(self, qd) -> object:
         try:
-            if self.cfg.mode == "position":
-                sp = position_target(qd, self.limits, use_yaw_rate=self.cfg.use_yaw_rate)
+            if self.cfg.mode == "position":   # validated in the arena frame (geofence), sent in the local one
+                sp = self.align.position_target(position_target(qd, self.limits, use_yaw_rate=self.cfg.use_yaw_rate))
             else:
                 if self.pos_enu is None or self.quat_enu is None or self.vel_enu is None:
                     raise SetpointError("no state estimate yet")
@@ -371,7 +388,8 @@ class Bridge:
                     if self.result.tilt_limited == 1:
                         self._event(f"attitude setpoint tilt-limited to {math.degrees(self.cfg.max_tilt_rad):.0f}° "
                                     "(the thrust vector asked for more)", "WARNING")
-                sp = attitude_target(cmd.quat_enu, min(max(cmd.thrust, 0.0), 1.0), self.limits)
+                quat = cmd.quat_enu if self.align.yaw_rad == 0.0 else self.align.quat_to_local(cmd.quat_enu)
+                sp = attitude_target(quat, min(max(cmd.thrust, 0.0), 1.0), self.limits)
             self._last_valid = sp
             return sp
         except SetpointError as e:
@@ -409,9 +427,40 @@ class Bridge:
                              (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 10.0 if att else r),
                              (mavlink.MAVLINK_MSG_ID_ODOMETRY, 1.0 / self.cfg.period_s if att else 30.0)):
             self.set_interval(msg_id, rate)
+        if self.mocap is not None:
+            # the vision stream first: EKF2 moves its local frame onto the vision frame when it starts fusing it, and
+            # the alignment and preflight must read the pose after that
+            self._start_mocap()
+            self._wait(self.cfg.vision_settle_s)
+            self.pos_enu = self.quat_enu = None
         while (self.pos_enu is None or self.quat_enu is None) and self.clock.now() < deadline + 2.0:
             self._wait(0.05)
-        return self.pos_enu is not None and self.quat_enu is not None
+        if self.pos_enu is None or self.quat_enu is None:
+            return False
+        self._align_arena()
+        return True
+
+    def _align_arena(self) -> None:
+        """Align the arena with the vehicle's local frame (:class:`~flightsamp.bridge.arena.ArenaAlignment`) from the
+        pose just read (local ENU), map the state read so far into the arena, and record the map (event, log
+        metadata ``arena_alignment``)."""
+        c = self.cfg
+        if c.vehicle_at is not None:
+            x, y, z, yaw = c.vehicle_at
+            a = ArenaAlignment.from_vehicle_at((x, y, z), yaw, self.pos_enu)
+        else:
+            a = ArenaAlignment.identity("mocap" if self.mocap is not None else "identity")
+        if not a.is_identity:
+            self.pos_enu, self.vel_enu = np.array(a.to_arena(self.pos_enu)), np.array(a.vec_to_arena(self.vel_enu))
+            if self.quat_enu is not None and a.yaw_rad != 0.0:
+                self.quat_enu = np.array(a.quat_to_arena(self.quat_enu))
+        self.align = a
+        t = a.translation_m
+        self._event(f"arena aligned ({a.source}): p_local = Rz({a.yaw_rad:.4f} rad) p_arena + "
+                    f"[{t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}] m (local ENU)")
+        writer = getattr(self.log, "writer", self.log)
+        if writer is not None and hasattr(writer, "add_metadata"):
+            writer.add_metadata("arena_alignment", a.to_dict())
 
     def preflight(self) -> str | None:
         d = self.plan.desired.samples
@@ -423,13 +472,28 @@ class Bridge:
         for name, a in (("nominal states q_n", self.plan.q_n), ("tube radii r_q", self.plan.r_q)):
             if a is not None and not np.all(np.isfinite(a)):
                 return f"the plan's {name} are not all finite (the tracking monitor judges the flight against them)"
+        where = self._where()
+        lo, hi, mg = self.limits.bounds_min_m, self.limits.bounds_max_m, self.limits.margin_m
+        below = lo is not None and not np.all(self.pos_enu >= np.asarray(lo) - mg)
+        if below or (hi is not None and not np.all(self.pos_enu <= np.asarray(hi) + mg)):
+            return f"the vehicle is outside the plan's geofence {np.asarray(lo).tolist()} .. {np.asarray(hi).tolist()} m ({where})"
         off = float(np.linalg.norm(d[0, 0:2] - self.pos_enu[0:2]))
         if off > self.cfg.max_start_offset_m:
-            return f"the plan starts {off:.2f} m (horizontally) from the vehicle (limit {self.cfg.max_start_offset_m} m)"
+            return f"the plan starts {off:.2f} m (horizontally) from the vehicle (limit {self.cfg.max_start_offset_m} m; {where})"
         if not self.cfg.takeoff and abs(d[0, 2] - self.pos_enu[2]) > self.cfg.max_start_offset_m:
             return f"the plan starts {abs(d[0, 2] - self.pos_enu[2]):.2f} m above or below the vehicle and take-off is off"
         self._event(f"preflight ok: plan {self.plan.name} hash {self.plan.hash()}, {len(d)} samples, {self.plan.duration_s:.2f} s")
         return None
+
+    def _where(self) -> str:
+        """Where the vehicle is in the arena and what to do when that is wrong (preflight's messages)."""
+        p = "[" + ", ".join(f"{c:.2f}" for c in self.pos_enu) + "] m in the arena"
+        if self.align is not None and self.align.source == "vehicle-at":
+            return f"it stands at {p} by --vehicle-at: move it there, or give where it stands with --vehicle-at X,Y,Z[,YAW]"
+        if self.align is not None and self.align.source == "mocap":
+            return f"its estimate, fused from the mocap, puts it at {p}: move it below the plan's start"
+        return (f"its local position estimate puts it at {p}: give where it stands with --vehicle-at X,Y,Z[,YAW] "
+                "(PX4's local origin is not where it stands unless it fuses the mocap)")
 
     def _approach(self):
         from flightsamp.steering.kinospline import steer
@@ -553,7 +617,6 @@ class Bridge:
 
             self.log.write("/plan", plan_message(self.plan.desired, {"q_n": self.plan.q_n, "r_q": self.plan.r_q,
                                                                      "gains": {n: list(getattr(self.plan.gains, n)) for n in self.plan.gains.NAMES}}))
-        self._start_mocap()
         approach = self._approach() if c.takeoff else None
         t_app = approach.duration if approach is not None else 0.0
 
@@ -565,7 +628,7 @@ class Bridge:
 
         # stream before OFFBOARD, then switch and arm (PX4 refuses OFFBOARD without a running stream); the stream is a
         # position setpoint at the approach's start in either mode (the vehicle is on the ground, disarmed)
-        self._pre_sp = position_target(reference(0.0), self.limits)
+        self._pre_sp = self.align.position_target(position_target(reference(0.0), self.limits))
         self._pre_sent = 0.0
 
         def stream_for(seconds: float) -> None:

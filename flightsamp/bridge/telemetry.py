@@ -7,9 +7,11 @@ costs (``fly`` counts it as ``telemetry_rejected``). Each result carries the veh
 since its boot: ``time_boot_ms`` or ``time_usec``) so the bridge can judge a sample at the time it was measured.
 
 Frames: PX4 sends LOCAL_NED positions/velocities and FRD body rates with a quaternion body FRD → NED; flightsamp keeps
-world ENU and body FLU (:mod:`flightsamp.bridge.frames`). The conversions run on plain floats: in attitude mode the
-bridge reads ODOMETRY at the outer loop's rate (250 Hz), where numpy's per-call overhead on 3- and 4-vectors cost
-≈ 0.25 ms a message on a loaded 2-core machine.
+world ENU and body FLU (:mod:`flightsamp.bridge.frames`). With ``align`` (an
+:class:`~flightsamp.bridge.arena.ArenaAlignment`) the world frame returned is the arena's (positions, velocities and
+attitudes mapped local → arena, body rates unchanged); without it, the vehicle's local frame with ENU axes.
+The conversions run on plain floats: in attitude mode the bridge reads ODOMETRY at the outer loop's rate (250 Hz),
+where numpy's per-call overhead on 3- and 4-vectors cost ≈ 0.25 ms a message on a loaded 2-core machine.
 """
 
 from __future__ import annotations
@@ -60,26 +62,31 @@ def _attitude_enu(w, x, y, z, what: str) -> tuple:
     return frames.quat_frame_swap(w, x, y, z)
 
 
-def local_position(m) -> LocalPosition:
-    """LOCAL_POSITION_NED (32) → position and velocity in world ENU."""
+def local_position(m, align=None) -> LocalPosition:
+    """LOCAL_POSITION_NED (32) → position and velocity in world ENU (the arena's with ``align``)."""
     x, y, z, vx, vy, vz = float(m.x), float(m.y), float(m.z), float(m.vx), float(m.vy), float(m.vz)
     if not _finite(x, y, z, vx, vy, vz):
         raise ValueError("non-finite position or velocity")
-    return LocalPosition(np.array((y, x, -z)), np.array((vy, vx, -vz)), m.time_boot_ms * 1e-3)
+    p, v = (y, x, -z), (vy, vx, -vz)
+    if align is not None and not align.is_identity:
+        p, v = align.to_arena(p), align.vec_to_arena(v)
+    return LocalPosition(np.array(p), np.array(v), m.time_boot_ms * 1e-3)
 
 
-def attitude_quaternion(m) -> Attitude:
-    """ATTITUDE_QUATERNION (31) → attitude body FLU → ENU and body rates FLU."""
+def attitude_quaternion(m, align=None) -> Attitude:
+    """ATTITUDE_QUATERNION (31) → attitude body FLU → ENU (the arena's with ``align``) and body rates FLU."""
     p, q, r = float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
     if not _finite(p, q, r):
         raise ValueError("non-finite attitude or not a unit quaternion")
     quat = _attitude_enu(float(m.q1), float(m.q2), float(m.q3), float(m.q4), "attitude")
+    if align is not None and align.yaw_rad != 0.0:
+        quat = align.quat_to_arena(quat)
     return Attitude(np.array(quat), np.array((p, -q, -r)), m.time_boot_ms * 1e-3)
 
 
-def odometry(m) -> Odometry:
-    """ODOMETRY (331), frame LOCAL_NED → the full state in ENU/FLU; the velocity in the child frame (body FRD, PX4's
-    default, or LOCAL_NED)."""
+def odometry(m, align=None) -> Odometry:
+    """ODOMETRY (331), frame LOCAL_NED → the full state in ENU/FLU (world: the arena's with ``align``); the velocity in
+    the child frame (body FRD, PX4's default, or LOCAL_NED)."""
     x, y, z, vx, vy, vz = float(m.x), float(m.y), float(m.z), float(m.vx), float(m.vy), float(m.vz)
     p, q, r = float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
     if not _finite(x, y, z, vx, vy, vz, p, q, r):
@@ -91,4 +98,9 @@ def odometry(m) -> Odometry:
     if m.child_frame_id != px4.MAV_FRAME_LOCAL_NED:  # body FRD → NED (else already in the world frame)
         R = rotation_matrix((qw, qx, qy, qz))
         vx, vy, vz = (R[i][0] * vx + R[i][1] * vy + R[i][2] * vz for i in range(3))
-    return Odometry(np.array((y, x, -z)), np.array((vy, vx, -vz)), np.array(quat), np.array((p, -q, -r)), m.time_usec * 1e-6)
+    pos, vel = (y, x, -z), (vy, vx, -vz)
+    if align is not None and not align.is_identity:
+        pos, vel = align.to_arena(pos), align.vec_to_arena(vel)
+        if align.yaw_rad != 0.0:
+            quat = align.quat_to_arena(quat)
+    return Odometry(np.array(pos), np.array(vel), np.array(quat), np.array((p, -q, -r)), m.time_usec * 1e-6)

@@ -33,7 +33,7 @@ from flightsamp.bridge.link import Link
 from flightsamp.bridge.mocap import MocapFrame, SilMocapSource
 from sim.sitl.faults import UdpFaultProxy
 from sim.sitl.plant import VehicleModel
-from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+from sim.sitl.vehicle import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, SitlVehicle, VehicleConfig
 
 
 class ClockedMocap:
@@ -114,6 +114,8 @@ class LockstepWorld:
     stream (``self.mocap_proxy``), their randomness from ``rng`` (a seeded Generator). ``t0_ns``: Unix epoch ns of clock
     time 0 (log times; default now). ``speed``: see :class:`FlightSteps`. ``partners``: senders the vehicle latches
     (PX4: 1; 2 when a test commands the vehicle from its own ground station, :meth:`send_to_vehicle`, beside the bridge).
+    With ``mocap`` the vehicle is set up as a lab's PX4 that fuses it (EKF2_EV_CTRL 15, EKF2_HGT_REF 3 vision) unless
+    ``config`` sets EKF2_EV_CTRL itself.
     """
 
     def __init__(self, model: VehicleModel | None = None, config: VehicleConfig | None = None, *, mocap: bool = False,
@@ -138,6 +140,9 @@ class LockstepWorld:
                 self.relays.append(self.mocap_proxy)
                 port = self.mocap_proxy.port
             cfg = dataclasses.replace(cfg, mocap_target=("127.0.0.1", port))
+            if cfg.params.get("EKF2_EV_CTRL", (0, 0))[0] == 0:
+                cfg.params = {**cfg.params, "EKF2_EV_CTRL": (15, cfg.params["EKF2_EV_CTRL"][1]),
+                              "EKF2_HGT_REF": (3, cfg.params["EKF2_HGT_REF"][1])}
             self.mocap = ClockedMocap(src)
         self.vehicle = SitlVehicle(model, cfg, clock=self.clock)
         port = self.vehicle.port
@@ -154,9 +159,14 @@ class LockstepWorld:
         return self.clock.now()
 
     def fly(self, plan, config: FlyConfig | None = None, *, log=None, sysid: int = 255, signing_key: bytes | None = None,
-            vision_message: str = "odometry") -> FlightResult:
+            vision_message: str = "odometry", vehicle_at: str | None = "start") -> FlightResult:
         """One flight of ``plan`` by the bridge over a new link to the vehicle (through the link proxy if any).
-        ``self.bridge`` is the flying :class:`~flightsamp.bridge.fly.Bridge` (hooks may read its result)."""
+        ``self.bridge`` is the flying :class:`~flightsamp.bridge.fly.Bridge` (hooks may read its result).
+        ``vehicle_at`` "start": without mocap and without ``config.vehicle_at``, the bridge is told where the vehicle
+        stands (its start position in the arena, as ``fly --vehicle-at``); None: ``config`` as given."""
+        config = config or FlyConfig()
+        if vehicle_at == "start" and self.mocap is None and config.vehicle_at is None:
+            config = dataclasses.replace(config, vehicle_at=(*self.vehicle.cfg.start_pos_enu, 0.0))
         # one companion port for every flight of this world: the vehicle latches its first sender, as PX4 does
         link = Link.open(self.url, sysid=sysid, compid=191, signing_key=signing_key, local_port=self._bridge_port)
         self._bridge_port = link.transport.local_address[1]
@@ -194,20 +204,24 @@ class LockstepWorld:
         self.close()
 
 
-def plan_vehicle(plan) -> tuple[VehicleModel, VehicleConfig]:
+def plan_vehicle(plan, vehicle_at=None, seed: int = 0) -> tuple[VehicleModel, VehicleConfig]:
     """The SIL vehicle a plan is flown on (as ``flightsamp sitl --plan``): the plan's nominal parameters, gains and input
-    limit, on the ground below the plan's start."""
+    limit, on the ground below the plan's start (or at ``vehicle_at``, arena ENU m), its local frame PX4-like
+    (:data:`~sim.sitl.vehicle.PX4_LOCAL_ORIGIN_NED_M`, an EKF height error drawn from ``seed``)."""
     d0 = plan.desired.samples[0]
+    start = (float(d0[0]), float(d0[1]), 0.0) if vehicle_at is None else tuple(float(c) for c in vehicle_at[:3])
     model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))
-    return model, VehicleConfig(start_pos_enu=(float(d0[0]), float(d0[1]), 0.0))
+    return model, VehicleConfig(start_pos_enu=start, local_origin_ned_m=PX4_LOCAL_ORIGIN_NED_M,
+                                ekf_height_error_m=PX4_EKF_HEIGHT_ERROR_M, seed=seed)
 
 
 def fly_embedded(plan, config: FlyConfig | None = None, *, mocap: bool = False, log=None, speed: float | None = None,
                  signing_key: bytes | None = None, sysid: int = 255, vision_message: str = "odometry",
                  model: VehicleModel | None = None) -> FlightResult:
     """Fly ``plan`` in lockstep against a fresh embedded SIL vehicle (:func:`plan_vehicle`; ``model`` replaces its
-    model); deterministic (see the module docstring). ``log``: a LogWriter (log times on the clock from its ``t0_ns``)."""
-    m, cfg = plan_vehicle(plan)
+    model); deterministic (see the module docstring). ``log``: a LogWriter (log times on the clock from its ``t0_ns``).
+    The vehicle stands at ``config.vehicle_at`` when given (the bridge is told so), else below the plan's start."""
+    m, cfg = plan_vehicle(plan, config.vehicle_at if config is not None else None)
     cfg = dataclasses.replace(cfg, signing_key=signing_key)
     t0 = getattr(log, "metadata", {}).get("t0_ns") if log is not None else None
     with LockstepWorld(model or m, cfg, mocap=mocap, speed=speed, t0_ns=int(t0) if t0 is not None else None) as w:

@@ -27,7 +27,15 @@
   (VISION_POSITION_ESTIMATE, ODOMETRY with estimator VISION): counted, time-mapped, compared with the true pose.
 - A simulated mocap stream (UDP datagrams :data:`flightsamp.bridge.mocap.SIL_MOCAP`) of the true pose.
 
-The state estimate sent is the true state (no EKF). Time: a :class:`~flightsamp.bridge.clock.WallClock` (real time,
+The state estimate sent is the true state (no EKF dynamics) in the vehicle's local frame, which is placed as EKF2 places
+it (:attr:`VehicleConfig.local_origin_ned_m`): without vision, its origin is where the estimator booted, horizontally
+at the vehicle and vertically ``local_origin_ned_m`` off the ground (PX4 v1.15.4 SITL: z = +0.98 m and +2.12 m NED
+on the ground), plus a height error drawn at each boot (``ekf_height_error_m``, EKF2's height at arming was 0.05–0.3 m
+off the truth run to run), so the estimate at rest reads ``local_origin_ned_m`` + (0, 0, −error); once vision arrives
+and EKF2 would fuse it (EKF2_EV_CTRL bit 0: horizontal position; bit 1 with EKF2_HGT_REF 3, vision: height) those axes
+follow the vision frame (no offset), as EKF2 resets onto it. Setpoints are read in the same local frame.
+
+Time: a :class:`~flightsamp.bridge.clock.WallClock` (real time,
 ``speed`` > 1 faster) in :meth:`SitlVehicle.start` (a thread) or driven step by step (lockstep) with
 :meth:`SitlVehicle.advance_to` and :meth:`SitlVehicle.poll`.
 """
@@ -60,6 +68,11 @@ DEFAULT_STREAMS = {
 }
 #: Parameters: name → (value, MAV_PARAM_TYPE: 9 REAL32, 6 INT32); metadata and sources in :mod:`sim.sitl.params`.
 DEFAULT_PARAMS = px4_params.defaults()
+#: PX4-like local origin for ``flightsamp sitl`` and the lockstep flights, NED m: the estimate on the ground before the
+#: height error (PX4 v1.15.4 SITL measured z = +0.98 and +2.12 m; 1.5 m lies between).
+PX4_LOCAL_ORIGIN_NED_M = (0.0, 0.0, 1.5)
+#: EKF2's height error at arming, m (PX4 v1.15.4 SITL: 0.05–0.3 m off the truth run to run); drawn uniform, random sign.
+PX4_EKF_HEIGHT_ERROR_M = (0.05, 0.3)
 
 
 @dataclass
@@ -72,7 +85,11 @@ class VehicleConfig:
     speed : clock speed (1: real time).  offboard_min_stream_s : setpoint stream needed before OFFBOARD, s.
     mocap_target : (host, port) of the simulated mocap stream (None: off); mocap_rate_hz.
     land_speed_m_s : AUTO.LAND descent rate.  signing_key : 32 bytes (sign and require signatures).
-    start_pos_enu, start_yaw_rad : initial pose (on the ground at z = 0).
+    start_pos_enu, start_yaw_rad : initial pose (on the ground at z = 0), world (arena) ENU.
+    local_origin_ned_m : None: the local frame is the world frame (the estimate is the truth); (x, y, z): EKF2-like,
+        the estimate at the boot pose reads this (NED, m; PX4-like: :data:`PX4_LOCAL_ORIGIN_NED_M`), axes the world's.
+    ekf_height_error_m : (lo, hi) magnitude range of the height error drawn at each boot (m; (0, 0): none; with
+        ``local_origin_ned_m`` only); ``seed`` its generator's seed (numpy default_rng).
     """
 
     sysid: int = 1
@@ -89,6 +106,20 @@ class VehicleConfig:
     start_yaw_rad: float = 0.0
     streams: dict = field(default_factory=lambda: dict(DEFAULT_STREAMS))
     params: dict = field(default_factory=lambda: dict(DEFAULT_PARAMS))
+    local_origin_ned_m: tuple | None = None
+    ekf_height_error_m: tuple = (0.0, 0.0)
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.local_origin_ned_m is not None:
+            o = tuple(float(c) for c in self.local_origin_ned_m)
+            if len(o) != 3 or not all(math.isfinite(c) for c in o):
+                raise ValueError(f"local_origin_ned_m must be 3 finite numbers (NED, m), got {self.local_origin_ned_m!r}")
+            self.local_origin_ned_m = o
+        lo, hi = (float(c) for c in self.ekf_height_error_m)
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
+            raise ValueError(f"ekf_height_error_m must be (lo, hi) with 0 <= lo <= hi, got {self.ekf_height_error_m!r}")
+        self.ekf_height_error_m = (lo, hi)
 
 
 class SitlVehicle:
@@ -132,6 +163,8 @@ class SitlVehicle:
         self.mocap_frozen = False
         self.land_target_z = None
         self.command_log: list[tuple[int, int]] = []
+        self._est_rng = np.random.default_rng(self.cfg.seed)
+        self._boot_estimator()
         self._stop = threading.Event()
         self._thread = None
         self._lock = threading.RLock()
@@ -206,7 +239,35 @@ class SitlVehicle:
             self.timesync.samples = 0
             self.link.mav.seq = 0
             self.link.unlatch()
+            self._boot_estimator()
             self.events.append((t, "rebooted"))
+
+    # ------------------------------------------------------------------ estimator frame
+    def _boot_estimator(self) -> None:
+        """Place the local frame as EKF2 does at boot (see the module docstring): ``height_error_m`` drawn, vision
+        not yet fused."""
+        self.vision_fused = False
+        self.height_error_m = 0.0
+        o = self.cfg.local_origin_ned_m
+        if o is None:
+            self._ekf_offset_enu = (0.0, 0.0, 0.0)
+            return
+        lo, hi = self.cfg.ekf_height_error_m
+        if hi > 0.0:
+            self.height_error_m = float(self._est_rng.uniform(lo, hi) * self._est_rng.choice((-1.0, 1.0)))
+        x = self.plant.x
+        self._ekf_offset_enu = (o[1] - float(x[0]), o[0] - float(x[1]), -o[2] - float(x[2]) + self.height_error_m)
+
+    def local_offset_enu(self) -> np.ndarray:
+        """p_local − p_world (ENU, m) now: the EKF2-like offset on the axes that do not follow a fused vision frame."""
+        ox, oy, oz = self._ekf_offset_enu
+        if self.vision_fused:
+            ev = int(self.params["EKF2_EV_CTRL"][0])
+            if ev & 1:
+                ox = oy = 0.0
+            if ev & 2 and int(self.params["EKF2_HGT_REF"][0]) == 3:
+                oz = 0.0
+        return np.array((ox, oy, oz))
 
     # ------------------------------------------------------------------ physics and modes
     def _hold_here(self) -> np.ndarray:
@@ -284,7 +345,7 @@ class SitlVehicle:
         p = self.plant
         x = p.x
         t_ms = self._time_boot_ms()
-        pos, vel = frames.enu_to_ned(x[0:3]), frames.enu_to_ned(x[3:6])
+        pos, vel = frames.enu_to_ned(x[0:3] + self.local_offset_enu()), frames.enu_to_ned(x[3:6])
         q = frames.quat_enu_flu_to_ned_frd(x[6:10])
         w = frames.flu_to_frd(x[10:13])
         if name == "HEARTBEAT":
@@ -310,7 +371,7 @@ class SitlVehicle:
         if name == "TIMESYNC":
             return self.timesync.request()
         if name == "HOME_POSITION":
-            h = frames.enu_to_ned(self.home_enu)
+            h = frames.enu_to_ned(self.home_enu + self.local_offset_enu())
             return mavlink.MAVLink_home_position_message(0, 0, 0, float(h[0]), float(h[1]), float(h[2]), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
         if name == "AUTOPILOT_VERSION":
             caps = 0x1 | 0x4 | 0x8 | 0x80 | 0x100 | 0x400 | 0x800 | 0x2000 | 0x8000 | 0x10000  # MAV_PROTOCOL_CAPABILITY_* bits
@@ -480,15 +541,16 @@ class SitlVehicle:
             return
         use = lambda bits: (mask & bits) == 0  # noqa: E731
         x = self.plant.x
+        off = self.local_offset_enu()   # the setpoint is in the local frame; the controller flies the world's
         pos_ned, vel_ned, acc_ned = vals[0:3], vals[3:6], vals[6:9]
         if m.coordinate_frame == px4.MAV_FRAME_BODY_NED:
             c, s = math.cos(-self.plant.yaw_rad + math.pi / 2), math.sin(-self.plant.yaw_rad + math.pi / 2)
             rot = lambda v: np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])  # noqa: E731
-            pos_ned = frames.enu_to_ned(x[0:3]) + rot(pos_ned)
+            pos_ned = frames.enu_to_ned(x[0:3] + off) + rot(pos_ned)
             vel_ned, acc_ned = rot(vel_ned), rot(acc_ned)
         qd = np.zeros(11)
         if use(px4.IGNORE_POSITION):
-            qd[0:3] = frames.ned_to_enu(pos_ned)
+            qd[0:3] = frames.ned_to_enu(pos_ned) - off
         else:
             qd[0:3] = x[0:3]
         if use(px4.IGNORE_VELOCITY):
@@ -530,6 +592,7 @@ class SitlVehicle:
             pos = np.array([m.x, m.y, m.z])
         if not np.all(np.isfinite(pos)):
             return
+        self.vision_fused = True   # EKF2 resets onto the vision frame (on the axes EKF2_EV_CTRL fuses)
         self.vision_count += 1
         self.vision_last_t = t
         self.vision_errors_m.append(float(np.linalg.norm(frames.ned_to_enu(pos) - self.plant.x[0:3])))
