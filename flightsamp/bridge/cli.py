@@ -11,7 +11,11 @@ when the command line is parsed, before the vehicle is started).
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import json
+import math
+import re
 import sys
 import time
 
@@ -30,6 +34,32 @@ SPEED = A.float_range(0.0, 100.0, lo_open=True)
 #: SIL start position, ENU, m
 START_ENU_M = A.float_vector(3, 1e4, "m")
 
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+#: what argparse must take for a value, not an option, though it starts with "-": "-2,-1,0", "-2, -1, 0", "-1.5e-1,2"
+_NUMBER_LIST = re.compile(rf"^\s*{_NUM}(?:\s*,\s*{_NUM})*\s*$")
+
+
+def vehicle_at(text) -> tuple:
+    """``--vehicle-at X,Y,Z[,YAW]``: where the vehicle stands in the arena (ENU, m, each within ±10 km) and the arena's
+    rotation about z against the vehicle's local ENU axes (rad, within ±2π; default 0); spaces around the commas
+    allowed. Returns (x, y, z, yaw)."""
+    what = "X,Y,Z[,YAW]: 3 or 4 comma-separated finite numbers (ENU m within ±10 km, yaw rad within ±2π)"
+    try:
+        v = tuple(float(p) for p in str(text).split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {str(text)!r}") from None
+    if len(v) not in (3, 4) or not all(math.isfinite(c) for c in v) or any(abs(c) > 1e4 for c in v[:3]) \
+            or (len(v) == 4 and abs(v[3]) > 2 * math.pi):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {str(text)!r}")
+    return v if len(v) == 4 else (*v, 0.0)
+
+
+def _numbers_are_values(parser) -> None:
+    """Let ``parser`` take "-2,-1,0" as the value of an option (argparse takes a word starting with "-" for an option
+    unless it looks like one negative number)."""
+    if hasattr(parser, "_negative_number_matcher"):
+        parser._negative_number_matcher = _NUMBER_LIST
+
 
 def add_bridge_parsers(subparsers) -> None:
     f = subparsers.add_parser("fly", help="fly a plan on PX4 (or the embedded SIL vehicle) over MAVLink")
@@ -38,6 +68,12 @@ def add_bridge_parsers(subparsers) -> None:
                    help="udp://:14540, udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600 "
                    "(default: the embedded SIL vehicle, in lockstep)")
     f.add_argument("--mode", choices=("position", "attitude"), default="position")
+    f.add_argument("--vehicle-at", type=vehicle_at, default=None, metavar="X,Y,Z[,YAW]",
+                   help="where the vehicle stands in the arena (ENU, m) and the arena's rotation about z against the "
+                   "vehicle's local frame (rad, default 0): the arena is aligned so that the vehicle's position estimate is "
+                   "this point (PX4's local origin is not where it stands); without it the local frame is the arena (the "
+                   "lab case: EKF2 fuses the mocap). Embedded SIL: the vehicle is put there")
+    _numbers_are_values(f)
     f.add_argument("--rate", type=RATE_HZ, default=None,
                    help="setpoint rate, Hz, > 2 (PX4's offboard minimum) and <= 1000 (default 100 position, 250 attitude)")
     f.add_argument("--mocap", type=A.mocap_spec, default=None, help="sil (embedded vehicle's stream), mock, vicon:HOST[/BODY], optitrack:HOST, "
@@ -94,7 +130,7 @@ def run_bridge_command(args) -> int | None:
 def _sitl(args) -> int:
     from flightsamp.bridge.link import LinkError, load_signing_key
     from sim.sitl import params as px4_params
-    from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+    from sim.sitl.vehicle import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, SitlVehicle, VehicleConfig
 
     model = None
     try:   # --start, --remote, --mocap-to, --port, --partners: parsed and range-checked by cli_args
@@ -104,7 +140,11 @@ def _sitl(args) -> int:
         key = load_signing_key(args.signing_key) if args.signing_key else None
         remotes = (args.remote,) if args.remote else ()
         cfg = VehicleConfig(bind=("127.0.0.1" if args.port == 0 else "0.0.0.0", args.port), remotes=remotes, speed=args.speed,
-                            mocap_target=args.mocap_to, signing_key=key, start_pos_enu=args.start, max_partners=args.partners)
+                            mocap_target=args.mocap_to, signing_key=key, start_pos_enu=args.start, max_partners=args.partners,
+                            local_origin_ned_m=PX4_LOCAL_ORIGIN_NED_M, ekf_height_error_m=PX4_EKF_HEIGHT_ERROR_M)
+        if args.mocap_to:   # the lab's PX4: EKF2 fuses the mocap as vision (position and height; height reference vision)
+            cfg.params.update({"EKF2_EV_CTRL": (15, px4_params.spec("EKF2_EV_CTRL").type),
+                               "EKF2_HGT_REF": (3, px4_params.spec("EKF2_HGT_REF").type)})
         cfg.params.update(overrides)
         if args.plan:
             from flightsamp.bridge.reference import load_flight_plan
@@ -153,10 +193,14 @@ def _fly(args) -> int:
                              "another source needs --realtime or --connect)")
         if args.mocap == "sil" and args.connect is not None:
             raise ValueError("--mocap sil needs the embedded SIL vehicle (no --connect)")
+        if args.vehicle_at is not None and args.mocap not in (None, "none"):
+            raise ValueError("--vehicle-at and --mocap exclude each other: with the mocap fused by EKF2 the vehicle's "
+                             "local frame is the mocap frame (the arena)")
         plan = load_flight_plan(args.plan)
         key = load_signing_key(args.signing_key) if args.signing_key else None
         stale_s = args.stale_ms / 1000.0
         cfg = FlyConfig(mode=args.mode, rate_hz=args.rate, end_action=args.end, rt_priority=args.rt_priority,
+                        vehicle_at=args.vehicle_at,
                         monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k,
                                                link_stale_s=stale_s, mocap_stale_s=stale_s,
                                                state_delay_s=args.late_ms / 1000.0))
@@ -181,7 +225,10 @@ def _fly(args) -> int:
             if args.mocap == "sil":
                 mocap = SilMocapSource()
             d0 = plan.desired.samples[0]
-            extra = ["--speed", str(speed), f"--start={d0[0]},{d0[1]},0", "--plan", args.plan]
+            at = args.vehicle_at or (d0[0], d0[1], 0.0)
+            if args.vehicle_at is None and args.mocap != "sil":   # the vehicle is put below the start: the bridge knows where
+                cfg = dataclasses.replace(cfg, vehicle_at=(float(d0[0]), float(d0[1]), 0.0, 0.0))
+            extra = ["--speed", str(speed), f"--start={at[0]},{at[1]},{at[2]}", "--plan", args.plan]
             if args.mocap == "sil":
                 extra += ["--mocap-to", f"127.0.0.1:{mocap.port}"]
             if args.signing_key:

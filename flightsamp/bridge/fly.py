@@ -323,7 +323,7 @@ class Bridge:
             # its own estimate), while the loop runs (before, the bridge plans the take-off and checks the plan between
             # reads, the vehicle on the ground)
             self.link_mon.delay(now, self.stamps.last_delay_s)
-        if self.log is not None and self.quat_enu is not None:
+        if self.log is not None and self.quat_enu is not None and self.align is not None:   # arena coordinates only
             self.log.write("/state", {"pos": self.pos_enu.tolist(), "vel": self.vel_enu.tolist(), "quat": self.quat_enu.tolist(),
                                       "omega": (self.omega_flu if self.omega_flu is not None else np.zeros(3)).tolist()})
         if self._plan_t0 is not None:
@@ -491,7 +491,8 @@ class Bridge:
         if self.align is not None and self.align.source == "vehicle-at":
             return f"it stands at {p} by --vehicle-at: move it there, or give where it stands with --vehicle-at X,Y,Z[,YAW]"
         if self.align is not None and self.align.source == "mocap":
-            return f"its estimate, fused from the mocap, puts it at {p}: move it below the plan's start"
+            return (f"its estimate puts it at {p} (the mocap frame): move it below the plan's start; if it is there, EKF2 does "
+                    "not fuse the mocap (EKF2_EV_CTRL, EKF2_HGT_REF) and its local frame is not the arena")
         return (f"its local position estimate puts it at {p}: give where it stands with --vehicle-at X,Y,Z[,YAW] "
                 "(PX4's local origin is not where it stands unless it fuses the mocap)")
 

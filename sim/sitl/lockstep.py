@@ -114,13 +114,13 @@ class LockstepWorld:
     stream (``self.mocap_proxy``), their randomness from ``rng`` (a seeded Generator). ``t0_ns``: Unix epoch ns of clock
     time 0 (log times; default now). ``speed``: see :class:`FlightSteps`. ``partners``: senders the vehicle latches
     (PX4: 1; 2 when a test commands the vehicle from its own ground station, :meth:`send_to_vehicle`, beside the bridge).
-    With ``mocap`` the vehicle is set up as a lab's PX4 that fuses it (EKF2_EV_CTRL 15, EKF2_HGT_REF 3 vision) unless
-    ``config`` sets EKF2_EV_CTRL itself.
+    With ``mocap`` and ``fuse_mocap`` the vehicle is set up as a lab's PX4 that fuses it (EKF2_EV_CTRL 15, EKF2_HGT_REF 3
+    vision); ``fuse_mocap`` False keeps ``config``'s parameters (EKF2 may then ignore the vision stream).
     """
 
     def __init__(self, model: VehicleModel | None = None, config: VehicleConfig | None = None, *, mocap: bool = False,
                  link_faults: bool = False, mocap_faults: bool = False, rng: np.random.Generator | None = None,
-                 t0_ns: int | None = None, speed: float | None = None, partners: int = 1):
+                 t0_ns: int | None = None, speed: float | None = None, partners: int = 1, fuse_mocap: bool = True):
         self.clock = ManualClock()
         self.t0_ns = time.time_ns() if t0_ns is None else int(t0_ns)
         rng = rng if rng is not None else np.random.default_rng(0)
@@ -140,7 +140,7 @@ class LockstepWorld:
                 self.relays.append(self.mocap_proxy)
                 port = self.mocap_proxy.port
             cfg = dataclasses.replace(cfg, mocap_target=("127.0.0.1", port))
-            if cfg.params.get("EKF2_EV_CTRL", (0, 0))[0] == 0:
+            if fuse_mocap:
                 cfg.params = {**cfg.params, "EKF2_EV_CTRL": (15, cfg.params["EKF2_EV_CTRL"][1]),
                               "EKF2_HGT_REF": (3, cfg.params["EKF2_HGT_REF"][1])}
             self.mocap = ClockedMocap(src)
