@@ -114,6 +114,7 @@ class LinkMonitor:
         self.duplicates = 0
         self.reordered = 0
         self.last_boot_ms = None
+        self._gap_unconfirmed = False
         self.fault: str | None = None
         self.fault_t: float | None = None
 
@@ -128,6 +129,9 @@ class LinkMonitor:
                 self._set(now, f"vehicle restarted (boot time {self.last_boot_ms} -> {boot} ms)")
             self.last_boot_ms = boot if self.last_boot_ms is None else max(boot, self.last_boot_ms) if boot + 500 >= self.last_boot_ms else boot
         seq = msg.get_seq()
+        stamped = boot is not None and t in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY")
+        if stamped:
+            self._gap_unconfirmed = False
         if self.last_seq is not None:
             d = (seq - self.last_seq) & 0xFF
             if d == 0 or d > 128:                      # behind the newest: a late packet or a copy
@@ -143,6 +147,10 @@ class LinkMonitor:
             for k in range(1, d):
                 self.lost += 1
                 self.gaps.append((now, (self.last_seq + k) & 0xFF))
+            if d > 1 and not stamped:
+                # a jump in the sequence seen on a message without a boot time: a burst lost, or a vehicle that restarted
+                # (its sequence starts again from 0); the next state message tells which
+                self._gap_unconfirmed = True
         self.last_seq = seq
         self.seen.append(seq)
 
@@ -167,7 +175,7 @@ class LinkMonitor:
         while self.anomalies and now - self.anomalies[0] > c.loss_window_s:
             self.anomalies.popleft()
         n = len(self.gaps)
-        if n >= c.loss_count:
+        if n >= c.loss_count and not self._gap_unconfirmed:
             self._set(now, f"packet loss: {n} lost within {1000 * c.loss_window_s:.0f} ms")
         if len(self.anomalies) >= c.anomaly_count:
             self._set(now, f"link duplicates or reorders packets: {len(self.anomalies)} within {1000 * c.loss_window_s:.0f} ms")

@@ -7,7 +7,8 @@ z = 0 (the vehicle rests on it until the thrust lifts it). The onboard controlle
 
 - position (offboard position setpoints, hold, land): the full Lee controller
   (:func:`flightsamp.control.lee.lee_control`) with the vehicle's gains — not PX4's cascaded PID, so position-mode
-  flights in SIL fly the controller the tubes were computed for;
+  flights in SIL fly the controller the tubes were computed for; or, with ``position_controller = "px4"``, a
+  PX4-like cascade (:mod:`sim.sitl.px4_control`: PX4 v1.15's default gains) to see PX4's own lag;
 - attitude (offboard attitude/thrust setpoints): the Lee inner loop (:func:`flightsamp.bridge.attitude.lee_inner`),
   thrust f = thrust_norm · f_max, f_max = k_f,n Σ u_max.
 """
@@ -39,6 +40,7 @@ class VehicleModel:
     u_min, u_max : input limits, (rad/s)².
     motor_tau_s : first-order motor lag, s (0: none).
     rate_hz : physics and controller rate, Hz.
+    position_controller : "lee" (the plan's controller) or "px4" (:class:`sim.sitl.px4_control.Px4Cascade`).
     """
 
     nominal: QuadrotorParams = field(default_factory=QuadrotorParams)
@@ -48,6 +50,11 @@ class VehicleModel:
     u_max: float = 10000.0
     motor_tau_s: float = 0.0
     rate_hz: float = 500.0
+    position_controller: str = "lee"
+
+    def __post_init__(self):
+        if self.position_controller not in ("lee", "px4"):
+            raise ValueError(f"position_controller must be 'lee' or 'px4', got {self.position_controller!r}")
 
     @property
     def body(self) -> QuadrotorParams:
@@ -81,10 +88,17 @@ class Plant:
         self.u_cmd = np.zeros(4)
         self.t = 0.0
         self.on_ground = position_m[2] <= 0.0
+        self._px4 = None
+        if model.position_controller == "px4":
+            from sim.sitl.px4_control import Px4Cascade
+
+            self._px4 = Px4Cascade(self.pn, self.h)
         self._f(self.x, self.w)
 
     # -------------------------------------------------------------- controllers
     def position_command(self, qd) -> np.ndarray:
+        if self._px4 is not None:
+            return np.asarray(self._px4.command(self.x, qd), dtype=float)
         return np.asarray(lee_control(tuple(self.x), tuple(qd), self.pn, self.k), dtype=float)
 
     def attitude_command(self, quat_d, thrust_norm: float, rates_d=None) -> np.ndarray:
@@ -144,6 +158,8 @@ class Plant:
 
     def rest(self) -> None:
         """Disarmed: motors off; on the ground at rest (falls if in the air)."""
+        if self._px4 is not None:
+            self._px4.reset()
         self.step(np.zeros(4))
 
     @property

@@ -96,7 +96,11 @@ def test_duplicates_and_reordering_detected(fly_with_fault):
 def test_vehicle_restart_detected(fly_with_fault):
     w, res, t = fly_with_fault(lambda w: w.send_to_vehicle(
         mavlink.MAVLink_command_long_message(1, 1, px4.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0, 1, 0, 0, 0, 0, 0, 0)))
-    _check_detected("vehicle restart", res, t, "vehicle restarted")
+    # the restart is named from the boot time of the first state message after it, or the vehicle monitor sees the
+    # HEARTBEAT of the rebooted vehicle first (disarmed in its boot mode), as in test_vehicle_monitors; never packet loss
+    # (its sequence numbers start again from 0)
+    expect = "vehicle restarted" if "vehicle restarted" in (res.fault or "") else "vehicle disarmed (it reports POSCTL"
+    _check_detected("vehicle restart", res, t, expect)
     assert any(e == "rebooted" for _, e in w.vehicle.events)
     assert w.vehicle.mode == px4.HOLD and not w.vehicle.armed and w.vehicle.plant.on_ground   # rebooted: on the ground
 
@@ -208,3 +212,26 @@ def test_proxy_delay_and_the_way_back():
         proxy.stop()
         server.close()
         client.close()
+
+
+def test_a_sequence_restart_is_not_packet_loss():
+    """A rebooted vehicle's sequence numbers start again from 0: the jump seen on a HEARTBEAT is not called packet loss
+    before the next state message says whether it was a restart (its boot time back) or a lost burst."""
+    from flightsamp.bridge.monitors import LinkMonitor
+
+    def msg(cls_args, seq, cls):
+        m = cls(*cls_args)
+        m.get_seq = lambda s=seq: s
+        return m
+
+    hb = (px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4, 0, 0, 3, 3)
+    for restart in (True, False):
+        mon = LinkMonitor(MonitorConfig())
+        for k in range(200):
+            mon.update(k * 0.01, msg((k * 10, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), k, mavlink.MAVLink_local_position_ned_message))
+            assert mon.check(k * 0.01) is None
+        mon.update(2.0, msg(hb, 3, mavlink.MAVLink_heartbeat_message))   # 199 → 3: 59 missing
+        assert mon.check(2.0) is None
+        boot = 5 if restart else 2010
+        mon.update(2.01, msg((boot, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), 4, mavlink.MAVLink_local_position_ned_message))
+        assert mon.check(2.01).startswith("vehicle restarted" if restart else "packet loss"), mon.fault
