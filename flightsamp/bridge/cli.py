@@ -82,7 +82,8 @@ def add_bridge_parsers(subparsers) -> None:
     f.add_argument("--log", metavar="LOG.mcap", type=A.output_file, help="MCAP flight log")
     f.add_argument("--end", choices=("land", "hold"), default="land", help="after the plan")
     f.add_argument("--safe-action", choices=("hold", "land"), default="hold", help="on a monitor fault")
-    f.add_argument("--tube-k", type=TUBE_K, default=3.0, help="tracking fault beyond k x tube radius (+5 cm); 0 < k <= 100")
+    f.add_argument("--tube-k", type=TUBE_K, default=3.0, help="tracking fault beyond k x tube radius + 5 cm (position mode: 20 cm more, "
+                   "PX4's position controller lag); 0 < k <= 100")
     f.add_argument("--stale-ms", type=DELAY_MS, default=60.0, metavar="MS",
                    help="link and mocap staleness fault thresholds, ms, 0 < MS <= 10000 (default 60, for a real vehicle; the demo's "
                         "embedded SIL flight on a shared machine uses 250)")

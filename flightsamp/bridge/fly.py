@@ -223,7 +223,8 @@ class Bridge:
         self.mocap = mocap
         self.vision_message = vision_message
         self.limits = SetpointLimits(plan.bounds_min_m, plan.bounds_max_m)   # arena frame
-        self.align: ArenaAlignment | None = None   # arena ↔ local, set at the handshake (None: telemetry stays local)
+        self.align = ArenaAlignment.identity()   # arena ↔ local: set at the handshake (until then telemetry stays local)
+        self._aligned = False
         self.target = (1, 1)
         self.heartbeat = None
         self.pos_enu = None
@@ -235,7 +236,7 @@ class Bridge:
         self.acks: dict[int, int] = {}
         self.link_mon = LinkMonitor(self.cfg.monitors)
         self.mocap_mon = MocapMonitor(self.cfg.monitors)
-        self.track_mon = TrackingMonitor(self.cfg.monitors, plan)
+        self.track_mon = TrackingMonitor(self.cfg.monitors, plan, self.cfg.mode)
         mav = getattr(link, "mav", None)   # our ids: a COMMAND_ACK to someone else is no answer to us
         self.vehicle_mon = VehicleMonitor(self.cfg.monitors, getattr(mav, "srcSystem", None), getattr(mav, "srcComponent", None),
                                          self.cfg.period_s)
@@ -323,7 +324,7 @@ class Bridge:
             # its own estimate), while the loop runs (before, the bridge plans the take-off and checks the plan between
             # reads, the vehicle on the ground)
             self.link_mon.delay(now, self.stamps.last_delay_s)
-        if self.log is not None and self.quat_enu is not None and self.align is not None:   # arena coordinates only
+        if self.log is not None and self.quat_enu is not None and self._aligned:   # arena coordinates only
             self.log.write("/state", {"pos": self.pos_enu.tolist(), "vel": self.vel_enu.tolist(), "quat": self.quat_enu.tolist(),
                                       "omega": (self.omega_flu if self.omega_flu is not None else np.zeros(3)).tolist()})
         if self._plan_t0 is not None:
@@ -454,7 +455,7 @@ class Bridge:
             self.pos_enu, self.vel_enu = np.array(a.to_arena(self.pos_enu)), np.array(a.vec_to_arena(self.vel_enu))
             if self.quat_enu is not None and a.yaw_rad != 0.0:
                 self.quat_enu = np.array(a.quat_to_arena(self.quat_enu))
-        self.align = a
+        self.align, self._aligned = a, True
         t = a.translation_m
         self._event(f"arena aligned ({a.source}): p_local = Rz({a.yaw_rad:.4f} rad) p_arena + "
                     f"[{t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}] m (local ENU)")
@@ -488,9 +489,9 @@ class Bridge:
     def _where(self) -> str:
         """Where the vehicle is in the arena and what to do when that is wrong (preflight's messages)."""
         p = "[" + ", ".join(f"{c:.2f}" for c in self.pos_enu) + "] m in the arena"
-        if self.align is not None and self.align.source == "vehicle-at":
+        if self.align.source == "vehicle-at":
             return f"it stands at {p} by --vehicle-at: move it there, or give where it stands with --vehicle-at X,Y,Z[,YAW]"
-        if self.align is not None and self.align.source == "mocap":
+        if self.align.source == "mocap":
             return (f"its estimate puts it at {p} (the mocap frame): move it below the plan's start; if it is there, EKF2 does "
                     "not fuse the mocap (EKF2_EV_CTRL, EKF2_HGT_REF) and its local frame is not the arena")
         return (f"its local position estimate puts it at {p}: give where it stands with --vehicle-at X,Y,Z[,YAW] "

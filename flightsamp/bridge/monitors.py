@@ -55,6 +55,12 @@ class MonitorConfig:
     lost (None: ``link_stale_s``, the silence the link is allowed — so a setup that relaxes the one relaxes the other).
     :attr:`confirm_s` and :attr:`answer_s` are the values in force.
     ``takeoff_tracking_m``: the take-off leg's tracking bound on each axis (it has no tube).
+    ``position_lag_m``: position mode only, added to the tracking allowance (k × tube + ``tracking_margin_m``): there
+    PX4's own cascaded position controller flies the plan, with velocity and acceleration feedforward but no jerk
+    feedforward, so it lags wherever the plan's acceleration changes (its thrust must tilt first). Measured with
+    the PX4-like cascade of :mod:`sim.sitl.px4_control` (PX4 v1.15 default gains) on the window plan
+    (``tools/bench/px4_lag.py``, docs/flying.md): worst error 0.23 m, 0.06 m beyond 3 × tube + 0.05 m; 0.2 m leaves
+    room for loops slower than that model's. The tubes bound attitude mode's errors, where the plan's controller flies.
     """
 
     link_stale_s: float = 0.06
@@ -68,6 +74,7 @@ class MonitorConfig:
     tracking_k: float = 3.0
     tracking_margin_m: float = 0.05
     takeoff_tracking_m: float = 0.3
+    position_lag_m: float = 0.2
     vehicle_poll_s: float = 0.01
     vehicle_confirm_s: float | None = None
     vehicle_answer_s: float | None = None
@@ -87,7 +94,7 @@ class MonitorConfig:
                     raise ValueError(f"monitor threshold {f.name} must be a whole number >= 1, got {v!r}")
             else:
                 ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                if not ok or v < 0 or (v == 0 and f.name != "tracking_margin_m"):
+                if not ok or v < 0 or (v == 0 and f.name not in ("tracking_margin_m", "position_lag_m")):
                     raise ValueError(f"monitor threshold {f.name} must be a finite positive number, got {v!r}")
 
     @property
@@ -221,8 +228,10 @@ class TrackingMonitor:
 
     name = "tracking"
 
-    def __init__(self, cfg: MonitorConfig, plan):
+    def __init__(self, cfg: MonitorConfig, plan, mode: str = "attitude"):
+        """``mode``: the flight's ("position": PX4's controller flies the plan, ``cfg.position_lag_m`` allowed more)."""
         self.cfg, self.plan = cfg, plan
+        self.margin_m = cfg.tracking_margin_m + (cfg.position_lag_m if mode == "position" else 0.0)
         self.fault: str | None = None
         self.fault_t: float | None = None
         self.worst_ratio = 0.0
@@ -242,13 +251,13 @@ class TrackingMonitor:
             return
         pn, r = tube
         err = np.abs(np.asarray(pos_enu, dtype=float) - pn)
-        allowed = self.cfg.tracking_k * np.asarray(r, dtype=float) + self.cfg.tracking_margin_m
+        allowed = self.cfg.tracking_k * np.asarray(r, dtype=float) + self.margin_m
         if not (np.all(np.isfinite(pn)) and np.all(np.isfinite(allowed))):
             self.worst_ratio = math.inf
             self.fault, self.fault_t = (f"tracking: the plan's tube is not finite at plan t = {plan_t:.2f} s "
                                         f"(nominal {np.round(pn, 3).tolist()}, radius {np.round(r, 3).tolist()})"), now
             return
-        self._judge(now, err, allowed, f"{self.cfg.tracking_k:g} x tube + {self.cfg.tracking_margin_m} m at plan t = {plan_t:.2f} s")
+        self._judge(now, err, allowed, f"{self.cfg.tracking_k:g} x tube + {self.margin_m:g} m at plan t = {plan_t:.2f} s")
 
     def update_takeoff(self, now: float, leg_t: float, pos_enu, ref_enu, start_z_m: float) -> None:
         """A position (m, ENU) measured ``leg_t`` s into the take-off leg, against that leg's reference ``ref_enu``.
