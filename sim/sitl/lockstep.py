@@ -166,7 +166,8 @@ class LockstepWorld:
         stands (its start position in the arena, as ``fly --vehicle-at``); None: ``config`` as given."""
         config = config or FlyConfig()
         if vehicle_at == "start" and self.mocap is None and config.vehicle_at is None:
-            config = dataclasses.replace(config, vehicle_at=(*self.vehicle.cfg.start_pos_enu, 0.0))
+            vc = self.vehicle.cfg
+            config = dataclasses.replace(config, vehicle_at=(*vc.start_pos_enu, vc.local_yaw_rad if vc.local_origin_ned_m else 0.0))
         # one companion port for every flight of this world: the vehicle latches its first sender, as PX4 does
         link = Link.open(self.url, sysid=sysid, compid=191, signing_key=signing_key, local_port=self._bridge_port)
         self._bridge_port = link.transport.local_address[1]

@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.bridge import frames, px4
+from flightsamp.bridge.arena import ArenaAlignment
 from flightsamp.bridge.clock import WallClock
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.mocap import SIL_MOCAP, SIL_MOCAP_MAGIC, TimeSync
@@ -90,6 +91,8 @@ class VehicleConfig:
         the estimate at the boot pose reads this (NED, m; PX4-like: :data:`PX4_LOCAL_ORIGIN_NED_M`), axes the world's.
     ekf_height_error_m : (lo, hi) magnitude range of the height error drawn at each boot (m; (0, 0): none; with
         ``local_origin_ned_m`` only); ``seed`` its generator's seed (numpy default_rng).
+    local_yaw_rad : with ``local_origin_ned_m``, the world's rotation about z against the local frame's ENU axes
+        (rad; ``fly --vehicle-at``'s YAW for this vehicle): p_local = R_z(yaw) p_world + t.
     """
 
     sysid: int = 1
@@ -109,6 +112,7 @@ class VehicleConfig:
     local_origin_ned_m: tuple | None = None
     ekf_height_error_m: tuple = (0.0, 0.0)
     seed: int = 0
+    local_yaw_rad: float = 0.0
 
     def __post_init__(self):
         if self.local_origin_ned_m is not None:
@@ -120,6 +124,8 @@ class VehicleConfig:
         if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
             raise ValueError(f"ekf_height_error_m must be (lo, hi) with 0 <= lo <= hi, got {self.ekf_height_error_m!r}")
         self.ekf_height_error_m = (lo, hi)
+        if not math.isfinite(float(self.local_yaw_rad)):
+            raise ValueError(f"local_yaw_rad must be finite, got {self.local_yaw_rad!r}")
 
 
 class SitlVehicle:
@@ -249,25 +255,37 @@ class SitlVehicle:
         self.vision_fused = False
         self.height_error_m = 0.0
         o = self.cfg.local_origin_ned_m
-        if o is None:
-            self._ekf_offset_enu = (0.0, 0.0, 0.0)
-            return
-        lo, hi = self.cfg.ekf_height_error_m
-        if hi > 0.0:
-            self.height_error_m = float(self._est_rng.uniform(lo, hi) * self._est_rng.choice((-1.0, 1.0)))
-        x = self.plant.x
-        self._ekf_offset_enu = (o[1] - float(x[0]), o[0] - float(x[1]), -o[2] - float(x[2]) + self.height_error_m)
+        self._ekf_frame = ArenaAlignment.identity()
+        if o is not None:
+            lo, hi = self.cfg.ekf_height_error_m
+            if hi > 0.0:
+                self.height_error_m = float(self._est_rng.uniform(lo, hi) * self._est_rng.choice((-1.0, 1.0)))
+            est = (o[1], o[0], -o[2] + self.height_error_m)   # the estimate at the boot pose, local ENU
+            self._ekf_frame = ArenaAlignment.from_vehicle_at(self.plant.x[0:3], float(self.cfg.local_yaw_rad), est)
+        self._frame = self._ekf_frame
+
+    def local_frame(self) -> ArenaAlignment:
+        """The map world ENU → local ENU now (an :class:`~flightsamp.bridge.arena.ArenaAlignment`, world as the arena):
+        the EKF2-like frame, with the axes that follow a fused vision frame reset onto it (horizontal fusion takes
+        the yaw along: EKF2 fuses the vision yaw with EKF2_EV_CTRL 15)."""
+        return self._frame
+
+    def _update_frame(self) -> None:
+        f = self._ekf_frame
+        if self.vision_fused and not f.is_identity:
+            ev = int(self.params["EKF2_EV_CTRL"][0])
+            yaw, (tx, ty, tz) = f.yaw_rad, f.translation_m
+            if ev & 1:
+                yaw, tx, ty = 0.0, 0.0, 0.0
+            if ev & 2 and int(self.params["EKF2_HGT_REF"][0]) == 3:
+                tz = 0.0
+            f = ArenaAlignment(yaw, (tx, ty, tz), f.source)
+        self._frame = f
 
     def local_offset_enu(self) -> np.ndarray:
-        """p_local − p_world (ENU, m) now: the EKF2-like offset on the axes that do not follow a fused vision frame."""
-        ox, oy, oz = self._ekf_offset_enu
-        if self.vision_fused:
-            ev = int(self.params["EKF2_EV_CTRL"][0])
-            if ev & 1:
-                ox = oy = 0.0
-            if ev & 2 and int(self.params["EKF2_HGT_REF"][0]) == 3:
-                oz = 0.0
-        return np.array((ox, oy, oz))
+        """p_local − p_world (ENU, m) at the vehicle's position now."""
+        x = self.plant.x[0:3]
+        return np.array(self._frame.to_local(x)) - x
 
     # ------------------------------------------------------------------ physics and modes
     def _hold_here(self) -> np.ndarray:
@@ -345,8 +363,9 @@ class SitlVehicle:
         p = self.plant
         x = p.x
         t_ms = self._time_boot_ms()
-        pos, vel = frames.enu_to_ned(x[0:3] + self.local_offset_enu()), frames.enu_to_ned(x[3:6])
-        q = frames.quat_enu_flu_to_ned_frd(x[6:10])
+        lf = self._frame
+        pos, vel = frames.enu_to_ned(lf.to_local(x[0:3])), frames.enu_to_ned(lf.vec_to_local(x[3:6]))
+        q = frames.quat_enu_flu_to_ned_frd(x[6:10] if lf.yaw_rad == 0.0 else lf.quat_to_local(x[6:10]))
         w = frames.flu_to_frd(x[10:13])
         if name == "HEARTBEAT":
             base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (px4.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
@@ -371,7 +390,7 @@ class SitlVehicle:
         if name == "TIMESYNC":
             return self.timesync.request()
         if name == "HOME_POSITION":
-            h = frames.enu_to_ned(self.home_enu + self.local_offset_enu())
+            h = frames.enu_to_ned(self._frame.to_local(self.home_enu))
             return mavlink.MAVLink_home_position_message(0, 0, 0, float(h[0]), float(h[1]), float(h[2]), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
         if name == "AUTOPILOT_VERSION":
             caps = 0x1 | 0x4 | 0x8 | 0x80 | 0x100 | 0x400 | 0x800 | 0x2000 | 0x8000 | 0x10000  # MAV_PROTOCOL_CAPABILITY_* bits
@@ -457,6 +476,7 @@ class SitlVehicle:
             self.events.append((self.plant.t, f"PARAM_SET refused: {e}"))
         else:
             self.params[name][0] = v
+            self._update_frame()
         self._param_value(name)
 
     def _param_value(self, name: str) -> None:
@@ -541,24 +561,28 @@ class SitlVehicle:
             return
         use = lambda bits: (mask & bits) == 0  # noqa: E731
         x = self.plant.x
-        off = self.local_offset_enu()   # the setpoint is in the local frame; the controller flies the world's
+        lf = self._frame   # LOCAL_NED setpoints are in the local frame; the controller flies the world's
         pos_ned, vel_ned, acc_ned = vals[0:3], vals[3:6], vals[6:9]
-        if m.coordinate_frame == px4.MAV_FRAME_BODY_NED:
+        body = m.coordinate_frame == px4.MAV_FRAME_BODY_NED
+        if body:   # offsets from the vehicle along its heading: straight into the world frame
             c, s = math.cos(-self.plant.yaw_rad + math.pi / 2), math.sin(-self.plant.yaw_rad + math.pi / 2)
             rot = lambda v: np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])  # noqa: E731
-            pos_ned = frames.enu_to_ned(x[0:3] + off) + rot(pos_ned)
+            pos_ned = frames.enu_to_ned(x[0:3]) + rot(pos_ned)
             vel_ned, acc_ned = rot(vel_ned), rot(acc_ned)
+        world = (lambda v: np.asarray(v)) if body else lf.to_arena   # noqa: E731
+        vec = (lambda v: np.asarray(v)) if body else lf.vec_to_arena   # noqa: E731
         qd = np.zeros(11)
         if use(px4.IGNORE_POSITION):
-            qd[0:3] = frames.ned_to_enu(pos_ned) - off
+            qd[0:3] = world(frames.ned_to_enu(pos_ned))
         else:
             qd[0:3] = x[0:3]
         if use(px4.IGNORE_VELOCITY):
-            qd[3:6] = frames.ned_to_enu(vel_ned)
+            qd[3:6] = vec(frames.ned_to_enu(vel_ned))
         if use(px4.IGNORE_ACCELERATION):
-            qd[6:9] = frames.ned_to_enu(acc_ned)
+            qd[6:9] = vec(frames.ned_to_enu(acc_ned))
         prev_yaw = self.sp_qd[9] if self.sp_qd is not None else self.plant.yaw_rad
-        qd[9] = float(frames.yaw_ned_to_enu(vals[9])) if use(px4.IGNORE_YAW) else prev_yaw
+        yaw_in = float(frames.yaw_ned_to_enu(float(vals[9])))
+        qd[9] = (yaw_in if body else lf.yaw_to_arena(yaw_in)) if use(px4.IGNORE_YAW) else prev_yaw
         if use(px4.IGNORE_YAW_RATE):
             qd[10] = float(frames.yaw_rate_ned_to_enu(vals[10]))
         if not np.all(np.isfinite(qd)):
@@ -575,7 +599,12 @@ class SitlVehicle:
         if not (np.all(np.isfinite(q)) and 0.5 < np.linalg.norm(q) < 1.5 and math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
             self.sp_rejected += 1
             return
-        q_enu = frames.quat_ned_frd_to_enu_flu(q) if not mask & px4.ATT_IGNORE_ATTITUDE else self.plant.x[6:10].copy()
+        if mask & px4.ATT_IGNORE_ATTITUDE:
+            q_enu = self.plant.x[6:10].copy()
+        else:
+            q_enu = frames.quat_ned_frd_to_enu_flu(q)
+            if self._frame.yaw_rad != 0.0:
+                q_enu = np.array(self._frame.quat_to_arena(q_enu))
         r = None
         if (mask & px4.ATT_IGNORE_RATES) != px4.ATT_IGNORE_RATES and np.all(np.isfinite(rates)):
             r = frames.frd_to_flu(np.where([(mask & b) == 0 for b in (1, 2, 4)], rates, 0.0))
@@ -592,7 +621,9 @@ class SitlVehicle:
             pos = np.array([m.x, m.y, m.z])
         if not np.all(np.isfinite(pos)):
             return
-        self.vision_fused = True   # EKF2 resets onto the vision frame (on the axes EKF2_EV_CTRL fuses)
+        if not self.vision_fused:
+            self.vision_fused = True   # EKF2 resets onto the vision frame (on the axes EKF2_EV_CTRL fuses)
+            self._update_frame()
         self.vision_count += 1
         self.vision_last_t = t
         self.vision_errors_m.append(float(np.linalg.norm(frames.ned_to_enu(pos) - self.plant.x[0:3])))

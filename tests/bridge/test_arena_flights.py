@@ -38,9 +38,11 @@ def test_sil_local_frame_is_placed_as_ekf2_places_it():
         # vision fused: EKF2_EV_CTRL bit 0 → horizontal onto the vision frame; height only with EKF2_HGT_REF 3 and bit 1
         v.vision_fused = True
         v.params["EKF2_EV_CTRL"][0] = 1
+        v._update_frame()
         off = v.local_offset_enu()
         assert off[0] == off[1] == 0.0 and off[2] == pytest.approx(-2.12 + v.height_error_m)
         v.params["EKF2_EV_CTRL"][0], v.params["EKF2_HGT_REF"][0] = 3, 3
+        v._update_frame()
         np.testing.assert_array_equal(v.local_offset_enu(), np.zeros(3))
     finally:
         v.stop()
@@ -138,3 +140,46 @@ def test_fly_embedded_puts_the_vehicle_at_vehicle_at(short_plan):
     res = fly_embedded(short_plan, FlyConfig(vehicle_at=at, hold_after_s=0.2))
     assert res.status is FlightStatus.COMPLETED, res.message
     assert any("arena aligned (vehicle-at)" in text for _, text in res.events)
+
+
+@pytest.mark.parametrize("mode", ["position", "attitude"])
+def test_a_rotated_local_frame_is_aligned_by_the_yaw(short_plan, mode):
+    """The vehicle's local axes rotated 0.7 rad against the arena's (as PX4's NED is against a lab's walls): told the
+    yaw (--vehicle-at's fourth number), the bridge flies the plan in the arena, setpoints rotated into the local
+    frame and the telemetry (pose, velocity, attitude) back; the true vehicle stays within its tubes."""
+    import dataclasses
+
+    model, vcfg = plan_vehicle(short_plan, seed=5)
+    vcfg = dataclasses.replace(vcfg, local_yaw_rad=0.7)
+    with LockstepWorld(model, vcfg) as w:
+        est = w.vehicle._message("LOCAL_POSITION_NED")
+        np.testing.assert_allclose((est.x, est.y), (0.0, 0.0), atol=1e-6)   # the local origin at the boot position
+        truth = _truth_recorder(w)
+        res = w.fly(short_plan, FlyConfig(mode=mode, hold_after_s=0.2))
+        assert w.bridge.align.yaw_rad == pytest.approx(0.7)
+    assert res.status is FlightStatus.COMPLETED, res.message
+    T = np.array([t for t, _ in truth])
+    X = np.array([x for _, x in truth])
+    pt = T - res.plan_start_s
+    inside = (pt >= 0) & (pt <= short_plan.duration_s)
+    ts = short_plan.desired.time_s
+    qn = np.stack([np.interp(pt[inside], ts, short_plan.q_n[:, i]) for i in range(3)], 1)
+    rq = np.stack([np.interp(pt[inside], ts, short_plan.r_q[:, i]) for i in range(3)], 1)
+    assert inside.sum() > 100 and np.all(np.abs(X[inside] - qn) <= rq + 0.03), np.max(np.abs(X[inside] - qn) - rq)
+
+
+def test_a_wrong_yaw_flies_the_plan_rotated_unseen(short_plan):
+    """The same rotated vehicle told the wrong yaw (0): the bridge's arena view turns with the vehicle's estimate, so no
+    monitor can see it, and the true vehicle flies the plan rotated about its start (why --vehicle-at's YAW must be
+    the arena's true rotation against PX4's local axes: north for PX4 with a magnetometer)."""
+    import dataclasses
+
+    model, vcfg = plan_vehicle(short_plan, seed=5)
+    vcfg = dataclasses.replace(vcfg, local_yaw_rad=0.7)
+    d0 = short_plan.desired.samples[0]
+    with LockstepWorld(model, vcfg) as w:
+        truth = _truth_recorder(w)
+        res = w.fly(short_plan, FlyConfig(mode="position", vehicle_at=(float(d0[0]), float(d0[1]), 0.0, 0.0)))
+    X = np.array([x for _, x in truth])
+    end = short_plan.desired.samples[-1][0:3]
+    assert res.status is FlightStatus.COMPLETED and np.linalg.norm(X[-1, 0:2] - end[0:2]) > 0.5
