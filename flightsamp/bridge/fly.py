@@ -432,7 +432,9 @@ class Bridge:
             # the vision stream first: EKF2 moves its local frame onto the vision frame when it starts fusing it, and
             # the alignment and preflight must read the pose after that
             self._start_mocap()
-            self._wait(self.cfg.vision_settle_s)
+            t_settle = self.clock.now() + self.cfg.vision_settle_s
+            while self.clock.now() < t_settle:   # a wait returns when something arrives: until the clock is there
+                self._wait(t_settle - self.clock.now())
             self.pos_enu = self.quat_enu = None
         while (self.pos_enu is None or self.quat_enu is None) and self.clock.now() < deadline + 2.0:
             self._wait(0.05)
