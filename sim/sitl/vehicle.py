@@ -27,7 +27,15 @@
   (VISION_POSITION_ESTIMATE, ODOMETRY with estimator VISION): counted, time-mapped, compared with the true pose.
 - A simulated mocap stream (UDP datagrams :data:`flightsamp.bridge.mocap.SIL_MOCAP`) of the true pose.
 
-The state estimate sent is the true state (no EKF). Time: a :class:`~flightsamp.bridge.clock.WallClock` (real time,
+The state estimate sent is the true state (no EKF dynamics) in the vehicle's local frame, which is placed as EKF2 places
+it (:attr:`VehicleConfig.local_origin_ned_m`): without vision, its origin is where the estimator booted, horizontally
+at the vehicle and vertically ``local_origin_ned_m`` off the ground (PX4 v1.15.4 SITL: z = +0.98 m and +2.12 m NED
+on the ground), plus a height error drawn at each boot (``ekf_height_error_m``, EKF2's height at arming was 0.05–0.3 m
+off the truth run to run), so the estimate at rest reads ``local_origin_ned_m`` + (0, 0, −error); once vision arrives
+and EKF2 would fuse it (EKF2_EV_CTRL bit 0: horizontal position; bit 1 with EKF2_HGT_REF 3, vision: height) those axes
+follow the vision frame (no offset), as EKF2 resets onto it. Setpoints are read in the same local frame.
+
+Time: a :class:`~flightsamp.bridge.clock.WallClock` (real time,
 ``speed`` > 1 faster) in :meth:`SitlVehicle.start` (a thread) or driven step by step (lockstep) with
 :meth:`SitlVehicle.advance_to` and :meth:`SitlVehicle.poll`.
 """
@@ -44,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.bridge import frames, px4
+from flightsamp.bridge.arena import ArenaAlignment
 from flightsamp.bridge.clock import WallClock
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.mocap import SIL_MOCAP, SIL_MOCAP_MAGIC, TimeSync
@@ -61,6 +70,11 @@ DEFAULT_STREAMS = {
 }
 #: Parameters: name → (value, MAV_PARAM_TYPE: 9 REAL32, 6 INT32); metadata and sources in :mod:`sim.sitl.params`.
 DEFAULT_PARAMS = px4_params.defaults()
+#: PX4-like local origin for ``flightsamp sitl`` and the lockstep flights, NED m: the estimate on the ground before the
+#: height error (PX4 v1.15.4 SITL measured z = +0.98 and +2.12 m; 1.5 m lies between).
+PX4_LOCAL_ORIGIN_NED_M = (0.0, 0.0, 1.5)
+#: EKF2's height error at arming, m (PX4 v1.15.4 SITL: 0.05–0.3 m off the truth run to run); drawn uniform, random sign.
+PX4_EKF_HEIGHT_ERROR_M = (0.05, 0.3)
 
 
 @dataclass
@@ -73,7 +87,13 @@ class VehicleConfig:
     speed : clock speed (1: real time).  offboard_min_stream_s : setpoint stream needed before OFFBOARD, s.
     mocap_target : (host, port) of the simulated mocap stream (None: off); mocap_rate_hz.
     land_speed_m_s : AUTO.LAND descent rate.  signing_key : 32 bytes (sign and require signatures).
-    start_pos_enu, start_yaw_rad : initial pose (on the ground at z = 0).
+    start_pos_enu, start_yaw_rad : initial pose (on the ground at z = 0), world (arena) ENU.
+    local_origin_ned_m : None: the local frame is the world frame (the estimate is the truth); (x, y, z): EKF2-like,
+        the estimate at the boot pose reads this (NED, m; PX4-like: :data:`PX4_LOCAL_ORIGIN_NED_M`), axes the world's.
+    ekf_height_error_m : (lo, hi) magnitude range of the height error drawn at each boot (m; (0, 0): none; with
+        ``local_origin_ned_m`` only); ``seed`` its generator's seed (numpy default_rng).
+    local_yaw_rad : with ``local_origin_ned_m``, the world's rotation about z against the local frame's ENU axes
+        (rad; ``fly --vehicle-at``'s YAW for this vehicle): p_local = R_z(yaw) p_world + t.
     log_dir : folder of ``.ulg`` files served over MAVLink's log protocol (:mod:`sim.sitl.logserver`; None: none).
     """
 
@@ -92,6 +112,23 @@ class VehicleConfig:
     streams: dict = field(default_factory=lambda: dict(DEFAULT_STREAMS))
     params: dict = field(default_factory=lambda: dict(DEFAULT_PARAMS))
     log_dir: str | None = None
+    local_origin_ned_m: tuple | None = None
+    ekf_height_error_m: tuple = (0.0, 0.0)
+    seed: int = 0
+    local_yaw_rad: float = 0.0
+
+    def __post_init__(self):
+        if self.local_origin_ned_m is not None:
+            o = tuple(float(c) for c in self.local_origin_ned_m)
+            if len(o) != 3 or not all(math.isfinite(c) for c in o):
+                raise ValueError(f"local_origin_ned_m must be 3 finite numbers (NED, m), got {self.local_origin_ned_m!r}")
+            self.local_origin_ned_m = o
+        lo, hi = (float(c) for c in self.ekf_height_error_m)
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
+            raise ValueError(f"ekf_height_error_m must be (lo, hi) with 0 <= lo <= hi, got {self.ekf_height_error_m!r}")
+        self.ekf_height_error_m = (lo, hi)
+        if not math.isfinite(float(self.local_yaw_rad)):
+            raise ValueError(f"local_yaw_rad must be finite, got {self.local_yaw_rad!r}")
 
 
 class SitlVehicle:
@@ -135,6 +172,8 @@ class SitlVehicle:
         self.mocap_frozen = False
         self.land_target_z = None
         self.command_log: list[tuple[int, int]] = []
+        self._est_rng = np.random.default_rng(self.cfg.seed)
+        self._boot_estimator()
         self._stop = threading.Event()
         self._thread = None
         self._lock = threading.RLock()
@@ -213,7 +252,47 @@ class SitlVehicle:
             self.timesync.samples = 0
             self.link.mav.seq = 0
             self.link.unlatch()
+            self._boot_estimator()
             self.events.append((t, "rebooted"))
+
+    # ------------------------------------------------------------------ estimator frame
+    def _boot_estimator(self) -> None:
+        """Place the local frame as EKF2 does at boot (see the module docstring): ``height_error_m`` drawn, vision
+        not yet fused."""
+        self.vision_fused = False
+        self.height_error_m = 0.0
+        o = self.cfg.local_origin_ned_m
+        self._ekf_frame = ArenaAlignment.identity()
+        if o is not None:
+            lo, hi = self.cfg.ekf_height_error_m
+            if hi > 0.0:
+                self.height_error_m = float(self._est_rng.uniform(lo, hi) * self._est_rng.choice((-1.0, 1.0)))
+            est = (o[1], o[0], -o[2] + self.height_error_m)   # the estimate at the boot pose, local ENU
+            self._ekf_frame = ArenaAlignment.from_vehicle_at(self.plant.x[0:3], float(self.cfg.local_yaw_rad), est)
+        self._frame = self._ekf_frame
+
+    def local_frame(self) -> ArenaAlignment:
+        """The map world ENU → local ENU now (an :class:`~flightsamp.bridge.arena.ArenaAlignment`, world as the arena):
+        the EKF2-like frame, with the axes that follow a fused vision frame reset onto it (horizontal fusion takes
+        the yaw along: EKF2 fuses the vision yaw with EKF2_EV_CTRL 15)."""
+        return self._frame
+
+    def _update_frame(self) -> None:
+        f = self._ekf_frame
+        if self.vision_fused and not f.is_identity:
+            ev = int(self.params["EKF2_EV_CTRL"][0])
+            yaw, (tx, ty, tz) = f.yaw_rad, f.translation_m
+            if ev & 1:
+                yaw, tx, ty = 0.0, 0.0, 0.0
+            if ev & 2 and int(self.params["EKF2_HGT_REF"][0]) == 3:
+                tz = 0.0
+            f = ArenaAlignment(yaw, (tx, ty, tz), f.source)
+        self._frame = f
+
+    def local_offset_enu(self) -> np.ndarray:
+        """p_local − p_world (ENU, m) at the vehicle's position now."""
+        x = self.plant.x[0:3]
+        return np.array(self._frame.to_local(x)) - x
 
     # ------------------------------------------------------------------ physics and modes
     def _hold_here(self) -> np.ndarray:
@@ -291,8 +370,9 @@ class SitlVehicle:
         p = self.plant
         x = p.x
         t_ms = self._time_boot_ms()
-        pos, vel = frames.enu_to_ned(x[0:3]), frames.enu_to_ned(x[3:6])
-        q = frames.quat_enu_flu_to_ned_frd(x[6:10])
+        lf = self._frame
+        pos, vel = frames.enu_to_ned(lf.to_local(x[0:3])), frames.enu_to_ned(lf.vec_to_local(x[3:6]))
+        q = frames.quat_enu_flu_to_ned_frd(x[6:10] if lf.yaw_rad == 0.0 else lf.quat_to_local(x[6:10]))
         w = frames.flu_to_frd(x[10:13])
         if name == "HEARTBEAT":
             base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (px4.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
@@ -317,7 +397,7 @@ class SitlVehicle:
         if name == "TIMESYNC":
             return self.timesync.request()
         if name == "HOME_POSITION":
-            h = frames.enu_to_ned(self.home_enu)
+            h = frames.enu_to_ned(self._frame.to_local(self.home_enu))
             return mavlink.MAVLink_home_position_message(0, 0, 0, float(h[0]), float(h[1]), float(h[2]), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
         if name == "AUTOPILOT_VERSION":
             caps = 0x1 | 0x4 | 0x8 | 0x80 | 0x100 | 0x400 | 0x800 | 0x2000 | 0x8000 | 0x10000  # MAV_PROTOCOL_CAPABILITY_* bits
@@ -407,6 +487,7 @@ class SitlVehicle:
             self.events.append((self.plant.t, f"PARAM_SET refused: {e}"))
         else:
             self.params[name][0] = v
+            self._update_frame()
         self._param_value(name)
 
     def _param_value(self, name: str) -> None:
@@ -491,23 +572,28 @@ class SitlVehicle:
             return
         use = lambda bits: (mask & bits) == 0  # noqa: E731
         x = self.plant.x
+        lf = self._frame   # LOCAL_NED setpoints are in the local frame; the controller flies the world's
         pos_ned, vel_ned, acc_ned = vals[0:3], vals[3:6], vals[6:9]
-        if m.coordinate_frame == px4.MAV_FRAME_BODY_NED:
+        body = m.coordinate_frame == px4.MAV_FRAME_BODY_NED
+        if body:   # offsets from the vehicle along its heading: straight into the world frame
             c, s = math.cos(-self.plant.yaw_rad + math.pi / 2), math.sin(-self.plant.yaw_rad + math.pi / 2)
             rot = lambda v: np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])  # noqa: E731
             pos_ned = frames.enu_to_ned(x[0:3]) + rot(pos_ned)
             vel_ned, acc_ned = rot(vel_ned), rot(acc_ned)
+        world = (lambda v: np.asarray(v)) if body else lf.to_arena   # noqa: E731
+        vec = (lambda v: np.asarray(v)) if body else lf.vec_to_arena   # noqa: E731
         qd = np.zeros(11)
         if use(px4.IGNORE_POSITION):
-            qd[0:3] = frames.ned_to_enu(pos_ned)
+            qd[0:3] = world(frames.ned_to_enu(pos_ned))
         else:
             qd[0:3] = x[0:3]
         if use(px4.IGNORE_VELOCITY):
-            qd[3:6] = frames.ned_to_enu(vel_ned)
+            qd[3:6] = vec(frames.ned_to_enu(vel_ned))
         if use(px4.IGNORE_ACCELERATION):
-            qd[6:9] = frames.ned_to_enu(acc_ned)
+            qd[6:9] = vec(frames.ned_to_enu(acc_ned))
         prev_yaw = self.sp_qd[9] if self.sp_qd is not None else self.plant.yaw_rad
-        qd[9] = float(frames.yaw_ned_to_enu(vals[9])) if use(px4.IGNORE_YAW) else prev_yaw
+        yaw_in = float(frames.yaw_ned_to_enu(float(vals[9])))
+        qd[9] = (yaw_in if body else lf.yaw_to_arena(yaw_in)) if use(px4.IGNORE_YAW) else prev_yaw
         if use(px4.IGNORE_YAW_RATE):
             qd[10] = float(frames.yaw_rate_ned_to_enu(vals[10]))
         if not np.all(np.isfinite(qd)):
@@ -524,7 +610,12 @@ class SitlVehicle:
         if not (np.all(np.isfinite(q)) and 0.5 < np.linalg.norm(q) < 1.5 and math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
             self.sp_rejected += 1
             return
-        q_enu = frames.quat_ned_frd_to_enu_flu(q) if not mask & px4.ATT_IGNORE_ATTITUDE else self.plant.x[6:10].copy()
+        if mask & px4.ATT_IGNORE_ATTITUDE:
+            q_enu = self.plant.x[6:10].copy()
+        else:
+            q_enu = frames.quat_ned_frd_to_enu_flu(q)
+            if self._frame.yaw_rad != 0.0:
+                q_enu = np.array(self._frame.quat_to_arena(q_enu))
         r = None
         if (mask & px4.ATT_IGNORE_RATES) != px4.ATT_IGNORE_RATES and np.all(np.isfinite(rates)):
             r = frames.frd_to_flu(np.where([(mask & b) == 0 for b in (1, 2, 4)], rates, 0.0))
@@ -541,6 +632,9 @@ class SitlVehicle:
             pos = np.array([m.x, m.y, m.z])
         if not np.all(np.isfinite(pos)):
             return
+        if not self.vision_fused:
+            self.vision_fused = True   # EKF2 resets onto the vision frame (on the axes EKF2_EV_CTRL fuses)
+            self._update_frame()
         self.vision_count += 1
         self.vision_last_t = t
         self.vision_errors_m.append(float(np.linalg.norm(frames.ned_to_enu(pos) - self.plant.x[0:3])))
