@@ -122,8 +122,9 @@ def _cmd_tubes(args) -> int:
 def _add_tubes_args(p, rollouts_default: int) -> None:
     p.add_argument("--system", choices=("quadrotor", "diff_drive"), default="quadrotor")
     p.add_argument("--uncertainty", choices=UNCERTAINTY_PRESETS, default="chapter6", help="δp preset (quadrotor)")
-    p.add_argument("--integrator", choices=("euler", "rk4"), default="euler")
-    p.add_argument("--substeps", type=A.int_range(1, 1000), default=1, help="RK4 sub-steps per sample, 1-1000")
+    p.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="euler",
+                   help="euler: the thesis's one explicit Euler step per sample; rk2/rk3/rk4: the continuous-time closed loop")
+    p.add_argument("--substeps", type=A.int_range(1, 1000), default=1, help="Runge-Kutta sub-steps per sample, 1-1000")
     p.add_argument("--samples", type=A.int_range(2, 100_000), default=100, help="desired samples of the example trajectory, 2-100000")
     p.add_argument("--dt", type=A.float_range(1e-4, 1.0), default=0.05, help="sample period, s, 1e-4-1")
     p.add_argument("--rollouts", type=A.int_range(0, 100_000), default=rollouts_default,

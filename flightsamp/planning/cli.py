@@ -1,6 +1,7 @@
 """``flightsamp plan MISSION.toml --planner NAME --seed N --time-limit S -o PLAN.json`` (edge module).
 
-Exit codes: 0 plan written, 1 no solution within the budget (one line on stderr; ``--stats`` still written),
+``-o`` is required (``--dry-run`` plans and prints the summary without writing a file). Exit codes: 0 plan written
+(or, with ``--dry-run``, found), 1 no solution within the budget (one line on stderr; ``--stats`` still written),
 2 bad input (unreadable mission, unknown planner or option).
 """
 
@@ -37,7 +38,8 @@ def add_plan_parser(subparsers) -> None:
     p.add_argument("--optimize-time-limit", type=A.positive_float, default=60.0, help="A-Optim wall-clock budget, s")
     p.add_argument("--optimize-patience", type=A.positive_int, default=50, metavar="N",
                    help="A-Optim stops after N iterations without a 1 %% cost improvement (default 50)")
-    p.add_argument("-o", "--output", type=A.output_file, help="plan file to write (JSON)")
+    p.add_argument("-o", "--output", type=A.output_file, help="plan file to write (JSON); required unless --dry-run")
+    p.add_argument("--dry-run", action="store_true", help="plan and print the summary without writing a plan file")
     p.add_argument("--stats", metavar="FILE", type=A.output_file, help="write the run's stats (times included) as JSON")
     p.add_argument("-q", "--quiet", action="store_true")
 
@@ -51,6 +53,12 @@ def run_plan(args) -> int:
     from flightsamp.planning.registry import default_integrator, planner_class
     from flightsamp.worlds import MissionError, load_mission
 
+    if args.output is None and not args.dry_run:   # refused before any work: a plan computed for minutes would be lost
+        print("flightsamp plan: no plan file: give -o PLAN.json (or --dry-run to plan without writing one)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.output is not None and args.dry_run:
+        print("flightsamp plan: --dry-run writes no plan file: drop -o or --dry-run", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         mission = load_mission(args.mission)
     except MissionError as e:

@@ -146,7 +146,7 @@ def test_cli_exit_codes(tmp_path, capsys):
     assert not (tmp_path / "x.json").exists() and json.loads((tmp_path / "s.json").read_text())["iterations"] == 5
     assert main(["plan", FREE, "--planner", "nope"]) == 2
     assert main(["plan", str(tmp_path / "missing.toml")]) == 2
-    assert main(["plan", FREE, "--planner", "rrt", "--option", "bogus=1"]) == 2
+    assert main(["plan", FREE, "--planner", "rrt", "--option", "bogus=1", "--dry-run"]) == 2
 
 
 def test_integrator_is_selectable_and_recorded(tmp_path):
