@@ -42,6 +42,9 @@ def add_bridge_parsers(subparsers) -> None:
                    help="setpoint rate, Hz, > 2 (PX4's offboard minimum) and <= 1000 (default 100 position, 250 attitude)")
     f.add_argument("--mocap", type=A.mocap_spec, default=None, help="sil (embedded vehicle's stream), mock, vicon:HOST[/BODY], optitrack:HOST, "
                    "qualisys:HOST, vrpn:HOST, replay:LOG.mcap, none")
+    f.add_argument("--mocap-timeout", type=A.float_range(0.0, 600.0, lo_open=True), default=5.0, metavar="S",
+                   help="libmotioncapture sources (vicon, optitrack, …): the first pose must arrive within S s, else exit 1 "
+                        "(default 5, 0 < S <= 600)")
     f.add_argument("--vision-message", choices=("odometry", "vision"), default="odometry")
     f.add_argument("--log", metavar="LOG.mcap", type=A.output_file, help="MCAP flight log")
     f.add_argument("--end", choices=("land", "hold"), default="land", help="after the plan")
@@ -169,9 +172,13 @@ def _fly(args) -> int:
     vehicle = mocap = writer = None
     try:
         if args.mocap and args.mocap != "sil":
-            from flightsamp.bridge.mocap import open_source
+            from flightsamp.bridge.mocap import MocapError, open_source
 
-            mocap = open_source(args.mocap)
+            try:
+                mocap = open_source(args.mocap, connect_timeout_s=args.mocap_timeout)
+            except MocapError as e:   # not flown: the mocap server gave no pose (like an autopilot that does not answer)
+                print(f"flightsamp fly: {e}", file=sys.stderr)
+                return EXIT_NO_RESULT
         if lockstep:
             url = "embedded (lockstep)"
         elif args.connect is None:

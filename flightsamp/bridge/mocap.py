@@ -2,7 +2,8 @@
 
 Sources (:class:`MocapSource`: ``next_frame(timeout_s) -> MocapFrame | None``, ``close()``):
 
-- :class:`MotionCaptureSource`: libmotioncapture (``motioncapture``: vicon, optitrack, qualisys, vrpn, mock);
+- :class:`MotionCaptureSource`: libmotioncapture (``motioncapture``: vicon, optitrack, qualisys, vrpn, mock) in a worker
+  process, with a connect timeout;
 - :class:`SilMocapSource`: the SIL vehicle's simulated mocap stream (UDP datagrams, :data:`SIL_MOCAP`; capture time =
   the vehicle's CLOCK_MONOTONIC stamp);
 - :class:`ReplaySource`: the mocap poses of a log (:func:`flightsamp.logs.flight.read_flight`: MCAP logs and the
@@ -53,31 +54,234 @@ class MocapFrame:
     source_time_s: float = float("nan")
 
 
-class MotionCaptureSource:
-    """libmotioncapture: ``motioncapture.connect(kind, options)``; ``body`` names the rigid body (default: the first)."""
+class MocapError(RuntimeError):
+    """A mocap source that cannot deliver poses (no answer within the connect timeout, the server refused, the
+    worker stopped); the message is one line."""
 
-    def __init__(self, kind: str, options: dict | None = None, body: str | None = None):
+
+#: How long the mocap worker may take to start Python and import libmotioncapture before the connect clock runs, s.
+WORKER_START_S = 60.0
+
+
+def _worker_main(kind: str, options_json: str) -> None:
+    """The worker process of :class:`MotionCaptureSource` (``python -m flightsamp.bridge.mocap KIND OPTIONS_JSON``):
+    connects with libmotioncapture and writes every frame to stdout, one JSON line each.
+
+    libmotioncapture's ``connect`` and ``waitForNextFrame`` block inside C++ without releasing the GIL (an unreachable
+    OptiTrack or Vicon server blocks them forever), so they run here, in their own process, which the bridge can
+    stop. Ctrl-C is the bridge's to handle (it stops this process): SIGINT is ignored here, so an interrupt does not
+    surface as libmotioncapture's ``RuntimeError('receive_from: Interrupted system call')``, and on Linux the process
+    is killed with its parent (PR_SET_PDEATHSIG). Lines: ``["started"]``, ``["connected"]``, ``["frame", t_us,
+    source_time_s, {name: [pos, quat_wxyz]}]`` with ``t_us`` the capture time in CLOCK_MONOTONIC µs (one clock for
+    every process of the machine) and ``source_time_s`` null when the system gives no stamp, ``["error", text]``.
+    """
+    import json
+    import signal
+    import sys
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG: no orphan left blocking in connect
+    except (OSError, AttributeError):
+        pass
+    out = sys.stdout
+
+    def send(*msg) -> None:
+        out.write(json.dumps(msg, allow_nan=False) + "\n")
+        out.flush()
+
+    send("started")
+    try:
         import motioncapture
 
-        self._mc = motioncapture.connect(kind, {k: str(v) for k, v in (options or {}).items()})
-        self.body = body
-        self._seq = 0
+        mc = motioncapture.connect(kind, json.loads(options_json))
+    except Exception as e:   # libmotioncapture raises RuntimeError with the SDK's text
+        send("error", " ".join(str(e).split()) or type(e).__name__)
+        return
+    send("connected")
+    while True:
+        try:
+            mc.waitForNextFrame()
+            t_us, source_time_s = _frame_times(mc, monotonic_us())
+            bodies = {}
+            for name, rb in mc.rigidBodies.items():
+                pose = [float(c) for c in rb.position] + [float(rb.rotation.w), float(rb.rotation.x),
+                                                          float(rb.rotation.y), float(rb.rotation.z)]
+                if all(math.isfinite(c) for c in pose):   # an occluded body (NaN pose) is left out of the frame
+                    bodies[name] = [pose[:3], pose[3:]]
+            line = ("frame", t_us, source_time_s if math.isfinite(source_time_s) else None, bodies)
+        except Exception as e:
+            send("error", " ".join(str(e).split()) or type(e).__name__)
+            return
+        try:
+            send(*line)
+        except (BrokenPipeError, OSError):   # the bridge closed the source
+            return
 
-    def next_frame(self, timeout_s: float = 0.1) -> MocapFrame | None:
-        self._mc.waitForNextFrame()
-        t = monotonic_us()
-        bodies = self._mc.rigidBodies
+
+def _frame_times(mc, received_us: int) -> tuple[int, float]:
+    """(capture time, CLOCK_MONOTONIC µs; the mocap system's own stamp, s or NaN) of the frame just received.
+
+    Where the binding exposes them (libmotioncapture's C++ API has ``timeStamp()``, µs in the mocap system's clock,
+    and ``latency()``, the system's own latency estimates in s), the stamp is kept as ``source_time_s`` and the
+    capture time is the receipt time minus the reported latency; the ``motioncapture`` 1.1 Python binding exposes
+    neither, so there the capture time is the receipt time in this worker (before the pipe to the bridge).
+    """
+    stamp = getattr(mc, "timeStamp", None)
+    source_time_s = float("nan")
+    if stamp is not None:
+        v = stamp() if callable(stamp) else stamp
+        if isinstance(v, (int, float)) and math.isfinite(v) and v > 0:
+            source_time_s = float(v) * 1e-6
+    latency = getattr(mc, "latency", None)
+    t_us = received_us
+    if latency is not None:
+        items = latency() if callable(latency) else latency
+        try:
+            total = float(sum(float(getattr(x, "value", x)) for x in items))
+        except (TypeError, ValueError):
+            total = float("nan")
+        if math.isfinite(total) and 0.0 <= total < 1.0:
+            t_us = received_us - int(round(total * 1e6))
+    return t_us, source_time_s
+
+
+class MotionCaptureSource:
+    """libmotioncapture (``motioncapture.connect(kind, options)``) in a worker process; ``body`` names the rigid body
+    (default: the first of each frame).
+
+    The constructor returns once the first frame with the body arrived, and raises :class:`MocapError` (one line)
+    when the server gives none within ``connect_timeout_s`` (counted once the worker runs), or refuses. Frames come
+    with their capture time in CLOCK_MONOTONIC µs (see :func:`_frame_times`); :meth:`next_frame` returns the newest
+    one and counts the older ones it skipped (``skipped``). A worker that stops mid-flight (server lost) makes
+    :meth:`next_frame` return None from then on, with the reason in ``error``, so the mocap staleness monitor acts.
+    """
+
+    def __init__(self, kind: str, options: dict | None = None, body: str | None = None, connect_timeout_s: float = 5.0):
+        import json
+        import os
+        import subprocess
+        import sys
+        from pathlib import Path
+
+        if not (connect_timeout_s > 0 and math.isfinite(connect_timeout_s)):
+            raise ValueError(f"connect timeout must be a finite number of seconds > 0, got {connect_timeout_s!r}")
+        self.kind, self.body = kind, body
+        self.options = {k: str(v) for k, v in (options or {}).items()}
+        self.where = f"{kind} {self.options['hostname']}" if "hostname" in self.options else kind
+        self.skipped = 0
+        self.error: str | None = None
+        self._seq = 0
+        self._pending: MocapFrame | None = None
+        self._buf = b""
+        env = dict(os.environ)   # the worker runs this flightsamp, wherever it was imported from
+        root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self._proc = subprocess.Popen([sys.executable, "-m", "flightsamp.bridge.mocap", kind, json.dumps(self.options)],
+                                      stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
+        try:
+            self._await_first_frame(connect_timeout_s)
+        except BaseException:   # the timeout, a refusal, Ctrl-C while waiting: no worker left behind
+            self.close()
+            raise
+
+    def _recv(self, timeout_s: float):
+        """The worker's next message within ``timeout_s`` (None: none); a worker gone is an ``error`` message."""
+        import json
+        import os
+        import select
+
+        deadline = time.monotonic() + max(timeout_s, 0.0)
+        fd = self._proc.stdout.fileno()
+        while b"\n" not in self._buf:
+            ready, _, _ = select.select([fd], [], [], max(deadline - time.monotonic(), 0.0))
+            if not ready:
+                return None
+            chunk = os.read(fd, 1 << 16)
+            if not chunk:
+                code = self._proc.poll()
+                return ["error", "the mocap worker stopped" + (f" (exit {code})" if code is not None else "")]
+            self._buf += chunk
+        line, self._buf = self._buf.split(b"\n", 1)
+        try:
+            return json.loads(line)
+        except ValueError:
+            return ["error", "the mocap worker sent an unreadable line"]
+
+    def _await_first_frame(self, timeout_s: float) -> None:
+        msg = self._recv(WORKER_START_S)
+        if msg is None or msg[0] != "started":   # e.g. this Python cannot import flightsamp
+            raise MocapError(f"mocap {self.where}: the worker process did not start")
+        deadline = time.monotonic() + timeout_s
+        connected, seen = False, set()
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self._recv(left)
+            if msg is None:
+                break
+            if msg[0] == "error":
+                raise MocapError(f"mocap {self.where}: {msg[1]}")
+            if msg[0] == "connected":
+                connected = True
+            elif msg[0] == "frame":
+                connected = True
+                seen.update(msg[3])
+                f = self._frame(msg)
+                if f is not None:
+                    self._pending = f
+                    return
+        if not connected:
+            raise MocapError(f"mocap {self.where}: no answer from the server within {timeout_s:g} s "
+                             "(is it running and reachable, and streaming to this machine?)")
+        if not seen:
+            raise MocapError(f"mocap {self.where}: connected, but no rigid body within {timeout_s:g} s")
+        raise MocapError(f"mocap {self.where}: no rigid body {self.body!r} within {timeout_s:g} s (seen: {', '.join(sorted(seen))})")
+
+    def _frame(self, msg) -> MocapFrame | None:
+        _, t_us, source_time_s, bodies = msg
         if not bodies:
             return None
         rb = bodies.get(self.body) if self.body else next(iter(bodies.values()))
         if rb is None:
             return None
-        q = rb.rotation
         self._seq += 1
-        return MocapFrame(t, np.array(rb.position, dtype=float), np.array([q.w, q.x, q.y, q.z], dtype=float), self._seq)
+        stamp = float("nan") if source_time_s is None else float(source_time_s)
+        return MocapFrame(int(t_us), np.array(rb[0], dtype=float), np.array(rb[1], dtype=float), self._seq, stamp)
+
+    def next_frame(self, timeout_s: float = 0.1) -> MocapFrame | None:
+        """The newest frame waiting or arriving within ``timeout_s`` (None: none, or the worker stopped: ``error``)."""
+        newest, self._pending = self._pending, None
+        if self.error is not None or self._proc is None:
+            return newest
+        wait = 0.0 if newest is not None else timeout_s
+        while (msg := self._recv(wait)) is not None:
+            wait = 0.0
+            if msg[0] == "error":
+                self.error = msg[1]
+                log.warning("mocap %s: %s (no more frames)", self.where, msg[1])
+                break
+            if msg[0] == "frame" and (f := self._frame(msg)) is not None:
+                if newest is not None:
+                    self.skipped += 1
+                newest = f
+        return newest
 
     def close(self) -> None:
-        self._mc = None
+        """Stops the worker (SIGTERM, then SIGKILL after 1 s)."""
+        import subprocess
+
+        proc, self._proc = getattr(self, "_proc", None), None
+        if proc is None:
+            return
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(1.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(1.0)
+        proc.stdout.close()
 
 
 class SilMocapSource:
@@ -168,9 +372,10 @@ class ReplaySource:
         pass
 
 
-def open_source(spec: str | None, **kw):
+def open_source(spec: str | None, connect_timeout_s: float = 5.0, **kw):
     """A source from a CLI spec: ``sil`` (needs the vehicle's stream), ``mock``/``vicon:HOST``/``optitrack:HOST``/
-    ``qualisys:HOST``/``vrpn:HOST`` (libmotioncapture), ``replay:LOG.mcap``."""
+    ``qualisys:HOST``/``vrpn:HOST`` (libmotioncapture; :class:`MocapError` when no pose arrives within
+    ``connect_timeout_s``), ``replay:LOG.mcap``."""
     if spec is None or spec == "none":
         return None
     kind, _, arg = spec.partition(":")
@@ -180,10 +385,10 @@ def open_source(spec: str | None, **kw):
         return ReplaySource(arg)
     if kind == "mock":
         opts = {"rigid_bodies": arg or "vehicle(0,0,0,1,0,0,0)", "frequency": "100"}
-        return MotionCaptureSource("mock", opts)
+        return MotionCaptureSource("mock", opts, connect_timeout_s=connect_timeout_s)
     if kind in ("vicon", "optitrack", "qualisys", "vrpn", "nokov", "motionanalysis"):
         host, _, body = arg.partition("/")
-        return MotionCaptureSource(kind, {"hostname": host or "localhost"}, body or None)
+        return MotionCaptureSource(kind, {"hostname": host or "localhost"}, body or None, connect_timeout_s=connect_timeout_s)
     raise ValueError(f"unknown mocap source {spec!r} (sil, mock, vicon:HOST[/BODY], optitrack:…, qualisys:…, vrpn:…, replay:LOG.mcap)")
 
 
@@ -290,3 +495,9 @@ def _euler_zyx(q) -> tuple[float, float, float]:
     pitch = math.asin(min(1.0, max(-1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+if __name__ == "__main__":   # the worker of MotionCaptureSource
+    import sys
+
+    _worker_main(sys.argv[1], sys.argv[2])
