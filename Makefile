@@ -24,3 +24,8 @@ lint: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(BIN)/python tools/bench/tubes.py --json out/bench_tubes.json
+
+# the README's demo numbers and picture, from a run of the demo (tools/docs/readme_numbers.py)
+.PHONY: docs
+docs: $(VENV)/.installed
+	$(BIN)/python tools/docs/readme_numbers.py
