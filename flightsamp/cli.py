@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 from pathlib import Path
@@ -134,9 +135,63 @@ def _add_tubes_args(p, rollouts_default: int) -> None:
     p.add_argument("--json-stdout", action="store_true", help="print the summary as JSON instead of the table")
 
 
+def _add_verbosity(p, dest_prefix: str = "") -> None:
+    """``-q/--quiet`` (warnings and errors only) and ``-v/--verbose`` (debug) logging levels; commands that have their
+    own ``-q`` (print nothing but errors) keep it, and it also lowers the logging level."""
+    if "-q" not in p._option_string_actions:
+        p.add_argument("-q", "--quiet", dest=dest_prefix + "quiet", action="store_true",
+                       help="log warnings and errors only (no progress or compile messages)")
+    p.add_argument("-v", "--verbose", dest=dest_prefix + "verbose", action="count", default=0, help="log debug messages too")
+
+
+def _leaf_parsers(p):
+    subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield p
+    for a in subs:
+        for child in dict.fromkeys(a.choices.values()):   # aliases map to the same parser
+            yield from _leaf_parsers(child)
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to the current ``sys.stderr`` (replaced by test capture), one ``flightsamp: …`` line per record."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
+
+    def format(self, record) -> str:
+        level = "" if record.levelno == logging.INFO else record.levelname.lower() + ": "
+        return f"flightsamp: {level}{record.getMessage()}"
+
+
+_HANDLER = _StderrHandler()
+
+
+def configure_logging(args: argparse.Namespace) -> int:
+    """Sets the level of the ``flightsamp`` and ``sim`` loggers from ``-q``/``-v`` (before or after the command):
+    INFO (compile messages, a flight's phases, progress) when stderr is a terminal, else WARNING, so that scripts and
+    pipes read only warnings and errors; WARNING with -q, DEBUG with -v. Returns the level."""
+    quiet = bool(getattr(args, "quiet", False) or getattr(args, "top_quiet", False))
+    verbose = int(getattr(args, "verbose", 0) or 0) + int(getattr(args, "top_verbose", 0) or 0)
+    interactive = hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
+    level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO if interactive else logging.WARNING
+    for name in ("flightsamp", "sim"):
+        logger = logging.getLogger(name)
+        logger.setLevel(level)
+        if _HANDLER not in logger.handlers:
+            logger.addHandler(_HANDLER)
+    return level
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = A.OneLineParser(prog="flightsamp", description="Robust motion planning from closed-loop sensitivity.")
     parser.add_argument("--version", action="version", version=f"flightsamp {flightsamp.__version__}")
+    _add_verbosity(parser, "top_")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     from flightsamp.demo import add_demo_parser
 
@@ -167,6 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
     from flightsamp.bench import add_bench_parser
 
     add_bench_parser(sub)
+    for leaf in _leaf_parsers(parser):
+        if leaf is not parser:
+            _add_verbosity(leaf)
     return parser
 
 
@@ -176,6 +234,7 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as e:   # a usage error (one line, exit 2), --help or --version: the code, also in-process
         return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
+    configure_logging(args)
     clash = A.overwritten_input(args)
     if clash:
         print(f"flightsamp {args.command}: {clash}", file=sys.stderr)

@@ -34,7 +34,7 @@ from types import ModuleType
 
 from flightsamp.control import lee
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
-from flightsamp.sensitivity.kernels import cache_dir
+from flightsamp.sensitivity.kernels import COMPILE_ESTIMATE_S, announce_compile, cache_dir, numba_cached
 from sim import rigid_body
 
 GENERATOR_VERSION = "4"
@@ -362,6 +362,8 @@ def build() -> ModuleType:
         text = "".join(Path(f).read_text() for f in sources)
         digest = hashlib.sha256((GENERATOR_VERSION + repr(FASTMATH) + text).encode()).hexdigest()[:16]
         path = cache_dir() / f"sim_quadrotor_{digest}.py"
+        if not numba_cached(path):
+            announce_compile("the SIL simulator's kernels", COMPILE_ESTIMATE_S["sim"])
         if not path.exists():
             tmp = path.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_text(generate_source())

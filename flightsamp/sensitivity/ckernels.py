@@ -428,12 +428,20 @@ def generate(spec, uncertain: tuple[str, ...], n_extra: int, options: tuple, pre
     return src
 
 
+def _prefix(spec, digest: str) -> str:
+    return f"fs_{spec.name}_{hashlib.sha256((digest + toolchain_id() + Path(__file__).read_text()).encode()).hexdigest()[:16]}"
+
+
+def paths(spec, digest: str, cache: Path) -> tuple[Path, Path]:
+    """(shared library, numba wrapper module) that :func:`build` writes for the model digest ``digest``."""
+    prefix = _prefix(spec, digest)
+    return cache / f"{prefix}.so", cache / f"{prefix}_c.py"
+
+
 def build(spec, uncertain, n_extra, options, digest: str, cache: Path, tableaus: dict) -> Path:
     """Compile the C kernels and write their numba wrapper module; returns the wrapper's path."""
-    digest = hashlib.sha256((digest + toolchain_id() + Path(__file__).read_text()).encode()).hexdigest()[:16]
-    prefix = f"fs_{spec.name}_{digest}"
-    so = cache / f"{prefix}.so"
-    py = cache / f"{prefix}_c.py"
+    prefix = _prefix(spec, digest)
+    so, py = paths(spec, digest, cache)
     if not so.exists():
         c_path = cache / f"{prefix}.c"
         tmp_c = c_path.with_suffix(f".{os.getpid()}.c")

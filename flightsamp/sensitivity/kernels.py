@@ -413,6 +413,23 @@ def cache_dir() -> Path:
 _loaded: dict[tuple[str, tuple[str, ...]], ModuleType] = {}
 _lock = threading.Lock()
 
+#: Typical first-run compile times, s, on the 2-core development machine (shared with other work), for the
+#: "compiling kernels" message: one closed loop's sensitivity kernels with the C backend (gcc, then numba's wrappers)
+#: or the numba backend, and the SIL simulator's kernels.
+COMPILE_ESTIMATE_S = {"c": 10.0, "numba": 30.0, "sim": 50.0}
+
+
+def numba_cached(module_path: Path) -> bool:
+    """Whether numba's on-disk cache (``cache=True``) already holds functions of the module at ``module_path``: its
+    index files ``__pycache__/STEM.FUNCTION-LINE.pyXY.nbi`` next to the module."""
+    return any((Path(module_path).parent / "__pycache__").glob(f"{Path(module_path).stem}.*.nbi"))
+
+
+def announce_compile(what: str, estimate_s: float) -> None:
+    """Says, before the work, that ``what`` is compiling (logger ``flightsamp``, INFO: the CLI shows it on a terminal,
+    or with -v; -q hides it)."""
+    log.info("compiling %s (first run only, ≈ %.0f s)", what, estimate_s)
+
 
 def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0, options: tuple = ()) -> ModuleType:
     """The compiled kernel module of ``spec`` for the tangent set ``uncertain`` (+ ``n_extra`` unseeded
@@ -427,15 +444,21 @@ def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0
              + model_text + _DRIVERS + repr(TABLEAUS)).encode()
         ).hexdigest()[:16]
         path = None
+        what = f"the {spec.name} sensitivity kernels, {len(uncertain) + n_extra} parameters"
         if backend() == "c":
             from flightsamp.sensitivity import ckernels
 
+            so, py = ckernels.paths(spec, digest, cache_dir())
+            if not (so.exists() and numba_cached(py)):
+                announce_compile(what + ", C backend", COMPILE_ESTIMATE_S["c"])
             try:
                 path = ckernels.build(spec, uncertain, n_extra, options, digest, cache_dir(), TABLEAUS)
             except (RuntimeError, OSError) as e:  # a broken toolchain must not stop the engine
                 log.warning("C kernels unavailable (%s); using the numba backend", e)
         if path is None:
             path = cache_dir() / f"{spec.name}_{len(uncertain) + n_extra}p_{digest}.py"
+            if not numba_cached(path):
+                announce_compile(what + ", numba backend", COMPILE_ESTIMATE_S["numba"])
             if not path.exists():
                 src = generate_source(spec, tuple(uncertain), n_extra, tuple(options))
                 tmp = path.with_suffix(f".{os.getpid()}.tmp")

@@ -99,6 +99,11 @@ def test_quick_start_commands_as_written_in_a_fresh_venv(tmp_path):
     assert "flightsamp demo finished" in demo.stdout
     plan = json.loads((out / "window_plan.json").read_text())
     assert plan["mission"]["name"] == "window" and plan["planner"], plan["mission"]
+    # the README's demo numbers (recorded by `make docs`) hold for this fresh run, within their bands
+    (out / "console.txt").write_text(demo.stdout)
+    check = subprocess.run([str(python), "tools/docs/readme_numbers.py", "--check-only", str(out)], cwd=tree, env=env,
+                           capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stderr[-2000:]
 
     env_collect = dict(env, PYTEST_ADDOPTS="--collect-only")
     tests = subprocess.run(test_cmd, shell=True, cwd=tree, env=env_collect, capture_output=True, text=True,

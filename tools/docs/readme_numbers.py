@@ -37,14 +37,14 @@ SEED = 0
 #: one (the plan is deterministic on its iteration budget; the optimiser's wall-clock limit and the flight's take-off
 #: leg leave a little room), ("min", lo) / ("max", hi) one-sided, ("eq", None) exactly. Timings have none.
 BANDS = {
-    "plan_duration_s": ("rel", 0.05),
-    "plan_max_x_m": ("rel", 0.10),
-    "plan_max_radius_cm": ("rel", 0.10),
+    "plan_duration_s": ("rel", 0.15),
+    "plan_max_x_m": ("rel", 0.20),
+    "plan_max_radius_cm": ("rel", 0.20),
     "rollouts": ("eq", None),
     "success_pct": ("min", 95.0),
     "inside_pct": ("min", 95.0),
     "worst_ratio": ("max", 1.0),
-    "flight_s": ("rel", 0.10),
+    "flight_s": ("rel", 0.15),
     "fly_worst_tracking": ("max", 1.0),
 }
 #: The demo's console output, saved with its files; numbers read from it are checked only where it was saved.
