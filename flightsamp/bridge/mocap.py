@@ -157,6 +157,8 @@ class MotionCaptureSource:
     with their capture time in CLOCK_MONOTONIC µs (see :func:`_frame_times`); :meth:`next_frame` returns the newest
     one and counts the older ones it skipped (``skipped``). A worker that stops mid-flight (server lost) makes
     :meth:`next_frame` return None from then on, with the reason in ``error``, so the mocap staleness monitor acts.
+    On Linux the worker dies with the thread that opened the source (PR_SET_PDEATHSIG): open it in a thread that
+    outlives the flight (the CLI opens it in the main thread).
     """
 
     def __init__(self, kind: str, options: dict | None = None, body: str | None = None, connect_timeout_s: float = 5.0):

@@ -193,7 +193,7 @@ def test_the_recorded_numbers_lie_in_their_own_bands():
     rollout or a flight past its tracking limit cannot be recorded as the README's)."""
     recorded = json.loads(readme_numbers.NUMBERS.read_text())["numbers"]
     assert readme_numbers.check(recorded, recorded) == []
-    for key in ("plan_duration_s", "success_pct", "inside_pct", "worst_ratio", "flight_s", "rollouts"):
+    for key in ("plan_duration_s", "success_pct", "inside_pct", "worst_ratio", "flight_s", "rollouts", "euler_inside_pct", "rk4_inside_pct"):
         assert recorded[key].get("band"), key
     # the flight lasts the plan plus its take-off leg and landing
     assert recorded["flight_s"]["value"] > recorded["plan_duration_s"]["value"]

@@ -2,8 +2,9 @@
 
     python tools/docs/readme_numbers.py [--out out/docs/demo] [--reuse] [--check-only DIR]
 
-Runs ``flightsamp demo --seed 0`` (or, with ``--reuse``, reads the outputs already in ``--out``), measures the
-plan, the Monte Carlo report, the SIL flight log and the step times, then:
+Runs ``flightsamp demo --seed 0`` and the integrator study (the window mission planned with Euler and with RK4
+tubes, each plan validated by Monte Carlo; or, with ``--reuse``, reads the outputs already there), measures the
+plan, the Monte Carlo reports, the SIL flight log and the step times, then:
 
 - writes ``docs/readme_numbers.json``: every number with its value, the text the README shows and, for the numbers
   that do not depend on the machine, the band a later run must fall in (:data:`BANDS`);
@@ -46,10 +47,20 @@ BANDS = {
     "worst_ratio": ("max", 1.0),
     "flight_s": ("rel", 0.15),
     "fly_worst_tracking": ("max", 1.0),
+    # the integrator study: the thesis's Euler tubes are too narrow for the continuous-time closed loop, RK4's are not
+    "euler_inside_pct": ("max", 60.0),
+    "euler_worst_ratio": ("min", 1.2),
+    "rk4_inside_pct": ("min", 95.0),
+    "rk4_worst_ratio": ("max", 1.0),
 }
 #: The demo's console output, saved with its files; numbers read from it are checked only where it was saved.
 CONSOLE = "console.txt"
 FROM_CONSOLE = {"fly_worst_tracking"}
+#: The integrator study (README "Tubes: Euler or Runge-Kutta"): the window plan with seed STUDY_SEED planned with each
+#: integrator's tubes, then validated with STUDY_ROLLOUTS rollouts (seed STUDY_VALIDATE_SEED). Not part of the demo.
+STUDY_SEED, STUDY_VALIDATE_SEED, STUDY_ROLLOUTS = 1, 2, 100
+STUDY = ("euler", "rk4")
+NOT_IN_DEMO = FROM_CONSOLE | {f"{i}_{k}" for i in STUDY for k in ("inside_pct", "worst_ratio")}
 
 
 def _fmt(v: float, digits: int) -> str:
@@ -96,6 +107,37 @@ def measure(out: Path) -> dict:
     return n
 
 
+def _cli(*argv: str) -> None:
+    cmd = [sys.executable, "-m", "flightsamp.cli", *argv]
+    print("$ " + " ".join(cmd), flush=True)
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if p.returncode != 0:
+        sys.stderr.write(p.stdout[-2000:] + p.stderr[-2000:])
+        raise SystemExit(f"readme_numbers: {' '.join(argv[:2])} failed (exit {p.returncode})")
+
+
+def run_integrator_study(out: Path) -> None:
+    """Plans the window mission with Euler and with RK4 tubes and validates both plans (files under ``out``)."""
+    mission = str(ROOT / "missions" / "window.toml")
+    for integrator in STUDY:
+        plan = out / f"plan_{integrator}.json"
+        _cli("plan", mission, "--planner", "sarrt", "--seed", str(STUDY_SEED), "--max-iterations", "20000", "--time-limit", "60",
+             "--integrator", integrator, "-q", "-o", str(plan))
+        _cli("validate", str(plan), "--rollouts", str(STUDY_ROLLOUTS), "--seed", str(STUDY_VALIDATE_SEED), "--executor", "process",
+             "-q", "--json", str(out / f"validation_{integrator}.json"))
+
+
+def measure_integrator_study(out: Path) -> dict:
+    n = {}
+    for integrator in STUDY:
+        path = out / f"validation_{integrator}.json"
+        if path.exists():
+            r = json.loads(path.read_text())
+            n[f"{integrator}_inside_pct"] = {"value": 100 * r["tube_coverage"], "text": _fmt(100 * r["tube_coverage"], 0), "unit": "%"}
+            n[f"{integrator}_worst_ratio"] = {"value": r["worst_tube_ratio"], "text": _fmt(r["worst_tube_ratio"], 2), "unit": ""}
+    return n
+
+
 def run_demo(out: Path) -> None:
     """Runs ``flightsamp demo`` into ``out`` and saves its console output there (``console.txt``)."""
     cmd = [sys.executable, "-m", "flightsamp.cli", "demo", "--seed", str(SEED), "--out", str(out)]
@@ -129,7 +171,7 @@ def check(numbers: dict, measured: dict) -> list[str]:
         if band is None:
             continue
         if key not in measured:
-            if key not in FROM_CONSOLE:
+            if key not in NOT_IN_DEMO:
                 problems.append(f"{key}: not measured")
             continue
         kind, par = band
@@ -148,6 +190,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "docs" / "demo", help="demo output folder")
     ap.add_argument("--reuse", action="store_true", help="measure the outputs already in --out instead of running the demo")
+    ap.add_argument("--study-out", type=Path, default=ROOT / "out" / "docs" / "integrators", help="integrator study output folder")
     ap.add_argument("--check-only", type=Path, metavar="DIR", help="check a demo's outputs in DIR against the recorded bands")
     args = ap.parse_args(argv)
     if args.check_only:
@@ -159,7 +202,10 @@ def main(argv=None) -> int:
         return 1 if problems else 0
     if not args.reuse:
         run_demo(args.out)
+        args.study_out.mkdir(parents=True, exist_ok=True)
+        run_integrator_study(args.study_out)
     numbers = measure(args.out)
+    numbers.update(measure_integrator_study(args.study_out))
     for key, band in BANDS.items():
         if key in numbers:
             numbers[key]["band"] = list(band)
