@@ -76,8 +76,8 @@ def _worker_main(kind: str, options_json: str) -> None:
     every process of the machine) and ``source_time_s`` null when the system gives no stamp, ``["error", text]``.
     """
     import json
+    import os
     import signal
-    import sys
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
@@ -86,7 +86,10 @@ def _worker_main(kind: str, options_json: str) -> None:
         ctypes.CDLL(None).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG: no orphan left blocking in connect
     except (OSError, AttributeError):
         pass
-    out = sys.stdout
+    # the protocol keeps its own copy of stdout; fd 1 goes to stderr, so that what the SDKs print (VRPN, Vicon) cannot
+    # break a line
+    out = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)
 
     def send(*msg) -> None:
         out.write(json.dumps(msg, allow_nan=False) + "\n")
