@@ -35,16 +35,21 @@ def add_demo_parser(subparsers):
     return p
 
 
+_VERBOSITY: list[str] = []   # the demo's own -q/-v, passed on to every step (logging level only)
+
+
 def _step(name: str, argv: list[str]) -> tuple[int, float]:
     from flightsamp import cli
 
     t0 = time.perf_counter()
     print(f"\n== {name}: flightsamp {' '.join(argv)}", flush=True)
-    rc = cli.main(argv)
+    rc = cli.main(_VERBOSITY + argv)
     return rc, time.perf_counter() - t0
 
 
 def run_demo(args) -> int:
+    quiet = getattr(args, "quiet", False) or getattr(args, "top_quiet", False)
+    _VERBOSITY[:] = ["-q"] if quiet else ["-v"] * (getattr(args, "verbose", 0) + getattr(args, "top_verbose", 0))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     plan = out / "window_plan.json"
