@@ -1,18 +1,28 @@
 """A SIL vehicle that speaks MAVLink 2 over UDP like PX4 (the parts the bridge and MAVSDK use).
 
 - HEARTBEAT 1 Hz: type quadrotor, autopilot 12 (PX4), PX4 custom modes, ``base_mode & 0x80`` armed; from (sysid, 1).
-- COMMAND_LONG / COMMAND_INT with COMMAND_ACK: ARM_DISARM (400), DO_SET_MODE (176; OFFBOARD denied unless a setpoint
-  stream has run ≥ ``offboard_min_stream_s`` and is fresh), NAV_LAND (21), SET_MESSAGE_INTERVAL (511; FAILED for
-  HEARTBEAT, which PX4 keeps at 1 Hz), REQUEST_MESSAGE (512: AUTOPILOT_VERSION, HOME_POSITION, any streamed message);
-  unknown commands UNSUPPORTED.
+- Boots in Hold (AUTO.LOITER), as PX4 v1.15 without RC.
+- COMMAND_LONG / COMMAND_INT with COMMAND_ACK: ARM_DISARM (400; refused as PX4's arming checks do, with their
+  STATUSTEXT: without RC "Preflight Fail: No manual control input" unless COM_RC_IN_MODE = 4, and with it in a mode
+  flown on sticks — Manual, Altitude, Position, Stabilized, Acro; in OFFBOARD without a recent setpoint), DO_SET_MODE
+  (176; OFFBOARD denied unless a setpoint arrived within COM_OF_LOSS_T — PX4's offboard-signal check,
+  ``HealthAndArmingChecks/checks/offboardCheck.cpp``: a *recent* setpoint, not a stream of some duration), NAV_LAND
+  (21), SET_MESSAGE_INTERVAL (511; FAILED for HEARTBEAT, which PX4 keeps at 1 Hz), REQUEST_MESSAGE (512:
+  AUTOPILOT_VERSION, HOME_POSITION, any streamed message); unknown commands UNSUPPORTED.
 - SET_POSITION_TARGET_LOCAL_NED (frames LOCAL_NED, BODY_NED; PX4 type masks; force bit rejected) and
   SET_ATTITUDE_TARGET (quaternion, body rates, thrust 0..1).
-- Streams (rates as PX4's onboard link, changeable): LOCAL_POSITION_NED 30, ATTITUDE_QUATERNION 50, ODOMETRY 30,
-  EXTENDED_SYS_STATE 5, SYS_STATUS 1, TIMESYNC 10, ALTITUDE-free.
-- PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET: COM_OF_LOSS_T, COM_OBL_RC_ACT, EKF2_EV_CTRL, EKF2_HGT_REF,
-  COM_RC_IN_MODE, EKF2_EV_DELAY (REAL32 / INT32 as PX4), bounded by PX4's metadata (:mod:`sim.sitl.params`): a
-  PARAM_SET outside it, not finite, or addressed to another system is refused, answered with the unchanged
-  PARAM_VALUE and recorded in ``events``.
+- Streams at the default rates of PX4 v1.15's onboard link (measured, :data:`DEFAULT_STREAMS`), each changeable
+  with SET_MESSAGE_INTERVAL; ESTIMATOR_STATUS on request only. SYS_STATUS carries the pre-arm bit
+  (MAV_SYS_STATUS_PREARM_CHECK: arming in the present mode would pass, as PX4's ``SYS_STATUS.hpp``), no RC receiver,
+  the battery (``battery_pct``); STATUSTEXT "Ready for takeoff!" once the pre-arm checks first pass.
+- ESTIMATOR_STATUS ``flags`` as EKF2's solution status: attitude, vertical velocity and position always; horizontal
+  velocity and relative position while vision is fused (EKF2_EV_CTRL has the horizontal-position bit and vision
+  arrived within 0.5 s), else CONST_POS_MODE (no horizontal aiding: the vehicle has no GPS).
+- PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET for the parameters of :mod:`sim.sitl.params` (REAL32 / INT32
+  as PX4, INT32 bytewise in the float field, a PARAM_SET read in the parameter's own type as PX4 reads it), bounded
+  by PX4's metadata: a PARAM_SET outside it, not finite, or addressed to another system is refused, answered with the
+  unchanged PARAM_VALUE and recorded in ``events``. MPC_THR_HOVER is the model's true hover thrust (what PX4's
+  hover-thrust estimator learns) unless configured.
 - The link (:class:`~flightsamp.bridge.link.Link` over :class:`~flightsamp.bridge.transport.UdpTransport`, the
   bridge's own endpoint): each datagram parsed on its own, the partner latched as PX4 does — the first sender of a
   *valid* frame (valid signature when a key is set), up to ``max_partners`` (PX4: 1), never evicted; before that
@@ -44,6 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.bridge import frames, px4
+from flightsamp.bridge import params as mav_params
 from flightsamp.bridge.clock import WallClock
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.mocap import SIL_MOCAP, SIL_MOCAP_MAGIC, TimeSync
@@ -53,11 +64,24 @@ from sim.sitl.plant import Plant, VehicleModel
 
 log = logging.getLogger(__name__)
 
-#: Default stream rates, Hz (PX4 onboard link).
+#: Default stream rates, Hz: PX4 v1.15.4 SITL's onboard link, measured (shared/FIELD_NOTES.md; GPS_RAW_INT and
+#: GLOBAL_POSITION_INT left out: the SIL vehicle has no GPS).
 DEFAULT_STREAMS = {
-    "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "LOCAL_POSITION_NED": 30.0, "ATTITUDE_QUATERNION": 50.0, "ODOMETRY": 30.0,
-    "EXTENDED_SYS_STATE": 5.0, "TIMESYNC": 10.0,
+    "HEARTBEAT": 1.0, "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "HIGHRES_IMU": 50.0, "LOCAL_POSITION_NED": 30.0,
+    "ODOMETRY": 30.0, "TIMESYNC": 10.0, "POSITION_TARGET_LOCAL_NED": 10.0, "ATTITUDE_TARGET": 10.0,
+    "EXTENDED_SYS_STATE": 5.0, "SYS_STATUS": 5.0,
 }
+#: Messages streamed only when asked for (SET_MESSAGE_INTERVAL).
+ON_REQUEST_STREAMS = ("ESTIMATOR_STATUS", "HOME_POSITION")
+#: Modes flown on sticks: PX4 refuses to arm in them without manual control input (``checks/modeCheck.cpp``).
+STICK_MODES = frozenset(px4.custom_mode(m) for m in (px4.MainMode.MANUAL, px4.MainMode.ALTCTL, px4.MainMode.POSCTL,
+                                                     px4.MainMode.STABILIZED, px4.MainMode.ACRO))
+MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
+#: EKF2 solution status bits (ESTIMATOR_STATUS.flags, ESTIMATOR_STATUS_FLAGS).
+EST_ATTITUDE, EST_VELOCITY_HORIZ, EST_VELOCITY_VERT, EST_POS_HORIZ_REL = 1, 2, 4, 8
+EST_POS_VERT_ABS, EST_CONST_POS_MODE, EST_PRED_POS_HORIZ_REL = 32, 128, 256
+#: Vision older than this is not fused (s).
+VISION_TIMEOUT_S = 0.5
 #: Parameters: name → (value, MAV_PARAM_TYPE: 9 REAL32, 6 INT32); metadata and sources in :mod:`sim.sitl.params`.
 DEFAULT_PARAMS = px4_params.defaults()
 
@@ -69,7 +93,8 @@ class VehicleConfig:
     sysid : its system id (component 1 = autopilot).  bind : UDP address it listens on (port 0: any free one).
     remotes : addresses it sends to before a partner is latched (PX4 SITL sends to 14540).
     max_partners : how many senders of valid frames it latches as partners (PX4: 1); telemetry goes to them.
-    speed : clock speed (1: real time).  offboard_min_stream_s : setpoint stream needed before OFFBOARD, s.
+    speed : clock speed (1: real time).  battery_pct : SYS_STATUS battery_remaining, %.
+    hover_thrust_from_model : MPC_THR_HOVER = the model's true hover thrust (else the configured value).
     mocap_target : (host, port) of the simulated mocap stream (None: off); mocap_rate_hz.
     land_speed_m_s : AUTO.LAND descent rate.  signing_key : 32 bytes (sign and require signatures).
     start_pos_enu, start_yaw_rad : initial pose (on the ground at z = 0).
@@ -80,7 +105,8 @@ class VehicleConfig:
     remotes: tuple = ()
     max_partners: int = 1
     speed: float = 1.0
-    offboard_min_stream_s: float = 0.5
+    battery_pct: int = 100
+    hover_thrust_from_model: bool = True
     mocap_target: tuple | None = None
     mocap_rate_hz: float = 100.0
     land_speed_m_s: float = 0.7
@@ -101,6 +127,8 @@ class SitlVehicle:
         self.plant = Plant(self.model, self.cfg.start_pos_enu, self.cfg.start_yaw_rad)
         self.plant.t = self.clock.now()
         self.params = {k: [px4_params.check(k, v), int(t)] for k, (v, t) in self.cfg.params.items()}   # ParamError: refused
+        if self.cfg.hover_thrust_from_model and "MPC_THR_HOVER" in self.params:
+            self.params["MPC_THR_HOVER"][0] = self.hover_thrust()
         self.transport = UdpTransport(self.cfg.bind, remotes=self.cfg.remotes, max_partners=self.cfg.max_partners)
         self.link = Link(self.transport, sysid=self.cfg.sysid, compid=1, signing_key=self.cfg.signing_key, latch="first")
         self.port = self.transport.local_address[1]
@@ -108,7 +136,10 @@ class SitlVehicle:
         self.intervals = {k: 1.0 / r for k, r in self.cfg.streams.items() if r > 0}
         self._next = {k: self.plant.t for k in self.intervals}
         self.armed = False
-        self.mode = px4.POSCTL
+        self.mode = px4.HOLD
+        self.prearm_announced = False
+        self.statustexts: list[tuple[float, str]] = []
+        self._imu_prev = None
         self.events: list[tuple[float, str]] = []
         self.home_enu = np.array(self.cfg.start_pos_enu, dtype=float)
         self.hold_qd = self._hold_here()
@@ -196,7 +227,8 @@ class SitlVehicle:
             self.plant = Plant(self.model, self.cfg.start_pos_enu, self.cfg.start_yaw_rad)
             self.plant.t = t
             self.t_boot = t
-            self.armed, self.mode = False, px4.POSCTL
+            self.armed, self.mode = False, px4.HOLD
+            self.prearm_announced = False
             self.hold_qd = self._hold_here()
             self.sp_kind = self.sp_qd = self.sp_att = self.sp_first_t = self.sp_last_t = None
             self.land_target_z = None
@@ -268,10 +300,36 @@ class SitlVehicle:
         if self.mode in (px4.OFFBOARD, px4.LAND):
             self.mode = px4.POSCTL
 
-    def _stream_ok(self) -> bool:
-        t = self.plant.t
-        return (self.sp_last_t is not None and t - self.sp_last_t <= 0.5
-                and self.sp_last_t - self.sp_first_t >= self.cfg.offboard_min_stream_s)
+    def hover_thrust(self) -> float:
+        """The normalised thrust that holds the true body in a hover (f_max = k_f,n Σ u_max; the inner loop allocates
+        with the nominal k_f), clipped to MPC_THR_HOVER's 0.1–0.8."""
+        m = self.model
+        h = m.body.m * m.body.g * (m.nominal.k_f / m.body.k_f) / m.f_max_n
+        return px4_params.check("MPC_THR_HOVER", float(np.float32(min(max(h, 0.1), 0.8))))
+
+    def _offboard_signal(self) -> bool:
+        """PX4's offboard-signal check: a setpoint arrived less than COM_OF_LOSS_T ago."""
+        return self.sp_last_t is not None and self.plant.t - self.sp_last_t < self.params["COM_OF_LOSS_T"][0]
+
+    def arming_refusal(self, mode: int | None = None) -> str | None:
+        """Why arming in ``mode`` (default: the present one) is refused (PX4's STATUSTEXT), None if it is allowed."""
+        mode = self.mode if mode is None else mode
+        if int(self.params["COM_RC_IN_MODE"][0]) != 4:       # no RC on this vehicle (checks/rcAndDataLinkCheck.cpp)
+            return "Preflight Fail: No manual control input"
+        if mode in STICK_MODES:                               # checks/modeCheck.cpp: the mode needs sticks
+            return "Preflight Fail: No manual control input"
+        if mode == px4.OFFBOARD and not self._offboard_signal():
+            return "Preflight Fail: offboard control signal lost"
+        return None
+
+    def _statustext(self, text: str, severity: int = 6) -> None:
+        self.statustexts.append((self.plant.t, text))
+        self._send(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    def vision_fused(self) -> bool:
+        """EKF2 fuses the vision: EKF2_EV_CTRL has the horizontal-position bit and vision arrived recently."""
+        return (int(self.params["EKF2_EV_CTRL"][0]) & 1 == 1 and self.vision_last_t is not None
+                and self.plant.t - self.vision_last_t <= VISION_TIMEOUT_S)
 
     # ------------------------------------------------------------------ telemetry
     def _time_boot_ms(self) -> int:
@@ -306,14 +364,52 @@ class SitlVehicle:
                                                                           else px4.MAV_LANDED_STATE_IN_AIR)
             return mavlink.MAVLink_extended_sys_state_message(0, landed)
         if name == "SYS_STATUS":
-            return mavlink.MAVLink_sys_status_message(0, 0, 0, 500, 16000, -1, 100, 0, 0, 0, 0, 0, 0)
+            can_arm = self.arming_refusal() is None
+            if can_arm and not self.prearm_announced and not self.armed:
+                self.prearm_announced = True
+                self._statustext("Ready for takeoff!")
+            sensors = 0x1 | 0x2 | 0x8 | 0x20 | 0x8000 | 0x200000   # gyro, accel, baro, vision position, motors, AHRS
+            health = sensors | (MAV_SYS_STATUS_PREARM_CHECK if can_arm else 0)
+            return mavlink.MAVLink_sys_status_message(sensors, sensors, health, 500, 16000, -1, int(self.cfg.battery_pct),
+                                                      0, 0, 0, 0, 0, 0)
+        if name == "ATTITUDE":
+            roll, pitch, yaw = _euler_ned_frd(q)
+            return mavlink.MAVLink_attitude_message(t_ms, roll, pitch, yaw, *map(float, w))
+        if name == "HIGHRES_IMU":
+            t_s, v_prev = self._imu_prev if self._imu_prev is not None else (p.t, vel)
+            a_ned = (vel - v_prev) / (p.t - t_s) if p.t > t_s else np.zeros(3)
+            self._imu_prev = (p.t, vel)
+            f_frd = _rotate_inv(q, a_ned - np.array([0.0, 0.0, self.model.body.g]))   # specific force, body FRD
+            alt = float(x[2])
+            return mavlink.MAVLink_highres_imu_message(int((p.t - self.t_boot) * 1e6), *map(float, f_frd), *map(float, w),
+                                                       0.2, 0.0, 0.4, 1013.25 - alt / 8.3, 0.0, alt, 25.0, 0x1FFF, 0)
+        if name == "POSITION_TARGET_LOCAL_NED":
+            qd = self.sp_qd if self.sp_kind == "position" and self.sp_qd is not None else self.hold_qd
+            sp_pos, sp_vel, sp_acc = frames.enu_to_ned(qd[0:3]), frames.enu_to_ned(qd[3:6]), frames.enu_to_ned(qd[6:9])
+            return mavlink.MAVLink_position_target_local_ned_message(t_ms, px4.MAV_FRAME_LOCAL_NED, px4.MASK_POS_VEL_ACC_YAW,
+                                                                     *map(float, sp_pos), *map(float, sp_vel), *map(float, sp_acc),
+                                                                     float(frames.yaw_enu_to_ned(qd[9])), 0.0)
+        if name == "ATTITUDE_TARGET":
+            if self.sp_kind == "attitude" and self.sp_att is not None:
+                q_sp, thr = frames.quat_enu_flu_to_ned_frd(self.sp_att[0]), self.sp_att[1]
+            else:
+                q_sp, thr = q, float(self.params["MPC_THR_HOVER"][0]) if self.armed else 0.0
+            return mavlink.MAVLink_attitude_target_message(t_ms, px4.ATT_IGNORE_RATES, [float(v) for v in q_sp], 0.0, 0.0, 0.0,
+                                                           float(thr))
+        if name == "ESTIMATOR_STATUS":
+            flags = EST_ATTITUDE | EST_VELOCITY_VERT | EST_POS_VERT_ABS
+            flags |= (EST_VELOCITY_HORIZ | EST_POS_HORIZ_REL | EST_PRED_POS_HORIZ_REL) if self.vision_fused() else EST_CONST_POS_MODE
+            return mavlink.MAVLink_estimator_status_message(int((p.t - self.t_boot) * 1e6), flags, 0.1, 0.1, 0.1, 0.0, 0.0,
+                                                            0.0, 0.02, 0.02)
         if name == "TIMESYNC":
             return self.timesync.request()
         if name == "HOME_POSITION":
             h = frames.enu_to_ned(self.home_enu)
             return mavlink.MAVLink_home_position_message(0, 0, 0, float(h[0]), float(h[1]), float(h[2]), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
         if name == "AUTOPILOT_VERSION":
-            caps = 0x1 | 0x4 | 0x8 | 0x80 | 0x100 | 0x400 | 0x800 | 0x2000 | 0x8000 | 0x10000  # MAV_PROTOCOL_CAPABILITY_* bits
+            # MAV_PROTOCOL_CAPABILITY_*: mission float/int, param float, command int, param encode bytewise, set attitude
+            # target, set position target local NED / global int, flight termination, MAVLink 2 (PX4's mavlink_main.cpp)
+            caps = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x40 | 0x80 | 0x100 | 0x800 | 0x2000
             return mavlink.MAVLink_autopilot_version_message(caps, 0x010F0000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x1234, [0] * 18)
         return None
 
@@ -382,16 +478,17 @@ class SitlVehicle:
             self._param_set(m)
 
     def _param_set(self, m) -> None:
-        """PARAM_SET (MAVLink parameter protocol): the new value in PARAM_VALUE, or the unchanged one if refused."""
-        name = (m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")).rstrip("\x00")
+        """PARAM_SET (MAVLink parameter protocol): the new value in PARAM_VALUE, or the unchanged one if refused. The
+        float field is read in the parameter's own type (bytewise for INT32), whatever ``param_type`` says, as PX4 does."""
+        name = mav_params.param_name(m.param_id)
         if m.target_system != self.cfg.sysid or m.target_component not in (0, 1) or name not in self.params:
             self.params_refused += 1
             self.events.append((self.plant.t, f"PARAM_SET {name!r} from sysid {m.get_srcSystem()} to "
                                               f"{m.target_system}/{m.target_component} refused: not ours"))
             return
         try:
-            v = px4_params.check(name, m.param_value)
-        except px4_params.ParamError as e:
+            v = px4_params.check(name, mav_params.decode(m.param_value, self.params[name][1]))
+        except (px4_params.ParamError, mav_params.ParamError) as e:
             self.params_refused += 1
             self.events.append((self.plant.t, f"PARAM_SET refused: {e}"))
         else:
@@ -401,7 +498,7 @@ class SitlVehicle:
     def _param_value(self, name: str) -> None:
         names = list(self.params)
         v, t = self.params[name]
-        self._send(mavlink.MAVLink_param_value_message(name.encode(), float(v), t, len(names), names.index(name)))
+        self._send(mavlink.MAVLink_param_value_message(name.encode(), mav_params.encode(v, t), t, len(names), names.index(name)))
 
     def _command(self, m) -> None:
         cmd = m.command
@@ -410,7 +507,10 @@ class SitlVehicle:
         if cmd == px4.MAV_CMD_COMPONENT_ARM_DISARM:
             if p1 >= 0.5:
                 if not self.armed:
-                    if self.mode == px4.OFFBOARD and not self._stream_ok():
+                    why = self.arming_refusal()
+                    if why is not None:
+                        self._statustext(why, 3)
+                        self.events.append((self.plant.t, f"arming refused: {why}"))
                         return self._ack(cmd, px4.MAV_RESULT_DENIED, m)
                     self.armed = True
                     self.hold_qd = self._hold_here()
@@ -426,7 +526,7 @@ class SitlVehicle:
                 sub = px4.AutoSubMode.LOITER
             cm = px4.custom_mode(main, sub if main == px4.MainMode.AUTO else 0)
             if cm == px4.OFFBOARD:
-                if not self._stream_ok():
+                if not self._offboard_signal():
                     return self._ack(cmd, px4.MAV_RESULT_DENIED, m)
             elif cm not in (px4.POSCTL, px4.HOLD, px4.LAND, px4.custom_mode(px4.MainMode.ALTCTL)):
                 return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED, m)
@@ -445,12 +545,15 @@ class SitlVehicle:
             name = _msg_name(int(p1))
             if name == "HEARTBEAT":   # PX4 keeps it at 1 Hz (MavlinkReceiver::set_message_interval refuses message 0)
                 return self._ack(cmd, px4.MAV_RESULT_FAILED, m)
-            if name is None or name not in DEFAULT_STREAMS and name not in ("HOME_POSITION",):
+            if name is None or name not in DEFAULT_STREAMS and name not in ON_REQUEST_STREAMS:
                 return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED if name is None else px4.MAV_RESULT_ACCEPTED, m)
             if p2 < 0:
                 self.intervals.pop(name, None)
             elif p2 == 0:
-                self.intervals[name] = 1.0 / DEFAULT_STREAMS.get(name, 1.0)
+                if name in DEFAULT_STREAMS:
+                    self.intervals[name] = 1.0 / DEFAULT_STREAMS[name]
+                else:
+                    self.intervals.pop(name, None)
             else:
                 self.intervals[name] = max(p2 * 1e-6, 1e-3)
             self._next[name] = self.plant.t
@@ -542,6 +645,15 @@ class SitlVehicle:
 def _msg_name(msg_id: int) -> str | None:
     cls = mavlink.mavlink_map.get(msg_id)
     return cls.msgname if cls is not None else None
+
+
+def _euler_ned_frd(q) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) rad of a scalar-first quaternion body FRD → NED (ZYX Euler angles, as ATTITUDE)."""
+    w, x, y, z = (float(v) for v in q)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
 
 
 def _rotate_inv(q, v):

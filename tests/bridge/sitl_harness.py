@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flightsamp.bridge import px4
+from flightsamp.bridge import params, px4
 from flightsamp.bridge.clock import ManualClock
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.setpoints import SetpointLimits, position_target
@@ -82,12 +82,18 @@ class Lockstep:
         return self.command(px4.MAV_CMD_DO_SET_MODE, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
     def set_param(self, name: str, value: float) -> float | None:
-        """PARAM_SET; the value of the PARAM_VALUE answer."""
-        self.deliver(mavlink.MAVLink_param_set_message(self.vehicle.cfg.sysid, 1, name.encode(), float(value), 9))
+        """PARAM_SET in the parameter's own type (INT32 bytewise, as PX4 reads it; a value an INT32 cannot hold goes as
+        a REAL32's float, as a confused client would send it); the decoded value of the PARAM_VALUE answer."""
+        ptype = self.vehicle.params[name][1] if name in self.vehicle.params else params.MAV_PARAM_TYPE_REAL32
+        try:
+            raw = params.encode(value, ptype)
+        except params.ParamError:
+            raw, ptype = float(value), params.MAV_PARAM_TYPE_REAL32
+        self.deliver(mavlink.MAVLink_param_set_message(self.vehicle.cfg.sysid, 1, name.encode(), raw, ptype))
         for _ in range(int(TIMEOUT_S / 0.05)):
             for m in self.client.recv(0.05):
-                if m.get_type() == "PARAM_VALUE" and m.param_id.rstrip("\x00") == name:
-                    return m.param_value
+                if m.get_type() == "PARAM_VALUE" and params.param_name(m.param_id) == name:
+                    return params.decode(m.param_value, m.param_type)
         return None
 
     def setpoint_message(self, qd):

@@ -1,43 +1,155 @@
-"""The SIL vehicle's offboard rules in lockstep (vehicle time moves only in the test): OFFBOARD refused without a
-setpoint stream, the COM_OF_LOSS_T failsafe and its COM_OBL_RC_ACT actions, as PX4 does them."""
+"""The SIL vehicle's PX4 behaviours in lockstep (vehicle time moves only in the test): OFFBOARD and arming need a
+recent setpoint (PX4's offboard check), arming without RC as PX4 v1.15 (COM_RC_IN_MODE, stick modes, STATUSTEXT,
+the pre-arm bit), the default stream rates and SET_MESSAGE_INTERVAL, ESTIMATOR_STATUS's vision-fusion flags, INT32
+parameters bytewise, the COM_OF_LOSS_T failsafe and its COM_OBL_RC_ACT actions."""
 
 import numpy as np
 import pytest
 from sitl_harness import Lockstep, hover_setpoint
 
 from flightsamp.bridge import px4
+from flightsamp.bridge.link import mavlink
 from sim.sitl.vehicle import VehicleConfig
 
 SP = hover_setpoint(1.0)
 
 
-def test_offboard_refused_without_a_running_stream():
+def test_offboard_needs_a_recent_setpoint_as_px4s_offboard_check():
+    """PX4 (HealthAndArmingChecks/checks/offboardCheck.cpp) takes the offboard signal as present while the last setpoint
+    is younger than COM_OF_LOSS_T: one setpoint is enough (MAVSDK's documented flow relies on it, and PX4 v1.15.4 SITL
+    accepted it), a stream that stopped COM_OF_LOSS_T ago is not. This replaces the SIL vehicle's former rule (0.5 s of
+    stream before the switch), which was stricter than PX4 and refused MAVSDK's flow."""
     with Lockstep() as ls:
         ls.run(0.2)
         assert ls.set_mode(px4.OFFBOARD) == px4.MAV_RESULT_DENIED            # nothing streamed yet
-        ls.run(0.3, SP)                                                     # 0.3 s < offboard_min_stream_s (0.5 s)
-        assert ls.set_mode(px4.OFFBOARD) == px4.MAV_RESULT_DENIED
-        ls.run(0.3, SP)                                                     # 0.6 s of stream, fresh
-        assert ls.set_mode(px4.OFFBOARD) == px4.MAV_RESULT_ACCEPTED
+        ls.deliver(ls.setpoint_message(SP))                                 # one setpoint, now
+        ls.run(0.1)
+        assert ls.set_mode(px4.OFFBOARD) == px4.MAV_RESULT_ACCEPTED         # 0.1 s old < COM_OF_LOSS_T (1 s)
         assert ls.next_heartbeat().custom_mode == px4.OFFBOARD
-        assert ls.set_mode(px4.POSCTL) == px4.MAV_RESULT_ACCEPTED
+        assert ls.set_mode(px4.HOLD) == px4.MAV_RESULT_ACCEPTED
         ls.run(0.6, SP)
-        ls.run(0.6)                                                         # the stream stopped 0.6 s ago: stale
+        ls.run(1.05)                                                        # the stream stopped 1.05 s ago: lost
         assert ls.set_mode(px4.OFFBOARD) == px4.MAV_RESULT_DENIED
-        ls.run(0.3, SP)                                                     # a new stream starts its 0.5 s anew
-        assert ls.set_mode(px4.OFFBOARD) == px4.MAV_RESULT_DENIED
-        assert ls.vehicle.mode == px4.POSCTL and not ls.vehicle.armed
+        assert ls.set_param("COM_OF_LOSS_T", 2.0) == pytest.approx(2.0)     # the same age within a longer COM_OF_LOSS_T
+        assert ls.set_mode(px4.OFFBOARD) == px4.MAV_RESULT_ACCEPTED
+        assert ls.vehicle.mode == px4.OFFBOARD and not ls.vehicle.armed
 
 
-def test_arming_in_offboard_needs_the_stream():
+def test_arming_in_offboard_needs_a_recent_setpoint():
     with Lockstep() as ls:
         ls.run(0.6, SP)
         assert ls.set_mode(px4.OFFBOARD) == px4.MAV_RESULT_ACCEPTED
         ls.run(1.2)                                                         # stream gone; disarmed, so no failsafe
         assert ls.vehicle.mode == px4.OFFBOARD
         assert ls.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == px4.MAV_RESULT_DENIED
-        ls.run(0.6, SP)
+        assert ls.vehicle.statustexts[-1][1] == "Preflight Fail: offboard control signal lost"
+        ls.deliver(ls.setpoint_message(SP))
         assert ls.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == px4.MAV_RESULT_ACCEPTED
+
+
+def _hello(ls) -> None:
+    """A ground station's HEARTBEAT: the vehicle latches the client and streams to it."""
+    ls.deliver(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 4))
+
+
+def _statustexts(ls) -> list[str]:
+    return [m.text for m in ls.received if m.get_type() == "STATUSTEXT"]
+
+
+def test_arming_without_rc_as_px4_v1_15():
+    """PX4 v1.15.4 SITL, measured: without RC arming needs COM_RC_IN_MODE 4, and then is refused in a mode flown on
+    sticks ("No manual control input") and accepted in Hold (the boot mode); SYS_STATUS's pre-arm bit follows."""
+    with Lockstep() as ls:
+        _hello(ls)
+        ls.run(0.5)
+        assert ls.vehicle.mode == px4.HOLD                                  # boot mode
+        sys_status = [m for m in ls.received if m.get_type() == "SYS_STATUS"][-1]
+        assert sys_status.onboard_control_sensors_health & 0x10000000      # MAV_SYS_STATUS_PREARM_CHECK
+        assert not sys_status.onboard_control_sensors_present & 0x10000    # no RC receiver
+        assert "Ready for takeoff!" in _statustexts(ls)
+        assert ls.set_param("COM_RC_IN_MODE", 3) == 3                       # PX4's default: RC expected
+        assert ls.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == px4.MAV_RESULT_DENIED
+        assert ls.vehicle.statustexts[-1][1] == "Preflight Fail: No manual control input"   # sent as STATUSTEXT
+        ls.run(0.3)
+        sys_status = [m for m in ls.received if m.get_type() == "SYS_STATUS"][-1]
+        assert not sys_status.onboard_control_sensors_health & 0x10000000
+        assert ls.set_param("COM_RC_IN_MODE", 4) == 4
+        assert ls.set_mode(px4.POSCTL) == px4.MAV_RESULT_ACCEPTED
+        assert ls.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == px4.MAV_RESULT_DENIED   # Position needs sticks
+        assert not ls.vehicle.armed
+        assert ls.set_mode(px4.HOLD) == px4.MAV_RESULT_ACCEPTED
+        assert ls.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == px4.MAV_RESULT_ACCEPTED
+        assert ls.vehicle.armed
+
+
+def test_default_stream_rates_are_px4s_onboard_link_and_set_message_interval_changes_them():
+    from sim.sitl.vehicle import DEFAULT_STREAMS
+
+    with Lockstep() as ls:
+        _hello(ls)
+        ls.run(0.1)
+        ls.received.clear()
+        ls.run(2.0)
+        counts = {}
+        for m in ls.received:
+            counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+        for name, hz in {"HEARTBEAT": 1, "ATTITUDE": 100, "ATTITUDE_QUATERNION": 50, "HIGHRES_IMU": 50,
+                         "LOCAL_POSITION_NED": 30, "ODOMETRY": 30, "TIMESYNC": 10, "POSITION_TARGET_LOCAL_NED": 10,
+                         "ATTITUDE_TARGET": 10, "EXTENDED_SYS_STATE": 5, "SYS_STATUS": 5}.items():
+            assert DEFAULT_STREAMS[name] == hz
+            assert abs(counts.get(name, 0) - 2 * hz) <= 1, (name, counts.get(name))
+        assert "ESTIMATOR_STATUS" not in counts                             # on request only
+        assert ls.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ODOMETRY, 4000) == px4.MAV_RESULT_ACCEPTED
+        assert ls.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 200_000) == px4.MAV_RESULT_ACCEPTED
+        ls.received.clear()
+        ls.run(1.0)
+        n = lambda t: sum(m.get_type() == t for m in ls.received)  # noqa: E731
+        assert abs(n("ODOMETRY") - 250) <= 1 and abs(n("ESTIMATOR_STATUS") - 5) <= 1
+
+
+def test_estimator_status_reports_vision_fusion_only_when_ekf2_ev_ctrl_fuses_it_and_vision_arrives():
+    from sim.sitl.vehicle import EST_CONST_POS_MODE, EST_POS_HORIZ_REL
+
+    def vision(ls):
+        x = ls.vehicle.plant.x
+        return mavlink.MAVLink_vision_position_estimate_message(int(ls.t * 1e6), float(x[1]), float(x[0]), float(-x[2]), 0, 0, 0)
+
+    def flags(ls, with_vision: bool) -> int:
+        for _ in range(30):                                                 # 0.6 s at 50 Hz
+            if with_vision:
+                ls.deliver(vision(ls))
+            ls.run(0.02)
+        return ls.request(mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS).flags
+
+    with Lockstep() as ls:
+        f = flags(ls, False)
+        assert f & EST_CONST_POS_MODE and not f & EST_POS_HORIZ_REL         # no vision: no horizontal aiding
+        f = flags(ls, True)
+        assert f & EST_POS_HORIZ_REL and not f & EST_CONST_POS_MODE         # EKF2_EV_CTRL 15 and vision: fused
+        assert ls.set_param("EKF2_EV_CTRL", 0) == 0                         # PX4's default: nothing fused
+        f = flags(ls, True)
+        assert f & EST_CONST_POS_MODE and not f & EST_POS_HORIZ_REL
+
+
+def test_int32_parameters_travel_bytewise_as_px4_sends_them():
+    """PX4 puts an INT32's bytes in PARAM_VALUE's float field (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)."""
+    import struct
+
+    with Lockstep() as ls:
+        ls.run(0.05)
+        ls.deliver(mavlink.MAVLink_param_request_read_message(1, 1, b"COM_OBL_RC_ACT", -1))
+        ans = None
+        for _ in range(40):
+            ans = next((m for m in ls.client.recv(0.05) if m.get_type() == "PARAM_VALUE"), None)
+            if ans is not None:
+                break
+        assert ans is not None and ans.param_type == 6
+        assert struct.unpack("<i", struct.pack("<f", ans.param_value))[0] == 0 and ans.param_id == "COM_OBL_RC_ACT"
+        assert ls.set_param("COM_OBL_RC_ACT", 4) == 4 and ls.vehicle.params["COM_OBL_RC_ACT"][0] == 4
+        ls.deliver(mavlink.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", 4.0, 9))   # the float 4.0: 1082130432
+        assert ls.vehicle.params["COM_OBL_RC_ACT"][0] == 4 and "PARAM_SET refused" in ls.vehicle.events[-1][1]
+        caps = ls.request(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).capabilities
+        assert caps & 16 and caps & 2                                       # PARAM_ENCODE_BYTEWISE, PARAM_FLOAT
 
 
 @pytest.mark.parametrize("action, loss_t, expect", [
