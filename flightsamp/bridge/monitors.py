@@ -99,6 +99,11 @@ class MonitorConfig:
         return self.vehicle_answer_s if self.vehicle_answer_s is not None else self.link_stale_s
 
 
+#: Streams stamped with the vehicle's boot time (PX4's onboard link): one going back > 0.5 s is a restart.
+BOOT_STAMPED = frozenset(("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY", "ATTITUDE", "HIGHRES_IMU",
+                          "POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET"))
+
+
 class LinkMonitor:
     name = "link"
 
@@ -122,8 +127,9 @@ class LinkMonitor:
         t = msg.get_type()
         if t == "HEARTBEAT":
             self.last_heartbeat = now
-        boot = msg.time_usec // 1000 if t == "ODOMETRY" else getattr(msg, "time_boot_ms", None)   # ODOMETRY: attitude mode's state
-        if boot is not None and t in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY"):
+        # every stream PX4 stamps with its boot time (ODOMETRY: attitude mode's state; HIGHRES_IMU in µs too)
+        boot = msg.time_usec // 1000 if t in ("ODOMETRY", "HIGHRES_IMU") else getattr(msg, "time_boot_ms", None)
+        if boot is not None and t in BOOT_STAMPED:
             if self.last_boot_ms is not None and boot + 500 < self.last_boot_ms:
                 self._set(now, f"vehicle restarted (boot time {self.last_boot_ms} -> {boot} ms)")
             self.last_boot_ms = boot if self.last_boot_ms is None else max(boot, self.last_boot_ms) if boot + 500 >= self.last_boot_ms else boot

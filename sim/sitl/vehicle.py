@@ -95,6 +95,8 @@ class VehicleConfig:
     max_partners : how many senders of valid frames it latches as partners (PX4: 1); telemetry goes to them.
     speed : clock speed (1: real time).  battery_pct : SYS_STATUS battery_remaining, %.
     hover_thrust_from_model : MPC_THR_HOVER = the model's true hover thrust (else the configured value).
+    local_position_valid_after_s : time after (re)boot before EKF2's local position is valid (PX4 refuses OFFBOARD with
+    position setpoints until then), s.
     mocap_target : (host, port) of the simulated mocap stream (None: off); mocap_rate_hz.
     land_speed_m_s : AUTO.LAND descent rate.  signing_key : 32 bytes (sign and require signatures).
     start_pos_enu, start_yaw_rad : initial pose (on the ground at z = 0).
@@ -107,6 +109,7 @@ class VehicleConfig:
     speed: float = 1.0
     battery_pct: int = 100
     hover_thrust_from_model: bool = True
+    local_position_valid_after_s: float = 0.0
     mocap_target: tuple | None = None
     mocap_rate_hz: float = 100.0
     land_speed_m_s: float = 0.7
@@ -138,6 +141,7 @@ class SitlVehicle:
         self.armed = False
         self.mode = px4.HOLD
         self.prearm_announced = False
+        self.local_position_valid_t = self.plant.t + self.cfg.local_position_valid_after_s
         self.statustexts: list[tuple[float, str]] = []
         self._imu_prev = None
         self.events: list[tuple[float, str]] = []
@@ -229,6 +233,7 @@ class SitlVehicle:
             self.t_boot = t
             self.armed, self.mode = False, px4.HOLD
             self.prearm_announced = False
+            self.local_position_valid_t = t + self.cfg.local_position_valid_after_s
             self.hold_qd = self._hold_here()
             self.sp_kind = self.sp_qd = self.sp_att = self.sp_first_t = self.sp_last_t = None
             self.land_target_z = None
@@ -311,6 +316,15 @@ class SitlVehicle:
         """PX4's offboard-signal check: a setpoint arrived less than COM_OF_LOSS_T ago."""
         return self.sp_last_t is not None and self.plant.t - self.sp_last_t < self.params["COM_OF_LOSS_T"][0]
 
+    def offboard_refusal(self) -> str | None:
+        """Why OFFBOARD is unavailable now (PX4's ``offboardCheck.cpp``), None if it is available: no setpoint within
+        COM_OF_LOSS_T, or position setpoints while the local position is not (yet) valid."""
+        if not self._offboard_signal():
+            return "no setpoint within COM_OF_LOSS_T"
+        if self.sp_kind == "position" and self.plant.t < self.local_position_valid_t:
+            return "position setpoints and no valid local position"
+        return None
+
     def arming_refusal(self, mode: int | None = None) -> str | None:
         """Why arming in ``mode`` (default: the present one) is refused (PX4's STATUSTEXT), None if it is allowed."""
         mode = self.mode if mode is None else mode
@@ -318,7 +332,7 @@ class SitlVehicle:
             return "Preflight Fail: No manual control input"
         if mode in STICK_MODES:                               # checks/modeCheck.cpp: the mode needs sticks
             return "Preflight Fail: No manual control input"
-        if mode == px4.OFFBOARD and not self._offboard_signal():
+        if mode == px4.OFFBOARD and self.offboard_refusal() is not None:
             return "Preflight Fail: offboard control signal lost"
         return None
 
@@ -526,7 +540,9 @@ class SitlVehicle:
                 sub = px4.AutoSubMode.LOITER
             cm = px4.custom_mode(main, sub if main == px4.MainMode.AUTO else 0)
             if cm == px4.OFFBOARD:
-                if not self._offboard_signal():
+                why = self.offboard_refusal()
+                if why is not None:
+                    self.events.append((self.plant.t, f"OFFBOARD denied: {why}"))
                     return self._ack(cmd, px4.MAV_RESULT_DENIED, m)
             elif cm not in (px4.POSCTL, px4.HOLD, px4.LAND, px4.custom_mode(px4.MainMode.ALTCTL)):
                 return self._ack(cmd, px4.MAV_RESULT_UNSUPPORTED, m)

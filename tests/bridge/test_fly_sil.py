@@ -8,6 +8,7 @@ process): ``tests/bridge/test_realtime.py``.
 """
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -65,15 +66,25 @@ def test_lockstep_flight_is_deterministic(short_plan):
 
 
 def test_offboard_refused_is_retried_while_streaming(short_plan):
-    """The SIL vehicle (as PX4) refuses OFFBOARD until it has seen 0.5 s of setpoints: a bridge that streamed only
-    0.3 s gives up with one attempt and, with three, streams on, asks again and flies the plan."""
+    """PX4 refuses OFFBOARD with position setpoints while EKF2's local position is not valid (offboardCheck.cpp; a
+    recent setpoint alone is enough otherwise, so a stream of some duration is not what is retried for): with the
+    estimate not ready a bridge with one attempt gives up; with three it streams on, asks again once the estimate is
+    valid (here: right after the first refusal) and flies the plan."""
     model, vcfg = plan_vehicle(short_plan)
+    vcfg.local_position_valid_after_s = math.inf
     with LockstepWorld(model, vcfg, mocap=True) as world:
-        base = dict(stream_before_offboard_s=0.3, hold_after_s=0.2, monitors=MonitorConfig(tracking_margin_m=0.5))
+        base = dict(stream_before_offboard_s=1.0, hold_after_s=0.2, monitors=MonitorConfig(tracking_margin_m=0.5))
         once = world.fly(short_plan, FlyConfig(offboard_attempts=1, **base))
         assert once.status is FlightStatus.HANDSHAKE_FAILED
         assert "OFFBOARD refused" in once.message and "1 of 1 attempts" in once.message, once.message
-        world.run(1.0)                     # the stream of the first try is stale: the second starts its 0.5 s anew
+        v = world.vehicle
+        denied = sum(e.startswith("OFFBOARD denied") for _, e in v.events)
+
+        def estimate_ready_after_a_refusal(t):
+            if sum(e.startswith("OFFBOARD denied") for _, e in v.events) > denied and v.local_position_valid_t > t:
+                v.local_position_valid_t = t
+
+        world.hooks.append(estimate_ready_after_a_refusal)
         again = world.fly(short_plan, FlyConfig(offboard_attempts=3, **base))
     assert again.status is FlightStatus.COMPLETED, again.events
     retried = [e for _, e in again.events if e.startswith("OFFBOARD refused")]

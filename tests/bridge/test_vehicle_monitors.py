@@ -368,4 +368,4 @@ def test_sil_vehicle_refuses_a_heartbeat_interval_as_px4_does():
         n = sum(m.get_type() == "HEARTBEAT" for m in ls.received)
         ls.run(2.0)
         assert sum(m.get_type() == "HEARTBEAT" for m in ls.received) - n in (2, 3)                       # still 1 Hz
-        assert ls.request(0).custom_mode == px4.POSCTL                                                      # but on request at once
+        assert ls.request(0).custom_mode == px4.HOLD                             # but on request at once (boot mode Hold, as PX4)

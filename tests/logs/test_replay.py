@@ -154,14 +154,23 @@ def test_replay_falls_back_to_desired_and_vision_and_refuses_bad_input(tmp_path,
         assert err.startswith("flightsamp replay: ") and len(err.splitlines()) == 1, err
 
 
-def test_replay_retries_offboard_while_streaming(recorded):
-    """The replay switches to OFFBOARD as the flight did (px4.request_offboard): the SIL vehicle refuses until it has
-    seen 0.5 s of setpoints, so 0.3 s of stream and one request fail, and three requests replay the flight."""
+def test_replay_retries_offboard_while_streaming(recorded, monkeypatch):
+    """The replay switches to OFFBOARD as the flight did (px4.request_offboard). PX4 (and the SIL vehicle) refuses
+    OFFBOARD with position setpoints while EKF2's local position is not yet valid (offboardCheck.cpp; a recent
+    setpoint is otherwise enough): with the estimate valid only after the first request, one attempt fails and three
+    (streaming on between them) replay the flight."""
+    import functools
+
+    import sim.sitl.replay as sitl_replay
     from sim.sitl.replay import replay_embedded
+    from sim.sitl.vehicle import VehicleConfig
 
     s = load_replay(recorded)
+    monkeypatch.setattr(sitl_replay, "VehicleConfig", functools.partial(VehicleConfig, local_position_valid_after_s=float("inf")))
     once = replay_embedded(s, ReplayConfig(speed=None, stream_before_offboard_s=0.3, offboard_attempts=1))
     assert not once.ok and once.message == "OFFBOARD refused (COMMAND_ACK 2, 1 of 1 attempts)", once.message
+    t_refused = next(t for t, e in once.events if e.startswith("OFFBOARD refused"))     # lockstep: the same time again
+    monkeypatch.setattr(sitl_replay, "VehicleConfig", functools.partial(VehicleConfig, local_position_valid_after_s=t_refused + 0.1))
     again = replay_embedded(s, ReplayConfig(speed=None, stream_before_offboard_s=0.3, offboard_attempts=3))
     assert again.ok and again.setpoints_sent > 100, again.message
     retried = [e for _, e in again.events if e.startswith("OFFBOARD refused")]
