@@ -8,9 +8,11 @@ loop on the measured state and sends R_d and f as SET_ATTITUDE_TARGET; the vehic
 inner loop (the SIL vehicle with the same Lee inner loop, so bridge + vehicle = the controller the tubes were
 computed for; ``tests/bridge`` checks that composing the two gives :func:`lee_control` exactly).
 
-Thrust normalisation: thrust = f / f_max with f_max = 4 k_f,n u_max (all rotors at the input limit, nominal k_f),
-23.6 N for the defaults (hover ≈ 0.46). On a real PX4 the normalised thrust maps to motor commands through
-THR_MDL_FAC and the battery: calibrate f_max (hover thrust MPC_THR_HOVER × f_max = m g) before flying it.
+Thrust normalisation: thrust = f / f_max. Flying PX4 (:meth:`flightsamp.bridge.fly.Bridge.vehicle_gate`) the scale is
+PX4's own hover thrust: f_max = m_n g / MPC_THR_HOVER (:func:`hover_scaled_max_thrust_n`), so the nominal weight maps
+to the normalised thrust PX4 hovers at, whatever THR_MDL_FAC, the battery and the propellers make of it. Our model's
+constant f_max = 4 k_f,n u_max (all rotors at the input limit, nominal k_f; 23.6 N for the defaults, hover ≈ 0.46,
+:func:`max_thrust_n`) is only the fallback of a Bridge that has not read the vehicle.
 
 Tilt: the bridge limits F_d's tilt (:func:`limit_tilt`) as PX4's position controller limits its own thrust vector
 (MPC_TILTMAX_AIR), so a large error (a late state, a gust) gives a saturated but upright command, never a flip; within
@@ -30,6 +32,15 @@ from flightsamp.dynamics.quadrotor import allocation_inverse, cross, rotation_ma
 def max_thrust_n(params, u_max) -> float:
     """f_max = k_f Σ u_max,i, N."""
     return float(params.k_f * np.sum(np.broadcast_to(np.asarray(u_max, dtype=float), (4,))))
+
+
+def hover_scaled_max_thrust_n(params, hover_thrust: float) -> float:
+    """The thrust (N) that normalised thrust 1 stands for when ``hover_thrust`` (PX4's MPC_THR_HOVER, 0..1) holds the
+    nominal weight: m_n g / hover_thrust. ValueError for a hover thrust outside (0, 1] or not finite."""
+    h = float(hover_thrust)
+    if not (math.isfinite(h) and 0.0 < h <= 1.0):
+        raise ValueError(f"hover thrust must be in (0, 1], got {hover_thrust!r}")
+    return float(params.m * params.g / h)
 
 
 #: The smallest vertical thrust a tilt-limited command keeps, × m g (PX4's MPC_THR_MIN role: a command asking to fall

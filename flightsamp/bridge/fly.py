@@ -48,11 +48,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightsamp.bridge import params as px4_params
 from flightsamp.bridge import px4, telemetry
-from flightsamp.bridge.attitude import attitude_command, max_thrust_n
+from flightsamp.bridge.attitude import attitude_command, hover_scaled_max_thrust_n, max_thrust_n
 from flightsamp.bridge.clock import StampMap, WallClock
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
+from flightsamp.bridge.preflight import GateConfig, PreflightGate, plan_speed_xy
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, position_target
 
 log = logging.getLogger(__name__)
@@ -111,6 +113,9 @@ class FlyConfig:
 
     ``max_tilt_rad``: attitude mode's thrust-vector tilt limit (PX4's MPC_TILTMAX_AIR default, 45°), below the
     setpoint validator's 50° (:class:`~flightsamp.bridge.setpoints.SetpointLimits`), which stays the last line.
+
+    ``px4_params``: (NAME, value) pairs set over MAVLink before arming (``fly --px4-param``), each checked to have taken;
+    ``gate``: the preflight gate's thresholds (:mod:`flightsamp.bridge.preflight`).
     """
 
     mode: str = "position"
@@ -131,6 +136,8 @@ class FlyConfig:
     rt_priority: int = 0
     gil_switch_s: float = 0.0005
     max_tilt_rad: float = math.radians(45.0)
+    px4_params: tuple = ()
+    gate: GateConfig = field(default_factory=GateConfig)
 
     def __post_init__(self):
         if self.mode not in ("position", "attitude"):
@@ -231,7 +238,11 @@ class Bridge:
         self._stop = threading.Event()
         self._mocap_thread = None
         self.forwarder = None
-        self.f_max = max_thrust_n(plan.params, plan.u_max)
+        self.f_max = max_thrust_n(plan.params, plan.u_max)   # attitude mode: replaced by PX4's hover thrust (vehicle_gate)
+        self.gate = PreflightGate(self.cfg.gate)
+        self.params: px4_params.ParamClient | None = None
+        self.px4_values: dict = {}
+        self._heartbeat_t = -math.inf
         self._last_valid = None
         self.interrupt = threading.Event()
 
@@ -252,6 +263,10 @@ class Bridge:
         """Read everything waiting and update the vehicle state and monitors."""
         if self._mocap_polled:
             self._poll_mocap()
+        now = self.clock.now()
+        if now - self._heartbeat_t >= 1.0:   # every MAVLink system says it is alive at 1 Hz (PX4's data-link check)
+            self._heartbeat_t = now
+            self.link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))
         for m in self.link.recv(timeout_s):
             now = self.clock.now()
             if self.heartbeat is not None:
@@ -269,6 +284,7 @@ class Bridge:
 
     def _handle(self, m, now: float) -> None:
         t = m.get_type()
+        self.gate.observe(now, m)
         if t == "HEARTBEAT":
             if telemetry.is_autopilot_heartbeat(m):
                 if self.heartbeat is None:
@@ -293,7 +309,14 @@ class Bridge:
                 self.quat_enu, self.omega_flu = att.quat_enu, att.omega_flu
         elif t == "COMMAND_ACK":
             self.acks[m.command] = m.result
+        elif t == "PARAM_VALUE":
+            if self.params is not None:
+                self.params.handle(m)
         elif t == "TIMESYNC":
+            if m.tc1 != 0 and getattr(m, "target_system", 0) in (0, self.link.mav.srcSystem):   # an answer to our request
+                rtt_ns = self.step.monotonic_ns() - m.ts1
+                if rtt_ns >= 0:
+                    self.gate.timesync_answer(rtt_ns * 1e-9)
             ans = self.timesync.handle(m)
             if ans is not None:
                 self.link.send(ans)
@@ -345,8 +368,11 @@ class Bridge:
         main, sub = px4.decode_custom_mode(cm)
         return self.command(px4.MAV_CMD_DO_SET_MODE, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, wait=wait)
 
-    def set_interval(self, msg_id: int, rate_hz: float) -> None:
-        self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+    def set_interval(self, msg_id: int, rate_hz: float) -> int | None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL; its COMMAND_ACK result, recorded for the preflight gate's rate check."""
+        res = self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+        self.gate.requested_rate(mavlink.mavlink_map[msg_id].msgname, rate_hz, res)
+        return res
 
     # ------------------------------------------------------------------ setpoints
     _pre_sp = None
@@ -356,6 +382,7 @@ class Bridge:
         if self._pre_sp is not None and self.clock.now() - self._pre_sent > 0.02:
             self.link.send(self._pre_sp.message(self.link.mav, self._boot_ms(), *self.target))
             self._pre_sent = self.clock.now()
+            self.gate.setpoint_sent(self._pre_sent)
 
     def _setpoint(self, qd) -> object:
         try:
@@ -429,6 +456,54 @@ class Bridge:
         if not self.cfg.takeoff and abs(d[0, 2] - self.pos_enu[2]) > self.cfg.max_start_offset_m:
             return f"the plan starts {abs(d[0, 2] - self.pos_enu[2]):.2f} m above or below the vehicle and take-off is off"
         self._event(f"preflight ok: plan {self.plan.name} hash {self.plan.hash()}, {len(d)} samples, {self.plan.duration_s:.2f} s")
+        return None
+
+    def vehicle_gate(self) -> str | None:
+        """The vehicle's side of the preflight, on the ground before the OFFBOARD request: set ``px4_params`` (each
+        checked to have taken), read the parameters the flight relies on and judge them
+        (:func:`flightsamp.bridge.params.check`), then watch the link for ``gate.observe_s`` (mocap forwarded, TIMESYNC
+        requests sent, ESTIMATOR_STATUS asked for with mocap) and judge it (:class:`PreflightGate`). In attitude mode
+        the thrust scale becomes PX4's hover thrust (MPC_THR_HOVER ↔ the nominal weight). Returns the first refusal
+        (the others are events), None when the vehicle may fly."""
+        c = self.cfg
+        self.params = px4_params.ParamClient(self.link.send, self._wait, self.clock.now, self.target, c.command_timeout_s,
+                                             c.command_retries)
+        try:
+            for name, value in c.px4_params:
+                pv = self.params.set(name, value)
+                self._event(f"PX4 parameter {name} set to {pv.value:g}")
+        except px4_params.ParamError as e:
+            return f"--px4-param: {e}"
+        values = {}
+        for name in px4_params.CHECKED:
+            try:
+                values[name] = self.params.read(name).value
+            except px4_params.ParamError as e:
+                self._event(str(e), "WARNING")
+        self.px4_values = values
+        self._event("PX4 parameters: " + ", ".join(f"{k}={v:g}" for k, v in values.items()))
+        vision = self.mocap is not None
+        if vision:
+            self.set_interval(mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 5.0)
+        t_end = self.clock.now() + c.gate.observe_s
+        next_sync = self.clock.now()
+        while self.clock.now() < t_end:
+            if self.clock.now() >= next_sync:
+                self.link.send(self.timesync.request())
+                next_sync = self.clock.now() + 0.2
+            self._wait(0.01)
+        ctx = px4_params.FlightContext(c.mode, vision, plan_speed_xy(self.plan.desired.samples), self.gate.rc_present)
+        refusals = px4_params.check(values, ctx).refusals + self.gate.vehicle_refusals(self.clock.now(), vision=vision)
+        for why in refusals[1:]:
+            self._event(f"preflight: {why}", "ERROR")
+        if refusals:
+            more = f" (and {len(refusals) - 1} more in the events)" if len(refusals) > 1 else ""
+            return refusals[0] + more
+        if c.mode == "attitude":
+            self.f_max = hover_scaled_max_thrust_n(self.plan.params, float(values["MPC_THR_HOVER"]))
+            self._event(f"attitude thrust scaled by PX4's hover thrust MPC_THR_HOVER = {values['MPC_THR_HOVER']:.3f} "
+                        f"(normalised 1 = {self.f_max:.2f} N)")
+        self._event("vehicle gate ok: parameters, stream rates, TIMESYNC, pre-arm, battery" + (", vision fused" if vision else ""))
         return None
 
     def _approach(self):
@@ -537,6 +612,7 @@ class Bridge:
         moving = self.vel_enu is not None and float(np.linalg.norm(self.vel_enu)) > 0.2
         self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)
         self.forwarder.send(f)
+        self.gate.vision_sent(self.clock.now(), f.pos)
         if self.log is not None:   # the raw pose at its capture time (what flightsamp replay feeds back)
             t_ns = self.step.time_ns() - (self.step.monotonic_ns() // 1000 - f.t_us) * 1000
             self.log.write("/mocap/pose", PoseSample(t_ns, f.pos, f.quat), t_ns)
@@ -554,6 +630,9 @@ class Bridge:
             self.log.write("/plan", plan_message(self.plan.desired, {"q_n": self.plan.q_n, "r_q": self.plan.r_q,
                                                                      "gains": {n: list(getattr(self.plan.gains, n)) for n in self.plan.gains.NAMES}}))
         self._start_mocap()
+        why = self.vehicle_gate()
+        if why:
+            return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
         approach = self._approach() if c.takeoff else None
         t_app = approach.duration if approach is not None else 0.0
 
@@ -574,7 +653,19 @@ class Bridge:
                 self._stream_tick()
                 self._wait(0.005)
 
-        res, attempt = px4.request_offboard(self.set_mode, stream_for, c.offboard_attempts, c.stream_before_offboard_s, self._event)
+        not_ready = []
+
+        def ask_offboard(cm: int) -> int | None:
+            # our side of PX4's offboard advice: the stream ran > 2 Hz for the last second before we ask
+            why = self.gate.setpoint_stream_refusal(self.clock.now())
+            if why:
+                not_ready.append(why)
+                return None
+            return self.set_mode(cm)
+
+        res, attempt = px4.request_offboard(ask_offboard, stream_for, c.offboard_attempts, c.stream_before_offboard_s, self._event)
+        if not_ready:
+            return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {not_ready[-1]}")
         if res != px4.MAV_RESULT_ACCEPTED:
             return self._fail(FlightStatus.HANDSHAKE_FAILED,
                               f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)")
