@@ -31,6 +31,18 @@ SPEED = A.float_range(0.0, 100.0, lo_open=True)
 START_ENU_M = A.float_vector(3, 1e4, "m")
 
 
+def px4_param(text: str) -> tuple[str, float]:
+    """``--px4-param NAME=VALUE`` (argparse type): (NAME, value)."""
+    import argparse
+
+    from flightsamp.bridge.params import parse_assignment
+
+    try:
+        return parse_assignment(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix(f"--px4-param {text!r}: ")) from None
+
+
 def add_bridge_parsers(subparsers) -> None:
     f = subparsers.add_parser("fly", help="fly a plan on PX4 (or the embedded SIL vehicle) over MAVLink")
     f.add_argument("plan", type=A.input_file, help="plan file (JSON, flightsamp plan -o)")
@@ -63,6 +75,9 @@ def add_bridge_parsers(subparsers) -> None:
     f.add_argument("--json", metavar="OUT", type=A.output_file, help="write the flight summary as JSON")
     f.add_argument("--rt-priority", type=A.rt_priority, default=0, metavar="PRIO",
                    help="stream under SCHED_FIFO at this priority, 0-99 (needs CAP_SYS_NICE; 0: normal scheduling)")
+    f.add_argument("--px4-param", type=px4_param, action="append", default=[], metavar="NAME=VALUE",
+                   help="set a PX4 parameter over MAVLink before arming, checked to have taken (repeatable), e.g. "
+                        "COM_OBL_RC_ACT=4; the flight then checks the parameters it relies on (docs/flying.md)")
     s = subparsers.add_parser("sitl", help="run the SIL vehicle (MAVLink 2 over UDP, like PX4 SITL)")
     s.add_argument("--port", type=A.port, default=18570, help="UDP port it listens on, 0-65535 (0: any)")
     s.add_argument("--remote", type=A.host_port_or_none, default="127.0.0.1:14540",
@@ -157,6 +172,7 @@ def _fly(args) -> int:
         key = load_signing_key(args.signing_key) if args.signing_key else None
         stale_s = args.stale_ms / 1000.0
         cfg = FlyConfig(mode=args.mode, rate_hz=args.rate, end_action=args.end, rt_priority=args.rt_priority,
+                        px4_params=tuple(args.px4_param),
                         monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k,
                                                link_stale_s=stale_s, mocap_stale_s=stale_s,
                                                state_delay_s=args.late_ms / 1000.0))

@@ -84,22 +84,21 @@ def test_mavsdk_flies_the_sil_vehicle_like_px4(mavsdk_and_vehicle, patience):
     _, system, v = mavsdk_and_vehicle
     tel, act, off, par = Telemetry(system), Action(system), Offboard(system), Param(system)
     wait, retry = patience.wait, patience.retry
-    assert wait(lambda: tel.flight_mode() == FlightMode.POSCTL, 3.0)      # PX4 custom mode decoded
+    assert wait(lambda: tel.flight_mode() == FlightMode.HOLD, 3.0)        # PX4 custom mode decoded (boot mode Hold)
     assert wait(lambda: tel.landed_state() == LandedState.ON_GROUND, 1.0) and not tel.armed()   # EXTENDED_SYS_STATE, 5 Hz
     assert retry(lambda: par.get_param_float("COM_OF_LOSS_T"), ParamError) == pytest.approx(1.0)
     retry(lambda: par.set_param_float("COM_OF_LOSS_T", 0.5), ParamError)
     assert v.params["COM_OF_LOSS_T"][0] == pytest.approx(0.5)
+    assert retry(lambda: par.get_param_int("COM_RC_IN_MODE"), ParamError) == 4   # INT32 bytewise, as MAVSDK reads PX4
+    retry(lambda: par.set_param_int("COM_OBL_RC_ACT", 4), ParamError)
+    assert v.params["COM_OBL_RC_ACT"][0] == 4
     # telemetry in NED: the vehicle starts at ENU (0.5, -0.2, 0) = NED (-0.2, 0.5, 0)
     assert wait(lambda: abs(tel.position_velocity_ned().position.east_m - 0.5) < 1e-6, 2.0)
     assert tel.position_velocity_ned().position.north_m == pytest.approx(-0.2, abs=1e-6)
-    # offboard: setpoints first (MAVSDK re-sends the last one at ~20 Hz), PX4 needs the stream before the switch:
-    # wait until the vehicle has seen it long enough (its own clock), then switch (asked again if refused or unanswered)
+    # offboard: setpoints first (MAVSDK re-sends the last one at ~20 Hz) for a second, as PX4's docs advise clients,
+    # then switch (asked again if refused or unanswered), then arm in OFFBOARD
     off.set_position_ned(PositionNedYaw(-0.2, 0.5, -1.0, 90.0))
-
-    def streamed():
-        return v.sp_first_t is not None and v.sp_last_t - v.sp_first_t >= v.cfg.offboard_min_stream_s + 0.1
-
-    assert wait(streamed, 1.0), (v.sp_count, v.sp_first_t, v.sp_last_t)
+    assert wait(lambda: v.sp_first_t is not None and v.sp_last_t - v.sp_first_t >= 1.0, 1.5), (v.sp_count, v.sp_first_t)
     retry(off.start, OffboardError)
     retry(act.arm, ActionError)
     assert wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD and tel.armed(), 2.0)
@@ -116,3 +115,26 @@ def test_mavsdk_flies_the_sil_vehicle_like_px4(mavsdk_and_vehicle, patience):
     assert wait(lambda: not tel.armed(), 6.0), v.events
     assert v.plant.on_ground and any(e == "disarmed (landed)" for _, e in v.events)
     assert v.sp_rejected == 0 and v.sp_count > 20
+
+
+def test_mavsdk_documented_offboard_flow_is_accepted_as_px4_accepts_it(mavsdk_and_vehicle, patience):
+    """MAVSDK 4.1's documented offboard flow: arm (in the boot mode, Hold), one ``set_position_ned``, then
+    ``offboard.start()``, which asks for OFFBOARD at once. PX4 v1.15.4 SITL accepted it (its offboard check wants a
+    setpoint within COM_OF_LOSS_T, not a stream of some duration) and held the target; so must the SIL vehicle, which
+    before answered COMMAND_DENIED. ``start()`` is called once and must succeed the first time."""
+    _, system, v = mavsdk_and_vehicle
+    tel, act, off = Telemetry(system), Action(system), Offboard(system)
+    wait, retry = patience.wait, patience.retry
+    assert wait(lambda: tel.flight_mode() == FlightMode.HOLD, 3.0)
+    retry(act.arm, ActionError)
+    assert wait(lambda: tel.armed(), 2.0)
+    off.set_position_ned(PositionNedYaw(-0.2, 0.5, -1.5, 90.0))
+    off.start()                                                             # no retry: PX4 accepts it at once
+    assert wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 2.0), v.events
+    assert any(e == "mode AUTO.LOITER -> OFFBOARD (commanded)" for _, e in v.events), v.events
+    assert not any(e.startswith("OFFBOARD denied") for _, e in v.events), v.events
+    assert wait(lambda: abs(v.plant.x[2] - 1.5) < 0.11, 8.0), v.plant.x[:3]   # holds the target, as PX4 within 0.11 m
+    assert abs(v.plant.x[0] - 0.5) < 0.11 and abs(v.plant.x[1] + 0.2) < 0.11
+    off.stop()
+    retry(act.land, ActionError)
+    assert wait(lambda: not tel.armed(), 8.0), v.events
