@@ -95,6 +95,8 @@ class VehicleConfig:
     max_partners : how many senders of valid frames it latches as partners (PX4: 1); telemetry goes to them.
     speed : clock speed (1: real time).  battery_pct : SYS_STATUS battery_remaining, %.
     hover_thrust_from_model : MPC_THR_HOVER = the model's true hover thrust (else the configured value).
+    max_stream_rate_hz : the fastest any stream is sent (PX4 caps a link's streams by its data rate, MAV_x_RATE; a
+    SET_MESSAGE_INTERVAL asking more is acknowledged and sent at this rate).
     local_position_valid_after_s : time after (re)boot before EKF2's local position is valid (PX4 refuses OFFBOARD with
     position setpoints until then), s.
     mocap_target : (host, port) of the simulated mocap stream (None: off); mocap_rate_hz.
@@ -110,6 +112,7 @@ class VehicleConfig:
     battery_pct: int = 100
     hover_thrust_from_model: bool = True
     local_position_valid_after_s: float = 0.0
+    max_stream_rate_hz: float = 500.0
     mocap_target: tuple | None = None
     mocap_rate_hz: float = 100.0
     land_speed_m_s: float = 0.7
@@ -141,6 +144,7 @@ class SitlVehicle:
         self.armed = False
         self.mode = px4.HOLD
         self.prearm_announced = False
+        self._prearm_reason = None
         self.local_position_valid_t = self.plant.t + self.cfg.local_position_valid_after_s
         self.statustexts: list[tuple[float, str]] = []
         self._imu_prev = None
@@ -378,10 +382,14 @@ class SitlVehicle:
                                                                           else px4.MAV_LANDED_STATE_IN_AIR)
             return mavlink.MAVLink_extended_sys_state_message(0, landed)
         if name == "SYS_STATUS":
-            can_arm = self.arming_refusal() is None
+            why = self.arming_refusal()
+            can_arm = why is None
             if can_arm and not self.prearm_announced and not self.armed:
                 self.prearm_announced = True
                 self._statustext("Ready for takeoff!")
+            if why != self._prearm_reason and not self.armed and why is not None:   # PX4 reports a failing check when it changes
+                self._statustext(why, 4)
+            self._prearm_reason = why
             sensors = 0x1 | 0x2 | 0x8 | 0x20 | 0x8000 | 0x200000   # gyro, accel, baro, vision position, motors, AHRS
             health = sensors | (MAV_SYS_STATUS_PREARM_CHECK if can_arm else 0)
             return mavlink.MAVLink_sys_status_message(sensors, sensors, health, 500, 16000, -1, int(self.cfg.battery_pct),
@@ -571,7 +579,7 @@ class SitlVehicle:
                 else:
                     self.intervals.pop(name, None)
             else:
-                self.intervals[name] = max(p2 * 1e-6, 1e-3)
+                self.intervals[name] = max(p2 * 1e-6, 1.0 / self.cfg.max_stream_rate_hz)
             self._next[name] = self.plant.t
             return self._ack(cmd, px4.MAV_RESULT_ACCEPTED, m)
         if cmd in (px4.MAV_CMD_REQUEST_MESSAGE, 520):
