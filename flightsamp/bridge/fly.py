@@ -53,7 +53,7 @@ from flightsamp.bridge import px4, telemetry
 from flightsamp.bridge.attitude import attitude_command, hover_scaled_max_thrust_n, max_thrust_n
 from flightsamp.bridge.clock import StampMap, WallClock
 from flightsamp.bridge.link import mavlink
-from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
+from flightsamp.bridge.monitors import PILOT_MODES, LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
 from flightsamp.bridge.preflight import GateConfig, PreflightGate, plan_speed_xy
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, position_target
 
@@ -493,7 +493,10 @@ class Bridge:
                 next_sync = self.clock.now() + 0.2
             self._wait(0.01)
         ctx = px4_params.FlightContext(c.mode, vision, plan_speed_xy(self.plan.desired.samples), self.gate.rc_present)
-        refusals = px4_params.check(values, ctx).refusals + self.gate.vehicle_refusals(self.clock.now(), vision=vision)
+        main = px4.decode_custom_mode(self.heartbeat.custom_mode)[0] if self.heartbeat is not None else None
+        mode_tells = main not in PILOT_MODES and self.heartbeat is not None and self.heartbeat.custom_mode != px4.LAND
+        refusals = px4_params.check(values, ctx).refusals + self.gate.vehicle_refusals(
+            self.clock.now(), vision=vision, mode_tells=mode_tells, warn=lambda w: self._event(w, "WARNING"))
         for why in refusals[1:]:
             self._event(f"preflight: {why}", "ERROR")
         if refusals:

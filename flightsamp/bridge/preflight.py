@@ -14,7 +14,9 @@ and answers with one-line refusals, each naming the fix:
   map) is the commonest silent failure;
 - **TIMESYNC**: a round trip under ``timesync_rtt_s`` (10 ms, what PX4's own filter accepts) among the requests sent;
 - **pre-arm**: SYS_STATUS's MAV_SYS_STATUS_PREARM_CHECK health bit (PX4 sets it when arming in the present mode would
-  pass, ``src/modules/mavlink/streams/SYS_STATUS.hpp``), with PX4's STATUSTEXT reasons shown;
+  pass, ``src/modules/mavlink/streams/SYS_STATUS.hpp``), with PX4's STATUSTEXT reasons shown. The bit speaks of the
+  present mode: in a stick mode without RC, or in Land (where PX4 never arms), it is clear whatever OFFBOARD would
+  say, so there it only warns (the arming in OFFBOARD then tells);
 - **battery**: SYS_STATUS ``battery_remaining`` at least ``battery_min_pct`` (−1, unknown, passes);
 - **stream rates**: each stream asked for with MAV_CMD_SET_MESSAGE_INTERVAL acknowledged and arriving at no less
   than ``rate_fraction`` of the rate asked (PX4's onboard link sends ODOMETRY at 30 Hz: a 250 Hz attitude loop must
@@ -175,8 +177,10 @@ class PreflightGate:
         bad = [text for _, sev, text in self.statustexts if sev <= 4 or "fail" in text.lower() or "denied" in text.lower()]
         return "; PX4 says: " + " | ".join(dict.fromkeys(bad[-4:])) if bad else ""
 
-    def vehicle_refusals(self, now: float, *, vision: bool) -> list[str]:
-        """Everything the observation shows wrong (empty: the vehicle may be asked to fly)."""
+    def vehicle_refusals(self, now: float, *, vision: bool, mode_tells: bool = True, warn=None) -> list[str]:
+        """Everything the observation shows wrong (empty: the vehicle may be asked to fly). ``mode_tells``: the
+        vehicle's present mode is one whose pre-arm bit says something about arming in OFFBOARD (not a stick mode,
+        not Land); otherwise a clear bit is passed to ``warn(text)``."""
         c = self.cfg
         out = []
         s = self.sys_status
@@ -184,8 +188,12 @@ class PreflightGate:
             out.append("no SYS_STATUS from the vehicle, so its pre-arm state is unknown; check the link (PX4 sends it at 5 Hz)")
         else:
             if not s.onboard_control_sensors_health & MAV_SYS_STATUS_PREARM_CHECK:
-                out.append("PX4 reports its pre-arm checks failing" + (self._reasons_text() or
-                           " (no reason received; QGroundControl's Arming Check report lists them)") + "; fix them first")
+                why = ("PX4 reports its pre-arm checks failing" + (self._reasons_text() or
+                       " (no reason received; QGroundControl's Arming Check report lists them)") + "; fix them first")
+                if mode_tells:
+                    out.append(why)
+                elif warn is not None:
+                    warn(why + " (in its present mode; arming happens in OFFBOARD)")
             b = int(s.battery_remaining)
             if 0 <= b < c.battery_min_pct:
                 out.append(f"battery at {b} % (below {c.battery_min_pct:g} %); charge or replace it")

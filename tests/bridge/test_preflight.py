@@ -137,3 +137,12 @@ off the plan by that excess over the height gain (0.3 m_n g / k_z)."""
     assert any(e.startswith(f"attitude thrust scaled by PX4's hover thrust MPC_THR_HOVER = {h:.3f}") for _, e in res.events)
     err = lambda r: float(np.max(np.abs(np.array(r.flown_pos)[:, 2] - 1.0)))   # noqa: E731 (the plan flies at 1 m)
     assert err(res) < 0.05 and abs(err(res) - err(nominal)) < 0.01, (err(res), err(nominal))
+
+
+def test_a_prearm_bit_cleared_only_by_the_present_stick_mode_warns_and_the_flight_arms_in_offboard(short_plan):
+    """PX4's pre-arm bit speaks of the present mode: in Position mode without RC it is clear, yet arming in OFFBOARD
+    (what the bridge does) passes. The gate warns with PX4's reason and flies."""
+    res, v = _fly(short_plan, setup=lambda w: w.vehicle._set_mode(px4.POSCTL, "a pilot's switch"))
+    assert res.status is FlightStatus.COMPLETED, res.events
+    assert any("pre-arm checks failing; PX4 says: Preflight Fail: No manual control input" in e and "present mode" in e
+               for _, e in res.events), res.events
