@@ -62,6 +62,11 @@ log = logging.getLogger(__name__)
 APPROACH_LIMITS = np.array([[1.0, 1.0, 5.0, 10.0]] * 3 + [[0.5, 0.25, 8.0, 16.0]])
 
 
+#: Streams of PX4's onboard link the bridge switches off in the handshake (SET_MESSAGE_INTERVAL −1): nothing reads them.
+UNUSED_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+                  mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET)
+
+
 class WallSteps:
     """How time passes on a link to a vehicle that runs by itself (PX4, the SIL vehicle as a process): the bridge clock
     (wall time × speed) sleeps, the link is read as data arrives, the mocap runs in its own thread.
@@ -436,6 +441,10 @@ class Bridge:
                              (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 10.0 if att else r),
                              (mavlink.MAVLINK_MSG_ID_ODOMETRY, 1.0 / self.cfg.period_s if att else 30.0)):
             self.set_interval(msg_id, rate)
+        # what PX4's onboard link streams and no part of the flight reads, off: the link's bandwidth and the bridge's
+        # CPU go to the state stream (ATTITUDE alone is 100 Hz)
+        for msg_id in UNUSED_STREAMS:
+            self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1)
         while (self.pos_enu is None or self.quat_enu is None) and self.clock.now() < deadline + 2.0:
             self._wait(0.05)
         return self.pos_enu is not None and self.quat_enu is not None
