@@ -516,6 +516,7 @@ class Bridge:
             self._event(f"attitude thrust scaled by PX4's hover thrust MPC_THR_HOVER = {values['MPC_THR_HOVER']:.3f} "
                         f"(normalised 1 = {self.f_max:.2f} N)")
         self._event("vehicle gate ok: parameters, stream rates, TIMESYNC, pre-arm, battery" + (", vision fused" if vision else ""))
+        self.gate.active = False   # judged: the streaming loop does not pay for the watching
         return None
 
     def _approach(self):

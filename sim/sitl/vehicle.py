@@ -29,7 +29,7 @@
   it sends to ``remotes``. Garbage, unsigned frames when signing and frames from other addresses or system ids are
   counted (``link.stats``) and ignored: they never become a partner, and never command the vehicle.
 - MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (246, param1 = 1): acknowledged, then an instant reboot — disarmed on the ground at
-  the start pose, POSCTL, default streams and parameters kept, boot time and sequence numbers from 0, partners
+  the start pose, Hold, default streams and parameters kept, boot time and sequence numbers from 0, partners
   forgotten (as a rebooted PX4 sends to its configured remotes until someone speaks).
 - Offboard loss: no setpoint for COM_OF_LOSS_T s in OFFBOARD → COM_OBL_RC_ACT (0 position/5 hold: hold here,
   4 land, 7 disarm; others: hold) — the event is recorded in ``events``.
