@@ -48,17 +48,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightsamp.bridge import params as px4_params
 from flightsamp.bridge import px4, telemetry
 from flightsamp.bridge.arena import ArenaAlignment
-from flightsamp.bridge.attitude import attitude_command, max_thrust_n
+from flightsamp.bridge.attitude import attitude_command, hover_scaled_max_thrust_n, max_thrust_n
 from flightsamp.bridge.clock import StampMap, WallClock
 from flightsamp.bridge.link import mavlink
-from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
+from flightsamp.bridge.monitors import PILOT_MODES, LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
+from flightsamp.bridge.preflight import GateConfig, PreflightGate, plan_speed_xy
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, position_target
 
 log = logging.getLogger(__name__)
 
 APPROACH_LIMITS = np.array([[1.0, 1.0, 5.0, 10.0]] * 3 + [[0.5, 0.25, 8.0, 16.0]])
+
+
+#: Streams of PX4's onboard link the bridge switches off in the handshake (SET_MESSAGE_INTERVAL −1): nothing reads them.
+UNUSED_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+                  mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET)
 
 
 class WallSteps:
@@ -120,6 +127,8 @@ class FlyConfig:
     frame when a mocap source is forwarded as vision and fused by EKF2). ``vision_settle_s``: with a mocap source,
     how long the vision stream runs before the pose the alignment and preflight use is read (EKF2 resets its local
     frame onto the vision frame when it starts fusing it).
+    ``px4_params``: (NAME, value) pairs set over MAVLink before arming (``fly --px4-param``), each checked to have taken;
+    ``gate``: the preflight gate's thresholds (:mod:`flightsamp.bridge.preflight`).
     """
 
     mode: str = "position"
@@ -142,6 +151,8 @@ class FlyConfig:
     max_tilt_rad: float = math.radians(45.0)
     vehicle_at: tuple | None = None
     vision_settle_s: float = 0.2
+    px4_params: tuple = ()
+    gate: GateConfig = field(default_factory=GateConfig)
 
     def __post_init__(self):
         if self.vehicle_at is not None:
@@ -249,7 +260,11 @@ class Bridge:
         self._stop = threading.Event()
         self._mocap_thread = None
         self.forwarder = None
-        self.f_max = max_thrust_n(plan.params, plan.u_max)
+        self.f_max = max_thrust_n(plan.params, plan.u_max)   # attitude mode: replaced by PX4's hover thrust (vehicle_gate)
+        self.gate = PreflightGate(self.cfg.gate)
+        self.params: px4_params.ParamClient | None = None
+        self.px4_values: dict = {}
+        self._heartbeat_t = -math.inf
         self._last_valid = None
         self.interrupt = threading.Event()
 
@@ -270,6 +285,10 @@ class Bridge:
         """Read everything waiting and update the vehicle state and monitors."""
         if self._mocap_polled:
             self._poll_mocap()
+        now = self.clock.now()
+        if now - self._heartbeat_t >= 1.0:   # every MAVLink system says it is alive at 1 Hz (PX4's data-link check)
+            self._heartbeat_t = now
+            self.link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))
         for m in self.link.recv(timeout_s):
             now = self.clock.now()
             if self.heartbeat is not None:
@@ -287,6 +306,7 @@ class Bridge:
 
     def _handle(self, m, now: float) -> None:
         t = m.get_type()
+        self.gate.observe(now, m)
         if t == "HEARTBEAT":
             if telemetry.is_autopilot_heartbeat(m):
                 if self.heartbeat is None:
@@ -311,7 +331,14 @@ class Bridge:
                 self.quat_enu, self.omega_flu = att.quat_enu, att.omega_flu
         elif t == "COMMAND_ACK":
             self.acks[m.command] = m.result
+        elif t == "PARAM_VALUE":
+            if self.params is not None:
+                self.params.handle(m)
         elif t == "TIMESYNC":
+            if m.tc1 != 0 and getattr(m, "target_system", 0) in (0, self.link.mav.srcSystem):   # an answer to our request
+                rtt_ns = self.step.monotonic_ns() - m.ts1
+                if rtt_ns >= 0:
+                    self.gate.timesync_answer(rtt_ns * 1e-9)
             ans = self.timesync.handle(m)
             if ans is not None:
                 self.link.send(ans)
@@ -363,8 +390,11 @@ class Bridge:
         main, sub = px4.decode_custom_mode(cm)
         return self.command(px4.MAV_CMD_DO_SET_MODE, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, wait=wait)
 
-    def set_interval(self, msg_id: int, rate_hz: float) -> None:
-        self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+    def set_interval(self, msg_id: int, rate_hz: float) -> int | None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL; its COMMAND_ACK result, recorded for the preflight gate's rate check."""
+        res = self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+        self.gate.requested_rate(mavlink.mavlink_map[msg_id].msgname, rate_hz, res)
+        return res
 
     # ------------------------------------------------------------------ setpoints
     _pre_sp = None
@@ -374,6 +404,7 @@ class Bridge:
         if self._pre_sp is not None and self.clock.now() - self._pre_sent > 0.02:
             self.link.send(self._pre_sp.message(self.link.mav, self._boot_ms(), *self.target))
             self._pre_sent = self.clock.now()
+            self.gate.setpoint_sent(self._pre_sent)
 
     def _setpoint(self, qd) -> object:
         try:
@@ -428,6 +459,10 @@ class Bridge:
                              (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 10.0 if att else r),
                              (mavlink.MAVLINK_MSG_ID_ODOMETRY, 1.0 / self.cfg.period_s if att else 30.0)):
             self.set_interval(msg_id, rate)
+        # what PX4's onboard link streams and no part of the flight reads, off: the link's bandwidth and the bridge's
+        # CPU go to the state stream (ATTITUDE alone is 100 Hz)
+        for msg_id in UNUSED_STREAMS:
+            self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1)
         if self.mocap is not None:
             # the vision stream first: EKF2 moves its local frame onto the vision frame when it starts fusing it, and
             # the alignment and preflight must read the pose after that
@@ -498,6 +533,58 @@ class Bridge:
                     "not fuse the mocap (EKF2_EV_CTRL, EKF2_HGT_REF) and its local frame is not the arena")
         return (f"its local position estimate puts it at {p}: give where it stands with --vehicle-at X,Y,Z[,YAW] "
                 "(PX4's local origin is not where it stands unless it fuses the mocap)")
+
+    def vehicle_gate(self) -> str | None:
+        """The vehicle's side of the preflight, on the ground before the OFFBOARD request: set ``px4_params`` (each
+        checked to have taken), read the parameters the flight relies on and judge them
+        (:func:`flightsamp.bridge.params.check`), then watch the link for ``gate.observe_s`` (mocap forwarded, TIMESYNC
+        requests sent, ESTIMATOR_STATUS asked for with mocap) and judge it (:class:`PreflightGate`). In attitude mode
+        the thrust scale becomes PX4's hover thrust (MPC_THR_HOVER ↔ the nominal weight). Returns the first refusal
+        (the others are events), None when the vehicle may fly."""
+        c = self.cfg
+        self.params = px4_params.ParamClient(self.link.send, self._wait, self.clock.now, self.target, c.command_timeout_s,
+                                             c.command_retries)
+        try:
+            for name, value in c.px4_params:
+                pv = self.params.set(name, value)
+                self._event(f"PX4 parameter {name} set to {pv.value:g}")
+        except px4_params.ParamError as e:
+            return f"--px4-param: {e}"
+        values = {}
+        for name in px4_params.CHECKED:
+            try:
+                values[name] = self.params.read(name).value
+            except px4_params.ParamError as e:
+                self._event(str(e), "WARNING")
+        self.px4_values = values
+        self._event("PX4 parameters: " + ", ".join(f"{k}={v:g}" for k, v in values.items()))
+        vision = self.mocap is not None
+        if vision:
+            self.set_interval(mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 5.0)
+        t_end = self.clock.now() + c.gate.observe_s
+        next_sync = self.clock.now()
+        while self.clock.now() < t_end:
+            if self.clock.now() >= next_sync:
+                self.link.send(self.timesync.request())
+                next_sync = self.clock.now() + 0.2
+            self._wait(0.01)
+        ctx = px4_params.FlightContext(c.mode, vision, plan_speed_xy(self.plan.desired.samples), self.gate.rc_present)
+        main = px4.decode_custom_mode(self.heartbeat.custom_mode)[0] if self.heartbeat is not None else None
+        mode_tells = main not in PILOT_MODES and self.heartbeat is not None and self.heartbeat.custom_mode != px4.LAND
+        refusals = px4_params.check(values, ctx).refusals + self.gate.vehicle_refusals(
+            self.clock.now(), vision=vision, mode_tells=mode_tells, warn=lambda w: self._event(w, "WARNING"))
+        for why in refusals[1:]:
+            self._event(f"preflight: {why}", "ERROR")
+        if refusals:
+            more = f" (and {len(refusals) - 1} more in the events)" if len(refusals) > 1 else ""
+            return refusals[0] + more
+        if c.mode == "attitude":
+            self.f_max = hover_scaled_max_thrust_n(self.plan.params, float(values["MPC_THR_HOVER"]))
+            self._event(f"attitude thrust scaled by PX4's hover thrust MPC_THR_HOVER = {values['MPC_THR_HOVER']:.3f} "
+                        f"(normalised 1 = {self.f_max:.2f} N)")
+        self._event("vehicle gate ok: parameters, stream rates, TIMESYNC, pre-arm, battery" + (", vision fused" if vision else ""))
+        self.gate.active = False   # judged: the streaming loop does not pay for the watching
+        return None
 
     def _approach(self):
         from flightsamp.steering.kinospline import steer
@@ -605,6 +692,7 @@ class Bridge:
         moving = self.vel_enu is not None and float(np.linalg.norm(self.vel_enu)) > 0.2
         self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)
         self.forwarder.send(f)
+        self.gate.vision_sent(self.clock.now(), f.pos)
         if self.log is not None:   # the raw pose at its capture time (what flightsamp replay feeds back)
             t_ns = self.step.time_ns() - (self.step.monotonic_ns() // 1000 - f.t_us) * 1000
             self.log.write("/mocap/pose", PoseSample(t_ns, f.pos, f.quat), t_ns)
@@ -650,6 +738,9 @@ class Bridge:
         why = self.preflight()
         if why:
             return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
+        why = self.vehicle_gate()
+        if why:
+            return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
         approach = self._approach() if c.takeoff else None
         t_app = approach.duration if approach is not None else 0.0
 
@@ -670,7 +761,19 @@ class Bridge:
                 self._stream_tick()
                 self._wait(0.005)
 
-        res, attempt = px4.request_offboard(self.set_mode, stream_for, c.offboard_attempts, c.stream_before_offboard_s, self._event)
+        not_ready = []
+
+        def ask_offboard(cm: int) -> int | None:
+            # our side of PX4's offboard advice: the stream ran > 2 Hz for the last second before we ask
+            why = self.gate.setpoint_stream_refusal(self.clock.now())
+            if why:
+                not_ready.append(why)
+                return None
+            return self.set_mode(cm)
+
+        res, attempt = px4.request_offboard(ask_offboard, stream_for, c.offboard_attempts, c.stream_before_offboard_s, self._event)
+        if not_ready:
+            return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {not_ready[-1]}")
         if res != px4.MAV_RESULT_ACCEPTED:
             return self._fail(FlightStatus.HANDSHAKE_FAILED,
                               f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)")
