@@ -213,7 +213,7 @@ def _loss_action(v, ctx):
 
 def _rc_except(v, ctx):
     if int(v["COM_RC_IN_MODE"]) != 4 and int(v["COM_RCL_EXCEPT"]) & 4:
-        return ("COM_RCL_EXCEPT has bit 4 (offboard) while RC is in use (COM_RC_IN_MODE != 4): losing the safety pilot's RC "
+        return ("COM_RCL_EXCEPT has its Offboard bit (bit 2, value 4) while RC is in use (COM_RC_IN_MODE != 4): losing the safety pilot's RC "
                 "would not stop an offboard flight; clear bit 4 "
                 f"({_fix('COM_RCL_EXCEPT', int(v['COM_RCL_EXCEPT']) & ~4)}) or fly without RC (COM_RC_IN_MODE=4)")
     return None

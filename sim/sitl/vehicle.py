@@ -430,7 +430,7 @@ class SitlVehicle:
         self.statustexts.append((self.plant.t, text))
         self._send(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
 
-    def vision_fused(self) -> bool:
+    def ekf_fuses_vision(self) -> bool:
         """EKF2 fuses the vision: EKF2_EV_CTRL has the horizontal-position bit and vision arrived recently."""
         return (int(self.params["EKF2_EV_CTRL"][0]) & 1 == 1 and self.vision_last_t is not None
                 and self.plant.t - self.vision_last_t <= VISION_TIMEOUT_S)
@@ -507,7 +507,7 @@ class SitlVehicle:
                                                            float(thr))
         if name == "ESTIMATOR_STATUS":
             flags = EST_ATTITUDE | EST_VELOCITY_VERT | EST_POS_VERT_ABS
-            flags |= (EST_VELOCITY_HORIZ | EST_POS_HORIZ_REL | EST_PRED_POS_HORIZ_REL) if self.vision_fused() else EST_CONST_POS_MODE
+            flags |= (EST_VELOCITY_HORIZ | EST_POS_HORIZ_REL | EST_PRED_POS_HORIZ_REL) if self.ekf_fuses_vision() else EST_CONST_POS_MODE
             return mavlink.MAVLink_estimator_status_message(int((p.t - self.t_boot) * 1e6), flags, 0.1, 0.1, 0.1, 0.0, 0.0,
                                                             0.0, 0.02, 0.02)
         if name == "TIMESYNC":

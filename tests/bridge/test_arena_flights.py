@@ -2,6 +2,8 @@
 PX4's EKF2 places it (origin 1.5 m above the ground, a height error drawn at boot), and the lab case where EKF2 fuses
 the mocap and the local frame is the mocap's."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -128,7 +130,8 @@ def test_mocap_fused_local_frame_is_the_arena(short_plan):
         assert w.bridge.align.source == "mocap" and w.bridge.align.is_identity
         np.testing.assert_array_equal(w.vehicle.local_offset_enu(), np.zeros(3))
     assert res.status is FlightStatus.COMPLETED, res.message
-    with LockstepWorld(model, vcfg, mocap=True, fuse_mocap=False) as w:
+    ignoring = dataclasses.replace(vcfg, params={**vcfg.params, "EKF2_EV_CTRL": (0, vcfg.params["EKF2_EV_CTRL"][1])})
+    with LockstepWorld(model, ignoring, mocap=True, fuse_mocap=False) as w:
         res = w.fly(short_plan, FlyConfig())
     assert res.status is FlightStatus.PREFLIGHT_FAILED and "EKF2_EV_CTRL" in res.message, res.message
 

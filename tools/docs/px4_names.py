@@ -19,6 +19,10 @@ DOCUMENTED_PX4_PARAMS: dict[str, tuple[str, str]] = {
     "EKF2_HGT_REF": ("src/modules/ekf2/module.yaml", "enum 0 baro, 1 GPS, 2 range, 3 vision"),
     "MPC_THR_HOVER": ("src/modules/mc_pos_control/multicopter_position_control_params.c", "hover thrust, normalised"),
     "MPC_TILTMAX_AIR": ("src/modules/mc_pos_control/multicopter_position_control_params.c", "maximum tilt in air, deg, default 45"),
+    "COM_DL_LOSS_T": ("src/modules/commander/commander_params.c", "data link loss timeout, s (NAV_DLL_ACT then acts)"),
+    "MPC_USE_HTE": ("src/modules/mc_pos_control/multicopter_position_control_params.c",
+                    "use the hover thrust estimator's estimate for MPC_THR_HOVER"),
+    "MAV_x_RATE": ("src/modules/mavlink/module.yaml (MAV_0_RATE, MAV_1_RATE, ...)", "maximum data rate of MAVLink instance x, B/s"),
     "MAV_SIGN_CFG": ("src/modules/mavlink/mavlink_params.c (PX4 v1.13-v1.17; removed in v1.18)",
                      "MAVLink 2 signing configuration (the key itself: SETUP_SIGNING message over USB)"),
 }
