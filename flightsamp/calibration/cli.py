@@ -88,9 +88,10 @@ def run_calibrate(args) -> int:
         calibrate_ranges,
         flight_sensitivity,
         leave_one_out_calibration,
+        ranges_file_fields,
     )
     from flightsamp.control.lee import LeeGains
-    from flightsamp.dynamics.params import QuadrotorParams
+    from flightsamp.dynamics.params import QuadrotorParams, chapter6_uncertainty
 
     try:
         margin = _margin(args.margin, len(args.logs))
@@ -124,8 +125,10 @@ def run_calibrate(args) -> int:
     except ValueError as e:
         print(f"flightsamp calibrate: {e}", file=sys.stderr)
         return 1
-    report = {"gains_source": args.gains, "nominal_mass_kg": nominal.m, "sources": args.sources,
-              "groups": {g: list(m) for g, m in model["groups"].items()}, **fit.as_dict()}
+    # format, version, the model's groups, parametric δp, nominal, gains, step and integrator: what
+    # load_ranges needs to rebuild the tubes (conformance/review/validate --ranges)
+    report = {**ranges_file_fields(model["groups"], chapter6_uncertainty(nominal), nominal, gains, args.dt, "rk3"),
+              "gains_source": args.gains, "sources": args.sources, **fit.as_dict()}
     # the parametric tubes alone, on time (the thesis's model), beside those at the chosen delay
     report["parametric_coverage_on_time"] = {f.name: f.coverage(np.zeros(len(f.groups))) for f in on_time}
     if ident is not None:

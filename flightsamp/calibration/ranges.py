@@ -230,14 +230,30 @@ def flight_sensitivity(
         cs = [col[n] for n in settled]
         Pi[:, :, cs] = Pi_s[:, :, cs]
     r2_unit = np.stack([np.sum(Pi[:, :, [col[n] for n in members]] ** 2, axis=2) for members in groups.values()])
+    inside, dev = tube_sample_deviation(flight, res)
+    return FlightSensitivity(
+        name=flight.name, time_s=res.time_s[inside], dev_m=dev, r2_param=r2_param[inside],
+        r2_unit=r2_unit[:, inside], groups=tuple(groups), settled=tuple(settled), reference_delay_s=float(reference_delay_s),
+    )
+
+
+def tube_sample_deviation(flight, res) -> tuple[np.ndarray, np.ndarray]:
+    """The samples the fit measures: (mask (N,) of the tube samples inside the mocap span, (M, 3) mocap position
+    (linearly interpolated, world ENU, m) minus the tubes' nominal ``res.q_n`` at them)."""
     t = res.time_s
     mo = flight.mocap
     inside = (t >= mo.time_s[0]) & (t <= mo.time_s[-1])
     meas = np.column_stack([np.interp(t[inside], mo.time_s, mo["pos"][:, i]) for i in range(3)])
-    return FlightSensitivity(
-        name=flight.name, time_s=t[inside], dev_m=meas - res.q_n[inside, 0:3], r2_param=r2_param[inside],
-        r2_unit=r2_unit[:, inside], groups=tuple(groups), settled=tuple(settled), reference_delay_s=float(reference_delay_s),
-    )
+    return inside, meas - res.q_n[inside, 0:3]
+
+
+def tube_sample_coverage(flight, res) -> float:
+    """Share of the tube samples (inside the mocap span) whose mocap deviation is inside ``res.r_q`` on all three
+    axes: the coverage :func:`fit_ranges` reports (:meth:`FlightSensitivity.coverage`)."""
+    inside, dev = tube_sample_deviation(flight, res)
+    if not inside.any():
+        raise ValueError(f"no tube sample of {flight.name} lies inside its mocap span")
+    return float(np.mean(np.all(np.abs(dev) <= res.r_q[inside, 0:3], axis=1)))
 
 
 @dataclass(frozen=True)
@@ -559,9 +575,11 @@ def uncertainty_with_ranges(parametric: UncertainParameters, fit: RangeFit, nomi
 
 
 def calibrated_tubes(fit: RangeFit, trajectory, parametric: UncertainParameters, nominal: QuadrotorParams, gains,
-                     groups: dict[str, tuple[str, ...]] = SHAPED_SOURCES, integrator: str = "rk3"):
+                     groups: dict[str, tuple[str, ...]] = SHAPED_SOURCES, integrator: str = "rk3", dt_s: float | None = None):
     """The engine's tubes of ``trajectory`` under the calibrated model: :func:`uncertainty_with_ranges`, the
     reference delayed by the fit's latency, the fit's settled sources from the hover equilibrium.
+    ``dt_s``: tube step, s (a multiple of the trajectory's; the delay is applied on the trajectory's own grid
+    first, as :func:`flight_sensitivity` does); None: the trajectory's grid.
 
     Returns the :class:`~flightsamp.sensitivity.closed_loop.TubeResult` (its ``r_q[:, :3]`` are the radii the fit
     was made with) and the closed loop.
@@ -571,5 +589,156 @@ def calibrated_tubes(fit: RangeFit, trajectory, parametric: UncertainParameters,
     unc = uncertainty_with_ranges(parametric, fit, nominal, groups)
     cl = quadrotor_lee(uncertainty=unc, nominal=nominal, gains=gains, integrator=integrator)
     traj = delay_reference(trajectory, fit.reference_delay_s)
+    if dt_s is not None:
+        traj = resample_desired(traj, dt_s)
     settled = tuple(n for n in fit.settled if n in unc.names)
     return cl.tubes(traj, settled_conditions(cl, traj, settled)), cl
+
+
+# ------------------------------------------------------------------------------------------- ranges file
+#: ``format`` and ``version`` of the JSON that ``flightsamp calibrate --json`` writes (docs/logs.md).
+RANGES_FORMAT = "flightsamp-calibrated-ranges"
+RANGES_VERSION = 1
+INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
+
+
+class RangesFileError(ValueError):
+    """A file that is not a usable ``flightsamp calibrate`` result (one-line message)."""
+
+
+@dataclass(frozen=True)
+class CalibratedModel:
+    """Everything needed to recompute the tubes of a calibrated fit: the fit, its source groups, the parametric
+    model (δp, SI units), the nominal parameters and Lee gains of the closed loop, its integrator and tube step.
+
+    :meth:`tubes` gives the engine's tubes of a trajectory under this model (:func:`calibrated_tubes`); on a flight
+    the fit was made on, at the fit's step, their radii are the fit's (its coverage reproduces).
+    """
+
+    fit: RangeFit
+    groups: dict[str, tuple[str, ...]]
+    parametric: UncertainParameters
+    nominal: QuadrotorParams
+    gains: object
+    dt_s: float
+    integrator: str = "rk3"
+    path: str = ""
+
+    def tubes(self, trajectory, dt_s: float | None | str = "fit"):
+        """(TubeResult, ClosedLoop) of ``trajectory`` (ENU, starting in hover) under the calibrated model.
+
+        ``dt_s="fit"``: the fit's tube step when it is a multiple of the trajectory's, else the trajectory's own grid;
+        a number: that step; None: the trajectory's grid.
+        """
+        if dt_s == "fit":
+            k = self.dt_s / trajectory.dt_s
+            dt_s = self.dt_s if abs(k - round(k)) < 1e-9 and round(k) >= 1 else None
+        return calibrated_tubes(self.fit, trajectory, self.parametric, self.nominal, self.gains, groups=self.groups,
+                                integrator=self.integrator, dt_s=dt_s)
+
+    def describe(self) -> dict:
+        """The model as a JSON-able dict (for reports)."""
+        return {"ranges_file": self.path, "ranges": dict(self.fit.ranges), "settled": list(self.fit.settled),
+                "reference_delay_s": self.fit.reference_delay_s, "integrator": self.integrator, "dt_s": self.dt_s,
+                "nominal_mass_kg": self.nominal.m, "gains": {k: list(getattr(self.gains, k)) for k in self.gains.NAMES}}
+
+
+def ranges_file_fields(groups: dict[str, tuple[str, ...]], parametric: UncertainParameters, nominal: QuadrotorParams,
+                       gains, dt_s: float, integrator: str) -> dict:
+    """The keys ``calibrate --json`` writes besides the fit's so that :func:`load_ranges` can rebuild the model."""
+    return {
+        "format": RANGES_FORMAT, "version": RANGES_VERSION,
+        "groups": {g: list(m) for g, m in groups.items()},
+        "parametric": {"names": list(parametric.names), "nominal": [float(x) for x in parametric.nominal],
+                       "delta": [float(x) for x in parametric.delta]},
+        "nominal_mass_kg": float(nominal.m),
+        "gains": {k: [float(x) for x in getattr(gains, k)] for k in gains.NAMES},
+        "dt_s": float(dt_s), "integrator": integrator,
+    }
+
+
+def _finite(d: dict, key: str, lo: float = 0.0, lo_open: bool = False) -> float:
+    v = d.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < lo or (lo_open and v == lo):
+        raise RangesFileError(f"{key!r} must be a finite number {'>' if lo_open else '>='} {lo:g}, got {v!r}")
+    return float(v)
+
+
+def ranges_from_dict(d, path: str = "") -> CalibratedModel:
+    """A :class:`CalibratedModel` from a ``calibrate --json`` result (format and version checked)."""
+    from flightsamp.control.lee import LeeGains
+
+    if not isinstance(d, dict) or d.get("format") != RANGES_FORMAT:
+        found = d.get("format") if isinstance(d, dict) else type(d).__name__
+        raise RangesFileError(f"not a flightsamp calibrate result (format {found!r}, expected {RANGES_FORMAT!r}; "
+                              "write one with flightsamp calibrate LOG... --json RANGES.json)")
+    v = d.get("version")
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= RANGES_VERSION:
+        raise RangesFileError(f"calibrate result version {v!r} is not supported (this flightsamp reads 1..{RANGES_VERSION})")
+    missing = [k for k in ("ranges", "groups", "parametric", "gains", "settled", "reference_delay_s", "nominal_mass_kg",
+                           "dt_s", "integrator") if k not in d]
+    if missing:
+        raise RangesFileError(f"calibrate result lacks {', '.join(missing)}")
+    ranges, groups = d["ranges"], d["groups"]
+    if not isinstance(ranges, dict) or not isinstance(groups, dict) or not ranges:
+        raise RangesFileError("'ranges' and 'groups' must be non-empty objects")
+    if set(ranges) != set(groups):
+        raise RangesFileError(f"'ranges' names {sorted(ranges)} differ from 'groups' {sorted(groups)}")
+    theta = {g: _finite(ranges, g) for g in groups}
+    if not all(isinstance(m, list) and m and all(isinstance(n, str) for n in m) for m in groups.values()):
+        raise RangesFileError("every group must be a non-empty list of source names")
+    groups = {g: tuple(m) for g, m in groups.items()}
+    par = d["parametric"]
+    try:
+        parametric = UncertainParameters(tuple(par["names"]), np.asarray(par["nominal"], dtype=float),
+                                         np.asarray(par["delta"], dtype=float))
+        if not np.all(np.isfinite(parametric.nominal)):
+            raise ValueError("non-finite parametric nominal values")
+        nominal = QuadrotorParams(m=_finite(d, "nominal_mass_kg", lo_open=True))
+        g = d["gains"]
+        if not isinstance(g, dict) or set(g) - set(LeeGains.NAMES):
+            raise ValueError(f"'gains' must be an object of {', '.join(LeeGains.NAMES)}")
+        gains = LeeGains(**{k: tuple(v) for k, v in g.items()})
+        settled = d["settled"]
+        if not isinstance(settled, list) or not all(isinstance(n, str) for n in settled):
+            raise ValueError("'settled' must be a list of source names")
+        members = {n for m in groups.values() for n in m}
+        if bad := [n for n in settled if n not in members or n not in SETTLEABLE]:
+            raise ValueError(f"settled sources {bad} are not settleable members of the groups")
+        dt_s = _finite(d, "dt_s", lo_open=True)
+        integrator = d["integrator"]
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"'integrator' must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+        fit = RangeFit(ranges=theta, target_coverage=float(d.get("target_coverage", float("nan"))),
+                       coverage=dict(d.get("coverage", {})), parametric_coverage=dict(d.get("parametric_coverage", {})),
+                       mean_radius_m=float(d.get("mean_radius_m", float("nan"))),
+                       rms_deviation_m=float(d.get("rms_deviation_m", float("nan"))), method=str(d.get("method", "")),
+                       margin=float(d.get("margin", 1.0)), settled=tuple(settled),
+                       reference_delay_s=_finite(d, "reference_delay_s"))
+        extend_uncertainty(parametric, nominal, {k: 1.0 for k in groups}, groups)   # every source is one the model knows
+    except RangesFileError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        key = str(e.args[0]) if e.args else ""
+        msg = ((key if " " in key else f"missing {key!r}") if isinstance(e, KeyError) else " ".join(str(e).split()))
+        raise RangesFileError(f"calibrate result: {msg}") from None
+    return CalibratedModel(fit=fit, groups=groups, parametric=parametric, nominal=nominal, gains=gains, dt_s=dt_s,
+                           integrator=integrator, path=str(path))
+
+
+def load_ranges(path) -> CalibratedModel:
+    """Read ``flightsamp calibrate --json`` output; :class:`RangesFileError` (one line, with the path) otherwise."""
+    import json
+
+    try:
+        d = json.loads(open(path, encoding="utf-8").read())
+    except UnicodeDecodeError:
+        raise RangesFileError(f"{path}: not a JSON text file") from None
+    except json.JSONDecodeError as e:
+        raise RangesFileError(f"{path}: not JSON ({e.msg} at line {e.lineno})") from None
+    except OSError as e:
+        raise RangesFileError(f"{path}: {e.strerror or e}") from None
+    try:
+        return ranges_from_dict(d, path)
+    except RangesFileError as e:
+        raise RangesFileError(f"{path}: {e}") from None

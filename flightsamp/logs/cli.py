@@ -66,6 +66,9 @@ def add_log_parsers(sub) -> None:
     v.add_argument("--spawn", action="store_true", help="also open the rerun viewer")
     v.add_argument("--mission", type=A.input_file, help="mission file (default: the log's or plan's)")
     v.add_argument("--delta-p", type=A.delta_p, default="chapter6", help="δp for tubes recomputed when the input has none (default chapter6)")
+    v.add_argument("--ranges", metavar="RANGES.json", type=A.input_file,
+                   help="show the tubes of the calibrated model that flightsamp calibrate --json wrote, recomputed on the "
+                        "log's or plan's desired trajectory (excludes --delta-p, --no-tubes)")
     v.add_argument("--no-tubes", action="store_true", help="do not recompute tubes")
     v.add_argument("--allow-partial", action="store_true", help=PARTIAL_HELP)
 
@@ -77,9 +80,12 @@ def add_log_parsers(sub) -> None:
     c.add_argument("--gains", type=A.lee_gains_json,
                    help="recompute the tubes with these Lee gains, JSON {\"k_x\": [..], \"k_v\": [..], \"k_R\": [..], \"k_omega\": [..]} "
                         "(default: thesis)")
-    c.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="euler")
-    c.add_argument("--start", choices=("desired", "measured"), default="desired",
-                   help="tubes start on the desired first sample (thesis) or on the measured state")
+    c.add_argument("--ranges", metavar="RANGES.json", type=A.input_file,
+                   help="recompute the tubes with the calibrated model that flightsamp calibrate --json wrote (its ranges, "
+                        "settled start, reference delay, gains, integrator and step; excludes --plan, --delta-p, --gains)")
+    c.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default=None, help="(default euler)")
+    c.add_argument("--start", choices=("desired", "measured"), default=None,
+                   help="tubes start on the desired first sample (thesis, default) or on the measured state")
     c.add_argument("--measured", choices=("mocap", "state"), default="mocap")
     c.add_argument("--radius-floor", type=A.nonnegative_float, default=1e-3, help="m; smaller radii are left out of the worst ratio")
     c.add_argument("--json", metavar="OUT.json", type=A.output_file, help="write the result as JSON")
@@ -329,6 +335,19 @@ def _cmd_conformance(args) -> int:
 
     if args.plan and (args.delta_p or args.gains):
         return _err("conformance", "--plan takes the plan's tubes; --delta-p and --gains recompute them: give one or the other")
+    if args.ranges and (clash := [o for o, v in (("--plan", args.plan), ("--delta-p", args.delta_p), ("--gains", args.gains),
+                                                  ("--integrator", args.integrator), ("--start", args.start)) if v]):
+        return _err("conformance", f"--ranges takes the calibrated model's tubes (its ranges, gains, integrator and settled "
+                                   f"start); drop {', '.join(clash)}")
+    integrator, start = args.integrator or "euler", args.start or "desired"
+    calibrated = None
+    if args.ranges:
+        from flightsamp.calibration.ranges import RangesFileError, load_ranges
+
+        try:
+            calibrated = load_ranges(args.ranges)
+        except RangesFileError as e:
+            return _err("conformance", str(e))
     try:
         flight = _load_flight(args.log)
         if (refused := partial_refusal("conformance", args.log, flight, getattr(args, "allow_partial", False))) is not None:
@@ -338,7 +357,16 @@ def _cmd_conformance(args) -> int:
             return EXIT_NO_RESULT
         settings = {"measured": args.measured, "radius_floor_m": args.radius_floor}
         tubes = None
-        if args.plan:
+        if calibrated is not None:
+            res, _ = calibrated.tubes(flight.desired)
+            tubes, source = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}, f"calibrated ({args.ranges})"
+            settings["calibrated"] = calibrated.describe()
+            if flight.mocap is not None and len(flight.mocap):
+                from flightsamp.calibration.ranges import tube_sample_coverage
+
+                # calibrate's own measure (mocap interpolated at the tube samples), beside the per-mocap-sample one below
+                settings["calibrated"]["share_inside_all_at_tube_samples"] = tube_sample_coverage(flight, res)
+        elif args.plan:
             plan = _load_plan(args.plan)
             tubes, source = _plan_tubes(plan), f"plan {args.plan}"
         elif not args.delta_p and args.gains is None and (tubes := _flight_plan_tubes(flight)) is not None:
@@ -346,10 +374,10 @@ def _cmd_conformance(args) -> int:
         if tubes is None:
             unc = parse_delta_p(args.delta_p or "chapter6")
             gains = args.gains   # LeeGains or None (cli_args.lee_gains_json)
-            res = flight_tubes(flight, uncertainty=unc, gains=gains, integrator=args.integrator, start=args.start)
+            res = flight_tubes(flight, uncertainty=unc, gains=gains, integrator=integrator, start=start)
             tubes = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}
             source = "recomputed"
-            settings.update({"delta_p": dict(zip(unc.names, unc.delta.tolist())), "integrator": args.integrator, "start": args.start,
+            settings.update({"delta_p": dict(zip(unc.names, unc.delta.tolist())), "integrator": integrator, "start": start,
                              "gains": None if gains is None else {k: list(getattr(gains, k)) for k in gains.NAMES}})
         c = tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=args.measured, radius_floor_m=args.radius_floor,
                              tube_source=source, settings=settings)
@@ -367,6 +395,9 @@ def _cmd_conformance(args) -> int:
           + f"; all axes {100 * d['share_inside_all']:.1f} %")
     print(f"worst |Δ|/r {d['worst_ratio']:.2f} ({d['worst_ratio_axis']} at t = {d['worst_ratio_time_s']:.3f} s); first exit "
           + ("never" if d["first_exit_time_s"] is None else f"at t = {d['first_exit_time_s']:.3f} s"))
+    if (cal := d.get("settings", {}).get("calibrated", {})).get("share_inside_all_at_tube_samples") is not None:
+        print(f"at the {cal['dt_s']:g} s tube samples (calibrate's measure): all axes "
+              f"{100 * cal['share_inside_all_at_tube_samples']:.1f} %")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(d, indent=2) + "\n")
