@@ -59,6 +59,9 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
                    help="draw batches of --rollouts until the success rate's lower confidence bound reaches LEVEL, (0, 1), "
                         "or --max-rollouts are spent (docs/validate.md)")
     p.add_argument("--max-rollouts", type=A.positive_int, default=2000, help="budget of --until-ci-lower (default 2000)")
+    p.add_argument("--ranges", metavar="RANGES.json", type=A.input_file,
+                   help="judge tube coverage against the tubes of the calibrated model that flightsamp calibrate --json "
+                        "wrote, recomputed on the plan (instead of the plan's tubes; the draws stay parametric: docs/validate.md)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=run_validate)
     return p
@@ -109,6 +112,52 @@ def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
                              q_n=getattr(plan, "q_n", None), r_q=getattr(plan, "r_q", None), goal_tolerance_m=goal_tolerance_m)
 
 
+def fine_desired(plan, dt_s: float):
+    """The plan's desired trajectory resampled from its exact segments at ``dt_s`` (s, the plan's step / an integer m):
+    every m-th row is the plan's own sample (checked within the plan format's tolerance)."""
+    import numpy as np
+
+    from flightsamp.planning.plan_file import SAMPLE_TOLERANCE
+    from flightsamp.trajectory import hold_last
+
+    m = int(round(plan.dt_s / dt_s))
+    rows = []
+    for sg in plan.segments:
+        sp = sg.spline()
+        rows.append(hold_last(sp.sample(dt_s).samples, m * (sg.n_samples - (1 if sg.terminal else 0))))
+    fine = np.vstack(rows + [plan.desired.samples[-1:]])
+    if fine.shape[0] != m * (len(plan.desired) - 1) + 1 or np.max(np.abs(fine[::m] - plan.desired.samples)) > SAMPLE_TOLERANCE:
+        raise ValueError(f"the plan's segments do not rebuild its samples at {dt_s:g} s")
+    return type(plan.desired)(fine, dt_s, plan.desired.layout, plan.desired.t0_s)
+
+
+def calibrated_problem(problem, model, plan=None):
+    """``problem`` with its q_n and r_q replaced by the tubes of the calibrated ``model``
+    (:class:`~flightsamp.calibration.ranges.CalibratedModel`) on the plan's desired trajectory, at the desired samples.
+
+    The fit's reference delay is applied on a grid it divides: the plan's own, or the plan's segments resampled
+    finer (:func:`fine_desired`); the tubes are computed at the fit's step when the grid divides it, then linearly
+    interpolated onto the desired samples."""
+    import dataclasses
+    from fractions import Fraction
+
+    import numpy as np
+
+    if problem.system != "quadrotor":
+        raise ValueError(f"calibrated ranges are a quadrotor model; this plan is for a {problem.system}")
+    traj, tau = problem.desired, model.fit.reference_delay_s
+    k = tau / traj.dt_s
+    if abs(k - round(k)) > 1e-9:
+        m = Fraction(k).limit_denominator(1000).denominator   # the plan's step / m divides the delay
+        if plan is None or not getattr(plan, "segments", None) or m > 1000:
+            raise ValueError(f"reference delay {tau:g} s of the ranges is not a multiple of the plan's {traj.dt_s:g} s step")
+        traj = fine_desired(plan, traj.dt_s / m)
+    res, _ = model.tubes(traj)
+    t = problem.desired.time_s
+    interp = lambda a: np.column_stack([np.interp(t, res.time_s, a[:, i]) for i in range(a.shape[1])])  # noqa: E731
+    return dataclasses.replace(problem, q_n=interp(res.q_n), r_q=interp(res.r_q))
+
+
 def _ci(d: dict) -> str:
     return f"{100 * d['level']:g} % CI {100 * d['lower']:.1f}–{100 * d['upper']:.1f} %"
 
@@ -144,9 +193,20 @@ def run_validate(args) -> int:
     if args.scheduler and (why := A.check_reachable(args.scheduler)):
         print(f"flightsamp validate: {why}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    calibrated = None
+    if getattr(args, "ranges", None):
+        from flightsamp.calibration.ranges import RangesFileError, load_ranges
+
+        try:
+            calibrated = load_ranges(args.ranges)
+        except RangesFileError as e:
+            print(f"flightsamp validate: {e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     try:
         plan = _load_plan(args.plan)
         problem = problem_from_plan(plan, args.plan, args.goal_tolerance_m)
+        if calibrated is not None:
+            problem = calibrated_problem(problem, calibrated, plan)
         hold_s = default_sim_config(problem.system).hold_s if args.hold_s is None else args.hold_s
         sim = SimConfig(rate_hz=args.rate_hz, integrator=args.integrator, controller_rate_hz=args.controller_rate_hz,
                         motor_tau_s=args.motor_tau_s, hold_s=hold_s,
@@ -172,6 +232,9 @@ def run_validate(args) -> int:
     if getattr(plan, "content_hash", ""):
         report.summary["plan_hash"] = plan.content_hash  # the hash fly logs and review prints (docs/plans.md)
     report.summary["mission_path"] = str(mission_path(plan, args.plan).resolve())   # review's world (docs/validate.md)
+    report.summary["tube_source"] = "plan" if calibrated is None else "calibrated"
+    if calibrated is not None:
+        report.summary["calibrated"] = calibrated.describe()
     if args.json:
         report.to_json(args.json)
     if args.plot:

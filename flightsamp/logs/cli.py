@@ -65,7 +65,7 @@ def add_log_parsers(sub) -> None:
     v.add_argument("-o", "--output", required=True, metavar="OUT.rrd", type=A.output_file)
     v.add_argument("--spawn", action="store_true", help="also open the rerun viewer")
     v.add_argument("--mission", type=A.input_file, help="mission file (default: the log's or plan's)")
-    v.add_argument("--delta-p", type=A.delta_p, default="chapter6", help="δp for tubes recomputed when the input has none (default chapter6)")
+    v.add_argument("--delta-p", type=A.delta_p, default=None, help="δp for tubes recomputed when the input has none (default chapter6)")
     v.add_argument("--ranges", metavar="RANGES.json", type=A.input_file,
                    help="show the tubes of the calibrated model that flightsamp calibrate --json wrote, recomputed on the "
                         "log's or plan's desired trajectory (excludes --delta-p, --no-tubes)")
@@ -414,28 +414,44 @@ def _cmd_review(args) -> int:
 
     p = Path(args.input)
     plan_hash = ""  # the plan's content hash (docs/plans.md): of the plan file, or as the flight's log recorded it
+    calibrated = None
+    if getattr(args, "ranges", None):
+        if clash := [o for o, v in (("--delta-p", args.delta_p), ("--no-tubes", args.no_tubes)) if v]:
+            return _err("review", f"--ranges shows the calibrated model's tubes; drop {', '.join(clash)}")
+        from flightsamp.calibration.ranges import RangesFileError, load_ranges
+
+        try:
+            calibrated = load_ranges(args.ranges)
+        except RangesFileError as e:
+            return _err("review", str(e))
     try:
         if p.suffix == ".json" and p.is_file():
-            inp, plan_hash = _review_json(p, args)
+            inp, plan_hash = _review_json(p, args, calibrated)
         elif p.is_dir() or p.suffix == ".mcap" or p.is_file():
             flight = _load_flight(args.input)
             if (refused := partial_refusal("review", args.input, flight, getattr(args, "allow_partial", False))) is not None:
                 return refused
             mission = _mission(args.mission, flight)
-            tubes = _flight_plan_tubes(flight)
+            tubes, source = _flight_plan_tubes(flight), "plan" if flight.plan else "recomputed"
             text = f"# {flight.name}"
-            if tubes is None and flight.desired is not None and not args.no_tubes:
+            if calibrated is not None:
+                if flight.desired is None:
+                    return _err("review", f"{args.input}: --ranges needs a desired trajectory (/plan) in the log")
+                from flightsamp.logs.review import tubes_dict
+
+                tubes, source = tubes_dict(calibrated.tubes(flight.desired)[0]), f"calibrated ({args.ranges})"
+            elif tubes is None and flight.desired is not None and not args.no_tubes:
                 from flightsamp.logs.conformance import flight_tubes, parse_delta_p
                 from flightsamp.logs.review import tubes_dict
 
-                res = flight_tubes(flight, uncertainty=parse_delta_p(args.delta_p))
-                tubes = tubes_dict(res)
+                res = flight_tubes(flight, uncertainty=parse_delta_p(args.delta_p or "chapter6"))
+                tubes, source = tubes_dict(res), "recomputed"
             if tubes is not None and (flight.mocap is not None or flight.state is not None):
                 from flightsamp.logs.conformance import tube_conformance
 
                 meas = "mocap" if flight.mocap is not None and len(flight.mocap) else "state"
                 text = conformance_markdown(tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=meas,
-                                                             tube_source="plan" if flight.plan else "recomputed"))
+                                                             tube_source=source))
             plan_hash = str(flight.metadata.get("plan_hash", ""))
             if plan_hash:
                 text += f"\n\nplan hash `{plan_hash}`"
@@ -454,21 +470,27 @@ def _cmd_review(args) -> int:
     return EXIT_OK
 
 
-def _review_json(p: Path, args):
+def _review_json(p: Path, args, calibrated=None):
     """(ReviewInput, plan hash) of a plan file or a Monte Carlo report (told apart by their keys; a report's plan hash
-    is the one ``validate`` recorded, "" when none)."""
-    from flightsamp.logs.review import ReviewInput, monte_carlo_input
+    is the one ``validate`` recorded, "" when none). ``calibrated``: a CalibratedModel whose tubes replace the plan's."""
+    from flightsamp.logs.review import ReviewInput, monte_carlo_input, tubes_dict
 
     d = json.loads(p.read_text())
     if isinstance(d, dict) and "success_rate" in d and "rollouts" in d:
+        if calibrated is not None:
+            raise ValueError(f"{p}: --ranges recomputes the tubes of a log or a plan, not of a Monte Carlo report "
+                             "(validate it with --ranges instead)")
         mission = _mission(args.mission) if args.mission else None
         return monte_carlo_input(p, d, mission), str(d.get("plan_hash", ""))
     plan = _load_plan(str(p))
     mission = _mission(args.mission or getattr(plan, "mission_path", None))
     lim = mission.input_limits if mission is not None else None
-    return ReviewInput(desired=plan.desired, tubes=_plan_tubes(plan), mission=mission, u_min=None if lim is None else lim.u_min,
-                       u_max=None if lim is None else lim.u_max, text=f"# plan {p.name}\n\nplan hash `{plan.content_hash}`",
-                       name=p.stem), plan.content_hash
+    tubes, text = _plan_tubes(plan), f"# plan {p.name}\n\nplan hash `{plan.content_hash}`"
+    if calibrated is not None:
+        tubes = tubes_dict(calibrated.tubes(plan.desired)[0])
+        text += f"\n\ntubes: calibrated ranges `{args.ranges}` (the plan's own tubes are not shown)"
+    return ReviewInput(desired=plan.desired, tubes=tubes, mission=mission, u_min=None if lim is None else lim.u_min,
+                       u_max=None if lim is None else lim.u_max, text=text, name=p.stem), plan.content_hash
 
 
 # ------------------------------------------------------------------------------------------- replay
