@@ -668,6 +668,9 @@ def ranges_from_dict(d, path: str = "") -> CalibratedModel:
     """A :class:`CalibratedModel` from a ``calibrate --json`` result (format and version checked)."""
     from flightsamp.control.lee import LeeGains
 
+    if isinstance(d, dict) and "format" not in d and {"ranges", "coverage", "target_coverage"} <= set(d):
+        raise RangesFileError("a calibrate result of an older flightsamp (no format or version, no gains or step): rerun "
+                              "flightsamp calibrate LOG... --json RANGES.json to write one --ranges can read")
     if not isinstance(d, dict) or d.get("format") != RANGES_FORMAT:
         found = d.get("format") if isinstance(d, dict) else type(d).__name__
         raise RangesFileError(f"not a flightsamp calibrate result (format {found!r}, expected {RANGES_FORMAT!r}; "

@@ -214,7 +214,8 @@ for _cmd, _opt in [(("demo",), "--mission"), (("plan",), "mission"), (("log", "i
                    (("replay",), "log"), (("replay",), "--plan"),
                    (("import-ulog",), "file"), (("import-ulog",), "--plan"), (("replay",), "--signing-key"), (("validate",), "plan"),
                    (("fly",), "plan"), (("fly",), "--signing-key"), (("sitl",), "--signing-key"), (("sitl",), "--plan"),
-                   (("eval-model",), "model")]:
+                   (("eval-model",), "model"), (("conformance",), "--ranges"), (("review",), "--ranges"),
+                   (("validate",), "--ranges")]:
     RANGES[(_cmd, _opt)] = _file
 for _cmd, _opt in [(("import-genom",), "folder"), (("train",), "data")]:
     RANGES[(_cmd, _opt)] = lambda v: Path(v).is_dir()
