@@ -112,47 +112,20 @@ def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
                              q_n=getattr(plan, "q_n", None), r_q=getattr(plan, "r_q", None), goal_tolerance_m=goal_tolerance_m)
 
 
-def fine_desired(plan, dt_s: float):
-    """The plan's desired trajectory resampled from its exact segments at ``dt_s`` (s, the plan's step / an integer m):
-    every m-th row is the plan's own sample (checked within the plan format's tolerance)."""
-    import numpy as np
-
-    from flightsamp.planning.plan_file import SAMPLE_TOLERANCE
-    from flightsamp.trajectory import hold_last
-
-    m = int(round(plan.dt_s / dt_s))
-    rows = []
-    for sg in plan.segments:
-        sp = sg.spline()
-        rows.append(hold_last(sp.sample(dt_s).samples, m * (sg.n_samples - (1 if sg.terminal else 0))))
-    fine = np.vstack(rows + [plan.desired.samples[-1:]])
-    if fine.shape[0] != m * (len(plan.desired) - 1) + 1 or np.max(np.abs(fine[::m] - plan.desired.samples)) > SAMPLE_TOLERANCE:
-        raise ValueError(f"the plan's segments do not rebuild its samples at {dt_s:g} s")
-    return type(plan.desired)(fine, dt_s, plan.desired.layout, plan.desired.t0_s)
-
-
 def calibrated_problem(problem, model, plan=None):
     """``problem`` with its q_n and r_q replaced by the tubes of the calibrated ``model``
     (:class:`~flightsamp.calibration.ranges.CalibratedModel`) on the plan's desired trajectory, at the desired samples.
 
     The fit's reference delay is applied on a grid it divides: the plan's own, or the plan's segments resampled
-    finer (:func:`fine_desired`); the tubes are computed at the fit's step when the grid divides it, then linearly
-    interpolated onto the desired samples."""
+    finer (:meth:`~flightsamp.calibration.ranges.CalibratedModel.plan_tubes`); the tubes are computed at the fit's
+    step when the grid divides it, then linearly interpolated onto the desired samples."""
     import dataclasses
-    from fractions import Fraction
 
     import numpy as np
 
     if problem.system != "quadrotor":
         raise ValueError(f"calibrated ranges are a quadrotor model; this plan is for a {problem.system}")
-    traj, tau = problem.desired, model.fit.reference_delay_s
-    k = tau / traj.dt_s
-    if abs(k - round(k)) > 1e-9:
-        m = Fraction(k).limit_denominator(1000).denominator   # the plan's step / m divides the delay
-        if plan is None or not getattr(plan, "segments", None) or m > 1000:
-            raise ValueError(f"reference delay {tau:g} s of the ranges is not a multiple of the plan's {traj.dt_s:g} s step")
-        traj = fine_desired(plan, traj.dt_s / m)
-    res, _ = model.tubes(traj)
+    res, _ = model.plan_tubes(plan) if plan is not None else model.tubes(problem.desired)
     t = problem.desired.time_s
     interp = lambda a: np.column_stack([np.interp(t, res.time_s, a[:, i]) for i in range(a.shape[1])])  # noqa: E731
     return dataclasses.replace(problem, q_n=interp(res.q_n), r_q=interp(res.r_q))

@@ -636,11 +636,44 @@ class CalibratedModel:
         return calibrated_tubes(self.fit, trajectory, self.parametric, self.nominal, self.gains, groups=self.groups,
                                 integrator=self.integrator, dt_s=dt_s)
 
+    def plan_tubes(self, plan):
+        """:meth:`tubes` of a plan's desired trajectory (a :class:`~flightsamp.planning.plan_file.Plan`): when the fit's
+        reference delay is not a multiple of the plan's step, on the plan's exact segments resampled at the step / m
+        that divides it (:func:`fine_plan_desired`)."""
+        from fractions import Fraction
+
+        traj, tau = plan.desired, self.fit.reference_delay_s
+        k = tau / traj.dt_s
+        if abs(k - round(k)) > 1e-9:
+            m = Fraction(k).limit_denominator(1000).denominator
+            if not getattr(plan, "segments", None) or abs(k * m - round(k * m)) > 1e-6:
+                raise ValueError(f"reference delay {tau:g} s of the ranges is not a multiple of the plan's {traj.dt_s:g} s "
+                                 "step and no resampling of its segments divides it")
+            traj = fine_plan_desired(plan, traj.dt_s / m)
+        return self.tubes(traj)
+
     def describe(self) -> dict:
         """The model as a JSON-able dict (for reports)."""
         return {"ranges_file": self.path, "ranges": dict(self.fit.ranges), "settled": list(self.fit.settled),
                 "reference_delay_s": self.fit.reference_delay_s, "integrator": self.integrator, "dt_s": self.dt_s,
                 "nominal_mass_kg": self.nominal.m, "gains": {k: list(getattr(self.gains, k)) for k in self.gains.NAMES}}
+
+
+def fine_plan_desired(plan, dt_s: float):
+    """The plan's desired trajectory resampled from its exact segments at ``dt_s`` (s, the plan's step / an integer m):
+    every m-th row is the plan's own sample (checked within the plan format's tolerance)."""
+    from flightsamp.planning.plan_file import SAMPLE_TOLERANCE
+    from flightsamp.trajectory import hold_last
+
+    m = int(round(plan.dt_s / dt_s))
+    rows = []
+    for sg in plan.segments:
+        sp = sg.spline()
+        rows.append(hold_last(sp.sample(dt_s).samples, m * (sg.n_samples - (1 if sg.terminal else 0))))
+    fine = np.vstack(rows + [plan.desired.samples[-1:]])
+    if fine.shape[0] != m * (len(plan.desired) - 1) + 1 or np.max(np.abs(fine[::m] - plan.desired.samples)) > SAMPLE_TOLERANCE:
+        raise ValueError(f"the plan's segments do not rebuild its samples at {dt_s:g} s")
+    return type(plan.desired)(fine, dt_s, plan.desired.layout, plan.desired.t0_s)
 
 
 def ranges_file_fields(groups: dict[str, tuple[str, ...]], parametric: UncertainParameters, nominal: QuadrotorParams,

@@ -487,7 +487,7 @@ def _review_json(p: Path, args, calibrated=None):
     lim = mission.input_limits if mission is not None else None
     tubes, text = _plan_tubes(plan), f"# plan {p.name}\n\nplan hash `{plan.content_hash}`"
     if calibrated is not None:
-        tubes = tubes_dict(calibrated.tubes(plan.desired)[0])
+        tubes = tubes_dict(calibrated.plan_tubes(plan)[0])
         text += f"\n\ntubes: calibrated ranges `{args.ranges}` (the plan's own tubes are not shown)"
     return ReviewInput(desired=plan.desired, tubes=tubes, mission=mission, u_min=None if lim is None else lim.u_min,
                        u_max=None if lim is None else lim.u_max, text=text, name=p.stem), plan.content_hash

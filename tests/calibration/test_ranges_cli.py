@@ -137,6 +137,27 @@ def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(fitte
     assert rep["calibrated"]["worst_tube_ratio"] < rep["plan"]["worst_tube_ratio"]  # judged against wider tubes
 
 
+def test_review_of_a_plan_with_ranges_shows_the_calibrated_tubes_of_its_segments_resampled(fitted, plan_path, tmp_path):
+    """The 20 ms delay on a 50 ms plan: the plan's segments are resampled at 10 ms (every 5th row the plan's own
+    sample), delayed, and the tubes computed at the fit's 50 ms step: the plan's grid."""
+    from flightsamp.calibration.ranges import fine_plan_desired
+    from flightsamp.planning.plan_file import SAMPLE_TOLERANCE, load_plan
+
+    path, _ = fitted
+    plan, model = load_plan(plan_path), load_ranges(path)
+    fine = fine_plan_desired(plan, plan.dt_s / 5)
+    assert len(fine) == 5 * (len(plan.desired) - 1) + 1
+    np.testing.assert_allclose(fine.samples[::5], plan.desired.samples, atol=SAMPLE_TOLERANCE)
+    assert np.max(np.abs(np.diff(fine["pos"], axis=0))) < 0.5 * np.max(np.abs(np.diff(plan.desired["pos"], axis=0)))
+    res, _ = model.plan_tubes(plan)
+    np.testing.assert_allclose(res.time_s, plan.desired.time_s, atol=1e-9)
+    rrd = tmp_path / "plan.rrd"
+    assert cli.main(["review", str(plan_path), "--ranges", str(path), "-o", str(rrd)]) == 0
+    t, r = _scalars(rrd, "/error/z/upper")
+    np.testing.assert_allclose(r, res.r_q[:, 2], rtol=1e-9)
+    assert not np.allclose(r, plan.r_q[:, 2], rtol=0.05)
+
+
 def _bad(tmp_path, d, name="bad.json"):
     p = tmp_path / name
     p.write_text(d if isinstance(d, str) else json.dumps(d))
