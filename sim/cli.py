@@ -151,6 +151,8 @@ def _print(s: dict) -> None:
         print(f"  rings caught {pct(s['ring_success_rate'])} ({rings})")
     if s["tube_coverage"] is not None:
         window = "" if s.get("tube_window", "whole plan") == "whole plan" else f" ({s['tube_window']})"
+        if s.get("tube_source") == "calibrated":
+            window += f" [calibrated tubes of {s['calibrated']['ranges_file']}]"
         worst = "inf" if s["worst_tube_ratio"] is None else f"{s['worst_tube_ratio']:.3f}"
         print(f"  inside the tubes {pct(s['tube_coverage'])}{window} ({_ci(s['tube_coverage_ci'])})   worst |dq|/r = {worst}")
     fails = {k: v for k, v in s["outcomes"].items() if k != "success" and v}

@@ -112,7 +112,7 @@ def plan_path(tmp_path_factory):
     return out
 
 
-def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(fitted, plan_path, tmp_path):
+def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(fitted, plan_path, tmp_path, capsys):
     """The fit's delay (20 ms) does not divide the plan's step (50 ms): the tubes come from the plan's segments
     resampled at 10 ms, delayed, then at the fit's step: on the plan's samples."""
     from flightsamp.planning.plan_file import load_plan
@@ -131,6 +131,7 @@ def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(fitte
         assert cli.main(["validate", str(plan_path), "--rollouts", "4", "--executor", "serial", "--no-collisions", "-q",
                          "--json", str(out), *extra]) == 0
         rep[name] = json.loads(out.read_text())
+    assert main_out_says_calibrated(capsys, plan_path, path)
     assert rep["calibrated"]["tube_source"] == "calibrated" and rep["plan"]["tube_source"] == "plan"
     assert rep["calibrated"]["calibrated"]["reference_delay_s"] == 0.02
     assert rep["calibrated"]["success_rate"] == rep["plan"]["success_rate"]       # the same draws and rollouts
@@ -156,6 +157,13 @@ def test_review_of_a_plan_with_ranges_shows_the_calibrated_tubes_of_its_segments
     t, r = _scalars(rrd, "/error/z/upper")
     np.testing.assert_allclose(r, res.r_q[:, 2], rtol=1e-9)
     assert not np.allclose(r, plan.r_q[:, 2], rtol=0.05)
+
+
+def main_out_says_calibrated(capsys, plan_path, ranges) -> bool:
+    capsys.readouterr()
+    assert cli.main(["validate", str(plan_path), "--rollouts", "2", "--executor", "serial", "--no-collisions",
+                     "--ranges", str(ranges)]) == 0
+    return f"[calibrated tubes of {ranges}]" in capsys.readouterr().out
 
 
 def _bad(tmp_path, d, name="bad.json"):
