@@ -59,6 +59,9 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
                    help="draw batches of --rollouts until the success rate's lower confidence bound reaches LEVEL, (0, 1), "
                         "or --max-rollouts are spent (docs/validate.md)")
     p.add_argument("--max-rollouts", type=A.positive_int, default=2000, help="budget of --until-ci-lower (default 2000)")
+    p.add_argument("--ranges", metavar="RANGES.json", type=A.input_file,
+                   help="judge tube coverage against the tubes of the calibrated model that flightsamp calibrate --json "
+                        "wrote, recomputed on the plan (instead of the plan's tubes; the draws stay parametric: docs/validate.md)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=run_validate)
     return p
@@ -109,6 +112,25 @@ def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
                              q_n=getattr(plan, "q_n", None), r_q=getattr(plan, "r_q", None), goal_tolerance_m=goal_tolerance_m)
 
 
+def calibrated_problem(problem, model, plan=None):
+    """``problem`` with its q_n and r_q replaced by the tubes of the calibrated ``model``
+    (:class:`~flightsamp.calibration.ranges.CalibratedModel`) on the plan's desired trajectory, at the desired samples.
+
+    The fit's reference delay is applied on a grid it divides: the plan's own, or the plan's segments resampled
+    finer (:meth:`~flightsamp.calibration.ranges.CalibratedModel.plan_tubes`); the tubes are computed at the fit's
+    step when the grid divides it, then linearly interpolated onto the desired samples."""
+    import dataclasses
+
+    import numpy as np
+
+    if problem.system != "quadrotor":
+        raise ValueError(f"calibrated ranges are a quadrotor model; this plan is for a {problem.system}")
+    res, _ = model.plan_tubes(plan) if plan is not None else model.tubes(problem.desired)
+    t = problem.desired.time_s
+    interp = lambda a: np.column_stack([np.interp(t, res.time_s, a[:, i]) for i in range(a.shape[1])])  # noqa: E731
+    return dataclasses.replace(problem, q_n=interp(res.q_n), r_q=interp(res.r_q))
+
+
 def _ci(d: dict) -> str:
     return f"{100 * d['level']:g} % CI {100 * d['lower']:.1f}–{100 * d['upper']:.1f} %"
 
@@ -129,6 +151,8 @@ def _print(s: dict) -> None:
         print(f"  rings caught {pct(s['ring_success_rate'])} ({rings})")
     if s["tube_coverage"] is not None:
         window = "" if s.get("tube_window", "whole plan") == "whole plan" else f" ({s['tube_window']})"
+        if s.get("tube_source") == "calibrated":
+            window += f" [calibrated tubes of {s['calibrated']['ranges_file']}]"
         worst = "inf" if s["worst_tube_ratio"] is None else f"{s['worst_tube_ratio']:.3f}"
         print(f"  inside the tubes {pct(s['tube_coverage'])}{window} ({_ci(s['tube_coverage_ci'])})   worst |dq|/r = {worst}")
     fails = {k: v for k, v in s["outcomes"].items() if k != "success" and v}
@@ -144,9 +168,20 @@ def run_validate(args) -> int:
     if args.scheduler and (why := A.check_reachable(args.scheduler)):
         print(f"flightsamp validate: {why}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    calibrated = None
+    if getattr(args, "ranges", None):
+        from flightsamp.calibration.ranges import RangesFileError, load_ranges
+
+        try:
+            calibrated = load_ranges(args.ranges)
+        except RangesFileError as e:
+            print(f"flightsamp validate: {e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     try:
         plan = _load_plan(args.plan)
         problem = problem_from_plan(plan, args.plan, args.goal_tolerance_m)
+        if calibrated is not None:
+            problem = calibrated_problem(problem, calibrated, plan)
         hold_s = default_sim_config(problem.system).hold_s if args.hold_s is None else args.hold_s
         sim = SimConfig(rate_hz=args.rate_hz, integrator=args.integrator, controller_rate_hz=args.controller_rate_hz,
                         motor_tau_s=args.motor_tau_s, hold_s=hold_s,
@@ -172,6 +207,9 @@ def run_validate(args) -> int:
     if getattr(plan, "content_hash", ""):
         report.summary["plan_hash"] = plan.content_hash  # the hash fly logs and review prints (docs/plans.md)
     report.summary["mission_path"] = str(mission_path(plan, args.plan).resolve())   # review's world (docs/validate.md)
+    report.summary["tube_source"] = "plan" if calibrated is None else "calibrated"
+    if calibrated is not None:
+        report.summary["calibrated"] = calibrated.describe()
     if args.json:
         report.to_json(args.json)
     if args.plot:
