@@ -33,7 +33,8 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=A.positive_int, default=None, help="processes (default: CPU count)")
     p.add_argument("--scheduler", metavar="ADDRESS", type=A.dask_address,
                    help="an existing Dask scheduler, e.g. tcp://host:8786 (refused, exit 2, when it does not answer within 3 s)")
-    p.add_argument("--draws", choices=("ellipsoid", "box"), default="ellipsoid")
+    p.add_argument("--draws", choices=("ellipsoid", "box"), default=None,
+                   help="where the true parameters are drawn (default: the plan's uncertainty set, model.uncertainty.set)")
     p.add_argument("--rate-hz", type=RATE_HZ, default=500.0, help="simulation rate, Hz, (0, 100000]")
     p.add_argument("--integrator", choices=("rk4", "euler"), default="rk4")
     p.add_argument("--controller-rate-hz", type=RATE_HZ, default=500.0, help="controller rate, Hz, (0, 100000]")
@@ -124,7 +125,8 @@ def run_validate(args) -> int:
                         motor_tau_s=args.motor_tau_s, hold_s=hold_s,
                         mocap=MocapModel(latency_s=args.mocap_latency_s, pos_sigma_m=args.mocap_pos_sigma_m,
                                          att_sigma_rad=args.mocap_att_sigma_rad))
-        config = MonteCarloConfig(sim=sim, draws=args.draws, chunk_size=args.chunk_size, check_collisions=not args.no_collisions)
+        config = MonteCarloConfig(sim=sim, draws=args.draws or problem.uncertainty.set, chunk_size=args.chunk_size,
+                                  check_collisions=not args.no_collisions)
         problem.simulator(sim).grid(problem.desired)
     except (OSError, ValueError, KeyError, TypeError, MissionError) as e:
         print(f"flightsamp validate: {args.plan}: {e}", file=sys.stderr)

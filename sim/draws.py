@@ -20,8 +20,11 @@ from flightsamp.dynamics.params import UncertainParameters
 DRAWS = ("ellipsoid", "box")
 
 
-def draw_parameters(uncertainty: UncertainParameters, rng: np.random.Generator, n: int, kind: str = "ellipsoid") -> np.ndarray:
-    """``n`` true-parameter vectors (n, n_p): uniform inside the δp ellipsoid (default, §4.1.5.1) or the box p_n ± δp."""
+def draw_parameters(uncertainty: UncertainParameters, rng: np.random.Generator, n: int, kind: str | None = "ellipsoid") -> np.ndarray:
+    """``n`` true-parameter vectors (n, n_p): uniform inside the δp ellipsoid (§4.1.5.1), or in the box p_n ± δp, or
+    (``kind=None``) in the uncertainty's own set (``uncertainty.set``, the set its tubes bound)."""
+    if kind is None:
+        kind = uncertainty.set
     if kind == "ellipsoid":
         return uncertainty.sample_ellipsoid(rng, n)
     if kind == "box":

@@ -44,6 +44,8 @@ DIFF_DRIVE_INITIAL_OFFSET_NAMES = ("x0", "y0", "theta0")
 DIFF_DRIVE_UNCERTAIN_SOURCES = DIFF_DRIVE_UNCERTAIN_NAMES + DIFF_DRIVE_INITIAL_OFFSET_NAMES
 #: Names that are initial-state offsets (not model parameters), for either system.
 INITIAL_OFFSET_NAMES = frozenset(QUADROTOR_INITIAL_OFFSET_NAMES + DIFF_DRIVE_INITIAL_OFFSET_NAMES)
+#: The uncertainty sets of :class:`UncertainParameters` (``docs/missions.md``, ``[uncertainty] set``).
+UNCERTAINTY_SETS = ("ellipsoid", "box")
 
 
 def check_inertia(J_x: float, J_y: float, J_z: float, J_xy: float = 0.0, J_xz: float = 0.0, J_yz: float = 0.0) -> None:
@@ -176,11 +178,17 @@ class UncertainParameters:
         p_n, SI units.
     delta : ndarray, shape (n_p,)
         δp (absolute, SI units): p_i ∈ [p_n,i − δp_i, p_n,i + δp_i].
+    set : "ellipsoid" or "box"
+        The set the true parameters are taken to lie in, and that the tubes bound to first order:
+        ``"ellipsoid"`` Δpᵀ W⁻¹ Δp ≤ 1 (eq. 3.5; tube radii r_i = √(Σ_j Π_ij² δp_j²), eq. 3.8), or ``"box"``
+        |Δp_j| ≤ δp_j for every j at once (each parameter anywhere in its own range; r_i = Σ_j |Π_ij| δp_j,
+        the first-order worst case over the box, reached at one of its corners).
     """
 
     names: tuple[str, ...]
     nominal: np.ndarray
     delta: np.ndarray
+    set: str = "ellipsoid"
 
     def __post_init__(self) -> None:
         names = tuple(self.names)
@@ -192,6 +200,8 @@ class UncertainParameters:
             raise ValueError(f"{len(names)} names, {len(nominal)} nominal values, {len(delta)} ranges")
         if not (np.all(np.isfinite(delta)) and np.all(delta >= 0)):
             raise ValueError(f"delta p must be finite and non-negative, got {delta}")
+        if self.set not in UNCERTAINTY_SETS:
+            raise ValueError(f"uncertainty set must be one of {UNCERTAINTY_SETS}, got {self.set!r}")
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "nominal", nominal)
         object.__setattr__(self, "delta", delta)
@@ -247,6 +257,14 @@ class UncertainParameters:
     def sample_box(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` parameter vectors drawn uniformly in the box p_n ± δp, shape (n, n_p)."""
         return self.nominal + rng.uniform(-1.0, 1.0, (n, self.n)) * self.delta
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` parameter vectors drawn uniformly in this uncertainty's own :attr:`set`, shape (n, n_p)."""
+        return self.sample_box(rng, n) if self.set == "box" else self.sample_ellipsoid(rng, n)
+
+    def with_set(self, kind: str) -> UncertainParameters:
+        """The same parameters and ranges in the uncertainty set ``kind`` ("ellipsoid" or "box")."""
+        return replace(self, set=kind)
 
 
 def chapter6_uncertainty(base: QuadrotorParams | None = None) -> UncertainParameters:

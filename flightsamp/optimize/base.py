@@ -35,6 +35,7 @@ from flightsamp.control.lee import LeeGains
 from flightsamp.layout import QUADROTOR_STATE
 from flightsamp.planning.base import concatenate
 from flightsamp.sensitivity.tubes import accuracy_cost
+from flightsamp.sensitivity.tubes import radii as tube_radii
 
 log = logging.getLogger(__name__)
 
@@ -161,19 +162,19 @@ class PayloadRollouts:
     u: np.ndarray
 
 
-def attitude_radii(q_n: np.ndarray, Pi_quat: np.ndarray, delta: np.ndarray) -> np.ndarray:
+def attitude_radii(q_n: np.ndarray, Pi_quat: np.ndarray, delta: np.ndarray, set: str = "ellipsoid") -> np.ndarray:
     """Radii of the small body-frame rotation δθ = 2 [q̄ ⊗ δq]_vec (rad) of the attitude tube.
 
     Parameters
     ----------
     q_n : (..., 4) nominal quaternions [w, x, y, z].  Pi_quat : (..., 4, n_p) their sensitivity.  delta : (n_p,).
+    set : the uncertainty set, "ellipsoid" or "box" (:func:`flightsamp.sensitivity.tubes.radii`).
 
     Returns
     -------
-    (..., 3) radii about the body x, y, z axes, rad (eq. 3.8 applied to ∂δθ/∂p).
+    (..., 3) radii about the body x, y, z axes, rad (eq. 3.8, or the box's Σ_j |·| δp_j, applied to ∂δθ/∂p).
     """
-    S = _attitude_sensitivity(q_n, Pi_quat) * np.asarray(delta)
-    return np.sqrt(np.sum(S * S, axis=-1))
+    return tube_radii(_attitude_sensitivity(q_n, Pi_quat), delta, set)
 
 
 def _attitude_sensitivity(q_n: np.ndarray, Pi_quat: np.ndarray) -> np.ndarray:
@@ -193,19 +194,19 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
-def body_point_radii(q_n: np.ndarray, Pi_pos: np.ndarray, Pi_quat: np.ndarray, delta: np.ndarray, point_body_m) -> np.ndarray:
+def body_point_radii(q_n: np.ndarray, Pi_pos: np.ndarray, Pi_quat: np.ndarray, delta: np.ndarray, point_body_m,
+                     set: str = "ellipsoid") -> np.ndarray:
     """Radii (..., 3), m, world axes, of a point fixed to the body at ``point_body_m`` (FLU, m), e.g. the perch tip.
 
     The point is x + R(q) t_B; with the true attitude R (I + [δθ]×), its deviation is δx − R [t_B]× δθ, so its
-    sensitivity is Π_x − R [t_B]× ∂δθ/∂p and eq. 3.8 gives the radii.
+    sensitivity is Π_x − R [t_B]× ∂δθ/∂p and eq. 3.8 (or the box's Σ_j |·| δp_j) gives the radii.
 
     Parameters
     ----------
     q_n : (..., 13) nominal states.  Pi_pos : (..., 3, n_p), Pi_quat : (..., 4, n_p) rows of Π.  delta : (n_p,).
+    set : the uncertainty set, "ellipsoid" or "box".
     """
-
-    S = body_point_sensitivity(q_n, Pi_pos, Pi_quat, point_body_m) * np.asarray(delta)
-    return np.sqrt(np.sum(S * S, axis=-1))
+    return tube_radii(body_point_sensitivity(q_n, Pi_pos, Pi_quat, point_body_m), delta, set)
 
 
 def body_point(q: np.ndarray, point_body_m) -> np.ndarray:
@@ -315,7 +316,8 @@ class AccuracyCost:
         out = []
         for name in self.interest:
             if name == "att":
-                out.append(attitude_radii(tubes.q_n[index, _SL["quat"]], tubes.Pi[index, _SL["quat"]], tubes.uncertainty.delta))
+                out.append(attitude_radii(tubes.q_n[index, _SL["quat"]], tubes.Pi[index, _SL["quat"]], tubes.uncertainty.delta,
+                                          tubes.uncertainty.set))
             elif name == "tip":
                 out.append(self._tip(tubes, index, target, payload))
             else:
@@ -326,9 +328,9 @@ class AccuracyCost:
     CROSSING_WINDOW = 10
 
     def _tip(self, tubes, index: int, target: int | None, payload=None) -> np.ndarray:
-        q, Pi, delta = tubes.q_n[index], tubes.Pi[index], tubes.uncertainty.delta
+        q, Pi, delta, kind = tubes.q_n[index], tubes.Pi[index], tubes.uncertainty.delta, tubes.uncertainty.set
         if self.tip_targets is None or target is None:
-            return body_point_radii(q, Pi[_SL["pos"]], Pi[_SL["quat"]], delta, self.tip_body_m)
+            return body_point_radii(q, Pi[_SL["pos"]], Pi[_SL["quat"]], delta, self.tip_body_m, kind)
         # A ring is threaded where the tip crosses its plane, not at the list_d sample: a tip that lags along the axis
         # and moves across it at 0.3 m/s passes 2 cm off the centre while the sample shows 3 mm (seen on the ring
         # mission). So the bias and the radius are taken at the crossing of the nominal tip, between the two samples
@@ -342,7 +344,7 @@ class AccuracyCost:
         k, lam, tips = c
         S = [body_point_sensitivity(tubes.q_n[j], tubes.Pi[j][_SL["pos"]], tubes.Pi[j][_SL["quat"]], self.tip_body_m) for j in (k, k + 1)]
         P = np.eye(3) - np.outer(tips[1] - tips[0], axis) / (axis @ (tips[1] - tips[0]))  # along the tip velocity
-        r = np.sqrt(np.sum((U @ P @ ((1.0 - lam) * S[0] + lam * S[1]) * np.asarray(delta)) ** 2, axis=-1))
+        r = tube_radii(U @ P @ ((1.0 - lam) * S[0] + lam * S[1]), delta, kind)
         if payload is None or index <= payload.start:
             points = [(1.0 - lam) * tips[0] + lam * tips[1]]
         else:  # after a catch the flight follows the nominal with the earlier rings on the perch (lightest, heaviest)

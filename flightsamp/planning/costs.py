@@ -29,7 +29,9 @@ class DurationCost:
 @dataclass(frozen=True)
 class SensitivityCost:
     """c = ∫ λ_max dτ (eq. 4.2) with λ_max the p-norm of the eigenvalues of the position block of Π W Πᵀ (eq. 4.1),
-    m² s; rectangle rule on the sample grid (each sample covers one dt)."""
+    m² s; rectangle rule on the sample grid (each sample covers one dt). Over the box (``uncertainty.set``), λ_max is
+    the largest squared position deviation ‖Π_pos Δp‖² over the box's corners (:func:`~flightsamp.sensitivity.tubes.
+    box_worst_case_sq`)."""
 
     p: float = 8.0
     name: str = "sensitivity"
@@ -38,7 +40,7 @@ class SensitivityCost:
 
     def lambdas(self, tubes, delta) -> np.ndarray:
         pos = tubes.state_layout["pos"]  # x, y, z (quadrotor) or x, y (differential drive)
-        return T.sensitivity_norm(tubes.Pi, delta, p=self.p, indices=range(pos.start, pos.stop))
+        return T.sensitivity_norm(tubes.Pi, delta, p=self.p, indices=range(pos.start, pos.stop), set=tubes.uncertainty.set)
 
     def edge(self, segment, tubes=None) -> float:
         if tubes is None or tubes.Pi is None:

@@ -26,6 +26,7 @@ from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import (
     DIFF_DRIVE_UNCERTAIN_SOURCES,
     QUADROTOR_UNCERTAIN_SOURCES,
+    UNCERTAINTY_SETS,
     DiffDriveParams,
     QuadrotorParams,
     UncertainParameters,
@@ -234,8 +235,7 @@ def plan_to_dict(result, problem, *, seed: int, mission_path: str | None = None)
         "model": {
             "integrator": cl.integrator, "substeps": int(cl.substeps), "dt_s": _f(problem.dt_s),
             "nominal_parameters": nominal,
-            "uncertainty": {"names": list(cl.uncertainty.names), "nominal": _arr(cl.uncertainty.nominal),
-                            "delta": _arr(cl.uncertainty.delta)},
+            "uncertainty": _uncertainty_obj(cl.uncertainty),
             "gains": gains,
             "input_limits": {"u_min": _arr(m.input_limits.u_min), "u_max": _arr(m.input_limits.u_max)},
         },
@@ -252,6 +252,16 @@ def plan_to_dict(result, problem, *, seed: int, mission_path: str | None = None)
         obj["content_hash"] = content_hash(normalize_plan(obj))
     except PlanFileError as e:
         raise ValueError(f"the plan cannot be written: {e}") from None
+    return obj
+
+
+def _uncertainty_obj(unc: UncertainParameters) -> dict:
+    """``model.uncertainty``: names, p_n, δp, and ``set`` only for the box. An ellipsoid plan (the default) then stays
+    byte-identical, with the same hash, to one written before the key existed, and a reader that does not know the key
+    refuses a box plan (unknown key) instead of reading its box tubes as ellipsoid tubes."""
+    obj = {"names": list(unc.names), "nominal": _arr(unc.nominal), "delta": _arr(unc.delta)}
+    if unc.set == "box":
+        obj["set"] = "box"
     return obj
 
 
@@ -321,7 +331,7 @@ def plan_from_dict(obj) -> Plan:
         a.setflags(write=False)
     un = mod["uncertainty"]
     try:
-        unc = UncertainParameters(tuple(un["names"]), np.array(un["nominal"]), np.array(un["delta"]))
+        unc = UncertainParameters(tuple(un["names"]), np.array(un["nominal"]), np.array(un["delta"]), un.get("set", "ellipsoid"))
     except ValueError as e:
         raise PlanFileError(f"model.uncertainty: {e}") from None
     try:
@@ -589,7 +599,7 @@ def _normalize(obj) -> tuple[dict, dict]:
     pcls = DiffDriveParams if dd else QuadrotorParams
     pnames = tuple(f.name for f in fields(pcls))
     npar = _obj(mo["nominal_parameters"], "model.nominal_parameters", pnames)
-    un = _obj(mo["uncertainty"], "model.uncertainty", ("names", "nominal", "delta"))
+    un = _obj(mo["uncertainty"], "model.uncertainty", ("names", "nominal", "delta"), ("set",))
     names = un["names"]
     allowed = DIFF_DRIVE_UNCERTAIN_SOURCES if dd else QUADROTOR_UNCERTAIN_SOURCES
     if not isinstance(names, list):
@@ -618,6 +628,8 @@ def _normalize(obj) -> tuple[dict, dict]:
         "gains": gains,
         "input_limits": {"u_min": u_min.tolist(), "u_max": u_max.tolist()},
     }
+    if "set" in un and _str(un["set"], "model.uncertainty.set", UNCERTAINTY_SETS) == "box":  # see _uncertainty_obj
+        out["model"]["uncertainty"]["set"] = "box"
 
     sm = _obj(obj["samples"], "samples", ("frame", "t_s", "pos_m", "vel_m_s", "acc_m_s2") + (() if dd else ("yaw_rad", "yaw_rate_rad_s")))
     frame = "world ENU (plane)" if dd else "world ENU"

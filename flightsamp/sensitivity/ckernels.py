@@ -201,25 +201,37 @@ static void pad(const double *S0, vt *S) {
     }
 }
 
-static void record_state(int k, const double *s, const vt *S, const double *dp2, double *q_out, double *rq_out,
+/* Values, tube radii and, when asked, the sensitivities. The ellipsoid (box == 0, w = dp^2):
+   r_i = sqrt(sum_j X_ij^2 dp_j^2) (eq. 3.8); the box (box != 0, w = dp): r_i = sum_j |X_ij| dp_j. */
+static void record_state(int k, const double *s, const vt *S, const double *w, int box, double *q_out, double *rq_out,
                          double *S_out, int store) {
     for (int i = 0; i < NS; i++) {
         q_out[k * NS + i] = s[i];
         double acc = 0.0;
-        for (int j = 0; j < NP; j++) acc += S[i][j] * S[i][j] * dp2[j];
-        rq_out[k * NS + i] = sqrt(acc);
+        if (box) {
+            for (int j = 0; j < NP; j++) acc += fabs(S[i][j]) * w[j];
+            rq_out[k * NS + i] = acc;
+        } else {
+            for (int j = 0; j < NP; j++) acc += S[i][j] * S[i][j] * w[j];
+            rq_out[k * NS + i] = sqrt(acc);
+        }
         if (store)
             for (int j = 0; j < NP; j++) S_out[(k * NS + i) * NP + j] = S[i][j];
     }
 }
 
-static void record_input(int k, const double *u, const vt *U, const double *dp2, double *u_out, double *ru_out,
+static void record_input(int k, const double *u, const vt *U, const double *w, int box, double *u_out, double *ru_out,
                          double *U_out, int store) {
     for (int i = 0; i < NU; i++) {
         u_out[k * NU + i] = u[i];
         double acc = 0.0;
-        for (int j = 0; j < NP; j++) acc += U[i][j] * U[i][j] * dp2[j];
-        ru_out[k * NU + i] = sqrt(acc);
+        if (box) {
+            for (int j = 0; j < NP; j++) acc += fabs(U[i][j]) * w[j];
+            ru_out[k * NU + i] = acc;
+        } else {
+            for (int j = 0; j < NP; j++) acc += U[i][j] * U[i][j] * w[j];
+            ru_out[k * NU + i] = sqrt(acc);
+        }
         if (store)
             for (int j = 0; j < NP; j++) U_out[(k * NU + i) * NP + j] = U[i][j];
     }
@@ -258,7 +270,7 @@ void %(prefix)s_rhs(const double *pv, const double *s, const double *S0, const d
 }
 
 int %(prefix)s_euler(const double *pv, const double *qd, int n, double dt, const double *s0, const double *S0,
-                     const double *dp2, double *q_out, double *u_out, double *rq_out, double *ru_out, double *S_out,
+                     const double *w, int box, double *q_out, double *u_out, double *rq_out, double *ru_out, double *S_out,
                      double *U_out, int store, double *s_f, double *S_f) {
     if (invalid(s0, S0)) return 1;
     Consts c;
@@ -268,9 +280,9 @@ int %(prefix)s_euler(const double *pv, const double *qd, int n, double dt, const
     memcpy(s, s0, sizeof(s));
     pad(S0, S);
     for (int k = 0; k < n; k++) {
-        record_state(k, s, S, dp2, q_out, rq_out, S_out, store);
+        record_state(k, s, S, w, box, q_out, rq_out, S_out, store);
         body(&c, s, S, qd + k * ND, sdot, Sdot, u, U);
-        record_input(k, u, U, dp2, u_out, ru_out, U_out, store);
+        record_input(k, u, U, w, box, u_out, ru_out, U_out, store);
         for (int i = 0; i < NS; i++) {
             s[i] += dt * sdot[i];
             S[i] += dt * Sdot[i];
@@ -284,7 +296,7 @@ int %(prefix)s_euler(const double *pv, const double *qd, int n, double dt, const
 
 _C_RK = r"""
 int %(prefix)s_%(name)s(const double *pv, const double *qd, int n, double dt, int n_sub, const double *s0, const double *S0,
-                   const double *dp2, double *q_out, double *u_out, double *rq_out, double *ru_out, double *S_out,
+                   const double *w, int box, double *q_out, double *u_out, double *rq_out, double *ru_out, double *S_out,
                    double *U_out, int store, double *s_f, double *S_f) {
     static const double A[%(n_st)d][%(n_st)d] = %(A)s;
     static const double B[%(n_st)d] = %(B)s;
@@ -319,8 +331,8 @@ int %(prefix)s_%(name)s(const double *pv, const double *qd, int n, double dt, in
                     KS[st][i] = Sdot[i];
                 }
                 if (sub == 0 && st == 0) {
-                    record_state(k, s, S, dp2, q_out, rq_out, S_out, store);
-                    record_input(k, u, U, dp2, u_out, ru_out, U_out, store);
+                    record_state(k, s, S, w, box, q_out, rq_out, S_out, store);
+                    record_input(k, u, U, w, box, u_out, ru_out, U_out, store);
                 }
             }
             for (int i = 0; i < NS; i++) {
@@ -352,16 +364,16 @@ UNCERTAIN = {uncertain!r}
 BACKEND = "c"
 
 _p = _t.voidptr
-_sig = _t.int32(_p, _p, _t.int32, _t.float64, _p, _p, _p, _p, _p, _p, _p, _p, _p, _t.int32, _p, _p)
-_sig_rk = _t.int32(_p, _p, _t.int32, _t.float64, _t.int32, _p, _p, _p, _p, _p, _p, _p, _p, _p, _t.int32, _p, _p)
+_sig = _t.int32(_p, _p, _t.int32, _t.float64, _p, _p, _p, _t.int32, _p, _p, _p, _p, _p, _p, _t.int32, _p, _p)
+_sig_rk = _t.int32(_p, _p, _t.int32, _t.float64, _t.int32, _p, _p, _p, _t.int32, _p, _p, _p, _p, _p, _p, _t.int32, _p, _p)
 _c_euler = _t.ExternalFunction("{prefix}_euler", _sig)
 _c_rhs = _t.ExternalFunction("{prefix}_rhs", _t.void(_p, _p, _p, _p, _p, _p, _p, _p))
 {rk_externals}
 
 
 @numba.njit(cache=True, nogil=True)
-def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
-    return _c_euler(pv.ctypes, qd.ctypes, qd.shape[0], dt, s0.ctypes, S0.ctypes, dp2.ctypes, q_out.ctypes, u_out.ctypes,
+def euler(pv, qd, dt, s0, S0, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    return _c_euler(pv.ctypes, qd.ctypes, qd.shape[0], dt, s0.ctypes, S0.ctypes, w.ctypes, 1 if box else 0, q_out.ctypes, u_out.ctypes,
                     rq_out.ctypes, ru_out.ctypes, S_out.ctypes, U_out.ctypes, 1 if store else 0, s_f.ctypes, S_f.ctypes)
 
 
@@ -372,9 +384,9 @@ def rhs_jit(pv, s, S, qi, sdot, Sdot, u, U):
 
 
 @numba.njit(cache=True, parallel=True)
-def euler_batch(pv, qd, lengths, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+def euler_batch(pv, qd, lengths, dt, s0, S0, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
     for b in numba.prange(qd.shape[0]):
-        euler(pv[b], qd[b, :lengths[b]], dt, s0[b], S0[b], dp2, q_out[b], u_out[b], rq_out[b], ru_out[b], S_out[b], U_out[b],
+        euler(pv[b], qd[b, :lengths[b]], dt, s0[b], S0[b], w, box, q_out[b], u_out[b], rq_out[b], ru_out[b], S_out[b], U_out[b],
               store, s_f[b], S_f[b])
 {rk_wrappers}
 '''
@@ -382,15 +394,15 @@ def euler_batch(pv, qd, lengths, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, 
 _PY_RK = '''
 
 @numba.njit(cache=True, nogil=True)
-def {name}(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
-    return _c_{name}(pv.ctypes, qd.ctypes, qd.shape[0], dt, n_sub, s0.ctypes, S0.ctypes, dp2.ctypes, q_out.ctypes, u_out.ctypes,
-                     rq_out.ctypes, ru_out.ctypes, S_out.ctypes, U_out.ctypes, 1 if store else 0, s_f.ctypes, S_f.ctypes)
+def {name}(pv, qd, dt, n_sub, s0, S0, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+    return _c_{name}(pv.ctypes, qd.ctypes, qd.shape[0], dt, n_sub, s0.ctypes, S0.ctypes, w.ctypes, 1 if box else 0, q_out.ctypes,
+                     u_out.ctypes, rq_out.ctypes, ru_out.ctypes, S_out.ctypes, U_out.ctypes, 1 if store else 0, s_f.ctypes, S_f.ctypes)
 
 
 @numba.njit(cache=True, parallel=True)
-def {name}_batch(pv, qd, lengths, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+def {name}_batch(pv, qd, lengths, dt, n_sub, s0, S0, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
     for b in numba.prange(qd.shape[0]):
-        {name}(pv[b], qd[b, :lengths[b]], dt, n_sub, s0[b], S0[b], dp2, q_out[b], u_out[b], rq_out[b], ru_out[b], S_out[b],
+        {name}(pv[b], qd[b, :lengths[b]], dt, n_sub, s0[b], S0[b], w, box, q_out[b], u_out[b], rq_out[b], ru_out[b], S_out[b],
                U_out[b], store, s_f[b], S_f[b])
 '''
 

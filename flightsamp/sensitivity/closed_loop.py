@@ -81,9 +81,10 @@ class TubeResult:
     q_n : (N, n_q)          nominal plant states (layout ``state_layout``).
     xi_n : (N, n_ξ)         nominal controller states.
     u_n : (N, n_u)          nominal inputs, unclipped (layout ``input_layout``).
-    r_q : (N, n_q)          state tube radii r_q,i = √(n_iᵀ Π W Πᵀ n_i) (eq. 3.8), units of the state.
+    r_q : (N, n_q)          state tube radii, units of the state: over the ellipsoid r_q,i = √(n_iᵀ Π W Πᵀ n_i)
+                            (eq. 3.8), over the box r_q,i = Σ_j |Π_ij| δp_j (``uncertainty.set``).
     r_xi : (N, n_ξ)         controller-state tube radii.
-    r_u : (N, n_u)          input tube radii.
+    r_u : (N, n_u)          input tube radii (the same with Θ).
     final : SensitivityConditions  S_F at t0 + N dt.
     Pi, Pi_xi, Theta : (N, ·, n_p) or None   sensitivities, when requested.
     uncertainty : UncertainParameters
@@ -277,7 +278,7 @@ class ClosedLoop:
         # model parameters first, initial-state offsets after: the order of Π's columns
         order = [unc.names.index(n) for n in unc.parameter_names + unc.initial_offset_names]
         if order != list(range(unc.n)):
-            unc = UncertainParameters(tuple(unc.names[i] for i in order), unc.nominal[order], unc.delta[order])
+            unc = UncertainParameters(tuple(unc.names[i] for i in order), unc.nominal[order], unc.delta[order], unc.set)
             object.__setattr__(self, "uncertainty", unc)
         params = unc.parameter_names
         object.__setattr__(self, "nominal", self.nominal.with_values(params, unc.nominal[: len(params)]))
@@ -434,8 +435,14 @@ class ClosedLoop:
     def _nominal_vector(self) -> np.ndarray:
         if "pv" not in self._cache:
             self._cache["pv"] = self.parameter_vector()
-            self._cache["dp2"] = self.uncertainty.delta**2
+            self._cache["w"], self._cache["box"] = self.radius_weights()
         return self._cache["pv"]
+
+    def radius_weights(self) -> tuple[np.ndarray, bool]:
+        """(w, box) as the kernels read them: the ellipsoid's w = δp² (r_i = √(Σ_j Π_ij² w_j), eq. 3.8), or the
+        box's w = δp (r_i = Σ_j |Π_ij| w_j), after :attr:`uncertainty`'s ``set``."""
+        unc = self.uncertainty
+        return (unc.delta.copy(), True) if unc.set == "box" else (unc.delta**2, False)
 
     # ------------------------------------------------------------------ tubes
     def tubes(
@@ -454,7 +461,7 @@ class ClosedLoop:
         initial = self.initial_conditions(trajectory) if initial is None else initial
         s0, S0 = self._check_conditions(initial, check_values=False)  # the kernel checks the values
         pv = self._nominal_vector()
-        dp2 = self._cache["dp2"]
+        w, box = self._cache["w"], self._cache["box"]
         k = self.kernels()
         qd = trajectory.samples
         N, ns, nu, npar, nq = len(qd), len(s0), self.system.input_layout.size, self.n_p, self.n_q
@@ -466,10 +473,10 @@ class ClosedLoop:
         S_f = np.empty((ns, npar))
         dt = float(trajectory.dt_s)
         if self.integrator == "euler":
-            status = k.euler(pv, qd, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
+            status = k.euler(pv, qd, dt, s0, S0, w, box, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f)
         else:
             status = getattr(k, self.integrator)(
-                pv, qd, dt, self.substeps, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f
+                pv, qd, dt, self.substeps, s0, S0, w, box, s_n, u_n, r_s, r_u, S_out, U_out, store_sensitivity, s_f, S_f
             )
         if status:
             self._check_conditions(initial)  # raises the precise error
@@ -578,7 +585,7 @@ class ClosedLoop:
         B, N = qd.shape[0], qd.shape[1]
         ns, nu = s0.shape[1], self.system.input_layout.size
         npar = S0.shape[2]
-        dp2 = self.uncertainty.delta**2 if with_tangents else np.zeros(0)
+        w, box = self.radius_weights() if with_tangents else (np.zeros(0), False)
         shapes = {"s_n": (B, N, ns), "u_n": (B, N, nu), "r_s": (B, N, ns), "r_u": (B, N, nu), "s_final": (B, ns), "S_final": (B, ns, npar)}
         reuse = out is not None and all(getattr(out, n).shape == sh for n, sh in shapes.items())
         if reuse and store and (out.S is None or out.S.shape != (B, N, ns, npar)):
@@ -594,16 +601,16 @@ class ClosedLoop:
         dt = float(dt)
         if B == 1:  # no thread-pool launch for a single trajectory: the dedicated path
             n = int(lengths[0])
-            args = (s0[0], S0[0], dp2, s_n[0, :n], u_n[0, :n], r_s[0, :n], r_u[0, :n], S_out[0], U_out[0], store, s_f[0], S_f[0])
+            args = (s0[0], S0[0], w, box, s_n[0, :n], u_n[0, :n], r_s[0, :n], r_u[0, :n], S_out[0], U_out[0], store, s_f[0], S_f[0])
             if self.integrator == "euler":
                 k.euler(pv[0], qd[0, :n], dt, *args)
             else:
                 getattr(k, self.integrator)(pv[0], qd[0, :n], dt, int(self.substeps), *args)
         elif self.integrator == "euler":
-            k.euler_batch(pv, qd, lengths, dt, s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)
+            k.euler_batch(pv, qd, lengths, dt, s0, S0, w, box, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f)
         else:
             getattr(k, self.integrator + "_batch")(
-                pv, qd, lengths, dt, int(self.substeps), s0, S0, dp2, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f
+                pv, qd, lengths, dt, int(self.substeps), s0, S0, w, box, s_n, u_n, r_s, r_u, S_out, U_out, store, s_f, S_f
             )
         return dict(s_n=s_n, u_n=u_n, r_s=r_s, r_u=r_u, s_final=s_f, S_final=S_f,
                     S=S_out if store else None, Theta=U_out if store else None)

@@ -81,33 +81,39 @@ def _pad(S0, S):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _record_rows(k, n_rows, x, X, dp2, out, r_out, X_out, store):
-    # values, tube radii r_i = sqrt(sum_j X_ij^2 dp_j^2) (eq. 3.8) and, when asked, the sensitivities
+def _record_rows(k, n_rows, x, X, w, box, out, r_out, X_out, store):
+    # values, tube radii and, when asked, the sensitivities. The ellipsoid (box == 0, w = dp^2):
+    # r_i = sqrt(sum_j X_ij^2 dp_j^2) (eq. 3.8); the box (box != 0, w = dp): r_i = sum_j |X_ij| dp_j
     for i in range(n_rows):
         out[k, i] = x[i]
         acc = 0.0
-        for j in range(NP):
-            acc += X[i * NP + j] * X[i * NP + j] * dp2[j]
-        r_out[k, i] = math.sqrt(acc)
+        if box:
+            for j in range(NP):
+                acc += abs(X[i * NP + j]) * w[j]
+            r_out[k, i] = acc
+        else:
+            for j in range(NP):
+                acc += X[i * NP + j] * X[i * NP + j] * w[j]
+            r_out[k, i] = math.sqrt(acc)
         if store:
             for j in range(NP):
                 X_out[k, i, j] = X[i * NP + j]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _record_state(k, s, S, dp2, q_out, rq_out, S_out, store):
-    _record_rows(k, NS, s, S, dp2, q_out, rq_out, S_out, store)
+def _record_state(k, s, S, w, box, q_out, rq_out, S_out, store):
+    _record_rows(k, NS, s, S, w, box, q_out, rq_out, S_out, store)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _record_input(k, u, U, dp2, u_out, ru_out, U_out, store):
-    _record_rows(k, NU, u, U, dp2, u_out, ru_out, U_out, store)
+def _record_input(k, u, U, w, box, u_out, ru_out, U_out, store):
+    _record_rows(k, NU, u, U, w, box, u_out, ru_out, U_out, store)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _record(k, s, S, u, U, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store):
-    _record_state(k, s, S, dp2, q_out, rq_out, S_out, store)
-    _record_input(k, u, U, dp2, u_out, ru_out, U_out, store)
+def _record(k, s, S, u, U, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store):
+    _record_state(k, s, S, w, box, q_out, rq_out, S_out, store)
+    _record_input(k, u, U, w, box, u_out, ru_out, U_out, store)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -138,7 +144,7 @@ def _project(s, S):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+def euler(pv, qd, dt, s0, S0, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
     if _invalid(s0, S0):
         return 1
     n = qd.shape[0]
@@ -152,10 +158,10 @@ def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, s
 {static}
     for k in range(n):
         qi = qd[k]
-        _record_state(k, s, S, dp2, q_out, rq_out, S_out, store)
+        _record_state(k, s, S, w, box, q_out, rq_out, S_out, store)
         # the body reads s, S and updates them in place: s += dt * sdot, S += dt * Sdot (fused)
 {body_euler}
-        _record_input(k, u, U, dp2, u_out, ru_out, U_out, store)
+        _record_input(k, u, U, w, box, u_out, ru_out, U_out, store)
         _project(s, S)
     s_f[:] = s
     _unpad(S, S_f)
@@ -163,10 +169,10 @@ def euler(pv, qd, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, s
 
 
 {rk_drivers}@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
-def euler_batch(pv, qd, lengths, dt, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+def euler_batch(pv, qd, lengths, dt, s0, S0, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
     for b in numba.prange(qd.shape[0]):
         n = lengths[b]
-        euler(pv[b], qd[b, :n], dt, s0[b], S0[b], dp2, q_out[b], u_out[b], rq_out[b], ru_out[b],
+        euler(pv[b], qd[b, :n], dt, s0[b], S0[b], w, box, q_out[b], u_out[b], rq_out[b], ru_out[b],
               S_out[b], U_out[b], store, s_f[b], S_f[b])
 
 
@@ -253,7 +259,7 @@ def _rk_driver(name: str, A, B, C) -> str:
     upd_S = _lin("S[i]", [(float(B[m]), f"KS[{m}, i]") for m in range(n_st)])
     return f'''
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def {name}(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+def {name}(pv, qd, dt, n_sub, s0, S0, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
     if _invalid(s0, S0):
         return 1
     n = qd.shape[0]
@@ -285,7 +291,7 @@ def {name}(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, 
                 for i in range(NS * NP):
                     KS[st, i] = Sdot[i]
                 if sub == 0 and st == 0:
-                    _record(k, s, S, u, U, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store)
+                    _record(k, s, S, u, U, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store)
             for i in range(NS):
                 s[i] = {upd_s}
             for i in range(NS * NP):
@@ -297,10 +303,10 @@ def {name}(pv, qd, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, 
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
-def {name}_batch(pv, qd, lengths, dt, n_sub, s0, S0, dp2, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
+def {name}_batch(pv, qd, lengths, dt, n_sub, s0, S0, w, box, q_out, u_out, rq_out, ru_out, S_out, U_out, store, s_f, S_f):
     for b in numba.prange(qd.shape[0]):
         n = lengths[b]
-        {name}(pv[b], qd[b, :n], dt, n_sub, s0[b], S0[b], dp2, q_out[b], u_out[b], rq_out[b], ru_out[b],
+        {name}(pv[b], qd[b, :n], dt, n_sub, s0[b], S0[b], w, box, q_out[b], u_out[b], rq_out[b], ru_out[b],
             S_out[b], U_out[b], store, s_f[b], S_f[b])
 
 '''

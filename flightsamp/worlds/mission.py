@@ -23,6 +23,7 @@ from flightsamp.dynamics.params import (
     DIFF_DRIVE_UNCERTAIN_SOURCES,
     INITIAL_OFFSET_NAMES,
     QUADROTOR_UNCERTAIN_SOURCES,
+    UNCERTAINTY_SETS,
     DiffDriveParams,
     QuadrotorParams,
     UncertainParameters,
@@ -610,11 +611,21 @@ def _read_params(t: Table | None, system: str):
 
 
 def _read_uncertainty(t: Table | None, system: str, params) -> UncertainParameters:
-    allowed = QUADROTOR_UNCERTAIN_SOURCES if system == "quadrotor" else DIFF_DRIVE_UNCERTAIN_SOURCES
+    """The ``[uncertainty]`` table: the ranges (a preset or ``[uncertainty.delta]``) and the set they span,
+    ``set = "ellipsoid"`` (default, eq. 3.5) or ``"box"`` (every parameter anywhere in its own range)."""
     if t is None:
         return chapter6_uncertainty(params) if system == "quadrotor" else diff_drive_uncertainty(params)
+    kind = t.string("set", default="ellipsoid", choices=UNCERTAINTY_SETS)
+    return _read_ranges(t, system, params).with_set(kind)
+
+
+def _read_ranges(t: Table, system: str, params) -> UncertainParameters:
+    allowed = QUADROTOR_UNCERTAIN_SOURCES if system == "quadrotor" else DIFF_DRIVE_UNCERTAIN_SOURCES
     preset = t.string("preset", required=False, choices=UNCERTAINTY_PRESETS)
     dt = t.table("delta", required=False)
+    if preset is None and dt is None and t.has("set"):  # only the set: the default ranges
+        t.done()
+        return chapter6_uncertainty(params) if system == "quadrotor" else diff_drive_uncertainty(params)
     if (preset is None) == (dt is None):
         raise t.error("preset", "give exactly one of preset = '…' or an [uncertainty.delta] table")
     t.done()

@@ -8,6 +8,8 @@ Prints a table and writes JSON with, measured in the same run:
 - ``quadrotor_100_batched_ms_per_traj``: ``tubes_batch_arrays`` on B = 512 stacked trajectories of 100 samples,
   per trajectory, reusing its output arrays (``out=``) as a planner's loop does; ``..._list_ms_per_traj``: the
   list API ``tubes_batch`` (stacking and fresh output memory included).
+- ``quadrotor_100_box_single_ms``, ``quadrotor_100_box_batched_ms_per_traj``: the same two over the δp box
+  (``[uncertainty] set = "box"``: r_i = Σ_j |Π_ij| δp_j instead of eq. 3.8).
 - ``solve_ivp_100_ms``: scipy ``solve_ivp`` RK45 (rtol 1e-6) on the same augmented ODE (state + Π, the
   compiled right-hand side), and ``speedup_vs_solve_ivp`` = solve_ivp / single.
 - ``quadrotor_100_accurate_single_ms``: the cheapest Runge–Kutta scheme and sub-step count whose position
@@ -92,11 +94,11 @@ def main(argv=None) -> int:
     traj = quadrotor_figure_eight(100)
     ic = cl.initial_conditions(traj)
     k = cl.kernels()
-    pv, dp2 = cl.parameter_vector(), cl.uncertainty.delta**2
+    pv, (w, box) = cl.parameter_vector(), cl.radius_weights()
     s0, S0 = ic.stacked()
     bufs = [np.empty((100, 13)), np.empty((100, 4)), np.empty((100, 13)), np.empty((100, 4)), np.empty((1, 13, 6)), np.empty((1, 4, 6))]
     sf, Sf = np.empty(13), np.empty((13, 6))
-    out["quadrotor_100_kernel_ms"] = median_time_ms(lambda: k.euler(pv, traj.samples, 0.05, s0, S0, dp2, *bufs, False, sf, Sf), rep, num)
+    out["quadrotor_100_kernel_ms"] = median_time_ms(lambda: k.euler(pv, traj.samples, 0.05, s0, S0, w, box, *bufs, False, sf, Sf), rep, num)
 
     B = 512
     trajs = [quadrotor_figure_eight(100, t0_s=0.01 * b) for b in range(B)]
@@ -108,6 +110,13 @@ def main(argv=None) -> int:
     work = cl.tubes_batch_arrays(qd_b, s0_b, S0_b, 0.05)
     out["quadrotor_100_batched_ms_per_traj"] = median_time_ms(
         lambda: cl.tubes_batch_arrays(qd_b, s0_b, S0_b, 0.05, out=work), rep, 2 if args.quick else 5
+    ) / B
+    # the same over the δp box (r_i = Σ_j |Π_ij| δp_j): the same kernels, another radius
+    cl_box = quadrotor_lee(uncertainty=cl.uncertainty.with_set("box"))
+    out["quadrotor_100_box_single_ms"] = median_time_ms(lambda: cl_box.tubes(traj, ic), rep, num)
+    work_box = cl_box.tubes_batch_arrays(qd_b, s0_b, S0_b, 0.05)
+    out["quadrotor_100_box_batched_ms_per_traj"] = median_time_ms(
+        lambda: cl_box.tubes_batch_arrays(qd_b, s0_b, S0_b, 0.05, out=work_box), rep, 2 if args.quick else 5
     ) / B
 
     out["solve_ivp_100_ms"] = solve_ivp_ms(cl, traj, 2 if args.quick else 5)
