@@ -26,12 +26,16 @@ Keys:
   uniform in the δp ellipsoid (the thesis's success-rate draws, §4.1.5.1, and the set the tubes bound; also as
   ``ring_success_*_ellipsoid``), ring masses uniform in their ranges; ``ring_success_*_box``: parameters uniform in the
   δp box (corners √6 farther out than the ellipsoid), the harsher check. ``ring_miss_m_*``, ``ring_error`` when the
-  list_d pieces could not be planned.
+  list_d pieces could not be planned. These keys are for plans whose tubes bound the ellipsoid (the mission's default
+  ``[uncertainty] set``); ``ring_box_set`` holds the same keys for plans made with box tubes (``set = "box"``: planners'
+  tubes and A-Optim's radii r_i = Σ_j |Π_ij| δp_j), with ``ring_box_set_ring_success_optimized_box`` (box plans, box
+  draws) beside them. ``--ring-sets`` picks which of the two are made (default both).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -131,19 +135,21 @@ def in_plane_radius(r_pos, normal) -> float:
 
 
 def tip_in_plane_radius(tubes, k, tip_body_m, normal) -> float:
-    """Largest position radius of the perch tip (eq. 3.8 on ∂(x + R t_B)/∂p, no bias) at sample ``k`` along the ring
-    plane's lateral and vertical directions, m."""
+    """Largest position radius of the perch tip (∂(x + R t_B)/∂p, no bias; eq. 3.8 or the box's Σ_j |·| δp_j after the
+    tubes' uncertainty set) at sample ``k`` along the ring plane's lateral and vertical directions, m."""
     from flightsamp.optimize.base import _SL, body_point_sensitivity, ring_plane_basis
+    from flightsamp.sensitivity.tubes import radii
 
     U = ring_plane_basis(normal)
     S = body_point_sensitivity(tubes.q_n[k], tubes.Pi[k][_SL["pos"]], tubes.Pi[k][_SL["quat"]], tip_body_m)
-    return float(np.sqrt(np.sum((U @ S * tubes.uncertainty.delta) ** 2, axis=-1)).max())
+    return float(radii(U @ S, tubes.uncertainty.delta, tubes.uncertainty.set).max())
 
 
-def ring_one(time_limit, rollouts, piece_time_s, seed, patience):
+def ring_one(time_limit, rollouts, piece_time_s, seed, patience, uncertainty_set="ellipsoid"):
     """One ring-catching plan (seed): robust pieces by SARRT* (first solution), A-Optim by SAShortcut on trajectory and
     gains, then the SIL Monte Carlo of the initial and the optimised plan (ellipsoid draws, the keys; box draws, the
-    ``_box`` keys), ring masses uniform in their ranges."""
+    ``_box`` keys), ring masses uniform in their ranges. ``uncertainty_set``: the set the tubes of the planners and of
+    A-Optim bound (the mission's ``[uncertainty] set``)."""
     from flightsamp.optimize.aoptim import accuracy_problem, base_problem, plan_list_d
     from flightsamp.optimize.base import OptimizeStop
     from flightsamp.optimize.shortcut_gains import SAShortcutGains
@@ -154,7 +160,8 @@ def ring_one(time_limit, rollouts, piece_time_s, seed, patience):
     from sim.success import OUTCOME_CODES, Outcome
 
     m = load_mission(ROOT / "missions" / "ring_catching.toml")
-    out = {"seed": seed, "ring_replans": []}
+    m = dataclasses.replace(m, uncertainty=m.uncertainty.with_set(uncertainty_set))
+    out = {"seed": seed, "ring_replans": [], "ring_uncertainty_set": uncertainty_set}
     with base_problem(m, integrator="rk4") as p:
         ap = accuracy_problem(p, m)
         # as a user would: a plan A-Optim cannot make robust with the caught rings on the perch (its pieces were
@@ -195,8 +202,8 @@ def ring_one(time_limit, rollouts, piece_time_s, seed, patience):
             rtip[key] = max(tip_in_plane_radius(t, k, ap.cost.tip_body_m, r.normal) for k, r in zip(idx, rings))
             out[f"ring_tip_radius_m_{key}"] = rtip[key]
             vp = ValidationProblem(m, ev.candidate.desired, ev.candidate.gains, m.uncertainty, q_n=t.q_n, r_q=t.r_q)
-            # the tubes bound the δp ellipsoid (W = diag δ², §4.1.5.1), the draws of the other benches and of the keys;
-            # the box (its corners √n times farther out) is the harsher check
+            # ellipsoid tubes bound the δp ellipsoid (W = diag δ², §4.1.5.1), the draws of the other benches and of the keys;
+            # the box (its corners √n times farther out) is the harsher check, and the set box tubes bound
             rep = run_monte_carlo(vp, rollouts=rollouts, seed=seed, config=MonteCarloConfig(draws="ellipsoid"))
             box = run_monte_carlo(vp, rollouts=rollouts, seed=seed, config=MonteCarloConfig(draws="box"))
             out[f"ring_success_{key}"] = out[f"ring_success_{key}_ellipsoid"] = float(rep["ring_success_rate"])
@@ -243,14 +250,16 @@ RING_MEAN_KEYS = ("ring_success_optimized", "ring_success_unoptimized", "ring_su
                   "ring_tip_error_reduction", "ring_optimize_cpu_s", "ring_plan_cpu_s")
 
 
-def ring(time_limit, rollouts, piece_time_s, seeds=3, patience=1000):
+def ring(time_limit, rollouts, piece_time_s, seeds=3, patience=1000, uncertainty_set="ellipsoid"):
     """Ring catching (§6.3.2) over ``seeds`` plans (seeds 0 … seeds − 1; a plan that A-Optim cannot make robust with
     the caught rings is planned again with seed + 100, + 200, and a slot with none counts as failed flights): the keys
-    of :data:`RING_MEAN_KEYS` are means over the plans (``*_per_seed`` beside them), the other keys those of seed 0."""
-    runs = [ring_one(time_limit, rollouts, piece_time_s, s, patience) for s in range(seeds)]
+    of :data:`RING_MEAN_KEYS` are means over the plans (``*_per_seed`` beside them), the other keys those of seed 0.
+    ``uncertainty_set``: the set the plans' tubes bound ("ellipsoid" or "box")."""
+    runs = [ring_one(time_limit, rollouts, piece_time_s, s, patience, uncertainty_set) for s in range(seeds)]
     ok = [r for r in runs if "ring_error" not in r]
     out_fail = [r["ring_error"] for r in runs if "ring_error" in r]
     out = {"ring_planner": "sarrt_star (first solution per piece)", "ring_draws": "ellipsoid (keys), box (*_box)",
+           "ring_uncertainty_set": uncertainty_set,
            "ring_rollouts": rollouts, "ring_seeds": seeds, "ring_solved": len(ok), "ring_failures": out_fail,
            "ring_replanned": sum(len(r.get("ring_replans", [])) for r in runs)}
     if not ok:
@@ -263,7 +272,7 @@ def ring(time_limit, rollouts, piece_time_s, seeds=3, patience=1000):
             vals += [0.0] * len(out_fail)  # a slot without a deliverable plan counts as a failed flight
         out[k] = float(np.mean(vals))
         out[f"{k}_per_seed"] = vals
-    print(f"ring over {len(ok)} plans: both rings caught {out['ring_success_unoptimized']:.3f} -> "
+    print(f"ring ({uncertainty_set} tubes) over {len(ok)} plans: both rings caught {out['ring_success_unoptimized']:.3f} -> "
           f"{out['ring_success_optimized']:.3f} (box {out['ring_success_unoptimized_box']:.3f} -> "
           f"{out['ring_success_optimized_box']:.3f}), tip radius reduction {out['ring_radius_reduction']:.2f}")
     return out
@@ -341,6 +350,9 @@ def main(argv=None):
     ap.add_argument("--ring-patience", type=int, default=1000, help="A-Optim stops after this many iterations without a 1 %% gain")
     ap.add_argument("--rollouts", type=int, default=200)
     ap.add_argument("--ring-seeds", type=int, default=3, help="ring plans (seeds 0 … N−1) the ring keys average over")
+    ap.add_argument("--ring-sets", default="ellipsoid,box",
+                    help="uncertainty sets the ring plans are made for, comma-separated (ellipsoid: the top-level ring keys; box: "
+                         "under 'ring_box_set')")
     a = ap.parse_args(argv)
     worlds = ("free_space", "corridor") if a.quick else ("free_space", "window_obstacle", "corridor")
     runs = a.runs or (2 if a.quick else 10)
@@ -359,9 +371,21 @@ def main(argv=None):
         report["wall_s"] = time.perf_counter() - t0
         Path(a.json).write_text(json.dumps(report, indent=2, default=float))
 
+    sets = [x.strip() for x in a.ring_sets.split(",") if x.strip()]
+    if not sets or set(sets) - {"ellipsoid", "box"}:
+        ap.error(f"--ring-sets: a comma-separated list of ellipsoid and box, got {a.ring_sets!r}")
     if ring_on:
-        report.update(ring(a.ring_time_limit, a.rollouts, a.ring_piece_time, seeds=a.ring_seeds, patience=a.ring_patience))
-        save()
+        for kind in sets:
+            r = ring(a.ring_time_limit, a.rollouts, a.ring_piece_time, seeds=a.ring_seeds, patience=a.ring_patience,
+                     uncertainty_set=kind)
+            if kind == "ellipsoid":
+                report.update(r)
+            else:
+                report["ring_box_set"] = r
+                for k in ("ring_success_optimized_box", "ring_success_optimized", "ring_success_unoptimized_box"):
+                    if k in r:
+                        report[f"ring_box_set_{k}"] = r[k]
+            save()
     if not a.ring_only:
         report.update(compare(worlds, runs, tl))
         save()
