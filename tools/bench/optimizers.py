@@ -145,11 +145,11 @@ def tip_in_plane_radius(tubes, k, tip_body_m, normal) -> float:
     return float(radii(U @ S, tubes.uncertainty.delta, tubes.uncertainty.set).max())
 
 
-def ring_one(time_limit, rollouts, piece_time_s, seed, patience, uncertainty_set="ellipsoid"):
+def ring_one(time_limit, rollouts, piece_time_s, seed, patience, uncertainty_set="ellipsoid", gain_range=(0.5, 1.5)):
     """One ring-catching plan (seed): robust pieces by SARRT* (first solution), A-Optim by SAShortcut on trajectory and
     gains, then the SIL Monte Carlo of the initial and the optimised plan (ellipsoid draws, the keys; box draws, the
     ``_box`` keys), ring masses uniform in their ranges. ``uncertainty_set``: the set the tubes of the planners and of
-    A-Optim bound (the mission's ``[uncertainty] set``)."""
+    A-Optim bound (the mission's ``[uncertainty] set``); ``gain_range``: A-Optim's gains in [lo, hi] × nominal."""
     from flightsamp.optimize.aoptim import accuracy_problem, base_problem, plan_list_d
     from flightsamp.optimize.base import OptimizeStop
     from flightsamp.optimize.shortcut_gains import SAShortcutGains
@@ -178,7 +178,7 @@ def ring_one(time_limit, rollouts, piece_time_s, seed, patience, uncertainty_set
                 print(f"ring seed {s}:", lp.message)
                 return out
             c0 = time.process_time()
-            res = SAShortcutGains(optimize_gains=True).minimize(ap, lp.candidate, np.random.default_rng(s),
+            res = SAShortcutGains(optimize_gains=True, gain_range=gain_range).minimize(ap, lp.candidate, np.random.default_rng(s),
                                                                 OptimizeStop(max_iterations=None, time_limit_s=time_limit, patience=patience))
             out["ring_optimize_cpu_s"] = time.process_time() - c0
             out["ring_optimizer"] = {"message": res.message, "iterations": int(res.nit), "accepted": int(res.naccepted)}
@@ -250,16 +250,16 @@ RING_MEAN_KEYS = ("ring_success_optimized", "ring_success_unoptimized", "ring_su
                   "ring_tip_error_reduction", "ring_optimize_cpu_s", "ring_plan_cpu_s")
 
 
-def ring(time_limit, rollouts, piece_time_s, seeds=3, patience=1000, uncertainty_set="ellipsoid"):
+def ring(time_limit, rollouts, piece_time_s, seeds=3, patience=1000, uncertainty_set="ellipsoid", gain_range=(0.5, 1.5)):
     """Ring catching (§6.3.2) over ``seeds`` plans (seeds 0 … seeds − 1; a plan that A-Optim cannot make robust with
     the caught rings is planned again with seed + 100, + 200, and a slot with none counts as failed flights): the keys
     of :data:`RING_MEAN_KEYS` are means over the plans (``*_per_seed`` beside them), the other keys those of seed 0.
     ``uncertainty_set``: the set the plans' tubes bound ("ellipsoid" or "box")."""
-    runs = [ring_one(time_limit, rollouts, piece_time_s, s, patience, uncertainty_set) for s in range(seeds)]
+    runs = [ring_one(time_limit, rollouts, piece_time_s, s, patience, uncertainty_set, gain_range) for s in range(seeds)]
     ok = [r for r in runs if "ring_error" not in r]
     out_fail = [r["ring_error"] for r in runs if "ring_error" in r]
     out = {"ring_planner": "sarrt_star (first solution per piece)", "ring_draws": "ellipsoid (keys), box (*_box)",
-           "ring_uncertainty_set": uncertainty_set,
+           "ring_uncertainty_set": uncertainty_set, "ring_gain_range": list(gain_range),
            "ring_rollouts": rollouts, "ring_seeds": seeds, "ring_solved": len(ok), "ring_failures": out_fail,
            "ring_replanned": sum(len(r.get("ring_replans", [])) for r in runs)}
     if not ok:
@@ -350,6 +350,7 @@ def main(argv=None):
     ap.add_argument("--ring-patience", type=int, default=1000, help="A-Optim stops after this many iterations without a 1 %% gain")
     ap.add_argument("--rollouts", type=int, default=200)
     ap.add_argument("--ring-seeds", type=int, default=3, help="ring plans (seeds 0 … N−1) the ring keys average over")
+    ap.add_argument("--ring-gain-range", default="0.5,1.5", help="A-Optim's gains in [LO, HI] x nominal: LO,HI (thesis 0.5,1.5)")
     ap.add_argument("--ring-sets", default="ellipsoid,box",
                     help="uncertainty sets the ring plans are made for, comma-separated (ellipsoid: the top-level ring keys; box: "
                          "under 'ring_box_set')")
@@ -374,10 +375,15 @@ def main(argv=None):
     sets = [x.strip() for x in a.ring_sets.split(",") if x.strip()]
     if not sets or set(sets) - {"ellipsoid", "box"}:
         ap.error(f"--ring-sets: a comma-separated list of ellipsoid and box, got {a.ring_sets!r}")
+    try:
+        gain_range = tuple(float(v) for v in a.ring_gain_range.split(","))
+        assert len(gain_range) == 2 and 0 < gain_range[0] <= gain_range[1]
+    except (ValueError, AssertionError):
+        ap.error(f"--ring-gain-range: LO,HI with 0 < LO <= HI, got {a.ring_gain_range!r}")
     if ring_on:
         for kind in sets:
             r = ring(a.ring_time_limit, a.rollouts, a.ring_piece_time, seeds=a.ring_seeds, patience=a.ring_patience,
-                     uncertainty_set=kind)
+                     uncertainty_set=kind, gain_range=gain_range)
             if kind == "ellipsoid":
                 report.update(r)
             else:
