@@ -29,7 +29,10 @@ Keys:
   list_d pieces could not be planned. These keys are for plans whose tubes bound the ellipsoid (the mission's default
   ``[uncertainty] set``); ``ring_box_set`` holds the same keys for plans made with box tubes (``set = "box"``: planners'
   tubes and A-Optim's radii r_i = Σ_j |Π_ij| δp_j), with ``ring_box_set_ring_success_optimized_box`` (box plans, box
-  draws) beside them. ``--ring-sets`` picks which of the two are made (default both).
+  draws) beside them. ``--ring-sets`` picks which of the two are made (default both); ``--ring-gain-range LO,HI`` the
+  gains A-Optim may take, × nominal (default the thesis's 0.5,1.5, §6.2.4). ``tube_coverage_<plan>_<draws>`` /
+  ``worst_tube_ratio_<plan>_<draws>``: share of the rollouts inside the plan's own tubes at every sample, and the worst
+  |Δq|/r.
 """
 
 from __future__ import annotations
@@ -210,6 +213,9 @@ def ring_one(time_limit, rollouts, piece_time_s, seed, patience, uncertainty_set
             out[f"success_rate_{key}"] = float(rep["success_rate"])
             out[f"ring_success_{key}_box"] = float(box["ring_success_rate"])
             out[f"success_rate_{key}_box"] = float(box["success_rate"])
+            for draws, r in (("ellipsoid", rep), ("box", box)):  # share of the rollouts inside the plan's tubes at every sample
+                out[f"tube_coverage_{key}_{draws}"] = r["tube_coverage"]
+                out[f"worst_tube_ratio_{key}_{draws}"] = r["worst_tube_ratio"]
             out[f"ring_catch_rate_{key}"] = rep["ring_catch_rate"]
             out[f"ring_catch_rate_{key}_box"] = box["ring_catch_rate"]
             out[f"ring_miss_m_{key}"] = rep["ring_miss_m"]
