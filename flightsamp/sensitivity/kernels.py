@@ -17,6 +17,10 @@ into forward-mode straight-line code (:mod:`flightsamp.sensitivity.autodiff`) wh
 - ``*_batch``: the same over B trajectories in parallel (``numba.prange``). Numba compiles a driver
   the first time it is called, so unused schemes cost nothing.
 
+Every driver records, per sample, the tube radius of each state and input component from the weights ``w`` and
+the flag ``box``: the ellipsoid's r_i = √(Σ_j X_ij² w_j) with w = δp² (eq. 3.8) when ``box`` is 0, the box's
+r_i = Σ_j |X_ij| w_j with w = δp otherwise (:mod:`flightsamp.sensitivity.tubes`); X is Π, Π_ξ or Θ.
+
 Generated sources go to a cache folder (``$FLIGHTSAMP_CACHE_DIR``, default
 ``~/.cache/flightsamp/kernels``) under a content hash, so numba's own cache (``cache=True``) makes every
 later process start in milliseconds. Nobody edits the generated files: change the model instead.
