@@ -111,11 +111,15 @@ def closed_loop_for(system: str):
 
 
 def closed_loop_signature(cl) -> dict:
-    """What a learned model is valid for: system, p names, p_n, δp, gains, nominal parameters, integrator."""
+    """What a learned model is valid for: system, p names, p_n, δp, gains, nominal parameters, integrator, and the
+    uncertainty set when it is the box (absent for the ellipsoid, so models trained before the key existed still match
+    ellipsoid closed loops, and a box closed loop is refused by an ellipsoid model)."""
     from dataclasses import asdict as _asdict
 
     unc = cl.uncertainty
+    box = {"uncertainty_set": "box"} if unc.set == "box" else {}
     return {
+        **box,
         "system": cl.system.spec.name,
         "p_names": list(unc.names),
         "p_n": [float(v) for v in unc.nominal],

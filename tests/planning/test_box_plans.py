@@ -117,3 +117,14 @@ def test_draw_parameters_follows_the_set():
     np.testing.assert_array_equal(draw_parameters(unc.with_set("box"), rng(), 50, None), unc.sample_box(rng(), 50))
     np.testing.assert_array_equal(draw_parameters(unc, rng(), 50, None), unc.sample_ellipsoid(rng(), 50))
     np.testing.assert_array_equal(draw_parameters(unc.with_set("box"), rng(), 50), unc.sample_ellipsoid(rng(), 50))
+
+
+def test_the_learned_tube_model_refuses_a_box_closed_loop():
+    """The shipped GRU learned ellipsoid tubes: DeepSARRT on a box mission is refused, not fed ellipsoid radii."""
+    from flightsamp.dynamics.params import chapter6_uncertainty
+    from flightsamp.learning.backend import LearnedTubeBackend, ModelMismatchError
+    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+
+    LearnedTubeBackend.load(closed_loop=quadrotor_lee(), dt_s=0.05)  # the ellipsoid it was trained for loads
+    with pytest.raises(ModelMismatchError, match="uncertainty_set"):
+        LearnedTubeBackend.load(closed_loop=quadrotor_lee(uncertainty=chapter6_uncertainty().with_set("box")), dt_s=0.05)
