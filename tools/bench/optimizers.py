@@ -251,7 +251,7 @@ def ring_one(time_limit, rollouts, piece_time_s, seed, patience, uncertainty_set
 
 #: keys averaged over the ring seeds (the thesis flew 10 plans, one flight each)
 RING_MEAN_KEYS = ("ring_success_optimized", "ring_success_unoptimized", "ring_success_optimized_box",
-                  "ring_success_unoptimized_box", "success_rate_optimized", "success_rate_unoptimized",
+                  "ring_success_unoptimized_box", "success_rate_optimized", "success_rate_unoptimized", "success_rate_optimized_box",
                   "ring_radius_reduction", "ring_body_radius_reduction", "ring_in_plane_radius_reduction",
                   "ring_tip_error_reduction", "ring_optimize_cpu_s", "ring_plan_cpu_s")
 
