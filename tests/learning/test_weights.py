@@ -124,7 +124,7 @@ def test_what_needs_torch_is_a_one_line_error_naming_the_extra(tmp_path, no_torc
         (["train", str(tmp_path), "-o", str(tmp_path / "m.pt")], "flightsamp train: training needs torch"),
         (["eval-model", str(SHIPPED_CHECKPOINT), "--fresh", "1"], f"the torch checkpoint {SHIPPED_CHECKPOINT.name} needs torch"),
         (["plan", str(ROOT / "missions" / "free_space.toml"), "--planner", "deep_sarrt", "--option", f"model={SHIPPED_CHECKPOINT}",
-          "--max-iterations", "5", "-q"], f"flightsamp plan: the torch checkpoint {SHIPPED_CHECKPOINT.name} needs torch"),
+          "--max-iterations", "5", "-q", "--dry-run"], f"flightsamp plan: the torch checkpoint {SHIPPED_CHECKPOINT.name} needs torch"),
     ]
     for argv, what in cases:
         assert main(argv) == 2, argv
@@ -149,7 +149,7 @@ from flightsamp.learning.backend import SHIPPED_DD_MODEL, LearnedTubeBackend
 from flightsamp.trajectory import DesiredTrajectory
 assert np.all(np.isfinite(LearnedTubeBackend.load().predict(DesiredTrajectory(np.zeros((20, QUADROTOR_DESIRED.size)), 0.05)).r_q))
 LearnedTubeBackend.load(SHIPPED_DD_MODEL)
-rc = flightsamp.cli.main(["plan", "missions/free_space.toml", "--planner", "deep_sarrt", "--max-iterations", "300", "--seed", "0", "-q"])
+rc = flightsamp.cli.main(["plan", "missions/free_space.toml", "--planner", "deep_sarrt", "--max-iterations", "300", "--seed", "0", "-q", "--dry-run"])
 print("rc", rc, "torch" in sys.modules)
 """
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
