@@ -98,7 +98,11 @@ def run_bench(args) -> int:
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     sections, failed = [], []
+    from flightsamp.progress import bar
+
+    pb = bar(len(names), "bench", unit="benchmark")
     for name in names:
+        pb.set_postfix_str(name)
         script = BENCH_DIR / f"{name}.py"
         with tempfile.TemporaryDirectory() as tmp:
             js = Path(tmp) / f"{name}.json"
@@ -114,6 +118,7 @@ def run_bench(args) -> int:
                 rc, err = -1, [f"timed out after {args.timeout:.0f} s"]
             wall = time.perf_counter() - t0
             data = json.loads(js.read_text()) if js.exists() else {}
+        pb.update(1)
         if rc != 0 or not data:
             failed.append(name)
             sections.append(f"## {name}\n\nfailed (exit {rc}, {wall:.0f} s): {' '.join(err)}\n")
@@ -124,6 +129,7 @@ def run_bench(args) -> int:
             rows.append(f"| `{k}` | {_fmt(v)} | {tgt} | {thesis}{f' ({src})' if src else ''} |")
         sections.append(f"## {name}\n\n`python tools/bench/{name}.py{' --quick' if '--quick' in cmd else ''}` — {wall:.0f} s\n\n"
                         + "\n".join(rows) + "\n")
+    pb.close()
     header = (f"# flightsamp benchmarks\n\n{time.strftime('%Y-%m-%d %H:%M')} · Python {sys.version.split()[0]} · "
               f"{'quick modes' if args.quick else 'full runs'}\n\n")
     out.write_text(header + "\n".join(sections))

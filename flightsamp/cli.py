@@ -180,6 +180,9 @@ def configure_logging(args: argparse.Namespace) -> int:
     verbose = int(getattr(args, "verbose", 0) or 0) + int(getattr(args, "top_verbose", 0) or 0)
     interactive = hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO if interactive else logging.WARNING
+    from flightsamp import progress
+
+    progress.configure(quiet)   # progress bars on stderr: off with -q, else when stderr is a terminal (flightsamp.progress)
     for name in ("flightsamp", "sim"):
         logger = logging.getLogger(name)
         logger.setLevel(level)

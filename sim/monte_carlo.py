@@ -251,24 +251,37 @@ class _Executor:
         self.kind, self.workers, self.scheduler = kind, workers, scheduler
         self._pool = self._client = self._cluster = self._scattered = None
 
-    def map(self, tasks) -> list:
-        if self.kind == "serial":
-            return [run_chunk(*t) for t in tasks]
-        if self.kind == "process":
-            return self._map_process(tasks)
-        return self._map_dask(tasks)
+    def map(self, tasks, bar=None) -> list:
+        """Results of ``tasks`` in their order; ``bar`` (a :mod:`flightsamp.progress` bar) counts finished rollouts."""
+        from flightsamp.progress import NullBar
 
-    def _map_process(self, tasks):
+        bar = bar or NullBar()
+        if self.kind == "serial":
+            out = []
+            for t in tasks:
+                out.append(run_chunk(*t))
+                bar.update(len(t[4]))
+            return out
+        if self.kind == "process":
+            return self._map_process(tasks, bar)
+        return self._map_dask(tasks, bar)
+
+    def _map_process(self, tasks, bar):
         if self._pool is None:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
             ctx = multiprocessing.get_context("spawn")  # numba's threads do not survive fork
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=_init_process_worker)
+        from concurrent.futures import as_completed
+
         futures = [self._pool.submit(run_chunk, *t[:-1], 1) for t in tasks]
+        size = {f: len(t[4]) for f, t in zip(futures, tasks)}
+        for f in as_completed(futures):
+            bar.update(size[f])
         return [f.result() for f in futures]
 
-    def _map_dask(self, tasks):
+    def _map_dask(self, tasks, bar):
         if self._client is None:
             from dask.distributed import Client, LocalCluster
 
@@ -280,7 +293,12 @@ class _Executor:
                 self._client = Client(self.scheduler)
             self._scattered = self._client.scatter([tasks[0][0], tasks[0][1]], broadcast=True)
         problem, config = self._scattered
+        from dask.distributed import as_completed
+
         futures = [self._client.submit(run_chunk, problem, config, *t[2:-1], 1, pure=False) for t in tasks]
+        size = {f.key: len(t[4]) for f, t in zip(futures, tasks)}
+        for f in as_completed(futures):
+            bar.update(size[f.key])
         return self._client.gather(futures)
 
     def close(self) -> None:
@@ -354,18 +372,22 @@ def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int =
     n = successes = looks = 0
     stop_reason = None
     pool = _Executor(executor, workers, scheduler)
+    from flightsamp.progress import bar as progress_bar
+
+    bar = progress_bar(budget, "Monte Carlo", unit="rollout")
     try:
         while n < budget:
             m = min(batch, budget - n)
             P, ring_mass = draw_rollouts(problem, seed, n, n + m, config.draws)
             tasks = [(problem, config, seed, n + s, P[s : s + cs], ring_mass[s : s + cs], reference, None) for s in range(0, m, cs)]
             log.info("Monte Carlo: rollouts %d-%d in %d chunks on %s (%d workers)", n, n + m - 1, len(tasks), executor, workers)
-            new = pool.map(tasks)
+            new = pool.map(tasks, bar)
             parts += new
             n += m
             looks += 1
             successes += int(sum(np.sum(p["outcome"] == OUTCOME_CODES.index(Outcome.SUCCESS)) for p in new))
             ci = success_interval(successes, n, level if sequential is None else sequential.level)
+            bar.set_postfix_str(f"success {successes}/{n}")
             if on_batch is not None:
                 on_batch(n, successes, ci)
             if sequential is not None and ci.lower >= sequential.until_lower:
@@ -374,6 +396,7 @@ def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int =
         else:
             stop_reason = "budget"
     finally:
+        bar.close()
         pool.close()
     wall = time.perf_counter() - t_start
     report = _assemble(problem, config, parts, n, seed, nom, executor, workers, scheduler, wall, level)

@@ -114,8 +114,15 @@ def run_calibrate(args) -> int:
             gains, nominal = LeeGains(), QuadrotorParams()
         model = (dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES) if args.sources == "shaped" else
                  dict(groups=SOURCE_GROUPS))
-        cands = {tau: [flight_sensitivity(f, gains, nominal, dt_s=args.dt, reference_delay_s=tau, **model) for f in flights]
-                 for tau in {0.0, *delays}}  # delay 0: the parametric model's own coverage, reported either way
+        from flightsamp.progress import bar
+
+        taus = sorted({0.0, *delays})  # delay 0: the parametric model's own coverage, reported either way
+        cands = {tau: [] for tau in taus}
+        with bar(len(taus) * len(flights), "calibrate: flight sensitivities", unit="flight") as pb:
+            for tau in taus:
+                for f in flights:
+                    cands[tau].append(flight_sensitivity(f, gains, nominal, dt_s=args.dt, reference_delay_s=tau, **model))
+                    pb.update(1)
         on_time = cands[0.0] if 0.0 in delays else cands.pop(0.0)
     except (ValueError, KeyError, OSError) as e:
         print(f"flightsamp calibrate: {' '.join(str(e).split())}", file=sys.stderr)

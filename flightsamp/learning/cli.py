@@ -110,20 +110,16 @@ def _dataset(args) -> int:
 
 class _Bar:
     def __init__(self, total: int, quiet: bool):
-        self.bar = None
-        if not quiet:
-            from tqdm import tqdm
+        from flightsamp.progress import NullBar, bar
 
-            self.bar = tqdm(total=total, unit="epoch", file=sys.stderr)
+        self.bar = NullBar() if quiet else bar(total, "train", unit="epoch")   # stderr, when it is a terminal
 
     def __call__(self, rec: dict) -> None:
-        if self.bar is not None:
-            self.bar.update(1)
-            self.bar.set_postfix(train=f"{rec['train_loss']:.3g}", val=f"{rec['val_loss']:.3g}", best=f"{rec['best_val_loss']:.3g}")
+        self.bar.update(1)
+        self.bar.set_postfix_str(f"train {rec['train_loss']:.3g}, val {rec['val_loss']:.3g}, best {rec['best_val_loss']:.3g}")
 
     def close(self):
-        if self.bar is not None:
-            self.bar.close()
+        self.bar.close()
 
 
 def _train(args) -> int:

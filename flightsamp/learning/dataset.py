@@ -283,12 +283,23 @@ def generate_split(cfg: DatasetConfig, split: str, n: int, seed: int, client=Non
         raise ValueError("a split needs at least one trajectory")
     t0 = time.perf_counter()
     chunks = _chunks(n, chunk_size)
-    if client is None:
-        parts = [generate_chunk(cfg, split, seed, a, b) for a, b in chunks]
-    else:
-        futures = client.map(generate_chunk, [cfg] * len(chunks), [split] * len(chunks), [seed] * len(chunks),
-                             [a for a, _ in chunks], [b for _, b in chunks], pure=False)
-        parts = client.gather(futures)
+    from flightsamp.progress import bar
+
+    with bar(n, f"dataset {split}", unit="traj") as pb:  # stderr, per finished chunk (flightsamp.progress)
+        if client is None:
+            parts = []
+            for a, b in chunks:
+                parts.append(generate_chunk(cfg, split, seed, a, b))
+                pb.update(b - a)
+        else:
+            from dask.distributed import as_completed
+
+            futures = client.map(generate_chunk, [cfg] * len(chunks), [split] * len(chunks), [seed] * len(chunks),
+                                 [a for a, _ in chunks], [b for _, b in chunks], pure=False)
+            size = {f.key: b - a for f, (a, b) in zip(futures, chunks)}
+            for f in as_completed(futures):
+                pb.update(size[f.key])
+            parts = client.gather(futures)
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     wall = time.perf_counter() - t0
     import flightsamp

@@ -603,7 +603,15 @@ class Planner(ABC):
             self.stats.warm_up_s = self.problem.warm_up()
         self._t_start = time.perf_counter()
         self._deadline = None if stop.time_limit_s is None else self._t_start + stop.time_limit_s
-        segments, message = self._solve(rng, stop)
+        from flightsamp.progress import bar
+
+        # iterations counted by out_of_budget, solutions by record_solution (flightsamp.progress: stderr, ≤ 10 Hz)
+        limit = f", limit {stop.time_limit_s:g} s" if stop.time_limit_s is not None else ""
+        self._progress = bar(stop.max_iterations, f"{self.name}{limit}", unit="it")
+        try:
+            segments, message = self._solve(rng, stop)
+        finally:
+            self._progress.close()
         self.stats.wall_time_s = time.perf_counter() - self._t_start
         self.stats.phase_times_s = dict(self.timer.times)
         return finish_result(self.problem, self.name, segments, message, self.stats, self.cost, self.options)
@@ -622,6 +630,11 @@ class Planner(ABC):
         return self._deadline is not None and time.perf_counter() >= self._deadline
 
     def out_of_budget(self, stop: StopCondition) -> bool:
+        """Whether the iteration budget or the time limit is spent (checked once per iteration: it also moves the
+        progress bar)."""
+        progress = getattr(self, "_progress", None)
+        if progress is not None:
+            progress.update_to(self.stats.iterations)
         if stop.max_iterations is not None and self.stats.iterations >= stop.max_iterations:
             return True
         return self.timed_out()
@@ -648,6 +661,9 @@ class Planner(ABC):
             st.first_solution_iteration = st.iterations
             st.first_solution_time_s = self.elapsed()
         st.cost_history.append((st.iterations, self.elapsed(), cost))
+        progress = getattr(self, "_progress", None)
+        if progress is not None:
+            progress.set_postfix_str(f"solutions {st.solutions}, cost {cost:.4g}")
         if stop.first_solution:
             return True
         if stop.cost_convergence is not None and math.isfinite(previous):
