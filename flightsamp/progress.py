@@ -91,6 +91,8 @@ class _Bar:
         self._tq.set_postfix_str(s, refresh=refresh)
 
     def close(self) -> None:
+        if not self._tq.disable:
+            self._tq.refresh()   # the final count once (between redraws it may not have been drawn), then cleared
         self._tq.close()
 
     def __enter__(self):

@@ -1,0 +1,194 @@
+"""Progress bars (flightsamp.progress): forced on with FLIGHTSAMP_PROGRESS=1 every long command draws a tqdm bar on
+stderr while its stdout and its files are those of a run without bars (same seed); -q prints nothing on stderr; bars
+stay off on a stderr that is not a terminal unless forced."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+from flightsamp import bench, cli, progress
+
+ROOT = Path(__file__).resolve().parents[2]
+FREE = str(ROOT / "missions" / "free_space.toml")
+FLIGHTS = ROOT / "data" / "camp-flights" / "window"
+LOGS = [str(FLIGHTS / "RRTstar" / "Traj_0"), str(FLIGHTS / "SARRTstar" / "Traj_0")]
+#: the wall times printed in summaries (", 0.22 s ->", "(0.41 s)", "wall 1.2 s"): the only part of stdout that may differ
+WALL = re.compile(r"\d+(\.\d+)? s\b")
+
+
+@pytest.fixture(autouse=True)
+def _library_default():
+    yield
+    progress.reset()
+
+
+def _run(argv, monkeypatch, capsys, forced: bool) -> tuple[int, str, str]:
+    if forced:
+        monkeypatch.setenv(progress.ENV, "1")
+    else:
+        monkeypatch.delenv(progress.ENV, raising=False)
+    capsys.readouterr()
+    rc = cli.main(argv)
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def _bar_lines(err: str, desc: str) -> list[str]:
+    return [ln for ln in err.replace("\r", "\n").splitlines() if ln.startswith(desc) and "|" in ln]
+
+
+def _same_stdout(a: str, b: str) -> None:
+    assert WALL.sub("T", a) == WALL.sub("T", b)
+
+
+def _json_without_walls(path: Path) -> dict:
+    def strip(o):
+        if isinstance(o, dict):
+            return {k: strip(v) for k, v in o.items() if "wall" not in k and not k.endswith("time_s")}
+        if isinstance(o, list):
+            return [strip(v) for v in o]
+        return o
+
+    return strip(json.loads(path.read_text()))
+
+
+def test_the_helper_is_off_quiet_or_without_a_terminal_and_on_when_forced(monkeypatch, capsys):
+    monkeypatch.delenv(progress.ENV, raising=False)
+    assert isinstance(progress.bar(3, "x"), progress.NullBar)          # library default: off
+    progress.configure(quiet=False)
+    assert not sys.stderr.isatty() and isinstance(progress.bar(3, "x"), progress.NullBar)  # not a terminal
+    monkeypatch.setattr(sys, "stderr", type("Tty", (), {"isatty": lambda self: True, "write": lambda self, s: None,
+                                                         "flush": lambda self: None})())
+    assert not isinstance(progress.bar(3, "x"), progress.NullBar)      # a terminal
+    monkeypatch.setenv(progress.ENV, "0")
+    assert isinstance(progress.bar(3, "x"), progress.NullBar)
+    monkeypatch.undo()
+    monkeypatch.setenv(progress.ENV, "1")
+    progress.configure(quiet=True)
+    assert isinstance(progress.bar(3, "x"), progress.NullBar)          # -q beats the variable
+    progress.configure(quiet=False)
+    with progress.bar(3, "forced", unit="u") as b:
+        b.update(1)
+        b.update_to(3)
+    err = capsys.readouterr().err
+    assert _bar_lines(err, "forced") and "3/3" in err.replace("\r", "\n")
+
+
+@pytest.fixture(scope="module")
+def plan_runs(tmp_path_factory):
+    """``plan`` then ``validate`` of its plan, without and with bars (and with -q), in one folder per run."""
+    mp = pytest.MonkeyPatch()
+    runs = {}
+    try:
+        for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
+            d = tmp_path_factory.mktemp(name)
+            plan = d / "plan.json"
+            mp.setenv(progress.ENV, "1") if forced else mp.delenv(progress.ENV, raising=False)
+            runs[name] = {"plan_file": plan, "dir": d}
+            for step, argv in (("plan", ["plan", FREE, "--planner", "sarrt", "--seed", "0", "--max-iterations", "50",
+                                         "-o", str(plan), *extra]),
+                               ("validate", ["validate", str(plan), "--rollouts", "6", "--seed", "1", "--executor", "serial",
+                                             "--json", str(d / "v.json"), *extra])):
+                import io
+                from contextlib import redirect_stderr, redirect_stdout
+
+                out, err = io.StringIO(), io.StringIO()
+                with redirect_stdout(out), redirect_stderr(err):
+                    rc = cli.main(argv)
+                runs[name][step] = (rc, out.getvalue().replace(str(d), "D"), err.getvalue())
+    finally:
+        mp.undo()
+        progress.reset()
+    return runs
+
+
+def test_plan_draws_its_iterations_and_writes_the_same_plan(plan_runs):
+    plain, bars = plan_runs["plain"], plan_runs["bars"]
+    assert plain["plan"][0] == bars["plan"][0] == 0
+    assert plain["plan"][2] == "" and _bar_lines(bars["plan"][2], "sarrt")
+    assert "it/s" in bars["plan"][2] or "s/it" in bars["plan"][2]
+    _same_stdout(plain["plan"][1], bars["plan"][1])
+    assert plain["plan_file"].read_bytes() == bars["plan_file"].read_bytes()
+
+
+def test_validate_draws_its_rollouts_and_reports_the_same(plan_runs):
+    plain, bars = plan_runs["plain"], plan_runs["bars"]
+    assert plain["validate"][0] == bars["validate"][0] == 0
+    lines = _bar_lines(bars["validate"][2], "Monte Carlo")
+    assert lines and any("6/6" in ln for ln in lines) and plain["validate"][2] == ""
+    _same_stdout(plain["validate"][1], bars["validate"][1])
+    assert _json_without_walls(plain["dir"] / "v.json") == _json_without_walls(bars["dir"] / "v.json")
+
+
+def test_quiet_prints_nothing_on_stderr_even_when_forced(plan_runs):
+    q = plan_runs["quiet"]
+    assert q["plan"][0] == 0 and q["validate"][0] == 0
+    assert q["plan"][2] == "" and q["validate"][2] == ""
+    assert q["plan_file"].read_bytes() == plan_runs["plain"]["plan_file"].read_bytes()
+
+
+def test_calibrate_draws_its_flights(tmp_path, monkeypatch, capsys):
+    if not all(Path(p).is_dir() for p in LOGS):
+        pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
+    outs = {}
+    for forced in (False, True):
+        js = tmp_path / f"r{int(forced)}.json"
+        rc, out, err = _run(["calibrate", *LOGS, "--no-loo", "--json", str(js)], monkeypatch, capsys, forced)
+        assert rc == 0
+        outs[forced] = (out.replace(str(js), "J"), err, js.read_bytes())
+    assert outs[False][1] == "" and any("2/2" in ln for ln in _bar_lines(outs[True][1], "calibrate"))
+    assert outs[False][0] == outs[True][0] and outs[False][2] == outs[True][2]
+    rc, out, err = _run(["calibrate", *LOGS, "--no-loo", "-q"], monkeypatch, capsys, True)
+    assert rc == 0 and err == ""
+
+
+def test_eval_model_draws_its_fresh_trajectories(monkeypatch, capsys):
+    runs = {forced: _run(["eval-model", "--fresh", "4", "--seed", "2"], monkeypatch, capsys, forced) for forced in (False, True)}
+    assert runs[False][0] == runs[True][0] == 0
+    assert runs[False][2] == "" and any("4/4" in ln for ln in _bar_lines(runs[True][2], "dataset test"))
+    assert runs[False][1] == runs[True][1]
+
+
+def test_dataset_draws_its_splits_and_writes_the_same_arrays(tmp_path, monkeypatch, capsys):
+    import numpy as np
+
+    arrays, outs = {}, {}
+    for forced in (False, True):
+        d = tmp_path / f"d{int(forced)}"
+        rc, out, err = _run(["dataset", str(d), "--train", "3", "--val", "2", "--test", "0", "--serial", "--chunk-size", "2"],
+                            monkeypatch, capsys, forced)
+        assert rc == 0
+        assert (err == "") if not forced else (_bar_lines(err, "dataset train") and _bar_lines(err, "dataset val"))
+        outs[forced] = out.replace(str(d), "D")
+        with np.load(d / "train.npz") as z:
+            arrays[forced] = {k: z[k].copy() for k in z.files if k != "meta"}
+    _same_stdout(outs[False], outs[True])
+    assert arrays[False].keys() == arrays[True].keys() and "r_q" in arrays[True]
+    for k in arrays[False]:
+        np.testing.assert_array_equal(arrays[False][k], arrays[True][k])
+
+
+def test_bench_draws_one_bar_over_the_benchmarks(tmp_path, monkeypatch, capsys):
+    scripts = tmp_path / "bench"
+    scripts.mkdir()
+    for name, value in (("alpha", 1.5), ("beta", 2)):   # two tiny benchmarks: a table line and their JSON
+        (scripts / f"{name}.py").write_text(
+            "import json, sys\n"
+            f"print('| {name} | {value} |')\n"
+            f"json.dump({{'{name}_metric': {value}}}, open(sys.argv[sys.argv.index('--json') + 1], 'w'))\n")
+    monkeypatch.setattr(bench, "BENCH_DIR", scripts)
+    reports = {}
+    for forced in (False, True):
+        rep = tmp_path / f"r{int(forced)}.md"
+        rc, out, err = _run(["bench", "all", "-o", str(rep)], monkeypatch, capsys, forced)
+        assert rc == 0, err
+        out = re.sub(r"--json \S+", "--json TMP", out.replace(str(rep), "R"))   # a temporary folder per run
+        reports[forced] = (out, err, rep.read_text().split("\n", 3)[3])  # past the dated header
+    assert reports[False][1] == "" and any("2/2" in ln for ln in _bar_lines(reports[True][1], "bench"))
+    _same_stdout(reports[False][0], reports[True][0])
+    assert WALL.sub("T", reports[False][2]) == WALL.sub("T", reports[True][2]) and "alpha_metric" in reports[True][2]
