@@ -192,3 +192,27 @@ def test_bench_draws_one_bar_over_the_benchmarks(tmp_path, monkeypatch, capsys):
     assert reports[False][1] == "" and any("2/2" in ln for ln in _bar_lines(reports[True][1], "bench"))
     _same_stdout(reports[False][0], reports[True][0])
     assert WALL.sub("T", reports[False][2]) == WALL.sub("T", reports[True][2]) and "alpha_metric" in reports[True][2]
+
+
+def test_the_process_pool_counts_finished_rollouts_and_reports_what_serial_reports(plan_runs):
+    """Chunks of 2 rollouts on 2 processes: the bar counts every finished chunk; the report is the serial one's."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+
+    d = plan_runs["bars"]["dir"]
+    mp = pytest.MonkeyPatch()
+    mp.setenv(progress.ENV, "1")
+    out, err = io.StringIO(), io.StringIO()
+    try:
+        with redirect_stdout(out), redirect_stderr(err):
+            rc = cli.main(["validate", str(plan_runs["bars"]["plan_file"]), "--rollouts", "6", "--seed", "1", "--executor", "process",
+                           "--workers", "2", "--chunk-size", "2", "--json", str(d / "p.json")])
+    finally:
+        mp.undo()
+        progress.reset()
+    assert rc == 0
+    assert any("6/6" in ln for ln in _bar_lines(err.getvalue(), "Monte Carlo"))
+    ser, par = _json_without_walls(d / "v.json"), _json_without_walls(d / "p.json")
+    for k in ("executor", "workers", "chunk_size", "rollouts_file"):
+        ser.pop(k, None), par.pop(k, None)
+    assert ser == par
