@@ -100,36 +100,35 @@ def run_bench(args) -> int:
     sections, failed = [], []
     from flightsamp.progress import bar
 
-    pb = bar(len(names), "bench", unit="benchmark")
-    for name in names:
-        pb.set_postfix_str(name)
-        script = BENCH_DIR / f"{name}.py"
-        with tempfile.TemporaryDirectory() as tmp:
-            js = Path(tmp) / f"{name}.json"
-            cmd = [sys.executable, str(script), "--json", str(js)]
-            if args.quick and "--quick" in script.read_text():
-                cmd.append("--quick")
-            print(f"== {name}: {' '.join(cmd[1:])}", flush=True)
-            t0 = time.perf_counter()
-            try:
-                r = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
-                rc, err = r.returncode, r.stderr.strip().splitlines()[-1:] if r.returncode else []
-            except subprocess.TimeoutExpired:
-                rc, err = -1, [f"timed out after {args.timeout:.0f} s"]
-            wall = time.perf_counter() - t0
-            data = json.loads(js.read_text()) if js.exists() else {}
-        pb.update(1)
-        if rc != 0 or not data:
-            failed.append(name)
-            sections.append(f"## {name}\n\nfailed (exit {rc}, {wall:.0f} s): {' '.join(err)}\n")
-            continue
-        rows = ["| metric | ours | target | thesis |", "|---|---|---|---|"]
-        for k, v in data.items():
-            tgt, thesis, src = REFERENCE.get(k, ("", "", ""))
-            rows.append(f"| `{k}` | {_fmt(v)} | {tgt} | {thesis}{f' ({src})' if src else ''} |")
-        sections.append(f"## {name}\n\n`python tools/bench/{name}.py{' --quick' if '--quick' in cmd else ''}` — {wall:.0f} s\n\n"
-                        + "\n".join(rows) + "\n")
-    pb.close()
+    with bar(len(names), "bench", unit="benchmark") as pb:
+        for name in names:
+            pb.set_postfix_str(name)
+            script = BENCH_DIR / f"{name}.py"
+            with tempfile.TemporaryDirectory() as tmp:
+                js = Path(tmp) / f"{name}.json"
+                cmd = [sys.executable, str(script), "--json", str(js)]
+                if args.quick and "--quick" in script.read_text():
+                    cmd.append("--quick")
+                print(f"== {name}: {' '.join(cmd[1:])}", flush=True)
+                t0 = time.perf_counter()
+                try:
+                    r = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
+                    rc, err = r.returncode, r.stderr.strip().splitlines()[-1:] if r.returncode else []
+                except subprocess.TimeoutExpired:
+                    rc, err = -1, [f"timed out after {args.timeout:.0f} s"]
+                wall = time.perf_counter() - t0
+                data = json.loads(js.read_text()) if js.exists() else {}
+            pb.update(1)
+            if rc != 0 or not data:
+                failed.append(name)
+                sections.append(f"## {name}\n\nfailed (exit {rc}, {wall:.0f} s): {' '.join(err)}\n")
+                continue
+            rows = ["| metric | ours | target | thesis |", "|---|---|---|---|"]
+            for k, v in data.items():
+                tgt, thesis, src = REFERENCE.get(k, ("", "", ""))
+                rows.append(f"| `{k}` | {_fmt(v)} | {tgt} | {thesis}{f' ({src})' if src else ''} |")
+            sections.append(f"## {name}\n\n`python tools/bench/{name}.py{' --quick' if '--quick' in cmd else ''}` — {wall:.0f} s\n\n"
+                            + "\n".join(rows) + "\n")
     header = (f"# flightsamp benchmarks\n\n{time.strftime('%Y-%m-%d %H:%M')} · Python {sys.version.split()[0]} · "
               f"{'quick modes' if args.quick else 'full runs'}\n\n")
     out.write_text(header + "\n".join(sections))

@@ -168,6 +168,14 @@ class _StderrHandler(logging.StreamHandler):
         level = "" if record.levelno == logging.INFO else record.levelname.lower() + ": "
         return f"flightsamp: {level}{record.getMessage()}"
 
+    def emit(self, record) -> None:
+        from flightsamp import progress
+
+        try:
+            progress.write(self.format(record))   # above a progress bar while one is drawn
+        except Exception:
+            self.handleError(record)
+
 
 _HANDLER = _StderrHandler()
 

@@ -21,6 +21,7 @@ ENV = "FLIGHTSAMP_PROGRESS"
 MININTERVAL_S = 0.1
 
 _configured: dict = {"quiet": None}
+_open: list = []   # the bars drawn now (log lines go above them: :func:`write`)
 
 
 def configure(quiet: bool) -> None:
@@ -74,6 +75,7 @@ class _Bar:
 
     def __init__(self, tq):
         self._tq = tq
+        _open.append(self)
 
     @property
     def n(self) -> int:
@@ -94,12 +96,25 @@ class _Bar:
         if not self._tq.disable:
             self._tq.refresh()   # the final count once (between redraws it may not have been drawn), then cleared
         self._tq.close()
+        if self in _open:
+            _open.remove(self)
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def write(line: str) -> None:
+    """One line on stderr; above the bars while some are drawn (tqdm.write), so that log lines do not break them."""
+    if _open:
+        from tqdm import tqdm
+
+        tqdm.write(line, file=sys.stderr)
+    else:
+        sys.stderr.write(line + "\n")
+        sys.stderr.flush()
 
 
 def enabled() -> bool:

@@ -64,7 +64,9 @@ def test_the_helper_is_off_quiet_or_without_a_terminal_and_on_when_forced(monkey
     assert not sys.stderr.isatty() and isinstance(progress.bar(3, "x"), progress.NullBar)  # not a terminal
     monkeypatch.setattr(sys, "stderr", type("Tty", (), {"isatty": lambda self: True, "write": lambda self, s: None,
                                                          "flush": lambda self: None})())
-    assert not isinstance(progress.bar(3, "x"), progress.NullBar)      # a terminal
+    on_a_terminal = progress.bar(3, "x")
+    assert not isinstance(on_a_terminal, progress.NullBar)             # a terminal
+    on_a_terminal.close()
     monkeypatch.setenv(progress.ENV, "0")
     assert isinstance(progress.bar(3, "x"), progress.NullBar)
     monkeypatch.undo()
@@ -216,3 +218,23 @@ def test_the_process_pool_counts_finished_rollouts_and_reports_what_serial_repor
     for k in ("executor", "workers", "chunk_size", "rollouts_file"):
         ser.pop(k, None), par.pop(k, None)
     assert ser == par
+
+
+def test_log_lines_go_above_a_drawn_bar(monkeypatch, capsys):
+    """A log message while a bar is drawn is written on its own line (tqdm.write clears the bar first), and the
+    handler writes plain lines when no bar is drawn."""
+    import logging
+
+    monkeypatch.setenv(progress.ENV, "1")
+    progress.configure(quiet=False)
+    cli.configure_logging(cli.build_parser().parse_args(["-v", "mission", "check", FREE]))
+    log = logging.getLogger("flightsamp.test_progress")
+    log.warning("before")
+    with progress.bar(2, "drawn") as b:
+        b.update(1)
+        log.warning("during")
+        b.update(1)
+    err = capsys.readouterr().err
+    lines = err.replace("\r", "\n").splitlines()
+    assert "flightsamp: warning: before" in lines and "flightsamp: warning: during" in lines
+    assert err.startswith("flightsamp: warning: before\n")
