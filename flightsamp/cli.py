@@ -168,6 +168,14 @@ class _StderrHandler(logging.StreamHandler):
         level = "" if record.levelno == logging.INFO else record.levelname.lower() + ": "
         return f"flightsamp: {level}{record.getMessage()}"
 
+    def emit(self, record) -> None:
+        from flightsamp import progress
+
+        try:
+            progress.write(self.format(record))   # above a progress bar while one is drawn
+        except Exception:
+            self.handleError(record)
+
 
 _HANDLER = _StderrHandler()
 
@@ -180,6 +188,9 @@ def configure_logging(args: argparse.Namespace) -> int:
     verbose = int(getattr(args, "verbose", 0) or 0) + int(getattr(args, "top_verbose", 0) or 0)
     interactive = hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO if interactive else logging.WARNING
+    from flightsamp import progress
+
+    progress.configure(quiet)   # progress bars on stderr: off with -q, else when stderr is a terminal (flightsamp.progress)
     for name in ("flightsamp", "sim"):
         logger = logging.getLogger(name)
         logger.setLevel(level)
