@@ -30,7 +30,16 @@ samples allowed outside (the 1 − target share of each flight) are re-chosen as
 between steps (``method="lp"``, default). ``method="greedy"`` is the first bisection-per-group shrink.
 ``margin`` scales the ranges to generalise to unseen flights: a number ≥ 1, or ``"loo"`` for the smallest
 scale with which every flight of the training set, left out of an inner fit, reaches the target
-(a cross-validated margin from the spread across flights).
+(a cross-validated margin from the spread across flights), or ``"group-loo"`` for the same with whole groups
+left out.
+
+Cross-validation by experiment
+------------------------------
+Flights of one experiment (variant: one reference, one payload, one session) are alike, so leaving one flight out
+judges the tubes on a flight whose siblings were fitted. :func:`flight_group` names a flight's experiment (its variant
+folder, e.g. ``window/SARRTstar``, ``rings1/Opti``, ``Perche/1Ring``) and :func:`group_cross_validation` leaves one
+whole group out of the pipeline at a time: the honest estimate of how the tubes do on a new day's experiment.
+:func:`clean_mocap` drops (and counts, by reason) the mocap records that are not poses before a fit.
 """
 
 from __future__ import annotations
@@ -454,7 +463,8 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
     ``method``: "lp" (default, smallest mean radius by linear programming, see the module doc) or "greedy"
     (bisection per group; it depends on the order of the groups: ``orders`` orders, the given one then
     random ones from ``seed``, are tried and the one with the smallest mean radius is kept).
-    ``margin``: a scale ≥ 1 applied to the fitted ranges, or "loo" (:func:`loo_margin`).
+    ``margin``: a scale ≥ 1 applied to the fitted ranges, "loo" (:func:`loo_margin`) or "group-loo"
+    (:func:`group_loo_margin`: the groups of :func:`flight_group` left out in turn).
     Zero ranges when the parametric tubes already reach the target on every flight.
     Raises ValueError when no ranges reach the target (deviations the sources cannot explain, e.g. a flight
     that leaves its reference on purpose).
@@ -474,9 +484,11 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         theta = _fit_theta(flights, target, method, sweeps, tol, orders, seed)
     if margin == "loo":
         margin = loo_margin(flights, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
+    elif margin == "group-loo":
+        margin = group_loo_margin(flights, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
     margin = float(margin)
     if not (np.isfinite(margin) and margin >= 1.0):
-        raise ValueError(f"margin must be a number >= 1 or 'loo', got {margin}")
+        raise ValueError(f"margin must be a number >= 1, 'loo' or 'group-loo', got {margin}")
     theta = theta * margin
     radii = np.concatenate([f.radii(theta).ravel() for f in flights])
     devs = np.concatenate([f.dev_m.ravel() for f in flights])
@@ -547,6 +559,182 @@ def leave_one_out_calibration(candidates: dict[float, list[FlightSensitivity]], 
             "margin": fit.margin, "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges,
         }
     return out
+
+
+# ------------------------------------------------------------------------------- grouped cross-validation
+def flight_group(name: str) -> str:
+    """The experiment a flight belongs to: its name without the last part (the repeated run).
+
+    Genom3 flights are named by their folder's last three parts (:func:`~flightsamp.logs.genom.flight_name`), so the
+    group is the variant folder: ``window/RRTstar/Traj_0`` → ``window/RRTstar``, ``rings1/Opti/Traj_3`` →
+    ``rings1/Opti``, ``arena/Perche/0Ring/0Ring_2`` (named ``Perche/0Ring/0Ring_2``) → ``Perche/0Ring``. Flights of one
+    variant share one reference and one payload and were flown in one session; a group left out stands for a new
+    experiment. A name without ``/`` (e.g. an MCAP log's) is its own group.
+    """
+    parts = [p for p in str(name).replace("\\", "/").split("/") if p]
+    return "/".join(parts[:-1]) if len(parts) > 1 else str(name)
+
+
+def group_indices(flights) -> dict[str, list[int]]:
+    """group → indices of its flights (``flights``: objects with a ``name``), groups in order of first appearance."""
+    out: dict[str, list[int]] = {}
+    for i, f in enumerate(flights):
+        out.setdefault(flight_group(f.name), []).append(i)
+    return out
+
+
+def group_loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: str = "lp", **kw) -> float:
+    """Cross-validated margin by experiment: the largest, over the groups of :func:`flight_group`, of the scale that
+    the ranges fitted on the *other groups* need to reach ``target`` on every flight of the group left out (≥ 1; at
+    least 3 groups)."""
+    groups = group_indices(flights)
+    if len(groups) < 3:
+        raise ValueError(f"a leave-one-group-out margin needs flights of at least 3 groups, got {len(groups)} "
+                         f"({', '.join(groups)})")
+    scales = []
+    for idx in groups.values():
+        held = set(idx)
+        theta = _fit_theta([f for i, f in enumerate(flights) if i not in held], target, method, **kw)
+        scales += [_needed_scale(flights[i], theta, target) for i in idx]
+    return float(max(scales))
+
+
+@dataclass(frozen=True)
+class GroupCV:
+    """Leave-one-group-out cross-validation of the whole calibration pipeline (:func:`group_cross_validation`).
+
+    Every number is measured on flights the fit of their fold did not see: each group of :func:`flight_group` is left
+    out in turn, the delay, ranges and margin are chosen on the other groups' flights, and the tubes of that fit are
+    judged on the held-out group's flights.
+
+    Attributes
+    ----------
+    target_coverage : float
+    flights : dict flight → {group, coverage, parametric_coverage, mean_radius_over_rms_dev}.
+    groups : dict group → {flights, train_flights, coverage_min, flights_at_target, n_flights,
+        mean_radius_over_rms_dev (mean radius over the group's samples and axes / RMS of their deviations),
+        mean_radius_m, rms_deviation_m, margin, reference_delay_s, ranges}.
+    coverage_min : float  smallest coverage over all held-out flights.
+    flights_at_target : int  held-out flights with coverage ≥ target.
+    mean_radius_over_rms_dev : float  pooled over all held-out flights (mean radius / RMS deviation, m / m).
+    parametric_only_coverage : float  smallest coverage of the parametric tubes alone at the folds' delays.
+    """
+
+    target_coverage: float
+    flights: dict[str, dict]
+    groups: dict[str, dict]
+    coverage_min: float
+    flights_at_target: int
+    mean_radius_over_rms_dev: float
+    parametric_only_coverage: float
+
+    def as_dict(self) -> dict:
+        return {"target_coverage": self.target_coverage, "coverage_min": self.coverage_min,
+                "flights_at_target": self.flights_at_target, "n_flights": len(self.flights),
+                "mean_radius_over_rms_dev": self.mean_radius_over_rms_dev,
+                "parametric_only_coverage": self.parametric_only_coverage, "groups": self.groups, "flights": self.flights}
+
+
+def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, **kw) -> GroupCV:
+    """Leave one group (experiment, :func:`flight_group`) out of the whole pipeline (:func:`calibrate_ranges` with
+    ``kw``: the delay, the ranges and the margin chosen on the other groups' flights only), judged on every flight of
+    the group left out at the delay its fold chose. At least 2 groups."""
+    taus = list(candidates)
+    if not taus:
+        raise ValueError("no reference delays to choose from")
+    base = candidates[taus[0]]
+    groups = group_indices(base)
+    if len(groups) < 2:
+        raise ValueError(f"a leave-one-group-out cross-validation needs flights of at least 2 groups, got "
+                         f"{len(groups)} ({', '.join(groups)})")
+    flights_out: dict[str, dict] = {}
+    groups_out: dict[str, dict] = {}
+    radii_all, dev2_all, par_cov = [], [], []
+    for g, idx in groups.items():
+        held = set(idx)
+        train = {t: [f for i, f in enumerate(fl) if i not in held] for t, fl in candidates.items()}
+        fit = calibrate_ranges(train, target, **kw)
+        zero = np.zeros_like(fit.theta)
+        radii, dev2, cov = [], [], []
+        for i in idx:
+            f = candidates[fit.reference_delay_s][i]
+            r = f.radii(fit.theta)
+            c = f.coverage(fit.theta)
+            pc = f.coverage(zero)
+            flights_out[f.name] = {"group": g, "coverage": c, "parametric_coverage": pc,
+                                   "mean_radius_over_rms_dev": float(r.mean() / np.sqrt(np.mean(f.dev_m**2)))}
+            radii.append(r.ravel())
+            dev2.append((f.dev_m**2).ravel())
+            cov.append(c)
+            par_cov.append(pc)
+        radii, dev2 = np.concatenate(radii), np.concatenate(dev2)
+        radii_all.append(radii)
+        dev2_all.append(dev2)
+        groups_out[g] = {
+            "flights": [base[i].name for i in idx], "train_flights": [f.name for f in train[taus[0]]],
+            "n_flights": len(idx), "coverage_min": float(min(cov)), "flights_at_target": int(sum(c >= target for c in cov)),
+            "mean_radius_over_rms_dev": float(radii.mean() / np.sqrt(dev2.mean())), "mean_radius_m": float(radii.mean()),
+            "rms_deviation_m": float(np.sqrt(dev2.mean())), "margin": fit.margin,
+            "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges,
+        }
+    cov_all = [v["coverage"] for v in flights_out.values()]
+    radii_all, dev2_all = np.concatenate(radii_all), np.concatenate(dev2_all)
+    return GroupCV(
+        target_coverage=target, flights=flights_out, groups=groups_out, coverage_min=float(min(cov_all)),
+        flights_at_target=int(sum(c >= target for c in cov_all)),
+        mean_radius_over_rms_dev=float(radii_all.mean() / np.sqrt(dev2_all.mean())),
+        parametric_only_coverage=float(min(par_cov)),
+    )
+
+
+# ------------------------------------------------------------------------------------------- data hygiene
+def clean_mocap(flight):
+    """The flight with only the mocap records that are poses (:func:`~flightsamp.logs.flight.valid_pose_mask`, time
+    finite), and what was dropped: ``(flight, {"at_import": {...}, "here": {...}, "total": n})``.
+
+    ``at_import``: what the Genom3 importer dropped before (its ``invalid_mocap_reasons`` by reason, else its
+    ``invalid_samples["mocap"]`` count as ``unknown_reason``: an MCAP log's metadata is JSON text); ``here``: the
+    records of the flight's mocap series refused now, by :func:`~flightsamp.logs.flight.invalid_pose_reasons` plus
+    ``non_finite_time``. A drop-out interpolated as a pose would read as a metres-large deviation.
+    """
+    import dataclasses
+    import json
+
+    from flightsamp.logs.flight import Series, invalid_pose_reasons, valid_pose_mask
+
+    def meta(key):
+        v = (flight.metadata or {}).get(key)
+        if isinstance(v, str):
+            try:
+                v = json.loads(v)
+            except json.JSONDecodeError:
+                return None
+        return v if isinstance(v, dict) else None
+
+    at_import: dict[str, int] = {}
+    reasons = meta("invalid_mocap_reasons")
+    if reasons:
+        at_import = {k: int(v) for k, v in reasons.items() if int(v)}
+    elif (inv := meta("invalid_samples")) and int(inv.get("mocap", 0)):
+        at_import = {"unknown_reason": int(inv["mocap"])}
+    mo = flight.mocap
+    here: dict[str, int] = {}
+    if mo is not None and len(mo):
+        t = mo.time_s
+        if "quat" in mo:
+            ok = valid_pose_mask(mo["pos"], mo["quat"])
+            here = invalid_pose_reasons(mo["pos"], mo["quat"])
+        else:
+            ok = np.isfinite(np.asarray(mo["pos"], dtype=float)).all(axis=1)
+            here = {"non_finite": int((~ok).sum())}
+        here["non_finite_time"] = int((ok & ~np.isfinite(t)).sum())
+        ok &= np.isfinite(t)
+        here = {k: v for k, v in here.items() if v}
+        if not ok.all():
+            mo = Series(t[ok], {k: np.asarray(v)[ok] for k, v in mo.fields.items()})
+            flight = dataclasses.replace(flight, mocap=mo)
+    total = sum(at_import.values()) + sum(here.values())
+    return flight, {"at_import": at_import, "here": here, "total": int(total)}
 
 
 def extend_uncertainty(parametric: UncertainParameters, nominal: QuadrotorParams, ranges: dict[str, float],

@@ -140,6 +140,23 @@ def valid_pose_mask(pos, quat_wxyz) -> np.ndarray:
     return finite & unit
 
 
+#: Why :func:`valid_pose_mask` refuses a row, in the order :func:`invalid_pose_reasons` tests them.
+INVALID_POSE_REASONS = ("dropout", "non_finite", "not_unit_quaternion")
+
+
+def invalid_pose_reasons(pos, quat_wxyz) -> dict[str, int]:
+    """How many rows :func:`valid_pose_mask` refuses, by reason (each row counted once, first reason that applies):
+    ``dropout`` (position (0, 0, 0) m with quaternion (0, 0, 0, 0): the mocap lost the body), ``non_finite`` (a NaN or
+    infinite value), ``not_unit_quaternion`` (finite, but the norm is not within :data:`QUAT_NORM_TOLERANCE` of 1)."""
+    p = np.asarray(pos, dtype=float).reshape(-1, 3)
+    q = np.asarray(quat_wxyz, dtype=float).reshape(-1, 4)
+    bad = ~valid_pose_mask(p, q)
+    finite = np.isfinite(p).all(axis=1) & np.isfinite(q).all(axis=1)
+    dropout = bad & finite & np.all(p == 0.0, axis=1) & np.all(q == 0.0, axis=1)
+    return {"dropout": int(dropout.sum()), "non_finite": int((bad & ~finite).sum()),
+            "not_unit_quaternion": int((bad & finite & ~dropout).sum())}
+
+
 def pose_is_valid(pos, quat_wxyz) -> bool:
     """One pose (3 m, 4 scalar-first) as :func:`valid_pose_mask` judges it, on plain floats."""
     try:

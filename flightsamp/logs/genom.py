@@ -26,7 +26,8 @@ Conversions (README §3):
 - Invalid samples are not poses and are dropped, counted in ``metadata["invalid_samples"]`` (``mocap``, ``state``):
   mocap drop-outs (position (0, 0, 0) with quaternion (0, 0, 0, 0), shared camp-flights README §10), any mocap
   record with a non-finite field or a quaternion that is not unit (:func:`~flightsamp.logs.flight.valid_pose_mask`),
-  and pom rows with a non-finite time, position or attitude.
+  and pom rows with a non-finite time, position or attitude; ``metadata["invalid_mocap_reasons"]`` splits the mocap
+  count by reason (:func:`~flightsamp.logs.flight.invalid_pose_reasons`, plus ``non_finite_time``).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from flightsamp.layout import QUADROTOR_DESIRED
-from flightsamp.logs.flight import Flight, Series, valid_pose_mask, write_flight
+from flightsamp.logs.flight import Flight, Series, invalid_pose_reasons, valid_pose_mask, write_flight
 from flightsamp.trajectory import DesiredTrajectory
 
 log = logging.getLogger(__name__)
@@ -194,7 +195,10 @@ def flight_from_tables(tables: dict[str, GenomTable], name: str = "") -> Flight:
     mid = meas["mid"]
     mo = mid == 1
     n_mocap = int(mo.sum())
-    mo &= valid_pose_mask(meas.cols("x", "y", "z"), meas.cols("qw", "qx", "qy", "qz")) & np.isfinite(meas["ts"])
+    reasons = invalid_pose_reasons(meas.cols("x", "y", "z")[mo], meas.cols("qw", "qx", "qy", "qz")[mo])
+    mo &= valid_pose_mask(meas.cols("x", "y", "z"), meas.cols("qw", "qx", "qy", "qz"))
+    reasons["non_finite_time"] = int((mo & ~np.isfinite(meas["ts"])).sum())
+    mo &= np.isfinite(meas["ts"])
     t, p, q = _sorted(rel(meas["ts"][mo]), meas.cols("x", "y", "z")[mo], meas.cols("qw", "qx", "qy", "qz")[mo])
     mocap = Series(t, {"pos": p, "quat": _quat_sign(q), "delay_s": _sorted(rel(meas["ts"][mo]), meas["delay"][mo])[1]})
     invalid = {"mocap": n_mocap - int(mo.sum())}
@@ -228,6 +232,7 @@ def flight_from_tables(tables: dict[str, GenomTable], name: str = "") -> Flight:
         "rows": {k: len(tb) for k, tb in tables.items()},
         "gaps": {k: tb.gaps for k, tb in tables.items() if tb.gaps},
         "invalid_samples": invalid,
+        "invalid_mocap_reasons": reasons,
         "frames": "arena OptiTrack frame (Z-up) taken as world ENU; body FLU; u = cmd_v^2 (Hz^2)",
     }
     return Flight(name=name, epoch_ns=epoch_ns, desired=desired, reference=reference, mocap=mocap, state=state,
