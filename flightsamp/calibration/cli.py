@@ -36,13 +36,17 @@ def add_calibrate_parser(subparsers):
                    "initial offsets (shaped, default), or the first model's shared groups (legacy)")
     p.add_argument("--method", choices=("lp", "greedy"), default="lp",
                    help="range fit: smallest mean radius by linear programming (default) or per-group bisection")
-    p.add_argument("--margin", type=_margin_arg, default="1", metavar="SCALE|loo",
+    p.add_argument("--margin", type=_margin_arg, default="1", metavar="SCALE|loo|group-loo",
                    help="scale >= 1 on the fitted ranges for unseen flights, or 'loo': the smallest scale with which "
-                   "every log, left out of a fit on the others, reaches the target (needs 3 logs)")
+                   "every log, left out of a fit on the others, reaches the target (needs 3 logs), or 'group-loo': the "
+                   "same with each experiment (the log's variant folder) left out whole (needs 3 experiments)")
+    p.add_argument("--cv", choices=("group", "flight", "none"), default="group",
+                   help="cross-validation reported: leave one experiment (variant folder, e.g. window/SARRTstar) out "
+                   "(group, default: the headline figure), leave one log out (flight), or none")
     p.add_argument("--reference-delays", type=A.float_list(0.0, "s"), default="0", metavar="S,S,…",
                    help="candidate latencies of the closed loop behind its reference, s (multiples of the log's step, e.g. "
                    "0,0.01,0.02,0.03,0.04): the one whose fit has the smallest tubes is kept (default 0: on time)")
-    p.add_argument("--no-loo", action="store_true", help="skip the leave-one-out report")
+    p.add_argument("--no-loo", action="store_true", help="skip the cross-validation report (same as --cv none)")
     from flightsamp.logs.cli import PARTIAL_HELP
 
     p.add_argument("--allow-partial", action="store_true", help=PARTIAL_HELP)
@@ -62,18 +66,20 @@ def _load(path: str):
 
 
 def _margin_arg(text: str) -> float | str:
-    """--margin: ``loo`` or a finite scale >= 1."""
-    if str(text).strip() == "loo":
-        return "loo"
+    """--margin: ``loo``, ``group-loo`` or a finite scale >= 1."""
+    if str(text).strip() in ("loo", "group-loo"):
+        return str(text).strip()
     try:
         return A.float_range(1.0)(text)
     except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"--margin must be a finite number >= 1 or 'loo', got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"--margin must be a finite number >= 1, 'loo' or 'group-loo', got {text!r}") from None
 
 
-def _margin(margin: float | str, n_logs: int) -> float | str:
+def _margin(margin: float | str, n_logs: int, n_groups: int | None = None) -> float | str:
     if margin == "loo" and n_logs < 3:
         raise ValueError(f"--margin loo needs at least 3 logs, got {n_logs}")
+    if margin == "group-loo" and n_groups is not None and n_groups < 3:
+        raise ValueError(f"--margin group-loo needs logs of at least 3 experiments (variant folders), got {n_groups}")
     return margin
 
 
@@ -86,7 +92,10 @@ def run_calibrate(args) -> int:
         SHAPED_SOURCES,
         SOURCE_GROUPS,
         calibrate_ranges,
+        clean_mocap,
+        flight_group,
         flight_sensitivity,
+        group_cross_validation,
         leave_one_out_calibration,
         ranges_file_fields,
     )
@@ -97,6 +106,7 @@ def run_calibrate(args) -> int:
         margin = _margin(args.margin, len(args.logs))
         delays = args.reference_delays   # sorted, finite, >= 0 (cli_args.float_list)
         flights = [_load(p) for p in args.logs]
+        margin = _margin(args.margin, len(flights), len({flight_group(f.name) for f in flights}))
         from flightsamp.logs.cli import partial_refusal
 
         for path, f in zip(args.logs, flights):
@@ -105,6 +115,11 @@ def run_calibrate(args) -> int:
         for f in flights:
             if f.desired is None or f.mocap is None:
                 raise ValueError(f"{f.name}: the log needs a desired trajectory and mocap poses")
+        cleaned = [clean_mocap(f) for f in flights]   # mocap records that are not poses dropped, counted by reason
+        flights, dropped = [c[0] for c in cleaned], {c[0].name: c[1] for c in cleaned}
+        for f in flights:
+            if len(f.mocap) < 2:
+                raise ValueError(f"{f.name}: fewer than 2 valid mocap poses")
         ident = identify_gains(flights) if all(f.controller is not None for f in flights) else None
         if args.gains == "identified":
             if ident is None:
@@ -131,6 +146,8 @@ def run_calibrate(args) -> int:
               "gains_source": args.gains, "sources": args.sources, **fit.as_dict()}
     # the parametric tubes alone, on time (the thesis's model), beside those at the chosen delay
     report["parametric_coverage_on_time"] = {f.name: f.coverage(np.zeros(len(f.groups))) for f in on_time}
+    report["parametric_only_coverage"] = min(report["parametric_coverage_on_time"].values())
+    report["dropped_samples"] = {"total": sum(d["total"] for d in dropped.values()), "flights": dropped}
     if ident is not None:
         report["identified_gains"] = ident.as_dict()
     print(f"{'flight':32s} {'parametric':>10s} {'calibrated':>10s}")
@@ -140,7 +157,32 @@ def run_calibrate(args) -> int:
           + (f" (margin {fit.margin:.3g} included)" if fit.margin != 1 else ""))
     print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}"
           + (f" (reference delay {fit.reference_delay_s * 1e3:.0f} ms)" if len(delays) > 1 or delays[0] else ""))
-    if not args.no_loo and len(flights) > (3 if margin == "loo" else 1):
+    cv = "none" if args.no_loo else args.cv
+    n_drop = report["dropped_samples"]["total"]
+    print(f"mocap samples dropped (not poses): {n_drop} in total" + ("" if not n_drop else ": " + "; ".join(
+        f"{k} {d['total']} (" + ", ".join(f"{r} {n}" for part in ("at_import", "here") for r, n in d[part].items()) + ")"
+        for k, d in dropped.items() if d["total"])))
+    n_groups = len({flight_group(f.name) for f in flights})
+    if cv == "group" and n_groups >= 2:
+        try:
+            gcv = group_cross_validation(cands, args.target_coverage, method=args.method, margin=margin)
+        except ValueError as e:
+            print(f"flightsamp calibrate: leave-one-group-out: {e}", file=sys.stderr)
+            return 1
+        report = {"group_cv_coverage_min": gcv.coverage_min,
+                  "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
+                  "group_cv_flights_at_target": gcv.flights_at_target,
+                  "parametric_only_coverage": report["parametric_only_coverage"], **report, "group_cv": gcv.as_dict()}
+        print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius/RMS':>10s}")
+        for g, v in gcv.groups.items():
+            print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
+                  f"{v['mean_radius_over_rms_dev']:10.2f}")
+        print(f"leave-one-experiment-out: coverage min {gcv.coverage_min:.3f}, {gcv.flights_at_target}/{len(gcv.flights)} "
+              f"flights >= {args.target_coverage:g}, mean radius / RMS deviation {gcv.mean_radius_over_rms_dev:.2f} "
+              f"(parametric only: coverage min {report['parametric_only_coverage']:.3f})")
+    elif cv == "group":
+        print("leave-one-experiment-out: skipped (the logs are of one experiment; --cv flight leaves one log out)")
+    if cv == "flight" and len(flights) > (3 if margin == "loo" else 1):
         try:
             loo = leave_one_out_calibration(cands, args.target_coverage, method=args.method, margin=margin)
         except ValueError as e:

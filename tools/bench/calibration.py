@@ -1,12 +1,23 @@
 """Calibration of tubes on the thesis's real flights (issue: tubes that bound real flights).
 
+Flights: every Genom3 flight folder (one holding ``man.log(.xz)``) under ``--flights``, by default the shared
+``../shared/data/camp-flights`` beside the repository when it is there (46 flights), else the repository's
+``data/camp-flights`` (8). The headline is the cross-validation by experiment
+(``flightsamp.calibration.ranges.group_cross_validation``: each variant folder, e.g. ``window/SARRTstar``,
+``rings1/Opti``, ``Perche/1Ring``, left out of the whole pipeline in turn, with the margin chosen the same way on
+the training groups, ``margin="group-loo"``): ``group_cv_coverage_min`` (every flight of every held-out group;
+target ≥ 0.95), ``group_cv_flights_at_target``, ``group_cv_mean_radius_over_rms_dev`` (pooled over the held-out
+flights; target ≤ 2.0), ``parametric_only_coverage`` beside them, ``group_cv`` per group and flight,
+``dropped_samples`` (mocap records that are not poses, by flight and reason). ``--quick`` stops there; otherwise
+the keys below follow (the flight leave-one-out ones on every flight, with the ``loo`` margin).
+
 Prints a table and writes JSON. The calibrated model is the shaped one (``flightsamp.calibration.ranges``:
 one range per source and axis, constant forces settled at the hover before the start, drag, initial offsets;
 smallest-mean-radius fit by linear programming; the closed loop's latency behind its reference chosen among
 0-40 ms on the training flights; a leave-one-out margin for unseen flights). Keys:
 ``parametric_only_coverage`` (min over flights, the thesis's model), ``calibrated_coverage_min`` (fitted on all
 flights), ``loo_coverage_min`` (fit on all flights but one, coverage on the one left out; target ≥ 0.95),
-``mean_radius_over_rms_dev`` (target ≤ 1.5; mean position radius over all samples and axes of the fit on all
+``mean_radius_over_rms_dev`` (mean position radius over all samples and axes of the fit on all
 flights, over the RMS of the deviations from the nominal closed loop), ``mean_radius_m``, ``margin``, ``reference_delay_s``;
 ``tradeoff``: ratio and leave-one-out coverage for fixed margins; ``no_delay``: the same model on time;
 ``legacy``: the first model (shared x/y groups, greedy fit) in the same run; ``bounds``: references for the
@@ -36,15 +47,18 @@ from flightsamp.calibration.ranges import (  # noqa: E402
     SHAPED_SOURCES,
     SOURCE_GROUPS,
     calibrate_ranges,
+    clean_mocap,
     fit_ranges,
     flight_sensitivity,
+    group_cross_validation,
     leave_one_out_calibration,
 )
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from flightsamp.logs.genom import read_genom_flight  # noqa: E402
 
-FLIGHTS = ROOT / "data" / "camp-flights"
+SHARED_FLIGHTS = ROOT.parent / "shared" / "data" / "camp-flights"
+FLIGHTS = SHARED_FLIGHTS if SHARED_FLIGHTS.is_dir() else ROOT / "data" / "camp-flights"
 MARGINS = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5)
 DELAYS_S = (0.0, 0.01, 0.02, 0.03, 0.04)
 
@@ -69,6 +83,11 @@ def evaluate(cands, target, **fit_kw) -> dict:
         "loo_reference_delays_s": {k: v["reference_delay_s"] for k, v in loo.items()},
         "ranges": fit.ranges,
     }
+
+
+def flight_folders(root: Path) -> list[Path]:
+    """Every Genom3 flight folder under ``root`` (a folder holding ``man.log`` or ``man.log.xz``), sorted."""
+    return sorted({p.parent for p in root.rglob("man.log*") if p.name in ("man.log", "man.log.xz")})
 
 
 def tradeoff(cands, target, margins) -> list[dict]:
@@ -114,30 +133,67 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--flights", type=Path, default=FLIGHTS)
     ap.add_argument("--target", type=float, default=0.95)
+    ap.add_argument("--delays", type=lambda t: tuple(float(x) for x in t.split(",")), default=DELAYS_S,
+                    help="candidate reference delays, s, comma-separated (default 0,0.01,0.02,0.03,0.04)")
+    ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     c0 = time.process_time()
-    flights = [read_genom_flight(d) for d in sorted(args.flights.glob("*/*/Traj_*"))]
-    ident = identify_gains(flights)
-    out: dict = {"flights": [f.name for f in flights]}
+    dirs = flight_folders(args.flights)
+    if not dirs:
+        print(f"no flight folders under {args.flights}", file=sys.stderr)
+        return 2
+    cleaned = [clean_mocap(read_genom_flight(d)) for d in dirs]
+    flights = [c[0] for c in cleaned]
+    dropped = {c[0].name: c[1] for c in cleaned}
+    out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
     shaped = dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES)
 
-    def candidates(gains, nominal, delays=DELAYS_S, **model):
+    def candidates(gains, nominal, delays=args.delays, **model):
         return {tau: [flight_sensitivity(f, gains, nominal, reference_delay_s=tau, **model) for f in flights] for tau in delays}
 
     cands = candidates(LeeGains(), QuadrotorParams(), **shaped)
+    gcv = group_cross_validation(cands, args.target, margin="group-loo")
+    on_time = cands[0.0] if 0.0 in cands else candidates(LeeGains(), QuadrotorParams(), delays=(0.0,), **shaped)[0.0]
+    head = {
+        "group_cv_coverage_min": gcv.coverage_min, "group_cv_flights_at_target": gcv.flights_at_target,
+        "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
+        # the thesis's model: parametric tubes from zero sensitivity, reference on time
+        "parametric_only_coverage": min(f.coverage(np.zeros(len(f.groups))) for f in on_time),
+        "n_flights": len(flights), "n_groups": len(gcv.groups),
+        "dropped_samples": {"total": sum(d["total"] for d in dropped.values()), "flights": dropped},
+    }
+    print(f"{len(flights)} flights in {len(gcv.groups)} experiments under {args.flights}; mocap samples dropped: "
+          f"{head['dropped_samples']['total']}")
+    print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius/RMS':>10s} {'margin':>6s}")
+    for g, v in gcv.groups.items():
+        print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
+              f"{v['mean_radius_over_rms_dev']:10.2f} {v['margin']:6.2f}")
+    print(f"{'group_cv_coverage_min':34s} {gcv.coverage_min:9.3f}  >= 0.95")
+    print(f"{'group_cv_flights_at_target':34s} {gcv.flights_at_target:9d}  {len(flights)}")
+    print(f"{'group_cv_mean_radius_over_rms_dev':34s} {gcv.mean_radius_over_rms_dev:9.3f}  <= 2.0")
+    print(f"{'parametric_only_coverage (thesis)':34s} {head['parametric_only_coverage']:9.3f}")
+    if args.quick:
+        out = {**head, **out, "group_cv": gcv.as_dict(), "reference_delays_s": list(args.delays),
+               "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+        print(f"wall {out['wall_s']:.1f} s, cpu {out['cpu_s']:.1f} s")
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(out, indent=2))
+        return 0
+    out["group_cv"] = gcv.as_dict()
+    ident = identify_gains(flights)
     main_ = evaluate(cands, args.target, margin="loo")
     out.update({k: main_[k] for k in ("calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
                                       "mean_radius_over_rms_dev", "mean_radius_m", "margin", "reference_delay_s")})
     out["model"] = {"sources": list(SHAPED_SOURCES), "settled": list(SETTLED_SOURCES), "method": "lp", "margin": "loo",
-                    "reference_delays_s": list(DELAYS_S), "gains": "thesis", **main_}
+                    "reference_delays_s": list(args.delays), "gains": "thesis", **main_}
     rows = tradeoff(cands, args.target, MARGINS)
     rows.append({"margin": "loo", **{k: main_[k] for k in ("mean_radius_over_rms_dev", "loo_coverage_min",
                                                           "loo_flights_at_target", "mean_radius_m")}})
     out["tradeoff"] = rows
-    out["no_delay"] = evaluate({0.0: cands[0.0]}, args.target, margin="loo")
-    # the thesis's model: parametric tubes from zero sensitivity, reference on time
-    out["parametric_only_coverage"] = out["no_delay"]["parametric_only_coverage"]
+    out["no_delay"] = evaluate({0.0: on_time}, args.target, margin="loo")
+    out["parametric_only_coverage"] = head["parametric_only_coverage"]
     legacy = candidates(LeeGains(), QuadrotorParams(), delays=(0.0,), groups=SOURCE_GROUPS)
     out["legacy"] = evaluate(legacy, args.target, method="greedy")
     out["bounds"] = bounds(cands[main_["reference_delay_s"]], args.target)
@@ -145,15 +201,16 @@ def main(argv=None) -> int:
     out["identified_gains"] = {**ident.as_dict(), "model": evaluate(id_cands, args.target, margin="loo")}
     out["wall_s"] = time.perf_counter() - t0
     out["cpu_s"] = time.process_time() - c0
-    first = ("flights", "parametric_only_coverage", "calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
+    out = {**head, **out}
+    first = (*head, "flights", "calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
              "mean_radius_over_rms_dev", "mean_radius_m", "margin", "reference_delay_s")
     out = {**{k: out[k] for k in first}, **{k: v for k, v in out.items() if k not in first}}
 
     nd, lg, idm = out["no_delay"], out["legacy"], out["identified_gains"]["model"]
+    print("\nleave one flight out (optimistic: a held-out flight's siblings are fitted)")
     print(f"{'metric':34s} {'shaped':>9s} {'no delay':>9s} {'legacy':>9s} {'ident.':>9s}  target")
-    print(f"{'parametric_only_coverage (thesis)':34s} {out['parametric_only_coverage']:9.3f}")
     for key, tgt in (("calibrated_coverage_min", ""), ("loo_coverage_min", ">= 0.95"),
-                     ("loo_flights_at_target", f"{len(flights)}"), ("mean_radius_over_rms_dev", "<= 1.5"),
+                     ("loo_flights_at_target", f"{len(flights)}"), ("mean_radius_over_rms_dev", ""),
                      ("mean_radius_m", ""), ("margin", ""), ("reference_delay_s", "")):
         print(f"{key:34s} {main_[key]:9.3f} {nd[key]:9.3f} {lg[key]:9.3f} {idm[key]:9.3f}  {tgt}")
     print("\ntrade-off (shaped, thesis gains, delay chosen on the training flights): margin, ratio, LOO min coverage, "
