@@ -8,7 +8,8 @@ Flights: every Genom3 flight folder (one holding ``man.log(.xz)``) under ``--fli
 the training groups, ``margin="group-loo"``): ``group_cv_coverage_min`` (every flight of every held-out group;
 target ≥ 0.95), ``group_cv_flights_at_target``, ``group_cv_mean_radius_over_rms_dev`` (pooled over the held-out
 flights; target ≤ 2.0), ``parametric_only_coverage`` beside them, ``group_cv`` per group and flight,
-``dropped_samples`` (mocap records that are not poses, by flight and reason). ``--quick`` stops there; otherwise
+``dropped_samples`` (mocap records that are not poses, by flight and reason), ``group_cv_by_margin`` (the same
+folds with no margin, the flight ``loo`` margin and the ``group-loo`` one). ``--quick`` stops there; otherwise
 the keys below follow (the flight leave-one-out ones on every flight, with the ``loo`` margin).
 
 Prints a table and writes JSON. The calibrated model is the shaped one (``flightsamp.calibration.ranges``:
@@ -61,6 +62,8 @@ SHARED_FLIGHTS = ROOT.parent / "shared" / "data" / "camp-flights"
 FLIGHTS = SHARED_FLIGHTS if SHARED_FLIGHTS.is_dir() else ROOT / "data" / "camp-flights"
 MARGINS = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5)
 DELAYS_S = (0.0, 0.01, 0.02, 0.03, 0.04)
+#: margins of the grouped cross-validation's folds reported in ``group_cv_by_margin`` (the headline: "group-loo")
+MARGINS_CV = (1.0, "loo", "group-loo")
 
 
 def evaluate(cands, target, **fit_kw) -> dict:
@@ -173,6 +176,16 @@ def main(argv=None) -> int:
     print(f"{'group_cv_flights_at_target':34s} {gcv.flights_at_target:9d}  {len(flights)}")
     print(f"{'group_cv_mean_radius_over_rms_dev':34s} {gcv.mean_radius_over_rms_dev:9.3f}  <= 2.0")
     print(f"{'parametric_only_coverage (thesis)':34s} {head['parametric_only_coverage']:9.3f}")
+    # the same folds with the margin chosen otherwise: none, leave one training flight out, leave one training group out
+    by_margin = {}
+    for m in MARGINS_CV:
+        c = gcv if m == "group-loo" else group_cross_validation(cands, args.target, margin=m)
+        by_margin[str(m)] = {"coverage_min": c.coverage_min, "flights_at_target": c.flights_at_target,
+                             "mean_radius_over_rms_dev": c.mean_radius_over_rms_dev,
+                             "margins": {g: v["margin"] for g, v in c.groups.items()}}
+        print(f"  margin {str(m):>9s}: coverage min {c.coverage_min:.3f}, {c.flights_at_target}/{len(flights)} flights "
+              f">= target, mean radius / RMS deviation {c.mean_radius_over_rms_dev:.3f}")
+    head["group_cv_by_margin"] = by_margin
     if args.quick:
         out = {**head, **out, "group_cv": gcv.as_dict(), "reference_delays_s": list(args.delays),
                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
