@@ -162,8 +162,14 @@ def run_calibrate(args) -> int:
     print(f"mocap samples dropped (not poses): {n_drop} in total" + ("" if not n_drop else ": " + "; ".join(
         f"{k} {d['total']} (" + ", ".join(f"{r} {n}" for part in ("at_import", "here") for r, n in d[part].items()) + ")"
         for k, d in dropped.items() if d["total"])))
-    n_groups = len({flight_group(f.name) for f in flights})
-    if cv == "group" and n_groups >= 2:
+    sizes = {}
+    for f in flights:
+        sizes[flight_group(f.name)] = sizes.get(flight_group(f.name), 0) + 1
+    too_few = ("3 training logs in every fold for --margin loo" if margin == "loo" and len(flights) - max(sizes.values()) < 3
+               else "4 experiments or more for --margin group-loo" if margin == "group-loo" and len(sizes) < 4 else "")
+    if cv == "group" and too_few:
+        print(f"leave-one-experiment-out: skipped (it needs {too_few})")
+    elif cv == "group" and len(sizes) >= 2:
         try:
             gcv = group_cross_validation(cands, args.target_coverage, method=args.method, margin=margin)
         except ValueError as e:

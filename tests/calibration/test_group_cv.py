@@ -223,5 +223,9 @@ def test_calibrate_group_cv_on_real_flights(dropout_flight, tmp_path, capsys):
     for name, v in loo.items():
         assert gcv["flights"][name]["coverage"] == pytest.approx(v["coverage"])
     assert calibrate_ranges({0.0: sens}, 0.95).coverage == pytest.approx(d["coverage"])
-    # a group-loo margin needs three experiments
+    # a group-loo margin needs three experiments; a loo margin in the folds 3 training logs
     assert cli.main(["calibrate", str(dropout_flight), str(sarrt), "--margin", "group-loo", "--no-loo"]) == 2
+    capsys.readouterr()
+    rrt1, sarrt1 = FLIGHTS / "window/RRTstar/Traj_1", FLIGHTS / "window/SARRTstar/Traj_1"
+    assert cli.main(["calibrate", str(dropout_flight), str(rrt1), str(sarrt), str(sarrt1), "--margin", "loo"]) == 0
+    assert "leave-one-experiment-out: skipped (it needs 3 training logs in every fold" in capsys.readouterr().out
