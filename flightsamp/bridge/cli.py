@@ -119,7 +119,7 @@ def add_bridge_parsers(subparsers) -> None:
                    help="set a PX4 parameter over MAVLink before arming, checked to have taken (repeatable), e.g. "
                         "COM_OBL_RC_ACT=4; the flight then checks the parameters it relies on (docs/flying.md)")
     s = subparsers.add_parser("sitl", help="run the SIL vehicle (MAVLink 2 over UDP, like PX4 SITL)")
-    s.add_argument("--port", type=A.port, default=14580, help="UDP port it listens on, 0-65535 (0: any; default 14580, PX4 SITL's onboard link, instance 0)")
+    s.add_argument("--port", type=A.port, default=14580, help="UDP port it listens on, 0-65535 (0: any; 14580: PX4 SITL's onboard link)")
     s.add_argument("--remote", type=A.host_port_or_none, default="127.0.0.1:14540",
                    help="HOST:PORT it sends to before anyone speaks (PX4 SITL: 14540); '' none")
     s.add_argument("--speed", type=SPEED, default=1.0, help="clock speed, 0 < X <= 100 (> 1 faster than real time)")
