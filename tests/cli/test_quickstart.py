@@ -27,6 +27,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from source_tree import copy_tracked_files
 
 ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
@@ -47,14 +48,7 @@ def test_readme_quick_start_has_exactly_two_commands():
 
 
 def _copy_working_tree(dest: Path) -> None:
-    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                           capture_output=True, check=True).stdout.split(b"\0")
-    for name in filter(None, files):
-        src = ROOT / os.fsdecode(name)
-        if src.is_file():  # deleted-but-tracked files are skipped
-            target = dest / os.fsdecode(name)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, target)
+    copy_tracked_files(ROOT, dest)
     # numba's on-disk cache of the copied sources (index + object files in __pycache__, keyed by the source's mtime and
     # size, which copy2 keeps): like the kernel cache, compilation is covered by the rest of the suite (and a
     # time-limited plan compiles before its clock starts), and recompiling costs 60 s of a slow machine's CI here

@@ -32,19 +32,13 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from source_tree import copy_tracked_files
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _copy_clean_tree(dest: Path) -> None:
-    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                           capture_output=True, check=True).stdout.split(b"\0")
-    for name in filter(None, files):
-        src = ROOT / os.fsdecode(name)
-        if src.is_file():  # deleted-but-tracked files are skipped
-            target = dest / os.fsdecode(name)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, target)
+    copy_tracked_files(ROOT, dest)
 
 
 def _env() -> dict:
