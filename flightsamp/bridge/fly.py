@@ -715,20 +715,13 @@ class Bridge:
         self.log.write("/scene", self._scene(start_ns))
 
     def _scene(self, t_ns: int):
-        """``/scene`` (foxglove.SceneUpdate, frame 'world'): the mission's obstacles and rings when its file is known, the
+        """``/scene`` (foxglove.SceneUpdate, frame 'world'): the mission's obstacles and rings when the plan carries it, the
         desired path and the position tubes, so Foxglove's 3D panel shows the arena, the plan and the flown path."""
         from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
         from flightsamp.logs.scene import mission_scene, plan_scene
 
-        su = SceneUpdate()
-        if self.plan.mission_path:
-            from flightsamp.worlds import load_mission
-
-            try:
-                su = mission_scene(load_mission(self.plan.mission_path, check_collisions=False), t_ns)
-            except (OSError, ValueError) as e:   # the mission file changed since preflight: the scene without it
-                self._event(f"log: no arena in /scene ({e})", "WARNING")
+        su = SceneUpdate() if self.plan.mission is None else mission_scene(self.plan.mission, t_ns)
         return plan_scene(su, self.plan.desired.samples[:, :3], self.plan.q_n, self.plan.r_q, t_ns)
 
     def _run(self) -> FlightResult:

@@ -35,6 +35,7 @@ class FlightPlan:
     bounds_min_m, bounds_max_m : (3,) or None   geofence (mission bounds), world ENU.
     name : str   the mission's name.
     mission_path : str   the mission file the plan was made for ("" when unknown or built in code).
+    mission : Mission or None   that file as loaded (its arena for the log's scene).
     content_hash : str   the plan file's content hash (:func:`flightsamp.planning.plan_file.content_hash`), "" when the
                          plan was built in code.
     """
@@ -53,6 +54,7 @@ class FlightPlan:
     name: str = "plan"
     content_hash: str = ""
     mission_path: str = ""
+    mission: object = None
 
     @property
     def duration_s(self) -> float:
@@ -115,7 +117,7 @@ class FlightPlan:
         u_max = np.full(4, 1e4) if u_max is None else np.asarray(u_max, float)
         return cls(splines, t0, plan.desired, np.asarray(plan.q_n), np.asarray(plan.r_q), plan.gains, plan.params, u_min=u_min, u_max=u_max,
                    bounds_min_m=bmin, bounds_max_m=bmax, name=plan.mission_name, content_hash=getattr(plan, "content_hash", ""),
-                   mission_path=mission_path or getattr(plan, "mission_path", "") or "")
+                   mission_path=mission_path or getattr(plan, "mission_path", "") or "", mission=mission)
 
     @classmethod
     def from_splines(cls, splines, dt_s: float, *, params: QuadrotorParams | None = None, gains: LeeGains | None = None,
