@@ -190,10 +190,6 @@ class RolloutBatch:
         """States at the desired sample times, (B, N, n_q)."""
         return self.q[:, self.sample_index]
 
-    @property
-    def final_state(self) -> np.ndarray:
-        return self.q[:, -1]
-
 
 class Simulator:
     """Closed loop of one vehicle: nominal parameters, gains, input limits, rings, integration settings.

@@ -97,11 +97,6 @@ class DatasetConfig:
         speed = 1.0 if self.system == "quadrotor" else self.v_magn
         return int(round(self.d_max / speed / self.dt_s))
 
-    def n_samples_split(self, split: str) -> int:
-        if self.system == "diff_drive" and split == "test":
-            return int(round(self.d_max / self.v_magn_test / self.dt_s))
-        return self.n_samples
-
 
 def closed_loop_for(system: str):
     """The exact closed loop of a system with its defaults (Chapter 6 quadrotor; §4.1.5.1 diff drive)."""

@@ -174,6 +174,138 @@ def _val(a) -> str:
     return f"v{a}" if isinstance(a, int) else repr(float(a))
 
 
+def _tan(nodes: list, a, j: int) -> str | None:
+    """Name of the j-th tangent of argument ``a`` (a node index or a float), or None when it has none."""
+    if isinstance(a, int) and nodes[a].has_tan:
+        return f"d{a}_{j}"
+    return None
+
+
+def _emit_add_sub(nodes: list, i: int, n, n_tan: int, out: list[str]) -> None:
+    """Value and tangents of ``a ± b``."""
+    args = n.args
+    sign = "+" if n.op == "add" else "-"
+    out.append(f"v{i} = {_val(args[0])} {sign} {_val(args[1])}")
+    if n.has_tan:
+        for j in range(n_tan):
+            ta, tb = _tan(nodes, args[0], j), _tan(nodes, args[1], j)
+            if ta and tb:
+                out.append(f"d{i}_{j} = {ta} {sign} {tb}")
+            elif ta:
+                out.append(f"d{i}_{j} = {ta}")
+            else:
+                out.append(f"d{i}_{j} = {'-' if sign == '-' else ''}{tb}")
+
+
+def _emit_square(nodes: list, i: int, n, n_tan: int, out: list[str]) -> None:
+    """Value and tangents of ``a * a``: d(a²) = 2a da."""
+    a = n.args[0]
+    out.append(f"v{i} = {_val(a)} * {_val(a)}")
+    if n.has_tan:
+        out.append(f"t{i} = 2.0 * {_val(a)}")
+        for j in range(n_tan):
+            out.append(f"d{i}_{j} = t{i} * {_tan(nodes, a, j)}")
+
+
+def _emit_mul(nodes: list, i: int, n, n_tan: int, out: list[str]) -> None:
+    """Value and tangents of ``a * b`` (product rule)."""
+    args = n.args
+    out.append(f"v{i} = {_val(args[0])} * {_val(args[1])}")
+    if n.has_tan:
+        for j in range(n_tan):
+            ta, tb = _tan(nodes, args[0], j), _tan(nodes, args[1], j)
+            terms = []
+            if ta:
+                terms.append(f"{ta} * {_val(args[1])}")
+            if tb:
+                terms.append(f"{_val(args[0])} * {tb}")
+            out.append(f"d{i}_{j} = {' + '.join(terms)}")
+
+
+def _emit_div(nodes: list, i: int, n, n_tan: int, out: list[str]) -> None:
+    """Value and tangents of ``a / b``: d(a/b) = (da − (a/b) db) / b, with 1/b computed once."""
+    args = n.args
+    v = f"v{i}"
+    out.append(f"{v} = {_val(args[0])} / {_val(args[1])}")
+    if n.has_tan:
+        tb_any = isinstance(args[1], int) and nodes[args[1]].has_tan
+        r = f"r{i}"
+        out.append(f"{r} = 1.0 / {_val(args[1])}")
+        for j in range(n_tan):
+            ta, tb = _tan(nodes, args[0], j), _tan(nodes, args[1], j)
+            if ta and tb_any:
+                out.append(f"d{i}_{j} = ({ta} - {v} * {tb}) * {r}")
+            elif ta:
+                out.append(f"d{i}_{j} = {ta} * {r}")
+            else:
+                out.append(f"d{i}_{j} = -{v} * {tb} * {r}")
+
+
+def _emit_neg(nodes: list, i: int, n, n_tan: int, out: list[str]) -> None:
+    """Value and tangents of ``-a``."""
+    out.append(f"v{i} = -{_val(n.args[0])}")
+    if n.has_tan:
+        for j in range(n_tan):
+            out.append(f"d{i}_{j} = -{_tan(nodes, n.args[0], j)}")
+
+
+def _emit_math(nodes: list, i: int, n, n_tan: int, out: list[str]) -> None:
+    """Value and tangents of ``sqrt``, ``sin`` or ``cos`` of a: the derivative g(a) once, then g · da."""
+    a = _val(n.args[0])
+    v = f"v{i}"
+    out.append(f"{v} = math.{n.op}({a})")
+    if n.has_tan:
+        g = f"g{i}"
+        if n.op == "sqrt":
+            out.append(f"{g} = 0.5 / {v}")
+        elif n.op == "sin":
+            out.append(f"{g} = math.cos({a})")
+        else:
+            out.append(f"{g} = -math.sin({a})")
+        for j in range(n_tan):
+            out.append(f"d{i}_{j} = {g} * {_tan(nodes, n.args[0], j)}")
+
+
+def _emit_node(nodes: list, i: int, n, n_tan: int, out: list[str]) -> None:
+    """Append the lines computing node ``i`` (value ``v{i}``, tangents ``d{i}_{j}``) to ``out``."""
+    if n.op == "in":
+        out.append(f"v{i} = {n.source}")
+        for j, ts in enumerate(n.tan_source):
+            out.append(f"d{i}_{j} = {ts}")
+    elif n.op in ("add", "sub"):
+        _emit_add_sub(nodes, i, n, n_tan, out)
+    elif n.op == "mul" and n.args[0] == n.args[1] and isinstance(n.args[0], int):
+        _emit_square(nodes, i, n, n_tan, out)
+    elif n.op == "mul":
+        _emit_mul(nodes, i, n, n_tan, out)
+    elif n.op == "div":
+        _emit_div(nodes, i, n, n_tan, out)
+    elif n.op == "neg":
+        _emit_neg(nodes, i, n, n_tan, out)
+    elif n.op in ("sqrt", "sin", "cos"):
+        _emit_math(nodes, i, n, n_tan, out)
+    else:  # pragma: no cover - the tracer creates no other op
+        raise AssertionError(f"unknown op {n.op}")
+
+
+def _assign(target: str, expr: str) -> str:
+    """``target = expr``, or the template ``target`` with ``{}`` filled (e.g. a fused update "s[3] = s[3] + dt * {}")."""
+    return target.format(expr) if "{}" in target else f"{target} = {expr}"
+
+
+def _emit_outputs(nodes: list, outputs: list[tuple[str, object, tuple[str, ...]]], body: list[str]) -> None:
+    """Append the assignments of the output values and tangents (0.0 for a constant or a tangent-free node)."""
+    for target, var, tan_targets in outputs:
+        if isinstance(var, Var):
+            body.append(_assign(target, f"v{var.i}"))
+            for j, tt in enumerate(tan_targets):
+                body.append(_assign(tt, _tan(nodes, var.i, j) or "0.0"))
+        else:
+            body.append(_assign(target, repr(float(var))))
+            for tt in tan_targets:
+                body.append(_assign(tt, "0.0"))
+
+
 def emit(tape: Tape, outputs: list[tuple[str, object, tuple[str, ...]]], n_tan: int) -> Emitted:
     """Generate forward-mode source for ``outputs``.
 
@@ -190,102 +322,10 @@ def emit(tape: Tape, outputs: list[tuple[str, object, tuple[str, ...]]], n_tan: 
     """
     nodes = tape.nodes
     need = reachable(tape, [o[1] for o in outputs])
-
     static: list[str] = []
     body: list[str] = []
-
-    def tan(a, j):
-        if isinstance(a, int) and nodes[a].has_tan:
-            return f"d{a}_{j}"
-        return None
-
     for i, n in enumerate(nodes):
-        if not need[i]:
-            continue
-        out = body if n.varying else static
-        v = f"v{i}"
-        if n.op == "in":
-            out.append(f"{v} = {n.source}")
-            for j, ts in enumerate(n.tan_source):
-                out.append(f"d{i}_{j} = {ts}")
-            continue
-        args = n.args
-        if n.op in ("add", "sub"):
-            sign = "+" if n.op == "add" else "-"
-            out.append(f"{v} = {_val(args[0])} {sign} {_val(args[1])}")
-            if n.has_tan:
-                for j in range(n_tan):
-                    ta, tb = tan(args[0], j), tan(args[1], j)
-                    if ta and tb:
-                        out.append(f"d{i}_{j} = {ta} {sign} {tb}")
-                    elif ta:
-                        out.append(f"d{i}_{j} = {ta}")
-                    else:
-                        out.append(f"d{i}_{j} = {'-' if sign == '-' else ''}{tb}")
-        elif n.op == "mul" and args[0] == args[1] and isinstance(args[0], int):  # a square: d(a²) = 2a da
-            out.append(f"{v} = {_val(args[0])} * {_val(args[0])}")
-            if n.has_tan:
-                out.append(f"t{i} = 2.0 * {_val(args[0])}")
-                for j in range(n_tan):
-                    out.append(f"d{i}_{j} = t{i} * {tan(args[0], j)}")
-        elif n.op == "mul":
-            out.append(f"{v} = {_val(args[0])} * {_val(args[1])}")
-            if n.has_tan:
-                for j in range(n_tan):
-                    ta, tb = tan(args[0], j), tan(args[1], j)
-                    terms = []
-                    if ta:
-                        terms.append(f"{ta} * {_val(args[1])}")
-                    if tb:
-                        terms.append(f"{_val(args[0])} * {tb}")
-                    out.append(f"d{i}_{j} = {' + '.join(terms)}")
-        elif n.op == "div":
-            out.append(f"{v} = {_val(args[0])} / {_val(args[1])}")
-            if n.has_tan:
-                tb_any = isinstance(args[1], int) and nodes[args[1]].has_tan
-                r = f"r{i}"
-                out.append(f"{r} = 1.0 / {_val(args[1])}")
-                for j in range(n_tan):
-                    ta, tb = tan(args[0], j), tan(args[1], j)
-                    if ta and tb_any:
-                        out.append(f"d{i}_{j} = ({ta} - {v} * {tb}) * {r}")
-                    elif ta:
-                        out.append(f"d{i}_{j} = {ta} * {r}")
-                    else:
-                        out.append(f"d{i}_{j} = -{v} * {tb} * {r}")
-        elif n.op == "neg":
-            out.append(f"{v} = -{_val(args[0])}")
-            if n.has_tan:
-                for j in range(n_tan):
-                    out.append(f"d{i}_{j} = -{tan(args[0], j)}")
-        elif n.op in ("sqrt", "sin", "cos"):
-            a = _val(args[0])
-            out.append(f"{v} = math.{n.op}({a})")
-            if n.has_tan:
-                g = f"g{i}"
-                if n.op == "sqrt":
-                    out.append(f"{g} = 0.5 / {v}")
-                elif n.op == "sin":
-                    out.append(f"{g} = math.cos({a})")
-                else:
-                    out.append(f"{g} = -math.sin({a})")
-                for j in range(n_tan):
-                    out.append(f"d{i}_{j} = {g} * {tan(args[0], j)}")
-        else:  # pragma: no cover - the tracer creates no other op
-            raise AssertionError(f"unknown op {n.op}")
-
-    def assign(target: str, expr: str) -> str:
-        # a target with "{}" is a template (e.g. a fused update "s[3] = s[3] + dt * {}")
-        return target.format(expr) if "{}" in target else f"{target} = {expr}"
-
-    for target, var, tan_targets in outputs:
-        if isinstance(var, Var):
-            body.append(assign(target, f"v{var.i}"))
-            for j, tt in enumerate(tan_targets):
-                body.append(assign(tt, tan(var.i, j) or "0.0"))
-        else:
-            body.append(assign(target, repr(float(var))))
-            for tt in tan_targets:
-                body.append(assign(tt, "0.0"))
+        if need[i]:
+            _emit_node(nodes, i, n, n_tan, body if n.varying else static)
+    _emit_outputs(nodes, outputs, body)
     return Emitted(static, body)
-

@@ -3,7 +3,7 @@
 Each axis of γ = [x, y, z, ψ] is a chain of four integrators driven by a bang-bang snap, from
 (x0, v0, a0, jerk 0) to (x1, v1, a1, jerk 0) under |v| ≤ v_max, |a| ≤ a_max, |j| ≤ j_max,
 |s| ≤ s_max. The axis profile is the fastest valid member of three families of jerk pulses
-(see :mod:`flightsamp.steering._kinospline_kernels`): three pulses with the middle one crossing
+(see :mod:`flightsamp.steering._kinospline`): three pulses with the middle one crossing
 a = 0 at nonzero jerk (the bang-bang structure of a fourth-order chain, with acceleration and
 jerk plateaus where bounds bind), a cruise at ±v_max, and, as a fallback, the nested structure of
 the thesis's Fig. 3.6 (velocity change, cruise at any velocity, velocity change). All axes are
@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightsamp.layout import QUADROTOR_DESIRED
-from flightsamp.steering import _kinospline_kernels as _k
+from flightsamp.steering import _kinospline as _k
 from flightsamp.steering.base import LocalTrajectory, Steering, _desired_unchecked
 from flightsamp.trajectory import DesiredTrajectory
 
@@ -245,7 +245,7 @@ class Kinospline(LocalTrajectory):
 
     @classmethod
     def _fast(cls, durs, snaps, tks, sts, duration: float, t_axis, goal, limits, all_solved: bool = True) -> Kinospline:
-        """Kinospline from the arrays of :func:`_kinospline_kernels.steer_knots`.
+        """Kinospline from the arrays of :func:`_kinospline.steer_knots`.
 
         ``axes`` is built on first use, and so is ``optimal_durations`` where t_axis is −1 (the axes the
         synchronisation fitted to the common duration without solving them).
@@ -319,7 +319,7 @@ class Kinospline(LocalTrajectory):
         ``zero_jerk=True`` (tree extension): the result still lasts exactly T' and starts like the
         original, but every axis whose jerk at T' is not zero follows the original only up to the
         time t_b ≤ T' from which a full-snap ramp brings the jerk to zero exactly at T', and then takes
-        that ramp (:func:`_kinospline_kernels.truncate_zero_jerk`). The end state (``end_state``) then
+        that ramp (:func:`_kinospline.truncate_zero_jerk`). The end state (``end_state``) then
         differs slightly from the original's state at T' but has zero jerk, so the next kinospline
         steered from it continues the path continuously up to the jerk. The bounds hold (the
         acceleration of the ramp lies between a(t_b) and the original's; the velocity is checked, and
@@ -397,7 +397,7 @@ def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
         All axes last the same ``duration`` = the slowest axis's optimal duration, unless an axis
         cannot last exactly that long (a blocked interval), in which case the smallest longer duration
         that every axis can last (the smallest common point of the axes' feasible-duration sets,
-        :func:`_kinospline_kernels.steer_axes`).
+        :func:`_kinospline.steer_axes`).
 
     Raises
     ------

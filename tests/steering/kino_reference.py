@@ -93,7 +93,8 @@ def _nested_table(start, goal, lim, n):
     The nested family of the thesis (Fig. 3.6): velocity change (v0, a0) → (vc, 0), cruise at vc, velocity
     change (vc, 0) → (v1, a1); ``ok``: both changes keep |v| ≤ v_max, |a| ≤ a_max, |j| ≤ j_max.
     """
-    from flightsamp.steering import _kinospline_kernels as kk
+    from flightsamp.steering import _kinospline as kk
+    from flightsamp.steering._kinospline import common, f3
 
     u = np.linspace(-1.0, 1.0, n)
     vcs = lim[0] * u * np.abs(u)
@@ -102,9 +103,9 @@ def _nested_table(start, goal, lim, n):
     ok = np.empty(n, bool)
     d, s = np.zeros(kk.NPIECE), np.zeros(kk.NPIECE)
     for k, vc in enumerate(vcs):
-        xa, xb, ta, tb = kk._f3_build(vc, start[1], start[2], goal[1], goal[2], lim, d, s)
+        xa, xb, ta, tb = f3._f3_build(vc, start[1], start[2], goal[1], goal[2], lim, d, s)
         dist[k], dur_ab[k] = xa + xb, ta + tb
-        ok[k] = kk._within(start[1], start[2], d, s, lim)
+        ok[k] = common._within(start[1], start[2], d, s, lim)
     return vcs, dist, dur_ab, ok
 
 
@@ -114,7 +115,7 @@ def _snap_scaled_image(start, goal, lim, n=161, log_span=16.0):
     T(λ) does not decrease as λ does; ``gaps`` are the open intervals (T_a, T_b) it jumps over, located by
     bisecting log λ wherever two consecutive samples differ by more than 2e-4·T.
     """
-    from flightsamp.steering import _kinospline_kernels as kk
+    from flightsamp.steering import _kinospline as kk
 
     d, s = np.zeros(kk.NPIECE), np.zeros(kk.NPIECE)
     args = (start[1], start[2], goal[0] - start[0], goal[1], goal[2])
@@ -151,7 +152,7 @@ def axis_feasible(start, goal, lim, t_grid, n_vc=2001):
     dense grid, both with a cruise ≥ 0 and within the bounds), or the time-optimal profile under some
     reduced snap bound lasts it (:func:`_snap_scaled_image`).
     """
-    from flightsamp.steering import _kinospline_kernels as kk
+    from flightsamp.steering import _kinospline as kk
 
     start, goal, lim = np.asarray(start, float), np.asarray(goal, float), np.asarray(lim, float)
     d, s = np.zeros(kk.NPIECE), np.zeros(kk.NPIECE)
@@ -181,7 +182,7 @@ def brute_force_common_duration(start, goal, lims, t_max, rel_step=2.5e-4):
     T_lo is the largest optimal duration of the axes; the grid is T_lo, then T_k = T_0·(1 + rel_step)^k
     from T_0 = max(T_lo, 1e-3·t_max) (a relative step: the scan resolves durations to rel_step).
     """
-    from flightsamp.steering import _kinospline_kernels as kk
+    from flightsamp.steering import _kinospline as kk
 
     start, goal, lims = np.asarray(start, float), np.asarray(goal, float), np.asarray(lims, float)
     d, s = np.zeros(kk.NPIECE), np.zeros(kk.NPIECE)

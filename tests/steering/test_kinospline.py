@@ -10,8 +10,9 @@ from hypothesis import strategies as st
 from kino_reference import brute_force_common_duration, exact_extrema, lp_duration, piece_states
 
 from flightsamp.layout import QUADROTOR_DESIRED
-from flightsamp.steering import _kinospline_kernels as kk
+from flightsamp.steering import _kinospline as kk
 from flightsamp.steering import kinospline as ks
+from flightsamp.steering._kinospline import f3
 
 BC_TOL = 1e-9  # boundary conditions, relative to the scale of the move
 BOUND_TOL = 1e-9  # bounds, relative
@@ -203,7 +204,7 @@ def test_ruckig_limit_regressions(start, goal):
     p = ks.solve_axis(start, goal, LIM)
     check_profile(p, start, goal, LIM)
     dur, snap = np.zeros(kk.NPIECE), np.zeros(kk.NPIECE)
-    t_nested = kk._f3_best(start[1], start[2], goal[0] - start[0], goal[1], goal[2], LIM, dur, snap, 1e300, -1.0)
+    t_nested = f3._f3_best(start[1], start[2], goal[0] - start[0], goal[1], goal[2], LIM, dur, snap, 1e300, -1.0)
     assert p.duration <= t_nested * (1 + 1e-9)
 
 
@@ -242,7 +243,7 @@ def test_never_slower_than_the_nested_thesis_structure():
     for _ in range(300):
         start, goal = random_case(rng)
         t = ks.solve_axis(start, goal, LIM).duration
-        t_nested = kk._f3_best(start[1], start[2], goal[0] - start[0], goal[1], goal[2], LIM, dur, snap, 1e300, -1.0)
+        t_nested = f3._f3_best(start[1], start[2], goal[0] - start[0], goal[1], goal[2], LIM, dur, snap, 1e300, -1.0)
         assert t <= t_nested * (1 + 1e-9)
 
 
@@ -250,7 +251,7 @@ def test_short_move_beats_zero_jerk_at_zero_acceleration():
     """Rest to rest over a short move: the acceleration crosses zero at nonzero jerk (≈ 7 % faster)."""
     dur, snap = np.zeros(kk.NPIECE), np.zeros(kk.NPIECE)
     p = ks.solve_axis([0, 0, 0], [0.05, 0, 0], LIM)
-    t_nested = kk._f3_best(0.0, 0.0, 0.05, 0.0, 0.0, LIM, dur, snap, 1e300, -1.0)
+    t_nested = f3._f3_best(0.0, 0.0, 0.05, 0.0, 0.0, LIM, dur, snap, 1e300, -1.0)
     assert p.duration < 0.95 * t_nested
     # bang-bang snap with three switchings: arcs τ, (1+√2)τ, (1+√2)τ, τ (a(T) = 0 needs τ2 = √2 τ1)
     arcs = []

@@ -58,7 +58,7 @@ def _time(fn, repeat: int, inner: int = 10) -> float:
 
 
 def _cases(rng, n, lims):
-    from flightsamp.steering import _kinospline_kernels as kk
+    from flightsamp.steering import _kinospline as kk
 
     out = []
     while len(out) < n:
@@ -76,7 +76,7 @@ def _cases(rng, n, lims):
 def _moving_cases(rng, n, lims):
     """Cases whose axes often move at both ends: per axis, the goal is the start state moved by a short
     displacement (0.04·v_max·N(0, 1)), or that with the velocity reversed, or an independent state."""
-    from flightsamp.steering import _kinospline_kernels as kk
+    from flightsamp.steering import _kinospline as kk
 
     out = []
     while len(out) < n:
