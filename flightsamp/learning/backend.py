@@ -93,8 +93,8 @@ class LearnedTubeBackend:
     ``checkpoint``: :class:`~flightsamp.learning.weights.TubeWeights` or a torch
     :class:`~flightsamp.learning.train.Checkpoint` (both give ``scaling``, ``signature``, ``dt_s``, ``info``,
     ``dataset_config``). ``engine``: ``"numpy"`` (default) runs :class:`~flightsamp.learning.inference.NumpyTubeNet`
-    — the same function on the float32 weights, NumPy's BLAS and a compiled recurrence, ≈ 10× faster than torch at
-    this size and equal to it within torch's own float32 rounding; the same weights give the same bits whether they
+    — the same function on the float32 weights, NumPy's BLAS and a compiled recurrence, without torch's per-call
+    overhead (``tools/bench/learning.py`` times both), and equal to it within torch's own float32 rounding; the same weights give the same bits whether they
     came from the ``.npz`` or the ``.pt`` —; ``"torch"`` runs the ``TubeNet`` (needs torch; at most ``threads``
     threads). ``model`` is the ``TubeNet`` when there is one (torch engine, or a torch checkpoint), else the weights.
     """
@@ -176,7 +176,7 @@ class LearnedTubeBackend:
     # ------------------------------------------------------------------ inference
     def _samples(self, desired) -> np.ndarray:
         if isinstance(desired, DesiredTrajectory):
-            # np.isclose(dt, self.dt_s, rtol=1e-12, atol=0) on two floats, without its ≈ 7 µs of array machinery
+            # np.isclose(dt, self.dt_s, rtol=1e-12, atol=0) on two floats, without its array machinery
             if not abs(desired.dt_s - self.dt_s) <= 1e-12 * abs(self.dt_s):
                 raise ModelMismatchError(f"desired trajectory at dt {desired.dt_s} s; the model was trained at {self.dt_s} s")
             return desired.samples

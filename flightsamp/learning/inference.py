@@ -1,7 +1,7 @@
 """Inference of a trained :class:`~flightsamp.learning.models.TubeNet` without torch: NumPy (BLAS) + numba.
 
 At the size of the shipped model (hidden 64, 100-sample edges) torch's per-call and per-step overhead is most of
-the inference time (≈ 2 ms for 100 samples, of which the arithmetic, ≈ 2.3 M multiply-adds, is a few per cent).
+the inference time (the arithmetic of 100 samples is ≈ 2.3 M multiply-adds). ``tools/bench/learning.py`` times both.
 :class:`NumpyTubeNet` computes the same function from the exported weights:
 
 One trajectory (the planners' edges):
@@ -374,8 +374,8 @@ class NumpyTubeNet:
         """``blas``: whose matrix products ("numpy": NumPy's, and SciPy's ``sgemm`` in the compiled batched loop; or
         "torch", MKL on one thread); ``batch_min``: batches of fewer
         trajectories go one by one through the compiled single-trajectory loop. Default: 2 for a GRU whose batched
-        loop is compiled (MKL: 100 steps of 2 trajectories 0.14 ms against 0.27 one by one), else 12 (the batched
-        path pays Python calls per step, ≈ 0.6 ms per 100 steps; the crossover measured there is at 8–16)."""
+        loop is compiled (it beats the single-trajectory loop from two trajectories on), else 12 (the batched
+        path pays Python calls per step, so it only pays off for larger batches)."""
         if batch_min is not None and batch_min < 1:
             raise ValueError(f"batch_min must be ≥ 1, got {batch_min}")
         if blas == "torch":

@@ -51,7 +51,7 @@ class TrainConfig:
     time_limit_s: float | None = None
     max_steps: int | None = None
     seed: int = 0
-    threads: int = 1  # one thread: on a loaded 2-core machine two torch threads were 10x slower per step
+    threads: int = 1  # torch intra-op threads; one, since the small per-step matrices do not amortise thread sync
     tbptt: int | None = None  # truncated back-propagation: one optimiser step per chunk of this many samples, the
     # hidden state carried (detached) from chunk to chunk, so every chunk still starts from its true h (None: full)
     lr_decay_final: float = 1.0  # cosine decay of the lr to lr * this over the run's epochs (1: constant, as the thesis)

@@ -423,8 +423,8 @@ def cache_dir() -> Path:
 _loaded: dict[tuple[str, tuple[str, ...]], ModuleType] = {}
 _lock = threading.Lock()
 
-#: Typical first-run compile times, s, on the 2-core development machine (shared with other work), for the
-#: "compiling kernels" message: one closed loop's sensitivity kernels with the C backend (gcc, then numba's wrappers)
+#: Rough first-run compile times, s, shown in the "compiling kernels" message (an order of magnitude for the user,
+#: not a bound; they scale with the machine): one closed loop's sensitivity kernels with the C backend (gcc, then numba's wrappers)
 #: or the numba backend, and the SIL simulator's kernels.
 COMPILE_ESTIMATE_S = {"c": 10.0, "numba": 30.0, "sim": 50.0}
 

@@ -64,8 +64,8 @@ def _desired_unchecked(samples: np.ndarray, dt_s: float, layout, t0_s: float, ex
     """A :class:`DesiredTrajectory` without its input validation, for the steering methods' own output.
 
     ``samples`` must already be a finite C-contiguous float64 array of shape (N ≥ 1, layout.size),
-    ``dt_s`` > 0 and every extra channel N rows long: the steering kernels guarantee it. Skips the
-    ~5–9 µs of the public constructor's checks on every local trajectory.
+    ``dt_s`` > 0 and every extra channel N rows long: the steering kernels guarantee it. Skips the public
+    constructor's checks (array conversion, shape, finiteness), which every local trajectory would otherwise repeat.
     """
     tr = object.__new__(DesiredTrajectory)
     samples.setflags(write=False)

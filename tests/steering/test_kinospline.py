@@ -184,16 +184,16 @@ def test_ruckig_is_a_lower_bound_and_limit():
     [
         # an a_max hold, then a dip below zero and back up: the velocity change after the hold is not
         # the time-optimal one on its own (its up-down peak is faster for that Δv), so only the
-        # mirrored S2 (the first change solved, the dip scanned) holds it; was 8.6 % above ruckig
+        # mirrored S2 (the first change solved, the dip scanned) holds it
         ([0.2890432460469494, 2.209727918099774, 1.490313495093941], [3.182040350630235, 3.4302506684158622, 0.831347427159546]),
-        # the same with the roles swapped; was 20 % above ruckig without the F3 fallback scan
+        # the same with the roles swapped: needs the F3 fallback scan
         ([-0.051553427822365494, 1.0560264601159544, -1.5], [1.5926079308929713, 2.1554603149552607, 1.308707473689703]),
-        # a reversal from −4 m/s to +4.5 m/s: neither S2 nor S1 has a member, F3 (cruise) was 0.59 % above
+        # a reversal from −4 m/s to +4.5 m/s: neither S2 nor S1 has a member, only F3 (cruise)
         ([0.2358256837689039, -3.996193075960747, -0.7190817995098957], [1.6164484625835445, 4.522319384229336, 0.9513958262351125]),
     ],
 )
 def test_ruckig_limit_regressions(start, goal):
-    """The cases of the seed-7 set that were more than 0.5 % above ruckig with s_max = 1e6."""
+    """Hard cases of the seed-7 set (each needs the family named above it): with s_max = 1e6 within 0.1 % of ruckig."""
     start, goal = np.array(start), np.array(goal)
     lim_hi = np.array([LIM[0], LIM[1], LIM[2], 1e6])
     p = ks.solve_axis(start, goal, lim_hi)
@@ -226,8 +226,8 @@ def test_within_one_percent_of_lp_optimum():
 
 def test_roots_next_to_the_vanishing_first_pulse():
     """x(T) of S2 has a square-root cusp where its first pulse vanishes (p1 = a0); roots on both sides of it
-    fell into one scan interval and were missed. This bench case (x axis) took 5.94 s instead of 0.544 s,
-    the LP optimum within 1 %."""
+    fall into one scan interval unless the scan brackets the cusp. This bench case (x axis) must find the
+    LP optimum within 1 % (missing the roots gives a profile about ten times longer)."""
     start = np.array([0.3632489945880195, -1.965115070342995, -0.6174208455150481])
     goal = np.array([-0.7469550759006998, -2.0555820455361182, -0.18238092911865111])
     p = ks.solve_axis(start, goal, LIM)
@@ -304,7 +304,7 @@ def test_faster_axes_are_stretched_exactly():
 def test_axis_looping_back_to_its_moving_start_state():
     """An axis whose goal is its start state while moving: optimal duration 0, but lasting T > 0 needs a loop
     (ahead, back and through again), which no duration below some T_min allows. The common duration stays
-    that of a short loop (was 425 s: the search stepped to the snap-scaled duration far above it)."""
+    that of a short loop, not the far longer snap-scaled duration of the axis."""
     start = np.zeros((4, 3))
     start[:, 1] = [1.0, 0.2, 0.0, 0.1]
     goal = start.copy()
