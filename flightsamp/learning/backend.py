@@ -95,7 +95,8 @@ class LearnedTubeBackend:
     ``dataset_config``). ``engine``: ``"numpy"`` (default) runs :class:`~flightsamp.learning.inference.NumpyTubeNet`
     — the same function on the float32 weights, NumPy's BLAS and a compiled recurrence, without torch's per-call
     overhead (``tools/bench/learning.py`` times both), and equal to it within torch's own float32 rounding; the same
-    weights give the same bits whether they came from the ``.npz`` or the ``.pt`` —; ``"torch"`` runs the ``TubeNet`` (needs torch; at most ``threads``
+    weights give the same bits whether they came from the ``.npz`` or the
+    ``.pt`` —; ``"torch"`` runs the ``TubeNet`` (needs torch; at most ``threads``
     threads). ``model`` is the ``TubeNet`` when there is one (torch engine, or a torch checkpoint), else the weights.
     """
 
