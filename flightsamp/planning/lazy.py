@@ -87,9 +87,9 @@ class _LazyMixin:
             seg = self.exact_steer(qn, node.id, node.state, node.is_goal)
             if seg is None:
                 continue
-            ok, _, _, _, c = self.check_edge(qn, seg)
-            if ok and qn.cost + c < c_min:
-                best, c_min = (qn, seg, c), qn.cost + c
+            chk = self.check_edge(qn, seg)
+            if chk.feasible and qn.cost + chk.cost < c_min:
+                best, c_min = (qn, seg, chk.cost), qn.cost + chk.cost
                 if not optimal:
                     break
         return best

@@ -27,11 +27,10 @@ class RRT(TreePlanner):
         seg = self.steer(parent.state, target, truncate=True, terminal=to_goal)
         if seg is None:
             return None
-        ok, cond, payload, tubes, c = self.check_edge(parent, seg)
-        if not ok:
+        chk = self.check_edge(parent, seg)
+        if not chk.feasible:
             return None
-        node = self.add_node(parent, seg.end_state if not seg.terminal else self.problem.goal.copy(), seg, c, cond, payload,
-                             tubes, seg.terminal)
+        node = self.add_edge(parent, seg.end_state if not seg.terminal else self.problem.goal.copy(), seg, chk, seg.terminal)
         if not node.is_goal and self.options["goal_connection"]:
             goal = self.connect_goal(node)
             if goal is not None:

@@ -50,16 +50,16 @@ class RRTStar(TreePlanner):
         seg = self.steer(nearest.state, target, truncate=True, terminal=to_goal)
         if seg is None:
             return None
-        ok, cond, payload, tubes, c = self.check_edge(nearest, seg)
-        if not ok:
+        chk = self.check_edge(nearest, seg)
+        if not chk.feasible:
             return None
         is_goal = seg.terminal
         state = self.problem.goal.copy() if is_goal else seg.end_state
         new_id = len(self.nodes)  # the id add_node gives the new node (nothing else adds nodes in between)
         k = self.k_near(len(self.nodes))
         near = [q for q in self.nearest(state, k, self.parent_ok()) if q is not nearest]
-        best = (nearest, seg, c, cond, payload, tubes)
-        c_min = nearest.cost + c
+        best = (nearest, seg, chk)
+        c_min = nearest.cost + chk.cost
         bounds = self._cost_bounds_to(near, state)
         for j in np.argsort(bounds, kind="stable"):
             if bounds[j] >= c_min:
@@ -70,12 +70,12 @@ class RRTStar(TreePlanner):
                 continue
             if not self.cost.needs_tubes and qn.cost + self.cost.edge(s2) >= c_min:
                 continue
-            ok2, cond2, payload2, tubes2, c2 = self.check_edge(qn, s2)
-            if ok2 and qn.cost + c2 < c_min:
-                c_min = qn.cost + c2
-                best = (qn, s2, c2, cond2, payload2, tubes2)
-        parent, seg, c, cond, payload, tubes = best
-        new = self.add_node(parent, state, seg, c, cond, payload, tubes, is_goal)
+            chk2 = self.check_edge(qn, s2)
+            if chk2.feasible and qn.cost + chk2.cost < c_min:
+                c_min = qn.cost + chk2.cost
+                best = (qn, s2, chk2)
+        parent, seg, chk = best
+        new = self.add_edge(parent, state, seg, chk, is_goal)
         if not is_goal:
             self.rewire(new, self.nearest(state, k, self.connected_ok()))
             if self.options["goal_connection"] and not self.timed_out():
@@ -101,19 +101,19 @@ class RRTStar(TreePlanner):
                 continue
             if not self.cost.needs_tubes and new.cost + self.cost.edge(s3) >= qn.cost - 1e-12:
                 continue
-            ok, cond, payload, tubes, c = self.check_edge(new, s3)
-            if not ok or new.cost + c >= qn.cost - 1e-12:
+            chk = self.check_edge(new, s3)
+            if not chk.feasible or new.cost + chk.cost >= qn.cost - 1e-12:
                 continue
-            staged = self.rewire_subtree(qn, new, s3, c, cond, tubes)
+            staged = self.rewire_subtree(qn, new, s3, chk)
             if staged is None:
                 self.stats.extra["rewires_rejected"] = self.stats.extra.get("rewires_rejected", 0) + 1
                 continue
-            if payload is not None:
-                qn.payload = payload
+            if chk.payload is not None:
+                qn.payload = chk.payload
             self.commit_rewire(qn, new, s3, staged)
 
-    def rewire_subtree(self, qn, new, seg, c, cond, tubes):
-        return self.stage_subtree(qn, new, seg, c, cond, tubes)
+    def rewire_subtree(self, qn, new, seg, chk):
+        return self.stage_subtree(qn, new, seg, chk)
 
     def _solve(self, rng, stop):
         self.init_tree()

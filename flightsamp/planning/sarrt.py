@@ -10,6 +10,7 @@ non-robust is refused (the tree stays robust and keeps its nodes).
 
 from __future__ import annotations
 
+from flightsamp.planning.edges import RobustEdges
 from flightsamp.planning.rrt import RRT
 from flightsamp.planning.rrt_star import RRTStar
 
@@ -19,7 +20,7 @@ class SARRT(RRT):
 
     name = "sarrt"
     robust = True
-    check_mode = "robust"
+    edge_validator = RobustEdges
 
 
 class SARRTStar(RRTStar):
@@ -27,4 +28,4 @@ class SARRTStar(RRTStar):
 
     name = "sarrt_star"
     robust = True
-    check_mode = "robust"
+    edge_validator = RobustEdges

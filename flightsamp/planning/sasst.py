@@ -8,6 +8,7 @@ iteration instead of the tens of SARRT*.
 from __future__ import annotations
 
 from flightsamp.planning.costs import SensitivityCost
+from flightsamp.planning.edges import RobustEdges
 from flightsamp.planning.sst import SSTStar
 
 
@@ -16,7 +17,7 @@ class SASSTStar(SSTStar):
 
     name = "sasst_star"
     robust = True
-    check_mode = "robust"
+    edge_validator = RobustEdges
 
     def __init__(self, problem, cost=None, **options):
         super().__init__(problem, cost if cost is not None else SensitivityCost(), **options)

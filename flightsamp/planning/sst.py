@@ -117,12 +117,12 @@ class SSTStar(TreePlanner):
         rep = self.reps[w] if w is not None else None
         if rep is not None and rep.alive and selected.cost + self.lower_bound(seg) >= rep.cost:
             return None
-        ok, cond, payload, tubes, c = self.check_edge(selected, seg)
-        if not ok:
+        chk = self.check_edge(selected, seg)
+        if not chk.feasible:
             return None
-        if rep is not None and rep.alive and selected.cost + c >= rep.cost:
+        if rep is not None and rep.alive and selected.cost + chk.cost >= rep.cost:
             return None
-        new = self.add_node(selected, state, seg, c, cond, payload, tubes, seg.terminal)
+        new = self.add_edge(selected, state, seg, chk, seg.terminal)
         self.active.add(new.id)
         if w is None:
             self._witness(new)

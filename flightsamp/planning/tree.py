@@ -6,8 +6,9 @@ the S₀ its outgoing edges start from. :class:`NearestNeighbors` is a scipy ``c
 [x, τ v] rebuilt in batches (new points wait in a small brute-force buffer until the next rebuild); removed nodes
 stay in it and are filtered out by the caller's predicate.
 
-:class:`TreePlanner` holds the edge machinery every tree planner uses: steer, check (plain, robust or by
-particles), edge cost, all timed per phase.
+:class:`TreePlanner` holds the edge machinery every tree planner uses: steer, check (by its
+:class:`~flightsamp.planning.edges.EdgeValidator`: plain, robust, particles or learned tubes), edge cost, all timed
+per phase.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from flightsamp.planning.base import Planner, Segment
+from flightsamp.planning.edges import EdgeCheck, EdgeValidator, PlainEdges
 
 
 class Node:
@@ -145,9 +147,16 @@ class TreePlanner(Planner):
     Options (all planners built on it): ``goal_bias`` (None: the problem's), ``k_nearest`` (None: k_RRT* log n for
     the optimal planners), ``steer_cache`` (exact steers kept by node pair, default 20000; 0 disables),
     ``goal_connection`` (try an exact edge to the goal from every promising new node, default True).
+
+    The edges are checked by ``validator`` (an :class:`~flightsamp.planning.edges.EdgeValidator`; default: the class
+    attribute ``edge_validator``'s :meth:`~flightsamp.planning.edges.EdgeValidator.for_planner`).
     """
 
-    check_mode = "plain"  # "plain", "robust" or "particles"
+    edge_validator: type[EdgeValidator] = PlainEdges
+
+    def __init__(self, problem, cost=None, validator: EdgeValidator | None = None, **options):
+        super().__init__(problem, cost, **options)
+        self.validator = validator if validator is not None else self.edge_validator.for_planner(self)
 
     @classmethod
     def default_options(cls) -> dict:
@@ -160,12 +169,10 @@ class TreePlanner(Planner):
         self.nodes: list[Node] = []
         self.nn = NearestNeighbors(p.n_embedding)
         self.goal_nodes: list[Node] = []
-        root = Node(0, p.start.copy(), cond=p.root_conditions, payload=self.root_payload())
+        self.validator.start(self)
+        root = Node(0, p.start.copy(), cond=self.validator.root_conditions(p), payload=self.validator.root_payload(p))
         self._add(root)
         return root
-
-    def root_payload(self):
-        return None
 
     def _add(self, node: Node) -> Node:
         node.id = len(self.nodes)
@@ -276,45 +283,18 @@ class TreePlanner(Planner):
             return None
         if best is not None and not self.cost.needs_tubes and new.cost + self.cost.edge(seg) >= best.cost - 1e-12:
             return None
-        ok, cond, payload, tubes, c = self.check_edge(new, seg)
-        if not ok or (best is not None and new.cost + c >= best.cost - 1e-12):
+        chk = self.check_edge(new, seg)
+        if not chk.feasible or (best is not None and new.cost + chk.cost >= best.cost - 1e-12):
             return None
-        return self.add_node(new, p.goal.copy(), seg, c, cond, payload, tubes, True)
+        return self.add_edge(new, p.goal.copy(), seg, chk, True)
 
-    def check_edge(self, parent: Node, seg: Segment):
-        """IsRobust / CollisionFree of one edge from ``parent``: (ok, S_F or None, payload, tubes, edge cost)."""
-        p = self.problem
-        st = self.stats
-        if self.check_mode == "robust":
-            with self.timer("tubes"):
-                res = p.tubes(seg.desired, parent.cond, store_sensitivity=self.cost.needs_tubes)
-            st.tube_calls += 1
-            with self.timer("collision"):
-                ok = p.robust_check(res).feasible
-            st.checks += 1
-            if not ok:
-                return False, None, None, None, math.inf
-            with self.timer("cost"):
-                c = self.cost.edge(seg, res)
-            return True, res.final, None, res, c
-        if self.check_mode == "particles":
-            ok, payload = self.check_particles(parent, seg)
-            if not ok:
-                return False, None, None, None, math.inf
-            with self.timer("cost"):
-                c = self.cost.edge(seg, None)
-            return True, None, payload, None, c
-        with self.timer("collision"):
-            ok = p.plain_check(seg.desired).feasible
-        st.checks += 1
-        if not ok:
-            return False, None, None, None, math.inf
-        with self.timer("cost"):
-            c = self.cost.edge(seg, None)
-        return True, None, None, None, c
+    def check_edge(self, parent: Node, seg: Segment) -> EdgeCheck:
+        """IsRobust / CollisionFree of one edge from ``parent`` by the planner's validator."""
+        return self.validator.check(self, seg, parent.cond, parent.payload)
 
-    def check_particles(self, parent: Node, seg: Segment):
-        raise NotImplementedError
+    def add_edge(self, parent: Node, state, seg: Segment, chk: EdgeCheck, is_goal: bool) -> Node:
+        """:meth:`add_node` for an edge that passed ``chk``."""
+        return self.add_node(parent, state, seg, chk.cost, chk.final, chk.payload, chk.tubes, is_goal)
 
     def path_segments(self, node: Node) -> list[Segment]:
         return [n.segment for n in path_to(node)[1:]]
@@ -324,32 +304,26 @@ class TreePlanner(Planner):
         self.stats.extra["nn_rebuilds"] = self.nn.rebuilds
 
     # ------------------------------------------------------------------ subtree updates after a rewire
-    def stage_subtree(self, node: Node, new_parent: Node, seg: Segment, edge_cost: float, cond, tubes):
-        """New (cost, cond, tubes, edge cost) for ``node`` under ``new_parent`` and every descendant (robust planners
-        re-solve the ODEs of each child edge and re-check it, §4.1.2); None if a descendant is no longer robust."""
-        staged = {node.id: (new_parent.cost + edge_cost, cond, tubes, edge_cost)}
-        if self.check_mode != "robust" and not self.cost.needs_tubes:
+    def stage_subtree(self, node: Node, new_parent: Node, seg: Segment, chk: EdgeCheck):
+        """New (cost, cond, tubes, edge cost) for ``node`` under ``new_parent`` (edge ``seg`` that passed ``chk``) and
+        every descendant. When the validator chains conditions (robust, learned tubes) or the cost needs tubes, every
+        descendant edge is re-checked from its new conditions (§4.1.2: the robust planners re-solve the ODEs); None if
+        a descendant no longer passes (or the time limit passed)."""
+        staged = {node.id: (new_parent.cost + chk.cost, chk.final, chk.tubes, chk.cost)}
+        if not self.validator.chains_conditions and not self.cost.needs_tubes:
             # costs shift; nothing else changes
             delta = staged[node.id][0] - node.cost
             for n in subtree(node)[1:]:
                 staged[n.id] = (n.cost + delta, n.cond, n.tubes, n.edge_cost)
             return staged
-        p = self.problem
         for n in subtree(node)[1:]:
             if self.timed_out():
                 return None  # refuse the rewire rather than overrun the time limit
             pc = staged[n.parent.id]
-            with self.timer("tubes"):
-                res = p.tubes(n.segment.desired, pc[1], store_sensitivity=self.cost.needs_tubes)
-            self.stats.tube_calls += 1
-            with self.timer("collision"):
-                ok = p.robust_check(res).feasible
-            self.stats.checks += 1
-            if not ok:
+            c = self.validator.check(self, n.segment, pc[1], n.payload)
+            if not c.feasible:
                 return None
-            with self.timer("cost"):
-                ec = self.cost.edge(n.segment, res)
-            staged[n.id] = (pc[0] + ec, res.final, res, ec)
+            staged[n.id] = (pc[0] + c.cost, c.final, c.tubes, c.cost)
         return staged
 
     def commit_rewire(self, node: Node, new_parent: Node, seg: Segment, staged) -> None:

@@ -8,10 +8,12 @@ import pytest
 from flightsamp.control.lee import LeeGains
 from flightsamp.learning.backend import ModelMismatchError
 from flightsamp.planning.base import Problem, StopCondition, concatenate
-from flightsamp.planning.deep import DeepConditions, DeepSARRT, DeepSARRTStar, EdgeTubes, LearnedTubes
+from flightsamp.planning.deep import DeepSARRT, DeepSARRTStar
+from flightsamp.planning.edges import LearnedTubeEdges
 from flightsamp.planning.registry import planner_class
 from flightsamp.planning.tree import path_to
 from flightsamp.sensitivity.closed_loop import quadrotor_lee
+from flightsamp.sensitivity.tube_backends import DeepConditions, EdgeTubes, LearnedTubes
 from flightsamp.worlds import load_mission
 
 
@@ -32,7 +34,7 @@ def test_deep_planners_solve_free_space_and_carry_hidden_states(free_space, cls)
     goal = pl.best_goal()
     nodes = path_to(goal)
     assert all(isinstance(n.cond, DeepConditions) for n in nodes)
-    be = pl.tube_backend.model
+    be = pl.validator.backend.model
     one = be.predict(concatenate([n.segment for n in nodes[1:]]), nodes[0].cond.hidden)
     np.testing.assert_allclose(goal.cond.hidden, one.final, atol=1e-5)
     # and its nominal state is the nominal closed loop's at the end of that trajectory
@@ -59,8 +61,8 @@ def test_mission_with_other_gains_refuses_the_model(free_space):
 class _ZeroRadii(LearnedTubes):
     """A learned backend that always under-predicts (zero radii): every learned check passes on the nominal alone."""
 
-    def predict(self, problem, desired, cond):
-        t = super().predict(problem, desired, cond)
+    def predict(self, desired, cond):
+        t = super().predict(desired, cond)
         return EdgeTubes(np.zeros_like(t.r_pos), np.zeros_like(t.r_u), t.u, t.final)
 
 
@@ -90,8 +92,7 @@ def test_underpredicting_model_never_yields_a_non_robust_plan():
     # zero predicted radii: the learned checks see the nominal alone; whatever the tree finds, the returned plan's
     # exact tubes pass (the exact check refuses the others)
     with Problem.from_mission(load_mission("missions/window.toml")) as p:
-        pl = DeepSARRT(p)
-        pl.tube_backend = _ZeroRadii(p, inflate=False)
+        pl = DeepSARRT(p, validator=LearnedTubeEdges(_ZeroRadii(p.closed_loop, p.dt_s, inflate=False)))
         r = pl.solve(np.random.default_rng(7), StopCondition(2000, 60.0))
         assert not r.solved or r.robust
         assert r.stats.extra["pruned_nodes"] >= r.stats.extra["exact_path_rejections"]
@@ -101,14 +102,15 @@ def test_learned_tubes_are_inflated_by_the_stored_margins(free_space):
     from flightsamp.learning.backend import SHIPPED_CARD
     from flightsamp.learning.card import load_card
 
-    inflated, plain = LearnedTubes(free_space), LearnedTubes(free_space, inflate=False)
+    cl, dt = free_space.closed_loop, free_space.dt_s
+    inflated, plain = LearnedTubes(cl, dt), LearnedTubes(cl, dt, inflate=False)
     m = inflated.model.margins
     assert m == load_card(SHIPPED_CARD)["margins"] and m["quantile"] == 0.999
     assert np.all(np.asarray(m["r_q"]) > 0) and np.all(np.asarray(m["u_r_u"]) > 0)
     assert np.all(np.asarray(m["max"]["r_q"]) >= np.asarray(m["r_q"]))
     seg = free_space.steer(free_space.start, free_space.goal, truncate=True)
-    root = inflated.root(free_space)
-    a, b = inflated.predict(free_space, seg.desired, root), plain.predict(free_space, seg.desired, root)
+    root = inflated.root(free_space.root_conditions)
+    a, b = inflated.predict(seg.desired, root), plain.predict(seg.desired, root)
     np.testing.assert_allclose(a.r_pos - b.r_pos, np.broadcast_to(m["r_q"], b.r_pos.shape))
     np.testing.assert_allclose(a.r_u - b.r_u, np.broadcast_to(m["u_r_u"], b.r_u.shape))
     np.testing.assert_array_equal(a.u, b.u)
