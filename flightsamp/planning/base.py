@@ -680,7 +680,7 @@ def finish_result(problem: Problem, name: str, segments, message: str, stats: Pl
     desired = concatenate(segments)
     res = problem.tubes(desired, problem.root_conditions, store_sensitivity=True)
     robust = problem.robust_check(res).feasible
-    costs = path_costs(problem, segments, res)
+    costs = path_costs(problem, segments, res, cost)
     costs["objective_name"] = cost.name
     costs["objective"] = costs[cost.key]
     return PlanResult(PlanStatus.SOLVED, name, message, tuple(segments), desired, res, costs, robust, stats, dict(options))

@@ -1,7 +1,10 @@
-"""Planner objectives: duration (length) and the sensitivity integral (thesis §4.1.4, eq. 4.1–4.2).
+"""Planner objectives: duration (length), the sensitivity integral (thesis §4.1.4, eq. 4.1–4.2) and their weighted
+sums (OMPL's ``MultiOptimizationObjective``).
 
 A cost is additive over edges: ``edge(segment, tubes)`` is the cost of one edge given its tubes (None for costs
-that do not need them), the cost of a path is the sum over its edges. The sensitivity cost depends on the
+that do not need them), the cost of a path is the sum over its edges; ``needs_tubes`` says whether ``edge`` needs the
+tubes with Π (``store_sensitivity=True``). The accuracy cost of eq. 6.1 is not additive over edges (mean and variance
+over target states): it is the local optimisers' objective, :class:`flightsamp.optimize.base.AccuracyCost`. The sensitivity cost depends on the
 edge's initial conditions S₀, so a rewire changes the cost of the whole subtree (the planners recompute it).
 """
 
@@ -21,6 +24,7 @@ class DurationCost:
     name: str = "duration"
     key: str = "duration_s"
     needs_tubes: bool = False
+    duration_weight: float = 1.0  # cost ≥ duration_weight · duration: the planners' lower bounds from durations
 
     def edge(self, segment, tubes=None) -> float:
         return float(segment.duration)
@@ -37,6 +41,7 @@ class SensitivityCost:
     name: str = "sensitivity"
     key: str = "sensitivity_m2s"
     needs_tubes: bool = True
+    duration_weight: float = 0.0
 
     def lambdas(self, tubes, delta) -> np.ndarray:
         pos = tubes.state_layout["pos"]  # x, y, z (quadrotor) or x, y (differential drive)
@@ -46,6 +51,41 @@ class SensitivityCost:
         if tubes is None or tubes.Pi is None:
             raise ValueError("the sensitivity cost needs tubes computed with store_sensitivity=True")
         return T.integral_cost(self.lambdas(tubes, tubes.uncertainty.delta), segment.desired.dt_s)
+
+
+@dataclass(frozen=True)
+class WeightedSum:
+    """Σ wᵢ cᵢ over ``terms`` ((weight, cost) pairs, weights ≥ 0 and finite): one additive objective (its path value
+    is the same weighted sum of the terms' path values in :func:`path_costs`)."""
+
+    terms: tuple
+    name: str = "weighted_sum"
+    key: str = "weighted_sum"
+
+    def __post_init__(self):
+        if not self.terms:
+            raise ValueError("a weighted sum needs at least one (weight, cost) term")
+        for w, c in self.terms:
+            if not (np.isfinite(w) and w >= 0.0):
+                raise ValueError(f"weights must be finite and >= 0, got {w!r} for {getattr(c, 'name', c)!r}")
+            if not hasattr(c, "edge") or not hasattr(c, "key"):
+                raise ValueError(f"a term must be a cost (edge, key), got {c!r}")
+
+    @property
+    def needs_tubes(self) -> bool:
+        return any(c.needs_tubes for _, c in self.terms)
+
+    @property
+    def duration_weight(self) -> float:
+        """The cost is at least this many times the duration (each term is at least its own factor times it)."""
+        return float(sum(w * c.duration_weight for w, c in self.terms))
+
+    def edge(self, segment, tubes=None) -> float:
+        return float(sum(w * c.edge(segment, tubes) for w, c in self.terms))
+
+    def path_value(self, costs: dict) -> float:
+        """The weighted sum of the terms' path values (``costs``: :func:`path_costs`'s dict)."""
+        return float(sum(w * costs[c.key] for w, c in self.terms))
 
 
 COSTS = {"duration": DurationCost, "sensitivity": SensitivityCost}
@@ -59,13 +99,17 @@ def make_cost(name: str):
         raise ValueError(f"unknown cost {name!r}; known: {sorted(COSTS)}") from None
 
 
-def path_costs(problem, segments, tubes) -> dict:
-    """Both costs of a whole path (tubes with Π of the concatenated desired trajectory from the root)."""
+def path_costs(problem, segments, tubes, objective=None) -> dict:
+    """Both costs of a whole path (tubes with Π of the concatenated desired trajectory from the root), and the value of
+    a composite ``objective`` (one with ``path_value``) under its ``key``."""
     sens = SensitivityCost()
     lam = sens.lambdas(tubes, tubes.uncertainty.delta)
-    return {
+    out = {
         "duration_s": float(sum(s.duration for s in segments)),
         "executed_duration_s": float(len(tubes.q_n) * problem.dt_s),
         "sensitivity_m2s": T.integral_cost(lam, problem.dt_s),
         "max_position_radius_m": [float(v) for v in tubes.r_pos.max(axis=0)],
     }
+    if objective is not None and hasattr(objective, "path_value"):
+        out[objective.key] = objective.path_value(out)
+    return out

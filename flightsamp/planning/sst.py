@@ -99,7 +99,7 @@ class SSTStar(TreePlanner):
         if lb > p.max_connection_duration_s + 1e-9:
             return
         best = self.best_goal()
-        if best is not None and new.cost + (0.0 if self.cost.needs_tubes else lb) >= best.cost - 1e-12:
+        if best is not None and new.cost + self.cost.duration_weight * lb >= best.cost - 1e-12:
             return
         self.stats.extra["goal_connections"] = self.stats.extra.get("goal_connections", 0) + 1
         seg = self.steer(new.state, p.goal, truncate=False, exact=True, terminal=True)

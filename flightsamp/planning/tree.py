@@ -211,15 +211,17 @@ class TreePlanner(Planner):
     def _cost_bounds_to(self, parents, state) -> np.ndarray:
         """Lower bounds of cost(root → parent → state) for each parent (K,)."""
         c = np.array([q.cost for q in parents], dtype=float)
-        if self.cost.needs_tubes or not parents:
+        k = self.cost.duration_weight
+        if k == 0.0 or not parents:
             return c
-        return c + self.problem.duration_lower_bounds(np.stack([q.state for q in parents]), state)
+        return c + k * self.problem.duration_lower_bounds(np.stack([q.state for q in parents]), state)
 
     def _cost_bounds_from(self, node, targets) -> np.ndarray:
         """Lower bounds of cost(root → node → target) for each target (K,)."""
-        if self.cost.needs_tubes or not targets:
+        k = self.cost.duration_weight
+        if k == 0.0 or not targets:
             return np.full(len(targets), node.cost)
-        return node.cost + self.problem.duration_lower_bounds_from(node.state, np.stack([q.state for q in targets]))
+        return node.cost + k * self.problem.duration_lower_bounds_from(node.state, np.stack([q.state for q in targets]))
 
     def nearest(self, state, k: int, accept) -> list[Node]:
         with self.timer("nn"):
@@ -274,7 +276,7 @@ class TreePlanner(Planner):
         if lb > p.max_connection_duration_s + 1e-9:
             return None
         best = self.best_goal()
-        bound = new.cost + (0.0 if self.cost.needs_tubes else lb)
+        bound = new.cost + self.cost.duration_weight * lb
         if best is not None and bound >= best.cost - 1e-12:
             return None
         self.stats.extra["goal_connections"] = self.stats.extra.get("goal_connections", 0) + 1
