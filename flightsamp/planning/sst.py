@@ -99,7 +99,7 @@ class SSTStar(TreePlanner):
         if lb > p.max_connection_duration_s + 1e-9:
             return
         best = self.best_goal()
-        if best is not None and new.cost + (0.0 if self.cost.needs_tubes else lb) >= best.cost - 1e-12:
+        if best is not None and new.cost + self.cost.duration_weight * lb >= best.cost - 1e-12:
             return
         self.stats.extra["goal_connections"] = self.stats.extra.get("goal_connections", 0) + 1
         seg = self.steer(new.state, p.goal, truncate=False, exact=True, terminal=True)
@@ -117,12 +117,12 @@ class SSTStar(TreePlanner):
         rep = self.reps[w] if w is not None else None
         if rep is not None and rep.alive and selected.cost + self.lower_bound(seg) >= rep.cost:
             return None
-        ok, cond, payload, tubes, c = self.check_edge(selected, seg)
-        if not ok:
+        chk = self.check_edge(selected, seg)
+        if not chk.feasible:
             return None
-        if rep is not None and rep.alive and selected.cost + c >= rep.cost:
+        if rep is not None and rep.alive and selected.cost + chk.cost >= rep.cost:
             return None
-        new = self.add_node(selected, state, seg, c, cond, payload, tubes, seg.terminal)
+        new = self.add_edge(selected, state, seg, chk, seg.terminal)
         self.active.add(new.id)
         if w is None:
             self._witness(new)
