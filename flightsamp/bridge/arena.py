@@ -177,7 +177,7 @@ class ArenaAlignment:
     def transform_message(self, t_ns: int):
         """A ``foxglove.FrameTransform`` parent ``local_enu`` → child ``arena``: the arena's pose in the vehicle's local
         frame (ENU axes), i.e. the map arena → local (p_local = R p_arena + t)."""
-        from flightsamp.logs.mcap_log import transform_message
+        from flightsamp.logs.mcap_writer import transform_message
 
         h = 0.5 * self.yaw_rad
         return transform_message(t_ns, self.translation_m, (math.cos(h), 0.0, 0.0, math.sin(h)), parent="local_enu", child="arena")

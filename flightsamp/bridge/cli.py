@@ -246,9 +246,10 @@ def _fly(args) -> int:
     try:
         if args.mocap and args.mocap != "sil":
             from flightsamp.bridge.mocap import MocapError, open_source
+            from flightsamp.logs.flight import read_flight
 
             try:
-                mocap = open_source(args.mocap, connect_timeout_s=args.mocap_timeout)
+                mocap = open_source(args.mocap, connect_timeout_s=args.mocap_timeout, read_log=read_flight)
             except MocapError as e:   # not flown: the mocap server gave no pose (like an autopilot that does not answer)
                 print(f"flightsamp fly: {e}", file=sys.stderr)
                 return EXIT_NO_RESULT
@@ -276,7 +277,7 @@ def _fly(args) -> int:
                 raise ValueError("--mocap sil needs the embedded SIL vehicle (no --connect)")
             url = args.connect
         if args.log:
-            from flightsamp.logs.mcap_log import LogWriter
+            from flightsamp.logs.mcap_writer import LogWriter
 
             writer = LogWriter(args.log, source="fly" if args.connect else "sitl", metadata={"plan_hash": plan.hash(), **_mission_metadata(plan),
                                                                                                "connect": url, "mode": args.mode,

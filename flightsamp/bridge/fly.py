@@ -218,7 +218,7 @@ class Bridge:
     """One flight of ``plan`` (:class:`~flightsamp.bridge.reference.FlightPlan`) over ``link``.
 
     ``mocap``: a mocap source forwarded as vision (``vision_message`` "odometry" or "vision"); ``log``: a
-    :class:`~flightsamp.logs.mcap_log.LogWriter`; ``clock``: the bridge's clock (WallClock(speed) to match a faster SIL);
+    :class:`~flightsamp.logs.mcap_writer.LogWriter`; ``clock``: the bridge's clock (WallClock(speed) to match a faster SIL);
     ``step``: how time passes (default :class:`WallSteps` on ``clock``; see the module docstring).
     """
 
@@ -274,7 +274,7 @@ class Bridge:
         self.result.events.append((t, text))
         log.info("bridge: %s", text)
         if self.log is not None:
-            from flightsamp.logs.mcap_log import log_message
+            from flightsamp.logs.mcap_writer import log_message
 
             self.log.write("/events", log_message(text, level, name="bridge"))
 
@@ -687,7 +687,7 @@ class Bridge:
             self._mocap_frame(f)
 
     def _mocap_frame(self, f) -> None:
-        from flightsamp.logs.mcap_log import PoseSample
+        from flightsamp.logs.mcap_writer import PoseSample
 
         moving = self.vel_enu is not None and float(np.linalg.norm(self.vel_enu)) > 0.2
         self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)

@@ -1,6 +1,6 @@
 """MCAP logging off the streaming thread: :class:`QueuedLog` stamps and queues, a thread encodes and writes.
 
-The streaming loop must not wait for the log: :class:`~flightsamp.logs.mcap_log.LogWriter` encodes JSON and, when
+The streaming loop must not wait for the log: :class:`~flightsamp.logs.mcap_writer.LogWriter` encodes JSON and, when
 its flusher closes a chunk (zstd), holds its lock for a while; a streaming thread under SCHED_FIFO that waits for
 that lock waits for a normal-priority thread (priority inversion). ``write`` here only stamps the log time and
 appends to a deque (thread-safe, no lock taken); the drain thread writes every ``period_s``.

@@ -6,8 +6,9 @@ Sources (:class:`MocapSource`: ``next_frame(timeout_s) -> MocapFrame | None``, `
   process, with a connect timeout;
 - :class:`SilMocapSource`: the SIL vehicle's simulated mocap stream (UDP datagrams, :data:`SIL_MOCAP`; capture time =
   the vehicle's CLOCK_MONOTONIC stamp);
-- :class:`ReplaySource`: the mocap poses of a log (:func:`flightsamp.logs.flight.read_flight`: MCAP logs and the
-  thesis's Genom3 flights once imported), replayed at their own pace.
+- :class:`ReplaySource`: the mocap poses of a recorded flight (read by the caller, e.g. with
+  :func:`flightsamp.logs.flight.read_flight`: MCAP logs and the thesis's Genom3 flights once imported), replayed at
+  their own pace.
 
 Frames arrive in world ENU / body FLU (the mocap frame is assumed aligned with ENU: the thesis's OptiTrack arena is
 Z-up); :class:`VisionForwarder` converts them to NED/FRD and sends them with ``time_usec`` in the companion's clock —
@@ -335,14 +336,15 @@ class SilMocapSource:
 
 
 class ReplaySource:
-    """Poses of a recorded flight (``Flight.mocap``: time_s, pos, quat) replayed in real time × ``speed``."""
+    """Poses of a recorded flight replayed in real time × ``speed``.
 
-    def __init__(self, flight_or_path, speed: float = 1.0, loop: bool = False):
-        if isinstance(flight_or_path, (str, bytes)) or hasattr(flight_or_path, "__fspath__"):
-            from flightsamp.logs.flight import read_flight
+    ``flight``: anything with a ``mocap`` series (``time_s`` s, ``["pos"]`` (n, 3) world ENU m, ``["quat"]`` (n, 4)
+    w x y z), such as :class:`flightsamp.logs.flight.Flight`; reading a log file is the caller's (:func:`open_source`
+    takes the reader).
+    """
 
-            flight_or_path = read_flight(flight_or_path)
-        s = flight_or_path.mocap
+    def __init__(self, flight, speed: float = 1.0, loop: bool = False):
+        s = flight.mocap
         if s is None or not len(s):
             raise ValueError("the flight has no mocap poses to replay")
         self.t = s.time_s - s.time_s[0]
@@ -377,17 +379,20 @@ class ReplaySource:
         pass
 
 
-def open_source(spec: str | None, connect_timeout_s: float = 5.0, **kw):
+def open_source(spec: str | None, connect_timeout_s: float = 5.0, read_log=None, **kw):
     """A source from a CLI spec: ``sil`` (needs the vehicle's stream), ``mock``/``vicon:HOST``/``optitrack:HOST``/
     ``qualisys:HOST``/``vrpn:HOST`` (libmotioncapture; :class:`MocapError` when no pose arrives within
-    ``connect_timeout_s``), ``replay:LOG.mcap``."""
+    ``connect_timeout_s``), ``replay:LOG.mcap`` (``read_log(path)`` reads the log into a flight for
+    :class:`ReplaySource`, e.g. :func:`flightsamp.logs.flight.read_flight`; the bridge reads no log files itself)."""
     if spec is None or spec == "none":
         return None
     kind, _, arg = spec.partition(":")
     if kind == "sil":
         return SilMocapSource(**kw)
     if kind == "replay":
-        return ReplaySource(arg)
+        if read_log is None:
+            raise ValueError(f"mocap source {spec!r}: no log reader given (open_source(..., read_log=read_flight))")
+        return ReplaySource(read_log(arg))
     if kind == "mock":
         opts = {"rigid_bodies": arg or "vehicle(0,0,0,1,0,0,0)", "frequency": "100"}
         return MotionCaptureSource("mock", opts, connect_timeout_s=connect_timeout_s)

@@ -118,7 +118,7 @@ def _ns(flight, time_s: np.ndarray) -> np.ndarray:
 
 def _vision_series(path, epoch_ns: int):
     from flightsamp.logs.flight import Series
-    from flightsamp.logs.mcap_log import iter_messages
+    from flightsamp.logs.mcap_reader import iter_messages
 
     t, p, q = [], [], []
     for _, t_ns, m in iter_messages(path, topics=["/vision"]):
@@ -139,7 +139,7 @@ def load_replay(path, *, setpoints: str = "auto", mocap: str = "auto", start_s: 
     first message of the chosen streams. Raises :class:`ReplayError` when nothing is left to replay.
     """
     from flightsamp.logs.flight import Series, read_flight, valid_pose_mask
-    from flightsamp.logs.mcap_log import LogError
+    from flightsamp.logs.mcap_reader import LogError
 
     if setpoints not in ("auto", "setpoint", "desired", "none") or mocap not in ("auto", "pose", "vision", "none"):
         raise ReplayError(f"setpoints must be auto|setpoint|desired|none and mocap auto|pose|vision|none, got {setpoints!r}, {mocap!r}")
@@ -303,7 +303,7 @@ class Replayer:
         else:
             t = self._log_ns(tau)
             if hasattr(message, "timestamp"):
-                from flightsamp.logs.mcap_log import _stamp
+                from flightsamp.logs.mcap_writer import _stamp
 
                 _stamp(message.timestamp, t)
             self.log.write(topic, message, t)
@@ -324,7 +324,7 @@ class Replayer:
         self.res.events.append((now, text))
         log.info("replay: %s", text)
         if self.log is not None:
-            from flightsamp.logs.mcap_log import log_message
+            from flightsamp.logs.mcap_writer import log_message
 
             self._write("/events", log_message(text, level, name="replay", t_ns=0), now)
 
@@ -487,7 +487,7 @@ class Replayer:
                 self.step.sent()
                 r.mocap_sent += 1
                 if self.log is not None:
-                    from flightsamp.logs.mcap_log import PoseSample
+                    from flightsamp.logs.mcap_writer import PoseSample
 
                     self.log.write("/mocap/pose", PoseSample(t_log, f.pos, f.quat), t_log)
                     self.log.write("/vision", {"pos": f.pos.tolist(), "quat": f.quat.tolist(), "message": c.vision_message}, t_log)

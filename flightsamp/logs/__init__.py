@@ -1,8 +1,9 @@
 """Logs and review: MCAP flight logs, the Genom3 importer, rerun review, tube conformance.
 
 - :mod:`~flightsamp.logs.schemas`: the log layout (topics, schemas, metadata; ``docs/logs.md``).
-- :mod:`~flightsamp.logs.mcap_log`: crash-safe :class:`~flightsamp.logs.mcap_log.LogWriter`, reading,
-  ``info`` and ``recover``.
+- :mod:`~flightsamp.logs.mcap_writer`: the crash-safe :class:`~flightsamp.logs.mcap_writer.LogWriter` and its encoders.
+- :mod:`~flightsamp.logs.mcap_reader`: reading complete or damaged logs (messages, metadata, ``info``, integrity).
+- :mod:`~flightsamp.logs.mcap_recover`: ``log recover``, a damaged or unfinished log rewritten as a complete file.
 - :mod:`~flightsamp.logs.flight`: :class:`~flightsamp.logs.flight.Flight`, a flight as arrays, to and from MCAP.
 - :mod:`~flightsamp.logs.genom`: the thesis's Genom3 flight folders as a :class:`Flight`.
 - :mod:`~flightsamp.logs.conformance`: share of measured samples inside the tubes.

@@ -165,7 +165,8 @@ def run_log_command(args) -> int | None:
 
 # ------------------------------------------------------------------------------------------- log
 def _cmd_log(args) -> int:
-    from flightsamp.logs.mcap_log import LogError, format_info, log_info, recover_log
+    from flightsamp.logs.mcap_reader import LogError, format_info, log_info
+    from flightsamp.logs.mcap_recover import recover_log
 
     if args.log_command is None:
         return _err("log", "choose an action: info, recover or fetch")
@@ -329,9 +330,9 @@ def _flight_plan_tubes(flight):
 
 # ------------------------------------------------------------------------------------------- conformance
 def _cmd_conformance(args) -> int:
-    from flightsamp.logs.conformance import conformance_plot, flight_tubes, parse_delta_p, tube_conformance
+    from flightsamp.logs.conformance import flight_tubes, parse_delta_p, tube_conformance
     from flightsamp.logs.genom import GenomError
-    from flightsamp.logs.mcap_log import LogError
+    from flightsamp.logs.mcap_reader import LogError
 
     if args.plan and (args.delta_p or args.gains):
         return _err("conformance", "--plan takes the plan's tubes; --delta-p and --gains recompute them: give one or the other")
@@ -402,6 +403,7 @@ def _cmd_conformance(args) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(d, indent=2) + "\n")
     if args.plot:
+        from flightsamp.logs.conformance_plot import conformance_plot
         conformance_plot(c, args.plot)
     return EXIT_OK
 
@@ -409,7 +411,7 @@ def _cmd_conformance(args) -> int:
 # ------------------------------------------------------------------------------------------- review
 def _cmd_review(args) -> int:
     from flightsamp.logs.genom import GenomError
-    from flightsamp.logs.mcap_log import LogError
+    from flightsamp.logs.mcap_reader import LogError
     from flightsamp.logs.review import ReviewInput, conformance_markdown, write_review
 
     p = Path(args.input)
@@ -496,7 +498,7 @@ def _review_json(p: Path, args, calibrated=None):
 # ------------------------------------------------------------------------------------------- replay
 def _cmd_replay(args) -> int:
     from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link, replay_log_metadata
-    from flightsamp.logs.mcap_log import LogWriter
+    from flightsamp.logs.mcap_writer import LogWriter
 
     speed = args.speed   # None: max (cli_args.speed_or_max)
     if speed is None and args.connect:

@@ -148,24 +148,3 @@ def tube_conformance(flight, q_n: np.ndarray, r_q: np.ndarray, tube_time_s: np.n
         rms_deviation_m={ax: float(np.sqrt(np.mean(dev[:, i] ** 2))) for i, ax in enumerate(AXES)},
         time_s=t, deviation_m=dev, radius_m=r, settings=settings or {}, n_invalid=n_invalid,
     )
-
-
-def conformance_plot(c: Conformance, path) -> None:
-    """|Δ| against r per axis over time (matplotlib, headless)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axs = plt.subplots(3, 1, sharex=True, figsize=(9, 7))
-    for i, ax in enumerate(axs):
-        ax.plot(c.time_s, c.deviation_m[:, i], lw=1, label=f"Δ{AXES[i]} ({c.measured} − nominal)")
-        ax.fill_between(c.time_s, -c.radius_m[:, i], c.radius_m[:, i], alpha=0.25, label=f"± r_{AXES[i]}")
-        ax.set_ylabel("m")
-        ax.legend(loc="upper right", fontsize=8)
-        ax.set_title(f"{AXES[i]}: {100 * c.share_inside[AXES[i]]:.1f} % inside", fontsize=9)
-    axs[-1].set_xlabel("t [s]")
-    fig.suptitle(f"{c.flight}: {100 * c.share_inside_all:.1f} % inside on all axes, worst |Δ|/r {c.worst_ratio:.2f}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)

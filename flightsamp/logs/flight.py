@@ -93,7 +93,7 @@ class Flight:
         ``gains``, ``uncertainty``, ``u_min``, ``u_max``, ``mission_path`` when known.
     events : list of (time_s, level, message)
     metadata : dict of str
-    integrity : :class:`~flightsamp.logs.mcap_log.LogIntegrity` of the MCAP log read (None: not read from one);
+    integrity : :class:`~flightsamp.logs.mcap_reader.LogIntegrity` of the MCAP log read (None: not read from one);
         ``integrity.partial`` says that part of the recording is missing, ``integrity.summary()`` what.
     """
 
@@ -192,9 +192,9 @@ def write_flight(flight: Flight, path, *, source: str = "", metadata: dict | Non
     """Write a :class:`Flight` to an MCAP log of the layout, every topic merged in time order.
 
     ``scene`` is an optional ``foxglove.SceneUpdate`` (obstacles, rings) written once at the first time; ``chunk_size``
-    (bytes) and ``compression`` as :class:`~flightsamp.logs.mcap_log.LogWriter` takes them. Returns ``{topic: message count}``.
+    (bytes) and ``compression`` as :class:`~flightsamp.logs.mcap_writer.LogWriter` takes them. Returns ``{topic: message count}``.
     """
-    from flightsamp.logs.mcap_log import LogWriter, encode_json, encode_json_columns, log_message, pose_message, transform_message
+    from flightsamp.logs.mcap_writer import LogWriter, encode_json, encode_json_columns, log_message, pose_message, transform_message
 
     chunks: list[tuple[str, np.ndarray, list[bytes]]] = []
     for topic, (attr, names) in SERIES_TOPICS.items():
@@ -255,10 +255,10 @@ def _arr(rows: list, name: str) -> np.ndarray:
 def read_flight(path, name: str | None = None) -> Flight:
     """Read an MCAP log of the layout (complete, unfinished or damaged) into a :class:`Flight`.
 
-    Damaged chunks are skipped (:func:`~flightsamp.logs.mcap_log.iter_messages`); ``Flight.integrity`` says what is
+    Damaged chunks are skipped (:func:`~flightsamp.logs.mcap_reader.iter_messages`); ``Flight.integrity`` says what is
     missing. A layout topic whose message is not a JSON object is counted as undecodable there and skipped.
     """
-    from flightsamp.logs.mcap_log import LogContents, iter_messages
+    from flightsamp.logs.mcap_reader import LogContents, iter_messages
 
     contents = LogContents()
     rows: dict[str, tuple[list, dict[str, list]]] = {t: ([], {}) for t in SERIES_TOPICS}

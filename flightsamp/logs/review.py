@@ -20,7 +20,6 @@ Bulk data go through ``rr.send_columns`` (one call per entity, not one ``rr.log`
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -108,108 +107,23 @@ def write_review(inp: ReviewInput, out_path, spawn: bool = False) -> dict:
     rec.save(str(out_path), default_blueprint=bp)
     counts = {"columns": 0}
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-
     if inp.mission is not None:
-        from flightsamp.logs.scene import mission_boxes, ring_circles
-
-        boxes = mission_boxes(inp.mission)
-        if boxes:
-            q = np.array([b[3] for b in boxes])
-            rec.log("world/obstacles", rr.Boxes3D(centers=[b[1] for b in boxes], half_sizes=[b[2] for b in boxes],
-                                                   quaternions=[rr.Quaternion(xyzw=[x, y, z, w]) for w, x, y, z in q],
-                                                   colors=[(150, 150, 165, 160)] * len(boxes), labels=[b[0] for b in boxes],
-                                                   show_labels=False), static=True)
-        rings = ring_circles(inp.mission)
-        if rings:
-            rec.log("world/rings", rr.LineStrips3D([r[1] for r in rings], colors=[(255, 128, 0)], radii=[0.004],
-                                                    labels=[r[0] for r in rings]), static=True)
-        counts["obstacles"] = len(boxes)
-
+        _log_scene(rec, rr, inp.mission, counts)
     if desired is not None:
-        _strip(rec, rr, "world/plan/desired", desired["pos"], (255, 170, 0))
-        t_d = desired.time_s
-        rec.send_columns("world/flight/desired", indexes=[rr.TimeColumn("t", duration=t_d)],
-                         columns=rr.Points3D.columns(positions=desired["pos"]).partition([1] * len(t_d)))
-        rec.log("world/flight/desired", rr.Points3D.from_fields(radii=[0.02], colors=[(255, 170, 0)]), static=True)
-        counts["columns"] += 1
-
+        _log_desired(rec, rr, desired, counts)
     tubes = inp.tubes
     if tubes is not None:
-        tt, qn, rq = tubes["time_s"], tubes["q_n"], tubes["r_q"]
-        _strip(rec, rr, "world/plan/nominal", qn[:, :3], (60, 160, 255), 0.003)
-        step = max(1, len(tt) // 400)
-        idx = np.arange(0, len(tt), step)
-        rec.log("world/plan/tube", rr.Ellipsoids3D(centers=qn[idx, :3], half_sizes=np.maximum(rq[idx, :3], 1e-3),
-                                                    colors=[(60, 160, 255, 60)]), static=True)
-        for i, ax in enumerate(AXES):
-            _scalars(rec, rr, f"error/{ax}/upper", tt, rq[:, i], (60, 160, 255), f"+r_{ax}")
-            _scalars(rec, rr, f"error/{ax}/lower", tt, -rq[:, i], (60, 160, 255), f"-r_{ax}")
-            counts["columns"] += 2
-        if "u_n" in tubes and tubes.get("u_n") is not None:
-            un, ru = tubes["u_n"], tubes.get("r_u")
-            for i in range(un.shape[1]):
-                _scalars(rec, rr, f"inputs/u{i + 1}/nominal", tt, un[:, i], (60, 160, 255), f"u{i + 1} nominal")
-                if ru is not None:
-                    _scalars(rec, rr, f"inputs/u{i + 1}/upper", tt, un[:, i] + ru[:, i], (120, 190, 255), f"u{i + 1} + r_u")
-                    _scalars(rec, rr, f"inputs/u{i + 1}/lower", tt, un[:, i] - ru[:, i], (120, 190, 255), f"u{i + 1} - r_u")
-                counts["columns"] += 3
-
+        _log_tubes(rec, rr, tubes, counts)
     if flight is not None:
-        for name, s, color in (("mocap", flight.mocap, (40, 200, 80)), ("state", flight.state, (200, 60, 200))):
-            if s is None or not len(s):
-                continue
-            _strip(rec, rr, f"world/flight/{name}_path", s["pos"], color, 0.003)
-        if flight.mocap is not None and len(flight.mocap):
-            m = flight.mocap
-            rec.log("world/flight/mocap", rr.Points3D.from_fields(radii=[0.025], colors=[(40, 200, 80)]), static=True)
-            rec.send_columns("world/flight/mocap", indexes=[rr.TimeColumn("t", duration=m.time_s)],
-                             columns=rr.Points3D.columns(positions=m["pos"]).partition([1] * len(m)))
-            counts["columns"] += 1
-        if flight.state is not None and len(flight.state):
-            s = flight.state
-            q = s["quat"]
-            rec.log("world/flight/body", rr.Boxes3D(half_sizes=[[0.25, 0.25, 0.05]], colors=[(200, 60, 200, 120)]), static=True)
-            rec.send_columns("world/flight/body", indexes=[rr.TimeColumn("t", duration=s.time_s)],
-                             columns=rr.Transform3D.columns(translation=s["pos"], quaternion=np.column_stack([q[:, 1:], q[:, :1]])))
-            counts["columns"] += 1
-        meas = flight.mocap if flight.mocap is not None and len(flight.mocap) else flight.state
-        if meas is not None and len(meas) and (tubes is not None or desired is not None):
-            if tubes is not None:
-                ref_t, ref = tubes["time_s"], tubes["q_n"][:, :3]
-            else:
-                ref_t, ref = desired.time_s, desired["pos"]
-            msk = (meas.time_s >= ref_t[0]) & (meas.time_s <= ref_t[-1])
-            t = meas.time_s[msk]
-            for i, ax in enumerate(AXES):
-                dev = meas["pos"][msk, i] - np.interp(t, ref_t, ref[:, i])
-                _scalars(rec, rr, f"error/{ax}/deviation", t, dev, (40, 200, 80), f"Δ{ax}", 1.5)
-                counts["columns"] += 1
-        if flight.motors is not None and len(flight.motors):
-            mo = flight.motors
-            for i in range(mo["u"].shape[1]):
-                _scalars(rec, rr, f"inputs/u{i + 1}/flown", mo.time_s, mo["u"][:, i], None, f"u{i + 1} flown")
-                counts["columns"] += 1
-        if flight.events:
-            rec.send_columns("events", indexes=[rr.TimeColumn("t", duration=[e[0] for e in flight.events])],
-                             columns=rr.TextLog.columns(text=[e[2] for e in flight.events], level=[e[1] for e in flight.events]))
-
+        _log_flight(rec, rr, flight, tubes, desired, counts)
     if has_inputs:
-        t0, t1 = _span(inp, desired)
-        for lim, name in ((inp.u_max, "u_max"), (inp.u_min, "u_min")):
-            if lim is not None:
-                v = float(np.max(lim)) if name == "u_max" else float(np.min(lim))
-                _scalars(rec, rr, f"inputs/{name}", np.array([t0, t1]), np.array([v, v]), (230, 40, 40), name, 2.0)
-
+        _log_input_limits(rec, rr, inp, desired)
     if inp.rollouts is not None and len(inp.rollouts):
         counts["columns"] += _rollouts(rec, rr, inp)
     for name, pts in (inp.strips or {}).items():
         _strip(rec, rr, f"world/plan/{name}", _xyz(pts), STRIP_COLORS.get(name, (200, 200, 200)), 0.004)
     if inp.ratios is not None:
-        rt, ratio = np.asarray(inp.ratios["time_s"], dtype=float), np.asarray(inp.ratios["ratio_max"], dtype=float)
-        for i, c in enumerate(inp.ratios["components"]):
-            _scalars(rec, rr, f"ratio/{c}/max", rt, ratio[:, i], (230, 40, 40), f"max |Δ{c}|/r", 1.5)
-            _scalars(rec, rr, f"ratio/{c}/edge", rt[[0, -1]], np.ones(2), (0, 0, 0), "tube edge", 1.0)
-            counts["columns"] += 2
+        _log_ratios(rec, rr, inp.ratios, counts)
     rec.log("report", rr.TextDocument(inp.text or f"# {inp.name}", media_type=rr.MediaType.MARKDOWN), static=True)
     rec.flush()
     if spawn:
@@ -217,6 +131,115 @@ def write_review(inp: ReviewInput, out_path, spawn: bool = False) -> dict:
     rec.disconnect()
     counts["bytes"] = Path(out_path).stat().st_size
     return counts
+
+
+def _log_scene(rec, rr, mission, counts: dict) -> None:
+    """The mission's obstacles (boxes) and rings, static, in ``world`` (ENU, m)."""
+    from flightsamp.logs.scene import mission_boxes, ring_circles
+
+    boxes = mission_boxes(mission)
+    if boxes:
+        q = np.array([b[3] for b in boxes])
+        rec.log("world/obstacles", rr.Boxes3D(centers=[b[1] for b in boxes], half_sizes=[b[2] for b in boxes],
+                                               quaternions=[rr.Quaternion(xyzw=[x, y, z, w]) for w, x, y, z in q],
+                                               colors=[(150, 150, 165, 160)] * len(boxes), labels=[b[0] for b in boxes],
+                                               show_labels=False), static=True)
+    rings = ring_circles(mission)
+    if rings:
+        rec.log("world/rings", rr.LineStrips3D([r[1] for r in rings], colors=[(255, 128, 0)], radii=[0.004],
+                                                labels=[r[0] for r in rings]), static=True)
+    counts["obstacles"] = len(boxes)
+
+
+def _log_desired(rec, rr, desired, counts: dict) -> None:
+    """The desired path (static strip) and the desired position over time."""
+    _strip(rec, rr, "world/plan/desired", desired["pos"], (255, 170, 0))
+    t_d = desired.time_s
+    rec.send_columns("world/flight/desired", indexes=[rr.TimeColumn("t", duration=t_d)],
+                     columns=rr.Points3D.columns(positions=desired["pos"]).partition([1] * len(t_d)))
+    rec.log("world/flight/desired", rr.Points3D.from_fields(radii=[0.02], colors=[(255, 170, 0)]), static=True)
+    counts["columns"] += 1
+
+
+def _log_tubes(rec, rr, tubes: dict, counts: dict) -> None:
+    """The nominal path, tube ellipsoids (every ≈ 1/400 of the samples), ±r per axis, and the nominal inputs ± r_u."""
+    tt, qn, rq = tubes["time_s"], tubes["q_n"], tubes["r_q"]
+    _strip(rec, rr, "world/plan/nominal", qn[:, :3], (60, 160, 255), 0.003)
+    step = max(1, len(tt) // 400)
+    idx = np.arange(0, len(tt), step)
+    rec.log("world/plan/tube", rr.Ellipsoids3D(centers=qn[idx, :3], half_sizes=np.maximum(rq[idx, :3], 1e-3),
+                                                colors=[(60, 160, 255, 60)]), static=True)
+    for i, ax in enumerate(AXES):
+        _scalars(rec, rr, f"error/{ax}/upper", tt, rq[:, i], (60, 160, 255), f"+r_{ax}")
+        _scalars(rec, rr, f"error/{ax}/lower", tt, -rq[:, i], (60, 160, 255), f"-r_{ax}")
+        counts["columns"] += 2
+    if "u_n" in tubes and tubes.get("u_n") is not None:
+        un, ru = tubes["u_n"], tubes.get("r_u")
+        for i in range(un.shape[1]):
+            _scalars(rec, rr, f"inputs/u{i + 1}/nominal", tt, un[:, i], (60, 160, 255), f"u{i + 1} nominal")
+            if ru is not None:
+                _scalars(rec, rr, f"inputs/u{i + 1}/upper", tt, un[:, i] + ru[:, i], (120, 190, 255), f"u{i + 1} + r_u")
+                _scalars(rec, rr, f"inputs/u{i + 1}/lower", tt, un[:, i] - ru[:, i], (120, 190, 255), f"u{i + 1} - r_u")
+            counts["columns"] += 3
+
+
+def _log_flight(rec, rr, flight, tubes, desired, counts: dict) -> None:
+    """The flown paths, mocap points, body boxes, the deviation from the reference per axis, motors and events."""
+    for name, s, color in (("mocap", flight.mocap, (40, 200, 80)), ("state", flight.state, (200, 60, 200))):
+        if s is None or not len(s):
+            continue
+        _strip(rec, rr, f"world/flight/{name}_path", s["pos"], color, 0.003)
+    if flight.mocap is not None and len(flight.mocap):
+        m = flight.mocap
+        rec.log("world/flight/mocap", rr.Points3D.from_fields(radii=[0.025], colors=[(40, 200, 80)]), static=True)
+        rec.send_columns("world/flight/mocap", indexes=[rr.TimeColumn("t", duration=m.time_s)],
+                         columns=rr.Points3D.columns(positions=m["pos"]).partition([1] * len(m)))
+        counts["columns"] += 1
+    if flight.state is not None and len(flight.state):
+        s = flight.state
+        q = s["quat"]
+        rec.log("world/flight/body", rr.Boxes3D(half_sizes=[[0.25, 0.25, 0.05]], colors=[(200, 60, 200, 120)]), static=True)
+        rec.send_columns("world/flight/body", indexes=[rr.TimeColumn("t", duration=s.time_s)],
+                         columns=rr.Transform3D.columns(translation=s["pos"], quaternion=np.column_stack([q[:, 1:], q[:, :1]])))
+        counts["columns"] += 1
+    meas = flight.mocap if flight.mocap is not None and len(flight.mocap) else flight.state
+    if meas is not None and len(meas) and (tubes is not None or desired is not None):
+        if tubes is not None:
+            ref_t, ref = tubes["time_s"], tubes["q_n"][:, :3]
+        else:
+            ref_t, ref = desired.time_s, desired["pos"]
+        msk = (meas.time_s >= ref_t[0]) & (meas.time_s <= ref_t[-1])
+        t = meas.time_s[msk]
+        for i, ax in enumerate(AXES):
+            dev = meas["pos"][msk, i] - np.interp(t, ref_t, ref[:, i])
+            _scalars(rec, rr, f"error/{ax}/deviation", t, dev, (40, 200, 80), f"Δ{ax}", 1.5)
+            counts["columns"] += 1
+    if flight.motors is not None and len(flight.motors):
+        mo = flight.motors
+        for i in range(mo["u"].shape[1]):
+            _scalars(rec, rr, f"inputs/u{i + 1}/flown", mo.time_s, mo["u"][:, i], None, f"u{i + 1} flown")
+            counts["columns"] += 1
+    if flight.events:
+        rec.send_columns("events", indexes=[rr.TimeColumn("t", duration=[e[0] for e in flight.events])],
+                         columns=rr.TextLog.columns(text=[e[2] for e in flight.events], level=[e[1] for e in flight.events]))
+
+
+def _log_input_limits(rec, rr, inp: ReviewInput, desired) -> None:
+    """``u_max``/``u_min`` as horizontal lines over the reviewed span."""
+    t0, t1 = _span(inp, desired)
+    for lim, name in ((inp.u_max, "u_max"), (inp.u_min, "u_min")):
+        if lim is not None:
+            v = float(np.max(lim)) if name == "u_max" else float(np.min(lim))
+            _scalars(rec, rr, f"inputs/{name}", np.array([t0, t1]), np.array([v, v]), (230, 40, 40), name, 2.0)
+
+
+def _log_ratios(rec, rr, ratios: dict, counts: dict) -> None:
+    """max |Δ|/r per tube component over time, with the tube edge (1.0)."""
+    rt, ratio = np.asarray(ratios["time_s"], dtype=float), np.asarray(ratios["ratio_max"], dtype=float)
+    for i, c in enumerate(ratios["components"]):
+        _scalars(rec, rr, f"ratio/{c}/max", rt, ratio[:, i], (230, 40, 40), f"max |Δ{c}|/r", 1.5)
+        _scalars(rec, rr, f"ratio/{c}/edge", rt[[0, -1]], np.ones(2), (0, 0, 0), "tube edge", 1.0)
+        counts["columns"] += 2
 
 
 ROLLOUT_COLORS = {True: (40, 180, 80), False: (230, 40, 40)}
@@ -331,8 +354,3 @@ def monte_carlo_input(report_path, summary: dict, mission=None) -> ReviewInput:
     if z["ratio_max"].shape[1]:
         inp.ratios = {"time_s": z["time_s"], "ratio_max": z["ratio_max"], "components": [str(c) for c in z["tube_components"]]}
     return inp
-
-
-def load_json(path) -> dict:
-    with open(path) as f:
-        return json.load(f)

@@ -245,7 +245,7 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
     docstring for what goes where). ``plan_path``: a plan file whose ``/plan`` is written and whose start sets the time
     origin (``plan_start_s``: its first sample's boot time, s; default :func:`align_plan`). Raises :class:`UlogError`."""
     from flightsamp.logs.flight import plan_hash, plan_message
-    from flightsamp.logs.mcap_log import LogWriter, encode_json, encode_json_columns, log_message, pose_message, transform_message
+    from flightsamp.logs.mcap_writer import LogWriter, encode_json, encode_json_columns, log_message, pose_message, transform_message
 
     ulog = load_ulog(path)
     clock, offset_ns = _timebase(ulog)

@@ -16,7 +16,7 @@ and one in the vehicle's mocap stream (``mocap_faults``), run without a thread a
 
 Clocks: the companion's clock (mocap capture times, TIMESYNC answers) is the lockstep clock; the mocap frames carry
 the vehicle's capture time (its physics time, the same clock). Log times are the clock's from the Unix epoch origin
-``t0_ns`` (the log's own ``t0_ns`` when a :class:`~flightsamp.logs.mcap_log.LogWriter` is given), so a lockstep log
+``t0_ns`` (the log's own ``t0_ns`` when a :class:`~flightsamp.logs.mcap_writer.LogWriter` is given), so a lockstep log
 reads as a real-time one of the same flight.
 """
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from flightsamp.bridge.fly import FlightStatus, FlyConfig
-from flightsamp.logs.mcap_log import LogWriter, iter_messages, read_metadata
+from flightsamp.logs.mcap_reader import iter_messages, read_metadata
+from flightsamp.logs.mcap_writer import LogWriter
 from sim.sitl.lockstep import LockstepWorld, fly_embedded, plan_vehicle
 from sim.sitl.plant import VehicleModel
 from sim.sitl.vehicle import PX4_LOCAL_ORIGIN_NED_M, SitlVehicle, VehicleConfig

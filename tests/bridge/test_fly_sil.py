@@ -15,7 +15,8 @@ import pytest
 
 from flightsamp.bridge.fly import FlightStatus, FlyConfig
 from flightsamp.bridge.monitors import MonitorConfig
-from flightsamp.logs.mcap_log import LogWriter, iter_messages, log_info
+from flightsamp.logs.mcap_reader import iter_messages, log_info
+from flightsamp.logs.mcap_writer import LogWriter
 from sim.sitl.lockstep import LockstepWorld, fly_embedded, plan_vehicle
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from flightsamp.cli_args import OneLineParser
 from flightsamp.logs.cli import add_log_parsers, run_log_command
-from flightsamp.logs.mcap_log import log_info
+from flightsamp.logs.mcap_reader import log_info
 
 from .logs_testdata import CAMP
 
@@ -91,7 +91,7 @@ def test_other_commands_are_not_ours():
 
 
 def test_unfinished_log_with_nothing_to_recover(tmp_path, capsys):
-    from flightsamp.logs.mcap_log import LogWriter
+    from flightsamp.logs.mcap_writer import LogWriter
 
     p = tmp_path / "empty.mcap"
     w = LogWriter(p, flush_period_s=0)

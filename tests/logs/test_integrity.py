@@ -21,7 +21,8 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from flightsamp.logs.cli import add_log_parsers, run_log_command
 from flightsamp.logs.flight import Flight, Series, read_flight, write_flight
-from flightsamp.logs.mcap_log import RECOVER_METADATA, LogContents, LogError, _records, iter_messages, log_info, recover_log
+from flightsamp.logs.mcap_reader import RECOVER_METADATA, LogContents, LogError, _records, iter_messages, log_info
+from flightsamp.logs.mcap_recover import recover_log
 from flightsamp.trajectory import hover
 
 T0 = 1_700_000_000_000_000_000

@@ -14,18 +14,9 @@ import numpy as np
 import pytest
 
 from flightsamp.logs import schemas
-from flightsamp.logs.mcap_log import (
-    LogContents,
-    LogError,
-    LogWriter,
-    encode_json_columns,
-    iter_messages,
-    log_info,
-    log_message,
-    pose_message,
-    recover_log,
-    transform_message,
-)
+from flightsamp.logs.mcap_reader import LogContents, LogError, iter_messages, log_info
+from flightsamp.logs.mcap_recover import recover_log
+from flightsamp.logs.mcap_writer import LogWriter, encode_json_columns, log_message, pose_message, transform_message
 from flightsamp.logs.scene import mission_scene
 from flightsamp.worlds import load_mission
 
@@ -121,7 +112,7 @@ def test_not_mcap_is_a_log_error(tmp_path):
 
 _CHILD = textwrap.dedent("""
     import sys, time
-    from flightsamp.logs.mcap_log import LogWriter
+    from flightsamp.logs.mcap_writer import LogWriter
     w = LogWriter(sys.argv[1], source="kill-test")
     k = 0
     t_start = time.time()
@@ -177,7 +168,7 @@ def test_recover_refuses_to_overwrite_its_input(tmp_path):
 
 def test_pose_bytes_decodes_to_the_generated_message():
     """The live path's hand-written PoseInFrame wire format decodes to the message the generated class builds."""
-    from flightsamp.logs.mcap_log import PoseSample, pose_bytes
+    from flightsamp.logs.mcap_writer import PoseSample, pose_bytes
 
     cls = schemas.proto_class("foxglove.PoseInFrame")
     rng = np.random.default_rng(3)
@@ -196,7 +187,7 @@ def test_batched_writes_keep_indexes_statistics_and_order(tmp_path):
     from mcap.reader import make_reader
 
     from flightsamp.bridge.logqueue import QueuedLog
-    from flightsamp.logs.mcap_log import PoseSample
+    from flightsamp.logs.mcap_writer import PoseSample
 
     path = tmp_path / "batch.mcap"
     n = 3000

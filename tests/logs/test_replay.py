@@ -18,7 +18,8 @@ from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, rep
 from flightsamp.cli_args import OneLineParser
 from flightsamp.logs.cli import add_log_parsers, run_log_command
 from flightsamp.logs.flight import Flight, Series, write_flight
-from flightsamp.logs.mcap_log import LogContents, LogWriter, _records, iter_messages, log_info
+from flightsamp.logs.mcap_reader import LogContents, _records, iter_messages, log_info
+from flightsamp.logs.mcap_writer import LogWriter
 from flightsamp.steering.kinospline import steer
 from sim.sitl.lockstep import fly_embedded
 

@@ -51,8 +51,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-# tools/bench/logging.py would shadow the standard library's logging: keep this folder off the path
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 sys.path[:0] = [str(ROOT)]
 
 RT_PRIORITY = 10
@@ -80,7 +78,7 @@ def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) ->
     from flightsamp.bridge.link import Link
     from flightsamp.bridge.mocap import SilMocapSource
     from flightsamp.bridge.monitors import MonitorConfig
-    from flightsamp.logs.mcap_log import LogWriter
+    from flightsamp.logs.mcap_writer import LogWriter
     from sim.sitl.process import SitlProcess
     from sim.sitl.vehicle import SitlVehicle, VehicleConfig
 

@@ -27,8 +27,6 @@ from pathlib import Path
 
 import numpy as np
 
-# tools/bench/logging.py would shadow the standard library's logging: drop this folder from the path
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))

@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path[0] = str(ROOT)  # not tools/bench itself: tools/bench/logging.py would shadow the standard library
+sys.path[0] = str(ROOT)  # the repository's packages, not an installed flightsamp
 
 from flightsamp.learning.dataset import DatasetConfig, generate_split, local_client  # noqa: E402
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-# this folder holds a logging.py (the log benchmark): run against the repository's packages, not this folder's names
+# run against the repository's packages, not an installed flightsamp
 sys.path[0] = str(Path(__file__).resolve().parents[2])
 
 

@@ -36,9 +36,6 @@ import sys
 import time
 from pathlib import Path
 
-# tools/bench/logging.py would shadow the standard library's logging: drop this folder from the path
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
-
 import numpy as np  # noqa: E402
 
 

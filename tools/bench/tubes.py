@@ -32,8 +32,6 @@ from pathlib import Path
 
 import numpy as np
 
-# tools/bench/logging.py would shadow the standard library's logging: drop this folder from the path
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight  # noqa: E402

@@ -1,6 +1,6 @@
 """Benchmark of the MCAP layer and the review (issue 10), JSON out.
 
-    python tools/bench/logging.py --json OUT.json [--quick]
+    python tools/bench/log_writer.py --json OUT.json [--quick]
 
 Keys (every number measured in this run):
 - ``mcap_msgs_per_s``: sustained rate of the bridge's live path with the crash-safe flusher on (chunks closed every
@@ -25,10 +25,7 @@ Keys (every number measured in this run):
 import sys
 from pathlib import Path
 
-# this file is named logging.py: keep its folder off the path so that ``import logging`` finds the stdlib
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-ROOT = _HERE.parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 import argparse  # noqa: E402
@@ -40,7 +37,7 @@ import numpy as np  # noqa: E402
 
 
 def _raw_rate(path: Path, n: int) -> float:
-    from flightsamp.logs.mcap_log import LogWriter, encode_json
+    from flightsamp.logs.mcap_writer import LogWriter, encode_json
 
     data = encode_json({"pos": [1.0, 2.0, 1.5], "vel": [0.1, 0.2, 0.0], "quat": [0.99, 0.01, 0.02, 0.1], "omega": [0.01, 0.02, 0.03]})
     t0 = 1_700_000_000_000_000_000
@@ -58,7 +55,7 @@ def _baseline_writer_class():
     one message at a time (as ``LogWriter.write`` did; ``QueuedLog`` then drains it message by message)."""
     from mcap.writer import CompressionType, Writer
 
-    from flightsamp.logs.mcap_log import LogWriter
+    from flightsamp.logs.mcap_writer import LogWriter
 
     class BaselineWriter(LogWriter):
         write_batch = None     # QueuedLog falls back to one write per message
@@ -92,7 +89,7 @@ def flight_mix(n: int, baseline: bool) -> list:
     Per tick: /setpoint, /state, /vision (dicts as the bridge builds them from its arrays), /mocap/pose (a
     :class:`PoseSample`, encoded when written; the baseline: the generated protobuf message) and /desired every 5th.
     """
-    from flightsamp.logs.mcap_log import PoseSample, pose_message
+    from flightsamp.logs.mcap_writer import PoseSample, pose_message
 
     rng = np.random.default_rng(0)
     out, k, t0 = [], 0, 1_700_000_000_000_000_000
@@ -116,7 +113,7 @@ def flight_mix(n: int, baseline: bool) -> list:
 def _mix_rate(path: Path, items: list, baseline: bool, queued: bool) -> tuple[float, float]:
     """(messages per wall s, messages per process CPU s) of ``items`` through QueuedLog (or direct ``write``)."""
     from flightsamp.bridge.logqueue import QueuedLog
-    from flightsamp.logs.mcap_log import LogWriter
+    from flightsamp.logs.mcap_writer import LogWriter
 
     cls = _baseline_writer_class() if baseline else LogWriter
     with cls(path, source="bench") as w:
@@ -144,7 +141,7 @@ def _median_rate(path: Path, items: list, baseline: bool, queued: bool, repeats:
 
 
 def _proto_rate(path: Path, n: int) -> float:
-    from flightsamp.logs.mcap_log import LogWriter, pose_message
+    from flightsamp.logs.mcap_writer import LogWriter, pose_message
 
     t0 = 1_700_000_000_000_000_000
     with LogWriter(path, source="bench") as w:
@@ -197,7 +194,7 @@ def main() -> int:
 
     from flightsamp.cli import main as cli_main
     from flightsamp.logs.flight import write_flight
-    from flightsamp.logs.mcap_log import log_info
+    from flightsamp.logs.mcap_reader import log_info
 
     out: dict = {}
     n_live = 300_000 if args.quick else 600_000
@@ -217,7 +214,7 @@ def main() -> int:
         out["mcap_direct_msgs_per_s"] = round(_median_rate(tmp / "direct.mcap", items, baseline=False, queued=False, repeats=1)[0])
         out["mcap_proto_msgs_per_s"] = round(_proto_rate(tmp / "proto.mcap", n_live // 4))
         out["mcap_raw_msgs_per_s"] = round(_raw_rate(tmp / "raw.mcap", n_live))
-        from flightsamp.logs.mcap_log import log_info as _info
+        from flightsamp.logs.mcap_reader import log_info as _info
 
         assert _info(tmp / "live.mcap")["messages"] == n_live + 2 * sum(1 for topic, _, _ in items if topic == "/state")
 

@@ -1,0 +1,513 @@
+"""Crash-safe MCAP writer of the flightsamp layout, and the message encoders of its live path.
+
+>>> with LogWriter("flight.mcap", source="sitl") as log:          # doctest: +SKIP
+...     log.write("/state", {"pos": [0, 0, 1], "vel": [0, 0, 0], "quat": [1, 0, 0, 0], "omega": [0, 0, 0]}, t_ns)
+...     log.write("/events", log_message("armed"), t_ns)
+
+Crash safety: a background thread closes the open chunk and flushes the file at least every
+``flush_period_s`` (0.25 s by default), so after ``kill -9`` everything written more than that long ago
+is on disk as complete chunks. Such a file has no summary or footer; :mod:`flightsamp.logs.mcap_reader` reads it
+sequentially up to the last complete record, and :func:`flightsamp.logs.mcap_recover.recover_log` rewrites it as a
+finished file. Schemas and channels are written inside the chunks (mcap's chunked writer), so every complete chunk is
+self-describing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+import threading
+import time
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import orjson
+
+from flightsamp.logs.schemas import (
+    JSON_SCHEMAS,
+    LAYOUT_VERSION,
+    METADATA_NAME,
+    PROTO_SCHEMAS,
+    TOPICS,
+    json_schema_bytes,
+    proto_class,
+)
+
+_orjson_dumps = orjson.dumps
+_ORJSON_NUMPY = orjson.OPT_SERIALIZE_NUMPY
+#: MCAP Message record header: opcode 0x05, record length, channel id, sequence, log time, publish time (all LE).
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+_MESSAGE_OPCODE = 0x05
+
+
+
+def _sanitize(obj):
+    """NaN/inf → None, recursively (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _sanitize(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_sanitize(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _sanitize(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _sanitize(obj.item())
+    return obj
+
+
+def encode_json(obj) -> bytes:
+    """Compact JSON bytes; NaN and inf become null, numpy arrays and scalars numbers.
+
+    orjson (C, 10-15x the standard library on our messages, NaN → null natively) does the live path; what it
+    refuses (non-contiguous arrays, non-string keys, integers beyond 64 bits) goes through :func:`_sanitize` and
+    the standard library.
+    """
+    try:
+        return _orjson_dumps(obj, option=_ORJSON_NUMPY)
+    except TypeError:
+        return json.dumps(_sanitize(obj), separators=(",", ":"), allow_nan=False).encode()
+
+
+def _column_template(fields: dict[str, np.ndarray]) -> tuple[str, np.ndarray]:
+    parts, cols = [], []
+    for k, a in fields.items():
+        a = np.asarray(a, dtype=float)
+        if a.ndim == 1:
+            parts.append(f'"{k}":%r')
+            cols.append(a[:, None])
+        else:
+            parts.append(f'"{k}":[' + ",".join(["%r"] * a.shape[1]) + "]")
+            cols.append(a)
+    return "{" + ",".join(parts) + "}", np.hstack(cols)
+
+
+def encode_json_columns(fields: dict[str, np.ndarray]) -> list[bytes]:
+    """One compact JSON object per row of column arrays ((n,) → number, (n, k) → list); NaN → null."""
+    tmpl, M = _column_template(fields)
+    finite = np.isfinite(M).all(axis=1)
+    null_tmpl = tmpl.replace("%r", "%s")
+    out = []
+    for ok, row in zip(finite.tolist(), M.tolist()):
+        if ok:
+            out.append((tmpl % tuple(row)).encode())
+        else:
+            out.append((null_tmpl % tuple(repr(v) if math.isfinite(v) else "null" for v in row)).encode())
+    return out
+
+
+def log_message(message: str, level: str = "INFO", name: str = "flightsamp", t_ns: int | None = None):
+    """A ``foxglove.Log`` message (for ``/events``)."""
+    Log = proto_class("foxglove.Log")
+    m = Log(level=getattr(Log.Level, level.upper()), message=message, name=name)
+    _stamp(m.timestamp, time.time_ns() if t_ns is None else t_ns)
+    return m
+
+
+def _stamp(ts, t_ns: int) -> None:
+    ts.seconds, ts.nanos = divmod(int(t_ns), 1_000_000_000)
+
+
+def pose_message(t_ns: int, pos, quat_wxyz, frame_id: str = "world"):
+    """A ``foxglove.PoseInFrame`` (quaternion given scalar-first)."""
+    m = proto_class("foxglove.PoseInFrame")(frame_id=frame_id)
+    _stamp(m.timestamp, t_ns)
+    p, q = m.pose.position, m.pose.orientation
+    p.x, p.y, p.z = (float(v) for v in pos)
+    q.w, q.x, q.y, q.z = (float(v) for v in quat_wxyz)
+    return m
+
+
+def transform_message(t_ns: int, pos, quat_wxyz, parent: str = "world", child: str = "base_link"):
+    """A ``foxglove.FrameTransform`` parent → child (quaternion scalar-first)."""
+    m = proto_class("foxglove.FrameTransform")(parent_frame_id=parent, child_frame_id=child)
+    _stamp(m.timestamp, t_ns)
+    m.translation.x, m.translation.y, m.translation.z = (float(v) for v in pos)
+    m.rotation.w, m.rotation.x, m.rotation.y, m.rotation.z = (float(v) for v in quat_wxyz)
+    return m
+
+
+def _state_views(state: dict, t_ns: int) -> tuple:
+    """The Foxglove views of a ``/state`` message (``pos`` world ENU m, ``quat`` w x y z): ``("/state/pose", bytes)``
+    (PoseInFrame in ``world``) and ``("/tf", bytes)`` (FrameTransform world → base_link), so Foxglove's 3D panel and
+    rerun's MCAP importer show the vehicle; none when the pose is missing or not finite."""
+    pos, quat = state.get("pos"), state.get("quat")
+    if pos is None or quat is None or len(pos) != 3 or len(quat) != 4:
+        return ()
+    if not all(math.isfinite(v) for v in (*pos, *quat)):
+        return ()
+    return (("/state/pose", pose_message(t_ns, pos, quat).SerializeToString()),
+            ("/tf", transform_message(t_ns, pos, quat).SerializeToString()))
+
+
+def _varint(v: int) -> bytes:
+    v &= (1 << 64) - 1   # int64 two's complement, as protobuf encodes negative numbers
+    out = bytearray()
+    while v > 0x7F:
+        out.append((v & 0x7F) | 0x80)
+        v >>= 7
+    out.append(v)
+    return bytes(out)
+
+
+#: foxglove.PoseInFrame field 3 (Pose): position (Vector3 x y z: fields 1-3) and orientation (Quaternion x y z w: 1-4),
+#: every double written (tag, value), lengths 27 and 36; one pack per message.
+_POSE_FIELD = struct.Struct("<BBBBBdBdBdBBBdBdBdBd")
+_FRAME_FIELDS: dict[str, bytes] = {}
+_SECONDS_FIELD: dict[int, bytes] = {}
+
+
+def pose_bytes(t_ns: int, pos, quat_wxyz, frame_id: str = "world") -> bytes:
+    """``pose_message(t_ns, pos, quat_wxyz, frame_id).SerializeToString()`` without building the message (the live path).
+
+    The protobuf wire format of ``foxglove.PoseInFrame``, written directly: 7-10x faster than the generated class. Every
+    double is written even when 0 (the generated serialiser omits zeros; both decode to the same message).
+    """
+    prefix = _FRAME_FIELDS.get(frame_id)
+    if prefix is None:
+        b = frame_id.encode()
+        prefix = _FRAME_FIELDS[frame_id] = (b"\x12" + _varint(len(b)) + b) if b else b""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    if type(pos) is np.ndarray:
+        pos = pos.tolist()
+    if type(quat_wxyz) is np.ndarray:
+        quat_wxyz = quat_wxyz.tolist()
+    sec_field = _SECONDS_FIELD.get(sec)
+    if sec_field is None:
+        if len(_SECONDS_FIELD) > 64:
+            _SECONDS_FIELD.clear()
+        sec_field = _SECONDS_FIELD[sec] = b"\x08" + _varint(sec) if sec else b""
+    ts = sec_field + (b"\x10" + _varint(nsec) if nsec >= 0x80 else b"\x10" + bytes((nsec,)) if nsec else b"")
+    w, x, y, z = quat_wxyz
+    return b"".join((b"\x0a", _varint(len(ts)), ts, prefix,
+                     _POSE_FIELD.pack(0x1A, 67, 0x0A, 27, 0x09, pos[0], 0x11, pos[1], 0x19, pos[2],
+                                      0x12, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
+
+
+class PoseSample:
+    """A pose for a ``foxglove.PoseInFrame`` topic, encoded (:func:`pose_bytes`) only when the log writes it: what a
+    live thread queues instead of building the protobuf message. ``t_ns`` stamp (ns), ``pos`` (3, m), ``quat``
+    (4, scalar-first)."""
+
+    __slots__ = ("t_ns", "pos", "quat", "frame_id")
+
+    def __init__(self, t_ns: int, pos, quat_wxyz, frame_id: str = "world"):
+        self.t_ns, self.pos, self.quat, self.frame_id = int(t_ns), pos, quat_wxyz, frame_id
+
+    def SerializeToString(self) -> bytes:  # noqa: N802 (the protobuf method name LogWriter.encode calls)
+        return pose_bytes(self.t_ns, self.pos, self.quat, self.frame_id)
+
+
+_BATCH_WRITER = None
+
+
+def _batch_writer_class():
+    """mcap's ``Writer`` with :meth:`add_messages`: message records packed straight into the open chunk.
+
+    ``Writer.add_message`` builds a record object and writes it field by field (≈ 4 µs a message in CPython, more than
+    the JSON encoding with orjson); here one ``struct.pack`` writes the record header. The chunk builder, its message
+    indexes and the statistics are mcap's own (mcap is pinned in pyproject.toml): chunks, indexes and the summary are
+    written by mcap as before. Without the attributes of that version it falls back to ``add_message``.
+    """
+    global _BATCH_WRITER
+    if _BATCH_WRITER is not None:
+        return _BATCH_WRITER
+    from mcap.opcode import Opcode
+    from mcap.records import MessageIndex
+    from mcap.writer import Writer
+
+    class PackedMessageIndex(MessageIndex):
+        """mcap's MessageIndex written with one pack of its (log time, offset) pairs (mcap writes them 8 bytes at a time)."""
+
+        def write(self, stream) -> None:
+            stream.start_record(Opcode.MESSAGE_INDEX)
+            stream.write2(self.channel_id)
+            stream.write4(len(self.records) * 16)
+            stream.write(np.array(self.records, dtype="<u8").tobytes())
+            stream.finish_record()
+
+    class BatchWriter(Writer):
+        def add_messages(self, batch) -> None:
+            """Add ``(channel_id, log_time_ns, data)`` messages in order (publish time = log time, sequence 0)."""
+            try:
+                cb = self._Writer__chunk_builder
+                st = self._Writer__statistics
+                limit = self._Writer__chunk_size
+                buf = cb.record_writer._buffer
+            except AttributeError:
+                cb = None
+            if cb is None:
+                for cid, t, data in batch:
+                    self.add_message(cid, t, data, t)
+                return
+            pack, indices, counts = _MESSAGE_HEADER.pack, cb.message_indices, st.channel_message_counts
+            write, tell = buf.write, buf.tell
+            n, lo, hi = cb.num_messages, cb.message_start_time, cb.message_end_time
+            total, slo, shi = st.message_count, st.message_start_time, st.message_end_time
+            for cid, t, data in batch:
+                mi = indices.get(cid)
+                if mi is None:
+                    mi = indices[cid] = PackedMessageIndex(channel_id=cid, records=[])
+                mi.records.append((t, tell()))
+                write(pack(_MESSAGE_OPCODE, 22 + len(data), cid, 0, t, t))
+                write(data)
+                counts[cid] += 1
+                if n == 0:
+                    lo = hi = t
+                elif t < lo:
+                    lo = t
+                elif t > hi:
+                    hi = t
+                n += 1
+                if total == 0:
+                    slo = shi = t
+                elif t < slo:
+                    slo = t
+                elif t > shi:
+                    shi = t
+                total += 1
+                if tell() > limit:
+                    cb.num_messages, cb.message_start_time, cb.message_end_time = n, lo, hi
+                    self._Writer__maybe_finalize_chunk()          # compresses, writes chunk and indexes, resets
+                    buf = cb.record_writer._buffer
+                    write, tell = buf.write, buf.tell
+                    n, lo, hi = cb.num_messages, cb.message_start_time, cb.message_end_time
+            cb.num_messages, cb.message_start_time, cb.message_end_time = n, lo, hi
+            st.message_count, st.message_start_time, st.message_end_time = total, slo, shi
+
+    _use_zstd_level(BatchWriter, ZSTD_LEVEL)
+    _BATCH_WRITER = BatchWriter
+    return BatchWriter
+
+
+#: zstd level of our chunks: mcap compresses at zstd's default 3, 2.6x slower than level 1 on our messages for chunks
+#: only 3 % smaller (measured on the bridge's channel mix: 10.1 vs 4.0 ms per 2.2 MB chunk)
+ZSTD_LEVEL = 1
+
+
+class _ZstdAtLevel:
+    """``zstandard.compress`` at a fixed level, one compressor per thread (a ZstdCompressor is not thread-safe)."""
+
+    def __init__(self, zstandard, level: int):
+        self._z, self._level, self._local = zstandard, level, threading.local()
+
+    def compress(self, data) -> bytes:
+        c = getattr(self._local, "c", None)
+        if c is None:
+            c = self._local.c = self._z.ZstdCompressor(level=self._level)
+        return c.compress(data)
+
+    def __getattr__(self, name):
+        return getattr(self._z, name)
+
+
+def _use_zstd_level(cls, level: int) -> None:
+    """Have ``cls`` (a subclass of mcap's Writer) finalise chunks with mcap's own code, its ``zstandard`` global bound to
+    :class:`_ZstdAtLevel`: the same function object's code with other globals, nothing changed in mcap's module."""
+    import types
+
+    import mcap.writer as mw
+
+    fin = getattr(mw.Writer, "_Writer__finalize_chunk", None)
+    if fin is None or getattr(mw, "zstandard", None) is None:
+        return
+    g = dict(fin.__globals__)
+    g["zstandard"] = _ZstdAtLevel(mw.zstandard, level)
+    cls._Writer__finalize_chunk = types.FunctionType(fin.__code__, g, fin.__name__, fin.__defaults__, fin.__closure__)
+
+
+# ------------------------------------------------------------------------------------------- writing
+class LogWriter:
+    """Crash-safe MCAP writer of the flightsamp layout.
+
+    Parameters
+    ----------
+    path : output file (overwritten).
+    source : what produced the log (``"sitl"``, ``"fly"``, ``"import-genom"``…), metadata ``source``.
+    metadata : more ``flightsamp`` metadata (values converted to strings; dicts and lists to JSON).
+    t0_ns : the log's time origin, ns (metadata ``t0_ns``; relative times in ``/plan`` count from it).
+    clock : ``"unix"`` (log_time is Unix epoch ns) or ``"sim"`` (simulation time).
+    flush_period_s : the open chunk is closed and the file flushed at least this often, s (≤ 0: only on close).
+    chunk_size : bytes of a chunk before it is closed regardless of time.
+    compression : ``"zstd"``, ``"lz4"`` or ``"none"``.
+    """
+
+    def __init__(self, path, *, source: str = "", metadata: dict | None = None, t0_ns: int | None = None, clock: str = "unix",
+                 flush_period_s: float = 0.25, chunk_size: int = 1 << 20, compression: str = "zstd"):
+        from mcap.writer import CompressionType
+
+        import flightsamp
+
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        self.path = Path(path)
+        self._file = open(self.path, "wb")
+        self._w = _batch_writer_class()(self._file, chunk_size=chunk_size, compression=comp)
+        self._w.start(profile="", library=f"flightsamp {flightsamp.__version__}")
+        meta = {
+            "layout_version": str(LAYOUT_VERSION),
+            "flightsamp_version": flightsamp.__version__,
+            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "source": source,
+            "clock": clock,
+            "t0_ns": str(int(t0_ns) if t0_ns is not None else time.time_ns()),
+        }
+        for k, v in (metadata or {}).items():
+            meta[k] = v if isinstance(v, str) else json.dumps(_sanitize(v))
+        self._w.add_metadata(METADATA_NAME, meta)
+        self._file.flush()
+        self.metadata = meta
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._dirty = False
+        self._closed = False
+        self.messages_written = 0
+        self._stop = threading.Event()
+        self._thread = None
+        if flush_period_s > 0:
+            self._period = float(flush_period_s)
+            self._thread = threading.Thread(target=self._flusher, name="mcap-flush", daemon=True)
+            self._thread.start()
+
+    # -------------------------------------------------------------- channels
+    def channel(self, topic: str, schema: str | None = None, json_schema: dict | None = None) -> int:
+        """The channel id of ``topic``, registered on first use (layout topics know their schema)."""
+        cid = self._channels.get(topic)
+        if cid is not None:
+            return cid
+        if schema is None:
+            if topic not in TOPICS:
+                raise KeyError(f"topic {topic!r} is not in the log layout; give its schema")
+            schema = TOPICS[topic].schema
+        with self._lock:
+            sid = self._schemas.get(schema)
+            if schema in PROTO_SCHEMAS:
+                if sid is None:
+                    from mcap_protobuf.schema import build_file_descriptor_set
+
+                    fds = build_file_descriptor_set(proto_class(schema))
+                    sid = self._w.register_schema(schema, "protobuf", fds.SerializeToString())
+                encoding = "protobuf"
+            else:
+                if sid is None:
+                    data = json_schema_bytes(schema) if schema in JSON_SCHEMAS else json.dumps(json_schema or {"type": "object"}).encode()
+                    sid = self._w.register_schema(schema, "jsonschema", data)
+                encoding = "json"
+            self._schemas[schema] = sid
+            cid = self._w.register_channel(topic, encoding, sid)
+            self._channels[topic] = cid
+        return cid
+
+    # -------------------------------------------------------------- messages
+    @staticmethod
+    def encode(message) -> bytes:
+        """The bytes of a message: a dict (or list) as JSON, a protobuf message serialised, bytes as they are."""
+        if isinstance(message, dict):
+            return encode_json(message)
+        if isinstance(message, bytes):
+            return message
+        if hasattr(message, "SerializeToString"):
+            return message.SerializeToString()
+        return encode_json(message)
+
+    def write(self, topic: str, message, log_time_ns: int | None = None) -> None:
+        """Write one message: a dict (JSON topics), a protobuf message (Foxglove topics) or its encoded bytes. A
+        ``/state`` dict also writes its Foxglove views, ``/state/pose`` and ``/tf`` (world → base_link)."""
+        t = time.time_ns() if log_time_ns is None else int(log_time_ns)
+        if topic == "/state" and type(message) is dict:
+            self.write_batch(((topic, message, t),))
+            return
+        self.write_bytes(topic, self.encode(message), t)
+
+    def write_bytes(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self.channel(topic)
+        with self._lock:
+            if self._closed:
+                raise ValueError("log is closed")
+            self._w.add_messages(((cid, log_time_ns, data),))
+            self._dirty = True
+            self.messages_written += 1
+
+    def write_batch(self, items) -> int:
+        """Write ``(topic, message, log_time_ns)`` items in order (messages as :meth:`write` takes them), encoded
+        outside the lock and added under one acquisition; returns the count."""
+        batch = []
+        append, channels, encode, dumps, opt = batch.append, self._channels, self.encode, _orjson_dumps, _ORJSON_NUMPY
+        for topic, message, t in items:
+            cid = channels.get(topic) or self.channel(topic)     # channel ids start at 1
+            if type(message) is dict:
+                try:
+                    data = dumps(message, option=opt)
+                except TypeError:
+                    data = encode_json(message)
+            else:
+                data = encode(message)
+            append((cid, t, data))
+            if topic == "/state" and type(message) is dict:
+                for view in _state_views(message, t):
+                    append(((channels.get(view[0]) or self.channel(view[0])), t, view[1]))
+        self._add(batch)
+        return len(batch)
+
+    def _add(self, batch: list) -> None:
+        if not batch:
+            return
+        with self._lock:
+            if self._closed:
+                raise ValueError("log is closed")
+            self._w.add_messages(batch)
+            self._dirty = True
+            self.messages_written += len(batch)
+
+    def write_many(self, items: Iterable[tuple[str, int, bytes]], batch: int = 2048) -> int:
+        """Write pre-encoded ``(topic, log_time_ns, data)`` items in order; returns the count."""
+        n = 0
+        pending: list[tuple[int, int, bytes]] = []
+        for topic, t, data in items:
+            cid = self._channels.get(topic)
+            if cid is None:
+                cid = self.channel(topic)
+            pending.append((cid, int(t), data))
+            n += 1
+            if len(pending) >= batch:
+                self._add(pending)
+                pending = []
+        self._add(pending)
+        return n
+
+    def add_metadata(self, name: str, data: dict) -> None:
+        with self._lock:
+            self._w.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(_sanitize(v)) for k, v in data.items()})
+            self._file.flush()
+
+    def flush(self) -> None:
+        """Close the open chunk and flush the file now."""
+        with self._lock:
+            if not self._closed and self._dirty:
+                self._w.flush()
+                self._dirty = False
+
+    def _flusher(self) -> None:
+        while not self._stop.wait(self._period / 2):
+            self.flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        with self._lock:
+            self._w.finish()
+            self._closed = True
+            self._file.close()
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
