@@ -194,7 +194,15 @@ def write_flight(flight: Flight, path, *, source: str = "", metadata: dict | Non
     ``scene`` is an optional ``foxglove.SceneUpdate`` (obstacles, rings) written once at the first time; ``chunk_size``
     (bytes) and ``compression`` as :class:`~flightsamp.logs.mcap_writer.LogWriter` takes them. Returns ``{topic: message count}``.
     """
-    from flightsamp.logs.mcap_writer import LogWriter, encode_json, encode_json_columns, log_message, pose_message, transform_message
+    from flightsamp.logs.mcap_writer import (
+        LogWriter,
+        encode_json,
+        encode_json_columns,
+        log_message,
+        pose_message,
+        transform_message,
+        write_time_merged,
+    )
 
     chunks: list[tuple[str, np.ndarray, list[bytes]]] = []
     for topic, (attr, names) in SERIES_TOPICS.items():
@@ -225,21 +233,10 @@ def write_flight(flight: Flight, path, *, source: str = "", metadata: dict | Non
         chunks.append(("/plan", np.array([t_first], dtype=np.int64), [encode_json(pm)]))
     if scene is not None:
         chunks.append(("/scene", np.array([t_first], dtype=np.int64), [scene.SerializeToString()]))
-    counts = {}
     with LogWriter(path, source=source, metadata=meta, t0_ns=flight.epoch_ns, chunk_size=chunk_size, compression=compression) as w:
         for topic, _, _ in chunks:  # register channels in layout order, stable ids
             w.channel(topic)
-        if chunks:
-            times = np.concatenate([c[1] for c in chunks])
-            which = np.concatenate([np.full(len(c[1]), i) for i, c in enumerate(chunks)])
-            index = np.concatenate([np.arange(len(c[1])) for c in chunks])
-            order = np.argsort(times, kind="stable")
-            data = [c[2] for c in chunks]
-            topics = [c[0] for c in chunks]
-            w.write_many((topics[i], t, data[i][j]) for t, i, j in zip(times[order].tolist(), which[order].tolist(), index[order].tolist()))
-        for topic, t, _ in chunks:
-            counts[topic] = counts.get(topic, 0) + len(t)
-    return counts
+        return write_time_merged(w, chunks)
 
 
 # ---------------------------------------------------------------------------------------- reading

@@ -291,11 +291,6 @@ def _records(path, contents: LogContents) -> Iterator:
     record defines are counted in ``contents.unknown_channels`` and not yielded.
     """
     import mmap
-    import zlib
-    from io import BytesIO
-
-    from mcap.data_stream import ReadDataStream
-    from mcap.records import Channel, Header, Metadata, Schema, Statistics
 
     f = _open(path)
     contents.file_size = size = Path(path).stat().st_size
@@ -303,42 +298,53 @@ def _records(path, contents: LogContents) -> Iterator:
         f.close()
         return
     buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
-    head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
-    decompressors: dict = {}
-    channels = contents.channels
-    unknown = contents.unknown_channels
+    try:
+        yield from _RecordScan(buf, size, contents).messages()
+    finally:
+        buf.close()
+        f.close()
 
+
+class _RecordScan:
+    """One sequential pass of :func:`_records` over the bytes ``buf`` (``size`` bytes), filling ``contents``."""
+
+    def __init__(self, buf, size: int, contents: LogContents):
+        self.buf, self.size, self.contents = buf, size, contents
+        self.decompressors: dict = {}
+        self.lost_counts: list | None = None          # message index counts of the damaged chunk just skipped
+
+    @staticmethod
     def parse(cls, body):
+        from io import BytesIO
+
+        from mcap.data_stream import ReadDataStream
+
         return cls.read(ReadDataStream(BytesIO(body)))
 
-    def register(op, body) -> None:
-        """A schema or channel record (in a chunk or outside one) into ``contents``; other records are skipped."""
-        if op == _OP_SCHEMA:
-            rec = parse(Schema, body)
-            contents.schemas[rec.id] = rec
-        elif op == _OP_CHANNEL:
-            rec = parse(Channel, body)
-            channels[rec.id] = rec
-
-    def decompress(kind: str, data, usize: int) -> bytes:
+    def decompress(self, kind: str, data, usize: int) -> bytes:
         if kind == "":
             return bytes(data)
         if kind == "zstd":
-            d = decompressors.get(kind)
+            d = self.decompressors.get(kind)
             if d is None:
                 import zstandard
 
-                d = decompressors[kind] = zstandard.ZstdDecompressor()
+                d = self.decompressors[kind] = zstandard.ZstdDecompressor()
             return d.decompress(data, max_output_size=usize)
         import lz4.frame
 
         return lz4.frame.decompress(data)
 
-    def chunk_messages(kind: str, view, usize: int, crc: int) -> list:
+    def chunk_messages(self, kind: str, view, usize: int, crc: int) -> list:
         """The messages of a chunk's records on known channels, checked whole before any is used: its schemas and
         channels are registered, and messages on channels no record defines counted, only when the whole chunk parses."""
+        import zlib
+
+        from mcap.records import Channel, Schema
+
+        contents = self.contents
         try:
-            data = decompress(kind, view, usize)
+            data = self.decompress(kind, view, usize)
         except Exception as err:  # zstd/lz4 errors on damaged data
             raise _Damaged(f"{kind} data do not decompress ({type(err).__name__})") from None
         if crc:
@@ -347,9 +353,10 @@ def _records(path, contents: LogContents) -> Iterator:
                 raise _Damaged(f"CRC mismatch (records {got:08x}, chunk header {crc:08x})")
         elif len(data) != usize:
             raise _Damaged(f"{len(data)} bytes of records, the chunk header says {usize}")
+        head, msg_head, parse = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from, self.parse
         out = []
         append = out.append
-        known = dict(channels)                  # this chunk's channels join these once the chunk has parsed whole
+        known = dict(contents.channels)         # this chunk's channels join these once the chunk has parsed whole
         schemas: dict = {}
         missing: dict[int, int] = {}
         p, n = 0, len(data)
@@ -381,27 +388,78 @@ def _records(path, contents: LogContents) -> Iterator:
         except Exception as err:  # a schema or channel record that does not parse
             raise _Damaged(f"a schema or channel record does not parse ({type(err).__name__})") from None
         contents.schemas.update(schemas)
-        channels.update(known)
+        contents.channels.update(known)
+        unknown = contents.unknown_channels
         for cid, k in missing.items():
             unknown[cid] = unknown.get(cid, 0) + k
         return out
 
-    def damaged(offset: int, length: int, reason: str, start=None, end=None, messages=None) -> None:
+    def damaged(self, offset: int, length: int, reason: str, start=None, end=None, messages=None) -> None:
         ok_times = start is not None and end is not None and start <= end
-        contents.damage.append(Damage(offset, length, reason, messages, start if ok_times else None, end if ok_times else None))
+        self.contents.damage.append(Damage(offset, length, reason, messages, start if ok_times else None, end if ok_times else None))
 
-    def framing_broken(pos: int, what: str, tail: str) -> int | None:
+    def framing_broken(self, pos: int, what: str, tail: str) -> int | None:
         """A damaged region from ``pos`` to the next plausible record (returns its offset), or a cut tail (None)."""
-        nxt = _resync(buf, pos + 1, size)
+        nxt = _resync(self.buf, pos + 1, self.size)
         if nxt is None:
-            contents.tail_cut = size - pos
-            contents.error = tail
+            self.contents.tail_cut = self.size - pos
+            self.contents.error = tail
             return None
-        damaged(pos, nxt - pos, f"{what}: {nxt - pos} bytes skipped to the record at byte {nxt}")
+        self.damaged(pos, nxt - pos, f"{what}: {nxt - pos} bytes skipped to the record at byte {nxt}")
         return nxt
 
-    lost_counts: list | None = None          # message index counts of the damaged chunk just skipped
-    try:
+    def close_lost_count(self) -> None:
+        """The damaged chunk just skipped gets the message count of the message index records that followed it."""
+        if self.lost_counts is not None:
+            d = self.contents.damage[-1]
+            self.contents.damage[-1] = Damage(d.offset, d.length, d.reason, sum(self.lost_counts) if self.lost_counts else None,
+                                              d.start_ns, d.end_ns)
+        self.lost_counts = None
+
+    def parse_record(self, op: int, pos: int, body) -> None:
+        """A schema, channel, metadata, header or statistics record outside a chunk into ``contents``."""
+        from mcap.records import Channel, Header, Metadata, Schema, Statistics
+
+        contents = self.contents
+        try:
+            if op == _OP_METADATA:
+                rec = self.parse(Metadata, body)
+                contents.metadata[rec.name] = dict(rec.metadata)
+            elif op == _OP_HEADER:
+                contents.header_library = self.parse(Header, body).library
+            elif op == _OP_STATISTICS:
+                contents.statistics = self.parse(Statistics, body)
+            elif op == _OP_SCHEMA:
+                rec = self.parse(Schema, body)
+                contents.schemas[rec.id] = rec
+            elif op == _OP_CHANNEL:
+                rec = self.parse(Channel, body)
+                contents.channels[rec.id] = rec
+        except Exception as err:  # a record that does not parse: mcap raises struct, Unicode and its own errors
+            self.damaged(pos, 9 + len(body), f"record 0x{op:02x} at byte {pos} does not parse ({type(err).__name__})")
+
+    def chunk(self, pos: int, e: int) -> list | int | None:
+        """The messages of the chunk record at ``pos`` (ending at ``e``): a list (empty when the chunk is damaged), or
+        where reading goes on after an inconsistent chunk header (an offset, None: nowhere)."""
+        lay = _chunk_layout(self.buf, pos, self.size)
+        if lay is None:
+            return self.framing_broken(pos, f"chunk at byte {pos} has an inconsistent header",
+                                       f"chunk at byte {pos} cut short or inconsistent, no complete record after it")
+        start, end, usize, crc, kind, q, rlen = lay
+        try:
+            msgs = self.chunk_messages(kind, self.buf[q:q + rlen], usize, crc)
+        except _Damaged as err:
+            self.damaged(pos, e - pos, f"chunk at byte {pos}: {err}", start, end)
+            self.lost_counts = []
+            return []
+        self.contents.messages += len(msgs)
+        return msgs
+
+    def messages(self) -> Iterator:
+        """The records from byte 8 in file order: messages yielded, the others into ``contents``."""
+        buf, size, contents = self.buf, self.size, self.contents
+        head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+        channels, unknown = contents.channels, contents.unknown_channels
         pos = 8
         while pos < size:
             if pos + 9 > size:
@@ -411,44 +469,30 @@ def _records(path, contents: LogContents) -> Iterator:
             op, length = head(buf, pos)
             b, e = pos + 9, pos + 9 + length
             if op not in _KNOWN_OPS or e > size:
-                nxt = framing_broken(pos, f"record framing broken at byte {pos} (opcode 0x{op:02x}, length {length})",
-                                     f"record at byte {pos} cut short ({size - b} of {length} bytes)" if op in _KNOWN_OPS
-                                     else f"no record at byte {pos} (opcode 0x{op:02x}) nor after it")
-                lost_counts = None
+                nxt = self.framing_broken(pos, f"record framing broken at byte {pos} (opcode 0x{op:02x}, length {length})",
+                                          f"record at byte {pos} cut short ({size - b} of {length} bytes)" if op in _KNOWN_OPS
+                                          else f"no record at byte {pos} (opcode 0x{op:02x}) nor after it")
+                self.lost_counts = None
                 if nxt is None:
                     break
                 pos = contents.bytes_read = nxt
                 continue
             if op == _OP_MESSAGE_INDEX:
-                if lost_counts is not None and length >= 6:
-                    lost_counts.append(_U32.unpack_from(buf, b + 2)[0] // 16)
+                if self.lost_counts is not None and length >= 6:
+                    self.lost_counts.append(_U32.unpack_from(buf, b + 2)[0] // 16)
             else:
-                if lost_counts is not None:
-                    d = contents.damage[-1]
-                    contents.damage[-1] = Damage(d.offset, d.length, d.reason, sum(lost_counts) if lost_counts else None,
-                                                 d.start_ns, d.end_ns)
-                lost_counts = None
+                self.close_lost_count()
             if op == _OP_CHUNK:
-                lay = _chunk_layout(buf, pos, size)
-                if lay is None:
-                    nxt = framing_broken(pos, f"chunk at byte {pos} has an inconsistent header",
-                                         f"chunk at byte {pos} cut short or inconsistent, no complete record after it")
-                    if nxt is None:
+                got = self.chunk(pos, e)
+                if not isinstance(got, list):
+                    if got is None:
                         break
-                    pos = contents.bytes_read = nxt
+                    pos = contents.bytes_read = got
                     continue
-                start, end, usize, crc, kind, q, rlen = lay
-                try:
-                    msgs = chunk_messages(kind, buf[q:q + rlen], usize, crc)
-                except _Damaged as err:
-                    damaged(pos, e - pos, f"chunk at byte {pos}: {err}", start, end)
-                    lost_counts = []
-                else:
-                    contents.messages += len(msgs)
-                    yield from msgs
+                yield from got
             elif op == _OP_MESSAGE:
                 if length < 22:
-                    damaged(pos, e - pos, f"message record at byte {pos} too short")
+                    self.damaged(pos, e - pos, f"message record at byte {pos} too short")
                 else:
                     cid, seq, lt, pt = msg_head(buf, b)
                     if cid in channels:
@@ -457,30 +501,14 @@ def _records(path, contents: LogContents) -> Iterator:
                     else:
                         unknown[cid] = unknown.get(cid, 0) + 1
             elif op in (_OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_HEADER, _OP_STATISTICS):
-                try:
-                    if op == _OP_METADATA:
-                        rec = parse(Metadata, buf[b:e])
-                        contents.metadata[rec.name] = dict(rec.metadata)
-                    elif op == _OP_HEADER:
-                        contents.header_library = parse(Header, buf[b:e]).library
-                    elif op == _OP_STATISTICS:
-                        contents.statistics = parse(Statistics, buf[b:e])
-                    else:
-                        register(op, buf[b:e])
-                except Exception as err:  # a record that does not parse: mcap raises struct, Unicode and its own errors
-                    damaged(pos, e - pos, f"record 0x{op:02x} at byte {pos} does not parse ({type(err).__name__})")
+                self.parse_record(op, pos, buf[b:e])
             elif op == _OP_FOOTER:
                 contents.complete = True
             pos = e
             contents.bytes_read = pos
             if contents.complete:
                 break
-        if lost_counts is not None:
-            d = contents.damage[-1]
-            contents.damage[-1] = Damage(d.offset, d.length, d.reason, sum(lost_counts) if lost_counts else None, d.start_ns, d.end_ns)
-    finally:
-        buf.close()
-        f.close()
+        self.close_lost_count()
 
 
 class Decoder:

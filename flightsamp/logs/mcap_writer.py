@@ -511,3 +511,23 @@ class LogWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def write_time_merged(writer: LogWriter, streams: list[tuple[str, np.ndarray, list[bytes]]]) -> dict[str, int]:
+    """Write encoded streams ``(topic, log times ns (n,), n messages)`` merged in time order (stable: equal times keep
+    the order of ``streams``, then of each stream's messages); returns ``{topic: message count}``. Channels not yet
+    registered are registered on first use (layout topics); register others first."""
+    counts: dict[str, int] = {}
+    if not streams:
+        return counts
+    times = np.concatenate([s[1] for s in streams])
+    which = np.concatenate([np.full(len(s[1]), i) for i, s in enumerate(streams)])
+    index = np.concatenate([np.arange(len(s[1])) for s in streams])
+    order = np.argsort(times, kind="stable")
+    topics = [s[0] for s in streams]
+    data = [s[2] for s in streams]
+    writer.write_many((topics[i], t, data[i][j]) for t, i, j in zip(times[order].tolist(), which[order].tolist(), index[order].tolist()))
+    for topic, t, _ in streams:
+        counts[topic] = counts.get(topic, 0) + len(t)
+    return counts
+

@@ -245,7 +245,15 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
     docstring for what goes where). ``plan_path``: a plan file whose ``/plan`` is written and whose start sets the time
     origin (``plan_start_s``: its first sample's boot time, s; default :func:`align_plan`). Raises :class:`UlogError`."""
     from flightsamp.logs.flight import plan_hash, plan_message
-    from flightsamp.logs.mcap_writer import LogWriter, encode_json, encode_json_columns, log_message, pose_message, transform_message
+    from flightsamp.logs.mcap_writer import (
+        LogWriter,
+        encode_json,
+        encode_json_columns,
+        log_message,
+        pose_message,
+        transform_message,
+        write_time_merged,
+    )
 
     ulog = load_ulog(path)
     clock, offset_ns = _timebase(ulog)
@@ -444,22 +452,13 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
 
     flight = name or Path(path).stem
     meta["flight"] = flight
-    counts: dict[str, int] = {}
     with LogWriter(out_path, source="import-ulog", metadata=meta, t0_ns=t0_ns, clock=clock) as w:
         for topic, _, _ in chunks:
             if topic == ATTITUDE_SETPOINT_TOPIC:
                 w.channel(topic, "flightsamp.Px4AttitudeSetpoint", ATTITUDE_SETPOINT_SCHEMA)
             else:
                 w.channel(topic)
-        times = np.concatenate([c[1] for c in chunks])
-        which = np.concatenate([np.full(len(c[1]), i) for i, c in enumerate(chunks)])
-        index = np.concatenate([np.arange(len(c[1])) for c in chunks])
-        order = np.argsort(times, kind="stable")
-        names = [c[0] for c in chunks]
-        data = [c[2] for c in chunks]
-        w.write_many((names[i], t, data[i][j]) for t, i, j in zip(times[order].tolist(), which[order].tolist(), index[order].tolist()))
-        for topic, t, _ in chunks:
-            counts[topic] = counts.get(topic, 0) + len(t)
+        counts = write_time_merged(w, chunks)
     span = (int(ulog.last_timestamp) - int(ulog.start_timestamp)) * 1e-6
     return UlogImport(output=str(out_path), flight=flight, clock=clock, duration_s=span, messages=counts, ulog_topics=used,
                       missing=missing, measured_source=measured, truth_offset_m=truth_offset,
