@@ -140,10 +140,6 @@ def valid_pose_mask(pos, quat_wxyz) -> np.ndarray:
     return finite & unit
 
 
-#: Why :func:`valid_pose_mask` refuses a row, in the order :func:`invalid_pose_reasons` tests them.
-INVALID_POSE_REASONS = ("dropout", "non_finite", "not_unit_quaternion")
-
-
 def invalid_pose_reasons(pos, quat_wxyz) -> dict[str, int]:
     """How many rows :func:`valid_pose_mask` refuses, by reason (each row counted once, first reason that applies):
     ``dropout`` (position (0, 0, 0) m with quaternion (0, 0, 0, 0): the mocap lost the body), ``non_finite`` (a NaN or

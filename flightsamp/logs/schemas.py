@@ -151,10 +151,6 @@ TOPICS: dict[str, Topic] = {
     )
 }
 
-#: Keys of the ``flightsamp`` metadata record (all values are strings; ``parameters`` is JSON).
-METADATA_KEYS = ("layout_version", "flightsamp_version", "created_utc", "source", "clock", "t0_ns", "mission", "plan_hash", "parameters")
-
-
 def json_schema_bytes(name: str) -> bytes:
     return json.dumps(JSON_SCHEMAS[name], separators=(",", ":")).encode()
 
