@@ -279,8 +279,7 @@ def _records(path, contents: LogContents) -> Iterator:
     A sequential reader of the MCAP record framing (opcode, length, body): message records (top level or inside
     chunks) are unpacked with one ``struct.unpack_from`` each and yielded as :class:`RawMessage`; schemas, channels,
     metadata, the header and the summary's statistics are parsed with mcap's record classes. mcap's ``StreamReader``
-    builds every record through its field-by-field stream (and parses the message indexes it then drops): 3-4x slower
-    on long flights.
+    builds every record through its field-by-field stream (and parses the message indexes it then drops).
 
     Integrity: a chunk is used only when its records decompress and match the chunk's CRC (a CRC of 0, "not computed",
     is trusted) and parse whole; then its schemas and channels are registered and its messages yielded. A chunk that

@@ -61,7 +61,7 @@ def _sanitize(obj):
 def encode_json(obj) -> bytes:
     """Compact JSON bytes; NaN and inf become null, numpy arrays and scalars numbers.
 
-    orjson (C, 10-15x the standard library on our messages, NaN → null natively) does the live path; what it
+    orjson (C; NaN → null natively) does the live path; what it
     refuses (non-contiguous arrays, non-string keys, integers beyond 64 bits) goes through :func:`_sanitize` and
     the standard library.
     """
@@ -162,7 +162,7 @@ _SECONDS_FIELD: dict[int, bytes] = {}
 def pose_bytes(t_ns: int, pos, quat_wxyz, frame_id: str = "world") -> bytes:
     """``pose_message(t_ns, pos, quat_wxyz, frame_id).SerializeToString()`` without building the message (the live path).
 
-    The protobuf wire format of ``foxglove.PoseInFrame``, written directly: 7-10x faster than the generated class. Every
+    The protobuf wire format of ``foxglove.PoseInFrame``, written directly without the generated class. Every
     double is written even when 0 (the generated serialiser omits zeros; both decode to the same message).
     """
     prefix = _FRAME_FIELDS.get(frame_id)
@@ -206,10 +206,10 @@ _BATCH_WRITER = None
 def _batch_writer_class():
     """mcap's ``Writer`` with :meth:`add_messages`: message records packed straight into the open chunk.
 
-    ``Writer.add_message`` builds a record object and writes it field by field (≈ 4 µs a message in CPython, more than
-    the JSON encoding with orjson); here one ``struct.pack`` writes the record header. The chunk builder, its message
+    ``Writer.add_message`` builds a record object and writes it field by field; here one ``struct.pack`` writes the
+    record header (the live-path rate, ``tools/bench/log_writer.py``, depends on it). The chunk builder, its message
     indexes and the statistics are mcap's own (mcap is pinned in pyproject.toml): chunks, indexes and the summary are
-    written by mcap as before. Without the attributes of that version it falls back to ``add_message``.
+    written by mcap. Without the attributes of that version it falls back to ``add_message``.
     """
     global _BATCH_WRITER
     if _BATCH_WRITER is not None:
@@ -282,8 +282,8 @@ def _batch_writer_class():
     return BatchWriter
 
 
-#: zstd level of our chunks: mcap compresses at zstd's default 3, 2.6x slower than level 1 on our messages for chunks
-#: only 3 % smaller (measured on the bridge's channel mix: 10.1 vs 4.0 ms per 2.2 MB chunk)
+#: zstd level of our chunks (mcap compresses at zstd's default, 3: more CPU per chunk for slightly smaller chunks;
+#: docs/logs.md, Performance)
 ZSTD_LEVEL = 1
 
 
