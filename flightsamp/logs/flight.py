@@ -93,7 +93,7 @@ class Flight:
         ``gains``, ``uncertainty``, ``u_min``, ``u_max``, ``mission_path`` when known.
     events : list of (time_s, level, message)
     metadata : dict of str
-    integrity : :class:`~flightsamp.logs.mcap_log.LogIntegrity` of the MCAP log read (None: not read from one);
+    integrity : :class:`~flightsamp.logs.mcap_reader.LogIntegrity` of the MCAP log read (None: not read from one);
         ``integrity.partial`` says that part of the recording is missing, ``integrity.summary()`` what.
     """
 
@@ -138,10 +138,6 @@ def valid_pose_mask(pos, quat_wxyz) -> np.ndarray:
     with np.errstate(invalid="ignore", over="ignore"):
         unit = np.abs(np.sqrt(np.sum(np.where(np.isfinite(q), q, 0.0) ** 2, axis=1)) - 1.0) <= QUAT_NORM_TOLERANCE
     return finite & unit
-
-
-#: Why :func:`valid_pose_mask` refuses a row, in the order :func:`invalid_pose_reasons` tests them.
-INVALID_POSE_REASONS = ("dropout", "non_finite", "not_unit_quaternion")
 
 
 def invalid_pose_reasons(pos, quat_wxyz) -> dict[str, int]:
@@ -192,9 +188,17 @@ def write_flight(flight: Flight, path, *, source: str = "", metadata: dict | Non
     """Write a :class:`Flight` to an MCAP log of the layout, every topic merged in time order.
 
     ``scene`` is an optional ``foxglove.SceneUpdate`` (obstacles, rings) written once at the first time; ``chunk_size``
-    (bytes) and ``compression`` as :class:`~flightsamp.logs.mcap_log.LogWriter` takes them. Returns ``{topic: message count}``.
+    (bytes) and ``compression`` as :class:`~flightsamp.logs.mcap_writer.LogWriter` takes them. Returns ``{topic: message count}``.
     """
-    from flightsamp.logs.mcap_log import LogWriter, encode_json, encode_json_columns, log_message, pose_message, transform_message
+    from flightsamp.logs.mcap_writer import (
+        LogWriter,
+        encode_json,
+        encode_json_columns,
+        log_message,
+        pose_message,
+        transform_message,
+        write_time_merged,
+    )
 
     chunks: list[tuple[str, np.ndarray, list[bytes]]] = []
     for topic, (attr, names) in SERIES_TOPICS.items():
@@ -225,21 +229,10 @@ def write_flight(flight: Flight, path, *, source: str = "", metadata: dict | Non
         chunks.append(("/plan", np.array([t_first], dtype=np.int64), [encode_json(pm)]))
     if scene is not None:
         chunks.append(("/scene", np.array([t_first], dtype=np.int64), [scene.SerializeToString()]))
-    counts = {}
     with LogWriter(path, source=source, metadata=meta, t0_ns=flight.epoch_ns, chunk_size=chunk_size, compression=compression) as w:
         for topic, _, _ in chunks:  # register channels in layout order, stable ids
             w.channel(topic)
-        if chunks:
-            times = np.concatenate([c[1] for c in chunks])
-            which = np.concatenate([np.full(len(c[1]), i) for i, c in enumerate(chunks)])
-            index = np.concatenate([np.arange(len(c[1])) for c in chunks])
-            order = np.argsort(times, kind="stable")
-            data = [c[2] for c in chunks]
-            topics = [c[0] for c in chunks]
-            w.write_many((topics[i], t, data[i][j]) for t, i, j in zip(times[order].tolist(), which[order].tolist(), index[order].tolist()))
-        for topic, t, _ in chunks:
-            counts[topic] = counts.get(topic, 0) + len(t)
-    return counts
+        return write_time_merged(w, chunks)
 
 
 # ---------------------------------------------------------------------------------------- reading
@@ -255,10 +248,10 @@ def _arr(rows: list, name: str) -> np.ndarray:
 def read_flight(path, name: str | None = None) -> Flight:
     """Read an MCAP log of the layout (complete, unfinished or damaged) into a :class:`Flight`.
 
-    Damaged chunks are skipped (:func:`~flightsamp.logs.mcap_log.iter_messages`); ``Flight.integrity`` says what is
+    Damaged chunks are skipped (:func:`~flightsamp.logs.mcap_reader.iter_messages`); ``Flight.integrity`` says what is
     missing. A layout topic whose message is not a JSON object is counted as undecodable there and skipped.
     """
-    from flightsamp.logs.mcap_log import LogContents, iter_messages
+    from flightsamp.logs.mcap_reader import LogContents, iter_messages
 
     contents = LogContents()
     rows: dict[str, tuple[list, dict[str, list]]] = {t: ([], {}) for t in SERIES_TOPICS}
