@@ -23,28 +23,10 @@ import time
 import numpy as np
 
 from flightsamp.optimize.base import AccuracyCost, AccuracyProblem, Candidate, OptimizeStop
+from flightsamp.optimize.registry import optimizer_class
 from flightsamp.planning.base import Problem, StopCondition, build_segment, concatenate, desired_to_state, finish_result
 
 log = logging.getLogger(__name__)
-
-#: optimiser name → (module, class) (the CLI's ``--optimize``).
-OPTIMIZERS = {
-    "shortcut": ("flightsamp.optimize.shortcut_gains", "SAShortcutGains"),
-    "stomp": ("flightsamp.optimize.stomp", "SASTOMP"),
-    "extended_shortcut": ("flightsamp.optimize.extended_shortcut", "SAExtendedShortcut"),
-    "cobyla": ("flightsamp.optimize.cobyla", "RobustCOBYLA"),
-}
-
-
-def optimizer_class(name: str):
-    import importlib
-
-    try:
-        mod, cls = OPTIMIZERS[name]
-    except KeyError:
-        raise ValueError(f"unknown optimizer {name!r}; known: none, {', '.join(sorted(OPTIMIZERS))}") from None
-    return getattr(importlib.import_module(mod), cls)
-
 
 @dataclasses.dataclass(eq=False)
 class ChainedProblem(Problem):
@@ -167,7 +149,8 @@ def plan_and_optimize(mission, planner_cls, rng: np.random.Generator, stop: Stop
                       bounds_margin_m: float = 0.0, **piece_overrides):
     """Algorithm 6.1 end to end: (PlanResult, problem for ``write_plan``, LocalResult or None).
 
-    ``optimize="none"`` only plans and concatenates. The problem (and its pybullet world) is the caller's to close.
+    ``optimize``: an ``"accuracy"`` optimiser of :mod:`flightsamp.optimize.registry`; ``"none"`` only plans and
+    concatenates. The problem (and its pybullet world) is the caller's to close.
     """
     problem = base_problem(mission, integrator=integrator, mission_path=mission_path, bounds_margin_m=bounds_margin_m)
     lp = plan_list_d(problem, mission.list_d, planner_cls, rng, stop, cost=cost, options=options, **piece_overrides)
@@ -186,7 +169,7 @@ def plan_and_optimize(mission, planner_cls, rng: np.random.Generator, stop: Stop
     stats.extra["accuracy_cost_initial"] = ap.evaluate([cand])[0].cost
     name = planner_cls.name
     if optimize != "none":
-        opt = optimizer_class(optimize)(optimize_gains=optimize_gains)
+        opt = optimizer_class(optimize, "accuracy")(optimize_gains=optimize_gains)
         local = opt.minimize(ap, cand, rng, optimize_stop)
         cand = local.candidate
         stats.extra.update({"optimizer": optimize, "optimize_gains": bool(optimize_gains),

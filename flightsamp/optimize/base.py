@@ -569,11 +569,15 @@ class LocalOptimizer(ABC):
         """Lines 16–18 of Algorithm 6.4: the lowest-cost candidates below the best are robust-checked in cost order;
         the first robust one becomes the best. Returns whether one was accepted."""
         for ev in sorted((e for e in evaluations if e.cost < self.best.cost), key=lambda e: e.cost):
-            self.nrobust += 1
-            if self.problem.is_robust(ev):
+            if self.robust_check(ev):
                 self.accept(ev)
                 return True
         return False
+
+    def robust_check(self, ev: Evaluation) -> bool:
+        """IsRobust of a candidate offered for acceptance (counted in ``nrobust``)."""
+        self.nrobust += 1
+        return self.problem.is_robust(ev)
 
     def accept(self, ev: Evaluation) -> None:
         """Make the (robust, cheaper) ``ev`` the best."""

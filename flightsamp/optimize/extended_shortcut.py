@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from flightsamp.optimize.base import Candidate, LocalOptimizer
-from flightsamp.optimize.shortcut_gains import draw_times, locate, shortcut_piece, state_at
+from flightsamp.optimize.shortcut import draw_times, locate, shortcut_piece, state_at
 
 
 class SAExtendedShortcut(LocalOptimizer):

@@ -32,7 +32,9 @@ def add_plan_parser(subparsers) -> None:
                    help="tube integrator, one step per sample (default: rk4, the accurate tubes; the DeepSARRT planners: "
                         "the integrator their learned model was trained on)")
     p.add_argument("--option", type=A.key_value, action="append", default=[], metavar="KEY=VALUE", help="planner option (repeatable)")
-    p.add_argument("--optimize", choices=("none", "shortcut", "stomp", "extended_shortcut", "cobyla"), default="none",
+    from flightsamp.optimize.registry import optimizer_names
+
+    p.add_argument("--optimize", choices=("none", *optimizer_names("accuracy")), default="none",
                    help="A-Optim (Algorithm 6.1): plan list_d piece by piece, then optimise the accuracy at the list_d states")
     p.add_argument("--optimize-gains", action="store_true", help="A-Optim also optimises the controller gains (50-150 %%)")
     p.add_argument("--optimize-time-limit", type=A.positive_float, default=60.0, help="A-Optim wall-clock budget, s")

@@ -1,19 +1,22 @@
-"""Contracts of every robust local optimiser (thesis §6.1.2): robust preservation, monotone cost, stop, determinism."""
+"""Contracts of every registered robust local optimiser (thesis §4.2, §6.1.2): robust preservation, monotone cost, start
+and goal kept, stop, determinism; the registry is the one the CLI offers."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from flightsamp.optimize.aoptim import OPTIMIZERS, base_problem, optimizer_class, plan_list_d
-from flightsamp.optimize.base import AccuracyCost, AccuracyProblem, OptimizeStatus, OptimizeStop, attitude_radii
+from flightsamp.optimize.aoptim import base_problem, plan_list_d
+from flightsamp.optimize.base import AccuracyCost, AccuracyProblem, LocalOptimizer, LocalResult, OptimizeStatus, OptimizeStop, attitude_radii
+from flightsamp.optimize.registry import OPTIMIZERS, optimizer_class, optimizer_names, optimizer_objective
+from flightsamp.optimize.shortcut import SensitivityProblem
 from flightsamp.planning.base import StopCondition
 from flightsamp.planning.sarrt import SARRT
 from flightsamp.sensitivity.tubes import accuracy_cost
 from flightsamp.worlds import load_mission
 
 OPTIONS = {"shortcut": {"batch": 4}, "stomp": {"rollouts": 6}, "extended_shortcut": {"k": 2, "delta": 0.1},
-           "cobyla": {}}
+           "cobyla": {}, "sashortcut": {"resteer": 0.5}}
 
 
 @pytest.fixture(scope="module")
@@ -33,16 +36,46 @@ def setup():
 
 def run(name, ap, start, seed, gains=False, iters=12, **extra):
     accepted = []
-    opt = optimizer_class(name)(optimize_gains=gains, callback=accepted.append, **{**OPTIONS[name], **extra})
+    kw = {"optimize_gains": gains} if gains else {}
+    opt = optimizer_class(name)(callback=accepted.append, **kw, **{**OPTIONS[name], **extra})
     res = opt.minimize(ap, start, np.random.default_rng(seed), OptimizeStop(max_iterations=iters, time_limit_s=60, patience=iters))
     return res, accepted
 
 
-@pytest.mark.parametrize("name", sorted(OPTIMIZERS))
+def problem_for(name, setup):
+    """(problem, start candidate) of the objective the optimiser ``name`` is registered for."""
+    _, p, ap, start = setup
+    if optimizer_objective(name) == "sensitivity":
+        sp = SensitivityProblem(p)
+        return sp, sp.candidate(start.segments)
+    return ap, start
+
+
+def test_every_registered_optimizer_is_a_local_optimizer_and_the_cli_offers_the_accuracy_ones():
+    assert set(optimizer_names()) == set(OPTIMIZERS) and "sashortcut" in optimizer_names("sensitivity")
+    for name in OPTIMIZERS:
+        assert issubclass(optimizer_class(name), LocalOptimizer) and optimizer_class(name).name == name
+    with pytest.raises(ValueError, match="unknown optimizer 'sashortcut'; known: none, cobyla"):
+        optimizer_class("sashortcut", "accuracy")
+    import argparse
+
+    from flightsamp.planning.cli import add_plan_parser
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    add_plan_parser(sub)
+    (action,) = [a for a in sub.choices["plan"]._actions if a.dest == "optimize"]
+    assert tuple(action.choices) == ("none", *optimizer_names("accuracy"))
+
+
+@pytest.mark.parametrize("name", list(OPTIMIZERS))
 def test_contract(name, setup):
-    m, p, ap, start = setup
+    m, p, _, _ = setup
+    ap, start = problem_for(name, setup)
     assert ap.is_robust(ap.evaluate([start])[0])
     res, accepted = run(name, ap, start, 0, gains=name == "shortcut")
+    assert isinstance(res, LocalResult)
+    # the result's cost is its trajectory's cost, not worse than the start's
+    assert ap.evaluate([res.candidate])[0].cost == pytest.approx(res.fun, rel=1e-12)
     # cost never increases, history is the accepted sequence, the output is the last accepted
     costs = [c for _, _, c in res.history]
     assert costs[0] == pytest.approx(res.initial_cost)
@@ -60,13 +93,14 @@ def test_contract(name, setup):
     assert res.status in (OptimizeStatus.MAX_ITERATIONS, OptimizeStatus.CONVERGED) and res.success
 
 
-@pytest.mark.parametrize("name", ["shortcut", "extended_shortcut"])
+@pytest.mark.parametrize("name", list(OPTIMIZERS))
 def test_deterministic_for_a_seed(name, setup):
-    _, _, ap, start = setup
+    ap, start = problem_for(name, setup)
     a, _ = run(name, ap, start, 5, iters=8)
     b, _ = run(name, ap, start, 5, iters=8)
-    assert [c for _, _, c in a.history] == [c for _, _, c in b.history]
+    assert [c for _, _, c in a.history] == [c for _, _, c in b.history] and a.nit == b.nit and a.nfev == b.nfev
     np.testing.assert_array_equal(a.candidate.desired.samples, b.candidate.desired.samples)
+    np.testing.assert_array_equal(a.x, b.x)
 
 
 def test_shortcut_improves_and_converges(setup):

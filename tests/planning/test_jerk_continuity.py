@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from flightsamp.cli import main
-from flightsamp.planning.base import StopCondition, concatenate
+from flightsamp.optimize.base import OptimizeStop
+from flightsamp.optimize.shortcut import SAShortcut, SensitivityProblem
+from flightsamp.planning.base import concatenate
 from flightsamp.planning.costs import SensitivityCost
 from flightsamp.planning.plan_file import VERSION, PlanSegment, load_plan
-from flightsamp.planning.shortcut import SAShortcut
 
 WINDOW = "missions/window.toml"
 
@@ -54,8 +55,10 @@ def test_tree_edges_are_zero_jerk_cuts_and_the_path_is_jerk_continuous(window, w
 
 
 def test_sashortcut_keeps_the_path_jerk_continuous(window, window_sarrt_plan):
-    sc = SAShortcut(window, SensitivityCost(), patience=60)
-    segs, cost, st = sc.optimize(list(window_sarrt_plan.segments), np.random.default_rng(3), StopCondition(120, None))
+    sp = SensitivityProblem(window, SensitivityCost())
+    res = SAShortcut().minimize(sp, sp.candidate(window_sarrt_plan.segments), np.random.default_rng(3),
+                                OptimizeStop(120, None, 0.05, 60))
+    segs, st = res.candidate.segments, res.stats
     assert st.solutions >= 1, "no shortcut accepted: the test would not test the shortcut"
     assert any(len(s.cuts) >= 1 and s.cuts[-1][0] < window.max_local_duration_s for s in segs)  # a shortcut's head cut
     assert_jerk_continuous([s.spline for s in segs])

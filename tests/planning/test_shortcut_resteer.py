@@ -7,9 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flightsamp.planning.base import StopCondition, concatenate
+from flightsamp.optimize.base import OptimizeStop
+from flightsamp.optimize.shortcut import SAShortcut, SensitivityProblem
+from flightsamp.planning.base import concatenate
 from flightsamp.planning.costs import SensitivityCost, path_costs
-from flightsamp.planning.shortcut import SAShortcut
 
 
 def _gaps(segs):
@@ -21,8 +22,10 @@ def _gaps(segs):
 
 
 def test_resteered_shortcut_is_robust_continuous_and_ends_on_the_goal(window, window_sarrt_plan):
-    sc = SAShortcut(window, SensitivityCost(), patience=10_000, resteer=1.0)
-    segs, cost, st = sc.optimize(list(window_sarrt_plan.segments), np.random.default_rng(1), StopCondition(80, None))
+    sp = SensitivityProblem(window, SensitivityCost())
+    res = SAShortcut(resteer=1.0).minimize(sp, sp.candidate(window_sarrt_plan.segments), np.random.default_rng(1),
+                                           OptimizeStop(80, None, 0.05, 10_000))
+    segs, cost, st = res.candidate.segments, res.fun, res.stats
     assert st.solutions >= 1, "no candidate accepted: the test would not test anything"
     # Algorithm 4.6 with both ends re-steered: start → q1, q1 → q2, q2 → goal, three kinosplines, none cut
     assert len(segs) == 3 and all(not s.cuts for s in segs)
@@ -42,15 +45,17 @@ def test_resteering_beats_the_classic_shortcut_on_the_window(window, window_sarr
     # the classic shortcut must meet the plan's velocity and acceleration at both states and stays near the SARRT
     # plan's detours; measured (150 iterations, seeds 2-4): classic 5.7 / 6.5 / 7.0e-3, re-steering 5.8 / 5.9 / 5.7e-3
     mean = {}
+    sp = SensitivityProblem(window, SensitivityCost())
     for rs in (0.0, 0.5):
-        mean[rs] = np.mean([SAShortcut(window, SensitivityCost(), patience=10_000, resteer=rs).optimize(
-            list(window_sarrt_plan.segments), np.random.default_rng(seed), StopCondition(150, None))[1] for seed in (2, 3, 4)])
+        mean[rs] = np.mean([SAShortcut(resteer=rs).minimize(sp, sp.candidate(window_sarrt_plan.segments),
+                                                            np.random.default_rng(seed), OptimizeStop(150, None, 0.05, 10_000)).fun
+                            for seed in (2, 3, 4)])
     assert mean[0.5] < 0.95 * mean[0.0], mean
 
 
 def test_resteer_is_a_probability(window):
     with pytest.raises(ValueError, match="resteer"):
-        SAShortcut(window, resteer=1.5)
+        SAShortcut(resteer=1.5)
 
 
 def test_decoupled_plan_file_is_byte_identical_and_optimises_the_sensitivity(tmp_path):

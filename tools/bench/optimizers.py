@@ -72,8 +72,9 @@ def _initial(problem, mission, seed):
 
 
 def compare(worlds, runs, time_limit, grid_n=40):
-    from flightsamp.optimize.aoptim import accuracy_problem, base_problem, optimizer_class
+    from flightsamp.optimize.aoptim import accuracy_problem, base_problem
     from flightsamp.optimize.base import OptimizeStop
+    from flightsamp.optimize.registry import optimizer_class
     from flightsamp.worlds import load_mission
 
     out, curves = {}, {}

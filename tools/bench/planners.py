@@ -134,15 +134,17 @@ def main(argv=None) -> int:
         # result (6000 iterations, its own convergence at 0.1 %, patience 1500), classic and re-steering
         ref = run(p, "sasst_star", seeds[:2], 2 * it_star, tl, 0, conv=None)
         long_costs, long_resteer, per_seed = [], [], []
-        from flightsamp.planning.shortcut import SAShortcut
+        from flightsamp.optimize.base import OptimizeStop
+        from flightsamp.optimize.shortcut import SAShortcut, SensitivityProblem
 
         for s, r in zip(dec["solved_seeds"], dec["results"]):
             row = {"seed": s, "lazy_duration_s": r.stats.extra.get("lazy_duration_s"),
                    "lazy_sensitivity_m2s": r.stats.extra.get("lazy_sensitivity_m2s"), "duration_s": r.cost["duration_s"],
                    "sensitivity_m2s": r.cost["sensitivity_m2s"], "shortcut_iterations": r.stats.extra.get("shortcut_iterations")}
             for key, rs, dest in (("long_classic_m2s", 0.0, long_costs), ("long_resteer_m2s", 0.5, long_resteer)):
-                sc = SAShortcut(p, patience=1500, resteer=rs)
-                _, c, _ = sc.optimize(list(r.segments), np.random.default_rng(5000 + s), StopCondition(6000, tl, 0.001))
+                sp = SensitivityProblem(p)
+                c = SAShortcut(resteer=rs).minimize(sp, sp.candidate(r.segments), np.random.default_rng(5000 + s),
+                                                    OptimizeStop(6000, tl, 0.001, 1500)).fun
                 dest.append(float(c))  # eq. 4.2 of the whole path, as path_costs
                 row[key] = float(c)
             per_seed.append(row)
