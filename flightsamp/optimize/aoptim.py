@@ -17,7 +17,6 @@ uncertainty at the location of the two rings"), otherwise every state after the 
 from __future__ import annotations
 
 import dataclasses
-import logging
 import time
 
 import numpy as np
@@ -26,7 +25,6 @@ from flightsamp.optimize.base import AccuracyCost, AccuracyProblem, Candidate, O
 from flightsamp.optimize.registry import optimizer_class
 from flightsamp.planning.base import Problem, StopCondition, build_segment, concatenate, desired_to_state, finish_result
 
-log = logging.getLogger(__name__)
 
 @dataclasses.dataclass(eq=False)
 class ChainedProblem(Problem):

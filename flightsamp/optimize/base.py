@@ -22,7 +22,6 @@ patience window makes it a statement about the best cost over ``patience`` itera
 from __future__ import annotations
 
 import enum
-import logging
 import math
 import time
 from abc import ABC, abstractmethod
@@ -36,8 +35,6 @@ from flightsamp.layout import QUADROTOR_STATE
 from flightsamp.planning.base import concatenate
 from flightsamp.sensitivity.tubes import accuracy_cost
 from flightsamp.sensitivity.tubes import radii as tube_radii
-
-log = logging.getLogger(__name__)
 
 _SL = QUADROTOR_STATE
 #: Radii of interest a cost can use: position (m, world), attitude (rad, small rotation about the body axes),

@@ -33,11 +33,6 @@ def optimizer_names(objective: str | None = None) -> tuple:
     return tuple(n for n, (_, _, o) in OPTIMIZERS.items() if objective is None or o == objective)
 
 
-def optimizer_objective(name: str) -> str:
-    """The objective (OBJECTIVES) the optimiser registered as ``name`` works on."""
-    return _entry(name)[2]
-
-
 def optimizer_class(name: str, objective: str | None = None):
     """The optimiser class registered as ``name`` (of ``objective`` if given); ValueError listing the known names."""
     mod, cls, obj = _entry(name, objective)

@@ -122,7 +122,6 @@ def shortcut_piece(aprob, cand: Candidate, k: int, t1: float, t2: float, q1=None
     return out
 
 
-
 # ------------------------------------------------------------------------------------------- SAShortcut
 class _Whole:
     """Stand-in segment for the cost of a whole trajectory (only dt is read)."""
@@ -135,8 +134,9 @@ class _Whole:
 class SensitivityProblem:
     """The problem :class:`SAShortcut` optimises: a planning problem and a path cost of the whole trajectory.
 
-    The same protocol as :class:`~flightsamp.optimize.base.AccuracyProblem` (``evaluate``, ``is_robust``,
-    ``collision_free``, ``problem``, ``nominal_gains``), for a one-piece :class:`Candidate` from the start to the goal.
+    What :class:`~flightsamp.optimize.base.LocalOptimizer` needs of an
+    :class:`~flightsamp.optimize.base.AccuracyProblem` for a trajectory-only optimiser (``evaluate``, ``is_robust``,
+    ``collision_free``, ``problem``), for a one-piece :class:`Candidate` from the start to the goal.
 
     Attributes
     ----------
@@ -155,14 +155,6 @@ class SensitivityProblem:
             from flightsamp.planning.costs import SensitivityCost
 
             self.cost = SensitivityCost()
-
-    @property
-    def dt_s(self) -> float:
-        return self.problem.dt_s
-
-    @property
-    def nominal_gains(self):
-        return self.problem.closed_loop.gains
 
     def candidate(self, segments) -> Candidate:
         """The one-piece candidate of a chain of segments, with the closed loop's gains."""

@@ -8,7 +8,7 @@ import pytest
 
 from flightsamp.optimize.aoptim import base_problem, plan_list_d
 from flightsamp.optimize.base import AccuracyCost, AccuracyProblem, LocalOptimizer, LocalResult, OptimizeStatus, OptimizeStop, attitude_radii
-from flightsamp.optimize.registry import OPTIMIZERS, optimizer_class, optimizer_names, optimizer_objective
+from flightsamp.optimize.registry import OPTIMIZERS, optimizer_class, optimizer_names
 from flightsamp.optimize.shortcut import SensitivityProblem
 from flightsamp.planning.base import StopCondition
 from flightsamp.planning.sarrt import SARRT
@@ -45,7 +45,7 @@ def run(name, ap, start, seed, gains=False, iters=12, **extra):
 def problem_for(name, setup):
     """(problem, start candidate) of the objective the optimiser ``name`` is registered for."""
     _, p, ap, start = setup
-    if optimizer_objective(name) == "sensitivity":
+    if name in optimizer_names("sensitivity"):
         sp = SensitivityProblem(p)
         return sp, sp.candidate(start.segments)
     return ap, start
