@@ -1,5 +1,6 @@
-"""Planners: SAMP (SARRT, SARRT*, SASST*), LazySAMP (LazySARRT, LazySARRT*), SAShortcut, the decoupled approach and
-the vanilla baselines (RRT, RRT*, SST*, RandUP-RRT), thesis chapter 4 and §6.2.3.
+"""Planners: SAMP (SARRT, SARRT*, SASST*), LazySAMP (LazySARRT, LazySARRT*), the decoupled approach (LazySARRT* then
+:class:`~flightsamp.optimize.shortcut.SAShortcut`) and the vanilla baselines (RRT, RRT*, SST*, RandUP-RRT), thesis chapter 4
+and §6.2.3.
 
 - :mod:`~flightsamp.planning.base`: :class:`Problem`, :class:`Planner`, :class:`PlanResult`, :class:`PlanStatus`,
   :class:`StopCondition`, :class:`PlanStats`.
