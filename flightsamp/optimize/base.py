@@ -22,7 +22,6 @@ patience window makes it a statement about the best cost over ``patience`` itera
 from __future__ import annotations
 
 import enum
-import logging
 import math
 import time
 from abc import ABC, abstractmethod
@@ -36,8 +35,6 @@ from flightsamp.layout import QUADROTOR_STATE
 from flightsamp.planning.base import concatenate
 from flightsamp.sensitivity.tubes import accuracy_cost
 from flightsamp.sensitivity.tubes import radii as tube_radii
-
-log = logging.getLogger(__name__)
 
 _SL = QUADROTOR_STATE
 #: Radii of interest a cost can use: position (m, world), attitude (rad, small rotation about the body axes),
@@ -569,11 +566,15 @@ class LocalOptimizer(ABC):
         """Lines 16–18 of Algorithm 6.4: the lowest-cost candidates below the best are robust-checked in cost order;
         the first robust one becomes the best. Returns whether one was accepted."""
         for ev in sorted((e for e in evaluations if e.cost < self.best.cost), key=lambda e: e.cost):
-            self.nrobust += 1
-            if self.problem.is_robust(ev):
+            if self.robust_check(ev):
                 self.accept(ev)
                 return True
         return False
+
+    def robust_check(self, ev: Evaluation) -> bool:
+        """IsRobust of a candidate offered for acceptance (counted in ``nrobust``)."""
+        self.nrobust += 1
+        return self.problem.is_robust(ev)
 
     def accept(self, ev: Evaluation) -> None:
         """Make the (robust, cheaper) ``ev`` the best."""
