@@ -3,9 +3,10 @@
 >>> result = fly(plan, link, FlyConfig(mode="position"), log=LogWriter("f.mcap", source="fly"))   # doctest: +SKIP
 
 Sequence (:meth:`Bridge.run`): wait for the autopilot's HEARTBEAT (component 1, autopilot 12) and pin its
-sysid/compid; ask for the streams the flight needs (SET_MESSAGE_INTERVAL); read the pose; preflight (the plan inside
-the geofence and the setpoint limits at every sample, the start within ``max_start_offset_m`` horizontally of the
-vehicle, the plan hash logged); build the approach (a kinospline from the vehicle at rest to the plan's start: the
+sysid/compid; ask for the streams the flight needs (SET_MESSAGE_INTERVAL); read the pose; preflight: the plan inside
+the geofence and the setpoint limits at every sample, then the vehicle gate (PX4 parameters, stream rates, TIMESYNC,
+pre-arm, battery, vision fusion), then the vehicle inside the geofence and the start within ``max_start_offset_m``
+horizontally of it (the plan hash logged); build the approach (a kinospline from the vehicle at rest to the plan's start: the
 take-off); stream the first setpoint for ``stream_before_offboard_s`` (PX4 refuses OFFBOARD otherwise); OFFBOARD; arm;
 fly approach + plan at ``rate_hz`` on deadlines of the bridge clock; then hold ``hold_after_s`` and land (or hold).
 Every timeout and deadline is bridge-clock time.
@@ -56,12 +57,39 @@ from flightsamp.bridge.clock import StampMap, WallClock
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.monitors import PILOT_MODES, LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
 from flightsamp.bridge.preflight import GateConfig, PreflightGate, plan_speed_xy
+from flightsamp.bridge.session import FlightSession, gcs_heartbeat
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, position_target
 
 log = logging.getLogger(__name__)
 
 APPROACH_LIMITS = np.array([[1.0, 1.0, 5.0, 10.0]] * 3 + [[0.5, 0.25, 8.0, 16.0]])
 
+
+#: Setpoint rate of position mode, Hz. PX4 needs the offboard stream above 2 Hz (PX4 offboard docs; FIELD_NOTES
+#: "PX4 offboard over MAVLink", :attr:`~flightsamp.bridge.preflight.GateConfig.setpoint_rate_hz`) and evaluates it in
+#: its position controller, which runs at the estimator's rate; 100 Hz is above PX4's own LOCAL_POSITION_NED rate on the
+#: onboard link (30 Hz, FIELD_NOTES "PX4 v1.15.4 SITL, measured"), so the reference moves on in steps of ≤ 10 ms.
+POSITION_RATE_HZ = 100.0
+#: Setpoint rate of attitude mode, Hz: the bridge closes the Lee outer loop itself and sends SET_ATTITUDE_TARGET at the
+#: rate PX4's multicopter attitude controller runs at (≈ 250 Hz, as :mod:`sim.sitl.px4_control` reproduces).
+ATTITUDE_RATE_HZ = 250.0
+#: Position mode's state stream (LOCAL_POSITION_NED and ATTITUDE_QUATERNION) asked for, Hz: the setpoint rate.
+TELEMETRY_RATE_HZ = POSITION_RATE_HZ
+#: The streams a mode does not close its loop on (attitude mode: LOCAL_POSITION_NED and ATTITUDE_QUATERNION), Hz:
+#: enough for the log and the link monitor (PX4's own slow streams run at 10 Hz, FIELD_NOTES "PX4 v1.15.4 SITL").
+SLOW_STREAM_RATE_HZ = 10.0
+#: ODOMETRY in position mode (not read by the loop, logged and checked), Hz: PX4's onboard-link default (FIELD_NOTES).
+ODOMETRY_DEFAULT_RATE_HZ = 30.0
+#: ESTIMATOR_STATUS asked for with a mocap source (the gate reads EKF2's vision-fusion flags from it), Hz: PX4 streams
+#: its slow status messages (SYS_STATUS, EXTENDED_SYS_STATE) at 5 Hz (FIELD_NOTES).
+ESTIMATOR_STATUS_RATE_HZ = 5.0
+#: Period of the pre-OFFBOARD setpoint stream, s (50 Hz): PX4 accepted OFFBOARD after 1 s of setpoints at 25 Hz and
+#: MAVSDK streams at 20 Hz (FIELD_NOTES); 50 Hz keeps the stream far above PX4's 2 Hz while commands wait for answers.
+PRE_OFFBOARD_PERIOD_S = 0.02
+#: Period of our HEARTBEAT, s: every MAVLink system says it is alive at 1 Hz (PX4's data-link check, MAVLink docs).
+GCS_HEARTBEAT_PERIOD_S = 1.0
+#: Period of our TIMESYNC requests during the vehicle gate, s: 5 round trips a second for the gate's TIMESYNC check.
+TIMESYNC_PERIOD_S = 0.2
 
 #: Streams of PX4's onboard link the bridge switches off in the handshake (SET_MESSAGE_INTERVAL −1): nothing reads them.
 UNUSED_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
@@ -104,7 +132,8 @@ class FlightStatus(enum.Enum):
 
 @dataclass(frozen=True)
 class FlyConfig:
-    """Options of a flight (SI units). ``rate_hz`` None: 100 Hz in position mode, 250 Hz in attitude mode.
+    """Options of a flight (SI units). ``rate_hz`` None: :data:`POSITION_RATE_HZ` (100 Hz) in position mode,
+    :data:`ATTITUDE_RATE_HZ` (250 Hz) in attitude mode. ``telemetry_rate_hz``: position mode's state stream.
 
     ``offboard_attempts``: OFFBOARD requests before giving up; after a refusal the first setpoint is streamed for
     another ``stream_before_offboard_s`` and the switch asked again (the vehicle is still disarmed on the ground: PX4
@@ -143,7 +172,7 @@ class FlyConfig:
     hold_after_s: float = 1.0
     end_action: str = "land"
     land_timeout_s: float = 15.0
-    telemetry_rate_hz: float = 100.0
+    telemetry_rate_hz: float = TELEMETRY_RATE_HZ
     monitors: MonitorConfig = field(default_factory=MonitorConfig)
     use_yaw_rate: bool = True
     rt_priority: int = 0
@@ -169,7 +198,7 @@ class FlyConfig:
 
     @property
     def period_s(self) -> float:
-        return 1.0 / (self.rate_hz or (100.0 if self.mode == "position" else 250.0))
+        return 1.0 / (self.rate_hz or (POSITION_RATE_HZ if self.mode == "position" else ATTITUDE_RATE_HZ))
 
 
 @dataclass
@@ -214,7 +243,7 @@ class FlightResult:
         return self.status is FlightStatus.COMPLETED
 
 
-class Bridge:
+class Bridge(FlightSession):
     """One flight of ``plan`` (:class:`~flightsamp.bridge.reference.FlightPlan`) over ``link``.
 
     ``mocap``: a mocap source forwarded as vision (``vision_message`` "odometry" or "vision"); ``log``: a
@@ -236,15 +265,13 @@ class Bridge:
         self.limits = SetpointLimits(plan.bounds_min_m, plan.bounds_max_m)   # arena frame
         self.align = ArenaAlignment.identity()   # arena ↔ local: set at the handshake (until then telemetry stays local)
         self._aligned = False
-        self.target = (1, 1)
-        self.heartbeat = None
+        self._init_session()
         self.pos_enu = None
         self.vel_enu = None
         self.quat_enu = None
         self.omega_flu = None
         self.stamps = StampMap()
         self._state_msg = "ODOMETRY" if self.cfg.mode == "attitude" else "LOCAL_POSITION_NED"
-        self.acks: dict[int, int] = {}
         self.link_mon = LinkMonitor(self.cfg.monitors)
         self.mocap_mon = MocapMonitor(self.cfg.monitors)
         self.track_mon = TrackingMonitor(self.cfg.monitors, plan, self.cfg.mode)
@@ -278,44 +305,39 @@ class Bridge:
 
             self.log.write("/events", log_message(text, level, name="bridge"))
 
-    def _boot_ms(self) -> int:
-        return int(self.clock.now() * 1000)
-
     def _pump(self, timeout_s: float = 0.0) -> None:
         """Read everything waiting and update the vehicle state and monitors."""
         if self._mocap_polled:
             self._poll_mocap()
         now = self.clock.now()
-        if now - self._heartbeat_t >= 1.0:   # every MAVLink system says it is alive at 1 Hz (PX4's data-link check)
+        if now - self._heartbeat_t >= GCS_HEARTBEAT_PERIOD_S:
             self._heartbeat_t = now
-            self.link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))
+            self.link.send(gcs_heartbeat())
         for m in self.link.recv(timeout_s):
             now = self.clock.now()
             if self.heartbeat is not None:
                 self.link_mon.update(now, m)
                 self.vehicle_mon.update(now, m)
-            try:
-                self._handle(m, now)
-            except Exception as e:  # a parseable but absurd message (fuzzing, a broken peer) must not stop the bridge
-                self.result.telemetry_rejected += 1
-                log.debug("bridge ignored %s: %s", m.get_type(), e)
+            self._dispatch(m, now)
+
+    def _rejected(self, m, err) -> None:
+        """A parseable but absurd message (fuzzing, a broken peer): counted, and the bridge goes on."""
+        self.result.telemetry_rejected += 1
+        log.debug("bridge ignored %s: %s", m.get_type(), err)
 
     def _wait(self, dt_s: float) -> None:
         """Let up to ``dt_s`` of clock time pass, handling what arrives (the step's way)."""
         self.step.wait(dt_s, self._pump)
 
     def _handle(self, m, now: float) -> None:
-        t = m.get_type()
         self.gate.observe(now, m)
-        if t == "HEARTBEAT":
-            if telemetry.is_autopilot_heartbeat(m):
-                if self.heartbeat is None:
-                    self.target = (m.get_srcSystem(), m.get_srcComponent())
-                self.heartbeat = m
+        super()._handle(m, now)
+
+    def _telemetry(self, t: str, m, now: float) -> None:
         # one state source per mode (position: LOCAL_POSITION_NED + ATTITUDE_QUATERNION; attitude: ODOMETRY, the
         # whole state at the loop rate): a slower stream must not put an older sample under the loop. The others are
         # still parsed, so an absurd one is counted (telemetry_rejected).
-        elif t == "LOCAL_POSITION_NED":
+        if t == "LOCAL_POSITION_NED":
             lp = telemetry.local_position(m, self.align)
             if t == self._state_msg:
                 self.pos_enu, self.vel_enu = lp.pos_enu, lp.vel_enu
@@ -329,19 +351,15 @@ class Bridge:
             att = telemetry.attitude_quaternion(m, self.align)
             if self._state_msg == "LOCAL_POSITION_NED":
                 self.quat_enu, self.omega_flu = att.quat_enu, att.omega_flu
-        elif t == "COMMAND_ACK":
-            self.acks[m.command] = m.result
         elif t == "PARAM_VALUE":
             if self.params is not None:
                 self.params.handle(m)
-        elif t == "TIMESYNC":
-            if m.tc1 != 0 and getattr(m, "target_system", 0) in (0, self.link.mav.srcSystem):   # an answer to our request
-                rtt_ns = self.step.monotonic_ns() - m.ts1
-                if rtt_ns >= 0:
-                    self.gate.timesync_answer(rtt_ns * 1e-9)
-            ans = self.timesync.handle(m)
-            if ans is not None:
-                self.link.send(ans)
+
+    def _timesync_seen(self, m) -> None:
+        if m.tc1 != 0 and getattr(m, "target_system", 0) in (0, self.link.mav.srcSystem):   # an answer to our request
+            rtt_ns = self.step.monotonic_ns() - m.ts1
+            if rtt_ns >= 0:
+                self.gate.timesync_answer(rtt_ns * 1e-9)
 
     def _state(self, now: float, stamp_s: float) -> None:
         """A state sample (the mode's state message) stamped ``stamp_s`` by the vehicle, arrived at ``now``."""
@@ -370,25 +388,12 @@ class Bridge:
 
     _plan_t0 = None   # bridge-clock time of plan time 0 while the streaming loop runs, else None
 
-    def command(self, cmd: int, *params, wait: bool = True) -> int | None:
-        """COMMAND_LONG with retries; the COMMAND_ACK result (None: no answer)."""
-        p = list(params) + [0.0] * (7 - len(params))
-        for attempt in range(self.cfg.command_retries):
-            self.acks.pop(cmd, None)
-            self.link.send(mavlink.MAVLink_command_long_message(self.target[0], self.target[1], cmd, attempt, *p))
-            if not wait:
-                return None
-            deadline = self.clock.now() + self.cfg.command_timeout_s
-            while self.clock.now() < deadline:
-                self._wait(0.01)
-                self._stream_tick()
-                if cmd in self.acks:
-                    return self.acks[cmd]
-        return None
+    def _ack_wait(self, deadline: float) -> None:
+        self._wait(0.01)
+        self._stream_tick()
 
-    def set_mode(self, cm: int, wait: bool = True) -> int | None:
-        main, sub = px4.decode_custom_mode(cm)
-        return self.command(px4.MAV_CMD_DO_SET_MODE, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, wait=wait)
+    def _await(self, dt_s: float) -> None:
+        self._wait(dt_s)
 
     def set_interval(self, msg_id: int, rate_hz: float) -> int | None:
         """MAV_CMD_SET_MESSAGE_INTERVAL; its COMMAND_ACK result, recorded for the preflight gate's rate check."""
@@ -401,7 +406,7 @@ class Bridge:
 
     def _stream_tick(self) -> None:
         """While waiting for acks before the plan runs: keep the setpoint stream alive (≥ 2 Hz as PX4 needs)."""
-        if self._pre_sp is not None and self.clock.now() - self._pre_sent > 0.02:
+        if self._pre_sp is not None and self.clock.now() - self._pre_sent > PRE_OFFBOARD_PERIOD_S:
             self.link.send(self._pre_sp.message(self.link.mav, self._boot_ms(), *self.target))
             self._pre_sent = self.clock.now()
             self.gate.setpoint_sent(self._pre_sent)
@@ -443,21 +448,18 @@ class Bridge:
     # ------------------------------------------------------------------ phases
     def handshake(self) -> bool:
         deadline = self.clock.now() + self.cfg.handshake_timeout_s
-        self.link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))   # GCS, invalid autopilot
-        while self.heartbeat is None and self.clock.now() < deadline:
-            self.link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))
-            self._wait(0.1)
-        if self.heartbeat is None:
+        self.link.send(gcs_heartbeat())
+        if not self._await_autopilot(deadline):
             return False
-        self.link.pin_to(*self.target)
         self._event(f"autopilot sysid {self.target[0]} compid {self.target[1]} (PX4), mode {px4.mode_name(self.heartbeat.custom_mode)}")
         # the state stream at the telemetry rate (attitude mode: ODOMETRY at the outer loop's rate, which carries the
         # whole state; the other two slow, for the log and the link monitor)
         r = self.cfg.telemetry_rate_hz
         att = self.cfg.mode == "attitude"
-        for msg_id, rate in ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0 if att else r),
-                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 10.0 if att else r),
-                             (mavlink.MAVLINK_MSG_ID_ODOMETRY, 1.0 / self.cfg.period_s if att else 30.0)):
+        slow = SLOW_STREAM_RATE_HZ
+        for msg_id, rate in ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, slow if att else r),
+                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, slow if att else r),
+                             (mavlink.MAVLINK_MSG_ID_ODOMETRY, 1.0 / self.cfg.period_s if att else ODOMETRY_DEFAULT_RATE_HZ)):
             self.set_interval(msg_id, rate)
         # what PX4's onboard link streams and no part of the flight reads, off: the link's bandwidth and the bridge's
         # CPU go to the state stream (ATTITUDE alone is 100 Hz)
@@ -500,7 +502,9 @@ class Bridge:
         if writer is not None and hasattr(writer, "add_metadata"):
             writer.add_metadata("arena_alignment", a.to_dict())
 
-    def preflight(self) -> str | None:
+    def plan_check(self) -> str | None:
+        """The plan's side of the preflight: every sample a valid setpoint (inside the geofence and the setpoint
+        limits), its nominal states and tube radii finite. The first refusal, None when the plan may be flown."""
         d = self.plan.desired.samples
         for k in range(0, len(d)):
             try:
@@ -510,6 +514,14 @@ class Bridge:
         for name, a in (("nominal states q_n", self.plan.q_n), ("tube radii r_q", self.plan.r_q)):
             if a is not None and not np.all(np.isfinite(a)):
                 return f"the plan's {name} are not all finite (the tracking monitor judges the flight against them)"
+        return None
+
+    def preflight(self) -> str | None:
+        """Where the vehicle stands against the plan (after :meth:`plan_check` and :meth:`vehicle_gate`, whose reasons
+        are the more precise: a vehicle whose EKF2 ignores the mocap also stands outside the arena): inside the
+        geofence, the plan's start within ``max_start_offset_m`` horizontally (and vertically without take-off). The
+        first refusal, None when the vehicle may fly (the plan hash goes to the events)."""
+        d = self.plan.desired.samples
         where = self._where()
         lo, hi, mg = self.limits.bounds_min_m, self.limits.bounds_max_m, self.limits.margin_m
         below = lo is not None and not np.all(self.pos_enu >= np.asarray(lo) - mg)
@@ -560,13 +572,13 @@ class Bridge:
         self._event("PX4 parameters: " + ", ".join(f"{k}={v:g}" for k, v in values.items()))
         vision = self.mocap is not None
         if vision:
-            self.set_interval(mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 5.0)
+            self.set_interval(mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS, ESTIMATOR_STATUS_RATE_HZ)
         t_end = self.clock.now() + c.gate.observe_s
         next_sync = self.clock.now()
         while self.clock.now() < t_end:
             if self.clock.now() >= next_sync:
                 self.link.send(self.timesync.request())
-                next_sync = self.clock.now() + 0.2
+                next_sync = self.clock.now() + TIMESYNC_PERIOD_S
             self._wait(0.01)
         ctx = px4_params.FlightContext(c.mode, vision, plan_speed_xy(self.plan.desired.samples), self.gate.rc_present)
         main = px4.decode_custom_mode(self.heartbeat.custom_mode)[0] if self.heartbeat is not None else None
@@ -728,12 +740,11 @@ class Bridge:
         c = self.cfg
         if not self.handshake():
             return self._fail(FlightStatus.HANDSHAKE_FAILED, "no HEARTBEAT from a PX4 autopilot (component 1, autopilot 12) or no pose")
-        why = self.preflight()
-        if why:
-            return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
-        why = self.vehicle_gate()
-        if why:
-            return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
+        # the plan first (no vehicle needed), then the vehicle's parameters and streams, then where it stands
+        for check in (self.plan_check, self.vehicle_gate, self.preflight):
+            why = check()
+            if why:
+                return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
         approach = self._approach() if c.takeoff else None
         t_app = approach.duration if approach is not None else 0.0
 

@@ -47,6 +47,7 @@ from flightsamp.bridge import px4, telemetry
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
 from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
+from flightsamp.bridge.session import FlightSession
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, position_target
 from flightsamp.logs.flight import pose_is_valid
 
@@ -262,7 +263,7 @@ class ReplayResult:
                 "landed": self.landed, "mocap_fault": self.mocap_fault}
 
 
-class Replayer:
+class Replayer(FlightSession):
     """One replay over ``link``.
 
     ``clock``: ``now()`` in s (clock time runs as log time; a speed is the clock's). ``step``: how time passes —
@@ -277,9 +278,7 @@ class Replayer:
         self.log = log
         self.t_us = t_us                       # capture time of a replayed frame in the companion's clock, µs
         self.res = ReplayResult(vehicle=vehicle)
-        self.target = (1, 1)
-        self.heartbeat = None
-        self.acks: dict[int, int] = {}
+        self._init_session()
         self.pos = self.vel = self.quat = self.omega = None
         self.timesync = TimeSync(now_ns=lambda: int(self.clock.now() * 1e9)) if t_us is not None else TimeSync()
         self.mocap_mon = MocapMonitor(cfg.monitors)
@@ -333,31 +332,22 @@ class Replayer:
         self.link.send(msg)
         self.step.sent()
 
+    _send = send
+
     def pump(self) -> None:
         for m in self.link.recv(0.0):
-            try:
-                self._handle(m)
-            except Exception as e:   # an absurd message must not stop the replay (as in the bridge)
-                log.debug("replay ignored %s: %s", m.get_type(), e)
+            self._dispatch(m, self.clock.now())
 
-    def _handle(self, m) -> None:
-        t = m.get_type()
-        if t == "HEARTBEAT":
-            if telemetry.is_autopilot_heartbeat(m):
-                if self.heartbeat is None:
-                    self.target = (m.get_srcSystem(), m.get_srcComponent())
-                self.heartbeat = m
-        elif t == "LOCAL_POSITION_NED":
-            self.pos, self.vel, _ = telemetry.local_position(m)  # a rejected message: ValueError, ignored by pump()
+    def _rejected(self, m, err) -> None:
+        """An absurd message must not stop the replay (as in the bridge)."""
+        log.debug("replay ignored %s: %s", m.get_type(), err)
+
+    def _telemetry(self, t: str, m, now: float) -> None:
+        if t == "LOCAL_POSITION_NED":
+            self.pos, self.vel, _ = telemetry.local_position(m)  # a rejected message: TelemetryError, see _rejected
             self._record_state()
         elif t == "ATTITUDE_QUATERNION":
             self.quat, self.omega, _ = telemetry.attitude_quaternion(m)
-        elif t == "COMMAND_ACK":
-            self.acks[m.command] = m.result
-        elif t == "TIMESYNC":
-            ans = self.timesync.handle(m)
-            if ans is not None:
-                self.send(ans)
 
     def _record_state(self) -> None:
         if self.log is not None and self.quat is not None:
@@ -375,34 +365,16 @@ class Replayer:
             if self.clock.now() >= tau - 1e-9:
                 return
 
-    def _boot_ms(self) -> int:
-        return int(self.clock.now() * 1000)
+    def _ack_wait(self, deadline: float) -> None:
+        self.wait_until(min(self.clock.now() + 0.01, deadline))
 
-    def command(self, cmd: int, *params) -> int | None:
-        p = list(params) + [0.0] * (7 - len(params))
-        for attempt in range(self.cfg.command_retries):
-            self.acks.pop(cmd, None)
-            self.send(mavlink.MAVLink_command_long_message(self.target[0], self.target[1], cmd, attempt, *p))
-            deadline = self.clock.now() + self.cfg.command_timeout_s
-            while self.clock.now() < deadline:
-                self.wait_until(min(self.clock.now() + 0.01, deadline))
-                if cmd in self.acks:
-                    return self.acks[cmd]
-        return None
-
-    def set_mode(self, cm: int) -> int | None:
-        main, sub = px4.decode_custom_mode(cm)
-        return self.command(px4.MAV_CMD_DO_SET_MODE, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+    def _await(self, dt_s: float) -> None:
+        self.wait_until(self.clock.now() + dt_s)
 
     # ------------------------------------------------------------------ phases
     def handshake(self) -> bool:
-        deadline = self.clock.now() + self.cfg.handshake_timeout_s
-        while self.heartbeat is None and self.clock.now() < deadline:
-            self.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, px4.MAV_STATE_ACTIVE))   # GCS, invalid autopilot
-            self.wait_until(self.clock.now() + 0.1)
-        if self.heartbeat is None:
+        if not self._await_autopilot(self.clock.now() + self.cfg.handshake_timeout_s):
             return False
-        self.link.pin_to(*self.target)
         self._event(f"autopilot sysid {self.target[0]} compid {self.target[1]}, mode {px4.mode_name(self.heartbeat.custom_mode)}")
         for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
             self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / self.cfg.telemetry_rate_hz)

@@ -1,7 +1,7 @@
 """PX4 telemetry → flightsamp's frames: the MAVLink messages the bridge reads, validated and converted to ENU/FLU.
 
 One parser for every bridge loop (``fly``, ``replay``): each function takes a pymavlink message and returns the
-converted values, or raises ``ValueError`` with a one-line reason for a message that must not reach the controller
+converted values, or raises :class:`TelemetryError` (a ``ValueError``) with a one-line reason for a message that must not reach the controller
 (non-finite values, a quaternion far from unit norm, an unexpected frame). The caller decides what a rejected message
 costs (``fly`` counts it as ``telemetry_rejected``). Each result carries the vehicle's own stamp (``time_s``, seconds
 since its boot: ``time_boot_ms`` or ``time_usec``) so the bridge can judge a sample at the time it was measured.
@@ -23,6 +23,10 @@ import numpy as np
 
 from flightsamp.bridge import frames, px4
 from flightsamp.dynamics.quadrotor import rotation_matrix
+
+
+class TelemetryError(ValueError):
+    """A parsed message whose values must not reach the controller (one-line reason)."""
 
 
 class LocalPosition(NamedTuple):
@@ -58,7 +62,7 @@ def _attitude_enu(w, x, y, z, what: str) -> tuple:
     """A PX4 quaternion body FRD → NED as body FLU → ENU (unit, scalar ≥ 0); near-unit norm required."""
     n2 = w * w + x * x + y * y + z * z
     if not (_finite(w, x, y, z) and 0.25 < n2 < 2.25):
-        raise ValueError(f"non-finite {what} or not a unit quaternion")
+        raise TelemetryError(f"non-finite {what} or not a unit quaternion")
     return frames.quat_frame_swap(w, x, y, z)
 
 
@@ -66,7 +70,7 @@ def local_position(m, align=None) -> LocalPosition:
     """LOCAL_POSITION_NED (32) → position and velocity in world ENU (the arena's with ``align``)."""
     x, y, z, vx, vy, vz = float(m.x), float(m.y), float(m.z), float(m.vx), float(m.vy), float(m.vz)
     if not _finite(x, y, z, vx, vy, vz):
-        raise ValueError("non-finite position or velocity")
+        raise TelemetryError("non-finite position or velocity")
     p, v = (y, x, -z), (vy, vx, -vz)
     if align is not None and not align.is_identity:
         p, v = align.to_arena(p), align.vec_to_arena(v)
@@ -77,7 +81,7 @@ def attitude_quaternion(m, align=None) -> Attitude:
     """ATTITUDE_QUATERNION (31) → attitude body FLU → ENU (the arena's with ``align``) and body rates FLU."""
     p, q, r = float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
     if not _finite(p, q, r):
-        raise ValueError("non-finite attitude or not a unit quaternion")
+        raise TelemetryError("non-finite attitude or not a unit quaternion")
     quat = _attitude_enu(float(m.q1), float(m.q2), float(m.q3), float(m.q4), "attitude")
     if align is not None and align.yaw_rad != 0.0:
         quat = align.quat_to_arena(quat)
@@ -90,11 +94,11 @@ def odometry(m, align=None) -> Odometry:
     x, y, z, vx, vy, vz = float(m.x), float(m.y), float(m.z), float(m.vx), float(m.vy), float(m.vz)
     p, q, r = float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
     if not _finite(x, y, z, vx, vy, vz, p, q, r):
-        raise ValueError("non-finite odometry or not a unit quaternion")
+        raise TelemetryError("non-finite odometry or not a unit quaternion")
     qw, qx, qy, qz = (float(c) for c in m.q)
     quat = _attitude_enu(qw, qx, qy, qz, "odometry")
     if m.frame_id != px4.MAV_FRAME_LOCAL_NED:
-        raise ValueError(f"odometry frame {m.frame_id} (expected LOCAL_NED)")
+        raise TelemetryError(f"odometry frame {m.frame_id} (expected LOCAL_NED)")
     if m.child_frame_id != px4.MAV_FRAME_LOCAL_NED:  # body FRD → NED (else already in the world frame)
         R = rotation_matrix((qw, qx, qy, qz))
         vx, vy, vz = (R[i][0] * vx + R[i][1] * vy + R[i][2] * vz for i in range(3))

@@ -16,8 +16,8 @@
   (MAV_SYS_STATUS_PREARM_CHECK: arming in the present mode would pass, as PX4's ``SYS_STATUS.hpp``), no RC receiver,
   the battery (``battery_pct``); STATUSTEXT "Ready for takeoff!" once the pre-arm checks first pass.
 - ESTIMATOR_STATUS ``flags`` as EKF2's solution status: attitude, vertical velocity and position always; horizontal
-  velocity and relative position while vision is fused (EKF2_EV_CTRL has the horizontal-position bit and vision
-  arrived within 0.5 s), else CONST_POS_MODE (no horizontal aiding: the vehicle has no GPS).
+  velocity and relative position while vision is fused horizontally (:meth:`SitlVehicle.vision_fusion`: EKF2_EV_CTRL
+  has the horizontal-position bit and vision arrived within 0.5 s), else CONST_POS_MODE (no horizontal aiding: the vehicle has no GPS).
 - PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET for the parameters of :mod:`sim.sitl.params` (REAL32 / INT32
   as PX4, INT32 bytewise in the float field, a PARAM_SET read in the parameter's own type as PX4 reads it), bounded
   by PX4's metadata: a PARAM_SET outside it, not finite, or addressed to another system is refused, answered with the
@@ -41,9 +41,10 @@ The state estimate sent is the true state (no EKF dynamics) in the vehicle's loc
 it (:attr:`VehicleConfig.local_origin_ned_m`): without vision, its origin is where the estimator booted, horizontally
 at the vehicle and vertically ``local_origin_ned_m`` off the ground (PX4 v1.15.4 SITL: z = +0.98 m and +2.12 m NED
 on the ground), plus a height error drawn at each boot (``ekf_height_error_m``, EKF2's height at arming was 0.05–0.3 m
-off the truth run to run), so the estimate at rest reads ``local_origin_ned_m`` + (0, 0, −error); once vision arrives
-and EKF2 would fuse it (EKF2_EV_CTRL bit 0: horizontal position; bit 1 with EKF2_HGT_REF 3, vision: height) those axes
-follow the vision frame (no offset), as EKF2 resets onto it. Setpoints are read in the same local frame.
+off the truth run to run), so the estimate at rest reads ``local_origin_ned_m`` + (0, 0, −error). EKF2 fuses the vision
+on an axis when EKF2_EV_CTRL enables it (bit 0: horizontal position and yaw; bit 1 with EKF2_HGT_REF 3, vision: height)
+and vision samples arrive (:meth:`SitlVehicle.vision_fusion`, one predicate for the frame and ESTIMATOR_STATUS); when
+fusion starts on an axis, that axis of the local frame resets onto the vision frame (no offset) and stays there. Setpoints are read in the same local frame.
 
 Time: a :class:`~flightsamp.bridge.clock.WallClock` (real time,
 ``speed`` > 1 faster) in :meth:`SitlVehicle.start` (a thread) or driven step by step (lockstep) with
@@ -300,7 +301,7 @@ class SitlVehicle:
     def _boot_estimator(self) -> None:
         """Place the local frame as EKF2 does at boot (see the module docstring): ``height_error_m`` drawn, vision
         not yet fused."""
-        self.vision_fused = False
+        self._vision_reset = (False, False)   # axes (horizontal, height) reset onto the vision frame since boot
         self.height_error_m = 0.0
         o = self.cfg.local_origin_ned_m
         self._ekf_frame = ArenaAlignment.identity()
@@ -320,12 +321,12 @@ class SitlVehicle:
 
     def _update_frame(self) -> None:
         f = self._ekf_frame
-        if self.vision_fused and not f.is_identity:
-            ev = int(self.params["EKF2_EV_CTRL"][0])
+        horizontal, height = self._vision_reset
+        if (horizontal or height) and not f.is_identity:
             yaw, (tx, ty, tz) = f.yaw_rad, f.translation_m
-            if ev & 1:
+            if horizontal:
                 yaw, tx, ty = 0.0, 0.0, 0.0
-            if ev & 2 and int(self.params["EKF2_HGT_REF"][0]) == 3:
+            if height:
                 tz = 0.0
             f = ArenaAlignment(yaw, (tx, ty, tz), f.source)
         self._frame = f
@@ -430,10 +431,18 @@ class SitlVehicle:
         self.statustexts.append((self.plant.t, text))
         self._send(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
 
+    def vision_fusion(self) -> tuple[bool, bool]:
+        """The axes EKF2 fuses the vision on now, (horizontal position and yaw, height): an axis is fused when
+        EKF2_EV_CTRL enables it (bit 0: horizontal position; bit 1 with EKF2_HGT_REF 3, vision: height) and a vision
+        sample arrived within ``VISION_TIMEOUT_S``. The local frame's reset and ESTIMATOR_STATUS both follow it."""
+        if self.vision_last_t is None or self.plant.t - self.vision_last_t > VISION_TIMEOUT_S:
+            return (False, False)
+        ev = int(self.params["EKF2_EV_CTRL"][0])
+        return (bool(ev & 1), bool(ev & 2) and int(self.params["EKF2_HGT_REF"][0]) == 3)
+
     def ekf_fuses_vision(self) -> bool:
-        """EKF2 fuses the vision: EKF2_EV_CTRL has the horizontal-position bit and vision arrived recently."""
-        return (int(self.params["EKF2_EV_CTRL"][0]) & 1 == 1 and self.vision_last_t is not None
-                and self.plant.t - self.vision_last_t <= VISION_TIMEOUT_S)
+        """EKF2 fuses the vision's horizontal position (:meth:`vision_fusion`): what ESTIMATOR_STATUS reports."""
+        return self.vision_fusion()[0]
 
     # ------------------------------------------------------------------ telemetry
     def _time_boot_ms(self) -> int:
@@ -759,11 +768,13 @@ class SitlVehicle:
             pos = np.array([m.x, m.y, m.z])
         if not np.all(np.isfinite(pos)):
             return
-        if not self.vision_fused:
-            self.vision_fused = True   # EKF2 resets onto the vision frame (on the axes EKF2_EV_CTRL fuses)
-            self._update_frame()
         self.vision_count += 1
         self.vision_last_t = t
+        fused = self.vision_fusion()
+        reset = (self._vision_reset[0] or fused[0], self._vision_reset[1] or fused[1])
+        if reset != self._vision_reset:   # fusion starts on an axis: EKF2 resets that axis onto the vision frame
+            self._vision_reset = reset
+            self._update_frame()
         self.vision_errors_m.append(float(np.linalg.norm(frames.ned_to_enu(pos) - self.plant.x[0:3])))
         off = self.timesync.offset_ns
         if off is not None:

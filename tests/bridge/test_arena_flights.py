@@ -20,6 +20,41 @@ def _truth_recorder(world):
     return rec
 
 
+def _vision_sample(v):
+    """A VISION_POSITION_ESTIMATE of the vehicle's true pose (NED)."""
+    from flightsamp.bridge.link import mavlink
+
+    x, y, z = v.plant.x[0:3]
+    return mavlink.MAVLink_vision_position_estimate_message(0, y, x, -z, 0.0, 0.0, 0.0)
+
+
+def test_sil_vision_fusion_is_one_notion_for_the_frame_and_estimator_status():
+    """EKF2 fuses the vision when EKF2_EV_CTRL enables it and samples arrive, and its local frame resets onto the vision
+    frame when fusion starts: a sample with EKF2_EV_CTRL 0 moves nothing, the first sample after it is set to 15 resets
+    the frame as ESTIMATOR_STATUS starts reporting horizontal aiding; fusion stops with the samples, the frame stays."""
+    from flightsamp.bridge.clock import ManualClock
+    from sim.sitl.vehicle import VISION_TIMEOUT_S
+
+    cfg = VehicleConfig(start_pos_enu=(-2.0, -1.0, 0.0), local_origin_ned_m=(0.1, -0.2, 2.12), seed=7)
+    v = SitlVehicle(VehicleModel(), cfg, clock=ManualClock())
+    try:
+        v.params["EKF2_EV_CTRL"][0], v.params["EKF2_HGT_REF"][0] = 0, 3
+        boot_offset = v.local_offset_enu().copy()
+        assert np.linalg.norm(boot_offset) > 1.0
+        v._vision(_vision_sample(v))
+        assert v.vision_fusion() == (False, False) and not v.ekf_fuses_vision()
+        np.testing.assert_array_equal(v.local_offset_enu(), boot_offset)          # not fused: no reset
+        v.params["EKF2_EV_CTRL"][0] = 15
+        v._vision(_vision_sample(v))
+        assert v.vision_fusion() == (True, True) and v.ekf_fuses_vision()
+        np.testing.assert_array_equal(v.local_offset_enu(), np.zeros(3))          # fusion started: reset onto vision
+        v.plant.t += VISION_TIMEOUT_S + 0.1
+        assert not v.ekf_fuses_vision()                                           # samples stopped: fusion stops
+        np.testing.assert_array_equal(v.local_offset_enu(), np.zeros(3))          # the frame stays where it was reset
+    finally:
+        v.stop()
+
+
 def test_sil_local_frame_is_placed_as_ekf2_places_it():
     """At boot the estimate reads the configured origin less the height error (0.05–0.3 m, drawn per boot from the
     seed), horizontally at the vehicle; a reboot draws again; vision moves the fused axes onto the vision frame."""
@@ -38,13 +73,12 @@ def test_sil_local_frame_is_placed_as_ekf2_places_it():
         v.reboot()
         assert v.height_error_m != e and 0.05 <= abs(v.height_error_m) <= 0.3
         # vision fused: EKF2_EV_CTRL bit 0 → horizontal onto the vision frame; height only with EKF2_HGT_REF 3 and bit 1
-        v.vision_fused = True
         v.params["EKF2_EV_CTRL"][0] = 1
-        v._update_frame()
+        v._vision(_vision_sample(v))
         off = v.local_offset_enu()
         assert off[0] == off[1] == 0.0 and off[2] == pytest.approx(-2.12 + v.height_error_m)
         v.params["EKF2_EV_CTRL"][0], v.params["EKF2_HGT_REF"][0] = 3, 3
-        v._update_frame()
+        v._vision(_vision_sample(v))
         np.testing.assert_array_equal(v.local_offset_enu(), np.zeros(3))
     finally:
         v.stop()

@@ -64,9 +64,7 @@ def test_a_vision_stream_ekf2_ignores_is_refused(short_plan, monkeypatch):
     cannot map): ESTIMATOR_STATUS shows no horizontal aiding, and the gate says so."""
     monkeypatch.setattr(SitlVehicle, "_vision", lambda self, m: None)
     res, v = _fly(short_plan)
-    # the local frame never moved onto the mocap's, so the arena check (the pose read after the vision settles) refuses
-    # first, naming the same fix; a vehicle standing inside the arena gets to the gate, whose ESTIMATOR_STATUS check says it
-    _refused(res, v, "EKF2 does not fuse the")
+    _refused(res, v, "EKF2 does not fuse the vision (ESTIMATOR_STATUS flags")
     assert "EKF2_EV_CTRL" in res.message
 
 
@@ -87,7 +85,8 @@ def test_vision_fused_but_not_followed_by_the_local_position_is_refused(short_pl
 
 def test_vision_parameters_that_ignore_the_mocap_are_refused_before_the_gate(short_plan):
     res, v = _fly(short_plan, params={**plan_vehicle(short_plan)[1].params, "EKF2_EV_CTRL": (0.0, 6)})
-    _refused(res, v, "EKF2_EV_CTRL")        # the arena check (its estimate is not in the mocap frame) or the parameter rule
+    _refused(res, v, "EKF2_EV_CTRL = 0 does not fuse the vision")
+    assert "EKF2 does not fuse the vision" in " ".join(e for _, e in res.events)   # and the gate sees it too
 
 
 # ------------------------------------------------------------------ vehicle state
