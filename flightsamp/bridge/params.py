@@ -22,10 +22,11 @@ import struct
 from dataclasses import dataclass, field
 
 from flightsamp.bridge.link import mavlink
+from flightsamp.bridge.px4_parameters import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, px4_name
 
 # MAV_PARAM_TYPE
 MAV_PARAM_TYPE_UINT8, MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_UINT16, MAV_PARAM_TYPE_INT16 = 1, 2, 3, 4
-MAV_PARAM_TYPE_UINT32, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32 = 5, 6, 9
+MAV_PARAM_TYPE_UINT32 = 5
 _INT_FORMATS = {MAV_PARAM_TYPE_UINT8: "<B", MAV_PARAM_TYPE_INT8: "<b", MAV_PARAM_TYPE_UINT16: "<H",
                 MAV_PARAM_TYPE_INT16: "<h", MAV_PARAM_TYPE_UINT32: "<I", MAV_PARAM_TYPE_INT32: "<i"}
 
@@ -167,13 +168,18 @@ class FlightContext:
 
 @dataclass(frozen=True)
 class ParamRule:
-    """One row of :data:`RULES`: ``names`` read; ``judge(values, ctx)`` → a refusal (one line, the fix in it) or None;
-    ``source``: where PX4 defines what the values mean."""
+    """One row of :data:`RULES`: ``names`` read (each a parameter of
+    :data:`~flightsamp.bridge.px4_parameters.PX4_PARAMETERS`, the one table of PX4 names, checked here); ``judge(values,
+    ctx)`` → a refusal (one line, the fix in it) or None; ``source``: where PX4 defines what the values mean."""
 
     names: tuple
     judge: object
     source: str
     summary: str = ""
+
+    def __post_init__(self):
+        for n in self.names:
+            px4_name(n)
 
 
 def _fix(name, value) -> str:

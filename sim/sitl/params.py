@@ -1,22 +1,8 @@
 """The SIL vehicle's parameters with PX4's metadata: type, default, bounds (or allowed values), unit.
 
-Sources (PX4-Autopilot, the release/1.14–1.15 parameter definitions the project's PX4 v1.15.4 SITL was built from):
-
-- ``src/modules/commander/commander_params.c``: COM_OF_LOSS_T (FLOAT, default 1.0, ``@min 0 @max 60``, s),
-  COM_OBL_RC_ACT (INT32, default 0, ``@value`` 0 Position … 7 Disarm), COM_RC_IN_MODE (INT32, default 3, ``@min 0 @max 4``; 4: no RC).
-- ``src/modules/ekf2/params_external_vision.yaml`` (``module.yaml`` before the split): EKF2_EV_CTRL (bitmask,
-  default 0, min 0, max 15), EKF2_EV_DELAY (float, default 0, min 0, max 300, ms).
-- ``src/modules/ekf2/module.yaml``: EKF2_HGT_REF (enum 0 barometric, 1 GPS, 2 range sensor, 3 vision; default 1).
-- ``src/modules/ekf2/params_gnss.yaml``: EKF2_GPS_CTRL (bitmask, default 7: lon/lat, altitude, 3D velocity; max 15).
-- ``src/modules/commander/commander_params.c``: COM_RCL_EXCEPT (bitmask, default 0, max 31: 1 mission, 2 hold,
-  4 offboard, 8 external mode, 16 altitude cruise).
-- ``src/modules/navigator/navigator_params.c``: NAV_DLL_ACT (INT32, default 0; 0 disabled, 1 hold, 2 return, 3 land,
-  5 terminate, 6 disarm).
-- ``src/modules/mc_pos_control/multicopter_position_control_limits_params.c`` / ``…_params.c``: MPC_XY_VEL_MAX
-  (FLOAT, default 12, 0–20 m/s), MPC_THR_HOVER (FLOAT, default 0.5, 0.1–0.8, normalised thrust).
-
-On the wire (MAVLink parameter protocol, PX4's MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE): an INT32 travels as
-its four bytes in PARAM_VALUE / PARAM_SET's float field, a REAL32 as the float (:mod:`flightsamp.bridge.params`).
+The names, metadata and their PX4 sources are :data:`flightsamp.bridge.px4_parameters.SIL_PARAMETERS` (one table for
+the bridge's rules, this vehicle and the docs check); this module adds the vehicle's side: validation of a write and
+the lab configuration.
 
 A value is refused when it is not finite, outside [min, max], not one of an enum's values, or (INT32) not an
 integer. PX4's own ``param set`` stores out-of-range values and leaves the bounds to the ground station; the SIL
@@ -29,9 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-#: MAV_PARAM_TYPE values used here.
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
+from flightsamp.bridge.px4_parameters import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, SIL_PARAMETERS
 
 
 class ParamError(ValueError):
@@ -72,19 +56,7 @@ class ParamSpec:
         return v
 
 
-_SPECS = (
-    ParamSpec("COM_OF_LOSS_T", MAV_PARAM_TYPE_REAL32, 1.0, 0.0, 60.0, unit="s"),
-    ParamSpec("COM_OBL_RC_ACT", MAV_PARAM_TYPE_INT32, 0, values=(0, 1, 2, 3, 4, 5, 6, 7)),
-    ParamSpec("EKF2_EV_CTRL", MAV_PARAM_TYPE_INT32, 0, 0, 15),
-    ParamSpec("EKF2_HGT_REF", MAV_PARAM_TYPE_INT32, 1, values=(0, 1, 2, 3)),
-    ParamSpec("COM_RC_IN_MODE", MAV_PARAM_TYPE_INT32, 3, 0, 4),
-    ParamSpec("EKF2_EV_DELAY", MAV_PARAM_TYPE_REAL32, 0.0, 0.0, 300.0, unit="ms"),
-    ParamSpec("EKF2_GPS_CTRL", MAV_PARAM_TYPE_INT32, 7, 0, 15),
-    ParamSpec("COM_RCL_EXCEPT", MAV_PARAM_TYPE_INT32, 0, 0, 31),
-    ParamSpec("NAV_DLL_ACT", MAV_PARAM_TYPE_INT32, 0, values=(0, 1, 2, 3, 5, 6)),
-    ParamSpec("MPC_XY_VEL_MAX", MAV_PARAM_TYPE_REAL32, 12.0, 0.0, 20.0, unit="m/s"),
-    ParamSpec("MPC_THR_HOVER", MAV_PARAM_TYPE_REAL32, 0.5, 0.1, 0.8),
-)
+_SPECS = tuple(ParamSpec(p.name, p.type, p.default, p.min, p.max, p.values, p.unit) for p in SIL_PARAMETERS)
 #: name -> ParamSpec, with PX4's (v1.15) defaults.
 PX4_PARAMS: dict[str, ParamSpec] = {s.name: s for s in _SPECS}
 
@@ -113,4 +85,4 @@ def defaults(lab: bool = True) -> dict[str, tuple[float, int]]:
     return {s.name: (float(over.get(s.name, s.default)), s.type) for s in _SPECS}
 
 
-__all__ = ["LAB_VALUES", "PX4_PARAMS", "ParamError", "ParamSpec", "check", "defaults", "spec"]
+__all__ = ["LAB_VALUES", "MAV_PARAM_TYPE_INT32", "MAV_PARAM_TYPE_REAL32", "PX4_PARAMS", "ParamError", "ParamSpec", "check", "defaults", "spec"]

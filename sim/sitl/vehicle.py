@@ -44,7 +44,8 @@ on the ground), plus a height error drawn at each boot (``ekf_height_error_m``, 
 off the truth run to run), so the estimate at rest reads ``local_origin_ned_m`` + (0, 0, −error). EKF2 fuses the vision
 on an axis when EKF2_EV_CTRL enables it (bit 0: horizontal position and yaw; bit 1 with EKF2_HGT_REF 3, vision: height)
 and vision samples arrive (:meth:`SitlVehicle.vision_fusion`, one predicate for the frame and ESTIMATOR_STATUS); when
-fusion starts on an axis, that axis of the local frame resets onto the vision frame (no offset) and stays there. Setpoints are read in the same local frame.
+fusion starts on an axis, that axis of the local frame resets onto the vision frame (no offset) and stays there.
+Setpoints are read in the same local frame.
 
 Time: a :class:`~flightsamp.bridge.clock.WallClock` (real time,
 ``speed`` > 1 faster) in :meth:`SitlVehicle.start` (a thread) or driven step by step (lockstep) with
