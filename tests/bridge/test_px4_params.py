@@ -195,3 +195,18 @@ def test_fly_px4_param_bad_input_exits_2_with_one_line(arg, capsys):
     assert main(["fly", "README.md", "--px4-param", arg]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--px4-param" in err, err
+
+
+# ------------------------------------------------------------------ one table of PX4 names
+def test_every_px4_name_the_rules_and_the_sil_vehicle_use_is_in_the_one_table():
+    from flightsamp.bridge.px4_parameters import PX4_PARAMETERS, SIL_PARAMETERS
+    from sim.sitl import params as sil
+
+    assert set(P.CHECKED) <= set(PX4_PARAMETERS)
+    assert list(sil.PX4_PARAMS) == [p.name for p in SIL_PARAMETERS]
+    for p in SIL_PARAMETERS:                                   # the SIL metadata is the table's
+        s = sil.PX4_PARAMS[p.name]
+        assert (s.type, s.default, s.min, s.max, s.values, s.unit) == (p.type, p.default, p.min, p.max, p.values, p.unit)
+    assert all(p.source.startswith("src/") and p.meaning for p in PX4_PARAMETERS.values())
+    with pytest.raises(KeyError, match="PX4_PARAMETERS"):
+        P.ParamRule(("EKF2_EV_CTRLL",), lambda v, ctx: None, "a typo")
