@@ -35,6 +35,10 @@ How time passes is the ``step`` object's (:class:`WallSteps` by default: the bri
 the link is read as data arrives). :func:`sim.sitl.lockstep.fly_embedded` passes a lockstep one instead: the SIL
 vehicle in this process on a :class:`~flightsamp.bridge.clock.ManualClock`, advanced one physics period at a time
 while the bridge waits, and the mocap read in the same thread — the same flight code, deterministic.
+
+The MAVLink side ``fly`` shares with ``replay`` (the autopilot's identity, COMMAND_LONG with retries, TIMESYNC answers,
+the dispatch that counts only :class:`~flightsamp.bridge.telemetry.TelemetryError` as rejected telemetry) is
+:class:`~flightsamp.bridge.session.FlightSession`, which :class:`Bridge` drives.
 """
 
 from __future__ import annotations

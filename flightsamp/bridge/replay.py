@@ -32,6 +32,9 @@ Two vehicles:
 The replayed session is logged (when ``log`` is given) on the **recording's time base**: a message sent for a recorded
 one at ``t`` is logged at ``t`` (lockstep: exactly; over a link: at ``t_first`` + the clock time elapsed since the first
 message × speed), telemetry likewise, so the replay and the recording overlay in ``flightsamp review``.
+
+The handshake, commands and message dispatch are the flight's (:class:`~flightsamp.bridge.session.FlightSession`,
+which :class:`Replayer` drives as :class:`~flightsamp.bridge.fly.Bridge` does).
 """
 
 from __future__ import annotations
