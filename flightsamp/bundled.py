@@ -12,12 +12,19 @@ from importlib import resources
 from pathlib import Path
 
 
+def source_root() -> Path:
+    """The folder that holds the ``flightsamp`` package (found through :mod:`importlib.resources`): the root of a
+    source checkout or an editable install (beside ``pyproject.toml``, ``missions/``, ``tools/``), else the
+    ``site-packages`` folder of an installed wheel."""
+    return Path(str(resources.files("flightsamp"))).resolve().parent
+
+
 def missions_dir() -> Path:
     """The folder of the bundled missions (package data of an installed wheel, else the checkout's ``missions/``)."""
     packaged = resources.files("flightsamp") / "missions"
     if packaged.is_dir():  # a regular (not zipped) installation: a real folder
         return Path(str(packaged))
-    return Path(__file__).resolve().parents[1] / "missions"
+    return source_root() / "missions"
 
 
 def bundled_mission(name: str) -> Path:
@@ -29,4 +36,4 @@ def bundled_mission(name: str) -> Path:
     return path
 
 
-__all__ = ["bundled_mission", "missions_dir"]
+__all__ = ["bundled_mission", "missions_dir", "source_root"]

@@ -9,7 +9,7 @@
 - :mod:`sim.draws`: parameter and ring-mass draws from an explicit ``np.random.Generator``.
 - :mod:`sim.success`: collisions (pybullet) and the per-rollout success of §4.1.5.
 - :mod:`sim.monte_carlo`: batched Monte Carlo on a process pool or Dask → :class:`~sim.report.ValidationReport`.
-- :mod:`sim.report`, :mod:`sim.plot` (the only matplotlib importer), :mod:`sim.cli` (``flightsamp validate``).
+- :mod:`sim.report`, :mod:`sim.plot` (the only matplotlib importer), :mod:`flightsamp.cli.validate` (``flightsamp validate``).
 
 Nothing heavy is imported here.
 """

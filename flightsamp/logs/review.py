@@ -305,13 +305,14 @@ def _existing(path, folder: Path) -> Path | None:
     return None
 
 
-def monte_carlo_input(report_path, summary: dict, mission=None) -> ReviewInput:
+def monte_carlo_input(report_path, summary: dict, mission=None, *, rollouts) -> ReviewInput:
     """What a review of a Monte Carlo report (``flightsamp validate --json``) shows: its summary, and from its
     ``rollouts_file`` sidecar (docs/validate.md) the kept rollouts, the desired path, the nominal rollout and the
     per-axis |Δ|/r; the world from ``mission``, else the report's ``mission_path`` (as written, or relative to the
-    report's folder) when the file exists. Without the sidecar only the text."""
-    from sim.report import load_rollouts, rollouts_path
-
+    report's folder) when the file exists. Without the sidecar only the text. ``rollouts`` reads the sidecar: an object
+    with ``rollouts_path(report_path) -> Path`` and ``load_rollouts(path) -> dict`` (the simulator's :mod:`sim.report`,
+    passed in by the CLI so that the logs package does not import the simulator)."""
+    load_rollouts, rollouts_path = rollouts.load_rollouts, rollouts.rollouts_path
     folder = Path(report_path).resolve().parent
     if mission is None and (mp := _existing(summary.get("mission_path"), folder)) is not None:
         from flightsamp.worlds import load_mission

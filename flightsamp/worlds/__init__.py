@@ -4,7 +4,6 @@
 - :mod:`~flightsamp.worlds.geometry`: obstacle and robot shapes, rotations, AABBs, windows and ring stands.
 - :mod:`~flightsamp.worlds.rings`: ring → desired state that threads it with the perch (§6.3.2).
 - :mod:`~flightsamp.worlds.feasibility`: pybullet world, robust input/collision checks, result object.
-- :mod:`~flightsamp.worlds.cli`: ``flightsamp mission check FILE``.
 
 pybullet is imported only when a collision world is built.
 """

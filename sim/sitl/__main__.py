@@ -5,8 +5,8 @@ exit codes (a bad option: one line on stderr, exit 2; an unexpected exception: o
 import os
 import sys
 
-from flightsamp.bridge.cli import add_bridge_parsers, run_bridge_command
-from flightsamp.cli_args import OneLineParser
+from flightsamp.cli.args import OneLineParser
+from flightsamp.cli.bridge import add_bridge_parsers, run_bridge_command
 
 p = OneLineParser(prog="python -m sim.sitl")
 sub = p.add_subparsers(dest="command")

@@ -115,8 +115,8 @@ def plan_path(tmp_path_factory):
 def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(fitted, plan_path, tmp_path, capsys):
     """The fit's delay (20 ms) does not divide the plan's step (50 ms): the tubes come from the plan's segments
     resampled at 10 ms, delayed, then at the fit's step: on the plan's samples."""
+    from flightsamp.cli.validate import calibrated_problem, problem_from_plan
     from flightsamp.planning.plan_file import load_plan
-    from sim.cli import calibrated_problem, problem_from_plan
 
     path, _ = fitted
     plan = load_plan(plan_path)

@@ -307,7 +307,7 @@ def test_an_output_in_a_new_folder_is_accepted_and_the_folder_created_by_main(fi
     target = files / "new" / path[-1] / opt.strip("-") / "x.png"
     args, code, err = _parse(_argv(path, files, {opt: str(target)}))
     assert args is not None, err
-    from flightsamp.cli_args import make_output_folders
+    from flightsamp.cli.args import make_output_folders
 
     make_output_folders(args)
     assert target.parent.is_dir() and not target.exists()

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from flightsamp import bench, cli, progress
+from flightsamp import cli, progress
+from flightsamp.cli import bench
 
 ROOT = Path(__file__).resolve().parents[2]
 FREE = str(ROOT / "missions" / "free_space.toml")

@@ -74,9 +74,8 @@ def test_compile_message_on_the_first_run_only(tmp_path):
 
 
 @pytest.mark.parametrize(("flags", "forwarded"), [(["-q"], ["-q"]), (["-v"], ["-v"]), ([], [])])
-def test_demo_passes_its_verbosity_to_every_step(flags, forwarded, tmp_path, monkeypatch):
-    from flightsamp import cli
-    from flightsamp.demo import run_demo
+def test_demo_passes_its_verbosity_to_every_step(flags, forwarded, tmp_path):
+    from flightsamp.cli.demo import run_demo
 
     calls = []
 
@@ -85,6 +84,5 @@ def test_demo_passes_its_verbosity_to_every_step(flags, forwarded, tmp_path, mon
         return 1   # the plan step "fails": the demo stops there
 
     args = build_parser().parse_args(["demo", "--out", str(tmp_path / "demo"), *flags])
-    monkeypatch.setattr(cli, "main", fake_main)
-    assert run_demo(args) == 1
+    assert run_demo(args, fake_main) == 1
     assert len(calls) == 1 and calls[0][: len(forwarded)] == forwarded and calls[0][len(forwarded)] == "plan"

@@ -125,7 +125,8 @@ def test_bundled_missions_come_from_package_data_when_installed_else_from_the_ch
 
 
 def test_bench_outside_a_source_checkout_says_it_needs_one(tmp_path, monkeypatch, capsys):
-    from flightsamp import bench, cli
+    from flightsamp import cli
+    from flightsamp.cli import bench
 
     assert bench.in_source_checkout() and "feasibility" in bench.available()
     monkeypatch.setattr(bench, "SOURCE_ROOT", tmp_path)  # site-packages: neither pyproject.toml nor tools/bench

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from flightsamp.cli_args import OneLineParser
-from flightsamp.logs.cli import add_log_parsers, run_log_command
+from flightsamp.cli.args import OneLineParser
+from flightsamp.cli.logs import add_log_parsers, run_log_command
 from flightsamp.logs.mcap_log import log_info
 
 from .logs_testdata import CAMP

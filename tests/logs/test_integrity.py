@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from flightsamp.logs.cli import add_log_parsers, run_log_command
+from flightsamp.cli.logs import add_log_parsers, run_log_command
 from flightsamp.logs.flight import Flight, Series, read_flight, write_flight
 from flightsamp.logs.mcap_log import RECOVER_METADATA, LogContents, LogError, _records, iter_messages, log_info, recover_log
 from flightsamp.trajectory import hover
@@ -29,7 +29,7 @@ N = 1390                      # 13.9 s at 100 Hz, as the flight of the issue
 
 
 def run(*argv):
-    from flightsamp.calibration.cli import add_calibrate_parser, run_calibrate
+    from flightsamp.cli.calibrate import add_calibrate_parser, run_calibrate
 
     p = argparse.ArgumentParser(prog="flightsamp")
     sub = p.add_subparsers(dest="command")

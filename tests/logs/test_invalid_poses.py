@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from flightsamp.bridge.replay import ReplayConfig, load_replay
-from flightsamp.logs.cli import add_log_parsers, run_log_command
+from flightsamp.cli.logs import add_log_parsers, run_log_command
 from flightsamp.logs.conformance import flight_tubes, tube_conformance
 from flightsamp.logs.flight import Flight, Series, pose_is_valid, read_flight, valid_pose_mask, write_flight
 from flightsamp.logs.genom import read_genom_flight, read_genom_table

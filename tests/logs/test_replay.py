@@ -15,8 +15,8 @@ from flightsamp.bridge.fly import FlightStatus, FlyConfig
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.reference import FlightPlan
 from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link
-from flightsamp.cli_args import OneLineParser
-from flightsamp.logs.cli import add_log_parsers, run_log_command
+from flightsamp.cli.args import OneLineParser
+from flightsamp.cli.logs import add_log_parsers, run_log_command
 from flightsamp.logs.flight import Flight, Series, write_flight
 from flightsamp.logs.mcap_log import LogContents, LogWriter, _records, iter_messages, log_info
 from flightsamp.steering.kinospline import steer

@@ -227,7 +227,7 @@ def test_validate_cli_on_a_diff_drive_plan(robust, tmp_path, monkeypatch, capsys
     import matplotlib.image
 
     from flightsamp.cli import main
-    from sim import cli
+    from flightsamp.cli import validate as cli
 
     plan = SimpleNamespace(system="diff_drive", mission_path=str(MISSIONS / "diff_drive_corridor.toml"), desired=robust.desired,
                            gains=robust.gains, uncertainty=robust.uncertainty, params=robust.nominal, q_n=robust.q_n, r_q=robust.r_q)

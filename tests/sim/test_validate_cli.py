@@ -1,4 +1,4 @@
-"""``flightsamp validate`` (sim.cli) on a plan object built here (the plan file loader is replaced)."""
+"""``flightsamp validate`` (flightsamp.cli.validate) on a plan object built here (the plan file loader is replaced)."""
 
 import json
 from types import SimpleNamespace
@@ -6,8 +6,8 @@ from types import SimpleNamespace
 import pytest
 from sim_plans import MISSIONS, window_problem
 
-from flightsamp.cli_args import OneLineParser
-from sim import cli
+from flightsamp.cli import validate as cli
+from flightsamp.cli.args import OneLineParser
 
 
 @pytest.fixture(scope="module")

@@ -169,6 +169,7 @@ def test_the_figure_has_a_side_view_through_the_window_markers_legends_units_and
 def test_a_reviewed_monte_carlo_report_shows_the_rollouts_in_3d_and_the_ratios(tmp_path, reports):
     import rerun.chunk as rc
 
+    import sim.report
     from flightsamp.logs.review import monte_carlo_input, write_review
 
     _, narrow = reports
@@ -182,7 +183,7 @@ def test_a_reviewed_monte_carlo_report_shows_the_rollouts_in_3d_and_the_ratios(t
     assert z["paths"].shape[0] == 12 and z["paths"].shape[1] <= SIDECAR_SAMPLES + 1 and z["paths"].dtype == np.float32
     np.testing.assert_allclose(z["paths"][:, -1], narrow.paths[:, -1], atol=1e-6)   # the end of the run is kept
     out = tmp_path / "mc.rrd"
-    counts = write_review(monte_carlo_input(report, d), out)
+    counts = write_review(monte_carlo_input(report, d, rollouts=sim.report), out)
     assert counts["obstacles"] > 0   # the world came from the report's mission_path
     reader = rc.RrdReader(out)
     static, rows = set(), {}
@@ -202,8 +203,8 @@ def test_a_reviewed_monte_carlo_report_shows_the_rollouts_in_3d_and_the_ratios(t
     assert "leave their tubes" in str(text.column([n for n in text.schema.names if n.endswith("text")][0])[0])
 
     # the same through ``flightsamp review REPORT.json -o OUT.rrd``
-    from flightsamp.cli_args import OneLineParser
-    from flightsamp.logs.cli import add_log_parsers, run_log_command
+    from flightsamp.cli.args import OneLineParser
+    from flightsamp.cli.logs import add_log_parsers, run_log_command
 
     parser = OneLineParser(prog="flightsamp")
     add_log_parsers(parser.add_subparsers(dest="command"))

@@ -8,7 +8,7 @@ import io
 import pytest
 from worlds_testdata import MINIMAL, SHIPPED
 
-from flightsamp.worlds.cli import EXIT_INVALID, EXIT_OK, add_mission_parser, run_mission
+from flightsamp.cli.mission import EXIT_BAD_INPUT, EXIT_OK, add_mission_parser, run_mission
 
 GOAL_IN_BLOCK = MINIMAL.replace("pos_m = [1.5, 0.0, 1.0]", "pos_m = [0.0, 0.0, 1.0]")
 
@@ -43,7 +43,7 @@ def test_bad_file_exits_2_with_one_line(tmp_path, text, needle):
     f = tmp_path / "bad.toml"
     f.write_text(text)
     code, out, err = run(["mission", "check", str(f)])
-    assert code == EXIT_INVALID
+    assert code == EXIT_BAD_INPUT
     assert err.count("\n") == 1 and err.startswith(f"{f}: ") and needle in err
     assert "Traceback" not in err
 
@@ -53,12 +53,12 @@ def test_good_and_bad_files_together(tmp_path):
     good.write_text(MINIMAL)
     bad.write_text(MINIMAL + "\nextra = 1\n")
     code, out, err = run(["mission", "check", "-q", str(good), str(bad)])
-    assert code == EXIT_INVALID and out == "" and err.count("\n") == 1 and "goal.extra: unknown key" in err
+    assert code == EXIT_BAD_INPUT and out == "" and err.count("\n") == 1 and "goal.extra: unknown key" in err
 
 
 def test_missing_file_and_no_collisions_flag(tmp_path):
     code, _, err = run(["mission", "check", str(tmp_path / "none.toml")])
-    assert code == EXIT_INVALID and "no such file" in err
+    assert code == EXIT_BAD_INPUT and "no such file" in err
     f = tmp_path / "m.toml"
     f.write_text(MINIMAL.replace("pos_m = [1.5, 0.0, 1.0]", "pos_m = [0.0, 0.0, 1.0]"))
     assert run(["mission", "check", "--no-collisions", str(f)])[0] == EXIT_OK

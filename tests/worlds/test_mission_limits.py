@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 from test_mission_fuzz import _paths, dumps
 from worlds_testdata import MINIMAL, MISSIONS_DIR
 
+from flightsamp.cli.mission import EXIT_BAD_INPUT, EXIT_OK, add_mission_parser, run_mission
 from flightsamp.worlds import MissionError, load_mission, loads_mission
 from flightsamp.worlds._reader import MAX_COORD_M, MAX_MAGNITUDE
-from flightsamp.worlds.cli import EXIT_INVALID, EXIT_OK, add_mission_parser, run_mission
 
 WINDOW = (MISSIONS_DIR / "window.toml").read_text()
 BIG = "9" * 400  # no float holds it: float() raises OverflowError
@@ -61,7 +61,7 @@ def test_bad_numbers_and_types_exit_2_with_one_line(tmp_path, text, needle):
     path = tmp_path / "m.toml"
     path.write_text(text)
     code, out, err = check(path)
-    assert code == EXIT_INVALID and out == ""
+    assert code == EXIT_BAD_INPUT and out == ""
     assert err.count("\n") == 1 and err.startswith(f"{path}: ") and "(internal)" not in err, err
     assert needle in err, err
 
@@ -118,8 +118,8 @@ def test_mutated_missions_exit_0_or_2_and_accepted_ones_are_finite_and_bounded(t
     f = tmp_path / "fuzz.toml"
     f.write_text(dumps(doc))
     code, out, err = check(f)
-    assert code in (EXIT_OK, EXIT_INVALID)
-    if code == EXIT_INVALID:
+    assert code in (EXIT_OK, EXIT_BAD_INPUT)
+    if code == EXIT_BAD_INPUT:
         assert err.count("\n") == 1 and err.startswith(f"{f}: ") and "(internal)" not in err, err
         return
     m = load_mission(f, check_collisions=False)

@@ -1,13 +1,5 @@
 """``flightsamp mission check FILE``: validate mission files.
 
-The CLI owner wires these into ``flightsamp/cli.py``::
-
-    sub = parser.add_subparsers(dest="command")
-    add_mission_parser(sub)
-    ...
-    if args.command == "mission":
-        return run_mission(args)
-
 Exit codes: 0 every file is valid, 2 a file is invalid (one line on stderr: *file: key: problem*).
 Never a traceback.
 """
@@ -17,8 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-EXIT_OK = 0
-EXIT_INVALID = 2
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
 
 def add_mission_parser(subparsers) -> argparse.ArgumentParser:
@@ -30,6 +21,7 @@ def add_mission_parser(subparsers) -> argparse.ArgumentParser:
     c.add_argument("files", nargs="+", metavar="FILE", help="mission file(s) (.toml)")
     c.add_argument("--no-collisions", action="store_true", help="skip the pybullet collision checks of start/goal/rings")
     c.add_argument("-q", "--quiet", action="store_true", help="print nothing for valid files")
+    p.set_defaults(func=run_mission)
     return p
 
 
@@ -39,7 +31,7 @@ def run_mission(args, *, out=None, err=None) -> int:
     err = sys.stderr if err is None else err
     if getattr(args, "mission_command", None) != "check":
         print(f"flightsamp mission: unknown sub-command {getattr(args, 'mission_command', None)!r}", file=err)
-        return EXIT_INVALID
+        return EXIT_BAD_INPUT
     from flightsamp.worlds.mission import MissionError, load_mission
 
     status = EXIT_OK
@@ -48,11 +40,11 @@ def run_mission(args, *, out=None, err=None) -> int:
             m = load_mission(f, check_collisions=not args.no_collisions)
         except MissionError as e:
             print(str(e), file=err)
-            status = EXIT_INVALID
+            status = EXIT_BAD_INPUT
             continue
         except Exception as e:  # a bug of ours must still not print a traceback
             print(f"{f}: (internal): {type(e).__name__}: {' '.join(str(e).split())}", file=err)
-            status = EXIT_INVALID
+            status = EXIT_BAD_INPUT
             continue
         if not args.quiet:
             n_obs = len(m.obstacles_with_rings())

@@ -17,9 +17,9 @@ import json
 import sys
 from pathlib import Path
 
-from flightsamp import cli_args as A
+from flightsamp.cli import args as A
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
-EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 COMMANDS = ("dataset", "train", "eval-model")
 
 
@@ -65,6 +65,8 @@ def add_learning_parsers(subparsers) -> None:
     e.add_argument("--split", choices=("train", "val", "test"), default="test")
     e.add_argument("--seed", type=A.seed, default=12345)
     e.add_argument("--json", type=A.output_file, help="write the metrics as JSON")
+    for parser in (p, t, e):
+        parser.set_defaults(func=run_learning_command)
 
 
 def run_learning_command(args) -> int | None:

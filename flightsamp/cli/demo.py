@@ -14,13 +14,14 @@ import importlib.util
 import time
 from pathlib import Path
 
-from flightsamp import cli_args as A
 from flightsamp.bundled import missions_dir
+from flightsamp.cli import args as A
 
 DEFAULT_MISSION = missions_dir() / "window.toml"  # the bundled missions (package data of a wheel, or the checkout's)
 
 
-def add_demo_parser(subparsers):
+def add_demo_parser(subparsers, run_command):
+    """The ``demo`` command; ``run_command(argv) -> exit code`` runs each step (the ``flightsamp`` command in-process)."""
     p = subparsers.add_parser("demo", help="the quick-start job: plan + A-Optim, validate, fly (SIL) and review the window mission",
                               description=__doc__.split("\n\n")[1])
     p.add_argument("--mission", type=A.input_file, default=str(DEFAULT_MISSION), help="mission file (default: the thesis's window experiment)")
@@ -32,22 +33,22 @@ def add_demo_parser(subparsers):
     p.add_argument("--rollouts", type=A.positive_int, default=100, help="Monte Carlo rollouts (≥ 100 for the thesis's tables)")
     p.add_argument("--out", type=A.output_dir, default="out/demo", help="output folder")
     p.add_argument("--no-fly", action="store_true", help="skip the SIL flight")
+    p.set_defaults(func=lambda args: run_demo(args, run_command))
     return p
 
 
 _VERBOSITY: list[str] = []   # the demo's own -q/-v, passed on to every step (logging level only)
 
 
-def _step(name: str, argv: list[str]) -> tuple[int, float]:
-    from flightsamp import cli
-
+def _step(run_command, name: str, argv: list[str]) -> tuple[int, float]:
     t0 = time.perf_counter()
     print(f"\n== {name}: flightsamp {' '.join(argv)}", flush=True)
-    rc = cli.main(_VERBOSITY + argv)
+    rc = run_command(_VERBOSITY + argv)
     return rc, time.perf_counter() - t0
 
 
-def run_demo(args) -> int:
+def run_demo(args, run_command) -> int:
+    """Runs the demo's steps through ``run_command(argv) -> exit code``; the largest exit code of the steps."""
     quiet = getattr(args, "quiet", False) or getattr(args, "top_quiet", False)
     _VERBOSITY[:] = ["-q"] if quiet else ["-v"] * (getattr(args, "verbose", 0) + getattr(args, "top_verbose", 0))
     out = Path(args.out)
@@ -56,25 +57,25 @@ def run_demo(args) -> int:
     report, plot, log, rrd = out / "validation.json", out / "validation.png", out / "flight.mcap", out / "window.rrd"
     t_start = time.perf_counter()
     steps = []
-    rc, dt = _step("plan", ["plan", args.mission, "--planner", args.planner, "--seed", str(args.seed),
+    rc, dt = _step(run_command, "plan", ["plan", args.mission, "--planner", args.planner, "--seed", str(args.seed),
                             "--max-iterations", str(args.max_iterations), "--time-limit", "60", "--integrator", "rk4",
                             "--optimize", "shortcut", "--optimize-gains", "--optimize-time-limit", "20", "-o", str(plan)])
     steps.append(("plan", rc, dt, plan))
     if rc != 0:
         print(f"demo: planning failed (exit {rc})")
         return rc
-    rc, dt = _step("validate", ["validate", str(plan), "--rollouts", str(args.rollouts), "--seed", str(args.seed),
+    rc, dt = _step(run_command, "validate", ["validate", str(plan), "--rollouts", str(args.rollouts), "--seed", str(args.seed),
                                 "--executor", "process", "--json", str(report), "--plot", str(plot)])
     steps.append(("validate", rc, dt, report))
     review_input = plan
-    if not args.no_fly and importlib.util.find_spec("flightsamp.bridge.cli") is not None:
+    if not args.no_fly and importlib.util.find_spec("flightsamp.bridge.fly") is not None:
         # the embedded SIL vehicle in lockstep (the default without --connect): the same flight on any machine, so the
         # default monitor thresholds hold however busy the machine is
-        rc, dt = _step("fly", ["fly", str(plan), "--mocap", "sil", "--log", str(log)])
+        rc, dt = _step(run_command, "fly", ["fly", str(plan), "--mocap", "sil", "--log", str(log)])
         steps.append(("fly (SIL over MAVLink)", rc, dt, log))
         if rc == 0:
             review_input = log
-    rc_r, dt = _step("review", ["review", str(review_input), "-o", str(rrd)])
+    rc_r, dt = _step(run_command, "review", ["review", str(review_input), "-o", str(rrd)])
     steps.append(("review", rc_r, dt, rrd))
     print(f"\nflightsamp demo finished in {time.perf_counter() - t_start:.1f} s")
     for name, rc, dt, path in steps:

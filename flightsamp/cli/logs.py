@@ -12,9 +12,9 @@ import json
 import sys
 from pathlib import Path
 
-from flightsamp import cli_args as A
+from flightsamp.cli import args as A
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT, EXIT_OK
 
-EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 #: ``--allow-partial`` of the commands that judge or replay a log (conformance, review, replay, calibrate).
 PARTIAL_HELP = ("judge a partial log anyway (damaged chunks skipped, unfinished, or recovered from such a log; default: "
                 "refuse it, exit 1, saying what is missing)")
@@ -120,6 +120,8 @@ def add_log_parsers(sub) -> None:
     p.add_argument("--json", metavar="OUT.json", type=A.output_file, help="write the replay summary as JSON")
     p.add_argument("--allow-partial", action="store_true", help="replay a partial log anyway (its damaged regions leave gaps in "
                    "the setpoint and mocap streams; default: refuse it, exit 1, saying what is missing)")
+    for name in COMMANDS:
+        sub.choices[name].set_defaults(func=run_log_command)
 
 
 def _err(cmd: str, msg: str) -> int:
@@ -373,7 +375,7 @@ def _cmd_conformance(args) -> int:
             source = "the log's plan"
         if tubes is None:
             unc = parse_delta_p(args.delta_p or "chapter6")
-            gains = args.gains   # LeeGains or None (cli_args.lee_gains_json)
+            gains = args.gains   # LeeGains or None (A.lee_gains_json)
             res = flight_tubes(flight, uncertainty=unc, gains=gains, integrator=integrator, start=start)
             tubes = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}
             source = "recomputed"
@@ -481,7 +483,9 @@ def _review_json(p: Path, args, calibrated=None):
             raise ValueError(f"{p}: --ranges recomputes the tubes of a log or a plan, not of a Monte Carlo report "
                              "(validate it with --ranges instead)")
         mission = _mission(args.mission) if args.mission else None
-        return monte_carlo_input(p, d, mission), str(d.get("plan_hash", ""))
+        import sim.report
+
+        return monte_carlo_input(p, d, mission, rollouts=sim.report), str(d.get("plan_hash", ""))
     plan = _load_plan(str(p))
     mission = _mission(args.mission or getattr(plan, "mission_path", None))
     lim = mission.input_limits if mission is not None else None
@@ -498,7 +502,7 @@ def _cmd_replay(args) -> int:
     from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link, replay_log_metadata
     from flightsamp.logs.mcap_log import LogWriter
 
-    speed = args.speed   # None: max (cli_args.speed_or_max)
+    speed = args.speed   # None: max (A.speed_or_max)
     if speed is None and args.connect:
         return _err("replay", "--speed max needs the embedded vehicle: a vehicle over --connect runs in real time")
     out = Path(args.output) if args.output else Path(args.log).with_name(Path(args.log).stem + "-replay.mcap")

@@ -32,7 +32,7 @@ import re
 import socket
 from pathlib import Path
 
-EXIT_BAD_INPUT = 2
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT
 
 
 class OneLineParser(argparse.ArgumentParser):

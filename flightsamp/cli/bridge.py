@@ -5,7 +5,7 @@
 deterministic, as fast as the CPU allows, ``--speed`` paces it), or with ``--realtime`` the SIL vehicle as its own
 process on the wall clock × ``--speed`` (as PX4 SITL runs). ``flightsamp sitl [--port N]`` runs the SIL
 vehicle alone for MAVSDK or QGroundControl (it sends to UDP 14540 like PX4 SITL's API link).
-Exit codes: 0 flown, 1 not flown or stopped by a fault, 2 bad input (every option checked by :mod:`flightsamp.cli_args`
+Exit codes: 0 flown, 1 not flown or stopped by a fault, 2 bad input (every option checked by :mod:`flightsamp.cli.args`
 when the command line is parsed, before the vehicle is started).
 """
 
@@ -19,9 +19,8 @@ import re
 import sys
 import time
 
-from flightsamp import cli_args as A
-
-EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
+from flightsamp.cli import args as A
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT, EXIT_OK
 
 #: setpoint rate: PX4 wants the offboard stream above 2 Hz (shared/FIELD_NOTES.md); 1 kHz is our cap (4 x attitude mode's 250 Hz)
 RATE_HZ = A.float_range(2.0, 1000.0, lo_open=True, unit="Hz")
@@ -136,6 +135,8 @@ def add_bridge_parsers(subparsers) -> None:
                    help="how many senders of valid frames it latches and sends telemetry to, 1-16 (PX4: 1, the first)")
     s.add_argument("--rt-priority", type=A.rt_priority, default=0, metavar="PRIO",
                    help="run under SCHED_FIFO at this priority, 0-99 (needs CAP_SYS_NICE; refused: a warning, normal scheduling)")
+    f.set_defaults(func=_fly)
+    s.set_defaults(func=_sitl)
 
 
 def run_bridge_command(args) -> int | None:
@@ -152,7 +153,7 @@ def _sitl(args) -> int:
     from sim.sitl.vehicle import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, SitlVehicle, VehicleConfig
 
     model = None
-    try:   # --start, --remote, --mocap-to, --port, --partners: parsed and range-checked by cli_args
+    try:   # --start, --remote, --mocap-to, --port, --partners: parsed and range-checked by flightsamp.cli.args
         overrides = {name: (px4_params.check(name, value), px4_params.spec(name).type)
                      for name, value in (("COM_OF_LOSS_T", args.com_of_loss_t), ("COM_OBL_RC_ACT", args.com_obl_rc_act))
                      if value is not None}
@@ -216,7 +217,7 @@ def _fly(args) -> int:
     from flightsamp.bridge.reference import load_flight_plan
     from flightsamp.planning.plan_file import PlanFileError
 
-    try:   # every option range-checked by cli_args when parsed
+    try:   # every option range-checked by flightsamp.cli.args when parsed
         if args.realtime and args.connect is not None:
             raise ValueError("--realtime is for the embedded SIL vehicle (no --connect)")
         if args.connect is None and not args.realtime and args.mocap not in (None, "none", "sil"):
@@ -224,6 +225,8 @@ def _fly(args) -> int:
                              "another source needs --realtime or --connect)")
         if args.mocap == "sil" and args.connect is not None:
             raise ValueError("--mocap sil needs the embedded SIL vehicle (no --connect)")
+        if args.speed is not None and args.connect is not None:
+            raise ValueError("--speed paces the embedded SIL vehicle (no --connect); a vehicle over MAVLink flies on the wall clock")
         if args.vehicle_at is not None and args.mocap not in (None, "none"):
             raise ValueError("--vehicle-at and --mocap exclude each other: with the mocap fused by EKF2 the vehicle's "
                              "local frame is the mocap frame (the arena)")

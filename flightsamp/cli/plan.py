@@ -11,9 +11,8 @@ import json
 import sys
 from pathlib import Path
 
-from flightsamp import cli_args as A
-
-EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
+from flightsamp.cli import args as A
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT, EXIT_OK
 
 
 def add_plan_parser(subparsers) -> None:
@@ -42,6 +41,7 @@ def add_plan_parser(subparsers) -> None:
     p.add_argument("--dry-run", action="store_true", help="plan and print the summary without writing a plan file")
     p.add_argument("--stats", metavar="FILE", type=A.output_file, help="write the run's stats (times included) as JSON")
     p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=run_plan)
 
 
 def run_plan(args) -> int:
@@ -68,7 +68,7 @@ def run_plan(args) -> int:
     try:
         cls = planner_class(name)
         integrator = args.integrator or default_integrator(name)
-        options = dict(args.option)   # (KEY, value) pairs (cli_args.key_value)
+        options = dict(args.option)   # (KEY, value) pairs (A.key_value)
         cost_name = args.cost or ("sensitivity" if name in ("sasst_star", "decoupled") else "duration")
         cost = make_cost(cost_name)
         staged = args.optimize != "none" or args.optimize_gains or len(mission.list_d) > 2

@@ -11,9 +11,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from flightsamp import cli_args as A
+from flightsamp.cli import args as A
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT, EXIT_OK
 
-EXIT_OK, EXIT_NO_RESULT, EXIT_BAD_INPUT = 0, 1, 2
 #: simulation and controller rates: above 100 kHz a rollout of a few seconds is millions of steps
 RATE_HZ = A.float_range(0.0, 100_000.0, lo_open=True, unit="Hz")
 #: a two-sided confidence level

@@ -18,9 +18,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from flightsamp import cli_args as A
+from flightsamp.bundled import source_root
+from flightsamp.cli import args as A
 
-SOURCE_ROOT = Path(__file__).resolve().parents[1]
+SOURCE_ROOT = source_root()
 BENCH_DIR = SOURCE_ROOT / "tools" / "bench"
 
 
@@ -73,6 +74,7 @@ def add_bench_parser(subparsers):
     p.add_argument("--quick", action="store_true", help="the scripts' quick modes")
     p.add_argument("-o", "--output", type=A.output_file, default="out/bench/REPORT.md", help="markdown report")
     p.add_argument("--timeout", type=A.positive_float, default=900.0, help="per benchmark, s")
+    p.set_defaults(func=run_bench)
     return p
 
 

@@ -1,0 +1,164 @@
+"""The ``flightsamp`` command line (edge module: argument parsing and printing only).
+
+One module per command (family) in this package; each adds its parser and sets ``func``, the function that runs it.
+Exit codes (:mod:`flightsamp.cli.exit_codes`): 0 ok, 1 no result, 2 bad input (one line on stderr, no traceback).
+Every option is typed by a validator of :mod:`flightsamp.cli.args` and checked when the command line is parsed, before any work. An interrupt (Ctrl-C)
+is exit 1 with one line; so is an exception no command handles (a bug), unless ``FLIGHTSAMP_TRACEBACK`` is set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+import flightsamp
+from flightsamp.cli import args as A
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT
+
+
+def _add_verbosity(p, dest_prefix: str = "") -> None:
+    """``-q/--quiet`` (warnings and errors only) and ``-v/--verbose`` (debug) logging levels; commands that have their
+    own ``-q`` (print nothing but errors) keep it, and it also lowers the logging level."""
+    if "-q" not in p._option_string_actions:
+        p.add_argument("-q", "--quiet", dest=dest_prefix + "quiet", action="store_true",
+                       help="log warnings and errors only (no progress or compile messages)")
+    p.add_argument("-v", "--verbose", dest=dest_prefix + "verbose", action="count", default=0, help="log debug messages too")
+
+
+def _leaf_parsers(p):
+    subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield p
+    for a in subs:
+        for child in dict.fromkeys(a.choices.values()):   # aliases map to the same parser
+            yield from _leaf_parsers(child)
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to the current ``sys.stderr`` (replaced by test capture), one ``flightsamp: …`` line per record."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
+
+    def format(self, record) -> str:
+        level = "" if record.levelno == logging.INFO else record.levelname.lower() + ": "
+        return f"flightsamp: {level}{record.getMessage()}"
+
+    def emit(self, record) -> None:
+        from flightsamp import progress
+
+        try:
+            progress.write(self.format(record))   # above a progress bar while one is drawn
+        except Exception:
+            self.handleError(record)
+
+
+_HANDLER = _StderrHandler()
+
+
+def configure_logging(args: argparse.Namespace) -> int:
+    """Sets the level of the ``flightsamp`` and ``sim`` loggers from ``-q``/``-v`` (before or after the command):
+    INFO (compile messages, a flight's phases, progress) when stderr is a terminal, else WARNING, so that scripts and
+    pipes read only warnings and errors; WARNING with -q, DEBUG with -v. Returns the level."""
+    quiet = bool(getattr(args, "quiet", False) or getattr(args, "top_quiet", False))
+    verbose = int(getattr(args, "verbose", 0) or 0) + int(getattr(args, "top_verbose", 0) or 0)
+    interactive = hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
+    level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO if interactive else logging.WARNING
+    from flightsamp import progress
+
+    progress.configure(quiet)   # progress bars on stderr: off with -q, else when stderr is a terminal (flightsamp.progress)
+    for name in ("flightsamp", "sim"):
+        logger = logging.getLogger(name)
+        logger.setLevel(level)
+        if _HANDLER not in logger.handlers:
+            logger.addHandler(_HANDLER)
+    return level
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = A.OneLineParser(prog="flightsamp", description="Robust motion planning from closed-loop sensitivity.")
+    parser.add_argument("--version", action="version", version=f"flightsamp {flightsamp.__version__}")
+    _add_verbosity(parser, "top_")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    from flightsamp.cli.bench import add_bench_parser
+    from flightsamp.cli.bridge import add_bridge_parsers
+    from flightsamp.cli.calibrate import add_calibrate_parser
+    from flightsamp.cli.demo import add_demo_parser
+    from flightsamp.cli.learning import add_learning_parsers
+    from flightsamp.cli.logs import add_log_parsers
+    from flightsamp.cli.mission import add_mission_parser
+    from flightsamp.cli.plan import add_plan_parser
+    from flightsamp.cli.tubes import add_tubes_parser
+    from flightsamp.cli.validate import add_validate_parser
+
+    add_demo_parser(sub, run_command=_run_command)
+    add_tubes_parser(sub)
+    add_mission_parser(sub)
+    add_plan_parser(sub)
+    add_log_parsers(sub)
+    add_validate_parser(sub)
+    add_calibrate_parser(sub)
+    add_bridge_parsers(sub)
+    add_learning_parsers(sub)
+    add_bench_parser(sub)
+    for leaf in _leaf_parsers(parser):
+        if leaf is not parser:
+            _add_verbosity(leaf)
+    return parser
+
+
+def main(argv=None) -> int:
+    from flightsamp.learning import TorchMissingError
+
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:   # a usage error (one line, exit 2), --help or --version: the code, also in-process
+        return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
+    configure_logging(args)
+    clash = A.overwritten_input(args)
+    if clash:
+        print(f"flightsamp {args.command}: {clash}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        A.make_output_folders(args)
+    except OSError as e:
+        print(f"flightsamp {args.command}: {e.filename}: cannot create the folder ({e.strerror or e})", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        return _dispatch(parser, args)
+    except TorchMissingError as e:  # a command (or a .pt model) that needs the flightsamp[learn] extra
+        print(f"flightsamp {args.command}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"flightsamp {args.command}: interrupted", file=sys.stderr)
+        return EXIT_NO_RESULT
+    except Exception as e:   # a bug of ours: one line and exit 1 too (FLIGHTSAMP_TRACEBACK=1: the traceback)
+        if os.environ.get("FLIGHTSAMP_TRACEBACK"):
+            raise
+        text = " ".join(str(e).split())
+        print(f"flightsamp {args.command}: internal error: {type(e).__name__}{': ' + text[:300] if text else ''} "
+              "(a bug; FLIGHTSAMP_TRACEBACK=1 shows where)", file=sys.stderr)
+        return EXIT_NO_RESULT
+
+
+def _run_command(argv: list[str]) -> int:
+    """One command line run in-process (the demo's steps): :func:`main` as this module has it when called."""
+    return main(argv)
+
+
+def _dispatch(parser, args) -> int:
+    func = getattr(args, "func", None)
+    if func is None:
+        print("flightsamp: choose a command (see flightsamp --help)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return func(args)
+if __name__ == "__main__":
+    raise SystemExit(main())
