@@ -56,6 +56,34 @@ def test_version_and_usage_errors_from_a_subprocess():
     assert r.returncode == 2 and "invalid choice" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.parametrize("connect", ["udp://:14540", "udpout://127.0.0.1:9"])
+def test_fly_refuses_speed_with_connect_before_reading_the_plan(connect, tmp_path, capsys):
+    """--speed paces the embedded SIL vehicle only: with --connect it is one line naming --speed, exit 2, before the
+    plan file is read (it holds no plan) or a link opened."""
+    plan = tmp_path / "plan.json"
+    plan.write_text("{}")
+    assert cli.main(["fly", str(plan), "--connect", connect, "--speed", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("flightsamp fly: --speed"), err
+
+
+def test_every_command_runs_through_the_function_its_parser_sets():
+    """set_defaults(func=…) dispatch: every command of the parser, aliases and nested commands included, names its
+    function; the top-level parser alone has none (main says: choose a command)."""
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert set(sub.choices) >= {"demo", "tubes", "mission", "plan", "validate", "fly", "sitl", "replay", "review", "bench"}
+    for leaf in cli._leaf_parsers(parser):
+        if leaf is not parser:
+            assert callable(leaf.get_default("func")) or callable(_parent_func(parser, leaf)), leaf.prog
+    assert parser.get_default("func") is None
+
+
+def _parent_func(parser, leaf):
+    sub = next(a for a in parser._actions if a.dest == "command")
+    return next(p.get_default("func") for p in sub.choices.values() if leaf.prog.startswith(p.prog + " "))
+
+
 def test_mission_check_is_wired(capsys):
     assert cli.main(["mission", "check", str(Path(__file__).parents[2] / "missions" / "free_space.toml")]) == 0
     assert "ok" in capsys.readouterr().out

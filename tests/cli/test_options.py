@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flightsamp import cli
+from flightsamp.cli import tubes as cli_tubes
 
 
 def _commands(parser, path=()):
@@ -345,14 +346,14 @@ def test_a_bug_or_an_interrupt_inside_a_command_is_one_line_and_exit_1(monkeypat
         def boom(args, exc=exc):
             raise exc
 
-        monkeypatch.setattr(cli, "_cmd_tubes", boom)
+        monkeypatch.setattr(cli_tubes, "_cmd_tubes", boom)
         monkeypatch.delenv("FLIGHTSAMP_TRACEBACK", raising=False)
         capsys.readouterr()
         assert cli.main(["tubes"]) == 1
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("flightsamp tubes: ") and needle in err, err
     monkeypatch.setenv("FLIGHTSAMP_TRACEBACK", "1")
-    monkeypatch.setattr(cli, "_cmd_tubes", lambda args: 1 / 0)
+    monkeypatch.setattr(cli_tubes, "_cmd_tubes", lambda args: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         cli.main(["tubes"])
 

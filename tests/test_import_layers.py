@@ -1,0 +1,139 @@
+"""The import layers of the ``flightsamp`` package, read from the source with :mod:`ast` (nothing is imported).
+
+Every ``import`` and ``from … import`` statement counts, at module level and inside functions (a lazy import is still a
+dependency). Two rules: only the command line (``flightsamp/cli/``) imports the simulator package ``sim``; and the
+modules of ``flightsamp`` import each other without a cycle.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "flightsamp"
+
+#: Import cycles that exist in modules outside the CLI and are to be closed by their owners (issue 21): each one is
+#: an expected failure until it is gone, then this list is to lose it (strict xfail).
+KNOWN_CYCLES = (
+    ("flightsamp.planning.base", "flightsamp.planning.diff_drive"),           # Problem.for_mission → DiffDriveProblem
+    ("flightsamp.sensitivity.ckernels", "flightsamp.sensitivity.kernels"),    # ckernels.trace ↔ kernels' C backend
+    ("flightsamp.worlds.mission", "flightsamp.worlds.rings"),                 # ring waypoints ↔ Waypoint/Ring types
+)
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _modules() -> dict[str, Path]:
+    return {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _imported_names(path: Path, module: str) -> list[tuple[str, int]]:
+    """(absolute dotted name, line) of every import statement of ``path``; ``from A import b`` gives ``A.b`` (a
+    module if ``A.b`` is one, else the name ``b`` of ``A``)."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    names = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            names += [(a.name, node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                head = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(head + ([node.module] if node.module else []))
+            names += [(f"{base}.{a.name}", node.lineno) for a in node.names]
+    return names
+
+
+def import_graph() -> dict[str, set[str]]:
+    """module → the flightsamp modules it imports (the target module itself, not the packages above it)."""
+    mods = _modules()
+    graph = {}
+    for module, path in mods.items():
+        targets = set()
+        for name, _ in _imported_names(path, module):
+            while name and name not in mods:   # A.b where b is a function or class of A: the module A
+                name = name.rpartition(".")[0]
+            if name.startswith("flightsamp"):
+                targets.add(name)
+        targets.discard(module)
+        graph[module] = targets
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[tuple[str, ...]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted, in sorted order."""
+    index, low, stack, on_stack, cycles = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(tuple(sorted(comp)))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(cycles)
+
+
+def test_only_the_command_line_imports_the_simulator():
+    offenders = []
+    for module, path in _modules().items():
+        if module == "flightsamp.cli" or module.startswith("flightsamp.cli."):
+            continue
+        for name, line in _imported_names(path, module):
+            if name == "sim" or name.startswith("sim."):
+                offenders.append(f"{path.relative_to(ROOT)}:{line}: {name}")
+    assert not offenders, "outside flightsamp/cli, flightsamp imports the simulator: " + "; ".join(sorted(set(offenders)))
+
+
+def test_the_flightsamp_modules_import_each_other_without_a_new_cycle():
+    new = [c for c in import_cycles(import_graph()) if c not in KNOWN_CYCLES]
+    assert not new, "import cycles: " + "; ".join(" ↔ ".join(c) for c in new)
+
+
+@pytest.mark.parametrize("cycle", [pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="known cycle, to be closed"),
+                                                id=" <-> ".join(c)) for c in KNOWN_CYCLES])
+def test_a_known_cycle_is_closed(cycle):
+    assert cycle not in import_cycles(import_graph())
+
+
+def test_the_graph_sees_function_level_imports_and_finds_a_cycle(tmp_path):
+    """The reader on a planted pair of modules: a lazy import inside a function closes a cycle that is reported."""
+    global ROOT, PACKAGE
+    pkg = tmp_path / "flightsamp" / "cli"
+    pkg.mkdir(parents=True)
+    for f in (tmp_path / "flightsamp" / "__init__.py", pkg / "__init__.py"):
+        f.write_text("")
+    (pkg / "a.py").write_text("from flightsamp.cli.b import thing\n")
+    (pkg / "b.py").write_text("def thing():\n    from . import a\n    return a\n")
+    (tmp_path / "flightsamp" / "core.py").write_text("def f():\n    import sim.sitl\n")
+    saved = ROOT, PACKAGE
+    ROOT, PACKAGE = tmp_path, tmp_path / "flightsamp"
+    try:
+        assert import_cycles(import_graph()) == [("flightsamp.cli.a", "flightsamp.cli.b")]
+        with pytest.raises(AssertionError, match=r"flightsamp/core.py:2: sim.sitl"):
+            test_only_the_command_line_imports_the_simulator()
+    finally:
+        ROOT, PACKAGE = saved
