@@ -2,8 +2,10 @@
 
 One module per command (family) in this package; each adds its parser and sets ``func``, the function that runs it.
 Exit codes (:mod:`flightsamp.cli.exit_codes`): 0 ok, 1 no result, 2 bad input (one line on stderr, no traceback).
-Every option is typed by a validator of :mod:`flightsamp.cli.args` and checked when the command line is parsed, before any work. An interrupt (Ctrl-C)
-is exit 1 with one line; so is an exception no command handles (a bug), unless ``FLIGHTSAMP_TRACEBACK`` is set.
+Every option is typed by a validator of :mod:`flightsamp.cli.args` and checked when the command line is parsed,
+before any work. An interrupt (Ctrl-C) is exit 1 with one line; so is an exception no command handles (a bug),
+unless ``FLIGHTSAMP_TRACEBACK`` is set. This package is the only part of ``flightsamp`` that imports the simulator
+(``sim``).
 """
 
 from __future__ import annotations
