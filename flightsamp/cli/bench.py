@@ -90,7 +90,7 @@ def _fmt(v) -> str:
 def run_bench(args) -> int:
     if not in_source_checkout():
         print(f"flightsamp bench: the benchmarks are scripts of a source checkout (tools/bench/), which the installed package "
-              f"{Path(__file__).resolve().parent} does not have; run it from a clone installed with pip install -e .", file=sys.stderr)
+              f"{SOURCE_ROOT / 'flightsamp'} does not have; run it from a clone installed with pip install -e .", file=sys.stderr)
         return 2
     names = available() if args.names == ["all"] else args.names
     unknown = [n for n in names if n not in available()]
