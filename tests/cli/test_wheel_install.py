@@ -108,7 +108,8 @@ def test_wheel_in_a_fresh_venv_without_torch_plans_from_its_package_data(tmp_pat
 
 # ----------------------------------------------------------------------------------------------- fast checks (unmarked)
 def test_bundled_missions_come_from_package_data_when_installed_else_from_the_checkout(tmp_path, monkeypatch):
-    from flightsamp import bundled, demo
+    from flightsamp import bundled
+    from flightsamp.cli import demo
     from flightsamp.logs.genom import guess_mission
 
     assert bundled.missions_dir() == ROOT / "missions" and demo.DEFAULT_MISSION == ROOT / "missions" / "window.toml"
@@ -125,7 +126,8 @@ def test_bundled_missions_come_from_package_data_when_installed_else_from_the_ch
 
 
 def test_bench_outside_a_source_checkout_says_it_needs_one(tmp_path, monkeypatch, capsys):
-    from flightsamp import bench, cli
+    from flightsamp import cli
+    from flightsamp.cli import bench
 
     assert bench.in_source_checkout() and "feasibility" in bench.available()
     monkeypatch.setattr(bench, "SOURCE_ROOT", tmp_path)  # site-packages: neither pyproject.toml nor tools/bench

@@ -59,7 +59,7 @@ def test_every_registered_optimizer_is_a_local_optimizer_and_the_cli_offers_the_
         optimizer_class("sashortcut", "accuracy")
     import argparse
 
-    from flightsamp.planning.cli import add_plan_parser
+    from flightsamp.cli.plan import add_plan_parser
 
     sub = argparse.ArgumentParser().add_subparsers()
     add_plan_parser(sub)
