@@ -31,17 +31,15 @@ from flightsamp.dynamics.params import (
 )
 from flightsamp.dynamics.quadrotor import quaternion_from_matrix
 from flightsamp.layout import (
-    DIFF_DRIVE_CONTROLLER_STATE,
     DIFF_DRIVE_DESIRED,
-    DIFF_DRIVE_INPUT,
-    DIFF_DRIVE_STATE,
     QUADROTOR_DESIRED,
-    QUADROTOR_INPUT,
     QUADROTOR_STATE,
     Layout,
 )
 from flightsamp.sensitivity import kernels as _kernels
-from flightsamp.sensitivity.models import DIFF_DRIVE_DFL, QUADROTOR_LEE
+from flightsamp.systems.base import System
+from flightsamp.systems.diff_drive import DIFF_DRIVE as _DD
+from flightsamp.systems.quadrotor import QUADROTOR as _QUAD
 from flightsamp.trajectory import DesiredTrajectory
 
 INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
@@ -196,33 +194,6 @@ class SimulationResult:
     xi_final: np.ndarray
 
 
-@dataclass(frozen=True)
-class _SystemInfo:
-    spec: _kernels.KernelSpec
-    params_type: type
-    gains_type: type
-    state_layout: Layout
-    controller_layout: Layout | None
-    input_layout: Layout
-    desired_layout: Layout
-    #: initial-state offset name -> ("add", state index) or ("rot", body axis)
-    initial_offsets: dict
-
-
-_QUAD_OFFSETS = {
-    **{n: ("add", i) for i, n in enumerate(("x0", "y0", "z0", "vx0", "vy0", "vz0"))},
-    **{n: ("rot", i) for i, n in enumerate(("roll0", "pitch0", "yaw0"))},
-    **{n: ("add", 10 + i) for i, n in enumerate(("wx0", "wy0", "wz0"))},
-}
-_QUAD = _SystemInfo(
-    QUADROTOR_LEE, QuadrotorParams, LeeGains, QUADROTOR_STATE, None, QUADROTOR_INPUT, QUADROTOR_DESIRED, _QUAD_OFFSETS
-)
-_DD = _SystemInfo(
-    DIFF_DRIVE_DFL, DiffDriveParams, DFLGains, DIFF_DRIVE_STATE, DIFF_DRIVE_CONTROLLER_STATE, DIFF_DRIVE_INPUT, DIFF_DRIVE_DESIRED,
-    {"x0": ("add", 0), "y0": ("add", 1), "theta0": ("add", 2)},
-)
-
-
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of scalar-first quaternions."""
     w1, x1, y1, z1 = a
@@ -243,7 +214,7 @@ class ClosedLoop:
 
     Attributes
     ----------
-    system : _SystemInfo  model description.
+    system : System  the robot/controller pair (:mod:`flightsamp.systems`).
     uncertainty : UncertainParameters  p (names), p_n, δp.
     nominal : QuadrotorParams | DiffDriveParams  all nominal parameters (p_n fills the uncertain ones).
     gains : LeeGains | DFLGains
@@ -251,7 +222,7 @@ class ClosedLoop:
     substeps : int  Runge–Kutta sub-steps per sample (ignored by Euler).
     """
 
-    system: _SystemInfo
+    system: System
     uncertainty: UncertainParameters
     nominal: object
     gains: object

@@ -19,19 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flightsamp.dynamics.params import (
-    DIFF_DRIVE_UNCERTAIN_SOURCES,
-    INITIAL_OFFSET_NAMES,
-    QUADROTOR_UNCERTAIN_SOURCES,
-    UNCERTAINTY_SETS,
-    DiffDriveParams,
-    QuadrotorParams,
-    UncertainParameters,
-    chapter4_uncertainty,
-    chapter6_uncertainty,
-    diff_drive_uncertainty,
-)
-from flightsamp.layout import DIFF_DRIVE_DESIRED, DIFF_DRIVE_STATE, QUADROTOR_DESIRED, QUADROTOR_STATE, Layout
+from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, UNCERTAINTY_SETS, DiffDriveParams, QuadrotorParams, UncertainParameters
+from flightsamp.layout import Layout
+from flightsamp.systems import SYSTEM_NAMES, System, get_system
 from flightsamp.worlds._reader import INT_MAX, INT_MIN, MAX_MAGNITUDE, MissionError, Table, _describe
 from flightsamp.worlds.geometry import (
     Box,
@@ -51,15 +41,12 @@ log = logging.getLogger(__name__)
 FORMAT = "flightsamp-mission"
 #: Format versions this loader reads. Bump on incompatible schema changes and keep reading old ones.
 SUPPORTED_VERSIONS = (1,)
-SYSTEMS = ("quadrotor", "diff_drive")
+SYSTEMS = SYSTEM_NAMES
 #: Bounds of ``dt_s`` (s) and of the steering limits (SI: kinospline v, a, j, s; Dubins speed and turning radius): the
 #: plan files' bounds (``flightsamp.planning.plan_file``), so that a mission gives a plan that can be written.
 MIN_DT_S, MAX_DT_S = 1e-4, 10.0
 MIN_STEERING_LIMIT, MAX_STEERING_LIMIT = 1e-6, 1e6
 
-#: Thesis defaults (§4.1.5.2, §6.2.1; §4.1.5.1 for the differential drive).
-DEFAULT_LEE_GAINS = {"k_x": (20.0, 20.0, 25.0), "k_v": (9.0, 9.0, 12.0), "k_R": (4.6, 4.6, 0.8), "k_omega": (0.5, 0.5, 0.08)}
-DEFAULT_DFL_GAINS = {"k_p": 1.5, "k_v": 8.0, "k_i": 0.2}
 #: Kinospline limits per axis [v, a, j, s] (m/s, m/s², m/s³, m/s⁴; rad/s… for yaw), thesis §4.1.5.2 and
 #: the arena's planner yaml (camp-flights README §6.4).
 DEFAULT_KINOSPLINE_LIMITS = {
@@ -68,9 +55,8 @@ DEFAULT_KINOSPLINE_LIMITS = {
     "z": (5.0, 1.5, 15.0, 30.0),
     "yaw": (0.5, 0.25, 8.0, 16.0),
 }
-#: Input limits: squared rotor speeds in (rad/s)² (§6.2.1), wheel speeds in rad/s (§4.1.5.1).
-DEFAULT_INPUT_LIMITS = {"quadrotor": (0.0, 10000.0), "diff_drive": (-60.0, 60.0)}
-UNCERTAINTY_PRESETS = ("chapter6", "chapter4_low", "chapter4_high", "diff_drive")
+#: Every system's uncertainty presets (a preset must fit the mission's system).
+UNCERTAINTY_PRESETS = tuple(p for n in SYSTEM_NAMES for p in get_system(n).uncertainty_presets)
 
 
 # ------------------------------------------------------------------------------------------ dataclasses
@@ -292,12 +278,17 @@ class Mission:
         return self.list_d[-1]
 
     @property
+    def system_info(self) -> System:
+        """The registered :class:`~flightsamp.systems.base.System` of ``system``."""
+        return get_system(self.system)
+
+    @property
     def state_layout(self) -> Layout:
-        return QUADROTOR_STATE if self.system == "quadrotor" else DIFF_DRIVE_STATE
+        return self.system_info.state_layout
 
     @property
     def desired_layout(self) -> Layout:
-        return QUADROTOR_DESIRED if self.system == "quadrotor" else DIFF_DRIVE_DESIRED
+        return self.system_info.desired_layout
 
     def ring(self, name: str) -> Ring:
         for r in self.rings:
@@ -306,14 +297,8 @@ class Mission:
         raise KeyError(f"mission {self.name} has no ring {name!r}; rings: {[r.name for r in self.rings]}")
 
     def controller_gains(self):
-        """The gains as the controller's dataclass (``LeeGains`` or ``DFLGains``), imported lazily."""
-        if self.system == "quadrotor":
-            from flightsamp.control.lee import LeeGains
-
-            return LeeGains(**{k: tuple(float(x) for x in v) for k, v in self.gains.items()})
-        from flightsamp.control.dfl import DFLGains
-
-        return DFLGains(**{k: float(v[0]) for k, v in self.gains.items()})
+        """The gains as the controller's dataclass (``LeeGains`` or ``DFLGains``)."""
+        return self.system_info.gains_from_arrays(self.gains)
 
     def obstacles_with_rings(self) -> tuple[Shape, ...]:
         """World obstacles, ring stands, and ring tori that collide."""
@@ -389,7 +374,7 @@ def _build(top: Table, source: str, base_dir: Path) -> Mission:
     description = top.string("description", default="")
     system = top.string("system", choices=SYSTEMS)
     dt_s = top.number("dt_s", default=0.05, positive=True, lo=MIN_DT_S, hi=MAX_DT_S, unit="s")
-    dim = 3 if system == "quadrotor" else 2
+    dim = get_system(system).dim
 
     world = _read_world(top.table("world"), dim, base_dir)
     robot = _read_robot(top.table("robot"), system, base_dir)
@@ -516,7 +501,7 @@ def _read_robot(t: Table, system: str, base_dir: Path) -> Robot:
     perch = None
     pt = t.table("perch", required=False)
     if pt is not None:
-        if system != "quadrotor":
+        if not get_system(system).supports_perch:
             raise pt.error("length_m", "a perch is only supported on the quadrotor")
         perch = Perch(
             length_m=pt.number("length_m", positive=True, unit="m"),
@@ -534,7 +519,7 @@ def _read_ring(t: Table, system: str, robot: Robot) -> Ring:
     name = t.string("name")
     if not name or "/" in name:
         raise t.error("name", "must be a non-empty name without '/'")
-    if system != "quadrotor":
+    if not get_system(system).supports_perch:
         raise t.error("name", "rings need a quadrotor with a perch")
     if robot.perch is None:
         raise t.error("name", "ring unreachable: the robot has no [robot.perch]")
@@ -593,7 +578,7 @@ def _read_ring(t: Table, system: str, robot: Robot) -> Ring:
 
 # ------------------------------------------------------------------------------------ model and limits
 def _read_params(t: Table | None, system: str):
-    cls = QuadrotorParams if system == "quadrotor" else DiffDriveParams
+    cls = get_system(system).params_type
     if t is None:
         return cls()
     from dataclasses import fields
@@ -614,29 +599,26 @@ def _read_uncertainty(t: Table | None, system: str, params) -> UncertainParamete
     """The ``[uncertainty]`` table: the ranges (a preset or ``[uncertainty.delta]``) and the set they span,
     ``set = "ellipsoid"`` (default, eq. 3.5) or ``"box"`` (every parameter anywhere in its own range)."""
     if t is None:
-        return chapter6_uncertainty(params) if system == "quadrotor" else diff_drive_uncertainty(params)
+        return get_system(system).default_uncertainty(params)
     kind = t.string("set", default="ellipsoid", choices=UNCERTAINTY_SETS)
     return _read_ranges(t, system, params).with_set(kind)
 
 
 def _read_ranges(t: Table, system: str, params) -> UncertainParameters:
-    allowed = QUADROTOR_UNCERTAIN_SOURCES if system == "quadrotor" else DIFF_DRIVE_UNCERTAIN_SOURCES
+    allowed = get_system(system).uncertain_sources
     preset = t.string("preset", required=False, choices=UNCERTAINTY_PRESETS)
     dt = t.table("delta", required=False)
     if preset is None and dt is None and t.has("set"):  # only the set: the default ranges
         t.done()
-        return chapter6_uncertainty(params) if system == "quadrotor" else diff_drive_uncertainty(params)
+        return get_system(system).default_uncertainty(params)
     if (preset is None) == (dt is None):
         raise t.error("preset", "give exactly one of preset = '…' or an [uncertainty.delta] table")
     t.done()
     if preset is not None:
-        if (preset == "diff_drive") != (system == "diff_drive"):
+        presets = get_system(system).uncertainty_presets
+        if preset not in presets:
             raise t.error("preset", f"preset {preset!r} does not fit system {system!r}")
-        if preset == "chapter6":
-            return chapter6_uncertainty(params)
-        if preset == "diff_drive":
-            return diff_drive_uncertainty(params)
-        return chapter4_uncertainty(preset.split("_")[1], params)
+        return presets[preset](params)
     names, spec = [], []
     for k in dt.data:
         if k not in allowed:
@@ -660,30 +642,26 @@ def _read_ranges(t: Table, system: str, params) -> UncertainParameters:
 
 
 def _read_gains(t: Table | None, system: str) -> dict[str, np.ndarray]:
-    if system == "quadrotor":
-        out = {k: np.array(v, dtype=float) for k, v in DEFAULT_LEE_GAINS.items()}
+    """Gains by name: per-axis gains (a tuple default) as arrays of that length, scalar gains as arrays (1,)."""
+    defaults = get_system(system).default_gains
+    out = {}
+    for k, d in defaults.items():
+        per_axis = isinstance(d, tuple)
+        out[k] = np.array(d if per_axis else [d], dtype=float)
         if t is not None:
-            for k in DEFAULT_LEE_GAINS:
-                v = t.vector(k, 3, required=False, positive=True)
-                if v is not None:
-                    out[k] = v
-    else:
-        out = {k: np.array([v], dtype=float) for k, v in DEFAULT_DFL_GAINS.items()}
-        if t is not None:
-            for k in DEFAULT_DFL_GAINS:
-                v = t.number(k, required=False, positive=True)
-                if v is not None:
-                    out[k] = np.array([v])
+            v = t.vector(k, len(d), required=False, positive=True) if per_axis else t.number(k, required=False, positive=True)
+            if v is not None:
+                out[k] = v if per_axis else np.array([v])
     if t is not None:
         t.done()
     return out
 
 
 def _read_inputs(t: Table | None, system: str) -> InputLimits:
-    n = 4 if system == "quadrotor" else 2
-    names = ("u1", "u2", "u3", "u4") if system == "quadrotor" else ("w_r", "w_l")
-    unit = "(rad/s)^2" if system == "quadrotor" else "rad/s"
-    lo, hi = DEFAULT_INPUT_LIMITS[system]
+    sysinfo = get_system(system)
+    names, unit = sysinfo.input_names, sysinfo.input_unit
+    n = len(names)
+    lo, hi = sysinfo.default_input_limits
     u_min, u_max = np.full(n, lo), np.full(n, hi)
     if t is not None:
         v = t.vector("u_min", n, required=False, unit=unit, broadcast=True)
@@ -693,28 +671,34 @@ def _read_inputs(t: Table | None, system: str) -> InputLimits:
         for i in range(n):
             if not u_max[i] > u_min[i]:
                 raise t.error(f"u_max[{i}]", f"must be greater than u_min[{i}] ({u_max[i]:g} <= {u_min[i]:g})")
-        if system == "quadrotor" and np.any(u_min < 0):
+        if sysinfo.nonnegative_inputs and np.any(u_min < 0):
             raise t.error("u_min", "squared rotor speeds cannot be negative")
         t.done()
     return InputLimits(u_min, u_max, names)
 
 
 def _read_steering(t: Table | None, system: str) -> SteeringSpec:
-    if system == "quadrotor":
-        limits = dict(DEFAULT_KINOSPLINE_LIMITS)
-        if t is not None:
-            t.string("kind", default="kinospline", choices=("kinospline",))
-            lt = t.table("limits", required=False)
-            if lt is not None:
-                for axis in DEFAULT_KINOSPLINE_LIMITS:
-                    v = lt.vector(axis, 4, required=False, positive=True)
-                    if v is not None and not np.all((v >= MIN_STEERING_LIMIT) & (v <= MAX_STEERING_LIMIT)):
-                        raise lt.error(axis, f"limits must be within [{MIN_STEERING_LIMIT:g}, {MAX_STEERING_LIMIT:g}], got {v.tolist()}")
-                    if v is not None:
-                        limits[axis] = tuple(v.tolist())
-                lt.done()
-            t.done()
-        return SteeringSpec("kinospline", limits)
+    return _STEERING_READERS[get_system(system).steering_kind](t)
+
+
+def _read_kinospline_steering(t: Table | None) -> SteeringSpec:
+    limits = dict(DEFAULT_KINOSPLINE_LIMITS)
+    if t is not None:
+        t.string("kind", default="kinospline", choices=("kinospline",))
+        lt = t.table("limits", required=False)
+        if lt is not None:
+            for axis in DEFAULT_KINOSPLINE_LIMITS:
+                v = lt.vector(axis, 4, required=False, positive=True)
+                if v is not None and not np.all((v >= MIN_STEERING_LIMIT) & (v <= MAX_STEERING_LIMIT)):
+                    raise lt.error(axis, f"limits must be within [{MIN_STEERING_LIMIT:g}, {MAX_STEERING_LIMIT:g}], got {v.tolist()}")
+                if v is not None:
+                    limits[axis] = tuple(v.tolist())
+            lt.done()
+        t.done()
+    return SteeringSpec("kinospline", limits)
+
+
+def _read_dubins_steering(t: Table | None) -> SteeringSpec:
     speed, radius = 1.0, 0.5
     if t is not None:
         t.string("kind", default="dubins", choices=("dubins",))
@@ -722,6 +706,10 @@ def _read_steering(t: Table | None, system: str) -> SteeringSpec:
         radius = t.number("turning_radius_m", default=radius, lo=MIN_STEERING_LIMIT, positive=True, unit="m")
         t.done()
     return SteeringSpec("dubins", {}, speed, radius)
+
+
+#: Mission-file readers of each steering kind's ``[steering]`` table.
+_STEERING_READERS = {"kinospline": _read_kinospline_steering, "dubins": _read_dubins_steering}
 
 
 def _read_planner(t: Table | None) -> PlannerDefaults:
@@ -761,21 +749,9 @@ def _read_planner(t: Table | None) -> PlannerDefaults:
 
 # --------------------------------------------------------------------------------------------- states
 def _read_state(t: Table, label: str, system: str) -> Waypoint:
-    if system == "quadrotor":
-        pos = t.vector("pos_m", 3, unit="m")
-        vel = t.vector("vel_m_s", 3, default=[0.0, 0.0, 0.0], unit="m/s")
-        acc = t.vector("acc_m_s2", 3, default=[0.0, 0.0, 0.0], unit="m/s^2")
-        yaw = t.number("yaw_rad", default=0.0, unit="rad")
-        yaw_rate = t.number("yaw_rate_rad_s", default=0.0, unit="rad/s")
-        q = np.concatenate([pos, vel, acc, [yaw, yaw_rate]])
-        t.done()
-        return Waypoint(label, q, yaw)
-    pos = t.vector("pos_m", 2, unit="m")
-    vel = t.vector("vel_m_s", 2, default=[0.0, 0.0], unit="m/s")
-    acc = t.vector("acc_m_s2", 2, default=[0.0, 0.0], unit="m/s^2")
-    heading = t.number("heading_rad", default=0.0, unit="rad")
+    q, heading = get_system(system).desired_state_reader(t)
     t.done()
-    return Waypoint(label, np.concatenate([pos, vel, acc]), heading)
+    return Waypoint(label, q, heading)
 
 
 def _read_states(top: Table, system: str, rings, robot: Robot, params) -> tuple[Waypoint, ...]:
@@ -864,12 +840,4 @@ def waypoint_pose(m: Mission, w: Waypoint) -> tuple[np.ndarray, np.ndarray]:
     The quadrotor's attitude is the one that produces the desired acceleration with the desired yaw
     (:func:`flightsamp.worlds.rings.desired_rotation`); the differential drive stands on z = 0.
     """
-    from flightsamp.worlds.geometry import matrix_to_quat, yaw_quat
-    from flightsamp.worlds.rings import desired_rotation
-
-    if m.system == "quadrotor":
-        s = QUADROTOR_DESIRED
-        R = desired_rotation(w.q_d[s["acc"]], float(w.q_d[s["yaw"]][0]), m.params.g)
-        return w.q_d[s["pos"]].copy(), matrix_to_quat(R)
-    pos = np.array([w.q_d[0], w.q_d[1], 0.0])
-    return pos, yaw_quat(w.heading_rad)
+    return m.system_info.pose_of_desired(w.q_d, w.heading_rad, m.params)
