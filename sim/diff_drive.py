@@ -53,6 +53,7 @@ from flightsamp.layout import DIFF_DRIVE_DESIRED
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
 from flightsamp.sensitivity.closed_loop import diff_drive_dfl, diff_drive_state_from_desired
 from flightsamp.sensitivity.kernels import cache_dir
+from flightsamp.systems.diff_drive import DIFF_DRIVE
 from flightsamp.trajectory import DesiredTrajectory
 from sim import kernels as _quad_kernels
 from sim.simulator import RolloutBatch, SimConfig, initial_states_with_offsets, run_grid
@@ -357,7 +358,7 @@ class DiffDriveSimulator:
     @classmethod
     def from_mission(cls, mission, gains: DFLGains | None = None, config: SimConfig | None = None, nominal=None) -> DiffDriveSimulator:
         """Simulator of a diff-drive :class:`~flightsamp.worlds.mission.Mission` (its p_n, gains, wheel limits)."""
-        if mission.system != "diff_drive":
+        if mission.system != DIFF_DRIVE.name:
             raise ValueError(f"mission {mission.name} is {mission.system}, not diff_drive")
         unc = mission.uncertainty
         names = unc.parameter_names

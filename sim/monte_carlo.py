@@ -29,6 +29,7 @@ adds the difference between the plan's integrator and the simulator's.
 
 from __future__ import annotations
 
+import importlib
 import logging
 import math
 import time
@@ -39,10 +40,11 @@ import numpy as np
 from flightsamp.control.dfl import DFLGains
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import DiffDriveParams, QuadrotorParams, UncertainParameters
+from flightsamp.systems import get_system
 from flightsamp.trajectory import DesiredTrajectory
 from sim.draws import draw_parameters, draw_ring_masses
 from sim.report import ValidationReport, tube_warnings
-from sim.simulator import SimConfig, Simulator
+from sim.simulator import SimConfig
 from sim.success import OUTCOME_CODES, Outcome, collision_world, evaluate
 
 log = logging.getLogger(__name__)
@@ -108,21 +110,23 @@ class ValidationProblem:
     def goal_record(self) -> int | None:
         """Where the goal is judged: the end of the run (quadrotor, after the hold), or the last desired sample
         (the differential drive, which cannot stop)."""
-        return None if self.system == "quadrotor" else -1
+        return None if get_system(self.system).has_hold else -1
 
     def simulator(self, config: SimConfig):
         """The system's simulator (:class:`~sim.simulator.Simulator` or :class:`~sim.diff_drive.DiffDriveSimulator`)."""
-        if self.system == "diff_drive":
-            from sim.diff_drive import DiffDriveSimulator
+        return simulator_class(self.system).from_mission(self.mission, self.gains, config, nominal=self.nominal)
 
-            return DiffDriveSimulator.from_mission(self.mission, self.gains, config, nominal=self.nominal)
-        return Simulator.from_mission(self.mission, self.gains, config, nominal=self.nominal)
+
+def simulator_class(system: str) -> type:
+    """The simulator class of a registered system (its ``System.simulator_ref``, ``"module:Class"`` in ``sim``)."""
+    module, _, name = get_system(system).simulator_ref.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def default_sim_config(system: str) -> SimConfig:
     """The simulator settings of a Monte Carlo run: RK4 at 500 Hz, controller at 500 Hz, and a 1 s hold at the
     goal for the quadrotor (none for the differential drive, whose DFL controller cannot stop)."""
-    return SimConfig(hold_s=1.0 if system == "quadrotor" else 0.0)
+    return SimConfig(hold_s=1.0 if get_system(system).has_hold else 0.0)
 
 
 @dataclass(frozen=True)

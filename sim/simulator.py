@@ -25,6 +25,7 @@ from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, QuadrotorParams
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
 from flightsamp.sensitivity.closed_loop import quadrotor_lee, quadrotor_state_from_desired
+from flightsamp.systems.quadrotor import QUADROTOR
 from flightsamp.trajectory import DesiredTrajectory
 from sim import kernels
 from sim.rigid_body import BODY_SIZE, body_vector
@@ -223,7 +224,7 @@ class Simulator:
     @classmethod
     def from_mission(cls, mission, gains: LeeGains | None = None, config: SimConfig | None = None, nominal=None) -> Simulator:
         """Simulator of a :class:`~flightsamp.worlds.mission.Mission` (its p_n, gains, limits, rings, perch)."""
-        if mission.system != "quadrotor":
+        if mission.system != QUADROTOR.name:
             raise ValueError(f"the SIL simulator flies quadrotors; mission {mission.name} is {mission.system}")
         unc = mission.uncertainty
         names = unc.parameter_names

@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from flightsamp.layout import DIFF_DRIVE_DESIRED, QUADROTOR_DESIRED
+from flightsamp.systems import SYSTEM_NAMES, get_system
 from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 log = logging.getLogger(__name__)
@@ -83,8 +84,8 @@ class DatasetConfig:
     turning_radius_m: float = 0.5
 
     def __post_init__(self):
-        if self.system not in ("quadrotor", "diff_drive"):
-            raise ValueError(f"system must be 'quadrotor' or 'diff_drive', got {self.system!r}")
+        if self.system not in SYSTEM_NAMES:
+            raise ValueError(f"system must be one of {', '.join(repr(n) for n in SYSTEM_NAMES)}, got {self.system!r}")
         for k in ("dt_s", "d_max", "d_local", "d_local_test", "sample_box_m", "sample_speed_m_s", "v_magn", "v_magn_test",
                   "turning_radius_m"):
             if not getattr(self, k) > 0:
@@ -94,20 +95,23 @@ class DatasetConfig:
     @property
     def n_samples(self) -> int:
         """Samples T of every trajectory: D_max / (speed · dt)."""
-        speed = 1.0 if self.system == "quadrotor" else self.v_magn
+        speed = self.v_magn if _dubins(self.system) else 1.0
         return int(round(self.d_max / speed / self.dt_s))
 
     def n_samples_split(self, split: str) -> int:
-        if self.system == "diff_drive" and split == "test":
+        if _dubins(self.system) and split == "test":
             return int(round(self.d_max / self.v_magn_test / self.dt_s))
         return self.n_samples
 
 
 def closed_loop_for(system: str):
     """The exact closed loop of a system with its defaults (Chapter 6 quadrotor; §4.1.5.1 diff drive)."""
-    from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
+    return get_system(system).closed_loop()
 
-    return quadrotor_lee() if system == "quadrotor" else diff_drive_dfl()
+
+def _dubins(system: str) -> bool:
+    """Whether the system's local trajectories are Dubins paths (distances in m at v_magn) rather than kinosplines (s)."""
+    return get_system(system).steering_kind == "dubins"
 
 
 def closed_loop_signature(cl) -> dict:
@@ -218,7 +222,7 @@ def generate_chunk(cfg: DatasetConfig, split: str, seed: int, start: int, stop: 
     trajs = []
     for i in range(start, stop):
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), idx, int(i)]))
-        if cfg.system == "quadrotor":
+        if not _dubins(cfg.system):
             d_l = cfg.d_local_test if split == "test" else cfg.d_local
             smp = quadrotor_desired(cfg, rng, d_l)
             trajs.append(DesiredTrajectory(smp, cfg.dt_s, QUADROTOR_DESIRED))
@@ -348,7 +352,7 @@ __all__ = ["DatasetConfig", "SPLITS", "TubeDataset", "closed_loop_signature", "g
 # ------------------------------------------------------------------------------------- features and scaling
 def feature_slices(system: str) -> list:
     """Columns of the desired layout fed to the network: [v_d, a_d, ψ̇_d] (quadrotor, §5.2.2) or [v_d] (diff drive)."""
-    if system == "quadrotor":
+    if not _dubins(system):
         L = QUADROTOR_DESIRED
         return [L["vel"], L["acc"], L["yaw_rate"]]
     return [DIFF_DRIVE_DESIRED["vel"]]
@@ -356,7 +360,7 @@ def feature_slices(system: str) -> list:
 
 def input_bounds(cfg: DatasetConfig) -> np.ndarray:
     """Per-feature bound of the min–max scaling: the steering limits (v_max, a_max per axis, ψ̇_max; or v_magn)."""
-    if cfg.system == "quadrotor":
+    if not _dubins(cfg.system):
         lim = np.asarray(cfg.limits)
         return np.concatenate([lim[:3, 0], lim[:3, 1], lim[3:, 0]])
     return np.full(2, max(cfg.v_magn, cfg.v_magn_test))

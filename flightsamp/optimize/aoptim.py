@@ -130,7 +130,7 @@ def default_cost(mission, targets=None) -> AccuracyCost:
     caught before it on the perch (their mass range, :attr:`~flightsamp.optimize.base.AccuracyCost.payloads`);
     otherwise on the position, attitude and angular-velocity radii (§6.2.4)."""
     targets = default_targets(mission) if targets is None else tuple(targets)
-    perch = mission.robot.perch if mission.system == "quadrotor" else None
+    perch = mission.robot.perch if mission.system_info.supports_perch else None
     rings = [mission.list_d[t].ring for t in targets]
     if perch is not None and rings and all(r is not None for r in rings):
         planes = tuple((tuple(mission.ring(r).center_m.tolist()), tuple(mission.ring(r).normal.tolist())) for r in rings)

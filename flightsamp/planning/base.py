@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
-from flightsamp.sensitivity.closed_loop import ClosedLoop, SensitivityConditions, TubeResult, quadrotor_lee
+from flightsamp.sensitivity.closed_loop import ClosedLoop, SensitivityConditions, TubeResult
 from flightsamp.steering import kinospline
 from flightsamp.trajectory import DesiredTrajectory, hold_last
 
@@ -342,19 +342,20 @@ class Problem:
         """
         from flightsamp.worlds.feasibility import FeasibilityChecker
 
-        if cls is Problem and mission.system == "diff_drive" and mission.steering.kind == "dubins":
+        steering_kind = mission.system_info.steering_kind
+        if cls is Problem and steering_kind == "dubins" and mission.steering.kind == "dubins":
             from flightsamp.planning.diff_drive import DiffDriveProblem
 
             return DiffDriveProblem.from_mission(mission, integrator=integrator, substeps=substeps, mission_path=mission_path,
                                                  **overrides)
-        if mission.system != "quadrotor" or mission.steering.kind != "kinospline":
+        if steering_kind != "kinospline" or mission.steering.kind != "kinospline":
             raise ValueError(f"mission {mission.name}: the planners support quadrotor missions with kinospline steering and "
                              f"differential-drive missions with dubins steering, got "
                              f"{mission.system} with {mission.steering.kind}")
         if len(mission.list_d) != 2:
             raise ValueError(f"mission {mission.name}: the planners connect a start and a goal, got {len(mission.list_d)} states")
-        cl = quadrotor_lee(uncertainty=mission.uncertainty, nominal=mission.params, gains=mission.controller_gains(),
-                           integrator=integrator, substeps=substeps)
+        cl = mission.system_info.closed_loop(uncertainty=mission.uncertainty, nominal=mission.params,
+                                             gains=mission.controller_gains(), integrator=integrator, substeps=substeps)
         limits = np.ascontiguousarray([mission.steering.limits[a] for a in AXES], dtype=float)
         kw = dict(
             max_local_duration_s=mission.planner.max_local_length,

@@ -82,17 +82,16 @@ class DiffDriveProblem(Problem):
 
     @classmethod
     def from_mission(cls, mission, *, integrator: str = "euler", substeps: int = 1, mission_path: str = "", **overrides):
-        from flightsamp.sensitivity.closed_loop import diff_drive_dfl
         from flightsamp.worlds.feasibility import FeasibilityChecker
 
-        if mission.system != "diff_drive" or mission.steering.kind != "dubins":
+        if mission.system_info.steering_kind != "dubins" or mission.steering.kind != "dubins":
             raise ValueError(f"mission {mission.name}: a DiffDriveProblem needs a diff_drive mission with dubins steering")
         if len(mission.list_d) != 2:
             raise ValueError(f"mission {mission.name}: the planners connect a start and a goal, got {len(mission.list_d)} states")
         rho = float(mission.steering.turning_radius_m)
         v = float(mission.steering.speed_m_s)
-        cl = diff_drive_dfl(uncertainty=mission.uncertainty, nominal=mission.params, gains=mission.controller_gains(),
-                            integrator=integrator, substeps=substeps)
+        cl = mission.system_info.closed_loop(uncertainty=mission.uncertainty, nominal=mission.params,
+                                             gains=mission.controller_gains(), integrator=integrator, substeps=substeps)
         pose = lambda w: np.array([w.q_d[_DD["pos"]][0], w.q_d[_DD["pos"]][1], w.heading_rad], dtype=float)  # noqa: E731
         kw = dict(max_local_duration_s=float(mission.planner.max_local_length) / v, goal_bias=mission.planner.goal_bias)
         kw.update(overrides)

@@ -32,6 +32,7 @@ from flightsamp.dynamics.params import (
     UncertainParameters,
 )
 from flightsamp.layout import DIFF_DRIVE_DESIRED, QUADROTOR_DESIRED
+from flightsamp.systems import SYSTEM_NAMES, get_system
 from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 FORMAT = "flightsamp-plan"
@@ -89,7 +90,7 @@ class PlanSegment:
         """The kinospline (a Dubins path for a diff-drive plan), recomputed."""
         from flightsamp.steering import kinospline
 
-        if self.system == "diff_drive":
+        if get_system(self.system).steering_kind == "dubins":
             from flightsamp.steering import dubins
 
             path = dubins.shortest_path(self.start, self.goal, float(self.limits[0]), float(self.limits[1]))
@@ -105,7 +106,7 @@ class PlanSegment:
         """The desired rows this segment contributes, recomputed from :meth:`spline` at ``dt_s`` (the goal sample of a
         terminal segment is the plan's last row, not included)."""
         sp = self.spline()
-        smp = sp.sample(dt_s, velocity="exact").samples if self.system == "diff_drive" else sp.sample(dt_s).samples
+        smp = sp.sample(dt_s, velocity="exact").samples if get_system(self.system).planar else sp.sample(dt_s).samples
         return hold_last(smp, self.n_samples - (1 if self.terminal else 0))
 
 
@@ -172,14 +173,8 @@ class Plan:
 
     def closed_loop(self):
         """The :class:`~flightsamp.sensitivity.closed_loop.ClosedLoop` the tubes were computed with."""
-        from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
-
-        if self.system == "diff_drive":
-            return diff_drive_dfl(uncertainty=self.uncertainty, nominal=self.params, gains=self.gains, integrator=self.integrator,
-                                  substeps=self.substeps)
-
-        return quadrotor_lee(uncertainty=self.uncertainty, nominal=self.params, gains=self.gains, integrator=self.integrator,
-                             substeps=self.substeps)
+        return get_system(self.system).closed_loop(uncertainty=self.uncertainty, nominal=self.params, gains=self.gains,
+                                                   integrator=self.integrator, substeps=self.substeps)
 
 
 # ------------------------------------------------------------------------------------------------ write
@@ -204,7 +199,7 @@ def plan_to_dict(result, problem, *, seed: int, mission_path: str | None = None)
     m = problem.mission
     d = result.desired
     tb = result.tubes
-    dd = m.system == "diff_drive"
+    dd = m.system_info.planar  # the planar sections: Dubins cuts (lengths), DFL gains, no yaw
     segs = []
     t0 = 0.0
     k0 = 0
@@ -317,7 +312,7 @@ def plan_from_dict(obj) -> Plan:
     """A :class:`Plan` from the parsed JSON object of a plan file (every check of :func:`load_plan`)."""
     norm, arr = _normalize(obj)
     version, system = norm["version"], norm["system"]
-    dd = system == "diff_drive"
+    dd = get_system(system).planar
     mod = norm["model"]
     dt = mod["dt_s"]
     s = arr["samples"]
@@ -385,7 +380,7 @@ def normalize_plan(obj) -> dict:
 def _check_segments_rebuild_samples(plan: Plan) -> None:
     """Refuse a plan whose segments (what ``fly`` flies) do not rebuild its samples (what ``validate`` judges and the
     tubes were computed on) within :data:`SAMPLE_TOLERANCE`, the goal row included (the terminal segment's end)."""
-    dd = plan.system == "diff_drive"
+    dd = get_system(plan.system).planar
     file_rows = plan.desired.samples
     k = 0
     for i, sg in enumerate(plan.segments):
@@ -570,8 +565,8 @@ def _normalize(obj) -> tuple[dict, dict]:
     top = ("format", "version", "mission", "planner", "model", "segments", "samples", "nominal", "tubes", "robust", "cost", "stats")
     _obj(obj, "", top + (("system",) if version >= 2 else ()) + (("content_hash",) if version >= 3 else ()),
          ("system",) if version == 1 else ())
-    system = _str(obj.get("system", "quadrotor"), "system", ("quadrotor", "diff_drive"))
-    dd = system == "diff_drive"
+    system = _str(obj.get("system", "quadrotor"), "system", SYSTEM_NAMES)
+    dd = get_system(system).planar
     if dd and version < 2:
         raise PlanFileError("system: a diff-drive plan needs format version 2 or later")
     out: dict = {"format": FORMAT, "version": version, "system": system}

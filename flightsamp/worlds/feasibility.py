@@ -202,7 +202,7 @@ class CollisionWorld:
     @classmethod
     def from_mission(cls, mission, *, narrow_phase: str = "exact") -> CollisionWorld:
         """The world of a :class:`~flightsamp.worlds.mission.Mission` (obstacles, ring stands, robot with perch)."""
-        return cls(mission.obstacles_with_rings(), mission.robot.parts(), planar=mission.system == "diff_drive", narrow_phase=narrow_phase)
+        return cls(mission.obstacles_with_rings(), mission.robot.parts(), planar=mission.system_info.planar, narrow_phase=narrow_phase)
 
     # ------------------------------------------------------------------ construction
     def _shape(self, s: Shape, *, concave: bool) -> int:
