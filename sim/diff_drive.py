@@ -357,7 +357,7 @@ class DiffDriveSimulator:
 
     @classmethod
     def from_mission(cls, mission, gains: DFLGains | None = None, config: SimConfig | None = None, nominal=None) -> DiffDriveSimulator:
-        """Simulator of a diff-drive :class:`~flightsamp.worlds.mission.Mission` (its p_n, gains, wheel limits)."""
+        """Simulator of a diff-drive :class:`~flightsamp.worlds.schema.Mission` (its p_n, gains, wheel limits)."""
         if mission.system != DIFF_DRIVE.name:
             raise ValueError(f"mission {mission.name} is {mission.system}, not diff_drive")
         unc = mission.uncertainty

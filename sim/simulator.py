@@ -223,7 +223,7 @@ class Simulator:
 
     @classmethod
     def from_mission(cls, mission, gains: LeeGains | None = None, config: SimConfig | None = None, nominal=None) -> Simulator:
-        """Simulator of a :class:`~flightsamp.worlds.mission.Mission` (its p_n, gains, limits, rings, perch)."""
+        """Simulator of a :class:`~flightsamp.worlds.schema.Mission` (its p_n, gains, limits, rings, perch)."""
         if mission.system != QUADROTOR.name:
             raise ValueError(f"the SIL simulator flies quadrotors; mission {mission.name} is {mission.system}")
         unc = mission.uncertainty

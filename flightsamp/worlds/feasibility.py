@@ -201,7 +201,7 @@ class CollisionWorld:
 
     @classmethod
     def from_mission(cls, mission, *, narrow_phase: str = "exact") -> CollisionWorld:
-        """The world of a :class:`~flightsamp.worlds.mission.Mission` (obstacles, ring stands, robot with perch)."""
+        """The world of a :class:`~flightsamp.worlds.schema.Mission` (obstacles, ring stands, robot with perch)."""
         return cls(mission.obstacles_with_rings(), mission.robot.parts(), planar=mission.system_info.planar, narrow_phase=narrow_phase)
 
     # ------------------------------------------------------------------ construction

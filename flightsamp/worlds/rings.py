@@ -9,7 +9,7 @@ the thesis's code (swasiela/CAMP_code, ``getPlatformFromEEF``), which we read on
 of α and the tip offset.
 
 >>> import numpy as np
->>> from flightsamp.worlds.mission import Perch, Ring
+>>> from flightsamp.worlds.schema import Perch, Ring
 >>> ring = Ring("r", np.array([1.0, 0.0, 1.2]), np.array([1.0, 0.0, 0.0]), 0.02, 0.034, 0.01, (0.01, 0.05), 0.5)
 >>> w = ring_waypoint(ring, Perch())
 >>> tip = perch_tip_from_desired(w.q_d, Perch())
@@ -83,8 +83,8 @@ def ring_desired_state(ring, perch, approach_speed_m_s: float | None = None) -> 
 
 
 def ring_waypoint(ring, perch, *, g: float = 9.81):
-    """The :class:`~flightsamp.worlds.mission.Waypoint` of ``list_d`` for a ring."""
-    from flightsamp.worlds.mission import Waypoint
+    """The :class:`~flightsamp.worlds.schema.Waypoint` of ``list_d`` for a ring."""
+    from flightsamp.worlds.schema import Waypoint
 
     q = ring_desired_state(ring, perch)
     return Waypoint(ring.name, q, float(q[QUADROTOR_DESIRED["yaw"]][0]), ring=ring.name)

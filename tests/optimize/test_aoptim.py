@@ -10,7 +10,7 @@ from flightsamp.optimize.aoptim import base_problem, default_targets, plan_list_
 from flightsamp.planning.base import StopCondition
 from flightsamp.planning.sarrt import SARRT
 from flightsamp.worlds import load_mission
-from flightsamp.worlds.mission import Waypoint
+from flightsamp.worlds.schema import Waypoint
 
 
 def three_state_mission():

@@ -13,7 +13,7 @@ from flightsamp.examples import diff_drive_slalom
 from flightsamp.sensitivity.closed_loop import diff_drive_dfl
 from flightsamp.worlds import load_mission
 from flightsamp.worlds.feasibility import CollisionWorld
-from flightsamp.worlds.mission import InputLimits
+from flightsamp.worlds.schema import InputLimits
 from sim.diff_drive import DiffDriveSimulator
 from sim.monte_carlo import MonteCarloConfig, ValidationProblem, draw_rollouts, run_monte_carlo
 from sim.simulator import MocapModel, SimConfig

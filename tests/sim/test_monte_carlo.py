@@ -8,7 +8,7 @@ import pytest
 from sim_plans import window_problem
 
 from flightsamp.dynamics.params import chapter4_uncertainty
-from flightsamp.worlds.mission import InputLimits
+from flightsamp.worlds.schema import InputLimits
 from sim.monte_carlo import MonteCarloConfig, run_monte_carlo
 from sim.simulator import MocapModel, SimConfig
 from sim.success import OUTCOME_CODES, Outcome

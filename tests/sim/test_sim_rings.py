@@ -5,8 +5,8 @@ import pytest
 
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.trajectory import DesiredTrajectory
-from flightsamp.worlds.mission import Perch, Ring
 from flightsamp.worlds.rings import ring_desired_state
+from flightsamp.worlds.schema import Perch, Ring
 from sim import kernels
 from sim.rigid_body import attach_point_mass, body_vector, dynamics
 from sim.simulator import SimConfig, Simulator

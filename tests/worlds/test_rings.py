@@ -13,8 +13,8 @@ from worlds_testdata import MISSIONS_DIR
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
 from flightsamp.worlds import MissionError, load_mission
 from flightsamp.worlds.geometry import matrix_to_quat
-from flightsamp.worlds.mission import Perch, Ring
 from flightsamp.worlds.rings import desired_rotation, perch_tip_from_desired, perch_tip_from_state, ring_desired_state
+from flightsamp.worlds.schema import Perch, Ring
 
 D = QUADROTOR_DESIRED
 
