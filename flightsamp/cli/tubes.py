@@ -15,19 +15,32 @@ UNCERTAINTY_PRESETS = ("chapter6", "chapter4-low", "chapter4-high")
 INPUT_LIMITS = {"quadrotor_lee": (0.0, 10000.0), "diff_drive_dfl": (-60.0, 60.0)}
 
 
-def _closed_loop(args):
+def _quadrotor_example(args):
     from flightsamp.dynamics.params import chapter4_uncertainty, chapter6_uncertainty
-    from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight
-    from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
+    from flightsamp.examples import quadrotor_figure_eight
+    from flightsamp.sensitivity.closed_loop import quadrotor_lee
 
-    if args.system == "diff_drive":
-        return diff_drive_dfl(integrator=args.integrator, substeps=args.substeps), diff_drive_slalom(args.samples, args.dt)
     unc = {
         "chapter6": chapter6_uncertainty,
         "chapter4-low": lambda: chapter4_uncertainty("low"),
         "chapter4-high": lambda: chapter4_uncertainty("high"),
     }[args.uncertainty]()
     return quadrotor_lee(uncertainty=unc, integrator=args.integrator, substeps=args.substeps), quadrotor_figure_eight(args.samples, args.dt)
+
+
+def _diff_drive_example(args):
+    from flightsamp.examples import diff_drive_slalom
+    from flightsamp.sensitivity.closed_loop import diff_drive_dfl
+
+    return diff_drive_dfl(integrator=args.integrator, substeps=args.substeps), diff_drive_slalom(args.samples, args.dt)
+
+
+#: the built-in example of each system (``--system``): its closed loop and reference trajectory
+EXAMPLES = {"quadrotor": _quadrotor_example, "diff_drive": _diff_drive_example}
+
+
+def _closed_loop(args):
+    return EXAMPLES[args.system](args)
 
 
 def _tubes_summary(cl, traj, res, rollouts: int, seed: int) -> dict:
@@ -111,7 +124,7 @@ def _cmd_tubes(args) -> int:
 
 
 def _add_tubes_args(p, rollouts_default: int) -> None:
-    p.add_argument("--system", choices=("quadrotor", "diff_drive"), default="quadrotor")
+    p.add_argument("--system", choices=tuple(EXAMPLES), default="quadrotor")
     p.add_argument("--uncertainty", choices=UNCERTAINTY_PRESETS, default="chapter6", help="δp preset (quadrotor)")
     p.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="euler",
                    help="euler: the thesis's one explicit Euler step per sample; rk2/rk3/rk4: the continuous-time closed loop")

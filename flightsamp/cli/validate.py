@@ -75,16 +75,16 @@ def _load_plan(path):
 
 
 def _gains(g, system: str = "quadrotor"):
-    from flightsamp.control.dfl import DFLGains
-    from flightsamp.control.lee import LeeGains
+    """The gains dataclass of ``system`` from a plan's gains (the dataclass itself, a dict of per-axis values, or a vector)."""
+    from flightsamp.systems.registry import get_system
 
-    if isinstance(g, (LeeGains, DFLGains)):
+    sys_ = get_system(system)
+    if isinstance(g, sys_.gains_type):
         return g
-    if system == "diff_drive":
-        return DFLGains(**{k: float(v) for k, v in g.items()}) if isinstance(g, dict) else DFLGains.from_vector(g)
     if isinstance(g, dict):
-        return LeeGains(**{k: tuple(float(x) for x in v) for k, v in g.items()})
-    return LeeGains.from_vector(g)
+        return sys_.gains_type(**{k: tuple(float(x) for x in v) if isinstance(sys_.default_gains[k], tuple) else float(v)
+                                  for k, v in g.items()})
+    return sys_.gains_type.from_vector(g)
 
 
 def mission_path(plan, plan_path) -> Path:
@@ -124,7 +124,9 @@ def calibrated_problem(problem, model, plan=None):
 
     import numpy as np
 
-    if problem.system != "quadrotor":
+    from flightsamp.systems.registry import get_system
+
+    if not isinstance(model.nominal, get_system(problem.system).params_type):
         raise ValueError(f"calibrated ranges are a quadrotor model; this plan is for a {problem.system}")
     res, _ = model.plan_tubes(plan) if plan is not None else model.tubes(problem.desired)
     t = problem.desired.time_s

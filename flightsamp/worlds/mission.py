@@ -1,4 +1,5 @@
-"""Mission files: schema, loading and validation (format ``flightsamp-mission``, version 1).
+"""Mission files: loading and validation (format ``flightsamp-mission``, version 1; the schema's dataclasses are in
+:mod:`flightsamp.worlds.schema`).
 
 A mission describes a world (bounds, named obstacles, windows, rings with their stands), the robot
 (system, collision shape, optional perch), the uncertain model (p_n, δp), controller gains, input and
@@ -14,24 +15,12 @@ from __future__ import annotations
 import logging
 import math
 import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from flightsamp.dynamics.params import (
-    DIFF_DRIVE_UNCERTAIN_SOURCES,
-    INITIAL_OFFSET_NAMES,
-    QUADROTOR_UNCERTAIN_SOURCES,
-    UNCERTAINTY_SETS,
-    DiffDriveParams,
-    QuadrotorParams,
-    UncertainParameters,
-    chapter4_uncertainty,
-    chapter6_uncertainty,
-    diff_drive_uncertainty,
-)
-from flightsamp.layout import DIFF_DRIVE_DESIRED, DIFF_DRIVE_STATE, QUADROTOR_DESIRED, QUADROTOR_STATE, Layout
+from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, UNCERTAINTY_SETS, UncertainParameters
+from flightsamp.systems import SYSTEM_NAMES, get_system
 from flightsamp.worlds._reader import INT_MAX, INT_MIN, MAX_MAGNITUDE, MissionError, Table, _describe
 from flightsamp.worlds.geometry import (
     Box,
@@ -45,21 +34,30 @@ from flightsamp.worlds.geometry import (
     obj_vertex_bounds,
     window_wall,
 )
+from flightsamp.worlds.schema import (
+    InputLimits,
+    Mission,
+    Perch,
+    PlannerDefaults,
+    Ring,
+    Robot,
+    SteeringSpec,
+    Waypoint,
+    World,
+    waypoint_pose,
+)
 
 log = logging.getLogger(__name__)
 
 FORMAT = "flightsamp-mission"
 #: Format versions this loader reads. Bump on incompatible schema changes and keep reading old ones.
 SUPPORTED_VERSIONS = (1,)
-SYSTEMS = ("quadrotor", "diff_drive")
+SYSTEMS = SYSTEM_NAMES
 #: Bounds of ``dt_s`` (s) and of the steering limits (SI: kinospline v, a, j, s; Dubins speed and turning radius): the
 #: plan files' bounds (``flightsamp.planning.plan_file``), so that a mission gives a plan that can be written.
 MIN_DT_S, MAX_DT_S = 1e-4, 10.0
 MIN_STEERING_LIMIT, MAX_STEERING_LIMIT = 1e-6, 1e6
 
-#: Thesis defaults (§4.1.5.2, §6.2.1; §4.1.5.1 for the differential drive).
-DEFAULT_LEE_GAINS = {"k_x": (20.0, 20.0, 25.0), "k_v": (9.0, 9.0, 12.0), "k_R": (4.6, 4.6, 0.8), "k_omega": (0.5, 0.5, 0.08)}
-DEFAULT_DFL_GAINS = {"k_p": 1.5, "k_v": 8.0, "k_i": 0.2}
 #: Kinospline limits per axis [v, a, j, s] (m/s, m/s², m/s³, m/s⁴; rad/s… for yaw), thesis §4.1.5.2 and
 #: the arena's planner yaml (camp-flights README §6.4).
 DEFAULT_KINOSPLINE_LIMITS = {
@@ -68,261 +66,8 @@ DEFAULT_KINOSPLINE_LIMITS = {
     "z": (5.0, 1.5, 15.0, 30.0),
     "yaw": (0.5, 0.25, 8.0, 16.0),
 }
-#: Input limits: squared rotor speeds in (rad/s)² (§6.2.1), wheel speeds in rad/s (§4.1.5.1).
-DEFAULT_INPUT_LIMITS = {"quadrotor": (0.0, 10000.0), "diff_drive": (-60.0, 60.0)}
-UNCERTAINTY_PRESETS = ("chapter6", "chapter4_low", "chapter4_high", "diff_drive")
-
-
-# ------------------------------------------------------------------------------------------ dataclasses
-@dataclass(frozen=True)
-class World:
-    """Planning bounds and obstacles (primitives, world ENU).
-
-    Attributes
-    ----------
-    bounds_min_m, bounds_max_m : ndarray, shape (d,)
-        Bounds of the robot reference point O_B, m (d = 3 for the quadrotor, 2 for the differential drive).
-    obstacles : tuple of Shape
-        Every obstacle as a primitive; names are unique (composites are named ``window/left`` …).
-    """
-
-    bounds_min_m: np.ndarray
-    bounds_max_m: np.ndarray
-    obstacles: tuple[Shape, ...] = ()
-
-    @property
-    def obstacle_names(self) -> tuple[str, ...]:
-        return tuple(o.name for o in self.obstacles)
-
-    def inside(self, pos) -> np.ndarray:
-        """Whether positions (…, d) lie within the bounds."""
-        p = np.asarray(pos, dtype=float)[..., : len(self.bounds_min_m)]
-        return np.all((p >= self.bounds_min_m) & (p <= self.bounds_max_m), axis=-1)
-
-
-@dataclass(frozen=True)
-class Perch:
-    """A rigid rod fixed to the quadrotor body (thesis §6.3.2; camp-flights README §6.3).
-
-    Attributes
-    ----------
-    length_m : float
-        Length in the body x-y plane from O_B, m.
-    angle_rad : float
-        Angle from body +x towards body +y, rad.
-    tip_z_m : float
-        Height of the tip in the body frame, m (negative: below O_B).
-    collides : bool
-        Whether the rod is part of the robot's collision shape.
-    rod_width_m : float
-        Square cross-section of the rod's collision box, m.
-    """
-
-    length_m: float = 0.5
-    angle_rad: float = math.pi / 4
-    tip_z_m: float = -0.0875
-    collides: bool = True
-    rod_width_m: float = 0.01
-
-    @property
-    def tip_body_m(self) -> np.ndarray:
-        """The tip in the body frame (FLU), m, shape (3,)."""
-        return np.array([self.length_m * math.cos(self.angle_rad), self.length_m * math.sin(self.angle_rad), self.tip_z_m])
-
-    def rod_box(self) -> Box:
-        """Collision box of the rod, from O_B (at the tip's height) to the tip, body frame."""
-        tip = self.tip_body_m
-        mid = 0.5 * np.array([tip[0], tip[1], 0.0])
-        mid[2] = tip[2]
-        return Box("perch", tuple(mid.tolist()), (self.length_m, self.rod_width_m, self.rod_width_m), (0.0, 0.0, self.angle_rad))
-
-
-@dataclass(frozen=True)
-class Robot:
-    """The robot's geometry.
-
-    Attributes
-    ----------
-    collision : tuple of Shape
-        Convex parts in the body frame (a mesh part is used through its convex hull).
-    perch : Perch or None
-    """
-
-    collision: tuple[Shape, ...]
-    perch: Perch | None = None
-
-    def parts(self) -> tuple[Shape, ...]:
-        """Every collision part, the perch rod included when it collides."""
-        if self.perch is not None and self.perch.collides:
-            return self.collision + (self.perch.rod_box(),)
-        return self.collision
-
-
-@dataclass(frozen=True)
-class Ring:
-    """A ring to thread with the perch (thesis §6.3.2).
-
-    Attributes
-    ----------
-    name : str
-    center_m : ndarray, shape (3,)
-        Ring centre, world ENU, m.
-    normal : ndarray, shape (3,)
-        Unit axis of the ring (perpendicular to its plane), the direction the perch travels through it.
-    inner_radius_m, outer_radius_m, thickness_m : float
-        Torus geometry, m (``ring_2cm.obj``: 0.020, 0.034, 0.010).
-    mass_kg : tuple of 2 floats
-        Range of the ring's mass, kg.
-    approach_speed_m_s : float
-        Speed of the perch tip along ``normal`` at the ring, m/s.
-    collides : bool
-        Whether the torus itself is an obstacle (off by default: the perch goes through it).
-    support : tuple of Box
-        The ring's stand (obstacles), world ENU.
-    """
-
-    name: str
-    center_m: np.ndarray
-    normal: np.ndarray
-    inner_radius_m: float
-    outer_radius_m: float
-    thickness_m: float
-    mass_kg: tuple[float, float]
-    approach_speed_m_s: float
-    collides: bool = False
-    support: tuple[Box, ...] = ()
-
-    @property
-    def yaw_rad(self) -> float:
-        """Heading of the ring axis, rad."""
-        return math.atan2(float(self.normal[1]), float(self.normal[0]))
-
-    def torus_box(self) -> Box:
-        """The ring as a box obstacle (used only when ``collides``)."""
-        d = 2 * self.outer_radius_m
-        return Box(f"{self.name}/torus", tuple(self.center_m.tolist()), (self.thickness_m, d, d), (0.0, 0.0, self.yaw_rad))
-
-
-@dataclass(frozen=True)
-class InputLimits:
-    """Box input limits u_min ≤ u ≤ u_max (per input; (rad/s)² for rotors, rad/s for wheels)."""
-
-    u_min: np.ndarray
-    u_max: np.ndarray
-    names: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class SteeringSpec:
-    """Steering method and its limits.
-
-    ``kind`` is ``"kinospline"`` (quadrotor; ``limits[axis] = (v, a, j, s)`` for axes x, y, z, yaw) or
-    ``"dubins"`` (differential drive; ``speed_m_s``, ``turning_radius_m``).
-    """
-
-    kind: str
-    limits: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
-    speed_m_s: float | None = None
-    turning_radius_m: float | None = None
-
-
-@dataclass(frozen=True)
-class PlannerDefaults:
-    """Defaults a planner front-end may take from the mission (all optional in the file)."""
-
-    algorithm: str = "deep_sarrt_star"
-    time_limit_s: float = 120.0
-    max_local_length: float = 1.0
-    goal_bias: float = 0.05
-    cost_convergence: float = 0.05
-    fixed_altitude_m: float | None = None
-    seed: int = 0
-    options: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Waypoint:
-    """One desired state of ``list_d``.
-
-    Attributes
-    ----------
-    label : str
-        ``"start"``, ``"goal"``, ``"list_d[2]"`` or the ring's name.
-    q_d : ndarray
-        Desired state in ``Mission.desired_layout`` (QUADROTOR_DESIRED or DIFF_DRIVE_DESIRED).
-    heading_rad : float
-        Yaw (quadrotor, equal to q_d's yaw) or heading θ (differential drive), rad.
-    ring : str or None
-        Name of the ring this state threads.
-    """
-
-    label: str
-    q_d: np.ndarray
-    heading_rad: float
-    ring: str | None = None
-
-
-@dataclass(frozen=True)
-class Mission:
-    """A loaded, validated mission. See ``README_mission.md`` for the file format."""
-
-    name: str
-    description: str
-    version: int
-    system: str
-    source: str
-    dt_s: float
-    world: World
-    robot: Robot
-    rings: tuple[Ring, ...]
-    params: QuadrotorParams | DiffDriveParams
-    uncertainty: UncertainParameters
-    gains: dict[str, np.ndarray]
-    input_limits: InputLimits
-    steering: SteeringSpec
-    planner: PlannerDefaults
-    list_d: tuple[Waypoint, ...]
-
-    @property
-    def start(self) -> Waypoint:
-        return self.list_d[0]
-
-    @property
-    def goal(self) -> Waypoint:
-        return self.list_d[-1]
-
-    @property
-    def state_layout(self) -> Layout:
-        return QUADROTOR_STATE if self.system == "quadrotor" else DIFF_DRIVE_STATE
-
-    @property
-    def desired_layout(self) -> Layout:
-        return QUADROTOR_DESIRED if self.system == "quadrotor" else DIFF_DRIVE_DESIRED
-
-    def ring(self, name: str) -> Ring:
-        for r in self.rings:
-            if r.name == name:
-                return r
-        raise KeyError(f"mission {self.name} has no ring {name!r}; rings: {[r.name for r in self.rings]}")
-
-    def controller_gains(self):
-        """The gains as the controller's dataclass (``LeeGains`` or ``DFLGains``), imported lazily."""
-        if self.system == "quadrotor":
-            from flightsamp.control.lee import LeeGains
-
-            return LeeGains(**{k: tuple(float(x) for x in v) for k, v in self.gains.items()})
-        from flightsamp.control.dfl import DFLGains
-
-        return DFLGains(**{k: float(v[0]) for k, v in self.gains.items()})
-
-    def obstacles_with_rings(self) -> tuple[Shape, ...]:
-        """World obstacles, ring stands, and ring tori that collide."""
-        out = list(self.world.obstacles)
-        for r in self.rings:
-            out.extend(r.support)
-            if r.collides:
-                out.append(r.torus_box())
-        return tuple(out)
+#: Every system's uncertainty presets (a preset must fit the mission's system).
+UNCERTAINTY_PRESETS = tuple(p for n in SYSTEM_NAMES for p in get_system(n).uncertainty_presets)
 
 
 # ----------------------------------------------------------------------------------------------- loading
@@ -389,7 +134,7 @@ def _build(top: Table, source: str, base_dir: Path) -> Mission:
     description = top.string("description", default="")
     system = top.string("system", choices=SYSTEMS)
     dt_s = top.number("dt_s", default=0.05, positive=True, lo=MIN_DT_S, hi=MAX_DT_S, unit="s")
-    dim = 3 if system == "quadrotor" else 2
+    dim = get_system(system).dim
 
     world = _read_world(top.table("world"), dim, base_dir)
     robot = _read_robot(top.table("robot"), system, base_dir)
@@ -516,7 +261,7 @@ def _read_robot(t: Table, system: str, base_dir: Path) -> Robot:
     perch = None
     pt = t.table("perch", required=False)
     if pt is not None:
-        if system != "quadrotor":
+        if not get_system(system).supports_perch:
             raise pt.error("length_m", "a perch is only supported on the quadrotor")
         perch = Perch(
             length_m=pt.number("length_m", positive=True, unit="m"),
@@ -534,7 +279,7 @@ def _read_ring(t: Table, system: str, robot: Robot) -> Ring:
     name = t.string("name")
     if not name or "/" in name:
         raise t.error("name", "must be a non-empty name without '/'")
-    if system != "quadrotor":
+    if not get_system(system).supports_perch:
         raise t.error("name", "rings need a quadrotor with a perch")
     if robot.perch is None:
         raise t.error("name", "ring unreachable: the robot has no [robot.perch]")
@@ -593,7 +338,7 @@ def _read_ring(t: Table, system: str, robot: Robot) -> Ring:
 
 # ------------------------------------------------------------------------------------ model and limits
 def _read_params(t: Table | None, system: str):
-    cls = QuadrotorParams if system == "quadrotor" else DiffDriveParams
+    cls = get_system(system).params_type
     if t is None:
         return cls()
     from dataclasses import fields
@@ -614,29 +359,26 @@ def _read_uncertainty(t: Table | None, system: str, params) -> UncertainParamete
     """The ``[uncertainty]`` table: the ranges (a preset or ``[uncertainty.delta]``) and the set they span,
     ``set = "ellipsoid"`` (default, eq. 3.5) or ``"box"`` (every parameter anywhere in its own range)."""
     if t is None:
-        return chapter6_uncertainty(params) if system == "quadrotor" else diff_drive_uncertainty(params)
+        return get_system(system).default_uncertainty(params)
     kind = t.string("set", default="ellipsoid", choices=UNCERTAINTY_SETS)
     return _read_ranges(t, system, params).with_set(kind)
 
 
 def _read_ranges(t: Table, system: str, params) -> UncertainParameters:
-    allowed = QUADROTOR_UNCERTAIN_SOURCES if system == "quadrotor" else DIFF_DRIVE_UNCERTAIN_SOURCES
+    allowed = get_system(system).uncertain_sources
     preset = t.string("preset", required=False, choices=UNCERTAINTY_PRESETS)
     dt = t.table("delta", required=False)
     if preset is None and dt is None and t.has("set"):  # only the set: the default ranges
         t.done()
-        return chapter6_uncertainty(params) if system == "quadrotor" else diff_drive_uncertainty(params)
+        return get_system(system).default_uncertainty(params)
     if (preset is None) == (dt is None):
         raise t.error("preset", "give exactly one of preset = '…' or an [uncertainty.delta] table")
     t.done()
     if preset is not None:
-        if (preset == "diff_drive") != (system == "diff_drive"):
+        presets = get_system(system).uncertainty_presets
+        if preset not in presets:
             raise t.error("preset", f"preset {preset!r} does not fit system {system!r}")
-        if preset == "chapter6":
-            return chapter6_uncertainty(params)
-        if preset == "diff_drive":
-            return diff_drive_uncertainty(params)
-        return chapter4_uncertainty(preset.split("_")[1], params)
+        return presets[preset](params)
     names, spec = [], []
     for k in dt.data:
         if k not in allowed:
@@ -660,30 +402,26 @@ def _read_ranges(t: Table, system: str, params) -> UncertainParameters:
 
 
 def _read_gains(t: Table | None, system: str) -> dict[str, np.ndarray]:
-    if system == "quadrotor":
-        out = {k: np.array(v, dtype=float) for k, v in DEFAULT_LEE_GAINS.items()}
+    """Gains by name: per-axis gains (a tuple default) as arrays of that length, scalar gains as arrays (1,)."""
+    defaults = get_system(system).default_gains
+    out = {}
+    for k, d in defaults.items():
+        per_axis = isinstance(d, tuple)
+        out[k] = np.array(d if per_axis else [d], dtype=float)
         if t is not None:
-            for k in DEFAULT_LEE_GAINS:
-                v = t.vector(k, 3, required=False, positive=True)
-                if v is not None:
-                    out[k] = v
-    else:
-        out = {k: np.array([v], dtype=float) for k, v in DEFAULT_DFL_GAINS.items()}
-        if t is not None:
-            for k in DEFAULT_DFL_GAINS:
-                v = t.number(k, required=False, positive=True)
-                if v is not None:
-                    out[k] = np.array([v])
+            v = t.vector(k, len(d), required=False, positive=True) if per_axis else t.number(k, required=False, positive=True)
+            if v is not None:
+                out[k] = v if per_axis else np.array([v])
     if t is not None:
         t.done()
     return out
 
 
 def _read_inputs(t: Table | None, system: str) -> InputLimits:
-    n = 4 if system == "quadrotor" else 2
-    names = ("u1", "u2", "u3", "u4") if system == "quadrotor" else ("w_r", "w_l")
-    unit = "(rad/s)^2" if system == "quadrotor" else "rad/s"
-    lo, hi = DEFAULT_INPUT_LIMITS[system]
+    sysinfo = get_system(system)
+    names, unit = sysinfo.input_names, sysinfo.input_unit
+    n = len(names)
+    lo, hi = sysinfo.default_input_limits
     u_min, u_max = np.full(n, lo), np.full(n, hi)
     if t is not None:
         v = t.vector("u_min", n, required=False, unit=unit, broadcast=True)
@@ -693,28 +431,34 @@ def _read_inputs(t: Table | None, system: str) -> InputLimits:
         for i in range(n):
             if not u_max[i] > u_min[i]:
                 raise t.error(f"u_max[{i}]", f"must be greater than u_min[{i}] ({u_max[i]:g} <= {u_min[i]:g})")
-        if system == "quadrotor" and np.any(u_min < 0):
+        if sysinfo.nonnegative_inputs and np.any(u_min < 0):
             raise t.error("u_min", "squared rotor speeds cannot be negative")
         t.done()
     return InputLimits(u_min, u_max, names)
 
 
 def _read_steering(t: Table | None, system: str) -> SteeringSpec:
-    if system == "quadrotor":
-        limits = dict(DEFAULT_KINOSPLINE_LIMITS)
-        if t is not None:
-            t.string("kind", default="kinospline", choices=("kinospline",))
-            lt = t.table("limits", required=False)
-            if lt is not None:
-                for axis in DEFAULT_KINOSPLINE_LIMITS:
-                    v = lt.vector(axis, 4, required=False, positive=True)
-                    if v is not None and not np.all((v >= MIN_STEERING_LIMIT) & (v <= MAX_STEERING_LIMIT)):
-                        raise lt.error(axis, f"limits must be within [{MIN_STEERING_LIMIT:g}, {MAX_STEERING_LIMIT:g}], got {v.tolist()}")
-                    if v is not None:
-                        limits[axis] = tuple(v.tolist())
-                lt.done()
-            t.done()
-        return SteeringSpec("kinospline", limits)
+    return _STEERING_READERS[get_system(system).steering_kind](t)
+
+
+def _read_kinospline_steering(t: Table | None) -> SteeringSpec:
+    limits = dict(DEFAULT_KINOSPLINE_LIMITS)
+    if t is not None:
+        t.string("kind", default="kinospline", choices=("kinospline",))
+        lt = t.table("limits", required=False)
+        if lt is not None:
+            for axis in DEFAULT_KINOSPLINE_LIMITS:
+                v = lt.vector(axis, 4, required=False, positive=True)
+                if v is not None and not np.all((v >= MIN_STEERING_LIMIT) & (v <= MAX_STEERING_LIMIT)):
+                    raise lt.error(axis, f"limits must be within [{MIN_STEERING_LIMIT:g}, {MAX_STEERING_LIMIT:g}], got {v.tolist()}")
+                if v is not None:
+                    limits[axis] = tuple(v.tolist())
+            lt.done()
+        t.done()
+    return SteeringSpec("kinospline", limits)
+
+
+def _read_dubins_steering(t: Table | None) -> SteeringSpec:
     speed, radius = 1.0, 0.5
     if t is not None:
         t.string("kind", default="dubins", choices=("dubins",))
@@ -722,6 +466,10 @@ def _read_steering(t: Table | None, system: str) -> SteeringSpec:
         radius = t.number("turning_radius_m", default=radius, lo=MIN_STEERING_LIMIT, positive=True, unit="m")
         t.done()
     return SteeringSpec("dubins", {}, speed, radius)
+
+
+#: Mission-file readers of each steering kind's ``[steering]`` table.
+_STEERING_READERS = {"kinospline": _read_kinospline_steering, "dubins": _read_dubins_steering}
 
 
 def _read_planner(t: Table | None) -> PlannerDefaults:
@@ -761,21 +509,9 @@ def _read_planner(t: Table | None) -> PlannerDefaults:
 
 # --------------------------------------------------------------------------------------------- states
 def _read_state(t: Table, label: str, system: str) -> Waypoint:
-    if system == "quadrotor":
-        pos = t.vector("pos_m", 3, unit="m")
-        vel = t.vector("vel_m_s", 3, default=[0.0, 0.0, 0.0], unit="m/s")
-        acc = t.vector("acc_m_s2", 3, default=[0.0, 0.0, 0.0], unit="m/s^2")
-        yaw = t.number("yaw_rad", default=0.0, unit="rad")
-        yaw_rate = t.number("yaw_rate_rad_s", default=0.0, unit="rad/s")
-        q = np.concatenate([pos, vel, acc, [yaw, yaw_rate]])
-        t.done()
-        return Waypoint(label, q, yaw)
-    pos = t.vector("pos_m", 2, unit="m")
-    vel = t.vector("vel_m_s", 2, default=[0.0, 0.0], unit="m/s")
-    acc = t.vector("acc_m_s2", 2, default=[0.0, 0.0], unit="m/s^2")
-    heading = t.number("heading_rad", default=0.0, unit="rad")
+    q, heading = get_system(system).desired_state_reader(t)
     t.done()
-    return Waypoint(label, np.concatenate([pos, vel, acc]), heading)
+    return Waypoint(label, q, heading)
 
 
 def _read_states(top: Table, system: str, rings, robot: Robot, params) -> tuple[Waypoint, ...]:
@@ -856,20 +592,3 @@ def _check_collisions(m: Mission) -> None:
                 else:
                     problem = f"{w.label} state collides with obstacle {hit!r}"
                 raise MissionError(m.source, _state_key(w), problem)
-
-
-def waypoint_pose(m: Mission, w: Waypoint) -> tuple[np.ndarray, np.ndarray]:
-    """Position (3,) and attitude quaternion (qw, qx, qy, qz) of the robot at a desired state.
-
-    The quadrotor's attitude is the one that produces the desired acceleration with the desired yaw
-    (:func:`flightsamp.worlds.rings.desired_rotation`); the differential drive stands on z = 0.
-    """
-    from flightsamp.worlds.geometry import matrix_to_quat, yaw_quat
-    from flightsamp.worlds.rings import desired_rotation
-
-    if m.system == "quadrotor":
-        s = QUADROTOR_DESIRED
-        R = desired_rotation(w.q_d[s["acc"]], float(w.q_d[s["yaw"]][0]), m.params.g)
-        return w.q_d[s["pos"]].copy(), matrix_to_quat(R)
-    pos = np.array([w.q_d[0], w.q_d[1], 0.0])
-    return pos, yaw_quat(w.heading_rad)
