@@ -5,12 +5,18 @@ of eq. 3.19/3.23 and the allocation T_n of eq. 3.24 use them. (The thesis's code
 that term, which hands the controller knowledge it cannot have; we follow the equations.)
 As in the thesis, the angular-velocity error is e_ω = ω (eq. 3.22): the desired yaw rate ψ̇_d is
 carried in q_d but not fed back.
+
+The law splits into an outer loop (:func:`lee_outer`: position error → collective thrust and desired attitude R_d)
+and an inner loop (:func:`lee_torque`: attitude error → torques; :func:`lee_inner` adds the allocation).
+:func:`lee_control` composes the two; the core engine traces it, the bridge runs the outer loop in attitude mode
+(:mod:`flightsamp.bridge.attitude`) and the SIL vehicle the inner loop (:mod:`sim.sitl.plant`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,8 +58,105 @@ class LeeGains:
         return cls(tuple(k[0:3]), tuple(k[3:6]), tuple(k[6:9]), tuple(k[9:12]))
 
 
+class LeeOuter(NamedTuple):
+    """The Lee outer loop's output (eq. 3.19-3.20, 3.23): what a vehicle's attitude controller is asked to track."""
+
+    thrust_n: object  #: collective thrust f = F_d · R e₃, N
+    b1: tuple  #: desired body x axis in the world (ENU), R_d's first column
+    b2: tuple  #: desired body y axis in the world, R_d's second column
+    b3: tuple  #: desired body z axis (thrust direction) in the world, R_d's third column
+    tilt_limited: bool  #: F_d was tilt-limited (:func:`limit_tilt`); always False without a limit
+
+    @property
+    def R_d(self) -> tuple:
+        """R_d (body FLU → world ENU) as a 3 × 3 tuple of rows, columns b1, b2, b3."""
+        b1, b2, b3 = self.b1, self.b2, self.b3
+        return ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
+
+
+#: The smallest vertical thrust a tilt-limited command keeps, × m g (PX4's MPC_THR_MIN role: a command asking to fall
+#: faster than gravity keeps the rotors spinning upright instead of flipping the thrust vector down).
+MIN_LIFT_G = 0.1
+
+
+def limit_tilt(F, max_tilt_rad: float, min_lift_n: float) -> tuple[tuple, bool]:
+    """The thrust vector F (world ENU, N) with its tilt from up limited to ``max_tilt_rad``, vertical component first
+    (as PX4's position controller, MPC_TILTMAX_AIR): F_z ≥ ``min_lift_n``, then the horizontal part shortened to
+    F_z tan(max_tilt). Returns (F, whether it was limited). A vector within the limit comes back unchanged.
+    Plain floats only (it branches on the values)."""
+    fx, fy, fz = F
+    limited = fz < min_lift_n
+    fz = max(fz, min_lift_n)
+    h = math.hypot(fx, fy)
+    h_max = fz * math.tan(max_tilt_rad)
+    if h > h_max:
+        fx, fy, limited = fx * h_max / h, fy * h_max / h, True
+    return (fx, fy, fz), limited
+
+
+def _outer(q, qd, pn, k, R, M, max_tilt_rad) -> LeeOuter:
+    """The outer loop at state q (13), desired qd (11), with R = R(ρ) of q already computed."""
+    e_x = (q[0] - qd[0], q[1] - qd[1], q[2] - qd[2])  # eq. 3.18
+    e_v = (q[3] - qd[3], q[4] - qd[4], q[5] - qd[5])
+    thrust_dir = (
+        -k[0] * e_x[0] - k[3] * e_v[0] + pn.m * qd[6],
+        -k[1] * e_x[1] - k[4] * e_v[1] + pn.m * qd[7],
+        -k[2] * e_x[2] - k[5] * e_v[2] + pn.m * (pn.g + qd[8]),
+    )
+    limited = False
+    if max_tilt_rad is not None:
+        thrust_dir, limited = limit_tilt(thrust_dir, max_tilt_rad, MIN_LIFT_G * pn.m * pn.g)
+    n3 = M.sqrt(thrust_dir[0] * thrust_dir[0] + thrust_dir[1] * thrust_dir[1] + thrust_dir[2] * thrust_dir[2])
+    b3 = (thrust_dir[0] / n3, thrust_dir[1] / n3, thrust_dir[2] / n3)  # eq. 3.19
+    heading = (M.cos(qd[9]), M.sin(qd[9]), 0.0)
+    b2_raw = cross(b3, heading)
+    n2 = M.sqrt(b2_raw[0] * b2_raw[0] + b2_raw[1] * b2_raw[1] + b2_raw[2] * b2_raw[2])
+    b2 = (b2_raw[0] / n2, b2_raw[1] / n2, b2_raw[2] / n2)  # eq. 3.20
+    b1 = cross(b2, b3)
+    f_d = thrust_dir[0] * R[0][2] + thrust_dir[1] * R[1][2] + thrust_dir[2] * R[2][2]  # eq. 3.23
+    return LeeOuter(f_d, b1, b2, b3, limited)
+
+
+def lee_outer(q, qd, pn, k, M=math, max_tilt_rad: float | None = None) -> LeeOuter:
+    """Outer loop, position → (thrust, desired attitude) (eq. 3.18-3.20, 3.23).
+
+    Parameters
+    ----------
+    q : 13 scalars, QUADROTOR_STATE (ENU / FLU).  qd : 11 scalars, QUADROTOR_DESIRED.
+    pn : nominal QuadrotorParams-like (m, g used).  k : 12 scalars [k_x, k_v, k_R, k_ω] (k_x, k_v used).
+    M : math namespace (``math`` or the tracer).
+    max_tilt_rad : limit the desired thrust vector's tilt (:func:`limit_tilt`, plain floats only) as a vehicle's own
+        position controller would; None: the plain law of the thesis (identical while within the limit).
+    """
+    return _outer(q, qd, pn, k, rotation_matrix((q[6], q[7], q[8], q[9])), M, max_tilt_rad)
+
+
+def lee_torque(R, omega, R_d, k_R, k_omega) -> tuple:
+    """Inner loop, attitude → torques: τ = −k_R e_R − k_ω e_ω (eq. 3.21-3.22), body FLU, N m.
+
+    R, R_d : measured and desired attitude (body → world), 3 × 3 indexable as ``R[row][col]``.
+    omega : e_ω = ω − ω_d, body rad/s (the thesis's e_ω = ω: ω_d = 0).  k_R, k_omega : 3 gains each.
+    """
+    # E = R_dᵀ R − Rᵀ R_d is skew-symmetric; e_R = ½ E^∨ (eq. 3.21)
+    RdT_R = tuple(tuple(R_d[0][i] * R[0][j] + R_d[1][i] * R[1][j] + R_d[2][i] * R[2][j] for j in range(3)) for i in range(3))
+    e_R = (
+        0.5 * (RdT_R[2][1] - RdT_R[1][2]),
+        0.5 * (RdT_R[0][2] - RdT_R[2][0]),
+        0.5 * (RdT_R[1][0] - RdT_R[0][1]),
+    )
+    return (-k_R[0] * e_R[0] - k_omega[0] * omega[0], -k_R[1] * e_R[1] - k_omega[1] * omega[1],
+            -k_R[2] * e_R[2] - k_omega[2] * omega[2])
+
+
+def lee_inner(quat, omega, R_d, f, pn, k_R, k_omega) -> tuple:
+    """Rotor inputs u (4, (rad/s)², unclipped) of the inner loop tracking R_d with collective thrust f (N): the
+    torques of :func:`lee_torque` at R(quat) through the allocation of eq. 3.24 (nominal l, k_f, k_τ)."""
+    tau = lee_torque(rotation_matrix(tuple(quat)), omega, R_d, k_R, k_omega)
+    return allocation_inverse(f, tau, pn.l, pn.k_f, pn.k_tau)
+
+
 def lee_control(q, qd, pn, k, M=math):
-    """u = μ(q, q_d, p_n, k_c) (eq. 3.18-3.24).
+    """u = μ(q, q_d, p_n, k_c) (eq. 3.18-3.24): :func:`lee_outer` then :func:`lee_torque` and the allocation.
 
     Parameters
     ----------
@@ -66,30 +169,7 @@ def lee_control(q, qd, pn, k, M=math):
     -------
     tuple of 4 scalars: squared rotor speeds (rad/s)², unclipped (may be negative: saturation).
     """
-    e_x = (q[0] - qd[0], q[1] - qd[1], q[2] - qd[2])  # eq. 3.18
-    e_v = (q[3] - qd[3], q[4] - qd[4], q[5] - qd[5])
-    thrust_dir = (
-        -k[0] * e_x[0] - k[3] * e_v[0] + pn.m * qd[6],
-        -k[1] * e_x[1] - k[4] * e_v[1] + pn.m * qd[7],
-        -k[2] * e_x[2] - k[5] * e_v[2] + pn.m * (pn.g + qd[8]),
-    )
-    n3 = M.sqrt(thrust_dir[0] * thrust_dir[0] + thrust_dir[1] * thrust_dir[1] + thrust_dir[2] * thrust_dir[2])
-    b3 = (thrust_dir[0] / n3, thrust_dir[1] / n3, thrust_dir[2] / n3)  # eq. 3.19
-    heading = (M.cos(qd[9]), M.sin(qd[9]), 0.0)
-    b2_raw = cross(b3, heading)
-    n2 = M.sqrt(b2_raw[0] * b2_raw[0] + b2_raw[1] * b2_raw[1] + b2_raw[2] * b2_raw[2])
-    b2 = (b2_raw[0] / n2, b2_raw[1] / n2, b2_raw[2] / n2)  # eq. 3.20
-    b1 = cross(b2, b3)
-    Rd = ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
     R = rotation_matrix((q[6], q[7], q[8], q[9]))
-    # E = R_dᵀ R − Rᵀ R_d is skew-symmetric; e_R = ½ E^∨ (eq. 3.21)
-    RdT_R = tuple(tuple(Rd[0][i] * R[0][j] + Rd[1][i] * R[1][j] + Rd[2][i] * R[2][j] for j in range(3)) for i in range(3))
-    e_R = (
-        0.5 * (RdT_R[2][1] - RdT_R[1][2]),
-        0.5 * (RdT_R[0][2] - RdT_R[2][0]),
-        0.5 * (RdT_R[1][0] - RdT_R[0][1]),
-    )
-    e_w = (q[10], q[11], q[12])  # eq. 3.22
-    f_d = thrust_dir[0] * R[0][2] + thrust_dir[1] * R[1][2] + thrust_dir[2] * R[2][2]  # eq. 3.23
-    tau_d = (-k[6] * e_R[0] - k[9] * e_w[0], -k[7] * e_R[1] - k[10] * e_w[1], -k[8] * e_R[2] - k[11] * e_w[2])
-    return allocation_inverse(f_d, tau_d, pn.l, pn.k_f, pn.k_tau)  # eq. 3.24
+    out = _outer(q, qd, pn, k, R, M, None)
+    tau_d = lee_torque(R, (q[10], q[11], q[12]), out.R_d, (k[6], k[7], k[8]), (k[9], k[10], k[11]))  # e_ω = ω, eq. 3.22
+    return allocation_inverse(out.thrust_n, tau_d, pn.l, pn.k_f, pn.k_tau)  # eq. 3.24

@@ -9,7 +9,7 @@ z = 0 (the vehicle rests on it until the thrust lifts it). The onboard controlle
   (:func:`flightsamp.control.lee.lee_control`) with the vehicle's gains — not PX4's cascaded PID, so position-mode
   flights in SIL fly the controller the tubes were computed for; or, with ``position_controller = "px4"``, a
   PX4-like cascade (:mod:`sim.sitl.px4_control`: PX4 v1.15's default gains) to see PX4's own lag;
-- attitude (offboard attitude/thrust setpoints): the Lee inner loop (:func:`flightsamp.bridge.attitude.lee_inner`),
+- attitude (offboard attitude/thrust setpoints): the Lee inner loop (:func:`flightsamp.control.lee.lee_inner`),
   thrust f = thrust_norm · f_max, f_max = k_f,n Σ u_max.
 """
 
@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightsamp.bridge.attitude import lee_inner, max_thrust_n
-from flightsamp.control.lee import LeeGains, lee_control
+from flightsamp.bridge.attitude import max_thrust_n
+from flightsamp.control.lee import LeeGains, lee_control, lee_inner
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.dynamics.quadrotor import hover_state
 from sim import kernels

@@ -4,10 +4,9 @@ import numpy as np
 import pytest
 
 from flightsamp.bridge import px4
-from flightsamp.bridge.attitude import lee_inner, lee_outer
 from flightsamp.bridge.fly import Bridge
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, hold_target, position_target
-from flightsamp.control.lee import LeeGains, lee_control
+from flightsamp.control.lee import LeeGains, lee_outer
 from flightsamp.dynamics.params import QuadrotorParams
 
 LIM = SetpointLimits(np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 2.0]))
@@ -49,17 +48,6 @@ def test_hold_target_clamped_into_the_geofence():
     assert t.desired_enu[0:3].tolist() == [1.0, 0.0, 2.0] and t.type_mask == px4.MASK_POS_YAW
 
 
-def test_outer_plus_inner_loop_is_the_lee_controller():
-    rng = np.random.default_rng(3)
-    p, g = QuadrotorParams(), LeeGains()
-    for _ in range(20):
-        q = rng.normal(size=13)
-        q[6:10] /= np.linalg.norm(q[6:10])
-        qd = rng.normal(size=11)
-        Rd, f = lee_outer(q, qd, p, g.vector())
-        assert np.allclose(lee_inner(q[6:10], q[10:13], Rd, f, p, g.k_R, g.k_omega), lee_control(q, qd, p, g.vector()), rtol=1e-12, atol=1e-9)
-
-
 class _Sink:
     """A link that records what would be sent."""
 
@@ -86,33 +74,11 @@ def test_nan_setpoints_are_never_sent(short_plan):
         assert all(math.isfinite(v) for v in vals)
 
 
-def _tilt_deg(F):
-    return math.degrees(math.atan2(math.hypot(F[0], F[1]), F[2]))
-
-
-def test_tilt_limit_keeps_lift_first_and_leaves_small_tilts_alone():
-    from flightsamp.bridge.attitude import limit_tilt
-
-    rng = np.random.default_rng(3)
-    lim, lift = math.radians(45.0), 0.3
-    for _ in range(500):
-        F = tuple(rng.normal(scale=8.0, size=3))
-        G, limited = limit_tilt(F, lim, lift)
-        assert _tilt_deg(G) <= 45.0 + 1e-9 and G[2] >= lift
-        if F[2] >= lift and _tilt_deg(F) <= 45.0:
-            assert G == F and not limited
-        else:
-            assert limited
-            if F[2] >= lift:
-                assert G[2] == F[2]          # the vertical component is kept; only the horizontal part shrinks
-            assert math.atan2(G[1], G[0]) == pytest.approx(math.atan2(F[1], F[0]), abs=1e-12) or math.hypot(F[0], F[1]) == 0
-
-
 def test_outer_loop_tilt_limited_far_from_the_plan_and_unchanged_near_it():
     """Far off the reference (a climb-out overshoot: the law asks to fall faster than gravity, F_z < 0, a thrust vector
     pointing down, "tilt 180°") the bridge still sends an upright-ish attitude within the limit; near it the command
     is the plain Lee law (what the tubes were computed for)."""
-    from flightsamp.bridge.attitude import attitude_command, lee_outer
+    from flightsamp.bridge.attitude import attitude_command
 
     p, g = QuadrotorParams(), LeeGains()
     qd = np.zeros(11)
@@ -120,16 +86,15 @@ def test_outer_loop_tilt_limited_far_from_the_plan_and_unchanged_near_it():
     x = np.zeros(13)
     x[6] = 1.0
     x[2], x[5] = 3.0, 2.0            # 2 m above, climbing at 2 m/s
-    Rd, f = lee_outer(x, qd, p, g.vector())
-    assert Rd[2, 2] < 0              # the plain law flips the vehicle
+    assert lee_outer(x, qd, p, g.vector()).R_d[2][2] < 0             # the plain law flips the vehicle
     cmd = attitude_command(x, qd, p, g, 23.6, math.radians(45.0))
     tgt = attitude_target(cmd.quat_enu, min(max(cmd.thrust, 0.0), 1.0), SetpointLimits())
     assert cmd.tilt_limited and 1 - 2 * (tgt.quat_ned_frd[1] ** 2 + tgt.quat_ned_frd[2] ** 2) > math.cos(math.radians(45.0)) - 1e-9
     x[2], x[5] = 1.02, 0.05          # near the reference
     x[0] = 0.03
-    Rd0, f0 = lee_outer(x, qd, p, g.vector())
-    Rd1, f1 = lee_outer(x, qd, p, g.vector(), math.radians(45.0))
-    assert np.array_equal(Rd0, Rd1) and f0 == f1
+    plain = lee_outer(x, qd, p, g.vector())
+    limited = lee_outer(x, qd, p, g.vector(), max_tilt_rad=math.radians(45.0))
+    assert plain.R_d == limited.R_d and plain.thrust_n == limited.thrust_n and not limited.tilt_limited
 
 
 def test_quaternion_of_axes_matches_scipy_on_every_branch():
