@@ -33,14 +33,8 @@ Dubins plans end moving (§3.2.1.2). A run covers the N desired samples, t0 … 
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import logging
-import os
-import sys
-import threading
 from dataclasses import fields
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -52,7 +46,7 @@ from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, DiffDriveParams
 from flightsamp.layout import DIFF_DRIVE_DESIRED
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
 from flightsamp.sensitivity.closed_loop import diff_drive_dfl, diff_drive_state_from_desired
-from flightsamp.sensitivity.kernels import cache_dir
+from flightsamp.sensitivity.codegen import ModuleCache, cache_dir, digest, load_generated, read_sources
 from flightsamp.trajectory import DesiredTrajectory
 from sim import kernels as _quad_kernels
 from sim.simulator import RolloutBatch, SimConfig, initial_states_with_offsets, run_grid
@@ -295,32 +289,20 @@ def generate_source() -> str:
     return header + plant + "\n\n" + control + _DRIVER
 
 
-_loaded: dict[str, ModuleType] = {}
-_lock = threading.Lock()
+_modules = ModuleCache()
 
 
 def build() -> ModuleType:
     """The compiled diff-drive simulator module (generated once per model version, cached on disk)."""
-    with _lock:
-        if "dd" in _loaded:
-            return _loaded["dd"]
-        from flightsamp.sensitivity import autodiff
+    return _modules.get("dd", _build)
 
-        sources = (diff_drive.__file__, dfl.__file__, autodiff.__file__, __file__)
-        text = "".join(Path(f).read_text() for f in sources)
-        digest = hashlib.sha256((GENERATOR_VERSION + repr(FASTMATH) + text).encode()).hexdigest()[:16]
-        path = cache_dir() / f"sim_diff_drive_{digest}.py"
-        if not path.exists():
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(generate_source())
-            os.replace(tmp, path)
-        mod_name = f"flightsamp_sim_{path.stem}"
-        spec = importlib.util.spec_from_file_location(mod_name, path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[mod_name] = module
-        spec.loader.exec_module(module)
-        _loaded["dd"] = module
-        return module
+
+def _build() -> ModuleType:
+    from flightsamp.sensitivity import autodiff
+
+    sources = (diff_drive.__file__, dfl.__file__, autodiff.__file__, __file__)
+    path = cache_dir() / f"sim_diff_drive_{digest(GENERATOR_VERSION + repr(FASTMATH) + read_sources(sources))}.py"
+    return load_generated(path, generate_source, "flightsamp_sim")
 
 
 class DiffDriveSimulator:

@@ -18,23 +18,17 @@ them a hand-written numba driver integrates one rollout:
 - the quaternion renormalised after every step (as the core engine).
 
 ``rollouts`` runs a batch in parallel (``numba.prange``, one rollout per iteration, no cross-rollout
-reduction: the results do not depend on the thread count). Generated sources are cached like the core
-engine's (``$FLIGHTSAMP_CACHE_DIR``).
+reduction: the results do not depend on the thread count). Generated sources are cached by the core
+engine's loader (:mod:`flightsamp.sensitivity.codegen`, ``$FLIGHTSAMP_CACHE_DIR``).
 """
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
-import os
-import sys
-import threading
-from pathlib import Path
 from types import ModuleType
 
 from flightsamp.control import lee
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
-from flightsamp.sensitivity.kernels import COMPILE_ESTIMATE_S, announce_compile, cache_dir, numba_cached
+from flightsamp.sensitivity.codegen import COMPILE_ESTIMATE_S, ModuleCache, cache_dir, digest, load_generated, read_sources
 from sim import rigid_body
 
 GENERATOR_VERSION = "4"
@@ -346,32 +340,18 @@ def generate_source() -> str:
     return header + plant + "\n\n" + control + _DRIVER
 
 
-_loaded: dict[str, ModuleType] = {}
-_lock = threading.Lock()
+_modules = ModuleCache()
 
 
 def build() -> ModuleType:
     """The compiled simulator module (generated once per model version, cached on disk)."""
-    with _lock:
-        if "quad" in _loaded:
-            return _loaded["quad"]
-        from flightsamp.dynamics import quadrotor
-        from flightsamp.sensitivity import autodiff
+    return _modules.get("quad", _build)
 
-        sources = (rigid_body.__file__, lee.__file__, quadrotor.__file__, autodiff.__file__, __file__)
-        text = "".join(Path(f).read_text() for f in sources)
-        digest = hashlib.sha256((GENERATOR_VERSION + repr(FASTMATH) + text).encode()).hexdigest()[:16]
-        path = cache_dir() / f"sim_quadrotor_{digest}.py"
-        if not numba_cached(path):
-            announce_compile("the SIL simulator's kernels", COMPILE_ESTIMATE_S["sim"])
-        if not path.exists():
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(generate_source())
-            os.replace(tmp, path)
-        mod_name = f"flightsamp_sim_{path.stem}"
-        spec = importlib.util.spec_from_file_location(mod_name, path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[mod_name] = module
-        spec.loader.exec_module(module)
-        _loaded["quad"] = module
-        return module
+
+def _build() -> ModuleType:
+    from flightsamp.dynamics import quadrotor
+    from flightsamp.sensitivity import autodiff
+
+    sources = (rigid_body.__file__, lee.__file__, quadrotor.__file__, autodiff.__file__, __file__)
+    path = cache_dir() / f"sim_quadrotor_{digest(GENERATOR_VERSION + repr(FASTMATH) + read_sources(sources))}.py"
+    return load_generated(path, generate_source, "flightsamp_sim", ("the SIL simulator's kernels", COMPILE_ESTIMATE_S["sim"]))

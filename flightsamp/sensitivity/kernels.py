@@ -22,26 +22,32 @@ the flag ``box``: the ellipsoid's r_i = √(Σ_j X_ij² w_j) with w = δp² (eq.
 r_i = Σ_j |X_ij| w_j with w = δp otherwise (:mod:`flightsamp.sensitivity.tubes`); X is Π, Π_ξ or Θ.
 
 Generated sources go to a cache folder (``$FLIGHTSAMP_CACHE_DIR``, default
-``~/.cache/flightsamp/kernels``) under a content hash, so numba's own cache (``cache=True``) makes every
+``~/.cache/flightsamp/kernels``) under a content hash (:mod:`flightsamp.sensitivity.codegen`), so numba's own cache (``cache=True``) makes every
 later process start in milliseconds. Nobody edits the generated files: change the model instead.
 """
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import logging
 import os
-import sys
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from types import ModuleType, SimpleNamespace
 
 import numpy as np
 
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
+from flightsamp.sensitivity.codegen import (
+    COMPILE_ESTIMATE_S,
+    ModuleCache,
+    announce_compile,
+    cache_dir,
+    digest,
+    import_path,
+    load_generated,
+    numba_cached,
+    read_sources,
+)
 
 log = logging.getLogger(__name__)
 
@@ -414,70 +420,32 @@ def backend() -> str:
     return choice
 
 
-def cache_dir() -> Path:
-    d = Path(os.environ.get("FLIGHTSAMP_CACHE_DIR", Path.home() / ".cache" / "flightsamp" / "kernels"))
-    d.mkdir(parents=True, exist_ok=True)
-    return d
-
-
-_loaded: dict[tuple[str, tuple[str, ...]], ModuleType] = {}
-_lock = threading.Lock()
-
-#: Typical first-run compile times, s, on the 2-core development machine (shared with other work), for the
-#: "compiling kernels" message: one closed loop's sensitivity kernels with the C backend (gcc, then numba's wrappers)
-#: or the numba backend, and the SIL simulator's kernels.
-COMPILE_ESTIMATE_S = {"c": 10.0, "numba": 30.0, "sim": 50.0}
-
-
-def numba_cached(module_path: Path) -> bool:
-    """Whether numba's on-disk cache (``cache=True``) already holds functions of the module at ``module_path``: its
-    index files ``__pycache__/STEM.FUNCTION-LINE.pyXY.nbi`` next to the module."""
-    return any((Path(module_path).parent / "__pycache__").glob(f"{Path(module_path).stem}.*.nbi"))
-
-
-def announce_compile(what: str, estimate_s: float) -> None:
-    """Says, before the work, that ``what`` is compiling (logger ``flightsamp``, INFO: the CLI shows it on a terminal,
-    or with -v; -q hides it)."""
-    log.info("compiling %s (first run only, ≈ %.0f s)", what, estimate_s)
+_modules = ModuleCache()
 
 
 def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0, options: tuple = ()) -> ModuleType:
     """The compiled kernel module of ``spec`` for the tangent set ``uncertain`` (+ ``n_extra`` unseeded
     directions) and model ``options`` (generated once, cached)."""
     key = (spec.name, tuple(uncertain), n_extra, tuple(options), backend())
-    with _lock:
-        if key in _loaded:
-            return _loaded[key]
-        model_text = "".join(Path(f).read_text() for f in spec.source_files)
-        digest = hashlib.sha256(
-            (GENERATOR_VERSION + repr(sorted(FASTMATH)) + spec.name + repr((uncertain, n_extra, tuple(options)))
-             + model_text + _DRIVERS + repr(TABLEAUS)).encode()
-        ).hexdigest()[:16]
-        path = None
-        what = f"the {spec.name} sensitivity kernels, {len(uncertain) + n_extra} parameters"
-        if backend() == "c":
-            from flightsamp.sensitivity import ckernels
+    return _modules.get(key, lambda: _build(spec, tuple(uncertain), n_extra, tuple(options)))
 
-            so, py = ckernels.paths(spec, digest, cache_dir())
-            if not (so.exists() and numba_cached(py)):
-                announce_compile(what + ", C backend", COMPILE_ESTIMATE_S["c"])
-            try:
-                path = ckernels.build(spec, uncertain, n_extra, options, digest, cache_dir(), TABLEAUS)
-            except (RuntimeError, OSError) as e:  # a broken toolchain must not stop the engine
-                log.warning("C kernels unavailable (%s); using the numba backend", e)
-        if path is None:
-            path = cache_dir() / f"{spec.name}_{len(uncertain) + n_extra}p_{digest}.py"
-            if not numba_cached(path):
-                announce_compile(what + ", numba backend", COMPILE_ESTIMATE_S["numba"])
-            if not path.exists():
-                src = generate_source(spec, tuple(uncertain), n_extra, tuple(options))
-                tmp = path.with_suffix(f".{os.getpid()}.tmp")
-                tmp.write_text(src)
-                os.replace(tmp, path)  # atomic: concurrent processes never import a half-written file
-        mod_name = f"flightsamp_kernels_{path.stem}"
-        ispec = importlib.util.spec_from_file_location(mod_name, path)
-        module = importlib.util.module_from_spec(ispec)
-        sys.modules[mod_name] = module
-        ispec.loader.exec_module(module)
-        _loaded[key] = module
-        return module
+
+def _build(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: tuple) -> ModuleType:
+    dg = digest(GENERATOR_VERSION + repr(sorted(FASTMATH)) + spec.name + repr((uncertain, n_extra, options))
+                + read_sources(spec.source_files) + _DRIVERS + repr(TABLEAUS))
+    what = f"the {spec.name} sensitivity kernels, {len(uncertain) + n_extra} parameters"
+    if backend() == "c":
+        from flightsamp.sensitivity import ckernels
+
+        so, py = ckernels.paths(spec, dg, cache_dir())
+        if not (so.exists() and numba_cached(py)):
+            announce_compile(what + ", C backend", COMPILE_ESTIMATE_S["c"])
+        try:
+            path = ckernels.build(spec, uncertain, n_extra, options, dg, cache_dir(), TABLEAUS)
+        except (RuntimeError, OSError) as e:  # a broken toolchain must not stop the engine
+            log.warning("C kernels unavailable (%s); using the numba backend", e)
+        else:
+            return import_path(path, "flightsamp_kernels")
+    path = cache_dir() / f"{spec.name}_{len(uncertain) + n_extra}p_{dg}.py"
+    return load_generated(path, lambda: generate_source(spec, uncertain, n_extra, options), "flightsamp_kernels",
+                          (what + ", numba backend", COMPILE_ESTIMATE_S["numba"]))
