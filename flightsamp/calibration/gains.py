@@ -21,6 +21,7 @@ from scipy.optimize import lsq_linear
 from scipy.spatial.transform import Rotation
 
 from flightsamp.control.lee import LeeGains
+from flightsamp.dynamics.params import GRAVITY_M_S2
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,7 @@ def _controller_rows(flight, g: float):
     return e_x, e_v, e_r, e_w, f, tau, a_d, b3
 
 
-def identify_gains(flights, g: float = 9.81) -> IdentifiedGains:
+def identify_gains(flights, g: float = GRAVITY_M_S2) -> IdentifiedGains:
     """Least-squares Lee gains and feed-forward mass over ``flights`` (objects with ``controller`` and
     ``state`` series, e.g. :func:`flightsamp.logs.genom.read_genom_flight`)."""
     rows = [_controller_rows(f, g) for f in flights]

@@ -21,6 +21,10 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+#: Gravitational acceleration g, m/s², along −z of the world ENU frame: the value of the thesis's code
+#: (swasiela/CAMP_code, ``quadrotor_model_CoM.py``, ``p_aux``). Every default ``g`` in flightsamp is this one.
+GRAVITY_M_S2 = 9.81
+
 #: The quadrotor's model parameters that may be declared uncertain, in the thesis's order (§3.2.2.1).
 QUADROTOR_UNCERTAIN_NAMES = ("m", "x_cx", "x_cy", "x_cz", "J_x", "J_y", "J_z", "k_f", "k_tau")
 #: Constant external disturbances (beyond the thesis, its future work §7.2): force on the CoM (N, world
@@ -118,7 +122,7 @@ class QuadrotorParams(_Vectorisable):
     k_f: float = 5.9e-4
     k_tau: float = 1e-5 / 5.9e-4
     l: float = 0.23
-    g: float = 9.81
+    g: float = GRAVITY_M_S2
     f_ext_x: float = 0.0
     f_ext_y: float = 0.0
     f_ext_z: float = 0.0

@@ -30,8 +30,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightsamp.dynamics.params import GRAVITY_M_S2
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
-from flightsamp.sensitivity.closed_loop import ClosedLoop, SensitivityConditions, TubeResult, quadrotor_lee
+from flightsamp.sensitivity.closed_loop import (
+    LIBRARY_INTEGRATOR,
+    ClosedLoop,
+    SensitivityConditions,
+    TubeResult,
+    quadrotor_lee,
+)
 from flightsamp.steering import kinospline
 from flightsamp.trajectory import DesiredTrajectory, hold_last
 
@@ -75,7 +82,7 @@ def state_to_desired(s: np.ndarray) -> np.ndarray:
     return q
 
 
-def flat_states(samples: np.ndarray, g: float = 9.81) -> np.ndarray:
+def flat_states(samples: np.ndarray, g: float = GRAVITY_M_S2) -> np.ndarray:
     """Quadrotor states (N, 13) on desired samples by differential flatness (thrust along a_d + g e₃, yaw ψ_d,
     zero angular velocity): what a vanilla planner collision-checks, as the thesis's planners check the
     desired trajectory. Vectorised version of ``closed_loop.quadrotor_state_from_desired``."""
@@ -334,7 +341,7 @@ class Problem:
     mission_path: str = ""
 
     @classmethod
-    def from_mission(cls, mission, *, integrator: str = "euler", substeps: int = 1, mission_path: str = "", **overrides) -> Problem:
+    def from_mission(cls, mission, *, integrator: str = LIBRARY_INTEGRATOR, substeps: int = 1, mission_path: str = "", **overrides) -> Problem:
         """The problem of a quadrotor mission (kinospline steering), or of a differential-drive mission (Dubins
         steering: a :class:`~flightsamp.planning.diff_drive.DiffDriveProblem`).
 

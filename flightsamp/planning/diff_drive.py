@@ -26,6 +26,7 @@ import numpy as np
 
 from flightsamp.layout import DIFF_DRIVE_DESIRED
 from flightsamp.planning.base import Problem, Segment, n_steps
+from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR
 from flightsamp.steering import dubins
 from flightsamp.trajectory import DesiredTrajectory, hold_last
 
@@ -81,7 +82,7 @@ class DiffDriveProblem(Problem):
     goal_tolerance_m: float = 1e-6
 
     @classmethod
-    def from_mission(cls, mission, *, integrator: str = "euler", substeps: int = 1, mission_path: str = "", **overrides):
+    def from_mission(cls, mission, *, integrator: str = LIBRARY_INTEGRATOR, substeps: int = 1, mission_path: str = "", **overrides):
         from flightsamp.sensitivity.closed_loop import diff_drive_dfl
         from flightsamp.worlds.feasibility import FeasibilityChecker
 

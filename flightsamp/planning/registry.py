@@ -20,9 +20,10 @@ PLANNERS = {
     "deep_sarrt_star": ("flightsamp.planning.deep", "DeepSARRTStar"),
 }
 
-#: Tube integrator of ``flightsamp plan`` when ``--integrator`` is not given. RK4 (one step per sample) by default:
-#: on the window plan 100 % of the SIL rollouts stay inside RK4 tubes (worst |Δx|/r 0.92) against 27 % inside the
-#: thesis's Euler tubes (worst 2.4), for +0.011 ms per 20-sample edge (docs/plans.md). The DeepSARRT planners use
+#: Tube integrator of ``flightsamp plan`` when ``--integrator`` is not given (the CLI's role; the library's default,
+#: for callers that name none, is :data:`flightsamp.sensitivity.closed_loop.LIBRARY_INTEGRATOR`, the thesis's Euler).
+#: RK4, one step per sample: the SIL rollouts stay inside RK4 tubes far more often than inside Euler tubes (the
+#: measured comparison is in docs/plans.md). The DeepSARRT planners use
 #: the integrator their shipped GRU was trained on (its card's ``valid_for.closed_loop.integrator``: Euler).
 DEFAULT_INTEGRATOR = "rk4"
 PLANNER_INTEGRATOR = {"deep_sarrt": "euler", "deep_sarrt_star": "euler"}

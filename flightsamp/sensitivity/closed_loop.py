@@ -45,6 +45,11 @@ from flightsamp.sensitivity.models import DIFF_DRIVE_DFL, QUADROTOR_LEE
 from flightsamp.trajectory import DesiredTrajectory
 
 INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
+#: The library's tube integrator, used when a caller names none (:class:`ClosedLoop`, :func:`quadrotor_lee`,
+#: :func:`diff_drive_dfl`, ``Problem.from_mission``, ``optimize.aoptim``, ``logs.conformance``): one explicit Euler step
+#: per desired sample, the thesis's discretisation. A different role from the plan CLI's default
+#: (:data:`flightsamp.planning.registry.DEFAULT_INTEGRATOR`, RK4), which writes the integrator into every plan file.
+LIBRARY_INTEGRATOR = "euler"
 
 
 @dataclass(frozen=True)
@@ -255,7 +260,7 @@ class ClosedLoop:
     uncertainty: UncertainParameters
     nominal: object
     gains: object
-    integrator: str = "euler"
+    integrator: str = LIBRARY_INTEGRATOR
     substeps: int = 1
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -708,7 +713,7 @@ def quadrotor_lee(
     uncertainty: UncertainParameters | None = None,
     nominal: QuadrotorParams | None = None,
     gains: LeeGains | None = None,
-    integrator: str = "euler",
+    integrator: str = LIBRARY_INTEGRATOR,
     substeps: int = 1,
 ) -> ClosedLoop:
     """Quadrotor + Lee controller; defaults: Chapter 6 uncertainty and gains (§6.2.1)."""
@@ -719,7 +724,7 @@ def diff_drive_dfl(
     uncertainty: UncertainParameters | None = None,
     nominal: DiffDriveParams | None = None,
     gains: DFLGains | None = None,
-    integrator: str = "euler",
+    integrator: str = LIBRARY_INTEGRATOR,
     substeps: int = 1,
 ) -> ClosedLoop:
     """Differential drive + DFL controller; defaults of §4.1.5.1."""

@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from flightsamp.dynamics.params import GRAVITY_M_S2
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
 from flightsamp.worlds.geometry import quat_to_matrix, yaw_matrix
 
@@ -33,7 +34,7 @@ def wrap_angle(a: float) -> float:
     return math.pi if w == -math.pi else w
 
 
-def desired_rotation(acc_m_s2, yaw_rad: float, g: float = 9.81) -> np.ndarray:
+def desired_rotation(acc_m_s2, yaw_rad: float, g: float = GRAVITY_M_S2) -> np.ndarray:
     """Attitude that produces ``acc_m_s2`` with heading ``yaw_rad`` (the Lee controller's R_d at zero error).
 
     b₃ = (a + g e₃)/‖a + g e₃‖, b₂ = b₃ × (cos ψ, sin ψ, 0) normalised, b₁ = b₂ × b₃ (eq. 3.19-3.20).
@@ -82,7 +83,7 @@ def ring_desired_state(ring, perch, approach_speed_m_s: float | None = None) -> 
     return q
 
 
-def ring_waypoint(ring, perch, *, g: float = 9.81):
+def ring_waypoint(ring, perch, *, g: float = GRAVITY_M_S2):
     """The :class:`~flightsamp.worlds.mission.Waypoint` of ``list_d`` for a ring."""
     from flightsamp.worlds.mission import Waypoint
 
@@ -97,7 +98,7 @@ def perch_tip_from_state(q, perch) -> np.ndarray:
     return q[..., QUADROTOR_STATE["pos"]] + R @ perch.tip_body_m
 
 
-def perch_tip_from_desired(q_d, perch, g: float = 9.81) -> np.ndarray:
+def perch_tip_from_desired(q_d, perch, g: float = GRAVITY_M_S2) -> np.ndarray:
     """Perch tip, m, when the quadrotor tracks the desired state q_d (11) exactly."""
     q_d = np.asarray(q_d, dtype=float)
     s = QUADROTOR_DESIRED
