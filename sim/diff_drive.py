@@ -14,7 +14,8 @@ half the wheel track; nominal 0.1 m and 0.4 m, δp 3 %, thesis §4.1.5.1), drive
 Both are traced from those readable modules into numba code, as :mod:`sim.kernels` does for the quadrotor, so
 the simulator and the core engine share one model.
 
-Numerics (per rollout, the same settings as the quadrotor, :class:`~sim.simulator.SimConfig`):
+Numerics (per rollout, the same settings and the same driver as the quadrotor, :mod:`sim.rollout_driver`,
+:class:`~sim.simulator.SimConfig`):
 
 - RK4 (or explicit Euler) at ``rate_hz`` (500 Hz), the desired state linearly interpolated between samples;
 - the controller at ``controller_rate_hz`` with zero-order hold of the wheel commands; its internal state
@@ -49,6 +50,7 @@ from flightsamp.sensitivity.closed_loop import diff_drive_dfl, diff_drive_state_
 from flightsamp.sensitivity.codegen import ModuleCache, cache_dir, digest, load_generated, read_sources
 from flightsamp.trajectory import DesiredTrajectory
 from sim import kernels as _quad_kernels
+from sim import rollout_driver
 from sim.simulator import RolloutBatch, SimConfig, initial_states_with_offsets, run_grid
 
 log = logging.getLogger(__name__)
@@ -57,12 +59,12 @@ GENERATOR_VERSION = "1"
 FASTMATH = _quad_kernels.FASTMATH  # strict IEEE: the same seed gives the same report on every executor
 #: Fields of the body (true parameters) and of the nominal vector the controller reads.
 BODY_FIELDS = tuple(f.name for f in fields(DiffDriveParams))
-#: Columns of the per-rollout info array (as the quadrotor's).
-INFO_FIELDS = _quad_kernels.INFO_FIELDS
+#: Columns of the per-rollout info array (:data:`sim.rollout_driver.INFO_FIELDS`).
+INFO_FIELDS = rollout_driver.INFO_FIELDS
 #: Mocap noise channels, in order: x, y (m), θ (rad).
 NOISE_CHANNELS = ("x", "y", "theta")
 
-_DRIVER = '''
+_MODEL = '''
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def desired_at(qd, i, c, S, qi):
@@ -80,187 +82,42 @@ def desired_at(qd, i, c, S, qi):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def command(pn, k, y, xi, qi, clip, u_min, u_max, xid, uraw, ucmd):
-    # One DFL evaluation (xi_dot and wheel speeds); returns whether the raw command leaves the limits.
-    control(pn, k, y, xi, qi, xid, uraw)
-    sat = False
-    for j in range(NU):
-        v = uraw[j]
-        if not (v >= u_min[j] and v <= u_max[j]):
-            sat = True
-        if clip:
-            v = min(max(v, u_min[j]), u_max[j])
-        ucmd[j] = v
-    return sat
+def controller(pn, k, y, xi, qi, xid, u):
+    control(pn, k, y, xi, qi, xid, u)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def rollout(s0, qd, S, n_steps, h, rk4, ctrl_every, clip, body, pn, k, u_min, u_max, motor_tau,
-            noise, latency, rec_every, out_x, out_xi, out_u, info):
-    x = np.empty(NX)
-    xi = np.empty(NXI)
+def measure(y, nz):
+    # Mocap noise on x, y, theta.
     for j in range(NX):
-        x[j] = s0[j]
+        y[j] += nz[j]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def start(x, b, ext, aux):
+    pass
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def post_step(x, xi, b, i, ext, aux):
+    finite = True
+    for j in range(NX):
+        if not (x[j] == x[j]) or abs(x[j]) > 1e12:
+            finite = False
     for j in range(NXI):
-        xi[j] = s0[NX + j]
-    lag = motor_tau > 0.0
-    hc = h * ctrl_every
-    xs = np.empty(NX)
-    xis = np.empty(NXI)
-    ks = np.empty((4, NX))
-    kxi = np.zeros((4, NXI))
-    w = np.zeros(NU)
-    ws = np.empty(NU)
-    kw = np.zeros((4, NU))
-    qi = np.empty(ND)
-    y = np.empty(NX)
-    xid = np.zeros(NXI)
-    uraw = np.empty(NU)
-    ucmd = np.zeros(NU)
-    uin = np.empty(NU)
-    hist = np.empty((latency + 1, NX))
-    for r in range(latency + 1):
-        for j in range(NX):
-            hist[r, j] = x[j]
-    n_stages = 4 if rk4 else 1
-    n_sat = 0
-    first_sat = -1
-    umin_seen = np.inf
-    umax_seen = -np.inf
-    diverged = -1
-    tick = 0
-    n_noise = noise.shape[0]
-    for i in range(n_steps + 1):
-        ticked = ctrl_every > 0 and i % ctrl_every == 0
-        if ticked:
-            slot = i % (latency + 1)
-            for j in range(NX):
-                hist[slot, j] = x[j]
-            old = (i + 1) % (latency + 1)
-            for j in range(NX):
-                y[j] = hist[old, j]
-            if tick < n_noise:
-                for j in range(NX):
-                    y[j] += noise[tick, j]
-            desired_at(qd, i, 0.0, S, qi)
-            sat = command(pn, k, y, xi, qi, clip, u_min, u_max, xid, uraw, ucmd)
-            tick += 1
-            if i < n_steps:
-                for j in range(NU):
-                    umin_seen = min(umin_seen, uraw[j])
-                    umax_seen = max(umax_seen, uraw[j])
-                if sat:
-                    n_sat += 1
-                    if first_sat < 0:
-                        first_sat = i
-            if i == 0 and lag:
-                for j in range(NU):
-                    w[j] = ucmd[j]
-        if i % rec_every == 0:
-            r = i // rec_every
-            for j in range(NX):
-                out_x[r, j] = x[j]
-            for j in range(NXI):
-                out_xi[r, j] = xi[j]
-            if ctrl_every > 0:
-                for j in range(NU):
-                    out_u[r, j] = w[j] if lag else ucmd[j]
-        if i == n_steps:
-            break
-        if ticked:  # the controller's integrators: one Euler step of its period (recorded before)
-            for j in range(NXI):
-                xi[j] += hc * xid[j]
-        for st in range(n_stages):
-            if st == 0:
-                a = 0.0
-                c = 0.0
-            elif st == 3:
-                a = h
-                c = 1.0
-            else:
-                a = 0.5 * h
-                c = 0.5
-            if st == 0:
-                for j in range(NX):
-                    xs[j] = x[j]
-                for j in range(NXI):
-                    xis[j] = xi[j]
-                for j in range(NU):
-                    ws[j] = w[j]
-            else:
-                for j in range(NX):
-                    xs[j] = x[j] + a * ks[st - 1, j]
-                for j in range(NXI):
-                    xis[j] = xi[j] + a * kxi[st - 1, j]
-                for j in range(NU):
-                    ws[j] = w[j] + a * kw[st - 1, j]
-            if ctrl_every == 0:
-                desired_at(qd, i, c, S, qi)
-                sat = command(pn, k, xs, xis, qi, clip, u_min, u_max, xid, uraw, ucmd)
-                for j in range(NXI):
-                    kxi[st, j] = xid[j]
-                if st == 0:
-                    if i == 0 and lag:
-                        for j in range(NU):
-                            w[j] = ucmd[j]
-                            ws[j] = ucmd[j]
-                    for j in range(NU):
-                        umin_seen = min(umin_seen, uraw[j])
-                        umax_seen = max(umax_seen, uraw[j])
-                    if sat:
-                        n_sat += 1
-                        if first_sat < 0:
-                            first_sat = i
-                    if i % rec_every == 0:
-                        for j in range(NU):
-                            out_u[i // rec_every, j] = ws[j] if lag else ucmd[j]
-            for j in range(NU):
-                uin[j] = ws[j] if lag else ucmd[j]
-            plant(body, xs, uin, ks[st])
-            if lag:
-                for j in range(NU):
-                    kw[st, j] = (ucmd[j] - ws[j]) / motor_tau
-        if rk4:
-            for j in range(NX):
-                x[j] += h / 6.0 * (ks[0, j] + 2.0 * ks[1, j] + 2.0 * ks[2, j] + ks[3, j])
-            if ctrl_every == 0:
-                for j in range(NXI):
-                    xi[j] += h / 6.0 * (kxi[0, j] + 2.0 * kxi[1, j] + 2.0 * kxi[2, j] + kxi[3, j])
-            if lag:
-                for j in range(NU):
-                    w[j] += h / 6.0 * (kw[0, j] + 2.0 * kw[1, j] + 2.0 * kw[2, j] + kw[3, j])
-        else:
-            for j in range(NX):
-                x[j] += h * ks[0, j]
-            if ctrl_every == 0:
-                for j in range(NXI):
-                    xi[j] += h * kxi[0, j]
-            if lag:
-                for j in range(NU):
-                    w[j] += h * kw[0, j]
-        finite = True
-        for j in range(NX):
-            if not (x[j] == x[j]) or abs(x[j]) > 1e12:
-                finite = False
-        for j in range(NXI):
-            if not (xi[j] == xi[j]) or abs(xi[j]) > 1e12:
-                finite = False
-        if not finite:
-            diverged = i + 1
-            break
-    info[0] = n_sat
-    info[1] = first_sat
-    info[2] = umin_seen
-    info[3] = umax_seen
-    info[4] = diverged
+        if not (xi[j] == xi[j]) or abs(xi[j]) > 1e12:
+            finite = False
+    return finite
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
-def rollouts(s0, qd, S, n_steps, h, rk4, ctrl_every, clip, bodies, pn, k, u_min, u_max, motor_tau,
-             noise, latency, rec_every, out_x, out_xi, out_u, info):
-    for bi in numba.prange(s0.shape[0]):
-        rollout(s0[bi], qd, S, n_steps, h, rk4, ctrl_every, clip, bodies[bi], pn, k, u_min, u_max, motor_tau,
-                noise[bi], latency, rec_every, out_x[bi], out_xi[bi], out_u[bi], info[bi])
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def finish(b, ext):
+    pass
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def ext_at(ext, bi):
+    return (ext[0][bi],)
 '''
 
 
@@ -284,9 +141,9 @@ def generate_source() -> str:
     header = (
         f'"""Generated by sim.diff_drive (v{GENERATOR_VERSION}) from flightsamp/dynamics/diff_drive.py and '
         'flightsamp/control/dfl.py. Do not edit."""\nimport math\n\nimport numba\nimport numpy as np\n\n'
-        f"NX = 3\nNXI = 3\nNU = 2\nND = {DIFF_DRIVE_DESIRED.size}\nFASTMATH = {FASTMATH!r}\n\n\n"
+        f"NX = 3\nNXI = 3\nNU = 2\nND = {DIFF_DRIVE_DESIRED.size}\nNAUX = 0\nFASTMATH = {FASTMATH!r}\n\n\n"
     )
-    return header + plant + "\n\n" + control + _DRIVER
+    return header + plant + "\n\n" + control + _MODEL + rollout_driver.DRIVER
 
 
 _modules = ModuleCache()
@@ -300,7 +157,7 @@ def build() -> ModuleType:
 def _build() -> ModuleType:
     from flightsamp.sensitivity import autodiff
 
-    sources = (diff_drive.__file__, dfl.__file__, autodiff.__file__, __file__)
+    sources = (diff_drive.__file__, dfl.__file__, autodiff.__file__, rollout_driver.__file__, __file__)
     path = cache_dir() / f"sim_diff_drive_{digest(GENERATOR_VERSION + repr(FASTMATH) + read_sources(sources))}.py"
     return load_generated(path, generate_source, "flightsamp_sim")
 
@@ -430,12 +287,13 @@ class DiffDriveSimulator:
         k = np.asarray(self.gains.vector(), dtype=float)
         args = (g["S"], g["n_steps"], g["h"], c.integrator == "rk4", g["ctrl_every"], c.clip_inputs)
         tail = (pn, k, self.u_min, self.u_max, float(c.motor_tau_s))
+        no_ext = np.empty((B, 0))
         if B == 1:
             self._k.rollout(S0[0], desired.samples, *args, bodies[0], *tail, noise[0], g["latency"], g["rec_every"],
-                            out_x[0], out_xi[0], out_u[0], info[0])
+                            out_x[0], out_xi[0], out_u[0], info[0], (no_ext[0],))
         else:
             self._k.rollouts(S0, desired.samples, *args, bodies, *tail, noise, g["latency"], g["rec_every"],
-                             out_x, out_xi, out_u, info)
+                             out_x, out_xi, out_u, info, (no_ext,))
         h = g["h"]
         t = desired.t0_s + h * g["rec_every"] * np.arange(n_rec)
         first = info[:, 1]

@@ -3,7 +3,8 @@
 :func:`build` traces two readable kernels with the tracer of :mod:`flightsamp.sensitivity.autodiff`
 (no tangents): the plant :func:`sim.rigid_body.dynamics` (the planning model with a full inertia, so a
 caught ring can join the body) and the controller :func:`flightsamp.control.lee.lee_control`. Around
-them a hand-written numba driver integrates one rollout:
+them the simulators' one rollout driver (:mod:`sim.rollout_driver`, here with no controller state) integrates one
+rollout with the quadrotor's hooks:
 
 - RK4 (or explicit Euler) with step h = 1 / rate, the desired state linearly interpolated between its
   samples (after the last sample + one period: the last position held at rest);
@@ -29,7 +30,7 @@ from types import ModuleType
 from flightsamp.control import lee
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
 from flightsamp.sensitivity.codegen import COMPILE_ESTIMATE_S, ModuleCache, cache_dir, digest, load_generated, read_sources
-from sim import rigid_body
+from sim import rigid_body, rollout_driver
 
 GENERATOR_VERSION = "4"
 #: No fast-math: reassociation, FMA contraction and reciprocals may differ between a loop's vectorised body
@@ -40,11 +41,11 @@ FASTMATH = False
 #: Fields of the nominal-parameter vector the controller reads (QuadrotorParams order).
 PN_FIELDS = ("m", "x_cx", "x_cy", "x_cz", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g")
 #: Columns of the per-rollout info array.
-INFO_FIELDS = ("n_saturated", "first_saturation_step", "u_min_commanded", "u_max_commanded", "diverged_step")
+INFO_FIELDS = rollout_driver.INFO_FIELDS
 #: Columns of the ring array: centre (3, m), unit axis (3), inner radius (m).
 RING_FIELDS = ("cx", "cy", "cz", "nx", "ny", "nz", "r_in")
 
-_DRIVER = '''
+_MODEL = '''
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def desired_at(qd, i, c, S, qi):
@@ -66,18 +67,24 @@ def desired_at(qd, i, c, S, qi):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def command(pn, k, y, qi, clip, u_min, u_max, uraw, ucmd):
-    # One controller evaluation; returns whether the raw command leaves the limits.
-    control(pn, k, y, qi, uraw)
-    sat = False
-    for j in range(NU):
-        v = uraw[j]
-        if not (v >= u_min[j] and v <= u_max[j]):
-            sat = True
-        if clip:
-            v = min(max(v, u_min[j]), u_max[j])
-        ucmd[j] = v
-    return sat
+def controller(pn, k, y, xi, qi, xid, u):
+    # The Lee controller has no state (NXI = 0).
+    control(pn, k, y, qi, u)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def measure(y, nz):
+    # Mocap noise: position, velocity, a small attitude rotation (rotation vector nz[6:9]), angular velocity.
+    for j in range(6):
+        y[j] += nz[j]
+    qw, qx, qy, qz = y[6], y[7], y[8], y[9]
+    ax, ay, az = 0.5 * nz[6], 0.5 * nz[7], 0.5 * nz[8]
+    y[6] = qw - qx * ax - qy * ay - qz * az
+    y[7] = qx + qw * ax + qy * az - qz * ay
+    y[8] = qy + qw * ay + qz * ax - qx * az
+    y[9] = qz + qw * az + qx * ay - qy * ax
+    for j in range(3):
+        y[10 + j] += nz[9 + j]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
@@ -115,191 +122,69 @@ def attach(b, mr, r):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def rollout(x0, qd, S, n_steps, h, rk4, ctrl_every, clip, body0, pn, k, u_min, u_max, motor_tau,
-            noise, latency, rings, ring_mass, tip, rec_every, out_x, out_u, info, ring_step, ring_miss, body_out):
-    x = x0.copy()
-    b = body0.copy()
-    lag = motor_tau > 0.0
-    xs = np.empty(NX)
-    ks = np.empty((4, NX))
-    w = np.zeros(NU)
-    ws = np.empty(NU)
-    kw = np.zeros((4, NU))
-    qi = np.empty(ND)
-    y = np.empty(NX)
-    uraw = np.empty(NU)
-    ucmd = np.empty(NU)
-    uin = np.empty(NU)
-    hist = np.empty((latency + 1, NX))
-    for r in range(latency + 1):
-        for j in range(NX):
-            hist[r, j] = x[j]
-    tip_prev = np.empty(3)
-    tip_now = np.empty(3)
-    tip_position(x, tip, tip_prev)
+def start(x, b, ext, aux):
+    # aux[0:3]: the perch tip before the step (world, m); ext = (rings, ring_mass, tip, ring_step, ring_miss, body_out).
+    tip_position(x, ext[2], aux[0:3])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def post_step(x, xi, b, i, ext, aux):
+    # Divergence check, quaternion renormalisation, then ring catching at the perch tip.
+    nrm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    finite = nrm > 0.0 and nrm < 1e300
+    for j in range(NX):
+        if not (x[j] == x[j]) or abs(x[j]) > 1e12:
+            finite = False
+    if not finite:
+        return False
+    for j in range(6, 10):
+        x[j] /= nrm
+    rings, ring_mass, tip, ring_step, ring_miss = ext[0], ext[1], ext[2], ext[3], ext[4]
     n_rings = rings.shape[0]
-    n_stages = 4 if rk4 else 1
-    n_sat = 0
-    first_sat = -1
-    umin_seen = np.inf
-    umax_seen = -np.inf
-    diverged = -1
-    tick = 0
-    n_noise = noise.shape[0]
-    for i in range(n_steps + 1):
-        if ctrl_every > 0 and i % ctrl_every == 0:
-            slot = i % (latency + 1)
-            for j in range(NX):
-                hist[slot, j] = x[j]
-            old = (i + 1) % (latency + 1)
-            for j in range(NX):
-                y[j] = hist[old, j]
-            if tick < n_noise:
-                nz = noise[tick]
-                for j in range(6):
-                    y[j] += nz[j]
-                qw, qx, qy, qz = y[6], y[7], y[8], y[9]
-                ax, ay, az = 0.5 * nz[6], 0.5 * nz[7], 0.5 * nz[8]
-                y[6] = qw - qx * ax - qy * ay - qz * az
-                y[7] = qx + qw * ax + qy * az - qz * ay
-                y[8] = qy + qw * ay + qz * ax - qx * az
-                y[9] = qz + qw * az + qx * ay - qy * ax
-                for j in range(3):
-                    y[10 + j] += nz[9 + j]
-            desired_at(qd, i, 0.0, S, qi)
-            sat = command(pn, k, y, qi, clip, u_min, u_max, uraw, ucmd)
-            tick += 1
-            if i < n_steps:
-                for j in range(NU):
-                    umin_seen = min(umin_seen, uraw[j])
-                    umax_seen = max(umax_seen, uraw[j])
-                if sat:
-                    n_sat += 1
-                    if first_sat < 0:
-                        first_sat = i
-            if i == 0 and lag:
-                for j in range(NU):
-                    w[j] = ucmd[j]
-        if i % rec_every == 0:
-            r = i // rec_every
-            for j in range(NX):
-                out_x[r, j] = x[j]
-            if ctrl_every > 0:
-                for j in range(NU):
-                    out_u[r, j] = w[j] if lag else ucmd[j]
-        if i == n_steps:
-            break
-        for st in range(n_stages):
-            if st == 0:
-                a = 0.0
-                c = 0.0
-            elif st == 3:
-                a = h
-                c = 1.0
-            else:
-                a = 0.5 * h
-                c = 0.5
-            if st == 0:
-                for j in range(NX):
-                    xs[j] = x[j]
-                for j in range(NU):
-                    ws[j] = w[j]
-            else:
-                for j in range(NX):
-                    xs[j] = x[j] + a * ks[st - 1, j]
-                for j in range(NU):
-                    ws[j] = w[j] + a * kw[st - 1, j]
-            if ctrl_every == 0:
-                desired_at(qd, i, c, S, qi)
-                sat = command(pn, k, xs, qi, clip, u_min, u_max, uraw, ucmd)
-                if st == 0:
-                    if i == 0 and lag:
-                        for j in range(NU):
-                            w[j] = ucmd[j]
-                            ws[j] = ucmd[j]
-                    for j in range(NU):
-                        umin_seen = min(umin_seen, uraw[j])
-                        umax_seen = max(umax_seen, uraw[j])
-                    if sat:
-                        n_sat += 1
-                        if first_sat < 0:
-                            first_sat = i
-                    if i % rec_every == 0:
-                        for j in range(NU):
-                            out_u[i // rec_every, j] = ws[j] if lag else ucmd[j]
-            for j in range(NU):
-                uin[j] = ws[j] if lag else ucmd[j]
-            plant(b, xs, uin, ks[st])
-            if lag:
-                for j in range(NU):
-                    kw[st, j] = (ucmd[j] - ws[j]) / motor_tau
-        if rk4:
-            for j in range(NX):
-                x[j] += h / 6.0 * (ks[0, j] + 2.0 * ks[1, j] + 2.0 * ks[2, j] + ks[3, j])
-            if lag:
-                for j in range(NU):
-                    w[j] += h / 6.0 * (kw[0, j] + 2.0 * kw[1, j] + 2.0 * kw[2, j] + kw[3, j])
-        else:
-            for j in range(NX):
-                x[j] += h * ks[0, j]
-            if lag:
-                for j in range(NU):
-                    w[j] += h * kw[0, j]
-        nrm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-        finite = nrm > 0.0 and nrm < 1e300
-        for j in range(NX):
-            if not (x[j] == x[j]) or abs(x[j]) > 1e12:
-                finite = False
-        if not finite:
-            diverged = i + 1
-            break
-        for j in range(6, 10):
-            x[j] /= nrm
-        if n_rings > 0:
-            tip_position(x, tip, tip_now)
-            for rj in range(n_rings):
-                if ring_step[rj] >= 0:
-                    continue
-                sp = 0.0
-                sn = 0.0
-                for j in range(3):
-                    sp += rings[rj, 3 + j] * (tip_prev[j] - rings[rj, j])
-                    sn += rings[rj, 3 + j] * (tip_now[j] - rings[rj, j])
-                if sp < 0.0 and sn >= 0.0:
-                    lam = sp / (sp - sn)
-                    d = np.empty(3)
-                    along = 0.0
-                    for j in range(3):
-                        d[j] = tip_prev[j] + lam * (tip_now[j] - tip_prev[j]) - rings[rj, j]
-                        along += d[j] * rings[rj, 3 + j]
-                    rad = 0.0
-                    for j in range(3):
-                        e = d[j] - along * rings[rj, 3 + j]
-                        rad += e * e
-                    rad = math.sqrt(rad)
-                    if rad < ring_miss[rj]:
-                        ring_miss[rj] = rad
-                    if rad <= rings[rj, 6]:
-                        ring_step[rj] = i + 1
-                        attach(b, ring_mass[rj], tip)
+    if n_rings > 0:
+        tip_prev = aux[0:3]
+        tip_now = aux[3:6]
+        tip_position(x, tip, tip_now)
+        for rj in range(n_rings):
+            if ring_step[rj] >= 0:
+                continue
+            sp = 0.0
+            sn = 0.0
             for j in range(3):
-                tip_prev[j] = tip_now[j]
-    info[0] = n_sat
-    info[1] = first_sat
-    info[2] = umin_seen
-    info[3] = umax_seen
-    info[4] = diverged
+                sp += rings[rj, 3 + j] * (tip_prev[j] - rings[rj, j])
+                sn += rings[rj, 3 + j] * (tip_now[j] - rings[rj, j])
+            if sp < 0.0 and sn >= 0.0:
+                lam = sp / (sp - sn)
+                d = np.empty(3)
+                along = 0.0
+                for j in range(3):
+                    d[j] = tip_prev[j] + lam * (tip_now[j] - tip_prev[j]) - rings[rj, j]
+                    along += d[j] * rings[rj, 3 + j]
+                rad = 0.0
+                for j in range(3):
+                    e = d[j] - along * rings[rj, 3 + j]
+                    rad += e * e
+                rad = math.sqrt(rad)
+                if rad < ring_miss[rj]:
+                    ring_miss[rj] = rad
+                if rad <= rings[rj, 6]:
+                    ring_step[rj] = i + 1
+                    attach(b, ring_mass[rj], tip)
+        for j in range(3):
+            tip_prev[j] = tip_now[j]
+    return True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def finish(b, ext):
+    body_out = ext[5]
     for j in range(b.shape[0]):
         body_out[j] = b[j]
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
-def rollouts(x0, qd, S, n_steps, h, rk4, ctrl_every, clip, bodies, pn, k, u_min, u_max, motor_tau,
-             noise, latency, rings, ring_mass, tip, rec_every, out_x, out_u, info, ring_step, ring_miss, body_out):
-    for bi in numba.prange(x0.shape[0]):
-        rollout(x0[bi], qd, S, n_steps, h, rk4, ctrl_every, clip, bodies[bi], pn, k, u_min, u_max, motor_tau,
-                noise[bi], latency, rings, ring_mass[bi], tip, rec_every, out_x[bi], out_u[bi], info[bi],
-                ring_step[bi], ring_miss[bi], body_out[bi])
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def ext_at(ext, bi):
+    return (ext[0], ext[1][bi], ext[2], ext[3][bi], ext[4][bi], ext[5][bi])
 '''
 
 
@@ -335,9 +220,9 @@ def generate_source() -> str:
     header = (
         f'"""Generated by sim.kernels (v{GENERATOR_VERSION}) from sim/rigid_body.py and flightsamp/control/lee.py. '
         'Do not edit."""\nimport math\n\nimport numba\nimport numpy as np\n\n'
-        f"NX = 13\nNU = 4\nND = 11\nFASTMATH = {FASTMATH!r}\n\n\n"
+        f"NX = 13\nNXI = 0\nNU = 4\nND = 11\nNAUX = 6\nFASTMATH = {FASTMATH!r}\n\n\n"
     )
-    return header + plant + "\n\n" + control + _DRIVER
+    return header + plant + "\n\n" + control + _MODEL + rollout_driver.DRIVER
 
 
 _modules = ModuleCache()
@@ -352,6 +237,6 @@ def _build() -> ModuleType:
     from flightsamp.dynamics import quadrotor
     from flightsamp.sensitivity import autodiff
 
-    sources = (rigid_body.__file__, lee.__file__, quadrotor.__file__, autodiff.__file__, __file__)
+    sources = (rigid_body.__file__, lee.__file__, quadrotor.__file__, autodiff.__file__, rollout_driver.__file__, __file__)
     path = cache_dir() / f"sim_quadrotor_{digest(GENERATOR_VERSION + repr(FASTMATH) + read_sources(sources))}.py"
     return load_generated(path, generate_source, "flightsamp_sim", ("the SIL simulator's kernels", COMPILE_ESTIMATE_S["sim"]))

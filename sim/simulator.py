@@ -308,12 +308,13 @@ class Simulator:
         k = np.asarray(self.gains.vector(), dtype=float)
         args = (g["S"], g["n_steps"], g["h"], c.integrator == "rk4", g["ctrl_every"], c.clip_inputs)
         tail = (pn, k, self.u_min, self.u_max, float(c.motor_tau_s))
+        out_xi = np.empty((B, n_rec, 0))   # the Lee controller has no state
         if B == 1:
-            self._k.rollout(X0[0], desired.samples, *args, bodies[0], *tail, noise[0], g["latency"], rings, ring_mass[0],
-                            tip, g["rec_every"], out_x[0], out_u[0], info[0], ring_step[0], ring_miss[0], body_out[0])
+            self._k.rollout(X0[0], desired.samples, *args, bodies[0], *tail, noise[0], g["latency"], g["rec_every"], out_x[0],
+                            out_xi[0], out_u[0], info[0], (rings, ring_mass[0], tip, ring_step[0], ring_miss[0], body_out[0]))
         else:
-            self._k.rollouts(X0, desired.samples, *args, bodies, *tail, noise, g["latency"], rings, ring_mass, tip,
-                             g["rec_every"], out_x, out_u, info, ring_step, ring_miss, body_out)
+            self._k.rollouts(X0, desired.samples, *args, bodies, *tail, noise, g["latency"], g["rec_every"], out_x, out_xi,
+                             out_u, info, (rings, ring_mass, tip, ring_step, ring_miss, body_out))
         h = g["h"]
         t = desired.t0_s + h * g["rec_every"] * np.arange(n_rec)
         step_s = lambda s: np.where(s >= 0, desired.t0_s + h * s, np.nan)  # noqa: E731
