@@ -6,7 +6,7 @@ os.environ.setdefault("FLIGHTSAMP_CACHE_DIR", os.path.join(tempfile.gettempdir()
 
 from hypothesis import settings  # noqa: E402
 
-# Property tests are reproducible: the same examples on every run (CI must not flake), no deadline on a
-# loaded 2-core machine.
+# Property tests are reproducible: the same examples on every run (CI must not flake), and have no deadline (the
+# time of an example depends on the machine and its load, never a test's verdict).
 settings.register_profile("flightsamp", derandomize=True, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "flightsamp"))

@@ -63,7 +63,8 @@ def quat_multiply(a, b) -> np.ndarray:
 
 def quat_frame_swap(w: float, x: float, y: float, z: float) -> tuple:
     """q_T ⊗ q ⊗ q_F on plain floats, normalised, scalar ≥ 0: the same map as :func:`quat_enu_flu_to_ned_frd` (and its
-    inverse) in closed form, for one attitude at telemetry rate (1.0 µs; the array version 173 µs, measured here).
+    inverse) in closed form, for one attitude at telemetry rate: no numpy array is built per call (``tools/bench/bridge.py``
+    prints the tick's CPU time).
 
     With q_T = (0, √½, √½, 0) and q_F = (0, 1, 0, 0) the product is √½ (−(w + z), −(x + y), y − x, z − w).
     Raises ``ValueError`` for a zero or non-finite quaternion."""

@@ -11,7 +11,8 @@ world ENU and body FLU (:mod:`flightsamp.bridge.frames`). With ``align`` (an
 :class:`~flightsamp.bridge.arena.ArenaAlignment`) the world frame returned is the arena's (positions, velocities and
 attitudes mapped local → arena, body rates unchanged); without it, the vehicle's local frame with ENU axes.
 The conversions run on plain floats: in attitude mode the bridge reads ODOMETRY at the outer loop's rate (250 Hz),
-where numpy's per-call overhead on 3- and 4-vectors cost ≈ 0.25 ms a message on a loaded 2-core machine.
+and numpy's fixed per-call overhead on 3- and 4-vectors would dominate each message (``tools/bench/bridge.py``
+prints the CPU time per ODOMETRY message).
 """
 
 from __future__ import annotations

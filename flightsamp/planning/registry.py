@@ -23,7 +23,7 @@ PLANNERS = {
 #: Tube integrator of ``flightsamp plan`` when ``--integrator`` is not given (the CLI's role; the library's default,
 #: for callers that name none, is :data:`flightsamp.sensitivity.closed_loop.LIBRARY_INTEGRATOR`, the thesis's Euler).
 #: RK4, one step per sample: the SIL rollouts stay inside RK4 tubes far more often than inside Euler tubes (the
-#: measured comparison is in docs/plans.md). The DeepSARRT planners use
+#: comparison and where its numbers come from are in docs/plans.md). The DeepSARRT planners use
 #: the integrator their shipped GRU was trained on (its card's ``valid_for.closed_loop.integrator``: Euler).
 DEFAULT_INTEGRATOR = "rk4"
 PLANNER_INTEGRATOR = {"deep_sarrt": "euler", "deep_sarrt_star": "euler"}

@@ -6,7 +6,7 @@ and rewires those neighbours through it when that lowers their cost. Connection 
 their end state exactly (within ``max_connection_duration_s``). The run stops on its budget or when two consecutive
 improving solutions differ by less than the cost-convergence threshold (5 %, §4.1.5).
 
-What keeps an iteration cheap (the thesis's §4.1.5 setup: steering was 90 % of our RRT* time before):
+What keeps an iteration cheap (steering dominates an iteration's cost; ``tools/bench/planners.py`` prints the times):
 
 * **quasi-metric prefilter**: a candidate edge is steered only when the lower bound of its kinospline duration
   (:meth:`~flightsamp.planning.base.Problem.duration_lower_bounds`, per-axis velocity/acceleration limits) can still

@@ -1,7 +1,8 @@
 """The SIL vehicle's physics and onboard controllers, one step at a time.
 
 Physics: the simulator's rigid body (:func:`sim.rigid_body.dynamics`, true parameters, full inertia; evaluated by its
-compiled trace in :mod:`sim.kernels`, bit-identical and ≈ 20× faster, so a 2× clock leaves the cores to the bridge)
+compiled trace in :mod:`sim.kernels`, bit-identical to it and cheap enough that a 2× clock leaves the cores to the
+bridge; ``tools/bench/sim.py`` prints the step time)
 integrated with RK4 at ``rate_hz`` (500 Hz), inputs clipped to [u_min, u_max], optional first-order motor lag, a flat ground at
 z = 0 (the vehicle rests on it until the thrust lifts it). The onboard controllers know only the nominal parameters:
 

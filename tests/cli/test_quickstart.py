@@ -51,7 +51,7 @@ def _copy_working_tree(dest: Path) -> None:
     copy_tracked_files(ROOT, dest)
     # numba's on-disk cache of the copied sources (index + object files in __pycache__, keyed by the source's mtime and
     # size, which copy2 keeps): like the kernel cache, compilation is covered by the rest of the suite (and a
-    # time-limited plan compiles before its clock starts), and recompiling costs 60 s of a slow machine's CI here
+    # time-limited plan compiles before its clock starts), and recompiling would take most of this test's time
     for cache in ROOT.glob("**/__pycache__/*.nb[ic]"):
         rel = cache.relative_to(ROOT)
         if rel.parts[0] != ".venv" and (dest / rel.parent.parent).is_dir():

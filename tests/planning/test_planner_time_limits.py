@@ -14,7 +14,7 @@ from flightsamp.planning.registry import planner_class
 from flightsamp.worlds import load_mission
 
 LIMIT_S = 0.6
-SLACK_S = 2.5  # one iteration, the final whole-path tubes and result assembly, on a loaded 2-core machine
+SLACK_S = 2.5  # one iteration, the final whole-path tubes and result assembly, with room for a machine shared with other jobs
 
 
 @pytest.fixture(scope="module")

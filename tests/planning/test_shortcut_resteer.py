@@ -43,7 +43,8 @@ def test_resteered_shortcut_is_robust_continuous_and_ends_on_the_goal(window, wi
 
 def test_resteering_beats_the_classic_shortcut_on_the_window(window, window_sarrt_plan):
     # the classic shortcut must meet the plan's velocity and acceleration at both states and stays near the SARRT
-    # plan's detours; measured (150 iterations, seeds 2-4): classic 5.7 / 6.5 / 7.0e-3, re-steering 5.8 / 5.9 / 5.7e-3
+    # plan's detours. 150 iterations, seeds 2-4 (seeded and iteration-bounded, so the same on every machine): costs
+    # classic 5.7 / 6.5 / 7.0e-3 m²·s, re-steering 5.8 / 5.9 / 5.7e-3 m²·s
     mean = {}
     sp = SensitivityProblem(window, SensitivityCost())
     for rs in (0.0, 0.5):
