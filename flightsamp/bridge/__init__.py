@@ -14,6 +14,7 @@ Edge package: pymavlink, motioncapture and sockets are imported only here, never
 - :mod:`~flightsamp.bridge.mocap`: mocap sources and VISION_POSITION_ESTIMATE/ODOMETRY forwarding with TIMESYNC.
 - :mod:`~flightsamp.bridge.monitors`: heartbeat loss, mocap staleness, tracking error beyond k × tube.
 - :mod:`~flightsamp.bridge.fly`: the handshake and the streaming loop.
+- :mod:`~flightsamp.bridge.flight_config`: a flight's options (``FlyConfig``), status and result.
 """
 
 import logging

@@ -209,36 +209,81 @@ def _mission_metadata(plan) -> dict:
     return out
 
 
-def _fly(args) -> int:
-    from flightsamp.bridge.clock import WallClock
-    from flightsamp.bridge.fly import FlyConfig, fly
-    from flightsamp.bridge.link import Link, LinkError, load_signing_key
+def _fly_inputs(args):
+    """(plan, signing key or None, FlyConfig) of ``flightsamp fly``'s arguments; raises ``ValueError`` (or the plan's
+    and the key's loading errors) for options that exclude each other. Every option is range-checked by
+    :mod:`flightsamp.cli.args` when parsed."""
+    from flightsamp.bridge.flight_config import FlyConfig
+    from flightsamp.bridge.link import load_signing_key
     from flightsamp.bridge.monitors import MonitorConfig
     from flightsamp.bridge.reference import load_flight_plan
+
+    if args.realtime and args.connect is not None:
+        raise ValueError("--realtime is for the embedded SIL vehicle (no --connect)")
+    if args.connect is None and not args.realtime and args.mocap not in (None, "none", "sil"):
+        raise ValueError(f"--mocap {args.mocap}: the lockstep SIL flight forwards the SIL mocap only (--mocap sil; "
+                         "another source needs --realtime or --connect)")
+    if args.mocap == "sil" and args.connect is not None:
+        raise ValueError("--mocap sil needs the embedded SIL vehicle (no --connect)")
+    if args.speed is not None and args.connect is not None:
+        raise ValueError("--speed paces the embedded SIL vehicle (no --connect); a vehicle over MAVLink flies on the wall clock")
+    if args.vehicle_at is not None and args.mocap not in (None, "none"):
+        raise ValueError("--vehicle-at and --mocap exclude each other: with the mocap fused by EKF2 the vehicle's "
+                         "local frame is the mocap frame (the arena)")
+    plan = load_flight_plan(args.plan)
+    key = load_signing_key(args.signing_key) if args.signing_key else None
+    stale_s = args.stale_ms / 1000.0
+    cfg = FlyConfig(mode=args.mode, rate_hz=args.rate, end_action=args.end, rt_priority=args.rt_priority,
+                    vehicle_at=args.vehicle_at,
+                    px4_params=tuple(args.px4_param),
+                    monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k,
+                                           link_stale_s=stale_s, mocap_stale_s=stale_s,
+                                           state_delay_s=args.late_ms / 1000.0))
+    return plan, key, cfg
+
+
+def _start_sil_process(args, plan, cfg, speed: float, mocap):
+    """Start the SIL vehicle as a real-time process (``--realtime``; ``mocap``: the SIL mocap source it sends to, or
+    None): (the process, the link URL, the config with ``vehicle_at`` set where the vehicle was put). Without
+    ``--vehicle-at`` and the SIL mocap the vehicle stands below the plan's start (ENU x, y of its first desired
+    sample, z = 0)."""
+    from sim.sitl.process import SitlProcess
+
+    d0 = plan.desired.samples[0]
+    at = args.vehicle_at or (d0[0], d0[1], 0.0)
+    if args.vehicle_at is None and args.mocap != "sil":   # the vehicle is put below the start: the bridge knows where
+        cfg = dataclasses.replace(cfg, vehicle_at=(float(d0[0]), float(d0[1]), 0.0, 0.0))
+    extra = ["--speed", str(speed), f"--start={at[0]},{at[1]},{at[2]}", "--plan", args.plan]
+    if args.mocap == "sil":
+        extra += ["--mocap-to", f"127.0.0.1:{mocap.port}"]
+    if args.signing_key:
+        extra += ["--signing-key", args.signing_key]
+    vehicle = SitlProcess(*extra)
+    return vehicle, f"udpout://127.0.0.1:{vehicle.port}", cfg
+
+
+def _fly_summary(res, vehicle_name: str) -> dict:
+    """The ``--json`` summary of a flight result (times in ms, distances in m)."""
+    import numpy as np
+
+    periods = np.diff(res.send_times_s) if len(res.send_times_s) > 2 else np.zeros(1)
+    return {"status": res.status.name, "message": res.message or res.status.value, "fault": res.fault, "vehicle": vehicle_name,
+            "setpoints_sent": res.setpoints_sent, "setpoints_invalid": res.setpoints_invalid, "vision_sent": res.vision_sent,
+            "worst_tracking_over_allowed": res.worst_tube_ratio, "period_mean_ms": 1e3 * float(periods.mean()),
+            "ticks_skipped": res.ticks_skipped, "tilt_limited": res.tilt_limited,
+            "state_delay_max_ms": 1e3 * res.state_delay_max_s, "telemetry_rejected": res.telemetry_rejected,
+            "fault_monitor": res.fault_monitor, "vehicle_answer_max_ms": 1e3 * res.vehicle_answer_max_s,
+            "takeoff_worst_m": res.takeoff_worst_m, "link": res.link_stats}
+
+
+def _fly(args) -> int:
+    from flightsamp.bridge.clock import WallClock
+    from flightsamp.bridge.fly import fly
+    from flightsamp.bridge.link import Link, LinkError
     from flightsamp.planning.plan_file import PlanFileError
 
-    try:   # every option range-checked by flightsamp.cli.args when parsed
-        if args.realtime and args.connect is not None:
-            raise ValueError("--realtime is for the embedded SIL vehicle (no --connect)")
-        if args.connect is None and not args.realtime and args.mocap not in (None, "none", "sil"):
-            raise ValueError(f"--mocap {args.mocap}: the lockstep SIL flight forwards the SIL mocap only (--mocap sil; "
-                             "another source needs --realtime or --connect)")
-        if args.mocap == "sil" and args.connect is not None:
-            raise ValueError("--mocap sil needs the embedded SIL vehicle (no --connect)")
-        if args.speed is not None and args.connect is not None:
-            raise ValueError("--speed paces the embedded SIL vehicle (no --connect); a vehicle over MAVLink flies on the wall clock")
-        if args.vehicle_at is not None and args.mocap not in (None, "none"):
-            raise ValueError("--vehicle-at and --mocap exclude each other: with the mocap fused by EKF2 the vehicle's "
-                             "local frame is the mocap frame (the arena)")
-        plan = load_flight_plan(args.plan)
-        key = load_signing_key(args.signing_key) if args.signing_key else None
-        stale_s = args.stale_ms / 1000.0
-        cfg = FlyConfig(mode=args.mode, rate_hz=args.rate, end_action=args.end, rt_priority=args.rt_priority,
-                        vehicle_at=args.vehicle_at,
-                        px4_params=tuple(args.px4_param),
-                        monitors=MonitorConfig(safe_action=args.safe_action, tracking_k=args.tube_k,
-                                               link_stale_s=stale_s, mocap_stale_s=stale_s,
-                                               state_delay_s=args.late_ms / 1000.0))
+    try:
+        plan, key, cfg = _fly_inputs(args)
     except (PlanFileError, LinkError, ValueError, OSError) as e:
         print(f"flightsamp fly: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -259,22 +304,11 @@ def _fly(args) -> int:
         if lockstep:
             url = "embedded (lockstep)"
         elif args.connect is None:
-            from flightsamp.bridge.mocap import SilMocapSource
-            from sim.sitl.process import SitlProcess
+            if args.mocap == "sil":
+                from flightsamp.bridge.mocap import SilMocapSource
 
-            if args.mocap == "sil":
                 mocap = SilMocapSource()
-            d0 = plan.desired.samples[0]
-            at = args.vehicle_at or (d0[0], d0[1], 0.0)
-            if args.vehicle_at is None and args.mocap != "sil":   # the vehicle is put below the start: the bridge knows where
-                cfg = dataclasses.replace(cfg, vehicle_at=(float(d0[0]), float(d0[1]), 0.0, 0.0))
-            extra = ["--speed", str(speed), f"--start={at[0]},{at[1]},{at[2]}", "--plan", args.plan]
-            if args.mocap == "sil":
-                extra += ["--mocap-to", f"127.0.0.1:{mocap.port}"]
-            if args.signing_key:
-                extra += ["--signing-key", args.signing_key]
-            vehicle = SitlProcess(*extra)
-            url = f"udpout://127.0.0.1:{vehicle.port}"
+            vehicle, url, cfg = _start_sil_process(args, plan, cfg, speed, mocap)
         else:
             if args.mocap == "sil":
                 raise ValueError("--mocap sil needs the embedded SIL vehicle (no --connect)")
@@ -304,16 +338,7 @@ def _fly(args) -> int:
             vehicle.stop()
         if mocap is not None:
             mocap.close()
-    import numpy as np
-
-    periods = np.diff(res.send_times_s) if len(res.send_times_s) > 2 else np.zeros(1)
-    summary = {"status": res.status.name, "message": res.message or res.status.value, "fault": res.fault, "vehicle": vehicle_name,
-               "setpoints_sent": res.setpoints_sent, "setpoints_invalid": res.setpoints_invalid, "vision_sent": res.vision_sent,
-               "worst_tracking_over_allowed": res.worst_tube_ratio, "period_mean_ms": 1e3 * float(periods.mean()),
-               "ticks_skipped": res.ticks_skipped, "tilt_limited": res.tilt_limited,
-               "state_delay_max_ms": 1e3 * res.state_delay_max_s, "telemetry_rejected": res.telemetry_rejected,
-               "fault_monitor": res.fault_monitor, "vehicle_answer_max_ms": 1e3 * res.vehicle_answer_max_s,
-               "takeoff_worst_m": res.takeoff_worst_m, "link": res.link_stats}
+    summary = _fly_summary(res, vehicle_name)
     print(f"flightsamp fly: {summary['status']}: {summary['message']}; {res.setpoints_sent} setpoints "
           f"({res.setpoints_invalid} invalid not sent), {res.vision_sent} vision messages, worst tracking {res.worst_tube_ratio:.2f} of allowed"
           + (f"; log {args.log}" if args.log else ""))

@@ -28,7 +28,8 @@ import time
 import numpy as np
 
 from flightsamp.bridge.clock import ManualClock, WallClock
-from flightsamp.bridge.fly import Bridge, FlightResult, FlyConfig
+from flightsamp.bridge.flight_config import FlightResult, FlyConfig
+from flightsamp.bridge.fly import Bridge
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.mocap import MocapFrame, SilMocapSource
 from sim.sitl.faults import UdpFaultProxy

@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from flightsamp.bridge.fly import FlightStatus, FlyConfig
+from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.reference import FlightPlan
 from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link

@@ -74,7 +74,8 @@ def _plan():
 
 def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) -> dict:
     from flightsamp.bridge.clock import WallClock
-    from flightsamp.bridge.fly import Bridge, FlyConfig
+    from flightsamp.bridge.flight_config import FlyConfig
+    from flightsamp.bridge.fly import Bridge
     from flightsamp.bridge.link import Link
     from flightsamp.bridge.mocap import SilMocapSource
     from flightsamp.bridge.monitors import MonitorConfig
@@ -165,7 +166,8 @@ def _flood_flight(plan, rate_hz: float = 1000.0, senders: int = 16, seed: int = 
     import threading
 
     from flightsamp.bridge.clock import WallClock
-    from flightsamp.bridge.fly import Bridge, FlyConfig
+    from flightsamp.bridge.flight_config import FlyConfig
+    from flightsamp.bridge.fly import Bridge
     from flightsamp.bridge.link import Link
     from flightsamp.bridge.monitors import MonitorConfig
     from sim.sitl.vehicle import SitlVehicle, VehicleConfig
@@ -219,7 +221,8 @@ def _flood_flight(plan, rate_hz: float = 1000.0, senders: int = 16, seed: int = 
 
 def _tick_costs(plan, n: int = 3000) -> dict:
     from flightsamp.bridge import telemetry
-    from flightsamp.bridge.fly import Bridge, FlyConfig
+    from flightsamp.bridge.flight_config import FlyConfig
+    from flightsamp.bridge.fly import Bridge
     from flightsamp.bridge.link import mavlink
 
     class Sink:

@@ -26,7 +26,7 @@ sys.path[0] = str(Path(__file__).resolve().parents[2])
 
 
 def measure(plan, controller: str) -> dict:
-    from flightsamp.bridge.fly import FlyConfig
+    from flightsamp.bridge.flight_config import FlyConfig
     from flightsamp.bridge.monitors import MonitorConfig
     from sim.sitl.lockstep import fly_embedded, plan_vehicle
 
