@@ -5,8 +5,8 @@
                                    [--baseline-hidden N] [--baseline-head N] [--baseline-lr-decay F] [--baseline-device DEV]
                                    [--seeds N] [--skip-baselines] [--skip-window]
 
-Times are process CPU time (every timed path runs on one thread; the development machine is shared, so wall clock
-mostly measures the other users), medians of repeated rounds. Keys:
+Times are process CPU time (every timed path runs on one thread; wall clock also counts whatever else the machine
+runs), medians of repeated rounds. Keys:
 - ``dataset_8000_s``: wall time of the generation + annotation of 8000 training trajectories (§5.2.3) on a Dask
   LocalCluster of one worker per core (cluster start excluded), and ``dataset_8000_worker_cpu_s``, the CPU time the
   workers spent (``--quick``: 1000).
@@ -52,6 +52,7 @@ import os
 import statistics
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -196,7 +197,7 @@ def baselines(a, tr, va, test, nets: dict, train, TrainConfig, LearnedTubeBacken
     }
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True)
     ap.add_argument("--quick", action="store_true", help="about 4 minutes: smaller sets, short baseline training")
@@ -215,31 +216,25 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-window", action="store_true")
     ap.add_argument("--window-only", action="store_true", help="only the window planning comparison")
     ap.add_argument("--seeds-ompl", type=int, default=None, help="window plans without goal connection (default 5; quick 0)")
-    a = ap.parse_args(argv)
-    import torch
+    return ap
 
-    torch.set_num_threads(1)
-    from flightsamp.learning.backend import SHIPPED_DD_MODEL, LearnedTubeBackend
-    from flightsamp.learning.train import TrainConfig, train
-    from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
-    from flightsamp.trajectory import DesiredTrajectory
 
-    quick = a.quick
-    if a.window_only:
-        out = {"quick": quick, "machine_cores": os.cpu_count(), "timing": "process CPU time (*_cpu_s) and wall time (*_time_s)"}
-        window(out, a, LearnedTubeBackend.load(a.model))
-        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.json).write_text(json.dumps(out, indent=2))
-        for k, v in out.items():
-            print(f"{k:36s} {v}")
-        return 0
-    out: dict = {"quick": quick, "machine_cores": os.cpu_count(), "torch_threads": 1,
-                 "timing": "process CPU time (single-threaded paths), median of rounds"}
-    t_start = time.perf_counter()
-    cfg = DatasetConfig()
-    dd_cfg = DatasetConfig(system="diff_drive")
+@dataclass
+class _Sets:
+    """The data sets of one run (each a generated split): ``test`` for the shipped model, ``tr``/``va`` for the
+    baselines, ``dd_val``/``dd_test`` for the diff-drive model; ``n_test`` trajectories per test set."""
 
-    # ---- dataset generation on Dask
+    test: object
+    tr: object
+    va: object
+    dd_val: object
+    dd_test: object
+    n_test: int
+
+
+def _datasets(a, quick: bool, cfg, dd_cfg, out: dict) -> _Sets:
+    """Generate the run's data sets on a Dask LocalCluster, timing the training-set generation into ``out``
+    (``dataset_N_s`` wall, ``dataset_N_worker_cpu_s``, ``dataset_workers``)."""
     n_data = 1000 if quick else 8000
     client = local_client()
     try:
@@ -261,23 +256,18 @@ def main(argv=None) -> int:
         cluster = client.cluster
         client.close()
         cluster.close()
+    return _Sets(test, tr, va, dd_val, dd_test, n_test)
 
-    # ---- the shipped (or given) model on a fresh test set
-    be = LearnedTubeBackend.load(a.model)
-    m = be.evaluate(test)
-    out.update({"model": str(be.path.relative_to(ROOT) if be.path.is_relative_to(ROOT) else be.path), "test_n": n_test,
-                "model_network": be.model.config(),
-                "gru_test_mae_rq_m": m["mae_rq_m"], "gru_test_mae_u": m["mae_u"], "gru_test_mae_ru": m["mae_ru"],
-                "test_mean_norm_rq_m": m["mean_norm_rq_m"], "test_mean_norm_u": m["mean_norm_u"], "test_mean_norm_ru": m["mean_norm_ru"]})
 
-    # ---- baselines at an equal budget: the same data, hidden size, epochs and schedule for every kind
-    nets = {}
-    if not a.skip_baselines:
-        out.update(baselines(a, tr, va, test, nets, train, TrainConfig, LearnedTubeBackend))
+def _inference_keys(a, quick: bool, be, nets: dict, test, n_test: int, rep: int, num: int) -> dict:
+    """Inference times, ms of process CPU time (Tables 5.3 / 5.7): one trajectory through each model, the exact engine
+    and dopri5 (``infer_ms``), and 512 trajectories batched (``*_batched_ms_per_traj``)."""
+    from flightsamp.learning.backend import LearnedTubeBackend
+    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+    from flightsamp.trajectory import DesiredTrajectory
 
-    # ---- inference times (single trajectory; batched), Tables 5.3 / 5.7
+    out = {}
     cl = quadrotor_lee()
-    rep, num = (5, 20) if quick else (7, 50)
     models = {"gru_shipped": be, "gru_shipped_torch": LearnedTubeBackend.load(a.model, engine="torch")}
     models.update({f"{k}_h{a.baseline_hidden}": v for k, v in nets.items()})
     infer = inference_table("", cl, test.desired[0], models, rep, num, 1 if quick else 3)
@@ -294,8 +284,16 @@ def main(argv=None) -> int:
         out["gru_100_batched_forward_ms_per_traj"] = median_ms(lambda: be.fast(xs), 5, 1)[0] / B
     out["gru_100_batched_torch_ms_per_traj"] = median_ms(lambda: models["gru_shipped_torch"].predict_batch(trajs), 3, 1)[0] / B
     out["exact_100_batched_ms_per_traj"] = median_ms(lambda: cl.tubes_batch(trajs), 3, 1)[0] / B
+    return out
 
-    # ---- differential drive (Tables 5.6, 5.7): the shipped diff-drive model on fresh val / test (v_magn 1.0 / 1.1)
+
+def _diff_drive_keys(a, quick: bool, dd_val, dd_test, rep: int, num: int) -> dict:
+    """The diff-drive model (Tables 5.6, 5.7; ``--dd-model``, default the shipped one) on fresh val / test sets
+    (v_magn 1.0 / 1.1): its errors (m, and the inputs' units) and inference times (ms); empty without the model file."""
+    from flightsamp.learning.backend import SHIPPED_DD_MODEL, LearnedTubeBackend
+    from flightsamp.sensitivity.closed_loop import diff_drive_dfl
+
+    out = {}
     dd_path = a.dd_model or SHIPPED_DD_MODEL
     if Path(dd_path).exists():
         dd = LearnedTubeBackend.load(dd_path)
@@ -311,6 +309,64 @@ def main(argv=None) -> int:
         out["dd_infer_ms"] = {k: {"median": v[0], "std": v[1]} for k, v in dinf.items()}
         out["dd_gru_100_cpu_ms"] = dinf["dd_gru_100"][0]
         out["dd_exact_100_ms"] = dinf["dd_exact_100"][0]
+    return out
+
+
+#: The keys :func:`main` prints (the JSON holds every key).
+SUMMARY_KEYS = (
+    "dataset_8000_s", "dataset_8000_worker_cpu_s", "dataset_1000_s", "dataset_1000_worker_cpu_s", "gru_test_mae_rq_m",
+    "gru_100_cpu_ms", "gru_100_torch_cpu_ms", "exact_100_ms", "dopri5_100_ms", "gru_100_batched_ms_per_traj",
+    "gru_100_batched_forward_ms_per_traj", "gru_100_batched_torch_ms_per_traj", "exact_100_batched_ms_per_traj",
+    "ordering", "ordering_val", "ordering_ok", "gru_minus_lstm_test_mae_rq_m", "gru_minus_lstm_test_mae_rq_m_se",
+    "dd_gru_test_mae_rq_m",
+    "dd_gru_100_cpu_ms", "dd_exact_100_ms", "window_deep_sarrt_time_s", "window_sarrt_time_s", "window_deep_sarrt_solved",
+    "window_sarrt_solved", "window_deep_sarrt_exact_pass_rate", "window_deep_sarrt_alg62_exact_pass_rate",
+)
+
+
+def main(argv=None) -> int:
+    a = _parser().parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    from flightsamp.learning.backend import LearnedTubeBackend
+    from flightsamp.learning.train import TrainConfig, train
+
+    quick = a.quick
+    if a.window_only:
+        out = {"quick": quick, "machine_cores": os.cpu_count(), "timing": "process CPU time (*_cpu_s) and wall time (*_time_s)"}
+        window(out, a, LearnedTubeBackend.load(a.model))
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(out, indent=2))
+        for k, v in out.items():
+            print(f"{k:36s} {v}")
+        return 0
+    out: dict = {"quick": quick, "machine_cores": os.cpu_count(), "torch_threads": 1,
+                 "timing": "process CPU time (single-threaded paths), median of rounds"}
+    t_start = time.perf_counter()
+    cfg = DatasetConfig()
+    dd_cfg = DatasetConfig(system="diff_drive")
+
+    # ---- dataset generation on Dask
+    sets = _datasets(a, quick, cfg, dd_cfg, out)
+    test, n_test = sets.test, sets.n_test
+
+    # ---- the shipped (or given) model on a fresh test set
+    be = LearnedTubeBackend.load(a.model)
+    m = be.evaluate(test)
+    out.update({"model": str(be.path.relative_to(ROOT) if be.path.is_relative_to(ROOT) else be.path), "test_n": n_test,
+                "model_network": be.model.config(),
+                "gru_test_mae_rq_m": m["mae_rq_m"], "gru_test_mae_u": m["mae_u"], "gru_test_mae_ru": m["mae_ru"],
+                "test_mean_norm_rq_m": m["mean_norm_rq_m"], "test_mean_norm_u": m["mean_norm_u"], "test_mean_norm_ru": m["mean_norm_ru"]})
+
+    # ---- baselines at an equal budget: the same data, hidden size, epochs and schedule for every kind
+    nets = {}
+    if not a.skip_baselines:
+        out.update(baselines(a, sets.tr, sets.va, test, nets, train, TrainConfig, LearnedTubeBackend))
+
+    rep, num = (5, 20) if quick else (7, 50)
+    out.update(_inference_keys(a, quick, be, nets, test, n_test, rep, num))
+    out.update(_diff_drive_keys(a, quick, sets.dd_val, sets.dd_test, rep, num))
 
     # ---- window: DeepSARRT beside SARRT
     if not a.skip_window:
@@ -318,13 +374,7 @@ def main(argv=None) -> int:
     out["wall_s"] = time.perf_counter() - t_start
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(out, indent=2))
-    for k in ("dataset_8000_s", "dataset_8000_worker_cpu_s", "dataset_1000_s", "dataset_1000_worker_cpu_s", "gru_test_mae_rq_m",
-              "gru_100_cpu_ms", "gru_100_torch_cpu_ms", "exact_100_ms", "dopri5_100_ms", "gru_100_batched_ms_per_traj",
-              "gru_100_batched_forward_ms_per_traj", "gru_100_batched_torch_ms_per_traj", "exact_100_batched_ms_per_traj",
-              "ordering", "ordering_val", "ordering_ok", "gru_minus_lstm_test_mae_rq_m", "gru_minus_lstm_test_mae_rq_m_se",
-              "dd_gru_test_mae_rq_m",
-              "dd_gru_100_cpu_ms", "dd_exact_100_ms", "window_deep_sarrt_time_s", "window_sarrt_time_s", "window_deep_sarrt_solved",
-              "window_sarrt_solved", "window_deep_sarrt_exact_pass_rate", "window_deep_sarrt_alg62_exact_pass_rate"):
+    for k in SUMMARY_KEYS:
         if k in out:
             print(f"{k:36s} {out[k]}")
     return 0

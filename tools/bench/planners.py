@@ -8,7 +8,7 @@ Window mission (Fig. 6.9a). Each planner plans ``--plans`` seeds with an iterati
 flown ``--rollouts`` (≥ 30) times in the SIL simulator (``sim/``: RK4 at 500 Hz, controller at 500 Hz on p_n, inputs
 clipped, 1 s hold at the goal) with true parameters drawn uniformly inside the δp ellipsoid; a rollout succeeds when
 it does not collide, saturate or diverge and ends within 0.10 m of the goal. Times are **process CPU time** medians
-over the solved plans (the development machine's two cores are shared, so wall time is reported beside it but not used
+over the solved plans (wall time depends on what else the machine runs, so it is reported beside it but not used
 for the ratios); the ratios are SARRT/RRT and SARRT*/RRT* medians of the same run and seeds.
 
 Goal connection: by default the tree planners also try one exact edge to the goal from every promising new node
@@ -95,7 +95,84 @@ def _partial(path, out, window) -> None:
     Path(path).write_text(json.dumps(d, indent=2))
 
 
-def main(argv=None) -> int:
+def _long_shortcuts(p, dec: dict, tl: float) -> tuple[list, list, list]:
+    """SAShortcut continued on each decoupled result of ``dec`` (6000 iterations or ``tl`` s, its own convergence at
+    0.1 %, patience 1500), classic (resteer 0) and re-steering (0.5), seeds 5000 + plan seed: (classic costs, re-steering
+    costs, one row per seed), costs eq. 4.2 of the whole path, m²·s."""
+    from flightsamp.optimize.base import OptimizeStop
+    from flightsamp.optimize.shortcut import SAShortcut, SensitivityProblem
+
+    long_costs, long_resteer, per_seed = [], [], []
+    for s, r in zip(dec["solved_seeds"], dec["results"]):
+        row = {"seed": s, "lazy_duration_s": r.stats.extra.get("lazy_duration_s"),
+               "lazy_sensitivity_m2s": r.stats.extra.get("lazy_sensitivity_m2s"), "duration_s": r.cost["duration_s"],
+               "sensitivity_m2s": r.cost["sensitivity_m2s"], "shortcut_iterations": r.stats.extra.get("shortcut_iterations")}
+        for key, rs, dest in (("long_classic_m2s", 0.0, long_costs), ("long_resteer_m2s", 0.5, long_resteer)):
+            sp = SensitivityProblem(p)
+            c = SAShortcut(resteer=rs).minimize(sp, sp.candidate(r.segments), np.random.default_rng(5000 + s),
+                                                OptimizeStop(6000, tl, 0.001, 1500)).fun
+            dest.append(float(c))  # eq. 4.2 of the whole path, as path_costs
+            row[key] = float(c)
+        per_seed.append(row)
+    return long_costs, long_resteer, per_seed
+
+
+def _time_ratio(w: dict, x: str, y: str) -> float | None:
+    """Mean time to a solution of planner ``x`` over that of ``y`` on the window (None: either has none)."""
+    return (w[x]["time_s"] / w[y]["time_s"]) if w[x]["time_s"] and w[y]["time_s"] else None
+
+
+def _window_keys(w: dict) -> dict:
+    """The window mission's keys of the basic and RRT* planners (times s, success shares, tube coverage)."""
+    return {
+        "window_rrt_time_s": w["rrt"]["time_s"], "window_sarrt_time_s": w["sarrt"]["time_s"],
+        "window_robust_over_vanilla": _time_ratio(w, "sarrt", "rrt"),
+        "window_rrt_success": w["rrt"]["success"], "window_sarrt_success": w["sarrt"]["success"],
+        "window_lazy_sarrt_time_s": w["lazy_sarrt"]["time_s"], "window_lazy_sarrt_success": w["lazy_sarrt"]["success"],
+        "window_randup_rrt_time_s": w["randup_rrt"]["time_s"], "window_randup_rrt_success": w["randup_rrt"]["success"],
+        "window_rrt_star_time_s": w["rrt_star"]["time_s"], "window_sarrt_star_time_s": w["sarrt_star"]["time_s"],
+        "window_robust_star_over_vanilla": _time_ratio(w, "sarrt_star", "rrt_star"),
+        "window_rrt_star_success": w["rrt_star"]["success"], "window_sarrt_star_success": w["sarrt_star"]["success"],
+        "window_lazy_sarrt_star_time_s": w["lazy_sarrt_star"]["time_s"],
+        "window_lazy_sarrt_star_success": w["lazy_sarrt_star"]["success"],
+        "window_sarrt_tube_coverage": w["sarrt"]["tube_coverage"], "window_sarrt_star_tube_coverage": w["sarrt_star"]["tube_coverage"],
+    }
+
+
+def _no_goal_connection_keys(w: dict) -> dict:
+    """The window mission's keys of the trees without goal connection (the thesis's OMPL-like ones)."""
+    return {
+        "window_rrt_no_goal_connection_time_s": w["rrt_no_goal_connection"]["time_s"],
+        "window_sarrt_no_goal_connection_time_s": w["sarrt_no_goal_connection"]["time_s"],
+        "window_robust_over_vanilla_no_goal_connection": _time_ratio(w, "sarrt_no_goal_connection", "rrt_no_goal_connection"),
+        "window_rrt_no_goal_connection_success": w["rrt_no_goal_connection"]["success"],
+        "window_sarrt_no_goal_connection_success": w["sarrt_no_goal_connection"]["success"],
+    }
+
+
+def _decoupled_keys(dec: dict, ref: dict, long_costs: list, long_resteer: list, per_seed: list) -> dict:
+    """The decoupled planner's sub-optimality against the best-known robust sensitivity cost (m²·s): the least of
+    SASST*'s, the continued shortcuts' and the decoupled results' own."""
+    keys = {}
+    known = ref["sensitivity_m2s"] + long_costs + long_resteer + dec["sensitivity_m2s"]  # the best any method found
+    best_known = min(known) if known else None
+    if dec["sensitivity_m2s"] and best_known:
+        m_dec = float(np.mean(dec["sensitivity_m2s"]))
+        keys["decoupled_suboptimality"] = m_dec / best_known - 1.0
+        keys["decoupled_suboptimality_vs_sasst_star"] = (m_dec / float(np.mean(ref["sensitivity_m2s"])) - 1.0
+                                                        if ref["sensitivity_m2s"] else None)
+        keys["decoupled_cost_m2s"], keys["best_known_cost_m2s"] = m_dec, best_known
+        keys["sasst_star_cost_m2s"] = float(np.mean(ref["sensitivity_m2s"])) if ref["sensitivity_m2s"] else None
+        keys["long_shortcut_cost_m2s"] = long_costs  # classic shortcut continued (resteer 0)
+        keys["long_shortcut_resteer_cost_m2s"] = long_resteer
+        keys["decoupled_per_seed"] = per_seed
+        keys["decoupled_time_s"], keys["decoupled_sasst_star_time_s"] = dec["time_s"], ref["time_s"]
+    else:
+        keys["decoupled_suboptimality"] = None
+    return keys
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True)
     ap.add_argument("--quick", action="store_true", help="a few minutes: 3 plans per planner, small budgets")
@@ -105,7 +182,11 @@ def main(argv=None) -> int:
     ap.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="rk4")
     ap.add_argument("--only", choices=("all", "decoupled"), default="all",
                     help="decoupled: only the decoupled sub-optimality (its keys alone)")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    a = _parser().parse_args(argv)
     quick = a.quick
     plans = a.plans or (3 if quick else 6)
     it_basic = a.max_iterations or (12000 if quick else 40000)
@@ -133,61 +214,14 @@ def main(argv=None) -> int:
         # best-known robust sensitivity cost: SASST* with a larger budget, and SAShortcut continued on each decoupled
         # result (6000 iterations, its own convergence at 0.1 %, patience 1500), classic and re-steering
         ref = run(p, "sasst_star", seeds[:2], 2 * it_star, tl, 0, conv=None)
-        long_costs, long_resteer, per_seed = [], [], []
-        from flightsamp.optimize.base import OptimizeStop
-        from flightsamp.optimize.shortcut import SAShortcut, SensitivityProblem
-
-        for s, r in zip(dec["solved_seeds"], dec["results"]):
-            row = {"seed": s, "lazy_duration_s": r.stats.extra.get("lazy_duration_s"),
-                   "lazy_sensitivity_m2s": r.stats.extra.get("lazy_sensitivity_m2s"), "duration_s": r.cost["duration_s"],
-                   "sensitivity_m2s": r.cost["sensitivity_m2s"], "shortcut_iterations": r.stats.extra.get("shortcut_iterations")}
-            for key, rs, dest in (("long_classic_m2s", 0.0, long_costs), ("long_resteer_m2s", 0.5, long_resteer)):
-                sp = SensitivityProblem(p)
-                c = SAShortcut(resteer=rs).minimize(sp, sp.candidate(r.segments), np.random.default_rng(5000 + s),
-                                                    OptimizeStop(6000, tl, 0.001, 1500)).fun
-                dest.append(float(c))  # eq. 4.2 of the whole path, as path_costs
-                row[key] = float(c)
-            per_seed.append(row)
+        long_costs, long_resteer, per_seed = _long_shortcuts(p, dec, tl)
     out["window"] = {**basic, **star, **plain, "decoupled": dec, "sasst_star": ref}
     w = out["window"]
-    ratio = lambda x, y: (w[x]["time_s"] / w[y]["time_s"]) if w[x]["time_s"] and w[y]["time_s"] else None
     if a.only == "all":
-        out.update({
-            "window_rrt_time_s": w["rrt"]["time_s"], "window_sarrt_time_s": w["sarrt"]["time_s"],
-            "window_robust_over_vanilla": ratio("sarrt", "rrt"),
-            "window_rrt_success": w["rrt"]["success"], "window_sarrt_success": w["sarrt"]["success"],
-            "window_lazy_sarrt_time_s": w["lazy_sarrt"]["time_s"], "window_lazy_sarrt_success": w["lazy_sarrt"]["success"],
-            "window_randup_rrt_time_s": w["randup_rrt"]["time_s"], "window_randup_rrt_success": w["randup_rrt"]["success"],
-            "window_rrt_star_time_s": w["rrt_star"]["time_s"], "window_sarrt_star_time_s": w["sarrt_star"]["time_s"],
-            "window_robust_star_over_vanilla": ratio("sarrt_star", "rrt_star"),
-            "window_rrt_star_success": w["rrt_star"]["success"], "window_sarrt_star_success": w["sarrt_star"]["success"],
-            "window_lazy_sarrt_star_time_s": w["lazy_sarrt_star"]["time_s"],
-            "window_lazy_sarrt_star_success": w["lazy_sarrt_star"]["success"],
-            "window_sarrt_tube_coverage": w["sarrt"]["tube_coverage"], "window_sarrt_star_tube_coverage": w["sarrt_star"]["tube_coverage"],
-        })
-    known = ref["sensitivity_m2s"] + long_costs + long_resteer + dec["sensitivity_m2s"]  # the best any method found
-    best_known = min(known) if known else None
-    if dec["sensitivity_m2s"] and best_known:
-        m_dec = float(np.mean(dec["sensitivity_m2s"]))
-        out["decoupled_suboptimality"] = m_dec / best_known - 1.0
-        out["decoupled_suboptimality_vs_sasst_star"] = (m_dec / float(np.mean(ref["sensitivity_m2s"])) - 1.0
-                                                        if ref["sensitivity_m2s"] else None)
-        out["decoupled_cost_m2s"], out["best_known_cost_m2s"] = m_dec, best_known
-        out["sasst_star_cost_m2s"] = float(np.mean(ref["sensitivity_m2s"])) if ref["sensitivity_m2s"] else None
-        out["long_shortcut_cost_m2s"] = long_costs  # classic shortcut continued (resteer 0)
-        out["long_shortcut_resteer_cost_m2s"] = long_resteer
-        out["decoupled_per_seed"] = per_seed
-        out["decoupled_time_s"], out["decoupled_sasst_star_time_s"] = dec["time_s"], ref["time_s"]
-    else:
-        out["decoupled_suboptimality"] = None
+        out.update(_window_keys(w))
+    out.update(_decoupled_keys(dec, ref, long_costs, long_resteer, per_seed))
     if a.only == "all":
-        out.update({
-            "window_rrt_no_goal_connection_time_s": w["rrt_no_goal_connection"]["time_s"],
-            "window_sarrt_no_goal_connection_time_s": w["sarrt_no_goal_connection"]["time_s"],
-            "window_robust_over_vanilla_no_goal_connection": ratio("sarrt_no_goal_connection", "rrt_no_goal_connection"),
-            "window_rrt_no_goal_connection_success": w["rrt_no_goal_connection"]["success"],
-            "window_sarrt_no_goal_connection_success": w["sarrt_no_goal_connection"]["success"],
-        })
+        out.update(_no_goal_connection_keys(w))
     for v in out["window"].values():
         v.pop("results", None)
     out["bench_wall_time_s"] = time.perf_counter() - t0
