@@ -33,7 +33,7 @@ def test_meets_its_card_on_a_fresh_test_set(dd):
     assert m["mae_rq_m"] <= 1.5 * ref["mae_rq_m"] and m["mae_u"] <= 1.5 * ref["mae_u"] and m["mae_ru"] <= 1.5 * ref["mae_ru"], (m, ref)
     # well below the spread of the exact radii: the network follows the tubes, not their mean
     nq = np.linalg.norm(ds.r_q, axis=-1)
-    assert m["mae_rq_m"] < 0.5 * np.mean(np.abs(nq - nq.mean()))  # measured: 0.32
+    assert m["mae_rq_m"] < 0.5 * np.mean(np.abs(nq - nq.mean()))  # the shipped model on this seed: 0.32
     # radii are non-negative and the hidden state chains like one pass
     d = ds.desired[0].astype(np.float64)
     whole = dd.predict(DesiredTrajectory(d, 0.05, DIFF_DRIVE_DESIRED))

@@ -13,7 +13,7 @@ from flightsamp.learning.inference import _GATE_FLAGS, NumpyTubeNet, _exp, _expm
 from flightsamp.learning.models import TubeNet
 from flightsamp.trajectory import DesiredTrajectory
 
-TOL = 1e-5  # on standard-scaled outputs and hidden states (torch's own float32 error vs float64 is ≈ 1e-5 here)
+TOL = 1e-5  # on standard-scaled outputs and hidden states (torch's own float32 error vs float64 is ≈ 1e-5 on these inputs)
 
 
 @pytest.fixture(scope="module")
@@ -59,13 +59,13 @@ def test_float32_activations_of_the_batched_gates_are_accurate():
     np.testing.assert_allclose((1.0 + q.astype(np.float64)) / p, np.exp(-a), rtol=1e-7)  # e^(−a) = (1 + q) / 2^k
     eps = np.finfo(np.float32).eps
     sig = 1.0 / (1.0 + np.exp(-xd))
-    assert np.abs(s - sig).max() <= 1.5 * eps  # ≈ 1 ulp of values up to 1, as torch's float32 sigmoid (0.75 measured)
+    assert np.abs(s - sig).max() <= 1.5 * eps  # ≈ 1 ulp of values up to 1, as torch's float32 sigmoid (0.75 ulp on this grid)
     # σ(−x) keeps its relative digits where it is small (1 − z of a gate near 1: what the kernel computes it for)
     small = (xd < -1.0) & (xd > -20.0)
-    assert (np.abs(s[small] - sig[small]) / sig[small]).max() <= 3 * eps  # 1.4 measured
-    assert np.abs(t - np.tanh(xd)).max() <= 1.5 * eps  # 0.9 measured
+    assert (np.abs(s[small] - sig[small]) / sig[small]).max() <= 3 * eps  # 1.4 ulp on this grid
+    assert np.abs(t - np.tanh(xd)).max() <= 1.5 * eps  # 0.9 ulp on this grid
     tiny = (np.abs(xd) < 1e-2) & (xd != 0)  # tanh keeps its digits near 0
-    assert (np.abs(t[tiny] - np.tanh(xd[tiny])) / np.abs(np.tanh(xd[tiny]))).max() <= 3 * eps  # 1.0 measured
+    assert (np.abs(t[tiny] - np.tanh(xd[tiny])) / np.abs(np.tanh(xd[tiny]))).max() <= 3 * eps  # 1.0 ulp on this grid
     assert np.all(np.sign(t) == np.sign(xd)) and np.all((s > 0) & (s <= 1))
 
 

@@ -65,7 +65,7 @@ def test_delta_p_parsing():
 
 
 def test_real_window_flights_against_thesis_tubes():
-    """Issue 12 measured 57-94 % of mocap samples inside nominal ± r_q on the window flights (thesis δp and gains)."""
+    """57-94 % of the mocap samples of the window flights lie inside nominal ± r_q (thesis δp and gains)."""
     shares = []
     for name in ("window/RRTstar/Traj_0", "window/RRTstar/Traj_1", "window/SARRTstar/Traj_0", "window/SARRTstar/Traj_1"):
         f = read_genom_flight(CAMP / name)

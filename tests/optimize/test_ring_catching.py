@@ -138,7 +138,7 @@ def test_ring_missions_optimise_the_perch_tip_in_the_ring_planes():
 def test_payload_rollouts_match_the_sil_ring_catch(ring_plan):
     """The cost's rollouts with ring 1 on the perch (planning model, RK4 at dt, diagonal inertia) move the tip at ring 2
     as the SIL simulator (500 Hz, ring attached at the plane crossing, with its products of inertia) does. The residual
-    is the products of inertia the planning model lacks (measured with the SIL alone, 50 g attached from the start:
+    is the products of inertia the planning model lacks (the SIL alone, 50 g attached from the start, gives
     full tensor vs diagonal 1.0 cm at ring 2, against a 4.4 cm displacement; 10 g: 1 mm)."""
     from flightsamp.optimize.base import attach_payload
     from sim.rigid_body import attach_point_mass, body_vector

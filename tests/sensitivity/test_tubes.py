@@ -40,7 +40,7 @@ def test_tubes_bound_monte_carlo_deviations(system):
     assert share_pos >= 0.99
     assert share_u >= 0.99
     # velocity, attitude and rate radii pass through zero where a sensitivity changes sign; there the
-    # second-order deviation is outside a first-order tube: a few percent of samples (measured 98.7 %)
+    # second-order deviation is outside a first-order tube: a few percent of samples (this seeded case: 98.7 % inside)
     assert share_q >= 0.97
     # the tubes are tight, not just large: some rollout reaches at least 80 % of the position radius
     assert worst_pos > 0.8
@@ -76,7 +76,7 @@ def test_nominal_closed_loop_holds_hover_and_tracks():
     assert err[0] == pytest.approx(np.linalg.norm([0.3, -0.2, 0.1]))
     assert err[-20:].max() < 1e-4 * err[0]
     # along the figure of eight the thesis's e_ω = ω (no angular-rate feed-forward, eq. 3.22) leaves a
-    # bounded lag error of a few centimetres (measured 4.8 cm), not a divergence
+    # bounded lag error of a few centimetres (4.8 cm on this trajectory), not a divergence
     eight = quadrotor_figure_eight(200)
     r8 = cl.tubes(eight)
     err8 = np.linalg.norm(r8.q_n[:, :3] - eight["pos"], axis=1)
@@ -183,7 +183,7 @@ def test_tubes_with_disturbances_and_initial_offsets_bound_monte_carlo():
     pos = res.state_layout["pos"]
     share, worst = coverage(res.r_q[:, pos], (sim.q - res.q_n)[..., pos])
     print(f"all sources: position share {share:.4f} worst {worst:.3f}")
-    # 14 sources: uniform draws in a 14-ball rarely reach its rim in the worst direction (measured 0.78)
+    # 14 sources: uniform draws in a 14-ball rarely reach its rim in the worst direction (these seeded draws reach 0.78)
     assert share >= 0.99 and worst > 0.6
     # the tube is wider than the parameters-only tube everywhere (more sources, same parameters)
     only = quadrotor_lee(nominal=base).tubes(traj)

@@ -19,12 +19,12 @@ from sim.monte_carlo import MonteCarloConfig, ValidationProblem, draw_rollouts, 
 from sim.simulator import MocapModel, SimConfig
 from sim.success import OUTCOME_CODES, Outcome
 
-#: Same integrator and step as the core engine: equal to rounding (measured 1e-15 Euler, 5e-14 RK4 ×25).
+#: Same integrator and step as the core engine: equal to rounding (1e-15 Euler, 5e-14 RK4 ×25 on these cases).
 EXACT_ATOL = 1e-9
 #: RK4 500 Hz with the controller at 500 Hz (ZOH, its integrators stepped at 500 Hz) vs the core engine's Euler at
-#: 20 Hz (the thesis's scheme), position, on the 5 s slalom: measured 3.5 cm, Euler's discretisation error.
+#: 20 Hz (the thesis's scheme), position, on the 5 s slalom: 3.5 cm, Euler's discretisation error.
 RK4_VS_EULER_POS_M = 0.05
-#: The same against the converged continuous-time closed loop (core RK4, 25 sub-steps): measured 0.33 mm (the hold).
+#: The same against the converged continuous-time closed loop (core RK4, 25 sub-steps): 0.33 mm on the slalom (the hold).
 RK4_ZOH_VS_CONTINUOUS_POS_M = 1e-3
 
 #: A way down between block_d and the east divider, 8 cm from the divider: its desired and nominal states are
@@ -128,7 +128,7 @@ def test_initial_state_offsets_are_drawn_into_the_initial_state(setup):
 
 def test_monte_carlo_coverage_is_what_the_first_order_tubes_predict(mission):
     """Each rollout's worst |Δq|/r is the one the linearisation Π Δp predicts for its draw, to a second-order
-    error that shrinks with δp (measured 2.9 % at δp = 3 %, 0.4 % at 0.3 %). Hence the coverage the tube theory
+    error that shrinks with δp (2.9 % at δp = 3 %, 0.4 % at 0.3 % for these seeded draws). Hence the coverage the tube theory
     predicts: every ellipsoid draw inside (|Π_i Δp| ≤ r_i by Cauchy–Schwarz; the simulator: ≥ 96 %, the draws
     near the ellipsoid's surface poke out by the second-order term), and for box draws the linearised share
     (73 %), with worst ratios up to √n_p."""

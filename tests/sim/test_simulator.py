@@ -13,9 +13,9 @@ from sim.simulator import MocapModel, SimConfig, Simulator
 #: Same integrator and step as the core engine: equal to rounding (fast-math reassociation).
 EXACT_ATOL = 1e-9
 #: RK4 at 500 Hz with a 500 Hz zero-order-hold controller vs the core engine's Euler at 20 Hz (the thesis's
-#: scheme), position, on the 5 s figure of eight: measured 3.7 cm, the Euler discretisation error.
+#: scheme), position, on the 5 s figure of eight: 3.7 cm, the Euler discretisation error.
 RK4_VS_EULER_POS_M = 0.05
-#: The same against the converged continuous-time closed loop (core RK4, 25 sub-steps): measured 0.085 mm,
+#: The same against the converged continuous-time closed loop (core RK4, 25 sub-steps): 0.085 mm on the figure of eight,
 #: the zero-order hold of the controller.
 RK4_ZOH_VS_CONTINUOUS_POS_M = 5e-4
 
