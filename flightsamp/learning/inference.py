@@ -25,9 +25,9 @@ fewer than ``batch_min`` trajectories go one by one; other kinds (baselines) use
 Weights and activations are float32 (as torch's). On the single-trajectory path σ and tanh are evaluated in float64
 from an exponential written as straight-line arithmetic (e^y = (Taylor₅(y / 2¹⁰))^(2¹⁰), relative error < 1e-9 for
 |y| ≤ 30, arguments clamped there: the clamp changes σ and tanh by < 1e-13) so the compiler vectorises it — numba has
-no vector math library here and a scalar tanh costs ≈ 35 ns; the batched GRU kernel evaluates them in float32 with
-a range-reduced exponential and keeps 1 − z to its digits (below). The outputs equal torch's to < 1e-5 (8e-6
-measured; ``tests/learning/test_inference.py`` checks ≤ 1e-5 on scaled outputs and hidden states, and that the
+no vector math library here, so a scalar tanh would be a call per element; the batched GRU kernel evaluates them in float32 with
+a range-reduced exponential and keeps 1 − z to its digits (below). The outputs equal torch's to < 1e-5
+(``tests/learning/test_inference.py`` checks ≤ 1e-5 on scaled outputs and hidden states, and that the
 batched kernel is no further from the float64 model than torch). BLAS runs on the threads the process allows.
 """
 

@@ -183,7 +183,7 @@ def test_optimal_planners_stop_on_cost_convergence(problem, name):
 
 def test_a_time_limited_run_compiles_before_its_clock_starts(problem, monkeypatch, results):
     """The wall-clock budget is for planning: a warm-up that takes longer than the whole budget (as numba's first
-    compile does on a fresh install: 60 s of a demo's 60 s) leaves the run its iterations, and the plan is the one the
+    compile can on a fresh install, longer than a demo's whole budget) leaves the run its iterations, and the plan is the one the
     iteration budget alone gives (the warm-up draws no random numbers and changes no state)."""
     import time
 
