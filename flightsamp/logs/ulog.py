@@ -240,75 +240,55 @@ def _setpoint_rms(setpoint_t_s, setpoint_pos, desired, start_s: float) -> float:
 
 
 # ------------------------------------------------------------------------------------------------ import
-def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = None, name: str | None = None) -> UlogImport:
-    """``flightsamp import-ulog``: write the ULog ``path`` as an MCAP log of the layout at ``out_path`` (see the module
-    docstring for what goes where). ``plan_path``: a plan file whose ``/plan`` is written and whose start sets the time
-    origin (``plan_start_s``: its first sample's boot time, s; default :func:`align_plan`). Raises :class:`UlogError`."""
-    from flightsamp.logs.flight import plan_hash, plan_message
-    from flightsamp.logs.mcap_writer import (
-        LogWriter,
-        encode_json,
-        encode_json_columns,
-        log_message,
-        pose_message,
-        transform_message,
-        write_time_merged,
-    )
+def _boot_s(d) -> np.ndarray:
+    """A ULog topic's sample times: boot time, s."""
+    return np.asarray(d["timestamp"], dtype=np.int64) * 1e-6
 
-    ulog = load_ulog(path)
-    clock, offset_ns = _timebase(ulog)
-    used: dict[str, int] = {}
-    topics = ("trajectory_setpoint", "vehicle_local_position_setpoint", "vehicle_attitude_setpoint", "vehicle_local_position",
-              "vehicle_attitude", "vehicle_angular_velocity", "vehicle_odometry", "vehicle_visual_odometry",
-              "vehicle_local_position_groundtruth", "vehicle_attitude_groundtruth", "actuator_motors", "actuator_outputs",
-              "battery_status", "vehicle_status")
-    ds = {}
-    for n in topics:
-        d = _ds(ulog, n)
-        if d is not None:
-            ds[n] = d
-            used[n] = len(d["timestamp"])
-    missing = tuple(n for n in topics if n not in ds)
 
-    def ts(d):   # boot time, s
-        return np.asarray(d["timestamp"], dtype=np.int64) * 1e-6
+def _log_ns(d, offset_ns: int) -> np.ndarray:
+    """A ULog topic's sample times on the log's clock, ns (boot µs × 1000 + the time base's offset)."""
+    return np.asarray(d["timestamp"], dtype=np.int64) * 1000 + offset_ns
 
-    chunks: list[tuple[str, np.ndarray, list[bytes]]] = []   # (topic, log times ns, encoded messages)
 
-    def t_ns(d):
-        return np.asarray(d["timestamp"], dtype=np.int64) * 1000 + offset_ns
+def _setpoint_chunks(ds: dict, offset_ns: int):
+    """(chunks of /setpoint, /desired and the attitude setpoint; trajectory_setpoint's boot times s and ENU positions m,
+    or None and None) of the topics ``ds``."""
+    from flightsamp.logs.mcap_writer import encode_json_columns
 
-    # setpoints and references
+    chunks = []
     sp_t = sp_pos = None
     if (d := ds.get("trajectory_setpoint")) is not None:
         sp_pos = ned_to_enu(_vec(d, "position"))
-        sp_t = ts(d)
+        sp_t = _boot_s(d)
         cols = {"pos": sp_pos, "vel": ned_to_enu(_vec(d, "velocity")), "acc": ned_to_enu(_vec(d, "acceleration")),
                 "yaw": yaw_ned_to_enu(_field(d, "yaw")), "yaw_rate": yaw_rate_ned_to_enu(_field(d, "yawspeed"))}
-        chunks.append(("/setpoint", t_ns(d), encode_json_columns(cols)))
+        chunks.append(("/setpoint", _log_ns(d, offset_ns), encode_json_columns(cols)))
     if (d := ds.get("vehicle_local_position_setpoint")) is not None:
         cols = {"pos": ned_to_enu(_cols(d, ("x", "y", "z"))), "vel": ned_to_enu(_cols(d, ("vx", "vy", "vz"))),
                 "acc": ned_to_enu(_vec(d, "acceleration")), "yaw": yaw_ned_to_enu(_field(d, "yaw")),
                 "yaw_rate": yaw_rate_ned_to_enu(_field(d, "yawspeed"))}
-        chunks.append(("/desired", t_ns(d), encode_json_columns(cols)))
+        chunks.append(("/desired", _log_ns(d, offset_ns), encode_json_columns(cols)))
     if (d := ds.get("vehicle_attitude_setpoint")) is not None:
         thrust = frd_to_flu(_vec(d, "thrust_body"))
         cols = {"quat_d": _quat_enu(_vec(d, "q_d", 4)), "thrust_body": thrust,
                 "yaw_d": yaw_ned_to_enu(_field(d, "yaw_body"))}
-        chunks.append((ATTITUDE_SETPOINT_TOPIC, t_ns(d), encode_json_columns(cols)))
+        chunks.append((ATTITUDE_SETPOINT_TOPIC, _log_ns(d, offset_ns), encode_json_columns(cols)))
+    return chunks, sp_t, sp_pos
 
-    # estimate
-    state = None   # (t boot s, pos ENU) for the truth offset
+
+def _state_estimate(ds: dict, offset_ns: int):
+    """The state estimate (boot times s, pos ENU m, vel ENU m/s, quat FLU → ENU, ω FLU rad/s, log times ns), from
+    vehicle_local_position + vehicle_attitude (+ vehicle_angular_velocity), else vehicle_odometry; None: neither."""
     if (d := ds.get("vehicle_local_position")) is not None and (a := ds.get("vehicle_attitude")) is not None:
-        t = ts(d)
-        quat = _hold(ts(a), _quat_enu(_vec(a, "q", 4)), t)
+        t = _boot_s(d)
+        quat = _hold(_boot_s(a), _quat_enu(_vec(a, "q", 4)), t)
         omega = np.full((len(t), 3), np.nan)
         if (w := ds.get("vehicle_angular_velocity")) is not None:
-            omega = _hold(ts(w), frd_to_flu(_vec(w, "xyz")), t)
+            omega = _hold(_boot_s(w), frd_to_flu(_vec(w, "xyz")), t)
         keep = np.isfinite(quat).all(axis=1)   # rows before the first attitude have no pose
         pos, vel = ned_to_enu(_cols(d, ("x", "y", "z"))), ned_to_enu(_cols(d, ("vx", "vy", "vz")))
-        state = (t[keep], pos[keep], vel[keep], quat[keep], omega[keep], t_ns(d)[keep])
-    elif (d := ds.get("vehicle_odometry")) is not None:
+        return (t[keep], pos[keep], vel[keep], quat[keep], omega[keep], _log_ns(d, offset_ns)[keep])
+    if (d := ds.get("vehicle_odometry")) is not None:
         q_frd = _vec(d, "q", 4)
         quat = _quat_enu(q_frd)
         vel_ned = _vec(d, "velocity")
@@ -317,37 +297,53 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
             if body.any():
                 vel_ned[body] = _rotate(q_frd[body] / np.linalg.norm(q_frd[body], axis=1, keepdims=True), vel_ned[body])
         keep = np.isfinite(quat).all(axis=1)
-        state = (ts(d)[keep], ned_to_enu(_vec(d, "position"))[keep], ned_to_enu(vel_ned)[keep], quat[keep],
-                 frd_to_flu(_vec(d, "angular_velocity"))[keep], t_ns(d)[keep])
-    if state is not None and len(state[0]):
-        _, pos, vel, quat, omega, tn = state
-        chunks.append(("/state", tn, encode_json_columns({"pos": pos, "vel": vel, "quat": quat, "omega": omega})))
-        P, Q, T = pos.tolist(), quat.tolist(), tn.tolist()
-        chunks.append(("/state/pose", tn, [pose_message(ti, p, q).SerializeToString() for ti, p, q in zip(T, P, Q)]))
-        chunks.append(("/tf", tn, [transform_message(ti, p, q).SerializeToString() for ti, p, q in zip(T, P, Q)]))
+        return (_boot_s(d)[keep], ned_to_enu(_vec(d, "position"))[keep], ned_to_enu(vel_ned)[keep], quat[keep],
+                frd_to_flu(_vec(d, "angular_velocity"))[keep], _log_ns(d, offset_ns)[keep])
+    return None
 
-    # vision, ground truth, the measured pose
+
+def _state_chunks(state) -> list:
+    """/state, /state/pose and /tf of a state estimate (:func:`_state_estimate`; none without samples)."""
+    from flightsamp.logs.mcap_writer import encode_json_columns, pose_message, transform_message
+
+    if state is None or not len(state[0]):
+        return []
+    _, pos, vel, quat, omega, tn = state
+    P, Q, T = pos.tolist(), quat.tolist(), tn.tolist()
+    return [("/state", tn, encode_json_columns({"pos": pos, "vel": vel, "quat": quat, "omega": omega})),
+            ("/state/pose", tn, [pose_message(ti, p, q).SerializeToString() for ti, p, q in zip(T, P, Q)]),
+            ("/tf", tn, [transform_message(ti, p, q).SerializeToString() for ti, p, q in zip(T, P, Q)])]
+
+
+def _measured_pose_chunks(ds: dict, state, offset_ns: int):
+    """(chunks of /vision and /mocap/pose, the ULog topic behind /mocap/pose or None, the truth offset m or None).
+
+    /mocap/pose is the ground truth where the log has it, shifted by the truth offset (estimate − truth, ENU m, at
+    arming, else at the truth's first sample) when there is a state estimate; else the external vision pose."""
+    from flightsamp.logs.mcap_writer import encode_json, pose_message
+
+    chunks = []
     measured, truth_offset = None, None
     vision = None
     if (d := ds.get("vehicle_visual_odometry")) is not None:
         vp, vq = ned_to_enu(_vec(d, "position")), _quat_enu(_vec(d, "q", 4))
-        vision = (t_ns(d), vp, vq)
+        vision = (_log_ns(d, offset_ns), vp, vq)
         msgs = [encode_json({"pos": p, "quat": q, "message": "vehicle_visual_odometry"}) for p, q in zip(vp.tolist(), vq.tolist())]
         chunks.append(("/vision", vision[0], msgs))
     status = ds.get("vehicle_status")
     if (g := ds.get("vehicle_local_position_groundtruth")) is not None and (ga := ds.get("vehicle_attitude_groundtruth")) is not None:
-        tg = ts(g)
+        tg = _boot_s(g)
         gp = ned_to_enu(_cols(g, ("x", "y", "z")))
-        gq = _hold(ts(ga), _quat_enu(_vec(ga, "q", 4)), tg)
+        gq = _hold(_boot_s(ga), _quat_enu(_vec(ga, "q", 4)), tg)
         ok = np.isfinite(gq).all(axis=1) & np.isfinite(gp).all(axis=1)
         if ok.any():
-            tg, gp, gq, tn = tg[ok], gp[ok], gq[ok], t_ns(g)[ok]
+            tg, gp, gq, tn = tg[ok], gp[ok], gq[ok], _log_ns(g, offset_ns)[ok]
             if state is not None and len(state[0]):
                 t_ref = tg[0]   # the moment the truth is referred to the estimate: arming, else the truth's first sample
                 if status is not None:
                     armed = np.flatnonzero(np.asarray(status["arming_state"]) == ARMED)
                     if len(armed):
-                        t_ref = max(float(ts(status)[armed[0]]), float(tg[0]))
+                        t_ref = max(float(_boot_s(status)[armed[0]]), float(tg[0]))
                 est = np.array([np.interp(t_ref, state[0], state[1][:, i]) for i in range(3)])
                 tru = np.array([np.interp(t_ref, tg, gp[:, i]) for i in range(3)])
                 truth_offset = tuple(float(v) for v in est - tru)
@@ -359,24 +355,35 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
         tn, vp, vq = vision
         chunks.append(("/mocap/pose", tn, [pose_message(ti, p, q).SerializeToString() for ti, p, q in zip(tn.tolist(), vp.tolist(), vq.tolist())]))
         measured = "vehicle_visual_odometry"
+    return chunks, measured, truth_offset
 
-    # actuators
+
+def _motor_chunks(ds: dict, offset_ns: int) -> list:
+    """/motors from actuator_motors (normalised commands), else actuator_outputs, with the battery voltage (V) held."""
+    from flightsamp.logs.mcap_writer import encode_json_columns
+
     motors = ds.get("actuator_motors")
     outputs = ds.get("actuator_outputs")
     base = motors if motors is not None else outputs
-    if base is not None:
-        tb = ts(base)
-        n = len(tb)
-        cols = {"u": np.full((n, 4), np.nan)}
-        if motors is not None:
-            cols["cmd_norm"] = _vec(motors, "control", 4)
-        else:
-            cols["outputs"] = _vec(outputs, "output", 4)
-        if (b := ds.get("battery_status")) is not None and "voltage_v" in b:
-            cols["battery_v"] = _hold(ts(b), _field(b, "voltage_v"), tb)
-        chunks.append(("/motors", t_ns(base), encode_json_columns(cols)))
+    if base is None:
+        return []
+    tb = _boot_s(base)
+    n = len(tb)
+    cols = {"u": np.full((n, 4), np.nan)}
+    if motors is not None:
+        cols["cmd_norm"] = _vec(motors, "control", 4)
+    else:
+        cols["outputs"] = _vec(outputs, "output", 4)
+    if (b := ds.get("battery_status")) is not None and "voltage_v" in b:
+        cols["battery_v"] = _hold(_boot_s(b), _field(b, "voltage_v"), tb)
+    return [("/motors", _log_ns(base, offset_ns), encode_json_columns(cols))]
 
-    # modes and messages
+
+def _event_chunks(ulog, status, offset_ns: int, dropouts: list) -> list:
+    """/events: PX4's mode and arming changes (vehicle_status), its logged messages and the logger's dropouts, in time
+    order (none: no chunk)."""
+    from flightsamp.logs.mcap_writer import log_message
+
     events: list[tuple[int, str, str, str]] = []   # (t ns, level, text, name)
     if status is not None:
         prev_nav = prev_arm = None
@@ -393,20 +400,18 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
         for esc in ("\x1b[32m", "\x1b[33m", "\x1b[31m", "\x1b[1m"):
             text = text.replace(esc, "")
         events.append((int(m.timestamp) * 1000 + offset_ns, LOG_LEVELS.get(m.log_level_str(), "INFO"), text, "px4.log"))
-    dropouts = list(getattr(ulog, "dropouts", []))
     for dr in dropouts:
         events.append((int(dr.timestamp) * 1000 + offset_ns, "WARNING", f"ULog dropout: {dr.duration} ms of data lost by the logger",
                        "px4.logger"))
-    if events:
-        events.sort(key=lambda e: e[0])
-        chunks.append(("/events", np.array([e[0] for e in events], dtype=np.int64),
-                       [log_message(txt, lvl, name=nm, t_ns=tn).SerializeToString() for tn, lvl, txt, nm in events]))
+    if not events:
+        return []
+    events.sort(key=lambda e: e[0])
+    return [("/events", np.array([e[0] for e in events], dtype=np.int64),
+             [log_message(txt, lvl, name=nm, t_ns=tn).SerializeToString() for tn, lvl, txt, nm in events])]
 
-    if not any(c[0] in ("/state", "/setpoint", "/mocap/pose") for c in chunks):
-        raise UlogError(f"{path}: nothing to import: the log has none of trajectory_setpoint, vehicle_local_position with "
-                        "vehicle_attitude, vehicle_odometry, vehicle_visual_odometry, ground truth")
 
-    # plan and time origin
+def _px4_metadata(ulog, path, used: dict, missing: tuple, measured, dropouts: list, truth_offset) -> dict:
+    """The log's metadata of a ULog import: source, frames, topics used and missing, PX4's version and parameters."""
     meta = {"source_format": "ulog", "ulog": str(path), "frames": "PX4 local NED / body FRD -> world ENU / body FLU "
             "(world = PX4's local frame)", "ulog_topics": used, "ulog_missing": list(missing),
             "measured_source": measured or "", "dropouts": str(len(dropouts))}
@@ -420,35 +425,89 @@ def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = 
     meta["parameters"] = {k: (v if math.isfinite(float(v)) else None) for k, v in sorted(ulog.initial_parameters.items())}
     if truth_offset is not None:
         meta["truth_offset_m"] = list(truth_offset)
+    return meta
+
+
+def _place_plan(path, plan_path, plan_start_s, sp_t, sp_pos, chunks: list, meta: dict, offset_ns: int):
+    """Load the plan ``plan_path``, place it on the logged setpoints (given ``plan_start_s``, else
+    :func:`align_plan`), append its /plan chunk to ``chunks`` and its fields to ``meta``: (the alignment, the log's
+    t0, ns). Raises :class:`UlogError`."""
+    from flightsamp.logs.flight import plan_hash, plan_message
+    from flightsamp.logs.mcap_writer import encode_json
+    from flightsamp.planning.plan_file import PlanFileError, load_plan
+
+    try:
+        plan = load_plan(plan_path)
+    except PlanFileError as e:
+        raise UlogError(str(e).splitlines()[0]) from None
+    if sp_t is None:
+        raise UlogError(f"{path}: the log has no trajectory_setpoint to place the plan on")
+    if plan_start_s is None:
+        alignment = align_plan(sp_t, sp_pos, plan.desired)
+        if not alignment.rms_m <= PLAN_ALIGN_TOLERANCE_M:
+            raise UlogError(f"{path}: the logged setpoints do not follow the plan {plan_path} (RMS distance {alignment.rms_m:.2f} m "
+                            f"at best, start {alignment.start_s:.2f} s; tolerance {PLAN_ALIGN_TOLERANCE_M} m): another plan, "
+                            "or another frame; give --plan-start S to place it anyway")
+    else:
+        alignment = PlanAlignment(start_s=float(plan_start_s), rms_m=_setpoint_rms(sp_t, sp_pos, plan.desired, float(plan_start_s)))
+    t0_ns = int(round((alignment.start_s - float(plan.desired.time_s[0])) * 1e9)) + offset_ns
+    pm = plan_message(plan.desired, {"q_n": plan.q_n, "r_q": plan.r_q, "u_n": plan.u_n, "r_u": plan.r_u, "u_min": plan.u_min,
+                                     "u_max": plan.u_max, "gains": {n: list(getattr(plan.gains, n)) for n in plan.gains.NAMES},
+                                     "mission_path": plan.mission_path or None})
+    chunks.append(("/plan", np.array([min(c[1][0] for c in chunks)], dtype=np.int64), [encode_json(pm)]))
+    meta.update({"plan_hash": plan.content_hash or plan_hash(pm), "plan_file": str(plan_path),
+                 "plan_start_s": repr(alignment.start_s), "plan_alignment_rms_m": repr(alignment.rms_m),
+                 "plan_start": "given" if plan_start_s is not None else "aligned"})
+    if plan.mission_path and Path(plan.mission_path).is_file():
+        meta["mission"] = plan.mission_path
+    return alignment, t0_ns
+
+
+#: The ULog topics :func:`import_ulog` reads (``ulog_topics``/``ulog_missing`` of the summary).
+IMPORTED_TOPICS = ("trajectory_setpoint", "vehicle_local_position_setpoint", "vehicle_attitude_setpoint", "vehicle_local_position",
+                   "vehicle_attitude", "vehicle_angular_velocity", "vehicle_odometry", "vehicle_visual_odometry",
+                   "vehicle_local_position_groundtruth", "vehicle_attitude_groundtruth", "actuator_motors", "actuator_outputs",
+                   "battery_status", "vehicle_status")
+
+
+def import_ulog(path, out_path, *, plan_path=None, plan_start_s: float | None = None, name: str | None = None) -> UlogImport:
+    """``flightsamp import-ulog``: write the ULog ``path`` as an MCAP log of the layout at ``out_path`` (see the module
+    docstring for what goes where). ``plan_path``: a plan file whose ``/plan`` is written and whose start sets the time
+    origin (``plan_start_s``: its first sample's boot time, s; default :func:`align_plan`). Raises :class:`UlogError`."""
+    from flightsamp.logs.mcap_writer import LogWriter, write_time_merged
+
+    ulog = load_ulog(path)
+    clock, offset_ns = _timebase(ulog)
+    used: dict[str, int] = {}
+    ds = {}
+    for n in IMPORTED_TOPICS:
+        d = _ds(ulog, n)
+        if d is not None:
+            ds[n] = d
+            used[n] = len(d["timestamp"])
+    missing = tuple(n for n in IMPORTED_TOPICS if n not in ds)
+
+    chunks: list[tuple[str, np.ndarray, list[bytes]]] = []   # (topic, log times ns, encoded messages)
+    sp_chunks, sp_t, sp_pos = _setpoint_chunks(ds, offset_ns)
+    chunks += sp_chunks
+    state = _state_estimate(ds, offset_ns)
+    chunks += _state_chunks(state)
+    pose_chunks, measured, truth_offset = _measured_pose_chunks(ds, state, offset_ns)
+    chunks += pose_chunks
+    chunks += _motor_chunks(ds, offset_ns)
+    dropouts = list(getattr(ulog, "dropouts", []))
+    chunks += _event_chunks(ulog, ds.get("vehicle_status"), offset_ns, dropouts)
+
+    if not any(c[0] in ("/state", "/setpoint", "/mocap/pose") for c in chunks):
+        raise UlogError(f"{path}: nothing to import: the log has none of trajectory_setpoint, vehicle_local_position with "
+                        "vehicle_attitude, vehicle_odometry, vehicle_visual_odometry, ground truth")
+
+    # plan and time origin
+    meta = _px4_metadata(ulog, path, used, missing, measured, dropouts, truth_offset)
     t0_ns = int(ulog.start_timestamp) * 1000 + offset_ns
     alignment = None
     if plan_path is not None:
-        from flightsamp.planning.plan_file import PlanFileError, load_plan
-
-        try:
-            plan = load_plan(plan_path)
-        except PlanFileError as e:
-            raise UlogError(str(e).splitlines()[0]) from None
-        if sp_t is None:
-            raise UlogError(f"{path}: the log has no trajectory_setpoint to place the plan on")
-        if plan_start_s is None:
-            alignment = align_plan(sp_t, sp_pos, plan.desired)
-            if not alignment.rms_m <= PLAN_ALIGN_TOLERANCE_M:
-                raise UlogError(f"{path}: the logged setpoints do not follow the plan {plan_path} (RMS distance {alignment.rms_m:.2f} m "
-                                f"at best, start {alignment.start_s:.2f} s; tolerance {PLAN_ALIGN_TOLERANCE_M} m): another plan, "
-                                "or another frame; give --plan-start S to place it anyway")
-        else:
-            alignment = PlanAlignment(start_s=float(plan_start_s), rms_m=_setpoint_rms(sp_t, sp_pos, plan.desired, float(plan_start_s)))
-        t0_ns = int(round((alignment.start_s - float(plan.desired.time_s[0])) * 1e9)) + offset_ns
-        pm = plan_message(plan.desired, {"q_n": plan.q_n, "r_q": plan.r_q, "u_n": plan.u_n, "r_u": plan.r_u, "u_min": plan.u_min,
-                                         "u_max": plan.u_max, "gains": {n: list(getattr(plan.gains, n)) for n in plan.gains.NAMES},
-                                         "mission_path": plan.mission_path or None})
-        chunks.append(("/plan", np.array([min(c[1][0] for c in chunks)], dtype=np.int64), [encode_json(pm)]))
-        meta.update({"plan_hash": plan.content_hash or plan_hash(pm), "plan_file": str(plan_path),
-                     "plan_start_s": repr(alignment.start_s), "plan_alignment_rms_m": repr(alignment.rms_m),
-                     "plan_start": "given" if plan_start_s is not None else "aligned"})
-        if plan.mission_path and Path(plan.mission_path).is_file():
-            meta["mission"] = plan.mission_path
+        alignment, t0_ns = _place_plan(path, plan_path, plan_start_s, sp_t, sp_pos, chunks, meta, offset_ns)
 
     flight = name or Path(path).stem
     meta["flight"] = flight
