@@ -70,35 +70,13 @@ def _ci_text(d: dict) -> str:
     return f"{100 * d['level']:g} % CI {100 * d['lower']:.1f}–{100 * d['upper']:.1f} %"
 
 
-def figure_report(report, mission):
-    """The matplotlib Figure of ``report`` (a :class:`~sim.report.ValidationReport`) on ``mission``'s world (see
-    the module docstring); axes are labelled ``top view``, ``side view`` and ``ratio <component>`` (``Axes.get_label``)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _top_view(ax, report, mission, lo_w, hi_w) -> None:
+    """The top view (x–y, ENU m): obstacles and rings, the rollouts' paths (success/failure), the desired path, start,
+    goal and its tolerance; the figure's legend below the maps."""
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Circle, Patch, Polygon, Rectangle
+    from matplotlib.patches import Circle, Patch, Polygon
 
     s = report.summary
-    n_c = report.ratio_max.shape[1] if report.ratio_max is not None else 0
-    planar = report.desired_pos.shape[1] < 3
-    lo_w, hi_w = np.asarray(mission.world.bounds_min_m, dtype=float), np.asarray(mission.world.bounds_max_m, dtype=float)
-    warnings = list(s.get("warnings", []))
-    fig = plt.figure(figsize=(14, 9 if not planar else 8))
-    top_margin = 0.9 - 0.03 * len(warnings)
-    gs = fig.add_gridspec(max(n_c, 1), 2, width_ratios=[1.15, 1.0], left=0.06, right=0.94, bottom=0.13, top=top_margin,
-                          wspace=0.22, hspace=0.35)
-    if planar:
-        ax = fig.add_subplot(gs[:, 0], label="top view")
-        side = None
-    else:
-        heights = [hi_w[1] - lo_w[1] + 1.0, hi_w[2] - lo_w[2] + 0.6]
-        left = gs[:, 0].subgridspec(2, 1, height_ratios=heights, hspace=0.3)
-        ax = fig.add_subplot(left[0], label="top view")
-        side = fig.add_subplot(left[1], label="side view", sharex=ax)
-
-    # ---- top view
     ceiling = hi_w[2] if len(hi_w) > 2 else np.inf  # planar worlds: no ceiling
     for o in mission.obstacles_with_rings():
         lo, hi = aabb(o)
@@ -133,32 +111,42 @@ def figure_report(report, mission):
     if mission.rings:
         handles.append(Line2D([], [], marker="o", ls="", color=COLORS["ring"], label="ring"))
     # below the maps, so it hides no start, goal or path
-    fig.legend(handles=handles, fontsize=8, loc="lower center", ncol=4, bbox_to_anchor=(0.3, 0.005), framealpha=0.85)
+    ax.figure.legend(handles=handles, fontsize=8, loc="lower center", ncol=4, bbox_to_anchor=(0.3, 0.005), framealpha=0.85)
 
-    # ---- side view through the path
-    if side is not None:
-        for o in path_obstacles(mission, d):
-            lo, hi = aabb(o)
-            side.add_patch(Rectangle((lo[0], lo[2]), hi[0] - lo[0], hi[2] - lo[2], color=COLORS["obstacle"], alpha=0.6, lw=0,
-                                     label=getattr(o, "name", "obstacle")))
-        for r in mission.rings:
-            side.plot(r.center_m[0], r.center_m[2], "o", color=COLORS["ring"], ms=6)
-        for p, ok in zip(report.paths, report.path_success):
-            good = np.isfinite(p[:, 0])
-            side.plot(p[good, 0], p[good, 2], color=COLORS["success" if ok else "failure"], lw=0.6, alpha=0.5)
-        side.plot(d[:, 0], d[:, 2], color=COLORS["desired"], lw=1.5, label="desired path")
-        side.plot(d[0, 0], d[0, 2], "^", color=COLORS["start"], ms=10, mec="k", zorder=5, label="start")
-        side.plot(d[-1, 0], d[-1, 2], "*", color=COLORS["goal"], ms=16, mec="k", zorder=5, label="goal")
-        side.set_ylim(lo_w[2] - 0.1, hi_w[2] + 0.3)
-        side.set_aspect("equal")
-        side.set_xlabel("x (m, ENU)")
-        side.set_ylabel("z (m, ENU)")
-        side.set_title("side view (x–z) of the obstacles the path crosses from above")
-        side.legend(handles=[Line2D([], [], color=COLORS["desired"], lw=1.5, label="desired path"),
-                             Patch(color=COLORS["obstacle"], alpha=0.6, label="obstacle on the path (section)")],
-                    fontsize=8, loc="upper left", framealpha=0.85)
 
-    # ---- |Δ|/r per tube component
+
+def _side_view(side, report, mission, lo_w, hi_w) -> None:
+    """The side view (x–z, ENU m) of the obstacles the desired path crosses from above, with the paths."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch, Rectangle
+
+    d = report.desired_pos
+    for o in path_obstacles(mission, d):
+        lo, hi = aabb(o)
+        side.add_patch(Rectangle((lo[0], lo[2]), hi[0] - lo[0], hi[2] - lo[2], color=COLORS["obstacle"], alpha=0.6, lw=0,
+                                 label=getattr(o, "name", "obstacle")))
+    for r in mission.rings:
+        side.plot(r.center_m[0], r.center_m[2], "o", color=COLORS["ring"], ms=6)
+    for p, ok in zip(report.paths, report.path_success):
+        good = np.isfinite(p[:, 0])
+        side.plot(p[good, 0], p[good, 2], color=COLORS["success" if ok else "failure"], lw=0.6, alpha=0.5)
+    side.plot(d[:, 0], d[:, 2], color=COLORS["desired"], lw=1.5, label="desired path")
+    side.plot(d[0, 0], d[0, 2], "^", color=COLORS["start"], ms=10, mec="k", zorder=5, label="start")
+    side.plot(d[-1, 0], d[-1, 2], "*", color=COLORS["goal"], ms=16, mec="k", zorder=5, label="goal")
+    side.set_ylim(lo_w[2] - 0.1, hi_w[2] + 0.3)
+    side.set_aspect("equal")
+    side.set_xlabel("x (m, ENU)")
+    side.set_ylabel("z (m, ENU)")
+    side.set_title("side view (x–z) of the obstacles the path crosses from above")
+    side.legend(handles=[Line2D([], [], color=COLORS["desired"], lw=1.5, label="desired path"),
+                         Patch(color=COLORS["obstacle"], alpha=0.6, label="obstacle on the path (section)")],
+                fontsize=8, loc="upper left", framealpha=0.85)
+
+
+
+def _ratio_panels(fig, gs, report, n_c: int) -> None:
+    """One panel per tube component: max over rollouts of |Δ|/r against time (s), the tube edge, the radius (mm, right
+    axis); a note where the plan carries no tubes."""
     t = report.time_s
     for i in range(n_c):
         a = fig.add_subplot(gs[i, 1], label=f"ratio {report.tube_components[i]}")
@@ -193,6 +181,10 @@ def figure_report(report, mission):
         a.text(0.5, 0.5, "the plan carries no tubes", ha="center", va="center", transform=a.transAxes)
         a.set_axis_off()
 
+
+
+def _title(fig, s: dict, warnings: list) -> None:
+    """The figure's title (mission, rollouts, success rate and its CI, tube coverage) and the report's warnings."""
     ci = s.get("success_ci")
     title = f"{s['mission']}: {s['rollouts']} rollouts, success {100 * s['success_rate']:.1f} %"
     if ci:
@@ -203,6 +195,42 @@ def figure_report(report, mission):
     for j, w in enumerate(warnings):
         fig.text(0.5, 0.95 - 0.03 * j, "WARNING: " + w, ha="center", va="top", color="white", fontsize=10, fontweight="bold",
                  bbox={"facecolor": "tab:red", "edgecolor": "none", "pad": 4}, gid="warning")
+
+
+def figure_report(report, mission):
+    """The matplotlib Figure of ``report`` (a :class:`~sim.report.ValidationReport`) on ``mission``'s world (see
+    the module docstring); axes are labelled ``top view``, ``side view`` and ``ratio <component>`` (``Axes.get_label``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = report.summary
+    n_c = report.ratio_max.shape[1] if report.ratio_max is not None else 0
+    planar = report.desired_pos.shape[1] < 3
+    lo_w, hi_w = np.asarray(mission.world.bounds_min_m, dtype=float), np.asarray(mission.world.bounds_max_m, dtype=float)
+    warnings = list(s.get("warnings", []))
+    fig = plt.figure(figsize=(14, 9 if not planar else 8))
+    top_margin = 0.9 - 0.03 * len(warnings)
+    gs = fig.add_gridspec(max(n_c, 1), 2, width_ratios=[1.15, 1.0], left=0.06, right=0.94, bottom=0.13, top=top_margin,
+                          wspace=0.22, hspace=0.35)
+    if planar:
+        ax = fig.add_subplot(gs[:, 0], label="top view")
+        side = None
+    else:
+        heights = [hi_w[1] - lo_w[1] + 1.0, hi_w[2] - lo_w[2] + 0.6]
+        left = gs[:, 0].subgridspec(2, 1, height_ratios=heights, hspace=0.3)
+        ax = fig.add_subplot(left[0], label="top view")
+        side = fig.add_subplot(left[1], label="side view", sharex=ax)
+
+    # ---- top view
+    _top_view(ax, report, mission, lo_w, hi_w)
+    # ---- side view through the path
+    if side is not None:
+        _side_view(side, report, mission, lo_w, hi_w)
+    # ---- |Δ|/r per tube component
+    _ratio_panels(fig, gs, report, n_c)
+    _title(fig, s, warnings)
     return fig
 
 

@@ -553,43 +553,10 @@ def _free_obj(v, where: str) -> dict:
     return _free(v, where)
 
 
-def _normalize(obj) -> tuple[dict, dict]:
-    """(the normalized plan object, its arrays): see :func:`normalize_plan`."""
-    if not isinstance(obj, dict):
-        raise PlanFileError(f"(top level): expected a plan object, got {_describe(obj)}")
-    if obj.get("format") != FORMAT:
-        raise PlanFileError(f"format: expected {FORMAT!r}, got {_describe(obj.get('format'))}")
-    version = obj.get("version")
-    if isinstance(version, bool) or not isinstance(version, int) or version not in SUPPORTED_VERSIONS:
-        raise PlanFileError(f"version: unsupported version {_describe(version)} (this release reads {', '.join(map(str, SUPPORTED_VERSIONS))})")
-    top = ("format", "version", "mission", "planner", "model", "segments", "samples", "nominal", "tubes", "robust", "cost", "stats")
-    _obj(obj, "", top + (("system",) if version >= 2 else ()) + (("content_hash",) if version >= 3 else ()),
-         ("system",) if version == 1 else ())
-    system = _str(obj.get("system", "quadrotor"), "system", SYSTEM_NAMES)
-    dd = get_system(system).planar
-    if dd and version < 2:
-        raise PlanFileError("system: a diff-drive plan needs format version 2 or later")
-    out: dict = {"format": FORMAT, "version": version, "system": system}
-    arr: dict = {}
-    if version >= 3:
-        h = _str(obj["content_hash"], "content_hash")
-        if len(h) != 16 or any(c not in "0123456789abcdef" for c in h):
-            raise PlanFileError(f"content_hash: expected 16 lowercase hex digits, got {h[:40]!r}")
-        out["content_hash"] = h
-
-    m = _obj(obj["mission"], "mission", ("name", "path"))
-    out["mission"] = {"name": _str(m["name"], "mission.name"), "path": _str(m["path"], "mission.path")}
-    if not out["mission"]["path"]:
-        raise PlanFileError("mission.path: must name the mission file, got an empty string")
-
-    p = _obj(obj["planner"], "planner", ("name", "seed", "options", "objective"))
-    options = _free_obj(p["options"], "planner.options")
-    objective = p["objective"] if p["objective"] is None else _str(p["objective"], "planner.objective")
-    out["planner"] = {"name": _str(p["name"], "planner.name"), "seed": _int(p["seed"], "planner.seed", 0, 2**64 - 1),
-                      "options": options, "objective": objective}
-
-    n_q, n_u = (3, 2) if dd else (13, 4)
-    mo = _obj(obj["model"], "model", ("integrator", "substeps", "dt_s", "nominal_parameters", "uncertainty", "gains", "input_limits"))
+def _normalize_model(m, dd: bool, n_u: int) -> tuple[dict, float]:
+    """(the normalized ``model`` object, its sample step dt_s) of a plan; ``dd``: a planar (diff-drive) plan, ``n_u``
+    inputs."""
+    mo = _obj(m, "model", ("integrator", "substeps", "dt_s", "nominal_parameters", "uncertainty", "gains", "input_limits"))
     dt = _num(mo["dt_s"], "model.dt_s", lo=MIN_DT_S, hi=MAX_DT_S)
     pcls = DiffDriveParams if dd else QuadrotorParams
     pnames = tuple(f.name for f in fields(pcls))
@@ -614,7 +581,7 @@ def _normalize(obj) -> tuple[dict, dict]:
     u_max = _array(lim["u_max"], "model.input_limits.u_max", (n_u,))
     if not np.all(u_max > u_min):
         raise PlanFileError(f"model.input_limits.u_max: must be greater than u_min, got {u_max.tolist()} and {u_min.tolist()}")
-    out["model"] = {
+    model = {
         "integrator": _str(mo["integrator"], "model.integrator", INTEGRATORS),
         "substeps": _int(mo["substeps"], "model.substeps", 1, MAX_SUBSTEPS), "dt_s": dt,
         "nominal_parameters": {k: _num(npar[k], f"model.nominal_parameters.{k}") for k in pnames},
@@ -624,9 +591,13 @@ def _normalize(obj) -> tuple[dict, dict]:
         "input_limits": {"u_min": u_min.tolist(), "u_max": u_max.tolist()},
     }
     if "set" in un and _str(un["set"], "model.uncertainty.set", UNCERTAINTY_SETS) == "box":  # see _uncertainty_obj
-        out["model"]["uncertainty"]["set"] = "box"
+        model["uncertainty"]["set"] = "box"
+    return model, dt
 
-    sm = _obj(obj["samples"], "samples", ("frame", "t_s", "pos_m", "vel_m_s", "acc_m_s2") + (() if dd else ("yaw_rad", "yaw_rate_rad_s")))
+
+def _normalize_samples(sm, dd: bool, dt: float) -> tuple[dict, dict]:
+    """(the normalized ``samples`` object, its arrays) of a plan whose samples are ``dt`` s apart; ``dd``: planar."""
+    sm = _obj(sm, "samples", ("frame", "t_s", "pos_m", "vel_m_s", "acc_m_s2") + (() if dd else ("yaw_rad", "yaw_rate_rad_s")))
     frame = "world ENU (plane)" if dd else "world ENU"
     _str(sm["frame"], "samples.frame", (frame,))
     t_s = _array(sm["t_s"], "samples.t_s", (None,))
@@ -645,24 +616,16 @@ def _normalize(obj) -> tuple[dict, dict]:
     if off.max() > SAMPLE_TOLERANCE:
         k = int(np.argmax(off))
         raise PlanFileError(f"samples.t_s[{k}]: sample {k} must be at k dt = {grid[k]:.6g} s, got {t_s[k]:.6g} s")
-    arr["samples"] = samples
-    out["samples"] = {"frame": frame, "t_s": t_s.tolist(), **{k: v.tolist() for k, v in samples.items()}}
+    return {"frame": frame, "t_s": t_s.tolist(), **{k: v.tolist() for k, v in samples.items()}}, samples
 
-    nom = _obj(obj["nominal"], "nominal", ("q_n", "u_n"))
-    tub = _obj(obj["tubes"], "tubes", ("r_q", "r_u"))
-    arr["nominal"] = {"q_n": _array(nom["q_n"], "nominal.q_n", (n, n_q)), "u_n": _array(nom["u_n"], "nominal.u_n", (n, n_u)),
-                      "r_q": _array(tub["r_q"], "tubes.r_q", (n, n_q), lo=0.0), "r_u": _array(tub["r_u"], "tubes.r_u", (n, n_u), lo=0.0)}
-    qpos = np.abs(arr["nominal"]["q_n"][:, :dim])
-    if qpos.max() > MAX_COORD_M:
-        raise PlanFileError(f"nominal.q_n: positions must be within ±{MAX_COORD_M:g} m, got {qpos.max():g}")
-    out["nominal"] = {"q_n": arr["nominal"]["q_n"].tolist(), "u_n": arr["nominal"]["u_n"].tolist()}
-    out["tubes"] = {"r_q": arr["nominal"]["r_q"].tolist(), "r_u": arr["nominal"]["r_u"].tolist()}
 
-    segs = obj["segments"]
+def _normalize_segments(segs, version: int, dd: bool, dt: float, n: int) -> list:
+    """The normalized ``segments`` array of a plan of ``n`` samples ``dt`` s apart (format ``version``; ``dd``:
+    planar): consecutive, covering every sample, only the last terminal."""
     if not isinstance(segs, list) or not segs:
         raise PlanFileError(f"segments: expected a non-empty array of segments, got {_describe(segs)}")
     seg_keys = ("start", "goal", "limits", "duration_s", "n_samples", "first_sample", "t0_s", "terminal") + (("cuts",) if version >= 2 else ())
-    out["segments"] = []
+    out = []
     k0 = 0
     for i, sg in enumerate(segs):
         at = f"segments[{i}]"
@@ -700,11 +663,67 @@ def _normalize(obj) -> tuple[dict, dict]:
                     c = _obj(c, ca, ("duration_s", "zero_jerk"))
                     cuts.append({"duration_s": _num(c["duration_s"], f"{ca}.duration_s", positive=True, hi=MAX_LIMIT),
                                  "zero_jerk": _bool(c["zero_jerk"], f"{ca}.zero_jerk")})
-        out["segments"].append({"start": start.tolist(), "goal": goal.tolist(), "limits": limits.tolist(), "duration_s": dur,
+        out.append({"start": start.tolist(), "goal": goal.tolist(), "limits": limits.tolist(), "duration_s": dur,
                                 "n_samples": n_s, "first_sample": first, "t0_s": t0, "terminal": terminal, "cuts": cuts})
         k0 += n_s
     if k0 != n:
         raise PlanFileError(f"segments: their samples add up to {k0}, the plan has {n}")
+    return out
+
+
+def _normalize(obj) -> tuple[dict, dict]:
+    """(the normalized plan object, its arrays): see :func:`normalize_plan`."""
+    if not isinstance(obj, dict):
+        raise PlanFileError(f"(top level): expected a plan object, got {_describe(obj)}")
+    if obj.get("format") != FORMAT:
+        raise PlanFileError(f"format: expected {FORMAT!r}, got {_describe(obj.get('format'))}")
+    version = obj.get("version")
+    if isinstance(version, bool) or not isinstance(version, int) or version not in SUPPORTED_VERSIONS:
+        raise PlanFileError(f"version: unsupported version {_describe(version)} (this release reads {', '.join(map(str, SUPPORTED_VERSIONS))})")
+    top = ("format", "version", "mission", "planner", "model", "segments", "samples", "nominal", "tubes", "robust", "cost", "stats")
+    _obj(obj, "", top + (("system",) if version >= 2 else ()) + (("content_hash",) if version >= 3 else ()),
+         ("system",) if version == 1 else ())
+    system = _str(obj.get("system", "quadrotor"), "system", SYSTEM_NAMES)
+    dd = get_system(system).planar
+    if dd and version < 2:
+        raise PlanFileError("system: a diff-drive plan needs format version 2 or later")
+    out: dict = {"format": FORMAT, "version": version, "system": system}
+    arr: dict = {}
+    if version >= 3:
+        h = _str(obj["content_hash"], "content_hash")
+        if len(h) != 16 or any(c not in "0123456789abcdef" for c in h):
+            raise PlanFileError(f"content_hash: expected 16 lowercase hex digits, got {h[:40]!r}")
+        out["content_hash"] = h
+
+    m = _obj(obj["mission"], "mission", ("name", "path"))
+    out["mission"] = {"name": _str(m["name"], "mission.name"), "path": _str(m["path"], "mission.path")}
+    if not out["mission"]["path"]:
+        raise PlanFileError("mission.path: must name the mission file, got an empty string")
+
+    p = _obj(obj["planner"], "planner", ("name", "seed", "options", "objective"))
+    options = _free_obj(p["options"], "planner.options")
+    objective = p["objective"] if p["objective"] is None else _str(p["objective"], "planner.objective")
+    out["planner"] = {"name": _str(p["name"], "planner.name"), "seed": _int(p["seed"], "planner.seed", 0, 2**64 - 1),
+                      "options": options, "objective": objective}
+
+    n_q, n_u = (3, 2) if dd else (13, 4)
+    out["model"], dt = _normalize_model(obj["model"], dd, n_u)
+
+    out["samples"], arr["samples"] = _normalize_samples(obj["samples"], dd, dt)
+    n = len(arr["samples"]["pos_m"])
+    dim = 2 if dd else 3
+
+    nom = _obj(obj["nominal"], "nominal", ("q_n", "u_n"))
+    tub = _obj(obj["tubes"], "tubes", ("r_q", "r_u"))
+    arr["nominal"] = {"q_n": _array(nom["q_n"], "nominal.q_n", (n, n_q)), "u_n": _array(nom["u_n"], "nominal.u_n", (n, n_u)),
+                      "r_q": _array(tub["r_q"], "tubes.r_q", (n, n_q), lo=0.0), "r_u": _array(tub["r_u"], "tubes.r_u", (n, n_u), lo=0.0)}
+    qpos = np.abs(arr["nominal"]["q_n"][:, :dim])
+    if qpos.max() > MAX_COORD_M:
+        raise PlanFileError(f"nominal.q_n: positions must be within ±{MAX_COORD_M:g} m, got {qpos.max():g}")
+    out["nominal"] = {"q_n": arr["nominal"]["q_n"].tolist(), "u_n": arr["nominal"]["u_n"].tolist()}
+    out["tubes"] = {"r_q": arr["nominal"]["r_q"].tolist(), "r_u": arr["nominal"]["r_u"].tolist()}
+
+    out["segments"] = _normalize_segments(obj["segments"], version, dd, dt, n)
 
     out["robust"] = _bool(obj["robust"], "robust")
     out["cost"] = _free_obj(obj["cost"], "cost")
