@@ -503,8 +503,8 @@ class Problem:
     def warm_up(self) -> float:
         """Run each part of a planning iteration once — steering (truncated and exact), the tubes, the robust and
         plain checks — on an edge from the start towards the goal; returns its wall time, s. The first call of a
-        numba-compiled function compiles it (59.6 s for the window mission in a fresh tree on the slow 2-core
-        machine, cached after), and a wall-clock planning budget must not be spent compiling: :meth:`Planner.solve`
+        numba-compiled function compiles it (on a fresh tree; later processes load it from the on-disk cache), and a
+        wall-clock planning budget must not be spent compiling: :meth:`Planner.solve`
         calls this before its clock starts. Idempotent: later calls cost one edge."""
         t0 = time.perf_counter()
         seg = self.steer(self.start, self.goal)
