@@ -94,6 +94,8 @@ PRE_OFFBOARD_PERIOD_S = 0.02
 GCS_HEARTBEAT_PERIOD_S = 1.0
 #: Period of our TIMESYNC requests during the vehicle gate, s: 5 round trips a second for the gate's TIMESYNC check.
 TIMESYNC_PERIOD_S = 0.2
+#: plan time between two "plan t/T" phase lines, s (:meth:`Bridge._phase`)
+PHASE_PLAN_PERIOD_S = 1.0
 
 #: Streams of PX4's onboard link the bridge switches off in the handshake (SET_MESSAGE_INTERVAL −1): nothing reads them.
 UNUSED_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
@@ -308,6 +310,11 @@ class Bridge(FlightSession):
             from flightsamp.logs.mcap_writer import log_message
 
             self.log.write("/events", log_message(text, level, name="bridge"))
+
+    def _phase(self, text: str) -> None:
+        """A phase of the flight (connect, offboard, arm, take-off, plan t/T, landing) as it starts: one INFO record of
+        this module's logger (the CLI prints it live on stderr), not an event of the log."""
+        log.info("fly: %s", text)
 
     def _pump(self, timeout_s: float = 0.0) -> None:
         """Read everything waiting and update the vehicle state and monitors."""
@@ -742,6 +749,7 @@ class Bridge(FlightSession):
 
     def _run(self) -> FlightResult:
         c = self.cfg
+        self._phase(f"connect: waiting for the autopilot (timeout {c.handshake_timeout_s:g} s)")
         if not self.handshake():
             return self._fail(FlightStatus.HANDSHAKE_FAILED, "no HEARTBEAT from a PX4 autopilot (component 1, autopilot 12) or no pose")
         # the plan first (no vehicle needed), then the vehicle's parameters and streams, then where it stands
@@ -779,12 +787,14 @@ class Bridge(FlightSession):
                 return None
             return self.set_mode(cm)
 
+        self._phase("offboard: streaming setpoints, then OFFBOARD")
         res, attempt = px4.request_offboard(ask_offboard, stream_for, c.offboard_attempts, c.stream_before_offboard_s, self._event)
         if not_ready:
             return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {not_ready[-1]}")
         if res != px4.MAV_RESULT_ACCEPTED:
             return self._fail(FlightStatus.HANDSHAKE_FAILED,
                               f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)")
+        self._phase("arm")
         res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         if res != px4.MAV_RESULT_ACCEPTED:
             return self._fail(FlightStatus.HANDSHAKE_FAILED, f"arming refused (COMMAND_ACK {res})")
@@ -803,6 +813,9 @@ class Bridge(FlightSession):
         self.link_mon.last_rx = t0
         dt = c.period_s
         t_stop = t_app + self.plan.duration_s + c.hold_after_s
+        if approach is not None:
+            self._phase(f"take-off: {t_app:.1f} s to the plan's start")
+        t_phase = 0.0   # plan time of the next "plan t/T" line, s
         k = 0
         while True:
             t_k = t0 + k * dt
@@ -821,6 +834,9 @@ class Bridge(FlightSession):
             t = now - t0
             if t > t_stop:
                 break
+            if t - t_app >= t_phase and t_phase <= self.plan.duration_s:
+                self._phase(f"plan t {t - t_app:.1f}/{self.plan.duration_s:.1f} s")
+                t_phase += PHASE_PLAN_PERIOD_S
             qd = reference(t)
             self._send_setpoint(self._setpoint(qd), qd)
             if self.log is not None and k % 5 == 0:
@@ -868,6 +884,7 @@ class Bridge(FlightSession):
         if self.cfg.end_action == "hold":
             self.set_mode(px4.HOLD)
             return
+        self._phase("landing")
         r = self.set_mode(px4.LAND)
         self._event(f"land (COMMAND_ACK {r})")
         deadline = self.clock.now() + self.cfg.land_timeout_s

@@ -543,9 +543,11 @@ def calibrate_ranges(candidates: dict[float, list[FlightSensitivity]], target: f
     return fit_ranges(candidates[tau], target, method=method, margin=margin)
 
 
-def leave_one_out_calibration(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, **kw) -> dict[str, dict]:
+def leave_one_out_calibration(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, progress=None,
+                              **kw) -> dict[str, dict]:
     """Leave-one-out of the whole pipeline (:func:`calibrate_ranges`: the delay, the ranges and the margin chosen on
-    the other flights), coverage on the flight left out at the chosen delay."""
+    the other flights), coverage on the flight left out at the chosen delay. ``progress``: optional callable
+    ``progress(folds_done, folds_total)`` called after every fold."""
     taus = list(candidates)
     n = len(candidates[taus[0]])
     out = {}
@@ -558,6 +560,8 @@ def leave_one_out_calibration(candidates: dict[float, list[FlightSensitivity]], 
             "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
             "margin": fit.margin, "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges,
         }
+        if progress is not None:
+            progress(i + 1, n)
     return out
 
 
@@ -635,10 +639,12 @@ class GroupCV:
                 "parametric_only_coverage": self.parametric_only_coverage, "groups": self.groups, "flights": self.flights}
 
 
-def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, **kw) -> GroupCV:
+def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, progress=None,
+                           **kw) -> GroupCV:
     """Leave one group (experiment, :func:`flight_group`) out of the whole pipeline (:func:`calibrate_ranges` with
     ``kw``: the delay, the ranges and the margin chosen on the other groups' flights only), judged on every flight of
-    the group left out at the delay its fold chose. At least 2 groups."""
+    the group left out at the delay its fold chose. At least 2 groups. ``progress``: optional callable
+    ``progress(folds_done, folds_total)`` called after every fold (one fold per group)."""
     taus = list(candidates)
     if not taus:
         raise ValueError("no reference delays to choose from")
@@ -677,6 +683,8 @@ def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], tar
             "rms_deviation_m": float(np.sqrt(dev2.mean())), "margin": fit.margin,
             "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges,
         }
+        if progress is not None:
+            progress(len(groups_out), len(groups))
     cov_all = [v["coverage"] for v in flights_out.values()]
     radii_all, dev2_all = np.concatenate(radii_all), np.concatenate(dev2_all)
     return GroupCV(

@@ -67,15 +67,16 @@ _HANDLER = _StderrHandler()
 
 def configure_logging(args: argparse.Namespace) -> int:
     """Sets the level of the ``flightsamp`` and ``sim`` loggers from ``-q``/``-v`` (before or after the command):
-    INFO (compile messages, a flight's phases, progress) when stderr is a terminal, else WARNING, so that scripts and
-    pipes read only warnings and errors; WARNING with -q, DEBUG with -v. Returns the level."""
-    quiet = bool(getattr(args, "quiet", False) or getattr(args, "top_quiet", False))
-    verbose = int(getattr(args, "verbose", 0) or 0) + int(getattr(args, "top_verbose", 0) or 0)
-    interactive = hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
-    level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO if interactive else logging.WARNING
+    INFO (compile messages, a flight's phases, progress) when stderr is a terminal or progress is forced on
+    (``FLIGHTSAMP_PROGRESS=1``, :mod:`flightsamp.progress`), else WARNING, so that scripts and pipes read only warnings
+    and errors; WARNING with -q, DEBUG with -v. Returns the level."""
     from flightsamp import progress
 
+    quiet = bool(getattr(args, "quiet", False) or getattr(args, "top_quiet", False))
+    verbose = int(getattr(args, "verbose", 0) or 0) + int(getattr(args, "top_verbose", 0) or 0)
     progress.configure(quiet)   # progress bars on stderr: off with -q, else when stderr is a terminal (flightsamp.progress)
+    interactive = (hasattr(sys.stderr, "isatty") and sys.stderr.isatty()) or progress.mode() is True
+    level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO if interactive else logging.WARNING
     for name in ("flightsamp", "sim"):
         logger = logging.getLogger(name)
         logger.setLevel(level)

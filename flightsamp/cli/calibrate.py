@@ -179,7 +179,9 @@ def run_calibrate(args) -> int:
         print(f"leave-one-experiment-out: skipped (it needs {too_few})")
     elif cv == "group" and len(sizes) >= 2:
         try:
-            gcv = group_cross_validation(cands, args.target_coverage, method=args.method, margin=margin)
+            with bar(len(sizes), "calibrate: leave-one-experiment-out", unit="fold") as pb:
+                gcv = group_cross_validation(cands, args.target_coverage, method=args.method, margin=margin,
+                                             progress=lambda done, total: pb.update_to(done))
         except ValueError as e:
             print(f"flightsamp calibrate: leave-one-group-out: {e}", file=sys.stderr)
             return 1
@@ -198,7 +200,9 @@ def run_calibrate(args) -> int:
         print("leave-one-experiment-out: skipped (the logs are of one experiment; --cv flight leaves one log out)")
     if cv == "flight" and len(flights) > (3 if margin == "loo" else 1):
         try:
-            loo = leave_one_out_calibration(cands, args.target_coverage, method=args.method, margin=margin)
+            with bar(len(flights), "calibrate: leave-one-out", unit="fold") as pb:
+                loo = leave_one_out_calibration(cands, args.target_coverage, method=args.method, margin=margin,
+                                                progress=lambda done, total: pb.update_to(done))
         except ValueError as e:
             print(f"flightsamp calibrate: leave-one-out: {e}", file=sys.stderr)
             return 1

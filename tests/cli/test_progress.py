@@ -239,3 +239,42 @@ def test_log_lines_go_above_a_drawn_bar(monkeypatch, capsys):
     lines = err.replace("\r", "\n").splitlines()
     assert "flightsamp: warning: before" in lines and "flightsamp: warning: during" in lines
     assert err.startswith("flightsamp: warning: before\n")
+
+
+def test_calibrate_draws_its_cross_validation_folds_and_quiet_silences_them(tmp_path, monkeypatch, capsys):
+    """Four flights of two experiments: leave-one-out draws 4 folds, leave-one-experiment-out 2; -q prints nothing."""
+    logs = [str(FLIGHTS / v / t) for v in ("RRTstar", "SARRTstar") for t in ("Traj_0", "Traj_1")]
+    if not all(Path(p).is_dir() for p in logs):
+        pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
+    rc, out, err = _run(["calibrate", *logs, "--cv", "flight"], monkeypatch, capsys, True)
+    assert rc == 0 and "leave-one-out coverage:" in out
+    assert any("4/4" in ln for ln in _bar_lines(err, "calibrate: leave-one-out"))
+    rc, out, err = _run(["calibrate", *logs, "--cv", "group"], monkeypatch, capsys, True)
+    assert rc == 0 and "leave-one-experiment-out: coverage min" in out
+    assert any("2/2" in ln for ln in _bar_lines(err, "calibrate: leave-one-experiment-out"))
+    rc, out, err = _run(["calibrate", *logs, "--cv", "flight", "-q"], monkeypatch, capsys, True)
+    assert rc == 0 and err == "" and "leave-one-out coverage:" in out
+
+
+#: the flight's phases as ``fly`` prints them (flightsamp.bridge.fly.Bridge._phase), in the order they happen
+PHASES = ("fly: connect:", "fly: offboard:", "fly: arm", "fly: take-off:", "fly: plan t 0.0/", "fly: landing")
+
+
+def test_fly_prints_its_phases_live_in_order_when_forced_and_not_when_quiet(plan_runs, monkeypatch, capsys):
+    """The lockstep flight of the plan written by ``plan``: forced on, stderr has one line per phase as it starts
+    (connect, offboard, arm, take-off, plan t/T every second of plan time, landing), before the summary on stdout;
+    without a terminal and not forced, and with -q, no phase line."""
+    plan = str(plan_runs["plain"]["plan_file"])
+    rc, out, err = _run(["fly", plan], monkeypatch, capsys, True)
+    assert rc == 0 and out.startswith("flightsamp fly: COMPLETED")
+    lines = [ln.removeprefix("flightsamp: ") for ln in err.splitlines()]
+    at = [next(i for i, ln in enumerate(lines) if ln.startswith(p)) for p in PHASES]
+    assert at == sorted(at), lines
+    ticks = [ln.split()[3].split("/") for ln in lines if ln.startswith("fly: plan t ")]   # "fly: plan t 1.0/3.7 s"
+    t, dur = [float(a) for a, _ in ticks], {float(b) for _, b in ticks}
+    assert len(dur) == 1 and t[0] == 0.0 and len(t) >= 2        # one plan duration T, the first line at the plan's start
+    assert all(0.95 <= b - a <= 1.05 for a, b in zip(t, t[1:])) and dur.pop() - 1.05 <= t[-1]   # every second to T
+    rc, out, err = _run(["fly", plan], monkeypatch, capsys, False)
+    assert rc == 0 and "fly: " not in err
+    rc, out, err = _run(["fly", plan, "-q"], monkeypatch, capsys, True)
+    assert rc == 0 and err == ""
