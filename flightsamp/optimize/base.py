@@ -531,6 +531,10 @@ class LocalOptimizer(ABC):
         self.history = [[0, 0.0, ev.cost]]
         self._ref, self._since = ev.cost, 0
         self._setup()
+        from flightsamp.progress import bar
+
+        # iterations, best cost (flightsamp.progress: stderr, ≤ 10 Hz); reads no random numbers
+        pb = bar(stop.max_iterations, f"optimize {self.name}{' + gains' if self.optimize_gains else ''}", unit="it")
         status = None
         while status is None:
             if stop.max_iterations is not None and self.it >= stop.max_iterations:
@@ -543,6 +547,9 @@ class LocalOptimizer(ABC):
                 self.it += 1
                 self._since += 1
                 self._iterate()
+                pb.update(1)
+                pb.set_postfix_str(f"cost {self.best.cost:.4g}", refresh=False)
+        pb.close()
         b = self.best
         robust = start_robust or self.naccepted > 0  # every accepted candidate passed is_robust
         msg = f"{self.name}: {status.value} after {self.it} iterations, cost {self.initial_cost:.6g} -> {b.cost:.6g}"

@@ -278,3 +278,22 @@ def test_fly_prints_its_phases_live_in_order_when_forced_and_not_when_quiet(plan
     assert rc == 0 and "fly: " not in err
     rc, out, err = _run(["fly", plan, "-q"], monkeypatch, capsys, True)
     assert rc == 0 and err == ""
+
+
+def test_a_optim_draws_its_gains_search_and_writes_the_same_plan(tmp_path, monkeypatch, capsys):
+    """``plan --optimize-gains``: the local optimiser (trajectory and controller gains) draws its iterations with the
+    best cost; bars change neither stdout nor the plan file; -q prints nothing on stderr."""
+    argv = ["plan", FREE, "--planner", "sarrt", "--seed", "0", "--max-iterations", "50", "--optimize-gains",
+            "--optimize-patience", "3", "--optimize-time-limit", "600"]
+    runs = {}
+    for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
+        plan = tmp_path / f"{name}.json"
+        rc, out, err = _run([*argv, "-o", str(plan), *extra], monkeypatch, capsys, forced)
+        assert rc == 0, err
+        runs[name] = (out.replace(str(plan), "P"), err, plan.read_bytes())
+    desc = "optimize shortcut + gains: "   # a counter (the search stops on patience or time): "6it [00:00, …, cost 0.06]"
+    lines = [ln for ln in runs["bars"][1].replace("\r", "\n").splitlines() if ln.startswith(desc)]
+    assert any(re.match(re.escape(desc) + r"\d+it \[.*cost \d", ln) for ln in lines) and "optimize" not in runs["plain"][1]
+    _same_stdout(runs["plain"][0], runs["bars"][0])
+    assert runs["plain"][2] == runs["bars"][2] == runs["quiet"][2]
+    assert runs["quiet"][1] == "" and runs["quiet"][0] == ""   # plan -q: no summary either
