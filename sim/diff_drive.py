@@ -46,9 +46,8 @@ from flightsamp.dynamics import diff_drive
 from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, DiffDriveParams
 from flightsamp.layout import DIFF_DRIVE_DESIRED
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
-from flightsamp.sensitivity.closed_loop import diff_drive_dfl, diff_drive_state_from_desired
 from flightsamp.sensitivity.codegen import ModuleCache, cache_dir, digest, load_generated, read_sources
-from flightsamp.systems.diff_drive import DIFF_DRIVE
+from flightsamp.systems.diff_drive import DIFF_DRIVE, diff_drive_dfl, diff_drive_state_from_desired
 from flightsamp.trajectory import DesiredTrajectory
 from sim import kernels as _quad_kernels
 from sim import rollout_driver

@@ -50,8 +50,6 @@ from sim.success import OUTCOME_CODES, Outcome, collision_world, evaluate
 log = logging.getLogger(__name__)
 
 EXECUTORS = ("serial", "process", "dask")
-#: Default success radius at the goal per system, m (see :class:`ValidationProblem`).
-GOAL_TOLERANCE_M = {"quadrotor": 0.10, "diff_drive": 0.25}
 
 
 @dataclass(frozen=True)
@@ -66,9 +64,10 @@ class ValidationProblem:
     uncertainty : UncertainParameters   p_n and δp the true parameters (and initial-state offsets) are drawn from.
     nominal : QuadrotorParams, DiffDriveParams or None   all nominal parameters (default: the mission's, with p_n).
     q_n, r_q : (N, n_q) or None   the plan's nominal states and state tubes at the desired samples (n_q = 13 or 3).
-    goal_tolerance_m : float or None   success radius at the goal, m (default :data:`GOAL_TOLERANCE_M` of the system:
-        0.10 m for the quadrotor after its hold; 0.25 m, about half the robot's length, for the differential
-        drive, whose DFL controller with the §4.1.5.1 gains lags its Dubins reference by up to 0.2 m).
+    goal_tolerance_m : float or None   success radius at the goal, m (default: the system's
+        :attr:`~flightsamp.systems.base.System.goal_tolerance_m`: 0.10 m for the quadrotor after its hold; 0.25 m,
+        about half the robot's length, for the differential drive, whose DFL controller with the §4.1.5.1 gains lags
+        its Dubins reference by up to 0.2 m).
     """
 
     mission: object
@@ -82,7 +81,7 @@ class ValidationProblem:
 
     def __post_init__(self) -> None:
         if self.goal_tolerance_m is None:
-            object.__setattr__(self, "goal_tolerance_m", GOAL_TOLERANCE_M[self.mission.system])
+            object.__setattr__(self, "goal_tolerance_m", get_system(self.mission.system).goal_tolerance_m)
         nominal = self.nominal or self.mission.params
         unc = self.uncertainty
         names = unc.parameter_names

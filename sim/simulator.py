@@ -24,8 +24,7 @@ import numpy as np
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, QuadrotorParams
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
-from flightsamp.sensitivity.closed_loop import quadrotor_lee, quadrotor_state_from_desired
-from flightsamp.systems.quadrotor import QUADROTOR
+from flightsamp.systems.quadrotor import QUADROTOR, quadrotor_lee, quadrotor_state_from_desired
 from flightsamp.trajectory import DesiredTrajectory
 from sim import kernels
 from sim.rigid_body import BODY_SIZE, body_vector

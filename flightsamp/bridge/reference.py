@@ -135,7 +135,7 @@ class FlightPlan:
         q_n = r_q = None
         if with_tubes:
             from flightsamp.dynamics.params import chapter6_uncertainty
-            from flightsamp.sensitivity.closed_loop import quadrotor_lee
+            from flightsamp.systems.quadrotor import quadrotor_lee
 
             cl = quadrotor_lee(uncertainty or chapter6_uncertainty(params), params, gains, integrator="rk4", substeps=2)
             res = cl.tubes(desired)

@@ -220,7 +220,7 @@ def flight_sensitivity(
     ``reference_delay_s``: the closed loop follows the reference that late (:func:`delay_reference`; an
     unmodelled actuator and estimation latency of the real vehicle), on the log's fine grid before resampling.
     """
-    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+    from flightsamp.systems.quadrotor import quadrotor_lee
 
     parametric = parametric or chapter6_uncertainty(nominal)
     members_all = {n for m in groups.values() for n in m}
@@ -772,7 +772,7 @@ def calibrated_tubes(fit: RangeFit, trajectory, parametric: UncertainParameters,
     Returns the :class:`~flightsamp.sensitivity.closed_loop.TubeResult` (its ``r_q[:, :3]`` are the radii the fit
     was made with) and the closed loop.
     """
-    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+    from flightsamp.systems.quadrotor import quadrotor_lee
 
     unc = uncertainty_with_ranges(parametric, fit, nominal, groups)
     cl = quadrotor_lee(uncertainty=unc, nominal=nominal, gains=gains, integrator=integrator)

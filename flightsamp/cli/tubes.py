@@ -18,7 +18,7 @@ INPUT_LIMITS = {"quadrotor_lee": (0.0, 10000.0), "diff_drive_dfl": (-60.0, 60.0)
 def _quadrotor_example(args):
     from flightsamp.dynamics.params import chapter4_uncertainty, chapter6_uncertainty
     from flightsamp.examples import quadrotor_figure_eight
-    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+    from flightsamp.systems.quadrotor import quadrotor_lee
 
     unc = {
         "chapter6": chapter6_uncertainty,
@@ -30,7 +30,7 @@ def _quadrotor_example(args):
 
 def _diff_drive_example(args):
     from flightsamp.examples import diff_drive_slalom
-    from flightsamp.sensitivity.closed_loop import diff_drive_dfl
+    from flightsamp.systems.diff_drive import diff_drive_dfl
 
     return diff_drive_dfl(integrator=args.integrator, substeps=args.substeps), diff_drive_slalom(args.samples, args.dt)
 

@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from flightsamp.dynamics.params import GRAVITY_M_S2
 from flightsamp.dynamics.quadrotor import allocation_inverse, cross, rotation_matrix
 
 
@@ -115,6 +116,22 @@ def _outer(q, qd, pn, k, R, M, max_tilt_rad) -> LeeOuter:
     b1 = cross(b2, b3)
     f_d = thrust_dir[0] * R[0][2] + thrust_dir[1] * R[1][2] + thrust_dir[2] * R[2][2]  # eq. 3.23
     return LeeOuter(f_d, b1, b2, b3, limited)
+
+
+def desired_rotation(acc_m_s2, yaw_rad: float, g: float = GRAVITY_M_S2) -> np.ndarray:
+    """Attitude that produces ``acc_m_s2`` with heading ``yaw_rad`` (the Lee controller's R_d at zero error).
+
+    b₃ = (a + g e₃)/‖a + g e₃‖, b₂ = b₃ × (cos ψ, sin ψ, 0) normalised, b₁ = b₂ × b₃ (eq. 3.19-3.20).
+    For a = 0 this is R_z(ψ). Returns the body → world matrix [b₁ b₂ b₃], shape (3, 3).
+    """
+    a = np.asarray(acc_m_s2, dtype=float)
+    f = a + np.array([0.0, 0.0, g])
+    b3 = f / np.linalg.norm(f)
+    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+    b2 = np.cross(b3, heading)
+    b2 /= np.linalg.norm(b2)
+    b1 = np.cross(b2, b3)
+    return np.column_stack([b1, b2, b3])
 
 
 def lee_outer(q, qd, pn, k, M=math, max_tilt_rad: float | None = None) -> LeeOuter:

@@ -91,7 +91,8 @@ def flight_tubes(flight, uncertainty=None, gains=None, nominal=None, integrator:
     ``"measured"``: from the measured state estimate at the first desired sample (position, velocity,
     attitude, rate), still with zero sensitivity.
     """
-    from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, SensitivityConditions, quadrotor_lee
+    from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, SensitivityConditions
+    from flightsamp.systems.quadrotor import quadrotor_lee
 
     if flight.desired is None:
         raise ValueError(f"flight {flight.name} has no desired trajectory")

@@ -16,35 +16,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from flightsamp.control.dfl import DFLGains
-from flightsamp.control.lee import LeeGains
-from flightsamp.dynamics.params import (
-    QUADROTOR_DISTURBANCE_NAMES,
-    DiffDriveParams,
-    QuadrotorParams,
-    UncertainParameters,
-    chapter6_uncertainty,
-    diff_drive_uncertainty,
-)
-from flightsamp.dynamics.quadrotor import quaternion_from_matrix
-from flightsamp.layout import (
-    DIFF_DRIVE_DESIRED,
-    QUADROTOR_DESIRED,
-    QUADROTOR_STATE,
-    Layout,
-)
+from flightsamp.dynamics.params import UncertainParameters
+from flightsamp.layout import Layout
 from flightsamp.sensitivity import kernels as _kernels
-from flightsamp.systems.base import System
-from flightsamp.systems.diff_drive import DIFF_DRIVE as _DD
-from flightsamp.systems.quadrotor import QUADROTOR as _QUAD
 from flightsamp.trajectory import DesiredTrajectory
 
+if TYPE_CHECKING:  # the systems package builds closed loops: it imports this module, not the other way round
+    from flightsamp.systems.base import System
+
 INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
-#: The library's tube integrator, used when a caller names none (:class:`ClosedLoop`, :func:`quadrotor_lee`,
-#: :func:`diff_drive_dfl`, ``Problem.from_mission``, ``optimize.aoptim``, ``logs.conformance``): one explicit Euler step
+#: The library's tube integrator, used when a caller names none (:class:`ClosedLoop`,
+#: :func:`~flightsamp.systems.quadrotor.quadrotor_lee`, :func:`~flightsamp.systems.diff_drive.diff_drive_dfl`,
+#: ``Problem.from_mission``, ``optimize.aoptim``, ``logs.conformance``): one explicit Euler step
 #: per desired sample, the thesis's discretisation. A different role from the plan CLI's default
 #: (:data:`flightsamp.planning.registry.DEFAULT_INTEGRATOR`, RK4), which writes the integrator into every plan file.
 LIBRARY_INTEGRATOR = "euler"
@@ -215,7 +202,9 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class ClosedLoop:
     """A robot/controller pair with its uncertain parameters, ready to compute tubes.
 
-    Build with :func:`quadrotor_lee` or :func:`diff_drive_dfl`.
+    Build with :func:`~flightsamp.systems.quadrotor.quadrotor_lee`, :func:`~flightsamp.systems.diff_drive.diff_drive_dfl`
+    or :meth:`System.closed_loop <flightsamp.systems.base.System.closed_loop>`; what differs between robots comes from
+    the :class:`~flightsamp.systems.base.System` hooks (kernel options, initial state, initial-state checks).
 
     Attributes
     ----------
@@ -297,9 +286,7 @@ class ClosedLoop:
         unc = self.uncertainty
         names = unc.parameter_names if with_tangents else ()
         n_extra = len(unc.initial_offset_names) if with_tangents else 0
-        options = ()
-        if self.system is _QUAD and (self.nominal.has_disturbances or any(n in QUADROTOR_DISTURBANCE_NAMES for n in unc.names)):
-            options = (("disturbances", True),)
+        options = self.system.kernel_options(self.nominal, unc.names)
         key = ("k", names, n_extra, options)
         if key not in self._cache:
             self._cache[key] = _kernels.build_kernels(self.system.spec, tuple(names), n_extra, options)
@@ -317,12 +304,7 @@ class ClosedLoop:
     # ------------------------------------------------------------------ initial conditions
     def initial_conditions(self, trajectory: DesiredTrajectory) -> SensitivityConditions:
         """S₀ on the desired trajectory's first sample with zero sensitivity (a tree root)."""
-        qd0 = trajectory.samples[0]
-        if self.system is _QUAD:
-            q0 = quadrotor_state_from_desired(qd0, self.nominal)
-            xi0 = np.zeros(0)
-        else:
-            q0, xi0 = diff_drive_state_from_desired(qd0)
+        q0, xi0 = self.system.state_from_desired(trajectory.samples[0], self.nominal)
         Pi0 = np.zeros((self.n_q, self.n_p))
         n_par = len(self.uncertainty.parameter_names)
         for j, name in enumerate(self.uncertainty.initial_offset_names):
@@ -376,10 +358,7 @@ class ClosedLoop:
         if check_values:
             if not (math.isfinite(s.sum()) and math.isfinite(S.sum())):
                 raise ValueError("initial conditions contain NaN or inf")
-            if self.system is _QUAD and s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9] < 1e-18:
-                raise ValueError("initial quaternion has zero norm")
-            if self.system is _DD and abs(s[3]) < 1e-9:
-                raise ValueError("DFL needs a non-zero initial speed state xi_v (the law is singular at 0)")
+            self.system.check_initial_states(s[None, :])
         return np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(S, dtype=float)
 
     def _stack_conditions(self, initial: list[SensitivityConditions]) -> tuple[np.ndarray, np.ndarray]:
@@ -399,13 +378,11 @@ class ClosedLoop:
         return self._check_stacked(s0, S0)
 
     def _check_stacked(self, s0: np.ndarray, S0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Values of stacked initial conditions (B, n_s), (B, n_s, n_p): finite, non-zero quaternion / speed state."""
+        """Values of stacked initial conditions (B, n_s), (B, n_s, n_p): finite, and states the system's kernels can
+        start from (:attr:`System.check_initial_states <flightsamp.systems.base.System.check_initial_states>`)."""
         if not (math.isfinite(s0.sum()) and math.isfinite(S0.sum())):
             raise ValueError("initial conditions contain NaN or inf")
-        if self.system is _QUAD and np.min(np.sum(s0[:, 6:10] ** 2, axis=1)) < 1e-18:
-            raise ValueError("initial quaternion has zero norm")
-        if self.system is _DD and np.min(np.abs(s0[:, 3])) < 1e-9:
-            raise ValueError("DFL needs a non-zero initial speed state xi_v (the law is singular at 0)")
+        self.system.check_initial_states(s0)
         return np.ascontiguousarray(s0, dtype=float), np.ascontiguousarray(S0, dtype=float)
 
     def _nominal_vector(self) -> np.ndarray:
@@ -675,58 +652,3 @@ class ClosedLoop:
         lengths = np.full(B, N, dtype=np.int64) if lengths is None else np.asarray(lengths, dtype=np.int64)
         res = self._run(qd, lengths, float(dt_s), s0, np.zeros((B, s0.shape[1], 0)), pv, False, with_tangents=False)
         return res["s_n"], res["u_n"]
-
-
-# ---------------------------------------------------------------------- builders
-
-
-def quadrotor_lee(
-    uncertainty: UncertainParameters | None = None,
-    nominal: QuadrotorParams | None = None,
-    gains: LeeGains | None = None,
-    integrator: str = LIBRARY_INTEGRATOR,
-    substeps: int = 1,
-) -> ClosedLoop:
-    """Quadrotor + Lee controller; defaults: Chapter 6 uncertainty and gains (§6.2.1)."""
-    return ClosedLoop(_QUAD, uncertainty or chapter6_uncertainty(), nominal or QuadrotorParams(), gains or LeeGains(), integrator, substeps)
-
-
-def diff_drive_dfl(
-    uncertainty: UncertainParameters | None = None,
-    nominal: DiffDriveParams | None = None,
-    gains: DFLGains | None = None,
-    integrator: str = LIBRARY_INTEGRATOR,
-    substeps: int = 1,
-) -> ClosedLoop:
-    """Differential drive + DFL controller; defaults of §4.1.5.1."""
-    return ClosedLoop(_DD, uncertainty or diff_drive_uncertainty(), nominal or DiffDriveParams(), gains or DFLGains(), integrator, substeps)
-
-
-# ---------------------------------------------------------------------- states consistent with a desired sample
-
-
-def quadrotor_state_from_desired(qd0: np.ndarray, params: QuadrotorParams) -> np.ndarray:
-    """The quadrotor state on a desired sample: position and velocity as desired, attitude from the
-    differential flatness (thrust along a_d + g e₃, yaw ψ_d), zero angular velocity."""
-    L = QUADROTOR_DESIRED
-    thrust = np.asarray(qd0[L["acc"]]) + np.array([0.0, 0.0, params.g])
-    b3 = thrust / np.linalg.norm(thrust)
-    yaw = float(qd0[L["yaw"]][0])
-    b2 = np.cross(b3, [math.cos(yaw), math.sin(yaw), 0.0])
-    b2 /= np.linalg.norm(b2)
-    b1 = np.cross(b2, b3)
-    q = np.zeros(QUADROTOR_STATE.size)
-    q[QUADROTOR_STATE["pos"]] = qd0[L["pos"]]
-    q[QUADROTOR_STATE["vel"]] = qd0[L["vel"]]
-    q[QUADROTOR_STATE["quat"]] = quaternion_from_matrix(np.column_stack([b1, b2, b3]))
-    return q
-
-
-def diff_drive_state_from_desired(qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Diff-drive state on a desired sample: heading and speed state ξ_v from the desired velocity."""
-    L = DIFF_DRIVE_DESIRED
-    v = np.asarray(qd0[L["vel"]])
-    speed = float(np.linalg.norm(v))
-    if speed < 1e-9:
-        raise ValueError("the DFL controller needs a non-zero desired speed at the start (singular at rest)")
-    return np.array([qd0[0], qd0[1], math.atan2(v[1], v[0])]), np.array([speed, 0.0, 0.0])

@@ -4,7 +4,9 @@ A System is a robot + controller pair as the rest of flightsamp sees it: the sen
 controller, :mod:`flightsamp.sensitivity.models`), the parameter and gain dataclasses, the layouts of the state,
 controller state, input and desired trajectory (:mod:`flightsamp.layout`), the initial-state offsets that may be
 uncertain, the uncertain sources and their presets, the input limits and units, the dimension of the world the robot
-moves in, its steering method and its simulator. Every System is registered in :mod:`flightsamp.systems.registry`;
+moves in, its steering method and its simulator, the success radius at the goal, and the hooks the closed loop
+(:class:`~flightsamp.sensitivity.closed_loop.ClosedLoop`) calls where robots differ: kernel options, the initial state
+on a desired sample and the check of initial states. Every System is registered in :mod:`flightsamp.systems.registry`;
 code looks it up with :func:`~flightsamp.systems.registry.get_system` instead of comparing system names.
 """
 
@@ -44,6 +46,14 @@ class System:
                                    (no module of flightsamp outside its CLI imports ``sim``).
     desired_state_reader : callable  mission-file state table -> (q_d in desired_layout, heading/yaw rad).
     pose_of_desired : callable     (q_d, heading rad, params) -> (position (3,) m, quaternion (qw, qx, qy, qz)), world ENU.
+    goal_tolerance_m : float       default success radius at the goal of a Monte Carlo validation, m.
+    kernel_options : callable      (nominal params, uncertain names) -> the kernel spec's options, a tuple of
+                                   (name, value) pairs (() for the plain model).
+    state_from_desired : callable  (q_d (n_d,), nominal params) -> (q (n_q,), ξ (n_ξ,)): the closed loop's state on a
+                                   desired sample (a tree root); ValueError (one line) where none exists.
+    check_initial_states : callable  s (B, n_q + n_ξ) stacked [q, ξ] -> None; ValueError (one line) for states the
+                                   kernels cannot start from (zero quaternion, singular controller state).
+    closed_loop_builder : callable  keyword arguments of :meth:`closed_loop` -> ClosedLoop with this system's defaults.
     """
 
     name: str
@@ -71,6 +81,10 @@ class System:
     simulator_ref: str
     desired_state_reader: Callable
     pose_of_desired: Callable
+    goal_tolerance_m: float
+    kernel_options: Callable
+    state_from_desired: Callable
+    check_initial_states: Callable
     closed_loop_builder: Callable = field(repr=False, default=None)
 
     @property

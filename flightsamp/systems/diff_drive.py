@@ -1,13 +1,22 @@
 """The differential-drive robot with the dynamic feedback linearisation (DFL) controller and Dubins steering
-(thesis §3.2.1, §4.1.5.1)."""
+(thesis §3.2.1, §4.1.5.1): its :class:`~flightsamp.systems.base.System` :data:`DIFF_DRIVE` and the closed-loop builder
+:func:`diff_drive_dfl`."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from flightsamp.control.dfl import DFLGains
-from flightsamp.dynamics.params import DIFF_DRIVE_UNCERTAIN_SOURCES, DiffDriveParams, diff_drive_uncertainty
+from flightsamp.dynamics.params import (
+    DIFF_DRIVE_UNCERTAIN_SOURCES,
+    DiffDriveParams,
+    UncertainParameters,
+    diff_drive_uncertainty,
+)
 from flightsamp.layout import DIFF_DRIVE_CONTROLLER_STATE, DIFF_DRIVE_DESIRED, DIFF_DRIVE_INPUT, DIFF_DRIVE_STATE
+from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, ClosedLoop
 from flightsamp.sensitivity.models import DIFF_DRIVE_DFL
 from flightsamp.systems.base import System
 
@@ -36,10 +45,43 @@ def _steering(mission):
                           max_length=float(mission.planner.max_local_length))
 
 
-def _closed_loop(**kw):
-    from flightsamp.sensitivity.closed_loop import diff_drive_dfl
+def diff_drive_dfl(
+    uncertainty: UncertainParameters | None = None,
+    nominal: DiffDriveParams | None = None,
+    gains: DFLGains | None = None,
+    integrator: str = LIBRARY_INTEGRATOR,
+    substeps: int = 1,
+) -> ClosedLoop:
+    """Differential drive + DFL controller; defaults of §4.1.5.1."""
+    return ClosedLoop(DIFF_DRIVE, uncertainty or diff_drive_uncertainty(), nominal or DiffDriveParams(), gains or DFLGains(),
+                      integrator, substeps)
 
-    return diff_drive_dfl(**kw)
+
+def diff_drive_state_from_desired(qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Diff-drive state on a desired sample: (q = [x, y, θ] (m, m, rad), ξ = [ξ_v, 0, 0]) with the heading and the
+    speed state ξ_v (m/s) from the desired velocity; ValueError at zero desired speed."""
+    L = DIFF_DRIVE_DESIRED
+    v = np.asarray(qd0[L["vel"]])
+    speed = float(np.linalg.norm(v))
+    if speed < 1e-9:
+        raise ValueError("the DFL controller needs a non-zero desired speed at the start (singular at rest)")
+    return np.array([qd0[0], qd0[1], math.atan2(v[1], v[0])]), np.array([speed, 0.0, 0.0])
+
+
+def _kernel_options(nominal: DiffDriveParams, names) -> tuple:
+    """The DFL model has no options."""
+    return ()
+
+
+def _state_from_desired(qd0: np.ndarray, nominal: DiffDriveParams) -> tuple[np.ndarray, np.ndarray]:
+    """(q, ξ) on a desired sample: :func:`diff_drive_state_from_desired` (the nominal parameters do not enter)."""
+    return diff_drive_state_from_desired(qd0)
+
+
+def _check_initial_states(s0: np.ndarray) -> None:
+    """ValueError where a stacked state (B, 6) has a zero speed state ξ_v (the DFL law divides by it)."""
+    if np.min(np.abs(s0[:, DIFF_DRIVE_STATE.size])) < 1e-9:
+        raise ValueError("DFL needs a non-zero initial speed state xi_v (the law is singular at 0)")
 
 
 DIFF_DRIVE = System(
@@ -68,5 +110,9 @@ DIFF_DRIVE = System(
     simulator_ref="sim.diff_drive:DiffDriveSimulator",
     desired_state_reader=_read_state,
     pose_of_desired=_pose,
-    closed_loop_builder=_closed_loop,
+    goal_tolerance_m=0.25,  # about half the robot's length: the DFL controller lags its Dubins reference by up to 0.2 m
+    kernel_options=_kernel_options,
+    state_from_desired=_state_from_desired,
+    check_initial_states=_check_initial_states,
+    closed_loop_builder=diff_drive_dfl,
 )

@@ -1,17 +1,22 @@
-"""The quadrotor with the geometric (Lee) controller and kinospline steering (thesis §4.1.5.2, §6.2.1)."""
+"""The quadrotor with the geometric (Lee) controller and kinospline steering (thesis §4.1.5.2, §6.2.1): its
+:class:`~flightsamp.systems.base.System` :data:`QUADROTOR` and the closed-loop builder :func:`quadrotor_lee`."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from flightsamp.control.lee import LeeGains
+from flightsamp.control.lee import LeeGains, desired_rotation
 from flightsamp.dynamics.params import (
+    QUADROTOR_DISTURBANCE_NAMES,
     QUADROTOR_UNCERTAIN_SOURCES,
     QuadrotorParams,
+    UncertainParameters,
     chapter4_uncertainty,
     chapter6_uncertainty,
 )
+from flightsamp.dynamics.quadrotor import quaternion_from_matrix
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_INPUT, QUADROTOR_STATE
+from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, ClosedLoop
 from flightsamp.sensitivity.models import QUADROTOR_LEE
 from flightsamp.systems.base import System
 
@@ -38,7 +43,6 @@ def _read_state(t) -> tuple[np.ndarray, float]:
 def _pose(q_d: np.ndarray, heading_rad: float, params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
     """Position and the attitude that produces the desired acceleration with the desired yaw (differential flatness)."""
     from flightsamp.worlds.geometry import matrix_to_quat
-    from flightsamp.worlds.rings import desired_rotation
 
     s = QUADROTOR_DESIRED
     R = desired_rotation(q_d[s["acc"]], float(q_d[s["yaw"]][0]), params.g)
@@ -54,10 +58,47 @@ def _steering(mission):
                               planar=mission.planner.fixed_altitude_m is not None)
 
 
-def _closed_loop(**kw):
-    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+def quadrotor_lee(
+    uncertainty: UncertainParameters | None = None,
+    nominal: QuadrotorParams | None = None,
+    gains: LeeGains | None = None,
+    integrator: str = LIBRARY_INTEGRATOR,
+    substeps: int = 1,
+) -> ClosedLoop:
+    """Quadrotor + Lee controller; defaults: Chapter 6 uncertainty and gains (§6.2.1)."""
+    return ClosedLoop(QUADROTOR, uncertainty or chapter6_uncertainty(), nominal or QuadrotorParams(), gains or LeeGains(),
+                      integrator, substeps)
 
-    return quadrotor_lee(**kw)
+
+def quadrotor_state_from_desired(qd0: np.ndarray, params: QuadrotorParams) -> np.ndarray:
+    """The quadrotor state (13,) on a desired sample: position and velocity as desired, attitude from the
+    differential flatness (thrust along a_d + g e₃, yaw ψ_d: :func:`~flightsamp.control.lee.desired_rotation`),
+    zero angular velocity."""
+    L = QUADROTOR_DESIRED
+    R = desired_rotation(qd0[L["acc"]], float(qd0[L["yaw"]][0]), params.g)
+    q = np.zeros(QUADROTOR_STATE.size)
+    q[QUADROTOR_STATE["pos"]] = qd0[L["pos"]]
+    q[QUADROTOR_STATE["vel"]] = qd0[L["vel"]]
+    q[QUADROTOR_STATE["quat"]] = quaternion_from_matrix(R)
+    return q
+
+
+def _kernel_options(nominal: QuadrotorParams, names) -> tuple:
+    """The disturbance terms of the model (external force and torque) when the nominal has any or one is uncertain."""
+    if nominal.has_disturbances or any(n in QUADROTOR_DISTURBANCE_NAMES for n in names):
+        return (("disturbances", True),)
+    return ()
+
+
+def _state_from_desired(qd0: np.ndarray, nominal: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
+    """(q, ξ) on a desired sample: :func:`quadrotor_state_from_desired`; the Lee controller has no state."""
+    return quadrotor_state_from_desired(qd0, nominal), np.zeros(0)
+
+
+def _check_initial_states(s0: np.ndarray) -> None:
+    """ValueError where a stacked state (B, 13) has a zero quaternion (the attitude is undefined)."""
+    if np.min(np.sum(s0[:, QUADROTOR_STATE["quat"]] ** 2, axis=1)) < 1e-18:
+        raise ValueError("initial quaternion has zero norm")
 
 
 QUADROTOR = System(
@@ -91,5 +132,9 @@ QUADROTOR = System(
     simulator_ref="sim.simulator:Simulator",
     desired_state_reader=_read_state,
     pose_of_desired=_pose,
-    closed_loop_builder=_closed_loop,
+    goal_tolerance_m=0.10,  # after the hold at the goal
+    kernel_options=_kernel_options,
+    state_from_desired=_state_from_desired,
+    check_initial_states=_check_initial_states,
+    closed_loop_builder=quadrotor_lee,
 )

@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from flightsamp.control.lee import desired_rotation
 from flightsamp.dynamics.params import GRAVITY_M_S2
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
 from flightsamp.worlds.geometry import quat_to_matrix, yaw_matrix
@@ -32,22 +33,6 @@ def wrap_angle(a: float) -> float:
     """Angle wrapped to (−π, π]."""
     w = math.remainder(float(a), 2 * math.pi)
     return math.pi if w == -math.pi else w
-
-
-def desired_rotation(acc_m_s2, yaw_rad: float, g: float = GRAVITY_M_S2) -> np.ndarray:
-    """Attitude that produces ``acc_m_s2`` with heading ``yaw_rad`` (the Lee controller's R_d at zero error).
-
-    b₃ = (a + g e₃)/‖a + g e₃‖, b₂ = b₃ × (cos ψ, sin ψ, 0) normalised, b₁ = b₂ × b₃ (eq. 3.19-3.20).
-    For a = 0 this is R_z(ψ). Returns the body → world matrix [b₁ b₂ b₃], shape (3, 3).
-    """
-    a = np.asarray(acc_m_s2, dtype=float)
-    f = a + np.array([0.0, 0.0, g])
-    b3 = f / np.linalg.norm(f)
-    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    b2 = np.cross(b3, heading)
-    b2 /= np.linalg.norm(b2)
-    b1 = np.cross(b2, b3)
-    return np.column_stack([b1, b2, b3])
 
 
 def ring_desired_state(ring, perch, approach_speed_m_s: float | None = None) -> np.ndarray:

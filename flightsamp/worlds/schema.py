@@ -272,6 +272,6 @@ def waypoint_pose(m: Mission, w: Waypoint) -> tuple[np.ndarray, np.ndarray]:
     """Position (3,) and attitude quaternion (qw, qx, qy, qz) of the robot at a desired state.
 
     The quadrotor's attitude is the one that produces the desired acceleration with the desired yaw
-    (:func:`flightsamp.worlds.rings.desired_rotation`); the differential drive stands on z = 0.
+    (:func:`flightsamp.control.lee.desired_rotation`); the differential drive stands on z = 0.
     """
     return m.system_info.pose_of_desired(w.q_d, w.heading_rad, m.params)

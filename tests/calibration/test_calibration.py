@@ -12,7 +12,7 @@ from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters, chapter6_uncertainty
 from flightsamp.examples import quadrotor_figure_eight
 from flightsamp.logs.flight import Series
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
+from flightsamp.systems.quadrotor import quadrotor_lee
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"
 GROUPS = {"pos0_m": ("x0", "y0", "z0"), "vel0_m_s": ("vx0", "vy0", "vz0"), "force_xy_N": ("f_ext_x", "f_ext_y")}

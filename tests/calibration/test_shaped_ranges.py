@@ -19,8 +19,8 @@ from flightsamp.calibration.ranges import (
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
 from flightsamp.logs.flight import Series
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
 from flightsamp.steering.kinospline import steer
+from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.trajectory import DesiredTrajectory
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"

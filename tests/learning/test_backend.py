@@ -13,7 +13,7 @@ from flightsamp.learning.card import load_card
 from flightsamp.learning.dataset import DatasetConfig, Scaling, generate_split
 from flightsamp.learning.models import TubeNet
 from flightsamp.learning.train import Checkpoint
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
+from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.trajectory import DesiredTrajectory
 
 

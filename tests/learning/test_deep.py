@@ -12,8 +12,8 @@ from flightsamp.planning.deep import DeepSARRT, DeepSARRTStar
 from flightsamp.planning.edges import LearnedTubeEdges
 from flightsamp.planning.registry import planner_class
 from flightsamp.planning.tree import path_to
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
 from flightsamp.sensitivity.tube_backends import DeepConditions, EdgeTubes, LearnedTubes
+from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.worlds import load_mission
 
 

@@ -8,7 +8,8 @@ from flightsamp.layout import DIFF_DRIVE_DESIRED
 from flightsamp.learning.backend import SHIPPED_DD_CARD, SHIPPED_DD_CHECKPOINT, SHIPPED_DD_MODEL, LearnedTubeBackend, ModelMismatchError, file_sha256
 from flightsamp.learning.card import load_card
 from flightsamp.learning.dataset import DatasetConfig, generate_split
-from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
+from flightsamp.systems.diff_drive import diff_drive_dfl
+from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.trajectory import DesiredTrajectory
 
 

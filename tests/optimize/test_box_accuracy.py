@@ -14,7 +14,7 @@ from flightsamp.optimize.base import (
     body_point_radii,
     body_point_sensitivity,
 )
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
+from flightsamp.systems.quadrotor import quadrotor_lee
 
 TIP = (0.25, 0.25, -0.0875)
 

@@ -60,7 +60,7 @@ def test_a_box_plan_records_its_set_and_its_tubes_are_box_tubes(box_plan):
     plan = load_plan(box_plan)
     assert plan.uncertainty.set == "box"
     # the stored tubes are the box's: recompute them from the plan with stored sensitivities
-    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+    from flightsamp.systems.quadrotor import quadrotor_lee
 
     cl = quadrotor_lee(uncertainty=plan.uncertainty, nominal=plan.params, gains=plan.gains, integrator=plan.integrator,
                        substeps=plan.substeps)
@@ -123,7 +123,7 @@ def test_the_learned_tube_model_refuses_a_box_closed_loop():
     """The shipped GRU learned ellipsoid tubes: DeepSARRT on a box mission is refused, not fed ellipsoid radii."""
     from flightsamp.dynamics.params import chapter6_uncertainty
     from flightsamp.learning.backend import LearnedTubeBackend, ModelMismatchError
-    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+    from flightsamp.systems.quadrotor import quadrotor_lee
 
     LearnedTubeBackend.load(closed_loop=quadrotor_lee(), dt_s=0.05)  # the ellipsoid it was trained for loads
     with pytest.raises(ModelMismatchError, match="uncertainty_set"):

@@ -25,7 +25,7 @@ def test_every_planning_module_imports_with_torch_blocked():
     # sys.modules["torch"] = None makes every "import torch" raise ImportError; the shipped model loads and predicts
     after = """
 import numpy as np
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
+from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.sensitivity.tube_backends import DeepConditions, LearnedTubes
 from flightsamp.layout import QUADROTOR_DESIRED
 from flightsamp.trajectory import DesiredTrajectory

@@ -12,7 +12,8 @@ from hypothesis.extra.numpy import arrays
 from flightsamp.dynamics.params import UncertainParameters, chapter6_uncertainty
 from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight
 from flightsamp.sensitivity import tubes as T
-from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
+from flightsamp.systems.diff_drive import diff_drive_dfl
+from flightsamp.systems.quadrotor import quadrotor_lee
 
 
 def _scaled(unc: UncertainParameters, factor: float, kind: str) -> UncertainParameters:

@@ -6,7 +6,9 @@ import pytest
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight
 from flightsamp.sensitivity import tubes as T
-from flightsamp.sensitivity.closed_loop import SensitivityConditions, diff_drive_dfl, quadrotor_lee
+from flightsamp.sensitivity.closed_loop import SensitivityConditions
+from flightsamp.systems.diff_drive import diff_drive_dfl
+from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.trajectory import DesiredTrajectory, hover
 
 

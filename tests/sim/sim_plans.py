@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from flightsamp.layout import DIFF_DRIVE_DESIRED, QUADROTOR_DESIRED
-from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
 from flightsamp.steering.kinospline import steer
+from flightsamp.systems.diff_drive import diff_drive_dfl
+from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.trajectory import DesiredTrajectory
 from flightsamp.worlds import load_mission
 from sim.monte_carlo import ValidationProblem

@@ -10,7 +10,7 @@ from sim_plans import CORRIDOR_ROBUST_POSES, MISSIONS, diff_drive_problem
 
 from flightsamp.dynamics.params import UncertainParameters
 from flightsamp.examples import diff_drive_slalom
-from flightsamp.sensitivity.closed_loop import diff_drive_dfl
+from flightsamp.systems.diff_drive import diff_drive_dfl
 from flightsamp.worlds import load_mission
 from flightsamp.worlds.feasibility import CollisionWorld
 from flightsamp.worlds.schema import InputLimits

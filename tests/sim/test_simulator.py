@@ -6,7 +6,7 @@ import pytest
 from flightsamp.dynamics import quadrotor
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.examples import quadrotor_figure_eight
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
+from flightsamp.systems.quadrotor import quadrotor_lee
 from sim import rigid_body
 from sim.simulator import MocapModel, SimConfig, Simulator
 

@@ -10,10 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from worlds_testdata import MISSIONS_DIR
 
+from flightsamp.control.lee import desired_rotation
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
 from flightsamp.worlds import MissionError, load_mission
 from flightsamp.worlds.geometry import matrix_to_quat
-from flightsamp.worlds.rings import desired_rotation, perch_tip_from_desired, perch_tip_from_state, ring_desired_state
+from flightsamp.worlds.rings import perch_tip_from_desired, perch_tip_from_state, ring_desired_state
 from flightsamp.worlds.schema import Perch, Ring
 
 D = QUADROTOR_DESIRED

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 
 from flightsamp.dynamics.params import chapter4_uncertainty
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
 from flightsamp.steering.kinospline import steer
+from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.worlds.feasibility import FeasibilityChecker
 from flightsamp.worlds.mission import load_mission
 

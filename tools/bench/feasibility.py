@@ -31,11 +31,11 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from flightsamp.control.lee import desired_rotation  # noqa: E402
 from flightsamp.layout import QUADROTOR_STATE  # noqa: E402
 from flightsamp.worlds import load_mission  # noqa: E402
 from flightsamp.worlds.feasibility import FeasibilityChecker  # noqa: E402
 from flightsamp.worlds.geometry import matrix_to_quat  # noqa: E402
-from flightsamp.worlds.rings import desired_rotation  # noqa: E402
 
 N_SAMPLES = 20
 DT_S = 0.05

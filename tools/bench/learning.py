@@ -221,7 +221,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     from flightsamp.learning.backend import SHIPPED_DD_MODEL, LearnedTubeBackend
     from flightsamp.learning.train import TrainConfig, train
-    from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee
+    from flightsamp.systems.diff_drive import diff_drive_dfl
+    from flightsamp.systems.quadrotor import quadrotor_lee
     from flightsamp.trajectory import DesiredTrajectory
 
     quick = a.quick

@@ -35,7 +35,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight  # noqa: E402
-from flightsamp.sensitivity.closed_loop import diff_drive_dfl, quadrotor_lee  # noqa: E402
+from flightsamp.systems.diff_drive import diff_drive_dfl  # noqa: E402
+from flightsamp.systems.quadrotor import quadrotor_lee  # noqa: E402
 
 TARGETS = {
     "quadrotor_100_single_ms": ("<=", 0.03),
