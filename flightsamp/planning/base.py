@@ -79,7 +79,7 @@ def state_to_desired(s: np.ndarray) -> np.ndarray:
 def flat_states(samples: np.ndarray, g: float = GRAVITY_M_S2) -> np.ndarray:
     """Quadrotor states (N, 13) on desired samples by differential flatness (thrust along a_d + g e₃, yaw ψ_d,
     zero angular velocity): what a vanilla planner collision-checks, as the thesis's planners check the
-    desired trajectory. Vectorised version of ``closed_loop.quadrotor_state_from_desired``."""
+    desired trajectory. Vectorised version of ``flightsamp.systems.quadrotor.quadrotor_state_from_desired``."""
     x = np.asarray(samples)
     n = len(x)
     thrust = x[:, _DL["acc"]].copy()

@@ -263,7 +263,7 @@ def _inference_keys(a, quick: bool, be, nets: dict, test, n_test: int, rep: int,
     """Inference times, ms of process CPU time (Tables 5.3 / 5.7): one trajectory through each model, the exact engine
     and dopri5 (``infer_ms``), and 512 trajectories batched (``*_batched_ms_per_traj``)."""
     from flightsamp.learning.backend import LearnedTubeBackend
-    from flightsamp.sensitivity.closed_loop import quadrotor_lee
+    from flightsamp.systems.quadrotor import quadrotor_lee
     from flightsamp.trajectory import DesiredTrajectory
 
     out = {}
@@ -291,7 +291,7 @@ def _diff_drive_keys(a, quick: bool, dd_val, dd_test, rep: int, num: int) -> dic
     """The diff-drive model (Tables 5.6, 5.7; ``--dd-model``, default the shipped one) on fresh val / test sets
     (v_magn 1.0 / 1.1): its errors (m, and the inputs' units) and inference times (ms); empty without the model file."""
     from flightsamp.learning.backend import SHIPPED_DD_MODEL, LearnedTubeBackend
-    from flightsamp.sensitivity.closed_loop import diff_drive_dfl
+    from flightsamp.systems.diff_drive import diff_drive_dfl
 
     out = {}
     dd_path = a.dd_model or SHIPPED_DD_MODEL
