@@ -3,7 +3,7 @@
 The vehicle (:class:`~sim.sitl.vehicle.SitlVehicle`) runs in this process on a
 :class:`~flightsamp.bridge.clock.ManualClock`; :class:`LockstepSteps` advances it one physics period at a time and has it
 handle every message the replayer sends at the clock time it was sent (loopback UDP puts the datagram in the vehicle's
-queue during ``sendto``, as in ``tests/bridge/sitl_harness.py``). Nothing depends on the wall clock or the scheduler, so a
+queue during ``sendto``, as in ``tests/sitl_harness.py``). Nothing depends on the wall clock or the scheduler, so a
 log replays to the same session every time, telemetry included.
 """
 

@@ -12,7 +12,6 @@ import pytest
 from sitl_harness import Lockstep
 
 from flightsamp.bridge.logfetch import LOG_DATA_BYTES, LogFetchError, fetch_log, find_autopilot, list_logs
-from sim.sitl.logserver import LogServer
 from sim.sitl.vehicle import VehicleConfig
 
 EXCERPT = Path(__file__).parents[1] / "logs" / "data" / "px4_sih_offboard_hover_excerpt.ulg.xz"
@@ -116,28 +115,6 @@ def test_no_logs_and_no_log_server():
         recv, clock = _pump(ls)
         with pytest.raises(LogFetchError, match="no LOG_ENTRY"):
             list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock, timeout_s=0.2, attempts=2)
-
-
-def test_the_server_answers_as_px4_past_the_end_and_ranges():
-    from flightsamp.bridge.link import mavlink
-
-    class M:
-        def __init__(self, kind, **kw):
-            self.kind, self.__dict__ = kind, {**kw, "kind": kind}
-
-        def get_type(self):
-            return self.kind
-
-    import tempfile
-    from pathlib import Path
-
-    with tempfile.TemporaryDirectory() as d:
-        (Path(d) / "a.ulg").write_bytes(bytes(range(200)))
-        s = LogServer(d, bytes_per_s=90 / 0.002)
-        assert [type(m) for m in s.handle(M("LOG_REQUEST_DATA", id=0, ofs=200, count=10), 0.0)] == [mavlink.MAVLink_log_data_message]
-        assert s.handle(M("LOG_REQUEST_DATA", id=0, ofs=95, count=100), 0.0) == []
-        pk = s.due(0.0) + s.due(0.002) + s.due(1.0)
-        assert [(p.ofs, p.count) for p in pk] == [(95, 90), (185, 10)] and bytes(pk[1].data[:10]) == bytes(range(185, 195))
 
 
 def test_the_cli_lists_and_fetches_from_a_vehicle_over_udp(log_dir, tmp_path, capsys):

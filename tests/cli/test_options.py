@@ -36,7 +36,7 @@ COMMANDS = dict(_commands(PARSER))
 #: free-text values that a command checks itself at its start (one line, exit 2), not when parsing
 FREE_TEXT = {("mission", "check", "files"), ("bench", "names")}
 #: bounded by PX4's parameter metadata (COM_OF_LOSS_T 0-60 s) when the command starts, not when parsing
-ELSEWHERE = {("sitl", "--com-of-loss-t")}   # checked when sitl starts (sim.sitl.params), see tests/bridge/test_params.py
+ELSEWHERE = {("sitl", "--com-of-loss-t")}   # checked when sitl starts (sim.sitl.params), see tests/sim/sitl/test_sitl_params.py
 
 
 def _options():
@@ -255,7 +255,7 @@ VALUES = st.one_of(
 
 @pytest.mark.parametrize("path, opt, action", [
     pytest.param(p, o, a, id=f"{' '.join(p)} {o}",
-                 marks=[pytest.mark.skip(reason="checked when sitl starts: tests/bridge/test_params.py")] if (*p, o) in ELSEWHERE else [])
+                 marks=[pytest.mark.skip(reason="checked when sitl starts: tests/sim/sitl/test_sitl_params.py")] if (*p, o) in ELSEWHERE else [])
     for p, o, a in OPTIONS])
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(value=VALUES)

@@ -7,6 +7,8 @@ import os
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+#: A log start time (ns since the Unix epoch, 2023-11-14) the MCAP tests write from.
+T0 = 1_700_000_000_000_000_000
 CAMP = Path(os.environ.get("FLIGHTSAMP_CAMP_FLIGHTS", ROOT / "data" / "camp-flights"))
 FLIGHTS = (
     "window/RRTstar/Traj_0", "window/RRTstar/Traj_1", "window/SARRTstar/Traj_0", "window/SARRTstar/Traj_1",

@@ -1,28 +1,18 @@
-"""MCAP layer: round trip of every schema, info, recovery after kill -9."""
+"""The MCAP writer (:mod:`flightsamp.logs.mcap_writer`): every layout topic round trips with its schema and metadata,
+NaN is written as null, the hand-written pose wire format, batched writes keep mcap's indexes and statistics."""
 
 from __future__ import annotations
-
-import math
-import os
-import signal
-import subprocess
-import sys
-import textwrap
-import time
 
 import numpy as np
 import pytest
 
 from flightsamp.logs import schemas
-from flightsamp.logs.mcap_reader import LogContents, LogError, iter_messages, log_info
-from flightsamp.logs.mcap_recover import recover_log
+from flightsamp.logs.mcap_reader import LogContents, iter_messages
 from flightsamp.logs.mcap_writer import LogWriter, encode_json_columns, log_message, pose_message, transform_message
 from flightsamp.logs.scene import mission_scene
 from flightsamp.worlds import load_mission
 
-from .logs_testdata import ROOT
-
-T0 = 1_700_000_000_000_000_000
+from .logs_testdata import ROOT, T0
 
 JSON_EXAMPLES = {
     "/plan": {"dt_s": 0.05, "t0_s": 0.0, "layout": "quadrotor_desired", "desired": [[0.0] * 11] * 2, "q_n": None, "r_q": None,
@@ -84,86 +74,6 @@ def test_json_never_contains_nan(tmp_path):
     assert m == {"u": [1.0, None, 2.0, 3.0], "cmd_hz": [1.0, 2.0, 3.0, None]}
     rows = encode_json_columns({"u": np.array([[1.0, np.nan], [0.5, 2.0]]), "v": np.array([3.0, 4.0])})
     assert rows == [b'{"u":[1.0,null],"v":3.0}', b'{"u":[0.5,2.0],"v":4.0}']
-
-
-def test_info_counts_and_span(tmp_path):
-    path = tmp_path / "info.mcap"
-    with LogWriter(path, t0_ns=T0) as w:
-        for k in range(200):
-            w.write("/imu", {"gyro": [0, 0, 0], "accel": [0, 0, 9.81]}, T0 + k * 5_000_000)
-        for k in range(50):
-            w.write("/mocap/pose", pose_message(T0, [0, 0, k], [1, 0, 0, 0]), T0 + k * 20_000_000)
-    info = log_info(path)
-    ch = {c["topic"]: c for c in info["channels"]}
-    assert info["complete"] and info["messages"] == 250
-    assert ch["/imu"]["messages"] == 200 and ch["/mocap/pose"]["messages"] == 50
-    assert info["start_ns"] == T0 and info["end_ns"] == T0 + 995_000_000
-    assert math.isclose(info["duration_s"], 0.995)
-
-
-def test_not_mcap_is_a_log_error(tmp_path):
-    p = tmp_path / "x.mcap"
-    p.write_text("hello")
-    with pytest.raises(LogError, match="not an MCAP file"):
-        log_info(p)
-    with pytest.raises(LogError, match="no such file"):
-        log_info(tmp_path / "missing.mcap")
-
-
-_CHILD = textwrap.dedent("""
-    import sys, time
-    from flightsamp.logs.mcap_writer import LogWriter
-    w = LogWriter(sys.argv[1], source="kill-test")
-    k = 0
-    t_start = time.time()
-    while True:
-        for _ in range(50):
-            w.write("/state", {"pos": [k, 0.0, 1.0], "vel": [0.0, 0.0, 0.0], "quat": [1.0, 0.0, 0.0, 0.0], "omega": [0.0, 0.0, 0.0]})
-            k += 1
-        if k == 5000:
-            print("ready", flush=True)
-        time.sleep(0.005)
-""")
-
-
-def test_kill_9_loses_at_most_the_last_quarter_second(tmp_path):
-    path = tmp_path / "killed.mcap"
-    child = subprocess.Popen([sys.executable, "-c", _CHILD, str(path)], stdout=subprocess.PIPE, text=True,
-                             env={**os.environ, "PYTHONPATH": str(ROOT)})
-    try:
-        assert child.stdout.readline().strip() == "ready"
-        time.sleep(0.6)
-        t_kill = time.time_ns()
-        os.kill(child.pid, signal.SIGKILL)
-    finally:
-        child.wait(timeout=10)
-    info = log_info(path)
-    assert not info["complete"]
-    msgs = list(iter_messages(path, ["/state"]))
-    seq = [int(m["pos"][0]) for _, _, m in msgs]
-    assert seq == list(range(len(seq))), "a contiguous prefix of what was written"
-    lag_s = (t_kill - msgs[-1][1]) * 1e-9
-    assert 0 <= lag_s <= 0.25, f"lost the last {lag_s:.3f} s"
-    fixed = tmp_path / "fixed.mcap"
-    res = recover_log(path, fixed)
-    n_all = len(list(iter_messages(path)))              # each /state with its /state/pose and /tf views
-    assert n_all == 3 * len(msgs) and res["messages"] == n_all and not res["input_complete"]
-    info2 = log_info(fixed)
-    assert info2["complete"] and info2["messages"] == n_all
-    assert info2["metadata"]["flightsamp"]["source"] == "kill-test"
-    from mcap.reader import make_reader  # the finished file has a summary any MCAP reader uses
-
-    with open(fixed, "rb") as f:
-        summary = make_reader(f).get_summary()
-    assert summary.statistics.message_count == n_all
-
-
-def test_recover_refuses_to_overwrite_its_input(tmp_path):
-    p = tmp_path / "a.mcap"
-    with LogWriter(p) as w:
-        w.write("/imu", {"gyro": [0, 0, 0], "accel": [0, 0, 0]}, T0)
-    with pytest.raises(LogError):
-        recover_log(p, p)
 
 
 def test_pose_bytes_decodes_to_the_generated_message():
