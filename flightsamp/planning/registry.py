@@ -12,7 +12,7 @@ PLANNERS = {
     "sarrt_star": ("flightsamp.planning.sarrt", "SARRTStar"),
     "lazy_sarrt": ("flightsamp.planning.lazy", "LazySARRT"),
     "lazy_sarrt_star": ("flightsamp.planning.lazy", "LazySARRTStar"),
-    "decoupled": ("flightsamp.planning.shortcut", "Decoupled"),
+    "decoupled": ("flightsamp.planning.decoupled", "Decoupled"),
     "sst_star": ("flightsamp.planning.sst", "SSTStar"),
     "sasst_star": ("flightsamp.planning.sasst", "SASSTStar"),
     "randup_rrt": ("flightsamp.planning.randup", "RandUPRRT"),
