@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from flightsamp.control.lee import lee_outer
+from flightsamp.control.rotations import quaternion_of_axes
 
 
 def max_thrust_n(params, u_max) -> float:
@@ -42,33 +43,6 @@ def hover_scaled_max_thrust_n(params, hover_thrust: float) -> float:
     if not (math.isfinite(h) and 0.0 < h <= 1.0):
         raise ValueError(f"hover thrust must be in (0, 1], got {hover_thrust!r}")
     return float(params.m * params.g / h)
-
-
-def quaternion_of_axes(b1, b2, b3) -> tuple:
-    """Scalar-first unit quaternion (qw ≥ 0) of the rotation with columns b1, b2, b3 (body axes in the world), on plain
-    floats: Shepperd's method (the largest of 1 + tr R, 1 + 2 R_ii − tr R taken under the root, so no division by a
-    small number). The same numbers as :func:`~flightsamp.dynamics.quadrotor.quaternion_from_matrix` (scipy; tested)
-    without scipy's per-call overhead, so it fits in the bridge's tick."""
-    r00, r10, r20 = b1
-    r01, r11, r21 = b2
-    r02, r12, r22 = b3
-    tr = r00 + r11 + r22
-    if tr >= r00 and tr >= r11 and tr >= r22:
-        s4 = 2.0 * math.sqrt(max(1.0 + tr, 0.0))
-        w, x, y, z = 0.25 * s4, (r21 - r12) / s4, (r02 - r20) / s4, (r10 - r01) / s4
-    elif r00 >= r11 and r00 >= r22:
-        s4 = 2.0 * math.sqrt(max(1.0 + 2.0 * r00 - tr, 0.0))
-        w, x, y, z = (r21 - r12) / s4, 0.25 * s4, (r01 + r10) / s4, (r02 + r20) / s4
-    elif r11 >= r22:
-        s4 = 2.0 * math.sqrt(max(1.0 + 2.0 * r11 - tr, 0.0))
-        w, x, y, z = (r02 - r20) / s4, (r01 + r10) / s4, 0.25 * s4, (r12 + r21) / s4
-    else:
-        s4 = 2.0 * math.sqrt(max(1.0 + 2.0 * r22 - tr, 0.0))
-        w, x, y, z = (r10 - r01) / s4, (r02 + r20) / s4, (r12 + r21) / s4, 0.25 * s4
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if w < 0.0:
-        n = -n
-    return w / n, x / n, y / n, z / n
 
 
 class AttitudeCommand(NamedTuple):

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightsamp.bridge.attitude import quaternion_of_axes
+from flightsamp.control.rotations import quaternion_of_axes
 from flightsamp.dynamics.quadrotor import allocation_inverse, rotation_matrix
 
 
