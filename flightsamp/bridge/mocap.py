@@ -1,6 +1,7 @@
 """Motion-capture sources and their forwarding to PX4 as VISION_POSITION_ESTIMATE or ODOMETRY.
 
-Sources (:class:`MocapSource`: ``next_frame(timeout_s) -> MocapFrame | None``, ``close()``):
+Sources (:class:`MocapSource`: ``next_frame(timeout_s) -> MocapFrame | None``, ``close()``; a frame is always a pose,
+finite with a unit quaternion in world ENU / body FLU: a drop-out is None, never a frame):
 
 - :class:`MotionCaptureSource`: libmotioncapture (``motioncapture``: vicon, optitrack, qualisys, vrpn, mock) in a worker
   process, with a connect timeout;
@@ -29,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightsamp.bridge import frames, px4
+from flightsamp.control.rotations import pose_is_valid
 
 log = logging.getLogger(__name__)
 
@@ -249,7 +251,7 @@ class MotionCaptureSource:
         if not bodies:
             return None
         rb = bodies.get(self.body) if self.body else next(iter(bodies.values()))
-        if rb is None:
+        if rb is None or not pose_is_valid(rb[0], rb[1]):   # a lost body (zero quaternion) is no pose
             return None
         self._seq += 1
         stamp = float("nan") if source_time_s is None else float(source_time_s)
@@ -322,7 +324,7 @@ class SilMocapSource:
             return None
         _, seq, t_src, wall_s, *v = SIL_MOCAP.unpack(data)
         a = np.array(v, dtype=float)
-        if not np.all(np.isfinite(a)):
+        if not pose_is_valid(a[0:3], a[3:7]):   # a drop-out (zero quaternion) or a NaN: counted, no pose
             self.bad += 1
             return None
         # the capture time is the vehicle's CLOCK_MONOTONIC stamp (one clock for every process on this machine), so
@@ -340,7 +342,8 @@ class ReplaySource:
 
     ``flight``: anything with a ``mocap`` series (``time_s`` s, ``["pos"]`` (n, 3) world ENU m, ``["quat"]`` (n, 4)
     w x y z), such as :class:`flightsamp.logs.flight.Flight`; reading a log file is the caller's (:func:`open_source`
-    takes the reader).
+    takes the reader). A recorded drop-out (:func:`~flightsamp.control.rotations.pose_is_valid` false) is no frame:
+    :meth:`next_frame` returns None at its time and counts it in ``dropouts``.
     """
 
     def __init__(self, flight, speed: float = 1.0, loop: bool = False):
@@ -351,6 +354,7 @@ class ReplaySource:
         self.pos, self.quat = np.asarray(s["pos"], float), np.asarray(s["quat"], float)
         self.speed, self.loop = float(speed), loop
         self.i = 0
+        self.dropouts = 0   # recorded poses that are not poses (drop-outs, NaN), skipped
         self._t0 = time.perf_counter()
 
     def next_frame(self, timeout_s: float = 0.1) -> MocapFrame | None:
@@ -368,6 +372,9 @@ class ReplaySource:
             time.sleep(wait)
         i = self.i
         self.i += 1
+        if not pose_is_valid(self.pos[i], self.quat[i]):   # a drop-out of the recording: no pose at its time
+            self.dropouts += 1
+            return None
         return self.frame_at(i)
 
     def frame_at(self, i: int, t_us: int | None = None) -> MocapFrame:

@@ -52,7 +52,7 @@ from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
 from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
 from flightsamp.bridge.session import FlightSession
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, position_target
-from flightsamp.logs.flight import pose_is_valid
+from flightsamp.control.rotations import pose_is_valid
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,8 @@
 """Rotation helpers the controllers run once per tick on plain floats (no NumPy, no scipy): the attitude quaternion
 of a desired body frame given by its axes, as the Lee outer loop (:func:`flightsamp.control.lee.lee_outer`) and the
 PX4-like position cascade produce it. Quaternions are scalar first (qw, qx, qy, qz), rotating body FLU vectors into
-world ENU, as :data:`flightsamp.layout.QUADROTOR_STATE`."""
+world ENU, as :data:`flightsamp.layout.QUADROTOR_STATE`; and the test of whether a measured pose is one.
+"""
 
 from __future__ import annotations
 
@@ -34,3 +35,22 @@ def quaternion_of_axes(b1, b2, b3) -> tuple:
     if w < 0.0:
         n = -n
     return w / n, x / n, y / n, z / n
+
+
+#: A motion-capture quaternion is a unit quaternion to rounding (the thesis's OptiTrack logs: |‖q‖ − 1| < 1e-6); a
+#: pose whose quaternion norm is farther from 1 than this is not a pose (a drop-out is logged as (0, 0, 0), (0, 0, 0, 0)).
+QUAT_NORM_TOLERANCE = 1e-2
+
+
+def pose_is_valid(pos, quat_wxyz) -> bool:
+    """Whether one pose (position 3 m, quaternion 4 scalar-first) is a pose, on plain floats: every value finite and the
+    quaternion's norm within :data:`QUAT_NORM_TOLERANCE` of 1 (a drop-out, (0, 0, 0) with (0, 0, 0, 0), or a NaN is
+    not). :func:`flightsamp.logs.flight.valid_pose_mask` judges arrays the same way; the mocap sources and the replay
+    hand out only poses."""
+    try:
+        vals = [float(v) for v in pos] + [float(v) for v in quat_wxyz]
+    except (TypeError, ValueError):
+        return False
+    if len(vals) != 7 or not all(math.isfinite(v) for v in vals):
+        return False
+    return abs(math.sqrt(sum(v * v for v in vals[3:])) - 1.0) <= QUAT_NORM_TOLERANCE

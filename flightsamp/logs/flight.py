@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from flightsamp.control.rotations import QUAT_NORM_TOLERANCE
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
 from flightsamp.trajectory import DesiredTrajectory
 
@@ -124,11 +124,6 @@ class Flight:
         return (min(float(t.min()) for t in ts), max(float(t.max()) for t in ts))
 
 
-#: A motion-capture quaternion is a unit quaternion to rounding (the thesis's OptiTrack logs: |‖q‖ − 1| < 1e-6); a
-#: pose whose quaternion norm is farther from 1 than this is not a pose (a drop-out is logged as (0, 0, 0), (0, 0, 0, 0)).
-QUAT_NORM_TOLERANCE = 1e-2
-
-
 def valid_pose_mask(pos, quat_wxyz) -> np.ndarray:
     """(n,) bool: the rows of ``pos`` (n, 3) m and ``quat_wxyz`` (n, 4) that are poses: every value finite and the
     quaternion's norm within :data:`QUAT_NORM_TOLERANCE` of 1. A drop-out (zero quaternion) or a NaN row is not."""
@@ -151,17 +146,6 @@ def invalid_pose_reasons(pos, quat_wxyz) -> dict[str, int]:
     dropout = bad & finite & np.all(p == 0.0, axis=1) & np.all(q == 0.0, axis=1)
     return {"dropout": int(dropout.sum()), "non_finite": int((bad & ~finite).sum()),
             "not_unit_quaternion": int((bad & finite & ~dropout).sum())}
-
-
-def pose_is_valid(pos, quat_wxyz) -> bool:
-    """One pose (3 m, 4 scalar-first) as :func:`valid_pose_mask` judges it, on plain floats."""
-    try:
-        vals = [float(v) for v in pos] + [float(v) for v in quat_wxyz]
-    except (TypeError, ValueError):
-        return False
-    if len(vals) != 7 or not all(math.isfinite(v) for v in vals):
-        return False
-    return abs(math.sqrt(sum(v * v for v in vals[3:])) - 1.0) <= QUAT_NORM_TOLERANCE
 
 
 # ---------------------------------------------------------------------------------------- writing

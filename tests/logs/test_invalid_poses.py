@@ -12,8 +12,9 @@ import pytest
 
 from flightsamp.bridge.replay import ReplayConfig, load_replay
 from flightsamp.cli.logs import add_log_parsers, run_log_command
+from flightsamp.control.rotations import pose_is_valid
 from flightsamp.logs.conformance import flight_tubes, tube_conformance
-from flightsamp.logs.flight import Flight, Series, pose_is_valid, read_flight, valid_pose_mask, write_flight
+from flightsamp.logs.flight import Flight, Series, read_flight, valid_pose_mask, write_flight
 from flightsamp.logs.genom import read_genom_flight, read_genom_table
 
 from .logs_testdata import CAMP
