@@ -244,6 +244,10 @@ class MotionCaptureSource:
                              "(is it running and reachable, and streaming to this machine?)")
         if not seen:
             raise MocapError(f"mocap {self.where}: connected, but no rigid body within {timeout_s:g} s")
+        if self.body is None or self.body in seen:   # streamed, but every frame a drop-out (the body reported lost)
+            which = "rigid body" if self.body is None else f"rigid body {self.body!r}"
+            raise MocapError(f"mocap {self.where}: {which} streamed but lost (no valid pose) for {timeout_s:g} s "
+                             f"(seen: {', '.join(sorted(seen))})")
         raise MocapError(f"mocap {self.where}: no rigid body {self.body!r} within {timeout_s:g} s (seen: {', '.join(sorted(seen))})")
 
     def _frame(self, msg) -> MocapFrame | None:

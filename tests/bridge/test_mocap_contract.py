@@ -39,7 +39,8 @@ class _Mock:
         lost = "lost(0,0,0,0,0,0,0)"
         try:
             src = MotionCaptureSource("mock", {"rigid_bodies": lost, "frequency": "100"}, body="lost", connect_timeout_s=1.0)
-        except MocapError:   # no pose of the body within the timeout: what the bridge must see
+        except MocapError as e:   # no pose of the body within the timeout: what the bridge must see
+            assert "'lost' streamed but lost" in str(e) and "\n" not in str(e)
             return []
         try:
             return [src.next_frame(0.5) for _ in range(3)]
