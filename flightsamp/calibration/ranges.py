@@ -78,6 +78,79 @@ SETTLED_SOURCES: tuple[str, ...] = ("f_ext_x", "f_ext_y", "f_ext_z")
 #: The constant disturbances that can be settled (an equilibrium exists for them at hover).
 SETTLEABLE = ("f_ext_x", "f_ext_y", "f_ext_z", "tau_ext_x", "tau_ext_y", "tau_ext_z", "m", "x_cx", "x_cy", "x_cz", "k_f", "k_tau")
 
+#: Pseudo-source of a known payload's uncertainty: the mass of each ring on the perch, kg. It is no parameter of the
+#: model: its sensitivity is the chain rule Σ_k Π_k ∂p_k/∂μ over the parameters a point mass at the perch tip changes
+#: (:data:`PAYLOAD_PARAMETERS`, :func:`payload_direction`), settled at the hover (the rings are on the perch before the
+#: start). Flights without a payload have a zero column.
+RING_MASS_SOURCE = "ring_mass_kg"
+#: The shaped sources plus the ring mass (``flightsamp calibrate --sources shaped+payload``).
+PAYLOAD_SOURCES: dict[str, tuple[str, ...]] = {**SHAPED_SOURCES, RING_MASS_SOURCE: (RING_MASS_SOURCE,)}
+#: The parameters a point mass rigidly attached to the body changes (:func:`flightsamp.optimize.base.attach_payload`).
+PAYLOAD_PARAMETERS = ("m", "x_cx", "x_cy", "x_cz", "J_x", "J_y", "J_z")
+#: Nominal mass of one ring, kg: the middle of the 10-50 g of the shared flights' README (section 10).
+RING_MASS_KG = 0.03
+
+#: Pseudo-source of a thrust-coefficient error that follows the battery: δk_f = β (V̄ − :data:`BATTERY_REF_V`), V̄ the
+#: flight's median battery voltage (V, the Genom3 ``rc.log`` ``bat`` column, ``motors["battery_v"]``); its range β is
+#: in N/Hz² per volt. Its column is the settled ∂q/∂k_f times (V̄ − V_ref): exact for a constant k_f per flight.
+KF_VOLTAGE_SOURCE = "k_f_per_volt"
+#: Reference battery voltage of :data:`KF_VOLTAGE_SOURCE`, V: the middle of the shared flights' 15.3-15.9 V medians.
+BATTERY_REF_V = 15.6
+#: The sources that are no parameter of the model (their columns are chain rules of parameter columns).
+PSEUDO_SOURCES = (RING_MASS_SOURCE, KF_VOLTAGE_SOURCE)
+#: The shaped sources plus a settled thrust-coefficient error, constant (``k_f``) and per volt of the battery.
+THRUST_SOURCES: dict[str, tuple[str, ...]] = {**PAYLOAD_SOURCES, "k_f": ("k_f",), KF_VOLTAGE_SOURCE: (KF_VOLTAGE_SOURCE,)}
+
+
+def flight_battery_v(flight) -> float:
+    """Median logged battery voltage of a flight, V (``motors["battery_v"]``); NaN when none is logged."""
+    mo = getattr(flight, "motors", None)
+    if mo is None or "battery_v" not in mo:
+        return float("nan")
+    v = np.asarray(mo["battery_v"], dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if len(v) else float("nan")
+
+
+def flight_payload_rings(name: str) -> int:
+    """Rings on the perch from the start of a flight, from its experiment name: ``Perche/<n>Ring/...`` → n (the arena
+    perch flights of ``data/camp-flights``, README section 10); 0 otherwise."""
+    import re
+
+    m = re.search(r"(?:^|/)Perche/(\d+)Ring(?:/|$)", str(name).replace("\\", "/"))
+    return int(m.group(1)) if m else 0
+
+
+def payload_step(nominal: QuadrotorParams, n_rings: int, ring_kg: float = RING_MASS_KG, tip_body_m=None) -> dict[str, float]:
+    """Δp of :data:`PAYLOAD_PARAMETERS` (SI) when ``n_rings`` rings of ``ring_kg`` each sit at the perch tip
+    ``tip_body_m`` (body FLU, m; default the shared flights' perch, :class:`~flightsamp.worlds.schema.Perch`)."""
+    from flightsamp.optimize.base import attach_payload
+
+    loaded = attach_payload(nominal, n_rings * ring_kg, _perch_tip(tip_body_m))
+    return {n: float(getattr(loaded, n) - getattr(nominal, n)) for n in PAYLOAD_PARAMETERS}
+
+
+def payload_direction(nominal: QuadrotorParams, n_rings: int, ring_kg: float = RING_MASS_KG, tip_body_m=None) -> dict[str, float]:
+    """∂p/∂μ of :data:`PAYLOAD_PARAMETERS` (SI per kg) for the mass μ of each of ``n_rings`` rings at the perch tip,
+    at μ = ``ring_kg``: m' = m + nμ, c' = (m c + nμ r)/m', J'_ii = J_ii + nμ (‖r‖² − r_i²) (the payload of
+    :func:`flightsamp.optimize.base.attach_payload`)."""
+    r = _perch_tip(tip_body_m)
+    m0 = nominal.m
+    m1 = m0 + n_rings * ring_kg
+    c0 = np.array([nominal.x_cx, nominal.x_cy, nominal.x_cz])
+    dc = n_rings * (r - c0) * m0 / m1**2
+    rr = float(r @ r)
+    return {"m": float(n_rings), "x_cx": float(dc[0]), "x_cy": float(dc[1]), "x_cz": float(dc[2]),
+            "J_x": n_rings * (rr - r[0] ** 2), "J_y": n_rings * (rr - r[1] ** 2), "J_z": n_rings * (rr - r[2] ** 2)}
+
+
+def _perch_tip(tip_body_m) -> np.ndarray:
+    if tip_body_m is None:
+        from flightsamp.worlds.schema import Perch
+
+        return np.asarray(Perch().tip_body_m, dtype=float)
+    return np.asarray(tip_body_m, dtype=float)
+
 
 @dataclass(frozen=True)
 class FlightSensitivity:
@@ -93,6 +166,9 @@ class FlightSensitivity:
     groups : tuple of group names.
     settled : tuple of the sources whose sensitivity starts at the hover equilibrium.
     reference_delay_s : the latency of the reference in the closed loop (0: none).
+    payload_rings : rings on the perch (a known payload; ``dev_m`` is measured from the centre it moves).
+    ref_speed_m_s : (N,) speed of the (delayed) reference at the samples, m/s (None: unknown); its phases:
+        :func:`flight_phases`.
     """
 
     name: str
@@ -103,6 +179,8 @@ class FlightSensitivity:
     groups: tuple[str, ...]
     settled: tuple[str, ...] = ()
     reference_delay_s: float = 0.0
+    payload_rings: int = 0
+    ref_speed_m_s: np.ndarray | None = None
 
     @cached_property
     def fingerprint(self) -> str:
@@ -110,7 +188,7 @@ class FlightSensitivity:
         h = hashlib.blake2b(digest_size=16)
         for a in (self.dev_m, self.r2_param, self.r2_unit):
             h.update(np.ascontiguousarray(a, dtype=float).tobytes())
-        h.update(repr((self.groups, self.settled, self.reference_delay_s)).encode())
+        h.update(repr((self.groups, self.settled, self.reference_delay_s, self.payload_rings)).encode())
         return h.hexdigest()
 
     def radii(self, theta: np.ndarray) -> np.ndarray:
@@ -212,6 +290,8 @@ def flight_sensitivity(
     integrator: str = "rk3",
     settled: tuple[str, ...] = (),
     reference_delay_s: float = 0.0,
+    payload_rings: int | None = None,
+    ring_mass_kg: float = RING_MASS_KG,
 ) -> FlightSensitivity:
     """Sensitivities of one flight's desired trajectory (nominal closed loop from its first desired sample).
 
@@ -219,6 +299,13 @@ def flight_sensitivity(
     (:func:`settled_conditions`); the parametric tube is always the thesis's, from zero sensitivity.
     ``reference_delay_s``: the closed loop follows the reference that late (:func:`delay_reference`; an
     unmodelled actuator and estimation latency of the real vehicle), on the log's fine grid before resampling.
+
+    A known payload (``payload_rings`` rings of ``ring_mass_kg`` each at the perch tip, from the start; None: from the
+    flight's name, :func:`flight_payload_rings`) moves the tubes' centre by the first-order shift Σ_k Π_k Δp_k of the
+    settled closed loop (:func:`payload_step`): the deviations are measured from that centre. When ``groups`` has the
+    :data:`RING_MASS_SOURCE`, its unit column is the settled Σ_k Π_k ∂p_k/∂μ (:func:`payload_direction`: zero without
+    a payload). The :data:`KF_VOLTAGE_SOURCE`'s unit column is the settled ∂q/∂k_f times the flight's battery voltage
+    minus :data:`BATTERY_REF_V` (:func:`flight_battery_v`).
     """
     from flightsamp.sensitivity.closed_loop import quadrotor_lee
 
@@ -226,23 +313,52 @@ def flight_sensitivity(
     members_all = {n for m in groups.values() for n in m}
     if set(settled) - members_all:
         raise ValueError(f"settled sources {sorted(set(settled) - members_all)} are not in the source groups")
+    n_rings = flight_payload_rings(flight.name) if payload_rings is None else int(payload_rings)
+    if n_rings < 0 or not (np.isfinite(ring_mass_kg) and ring_mass_kg >= 0):
+        raise ValueError(f"payload: {n_rings} rings of {ring_mass_kg} kg (need ≥ 0 rings of a finite mass ≥ 0)")
+    with_payload = n_rings > 0 or RING_MASS_SOURCE in members_all
+    with_voltage = KF_VOLTAGE_SOURCE in members_all
+    if with_voltage and not np.isfinite(volts := flight_battery_v(flight)):
+        raise ValueError(f"{flight.name}: the source {KF_VOLTAGE_SOURCE} needs the battery voltage, and the log has none")
     unc = extend_uncertainty(parametric, nominal, {g: 1.0 for g in groups}, groups)
+    needed = (PAYLOAD_PARAMETERS if with_payload else ()) + (("k_f",) if with_voltage else ())
+    if needed:  # the parameters the pseudo-sources move, at unit range where the model lacks them
+        extra = [n for n in dict.fromkeys(needed) if n not in unc.names]
+        unc = type(unc)(unc.names + tuple(extra), np.append(unc.nominal, nominal.vector(extra)), np.append(unc.delta, np.ones(len(extra))))
     cl = quadrotor_lee(uncertainty=unc, nominal=nominal, gains=gains, integrator=integrator)
     traj = resample_desired(delay_reference(flight.desired, reference_delay_s), dt_s)
     res = cl.tubes(traj, store_sensitivity=True)
     col = {n: j for j, n in enumerate(cl.uncertainty.names)}
     Pi = res.Pi[:, 0:3, :]
     r2_param = np.sum((Pi[:, :, [col[n] for n in parametric.names]] * parametric.delta) ** 2, axis=2)
-    if settled:
+    shift = np.zeros_like(Pi[:, :, 0])
+    ring_col = np.zeros_like(Pi[:, :, 0])
+    volt_col = np.zeros_like(Pi[:, :, 0])
+    if settled or with_payload or with_voltage:
         Pi = Pi.copy()
-        Pi_s = cl.tubes(traj, settled_conditions(cl, traj, settled), store_sensitivity=True).Pi[:, 0:3, :]
+        # the inertia does not move the hover equilibrium: its columns keep the root conditions
+        moved = (("m", "x_cx", "x_cy", "x_cz") if with_payload else ()) + (("k_f",) if with_voltage else ())
+        Pi_s = cl.tubes(traj, settled_conditions(cl, traj, tuple(dict.fromkeys((*settled, *moved)))),
+                        store_sensitivity=True).Pi[:, 0:3, :]
         cs = [col[n] for n in settled]
         Pi[:, :, cs] = Pi_s[:, :, cs]
-    r2_unit = np.stack([np.sum(Pi[:, :, [col[n] for n in members]] ** 2, axis=2) for members in groups.values()])
+        if with_payload:
+            step = payload_step(nominal, n_rings, ring_mass_kg)
+            direction = payload_direction(nominal, n_rings, ring_mass_kg)
+            shift = sum(Pi_s[:, :, col[n]] * step[n] for n in PAYLOAD_PARAMETERS)
+            ring_col = sum(Pi_s[:, :, col[n]] * direction[n] for n in PAYLOAD_PARAMETERS)
+        if with_voltage:
+            volt_col = Pi_s[:, :, col["k_f"]] * (volts - BATTERY_REF_V)
+    pseudo = {(RING_MASS_SOURCE,): ring_col, (KF_VOLTAGE_SOURCE,): volt_col}
+    if bad := [m for m in groups.values() if set(m) & set(PSEUDO_SOURCES) and tuple(m) not in pseudo]:
+        raise ValueError(f"the sources {', '.join(PSEUDO_SOURCES)} must each be a group of their own, got {bad}")
+    r2_unit = np.stack([pseudo[tuple(members)] ** 2 if tuple(members) in pseudo else np.sum(Pi[:, :, [col[n] for n in members]] ** 2, axis=2)
+                        for members in groups.values()])
     inside, dev = tube_sample_deviation(flight, res)
     return FlightSensitivity(
-        name=flight.name, time_s=res.time_s[inside], dev_m=dev, r2_param=r2_param[inside],
+        name=flight.name, time_s=res.time_s[inside], dev_m=dev - shift[inside], r2_param=r2_param[inside],
         r2_unit=r2_unit[:, inside], groups=tuple(groups), settled=tuple(settled), reference_delay_s=float(reference_delay_s),
+        payload_rings=n_rings, ref_speed_m_s=np.linalg.norm(traj.samples[:, traj.layout["vel"]], axis=1)[inside],
     )
 
 
@@ -599,6 +715,38 @@ def group_loo_margin(flights: list[FlightSensitivity], target: float = 0.95, met
     return float(max(scales))
 
 
+#: Phases of a flight by its reference speed, m/s: [lower, upper) bounds. The catch of a ring is not a phase of its own:
+#: the ring poses of the shared flights are not logged (their README, section 6.2).
+PHASES: dict[str, tuple[float, float]] = {"hover": (0.0, 0.1), "transit": (0.1, 0.8), "fast_transit": (0.8, np.inf)}
+
+
+def flight_phases(f: FlightSensitivity) -> dict[str, np.ndarray]:
+    """phase of :data:`PHASES` → (N,) mask of the flight's samples in it (empty when the reference speed is unknown)."""
+    if f.ref_speed_m_s is None:
+        return {}
+    return {p: (f.ref_speed_m_s >= lo) & (f.ref_speed_m_s < hi) for p, (lo, hi) in PHASES.items()}
+
+
+def phase_report(pairs) -> dict[str, dict]:
+    """phase → {n_samples, coverage, mean_radius_m, rms_deviation_m, mean_radius_over_rms_dev} pooled over
+    ``pairs`` of (FlightSensitivity, θ); phases without samples are left out."""
+    acc: dict[str, list] = {}
+    for f, theta in pairs:
+        r = f.radii(theta)
+        for p, mask in flight_phases(f).items():
+            if mask.any():
+                acc.setdefault(p, []).append((r[mask], f.dev_m[mask]))
+    out = {}
+    for p, parts in acc.items():
+        r = np.concatenate([a for a, _ in parts])
+        d = np.concatenate([b for _, b in parts])
+        rms = float(np.sqrt(np.mean(d**2)))
+        out[p] = {"n_samples": len(r), "coverage": float(np.mean(np.all(np.abs(d) <= r, axis=1))),
+                  "mean_radius_m": float(r.mean()), "rms_deviation_m": rms,
+                  "mean_radius_over_rms_dev": float(r.mean() / rms) if rms > 0 else float("inf")}
+    return out
+
+
 @dataclass(frozen=True)
 class GroupCV:
     """Leave-one-group-out cross-validation of the whole calibration pipeline (:func:`group_cross_validation`).
@@ -618,6 +766,8 @@ class GroupCV:
     flights_at_target : int  held-out flights with coverage ≥ target.
     mean_radius_over_rms_dev : float  pooled over all held-out flights (mean radius / RMS deviation, m / m).
     parametric_only_coverage : float  smallest coverage of the parametric tubes alone at the folds' delays.
+    phases : dict phase → :func:`phase_report` pooled over all held-out flights (each flight also has its own
+        ``phases``).
     """
 
     target_coverage: float
@@ -627,12 +777,14 @@ class GroupCV:
     flights_at_target: int
     mean_radius_over_rms_dev: float
     parametric_only_coverage: float
+    phases: dict[str, dict] | None = None
 
     def as_dict(self) -> dict:
         return {"target_coverage": self.target_coverage, "coverage_min": self.coverage_min,
                 "flights_at_target": self.flights_at_target, "n_flights": len(self.flights),
                 "mean_radius_over_rms_dev": self.mean_radius_over_rms_dev,
-                "parametric_only_coverage": self.parametric_only_coverage, "groups": self.groups, "flights": self.flights}
+                "parametric_only_coverage": self.parametric_only_coverage, "phases": self.phases or {},
+                "groups": self.groups, "flights": self.flights}
 
 
 def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, **kw) -> GroupCV:
@@ -649,7 +801,7 @@ def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], tar
                          f"{len(groups)} ({', '.join(groups)})")
     flights_out: dict[str, dict] = {}
     groups_out: dict[str, dict] = {}
-    radii_all, dev2_all, par_cov = [], [], []
+    radii_all, dev2_all, par_cov, held_pairs = [], [], [], []
     for g, idx in groups.items():
         held = set(idx)
         train = {t: [f for i, f in enumerate(fl) if i not in held] for t, fl in candidates.items()}
@@ -662,7 +814,9 @@ def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], tar
             c = f.coverage(fit.theta)
             pc = f.coverage(zero)
             flights_out[f.name] = {"group": g, "coverage": c, "parametric_coverage": pc,
-                                   "mean_radius_over_rms_dev": float(r.mean() / np.sqrt(np.mean(f.dev_m**2)))}
+                                   "mean_radius_over_rms_dev": float(r.mean() / np.sqrt(np.mean(f.dev_m**2))),
+                                   "phases": phase_report([(f, fit.theta)])}
+            held_pairs.append((f, fit.theta))
             radii.append(r.ravel())
             dev2.append((f.dev_m**2).ravel())
             cov.append(c)
@@ -683,7 +837,7 @@ def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], tar
         target_coverage=target, flights=flights_out, groups=groups_out, coverage_min=float(min(cov_all)),
         flights_at_target=int(sum(c >= target for c in cov_all)),
         mean_radius_over_rms_dev=float(radii_all.mean() / np.sqrt(dev2_all.mean())),
-        parametric_only_coverage=float(min(par_cov)),
+        parametric_only_coverage=float(min(par_cov)), phases=phase_report(held_pairs),
     )
 
 
@@ -740,11 +894,14 @@ def clean_mocap(flight):
 def extend_uncertainty(parametric: UncertainParameters, nominal: QuadrotorParams, ranges: dict[str, float],
                        groups: dict[str, tuple[str, ...]] = SOURCE_GROUPS) -> UncertainParameters:
     """The parametric model plus every member of each group with a positive range (initial-state offsets
-    have nominal 0, disturbances the nominal parameter's value)."""
+    have nominal 0, disturbances the nominal parameter's value). The :data:`PSEUDO_SOURCES` are left out: a
+    trajectory's tubes carry no payload and no battery (:func:`flight_sensitivity` adds them per flight)."""
     names, nom, delta = list(parametric.names), list(parametric.nominal), list(parametric.delta)
     for g, members in groups.items():
         if ranges.get(g, 0.0) > 0:
             for n in members:
+                if n in PSEUDO_SOURCES:   # no parameter of the model: a chain rule of parameter columns per flight
+                    continue
                 names.append(n)
                 nom.append(0.0 if n in INITIAL_OFFSET_NAMES else nominal.vector([n])[0])
                 delta.append(ranges[g])
