@@ -31,9 +31,12 @@ def add_calibrate_parser(subparsers):
                    help="controller gains of the closed loop: the thesis's (default), or least squares on the logs' "
                    "controller data (reported either way when the logs have it)")
     p.add_argument("--dt", type=A.positive_float, default=0.05, help="tube sample period, s (a multiple of the log's)")
-    p.add_argument("--sources", choices=("shaped", "legacy"), default="shaped",
+    p.add_argument("--sources", choices=("shaped", "payload", "thrust", "legacy"), default="shaped",
                    help="uncertainty sources: one range per source and axis with settled constant forces, drag and "
-                   "initial offsets (shaped, default), or the first model's shared groups (legacy)")
+                   "initial offsets (shaped, default); the same plus the mass of each ring on the perch (payload); "
+                   "plus a settled thrust-coefficient error, constant and per volt of the logged battery (thrust); or "
+                   "the first model's shared groups (legacy). Rings on the perch (Perche/<n>Ring flights) are a known "
+                   "payload with every choice but legacy")
     p.add_argument("--method", choices=("lp", "greedy"), default="lp",
                    help="range fit: smallest mean radius by linear programming (default) or per-group bisection")
     p.add_argument("--margin", type=_margin_arg, default="1", metavar="SCALE|loo|group-loo",
@@ -89,9 +92,11 @@ def run_calibrate(args) -> int:
 
     from flightsamp.calibration.gains import identify_gains
     from flightsamp.calibration.ranges import (
+        PAYLOAD_SOURCES,
         SETTLED_SOURCES,
         SHAPED_SOURCES,
         SOURCE_GROUPS,
+        THRUST_SOURCES,
         calibrate_ranges,
         clean_mocap,
         flight_group,
@@ -128,8 +133,10 @@ def run_calibrate(args) -> int:
             gains, nominal = ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg)
         else:
             gains, nominal = LeeGains(), QuadrotorParams()
-        model = (dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES) if args.sources == "shaped" else
-                 dict(groups=SOURCE_GROUPS))
+        model = {"shaped": dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES),
+                 "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
+                 "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
+                 "legacy": dict(groups=SOURCE_GROUPS, payload_rings=0)}[args.sources]
         from flightsamp.progress import bar
 
         taus = sorted({0.0, *delays})  # delay 0: the parametric model's own coverage, reported either way

@@ -158,11 +158,11 @@ def test_thrust_coefficient_sensitivity_is_the_derivative_of_rollouts_that_hover
     g, g0 = fs.groups.index(KF_VOLTAGE_SOURCE), fs.groups.index("k_f")
     np.testing.assert_allclose(fs.r2_unit[g], 0.16 * fs.r2_unit[g0], rtol=1e-9, atol=1e-30)
     np.testing.assert_allclose(np.sqrt(fs.r2_unit[g0][:, 2]), np.abs(res.Pi[:, 2, 1]), rtol=1e-9)
-    # the 3 % thrust loss is inside the tube of a k_f range of 3.3 %, outside the parametric one
+    # the 3 % thrust loss is inside the tube of a k_f range of 3.3 % (not of half of it), outside the parametric one
     theta = np.zeros(len(fs.groups))
     assert fs.coverage(theta) < 0.5
-    theta[g0] = 0.033 * BASE.k_f
-    assert fs.coverage(theta) == 1.0
+    theta[g0] = 0.033 * BASE.k_f   # (a few samples where ∂q/∂k_f crosses zero keep a second-order rest)
+    assert fs.coverage(theta) >= 0.95 and fs.coverage(0.5 * theta) < 0.9
     no_battery = SimpleNamespace(**{**vars(flight), "motors": None})
     with pytest.raises(ValueError, match="battery voltage"):
         flight_sensitivity(no_battery, LeeGains(), BASE, parametric=SMALL_PARAMETRIC, groups=THRUST_SOURCES)
