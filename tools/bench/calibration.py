@@ -12,6 +12,12 @@ flights; target ≤ 2.0), ``parametric_only_coverage`` beside them, ``group_cv``
 folds with no margin, the flight ``loo`` margin and the ``group-loo`` one). ``--quick`` stops there; otherwise
 the keys below follow (the flight leave-one-out ones on every flight, with the ``loo`` margin).
 
+``group_cv_phases`` (and each held-out flight's ``phases`` in ``group_cv``): coverage and mean radius / RMS deviation
+per phase of the reference speed (hover < 0.1 m/s ≤ transit < 0.8 m/s ≤ fast transit). ``--sources`` picks the model
+(``shaped``, ``payload``: plus the mass of each ring on the perch, ``thrust``: plus a settled thrust-coefficient error,
+constant and per volt of the logged battery); every model but the legacy one measures the ``Perche/<n>Ring`` flights
+from the centre their known ring payload moves.
+
 Prints a table and writes JSON. The calibrated model is the shaped one (``flightsamp.calibration.ranges``:
 one range per source and axis, constant forces settled at the hover before the start, drag, initial offsets;
 smallest-mean-radius fit by linear programming; the closed loop's latency behind its reference chosen among
@@ -42,9 +48,11 @@ import numpy as np  # noqa: E402
 
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
 from flightsamp.calibration.ranges import (  # noqa: E402
+    PAYLOAD_SOURCES,
     SETTLED_SOURCES,
     SHAPED_SOURCES,
     SOURCE_GROUPS,
+    THRUST_SOURCES,
     calibrate_ranges,
     clean_mocap,
     fit_ranges,
@@ -60,6 +68,12 @@ SHARED_FLIGHTS = ROOT.parent / "shared" / "data" / "camp-flights"
 FLIGHTS = SHARED_FLIGHTS if SHARED_FLIGHTS.is_dir() else ROOT / "data" / "camp-flights"
 MARGINS = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5)
 DELAYS_S = (0.0, 0.01, 0.02, 0.03, 0.04)
+#: the calibrated models of ``--sources`` (``flightsamp calibrate --sources``): groups and settled sources
+SOURCE_SETS = {
+    "shaped": dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES),
+    "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
+    "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
+}
 #: margins of the grouped cross-validation's folds reported in ``group_cv_by_margin`` (the headline: "group-loo")
 MARGINS_CV = (1.0, "loo", "group-loo")
 
@@ -137,6 +151,8 @@ def main(argv=None) -> int:
     ap.add_argument("--delays", type=lambda t: tuple(float(x) for x in t.split(",")), default=DELAYS_S,
                     help="candidate reference delays, s, comma-separated (default 0,0.01,0.02,0.03,0.04)")
     ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
+    ap.add_argument("--sources", choices=tuple(SOURCE_SETS), default="shaped",
+                    help="the calibrated model's sources (as flightsamp calibrate --sources; default shaped)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     c0 = time.process_time()
@@ -148,7 +164,7 @@ def main(argv=None) -> int:
     flights = [c[0] for c in cleaned]
     dropped = {c[0].name: c[1] for c in cleaned}
     out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
-    shaped = dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES)
+    shaped = SOURCE_SETS[args.sources]
 
     def candidates(gains, nominal, delays=args.delays, **model):
         return {tau: [flight_sensitivity(f, gains, nominal, reference_delay_s=tau, **model) for f in flights] for tau in delays}
@@ -161,6 +177,7 @@ def main(argv=None) -> int:
         "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
         # the thesis's model: parametric tubes from zero sensitivity, reference on time
         "parametric_only_coverage": min(f.coverage(np.zeros(len(f.groups))) for f in on_time),
+        "sources": args.sources, "group_cv_phases": gcv.phases,
         "n_flights": len(flights), "n_groups": len(gcv.groups),
         "dropped_samples": {"total": sum(d["total"] for d in dropped.values()), "flights": dropped},
     }
@@ -174,6 +191,9 @@ def main(argv=None) -> int:
     print(f"{'group_cv_flights_at_target':34s} {gcv.flights_at_target:9d}  {len(flights)}")
     print(f"{'group_cv_mean_radius_over_rms_dev':34s} {gcv.mean_radius_over_rms_dev:9.3f}  <= 2.0")
     print(f"{'parametric_only_coverage (thesis)':34s} {head['parametric_only_coverage']:9.3f}")
+    for p, v in gcv.phases.items():
+        print(f"  phase {p:13s} {v['n_samples']:6d} samples: coverage {v['coverage']:.3f}, mean radius / RMS deviation "
+              f"{v['mean_radius_over_rms_dev']:.2f}")
     # the same folds with the margin chosen otherwise: none, leave one training flight out, leave one training group out
     by_margin = {}
     for m in MARGINS_CV:
@@ -197,7 +217,7 @@ def main(argv=None) -> int:
     main_ = evaluate(cands, args.target, margin="loo")
     out.update({k: main_[k] for k in ("calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
                                       "mean_radius_over_rms_dev", "mean_radius_m", "margin", "reference_delay_s")})
-    out["model"] = {"sources": list(SHAPED_SOURCES), "settled": list(SETTLED_SOURCES), "method": "lp", "margin": "loo",
+    out["model"] = {"sources": list(shaped["groups"]), "settled": list(shaped["settled"]), "method": "lp", "margin": "loo",
                     "reference_delays_s": list(args.delays), "gains": "thesis", **main_}
     rows = tradeoff(cands, args.target, MARGINS)
     rows.append({"margin": "loo", **{k: main_[k] for k in ("mean_radius_over_rms_dev", "loo_coverage_min",
@@ -205,7 +225,7 @@ def main(argv=None) -> int:
     out["tradeoff"] = rows
     out["no_delay"] = evaluate({0.0: on_time}, args.target, margin="loo")
     out["parametric_only_coverage"] = head["parametric_only_coverage"]
-    legacy = candidates(LeeGains(), QuadrotorParams(), delays=(0.0,), groups=SOURCE_GROUPS)
+    legacy = candidates(LeeGains(), QuadrotorParams(), delays=(0.0,), groups=SOURCE_GROUPS, payload_rings=0)
     out["legacy"] = evaluate(legacy, args.target, method="greedy")
     out["bounds"] = bounds(cands[main_["reference_delay_s"]], args.target)
     id_cands = candidates(ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg), **shaped)
