@@ -166,3 +166,22 @@ def test_thrust_coefficient_sensitivity_is_the_derivative_of_rollouts_that_hover
     no_battery = SimpleNamespace(**{**vars(flight), "motors": None})
     with pytest.raises(ValueError, match="battery voltage"):
         flight_sensitivity(no_battery, LeeGains(), BASE, parametric=SMALL_PARAMETRIC, groups=THRUST_SOURCES)
+
+
+def test_phase_report_splits_the_samples_by_reference_speed():
+    """Every sample falls in one phase of the reference speed; each phase's coverage and radius / RMS are those of its
+    own samples (a flight calm in hover, rough in the fast transit)."""
+    from flightsamp.calibration.ranges import PHASES, FlightSensitivity, flight_phases, phase_report
+
+    speed = np.array([0.0, 0.05, 0.3, 0.5, 1.0, 2.0])
+    dev = np.array([[0.001] * 3, [0.001] * 3, [0.01] * 3, [0.01] * 3, [0.05] * 3, [0.03] * 3])
+    f = FlightSensitivity("a/X/Traj_0", np.arange(6) * 0.05, dev, np.full((6, 3), 0.02**2), np.zeros((1, 6, 3)), ("f",),
+                          ref_speed_m_s=speed)
+    masks = flight_phases(f)
+    assert set(masks) == set(PHASES) and np.all(sum(m.astype(int) for m in masks.values()) == 1)
+    rep = phase_report([(f, np.zeros(1))])
+    assert rep["hover"]["n_samples"] == 2 and rep["hover"]["coverage"] == 1.0
+    assert rep["hover"]["mean_radius_over_rms_dev"] == pytest.approx(20.0)
+    assert rep["transit"]["mean_radius_over_rms_dev"] == pytest.approx(2.0)
+    assert rep["fast_transit"]["coverage"] == 0.0
+    assert phase_report([(FlightSensitivity("b", f.time_s, dev, f.r2_param, f.r2_unit, ("f",)), np.zeros(1))]) == {}
