@@ -20,6 +20,15 @@ sensitivity starts at the hover equilibrium ∂q*/∂d (for a force, Δx = f/k_x
 the thesis's k_x = 20 N/m) instead of 0 (:func:`settled_conditions`). The real flights of
 ``data/camp-flights`` start that way: their deviation at t = 0 is already the per-flight bias.
 
+Known payloads and pseudo-sources
+---------------------------------
+A flight that carries rings on its perch (:func:`flight_payload_rings`) is measured from the centre the payload moves,
+Σ_k Π_k Δp_k over the parameters a point mass at the perch tip changes (:func:`payload_step`, settled columns).
+:data:`PSEUDO_SOURCES` are no model parameters but per-flight chain rules of parameter columns: the mass of each ring
+(:func:`payload_direction`) and a thrust-coefficient error per volt of the flight's battery (:data:`KF_VOLTAGE_SOURCE`).
+A trajectory's tubes (:func:`calibrated_tubes`) leave them out. :func:`phase_report` splits coverage and radius / RMS
+by the phase of the reference speed (:data:`PHASES`).
+
 Fitting
 -------
 :func:`fit_ranges` minimises the mean tube radius over all samples and axes subject to "at least
