@@ -15,8 +15,9 @@ $(VENV)/.installed: pyproject.toml setup.py
 demo: $(VENV)/.installed
 	$(BIN)/flightsamp demo
 
+# two workers: the fresh-venv tests wait on pip and the disk while the other worker runs the CPU-bound ones
 test: $(VENV)/.installed
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check flightsamp tests tools sim

@@ -22,8 +22,8 @@ from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
 from flightsamp.logs.flight import Series
 from flightsamp.optimize.base import attach_payload
-from flightsamp.sensitivity.closed_loop import quadrotor_lee
 from flightsamp.steering.kinospline import steer
+from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.trajectory import DesiredTrajectory
 
 HOVER_S = 10.0
