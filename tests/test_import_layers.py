@@ -18,7 +18,6 @@ PACKAGE = ROOT / "flightsamp"
 #: Import cycles that exist in modules outside the CLI and are to be closed by their owners (issue 21): each one is
 #: an expected failure until it is gone, then this list is to lose it (strict xfail).
 KNOWN_CYCLES = (
-    ("flightsamp.planning.base", "flightsamp.planning.diff_drive"),           # Problem.for_mission → DiffDriveProblem
     ("flightsamp.sensitivity.ckernels", "flightsamp.sensitivity.kernels"),    # ckernels.trace ↔ kernels' C backend
     ("flightsamp.worlds.mission", "flightsamp.worlds.rings"),                 # ring waypoints ↔ Waypoint/Ring types
 )

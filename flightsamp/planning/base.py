@@ -1,14 +1,17 @@
 """Planning problem, planner interface and result objects (thesis §4.1, §4.2).
 
-The split follows OMPL: a :class:`Problem` binds a mission to everything a planner needs (closed loop and
-its tubes, steering, feasibility checker, start/goal, sampling space, cost), a :class:`Planner` is built on a
-problem and :meth:`Planner.solve` returns a :class:`PlanResult` (status, segments, desired trajectory, nominal
-states and inputs, tubes, cost, stats).
+The split follows OMPL: a :class:`Problem` binds a mission to everything a planner needs — a state space
+(:mod:`flightsamp.planning.spaces`), its steering (:class:`~flightsamp.steering.base.Steering`), both given by the
+mission's System; the closed loop and its tubes; the feasibility checker; start/goal and the cost. A :class:`Planner`
+is built on a problem and :meth:`Planner.solve` returns a :class:`PlanResult` (status, segments, desired trajectory,
+nominal states and inputs, tubes, cost, stats). The planners use only the problem's interface, so every planner runs on
+every System.
 
 Conventions
 -----------
-* Tree states are kinospline states: an array (4, 3) with rows x, y, z, ψ and columns (value, rate,
-  acceleration), world ENU, SI units (m, m/s, m/s²; rad, rad/s, rad/s²).
+* Tree states are the state space's: kinospline states (4, 3) for the quadrotor, rows x, y, z, ψ and columns (value,
+  rate, acceleration), world ENU, SI units (m, m/s, m/s²; rad, rad/s, rad/s²); poses (x, y, θ) for the
+  differential drive (Dubins steering, durations are lengths / v_magn).
 * Time grid. An edge of duration T is sampled at local times k·dt, k = 0 … N−1 with N = ⌈T/dt⌉: N samples
   covering N controller steps, so the sensitivity conditions S_F of the edge (§4.1) are those at N·dt, which is
   where the child's outgoing edges start. Concatenating edges therefore concatenates sample arrays exactly;
@@ -30,16 +33,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightsamp.dynamics.params import GRAVITY_M_S2
-from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
+from flightsamp.layout import QUADROTOR_DESIRED
+from flightsamp.planning.spaces import KinosplineSpace, StateSpace, desired_to_state, flat_states, state_to_desired
 from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, ClosedLoop, SensitivityConditions, TubeResult
 from flightsamp.steering import kinospline
+from flightsamp.steering.base import Steering, SteerResult
+from flightsamp.steering.kinospline import KinosplineSteering
 from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 log = logging.getLogger(__name__)
 
 _DL = QUADROTOR_DESIRED
-_SL = QUADROTOR_STATE
+# desired_to_state, state_to_desired and flat_states (the quadrotor's states) are re-exported from planning.spaces
+__all__ = ["AXES", "PHASES", "PhaseTimer", "PlanResult", "PlanStats", "PlanStatus", "Planner", "Problem", "Segment",
+           "StopCondition", "build_segment", "concatenate", "cut_segment", "desired_to_state", "finish_result",
+           "flat_states", "n_steps", "state_to_desired"]
 AXES = ("x", "y", "z", "yaw")
 #: Phases timed by every planner (the categories of the thesis's Fig. 4.7 and 4.10).
 PHASES = ("sampling", "steer", "nn", "tubes", "collision", "cost", "tree")
@@ -50,61 +58,6 @@ class PlanStatus(enum.Enum):
 
     SOLVED = "solved"
     NO_SOLUTION = "no solution found"
-
-
-# ---------------------------------------------------------------------------------------------- states
-def desired_to_state(q_d: np.ndarray) -> np.ndarray:
-    """Kinospline state (4, 3) of a desired sample in QUADROTOR_DESIRED (yaw acceleration 0)."""
-    q = np.asarray(q_d, dtype=float)
-    s = np.zeros((4, 3))
-    s[:3, 0] = q[_DL["pos"]]
-    s[:3, 1] = q[_DL["vel"]]
-    s[:3, 2] = q[_DL["acc"]]
-    s[3, 0] = q[_DL["yaw"]][0]
-    s[3, 1] = q[_DL["yaw_rate"]][0]
-    return s
-
-
-def state_to_desired(s: np.ndarray) -> np.ndarray:
-    """Desired sample (QUADROTOR_DESIRED) of a kinospline state (4, 3)."""
-    q = np.zeros(_DL.size)
-    q[_DL["pos"]] = s[:3, 0]
-    q[_DL["vel"]] = s[:3, 1]
-    q[_DL["acc"]] = s[:3, 2]
-    q[_DL["yaw"]] = s[3, 0]
-    q[_DL["yaw_rate"]] = s[3, 1]
-    return q
-
-
-def flat_states(samples: np.ndarray, g: float = GRAVITY_M_S2) -> np.ndarray:
-    """Quadrotor states (N, 13) on desired samples by differential flatness (thrust along a_d + g e₃, yaw ψ_d,
-    zero angular velocity): what a vanilla planner collision-checks, as the thesis's planners check the
-    desired trajectory. Vectorised version of ``closed_loop.quadrotor_state_from_desired``."""
-    x = np.asarray(samples)
-    n = len(x)
-    thrust = x[:, _DL["acc"]].copy()
-    thrust[:, 2] += g
-    b3 = thrust / np.linalg.norm(thrust, axis=1, keepdims=True)
-    yaw = x[:, _DL["yaw"]][:, 0]
-    c = np.stack([np.cos(yaw), np.sin(yaw), np.zeros(n)], axis=1)
-    b2 = np.cross(b3, c)
-    b2 /= np.linalg.norm(b2, axis=1, keepdims=True)
-    b1 = np.cross(b2, b3)
-    # quaternion (scalar first) from R = [b1 b2 b3], Shepperd's method on the trace branch with fallbacks
-    R = np.stack([b1, b2, b3], axis=2)
-    q = _quat_from_matrices(R)
-    out = np.zeros((n, _SL.size))
-    out[:, _SL["pos"]] = x[:, _DL["pos"]]
-    out[:, _SL["vel"]] = x[:, _DL["vel"]]
-    out[:, _SL["quat"]] = q
-    return out
-
-
-def _quat_from_matrices(R: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    xyzw = Rotation.from_matrix(R).as_quat()
-    return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
 
 
 # --------------------------------------------------------------------------------------------- segments
@@ -296,25 +249,31 @@ class StopCondition:
 # ---------------------------------------------------------------------------------------------- problem
 @dataclass(eq=False)
 class Problem:
-    """A planning problem: mission, closed loop, steering limits, feasibility checker, start/goal, sampler.
+    """A planning problem: mission, closed loop, state space and steering, feasibility checker, start/goal, sampler.
 
-    Build with :meth:`from_mission`; close with :meth:`close` (or ``with``), which frees the pybullet world.
+    Build with :meth:`from_mission`; close with :meth:`close` (or ``with``), which frees the pybullet world. The
+    state space and the steering come from the mission's System (``state_space_factory``, ``steering_factory``); the
+    problem's methods delegate the per-robot parts to them.
 
     Attributes
     ----------
     mission : Mission
     closed_loop : ClosedLoop        tubes and rollouts (controller on p_n).
     checker : FeasibilityChecker    robust and plain feasibility (appendix A).
-    limits : ndarray (4, 4)         kinospline limits of x, y, z, ψ.
+    limits : ndarray                the steering's segment limits: kinospline (v, a, j, s) of x, y, z, ψ (4, 4), or
+                                    Dubins [ρ m, v_magn m/s].
     dt_s : float                    planning and checking time step, s.
-    start, goal : ndarray (4, 3)    kinospline states.
-    max_local_duration_s : float    maximum duration of an extension edge, s (§4.1.5.1).
+    start, goal : ndarray           tree states of the state space (kinospline (4, 3) or pose (3,)).
+    bounds_min, bounds_max : ndarray  sampled positions, m (the world bounds in the robot's dimensions).
+    max_local_duration_s : float    maximum duration of an extension edge, s (§4.1.5.1; Dubins: max_local_length / v_magn).
     max_connection_duration_s : float  maximum duration of an exact connection or rewiring edge, s (as OMPL's RRT*, which
                                     limits only the extension: between snap-limited states 1 s is almost never enough).
-    planar_altitude_m : float or None  2-D problems: every state keeps this altitude (zero vertical rates).
-    sample_speed_m_s : float        sampled velocities are uniform in ±this per axis (accelerations 0).
-    nn_velocity_weight_s : float    nearest neighbours use the embedding [x, τ v] with τ = this.
+    planar_altitude_m : float or None  2-D quadrotor problems: every state keeps this altitude (zero vertical rates).
+    sample_speed_m_s : float        sampled velocities are uniform in ±this per axis (accelerations 0; kinosplines).
+    nn_velocity_weight_s : float    nearest neighbours use the embedding [x, τ v] with τ = this (kinosplines).
     goal_bias : float               probability of sampling the goal.
+    steering : Steering             the local planner (None: kinospline steering with ``limits``).
+    space : StateSpace              the tree states (None: kinospline states).
     """
 
     mission: object
@@ -333,41 +292,46 @@ class Problem:
     nn_velocity_weight_s: float = 0.3
     goal_bias: float = 0.05
     mission_path: str = ""
+    steering: Steering | None = None
+    space: StateSpace | None = None
+
+    def __post_init__(self):
+        if self.steering is None:
+            self.steering = KinosplineSteering(self.limits, max_duration=self.max_local_duration_s)
+        if self.space is None:
+            self.space = KinosplineSpace()
 
     @classmethod
     def from_mission(cls, mission, *, integrator: str = LIBRARY_INTEGRATOR, substeps: int = 1, mission_path: str = "", **overrides) -> Problem:
-        """The problem of a quadrotor mission (kinospline steering), or of a differential-drive mission (Dubins
-        steering: a :class:`~flightsamp.planning.diff_drive.DiffDriveProblem`).
+        """The problem of a mission: the state space and the steering of its System (quadrotor: kinosplines;
+        differential drive: Dubins paths).
 
         ``overrides`` set any other attribute (``sample_speed_m_s``, ``goal_bias``, …).
         """
         from flightsamp.worlds.feasibility import FeasibilityChecker
 
-        steering_kind = mission.system_info.steering_kind
-        if cls is Problem and steering_kind == "dubins" and mission.steering.kind == "dubins":
-            from flightsamp.planning.diff_drive import DiffDriveProblem
-
-            return DiffDriveProblem.from_mission(mission, integrator=integrator, substeps=substeps, mission_path=mission_path,
-                                                 **overrides)
-        if steering_kind != "kinospline" or mission.steering.kind != "kinospline":
+        system = mission.system_info
+        if mission.steering.kind != system.steering_kind or system.state_space_factory is None:
             raise ValueError(f"mission {mission.name}: the planners support quadrotor missions with kinospline steering and "
                              f"differential-drive missions with dubins steering, got "
                              f"{mission.system} with {mission.steering.kind}")
         if len(mission.list_d) != 2:
             raise ValueError(f"mission {mission.name}: the planners connect a start and a goal, got {len(mission.list_d)} states")
-        cl = mission.system_info.closed_loop(uncertainty=mission.uncertainty, nominal=mission.params,
-                                             gains=mission.controller_gains(), integrator=integrator, substeps=substeps)
-        limits = np.ascontiguousarray([mission.steering.limits[a] for a in AXES], dtype=float)
+        cl = system.closed_loop(uncertainty=mission.uncertainty, nominal=mission.params,
+                                gains=mission.controller_gains(), integrator=integrator, substeps=substeps)
+        steering = system.steering_factory(mission)
+        space = system.state_space_factory()
         kw = dict(
-            max_local_duration_s=mission.planner.max_local_length,
-            planar_altitude_m=mission.planner.fixed_altitude_m,
+            max_local_duration_s=steering.max_local_duration_s,
+            planar_altitude_m=space.planar_altitude(mission),
             goal_bias=mission.planner.goal_bias,
         )
         kw.update(overrides)
         checker = FeasibilityChecker.from_mission(mission)
-        return cls(mission, cl, checker, limits, float(mission.dt_s), desired_to_state(mission.start.q_d),
-                   desired_to_state(mission.goal.q_d), np.asarray(mission.world.bounds_min_m, dtype=float),
-                   np.asarray(mission.world.bounds_max_m, dtype=float), mission_path=mission_path, **kw)
+        lo, hi = space.bounds(mission)
+        return cls(mission, cl, checker, steering.segment_limits, float(mission.dt_s), space.state_of_waypoint(mission.start),
+                   space.state_of_waypoint(mission.goal), lo, hi, mission_path=mission_path, steering=steering,
+                   space=space, **kw)
 
     def close(self) -> None:
         self.checker.close()
@@ -381,131 +345,101 @@ class Problem:
     # ------------------------------------------------------------------ derived
     @property
     def goal_sample(self) -> np.ndarray:
-        return state_to_desired(self.goal)
+        """The desired sample of the goal (the last sample of an edge into the goal)."""
+        return self.space.desired_of_state(self, self.goal)
 
     @property
     def root_conditions(self) -> SensitivityConditions:
-        """S₀ of the root: the quadrotor on the start state, zero sensitivity."""
-        return self.closed_loop.initial_conditions(DesiredTrajectory(state_to_desired(self.start)[None, :], self.dt_s, _DL))
+        """S₀ of the root: the robot on the start state's desired sample, zero sensitivity (a differential drive
+        drives on its start pose at v_magn: the DFL controller is singular at rest)."""
+        q0 = self.space.desired_of_state(self, self.start)
+        return self.closed_loop.initial_conditions(DesiredTrajectory(q0[None, :], self.dt_s, self.space.desired_layout))
 
     @property
     def n_embedding(self) -> int:
-        return 6
+        return self.space.n_embedding
 
     def embed(self, s: np.ndarray) -> np.ndarray:
-        """Nearest-neighbour coordinates [x, y, z, τ v_x, τ v_y, τ v_z] of a state (4, 3)."""
-        return np.concatenate([s[:3, 0], self.nn_velocity_weight_s * s[:3, 1]])
+        """Nearest-neighbour coordinates of a state (kinospline: [x, y, z, τ v_x, τ v_y, τ v_z]; pose: [x, y, ρ cos θ,
+        ρ sin θ])."""
+        return self.space.embed(self, s)
 
     @property
     def state_dimension(self) -> int:
-        """Dimension d of the sampled space (positions and velocities; 4 when planar)."""
-        return 4 if self.planar_altitude_m is not None else 6
+        """Dimension d of the sampled space (kinospline: positions and velocities, 4 when planar; pose: 3)."""
+        return self.space.state_dimension(self)
 
     def is_goal(self, s: np.ndarray, tol: float = 1e-6) -> bool:
-        return bool(np.max(np.abs(s[:3] - self.goal[:3])) < tol)
+        return self.space.is_goal(self, s, tol)
 
     def sample_state(self, rng: np.random.Generator) -> np.ndarray:
-        """A random state: position uniform in the bounds, velocity uniform in ±sample_speed, zero acceleration,
-        the start's yaw (kept constant)."""
-        s = np.zeros((4, 3))
-        s[:3, 0] = rng.uniform(self.bounds_min, self.bounds_max)
-        s[:3, 1] = rng.uniform(-self.sample_speed_m_s, self.sample_speed_m_s, 3)
-        s[3, 0] = self.start[3, 0]
-        return self.project(s)
+        """A random state (kinospline: position uniform in the bounds, velocity uniform in ±sample_speed, zero
+        acceleration, the start's yaw; pose: position uniform in the bounds, heading uniform in [−π, π))."""
+        return self.space.sample_state(self, rng)
 
     def sample_near(self, rng: np.random.Generator, center: np.ndarray, radius_m: float) -> np.ndarray:
         """A random state whose position is uniform in the ball of ``radius_m`` around ``center``'s, clipped to the
         bounds (SST's Sample(q, d_max))."""
-        s = self.sample_state(rng)
-        d = rng.standard_normal(3)
-        d *= radius_m * rng.random() ** (1 / 3) / max(np.linalg.norm(d), 1e-12)
-        s[:3, 0] = np.clip(center[:3, 0] + d, self.bounds_min, self.bounds_max)
-        return self.project(s)
+        return self.space.sample_near(self, rng, center, radius_m)
 
     def project(self, s: np.ndarray) -> np.ndarray:
-        if self.planar_altitude_m is not None:
-            s[2] = (self.planar_altitude_m, 0.0, 0.0)
-        return s
+        return self.space.project(self, s)
 
     # ------------------------------------------------------------------ steering
     def steer_goal(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """The goal handed to the kinospline: yaw moved by 2π k next to the start's, planar altitude kept."""
-        g = np.array(goal, dtype=float)
-        g[3, 0] = start[3, 0] + float(kinospline.wrap_angle(g[3, 0] - start[3, 0]))
-        return self.project(g)
+        """The goal handed to the steering (kinospline: yaw moved by 2π k next to the start's, planar altitude kept)."""
+        return self.space.steer_goal(self, start, goal)
 
     def steer(self, start: np.ndarray, goal: np.ndarray, *, truncate: bool = True, exact: bool = False,
               max_duration: float | None = None, terminal: bool = False) -> Segment | None:
         """The local trajectory from ``start`` towards ``goal``, sampled; None if the steering fails.
 
         truncate : cut at ``max_local_duration_s`` (tree extension); exact : return None unless the goal is reached
-        within ``max_connection_duration_s`` (connection and rewiring); terminal : append the goal sample (edge into the goal).
+        within ``max_connection_duration_s`` (connection and rewiring); terminal : append the goal sample (edge into the
+        goal; dropped when the edge is cut).
         """
         g = self.steer_goal(start, goal)
         lim = self.max_local_duration_s if max_duration is None else max_duration
         if exact:
             lim = self.max_connection_duration_s if max_duration is None else max_duration
-        if exact and self.duration_lower_bound(start, g) > lim + 1e-9:
+        res = self.steering.connect(start, g, max_duration=lim, truncate=truncate, exact=exact)
+        if res is None:
             return None
-        try:
-            sp = kinospline.steer(np.ascontiguousarray(start), g, self.limits)
-        except ValueError:
-            return None
-        dur = sp.duration
-        if exact and dur > lim + 1e-12:
-            return None
-        cuts = ()
-        if truncate and dur > lim:
-            # zero-jerk cut: the node at its end has zero jerk like the start of the next kinospline (jerk-continuous tree)
-            sp = sp.truncated(lim, zero_jerk=True)
-            cuts = ((float(lim), True),)
-            dur = lim
-            terminal = False
-        if not dur > 1e-9:
-            return None
-        return build_segment(start, g, self.limits, dur, self.dt_s, self.goal_sample if terminal else None, spline=sp, cuts=cuts)
+        return self._segment(start, res, self.goal_sample if terminal and not res.truncated else None)
+
+    def _segment(self, start: np.ndarray, res: SteerResult, terminal_sample: np.ndarray | None) -> Segment:
+        """The segment of a steered edge: N = ⌈duration/dt⌉ samples of the steering's sampling (plus the goal sample)."""
+        n = n_steps(res.duration, self.dt_s)
+        tr = self.steering.sample_edge(res.trajectory, self.dt_s)
+        smp = hold_last(tr.samples, n)  # the grid point at T itself is the next segment's first sample
+        terminal = terminal_sample is not None
+        if terminal:
+            smp = np.vstack([smp, np.asarray(terminal_sample, dtype=float)[None, :]])
+        cuts = tuple((float(t), bool(z)) for t, z in res.cuts)
+        return Segment(np.array(start, dtype=float), np.array(res.goal, dtype=float), self.limits, float(res.duration),
+                       res.trajectory, DesiredTrajectory(np.ascontiguousarray(smp), self.dt_s, tr.layout), terminal, cuts)
 
     def duration_lower_bounds(self, starts: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """:meth:`duration_lower_bound` from each of ``starts`` (K, 4, 3) to ``goal`` (4, 3), s (K,)."""
-        v = self.limits[:, 0]
-        a = self.limits[:, 1]
-        st = np.asarray(starts, dtype=float)
-        dx = np.abs(goal[None, :, 0] - st[:, :, 0])
-        v0 = np.abs(st[:, :, 1])
-        t_v = np.abs(goal[None, :, 1] - st[:, :, 1]) / a
-        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
-        return np.maximum(np.maximum(t_v.max(axis=1), t_x.max(axis=1)), (dx / v).max(axis=1))
+        """:meth:`duration_lower_bound` from each of ``starts`` (K, …) to ``goal``, s (K,)."""
+        return self.steering.duration_lower_bounds(starts, goal)
 
     def duration_lower_bounds_from(self, start: np.ndarray, goals: np.ndarray) -> np.ndarray:
-        """:meth:`duration_lower_bound` from ``start`` (4, 3) to each of ``goals`` (K, 4, 3), s (K,)."""
-        v = self.limits[:, 0]
-        a = self.limits[:, 1]
-        gs = np.asarray(goals, dtype=float)
-        dx = np.abs(gs[:, :, 0] - start[None, :, 0])
-        v0 = np.abs(start[:, 1])[None, :]
-        t_v = np.abs(gs[:, :, 1] - start[None, :, 1]) / a
-        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
-        return np.maximum(np.maximum(t_v.max(axis=1), t_x.max(axis=1)), (dx / v).max(axis=1))
+        """:meth:`duration_lower_bound` from ``start`` to each of ``goals`` (K, …), s (K,)."""
+        return self.steering.duration_lower_bounds_from(start, goals)
 
     def duration_lower_bound(self, start: np.ndarray, goal: np.ndarray) -> float:
-        """A lower bound of the kinospline duration from ``start`` to ``goal``, s: on every axis |Δv| ≤ a_max T,
-        |Δx| ≤ v_max T and |Δx| ≤ |v₀| T + a_max T²/2 (|a| ≤ a_max). Lets the optimal planners skip steers that cannot
-        be exact within the maximum local duration or cannot lower a duration cost."""
-        v = self.limits[:, 0]
-        a = self.limits[:, 1]
-        dx = np.abs(goal[:, 0] - start[:, 0])
-        v0 = np.abs(start[:, 1])
-        t_v = np.abs(goal[:, 1] - start[:, 1]) / a
-        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
-        return float(max(t_v.max(), t_x.max(), (dx / v).max()))
+        """A lower bound of the steering's duration from ``start`` to ``goal``, s (kinospline: on every axis
+        |Δv| ≤ a_max T, |Δx| ≤ v_max T and |Δx| ≤ |v₀| T + a_max T²/2; Dubins: the Euclidean distance / v_magn). Lets the
+        optimal planners skip steers that cannot be exact within the maximum local duration or cannot lower a duration
+        cost."""
+        return self.steering.duration_lower_bound(start, goal)
 
     # ------------------------------------------------------------------ checks
     def warm_up(self) -> float:
         """Run each part of a planning iteration once — steering (truncated and exact), the tubes, the robust and
         plain checks — on an edge from the start towards the goal; returns its wall time, s. The first call of a
-        numba-compiled function compiles it (59.6 s for the window mission in a fresh tree on the slow 2-core
-        machine, cached after), and a wall-clock planning budget must not be spent compiling: :meth:`Planner.solve`
-        calls this before its clock starts. Idempotent: later calls cost one edge."""
+        numba-compiled function compiles it (cached on disk after), and a wall-clock planning budget must not be spent
+        compiling: :meth:`Planner.solve` calls this before its clock starts. Idempotent: later calls cost one edge."""
         t0 = time.perf_counter()
         seg = self.steer(self.start, self.goal)
         self.steer(self.start, self.goal, exact=True, terminal=True)
@@ -523,8 +457,9 @@ class Problem:
         return self.checker.check(res.q_n, res.r_pos, res.u_n, res.r_u)
 
     def plain_check(self, desired: DesiredTrajectory):
-        """Vanilla collision/bounds check of the desired trajectory (flat states, no tubes, no inputs)."""
-        return self.checker.check_states(flat_states(desired.samples, self.mission.params.g))
+        """Vanilla collision/bounds check of the desired trajectory (no tubes, no inputs): the state space's checked
+        states (quadrotor: flat states; differential drive: the desired poses)."""
+        return self.checker.check_states(self.space.checked_states(self, desired.samples))
 
 
 # ----------------------------------------------------------------------------------------------- result

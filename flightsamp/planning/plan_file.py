@@ -411,7 +411,7 @@ def _check_segments_rebuild_samples(plan: Plan) -> None:
 def _end_row(sp, sg: PlanSegment, dd: bool) -> np.ndarray:
     """The desired row of a terminal segment's end (the plan's goal row)."""
     if dd:
-        from flightsamp.planning.diff_drive import pose_to_desired
+        from flightsamp.planning.spaces import pose_to_desired
 
         return pose_to_desired(np.asarray(sp.end_state, dtype=float), float(sg.limits[1]))[None, :]
     e = sp.evaluate(np.array([sp.duration]))[0]

@@ -1,9 +1,15 @@
 """Interface of a steering method (local planner), thesis §2.2 and §3.2.
 
 A steering method connects a start state to a goal state without looking at obstacles. The
-sampling-based planners call three things, thousands of times each:
+sampling-based planners call these, thousands of times each:
 
-* :meth:`Steering.steer` — the local trajectory from start to goal (a :class:`LocalTrajectory`);
+* :meth:`Steering.steer` — the local trajectory from start to goal (a :class:`LocalTrajectory`), truncated to the
+  method's maximum local length;
+* :meth:`Steering.connect` — the edge of a planner's tree: the local trajectory cut at a given duration
+  (extension), or only when it reaches the goal within that duration (exact connection, rewiring), as a
+  :class:`SteerResult` that says whether and where it was cut;
+* :meth:`Steering.duration_lower_bound` (and its batched forms) — a cheap lower bound of the duration of
+  :meth:`connect`, which lets the optimal planners skip steers that cannot succeed;
 * :meth:`Steering.distance` — a cheap (quasi-)metric for nearest-neighbour queries;
 * :meth:`LocalTrajectory.truncated` — the same trajectory cut at a maximum local length
   (§4.1.5.1: 1 s for kinosplines, 1 m for Dubins curves).
@@ -12,12 +18,13 @@ A :class:`LocalTrajectory` is exact in continuous time (:meth:`~LocalTrajectory.
 bridge streaming at 50–250 Hz) and can be sampled on a fixed grid into a
 :class:`~flightsamp.trajectory.DesiredTrajectory` for the sensitivity engine.
 
-``tests/steering/test_conformance.py`` checks every implementation against this interface.
+``tests/steering/test_steering_conformance.py`` checks every implementation against this interface.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -48,6 +55,28 @@ class LocalTrajectory(ABC):
         """State at ``duration``, in the layout :meth:`Steering.steer` takes as its goal."""
 
 
+@dataclass(frozen=True, eq=False)
+class SteerResult:
+    """One edge of :meth:`Steering.connect`.
+
+    Attributes
+    ----------
+    trajectory : LocalTrajectory   the local trajectory, cut when ``truncated``.
+    goal : ndarray                 the goal as steered to (the end state differs when the trajectory is cut).
+    duration : float               length of the edge along its time axis, s.
+    cuts : tuple of (float, bool)  the cuts applied to the steered trajectory, in order, in the method's own terms
+                                   (kinospline: (duration s, zero_jerk); Dubins: (arc length m, False)); empty when
+                                   the edge is not shortened.
+    truncated : bool               whether the edge was cut at ``max_duration`` (so it does not reach ``goal``).
+    """
+
+    trajectory: LocalTrajectory
+    goal: np.ndarray
+    duration: float
+    cuts: tuple = ()
+    truncated: bool = False
+
+
 class Steering(ABC):
     """A steering method: start/goal states in, :class:`LocalTrajectory` out."""
 
@@ -58,6 +87,69 @@ class Steering(ABC):
     @abstractmethod
     def distance(self, start, goal) -> float:
         """Quasi-metric from ``start`` to ``goal`` (≥ 0, 0 iff equal; need not be symmetric)."""
+
+    # ------------------------------------------------------------------ planner edges
+    @property
+    @abstractmethod
+    def max_local_duration_s(self) -> float:
+        """The method's maximum local length as a duration, s (what :meth:`steer` truncates at)."""
+
+    @property
+    @abstractmethod
+    def segment_limits(self) -> np.ndarray:
+        """The method's parameters as a plan file stores them with each segment (kinospline: (4, 4) limits;
+        Dubins: [ρ m, v m/s])."""
+
+    @abstractmethod
+    def steering_goal(self, start, goal) -> np.ndarray:
+        """The goal :meth:`steer` steers to from ``start`` (a new float array: angles moved next to the start's …)."""
+
+    @abstractmethod
+    def duration_lower_bound(self, start, goal) -> float:
+        """A lower bound of the duration of the untruncated local trajectory from ``start`` to ``goal``, s."""
+
+    @abstractmethod
+    def duration_lower_bounds(self, starts, goal) -> np.ndarray:
+        """:meth:`duration_lower_bound` from each of ``starts`` (K states) to ``goal``, s (K,)."""
+
+    @abstractmethod
+    def duration_lower_bounds_from(self, start, goals) -> np.ndarray:
+        """:meth:`duration_lower_bound` from ``start`` to each of ``goals`` (K states), s (K,)."""
+
+    @abstractmethod
+    def _steer_full(self, start, goal) -> LocalTrajectory:
+        """The untruncated local trajectory from ``start`` to ``goal`` as given; ValueError when there is none."""
+
+    @abstractmethod
+    def _cut(self, trajectory: LocalTrajectory, max_duration: float) -> tuple[LocalTrajectory, float, tuple]:
+        """(cut trajectory, its duration s, its cuts) of ``trajectory`` cut at ``max_duration`` s."""
+
+    def sample_edge(self, trajectory: LocalTrajectory, dt: float) -> DesiredTrajectory:
+        """The desired samples of an edge on the grid t = k·dt (the method's default sampling)."""
+        return trajectory.sample(dt)
+
+    def connect(self, start, goal, *, max_duration: float, truncate: bool = True, exact: bool = False) -> SteerResult | None:
+        """The edge from ``start`` to ``goal`` (steered to as given: see :meth:`steering_goal`); None if the method
+        fails, if the edge is not longer than 1e-9 s, or, with ``exact``, if it does not reach ``goal`` within
+        ``max_duration`` s (its lower bound is tried first). With ``truncate`` an edge longer than ``max_duration`` is cut
+        there (:meth:`_cut`) and marked ``truncated``."""
+        if exact and self.duration_lower_bound(start, goal) > max_duration + 1e-9:
+            return None
+        try:
+            traj = self._steer_full(start, goal)
+        except ValueError:
+            return None
+        dur = traj.duration
+        if exact and dur > max_duration + 1e-12:
+            return None
+        cuts = ()
+        truncated = False
+        if truncate and dur > max_duration:
+            traj, dur, cuts = self._cut(traj, max_duration)
+            truncated = True
+        if not dur > 1e-9:
+            return None
+        return SteerResult(traj, goal, dur, cuts, truncated)
 
 
 def _desired_unchecked(samples: np.ndarray, dt_s: float, layout, t0_s: float, extras: dict) -> DesiredTrajectory:

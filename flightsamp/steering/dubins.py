@@ -362,5 +362,45 @@ class DubinsSteering(Steering):
     def distance(self, start, goal) -> float:
         return shortest_path(start, goal, self.turning_radius, self.speed).full_length
 
+    # ------------------------------------------------------------------ planner edges
+    @property
+    def max_local_duration_s(self) -> float:
+        """``max_length`` / v_magn, s (inf without truncation)."""
+        return math.inf if self.max_length is None else self.max_length / self.speed
+
+    @property
+    def segment_limits(self) -> np.ndarray:
+        """[ρ m, v_magn m/s] (a new array)."""
+        return np.array([self.turning_radius, self.speed])
+
+    def steering_goal(self, start, goal) -> np.ndarray:
+        """``goal`` as a float pose (Dubins paths steer to the pose as given)."""
+        return np.array(goal, dtype=float)
+
+    def _steer_full(self, start, goal) -> DubinsPath:
+        return shortest_path(start, goal, self.turning_radius, self.speed)
+
+    def _cut(self, trajectory: DubinsPath, max_duration: float) -> tuple[DubinsPath, float, tuple]:
+        """Cut at the arc length ``max_duration`` · v_magn; the cut is recorded as (length m, False)."""
+        p = trajectory.truncated(max_duration * self.speed)
+        return p, p.duration, ((float(p.length), False),) if p.length < p.full_length else ()
+
+    def sample_edge(self, trajectory: DubinsPath, dt: float) -> DesiredTrajectory:
+        """Samples with the exact velocity v_magn (cos θ, sin θ): every edge's first sample is its start pose driven at
+        v_magn, whatever the edge."""
+        return trajectory.sample(dt, velocity="exact")
+
+    def duration_lower_bound(self, start, goal) -> float:
+        """Euclidean distance / v_magn, s: a Dubins path is never shorter than the straight line."""
+        return float(math.hypot(goal[0] - start[0], goal[1] - start[1]) / self.speed)
+
+    def duration_lower_bounds(self, starts, goal) -> np.ndarray:
+        st = np.asarray(starts, dtype=float)
+        return np.hypot(goal[0] - st[:, 0], goal[1] - st[:, 1]) / self.speed
+
+    def duration_lower_bounds_from(self, start, goals) -> np.ndarray:
+        gs = np.asarray(goals, dtype=float)
+        return np.hypot(gs[:, 0] - start[0], gs[:, 1] - start[1]) / self.speed
+
 
 __all__ = ["DubinsPath", "DubinsSteering", "MAX_LOCAL_LENGTH_M", "V_MAGN", "WORDS", "shortest_path", "word_lengths"]

@@ -485,7 +485,8 @@ class KinosplineSteering(Steering):
         self.yaw_axis = yaw_axis
         self.planar = planar
 
-    def _goal(self, start: np.ndarray, goal) -> np.ndarray:
+    def steering_goal(self, start, goal) -> np.ndarray:
+        """``goal`` with the yaw axis's angle moved by 2π k next to the start's and, when planar, the start's altitude."""
         g = np.array(goal, dtype=float, copy=True)
         if self.yaw_axis is not None and self.yaw_axis < g.shape[0]:
             y = self.yaw_axis
@@ -496,12 +497,60 @@ class KinosplineSteering(Steering):
 
     def steer(self, start, goal) -> Kinospline:
         s = _as_states(start, "start")
-        traj = steer(s, self._goal(s, goal), self.limits)
+        traj = steer(s, self.steering_goal(s, goal), self.limits)
         return traj if self.max_duration is None else traj.truncated(self.max_duration, zero_jerk=True)
 
     def distance(self, start, goal) -> float:
         s = _as_states(start, "start")
-        return distance(s, self._goal(s, goal), self.limits)
+        return distance(s, self.steering_goal(s, goal), self.limits)
+
+    # ------------------------------------------------------------------ planner edges
+    @property
+    def max_local_duration_s(self) -> float:
+        return self.max_duration
+
+    @property
+    def segment_limits(self) -> np.ndarray:
+        """The (axes, 4) limits (v, a, j, s), shared by every segment."""
+        return self.limits
+
+    def _steer_full(self, start, goal) -> Kinospline:
+        return steer(np.ascontiguousarray(start), goal, self.limits)
+
+    def _cut(self, trajectory: Kinospline, max_duration: float) -> tuple[Kinospline, float, tuple]:
+        """Zero-jerk cut: the state at its end has zero jerk like the start of the next kinospline (jerk-continuous
+        tree)."""
+        return trajectory.truncated(max_duration, zero_jerk=True), max_duration, ((float(max_duration), True),)
+
+    def duration_lower_bound(self, start, goal) -> float:
+        """On every axis |Δv| ≤ a_max T, |Δx| ≤ v_max T and |Δx| ≤ |v₀| T + a_max T²/2 (|a| ≤ a_max), s."""
+        v = self.limits[:, 0]
+        a = self.limits[:, 1]
+        dx = np.abs(goal[:, 0] - start[:, 0])
+        v0 = np.abs(start[:, 1])
+        t_v = np.abs(goal[:, 1] - start[:, 1]) / a
+        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
+        return float(max(t_v.max(), t_x.max(), (dx / v).max()))
+
+    def duration_lower_bounds(self, starts, goal) -> np.ndarray:
+        v = self.limits[:, 0]
+        a = self.limits[:, 1]
+        st = np.asarray(starts, dtype=float)
+        dx = np.abs(goal[None, :, 0] - st[:, :, 0])
+        v0 = np.abs(st[:, :, 1])
+        t_v = np.abs(goal[None, :, 1] - st[:, :, 1]) / a
+        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
+        return np.maximum(np.maximum(t_v.max(axis=1), t_x.max(axis=1)), (dx / v).max(axis=1))
+
+    def duration_lower_bounds_from(self, start, goals) -> np.ndarray:
+        v = self.limits[:, 0]
+        a = self.limits[:, 1]
+        gs = np.asarray(goals, dtype=float)
+        dx = np.abs(gs[:, :, 0] - start[None, :, 0])
+        v0 = np.abs(start[:, 1])[None, :]
+        t_v = np.abs(gs[:, :, 1] - start[None, :, 1]) / a
+        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
+        return np.maximum(np.maximum(t_v.max(axis=1), t_x.max(axis=1)), (dx / v).max(axis=1))
 
 
 __all__ = [

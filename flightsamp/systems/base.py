@@ -38,6 +38,8 @@ class System:
     dim : int                      dimension of the world positions (bounds, obstacles): 3 or 2 (planar).
     steering_kind : str            the steering method of its missions (``SteeringSpec.kind``).
     steering_factory : callable    mission -> :class:`~flightsamp.steering.base.Steering` of that mission.
+    state_space_factory : callable  () -> :class:`~flightsamp.planning.spaces.StateSpace` of the planners' tree states
+                                   (states the steering connects).
     supports_perch : bool          whether a perch (and so rings, §6.3.2) can be mounted.
     has_hold : bool                whether the robot can stop and hold at the goal (a DFL controller cannot).
     simulator_ref : str            ``"module:Class"`` of its simulator in the ``sim`` package, imported by ``sim`` only
@@ -72,6 +74,7 @@ class System:
     desired_state_reader: Callable
     pose_of_desired: Callable
     closed_loop_builder: Callable = field(repr=False, default=None)
+    state_space_factory: Callable = field(repr=False, default=None)
 
     @property
     def planar(self) -> bool:

@@ -36,6 +36,12 @@ def _steering(mission):
                           max_length=float(mission.planner.max_local_length))
 
 
+def _state_space():
+    from flightsamp.planning.spaces import PoseSpace
+
+    return PoseSpace()
+
+
 def _closed_loop(**kw):
     from flightsamp.sensitivity.closed_loop import diff_drive_dfl
 
@@ -69,4 +75,5 @@ DIFF_DRIVE = System(
     desired_state_reader=_read_state,
     pose_of_desired=_pose,
     closed_loop_builder=_closed_loop,
+    state_space_factory=_state_space,
 )

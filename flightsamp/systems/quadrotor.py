@@ -54,6 +54,12 @@ def _steering(mission):
                               planar=mission.planner.fixed_altitude_m is not None)
 
 
+def _state_space():
+    from flightsamp.planning.spaces import KinosplineSpace
+
+    return KinosplineSpace()
+
+
 def _closed_loop(**kw):
     from flightsamp.sensitivity.closed_loop import quadrotor_lee
 
@@ -92,4 +98,5 @@ QUADROTOR = System(
     desired_state_reader=_read_state,
     pose_of_desired=_pose,
     closed_loop_builder=_closed_loop,
+    state_space_factory=_state_space,
 )

@@ -16,9 +16,10 @@ import pytest
 from flightsamp.cli import main
 from flightsamp.layout import DIFF_DRIVE_DESIRED
 from flightsamp.planning.base import Problem, StopCondition
-from flightsamp.planning.diff_drive import DiffDriveProblem, desired_poses
 from flightsamp.planning.plan_file import load_plan
 from flightsamp.planning.registry import planner_class
+from flightsamp.planning.spaces import PoseSpace, desired_poses
+from flightsamp.steering.dubins import DubinsSteering
 from flightsamp.worlds import load_mission
 
 CORRIDOR = "missions/diff_drive_corridor.toml"
@@ -38,7 +39,7 @@ def _check_chain(p, r):
     for s in segs[:-1]:
         assert not s.terminal and s.spline.length <= 1.0 + 1e-12  # max_local_length, m
         if s.cuts:
-            assert s.cuts == ((1.0, False),) and math.isclose(s.duration, 1.0 / p.speed_m_s)
+            assert s.cuts == ((1.0, False),) and math.isclose(s.duration, 1.0 / p.steering.speed)
     assert segs[-1].terminal
     d = r.desired
     assert d.layout is DIFF_DRIVE_DESIRED
@@ -46,12 +47,12 @@ def _check_chain(p, r):
     np.testing.assert_allclose(d["pos"][-1], p.goal[:2], atol=1e-12)
     # forward at v_magn along the heading (exact velocities), steps of ≤ v dt
     speed = np.linalg.norm(d["vel"], axis=1)
-    np.testing.assert_allclose(speed, p.speed_m_s, rtol=1e-12)
-    assert np.all(np.linalg.norm(np.diff(d["pos"], axis=0), axis=1) <= p.speed_m_s * p.dt_s + 1e-9)
+    np.testing.assert_allclose(speed, p.steering.speed, rtol=1e-12)
+    assert np.all(np.linalg.norm(np.diff(d["pos"], axis=0), axis=1) <= p.steering.speed * p.dt_s + 1e-9)
 
 
 def test_rrt_and_sarrt_plan_the_corridor(problem):
-    assert isinstance(problem, DiffDriveProblem)
+    assert isinstance(problem.space, PoseSpace) and isinstance(problem.steering, DubinsSteering)
     rrt = planner_class("rrt")(problem).solve(np.random.default_rng(0), StopCondition(BUDGET, None))
     sarrt = planner_class("sarrt")(problem).solve(np.random.default_rng(SARRT_SEED), StopCondition(BUDGET, None))
     assert rrt.solved and sarrt.solved

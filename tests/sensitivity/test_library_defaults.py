@@ -10,13 +10,12 @@ from flightsamp.logs import conformance
 from flightsamp.optimize import aoptim
 from flightsamp.planning import registry
 from flightsamp.planning.base import Problem, flat_states
-from flightsamp.planning.diff_drive import DiffDriveProblem
 from flightsamp.sensitivity import closed_loop
 from flightsamp.worlds import rings
 
 
 @pytest.mark.parametrize("fn", [closed_loop.quadrotor_lee, closed_loop.diff_drive_dfl, Problem.from_mission,
-                                DiffDriveProblem.from_mission, aoptim.base_problem])
+                                aoptim.base_problem])
 def test_library_entry_points_default_to_the_library_integrator(fn):
     assert inspect.signature(fn).parameters["integrator"].default == closed_loop.LIBRARY_INTEGRATOR == "euler"
 
