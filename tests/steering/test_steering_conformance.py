@@ -65,3 +65,32 @@ def test_fast_construction_matches_the_public_constructors(make):
         assert np.array_equal(other.evaluate(ts), traj.evaluate(ts))
         assert np.array_equal(other.sample(0.05).samples, tr.samples)
         assert np.array_equal(other.end_state, traj.end_state)
+
+
+@pytest.mark.parametrize("make", [kino_case, dubins_case], ids=["kinospline", "dubins"])
+def test_connect_truncates_or_connects_exactly(make):
+    """connect() cuts an edge at max_duration (marked truncated, cuts recorded), connects exactly only within
+    max_duration, and its duration lower bounds bound the untruncated duration (scalar and batched forms agree)."""
+    steering, start, goal = make()
+    g = steering.steering_goal(start, goal)
+    full = steering.connect(start, g, max_duration=np.inf)
+    assert full is not None and not full.truncated and full.cuts == ()
+    T = full.duration
+    assert T > 0.2 and np.allclose(np.asarray(full.trajectory.end_state), np.asarray(g), atol=1e-6)
+    lb = steering.duration_lower_bound(start, g)
+    assert 0 < lb <= T + 1e-9
+    np.testing.assert_array_equal(steering.duration_lower_bounds(np.stack([start, start]), g), [lb, lb])
+    np.testing.assert_array_equal(steering.duration_lower_bounds_from(start, np.stack([g, g])), [lb, lb])
+    # extension: cut at half the duration, the cut recorded in the method's terms
+    half = steering.connect(start, g, max_duration=T / 2)
+    assert half.truncated and len(half.cuts) == 1 and half.duration == pytest.approx(T / 2)
+    assert np.allclose(np.asarray(half.trajectory.evaluate(T / 4)), np.asarray(full.trajectory.evaluate(T / 4)))
+    # an untruncated request returns the whole edge; an exact one only when it fits
+    assert steering.connect(start, g, max_duration=T / 2, truncate=False).duration == pytest.approx(T)
+    assert steering.connect(start, g, max_duration=T / 2, truncate=False, exact=True) is None
+    exact = steering.connect(start, g, max_duration=T * 1.01, exact=True)
+    assert exact is not None and not exact.truncated and exact.duration == pytest.approx(T)
+    # the edge's samples are a DesiredTrajectory of the method's layout, starting at the start
+    d = steering.sample_edge(half.trajectory, 0.05)
+    assert isinstance(d, DesiredTrajectory) and d.layout is steering.sample_edge(full.trajectory, 0.05).layout
+    assert np.shape(steering.segment_limits)[0] >= 2 and steering.max_local_duration_s == pytest.approx(1.0)
