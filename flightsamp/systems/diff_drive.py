@@ -57,6 +57,12 @@ def diff_drive_dfl(
                       integrator, substeps)
 
 
+def _state_space():
+    from flightsamp.planning.spaces import PoseSpace
+
+    return PoseSpace()
+
+
 def diff_drive_state_from_desired(qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Diff-drive state on a desired sample: (q = [x, y, θ] (m, m, rad), ξ = [ξ_v, 0, 0]) with the heading and the
     speed state ξ_v (m/s) from the desired velocity; ValueError at zero desired speed."""
@@ -115,4 +121,5 @@ DIFF_DRIVE = System(
     state_from_desired=_state_from_desired,
     check_initial_states=_check_initial_states,
     closed_loop_builder=diff_drive_dfl,
+    state_space_factory=_state_space,
 )

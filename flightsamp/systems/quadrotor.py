@@ -70,6 +70,12 @@ def quadrotor_lee(
                       integrator, substeps)
 
 
+def _state_space():
+    from flightsamp.planning.spaces import KinosplineSpace
+
+    return KinosplineSpace()
+
+
 def quadrotor_state_from_desired(qd0: np.ndarray, params: QuadrotorParams) -> np.ndarray:
     """The quadrotor state (13,) on a desired sample: position and velocity as desired, attitude from the
     differential flatness (thrust along a_d + g e₃, yaw ψ_d: :func:`~flightsamp.control.lee.desired_rotation`),
@@ -137,4 +143,5 @@ QUADROTOR = System(
     state_from_desired=_state_from_desired,
     check_initial_states=_check_initial_states,
     closed_loop_builder=quadrotor_lee,
+    state_space_factory=_state_space,
 )
