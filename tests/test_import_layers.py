@@ -19,7 +19,6 @@ PACKAGE = ROOT / "flightsamp"
 #: an expected failure until it is gone, then this list is to lose it (strict xfail).
 KNOWN_CYCLES = (
     ("flightsamp.planning.base", "flightsamp.planning.diff_drive"),           # Problem.for_mission → DiffDriveProblem
-    ("flightsamp.sensitivity.ckernels", "flightsamp.sensitivity.kernels"),    # ckernels.trace ↔ kernels' C backend
     ("flightsamp.worlds.mission", "flightsamp.worlds.rings"),                 # ring waypoints ↔ Waypoint/Ring types
 )
 

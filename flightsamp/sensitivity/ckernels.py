@@ -22,6 +22,7 @@ import os
 import platform
 import shutil
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 
 from flightsamp.sensitivity.autodiff import Tape, Var, reachable
@@ -413,11 +414,15 @@ def _c_array(a) -> str:
     return "{" + ", ".join(repr(float(x)) for x in a) + "}"
 
 
-def generate(spec, uncertain: tuple[str, ...], n_extra: int, options: tuple, prefix: str, tableaus: dict) -> str:
-    """C source of the kernels of ``spec`` (see :func:`flightsamp.sensitivity.kernels.trace`)."""
-    from flightsamp.sensitivity.kernels import trace
+def state_tangent(i: int) -> tuple[str, str]:
+    """The tangent source of state i for :func:`flightsamp.sensitivity.kernels.trace`: the vector ``XS[i]``."""
+    return ("VEC", f"XS[{i}]")
 
-    tape, sdot, u, n_tan = trace(spec, uncertain, n_extra, options, lambda i: ("VEC", f"XS[{i}]"))
+
+def generate(spec, uncertain: tuple[str, ...], n_extra: int, options: tuple, prefix: str, tableaus: dict, traced) -> str:
+    """C source of the kernels of ``spec`` from ``traced`` = (tape, sdot, u, n_tan), the model traced by
+    :func:`flightsamp.sensitivity.kernels.trace` with :func:`state_tangent`."""
+    tape, sdot, u, n_tan = traced
     outputs = [(f"sdot[{i}]", v, f"Sdot[{i}]" if n_tan else "") for i, v in enumerate(sdot)]
     outputs += [(f"u[{i}]", v, f"U[{i}]" if n_tan else "") for i, v in enumerate(u)]
     fields, init, body = emit_c(tape, outputs)
@@ -450,14 +455,15 @@ def paths(spec, digest: str, cache: Path) -> tuple[Path, Path]:
     return cache / f"{prefix}.so", cache / f"{prefix}_c.py"
 
 
-def build(spec, uncertain, n_extra, options, digest: str, cache: Path, tableaus: dict) -> Path:
-    """Compile the C kernels and write their numba wrapper module; returns the wrapper's path."""
+def build(spec, uncertain, n_extra, options, digest: str, cache: Path, tableaus: dict, trace: Callable[[], tuple]) -> Path:
+    """Compile the C kernels and write their numba wrapper module; returns the wrapper's path. ``trace()`` gives the
+    traced model (see :func:`generate`), called only when the library is not in the cache yet."""
     prefix = _prefix(spec, digest)
     so, py = paths(spec, digest, cache)
     if not so.exists():
         c_path = cache / f"{prefix}.c"
         tmp_c = c_path.with_suffix(f".{os.getpid()}.c")
-        tmp_c.write_text(generate(spec, tuple(uncertain), n_extra, tuple(options), prefix, tableaus))
+        tmp_c.write_text(generate(spec, tuple(uncertain), n_extra, tuple(options), prefix, tableaus, trace()))
         os.replace(tmp_c, c_path)
         tmp_so = so.with_suffix(f".{os.getpid()}.so")
         r = subprocess.run([compiler(), *CC_FLAGS, "-o", str(tmp_so), str(c_path), "-lm"], capture_output=True, text=True)

@@ -22,9 +22,11 @@ from types import ModuleType
 
 log = logging.getLogger(__name__)
 
-#: Typical first-run compile times, s, for the "compiling kernels" message: one closed loop's sensitivity kernels
-#: with the C backend (gcc, then numba's wrappers) or the numba backend, and the SIL simulator's kernels.
-COMPILE_ESTIMATE_S = {"c": 10.0, "numba": 30.0, "sim": 50.0}
+#: Typical first-run compile times on the 2-core machine class, s, for the "compiling kernels" message: one closed
+#: loop's sensitivity kernels with the C backend (gcc, then numba's wrappers) or the numba backend, the SIL simulator's
+#: kernels, and the kinospline steering kernels. ``tools/bench/first_plan.py`` measures the first plan's compile items
+#: in units of a reference compile (``compile_over_reference``), from which these are set.
+COMPILE_ESTIMATE_S = {"c": 5.0, "numba": 30.0, "sim": 50.0, "kinospline": 35.0}
 
 
 def cache_dir() -> Path:

@@ -36,6 +36,7 @@ from types import ModuleType, SimpleNamespace
 
 import numpy as np
 
+from flightsamp.sensitivity import ckernels
 from flightsamp.sensitivity.autodiff import TRACE_MATH, Tape, emit
 from flightsamp.sensitivity.codegen import (
     COMPILE_ESTIMATE_S,
@@ -414,8 +415,6 @@ def backend() -> str:
     if choice not in ("auto", "c", "numba"):
         raise ValueError(f"FLIGHTSAMP_KERNEL_BACKEND must be auto, c or numba, got {choice!r}")
     if choice == "auto":
-        from flightsamp.sensitivity import ckernels
-
         return "c" if ckernels.compiler() else "numba"
     return choice
 
@@ -435,13 +434,12 @@ def _build(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: 
                 + read_sources(spec.source_files) + _DRIVERS + repr(TABLEAUS))
     what = f"the {spec.name} sensitivity kernels, {len(uncertain) + n_extra} parameters"
     if backend() == "c":
-        from flightsamp.sensitivity import ckernels
-
         so, py = ckernels.paths(spec, dg, cache_dir())
         if not (so.exists() and numba_cached(py)):
             announce_compile(what + ", C backend", COMPILE_ESTIMATE_S["c"])
         try:
-            path = ckernels.build(spec, uncertain, n_extra, options, dg, cache_dir(), TABLEAUS)
+            path = ckernels.build(spec, uncertain, n_extra, options, dg, cache_dir(), TABLEAUS,
+                                  lambda: trace(spec, uncertain, n_extra, options, ckernels.state_tangent))
         except (RuntimeError, OSError) as e:  # a broken toolchain must not stop the engine
             log.warning("C kernels unavailable (%s); using the numba backend", e)
         else:

@@ -484,6 +484,7 @@ class KinosplineSteering(Steering):
         self.max_duration = max_duration
         self.yaw_axis = yaw_axis
         self.planar = planar
+        _k.announce_compile_once()
 
     def _goal(self, start: np.ndarray, goal) -> np.ndarray:
         g = np.array(goal, dtype=float, copy=True)

@@ -57,6 +57,10 @@ checks only the caller's own source file for changes: after editing a module her
 folder of this package (or set ``NUMBA_CACHE_DIR`` to a fresh folder) so that the other modules recompile.
 """
 
+import threading
+from pathlib import Path
+
+from flightsamp.sensitivity.codegen import COMPILE_ESTIMATE_S, announce_compile, numba_cached
 from flightsamp.steering._kinospline.axis import check_boundary, solve_opt
 from flightsamp.steering._kinospline.common import BAD_LIMITS, INFEASIBLE_GOAL, INFEASIBLE_START, NO_SOLUTION, NPIECE, OK
 from flightsamp.steering._kinospline.evaluate import all_finite_positive, end_states, evaluate, evaluate_axes, knots, sample_desired, steer_knots
@@ -71,6 +75,7 @@ __all__ = [
     "NPIECE",
     "OK",
     "all_finite_positive",
+    "announce_compile_once",
     "check_boundary",
     "end_states",
     "evaluate",
@@ -83,3 +88,16 @@ __all__ = [
     "truncate_zero_jerk",
     "truncated_zero_jerk",
 ]
+
+
+_announced = threading.Event()
+
+
+def announce_compile_once() -> None:
+    """Says (once per process, :func:`flightsamp.sensitivity.codegen.announce_compile`) that the kinospline kernels
+    compile, when numba's cache holds none of the synchronisation's entry point yet (``sync.*.nbi`` in this package's
+    ``__pycache__``)."""
+    if not _announced.is_set():
+        _announced.set()
+        if not numba_cached(Path(__file__).with_name("sync.py")):
+            announce_compile("the kinospline steering kernels", COMPILE_ESTIMATE_S["kinospline"])
