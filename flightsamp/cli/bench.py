@@ -58,6 +58,7 @@ REFERENCE = {
     "ring_success_unoptimized": ("≤ 0.4", "0.3 (3/10 real flights)", "§6.3.2"),
     "gru_100_batched_ms_per_traj": ("≤ 0.05", "", ""),
     "dataset_8000_s": ("≤ 60", "", ""),
+    "compile_s": ("≤ 30", "", ""),
 }
 
 
