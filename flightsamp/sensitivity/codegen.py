@@ -46,10 +46,26 @@ def read_sources(files) -> str:
     return "".join(Path(f).read_text() for f in files)
 
 
+def numba_cache_dirs(module_path: Path) -> list[Path]:
+    """The folders where numba's on-disk cache (``cache=True``) may keep the functions of the module at
+    ``module_path``: the user-provided ``$NUMBA_CACHE_DIR`` (numba's ``UserProvidedCacheLocator`` layout, a
+    sub-folder named after the module's folder and its SHA-1), which numba tries first, and ``__pycache__`` next
+    to the module."""
+    from numba.core import caching, config
+
+    module_path = Path(module_path)
+    dirs = []
+    if config.CACHE_DIR:
+        dirs.append(Path(config.CACHE_DIR) / caching.UserProvidedCacheLocator.get_suitable_cache_subpath(str(module_path)))
+    dirs.append(module_path.parent / "__pycache__")
+    return dirs
+
+
 def numba_cached(module_path: Path) -> bool:
-    """Whether numba's on-disk cache (``cache=True``) already holds functions of the module at ``module_path``: its
-    index files ``__pycache__/STEM.FUNCTION-LINE.pyXY.nbi`` next to the module."""
-    return any((Path(module_path).parent / "__pycache__").glob(f"{Path(module_path).stem}.*.nbi"))
+    """Whether numba's on-disk cache already holds functions of the module at ``module_path``: its index files
+    ``STEM.FUNCTION-LINE.pyXY.nbi`` in one of :func:`numba_cache_dirs`."""
+    stem = Path(module_path).stem
+    return any(any(d.glob(f"{stem}.*.nbi")) for d in numba_cache_dirs(module_path))
 
 
 def announce_compile(what: str, estimate_s: float) -> None:

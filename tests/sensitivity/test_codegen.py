@@ -46,6 +46,19 @@ def test_announce_only_when_numba_has_not_cached_the_module(tmp_path, caplog):
     assert not any("compiling" in r.getMessage() for r in caplog.records)
 
 
+def test_numba_cached_finds_the_cache_in_numba_cache_dir(tmp_path, monkeypatch):
+    from numba.core import config
+
+    monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "numba-cache"))
+    path = tmp_path / "gen" / "gen_z.py"
+    path.parent.mkdir()
+    path.write_text("import numba\n\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n")
+    assert not codegen.numba_cached(path)
+    assert codegen.import_path(path, "flightsamp_test").twice(1.5) == 3.0      # compiled, index written under CACHE_DIR
+    assert not (path.parent / "__pycache__").exists()
+    assert codegen.numba_cached(path)
+
+
 def test_module_cache_builds_each_key_once_across_threads():
     cache, built = codegen.ModuleCache(), []
 
