@@ -8,12 +8,14 @@ generated kernels, ``NUMBA_CACHE_DIR`` unset (numba's default layout, ``__pycach
 fresh install has it). In subprocesses started in that tree it then times:
 
 * ``reference_compile_s`` — numba compiling a fixed reference function (:data:`REFERENCE`, no cache), the
-  machine's speed baseline measured in the same run;
+  machine's speed baseline measured in the same run: the median of three runs (before, between and after the
+  plans; a shared machine's load changes during the bench);
 * ``cold_s`` — the first ``flightsamp plan missions/window.toml`` with the demo's planner and integrator (sarrt,
   RK4 tubes) on an iteration budget, every kernel compiled;
 * ``warm_s`` — the same command again (numba's and the kernel cache's files from the first run on disk);
 * ``compile_s`` = ``cold_s`` − ``warm_s``, and ``compile_over_reference`` = ``compile_s`` / ``reference_compile_s``
   (machine-independent);
+* ``announced`` — the "compiling … (first run only, ≈ N s)" lines of the cold run (the plans run with ``-v``);
 * ``items`` — what compiled in the cold run, the ``top`` longest first: numba's own compile events
   (``numba.core.event``, ``numba:compile``, self time: a callee compiled inside its caller is charged to the
   callee), the C compiler's runs (``gcc``) and the cache loads of the warm run are not counted;
@@ -133,9 +135,15 @@ def _timed(cmd: list[str], cwd: Path, env: dict) -> tuple[float, subprocess.Comp
     return time.perf_counter() - t0, r
 
 
+def _reference(tree: Path, env: dict) -> float:
+    """Seconds numba takes to compile :data:`REFERENCE` in a new process."""
+    _, r = _timed([sys.executable, "-c", REFERENCE], tree, env)
+    return float(r.stdout.strip().splitlines()[-1])
+
+
 def _plan(tree: Path, env: dict, plan_args: list[str], out_name: str) -> tuple[float, list, str]:
     events = tree / f"{out_name}.events.json"
-    dt, r = _timed([sys.executable, "-c", PROBE, str(events), "plan", *plan_args, "-o", str(tree / f"{out_name}.json")],
+    dt, r = _timed([sys.executable, "-c", PROBE, str(events), "-v", "plan", *plan_args, "-o", str(tree / f"{out_name}.json")],
                    tree, env)
     if r.returncode != 0:
         raise SystemExit(f"first_plan: `flightsamp plan` exited {r.returncode}: {r.stderr.strip()[-400:]}")
@@ -158,10 +166,12 @@ def measure(max_iterations: int, top: int, plan_args: list[str] | None = None) -
         tree = Path(tmp) / "tree"
         copy_tracked_files(ROOT, tree)
         env = _fresh_env(tree)
-        ref_s, r = _timed([sys.executable, "-c", REFERENCE], tree, env)
-        reference_compile_s = float(r.stdout.strip().splitlines()[-1])
+        refs = [_reference(tree, env)]
         cold_s, cold_events, cold_err = _plan(tree, env, plan_args, "cold")
+        refs.append(_reference(tree, env))
         warm_s, warm_events, _ = _plan(tree, env, plan_args, "warm")
+        refs.append(_reference(tree, env))
+        reference_compile_s = sorted(refs)[1]
         same = (tree / "cold.json").read_bytes() == (tree / "warm.json").read_bytes()
     items = _aggregate(cold_events)
     compile_s = cold_s - warm_s
@@ -169,7 +179,7 @@ def measure(max_iterations: int, top: int, plan_args: list[str] | None = None) -
     return {
         "machine": platform.node(), "cpus": os.cpu_count(), "python": platform.python_version(),
         "plan_args": plan_args,
-        "reference_compile_s": reference_compile_s,
+        "reference_compile_s": reference_compile_s, "reference_compile_runs_s": refs,
         "cold_s": cold_s, "warm_s": warm_s, "compile_s": compile_s,
         "compile_over_reference": compile_s / reference_compile_s,
         "cold_numba_compile_s": sum(dt for k, _, dt in cold_events if k == "numba"),
