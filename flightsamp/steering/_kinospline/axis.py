@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from flightsamp.steering._kinospline.common import (
@@ -59,10 +60,10 @@ def solve_opt(v0, a0, dx, v1, a1, lim, dur, snap):
         snap[:] = 0.0
         return 0.0, OK
     t_best = 1e300
-    t_best, jumps = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, False)
+    t_best, jumps = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, np.bool_(False))
     t_best = _s1_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best)
     if jumps > 0 or t_best >= 1e299:
-        t_best, _ = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, True)
+        t_best, _ = _s2_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, np.bool_(True))
     if t_best >= 1e299:
         t_best = _f3_best(v0, a0, dx, v1, a1, lim, dur, snap, t_best, -1.0)
     if t_best >= 1e299:

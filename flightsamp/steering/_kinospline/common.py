@@ -137,7 +137,10 @@ def _vsolve_from(v, a, vt, at, a_max, j_max, s_max, guess):
 
 @njit(cache=True)
 def _emit_jp(dur, snap, k, a, b, s_max, j_max):
-    """Write JP(a → b) into pieces k, k+1, k+2."""
+    """Write JP(a → b) into pieces k, k+1, k+2.
+
+    Callers pass piece indices and flags as typed values (``np.int64(8)``, ``np.bool_(True)``), not literals: numba
+    compiles a separate specialisation of a callee for every literal argument, which costs first-run compile time."""
     da = b - a
     sg = 1.0 if da >= 0.0 else -1.0
     tau, tj = _jp_times(abs(da), s_max, j_max)

@@ -156,7 +156,7 @@ def sample_desired(tks, sts, snaps, t_end, dt, n, pos_axes, yaw_axis, lay, buf):
         qc[4] = -1
         ec[:] = -1
         ec[3] = c
-        _fill_axis(tks[i], sts[i], snaps[i], t_end, dt, n, qb, size, qc, jb, 3, ec)
+        _fill_axis(tks[i], sts[i], snaps[i], t_end, dt, n, qb, size, qc, jb, np.int64(3), ec)
         _fill_snap(tks[i], snaps[i], t_end, dt, n, sb, 3, c)
     if yaw_axis >= 0:
         qc[:] = -1
@@ -164,7 +164,7 @@ def sample_desired(tks, sts, snaps, t_end, dt, n, pos_axes, yaw_axis, lay, buf):
         qc[1] = lay[5]
         ec[:] = -1
         ec[2] = 0
-        _fill_axis(tks[yaw_axis], sts[yaw_axis], snaps[yaw_axis], t_end, dt, n, qb, size, qc, yb, 1, ec)
+        _fill_axis(tks[yaw_axis], sts[yaw_axis], snaps[yaw_axis], t_end, dt, n, qb, size, qc, yb, np.int64(1), ec)
     for m in range(n):
         buf[nq + 7 * n + m] = dt * m
 

@@ -31,13 +31,13 @@ def _f3_build(vc, v0, a0, v1, a1, lim, dur, snap):
     """
     amax, jmax, smax = lim[1], lim[2], lim[3]
     pa, ta = _vsolve(v0, a0, vc, 0.0, amax, jmax, smax)
-    _emit_jp_hold(dur, snap, 0, a0, pa, ta, smax, jmax)
-    _emit_jp_hold(dur, snap, 4, pa, 0.0, 0.0, smax, jmax)  # piece 7: the cruise
+    _emit_jp_hold(dur, snap, np.int64(0), a0, pa, ta, smax, jmax)
+    _emit_jp_hold(dur, snap, np.int64(4), pa, 0.0, 0.0, smax, jmax)  # piece 7: the cruise
     pb, tb = _vsolve(vc, 0.0, v1, a1, amax, jmax, smax)
-    _emit_jp_hold(dur, snap, 8, 0.0, pb, tb, smax, jmax)
-    _emit_jp(dur, snap, 12, pb, a1, smax, jmax)
-    xa, _, _, _, t_a = _run(0.0, v0, a0, dur, snap, 0, 7)
-    xb, _, _, _, t_b = _run(0.0, vc, 0.0, dur, snap, 8, NPIECE)
+    _emit_jp_hold(dur, snap, np.int64(8), 0.0, pb, tb, smax, jmax)
+    _emit_jp(dur, snap, np.int64(12), pb, a1, smax, jmax)
+    xa, _, _, _, t_a = _run(0.0, v0, a0, dur, snap, np.int64(0), np.int64(7))
+    xb, _, _, _, t_b = _run(0.0, vc, 0.0, dur, snap, np.int64(8), np.int64(NPIECE))
     return xa, xb, t_a, t_b
 
 

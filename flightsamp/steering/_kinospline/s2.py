@@ -51,13 +51,13 @@ def _s2_build(q, v0, a0, v1, a1, lim, dur, snap, mirror, guess):
         vp = v0 + 0.5 * _jp_len(p1 - a0, smax, jmax) * (a0 + p1) + p1 * t1
         p2, t2 = _vsolve_from(vp, p1, v1, a1, amax, jmax, smax, guess)
         ps = p2
-    _emit_jp_hold(dur, snap, 0, a0, p1, t1, smax, jmax)
-    _emit_jp_hold(dur, snap, 4, p1, p2, t2, smax, jmax)
-    _emit_jp(dur, snap, 8, p2, a1, smax, jmax)
+    _emit_jp_hold(dur, snap, np.int64(0), a0, p1, t1, smax, jmax)
+    _emit_jp_hold(dur, snap, np.int64(4), p1, p2, t2, smax, jmax)
+    _emit_jp(dur, snap, np.int64(8), p2, a1, smax, jmax)
     for k in range(11, NPIECE):
         dur[k] = 0.0
         snap[k] = 0.0
-    x, _, _, _, _ = _run(0.0, v0, a0, dur, snap, 0, NPIECE)
+    x, _, _, _, _ = _run(0.0, v0, a0, dur, snap, np.int64(0), np.int64(NPIECE))
     return x, ps
 
 
