@@ -381,6 +381,17 @@ class Kinospline(LocalTrajectory):
         return _desired_unchecked(q, float(dt), _LAY, 0.0, extras)
 
 
+_first_steer = True
+
+
+def _announce_compile() -> None:
+    """Before the first :func:`steer` of the process: say that the kinospline kernels compile when numba has not
+    cached them (:func:`_kinospline.announce_compile_once`)."""
+    global _first_steer
+    _first_steer = False
+    _k.announce_compile_once()
+
+
 def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
     """Synchronised time-optimal kinospline between two multi-axis states.
 
@@ -404,6 +415,8 @@ def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
     ValueError
         On infeasible boundary states (see :func:`solve_axis`) or mismatched shapes.
     """
+    if _first_steer:
+        _announce_compile()
     n = start.shape[0] if type(start) is np.ndarray and start.ndim == 2 else -1
     if (
         n > 0

@@ -28,3 +28,19 @@ def test_a_cached_kinospline_says_nothing(monkeypatch, caplog):
     with caplog.at_level(logging.INFO, logger="flightsamp"):
         KinosplineSteering()
     assert _notices(caplog) == []
+
+
+def test_the_first_steer_announces_an_uncached_compile(monkeypatch, caplog):
+    import numpy as np
+
+    from flightsamp.steering import kinospline
+
+    monkeypatch.setattr(_kinospline, "numba_cached", lambda path: False)
+    monkeypatch.setattr(_kinospline, "_announced", type(_kinospline._announced)())
+    monkeypatch.setattr(kinospline, "_first_steer", True)
+    start, goal = np.zeros((4, 3)), np.zeros((4, 3))
+    goal[:, 0] = 1.0
+    with caplog.at_level(logging.INFO, logger="flightsamp"):
+        kinospline.steer(start, goal)
+        kinospline.steer(start, goal)
+    assert len(_notices(caplog)) == 1
