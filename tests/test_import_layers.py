@@ -15,11 +15,6 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "flightsamp"
 
-#: Import cycles that exist in modules outside the CLI and are to be closed by their owners (issue 21): each one is
-#: an expected failure until it is gone, then this list is to lose it (strict xfail).
-KNOWN_CYCLES = (
-    ("flightsamp.sensitivity.ckernels", "flightsamp.sensitivity.kernels"),    # ckernels.trace ↔ kernels' C backend
-)
 
 
 def _module_name(path: Path) -> str:
@@ -107,14 +102,8 @@ def test_only_the_command_line_imports_the_simulator():
 
 
 def test_the_flightsamp_modules_import_each_other_without_a_new_cycle():
-    new = [c for c in import_cycles(import_graph()) if c not in KNOWN_CYCLES]
+    new = import_cycles(import_graph())
     assert not new, "import cycles: " + "; ".join(" ↔ ".join(c) for c in new)
-
-
-@pytest.mark.parametrize("cycle", [pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="known cycle, to be closed"),
-                                                id=" <-> ".join(c)) for c in KNOWN_CYCLES])
-def test_a_known_cycle_is_closed(cycle):
-    assert cycle not in import_cycles(import_graph())
 
 
 def test_the_graph_sees_function_level_imports_and_finds_a_cycle(tmp_path):
