@@ -1,6 +1,8 @@
 """The ``flightsamp`` command line (edge module: argument parsing and printing only).
 
-One module per command (family) in this package; each adds its parser and sets ``func``, the function that runs it.
+One module per command in this package (``bridge`` holds ``fly`` and ``sitl``); each adds its parser and sets ``func``,
+the function that runs it; :func:`commands` lists them. Helpers shared by a family of commands live in the private
+``_logs_common`` and ``_learning_common``.
 Exit codes (:mod:`flightsamp.cli.exit_codes`): 0 ok, 1 no result, 2 bad input (one line on stderr, no traceback).
 Every option is typed by a validator of :mod:`flightsamp.cli.args` and checked when the command line is parsed,
 before any work. An interrupt (Ctrl-C) is exit 1 with one line; so is an exception no command handles (a bug),
@@ -11,6 +13,7 @@ unless ``FLIGHTSAMP_TRACEBACK`` is set. This package is the only part of ``fligh
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import os
 import sys
@@ -85,32 +88,43 @@ def configure_logging(args: argparse.Namespace) -> int:
     return level
 
 
+def commands() -> tuple:
+    """Every command's parser adder (called with the subparsers: adds the command's parser and sets ``func``), in the
+    order ``flightsamp --help`` lists them."""
+    from flightsamp.cli import (
+        bench,
+        bridge,
+        calibrate,
+        conformance,
+        dataset,
+        demo,
+        eval_model,
+        import_genom,
+        import_ulog,
+        log,
+        mission,
+        plan,
+        replay,
+        review,
+        train,
+        tubes,
+        validate,
+    )
+
+    return (functools.partial(demo.add_demo_parser, run_command=_run_command), tubes.add_tubes_parser,
+            mission.add_mission_parser, plan.add_plan_parser, log.add_parser, import_genom.add_parser, import_ulog.add_parser,
+            review.add_parser, conformance.add_parser, replay.add_parser, validate.add_validate_parser,
+            calibrate.add_calibrate_parser, bridge.add_bridge_parsers, dataset.add_parser, train.add_parser,
+            eval_model.add_parser, bench.add_bench_parser)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = A.OneLineParser(prog="flightsamp", description="Robust motion planning from closed-loop sensitivity.")
     parser.add_argument("--version", action="version", version=f"flightsamp {flightsamp.__version__}")
     _add_verbosity(parser, "top_")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    from flightsamp.cli.bench import add_bench_parser
-    from flightsamp.cli.bridge import add_bridge_parsers
-    from flightsamp.cli.calibrate import add_calibrate_parser
-    from flightsamp.cli.demo import add_demo_parser
-    from flightsamp.cli.learning import add_learning_parsers
-    from flightsamp.cli.logs import add_log_parsers
-    from flightsamp.cli.mission import add_mission_parser
-    from flightsamp.cli.plan import add_plan_parser
-    from flightsamp.cli.tubes import add_tubes_parser
-    from flightsamp.cli.validate import add_validate_parser
-
-    add_demo_parser(sub, run_command=_run_command)
-    add_tubes_parser(sub)
-    add_mission_parser(sub)
-    add_plan_parser(sub)
-    add_log_parsers(sub)
-    add_validate_parser(sub)
-    add_calibrate_parser(sub)
-    add_bridge_parsers(sub)
-    add_learning_parsers(sub)
-    add_bench_parser(sub)
+    for add in commands():
+        add(sub)
     for leaf in _leaf_parsers(parser):
         if leaf is not parser:
             _add_verbosity(leaf)

@@ -50,7 +50,7 @@ def add_calibrate_parser(subparsers):
                    help="candidate latencies of the closed loop behind its reference, s (multiples of the log's step, e.g. "
                    "0,0.01,0.02,0.03,0.04): the one whose fit has the smallest tubes is kept (default 0: on time)")
     p.add_argument("--no-loo", action="store_true", help="skip the cross-validation report (same as --cv none)")
-    from flightsamp.cli.logs import PARTIAL_HELP
+    from flightsamp.cli._logs_common import PARTIAL_HELP
 
     p.add_argument("--allow-partial", action="store_true", help=PARTIAL_HELP)
     p.set_defaults(func=run_calibrate)
@@ -113,7 +113,7 @@ def run_calibrate(args) -> int:
         delays = args.reference_delays   # sorted, finite, >= 0 (A.float_list)
         flights = [_load(p) for p in args.logs]
         margin = _margin(args.margin, len(flights), len({flight_group(f.name) for f in flights}))
-        from flightsamp.cli.logs import partial_refusal
+        from flightsamp.cli._logs_common import partial_refusal
 
         for path, f in zip(args.logs, flights):
             if (refused := partial_refusal("calibrate", path, f, getattr(args, "allow_partial", False))) is not None:

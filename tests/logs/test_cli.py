@@ -6,8 +6,8 @@ import json
 
 import pytest
 
+from flightsamp.cli import conformance, import_genom, import_ulog, log, replay, review
 from flightsamp.cli.args import OneLineParser
-from flightsamp.cli.logs import add_log_parsers, run_log_command
 from flightsamp.logs.mcap_reader import log_info
 
 from .logs_testdata import CAMP
@@ -18,13 +18,13 @@ FLIGHT = CAMP / "window/SARRTstar/Traj_1"
 def run(*argv):
     p = OneLineParser(prog="flightsamp")   # as flightsamp.cli builds it: option errors are one line, exit 2
     sub = p.add_subparsers(dest="command")
-    add_log_parsers(sub)
-    sub.add_parser("other")
+    for command in (log, import_genom, import_ulog, review, conformance, replay):
+        command.add_parser(sub)
     try:
         args = p.parse_args([str(a) for a in argv])
     except SystemExit as e:
         return e.code
-    return run_log_command(args)
+    return args.func(args)
 
 
 @pytest.fixture(scope="module")
@@ -84,10 +84,6 @@ def test_bad_input_is_one_line_and_exit_2(imported, tmp_path, capsys, argv, need
     assert run(*argv) == 2
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1 and "Traceback" not in err
-
-
-def test_other_commands_are_not_ours():
-    assert run("other") is None
 
 
 def test_unfinished_log_with_nothing_to_recover(tmp_path, capsys):

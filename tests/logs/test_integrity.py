@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from flightsamp.cli.logs import add_log_parsers, run_log_command
+from flightsamp.cli import conformance, import_genom, import_ulog, log, replay, review
 from flightsamp.logs.flight import Flight, Series, read_flight, write_flight
 from flightsamp.logs.mcap_reader import RECOVER_METADATA, LogContents, LogError, _records, iter_messages, log_info
 from flightsamp.logs.mcap_recover import recover_log
@@ -34,10 +34,11 @@ def run(*argv):
 
     p = argparse.ArgumentParser(prog="flightsamp")
     sub = p.add_subparsers(dest="command")
-    add_log_parsers(sub)
+    for command in (log, import_genom, import_ulog, review, conformance, replay):
+        command.add_parser(sub)
     add_calibrate_parser(sub)
     args = p.parse_args([str(a) for a in argv])
-    return run_calibrate(args) if args.command == "calibrate" else run_log_command(args)
+    return run_calibrate(args) if args.command == "calibrate" else args.func(args)
 
 
 def _flight() -> Flight:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from flightsamp.bridge.replay import ReplayConfig, load_replay
-from flightsamp.cli.logs import add_log_parsers, run_log_command
+from flightsamp.cli import conformance, import_genom, import_ulog, log, replay, review
 from flightsamp.control.rotations import pose_is_valid
 from flightsamp.logs.conformance import flight_tubes, tube_conformance
 from flightsamp.logs.flight import Flight, Series, read_flight, valid_pose_mask, write_flight
@@ -26,8 +26,10 @@ T0 = 1_700_000_000_000_000_000
 def run(*argv):
     p = argparse.ArgumentParser(prog="flightsamp")
     sub = p.add_subparsers(dest="command")
-    add_log_parsers(sub)
-    return run_log_command(p.parse_args([str(a) for a in argv]))
+    for command in (log, import_genom, import_ulog, review, conformance, replay):
+        command.add_parser(sub)
+    args = p.parse_args([str(a) for a in argv])
+    return args.func(args)
 
 
 def test_valid_pose_mask():

@@ -15,8 +15,8 @@ from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.reference import FlightPlan
 from flightsamp.bridge.replay import ReplayConfig, ReplayError, load_replay, replay_link
+from flightsamp.cli import conformance, import_genom, import_ulog, log, replay, review
 from flightsamp.cli.args import OneLineParser
-from flightsamp.cli.logs import add_log_parsers, run_log_command
 from flightsamp.logs.flight import Flight, Series, write_flight
 from flightsamp.logs.mcap_reader import LogContents, _records, iter_messages, log_info
 from flightsamp.logs.mcap_writer import LogWriter
@@ -30,12 +30,13 @@ SP_FIELDS = ("pos", "vel", "acc", "yaw", "yaw_rate")
 def run(*argv):
     p = OneLineParser(prog="flightsamp")   # as flightsamp.cli builds it: option errors are one line, exit 2
     sub = p.add_subparsers(dest="command")
-    add_log_parsers(sub)
+    for command in (log, import_genom, import_ulog, review, conformance, replay):
+        command.add_parser(sub)
     try:
         args = p.parse_args([str(a) for a in argv])
     except SystemExit as e:
         return e.code
-    return run_log_command(args)
+    return args.func(args)
 
 
 def _axes(pos):

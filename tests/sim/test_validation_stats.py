@@ -203,11 +203,12 @@ def test_a_reviewed_monte_carlo_report_shows_the_rollouts_in_3d_and_the_ratios(t
     assert "leave their tubes" in str(text.column([n for n in text.schema.names if n.endswith("text")][0])[0])
 
     # the same through ``flightsamp review REPORT.json -o OUT.rrd``
+    from flightsamp.cli import review
     from flightsamp.cli.args import OneLineParser
-    from flightsamp.cli.logs import add_log_parsers, run_log_command
 
     parser = OneLineParser(prog="flightsamp")
-    add_log_parsers(parser.add_subparsers(dest="command"))
-    assert run_log_command(parser.parse_args(["review", str(report), "-o", str(tmp_path / "cli.rrd")])) == 0
+    review.add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["review", str(report), "-o", str(tmp_path / "cli.rrd")])
+    assert args.func(args) == 0
     paths = {c.entity_path for c in rc.RrdReader(tmp_path / "cli.rrd").store().stream().to_chunks()}
     assert {"/world/rollouts/success", "/world/rollouts/points", "/world/obstacles", "/ratio/z/max"} <= paths

@@ -1,0 +1,112 @@
+"""Helpers shared by the log commands (``log``, ``import-genom``, ``import-ulog``, ``review``, ``conformance``,
+``replay``) and ``calibrate``: one-line errors, the partial-log refusal, reading a flight, its mission and a plan's tubes.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT
+
+#: ``--allow-partial`` of the commands that judge or replay a log (conformance, review, replay, calibrate).
+PARTIAL_HELP = ("judge a partial log anyway (damaged chunks skipped, unfinished, or recovered from such a log; default: "
+                "refuse it, exit 1, saying what is missing)")
+
+
+def interrupt_is_no_result(func):
+    """``func(args)`` with an interrupt (Ctrl-C) returned as EXIT_NO_RESULT, without a message."""
+
+    @functools.wraps(func)
+    def run(args) -> int:
+        try:
+            return func(args)
+        except KeyboardInterrupt:
+            return EXIT_NO_RESULT
+
+    return run
+
+
+def err(cmd: str, msg: str) -> int:
+    """Prints ``flightsamp CMD: MSG`` on stderr; returns EXIT_BAD_INPUT."""
+    print(f"flightsamp {cmd}: {msg}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def one_line(e: Exception) -> str:
+    """An exception as one line for the CLI (a KeyError's message alone is only the missing key)."""
+    if isinstance(e, KeyError):
+        return f"missing {e.args[0]!r}" if e.args else "KeyError"
+    text = str(e)
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def partial_refusal(cmd: str, path, flight, allow: bool) -> int | None:
+    """None when ``flight`` may be judged; else EXIT_NO_RESULT after one line on stderr saying what is missing.
+
+    A flight read from an MCAP log carries ``integrity`` (:class:`~flightsamp.logs.mcap_reader.LogIntegrity`); a partial
+    one (damaged chunks skipped, unfinished, or recovered from such a log) is refused unless ``allow``
+    (``--allow-partial``), which prints the same line as a warning and goes on.
+    """
+    integ = getattr(flight, "integrity", None)
+    if integ is None or not integ.partial:
+        return None
+    if allow:
+        print(f"flightsamp {cmd}: warning: {path}: partial log, judged as it is: {integ.summary()}", file=sys.stderr)
+        return None
+    print(f"flightsamp {cmd}: {path}: partial log: {integ.summary()}; rerun with --allow-partial to judge what is left",
+          file=sys.stderr)
+    return EXIT_NO_RESULT
+
+
+def load_flight(path: str):
+    """A Flight from an MCAP log or a Genom3 folder."""
+    p = Path(path)
+    if p.is_dir():
+        from flightsamp.logs.genom import read_genom_flight
+
+        return read_genom_flight(p)
+    from flightsamp.logs.flight import read_flight
+
+    return read_flight(p)
+
+
+def flight_mission(path: str | None, flight=None):
+    """The mission at ``path``, else the one ``flight``'s log names, else (a Genom3 flight) the one its name suggests;
+    None when there is no such file."""
+    from flightsamp.worlds import load_mission
+
+    path = path or (flight.metadata.get("mission") if flight is not None else None)
+    if flight is not None and not path:
+        from flightsamp.logs.genom import guess_mission
+
+        path = guess_mission(flight.name)
+    if not path or not Path(path).is_file():
+        return None
+    return load_mission(path, check_collisions=False)
+
+
+def plan_tubes(plan) -> dict:
+    """A plan's tubes: ``time_s``, ``q_n``, ``r_q``, ``u_n``, ``r_u``."""
+    return {"time_s": plan.desired.time_s, "q_n": plan.q_n, "r_q": plan.r_q, "u_n": plan.u_n, "r_u": plan.r_u}
+
+
+def load_plan(path: str):
+    """A plan file (:func:`flightsamp.planning.plan_file.load_plan`)."""
+    try:
+        from flightsamp.planning.plan_file import load_plan as _load
+    except ImportError:
+        raise ValueError("plan files need flightsamp.planning.plan_file, which this checkout does not have") from None
+    return _load(path)
+
+
+def flight_plan_tubes(flight) -> dict | None:
+    """The tubes of the plan a flight's log carries (``time_s`` of its desired trajectory), None when it has none."""
+    pl = flight.plan or {}
+    if flight.desired is not None and pl.get("q_n") is not None and pl.get("r_q") is not None:
+        out = {"time_s": flight.desired.time_s, "q_n": pl["q_n"], "r_q": pl["r_q"]}
+        if pl.get("u_n") is not None:
+            out["u_n"], out["r_u"] = pl["u_n"], pl.get("r_u")
+        return out
+    return None

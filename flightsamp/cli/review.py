@@ -1,0 +1,126 @@
+"""``flightsamp review INPUT -o OUT.rrd``: a rerun recording of a log, a Genom3 folder, a plan file or a Monte Carlo
+report.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from flightsamp.cli import args as A
+from flightsamp.cli._logs_common import (
+    PARTIAL_HELP,
+    err,
+    flight_mission,
+    flight_plan_tubes,
+    interrupt_is_no_result,
+    load_flight,
+    load_plan,
+    one_line,
+    partial_refusal,
+    plan_tubes,
+)
+from flightsamp.cli.exit_codes import EXIT_OK
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("review", help="rerun recording (.rrd) of a log, a Genom3 folder, a plan file or a Monte Carlo report")
+    p.add_argument("input", metavar="INPUT", type=A.input_path, help="LOG.mcap, a Genom3 flight folder, PLAN.json or a Monte Carlo report .json")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.rrd", type=A.output_file)
+    p.add_argument("--spawn", action="store_true", help="also open the rerun viewer")
+    p.add_argument("--mission", type=A.input_file, help="mission file (default: the log's or plan's)")
+    p.add_argument("--delta-p", type=A.delta_p, default=None, help="δp for tubes recomputed when the input has none (default chapter6)")
+    p.add_argument("--ranges", metavar="RANGES.json", type=A.input_file,
+                   help="show the tubes of the calibrated model that flightsamp calibrate --json wrote, recomputed on the "
+                        "log's or plan's desired trajectory (excludes --delta-p, --no-tubes)")
+    p.add_argument("--no-tubes", action="store_true", help="do not recompute tubes")
+    p.add_argument("--allow-partial", action="store_true", help=PARTIAL_HELP)
+    p.set_defaults(func=interrupt_is_no_result(_cmd_review))
+
+
+def _cmd_review(args) -> int:
+    from flightsamp.logs.genom import GenomError
+    from flightsamp.logs.mcap_reader import LogError
+    from flightsamp.logs.review import ReviewInput, conformance_markdown, write_review
+
+    p = Path(args.input)
+    plan_hash = ""  # the plan's content hash (docs/plans.md): of the plan file, or as the flight's log recorded it
+    calibrated = None
+    if getattr(args, "ranges", None):
+        if clash := [o for o, v in (("--delta-p", args.delta_p), ("--no-tubes", args.no_tubes)) if v]:
+            return err("review", f"--ranges shows the calibrated model's tubes; drop {', '.join(clash)}")
+        from flightsamp.calibration.ranges import RangesFileError, load_ranges
+
+        try:
+            calibrated = load_ranges(args.ranges)
+        except RangesFileError as e:
+            return err("review", str(e))
+    try:
+        if p.suffix == ".json" and p.is_file():
+            inp, plan_hash = _review_json(p, args, calibrated)
+        elif p.is_dir() or p.suffix == ".mcap" or p.is_file():
+            flight = load_flight(args.input)
+            if (refused := partial_refusal("review", args.input, flight, getattr(args, "allow_partial", False))) is not None:
+                return refused
+            mission = flight_mission(args.mission, flight)
+            tubes, source = flight_plan_tubes(flight), "plan" if flight.plan else "recomputed"
+            text = f"# {flight.name}"
+            if calibrated is not None:
+                if flight.desired is None:
+                    return err("review", f"{args.input}: --ranges needs a desired trajectory (/plan) in the log")
+                from flightsamp.logs.review import tubes_dict
+
+                tubes, source = tubes_dict(calibrated.tubes(flight.desired)[0]), f"calibrated ({args.ranges})"
+            elif tubes is None and flight.desired is not None and not args.no_tubes:
+                from flightsamp.logs.conformance import flight_tubes, parse_delta_p
+                from flightsamp.logs.review import tubes_dict
+
+                res = flight_tubes(flight, uncertainty=parse_delta_p(args.delta_p or "chapter6"))
+                tubes, source = tubes_dict(res), "recomputed"
+            if tubes is not None and (flight.mocap is not None or flight.state is not None):
+                from flightsamp.logs.conformance import tube_conformance
+
+                meas = "mocap" if flight.mocap is not None and len(flight.mocap) else "state"
+                text = conformance_markdown(tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=meas,
+                                                             tube_source=source))
+            plan_hash = str(flight.metadata.get("plan_hash", ""))
+            if plan_hash:
+                text += f"\n\nplan hash `{plan_hash}`"
+                text += f"\n\n**Partial log** (judged with --allow-partial): {flight.integrity.summary()}\n"
+            lim = mission.input_limits if mission is not None else None
+            inp = ReviewInput(flight=flight, tubes=tubes, mission=mission, u_min=None if lim is None else lim.u_min,
+                              u_max=None if lim is None else lim.u_max, text=text, name=flight.name)
+        else:
+            return err("review", f"{args.input}: no such file or folder")
+        counts = write_review(inp, args.output, spawn=args.spawn)
+    except (LogError, GenomError, ValueError, KeyError, TypeError) as e:
+        return err("review", one_line(e))
+    except OSError as e:
+        return err("review", f"{e.filename or args.input}: {e.strerror or e}")
+    print(f"wrote {args.output} ({counts['bytes']} bytes, {counts['columns']} column sends)" + (f"; plan hash {plan_hash}" if plan_hash else ""))
+    return EXIT_OK
+
+
+def _review_json(p: Path, args, calibrated=None):
+    """(ReviewInput, plan hash) of a plan file or a Monte Carlo report (told apart by their keys; a report's plan hash
+    is the one ``validate`` recorded, "" when none). ``calibrated``: a CalibratedModel whose tubes replace the plan's."""
+    from flightsamp.logs.review import ReviewInput, monte_carlo_input, tubes_dict
+
+    d = json.loads(p.read_text())
+    if isinstance(d, dict) and "success_rate" in d and "rollouts" in d:
+        if calibrated is not None:
+            raise ValueError(f"{p}: --ranges recomputes the tubes of a log or a plan, not of a Monte Carlo report "
+                             "(validate it with --ranges instead)")
+        mission = flight_mission(args.mission) if args.mission else None
+        import sim.report
+
+        return monte_carlo_input(p, d, mission, rollouts=sim.report), str(d.get("plan_hash", ""))
+    plan = load_plan(str(p))
+    mission = flight_mission(args.mission or getattr(plan, "mission_path", None))
+    lim = mission.input_limits if mission is not None else None
+    tubes, text = plan_tubes(plan), f"# plan {p.name}\n\nplan hash `{plan.content_hash}`"
+    if calibrated is not None:
+        tubes = tubes_dict(calibrated.plan_tubes(plan)[0])
+        text += f"\n\ntubes: calibrated ranges `{args.ranges}` (the plan's own tubes are not shown)"
+    return ReviewInput(desired=plan.desired, tubes=tubes, mission=mission, u_min=None if lim is None else lim.u_min,
+                       u_max=None if lim is None else lim.u_max, text=text, name=p.stem), plan.content_hash
