@@ -84,6 +84,25 @@ def _parent_func(parser, leaf):
     return next(p.get_default("func") for p in sub.choices.values() if leaf.prog.startswith(p.prog + " "))
 
 
+@pytest.mark.parametrize("module, command", [
+    ("log", "log"), ("import_genom", "import-genom"), ("import_ulog", "import-ulog"), ("review", "review"),
+    ("conformance", "conformance"), ("replay", "replay"), ("dataset", "dataset"), ("train", "train"),
+    ("eval_model", "eval-model")])
+def test_a_command_module_adds_its_one_command_run_by_its_own_function(module, command):
+    """One module per command: ``flightsamp.cli.MODULE.add_parser(sub)`` adds exactly COMMAND, whose ``func`` is
+    that module's, and :func:`flightsamp.cli.commands` registers it."""
+    import argparse
+    import importlib
+
+    mod = importlib.import_module(f"flightsamp.cli.{module}")
+    sub = argparse.ArgumentParser().add_subparsers(dest="command")
+    mod.add_parser(sub)
+    assert list(sub.choices) == [command]
+    func = sub.choices[command].get_default("func")
+    assert callable(func) and getattr(func, "__wrapped__", func).__module__ == mod.__name__
+    assert mod.add_parser in cli.commands()
+
+
 def test_mission_check_is_wired(capsys):
     assert cli.main(["mission", "check", str(Path(__file__).parents[2] / "missions" / "free_space.toml")]) == 0
     assert "ok" in capsys.readouterr().out
