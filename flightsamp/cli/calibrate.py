@@ -87,66 +87,175 @@ def _margin(margin: float | str, n_logs: int, n_groups: int | None = None) -> fl
     return margin
 
 
-def run_calibrate(args) -> int:
+def _flights(args):
+    """The logs read, partial ones refused (unless ``--allow-partial``), mocap records that are not poses dropped and
+    counted by reason: ``(flights, dropped by flight name, margin)``, or an int exit code for a refused partial log.
+    ValueError on bad input."""
+    from flightsamp.calibration.flights import clean_mocap, flight_group
+    from flightsamp.cli.logs import partial_refusal
+
+    _margin(args.margin, len(args.logs))
+    flights = [_load(p) for p in args.logs]
+    margin = _margin(args.margin, len(flights), len({flight_group(f.name) for f in flights}))
+    for path, f in zip(args.logs, flights):
+        if (refused := partial_refusal("calibrate", path, f, getattr(args, "allow_partial", False))) is not None:
+            return refused
+    for f in flights:
+        if f.desired is None or f.mocap is None:
+            raise ValueError(f"{f.name}: the log needs a desired trajectory and mocap poses")
+    cleaned = [clean_mocap(f) for f in flights]
+    flights, dropped = [c[0] for c in cleaned], {c[0].name: c[1] for c in cleaned}
+    for f in flights:
+        if len(f.mocap) < 2:
+            raise ValueError(f"{f.name}: fewer than 2 valid mocap poses")
+    return flights, dropped, margin
+
+
+def _closed_loop(args, flights):
+    """``(gains, nominal, identified)``: the thesis's or the identified Lee gains and nominal parameters, and the
+    identification when every flight has controller logs (else None). ValueError for ``--gains identified`` without."""
+    from flightsamp.calibration.gains import identify_gains
+    from flightsamp.control.lee import LeeGains
+    from flightsamp.dynamics.params import QuadrotorParams
+
+    ident = identify_gains(flights) if all(f.controller is not None for f in flights) else None
+    if args.gains == "identified":
+        if ident is None:
+            raise ValueError("--gains identified needs controller logs in every flight")
+        return ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg), ident
+    return LeeGains(), QuadrotorParams(), ident
+
+
+def _source_model(sources: str) -> dict:
+    """The :func:`~flightsamp.calibration.flights.flight_sensitivity` keywords of ``--sources``."""
+    from flightsamp.calibration.sources import PAYLOAD_SOURCES, SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, THRUST_SOURCES
+
+    return {"shaped": dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES),
+            "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
+            "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
+            "legacy": dict(groups=SOURCE_GROUPS, payload_rings=0)}[sources]
+
+
+def _sensitivities(args, flights, gains, nominal, model):
+    """``(candidates, on_time)``: reference delay → every flight's sensitivities (the delays of
+    ``--reference-delays``), and those on time (delay 0: the parametric model's own coverage, reported either way)."""
+    from flightsamp.calibration.flights import flight_sensitivity
+    from flightsamp.progress import bar
+
+    delays = args.reference_delays   # sorted, finite, >= 0 (A.float_list)
+    taus = sorted({0.0, *delays})
+    cands = {tau: [] for tau in taus}
+    with bar(len(taus) * len(flights), "calibrate: flight sensitivities", unit="flight") as pb:
+        for tau in taus:
+            for f in flights:
+                cands[tau].append(flight_sensitivity(f, gains, nominal, dt_s=args.dt, reference_delay_s=tau, **model))
+                pb.update(1)
+    on_time = cands[0.0] if 0.0 in delays else cands.pop(0.0)
+    return cands, on_time
+
+
+def _fit_report(args, fit, model, nominal, gains, on_time, dropped, ident) -> dict:
+    """The ranges file's content: format, version, the model's groups, parametric δp, nominal, gains, step and
+    integrator (what ``load_ranges`` needs to rebuild the tubes: conformance/review/validate --ranges), the fit, the
+    parametric tubes alone on time (the thesis's model) and the mocap samples dropped."""
     import numpy as np
 
-    from flightsamp.calibration.gains import identify_gains
-    from flightsamp.calibration.ranges import (
-        PAYLOAD_SOURCES,
-        SETTLED_SOURCES,
-        SHAPED_SOURCES,
-        SOURCE_GROUPS,
-        THRUST_SOURCES,
-        calibrate_ranges,
-        clean_mocap,
-        flight_group,
-        flight_sensitivity,
-        group_cross_validation,
-        leave_one_out_calibration,
-        ranges_file_fields,
-    )
-    from flightsamp.control.lee import LeeGains
-    from flightsamp.dynamics.params import QuadrotorParams, chapter6_uncertainty
+    from flightsamp.calibration.model import ranges_file_fields
+    from flightsamp.dynamics.params import chapter6_uncertainty
+
+    report = {**ranges_file_fields(model["groups"], chapter6_uncertainty(nominal), nominal, gains, args.dt, "rk3"),
+              "gains_source": args.gains, "sources": args.sources, **fit.as_dict()}
+    report["parametric_coverage_on_time"] = {f.name: f.coverage(np.zeros(len(f.groups))) for f in on_time}
+    report["parametric_only_coverage"] = min(report["parametric_coverage_on_time"].values())
+    report["dropped_samples"] = {"total": sum(d["total"] for d in dropped.values()), "flights": dropped}
+    if ident is not None:
+        report["identified_gains"] = ident.as_dict()
+    return report
+
+
+def _print_fit(args, fit, report, dropped) -> None:
+    delays = args.reference_delays
+    print(f"{'flight':32s} {'parametric':>10s} {'calibrated':>10s}")
+    for name in fit.coverage:
+        print(f"{name:32s} {report['parametric_coverage_on_time'][name]:10.3f} {fit.coverage[name]:10.3f}")
+    print("ranges: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.ranges.items())
+          + (f" (margin {fit.margin:.3g} included)" if fit.margin != 1 else ""))
+    print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}"
+          + (f" (reference delay {fit.reference_delay_s * 1e3:.0f} ms)" if len(delays) > 1 or delays[0] else ""))
+    n_drop = report["dropped_samples"]["total"]
+    print(f"mocap samples dropped (not poses): {n_drop} in total" + ("" if not n_drop else ": " + "; ".join(
+        f"{k} {d['total']} (" + ", ".join(f"{r} {n}" for part in ("at_import", "here") for r, n in d[part].items()) + ")"
+        for k, d in dropped.items() if d["total"])))
+
+
+def _group_cv(args, cands, flights, margin, report):
+    """The leave-one-experiment-out report merged into ``report`` (its headline keys first), printed; ``(report, exit
+    code or None)``. Skipped, with a line saying why, when the logs have too few experiments for it."""
+    from flightsamp.calibration.crossval import group_cross_validation
+    from flightsamp.calibration.flights import flight_group
+    from flightsamp.progress import bar
+
+    sizes = {}
+    for f in flights:
+        sizes[flight_group(f.name)] = sizes.get(flight_group(f.name), 0) + 1
+    too_few = ("3 training logs in every fold for --margin loo" if margin == "loo" and len(flights) - max(sizes.values()) < 3
+               else "4 experiments or more for --margin group-loo" if margin == "group-loo" and len(sizes) < 4 else "")
+    if too_few:
+        print(f"leave-one-experiment-out: skipped (it needs {too_few})")
+        return report, None
+    if len(sizes) < 2:
+        print("leave-one-experiment-out: skipped (the logs are of one experiment; --cv flight leaves one log out)")
+        return report, None
+    try:
+        with bar(len(sizes), "calibrate: leave-one-experiment-out", unit="fold") as pb:
+            gcv = group_cross_validation(cands, args.target_coverage, method=args.method, margin=margin,
+                                         progress=lambda done, total: pb.update_to(done))
+    except ValueError as e:
+        print(f"flightsamp calibrate: leave-one-group-out: {e}", file=sys.stderr)
+        return report, 1
+    report = {"group_cv_coverage_min": gcv.coverage_min,
+              "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
+              "group_cv_flights_at_target": gcv.flights_at_target,
+              "parametric_only_coverage": report["parametric_only_coverage"], **report, "group_cv": gcv.as_dict()}
+    print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius/RMS':>10s}")
+    for g, v in gcv.groups.items():
+        print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
+              f"{v['mean_radius_over_rms_dev']:10.2f}")
+    print(f"leave-one-experiment-out: coverage min {gcv.coverage_min:.3f}, {gcv.flights_at_target}/{len(gcv.flights)} "
+          f"flights >= {args.target_coverage:g}, mean radius / RMS deviation {gcv.mean_radius_over_rms_dev:.2f} "
+          f"(parametric only: coverage min {report['parametric_only_coverage']:.3f})")
+    return report, None
+
+
+def _flight_cv(args, cands, flights, margin, report) -> int | None:
+    """The leave-one-log-out report added to ``report`` and printed; an exit code when it fails, else None."""
+    from flightsamp.calibration.ranges import leave_one_out_calibration
+    from flightsamp.progress import bar
 
     try:
-        margin = _margin(args.margin, len(args.logs))
-        delays = args.reference_delays   # sorted, finite, >= 0 (A.float_list)
-        flights = [_load(p) for p in args.logs]
-        margin = _margin(args.margin, len(flights), len({flight_group(f.name) for f in flights}))
-        from flightsamp.cli.logs import partial_refusal
+        with bar(len(flights), "calibrate: leave-one-out", unit="fold") as pb:
+            loo = leave_one_out_calibration(cands, args.target_coverage, method=args.method, margin=margin,
+                                            progress=lambda done, total: pb.update_to(done))
+    except ValueError as e:
+        print(f"flightsamp calibrate: leave-one-out: {e}", file=sys.stderr)
+        return 1
+    report["leave_one_out"] = loo
+    print("leave-one-out coverage: " + ", ".join(f"{k} {v['coverage']:.3f}" for k, v in loo.items()))
+    return None
 
-        for path, f in zip(args.logs, flights):
-            if (refused := partial_refusal("calibrate", path, f, getattr(args, "allow_partial", False))) is not None:
-                return refused
-        for f in flights:
-            if f.desired is None or f.mocap is None:
-                raise ValueError(f"{f.name}: the log needs a desired trajectory and mocap poses")
-        cleaned = [clean_mocap(f) for f in flights]   # mocap records that are not poses dropped, counted by reason
-        flights, dropped = [c[0] for c in cleaned], {c[0].name: c[1] for c in cleaned}
-        for f in flights:
-            if len(f.mocap) < 2:
-                raise ValueError(f"{f.name}: fewer than 2 valid mocap poses")
-        ident = identify_gains(flights) if all(f.controller is not None for f in flights) else None
-        if args.gains == "identified":
-            if ident is None:
-                raise ValueError("--gains identified needs controller logs in every flight")
-            gains, nominal = ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg)
-        else:
-            gains, nominal = LeeGains(), QuadrotorParams()
-        model = {"shaped": dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES),
-                 "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
-                 "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
-                 "legacy": dict(groups=SOURCE_GROUPS, payload_rings=0)}[args.sources]
-        from flightsamp.progress import bar
 
-        taus = sorted({0.0, *delays})  # delay 0: the parametric model's own coverage, reported either way
-        cands = {tau: [] for tau in taus}
-        with bar(len(taus) * len(flights), "calibrate: flight sensitivities", unit="flight") as pb:
-            for tau in taus:
-                for f in flights:
-                    cands[tau].append(flight_sensitivity(f, gains, nominal, dt_s=args.dt, reference_delay_s=tau, **model))
-                    pb.update(1)
-        on_time = cands[0.0] if 0.0 in delays else cands.pop(0.0)
+def run_calibrate(args) -> int:
+    """Read the logs, compute their sensitivities, fit the ranges, report the cross-validation, write the JSON."""
+    from flightsamp.calibration.ranges import calibrate_ranges
+
+    try:
+        read = _flights(args)
+        if isinstance(read, int):
+            return read
+        flights, dropped, margin = read
+        gains, nominal, ident = _closed_loop(args, flights)
+        model = _source_model(args.sources)
+        cands, on_time = _sensitivities(args, flights, gains, nominal, model)
     except (ValueError, KeyError, OSError) as e:
         print(f"flightsamp calibrate: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
@@ -155,66 +264,16 @@ def run_calibrate(args) -> int:
     except ValueError as e:
         print(f"flightsamp calibrate: {e}", file=sys.stderr)
         return 1
-    # format, version, the model's groups, parametric δp, nominal, gains, step and integrator: what
-    # load_ranges needs to rebuild the tubes (conformance/review/validate --ranges)
-    report = {**ranges_file_fields(model["groups"], chapter6_uncertainty(nominal), nominal, gains, args.dt, "rk3"),
-              "gains_source": args.gains, "sources": args.sources, **fit.as_dict()}
-    # the parametric tubes alone, on time (the thesis's model), beside those at the chosen delay
-    report["parametric_coverage_on_time"] = {f.name: f.coverage(np.zeros(len(f.groups))) for f in on_time}
-    report["parametric_only_coverage"] = min(report["parametric_coverage_on_time"].values())
-    report["dropped_samples"] = {"total": sum(d["total"] for d in dropped.values()), "flights": dropped}
-    if ident is not None:
-        report["identified_gains"] = ident.as_dict()
-    print(f"{'flight':32s} {'parametric':>10s} {'calibrated':>10s}")
-    for name in fit.coverage:
-        print(f"{name:32s} {report['parametric_coverage_on_time'][name]:10.3f} {fit.coverage[name]:10.3f}")
-    print("ranges: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.ranges.items())
-          + (f" (margin {fit.margin:.3g} included)" if fit.margin != 1 else ""))
-    print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}"
-          + (f" (reference delay {fit.reference_delay_s * 1e3:.0f} ms)" if len(delays) > 1 or delays[0] else ""))
+    report = _fit_report(args, fit, model, nominal, gains, on_time, dropped, ident)
+    _print_fit(args, fit, report, dropped)
     cv = "none" if args.no_loo else args.cv
-    n_drop = report["dropped_samples"]["total"]
-    print(f"mocap samples dropped (not poses): {n_drop} in total" + ("" if not n_drop else ": " + "; ".join(
-        f"{k} {d['total']} (" + ", ".join(f"{r} {n}" for part in ("at_import", "here") for r, n in d[part].items()) + ")"
-        for k, d in dropped.items() if d["total"])))
-    sizes = {}
-    for f in flights:
-        sizes[flight_group(f.name)] = sizes.get(flight_group(f.name), 0) + 1
-    too_few = ("3 training logs in every fold for --margin loo" if margin == "loo" and len(flights) - max(sizes.values()) < 3
-               else "4 experiments or more for --margin group-loo" if margin == "group-loo" and len(sizes) < 4 else "")
-    if cv == "group" and too_few:
-        print(f"leave-one-experiment-out: skipped (it needs {too_few})")
-    elif cv == "group" and len(sizes) >= 2:
-        try:
-            with bar(len(sizes), "calibrate: leave-one-experiment-out", unit="fold") as pb:
-                gcv = group_cross_validation(cands, args.target_coverage, method=args.method, margin=margin,
-                                             progress=lambda done, total: pb.update_to(done))
-        except ValueError as e:
-            print(f"flightsamp calibrate: leave-one-group-out: {e}", file=sys.stderr)
-            return 1
-        report = {"group_cv_coverage_min": gcv.coverage_min,
-                  "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
-                  "group_cv_flights_at_target": gcv.flights_at_target,
-                  "parametric_only_coverage": report["parametric_only_coverage"], **report, "group_cv": gcv.as_dict()}
-        print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius/RMS':>10s}")
-        for g, v in gcv.groups.items():
-            print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
-                  f"{v['mean_radius_over_rms_dev']:10.2f}")
-        print(f"leave-one-experiment-out: coverage min {gcv.coverage_min:.3f}, {gcv.flights_at_target}/{len(gcv.flights)} "
-              f"flights >= {args.target_coverage:g}, mean radius / RMS deviation {gcv.mean_radius_over_rms_dev:.2f} "
-              f"(parametric only: coverage min {report['parametric_only_coverage']:.3f})")
-    elif cv == "group":
-        print("leave-one-experiment-out: skipped (the logs are of one experiment; --cv flight leaves one log out)")
+    if cv == "group":
+        report, rc = _group_cv(args, cands, flights, margin, report)
+        if rc is not None:
+            return rc
     if cv == "flight" and len(flights) > (3 if margin == "loo" else 1):
-        try:
-            with bar(len(flights), "calibrate: leave-one-out", unit="fold") as pb:
-                loo = leave_one_out_calibration(cands, args.target_coverage, method=args.method, margin=margin,
-                                                progress=lambda done, total: pb.update_to(done))
-        except ValueError as e:
-            print(f"flightsamp calibrate: leave-one-out: {e}", file=sys.stderr)
-            return 1
-        report["leave_one_out"] = loo
-        print("leave-one-out coverage: " + ", ".join(f"{k} {v['coverage']:.3f}" for k, v in loo.items()))
+        if (rc := _flight_cv(args, cands, flights, margin, report)) is not None:
+            return rc
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=2))

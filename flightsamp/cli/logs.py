@@ -345,7 +345,7 @@ def _cmd_conformance(args) -> int:
     integrator, start = args.integrator or "euler", args.start or "desired"
     calibrated = None
     if args.ranges:
-        from flightsamp.calibration.ranges import RangesFileError, load_ranges
+        from flightsamp.calibration.model import RangesFileError, load_ranges
 
         try:
             calibrated = load_ranges(args.ranges)
@@ -365,7 +365,7 @@ def _cmd_conformance(args) -> int:
             tubes, source = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}, f"calibrated ({args.ranges})"
             settings["calibrated"] = calibrated.describe()
             if flight.mocap is not None and len(flight.mocap):
-                from flightsamp.calibration.ranges import tube_sample_coverage
+                from flightsamp.calibration.flights import tube_sample_coverage
 
                 # calibrate's own measure (mocap interpolated at the tube samples), beside the per-mocap-sample one below
                 settings["calibrated"]["share_inside_all_at_tube_samples"] = tube_sample_coverage(flight, res)
@@ -422,7 +422,7 @@ def _cmd_review(args) -> int:
     if getattr(args, "ranges", None):
         if clash := [o for o, v in (("--delta-p", args.delta_p), ("--no-tubes", args.no_tubes)) if v]:
             return _err("review", f"--ranges shows the calibrated model's tubes; drop {', '.join(clash)}")
-        from flightsamp.calibration.ranges import RangesFileError, load_ranges
+        from flightsamp.calibration.model import RangesFileError, load_ranges
 
         try:
             calibrated = load_ranges(args.ranges)

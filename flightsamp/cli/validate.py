@@ -115,10 +115,10 @@ def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
 
 def calibrated_problem(problem, model, plan=None):
     """``problem`` with its q_n and r_q replaced by the tubes of the calibrated ``model``
-    (:class:`~flightsamp.calibration.ranges.CalibratedModel`) on the plan's desired trajectory, at the desired samples.
+    (:class:`~flightsamp.calibration.model.CalibratedModel`) on the plan's desired trajectory, at the desired samples.
 
     The fit's reference delay is applied on a grid it divides: the plan's own, or the plan's segments resampled
-    finer (:meth:`~flightsamp.calibration.ranges.CalibratedModel.plan_tubes`); the tubes are computed at the fit's
+    finer (:meth:`~flightsamp.calibration.model.CalibratedModel.plan_tubes`); the tubes are computed at the fit's
     step when the grid divides it, then linearly interpolated onto the desired samples."""
     import dataclasses
 
@@ -173,7 +173,7 @@ def run_validate(args) -> int:
         return EXIT_BAD_INPUT
     calibrated = None
     if getattr(args, "ranges", None):
-        from flightsamp.calibration.ranges import RangesFileError, load_ranges
+        from flightsamp.calibration.model import RangesFileError, load_ranges
 
         try:
             calibrated = load_ranges(args.ranges)

@@ -6,8 +6,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from flightsamp.calibration.flights import flight_sensitivity
 from flightsamp.calibration.gains import identify_gains
-from flightsamp.calibration.ranges import fit_ranges, flight_sensitivity, leave_one_out
+from flightsamp.calibration.ranges import fit_ranges, leave_one_out
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters, chapter6_uncertainty
 from flightsamp.examples import quadrotor_figure_eight

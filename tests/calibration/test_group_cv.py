@@ -12,18 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from flightsamp.calibration import crossval as C
 from flightsamp.calibration import ranges as R
-from flightsamp.calibration.ranges import (
-    FlightSensitivity,
-    calibrate_ranges,
-    clean_mocap,
-    fit_ranges,
-    flight_group,
-    group_cross_validation,
-    group_indices,
-    group_loo_margin,
-    leave_one_out_calibration,
-)
+from flightsamp.calibration.crossval import group_cross_validation
+from flightsamp.calibration.flights import FlightSensitivity, clean_mocap, flight_group, flight_sensitivity, group_indices
+from flightsamp.calibration.ranges import calibrate_ranges, fit_ranges, group_loo_margin, leave_one_out_calibration
+from flightsamp.calibration.sources import SETTLED_SOURCES, SHAPED_SOURCES
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.logs.flight import Series, invalid_pose_reasons
@@ -75,7 +69,7 @@ def test_group_cv_never_fits_on_the_held_out_group(monkeypatch):
     cands = {0.0: flights}
     fold = {}
     seen = []
-    real_cal, real_fit = R.calibrate_ranges, R._fit_theta
+    real_cal, real_fit = C.calibrate_ranges, R._fit_theta
 
     def cal(c, *a, **kw):
         fold["train"] = {f.name for f in c[0.0]}
@@ -85,7 +79,7 @@ def test_group_cv_never_fits_on_the_held_out_group(monkeypatch):
         seen.append((frozenset(fold.get("train", ())), {f.name for f in fl}))
         return real_fit(fl, *a, **kw)
 
-    monkeypatch.setattr(R, "calibrate_ranges", cal)
+    monkeypatch.setattr(C, "calibrate_ranges", cal)
     monkeypatch.setattr(R, "_fit_theta", fit)
     R._FITS.clear()
     cv = group_cross_validation(cands, 0.9, margin="group-loo")
@@ -217,8 +211,8 @@ def test_calibrate_group_cv_on_real_flights(dropout_flight, tmp_path, capsys):
     assert d["dropped_samples"]["flights"]["window/RRTstar/Traj_0"]["at_import"] == {"dropout": 6}
     assert "mocap samples dropped (not poses): 6 in total" in text
     # one flight per group: leaving a group out is leaving that flight out
-    sens = [R.flight_sensitivity(clean_mocap(read_genom_flight(p))[0], LeeGains(), QuadrotorParams(),
-                                 groups=R.SHAPED_SOURCES, settled=R.SETTLED_SOURCES) for p in (dropout_flight, sarrt)]
+    sens = [flight_sensitivity(clean_mocap(read_genom_flight(p))[0], LeeGains(), QuadrotorParams(),
+                                 groups=SHAPED_SOURCES, settled=SETTLED_SOURCES) for p in (dropout_flight, sarrt)]
     loo = leave_one_out_calibration({0.0: sens}, 0.95)
     for name, v in loo.items():
         assert gcv["flights"][name]["coverage"] == pytest.approx(v["coverage"])

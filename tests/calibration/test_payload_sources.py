@@ -7,13 +7,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from flightsamp.calibration.ranges import (
+from flightsamp.calibration.flights import flight_sensitivity
+from flightsamp.calibration.sources import (
     PAYLOAD_PARAMETERS,
     RING_MASS_SOURCE,
     SHAPED_SOURCES,
     extend_uncertainty,
     flight_payload_rings,
-    flight_sensitivity,
     payload_direction,
     payload_step,
     settled_conditions,
@@ -133,7 +133,7 @@ def test_thrust_coefficient_sensitivity_is_the_derivative_of_rollouts_that_hover
     """The settled ∂q/∂k_f equals central differences of rollouts with k_f ± ε through the hover and the flight; the
     voltage source is that column times the flight's battery voltage minus the reference (a k_f 3 % low sags the hover
     and the climb)."""
-    from flightsamp.calibration.ranges import BATTERY_REF_V, KF_VOLTAGE_SOURCE, THRUST_SOURCES
+    from flightsamp.calibration.sources import BATTERY_REF_V, KF_VOLTAGE_SOURCE, THRUST_SOURCES
 
     unc = UncertainParameters(("m", "k_f"), BASE.vector(("m", "k_f")), np.array([0.02 * BASE.m, 1e-5]))
     cl = quadrotor_lee(uncertainty=unc, nominal=BASE, integrator="rk3")
@@ -171,7 +171,8 @@ def test_thrust_coefficient_sensitivity_is_the_derivative_of_rollouts_that_hover
 def test_phase_report_splits_the_samples_by_reference_speed():
     """Every sample falls in one phase of the reference speed; each phase's coverage and radius / RMS are those of its
     own samples (a flight calm in hover, rough in the fast transit)."""
-    from flightsamp.calibration.ranges import PHASES, FlightSensitivity, flight_phases, phase_report
+    from flightsamp.calibration.crossval import PHASES, flight_phases, phase_report
+    from flightsamp.calibration.flights import FlightSensitivity
 
     speed = np.array([0.0, 0.05, 0.3, 0.5, 1.0, 2.0])
     dev = np.array([[0.001] * 3, [0.001] * 3, [0.01] * 3, [0.01] * 3, [0.05] * 3, [0.03] * 3])

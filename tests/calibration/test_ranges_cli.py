@@ -11,14 +11,9 @@ import numpy as np
 import pytest
 
 from flightsamp import cli
-from flightsamp.calibration.ranges import (
-    RANGES_FORMAT,
-    SETTLED_SOURCES,
-    SHAPED_SOURCES,
-    RangesFileError,
-    flight_sensitivity,
-    load_ranges,
-)
+from flightsamp.calibration.flights import flight_sensitivity
+from flightsamp.calibration.model import RANGES_FORMAT, RangesFileError, load_ranges
+from flightsamp.calibration.sources import SETTLED_SOURCES, SHAPED_SOURCES
 from flightsamp.logs.genom import read_genom_flight
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"
@@ -141,7 +136,7 @@ def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(fitte
 def test_review_of_a_plan_with_ranges_shows_the_calibrated_tubes_of_its_segments_resampled(fitted, plan_path, tmp_path):
     """The 20 ms delay on a 50 ms plan: the plan's segments are resampled at 10 ms (every 5th row the plan's own
     sample), delayed, and the tubes computed at the fit's 50 ms step: the plan's grid."""
-    from flightsamp.calibration.ranges import fine_plan_desired
+    from flightsamp.calibration.model import fine_plan_desired
     from flightsamp.planning.plan_file import SAMPLE_TOLERANCE, load_plan
 
     path, _ = fitted

@@ -8,14 +8,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from flightsamp.calibration.ranges import (
-    SHAPED_SOURCES,
-    extend_uncertainty,
-    fit_ranges,
-    flight_sensitivity,
-    loo_margin,
-    settled_conditions,
-)
+from flightsamp.calibration.flights import flight_sensitivity
+from flightsamp.calibration.ranges import fit_ranges, loo_margin
+from flightsamp.calibration.sources import SHAPED_SOURCES, extend_uncertainty, settled_conditions
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
 from flightsamp.logs.flight import Series
@@ -184,7 +179,8 @@ def test_calibrate_command_on_the_window_flights(tmp_path, capsys):
 def test_reference_delay_is_found_on_flights_that_follow_their_reference_late():
     """Flights whose controller receives the reference 30 ms late (plus the settled wind): the pipeline picks 30 ms
     among 0-40 ms, and its nominal is the on-time nominal shifted by the delay."""
-    from flightsamp.calibration.ranges import calibrate_ranges, delay_reference, leave_one_out_calibration, resample_desired
+    from flightsamp.calibration.flights import delay_reference, resample_desired
+    from flightsamp.calibration.ranges import calibrate_ranges, leave_one_out_calibration
 
     fine = rest_to_rest(dt=0.005)
     late = delay_reference(fine, 0.03)
@@ -219,7 +215,7 @@ def test_reference_delay_is_found_on_flights_that_follow_their_reference_late():
 def test_calibrated_model_gives_the_engine_the_fitted_tubes():
     """Round trip: the model built from a fit (ranges, settled sources, delay) has, in the engine, exactly the radii
     the fit was made with."""
-    from flightsamp.calibration.ranges import calibrated_tubes
+    from flightsamp.calibration.model import calibrated_tubes
 
     flights = synthetic_settled_flights(2, 8)
     sens_ = [flight_sensitivity(f, LeeGains(), QuadrotorParams(), parametric=SMALL_PARAMETRIC, groups=SOURCES, settled=SETTLED,

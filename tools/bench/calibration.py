@@ -3,7 +3,7 @@
 Flights: every Genom3 flight folder (one holding ``man.log(.xz)``) under ``--flights``, by default the shared
 ``../shared/data/camp-flights`` beside the repository when it is there (46 flights), else the repository's
 ``data/camp-flights`` (8). The headline is the cross-validation by experiment
-(``flightsamp.calibration.ranges.group_cross_validation``: each variant folder, e.g. ``window/SARRTstar``,
+(``flightsamp.calibration.crossval.group_cross_validation``: each variant folder, e.g. ``window/SARRTstar``,
 ``rings1/Opti``, ``Perche/1Ring``, left out of the whole pipeline in turn, with the margin chosen the same way on
 the training groups, ``margin="group-loo"``): ``group_cv_coverage_min`` (every flight of every held-out group;
 target ≥ 0.95), ``group_cv_flights_at_target``, ``group_cv_mean_radius_over_rms_dev`` (pooled over the held-out
@@ -18,7 +18,7 @@ per phase of the reference speed (hover < 0.1 m/s ≤ transit < 0.8 m/s ≤ fast
 constant and per volt of the logged battery); every model but the legacy one measures the ``Perche/<n>Ring`` flights
 from the centre their known ring payload moves.
 
-Prints a table and writes JSON. The calibrated model is the shaped one (``flightsamp.calibration.ranges``:
+Prints a table and writes JSON. The calibrated model is the shaped one (``flightsamp.calibration``:
 one range per source and axis, constant forces settled at the hover before the start, drag, initial offsets;
 smallest-mean-radius fit by linear programming; the closed loop's latency behind its reference chosen among
 0-40 ms on the training flights; a leave-one-out margin for unseen flights). Keys:
@@ -46,19 +46,16 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
+from flightsamp.calibration.crossval import group_cross_validation  # noqa: E402
+from flightsamp.calibration.flights import clean_mocap, flight_sensitivity  # noqa: E402
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
-from flightsamp.calibration.ranges import (  # noqa: E402
+from flightsamp.calibration.ranges import calibrate_ranges, fit_ranges, leave_one_out_calibration  # noqa: E402
+from flightsamp.calibration.sources import (  # noqa: E402
     PAYLOAD_SOURCES,
     SETTLED_SOURCES,
     SHAPED_SOURCES,
     SOURCE_GROUPS,
     THRUST_SOURCES,
-    calibrate_ranges,
-    clean_mocap,
-    fit_ranges,
-    flight_sensitivity,
-    group_cross_validation,
-    leave_one_out_calibration,
 )
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
@@ -143,7 +140,7 @@ def bounds(sens, target) -> dict:
     }
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", type=Path)
     ap.add_argument("--flights", type=Path, default=FLIGHTS)
@@ -153,25 +150,25 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
     ap.add_argument("--sources", choices=tuple(SOURCE_SETS), default="shaped",
                     help="the calibrated model's sources (as flightsamp calibrate --sources; default shaped)")
-    args = ap.parse_args(argv)
-    t0 = time.perf_counter()
-    c0 = time.process_time()
-    dirs = flight_folders(args.flights)
-    if not dirs:
-        print(f"no flight folders under {args.flights}", file=sys.stderr)
-        return 2
+    return ap.parse_args(argv)
+
+
+def read_flights(dirs: list[Path]):
+    """``(flights, dropped by flight name)``: the Genom3 flight folders ``dirs`` read, mocap cleaned."""
     cleaned = [clean_mocap(read_genom_flight(d)) for d in dirs]
-    flights = [c[0] for c in cleaned]
-    dropped = {c[0].name: c[1] for c in cleaned}
-    out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
-    shaped = SOURCE_SETS[args.sources]
+    return [c[0] for c in cleaned], {c[0].name: c[1] for c in cleaned}
 
-    def candidates(gains, nominal, delays=args.delays, **model):
-        return {tau: [flight_sensitivity(f, gains, nominal, reference_delay_s=tau, **model) for f in flights] for tau in delays}
 
-    cands = candidates(LeeGains(), QuadrotorParams(), **shaped)
+def candidates(flights, gains, nominal, delays, **model) -> dict:
+    """reference delay → every flight's sensitivities (``model``: the flight_sensitivity keywords)."""
+    return {tau: [flight_sensitivity(f, gains, nominal, reference_delay_s=tau, **model) for f in flights] for tau in delays}
+
+
+def headline(args, flights, dropped, cands, shaped):
+    """The grouped cross-validation (margin group-loo) and the parametric tubes alone: ``(head dict, GroupCV, the
+    sensitivities on time)``."""
     gcv = group_cross_validation(cands, args.target, margin="group-loo")
-    on_time = cands[0.0] if 0.0 in cands else candidates(LeeGains(), QuadrotorParams(), delays=(0.0,), **shaped)[0.0]
+    on_time = cands[0.0] if 0.0 in cands else candidates(flights, LeeGains(), QuadrotorParams(), (0.0,), **shaped)[0.0]
     head = {
         "group_cv_coverage_min": gcv.coverage_min, "group_cv_flights_at_target": gcv.flights_at_target,
         "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
@@ -181,6 +178,10 @@ def main(argv=None) -> int:
         "n_flights": len(flights), "n_groups": len(gcv.groups),
         "dropped_samples": {"total": sum(d["total"] for d in dropped.values()), "flights": dropped},
     }
+    return head, gcv, on_time
+
+
+def print_headline(args, flights, head, gcv) -> None:
     print(f"{len(flights)} flights in {len(gcv.groups)} experiments under {args.flights}; mocap samples dropped: "
           f"{head['dropped_samples']['total']}")
     print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius/RMS':>10s} {'margin':>6s}")
@@ -194,25 +195,25 @@ def main(argv=None) -> int:
     for p, v in gcv.phases.items():
         print(f"  phase {p:13s} {v['n_samples']:6d} samples: coverage {v['coverage']:.3f}, mean radius / RMS deviation "
               f"{v['mean_radius_over_rms_dev']:.2f}")
-    # the same folds with the margin chosen otherwise: none, leave one training flight out, leave one training group out
-    by_margin = {}
+
+
+def by_margin(args, cands, gcv, n_flights) -> dict:
+    """The same folds with the margin chosen otherwise: none, leave one training flight out, leave one training group
+    out (printed)."""
+    out = {}
     for m in MARGINS_CV:
         c = gcv if m == "group-loo" else group_cross_validation(cands, args.target, margin=m)
-        by_margin[str(m)] = {"coverage_min": c.coverage_min, "flights_at_target": c.flights_at_target,
-                             "mean_radius_over_rms_dev": c.mean_radius_over_rms_dev,
-                             "margins": {g: v["margin"] for g, v in c.groups.items()}}
-        print(f"  margin {str(m):>9s}: coverage min {c.coverage_min:.3f}, {c.flights_at_target}/{len(flights)} flights "
+        out[str(m)] = {"coverage_min": c.coverage_min, "flights_at_target": c.flights_at_target,
+                       "mean_radius_over_rms_dev": c.mean_radius_over_rms_dev,
+                       "margins": {g: v["margin"] for g, v in c.groups.items()}}
+        print(f"  margin {str(m):>9s}: coverage min {c.coverage_min:.3f}, {c.flights_at_target}/{n_flights} flights "
               f">= target, mean radius / RMS deviation {c.mean_radius_over_rms_dev:.3f}")
-    head["group_cv_by_margin"] = by_margin
-    if args.quick:
-        out = {**head, **out, "group_cv": gcv.as_dict(), "reference_delays_s": list(args.delays),
-               "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
-        print(f"wall {out['wall_s']:.1f} s, cpu {out['cpu_s']:.1f} s")
-        if args.json:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(out, indent=2))
-        return 0
-    out["group_cv"] = gcv.as_dict()
+    return out
+
+
+def full_report(args, flights, cands, on_time, shaped, head, out):
+    """Beyond ``--quick``: the flight leave-one-out of the model, the trade-off of fixed margins, the model on time, the
+    legacy model, the bounds and the identified gains. ``(out, main model's evaluation, trade-off rows, ident)``."""
     ident = identify_gains(flights)
     main_ = evaluate(cands, args.target, margin="loo")
     out.update({k: main_[k] for k in ("calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
@@ -225,23 +226,20 @@ def main(argv=None) -> int:
     out["tradeoff"] = rows
     out["no_delay"] = evaluate({0.0: on_time}, args.target, margin="loo")
     out["parametric_only_coverage"] = head["parametric_only_coverage"]
-    legacy = candidates(LeeGains(), QuadrotorParams(), delays=(0.0,), groups=SOURCE_GROUPS, payload_rings=0)
+    legacy = candidates(flights, LeeGains(), QuadrotorParams(), (0.0,), groups=SOURCE_GROUPS, payload_rings=0)
     out["legacy"] = evaluate(legacy, args.target, method="greedy")
     out["bounds"] = bounds(cands[main_["reference_delay_s"]], args.target)
-    id_cands = candidates(ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg), **shaped)
+    id_cands = candidates(flights, ident.gains, QuadrotorParams(m=ident.mass_feedforward_kg), args.delays, **shaped)
     out["identified_gains"] = {**ident.as_dict(), "model": evaluate(id_cands, args.target, margin="loo")}
-    out["wall_s"] = time.perf_counter() - t0
-    out["cpu_s"] = time.process_time() - c0
-    out = {**head, **out}
-    first = (*head, "flights", "calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
-             "mean_radius_over_rms_dev", "mean_radius_m", "margin", "reference_delay_s")
-    out = {**{k: out[k] for k in first}, **{k: v for k, v in out.items() if k not in first}}
+    return out, main_, rows, ident
 
+
+def print_full(out, main_, rows, ident, n_flights) -> None:
     nd, lg, idm = out["no_delay"], out["legacy"], out["identified_gains"]["model"]
     print("\nleave one flight out (optimistic: a held-out flight's siblings are fitted)")
     print(f"{'metric':34s} {'shaped':>9s} {'no delay':>9s} {'legacy':>9s} {'ident.':>9s}  target")
     for key, tgt in (("calibrated_coverage_min", ""), ("loo_coverage_min", ">= 0.95"),
-                     ("loo_flights_at_target", f"{len(flights)}"), ("mean_radius_over_rms_dev", ""),
+                     ("loo_flights_at_target", f"{n_flights}"), ("mean_radius_over_rms_dev", ""),
                      ("mean_radius_m", ""), ("margin", ""), ("reference_delay_s", "")):
         print(f"{key:34s} {main_[key]:9.3f} {nd[key]:9.3f} {lg[key]:9.3f} {idm[key]:9.3f}  {tgt}")
     print("\ntrade-off (shaped, thesis gains, delay chosen on the training flights): margin, ratio, LOO min coverage, "
@@ -255,10 +253,46 @@ def main(argv=None) -> int:
     print("identified k_x", [round(x, 2) for x in ident.gains.k_x], "k_v", [round(x, 2) for x in ident.gains.k_v],
           "k_R", [round(x, 3) for x in ident.gains.k_R], "k_w", [round(x, 3) for x in ident.gains.k_omega],
           f"m_c {ident.mass_feedforward_kg:.3f} kg, thrust R² {ident.force_r2:.3f}, torque R² {[round(float(x), 3) for x in ident.torque_r2]}")
+
+
+def write_json(path, out) -> None:
+    if path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(out, indent=2))
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    dirs = flight_folders(args.flights)
+    if not dirs:
+        print(f"no flight folders under {args.flights}", file=sys.stderr)
+        return 2
+    flights, dropped = read_flights(dirs)
+    out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
+    shaped = SOURCE_SETS[args.sources]
+    cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **shaped)
+    head, gcv, on_time = headline(args, flights, dropped, cands, shaped)
+    print_headline(args, flights, head, gcv)
+    head["group_cv_by_margin"] = by_margin(args, cands, gcv, len(flights))
+    if args.quick:
+        out = {**head, **out, "group_cv": gcv.as_dict(), "reference_delays_s": list(args.delays),
+               "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+        print(f"wall {out['wall_s']:.1f} s, cpu {out['cpu_s']:.1f} s")
+        write_json(args.json, out)
+        return 0
+    out["group_cv"] = gcv.as_dict()
+    out, main_, rows, ident = full_report(args, flights, cands, on_time, shaped, head, out)
+    out["wall_s"] = time.perf_counter() - t0
+    out["cpu_s"] = time.process_time() - c0
+    out = {**head, **out}
+    first = (*head, "flights", "calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
+             "mean_radius_over_rms_dev", "mean_radius_m", "margin", "reference_delay_s")
+    out = {**{k: out[k] for k in first}, **{k: v for k, v in out.items() if k not in first}}
+    print_full(out, main_, rows, ident, len(flights))
     print(f"wall {out['wall_s']:.1f} s, cpu {out['cpu_s']:.1f} s")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2))
+    write_json(args.json, out)
     return 0
 
 
