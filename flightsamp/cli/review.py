@@ -49,7 +49,7 @@ def _cmd_review(args) -> int:
     if getattr(args, "ranges", None):
         if clash := [o for o, v in (("--delta-p", args.delta_p), ("--no-tubes", args.no_tubes)) if v]:
             return err("review", f"--ranges shows the calibrated model's tubes; drop {', '.join(clash)}")
-        from flightsamp.calibration.ranges import RangesFileError, load_ranges
+        from flightsamp.calibration.model import RangesFileError, load_ranges
 
         try:
             calibrated = load_ranges(args.ranges)
