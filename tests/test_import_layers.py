@@ -124,3 +124,31 @@ def test_the_graph_sees_function_level_imports_and_finds_a_cycle(tmp_path):
             test_only_the_command_line_imports_the_simulator()
     finally:
         ROOT, PACKAGE = saved
+
+
+def test_every_project_import_names_something_that_exists():
+    """Every ``from flightsamp… import name`` / ``from sim… import name`` in flightsamp/, sim/ and tools/, lazy ones
+    inside functions included (collection never runs those), names a module or attribute that exists: a moved or
+    renamed module cannot leave a dangling import behind."""
+    import importlib
+
+    missing = []
+    for folder in ("flightsamp", "sim", "tools"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+                if not (isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
+                        and node.module.split(".")[0] in ("flightsamp", "sim")):
+                    continue
+                where = f"{path.relative_to(ROOT)}:{node.lineno}"
+                try:
+                    module = importlib.import_module(node.module)
+                except ImportError as e:
+                    missing.append(f"{where}: {node.module} ({e})")
+                    continue
+                for alias in node.names:
+                    if alias.name != "*" and not hasattr(module, alias.name):
+                        try:
+                            importlib.import_module(f"{node.module}.{alias.name}")
+                        except ImportError:
+                            missing.append(f"{where}: {node.module}.{alias.name}")
+    assert not missing, "dangling imports: " + "; ".join(missing)
