@@ -10,9 +10,6 @@ from flightsamp.cli import args as A
 from flightsamp.cli.exit_codes import EXIT_OK
 
 UNCERTAINTY_PRESETS = ("chapter6", "chapter4-low", "chapter4-high")
-#: Input limits of the built-in examples: squared rotor speeds in [0, 10 000] (rad/s)² (thesis §6.2.1),
-#: wheel speeds in ±60 rad/s (§4.1.5.1).
-INPUT_LIMITS = {"quadrotor_lee": (0.0, 10000.0), "diff_drive_dfl": (-60.0, 60.0)}
 
 
 def _quadrotor_example(args):
@@ -50,7 +47,7 @@ def _tubes_summary(cl, traj, res, rollouts: int, seed: int) -> dict:
 
     pos = res.state_layout["pos"]
     r_pos = res.r_q[:, pos]
-    u_min, u_max = INPUT_LIMITS[cl.system.spec.name]
+    u_min, u_max = cl.system.default_input_limits   # (lo, hi) per input, the System's input unit
     summary = {
         "system": cl.system.spec.name,
         "uncertain_parameters": dict(zip(cl.uncertainty.names, cl.uncertainty.delta.tolist())),

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from flightsamp.bridge.fly import FlightStatus, FlyConfig
+from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.logs.mcap_reader import iter_messages, read_metadata
 from flightsamp.logs.mcap_writer import LogWriter
 from sim.sitl.lockstep import LockstepWorld, fly_embedded, plan_vehicle

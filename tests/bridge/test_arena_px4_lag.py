@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from flightsamp.bridge.fly import FlightStatus, FlyConfig
+from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.monitors import MonitorConfig
 from sim.sitl.lockstep import fly_embedded, plan_vehicle
 

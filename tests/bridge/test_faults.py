@@ -10,7 +10,7 @@ import pytest
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.clock import ManualClock
-from flightsamp.bridge.fly import FlightStatus, FlyConfig
+from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.monitors import MonitorConfig
 from sim.sitl.faults import Faults, UdpFaultProxy

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from flightsamp.bridge.fly import FlightStatus, FlyConfig
+from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.monitors import MonitorConfig
 from flightsamp.logs.mcap_reader import iter_messages, log_info
 from flightsamp.logs.mcap_writer import LogWriter

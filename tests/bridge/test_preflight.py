@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flightsamp.bridge import px4
-from flightsamp.bridge.fly import FlightStatus, FlyConfig
+from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.monitors import MonitorConfig
 from flightsamp.bridge.preflight import GateConfig, PreflightGate
 from sim.sitl.lockstep import LockstepWorld, plan_vehicle

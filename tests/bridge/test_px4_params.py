@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from sitl_harness import Lockstep
 
 from flightsamp.bridge import params as P
-from flightsamp.bridge.fly import FlightStatus, FlyConfig
+from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.monitors import MonitorConfig
 from sim.sitl.lockstep import LockstepWorld, plan_vehicle
 

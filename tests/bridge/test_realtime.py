@@ -18,7 +18,8 @@ import pytest
 from jitter import JitterProbe, measure
 
 from flightsamp.bridge.clock import WallClock
-from flightsamp.bridge.fly import FlightStatus, FlyConfig, fly
+from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
+from flightsamp.bridge.fly import fly
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.mocap import SilMocapSource
 from flightsamp.bridge.monitors import MonitorConfig

@@ -114,9 +114,10 @@ def test_a_vehicle_restart_is_seen_in_the_odometry_stream_alone():
 
 def test_the_bridge_judges_late_states_only_while_its_own_loop_runs_on_them(short_plan):
     """Before the streaming loop the bridge reads between other work (preflight over every plan sample, the take-off
-    leg, the plan written to the log): samples queue, on the ground, disarmed. Late then is no fault (the benchmark's
-    first 1x flight faulted on a 135 ms backlog from there); late while the loop runs on the state is."""
-    from flightsamp.bridge.fly import Bridge, FlyConfig
+    leg, the plan written to the log): samples queue, on the ground, disarmed. Late then is no fault; late while the
+    loop runs on the state is."""
+    from flightsamp.bridge.flight_config import FlyConfig
+    from flightsamp.bridge.fly import Bridge
 
     class Quiet:
         mav = None

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flightsamp.bridge import px4
-from flightsamp.bridge.fly import FlightStatus, FlyConfig
+from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
 from sim.sitl.faults import Faults
