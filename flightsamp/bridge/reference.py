@@ -36,6 +36,7 @@ class FlightPlan:
     name : str   the mission's name.
     mission_path : str   the mission file the plan was made for ("" when unknown or built in code).
     mission : Mission or None   that file as loaded (its arena for the log's scene).
+    mission_sha256 : str   SHA-256 (hex) of the mission file's bytes as read when the plan was loaded ("" when no file).
     content_hash : str   the plan file's content hash (:func:`flightsamp.planning.plan_file.content_hash`), "" when the
                          plan was built in code.
     """
@@ -55,6 +56,7 @@ class FlightPlan:
     content_hash: str = ""
     mission_path: str = ""
     mission: object = None
+    mission_sha256: str = ""
 
     @property
     def duration_s(self) -> float:
@@ -104,9 +106,10 @@ class FlightPlan:
 
     # -------------------------------------------------------------- constructors
     @classmethod
-    def from_plan(cls, plan, mission=None, mission_path: str = "") -> FlightPlan:
+    def from_plan(cls, plan, mission=None, mission_path: str = "", mission_sha256: str = "") -> FlightPlan:
         """From a loaded plan file (:class:`~flightsamp.planning.plan_file.Plan`); ``mission`` adds the geofence;
-        ``mission_path``: where its file was found (default: the plan's own reference)."""
+        ``mission_path``: where its file was found (default: the plan's own reference); ``mission_sha256``: the hash
+        of that file's bytes."""
         splines = tuple(s.spline() for s in plan.segments)
         t0 = np.array([s.t0_s for s in plan.segments], dtype=float)
         bmin = bmax = None
@@ -117,7 +120,8 @@ class FlightPlan:
         u_max = np.full(4, 1e4) if u_max is None else np.asarray(u_max, float)
         return cls(splines, t0, plan.desired, np.asarray(plan.q_n), np.asarray(plan.r_q), plan.gains, plan.params, u_min=u_min, u_max=u_max,
                    bounds_min_m=bmin, bounds_max_m=bmax, name=plan.mission_name, content_hash=getattr(plan, "content_hash", ""),
-                   mission_path=mission_path or getattr(plan, "mission_path", "") or "", mission=mission)
+                   mission_path=mission_path or getattr(plan, "mission_path", "") or "", mission=mission,
+                   mission_sha256=mission_sha256)
 
     @classmethod
     def from_splines(cls, splines, dt_s: float, *, params: QuadrotorParams | None = None, gains: LeeGains | None = None,
@@ -145,17 +149,19 @@ class FlightPlan:
 
 def load_flight_plan(path, mission=None) -> FlightPlan:
     """A plan file as a :class:`FlightPlan`; the mission (its bounds: the geofence) is loaded from the plan's path when
-    ``mission`` is None and the file exists."""
+    ``mission`` is None and the file exists. The mission file is read once: the bytes parsed are the bytes hashed
+    (:attr:`FlightPlan.mission_sha256`)."""
     from pathlib import Path
 
     from flightsamp.planning.plan_file import load_plan
+    from flightsamp.worlds.mission import loadb_mission, read_mission_bytes
 
     plan = load_plan(path)
-    found = ""
+    found, sha = "", ""
     if plan.mission_path and Path(plan.mission_path).is_file():
         found = str(Path(plan.mission_path).resolve())
+        data = read_mission_bytes(found)
+        sha = hashlib.sha256(data).hexdigest()
         if mission is None:
-            from flightsamp.worlds import load_mission
-
-            mission = load_mission(found, check_collisions=False)
-    return FlightPlan.from_plan(plan, mission, mission_path=found)
+            mission = loadb_mission(data, source=found, base_dir=Path(found).parent, check_collisions=False)
+    return FlightPlan.from_plan(plan, mission, mission_path=found, mission_sha256=sha)

@@ -199,13 +199,11 @@ def _sitl(args) -> int:
 
 def _mission_metadata(plan) -> dict:
     """The log's mission fields: ``mission`` (the file's path, so review finds the arena; the name when the file is
-    unknown), ``mission_name`` and ``mission_sha256`` (of the file's bytes, so a review can tell an edited arena)."""
-    import hashlib
-    from pathlib import Path
-
+    unknown), ``mission_name`` and ``mission_sha256`` (of the file's bytes as :func:`~flightsamp.bridge.reference.load_flight_plan`
+    read them, so a review can tell an edited arena)."""
     out = {"mission": plan.mission_path or plan.name, "mission_name": plan.name}
-    if plan.mission_path and Path(plan.mission_path).is_file():
-        out["mission_sha256"] = hashlib.sha256(Path(plan.mission_path).read_bytes()).hexdigest()
+    if plan.mission_sha256:
+        out["mission_sha256"] = plan.mission_sha256
     return out
 
 

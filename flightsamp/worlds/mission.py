@@ -88,18 +88,31 @@ def load_mission(path, *, check_collisions: bool = True) -> Mission:
         On any problem, with a one-line message naming the file, the key and the problem.
     """
     path = Path(path)
+    return loadb_mission(read_mission_bytes(path), source=str(path), base_dir=path.parent, check_collisions=check_collisions)
+
+
+def read_mission_bytes(path) -> bytes:
+    """The bytes of the mission file ``path`` (what :func:`loadb_mission` parses and a log's ``mission_sha256``
+    hashes); raises :class:`MissionError` when it cannot be read."""
     file = str(path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        return Path(path).read_bytes()
     except FileNotFoundError:
         raise MissionError(file, "(file)", "no such file") from None
     except IsADirectoryError:
         raise MissionError(file, "(file)", "is a directory, not a mission file") from None
-    except UnicodeDecodeError as e:
-        raise MissionError(file, "(file)", f"not UTF-8 text ({e.reason} at byte {e.start})") from None
     except OSError as e:
         raise MissionError(file, "(file)", f"cannot read: {e.strerror or e}") from None
-    return loads_mission(text, source=file, base_dir=path.parent, check_collisions=check_collisions)
+
+
+def loadb_mission(data: bytes, *, source: str = "<bytes>", base_dir=".", check_collisions: bool = True) -> Mission:
+    """Like :func:`load_mission` for a mission file's bytes (UTF-8 TOML); relative mesh paths resolve against
+    ``base_dir``."""
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise MissionError(source, "(file)", f"not UTF-8 text ({e.reason} at byte {e.start})") from None
+    return loads_mission(text, source=source, base_dir=base_dir, check_collisions=check_collisions)
 
 
 def loads_mission(text: str, *, source: str = "<string>", base_dir=".", check_collisions: bool = True) -> Mission:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -249,3 +250,24 @@ def test_the_commands_exit_2_with_one_line_on_a_bad_plan(tmp_path, obj, command,
         assert main([a.format(p=p, d=tmp_path) for a in command]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "Traceback" not in err, err
+
+
+def test_the_logged_mission_hash_is_of_the_bytes_the_plan_loaded(tmp_path, obj):
+    """fly's log names the mission by the hash of the bytes load_flight_plan parsed: an edit of the file after the
+    plan was loaded does not change it."""
+    import hashlib
+
+    from flightsamp.bridge.reference import load_flight_plan
+    from flightsamp.cli.bridge import _mission_metadata
+
+    mission = tmp_path / "window.toml"
+    original = Path(WINDOW).read_bytes()
+    mission.write_bytes(original)
+    o = copy.deepcopy(obj)
+    o["mission"]["path"] = str(mission)
+    plan = load_flight_plan(write(tmp_path, o))
+    assert plan.mission is not None and plan.mission.name == "window"
+    mission.write_bytes(original + b"\n# edited after the plan was loaded\n")
+    meta = _mission_metadata(plan)
+    assert meta["mission_sha256"] == hashlib.sha256(original).hexdigest()
+    assert Path(meta["mission"]) == mission.resolve()
