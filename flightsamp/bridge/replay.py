@@ -7,8 +7,10 @@
 What is replayed (:func:`load_replay`):
 
 - **setpoints**: ``/setpoint`` (what the bridge sent), else ``/desired`` (the reference: an imported real flight), as
-  SET_POSITION_TARGET_LOCAL_NED through the bridge's own validation (:func:`~flightsamp.bridge.setpoints.position_target`;
-  a setpoint outside the limits is not sent and counted, as in a flight). Attitude-mode flights are replayed as position
+  SET_POSITION_TARGET_LOCAL_NED through the bridge's own validation (:func:`~flightsamp.bridge.setpoints.masked_position_target`;
+  a setpoint outside the limits is not sent and counted, as in a flight). NaN velocity, acceleration, yaw or yaw rate
+  (PX4's position-only setpoints in an imported ULog) are absent fields: their type_mask ignore bits are set and 0.0 is
+  sent in their place, never a NaN. Attitude-mode flights are replayed as position
   setpoints of the same desired states (their attitude targets depended on the state at the time and are not logged).
 - **mocap**: ``/mocap/pose`` (raw poses at their capture time), else ``/vision`` (the poses the bridge forwarded),
   through :class:`~flightsamp.bridge.mocap.ReplaySource` and the bridge's
@@ -51,7 +53,7 @@ from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
 from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
 from flightsamp.bridge.session import FlightSession
-from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, position_target
+from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, masked_position_target
 from flightsamp.control.rotations import pose_is_valid
 
 log = logging.getLogger(__name__)
@@ -385,7 +387,7 @@ class Replayer(FlightSession):
 
     def _setpoint(self, qd):
         try:
-            return position_target(qd, self.cfg.limits)
+            return masked_position_target(qd, self.cfg.limits)
         except SetpointError as e:
             self.res.setpoints_invalid += 1
             if self.res.setpoints_invalid <= 5:

@@ -120,6 +120,37 @@ def position_target(desired_enu, limits: SetpointLimits, *, use_yaw_rate: bool =
                           frames.yaw_enu_to_ned(yaw), -yaw_rate, mask, q)
 
 
+#: type_mask ignore bits of the NED fields of SET_POSITION_TARGET_LOCAL_NED in the order of a desired state's velocity,
+#: acceleration, yaw and yaw rate entries (ENU x, y, z are NED y, x, −z).
+_ENU_IGNORE_BITS = ((3, px4.IGNORE_VY), (4, px4.IGNORE_VX), (5, px4.IGNORE_VZ), (6, px4.IGNORE_AY), (7, px4.IGNORE_AX),
+                    (8, px4.IGNORE_AZ), (9, px4.IGNORE_YAW), (10, px4.IGNORE_YAW_RATE))
+
+
+def masked_position_target(desired_enu, limits: SetpointLimits) -> PositionTarget:
+    """Validated position target of a desired state (11, QUADROTOR_DESIRED, world ENU) whose velocity, acceleration,
+    yaw or yaw-rate entries may be NaN: absent, as in PX4's own position-only setpoints (``trajectory_setpoint``).
+
+    Each NaN entry sets its type_mask ignore bit (PX4 reads ``SET_POSITION_TARGET_LOCAL_NED`` fields whose bit is set
+    as absent) and is sent as 0.0: no NaN is ever on the wire. The position must be finite (the geofence is checked on
+    it); an infinite entry is refused. The limits apply to the entries sent.
+    """
+    q = np.array(desired_enu, dtype=float)
+    if q.shape != (11,):
+        raise SetpointError(f"a desired state has 11 entries, got {q.shape}")
+    if not np.all(np.isfinite(q[0:3])):
+        raise SetpointError(f"position is not finite: {q[0:3].tolist()}")
+    if np.any(np.isinf(q)):
+        raise SetpointError(f"desired state is not finite: {q.tolist()}")
+    mask = 0
+    sent = q.copy()
+    for i, bit in _ENU_IGNORE_BITS:
+        if math.isnan(sent[i]):
+            mask |= bit
+            sent[i] = 0.0
+    t = position_target(sent, limits)
+    return PositionTarget(t.pos_ned, t.vel_ned, t.acc_ned, t.yaw_ned, t.yaw_rate_ned, mask, q)
+
+
 def hold_target(pos_enu, yaw_enu: float, limits: SetpointLimits) -> PositionTarget:
     """Hold at a position (velocity and acceleration zero), clamped into the geofence."""
     pos = _finite("hold position", pos_enu).copy()

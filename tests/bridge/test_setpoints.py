@@ -95,3 +95,27 @@ def test_outer_loop_tilt_limited_far_from_the_plan_and_unchanged_near_it():
     plain = lee_outer(x, qd, p, g.vector())
     limited = lee_outer(x, qd, p, g.vector(), max_tilt_rad=math.radians(45.0))
     assert plain.R_d == limited.R_d and plain.thrust_n == limited.thrust_n and not limited.tilt_limited
+
+
+def test_masked_position_target_ignores_nan_fields_and_never_sends_a_nan():
+    from flightsamp.bridge.setpoints import masked_position_target
+
+    q = np.array([0.5, -0.2, 1.0, math.nan, 0.2, math.nan, 0.1, math.nan, math.nan, math.nan, 0.3])
+    t = masked_position_target(q, LIM)
+    # ENU vx, vz → NED vy, vz; ENU ay, az → NED ax, az; yaw
+    assert t.type_mask == px4.IGNORE_VY | px4.IGNORE_VZ | px4.IGNORE_AX | px4.IGNORE_AZ | px4.IGNORE_YAW
+    assert t.pos_ned.tolist() == [-0.2, 0.5, -1.0] and t.vel_ned.tolist() == [0.2, 0.0, 0.0]
+    assert t.acc_ned.tolist() == [0.0, 0.1, 0.0] and t.yaw_rate_ned == pytest.approx(-0.3)
+    m = t.message(None, 10)
+    assert all(math.isfinite(v) for v in (m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw, m.yaw_rate))
+    finite = np.array([0.5, -0.2, 1.0, 0.1, 0.2, 0.3, 0.0, 0.5, -0.1, 0.0, 0.2])
+    assert masked_position_target(finite, LIM).type_mask == px4.MASK_ALL
+    for i, v in ((0, math.nan), (2, math.nan), (3, math.inf), (9, -math.inf)):   # no position, or infinite: refused
+        bad = finite.copy()
+        bad[i] = v
+        with pytest.raises(SetpointError):
+            masked_position_target(bad, LIM)
+    fast = q.copy()
+    fast[4] = 6.0                                                   # the limits apply to the fields sent
+    with pytest.raises(SetpointError, match="speed"):
+        masked_position_target(fast, LIM)

@@ -226,3 +226,63 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, content, needle):
     assert err.count("\n") == 1 and needle in err and err.startswith("flightsamp import-ulog: "), err
     assert run("import-ulog", p, "-o", tmp_path / "o.mcap", "--plan-start", "3") == 2
     assert "--plan" in capsys.readouterr().err
+
+
+def _nan_fields(msg) -> list[str]:
+    """The fields of a MAVLink message holding a NaN."""
+    out = []
+    for name in msg.get_fieldnames():
+        v = getattr(msg, name)
+        for x in (v if isinstance(v, (list, tuple)) else [v]):
+            if isinstance(x, float) and math.isnan(x):
+                out.append(name)
+    return out
+
+
+def test_a_replayed_px4_flight_sends_its_position_only_setpoints_masked_never_a_nan(real_ulog, tmp_path, monkeypatch):
+    """PX4's own position-only setpoints (NaN velocity, acceleration, yaw, yaw rate in ``trajectory_setpoint``) replay
+    as SET_POSITION_TARGET_LOCAL_NED with those fields' ignore bits set: every setpoint of the window is sent, on the
+    log's schedule, and no setpoint, command or pose the replayer sends holds a NaN."""
+    from flightsamp.bridge import px4
+    from flightsamp.bridge.link import Link
+    from flightsamp.bridge.replay import ReplayConfig, load_replay
+    from sim.sitl.replay import replay_embedded
+
+    out = tmp_path / "f.mcap"
+    import_ulog(real_ulog, out)
+    # 2–8 s of the log: the last setpoints of the climb (finite) and the first 3 s of the hold (position only)
+    streams = load_replay(out, start_s=2.0, end_s=8.0)
+    n = len(streams.setpoint_t_ns)
+    position_only = np.isnan(streams.setpoints[:, 3:6]).all(axis=1)
+    assert n > 20 and position_only.sum() > 20 and (~position_only).sum() > 3
+
+    sent = []
+    real_send = Link.send
+
+    def recording_send(self, msg):
+        real_send(self, msg)
+        if msg.get_srcSystem() != 1:          # the replayer's link (the SIL vehicle is system 1)
+            sent.append(msg)
+
+    monkeypatch.setattr(Link, "send", recording_send)
+    res = replay_embedded(streams, ReplayConfig(speed=None, end_action="hold"))
+    assert res.ok and res.setpoints_invalid == 0, res.events
+    assert res.setpoints_sent == n
+    # no NaN on the wire; the one exception is MAVLink's own "unknown" in the vision ODOMETRY (velocity, rates and
+    # covariances not measured by mocap: NaN by the message's definition), whose pose is always finite
+    unknown = {"vx", "vy", "vz", "rollspeed", "pitchspeed", "yawspeed", "pose_covariance", "velocity_covariance"}
+    bad = [(m.get_type(), f) for m in sent for f in _nan_fields(m) if not (m.get_type() == "ODOMETRY" and f in unknown)]
+    assert not bad, bad[:5]
+    assert res.mocap_sent > 100 and any(m.get_type() == "ODOMETRY" for m in sent)
+    sps = [m for m in sent if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    timeline = sps[-n:]                       # the stream before OFFBOARD repeats the first one before these
+    t_sent = np.array([m.time_boot_ms for m in timeline], float) * 1e-3
+    t_log = (streams.setpoint_t_ns - streams.setpoint_t_ns[0]) * 1e-9
+    assert np.abs((t_sent - t_sent[0]) - t_log).max() < 0.005
+    ignore = px4.IGNORE_VELOCITY | px4.IGNORE_ACCELERATION | px4.IGNORE_YAW | px4.IGNORE_YAW_RATE
+    masks = np.array([m.type_mask for m in timeline])
+    assert (masks[position_only] == ignore).all() and (masks[~position_only] == px4.MASK_ALL).all()
+    # the position sent is the logged one (ENU → NED)
+    k = int(np.flatnonzero(position_only)[0])
+    m, q = timeline[k], streams.setpoints[k]
+    assert (m.x, m.y, m.z) == pytest.approx((q[1], q[0], -q[2]), abs=1e-6)
