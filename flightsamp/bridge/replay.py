@@ -49,6 +49,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from flightsamp.bridge import px4, telemetry
+from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
 from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
@@ -323,6 +324,12 @@ class Replayer(FlightSession):
 
             self.log.write("/plan", plan_message(f.desired, f.plan), self.s.t_first_ns)
 
+    def _phase(self, text: str) -> None:
+        """Progress of the replay (``replay t t/T s`` every :data:`~flightsamp.bridge.fly.PHASE_PLAN_PERIOD_S` of log
+        time, as ``fly``'s plan-time line): one INFO record of this module's logger (the CLI prints it live on
+        stderr), not an event of the log."""
+        log.info("%s", text)
+
     def _event(self, text: str, level: str = "INFO") -> None:
         now = self.clock.now()
         self.res.events.append((now, text))
@@ -425,8 +432,13 @@ class Replayer(FlightSession):
         t_first = s.t_first_ns
         n_sp = len(s.setpoint_t_ns)
         end_mode = {"land": px4.LAND, "hold": px4.HOLD}.get(c.end_action) if s.setpoint_topic else None
+        t_phase = 0.0   # log time (s from the first message) of the next "replay t t/T" line
         for t_ns, kind, i in s.timeline():
             self.wait_until(self.tau0 + (t_ns - t_first) * 1e-9)
+            t_done = self.clock.now() - self.tau0
+            if t_done >= t_phase - 1e-9 and t_phase <= s.duration_s + 1e-9:
+                self._phase(f"replay t {t_done:.1f}/{s.duration_s:.1f} s")
+                t_phase = (math.floor(t_done / PHASE_PLAN_PERIOD_S + 1e-9) + 1) * PHASE_PLAN_PERIOD_S   # one line per period
             t_log = t_ns if self.step.exact else self._log_ns(self.clock.now())
             if kind == SETPOINT:
                 self._stream_sp = None

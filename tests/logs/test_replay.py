@@ -178,3 +178,26 @@ def test_replay_retries_offboard_while_streaming(recorded, monkeypatch):
     assert retried and "attempt 2 of 3" in retried[0], again.events
     with pytest.raises(ValueError, match="offboard_attempts"):
         ReplayConfig(offboard_attempts=0)
+
+
+def test_replay_logs_its_progress_once_per_second_of_log_time(recorded, caplog):
+    """``replay t t/T s``: one INFO line of the replay's logger per second of log time, from 0 to the end, as fly's
+    plan-time line; not an event of the replay."""
+    import logging
+
+    from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
+    from sim.sitl.replay import replay_embedded
+
+    s = load_replay(recorded)
+    with caplog.at_level(logging.INFO, logger="flightsamp.bridge.replay"):
+        res = replay_embedded(s, ReplayConfig(speed=None, end_action="hold"))
+    assert res.ok, res.events
+    lines = [r.getMessage() for r in caplog.records if r.name == "flightsamp.bridge.replay" and r.levelno == logging.INFO
+             and r.getMessage().startswith("replay t ")]
+    T = s.duration_s
+    assert T > 2.0 and all(m.endswith(f"/{T:.1f} s") for m in lines), lines
+    ticks = [float(m.split()[2].split("/")[0]) for m in lines]
+    assert len(ticks) == int(T / PHASE_PLAN_PERIOD_S + 1e-9) + 1, lines        # t = 0, 1, 2, … ≤ T
+    assert ticks[0] < 0.05 and ticks[-1] <= T + 0.05
+    assert all(PHASE_PLAN_PERIOD_S - 0.05 <= b - a <= PHASE_PLAN_PERIOD_S + 0.05 for a, b in zip(ticks, ticks[1:])), ticks
+    assert not any(text.startswith("replay t ") for _, text in res.events)
