@@ -14,7 +14,8 @@ from flightsamp.bridge import params, px4
 from flightsamp.bridge.clock import ManualClock
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.setpoints import SetpointLimits, position_target
-from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+from sim.sitl.vehicle import SitlVehicle
+from sim.sitl.vehicle_config import VehicleConfig
 
 TIMEOUT_S = 2.0
 LIMITS = SetpointLimits(np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 3.0]))

@@ -150,7 +150,8 @@ def run_bridge_command(args) -> int | None:
 def _sitl(args) -> int:
     from flightsamp.bridge.link import LinkError, load_signing_key
     from sim.sitl import params as px4_params
-    from sim.sitl.vehicle import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, SitlVehicle, VehicleConfig
+    from sim.sitl.vehicle import SitlVehicle
+    from sim.sitl.vehicle_config import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
 
     model = None
     try:   # --start, --remote, --mocap-to, --port, --partners: parsed and range-checked by flightsamp.cli.args

@@ -34,7 +34,8 @@ from flightsamp.bridge.link import Link
 from flightsamp.bridge.mocap import MocapFrame, SilMocapSource
 from sim.sitl.faults import UdpFaultProxy
 from sim.sitl.plant import VehicleModel
-from sim.sitl.vehicle import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, SitlVehicle, VehicleConfig
+from sim.sitl.vehicle import SitlVehicle
+from sim.sitl.vehicle_config import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
 
 
 class ClockedMocap:
@@ -109,7 +110,7 @@ class FlightSteps:
 class LockstepWorld:
     """The SIL vehicle of this process on a ManualClock, optionally its mocap stream and fault proxies; fly with :meth:`fly`.
 
-    ``model``/``config``: the vehicle (:class:`~sim.sitl.plant.VehicleModel`, :class:`~sim.sitl.vehicle.VehicleConfig`;
+    ``model``/``config``: the vehicle (:class:`~sim.sitl.plant.VehicleModel`, :class:`~sim.sitl.vehicle_config.VehicleConfig`;
     its ``mocap_target`` is set here when ``mocap``). ``mocap``: the simulated mocap stream, read by the bridge
     (``self.mocap``). ``link_faults``/``mocap_faults``: a fault proxy on the link (``self.link_proxy``) / the mocap
     stream (``self.mocap_proxy``), their randomness from ``rng`` (a seeded Generator). ``t0_ns``: Unix epoch ns of clock
@@ -209,7 +210,7 @@ class LockstepWorld:
 def plan_vehicle(plan, vehicle_at=None, seed: int = 0) -> tuple[VehicleModel, VehicleConfig]:
     """The SIL vehicle a plan is flown on (as ``flightsamp sitl --plan``): the plan's nominal parameters, gains and input
     limit, on the ground below the plan's start (or at ``vehicle_at``, arena ENU m), its local frame PX4-like
-    (:data:`~sim.sitl.vehicle.PX4_LOCAL_ORIGIN_NED_M`, an EKF height error drawn from ``seed``)."""
+    (:data:`~sim.sitl.vehicle_config.PX4_LOCAL_ORIGIN_NED_M`, an EKF height error drawn from ``seed``)."""
     d0 = plan.desired.samples[0]
     start = (float(d0[0]), float(d0[1]), 0.0) if vehicle_at is None else tuple(float(c) for c in vehicle_at[:3])
     model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))

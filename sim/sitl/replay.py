@@ -15,7 +15,8 @@ from flightsamp.bridge.clock import ManualClock, WallClock
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.replay import ReplayConfig, Replayer, ReplayResult, ReplayStreams
 from sim.sitl.plant import VehicleModel
-from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+from sim.sitl.vehicle import SitlVehicle
+from sim.sitl.vehicle_config import VehicleConfig
 
 
 class LockstepSteps:

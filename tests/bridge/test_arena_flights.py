@@ -12,7 +12,8 @@ from flightsamp.logs.mcap_reader import iter_messages, read_metadata
 from flightsamp.logs.mcap_writer import LogWriter
 from sim.sitl.lockstep import LockstepWorld, fly_embedded, plan_vehicle
 from sim.sitl.plant import VehicleModel
-from sim.sitl.vehicle import PX4_LOCAL_ORIGIN_NED_M, SitlVehicle, VehicleConfig
+from sim.sitl.vehicle import SitlVehicle
+from sim.sitl.vehicle_config import PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
 
 
 def _truth_recorder(world):
@@ -34,7 +35,7 @@ def test_sil_vision_fusion_is_one_notion_for_the_frame_and_estimator_status():
     frame when fusion starts: a sample with EKF2_EV_CTRL 0 moves nothing, the first sample after it is set to 15 resets
     the frame as ESTIMATOR_STATUS starts reporting horizontal aiding; fusion stops with the samples, the frame stays."""
     from flightsamp.bridge.clock import ManualClock
-    from sim.sitl.vehicle import VISION_TIMEOUT_S
+    from sim.sitl.estimator import VISION_TIMEOUT_S
 
     cfg = VehicleConfig(start_pos_enu=(-2.0, -1.0, 0.0), local_origin_ned_m=(0.1, -0.2, 2.12), seed=7)
     v = SitlVehicle(VehicleModel(), cfg, clock=ManualClock())

@@ -11,7 +11,8 @@ from sitl_harness import Lockstep, hover_setpoint
 from flightsamp.bridge import px4
 from flightsamp.bridge.fly import Bridge
 from flightsamp.bridge.link import Link, mavlink
-from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+from sim.sitl.vehicle import SitlVehicle
+from sim.sitl.vehicle_config import VehicleConfig
 
 MSG_IDS = sorted(mavlink.mavlink_map)
 

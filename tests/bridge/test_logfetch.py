@@ -12,7 +12,7 @@ import pytest
 from sitl_harness import Lockstep
 
 from flightsamp.bridge.logfetch import LOG_DATA_BYTES, LogFetchError, fetch_log, find_autopilot, list_logs
-from sim.sitl.vehicle import VehicleConfig
+from sim.sitl.vehicle_config import VehicleConfig
 
 EXCERPT = Path(__file__).parents[1] / "logs" / "data" / "px4_sih_offboard_hover_excerpt.ulg.xz"
 

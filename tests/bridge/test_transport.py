@@ -13,7 +13,8 @@ from sitl_harness import Lockstep, hover_setpoint
 from flightsamp.bridge import px4
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.transport import FrameParser, UdpTransport
-from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+from sim.sitl.vehicle import SitlVehicle
+from sim.sitl.vehicle_config import VehicleConfig
 
 KEY = bytes(range(32))
 

@@ -17,7 +17,7 @@ from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
 from sim.sitl.faults import Faults
 from sim.sitl.lockstep import LockstepWorld
-from sim.sitl.vehicle import VehicleConfig
+from sim.sitl.vehicle_config import VehicleConfig
 
 DETECT_WITHIN_S = 0.1
 TAKEOFF_S = 0.8          # into the streaming loop: the vehicle is climbing on the take-off leg

@@ -164,7 +164,7 @@ def test_replay_retries_offboard_while_streaming(recorded, monkeypatch):
 
     import sim.sitl.replay as sitl_replay
     from sim.sitl.replay import replay_embedded
-    from sim.sitl.vehicle import VehicleConfig
+    from sim.sitl.vehicle_config import VehicleConfig
 
     s = load_replay(recorded)
     monkeypatch.setattr(sitl_replay, "VehicleConfig", functools.partial(VehicleConfig, local_position_valid_after_s=float("inf")))

@@ -81,7 +81,8 @@ def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) ->
     from flightsamp.bridge.monitors import MonitorConfig
     from flightsamp.logs.mcap_writer import LogWriter
     from sim.sitl.process import SitlProcess
-    from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+    from sim.sitl.vehicle import SitlVehicle
+    from sim.sitl.vehicle_config import VehicleConfig
 
     d0 = plan.desired.samples[0]
     mocap = SilMocapSource()
@@ -170,7 +171,8 @@ def _flood_flight(plan, rate_hz: float = 1000.0, senders: int = 16, seed: int = 
     from flightsamp.bridge.fly import Bridge
     from flightsamp.bridge.link import Link
     from flightsamp.bridge.monitors import MonitorConfig
-    from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+    from sim.sitl.vehicle import SitlVehicle
+    from sim.sitl.vehicle_config import VehicleConfig
 
     d0 = plan.desired.samples[0]
     vehicle = SitlVehicle(config=VehicleConfig(start_pos_enu=(d0[0], d0[1], 0.0))).start()

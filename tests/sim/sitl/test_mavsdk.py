@@ -16,7 +16,8 @@ from mavsdk.plugins.offboard import Offboard, OffboardError, PositionNedYaw
 from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
-from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+from sim.sitl.vehicle import SitlVehicle
+from sim.sitl.vehicle_config import VehicleConfig
 
 pytestmark = pytest.mark.realtime
 

@@ -9,7 +9,7 @@ from sitl_harness import Lockstep, hover_setpoint
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.link import mavlink
-from sim.sitl.vehicle import VehicleConfig
+from sim.sitl.vehicle_config import VehicleConfig
 
 SP = hover_setpoint(1.0)
 
@@ -83,7 +83,7 @@ def test_arming_without_rc_as_px4_v1_15():
 
 
 def test_default_stream_rates_are_px4s_onboard_link_and_set_message_interval_changes_them():
-    from sim.sitl.vehicle import DEFAULT_STREAMS
+    from sim.sitl.vehicle_config import DEFAULT_STREAMS
 
     with Lockstep() as ls:
         _hello(ls)
@@ -108,7 +108,7 @@ def test_default_stream_rates_are_px4s_onboard_link_and_set_message_interval_cha
 
 
 def test_estimator_status_reports_vision_fusion_only_when_ekf2_ev_ctrl_fuses_it_and_vision_arrives():
-    from sim.sitl.vehicle import EST_CONST_POS_MODE, EST_POS_HORIZ_REL
+    from sim.sitl.estimator import EST_CONST_POS_MODE, EST_POS_HORIZ_REL
 
     def vision(ls):
         x = ls.vehicle.plant.x

@@ -12,7 +12,8 @@ from flightsamp.bridge import px4
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.cli import main
 from sim.sitl import params as px4_params
-from sim.sitl.vehicle import SitlVehicle, VehicleConfig
+from sim.sitl.vehicle import SitlVehicle
+from sim.sitl.vehicle_config import VehicleConfig
 
 KEY = bytes(range(32))
 
