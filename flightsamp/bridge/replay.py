@@ -392,10 +392,12 @@ class Replayer(FlightSession):
             self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / self.cfg.telemetry_rate_hz)
         return True
 
-    def _setpoint(self, qd):
+    def _setpoint(self, qd, count: bool = True):
         try:
             return masked_position_target(qd, self.cfg.limits)
         except SetpointError as e:
+            if not count:
+                return None
             self.res.setpoints_invalid += 1
             if self.res.setpoints_invalid <= 5:
                 self._event(f"setpoint not sent: {e}", "WARNING")
@@ -407,7 +409,9 @@ class Replayer(FlightSession):
             r.message = "no HEARTBEAT from a PX4 autopilot (component 1, autopilot 12)"
             return r
         if s.setpoint_topic:
-            first = next((sp for sp in (self._setpoint(q) for q in s.setpoints[:50]) if sp is not None), None)
+            # the stream before OFFBOARD: the first valid of the first 50 (not counted: each is validated again, and
+            # counted once, when its turn on the timeline comes)
+            first = next((sp for sp in (self._setpoint(q, count=False) for q in s.setpoints[:50]) if sp is not None), None)
             if first is None:
                 r.message = "the first setpoints of the log fail validation"
                 return r

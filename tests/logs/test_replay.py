@@ -201,3 +201,17 @@ def test_replay_logs_its_progress_once_per_second_of_log_time(recorded, caplog):
     assert ticks[0] < 0.05 and ticks[-1] <= T + 0.05
     assert all(PHASE_PLAN_PERIOD_S - 0.05 <= b - a <= PHASE_PLAN_PERIOD_S + 0.05 for a, b in zip(ticks, ticks[1:])), ticks
     assert not any(text.startswith("replay t ") for _, text in res.events)
+
+
+def test_a_setpoint_that_fails_validation_is_counted_once(recorded):
+    """The first setpoints are validated twice (the stream before OFFBOARD is the first valid one, then the timeline):
+    each one refused is counted once, and every valid one is sent."""
+    from sim.sitl.replay import replay_embedded
+
+    full = load_replay(recorded)
+    t_sp = (full.setpoint_t_ns[0] - full.t_first_ns) * 1e-9   # the setpoints start after the mocap
+    s = load_replay(recorded, start_s=t_sp, end_s=t_sp + 1.5)
+    s.setpoints[:3, 0] = np.nan                    # no position: never sent
+    res = replay_embedded(s, ReplayConfig(speed=None, end_action="hold"))
+    assert res.ok, res.events
+    assert res.setpoints_invalid == 3 and res.setpoints_sent == len(s.setpoint_t_ns) - 3 > 10
