@@ -25,6 +25,7 @@ from sim.sitl.estimator import (
     EST_VELOCITY_VERT,
 )
 
+#: SYS_STATUS sensor bit MAV_SYS_STATUS_PREARM_CHECK: set in health when arming in the present mode would pass (PX4 SYS_STATUS.hpp).
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 
 
