@@ -7,8 +7,10 @@
 What is replayed (:func:`load_replay`):
 
 - **setpoints**: ``/setpoint`` (what the bridge sent), else ``/desired`` (the reference: an imported real flight), as
-  SET_POSITION_TARGET_LOCAL_NED through the bridge's own validation (:func:`~flightsamp.bridge.setpoints.position_target`;
-  a setpoint outside the limits is not sent and counted, as in a flight). Attitude-mode flights are replayed as position
+  SET_POSITION_TARGET_LOCAL_NED through the bridge's own validation (:func:`~flightsamp.bridge.setpoints.masked_position_target`;
+  a setpoint outside the limits is not sent and counted, as in a flight). NaN velocity, acceleration, yaw or yaw rate
+  (PX4's position-only setpoints in an imported ULog) are absent fields: their type_mask ignore bits are set and 0.0 is
+  sent in their place, never a NaN. Attitude-mode flights are replayed as position
   setpoints of the same desired states (their attitude targets depended on the state at the time and are not logged).
 - **mocap**: ``/mocap/pose`` (raw poses at their capture time), else ``/vision`` (the poses the bridge forwarded),
   through :class:`~flightsamp.bridge.mocap.ReplaySource` and the bridge's
@@ -47,11 +49,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from flightsamp.bridge import px4, telemetry
+from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
 from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
 from flightsamp.bridge.session import FlightSession
-from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, position_target
+from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, masked_position_target
 from flightsamp.control.rotations import pose_is_valid
 
 log = logging.getLogger(__name__)
@@ -321,6 +324,12 @@ class Replayer(FlightSession):
 
             self.log.write("/plan", plan_message(f.desired, f.plan), self.s.t_first_ns)
 
+    def _phase(self, text: str) -> None:
+        """Progress of the replay (``replay t t/T s`` every :data:`~flightsamp.bridge.fly.PHASE_PLAN_PERIOD_S` of log
+        time, as ``fly``'s plan-time line): one INFO record of this module's logger (the CLI prints it live on
+        stderr), not an event of the log."""
+        log.info("%s", text)
+
     def _event(self, text: str, level: str = "INFO") -> None:
         now = self.clock.now()
         self.res.events.append((now, text))
@@ -383,10 +392,12 @@ class Replayer(FlightSession):
             self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / self.cfg.telemetry_rate_hz)
         return True
 
-    def _setpoint(self, qd):
+    def _setpoint(self, qd, count: bool = True):
         try:
-            return position_target(qd, self.cfg.limits)
+            return masked_position_target(qd, self.cfg.limits)
         except SetpointError as e:
+            if not count:
+                return None
             self.res.setpoints_invalid += 1
             if self.res.setpoints_invalid <= 5:
                 self._event(f"setpoint not sent: {e}", "WARNING")
@@ -398,7 +409,9 @@ class Replayer(FlightSession):
             r.message = "no HEARTBEAT from a PX4 autopilot (component 1, autopilot 12)"
             return r
         if s.setpoint_topic:
-            first = next((sp for sp in (self._setpoint(q) for q in s.setpoints[:50]) if sp is not None), None)
+            # the stream before OFFBOARD: the first valid of the first 50 (not counted: each is validated again, and
+            # counted once, when its turn on the timeline comes)
+            first = next((sp for sp in (self._setpoint(q, count=False) for q in s.setpoints[:50]) if sp is not None), None)
             if first is None:
                 r.message = "the first setpoints of the log fail validation"
                 return r
@@ -423,8 +436,13 @@ class Replayer(FlightSession):
         t_first = s.t_first_ns
         n_sp = len(s.setpoint_t_ns)
         end_mode = {"land": px4.LAND, "hold": px4.HOLD}.get(c.end_action) if s.setpoint_topic else None
+        t_phase = 0.0   # log time (s from the first message) of the next "replay t t/T" line
         for t_ns, kind, i in s.timeline():
             self.wait_until(self.tau0 + (t_ns - t_first) * 1e-9)
+            t_done = self.clock.now() - self.tau0
+            if t_done >= t_phase - 1e-9 and t_phase <= s.duration_s + 1e-9:
+                self._phase(f"replay t {t_done:.1f}/{s.duration_s:.1f} s")
+                t_phase = (math.floor(t_done / PHASE_PLAN_PERIOD_S + 1e-9) + 1) * PHASE_PLAN_PERIOD_S   # one line per period
             t_log = t_ns if self.step.exact else self._log_ns(self.clock.now())
             if kind == SETPOINT:
                 self._stream_sp = None

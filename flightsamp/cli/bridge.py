@@ -150,7 +150,8 @@ def run_bridge_command(args) -> int | None:
 def _sitl(args) -> int:
     from flightsamp.bridge.link import LinkError, load_signing_key
     from sim.sitl import params as px4_params
-    from sim.sitl.vehicle import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, SitlVehicle, VehicleConfig
+    from sim.sitl.vehicle import SitlVehicle
+    from sim.sitl.vehicle_config import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
 
     model = None
     try:   # --start, --remote, --mocap-to, --port, --partners: parsed and range-checked by flightsamp.cli.args
@@ -199,13 +200,11 @@ def _sitl(args) -> int:
 
 def _mission_metadata(plan) -> dict:
     """The log's mission fields: ``mission`` (the file's path, so review finds the arena; the name when the file is
-    unknown), ``mission_name`` and ``mission_sha256`` (of the file's bytes, so a review can tell an edited arena)."""
-    import hashlib
-    from pathlib import Path
-
+    unknown), ``mission_name`` and ``mission_sha256`` (of the file's bytes as :func:`~flightsamp.bridge.reference.load_flight_plan`
+    read them, so a review can tell an edited arena)."""
     out = {"mission": plan.mission_path or plan.name, "mission_name": plan.name}
-    if plan.mission_path and Path(plan.mission_path).is_file():
-        out["mission_sha256"] = hashlib.sha256(Path(plan.mission_path).read_bytes()).hexdigest()
+    if plan.mission_sha256:
+        out["mission_sha256"] = plan.mission_sha256
     return out
 
 
