@@ -83,7 +83,8 @@ def add_log_parsers(sub) -> None:
     c.add_argument("--ranges", metavar="RANGES.json", type=A.input_file,
                    help="recompute the tubes with the calibrated model that flightsamp calibrate --json wrote (its ranges, "
                         "settled start, reference delay, gains, integrator and step; excludes --plan, --delta-p, --gains)")
-    c.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default=None, help="(default euler)")
+    c.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default=None,
+                   help="tube integrator, one step per sample (default: rk4; euler: the thesis's)")
     c.add_argument("--start", choices=("desired", "measured"), default=None,
                    help="tubes start on the desired first sample (thesis, default) or on the measured state")
     c.add_argument("--measured", choices=("mocap", "state"), default="mocap")
@@ -335,6 +336,7 @@ def _cmd_conformance(args) -> int:
     from flightsamp.logs.conformance import flight_tubes, parse_delta_p, tube_conformance
     from flightsamp.logs.genom import GenomError
     from flightsamp.logs.mcap_reader import LogError
+    from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR
 
     if args.plan and (args.delta_p or args.gains):
         return _err("conformance", "--plan takes the plan's tubes; --delta-p and --gains recompute them: give one or the other")
@@ -342,7 +344,7 @@ def _cmd_conformance(args) -> int:
                                                   ("--integrator", args.integrator), ("--start", args.start)) if v]):
         return _err("conformance", f"--ranges takes the calibrated model's tubes (its ranges, gains, integrator and settled "
                                    f"start); drop {', '.join(clash)}")
-    integrator, start = args.integrator or "euler", args.start or "desired"
+    integrator, start = args.integrator or DEFAULT_INTEGRATOR, args.start or "desired"
     calibrated = None
     if args.ranges:
         from flightsamp.calibration.ranges import RangesFileError, load_ranges

@@ -126,7 +126,7 @@ def _cmd_tubes(args) -> int:
 def _add_tubes_args(p, rollouts_default: int) -> None:
     p.add_argument("--system", choices=tuple(EXAMPLES), default="quadrotor")
     p.add_argument("--uncertainty", choices=UNCERTAINTY_PRESETS, default="chapter6", help="δp preset (quadrotor)")
-    p.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="euler",
+    p.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default="rk4",
                    help="euler: the thesis's one explicit Euler step per sample; rk2/rk3/rk4: the continuous-time closed loop")
     p.add_argument("--substeps", type=A.int_range(1, 1000), default=1, help="Runge-Kutta sub-steps per sample, 1-1000")
     p.add_argument("--samples", type=A.int_range(2, 100_000), default=100, help="desired samples of the example trajectory, 2-100000")

@@ -99,9 +99,15 @@ class DatasetConfig:
         return int(round(self.d_max / speed / self.dt_s))
 
 
+#: Tube integrator of the exact engine that annotates the data sets: the thesis's one explicit Euler step per sample,
+#: which the shipped learned models were trained on (their cards' ``valid_for.closed_loop.integrator``).
+TRAINING_INTEGRATOR = "euler"
+
+
 def closed_loop_for(system: str):
-    """The exact closed loop of a system with its defaults (Chapter 6 quadrotor; §4.1.5.1 diff drive)."""
-    return get_system(system).closed_loop()
+    """The exact closed loop that annotates a system's data set: its default p, δp, nominal parameters and gains
+    (Chapter 6 quadrotor; §4.1.5.1 diff drive) with :data:`TRAINING_INTEGRATOR`."""
+    return get_system(system).closed_loop(integrator=TRAINING_INTEGRATOR)
 
 
 def _dubins(system: str) -> bool:

@@ -86,17 +86,17 @@ def parse_delta_p(text: str, base=None):
 def flight_tubes(flight, uncertainty=None, gains=None, nominal=None, integrator: str | None = None, start: str = "desired"):
     """Tubes of the flight's desired trajectory recomputed by the engine: a TubeResult.
 
-    ``integrator``: None is the library's (:data:`~flightsamp.sensitivity.closed_loop.LIBRARY_INTEGRATOR`).
+    ``integrator``: None is the library's (:data:`~flightsamp.sensitivity.closed_loop.DEFAULT_INTEGRATOR`).
     ``start="desired"``: from the desired first sample with zero sensitivity (the thesis);
     ``"measured"``: from the measured state estimate at the first desired sample (position, velocity,
     attitude, rate), still with zero sensitivity.
     """
-    from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, SensitivityConditions
+    from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR, SensitivityConditions
     from flightsamp.systems.quadrotor import quadrotor_lee
 
     if flight.desired is None:
         raise ValueError(f"flight {flight.name} has no desired trajectory")
-    cl = quadrotor_lee(uncertainty=uncertainty, gains=gains, nominal=nominal, integrator=integrator or LIBRARY_INTEGRATOR)
+    cl = quadrotor_lee(uncertainty=uncertainty, gains=gains, nominal=nominal, integrator=integrator or DEFAULT_INTEGRATOR)
     S0 = None
     if start == "measured":
         if flight.state is None or not len(flight.state):

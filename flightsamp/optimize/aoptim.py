@@ -24,7 +24,7 @@ import numpy as np
 from flightsamp.optimize.base import AccuracyCost, AccuracyProblem, Candidate, OptimizeStop
 from flightsamp.optimize.registry import optimizer_class
 from flightsamp.planning.base import Problem, StopCondition, build_segment, concatenate, desired_to_state, finish_result
-from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR
+from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR
 
 
 @dataclasses.dataclass(eq=False)
@@ -38,7 +38,7 @@ class ChainedProblem(Problem):
         return self.initial if self.initial is not None else super().root_conditions
 
 
-def base_problem(mission, *, integrator: str = LIBRARY_INTEGRATOR, substeps: int = 1, mission_path: str = "",
+def base_problem(mission, *, integrator: str = DEFAULT_INTEGRATOR, substeps: int = 1, mission_path: str = "",
                  bounds_margin_m: float = 0.0, **overrides) -> Problem:
     """The planning problem of ``list_d[0] → list_d[-1]`` (one checker for every piece).
 
@@ -144,7 +144,7 @@ def to_plan_result(problem: Problem, candidate: Candidate, name: str, message: s
 
 def plan_and_optimize(mission, planner_cls, rng: np.random.Generator, stop: StopCondition, *, cost=None,
                       options: dict | None = None, optimize: str = "shortcut", optimize_gains: bool = False,
-                      optimize_stop: OptimizeStop | None = None, integrator: str = LIBRARY_INTEGRATOR, mission_path: str = "",
+                      optimize_stop: OptimizeStop | None = None, integrator: str = DEFAULT_INTEGRATOR, mission_path: str = "",
                       bounds_margin_m: float = 0.0, **piece_overrides):
     """Algorithm 6.1 end to end: (PlanResult, problem for ``write_plan``, LocalResult or None).
 

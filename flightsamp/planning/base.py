@@ -35,7 +35,7 @@ import numpy as np
 
 from flightsamp.layout import QUADROTOR_DESIRED
 from flightsamp.planning.spaces import KinosplineSpace, StateSpace, desired_to_state, flat_states, state_to_desired
-from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, ClosedLoop, SensitivityConditions, TubeResult
+from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR, ClosedLoop, SensitivityConditions, TubeResult
 from flightsamp.steering import kinospline
 from flightsamp.steering.base import Steering, SteerResult
 from flightsamp.steering.kinospline import KinosplineSteering
@@ -302,7 +302,7 @@ class Problem:
             self.space = KinosplineSpace()
 
     @classmethod
-    def from_mission(cls, mission, *, integrator: str = LIBRARY_INTEGRATOR, substeps: int = 1, mission_path: str = "", **overrides) -> Problem:
+    def from_mission(cls, mission, *, integrator: str = DEFAULT_INTEGRATOR, substeps: int = 1, mission_path: str = "", **overrides) -> Problem:
         """The problem of a mission: the state space and the steering of its System (quadrotor: kinosplines;
         differential drive: Dubins paths).
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib
 
+from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR
+
 #: name → (module, class) of every planner ``flightsamp plan --planner`` knows.
 PLANNERS = {
     "rrt": ("flightsamp.planning.rrt", "RRT"),
@@ -20,12 +22,9 @@ PLANNERS = {
     "deep_sarrt_star": ("flightsamp.planning.deep", "DeepSARRTStar"),
 }
 
-#: Tube integrator of ``flightsamp plan`` when ``--integrator`` is not given (the CLI's role; the library's default,
-#: for callers that name none, is :data:`flightsamp.sensitivity.closed_loop.LIBRARY_INTEGRATOR`, the thesis's Euler).
-#: RK4, one step per sample: the SIL rollouts stay inside RK4 tubes far more often than inside Euler tubes (the
-#: comparison and where its numbers come from are in docs/plans.md). The DeepSARRT planners use
-#: the integrator their shipped GRU was trained on (its card's ``valid_for.closed_loop.integrator``: Euler).
-DEFAULT_INTEGRATOR = "rk4"
+#: The DeepSARRT planners use the integrator their shipped GRU was trained on (its card's
+#: ``valid_for.closed_loop.integrator``: Euler); every other planner uses
+#: :data:`flightsamp.sensitivity.closed_loop.DEFAULT_INTEGRATOR` when ``--integrator`` is not given.
 PLANNER_INTEGRATOR = {"deep_sarrt": "euler", "deep_sarrt_star": "euler"}
 
 

@@ -29,12 +29,14 @@ if TYPE_CHECKING:  # the systems package builds closed loops: it imports this mo
     from flightsamp.systems.base import System
 
 INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
-#: The library's tube integrator, used when a caller names none (:class:`ClosedLoop`,
+#: The tube integrator of every caller that names none: the library (:class:`ClosedLoop`,
 #: :func:`~flightsamp.systems.quadrotor.quadrotor_lee`, :func:`~flightsamp.systems.diff_drive.diff_drive_dfl`,
-#: ``Problem.from_mission``, ``optimize.aoptim``, ``logs.conformance``): one explicit Euler step
-#: per desired sample, the thesis's discretisation. A different role from the plan CLI's default
-#: (:data:`flightsamp.planning.registry.DEFAULT_INTEGRATOR`, RK4), which writes the integrator into every plan file.
-LIBRARY_INTEGRATOR = "euler"
+#: ``System.closed_loop``, ``Problem.from_mission``, ``optimize.aoptim``, ``logs.conformance``) and the CLI
+#: (``flightsamp plan``, ``flightsamp logs conformance``). RK4, one step per sample: the SIL rollouts stay inside RK4
+#: tubes far more often than inside Euler tubes (the comparison is in docs/plans.md). ``"euler"`` (one explicit Euler
+#: step per desired sample, the thesis's discretisation) stays available by name; the shipped learned tube models
+#: were trained on it (:func:`flightsamp.learning.dataset.closed_loop_for`).
+DEFAULT_INTEGRATOR = "rk4"
 
 
 @dataclass(frozen=True)
@@ -220,7 +222,7 @@ class ClosedLoop:
     uncertainty: UncertainParameters
     nominal: object
     gains: object
-    integrator: str = LIBRARY_INTEGRATOR
+    integrator: str = DEFAULT_INTEGRATOR
     substeps: int = 1
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 

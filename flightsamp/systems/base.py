@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.layout import Layout
+from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR
 
 
 @dataclass(frozen=True)
@@ -102,7 +103,9 @@ class System:
             kw[k] = tuple(float(x) for x in v) if isinstance(self.default_gains[k], tuple) else float(v[0])
         return self.gains_type(**kw)
 
-    def closed_loop(self, uncertainty=None, nominal=None, gains=None, integrator: str = "euler", substeps: int = 1):
-        """The :class:`~flightsamp.sensitivity.closed_loop.ClosedLoop` of this system (defaults: the thesis's)."""
+    def closed_loop(self, uncertainty=None, nominal=None, gains=None, integrator: str = DEFAULT_INTEGRATOR,
+                    substeps: int = 1):
+        """The :class:`~flightsamp.sensitivity.closed_loop.ClosedLoop` of this system (p, δp, nominal parameters and
+        gains default to the thesis's; the integrator to :data:`~flightsamp.sensitivity.closed_loop.DEFAULT_INTEGRATOR`)."""
         return self.closed_loop_builder(uncertainty=uncertainty, nominal=nominal, gains=gains, integrator=integrator,
                                         substeps=substeps)

@@ -16,7 +16,7 @@ from flightsamp.dynamics.params import (
     diff_drive_uncertainty,
 )
 from flightsamp.layout import DIFF_DRIVE_CONTROLLER_STATE, DIFF_DRIVE_DESIRED, DIFF_DRIVE_INPUT, DIFF_DRIVE_STATE
-from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, ClosedLoop
+from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR, ClosedLoop
 from flightsamp.sensitivity.models import DIFF_DRIVE_DFL
 from flightsamp.systems.base import System
 
@@ -49,7 +49,7 @@ def diff_drive_dfl(
     uncertainty: UncertainParameters | None = None,
     nominal: DiffDriveParams | None = None,
     gains: DFLGains | None = None,
-    integrator: str = LIBRARY_INTEGRATOR,
+    integrator: str = DEFAULT_INTEGRATOR,
     substeps: int = 1,
 ) -> ClosedLoop:
     """Differential drive + DFL controller; defaults of §4.1.5.1."""

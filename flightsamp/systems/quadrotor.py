@@ -16,7 +16,7 @@ from flightsamp.dynamics.params import (
 )
 from flightsamp.dynamics.quadrotor import quaternion_from_matrix
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_INPUT, QUADROTOR_STATE
-from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, ClosedLoop
+from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR, ClosedLoop
 from flightsamp.sensitivity.models import QUADROTOR_LEE
 from flightsamp.systems.base import System
 
@@ -62,7 +62,7 @@ def quadrotor_lee(
     uncertainty: UncertainParameters | None = None,
     nominal: QuadrotorParams | None = None,
     gains: LeeGains | None = None,
-    integrator: str = LIBRARY_INTEGRATOR,
+    integrator: str = DEFAULT_INTEGRATOR,
     substeps: int = 1,
 ) -> ClosedLoop:
     """Quadrotor + Lee controller; defaults: Chapter 6 uncertainty and gains (§6.2.1)."""
