@@ -7,12 +7,12 @@ import pytest
 from flightsamp.calibration.gains import identify_gains
 from flightsamp.control import lee
 from flightsamp.dynamics.params import GRAVITY_M_S2, QuadrotorParams
+from flightsamp.learning.dataset import TRAINING_INTEGRATOR, closed_loop_for
 from flightsamp.logs import conformance
 from flightsamp.optimize import aoptim
 from flightsamp.planning import registry
 from flightsamp.planning.base import Problem, flat_states
 from flightsamp.sensitivity import closed_loop
-from flightsamp.learning.dataset import TRAINING_INTEGRATOR, closed_loop_for
 from flightsamp.systems import get_system
 from flightsamp.systems.diff_drive import diff_drive_dfl
 from flightsamp.systems.quadrotor import quadrotor_lee
