@@ -104,13 +104,14 @@ def test_batched_kernels_scale_and_unscale_like_predict(shipped, fresh_test):
 def test_mismatched_closed_loop_is_a_clear_error(change):
     unc = chapter6_uncertainty()
     if change == "mass":
-        cl = quadrotor_lee(uncertainty=dataclasses.replace(unc, nominal=unc.nominal * np.array([1.1, 1, 1, 1, 1, 1])))
+        cl = quadrotor_lee(uncertainty=dataclasses.replace(unc, nominal=unc.nominal * np.array([1.1, 1, 1, 1, 1, 1])),
+                           integrator="euler")
     elif change == "delta":
-        cl = quadrotor_lee(uncertainty=dataclasses.replace(unc, delta=unc.delta * 2))
+        cl = quadrotor_lee(uncertainty=dataclasses.replace(unc, delta=unc.delta * 2), integrator="euler")
     elif change == "gains":
-        cl = quadrotor_lee(gains=LeeGains(k_x=(10.0, 10.0, 25.0)))
+        cl = quadrotor_lee(gains=LeeGains(k_x=(10.0, 10.0, 25.0)), integrator="euler")
     elif change == "rotor_coefficient":
-        cl = quadrotor_lee(nominal=QuadrotorParams(k_f=0.0006))
+        cl = quadrotor_lee(nominal=QuadrotorParams(k_f=0.0006), integrator="euler")
     else:
         cl = quadrotor_lee(integrator="rk4")
     with pytest.raises(ModelMismatchError, match="only valid for what it was trained on"):
@@ -119,7 +120,7 @@ def test_mismatched_closed_loop_is_a_clear_error(change):
 
 def test_mismatched_dt_is_a_clear_error(shipped):
     with pytest.raises(ModelMismatchError, match="dt_s"):
-        LearnedTubeBackend.load(closed_loop=quadrotor_lee(), dt_s=0.02)
+        LearnedTubeBackend.load(closed_loop=quadrotor_lee(integrator="euler"), dt_s=0.02)
     with pytest.raises(ModelMismatchError, match="dt"):
         shipped.predict(DesiredTrajectory(np.zeros((5, 11)), 0.01))
-    LearnedTubeBackend.load(closed_loop=quadrotor_lee(), dt_s=0.05)  # the matching configuration loads
+    LearnedTubeBackend.load(closed_loop=quadrotor_lee(integrator="euler"), dt_s=0.05)  # the matching configuration loads

@@ -19,7 +19,7 @@ from flightsamp.worlds import load_mission
 
 @pytest.fixture(scope="module")
 def free_space():
-    with Problem.from_mission(load_mission("missions/free_space.toml")) as p:
+    with Problem.from_mission(load_mission("missions/free_space.toml"), integrator="euler") as p:
         yield p
 
 
@@ -53,7 +53,8 @@ def test_registered_and_exact_backend_option(free_space):
 
 
 def test_mission_with_other_gains_refuses_the_model(free_space):
-    other = dataclasses.replace(free_space, closed_loop=quadrotor_lee(gains=LeeGains(k_v=(5.0, 5.0, 12.0))))
+    other = dataclasses.replace(free_space, closed_loop=quadrotor_lee(gains=LeeGains(k_v=(5.0, 5.0, 12.0)),
+                                                                       integrator="euler"))
     with pytest.raises(ModelMismatchError, match="k_v"):
         DeepSARRT(other).solve(np.random.default_rng(0), StopCondition(5, None))
 
@@ -71,7 +72,7 @@ def test_exact_verification_prunes_the_first_failing_edge():
     # second edge (sample 35 of 86); the exact check of the path must fail there and prune that edge's subtree only
     from flightsamp.planning.base import PhaseTimer, PlanStats
 
-    with Problem.from_mission(load_mission("missions/window.toml")) as p:
+    with Problem.from_mission(load_mission("missions/window.toml"), integrator="euler") as p:
         pl = DeepSARRT(p)
         pl.stats, pl.timer = PlanStats(), PhaseTimer()
         node = pl.init_tree()
@@ -91,7 +92,7 @@ def test_exact_verification_prunes_the_first_failing_edge():
 def test_underpredicting_model_never_yields_a_non_robust_plan():
     # zero predicted radii: the learned checks see the nominal alone; whatever the tree finds, the returned plan's
     # exact tubes pass (the exact check refuses the others)
-    with Problem.from_mission(load_mission("missions/window.toml")) as p:
+    with Problem.from_mission(load_mission("missions/window.toml"), integrator="euler") as p:
         pl = DeepSARRT(p, validator=LearnedTubeEdges(_ZeroRadii(p.closed_loop, p.dt_s, inflate=False)))
         r = pl.solve(np.random.default_rng(7), StopCondition(2000, 60.0))
         assert not r.solved or r.robust

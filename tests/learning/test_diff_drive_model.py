@@ -15,7 +15,7 @@ from flightsamp.trajectory import DesiredTrajectory
 
 @pytest.fixture(scope="module")
 def dd():
-    return LearnedTubeBackend.load(SHIPPED_DD_MODEL, closed_loop=diff_drive_dfl(), dt_s=0.05)
+    return LearnedTubeBackend.load(SHIPPED_DD_MODEL, closed_loop=diff_drive_dfl(integrator="euler"), dt_s=0.05)
 
 
 def test_card_describes_the_file_and_the_closed_loop(dd):
@@ -46,6 +46,6 @@ def test_meets_its_card_on_a_fresh_test_set(dd):
 
 def test_refuses_the_quadrotor_and_other_gains(dd):
     with pytest.raises(ModelMismatchError, match="only valid for what it was trained on"):
-        LearnedTubeBackend.load(SHIPPED_DD_MODEL, closed_loop=quadrotor_lee())
+        LearnedTubeBackend.load(SHIPPED_DD_MODEL, closed_loop=quadrotor_lee(integrator="euler"))
     with pytest.raises(ModelMismatchError, match="k_p"):
-        LearnedTubeBackend.load(SHIPPED_DD_MODEL, closed_loop=diff_drive_dfl(gains=DFLGains(k_p=3.0)))
+        LearnedTubeBackend.load(SHIPPED_DD_MODEL, closed_loop=diff_drive_dfl(gains=DFLGains(k_p=3.0), integrator="euler"))

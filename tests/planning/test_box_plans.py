@@ -125,6 +125,7 @@ def test_the_learned_tube_model_refuses_a_box_closed_loop():
     from flightsamp.learning.backend import LearnedTubeBackend, ModelMismatchError
     from flightsamp.systems.quadrotor import quadrotor_lee
 
-    LearnedTubeBackend.load(closed_loop=quadrotor_lee(), dt_s=0.05)  # the ellipsoid it was trained for loads
+    LearnedTubeBackend.load(closed_loop=quadrotor_lee(integrator="euler"), dt_s=0.05)  # the ellipsoid it was trained for loads
     with pytest.raises(ModelMismatchError, match="uncertainty_set"):
-        LearnedTubeBackend.load(closed_loop=quadrotor_lee(uncertainty=chapter6_uncertainty().with_set("box")), dt_s=0.05)
+        LearnedTubeBackend.load(closed_loop=quadrotor_lee(uncertainty=chapter6_uncertainty().with_set("box"),
+                                                                   integrator="euler"), dt_s=0.05)

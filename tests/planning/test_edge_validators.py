@@ -19,7 +19,7 @@ TUBE_VALIDATORS = ["robust", "learned", "learned_exact"]
 
 @pytest.fixture(scope="module")
 def free_space():
-    with Problem.from_mission(load_mission("missions/free_space.toml")) as p:
+    with Problem.from_mission(load_mission("missions/free_space.toml"), integrator="euler") as p:
         yield p
 
 

@@ -29,7 +29,7 @@ from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.sensitivity.tube_backends import DeepConditions, LearnedTubes
 from flightsamp.layout import QUADROTOR_DESIRED
 from flightsamp.trajectory import DesiredTrajectory
-cl = quadrotor_lee()
+cl = quadrotor_lee(integrator="euler")
 be = LearnedTubes(cl, 0.05)
 t = be.predict(DesiredTrajectory(np.zeros((20, QUADROTOR_DESIRED.size)), 0.05), DeepConditions(be.model.initial_state(), np.zeros(13)))
 assert t.r_pos.shape == (20, 3) and np.all(np.isfinite(t.r_pos))

@@ -11,7 +11,7 @@ from flightsamp.worlds import load_mission
 
 @pytest.fixture(scope="module")
 def free_space():
-    with Problem.from_mission(load_mission("missions/free_space.toml")) as p:
+    with Problem.from_mission(load_mission("missions/free_space.toml"), integrator="euler") as p:
         yield p
 
 

@@ -60,7 +60,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path[0] = str(ROOT)  # the repository's packages, not an installed flightsamp
 
-from flightsamp.learning.dataset import DatasetConfig, generate_split, local_client  # noqa: E402
+from flightsamp.learning.dataset import TRAINING_INTEGRATOR, DatasetConfig, generate_split, local_client  # noqa: E402
 
 
 def median_ms(fn, repeat: int, number: int) -> tuple[float, float]:
@@ -113,7 +113,7 @@ def window(out: dict, a, model) -> None:
 
     seeds = list(range(a.seeds or (2 if a.quick else 5)))
     max_it, cap = (20000, 60.0) if a.quick else (40000, 60.0)
-    with Problem.from_mission(load_mission(ROOT / "missions/window.toml")) as p:
+    with Problem.from_mission(load_mission(ROOT / "missions/window.toml"), integrator=TRAINING_INTEGRATOR) as p:
         planner_class("sarrt")(p).solve(np.random.default_rng(0), StopCondition(5, None))
         runs = [("deep_sarrt", "deep_sarrt", {"model": model}, seeds),
                 ("deep_sarrt_alg62", "deep_sarrt", {"model": model, "inflate": False, "verify": False}, seeds),  # the thesis's checks only
@@ -267,7 +267,7 @@ def _inference_keys(a, quick: bool, be, nets: dict, test, n_test: int, rep: int,
     from flightsamp.trajectory import DesiredTrajectory
 
     out = {}
-    cl = quadrotor_lee()
+    cl = quadrotor_lee(integrator=TRAINING_INTEGRATOR)
     models = {"gru_shipped": be, "gru_shipped_torch": LearnedTubeBackend.load(a.model, engine="torch")}
     models.update({f"{k}_h{a.baseline_hidden}": v for k, v in nets.items()})
     infer = inference_table("", cl, test.desired[0], models, rep, num, 1 if quick else 3)
@@ -302,7 +302,7 @@ def _diff_drive_keys(a, quick: bool, dd_val, dd_test, rep: int, num: int) -> dic
         for split, mm in (("val", mv), ("test", mt)):
             for k in ("mae_rq_m", "mae_u", "mae_ru", "mean_norm_rq_m", "mean_norm_u", "mean_norm_ru"):
                 out[f"dd_gru_{split}_{k}"] = mm[k]
-        dcl = diff_drive_dfl()
+        dcl = diff_drive_dfl(integrator=TRAINING_INTEGRATOR)
         from flightsamp.layout import DIFF_DRIVE_DESIRED
 
         dinf = inference_table("dd_", dcl, dd_val.desired[0], {"gru": dd}, rep, num, 1 if quick else 3, DIFF_DRIVE_DESIRED)

@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     out["backend"] = backend()
     out["clock"] = args.clock
 
-    cl = quadrotor_lee()
+    cl = quadrotor_lee(integrator="euler")  # the thesis's scheme; the accurate ones below
     for n in (100, 200, 300):
         traj = quadrotor_figure_eight(n)
         ic = cl.initial_conditions(traj)
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
         lambda: cl.tubes_batch_arrays(qd_b, s0_b, S0_b, 0.05, out=work), rep, 2 if args.quick else 5
     ) / B
     # the same over the δp box (r_i = Σ_j |Π_ij| δp_j): the same kernels, another radius
-    cl_box = quadrotor_lee(uncertainty=cl.uncertainty.with_set("box"))
+    cl_box = quadrotor_lee(uncertainty=cl.uncertainty.with_set("box"), integrator="euler")
     out["quadrotor_100_box_single_ms"] = median_time_ms(lambda: cl_box.tubes(traj, ic), rep, num)
     work_box = cl_box.tubes_batch_arrays(qd_b, s0_b, S0_b, 0.05)
     out["quadrotor_100_box_batched_ms_per_traj"] = median_time_ms(
@@ -137,7 +137,7 @@ def main(argv=None) -> int:
     rk4 = quadrotor_lee(integrator="rk4", substeps=1)
     out["quadrotor_100_rk4_single_ms"] = median_time_ms(lambda: rk4.tubes(traj, ic), rep, num)
 
-    dd = diff_drive_dfl()
+    dd = diff_drive_dfl(integrator="euler")
     dtraj = diff_drive_slalom(100)
     dic = dd.initial_conditions(dtraj)
     out["diffdrive_100_single_ms"] = median_time_ms(lambda: dd.tubes(dtraj, dic), rep, num)
