@@ -67,7 +67,8 @@ def test_all_nine_quadrotor_parameters_equal_finite_differences():
 
 
 def test_chained_segments_equal_one_segment_and_finite_differences():
-    cl = quadrotor_lee()
+    # Euler: one step per sample needs no sample of the next segment, so chaining reproduces one segment exactly
+    cl = quadrotor_lee(integrator="euler")
     full = quadrotor_figure_eight(80)
     a = type(full)(full.samples[:35], full.dt_s)
     b = type(full)(full.samples[35:], full.dt_s, t0_s=35 * full.dt_s)
@@ -104,7 +105,7 @@ def test_diff_drive_sensitivity_equals_finite_differences():
 
 
 def test_diff_drive_chained_segments():
-    cl = diff_drive_dfl()
+    cl = diff_drive_dfl(integrator="euler")  # one step per sample: chaining is exact (see above)
     full = diff_drive_slalom(60)
     a = type(full)(full.samples[:25], full.dt_s, full.layout)
     b = type(full)(full.samples[25:], full.dt_s, full.layout, 25 * full.dt_s)
@@ -139,7 +140,7 @@ def test_rk4_converges_to_the_continuous_time_tubes():
         errs.append(np.max(np.abs(r.r_q[:, :3] - ref.r_q[:, :3])) / np.max(ref.r_q[:, :3]))
     assert errs[-1] < 1e-5
     assert all(e2 < e1 / 8 for e1, e2 in zip(errs, errs[1:]))  # fourth order: ~16× per halving
-    euler = quadrotor_lee().tubes(traj)
+    euler = quadrotor_lee(integrator="euler").tubes(traj)
     assert np.max(np.abs(euler.r_q[:, :3] - ref.r_q[:, :3])) / np.max(ref.r_q[:, :3]) > 10 * errs[0]
 
 
