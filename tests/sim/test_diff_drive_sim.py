@@ -34,7 +34,7 @@ GRAZING_POSES = ((-0.5, 1.4, 0.0), (1.55, 0.4, -np.pi / 2), (1.55, -1.5, -np.pi 
 
 @pytest.fixture(scope="module")
 def setup():
-    cl = diff_drive_dfl()
+    cl = diff_drive_dfl(integrator="euler")  # the engine's one-step-per-sample Euler: what the simulator reproduces at 20 Hz
     traj = diff_drive_slalom(100)
     P = cl.uncertainty.sample_ellipsoid(np.random.default_rng(3), 4)
     P[0] = cl.uncertainty.nominal  # p = p_n

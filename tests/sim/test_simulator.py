@@ -22,7 +22,7 @@ RK4_ZOH_VS_CONTINUOUS_POS_M = 5e-4
 
 @pytest.fixture(scope="module")
 def setup():
-    cl = quadrotor_lee()
+    cl = quadrotor_lee(integrator="euler")  # the engine's one-step-per-sample Euler: what the simulator reproduces at 20 Hz
     traj = quadrotor_figure_eight(100)
     P = cl.uncertainty.sample_ellipsoid(np.random.default_rng(3), 4)
     P[0] = cl.uncertainty.nominal  # p = p_n
@@ -61,7 +61,7 @@ def test_drawn_disturbances_and_initial_offsets_fly_as_in_the_core_engine():
 
     unc = UncertainParameters.relative(QuadrotorParams(), ("m", "f_ext_x", "c_drag", "x0", "yaw0"),
                                        (0.07, ("abs", 0.4), ("abs", 0.2), ("abs", 0.05), ("abs", 0.05)))
-    cl = quadrotor_lee(uncertainty=unc)
+    cl = quadrotor_lee(uncertainty=unc, integrator="euler")
     traj = quadrotor_figure_eight(60)
     P = unc.sample_box(np.random.default_rng(4), 3)
     P[:, 2] = np.abs(P[:, 2])  # drag ≥ 0
