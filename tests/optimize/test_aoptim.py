@@ -23,7 +23,7 @@ def three_state_mission():
 
 def test_pieces_are_chained_and_pass_through_list_d():
     m = three_state_mission()
-    with base_problem(m) as p:
+    with base_problem(m, integrator="euler") as p:  # one step per sample: exact chaining
         lp = plan_list_d(p, m.list_d, SARRT, np.random.default_rng(0), StopCondition(max_iterations=3000, time_limit_s=120))
         assert lp.solved, lp.message
         c = lp.candidate

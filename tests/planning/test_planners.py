@@ -25,7 +25,8 @@ SOLVES = {"rrt", "sarrt", "lazy_sarrt", "randup_rrt", "rrt_star", "sarrt_star", 
 
 @pytest.fixture(scope="module")
 def problem():
-    with Problem.from_mission(load_mission(FREE), mission_path=FREE) as p:
+    # Euler: the scheme the DeepSARRT planners' shipped model was trained on (every planner runs on this problem)
+    with Problem.from_mission(load_mission(FREE), integrator="euler", mission_path=FREE) as p:
         yield p
 
 
