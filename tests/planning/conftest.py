@@ -12,7 +12,8 @@ WINDOW = "missions/window.toml"
 
 @pytest.fixture(scope="module")
 def window():
-    with Problem.from_mission(load_mission(WINDOW), mission_path=WINDOW) as p:
+    # Euler: the expected shortcuts and seeds of the tests on this problem were found with Euler tubes
+    with Problem.from_mission(load_mission(WINDOW), integrator="euler", mission_path=WINDOW) as p:
         yield p
 
 
