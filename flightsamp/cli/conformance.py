@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
     p.add_argument("--ranges", metavar="RANGES.json", type=A.input_file,
                    help="recompute the tubes with the calibrated model that flightsamp calibrate --json wrote (its ranges, "
                         "settled start, reference delay, gains, integrator and step; excludes --plan, --delta-p, --gains)")
-    p.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default=None, help="(default euler)")
+    p.add_argument("--integrator", choices=("euler", "rk2", "rk3", "rk4"), default=None,
+                   help="tube integrator, one step per sample (default: rk4; euler: the thesis's)")
     p.add_argument("--start", choices=("desired", "measured"), default=None,
                    help="tubes start on the desired first sample (thesis, default) or on the measured state")
     p.add_argument("--measured", choices=("mocap", "state"), default="mocap")
@@ -56,7 +57,9 @@ def _cmd_conformance(args) -> int:
                                                   ("--integrator", args.integrator), ("--start", args.start)) if v]):
         return err("conformance", f"--ranges takes the calibrated model's tubes (its ranges, gains, integrator and settled "
                                    f"start); drop {', '.join(clash)}")
-    integrator, start = args.integrator or "euler", args.start or "desired"
+    from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR
+
+    integrator, start = args.integrator or DEFAULT_INTEGRATOR, args.start or "desired"
     calibrated = None
     if args.ranges:
         from flightsamp.calibration.model import RangesFileError, load_ranges
