@@ -23,20 +23,12 @@ import numpy as np
 from flightsamp.dynamics.params import UncertainParameters
 from flightsamp.layout import Layout
 from flightsamp.sensitivity import kernels as _kernels
+from flightsamp.sensitivity.integrators import DEFAULT_INTEGRATOR, INTEGRATORS  # noqa: F401 (re-exported)
 from flightsamp.trajectory import DesiredTrajectory
 
 if TYPE_CHECKING:  # the systems package builds closed loops: it imports this module, not the other way round
     from flightsamp.systems.base import System
 
-INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
-#: The tube integrator of every caller that names none: the library (:class:`ClosedLoop`,
-#: :func:`~flightsamp.systems.quadrotor.quadrotor_lee`, :func:`~flightsamp.systems.diff_drive.diff_drive_dfl`,
-#: ``System.closed_loop``, ``Problem.from_mission``, ``optimize.aoptim``, ``logs.conformance``) and the CLI
-#: (``flightsamp plan``, ``flightsamp logs conformance``). RK4, one step per sample: the SIL rollouts stay inside RK4
-#: tubes far more often than inside Euler tubes (the comparison is in docs/plans.md). ``"euler"`` (one explicit Euler
-#: step per desired sample, the thesis's discretisation) stays available by name; the shipped learned tube models
-#: were trained on it (:func:`flightsamp.learning.dataset.closed_loop_for`).
-DEFAULT_INTEGRATOR = "rk4"
 
 
 @dataclass(frozen=True)

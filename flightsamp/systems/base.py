@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.layout import Layout
-from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR
+from flightsamp.sensitivity.integrators import DEFAULT_INTEGRATOR
 
 
 @dataclass(frozen=True)
