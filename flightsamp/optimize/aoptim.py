@@ -23,7 +23,7 @@ import numpy as np
 
 from flightsamp.optimize.base import AccuracyCost, AccuracyProblem, Candidate, OptimizeStop
 from flightsamp.optimize.registry import optimizer_class
-from flightsamp.planning.base import Problem, StopCondition, build_segment, concatenate, desired_to_state, finish_result
+from flightsamp.planning.base import Problem, StopCondition, concatenate, finish_result
 from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR
 
 
@@ -73,7 +73,7 @@ def plan_list_d(problem: Problem, list_d, planner_cls, rng: np.random.Generator,
     """Algorithm 6.1 lines 1–3: plan each ``list_d[k] → list_d[k+1]`` (Waypoints) robustly from the conditions reached
     so far. ``stop`` applies to each piece; ``piece_overrides`` set Problem attributes of the pieces."""
     t0 = time.perf_counter()
-    states = [desired_to_state(w.q_d) for w in list_d]
+    states = [problem.space.state_of_waypoint(w) for w in list_d]
     segments, pieces, results = [], [], []
     cond = problem.root_conditions
     for k in range(len(states) - 1):
@@ -89,8 +89,7 @@ def plan_list_d(problem: Problem, list_d, planner_cls, rng: np.random.Generator,
                             f"piece {k} ({list_d[k].label} -> {list_d[k + 1].label}): {res.message}")
         segs = list(res.segments)
         if not last and segs[-1].terminal:
-            s = segs[-1]
-            segs[-1] = build_segment(s.start, s.goal, s.limits, s.duration, problem.dt_s, spline=s.spline)
+            segs[-1] = problem.without_goal_sample(segs[-1])
         segments += segs
         pieces.append(len(segs))
         cond = problem.closed_loop.tubes(concatenate(segments), problem.root_conditions).final

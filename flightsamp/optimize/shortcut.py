@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.optimize.base import Candidate, Evaluation, LocalOptimizer
-from flightsamp.planning.base import PhaseTimer, PlanStats, concatenate, cut_segment
+from flightsamp.planning.base import PhaseTimer, PlanStats, concatenate
 
 
 # ------------------------------------------------------------------------------------------- skeleton
@@ -51,9 +51,10 @@ def locate(segments, t: float):
     raise ValueError("empty chain")
 
 
-def state_at(seg, t_local: float) -> np.ndarray:
-    """Kinospline state (4, 3) of a segment at local time ``t_local``."""
-    return np.ascontiguousarray(seg.spline.state(t_local)[:, :3])
+def state_at(problem, seg, t_local: float) -> np.ndarray:
+    """The tree state of a segment of ``problem`` at local time ``t_local`` s (:meth:`Problem.state_at`: kinospline
+    (4, 3), pose (3,))."""
+    return problem.state_at(seg, t_local)
 
 
 def draw_pair(rng: np.random.Generator, duration_s: float, min_gap_s: float):
@@ -80,12 +81,12 @@ def draw_times(rng: np.random.Generator, cand: Candidate, min_gap_s: float):
     return k, float(pair[0]), float(pair[1])
 
 
-def cut_head(seg, t_local: float, dt: float):
-    """(head, q₁): ``seg`` cut at ``t_local`` with a zero-jerk cut (:func:`~flightsamp.planning.base.cut_segment`)
-    and that cut's end state, from which a jerk-continuous shortcut starts; (None, state at ``t_local``) when
-    ``t_local`` is the segment's start."""
-    head = cut_segment(seg, t_local, dt) if t_local > 1e-9 else None
-    q1 = state_at(seg, t_local) if head is None else np.ascontiguousarray(head.end_state)
+def cut_head(problem, seg, t_local: float):
+    """(head, q₁): ``seg`` of ``problem`` cut at ``t_local`` s (:meth:`~flightsamp.planning.base.Problem.cut_segment`,
+    zero-jerk for kinosplines) and that cut's end state, from which a shortcut continuous up to the jerk starts;
+    (None, state at ``t_local``) when ``t_local`` is the segment's start."""
+    head = problem.cut_segment(seg, t_local) if t_local > 1e-9 else None
+    q1 = state_at(problem, seg, t_local) if head is None else np.ascontiguousarray(head.end_state)
     return head, q1
 
 
@@ -100,10 +101,10 @@ def shortcut_piece(aprob, cand: Candidate, k: int, t1: float, t2: float, q1=None
     j, l2 = locate(segs, t2)
     # the head ends with a zero-jerk cut and the shortcut starts from its end state, so the path is continuous up to
     # the jerk; a given q₁ (extended shortcut) is joined to the head's end state by its own link (``_join``)
-    head, q_cut = cut_head(segs[i], l1, p.dt_s)
+    head, q_cut = cut_head(p, segs[i], l1)
     if q1 is None:
         q1 = q_cut
-    q2 = state_at(segs[j], l2) if q2 is None else q2
+    q2 = state_at(p, segs[j], l2) if q2 is None else q2
     if segs[j].duration - l2 < 1e-6:
         return None
     terminal = last_piece and j == len(segs) - 1
@@ -272,7 +273,7 @@ class SAShortcut(LocalOptimizer):
             return None
         head = []
         if head_steer and (i > 0 or l1 > 1e-9):
-            q1 = state_at(segs[i], l1)
+            q1 = state_at(p, segs[i], l1)
             with timer("steer"):
                 first = p.steer(p.start, q1, truncate=False)
             if first is None:
@@ -280,9 +281,9 @@ class SAShortcut(LocalOptimizer):
             head = [first]
         else:
             with timer("steer"):
-                cut, q1 = cut_head(segs[i], l1, p.dt_s)
+                cut, q1 = cut_head(p, segs[i], l1)
             head = list(segs[:i]) + ([cut] if cut is not None else [])
-        q2 = state_at(segs[j], l2)
+        q2 = state_at(p, segs[j], l2)
         tail_steer = tail_steer and not last
         end = p.goal if (last or tail_steer) else segs[j].end_state
         with timer("steer"):

@@ -24,6 +24,7 @@ Conventions
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import math
@@ -33,20 +34,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightsamp.layout import QUADROTOR_DESIRED
 from flightsamp.planning.spaces import KinosplineSpace, StateSpace, desired_to_state, flat_states, state_to_desired
 from flightsamp.sensitivity.closed_loop import LIBRARY_INTEGRATOR, ClosedLoop, SensitivityConditions, TubeResult
-from flightsamp.steering import kinospline
-from flightsamp.steering.base import Steering, SteerResult
+from flightsamp.steering.base import LocalTrajectory, Steering, SteerResult
 from flightsamp.steering.kinospline import KinosplineSteering
 from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 log = logging.getLogger(__name__)
 
-_DL = QUADROTOR_DESIRED
 # desired_to_state, state_to_desired and flat_states (the quadrotor's states) are re-exported from planning.spaces
 __all__ = ["AXES", "PHASES", "PhaseTimer", "PlanResult", "PlanStats", "PlanStatus", "Planner", "Problem", "Segment",
-           "StopCondition", "build_segment", "concatenate", "cut_segment", "desired_to_state", "finish_result",
+           "StopCondition", "concatenate", "desired_to_state", "finish_result",
            "flat_states", "n_steps", "state_to_desired"]
 AXES = ("x", "y", "z", "yaw")
 #: Phases timed by every planner (the categories of the thesis's Fig. 4.7 and 4.10).
@@ -63,28 +61,30 @@ class PlanStatus(enum.Enum):
 # --------------------------------------------------------------------------------------------- segments
 @dataclass(frozen=True, eq=False)
 class Segment:
-    """One local trajectory of a plan: ``kinospline.steer(start, goal, limits)`` cut by ``cuts`` in order.
+    """One local trajectory of a plan: the problem's steering from ``start`` to ``goal``, cut by ``cuts`` in order.
 
     Attributes
     ----------
-    start, goal : ndarray (4, 3)   kinospline states given to the steering (goal as steered to, the end state
-                                   differs when the segment is truncated).
-    limits : ndarray (4, 4)        (v, a, j, s) bounds per axis.
+    start, goal : ndarray          tree states given to the steering (kinospline (4, 3), pose (3,); goal as steered
+                                   to, the end state differs when the segment is truncated).
+    limits : ndarray               the steering's segment limits (kinospline: (4, 4) (v, a, j, s) bounds per axis).
     duration : float               length of the segment, s.
-    spline : Kinospline            the local trajectory.
+    spline : LocalTrajectory       the local trajectory (a Kinospline or a DubinsPath).
     desired : DesiredTrajectory    its N = ⌈duration/dt⌉ samples (plus the goal sample for an edge into the goal).
     terminal : bool                whether the goal sample was appended.
-    cuts : tuple of (float, bool)  the truncations applied to the steered kinospline, in order: (duration s, zero_jerk)
-                                   for ``Kinospline.truncated(duration, zero_jerk=…)``; empty when it is not truncated.
-                                   Tree extensions cut once with ``zero_jerk=True`` (the node's state then has zero jerk,
-                                   so the path is continuous up to the jerk); a shortcut may cut a cut segment again.
+    cuts : tuple of (float, bool)  the truncations applied to the steered trajectory, in order, in the steering's
+                                   terms (:meth:`Steering.cut`; kinospline: (duration s, zero_jerk) for
+                                   ``Kinospline.truncated(duration, zero_jerk=…)``; Dubins: (arc length m, False));
+                                   empty when it is not truncated. Kinospline tree extensions cut once with
+                                   ``zero_jerk=True`` (the node's state then has zero jerk, so the path is continuous up
+                                   to the jerk); a shortcut may cut a cut segment again (:meth:`Problem.cut_segment`).
     """
 
     start: np.ndarray
     goal: np.ndarray
     limits: np.ndarray
     duration: float
-    spline: kinospline.Kinospline
+    spline: LocalTrajectory
     desired: DesiredTrajectory
     terminal: bool = False
     cuts: tuple = ()
@@ -101,37 +101,6 @@ class Segment:
 def n_steps(duration: float, dt: float) -> int:
     """Samples of an edge of ``duration`` at ``dt``: ⌈duration/dt⌉, at least 1."""
     return max(1, int(math.ceil(duration / dt - 1e-9)))
-
-
-def build_segment(start, goal, limits, duration: float, dt: float, terminal_sample: np.ndarray | None = None,
-                  spline: kinospline.Kinospline | None = None, cuts=None) -> Segment:
-    """The segment of ``kinospline.steer(start, goal, limits)`` cut by ``cuts`` ((duration s, zero_jerk) pairs applied
-    in order; None: one exact cut at ``duration`` when ``spline`` is not given, none when it is), sampled at ``dt``.
-    A given ``spline`` must be that steered kinospline cut by ``cuts``."""
-    if spline is None:
-        spline = kinospline.steer(np.ascontiguousarray(start, dtype=float), np.ascontiguousarray(goal, dtype=float), limits)
-        if cuts is None:
-            cuts = ((float(duration), False),)
-        for t_cut, zj in cuts:
-            spline = spline.truncated(t_cut, zero_jerk=bool(zj))
-    cuts = tuple((float(t), bool(z)) for t, z in (cuts or ()))
-    n = n_steps(duration, dt)
-    smp = hold_last(spline.sample(dt).samples, n)  # the grid point at T itself is the next segment's first sample
-    terminal = terminal_sample is not None
-    if terminal:
-        smp = np.vstack([smp, np.asarray(terminal_sample, dtype=float)[None, :]])
-    return Segment(np.array(start, dtype=float), np.array(goal, dtype=float), limits, float(duration), spline,
-                   DesiredTrajectory(np.ascontiguousarray(smp), dt, _DL), terminal, cuts)
-
-
-def cut_segment(seg: Segment, t_local: float, dt: float, zero_jerk: bool = True) -> Segment:
-    """``seg`` cut at local time ``t_local`` s (not terminal), with ``Kinospline.truncated(t_local, zero_jerk=…)``.
-
-    With ``zero_jerk`` (default) the cut ends at zero jerk: a kinospline steered from its ``end_state`` (which differs
-    slightly from ``seg``'s state at ``t_local``) continues the path continuously up to the jerk."""
-    t_local = float(t_local)
-    sp = seg.spline.truncated(t_local, zero_jerk=zero_jerk)
-    return build_segment(seg.start, seg.goal, seg.limits, t_local, dt, spline=sp, cuts=(*seg.cuts, (t_local, bool(zero_jerk))))
 
 
 def concatenate(segments) -> DesiredTrajectory:
@@ -405,10 +374,11 @@ class Problem:
         res = self.steering.connect(start, g, max_duration=lim, truncate=truncate, exact=exact)
         if res is None:
             return None
-        return self._segment(start, res, self.goal_sample if terminal and not res.truncated else None)
+        return self.segment_of(start, res, self.goal_sample if terminal and not res.truncated else None)
 
-    def _segment(self, start: np.ndarray, res: SteerResult, terminal_sample: np.ndarray | None) -> Segment:
-        """The segment of a steered edge: N = ⌈duration/dt⌉ samples of the steering's sampling (plus the goal sample)."""
+    def segment_of(self, start: np.ndarray, res: SteerResult, terminal_sample: np.ndarray | None = None) -> Segment:
+        """The segment of an edge of :meth:`Steering.connect` from ``start``: N = ⌈duration/dt⌉ samples of the
+        steering's sampling (plus ``terminal_sample``, the goal sample)."""
         n = n_steps(res.duration, self.dt_s)
         tr = self.steering.sample_edge(res.trajectory, self.dt_s)
         smp = hold_last(tr.samples, n)  # the grid point at T itself is the next segment's first sample
@@ -418,6 +388,28 @@ class Problem:
         cuts = tuple((float(t), bool(z)) for t, z in res.cuts)
         return Segment(np.array(start, dtype=float), np.array(res.goal, dtype=float), self.limits, float(res.duration),
                        res.trajectory, DesiredTrajectory(np.ascontiguousarray(smp), self.dt_s, tr.layout), terminal, cuts)
+
+    def cut_segment(self, seg: Segment, t_local: float, zero_jerk: bool = True) -> Segment:
+        """``seg`` cut at local time ``t_local`` s (not terminal) by the steering (:meth:`Steering.cut`), the cut
+        appended to ``seg.cuts``.
+
+        Kinosplines: with ``zero_jerk`` (default) the cut ends at zero jerk, so a kinospline steered from its
+        ``end_state`` (which differs slightly from ``seg``'s state at ``t_local``) continues the path continuously up
+        to the jerk."""
+        traj, dur, cuts = self.steering.cut(seg.spline, float(t_local), zero_jerk=zero_jerk)
+        return self.segment_of(seg.start, SteerResult(traj, seg.goal, dur, (*seg.cuts, *cuts), True), None)
+
+    def state_at(self, seg: Segment, t_local: float) -> np.ndarray:
+        """The tree state on ``seg`` at local time ``t_local`` s (:meth:`Steering.state_at`)."""
+        return self.steering.state_at(seg.spline, t_local)
+
+    def without_goal_sample(self, seg: Segment) -> Segment:
+        """``seg`` without the goal sample of an edge into the goal (``seg`` itself when it has none)."""
+        if not seg.terminal:
+            return seg
+        d = seg.desired
+        return dataclasses.replace(seg, desired=DesiredTrajectory(np.ascontiguousarray(d.samples[:-1]), d.dt_s, d.layout),
+                                   terminal=False)
 
     def duration_lower_bounds(self, starts: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """:meth:`duration_lower_bound` from each of ``starts`` (K, …) to ``goal``, s (K,)."""

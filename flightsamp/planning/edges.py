@@ -27,9 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightsamp.planning.base import build_segment
 from flightsamp.sensitivity.tube_backends import TubeBackend, make_backend
-from flightsamp.steering import kinospline
 
 
 @dataclass(frozen=True)
@@ -231,14 +229,14 @@ class LearnedTubeEdges(EdgeValidator):
 
 
 def _warm_up(problem):
-    """The desired trajectory of a kinospline from rest to the problem's start (None when the start is at rest)."""
-    s = problem.start
-    if not np.any(np.abs(s[:, 1:]) > 1e-12):
+    """The desired trajectory of the steering's edge from the state space's rest state to the problem's start (None
+    when the start is at rest, or when the space has no rest state)."""
+    s = np.ascontiguousarray(problem.start)
+    rest = problem.space.rest_state(s)
+    if rest is None:
         return None
-    rest = s.copy()
-    rest[:, 1:] = 0.0
-    sp = kinospline.steer(np.ascontiguousarray(rest), np.ascontiguousarray(s), problem.limits)
-    return build_segment(rest, s, problem.limits, sp.duration, problem.dt_s, spline=sp).desired
+    res = problem.steering.connect(rest, s, max_duration=np.inf, truncate=False)
+    return None if res is None else problem.segment_of(rest, res).desired
 
 
 #: Validators by name.

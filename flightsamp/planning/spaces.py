@@ -156,6 +156,11 @@ class StateSpace(ABC):
         """The goal handed to the steering from ``start`` (a new array)."""
         return problem.steering.steering_goal(start, goal)
 
+    def rest_state(self, s: np.ndarray) -> np.ndarray | None:
+        """The state at rest where ``s`` is (a new array), from which a learned tube's hidden state is warmed up to
+        ``s``; None when ``s`` is at rest or the space has no rest state (a pose: the robot always drives)."""
+        return None
+
     @abstractmethod
     def checked_states(self, problem, samples: np.ndarray) -> np.ndarray:
         """The states the plain check tests for desired samples (N, desired_layout.size)."""
@@ -217,6 +222,14 @@ class KinosplineSpace(StateSpace):
         g = np.array(goal, dtype=float)
         g[3, 0] = start[3, 0] + float(kinospline.wrap_angle(g[3, 0] - start[3, 0]))
         return self.project(problem, g)
+
+    def rest_state(self, s: np.ndarray) -> np.ndarray | None:
+        """``s`` with zero rates and accelerations; None when they are all zero (|·| ≤ 1e-12)."""
+        if not np.any(np.abs(s[:, 1:]) > 1e-12):
+            return None
+        rest = np.array(s, dtype=float)
+        rest[:, 1:] = 0.0
+        return rest
 
     def checked_states(self, problem, samples: np.ndarray) -> np.ndarray:
         """Flat quadrotor states (:func:`flat_states` with the mission's g)."""

@@ -11,6 +11,8 @@ sampling-based planners call these, thousands of times each:
 * :meth:`Steering.duration_lower_bound` (and its batched forms) — a cheap lower bound of the duration of
   :meth:`connect`, which lets the optimal planners skip steers that cannot succeed;
 * :meth:`Steering.distance` — a cheap (quasi-)metric for nearest-neighbour queries;
+* :meth:`Steering.cut` and :meth:`Steering.state_at` — an edge cut at a local time (with the cut in the method's
+  terms) and the state on an edge at a local time: what the shortcut optimisers need to split a plan's edges;
 * :meth:`LocalTrajectory.truncated` — the same trajectory cut at a maximum local length
   (§4.1.5.1: 1 s for kinosplines, 1 m for Dubins curves).
 
@@ -121,8 +123,18 @@ class Steering(ABC):
         """The untruncated local trajectory from ``start`` to ``goal`` as given; ValueError when there is none."""
 
     @abstractmethod
+    def cut(self, trajectory: LocalTrajectory, duration: float, *, zero_jerk: bool = True) -> tuple[LocalTrajectory, float, tuple]:
+        """(cut trajectory, its duration s, the cuts it adds) of ``trajectory`` cut at local time ``duration`` s; the
+        cuts are in the method's terms (see :class:`SteerResult`), empty when the trajectory is not shortened.
+        ``zero_jerk``: the cut ends at zero jerk (methods whose states carry no jerk ignore it)."""
+
+    @abstractmethod
+    def state_at(self, trajectory: LocalTrajectory, t: float) -> np.ndarray:
+        """The state of ``trajectory`` at local time ``t`` s, in the layout :meth:`steer` takes (a new array)."""
+
     def _cut(self, trajectory: LocalTrajectory, max_duration: float) -> tuple[LocalTrajectory, float, tuple]:
-        """(cut trajectory, its duration s, its cuts) of ``trajectory`` cut at ``max_duration`` s."""
+        """(cut trajectory, its duration s, its cuts) of an extension edge cut at ``max_duration`` s (:meth:`cut`)."""
+        return self.cut(trajectory, max_duration, zero_jerk=True)
 
     def sample_edge(self, trajectory: LocalTrajectory, dt: float) -> DesiredTrajectory:
         """The desired samples of an edge on the grid t = k·dt (the method's default sampling)."""

@@ -380,10 +380,17 @@ class DubinsSteering(Steering):
     def _steer_full(self, start, goal) -> DubinsPath:
         return shortest_path(start, goal, self.turning_radius, self.speed)
 
-    def _cut(self, trajectory: DubinsPath, max_duration: float) -> tuple[DubinsPath, float, tuple]:
-        """Cut at the arc length ``max_duration`` · v_magn; the cut is recorded as (length m, False)."""
-        p = trajectory.truncated(max_duration * self.speed)
-        return p, p.duration, ((float(p.length), False),) if p.length < p.full_length else ()
+    def cut(self, trajectory: DubinsPath, duration: float, *, zero_jerk: bool = True) -> tuple[DubinsPath, float, tuple]:
+        """Cut at the arc length ``duration`` · v_magn; the cut is recorded as (length m, False), none when the path is
+        not shortened (``zero_jerk`` does not apply: a pose has no jerk)."""
+        p = trajectory.truncated(duration * self.speed)
+        return p, p.duration, ((float(p.length), False),) if p.length < trajectory.length else ()
+
+    def state_at(self, trajectory: DubinsPath, t: float) -> np.ndarray:
+        """Pose (x, y, θ) at local time ``t`` s (arc length v_magn · t), θ wrapped to [−π, π)."""
+        p = np.array(trajectory.pose_at_length(min(max(float(t), 0.0), trajectory.duration) * self.speed), dtype=float)
+        p[2] = (p[2] + math.pi) % (2 * math.pi) - math.pi
+        return p
 
     def sample_edge(self, trajectory: DubinsPath, dt: float) -> DesiredTrajectory:
         """Samples with the exact velocity v_magn (cos θ, sin θ): every edge's first sample is its start pose driven at

@@ -531,10 +531,15 @@ class KinosplineSteering(Steering):
     def _steer_full(self, start, goal) -> Kinospline:
         return steer(np.ascontiguousarray(start), goal, self.limits)
 
-    def _cut(self, trajectory: Kinospline, max_duration: float) -> tuple[Kinospline, float, tuple]:
-        """Zero-jerk cut: the state at its end has zero jerk like the start of the next kinospline (jerk-continuous
-        tree)."""
-        return trajectory.truncated(max_duration, zero_jerk=True), max_duration, ((float(max_duration), True),)
+    def cut(self, trajectory: Kinospline, duration: float, *, zero_jerk: bool = True) -> tuple[Kinospline, float, tuple]:
+        """``Kinospline.truncated(duration, zero_jerk=…)``, recorded as (duration s, zero_jerk). A zero-jerk cut ends
+        with zero jerk like the start of the next kinospline (jerk-continuous tree)."""
+        duration = float(duration)
+        return trajectory.truncated(duration, zero_jerk=zero_jerk), duration, ((duration, bool(zero_jerk)),)
+
+    def state_at(self, trajectory: Kinospline, t: float) -> np.ndarray:
+        """Kinospline state (axes, 3): value, rate, acceleration at local time ``t`` s."""
+        return np.ascontiguousarray(trajectory.state(t)[:, :3])
 
     def duration_lower_bound(self, start, goal) -> float:
         """On every axis |Δv| ≤ a_max T, |Δx| ≤ v_max T and |Δx| ≤ |v₀| T + a_max T²/2 (|a| ≤ a_max), s."""

@@ -15,7 +15,7 @@ import pytest
 
 from flightsamp.cli import main
 from flightsamp.layout import DIFF_DRIVE_DESIRED
-from flightsamp.planning.base import Problem, StopCondition
+from flightsamp.planning.base import Problem, StopCondition, concatenate
 from flightsamp.planning.plan_file import load_plan
 from flightsamp.planning.registry import planner_class
 from flightsamp.planning.spaces import PoseSpace, desired_poses
@@ -90,3 +90,52 @@ def test_diff_drive_plan_file_round_trip_and_validation(tmp_path):
     report = json.loads(rep.read_text())
     assert report["rollouts"] == 8 and report["success_rate"] == 1.0 and report["collision_rate"] == 0.0
     assert report["saturation_rate"] == 0.0
+
+
+@pytest.fixture(scope="module")
+def sarrt_plan(problem):
+    r = planner_class("sarrt")(problem).solve(np.random.default_rng(SARRT_SEED), StopCondition(BUDGET, None))
+    assert r.solved and r.robust
+    return r
+
+
+def test_segments_cut_and_states_through_the_dubins_steering(problem, sarrt_plan):
+    """Problem.cut_segment / state_at / without_goal_sample on Dubins edges: a cut keeps the samples before the cut,
+    is recorded as (arc length m, False) and ends on the pose at the cut."""
+    seg = max(sarrt_plan.segments, key=lambda s: s.duration)
+    t = 0.5 * seg.duration
+    head = problem.cut_segment(seg, t)
+    assert head.duration == pytest.approx(t) and not head.terminal
+    assert head.cuts == (*seg.cuts, (pytest.approx(t * problem.steering.speed), False))
+    n = head.n_samples
+    np.testing.assert_array_equal(head.desired.samples, seg.desired.samples[:n])
+    np.testing.assert_allclose(problem.state_at(seg, t), head.end_state, atol=1e-12)
+    np.testing.assert_allclose(problem.state_at(seg, 0.0), seg.start, atol=1e-12)
+    last = sarrt_plan.segments[-1]
+    plain = problem.without_goal_sample(last)
+    assert not plain.terminal and plain.n_samples == last.n_samples - 1
+    np.testing.assert_array_equal(plain.desired.samples, last.desired.samples[:-1])
+
+
+def test_sashortcut_on_the_corridor_keeps_a_robust_pose_chain(problem, sarrt_plan):
+    """SAShortcut (Algorithm 4.6) cuts and re-steers Dubins edges: the result is a robust chain of Dubins edges from the
+    start to the goal whose sensitivity cost is not above the input's."""
+    from flightsamp.optimize.base import OptimizeStop
+    from flightsamp.optimize.shortcut import SAShortcut, SensitivityProblem
+    from flightsamp.planning.costs import SensitivityCost
+
+    sp = SensitivityProblem(problem, SensitivityCost())
+    start = sp.candidate(sarrt_plan.segments)
+    res = SAShortcut(resteer=0.5).minimize(sp, start, np.random.default_rng(3), OptimizeStop(40, None, 0.05, 10_000))
+    segs = res.candidate.segments
+    assert res.stats.solutions >= 1, "no candidate accepted: the test would not test the cut path"
+    for a, b in zip(segs[:-1], segs[1:]):
+        np.testing.assert_allclose(b.start, a.end_state, atol=1e-9)
+    np.testing.assert_allclose(segs[0].start, problem.start, atol=1e-12)
+    assert segs[-1].terminal and not any(s.terminal for s in segs[:-1])
+    d = concatenate(segs)
+    assert d.layout is DIFF_DRIVE_DESIRED
+    np.testing.assert_allclose(d["pos"][-1], problem.goal[:2], atol=1e-12)
+    tubes = problem.tubes(d, problem.root_conditions, store_sensitivity=True)
+    assert problem.robust_check(tubes).feasible
+    assert res.fun <= sp.evaluate([start])[0].cost

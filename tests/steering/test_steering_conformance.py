@@ -94,3 +94,31 @@ def test_connect_truncates_or_connects_exactly(make):
     d = steering.sample_edge(half.trajectory, 0.05)
     assert isinstance(d, DesiredTrajectory) and d.layout is steering.sample_edge(full.trajectory, 0.05).layout
     assert np.shape(steering.segment_limits)[0] >= 2 and steering.max_local_duration_s == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("make", [kino_case, dubins_case], ids=["kinospline", "dubins"])
+def test_cut_and_state_at_split_an_edge(make):
+    """cut() shortens an edge at a local time (the cut recorded in the method's terms, none when it does not shorten),
+    and state_at() gives the state on an edge in the steering's own layout: the start at 0, the goal at the end, the
+    cut's end state at its end, and a valid start of the next edge."""
+    steering, start, goal = make()
+    g = steering.steering_goal(start, goal)
+    full = steering.connect(start, g, max_duration=np.inf).trajectory
+    T = full.duration
+    assert np.allclose(steering.state_at(full, 0.0), np.asarray(start, float), atol=1e-9)
+    assert np.allclose(steering.state_at(full, T), np.asarray(g), atol=1e-6)
+    mid = steering.state_at(full, T / 3)
+    assert np.shape(mid) == np.shape(start) and np.all(np.isfinite(mid))
+    for zero_jerk in (True, False):
+        cut, dur, cuts = steering.cut(full, T / 2, zero_jerk=zero_jerk)
+        assert dur == pytest.approx(T / 2) and cut.duration == pytest.approx(T / 2) and len(cuts) == 1
+        assert np.allclose(steering.state_at(cut, T / 4), steering.state_at(full, T / 4), atol=1e-6)
+        assert np.allclose(steering.state_at(cut, dur), np.asarray(cut.end_state), atol=1e-9)
+    # a zero-jerk cut's end state is a valid start of the next edge
+    assert steering.steer(steering.cut(full, T / 2, zero_jerk=True)[0].end_state, goal).duration > 0
+    # a second cut of a cut trajectory adds one more cut
+    again, dur2, cuts2 = steering.cut(steering.cut(full, T / 2)[0], T / 4)
+    assert dur2 == pytest.approx(T / 4) and len(cuts2) == 1
+    # the default extension cut of connect() is cut() with zero jerk
+    ext = steering.connect(start, g, max_duration=T / 2)
+    assert ext.cuts == steering.cut(full, T / 2, zero_jerk=True)[2]
