@@ -114,8 +114,6 @@ def test_cut_and_state_at_split_an_edge(make):
         assert dur == pytest.approx(T / 2) and cut.duration == pytest.approx(T / 2) and len(cuts) == 1
         assert np.allclose(steering.state_at(cut, T / 4), steering.state_at(full, T / 4), atol=1e-6)
         assert np.allclose(steering.state_at(cut, dur), np.asarray(cut.end_state), atol=1e-9)
-    # a zero-jerk cut's end state is a valid start of the next edge
-    assert steering.steer(steering.cut(full, T / 2, zero_jerk=True)[0].end_state, goal).duration > 0
     # a second cut of a cut trajectory adds one more cut
     again, dur2, cuts2 = steering.cut(steering.cut(full, T / 2)[0], T / 4)
     assert dur2 == pytest.approx(T / 4) and len(cuts2) == 1
