@@ -78,14 +78,9 @@ def steer_axes(start, goal, lim, dur, snap, t_axis):
     n = start.shape[0]
     lbs = np.empty(n)
     est = np.empty(n)
-    for i in range(n):
-        v0, a0, dx, v1, a1 = start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2]
-        st = check_boundary(v0, a0, v1, a1, lim[i])
-        if st != OK:
-            return -1.0, st, i
-        t_axis[i] = -1.0
-        lbs[i] = duration_lower_bound(v0, a0, dx, v1, a1, lim[i])
-        est[i] = lbs[i] + _jp_len(lim[i, 1], lim[i, 3], lim[i, 2]) if dx != 0.0 or v0 != v1 or a0 != a1 else 0.0
+    st, bad = _estimate_axes(start, goal, lim, t_axis, lbs, est)
+    if st != OK:
+        return -1.0, st, bad
     order = np.argsort(-est)
     # fitted[i]: the duration the profile in dur[i] lasts (−1: none yet)
     fitted = np.full(n, -1.0)
@@ -110,66 +105,109 @@ def steer_axes(start, goal, lim, dur, snap, t_axis):
             i = order[k]
             if fitted[i] == t_sync:
                 continue
-            v0, a0, dx, v1, a1 = start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2]
-            tol = 1e-13 * (1.0 + t_sync)
-            if t_axis[i] >= 0.0 and t_sync - t_axis[i] <= tol:
-                if fitted[i] != t_axis[i]:
-                    solve_opt(v0, a0, dx, v1, a1, lim[i], dur[i], snap[i])
-                    fitted[i] = t_axis[i]
-                if t_axis[i] > t_sync:
-                    bump = max(bump, t_axis[i])
-                    break
-                fitted[i] = t_sync
+            res, t, st = _fit_axis(i, it, t_sync, start, goal, lim, dur, snap, t_axis, lbs, fitted, n_set,
+                                   set_lo, set_hi, set_clo, set_chi, ss_next)
+            if res == _FAILED:
+                return -1.0, st, i
+            if res == _FITTED:
                 continue
-            if n_set[i] >= 0:
-                # the set is known: T is in it (fit there) or the set's next duration is a candidate
-                if _fit_from_set(v0, a0, dx, v1, a1, lim[i], t_sync, set_lo[i], set_hi[i], set_clo[i], set_chi[i], n_set[i], dur[i], snap[i]):
-                    fitted[i] = t_sync
-                    continue
-            elif t_sync > 0.0 and lbs[i] <= t_sync:
-                t = _f3_fixed(v0, a0, dx, v1, a1, lim[i], dur[i], snap[i], t_sync)
-                if t < 1e299 and abs(t - t_sync) <= 1e-11 * (1.0 + t_sync):
-                    fitted[i] = t_sync
-                    continue
-            if t_axis[i] < 0.0:
-                t, st = solve_opt(v0, a0, dx, v1, a1, lim[i], dur[i], snap[i])
-                if st != OK:
-                    return -1.0, st, i
-                t_axis[i] = t
-                fitted[i] = t
-                if t_sync - t <= tol:
-                    if t > t_sync:  # slower: T becomes its optimum, the others are fitted again
-                        bump = max(bump, t)
-                        break
-                    fitted[i] = t_sync
-                    continue
-            if t_sync < ss_next[i]:
-                # T lies in a jump of T(λ) already met (or above all of it): no snap-scaled member lasts T
-                st, t_next = NO_SOLUTION, ss_next[i] if ss_next[i] < math.inf else -1.0
-            else:
-                t, st, t_next = _snap_scaled(v0, a0, dx, v1, a1, lim[i], t_sync, t_axis[i], dur[i], snap[i])
-                if st == OK:
-                    fitted[i] = t_sync
-                    continue
-                ss_next[i] = t_next if t_next > t_sync else math.inf
-            fitted[i] = -1.0
-            if n_set[i] < 0:
-                n_set[i] = duration_set(v0, a0, dx, v1, a1, lim[i], set_lo[i], set_hi[i], set_clo[i], set_chi[i])
-                if _fit_from_set(v0, a0, dx, v1, a1, lim[i], t_sync, set_lo[i], set_hi[i], set_clo[i], set_chi[i], n_set[i], dur[i], snap[i]):
-                    fitted[i] = t_sync
-                    continue
-            # T is blocked for this axis: the next duration it can last is the smaller of the next one of
-            # its F3 set and the snap-scaled one just above the jump of T(λ) that skips T
-            t_in, _ = next_in_set(t_sync, set_lo[i], set_hi[i], n_set[i])
-            cand = math.inf
-            if t_in > t_sync:
-                cand = t_in
-            if t_next > t_sync:
-                cand = min(cand, t_next)
-            if cand == math.inf:
-                cand = t_sync * (1.0 + 1e-3 * 2.0 ** min(it, 8))  # neither knows one: a growing step
-            bump = max(bump, cand)
+            bump = max(bump, t)
+            if res == _SLOWER:  # T becomes this axis's optimum: the others are fitted again
+                break
         if bump < 0.0:
             return t_sync, OK, -1
         t_sync = bump
     return -1.0, NO_SOLUTION, -1
+
+
+#: Outcomes of :func:`_fit_axis`.
+_FITTED, _SLOWER, _BLOCKED, _FAILED = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def _estimate_axes(start, goal, lim, t_axis, lbs, est):
+    """Boundary check of every axis, its duration lower bound into ``lbs`` and its estimated duration into ``est``
+    (the lower bound plus one jerk pulse to a_max; 0 for an axis at its goal), s; ``t_axis`` reset to −1. Returns
+    (status, failing axis or −1)."""
+    for i in range(start.shape[0]):
+        v0, a0, dx, v1, a1 = start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2]
+        st = check_boundary(v0, a0, v1, a1, lim[i])
+        if st != OK:
+            return st, i
+        t_axis[i] = -1.0
+        lbs[i] = duration_lower_bound(v0, a0, dx, v1, a1, lim[i])
+        est[i] = lbs[i] + _jp_len(lim[i, 1], lim[i, 3], lim[i, 2]) if dx != 0.0 or v0 != v1 or a0 != a1 else 0.0
+    return OK, -1
+
+
+@njit(cache=True)
+def _fit_axis(i, it, t_sync, start, goal, lim, dur, snap, t_axis, lbs, fitted, n_set, set_lo, set_hi, set_clo, set_chi,
+              ss_next):
+    """One pass of :func:`steer_axes` over axis ``i`` at the common duration ``t_sync`` s (pass ``it``): fit it to T
+    (its optimum, its F3 set, F3 directly, its own optimum, its snap-scaled stretch, in that order), updating its
+    profile ``dur[i]``, ``snap[i]`` and the bookkeeping arrays. Returns (outcome, duration s, status):
+    (_FITTED, 0, OK); (_SLOWER, its optimum > T, OK); (_BLOCKED, the next duration it can last > T, OK);
+    (_FAILED, 0, the solver's status)."""
+    v0, a0, dx, v1, a1 = start[i, 1], start[i, 2], goal[i, 0] - start[i, 0], goal[i, 1], goal[i, 2]
+    tol = 1e-13 * (1.0 + t_sync)
+    if t_axis[i] >= 0.0 and t_sync - t_axis[i] <= tol:
+        if fitted[i] != t_axis[i]:
+            solve_opt(v0, a0, dx, v1, a1, lim[i], dur[i], snap[i])
+            fitted[i] = t_axis[i]
+        if t_axis[i] > t_sync:
+            return _SLOWER, t_axis[i], OK
+        fitted[i] = t_sync
+        return _FITTED, 0.0, OK
+    if n_set[i] >= 0:
+        # the set is known: T is in it (fit there) or the set's next duration is a candidate
+        if _fit_from_set(v0, a0, dx, v1, a1, lim[i], t_sync, set_lo[i], set_hi[i], set_clo[i], set_chi[i], n_set[i], dur[i], snap[i]):
+            fitted[i] = t_sync
+            return _FITTED, 0.0, OK
+    elif t_sync > 0.0 and lbs[i] <= t_sync:
+        t = _f3_fixed(v0, a0, dx, v1, a1, lim[i], dur[i], snap[i], t_sync)
+        if t < 1e299 and abs(t - t_sync) <= 1e-11 * (1.0 + t_sync):
+            fitted[i] = t_sync
+            return _FITTED, 0.0, OK
+    if t_axis[i] < 0.0:
+        t, st = solve_opt(v0, a0, dx, v1, a1, lim[i], dur[i], snap[i])
+        if st != OK:
+            return _FAILED, 0.0, st
+        t_axis[i] = t
+        fitted[i] = t
+        if t_sync - t <= tol:
+            if t > t_sync:  # slower: T becomes its optimum, the others are fitted again
+                return _SLOWER, t, OK
+            fitted[i] = t_sync
+            return _FITTED, 0.0, OK
+    if t_sync < ss_next[i]:
+        # T lies in a jump of T(λ) already met (or above all of it): no snap-scaled member lasts T
+        t_next = ss_next[i] if ss_next[i] < math.inf else -1.0
+    else:
+        t, st, t_next = _snap_scaled(v0, a0, dx, v1, a1, lim[i], t_sync, t_axis[i], dur[i], snap[i])
+        if st == OK:
+            fitted[i] = t_sync
+            return _FITTED, 0.0, OK
+        ss_next[i] = t_next if t_next > t_sync else math.inf
+    fitted[i] = -1.0
+    if n_set[i] < 0:
+        n_set[i] = duration_set(v0, a0, dx, v1, a1, lim[i], set_lo[i], set_hi[i], set_clo[i], set_chi[i])
+        if _fit_from_set(v0, a0, dx, v1, a1, lim[i], t_sync, set_lo[i], set_hi[i], set_clo[i], set_chi[i], n_set[i], dur[i], snap[i]):
+            fitted[i] = t_sync
+            return _FITTED, 0.0, OK
+    return _BLOCKED, _next_duration(t_sync, it, t_next, set_lo[i], set_hi[i], n_set[i]), OK
+
+
+@njit(cache=True)
+def _next_duration(t_sync, it, t_next, set_lo, set_hi, n_set):
+    """The next duration > ``t_sync`` s a blocked axis can last: the smaller of the next one of its F3 set and the
+    snap-scaled one ``t_next`` just above the jump of T(λ) that skips T; a step growing with the pass ``it`` when
+    neither knows one."""
+    t_in, _ = next_in_set(t_sync, set_lo, set_hi, n_set)
+    cand = math.inf
+    if t_in > t_sync:
+        cand = t_in
+    if t_next > t_sync:
+        cand = min(cand, t_next)
+    if cand == math.inf:
+        cand = t_sync * (1.0 + 1e-3 * 2.0 ** min(it, 8))  # neither knows one: a growing step
+    return cand
