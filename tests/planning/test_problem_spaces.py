@@ -67,3 +67,16 @@ def test_a_planar_quadrotor_problem_steers_to_its_altitude_not_the_starts():
         np.testing.assert_array_equal(g[2], [alt, 0.0, 0.0])
         # the stand-alone steering of the same mission keeps the start's altitude instead
         np.testing.assert_array_equal(p.steering.steering_goal(start, p.goal)[2], [alt + 0.5, 0.0, 0.0])
+
+
+def test_rest_state_of_each_space():
+    """The learned tubes' warm-up edge starts at the space's rest state: a kinospline state with zero rates and
+    accelerations (none when the state is at rest already); a pose has none (the robot always drives)."""
+    from flightsamp.planning.spaces import KinosplineSpace, PoseSpace
+
+    s = np.array([[1.0, 0.5, 0.1], [2.0, 0.0, 0.0], [1.5, -0.2, 0.0], [0.3, 0.1, 0.0]])
+    rest = KinosplineSpace().rest_state(s)
+    np.testing.assert_array_equal(rest[:, 0], s[:, 0])
+    assert not rest[:, 1:].any() and s[0, 1] == 0.5  # a new array
+    assert KinosplineSpace().rest_state(rest) is None
+    assert PoseSpace().rest_state(np.array([1.0, 2.0, 0.5])) is None
