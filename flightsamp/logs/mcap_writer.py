@@ -8,8 +8,10 @@ Crash safety: a background thread closes the open chunk and flushes the file at 
 ``flush_period_s`` (0.25 s by default), so after ``kill -9`` everything written more than that long ago
 is on disk as complete chunks. Such a file has no summary or footer; :mod:`flightsamp.logs.mcap_reader` reads it
 sequentially up to the last complete record, and :func:`flightsamp.logs.mcap_recover.recover_log` rewrites it as a
-finished file. Schemas and channels are written inside the chunks (mcap's chunked writer), so every complete chunk is
-self-describing.
+finished file. The MCAP writer is foxglove-sdk's (``foxglove.open_mcap`` on a context of the log's own, one raw
+``foxglove.Channel`` per topic, ``MCAPWriteOptions.compression_level`` for zstd): it writes a channel's schema and
+channel records inside the chunk of its first message, so every complete chunk is self-describing; a topic gets its
+channel record with its first message (a topic never written has none).
 """
 
 from __future__ import annotations
@@ -37,9 +39,6 @@ from flightsamp.logs.schemas import (
 
 _orjson_dumps = orjson.dumps
 _ORJSON_NUMPY = orjson.OPT_SERIALIZE_NUMPY
-#: MCAP Message record header: opcode 0x05, record length, channel id, sequence, log time, publish time (all LE).
-_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
-_MESSAGE_OPCODE = 0x05
 
 
 
@@ -200,122 +199,9 @@ class PoseSample:
         return pose_bytes(self.t_ns, self.pos, self.quat, self.frame_id)
 
 
-_BATCH_WRITER = None
-
-
-def _batch_writer_class():
-    """mcap's ``Writer`` with :meth:`add_messages`: message records packed straight into the open chunk.
-
-    ``Writer.add_message`` builds a record object and writes it field by field; here one ``struct.pack`` writes the
-    record header (the live-path rate, ``tools/bench/log_writer.py``, depends on it). The chunk builder, its message
-    indexes and the statistics are mcap's own (mcap is pinned in pyproject.toml): chunks, indexes and the summary are
-    written by mcap. Without the attributes of that version it falls back to ``add_message``.
-    """
-    global _BATCH_WRITER
-    if _BATCH_WRITER is not None:
-        return _BATCH_WRITER
-    from mcap.opcode import Opcode
-    from mcap.records import MessageIndex
-    from mcap.writer import Writer
-
-    class PackedMessageIndex(MessageIndex):
-        """mcap's MessageIndex written with one pack of its (log time, offset) pairs (mcap writes them 8 bytes at a time)."""
-
-        def write(self, stream) -> None:
-            stream.start_record(Opcode.MESSAGE_INDEX)
-            stream.write2(self.channel_id)
-            stream.write4(len(self.records) * 16)
-            stream.write(np.array(self.records, dtype="<u8").tobytes())
-            stream.finish_record()
-
-    class BatchWriter(Writer):
-        def add_messages(self, batch) -> None:
-            """Add ``(channel_id, log_time_ns, data)`` messages in order (publish time = log time, sequence 0)."""
-            try:
-                cb = self._Writer__chunk_builder
-                st = self._Writer__statistics
-                limit = self._Writer__chunk_size
-                buf = cb.record_writer._buffer
-            except AttributeError:
-                cb = None
-            if cb is None:
-                for cid, t, data in batch:
-                    self.add_message(cid, t, data, t)
-                return
-            pack, indices, counts = _MESSAGE_HEADER.pack, cb.message_indices, st.channel_message_counts
-            write, tell = buf.write, buf.tell
-            n, lo, hi = cb.num_messages, cb.message_start_time, cb.message_end_time
-            total, slo, shi = st.message_count, st.message_start_time, st.message_end_time
-            for cid, t, data in batch:
-                mi = indices.get(cid)
-                if mi is None:
-                    mi = indices[cid] = PackedMessageIndex(channel_id=cid, records=[])
-                mi.records.append((t, tell()))
-                write(pack(_MESSAGE_OPCODE, 22 + len(data), cid, 0, t, t))
-                write(data)
-                counts[cid] += 1
-                if n == 0:
-                    lo = hi = t
-                elif t < lo:
-                    lo = t
-                elif t > hi:
-                    hi = t
-                n += 1
-                if total == 0:
-                    slo = shi = t
-                elif t < slo:
-                    slo = t
-                elif t > shi:
-                    shi = t
-                total += 1
-                if tell() > limit:
-                    cb.num_messages, cb.message_start_time, cb.message_end_time = n, lo, hi
-                    self._Writer__maybe_finalize_chunk()          # compresses, writes chunk and indexes, resets
-                    buf = cb.record_writer._buffer
-                    write, tell = buf.write, buf.tell
-                    n, lo, hi = cb.num_messages, cb.message_start_time, cb.message_end_time
-            cb.num_messages, cb.message_start_time, cb.message_end_time = n, lo, hi
-            st.message_count, st.message_start_time, st.message_end_time = total, slo, shi
-
-    _use_zstd_level(BatchWriter, ZSTD_LEVEL)
-    _BATCH_WRITER = BatchWriter
-    return BatchWriter
-
-
-#: zstd level of our chunks (mcap compresses at zstd's default, 3: more CPU per chunk for slightly smaller chunks;
-#: docs/logs.md, Performance)
+#: zstd level of our chunks (zstd's default is 3: more CPU per chunk for slightly smaller chunks; docs/logs.md,
+#: Performance), foxglove-sdk's ``MCAPWriteOptions.compression_level``
 ZSTD_LEVEL = 1
-
-
-class _ZstdAtLevel:
-    """``zstandard.compress`` at a fixed level, one compressor per thread (a ZstdCompressor is not thread-safe)."""
-
-    def __init__(self, zstandard, level: int):
-        self._z, self._level, self._local = zstandard, level, threading.local()
-
-    def compress(self, data) -> bytes:
-        c = getattr(self._local, "c", None)
-        if c is None:
-            c = self._local.c = self._z.ZstdCompressor(level=self._level)
-        return c.compress(data)
-
-    def __getattr__(self, name):
-        return getattr(self._z, name)
-
-
-def _use_zstd_level(cls, level: int) -> None:
-    """Have ``cls`` (a subclass of mcap's Writer) finalise chunks with mcap's own code, its ``zstandard`` global bound to
-    :class:`_ZstdAtLevel`: the same function object's code with other globals, nothing changed in mcap's module."""
-    import types
-
-    import mcap.writer as mw
-
-    fin = getattr(mw.Writer, "_Writer__finalize_chunk", None)
-    if fin is None or getattr(mw, "zstandard", None) is None:
-        return
-    g = dict(fin.__globals__)
-    g["zstandard"] = _ZstdAtLevel(mw.zstandard, level)
-    cls._Writer__finalize_chunk = types.FunctionType(fin.__code__, g, fin.__name__, fin.__defaults__, fin.__closure__)
 
 
 # ------------------------------------------------------------------------------------------- writing
@@ -336,15 +222,19 @@ class LogWriter:
 
     def __init__(self, path, *, source: str = "", metadata: dict | None = None, t0_ns: int | None = None, clock: str = "unix",
                  flush_period_s: float = 0.25, chunk_size: int = 1 << 20, compression: str = "zstd"):
-        from mcap.writer import CompressionType
+        import foxglove
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
         import flightsamp
 
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        comp = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}[compression]
         self.path = Path(path)
-        self._file = open(self.path, "wb")
-        self._w = _batch_writer_class()(self._file, chunk_size=chunk_size, compression=comp)
-        self._w.start(profile="", library=f"flightsamp {flightsamp.__version__}")
+        # a context of its own: the channels of this log reach this file only (foxglove's global context would
+        # send them to every open sink)
+        self._context = foxglove.Context()
+        self._w = foxglove.open_mcap(self.path, allow_overwrite=True, context=self._context,
+                                     writer_options=MCAPWriteOptions(compression=comp, profile="", chunk_size=chunk_size,
+                                                                     compression_level=ZSTD_LEVEL if comp is not None else 0))
         meta = {
             "layout_version": str(LAYOUT_VERSION),
             "flightsamp_version": flightsamp.__version__,
@@ -355,11 +245,10 @@ class LogWriter:
         }
         for k, v in (metadata or {}).items():
             meta[k] = v if isinstance(v, str) else json.dumps(_sanitize(v))
-        self._w.add_metadata(METADATA_NAME, meta)
-        self._file.flush()
+        self._w.write_metadata(METADATA_NAME, meta)
+        self._w.flush()                       # header and metadata on disk before the first message
         self.metadata = meta
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
+        self._channels: dict = {}             # topic -> foxglove.Channel
         self._lock = threading.Lock()
         self._dirty = False
         self._closed = False
@@ -373,32 +262,36 @@ class LogWriter:
 
     # -------------------------------------------------------------- channels
     def channel(self, topic: str, schema: str | None = None, json_schema: dict | None = None) -> int:
-        """The channel id of ``topic``, registered on first use (layout topics know their schema)."""
-        cid = self._channels.get(topic)
-        if cid is not None:
-            return cid
+        """Register ``topic`` (layout topics know their schema; others need ``schema``, JSON ones ``json_schema``); returns
+        foxglove's id of the channel (unique in the process). The file's channel ids are numbered 1, 2, … in the
+        order of the topics' first messages."""
+        return self._channel(topic, schema, json_schema).id()
+
+    def _channel(self, topic: str, schema: str | None = None, json_schema: dict | None = None):
+        """The ``foxglove.Channel`` of ``topic`` in this log's context, created on first use: protobuf topics with
+        the ``protobuf`` schema of their FileDescriptorSet, JSON topics with a ``jsonschema`` schema."""
+        ch = self._channels.get(topic)
+        if ch is not None:
+            return ch
+        from foxglove import Channel, Schema
+
         if schema is None:
             if topic not in TOPICS:
                 raise KeyError(f"topic {topic!r} is not in the log layout; give its schema")
             schema = TOPICS[topic].schema
-        with self._lock:
-            sid = self._schemas.get(schema)
-            if schema in PROTO_SCHEMAS:
-                if sid is None:
-                    from mcap_protobuf.schema import build_file_descriptor_set
+        if schema in PROTO_SCHEMAS:
+            from mcap_protobuf.schema import build_file_descriptor_set
 
-                    fds = build_file_descriptor_set(proto_class(schema))
-                    sid = self._w.register_schema(schema, "protobuf", fds.SerializeToString())
-                encoding = "protobuf"
-            else:
-                if sid is None:
-                    data = json_schema_bytes(schema) if schema in JSON_SCHEMAS else json.dumps(json_schema or {"type": "object"}).encode()
-                    sid = self._w.register_schema(schema, "jsonschema", data)
-                encoding = "json"
-            self._schemas[schema] = sid
-            cid = self._w.register_channel(topic, encoding, sid)
-            self._channels[topic] = cid
-        return cid
+            fds = build_file_descriptor_set(proto_class(schema))
+            sch, encoding = Schema(name=schema, encoding="protobuf", data=fds.SerializeToString()), "protobuf"
+        else:
+            data = json_schema_bytes(schema) if schema in JSON_SCHEMAS else json.dumps(json_schema or {"type": "object"}).encode()
+            sch, encoding = Schema(name=schema, encoding="jsonschema", data=data), "json"
+        with self._lock:
+            ch = self._channels.get(topic)
+            if ch is None:
+                ch = self._channels[topic] = Channel(topic, schema=sch, message_encoding=encoding, context=self._context)
+        return ch
 
     # -------------------------------------------------------------- messages
     @staticmethod
@@ -422,13 +315,11 @@ class LogWriter:
         self.write_bytes(topic, self.encode(message), t)
 
     def write_bytes(self, topic: str, data: bytes, log_time_ns: int) -> None:
-        cid = self._channels.get(topic)
-        if cid is None:
-            cid = self.channel(topic)
+        ch = self._channels.get(topic) or self._channel(topic)
         with self._lock:
             if self._closed:
                 raise ValueError("log is closed")
-            self._w.add_messages(((cid, log_time_ns, data),))
+            ch.log(data, log_time=log_time_ns)
             self._dirty = True
             self.messages_written += 1
 
@@ -438,7 +329,7 @@ class LogWriter:
         batch = []
         append, channels, encode, dumps, opt = batch.append, self._channels, self.encode, _orjson_dumps, _ORJSON_NUMPY
         for topic, message, t in items:
-            cid = channels.get(topic) or self.channel(topic)     # channel ids start at 1
+            log = (channels.get(topic) or self._channel(topic)).log
             if type(message) is dict:
                 try:
                     data = dumps(message, option=opt)
@@ -446,10 +337,10 @@ class LogWriter:
                     data = encode_json(message)
             else:
                 data = encode(message)
-            append((cid, t, data))
+            append((log, t, data))
             if topic == "/state" and type(message) is dict:
                 for view in _state_views(message, t):
-                    append(((channels.get(view[0]) or self.channel(view[0])), t, view[1]))
+                    append(((channels.get(view[0]) or self._channel(view[0])).log, t, view[1]))
         self._add(batch)
         return len(batch)
 
@@ -459,19 +350,18 @@ class LogWriter:
         with self._lock:
             if self._closed:
                 raise ValueError("log is closed")
-            self._w.add_messages(batch)
+            for log, t, data in batch:                # publish time = log time, as foxglove writes it
+                log(data, log_time=t)
             self._dirty = True
             self.messages_written += len(batch)
 
     def write_many(self, items: Iterable[tuple[str, int, bytes]], batch: int = 2048) -> int:
         """Write pre-encoded ``(topic, log_time_ns, data)`` items in order; returns the count."""
         n = 0
-        pending: list[tuple[int, int, bytes]] = []
+        pending: list = []
+        channels = self._channels
         for topic, t, data in items:
-            cid = self._channels.get(topic)
-            if cid is None:
-                cid = self.channel(topic)
-            pending.append((cid, int(t), data))
+            pending.append(((channels.get(topic) or self._channel(topic)).log, int(t), data))
             n += 1
             if len(pending) >= batch:
                 self._add(pending)
@@ -481,8 +371,8 @@ class LogWriter:
 
     def add_metadata(self, name: str, data: dict) -> None:
         with self._lock:
-            self._w.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(_sanitize(v)) for k, v in data.items()})
-            self._file.flush()
+            self._w.write_metadata(name, {k: v if isinstance(v, str) else json.dumps(_sanitize(v)) for k, v in data.items()})
+            self._w.flush()
 
     def flush(self) -> None:
         """Close the open chunk and flush the file now."""
@@ -502,9 +392,10 @@ class LogWriter:
         if self._thread is not None:
             self._thread.join()
         with self._lock:
-            self._w.finish()
+            self._w.close()
             self._closed = True
-            self._file.close()
+            for ch in self._channels.values():
+                ch.close()
 
     def __enter__(self) -> LogWriter:
         return self

@@ -94,8 +94,8 @@ def test_unfinished_log_with_nothing_to_recover(tmp_path, capsys):
     from flightsamp.logs.mcap_writer import LogWriter
 
     p = tmp_path / "empty.mcap"
-    w = LogWriter(p, flush_period_s=0)
-    w._file.flush()          # header and metadata only, as if killed before the first chunk
+    w = LogWriter(p, flush_period_s=0)     # the writer flushes header and metadata when it opens the file
+    w.flush()                # nothing written since: header and metadata only, as if killed before the first chunk
     assert run("log", "recover", p, "-o", tmp_path / "f.mcap") == 1
     w.close()
 

@@ -51,22 +51,34 @@ def _raw_rate(path: Path, n: int) -> float:
 
 
 def _baseline_writer_class():
-    """The writer before the fast path, for the same-run ratio: standard-library JSON and mcap's ``Writer.add_message``
-    one message at a time (as ``LogWriter.write`` did; ``QueuedLog`` then drains it message by message)."""
+    """The writer before the fast path, for the same-run ratio: standard-library JSON, the protobuf class' serialiser and
+    mcap's public ``Writer.add_message`` one message at a time (zstd at mcap's default level), the flightsamp channels
+    and schemas; no ``write_batch``, so ``QueuedLog`` drains it message by message."""
+    import threading
+
     from mcap.writer import CompressionType, Writer
+    from mcap_protobuf.schema import build_file_descriptor_set
 
-    from flightsamp.logs.mcap_writer import LogWriter
+    from flightsamp.logs.schemas import PROTO_SCHEMAS, TOPICS, json_schema_bytes, proto_class
 
-    class BaselineWriter(LogWriter):
-        write_batch = None     # QueuedLog falls back to one write per message
+    class BaselineWriter:
+        def __init__(self, path, **_):
+            self._file = open(path, "wb")
+            self._w = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+            self._w.start(profile="", library="baseline")
+            self._channels: dict[str, int] = {}
+            self._lock = threading.Lock()
+            self.messages_written = 0
 
-        def __init__(self, path, **kw):
-            super().__init__(path, **kw)
-            with self._lock:   # a plain mcap Writer, same file position semantics: start a fresh file with it
-                self._file.seek(0)
-                self._file.truncate()
-                self._w = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
-                self._w.start(profile="", library="baseline")
+        def channel(self, topic):
+            schema = TOPICS[topic].schema
+            if schema in PROTO_SCHEMAS:
+                sid = self._w.register_schema(schema, "protobuf", build_file_descriptor_set(proto_class(schema)).SerializeToString())
+                cid = self._w.register_channel(topic, "protobuf", sid)
+            else:
+                cid = self._w.register_channel(topic, "json", self._w.register_schema(schema, "jsonschema", json_schema_bytes(schema)))
+            self._channels[topic] = cid
+            return cid
 
         def write(self, topic, message, log_time_ns=None):
             t = time.time_ns() if log_time_ns is None else int(log_time_ns)
@@ -77,8 +89,18 @@ def _baseline_writer_class():
                 cid = self.channel(topic)
             with self._lock:
                 self._w.add_message(cid, t, data, t)
-                self._dirty = True
                 self.messages_written += 1
+
+        def flush(self):
+            with self._lock:
+                self._w.flush()
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self._w.finish()
+            self._file.close()
 
     return BaselineWriter
 
