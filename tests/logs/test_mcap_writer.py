@@ -129,3 +129,39 @@ def test_batched_writes_keep_indexes_statistics_and_order(tmp_path):
     decoded = [m for topic, _, m in iter_messages(path, topics=["/state", "/mocap/pose"])]
     assert decoded[0]["pos"] == [0, 0.5, None] and decoded[0]["vel"] == [0.0, 1.0, 2.0]
     assert decoded[-1].pose.position.x == pytest.approx((n - 1) * 1e-3)
+
+
+def test_the_file_passes_mcaps_crc_checks_with_the_documented_header_sequences_and_channels(tmp_path):
+    """docs/logs.md, File: foxglove-sdk's header library string, sequence numbers 1, 2, … per channel, publish time =
+    log time, channel ids from 1 in first-message order; each layout topic's channel has the layout's schema name and
+    encodings; mcap's reader with CRC validation reads every message."""
+    from mcap.reader import make_reader
+
+    protos = _proto_examples()
+    path = tmp_path / "crc.mcap"
+    order = [*JSON_EXAMPLES.items(), *protos.items()]
+    with LogWriter(path, source="test", chunk_size=4096, t0_ns=T0) as w:
+        for k in range(3):
+            for i, (topic, msg) in enumerate(order):
+                w.write_bytes(topic, LogWriter.encode(msg), T0 + k * 1000 + i)
+            w.flush()                                                   # several chunks, as the flusher makes them
+    with open(path, "rb") as f:
+        r = make_reader(f, validate_crcs=True)
+        assert r.get_header().library.startswith("foxglove-sdk-python/")
+        s = r.get_summary()
+        assert [s.channels[c].topic for c in sorted(s.channels)] == [t for t, _ in order]
+        assert sorted(s.channels) == list(range(1, len(order) + 1))
+        for ch in s.channels.values():
+            spec = schemas.TOPICS[ch.topic]
+            sch = s.schemas[ch.schema_id]
+            proto = spec.schema in schemas.PROTO_SCHEMAS
+            assert sch.name == spec.schema
+            assert (sch.encoding, ch.message_encoding) == (("protobuf", "protobuf") if proto else ("jsonschema", "json"))
+        seqs: dict[str, list[int]] = {}
+        for _, ch, m in r.iter_messages():
+            assert m.publish_time == m.log_time
+            seqs.setdefault(ch.topic, []).append(m.sequence)
+    assert seqs == {t: [1, 2, 3] for t, _ in order}
+    contents = LogContents()                                            # and our reader reads the same
+    assert sum(1 for _ in iter_messages(path, contents=contents)) == 3 * len(order)
+    assert contents.complete and not contents.error
