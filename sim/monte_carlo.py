@@ -5,8 +5,8 @@
 
 Inputs are plain objects, no plan file: a :class:`ValidationProblem` holds the mission (world, rings,
 limits), the desired trajectory, the gains, the uncertainty to draw from, and optionally the plan's
-nominal states and tubes. Both systems of the missions are simulated: the quadrotor (:class:`~sim.simulator.Simulator`,
-Lee controller) and the differential drive (:class:`~sim.diff_drive.DiffDriveSimulator`, DFL controller).
+nominal states and tubes. Both systems of the missions are simulated: the quadrotor (:class:`~flightsamp.sim.simulator.Simulator`,
+Lee controller) and the differential drive (:class:`~flightsamp.sim.diff_drive.DiffDriveSimulator`, DFL controller).
 
 Determinism: the parent process draws rollout i's parameters and ring masses from the generator of its block of
 :data:`DRAW_BLOCK` rollouts (:func:`draw_rollouts`, ``SeedSequence(seed, spawn_key=(DRAW_KEY, i // DRAW_BLOCK))``)
@@ -17,7 +17,7 @@ threads), ``process`` (a local process pool) or ``dask`` (a LocalCluster, or an 
 ``scheduler``), with any number of workers, and a sequential run (:class:`SequentialRule`) that stops at n
 rollouts reports what a fixed run of n reports, whatever its batch size.
 
-Intervals: every success rate comes with its two-sided Clopper–Pearson interval (:func:`sim.success.success_interval`).
+Intervals: every success rate comes with its two-sided Clopper–Pearson interval (:func:`flightsamp.sim.success.success_interval`).
 
 Tube coverage: the deviation of each rollout from the simulated nominal rollout (p = p_n, rings of zero
 mass, no noise) at the desired sample times, against the plan's r_q, on the components
@@ -36,16 +36,16 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
+from flightsamp.sim.draws import draw_parameters, draw_ring_masses
+from flightsamp.sim.report import ValidationReport, tube_warnings
+from flightsamp.sim.simulator import SimConfig
+from flightsamp.sim.success import OUTCOME_CODES, Outcome, collision_world, evaluate
 
 from flightsamp.control.dfl import DFLGains
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import DiffDriveParams, QuadrotorParams, UncertainParameters
 from flightsamp.systems import get_system
 from flightsamp.trajectory import DesiredTrajectory
-from sim.draws import draw_parameters, draw_ring_masses
-from sim.report import ValidationReport, tube_warnings
-from sim.simulator import SimConfig
-from sim.success import OUTCOME_CODES, Outcome, collision_world, evaluate
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +112,7 @@ class ValidationProblem:
         return None if get_system(self.system).has_hold else -1
 
     def simulator(self, config: SimConfig):
-        """The system's simulator (:class:`~sim.simulator.Simulator` or :class:`~sim.diff_drive.DiffDriveSimulator`)."""
+        """The system's simulator (:class:`~flightsamp.sim.simulator.Simulator` or :class:`~flightsamp.sim.diff_drive.DiffDriveSimulator`)."""
         return simulator_class(self.system).from_mission(self.mission, self.gains, config, nominal=self.nominal)
 
 
@@ -348,7 +348,7 @@ def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int =
     level : confidence level of the reported intervals (two-sided Clopper–Pearson).
     on_batch : called as ``on_batch(n_done, successes, SuccessInterval)`` after every batch (progress).
     """
-    from sim.success import success_interval
+    from flightsamp.sim.success import success_interval
 
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
@@ -404,7 +404,7 @@ def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int =
     wall = time.perf_counter() - t_start
     report = _assemble(problem, config, parts, n, seed, nom, executor, workers, scheduler, wall, level)
     if sequential is not None:
-        from sim.success import sequential_lower_bound
+        from flightsamp.sim.success import sequential_lower_bound
 
         planned = math.ceil(sequential.max_rollouts / batch)
         report.summary["sequential"] = {
@@ -429,7 +429,7 @@ def _rate(x) -> float:
 
 
 def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, scheduler, wall, level=0.95) -> ValidationReport:
-    from sim.success import success_interval
+    from flightsamp.sim.success import success_interval
 
     outcome = _cat(parts, "outcome")
     success = outcome == OUTCOME_CODES.index(Outcome.SUCCESS)

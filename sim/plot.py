@@ -198,7 +198,7 @@ def _title(fig, s: dict, warnings: list) -> None:
 
 
 def figure_report(report, mission):
-    """The matplotlib Figure of ``report`` (a :class:`~sim.report.ValidationReport`) on ``mission``'s world (see
+    """The matplotlib Figure of ``report`` (a :class:`~flightsamp.sim.report.ValidationReport`) on ``mission``'s world (see
     the module docstring); axes are labelled ``top view``, ``side view`` and ``ratio <component>`` (``Axes.get_label``)."""
     import matplotlib
 

@@ -1,4 +1,4 @@
-"""The Monte Carlo validation report (JSON for scripts; arrays for :mod:`sim.plot`).
+"""The Monte Carlo validation report (JSON for scripts; arrays for :mod:`flightsamp.sim.plot`).
 
 JSON keys (``ValidationReport.to_dict``): ``rollouts``, ``seed``, ``success_rate``, ``success_ci`` (two-sided
 Clopper–Pearson interval: ``lower``, ``upper``, ``level``, ``successes``, ``n``, ``method``), ``collision_rate``,
@@ -46,7 +46,7 @@ def tube_warnings(summary: dict) -> list[str]:
 
 @dataclass(frozen=True)
 class ValidationReport:
-    """Result of :func:`sim.monte_carlo.run_monte_carlo`.
+    """Result of :func:`flightsamp.sim.monte_carlo.run_monte_carlo`.
 
     Attributes
     ----------

@@ -12,11 +12,11 @@ what the simulator adds to it:
   linear drag c_drag (N s/m, −c_drag v on the CoM), zero unless the uncertainty model names them;
 - a ring caught on the perch: a point mass at the perch tip, off every body axis, so from then on the
   inertia about O_B has products of inertia (:func:`attach_point_mass`; the numba driver of
-  :mod:`sim.kernels` does the same in place);
+  :mod:`flightsamp.sim.kernels` does the same in place);
 - the SIL vehicle's per-step evaluation (:func:`dynamics` on plain floats: the disturbance terms and zero
   products are skipped, so it costs what the diagonal model costs).
 
-:mod:`sim.kernels` traces :func:`dynamics` over a vector of symbols into numba code (every term kept).
+:mod:`flightsamp.sim.kernels` traces :func:`dynamics` over a vector of symbols into numba code (every term kept).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def attach_point_mass(b: np.ndarray, mass_kg: float, r_body_m) -> np.ndarray:
     """Body after rigidly attaching a point mass ``mass_kg`` at ``r_body_m`` (body FLU, from O_B).
 
     m' = m + m_r;  c' = (m c + m_r r) / m';  J'_O = J_O + m_r (‖r‖² I − r rᵀ) (inertia tensor about O_B, so
-    J'_xy = J_xy − m_r r_x r_y). The numba driver (:mod:`sim.kernels`) does the same in place when a ring is caught.
+    J'_xy = J_xy − m_r r_x r_y). The numba driver (:mod:`flightsamp.sim.kernels`) does the same in place when a ring is caught.
     """
     b = np.array(b, dtype=float)
     r = np.asarray(r_body_m, dtype=float)

@@ -1,4 +1,4 @@
-'''The one RK4/ZOH rollout driver of the simulators' generated kernels (:mod:`sim.kernels`, :mod:`sim.diff_drive`).
+'''The one RK4/ZOH rollout driver of the simulators' generated kernels (:mod:`flightsamp.sim.kernels`, :mod:`flightsamp.sim.diff_drive`).
 
 :data:`DRIVER` is numba source appended to each simulator's generated module. One rollout integrates the plant
 x (``NX`` states) and an optional controller state ξ (``NXI`` states, 0 for a static controller):

@@ -7,10 +7,10 @@
 >>> res.q.shape[0], bool(res.saturated[0])
 (1, False)
 
-What is simulated (see :mod:`sim.kernels` for the numerics): the plant with the *true* parameters
-(a body per rollout, :mod:`sim.rigid_body`), the Lee controller with the *nominal* parameters p_n and the
+What is simulated (see :mod:`flightsamp.sim.kernels` for the numerics): the plant with the *true* parameters
+(a body per rollout, :mod:`flightsamp.sim.rigid_body`), the Lee controller with the *nominal* parameters p_n and the
 gains, at its own rate with zero-order hold, commands clipped to the input limits, optional motor lag and
-mocap noise/latency, ring catching. Collision and success are decided afterwards (:mod:`sim.success`).
+mocap noise/latency, ring catching. Collision and success are decided afterwards (:mod:`flightsamp.sim.success`).
 """
 
 from __future__ import annotations
@@ -20,14 +20,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from flightsamp.sim import kernels
+from flightsamp.sim.rigid_body import BODY_SIZE, body_vector
 
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import INITIAL_OFFSET_NAMES, QuadrotorParams
 from flightsamp.layout import QUADROTOR_DESIRED, QUADROTOR_STATE
 from flightsamp.systems.quadrotor import QUADROTOR, quadrotor_lee, quadrotor_state_from_desired
 from flightsamp.trajectory import DesiredTrajectory
-from sim import kernels
-from sim.rigid_body import BODY_SIZE, body_vector
 
 log = logging.getLogger(__name__)
 
@@ -162,7 +162,7 @@ class RolloutBatch:
     diverged : (B,) bool     the state left the finite range.
     ring_caught_s : (B, R)   time each ring was caught, s (NaN: not caught).
     ring_miss_m : (B, R)     smallest distance of the perch tip to a ring's centre when crossing its plane, m (inf: never).
-    bodies_final : (B, BODY_SIZE)   the bodies at the end (caught rings included), :data:`~sim.rigid_body.BODY_FIELDS`
+    bodies_final : (B, BODY_SIZE)   the bodies at the end (caught rings included), :data:`~flightsamp.sim.rigid_body.BODY_FIELDS`
         (the differential drive: (B, 2) [r, d]).
     xi : (B, T, 3) or None   controller states at the record times (the differential drive's DFL ξ; None for Lee).
     """

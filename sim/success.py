@@ -99,7 +99,7 @@ def first_collision(world, q: np.ndarray, time_s: np.ndarray):
 
 
 def evaluate(batch, world, goal_pos_m, goal_tolerance_m: float, goal_record: int = -1) -> Outcomes:
-    """Verdicts of a :class:`~sim.simulator.RolloutBatch` (``world`` None: no collision check).
+    """Verdicts of a :class:`~flightsamp.sim.simulator.RolloutBatch` (``world`` None: no collision check).
 
     The goal error is the distance of the position at record ``goal_record`` (default: the end of the run) to
     ``goal_pos_m`` (3 coordinates for the quadrotor, 2 for the differential drive)."""

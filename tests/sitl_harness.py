@@ -9,13 +9,13 @@ bounded (``TIMEOUT_S``) so a broken vehicle fails the test instead of hanging it
 from __future__ import annotations
 
 import numpy as np
+from flightsamp.sim.sitl.vehicle import SitlVehicle
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 
 from flightsamp.bridge import params, px4
 from flightsamp.bridge.clock import ManualClock
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.setpoints import SetpointLimits, position_target
-from sim.sitl.vehicle import SitlVehicle
-from sim.sitl.vehicle_config import VehicleConfig
 
 TIMEOUT_S = 2.0
 LIMITS = SetpointLimits(np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 3.0]))

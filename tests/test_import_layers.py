@@ -1,7 +1,8 @@
 """The import layers of the ``flightsamp`` package, read from the source with :mod:`ast` (nothing is imported).
 
 Every ``import`` and ``from … import`` statement counts, at module level and inside functions (a lazy import is still a
-dependency). Two rules: only the command line (``flightsamp/cli/``) imports the simulator package ``sim``; and the
+dependency). Two rules: only the command line (``flightsamp/cli/``) imports the simulator package ``flightsamp.sim`` (the
+``sim/`` folder); and the
 modules of ``flightsamp`` import each other without a cycle.
 """
 
@@ -96,7 +97,7 @@ def test_only_the_command_line_imports_the_simulator():
         if module == "flightsamp.cli" or module.startswith("flightsamp.cli."):
             continue
         for name, line in _imported_names(path, module):
-            if name == "sim" or name.startswith("sim."):
+            if name == "flightsamp.sim" or name.startswith("flightsamp.sim."):
                 offenders.append(f"{path.relative_to(ROOT)}:{line}: {name}")
     assert not offenders, "outside flightsamp/cli, flightsamp imports the simulator: " + "; ".join(sorted(set(offenders)))
 
@@ -115,19 +116,19 @@ def test_the_graph_sees_function_level_imports_and_finds_a_cycle(tmp_path):
         f.write_text("")
     (pkg / "a.py").write_text("from flightsamp.cli.b import thing\n")
     (pkg / "b.py").write_text("def thing():\n    from . import a\n    return a\n")
-    (tmp_path / "flightsamp" / "core.py").write_text("def f():\n    import sim.sitl\n")
+    (tmp_path / "flightsamp" / "core.py").write_text("def f():\n    import flightsamp.sim.sitl\n")
     saved = ROOT, PACKAGE
     ROOT, PACKAGE = tmp_path, tmp_path / "flightsamp"
     try:
         assert import_cycles(import_graph()) == [("flightsamp.cli.a", "flightsamp.cli.b")]
-        with pytest.raises(AssertionError, match=r"flightsamp/core.py:2: sim.sitl"):
+        with pytest.raises(AssertionError, match=r"flightsamp/core.py:2: flightsamp.sim.sitl"):
             test_only_the_command_line_imports_the_simulator()
     finally:
         ROOT, PACKAGE = saved
 
 
 def test_every_project_import_names_something_that_exists():
-    """Every ``from flightsamp… import name`` / ``from sim… import name`` in flightsamp/, sim/ and tools/, lazy ones
+    """Every ``from flightsamp… import name`` in flightsamp/, sim/ and tools/, lazy ones
     inside functions included (collection never runs those), names a module or attribute that exists: a moved or
     renamed module cannot leave a dangling import behind."""
     import importlib
@@ -137,7 +138,7 @@ def test_every_project_import_names_something_that_exists():
         for path in sorted((ROOT / folder).rglob("*.py")):
             for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
                 if not (isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
-                        and node.module.split(".")[0] in ("flightsamp", "sim")):
+                        and node.module.split(".")[0] == "flightsamp"):
                     continue
                 where = f"{path.relative_to(ROOT)}:{node.lineno}"
                 try:

@@ -1,4 +1,4 @@
-"""The flight bridge: plans flown on PX4 (or the SIL vehicle of :mod:`sim.sitl`) over MAVLink 2.
+"""The flight bridge: plans flown on PX4 (or the SIL vehicle of :mod:`flightsamp.sim.sitl`) over MAVLink 2.
 
 Edge package: pymavlink, motioncapture and sockets are imported only here, never by the numerical core.
 

@@ -2,7 +2,7 @@
 :class:`FlightStatus` and :class:`FlightResult`, and the setpoint and state-stream rates the options default to.
 
 :class:`~flightsamp.bridge.fly.Bridge` (:func:`~flightsamp.bridge.fly.fly`) flies a plan with these; the lockstep SIL
-flights (:mod:`sim.sitl.lockstep`) and the replays build the same objects.
+flights (:mod:`flightsamp.sim.sitl.lockstep`) and the replays build the same objects.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from flightsamp.bridge.preflight import GateConfig
 #: onboard link (30 Hz, FIELD_NOTES "PX4 v1.15.4 SITL, measured"), so the reference moves on in steps of ≤ 10 ms.
 POSITION_RATE_HZ = 100.0
 #: Setpoint rate of attitude mode, Hz: the bridge closes the Lee outer loop itself and sends SET_ATTITUDE_TARGET at the
-#: rate PX4's multicopter attitude controller runs at (≈ 250 Hz, as :mod:`sim.sitl.px4_control` reproduces).
+#: rate PX4's multicopter attitude controller runs at (≈ 250 Hz, as :mod:`flightsamp.sim.sitl.px4_control` reproduces).
 ATTITUDE_RATE_HZ = 250.0
 #: Position mode's state stream (LOCAL_POSITION_NED and ATTITUDE_QUATERNION) asked for, Hz: the setpoint rate.
 TELEMETRY_RATE_HZ = POSITION_RATE_HZ

@@ -32,7 +32,7 @@ the pose where the vehicle was when it measured it, and in attitude mode a state
 is LOCAL_POSITION_NED + ATTITUDE_QUATERNION in position mode and ODOMETRY (at the outer loop's rate) in attitude mode.
 
 How time passes is the ``step`` object's (:class:`WallSteps` by default: the bridge clock is the wall clock × speed and
-the link is read as data arrives). :func:`sim.sitl.lockstep.fly_embedded` passes a lockstep one instead: the SIL
+the link is read as data arrives). :func:`flightsamp.sim.sitl.lockstep.fly_embedded` passes a lockstep one instead: the SIL
 vehicle in this process on a :class:`~flightsamp.bridge.clock.ManualClock`, advanced one physics period at a time
 while the bridge waits, and the mocap read in the same thread — the same flight code, deterministic.
 
@@ -131,7 +131,7 @@ class Bridge(FlightSession):
         self.cfg = config or FlyConfig()
         self.clock = clock or WallClock()
         if step is None and math.isinf(getattr(self.clock, "speed", 1.0)):
-            raise ValueError("a manual clock moves only in lockstep: pass its step (sim.sitl.lockstep)")
+            raise ValueError("a manual clock moves only in lockstep: pass its step (flightsamp.sim.sitl.lockstep)")
         self.step = step or WallSteps(self.clock)
         self.log = log
         self.mocap = mocap

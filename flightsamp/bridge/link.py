@@ -4,7 +4,7 @@ We use pymavlink's generated MAVLink 2 ``common`` dialect (``pymavlink.dialects.
 decoding, and our own transports and framing (:mod:`flightsamp.bridge.transport`), so no process-wide state of
 ``pymavlink.mavutil`` changes (``mavutil`` switches the dialect globally on import and with ``dialect=``). The only
 global we touch is ``MAVLINK20=1`` in the environment, set (if unset) before pymavlink is imported, as pymavlink
-needs it for MAVLink 2. The SIL vehicle (:mod:`sim.sitl.vehicle`) is a :class:`Link` over the same
+needs it for MAVLink 2. The SIL vehicle (:mod:`flightsamp.sim.sitl.vehicle`) is a :class:`Link` over the same
 :class:`~flightsamp.bridge.transport.UdpTransport`, with ``latch="first"``.
 
 Who is heard

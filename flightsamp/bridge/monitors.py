@@ -58,7 +58,7 @@ class MonitorConfig:
     ``position_lag_m``: position mode only, added to the tracking allowance (k × tube + ``tracking_margin_m``): there
     PX4's own cascaded position controller flies the plan, with velocity and acceleration feedforward but no jerk
     feedforward, so it lags wherever the plan's acceleration changes (its thrust must tilt first). Measured with
-    the PX4-like cascade of :mod:`sim.sitl.px4_control` (PX4 v1.15 default gains) on the window plan
+    the PX4-like cascade of :mod:`flightsamp.sim.sitl.px4_control` (PX4 v1.15 default gains) on the window plan
     (``tools/bench/px4_lag.py``, docs/flying.md): worst error 0.23 m, 0.06 m beyond 3 × tube + 0.05 m; 0.2 m leaves
     room for loops slower than that model's. The tubes bound attitude mode's errors, where the plan's controller flies.
     """

@@ -3,7 +3,7 @@ the PX4-Autopilot file that defines it, and what the project relies on.
 
 Sources: PX4-Autopilot, the release/1.14–1.15 parameter definitions (the project's PX4 v1.15.4 SITL was built from
 them), file by file in :attr:`Px4Param.source`. The bridge's rules (:data:`flightsamp.bridge.params.RULES`) read names
-from here, the SIL vehicle (:mod:`sim.sitl.params`) takes its metadata from here, and the docs check
+from here, the SIL vehicle (:mod:`flightsamp.sim.sitl.params`) takes its metadata from here, and the docs check
 (``tools/docs/px4_names.py``, ``tests/cli/test_readme_px4_names.py``) accepts these names. Parameters the SIL vehicle
 does not have carry no type (``type`` None): the docs name them, nothing reads them over MAVLink.
 

@@ -2,7 +2,8 @@
 
 >>> streams = load_replay("flight.mcap")                                             # doctest: +SKIP
 >>> res = replay_link(streams, Link.open("udp://:14540"), ReplayConfig(speed=1.0), log=LogWriter("replay.mcap", source="replay"))  # doctest: +SKIP
->>> res = sim.sitl.replay.replay_embedded(streams, ReplayConfig(speed=None), log=LogWriter("replay.mcap", source="replay"))  # doctest: +SKIP
+>>> from flightsamp.sim.sitl.replay import replay_embedded                            # doctest: +SKIP
+>>> res = replay_embedded(streams, ReplayConfig(speed=None), log=LogWriter("replay.mcap", source="replay"))  # doctest: +SKIP
 
 What is replayed (:func:`load_replay`):
 
@@ -25,7 +26,7 @@ mode change, no arming.
 
 Two vehicles:
 
-- :func:`sim.sitl.replay.replay_embedded`: the SIL vehicle in this process in **lockstep** (:class:`~flightsamp.bridge.clock.ManualClock`,
+- :func:`flightsamp.sim.sitl.replay.replay_embedded`: the SIL vehicle in this process in **lockstep** (:class:`~flightsamp.bridge.clock.ManualClock`,
   one physics period at a time; loopback UDP delivers during ``sendto``): the same log gives the same replayed log,
   message for message and bit for bit, telemetry included. ``speed`` paces it against the wall clock (None: as fast as
   the CPU goes).

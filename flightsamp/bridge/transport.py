@@ -1,6 +1,6 @@
 """The byte side of a MAVLink link: transports (UDP, TCP, serial) and the frame parser both ends of a link use.
 
-:class:`~flightsamp.bridge.link.Link` (the bridge) and :class:`sim.sitl.vehicle.SitlVehicle` (the SIL vehicle) both
+:class:`~flightsamp.bridge.link.Link` (the bridge) and :class:`flightsamp.sim.sitl.vehicle.SitlVehicle` (the SIL vehicle) both
 read through :class:`UdpTransport` and :class:`FrameParser`; what a frame is, what garbage is and who the partner is
 are decided here and in :meth:`Link.recv <flightsamp.bridge.link.Link.recv>`, once for both.
 

@@ -80,7 +80,7 @@ def configure_logging(args: argparse.Namespace) -> int:
     progress.configure(quiet)   # progress bars on stderr: off with -q, else when stderr is a terminal (flightsamp.progress)
     interactive = (hasattr(sys.stderr, "isatty") and sys.stderr.isatty()) or progress.mode() is True
     level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO if interactive else logging.WARNING
-    for name in ("flightsamp", "sim"):
+    for name in ("flightsamp",):
         logger = logging.getLogger(name)
         logger.setLevel(level)
         if _HANDLER not in logger.handlers:

@@ -1,4 +1,4 @@
-"""Typed argparse validators shared by every ``flightsamp`` command (and ``python -m sim.sitl``).
+"""Typed argparse validators shared by every ``flightsamp`` command (and ``python -m flightsamp.sim.sitl``).
 
 Every option value is checked when the command line is parsed, before any work starts: a bad value is one line on
 stderr and exit 2 (:class:`OneLineParser`), never a traceback and never a result lost at the end of a long run.

@@ -1,7 +1,7 @@
 """``flightsamp fly`` and ``flightsamp sitl`` (edge module: argument parsing and printing).
 
 ``flightsamp fly PLAN.json [--connect URL] [--mode position|attitude] [--mocap SOURCE] [--log LOG.mcap]``: without
-``--connect`` it flies the SIL vehicle of this process in lockstep (:func:`sim.sitl.lockstep.fly_embedded`:
+``--connect`` it flies the SIL vehicle of this process in lockstep (:func:`flightsamp.sim.sitl.lockstep.fly_embedded`:
 deterministic, as fast as the CPU allows, ``--speed`` paces it), or with ``--realtime`` the SIL vehicle as its own
 process on the wall clock × ``--speed`` (as PX4 SITL runs). ``flightsamp sitl [--port N]`` runs the SIL
 vehicle alone for MAVSDK or QGroundControl (it sends to UDP 14540 like PX4 SITL's API link).
@@ -128,7 +128,7 @@ def add_bridge_parsers(subparsers) -> None:
     s.add_argument("--start", type=START_ENU_M, default="0,0,0", help="start position x,y,z (ENU, m; finite, within ±10 km)")
     s.add_argument("--plan", metavar="PLAN.json", type=A.input_file, help="take the nominal parameters, gains and input limits from a plan file")
     s.add_argument("--com-of-loss-t", type=float, default=None,
-                   help="COM_OF_LOSS_T, s (PX4's metadata: 0 to 60, default 1; checked by sim.sitl.params)")
+                   help="COM_OF_LOSS_T, s (PX4's metadata: 0 to 60, default 1; checked by flightsamp.sim.sitl.params)")
     s.add_argument("--com-obl-rc-act", type=A.int_range(0, 7), default=None,
                    help="COM_OBL_RC_ACT, 0-7 (PX4: 0 position, 1 altitude, 2 manual, 3 return, 4 land, 5 hold, 6 terminate, 7 disarm)")
     s.add_argument("--partners", type=A.int_range(1, 16), default=1, metavar="N",
@@ -149,9 +149,9 @@ def run_bridge_command(args) -> int | None:
 
 def _sitl(args) -> int:
     from flightsamp.bridge.link import LinkError, load_signing_key
-    from sim.sitl import params as px4_params
-    from sim.sitl.vehicle import SitlVehicle
-    from sim.sitl.vehicle_config import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
+    from flightsamp.sim.sitl import params as px4_params
+    from flightsamp.sim.sitl.vehicle import SitlVehicle
+    from flightsamp.sim.sitl.vehicle_config import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
 
     model = None
     try:   # --start, --remote, --mocap-to, --port, --partners: parsed and range-checked by flightsamp.cli.args
@@ -169,7 +169,7 @@ def _sitl(args) -> int:
         cfg.params.update(overrides)
         if args.plan:
             from flightsamp.bridge.reference import load_flight_plan
-            from sim.sitl.plant import VehicleModel
+            from flightsamp.sim.sitl.plant import VehicleModel
 
             plan = load_flight_plan(args.plan)
             model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))
@@ -246,7 +246,7 @@ def _start_sil_process(args, plan, cfg, speed: float, mocap):
     None): (the process, the link URL, the config with ``vehicle_at`` set where the vehicle was put). Without
     ``--vehicle-at`` and the SIL mocap the vehicle stands below the plan's start (ENU x, y of its first desired
     sample, z = 0)."""
-    from sim.sitl.process import SitlProcess
+    from flightsamp.sim.sitl.process import SitlProcess
 
     d0 = plan.desired.samples[0]
     at = args.vehicle_at or (d0[0], d0[1], 0.0)
@@ -319,7 +319,7 @@ def _fly(args) -> int:
                                                                                                "connect": url, "mode": args.mode,
                                                                                                "vehicle": vehicle_name})
         if lockstep:
-            from sim.sitl.lockstep import fly_embedded
+            from flightsamp.sim.sitl.lockstep import fly_embedded
 
             res = fly_embedded(plan, cfg, mocap=args.mocap == "sil", log=writer, speed=speed, signing_key=key, sysid=args.sysid,
                                vision_message=args.vision_message)

@@ -69,7 +69,7 @@ def _cmd_replay(args) -> int:
         model = None
         if args.plan:
             from flightsamp.bridge.reference import load_flight_plan
-            from sim.sitl.plant import VehicleModel
+            from flightsamp.sim.sitl.plant import VehicleModel
 
             plan = load_flight_plan(args.plan)
             model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))
@@ -90,7 +90,7 @@ def _cmd_replay(args) -> int:
         if link is not None:
             res = replay_link(streams, link, cfg, log=writer, vehicle=vehicle)
         else:
-            from sim.sitl.replay import replay_embedded
+            from flightsamp.sim.sitl.replay import replay_embedded
 
             res = replay_embedded(streams, cfg, log=writer, model=model)
     finally:

@@ -112,9 +112,9 @@ def _review_json(p: Path, args, calibrated=None):
             raise ValueError(f"{p}: --ranges recomputes the tubes of a log or a plan, not of a Monte Carlo report "
                              "(validate it with --ranges instead)")
         mission = flight_mission(args.mission) if args.mission else None
-        import sim.report
+        import flightsamp.sim.report
 
-        return monte_carlo_input(p, d, mission, rollouts=sim.report), str(d.get("plan_hash", ""))
+        return monte_carlo_input(p, d, mission, rollouts=flightsamp.sim.report), str(d.get("plan_hash", ""))
     plan = load_plan(str(p))
     mission = flight_mission(args.mission or getattr(plan, "mission_path", None))
     lim = mission.input_limits if mission is not None else None

@@ -97,10 +97,10 @@ def mission_path(plan, plan_path) -> Path:
 
 
 def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
-    """A :class:`~sim.monte_carlo.ValidationProblem` from a loaded plan (its mission, desired trajectory,
+    """A :class:`~flightsamp.sim.monte_carlo.ValidationProblem` from a loaded plan (its mission, desired trajectory,
     gains, uncertainty, nominal parameters and tubes); a relative ``mission_path`` resolves against the plan's folder."""
+    from flightsamp.sim.monte_carlo import ValidationProblem
     from flightsamp.worlds import load_mission
-    from sim.monte_carlo import ValidationProblem
 
     mpath = mission_path(plan, plan_path)
     mission = load_mission(mpath, check_collisions=False)
@@ -164,9 +164,9 @@ def _print(s: dict) -> None:
 
 
 def run_validate(args) -> int:
+    from flightsamp.sim.monte_carlo import MonteCarloConfig, SequentialRule, default_sim_config, run_monte_carlo
+    from flightsamp.sim.simulator import MocapModel, SimConfig
     from flightsamp.worlds import MissionError
-    from sim.monte_carlo import MonteCarloConfig, SequentialRule, default_sim_config, run_monte_carlo
-    from sim.simulator import MocapModel, SimConfig
 
     if args.scheduler and (why := A.check_reachable(args.scheduler)):
         print(f"flightsamp validate: {why}", file=sys.stderr)
@@ -217,7 +217,7 @@ def run_validate(args) -> int:
     if args.json:
         report.to_json(args.json)
     if args.plot:
-        from sim.plot import plot_report
+        from flightsamp.sim.plot import plot_report
 
         plot_report(report, problem.mission, args.plot)
     if not args.quiet:

@@ -9,7 +9,7 @@ carried in q_d but not fed back.
 The law splits into an outer loop (:func:`lee_outer`: position error → collective thrust and desired attitude R_d)
 and an inner loop (:func:`lee_torque`: attitude error → torques; :func:`lee_inner` adds the allocation).
 :func:`lee_control` composes the two; the core engine traces it, the bridge runs the outer loop in attitude mode
-(:mod:`flightsamp.bridge.attitude`) and the SIL vehicle the inner loop (:mod:`sim.sitl.plant`).
+(:mod:`flightsamp.bridge.attitude`) and the SIL vehicle the inner loop (:mod:`flightsamp.sim.sitl.plant`).
 """
 
 from __future__ import annotations

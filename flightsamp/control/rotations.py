@@ -14,7 +14,7 @@ def quaternion_of_axes(b1, b2, b3) -> tuple:
     floats: Shepperd's method (the largest of 1 + tr R, 1 + 2 R_ii − tr R taken under the root, so no division by a
     small number). The same numbers as :func:`~flightsamp.dynamics.quadrotor.quaternion_from_matrix` (scipy; tested)
     without scipy's per-call overhead, so it fits in the bridge's 250 Hz tick and the SIL vehicle's position cascade
-    (:mod:`sim.sitl.px4_control`)."""
+    (:mod:`flightsamp.sim.sitl.px4_control`)."""
     r00, r10, r20 = b1
     r01, r11, r21 = b2
     r02, r12, r22 = b3

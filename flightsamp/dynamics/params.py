@@ -36,7 +36,7 @@ QUADROTOR_INITIAL_OFFSET_NAMES = ("x0", "y0", "z0", "vx0", "vy0", "vz0", "roll0"
 #: Products of inertia of a rigid body about O_B, kg m², body FLU: the off-diagonal **tensor entries**
 #: J_xy = −∫ x y dm, J_xz = −∫ x z dm, J_yz = −∫ y z dm (so a point mass m_r at r adds −m_r r_x r_y to J_xy).
 #: The planning parameters (:class:`QuadrotorParams`, the thesis's model) have a diagonal J: zero products.
-#: The simulated body (:mod:`sim.rigid_body`: a ring caught at the perch tip) carries them; the
+#: The simulated body (:mod:`flightsamp.sim.rigid_body`: a ring caught at the perch tip) carries them; the
 #: dynamics (:func:`flightsamp.dynamics.quadrotor.dynamics`) reads them from any params-like object that has them.
 INERTIA_PRODUCT_NAMES = ("J_xy", "J_xz", "J_yz")
 #: Every uncertainty source of the quadrotor.

@@ -28,7 +28,7 @@ against the same rigid body written about its CoM.
 J is the full symmetric tensor [[J_x, J_xy, J_xz], [J_xy, J_y, J_yz], [J_xz, J_yz, J_z]], products as tensor
 entries (J_xy = −∫ x y dm, :data:`~flightsamp.dynamics.params.INERTIA_PRODUCT_NAMES`). The planning parameters
 (:class:`~flightsamp.dynamics.params.QuadrotorParams`, the thesis's model) have no products: J is diagonal. The
-simulated body (:mod:`sim.rigid_body`, a ring caught at the perch tip) has them. Products that are plain
+simulated body (:mod:`flightsamp.sim.rigid_body`, a ring caught at the perch tip) has them. Products that are plain
 numeric zeros (or absent) are left out of the arithmetic, so a diagonal body costs nothing for them and
 gives bit-identical results to the diagonal formulas; traced products (symbols) are always kept.
 

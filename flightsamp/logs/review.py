@@ -333,7 +333,7 @@ def monte_carlo_input(report_path, summary: dict, mission=None, *, rollouts) -> 
     ``rollouts_file`` sidecar (docs/validate.md) the kept rollouts, the desired path, the nominal rollout and the
     per-axis |Δ|/r; the world from ``mission``, else the report's ``mission_path`` (as written, or relative to the
     report's folder) when the file exists. Without the sidecar only the text. ``rollouts`` reads the sidecar: an object
-    with ``rollouts_path(report_path) -> Path`` and ``load_rollouts(path) -> dict`` (the simulator's :mod:`sim.report`,
+    with ``rollouts_path(report_path) -> Path`` and ``load_rollouts(path) -> dict`` (the simulator's :mod:`flightsamp.sim.report`,
     passed in by the CLI so that the logs package does not import the simulator)."""
     load_rollouts, rollouts_path = rollouts.load_rollouts, rollouts.rollouts_path
     folder = Path(report_path).resolve().parent

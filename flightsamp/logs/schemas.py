@@ -105,7 +105,7 @@ JSON_SCHEMAS: dict[str, dict] = {
         required=["pos", "quat"],
     ),
     "flightsamp.MonteCarloSummary": {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "flightsamp.MonteCarloSummary",
-                                     "type": "object", "description": "sim.report.ValidationReport.to_dict()"},
+                                     "type": "object", "description": "flightsamp.sim.report.ValidationReport.to_dict()"},
 }
 
 #: Foxglove well-known protobuf schemas used (module of foxglove_schemas_protobuf, message name).

@@ -237,7 +237,7 @@ def plane_crossing(points: np.ndarray, near: int, centre, normal):
 def attach_payload(params, mass_kg: float, point_body_m):
     """Parameters after rigidly attaching a point mass at ``point_body_m`` (body FLU, from O_B): m' = m + m_r,
     c' = (m c + m_r r) / m', J'_O = J_O + m_r (‖r‖² − r_i²) on the diagonal (about O_B, as the model's J). The
-    products of inertia, which the planning model does not have, are left out (:func:`sim.rigid_body.attach_point_mass`
+    products of inertia, which the planning model does not have, are left out (:func:`flightsamp.sim.rigid_body.attach_point_mass`
     keeps them)."""
     r = np.asarray(point_body_m, dtype=float)
     m0, m1 = params.m, params.m + mass_kg

@@ -1,7 +1,7 @@
 """The one loader of generated kernel modules: cache folder, content digest, atomic write, import.
 
 Every code generator (the core engine's sensitivity kernels, :mod:`flightsamp.sensitivity.kernels`; the simulators'
-kernels, :mod:`sim.kernels` and :mod:`sim.diff_drive`) writes its Python source into :func:`cache_dir` under a name
+kernels, :mod:`flightsamp.sim.kernels` and :mod:`flightsamp.sim.diff_drive`) writes its Python source into :func:`cache_dir` under a name
 that carries a digest of everything the source depends on (generator version, options, the readable model files), so
 a changed model gives a new file and numba's own on-disk cache (``cache=True``, in ``__pycache__`` next to the file)
 stays valid for an unchanged one. Files are written through a temporary file and :func:`os.replace`, so concurrent

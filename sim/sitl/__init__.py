@@ -1,3 +1,3 @@
 """The SIL vehicle: the simulator's quadrotor behind a MAVLink 2 endpoint that behaves like PX4 for what the
-bridge uses (:mod:`sim.sitl.vehicle`; physics and onboard controllers in :mod:`sim.sitl.plant`).
+bridge uses (:mod:`flightsamp.sim.sitl.vehicle`; physics and onboard controllers in :mod:`flightsamp.sim.sitl.plant`).
 Run alone with ``flightsamp sitl`` (MAVSDK, QGroundControl) or embedded by ``flightsamp fly``."""

@@ -1,6 +1,6 @@
-"""The SIL vehicle's EKF2-like estimator frame and vision fusion (a mixin of :class:`~sim.sitl.vehicle.SitlVehicle`).
+"""The SIL vehicle's EKF2-like estimator frame and vision fusion (a mixin of :class:`~flightsamp.sim.sitl.vehicle.SitlVehicle`).
 
-The local frame is placed as EKF2 places it at boot (:attr:`~sim.sitl.vehicle_config.VehicleConfig.local_origin_ned_m`,
+The local frame is placed as EKF2 places it at boot (:attr:`~flightsamp.sim.sitl.vehicle_config.VehicleConfig.local_origin_ned_m`,
 a height error drawn per boot); an axis on which EKF2 fuses the vision (EKF2_EV_CTRL, EKF2_HGT_REF, samples within
 :data:`VISION_TIMEOUT_S`) resets onto the vision frame and stays there. ESTIMATOR_STATUS's flags follow
 :meth:`Ekf2Estimator.vision_fusion`. Vision input (VISION_POSITION_ESTIMATE, ODOMETRY with estimator VISION) is

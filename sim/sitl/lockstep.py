@@ -1,7 +1,7 @@
 """Flies a plan against the SIL vehicle of this process in lockstep (``flightsamp fly`` without ``--connect``).
 
 The bridge's own flight code (:class:`~flightsamp.bridge.fly.Bridge`: handshake, stream requests, preflight, OFFBOARD,
-arming, take-off, the streaming loop, monitors, safe actions, landing) flies a :class:`~sim.sitl.vehicle.SitlVehicle`
+arming, take-off, the streaming loop, monitors, safe actions, landing) flies a :class:`~flightsamp.sim.sitl.vehicle.SitlVehicle`
 over UDP on loopback, both on one :class:`~flightsamp.bridge.clock.ManualClock`. Whenever the bridge lets time pass
 (waiting for an acknowledgement, for the next setpoint deadline) :class:`FlightSteps` advances the vehicle one physics
 period at a time (``plant.h``, 2 ms): the vehicle handles what the bridge sent, steps its failsafes, physics and
@@ -10,7 +10,7 @@ datagram in the receiver's queue during ``sendto``, so every message is handled 
 physics period at most after it. Nothing depends on the wall clock or the scheduler: a flight is the same whatever
 the load of the machine, and runs as fast as the CPU allows (``speed`` paces it against the wall clock instead).
 
-Optional, as in the real-time fault tests: a :class:`~sim.sitl.faults.UdpFaultProxy` on the link (``link_faults``)
+Optional, as in the real-time fault tests: a :class:`~flightsamp.sim.sitl.faults.UdpFaultProxy` on the link (``link_faults``)
 and one in the vehicle's mocap stream (``mocap_faults``), run without a thread and pumped at clock time, and hooks
 (``LockstepWorld.hooks``: ``hook(t_s)`` after every physics period) that inject faults at a clock time.
 
@@ -26,16 +26,16 @@ import dataclasses
 import time
 
 import numpy as np
+from flightsamp.sim.sitl.faults import UdpFaultProxy
+from flightsamp.sim.sitl.plant import VehicleModel
+from flightsamp.sim.sitl.vehicle import SitlVehicle
+from flightsamp.sim.sitl.vehicle_config import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
 
 from flightsamp.bridge.clock import ManualClock, WallClock
 from flightsamp.bridge.flight_config import FlightResult, FlyConfig
 from flightsamp.bridge.fly import Bridge
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.mocap import MocapFrame, SilMocapSource
-from sim.sitl.faults import UdpFaultProxy
-from sim.sitl.plant import VehicleModel
-from sim.sitl.vehicle import SitlVehicle
-from sim.sitl.vehicle_config import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
 
 
 class ClockedMocap:
@@ -110,7 +110,7 @@ class FlightSteps:
 class LockstepWorld:
     """The SIL vehicle of this process on a ManualClock, optionally its mocap stream and fault proxies; fly with :meth:`fly`.
 
-    ``model``/``config``: the vehicle (:class:`~sim.sitl.plant.VehicleModel`, :class:`~sim.sitl.vehicle_config.VehicleConfig`;
+    ``model``/``config``: the vehicle (:class:`~flightsamp.sim.sitl.plant.VehicleModel`, :class:`~flightsamp.sim.sitl.vehicle_config.VehicleConfig`;
     its ``mocap_target`` is set here when ``mocap``). ``mocap``: the simulated mocap stream, read by the bridge
     (``self.mocap``). ``link_faults``/``mocap_faults``: a fault proxy on the link (``self.link_proxy``) / the mocap
     stream (``self.mocap_proxy``), their randomness from ``rng`` (a seeded Generator). ``t0_ns``: Unix epoch ns of clock
@@ -210,7 +210,7 @@ class LockstepWorld:
 def plan_vehicle(plan, vehicle_at=None, seed: int = 0) -> tuple[VehicleModel, VehicleConfig]:
     """The SIL vehicle a plan is flown on (as ``flightsamp sitl --plan``): the plan's nominal parameters, gains and input
     limit, on the ground below the plan's start (or at ``vehicle_at``, arena ENU m), its local frame PX4-like
-    (:data:`~sim.sitl.vehicle_config.PX4_LOCAL_ORIGIN_NED_M`, an EKF height error drawn from ``seed``)."""
+    (:data:`~flightsamp.sim.sitl.vehicle_config.PX4_LOCAL_ORIGIN_NED_M`, an EKF height error drawn from ``seed``)."""
     d0 = plan.desired.samples[0]
     start = (float(d0[0]), float(d0[1]), 0.0) if vehicle_at is None else tuple(float(c) for c in vehicle_at[:3])
     model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))

@@ -1,7 +1,7 @@
-"""The SIL vehicle's MAVLink side (a mixin of :class:`~sim.sitl.vehicle.SitlVehicle`): the telemetry messages and
+"""The SIL vehicle's MAVLink side (a mixin of :class:`~flightsamp.sim.sitl.vehicle.SitlVehicle`): the telemetry messages and
 their streams, the simulated mocap datagrams, and the dispatch of incoming messages — parameters, setpoints
 (SET_POSITION_TARGET_LOCAL_NED with PX4's type masks, SET_ATTITUDE_TARGET), TIMESYNC, log requests; commands go to
-:class:`~sim.sitl.px4_modes.Px4Commander`, vision to :class:`~sim.sitl.estimator.Ekf2Estimator`."""
+:class:`~flightsamp.sim.sitl.px4_modes.Px4Commander`, vision to :class:`~flightsamp.sim.sitl.estimator.Ekf2Estimator`."""
 
 from __future__ import annotations
 
@@ -9,13 +9,8 @@ import math
 import time
 
 import numpy as np
-
-from flightsamp.bridge import frames, px4
-from flightsamp.bridge import params as mav_params
-from flightsamp.bridge.link import mavlink
-from flightsamp.bridge.mocap import SIL_MOCAP, SIL_MOCAP_MAGIC
-from sim.sitl import params as px4_params
-from sim.sitl.estimator import (
+from flightsamp.sim.sitl import params as px4_params
+from flightsamp.sim.sitl.estimator import (
     EST_ATTITUDE,
     EST_CONST_POS_MODE,
     EST_POS_HORIZ_REL,
@@ -24,6 +19,11 @@ from sim.sitl.estimator import (
     EST_VELOCITY_HORIZ,
     EST_VELOCITY_VERT,
 )
+
+from flightsamp.bridge import frames, px4
+from flightsamp.bridge import params as mav_params
+from flightsamp.bridge.link import mavlink
+from flightsamp.bridge.mocap import SIL_MOCAP, SIL_MOCAP_MAGIC
 
 #: SYS_STATUS sensor bit MAV_SYS_STATUS_PREARM_CHECK: set in health when arming in the present mode would pass (PX4 SYS_STATUS.hpp).
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000

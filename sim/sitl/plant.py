@@ -1,7 +1,7 @@
 """The SIL vehicle's physics and onboard controllers, one step at a time.
 
-Physics: the simulator's rigid body (:func:`sim.rigid_body.dynamics`, true parameters, full inertia; evaluated by its
-compiled trace in :mod:`sim.kernels`, bit-identical to it and cheap enough that a 2× clock leaves the cores to the
+Physics: the simulator's rigid body (:func:`flightsamp.sim.rigid_body.dynamics`, true parameters, full inertia; evaluated by its
+compiled trace in :mod:`flightsamp.sim.kernels`, bit-identical to it and cheap enough that a 2× clock leaves the cores to the
 bridge; ``tools/bench/sim.py`` prints the step time)
 integrated with RK4 at ``rate_hz`` (500 Hz), inputs clipped to [u_min, u_max], optional first-order motor lag, a flat ground at
 z = 0 (the vehicle rests on it until the thrust lifts it). The onboard controllers know only the nominal parameters:
@@ -9,7 +9,7 @@ z = 0 (the vehicle rests on it until the thrust lifts it). The onboard controlle
 - position (offboard position setpoints, hold, land): the full Lee controller
   (:func:`flightsamp.control.lee.lee_control`) with the vehicle's gains — not PX4's cascaded PID, so position-mode
   flights in SIL fly the controller the tubes were computed for; or, with ``position_controller = "px4"``, a
-  PX4-like cascade (:mod:`sim.sitl.px4_control`: PX4 v1.15's default gains) to see PX4's own lag;
+  PX4-like cascade (:mod:`flightsamp.sim.sitl.px4_control`: PX4 v1.15's default gains) to see PX4's own lag;
 - attitude (offboard attitude/thrust setpoints): the Lee inner loop (:func:`flightsamp.control.lee.lee_inner`),
   thrust f = thrust_norm · f_max, f_max = k_f,n Σ u_max.
 """
@@ -20,13 +20,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from flightsamp.sim import kernels
+from flightsamp.sim.rigid_body import body_vector
 
 from flightsamp.bridge.attitude import max_thrust_n
 from flightsamp.control.lee import LeeGains, lee_control, lee_inner
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.dynamics.quadrotor import hover_state
-from sim import kernels
-from sim.rigid_body import body_vector
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ class VehicleModel:
     u_min, u_max : input limits, (rad/s)².
     motor_tau_s : first-order motor lag, s (0: none).
     rate_hz : physics and controller rate, Hz.
-    position_controller : "lee" (the plan's controller) or "px4" (:class:`sim.sitl.px4_control.Px4Cascade`).
+    position_controller : "lee" (the plan's controller) or "px4" (:class:`flightsamp.sim.sitl.px4_control.Px4Cascade`).
     """
 
     nominal: QuadrotorParams = field(default_factory=QuadrotorParams)
@@ -91,7 +91,7 @@ class Plant:
         self.on_ground = position_m[2] <= 0.0
         self._px4 = None
         if model.position_controller == "px4":
-            from sim.sitl.px4_control import Px4Cascade
+            from flightsamp.sim.sitl.px4_control import Px4Cascade
 
             self._px4 = Px4Cascade(self.pn, self.h)
         self._f(self.x, self.w)

@@ -1,4 +1,4 @@
-"""The SIL vehicle as a child process (``python -m sim.sitl``): no GIL shared with the bridge, like PX4 SITL."""
+"""The SIL vehicle as a child process (``python -m flightsamp.sim.sitl``): no GIL shared with the bridge, like PX4 SITL."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ import time
 
 
 class SitlProcess:
-    """Start ``python -m sim.sitl`` on a free UDP port and read the port it bound; ``stop()`` ends it.
+    """Start ``python -m flightsamp.sim.sitl`` on a free UDP port and read the port it bound; ``stop()`` ends it.
 
     ``args``: extra ``flightsamp sitl`` arguments (``--speed``, ``--start``, ``--mocap-to``, ``--plan``…).
     """
 
     def __init__(self, *args: str, timeout_s: float = 30.0):
-        cmd = [sys.executable, "-u", "-m", "sim.sitl", "--port", "0", "--remote", "", *args]
+        cmd = [sys.executable, "-u", "-m", "flightsamp.sim.sitl", "--port", "0", "--remote", "", *args]
         env = dict(os.environ)
         root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")

@@ -1,15 +1,15 @@
 """The SIL vehicle's PX4 commander: arming and its checks, modes, failsafes, the flight controller's input and the
-COMMAND_LONG / COMMAND_INT commands (a mixin of :class:`~sim.sitl.vehicle.SitlVehicle`; behaviour and PX4 sources
-in the :mod:`sim.sitl.vehicle` docstring)."""
+COMMAND_LONG / COMMAND_INT commands (a mixin of :class:`~flightsamp.sim.sitl.vehicle.SitlVehicle`; behaviour and PX4 sources
+in the :mod:`flightsamp.sim.sitl.vehicle` docstring)."""
 
 from __future__ import annotations
 
 import numpy as np
+from flightsamp.sim.sitl import params as px4_params
+from flightsamp.sim.sitl.mavlink_io import msg_name
+from flightsamp.sim.sitl.vehicle_config import DEFAULT_STREAMS, ON_REQUEST_STREAMS
 
 from flightsamp.bridge import px4
-from sim.sitl import params as px4_params
-from sim.sitl.mavlink_io import msg_name
-from sim.sitl.vehicle_config import DEFAULT_STREAMS, ON_REQUEST_STREAMS
 
 #: Modes flown on sticks: PX4 refuses to arm in them without manual control input (``checks/modeCheck.cpp``).
 STICK_MODES = frozenset(px4.custom_mode(m) for m in (px4.MainMode.MANUAL, px4.MainMode.ALTCTL, px4.MainMode.POSCTL,

@@ -1,6 +1,6 @@
 """Replays into the embedded SIL vehicle in lockstep (``flightsamp replay LOG.mcap`` without ``--connect``).
 
-The vehicle (:class:`~sim.sitl.vehicle.SitlVehicle`) runs in this process on a
+The vehicle (:class:`~flightsamp.sim.sitl.vehicle.SitlVehicle`) runs in this process on a
 :class:`~flightsamp.bridge.clock.ManualClock`; :class:`LockstepSteps` advances it one physics period at a time and has it
 handle every message the replayer sends at the clock time it was sent (loopback UDP puts the datagram in the vehicle's
 queue during ``sendto``, as in ``tests/sitl_harness.py``). Nothing depends on the wall clock or the scheduler, so a
@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import logging
 
+from flightsamp.sim.sitl.plant import VehicleModel
+from flightsamp.sim.sitl.vehicle import SitlVehicle
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
+
 from flightsamp.bridge.clock import ManualClock, WallClock
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.replay import ReplayConfig, Replayer, ReplayResult, ReplayStreams
-from sim.sitl.plant import VehicleModel
-from sim.sitl.vehicle import SitlVehicle
-from sim.sitl.vehicle_config import VehicleConfig
 
 
 class LockstepSteps:
@@ -57,7 +58,7 @@ class LockstepSteps:
 def replay_embedded(streams: ReplayStreams, cfg: ReplayConfig | None = None, *, log=None, model=None) -> ReplayResult:
     """Replay into the SIL vehicle of this process, in lockstep (deterministic; see the module docstring).
 
-    ``model``: the vehicle (:class:`sim.sitl.plant.VehicleModel`; default: the log's Lee gains when it has them).
+    ``model``: the vehicle (:class:`flightsamp.sim.sitl.plant.VehicleModel`; default: the log's Lee gains when it has them).
     """
     cfg = cfg or ReplayConfig()
     if model is None:

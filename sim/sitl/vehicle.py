@@ -11,14 +11,14 @@
   AUTOPILOT_VERSION, HOME_POSITION, any streamed message); unknown commands UNSUPPORTED.
 - SET_POSITION_TARGET_LOCAL_NED (frames LOCAL_NED, BODY_NED; PX4 type masks; force bit rejected) and
   SET_ATTITUDE_TARGET (quaternion, body rates, thrust 0..1).
-- Streams at the default rates of PX4 v1.15's onboard link (measured, :data:`~sim.sitl.vehicle_config.DEFAULT_STREAMS`), each changeable
+- Streams at the default rates of PX4 v1.15's onboard link (measured, :data:`~flightsamp.sim.sitl.vehicle_config.DEFAULT_STREAMS`), each changeable
   with SET_MESSAGE_INTERVAL; ESTIMATOR_STATUS on request only. SYS_STATUS carries the pre-arm bit
   (MAV_SYS_STATUS_PREARM_CHECK: arming in the present mode would pass, as PX4's ``SYS_STATUS.hpp``), no RC receiver,
   the battery (``battery_pct``); STATUSTEXT "Ready for takeoff!" once the pre-arm checks first pass.
 - ESTIMATOR_STATUS ``flags`` as EKF2's solution status: attitude, vertical velocity and position always; horizontal
   velocity and relative position while vision is fused horizontally (:meth:`SitlVehicle.vision_fusion`: EKF2_EV_CTRL
   has the horizontal-position bit and vision arrived within 0.5 s), else CONST_POS_MODE (no horizontal aiding: the vehicle has no GPS).
-- PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET for the parameters of :mod:`sim.sitl.params` (REAL32 / INT32
+- PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET for the parameters of :mod:`flightsamp.sim.sitl.params` (REAL32 / INT32
   as PX4, INT32 bytewise in the float field, a PARAM_SET read in the parameter's own type as PX4 reads it), bounded
   by PX4's metadata: a PARAM_SET outside it, not finite, or addressed to another system is refused, answered with the
   unchanged PARAM_VALUE and recorded in ``events``. MPC_THR_HOVER is the model's true hover thrust (what PX4's
@@ -37,15 +37,16 @@
   (VISION_POSITION_ESTIMATE, ODOMETRY with estimator VISION): counted, time-mapped, compared with the true pose.
 - A simulated mocap stream (UDP datagrams :data:`flightsamp.bridge.mocap.SIL_MOCAP`) of the true pose.
 
-The state estimate sent is the true state (no EKF dynamics) in the vehicle's local frame, which is placed as EKF2 places
-it (:attr:`~sim.sitl.vehicle_config.VehicleConfig.local_origin_ned_m`): without vision, its origin is where the estimator booted, horizontally
-at the vehicle and vertically ``local_origin_ned_m`` off the ground (PX4 v1.15.4 SITL: z = +0.98 m and +2.12 m NED
-on the ground), plus a height error drawn at each boot (``ekf_height_error_m``, EKF2's height at arming was 0.05–0.3 m
-off the truth run to run), so the estimate at rest reads ``local_origin_ned_m`` + (0, 0, −error). EKF2 fuses the vision
-on an axis when EKF2_EV_CTRL enables it (bit 0: horizontal position and yaw; bit 1 with EKF2_HGT_REF 3, vision: height)
-and vision samples arrive (:meth:`SitlVehicle.vision_fusion`, one predicate for the frame and ESTIMATOR_STATUS); when
-fusion starts on an axis, that axis of the local frame resets onto the vision frame (no offset) and stays there.
-Setpoints are read in the same local frame.
+The state estimate sent is the true state (no EKF dynamics) in the vehicle's local frame, which is placed as EKF2
+places it (:attr:`~flightsamp.sim.sitl.vehicle_config.VehicleConfig.local_origin_ned_m`): without vision, its origin
+is where the estimator booted, horizontally at the vehicle and vertically ``local_origin_ned_m`` off the ground (PX4
+v1.15.4 SITL: z = +0.98 m and +2.12 m NED on the ground), plus a height error drawn at each boot
+(``ekf_height_error_m``, EKF2's height at arming was 0.05–0.3 m off the truth run to run), so the estimate at rest
+reads ``local_origin_ned_m`` + (0, 0, −error). EKF2 fuses the vision on an axis when EKF2_EV_CTRL enables it (bit 0:
+horizontal position and yaw; bit 1 with EKF2_HGT_REF 3, vision: height) and vision samples arrive
+(:meth:`SitlVehicle.vision_fusion`, one predicate for the frame and ESTIMATOR_STATUS); when fusion starts on an axis,
+that axis of the local frame resets onto the vision frame (no offset) and stays there. Setpoints are read in the same
+local frame.
 
 Time: a :class:`~flightsamp.bridge.clock.WallClock` (real time,
 ``speed`` > 1 faster) in :meth:`SitlVehicle.start` (a thread) or driven step by step (lockstep) with
@@ -59,19 +60,19 @@ import socket
 import threading
 
 import numpy as np
+from flightsamp.sim.sitl import params as px4_params
+from flightsamp.sim.sitl.estimator import Ekf2Estimator
+from flightsamp.sim.sitl.logserver import LogServer
+from flightsamp.sim.sitl.mavlink_io import MavlinkIO
+from flightsamp.sim.sitl.plant import Plant, VehicleModel
+from flightsamp.sim.sitl.px4_modes import Px4Commander
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.clock import WallClock
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.mocap import TimeSync
 from flightsamp.bridge.transport import UdpTransport
-from sim.sitl import params as px4_params
-from sim.sitl.estimator import Ekf2Estimator
-from sim.sitl.logserver import LogServer
-from sim.sitl.mavlink_io import MavlinkIO
-from sim.sitl.plant import Plant, VehicleModel
-from sim.sitl.px4_modes import Px4Commander
-from sim.sitl.vehicle_config import VehicleConfig
 
 log = logging.getLogger(__name__)
 
@@ -79,9 +80,9 @@ log = logging.getLogger(__name__)
 class SitlVehicle(Px4Commander, Ekf2Estimator, MavlinkIO):
     """The vehicle (see the module docstring). ``port`` is its UDP port; ``events`` a list of (t, text).
 
-    Its parts: :class:`~sim.sitl.px4_modes.Px4Commander` (modes, arming, failsafes, commands),
-    :class:`~sim.sitl.estimator.Ekf2Estimator` (local frame, vision fusion), :class:`~sim.sitl.mavlink_io.MavlinkIO`
-    (telemetry, streams, mocap, incoming messages); configuration in :mod:`sim.sitl.vehicle_config`."""
+    Its parts: :class:`~flightsamp.sim.sitl.px4_modes.Px4Commander` (modes, arming, failsafes, commands),
+    :class:`~flightsamp.sim.sitl.estimator.Ekf2Estimator` (local frame, vision fusion), :class:`~flightsamp.sim.sitl.mavlink_io.MavlinkIO`
+    (telemetry, streams, mocap, incoming messages); configuration in :mod:`flightsamp.sim.sitl.vehicle_config`."""
 
     def __init__(self, model: VehicleModel | None = None, config: VehicleConfig | None = None, clock=None):
         self.model = model or VehicleModel()

@@ -1,12 +1,12 @@
 """The SIL vehicle's configuration (:class:`VehicleConfig`) and PX4's defaults it starts from: the onboard link's
-stream rates, the parameters (:mod:`sim.sitl.params`), the PX4-like local origin and EKF2 height error."""
+stream rates, the parameters (:mod:`flightsamp.sim.sitl.params`), the PX4-like local origin and EKF2 height error."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-from sim.sitl import params as px4_params
+from flightsamp.sim.sitl import params as px4_params
 
 #: Default stream rates, Hz: PX4 v1.15.4 SITL's onboard link, measured (shared/FIELD_NOTES.md; GPS_RAW_INT and
 #: GLOBAL_POSITION_INT left out: the SIL vehicle has no GPS).
@@ -17,7 +17,7 @@ DEFAULT_STREAMS = {
 }
 #: Messages streamed only when asked for (SET_MESSAGE_INTERVAL).
 ON_REQUEST_STREAMS = ("ESTIMATOR_STATUS", "HOME_POSITION")
-#: Parameters: name → (value, MAV_PARAM_TYPE: 9 REAL32, 6 INT32); metadata and sources in :mod:`sim.sitl.params`.
+#: Parameters: name → (value, MAV_PARAM_TYPE: 9 REAL32, 6 INT32); metadata and sources in :mod:`flightsamp.sim.sitl.params`.
 DEFAULT_PARAMS = px4_params.defaults()
 #: PX4-like local origin for ``flightsamp sitl`` and the lockstep flights, NED m: the estimate on the ground before the
 #: height error (PX4 v1.15.4 SITL measured z = +0.98 and +2.12 m; 1.5 m lies between).
@@ -48,7 +48,7 @@ class VehicleConfig:
         ``local_origin_ned_m`` only); ``seed`` its generator's seed (numpy default_rng).
     local_yaw_rad : with ``local_origin_ned_m``, the world's rotation about z against the local frame's ENU axes
         (rad; ``fly --vehicle-at``'s YAW for this vehicle): p_local = R_z(yaw) p_world + t.
-    log_dir : folder of ``.ulg`` files served over MAVLink's log protocol (:mod:`sim.sitl.logserver`; None: none).
+    log_dir : folder of ``.ulg`` files served over MAVLink's log protocol (:mod:`flightsamp.sim.sitl.logserver`; None: none).
     """
 
     sysid: int = 1

@@ -1,4 +1,4 @@
-"""Arena alignment in flight (lockstep, :mod:`sim.sitl.lockstep`) against a SIL vehicle whose local frame is placed as
+"""Arena alignment in flight (lockstep, :mod:`flightsamp.sim.sitl.lockstep`) against a SIL vehicle whose local frame is placed as
 PX4's EKF2 places it (origin 1.5 m above the ground, a height error drawn at boot), and the lab case where EKF2 fuses
 the mocap and the local frame is the mocap's."""
 
@@ -6,14 +6,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.lockstep import LockstepWorld, fly_embedded, plan_vehicle
+from flightsamp.sim.sitl.plant import VehicleModel
+from flightsamp.sim.sitl.vehicle import SitlVehicle
+from flightsamp.sim.sitl.vehicle_config import PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
 
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.logs.mcap_reader import iter_messages, read_metadata
 from flightsamp.logs.mcap_writer import LogWriter
-from sim.sitl.lockstep import LockstepWorld, fly_embedded, plan_vehicle
-from sim.sitl.plant import VehicleModel
-from sim.sitl.vehicle import SitlVehicle
-from sim.sitl.vehicle_config import PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
 
 
 def _truth_recorder(world):
@@ -34,8 +34,9 @@ def test_sil_vision_fusion_is_one_notion_for_the_frame_and_estimator_status():
     """EKF2 fuses the vision when EKF2_EV_CTRL enables it and samples arrive, and its local frame resets onto the vision
     frame when fusion starts: a sample with EKF2_EV_CTRL 0 moves nothing, the first sample after it is set to 15 resets
     the frame as ESTIMATOR_STATUS starts reporting horizontal aiding; fusion stops with the samples, the frame stays."""
+    from flightsamp.sim.sitl.estimator import VISION_TIMEOUT_S
+
     from flightsamp.bridge.clock import ManualClock
-    from sim.sitl.estimator import VISION_TIMEOUT_S
 
     cfg = VehicleConfig(start_pos_enu=(-2.0, -1.0, 0.0), local_origin_ned_m=(0.1, -0.2, 2.12), seed=7)
     v = SitlVehicle(VehicleModel(), cfg, clock=ManualClock())

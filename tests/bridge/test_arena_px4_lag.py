@@ -1,15 +1,15 @@
 """The tracking monitor's position-mode allowance against PX4's own position controller (the PX4-like cascade of
-:mod:`sim.sitl.px4_control`, PX4 v1.15's default gains) flying a plan in lockstep: a healthy flight is not faulted at
+:mod:`flightsamp.sim.sitl.px4_control`, PX4 v1.15's default gains) flying a plan in lockstep: a healthy flight is not faulted at
 the defaults, and the same flight is faulted without the allowance (PX4 lags where the plan's acceleration changes)."""
 
 import dataclasses
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.lockstep import fly_embedded, plan_vehicle
 
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.monitors import MonitorConfig
-from sim.sitl.lockstep import fly_embedded, plan_vehicle
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Fault injection in lockstep (:mod:`sim.sitl.lockstep`, the default monitor thresholds): a fault proxy between the
+"""Fault injection in lockstep (:mod:`flightsamp.sim.sitl.lockstep`, the default monitor thresholds): a fault proxy between the
 bridge and the SIL vehicle, and one in the vehicle's mocap stream, both pumped on the flight's clock. Each fault is
 injected 0.8 s (clock) into the streaming loop (the vehicle climbing); the test asserts the bridge detects it within
 100 ms of clock time (from the switch of the proxy or the reboot command to the monitor's verdict) and that the vehicle
@@ -7,14 +7,14 @@ ends in the configured safe action. Deterministic: the same flight, fault and ve
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.faults import Faults, UdpFaultProxy
+from flightsamp.sim.sitl.lockstep import LockstepWorld, plan_vehicle
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.clock import ManualClock
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.monitors import MonitorConfig
-from sim.sitl.faults import Faults, UdpFaultProxy
-from sim.sitl.lockstep import LockstepWorld, plan_vehicle
 
 DETECT_WITHIN_S = 0.1
 INJECT_AFTER_S = 0.8

@@ -5,9 +5,10 @@ SIL vehicle of this process on the bridge's clock."""
 
 import logging
 
+from flightsamp.sim.sitl.lockstep import fly_embedded
+
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
-from sim.sitl.lockstep import fly_embedded
 
 ORDER = ("connect:", "offboard:", "arm", "take-off:", "plan t 0.0/", "landing")
 

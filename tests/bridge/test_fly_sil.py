@@ -1,5 +1,5 @@
 """The bridge flies a plan end to end against the SIL vehicle over UDP on loopback, in lockstep
-(:mod:`sim.sitl.lockstep`: the vehicle of this process on the bridge's ManualClock), in position mode (PX4's position
+(:mod:`flightsamp.sim.sitl.lockstep`: the vehicle of this process on the bridge's ManualClock), in position mode (PX4's position
 controller: here the onboard Lee) and attitude mode (our Lee outer loop at 250 Hz), with the SIL mocap forwarded.
 
 The same flight code runs as over a real link; time passes only when the bridge waits, so the flights are the same on
@@ -12,12 +12,12 @@ import math
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.lockstep import LockstepWorld, fly_embedded, plan_vehicle
 
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.monitors import MonitorConfig
 from flightsamp.logs.mcap_reader import iter_messages, log_info
 from flightsamp.logs.mcap_writer import LogWriter
-from sim.sitl.lockstep import LockstepWorld, fly_embedded, plan_vehicle
 
 
 def _inside_tubes(plan, res, tol_m):

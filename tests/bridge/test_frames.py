@@ -49,11 +49,12 @@ def test_yaw_conversion_agrees_with_quaternion(yaw):
 def test_vehicle_telemetry_read_back_by_the_bridge_is_the_true_state(short_plan, mode, names):
     """ODOMETRY (velocity in body FRD, child_frame_id 12), LOCAL_POSITION_NED and ATTITUDE_QUATERNION as the SIL vehicle
     sends them, parsed by the bridge: the vehicle's ENU/FLU state comes back, for a tilted, turned, moving vehicle."""
+    from flightsamp.sim.sitl.vehicle import SitlVehicle
+
     from flightsamp.bridge.clock import ManualClock
     from flightsamp.bridge.flight_config import FlyConfig
     from flightsamp.bridge.fly import Bridge
     from flightsamp.bridge.link import Link
-    from sim.sitl.vehicle import SitlVehicle
 
     rng = np.random.default_rng(5)
     v = SitlVehicle(clock=ManualClock())

@@ -6,13 +6,13 @@ so the same inputs every run."""
 import struct
 
 import numpy as np
+from flightsamp.sim.sitl.vehicle import SitlVehicle
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 from sitl_harness import Lockstep, hover_setpoint
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.fly import Bridge
 from flightsamp.bridge.link import Link, mavlink
-from sim.sitl.vehicle import SitlVehicle
-from sim.sitl.vehicle_config import VehicleConfig
 
 MSG_IDS = sorted(mavlink.mavlink_map)
 

@@ -6,13 +6,13 @@ import socket
 import time
 
 import pytest
+from flightsamp.sim.sitl.vehicle import SitlVehicle
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 from sitl_harness import Lockstep, hover_setpoint
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.fly import Bridge
 from flightsamp.bridge.link import SIGNING_EPOCH_S, Link, LinkError, load_signing_key, mavlink
-from sim.sitl.vehicle import SitlVehicle
-from sim.sitl.vehicle_config import VehicleConfig
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(100, 132))

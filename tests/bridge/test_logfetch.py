@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 from sitl_harness import Lockstep
 
 from flightsamp.bridge.logfetch import LOG_DATA_BYTES, LogFetchError, fetch_log, find_autopilot, list_logs
-from sim.sitl.vehicle_config import VehicleConfig
 
 EXCERPT = Path(__file__).parents[1] / "logs" / "data" / "px4_sih_offboard_hover_excerpt.ulg.xz"
 
@@ -120,8 +120,9 @@ def test_no_logs_and_no_log_server():
 def test_the_cli_lists_and_fetches_from_a_vehicle_over_udp(log_dir, tmp_path, capsys):
     """``flightsamp log fetch`` against the SIL vehicle running on its own thread (real time, loopback UDP); each command is
     a new client (a new port), so the vehicle takes several partners (PX4's onboard link latches onto the first one)."""
+    from flightsamp.sim.sitl.vehicle import SitlVehicle
+
     from flightsamp.cli import main
-    from sim.sitl.vehicle import SitlVehicle
 
     with SitlVehicle(config=VehicleConfig(log_dir=str(log_dir), max_partners=8)) as v:
         url = f"udpout://127.0.0.1:{v.port}"

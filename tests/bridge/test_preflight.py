@@ -7,14 +7,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.lockstep import LockstepWorld, plan_vehicle
+from flightsamp.sim.sitl.plant import VehicleModel
+from flightsamp.sim.sitl.vehicle import SitlVehicle
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.monitors import MonitorConfig
 from flightsamp.bridge.preflight import GateConfig, PreflightGate
-from sim.sitl.lockstep import LockstepWorld, plan_vehicle
-from sim.sitl.plant import VehicleModel
-from sim.sitl.vehicle import SitlVehicle
 
 BASE = dict(hold_after_s=0.2, monitors=MonitorConfig(tracking_margin_m=0.5))
 

@@ -6,6 +6,7 @@ import math
 import struct
 
 import pytest
+from flightsamp.sim.sitl.lockstep import LockstepWorld, plan_vehicle
 from hypothesis import given
 from hypothesis import strategies as st
 from sitl_harness import Lockstep
@@ -13,7 +14,6 @@ from sitl_harness import Lockstep
 from flightsamp.bridge import params as P
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.monitors import MonitorConfig
-from sim.sitl.lockstep import LockstepWorld, plan_vehicle
 
 
 # ------------------------------------------------------------------ encoding
@@ -199,8 +199,9 @@ def test_fly_px4_param_bad_input_exits_2_with_one_line(arg, capsys):
 
 # ------------------------------------------------------------------ one table of PX4 names
 def test_every_px4_name_the_rules_and_the_sil_vehicle_use_is_in_the_one_table():
+    from flightsamp.sim.sitl import params as sil
+
     from flightsamp.bridge.px4_parameters import PX4_PARAMETERS, SIL_PARAMETERS
-    from sim.sitl import params as sil
 
     assert set(P.CHECKED) <= set(PX4_PARAMETERS)
     assert list(sil.PX4_PARAMS) == [p.name for p in SIL_PARAMETERS]

@@ -15,6 +15,8 @@ import time
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.faults import Faults, UdpFaultProxy
+from flightsamp.sim.sitl.process import SitlProcess
 from jitter import JitterProbe, measure
 
 from flightsamp.bridge.clock import WallClock
@@ -23,8 +25,6 @@ from flightsamp.bridge.fly import fly
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.mocap import SilMocapSource
 from flightsamp.bridge.monitors import MonitorConfig
-from sim.sitl.faults import Faults, UdpFaultProxy
-from sim.sitl.process import SitlProcess
 
 pytestmark = pytest.mark.realtime
 

@@ -8,13 +8,13 @@ import socket
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.vehicle import SitlVehicle
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 from sitl_harness import Lockstep, hover_setpoint
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.bridge.transport import FrameParser, UdpTransport
-from sim.sitl.vehicle import SitlVehicle
-from sim.sitl.vehicle_config import VehicleConfig
 
 KEY = bytes(range(32))
 

@@ -2,7 +2,7 @@
 lost — each seen within 100 ms of vehicle time, on the take-off leg and during the plan; and every monitor fails
 closed on NaN.
 
-The flights run in lockstep (:class:`sim.sitl.lockstep.LockstepWorld`): the bridge (:class:`~flightsamp.bridge.fly.Bridge`,
+The flights run in lockstep (:class:`flightsamp.sim.sitl.lockstep.LockstepWorld`): the bridge (:class:`~flightsamp.bridge.fly.Bridge`,
 unchanged) and the SIL vehicle share one manual clock, the link runs through a fault proxy pumped on that clock (an
 uplink loss is its upward blackhole). Nothing depends on the machine's load: latencies are vehicle time, from the fault
 to the monitor's verdict.
@@ -10,14 +10,14 @@ to the monitor's verdict.
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.faults import Faults
+from flightsamp.sim.sitl.lockstep import LockstepWorld
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.monitors import LinkMonitor, MocapMonitor, MonitorConfig, TrackingMonitor, VehicleMonitor
-from sim.sitl.faults import Faults
-from sim.sitl.lockstep import LockstepWorld
-from sim.sitl.vehicle_config import VehicleConfig
 
 DETECT_WITHIN_S = 0.1
 TAKEOFF_S = 0.8          # into the streaming loop: the vehicle is climbing on the take-off leg

@@ -36,7 +36,7 @@ COMMANDS = dict(_commands(PARSER))
 #: free-text values that a command checks itself at its start (one line, exit 2), not when parsing
 FREE_TEXT = {("mission", "check", "files"), ("bench", "names")}
 #: bounded by PX4's parameter metadata (COM_OF_LOSS_T 0-60 s) when the command starts, not when parsing
-ELSEWHERE = {("sitl", "--com-of-loss-t")}   # checked when sitl starts (sim.sitl.params), see tests/sim/sitl/test_sitl_params.py
+ELSEWHERE = {("sitl", "--com-of-loss-t")}   # checked when sitl starts (flightsamp.sim.sitl.params), see tests/sim/sitl/test_sitl_params.py
 
 
 def _options():

@@ -1,4 +1,4 @@
-"""The bad command lines of issue 19, end to end (``python -m flightsamp.cli`` / ``python -m sim.sitl`` subprocesses):
+"""The bad command lines of issue 19, end to end (``python -m flightsamp.cli`` / ``python -m flightsamp.sim.sitl`` subprocesses):
 exit 2, one line on stderr that names the option, no traceback, and nothing started (no vehicle, no Monte Carlo run,
 no flight) before the refusal."""
 
@@ -66,8 +66,8 @@ def test_a_listed_bad_option_is_one_line_exit_2_before_any_work(files, argv, opt
 
 
 def test_sim_sitl_refuses_a_bad_port_on_one_line():
-    r = _run("--port", "99999", "--duration", "0.5", module="sim.sitl")
-    assert r.returncode == 2 and r.stderr.startswith("python -m sim.sitl: argument --port:") and r.stderr.count("\n") == 1, r.stderr
+    r = _run("--port", "99999", "--duration", "0.5", module="flightsamp.sim.sitl")
+    assert r.returncode == 2 and r.stderr.startswith("python -m flightsamp.sim.sitl: argument --port:") and r.stderr.count("\n") == 1, r.stderr
     assert "Traceback" not in r.stderr and r.stdout == ""
 
 

@@ -39,7 +39,7 @@ def test_every_command_takes_quiet_and_verbose():
 def test_levels(argv, level):
     args = build_parser().parse_args(argv)
     assert configure_logging(args) == level
-    assert logging.getLogger("flightsamp").level == level and logging.getLogger("sim").level == level
+    assert logging.getLogger("flightsamp").level == level
 
 
 def test_a_terminal_gets_info(monkeypatch):

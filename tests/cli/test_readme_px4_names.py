@@ -14,9 +14,8 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools" / "docs"))
+from flightsamp.sim.sitl.params import PX4_PARAMS  # noqa: E402
 from px4_names import DOCUMENTED_PX4_PARAMS  # noqa: E402
-
-from sim.sitl.params import PX4_PARAMS  # noqa: E402
 
 #: Prefixes of PX4 parameter groups (and of MAVLink's MAV_* enums): a token starting with one is a PX4/MAVLink name.
 PREFIXES = ("COM", "EKF2", "MPC", "MC", "MAV", "NAV", "SYS", "CBRK", "GF", "RC", "SER", "SDLOG", "BAT", "SENS", "IMU",

@@ -64,6 +64,11 @@ def test_wheel_in_a_fresh_venv_without_torch_plans_from_its_package_data(tmp_pat
     assert missions and all(f"flightsamp/missions/{m}" in names for m in missions), sorted(names)[:20]
     assert {"flightsamp/learning/models/gru_quadrotor_ch6.npz", "flightsamp/learning/models/gru_diff_drive.npz"} <= names
     assert not any(n.endswith(".pt") for n in names) and not any(n.startswith(("tests/", "tools/")) for n in names)
+    # the simulator is the subpackage flightsamp.sim (the sim/ folder), no top-level ``sim`` module
+    assert "flightsamp/sim/simulator.py" in names and "flightsamp/sim/sitl/vehicle.py" in names, sorted(names)[:20]
+    assert not any(n.startswith("sim/") for n in names), sorted(n for n in names if n.startswith("sim/"))[:5]
+    top_level = next(n for n in names if n.endswith(".dist-info/top_level.txt"))
+    assert zipfile.ZipFile(wheel).read(top_level).decode().split() == ["flightsamp"]
     metadata = zipfile.ZipFile(wheel).read(f"{wheel.name.split('-')[0]}-{wheel.name.split('-')[1]}.dist-info/METADATA").decode()
     torch_reqs = [line for line in metadata.splitlines() if line.startswith("Requires-Dist: torch")]
     assert torch_reqs and all('extra == "learn"' in line for line in torch_reqs), torch_reqs

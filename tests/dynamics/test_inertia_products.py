@@ -1,6 +1,6 @@
 """The full inertia tensor of the quadrotor model (products of inertia, a ring caught at the perch tip):
 positive-definiteness check, the diagonal case bit for bit, conservation laws of the torque-free body,
-and the simulator's compiled plant (sim.rigid_body traced into numba) against the Python model."""
+and the simulator's compiled plant (flightsamp.sim.rigid_body traced into numba) against the Python model."""
 
 from dataclasses import asdict
 from types import SimpleNamespace
@@ -41,7 +41,7 @@ def test_inertia_check_accepts_positive_definite_and_rejects_the_rest():
 
 
 def test_sim_body_with_non_positive_definite_inertia_is_refused():
-    from sim.rigid_body import body_vector
+    from flightsamp.sim.rigid_body import body_vector
 
     with pytest.raises(ValueError, match="positive definite"):
         body_vector(QuadrotorParams(), products=(0.02, 0.0, 0.0))
@@ -91,9 +91,9 @@ def test_torque_free_body_with_products_keeps_its_angular_momentum_and_energy():
 
 
 def test_compiled_sim_plant_is_the_python_model():
-    # sim.rigid_body traced into numba (no fast-math): with zero products it is the planning model bit for bit;
+    # flightsamp.sim.rigid_body traced into numba (no fast-math): with zero products it is the planning model bit for bit;
     # with the products of a caught ring it is the Python full-tensor evaluation, also bit for bit.
-    from sim import kernels, rigid_body
+    from flightsamp.sim import kernels, rigid_body
 
     plant = kernels.build().plant
     rng = np.random.default_rng(7)

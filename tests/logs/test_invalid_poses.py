@@ -100,9 +100,10 @@ def _flight_with_dropouts():
 
 
 def test_replay_never_sends_an_invalid_pose(tmp_path):
+    from flightsamp.sim.sitl.replay import replay_embedded
+
     from flightsamp.logs.mcap_reader import iter_messages
     from flightsamp.logs.mcap_writer import LogWriter
-    from sim.sitl.replay import replay_embedded
 
     flight, n_bad = _flight_with_dropouts()
     write_flight(flight, tmp_path / "f.mcap")

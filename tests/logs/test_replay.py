@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.lockstep import fly_embedded
 
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
 from flightsamp.bridge.link import Link
@@ -21,7 +22,6 @@ from flightsamp.logs.flight import Flight, Series, write_flight
 from flightsamp.logs.mcap_reader import LogContents, _records, iter_messages, log_info
 from flightsamp.logs.mcap_writer import LogWriter
 from flightsamp.steering.kinospline import steer
-from sim.sitl.lockstep import fly_embedded
 
 LIMITS = np.array([[5.0, 1.5, 15.0, 30.0]] * 3 + [[0.5, 0.25, 8.0, 16.0]])
 SP_FIELDS = ("pos", "vel", "acc", "yaw", "yaw_rate")
@@ -45,7 +45,7 @@ def _axes(pos):
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """A short SIL flight flown by the bridge (lockstep, :func:`sim.sitl.lockstep.fly_embedded`, the SIL mocap
+    """A short SIL flight flown by the bridge (lockstep, :func:`flightsamp.sim.sitl.lockstep.fly_embedded`, the SIL mocap
     forwarded), logged: the same recording on every run."""
     plan = FlightPlan.from_splines([steer(_axes((0.0, 0.0, 0.6)), _axes((0.5, 0.3, 0.8)), LIMITS)], 0.05,
                                    bounds_min_m=np.array([-2.5, -2.0, 0.0]), bounds_max_m=np.array([2.5, 2.0, 2.5]), name="replay-short")
@@ -163,9 +163,9 @@ def test_replay_retries_offboard_while_streaming(recorded, monkeypatch):
     (streaming on between them) replay the flight."""
     import functools
 
-    import sim.sitl.replay as sitl_replay
-    from sim.sitl.replay import replay_embedded
-    from sim.sitl.vehicle_config import VehicleConfig
+    import flightsamp.sim.sitl.replay as sitl_replay
+    from flightsamp.sim.sitl.replay import replay_embedded
+    from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 
     s = load_replay(recorded)
     monkeypatch.setattr(sitl_replay, "VehicleConfig", functools.partial(VehicleConfig, local_position_valid_after_s=float("inf")))
@@ -186,8 +186,9 @@ def test_replay_logs_its_progress_once_per_second_of_log_time(recorded, caplog):
     plan-time line; not an event of the replay."""
     import logging
 
+    from flightsamp.sim.sitl.replay import replay_embedded
+
     from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
-    from sim.sitl.replay import replay_embedded
 
     s = load_replay(recorded)
     with caplog.at_level(logging.INFO, logger="flightsamp.bridge.replay"):
@@ -207,7 +208,7 @@ def test_replay_logs_its_progress_once_per_second_of_log_time(recorded, caplog):
 def test_a_setpoint_that_fails_validation_is_counted_once(recorded):
     """The first setpoints are validated twice (the stream before OFFBOARD is the first valid one, then the timeline):
     each one refused is counted once, and every valid one is sent."""
-    from sim.sitl.replay import replay_embedded
+    from flightsamp.sim.sitl.replay import replay_embedded
 
     full = load_replay(recorded)
     t_sp = (full.setpoint_t_ns[0] - full.t_first_ns) * 1e-9   # the setpoints start after the mocap

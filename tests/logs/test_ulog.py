@@ -243,10 +243,11 @@ def test_a_replayed_px4_flight_sends_its_position_only_setpoints_masked_never_a_
     """PX4's own position-only setpoints (NaN velocity, acceleration, yaw, yaw rate in ``trajectory_setpoint``) replay
     as SET_POSITION_TARGET_LOCAL_NED with those fields' ignore bits set: every setpoint of the window is sent, on the
     log's schedule, and no setpoint, command or pose the replayer sends holds a NaN."""
+    from flightsamp.sim.sitl.replay import replay_embedded
+
     from flightsamp.bridge import px4
     from flightsamp.bridge.link import Link
     from flightsamp.bridge.replay import ReplayConfig, load_replay
-    from sim.sitl.replay import replay_embedded
 
     out = tmp_path / "f.mcap"
     import_ulog(real_ulog, out)

@@ -65,7 +65,7 @@ def test_ring_mission_plans_robustly(ring_plan):
 
 
 def test_aoptim_keeps_the_ring_plan_robust_and_catches_both_rings(ring_plan):
-    from sim.simulator import SimConfig, Simulator
+    from flightsamp.sim.simulator import SimConfig, Simulator
 
     m, p, lp = ring_plan
     ap = accuracy_problem(p, m)
@@ -140,9 +140,10 @@ def test_payload_rollouts_match_the_sil_ring_catch(ring_plan):
     as the SIL simulator (500 Hz, ring attached at the plane crossing, with its products of inertia) does. The residual
     is the products of inertia the planning model lacks (the SIL alone, 50 g attached from the start, gives
     full tensor vs diagonal 1.0 cm at ring 2, against a 4.4 cm displacement; 10 g: 1 mm)."""
+    from flightsamp.sim.rigid_body import attach_point_mass, body_vector
+    from flightsamp.sim.simulator import SimConfig, Simulator
+
     from flightsamp.optimize.base import attach_payload
-    from sim.rigid_body import attach_point_mass, body_vector
-    from sim.simulator import SimConfig, Simulator
 
     m, p, lp = ring_plan
     ap = accuracy_problem(p, m)
@@ -187,8 +188,9 @@ def test_plane_crossing_finds_the_forward_crossing_nearest_the_sample():
 def test_ring_cost_is_taken_where_the_nominal_tip_crosses_the_ring_plane(ring_plan):
     """The SIL judges a catch where the tip crosses the ring plane; the cost's bias is taken there too: at p_n and
     without ring masses the SIL's miss at ring 1 equals the planning nominal's in-plane offset at its crossing."""
+    from flightsamp.sim.simulator import SimConfig, Simulator
+
     from flightsamp.optimize.base import body_point, plane_crossing, ring_plane_basis
-    from sim.simulator import SimConfig, Simulator
 
     m, p, lp = ring_plan
     ap = accuracy_problem(p, m)
@@ -210,7 +212,7 @@ def test_ring_cost_is_taken_where_the_nominal_tip_crosses_the_ring_plane(ring_pl
 def test_validation_measures_tube_coverage_until_the_first_catch(ring_plan):
     """The tubes bound the vehicle without payload: a rollout's tube ratio counts the samples before its first catch
     only (after it, the caught ring's mass is outside the parametric model)."""
-    from sim.monte_carlo import MonteCarloConfig, ValidationProblem, default_sim_config, run_monte_carlo
+    from flightsamp.sim.monte_carlo import MonteCarloConfig, ValidationProblem, default_sim_config, run_monte_carlo
 
     m, p, lp = ring_plan
     t = p.closed_loop.tubes(lp.candidate.desired, p.root_conditions)
@@ -219,7 +221,7 @@ def test_validation_measures_tube_coverage_until_the_first_catch(ring_plan):
     rep = run_monte_carlo(vp, rollouts=12, seed=3, config=cfg)
     assert rep["tube_window"] == "until the first ring is caught"
     # recompute one caught rollout's ratio by hand from the simulator, before and after its catch
-    from sim.monte_carlo import draw_rollouts
+    from flightsamp.sim.monte_carlo import draw_rollouts
 
     P, masses = draw_rollouts(vp, 3, 0, 12, "ellipsoid")   # the run's draws
     sim = vp.simulator(default_sim_config("quadrotor"))

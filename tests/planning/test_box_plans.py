@@ -109,8 +109,9 @@ def test_validate_draws_from_the_plans_set_by_default(tmp_path, box_plan):
 
 
 def test_draw_parameters_follows_the_set():
+    from flightsamp.sim.draws import draw_parameters
+
     from flightsamp.dynamics.params import chapter6_uncertainty
-    from sim.draws import draw_parameters
 
     unc = chapter6_uncertainty()
     rng = lambda: np.random.default_rng(5)  # noqa: E731

@@ -76,7 +76,7 @@ def test_module_cache_builds_each_key_once_across_threads():
     assert cache.get("other", build) is not out[0] and len(built) == 2
 
 
-@pytest.mark.parametrize("build", ["flightsamp.sensitivity.kernels", "sim.kernels", "sim.diff_drive"])
+@pytest.mark.parametrize("build", ["flightsamp.sensitivity.kernels", "flightsamp.sim.kernels", "flightsamp.sim.diff_drive"])
 def test_every_generator_goes_through_the_one_loader(build):
     """Contract: each code generator keeps its modules in a codegen.ModuleCache (no private loader)."""
     import importlib

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from flightsamp.sim.monte_carlo import ValidationProblem
 
 from flightsamp.layout import DIFF_DRIVE_DESIRED, QUADROTOR_DESIRED
 from flightsamp.steering.kinospline import steer
@@ -13,7 +14,6 @@ from flightsamp.systems.diff_drive import diff_drive_dfl
 from flightsamp.systems.quadrotor import quadrotor_lee
 from flightsamp.trajectory import DesiredTrajectory
 from flightsamp.worlds import load_mission
-from sim.monte_carlo import ValidationProblem
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 

@@ -6,6 +6,10 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from flightsamp.sim.diff_drive import DiffDriveSimulator
+from flightsamp.sim.monte_carlo import MonteCarloConfig, ValidationProblem, draw_rollouts, run_monte_carlo
+from flightsamp.sim.simulator import MocapModel, SimConfig
+from flightsamp.sim.success import OUTCOME_CODES, Outcome
 from sim_plans import CORRIDOR_ROBUST_POSES, MISSIONS, diff_drive_problem
 
 from flightsamp.dynamics.params import UncertainParameters
@@ -14,10 +18,6 @@ from flightsamp.systems.diff_drive import diff_drive_dfl
 from flightsamp.worlds import load_mission
 from flightsamp.worlds.feasibility import CollisionWorld
 from flightsamp.worlds.schema import InputLimits
-from sim.diff_drive import DiffDriveSimulator
-from sim.monte_carlo import MonteCarloConfig, ValidationProblem, draw_rollouts, run_monte_carlo
-from sim.simulator import MocapModel, SimConfig
-from sim.success import OUTCOME_CODES, Outcome
 
 #: Same integrator and step as the core engine: equal to rounding (1e-15 Euler, 5e-14 RK4 ×25 on these cases).
 EXACT_ATOL = 1e-9

@@ -5,13 +5,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from flightsamp.sim.monte_carlo import MonteCarloConfig, run_monte_carlo
+from flightsamp.sim.simulator import MocapModel, SimConfig
+from flightsamp.sim.success import OUTCOME_CODES, Outcome
 from sim_plans import window_problem
 
 from flightsamp.dynamics.params import chapter4_uncertainty
 from flightsamp.worlds.schema import InputLimits
-from sim.monte_carlo import MonteCarloConfig, run_monte_carlo
-from sim.simulator import MocapModel, SimConfig
-from sim.success import OUTCOME_CODES, Outcome
 
 REPORT_KEYS = ("rollouts", "seed", "success_rate", "collision_rate", "saturation_rate", "tube_coverage", "worst_tube_ratio", "wall_s")
 

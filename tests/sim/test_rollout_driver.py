@@ -1,11 +1,10 @@
-"""The simulators' one RK4/ZOH rollout driver (sim.rollout_driver): every simulator's generated module carries it
+"""The simulators' one RK4/ZOH rollout driver (flightsamp.sim.rollout_driver): every simulator's generated module carries it
 and defines the hooks it calls."""
 
 import ast
 
 import pytest
-
-from sim import diff_drive, kernels, rollout_driver
+from flightsamp.sim import diff_drive, kernels, rollout_driver
 
 HOOKS = {"plant", "controller", "desired_at", "measure", "start", "post_step", "finish", "ext_at"}
 CONSTANTS = {"NX", "NXI", "NU", "ND", "NAUX", "FASTMATH"}

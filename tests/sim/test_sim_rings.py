@@ -2,14 +2,14 @@
 
 import numpy as np
 import pytest
+from flightsamp.sim import kernels
+from flightsamp.sim.rigid_body import attach_point_mass, body_vector, dynamics
+from flightsamp.sim.simulator import SimConfig, Simulator
 
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.trajectory import DesiredTrajectory
 from flightsamp.worlds.rings import ring_desired_state
 from flightsamp.worlds.schema import Perch, Ring
-from sim import kernels
-from sim.rigid_body import attach_point_mass, body_vector, dynamics
-from sim.simulator import SimConfig, Simulator
 
 TIP = Perch().tip_body_m
 

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+from flightsamp.sim import rigid_body
+from flightsamp.sim.simulator import MocapModel, SimConfig, Simulator
 
 from flightsamp.dynamics import quadrotor
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.examples import quadrotor_figure_eight
 from flightsamp.systems.quadrotor import quadrotor_lee
-from sim import rigid_body
-from sim.simulator import MocapModel, SimConfig, Simulator
 
 #: Same integrator and step as the core engine: equal to rounding (fast-math reassociation).
 EXACT_ATOL = 1e-9

@@ -1,5 +1,5 @@
 """The simulator contract over every registered system (:data:`flightsamp.systems.registry.SYSTEMS`, each with its
-simulator ``System.simulator_ref``: :class:`sim.simulator.Simulator`, :class:`sim.diff_drive.DiffDriveSimulator`):
+simulator ``System.simulator_ref``: :class:`flightsamp.sim.simulator.Simulator`, :class:`flightsamp.sim.diff_drive.DiffDriveSimulator`):
 arrays shaped by the System's layouts, a nominal rollout (p = p_n, no noise) that stays inside the core engine's tubes
 around its nominal closed loop and so tracks the desired trajectory, and the same seed giving the same rollouts."""
 
@@ -9,10 +9,10 @@ import importlib
 
 import numpy as np
 import pytest
+from flightsamp.sim.simulator import MocapModel, SimConfig
 
 from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight
 from flightsamp.systems.registry import SYSTEMS
-from sim.simulator import MocapModel, SimConfig
 
 #: A desired trajectory per system, 100 samples (5 s at 20 Hz): a new system needs one here.
 EXAMPLES = {"quadrotor": quadrotor_figure_eight, "diff_drive": diff_drive_slalom}

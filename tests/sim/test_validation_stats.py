@@ -9,11 +9,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from flightsamp.sim.monte_carlo import DRAW_BLOCK, SequentialRule, draw_rollouts, run_monte_carlo
+from flightsamp.sim.report import SIDECAR_SAMPLES, load_rollouts, rollouts_path
+from flightsamp.sim.success import sequential_lower_bound, success_interval
 from sim_plans import MISSIONS, window_problem
-
-from sim.monte_carlo import DRAW_BLOCK, SequentialRule, draw_rollouts, run_monte_carlo
-from sim.report import SIDECAR_SAMPLES, load_rollouts, rollouts_path
-from sim.success import sequential_lower_bound, success_interval
 
 
 # ------------------------------------------------------------------------------------------- intervals
@@ -130,8 +129,7 @@ def _axes(fig) -> dict:
 
 def test_the_figure_has_a_side_view_through_the_window_markers_legends_units_and_ratio_panels(good, reports):
     import matplotlib.pyplot as plt
-
-    from sim.plot import figure_report
+    from flightsamp.sim.plot import figure_report
 
     ok, narrow = reports
     fig = figure_report(ok, good.mission)
@@ -167,9 +165,9 @@ def test_the_figure_has_a_side_view_through_the_window_markers_legends_units_and
 
 
 def test_a_reviewed_monte_carlo_report_shows_the_rollouts_in_3d_and_the_ratios(tmp_path, reports):
+    import flightsamp.sim.report
     import rerun.chunk as rc
 
-    import sim.report
     from flightsamp.logs.review import monte_carlo_input, write_review
 
     _, narrow = reports
@@ -183,7 +181,7 @@ def test_a_reviewed_monte_carlo_report_shows_the_rollouts_in_3d_and_the_ratios(t
     assert z["paths"].shape[0] == 12 and z["paths"].shape[1] <= SIDECAR_SAMPLES + 1 and z["paths"].dtype == np.float32
     np.testing.assert_allclose(z["paths"][:, -1], narrow.paths[:, -1], atol=1e-6)   # the end of the run is kept
     out = tmp_path / "mc.rrd"
-    counts = write_review(monte_carlo_input(report, d, rollouts=sim.report), out)
+    counts = write_review(monte_carlo_input(report, d, rollouts=flightsamp.sim.report), out)
     assert counts["obstacles"] > 0   # the world came from the report's mission_path
     reader = rc.RrdReader(out)
     static, rows = set(), {}

@@ -73,6 +73,10 @@ def _plan():
 
 
 def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) -> dict:
+    from flightsamp.sim.sitl.process import SitlProcess
+    from flightsamp.sim.sitl.vehicle import SitlVehicle
+    from flightsamp.sim.sitl.vehicle_config import VehicleConfig
+
     from flightsamp.bridge.clock import WallClock
     from flightsamp.bridge.flight_config import FlyConfig
     from flightsamp.bridge.fly import Bridge
@@ -80,9 +84,6 @@ def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) ->
     from flightsamp.bridge.mocap import SilMocapSource
     from flightsamp.bridge.monitors import MonitorConfig
     from flightsamp.logs.mcap_writer import LogWriter
-    from sim.sitl.process import SitlProcess
-    from sim.sitl.vehicle import SitlVehicle
-    from sim.sitl.vehicle_config import VehicleConfig
 
     d0 = plan.desired.samples[0]
     mocap = SilMocapSource()
@@ -166,13 +167,14 @@ def _flood_flight(plan, rate_hz: float = 1000.0, senders: int = 16, seed: int = 
     import multiprocessing as mp
     import threading
 
+    from flightsamp.sim.sitl.vehicle import SitlVehicle
+    from flightsamp.sim.sitl.vehicle_config import VehicleConfig
+
     from flightsamp.bridge.clock import WallClock
     from flightsamp.bridge.flight_config import FlyConfig
     from flightsamp.bridge.fly import Bridge
     from flightsamp.bridge.link import Link
     from flightsamp.bridge.monitors import MonitorConfig
-    from sim.sitl.vehicle import SitlVehicle
-    from sim.sitl.vehicle_config import VehicleConfig
 
     d0 = plan.desired.samples[0]
     vehicle = SitlVehicle(config=VehicleConfig(start_pos_enu=(d0[0], d0[1], 0.0))).start()

@@ -152,14 +152,15 @@ def ring_one(time_limit, rollouts, piece_time_s, seed, patience, uncertainty_set
     gains, then the SIL Monte Carlo of the initial and the optimised plan (ellipsoid draws, the keys; box draws, the
     ``_box`` keys), ring masses uniform in their ranges. ``uncertainty_set``: the set the tubes of the planners and of
     A-Optim bound (the mission's ``[uncertainty] set``); ``gain_range``: A-Optim's gains in [lo, hi] × nominal."""
+    from flightsamp.sim.monte_carlo import MonteCarloConfig, ValidationProblem, run_monte_carlo
+    from flightsamp.sim.success import OUTCOME_CODES, Outcome
+
     from flightsamp.optimize.aoptim import accuracy_problem, base_problem, plan_list_d
     from flightsamp.optimize.base import OptimizeStop
     from flightsamp.optimize.shortcut_gains import SAShortcutGains
     from flightsamp.planning.base import StopCondition
     from flightsamp.planning.sarrt import SARRTStar
     from flightsamp.worlds import load_mission
-    from sim.monte_carlo import MonteCarloConfig, ValidationProblem, run_monte_carlo
-    from sim.success import OUTCOME_CODES, Outcome
 
     m = load_mission(ROOT / "missions" / "ring_catching.toml")
     m = dataclasses.replace(m, uncertainty=m.uncertainty.with_set(uncertainty_set))
@@ -366,8 +367,9 @@ def main(argv=None):
     ring_on = a.ring_only or not (a.quick or a.no_ring)
     if ring_on and a.rollouts < 100:
         ap.error("--rollouts must be at least 100")
+    import flightsamp.sim.monte_carlo  # noqa: F401
+
     import flightsamp.optimize.aoptim  # noqa: F401  (every module imported now: one version of the code per run)
-    import sim.monte_carlo  # noqa: F401
 
     t0 = time.perf_counter()
     report = {"quick": a.quick, "runs": runs, "time_limit_s": tl}

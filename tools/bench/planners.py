@@ -46,7 +46,7 @@ from flightsamp.worlds import load_mission  # noqa: E402
 
 def sil_validation(problem, result, rollouts: int, seed: int) -> dict:
     """SIL Monte Carlo of a plan (success, tube coverage) with the validator of ``flightsamp validate``."""
-    from sim.monte_carlo import ValidationProblem, run_monte_carlo
+    from flightsamp.sim.monte_carlo import ValidationProblem, run_monte_carlo
 
     cl = problem.closed_loop
     vp = ValidationProblem(problem.mission, result.desired, cl.gains, cl.uncertainty, nominal=cl.nominal,

@@ -2,9 +2,9 @@
 
     python tools/bench/px4_lag.py PLAN.json [--json OUT.json]
 
-Flies PLAN in lockstep (:func:`sim.sitl.lockstep.fly_embedded`, position mode, the SIL vehicle below the plan's start
+Flies PLAN in lockstep (:func:`flightsamp.sim.sitl.lockstep.fly_embedded`, position mode, the SIL vehicle below the plan's start
 with its PX4-like local frame) twice: with the SIL vehicle's onboard Lee controller (the controller the tubes were
-computed for) and with the PX4-like cascade (:mod:`sim.sitl.px4_control`, PX4 v1.15's default gains). The tracking
+computed for) and with the PX4-like cascade (:mod:`flightsamp.sim.sitl.px4_control`, PX4 v1.15's default gains). The tracking
 monitor is widened (k = 100) so that neither flight is stopped; for each it prints the worst error per axis against
 the plan's nominal q_n (m), the worst ratio error / (k r + margin) and error / (k r + margin + position_lag_m) at
 the monitor's defaults (the second is what position mode allows), and the time shift
@@ -26,9 +26,10 @@ sys.path[0] = str(Path(__file__).resolve().parents[2])
 
 
 def measure(plan, controller: str) -> dict:
+    from flightsamp.sim.sitl.lockstep import fly_embedded, plan_vehicle
+
     from flightsamp.bridge.flight_config import FlyConfig
     from flightsamp.bridge.monitors import MonitorConfig
-    from sim.sitl.lockstep import fly_embedded, plan_vehicle
 
     model, _ = plan_vehicle(plan)
     model = dataclasses.replace(model, position_controller=controller)

@@ -76,10 +76,9 @@ def _rotorpy_factor(rate_hz: float, duration_s: float = 15.0) -> float:
 
 
 def _diff_drive(n: int) -> dict:
+    from flightsamp.sim.draws import draw_parameters
+    from flightsamp.sim.monte_carlo import default_sim_config, run_monte_carlo
     from sim_plans import diff_drive_problem
-
-    from sim.draws import draw_parameters
-    from sim.monte_carlo import default_sim_config, run_monte_carlo
 
     out: dict = {}
     pb = diff_drive_problem()
@@ -114,10 +113,9 @@ def main(argv=None) -> int:
     ap.add_argument("--dask", action="store_true")
     args = ap.parse_args(argv)
 
+    from flightsamp.sim.monte_carlo import MonteCarloConfig, run_monte_carlo
+    from flightsamp.sim.simulator import SimConfig
     from sim_plans import window_problem
-
-    from sim.monte_carlo import MonteCarloConfig, run_monte_carlo
-    from sim.simulator import SimConfig
 
     n = 100 if args.quick else 1000
     out: dict = {"cpu_count": os.cpu_count(), "rollouts": n, "rate_hz": 500.0, "controller_rate_hz": 500.0}
@@ -133,7 +131,7 @@ def main(argv=None) -> int:
     out["figure_eight_tube_coverage"] = rep["tube_coverage"]
 
     sim = pb.simulator(cfg.sim)
-    from sim.draws import draw_parameters
+    from flightsamp.sim.draws import draw_parameters
 
     bodies = sim.bodies_from_draws(pb.uncertainty.names, draw_parameters(pb.uncertainty, np.random.default_rng(0), n))
     sim.run(pb.desired, bodies[:2])

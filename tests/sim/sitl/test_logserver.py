@@ -1,12 +1,13 @@
-"""The SIL vehicle's log server (:mod:`sim.sitl.logserver`) answers MAVLink's log protocol as PX4 does: a request
+"""The SIL vehicle's log server (:mod:`flightsamp.sim.sitl.logserver`) answers MAVLink's log protocol as PX4 does: a request
 past the end of a log is one empty LOG_DATA, a range is sent in 90-byte LOG_DATA packets paced by the link's byte rate
 (the client side, ``flightsamp log fetch``, is tested in tests/bridge/test_logfetch.py)."""
 
 import tempfile
 from pathlib import Path
 
+from flightsamp.sim.sitl.logserver import LogServer
+
 from flightsamp.bridge.link import mavlink
-from sim.sitl.logserver import LogServer
 
 
 def test_the_server_answers_as_px4_past_the_end_and_ranges():

@@ -5,11 +5,11 @@ parameters bytewise, the COM_OF_LOSS_T failsafe and its COM_OBL_RC_ACT actions."
 
 import numpy as np
 import pytest
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 from sitl_harness import Lockstep, hover_setpoint
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.link import mavlink
-from sim.sitl.vehicle_config import VehicleConfig
 
 SP = hover_setpoint(1.0)
 
@@ -83,7 +83,7 @@ def test_arming_without_rc_as_px4_v1_15():
 
 
 def test_default_stream_rates_are_px4s_onboard_link_and_set_message_interval_changes_them():
-    from sim.sitl.vehicle_config import DEFAULT_STREAMS
+    from flightsamp.sim.sitl.vehicle_config import DEFAULT_STREAMS
 
     with Lockstep() as ls:
         _hello(ls)
@@ -108,7 +108,7 @@ def test_default_stream_rates_are_px4s_onboard_link_and_set_message_interval_cha
 
 
 def test_estimator_status_reports_vision_fusion_only_when_ekf2_ev_ctrl_fuses_it_and_vision_arrives():
-    from sim.sitl.estimator import EST_CONST_POS_MODE, EST_POS_HORIZ_REL
+    from flightsamp.sim.sitl.estimator import EST_CONST_POS_MODE, EST_POS_HORIZ_REL
 
     def vision(ls):
         x = ls.vehicle.plant.x
@@ -186,9 +186,9 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(action, loss_t, expect):
 
 
 def test_sil_plant_compiled_dynamics_equal_the_rigid_body_model():
-    """The vehicle's physics calls the compiled trace of sim.rigid_body.dynamics: the same numbers, bit for bit."""
-    from sim.rigid_body import dynamics
-    from sim.sitl.plant import Plant, VehicleModel
+    """The vehicle's physics calls the compiled trace of flightsamp.sim.rigid_body.dynamics: the same numbers, bit for bit."""
+    from flightsamp.sim.rigid_body import dynamics
+    from flightsamp.sim.sitl.plant import Plant, VehicleModel
 
     p = Plant(VehicleModel(), (0.0, 0.0, 1.0), 0.3)
     rng = np.random.default_rng(4)

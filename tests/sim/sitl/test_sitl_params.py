@@ -6,14 +6,14 @@ exit 2 and one line."""
 import math
 
 import pytest
+from flightsamp.sim.sitl import params as px4_params
+from flightsamp.sim.sitl.vehicle import SitlVehicle
+from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 from sitl_harness import Lockstep, hover_setpoint
 
 from flightsamp.bridge import px4
 from flightsamp.bridge.link import Link, mavlink
 from flightsamp.cli import main
-from sim.sitl import params as px4_params
-from sim.sitl.vehicle import SitlVehicle
-from sim.sitl.vehicle_config import VehicleConfig
 
 KEY = bytes(range(32))
 
