@@ -6,6 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hover_trajectories import rest_to_rest, with_hover
 
 from flightsamp.calibration.flights import flight_sensitivity
 from flightsamp.calibration.sources import (
@@ -22,32 +23,11 @@ from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
 from flightsamp.logs.flight import Series
 from flightsamp.optimize.base import attach_payload
-from flightsamp.steering.kinospline import steer
 from flightsamp.systems.quadrotor import quadrotor_lee
-from flightsamp.trajectory import DesiredTrajectory
 
-HOVER_S = 10.0
 BASE = QuadrotorParams()
 #: a small parametric model (mass ±2 %) so that the payload, not the thesis's wide tube, decides the fits here
 SMALL_PARAMETRIC = UncertainParameters(("m",), np.array([BASE.m]), np.array([0.02 * BASE.m]))
-
-
-def rest_to_rest(goal=(2.0, 1.0, 0.5), dt=0.05):
-    start = np.zeros((4, 3))
-    start[2, 0] = 1.5
-    end = start.copy()
-    end[:3, 0] += goal
-    return steer(start, end).sample(dt)
-
-
-def with_hover(traj, seconds=HOVER_S):
-    """The trajectory preceded by a hover at its first position (the vehicle waits there before the start)."""
-    n = int(round(seconds / traj.dt_s))
-    q0 = traj.samples[0].copy()
-    q0[3:9] = 0.0
-    q0[10] = 0.0
-    return DesiredTrajectory(np.vstack([np.repeat(q0[None], n, axis=0), traj.samples]), traj.dt_s, traj.layout,
-                             traj.t0_s - n * traj.dt_s), n
 
 
 def payload_model():

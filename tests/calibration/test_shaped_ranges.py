@@ -7,6 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hover_trajectories import rest_to_rest, with_hover
 
 from flightsamp.calibration.flights import flight_sensitivity
 from flightsamp.calibration.ranges import fit_ranges, loo_margin
@@ -14,35 +15,14 @@ from flightsamp.calibration.sources import SHAPED_SOURCES, extend_uncertainty, s
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
 from flightsamp.logs.flight import Series
-from flightsamp.steering.kinospline import steer
 from flightsamp.systems.quadrotor import quadrotor_lee
-from flightsamp.trajectory import DesiredTrajectory
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"
-HOVER_S = 10.0
 SOURCES = {n: (n,) for n in ("f_ext_x", "f_ext_y", "f_ext_z", "c_drag", "x0", "y0", "vx0", "vy0")}
 SETTLED = ("f_ext_x", "f_ext_y", "f_ext_z")
 WIND_N = (0.6, 0.4, 0.3)
 #: a small parametric model (mass ±2 %) so that the wind, not the thesis's wide parametric tube, explains x and y
 SMALL_PARAMETRIC = UncertainParameters(("m",), np.array([QuadrotorParams().m]), np.array([0.02 * QuadrotorParams().m]))
-
-
-def rest_to_rest(goal=(2.0, 1.0, 0.5), dt=0.05):
-    """A 4-axis kinospline from rest at (0, 0, 1.5, 0) to rest at (0, 0, 1.5) + goal: the start is a hover."""
-    start = np.zeros((4, 3))
-    start[2, 0] = 1.5
-    end = start.copy()
-    end[:3, 0] += goal
-    return steer(start, end).sample(dt)
-
-
-def with_hover(traj, seconds=HOVER_S):
-    """The trajectory preceded by a hover at its first position (the vehicle waits there before the start)."""
-    n = int(round(seconds / traj.dt_s))
-    q0 = traj.samples[0].copy()
-    q0[3:9] = 0.0
-    q0[10] = 0.0
-    return DesiredTrajectory(np.vstack([np.repeat(q0[None], n, axis=0), traj.samples]), traj.dt_s, traj.layout, traj.t0_s - n * traj.dt_s), n
 
 
 def model():
