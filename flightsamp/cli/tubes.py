@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import flightsamp
+from flightsamp import progress
 from flightsamp.cli import args as A
 from flightsamp.cli.exit_codes import EXIT_OK
 
@@ -40,6 +41,24 @@ def _closed_loop(args):
     return EXAMPLES[args.system](args)
 
 
+#: rollouts per :meth:`ClosedLoop.simulate` call of the Monte Carlo check: the bar advances once per chunk
+MC_CHUNK = 8
+
+
+def _monte_carlo_positions(cl, traj, P, pos):
+    """Positions (rollouts, samples, position components) [m] of the closed loop with true parameters ``P`` (rollouts, n_p), simulated
+    in chunks of :data:`MC_CHUNK` rows with a progress bar. Every rollout is integrated on its own (one row of the batch
+    kernel), so the chunks give the same numbers as one call over all of ``P``."""
+    import numpy as np
+
+    parts = []
+    with progress.bar(len(P), "tubes: Monte Carlo", unit="rollout") as b:
+        for i in range(0, len(P), MC_CHUNK):
+            parts.append(cl.simulate(traj, P[i:i + MC_CHUNK]).q[..., pos])
+            b.update(len(parts[-1]))
+    return np.concatenate(parts)
+
+
 def _tubes_summary(cl, traj, res, rollouts: int, seed: int) -> dict:
     import numpy as np
 
@@ -68,9 +87,8 @@ def _tubes_summary(cl, traj, res, rollouts: int, seed: int) -> dict:
     }
     if rollouts > 0:
         rng = np.random.default_rng(seed)
-        P = cl.uncertainty.sample_ellipsoid(rng, rollouts)
-        sim = cl.simulate(traj, P)
-        dev = np.abs(sim.q[..., pos] - res.q_n[:, pos])
+        P = cl.uncertainty.sample_ellipsoid(rng, rollouts)   # every draw first: the chunks do not change the draw order
+        dev = np.abs(_monte_carlo_positions(cl, traj, P, pos) - res.q_n[:, pos])
         inside = dev <= 1.05 * r_pos + 1e-12
         ratio = np.where(r_pos > 1e-9, dev / np.maximum(r_pos, 1e-300), 0.0)
         summary["monte_carlo"] = {

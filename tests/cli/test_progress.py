@@ -297,3 +297,42 @@ def test_a_optim_draws_its_gains_search_and_writes_the_same_plan(tmp_path, monke
     _same_stdout(runs["plain"][0], runs["bars"][0])
     assert runs["plain"][2] == runs["bars"][2] == runs["quiet"][2]
     assert runs["quiet"][1] == "" and runs["quiet"][0] == ""   # plan -q: no summary either
+
+
+def test_tubes_draws_its_monte_carlo_chunks_and_reports_the_same(tmp_path, monkeypatch, capsys):
+    """``tubes --rollouts 17``: chunks of 8, 8 and 1 rollouts (the last one the single-trajectory kernel path) under a
+    bar "17/17"; stdout and the JSON summary are those of the run without bars; -q prints nothing on stderr."""
+    from flightsamp.cli import tubes
+
+    assert 2 * tubes.MC_CHUNK < 17 <= 3 * tubes.MC_CHUNK
+    runs = {}
+    for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
+        js = tmp_path / f"{name}.json"
+        rc, out, err = _run(["tubes", "--rollouts", "17", "--seed", "4", "--samples", "40", "--json", str(js), *extra],
+                            monkeypatch, capsys, forced)
+        assert rc == 0, err
+        runs[name] = (out.replace(str(js), "J"), err, json.loads(js.read_text()))
+    assert runs["plain"][1] == "" and runs["quiet"][1] == ""
+    assert any("17/17" in ln for ln in _bar_lines(runs["bars"][1], "tubes: Monte Carlo"))
+    assert runs["plain"][0] == runs["bars"][0] == runs["quiet"][0] and "Monte Carlo (seed 4, 17 rollouts" in runs["bars"][0]
+    assert runs["plain"][2] == runs["bars"][2] == runs["quiet"][2] and runs["bars"][2]["monte_carlo"]["rollouts"] == 17
+
+
+@pytest.mark.parametrize("system", ["quadrotor", "diff_drive"])
+def test_tubes_monte_carlo_chunks_are_bit_identical_to_one_simulate_call(system):
+    """The chunked rollouts (8 + 8 + 1) give exactly the positions of one ``simulate`` over all parameter draws."""
+    import argparse
+
+    import numpy as np
+
+    from flightsamp.cli import tubes
+
+    args = argparse.Namespace(system=system, uncertainty="chapter6", integrator="rk4", substeps=1, samples=30, dt=0.05)
+    cl, traj = tubes._closed_loop(args)
+    P = cl.uncertainty.sample_ellipsoid(np.random.default_rng(5), 2 * tubes.MC_CHUNK + 1)
+    pos = cl.system.state_layout["pos"]
+    whole = cl.simulate(traj, P).q[..., pos]
+    chunked = tubes._monte_carlo_positions(cl, traj, P, pos)
+    assert chunked.shape == whole.shape == (len(P), len(traj), pos.stop - pos.start)
+    np.testing.assert_array_equal(chunked, whole)
+    assert np.ptp(whole[:, -1], axis=0).max() > 0     # the rollouts differ: the test compares distinct trajectories
