@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -131,15 +132,21 @@ def _missing(have: bytearray, size: int, merge: int = MERGE_PACKETS) -> list[tup
 
 
 def fetch_log(link, entry: LogEntry, out_path, target: tuple[int, int] = (1, 1), *, idle_s: float = 0.5, max_rounds: int = 20,
-              timeout_s: float = 600.0, recv=None, clock=None) -> FetchResult:
+              timeout_s: float = 600.0, recv=None, clock=None,
+              on_bytes: Callable[[int, int], None] | None = None) -> FetchResult:
     """Download log ``entry`` to ``out_path`` (see the module docstring). Raises :class:`LogFetchError` when
-    ``max_rounds`` rounds in a row bring no new byte, or after ``timeout_s``; nothing is written then."""
+    ``max_rounds`` rounds in a row bring no new byte, or after ``timeout_s``; nothing is written then.
+
+    ``on_bytes(held, size)``, when given, is called after every LOG_DATA packet of new bytes with the bytes held so far
+    and the log's size (both in bytes; ``held`` only grows and ends at ``size``), e.g. to draw a progress bar; it
+    prints nothing itself."""
     io = _Io(link, target, recv, clock)
     size = int(entry.size)
     buf = bytearray(size)
     have = bytearray(math.ceil(size / LOG_DATA_BYTES))
     res = FetchResult(path=str(out_path), entry=entry)
     t_start = io.clock()
+    held = [0]   # bytes received so far (duplicates not counted)
 
     def request(ofs: int, count: int) -> None:
         res.requests.append((ofs, count))
@@ -170,6 +177,9 @@ def fetch_log(link, entry: LogEntry, out_path, target: tuple[int, int] = (1, 1),
                 have[k] = 1
                 new += 1
                 res.packets += 1
+                held[0] += n
+                if on_bytes is not None:
+                    on_bytes(held[0], size)
             if done:
                 break
         return new

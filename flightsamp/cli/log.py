@@ -96,7 +96,10 @@ def _cmd_log_fetch(args) -> int:
         entry = entries[-1] if args.id is None else next((e for e in entries if e.id == args.id), None)
         if entry is None:
             return err("log fetch", f"no log {args.id} on system {target[0]} (ids {entries[0].id}..{entries[-1].id})")
-        res = fetch_log(link, entry, args.output, target, timeout_s=args.timeout)
+        from flightsamp import progress
+
+        with progress.bar(entry.size, f"log fetch {entry.id}", unit="B") as b:
+            res = fetch_log(link, entry, args.output, target, timeout_s=args.timeout, on_bytes=lambda held, _size: b.update_to(held))
     except LogFetchError as e:
         print(f"flightsamp log fetch: {one_line(e)}", file=sys.stderr)
         return EXIT_NO_RESULT

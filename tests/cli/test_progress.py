@@ -336,3 +336,69 @@ def test_tubes_monte_carlo_chunks_are_bit_identical_to_one_simulate_call(system)
     assert chunked.shape == whole.shape == (len(P), len(traj), pos.stop - pos.start)
     np.testing.assert_array_equal(chunked, whole)
     assert np.ptp(whole[:, -1], axis=0).max() > 0     # the rollouts differ: the test compares distinct trajectories
+
+
+def _fetch_log_dir(tmp_path) -> Path:
+    """Two vehicle logs: 60 000 random bytes (667 packets) and 1 001 bytes (a last packet of 11 bytes)."""
+    import numpy as np
+
+    d = tmp_path / "vehicle_logs"
+    d.mkdir()
+    rng = np.random.default_rng(11)
+    (d / "2026-12-21_09_00_00.ulg").write_bytes(rng.integers(0, 256, size=60_000, dtype=np.uint8).tobytes())
+    (d / "2026-12-21_09_10_00.ulg").write_bytes(rng.integers(0, 256, size=1001, dtype=np.uint8).tobytes())
+    return d
+
+
+def test_fetch_log_reports_the_bytes_held_after_every_new_packet_also_when_packets_are_lost(tmp_path):
+    """``fetch_log(on_bytes=...)`` with 10 % of LOG_DATA lost (seeded): one call per new packet, the bytes held grow
+    strictly and end at the log's size, the file is the vehicle's byte for byte."""
+    import numpy as np
+    from flightsamp.sim.sitl.vehicle_config import VehicleConfig
+    from sitl_harness import Lockstep
+
+    from flightsamp.bridge.logfetch import fetch_log, list_logs
+
+    d = _fetch_log_dir(tmp_path)
+    rng = np.random.default_rng(3)
+    calls = []
+    with Lockstep(VehicleConfig(log_dir=str(d))) as ls:
+        h = ls.vehicle.plant.h
+
+        def recv(timeout_s: float) -> list:
+            ls.vehicle.poll(0.0)
+            for _ in range(max(1, int(round(min(timeout_s, 0.01) / h)))):
+                ls.clock.advance(h)
+                ls.vehicle.advance_to(ls.clock.now())
+            return [m for m in ls.client.recv(0.0) if m.get_type() != "LOG_DATA" or rng.random() >= 0.1]
+
+        target = (ls.vehicle.cfg.sysid, 1)
+        entry = list_logs(ls.client, target, recv=recv, clock=ls.clock.now)[0]
+        res = fetch_log(ls.client, entry, tmp_path / "got.ulg", target, recv=recv, clock=ls.clock.now,
+                        on_bytes=lambda held, size: calls.append((held, size)))
+    assert res.rerequests > 0 and len(calls) == res.packets == -(-60_000 // 90)
+    held = [c[0] for c in calls]
+    assert all(b > a for a, b in zip(held, held[1:])) and held[-1] == 60_000 and {c[1] for c in calls} == {60_000}
+    assert (tmp_path / "got.ulg").read_bytes() == (d / "2026-12-21_09_00_00.ulg").read_bytes()
+
+
+def test_log_fetch_draws_the_bytes_downloaded_and_quiet_silences_it(tmp_path, monkeypatch, capsys):
+    """``log fetch`` from the SIL vehicle over UDP: forced on, a bar over the log's bytes ending at "1001/1001"; not
+    forced and with -q nothing on stderr; the files and stdout (but the wall time) are the same in the three runs."""
+    from flightsamp.sim.sitl.vehicle import SitlVehicle
+    from flightsamp.sim.sitl.vehicle_config import VehicleConfig
+
+    d = _fetch_log_dir(tmp_path)
+    runs = {}
+    with SitlVehicle(config=VehicleConfig(log_dir=str(d), max_partners=8)) as v:
+        url = f"udpout://127.0.0.1:{v.port}"
+        for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
+            out_file = tmp_path / f"{name}.ulg"
+            rc, out, err = _run(["log", "fetch", "--connect", url, "--id", "1", "-o", str(out_file), *extra],
+                                monkeypatch, capsys, forced)
+            assert rc == 0, err
+            runs[name] = (re.sub(r"in \d+\.\d s", "in T s", out.replace(str(out_file), "F")), err, out_file.read_bytes())
+    assert runs["plain"][1] == "" and runs["quiet"][1] == ""
+    assert any("1001/1001" in ln for ln in _bar_lines(runs["bars"][1], "log fetch 1"))
+    assert runs["plain"][0] == runs["bars"][0] == runs["quiet"][0] and runs["plain"][0].startswith("log 1: 1001 bytes in T s")
+    assert runs["plain"][2] == runs["bars"][2] == runs["quiet"][2] == (d / "2026-12-21_09_10_00.ulg").read_bytes()
