@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -20,6 +21,10 @@ from flightsamp.cli._logs_common import (
     plan_tubes,
 )
 from flightsamp.cli.exit_codes import EXIT_NO_RESULT, EXIT_OK
+
+#: one INFO line per step (read the log, tubes, conformance, plot): shown on a terminal or with FLIGHTSAMP_PROGRESS=1,
+#: not with -q (flightsamp.cli.configure_logging)
+log = logging.getLogger(__name__)
 
 
 def add_parser(sub) -> None:
@@ -69,6 +74,7 @@ def _cmd_conformance(args) -> int:
         except RangesFileError as e:
             return err("conformance", str(e))
     try:
+        log.info("conformance: reading %s", args.log)
         flight = load_flight(args.log)
         if (refused := partial_refusal("conformance", args.log, flight, getattr(args, "allow_partial", False))) is not None:
             return refused
@@ -78,6 +84,7 @@ def _cmd_conformance(args) -> int:
         settings = {"measured": args.measured, "radius_floor_m": args.radius_floor}
         tubes = None
         if calibrated is not None:
+            log.info("conformance: tubes of the calibrated model %s on %d desired samples", args.ranges, len(flight.desired))
             res, _ = calibrated.tubes(flight.desired)
             tubes, source = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}, f"calibrated ({args.ranges})"
             settings["calibrated"] = calibrated.describe()
@@ -94,11 +101,13 @@ def _cmd_conformance(args) -> int:
         if tubes is None:
             unc = parse_delta_p(args.delta_p or "chapter6")
             gains = args.gains   # LeeGains or None (A.lee_gains_json)
+            log.info("conformance: recomputing the tubes (%s, start %s) on %d desired samples", integrator, start, len(flight.desired))
             res = flight_tubes(flight, uncertainty=unc, gains=gains, integrator=integrator, start=start)
             tubes = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}
             source = "recomputed"
             settings.update({"delta_p": dict(zip(unc.names, unc.delta.tolist())), "integrator": integrator, "start": start,
                              "gains": None if gains is None else {k: list(getattr(gains, k)) for k in gains.NAMES}})
+        log.info("conformance: %s samples against %s tubes", args.measured, source)
         c = tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=args.measured, radius_floor_m=args.radius_floor,
                              tube_source=source, settings=settings)
     except (LogError, GenomError, ValueError, KeyError, TypeError) as e:
@@ -123,5 +132,6 @@ def _cmd_conformance(args) -> int:
         Path(args.json).write_text(json.dumps(d, indent=2) + "\n")
     if args.plot:
         from flightsamp.logs.conformance_plot import conformance_plot
+        log.info("conformance: plotting %s", args.plot)
         conformance_plot(c, args.plot)
     return EXIT_OK

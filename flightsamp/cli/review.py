@@ -5,6 +5,7 @@ report.
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 from flightsamp.cli import args as A
@@ -21,6 +22,10 @@ from flightsamp.cli._logs_common import (
     plan_tubes,
 )
 from flightsamp.cli.exit_codes import EXIT_OK
+
+#: one INFO line per input step (read, tubes, conformance): shown on a terminal or with FLIGHTSAMP_PROGRESS=1, not with
+#: -q (flightsamp.cli.configure_logging); the recording's sections draw a progress bar (flightsamp.progress)
+log = logging.getLogger(__name__)
 
 
 def add_parser(sub) -> None:
@@ -59,6 +64,7 @@ def _cmd_review(args) -> int:
         if p.suffix == ".json" and p.is_file():
             inp, plan_hash = _review_json(p, args, calibrated)
         elif p.is_dir() or p.suffix == ".mcap" or p.is_file():
+            log.info("review: reading %s", args.input)
             flight = load_flight(args.input)
             if (refused := partial_refusal("review", args.input, flight, getattr(args, "allow_partial", False))) is not None:
                 return refused
@@ -70,17 +76,20 @@ def _cmd_review(args) -> int:
                     return err("review", f"{args.input}: --ranges needs a desired trajectory (/plan) in the log")
                 from flightsamp.logs.review import tubes_dict
 
+                log.info("review: tubes of the calibrated model %s on %d desired samples", args.ranges, len(flight.desired))
                 tubes, source = tubes_dict(calibrated.tubes(flight.desired)[0]), f"calibrated ({args.ranges})"
             elif tubes is None and flight.desired is not None and not args.no_tubes:
                 from flightsamp.logs.conformance import flight_tubes, parse_delta_p
                 from flightsamp.logs.review import tubes_dict
 
+                log.info("review: recomputing the tubes on %d desired samples", len(flight.desired))
                 res = flight_tubes(flight, uncertainty=parse_delta_p(args.delta_p or "chapter6"))
                 tubes, source = tubes_dict(res), "recomputed"
             if tubes is not None and (flight.mocap is not None or flight.state is not None):
                 from flightsamp.logs.conformance import tube_conformance
 
                 meas = "mocap" if flight.mocap is not None and len(flight.mocap) else "state"
+                log.info("review: %s samples against %s tubes", meas, source)
                 text = conformance_markdown(tube_conformance(flight, tubes["q_n"], tubes["r_q"], tubes["time_s"], measured=meas,
                                                              tube_source=source))
             plan_hash = str(flight.metadata.get("plan_hash", ""))
@@ -92,7 +101,21 @@ def _cmd_review(args) -> int:
                               u_max=None if lim is None else lim.u_max, text=text, name=flight.name)
         else:
             return err("review", f"{args.input}: no such file or folder")
-        counts = write_review(inp, args.output, spawn=args.spawn)
+        from flightsamp import progress
+
+        bars: list = []   # the bar over the recording's sections, drawn once write_review says how many
+
+        def section(done: int, total: int, name: str) -> None:
+            if not bars:
+                bars.append(progress.bar(total, "review: recording", unit="section"))
+            bars[0].set_postfix_str(name, refresh=False)
+            bars[0].update_to(done)
+
+        try:
+            counts = write_review(inp, args.output, spawn=args.spawn, on_section=section)
+        finally:
+            for b in bars:
+                b.close()
     except (LogError, GenomError, ValueError, KeyError, TypeError) as e:
         return err("review", one_line(e))
     except OSError as e:

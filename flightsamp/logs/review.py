@@ -21,6 +21,7 @@ Bulk data go through ``rr.send_columns`` (one call per entity, not one ``rr.log`
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -93,8 +94,13 @@ def _scalars(rec, rr, path: str, t: np.ndarray, v: np.ndarray, color=None, name:
     rec.send_columns(path, indexes=[rr.TimeColumn("t", duration=np.asarray(t, dtype=np.float64)[m])], columns=rr.Scalars.columns(scalars=v[m]))
 
 
-def write_review(inp: ReviewInput, out_path, spawn: bool = False) -> dict:
-    """Build the recording and save it to ``out_path`` (.rrd); ``spawn`` also opens a viewer. Returns counts."""
+def write_review(inp: ReviewInput, out_path, spawn: bool = False,
+                 on_section: Callable[[int, int, str], None] | None = None) -> dict:
+    """Build the recording and save it to ``out_path`` (.rrd); ``spawn`` also opens a viewer. Returns counts.
+
+    ``on_section(done, total, name)``, when given, is called after each section of the recording is logged ("scene",
+    "desired", "tubes", "flight", "input limits", "rollouts", "plan strips", "ratios", "report": those the input has),
+    with the sections done so far and their number, e.g. to draw a progress bar; it prints nothing itself."""
     import rerun as rr
 
     flight = inp.flight
@@ -107,24 +113,33 @@ def write_review(inp: ReviewInput, out_path, spawn: bool = False) -> dict:
     rec.save(str(out_path), default_blueprint=bp)
     counts = {"columns": 0}
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    if inp.mission is not None:
-        _log_scene(rec, rr, inp.mission, counts)
-    if desired is not None:
-        _log_desired(rec, rr, desired, counts)
     tubes = inp.tubes
-    if tubes is not None:
-        _log_tubes(rec, rr, tubes, counts)
-    if flight is not None:
-        _log_flight(rec, rr, flight, tubes, desired, counts)
-    if has_inputs:
-        _log_input_limits(rec, rr, inp, desired)
-    if inp.rollouts is not None and len(inp.rollouts):
+
+    def rollouts() -> None:
         counts["columns"] += _rollouts(rec, rr, inp)
-    for name, pts in (inp.strips or {}).items():
-        _strip(rec, rr, f"world/plan/{name}", _xyz(pts), STRIP_COLORS.get(name, (200, 200, 200)), 0.004)
-    if inp.ratios is not None:
-        _log_ratios(rec, rr, inp.ratios, counts)
-    rec.log("report", rr.TextDocument(inp.text or f"# {inp.name}", media_type=rr.MediaType.MARKDOWN), static=True)
+
+    def strips() -> None:
+        for name, pts in (inp.strips or {}).items():
+            _strip(rec, rr, f"world/plan/{name}", _xyz(pts), STRIP_COLORS.get(name, (200, 200, 200)), 0.004)
+
+    def report() -> None:
+        rec.log("report", rr.TextDocument(inp.text or f"# {inp.name}", media_type=rr.MediaType.MARKDOWN), static=True)
+
+    sections = [(name, fn) for name, present, fn in (
+        ("scene", inp.mission is not None, lambda: _log_scene(rec, rr, inp.mission, counts)),
+        ("desired", desired is not None, lambda: _log_desired(rec, rr, desired, counts)),
+        ("tubes", tubes is not None, lambda: _log_tubes(rec, rr, tubes, counts)),
+        ("flight", flight is not None, lambda: _log_flight(rec, rr, flight, tubes, desired, counts)),
+        ("input limits", has_inputs, lambda: _log_input_limits(rec, rr, inp, desired)),
+        ("rollouts", inp.rollouts is not None and len(inp.rollouts) > 0, rollouts),
+        ("plan strips", bool(inp.strips), strips),
+        ("ratios", inp.ratios is not None, lambda: _log_ratios(rec, rr, inp.ratios, counts)),
+        ("report", True, report),
+    ) if present]
+    for done, (name, fn) in enumerate(sections, 1):   # the order of the recording's sections is fixed
+        fn()
+        if on_section is not None:
+            on_section(done, len(sections), name)
     rec.flush()
     if spawn:
         rr.spawn(recording=rec, default_blueprint=bp)

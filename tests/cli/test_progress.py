@@ -402,3 +402,60 @@ def test_log_fetch_draws_the_bytes_downloaded_and_quiet_silences_it(tmp_path, mo
     assert any("1001/1001" in ln for ln in _bar_lines(runs["bars"][1], "log fetch 1"))
     assert runs["plain"][0] == runs["bars"][0] == runs["quiet"][0] and runs["plain"][0].startswith("log 1: 1001 bytes in T s")
     assert runs["plain"][2] == runs["bars"][2] == runs["quiet"][2] == (d / "2026-12-21_09_10_00.ulg").read_bytes()
+
+
+def test_conformance_says_each_step_and_reports_the_same(tmp_path, monkeypatch, capsys):
+    """``conformance`` of a real flight (tubes recomputed): forced on, one line per step (reading, recomputing the tubes
+    on the flight's desired samples, the samples judged) on stderr; not forced and with -q none; stdout and the JSON are
+    the same in the three runs."""
+    if not Path(LOGS[0]).is_dir():
+        pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
+    runs = {}
+    for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
+        js = tmp_path / f"{name}.json"
+        rc, out, err = _run(["conformance", LOGS[0], "--json", str(js), *extra], monkeypatch, capsys, forced)
+        assert rc == 0, err
+        runs[name] = (out, err, js.read_bytes())
+    assert runs["plain"][1] == "" and runs["quiet"][1] == ""
+    steps = [ln.removeprefix("flightsamp: ") for ln in runs["bars"][1].splitlines()]
+    assert steps[0] == f"conformance: reading {LOGS[0]}"
+    assert re.fullmatch(r"conformance: recomputing the tubes \(rk4, start desired\) on \d+ desired samples", steps[1])
+    assert steps[2:] == ["conformance: mocap samples against recomputed tubes"]
+    assert runs["plain"][0] == runs["bars"][0] == runs["quiet"][0] and "inside per axis" in runs["plain"][0]
+    assert runs["plain"][2] == runs["bars"][2] == runs["quiet"][2]
+
+
+def _rrd_rows(path: Path) -> dict:
+    """Rows per (entity path, static) of a .rrd file, read with rerun's own reader."""
+    import rerun.chunk as rc
+
+    rows: dict = {}
+    for chunk in rc.RrdReader(path).store().stream().to_chunks():
+        key = (chunk.entity_path, chunk.is_static)
+        rows[key] = rows.get(key, 0) + chunk.num_rows
+    return rows
+
+
+def test_review_draws_its_recording_sections_and_records_the_same(tmp_path, monkeypatch, capsys):
+    """``review`` of a real flight: forced on, a line per input step and a bar over the recording's sections ("6/6":
+    scene, desired, tubes, flight, input limits, report); not forced and with -q nothing on stderr; the recordings
+    hold the same entities and rows (the .rrd bytes differ from run to run: rerun's ids and timestamps)."""
+    from flightsamp.logs import review
+
+    if not Path(LOGS[0]).is_dir():
+        pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
+    runs = {}
+    for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
+        rrd = tmp_path / f"{name}.rrd"
+        rc, out, err = _run(["review", LOGS[0], "-o", str(rrd), *extra], monkeypatch, capsys, forced)
+        assert rc == 0, err
+        runs[name] = (re.sub(r"\(\d+ bytes", "(N bytes", out.replace(str(rrd), "R")), err, _rrd_rows(rrd))
+    assert runs["plain"][1] == "" and runs["quiet"][1] == ""
+    err = runs["bars"][1]
+    assert f"flightsamp: review: reading {LOGS[0]}\n" in err and "flightsamp: review: mocap samples against recomputed tubes\n" in err
+    assert any("6/6" in ln for ln in _bar_lines(err, "review: recording"))
+    assert runs["plain"][0] == runs["bars"][0] == runs["quiet"][0] and runs["plain"][0].startswith("wrote R (N bytes, ")
+    assert runs["plain"][2] == runs["bars"][2] == runs["quiet"][2] and (("/report", True) in runs["plain"][2])
+    calls = []   # the library callback: one call per section, in the recording's order
+    review.write_review(review.ReviewInput(text="# t", name="t"), tmp_path / "t.rrd", on_section=lambda *a: calls.append(a))
+    assert calls == [(1, 1, "report")]
