@@ -66,7 +66,7 @@ class PlanFileError(ValueError):
 
 @dataclass(frozen=True)
 class PlanSegment:
-    """One kinospline of the plan: ``kinospline.steer(start, goal, limits)`` cut by ``cuts`` in order.
+    """One edge of the plan: the system's steering with ``limits`` from start to goal, cut by ``cuts`` in order.
 
     start, goal : (4, 3) (value, rate, acceleration) of x, y, z, ψ;  limits : (4, 4);  duration : s;
     n_samples : samples it contributes (the goal sample included for the last one);  t0_s : time of its first sample;
@@ -86,27 +86,20 @@ class PlanSegment:
     cuts: tuple = ()
     system: str = "quadrotor"
 
+    def steering(self):
+        """The plan system's steering with this segment's limits, untruncated (``System.segment_steering_factory``)."""
+        return get_system(self.system).segment_steering_factory(self.limits)
+
     def spline(self):
-        """The kinospline (a Dubins path for a diff-drive plan), recomputed."""
-        from flightsamp.steering import kinospline
-
-        if get_system(self.system).steering_kind == "dubins":
-            from flightsamp.steering import dubins
-
-            path = dubins.shortest_path(self.start, self.goal, float(self.limits[0]), float(self.limits[1]))
-            for length_m, _ in self.cuts:
-                path = path.truncated(length_m)
-            return path  # sampled as planned: path.sample(dt, velocity="exact")
-        sp = kinospline.steer(self.start, self.goal, self.limits)
-        for t_cut, zero_jerk in self.cuts:
-            sp = sp.truncated(t_cut, zero_jerk=zero_jerk)
-        return sp.truncated(self.duration)
+        """The kinospline (a Dubins path for a diff-drive plan), recomputed: :meth:`Steering.rebuild
+        <flightsamp.steering.base.Steering.rebuild>` of (start, goal, cuts, duration) with :meth:`steering`."""
+        return self.steering().rebuild(self.start, self.goal, self.cuts, self.duration)
 
     def samples(self, dt_s: float) -> np.ndarray:
-        """The desired rows this segment contributes, recomputed from :meth:`spline` at ``dt_s`` (the goal sample of a
-        terminal segment is the plan's last row, not included)."""
-        sp = self.spline()
-        smp = sp.sample(dt_s, velocity="exact").samples if get_system(self.system).planar else sp.sample(dt_s).samples
+        """The desired rows this segment contributes, recomputed from :meth:`spline` at ``dt_s`` with the steering's
+        sampling (``Steering.sample_edge``; the goal sample of a terminal segment is the plan's last row, not included)."""
+        st = self.steering()
+        smp = st.sample_edge(st.rebuild(self.start, self.goal, self.cuts, self.duration), dt_s).samples
         return hold_last(smp, self.n_samples - (1 if self.terminal else 0))
 
 

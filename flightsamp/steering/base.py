@@ -13,6 +13,8 @@ sampling-based planners call these, thousands of times each:
 * :meth:`Steering.distance` — a cheap (quasi-)metric for nearest-neighbour queries;
 * :meth:`Steering.cut` and :meth:`Steering.state_at` — an edge cut at a local time (with the cut in the method's
   terms) and the state on an edge at a local time: what the shortcut optimisers need to split a plan's edges;
+* :meth:`Steering.rebuild` (with :meth:`Steering.apply_cut`) — an edge again from what a plan file records of it
+  (start, goal, cuts, duration): how a plan's segments are flown and checked;
 * :meth:`LocalTrajectory.truncated` — the same trajectory cut at a maximum local length
   (§4.1.5.1: 1 s for kinosplines, 1 m for Dubins curves).
 
@@ -131,6 +133,24 @@ class Steering(ABC):
     @abstractmethod
     def state_at(self, trajectory: LocalTrajectory, t: float) -> np.ndarray:
         """The state of ``trajectory`` at local time ``t`` s, in the layout :meth:`steer` takes (a new array)."""
+
+    @abstractmethod
+    def apply_cut(self, trajectory: LocalTrajectory, cut: tuple) -> LocalTrajectory:
+        """``trajectory`` cut as one recorded cut says (an entry of :attr:`SteerResult.cuts`, in the method's terms)."""
+
+    def _trim(self, trajectory: LocalTrajectory, duration: float) -> LocalTrajectory:
+        """The end of :meth:`rebuild`: ``trajectory`` at most ``duration`` s long where the method's record implies it
+        (default: unchanged, the cuts being the whole record)."""
+        return trajectory
+
+    def rebuild(self, start, goal, cuts: tuple = (), duration: float | None = None) -> LocalTrajectory:
+        """The edge recorded as (``start``, ``goal``, ``cuts``, ``duration`` s): the untruncated trajectory from
+        ``start`` to ``goal`` as given (:meth:`_steer_full`), cut by each of ``cuts`` in order (:meth:`apply_cut`), then
+        :meth:`_trim` at ``duration`` (skipped when None); ValueError when the method cannot steer it."""
+        traj = self._steer_full(start, goal)
+        for c in cuts:
+            traj = self.apply_cut(traj, c)
+        return traj if duration is None else self._trim(traj, duration)
 
     def _cut(self, trajectory: LocalTrajectory, max_duration: float) -> tuple[LocalTrajectory, float, tuple]:
         """(cut trajectory, its duration s, its cuts) of an extension edge cut at ``max_duration`` s (:meth:`cut`)."""

@@ -386,6 +386,10 @@ class DubinsSteering(Steering):
         p = trajectory.truncated(duration * self.speed)
         return p, p.duration, ((float(p.length), False),) if p.length < trajectory.length else ()
 
+    def apply_cut(self, trajectory: DubinsPath, cut: tuple) -> DubinsPath:
+        """``DubinsPath.truncated(length)`` of a cut (length m, False)."""
+        return trajectory.truncated(cut[0])
+
     def state_at(self, trajectory: DubinsPath, t: float) -> np.ndarray:
         """Pose (x, y, θ) at local time ``t`` s (arc length v_magn · t), θ wrapped to [−π, π)."""
         p = np.array(trajectory.pose_at_length(min(max(float(t), 0.0), trajectory.duration) * self.speed), dtype=float)

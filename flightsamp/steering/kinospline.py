@@ -537,6 +537,15 @@ class KinosplineSteering(Steering):
         duration = float(duration)
         return trajectory.truncated(duration, zero_jerk=zero_jerk), duration, ((duration, bool(zero_jerk)),)
 
+    def apply_cut(self, trajectory: Kinospline, cut: tuple) -> Kinospline:
+        """``Kinospline.truncated(duration, zero_jerk=zero_jerk)`` of a cut (duration s, zero_jerk)."""
+        t_cut, zero_jerk = cut
+        return trajectory.truncated(t_cut, zero_jerk=zero_jerk)
+
+    def _trim(self, trajectory: Kinospline, duration: float) -> Kinospline:
+        """The exact cut ``Kinospline.truncated(duration)`` (what a plan segment of version 1 records)."""
+        return trajectory.truncated(duration)
+
     def state_at(self, trajectory: Kinospline, t: float) -> np.ndarray:
         """Kinospline state (axes, 3): value, rate, acceleration at local time ``t`` s."""
         return np.ascontiguousarray(trajectory.state(t)[:, :3])

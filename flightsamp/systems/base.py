@@ -41,6 +41,9 @@ class System:
     dim : int                      dimension of the world positions (bounds, obstacles): 3 or 2 (planar).
     steering_kind : str            the steering method of its missions (``SteeringSpec.kind``).
     steering_factory : callable    mission -> :class:`~flightsamp.steering.base.Steering` of that mission.
+    segment_steering_factory : callable  a plan segment's ``limits`` -> the untruncated
+                                   :class:`~flightsamp.steering.base.Steering` that rebuilds its segments
+                                   (:meth:`~flightsamp.steering.base.Steering.rebuild`).
     state_space_factory : callable  () -> :class:`~flightsamp.planning.spaces.StateSpace` of the planners' tree states
                                    (states the steering connects).
     supports_perch : bool          whether a perch (and so rings, §6.3.2) can be mounted.
@@ -90,6 +93,7 @@ class System:
     check_initial_states: Callable
     closed_loop_builder: Callable = field(repr=False, default=None)
     state_space_factory: Callable = field(repr=False, default=None)
+    segment_steering_factory: Callable = field(repr=False, default=None)
 
     @property
     def planar(self) -> bool:

@@ -45,6 +45,13 @@ def _steering(mission):
                           max_length=float(mission.planner.max_local_length))
 
 
+def _segment_steering(limits):
+    """Dubins steering with a plan segment's limits [ρ m, v_magn m/s], untruncated."""
+    from flightsamp.steering.dubins import DubinsSteering
+
+    return DubinsSteering(float(limits[0]), float(limits[1]), max_length=None)
+
+
 def diff_drive_dfl(
     uncertainty: UncertainParameters | None = None,
     nominal: DiffDriveParams | None = None,
@@ -111,6 +118,7 @@ DIFF_DRIVE = System(
     dim=2,
     steering_kind="dubins",
     steering_factory=_steering,
+    segment_steering_factory=_segment_steering,
     supports_perch=False,
     has_hold=False,
     simulator_ref="flightsamp.sim.diff_drive:DiffDriveSimulator",

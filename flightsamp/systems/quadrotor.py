@@ -58,6 +58,13 @@ def _steering(mission):
                               planar=mission.planner.fixed_altitude_m is not None)
 
 
+def _segment_steering(limits):
+    """Kinospline steering with a plan segment's (4, 4) limits (v, a, j, s), untruncated."""
+    from flightsamp.steering.kinospline import KinosplineSteering
+
+    return KinosplineSteering(limits, max_duration=None)
+
+
 def quadrotor_lee(
     uncertainty: UncertainParameters | None = None,
     nominal: QuadrotorParams | None = None,
@@ -133,6 +140,7 @@ QUADROTOR = System(
     dim=3,
     steering_kind="kinospline",
     steering_factory=_steering,
+    segment_steering_factory=_segment_steering,
     supports_perch=True,
     has_hold=True,
     simulator_ref="flightsamp.sim.simulator:Simulator",

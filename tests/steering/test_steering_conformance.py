@@ -120,3 +120,22 @@ def test_cut_and_state_at_split_an_edge(make):
     # the default extension cut of connect() is cut() with zero jerk
     ext = steering.connect(start, g, max_duration=T / 2)
     assert ext.cuts == steering.cut(full, T / 2, zero_jerk=True)[2]
+
+
+@pytest.mark.parametrize("make", [kino_case, dubins_case], ids=["kinospline", "dubins"])
+def test_rebuild_replays_an_edge_from_its_record(make):
+    """rebuild(start, goal, cuts, duration) — what a plan file records of an edge — gives back the edge connect() and
+    cut() made, sample for sample, and each recorded cut replays through apply_cut()."""
+    steering, start, goal = make()
+    g = steering.steering_goal(start, goal)
+    full = steering.connect(start, g, max_duration=np.inf)
+    ext = steering.connect(start, g, max_duration=full.duration / 2)
+    twice, dur2, cuts2 = steering.cut(ext.trajectory, ext.duration / 2, zero_jerk=False)
+    for traj, cuts, dur in ((full.trajectory, full.cuts, full.duration), (ext.trajectory, ext.cuts, ext.duration),
+                            (twice, ext.cuts + cuts2, dur2)):
+        back = steering.rebuild(start, g, cuts, dur)
+        assert back.duration == pytest.approx(traj.duration, abs=1e-12)
+        assert np.array_equal(steering.sample_edge(back, 0.05).samples, steering.sample_edge(traj, 0.05).samples)
+        assert np.allclose(np.asarray(back.end_state), np.asarray(traj.end_state), atol=1e-12)
+    assert steering.apply_cut(full.trajectory, ext.cuts[0]).duration == pytest.approx(ext.duration)
+    assert steering.rebuild(start, g).duration == pytest.approx(full.duration)

@@ -78,6 +78,13 @@ def test_steering_factory_and_mission_hooks(name):
     pos, quat = s.pose_of_desired(m.start.q_d, m.start.heading_rad, m.params)
     assert pos.shape == (3,) and np.isclose(np.linalg.norm(quat), 1.0)
     assert np.allclose(pos[: s.dim], m.start.q_d[s.desired_layout["pos"]])
+    # the steering a plan segment is rebuilt with: the same kind, from the limits the mission's steering records, untruncated
+    seg = s.segment_steering_factory(steering.segment_limits)
+    assert type(seg) is type(steering) and np.array_equal(seg.segment_limits, steering.segment_limits)
+    g = steering.steering_goal(problem.start, problem.goal)
+    edge = steering.connect(problem.start, g, max_duration=steering.max_local_duration_s)
+    back = seg.rebuild(problem.start, g, edge.cuts, edge.duration)
+    assert np.array_equal(seg.sample_edge(back, m.dt_s).samples, steering.sample_edge(edge.trajectory, m.dt_s).samples)
 
 
 def test_unknown_system_is_a_one_line_error_naming_the_known_ones():
