@@ -3,7 +3,8 @@
 Each iteration draws two times t₁ < t₂ inside one piece of the best trajectory (a piece joins two successive
 ``list_d`` states) and K states around each (line 4): positions uniform in the ball of radius δ
 (``sampling="uniform"``) or Gaussian with standard deviation δ per axis (``"gaussian"``, the thesis's best:
-K = 1, δ = 0.1 m in free space, δ = 0.01 m among obstacles); velocities and accelerations are the trajectory's.
+K = 1, δ = 0.1 m in free space, δ = 0.01 m among obstacles) in the problem's state space (3-D for kinosplines, whose
+velocities and accelerations are the trajectory's; 2-D for diff-drive poses, whose heading is the trajectory's).
 Every pair (q₁, q₂) gives a shortcut q₁ → q₂, plainly checked (CollisionFree, lines 5–8); a collision-free one
 becomes the piece start → q₁ → q₂ → piece end (lines 9–11; we keep the trajectory up to t₁ and from t₂ to the
 end of its segment instead of re-steering from the piece start, which a single kinospline from rest cannot
@@ -33,17 +34,19 @@ class SAExtendedShortcut(LocalOptimizer):
         self.k, self.delta, self.sampling, self.min_gap_s = int(k), float(delta), sampling, float(min_gap_s)
 
     def _around(self, state: np.ndarray) -> list[np.ndarray]:
-        """SampleOnTraj: K states around ``state`` (positions moved, planar altitude kept)."""
+        """SampleOnTraj: K states around ``state``, positions moved in the problem's state space
+        (:meth:`Problem.moved_state <flightsamp.planning.base.Problem.moved_state>`: n = 3 for kinosplines, the
+        planar altitude kept; n = 2 for poses, the heading kept)."""
+        p = self.problem.problem
+        n = p.space.n_position
         out = []
         for _ in range(self.k):
             if self.sampling == "gaussian":
-                d = self.rng.normal(0.0, self.delta, 3)
+                d = self.rng.normal(0.0, self.delta, n)
             else:
-                d = self.rng.standard_normal(3)
-                d *= self.delta * self.rng.random() ** (1 / 3) / max(np.linalg.norm(d), 1e-12)
-            s = state.copy()
-            s[:3, 0] += d
-            out.append(self.problem.problem.project(s))
+                d = self.rng.standard_normal(n)
+                d *= self.delta * self.rng.random() ** (1 / n) / max(np.linalg.norm(d), 1e-12)
+            out.append(p.moved_state(state, d))
         return out
 
     def _iterate(self) -> None:

@@ -354,6 +354,11 @@ class Problem:
     def project(self, s: np.ndarray) -> np.ndarray:
         return self.space.project(self, s)
 
+    def moved_state(self, s: np.ndarray, d_m: np.ndarray) -> np.ndarray:
+        """A new state: ``s`` with its position moved by ``d_m`` (``space.n_position``,) m, the rest kept
+        (:meth:`StateSpace.moved <flightsamp.planning.spaces.StateSpace.moved>`)."""
+        return self.space.moved(self, s, d_m)
+
     # ------------------------------------------------------------------ steering
     def steer_goal(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """The goal handed to the steering (kinospline: yaw moved by 2π k next to the start's, planar altitude kept)."""

@@ -110,6 +110,8 @@ class StateSpace(ABC):
     n_embedding: int
     #: Layout of :meth:`desired_of_state`'s samples.
     desired_layout: Layout
+    #: Number of position coordinates of a state, m (what :meth:`moved` offsets).
+    n_position: int
 
     @abstractmethod
     def state_of_waypoint(self, waypoint) -> np.ndarray:
@@ -152,6 +154,11 @@ class StateSpace(ABC):
         """``s`` moved onto the space's constraints (in place), returned."""
         return s
 
+    @abstractmethod
+    def moved(self, problem, s: np.ndarray, d_m: np.ndarray) -> np.ndarray:
+        """A new state: ``s`` with its position moved by ``d_m`` (n_position,) m, the rest of it kept, then
+        :meth:`project`-ed."""
+
     def steer_goal(self, problem, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """The goal handed to the steering from ``start`` (a new array)."""
         return problem.steering.steering_goal(start, goal)
@@ -173,6 +180,7 @@ class KinosplineSpace(StateSpace):
 
     n_embedding = 6
     desired_layout = _DL
+    n_position = 3
 
     def state_of_waypoint(self, waypoint) -> np.ndarray:
         return desired_to_state(waypoint.q_d)
@@ -217,6 +225,12 @@ class KinosplineSpace(StateSpace):
             s[2] = (problem.planar_altitude_m, 0.0, 0.0)
         return s
 
+    def moved(self, problem, s: np.ndarray, d_m: np.ndarray) -> np.ndarray:
+        """x, y, z moved by ``d_m`` (3,) m; rates, accelerations and yaw kept; the planar altitude restored."""
+        out = s.copy()
+        out[:3, 0] += d_m
+        return self.project(problem, out)
+
     def steer_goal(self, problem, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Yaw moved by 2π k next to the start's, the problem's planar altitude (not the start's) kept."""
         g = np.array(goal, dtype=float)
@@ -244,6 +258,7 @@ class PoseSpace(StateSpace):
 
     n_embedding = 4
     desired_layout = _DD
+    n_position = 2
 
     def state_of_waypoint(self, waypoint) -> np.ndarray:
         return np.array([waypoint.q_d[_DD["pos"]][0], waypoint.q_d[_DD["pos"]][1], waypoint.heading_rad], dtype=float)
@@ -277,6 +292,12 @@ class PoseSpace(StateSpace):
         r = radius_m * math.sqrt(rng.random())
         xy = np.clip(center[:2] + r * np.array([math.cos(a), math.sin(a)]), problem.bounds_min, problem.bounds_max)
         return np.array([xy[0], xy[1], rng.uniform(-math.pi, math.pi)])
+
+    def moved(self, problem, s: np.ndarray, d_m: np.ndarray) -> np.ndarray:
+        """x, y moved by ``d_m`` (2,) m, heading kept."""
+        out = np.array(s, dtype=float)
+        out[:2] += d_m
+        return self.project(problem, out)
 
     def checked_states(self, problem, samples: np.ndarray) -> np.ndarray:
         """The desired poses (x, y, atan2(v_y, v_x))."""

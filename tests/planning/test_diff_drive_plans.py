@@ -139,3 +139,48 @@ def test_sashortcut_on_the_corridor_keeps_a_robust_pose_chain(problem, sarrt_pla
     tubes = problem.tubes(d, problem.root_conditions, store_sensitivity=True)
     assert problem.robust_check(tubes).feasible
     assert res.fun <= sp.evaluate([start])[0].cost
+
+
+def test_extended_shortcut_on_the_corridor_samples_poses_around_the_path(problem, sarrt_plan):
+    """SAExtendedShortcut (Algorithm 6.4) samples its K states around the path in the problem's state space (poses
+    (x, y, θ) whose position is moved, heading kept) and joins them with Dubins edges: the result is a chain of Dubins
+    edges from the start to the goal, robust, whose cost is not above the input's."""
+    from flightsamp.optimize.base import OptimizeStop
+    from flightsamp.optimize.extended_shortcut import SAExtendedShortcut
+    from flightsamp.optimize.shortcut import SensitivityProblem
+    from flightsamp.planning.costs import SensitivityCost
+
+    sp = SensitivityProblem(problem, SensitivityCost())
+    opt = SAExtendedShortcut(k=2, delta=0.05)
+    opt.problem, opt.rng = sp, np.random.default_rng(0)
+    seg = max(sarrt_plan.segments, key=lambda s: s.duration)
+    on = problem.state_at(seg, 0.5 * seg.duration)
+    around = opt._around(on)
+    assert len(around) == 2
+    for q in around:
+        assert q.shape == (3,) and q[2] == on[2] and 0 < np.linalg.norm(q[:2] - on[:2]) < 0.5
+    start = sp.candidate(sarrt_plan.segments)
+
+    class Recording(SAExtendedShortcut):
+        """Keeps every candidate it evaluates (the joined shortcuts of each iteration)."""
+
+        def evaluate(self, cands):
+            self.seen = [*getattr(self, "seen", []), *cands]
+            return super().evaluate(cands)
+
+    rec = Recording(k=1, delta=0.05)
+    res = rec.minimize(sp, start, np.random.default_rng(3), OptimizeStop(30, None, 0.05, 10_000))
+    assert len(rec.seen) > 1, "no shortcut was joined: the test would not test the join path"
+    for cand in rec.seen:  # every candidate (accepted or not) is a chain of Dubins edges from the start to the goal
+        segs = cand.segments
+        for a, b in zip(segs[:-1], segs[1:]):
+            np.testing.assert_allclose(b.start, a.end_state, atol=1e-9)
+        np.testing.assert_allclose(segs[0].start, problem.start, atol=1e-12)
+        assert segs[-1].terminal and not any(s.terminal for s in segs[:-1])
+        d = concatenate(segs)
+        assert d.layout is DIFF_DRIVE_DESIRED
+        np.testing.assert_allclose(d["pos"][-1], problem.goal[:2], atol=1e-12)
+        assert problem.checker.check_states(desired_poses(d.samples)).feasible  # plainly collision-free
+    d = concatenate(res.candidate.segments)
+    assert problem.robust_check(problem.tubes(d, problem.root_conditions, store_sensitivity=True)).feasible
+    assert res.fun <= sp.evaluate([start])[0].cost
