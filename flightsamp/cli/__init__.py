@@ -1,6 +1,6 @@
 """The ``flightsamp`` command line (edge module: argument parsing and printing only).
 
-One module per command in this package (``bridge`` holds ``fly`` and ``sitl``); each adds its parser and sets ``func``,
+One module per command in this package; each adds its parser and sets ``func``,
 the function that runs it; :func:`commands` lists them. Helpers shared by a family of commands live in the private
 ``_logs_common`` and ``_learning_common``.
 Exit codes (:mod:`flightsamp.cli.exit_codes`): 0 ok, 1 no result, 2 bad input (one line on stderr, no traceback).
@@ -93,12 +93,12 @@ def commands() -> tuple:
     order ``flightsamp --help`` lists them."""
     from flightsamp.cli import (
         bench,
-        bridge,
         calibrate,
         conformance,
         dataset,
         demo,
         eval_model,
+        fly,
         import_genom,
         import_ulog,
         log,
@@ -106,6 +106,7 @@ def commands() -> tuple:
         plan,
         replay,
         review,
+        sitl,
         train,
         tubes,
         validate,
@@ -114,7 +115,7 @@ def commands() -> tuple:
     return (functools.partial(demo.add_demo_parser, run_command=_run_command), tubes.add_tubes_parser,
             mission.add_mission_parser, plan.add_plan_parser, log.add_parser, import_genom.add_parser, import_ulog.add_parser,
             review.add_parser, conformance.add_parser, replay.add_parser, validate.add_validate_parser,
-            calibrate.add_calibrate_parser, bridge.add_bridge_parsers, dataset.add_parser, train.add_parser,
+            calibrate.add_calibrate_parser, fly.add_parser, sitl.add_parser, dataset.add_parser, train.add_parser,
             eval_model.add_parser, bench.add_bench_parser)
 
 

@@ -5,16 +5,16 @@ exit codes (a bad option: one line on stderr, exit 2; an unexpected exception: o
 import os
 import sys
 
+from flightsamp.cli import sitl
 from flightsamp.cli.args import OneLineParser
-from flightsamp.cli.bridge import add_bridge_parsers, run_bridge_command
 
 p = OneLineParser(prog="python -m flightsamp.sim.sitl")
 sub = p.add_subparsers(dest="command")
-add_bridge_parsers(sub)
+sitl.add_parser(sub)
 sub.choices["sitl"].prog = "python -m flightsamp.sim.sitl"   # its errors read "python -m flightsamp.sim.sitl: argument --port: …"
 args = p.parse_args(["sitl", *sys.argv[1:]])
 try:
-    rc = run_bridge_command(args)
+    rc = args.func(args)
 except Exception as e:   # a bug of ours: one line (the bridge reads this process's output), exit 1
     if os.environ.get("FLIGHTSAMP_TRACEBACK"):
         raise

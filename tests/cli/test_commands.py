@@ -87,7 +87,7 @@ def _parent_func(parser, leaf):
 @pytest.mark.parametrize("module, command", [
     ("log", "log"), ("import_genom", "import-genom"), ("import_ulog", "import-ulog"), ("review", "review"),
     ("conformance", "conformance"), ("replay", "replay"), ("dataset", "dataset"), ("train", "train"),
-    ("eval_model", "eval-model")])
+    ("eval_model", "eval-model"), ("fly", "fly"), ("sitl", "sitl")])
 def test_a_command_module_adds_its_one_command_run_by_its_own_function(module, command):
     """One module per command: ``flightsamp.cli.MODULE.add_parser(sub)`` adds exactly COMMAND, whose ``func`` is
     that module's, and :func:`flightsamp.cli.commands` registers it."""

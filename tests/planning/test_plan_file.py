@@ -258,7 +258,7 @@ def test_the_logged_mission_hash_is_of_the_bytes_the_plan_loaded(tmp_path, obj):
     import hashlib
 
     from flightsamp.bridge.reference import load_flight_plan
-    from flightsamp.cli.bridge import _mission_metadata
+    from flightsamp.cli.fly import _mission_metadata
 
     mission = tmp_path / "window.toml"
     original = Path(WINDOW).read_bytes()

@@ -1,10 +1,9 @@
-"""``flightsamp fly`` and ``flightsamp sitl`` (edge module: argument parsing and printing).
+"""``flightsamp fly`` (edge module: argument parsing and printing).
 
 ``flightsamp fly PLAN.json [--connect URL] [--mode position|attitude] [--mocap SOURCE] [--log LOG.mcap]``: without
 ``--connect`` it flies the SIL vehicle of this process in lockstep (:func:`flightsamp.sim.sitl.lockstep.fly_embedded`:
 deterministic, as fast as the CPU allows, ``--speed`` paces it), or with ``--realtime`` the SIL vehicle as its own
-process on the wall clock × ``--speed`` (as PX4 SITL runs). ``flightsamp sitl [--port N]`` runs the SIL
-vehicle alone for MAVSDK or QGroundControl (it sends to UDP 14540 like PX4 SITL's API link).
+process on the wall clock × ``--speed`` (as PX4 SITL runs).
 Exit codes: 0 flown, 1 not flown or stopped by a fault, 2 bad input (every option checked by :mod:`flightsamp.cli.args`
 when the command line is parsed, before the vehicle is started).
 """
@@ -17,7 +16,6 @@ import json
 import math
 import re
 import sys
-import time
 
 from flightsamp.cli import args as A
 from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT, EXIT_OK
@@ -30,8 +28,6 @@ TUBE_K = A.float_range(0.0, 100.0, lo_open=True)
 DELAY_MS = A.float_range(0.0, 10000.0, lo_open=True, unit="ms")
 #: SIL clock speed factor
 SPEED = A.float_range(0.0, 100.0, lo_open=True)
-#: SIL start position, ENU, m
-START_ENU_M = A.float_vector(3, 1e4, "m")
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 #: what argparse must take for a value, not an option, though it starts with "-": "-2,-1,0", "-2, -1, 0", "-1.5e-1,2"
@@ -72,7 +68,7 @@ def px4_param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(str(e).removeprefix(f"--px4-param {text!r}: ")) from None
 
 
-def add_bridge_parsers(subparsers) -> None:
+def add_parser(subparsers) -> None:
     f = subparsers.add_parser("fly", help="fly a plan on PX4 (or the embedded SIL vehicle) over MAVLink")
     f.add_argument("plan", type=A.input_file, help="plan file (JSON, flightsamp plan -o)")
     f.add_argument("--connect", metavar="URL", type=A.link_url,
@@ -117,85 +113,7 @@ def add_bridge_parsers(subparsers) -> None:
     f.add_argument("--px4-param", type=px4_param, action="append", default=[], metavar="NAME=VALUE",
                    help="set a PX4 parameter over MAVLink before arming, checked to have taken (repeatable), e.g. "
                         "COM_OBL_RC_ACT=4; the flight then checks the parameters it relies on (docs/flying.md)")
-    s = subparsers.add_parser("sitl", help="run the SIL vehicle (MAVLink 2 over UDP, like PX4 SITL)")
-    s.add_argument("--port", type=A.port, default=14580, help="UDP port it listens on, 0-65535 (0: any; 14580: PX4 SITL's onboard link)")
-    s.add_argument("--remote", type=A.host_port_or_none, default="127.0.0.1:14540",
-                   help="HOST:PORT it sends to before anyone speaks (PX4 SITL: 14540); '' none")
-    s.add_argument("--speed", type=SPEED, default=1.0, help="clock speed, 0 < X <= 100 (> 1 faster than real time)")
-    s.add_argument("--mocap-to", metavar="HOST:PORT", type=A.host_port, help="send the simulated mocap stream there")
-    s.add_argument("--signing-key", metavar="FILE", type=A.input_file, help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
-    s.add_argument("--duration", type=A.positive_float, default=None, help="stop after this many seconds (default: Ctrl-C)")
-    s.add_argument("--start", type=START_ENU_M, default="0,0,0", help="start position x,y,z (ENU, m; finite, within ±10 km)")
-    s.add_argument("--plan", metavar="PLAN.json", type=A.input_file, help="take the nominal parameters, gains and input limits from a plan file")
-    s.add_argument("--com-of-loss-t", type=float, default=None,
-                   help="COM_OF_LOSS_T, s (PX4's metadata: 0 to 60, default 1; checked by flightsamp.sim.sitl.params)")
-    s.add_argument("--com-obl-rc-act", type=A.int_range(0, 7), default=None,
-                   help="COM_OBL_RC_ACT, 0-7 (PX4: 0 position, 1 altitude, 2 manual, 3 return, 4 land, 5 hold, 6 terminate, 7 disarm)")
-    s.add_argument("--partners", type=A.int_range(1, 16), default=1, metavar="N",
-                   help="how many senders of valid frames it latches and sends telemetry to, 1-16 (PX4: 1, the first)")
-    s.add_argument("--rt-priority", type=A.rt_priority, default=0, metavar="PRIO",
-                   help="run under SCHED_FIFO at this priority, 0-99 (needs CAP_SYS_NICE; refused: a warning, normal scheduling)")
     f.set_defaults(func=_fly)
-    s.set_defaults(func=_sitl)
-
-
-def run_bridge_command(args) -> int | None:
-    if args.command == "fly":
-        return _fly(args)
-    if args.command == "sitl":
-        return _sitl(args)
-    return None
-
-
-def _sitl(args) -> int:
-    from flightsamp.bridge.link import LinkError, load_signing_key
-    from flightsamp.sim.sitl import params as px4_params
-    from flightsamp.sim.sitl.vehicle import SitlVehicle
-    from flightsamp.sim.sitl.vehicle_config import PX4_EKF_HEIGHT_ERROR_M, PX4_LOCAL_ORIGIN_NED_M, VehicleConfig
-
-    model = None
-    try:   # --start, --remote, --mocap-to, --port, --partners: parsed and range-checked by flightsamp.cli.args
-        overrides = {name: (px4_params.check(name, value), px4_params.spec(name).type)
-                     for name, value in (("COM_OF_LOSS_T", args.com_of_loss_t), ("COM_OBL_RC_ACT", args.com_obl_rc_act))
-                     if value is not None}
-        key = load_signing_key(args.signing_key) if args.signing_key else None
-        remotes = (args.remote,) if args.remote else ()
-        cfg = VehicleConfig(bind=("127.0.0.1" if args.port == 0 else "0.0.0.0", args.port), remotes=remotes, speed=args.speed,
-                            mocap_target=args.mocap_to, signing_key=key, start_pos_enu=args.start, max_partners=args.partners,
-                            local_origin_ned_m=PX4_LOCAL_ORIGIN_NED_M, ekf_height_error_m=PX4_EKF_HEIGHT_ERROR_M)
-        if args.mocap_to:   # the lab's PX4: EKF2 fuses the mocap as vision (position and height; height reference vision)
-            cfg.params.update({"EKF2_EV_CTRL": (15, px4_params.spec("EKF2_EV_CTRL").type),
-                               "EKF2_HGT_REF": (3, px4_params.spec("EKF2_HGT_REF").type)})
-        cfg.params.update(overrides)
-        if args.plan:
-            from flightsamp.bridge.reference import load_flight_plan
-            from flightsamp.sim.sitl.plant import VehicleModel
-
-            plan = load_flight_plan(args.plan)
-            model = VehicleModel(nominal=plan.params, gains=plan.gains, u_max=float(max(plan.u_max)))
-    except (LinkError, ValueError, TypeError, KeyError, OSError) as e:   # PlanFileError is a ValueError
-        print(f"flightsamp sitl: {' '.join(str(e).split())}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if args.rt_priority > 0:
-        import os
-
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))   # the vehicle thread inherits it
-        except (OSError, AttributeError) as e:
-            print(f"flightsamp sitl: SCHED_FIFO priority {args.rt_priority} refused ({e}); normal scheduling", file=sys.stderr)
-    v = SitlVehicle(model, config=cfg)
-    remote = f"{args.remote[0]}:{args.remote[1]}" if args.remote else "peers"
-    print(f"SIL vehicle on UDP {v.port} (sysid {cfg.sysid}), sending to {remote}", flush=True)
-    v.start()
-    try:
-        t0 = time.monotonic()
-        while args.duration is None or time.monotonic() - t0 < args.duration:
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        v.stop()
-    return EXIT_OK
 
 
 def _mission_metadata(plan) -> dict:
