@@ -95,6 +95,7 @@ def _cmd_review(args) -> int:
             plan_hash = str(flight.metadata.get("plan_hash", ""))
             if plan_hash:
                 text += f"\n\nplan hash `{plan_hash}`"
+            if flight.integrity is not None and flight.integrity.partial:
                 text += f"\n\n**Partial log** (judged with --allow-partial): {flight.integrity.summary()}\n"
             lim = mission.input_limits if mission is not None else None
             inp = ReviewInput(flight=flight, tubes=tubes, mission=mission, u_min=None if lim is None else lim.u_min,

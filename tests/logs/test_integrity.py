@@ -214,6 +214,21 @@ def test_commands_refuse_a_partial_log_unless_allowed(intact, tmp_path, capsys):
     assert run("conformance", cut, "--allow-partial") == 0
 
 
+def test_review_says_partial_only_of_a_partial_log(intact, tmp_path, monkeypatch):
+    """The review's text names a partial log (with --allow-partial), not an intact one that records a plan hash."""
+    import flightsamp.logs.review as rv
+
+    texts = []
+    monkeypatch.setattr(rv, "write_review", lambda inp, out, **kw: texts.append(inp.text) or {"bytes": 0, "columns": 0})
+    hashed = tmp_path / "hashed.mcap"
+    write_flight(_flight(), hashed, source="test", metadata={"plan_hash": "abc123"})
+    bad, _, _ = _damaged(intact, tmp_path, 4, "flip")
+    assert run("review", hashed, "-o", tmp_path / "a.rrd") == 0
+    assert run("review", bad, "-o", tmp_path / "b.rrd", "--allow-partial") == 0
+    assert "plan hash `abc123`" in texts[0] and "Partial log" not in texts[0]
+    assert "Partial log" in texts[1]
+
+
 def test_a_corrupted_channel_id_is_named(tmp_path, capsys):
     path = tmp_path / "plain.mcap"
     write_flight(_flight(), path, source="test", chunk_size=16384, compression="none")
