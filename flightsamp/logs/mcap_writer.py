@@ -137,7 +137,7 @@ def _state_views(state: dict, t_ns: int) -> tuple:
         return ()
     if not all(math.isfinite(v) for v in (*pos, *quat)):
         return ()
-    return (("/state/pose", pose_message(t_ns, pos, quat).SerializeToString()),
+    return (("/state/pose", pose_bytes(t_ns, pos, quat)),
             ("/tf", transform_message(t_ns, pos, quat).SerializeToString()))
 
 
