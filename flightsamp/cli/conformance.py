@@ -55,6 +55,7 @@ def _cmd_conformance(args) -> int:
     from flightsamp.logs.conformance import flight_tubes, parse_delta_p, tube_conformance
     from flightsamp.logs.genom import GenomError
     from flightsamp.logs.mcap_reader import LogError
+    from flightsamp.logs.review import tubes_dict
 
     if args.plan and (args.delta_p or args.gains):
         return err("conformance", "--plan takes the plan's tubes; --delta-p and --gains recompute them: give one or the other")
@@ -86,7 +87,7 @@ def _cmd_conformance(args) -> int:
         if calibrated is not None:
             log.info("conformance: tubes of the calibrated model %s on %d desired samples", args.ranges, len(flight.desired))
             res, _ = calibrated.tubes(flight.desired)
-            tubes, source = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}, f"calibrated ({args.ranges})"
+            tubes, source = tubes_dict(res), f"calibrated ({args.ranges})"
             settings["calibrated"] = calibrated.describe()
             if flight.mocap is not None and len(flight.mocap):
                 from flightsamp.calibration.flights import tube_sample_coverage
@@ -103,7 +104,7 @@ def _cmd_conformance(args) -> int:
             gains = args.gains   # LeeGains or None (A.lee_gains_json)
             log.info("conformance: recomputing the tubes (%s, start %s) on %d desired samples", integrator, start, len(flight.desired))
             res = flight_tubes(flight, uncertainty=unc, gains=gains, integrator=integrator, start=start)
-            tubes = {"time_s": res.time_s, "q_n": res.q_n, "r_q": res.r_q}
+            tubes = tubes_dict(res)
             source = "recomputed"
             settings.update({"delta_p": dict(zip(unc.names, unc.delta.tolist())), "integrator": integrator, "start": start,
                              "gains": None if gains is None else {k: list(getattr(gains, k)) for k in gains.NAMES}})
