@@ -456,11 +456,8 @@ class Replayer(FlightSession):
                         self.log.write("/setpoint", {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(),
                                                      "yaw": float(qd[9]), "yaw_rate": float(qd[10]), "type_mask": int(sp.type_mask)}, t_log)
                 if i == n_sp - 1 and end_mode is not None:
-                    # as the bridge after its last setpoint: the end action now (acknowledged below), the mocap goes on
-                    main, sub = px4.decode_custom_mode(end_mode)
-                    self.acks.pop(px4.MAV_CMD_DO_SET_MODE, None)
-                    self.send(mavlink.MAVLink_command_long_message(self.target[0], self.target[1], px4.MAV_CMD_DO_SET_MODE, 0,
-                                                                   px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, 0, 0, 0, 0))
+                    # as the bridge after its last setpoint: the end action now, sent once (acknowledged below), the mocap goes on
+                    self.set_mode(end_mode, wait=False)
                     self._event(f"last setpoint sent: {c.end_action}")
             else:
                 t_us = self.t_us() if self.t_us is not None else None
