@@ -60,7 +60,7 @@ from flightsamp.bridge.flight_config import FlightResult, FlightStatus, FlyConfi
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.monitors import PILOT_MODES, LinkMonitor, MocapMonitor, TrackingMonitor, VehicleMonitor
 from flightsamp.bridge.preflight import PreflightGate, plan_speed_xy
-from flightsamp.bridge.session import FlightSession, gcs_heartbeat
+from flightsamp.bridge.session import FlightSession, desired_record, gcs_heartbeat, state_record
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, attitude_target, position_target
 
 log = logging.getLogger(__name__)
@@ -249,8 +249,7 @@ class Bridge(FlightSession):
             # reads, the vehicle on the ground)
             self.link_mon.delay(now, self.stamps.last_delay_s)
         if self.log is not None and self.quat_enu is not None and self._aligned:   # arena coordinates only
-            self.log.write("/state", {"pos": self.pos_enu.tolist(), "vel": self.vel_enu.tolist(), "quat": self.quat_enu.tolist(),
-                                      "omega": (self.omega_flu if self.omega_flu is not None else np.zeros(3)).tolist()})
+            self.log.write("/state", state_record(self.pos_enu, self.vel_enu, self.quat_enu, self.omega_flu))
         if self._plan_t0 is not None:
             pt = measured - self._plan_t0
             if 0.0 <= pt <= self.plan.duration_s:
@@ -321,8 +320,7 @@ class Bridge(FlightSession):
         self.result.setpoints_sent += 1
         self.result.send_times_s.append(self.clock.now())
         if self.log is not None:
-            self.log.write("/setpoint", {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(),
-                                         "yaw": float(qd[9]), "yaw_rate": float(qd[10]), "type_mask": int(sp.type_mask)})
+            self.log.write("/setpoint", desired_record(qd, sp.type_mask))
 
     # ------------------------------------------------------------------ phases
     def handshake(self) -> bool:
@@ -708,8 +706,7 @@ class Bridge(FlightSession):
             qd = reference(t)
             self._send_setpoint(self._setpoint(qd), qd)
             if self.log is not None and k % 5 == 0:
-                self.log.write("/desired", {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(),
-                                            "yaw": float(qd[9]), "yaw_rate": float(qd[10])})
+                self.log.write("/desired", desired_record(qd))
             k += 1
             # overrun (the CPU was taken from us): skip the deadlines already missed rather than catch up with a
             # burst; a loop that catches up tick by tick falls further behind the clock under a steady shortfall,

@@ -54,7 +54,7 @@ from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
 from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
-from flightsamp.bridge.session import FlightSession
+from flightsamp.bridge.session import FlightSession, desired_record, state_record
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, masked_position_target
 from flightsamp.control.rotations import pose_is_valid
 
@@ -364,8 +364,7 @@ class Replayer(FlightSession):
 
     def _record_state(self) -> None:
         if self.log is not None and self.quat is not None:
-            self._write("/state", {"pos": self.pos.tolist(), "vel": self.vel.tolist(), "quat": self.quat.tolist(),
-                                   "omega": (self.omega if self.omega is not None else np.zeros(3)).tolist()}, self.clock.now())
+            self._write("/state", state_record(self.pos, self.vel, self.quat, self.omega), self.clock.now())
 
     def wait_until(self, tau: float) -> None:
         """Let clock time run to ``tau`` with telemetry handled and the pre-OFFBOARD stream kept alive."""
@@ -453,8 +452,7 @@ class Replayer(FlightSession):
                     self.send(sp.message(self.link.mav, self._boot_ms(), *self.target))
                     r.setpoints_sent += 1
                     if self.log is not None:
-                        self.log.write("/setpoint", {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(),
-                                                     "yaw": float(qd[9]), "yaw_rate": float(qd[10]), "type_mask": int(sp.type_mask)}, t_log)
+                        self.log.write("/setpoint", desired_record(qd, sp.type_mask), t_log)
                 if i == n_sp - 1 and end_mode is not None:
                     # as the bridge after its last setpoint: the end action now, sent once (acknowledged below), the mocap goes on
                     self.set_mode(end_mode, wait=False)

@@ -18,8 +18,26 @@ fault of the code and propagates.
 
 from __future__ import annotations
 
+import numpy as np
+
 from flightsamp.bridge import px4, telemetry
 from flightsamp.bridge.link import mavlink
+
+
+def state_record(pos, vel, quat, omega) -> dict:
+    """A ``/state`` record of the session's log: position, velocity (ENU m, m/s), attitude quaternion and body rates
+    (FLU rad/s; None: not received yet, logged as zeros)."""
+    return {"pos": pos.tolist(), "vel": vel.tolist(), "quat": quat.tolist(),
+            "omega": (omega if omega is not None else np.zeros(3)).tolist()}
+
+
+def desired_record(qd, type_mask: int | None = None) -> dict:
+    """A ``/desired`` record of the session's log from a desired state ``qd`` (11, ENU); with ``type_mask`` the
+    ``/setpoint`` record of the setpoint sent for it."""
+    rec = {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(), "yaw": float(qd[9]), "yaw_rate": float(qd[10])}
+    if type_mask is not None:
+        rec["type_mask"] = int(type_mask)
+    return rec
 
 
 def gcs_heartbeat():
