@@ -50,6 +50,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from flightsamp.bridge import px4, telemetry
+from flightsamp.bridge.flight_config import TELEMETRY_RATE_HZ
 from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
@@ -232,7 +233,7 @@ class ReplayConfig:
     command_timeout_s: float = 0.5
     command_retries: int = 5
     land_timeout_s: float = 15.0
-    telemetry_rate_hz: float = 100.0
+    telemetry_rate_hz: float = TELEMETRY_RATE_HZ
     monitors: MonitorConfig = field(default_factory=MonitorConfig)
 
     def __post_init__(self):
