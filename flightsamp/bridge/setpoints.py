@@ -139,15 +139,13 @@ def masked_position_target(desired_enu, limits: SetpointLimits) -> PositionTarge
         raise SetpointError(f"a desired state has 11 entries, got {q.shape}")
     if not np.all(np.isfinite(q[0:3])):
         raise SetpointError(f"position is not finite: {q[0:3].tolist()}")
-    if np.any(np.isinf(q)):
-        raise SetpointError(f"desired state is not finite: {q.tolist()}")
     mask = 0
     sent = q.copy()
     for i, bit in _ENU_IGNORE_BITS:
         if math.isnan(sent[i]):
             mask |= bit
             sent[i] = 0.0
-    t = position_target(sent, limits)
+    t = position_target(sent, limits)   # the one validator: an infinite entry is still there and refused
     return PositionTarget(t.pos_ned, t.vel_ned, t.acc_ned, t.yaw_ned, t.yaw_rate_ned, mask, q)
 
 
