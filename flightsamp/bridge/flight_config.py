@@ -35,7 +35,28 @@ class FlightStatus(enum.Enum):
 
 
 @dataclass(frozen=True)
-class FlyConfig:
+class SessionConfig:
+    """Options a flight (:class:`FlyConfig`) and a replay (:class:`~flightsamp.bridge.replay.ReplayConfig`) share
+    (SI units): the handshake's and each command's timeouts and retries
+    (:class:`~flightsamp.bridge.session.FlightSession`), the OFFBOARD request (``stream_before_offboard_s``,
+    ``offboard_attempts``), the landing's timeout, the state stream's rate and the monitors."""
+
+    stream_before_offboard_s: float = 1.0
+    offboard_attempts: int = 3
+    handshake_timeout_s: float = 5.0
+    command_timeout_s: float = 0.5
+    command_retries: int = 5
+    land_timeout_s: float = 15.0
+    telemetry_rate_hz: float = TELEMETRY_RATE_HZ
+    monitors: MonitorConfig = field(default_factory=MonitorConfig)
+
+    def __post_init__(self):
+        if self.offboard_attempts < 1:
+            raise ValueError(f"offboard_attempts must be at least 1, got {self.offboard_attempts}")
+
+
+@dataclass(frozen=True)
+class FlyConfig(SessionConfig):
     """Options of a flight (SI units). ``rate_hz`` None: :data:`POSITION_RATE_HZ` (100 Hz) in position mode,
     :data:`ATTITUDE_RATE_HZ` (250 Hz) in attitude mode. ``telemetry_rate_hz``: position mode's state stream.
 
@@ -66,18 +87,10 @@ class FlyConfig:
 
     mode: str = "position"
     rate_hz: float | None = None
-    stream_before_offboard_s: float = 1.0
-    offboard_attempts: int = 3
-    handshake_timeout_s: float = 5.0
-    command_timeout_s: float = 0.5
-    command_retries: int = 5
     max_start_offset_m: float = 0.5
     takeoff: bool = True
     hold_after_s: float = 1.0
     end_action: str = "land"
-    land_timeout_s: float = 15.0
-    telemetry_rate_hz: float = TELEMETRY_RATE_HZ
-    monitors: MonitorConfig = field(default_factory=MonitorConfig)
     use_yaw_rate: bool = True
     rt_priority: int = 0
     gil_switch_s: float = 0.0005
@@ -88,6 +101,7 @@ class FlyConfig:
     gate: GateConfig = field(default_factory=GateConfig)
 
     def __post_init__(self):
+        super().__post_init__()
         if self.vehicle_at is not None:
             v = tuple(float(c) for c in self.vehicle_at)
             if len(v) not in (3, 4) or not all(math.isfinite(c) for c in v):
@@ -97,8 +111,6 @@ class FlyConfig:
             raise ValueError(f"mode must be 'position' or 'attitude', got {self.mode!r}")
         if self.end_action not in ("land", "hold"):
             raise ValueError(f"end_action must be 'land' or 'hold', got {self.end_action!r}")
-        if self.offboard_attempts < 1:
-            raise ValueError(f"offboard_attempts must be at least 1, got {self.offboard_attempts}")
 
     @property
     def period_s(self) -> float:

@@ -50,11 +50,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from flightsamp.bridge import px4, telemetry
-from flightsamp.bridge.flight_config import TELEMETRY_RATE_HZ
+from flightsamp.bridge.flight_config import SessionConfig
 from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
-from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
+from flightsamp.bridge.monitors import MocapMonitor
 from flightsamp.bridge.session import FlightSession, desired_record, state_record
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, masked_position_target
 from flightsamp.control.rotations import pose_is_valid
@@ -212,8 +212,9 @@ def load_replay(path, *, setpoints: str = "auto", mocap: str = "auto", start_s: 
 
 
 @dataclass(frozen=True)
-class ReplayConfig:
-    """Options of a replay (SI units, clock seconds).
+class ReplayConfig(SessionConfig):
+    """Options of a replay (SI units, clock seconds); the timeouts, retries, OFFBOARD request, state stream and
+    monitors are a flight's (:class:`~flightsamp.bridge.flight_config.SessionConfig`).
 
     speed : replay speed (1: as recorded; None: as fast as possible, embedded vehicle only).
     vision_message : ``odometry`` or ``vision``.  end_action : ``land``, ``hold`` or ``none`` after the last message
@@ -227,24 +228,15 @@ class ReplayConfig:
     vision_message: str = "odometry"
     end_action: str = "land"
     limits: SetpointLimits = field(default_factory=SetpointLimits)
-    stream_before_offboard_s: float = 1.0
-    offboard_attempts: int = 3
-    handshake_timeout_s: float = 5.0
-    command_timeout_s: float = 0.5
-    command_retries: int = 5
-    land_timeout_s: float = 15.0
-    telemetry_rate_hz: float = TELEMETRY_RATE_HZ
-    monitors: MonitorConfig = field(default_factory=MonitorConfig)
 
     def __post_init__(self):
+        super().__post_init__()
         if self.speed is not None and not (self.speed > 0 and math.isfinite(self.speed)):
             raise ValueError(f"replay speed must be positive, got {self.speed}")
         if self.end_action not in ("land", "hold", "none"):
             raise ValueError(f"end action must be land, hold or none, got {self.end_action!r}")
         if self.vision_message not in ("odometry", "vision"):
             raise ValueError(f"vision message must be odometry or vision, got {self.vision_message!r}")
-        if self.offboard_attempts < 1:
-            raise ValueError(f"offboard_attempts must be at least 1, got {self.offboard_attempts}")
 
 
 @dataclass
