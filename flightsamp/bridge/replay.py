@@ -462,10 +462,7 @@ class Replayer(FlightSession):
                 if fault and r.mocap_fault is None:
                     r.mocap_fault = fault
                     self._event(f"mocap monitor: {fault} (replay goes on)", "WARNING")
-                n0 = self.forwarder.sent
-                self.forwarder.send(f)
-                if self.forwarder.sent == n0:           # not finite: the forwarder drops it, as in a flight
-                    continue
+                self.forwarder.send(f)                  # a pose (checked above): the forwarder sends it
                 self.step.sent()
                 r.mocap_sent += 1
                 if self.log is not None:
