@@ -50,11 +50,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from flightsamp.bridge import px4, telemetry
+from flightsamp.bridge.flight_config import SessionConfig
 from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
-from flightsamp.bridge.monitors import MocapMonitor, MonitorConfig
-from flightsamp.bridge.session import FlightSession
+from flightsamp.bridge.monitors import MocapMonitor
+from flightsamp.bridge.session import FlightSession, desired_record, state_record
 from flightsamp.bridge.setpoints import SetpointError, SetpointLimits, masked_position_target
 from flightsamp.control.rotations import pose_is_valid
 
@@ -211,8 +212,9 @@ def load_replay(path, *, setpoints: str = "auto", mocap: str = "auto", start_s: 
 
 
 @dataclass(frozen=True)
-class ReplayConfig:
-    """Options of a replay (SI units, clock seconds).
+class ReplayConfig(SessionConfig):
+    """Options of a replay (SI units, clock seconds); the timeouts, retries, OFFBOARD request, state stream and
+    monitors are a flight's (:class:`~flightsamp.bridge.flight_config.SessionConfig`).
 
     speed : replay speed (1: as recorded; None: as fast as possible, embedded vehicle only).
     vision_message : ``odometry`` or ``vision``.  end_action : ``land``, ``hold`` or ``none`` after the last message
@@ -226,24 +228,15 @@ class ReplayConfig:
     vision_message: str = "odometry"
     end_action: str = "land"
     limits: SetpointLimits = field(default_factory=SetpointLimits)
-    stream_before_offboard_s: float = 1.0
-    offboard_attempts: int = 3
-    handshake_timeout_s: float = 5.0
-    command_timeout_s: float = 0.5
-    command_retries: int = 5
-    land_timeout_s: float = 15.0
-    telemetry_rate_hz: float = 100.0
-    monitors: MonitorConfig = field(default_factory=MonitorConfig)
 
     def __post_init__(self):
+        super().__post_init__()
         if self.speed is not None and not (self.speed > 0 and math.isfinite(self.speed)):
             raise ValueError(f"replay speed must be positive, got {self.speed}")
         if self.end_action not in ("land", "hold", "none"):
             raise ValueError(f"end action must be land, hold or none, got {self.end_action!r}")
         if self.vision_message not in ("odometry", "vision"):
             raise ValueError(f"vision message must be odometry or vision, got {self.vision_message!r}")
-        if self.offboard_attempts < 1:
-            raise ValueError(f"offboard_attempts must be at least 1, got {self.offboard_attempts}")
 
 
 @dataclass
@@ -364,8 +357,7 @@ class Replayer(FlightSession):
 
     def _record_state(self) -> None:
         if self.log is not None and self.quat is not None:
-            self._write("/state", {"pos": self.pos.tolist(), "vel": self.vel.tolist(), "quat": self.quat.tolist(),
-                                   "omega": (self.omega if self.omega is not None else np.zeros(3)).tolist()}, self.clock.now())
+            self._write("/state", state_record(self.pos, self.vel, self.quat, self.omega), self.clock.now())
 
     def wait_until(self, tau: float) -> None:
         """Let clock time run to ``tau`` with telemetry handled and the pre-OFFBOARD stream kept alive."""
@@ -453,14 +445,10 @@ class Replayer(FlightSession):
                     self.send(sp.message(self.link.mav, self._boot_ms(), *self.target))
                     r.setpoints_sent += 1
                     if self.log is not None:
-                        self.log.write("/setpoint", {"pos": qd[0:3].tolist(), "vel": qd[3:6].tolist(), "acc": qd[6:9].tolist(),
-                                                     "yaw": float(qd[9]), "yaw_rate": float(qd[10]), "type_mask": int(sp.type_mask)}, t_log)
+                        self.log.write("/setpoint", desired_record(qd, sp.type_mask), t_log)
                 if i == n_sp - 1 and end_mode is not None:
-                    # as the bridge after its last setpoint: the end action now (acknowledged below), the mocap goes on
-                    main, sub = px4.decode_custom_mode(end_mode)
-                    self.acks.pop(px4.MAV_CMD_DO_SET_MODE, None)
-                    self.send(mavlink.MAVLink_command_long_message(self.target[0], self.target[1], px4.MAV_CMD_DO_SET_MODE, 0,
-                                                                   px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, 0, 0, 0, 0))
+                    # as the bridge after its last setpoint: the end action now, sent once (acknowledged below), the mocap goes on
+                    self.set_mode(end_mode, wait=False)
                     self._event(f"last setpoint sent: {c.end_action}")
             else:
                 t_us = self.t_us() if self.t_us is not None else None
@@ -474,10 +462,7 @@ class Replayer(FlightSession):
                 if fault and r.mocap_fault is None:
                     r.mocap_fault = fault
                     self._event(f"mocap monitor: {fault} (replay goes on)", "WARNING")
-                n0 = self.forwarder.sent
-                self.forwarder.send(f)
-                if self.forwarder.sent == n0:           # not finite: the forwarder drops it, as in a flight
-                    continue
+                self.forwarder.send(f)                  # a pose (checked above): the forwarder sends it
                 self.step.sent()
                 r.mocap_sent += 1
                 if self.log is not None:
