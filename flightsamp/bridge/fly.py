@@ -86,6 +86,13 @@ TIMESYNC_PERIOD_S = 0.2
 #: plan time between two "plan t/T" phase lines, s (:meth:`Bridge._phase`)
 PHASE_PLAN_PERIOD_S = 1.0
 
+
+def next_phase_time(t_done_s: float) -> float:
+    """The time of the next progress line after one printed at ``t_done_s`` (s): the next whole period, so a stall
+    of several periods gives one line, not one per period missed."""
+    return (math.floor(t_done_s / PHASE_PLAN_PERIOD_S + 1e-9) + 1) * PHASE_PLAN_PERIOD_S
+
+
 #: Streams of PX4's onboard link the bridge switches off in the handshake (SET_MESSAGE_INTERVAL −1): nothing reads them.
 UNUSED_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
                   mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET)
@@ -702,7 +709,7 @@ class Bridge(FlightSession):
                 break
             if t - t_app >= t_phase and t_phase <= self.plan.duration_s:
                 self._phase(f"plan t {t - t_app:.1f}/{self.plan.duration_s:.1f} s")
-                t_phase += PHASE_PLAN_PERIOD_S
+                t_phase = next_phase_time(t - t_app)
             qd = reference(t)
             self._send_setpoint(self._setpoint(qd), qd)
             if self.log is not None and k % 5 == 0:

@@ -51,7 +51,7 @@ import numpy as np
 
 from flightsamp.bridge import px4, telemetry
 from flightsamp.bridge.flight_config import SessionConfig
-from flightsamp.bridge.fly import PHASE_PLAN_PERIOD_S
+from flightsamp.bridge.fly import next_phase_time
 from flightsamp.bridge.link import mavlink
 from flightsamp.bridge.mocap import ReplaySource, TimeSync, VisionForwarder
 from flightsamp.bridge.monitors import MocapMonitor
@@ -435,7 +435,7 @@ class Replayer(FlightSession):
             t_done = self.clock.now() - self.tau0
             if t_done >= t_phase - 1e-9 and t_phase <= s.duration_s + 1e-9:
                 self._phase(f"replay t {t_done:.1f}/{s.duration_s:.1f} s")
-                t_phase = (math.floor(t_done / PHASE_PLAN_PERIOD_S + 1e-9) + 1) * PHASE_PLAN_PERIOD_S   # one line per period
+                t_phase = next_phase_time(t_done)
             t_log = t_ns if self.step.exact else self._log_ns(self.clock.now())
             if kind == SETPOINT:
                 self._stream_sp = None
