@@ -152,10 +152,6 @@ class Steering(ABC):
             traj = self.apply_cut(traj, c)
         return traj if duration is None else self._trim(traj, duration)
 
-    def _cut(self, trajectory: LocalTrajectory, max_duration: float) -> tuple[LocalTrajectory, float, tuple]:
-        """(cut trajectory, its duration s, its cuts) of an extension edge cut at ``max_duration`` s (:meth:`cut`)."""
-        return self.cut(trajectory, max_duration, zero_jerk=True)
-
     def sample_edge(self, trajectory: LocalTrajectory, dt: float) -> DesiredTrajectory:
         """The desired samples of an edge on the grid t = k·dt (the method's default sampling)."""
         return trajectory.sample(dt)
@@ -164,7 +160,7 @@ class Steering(ABC):
         """The edge from ``start`` to ``goal`` (steered to as given: see :meth:`steering_goal`); None if the method
         fails, if the edge is not longer than 1e-9 s, or, with ``exact``, if it does not reach ``goal`` within
         ``max_duration`` s (its lower bound is tried first). With ``truncate`` an edge longer than ``max_duration`` is cut
-        there (:meth:`_cut`) and marked ``truncated``."""
+        there (:meth:`cut`, zero jerk) and marked ``truncated``."""
         if exact and self.duration_lower_bound(start, goal) > max_duration + 1e-9:
             return None
         try:
@@ -177,7 +173,7 @@ class Steering(ABC):
         cuts = ()
         truncated = False
         if truncate and dur > max_duration:
-            traj, dur, cuts = self._cut(traj, max_duration)
+            traj, dur, cuts = self.cut(traj, max_duration, zero_jerk=True)
             truncated = True
         if not dur > 1e-9:
             return None
