@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from flightsamp.optimize.base import Candidate, LocalOptimizer
-from flightsamp.optimize.shortcut import draw_times, locate, shortcut_piece, state_at
+from flightsamp.optimize.shortcut import draw_times, locate, shortcut_piece
 
 
 class SAExtendedShortcut(LocalOptimizer):
@@ -62,8 +62,8 @@ class SAExtendedShortcut(LocalOptimizer):
         segs = best.segments[a:b]
         i, l1 = locate(segs, t1)
         j, l2 = locate(segs, t2)
-        Q1 = self._around(state_at(self.problem.problem, segs[i], l1))
-        Q2 = self._around(state_at(self.problem.problem, segs[j], l2))
+        Q1 = self._around(self.problem.problem.state_at(segs[i], l1))
+        Q2 = self._around(self.problem.problem.state_at(segs[j], l2))
         cands = []
         for q1 in Q1:
             for q2 in Q2:
@@ -85,7 +85,7 @@ class SAExtendedShortcut(LocalOptimizer):
         i, l1 = locate(best.segments[a:b], t1)
         n_before = i + (1 if l1 > 1e-9 else 0)
         # from the end of the head's zero-jerk cut (shortcut_piece), so the link starts at jerk 0 where the path is
-        q_on = np.ascontiguousarray(new[n_before - 1].end_state) if l1 > 1e-9 else state_at(p, best.segments[a + i], l1)
+        q_on = np.ascontiguousarray(new[n_before - 1].end_state) if l1 > 1e-9 else p.state_at(best.segments[a + i], l1)
         link = p.steer(q_on, q1, truncate=False)
         if link is None or not self.problem.collision_free(link):
             return None

@@ -51,12 +51,6 @@ def locate(segments, t: float):
     raise ValueError("empty chain")
 
 
-def state_at(problem, seg, t_local: float) -> np.ndarray:
-    """The tree state of a segment of ``problem`` at local time ``t_local`` s (:meth:`Problem.state_at`: kinospline
-    (4, 3), pose (3,))."""
-    return problem.state_at(seg, t_local)
-
-
 def draw_pair(rng: np.random.Generator, duration_s: float, min_gap_s: float):
     """(t₁, t₂): two sorted uniform times in [0, ``duration_s``] s (two draws of ``rng``); None when t₂ − t₁ is below
     ``min_gap_s``."""
@@ -86,7 +80,7 @@ def cut_head(problem, seg, t_local: float):
     zero-jerk for kinosplines) and that cut's end state, from which a shortcut continuous up to the jerk starts;
     (None, state at ``t_local``) when ``t_local`` is the segment's start."""
     head = problem.cut_segment(seg, t_local) if t_local > 1e-9 else None
-    q1 = state_at(problem, seg, t_local) if head is None else np.ascontiguousarray(head.end_state)
+    q1 = problem.state_at(seg, t_local) if head is None else np.ascontiguousarray(head.end_state)
     return head, q1
 
 
@@ -104,7 +98,7 @@ def shortcut_piece(aprob, cand: Candidate, k: int, t1: float, t2: float, q1=None
     head, q_cut = cut_head(p, segs[i], l1)
     if q1 is None:
         q1 = q_cut
-    q2 = state_at(p, segs[j], l2) if q2 is None else q2
+    q2 = p.state_at(segs[j], l2) if q2 is None else q2
     if segs[j].duration - l2 < 1e-6:
         return None
     terminal = last_piece and j == len(segs) - 1
@@ -273,7 +267,7 @@ class SAShortcut(LocalOptimizer):
             return None
         head = []
         if head_steer and (i > 0 or l1 > 1e-9):
-            q1 = state_at(p, segs[i], l1)
+            q1 = p.state_at(segs[i], l1)
             with timer("steer"):
                 first = p.steer(p.start, q1, truncate=False)
             if first is None:
@@ -283,7 +277,7 @@ class SAShortcut(LocalOptimizer):
             with timer("steer"):
                 cut, q1 = cut_head(p, segs[i], l1)
             head = list(segs[:i]) + ([cut] if cut is not None else [])
-        q2 = state_at(p, segs[j], l2)
+        q2 = p.state_at(segs[j], l2)
         tail_steer = tail_steer and not last
         end = p.goal if (last or tail_steer) else segs[j].end_state
         with timer("steer"):
