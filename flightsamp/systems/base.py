@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsamp.layout import Layout
+from flightsamp.sensitivity.closed_loop import ClosedLoop
 from flightsamp.sensitivity.integrators import DEFAULT_INTEGRATOR
 
 
@@ -59,7 +60,6 @@ class System:
                                    desired sample (a tree root); ValueError (one line) where none exists.
     check_initial_states : callable  s (B, n_q + n_ξ) stacked [q, ξ] -> None; ValueError (one line) for states the
                                    kernels cannot start from (zero quaternion, singular controller state).
-    closed_loop_builder : callable  keyword arguments of :meth:`closed_loop` -> ClosedLoop with this system's defaults.
     """
 
     name: str
@@ -91,7 +91,6 @@ class System:
     kernel_options: Callable
     state_from_desired: Callable
     check_initial_states: Callable
-    closed_loop_builder: Callable = field(repr=False, default=None)
     state_space_factory: Callable = field(repr=False, default=None)
     segment_steering_factory: Callable = field(repr=False, default=None)
 
@@ -110,6 +109,7 @@ class System:
     def closed_loop(self, uncertainty=None, nominal=None, gains=None, integrator: str = DEFAULT_INTEGRATOR,
                     substeps: int = 1):
         """The :class:`~flightsamp.sensitivity.closed_loop.ClosedLoop` of this system (p, δp, nominal parameters and
-        gains default to the thesis's; the integrator to :data:`~flightsamp.sensitivity.closed_loop.DEFAULT_INTEGRATOR`)."""
-        return self.closed_loop_builder(uncertainty=uncertainty, nominal=nominal, gains=gains, integrator=integrator,
-                                        substeps=substeps)
+        gains default to the thesis's: ``default_uncertainty()``, ``params_type()``, ``gains_type()``; the integrator to
+        :data:`~flightsamp.sensitivity.closed_loop.DEFAULT_INTEGRATOR`)."""
+        return ClosedLoop(self, uncertainty or self.default_uncertainty(), nominal or self.params_type(),
+                          gains or self.gains_type(), integrator, substeps)

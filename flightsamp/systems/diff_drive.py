@@ -60,8 +60,7 @@ def diff_drive_dfl(
     substeps: int = 1,
 ) -> ClosedLoop:
     """Differential drive + DFL controller; defaults of §4.1.5.1."""
-    return ClosedLoop(DIFF_DRIVE, uncertainty or diff_drive_uncertainty(), nominal or DiffDriveParams(), gains or DFLGains(),
-                      integrator, substeps)
+    return DIFF_DRIVE.closed_loop(uncertainty, nominal, gains, integrator, substeps)
 
 
 def _state_space():
@@ -128,6 +127,5 @@ DIFF_DRIVE = System(
     kernel_options=_kernel_options,
     state_from_desired=_state_from_desired,
     check_initial_states=_check_initial_states,
-    closed_loop_builder=diff_drive_dfl,
     state_space_factory=_state_space,
 )

@@ -73,8 +73,7 @@ def quadrotor_lee(
     substeps: int = 1,
 ) -> ClosedLoop:
     """Quadrotor + Lee controller; defaults: Chapter 6 uncertainty and gains (§6.2.1)."""
-    return ClosedLoop(QUADROTOR, uncertainty or chapter6_uncertainty(), nominal or QuadrotorParams(), gains or LeeGains(),
-                      integrator, substeps)
+    return QUADROTOR.closed_loop(uncertainty, nominal, gains, integrator, substeps)
 
 
 def _state_space():
@@ -150,6 +149,5 @@ QUADROTOR = System(
     kernel_options=_kernel_options,
     state_from_desired=_state_from_desired,
     check_initial_states=_check_initial_states,
-    closed_loop_builder=quadrotor_lee,
     state_space_factory=_state_space,
 )
