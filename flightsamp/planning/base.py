@@ -34,10 +34,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightsamp.planning.spaces import KinosplineSpace, StateSpace, desired_to_state, flat_states, state_to_desired
+from flightsamp.planning.spaces import StateSpace, desired_to_state, flat_states, state_to_desired
 from flightsamp.sensitivity.closed_loop import DEFAULT_INTEGRATOR, ClosedLoop, SensitivityConditions, TubeResult
 from flightsamp.steering.base import LocalTrajectory, Steering, SteerResult
-from flightsamp.steering.kinospline import KinosplineSteering
 from flightsamp.trajectory import DesiredTrajectory, hold_last
 
 log = logging.getLogger(__name__)
@@ -241,8 +240,8 @@ class Problem:
     sample_speed_m_s : float        sampled velocities are uniform in ±this per axis (accelerations 0; kinosplines).
     nn_velocity_weight_s : float    nearest neighbours use the embedding [x, τ v] with τ = this (kinosplines).
     goal_bias : float               probability of sampling the goal.
-    steering : Steering             the local planner (None: kinospline steering with ``limits``).
-    space : StateSpace              the tree states (None: kinospline states).
+    steering : Steering             the local planner (the System's ``steering_factory``).
+    space : StateSpace              the tree states (the System's ``state_space_factory``).
     """
 
     mission: object
@@ -254,6 +253,8 @@ class Problem:
     goal: np.ndarray
     bounds_min: np.ndarray
     bounds_max: np.ndarray
+    steering: Steering
+    space: StateSpace
     max_local_duration_s: float = 1.0
     max_connection_duration_s: float = 3.0
     planar_altitude_m: float | None = None
@@ -261,14 +262,6 @@ class Problem:
     nn_velocity_weight_s: float = 0.3
     goal_bias: float = 0.05
     mission_path: str = ""
-    steering: Steering | None = None
-    space: StateSpace | None = None
-
-    def __post_init__(self):
-        if self.steering is None:
-            self.steering = KinosplineSteering(self.limits, max_duration=self.max_local_duration_s)
-        if self.space is None:
-            self.space = KinosplineSpace()
 
     @classmethod
     def from_mission(cls, mission, *, integrator: str = DEFAULT_INTEGRATOR, substeps: int = 1, mission_path: str = "", **overrides) -> Problem:
@@ -299,8 +292,7 @@ class Problem:
         checker = FeasibilityChecker.from_mission(mission)
         lo, hi = space.bounds(mission)
         return cls(mission, cl, checker, steering.segment_limits, float(mission.dt_s), space.state_of_waypoint(mission.start),
-                   space.state_of_waypoint(mission.goal), lo, hi, mission_path=mission_path, steering=steering,
-                   space=space, **kw)
+                   space.state_of_waypoint(mission.goal), lo, hi, steering, space, mission_path=mission_path, **kw)
 
     def close(self) -> None:
         self.checker.close()
