@@ -273,7 +273,7 @@ class Problem:
         from flightsamp.worlds.feasibility import FeasibilityChecker
 
         system = mission.system_info
-        if mission.steering.kind != system.steering_kind or system.state_space_factory is None:
+        if mission.steering.kind != system.steering_kind:
             raise ValueError(f"mission {mission.name}: the planners support quadrotor missions with kinospline steering and "
                              f"differential-drive missions with dubins steering, got "
                              f"{mission.system} with {mission.steering.kind}")

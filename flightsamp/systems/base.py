@@ -91,8 +91,8 @@ class System:
     kernel_options: Callable
     state_from_desired: Callable
     check_initial_states: Callable
-    state_space_factory: Callable = field(repr=False, default=None)
-    segment_steering_factory: Callable = field(repr=False, default=None)
+    state_space_factory: Callable = field(repr=False)
+    segment_steering_factory: Callable = field(repr=False)
 
     @property
     def planar(self) -> bool:
