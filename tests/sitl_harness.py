@@ -143,3 +143,18 @@ class Lockstep:
         self.heartbeat = None
         self.run_until(lambda: self.heartbeat is not None, max_s)
         return self.heartbeat
+
+    def pump(self, drop=None):
+        """(recv, clock) for a waiting client such as the log fetcher: each wait moves the vehicle's clock by up to
+        10 ms in physics periods (the vehicle handles what the client sent, then steps and sends); ``drop(msg)``
+        True loses a message on the way."""
+        h = self.vehicle.plant.h
+
+        def recv(timeout_s: float) -> list:
+            self.vehicle.poll(0.0)
+            for _ in range(max(1, int(round(min(timeout_s, 0.01) / h)))):
+                self.clock.advance(h)
+                self.vehicle.advance_to(self.clock.now())
+            return [m for m in self.client.recv(0.0) if drop is None or not drop(m)]
+
+        return recv, self.clock.now

@@ -17,21 +17,6 @@ from flightsamp.bridge.logfetch import LOG_DATA_BYTES, LogFetchError, fetch_log,
 EXCERPT = Path(__file__).parents[1] / "logs" / "data" / "px4_sih_offboard_hover_excerpt.ulg.xz"
 
 
-def _pump(ls: Lockstep, drop=None):
-    """(recv, clock) for the fetcher: each wait moves the vehicle's clock by up to 10 ms in physics periods (the vehicle
-    handles what the client sent, then steps and sends); ``drop(msg)`` True loses a message on the way."""
-    h = ls.vehicle.plant.h
-
-    def recv(timeout_s: float) -> list:
-        ls.vehicle.poll(0.0)
-        for _ in range(max(1, int(round(min(timeout_s, 0.01) / h)))):
-            ls.clock.advance(h)
-            ls.vehicle.advance_to(ls.clock.now())
-        return [m for m in ls.client.recv(0.0) if drop is None or not drop(m)]
-
-    return recv, ls.clock.now
-
-
 @pytest.fixture
 def log_dir(tmp_path):
     """Three logs, by name as PX4 names them: an excerpt of a real PX4 ULog (885 kB, 9 800+ packets), a short file whose
@@ -48,7 +33,7 @@ def log_dir(tmp_path):
 
 def test_list_then_fetch_every_log_byte_for_byte(log_dir, tmp_path):
     with Lockstep(VehicleConfig(log_dir=str(log_dir))) as ls:
-        recv, clock = _pump(ls)
+        recv, clock = ls.pump()
         target = find_autopilot(ls.client, recv=recv, clock=clock)
         assert target == (ls.vehicle.cfg.sysid, 1)
         entries = list_logs(ls.client, target, recv=recv, clock=clock)
@@ -83,7 +68,7 @@ def test_lost_log_data_packets_are_asked_again_until_the_file_is_whole(log_dir, 
     src = sorted(log_dir.glob("*.ulg"))[2]
     size = src.stat().st_size
     with Lockstep(VehicleConfig(log_dir=str(log_dir))) as ls:
-        recv, clock = _pump(ls, drop)
+        recv, clock = ls.pump(drop)
         entries = list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock)
         res = fetch_log(ls.client, entries[2], tmp_path / "got.ulg", (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock)
         server_requests = list(ls.vehicle.log_server.requests)
@@ -99,7 +84,7 @@ def test_lost_log_data_packets_are_asked_again_until_the_file_is_whole(log_dir, 
 
 def test_a_vehicle_that_never_completes_is_a_clear_error_and_nothing_is_written(log_dir, tmp_path):
     with Lockstep(VehicleConfig(log_dir=str(log_dir))) as ls:
-        recv, clock = _pump(ls, drop=lambda m: m.get_type() == "LOG_DATA" and m.ofs >= 900)   # the last packet never comes
+        recv, clock = ls.pump(drop=lambda m: m.get_type() == "LOG_DATA" and m.ofs >= 900)   # the last packet never comes
         entries = list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock)
         with pytest.raises(LogFetchError, match=r"1 ranges \(101 bytes\) still missing after 3 rounds"):
             fetch_log(ls.client, entries[1], tmp_path / "got.ulg", (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock, max_rounds=3,
@@ -109,10 +94,10 @@ def test_a_vehicle_that_never_completes_is_a_clear_error_and_nothing_is_written(
 
 def test_no_logs_and_no_log_server():
     with Lockstep(VehicleConfig(log_dir="/nonexistent-folder")) as ls:
-        recv, clock = _pump(ls)
+        recv, clock = ls.pump()
         assert list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock) == []
     with Lockstep(VehicleConfig()) as ls:   # no log_dir: the vehicle does not answer LOG_* (as a vehicle without logs)
-        recv, clock = _pump(ls)
+        recv, clock = ls.pump()
         with pytest.raises(LogFetchError, match="no LOG_ENTRY"):
             list_logs(ls.client, (ls.vehicle.cfg.sysid, 1), recv=recv, clock=clock, timeout_s=0.2, attempts=2)
 

@@ -363,15 +363,7 @@ def test_fetch_log_reports_the_bytes_held_after_every_new_packet_also_when_packe
     rng = np.random.default_rng(3)
     calls = []
     with Lockstep(VehicleConfig(log_dir=str(d))) as ls:
-        h = ls.vehicle.plant.h
-
-        def recv(timeout_s: float) -> list:
-            ls.vehicle.poll(0.0)
-            for _ in range(max(1, int(round(min(timeout_s, 0.01) / h)))):
-                ls.clock.advance(h)
-                ls.vehicle.advance_to(ls.clock.now())
-            return [m for m in ls.client.recv(0.0) if m.get_type() != "LOG_DATA" or rng.random() >= 0.1]
-
+        recv, _ = ls.pump(drop=lambda m: m.get_type() == "LOG_DATA" and rng.random() < 0.1)
         target = (ls.vehicle.cfg.sysid, 1)
         entry = list_logs(ls.client, target, recv=recv, clock=ls.clock.now)[0]
         res = fetch_log(ls.client, entry, tmp_path / "got.ulg", target, recv=recv, clock=ls.clock.now,
