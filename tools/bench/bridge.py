@@ -52,6 +52,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT)]
+from tools.bench._report import write_json  # noqa: E402
 
 RT_PRIORITY = 10
 LIMITS = np.array([[5.0, 1.5, 15.0, 30.0]] * 3 + [[0.5, 0.25, 8.0, 16.0]])
@@ -308,9 +309,7 @@ def main(argv=None) -> int:
 
 
 def _write(path, out: dict) -> None:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(out, indent=2) + "\n")
-    print(json.dumps(out, indent=2))
+    write_json(path, out, echo=True)
     f = out.get("flood")
     if f:
         print(f"\n| garbage flood, {f['rate_hz_per_port']:.0f} datagrams/s per port, {f['senders']} sockets | bridge | vehicle |\n"

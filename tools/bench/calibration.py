@@ -36,14 +36,12 @@ residuals, and the model fitted with them.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
-
 import numpy as np  # noqa: E402
 
 from flightsamp.calibration.crossval import group_cross_validation  # noqa: E402
@@ -60,6 +58,7 @@ from flightsamp.calibration.sources import (  # noqa: E402
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from flightsamp.logs.genom import read_genom_flight  # noqa: E402
+from tools.bench._report import write_json  # noqa: E402
 
 SHARED_FLIGHTS = ROOT.parent / "shared" / "data" / "camp-flights"
 FLIGHTS = SHARED_FLIGHTS if SHARED_FLIGHTS.is_dir() else ROOT / "data" / "camp-flights"
@@ -254,11 +253,6 @@ def print_full(out, main_, rows, ident, n_flights) -> None:
           "k_R", [round(x, 3) for x in ident.gains.k_R], "k_w", [round(x, 3) for x in ident.gains.k_omega],
           f"m_c {ident.mass_feedforward_kg:.3f} kg, thrust R² {ident.force_r2:.3f}, torque R² {[round(float(x), 3) for x in ident.torque_r2]}")
 
-
-def write_json(path, out) -> None:
-    if path:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(out, indent=2))
 
 
 def main(argv=None) -> int:

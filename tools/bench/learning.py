@@ -46,7 +46,6 @@ runs), medians of repeated rounds. Keys:
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import statistics
@@ -59,8 +58,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path[0] = str(ROOT)  # the repository's packages, not an installed flightsamp
-
 from flightsamp.learning.dataset import TRAINING_INTEGRATOR, DatasetConfig, generate_split, local_client  # noqa: E402
+from tools.bench._report import write_json  # noqa: E402
 
 
 def median_ms(fn, repeat: int, number: int) -> tuple[float, float]:
@@ -336,8 +335,7 @@ def main(argv=None) -> int:
     if a.window_only:
         out = {"quick": quick, "machine_cores": os.cpu_count(), "timing": "process CPU time (*_cpu_s) and wall time (*_time_s)"}
         window(out, a, LearnedTubeBackend.load(a.model))
-        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.json).write_text(json.dumps(out, indent=2))
+        write_json(a.json, out)
         for k, v in out.items():
             print(f"{k:36s} {v}")
         return 0
@@ -372,8 +370,7 @@ def main(argv=None) -> int:
     if not a.skip_window:
         window(out, a, be)
     out["wall_s"] = time.perf_counter() - t_start
-    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.json).write_text(json.dumps(out, indent=2))
+    write_json(a.json, out)
     for k in SUMMARY_KEYS:
         if k in out:
             print(f"{k:36s} {out[k]}")

@@ -27,13 +27,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
-
 import argparse  # noqa: E402
 import json  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+
+from tools.bench._report import write_json  # noqa: E402
 
 
 def _raw_rate(path: Path, n: int) -> float:
@@ -273,9 +274,7 @@ def main() -> int:
         write_review(ReviewInput(flight=f, tubes=tubes_dict(res), name=f.name), tmp / "split.rrd")
         t3 = time.perf_counter()
         out.update(review_read_s=round(t1 - t0, 3), review_tubes_s=round(t2 - t1, 3), review_rrd_s=round(t3 - t2, 3))
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
-    print(json.dumps(out, indent=2))
+    write_json(args.json, out, echo=True)
     return 0
 
 

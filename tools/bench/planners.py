@@ -29,7 +29,6 @@ when the decoupled result is better).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -38,10 +37,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path[0] = str(ROOT)  # not tools/bench itself: its modules would shadow the standard library
-
 from flightsamp.planning.base import Problem, StopCondition  # noqa: E402
 from flightsamp.planning.registry import planner_class  # noqa: E402
 from flightsamp.worlds import load_mission  # noqa: E402
+from tools.bench._report import write_json  # noqa: E402
 
 
 def sil_validation(problem, result, rollouts: int, seed: int) -> dict:
@@ -91,8 +90,7 @@ def run(problem, name, seeds, max_iterations, time_limit, rollouts, conv=0.05, *
 def _partial(path, out, window) -> None:
     """Write what is measured so far (a long run cut short still leaves its numbers)."""
     d = {**out, "partial": True, "window": {k: {kk: vv for kk, vv in v.items() if kk != "results"} for k, v in window.items()}}
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(d, indent=2))
+    write_json(path, d)
 
 
 def _long_shortcuts(p, dec: dict, tl: float) -> tuple[list, list, list]:
@@ -225,8 +223,7 @@ def main(argv=None) -> int:
     for v in out["window"].values():
         v.pop("results", None)
     out["bench_wall_time_s"] = time.perf_counter() - t0
-    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.json).write_text(json.dumps(out, indent=2))
+    write_json(a.json, out)
     print(f"{'key':40s} value")
     for k, v in out.items():
         if not isinstance(v, dict):

@@ -26,7 +26,6 @@ Keys (every number measured in this run):
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -39,6 +38,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # this file is named sim.py: keep its folder off the path so that ``import sim`` finds the package
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "sim")]
+from tools.bench._report import write_json  # noqa: E402
 
 
 def _figure_eight_problem():
@@ -162,9 +162,7 @@ def main(argv=None) -> int:
     out["rotorpy_realtime_factor"] = _rotorpy_factor(500.0, 3.0 if args.quick else 15.0)
     out["rotorpy_100hz_realtime_factor"] = _rotorpy_factor(100.0, 3.0 if args.quick else 15.0)
     out["speedup_vs_rotorpy_single"] = out["single_rollout_realtime_factor"] / out["rotorpy_realtime_factor"]
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
-    print(json.dumps(out, indent=2))
+    write_json(args.json, out, echo=True)
     return 0
 
 

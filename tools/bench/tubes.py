@@ -24,7 +24,6 @@ warmed first and cached on disk).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -33,10 +32,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-
 from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight  # noqa: E402
 from flightsamp.systems.diff_drive import diff_drive_dfl  # noqa: E402
 from flightsamp.systems.quadrotor import quadrotor_lee  # noqa: E402
+from tools.bench._report import write_json  # noqa: E402
 
 TARGETS = {
     "quadrotor_100_single_ms": ("<=", 0.03),
@@ -154,8 +153,7 @@ def main(argv=None) -> int:
             mark = f"{tgt[0]} {tgt[1]:g} {'ok' if ok else 'MISSED'}"
         print(f"{key:40s} {val:12.5g}  {mark}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2))
+        write_json(args.json, out)
     return 0
 
 
