@@ -72,6 +72,7 @@ def test_box_kernels_agree_across_backends(monkeypatch):
     for be in ("c", "numba"):
         monkeypatch.setenv("FLIGHTSAMP_KERNEL_BACKEND", be)
         cl = quadrotor_lee(uncertainty=chapter6_uncertainty().with_set("box"), integrator="rk2")
+        assert getattr(cl.kernels(), "BACKEND", "numba") == be  # else both runs are numba's, compared with itself
         out[be] = (cl.tubes(traj), cl.tubes_batch([traj, traj]).item(0))
     for a, b in zip(out["c"], out["numba"]):
         np.testing.assert_allclose(a.r_q, b.r_q, rtol=1e-9, atol=1e-13)
