@@ -92,7 +92,12 @@ def test_connect_truncates_or_connects_exactly(make):
     assert exact is not None and not exact.truncated and exact.duration == pytest.approx(T)
     # the edge's samples are a DesiredTrajectory of the method's layout, starting at the start
     d = steering.sample_edge(half.trajectory, 0.05)
-    assert isinstance(d, DesiredTrajectory) and d.layout is steering.sample_edge(full.trajectory, 0.05).layout
+    whole = steering.sample_edge(full.trajectory, 0.05)
+    assert isinstance(d, DesiredTrajectory) and d.layout is whole.layout
+    dim = d["pos"].shape[1]
+    np.testing.assert_allclose(d["pos"][0], start[:dim, 0] if start.ndim == 2 else start[:dim], atol=1e-9)
+    n = int(T / 4 / 0.05)  # before the cut, the cut edge's samples are the whole edge's
+    assert n >= 2 and np.allclose(d.samples[:n], whole.samples[:n])
     assert np.shape(steering.segment_limits)[0] >= 2 and steering.max_local_duration_s == pytest.approx(1.0)
 
 
