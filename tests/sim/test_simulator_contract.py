@@ -5,10 +5,9 @@ around its nominal closed loop and so tracks the desired trajectory, and the sam
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 import pytest
+from flightsamp.sim.monte_carlo import simulator_class
 from flightsamp.sim.simulator import MocapModel, SimConfig
 
 from flightsamp.examples import diff_drive_slalom, quadrotor_figure_eight
@@ -19,6 +18,10 @@ EXAMPLES = {"quadrotor": quadrotor_figure_eight, "diff_drive": diff_drive_slalom
 #: The simulator (RK4 500 Hz, controller on a 500 Hz zero-order hold) against the converged continuous closed loop
 #: the tubes are computed on (core RK4, 25 sub-steps): the hold's error, in the state's units (m, rad, m/s …).
 HOLD_TOLERANCE = 1e-3
+#: How far a nominal rollout's position may stray from the desired one (m): measured 0.029 m on the quadrotor's figure
+#: eight, 0.0003 m on the diff drive's slalom. The tube check alone bounds the rollout by the nominal closed loop, which
+#: a controller that does not track would move along with it.
+TRACKING_M = 0.05
 
 
 def test_every_registered_system_has_an_example_trajectory():
@@ -28,10 +31,9 @@ def test_every_registered_system_has_an_example_trajectory():
 @pytest.fixture(scope="module", params=sorted(SYSTEMS))
 def case(request):
     system = SYSTEMS[request.param]
-    module, _, cls = system.simulator_ref.partition(":")
     cl = system.closed_loop(integrator="rk4", substeps=25)
     traj = EXAMPLES[system.name](100)
-    sim = getattr(importlib.import_module(module), cls)(cl.nominal, cl.gains, SimConfig())
+    sim = simulator_class(system.name)(cl.nominal, cl.gains, SimConfig())
     return system, cl, traj, sim
 
 
@@ -63,6 +65,7 @@ def test_a_nominal_rollout_stays_in_its_tube_and_tracks_the_desired_trajectory(c
     err = np.linalg.norm(q[:, pos] - traj["pos"], axis=1)
     allowed = np.linalg.norm(tubes.q_n[:, pos] - traj["pos"], axis=1) + np.linalg.norm(tubes.r_q[:, pos], axis=1)
     assert np.all(err <= allowed + HOLD_TOLERANCE), (err - allowed).max()
+    assert err.max() < TRACKING_M, err.max()
 
 
 def test_the_same_seed_gives_the_same_rollouts(case):
