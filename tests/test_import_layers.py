@@ -114,15 +114,16 @@ def test_the_graph_sees_function_level_imports_and_finds_a_cycle(tmp_path):
     pkg.mkdir(parents=True)
     for f in (tmp_path / "flightsamp" / "__init__.py", pkg / "__init__.py"):
         f.write_text("")
-    (pkg / "a.py").write_text("from flightsamp.cli.b import thing\n")
+    (pkg / "a.py").write_text("from flightsamp.cli.b import thing\nimport flightsamp.sim.sitl\n")  # the CLI may import sim
     (pkg / "b.py").write_text("def thing():\n    from . import a\n    return a\n")
     (tmp_path / "flightsamp" / "core.py").write_text("def f():\n    import flightsamp.sim.sitl\n")
     saved = ROOT, PACKAGE
     ROOT, PACKAGE = tmp_path, tmp_path / "flightsamp"
     try:
         assert import_cycles(import_graph()) == [("flightsamp.cli.a", "flightsamp.cli.b")]
-        with pytest.raises(AssertionError, match=r"flightsamp/core.py:2: flightsamp.sim.sitl"):
+        with pytest.raises(AssertionError, match=r"flightsamp/core.py:2: flightsamp.sim.sitl") as e:
             test_only_the_command_line_imports_the_simulator()
+        assert "cli/a.py" not in str(e.value), e.value  # the command line's own import of the simulator is allowed
     finally:
         ROOT, PACKAGE = saved
 
