@@ -117,6 +117,19 @@ def test_segments_cut_and_states_through_the_dubins_steering(problem, sarrt_plan
     np.testing.assert_array_equal(plain.desired.samples, last.desired.samples[:-1])
 
 
+def _check_pose_chain(p, segs):
+    """A chain of Dubins edges from the start to the goal (each edge starting where the last ends, the last one
+    terminal); its concatenated desired trajectory."""
+    for a, b in zip(segs[:-1], segs[1:]):
+        np.testing.assert_allclose(b.start, a.end_state, atol=1e-9)
+    np.testing.assert_allclose(segs[0].start, p.start, atol=1e-12)
+    assert segs[-1].terminal and not any(s.terminal for s in segs[:-1])
+    d = concatenate(segs)
+    assert d.layout is DIFF_DRIVE_DESIRED
+    np.testing.assert_allclose(d["pos"][-1], p.goal[:2], atol=1e-12)
+    return d
+
+
 def test_sashortcut_on_the_corridor_keeps_a_robust_pose_chain(problem, sarrt_plan):
     """SAShortcut (Algorithm 4.6) cuts and re-steers Dubins edges: the result is a robust chain of Dubins edges from the
     start to the goal whose sensitivity cost is not above the input's."""
@@ -127,15 +140,8 @@ def test_sashortcut_on_the_corridor_keeps_a_robust_pose_chain(problem, sarrt_pla
     sp = SensitivityProblem(problem, SensitivityCost())
     start = sp.candidate(sarrt_plan.segments)
     res = SAShortcut(resteer=0.5).minimize(sp, start, np.random.default_rng(3), OptimizeStop(40, None, 0.05, 10_000))
-    segs = res.candidate.segments
     assert res.stats.solutions >= 1, "no candidate accepted: the test would not test the cut path"
-    for a, b in zip(segs[:-1], segs[1:]):
-        np.testing.assert_allclose(b.start, a.end_state, atol=1e-9)
-    np.testing.assert_allclose(segs[0].start, problem.start, atol=1e-12)
-    assert segs[-1].terminal and not any(s.terminal for s in segs[:-1])
-    d = concatenate(segs)
-    assert d.layout is DIFF_DRIVE_DESIRED
-    np.testing.assert_allclose(d["pos"][-1], problem.goal[:2], atol=1e-12)
+    d = _check_pose_chain(problem, res.candidate.segments)
     tubes = problem.tubes(d, problem.root_conditions, store_sensitivity=True)
     assert problem.robust_check(tubes).feasible
     assert res.fun <= sp.evaluate([start])[0].cost
@@ -172,14 +178,7 @@ def test_extended_shortcut_on_the_corridor_samples_poses_around_the_path(problem
     res = rec.minimize(sp, start, np.random.default_rng(3), OptimizeStop(30, None, 0.05, 10_000))
     assert len(rec.seen) > 1, "no shortcut was joined: the test would not test the join path"
     for cand in rec.seen:  # every candidate (accepted or not) is a chain of Dubins edges from the start to the goal
-        segs = cand.segments
-        for a, b in zip(segs[:-1], segs[1:]):
-            np.testing.assert_allclose(b.start, a.end_state, atol=1e-9)
-        np.testing.assert_allclose(segs[0].start, problem.start, atol=1e-12)
-        assert segs[-1].terminal and not any(s.terminal for s in segs[:-1])
-        d = concatenate(segs)
-        assert d.layout is DIFF_DRIVE_DESIRED
-        np.testing.assert_allclose(d["pos"][-1], problem.goal[:2], atol=1e-12)
+        d = _check_pose_chain(problem, cand.segments)
         assert problem.checker.check_states(desired_poses(d.samples)).feasible  # plainly collision-free
     d = concatenate(res.candidate.segments)
     assert problem.robust_check(problem.tubes(d, problem.root_conditions, store_sensitivity=True)).feasible
