@@ -1,6 +1,6 @@
 """The test tree itself: pytest's default import mode needs unique test-module basenames across folders, and every test
 folder mirrors a package (``tests/bridge`` ↔ ``flightsamp/bridge``, ``tests/sim/sitl`` ↔ ``sim/sitl``) so that a module's
-tests are found where the module is. Helpers shared by several folders (``sitl_harness.py``, ``jitter.py``) live in
+tests are found where the module is. Helpers shared by several folders (``sitl_harness.py``, ``jitter.py``, ``genom_edit.py``) live in
 ``tests/`` itself, which pytest puts on ``sys.path`` for ``tests/conftest.py``."""
 
 from collections import Counter
@@ -46,5 +46,5 @@ def test_the_mirror_rule_refuses_a_folder_without_a_package():
 
 def test_shared_helpers_are_not_inside_one_test_folder():
     """The lockstep harness and the jitter probe serve tests/bridge and tests/sim/sitl: they sit in tests/."""
-    for name in ("sitl_harness.py", "jitter.py"):
+    for name in ("sitl_harness.py", "jitter.py", "genom_edit.py"):
         assert [p.relative_to(TESTS) for p in TESTS.rglob(name)] == [Path(name)]

@@ -5,12 +5,11 @@ short run of the command on real flights."""
 from __future__ import annotations
 
 import json
-import lzma
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+from genom_edit import copy_with_pom_meas
 
 from flightsamp.calibration import crossval as C
 from flightsamp.calibration import ranges as R
@@ -172,22 +171,16 @@ def test_clean_mocap_drops_and_counts_by_reason():
 @pytest.fixture(scope="module")
 def dropout_flight(tmp_path_factory):
     """window/RRTstar/Traj_0 with 6 of its mocap rows replaced by drop-outs (all zero)."""
-    src = FLIGHTS / "window/RRTstar/Traj_0"
+    def dropouts(lines, cols, rows):
+        for i in rows[100:160:10]:
+            f = lines[i].split()
+            for c in ("x", "y", "z", "qw", "qx", "qy", "qz"):
+                f[cols.index(c)] = "0"
+            lines[i] = " ".join(f)
+        return lines
+
     folder = tmp_path_factory.mktemp("camp") / "window" / "RRTstar" / "Traj_0"
-    shutil.copytree(src, folder)
-    meas = folder / "pom_meas.log.xz"
-    lines = lzma.open(meas, "rt").read().splitlines()
-    meas.unlink()
-    head = next(i for i, line in enumerate(lines) if line and not line.startswith("#"))
-    cols = lines[head].split()
-    rows = [i for i in range(head + 1, len(lines)) if lines[i].split()[:1] == ["1"]]
-    for i in rows[100:160:10]:
-        f = lines[i].split()
-        for c in ("x", "y", "z", "qw", "qx", "qy", "qz"):
-            f[cols.index(c)] = "0"
-        lines[i] = " ".join(f)
-    (folder / "pom_meas.log").write_text("\n".join(lines) + "\n")
-    return folder
+    return copy_with_pom_meas(FLIGHTS / "window/RRTstar/Traj_0", folder, dropouts)
 
 
 def test_calibrate_group_cv_on_real_flights(dropout_flight, tmp_path, capsys):

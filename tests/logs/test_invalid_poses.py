@@ -4,11 +4,10 @@ dropped by ``import-genom`` and counted, never judged as deviations, and never s
 from __future__ import annotations
 
 import argparse
-import lzma
-import shutil
 
 import numpy as np
 import pytest
+from genom_edit import copy_with_pom_meas
 
 from flightsamp.bridge.replay import ReplayConfig, load_replay
 from flightsamp.cli import conformance, import_genom, import_ulog, log, replay, review
@@ -43,26 +42,21 @@ def test_valid_pose_mask():
 def with_dropouts(tmp_path_factory):
     """The flight's folder with 12 mocap drop-outs (all zero, as OptiTrack logs them) and 1 row with a '-' field
     inserted among its pom_meas rows."""
-    folder = tmp_path_factory.mktemp("genom") / "window" / "SARRTstar" / "Traj_1"
-    shutil.copytree(FLIGHT, folder)
-    src = folder / "pom_meas.log.xz"
-    lines = lzma.open(src, "rt").read().splitlines()
-    src.unlink()
-    header_at = next(i for i, line in enumerate(lines) if line and not line.startswith("#"))
-    cols = lines[header_at].split()
-    pose_cols = [cols.index(c) for c in ("x", "y", "z", "qw", "qx", "qy", "qz")]
-    mocap_rows = [i for i in range(header_at + 1, len(lines)) if lines[i].split()[:1] == ["1"]]
-    out = list(lines)
-    for n, i in enumerate(mocap_rows[40:40 + 13 * 20:20]):           # after every 20th mocap row from the 40th
-        f = lines[i].split()
-        f[cols.index("ts")] = f"{float(f[cols.index('ts')]) + 0.001:.9f}"
-        for c in pose_cols:
-            f[c] = "0"
-        if n == 12:
-            f[pose_cols[4]] = "-"                                     # qx missing: NaN
-            f[pose_cols[3]] = "1"
-        out[i] = lines[i] + "\n" + " ".join(f)
-    (folder / "pom_meas.log").write_text("\n".join(out) + "\n")
+    def dropouts(lines, cols, mocap_rows):
+        pose_cols = [cols.index(c) for c in ("x", "y", "z", "qw", "qx", "qy", "qz")]
+        out = list(lines)
+        for n, i in enumerate(mocap_rows[40:40 + 13 * 20:20]):           # after every 20th mocap row from the 40th
+            f = lines[i].split()
+            f[cols.index("ts")] = f"{float(f[cols.index('ts')]) + 0.001:.9f}"
+            for c in pose_cols:
+                f[c] = "0"
+            if n == 12:
+                f[pose_cols[4]] = "-"                                     # qx missing: NaN
+                f[pose_cols[3]] = "1"
+            out[i] = lines[i] + "\n" + " ".join(f)
+        return out
+
+    folder = copy_with_pom_meas(FLIGHT, tmp_path_factory.mktemp("genom") / "window" / "SARRTstar" / "Traj_1", dropouts)
     assert len(read_genom_table(folder / "pom_meas.log")) == len(read_genom_table(FLIGHT / "pom_meas.log.xz")) + 13
     return folder
 
