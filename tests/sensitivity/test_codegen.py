@@ -16,6 +16,8 @@ def test_cache_dir_follows_the_environment(tmp_path, monkeypatch):
 def test_digest_names_the_content():
     assert codegen.digest("a") == codegen.digest("a") and codegen.digest("a") != codegen.digest("b")
     assert len(codegen.digest("a")) == 16
+    # the same name in every process and on every machine (the kernel cache is shared): SHA-256's, not hash()'s
+    assert codegen.digest("a") == "ca978112ca1bbdca"
 
 
 def test_load_generated_writes_once_imports_and_registers(tmp_path):
