@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,10 +24,6 @@ from flightsamp.layout import Layout
 from flightsamp.sensitivity import kernels as _kernels
 from flightsamp.sensitivity.integrators import DEFAULT_INTEGRATOR, INTEGRATORS  # noqa: F401 (re-exported)
 from flightsamp.trajectory import DesiredTrajectory
-
-if TYPE_CHECKING:  # the systems package builds closed loops: it imports this module, not the other way round
-    from flightsamp.systems.base import System
-
 
 
 @dataclass(frozen=True)
@@ -210,7 +205,7 @@ class ClosedLoop:
     substeps : int  Runge–Kutta sub-steps per sample (ignored by Euler).
     """
 
-    system: System
+    system: object  # a flightsamp.systems.base.System (the systems package imports this module, not the reverse)
     uncertainty: UncertainParameters
     nominal: object
     gains: object

@@ -62,6 +62,11 @@ def test_setpoint_schedule_on_the_wall_clock_within_the_measured_jitter(short_pl
     print(f"during the flight: {during}")
     if res.status is FlightStatus.FAULT and _saturated(during):
         pytest.skip(f"the machine lost real time during the flight ({during}): {res.fault}")
+    if res.status is FlightStatus.PREFLIGHT_FAILED and "setpoint stream" in res.message and during.max > PERIOD_S:
+        # the gate wants 1 s of setpoints without a gap over one period before OFFBOARD (PX4's advice); a stall longer
+        # than a period, measured here, makes that refusal the right answer, not a fault of the schedule under test
+        pytest.skip(f"a stall of {1e3 * during.max:.0f} ms (> one {1e3 * PERIOD_S:.0f} ms period) broke the pre-OFFBOARD stream: "
+                    f"{res.message}")
     assert res.status is FlightStatus.COMPLETED, res.events
     t = np.asarray(res.send_times_s)
     d = np.diff(t)
