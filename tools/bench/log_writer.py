@@ -163,6 +163,163 @@ def _median_rate(path: Path, items: list, baseline: bool, queued: bool, repeats:
     return float(np.median([r[0] for r in runs])), float(np.median([r[1] for r in runs]))
 
 
+#: issue 21's promise for the live path, input messages per second
+TARGET_MSGS_PER_S = 200_000
+
+
+def _written_records(path: Path) -> list[tuple[str, int, bytes]]:
+    """``(topic, log_time_ns, data)`` of every message record of ``path``, read back with mcap's own reader: the exact
+    bytes the live path wrote (the bridge's messages and the ``/state`` views), for the baselines."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return [(ch.topic, m.log_time, m.data) for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def _timed(fn) -> tuple[float, float]:
+    """(wall s, process CPU s, all threads) of ``fn()``."""
+    c0, s0 = time.process_time(), time.perf_counter()
+    fn()
+    return time.perf_counter() - s0, time.process_time() - c0
+
+
+def _sdk_log_cost(path: Path, records: list) -> tuple[float, float]:
+    """(wall s, CPU s) of foxglove-sdk's lowest-level write, ``BaseChannel.log(data, log_time)`` of pre-encoded bytes,
+    over ``records`` in order: one channel per topic, the writer options of :class:`LogWriter` (zstd at its level,
+    1 MiB chunks), no lock, no flusher; the file is closed inside the timing (the last chunk's compression)."""
+    import foxglove
+    from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+    from flightsamp.logs.mcap_writer import ZSTD_LEVEL
+
+    ctx = foxglove.Context()
+    w = foxglove.open_mcap(path, allow_overwrite=True, context=ctx,
+                           writer_options=MCAPWriteOptions(compression=MCAPCompression.Zstd, profile="", chunk_size=1 << 20,
+                                                           compression_level=ZSTD_LEVEL))
+    logs = {}
+    for topic, _, _ in records:
+        if topic not in logs:
+            logs[topic] = foxglove.Channel(topic, schema=foxglove.Schema(name=topic, encoding="jsonschema", data=b"{}"),
+                                           message_encoding="json", context=ctx).base.log
+    pairs = [(logs[topic], t, data) for topic, t, data in records]
+
+    def run():
+        for log, t, data in pairs:
+            log(data, t)
+        w.close()
+
+    return _timed(run)
+
+
+def _mcap_py_cost(path: Path, records: list) -> tuple[float, float]:
+    """(wall s, CPU s) of mcap's (pure Python) ``Writer.add_message`` of the same pre-encoded records, zstd at mcap's
+    default level, the file finished inside the timing."""
+    from mcap.writer import CompressionType, Writer
+
+    f = open(path, "wb")
+    w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+    w.start(profile="", library="bench")
+    ids = {}
+    for topic, _, _ in records:
+        if topic not in ids:
+            ids[topic] = w.register_channel(topic, "json", w.register_schema(topic, "jsonschema", b"{}"))
+    rows = [(ids[topic], t, data) for topic, t, data in records]
+
+    def run():
+        add = w.add_message
+        for cid, t, data in rows:
+            add(cid, t, data, t)
+        w.finish()
+        f.close()
+
+    return _timed(run)
+
+
+def _python_loop_cost(records: list) -> tuple[float, float]:
+    """(wall s, CPU s) of a pure-Python loop over the same records doing the least a writer must (unpack the tuple,
+    one dict look-up by topic, append a 3-tuple): the machine's Python speed, for reading the other rates."""
+    table = {topic: topic for topic, _, _ in records}
+    out: list = []
+
+    def run():
+        append, get = out.append, table.get
+        for topic, t, data in records:
+            append((get(topic), t, data))
+
+    return _timed(run)
+
+
+def live_absolute(tmp: Path, n: int, repeats: int = 3) -> dict:
+    """The absolute rate of the live path and its same-run baselines (median of ``repeats``, interleaved).
+
+    Live: ``n`` messages of :func:`flight_mix` through ``QueuedLog`` into ``LogWriter`` (flusher on). Each ``/state``
+    also writes ``/state/pose`` and ``/tf``, so the file holds more records than the bridge handed over: rates are
+    given per input message (``*_msgs_*``, what the target counts) and per written record (``*_records_*``, what the
+    baselines write). Baselines over the very records the live run wrote: foxglove-sdk's ``BaseChannel.log``,
+    mcap's ``Writer.add_message``, and a pure-Python loop. ``fraction_of_sdk_cpu`` = live records per CPU s ÷ the
+    SDK's records per CPU s (1.0: the writer costs no more than the SDK call it ends in).
+    """
+    items = flight_mix(n, baseline=False)
+    live, sdk, mcap_py, loop = [], [], [], []
+    records = None
+    for r in range(repeats):
+        live.append(_mix_cost(tmp / "abs_live.mcap", items))
+        if records is None:
+            records = _written_records(tmp / "abs_live.mcap")
+        sdk.append(_sdk_log_cost(tmp / f"abs_sdk{r}.mcap", records))
+        mcap_py.append(_mcap_py_cost(tmp / f"abs_mcap{r}.mcap", records))
+        loop.append(_python_loop_cost(records))
+    m = len(records)
+    med = lambda runs, i: float(np.median([x[i] for x in runs]))  # noqa: E731
+    out = {"messages": n, "records": m, "repeats": repeats, "target_msgs_per_s": TARGET_MSGS_PER_S}
+    out["live_msgs_per_s"] = round(n / med(live, 0))
+    out["live_msgs_per_cpu_s"] = round(n / med(live, 1))
+    out["live_records_per_s"] = round(m / med(live, 0))
+    out["live_records_per_cpu_s"] = round(m / med(live, 1))
+    for name, runs in (("sdk_log", sdk), ("mcap_add_message", mcap_py), ("python_loop", loop)):
+        out[f"{name}_records_per_s"] = round(m / med(runs, 0))
+        out[f"{name}_records_per_cpu_s"] = round(m / med(runs, 1))
+    out["fraction_of_sdk_cpu"] = round(out["live_records_per_cpu_s"] / out["sdk_log_records_per_cpu_s"], 3)
+    out["fraction_of_sdk_wall"] = round(out["live_records_per_s"] / out["sdk_log_records_per_s"], 3)
+    out["target_met_wall"] = out["live_msgs_per_s"] >= TARGET_MSGS_PER_S
+    out["target_met_cpu"] = out["live_msgs_per_cpu_s"] >= TARGET_MSGS_PER_S
+    # the input-message rate the writer would reach if it cost exactly the SDK call: the ceiling of this design
+    out["sdk_ceiling_msgs_per_cpu_s"] = round(out["sdk_log_records_per_cpu_s"] * n / m)
+    return out
+
+
+def _mix_cost(path: Path, items: list) -> tuple[float, float]:
+    """(wall s, CPU s) of ``items`` through ``QueuedLog`` into ``LogWriter`` (flusher on), the file closed inside."""
+    from flightsamp.bridge.logqueue import QueuedLog
+    from flightsamp.logs.mcap_writer import LogWriter
+
+    def run():
+        with LogWriter(path, source="bench") as w:
+            q = QueuedLog(w)
+            for topic, msg, t in items:
+                q.write(topic, msg, t)
+            q.close(timeout_s=600.0)
+        assert w.messages_written == len(items) + 2 * sum(1 for topic, _, _ in items if topic == "/state")
+
+    return _timed(run)
+
+
+def print_absolute(a: dict) -> None:
+    """The table of :func:`live_absolute`."""
+    rows = [("live: QueuedLog -> LogWriter, input messages", a["live_msgs_per_s"], a["live_msgs_per_cpu_s"]),
+            ("live: the same, records written (with /state views)", a["live_records_per_s"], a["live_records_per_cpu_s"]),
+            ("baseline: foxglove-sdk BaseChannel.log, pre-encoded", a["sdk_log_records_per_s"], a["sdk_log_records_per_cpu_s"]),
+            ("baseline: mcap Writer.add_message, pre-encoded", a["mcap_add_message_records_per_s"], a["mcap_add_message_records_per_cpu_s"]),
+            ("baseline: pure-Python loop over the records", a["python_loop_records_per_s"], a["python_loop_records_per_cpu_s"])]
+    print(f"{'path':<55} {'per wall s':>12} {'per CPU s':>12}")
+    for name, wall, cpu in rows:
+        print(f"{name:<55} {wall:>12,} {cpu:>12,}")
+    print(f"{a['messages']:,} input messages, {a['records']:,} records, median of {a['repeats']}")
+    print(f"target >= {a['target_msgs_per_s']:,} input msg/s: wall {'met' if a['target_met_wall'] else 'NOT met'}, "
+          f"CPU {'met' if a['target_met_cpu'] else 'NOT met'}; writer / SDK call: {a['fraction_of_sdk_cpu']:.2f} (CPU), "
+          f"{a['fraction_of_sdk_wall']:.2f} (wall); SDK-bound ceiling {a['sdk_ceiling_msgs_per_cpu_s']:,} input msg per CPU s")
+
+
 def _proto_rate(path: Path, n: int) -> float:
     from flightsamp.logs.mcap_writer import LogWriter, pose_message
 
