@@ -128,17 +128,32 @@ def transform_message(t_ns: int, pos, quat_wxyz, parent: str = "world", child: s
     return m
 
 
-def _state_views(state: dict, t_ns: int) -> tuple:
-    """The Foxglove views of a ``/state`` message (``pos`` world ENU m, ``quat`` w x y z): ``("/state/pose", bytes)``
-    (PoseInFrame in ``world``) and ``("/tf", bytes)`` (FrameTransform world → base_link), so Foxglove's 3D panel and
-    rerun's MCAP importer show the vehicle; none when the pose is missing or not finite."""
+def _state_views(state: dict, t_ns: int) -> tuple[bytes, bytes] | None:
+    """The Foxglove views of a ``/state`` message (``pos`` world ENU m, ``quat`` w x y z), encoded: the ``/state/pose``
+    PoseInFrame in ``world`` (:func:`pose_bytes`) and the ``/tf`` FrameTransform world → base_link
+    (:func:`transform_bytes`), so Foxglove's 3D panel and rerun's MCAP importer show the vehicle; None when the pose
+    is missing, not numbers or not finite. The stamp is encoded once and both messages' doubles packed in one call."""
     pos, quat = state.get("pos"), state.get("quat")
     if pos is None or quat is None or len(pos) != 3 or len(quat) != 4:
-        return ()
-    if not all(math.isfinite(v) for v in (*pos, *quat)):
-        return ()
-    return (("/state/pose", pose_bytes(t_ns, pos, quat)),
-            ("/tf", transform_message(t_ns, pos, quat).SerializeToString()))
+        return None
+    if type(pos) is np.ndarray:
+        pos = pos.tolist()
+    if type(quat) is np.ndarray:
+        quat = quat.tolist()
+    # a NaN or an infinity makes the sum NaN or infinite (s - s not 0); a finite sum proves every term finite, an
+    # infinite one from finite terms (overflow) is settled term by term
+    try:
+        px, py, pz = pos
+        w, x, y, z = quat
+        s = px + py + pz + w + x + y + z
+        if s - s != 0.0 and not all(math.isfinite(v) for v in (px, py, pz, w, x, y, z)):
+            return None
+        fields = _POSE_TF_PACK(0x1A, 67, 0x0A, 27, 0x09, px, 0x11, py, 0x19, pz, 0x12, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w,
+                               0x22, 27, 0x09, px, 0x11, py, 0x19, pz, 0x2A, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)
+    except (TypeError, struct.error):
+        return None
+    ts = _timestamp_field(t_ns)
+    return ts + _WORLD + fields[:_POSE_TF_SPLIT], ts + _WORLD_BASE_LINK + fields[_POSE_TF_SPLIT:]
 
 
 def _varint(v: int) -> bytes:
@@ -154,8 +169,39 @@ def _varint(v: int) -> bytes:
 #: foxglove.PoseInFrame field 3 (Pose): position (Vector3 x y z: fields 1-3) and orientation (Quaternion x y z w: 1-4),
 #: every double written (tag, value), lengths 27 and 36; one pack per message.
 _POSE_FIELD = struct.Struct("<BBBBBdBdBdBBBdBdBdBd")
+#: foxglove.FrameTransform fields 4 (translation, Vector3 x y z) and 5 (rotation, Quaternion x y z w), every double
+#: written, lengths 27 and 36; one pack per message.
+_TF_FIELDS = struct.Struct("<BBBdBdBdBBBdBdBdBd")
 _FRAME_FIELDS: dict[str, bytes] = {}
+_TF_FRAMES: dict[tuple[str, str], bytes] = {}
 _SECONDS_FIELD: dict[int, bytes] = {}
+
+
+def _timestamp_field(t_ns: int) -> bytes:
+    """Field 1 (``google.protobuf.Timestamp``) of a Foxglove message stamped ``t_ns`` (ns), tag, length and body."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    sec_field = _SECONDS_FIELD.get(sec)
+    if sec_field is None:
+        if len(_SECONDS_FIELD) > 64:
+            _SECONDS_FIELD.clear()
+        sec_field = _SECONDS_FIELD[sec] = b"\x08" + _varint(sec) if sec else b""
+    # field 2 (nanos, 0 ≤ nsec < 10⁹: tag and 1-5 varint bytes; proto3 omits a zero)
+    if nsec >= 0x10000000:
+        ts = sec_field + bytes((0x10, (nsec & 0x7F) | 0x80, ((nsec >> 7) & 0x7F) | 0x80, ((nsec >> 14) & 0x7F) | 0x80,
+                                ((nsec >> 21) & 0x7F) | 0x80, nsec >> 28))
+    elif nsec >= 0x80:
+        ts = sec_field + b"\x10" + _varint(nsec)
+    else:
+        ts = sec_field + bytes((0x10, nsec)) if nsec else sec_field
+    return b"\x0a" + bytes((len(ts),)) + ts      # ≤ 11 + 6 bytes: a one-byte length
+
+
+def _frame_field(frame_id: str) -> bytes:
+    prefix = _FRAME_FIELDS.get(frame_id)
+    if prefix is None:
+        b = frame_id.encode()
+        prefix = _FRAME_FIELDS[frame_id] = (b"\x12" + _varint(len(b)) + b) if b else b""
+    return prefix
 
 
 def pose_bytes(t_ns: int, pos, quat_wxyz, frame_id: str = "world") -> bytes:
@@ -164,25 +210,40 @@ def pose_bytes(t_ns: int, pos, quat_wxyz, frame_id: str = "world") -> bytes:
     The protobuf wire format of ``foxglove.PoseInFrame``, written directly without the generated class. Every
     double is written even when 0 (the generated serialiser omits zeros; both decode to the same message).
     """
-    prefix = _FRAME_FIELDS.get(frame_id)
-    if prefix is None:
-        b = frame_id.encode()
-        prefix = _FRAME_FIELDS[frame_id] = (b"\x12" + _varint(len(b)) + b) if b else b""
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
     if type(pos) is np.ndarray:
         pos = pos.tolist()
     if type(quat_wxyz) is np.ndarray:
         quat_wxyz = quat_wxyz.tolist()
-    sec_field = _SECONDS_FIELD.get(sec)
-    if sec_field is None:
-        if len(_SECONDS_FIELD) > 64:
-            _SECONDS_FIELD.clear()
-        sec_field = _SECONDS_FIELD[sec] = b"\x08" + _varint(sec) if sec else b""
-    ts = sec_field + (b"\x10" + _varint(nsec) if nsec >= 0x80 else b"\x10" + bytes((nsec,)) if nsec else b"")
     w, x, y, z = quat_wxyz
-    return b"".join((b"\x0a", _varint(len(ts)), ts, prefix,
+    return b"".join((_timestamp_field(t_ns), _FRAME_FIELDS.get(frame_id) or _frame_field(frame_id),
                      _POSE_FIELD.pack(0x1A, 67, 0x0A, 27, 0x09, pos[0], 0x11, pos[1], 0x19, pos[2],
                                       0x12, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
+
+
+def transform_bytes(t_ns: int, pos, quat_wxyz, parent: str = "world", child: str = "base_link") -> bytes:
+    """``transform_message(t_ns, pos, quat_wxyz, parent, child).SerializeToString()`` without building the message.
+
+    The protobuf wire format of ``foxglove.FrameTransform`` (timestamp, parent and child frame ids, translation m,
+    rotation scalar-first in, x y z w on the wire), every double written even when 0 (decodes to the same message).
+    """
+    if type(pos) is np.ndarray:
+        pos = pos.tolist()
+    if type(quat_wxyz) is np.ndarray:
+        quat_wxyz = quat_wxyz.tolist()
+    w, x, y, z = quat_wxyz
+    frames = _TF_FRAMES.get((parent, child))
+    if frames is None:
+        frames = _TF_FRAMES[(parent, child)] = b"".join(
+            tag + _varint(len(b)) + b for tag, b in ((b"\x12", parent.encode()), (b"\x1a", child.encode())) if b)
+    return b"".join((_timestamp_field(t_ns), frames,
+                     _TF_FIELDS.pack(0x22, 27, 0x09, pos[0], 0x11, pos[1], 0x19, pos[2],
+                                     0x2A, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
+
+
+_POSE_TF_SPLIT = _POSE_FIELD.size
+_POSE_TF_PACK = struct.Struct("<BBBBBdBdBdBBBdBdBdBd" + "BBBdBdBdBBBdBdBdBd").pack
+_WORLD = _frame_field("world")
+_WORLD_BASE_LINK = b"\x12\x05world\x1a\x09base_link"
 
 
 class PoseSample:
@@ -249,7 +310,8 @@ class LogWriter:
         self._w.flush()                       # header and metadata on disk before the first message
         self.metadata = meta
         self._channels: dict = {}             # topic -> foxglove.Channel
-        self._lock = threading.Lock()
+        self._logs: dict = {}                 # topic -> its channel's ``base.log(data, log_time)`` (the SDK's call)
+        self._lock = threading.RLock()        # write_batch registers a new topic's channel while holding it
         self._dirty = False
         self._closed = False
         self.messages_written = 0
@@ -291,7 +353,17 @@ class LogWriter:
             ch = self._channels.get(topic)
             if ch is None:
                 ch = self._channels[topic] = Channel(topic, schema=sch, message_encoding=encoding, context=self._context)
+                self._logs[topic] = ch.base.log
         return ch
+
+    def _log(self, topic: str):
+        """``base.log(data, log_time)`` of ``topic``'s channel (bytes only: :class:`foxglove.Channel`'s ``log`` adds
+        a type dispatch this writer does not need), registering the channel on first use."""
+        log = self._logs.get(topic)
+        if log is None:
+            self._channel(topic)
+            log = self._logs[topic]
+        return log
 
     # -------------------------------------------------------------- messages
     @staticmethod
@@ -315,34 +387,51 @@ class LogWriter:
         self.write_bytes(topic, self.encode(message), t)
 
     def write_bytes(self, topic: str, data: bytes, log_time_ns: int) -> None:
-        ch = self._channels.get(topic) or self._channel(topic)
+        log = self._logs.get(topic) or self._log(topic)
         with self._lock:
             if self._closed:
                 raise ValueError("log is closed")
-            ch.log(data, log_time=log_time_ns)
+            log(data, log_time_ns)
             self._dirty = True
             self.messages_written += 1
 
     def write_batch(self, items) -> int:
-        """Write ``(topic, message, log_time_ns)`` items in order (messages as :meth:`write` takes them), encoded
-        outside the lock and added under one acquisition; returns the count."""
-        batch = []
-        append, channels, encode, dumps, opt = batch.append, self._channels, self.encode, _orjson_dumps, _ORJSON_NUMPY
-        for topic, message, t in items:
-            log = (channels.get(topic) or self._channel(topic)).log
-            if type(message) is dict:
-                try:
-                    data = dumps(message, option=opt)
-                except TypeError:
-                    data = encode_json(message)
-            else:
-                data = encode(message)
-            append((log, t, data))
-            if topic == "/state" and type(message) is dict:
-                for view in _state_views(message, t):
-                    append(((channels.get(view[0]) or self._channel(view[0])).log, t, view[1]))
-        self._add(batch)
-        return len(batch)
+        """Write ``(topic, message, log_time_ns)`` items in order (messages as :meth:`write` takes them) under one
+        acquisition of the lock, each encoded and handed to its channel in turn; returns the count of messages written
+        (a ``/state`` dict's views included). A message that does not encode raises once the ones before it are
+        written."""
+        logs, encode, dumps, opt = self._logs, self.encode, _orjson_dumps, _ORJSON_NUMPY
+        n = 0
+        with self._lock:
+            if self._closed:
+                raise ValueError("log is closed")
+            try:
+                for topic, message, t in items:      # publish time = log time, as foxglove writes it
+                    log = logs.get(topic) or self._log(topic)
+                    cls = type(message)
+                    if cls is dict:
+                        try:
+                            log(dumps(message, option=opt), t)
+                        except TypeError:
+                            log(encode_json(message), t)
+                        n += 1
+                        if topic == "/state":
+                            views = _state_views(message, t)
+                            if views is not None:
+                                (logs.get("/state/pose") or self._log("/state/pose"))(views[0], t)
+                                (logs.get("/tf") or self._log("/tf"))(views[1], t)
+                                n += 2
+                    elif cls is PoseSample:
+                        log(pose_bytes(message.t_ns, message.pos, message.quat, message.frame_id), t)
+                        n += 1
+                    else:
+                        log(encode(message), t)
+                        n += 1
+            finally:
+                if n:
+                    self._dirty = True
+                    self.messages_written += n
+        return n
 
     def _add(self, batch: list) -> None:
         if not batch:
@@ -351,7 +440,7 @@ class LogWriter:
             if self._closed:
                 raise ValueError("log is closed")
             for log, t, data in batch:                # publish time = log time, as foxglove writes it
-                log(data, log_time=t)
+                log(data, t)
             self._dirty = True
             self.messages_written += len(batch)
 
@@ -359,9 +448,9 @@ class LogWriter:
         """Write pre-encoded ``(topic, log_time_ns, data)`` items in order; returns the count."""
         n = 0
         pending: list = []
-        channels = self._channels
+        logs = self._logs
         for topic, t, data in items:
-            pending.append(((channels.get(topic) or self._channel(topic)).log, int(t), data))
+            pending.append((logs.get(topic) or self._log(topic), int(t), data))
             n += 1
             if len(pending) >= batch:
                 self._add(pending)
