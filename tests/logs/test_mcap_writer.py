@@ -91,6 +91,46 @@ def test_pose_bytes_decodes_to_the_generated_message():
         assert PoseSample(t, p, q).SerializeToString() == pose_bytes(t, p, q)
 
 
+
+def test_transform_bytes_and_state_views_decode_to_the_generated_messages(tmp_path):
+    """The live path's hand-written FrameTransform and the /state views (PoseInFrame, FrameTransform from one pack)
+    decode to the messages the generated classes build; a /state whose pose is not finite (NaN, inf, or only an
+    overflowing sum of finite terms) or not numbers writes its JSON but no views."""
+    from flightsamp.logs.mcap_writer import transform_bytes
+
+    tf_cls, pose_cls = schemas.proto_class("foxglove.FrameTransform"), schemas.proto_class("foxglove.PoseInFrame")
+    rng = np.random.default_rng(4)
+    cases = [(T0 + 123_456_789, rng.standard_normal(3).tolist(), rng.standard_normal(4).tolist()),
+             (0, [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]), (5, [0.0, -0.0, 1e300], [0.0, 0.0, 0.0, 1.0]),
+             (-1_500_000_000, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0]), (T0 + 127, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0]),
+             (T0 + 128, [1, 2, 3], [1, 0, 0, 0]), (T0 + 16_384, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0]),
+             (T0 + 2_097_152, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0]), (T0 + 999_999_999, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0])]
+    for t, p, q in cases:
+        for parent, child in (("world", "base_link"), ("", "x"), ("local_enu", "")):
+            assert tf_cls.FromString(transform_bytes(t, p, q, parent, child)) == transform_message(t, p, q, parent, child)
+        assert tf_cls.FromString(transform_bytes(t, np.array(p), np.array(q))) == transform_message(t, p, q)
+
+    cases = [c for c in cases if c[0] >= 0]       # the views are stamped with the log time (unsigned)
+    states = [{"pos": p, "vel": [0.0] * 3, "quat": q, "omega": [0.0] * 3} for _, p, q in cases]
+    bad = [{"pos": [np.nan, 0.0, 0.0], "quat": [1.0, 0.0, 0.0, 0.0]}, {"pos": [0.0, 0.0, 0.0], "quat": [1.0, 0.0, np.inf, 0.0]},
+           {"pos": [1.7e308, 1.7e308, 0.0], "quat": [1.0, 0.0, -np.inf, 0.0]},
+           {"pos": [None, 0.0, 0.0], "quat": [1.0, 0.0, 0.0, 0.0]}, {"pos": [0.0, 0.0], "quat": [1.0, 0.0, 0.0, 0.0]},
+           {"quat": [1.0, 0.0, 0.0, 0.0]}]
+    big = {"pos": [1.7e308, 1.7e308, -1.7e308], "quat": [1.0, 0.0, 0.0, 0.0]}   # finite terms, infinite sum: views kept
+    path = tmp_path / "views.mcap"
+    with LogWriter(path, source="test", flush_period_s=0) as w:
+        w.write_batch([("/state", st, t) for st, (t, _, _) in zip(states, cases)] + [("/state", st, T0) for st in bad]
+                      + [("/state", big, T0 + 1)])
+    got: dict = {}
+    for topic, t, msg in iter_messages(path):
+        got.setdefault(topic, []).append((t, msg))
+    assert len(got["/state"]) == len(cases) + len(bad) + 1
+    assert [t for t, _ in got["/state/pose"]] == [t for t, _, _ in cases] + [T0 + 1]
+    for (t, p, q), (_, pose), (_, tf) in zip([*cases, (T0 + 1, big["pos"], big["quat"])], got["/state/pose"], got["/tf"]):
+        assert pose_cls.FromString(pose.SerializeToString()) == pose_message(t, p, q)
+        assert tf_cls.FromString(tf.SerializeToString()) == transform_message(t, p, q)
+
+
 def test_batched_writes_keep_indexes_statistics_and_order(tmp_path):
     """write / write_batch / write_many through the packed record path: mcap's own indexed reader finds every message
     by topic and time range, the summary statistics match, and small chunks split batches correctly."""

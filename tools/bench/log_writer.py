@@ -1,8 +1,18 @@
 """Benchmark of the MCAP layer and the review (issue 10), JSON out.
 
-    python tools/bench/log_writer.py --json OUT.json [--quick]
+    python tools/bench/log_writer.py --json OUT.json [--quick] [--live-only]
+
+Prints the table of the live path's absolute rate first (``live_absolute``, below), then writes every key as JSON.
 
 Keys (every number measured in this run):
+- ``live_absolute``: the live path's absolute rate against issue 21's target (``target_msgs_per_s``, 200 000 input
+  messages/s) and same-run baselines over the very records it wrote (:func:`live_absolute`): ``live_msgs_per_s`` /
+  ``live_msgs_per_cpu_s`` (input messages per wall / CPU s), ``live_records_per_*`` (records written, ``/state``
+  views included), ``sdk_log_records_per_*`` (foxglove-sdk's ``BaseChannel.log`` of the pre-encoded records),
+  ``mcap_add_message_records_per_*`` (mcap's Python ``Writer.add_message``), ``python_loop_records_per_*`` (a
+  pure-Python loop), ``fraction_of_sdk_cpu`` / ``_wall`` (the writer's rate ÷ the SDK call's), ``target_met_wall`` /
+  ``target_met_cpu``, ``sdk_ceiling_msgs_per_cpu_s`` (input messages per CPU s if the writer cost only the SDK call).
+  ``--live-only`` measures this section alone.
 - ``mcap_msgs_per_s``: sustained rate of the bridge's live path with the crash-safe flusher on (chunks closed every
   ≤ 0.25 s): :class:`flightsamp.bridge.logqueue.QueuedLog` (what the streaming loop calls) draining into
   ``LogWriter``, over ``mcap_live_messages`` messages (≥ 2 s) of the channel mix of a flight at 100 Hz: ``/setpoint``,
@@ -370,6 +380,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True, metavar="OUT.json")
     ap.add_argument("--quick", action="store_true", help="fewer live messages (the 10-minute review is measured either way)")
+    ap.add_argument("--live-only", action="store_true", help="only the live path's absolute rate and its baselines")
     args = ap.parse_args()
 
     from flightsamp.cli import main as cli_main
@@ -382,6 +393,11 @@ def main() -> int:
     duration = 600.0
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        out["live_absolute"] = live_absolute(tmp, n_live // 2)
+        print_absolute(out["live_absolute"])
+        if args.live_only:
+            write_json(args.json, out, echo=False)
+            return 0
         out["mcap_live_messages"] = n_live
         items, base_items = flight_mix(n_live, baseline=False), flight_mix(n_base, baseline=True)
         rate, rate_cpu = _median_rate(tmp / "live.mcap", items, baseline=False, queued=True)
