@@ -240,6 +240,8 @@ def transform_bytes(t_ns: int, pos, quat_wxyz, parent: str = "world", child: str
                                      0x2A, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
 
 
+#: a /state's two views in one pack: the PoseInFrame's pose field (:data:`_POSE_FIELD`, its first ``_POSE_TF_SPLIT``
+#: bytes) then the FrameTransform's translation and rotation fields (:data:`_TF_FIELDS`)
 _POSE_TF_SPLIT = _POSE_FIELD.size
 _POSE_TF_PACK = struct.Struct("<BBBBBdBdBdBBBdBdBdBd" + "BBBdBdBdBBBdBdBdBd").pack
 _WORLD = _frame_field("world")
