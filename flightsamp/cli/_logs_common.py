@@ -1,11 +1,14 @@
 """Helpers shared by the log commands (``log``, ``import-genom``, ``import-ulog``, ``review``, ``conformance``,
-``replay``) and ``calibrate``: one-line errors, the partial-log refusal, reading a flight, its mission and a plan's tubes.
+``replay``) and ``calibrate``: one-line errors, the partial-log refusal, reading a flight, its mission, a plan's tubes and
+the choice of the tubes a flight is judged against.
 """
 
 from __future__ import annotations
 
 import functools
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT
@@ -110,3 +113,42 @@ def flight_plan_tubes(flight) -> dict | None:
             out["u_n"], out["r_u"] = pl["u_n"], pl.get("r_u")
         return out
     return None
+
+
+@dataclass(frozen=True)
+class FlightTubes:
+    """The tubes a log command judges a flight against (:func:`choose_flight_tubes`).
+
+    ``tubes``: ``time_s``, ``q_n``, ``r_q`` (and ``u_n``, ``r_u`` where known), None when none was chosen; ``kind``:
+    ``"calibrated"``, ``"plan file"``, ``"log plan"``, ``"recomputed"`` or ``"none"``; ``source``: the label the
+    conformance result records as ``tube_source``; ``result``: the TubeResult of calibrated or recomputed tubes.
+    """
+
+    tubes: dict | None
+    kind: str
+    source: str
+    result: object | None = None
+
+
+def choose_flight_tubes(flight, *, calibrated=None, ranges_path=None, plan_path=None, log_plan: bool = True,
+                        recompute: Callable[[], object] | None = None,
+                        log_plan_source: str = "the log's plan") -> FlightTubes:
+    """The tubes of ``flight``, the first of: the calibrated model's on the flight's desired trajectory (``calibrated``,
+    a CalibratedModel read from ``ranges_path``); the plan file's (``plan_path``); the plan the flight's log recorded
+    (when ``log_plan``); ``recompute()`` (a TubeResult; when given). ``kind == "none"`` when none applies.
+
+    The calibrated model needs ``flight.desired``; the callers check it, each with its own message.
+    """
+    from flightsamp.logs.review import tubes_dict
+
+    if calibrated is not None:
+        res, _ = calibrated.tubes(flight.desired)
+        return FlightTubes(tubes_dict(res), "calibrated", f"calibrated ({ranges_path})", res)
+    if plan_path:
+        return FlightTubes(plan_tubes(load_plan(plan_path)), "plan file", f"plan {plan_path}")
+    if log_plan and (tubes := flight_plan_tubes(flight)) is not None:
+        return FlightTubes(tubes, "log plan", log_plan_source)
+    if recompute is not None:
+        res = recompute()
+        return FlightTubes(tubes_dict(res), "recomputed", "recomputed", res)
+    return FlightTubes(None, "none", "")

@@ -11,14 +11,12 @@ from pathlib import Path
 from flightsamp.cli import args as A
 from flightsamp.cli._logs_common import (
     PARTIAL_HELP,
+    choose_flight_tubes,
     err,
-    flight_plan_tubes,
     interrupt_is_no_result,
     load_flight,
-    load_plan,
     one_line,
     partial_refusal,
-    plan_tubes,
 )
 from flightsamp.cli.exit_codes import EXIT_NO_RESULT, EXIT_OK
 
@@ -55,7 +53,6 @@ def _cmd_conformance(args) -> int:
     from flightsamp.logs.conformance import flight_tubes, parse_delta_p, tube_conformance
     from flightsamp.logs.genom import GenomError
     from flightsamp.logs.mcap_reader import LogError
-    from flightsamp.logs.review import tubes_dict
 
     if args.plan and (args.delta_p or args.gains):
         return err("conformance", "--plan takes the plan's tubes; --delta-p and --gains recompute them: give one or the other")
@@ -83,29 +80,26 @@ def _cmd_conformance(args) -> int:
             print(f"flightsamp conformance: {args.log}: the log has no desired trajectory (/plan)", file=sys.stderr)
             return EXIT_NO_RESULT
         settings = {"measured": args.measured, "radius_floor_m": args.radius_floor}
-        tubes = None
         if calibrated is not None:
             log.info("conformance: tubes of the calibrated model %s on %d desired samples", args.ranges, len(flight.desired))
-            res, _ = calibrated.tubes(flight.desired)
-            tubes, source = tubes_dict(res), f"calibrated ({args.ranges})"
+        unc = parse_delta_p(args.delta_p or "chapter6")
+        gains = args.gains   # LeeGains or None (A.lee_gains_json)
+
+        def recompute():
+            log.info("conformance: recomputing the tubes (%s, start %s) on %d desired samples", integrator, start, len(flight.desired))
+            return flight_tubes(flight, uncertainty=unc, gains=gains, integrator=integrator, start=start)
+
+        chosen = choose_flight_tubes(flight, calibrated=calibrated, ranges_path=args.ranges, plan_path=args.plan,
+                                     log_plan=not args.delta_p and args.gains is None, recompute=recompute)
+        tubes, source = chosen.tubes, chosen.source
+        if chosen.kind == "calibrated":
             settings["calibrated"] = calibrated.describe()
             if flight.mocap is not None and len(flight.mocap):
                 from flightsamp.calibration.flights import tube_sample_coverage
 
                 # calibrate's own measure (mocap interpolated at the tube samples), beside the per-mocap-sample one below
-                settings["calibrated"]["share_inside_all_at_tube_samples"] = tube_sample_coverage(flight, res)
-        elif args.plan:
-            plan = load_plan(args.plan)
-            tubes, source = plan_tubes(plan), f"plan {args.plan}"
-        elif not args.delta_p and args.gains is None and (tubes := flight_plan_tubes(flight)) is not None:
-            source = "the log's plan"
-        if tubes is None:
-            unc = parse_delta_p(args.delta_p or "chapter6")
-            gains = args.gains   # LeeGains or None (A.lee_gains_json)
-            log.info("conformance: recomputing the tubes (%s, start %s) on %d desired samples", integrator, start, len(flight.desired))
-            res = flight_tubes(flight, uncertainty=unc, gains=gains, integrator=integrator, start=start)
-            tubes = tubes_dict(res)
-            source = "recomputed"
+                settings["calibrated"]["share_inside_all_at_tube_samples"] = tube_sample_coverage(flight, chosen.result)
+        elif chosen.kind == "recomputed":
             settings.update({"delta_p": dict(zip(unc.names, unc.delta.tolist())), "integrator": integrator, "start": start,
                              "gains": None if gains is None else {k: list(getattr(gains, k)) for k in gains.NAMES}})
         log.info("conformance: %s samples against %s tubes", args.measured, source)

@@ -11,9 +11,9 @@ from pathlib import Path
 from flightsamp.cli import args as A
 from flightsamp.cli._logs_common import (
     PARTIAL_HELP,
+    choose_flight_tubes,
     err,
     flight_mission,
-    flight_plan_tubes,
     interrupt_is_no_result,
     load_flight,
     load_plan,
@@ -69,22 +69,21 @@ def _cmd_review(args) -> int:
             if (refused := partial_refusal("review", args.input, flight, getattr(args, "allow_partial", False))) is not None:
                 return refused
             mission = flight_mission(args.mission, flight)
-            tubes, source = flight_plan_tubes(flight), "plan" if flight.plan else "recomputed"
             text = f"# {flight.name}"
             if calibrated is not None:
                 if flight.desired is None:
                     return err("review", f"{args.input}: --ranges needs a desired trajectory (/plan) in the log")
-                from flightsamp.logs.review import tubes_dict
-
                 log.info("review: tubes of the calibrated model %s on %d desired samples", args.ranges, len(flight.desired))
-                tubes, source = tubes_dict(calibrated.tubes(flight.desired)[0]), f"calibrated ({args.ranges})"
-            elif tubes is None and flight.desired is not None and not args.no_tubes:
+
+            def recompute():
                 from flightsamp.logs.conformance import flight_tubes, parse_delta_p
-                from flightsamp.logs.review import tubes_dict
 
                 log.info("review: recomputing the tubes on %d desired samples", len(flight.desired))
-                res = flight_tubes(flight, uncertainty=parse_delta_p(args.delta_p or "chapter6"))
-                tubes, source = tubes_dict(res), "recomputed"
+                return flight_tubes(flight, uncertainty=parse_delta_p(args.delta_p or "chapter6"))
+
+            chosen = choose_flight_tubes(flight, calibrated=calibrated, ranges_path=getattr(args, "ranges", None), log_plan_source="plan",
+                                         recompute=recompute if flight.desired is not None and not args.no_tubes else None)
+            tubes, source = chosen.tubes, chosen.source
             if tubes is not None and (flight.mocap is not None or flight.state is not None):
                 from flightsamp.logs.conformance import tube_conformance
 
