@@ -29,7 +29,7 @@ import torch
 from flightsamp.learning.dataset import Scaling, TubeDataset, targets
 from flightsamp.learning.metrics import tube_metrics
 from flightsamp.learning.models import TubeNet, n_parameters
-from flightsamp.learning.weights import plain as _plain
+from flightsamp.learning.weights import TubeModelMeta
 
 log = logging.getLogger(__name__)
 
@@ -59,17 +59,11 @@ class TrainConfig:
 
 
 @dataclass
-class Checkpoint:
-    """A trained model and everything needed to use it (see the module docstring)."""
+class Checkpoint(TubeModelMeta):
+    """A trained model and everything needed to use it (see the module docstring): ``model`` and the metadata of
+    :class:`~flightsamp.learning.weights.TubeModelMeta`."""
 
-    model: TubeNet
-    scaling: Scaling
-    signature: dict
-    dt_s: float
-    dataset_config: dict
-    train_config: dict
-    curves: list = field(default_factory=list)
-    info: dict = field(default_factory=dict)
+    model: TubeNet = field(kw_only=True)
 
     def save(self, path) -> Path:
         path = Path(path)
@@ -77,9 +71,7 @@ class Checkpoint:
         torch.save({
             "format": CHECKPOINT_FORMAT, "version": 1, "net": self.model.config(),
             "state_dict": {k: v.detach().clone() for k, v in self.model.state_dict().items()},
-            **_plain({"scaling": self.scaling.as_dict(), "signature": self.signature, "dt_s": float(self.dt_s),
-                      "dataset_config": self.dataset_config, "train_config": self.train_config, "curves": self.curves,
-                      "info": self.info}),
+            **self.meta_json(),
         }, path)
         return path
 
@@ -97,8 +89,7 @@ class Checkpoint:
         model = TubeNet.from_config(d["net"])
         model.load_state_dict(d["state_dict"])
         model.eval()
-        return cls(model, Scaling.from_dict(d["scaling"]), d["signature"], float(d["dt_s"]), d["dataset_config"],
-                   d["train_config"], d.get("curves", []), d.get("info", {}))
+        return cls(**cls.meta_fields(d), model=model)
 
 
 def _tensors(ds: TubeDataset, sc: Scaling) -> tuple[torch.Tensor, torch.Tensor]:
@@ -200,8 +191,8 @@ def train(train_ds: TubeDataset, val_ds: TubeDataset, cfg: TrainConfig, progress
             "train_time_s": time.perf_counter() - t0, "n_parameters": n_parameters(model), "lr": lr,
             "n_train": len(train_ds), "n_val": len(val_ds), "torch": str(torch.__version__), "threads": torch.get_num_threads()}
     tc = {k: getattr(cfg, k) for k in cfg.__dataclass_fields__}
-    return Checkpoint(model, sc, train_ds.meta["closed_loop"], float(train_ds.meta["config"]["dt_s"]), train_ds.meta["config"],
-                      tc, curves, info)
+    return Checkpoint(model=model, scaling=sc, signature=train_ds.meta["closed_loop"], dt_s=float(train_ds.meta["config"]["dt_s"]),
+                      dataset_config=train_ds.meta["config"], train_config=tc, curves=curves, info=info)
 
 
 __all__ = ["Checkpoint", "LEARNING_RATES", "TrainConfig", "evaluate", "predict", "train"]

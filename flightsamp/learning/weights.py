@@ -45,12 +45,11 @@ def plain(d: dict) -> dict:
 
 
 @dataclass
-class TubeWeights:
-    """A trained :class:`~flightsamp.learning.models.TubeNet` as NumPy arrays and its metadata (see the module
-    docstring); ``params`` maps the state_dict names to float32 arrays."""
+class TubeModelMeta:
+    """The metadata a trained tube model carries in both its files (the torch checkpoint ``.pt`` and the ``.npz``
+    weights): the :class:`~flightsamp.learning.dataset.Scaling`, the closed-loop signature and dt (s) the training data
+    were annotated with, the dataset and training configs, the learning curves and the training info."""
 
-    net: dict
-    params: dict
     scaling: Scaling
     signature: dict
     dt_s: float
@@ -58,7 +57,31 @@ class TubeWeights:
     train_config: dict
     curves: list = field(default_factory=list)
     info: dict = field(default_factory=dict)
-    source: dict | None = None
+
+    def meta_json(self) -> dict:
+        """These fields as the files store them: plain JSON types (:func:`plain`), the scaling as its dict."""
+        return plain({"scaling": self.scaling.as_dict(), "signature": self.signature, "dt_s": float(self.dt_s),
+                      "dataset_config": self.dataset_config, "train_config": self.train_config, "curves": self.curves,
+                      "info": self.info})
+
+    @staticmethod
+    def meta_fields(d: dict) -> dict:
+        """The constructor's keyword arguments for these fields, from a file's dict (:meth:`meta_json`; ``curves`` and
+        ``info`` may be missing)."""
+        return {"scaling": Scaling.from_dict(d["scaling"]), "signature": d["signature"], "dt_s": float(d["dt_s"]),
+                "dataset_config": d["dataset_config"], "train_config": d["train_config"], "curves": d.get("curves", []),
+                "info": d.get("info", {})}
+
+
+@dataclass
+class TubeWeights(TubeModelMeta):
+    """A trained :class:`~flightsamp.learning.models.TubeNet` as NumPy arrays and its metadata (see the module
+    docstring); ``net``: the network config; ``params`` maps the state_dict names to float32 arrays; ``source``: the
+    ``.pt`` file a converted checkpoint came from (name, sha256)."""
+
+    net: dict = field(kw_only=True)
+    params: dict = field(kw_only=True)
+    source: dict | None = field(default=None, kw_only=True)
 
     # the network's shape, as TubeNet names it
     @property
@@ -96,10 +119,9 @@ class TubeWeights:
         """The weights of a torch :class:`~flightsamp.learning.train.Checkpoint` (its tensors' float32 values)."""
         params = {k: np.ascontiguousarray(v.detach().cpu().numpy(), dtype=np.float32)
                   for k, v in checkpoint.model.state_dict().items()}
-        meta = plain({"signature": checkpoint.signature, "dataset_config": checkpoint.dataset_config,
-                      "train_config": checkpoint.train_config, "curves": checkpoint.curves, "info": checkpoint.info})
-        return cls(checkpoint.model.config(), params, checkpoint.scaling, meta["signature"], float(checkpoint.dt_s),
-                   meta["dataset_config"], meta["train_config"], meta["curves"], meta["info"], source)
+        fields = TubeModelMeta.meta_fields(checkpoint.meta_json())
+        fields["scaling"] = checkpoint.scaling
+        return cls(**fields, net=checkpoint.model.config(), params=params, source=source)
 
     def to_torch(self):
         """The ``TubeNet`` (eval mode) with these weights; needs torch."""
@@ -115,9 +137,7 @@ class TubeWeights:
         """Write the ``.npz`` (reproducible bytes, see the module docstring)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        meta = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "net": self.net, "scaling": self.scaling.as_dict(),
-                "signature": self.signature, "dt_s": float(self.dt_s), "dataset_config": self.dataset_config,
-                "train_config": self.train_config, "curves": self.curves, "info": self.info, "source": self.source}
+        meta = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "net": self.net, **self.meta_json(), "source": self.source}
         members = [("meta", np.frombuffer(json.dumps(plain(meta), sort_keys=True).encode(), dtype=np.uint8))]
         members += [(f"param/{k}", np.ascontiguousarray(v, dtype=np.float32)) for k, v in sorted(self.params.items())]
         with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as zf:
@@ -140,8 +160,7 @@ class TubeWeights:
             raise ValueError(f"{path}: not a {WEIGHTS_FORMAT} file ({e})") from None
         if meta.get("version") != WEIGHTS_VERSION:
             raise ValueError(f"{path}: {WEIGHTS_FORMAT} version {meta.get('version')}, this flightsamp reads {WEIGHTS_VERSION}")
-        return cls(meta["net"], params, Scaling.from_dict(meta["scaling"]), meta["signature"], float(meta["dt_s"]),
-                   meta["dataset_config"], meta["train_config"], meta.get("curves", []), meta.get("info", {}), meta.get("source"))
+        return cls(**cls.meta_fields(meta), net=meta["net"], params=params, source=meta.get("source"))
 
 
-__all__ = ["LEARN_EXTRA", "TorchMissingError", "TubeWeights", "WEIGHTS_FORMAT", "plain", "require_torch"]
+__all__ = ["LEARN_EXTRA", "TorchMissingError", "TubeModelMeta", "TubeWeights", "WEIGHTS_FORMAT", "plain", "require_torch"]

@@ -32,7 +32,8 @@ def fresh_test():
 def test_chaining_hidden_states_equals_one_pass(kind, fresh_test):
     torch.manual_seed(1)
     sc = Scaling.fit(fresh_test)
-    ck = Checkpoint(TubeNet(kind, 7, 11, 24).eval(), sc, fresh_test.meta["closed_loop"], 0.05, fresh_test.meta["config"], {})
+    ck = Checkpoint(model=TubeNet(kind, 7, 11, 24).eval(), scaling=sc, signature=fresh_test.meta["closed_loop"], dt_s=0.05,
+                    dataset_config=fresh_test.meta["config"], train_config={})
     be = LearnedTubeBackend(ck)
     d = fresh_test.desired[3].astype(np.float64)
     whole = be.predict(DesiredTrajectory(d, 0.05))

@@ -101,6 +101,20 @@ def test_shipped_npz_weights_give_the_checkpoints_inference_bit_for_bit(npz, pt,
     assert again.read_bytes() == npz.read_bytes()
 
 
+@pytest.mark.parametrize("npz,pt,card,system", SHIPPED, ids=["quadrotor", "diff_drive"])
+def test_shipped_files_round_trip_unchanged(npz, pt, card, system, tmp_path):
+    """Loading and saving again writes the same .npz bytes and the same .pt content (keys, order and values)."""
+    assert TubeWeights.load(npz).save(tmp_path / "w.npz").read_bytes() == npz.read_bytes()
+    torch = pytest.importorskip("torch")
+    from flightsamp.learning.train import Checkpoint
+
+    a = torch.load(pt, map_location="cpu", weights_only=True)
+    b = torch.load(Checkpoint.load(pt).save(tmp_path / "c.pt"), map_location="cpu", weights_only=True)
+    assert list(a) == list(b) and list(a["state_dict"]) == list(b["state_dict"])
+    assert all(torch.equal(a["state_dict"][k], b["state_dict"][k]) for k in a["state_dict"])
+    assert {k: v for k, v in a.items() if k != "state_dict"} == {k: v for k, v in b.items() if k != "state_dict"}
+
+
 def test_train_writes_torch_free_weights_that_load_without_torch(tmp_path, request):
     pytest.importorskip("torch")
     from flightsamp.cli import main
