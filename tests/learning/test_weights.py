@@ -152,7 +152,8 @@ def test_what_needs_torch_is_a_one_line_error_naming_the_extra(tmp_path, no_torc
 
 def test_inference_and_deep_planning_never_import_torch():
     """In a fresh interpreter that has torch installed: load the shipped models, predict, plan with DeepSARRT through
-    the CLI on the packaged free-space mission: torch is never imported."""
+    the CLI on the packaged free-space mission: torch is never imported. The plan is bounded by iterations alone (the
+    wall-clock limit set out of reach), so its outcome is the seed's: seed 0 reaches the goal (exit 0)."""
     pytest.importorskip("torch")
     code = """
 import sys
@@ -163,9 +164,10 @@ from flightsamp.learning.backend import SHIPPED_DD_MODEL, LearnedTubeBackend
 from flightsamp.trajectory import DesiredTrajectory
 assert np.all(np.isfinite(LearnedTubeBackend.load().predict(DesiredTrajectory(np.zeros((20, QUADROTOR_DESIRED.size)), 0.05)).r_q))
 LearnedTubeBackend.load(SHIPPED_DD_MODEL)
-rc = flightsamp.cli.main(["plan", "missions/free_space.toml", "--planner", "deep_sarrt", "--max-iterations", "300", "--seed", "0", "-q", "--dry-run"])
+rc = flightsamp.cli.main(["plan", "missions/free_space.toml", "--planner", "deep_sarrt", "--max-iterations", "300", "--time-limit", "1e9",
+                        "--seed", "0", "-q", "--dry-run"])
 print("rc", rc, "torch" in sys.modules)
 """
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert r.stdout.split()[-3:] in (["rc", "0", "False"], ["rc", "1", "False"]), r.stdout[-500:]
+    assert r.stdout.split()[-3:] == ["rc", "0", "False"], r.stdout[-500:]
