@@ -19,6 +19,7 @@ PX4 maps it into its own clock with its TIMESYNC estimate, so the companion must
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import socket
@@ -38,6 +39,8 @@ log = logging.getLogger(__name__)
 #: position (3, m, world ENU), quaternion (4, scalar-first body FLU → ENU).
 SIL_MOCAP = struct.Struct("<4sIdd3d4d")
 SIL_MOCAP_MAGIC = b"FSMC"
+#: frames whose forwarding latency :class:`VisionForwarder` keeps for its percentiles (100 s of mocap at 100 Hz)
+LATENCY_WINDOW = 10_000
 
 
 def monotonic_us() -> int:
@@ -457,17 +460,26 @@ class VisionForwarder:
     """Sends mocap frames to the vehicle as VISION_POSITION_ESTIMATE (102) or ODOMETRY (331, frame LOCAL_FRD/NED,
     estimator VISION), ``time_usec`` in the companion's clock; velocities in ODOMETRY by finite difference (NaN for
     the first frame: "unknown" to PX4). ``monotonic_us``: the companion's clock (µs, the frames' ``t_us`` clock) for the
-    forwarding latency; ``time_ns``: the log's clock (Unix epoch ns) for ``/vision``."""
+    forwarding latency; ``time_ns``: the log's clock (Unix epoch ns) for ``/vision``.
+
+    Forwarding latency (µs, from a frame's capture to its send): ``latencies_us`` holds the last ``latency_window``
+    sent frames' latencies (a flight of any length keeps at most that many), ``latency_count``, ``latency_max_us`` and
+    ``latency_sum_us`` run over every sent frame; :meth:`latency_stats` reports them."""
 
     def __init__(self, link, message: str = "odometry", frame: int = px4.MAV_FRAME_LOCAL_NED, log_writer=None,
-                 monotonic_us=monotonic_us, time_ns=time.time_ns):
+                 monotonic_us=monotonic_us, time_ns=time.time_ns, latency_window: int = LATENCY_WINDOW):
+        if latency_window < 1:
+            raise ValueError(f"latency_window must be at least 1 frame, got {latency_window}")
         if message not in ("vision", "odometry"):
             raise ValueError(f"vision message must be 'vision' or 'odometry', got {message!r}")
         self.link, self.kind, self.frame = link, message, frame
         self.log = log_writer
         self._prev: MocapFrame | None = None
         self.sent = 0
-        self.latencies_us: list[int] = []
+        self.latencies_us: collections.deque[int] = collections.deque(maxlen=int(latency_window))
+        self.latency_count = 0
+        self.latency_max_us: int | None = None
+        self.latency_sum_us = 0
         self._lock = threading.Lock()
         self._monotonic_us, self._time_ns = monotonic_us, time_ns
 
@@ -504,10 +516,39 @@ class VisionForwarder:
         done = self._monotonic_us()
         with self._lock:
             self.sent += 1
-            self.latencies_us.append(done - f.t_us)
+            lat = done - f.t_us
+            self.latencies_us.append(lat)
+            self.latency_count += 1
+            self.latency_sum_us += lat
+            self.latency_max_us = lat if self.latency_max_us is None else max(self.latency_max_us, lat)
         self._prev = f
         if self.log is not None:
             self.log.write("/vision", {"pos": f.pos.tolist(), "quat": f.quat.tolist(), "message": self.kind}, self._time_ns())
+
+
+    def latency_stats(self) -> LatencyStats:
+        """The forwarding latency so far (see the class docstring)."""
+        with self._lock:
+            window = np.asarray(self.latencies_us, dtype=float)
+            n, total, mx = self.latency_count, self.latency_sum_us, self.latency_max_us
+        if n == 0:
+            return LatencyStats(0, 0, math.nan, math.nan, math.nan, math.nan)
+        return LatencyStats(n, len(window), total / n, float(mx), float(np.percentile(window, 50)),
+                            float(np.percentile(window, 99)))
+
+
+@dataclass(frozen=True)
+class LatencyStats:
+    """Mocap-to-vision forwarding latency (µs): ``count`` sent frames; ``mean_us`` and ``max_us`` over all of them;
+    ``p50_us`` and ``p99_us`` over the last ``window`` of them (all of them when ``count`` ≤ the forwarder's
+    ``latency_window``); NaN before the first frame."""
+
+    count: int
+    window: int
+    mean_us: float
+    max_us: float
+    p50_us: float
+    p99_us: float
 
 
 def _euler_zyx(q) -> tuple[float, float, float]:
