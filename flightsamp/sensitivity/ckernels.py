@@ -202,39 +202,23 @@ static void pad(const double *S0, vt *S) {
     }
 }
 
-/* Values, tube radii and, when asked, the sensitivities. The ellipsoid (box == 0, w = dp^2):
-   r_i = sqrt(sum_j X_ij^2 dp_j^2) (eq. 3.8); the box (box != 0, w = dp): r_i = sum_j |X_ij| dp_j. */
-static void record_state(int k, const double *s, const vt *S, const double *w, int box, double *q_out, double *rq_out,
-                         double *S_out, int store) {
-    for (int i = 0; i < NS; i++) {
-        q_out[k * NS + i] = s[i];
+/* Row k of a recorded trajectory of n values (the state: n = NS; the input: n = NU): the values v, their tube radii and,
+   when asked, the sensitivities V. The ellipsoid (box == 0, w = dp^2): r_i = sqrt(sum_j V_ij^2 dp_j^2) (eq. 3.8); the
+   box (box != 0, w = dp): r_i = sum_j |V_ij| dp_j. */
+static void record(int k, int n, const double *v, const vt *V, const double *w, int box, double *v_out, double *r_out,
+                   double *V_out, int store) {
+    for (int i = 0; i < n; i++) {
+        v_out[k * n + i] = v[i];
         double acc = 0.0;
         if (box) {
-            for (int j = 0; j < NP; j++) acc += fabs(S[i][j]) * w[j];
-            rq_out[k * NS + i] = acc;
+            for (int j = 0; j < NP; j++) acc += fabs(V[i][j]) * w[j];
+            r_out[k * n + i] = acc;
         } else {
-            for (int j = 0; j < NP; j++) acc += S[i][j] * S[i][j] * w[j];
-            rq_out[k * NS + i] = sqrt(acc);
+            for (int j = 0; j < NP; j++) acc += V[i][j] * V[i][j] * w[j];
+            r_out[k * n + i] = sqrt(acc);
         }
         if (store)
-            for (int j = 0; j < NP; j++) S_out[(k * NS + i) * NP + j] = S[i][j];
-    }
-}
-
-static void record_input(int k, const double *u, const vt *U, const double *w, int box, double *u_out, double *ru_out,
-                         double *U_out, int store) {
-    for (int i = 0; i < NU; i++) {
-        u_out[k * NU + i] = u[i];
-        double acc = 0.0;
-        if (box) {
-            for (int j = 0; j < NP; j++) acc += fabs(U[i][j]) * w[j];
-            ru_out[k * NU + i] = acc;
-        } else {
-            for (int j = 0; j < NP; j++) acc += U[i][j] * U[i][j] * w[j];
-            ru_out[k * NU + i] = sqrt(acc);
-        }
-        if (store)
-            for (int j = 0; j < NP; j++) U_out[(k * NU + i) * NP + j] = U[i][j];
+            for (int j = 0; j < NP; j++) V_out[(k * n + i) * NP + j] = V[i][j];
     }
 }
 
@@ -281,9 +265,9 @@ int %(prefix)s_euler(const double *pv, const double *qd, int n, double dt, const
     memcpy(s, s0, sizeof(s));
     pad(S0, S);
     for (int k = 0; k < n; k++) {
-        record_state(k, s, S, w, box, q_out, rq_out, S_out, store);
+        record(k, NS, s, S, w, box, q_out, rq_out, S_out, store);
         body(&c, s, S, qd + k * ND, sdot, Sdot, u, U);
-        record_input(k, u, U, w, box, u_out, ru_out, U_out, store);
+        record(k, NU, u, U, w, box, u_out, ru_out, U_out, store);
         for (int i = 0; i < NS; i++) {
             s[i] += dt * sdot[i];
             S[i] += dt * Sdot[i];
@@ -332,8 +316,8 @@ int %(prefix)s_%(name)s(const double *pv, const double *qd, int n, double dt, in
                     KS[st][i] = Sdot[i];
                 }
                 if (sub == 0 && st == 0) {
-                    record_state(k, s, S, w, box, q_out, rq_out, S_out, store);
-                    record_input(k, u, U, w, box, u_out, ru_out, U_out, store);
+                    record(k, NS, s, S, w, box, q_out, rq_out, S_out, store);
+                    record(k, NU, u, U, w, box, u_out, ru_out, U_out, store);
                 }
             }
             for (int i = 0; i < NS; i++) {
