@@ -57,7 +57,8 @@ def state_to_desired(s: np.ndarray) -> np.ndarray:
 def flat_states(samples: np.ndarray, g: float = GRAVITY_M_S2) -> np.ndarray:
     """Quadrotor states (N, 13) on desired samples by differential flatness (thrust along a_d + g e₃, yaw ψ_d,
     zero angular velocity): what a vanilla planner collision-checks, as the thesis's planners check the
-    desired trajectory. Vectorised version of ``flightsamp.systems.quadrotor.quadrotor_state_from_desired``."""
+    desired trajectory. Vectorised version of ``flightsamp.systems.quadrotor.quadrotor_state_from_desired``, with its
+    sign of the quaternion (qw ≥ 0)."""
     x = np.asarray(samples)
     n = len(x)
     thrust = x[:, _DL["acc"]].copy()
@@ -79,10 +80,14 @@ def flat_states(samples: np.ndarray, g: float = GRAVITY_M_S2) -> np.ndarray:
 
 
 def _quat_from_matrices(R: np.ndarray) -> np.ndarray:
+    """Scalar-first unit quaternions (N, 4), qw ≥ 0, of rotation matrices (N, 3, 3) (body → world; scipy): the batch
+    of :func:`flightsamp.dynamics.quadrotor.quaternion_from_matrix`."""
     from scipy.spatial.transform import Rotation
 
     xyzw = Rotation.from_matrix(R).as_quat()
-    return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
+    q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
+    q[q[:, 0] < 0] *= -1.0
+    return q
 
 
 # ------------------------------------------------------------------------------------------ poses

@@ -80,3 +80,23 @@ def test_rest_state_of_each_space():
     assert not rest[:, 1:].any() and s[0, 1] == 0.5  # a new array
     assert KinosplineSpace().rest_state(rest) is None
     assert PoseSpace().rest_state(np.array([1.0, 2.0, 0.5])) is None
+
+
+def test_flat_states_are_the_systems_states_with_its_quaternion_sign():
+    """flat_states (batched, collision checks) equals quadrotor_state_from_desired (one sample, the closed loop's
+    initial state) on random desired samples, quaternion sign included (qw ≥ 0): both give the same state, not merely
+    the same attitude."""
+    from flightsamp.dynamics.params import QuadrotorParams
+    from flightsamp.layout import QUADROTOR_DESIRED as L
+    from flightsamp.layout import QUADROTOR_STATE as S
+    from flightsamp.planning.spaces import flat_states
+    from flightsamp.systems.quadrotor import quadrotor_state_from_desired
+
+    rng = np.random.default_rng(11)
+    qd = rng.normal(size=(400, L.size))
+    qd[:, L["acc"]] *= 3.0                             # m/s², tilts up to well past 45°
+    qd[:, L["yaw"]] = rng.uniform(-np.pi, np.pi, size=(400, 1))
+    flat = flat_states(qd, QuadrotorParams().g)
+    one = np.stack([quadrotor_state_from_desired(x, QuadrotorParams()) for x in qd])
+    assert np.all(flat[:, S["quat"]][:, 0] >= 0)
+    np.testing.assert_allclose(flat, one, rtol=0, atol=1e-12)
