@@ -622,16 +622,36 @@ class Bridge(FlightSession):
 
     def _run(self) -> FlightResult:
         c = self.cfg
-        self._phase(f"connect: waiting for the autopilot (timeout {c.handshake_timeout_s:g} s)")
+        if (failed := self._connect_and_check()) is not None:
+            return failed
+        approach = self._approach() if c.takeoff else None
+        t_app = approach.duration if approach is not None else 0.0
+        reference = self._reference(approach, t_app)
+        if (failed := self._offboard_and_arm(reference(0.0), t_app)) is not None:
+            return failed
+        if (faulted := self._fly(reference, approach, t_app)) is not None:
+            return faulted
+        self._plan_t0 = self._takeoff = None
+        self.vehicle_mon.release()
+        self._event("plan flown")
+        self._end()
+        return self.result
+
+    def _connect_and_check(self) -> FlightResult | None:
+        """The handshake, then the checks: the plan first (no vehicle needed), then the vehicle's parameters and
+        streams, then where it stands; the failed result, or None when all pass."""
+        self._phase(f"connect: waiting for the autopilot (timeout {self.cfg.handshake_timeout_s:g} s)")
         if not self.handshake():
             return self._fail(FlightStatus.HANDSHAKE_FAILED, "no HEARTBEAT from a PX4 autopilot (component 1, autopilot 12) or no pose")
-        # the plan first (no vehicle needed), then the vehicle's parameters and streams, then where it stands
         for check in (self.plan_check, self.vehicle_gate, self.preflight):
             why = check()
             if why:
                 return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
-        approach = self._approach() if c.takeoff else None
-        t_app = approach.duration if approach is not None else 0.0
+        return None
+
+    def _reference(self, approach, t_app: float):
+        """The desired sample (the plan's layout) at flight time t (s from the streaming loop's start): the take-off
+        approach for its first ``t_app`` s (when there is one), then the plan."""
 
         def reference(t):
             if approach is not None and t < t_app:
@@ -639,9 +659,14 @@ class Bridge(FlightSession):
                 return np.array([*e[:3, 0], *e[:3, 1], *e[:3, 2], e[3, 0], e[3, 1]])
             return self.plan.reference(t - t_app)
 
-        # stream before OFFBOARD, then switch and arm (PX4 refuses OFFBOARD without a running stream); the stream is a
-        # position setpoint at the approach's start in either mode (the vehicle is on the ground, disarmed)
-        self._pre_sp = self.align.position_target(position_target(reference(0.0), self.limits))
+        return reference
+
+    def _offboard_and_arm(self, qd_start, t_app: float) -> FlightResult | None:
+        """Streams before OFFBOARD, then switches and arms (PX4 refuses OFFBOARD without a running stream); the stream
+        is a position setpoint at ``qd_start`` (the approach's start) in either mode (the vehicle is on the ground,
+        disarmed). The failed result, or None once armed."""
+        c = self.cfg
+        self._pre_sp = self.align.position_target(position_target(qd_start, self.limits))
         self._pre_sent = 0.0
 
         def stream_for(seconds: float) -> None:
@@ -674,7 +699,13 @@ class Bridge(FlightSession):
         self.vehicle_mon.expect(self.clock.now(), px4.OFFBOARD)   # from the arming ACK on: OFFBOARD and armed
         self._event(f"offboard and armed; flying ({c.mode} mode at {1 / c.period_s:.0f} Hz, approach {t_app:.2f} s)")
         self._pre_sp = None
-        # streaming loop on deadlines
+        return None
+
+    def _fly(self, reference, approach, t_app: float) -> FlightResult | None:
+        """The streaming loop on deadlines (``cfg.period_s``): the monitors, the vehicle's polls and one setpoint of
+        ``reference`` per tick, through the plan and ``hold_after_s``; the safe action's result when a monitor
+        faults, else None."""
+        c = self.cfg
         self._pump(0.0)          # what queued during the arming command is not late for the loop
         t0 = self.clock.now()
         self._plan_t0 = t0 + t_app
@@ -717,16 +748,12 @@ class Bridge(FlightSession):
             k += 1
             # overrun (the CPU was taken from us): skip the deadlines already missed rather than catch up with a
             # burst; a loop that catches up tick by tick falls further behind the clock under a steady shortfall,
-            # and the vehicle then flies the plan late (the 0.2-0.3 m "lag" of attitude mode at 2x on loaded cores)
+            # and the vehicle then flies the plan late
             behind = int((self.clock.now() - t0) / dt) - k
             if behind > 0:
                 k += behind
                 self.result.ticks_skipped += behind
-        self._plan_t0 = self._takeoff = None
-        self.vehicle_mon.release()
-        self._event("plan flown")
-        self._end()
-        return self.result
+        return None
 
     def _safe_action(self, mon) -> FlightResult:
         self._plan_t0 = self._takeoff = None

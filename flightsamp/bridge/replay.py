@@ -401,26 +401,8 @@ class Replayer(FlightSession):
         if not self.handshake():
             r.message = "no HEARTBEAT from a PX4 autopilot (component 1, autopilot 12)"
             return r
-        if s.setpoint_topic:
-            # the stream before OFFBOARD: the first valid of the first 50 (not counted: each is validated again, and
-            # counted once, when its turn on the timeline comes)
-            first = next((sp for sp in (self._setpoint(q, count=False) for q in s.setpoints[:50]) if sp is not None), None)
-            if first is None:
-                r.message = "the first setpoints of the log fail validation"
-                return r
-            self._stream_sp, self._stream_last = first, -math.inf
-            res, attempt = px4.request_offboard(self.set_mode, lambda s: self.wait_until(self.clock.now() + s),
-                                                c.offboard_attempts, c.stream_before_offboard_s, self._event)
-            if res != px4.MAV_RESULT_ACCEPTED:
-                r.message = f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)"
-                self._event(r.message, "ERROR")
-                return r
-            res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-            if res != px4.MAV_RESULT_ACCEPTED:
-                r.message = f"arming refused (COMMAND_ACK {res})"
-                self._event(r.message, "ERROR")
-                return r
-            self._event("offboard and armed")
+        if s.setpoint_topic and not self._offboard_and_arm():
+            return r
         self._start_timeline()
         self._event(f"replaying {s.path}: {len(s.setpoint_t_ns)} setpoints ({s.setpoint_topic or 'none'}), "
                     f"{len(s.mocap_t_ns)} mocap poses ({s.mocap_topic or 'none'}), {s.duration_s:.2f} s of log")
@@ -438,39 +420,85 @@ class Replayer(FlightSession):
                 t_phase = next_phase_time(t_done)
             t_log = t_ns if self.step.exact else self._log_ns(self.clock.now())
             if kind == SETPOINT:
-                self._stream_sp = None
-                qd = s.setpoints[i]
-                sp = self._setpoint(qd)
-                if sp is not None:
-                    self.send(sp.message(self.link.mav, self._boot_ms(), *self.target))
-                    r.setpoints_sent += 1
-                    if self.log is not None:
-                        self.log.write("/setpoint", desired_record(qd, sp.type_mask), t_log)
-                if i == n_sp - 1 and end_mode is not None:
-                    # as the bridge after its last setpoint: the end action now, sent once (acknowledged below), the mocap goes on
-                    self.set_mode(end_mode, wait=False)
-                    self._event(f"last setpoint sent: {c.end_action}")
+                self._replay_setpoint(i, t_log, end_mode if i == n_sp - 1 else None)
             else:
-                t_us = self.t_us() if self.t_us is not None else None
-                f = s.mocap.frame_at(i, t_us)
-                if not pose_is_valid(f.pos, f.quat):    # not a pose (drop-out, NaN): never sent nor shown to the monitor
-                    r.mocap_invalid += 1
-                    continue
-                moving = self.vel is not None and float(np.linalg.norm(self.vel)) > 0.2
-                self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)
-                fault = self.mocap_mon.check(self.clock.now())
-                if fault and r.mocap_fault is None:
-                    r.mocap_fault = fault
-                    self._event(f"mocap monitor: {fault} (replay goes on)", "WARNING")
-                self.forwarder.send(f)                  # a pose (checked above): the forwarder sends it
-                self.step.sent()
-                r.mocap_sent += 1
-                if self.log is not None:
-                    from flightsamp.logs.mcap_writer import PoseSample
-
-                    self.log.write("/mocap/pose", PoseSample(t_log, f.pos, f.quat), t_log)
-                    self.log.write("/vision", {"pos": f.pos.tolist(), "quat": f.quat.tolist(), "message": c.vision_message}, t_log)
+                self._replay_mocap(i, t_log)
         r.duration_s = self.clock.now() - self.tau0
+        self._end_action(end_mode)
+        r.ok = True
+        r.message = "replayed" + (f"; {r.setpoints_invalid} setpoints failed validation and were not sent" if r.setpoints_invalid else "")
+        return r
+
+    def _offboard_and_arm(self) -> bool:
+        """Streams the log's first valid setpoint, switches to OFFBOARD and arms; False (``res.message`` says why, an
+        ERROR event) when the setpoints fail validation or PX4 refuses."""
+        s, c, r = self.s, self.cfg, self.res
+        # the stream before OFFBOARD: the first valid of the first 50 (not counted: each is validated again, and
+        # counted once, when its turn on the timeline comes)
+        first = next((sp for sp in (self._setpoint(q, count=False) for q in s.setpoints[:50]) if sp is not None), None)
+        if first is None:
+            r.message = "the first setpoints of the log fail validation"
+            return False
+        self._stream_sp, self._stream_last = first, -math.inf
+        res, attempt = px4.request_offboard(self.set_mode, lambda s: self.wait_until(self.clock.now() + s),
+                                            c.offboard_attempts, c.stream_before_offboard_s, self._event)
+        if res != px4.MAV_RESULT_ACCEPTED:
+            r.message = f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)"
+            self._event(r.message, "ERROR")
+            return False
+        res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if res != px4.MAV_RESULT_ACCEPTED:
+            r.message = f"arming refused (COMMAND_ACK {res})"
+            self._event(r.message, "ERROR")
+            return False
+        self._event("offboard and armed")
+        return True
+
+    def _replay_setpoint(self, i: int, t_log: int, end_mode) -> None:
+        """Sends the log's setpoint ``i`` if it passes validation (logged at ``t_log``, ns); ``end_mode`` (the last
+        setpoint's, None before it): the end action, set once without waiting for its acknowledgement."""
+        r = self.res
+        self._stream_sp = None
+        qd = self.s.setpoints[i]
+        sp = self._setpoint(qd)
+        if sp is not None:
+            self.send(sp.message(self.link.mav, self._boot_ms(), *self.target))
+            r.setpoints_sent += 1
+            if self.log is not None:
+                self.log.write("/setpoint", desired_record(qd, sp.type_mask), t_log)
+        if end_mode is not None:
+            # as the bridge after its last setpoint: the end action now, sent once (acknowledged later), the mocap goes on
+            self.set_mode(end_mode, wait=False)
+            self._event(f"last setpoint sent: {self.cfg.end_action}")
+
+    def _replay_mocap(self, i: int, t_log: int) -> None:
+        """Forwards the log's mocap pose ``i`` (a drop-out or NaN is counted, never sent nor shown to the monitor),
+        after the mocap monitor has seen it; logged at ``t_log`` (ns)."""
+        r = self.res
+        t_us = self.t_us() if self.t_us is not None else None
+        f = self.s.mocap.frame_at(i, t_us)
+        if not pose_is_valid(f.pos, f.quat):
+            r.mocap_invalid += 1
+            return
+        moving = self.vel is not None and float(np.linalg.norm(self.vel)) > 0.2
+        self.mocap_mon.update(self.clock.now(), f.pos, f.quat, moving)
+        fault = self.mocap_mon.check(self.clock.now())
+        if fault and r.mocap_fault is None:
+            r.mocap_fault = fault
+            self._event(f"mocap monitor: {fault} (replay goes on)", "WARNING")
+        self.forwarder.send(f)                  # a pose (checked above): the forwarder sends it
+        self.step.sent()
+        r.mocap_sent += 1
+        if self.log is not None:
+            from flightsamp.logs.mcap_writer import PoseSample
+
+            self.log.write("/mocap/pose", PoseSample(t_log, f.pos, f.quat), t_log)
+            self.log.write("/vision", {"pos": f.pos.tolist(), "quat": f.quat.tolist(), "message": self.cfg.vision_message}, t_log)
+
+    def _end_action(self, end_mode) -> None:
+        """After the timeline: the end action acknowledged (retried until it is); for LAND, waits up to
+        ``land_timeout_s`` for the vehicle to disarm (``res.landed``)."""
+        c, r = self.cfg, self.res
         if end_mode is not None:
             ack = self.acks.get(px4.MAV_CMD_DO_SET_MODE)
             if ack != px4.MAV_RESULT_ACCEPTED:
@@ -487,9 +515,6 @@ class Replayer(FlightSession):
                 self.wait_until(self.clock.now() + 0.05)
             if not r.landed:
                 self._event("landing not confirmed within the timeout", "WARNING")
-        r.ok = True
-        r.message = "replayed" + (f"; {r.setpoints_invalid} setpoints failed validation and were not sent" if r.setpoints_invalid else "")
-        return r
 
 
 class _WallSteps:
