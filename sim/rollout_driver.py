@@ -50,6 +50,19 @@ def command(pn, k, y, xi, qi, clip, u_min, u_max, xid, uraw, ucmd):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def account(info, i, sat, uraw):
+    # The saturation bookkeeping of one controller evaluation at step i into info (INFO_FIELDS): the lowest and
+    # highest raw command seen, and, when the command left the limits, the count and the first such step.
+    for j in range(NU):
+        info[2] = min(info[2], uraw[j])
+        info[3] = max(info[3], uraw[j])
+    if sat:
+        info[0] += 1.0
+        if info[1] < 0.0:
+            info[1] = i
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def rollout(s0, qd, S, n_steps, h, rk4, ctrl_every, clip, body0, pn, k, u_min, u_max, motor_tau,
             noise, latency, rec_every, out_x, out_xi, out_u, info, ext):
     x = np.empty(NX)
@@ -81,10 +94,10 @@ def rollout(s0, qd, S, n_steps, h, rk4, ctrl_every, clip, body0, pn, k, u_min, u
             hist[r, j] = x[j]
     start(x, b, ext, aux)
     n_stages = 4 if rk4 else 1
-    n_sat = 0
-    first_sat = -1
-    umin_seen = np.inf
-    umax_seen = -np.inf
+    info[0] = 0.0
+    info[1] = -1.0
+    info[2] = np.inf
+    info[3] = -np.inf
     diverged = -1
     tick = 0
     n_noise = noise.shape[0]
@@ -103,13 +116,7 @@ def rollout(s0, qd, S, n_steps, h, rk4, ctrl_every, clip, body0, pn, k, u_min, u
             sat = command(pn, k, y, xi, qi, clip, u_min, u_max, xid, uraw, ucmd)
             tick += 1
             if i < n_steps:
-                for j in range(NU):
-                    umin_seen = min(umin_seen, uraw[j])
-                    umax_seen = max(umax_seen, uraw[j])
-                if sat:
-                    n_sat += 1
-                    if first_sat < 0:
-                        first_sat = i
+                account(info, i, sat, uraw)
             if i == 0 and lag:
                 for j in range(NU):
                     w[j] = ucmd[j]
@@ -161,13 +168,7 @@ def rollout(s0, qd, S, n_steps, h, rk4, ctrl_every, clip, body0, pn, k, u_min, u
                         for j in range(NU):
                             w[j] = ucmd[j]
                             ws[j] = ucmd[j]
-                    for j in range(NU):
-                        umin_seen = min(umin_seen, uraw[j])
-                        umax_seen = max(umax_seen, uraw[j])
-                    if sat:
-                        n_sat += 1
-                        if first_sat < 0:
-                            first_sat = i
+                    account(info, i, sat, uraw)
                     if i % rec_every == 0:
                         for j in range(NU):
                             out_u[i // rec_every, j] = ws[j] if lag else ucmd[j]
@@ -198,10 +199,6 @@ def rollout(s0, qd, S, n_steps, h, rk4, ctrl_every, clip, body0, pn, k, u_min, u
         if not post_step(x, xi, b, i, ext, aux):
             diverged = i + 1
             break
-    info[0] = n_sat
-    info[1] = first_sat
-    info[2] = umin_seen
-    info[3] = umax_seen
     info[4] = diverged
     finish(b, ext)
 
