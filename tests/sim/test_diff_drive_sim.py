@@ -9,7 +9,7 @@ import pytest
 from flightsamp.sim.diff_drive import DiffDriveSimulator
 from flightsamp.sim.monte_carlo import MonteCarloConfig, ValidationProblem, draw_rollouts, run_monte_carlo
 from flightsamp.sim.simulator import MocapModel, SimConfig
-from flightsamp.sim.success import OUTCOME_CODES, Outcome
+from flightsamp.sim.success import OUTCOME_CODES, Outcome, success_interval
 from sim_plans import CORRIDOR_ROBUST_POSES, MISSIONS, diff_drive_problem
 
 from flightsamp.dynamics.params import UncertainParameters
@@ -180,8 +180,6 @@ def test_a_robust_plan_succeeds_and_a_grazing_one_is_reported_failing(robust):
     s = rep.summary
     assert s["system"] == "diff_drive" and "ring_success_rate" not in s
     assert s["success_rate"] == 1.0 and s["collision_rate"] == 0.0 and s["saturation_rate"] == 0.0
-    # 3 % δp over 22 s: second-order excess (88-93 % inside over 200 rollouts); 30 rollouts do not reject 85 %
-    assert s["tube_coverage_ci"]["upper"] >= 0.85 and s["worst_tube_ratio"] < 1.5
     assert s["goal_error_m"]["max"] < robust.goal_tolerance_m == 0.25
     assert rep.paths.shape[2] == 2
     json.loads(rep.to_json())
@@ -195,6 +193,32 @@ def test_a_robust_plan_succeeds_and_a_grazing_one_is_reported_failing(robust):
     rep = run_monte_carlo(bad, 30, seed=1)
     assert rep["success_rate"] < 0.8 and rep["collision_rate"] > 0.2
     assert set(rep["obstacles_hit"]) == {"divider_east"}
+
+
+#: Rollouts and seed of the tube check on the robust corridor plan: 200 make the 95 % interval of the share inside
+#: narrow enough (± 5 %) to tell the plan's tubes from tubes 15 % smaller.
+TUBE_ROLLOUTS, TUBE_SEED = 200, 1
+#: The share of rollouts inside the robust corridor plan's tubes guaranteed at 95 % confidence.
+TUBE_COVERAGE_MIN = 0.80
+
+
+def test_the_robust_corridor_tubes_hold_their_rollouts_and_tubes_15_percent_smaller_would_not(robust):
+    """What it guarantees: at 95 % confidence (Clopper–Pearson) at least 80 % of the rollouts drawn in the δp
+    ellipsoid stay inside the plan's first-order tubes (x, y) all along the 22 s way, and none leaves them by more
+    than half a radius (3 % δp over 22 s: the rest poke out by the second-order term). The check can fail on wrong
+    tubes: the same rollouts against tubes 15 % smaller fail it (their whole interval lies below 80 %), and against
+    tubes 10 % smaller they hold fewer than 95 %, so the tubes are not loose either."""
+    rep = run_monte_carlo(robust, TUBE_ROLLOUTS, seed=TUBE_SEED, config=MonteCarloConfig(check_collisions=False))
+    worst = rep.per_rollout["worst_tube_ratio"]   # per rollout: max over samples and x, y of |Δq_i| / r_q,i
+    ci = rep["tube_coverage_ci"]
+    assert ci["lower"] >= TUBE_COVERAGE_MIN and rep["worst_tube_ratio"] < 1.5, (ci, rep["worst_tube_ratio"])
+
+    def inside(scale):  # a tube scale · r_q holds exactly the rollouts whose worst ratio is ≤ scale
+        return success_interval(int(np.sum(worst <= scale)), len(worst))
+
+    assert inside(1.0).lower == ci["lower"]
+    assert inside(0.85).upper < TUBE_COVERAGE_MIN, inside(0.85)
+    assert inside(0.9).upper < 0.95, inside(0.9)
 
 
 def test_saturation_fails_a_diff_drive_rollout():
