@@ -7,7 +7,8 @@ absolute deadlines, before the test and in a probe thread during it), not from n
 loaded machine the bounds widen with the lateness the machine shows, and a bridge that drifts, bursts or skips
 more than the machine explains still fails. Where the measured median wake-up is later than half the probe's
 period, the machine cannot hold a real-time schedule at all (it is saturated: other work has the cores); a flight
-then measures the load, not the bridge, and is skipped with the measured jitter as the reason.
+then measures the load, not the bridge, and is skipped with the measured jitter as the reason: when the machine is
+saturated before the flight, or during it and the bridge refused (preflight) or aborted (fault) the flight.
 """
 
 import socket
@@ -60,8 +61,11 @@ def test_setpoint_schedule_on_the_wall_clock_within_the_measured_jitter(short_pl
     mocap.close()
     j = jitter.combined(during)
     print(f"during the flight: {during}")
-    if res.status is FlightStatus.FAULT and _saturated(during):
-        pytest.skip(f"the machine lost real time during the flight ({during}): {res.fault}")
+    if res.status in (FlightStatus.FAULT, FlightStatus.PREFLIGHT_FAILED) and _saturated(during):
+        # saturated during the flight, the machine starves the vehicle's process too: its TIMESYNC answers and streams
+        # come late or not at all, and the bridge's refusal (preflight) or abort (fault) is the right answer
+        why = res.fault if res.status is FlightStatus.FAULT else res.message
+        pytest.skip(f"the machine lost real time during the flight ({during}): {why}")
     if res.status is FlightStatus.PREFLIGHT_FAILED and "setpoint stream" in res.message and during.max > PERIOD_S:
         # the gate wants 1 s of setpoints without a gap over one period before OFFBOARD (PX4's advice); a stall longer
         # than a period, measured here, makes that refusal the right answer, not a fault of the schedule under test
