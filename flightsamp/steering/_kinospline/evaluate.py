@@ -57,20 +57,30 @@ def _knots_into(x0, v0, a0, dur, snap, tk, st):
         st[k + 1, 0], st[k + 1, 1], st[k + 1, 2], st[k + 1, 3] = x, v, a, j
 
 
-@njit(cache=True)
 def steer_knots(start, goal, lim, dur, snap, t_axis, tks, sts):
-    """:func:`steer_axes`, then the knots of every axis into tks (n, NPIECE+1), sts (n, NPIECE+1, 4).
+    """:func:`steer_axes`, then the knots of every axis into tks (n, NPIECE+1), sts (n, NPIECE+1, 4)
+    (:func:`knots_axes`).
 
-    Returns (T, status, failing axis, number of axes whose optimal duration t_axis holds).
+    Returns (T, status, failing axis, number of axes whose optimal duration t_axis holds). A Python function over
+    two kernels: a kernel calling :func:`steer_axes` would link and re-optimise the whole solver once more.
     """
     t, st, axis = steer_axes(start, goal, lim, dur, snap, t_axis)
     n_solved = 0
     if st == OK:
-        for i in range(start.shape[0]):
-            _knots_into(start[i, 0], start[i, 1], start[i, 2], dur[i], snap[i], tks[i], sts[i])
-            if t_axis[i] >= 0.0:
-                n_solved += 1
+        n_solved = knots_axes(start, dur, snap, t_axis, tks, sts)
     return t, st, axis, n_solved
+
+
+@njit(cache=True)
+def knots_axes(start, dur, snap, t_axis, tks, sts):
+    """The knots of every axis (start (n, 3) rows x, v, a; profiles dur, snap (n, NPIECE)) into tks (n, NPIECE+1),
+    sts (n, NPIECE+1, 4); returns the number of axes with t_axis ≥ 0."""
+    n_solved = 0
+    for i in range(start.shape[0]):
+        _knots_into(start[i, 0], start[i, 1], start[i, 2], dur[i], snap[i], tks[i], sts[i])
+        if t_axis[i] >= 0.0:
+            n_solved += 1
+    return n_solved
 
 
 @njit(cache=True)
@@ -131,14 +141,18 @@ def _fill_axis(tk, st, snap, t_end, dt, n, qb, qstride, qcols, eb, estride, ecol
                 eb[m * estride + ecols[c]] = val[c]
 
 
-@njit(cache=True)
 def sample_desired(tks, sts, snaps, t_end, dt, n, pos_axes, yaw_axis, lay, buf):
     """Desired states on t = m·dt (clamped to t_end) into the flat buffer buf, length n·(size + 8).
 
-    lay = (size, pos, vel, acc, yaw, yaw_rate) offsets. buf holds, one after the other, q (n, size),
-    jerk (n, 3), snap (n, 3), yaw_acc (n,) and time (n,), each C-contiguous.
+    lay = (size, pos, vel, acc, yaw, yaw_rate) offsets (int64 array). buf holds, one after the other, q (n, size),
+    jerk (n, 3), snap (n, 3), yaw_acc (n,) and time (n,), each C-contiguous. A Python function calling the kernels
+    :func:`_fill_axis` and :func:`_fill_snap` per axis: a kernel calling them would link and re-optimise them once
+    more.
     """
-    size = lay[0]
+    t_end = float(t_end)
+    dt = float(dt)
+    n = int(n)
+    size = int(lay[0])
     nq = n * size
     buf[:] = 0.0
     qb = buf[:nq]
@@ -148,7 +162,7 @@ def sample_desired(tks, sts, snaps, t_end, dt, n, pos_axes, yaw_axis, lay, buf):
     qc = np.empty(5, np.int64)
     ec = np.empty(5, np.int64)
     for c in range(pos_axes.shape[0]):
-        i = pos_axes[c]
+        i = int(pos_axes[c])
         qc[0] = lay[1] + c
         qc[1] = lay[2] + c
         qc[2] = lay[3] + c
@@ -156,7 +170,7 @@ def sample_desired(tks, sts, snaps, t_end, dt, n, pos_axes, yaw_axis, lay, buf):
         qc[4] = -1
         ec[:] = -1
         ec[3] = c
-        _fill_axis(tks[i], sts[i], snaps[i], t_end, dt, n, qb, size, qc, jb, np.int64(3), ec)
+        _fill_axis(tks[i], sts[i], snaps[i], t_end, dt, n, qb, size, qc, jb, 3, ec)
         _fill_snap(tks[i], snaps[i], t_end, dt, n, sb, 3, c)
     if yaw_axis >= 0:
         qc[:] = -1
@@ -164,9 +178,8 @@ def sample_desired(tks, sts, snaps, t_end, dt, n, pos_axes, yaw_axis, lay, buf):
         qc[1] = lay[5]
         ec[:] = -1
         ec[2] = 0
-        _fill_axis(tks[yaw_axis], sts[yaw_axis], snaps[yaw_axis], t_end, dt, n, qb, size, qc, yb, np.int64(1), ec)
-    for m in range(n):
-        buf[nq + 7 * n + m] = dt * m
+        _fill_axis(tks[yaw_axis], sts[yaw_axis], snaps[yaw_axis], t_end, dt, n, qb, size, qc, yb, 1, ec)
+    buf[nq + 7 * n :] = dt * np.arange(n, dtype=np.int64)
 
 
 @njit(cache=True)

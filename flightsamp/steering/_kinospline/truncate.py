@@ -147,20 +147,19 @@ def truncate_zero_jerk(tks, sts, snaps, durs, lims, x0s, t_end, out_dur, out_sna
         _knots_into(x0s[i], sts[i, 0, 1], sts[i, 0, 2], out_dur[i], out_snap[i], out_tk[i], out_st[i])
 
 
-@njit(cache=True)
 def truncated_zero_jerk(tks, sts, snaps, durs, lims, t_end):
-    """:func:`truncate_zero_jerk` into new arrays: returns (durs, snaps, tks, sts, mode, ends)."""
+    """:func:`truncate_zero_jerk` into new arrays: returns (durs, snaps, tks, sts, mode, ends).
+
+    A Python function (allocations and copies only): a kernel calling :func:`truncate_zero_jerk` would link and
+    re-optimise it once more.
+    """
     n = tks.shape[0]
     out_dur = np.empty((n, NPIECE))
     out_snap = np.empty((n, NPIECE))
     out_tk = np.empty((n, NPIECE + 1))
     out_st = np.empty((n, NPIECE + 1, 4))
     mode = np.empty(n, np.int64)
-    x0s = np.empty(n)
-    for i in range(n):
-        x0s[i] = sts[i, 0, 0]
-    truncate_zero_jerk(tks, sts, snaps, durs, lims, x0s, t_end, out_dur, out_snap, out_tk, out_st, mode)
-    ends = np.empty(n)
-    for i in range(n):
-        ends[i] = out_tk[i, NPIECE]
+    x0s = sts[:, 0, 0].copy()
+    truncate_zero_jerk(tks, sts, snaps, durs, lims, x0s, float(t_end), out_dur, out_snap, out_tk, out_st, mode)
+    ends = out_tk[:, NPIECE].copy()
     return out_dur, out_snap, out_tk, out_st, mode, ends
