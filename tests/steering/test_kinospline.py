@@ -8,11 +8,12 @@ import ruckig
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from kino_reference import brute_force_common_duration, exact_extrema, lp_duration, piece_states
+from numba import njit
 
 from flightsamp.layout import QUADROTOR_DESIRED
 from flightsamp.steering import _kinospline as kk
 from flightsamp.steering import kinospline as ks
-from flightsamp.steering._kinospline import f3
+from flightsamp.steering._kinospline import f3, sync
 
 BC_TOL = 1e-9  # boundary conditions, relative to the scale of the move
 BOUND_TOL = 1e-9  # bounds, relative
@@ -540,3 +541,17 @@ def test_quasi_metric():
     d_ab, d_ba = ks.distance(a, b), ks.distance(b, a)
     assert d_ab > 0 and d_ba > 0 and d_ab != pytest.approx(d_ba)  # not symmetric
     assert ks.steer(a, b).duration == pytest.approx(d_ab)
+
+
+@njit
+def _numba_argsort_neg(est):
+    return np.argsort(-est)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.sampled_from([0.0, 1.0, 2.5, -1.0, 2.5, np.inf, -np.inf, np.nan]), min_size=0, max_size=15))
+def test_axis_order_is_numbas_argsort(values):
+    """The synchronisation's axis order (decreasing estimate, NaN last) is numba's np.argsort(-est) for up to
+    15 axes, ties and NaN included."""
+    est = np.array(values, dtype=np.float64)
+    assert sync._order_decreasing(est).tolist() == _numba_argsort_neg(est).tolist()

@@ -81,7 +81,7 @@ def steer_axes(start, goal, lim, dur, snap, t_axis):
     st, bad = _estimate_axes(start, goal, lim, t_axis, lbs, est)
     if st != OK:
         return -1.0, st, bad
-    order = np.argsort(-est)
+    order = _order_decreasing(est)
     # fitted[i]: the duration the profile in dur[i] lasts (−1: none yet)
     fitted = np.full(n, -1.0)
     i0 = order[0]
@@ -118,6 +118,26 @@ def steer_axes(start, goal, lim, dur, snap, t_axis):
             return t_sync, OK, -1
         t_sync = bump
     return -1.0, NO_SOLUTION, -1
+
+
+@njit(cache=True)
+def _order_decreasing(est):
+    """Indices of ``est`` by decreasing value, NaN last: an insertion sort of −est, the algorithm and comparison
+    (``a < b or (isnan(b) and not isnan(a))``) of numba's ``np.argsort(-est)`` below 16 elements (its quicksort
+    sorts such short arrays by insertion), so the same order for up to 15 axes; stable for more. Written out so
+    that the solver does not compile numba's quicksort."""
+    n = est.shape[0]
+    key = -est
+    order = np.arange(n)
+    for i in range(1, n):
+        k = order[i]
+        v = key[k]
+        j = i
+        while j > 0 and (v < key[order[j - 1]] or (math.isnan(key[order[j - 1]]) and not math.isnan(v))):
+            order[j] = order[j - 1]
+            j -= 1
+        order[j] = k
+    return order
 
 
 #: Outcomes of :func:`_fit_axis`.
