@@ -52,7 +52,10 @@ Modules
 * ``duration_set`` — the F3 duration set of one axis.  ``sync`` — the synchronisation of several axes.
 * ``evaluate`` — knots, evaluation and the one-call fast paths.  ``truncate`` — zero-jerk truncation.
 
-Every kernel is ``njit(cache=True)``. numba stores a caller's cache entry with the callees it compiled in, and
+Every kernel is ``njit(cache=True)``; :func:`steer_knots`, :func:`truncated_zero_jerk` and :func:`sample_desired`
+are Python functions over kernels (a kernel that calls another links the callee's compiled library and LLVM
+optimises all of it again, so a thin jitted wrapper around the solver costs its whole optimisation once more at
+the first run). numba stores a caller's cache entry with the callees it compiled in, and
 checks only the caller's own source file for changes: after editing a module here, delete the ``__pycache__``
 folder of this package (or set ``NUMBA_CACHE_DIR`` to a fresh folder) so that the other modules recompile.
 """

@@ -223,12 +223,20 @@ def _total(dur):
 
 
 @njit(cache=True)
+def _copy_into(dst, src):
+    """dst[k] = src[k] for every k of dst (1-D arrays of the same length): an element loop, not ``dst[:] = src``,
+    whose shape check compiles numba's error-message formatting (its unicode and repr functions) at the first run."""
+    for k in range(dst.shape[0]):
+        dst[k] = src[k]
+
+
+@njit(cache=True)
 def _keep(v0, a0, lim, dur, snap, best_dur, best_snap, t_best):
     """t_best, replaced by the duration of dur/snap (copied into best_*) when shorter and within the bounds."""
     t = _total(dur)
     if t < t_best and _within(v0, a0, dur, snap, lim):
-        best_dur[:] = dur
-        best_snap[:] = snap
+        _copy_into(best_dur, dur)
+        _copy_into(best_snap, snap)
         return t
     return t_best
 

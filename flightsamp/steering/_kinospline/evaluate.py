@@ -38,7 +38,9 @@ def evaluate_axes(tks, sts, snaps, t_ends, ts, out):
     row = np.empty((ts.shape[0], 5))
     for i in range(tks.shape[0]):
         evaluate(tks[i], sts[i], snaps[i], t_ends[i], ts, row)
-        out[:, i, :] = row
+        for m in range(ts.shape[0]):
+            for c in range(5):
+                out[m, i, c] = row[m, c]
 
 
 @njit(cache=True)

@@ -9,6 +9,7 @@ from numba import njit
 
 from flightsamp.steering._kinospline.common import (
     NPIECE,
+    _copy_into,
     _emit_jp,
     _emit_jp_hold,
     _illinois_point,
@@ -118,16 +119,16 @@ def _f3_best(v0, a0, dx, v1, a1, lim, best_dur, best_snap, t_best, t_fix):
                 dur[7] = max(tcm, 0.0) if t_fix >= 0.0 else 0.0
                 if t_fix >= 0.0:
                     if _within(v0, a0, dur, snap, lim):
-                        best_dur[:] = dur
-                        best_snap[:] = snap
+                        _copy_into(best_dur, dur)
+                        _copy_into(best_snap, snap)
                         return _total(dur)
                 else:
                     t_best = _keep(v0, a0, lim, dur, snap, best_dur, best_snap, t_best)
         elif use and r == 0.0 and t_fix >= 0.0:
             dur[7] = tc
             if _within(v0, a0, dur, snap, lim):
-                best_dur[:] = dur
-                best_snap[:] = snap
+                _copy_into(best_dur, dur)
+                _copy_into(best_snap, snap)
                 return _total(dur)
         r_prev = r
         c_prev = vc

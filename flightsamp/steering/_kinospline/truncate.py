@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flightsamp.steering._kinospline.common import NPIECE, _extrema
+from flightsamp.steering._kinospline.common import NPIECE, _copy_into, _extrema
 from flightsamp.steering._kinospline.evaluate import _eval1, _knots_into
 
 _N_TRUNC = 8  # leave points tried by truncate_zero_jerk: t_b, then t_b − c·(T − t_b), c = 1/4 … 16
@@ -115,8 +115,8 @@ def truncate_zero_jerk(tks, sts, snaps, durs, lims, x0s, t_end, out_dur, out_sna
     n = tks.shape[0]
     tol = 1e-10
     for i in range(n):
-        out_dur[i, :] = durs[i]
-        out_snap[i, :] = snaps[i]
+        _copy_into(out_dur[i], durs[i])
+        _copy_into(out_snap[i], snaps[i])
         mode[i] = 0
         _, _, _, j, _ = _eval1(tks[i], sts[i], snaps[i], t_end)
         s_max = lims[i, 3]
@@ -142,8 +142,8 @@ def truncate_zero_jerk(tks, sts, snaps, durs, lims, x0s, t_end, out_dur, out_sna
                         mode[i] = 1
                         break
             if mode[i] == 2:
-                out_dur[i, :] = durs[i]
-                out_snap[i, :] = snaps[i]
+                _copy_into(out_dur[i], durs[i])
+                _copy_into(out_snap[i], snaps[i])
         _knots_into(x0s[i], sts[i, 0, 1], sts[i, 0, 2], out_dur[i], out_snap[i], out_tk[i], out_st[i])
 
 
