@@ -26,7 +26,7 @@ log = logging.getLogger(__name__)
 #: loop's sensitivity kernels with the C backend (gcc, then numba's wrappers) or the numba backend, the SIL simulator's
 #: kernels, and the kinospline steering kernels. ``tools/bench/first_plan.py`` measures the first plan's compile items
 #: in units of a reference compile (``compile_over_reference``), from which these are set.
-COMPILE_ESTIMATE_S = {"c": 5.0, "numba": 30.0, "sim": 50.0, "kinospline": 35.0}
+COMPILE_ESTIMATE_S = {"c": 5.0, "numba": 30.0, "sim": 50.0, "kinospline": 20.0}
 
 
 def cache_dir() -> Path:
