@@ -112,10 +112,11 @@ def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], tar
         zero = np.zeros_like(fit.theta)
         radii, dev2, cov = [], [], []
         for i in idx:
-            f = candidates[fit.reference_delay_s][i]
+            f_nominal = candidates[fit.reference_delay_s][i]
+            f = fit.held_out(f_nominal)   # measured from the fold's centre (the nominal without a fitted centre)
             r = f.radii(fit.theta)
             c = f.coverage(fit.theta)
-            pc = f.coverage(zero)
+            pc = f_nominal.coverage(zero)
             flights_out[f.name] = {"group": g, "coverage": c, "parametric_coverage": pc,
                                    "mean_radius_over_rms_dev": float(r.mean() / np.sqrt(np.mean(f.dev_m**2))),
                                    "phases": phase_report([(f, fit.theta)])}
@@ -132,7 +133,7 @@ def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], tar
             "n_flights": len(idx), "coverage_min": float(min(cov)), "flights_at_target": int(sum(c >= target for c in cov)),
             "mean_radius_over_rms_dev": float(radii.mean() / np.sqrt(dev2.mean())), "mean_radius_m": float(radii.mean()),
             "rms_deviation_m": float(np.sqrt(dev2.mean())), "margin": fit.margin,
-            "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges,
+            "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges, "centre": fit.centre,
         }
         if progress is not None:
             progress(len(groups_out), len(groups))

@@ -57,6 +57,9 @@ class FlightSensitivity:
     payload_rings : rings on the perch (a known payload; ``dev_m`` is measured from the centre it moves).
     ref_speed_m_s : (N,) speed of the (delayed) reference at the samples, m/s (None: unknown); its phases:
         :func:`flight_phases`.
+    centre_sources : the settled sources whose nominal value a fit may move (a fitted centre, :func:`fit_centre`).
+    centre_unit : (C, N, 3) signed settled position sensitivities ∂q/∂d (m per SI unit of each centre source) at the
+        samples (None when ``centre_sources`` is empty): a nominal bias d̄ moves the tube's centre by Σ_c d̄_c col_c.
     """
 
     name: str
@@ -69,6 +72,8 @@ class FlightSensitivity:
     reference_delay_s: float = 0.0
     payload_rings: int = 0
     ref_speed_m_s: np.ndarray | None = None
+    centre_sources: tuple[str, ...] = ()
+    centre_unit: np.ndarray | None = None
 
     @cached_property
     def fingerprint(self) -> str:
@@ -76,8 +81,26 @@ class FlightSensitivity:
         h = hashlib.blake2b(digest_size=16)
         for a in (self.dev_m, self.r2_param, self.r2_unit):
             h.update(np.ascontiguousarray(a, dtype=float).tobytes())
-        h.update(repr((self.groups, self.settled, self.reference_delay_s, self.payload_rings)).encode())
+        h.update(repr((self.groups, self.settled, self.reference_delay_s, self.payload_rings, self.centre_sources)).encode())
+        if self.centre_unit is not None:
+            h.update(np.ascontiguousarray(self.centre_unit, dtype=float).tobytes())
         return h.hexdigest()
+
+    def centre_shift(self, centre) -> np.ndarray:
+        """(N, 3) first-order move of the tube's centre, m, for nominal biases ``centre`` (C,) of the centre sources."""
+        centre = np.asarray(centre, dtype=float)
+        if self.centre_unit is None or not len(centre):
+            return np.zeros_like(self.dev_m)
+        return np.einsum("c,cnk->nk", centre, self.centre_unit)
+
+    def centred(self, centre) -> FlightSensitivity:
+        """The flight measured from the centre moved by ``centre`` (C,): ``dev_m`` minus :meth:`centre_shift`."""
+        import dataclasses
+
+        centre = np.asarray(centre, dtype=float)
+        if not len(centre) or not np.any(centre):
+            return self
+        return dataclasses.replace(self, dev_m=self.dev_m - self.centre_shift(centre))
 
     def radii(self, theta: np.ndarray) -> np.ndarray:
         """(N, 3) position radii for group ranges ``theta`` (G,)."""
@@ -86,6 +109,70 @@ class FlightSensitivity:
     def coverage(self, theta: np.ndarray) -> float:
         """Share of samples whose deviation is inside the tube on all three axes."""
         return float(np.mean(np.all(np.abs(self.dev_m) <= self.radii(theta), axis=1)))
+
+
+def fit_centre(flights: list[FlightSensitivity]) -> np.ndarray:
+    """Nominal biases d̄ (C,) of the flights' centre sources (SI: N for forces) by least squares over all their samples
+    and axes: argmin Σ ‖dev − Σ_c d̄_c col_c‖² (:attr:`FlightSensitivity.centre_unit`); empty without centre sources."""
+    if not flights or not flights[0].centre_sources:
+        return np.zeros(0)
+    if any(f.centre_sources != flights[0].centre_sources for f in flights):
+        raise ValueError("flights computed with different centre sources")
+    A = sum(np.einsum("cnk,dnk->cd", f.centre_unit, f.centre_unit) for f in flights)
+    b = sum(np.einsum("cnk,nk->c", f.centre_unit, f.dev_m) for f in flights)
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+#: Default observation window of :func:`observe_start`, s from the first tube sample: the first hover phase, before the
+#: reference of the shared flights moves.
+START_WINDOW_S = 0.2
+
+
+@dataclass(frozen=True)
+class ObservedStart:
+    """A flight measured from the centre that its own start reveals (:func:`observe_start`).
+
+    Attributes
+    ----------
+    flight : the FlightSensitivity after the window, measured from the observed centre (the window's samples removed;
+        no centre sources left, so a fit does not move its centre again).
+    centre : (C,) biases of the centre sources inferred from the window (SI: N for forces).
+    window_s : observation window, s from the first tube sample.
+    n_excluded : tube samples in the window (not judged: they were used to infer the centre).
+    """
+
+    flight: FlightSensitivity
+    centre: np.ndarray
+    window_s: float
+    n_excluded: int
+
+
+def observe_start(f: FlightSensitivity, window_s: float = START_WINDOW_S) -> ObservedStart:
+    """The start-conditioned flight: the settled biases of its centre sources that hold its measured deviation over the
+    first ``window_s`` s (least squares over those samples and axes, the signed settled columns
+    :attr:`FlightSensitivity.centre_unit`), its tube centred on them for the whole flight, the window's samples removed.
+
+    A tube of such flights is conditioned on a measurement taken at the start of the flight (for conformance and
+    monitoring of a flight, not for planning one offline): its ranges cover what the start does not reveal. The
+    window must lie in the first hover (the shared flights' logs begin at the first reference sample, hovering).
+    """
+    if not f.centre_sources or f.centre_unit is None:
+        raise ValueError(f"{f.name}: an observed start needs centre sources (flight_sensitivity(..., centre=...))")
+    if not (np.isfinite(window_s) and window_s >= 0):
+        raise ValueError(f"start observation window must be a finite number of seconds >= 0, got {window_s}")
+    m = f.time_s - f.time_s[0] <= window_s + 1e-9
+    if m.all():
+        raise ValueError(f"{f.name}: the start window of {window_s} s covers the whole flight")
+    C = f.centre_unit[:, m]
+    centre = np.linalg.lstsq(np.einsum("cnk,dnk->cd", C, C), np.einsum("cnk,nk->c", C, f.dev_m[m]), rcond=None)[0]
+    g = f.centred(centre)
+    keep = ~m
+    import dataclasses
+
+    g = dataclasses.replace(g, time_s=g.time_s[keep], dev_m=g.dev_m[keep], r2_param=g.r2_param[keep],
+                            r2_unit=g.r2_unit[:, keep], centre_sources=(), centre_unit=None,   # centred: no refit
+                            ref_speed_m_s=None if g.ref_speed_m_s is None else g.ref_speed_m_s[keep])
+    return ObservedStart(flight=g, centre=centre, window_s=float(window_s), n_excluded=int(m.sum()))
 
 
 def resample_desired(desired, dt_s: float):
@@ -122,6 +209,7 @@ def flight_sensitivity(
     reference_delay_s: float = 0.0,
     payload_rings: int | None = None,
     ring_mass_kg: float = RING_MASS_KG,
+    centre: tuple[str, ...] = (),
 ) -> FlightSensitivity:
     """Sensitivities of one flight's desired trajectory (nominal closed loop from its first desired sample).
 
@@ -136,6 +224,9 @@ def flight_sensitivity(
     :data:`RING_MASS_SOURCE`, its unit column is the settled Σ_k Π_k ∂p_k/∂μ (:func:`payload_direction`: zero without
     a payload). The :data:`KF_VOLTAGE_SOURCE`'s unit column is the settled ∂q/∂k_f times the flight's battery voltage
     minus :data:`BATTERY_REF_V` (:func:`flight_battery_v`).
+
+    ``centre`` names settled sources (a subset of ``settled``) whose signed settled columns are kept
+    (:attr:`FlightSensitivity.centre_unit`): a fit may then move their nominal value (:func:`fit_centre`).
     """
     from flightsamp.systems.quadrotor import quadrotor_lee
 
@@ -143,6 +234,8 @@ def flight_sensitivity(
     members_all = {n for m in groups.values() for n in m}
     if set(settled) - members_all:
         raise ValueError(f"settled sources {sorted(set(settled) - members_all)} are not in the source groups")
+    if set(centre) - set(settled):
+        raise ValueError(f"centre sources {sorted(set(centre) - set(settled))} are not settled sources")
     n_rings = flight_payload_rings(flight.name) if payload_rings is None else int(payload_rings)
     if n_rings < 0 or not (np.isfinite(ring_mass_kg) and ring_mass_kg >= 0):
         raise ValueError(f"payload: {n_rings} rings of {ring_mass_kg} kg (need ≥ 0 rings of a finite mass ≥ 0)")
@@ -185,10 +278,12 @@ def flight_sensitivity(
     r2_unit = np.stack([pseudo[tuple(members)] ** 2 if tuple(members) in pseudo else np.sum(Pi[:, :, [col[n] for n in members]] ** 2, axis=2)
                         for members in groups.values()])
     inside, dev = tube_sample_deviation(flight, res)
+    centre_unit = np.stack([Pi[inside, :, col[n]] for n in centre]).copy() if centre else None
     return FlightSensitivity(
         name=flight.name, time_s=res.time_s[inside], dev_m=dev - shift[inside], r2_param=r2_param[inside],
         r2_unit=r2_unit[:, inside], groups=tuple(groups), settled=tuple(settled), reference_delay_s=float(reference_delay_s),
         payload_rings=n_rings, ref_speed_m_s=np.linalg.norm(traj.samples[:, traj.layout["vel"]], axis=1)[inside],
+        centre_sources=tuple(centre), centre_unit=centre_unit,
     )
 
 

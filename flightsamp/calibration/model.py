@@ -32,24 +32,41 @@ def calibrated_tubes(fit: RangeFit, trajectory, parametric: UncertainParameters,
     ``dt_s``: tube step, s (a multiple of the trajectory's; the delay is applied on the trajectory's own grid
     first, as :func:`flight_sensitivity` does); None: the trajectory's grid.
 
+    A fit with a centre (``fit.centre``: nominal biases of settled sources, e.g. a constant force) moves the tubes'
+    position centre ``q_n[:, :3]`` by the first-order shift Σ_c Π_c d̄_c of those sources' settled sensitivities (the
+    centre the fit measured its flights from); the radii are unchanged.
+
     Returns the :class:`~flightsamp.sensitivity.closed_loop.TubeResult` (its ``r_q[:, :3]`` are the radii the fit
     was made with) and the closed loop.
     """
+    import dataclasses
+
     from flightsamp.systems.quadrotor import quadrotor_lee
 
     unc = uncertainty_with_ranges(parametric, fit, nominal, groups)
-    cl = quadrotor_lee(uncertainty=unc, nominal=nominal, gains=gains, integrator=integrator)
     traj = delay_reference(trajectory, fit.reference_delay_s)
     if dt_s is not None:
         traj = resample_desired(traj, dt_s)
+    centre = {n: v for n, v in fit.centre.items() if v}
+    if bad := [n for n in centre if n not in fit.settled]:
+        raise ValueError(f"the fit's centre sources {bad} are not settled sources of its model")
+    if missing := [n for n in centre if n not in unc.names]:   # a centre source of range 0: no radius, a centre column
+        unc = type(unc)(unc.names + tuple(missing), np.append(unc.nominal, nominal.vector(missing)),
+                        np.append(unc.delta, np.zeros(len(missing))))
+    cl = quadrotor_lee(uncertainty=unc, nominal=nominal, gains=gains, integrator=integrator)
     settled = tuple(n for n in fit.settled if n in unc.names)
-    return cl.tubes(traj, settled_conditions(cl, traj, settled)), cl
+    res = cl.tubes(traj, settled_conditions(cl, traj, settled), store_sensitivity=bool(centre))
+    if centre:
+        q_n = res.q_n.copy()
+        q_n[:, 0:3] += sum(res.Pi[:, 0:3, unc.names.index(n)] * v for n, v in centre.items())
+        res = dataclasses.replace(res, q_n=q_n)
+    return res, cl
 
 
 #: ``format`` and ``version`` of the JSON that ``flightsamp calibrate --json`` writes (docs/logs.md).
 RANGES_FORMAT = "flightsamp-calibrated-ranges"
 
-RANGES_VERSION = 1
+RANGES_VERSION = 2
 
 INTEGRATORS = ("euler", "rk2", "rk3", "rk4")
 
@@ -107,6 +124,7 @@ class CalibratedModel:
     def describe(self) -> dict:
         """The model as a JSON-able dict (for reports)."""
         return {"ranges_file": self.path, "ranges": dict(self.fit.ranges), "settled": list(self.fit.settled),
+                "centre": dict(self.fit.centre),
                 "reference_delay_s": self.fit.reference_delay_s, "integrator": self.integrator, "dt_s": self.dt_s,
                 "nominal_mass_kg": self.nominal.m, "gains": {k: list(getattr(self.gains, k)) for k in self.gains.NAMES}}
 
@@ -193,6 +211,12 @@ def ranges_from_dict(d, path: str = "") -> CalibratedModel:
         members = {n for m in groups.values() for n in m}
         if bad := [n for n in settled if n not in members or n not in SETTLEABLE]:
             raise ValueError(f"settled sources {bad} are not settleable members of the groups")
+        centre = d.get("centre", {}) if v >= 2 else {}
+        if not isinstance(centre, dict) or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not np.isfinite(x)
+                                               for x in centre.values()):
+            raise ValueError("'centre' must be an object of source → finite number")
+        if bad := [n for n in centre if n not in settled]:
+            raise ValueError(f"centre sources {bad} are not settled sources")
         dt_s = _finite(d, "dt_s", lo_open=True)
         integrator = d["integrator"]
         if integrator not in INTEGRATORS:
@@ -202,7 +226,7 @@ def ranges_from_dict(d, path: str = "") -> CalibratedModel:
                        mean_radius_m=float(d.get("mean_radius_m", float("nan"))),
                        rms_deviation_m=float(d.get("rms_deviation_m", float("nan"))), method=str(d.get("method", "")),
                        margin=float(d.get("margin", 1.0)), settled=tuple(settled),
-                       reference_delay_s=_finite(d, "reference_delay_s"))
+                       reference_delay_s=_finite(d, "reference_delay_s"), centre={k: float(x) for k, x in centre.items()})
         extend_uncertainty(parametric, nominal, {k: 1.0 for k in groups}, groups)   # every source is one the model knows
     except RangesFileError:
         raise

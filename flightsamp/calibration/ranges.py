@@ -20,12 +20,12 @@ left out.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linprog
 
-from flightsamp.calibration.flights import FlightSensitivity, group_indices
+from flightsamp.calibration.flights import FlightSensitivity, fit_centre, group_indices
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,9 @@ class RangeFit:
     margin : float  the scale applied to the fitted ranges (1: none).
     settled : tuple of the sources whose sensitivity starts at the hover equilibrium.
     reference_delay_s : the reference latency of the closed loop the ranges were fitted with, s.
+    centre : dict centre source → its fitted nominal bias (SI, N for a force; :func:`fit_centre`): the tubes' centre
+        is the nominal closed loop moved by the settled sensitivity of these biases; the ranges cover the spread
+        around it, ``coverage`` and ``rms_deviation_m`` are measured from it. Empty: the centre is the nominal.
     """
 
     ranges: dict[str, float]
@@ -56,10 +59,20 @@ class RangeFit:
     margin: float = 1.0
     settled: tuple[str, ...] = ()
     reference_delay_s: float = 0.0
+    centre: dict[str, float] = field(default_factory=dict)
 
     @property
     def theta(self) -> np.ndarray:
         return np.array(list(self.ranges.values()))
+
+    @property
+    def centre_vector(self) -> np.ndarray:
+        """The fitted biases in the order of :attr:`centre` (empty without a fitted centre)."""
+        return np.array(list(self.centre.values()), dtype=float)
+
+    def held_out(self, flight: FlightSensitivity) -> FlightSensitivity:
+        """``flight`` measured from this fit's centre (:meth:`FlightSensitivity.centred`)."""
+        return flight.centred(self.centre_vector) if self.centre else flight
 
     def as_dict(self) -> dict:
         return {
@@ -67,7 +80,7 @@ class RangeFit:
             "parametric_coverage": self.parametric_coverage, "mean_radius_m": self.mean_radius_m,
             "rms_deviation_m": self.rms_deviation_m, "mean_radius_over_rms_dev": self.mean_radius_m / self.rms_deviation_m,
             "method": self.method, "margin": self.margin, "settled": list(self.settled),
-            "reference_delay_s": self.reference_delay_s,
+            "reference_delay_s": self.reference_delay_s, "centre": dict(self.centre),
         }
 
 
@@ -149,7 +162,9 @@ def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
             if len(A) and live.any():
                 As = A[:, live] / scale[live]
                 cs = c[live] / scale[live]
-                res = linprog(cs / cs.max(), A_ub=-As, b_ub=-np.ones(len(As)), bounds=(0, None), method="highs")
+                # rows scaled to a largest entry of 1 (same constraints): a row of tiny entries would read as empty
+                rmax = As.max(axis=1)
+                res = linprog(cs / cs.max(), A_ub=-As / rmax[:, None], b_ub=-1.0 / rmax, bounds=(0, None), method="highs")
                 if res.status != 0:
                     raise ValueError(f"range fit: linear programme failed ({res.message})")
                 v[live] = res.x / scale[live]
@@ -197,8 +212,9 @@ def loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: s
         raise ValueError(f"a leave-one-out margin needs at least 3 flights, got {len(flights)}")
     scales = []
     for i, f in enumerate(flights):
-        theta = _fit_theta(flights[:i] + flights[i + 1 :], target, method, **kw)
-        scales.append(_needed_scale(f, theta, target))
+        others = flights[:i] + flights[i + 1 :]
+        theta = _fit_theta(others, target, method, **kw)
+        scales.append(_needed_scale(f.centred(fit_centre(others)), theta, target))
     return float(max(scales))
 
 
@@ -210,13 +226,21 @@ _FITS_MAX = 4096
 
 
 def _fit_theta(flights, target, method, sweeps=4, tol=1e-3, orders=8, seed=0):
+    """The ranges of ``flights`` measured from their fitted centre (:func:`fit_centre`: the nominal without centre
+    sources)."""
     if method not in ("lp", "greedy"):
         raise ValueError(f"unknown range-fit method {method!r} (lp, greedy)")
     key = (tuple(f.fingerprint for f in flights), float(target), method, sweeps, tol, orders, seed)
     if key not in _FITS:
         if len(_FITS) >= _FITS_MAX:
             _FITS.clear()
-        _FITS[key] = _lp_theta(flights, target) if method == "lp" else _greedy_theta(flights, target, sweeps, tol, orders, seed)
+        centre = fit_centre(flights)
+        flights = [f.centred(centre) for f in flights]
+        if _min_coverage(flights, np.zeros(len(flights[0].groups))) >= target:
+            _FITS[key] = np.zeros(len(flights[0].groups))
+        else:
+            _FITS[key] = (_lp_theta(flights, target) if method == "lp"
+                          else _greedy_theta(flights, target, sweeps, tol, orders, seed))
     return _FITS[key].copy()
 
 
@@ -239,17 +263,21 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         raise ValueError(f"target coverage must be in (0, 1), got {target}")
     groups = flights[0].groups
     if any(f.groups != groups or f.settled != flights[0].settled or f.reference_delay_s != flights[0].reference_delay_s
-           for f in flights):
-        raise ValueError("flights computed with different source groups, settled sources or reference delays")
+           or f.centre_sources != flights[0].centre_sources for f in flights):
+        raise ValueError("flights computed with different source groups, settled sources, centre sources or reference "
+                         "delays")
     zero = np.zeros(len(groups))
+    nominal_centred = flights
+    centre = fit_centre(flights)
+    flights = [f.centred(centre) for f in flights]
     if _min_coverage(flights, zero) >= target:
         theta = zero
     else:
-        theta = _fit_theta(flights, target, method, sweeps, tol, orders, seed)
+        theta = _fit_theta(nominal_centred, target, method, sweeps, tol, orders, seed)
     if margin == "loo":
-        margin = loo_margin(flights, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
+        margin = loo_margin(nominal_centred, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
     elif margin == "group-loo":
-        margin = group_loo_margin(flights, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
+        margin = group_loo_margin(nominal_centred, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
     margin = float(margin)
     if not (np.isfinite(margin) and margin >= 1.0):
         raise ValueError(f"margin must be a number >= 1, 'loo' or 'group-loo', got {margin}")
@@ -260,10 +288,11 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         ranges=dict(zip(groups, map(float, theta))),
         target_coverage=target,
         coverage={f.name: f.coverage(theta) for f in flights},
-        parametric_coverage={f.name: f.coverage(zero) for f in flights},
+        parametric_coverage={f.name: f.coverage(zero) for f in nominal_centred},
         mean_radius_m=float(radii.mean()),
         rms_deviation_m=float(np.sqrt(np.mean(devs**2))),
         method=method, margin=margin, settled=flights[0].settled, reference_delay_s=flights[0].reference_delay_s,
+        centre=dict(zip(flights[0].centre_sources, map(float, centre))),
     )
 
 
@@ -272,9 +301,11 @@ def leave_one_out(flights: list[FlightSensitivity], target: float = 0.95, **fit_
     out = {}
     for i, f in enumerate(flights):
         fit = fit_ranges(flights[:i] + flights[i + 1 :], target, **fit_kw)
+        pc = f.coverage(np.zeros_like(fit.theta))
+        f = fit.held_out(f)
         out[f.name] = {
             "coverage": f.coverage(fit.theta),
-            "parametric_coverage": f.coverage(np.zeros_like(fit.theta)),
+            "parametric_coverage": pc,
             "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
             "margin": fit.margin,
             "ranges": fit.ranges,
@@ -318,9 +349,11 @@ def leave_one_out_calibration(candidates: dict[float, list[FlightSensitivity]], 
     for i in range(n):
         fit = calibrate_ranges({t: fl[:i] + fl[i + 1 :] for t, fl in candidates.items()}, target, **kw)
         f = candidates[fit.reference_delay_s][i]
+        pc = f.coverage(np.zeros_like(fit.theta))
+        f = fit.held_out(f)
         out[f.name] = {
             "coverage": f.coverage(fit.theta),
-            "parametric_coverage": f.coverage(np.zeros_like(fit.theta)),
+            "parametric_coverage": pc,
             "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
             "margin": fit.margin, "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges,
         }
@@ -340,6 +373,8 @@ def group_loo_margin(flights: list[FlightSensitivity], target: float = 0.95, met
     scales = []
     for idx in groups.values():
         held = set(idx)
-        theta = _fit_theta([f for i, f in enumerate(flights) if i not in held], target, method, **kw)
-        scales += [_needed_scale(flights[i], theta, target) for i in idx]
+        train = [f for i, f in enumerate(flights) if i not in held]
+        theta = _fit_theta(train, target, method, **kw)
+        centre = fit_centre(train)
+        scales += [_needed_scale(flights[i].centred(centre), theta, target) for i in idx]
     return float(max(scales))

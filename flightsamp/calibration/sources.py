@@ -75,6 +75,31 @@ PSEUDO_SOURCES = (RING_MASS_SOURCE, KF_VOLTAGE_SOURCE)
 THRUST_SOURCES: dict[str, tuple[str, ...]] = {**PAYLOAD_SOURCES, "k_f": ("k_f",), KF_VOLTAGE_SOURCE: (KF_VOLTAGE_SOURCE,)}
 
 
+#: The thesis's parametric sources (:func:`~flightsamp.dynamics.params.chapter6_uncertainty`: m, x_cx, x_cy, J) as fitted
+#: sources, one range each (kg, m, kg m²), for ``calibrate --parametric fitted``: the calibration then fits their
+#: ranges on the flights instead of keeping the thesis's δp as a floor. Mass and CoM are settled (the flights start
+#: hovering with them: a mass error already holds Δz = Δm g / k_z at t = 0); the inertia does not move the hover
+#: equilibrium and starts from zero.
+FITTED_PARAMETRIC_SOURCES: dict[str, tuple[str, ...]] = {n: (n,) for n in ("m", "x_cx", "x_cy", "J_x", "J_y", "J_z")}
+
+#: The settled members of :data:`FITTED_PARAMETRIC_SOURCES`.
+FITTED_PARAMETRIC_SETTLED: tuple[str, ...] = ("m", "x_cx", "x_cy")
+
+#: The settled forces whose nominal value a fit may move (``calibrate --centre fitted``: a nominal force bias, world
+#: ENU, N; :func:`~flightsamp.calibration.flights.fit_centre`).
+CENTRE_SOURCES: tuple[str, ...] = ("f_ext_x", "f_ext_y", "f_ext_z")
+
+
+def no_parametric() -> UncertainParameters:
+    """The empty parametric model: every source of the calibrated model is fitted (``--parametric fitted``)."""
+    return UncertainParameters((), np.zeros(0), np.zeros(0))
+
+
+def with_fitted_parametric(groups: dict[str, tuple[str, ...]], settled: tuple[str, ...]):
+    """``(groups, settled)`` of a source model plus :data:`FITTED_PARAMETRIC_SOURCES` (its settled ones settled)."""
+    return {**groups, **FITTED_PARAMETRIC_SOURCES}, tuple(dict.fromkeys((*settled, *FITTED_PARAMETRIC_SETTLED)))
+
+
 def flight_battery_v(flight) -> float:
     """Median logged battery voltage of a flight, V (``motors["battery_v"]``); NaN when none is logged."""
     mo = getattr(flight, "motors", None)
