@@ -69,6 +69,8 @@ class GroupCV:
     parametric_only_coverage : float  smallest coverage of the parametric tubes alone at the folds' delays.
     phases : dict phase → :func:`phase_report` pooled over all held-out flights (each flight also has its own
         ``phases``).
+    mean_radius_m, rms_deviation_m : float  pooled over all held-out flights (samples and axes), m; the deviation from
+        each fold's centre.
     """
 
     target_coverage: float
@@ -79,11 +81,14 @@ class GroupCV:
     mean_radius_over_rms_dev: float
     parametric_only_coverage: float
     phases: dict[str, dict] | None = None
+    mean_radius_m: float = float("nan")
+    rms_deviation_m: float = float("nan")
 
     def as_dict(self) -> dict:
         return {"target_coverage": self.target_coverage, "coverage_min": self.coverage_min,
                 "flights_at_target": self.flights_at_target, "n_flights": len(self.flights),
-                "mean_radius_over_rms_dev": self.mean_radius_over_rms_dev,
+                "mean_radius_over_rms_dev": self.mean_radius_over_rms_dev, "mean_radius_m": self.mean_radius_m,
+                "rms_deviation_m": self.rms_deviation_m,
                 "parametric_only_coverage": self.parametric_only_coverage, "phases": self.phases or {},
                 "groups": self.groups, "flights": self.flights}
 
@@ -144,4 +149,5 @@ def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], tar
         flights_at_target=int(sum(c >= target for c in cov_all)),
         mean_radius_over_rms_dev=float(radii_all.mean() / np.sqrt(dev2_all.mean())),
         parametric_only_coverage=float(min(par_cov)), phases=phase_report(held_pairs),
+        mean_radius_m=float(radii_all.mean()), rms_deviation_m=float(np.sqrt(dev2_all.mean())),
     )

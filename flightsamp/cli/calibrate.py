@@ -37,6 +37,13 @@ def add_calibrate_parser(subparsers):
                    "plus a settled thrust-coefficient error, constant and per volt of the logged battery (thrust); or "
                    "the first model's shared groups (legacy). Rings on the perch (Perche/<n>Ring flights) are a known "
                    "payload with every choice but legacy")
+    p.add_argument("--parametric", choices=("thesis", "fitted"), default="thesis",
+                   help="parametric sources (mass, CoM, inertia): the thesis's ranges, kept as a floor the calibration "
+                   "never shrinks (default), or fitted on the logs like the other sources, mass and CoM settled at the "
+                   "hover (the file's parametric δp is then empty)")
+    p.add_argument("--centre", choices=("nominal", "fitted"), default="nominal",
+                   help="tubes' centre: the nominal closed loop (default), or moved by a constant force bias (N, world "
+                   "ENU, settled) fitted by least squares on the logs; the ranges then cover the spread around it")
     p.add_argument("--method", choices=("lp", "greedy"), default="lp",
                    help="range fit: smallest mean radius by linear programming (default) or per-group bisection")
     p.add_argument("--margin", type=_margin_arg, default="1", metavar="SCALE|loo|group-loo",
@@ -126,14 +133,33 @@ def _closed_loop(args, flights):
     return LeeGains(), QuadrotorParams(), ident
 
 
-def _source_model(sources: str) -> dict:
-    """The :func:`~flightsamp.calibration.flights.flight_sensitivity` keywords of ``--sources``."""
-    from flightsamp.calibration.sources import PAYLOAD_SOURCES, SETTLED_SOURCES, SHAPED_SOURCES, SOURCE_GROUPS, THRUST_SOURCES
+def _source_model(sources: str, parametric: str = "thesis", centre: str = "nominal") -> dict:
+    """The :func:`~flightsamp.calibration.flights.flight_sensitivity` keywords of ``--sources``, ``--parametric`` and
+    ``--centre``."""
+    from flightsamp.calibration.sources import (
+        CENTRE_SOURCES,
+        PAYLOAD_SOURCES,
+        SETTLED_SOURCES,
+        SHAPED_SOURCES,
+        SOURCE_GROUPS,
+        THRUST_SOURCES,
+        no_parametric,
+        with_fitted_parametric,
+    )
 
-    return {"shaped": dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES),
-            "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
-            "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
-            "legacy": dict(groups=SOURCE_GROUPS, payload_rings=0)}[sources]
+    model = {"shaped": dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES),
+             "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
+             "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
+             "legacy": dict(groups=SOURCE_GROUPS, payload_rings=0)}[sources]
+    if (parametric != "thesis" or centre != "nominal") and sources == "legacy":
+        raise ValueError("--parametric fitted and --centre fitted need a shaped source model (--sources shaped, payload "
+                         "or thrust), not legacy")
+    if parametric == "fitted":
+        model["groups"], model["settled"] = with_fitted_parametric(model["groups"], model["settled"])
+        model["parametric"] = no_parametric()
+    if centre == "fitted":
+        model["centre"] = CENTRE_SOURCES
+    return model
 
 
 def _sensitivities(args, flights, gains, nominal, model):
@@ -163,8 +189,10 @@ def _fit_report(args, fit, model, nominal, gains, on_time, dropped, ident) -> di
     from flightsamp.calibration.model import ranges_file_fields
     from flightsamp.dynamics.params import chapter6_uncertainty
 
-    report = {**ranges_file_fields(model["groups"], chapter6_uncertainty(nominal), nominal, gains, args.dt, "rk3"),
-              "gains_source": args.gains, "sources": args.sources, **fit.as_dict()}
+    parametric = model["parametric"] if "parametric" in model else chapter6_uncertainty(nominal)
+    report = {**ranges_file_fields(model["groups"], parametric, nominal, gains, args.dt, "rk3"),
+              "gains_source": args.gains, "sources": args.sources, "parametric_sources": args.parametric,
+              **fit.as_dict()}
     report["parametric_coverage_on_time"] = {f.name: f.coverage(np.zeros(len(f.groups))) for f in on_time}
     report["parametric_only_coverage"] = min(report["parametric_coverage_on_time"].values())
     report["dropped_samples"] = {"total": sum(d["total"] for d in dropped.values()), "flights": dropped}
@@ -180,6 +208,8 @@ def _print_fit(args, fit, report, dropped) -> None:
         print(f"{name:32s} {report['parametric_coverage_on_time'][name]:10.3f} {fit.coverage[name]:10.3f}")
     print("ranges: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.ranges.items())
           + (f" (margin {fit.margin:.3g} included)" if fit.margin != 1 else ""))
+    if fit.centre:
+        print("centre (fitted nominal bias): " + ", ".join(f"{k} {v:+.4g}" for k, v in fit.centre.items()))
     print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}"
           + (f" (reference delay {fit.reference_delay_s * 1e3:.0f} ms)" if len(delays) > 1 or delays[0] else ""))
     n_drop = report["dropped_samples"]["total"]
@@ -254,7 +284,7 @@ def run_calibrate(args) -> int:
             return read
         flights, dropped, margin = read
         gains, nominal, ident = _closed_loop(args, flights)
-        model = _source_model(args.sources)
+        model = _source_model(args.sources, args.parametric, args.centre)
         cands, on_time = _sensitivities(args, flights, gains, nominal, model)
     except (ValueError, KeyError, OSError) as e:
         print(f"flightsamp calibrate: {' '.join(str(e).split())}", file=sys.stderr)

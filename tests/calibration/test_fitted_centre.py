@@ -127,7 +127,44 @@ def test_group_cv_fits_the_centre_on_the_training_groups_only():
                                          r2_unit=np.ones((1, 60, 3)), groups=("f_ext_x",), settled=("f_ext_x",),
                                          centre_sources=("f_ext_x",), centre_unit=np.ones((1, 60, 3))))
     cv = group_cross_validation({0.0: out}, 0.9)
-    for g, v in cv.groups.items():
+    for v in cv.groups.values():
         train = [f for f in out if f.name in v["train_flights"]]
         assert v["centre"]["f_ext_x"] == pytest.approx(np.mean([f.dev_m.mean() for f in train]))
         assert v["ranges"]["f_ext_x"] < 0.01   # the spread around the training centre, not the bias of ≈ 2 cm
+
+
+def test_observed_start_centres_each_flight_on_the_force_its_first_hover_shows():
+    from flightsamp.calibration.flights import observe_start
+
+    flights = sens(biased_flights(2, 5, goals=((2.0, 1.0, 0.5),)))
+    for f in flights:
+        o = observe_start(f, 0.2)
+        assert o.n_excluded == int(np.sum(f.time_s - f.time_s[0] <= 0.2 + 1e-9)) == 5
+        assert len(o.flight.time_s) == len(f.time_s) - o.n_excluded and o.flight.centre_sources == ()
+        # each flight's own force (BIAS_N ± SPREAD_N), read from its hover: within the spread's share of a mm
+        assert np.all(np.abs(o.centre - BIAS_N) <= SPREAD_N + 1e-3)
+        np.testing.assert_allclose(o.flight.dev_m, (f.dev_m - f.centre_shift(o.centre))[o.n_excluded:])
+        # the flight flies in that constant force: from the observed centre, what is left is the first-order residue
+        assert np.abs(o.flight.dev_m).max() < 0.1 * np.abs(f.dev_m).max()
+    fit = fit_ranges([observe_start(f).flight for f in flights], 0.95)
+    assert fit.centre == {} and max(fit.ranges[n] for n in SETTLED) < SPREAD_N.min()
+    with pytest.raises(ValueError, match="centre sources"):
+        observe_start(sens(biased_flights(1, 5, goals=((2.0, 1.0, 0.5),)), centre=())[0])
+
+
+def test_fitted_parametric_sources_replace_the_thesis_floor_and_start_settled():
+    from flightsamp.calibration.sources import FITTED_PARAMETRIC_SOURCES, no_parametric, with_fitted_parametric
+
+    groups, settled = with_fitted_parametric(SOURCES, SETTLED)
+    assert set(FITTED_PARAMETRIC_SOURCES) <= set(groups) and {"m", "x_cx", "x_cy"} <= set(settled)
+    fl = biased_flights(1, 6, goals=((2.0, 1.0, 0.5),))[0]
+    f = flight_sensitivity(fl, LeeGains(), QuadrotorParams(), parametric=no_parametric(), groups=groups, settled=settled)
+    thesis = flight_sensitivity(fl, LeeGains(), QuadrotorParams(), parametric=SMALL_PARAMETRIC, groups=SOURCES,
+                                settled=SETTLED)
+    assert np.all(f.r2_param == 0) and np.all(thesis.r2_param[1:, 2] > 0)   # no floor: every range is fitted
+    # a mass error is already a steady z offset at t0 (the hover before the start): Δz = −Δm g / k_z
+    g, k_z = 9.81, LeeGains().k_x[2]
+    assert np.sqrt(f.r2_unit[f.groups.index("m"), 0, 2]) == pytest.approx(g / k_z, rel=2e-3)
+    assert f.r2_unit[f.groups.index("J_x"), 0].max() == 0   # the inertia does not move the hover: zero at t0
+    fit = fit_ranges([f], 0.95)
+    assert min(fit.coverage.values()) >= 0.95

@@ -32,7 +32,7 @@ def fitted(tmp_path_factory):
 
 def test_calibrate_writes_what_rebuilds_the_model(fitted):
     path, rep = fitted
-    assert rep["format"] == RANGES_FORMAT and rep["version"] == 1 and rep["dt_s"] == 0.05 and rep["integrator"] == "rk3"
+    assert rep["format"] == RANGES_FORMAT and rep["version"] == 2 and rep["dt_s"] == 0.05 and rep["integrator"] == "rk3"
     assert rep["gains"]["k_x"] == [20.0, 20.0, 25.0] and rep["parametric"]["names"][0] == "m"
     model = load_ranges(path)
     assert model.fit.ranges == rep["ranges"] and model.fit.reference_delay_s == 0.02
@@ -173,7 +173,7 @@ def _bad(tmp_path, d, name="bad.json"):
     (lambda d: [1, 2], "not a flightsamp calibrate result"),
     (lambda d: {**d, "format": "other"}, "format 'other'"),
     (lambda d: {k: v for k, v in d.items() if k not in ("format", "version")}, "older flightsamp"),
-    (lambda d: {**d, "version": 2}, "version 2 is not supported"),
+    (lambda d: {**d, "version": 3}, "version 3 is not supported"),
     (lambda d: {k: v for k, v in d.items() if k != "gains"}, "lacks gains"),
     (lambda d: {**d, "ranges": {**d["ranges"], "x0": -1.0}}, "'x0' must be a finite number >= 0"),
     (lambda d: {**d, "ranges": {**d["ranges"], "x0": "nan"}}, "'x0' must be a finite number"),

@@ -45,15 +45,18 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from flightsamp.calibration.crossval import group_cross_validation  # noqa: E402
-from flightsamp.calibration.flights import clean_mocap, flight_sensitivity  # noqa: E402
+from flightsamp.calibration.flights import START_WINDOW_S, clean_mocap, flight_sensitivity, observe_start  # noqa: E402
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
 from flightsamp.calibration.ranges import calibrate_ranges, fit_ranges, leave_one_out_calibration  # noqa: E402
 from flightsamp.calibration.sources import (  # noqa: E402
+    CENTRE_SOURCES,
     PAYLOAD_SOURCES,
     SETTLED_SOURCES,
     SHAPED_SOURCES,
     SOURCE_GROUPS,
     THRUST_SOURCES,
+    no_parametric,
+    with_fitted_parametric,
 )
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
@@ -149,6 +152,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
     ap.add_argument("--sources", choices=tuple(SOURCE_SETS), default="shaped",
                     help="the calibrated model's sources (as flightsamp calibrate --sources; default shaped)")
+    ap.add_argument("--parametric", choices=("thesis", "fitted"), default="thesis",
+                    help="the parametric sources (m, CoM, J): the thesis's ranges kept as a floor (default), or fitted "
+                    "on the flights as the other sources (mass and CoM settled); as flightsamp calibrate --parametric")
+    ap.add_argument("--centre", choices=("nominal", "fitted"), default="nominal",
+                    help="the tubes' centre: the nominal closed loop (default), or moved by a nominal force bias fitted "
+                    "on the training flights (as flightsamp calibrate --centre)")
+    ap.add_argument("--start", choices=("prior", "observed"), default="prior",
+                    help="observed: also report (key start_observed, beside the prior model's headline) the tubes "
+                    "conditioned on each flight's measured start: the settled force that holds its deviation over the "
+                    f"first {START_WINDOW_S} s centres its tube, those samples are not judged")
     return ap.parse_args(argv)
 
 
@@ -163,17 +176,57 @@ def candidates(flights, gains, nominal, delays, **model) -> dict:
     return {tau: [flight_sensitivity(f, gains, nominal, reference_delay_s=tau, **model) for f in flights] for tau in delays}
 
 
+def source_model(args) -> dict:
+    """The flight_sensitivity keywords of ``--sources``, ``--parametric`` and ``--centre`` (and the centre columns that
+    ``--start observed`` needs)."""
+    model = dict(SOURCE_SETS[args.sources])
+    if args.parametric == "fitted":
+        model["groups"], model["settled"] = with_fitted_parametric(model["groups"], model["settled"])
+        model["parametric"] = no_parametric()
+    if args.centre == "fitted" or args.start == "observed":
+        model["centre"] = CENTRE_SOURCES
+    return model
+
+
+def without_centre(cands) -> dict:
+    """The candidates with their centre columns dropped (a fit keeps the nominal centre)."""
+    import dataclasses
+
+    return {t: [dataclasses.replace(f, centre_sources=(), centre_unit=None) for f in fl] for t, fl in cands.items()}
+
+
+def start_observed(args, cands) -> dict:
+    """The grouped cross-validation of the start-conditioned tubes (:func:`observe_start` on every flight, training and
+    held out), printed; JSON ``start_observed``."""
+    obs = {t: [observe_start(f) for f in fl] for t, fl in cands.items()}
+    gcv = group_cross_validation({t: [o.flight for o in ob] for t, ob in obs.items()}, args.target, margin="group-loo")
+    first = next(iter(obs.values()))
+    out = {"coverage_min": gcv.coverage_min, "flights_at_target": gcv.flights_at_target,
+           "mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev, "mean_radius_m": gcv.mean_radius_m,
+           "rms_deviation_m": gcv.rms_deviation_m, "window_s": START_WINDOW_S,
+           "excluded_samples": int(sum(o.n_excluded for o in first)),
+           "judged_samples": int(sum(len(o.flight.time_s) for o in first)),
+           "start_centre_N": {o.flight.name: [float(x) for x in o.centre] for o in first}, "group_cv": gcv.as_dict()}
+    print(f"start observed (first {START_WINDOW_S} s, {out['excluded_samples']} samples not judged): coverage min "
+          f"{gcv.coverage_min:.3f}, {gcv.flights_at_target}/{len(gcv.flights)} flights >= target, mean radius / RMS "
+          f"deviation {gcv.mean_radius_over_rms_dev:.3f}")
+    return out
+
+
 def headline(args, flights, dropped, cands, shaped):
     """The grouped cross-validation (margin group-loo) and the parametric tubes alone: ``(head dict, GroupCV, the
     sensitivities on time)``."""
     gcv = group_cross_validation(cands, args.target, margin="group-loo")
     on_time = cands[0.0] if 0.0 in cands else candidates(flights, LeeGains(), QuadrotorParams(), (0.0,), **shaped)[0.0]
+    thesis = on_time if args.parametric == "thesis" else candidates(flights, LeeGains(), QuadrotorParams(), (0.0,),
+                                                                    **SOURCE_SETS[args.sources])[0.0]
     head = {
         "group_cv_coverage_min": gcv.coverage_min, "group_cv_flights_at_target": gcv.flights_at_target,
         "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
         # the thesis's model: parametric tubes from zero sensitivity, reference on time
-        "parametric_only_coverage": min(f.coverage(np.zeros(len(f.groups))) for f in on_time),
-        "sources": args.sources, "group_cv_phases": gcv.phases,
+        "parametric_only_coverage": min(f.coverage(np.zeros(len(f.groups))) for f in thesis),
+        "group_cv_mean_radius_m": gcv.mean_radius_m, "group_cv_rms_deviation_m": gcv.rms_deviation_m,
+        "sources": args.sources, "parametric": args.parametric, "centre": args.centre, "group_cv_phases": gcv.phases,
         "n_flights": len(flights), "n_groups": len(gcv.groups),
         "dropped_samples": {"total": sum(d["total"] for d in dropped.values()), "flights": dropped},
     }
@@ -265,11 +318,16 @@ def main(argv=None) -> int:
         return 2
     flights, dropped = read_flights(dirs)
     out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
-    shaped = SOURCE_SETS[args.sources]
+    shaped = source_model(args)
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **shaped)
+    observed_cands = cands if args.start == "observed" else None
+    if args.centre == "nominal" and args.start == "observed":
+        cands = without_centre(cands)
     head, gcv, on_time = headline(args, flights, dropped, cands, shaped)
     print_headline(args, flights, head, gcv)
     head["group_cv_by_margin"] = by_margin(args, cands, gcv, len(flights))
+    if observed_cands is not None:
+        head["start_observed"] = start_observed(args, observed_cands)
     if args.quick:
         out = {**head, **out, "group_cv": gcv.as_dict(), "reference_delays_s": list(args.delays),
                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
