@@ -152,6 +152,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
     ap.add_argument("--sources", choices=tuple(SOURCE_SETS), default="shaped",
                     help="the calibrated model's sources (as flightsamp calibrate --sources; default shaped)")
+    ap.add_argument("--cv-margins", type=lambda t: tuple(x if x in ("loo", "group-loo") else float(x) for x in t.split(",")),
+                    default=MARGINS_CV, metavar="M,M,…",
+                    help="margins of the grouped cross-validation's folds reported in group_cv_by_margin (default "
+                    "1,loo,group-loo; the headline is group-loo either way)")
     ap.add_argument("--parametric", choices=("thesis", "fitted"), default="thesis",
                     help="the parametric sources (m, CoM, J): the thesis's ranges kept as a floor (default), or fitted "
                     "on the flights as the other sources (mass and CoM settled); as flightsamp calibrate --parametric")
@@ -253,7 +257,7 @@ def by_margin(args, cands, gcv, n_flights) -> dict:
     """The same folds with the margin chosen otherwise: none, leave one training flight out, leave one training group
     out (printed)."""
     out = {}
-    for m in MARGINS_CV:
+    for m in args.cv_margins:
         c = gcv if m == "group-loo" else group_cross_validation(cands, args.target, margin=m)
         out[str(m)] = {"coverage_min": c.coverage_min, "flights_at_target": c.flights_at_target,
                        "mean_radius_over_rms_dev": c.mean_radius_over_rms_dev,
