@@ -168,3 +168,17 @@ def test_fitted_parametric_sources_replace_the_thesis_floor_and_start_settled():
     assert f.r2_unit[f.groups.index("J_x"), 0].max() == 0   # the inertia does not move the hover: zero at t0
     fit = fit_ranges([f], 0.95)
     assert min(fit.coverage.values()) >= 0.95
+
+
+def test_lp_fit_with_calm_samples_and_a_weak_source_is_not_declared_infeasible():
+    """Without a parametric floor, near-zero deviations make a source's column scale huge; the LP's rows are scaled so
+    that the samples the source barely moves still read as constraints (they need θ = 5 cm / 1 mm per unit = 50)."""
+    n = 40
+    dev = np.zeros((n, 3))
+    dev[:20], dev[20:] = 1e-6, 0.05   # calm samples, then a 5 cm deviation
+    unit = np.zeros((1, n, 3))
+    unit[0, :20], unit[0, 20:] = 1.0, 1e-3   # 1 m per unit at first, 1 mm per unit later
+    f = FlightSensitivity(name="a", time_s=np.arange(n) * 0.05, dev_m=dev, r2_param=np.zeros((n, 3)), r2_unit=unit**2,
+                          groups=("g",))
+    fit = fit_ranges([f], 0.95)
+    assert fit.ranges["g"] == pytest.approx(50.0, rel=1e-4) and fit.coverage["a"] == 1.0
