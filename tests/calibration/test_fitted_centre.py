@@ -168,6 +168,9 @@ def test_fitted_parametric_sources_replace_the_thesis_floor_and_start_settled():
     assert f.r2_unit[f.groups.index("J_x"), 0].max() == 0   # the inertia does not move the hover: zero at t0
     fit = fit_ranges([f], 0.95)
     assert min(fit.coverage.values()) >= 0.95
+    # the engine's tubes of the fitted model (no thesis floor, mass and CoM settled) are the fit's radii
+    res, _ = calibrated_tubes(fit, fl.desired, no_parametric(), QuadrotorParams(), LeeGains(), groups=groups)
+    np.testing.assert_allclose(res.r_q[:, :3], f.radii(fit.theta), rtol=1e-9, atol=1e-12)
 
 
 def test_lp_fit_with_calm_samples_and_a_weak_source_is_not_declared_infeasible():
@@ -182,3 +185,16 @@ def test_lp_fit_with_calm_samples_and_a_weak_source_is_not_declared_infeasible()
                           groups=("g",))
     fit = fit_ranges([f], 0.95)
     assert fit.ranges["g"] == pytest.approx(50.0, rel=1e-4) and fit.coverage["a"] == 1.0
+
+
+def test_calibrate_source_models_of_parametric_and_centre():
+    from flightsamp.calibration.sources import CENTRE_SOURCES, FITTED_PARAMETRIC_SOURCES
+    from flightsamp.cli.calibrate import _source_model
+
+    default = _source_model("shaped")
+    assert "parametric" not in default and "centre" not in default   # the defaults: thesis δp, nominal centre
+    m = _source_model("payload", "fitted", "fitted")
+    assert set(FITTED_PARAMETRIC_SOURCES) <= set(m["groups"]) and "ring_mass_kg" in m["groups"]
+    assert m["parametric"].names == () and m["centre"] == CENTRE_SOURCES and set(CENTRE_SOURCES) <= set(m["settled"])
+    with pytest.raises(ValueError, match="legacy"):
+        _source_model("legacy", "fitted")
