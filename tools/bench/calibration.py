@@ -73,6 +73,8 @@ SOURCE_SETS = {
     "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
     "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
 }
+#: fixed margins of the grouped trade-off (``group_cv_tradeoff``)
+MARGINS_GROUP_TRADEOFF = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.8, 2.0)
 #: margins of the grouped cross-validation's folds reported in ``group_cv_by_margin`` (the headline: "group-loo")
 MARGINS_CV = (1.0, "loo", "group-loo")
 
@@ -120,6 +122,33 @@ def tradeoff(cands, target, margins) -> list[dict]:
         rows.append({"margin": m, "mean_radius_over_rms_dev": radius / rms, "loo_coverage_min": min(cov),
                      "loo_flights_at_target": int(sum(c >= target for c in cov)), "mean_radius_m": radius})
     return rows
+
+
+def group_tradeoff(sens, target, margins=MARGINS_GROUP_TRADEOFF) -> list[dict]:
+    """Fixed margins on held-out experiments: each group left out, the margin-1 fit (ranges and centre) on the other
+    groups' flights ``sens`` (one reference delay) scaled by m, judged on the group's flights from that fold's centre."""
+    from flightsamp.calibration.flights import group_indices
+
+    folds = []
+    for idx in group_indices(sens).values():
+        held = set(idx)
+        fit = fit_ranges([f for i, f in enumerate(sens) if i not in held], target)
+        folds.append((fit.theta, [fit.held_out(sens[i]) for i in idx]))
+    rows = []
+    for m in margins:
+        radii = np.concatenate([f.radii(th * m).ravel() for th, fl in folds for f in fl])
+        dev2 = np.concatenate([(f.dev_m**2).ravel() for _, fl in folds for f in fl])
+        cov = [f.coverage(th * m) for th, fl in folds for f in fl]
+        rows.append({"margin": m, "coverage_min": min(cov), "flights_at_target": int(sum(c >= target for c in cov)),
+                     "mean_radius_over_rms_dev": float(radii.mean() / np.sqrt(dev2.mean())),
+                     "mean_radius_m": float(radii.mean()), "rms_deviation_m": float(np.sqrt(dev2.mean()))})
+    return rows
+
+
+def print_group_tradeoff(rows, tau) -> None:
+    print(f"  held-out trade-off at {tau * 1e3:.0f} ms (fixed margin: coverage min, flights >= target, radius/RMS, "
+          "mean radius cm): " + "; ".join(f"{r['margin']:.1f}: {r['coverage_min']:.3f} {r['flights_at_target']} "
+                                           f"{r['mean_radius_over_rms_dev']:.2f} {r['mean_radius_m'] * 100:.2f}" for r in rows))
 
 
 def bounds(sens, target) -> dict:
@@ -199,6 +228,12 @@ def without_centre(cands) -> dict:
     return {t: [dataclasses.replace(f, centre_sources=(), centre_unit=None) for f in fl] for t, fl in cands.items()}
 
 
+def tradeoff_delay(gcv, cands) -> float:
+    """The reference delay most folds of ``gcv`` chose (the first candidate on a tie)."""
+    chosen = [v["reference_delay_s"] for v in gcv.groups.values()]
+    return max(cands, key=chosen.count)
+
+
 def start_observed(args, cands) -> dict:
     """The grouped cross-validation of the start-conditioned tubes (:func:`observe_start` on every flight, training and
     held out), printed; JSON ``start_observed``."""
@@ -211,9 +246,13 @@ def start_observed(args, cands) -> dict:
            "excluded_samples": int(sum(o.n_excluded for o in first)),
            "judged_samples": int(sum(len(o.flight.time_s) for o in first)),
            "start_centre_N": {o.flight.name: [float(x) for x in o.centre] for o in first}, "group_cv": gcv.as_dict()}
+    tau = tradeoff_delay(gcv, obs)
+    out["tradeoff_reference_delay_s"] = tau
+    out["tradeoff"] = group_tradeoff([o.flight for o in obs[tau]], args.target)
     print(f"start observed (first {START_WINDOW_S} s, {out['excluded_samples']} samples not judged): coverage min "
           f"{gcv.coverage_min:.3f}, {gcv.flights_at_target}/{len(gcv.flights)} flights >= target, mean radius / RMS "
           f"deviation {gcv.mean_radius_over_rms_dev:.3f}")
+    print_group_tradeoff(out["tradeoff"], tau)
     return out
 
 
@@ -330,6 +369,10 @@ def main(argv=None) -> int:
     head, gcv, on_time = headline(args, flights, dropped, cands, shaped)
     print_headline(args, flights, head, gcv)
     head["group_cv_by_margin"] = by_margin(args, cands, gcv, len(flights))
+    tau = tradeoff_delay(gcv, cands)
+    head["group_cv_tradeoff_reference_delay_s"] = tau
+    head["group_cv_tradeoff"] = group_tradeoff(cands[tau], args.target)
+    print_group_tradeoff(head["group_cv_tradeoff"], tau)
     if observed_cands is not None:
         head["start_observed"] = start_observed(args, observed_cands)
     if args.quick:
