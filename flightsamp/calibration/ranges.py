@@ -130,6 +130,28 @@ def _greedy_theta(flights, target, sweeps, tol, orders, seed):
     return best
 
 
+def _covering_lp(A: np.ndarray, c: np.ndarray, rows: int = 3000) -> np.ndarray:
+    """argmin c·v subject to A v ≥ 1, v ≥ 0 (A ≥ 0, every row with a positive entry), by HiGHS on a growing subset of
+    the rows (constraint generation): the most demanding rows first, then those the last solution violates, until it
+    satisfies every row, so it is the whole programme's optimum. Rows are scaled to a largest entry of 1 (the same
+    constraints: a row of tiny entries would read as empty)."""
+    rmax = A.max(axis=1)
+    An, b = A / rmax[:, None], 1.0 / rmax
+    active = np.zeros(len(A), dtype=bool)
+    active[np.argsort(-b, kind="stable")[:rows]] = True
+    while True:
+        res = linprog(c, A_ub=-An[active], b_ub=-b[active], bounds=(0, None), method="highs")
+        if res.status != 0:
+            raise ValueError(f"range fit: linear programme failed ({res.message})")
+        short = (An @ res.x) < b * (1 - 1e-9)
+        short &= ~active
+        if not short.any():
+            return res.x
+        gap = b - An @ res.x
+        idx = np.flatnonzero(short)
+        active[idx[np.argsort(-gap[idx], kind="stable")[:rows]]] = True
+
+
 def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
     """Ranges of the smallest mean radius with ≥ target of every flight's samples inside (see the module doc)."""
     G = len(flights[0].groups)
@@ -162,12 +184,7 @@ def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
             if len(A) and live.any():
                 As = A[:, live] / scale[live]
                 cs = c[live] / scale[live]
-                # rows scaled to a largest entry of 1 (same constraints): a row of tiny entries would read as empty
-                rmax = As.max(axis=1)
-                res = linprog(cs / cs.max(), A_ub=-As / rmax[:, None], b_ub=-1.0 / rmax, bounds=(0, None), method="highs")
-                if res.status != 0:
-                    raise ValueError(f"range fit: linear programme failed ({res.message})")
-                v[live] = res.x / scale[live]
+                v[live] = _covering_lp(As, cs / cs.max()) / scale[live]
             v *= 1 + 1e-6  # the solver's feasibility tolerance: keep the required samples strictly inside
             r = np.sqrt(P + B @ v)
             w = 1.0 / (2.0 * np.maximum(r, 1e-9))
