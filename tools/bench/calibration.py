@@ -9,7 +9,13 @@ the training groups, ``margin="group-loo"``): ``group_cv_coverage_min`` (every f
 target ≥ 0.95), ``group_cv_flights_at_target``, ``group_cv_mean_radius_over_rms_dev`` (pooled over the held-out
 flights; target ≤ 2.0), ``parametric_only_coverage`` beside them, ``group_cv`` per group and flight,
 ``dropped_samples`` (mocap records that are not poses, by flight and reason), ``group_cv_by_margin`` (the same
-folds with no margin, the flight ``loo`` margin and the ``group-loo`` one). ``--quick`` stops there; otherwise
+folds with no margin, the flight ``loo`` margin and the ``group-loo`` one; ``--cv-margins``),
+``group_cv_tradeoff`` (fixed margins 1.0-2.0 on the held-out experiments at the delay most folds chose:
+coverage min, flights at target, mean radius / RMS deviation, mean radius), ``group_cv_mean_radius_m`` and
+``group_cv_rms_deviation_m`` (pooled, the deviation from each fold's centre). ``--parametric fitted`` fits the
+thesis's parametric sources instead of keeping their ranges as a floor, ``--centre fitted`` fits a nominal force bias
+on the training flights; ``--start observed`` adds ``start_observed``: the same grouped cross-validation (and trade-off)
+of the tubes conditioned on each flight's first 0.2 s, beside the prior model's headline. ``--quick`` stops there; otherwise
 the keys below follow (the flight leave-one-out ones on every flight, with the ``loo`` margin).
 
 ``group_cv_phases`` (and each held-out flight's ``phases`` in ``group_cv``): coverage and mean radius / RMS deviation
