@@ -16,6 +16,10 @@ between steps (``method="lp"``, default). ``method="greedy"`` is the first bisec
 scale with which every flight of the training set, left out of an inner fit, reaches the target
 (a cross-validated margin from the spread across flights), or ``"group-loo"`` for the same with whole groups
 left out.
+
+Flights with centre sources (:attr:`~flightsamp.calibration.flights.FlightSensitivity.centre_sources`) are first
+measured from their fitted centre (:func:`~flightsamp.calibration.flights.fit_centre`, least squares on the flights of
+that fit, refitted in every inner fold of a margin), and the ranges cover the spread around it.
 """
 
 from __future__ import annotations
