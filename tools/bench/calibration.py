@@ -9,7 +9,13 @@ the training groups, ``margin="group-loo"``): ``group_cv_coverage_min`` (every f
 target ≥ 0.95), ``group_cv_flights_at_target``, ``group_cv_mean_radius_over_rms_dev`` (pooled over the held-out
 flights; target ≤ 2.0), ``parametric_only_coverage`` beside them, ``group_cv`` per group and flight,
 ``dropped_samples`` (mocap records that are not poses, by flight and reason), ``group_cv_by_margin`` (the same
-folds with no margin, the flight ``loo`` margin and the ``group-loo`` one). ``--quick`` stops there; otherwise
+folds with no margin, the flight ``loo`` margin and the ``group-loo`` one; ``--cv-margins``),
+``group_cv_tradeoff`` (fixed margins 1.0-2.0 on the held-out experiments at the delay most folds chose:
+coverage min, flights at target, mean radius / RMS deviation, mean radius), ``group_cv_mean_radius_m`` and
+``group_cv_rms_deviation_m`` (pooled, the deviation from each fold's centre). ``--parametric fitted`` fits the
+thesis's parametric sources instead of keeping their ranges as a floor, ``--centre fitted`` fits a nominal force bias
+on the training flights; ``--start observed`` adds ``start_observed``: the same grouped cross-validation (and trade-off)
+of the tubes conditioned on each flight's first 0.2 s, beside the prior model's headline. ``--quick`` stops there; otherwise
 the keys below follow (the flight leave-one-out ones on every flight, with the ``loo`` margin).
 
 ``group_cv_phases`` (and each held-out flight's ``phases`` in ``group_cv``): coverage and mean radius / RMS deviation
@@ -45,15 +51,18 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from flightsamp.calibration.crossval import group_cross_validation  # noqa: E402
-from flightsamp.calibration.flights import clean_mocap, flight_sensitivity  # noqa: E402
+from flightsamp.calibration.flights import START_WINDOW_S, clean_mocap, flight_sensitivity, observe_start  # noqa: E402
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
 from flightsamp.calibration.ranges import calibrate_ranges, fit_ranges, leave_one_out_calibration  # noqa: E402
 from flightsamp.calibration.sources import (  # noqa: E402
+    CENTRE_SOURCES,
     PAYLOAD_SOURCES,
     SETTLED_SOURCES,
     SHAPED_SOURCES,
     SOURCE_GROUPS,
     THRUST_SOURCES,
+    no_parametric,
+    with_fitted_parametric,
 )
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
@@ -70,6 +79,8 @@ SOURCE_SETS = {
     "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
     "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
 }
+#: fixed margins of the grouped trade-off (``group_cv_tradeoff``)
+MARGINS_GROUP_TRADEOFF = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.8, 2.0)
 #: margins of the grouped cross-validation's folds reported in ``group_cv_by_margin`` (the headline: "group-loo")
 MARGINS_CV = (1.0, "loo", "group-loo")
 
@@ -119,6 +130,33 @@ def tradeoff(cands, target, margins) -> list[dict]:
     return rows
 
 
+def group_tradeoff(sens, target, margins=MARGINS_GROUP_TRADEOFF) -> list[dict]:
+    """Fixed margins on held-out experiments: each group left out, the margin-1 fit (ranges and centre) on the other
+    groups' flights ``sens`` (one reference delay) scaled by m, judged on the group's flights from that fold's centre."""
+    from flightsamp.calibration.flights import group_indices
+
+    folds = []
+    for idx in group_indices(sens).values():
+        held = set(idx)
+        fit = fit_ranges([f for i, f in enumerate(sens) if i not in held], target)
+        folds.append((fit.theta, [fit.held_out(sens[i]) for i in idx]))
+    rows = []
+    for m in margins:
+        radii = np.concatenate([f.radii(th * m).ravel() for th, fl in folds for f in fl])
+        dev2 = np.concatenate([(f.dev_m**2).ravel() for _, fl in folds for f in fl])
+        cov = [f.coverage(th * m) for th, fl in folds for f in fl]
+        rows.append({"margin": m, "coverage_min": min(cov), "flights_at_target": int(sum(c >= target for c in cov)),
+                     "mean_radius_over_rms_dev": float(radii.mean() / np.sqrt(dev2.mean())),
+                     "mean_radius_m": float(radii.mean()), "rms_deviation_m": float(np.sqrt(dev2.mean()))})
+    return rows
+
+
+def print_group_tradeoff(rows, tau) -> None:
+    print(f"  held-out trade-off at {tau * 1e3:.0f} ms (fixed margin: coverage min, flights >= target, radius/RMS, "
+          "mean radius cm): " + "; ".join(f"{r['margin']:.1f}: {r['coverage_min']:.3f} {r['flights_at_target']} "
+                                           f"{r['mean_radius_over_rms_dev']:.2f} {r['mean_radius_m'] * 100:.2f}" for r in rows))
+
+
 def bounds(sens, target) -> dict:
     """Ratios that no shared model of these sources can beat on these flights."""
     alone = [f.radii(fit_ranges([f], target).theta).ravel() for f in sens]
@@ -149,6 +187,20 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
     ap.add_argument("--sources", choices=tuple(SOURCE_SETS), default="shaped",
                     help="the calibrated model's sources (as flightsamp calibrate --sources; default shaped)")
+    ap.add_argument("--cv-margins", type=lambda t: tuple(x if x in ("loo", "group-loo") else float(x) for x in t.split(",")),
+                    default=MARGINS_CV, metavar="M,M,…",
+                    help="margins of the grouped cross-validation's folds reported in group_cv_by_margin (default "
+                    "1,loo,group-loo; the headline is group-loo either way)")
+    ap.add_argument("--parametric", choices=("thesis", "fitted"), default="thesis",
+                    help="the parametric sources (m, CoM, J): the thesis's ranges kept as a floor (default), or fitted "
+                    "on the flights as the other sources (mass and CoM settled); as flightsamp calibrate --parametric")
+    ap.add_argument("--centre", choices=("nominal", "fitted"), default="nominal",
+                    help="the tubes' centre: the nominal closed loop (default), or moved by a nominal force bias fitted "
+                    "on the training flights (as flightsamp calibrate --centre)")
+    ap.add_argument("--start", choices=("prior", "observed"), default="prior",
+                    help="observed: also report (key start_observed, beside the prior model's headline) the tubes "
+                    "conditioned on each flight's measured start: the settled force that holds its deviation over the "
+                    f"first {START_WINDOW_S} s centres its tube, those samples are not judged")
     return ap.parse_args(argv)
 
 
@@ -163,17 +215,67 @@ def candidates(flights, gains, nominal, delays, **model) -> dict:
     return {tau: [flight_sensitivity(f, gains, nominal, reference_delay_s=tau, **model) for f in flights] for tau in delays}
 
 
+def source_model(args) -> dict:
+    """The flight_sensitivity keywords of ``--sources``, ``--parametric`` and ``--centre`` (and the centre columns that
+    ``--start observed`` needs)."""
+    model = dict(SOURCE_SETS[args.sources])
+    if args.parametric == "fitted":
+        model["groups"], model["settled"] = with_fitted_parametric(model["groups"], model["settled"])
+        model["parametric"] = no_parametric()
+    if args.centre == "fitted" or args.start == "observed":
+        model["centre"] = CENTRE_SOURCES
+    return model
+
+
+def without_centre(cands) -> dict:
+    """The candidates with their centre columns dropped (a fit keeps the nominal centre)."""
+    import dataclasses
+
+    return {t: [dataclasses.replace(f, centre_sources=(), centre_unit=None) for f in fl] for t, fl in cands.items()}
+
+
+def tradeoff_delay(gcv, cands) -> float:
+    """The reference delay most folds of ``gcv`` chose (the first candidate on a tie)."""
+    chosen = [v["reference_delay_s"] for v in gcv.groups.values()]
+    return max(cands, key=chosen.count)
+
+
+def start_observed(args, cands) -> dict:
+    """The grouped cross-validation of the start-conditioned tubes (:func:`observe_start` on every flight, training and
+    held out), printed; JSON ``start_observed``."""
+    obs = {t: [observe_start(f) for f in fl] for t, fl in cands.items()}
+    gcv = group_cross_validation({t: [o.flight for o in ob] for t, ob in obs.items()}, args.target, margin="group-loo")
+    first = next(iter(obs.values()))
+    out = {"coverage_min": gcv.coverage_min, "flights_at_target": gcv.flights_at_target,
+           "mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev, "mean_radius_m": gcv.mean_radius_m,
+           "rms_deviation_m": gcv.rms_deviation_m, "window_s": START_WINDOW_S,
+           "excluded_samples": int(sum(o.n_excluded for o in first)),
+           "judged_samples": int(sum(len(o.flight.time_s) for o in first)),
+           "start_centre_N": {o.flight.name: [float(x) for x in o.centre] for o in first}, "group_cv": gcv.as_dict()}
+    tau = tradeoff_delay(gcv, obs)
+    out["tradeoff_reference_delay_s"] = tau
+    out["tradeoff"] = group_tradeoff([o.flight for o in obs[tau]], args.target)
+    print(f"start observed (first {START_WINDOW_S} s, {out['excluded_samples']} samples not judged): coverage min "
+          f"{gcv.coverage_min:.3f}, {gcv.flights_at_target}/{len(gcv.flights)} flights >= target, mean radius / RMS "
+          f"deviation {gcv.mean_radius_over_rms_dev:.3f}")
+    print_group_tradeoff(out["tradeoff"], tau)
+    return out
+
+
 def headline(args, flights, dropped, cands, shaped):
     """The grouped cross-validation (margin group-loo) and the parametric tubes alone: ``(head dict, GroupCV, the
     sensitivities on time)``."""
     gcv = group_cross_validation(cands, args.target, margin="group-loo")
     on_time = cands[0.0] if 0.0 in cands else candidates(flights, LeeGains(), QuadrotorParams(), (0.0,), **shaped)[0.0]
+    thesis = on_time if args.parametric == "thesis" else candidates(flights, LeeGains(), QuadrotorParams(), (0.0,),
+                                                                    **SOURCE_SETS[args.sources])[0.0]
     head = {
         "group_cv_coverage_min": gcv.coverage_min, "group_cv_flights_at_target": gcv.flights_at_target,
         "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
         # the thesis's model: parametric tubes from zero sensitivity, reference on time
-        "parametric_only_coverage": min(f.coverage(np.zeros(len(f.groups))) for f in on_time),
-        "sources": args.sources, "group_cv_phases": gcv.phases,
+        "parametric_only_coverage": min(f.coverage(np.zeros(len(f.groups))) for f in thesis),
+        "group_cv_mean_radius_m": gcv.mean_radius_m, "group_cv_rms_deviation_m": gcv.rms_deviation_m,
+        "sources": args.sources, "parametric": args.parametric, "centre": args.centre, "group_cv_phases": gcv.phases,
         "n_flights": len(flights), "n_groups": len(gcv.groups),
         "dropped_samples": {"total": sum(d["total"] for d in dropped.values()), "flights": dropped},
     }
@@ -200,7 +302,7 @@ def by_margin(args, cands, gcv, n_flights) -> dict:
     """The same folds with the margin chosen otherwise: none, leave one training flight out, leave one training group
     out (printed)."""
     out = {}
-    for m in MARGINS_CV:
+    for m in args.cv_margins:
         c = gcv if m == "group-loo" else group_cross_validation(cands, args.target, margin=m)
         out[str(m)] = {"coverage_min": c.coverage_min, "flights_at_target": c.flights_at_target,
                        "mean_radius_over_rms_dev": c.mean_radius_over_rms_dev,
@@ -265,11 +367,20 @@ def main(argv=None) -> int:
         return 2
     flights, dropped = read_flights(dirs)
     out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
-    shaped = SOURCE_SETS[args.sources]
+    shaped = source_model(args)
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **shaped)
+    observed_cands = cands if args.start == "observed" else None
+    if args.centre == "nominal" and args.start == "observed":
+        cands = without_centre(cands)
     head, gcv, on_time = headline(args, flights, dropped, cands, shaped)
     print_headline(args, flights, head, gcv)
     head["group_cv_by_margin"] = by_margin(args, cands, gcv, len(flights))
+    tau = tradeoff_delay(gcv, cands)
+    head["group_cv_tradeoff_reference_delay_s"] = tau
+    head["group_cv_tradeoff"] = group_tradeoff(cands[tau], args.target)
+    print_group_tradeoff(head["group_cv_tradeoff"], tau)
+    if observed_cands is not None:
+        head["start_observed"] = start_observed(args, observed_cands)
     if args.quick:
         out = {**head, **out, "group_cv": gcv.as_dict(), "reference_delays_s": list(args.delays),
                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
