@@ -68,20 +68,6 @@ def lp_feasible(T, start, goal, lim, n=160):
     return r.status == 0
 
 
-def lp_duration(start, goal, lim, t_guess, n=160, iters=7, lo_frac=0.9):
-    """LP estimate of the optimal duration by bisection on [lo_frac·t_guess, 1.02·t_guess]."""
-    lo, hi = lo_frac * t_guess, 1.02 * t_guess
-    if lp_feasible(lo, start, goal, lim, n):
-        return lo
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        if lp_feasible(mid, start, goal, lim, n):
-            hi = mid
-        else:
-            lo = mid
-    return hi
-
-
 # ----------------------------------------------------------------------------------------------
 # Brute force of the synchronisation: the durations each axis can last, on a fine grid
 # ----------------------------------------------------------------------------------------------

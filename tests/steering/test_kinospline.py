@@ -7,7 +7,7 @@ import pytest
 import ruckig
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from kino_reference import brute_force_common_duration, exact_extrema, lp_duration, piece_states
+from kino_reference import brute_force_common_duration, exact_extrema, lp_feasible, piece_states
 
 from flightsamp.layout import QUADROTOR_DESIRED
 from flightsamp.steering import _kinospline as kk
@@ -209,19 +209,24 @@ def test_ruckig_limit_regressions(start, goal):
 
 
 def test_within_one_percent_of_lp_optimum():
-    """Against the discretised LP optimum: within 1 % on ≥ 95 % of random cases, never far off."""
+    """Against the discretised LP optimum: within 1 % on ≥ 95 % of random cases, never more than 10 % off.
+
+    "Within 1 %" is "the LP has no solution in duration t / 1.01" (and "10 % off" the same at t / 1.1): one LP
+    solve per case, taking the LP's feasibility as non-decreasing in the duration, as a bisection of its optimum does.
+    """
     rng = np.random.default_rng(11)
-    ratios = []
+    cases = slow = 0
     for i in range(24):
         lim = LIM if i % 3 else np.array([2.0, 1.0, 1.5, 4.0])  # the second set makes the jerk bound bind
         start, goal = random_case(rng, lim, dx_scale=1.5)
         t = ks.solve_axis(start, goal, lim).duration
         if t < 1e-6:
             continue
-        ratios.append(t / lp_duration(start, goal, lim, t))
-    ratios = np.array(ratios)
-    assert np.mean(ratios <= 1.01) >= 0.95, ratios
-    assert ratios.max() <= 1.1, ratios
+        cases += 1
+        if lp_feasible(t / 1.01, start, goal, lim):
+            slow += 1
+            assert not lp_feasible(t / 1.1, start, goal, lim), (start.tolist(), goal.tolist(), lim.tolist(), t)
+    assert cases >= 20 and slow <= 0.05 * cases, (cases, slow)
 
 
 def test_roots_next_to_the_vanishing_first_pulse():
@@ -233,7 +238,7 @@ def test_roots_next_to_the_vanishing_first_pulse():
     p = ks.solve_axis(start, goal, LIM)
     check_profile(p, start, goal, LIM)
     assert p.duration < 0.55
-    assert p.duration <= 1.01 * lp_duration(start, goal, LIM, p.duration)
+    assert not lp_feasible(p.duration / 1.01, start, goal, LIM)
 
 
 def test_never_slower_than_the_nested_thesis_structure():
