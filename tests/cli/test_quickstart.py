@@ -11,8 +11,8 @@ would have them) into a temporary folder without any ``.venv``, then runs:
    environment without running it a second time (CI's ``.ci/run`` runs it in full, also from a fresh
    venv).
 
-It takes about 2.5 minutes (1.5 of them pip installing torch and the rest from the local registries), so
-it is marked ``quickstart``; CI runs it (``make test`` selects every marker). Skip locally with
+Most of its time is pip installing torch and the other dependencies from the local registries, so it is marked
+``quickstart``; CI runs it (``make test`` selects every marker). Skip locally with
 ``-m "not quickstart"``. The compiled-kernel cache (``FLIGHTSAMP_CACHE_DIR``) is inherited and numba's cache files
 copied with the sources to keep it inside the time budget: compilation itself is covered by the rest of the suite.
 """
@@ -71,6 +71,10 @@ def test_quick_start_commands_as_written_in_a_fresh_venv(tmp_path):
                                                              "PYTEST_CURRENT_TEST")}
     env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
                                   if not os.environ.get("VIRTUAL_ENV") or not p.startswith(os.environ["VIRTUAL_ENV"]))
+    # pip's `--no-compile` as configuration (PIP_COMPILE=0; the commands stay as written): no bytecode for the
+    # thousands of modules of torch and the other dependencies that neither the demo nor the collection imports
+    # (those imported are compiled on import); what is installed, and how it resolves, is the same
+    env["PIP_COMPILE"] = "0"
 
     demo = subprocess.run(demo_cmd, shell=True, cwd=tree, env=env, capture_output=True, text=True, timeout=600)
     noise = ("WARNING: Location", "BuildBackendWarning")

@@ -15,8 +15,8 @@ nothing of the source tree can be imported):
   ``sys.modules`` afterwards;
 - ``train`` exits 2 with one line naming the extra, ``bench`` exits 2 saying it needs a source checkout.
 
-It takes 2–3 minutes (the pip install from the local registries, and numba compiling the installed package's
-functions: a fresh install has no numba cache), so it is marked ``wheel``; CI runs it (``make test``
+Its time is the pip install from the local registries (without bytecode compilation) and numba compiling the
+installed package's functions (a fresh install has no numba cache), so it is marked ``wheel``; CI runs it (``make test``
 selects every marker). Skip locally with ``-m "not wheel"``. The generated-kernel cache (``FLIGHTSAMP_CACHE_DIR``)
 is inherited: it is keyed by the generated code, not by where flightsamp is installed.
 """
@@ -75,8 +75,10 @@ def test_wheel_in_a_fresh_venv_without_torch_plans_from_its_package_data(tmp_pat
 
     subprocess.run([sys.executable, "-m", "venv", str(venv)], env=env, check=True, timeout=300)
     python, flightsamp = venv / "bin" / "python", venv / "bin" / "flightsamp"
-    pip = subprocess.run([str(python), "-m", "pip", "install", "--quiet", str(wheel)], env=env, capture_output=True, text=True,
-                         timeout=1200)
+    # --no-compile: no bytecode for the hundreds of dependency modules nothing here imports (the ones imported are
+    # compiled on import); what is installed, and how it resolves, is the same
+    pip = subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-compile", str(wheel)], env=env, capture_output=True,
+                         text=True, timeout=1200)
     assert pip.returncode == 0, (pip.stdout + pip.stderr)[-3000:]
     work.mkdir()
 
