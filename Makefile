@@ -16,10 +16,10 @@ demo: $(VENV)/.installed
 	$(BIN)/flightsamp demo
 
 # two workers: the fresh-venv tests wait on pip and the disk while the other worker runs the CPU-bound ones;
-# loadgroup hands the tests out one at a time, and tests/conftest.py puts the two fresh-venv tests first, so they
-# start at once, one on each worker
+# loadgroup hands the tests out one at a time in collection order (a module sharing a module-scoped fixture as one
+# unit), and tests/conftest.py puts the two fresh-venv tests first, so they start at once, one on each worker
 test: $(VENV)/.installed
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --no-loadscope-reorder
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check flightsamp tests tools sim
