@@ -281,6 +281,7 @@ class Problem:
             raise ValueError(f"mission {mission.name}: the planners connect a start and a goal, got {len(mission.list_d)} states")
         cl = system.closed_loop(uncertainty=mission.uncertainty, nominal=mission.params,
                                 gains=mission.controller_gains(), integrator=integrator, substeps=substeps)
+        cl.prefetch_kernels()  # the C compiler runs while the steering kernels compile before the first tube
         steering = system.steering_factory(mission)
         space = system.state_space_factory()
         kw = dict(

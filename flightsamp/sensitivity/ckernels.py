@@ -22,7 +22,9 @@ import os
 import platform
 import shutil
 import subprocess
+import threading
 from collections.abc import Callable
+from concurrent.futures import Future
 from pathlib import Path
 
 from flightsamp.sensitivity.autodiff import Tape, Var, reachable
@@ -439,22 +441,72 @@ def paths(spec, digest: str, cache: Path) -> tuple[Path, Path]:
     return cache / f"{prefix}.so", cache / f"{prefix}_c.py"
 
 
+#: Libraries being compiled by :func:`start_library`'s threads, by library path.
+_pending: dict[Path, Future] = {}
+_pending_lock = threading.Lock()
+
+
+def _compile_library(spec, uncertain, n_extra, options, digest: str, cache: Path, tableaus: dict, trace: Callable[[], tuple]) -> None:
+    """Write the C source and compile the shared library of :func:`paths` unless it exists (temporary files named
+    after the process and thread, then :func:`os.replace`); RuntimeError naming the first compiler error."""
+    prefix = _prefix(spec, digest)
+    so, _ = paths(spec, digest, cache)
+    if so.exists():
+        return
+    tag = f"{os.getpid()}-{threading.get_ident()}"
+    c_path = cache / f"{prefix}.c"
+    tmp_c = c_path.with_suffix(f".{tag}.c")
+    tmp_c.write_text(generate(spec, tuple(uncertain), n_extra, tuple(options), prefix, tableaus, trace()))
+    os.replace(tmp_c, c_path)
+    tmp_so = so.with_suffix(f".{tag}.so")
+    r = subprocess.run([compiler(), *CC_FLAGS, "-o", str(tmp_so), str(c_path), "-lm"], capture_output=True, text=True)
+    if r.returncode != 0:
+        first = next((line for line in r.stderr.splitlines() if "error" in line), r.stderr.strip()[-200:])
+        raise RuntimeError(f"C kernel compilation failed ({c_path}): {first}")
+    os.replace(tmp_so, so)
+
+
+def start_library(spec, uncertain, n_extra, options, digest: str, cache: Path, tableaus: dict, trace: Callable[[], tuple]) -> bool:
+    """Start compiling the shared library of :func:`build` in a background thread, so that the C compiler (a
+    subprocess, no GIL) runs while this process does other work; :func:`build` then waits for it and raises its
+    error. Nothing starts when the library is cached or already being compiled. The thread is not a daemon: a
+    process that ends first waits for the compiler, which leaves the library in the cache and no process behind.
+    Returns whether a thread started."""
+    so, _ = paths(spec, digest, cache)
+    with _pending_lock:
+        if so in _pending or so.exists():
+            return False
+        done: Future = Future()
+        _pending[so] = done
+
+    def work() -> None:
+        try:
+            _compile_library(spec, uncertain, n_extra, options, digest, cache, tableaus, trace)
+        except BaseException as e:  # handed to build(), which reports it
+            done.set_exception(e)
+        else:
+            done.set_result(None)
+
+    threading.Thread(target=work, name=f"flightsamp-cc-{so.stem}", daemon=False).start()
+    return True
+
+
 def build(spec, uncertain, n_extra, options, digest: str, cache: Path, tableaus: dict, trace: Callable[[], tuple]) -> Path:
-    """Compile the C kernels and write their numba wrapper module; returns the wrapper's path. ``trace()`` gives the
-    traced model (see :func:`generate`), called only when the library is not in the cache yet."""
+    """Compile the C kernels (or wait for :func:`start_library`'s compile) and write their numba wrapper module;
+    returns the wrapper's path. ``trace()`` gives the traced model (see :func:`generate`), called only when the
+    library is not in the cache yet."""
     prefix = _prefix(spec, digest)
     so, py = paths(spec, digest, cache)
-    if not so.exists():
-        c_path = cache / f"{prefix}.c"
-        tmp_c = c_path.with_suffix(f".{os.getpid()}.c")
-        tmp_c.write_text(generate(spec, tuple(uncertain), n_extra, tuple(options), prefix, tableaus, trace()))
-        os.replace(tmp_c, c_path)
-        tmp_so = so.with_suffix(f".{os.getpid()}.so")
-        r = subprocess.run([compiler(), *CC_FLAGS, "-o", str(tmp_so), str(c_path), "-lm"], capture_output=True, text=True)
-        if r.returncode != 0:
-            first = next((line for line in r.stderr.splitlines() if "error" in line), r.stderr.strip()[-200:])
-            raise RuntimeError(f"C kernel compilation failed ({c_path}): {first}")
-        os.replace(tmp_so, so)
+    with _pending_lock:
+        started = _pending.get(so)
+    if started is not None:
+        try:
+            started.result()
+        finally:
+            with _pending_lock:
+                _pending.pop(so, None)
+    else:
+        _compile_library(spec, uncertain, n_extra, options, digest, cache, tableaus, trace)
     if not py.exists():
         rk_ext = "\n".join(f'_c_{name} = _t.ExternalFunction("{prefix}_{name}", _sig_rk)' for name in tableaus)
         rk_wrap = "".join(_PY_RK.format(name=name) for name in tableaus)

@@ -271,15 +271,26 @@ class ClosedLoop:
         hit = self._cache[with_tangents] = self._build_kernels(with_tangents)
         return hit
 
-    def _build_kernels(self, with_tangents: bool):
+    def _kernel_args(self, with_tangents: bool) -> tuple[tuple[str, ...], int, tuple]:
         unc = self.uncertainty
-        names = unc.parameter_names if with_tangents else ()
+        names = tuple(unc.parameter_names) if with_tangents else ()
         n_extra = len(unc.initial_offset_names) if with_tangents else 0
-        options = self.system.kernel_options(self.nominal, unc.names)
+        return names, n_extra, self.system.kernel_options(self.nominal, unc.names)
+
+    def _build_kernels(self, with_tangents: bool):
+        names, n_extra, options = self._kernel_args(with_tangents)
         key = ("k", names, n_extra, options)
         if key not in self._cache:
-            self._cache[key] = _kernels.build_kernels(self.system.spec, tuple(names), n_extra, options)
+            self._cache[key] = _kernels.build_kernels(self.system.spec, names, n_extra, options)
         return self._cache[key]
+
+    def prefetch_kernels(self, with_tangents: bool = True) -> bool:
+        """Start compiling the C part of :meth:`kernels` in the background (:func:`~flightsamp.sensitivity.kernels.prefetch_kernels`),
+        for a command that will need them after other work (the planners: after the steering kernels' numba compile).
+        Returns whether a compile started."""
+        if with_tangents in self._cache:
+            return False
+        return _kernels.prefetch_kernels(self.system.spec, *self._kernel_args(with_tangents))
 
     def parameter_vector(self, true_params=None, gains=None) -> np.ndarray:
         """pv = [p (true), p_n, k_c] as the kernels read it."""

@@ -110,6 +110,9 @@ class ModuleCache:
         self._modules: dict[Hashable, ModuleType] = {}
         self._lock = threading.Lock()
 
+    def __contains__(self, key: Hashable) -> bool:
+        return key in self._modules
+
     def get(self, key: Hashable, build: Callable[[], ModuleType]) -> ModuleType:
         """The module of ``key``, built by ``build()`` on first use."""
         with self._lock:

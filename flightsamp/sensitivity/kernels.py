@@ -429,9 +429,26 @@ def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0
     return _modules.get(key, lambda: _build(spec, tuple(uncertain), n_extra, tuple(options)))
 
 
+def _digest(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: tuple) -> str:
+    return digest(GENERATOR_VERSION + repr(sorted(FASTMATH)) + spec.name + repr((uncertain, n_extra, options))
+                  + read_sources(spec.source_files) + _DRIVERS + repr(TABLEAUS))
+
+
+def prefetch_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0, options: tuple = ()) -> bool:
+    """Start the C compiler on the kernels that :func:`build_kernels` will ask for with the same arguments, in a
+    background thread (:func:`ckernels.start_library`), when the C backend is chosen and the library is not cached;
+    :func:`build_kernels` then waits for it and handles a failed compile as it handles its own. Returns whether a
+    compile started."""
+    uncertain, options = tuple(uncertain), tuple(options)
+    if backend() != "c" or (spec.name, uncertain, n_extra, options, "c") in _modules:
+        return False
+    dg = _digest(spec, uncertain, n_extra, options)
+    return ckernels.start_library(spec, uncertain, n_extra, options, dg, cache_dir(), TABLEAUS,
+                                  lambda: trace(spec, uncertain, n_extra, options, ckernels.state_tangent))
+
+
 def _build(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: tuple) -> ModuleType:
-    dg = digest(GENERATOR_VERSION + repr(sorted(FASTMATH)) + spec.name + repr((uncertain, n_extra, options))
-                + read_sources(spec.source_files) + _DRIVERS + repr(TABLEAUS))
+    dg = _digest(spec, uncertain, n_extra, options)
     what = f"the {spec.name} sensitivity kernels, {len(uncertain) + n_extra} parameters"
     if backend() == "c":
         so, py = ckernels.paths(spec, dg, cache_dir())
