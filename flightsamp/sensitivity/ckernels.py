@@ -10,7 +10,9 @@ variants run under ``numba.prange`` and :mod:`flightsamp.sensitivity.closed_loop
 backend it runs.
 
 The library is compiled once per kernel (``gcc -O3 -march=native``) into the kernel cache; the CPU model
-and the compiler version enter the cache key. Without a C compiler the numba backend is used
+and the compiler version enter the cache key. :func:`start_library` runs that compile in a background thread (the
+compiler is a subprocess and needs no GIL), so that a command can start it before other first-run work, such as
+the steering kernels' numba compile; :func:`build` waits for it. Without a C compiler the numba backend is used
 (``FLIGHTSAMP_KERNEL_BACKEND=numba`` forces it).
 """
 
