@@ -2,7 +2,12 @@
 the autopilot, reads PX4 flight modes, parameters and telemetry, arms, starts offboard, moves with position setpoints
 and lands. Real time over UDP on loopback (MAVSDK runs its own threads and clock): every wait is bounded, its bound
 the nominal duration stretched by the scheduling jitter measured at the start of the test (:mod:`jitter`) and three
-times that for margin; the commands MAVSDK itself retries (COMMAND_LONG, parameters) are asked again when they time out."""
+times that for margin; the commands MAVSDK itself retries (COMMAND_LONG, parameters) are asked again when they time out.
+
+``offboard.start()`` is asked again only after a fresh ``set_position_ned`` (:func:`start_offboard`): MAVSDK 4.1's
+offboard plugin stops streaming, and its next ``start()`` answers NO_SETPOINT_SET, once a HEARTBEAT without OFFBOARD
+arrives more than 3 s after the last ``start()`` (``OffboardImpl::process_heartbeat``), which a refused or unanswered
+start (TIMEOUT after 2 s) followed by a wait reaches."""
 
 import math
 import socket
@@ -58,6 +63,22 @@ class Patience:
                 time.sleep(self.s(0.1))
 
 
+def start_offboard(off: Offboard, setpoint: PositionNedYaw, patience: Patience, attempts: int = 3) -> None:
+    """MAVSDK's offboard sequence, asked again when refused or unanswered: ``set_position_ned(setpoint)`` (sent at once,
+    then re-sent at 20 Hz), then ``start()`` (MAV_CMD_DO_SET_MODE OFFBOARD). The setpoint is set before every attempt,
+    because MAVSDK drops it (``start()`` then answers NO_SETPOINT_SET) on a non-OFFBOARD HEARTBEAT more than 3 s after
+    an earlier ``start()``. Raises the last attempt's OffboardError."""
+    for k in range(attempts):
+        off.set_position_ned(setpoint)
+        try:
+            off.start()
+            return
+        except OffboardError:
+            if k == attempts - 1:
+                raise
+            time.sleep(patience.s(0.1))
+
+
 @pytest.fixture
 def patience():
     p = Patience()
@@ -96,10 +117,11 @@ def test_mavsdk_flies_the_sil_vehicle_like_px4(mavsdk_and_vehicle, patience):
     assert wait(lambda: abs(tel.position_velocity_ned().position.east_m - 0.5) < 1e-6, 2.0)
     assert tel.position_velocity_ned().position.north_m == pytest.approx(-0.2, abs=1e-6)
     # offboard: setpoints first (MAVSDK re-sends the last one at ~20 Hz) for a second, as PX4's docs advise clients,
-    # then switch (asked again if refused or unanswered), then arm in OFFBOARD
-    off.set_position_ned(PositionNedYaw(-0.2, 0.5, -1.0, 90.0))
+    # then switch (asked again, the setpoint set again first, if refused or unanswered), then arm in OFFBOARD
+    takeoff = PositionNedYaw(-0.2, 0.5, -1.0, 90.0)
+    off.set_position_ned(takeoff)
     assert wait(lambda: v.sp_first_t is not None and v.sp_last_t - v.sp_first_t >= 1.0, 1.5), (v.sp_count, v.sp_first_t)
-    retry(off.start, OffboardError)
+    start_offboard(off, takeoff, patience)
     retry(act.arm, ActionError)
     assert wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD and tel.armed(), 2.0)
     assert wait(lambda: tel.position_velocity_ned().position.down_m < -0.95, 6.0), tel.position_velocity_ned()
@@ -138,3 +160,31 @@ def test_mavsdk_documented_offboard_flow_is_accepted_as_px4_accepts_it(mavsdk_an
     off.stop()
     retry(act.land, ActionError)
     assert wait(lambda: not tel.armed(), 8.0), v.events
+
+
+def test_mavsdk_offboard_start_after_a_refusal_needs_the_setpoint_set_again(mavsdk_and_vehicle, patience):
+    """A refused ``offboard.start()`` (PX4 refuses OFFBOARD with position setpoints until EKF2's local position is
+    valid) leaves MAVSDK streaming only until a non-OFFBOARD HEARTBEAT comes more than 3 s after that start; then the
+    stream stops and a bare ``start()`` answers NO_SETPOINT_SET, the error a bare retry met under load.
+    :func:`start_offboard` sets the setpoint again first, and the vehicle enters OFFBOARD once its position is valid."""
+    _, system, v = mavsdk_and_vehicle
+    tel, off = Telemetry(system), Offboard(system)
+    wait = patience.wait
+    assert wait(lambda: tel.flight_mode() == FlightMode.HOLD, 3.0)
+    v.local_position_valid_t = math.inf                                     # EKF2 local position not valid (yet)
+    hover = PositionNedYaw(-0.2, 0.5, -1.0, 90.0)
+    off.set_position_ned(hover)
+    with pytest.raises(OffboardError, match="COMMAND_DENIED"):
+        off.start()
+    assert any(e == "OFFBOARD denied: position setpoints and no valid local position" for _, e in v.events), v.events
+    assert off.is_active()                                                  # still streaming right after the refusal
+    assert wait(lambda: not off.is_active(), 3.0 + 1.0 + 0.5), v.sp_count   # 3 s, then the next 1 Hz HEARTBEAT
+    n = v.sp_count
+    with pytest.raises(OffboardError, match="NO_SETPOINT_SET"):
+        off.start()
+    assert tel.flight_mode() == FlightMode.HOLD and v.sp_count == n          # nothing was sent, the mode is unchanged
+    v.local_position_valid_t = v.plant.t                                    # the local position becomes valid
+    start_offboard(off, hover, patience)
+    assert wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 2.0), v.events
+    assert any(e == "mode AUTO.LOITER -> OFFBOARD (commanded)" for _, e in v.events), v.events
+    assert off.is_active() and v.sp_count > n
