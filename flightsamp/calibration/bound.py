@@ -80,8 +80,9 @@ def _grid_dt(flights) -> float:
 def group_bound(times_s: list[np.ndarray], devs_m: list[np.ndarray], target: float, dt_s: float,
                 time_limit_s: float = 120.0, constant: bool = False) -> dict:
     """The programme of the module doc for one group: ``times_s[f]`` (N_f,) sample times, s, ``devs_m[f]`` (N_f, 3)
-    deviations, m; ``constant``: one radius per axis for the whole group (every sample on one grid point). Returns {radius (K, 3) m on the grid, grid_k (per flight, (N_f,) grid index), outside (per flight,
-    (N_f,) bool), total (Σ over the flights' samples and axes of the radius, m), total_lower (proven bound of it),
+    deviations, m; ``constant``: one radius per axis for the whole group (every sample on one grid point).
+    Returns {radius (K, 3) m on the grid, grid_k (per flight, (N_f,) grid index), outside (per flight, (N_f,) bool),
+    total (Σ over the flights' samples and axes of the radius, m), total_lower (proven bound of it),
     optimal}."""
     if constant:
         ks = [np.zeros(len(t), dtype=np.int64) for t in times_s]
