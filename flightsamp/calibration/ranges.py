@@ -14,8 +14,8 @@ samples allowed outside (the 1 − target share of each flight) are re-chosen as
 between steps (``method="lp"``, default). ``method="greedy"`` is the first bisection-per-group shrink.
 ``margin`` scales the ranges to generalise to unseen flights: a number ≥ 1, or ``"loo"`` for the smallest
 scale with which every flight of the training set, left out of an inner fit, reaches the target
-(a cross-validated margin from the spread across flights), or ``"group-loo"`` for the same with whole groups
-left out.
+(a cross-validated margin from the spread across flights), ``"group-loo"`` for the same with whole groups
+left out, or ``"group-l2o"`` with every pair of groups left out (each inner fit one group short of the fit it scales).
 
 Flights with centre sources (:attr:`~flightsamp.calibration.flights.FlightSensitivity.centre_sources`) are first
 measured from their fitted centre (:func:`~flightsamp.calibration.flights.fit_centre`, least squares on the flights of
@@ -24,6 +24,7 @@ that fit, refitted in every inner fold of a margin), and the ranges cover the sp
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -272,8 +273,9 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
     ``method``: "lp" (default, smallest mean radius by linear programming, see the module doc) or "greedy"
     (bisection per group; it depends on the order of the groups: ``orders`` orders, the given one then
     random ones from ``seed``, are tried and the one with the smallest mean radius is kept).
-    ``margin``: a scale ≥ 1 applied to the fitted ranges, "loo" (:func:`loo_margin`) or "group-loo"
-    (:func:`group_loo_margin`: the groups of :func:`flight_group` left out in turn).
+    ``margin``: a scale ≥ 1 applied to the fitted ranges, "loo" (:func:`loo_margin`), "group-loo"
+    (:func:`group_loo_margin`: the groups of :func:`flight_group` left out in turn) or "group-l2o" (every pair of
+    groups left out).
     Zero ranges when the parametric tubes already reach the target on every flight.
     Raises ValueError when no ranges reach the target (deviations the sources cannot explain, e.g. a flight
     that leaves its reference on purpose).
@@ -297,11 +299,12 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         theta = _fit_theta(nominal_centred, target, method, sweeps, tol, orders, seed)
     if margin == "loo":
         margin = loo_margin(nominal_centred, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
-    elif margin == "group-loo":
-        margin = group_loo_margin(nominal_centred, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
+    elif margin in GROUP_MARGINS:
+        margin = group_loo_margin(nominal_centred, target, method, leave=GROUP_MARGINS[margin], sweeps=sweeps, tol=tol,
+                                  orders=orders, seed=seed)
     margin = float(margin)
     if not (np.isfinite(margin) and margin >= 1.0):
-        raise ValueError(f"margin must be a number >= 1, 'loo' or 'group-loo', got {margin}")
+        raise ValueError(f"margin must be a number >= 1, 'loo', 'group-loo' or 'group-l2o', got {margin}")
     theta = theta * margin
     radii = np.concatenate([f.radii(theta).ravel() for f in flights])
     devs = np.concatenate([f.dev_m.ravel() for f in flights])
@@ -383,19 +386,28 @@ def leave_one_out_calibration(candidates: dict[float, list[FlightSensitivity]], 
     return out
 
 
-def group_loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: str = "lp", **kw) -> float:
-    """Cross-validated margin by experiment: the largest, over the groups of :func:`flight_group`, of the scale that
-    the ranges fitted on the *other groups* need to reach ``target`` on every flight of the group left out (≥ 1; at
-    least 3 groups)."""
+def group_loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: str = "lp", leave: int = 1,
+                     **kw) -> float:
+    """Cross-validated margin by experiment: the largest, over every choice of ``leave`` groups of
+    :func:`flight_group`, of the scale that the ranges fitted on the *other groups* need to reach ``target`` on every
+    flight of the groups left out (≥ 1; at least ``leave`` + 2 groups). ``leave=1`` is ``margin="group-loo"``,
+    ``leave=2`` ``margin="group-l2o"``: each inner fit then sees one group fewer than the fit it is the margin of, so
+    its held-out groups lie farther from its training spread than a new experiment from the full training set's."""
     groups = group_indices(flights)
-    if len(groups) < 3:
-        raise ValueError(f"a leave-one-group-out margin needs flights of at least 3 groups, got {len(groups)} "
-                         f"({', '.join(groups)})")
+    if leave < 1:
+        raise ValueError(f"a leave-groups-out margin leaves at least 1 group out, got {leave}")
+    if len(groups) < leave + 2:
+        raise ValueError(f"a leave-{leave}-groups-out margin needs flights of at least {leave + 2} groups, got "
+                         f"{len(groups)} ({', '.join(groups)})")
     scales = []
-    for idx in groups.values():
-        held = set(idx)
+    for combo in itertools.combinations(groups.values(), leave):
+        held = set().union(*map(set, combo))
         train = [f for i, f in enumerate(flights) if i not in held]
         theta = _fit_theta(train, target, method, **kw)
         centre = fit_centre(train)
-        scales += [_needed_scale(flights[i].centred(centre), theta, target) for i in idx]
+        scales += [_needed_scale(flights[i].centred(centre), theta, target) for i in sorted(held)]
     return float(max(scales))
+
+
+#: ``margin`` names of fit_ranges: the cross-validated margins (the number of groups each inner fold leaves out)
+GROUP_MARGINS: dict[str, int] = {"group-loo": 1, "group-l2o": 2}

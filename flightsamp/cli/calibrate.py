@@ -46,10 +46,11 @@ def add_calibrate_parser(subparsers):
                    "ENU, settled) fitted by least squares on the logs; the ranges then cover the spread around it")
     p.add_argument("--method", choices=("lp", "greedy"), default="lp",
                    help="range fit: smallest mean radius by linear programming (default) or per-group bisection")
-    p.add_argument("--margin", type=_margin_arg, default="1", metavar="SCALE|loo|group-loo",
+    p.add_argument("--margin", type=_margin_arg, default="1", metavar="SCALE|loo|group-loo|group-l2o",
                    help="scale >= 1 on the fitted ranges for unseen flights, or 'loo': the smallest scale with which "
                    "every log, left out of a fit on the others, reaches the target (needs 3 logs), or 'group-loo': the "
-                   "same with each experiment (the log's variant folder) left out whole (needs 3 experiments)")
+                   "same with each experiment (the log's variant folder) left out whole (needs 3 experiments), or "
+                   "'group-l2o': with every pair of experiments left out (needs 4)")
     p.add_argument("--cv", choices=("group", "flight", "none"), default="group",
                    help="cross-validation reported: leave one experiment (variant folder, e.g. window/SARRTstar) out "
                    "(group, default: the headline figure), leave one log out (flight), or none")
@@ -77,13 +78,13 @@ def _load(path: str):
 
 
 def _margin_arg(text: str) -> float | str:
-    """--margin: ``loo``, ``group-loo`` or a finite scale >= 1."""
-    if str(text).strip() in ("loo", "group-loo"):
+    """--margin: ``loo``, ``group-loo``, ``group-l2o`` or a finite scale >= 1."""
+    if str(text).strip() in ("loo", "group-loo", "group-l2o"):
         return str(text).strip()
     try:
         return A.float_range(1.0)(text)
     except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"--margin must be a finite number >= 1, 'loo' or 'group-loo', got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"--margin must be a finite number >= 1, 'loo', 'group-loo' or 'group-l2o', got {text!r}") from None
 
 
 def _margin(margin: float | str, n_logs: int, n_groups: int | None = None) -> float | str:
@@ -91,6 +92,8 @@ def _margin(margin: float | str, n_logs: int, n_groups: int | None = None) -> fl
         raise ValueError(f"--margin loo needs at least 3 logs, got {n_logs}")
     if margin == "group-loo" and n_groups is not None and n_groups < 3:
         raise ValueError(f"--margin group-loo needs logs of at least 3 experiments (variant folders), got {n_groups}")
+    if margin == "group-l2o" and n_groups is not None and n_groups < 4:
+        raise ValueError(f"--margin group-l2o needs logs of at least 4 experiments (variant folders), got {n_groups}")
     return margin
 
 
@@ -229,7 +232,8 @@ def _group_cv(args, cands, flights, margin, report):
     for f in flights:
         sizes[flight_group(f.name)] = sizes.get(flight_group(f.name), 0) + 1
     too_few = ("3 training logs in every fold for --margin loo" if margin == "loo" and len(flights) - max(sizes.values()) < 3
-               else "4 experiments or more for --margin group-loo" if margin == "group-loo" and len(sizes) < 4 else "")
+               else "4 experiments or more for --margin group-loo" if margin == "group-loo" and len(sizes) < 4
+               else "5 experiments or more for --margin group-l2o" if margin == "group-l2o" and len(sizes) < 5 else "")
     if too_few:
         print(f"leave-one-experiment-out: skipped (it needs {too_few})")
         return report, None

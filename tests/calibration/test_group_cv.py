@@ -216,3 +216,36 @@ def test_calibrate_group_cv_on_real_flights(dropout_flight, tmp_path, capsys):
     rrt1, sarrt1 = FLIGHTS / "window/RRTstar/Traj_1", FLIGHTS / "window/SARRTstar/Traj_1"
     assert cli.main(["calibrate", str(dropout_flight), str(rrt1), str(sarrt), str(sarrt1), "--margin", "loo"]) == 0
     assert "leave-one-experiment-out: skipped (it needs 3 training logs in every fold" in capsys.readouterr().out
+
+
+def _biased(biases_m):
+    """One flight per experiment g/X, a steady deviation b on every axis, one unit source of constant sensitivity:
+    the tube fitted on some experiments is the largest of their biases."""
+    t = np.arange(40) * 0.05
+    return [FlightSensitivity(f"e{i}/X/Traj_0", t, np.full((40, 3), b), np.zeros((40, 3)), np.ones((1, 40, 3)),
+                              ("bias",)) for i, b in enumerate(biases_m)]
+
+
+def test_group_margins_leave_one_and_two_experiments_out():
+    # biases 1..5 cm: leaving the 5 cm experiment out, the others' tube (4 cm) needs 5/4; leaving 4 and 5 cm out, the
+    # others' tube (3 cm) needs 5/3 for the 5 cm one, the largest scale of any pair
+    flights = _biased([0.01, 0.02, 0.03, 0.04, 0.05])
+    R._FITS.clear()
+    assert R.group_loo_margin(flights, 0.95) == pytest.approx(5 / 4, abs=2e-3)
+    assert R.group_loo_margin(flights, 0.95, leave=2) == pytest.approx(5 / 3, abs=2e-3)
+    fit = R.fit_ranges(flights, 0.95, margin="group-l2o")
+    assert fit.margin == pytest.approx(5 / 3, abs=2e-3)
+    assert fit.ranges["bias"] == pytest.approx(0.05 * fit.margin, rel=1e-4)
+    with pytest.raises(ValueError, match="at least 4 groups"):
+        R.group_loo_margin(flights[:3], 0.95, leave=2)
+
+
+def test_group_l2o_covers_a_held_out_experiment_that_group_loo_misses():
+    # evenly spread biases: an unseen experiment just beyond the training spread is missed by the group-loo margin
+    # (the largest step between neighbours) and held by group-l2o (two steps)
+    train = _biased([0.01, 0.02, 0.03, 0.04, 0.05])
+    new = _biased([0.0, 0.0, 0.0, 0.0, 0.0, 0.065])[-1]
+    R._FITS.clear()
+    loo = R.fit_ranges(train, 0.95, margin="group-loo")
+    l2o = R.fit_ranges(train, 0.95, margin="group-l2o")
+    assert new.coverage(loo.theta) < 0.95 <= new.coverage(l2o.theta)

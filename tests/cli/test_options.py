@@ -234,7 +234,7 @@ RANGES.update({
         "sil", "none", "mock", "replay", "vicon", "optitrack", "qualisys", "vrpn", "nokov", "motionanalysis"),
     (("sitl",), "--remote"): lambda v: v is None or (isinstance(v, tuple) and 0 < v[1] < 65536),
     (("sitl",), "--mocap-to"): lambda v: v is None or (isinstance(v, tuple) and 0 < v[1] < 65536),
-    (("calibrate",), "--margin"): lambda v: v in ("loo", "group-loo") or (isinstance(v, float) and v >= 1),
+    (("calibrate",), "--margin"): lambda v: v in ("loo", "group-loo", "group-l2o") or (isinstance(v, float) and v >= 1),
     (("calibrate",), "--reference-delays"): lambda v: isinstance(v, tuple) and len(v) > 0 and min(v) >= 0,
     (("train",), "--device"): lambda v: v in ("cpu", "mps", "cuda") or (v.startswith("cuda:") and v[5:].isdigit()),
 })

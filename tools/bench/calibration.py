@@ -187,7 +187,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
     ap.add_argument("--sources", choices=tuple(SOURCE_SETS), default="shaped",
                     help="the calibrated model's sources (as flightsamp calibrate --sources; default shaped)")
-    ap.add_argument("--cv-margins", type=lambda t: tuple(x if x in ("loo", "group-loo") else float(x) for x in t.split(",")),
+    ap.add_argument("--cv-margins", type=lambda t: tuple(x if x in ("loo", "group-loo", "group-l2o") else float(x) for x in t.split(",")),
                     default=MARGINS_CV, metavar="M,M,…",
                     help="margins of the grouped cross-validation's folds reported in group_cv_by_margin (default "
                     "1,loo,group-loo; the headline is group-loo either way)")
