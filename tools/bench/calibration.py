@@ -9,7 +9,8 @@ the training groups, ``margin="group-loo"``): ``group_cv_coverage_min`` (every f
 target ≥ 0.95), ``group_cv_flights_at_target``, ``group_cv_mean_radius_over_rms_dev`` (pooled over the held-out
 flights; target ≤ 2.0), ``parametric_only_coverage`` beside them, ``group_cv`` per group and flight,
 ``dropped_samples`` (mocap records that are not poses, by flight and reason), ``group_cv_by_margin`` (the same
-folds with no margin, the flight ``loo`` margin and the ``group-loo`` one; ``--cv-margins``),
+folds with no margin, the flight ``loo`` margin, the ``group-loo`` one and ``group-l2o``: every pair of training
+groups left out; ``--cv-margins``),
 ``group_cv_tradeoff`` (fixed margins 1.0-2.0 on the held-out experiments at the delay most folds chose:
 coverage min, flights at target, mean radius / RMS deviation, mean radius), ``group_cv_mean_radius_m`` and
 ``group_cv_rms_deviation_m`` (pooled, the deviation from each fold's centre). ``--parametric fitted`` fits the
@@ -82,7 +83,7 @@ SOURCE_SETS = {
 #: fixed margins of the grouped trade-off (``group_cv_tradeoff``)
 MARGINS_GROUP_TRADEOFF = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.8, 2.0)
 #: margins of the grouped cross-validation's folds reported in ``group_cv_by_margin`` (the headline: "group-loo")
-MARGINS_CV = (1.0, "loo", "group-loo")
+MARGINS_CV = (1.0, "loo", "group-loo", "group-l2o")
 
 
 def evaluate(cands, target, **fit_kw) -> dict:
@@ -190,7 +191,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--cv-margins", type=lambda t: tuple(x if x in ("loo", "group-loo", "group-l2o") else float(x) for x in t.split(",")),
                     default=MARGINS_CV, metavar="M,M,…",
                     help="margins of the grouped cross-validation's folds reported in group_cv_by_margin (default "
-                    "1,loo,group-loo; the headline is group-loo either way)")
+                    "1,loo,group-loo,group-l2o; the headline is group-loo either way)")
     ap.add_argument("--parametric", choices=("thesis", "fitted"), default="thesis",
                     help="the parametric sources (m, CoM, J): the thesis's ranges kept as a floor (default), or fitted "
                     "on the flights as the other sources (mass and CoM settled); as flightsamp calibrate --parametric")
