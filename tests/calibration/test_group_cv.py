@@ -249,3 +249,16 @@ def test_group_l2o_covers_a_held_out_experiment_that_group_loo_misses():
     loo = R.fit_ranges(train, 0.95, margin="group-loo")
     l2o = R.fit_ranges(train, 0.95, margin="group-l2o")
     assert new.coverage(loo.theta) < 0.95 <= new.coverage(l2o.theta)
+
+
+def test_cli_margin_names_and_their_experiment_counts():
+    import argparse
+
+    from flightsamp.cli.calibrate import _margin, _margin_arg
+
+    assert _margin_arg(" group-l2o ") == "group-l2o"
+    with pytest.raises(argparse.ArgumentTypeError, match="group-l2o"):
+        _margin_arg("group-l3o")
+    assert _margin("group-l2o", 8, 4) == "group-l2o"
+    with pytest.raises(ValueError, match="group-l2o needs logs of at least 4 experiments"):
+        _margin("group-l2o", 8, 3)
