@@ -100,6 +100,34 @@ def with_fitted_parametric(groups: dict[str, tuple[str, ...]], settled: tuple[st
     return {**groups, **FITTED_PARAMETRIC_SOURCES}, tuple(dict.fromkeys((*settled, *FITTED_PARAMETRIC_SETTLED)))
 
 
+#: ``calibrate --sources`` → the :func:`~flightsamp.calibration.flights.flight_sensitivity` keywords of that source set.
+SOURCE_SETS: dict[str, dict] = {
+    "shaped": dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES),
+    "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
+    "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
+    "legacy": dict(groups=SOURCE_GROUPS, payload_rings=0),
+}
+
+
+def source_model(sources: str = "shaped", parametric: str = "thesis", centre: str = "nominal") -> dict:
+    """The :func:`~flightsamp.calibration.flights.flight_sensitivity` keywords of a source model: ``sources`` a key of
+    :data:`SOURCE_SETS`; ``parametric`` "thesis" (the thesis's ranges kept as a floor) or "fitted"
+    (:func:`with_fitted_parametric`, no parametric floor); ``centre`` "nominal" or "fitted" (the
+    :data:`CENTRE_SOURCES` columns a fit moves the centre with). ``calibrate --sources/--parametric/--centre``."""
+    if sources not in SOURCE_SETS:
+        raise ValueError(f"unknown source model {sources!r} (one of {', '.join(SOURCE_SETS)})")
+    model = dict(SOURCE_SETS[sources])
+    if (parametric != "thesis" or centre != "nominal") and sources == "legacy":
+        raise ValueError("--parametric fitted and --centre fitted need a shaped source model (--sources shaped, payload "
+                         "or thrust), not legacy")
+    if parametric == "fitted":
+        model["groups"], model["settled"] = with_fitted_parametric(model["groups"], model["settled"])
+        model["parametric"] = no_parametric()
+    if centre == "fitted":
+        model["centre"] = CENTRE_SOURCES
+    return model
+
+
 def flight_battery_v(flight) -> float:
     """Median logged battery voltage of a flight, V (``motors["battery_v"]``); NaN when none is logged."""
     mo = getattr(flight, "motors", None)

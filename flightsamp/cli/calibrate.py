@@ -136,35 +136,6 @@ def _closed_loop(args, flights):
     return LeeGains(), QuadrotorParams(), ident
 
 
-def _source_model(sources: str, parametric: str = "thesis", centre: str = "nominal") -> dict:
-    """The :func:`~flightsamp.calibration.flights.flight_sensitivity` keywords of ``--sources``, ``--parametric`` and
-    ``--centre``."""
-    from flightsamp.calibration.sources import (
-        CENTRE_SOURCES,
-        PAYLOAD_SOURCES,
-        SETTLED_SOURCES,
-        SHAPED_SOURCES,
-        SOURCE_GROUPS,
-        THRUST_SOURCES,
-        no_parametric,
-        with_fitted_parametric,
-    )
-
-    model = {"shaped": dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES),
-             "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
-             "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
-             "legacy": dict(groups=SOURCE_GROUPS, payload_rings=0)}[sources]
-    if (parametric != "thesis" or centre != "nominal") and sources == "legacy":
-        raise ValueError("--parametric fitted and --centre fitted need a shaped source model (--sources shaped, payload "
-                         "or thrust), not legacy")
-    if parametric == "fitted":
-        model["groups"], model["settled"] = with_fitted_parametric(model["groups"], model["settled"])
-        model["parametric"] = no_parametric()
-    if centre == "fitted":
-        model["centre"] = CENTRE_SOURCES
-    return model
-
-
 def _sensitivities(args, flights, gains, nominal, model):
     """``(candidates, on_time)``: reference delay → every flight's sensitivities (the delays of
     ``--reference-delays``), and those on time (delay 0: the parametric model's own coverage, reported either way)."""
@@ -281,6 +252,7 @@ def _flight_cv(args, cands, flights, margin, report) -> int | None:
 def run_calibrate(args) -> int:
     """Read the logs, compute their sensitivities, fit the ranges, report the cross-validation, write the JSON."""
     from flightsamp.calibration.ranges import calibrate_ranges
+    from flightsamp.calibration.sources import source_model
 
     try:
         read = _flights(args)
@@ -288,7 +260,7 @@ def run_calibrate(args) -> int:
             return read
         flights, dropped, margin = read
         gains, nominal, ident = _closed_loop(args, flights)
-        model = _source_model(args.sources, args.parametric, args.centre)
+        model = source_model(args.sources, args.parametric, args.centre)
         cands, on_time = _sensitivities(args, flights, gains, nominal, model)
     except (ValueError, KeyError, OSError) as e:
         print(f"flightsamp calibrate: {' '.join(str(e).split())}", file=sys.stderr)

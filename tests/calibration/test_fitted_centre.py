@@ -189,7 +189,7 @@ def test_lp_fit_with_calm_samples_and_a_weak_source_is_not_declared_infeasible()
 
 def test_calibrate_source_models_of_parametric_and_centre():
     from flightsamp.calibration.sources import CENTRE_SOURCES, FITTED_PARAMETRIC_SOURCES
-    from flightsamp.cli.calibrate import _source_model
+    from flightsamp.calibration.sources import source_model as _source_model
 
     default = _source_model("shaped")
     assert "parametric" not in default and "centre" not in default   # the defaults: thesis δp, nominal centre
@@ -198,3 +198,5 @@ def test_calibrate_source_models_of_parametric_and_centre():
     assert m["parametric"].names == () and m["centre"] == CENTRE_SOURCES and set(CENTRE_SOURCES) <= set(m["settled"])
     with pytest.raises(ValueError, match="legacy"):
         _source_model("legacy", "fitted")
+    with pytest.raises(ValueError, match="unknown source model"):
+        _source_model("nonsense")

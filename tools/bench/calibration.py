@@ -55,16 +55,7 @@ from flightsamp.calibration.crossval import group_cross_validation  # noqa: E402
 from flightsamp.calibration.flights import START_WINDOW_S, clean_mocap, flight_sensitivity, observe_start  # noqa: E402
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
 from flightsamp.calibration.ranges import calibrate_ranges, fit_ranges, leave_one_out_calibration  # noqa: E402
-from flightsamp.calibration.sources import (  # noqa: E402
-    CENTRE_SOURCES,
-    PAYLOAD_SOURCES,
-    SETTLED_SOURCES,
-    SHAPED_SOURCES,
-    SOURCE_GROUPS,
-    THRUST_SOURCES,
-    no_parametric,
-    with_fitted_parametric,
-)
+from flightsamp.calibration.sources import SOURCE_GROUPS, SOURCE_SETS, source_model  # noqa: E402
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from flightsamp.logs.genom import read_genom_flight  # noqa: E402
@@ -75,11 +66,6 @@ FLIGHTS = SHARED_FLIGHTS if SHARED_FLIGHTS.is_dir() else ROOT / "data" / "camp-f
 MARGINS = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5)
 DELAYS_S = (0.0, 0.01, 0.02, 0.03, 0.04)
 #: the calibrated models of ``--sources`` (``flightsamp calibrate --sources``): groups and settled sources
-SOURCE_SETS = {
-    "shaped": dict(groups=SHAPED_SOURCES, settled=SETTLED_SOURCES),
-    "payload": dict(groups=PAYLOAD_SOURCES, settled=SETTLED_SOURCES),
-    "thrust": dict(groups=THRUST_SOURCES, settled=(*SETTLED_SOURCES, "k_f")),
-}
 #: fixed margins of the grouped trade-off (``group_cv_tradeoff``)
 MARGINS_GROUP_TRADEOFF = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.8, 2.0)
 #: margins of the grouped cross-validation's folds reported in ``group_cv_by_margin`` (the headline: "group-loo")
@@ -186,7 +172,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--delays", type=lambda t: tuple(float(x) for x in t.split(",")), default=DELAYS_S,
                     help="candidate reference delays, s, comma-separated (default 0,0.01,0.02,0.03,0.04)")
     ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
-    ap.add_argument("--sources", choices=tuple(SOURCE_SETS), default="shaped",
+    ap.add_argument("--sources", choices=tuple(k for k in SOURCE_SETS if k != "legacy"), default="shaped",
                     help="the calibrated model's sources (as flightsamp calibrate --sources; default shaped)")
     ap.add_argument("--cv-margins", type=lambda t: tuple(x if x in ("loo", "group-loo", "group-l2o") else float(x) for x in t.split(",")),
                     default=MARGINS_CV, metavar="M,M,…",
@@ -216,16 +202,11 @@ def candidates(flights, gains, nominal, delays, **model) -> dict:
     return {tau: [flight_sensitivity(f, gains, nominal, reference_delay_s=tau, **model) for f in flights] for tau in delays}
 
 
-def source_model(args) -> dict:
+def bench_source_model(args) -> dict:
     """The flight_sensitivity keywords of ``--sources``, ``--parametric`` and ``--centre`` (and the centre columns that
     ``--start observed`` needs)."""
-    model = dict(SOURCE_SETS[args.sources])
-    if args.parametric == "fitted":
-        model["groups"], model["settled"] = with_fitted_parametric(model["groups"], model["settled"])
-        model["parametric"] = no_parametric()
-    if args.centre == "fitted" or args.start == "observed":
-        model["centre"] = CENTRE_SOURCES
-    return model
+    centre = "fitted" if args.centre == "fitted" or args.start == "observed" else "nominal"
+    return source_model(args.sources, args.parametric, centre)
 
 
 def without_centre(cands) -> dict:
@@ -368,7 +349,7 @@ def main(argv=None) -> int:
         return 2
     flights, dropped = read_flights(dirs)
     out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
-    shaped = source_model(args)
+    shaped = bench_source_model(args)
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **shaped)
     observed_cands = cands if args.start == "observed" else None
     if args.centre == "nominal" and args.start == "observed":
