@@ -13,8 +13,9 @@ folds with no margin, the flight ``loo`` margin, the ``group-loo`` one and ``gro
 groups left out; ``--cv-margins``),
 ``group_cv_tradeoff`` (fixed margins 1.0-2.0 on the held-out experiments at the delay most folds chose:
 coverage min, flights at target, mean radius / RMS deviation, mean radius), ``group_cv_mean_radius_m`` and
-``group_cv_rms_deviation_m`` (pooled, the deviation from each fold's centre). ``--parametric fitted`` fits the
-thesis's parametric sources instead of keeping their ranges as a floor, ``--centre fitted`` fits a nominal force bias
+``group_cv_rms_deviation_m`` (pooled, the deviation from each fold's centre). The headline model fits the thesis's
+parametric sources (mass, CoM, inertia) as the other sources (``--parametric fitted``, the default here; ``calibrate``'s
+default is ``thesis``); ``--parametric thesis`` keeps their ranges as a floor, ``--centre fitted`` fits a nominal force bias
 on the training flights; ``--start observed`` adds ``start_observed``: the same grouped cross-validation (and trade-off)
 of the tubes conditioned on each flight's first 0.2 s, beside the prior model's headline. ``--quick`` stops there; otherwise
 the keys below follow (the flight leave-one-out ones on every flight, with the ``loo`` margin).
@@ -178,9 +179,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                     default=MARGINS_CV, metavar="M,M,…",
                     help="margins of the grouped cross-validation's folds reported in group_cv_by_margin (default "
                     "1,loo,group-loo,group-l2o; the headline is group-loo either way)")
-    ap.add_argument("--parametric", choices=("thesis", "fitted"), default="thesis",
-                    help="the parametric sources (m, CoM, J): the thesis's ranges kept as a floor (default), or fitted "
-                    "on the flights as the other sources (mass and CoM settled); as flightsamp calibrate --parametric")
+    ap.add_argument("--parametric", choices=("thesis", "fitted"), default="fitted",
+                    help="the parametric sources (m, CoM, J): fitted on the flights as the other sources (mass and CoM "
+                    "settled; default: the best model measured on held-out experiments), or the thesis's ranges kept "
+                    "as a floor; as flightsamp calibrate --parametric")
     ap.add_argument("--centre", choices=("nominal", "fitted"), default="nominal",
                     help="the tubes' centre: the nominal closed loop (default), or moved by a nominal force bias fitted "
                     "on the training flights (as flightsamp calibrate --centre)")
