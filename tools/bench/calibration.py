@@ -165,13 +165,19 @@ def bounds(sens, target) -> dict:
     }
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def flight_arguments(description: str) -> argparse.ArgumentParser:
+    """A parser with the options every calibration bench takes: ``--json``, ``--flights``, ``--target``, ``--delays``."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--flights", type=Path, default=FLIGHTS)
     ap.add_argument("--target", type=float, default=0.95)
     ap.add_argument("--delays", type=lambda t: tuple(float(x) for x in t.split(",")), default=DELAYS_S,
                     help="candidate reference delays, s, comma-separated (default 0,0.01,0.02,0.03,0.04)")
+    return ap
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = flight_arguments(__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
     ap.add_argument("--sources", choices=tuple(k for k in SOURCE_SETS if k != "legacy"), default="shaped",
                     help="the calibrated model's sources (as flightsamp calibrate --sources; default shaped)")

@@ -26,16 +26,11 @@ from flightsamp.calibration.sources import CENTRE_SOURCES, SETTLED_SOURCES, SHAP
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from tools.bench._report import write_json  # noqa: E402
-from tools.bench.calibration import DELAYS_S, FLIGHTS, candidates, flight_folders, read_flights  # noqa: E402
+from tools.bench.calibration import candidates, flight_arguments, flight_folders, read_flights  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--json", type=Path)
-    ap.add_argument("--flights", type=Path, default=FLIGHTS)
-    ap.add_argument("--target", type=float, default=0.95)
-    ap.add_argument("--delays", type=lambda t: tuple(float(x) for x in t.split(",")), default=DELAYS_S,
-                    help="reference delays, s, comma-separated (default 0,0.01,0.02,0.03,0.04)")
+    ap = flight_arguments(__doc__.split("\n")[0])
     ap.add_argument("--no-box", action="store_true", help="skip the constant box per group (the slower programme)")
     ap.add_argument("--time-limit", type=float, default=60.0, help="HiGHS time limit per group and programme, s")
     return ap.parse_args(argv)
