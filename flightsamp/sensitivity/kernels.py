@@ -425,8 +425,13 @@ _modules = ModuleCache()
 def build_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int = 0, options: tuple = ()) -> ModuleType:
     """The compiled kernel module of ``spec`` for the tangent set ``uncertain`` (+ ``n_extra`` unseeded
     directions) and model ``options`` (generated once, cached)."""
-    key = (spec.name, tuple(uncertain), n_extra, tuple(options), backend())
-    return _modules.get(key, lambda: _build(spec, tuple(uncertain), n_extra, tuple(options)))
+    uncertain, options = tuple(uncertain), tuple(options)
+    return _modules.get(_module_key(spec, uncertain, n_extra, options, backend()), lambda: _build(spec, uncertain, n_extra, options))
+
+
+def _module_key(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: tuple, backend_name: str) -> tuple:
+    """The key of :func:`build_kernels`'s module cache."""
+    return (spec.name, uncertain, n_extra, options, backend_name)
 
 
 def _digest(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: tuple) -> str:
@@ -440,11 +445,16 @@ def prefetch_kernels(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int 
     :func:`build_kernels` then waits for it and handles a failed compile as it handles its own. Returns whether a
     compile started."""
     uncertain, options = tuple(uncertain), tuple(options)
-    if backend() != "c" or (spec.name, uncertain, n_extra, options, "c") in _modules:
+    if backend() != "c" or _module_key(spec, uncertain, n_extra, options, "c") in _modules:
         return False
-    dg = _digest(spec, uncertain, n_extra, options)
-    return ckernels.start_library(spec, uncertain, n_extra, options, dg, cache_dir(), TABLEAUS,
-                                  lambda: trace(spec, uncertain, n_extra, options, ckernels.state_tangent))
+    return ckernels.start_library(*_c_library_args(spec, uncertain, n_extra, options, _digest(spec, uncertain, n_extra, options)))
+
+
+def _c_library_args(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: tuple, dg: str) -> tuple:
+    """The arguments of :func:`ckernels.start_library` and :func:`ckernels.build`: the kernel's, its digest, the cache,
+    the tableaus and the model's trace with :func:`ckernels.state_tangent` (called only when a library compiles)."""
+    return (spec, uncertain, n_extra, options, dg, cache_dir(), TABLEAUS,
+            lambda: trace(spec, uncertain, n_extra, options, ckernels.state_tangent))
 
 
 def _build(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: tuple) -> ModuleType:
@@ -455,8 +465,7 @@ def _build(spec: KernelSpec, uncertain: tuple[str, ...], n_extra: int, options: 
         if not (so.exists() and numba_cached(py)):
             announce_compile(what + ", C backend", COMPILE_ESTIMATE_S["c"])
         try:
-            path = ckernels.build(spec, uncertain, n_extra, options, dg, cache_dir(), TABLEAUS,
-                                  lambda: trace(spec, uncertain, n_extra, options, ckernels.state_tangent))
+            path = ckernels.build(*_c_library_args(spec, uncertain, n_extra, options, dg))
         except (RuntimeError, OSError) as e:  # a broken toolchain must not stop the engine
             log.warning("C kernels unavailable (%s); using the numba backend", e)
         else:
