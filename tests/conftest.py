@@ -34,10 +34,7 @@ def _module_group(item) -> str | None:
 def pytest_collection_modifyitems(config, items):
     """Move the tests marked ``quickstart`` or ``wheel`` to the front, keeping the order of the others; group each
     module whose tests share a module-scoped fixture (``xdist_group``, used by ``--dist loadgroup`` only)."""
-    first = [item for item in items if any(item.get_closest_marker(m) for m in FRESH_VENV_MARKERS)]
-    if first:
-        moved = set(map(id, first))
-        items[:] = first + [item for item in items if id(item) not in moved]
+    items.sort(key=lambda item: not any(item.get_closest_marker(m) for m in FRESH_VENV_MARKERS))  # stable
     for item in items:
         group = _module_group(item)
         if group and not item.get_closest_marker("xdist_group"):
