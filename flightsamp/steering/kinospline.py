@@ -552,33 +552,25 @@ class KinosplineSteering(Steering):
 
     def duration_lower_bound(self, start, goal) -> float:
         """On every axis |Δv| ≤ a_max T, |Δx| ≤ v_max T and |Δx| ≤ |v₀| T + a_max T²/2 (|a| ≤ a_max), s."""
-        v = self.limits[:, 0]
-        a = self.limits[:, 1]
-        dx = np.abs(goal[:, 0] - start[:, 0])
-        v0 = np.abs(start[:, 1])
-        t_v = np.abs(goal[:, 1] - start[:, 1]) / a
-        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
-        return float(max(t_v.max(), t_x.max(), (dx / v).max()))
+        return float(_duration_lower_bounds(self.limits, start, goal))
 
     def duration_lower_bounds(self, starts, goal) -> np.ndarray:
-        v = self.limits[:, 0]
-        a = self.limits[:, 1]
-        st = np.asarray(starts, dtype=float)
-        dx = np.abs(goal[None, :, 0] - st[:, :, 0])
-        v0 = np.abs(st[:, :, 1])
-        t_v = np.abs(goal[None, :, 1] - st[:, :, 1]) / a
-        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
-        return np.maximum(np.maximum(t_v.max(axis=1), t_x.max(axis=1)), (dx / v).max(axis=1))
+        return _duration_lower_bounds(self.limits, np.asarray(starts, dtype=float), goal)
 
     def duration_lower_bounds_from(self, start, goals) -> np.ndarray:
-        v = self.limits[:, 0]
-        a = self.limits[:, 1]
-        gs = np.asarray(goals, dtype=float)
-        dx = np.abs(gs[:, :, 0] - start[None, :, 0])
-        v0 = np.abs(start[:, 1])[None, :]
-        t_v = np.abs(gs[:, :, 1] - start[None, :, 1]) / a
-        t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
-        return np.maximum(np.maximum(t_v.max(axis=1), t_x.max(axis=1)), (dx / v).max(axis=1))
+        return _duration_lower_bounds(self.limits, start, np.asarray(goals, dtype=float))
+
+
+def _duration_lower_bounds(limits: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """:meth:`KinosplineSteering.duration_lower_bound` from ``starts`` to ``goals``, states (…, axes, 3) broadcast
+    against each other, s (…)."""
+    v = limits[:, 0]
+    a = limits[:, 1]
+    dx = np.abs(goals[..., 0] - starts[..., 0])
+    v0 = np.abs(starts[..., 1])
+    t_v = np.abs(goals[..., 1] - starts[..., 1]) / a
+    t_x = (np.sqrt(v0 * v0 + 2.0 * a * dx) - v0) / a
+    return np.maximum(np.maximum(t_v.max(axis=-1), t_x.max(axis=-1)), (dx / v).max(axis=-1))
 
 
 __all__ = [
