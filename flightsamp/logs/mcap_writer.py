@@ -204,6 +204,15 @@ def _frame_field(frame_id: str) -> bytes:
     return prefix
 
 
+def _tf_frames(parent: str, child: str) -> bytes:
+    """Fields 2 and 3 (``parent_frame_id``, ``child_frame_id``) of a ``foxglove.FrameTransform``, cached."""
+    frames = _TF_FRAMES.get((parent, child))
+    if frames is None:
+        frames = _TF_FRAMES[(parent, child)] = b"".join(
+            tag + _varint(len(b)) + b for tag, b in ((b"\x12", parent.encode()), (b"\x1a", child.encode())) if b)
+    return frames
+
+
 def pose_bytes(t_ns: int, pos, quat_wxyz, frame_id: str = "world") -> bytes:
     """``pose_message(t_ns, pos, quat_wxyz, frame_id).SerializeToString()`` without building the message (the live path).
 
@@ -231,11 +240,7 @@ def transform_bytes(t_ns: int, pos, quat_wxyz, parent: str = "world", child: str
     if type(quat_wxyz) is np.ndarray:
         quat_wxyz = quat_wxyz.tolist()
     w, x, y, z = quat_wxyz
-    frames = _TF_FRAMES.get((parent, child))
-    if frames is None:
-        frames = _TF_FRAMES[(parent, child)] = b"".join(
-            tag + _varint(len(b)) + b for tag, b in ((b"\x12", parent.encode()), (b"\x1a", child.encode())) if b)
-    return b"".join((_timestamp_field(t_ns), frames,
+    return b"".join((_timestamp_field(t_ns), _TF_FRAMES.get((parent, child)) or _tf_frames(parent, child),
                      _TF_FIELDS.pack(0x22, 27, 0x09, pos[0], 0x11, pos[1], 0x19, pos[2],
                                      0x2A, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
 
@@ -243,9 +248,9 @@ def transform_bytes(t_ns: int, pos, quat_wxyz, parent: str = "world", child: str
 #: a /state's two views in one pack: the PoseInFrame's pose field (:data:`_POSE_FIELD`, its first ``_POSE_TF_SPLIT``
 #: bytes) then the FrameTransform's translation and rotation fields (:data:`_TF_FIELDS`)
 _POSE_TF_SPLIT = _POSE_FIELD.size
-_POSE_TF_PACK = struct.Struct("<BBBBBdBdBdBBBdBdBdBd" + "BBBdBdBdBBBdBdBdBd").pack
+_POSE_TF_PACK = struct.Struct(_POSE_FIELD.format + _TF_FIELDS.format.removeprefix("<")).pack
 _WORLD = _frame_field("world")
-_WORLD_BASE_LINK = b"\x12\x05world\x1a\x09base_link"
+_WORLD_BASE_LINK = _tf_frames("world", "base_link")
 
 
 class PoseSample:
