@@ -394,13 +394,7 @@ class LogWriter:
         self.write_bytes(topic, self.encode(message), t)
 
     def write_bytes(self, topic: str, data: bytes, log_time_ns: int) -> None:
-        log = self._logs.get(topic) or self._log(topic)
-        with self._lock:
-            if self._closed:
-                raise ValueError("log is closed")
-            log(data, log_time_ns)
-            self._dirty = True
-            self.messages_written += 1
+        self._add(((self._logs.get(topic) or self._log(topic), log_time_ns, data),))
 
     def write_batch(self, items) -> int:
         """Write ``(topic, message, log_time_ns)`` items in order (messages as :meth:`write` takes them) under one
@@ -440,7 +434,9 @@ class LogWriter:
                     self.messages_written += n
         return n
 
-    def _add(self, batch: list) -> None:
+    def _add(self, batch) -> None:
+        """Hand ``(channel log, log_time_ns, data)`` items to their channels under one acquisition of the lock (the
+        bookkeeping of :meth:`write_bytes` and :meth:`write_many`; :meth:`write_batch` keeps its own, inline)."""
         if not batch:
             return
         with self._lock:
