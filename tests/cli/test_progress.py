@@ -39,6 +39,18 @@ def _run(argv, monkeypatch, capsys, forced: bool) -> tuple[int, str, str]:
     return rc, cap.out, cap.err
 
 
+def _three_runs(monkeypatch, capsys, output: str, argv, keep) -> dict:
+    """``{run: keep(path, stdout, stderr)}`` of ``cli.main(argv(path))`` not forced ("plain"), forced ("bars") and forced
+    with -q ("quiet"), ``path`` the run's output file (``output`` with ``{}`` the run's name); each run must exit 0."""
+    runs = {}
+    for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
+        path = Path(output.format(name))
+        rc, out, err = _run([*argv(path), *extra], monkeypatch, capsys, forced)
+        assert rc == 0, err
+        runs[name] = keep(path, out, err)
+    return runs
+
+
 def _bar_lines(err: str, desc: str) -> list[str]:
     return [ln for ln in err.replace("\r", "\n").splitlines() if ln.startswith(desc) and "|" in ln]
 
@@ -285,12 +297,8 @@ def test_a_optim_draws_its_gains_search_and_writes_the_same_plan(tmp_path, monke
     best cost; bars change neither stdout nor the plan file; -q prints nothing on stderr."""
     argv = ["plan", FREE, "--planner", "sarrt", "--seed", "0", "--max-iterations", "50", "--optimize-gains",
             "--optimize-patience", "3", "--optimize-time-limit", "600"]
-    runs = {}
-    for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
-        plan = tmp_path / f"{name}.json"
-        rc, out, err = _run([*argv, "-o", str(plan), *extra], monkeypatch, capsys, forced)
-        assert rc == 0, err
-        runs[name] = (out.replace(str(plan), "P"), err, plan.read_bytes())
+    runs = _three_runs(monkeypatch, capsys, f"{tmp_path}/{{}}.json", lambda plan: [*argv, "-o", str(plan)],
+                       lambda plan, out, err: (out.replace(str(plan), "P"), err, plan.read_bytes()))
     desc = "optimize shortcut + gains: "   # a counter (the search stops on patience or time): "6it [00:00, …, cost 0.06]"
     lines = [ln for ln in runs["bars"][1].replace("\r", "\n").splitlines() if ln.startswith(desc)]
     assert any(re.match(re.escape(desc) + r"\d+it \[.*cost \d", ln) for ln in lines) and "optimize" not in runs["plain"][1]
@@ -305,13 +313,9 @@ def test_tubes_draws_its_monte_carlo_chunks_and_reports_the_same(tmp_path, monke
     from flightsamp.cli import tubes
 
     assert 2 * tubes.MC_CHUNK < 17 <= 3 * tubes.MC_CHUNK
-    runs = {}
-    for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
-        js = tmp_path / f"{name}.json"
-        rc, out, err = _run(["tubes", "--rollouts", "17", "--seed", "4", "--samples", "40", "--json", str(js), *extra],
-                            monkeypatch, capsys, forced)
-        assert rc == 0, err
-        runs[name] = (out.replace(str(js), "J"), err, json.loads(js.read_text()))
+    runs = _three_runs(monkeypatch, capsys, f"{tmp_path}/{{}}.json",
+                       lambda js: ["tubes", "--rollouts", "17", "--seed", "4", "--samples", "40", "--json", str(js)],
+                       lambda js, out, err: (out.replace(str(js), "J"), err, json.loads(js.read_text())))
     assert runs["plain"][1] == "" and runs["quiet"][1] == ""
     assert any("17/17" in ln for ln in _bar_lines(runs["bars"][1], "tubes: Monte Carlo"))
     assert runs["plain"][0] == runs["bars"][0] == runs["quiet"][0] and "Monte Carlo (seed 4, 17 rollouts" in runs["bars"][0]
@@ -381,15 +385,11 @@ def test_log_fetch_draws_the_bytes_downloaded_and_quiet_silences_it(tmp_path, mo
     from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 
     d = _fetch_log_dir(tmp_path)
-    runs = {}
     with SitlVehicle(config=VehicleConfig(log_dir=str(d), max_partners=8)) as v:
         url = f"udpout://127.0.0.1:{v.port}"
-        for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
-            out_file = tmp_path / f"{name}.ulg"
-            rc, out, err = _run(["log", "fetch", "--connect", url, "--id", "1", "-o", str(out_file), *extra],
-                                monkeypatch, capsys, forced)
-            assert rc == 0, err
-            runs[name] = (re.sub(r"in \d+\.\d s", "in T s", out.replace(str(out_file), "F")), err, out_file.read_bytes())
+        runs = _three_runs(monkeypatch, capsys, f"{tmp_path}/{{}}.ulg",
+                           lambda f: ["log", "fetch", "--connect", url, "--id", "1", "-o", str(f)],
+                           lambda f, out, err: (re.sub(r"in \d+\.\d s", "in T s", out.replace(str(f), "F")), err, f.read_bytes()))
     assert runs["plain"][1] == "" and runs["quiet"][1] == ""
     assert any("1001/1001" in ln for ln in _bar_lines(runs["bars"][1], "log fetch 1"))
     assert runs["plain"][0] == runs["bars"][0] == runs["quiet"][0] and runs["plain"][0].startswith("log 1: 1001 bytes in T s")
@@ -402,12 +402,8 @@ def test_conformance_says_each_step_and_reports_the_same(tmp_path, monkeypatch, 
     the same in the three runs."""
     if not Path(LOGS[0]).is_dir():
         pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
-    runs = {}
-    for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
-        js = tmp_path / f"{name}.json"
-        rc, out, err = _run(["conformance", LOGS[0], "--json", str(js), *extra], monkeypatch, capsys, forced)
-        assert rc == 0, err
-        runs[name] = (out, err, js.read_bytes())
+    runs = _three_runs(monkeypatch, capsys, f"{tmp_path}/{{}}.json", lambda js: ["conformance", LOGS[0], "--json", str(js)],
+                       lambda js, out, err: (out, err, js.read_bytes()))
     assert runs["plain"][1] == "" and runs["quiet"][1] == ""
     steps = [ln.removeprefix("flightsamp: ") for ln in runs["bars"][1].splitlines()]
     assert steps[0] == f"conformance: reading {LOGS[0]}"
@@ -436,12 +432,8 @@ def test_review_draws_its_recording_sections_and_records_the_same(tmp_path, monk
 
     if not Path(LOGS[0]).is_dir():
         pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
-    runs = {}
-    for name, forced, extra in (("plain", False, []), ("bars", True, []), ("quiet", True, ["-q"])):
-        rrd = tmp_path / f"{name}.rrd"
-        rc, out, err = _run(["review", LOGS[0], "-o", str(rrd), *extra], monkeypatch, capsys, forced)
-        assert rc == 0, err
-        runs[name] = (re.sub(r"\(\d+ bytes", "(N bytes", out.replace(str(rrd), "R")), err, _rrd_rows(rrd))
+    runs = _three_runs(monkeypatch, capsys, f"{tmp_path}/{{}}.rrd", lambda rrd: ["review", LOGS[0], "-o", str(rrd)],
+                       lambda rrd, out, err: (re.sub(r"\(\d+ bytes", "(N bytes", out.replace(str(rrd), "R")), err, _rrd_rows(rrd)))
     assert runs["plain"][1] == "" and runs["quiet"][1] == ""
     err = runs["bars"][1]
     assert f"flightsamp: review: reading {LOGS[0]}\n" in err and "flightsamp: review: mocap samples against recomputed tubes\n" in err
