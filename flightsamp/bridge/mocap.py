@@ -463,8 +463,8 @@ class VisionForwarder:
     forwarding latency; ``time_ns``: the log's clock (Unix epoch ns) for ``/vision``.
 
     Forwarding latency (µs, from a frame's capture to its send): ``latencies_us`` holds the last ``latency_window``
-    sent frames' latencies (a flight of any length keeps at most that many), ``latency_count``, ``latency_max_us`` and
-    ``latency_sum_us`` run over every sent frame; :meth:`latency_stats` reports them."""
+    sent frames' latencies (a flight of any length keeps at most that many), ``latency_max_us`` and ``latency_sum_us``
+    run over every sent frame (``sent`` of them); :meth:`latency_stats` reports them."""
 
     def __init__(self, link, message: str = "odometry", frame: int = px4.MAV_FRAME_LOCAL_NED, log_writer=None,
                  monotonic_us=monotonic_us, time_ns=time.time_ns, latency_window: int = LATENCY_WINDOW):
@@ -477,7 +477,6 @@ class VisionForwarder:
         self._prev: MocapFrame | None = None
         self.sent = 0
         self.latencies_us: collections.deque[int] = collections.deque(maxlen=int(latency_window))
-        self.latency_count = 0
         self.latency_max_us: int | None = None
         self.latency_sum_us = 0
         self._lock = threading.Lock()
@@ -518,7 +517,6 @@ class VisionForwarder:
             self.sent += 1
             lat = done - f.t_us
             self.latencies_us.append(lat)
-            self.latency_count += 1
             self.latency_sum_us += lat
             self.latency_max_us = lat if self.latency_max_us is None else max(self.latency_max_us, lat)
         self._prev = f
@@ -530,7 +528,7 @@ class VisionForwarder:
         """The forwarding latency so far (see the class docstring)."""
         with self._lock:
             window = np.asarray(self.latencies_us, dtype=float)
-            n, total, mx = self.latency_count, self.latency_sum_us, self.latency_max_us
+            n, total, mx = self.sent, self.latency_sum_us, self.latency_max_us
         if n == 0:
             return LatencyStats(0, 0, math.nan, math.nan, math.nan, math.nan)
         return LatencyStats(n, len(window), total / n, float(mx), float(np.percentile(window, 50)),
