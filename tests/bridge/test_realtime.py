@@ -22,7 +22,7 @@ from jitter import JitterProbe, measure
 
 from flightsamp.bridge.clock import WallClock
 from flightsamp.bridge.flight_config import FlightStatus, FlyConfig
-from flightsamp.bridge.fly import fly
+from flightsamp.bridge.fly import PRE_OFFBOARD_PERIOD_S, fly
 from flightsamp.bridge.link import Link
 from flightsamp.bridge.mocap import SilMocapSource
 from flightsamp.bridge.monitors import MonitorConfig
@@ -66,11 +66,14 @@ def test_setpoint_schedule_on_the_wall_clock_within_the_measured_jitter(short_pl
         # come late or not at all, and the bridge's refusal (preflight) or abort (fault) is the right answer
         why = res.fault if res.status is FlightStatus.FAULT else res.message
         pytest.skip(f"the machine lost real time during the flight ({during}): {why}")
-    if res.status is FlightStatus.PREFLIGHT_FAILED and "setpoint stream" in res.message and during.max > PERIOD_S:
-        # the gate wants 1 s of setpoints without a gap over one period before OFFBOARD (PX4's advice); a stall longer
-        # than a period, measured here, makes that refusal the right answer, not a fault of the schedule under test
-        pytest.skip(f"a stall of {1e3 * during.max:.0f} ms (> one {1e3 * PERIOD_S:.0f} ms period) broke the pre-OFFBOARD stream: "
-                    f"{res.message}")
+    gap_s = 1.0 / FlyConfig().gate.setpoint_rate_hz   # the gate's largest gap in the pre-OFFBOARD stream (0.5 s)
+    if (res.status is FlightStatus.PREFLIGHT_FAILED and "setpoint stream" in res.message
+            and during.max + PRE_OFFBOARD_PERIOD_S > gap_s):
+        # the gate wants 1 s of setpoints without a gap over 1 / setpoint_rate_hz before OFFBOARD (PX4's advice); a
+        # stall that, with the stream's own period, reaches that gap, measured here, makes that refusal the right
+        # answer, not a fault of the schedule under test (a shorter stall cannot break the stream: the bridge's fault)
+        pytest.skip(f"a stall of {1e3 * during.max:.0f} ms (+ the {1e3 * PRE_OFFBOARD_PERIOD_S:.0f} ms stream period "
+                    f"> the gate's {1e3 * gap_s:.0f} ms gap) broke the pre-OFFBOARD stream: {res.message}")
     assert res.status is FlightStatus.COMPLETED, res.events
     t = np.asarray(res.send_times_s)
     d = np.diff(t)
