@@ -68,15 +68,12 @@ def start_offboard(off: Offboard, setpoint: PositionNedYaw, patience: Patience, 
     then re-sent at 20 Hz), then ``start()`` (MAV_CMD_DO_SET_MODE OFFBOARD). The setpoint is set before every attempt,
     because MAVSDK drops it (``start()`` then answers NO_SETPOINT_SET) on a non-OFFBOARD HEARTBEAT more than 3 s after
     an earlier ``start()``. Raises the last attempt's OffboardError."""
-    for k in range(attempts):
+
+    def attempt():
         off.set_position_ned(setpoint)
-        try:
-            off.start()
-            return
-        except OffboardError:
-            if k == attempts - 1:
-                raise
-            time.sleep(patience.s(0.1))
+        off.start()
+
+    patience.retry(attempt, OffboardError, attempts)
 
 
 @pytest.fixture
