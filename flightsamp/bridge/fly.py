@@ -686,16 +686,11 @@ class Bridge(FlightSession):
             return self.set_mode(cm)
 
         self._phase("offboard: streaming setpoints, then OFFBOARD")
-        res, attempt = px4.request_offboard(ask_offboard, stream_for, c.offboard_attempts, c.stream_before_offboard_s, self._event)
-        if not_ready:
+        why = self.offboard_and_arm(ask_offboard, stream_for, before_arm=lambda: self._phase("arm"))
+        if not_ready:   # our own stream was not ready for the last request: it was not sent
             return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {not_ready[-1]}")
-        if res != px4.MAV_RESULT_ACCEPTED:
-            return self._fail(FlightStatus.HANDSHAKE_FAILED,
-                              f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)")
-        self._phase("arm")
-        res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        if res != px4.MAV_RESULT_ACCEPTED:
-            return self._fail(FlightStatus.HANDSHAKE_FAILED, f"arming refused (COMMAND_ACK {res})")
+        if why is not None:
+            return self._fail(FlightStatus.HANDSHAKE_FAILED, why)
         self.vehicle_mon.expect(self.clock.now(), px4.OFFBOARD)   # from the arming ACK on: OFFBOARD and armed
         self._event(f"offboard and armed; flying ({c.mode} mode at {1 / c.period_s:.0f} Hz, approach {t_app:.2f} s)")
         self._pre_sp = None

@@ -432,7 +432,7 @@ class Replayer(FlightSession):
     def _offboard_and_arm(self) -> bool:
         """Streams the log's first valid setpoint, switches to OFFBOARD and arms; False (``res.message`` says why, an
         ERROR event) when the setpoints fail validation or PX4 refuses."""
-        s, c, r = self.s, self.cfg, self.res
+        s, r = self.s, self.res
         # the stream before OFFBOARD: the first valid of the first 50 (not counted: each is validated again, and
         # counted once, when its turn on the timeline comes)
         first = next((sp for sp in (self._setpoint(q, count=False) for q in s.setpoints[:50]) if sp is not None), None)
@@ -440,15 +440,9 @@ class Replayer(FlightSession):
             r.message = "the first setpoints of the log fail validation"
             return False
         self._stream_sp, self._stream_last = first, -math.inf
-        res, attempt = px4.request_offboard(self.set_mode, lambda s: self.wait_until(self.clock.now() + s),
-                                            c.offboard_attempts, c.stream_before_offboard_s, self._event)
-        if res != px4.MAV_RESULT_ACCEPTED:
-            r.message = f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)"
-            self._event(r.message, "ERROR")
-            return False
-        res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        if res != px4.MAV_RESULT_ACCEPTED:
-            r.message = f"arming refused (COMMAND_ACK {res})"
+        why = self.offboard_and_arm(self.set_mode, lambda s: self.wait_until(self.clock.now() + s))
+        if why is not None:
+            r.message = why
             self._event(r.message, "ERROR")
             return False
         self._event("offboard and armed")

@@ -129,6 +129,21 @@ class FlightSession:
         main, sub = px4.decode_custom_mode(cm)
         return self.command(px4.MAV_CMD_DO_SET_MODE, px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, wait=wait)
 
+    def offboard_and_arm(self, ask_offboard, stream_for, before_arm=None) -> str | None:
+        """OFFBOARD as PX4 wants it (:func:`~flightsamp.bridge.px4.request_offboard` with ``cfg.offboard_attempts``
+        requests of ``ask_offboard(cm)``, each after ``stream_for(cfg.stream_before_offboard_s)``), then arming
+        (``before_arm()`` first, when given); why it failed (one line), or None once armed."""
+        c = self.cfg
+        res, attempt = px4.request_offboard(ask_offboard, stream_for, c.offboard_attempts, c.stream_before_offboard_s, self._event)
+        if res != px4.MAV_RESULT_ACCEPTED:
+            return f"OFFBOARD refused (COMMAND_ACK {res}, {attempt} of {c.offboard_attempts} attempts)"
+        if before_arm is not None:
+            before_arm()
+        res = self.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if res != px4.MAV_RESULT_ACCEPTED:
+            return f"arming refused (COMMAND_ACK {res})"
+        return None
+
     # ------------------------------------------------------------------ handshake
     def _await_autopilot(self, deadline: float) -> bool:
         """Send our HEARTBEAT every 0.1 s of clock time until a PX4 autopilot's arrives or ``deadline`` passes; on an
