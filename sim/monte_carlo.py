@@ -428,6 +428,17 @@ def _rate(x) -> float:
     return float(np.mean(x)) if len(x) else math.nan
 
 
+def tube_coverage_interval(worst_ratio, level: float = 0.95, scale: float = 1.0):
+    """The share of rollouts inside the tubes ``scale`` · r_q as a Clopper–Pearson interval at ``level``
+    (:func:`~flightsamp.sim.success.success_interval`): a rollout is inside when its ``worst_tube_ratio`` (max over
+    samples and tube components of |Δq_i| / r_q,i; NaN: diverged, outside) is at most ``scale``. The report's
+    ``tube_coverage_ci`` is the one of ``scale`` 1."""
+    from flightsamp.sim.success import success_interval
+
+    worst = np.asarray(worst_ratio, dtype=float)
+    return success_interval(int(np.sum(worst <= scale)), len(worst), level)
+
+
 def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, scheduler, wall, level=0.95) -> ValidationReport:
     from flightsamp.sim.success import success_interval
 
@@ -462,7 +473,7 @@ def _assemble(problem, config, parts, rollouts, seed, nom, executor, workers, sc
     if problem.r_q is not None:
         worst = _cat(parts, "worst_tube_ratio")
         s["tube_coverage"] = _rate(worst <= 1.0)
-        s["tube_coverage_ci"] = success_interval(int(np.sum(worst <= 1.0)), len(worst), level).to_dict()
+        s["tube_coverage_ci"] = tube_coverage_interval(worst, level).to_dict()
         s["worst_tube_ratio"] = float(worst.max()) if np.all(np.isfinite(worst)) else None
         dev_max = np.max(np.stack([p["deviation_max"] for p in parts]), axis=0)
         ratio_max = np.max(np.stack([p["ratio_max"] for p in parts]), axis=0)

@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from flightsamp.sim.diff_drive import DiffDriveSimulator
-from flightsamp.sim.monte_carlo import MonteCarloConfig, ValidationProblem, draw_rollouts, run_monte_carlo
+from flightsamp.sim.monte_carlo import MonteCarloConfig, ValidationProblem, draw_rollouts, run_monte_carlo, tube_coverage_interval
 from flightsamp.sim.simulator import MocapModel, SimConfig
-from flightsamp.sim.success import OUTCOME_CODES, Outcome, success_interval
+from flightsamp.sim.success import OUTCOME_CODES, Outcome
 from sim_plans import CORRIDOR_ROBUST_POSES, MISSIONS, diff_drive_problem
 
 from flightsamp.dynamics.params import UncertainParameters
@@ -213,8 +213,8 @@ def test_the_robust_corridor_tubes_hold_their_rollouts_and_tubes_15_percent_smal
     ci = rep["tube_coverage_ci"]
     assert ci["lower"] >= TUBE_COVERAGE_MIN and rep["worst_tube_ratio"] < 1.5, (ci, rep["worst_tube_ratio"])
 
-    def inside(scale):  # a tube scale · r_q holds exactly the rollouts whose worst ratio is ≤ scale
-        return success_interval(int(np.sum(worst <= scale)), len(worst))
+    def inside(scale):  # the validation's coverage interval of the same rollouts against tubes scale · r_q
+        return tube_coverage_interval(worst, scale=scale)
 
     assert inside(1.0).lower == ci["lower"]
     assert inside(0.85).upper < TUBE_COVERAGE_MIN, inside(0.85)
