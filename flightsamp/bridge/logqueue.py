@@ -29,7 +29,7 @@ class QueuedLog:
     def write(self, topic: str, message, log_time_ns: int | None = None) -> None:
         self._q.append((topic, message, self.time_ns() if log_time_ns is None else int(log_time_ns)))
 
-    #: messages per ``write_batch`` call: encoded outside the writer's lock, added under one acquisition; small enough
+    #: messages per ``write_batch`` call (encoded and written under one acquisition of the writer's lock); small enough
     #: that a backlog is written in pieces that stay in the CPU caches
     batch_size = 512
 

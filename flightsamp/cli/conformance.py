@@ -74,7 +74,7 @@ def _cmd_conformance(args) -> int:
     try:
         log.info("conformance: reading %s", args.log)
         flight = load_flight(args.log)
-        if (refused := partial_refusal("conformance", args.log, flight, getattr(args, "allow_partial", False))) is not None:
+        if (refused := partial_refusal("conformance", args.log, flight, args.allow_partial)) is not None:
             return refused
         if flight.desired is None:
             print(f"flightsamp conformance: {args.log}: the log has no desired trajectory (/plan)", file=sys.stderr)

@@ -66,7 +66,7 @@ def _cmd_review(args) -> int:
         elif p.is_dir() or p.suffix == ".mcap" or p.is_file():
             log.info("review: reading %s", args.input)
             flight = load_flight(args.input)
-            if (refused := partial_refusal("review", args.input, flight, getattr(args, "allow_partial", False))) is not None:
+            if (refused := partial_refusal("review", args.input, flight, args.allow_partial)) is not None:
                 return refused
             mission = flight_mission(args.mission, flight)
             text = f"# {flight.name}"
