@@ -14,6 +14,14 @@ from pathlib import Path
 
 from flightsamp.cli import args as A
 
+#: ``--sources``: the keys of :data:`flightsamp.calibration.sources.SOURCE_SETS` (spelt out: this edge module does not
+#: import the calibration's numerics to build its parser), ``--parametric``, ``--centre`` and the margins chosen by
+#: cross-validation (``--margin``); the calibration bench takes the same choices.
+SOURCE_CHOICES = ("shaped", "payload", "thrust", "legacy")
+PARAMETRIC_CHOICES = ("thesis", "fitted")
+CENTRE_CHOICES = ("nominal", "fitted")
+CV_MARGINS = ("loo", "group-loo", "group-l2o")
+
 
 def add_calibrate_parser(subparsers):
     p = subparsers.add_parser(
@@ -31,17 +39,17 @@ def add_calibrate_parser(subparsers):
                    help="controller gains of the closed loop: the thesis's (default), or least squares on the logs' "
                    "controller data (reported either way when the logs have it)")
     p.add_argument("--dt", type=A.positive_float, default=0.05, help="tube sample period, s (a multiple of the log's)")
-    p.add_argument("--sources", choices=("shaped", "payload", "thrust", "legacy"), default="shaped",
+    p.add_argument("--sources", choices=SOURCE_CHOICES, default="shaped",
                    help="uncertainty sources: one range per source and axis with settled constant forces, drag and "
                    "initial offsets (shaped, default); the same plus the mass of each ring on the perch (payload); "
                    "plus a settled thrust-coefficient error, constant and per volt of the logged battery (thrust); or "
                    "the first model's shared groups (legacy). Rings on the perch (Perche/<n>Ring flights) are a known "
                    "payload with every choice but legacy")
-    p.add_argument("--parametric", choices=("thesis", "fitted"), default="thesis",
+    p.add_argument("--parametric", choices=PARAMETRIC_CHOICES, default="thesis",
                    help="parametric sources (mass, CoM, inertia): the thesis's ranges, kept as a floor the calibration "
                    "never shrinks (default), or fitted on the logs like the other sources, mass and CoM settled at the "
                    "hover (the file's parametric δp is then empty)")
-    p.add_argument("--centre", choices=("nominal", "fitted"), default="nominal",
+    p.add_argument("--centre", choices=CENTRE_CHOICES, default="nominal",
                    help="tubes' centre: the nominal closed loop (default), or moved by a constant force bias (N, world "
                    "ENU, settled) fitted by least squares on the logs; the ranges then cover the spread around it")
     p.add_argument("--method", choices=("lp", "greedy"), default="lp",
@@ -79,7 +87,7 @@ def _load(path: str):
 
 def _margin_arg(text: str) -> float | str:
     """--margin: ``loo``, ``group-loo``, ``group-l2o`` or a finite scale >= 1."""
-    if str(text).strip() in ("loo", "group-loo", "group-l2o"):
+    if str(text).strip() in CV_MARGINS:
         return str(text).strip()
     try:
         return A.float_range(1.0)(text)

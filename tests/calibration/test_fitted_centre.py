@@ -200,3 +200,11 @@ def test_calibrate_source_models_of_parametric_and_centre():
         _source_model("legacy", "fitted")
     with pytest.raises(ValueError, match="unknown source model"):
         _source_model("nonsense")
+
+
+def test_calibrate_source_choices_are_the_source_sets():
+    """The CLI spells ``--sources``'s choices out (its parser imports no numerics): they are SOURCE_SETS's keys."""
+    from flightsamp.calibration.sources import SOURCE_SETS
+    from flightsamp.cli.calibrate import SOURCE_CHOICES
+
+    assert SOURCE_CHOICES == tuple(SOURCE_SETS)

@@ -57,6 +57,7 @@ from flightsamp.calibration.flights import START_WINDOW_S, clean_mocap, flight_s
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
 from flightsamp.calibration.ranges import calibrate_ranges, fit_ranges, leave_one_out_calibration  # noqa: E402
 from flightsamp.calibration.sources import SOURCE_GROUPS, SOURCE_SETS, source_model  # noqa: E402
+from flightsamp.cli.calibrate import CENTRE_CHOICES, CV_MARGINS, PARAMETRIC_CHOICES, SOURCE_CHOICES  # noqa: E402
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from flightsamp.logs.genom import read_genom_flight  # noqa: E402
@@ -70,7 +71,7 @@ DELAYS_S = (0.0, 0.01, 0.02, 0.03, 0.04)
 #: fixed margins of the grouped trade-off (``group_cv_tradeoff``)
 MARGINS_GROUP_TRADEOFF = (1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.8, 2.0)
 #: margins of the grouped cross-validation's folds reported in ``group_cv_by_margin`` (the headline: "group-loo")
-MARGINS_CV = (1.0, "loo", "group-loo", "group-l2o")
+MARGINS_CV = (1.0, *CV_MARGINS)
 
 
 def evaluate(cands, target, **fit_kw) -> dict:
@@ -179,17 +180,17 @@ def flight_arguments(description: str) -> argparse.ArgumentParser:
 def parse_args(argv=None) -> argparse.Namespace:
     ap = flight_arguments(__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="the headline (grouped cross-validation) only")
-    ap.add_argument("--sources", choices=tuple(k for k in SOURCE_SETS if k != "legacy"), default="shaped",
+    ap.add_argument("--sources", choices=tuple(k for k in SOURCE_CHOICES if k != "legacy"), default="shaped",
                     help="the calibrated model's sources (as flightsamp calibrate --sources; default shaped)")
-    ap.add_argument("--cv-margins", type=lambda t: tuple(x if x in ("loo", "group-loo", "group-l2o") else float(x) for x in t.split(",")),
+    ap.add_argument("--cv-margins", type=lambda t: tuple(x if x in CV_MARGINS else float(x) for x in t.split(",")),
                     default=MARGINS_CV, metavar="M,M,…",
                     help="margins of the grouped cross-validation's folds reported in group_cv_by_margin (default "
                     "1,loo,group-loo,group-l2o; the headline is group-loo either way)")
-    ap.add_argument("--parametric", choices=("thesis", "fitted"), default="fitted",
+    ap.add_argument("--parametric", choices=PARAMETRIC_CHOICES, default="fitted",
                     help="the parametric sources (m, CoM, J): fitted on the flights as the other sources (mass and CoM "
                     "settled; default: the best model measured on held-out experiments), or the thesis's ranges kept "
                     "as a floor; as flightsamp calibrate --parametric")
-    ap.add_argument("--centre", choices=("nominal", "fitted"), default="nominal",
+    ap.add_argument("--centre", choices=CENTRE_CHOICES, default="nominal",
                     help="the tubes' centre: the nominal closed loop (default), or moved by a nominal force bias fitted "
                     "on the training flights (as flightsamp calibrate --centre)")
     ap.add_argument("--start", choices=("prior", "observed"), default="prior",
