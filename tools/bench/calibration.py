@@ -200,8 +200,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def read_flights(dirs: list[Path]):
-    """``(flights, dropped by flight name)``: the Genom3 flight folders ``dirs`` read, mocap cleaned."""
+def read_flights(root: Path):
+    """``(flights, dropped by flight name)``: every Genom3 flight folder under ``root`` read, mocap cleaned; None, with
+    a line on stderr, when there is none."""
+    dirs = flight_folders(root)
+    if not dirs:
+        print(f"no flight folders under {root}", file=sys.stderr)
+        return None
     cleaned = [clean_mocap(read_genom_flight(d)) for d in dirs]
     return [c[0] for c in cleaned], {c[0].name: c[1] for c in cleaned}
 
@@ -352,11 +357,9 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     t0 = time.perf_counter()
     c0 = time.process_time()
-    dirs = flight_folders(args.flights)
-    if not dirs:
-        print(f"no flight folders under {args.flights}", file=sys.stderr)
+    if (read := read_flights(args.flights)) is None:
         return 2
-    flights, dropped = read_flights(dirs)
+    flights, dropped = read
     out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
     shaped = bench_source_model(args)
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **shaped)

@@ -26,7 +26,7 @@ from flightsamp.calibration.sources import CENTRE_SOURCES, SETTLED_SOURCES, SHAP
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from tools.bench._report import write_json  # noqa: E402
-from tools.bench.calibration import candidates, flight_arguments, flight_folders, read_flights  # noqa: E402
+from tools.bench.calibration import candidates, flight_arguments, read_flights  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -39,11 +39,9 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> int:
     args = parse_args(argv)
     t0 = time.perf_counter()
-    dirs = flight_folders(args.flights)
-    if not dirs:
-        print(f"no flight folders under {args.flights}", file=sys.stderr)
+    if (read := read_flights(args.flights)) is None:
         return 2
-    flights, _ = read_flights(dirs)
+    flights, _ = read
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, groups=SHAPED_SOURCES,
                        settled=SETTLED_SOURCES, centre=CENTRE_SOURCES)
     rows = []
