@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT))
 
 from flightsamp.calibration.bound import free_tube_bound  # noqa: E402
 from flightsamp.calibration.flights import observe_start  # noqa: E402
-from flightsamp.calibration.sources import CENTRE_SOURCES, SETTLED_SOURCES, SHAPED_SOURCES  # noqa: E402
+from flightsamp.calibration.sources import source_model  # noqa: E402
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from tools.bench._report import write_json  # noqa: E402
@@ -42,8 +42,7 @@ def main(argv=None) -> int:
     if (read := read_flights(args.flights)) is None:
         return 2
     flights, _ = read
-    cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, groups=SHAPED_SOURCES,
-                       settled=SETTLED_SOURCES, centre=CENTRE_SOURCES)
+    cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **source_model("shaped", centre="fitted"))
     rows = []
     print(f"{len(flights)} flights under {args.flights}; in-sample tubes shared per experiment, >= {args.target:.0%} of "
           "every flight inside")
