@@ -200,12 +200,25 @@ def _print_fit(args, fit, report, dropped) -> None:
         for k, d in dropped.items() if d["total"])))
 
 
+def _folds(cross_validation, args, cands, margin, n_folds, what, error_label):
+    """``cross_validation(cands, target, method=, margin=, progress=)`` under a progress bar of ``n_folds`` folds
+    (``what``); its result, or None with its ValueError printed (``error_label``)."""
+    from flightsamp.progress import bar
+
+    try:
+        with bar(n_folds, f"calibrate: {what}", unit="fold") as pb:
+            return cross_validation(cands, args.target_coverage, method=args.method, margin=margin,
+                                    progress=lambda done, total: pb.update_to(done))
+    except ValueError as e:
+        print(f"flightsamp calibrate: {error_label}: {e}", file=sys.stderr)
+        return None
+
+
 def _group_cv(args, cands, flights, margin, report):
     """The leave-one-experiment-out report merged into ``report`` (its headline keys first), printed; ``(report, exit
     code or None)``. Skipped, with a line saying why, when the logs have too few experiments for it."""
     from flightsamp.calibration.crossval import group_cross_validation
     from flightsamp.calibration.flights import flight_group
-    from flightsamp.progress import bar
 
     sizes = {}
     for f in flights:
@@ -219,12 +232,8 @@ def _group_cv(args, cands, flights, margin, report):
     if len(sizes) < 2:
         print("leave-one-experiment-out: skipped (the logs are of one experiment; --cv flight leaves one log out)")
         return report, None
-    try:
-        with bar(len(sizes), "calibrate: leave-one-experiment-out", unit="fold") as pb:
-            gcv = group_cross_validation(cands, args.target_coverage, method=args.method, margin=margin,
-                                         progress=lambda done, total: pb.update_to(done))
-    except ValueError as e:
-        print(f"flightsamp calibrate: leave-one-group-out: {e}", file=sys.stderr)
+    gcv = _folds(group_cross_validation, args, cands, margin, len(sizes), "leave-one-experiment-out", "leave-one-group-out")
+    if gcv is None:
         return report, 1
     report = {"group_cv_coverage_min": gcv.coverage_min,
               "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
@@ -243,14 +252,9 @@ def _group_cv(args, cands, flights, margin, report):
 def _flight_cv(args, cands, flights, margin, report) -> int | None:
     """The leave-one-log-out report added to ``report`` and printed; an exit code when it fails, else None."""
     from flightsamp.calibration.ranges import leave_one_out_calibration
-    from flightsamp.progress import bar
 
-    try:
-        with bar(len(flights), "calibrate: leave-one-out", unit="fold") as pb:
-            loo = leave_one_out_calibration(cands, args.target_coverage, method=args.method, margin=margin,
-                                            progress=lambda done, total: pb.update_to(done))
-    except ValueError as e:
-        print(f"flightsamp calibrate: leave-one-out: {e}", file=sys.stderr)
+    loo = _folds(leave_one_out_calibration, args, cands, margin, len(flights), "leave-one-out", "leave-one-out")
+    if loo is None:
         return 1
     report["leave_one_out"] = loo
     print("leave-one-out coverage: " + ", ".join(f"{k} {v['coverage']:.3f}" for k, v in loo.items()))
