@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
+from flightsamp.logs.flight import Series
 from flightsamp.steering.kinospline import steer
 from flightsamp.trajectory import DesiredTrajectory
 
@@ -26,3 +29,18 @@ def with_hover(traj, seconds=HOVER_S):
     q0[3:9] = 0.0
     q0[10] = 0.0
     return DesiredTrajectory(np.vstack([np.repeat(q0[None], n, axis=0), traj.samples]), traj.dt_s, traj.layout, traj.t0_s - n * traj.dt_s), n
+
+
+def simulated_flights(cl, draws, n, seed, goals, name):
+    """Rest-to-rest flights to each goal, ``n`` each, simulated by the engine ``cl`` with the true parameters
+    ``draws(cl, rng, n)`` (drawn per goal, rng seeded with ``seed``) from the 10 s hover before the start; mocap = the
+    simulated positions; ``name.format(seed=, i=goal index, b=run)`` names them."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i, goal in enumerate(goals):
+        traj = rest_to_rest(goal)
+        long, k = with_hover(traj)
+        sim = cl.simulate(long, draws(cl, rng, n))
+        out += [SimpleNamespace(name=name.format(seed=seed, i=i, b=b), desired=traj,
+                                mocap=Series(traj.time_s, {"pos": sim.q[b, k:, :3]}), controller=None) for b in range(n)]
+    return out

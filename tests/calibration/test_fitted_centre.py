@@ -2,11 +2,10 @@
 ranges cover the spread around it (first order, exact settled sensitivities), and the ranges file carries it."""
 
 import json
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hover_trajectories import rest_to_rest, with_hover
+from hover_trajectories import simulated_flights, with_hover
 from test_shaped_ranges import SETTLED, SMALL_PARAMETRIC, SOURCES, model
 
 from flightsamp.calibration.crossval import group_cross_validation
@@ -15,7 +14,6 @@ from flightsamp.calibration.model import calibrated_tubes, ranges_file_fields, r
 from flightsamp.calibration.ranges import fit_ranges
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams
-from flightsamp.logs.flight import Series
 
 BIAS_N = np.array([0.5, -0.3, 0.25])   # the flights' common force, N (world ENU)
 SPREAD_N = np.array([0.08, 0.06, 0.05])   # their run-to-run spread around it (box half-widths), N
@@ -24,19 +22,15 @@ SPREAD_N = np.array([0.08, 0.06, 0.05])   # their run-to-run spread around it (b
 def biased_flights(n, seed, goals=((2.0, 1.0, 0.5), (-1.5, 2.0, 0.0)), group="exp"):
     """Rest-to-rest flights simulated by the engine with a constant force BIAS_N ± SPREAD_N that already blows during
     the 10 s hover before the start; mocap = the simulated positions."""
-    cl = model()
-    rng = np.random.default_rng(seed)
-    out = []
-    for i, goal in enumerate(goals):
-        traj = rest_to_rest(goal)
-        long, k = with_hover(traj)
-        P = np.tile(cl.uncertainty.nominal, (n, 1))
-        for c, name in enumerate(SETTLED):
-            P[:, cl.uncertainty.names.index(name)] = BIAS_N[c] + rng.uniform(-SPREAD_N[c], SPREAD_N[c], n)
-        sim = cl.simulate(long, P)
-        out += [SimpleNamespace(name=f"{group}{i}/run_{seed}_{b}", desired=traj,
-                                mocap=Series(traj.time_s, {"pos": sim.q[b, k:, :3]}), controller=None) for b in range(n)]
-    return out
+    return simulated_flights(model(), _bias_draws, n, seed, goals, group + "{i}/run_{seed}_{b}")
+
+
+def _bias_draws(cl, rng, n):
+    """n true-parameter vectors of ``cl``: nominal, with a force BIAS_N ± SPREAD_N."""
+    P = np.tile(cl.uncertainty.nominal, (n, 1))
+    for c, name in enumerate(SETTLED):
+        P[:, cl.uncertainty.names.index(name)] = BIAS_N[c] + rng.uniform(-SPREAD_N[c], SPREAD_N[c], n)
+    return P
 
 
 def sens(flights, centre=SETTLED):

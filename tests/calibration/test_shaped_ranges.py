@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hover_trajectories import rest_to_rest, with_hover
+from hover_trajectories import rest_to_rest, simulated_flights, with_hover
 
 from flightsamp.calibration.flights import flight_sensitivity
 from flightsamp.calibration.ranges import fit_ranges, loo_margin
@@ -78,16 +78,7 @@ def synthetic_settled_flights(n, seed, goals=((2.0, 1.0, 0.5), (-1.5, 2.0, 0.0))
     """Rest-to-rest flights simulated by the engine at the nominal parameters with a constant wind force drawn in
     the box |f| ≤ (0.6, 0.4, 0.3) N that already blows during the 10 s hover before the start; mocap = the
     simulated positions."""
-    cl = model()
-    rng = np.random.default_rng(seed)
-    out = []
-    for i, goal in enumerate(goals):
-        traj = rest_to_rest(goal)
-        long, k = with_hover(traj)
-        sim = cl.simulate(long, wind_draws(cl, rng, n))
-        out += [SimpleNamespace(name=f"settled_{seed}_{i}_{b}", desired=traj, mocap=Series(traj.time_s, {"pos": sim.q[b, k:, :3]}),
-                                controller=None) for b in range(n)]
-    return out
+    return simulated_flights(model(), wind_draws, n, seed, goals, "settled_{seed}_{i}_{b}")
 
 
 def sens(flights, settled):
