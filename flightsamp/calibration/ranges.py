@@ -235,21 +235,21 @@ def loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: s
     scales = []
     for i, f in enumerate(flights):
         others = flights[:i] + flights[i + 1 :]
-        theta = _fit_theta(others, target, method, **kw)
-        scales.append(_needed_scale(f.centred(fit_centre(others)), theta, target))
+        theta, centre = _fit_theta(others, target, method, **kw)
+        scales.append(_needed_scale(f.centred(centre), theta, target))
     return float(max(scales))
 
 
-#: fits already made in this process, keyed on the flights' fingerprints and the fit's settings (leave-one-out and
-#: its margins refit the same subsets many times); bounded, cleared when full
-_FITS: dict[tuple, np.ndarray] = {}
+#: fits already made in this process, ``(θ, centre)`` keyed on the flights' fingerprints and the fit's settings
+#: (leave-one-out and its margins refit the same subsets many times); bounded, cleared when full
+_FITS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
 _FITS_MAX = 4096
 
 
 def _fit_theta(flights, target, method, sweeps=4, tol=1e-3, orders=8, seed=0):
-    """The ranges of ``flights`` measured from their fitted centre (:func:`fit_centre`: the nominal without centre
-    sources)."""
+    """``(θ, centre)``: the ranges of ``flights`` measured from their fitted centre (:func:`fit_centre`: empty, the
+    nominal, without centre sources), zero when the parametric tubes already reach ``target``."""
     if method not in ("lp", "greedy"):
         raise ValueError(f"unknown range-fit method {method!r} (lp, greedy)")
     key = (tuple(f.fingerprint for f in flights), float(target), method, sweeps, tol, orders, seed)
@@ -259,11 +259,13 @@ def _fit_theta(flights, target, method, sweeps=4, tol=1e-3, orders=8, seed=0):
         centre = fit_centre(flights)
         flights = [f.centred(centre) for f in flights]
         if _min_coverage(flights, np.zeros(len(flights[0].groups))) >= target:
-            _FITS[key] = np.zeros(len(flights[0].groups))
+            theta = np.zeros(len(flights[0].groups))
         else:
-            _FITS[key] = (_lp_theta(flights, target) if method == "lp"
-                          else _greedy_theta(flights, target, sweeps, tol, orders, seed))
-    return _FITS[key].copy()
+            theta = (_lp_theta(flights, target) if method == "lp"
+                     else _greedy_theta(flights, target, sweeps, tol, orders, seed))
+        _FITS[key] = theta, centre
+    theta, centre = _FITS[key]
+    return theta.copy(), centre.copy()
 
 
 def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: int = 4, tol: float = 1e-3,
@@ -291,12 +293,8 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
                          "delays")
     zero = np.zeros(len(groups))
     nominal_centred = flights
-    centre = fit_centre(flights)
+    theta, centre = _fit_theta(flights, target, method, sweeps, tol, orders, seed)
     flights = [f.centred(centre) for f in flights]
-    if _min_coverage(flights, zero) >= target:
-        theta = zero
-    else:
-        theta = _fit_theta(nominal_centred, target, method, sweeps, tol, orders, seed)
     if margin == "loo":
         margin = loo_margin(nominal_centred, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
     elif margin in GROUP_MARGINS:
@@ -403,8 +401,7 @@ def group_loo_margin(flights: list[FlightSensitivity], target: float = 0.95, met
     for combo in itertools.combinations(groups.values(), leave):
         held = set().union(*map(set, combo))
         train = [f for i, f in enumerate(flights) if i not in held]
-        theta = _fit_theta(train, target, method, **kw)
-        centre = fit_centre(train)
+        theta, centre = _fit_theta(train, target, method, **kw)
         scales += [_needed_scale(flights[i].centred(centre), theta, target) for i in sorted(held)]
     return float(max(scales))
 
