@@ -14,6 +14,14 @@ from pathlib import Path
 
 from flightsamp.cli import args as A
 
+#: ``--sources``: the keys of :data:`flightsamp.calibration.sources.SOURCE_SETS` (spelt out: this edge module does not
+#: import the calibration's numerics to build its parser), ``--parametric``, ``--centre`` and the margins chosen by
+#: cross-validation (``--margin``); the calibration bench takes the same choices.
+SOURCE_CHOICES = ("shaped", "payload", "thrust", "legacy")
+PARAMETRIC_CHOICES = ("thesis", "fitted")
+CENTRE_CHOICES = ("nominal", "fitted")
+CV_MARGINS = ("loo", "group-loo", "group-l2o")
+
 
 def add_calibrate_parser(subparsers):
     p = subparsers.add_parser(
@@ -31,17 +39,17 @@ def add_calibrate_parser(subparsers):
                    help="controller gains of the closed loop: the thesis's (default), or least squares on the logs' "
                    "controller data (reported either way when the logs have it)")
     p.add_argument("--dt", type=A.positive_float, default=0.05, help="tube sample period, s (a multiple of the log's)")
-    p.add_argument("--sources", choices=("shaped", "payload", "thrust", "legacy"), default="shaped",
+    p.add_argument("--sources", choices=SOURCE_CHOICES, default="shaped",
                    help="uncertainty sources: one range per source and axis with settled constant forces, drag and "
                    "initial offsets (shaped, default); the same plus the mass of each ring on the perch (payload); "
                    "plus a settled thrust-coefficient error, constant and per volt of the logged battery (thrust); or "
                    "the first model's shared groups (legacy). Rings on the perch (Perche/<n>Ring flights) are a known "
                    "payload with every choice but legacy")
-    p.add_argument("--parametric", choices=("thesis", "fitted"), default="thesis",
+    p.add_argument("--parametric", choices=PARAMETRIC_CHOICES, default="thesis",
                    help="parametric sources (mass, CoM, inertia): the thesis's ranges, kept as a floor the calibration "
                    "never shrinks (default), or fitted on the logs like the other sources, mass and CoM settled at the "
                    "hover (the file's parametric δp is then empty)")
-    p.add_argument("--centre", choices=("nominal", "fitted"), default="nominal",
+    p.add_argument("--centre", choices=CENTRE_CHOICES, default="nominal",
                    help="tubes' centre: the nominal closed loop (default), or moved by a constant force bias (N, world "
                    "ENU, settled) fitted by least squares on the logs; the ranges then cover the spread around it")
     p.add_argument("--method", choices=("lp", "greedy"), default="lp",
@@ -79,7 +87,7 @@ def _load(path: str):
 
 def _margin_arg(text: str) -> float | str:
     """--margin: ``loo``, ``group-loo``, ``group-l2o`` or a finite scale >= 1."""
-    if str(text).strip() in ("loo", "group-loo", "group-l2o"):
+    if str(text).strip() in CV_MARGINS:
         return str(text).strip()
     try:
         return A.float_range(1.0)(text)
@@ -192,12 +200,25 @@ def _print_fit(args, fit, report, dropped) -> None:
         for k, d in dropped.items() if d["total"])))
 
 
+def _folds(cross_validation, args, cands, margin, n_folds, what, error_label):
+    """``cross_validation(cands, target, method=, margin=, progress=)`` under a progress bar of ``n_folds`` folds
+    (``what``); its result, or None with its ValueError printed (``error_label``)."""
+    from flightsamp.progress import bar
+
+    try:
+        with bar(n_folds, f"calibrate: {what}", unit="fold") as pb:
+            return cross_validation(cands, args.target_coverage, method=args.method, margin=margin,
+                                    progress=lambda done, total: pb.update_to(done))
+    except ValueError as e:
+        print(f"flightsamp calibrate: {error_label}: {e}", file=sys.stderr)
+        return None
+
+
 def _group_cv(args, cands, flights, margin, report):
     """The leave-one-experiment-out report merged into ``report`` (its headline keys first), printed; ``(report, exit
     code or None)``. Skipped, with a line saying why, when the logs have too few experiments for it."""
     from flightsamp.calibration.crossval import group_cross_validation
     from flightsamp.calibration.flights import flight_group
-    from flightsamp.progress import bar
 
     sizes = {}
     for f in flights:
@@ -211,12 +232,8 @@ def _group_cv(args, cands, flights, margin, report):
     if len(sizes) < 2:
         print("leave-one-experiment-out: skipped (the logs are of one experiment; --cv flight leaves one log out)")
         return report, None
-    try:
-        with bar(len(sizes), "calibrate: leave-one-experiment-out", unit="fold") as pb:
-            gcv = group_cross_validation(cands, args.target_coverage, method=args.method, margin=margin,
-                                         progress=lambda done, total: pb.update_to(done))
-    except ValueError as e:
-        print(f"flightsamp calibrate: leave-one-group-out: {e}", file=sys.stderr)
+    gcv = _folds(group_cross_validation, args, cands, margin, len(sizes), "leave-one-experiment-out", "leave-one-group-out")
+    if gcv is None:
         return report, 1
     report = {"group_cv_coverage_min": gcv.coverage_min,
               "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
@@ -235,14 +252,9 @@ def _group_cv(args, cands, flights, margin, report):
 def _flight_cv(args, cands, flights, margin, report) -> int | None:
     """The leave-one-log-out report added to ``report`` and printed; an exit code when it fails, else None."""
     from flightsamp.calibration.ranges import leave_one_out_calibration
-    from flightsamp.progress import bar
 
-    try:
-        with bar(len(flights), "calibrate: leave-one-out", unit="fold") as pb:
-            loo = leave_one_out_calibration(cands, args.target_coverage, method=args.method, margin=margin,
-                                            progress=lambda done, total: pb.update_to(done))
-    except ValueError as e:
-        print(f"flightsamp calibrate: leave-one-out: {e}", file=sys.stderr)
+    loo = _folds(leave_one_out_calibration, args, cands, margin, len(flights), "leave-one-out", "leave-one-out")
+    if loo is None:
         return 1
     report["leave_one_out"] = loo
     print("leave-one-out coverage: " + ", ".join(f"{k} {v['coverage']:.3f}" for k, v in loo.items()))

@@ -22,11 +22,11 @@ sys.path.insert(0, str(ROOT))
 
 from flightsamp.calibration.bound import free_tube_bound  # noqa: E402
 from flightsamp.calibration.flights import observe_start  # noqa: E402
-from flightsamp.calibration.sources import CENTRE_SOURCES, SETTLED_SOURCES, SHAPED_SOURCES  # noqa: E402
+from flightsamp.calibration.sources import source_model  # noqa: E402
 from flightsamp.control.lee import LeeGains  # noqa: E402
 from flightsamp.dynamics.params import QuadrotorParams  # noqa: E402
 from tools.bench._report import write_json  # noqa: E402
-from tools.bench.calibration import candidates, flight_arguments, flight_folders, read_flights  # noqa: E402
+from tools.bench.calibration import candidates, flight_arguments, read_flights  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -39,13 +39,10 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> int:
     args = parse_args(argv)
     t0 = time.perf_counter()
-    dirs = flight_folders(args.flights)
-    if not dirs:
-        print(f"no flight folders under {args.flights}", file=sys.stderr)
+    if (read := read_flights(args.flights)) is None:
         return 2
-    flights, _ = read_flights(dirs)
-    cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, groups=SHAPED_SOURCES,
-                       settled=SETTLED_SOURCES, centre=CENTRE_SOURCES)
+    flights, _ = read
+    cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **source_model("shaped", centre="fitted"))
     rows = []
     print(f"{len(flights)} flights under {args.flights}; in-sample tubes shared per experiment, >= {args.target:.0%} of "
           "every flight inside")
