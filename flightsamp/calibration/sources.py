@@ -114,8 +114,10 @@ def source_model(sources: str = "shaped", parametric: str = "thesis", centre: st
     :data:`SOURCE_SETS`; ``parametric`` "thesis" (the thesis's ranges kept as a floor) or "fitted"
     (:func:`with_fitted_parametric`, no parametric floor); ``centre`` "nominal" or "fitted" (the
     :data:`CENTRE_SOURCES` columns a fit moves the centre with). ``calibrate --sources/--parametric/--centre``."""
-    if sources not in SOURCE_SETS:
-        raise ValueError(f"unknown source model {sources!r} (one of {', '.join(SOURCE_SETS)})")
+    for what, value, choices in (("source model", sources, tuple(SOURCE_SETS)), ("parametric model", parametric,
+                                 ("thesis", "fitted")), ("centre", centre, ("nominal", "fitted"))):
+        if value not in choices:
+            raise ValueError(f"unknown {what} {value!r} (one of {', '.join(choices)})")
     model = dict(SOURCE_SETS[sources])
     if (parametric != "thesis" or centre != "nominal") and sources == "legacy":
         raise ValueError("--parametric fitted and --centre fitted need a shaped source model (--sources shaped, payload "

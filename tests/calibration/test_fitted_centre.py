@@ -194,11 +194,18 @@ def test_calibrate_source_models_of_parametric_and_centre():
         _source_model("legacy", "fitted")
     with pytest.raises(ValueError, match="unknown source model"):
         _source_model("nonsense")
+    with pytest.raises(ValueError, match="unknown parametric model 'fited'"):
+        _source_model("shaped", "fited")
+    with pytest.raises(ValueError, match="unknown centre"):
+        _source_model("shaped", "thesis", "middle")
 
 
 def test_calibrate_source_choices_are_the_source_sets():
     """The CLI spells ``--sources``'s choices out (its parser imports no numerics): they are SOURCE_SETS's keys."""
-    from flightsamp.calibration.sources import SOURCE_SETS
-    from flightsamp.cli.calibrate import SOURCE_CHOICES
+    from flightsamp.calibration.sources import SOURCE_SETS, source_model
+    from flightsamp.cli.calibrate import CENTRE_CHOICES, PARAMETRIC_CHOICES, SOURCE_CHOICES
 
     assert SOURCE_CHOICES == tuple(SOURCE_SETS)
+    for parametric in PARAMETRIC_CHOICES:   # every --parametric/--centre choice is a model the library knows
+        for centre in CENTRE_CHOICES:
+            source_model("shaped", parametric, centre)
