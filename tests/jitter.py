@@ -38,6 +38,9 @@ class Jitter:
     def max(self) -> float:
         return float(self.late_s.max())
 
+    def quantile(self, q: float) -> float:
+        return float(np.quantile(self.late_s, q))
+
     @property
     def stretch(self) -> float:
         """How much longer than nominal a periodic task takes here now (≥ 1): (period + p99 lateness) / period."""

@@ -90,8 +90,10 @@ def test_setpoint_schedule_on_the_wall_clock_within_the_measured_jitter(short_pl
     # deadline): at most three times as often as the probe's wake-ups were, scaled to the ticks streamed
     late = float(np.mean(j.late_s > PERIOD_S / 2))
     assert res.ticks_skipped <= 3 * late * (len(t) + res.ticks_skipped) + 2, (res.ticks_skipped, str(j))
-    # 99 % of the periods within twice the measured p99 lateness (a period is the difference of two wake-ups)
-    assert np.quantile(err, 0.99) <= 2 * j.p99 + j.p50, (np.quantile(err, 0.99), str(j))
+    # 99 % of the periods within twice the lateness that 99.5 % of the wake-ups keep: a period is the difference of two
+    # wake-ups, so one late wake-up spoils two periods (the one it ends, long, and the one it starts, short), and the
+    # 1 % of periods beyond the bound are explained by the 0.5 % latest wake-ups
+    assert np.quantile(err, 0.99) <= 2 * j.quantile(0.995) + j.p50, (np.quantile(err, 0.99), j.quantile(0.995), str(j))
     # the flight itself: within the tubes, up to the distance flown (≤ 1.5 m/s) during the worst lateness
     P, T = np.array(res.flown_pos), np.array(res.flown_t)
     ts = short_plan.desired.time_s
