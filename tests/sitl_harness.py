@@ -28,10 +28,10 @@ def hover_setpoint(z_m: float = 1.0) -> np.ndarray:
 
 
 class Lockstep:
-    """``vehicle`` (SitlVehicle, ManualClock) and ``client`` (a Link sending to it); ``heartbeat``: the client's last one."""
+    """``vehicle`` (SitlVehicle, on ``clock``: a ManualClock) and ``client`` (a Link sending to it); ``heartbeat``: the client's last one."""
 
-    def __init__(self, config: VehicleConfig | None = None, **client_kw):
-        self.clock = ManualClock()
+    def __init__(self, config: VehicleConfig | None = None, clock: ManualClock | None = None, **client_kw):
+        self.clock = clock if clock is not None else ManualClock()
         self.vehicle = SitlVehicle(config=config or VehicleConfig(), clock=self.clock)
         self.client = Link.open(f"udpout://127.0.0.1:{self.vehicle.port}", **client_kw)
         self.heartbeat = None

@@ -215,7 +215,8 @@ class MavlinkIO:
         self._send(mavlink.MAVLink_param_value_message(name.encode(), mav_params.encode(v, t), t, len(names), names.index(name)))
 
     def _setpoint_received(self) -> None:
-        t = self.plant.t
+        """Count a valid setpoint as received now: at its receipt stamp when :meth:`poll` gives one, else at ``plant.t``."""
+        t = self.plant.t if self._rx_t is None else max(self.plant.t, self._rx_t)
         if self.sp_last_t is None or t - self.sp_last_t > 0.5:
             self.sp_first_t = t
         self.sp_last_t = t

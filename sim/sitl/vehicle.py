@@ -50,7 +50,9 @@ local frame.
 
 Time: a :class:`~flightsamp.bridge.clock.WallClock` (real time,
 ``speed`` > 1 faster) in :meth:`SitlVehicle.start` (a thread) or driven step by step (lockstep) with
-:meth:`SitlVehicle.advance_to` and :meth:`SitlVehicle.poll`.
+:meth:`SitlVehicle.advance_to` and :meth:`SitlVehicle.poll`. In real time a setpoint counts as received when the
+vehicle reads it (PX4's MAVLink receiver stamps it on receipt), and the vehicle reads its socket before stepping
+physics across a stall of its own loop (:meth:`SitlVehicle._run`); in lockstep at the physics period it is delivered.
 """
 
 from __future__ import annotations
@@ -75,6 +77,9 @@ from flightsamp.bridge.mocap import TimeSync
 from flightsamp.bridge.transport import UdpTransport
 
 log = logging.getLogger(__name__)
+
+#: The most vehicle time (s) the real-time loop steps between two reads of its socket when it is behind the clock.
+CATCH_UP_S = 0.02
 
 
 class SitlVehicle(Px4Commander, Ekf2Estimator, MavlinkIO):
@@ -113,7 +118,8 @@ class SitlVehicle(Px4Commander, Ekf2Estimator, MavlinkIO):
         self.sp_qd = None              # position setpoint as a desired state (ENU)
         self.sp_att = None             # (quat_enu_flu, thrust, rates_flu or None)
         self.sp_first_t = None
-        self.sp_last_t = None
+        self.sp_last_t = None          # vehicle time the last valid setpoint was received (see poll)
+        self._rx_t = None              # receipt time of the message being handled (poll's stamp_on_receipt), else None
         self.sp_count = 0
         self.sp_rejected = 0
         self.t_boot = self.plant.t     # vehicle time of the last (re)boot: time_boot_ms, time_usec and TIMESYNC count from it
@@ -157,24 +163,42 @@ class SitlVehicle(Px4Commander, Ekf2Estimator, MavlinkIO):
         self.stop()
 
     def _run(self) -> None:
+        """The real-time loop (:meth:`start`'s thread): read what is waiting, then step physics up to the clock, at most
+        :data:`CATCH_UP_S` of vehicle time between two reads, then wait for input until the next physics period.
+
+        Every read stamps its setpoints on receipt (``poll(stamp_on_receipt=True)``: the clock time they were read, as
+        PX4's MAVLink receiver thread stamps a setpoint when it takes it, whatever the rest of the autopilot is doing).
+        After a stall of this loop (the host busy, the process descheduled) the setpoints that arrived meanwhile are
+        therefore read before the physics steps across the gap and count as received at the end of the stall: a stall
+        longer than COM_OF_LOSS_T with the stream going gives no offboard-loss failsafe, a stream that had stopped
+        still does (its last setpoint is as old as it is)."""
         h = self.plant.h
         try:
             while not self._stop.is_set():
-                now = self.clock.now()
-                self.advance_to(now)
+                self.poll(0.0, stamp_on_receipt=True)
+                self.advance_to(min(self.clock.now(), self.plant.t + CATCH_UP_S))
                 wait = (self.plant.t + h - self.clock.now()) / self.clock.speed
-                self.poll(min(max(wait, 0.0), 0.002))
+                self.poll(min(max(wait, 0.0), 0.002), stamp_on_receipt=True)
         except Exception:  # the thread must never die silently: record, then stop
             log.exception("SIL vehicle stopped")
             self.events.append((self.clock.now(), "vehicle crashed"))
 
-    def poll(self, timeout_s: float = 0.0) -> int:
-        """Handle every message waiting (within timeout_s); returns how many."""
+    def poll(self, timeout_s: float = 0.0, *, stamp_on_receipt: bool = False) -> int:
+        """Handle every message waiting (within timeout_s); returns how many.
+
+        A setpoint counts as received at the physics time (``plant.t``: lockstep, where the caller delivers each message
+        at the period it was sent), or with ``stamp_on_receipt`` at the clock time of this read (the real-time loop,
+        :meth:`_run`; never before ``plant.t``)."""
         msgs = self.link.recv(timeout_s)
+        rx_t = self.clock.now() if stamp_on_receipt else None
         for m in msgs:
             try:
                 with self._lock:
-                    self._handle(m)
+                    self._rx_t = rx_t
+                    try:
+                        self._handle(m)
+                    finally:
+                        self._rx_t = None
             except Exception as e:  # a malformed but parseable message must not stop the vehicle
                 log.debug("SIL vehicle ignored %s: %s", m.get_type(), e)
         return len(msgs)

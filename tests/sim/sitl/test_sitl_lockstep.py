@@ -9,6 +9,7 @@ from flightsamp.sim.sitl.vehicle_config import VehicleConfig
 from sitl_harness import Lockstep, hover_setpoint
 
 from flightsamp.bridge import px4
+from flightsamp.bridge.clock import ManualClock
 from flightsamp.bridge.link import mavlink
 
 SP = hover_setpoint(1.0)
@@ -197,3 +198,63 @@ def test_sil_plant_compiled_dynamics_equal_the_rigid_body_model():
         x[6:10] /= np.linalg.norm(x[6:10])
         w = rng.uniform(0.0, 9000.0, 4)
         assert np.array_equal(p._f(x, w), np.array(dynamics(tuple(x), tuple(w), p.b)))
+
+
+class _StallClock(ManualClock):
+    """A ManualClock for the vehicle's real-time loop (``SitlVehicle._run``) run in the test's own thread: once
+    :meth:`stop_when_caught_up` is called, the loop is told to stop when its physics has reached the clock."""
+
+    vehicle = None
+
+    def stop_when_caught_up(self, vehicle) -> None:
+        self.vehicle = vehicle
+
+    def now(self) -> float:
+        v = self.vehicle
+        if v is not None and v.plant.t + v.plant.h > self._t + 1e-12:
+            v._stop.set()
+        return self._t
+
+
+def _fly_offboard_then_stall(stall_s: float, stream: bool):
+    """Take off in OFFBOARD (lockstep), then stall the vehicle's real-time loop for ``stall_s`` of clock time while the
+    companion streams setpoints at 20 Hz (``stream``) or sends nothing; the loop then resumes and catches up."""
+    clock = _StallClock()
+    ls = Lockstep(VehicleConfig(start_pos_enu=(0.0, 0.0, 0.0)), clock=clock)
+    ls.run(0.6, SP)
+    assert ls.set_mode(px4.OFFBOARD) == px4.MAV_RESULT_ACCEPTED
+    assert ls.command(px4.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == px4.MAV_RESULT_ACCEPTED
+    ls.run(2.0, SP)
+    assert ls.vehicle.mode == px4.OFFBOARD and ls.vehicle.plant.x[2] > 0.5
+    t_stall, count = ls.t, ls.vehicle.sp_count
+    for _ in range(int(round(stall_s / 0.05))):          # the vehicle does not run: whatever is sent waits in its socket
+        clock.advance(0.05)
+        if stream:
+            ls.client.send(ls.setpoint_message(SP))
+    clock.stop_when_caught_up(ls.vehicle)
+    ls.vehicle._run()                                     # the loop resumes; returns once physics reached the clock
+    assert clock.now() - ls.vehicle.plant.h < ls.t <= clock.now() + 1e-9 and "vehicle crashed" not in str(ls.vehicle.events)
+    return ls, t_stall, count
+
+
+def test_setpoints_queued_during_a_host_stall_count_as_received():
+    """PX4's MAVLink receiver stamps a setpoint when it takes it, independently of the rest of the autopilot: setpoints
+    that waited in the socket during a 1.5 s stall of the vehicle's loop (> COM_OF_LOSS_T, 1 s) are read before the
+    physics steps across the gap and count as received at the end of the stall: no offboard-loss failsafe."""
+    ls, t_stall, count = _fly_offboard_then_stall(1.5, stream=True)
+    with ls:
+        v = ls.vehicle
+        assert not any(text.startswith("offboard lost") for _, text in v.events), v.events
+        assert v.mode == px4.OFFBOARD and v.armed and abs(v.plant.x[2] - 1.0) < 0.2
+        assert v.sp_count == count + 30 and v.sp_last_t >= t_stall + 1.5 - v.plant.h
+
+
+def test_offboard_loss_across_a_host_stall_still_fails_safe():
+    """A stream that stopped before a stall of the vehicle's loop is lost COM_OF_LOSS_T after its last setpoint, as in
+    lockstep: the catch-up steps the failsafe at every physics period (COM_OBL_RC_ACT 0 by default: position, held where it is)."""
+    ls, t_stall, count = _fly_offboard_then_stall(1.5, stream=False)
+    with ls:
+        v = ls.vehicle
+        lost = [t for t, text in v.events if text == "offboard lost: position"]
+        assert v.sp_count == count and v.mode == px4.HOLD and v.armed
+        assert len(lost) == 1 and 1.0 < lost[0] - v.sp_last_t <= 1.0 + 2 * v.plant.h + 1e-9, v.events
