@@ -93,6 +93,11 @@ def next_phase_time(t_done_s: float) -> float:
     return (math.floor(t_done_s / PHASE_PLAN_PERIOD_S + 1e-9) + 1) * PHASE_PLAN_PERIOD_S
 
 
+def _leg_duration(approach) -> float:
+    """The duration (s) of the take-off leg ``approach`` (a kinospline), 0 without one (None)."""
+    return approach.duration if approach is not None else 0.0
+
+
 #: Streams of PX4's onboard link the bridge switches off in the handshake (SET_MESSAGE_INTERVAL −1): nothing reads them.
 UNUSED_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
                   mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET)
@@ -159,7 +164,7 @@ class Bridge(FlightSession):
         mav = getattr(link, "mav", None)   # our ids: a COMMAND_ACK to someone else is no answer to us
         self.vehicle_mon = VehicleMonitor(self.cfg.monitors, getattr(mav, "srcSystem", None), getattr(mav, "srcComponent", None),
                                          self.cfg.period_s)
-        self._takeoff = None   # (kinospline, duration s) of the take-off leg while the streaming loop runs
+        self._takeoff = None   # the take-off leg (kinospline; its ``duration`` s) while the streaming loop runs
         self._takeoff_z0 = 0.0  # its start height, m ENU
         from flightsamp.bridge.mocap import TimeSync
 
@@ -265,8 +270,8 @@ class Bridge(FlightSession):
                 self.result.state_delay_max_s = max(self.result.state_delay_max_s, self.stamps.last_delay_s)
                 self.track_mon.update(now, pt, self.pos_enu)
             elif pt < 0.0 and self._takeoff is not None:
-                leg, t_leg = self._takeoff
-                tau = pt + t_leg
+                leg = self._takeoff
+                tau = pt + leg.duration
                 if tau >= 0.0:
                     ref = leg.evaluate(np.array([tau]))[0][:3, 0]
                     self.track_mon.update_takeoff(now, tau, self.pos_enu, ref, self._takeoff_z0)
@@ -625,11 +630,10 @@ class Bridge(FlightSession):
         if (failed := self._connect_and_check()) is not None:
             return failed
         approach = self._approach() if c.takeoff else None
-        t_app = approach.duration if approach is not None else 0.0
-        reference = self._reference(approach, t_app)
-        if (failed := self._offboard_and_arm(reference(0.0), t_app)) is not None:
+        reference = self._reference(approach)
+        if (failed := self._offboard_and_arm(reference(0.0), approach)) is not None:
             return failed
-        if (faulted := self._fly(reference, approach, t_app)) is not None:
+        if (faulted := self._fly(reference, approach)) is not None:
             return faulted
         self._plan_t0 = self._takeoff = None
         self.vehicle_mon.release()
@@ -649,9 +653,10 @@ class Bridge(FlightSession):
                 return self._fail(FlightStatus.PREFLIGHT_FAILED, f"preflight: {why}")
         return None
 
-    def _reference(self, approach, t_app: float):
+    def _reference(self, approach):
         """The desired sample (the plan's layout) at flight time t (s from the streaming loop's start): the take-off
-        approach for its first ``t_app`` s (when there is one), then the plan."""
+        approach for its ``duration`` s (when there is one), then the plan."""
+        t_app = _leg_duration(approach)
 
         def reference(t):
             if approach is not None and t < t_app:
@@ -661,10 +666,10 @@ class Bridge(FlightSession):
 
         return reference
 
-    def _offboard_and_arm(self, qd_start, t_app: float) -> FlightResult | None:
+    def _offboard_and_arm(self, qd_start, approach) -> FlightResult | None:
         """Streams before OFFBOARD, then switches and arms (PX4 refuses OFFBOARD without a running stream); the stream
-        is a position setpoint at ``qd_start`` (the approach's start) in either mode (the vehicle is on the ground,
-        disarmed). The failed result, or None once armed."""
+        is a position setpoint at ``qd_start`` (the start of the take-off leg ``approach``, None without one) in either
+        mode (the vehicle is on the ground, disarmed). The failed result, or None once armed."""
         c = self.cfg
         self._pre_sp = self.align.position_target(position_target(qd_start, self.limits))
         self._pre_sent = 0.0
@@ -692,22 +697,23 @@ class Bridge(FlightSession):
         if why is not None:
             return self._fail(FlightStatus.HANDSHAKE_FAILED, why)
         self.vehicle_mon.expect(self.clock.now(), px4.OFFBOARD)   # from the arming ACK on: OFFBOARD and armed
-        self._event(f"offboard and armed; flying ({c.mode} mode at {1 / c.period_s:.0f} Hz, approach {t_app:.2f} s)")
+        self._event(f"offboard and armed; flying ({c.mode} mode at {1 / c.period_s:.0f} Hz, approach {_leg_duration(approach):.2f} s)")
         self._pre_sp = None
         return None
 
-    def _fly(self, reference, approach, t_app: float) -> FlightResult | None:
+    def _fly(self, reference, approach) -> FlightResult | None:
         """The streaming loop on deadlines (``cfg.period_s``): the monitors, the vehicle's polls and one setpoint of
-        ``reference`` per tick, through the plan and ``hold_after_s``; the safe action's result when a monitor
-        faults, else None."""
+        ``reference`` per tick, through the take-off leg ``approach`` (None: none), the plan and ``hold_after_s``; the
+        safe action's result when a monitor faults, else None."""
         c = self.cfg
+        t_app = _leg_duration(approach)
         self._pump(0.0)          # what queued during the arming command is not late for the loop
         t0 = self.clock.now()
         self._plan_t0 = t0 + t_app
         self.result.plan_start_s = self._plan_t0
         if self.log is not None:
             self._log_plan(t_app)
-        self._takeoff = (approach, t_app) if approach is not None else None
+        self._takeoff = approach
         self._takeoff_z0 = float(approach.evaluate(np.array([0.0]))[0][2, 0]) if approach is not None else 0.0
         self.link_mon.last_rx = t0
         dt = c.period_s

@@ -385,12 +385,12 @@ class Replayer(FlightSession):
             self.command(px4.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / self.cfg.telemetry_rate_hz)
         return True
 
-    def _setpoint(self, qd, count: bool = True):
+    def _setpoint(self, qd):
+        """The position target of ``qd`` (11 desired-state values, arena ENU), or None when it fails validation (counted
+        in ``res.setpoints_invalid``, the first five as WARNING events)."""
         try:
             return masked_position_target(qd, self.cfg.limits)
         except SetpointError as e:
-            if not count:
-                return None
             self.res.setpoints_invalid += 1
             if self.res.setpoints_invalid <= 5:
                 self._event(f"setpoint not sent: {e}", "WARNING")
@@ -435,7 +435,13 @@ class Replayer(FlightSession):
         s, r = self.s, self.res
         # the stream before OFFBOARD: the first valid of the first 50 (not counted: each is validated again, and
         # counted once, when its turn on the timeline comes)
-        first = next((sp for sp in (self._setpoint(q, count=False) for q in s.setpoints[:50]) if sp is not None), None)
+        first = None
+        for q in s.setpoints[:50]:
+            try:
+                first = masked_position_target(q, self.cfg.limits)
+                break
+            except SetpointError:
+                continue
         if first is None:
             r.message = "the first setpoints of the log fail validation"
             return False

@@ -12,8 +12,11 @@ run; the bridge's clock is ``time.perf_counter``):
 - ``attitude_250hz_p99_period_error_ms``: the same for SET_ATTITUDE_TARGET at 250 Hz (attitude mode: the Lee outer
   loop runs in the bridge on each tick).
 - ``mocap_to_vision_p99_latency_ms``: p99 of (ODOMETRY sent − mocap capture), the capture being the vehicle's
-  CLOCK_MONOTONIC stamp in the mocap datagram: UDP, the forwarding thread's wake-up, conversion, send and logging.
-- ``*_p50_*`` and ``*_max_*`` of the same, ``flights`` per mode, ``samples``.
+  CLOCK_MONOTONIC stamp in the mocap datagram: UDP, the forwarding thread's wake-up, conversion, send and logging;
+  from each flight's :meth:`~flightsamp.bridge.mocap.VisionForwarder.latency_stats` (its p50/p99 over the
+  forwarder's window of the last 10 000 frames), the worst flight's.
+- ``*_p50_*`` and ``*_max_*`` of the same, ``flights`` per mode, ``samples``; for the forwarding latency p50 is the
+  worst flight's, and ``max``, ``mean`` and ``samples`` run over every frame forwarded.
 - ``*_rt_p99_*``: the same three p99 with the flight under SCHED_FIFO priority 10 (``FlyConfig.rt_priority``; the vehicle
   process keeps normal scheduling): what a companion computer shared with other work needs.
 - ``*_inprocess_p99_*``: the same three p99 with the vehicle as a thread of the bridge's process (one GIL for both).
@@ -110,8 +113,10 @@ def _fly_once(plan, mode: str, in_process: bool, rt_priority: int, tmp: Path) ->
         raise RuntimeError(f"{mode} flight ({'in-process' if in_process else 'own process'}): {res.status.name}: {res.message} {res.events[-3:]}")
     T = b.cfg.period_s
     err = np.abs(np.diff(np.asarray(res.send_times_s)) - T)
-    lat = np.asarray(b.forwarder.latencies_us, dtype=float) * 1e-3
-    return {"period_error_ms": err * 1e3, "latency_ms": lat, "state_delay_max_ms": res.state_delay_max_s * 1e3,
+    lat = b.forwarder.latency_stats()
+    if lat.count == 0:
+        raise RuntimeError(f"{mode} flight ({'in-process' if in_process else 'own process'}): no mocap frame forwarded")
+    return {"period_error_ms": err * 1e3, "latency": lat, "state_delay_max_ms": res.state_delay_max_s * 1e3,
             "ticks_skipped": res.ticks_skipped}
 
 
@@ -262,6 +267,17 @@ def _tick_costs(plan, n: int = 3000) -> dict:
     return out
 
 
+def _latency_stats(prefix: str, flights: list, out: dict, key_p99: str) -> None:
+    """Forwarding latency over flights (:class:`~flightsamp.bridge.mocap.LatencyStats` each, µs): p50/p99 the worst
+    flight's (each over its forwarder's window), mean, max and samples over every forwarded frame, in ms."""
+    n = sum(s.count for s in flights)
+    out[key_p99] = round(max(s.p99_us for s in flights) * 1e-3, 3)
+    out[prefix + "_p50_ms"] = round(max(s.p50_us for s in flights) * 1e-3, 3)
+    out[prefix + "_mean_ms"] = round(sum(s.mean_us * s.count for s in flights) / n * 1e-3, 3)
+    out[prefix + "_max_ms"] = round(max(s.max_us for s in flights) * 1e-3, 3)
+    out[prefix + "_samples"] = int(n)
+
+
 def _stats(prefix: str, x: np.ndarray, out: dict, key_p99: str) -> None:
     out[key_p99] = round(float(np.percentile(x, 99)), 3)
     out[prefix + "_p50_ms"] = round(float(np.percentile(x, 50)), 3)
@@ -289,18 +305,18 @@ def main(argv=None) -> int:
             runs = {m: [_fly_once(plan, m, in_process, rt, Path(tmp)) for _ in range(flights)] for m in ("position", "attitude")}
             pos = np.concatenate([r["period_error_ms"] for r in runs["position"]])
             att = np.concatenate([r["period_error_ms"] for r in runs["attitude"]])
-            lat = np.concatenate([r["latency_ms"] for m in runs for r in runs[m]])
+            lat = [r["latency"] for m in runs for r in runs[m]]
             if suffix:
                 out[f"position_100hz{suffix}_p99_period_error_ms"] = round(float(np.percentile(pos, 99)), 3)
                 out[f"attitude_250hz{suffix}_p99_period_error_ms"] = round(float(np.percentile(att, 99)), 3)
-                out[f"mocap_to_vision{suffix}_p99_latency_ms"] = round(float(np.percentile(lat, 99)), 3)
+                out[f"mocap_to_vision{suffix}_p99_latency_ms"] = round(max(s.p99_us for s in lat) * 1e-3, 3)
             else:
                 for m in ("position", "attitude"):
                     out[f"{m}_state_delay_max_ms"] = round(max(r["state_delay_max_ms"] for r in runs[m]), 2)
                     out[f"{m}_ticks_skipped"] = int(sum(r["ticks_skipped"] for r in runs[m]))
                 _stats("position_100hz_period_error", pos, out, "position_100hz_p99_period_error_ms")
                 _stats("attitude_250hz_period_error", att, out, "attitude_250hz_p99_period_error_ms")
-                _stats("mocap_to_vision_latency", lat, out, "mocap_to_vision_p99_latency_ms")
+                _latency_stats("mocap_to_vision_latency", lat, out, "mocap_to_vision_p99_latency_ms")
     out.update(_tick_costs(plan))
     out["flood"] = _flood_flight(plan)
     out["wall_s"] = round(time.perf_counter() - t0, 1)
