@@ -1,6 +1,6 @@
 """Helpers shared by the log commands (``log``, ``import-genom``, ``import-ulog``, ``review``, ``conformance``,
-``replay``) and ``calibrate``: one-line errors, the partial-log refusal, reading a flight, its mission, a plan's tubes and
-the choice of the tubes a flight is judged against.
+``replay``), ``calibrate`` and ``validate``: one-line errors, the partial-log refusal, reading ``--ranges``, a flight, its
+mission, a plan's tubes and the choice of the tubes a flight is judged against.
 """
 
 from __future__ import annotations
@@ -61,6 +61,20 @@ def partial_refusal(cmd: str, path, flight, allow: bool) -> int | None:
     print(f"flightsamp {cmd}: {path}: partial log: {integ.summary()}; rerun with --allow-partial to judge what is left",
           file=sys.stderr)
     return EXIT_NO_RESULT
+
+
+def load_ranges_arg(cmd: str, path):
+    """The calibrated model of ``--ranges PATH`` (:func:`flightsamp.calibration.model.load_ranges`, a
+    ``calibrate --json`` result); None after one line ``flightsamp CMD: PATH: why`` on stderr when the file cannot be
+    read, is not JSON, or is not a calibrate result of a supported format and version (the caller then returns
+    EXIT_BAD_INPUT before writing anything)."""
+    from flightsamp.calibration.model import RangesFileError, load_ranges
+
+    try:
+        return load_ranges(path)
+    except RangesFileError as e:
+        err(cmd, str(e))
+        return None
 
 
 def load_flight(path: str):

@@ -15,10 +15,11 @@ from flightsamp.cli._logs_common import (
     err,
     interrupt_is_no_result,
     load_flight,
+    load_ranges_arg,
     one_line,
     partial_refusal,
 )
-from flightsamp.cli.exit_codes import EXIT_NO_RESULT, EXIT_OK
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT, EXIT_OK
 
 #: one INFO line per step (read the log, tubes, conformance, plot): shown on a terminal or with FLIGHTSAMP_PROGRESS=1,
 #: not with -q (flightsamp.cli.configure_logging)
@@ -64,13 +65,8 @@ def _cmd_conformance(args) -> int:
 
     integrator, start = args.integrator or DEFAULT_INTEGRATOR, args.start or "desired"
     calibrated = None
-    if args.ranges:
-        from flightsamp.calibration.model import RangesFileError, load_ranges
-
-        try:
-            calibrated = load_ranges(args.ranges)
-        except RangesFileError as e:
-            return err("conformance", str(e))
+    if args.ranges and (calibrated := load_ranges_arg("conformance", args.ranges)) is None:
+        return EXIT_BAD_INPUT
     try:
         log.info("conformance: reading %s", args.log)
         flight = load_flight(args.log)

@@ -17,11 +17,12 @@ from flightsamp.cli._logs_common import (
     interrupt_is_no_result,
     load_flight,
     load_plan,
+    load_ranges_arg,
     one_line,
     partial_refusal,
     plan_tubes,
 )
-from flightsamp.cli.exit_codes import EXIT_OK
+from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
 #: one INFO line per input step (read, tubes, conformance): shown on a terminal or with FLIGHTSAMP_PROGRESS=1, not with
 #: -q (flightsamp.cli.configure_logging); the recording's sections draw a progress bar (flightsamp.progress)
@@ -54,12 +55,8 @@ def _cmd_review(args) -> int:
     if getattr(args, "ranges", None):
         if clash := [o for o, v in (("--delta-p", args.delta_p), ("--no-tubes", args.no_tubes)) if v]:
             return err("review", f"--ranges shows the calibrated model's tubes; drop {', '.join(clash)}")
-        from flightsamp.calibration.model import RangesFileError, load_ranges
-
-        try:
-            calibrated = load_ranges(args.ranges)
-        except RangesFileError as e:
-            return err("review", str(e))
+        if (calibrated := load_ranges_arg("review", args.ranges)) is None:
+            return EXIT_BAD_INPUT
     try:
         if p.suffix == ".json" and p.is_file():
             inp, plan_hash = _review_json(p, args, calibrated)

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from flightsamp.cli import args as A
+from flightsamp.cli._logs_common import load_ranges_arg
 from flightsamp.cli.exit_codes import EXIT_BAD_INPUT, EXIT_NO_RESULT, EXIT_OK
 
 #: simulation and controller rates: above 100 kHz a rollout of a few seconds is millions of steps
@@ -172,14 +173,8 @@ def run_validate(args) -> int:
         print(f"flightsamp validate: {why}", file=sys.stderr)
         return EXIT_BAD_INPUT
     calibrated = None
-    if getattr(args, "ranges", None):
-        from flightsamp.calibration.model import RangesFileError, load_ranges
-
-        try:
-            calibrated = load_ranges(args.ranges)
-        except RangesFileError as e:
-            print(f"flightsamp validate: {e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+    if getattr(args, "ranges", None) and (calibrated := load_ranges_arg("validate", args.ranges)) is None:
+        return EXIT_BAD_INPUT
     try:
         plan = _load_plan(args.plan)
         problem = problem_from_plan(plan, args.plan, args.goal_tolerance_m)
