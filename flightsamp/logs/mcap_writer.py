@@ -130,9 +130,10 @@ def transform_message(t_ns: int, pos, quat_wxyz, parent: str = "world", child: s
 
 def _state_views(state: dict, t_ns: int) -> tuple[bytes, bytes] | None:
     """The Foxglove views of a ``/state`` message (``pos`` world ENU m, ``quat`` w x y z), encoded: the ``/state/pose``
-    PoseInFrame in ``world`` (:func:`pose_bytes`) and the ``/tf`` FrameTransform world → base_link
-    (:func:`transform_bytes`), so Foxglove's 3D panel and rerun's MCAP importer show the vehicle; None when the pose
-    is missing, not numbers or not finite. The stamp is encoded once and both messages' doubles packed in one call."""
+    PoseInFrame in ``world`` (the bytes of :func:`pose_bytes`) and the ``/tf`` FrameTransform world → base_link (wire
+    format that decodes to :func:`transform_message`'s, every double written), so Foxglove's 3D panel and rerun's MCAP
+    importer show the vehicle; None when the pose is missing, not numbers or not finite. The stamp is encoded once and
+    both messages' doubles packed in one call."""
     pos, quat = state.get("pos"), state.get("quat")
     if pos is None or quat is None or len(pos) != 3 or len(quat) != 4:
         return None
@@ -227,22 +228,6 @@ def pose_bytes(t_ns: int, pos, quat_wxyz, frame_id: str = "world") -> bytes:
     return b"".join((_timestamp_field(t_ns), _FRAME_FIELDS.get(frame_id) or _frame_field(frame_id),
                      _POSE_FIELD.pack(0x1A, 67, 0x0A, 27, 0x09, pos[0], 0x11, pos[1], 0x19, pos[2],
                                       0x12, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
-
-
-def transform_bytes(t_ns: int, pos, quat_wxyz, parent: str = "world", child: str = "base_link") -> bytes:
-    """``transform_message(t_ns, pos, quat_wxyz, parent, child).SerializeToString()`` without building the message.
-
-    The protobuf wire format of ``foxglove.FrameTransform`` (timestamp, parent and child frame ids, translation m,
-    rotation scalar-first in, x y z w on the wire), every double written even when 0 (decodes to the same message).
-    """
-    if type(pos) is np.ndarray:
-        pos = pos.tolist()
-    if type(quat_wxyz) is np.ndarray:
-        quat_wxyz = quat_wxyz.tolist()
-    w, x, y, z = quat_wxyz
-    return b"".join((_timestamp_field(t_ns), _TF_FRAMES.get((parent, child)) or _tf_frames(parent, child),
-                     _TF_FIELDS.pack(0x22, 27, 0x09, pos[0], 0x11, pos[1], 0x19, pos[2],
-                                     0x2A, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
 
 
 #: a /state's two views in one pack: the PoseInFrame's pose field (:data:`_POSE_FIELD`, its first ``_POSE_TF_SPLIT``

@@ -92,11 +92,11 @@ def test_pose_bytes_decodes_to_the_generated_message():
 
 
 
-def test_transform_bytes_and_state_views_decode_to_the_generated_messages(tmp_path):
-    """The live path's hand-written FrameTransform and the /state views (PoseInFrame, FrameTransform from one pack)
-    decode to the messages the generated classes build; a /state whose pose is not finite (NaN, inf, or only an
-    overflowing sum of finite terms) or not numbers writes its JSON but no views."""
-    from flightsamp.logs.mcap_writer import transform_bytes
+def test_state_views_decode_to_the_generated_messages(tmp_path):
+    """The /state views (PoseInFrame in world, FrameTransform world → base_link, from one hand-written pack) decode to
+    the messages the generated classes build; a /state whose pose is not finite (NaN, inf, or only an overflowing sum
+    of finite terms) or not numbers writes its JSON but no views."""
+    from flightsamp.logs.mcap_writer import _state_views
 
     tf_cls, pose_cls = schemas.proto_class("foxglove.FrameTransform"), schemas.proto_class("foxglove.PoseInFrame")
     rng = np.random.default_rng(4)
@@ -106,9 +106,10 @@ def test_transform_bytes_and_state_views_decode_to_the_generated_messages(tmp_pa
              (T0 + 128, [1, 2, 3], [1, 0, 0, 0]), (T0 + 16_384, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0]),
              (T0 + 2_097_152, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0]), (T0 + 999_999_999, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0])]
     for t, p, q in cases:
-        for parent, child in (("world", "base_link"), ("", "x"), ("local_enu", "")):
-            assert tf_cls.FromString(transform_bytes(t, p, q, parent, child)) == transform_message(t, p, q, parent, child)
-        assert tf_cls.FromString(transform_bytes(t, np.array(p), np.array(q))) == transform_message(t, p, q)
+        for pos, quat in ((p, q), (np.array(p), np.array(q))):
+            pose, tf = _state_views({"pos": pos, "quat": quat}, t)
+            assert pose_cls.FromString(pose) == pose_message(t, p, q)
+            assert tf_cls.FromString(tf) == transform_message(t, p, q)
 
     cases = [c for c in cases if c[0] >= 0]       # the views are stamped with the log time (unsigned)
     states = [{"pos": p, "vel": [0.0] * 3, "quat": q, "omega": [0.0] * 3} for _, p, q in cases]
