@@ -302,7 +302,7 @@ class LogWriter:
         self._w.flush()                       # header and metadata on disk before the first message
         self.metadata = meta
         self._channels: dict = {}             # topic -> foxglove.Channel
-        self._logs: dict = {}                 # topic -> its channel's ``base.log(data, log_time)`` (the SDK's call)
+        self._logs: dict = {}                 # topic -> its channel's ``base.log(data, log_time)`` (:meth:`_channel`)
         self._lock = threading.RLock()        # write_batch registers a new topic's channel while holding it
         self._dirty = False
         self._closed = False
@@ -345,12 +345,19 @@ class LogWriter:
             ch = self._channels.get(topic)
             if ch is None:
                 ch = self._channels[topic] = Channel(topic, schema=sch, message_encoding=encoding, context=self._context)
+                # foxglove-sdk's BaseChannel.log(data, log_time_ns), the Rust binding under the documented
+                # Channel.log(msg, *, log_time=...): the same record, without Channel.log's per-message Python checks
+                # of the channel's encoding and the message's type. ``Channel.base`` is an attribute the SDK's
+                # documentation does not name; the SDK is pinned (pyproject.toml) and tests/logs/test_mcap_writer.py
+                # (test_the_foxglove_sdk_call_the_writer_ends_in_...) fails, saying what to change, on an SDK without
+                # it or whose call differs (docs/logs.md, Performance).
                 self._logs[topic] = ch.base.log
         return ch
 
     def _log(self, topic: str):
         """``base.log(data, log_time)`` of ``topic``'s channel (bytes only: :class:`foxglove.Channel`'s ``log`` adds
-        a type dispatch this writer does not need), registering the channel on first use."""
+        an encoding check and a type dispatch this writer does not need; see :meth:`_channel`), registering the
+        channel on first use."""
         log = self._logs.get(topic)
         if log is None:
             self._channel(topic)

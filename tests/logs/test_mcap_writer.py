@@ -1,5 +1,6 @@
 """The MCAP writer (:mod:`flightsamp.logs.mcap_writer`): every layout topic round trips with its schema and metadata,
-NaN is written as null, the hand-written pose wire format, batched writes keep mcap's indexes and statistics."""
+NaN is written as null, the hand-written pose wire format, batched writes keep mcap's indexes and statistics, and the
+foxglove-sdk call the writer ends in (``Channel.base.log``) does what the writer relies on."""
 
 from __future__ import annotations
 
@@ -206,3 +207,42 @@ def test_the_file_passes_mcaps_crc_checks_with_the_documented_header_sequences_a
     contents = LogContents()                                            # and our reader reads the same
     assert sum(1 for _ in iter_messages(path, contents=contents)) == 3 * len(order)
     assert contents.complete and not contents.error
+
+
+def test_the_foxglove_sdk_call_the_writer_ends_in_writes_the_bytes_at_the_log_time(tmp_path):
+    """LogWriter hands every record to ``foxglove.Channel(...).base.log(data, log_time_ns)``: foxglove-sdk's
+    ``BaseChannel.log`` (its Rust binding), an attribute of ``Channel`` that the SDK's documentation does not name
+    (documented: ``Channel.log(msg, *, log_time=...)``, which checks the encoding and the type in Python before calling
+    it; docs/logs.md, Performance). What the writer relies on, pinned so that an SDK upgrade that drops or changes it
+    fails here saying what to change: ``base.log`` exists, takes the bytes and the log time (ns) positionally, writes
+    the bytes as given (empty ones too) with publish time = log time, and is what the writer caches per topic."""
+    from importlib.metadata import version
+
+    import foxglove
+    from mcap.reader import make_reader
+
+    fix = (f"foxglove-sdk {version('foxglove-sdk')} (pinned in pyproject.toml): LogWriter._channel caches "
+           "Channel.base.log(data, log_time_ns) per topic; switch it to the documented Channel.log(data, log_time=t) "
+           "(or the SDK's new raw call) and update docs/logs.md")
+    path = tmp_path / "sdk.mcap"
+    ctx = foxglove.Context()
+    w = foxglove.open_mcap(path, allow_overwrite=True, context=ctx)
+    ch = foxglove.Channel("/x", schema=foxglove.Schema(name="x", encoding="jsonschema", data=b"{}"), message_encoding="json",
+                          context=ctx)
+    log = getattr(getattr(ch, "base", None), "log", None)
+    assert callable(log), f"foxglove.Channel has no base.log: {fix}"
+    sent = [(b'{"a":1}', T0 + 5), (b"", T0 + 7), (bytes(range(256)), T0 + 7), (b"x" * 70_000, T0 + 1_000_000_000)]
+    try:
+        for data, t in sent:
+            log(data, t)
+    except TypeError as e:
+        pytest.fail(f"Channel.base.log(data, log_time_ns) refused its arguments ({e}): {fix}")
+    w.close()
+    with open(path, "rb") as f:
+        got = [(ch.topic, m.data, m.log_time, m.publish_time) for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert got == [("/x", data, t, t) for data, t in sent], f"Channel.base.log wrote other records: {fix}"
+
+    with LogWriter(tmp_path / "w.mcap", source="test", flush_period_s=0) as lw:
+        lw.write("/events", log_message("x", t_ns=T0), T0)
+        chan = lw._channels["/events"]
+        assert lw._logs["/events"] == chan.base.log, f"LogWriter no longer writes through Channel.base.log: {fix}"

@@ -8,7 +8,9 @@ Keys (every number measured in this run):
 - ``live_absolute``: the live path's absolute rate against issue 21's target (``target_msgs_per_s``, 200 000 input
   messages/s) and same-run baselines over the very records it wrote (:func:`live_absolute`): ``live_msgs_per_s`` /
   ``live_msgs_per_cpu_s`` (input messages per wall / CPU s), ``live_records_per_*`` (records written, ``/state``
-  views included), ``sdk_log_records_per_*`` (foxglove-sdk's ``BaseChannel.log`` of the pre-encoded records),
+  views included), ``sdk_log_records_per_*`` (foxglove-sdk's ``BaseChannel.log`` of the pre-encoded records, the call
+  the writer ends in), ``sdk_channel_log_records_per_*`` (the SDK's documented ``Channel.log(data, log_time=t)`` of the
+  same records, which calls ``BaseChannel.log`` after its Python checks),
   ``mcap_add_message_records_per_*`` (mcap's Python ``Writer.add_message``), ``python_loop_records_per_*`` (a
   pure-Python loop), ``fraction_of_sdk_cpu`` / ``_wall`` (the writer's rate ÷ the SDK call's), ``target_met_wall`` /
   ``target_met_cpu``, ``sdk_ceiling_msgs_per_cpu_s`` (input messages per CPU s if the writer cost only the SDK call).
@@ -193,10 +195,11 @@ def _timed(fn) -> tuple[float, float]:
     return time.perf_counter() - s0, time.process_time() - c0
 
 
-def _sdk_log_cost(path: Path, records: list) -> tuple[float, float]:
-    """(wall s, CPU s) of foxglove-sdk's lowest-level write, ``BaseChannel.log(data, log_time)`` of pre-encoded bytes,
-    over ``records`` in order: one channel per topic, the writer options of :class:`LogWriter` (zstd at its level,
-    1 MiB chunks), no lock, no flusher; the file is closed inside the timing (the last chunk's compression)."""
+def _sdk_log_cost(path: Path, records: list, documented: bool = False) -> tuple[float, float]:
+    """(wall s, CPU s) of foxglove-sdk's lowest-level write, ``BaseChannel.log(data, log_time)`` of pre-encoded bytes
+    (``documented``: the documented ``Channel.log(data, log_time=t)`` that wraps it), over ``records`` in order: one
+    channel per topic, the writer options of :class:`LogWriter` (zstd at its level, 1 MiB chunks), no lock, no flusher;
+    the file is closed inside the timing (the last chunk's compression)."""
     import foxglove
     from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
@@ -206,17 +209,25 @@ def _sdk_log_cost(path: Path, records: list) -> tuple[float, float]:
     w = foxglove.open_mcap(path, allow_overwrite=True, context=ctx,
                            writer_options=MCAPWriteOptions(compression=MCAPCompression.Zstd, profile="", chunk_size=1 << 20,
                                                            compression_level=ZSTD_LEVEL))
-    logs = {}
+    channels = {}
     for topic, _, _ in records:
-        if topic not in logs:
-            logs[topic] = foxglove.Channel(topic, schema=foxglove.Schema(name=topic, encoding="jsonschema", data=b"{}"),
-                                           message_encoding="json", context=ctx).base.log
-    pairs = [(logs[topic], t, data) for topic, t, data in records]
+        if topic not in channels:
+            channels[topic] = foxglove.Channel(topic, schema=foxglove.Schema(name=topic, encoding="jsonschema", data=b"{}"),
+                                               message_encoding="json", context=ctx)
+    if documented:
+        pairs = [(channels[topic].log, t, data) for topic, t, data in records]
 
-    def run():
-        for log, t, data in pairs:
-            log(data, t)
-        w.close()
+        def run():
+            for log, t, data in pairs:
+                log(data, log_time=t)
+            w.close()
+    else:
+        pairs = [(channels[topic].base.log, t, data) for topic, t, data in records]
+
+        def run():
+            for log, t, data in pairs:
+                log(data, t)
+            w.close()
 
     return _timed(run)
 
@@ -265,18 +276,19 @@ def live_absolute(tmp: Path, n: int, repeats: int = 3) -> dict:
     Live: ``n`` messages of :func:`flight_mix` through ``QueuedLog`` into ``LogWriter`` (flusher on). Each ``/state``
     also writes ``/state/pose`` and ``/tf``, so the file holds more records than the bridge handed over: rates are
     given per input message (``*_msgs_*``, what the target counts) and per written record (``*_records_*``, what the
-    baselines write). Baselines over the very records the live run wrote: foxglove-sdk's ``BaseChannel.log``,
-    mcap's ``Writer.add_message``, and a pure-Python loop. ``fraction_of_sdk_cpu`` = live records per CPU s ÷ the
+    baselines write). Baselines over the very records the live run wrote: foxglove-sdk's ``BaseChannel.log`` and its
+    documented ``Channel.log``, mcap's ``Writer.add_message``, and a pure-Python loop. ``fraction_of_sdk_cpu`` = live records per CPU s ÷ the
     SDK's records per CPU s (1.0: the writer costs no more than the SDK call it ends in).
     """
     items = flight_mix(n, baseline=False)
-    live, sdk, mcap_py, loop = [], [], [], []
+    live, sdk, sdk_channel, mcap_py, loop = [], [], [], [], []
     records = None
     for r in range(repeats):
         live.append(_mix_cost(tmp / "abs_live.mcap", items))
         if records is None:
             records = _written_records(tmp / "abs_live.mcap")
         sdk.append(_sdk_log_cost(tmp / f"abs_sdk{r}.mcap", records))
+        sdk_channel.append(_sdk_log_cost(tmp / f"abs_sdk_channel{r}.mcap", records, documented=True))
         mcap_py.append(_mcap_py_cost(tmp / f"abs_mcap{r}.mcap", records))
         loop.append(_python_loop_cost(records))
     m = len(records)
@@ -286,7 +298,7 @@ def live_absolute(tmp: Path, n: int, repeats: int = 3) -> dict:
     out["live_msgs_per_cpu_s"] = round(n / med(live, 1))
     out["live_records_per_s"] = round(m / med(live, 0))
     out["live_records_per_cpu_s"] = round(m / med(live, 1))
-    for name, runs in (("sdk_log", sdk), ("mcap_add_message", mcap_py), ("python_loop", loop)):
+    for name, runs in (("sdk_log", sdk), ("sdk_channel_log", sdk_channel), ("mcap_add_message", mcap_py), ("python_loop", loop)):
         out[f"{name}_records_per_s"] = round(m / med(runs, 0))
         out[f"{name}_records_per_cpu_s"] = round(m / med(runs, 1))
     out["fraction_of_sdk_cpu"] = round(out["live_records_per_cpu_s"] / out["sdk_log_records_per_cpu_s"], 3)
@@ -319,11 +331,13 @@ def print_absolute(a: dict) -> None:
     rows = [("live: QueuedLog -> LogWriter, input messages", a["live_msgs_per_s"], a["live_msgs_per_cpu_s"]),
             ("live: the same, records written (with /state views)", a["live_records_per_s"], a["live_records_per_cpu_s"]),
             ("baseline: foxglove-sdk BaseChannel.log, pre-encoded", a["sdk_log_records_per_s"], a["sdk_log_records_per_cpu_s"]),
+            ("baseline: foxglove-sdk Channel.log (documented), pre-encoded", a["sdk_channel_log_records_per_s"],
+             a["sdk_channel_log_records_per_cpu_s"]),
             ("baseline: mcap Writer.add_message, pre-encoded", a["mcap_add_message_records_per_s"], a["mcap_add_message_records_per_cpu_s"]),
             ("baseline: pure-Python loop over the records", a["python_loop_records_per_s"], a["python_loop_records_per_cpu_s"])]
-    print(f"{'path':<55} {'per wall s':>12} {'per CPU s':>12}")
+    print(f"{'path':<62} {'per wall s':>12} {'per CPU s':>12}")
     for name, wall, cpu in rows:
-        print(f"{name:<55} {wall:>12,} {cpu:>12,}")
+        print(f"{name:<62} {wall:>12,} {cpu:>12,}")
     print(f"{a['messages']:,} input messages, {a['records']:,} records, median of {a['repeats']}")
     print(f"target >= {a['target_msgs_per_s']:,} input msg/s: wall {'met' if a['target_met_wall'] else 'NOT met'}, "
           f"CPU {'met' if a['target_met_cpu'] else 'NOT met'}; writer / SDK call: {a['fraction_of_sdk_cpu']:.2f} (CPU), "
