@@ -130,9 +130,10 @@ def transform_message(t_ns: int, pos, quat_wxyz, parent: str = "world", child: s
 
 def _state_views(state: dict, t_ns: int) -> tuple[bytes, bytes] | None:
     """The Foxglove views of a ``/state`` message (``pos`` world ENU m, ``quat`` w x y z), encoded: the ``/state/pose``
-    PoseInFrame in ``world`` (:func:`pose_bytes`) and the ``/tf`` FrameTransform world → base_link
-    (:func:`transform_bytes`), so Foxglove's 3D panel and rerun's MCAP importer show the vehicle; None when the pose
-    is missing, not numbers or not finite. The stamp is encoded once and both messages' doubles packed in one call."""
+    PoseInFrame in ``world`` (the bytes of :func:`pose_bytes`) and the ``/tf`` FrameTransform world → base_link (wire
+    format that decodes to :func:`transform_message`'s, every double written), so Foxglove's 3D panel and rerun's MCAP
+    importer show the vehicle; None when the pose is missing, not numbers or not finite. The stamp is encoded once and
+    both messages' doubles packed in one call."""
     pos, quat = state.get("pos"), state.get("quat")
     if pos is None or quat is None or len(pos) != 3 or len(quat) != 4:
         return None
@@ -229,22 +230,6 @@ def pose_bytes(t_ns: int, pos, quat_wxyz, frame_id: str = "world") -> bytes:
                                       0x12, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
 
 
-def transform_bytes(t_ns: int, pos, quat_wxyz, parent: str = "world", child: str = "base_link") -> bytes:
-    """``transform_message(t_ns, pos, quat_wxyz, parent, child).SerializeToString()`` without building the message.
-
-    The protobuf wire format of ``foxglove.FrameTransform`` (timestamp, parent and child frame ids, translation m,
-    rotation scalar-first in, x y z w on the wire), every double written even when 0 (decodes to the same message).
-    """
-    if type(pos) is np.ndarray:
-        pos = pos.tolist()
-    if type(quat_wxyz) is np.ndarray:
-        quat_wxyz = quat_wxyz.tolist()
-    w, x, y, z = quat_wxyz
-    return b"".join((_timestamp_field(t_ns), _TF_FRAMES.get((parent, child)) or _tf_frames(parent, child),
-                     _TF_FIELDS.pack(0x22, 27, 0x09, pos[0], 0x11, pos[1], 0x19, pos[2],
-                                     0x2A, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)))
-
-
 #: a /state's two views in one pack: the PoseInFrame's pose field (:data:`_POSE_FIELD`, its first ``_POSE_TF_SPLIT``
 #: bytes) then the FrameTransform's translation and rotation fields (:data:`_TF_FIELDS`)
 _POSE_TF_SPLIT = _POSE_FIELD.size
@@ -317,7 +302,7 @@ class LogWriter:
         self._w.flush()                       # header and metadata on disk before the first message
         self.metadata = meta
         self._channels: dict = {}             # topic -> foxglove.Channel
-        self._logs: dict = {}                 # topic -> its channel's ``base.log(data, log_time)`` (the SDK's call)
+        self._logs: dict = {}                 # topic -> its channel's ``base.log(data, log_time)`` (:meth:`_channel`)
         self._lock = threading.RLock()        # write_batch registers a new topic's channel while holding it
         self._dirty = False
         self._closed = False
@@ -360,12 +345,19 @@ class LogWriter:
             ch = self._channels.get(topic)
             if ch is None:
                 ch = self._channels[topic] = Channel(topic, schema=sch, message_encoding=encoding, context=self._context)
+                # foxglove-sdk's BaseChannel.log(data, log_time_ns), the Rust binding under the documented
+                # Channel.log(msg, *, log_time=...): the same record, without Channel.log's per-message Python checks
+                # of the channel's encoding and the message's type. ``Channel.base`` is an attribute the SDK's
+                # documentation does not name; the SDK is pinned (pyproject.toml) and tests/logs/test_mcap_writer.py
+                # (test_the_foxglove_sdk_call_the_writer_ends_in_...) fails, saying what to change, on an SDK without
+                # it or whose call differs (docs/logs.md, Performance).
                 self._logs[topic] = ch.base.log
         return ch
 
     def _log(self, topic: str):
         """``base.log(data, log_time)`` of ``topic``'s channel (bytes only: :class:`foxglove.Channel`'s ``log`` adds
-        a type dispatch this writer does not need), registering the channel on first use."""
+        an encoding check and a type dispatch this writer does not need; see :meth:`_channel`), registering the
+        channel on first use."""
         log = self._logs.get(topic)
         if log is None:
             self._channel(topic)
