@@ -189,9 +189,10 @@ def _desired_unchecked(samples: np.ndarray, dt_s: float, layout, t0_s: float, ex
     """
     tr = object.__new__(DesiredTrajectory)
     samples.setflags(write=False)
-    object.__setattr__(tr, "samples", samples)
-    object.__setattr__(tr, "dt_s", dt_s)
-    object.__setattr__(tr, "layout", layout)
-    object.__setattr__(tr, "t0_s", t0_s)
-    object.__setattr__(tr, "extras", extras)
+    d = tr.__dict__  # the frozen dataclass's fields, set directly (no per-field object.__setattr__ call)
+    d["samples"] = samples
+    d["dt_s"] = dt_s
+    d["layout"] = layout
+    d["t0_s"] = t0_s
+    d["extras"] = extras
     return tr

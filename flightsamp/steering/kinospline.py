@@ -353,7 +353,8 @@ class Kinospline(LocalTrajectory):
 
         Axes 0–2 (as many as there are, up to three) fill pos/vel/acc of
         :data:`~flightsamp.layout.QUADROTOR_DESIRED`; ``yaw_axis`` (default: axis 3 when there are four
-        axes) gives yaw and yaw_rate. Extras: ``"jerk"``, ``"snap"`` (N, 3), ``"yaw_acc"`` (N,), ``"time"``.
+        axes; a negative index: none) gives yaw and yaw_rate; an index ≥ the number of axes is a ValueError.
+        Extras: ``"jerk"``, ``"snap"`` (N, 3), ``"yaw_acc"`` (N,), ``"time"``.
         """
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive, got {dt}")
@@ -363,6 +364,8 @@ class Kinospline(LocalTrajectory):
             yaw_axis = 3 if na >= 4 else -1
             pos_axes = _POS_AXES.get(na)
         else:
+            if yaw_axis >= na:
+                raise ValueError(f"yaw_axis must be below the number of axes ({na}), got {yaw_axis}")
             pos_axes = None
         if pos_axes is None:
             pos_axes = np.array([i for i in range(na) if i != yaw_axis][:3], dtype=np.int64)
@@ -379,17 +382,6 @@ class Kinospline(LocalTrajectory):
         if yaw_axis >= 0:
             extras["yaw_acc"] = yaw_acc
         return _desired_unchecked(q, float(dt), _LAY, 0.0, extras)
-
-
-_first_steer = True
-
-
-def _announce_compile() -> None:
-    """Before the first :func:`steer` of the process: say that the kinospline kernels compile when numba has not
-    cached them (:func:`_kinospline.announce_compile_once`)."""
-    global _first_steer
-    _first_steer = False
-    _k.announce_compile_once()
 
 
 def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
@@ -415,8 +407,7 @@ def steer(start, goal, limits=DEFAULT_LIMITS) -> Kinospline:
     ValueError
         On infeasible boundary states (see :func:`solve_axis`) or mismatched shapes.
     """
-    if _first_steer:
-        _announce_compile()
+    _k.announce_compile_once()  # says, the first time, that the kernels compile when numba has not cached them
     n = start.shape[0] if type(start) is np.ndarray and start.ndim == 2 else -1
     if (
         n > 0

@@ -37,7 +37,6 @@ def test_the_first_steer_announces_an_uncached_compile(monkeypatch, caplog):
 
     monkeypatch.setattr(_kinospline, "numba_cached", lambda path: False)
     monkeypatch.setattr(_kinospline, "_announced", type(_kinospline._announced)())
-    monkeypatch.setattr(kinospline, "_first_steer", True)
     start, goal = np.zeros((4, 3)), np.zeros((4, 3))
     goal[:, 0] = 1.0
     with caplog.at_level(logging.INFO, logger="flightsamp"):

@@ -52,8 +52,8 @@ Modules
 * ``duration_set`` — the F3 duration set of one axis.  ``sync`` — the synchronisation of several axes.
 * ``evaluate`` — knots, evaluation and the one-call fast paths.  ``truncate`` — zero-jerk truncation.
 
-Every kernel is ``njit(cache=True)``; :func:`steer_knots`, :func:`truncated_zero_jerk` and :func:`sample_desired`
-are Python functions over kernels (a kernel that calls another links the callee's compiled library and LLVM
+Every kernel is ``njit(cache=True)``; :func:`steer_knots` and :func:`truncated_zero_jerk` are Python functions over
+kernels (a kernel that calls another links the callee's compiled library and LLVM
 optimises all of it again, so a thin jitted wrapper around the solver costs its whole optimisation once more at
 the first run). numba stores a caller's cache entry with the callees it compiled in, and
 checks only the caller's own source file for changes: after editing a module here, delete the ``__pycache__``
@@ -93,14 +93,21 @@ __all__ = [
 ]
 
 
-_announced = threading.Event()
+#: Whether :func:`announce_compile_once` has run in this process (the one flag of the announcement).
+_announced = False
+_announce_lock = threading.Lock()
 
 
 def announce_compile_once() -> None:
     """Says (once per process, :func:`flightsamp.sensitivity.codegen.announce_compile`) that the kinospline kernels
     compile, when numba's cache holds none of the synchronisation's entry point yet (``sync.*.nbi`` in this package's
-    ``__pycache__``)."""
-    if not _announced.is_set():
-        _announced.set()
-        if not numba_cached(Path(__file__).with_name("sync.py")):
-            announce_compile("the kinospline steering kernels", COMPILE_ESTIMATE_S["kinospline"])
+    ``__pycache__``). Called before every steer: after the first call it only reads :data:`_announced`."""
+    global _announced
+    if _announced:
+        return
+    with _announce_lock:
+        if _announced:
+            return
+        _announced = True
+    if not numba_cached(Path(__file__).with_name("sync.py")):
+        announce_compile("the kinospline steering kernels", COMPILE_ESTIMATE_S["kinospline"])

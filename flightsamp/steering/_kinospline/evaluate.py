@@ -112,88 +112,59 @@ def end_states(tks, sts, snaps, t):
 
 
 @njit(cache=True)
-def _fill_axis(tk, st, snap, t_end, dt, n, qb, qstride, qcols, eb, estride, ecols):
-    """Axis (x, v, a, j, s) on t = m·dt (clamped to [0, t_end]) into qb[m·qstride + qcols[c]] and
-    eb[m·estride + ecols[c]] for each of the five quantities c (a column < 0: not written there).
-
-    The times increase, so the piece index only moves forward.
-    """
-    kk = 0
-    t_end = min(t_end, tk[NPIECE])
-    val = np.empty(5)
-    for m in range(n):
-        t = min(max(dt * m, 0.0), t_end)
-        while kk < NPIECE and not (tk[kk + 1] > tk[kk] and t <= tk[kk + 1]):
-            kk += 1
-        if kk < NPIECE:
-            s = snap[kk]
-            x, v, a, j = _prop(st[kk, 0], st[kk, 1], st[kk, 2], st[kk, 3], s, t - tk[kk])
-        else:
-            s = 0.0
-            x, v, a, j = _prop(st[NPIECE, 0], st[NPIECE, 1], st[NPIECE, 2], st[NPIECE, 3], 0.0, t - tk[NPIECE])
-        val[0] = x
-        val[1] = v
-        val[2] = a
-        val[3] = j
-        val[4] = s
-        for c in range(5):
-            if qcols[c] >= 0:
-                qb[m * qstride + qcols[c]] = val[c]
-            if ecols[c] >= 0:
-                eb[m * estride + ecols[c]] = val[c]
-
-
 def sample_desired(tks, sts, snaps, t_end, dt, n, pos_axes, yaw_axis, lay, buf):
-    """Desired states on t = m·dt (clamped to t_end) into the flat buffer buf, length n·(size + 8).
+    """Desired states on t = m·dt, m = 0 … n−1 (clamped to [0, t_end]), into the flat buffer buf, length n·(size + 8).
 
-    lay = (size, pos, vel, acc, yaw, yaw_rate) offsets (int64 array). buf holds, one after the other, q (n, size),
-    jerk (n, 3), snap (n, 3), yaw_acc (n,) and time (n,), each C-contiguous. A Python function calling the kernels
-    :func:`_fill_axis` and :func:`_fill_snap` per axis: a kernel calling them would link and re-optimise them once
-    more.
+    lay = (size, pos, vel, acc, yaw, yaw_rate) offsets (int64 array); pos_axes (int64) the axes of x, y, z (up to
+    three), yaw_axis the axis of ψ (< 0: none; it must be < the number of axes). buf holds, one after the other,
+    q (n, size), jerk (n, 3), snap (n, 3), yaw_acc (n,) and time (n,), each C-contiguous; what no axis fills is 0.
+    Axis c of pos_axes gives (x, v, a) to q's pos/vel/acc column c, its jerk and snap to column c of jerk and snap;
+    the yaw axis gives (ψ, ψ', ψ'') to yaw, yaw_rate and yaw_acc. One kernel over every axis, calling only
+    :func:`~.common._prop`; element loops, no slice assignment (whose shape check compiles numba's error
+    formatting).
     """
-    t_end = float(t_end)
-    dt = float(dt)
-    n = int(n)
-    size = int(lay[0])
+    size = lay[0]
     nq = n * size
-    buf[:] = 0.0
-    qb = buf[:nq]
-    jb = buf[nq : nq + 3 * n]
-    sb = buf[nq + 3 * n : nq + 6 * n]
-    yb = buf[nq + 6 * n : nq + 7 * n]
-    qc = np.empty(5, np.int64)
-    ec = np.empty(5, np.int64)
-    for c in range(pos_axes.shape[0]):
-        i = int(pos_axes[c])
-        qc[0] = lay[1] + c
-        qc[1] = lay[2] + c
-        qc[2] = lay[3] + c
-        qc[3] = -1
-        qc[4] = -1
-        ec[:] = -1
-        ec[3] = c
-        _fill_axis(tks[i], sts[i], snaps[i], t_end, dt, n, qb, size, qc, jb, 3, ec)
-        _fill_snap(tks[i], snaps[i], t_end, dt, n, sb, 3, c)
-    if yaw_axis >= 0:
-        qc[:] = -1
-        qc[0] = lay[4]
-        qc[1] = lay[5]
-        ec[:] = -1
-        ec[2] = 0
-        _fill_axis(tks[yaw_axis], sts[yaw_axis], snaps[yaw_axis], t_end, dt, n, qb, size, qc, yb, 1, ec)
-    buf[nq + 7 * n :] = dt * np.arange(n, dtype=np.int64)
-
-
-@njit(cache=True)
-def _fill_snap(tk, snap, t_end, dt, n, out, stride, col):
-    """The snap of one axis on t = m·dt (clamped) into out[m·stride + col] (piecewise constant)."""
-    kk = 0
-    t_end = min(t_end, tk[NPIECE])
+    for m in range(buf.shape[0]):
+        buf[m] = 0.0
+    n_pos = pos_axes.shape[0]
+    for c in range(n_pos + 1):
+        if c < n_pos:
+            i = pos_axes[c]
+        elif yaw_axis >= 0:
+            i = yaw_axis
+        else:
+            break
+        tk = tks[i]
+        st = sts[i]
+        snap = snaps[i]
+        te = min(t_end, tk[NPIECE])
+        kk = 0
+        for m in range(n):
+            # the times increase, so the piece index only moves forward
+            t = min(max(dt * m, 0.0), te)
+            while kk < NPIECE and not (tk[kk + 1] > tk[kk] and t <= tk[kk + 1]):
+                kk += 1
+            if kk < NPIECE:
+                s = snap[kk]
+                x, v, a, j = _prop(st[kk, 0], st[kk, 1], st[kk, 2], st[kk, 3], s, t - tk[kk])
+            else:
+                s = 0.0
+                x, v, a, j = _prop(st[NPIECE, 0], st[NPIECE, 1], st[NPIECE, 2], st[NPIECE, 3], 0.0, t - tk[NPIECE])
+            if c < n_pos:
+                q = m * size
+                buf[q + lay[1] + c] = x
+                buf[q + lay[2] + c] = v
+                buf[q + lay[3] + c] = a
+                buf[nq + 3 * m + c] = j
+                buf[nq + 3 * n + 3 * m + c] = s
+            else:
+                q = m * size
+                buf[q + lay[4]] = x
+                buf[q + lay[5]] = v
+                buf[nq + 6 * n + m] = a
     for m in range(n):
-        t = min(max(dt * m, 0.0), t_end)
-        while kk < NPIECE and not (tk[kk + 1] > tk[kk] and t <= tk[kk + 1]):
-            kk += 1
-        out[m * stride + col] = snap[kk] if kk < NPIECE else 0.0
+        buf[nq + 7 * n + m] = dt * m
 
 
 @njit(cache=True)
