@@ -12,6 +12,11 @@ Numbers (µs of process CPU time per call, median over the cases of the best of 
 * ``kinospline_4axis_solve_us`` / ``ruckig_4axis_solve_us`` — the same without sampling;
 * ``kinospline_4axis_zero_jerk_us`` — as ``kinospline_4axis_us`` with the tree-extension cut
   ``truncated(1.0, zero_jerk=True)`` (zero jerk at the new end; absent on older versions);
+* ``kinospline_sample_us`` — ``Kinospline.sample`` alone on the 1 s zero-jerk cut of each case's kinospline (those
+  lasting 1 s or more) at dt = 1/65 s (66 desired states, as an edge sampled at the integrator's step); beside it, in the same run,
+  ``ruckig_sample_us`` — 66 ``at_time`` samples of ruckig's trajectory of the same case over its first second, and
+  ``numpy_cumsum_us`` — ``np.cumsum`` of a (66, 19) float64 array (the size of the sampled output: a plain numpy
+  operation as the machine's speed unit); ``kinospline_sample_over_numpy`` — the ratio of the first and the last;
 * ``dubins_us`` — shortest of the six words + truncation to 1 m + sampling at 0.05 s;
 * ``sync_over_bruteforce_max`` — the synchronised duration of ``steer`` over the smallest common
   duration found by a brute-force scan (``tests/steering/kino_reference.py``: every axis tested on
@@ -168,6 +173,21 @@ def main(argv=None) -> dict:
         ruckig_solve(s, g)
         ratio_t.append(kinospline.steer(s, g, lims).duration / traj.duration)
 
+    n_sample = 66
+    dt_sample = 1.0 / (n_sample - 1)
+    t_sample = dt_sample * np.arange(n_sample)
+    out_like = np.ones((n_sample, 19))
+    ks_sample, rk_sample, np_ref = [], [], []
+    for s, g in cases:
+        edge = kinospline.steer(s, g, lims).truncated(1.0, zero_jerk=True)
+        if len(edge.sample(dt_sample)) != n_sample:  # a kinospline shorter than 1 s
+            continue
+        ks_sample.append(_time(lambda edge=edge: edge.sample(dt_sample), args.repeat))
+        ruckig_solve(s, g)
+        end = traj.duration
+        rk_sample.append(_time(lambda end=end: [traj.at_time(min(t, end)) for t in t_sample], args.repeat))
+        np_ref.append(_time(lambda: np.cumsum(out_like, axis=0), args.repeat))
+
     dub = []
     for _ in range(args.cases):
         a = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi)])
@@ -183,6 +203,10 @@ def main(argv=None) -> dict:
         "kinospline_4axis_solve_us": float(np.median(ks_solve)),
         **({"kinospline_4axis_zero_jerk_us": float(np.median(ks_zj))} if zero_jerk else {}),
         "ruckig_4axis_solve_us": float(np.median(rk_solve)),
+        "kinospline_sample_us": float(np.median(ks_sample)),
+        "ruckig_sample_us": float(np.median(rk_sample)),
+        "numpy_cumsum_us": float(np.median(np_ref)),
+        "kinospline_sample_over_numpy": float(np.median(ks_sample) / np.median(np_ref)),
         "dubins_us": float(np.median(dub)),
         "kinospline_4axis_p90_us": float(np.percentile(ks, 90)),
         "duration_over_ruckig_median": float(np.median(ratio_t)),
