@@ -77,68 +77,87 @@ def _grid_dt(flights) -> float:
     return float(np.median(steps))
 
 
+def bin_bound(ks: list[np.ndarray], devs_m: list[np.ndarray], target: float, time_limit_s: float = 120.0) -> dict:
+    """The programme of the module doc over arbitrary bins: ``ks[f]`` (N_f,) the bin (0…K−1) of each sample of flight
+    f, one radius per bin and axis shared by every flight given; ``devs_m[f]`` (N_f, 3) deviations, m.
+
+    Before HiGHS runs, each radius is bounded below by what the budget alone forces: at most ⌊(1 − target) N_f⌋ of
+    flight f's samples lie outside, so r_b,a is at least the (⌊(1 − target) N_f⌋ + 1)-th largest |d_f,i,a| of flight f
+    in bin b, for every f. A sample inside those lower bounds on all three axes never needs to be left outside: its
+    z is fixed at 0 and its rows dropped. Both steps keep the programme's optimum.
+
+    Returns {radius (K, 3) m, grid_k (the ``ks``), outside (per flight, (N_f,) bool), total (Σ over the flights'
+    samples and axes of the radius, m), total_lower (proven bound of it), optimal}."""
+    ks = [np.asarray(k, dtype=np.int64) for k in ks]
+    absd = [np.abs(np.asarray(d, dtype=float)) for d in devs_m]
+    K = max(int(k.max()) for k in ks) + 1
+    count = np.zeros(K)
+    for k in ks:
+        np.add.at(count, k, 1.0)
+    allowed = [int(np.floor((1 - target) * len(k) + 1e-9)) for k in ks]
+    r_lb = np.zeros((K, 3))
+    for k, a, m in zip(ks, absd, allowed):
+        for b in np.unique(k):
+            ab = a[k == b]
+            if len(ab) > m:
+                r_lb[b] = np.maximum(r_lb[b], -np.partition(-ab, m, axis=0)[m])
+    live = [np.flatnonzero(np.any(a > r_lb[k], axis=1)) for k, a in zip(ks, absd)]
+    n_z = sum(len(v) for v in live)
+    n_r = 3 * K
+    rows, cols, vals, lb = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)], [np.zeros(0)], [np.zeros(0)]
+    z0 = 0
+    row = 0
+    for k, a, v in zip(ks, absd, live):
+        for ax in range(3):
+            sel = np.flatnonzero(a[v, ax] > r_lb[k[v], ax])
+            idx = row + np.arange(len(sel))
+            rows += [idx, idx]
+            cols += [3 * k[v[sel]] + ax, n_r + z0 + sel]
+            vals += [np.ones(len(sel)), a[v[sel], ax]]
+            lb.append(a[v[sel], ax])
+            row += len(sel)
+        z0 += len(v)
+    A = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(row, n_r + n_z)).tocsr()
+    # one budget row per flight
+    brow = np.repeat(np.arange(len(ks)), [len(v) for v in live])
+    Bm = coo_matrix((np.ones(n_z), (brow, n_r + np.arange(n_z))), shape=(len(ks), n_r + n_z)).tocsr()
+    c = np.concatenate([np.repeat(count, 3), np.zeros(n_z)])
+    integrality = np.concatenate([np.zeros(n_r), np.ones(n_z)])
+    res = milp(c, integrality=integrality,
+               bounds=Bounds(np.concatenate([r_lb.ravel(), np.zeros(n_z)]), np.concatenate([np.full(n_r, np.inf), np.ones(n_z)])),
+               constraints=[LinearConstraint(A, np.concatenate(lb), np.inf), LinearConstraint(Bm, -np.inf, np.array(allowed, float))],
+               options={"time_limit": float(time_limit_s), "mip_rel_gap": 1e-6})
+    if res.x is None:
+        raise ValueError(f"tube bound: the programme found no solution ({res.message})")
+    z = np.rint(res.x[n_r:]).astype(bool)
+    outside = []
+    for k, v, zf in zip(ks, live, np.split(z, np.cumsum([len(v) for v in live])[:-1])):
+        o = np.zeros(len(k), dtype=bool)
+        o[v[zf]] = True
+        outside.append(o)
+    # the exact radius of that choice: the largest |deviation| kept in each bin and axis
+    radius = np.zeros((K, 3))
+    for k, a, o in zip(ks, absd, outside):
+        np.maximum.at(radius, k[~o], a[~o])
+    total = float(sum(radius[k].sum() for k in ks))
+    lower = getattr(res, "mip_dual_bound", None)
+    optimal = res.status == 0
+    lower = total if optimal or lower is None or not np.isfinite(lower) else min(float(lower), total)
+    return {"radius": radius, "grid_k": ks, "outside": outside, "total": total, "total_lower": lower, "optimal": optimal}
+
+
 def group_bound(times_s: list[np.ndarray], devs_m: list[np.ndarray], target: float, dt_s: float,
                 time_limit_s: float = 120.0, constant: bool = False) -> dict:
     """The programme of the module doc for one group: ``times_s[f]`` (N_f,) sample times, s, ``devs_m[f]`` (N_f, 3)
     deviations, m; ``constant``: one radius per axis for the whole group (every sample on one grid point).
-    Returns {radius (K, 3) m on the grid, grid_k (per flight, (N_f,) grid index), outside (per flight, (N_f,) bool),
-    total (Σ over the flights' samples and axes of the radius, m), total_lower (proven bound of it),
-    optimal}."""
+    Returns :func:`bin_bound`'s dict, ``radius`` (K, 3) m on the grid, ``grid_k`` per flight its (N_f,) grid index."""
     if constant:
         ks = [np.zeros(len(t), dtype=np.int64) for t in times_s]
     else:
         ks = [np.rint(np.asarray(t) / dt_s).astype(np.int64) for t in times_s]
         k0 = min(int(k.min()) for k in ks)
         ks = [k - k0 for k in ks]
-    K = max(int(k.max()) for k in ks) + 1
-    count = np.zeros(K)
-    for k in ks:
-        np.add.at(count, k, 1.0)
-    n_z = sum(len(k) for k in ks)
-    n_r = 3 * K
-    rows, cols, vals, lb = [], [], [], []
-    z0 = 0
-    row = 0
-    for k, d in zip(ks, devs_m):
-        a = np.abs(np.asarray(d, dtype=float))
-        n = len(k)
-        for ax in range(3):
-            live = np.flatnonzero(a[:, ax] > 0)
-            idx = row + np.arange(len(live))
-            rows += [idx, idx]
-            cols += [3 * k[live] + ax, n_r + z0 + live]
-            vals += [np.ones(len(live)), a[live, ax]]
-            lb.append(a[live, ax])
-            row += len(live)
-        z0 += n
-    A = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(row, n_r + n_z)).tocsr()
-    # one budget row per flight
-    brow, bcol = [], []
-    z0 = 0
-    for f, k in enumerate(ks):
-        brow.append(np.full(len(k), f))
-        bcol.append(n_r + z0 + np.arange(len(k)))
-        z0 += len(k)
-    Bm = coo_matrix((np.ones(n_z), (np.concatenate(brow), np.concatenate(bcol))), shape=(len(ks), n_r + n_z)).tocsr()
-    allowed = np.array([np.floor((1 - target) * len(k) + 1e-9) for k in ks])
-    c = np.concatenate([np.repeat(count, 3), np.zeros(n_z)])
-    integrality = np.concatenate([np.zeros(n_r), np.ones(n_z)])
-    res = milp(c, integrality=integrality, bounds=Bounds(np.zeros(n_r + n_z), np.concatenate([np.full(n_r, np.inf), np.ones(n_z)])),
-               constraints=[LinearConstraint(A, np.concatenate(lb), np.inf), LinearConstraint(Bm, -np.inf, allowed)],
-               options={"time_limit": float(time_limit_s), "mip_rel_gap": 1e-6})
-    if res.x is None:
-        raise ValueError(f"free-radius tube bound: the programme found no solution ({res.message})")
-    z = np.rint(res.x[n_r:]).astype(bool)
-    outside = np.split(z, np.cumsum([len(k) for k in ks])[:-1])
-    # the exact radius of that choice: the largest |deviation| kept at each grid point and axis
-    radius = np.zeros((K, 3))
-    for k, d, o in zip(ks, devs_m, outside):
-        np.maximum.at(radius, k[~o], np.abs(np.asarray(d))[~o])
-    total = float(sum(radius[k].sum() for k in ks))
-    lower = getattr(res, "mip_dual_bound", None)
-    optimal = res.status == 0
-    lower = total if optimal or lower is None or not np.isfinite(lower) else min(float(lower), total)
-    return {"radius": radius, "grid_k": ks, "outside": outside, "total": total, "total_lower": lower, "optimal": optimal}
+    return bin_bound(ks, devs_m, target, time_limit_s)
 
 
 def free_tube_bound(flights, target: float = 0.95, dt_s: float | None = None, time_limit_s: float = 120.0,
