@@ -312,8 +312,11 @@ class CentreOffsetSearch:
     Attributes
     ----------
     offset_m : (x, y, z) m, world axes: the best offset found.
-    ratio : float  its tube's pooled mean radius / RMS of (deviation − offset).
+    ratio : float  its tube's pooled mean radius / RMS deviation (of d − offset for ``denominator`` ``centre``, of the
+        deviations as given for ``given``).
     ratio_lower : float  the proven bound of that ratio at that offset (HiGHS), not over all offsets.
+    denominator : str  what the RMS deviation is measured from.
+    at_edge : bool  the best offset lies on the searched span's edge on some axis (the best may lie beyond).
     start_m : (x, y, z) m, the pooled median deviation the search started from.
     ratio_at_zero : float  the ratio at offset 0 (the centre as given).
     evaluations : int  programmes solved.
@@ -327,23 +330,36 @@ class CentreOffsetSearch:
     ratio_at_zero: float
     evaluations: int
     bound: TubeBound
+    denominator: str = "centre"
+    at_edge: bool = False
 
     def as_dict(self) -> dict:
         return {"offset_m": list(self.offset_m), "ratio": self.ratio, "ratio_lower": self.ratio_lower,
                 "start_m": list(self.start_m), "ratio_at_zero": self.ratio_at_zero, "evaluations": self.evaluations,
-                "search": True, "bound": self.bound.as_dict()}
+                "denominator": self.denominator, "at_edge": self.at_edge, "search": True, "bound": self.bound.as_dict()}
 
 
 def best_centre_offset(flights, target: float = 0.95, radius: str = "box", shared: bool = True, span_m: float = 0.03,
                        grid: int = 7, tol_m: float = 1e-3, sweeps: int = 2, time_bin_s: float = 1.0,
-                       time_limit_s: float = 60.0) -> CentreOffsetSearch:
-    """The constant centre offset c (3,) m, one for all the flights, that gives the smallest :func:`tube_bound` ratio
-    (mean radius / RMS of d − c), by coordinate search from the pooled median deviation: per axis in turn, ``grid``
-    points over median ± ``span_m``, then golden-section search to ``tol_m`` in the bracket around the best of them;
-    ``sweeps`` passes over the three axes. The ratio need not be unimodal in c: the result is the best found, an
-    upper estimate of the best offset's ratio, not a bound over all offsets."""
+                       time_limit_s: float = 60.0, denominator: str = "centre") -> CentreOffsetSearch:
+    """The constant centre offset c (3,) m, one for all the flights, that gives the smallest :func:`tube_bound` ratio,
+    by coordinate search from the pooled median deviation: per axis in turn, ``grid`` points over median ± ``span_m``,
+    then golden-section search to ``tol_m`` in the bracket around the best of them; ``sweeps`` passes over the three
+    axes. The ratio need not be unimodal in c: the result is the best found in the span, an upper estimate of the
+    best offset's ratio there, not a bound over all offsets.
+
+    ``denominator``: ``centre`` judges mean radius / RMS of (d − c), the deviation from the tube's centre; this ratio
+    tends to Σ_a |c_a| / √(3 Σ_a c_a²) ≤ 1 as the centre moves away from every sample (radius and RMS grow alike), so
+    it rewards a far centre and only its value inside the span means anything. ``given``: mean radius / RMS of d, the
+    deviation from the centre the flights came with, a fixed denominator: the offset then only narrows the tube."""
     if grid < 3 or sweeps < 1 or not (span_m > 0 and tol_m > 0):
         raise ValueError("offset search needs grid >= 3, sweeps >= 1, span_m > 0 and tol_m > 0")
+    if denominator not in ("centre", "given"):
+        raise ValueError(f"offset search denominator must be 'centre' or 'given', got {denominator!r}")
+    rms_given = float(np.sqrt(np.mean(np.concatenate([np.asarray(f.dev_m, dtype=float).ravel() for f in flights]) ** 2)))
+
+    def score(b: TubeBound) -> float:
+        return b.ratio if denominator == "centre" else b.mean_radius_m / rms_given
     memo: dict[tuple, TubeBound] = {}
 
     def at(c) -> TubeBound:
@@ -362,7 +378,7 @@ def best_centre_offset(flights, target: float = 0.95, radius: str = "box", share
             def ratio(x, ax=ax):
                 c = best.copy()
                 c[ax] = x
-                return at(c).ratio
+                return score(at(c))
 
             xs = start[ax] + np.linspace(-span_m, span_m, grid)
             vals = [ratio(x) for x in xs]
@@ -382,8 +398,10 @@ def best_centre_offset(flights, target: float = 0.95, radius: str = "box", share
             cand = {xs[i]: vals[i], a: fa, b: fb, best[ax]: ratio(best[ax])}
             best[ax] = min(cand, key=cand.get)
     b = at(best)
-    if zero.ratio < b.ratio:
+    if score(zero) < score(b):
         best, b = np.zeros(3), zero
-    return CentreOffsetSearch(offset_m=tuple(float(x) for x in best), ratio=b.ratio, ratio_lower=b.ratio_lower,
-                              start_m=tuple(float(x) for x in start), ratio_at_zero=zero.ratio, evaluations=len(memo),
-                              bound=b)
+    at_edge = bool(np.any(np.abs(np.abs(best - start) - span_m) < tol_m)) and score(b) < score(zero)
+    scale = 1.0 if denominator == "centre" else b.rms_deviation_m / rms_given
+    return CentreOffsetSearch(offset_m=tuple(float(x) for x in best), ratio=score(b), ratio_lower=b.ratio_lower * scale,
+                              start_m=tuple(float(x) for x in start), ratio_at_zero=score(zero), evaluations=len(memo),
+                              bound=b, denominator=denominator, at_edge=at_edge)
