@@ -18,23 +18,25 @@ def _flight(name, dev, speed, dt=0.05, t0=0.0):
 
 
 def test_phase_tube_follows_hover_and_fast_transit_and_spends_the_budget_where_it_pays():
-    # one flight, 10 hover samples (|d| 1 cm, one 5 cm spike) then 10 fast-transit samples (|d| 3 cm, one 4 cm spike);
-    # 1 sample may lie outside (target 0.95 of 20). Leaving the hover spike out saves 4 cm × 10 samples, the fast one
-    # 1 cm × 10: the best phase tube is 1 cm in hover and 4 cm in fast transit, mean (10 + 40) / 20 = 2.5 cm; the best
-    # box leaves the 5 cm spike out and is 4 cm everywhere
-    d = np.concatenate([np.full((10, 3), 0.01), np.full((10, 3), -0.03)])
-    d[4] = 0.05
-    d[15] = -0.04
-    speed = np.r_[np.zeros(10), np.full(10, 1.0)]
+    # one flight, 12 hover samples (|d| 1 cm, one 3 cm spike) then 8 fast-transit samples (|d| 3 cm, one 5.5 cm
+    # spike); 1 sample may lie outside (target 0.95 of 20). Leaving the hover spike out saves 2 cm × 12 samples, the
+    # fast one 2.5 cm × 8: the best phase tube is 1 cm in hover and 5.5 cm in fast transit, mean (12 + 44) / 20 =
+    # 2.8 cm (the other choice: 3 cm); the best box leaves the 5.5 cm spike out and is 3 cm everywhere
+    d = np.concatenate([np.full((12, 3), 0.01), np.full((8, 3), -0.03)])
+    d[4] = 0.03
+    d[15] = -0.055
+    speed = np.r_[np.zeros(12), np.full(8, 1.0)]
     fl = [_flight("exp/A/0", d, speed)]
     phase = tube_bound(fl, 0.95, "phase")
     box = tube_bound(fl, 0.95, "box")
     assert phase.optimal and box.optimal
-    assert phase.mean_radius_m == pytest.approx(0.025)
-    assert box.mean_radius_m == pytest.approx(0.04)
-    assert phase.groups["exp/A"]["radius_m"] == {"hover": pytest.approx([0.01] * 3), "fast_transit": pytest.approx([0.04] * 3)}
+    assert phase.mean_radius_m == pytest.approx(0.028)
+    assert box.mean_radius_m == pytest.approx(0.03)
+    assert phase.groups["exp/A"]["radius_m"] == {"hover": pytest.approx([0.01] * 3),
+                                                 "fast_transit": pytest.approx([0.055] * 3)}
     assert phase.ratio_lower == pytest.approx(phase.ratio)
-    assert phase.ratio == pytest.approx(0.025 / np.sqrt(np.mean(d ** 2)))
+    assert phase.ratio == pytest.approx(0.028 / np.sqrt(np.mean(d ** 2)))
+    assert phase.coverage["exp/A/0"] == pytest.approx(0.95)
 
 
 def test_shared_phase_tube_takes_the_larger_experiment_per_phase():
