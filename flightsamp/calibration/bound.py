@@ -39,6 +39,7 @@ import numpy as np
 from scipy.optimize import Bounds, LinearConstraint, milp
 from scipy.sparse import coo_matrix
 
+from flightsamp.calibration.crossval import PHASES, flight_phases
 from flightsamp.calibration.flights import group_indices
 
 
@@ -186,8 +187,6 @@ RADIUS_KINDS = ("free", "box", "phase", "phase_time")
 
 def _phase_index(f) -> np.ndarray:
     """(N,) index into :data:`~flightsamp.calibration.crossval.PHASES` of each sample's reference-speed phase."""
-    from flightsamp.calibration.crossval import PHASES, flight_phases
-
     masks = flight_phases(f)
     if not masks:
         raise ValueError(f"{f.name}: a phase tube needs the reference speed at the samples (ref_speed_m_s)")
@@ -210,8 +209,6 @@ def _bins(fl, kind: str, dt_s: float, time_bin_s: float) -> list[np.ndarray]:
     ph = [_phase_index(f) for f in fl]
     if kind == "phase":
         return ph
-    from flightsamp.calibration.crossval import PHASES
-
     tb = [np.floor((np.asarray(f.time_s) - f.time_s[0]) / time_bin_s + 1e-9).astype(np.int64) for f in fl]
     return [len(PHASES) * t + p for t, p in zip(tb, ph)]
 
@@ -264,14 +261,12 @@ def tube_bound(flights, target: float = 0.95, radius: str = "free", shared: bool
         total += sol["total"]
         lower += sol["total_lower"]
         optimal &= bool(sol["optimal"])
-    where = {}   # flight index → (its radius at each sample (N, 3))
+    where = {}   # flight index → its radius at each sample, (N, 3) m
     for g, (idx, sol) in sols.items():
         for i, k in zip(idx, sol["grid_k"]):
             where[i] = sol["radius"][k]
             coverage[flights[i].name] = float(np.mean(np.all(np.abs(devs[i]) <= where[i], axis=1)))
         if radius in ("box", "phase"):
-            from flightsamp.calibration.crossval import PHASES
-
             names = ("all",) if radius == "box" else tuple(PHASES)
             present = np.zeros(len(names), dtype=bool)
             for k in sol["grid_k"]:
