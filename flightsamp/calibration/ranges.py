@@ -323,15 +323,22 @@ def leave_one_out(flights: list[FlightSensitivity], target: float = 0.95, **fit_
     out = {}
     for i, f in enumerate(flights):
         fit = fit_ranges(flights[:i] + flights[i + 1 :], target, **fit_kw)
-        pc = f.coverage(np.zeros_like(fit.theta))
-        f = fit.held_out(f)
-        out[f.name] = {
-            "coverage": f.coverage(fit.theta),
-            "parametric_coverage": pc,
-            "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
-            "margin": fit.margin,
-            "ranges": fit.ranges,
-        }
+        out[f.name] = _held_out_report(fit, f)
+    return out
+
+
+def _held_out_report(fit: RangeFit, flight: FlightSensitivity, with_delay: bool = False) -> dict:
+    """One leave-one-out fold's report on the flight it left out: ``coverage`` of the fold's tubes (measured from the
+    fold's centre), ``parametric_coverage`` (the parametric tubes alone, from the nominal), ``mean_radius_over_rms_dev``
+    (m / m), ``margin``, ``reference_delay_s`` (s; only ``with_delay``) and ``ranges`` of the fold's fit."""
+    pc = flight.coverage(np.zeros_like(fit.theta))
+    f = fit.held_out(flight)
+    out = {"coverage": f.coverage(fit.theta), "parametric_coverage": pc,
+           "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
+           "margin": fit.margin}
+    if with_delay:
+        out["reference_delay_s"] = fit.reference_delay_s
+    out["ranges"] = fit.ranges
     return out
 
 
@@ -371,14 +378,7 @@ def leave_one_out_calibration(candidates: dict[float, list[FlightSensitivity]], 
     for i in range(n):
         fit = calibrate_ranges({t: fl[:i] + fl[i + 1 :] for t, fl in candidates.items()}, target, **kw)
         f = candidates[fit.reference_delay_s][i]
-        pc = f.coverage(np.zeros_like(fit.theta))
-        f = fit.held_out(f)
-        out[f.name] = {
-            "coverage": f.coverage(fit.theta),
-            "parametric_coverage": pc,
-            "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
-            "margin": fit.margin, "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges,
-        }
+        out[f.name] = _held_out_report(fit, f, with_delay=True)
         if progress is not None:
             progress(i + 1, n)
     return out

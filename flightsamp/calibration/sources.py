@@ -109,11 +109,20 @@ SOURCE_SETS: dict[str, dict] = {
 }
 
 
-def source_model(sources: str = "shaped", parametric: str = "thesis", centre: str = "nominal") -> dict:
+def default_parametric(sources: str = "shaped") -> str:
+    """The parametric model of ``sources`` when none is named (``calibrate --parametric``'s default): "fitted", but
+    "thesis" for the "legacy" source set, which has no fitted parametric sources."""
+    return "thesis" if sources == "legacy" else "fitted"
+
+
+def source_model(sources: str = "shaped", parametric: str | None = None, centre: str = "nominal") -> dict:
     """The :func:`~flightsamp.calibration.flights.flight_sensitivity` keywords of a source model: ``sources`` a key of
-    :data:`SOURCE_SETS`; ``parametric`` "thesis" (the thesis's ranges kept as a floor) or "fitted"
-    (:func:`with_fitted_parametric`, no parametric floor); ``centre`` "nominal" or "fitted" (the
+    :data:`SOURCE_SETS`; ``parametric`` "fitted" (:func:`with_fitted_parametric`: the thesis's parametric sources fitted
+    like the others, no parametric floor) or "thesis" (the thesis's ranges kept as a floor: every tube contains the
+    thesis's parametric tube); None: :func:`default_parametric`; ``centre`` "nominal" or "fitted" (the
     :data:`CENTRE_SOURCES` columns a fit moves the centre with). ``calibrate --sources/--parametric/--centre``."""
+    if parametric is None:
+        parametric = default_parametric(sources)
     for what, value, choices in (("source model", sources, tuple(SOURCE_SETS)), ("parametric model", parametric,
                                  ("thesis", "fitted")), ("centre", centre, ("nominal", "fitted"))):
         if value not in choices:

@@ -22,6 +22,14 @@ PARAMETRIC_CHOICES = ("thesis", "fitted")
 CENTRE_CHOICES = ("nominal", "fitted")
 CV_MARGINS = ("loo", "group-loo", "group-l2o")
 
+#: The fewest logs (``loo``) or experiments (``group-loo``, ``group-l2o``: variant folders) a fit with each
+#: cross-validated ``--margin`` needs: its inner folds leave one log, one experiment or two out and fit on at least two
+#: (:func:`flightsamp.calibration.ranges.loo_margin`, :func:`~flightsamp.calibration.ranges.group_loo_margin`). The
+#: folds of the cross-validation reported fit on one experiment or one log fewer, so they need one more
+#: (:func:`_fold_shortfall`).
+MARGIN_MINIMUM: dict[str, tuple[int, str]] = {"loo": (3, "logs"), "group-loo": (3, "experiments"),
+                                              "group-l2o": (4, "experiments")}
+
 
 def add_calibrate_parser(subparsers):
     p = subparsers.add_parser(
@@ -45,10 +53,11 @@ def add_calibrate_parser(subparsers):
                    "plus a settled thrust-coefficient error, constant and per volt of the logged battery (thrust); or "
                    "the first model's shared groups (legacy). Rings on the perch (Perche/<n>Ring flights) are a known "
                    "payload with every choice but legacy")
-    p.add_argument("--parametric", choices=PARAMETRIC_CHOICES, default="thesis",
-                   help="parametric sources (mass, CoM, inertia): the thesis's ranges, kept as a floor the calibration "
-                   "never shrinks (default), or fitted on the logs like the other sources, mass and CoM settled at the "
-                   "hover (the file's parametric δp is then empty)")
+    p.add_argument("--parametric", choices=PARAMETRIC_CHOICES, default=None,
+                   help="parametric sources (mass, CoM, inertia): fitted on the logs like the other sources, mass and CoM "
+                   "settled at the hover, no floor (the file's parametric δp is then empty; default, thesis with "
+                   "--sources legacy), or the thesis's ranges kept as a floor the calibration never shrinks (thesis: "
+                   "every tube contains the thesis's parametric tube)")
     p.add_argument("--centre", choices=CENTRE_CHOICES, default="nominal",
                    help="tubes' centre: the nominal closed loop (default), or moved by a constant force bias (N, world "
                    "ENU, settled) fitted by least squares on the logs; the ranges then cover the spread around it")
@@ -56,9 +65,10 @@ def add_calibrate_parser(subparsers):
                    help="range fit: smallest mean radius by linear programming (default) or per-group bisection")
     p.add_argument("--margin", type=_margin_arg, default="1", metavar="SCALE|loo|group-loo|group-l2o",
                    help="scale >= 1 on the fitted ranges for unseen flights, or 'loo': the smallest scale with which "
-                   "every log, left out of a fit on the others, reaches the target (needs 3 logs), or 'group-loo': the "
-                   "same with each experiment (the log's variant folder) left out whole (needs 3 experiments), or "
-                   "'group-l2o': with every pair of experiments left out (needs 4)")
+                   "every log, left out of a fit on the others, reaches the target (needs "
+                   f"{MARGIN_MINIMUM['loo'][0]} logs), or 'group-loo': the same with each experiment (the log's variant "
+                   f"folder) left out whole (needs {MARGIN_MINIMUM['group-loo'][0]} experiments), or 'group-l2o': with "
+                   f"every pair of experiments left out (needs {MARGIN_MINIMUM['group-l2o'][0]})")
     p.add_argument("--cv", choices=("group", "flight", "none"), default="group",
                    help="cross-validation reported: leave one experiment (variant folder, e.g. window/SARRTstar) out "
                    "(group, default: the headline figure), leave one log out (flight), or none")
@@ -96,13 +106,27 @@ def _margin_arg(text: str) -> float | str:
 
 
 def _margin(margin: float | str, n_logs: int, n_groups: int | None = None) -> float | str:
-    if margin == "loo" and n_logs < 3:
-        raise ValueError(f"--margin loo needs at least 3 logs, got {n_logs}")
-    if margin == "group-loo" and n_groups is not None and n_groups < 3:
-        raise ValueError(f"--margin group-loo needs logs of at least 3 experiments (variant folders), got {n_groups}")
-    if margin == "group-l2o" and n_groups is not None and n_groups < 4:
-        raise ValueError(f"--margin group-l2o needs logs of at least 4 experiments (variant folders), got {n_groups}")
+    """``margin``, or ValueError when the logs (``n_logs``) or their experiments (``n_groups``; None: not known yet)
+    are fewer than :data:`MARGIN_MINIMUM` asks."""
+    if margin not in MARGIN_MINIMUM:
+        return margin
+    need, unit = MARGIN_MINIMUM[margin]
+    if unit == "logs" and n_logs < need:
+        raise ValueError(f"--margin {margin} needs at least {need} logs, got {n_logs}")
+    if unit == "experiments" and n_groups is not None and n_groups < need:
+        raise ValueError(f"--margin {margin} needs logs of at least {need} experiments (variant folders), got {n_groups}")
     return margin
+
+
+def _fold_shortfall(margin: float | str, sizes: dict[str, int]) -> str:
+    """What the leave-one-experiment-out folds lack for ``margin`` ("" when nothing): each fold fits on the logs of
+    every experiment but one (``sizes``: experiment → its number of logs), which must hold :data:`MARGIN_MINIMUM`."""
+    if margin not in MARGIN_MINIMUM:
+        return ""
+    need, unit = MARGIN_MINIMUM[margin]
+    if unit == "logs":
+        return f"{need} training logs in every fold for --margin {margin}" if sum(sizes.values()) - max(sizes.values()) < need else ""
+    return f"{need + 1} experiments or more for --margin {margin}" if len(sizes) - 1 < need else ""
 
 
 def _flights(args):
@@ -162,10 +186,29 @@ def _sensitivities(args, flights, gains, nominal, model):
     return cands, on_time
 
 
+def _thesis_on_time(args, flights, gains, nominal, on_time):
+    """Every flight's sensitivities of the thesis's model on time (the parametric tubes alone that the report's
+    ``parametric_coverage_on_time`` judges): ``on_time`` when the parametric model is the thesis's, else computed with
+    the thesis's parametric δp (``--parametric fitted`` has no parametric floor)."""
+    from flightsamp.calibration.flights import flight_sensitivity
+    from flightsamp.calibration.sources import SOURCE_SETS
+    from flightsamp.progress import bar
+
+    if args.parametric == "thesis":
+        return on_time
+    out = []
+    with bar(len(flights), "calibrate: the thesis's parametric tubes", unit="flight") as pb:
+        for f in flights:
+            out.append(flight_sensitivity(f, gains, nominal, dt_s=args.dt, **SOURCE_SETS[args.sources]))
+            pb.update(1)
+    return out
+
+
 def _fit_report(args, fit, model, nominal, gains, on_time, dropped, ident) -> dict:
     """The ranges file's content: format, version, the model's groups, parametric δp, nominal, gains, step and
     integrator (what ``load_ranges`` needs to rebuild the tubes: conformance/review/validate --ranges), the fit, the
-    parametric tubes alone on time (the thesis's model) and the mocap samples dropped."""
+    parametric tubes alone on time (the thesis's model, ``on_time``: :func:`_thesis_on_time`) and the mocap samples
+    dropped."""
     import numpy as np
 
     from flightsamp.calibration.model import ranges_file_fields
@@ -223,10 +266,7 @@ def _group_cv(args, cands, flights, margin, report):
     sizes = {}
     for f in flights:
         sizes[flight_group(f.name)] = sizes.get(flight_group(f.name), 0) + 1
-    too_few = ("3 training logs in every fold for --margin loo" if margin == "loo" and len(flights) - max(sizes.values()) < 3
-               else "4 experiments or more for --margin group-loo" if margin == "group-loo" and len(sizes) < 4
-               else "5 experiments or more for --margin group-l2o" if margin == "group-l2o" and len(sizes) < 5 else "")
-    if too_few:
+    if too_few := _fold_shortfall(margin, sizes):
         print(f"leave-one-experiment-out: skipped (it needs {too_few})")
         return report, None
     if len(sizes) < 2:
@@ -264,8 +304,10 @@ def _flight_cv(args, cands, flights, margin, report) -> int | None:
 def run_calibrate(args) -> int:
     """Read the logs, compute their sensitivities, fit the ranges, report the cross-validation, write the JSON."""
     from flightsamp.calibration.ranges import calibrate_ranges
-    from flightsamp.calibration.sources import source_model
+    from flightsamp.calibration.sources import default_parametric, source_model
 
+    if args.parametric is None:
+        args.parametric = default_parametric(args.sources)
     try:
         read = _flights(args)
         if isinstance(read, int):
@@ -274,6 +316,7 @@ def run_calibrate(args) -> int:
         gains, nominal, ident = _closed_loop(args, flights)
         model = source_model(args.sources, args.parametric, args.centre)
         cands, on_time = _sensitivities(args, flights, gains, nominal, model)
+        thesis = _thesis_on_time(args, flights, gains, nominal, on_time)
     except (ValueError, KeyError, OSError) as e:
         print(f"flightsamp calibrate: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
@@ -282,14 +325,15 @@ def run_calibrate(args) -> int:
     except ValueError as e:
         print(f"flightsamp calibrate: {e}", file=sys.stderr)
         return 1
-    report = _fit_report(args, fit, model, nominal, gains, on_time, dropped, ident)
+    report = _fit_report(args, fit, model, nominal, gains, thesis, dropped, ident)
     _print_fit(args, fit, report, dropped)
     cv = "none" if args.no_loo else args.cv
     if cv == "group":
         report, rc = _group_cv(args, cands, flights, margin, report)
         if rc is not None:
             return rc
-    if cv == "flight" and len(flights) > (3 if margin == "loo" else 1):
+    # a leave-one-log-out fold fits on one log fewer: with --margin loo it needs MARGIN_MINIMUM's logs
+    if cv == "flight" and len(flights) - 1 >= (MARGIN_MINIMUM["loo"][0] if margin == "loo" else 1):
         if (rc := _flight_cv(args, cands, flights, margin, report)) is not None:
             return rc
     if args.json:

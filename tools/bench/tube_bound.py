@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     if (read := read_flights(args.flights)) is None:
         return 2
     flights, _ = read
-    cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **source_model("shaped", centre="fitted"))
+    cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **source_model("shaped", "thesis", centre="fitted"))
     rows = []
     print(f"{len(flights)} flights under {args.flights}; in-sample tubes shared per experiment, >= {args.target:.0%} of "
           "every flight inside")
