@@ -1,6 +1,7 @@
 """``--ranges RANGES.json`` on conformance, review and validate: the calibrated model that ``calibrate --json`` writes
 is rebuilt (ranges, settled forces, reference delay, gains, parametric δp, integrator, step) and its tubes are the
-fit's on the flights it was fitted on; files that are not calibrate results are refused in one line, exit 2."""
+fit's on the flights it was fitted on, for calibrate's default model (``--parametric fitted``) and for the thesis's
+parametric floor (``--parametric thesis``); files that are not calibrate results are refused in one line, exit 2."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import pytest
 from flightsamp import cli
 from flightsamp.calibration.flights import flight_sensitivity
 from flightsamp.calibration.model import RANGES_FORMAT, RangesFileError, load_ranges
-from flightsamp.calibration.sources import SETTLED_SOURCES, SHAPED_SOURCES
+from flightsamp.calibration.sources import FITTED_PARAMETRIC_SETTLED, FITTED_PARAMETRIC_SOURCES, SETTLED_SOURCES, SHAPED_SOURCES
 from flightsamp.logs.genom import read_genom_flight
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"
@@ -21,42 +22,72 @@ FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"
 DIRS = [FLIGHTS / "window" / "RRTstar" / "Traj_0", FLIGHTS / "window" / "SARRTstar" / "Traj_0"]
 
 
-@pytest.fixture(scope="module")
-def fitted(tmp_path_factory):
+def _calibrate(tmp_path_factory, *extra):
     if not all(d.is_dir() for d in DIRS):
         pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
     out = tmp_path_factory.mktemp("ranges") / "ranges.json"
-    assert cli.main(["calibrate", *map(str, DIRS), "--reference-delays", "0.02", "--no-loo", "--json", str(out)]) == 0
+    assert cli.main(["calibrate", *map(str, DIRS), "--reference-delays", "0.02", "--no-loo", *extra, "--json", str(out)]) == 0
     return out, json.loads(out.read_text())
 
 
-def test_calibrate_writes_what_rebuilds_the_model(fitted):
-    path, rep = fitted
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    """calibrate's default model (``--parametric fitted``): its file and its content."""
+    return _calibrate(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def fitted_thesis(tmp_path_factory):
+    """The thesis's parametric ranges kept as a floor (``--parametric thesis``)."""
+    return _calibrate(tmp_path_factory, "--parametric", "thesis")
+
+
+#: the round trips run on both files: calibrate's default model and the thesis floor
+BOTH = pytest.mark.parametrize("which", ["fitted", "fitted_thesis"])
+
+
+@BOTH
+def test_calibrate_writes_what_rebuilds_the_model(which, request):
+    path, rep = request.getfixturevalue(which)
     assert rep["format"] == RANGES_FORMAT and rep["version"] == 2 and rep["dt_s"] == 0.05 and rep["integrator"] == "rk3"
-    assert rep["gains"]["k_x"] == [20.0, 20.0, 25.0] and rep["parametric"]["names"][0] == "m"
+    assert rep["gains"]["k_x"] == [20.0, 20.0, 25.0]
     model = load_ranges(path)
     assert model.fit.ranges == rep["ranges"] and model.fit.reference_delay_s == 0.02
-    assert model.fit.settled == SETTLED_SOURCES and model.groups == SHAPED_SOURCES
     assert model.nominal.m == rep["nominal_mass_kg"]
+    if which == "fitted_thesis":   # the thesis's δp, kept as the floor of every tube
+        assert rep["parametric_sources"] == "thesis" and rep["parametric"]["names"][0] == "m"
+        assert model.parametric.names == tuple(rep["parametric"]["names"])
+        assert model.fit.settled == SETTLED_SOURCES and model.groups == SHAPED_SOURCES
+    else:   # the default: no parametric floor, the thesis's parametric sources fitted groups (mass and CoM settled)
+        assert rep["parametric_sources"] == "fitted" and rep["parametric"] == {"names": [], "nominal": [], "delta": []}
+        assert model.parametric.names == ()
+        assert model.groups == {**SHAPED_SOURCES, **FITTED_PARAMETRIC_SOURCES}
+        assert model.fit.settled == (*SETTLED_SOURCES, *FITTED_PARAMETRIC_SETTLED)
+    assert set(rep["ranges"]) == set(model.groups)
+    # the report's parametric column is the thesis's parametric tubes alone either way
+    assert rep["parametric_coverage_on_time"] == request.getfixturevalue("fitted_thesis")[1]["parametric_coverage_on_time"]
+    assert max(rep["parametric_coverage_on_time"].values()) < 0.95 <= min(rep["coverage"].values())
 
 
-def test_the_loaded_models_tubes_are_the_fits_radii_on_its_flights(fitted):
+@BOTH
+def test_the_loaded_models_tubes_are_the_fits_radii_on_its_flights(which, request):
     """Round trip through the file: the engine's tubes of the loaded model equal the radii the fit was made with."""
-    path, rep = fitted
+    path, rep = request.getfixturevalue(which)
     model = load_ranges(path)
     theta = model.fit.theta
     for d in DIRS:
         flight = read_genom_flight(d)
-        sens = flight_sensitivity(flight, model.gains, model.nominal, groups=SHAPED_SOURCES, settled=SETTLED_SOURCES,
-                                  dt_s=0.05, reference_delay_s=0.02)
+        sens = flight_sensitivity(flight, model.gains, model.nominal, model.parametric, groups=model.groups,
+                                  settled=model.fit.settled, dt_s=0.05, reference_delay_s=0.02)
         res, _ = model.tubes(flight.desired)
         m = (res.time_s >= flight.mocap.time_s[0]) & (res.time_s <= flight.mocap.time_s[-1])
         np.testing.assert_allclose(res.r_q[m, :3], sens.radii(theta), rtol=1e-9, atol=1e-12)
         assert sens.coverage(theta) == pytest.approx(rep["coverage"][flight.name], abs=1e-12)
 
 
-def test_conformance_with_ranges_reproduces_the_fits_coverage(fitted, tmp_path, capsys):
-    path, rep = fitted
+@BOTH
+def test_conformance_with_ranges_reproduces_the_fits_coverage(which, request, tmp_path, capsys):
+    path, rep = request.getfixturevalue(which)
     for d in DIRS:
         out = tmp_path / "c.json"
         assert cli.main(["conformance", str(d), "--ranges", str(path), "--json", str(out)]) == 0
@@ -83,8 +114,9 @@ def _scalars(rrd, entity):
     return t[np.argsort(t)], v[np.argsort(t)]
 
 
-def test_review_with_ranges_shows_the_calibrated_tubes(fitted, tmp_path):
-    path, _ = fitted
+@BOTH
+def test_review_with_ranges_shows_the_calibrated_tubes(which, request, tmp_path):
+    path, _ = request.getfixturevalue(which)
     model = load_ranges(path)
     flight = read_genom_flight(DIRS[0])
     res, _ = model.tubes(flight.desired)
@@ -107,19 +139,24 @@ def plan_path(tmp_path_factory):
     return out
 
 
-def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(fitted, plan_path, tmp_path, capsys):
+@BOTH
+def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(which, request, plan_path, tmp_path, capsys):
     """The fit's delay (20 ms) does not divide the plan's step (50 ms): the tubes come from the plan's segments
     resampled at 10 ms, delayed, then at the fit's step: on the plan's samples."""
     from flightsamp.cli.validate import calibrated_problem, problem_from_plan
     from flightsamp.planning.plan_file import load_plan
 
-    path, _ = fitted
+    path, _ = request.getfixturevalue(which)
     plan = load_plan(plan_path)
     model = load_ranges(path)
     problem = calibrated_problem(problem_from_plan(plan, plan_path), model, plan)
     assert problem.r_q.shape == plan.r_q.shape and np.all(np.isfinite(problem.r_q))
-    # a calibrated tube never shrinks below the parametric one of the same closed loop; here it is wider than the plan's
-    assert problem.r_q[:, :3].mean() > plan.r_q[:, :3].mean()
+    res, _ = model.plan_tubes(plan)
+    np.testing.assert_allclose(problem.r_q[:, :3], res.r_q[:, :3], rtol=1e-9, atol=1e-12)
+    if which == "fitted_thesis":
+        # with the thesis's floor a calibrated tube never shrinks below the parametric one of the same closed loop;
+        # here it is wider than the plan's
+        assert problem.r_q[:, :3].mean() > plan.r_q[:, :3].mean()
     rep = {}
     for name, extra in (("plan", []), ("calibrated", ["--ranges", str(path)])):
         out = tmp_path / f"{name}.json"
@@ -130,7 +167,10 @@ def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(fitte
     assert rep["calibrated"]["tube_source"] == "calibrated" and rep["plan"]["tube_source"] == "plan"
     assert rep["calibrated"]["calibrated"]["reference_delay_s"] == 0.02
     assert rep["calibrated"]["success_rate"] == rep["plan"]["success_rate"]       # the same draws and rollouts
-    assert rep["calibrated"]["worst_tube_ratio"] < rep["plan"]["worst_tube_ratio"]  # judged against wider tubes
+    if which == "fitted_thesis":
+        assert rep["calibrated"]["worst_tube_ratio"] < rep["plan"]["worst_tube_ratio"]  # judged against wider tubes
+    else:   # judged against the fitted tubes, which need not contain the plan's parametric tube the draws come from
+        assert rep["calibrated"]["worst_tube_ratio"] != pytest.approx(rep["plan"]["worst_tube_ratio"], rel=1e-3)
 
 
 def test_review_of_a_plan_with_ranges_shows_the_calibrated_tubes_of_its_segments_resampled(fitted, plan_path, tmp_path):
