@@ -182,11 +182,25 @@ def test_lp_fit_with_calm_samples_and_a_weak_source_is_not_declared_infeasible()
 
 
 def test_calibrate_source_models_of_parametric_and_centre():
-    from flightsamp.calibration.sources import CENTRE_SOURCES, FITTED_PARAMETRIC_SOURCES
+    from flightsamp.calibration.sources import (
+        CENTRE_SOURCES,
+        FITTED_PARAMETRIC_SETTLED,
+        FITTED_PARAMETRIC_SOURCES,
+        SHAPED_SOURCES,
+        default_parametric,
+    )
     from flightsamp.calibration.sources import source_model as _source_model
 
-    default = _source_model("shaped")
-    assert "parametric" not in default and "centre" not in default   # the defaults: thesis δp, nominal centre
+    default = _source_model("shaped")   # the defaults: the parametric sources fitted (no floor), nominal centre
+    assert default["parametric"].names == () and "centre" not in default
+    assert default["groups"] == {**SHAPED_SOURCES, **FITTED_PARAMETRIC_SOURCES}
+    assert set(FITTED_PARAMETRIC_SETTLED) <= set(default["settled"])
+    assert _source_model("shaped", "fitted").keys() == default.keys() and default_parametric("shaped") == "fitted"
+    assert _source_model("shaped", "fitted")["settled"] == default["settled"]
+    thesis = _source_model("shaped", "thesis")   # the thesis's δp kept as the floor (flight_sensitivity's default)
+    assert "parametric" not in thesis and thesis["groups"] == SHAPED_SOURCES
+    legacy = _source_model("legacy")   # the first model has no fitted parametric sources: its default is the thesis's
+    assert default_parametric("legacy") == "thesis" and legacy == _source_model("legacy", "thesis") and "parametric" not in legacy
     m = _source_model("payload", "fitted", "fitted")
     assert set(FITTED_PARAMETRIC_SOURCES) <= set(m["groups"]) and "ring_mass_kg" in m["groups"]
     assert m["parametric"].names == () and m["centre"] == CENTRE_SOURCES and set(CENTRE_SOURCES) <= set(m["settled"])

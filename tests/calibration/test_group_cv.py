@@ -16,7 +16,7 @@ from flightsamp.calibration import ranges as R
 from flightsamp.calibration.crossval import group_cross_validation
 from flightsamp.calibration.flights import FlightSensitivity, clean_mocap, flight_group, flight_sensitivity, group_indices
 from flightsamp.calibration.ranges import calibrate_ranges, fit_ranges, group_loo_margin, leave_one_out_calibration
-from flightsamp.calibration.sources import SETTLED_SOURCES, SHAPED_SOURCES
+from flightsamp.calibration.sources import source_model
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.logs.flight import Series, invalid_pose_reasons
@@ -203,9 +203,10 @@ def test_calibrate_group_cv_on_real_flights(dropout_flight, tmp_path, capsys):
     assert d["dropped_samples"]["total"] == 6
     assert d["dropped_samples"]["flights"]["window/RRTstar/Traj_0"]["at_import"] == {"dropout": 6}
     assert "mocap samples dropped (not poses): 6 in total" in text
-    # one flight per group: leaving a group out is leaving that flight out
-    sens = [flight_sensitivity(clean_mocap(read_genom_flight(p))[0], LeeGains(), QuadrotorParams(),
-                                 groups=SHAPED_SOURCES, settled=SETTLED_SOURCES) for p in (dropout_flight, sarrt)]
+    assert d["parametric_sources"] == "fitted"
+    # one flight per group: leaving a group out is leaving that flight out (calibrate's default model)
+    sens = [flight_sensitivity(clean_mocap(read_genom_flight(p))[0], LeeGains(), QuadrotorParams(), **source_model())
+            for p in (dropout_flight, sarrt)]
     loo = leave_one_out_calibration({0.0: sens}, 0.95)
     for name, v in loo.items():
         assert gcv["flights"][name]["coverage"] == pytest.approx(v["coverage"])
@@ -262,3 +263,50 @@ def test_cli_margin_names_and_their_experiment_counts():
     assert _margin("group-l2o", 8, 4) == "group-l2o"
     with pytest.raises(ValueError, match="group-l2o needs logs of at least 4 experiments"):
         _margin("group-l2o", 8, 3)
+
+
+@pytest.mark.parametrize("margin, ok, short, message", [
+    ("loo", (3, None), (2, None), "--margin loo needs at least 3 logs, got 2"),
+    ("group-loo", (8, 3), (8, 2), "--margin group-loo needs logs of at least 3 experiments (variant folders), got 2"),
+    ("group-l2o", (8, 4), (8, 3), "--margin group-l2o needs logs of at least 4 experiments (variant folders), got 3"),
+])
+def test_cli_margin_minimum_counts_before_reading(margin, ok, short, message):
+    """The fewest logs / experiments of each cross-validated margin: one line each (calibrate prints it, exit 2)."""
+    from flightsamp.cli.calibrate import MARGIN_MINIMUM, _margin
+
+    assert _margin(margin, *ok) == margin and _margin(1.5, 1, 1) == 1.5
+    with pytest.raises(ValueError) as e:
+        _margin(margin, *short)
+    assert str(e.value) == message and "\n" not in message
+    assert MARGIN_MINIMUM[margin][0] == (ok[0] if margin == "loo" else ok[1])
+
+
+@pytest.mark.parametrize("margin, enough, short, why", [
+    # a fold trains on every experiment but one: the loo margin needs 3 logs in it, the group margins one experiment more
+    ("loo", {"a": 2, "b": 1, "c": 1, "d": 1}, {"a": 2, "b": 1, "c": 1}, "3 training logs in every fold for --margin loo"),
+    ("group-loo", dict.fromkeys("abcd", 1), dict.fromkeys("abc", 5), "4 experiments or more for --margin group-loo"),
+    ("group-l2o", dict.fromkeys("abcde", 1), dict.fromkeys("abcd", 5), "5 experiments or more for --margin group-l2o"),
+])
+def test_cli_grouped_cv_folds_need_one_experiment_more_than_the_margin(margin, enough, short, why):
+    from flightsamp.cli.calibrate import _fold_shortfall, _margin
+
+    assert _fold_shortfall(margin, enough) == "" and _fold_shortfall(1.0, {"a": 1, "b": 1}) == ""
+    assert _fold_shortfall(margin, short) == why
+    # the grouped CV's folds (one experiment fewer) pass the minimum that calibrate checks on all the logs
+    train = {k: v for k, v in enough.items() if k != max(enough, key=enough.get)}
+    assert _margin(margin, sum(train.values()), len(train)) == margin
+
+
+def test_calibrate_group_cv_skip_lines_for_group_margins(dropout_flight, capsys):
+    """Three experiments are enough for a group-loo fit but not for its grouped CV (2 training experiments a fold)."""
+    from flightsamp import cli
+
+    logs = [str(dropout_flight), str(FLIGHTS / "window/SARRTstar/Traj_0"), str(FLIGHTS / "rings2/Opti/Traj_0")]
+    if not Path(logs[2]).is_dir():
+        pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
+    capsys.readouterr()
+    assert cli.main(["calibrate", *logs, "--margin", "group-loo"]) == 0
+    assert "leave-one-experiment-out: skipped (it needs 4 experiments or more for --margin group-loo)" in capsys.readouterr().out
+    assert cli.main(["calibrate", *logs, "--margin", "group-l2o"]) == 2
+    err = capsys.readouterr().err
+    assert err == "flightsamp calibrate: --margin group-l2o needs logs of at least 4 experiments (variant folders), got 3\n"

@@ -11,7 +11,7 @@ from hover_trajectories import rest_to_rest, simulated_flights, with_hover
 
 from flightsamp.calibration.flights import flight_sensitivity
 from flightsamp.calibration.ranges import fit_ranges, loo_margin
-from flightsamp.calibration.sources import SHAPED_SOURCES, extend_uncertainty, settled_conditions
+from flightsamp.calibration.sources import FITTED_PARAMETRIC_SOURCES, SHAPED_SOURCES, extend_uncertainty, settled_conditions
 from flightsamp.control.lee import LeeGains
 from flightsamp.dynamics.params import QuadrotorParams, UncertainParameters
 from flightsamp.logs.flight import Series
@@ -134,10 +134,19 @@ def test_calibrate_command_on_the_window_flights(tmp_path, capsys):
     if len(dirs) != 4:
         pytest.fail(f"the shared real flights are missing under {FLIGHTS}")
     out = tmp_path / "ranges.json"
-    assert cli.main(["calibrate", *dirs, "--no-loo", "--json", str(out)]) == 0
+    assert cli.main(["calibrate", *dirs, "--no-loo", "--parametric", "thesis", "--json", str(out)]) == 0
     rep = json.loads(out.read_text())
     assert rep["sources"] == "shaped" and rep["settled"] == ["f_ext_x", "f_ext_y", "f_ext_z"] and rep["method"] == "lp"
     assert set(rep["ranges"]) == set(SHAPED_SOURCES) and min(rep["coverage"].values()) >= 0.95
+    assert rep["parametric_sources"] == "thesis" and rep["parametric_coverage"] == rep["parametric_coverage_on_time"]
+    # the default model: the thesis's parametric sources fitted like the others (mass and CoM settled), no floor
+    assert cli.main(["calibrate", *dirs, "--no-loo", "--json", str(out)]) == 0
+    default = json.loads(out.read_text())
+    assert default["parametric_sources"] == "fitted" and default["parametric"]["names"] == []
+    assert set(default["ranges"]) == set(SHAPED_SOURCES) | set(FITTED_PARAMETRIC_SOURCES)
+    assert default["settled"] == ["f_ext_x", "f_ext_y", "f_ext_z", "m", "x_cx", "x_cy"]
+    assert min(default["coverage"].values()) >= 0.95 and set(default["parametric_coverage"].values()) == {0.0}
+    assert default["parametric_coverage_on_time"] == rep["parametric_coverage_on_time"]   # the thesis's tubes alone
     assert cli.main(["calibrate", *dirs, "--margin", "0.5"]) == 2
     assert "--margin must be" in capsys.readouterr().err
     assert cli.main(["calibrate", *dirs[:2], "--margin", "loo"]) == 2
