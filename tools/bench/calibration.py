@@ -14,8 +14,8 @@ groups left out; ``--cv-margins``),
 ``group_cv_tradeoff`` (fixed margins 1.0-2.0 on the held-out experiments at the delay most folds chose:
 coverage min, flights at target, mean radius / RMS deviation, mean radius), ``group_cv_mean_radius_m`` and
 ``group_cv_rms_deviation_m`` (pooled, the deviation from each fold's centre). The headline model fits the thesis's
-parametric sources (mass, CoM, inertia) as the other sources (``--parametric fitted``, the default here; ``calibrate``'s
-default is ``thesis``); ``--parametric thesis`` keeps their ranges as a floor, ``--centre fitted`` fits a nominal force bias
+parametric sources (mass, CoM, inertia) as the other sources (``--parametric fitted``, the default here as in
+``calibrate``); ``--parametric thesis`` keeps their ranges as a floor, ``--centre fitted`` fits a nominal force bias
 on the training flights; ``--start observed`` adds ``start_observed``: the same grouped cross-validation (and trade-off)
 of the tubes conditioned on each flight's first 0.2 s, beside the prior model's headline. ``--quick`` stops there; otherwise
 the keys below follow (the flight leave-one-out ones on every flight, with the ``loo`` margin).
