@@ -24,9 +24,9 @@ CV_MARGINS = ("loo", "group-loo", "group-l2o")
 
 #: The fewest logs (``loo``) or experiments (``group-loo``, ``group-l2o``: variant folders) a fit with each
 #: cross-validated ``--margin`` needs: its inner folds leave one log, one experiment or two out and fit on at least two
-#: (:func:`flightsamp.calibration.ranges.loo_margin`, :func:`~flightsamp.calibration.ranges.group_loo_margin`). The
-#: folds of the cross-validation reported fit on one experiment or one log fewer, so they need one more
-#: (:func:`_fold_shortfall`).
+#: (:func:`flightsamp.calibration.ranges.loo_margin`, :func:`~flightsamp.calibration.ranges.group_loo_margin`). Each
+#: fold of the cross-validation reported fits on one experiment (``--cv group``) or one log (``--cv flight``) fewer and
+#: must still hold these counts (:func:`_fold_shortfall`).
 MARGIN_MINIMUM: dict[str, tuple[int, str]] = {"loo": (3, "logs"), "group-loo": (3, "experiments"),
                                               "group-l2o": (4, "experiments")}
 
@@ -54,10 +54,10 @@ def add_calibrate_parser(subparsers):
                    "the first model's shared groups (legacy). Rings on the perch (Perche/<n>Ring flights) are a known "
                    "payload with every choice but legacy")
     p.add_argument("--parametric", choices=PARAMETRIC_CHOICES, default=None,
-                   help="parametric sources (mass, CoM, inertia): fitted on the logs like the other sources, mass and CoM "
-                   "settled at the hover, no floor (the file's parametric δp is then empty; default, thesis with "
-                   "--sources legacy), or the thesis's ranges kept as a floor the calibration never shrinks (thesis: "
-                   "every tube contains the thesis's parametric tube)")
+                   help="parametric sources (mass, CoM, inertia): fitted (default; thesis with --sources legacy) on the "
+                   "logs like the other sources, mass and CoM settled at the hover, no floor (the file's parametric δp "
+                   "is empty), or thesis: the thesis's ranges kept as a floor the calibration never shrinks (every tube "
+                   "contains the thesis's parametric tube)")
     p.add_argument("--centre", choices=CENTRE_CHOICES, default="nominal",
                    help="tubes' centre: the nominal closed loop (default), or moved by a constant force bias (N, world "
                    "ENU, settled) fitted by least squares on the logs; the ranges then cover the spread around it")
