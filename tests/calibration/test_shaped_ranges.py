@@ -147,6 +147,12 @@ def test_calibrate_command_on_the_window_flights(tmp_path, capsys):
     assert default["settled"] == ["f_ext_x", "f_ext_y", "f_ext_z", "m", "x_cx", "x_cy"]
     assert min(default["coverage"].values()) >= 0.95 and set(default["parametric_coverage"].values()) == {0.0}
     assert default["parametric_coverage_on_time"] == rep["parametric_coverage_on_time"]   # the thesis's tubes alone
+    # the first model has no fitted parametric sources: its default keeps the thesis's floor, and fitted is refused
+    assert cli.main(["calibrate", *dirs[:2], "--sources", "legacy", "--no-loo", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["parametric_sources"] == "thesis"
+    capsys.readouterr()
+    assert cli.main(["calibrate", *dirs[:2], "--sources", "legacy", "--parametric", "fitted", "--no-loo"]) == 2
+    assert "need a shaped source model" in capsys.readouterr().err
     assert cli.main(["calibrate", *dirs, "--margin", "0.5"]) == 2
     assert "--margin must be" in capsys.readouterr().err
     assert cli.main(["calibrate", *dirs[:2], "--margin", "loo"]) == 2
