@@ -209,3 +209,43 @@ def test_calibrate_source_choices_are_the_source_sets():
     for parametric in PARAMETRIC_CHOICES:   # every --parametric/--centre choice is a model the library knows
         for centre in CENTRE_CHOICES:
             source_model("shaped", parametric, centre)
+
+
+def _floor_covered_groups(biases_m, floor_m=0.0125, noise_m=0.0005, n=80, per_group=3, seed=0):
+    """Flights of one group per bias (m, on every axis): a constant deviation ± noise, a parametric tube of radius
+    ``floor_m`` wide enough for the in-sample spread around the groups' mean, one settled force source
+    (1 m per N on every axis, its own centre column)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 6, n)
+    out = []
+    for g, b in enumerate(biases_m):
+        for r in range(per_group):
+            out.append(FlightSensitivity(name=f"exp/G{g}/run{r}", time_s=t, dev_m=b + rng.uniform(-noise_m, noise_m, (n, 3)),
+                                         r2_param=np.full((n, 3), floor_m**2), r2_unit=np.ones((1, n, 3)),
+                                         groups=("f_ext_x",), settled=("f_ext_x",), centre_sources=("f_ext_x",),
+                                         centre_unit=np.ones((1, n, 3))))
+    return out
+
+
+def test_a_centre_source_keeps_the_range_of_the_group_centres_around_the_fitted_centre():
+    """The fitted centre explains the mean bias in-sample; a new experiment's bias lies as far from it as the training
+    experiments' do. A range of the centre source below that spread (zero, where the parametric tube covers the spread
+    in-sample) leaves a held-out experiment outside at any margin (the margin scales a zero range to zero)."""
+    from flightsamp.calibration.ranges import centre_spread, group_loo_margin
+
+    biases = (0.010, 0.018, 0.022, 0.030)
+    flights = _floor_covered_groups(biases)
+    fit = fit_ranges(flights, 0.95)
+    centre = fit.centre["f_ext_x"]
+    per_group = [np.mean([f.dev_m.mean() for f in flights[3 * g: 3 * g + 3]]) for g in range(len(biases))]
+    assert centre == pytest.approx(np.mean(biases), abs=1e-4)
+    spread = max(abs(b - centre) for b in per_group)
+    assert centre_spread(flights, fit.centre_vector) == pytest.approx([spread], rel=1e-9)
+    assert fit.ranges["f_ext_x"] >= spread * (1 - 1e-9)
+    # the margin of the group-loo inner folds is reachable (not the cap of 10) and every held-out experiment is covered
+    assert group_loo_margin(flights, 0.95) < 2.0
+    cv = group_cross_validation({0.0: flights}, 0.95, margin="group-loo")
+    assert all(v["margin"] < 3.0 for v in cv.groups.values()), {g: v["margin"] for g, v in cv.groups.items()}
+    assert cv.coverage_min >= 0.95, {g: v["coverage_min"] for g, v in cv.groups.items()}
+    # one experiment only: no spread of experiments to keep
+    assert centre_spread(flights[:3], fit_centre(flights[:3])) == pytest.approx([0.0])
