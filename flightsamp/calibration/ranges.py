@@ -157,16 +157,11 @@ def _covering_lp(A: np.ndarray, c: np.ndarray, rows: int = 3000) -> np.ndarray:
         active[idx[np.argsort(-gap[idx], kind="stable")[:rows]]] = True
 
 
-def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2, floor=None):
-    """Ranges of the smallest mean radius with ≥ target of every flight's samples inside (see the module doc), each at
-    least ``floor`` (G,) (None: 0): the programme is solved for v − floor², the floor's radius added to the parametric
-    one."""
+def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
+    """Ranges of the smallest mean radius with ≥ target of every flight's samples inside (see the module doc)."""
     G = len(flights[0].groups)
-    v0 = np.zeros(G) if floor is None else np.asarray(floor, dtype=float) ** 2
-    B = np.concatenate([f.r2_unit.reshape(G, -1) for f in flights], axis=1).T  # (M, G)
     P = np.concatenate([f.r2_param.ravel() for f in flights])  # (M,) entries = sample × axis
-    if floor is not None:
-        P = P + B @ v0
+    B = np.concatenate([f.r2_unit.reshape(G, -1) for f in flights], axis=1).T  # (M, G)
     D = np.concatenate([(f.dev_m**2).ravel() for f in flights])
     n_s = [len(f.dev_m) for f in flights]
     flight_of = np.repeat(np.arange(len(flights)), n_s)  # per sample
@@ -198,7 +193,7 @@ def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2, floor=None):
             v *= 1 + 1e-6  # the solver's feasibility tolerance: keep the required samples strictly inside
             r = np.sqrt(P + B @ v)
             w = 1.0 / (2.0 * np.maximum(r, 1e-9))
-        theta = np.sqrt(v0 + v)
+        theta = np.sqrt(v)
         if _min_coverage(flights, theta) >= target and r.mean() < best_r:
             best, best_r = theta, r.mean()
         # the samples allowed outside: each flight's worst-fitting ones under the present radii
@@ -252,43 +247,22 @@ _FITS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 _FITS_MAX = 4096
 
 
-CENTRE_SPREAD = True
-
-
-def centre_spread(flights: list[FlightSensitivity], centre: np.ndarray) -> np.ndarray:
-    """(G,) floor of the ranges: for each centre source that is also a source group, the largest distance, over the
-    experiment groups of :func:`flight_group`, between the centre fitted on that group's flights alone
-    (:func:`fit_centre`) and ``centre`` (the pooled one), SI units; 0 elsewhere and with fewer than 2 groups."""
-    groups = flights[0].groups
-    floor = np.zeros(len(groups))
-    by_group = group_indices(flights)
-    if not flights[0].centre_sources or len(by_group) < 2:
-        return floor
-    per = np.array([fit_centre([flights[i] for i in idx]) for idx in by_group.values()])
-    spread = np.abs(per - np.asarray(centre, dtype=float)).max(axis=0)
-    for c, name in enumerate(flights[0].centre_sources):
-        if name in groups:
-            floor[groups.index(name)] = spread[c]
-    return floor
-
-
 def _fit_theta(flights, target, method, sweeps=4, tol=1e-3, orders=8, seed=0):
     """``(θ, centre)``: the ranges of ``flights`` measured from their fitted centre (:func:`fit_centre`: empty, the
     nominal, without centre sources), zero when the parametric tubes already reach ``target``."""
     if method not in ("lp", "greedy"):
         raise ValueError(f"unknown range-fit method {method!r} (lp, greedy)")
-    key = (tuple(f.fingerprint for f in flights), float(target), method, sweeps, tol, orders, seed, CENTRE_SPREAD)
+    key = (tuple(f.fingerprint for f in flights), float(target), method, sweeps, tol, orders, seed)
     if key not in _FITS:
         if len(_FITS) >= _FITS_MAX:
             _FITS.clear()
         centre = fit_centre(flights)
-        floor = centre_spread(flights, centre) if CENTRE_SPREAD else np.zeros(len(flights[0].groups))
         flights = [f.centred(centre) for f in flights]
-        if _min_coverage(flights, floor) >= target:
-            theta = floor
+        if _min_coverage(flights, np.zeros(len(flights[0].groups))) >= target:
+            theta = np.zeros(len(flights[0].groups))
         else:
-            theta = (_lp_theta(flights, target, floor=floor if floor.any() else None) if method == "lp"
-                     else np.maximum(_greedy_theta(flights, target, sweeps, tol, orders, seed), floor))
+            theta = (_lp_theta(flights, target) if method == "lp"
+                     else _greedy_theta(flights, target, sweeps, tol, orders, seed))
         _FITS[key] = theta, centre
     theta, centre = _FITS[key]
     return theta.copy(), centre.copy()
