@@ -163,8 +163,9 @@ class SitlVehicle(Px4Commander, Ekf2Estimator, MavlinkIO):
         self.stop()
 
     def _run(self) -> None:
-        """The real-time loop (:meth:`start`'s thread): read what is waiting, then step physics up to the clock, at most
-        :data:`CATCH_UP_S` of vehicle time between two reads, then wait for input until the next physics period.
+        """The real-time loop (:meth:`start`'s thread): read what is waiting (waiting for input until the next physics
+        period, not at all when behind the clock), then step physics up to the clock, at most :data:`CATCH_UP_S` of
+        vehicle time between two reads.
 
         Every read stamps its setpoints on receipt (``poll(stamp_on_receipt=True)``: the clock time they were read, as
         PX4's MAVLink receiver thread stamps a setpoint when it takes it, whatever the rest of the autopilot is doing).
@@ -175,10 +176,9 @@ class SitlVehicle(Px4Commander, Ekf2Estimator, MavlinkIO):
         h = self.plant.h
         try:
             while not self._stop.is_set():
-                self.poll(0.0, stamp_on_receipt=True)
-                self.advance_to(min(self.clock.now(), self.plant.t + CATCH_UP_S))
-                wait = (self.plant.t + h - self.clock.now()) / self.clock.speed
+                wait = (self.plant.t + h - self.clock.now()) / self.clock.speed   # < 0 behind the clock: no wait
                 self.poll(min(max(wait, 0.0), 0.002), stamp_on_receipt=True)
+                self.advance_to(min(self.clock.now(), self.plant.t + CATCH_UP_S))
         except Exception:  # the thread must never die silently: record, then stop
             log.exception("SIL vehicle stopped")
             self.events.append((self.clock.now(), "vehicle crashed"))
