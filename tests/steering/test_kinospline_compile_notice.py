@@ -14,7 +14,7 @@ def _notices(caplog) -> list[str]:
 
 def test_an_uncached_kinospline_announces_its_compile_once(monkeypatch, caplog):
     monkeypatch.setattr(_kinospline, "numba_cached", lambda path: False)
-    monkeypatch.setattr(_kinospline, "_announced", type(_kinospline._announced)())
+    monkeypatch.setattr(_kinospline, "_announced", False)
     with caplog.at_level(logging.INFO, logger="flightsamp"):
         KinosplineSteering()
         KinosplineSteering()
@@ -24,7 +24,7 @@ def test_an_uncached_kinospline_announces_its_compile_once(monkeypatch, caplog):
 
 def test_a_cached_kinospline_says_nothing(monkeypatch, caplog):
     monkeypatch.setattr(_kinospline, "numba_cached", lambda path: True)
-    monkeypatch.setattr(_kinospline, "_announced", type(_kinospline._announced)())
+    monkeypatch.setattr(_kinospline, "_announced", False)
     with caplog.at_level(logging.INFO, logger="flightsamp"):
         KinosplineSteering()
     assert _notices(caplog) == []
@@ -36,7 +36,7 @@ def test_the_first_steer_announces_an_uncached_compile(monkeypatch, caplog):
     from flightsamp.steering import kinospline
 
     monkeypatch.setattr(_kinospline, "numba_cached", lambda path: False)
-    monkeypatch.setattr(_kinospline, "_announced", type(_kinospline._announced)())
+    monkeypatch.setattr(_kinospline, "_announced", False)
     start, goal = np.zeros((4, 3)), np.zeros((4, 3))
     goal[:, 0] = 1.0
     with caplog.at_level(logging.INFO, logger="flightsamp"):
