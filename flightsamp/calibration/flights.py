@@ -60,6 +60,9 @@ class FlightSensitivity:
     centre_sources : the settled sources whose nominal value a fit may move (a fitted centre, :func:`fit_centre`).
     centre_unit : (C, N, 3) signed settled position sensitivities ∂q/∂d (m per SI unit of each centre source) at the
         samples (None when ``centre_sources`` is empty): a nominal bias d̄ moves the tube's centre by Σ_c d̄_c col_c.
+    nominal_dev_m : (N, 3) the samples' deviation from the nominal closed loop (the default model's centre), m, world,
+        kept when ``dev_m`` is measured from a moved centre (:meth:`centred`, :func:`observe_start`); None: ``dev_m``
+        is that deviation. Read it as :attr:`dev_nominal_m`; no fit reads it.
     """
 
     name: str
@@ -74,6 +77,13 @@ class FlightSensitivity:
     ref_speed_m_s: np.ndarray | None = None
     centre_sources: tuple[str, ...] = ()
     centre_unit: np.ndarray | None = None
+    nominal_dev_m: np.ndarray | None = None
+
+    @property
+    def dev_nominal_m(self) -> np.ndarray:
+        """(N, 3) deviation of the samples from the nominal closed loop, m, world (``dev_m`` when the centre has not
+        moved): the flights' own spread, the denominator of ``mean_radius_over_nominal_rms_dev``."""
+        return self.dev_m if self.nominal_dev_m is None else self.nominal_dev_m
 
     @cached_property
     def fingerprint(self) -> str:
@@ -100,7 +110,7 @@ class FlightSensitivity:
         centre = np.asarray(centre, dtype=float)
         if not len(centre) or not np.any(centre):
             return self
-        return dataclasses.replace(self, dev_m=self.dev_m - self.centre_shift(centre))
+        return dataclasses.replace(self, dev_m=self.dev_m - self.centre_shift(centre), nominal_dev_m=self.dev_nominal_m)
 
     def radii(self, theta: np.ndarray) -> np.ndarray:
         """(N, 3) position radii for group ranges ``theta`` (G,)."""
@@ -170,6 +180,7 @@ def observe_start(f: FlightSensitivity, window_s: float = START_WINDOW_S) -> Obs
     import dataclasses
 
     g = dataclasses.replace(g, time_s=g.time_s[keep], dev_m=g.dev_m[keep], r2_param=g.r2_param[keep],
+                            nominal_dev_m=f.dev_nominal_m[keep],
                             r2_unit=g.r2_unit[:, keep], centre_sources=(), centre_unit=None,   # centred: no refit
                             ref_speed_m_s=None if g.ref_speed_m_s is None else g.ref_speed_m_s[keep])
     return ObservedStart(flight=g, centre=centre, window_s=float(window_s), n_excluded=int(m.sum()))
@@ -325,6 +336,37 @@ def group_indices(flights) -> dict[str, list[int]]:
     for i, f in enumerate(flights):
         out.setdefault(flight_group(f.name), []).append(i)
     return out
+
+
+def mocap_digest(flight) -> str:
+    """A digest of a flight's mocap records (times and every field's values, by field name): equal for two flights
+    whose motion-capture data are the same records, whatever their names."""
+    h = hashlib.blake2b(digest_size=16)
+    mo = flight.mocap
+    if mo is None:
+        return h.hexdigest()
+    h.update(np.ascontiguousarray(mo.time_s, dtype=float).tobytes())
+    for k in sorted(mo.fields):
+        a = np.ascontiguousarray(mo.fields[k])
+        h.update(repr((k, str(a.dtype), a.shape)).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def drop_duplicate_flights(flights) -> tuple[list, dict[str, str]]:
+    """``(flights kept, {dropped flight name: name of the flight it duplicates})``: a flight whose mocap records are
+    those of an earlier one (:func:`mocap_digest`) is the same flight logged twice and is dropped, the first kept
+    (order kept); counted twice it would weigh double in its experiment's fit and cross-validation."""
+    seen: dict[str, str] = {}
+    kept, dropped = [], {}
+    for f in flights:
+        d = mocap_digest(f)
+        if d in seen:
+            dropped[f.name] = seen[d]
+        else:
+            seen[d] = f.name
+            kept.append(f)
+    return kept, dropped
 
 
 def clean_mocap(flight):

@@ -44,7 +44,12 @@ class RangeFit:
     coverage : dict flight → share inside with the calibrated tubes.
     parametric_coverage : dict flight → share inside with the parametric tubes alone.
     mean_radius_m : float  mean position radius over all samples and axes.
-    rms_deviation_m : float  RMS of the measured deviations (from the nominal closed loop, the tubes' centre).
+    rms_deviation_m : float  RMS of the measured deviations from the tubes' centre (the nominal closed loop without a
+        fitted centre).
+    nominal_rms_deviation_m : float  RMS of the same samples' deviations from the nominal closed loop (the flights' own
+        spread, whatever the centre; equal to ``rms_deviation_m`` without a fitted centre). ``as_dict`` reports
+        ``mean_radius_over_rms_dev`` (over the centre's RMS: a centre moved away from the samples lowers it) and
+        ``mean_radius_over_nominal_rms_dev`` (over this one: only the tubes' size moves it).
     method : str  "lp" or "greedy".
     margin : float  the scale applied to the fitted ranges (1: none).
     settled : tuple of the sources whose sensitivity starts at the hover equilibrium.
@@ -65,6 +70,7 @@ class RangeFit:
     settled: tuple[str, ...] = ()
     reference_delay_s: float = 0.0
     centre: dict[str, float] = field(default_factory=dict)
+    nominal_rms_deviation_m: float = float("nan")
 
     @property
     def theta(self) -> np.ndarray:
@@ -84,6 +90,8 @@ class RangeFit:
             "ranges": self.ranges, "target_coverage": self.target_coverage, "coverage": self.coverage,
             "parametric_coverage": self.parametric_coverage, "mean_radius_m": self.mean_radius_m,
             "rms_deviation_m": self.rms_deviation_m, "mean_radius_over_rms_dev": self.mean_radius_m / self.rms_deviation_m,
+            "nominal_rms_deviation_m": self.nominal_rms_deviation_m,
+            "mean_radius_over_nominal_rms_dev": self.mean_radius_m / self.nominal_rms_deviation_m,
             "method": self.method, "margin": self.margin, "settled": list(self.settled),
             "reference_delay_s": self.reference_delay_s, "centre": dict(self.centre),
         }
@@ -306,6 +314,7 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
     theta = theta * margin
     radii = np.concatenate([f.radii(theta).ravel() for f in flights])
     devs = np.concatenate([f.dev_m.ravel() for f in flights])
+    devs_nominal = np.concatenate([f.dev_nominal_m.ravel() for f in flights])
     return RangeFit(
         ranges=dict(zip(groups, map(float, theta))),
         target_coverage=target,
@@ -315,6 +324,7 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         rms_deviation_m=float(np.sqrt(np.mean(devs**2))),
         method=method, margin=margin, settled=flights[0].settled, reference_delay_s=flights[0].reference_delay_s,
         centre=dict(zip(flights[0].centre_sources, map(float, centre))),
+        nominal_rms_deviation_m=float(np.sqrt(np.mean(devs_nominal**2))),
     )
 
 
@@ -330,11 +340,14 @@ def leave_one_out(flights: list[FlightSensitivity], target: float = 0.95, **fit_
 def _held_out_report(fit: RangeFit, flight: FlightSensitivity, with_delay: bool = False) -> dict:
     """One leave-one-out fold's report on the flight it left out: ``coverage`` of the fold's tubes (measured from the
     fold's centre), ``parametric_coverage`` (the parametric tubes alone, from the nominal), ``mean_radius_over_rms_dev``
-    (m / m), ``margin``, ``reference_delay_s`` (s; only ``with_delay``) and ``ranges`` of the fold's fit."""
+    (m / m, over the RMS deviation from the fold's centre), ``mean_radius_over_nominal_rms_dev`` (over the RMS deviation
+    from the nominal closed loop), ``margin``, ``reference_delay_s`` (s; only ``with_delay``) and ``ranges`` of the fold's fit."""
     pc = flight.coverage(np.zeros_like(fit.theta))
     f = fit.held_out(flight)
+    r = f.radii(fit.theta).mean()
     out = {"coverage": f.coverage(fit.theta), "parametric_coverage": pc,
-           "mean_radius_over_rms_dev": float(f.radii(fit.theta).mean() / np.sqrt(np.mean(f.dev_m**2))),
+           "mean_radius_over_rms_dev": float(r / np.sqrt(np.mean(f.dev_m**2))),
+           "mean_radius_over_nominal_rms_dev": float(r / np.sqrt(np.mean(f.dev_nominal_m**2))),
            "margin": fit.margin}
     if with_delay:
         out["reference_delay_s"] = fit.reference_delay_s

@@ -131,9 +131,11 @@ def _fold_shortfall(margin: float | str, sizes: dict[str, int]) -> str:
 
 def _flights(args):
     """The logs read, partial ones refused (unless ``--allow-partial``), mocap records that are not poses dropped and
-    counted by reason: ``(flights, dropped by flight name, margin)``, or an int exit code for a refused partial log.
+    counted by reason, flights whose mocap records repeat an earlier flight's dropped (the first kept,
+    :func:`~flightsamp.calibration.flights.drop_duplicate_flights`, one line printed): ``(flights, dropped by flight
+    name, margin, {duplicate flight name: the flight kept})``, or an int exit code for a refused partial log.
     ValueError on bad input."""
-    from flightsamp.calibration.flights import clean_mocap, flight_group
+    from flightsamp.calibration.flights import clean_mocap, drop_duplicate_flights, flight_group
     from flightsamp.cli._logs_common import partial_refusal
 
     _margin(args.margin, len(args.logs))
@@ -147,10 +149,16 @@ def _flights(args):
             raise ValueError(f"{f.name}: the log needs a desired trajectory and mocap poses")
     cleaned = [clean_mocap(f) for f in flights]
     flights, dropped = [c[0] for c in cleaned], {c[0].name: c[1] for c in cleaned}
+    flights, duplicates = drop_duplicate_flights(flights)
+    if duplicates:
+        dropped = {f.name: dropped[f.name] for f in flights}
+        print("duplicate flights dropped (mocap records identical to an earlier flight's): "
+              + ", ".join(f"{k} (= {v})" for k, v in duplicates.items()))
+        margin = _margin(args.margin, len(flights), len({flight_group(f.name) for f in flights}))
     for f in flights:
         if len(f.mocap) < 2:
             raise ValueError(f"{f.name}: fewer than 2 valid mocap poses")
-    return flights, dropped, margin
+    return flights, dropped, margin, duplicates
 
 
 def _closed_loop(args, flights):
@@ -236,6 +244,7 @@ def _print_fit(args, fit, report, dropped) -> None:
     if fit.centre:
         print("centre (fitted nominal bias): " + ", ".join(f"{k} {v:+.4g}" for k, v in fit.centre.items()))
     print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}"
+          + (f" (from the nominal closed loop: {fit.mean_radius_m / fit.nominal_rms_deviation_m:.2f})" if fit.centre else "")
           + (f" (reference delay {fit.reference_delay_s * 1e3:.0f} ms)" if len(delays) > 1 or delays[0] else ""))
     n_drop = report["dropped_samples"]["total"]
     print(f"mocap samples dropped (not poses): {n_drop} in total" + ("" if not n_drop else ": " + "; ".join(
@@ -278,14 +287,18 @@ def _group_cv(args, cands, flights, margin, report):
     report = {"group_cv_coverage_min": gcv.coverage_min,
               "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
               "group_cv_flights_at_target": gcv.flights_at_target,
-              "parametric_only_coverage": report["parametric_only_coverage"], **report, "group_cv": gcv.as_dict()}
-    print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius/RMS':>10s}")
+              "parametric_only_coverage": report["parametric_only_coverage"],
+              "group_cv_mean_radius_over_nominal_rms_dev": gcv.mean_radius_over_nominal_rms_dev,
+              **report, "group_cv": gcv.as_dict()}
+    print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius/RMS':>10s} "
+          f"{'/nom. RMS':>9s}")
     for g, v in gcv.groups.items():
         print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
-              f"{v['mean_radius_over_rms_dev']:10.2f}")
+              f"{v['mean_radius_over_rms_dev']:10.2f} {v['mean_radius_over_nominal_rms_dev']:9.2f}")
     print(f"leave-one-experiment-out: coverage min {gcv.coverage_min:.3f}, {gcv.flights_at_target}/{len(gcv.flights)} "
           f"flights >= {args.target_coverage:g}, mean radius / RMS deviation {gcv.mean_radius_over_rms_dev:.2f} "
-          f"(parametric only: coverage min {report['parametric_only_coverage']:.3f})")
+          f"(over the RMS deviation from the nominal closed loop {gcv.mean_radius_over_nominal_rms_dev:.2f}; "
+          f"parametric only: coverage min {report['parametric_only_coverage']:.3f})")
     return report, None
 
 
@@ -312,7 +325,7 @@ def run_calibrate(args) -> int:
         read = _flights(args)
         if isinstance(read, int):
             return read
-        flights, dropped, margin = read
+        flights, dropped, margin, duplicates = read
         gains, nominal, ident = _closed_loop(args, flights)
         model = source_model(args.sources, args.parametric, args.centre)
         cands, on_time = _sensitivities(args, flights, gains, nominal, model)
@@ -326,6 +339,7 @@ def run_calibrate(args) -> int:
         print(f"flightsamp calibrate: {e}", file=sys.stderr)
         return 1
     report = _fit_report(args, fit, model, nominal, gains, thesis, dropped, ident)
+    report["duplicate_flights"] = duplicates
     _print_fit(args, fit, report, dropped)
     cv = "none" if args.no_loo else args.cv
     if cv == "group":

@@ -7,13 +7,18 @@ Flights: every Genom3 flight folder (one holding ``man.log(.xz)``) under ``--fli
 ``rings1/Opti``, ``Perche/1Ring``, left out of the whole pipeline in turn, with the margin chosen the same way on
 the training groups, ``margin="group-loo"``): ``group_cv_coverage_min`` (every flight of every held-out group;
 target ≥ 0.95), ``group_cv_flights_at_target``, ``group_cv_mean_radius_over_rms_dev`` (pooled over the held-out
-flights; target ≤ 2.0), ``parametric_only_coverage`` beside them, ``group_cv`` per group and flight,
-``dropped_samples`` (mocap records that are not poses, by flight and reason), ``group_cv_by_margin`` (the same
+flights, over the RMS deviation from each fold's centre; target ≤ 2.0) and
+``group_cv_mean_radius_over_nominal_rms_dev`` (the same mean radius over the RMS deviation from the nominal closed
+loop: the flights' own spread, which a moved centre cannot inflate; equal without a fitted centre, and reported beside
+the other ratio in every row below), ``parametric_only_coverage`` beside them, ``group_cv`` per group and flight,
+``dropped_samples`` (mocap records that are not poses, by flight and reason), ``duplicate_flights`` (flights whose
+mocap records repeat an earlier flight's, dropped: name → the flight kept), ``group_cv_by_margin`` (the same
 folds with no margin, the flight ``loo`` margin, the ``group-loo`` one and ``group-l2o``: every pair of training
 groups left out; ``--cv-margins``),
 ``group_cv_tradeoff`` (fixed margins 1.0-2.0 on the held-out experiments at the delay most folds chose:
 coverage min, flights at target, mean radius / RMS deviation, mean radius), ``group_cv_mean_radius_m`` and
-``group_cv_rms_deviation_m`` (pooled, the deviation from each fold's centre). The headline model fits the thesis's
+``group_cv_rms_deviation_m`` (pooled, the deviation from each fold's centre; ``group_cv_nominal_rms_deviation_m`` from
+the nominal closed loop). The headline model fits the thesis's
 parametric sources (mass, CoM, inertia) as the other sources (``--parametric fitted``, the default here as in
 ``calibrate``); ``--parametric thesis`` keeps their ranges as a floor, ``--centre fitted`` fits a nominal force bias
 on the training flights; ``--start observed`` adds ``start_observed``: the same grouped cross-validation (and trade-off)
@@ -53,7 +58,13 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from flightsamp.calibration.crossval import group_cross_validation  # noqa: E402
-from flightsamp.calibration.flights import START_WINDOW_S, clean_mocap, flight_sensitivity, observe_start  # noqa: E402
+from flightsamp.calibration.flights import (  # noqa: E402
+    START_WINDOW_S,
+    clean_mocap,
+    drop_duplicate_flights,
+    flight_sensitivity,
+    observe_start,
+)
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
 from flightsamp.calibration.ranges import calibrate_ranges, fit_ranges, leave_one_out_calibration  # noqa: E402
 from flightsamp.calibration.sources import SOURCE_GROUPS, SOURCE_SETS, source_model  # noqa: E402
@@ -85,6 +96,7 @@ def evaluate(cands, target, **fit_kw) -> dict:
         "loo_coverage_min": min(cov),
         "loo_flights_at_target": int(sum(c >= target for c in cov)),
         "mean_radius_over_rms_dev": fit.mean_radius_m / fit.rms_deviation_m,
+        "mean_radius_over_nominal_rms_dev": fit.mean_radius_m / fit.nominal_rms_deviation_m,
         "mean_radius_m": fit.mean_radius_m,
         "rms_deviation_m": fit.rms_deviation_m,
         "margin": fit.margin,
@@ -133,17 +145,20 @@ def group_tradeoff(sens, target, margins=MARGINS_GROUP_TRADEOFF) -> list[dict]:
     for m in margins:
         radii = np.concatenate([f.radii(th * m).ravel() for th, fl in folds for f in fl])
         dev2 = np.concatenate([(f.dev_m**2).ravel() for _, fl in folds for f in fl])
+        nom2 = np.concatenate([(f.dev_nominal_m**2).ravel() for _, fl in folds for f in fl])
         cov = [f.coverage(th * m) for th, fl in folds for f in fl]
         rows.append({"margin": m, "coverage_min": min(cov), "flights_at_target": int(sum(c >= target for c in cov)),
                      "mean_radius_over_rms_dev": float(radii.mean() / np.sqrt(dev2.mean())),
+                     "mean_radius_over_nominal_rms_dev": float(radii.mean() / np.sqrt(nom2.mean())),
                      "mean_radius_m": float(radii.mean()), "rms_deviation_m": float(np.sqrt(dev2.mean()))})
     return rows
 
 
 def print_group_tradeoff(rows, tau) -> None:
     print(f"  held-out trade-off at {tau * 1e3:.0f} ms (fixed margin: coverage min, flights >= target, radius/RMS, "
-          "mean radius cm): " + "; ".join(f"{r['margin']:.1f}: {r['coverage_min']:.3f} {r['flights_at_target']} "
-                                           f"{r['mean_radius_over_rms_dev']:.2f} {r['mean_radius_m'] * 100:.2f}" for r in rows))
+          "radius/nominal RMS, mean radius cm): " + "; ".join(
+              f"{r['margin']:.1f}: {r['coverage_min']:.3f} {r['flights_at_target']} {r['mean_radius_over_rms_dev']:.2f} "
+              f"{r['mean_radius_over_nominal_rms_dev']:.2f} {r['mean_radius_m'] * 100:.2f}" for r in rows))
 
 
 def bounds(sens, target) -> dict:
@@ -201,14 +216,20 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def read_flights(root: Path):
-    """``(flights, dropped by flight name)``: every Genom3 flight folder under ``root`` read, mocap cleaned; None, with
-    a line on stderr, when there is none."""
+    """``(flights, dropped by flight name, duplicates)``: every Genom3 flight folder under ``root`` read, mocap cleaned,
+    flights whose mocap records repeat an earlier one's dropped (``duplicates``: dropped name → the flight kept, printed
+    on one line); None, with a line on stderr, when there is none."""
     dirs = flight_folders(root)
     if not dirs:
         print(f"no flight folders under {root}", file=sys.stderr)
         return None
     cleaned = [clean_mocap(read_genom_flight(d)) for d in dirs]
-    return [c[0] for c in cleaned], {c[0].name: c[1] for c in cleaned}
+    flights, duplicates = drop_duplicate_flights([c[0] for c in cleaned])
+    if duplicates:
+        print("duplicate flights dropped (mocap records identical to an earlier flight's): "
+              + ", ".join(f"{k} (= {v})" for k, v in duplicates.items()))
+    names = {f.name for f in flights}
+    return flights, {c[0].name: c[1] for c in cleaned if c[0].name in names}, duplicates
 
 
 def candidates(flights, gains, nominal, delays, **model) -> dict:
@@ -243,8 +264,10 @@ def start_observed(args, cands) -> dict:
     gcv = group_cross_validation({t: [o.flight for o in ob] for t, ob in obs.items()}, args.target, margin="group-loo")
     first = next(iter(obs.values()))
     out = {"coverage_min": gcv.coverage_min, "flights_at_target": gcv.flights_at_target,
-           "mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev, "mean_radius_m": gcv.mean_radius_m,
-           "rms_deviation_m": gcv.rms_deviation_m, "window_s": START_WINDOW_S,
+           "mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
+           "mean_radius_over_nominal_rms_dev": gcv.mean_radius_over_nominal_rms_dev, "mean_radius_m": gcv.mean_radius_m,
+           "rms_deviation_m": gcv.rms_deviation_m, "nominal_rms_deviation_m": gcv.nominal_rms_deviation_m,
+           "window_s": START_WINDOW_S,
            "excluded_samples": int(sum(o.n_excluded for o in first)),
            "judged_samples": int(sum(len(o.flight.time_s) for o in first)),
            "start_centre_N": {o.flight.name: [float(x) for x in o.centre] for o in first}, "group_cv": gcv.as_dict()}
@@ -253,7 +276,8 @@ def start_observed(args, cands) -> dict:
     out["tradeoff"] = group_tradeoff([o.flight for o in obs[tau]], args.target)
     print(f"start observed (first {START_WINDOW_S} s, {out['excluded_samples']} samples not judged): coverage min "
           f"{gcv.coverage_min:.3f}, {gcv.flights_at_target}/{len(gcv.flights)} flights >= target, mean radius / RMS "
-          f"deviation {gcv.mean_radius_over_rms_dev:.3f}")
+          f"deviation {gcv.mean_radius_over_rms_dev:.3f} (over the RMS from the nominal "
+          f"{gcv.mean_radius_over_nominal_rms_dev:.3f})")
     print_group_tradeoff(out["tradeoff"], tau)
     return out
 
@@ -268,9 +292,11 @@ def headline(args, flights, dropped, cands, shaped):
     head = {
         "group_cv_coverage_min": gcv.coverage_min, "group_cv_flights_at_target": gcv.flights_at_target,
         "group_cv_mean_radius_over_rms_dev": gcv.mean_radius_over_rms_dev,
+        "group_cv_mean_radius_over_nominal_rms_dev": gcv.mean_radius_over_nominal_rms_dev,
         # the thesis's model: parametric tubes from zero sensitivity, reference on time
         "parametric_only_coverage": min(f.coverage(np.zeros(len(f.groups))) for f in thesis),
         "group_cv_mean_radius_m": gcv.mean_radius_m, "group_cv_rms_deviation_m": gcv.rms_deviation_m,
+        "group_cv_nominal_rms_deviation_m": gcv.nominal_rms_deviation_m,
         "sources": args.sources, "parametric": args.parametric, "centre": args.centre, "group_cv_phases": gcv.phases,
         "n_flights": len(flights), "n_groups": len(gcv.groups),
         "dropped_samples": {"total": sum(d["total"] for d in dropped.values()), "flights": dropped},
@@ -281,17 +307,19 @@ def headline(args, flights, dropped, cands, shaped):
 def print_headline(args, flights, head, gcv) -> None:
     print(f"{len(flights)} flights in {len(gcv.groups)} experiments under {args.flights}; mocap samples dropped: "
           f"{head['dropped_samples']['total']}")
-    print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius/RMS':>10s} {'margin':>6s}")
+    print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius/RMS':>10s} "
+          f"{'/nom. RMS':>9s} {'margin':>6s}")
     for g, v in gcv.groups.items():
         print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
-              f"{v['mean_radius_over_rms_dev']:10.2f} {v['margin']:6.2f}")
+              f"{v['mean_radius_over_rms_dev']:10.2f} {v['mean_radius_over_nominal_rms_dev']:9.2f} {v['margin']:6.2f}")
     print(f"{'group_cv_coverage_min':34s} {gcv.coverage_min:9.3f}  >= 0.95")
     print(f"{'group_cv_flights_at_target':34s} {gcv.flights_at_target:9d}  {len(flights)}")
     print(f"{'group_cv_mean_radius_over_rms_dev':34s} {gcv.mean_radius_over_rms_dev:9.3f}  <= 2.0")
+    print(f"{'  ..._over_nominal_rms_dev':34s} {gcv.mean_radius_over_nominal_rms_dev:9.3f}  <= 2.0")
     print(f"{'parametric_only_coverage (thesis)':34s} {head['parametric_only_coverage']:9.3f}")
     for p, v in gcv.phases.items():
         print(f"  phase {p:13s} {v['n_samples']:6d} samples: coverage {v['coverage']:.3f}, mean radius / RMS deviation "
-              f"{v['mean_radius_over_rms_dev']:.2f}")
+              f"{v['mean_radius_over_rms_dev']:.2f} (from the nominal {v['mean_radius_over_nominal_rms_dev']:.2f})")
 
 
 def by_margin(args, cands, gcv, n_flights) -> dict:
@@ -302,9 +330,11 @@ def by_margin(args, cands, gcv, n_flights) -> dict:
         c = gcv if m == "group-loo" else group_cross_validation(cands, args.target, margin=m)
         out[str(m)] = {"coverage_min": c.coverage_min, "flights_at_target": c.flights_at_target,
                        "mean_radius_over_rms_dev": c.mean_radius_over_rms_dev,
+                       "mean_radius_over_nominal_rms_dev": c.mean_radius_over_nominal_rms_dev,
                        "margins": {g: v["margin"] for g, v in c.groups.items()}}
         print(f"  margin {str(m):>9s}: coverage min {c.coverage_min:.3f}, {c.flights_at_target}/{n_flights} flights "
-              f">= target, mean radius / RMS deviation {c.mean_radius_over_rms_dev:.3f}")
+              f">= target, mean radius / RMS deviation {c.mean_radius_over_rms_dev:.3f} (from the nominal "
+              f"{c.mean_radius_over_nominal_rms_dev:.3f})")
     return out
 
 
@@ -314,7 +344,8 @@ def full_report(args, flights, cands, on_time, shaped, head, out):
     ident = identify_gains(flights)
     main_ = evaluate(cands, args.target, margin="loo")
     out.update({k: main_[k] for k in ("calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
-                                      "mean_radius_over_rms_dev", "mean_radius_m", "margin", "reference_delay_s")})
+                                      "mean_radius_over_rms_dev", "mean_radius_over_nominal_rms_dev", "mean_radius_m",
+                                      "margin", "reference_delay_s")})
     out["model"] = {"sources": list(shaped["groups"]), "settled": list(shaped["settled"]), "method": "lp", "margin": "loo",
                     "reference_delays_s": list(args.delays), "gains": "thesis", **main_}
     rows = tradeoff(cands, args.target, MARGINS)
@@ -337,6 +368,7 @@ def print_full(out, main_, rows, ident, n_flights) -> None:
     print(f"{'metric':34s} {'shaped':>9s} {'no delay':>9s} {'legacy':>9s} {'ident.':>9s}  target")
     for key, tgt in (("calibrated_coverage_min", ""), ("loo_coverage_min", ">= 0.95"),
                      ("loo_flights_at_target", f"{n_flights}"), ("mean_radius_over_rms_dev", ""),
+                     ("mean_radius_over_nominal_rms_dev", ""),
                      ("mean_radius_m", ""), ("margin", ""), ("reference_delay_s", "")):
         print(f"{key:34s} {main_[key]:9.3f} {nd[key]:9.3f} {lg[key]:9.3f} {idm[key]:9.3f}  {tgt}")
     print("\ntrade-off (shaped, thesis gains, delay chosen on the training flights): margin, ratio, LOO min coverage, "
@@ -359,8 +391,8 @@ def main(argv=None) -> int:
     c0 = time.process_time()
     if (read := read_flights(args.flights)) is None:
         return 2
-    flights, dropped = read
-    out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
+    flights, dropped, duplicates = read
+    out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights], "duplicate_flights": duplicates}
     shaped = bench_source_model(args)
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **shaped)
     observed_cands = cands if args.start == "observed" else None
@@ -387,7 +419,7 @@ def main(argv=None) -> int:
     out["cpu_s"] = time.process_time() - c0
     out = {**head, **out}
     first = (*head, "flights", "calibrated_coverage_min", "loo_coverage_min", "loo_flights_at_target",
-             "mean_radius_over_rms_dev", "mean_radius_m", "margin", "reference_delay_s")
+             "mean_radius_over_rms_dev", "mean_radius_over_nominal_rms_dev", "mean_radius_m", "margin", "reference_delay_s")
     out = {**{k: out[k] for k in first}, **{k: v for k, v in out.items() if k not in first}}
     print_full(out, main_, rows, ident, len(flights))
     print(f"wall {out['wall_s']:.1f} s, cpu {out['cpu_s']:.1f} s")
