@@ -70,7 +70,9 @@ class GroupCV:
     groups : dict group → {flights, train_flights, coverage_min, flights_at_target, n_flights,
         mean_radius_over_rms_dev (mean radius over the group's samples and axes / RMS of their deviations from the
         fold's centre), mean_radius_over_nominal_rms_dev (the same mean radius / RMS of their deviations from the
-        nominal closed loop), mean_radius_m, rms_deviation_m, nominal_rms_deviation_m, margin, reference_delay_s,
+        nominal closed loop), mean_radius_m, rms_deviation_m, nominal_rms_deviation_m, margin, margin_capped (True when
+        the fold's cross-validated margin is the search's cap, :data:`~flightsamp.calibration.ranges.MARGIN_CAP`: no
+        scale up to it reaches the target on its inner held-out flights ``margin_capped_flights``), reference_delay_s,
         ranges}.
     coverage_min : float  smallest coverage over all held-out flights.
     flights_at_target : int  held-out flights with coverage ≥ target.
@@ -161,6 +163,7 @@ def group_cross_validation(candidates: dict[float, list[FlightSensitivity]], tar
             "rms_deviation_m": float(np.sqrt(dev2.mean())),
             "mean_radius_over_nominal_rms_dev": float(radii.mean() / np.sqrt(nom2.mean())),
             "nominal_rms_deviation_m": float(np.sqrt(nom2.mean())), "margin": fit.margin,
+            "margin_capped": fit.margin_capped, "margin_capped_flights": list(fit.margin_capped_flights),
             "reference_delay_s": fit.reference_delay_s, "ranges": fit.ranges, "centre": fit.centre,
         }
         if progress is not None:

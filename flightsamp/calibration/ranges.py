@@ -57,6 +57,9 @@ class RangeFit:
     centre : dict centre source → its fitted nominal bias (SI, N for a force; :func:`fit_centre`): the tubes' centre
         is the nominal closed loop moved by the settled sensitivity of these biases; the ranges cover the spread
         around it, ``coverage`` and ``rms_deviation_m`` are measured from it. Empty: the centre is the nominal.
+    margin_capped_flights : the flights left out of the margin's inner folds (``"loo"``, ``"group-loo"``,
+        ``"group-l2o"``) on which no scale up to :data:`MARGIN_CAP` reaches the target: the margin is then the cap, not
+        a scale that covers them (``margin_capped``). Empty for a fixed margin.
     """
 
     ranges: dict[str, float]
@@ -71,6 +74,12 @@ class RangeFit:
     reference_delay_s: float = 0.0
     centre: dict[str, float] = field(default_factory=dict)
     nominal_rms_deviation_m: float = float("nan")
+    margin_capped_flights: tuple[str, ...] = ()
+
+    @property
+    def margin_capped(self) -> bool:
+        """True when the cross-validated margin is :data:`MARGIN_CAP` because an inner fold never reaches the target."""
+        return bool(self.margin_capped_flights)
 
     @property
     def theta(self) -> np.ndarray:
@@ -92,7 +101,8 @@ class RangeFit:
             "rms_deviation_m": self.rms_deviation_m, "mean_radius_over_rms_dev": self.mean_radius_m / self.rms_deviation_m,
             "nominal_rms_deviation_m": self.nominal_rms_deviation_m,
             "mean_radius_over_nominal_rms_dev": self.mean_radius_m / self.nominal_rms_deviation_m,
-            "method": self.method, "margin": self.margin, "settled": list(self.settled),
+            "method": self.method, "margin": self.margin, "margin_capped": self.margin_capped,
+            "margin_capped_flights": list(self.margin_capped_flights), "settled": list(self.settled),
             "reference_delay_s": self.reference_delay_s, "centre": dict(self.centre),
         }
 
@@ -222,7 +232,13 @@ def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
     return best
 
 
-def _needed_scale(flight: FlightSensitivity, theta: np.ndarray, target: float, s_max: float = 10.0) -> float:
+#: The largest margin the cross-validated margins search (``"loo"``, ``"group-loo"``, ``"group-l2o"``): a held-out
+#: flight that no scale up to it brings to the target (e.g. one that needs a source whose fitted range is zero) gets
+#: this scale, and the fit reports it (:attr:`RangeFit.margin_capped_flights`).
+MARGIN_CAP = 10.0
+
+
+def _needed_scale(flight: FlightSensitivity, theta: np.ndarray, target: float, s_max: float = MARGIN_CAP) -> float:
     """The smallest s ≥ 1 with coverage(s θ) ≥ target (coverage grows with s), at most ``s_max``."""
     if flight.coverage(theta) >= target:
         return 1.0
@@ -237,15 +253,27 @@ def _needed_scale(flight: FlightSensitivity, theta: np.ndarray, target: float, s
 
 def loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: str = "lp", **kw) -> float:
     """Cross-validated margin: the largest, over the flights, of the scale that the ranges fitted on the
-    *other* flights need to reach ``target`` on the one left out (≥ 1; at least 3 flights)."""
+    *other* flights need to reach ``target`` on the one left out (≥ 1, at most :data:`MARGIN_CAP`; at least 3
+    flights)."""
+    return max(s for _, s, _ in _loo_scales(flights, target, method, **kw))
+
+
+def _loo_scales(flights, target, method, **kw) -> list[tuple[str, float, bool]]:
+    """(held-out flight name, its :func:`_needed_scale`, True when no scale up to :data:`MARGIN_CAP` reaches the target)
+    for every inner fold of :func:`loo_margin`."""
     if len(flights) < 3:
         raise ValueError(f"a leave-one-out margin needs at least 3 flights, got {len(flights)}")
-    scales = []
+    out = []
     for i, f in enumerate(flights):
         others = flights[:i] + flights[i + 1 :]
         theta, centre = _fit_theta(others, target, method, **kw)
-        scales.append(_needed_scale(f.centred(centre), theta, target))
-    return float(max(scales))
+        out.append(_scale_entry(f.centred(centre), theta, target))
+    return out
+
+
+def _scale_entry(flight: FlightSensitivity, theta: np.ndarray, target: float) -> tuple[str, float, bool]:
+    s = _needed_scale(flight, theta, target)
+    return flight.name, float(s), bool(s >= MARGIN_CAP and flight.coverage(theta * MARGIN_CAP) < target)
 
 
 #: fits already made in this process, ``(θ, centre)`` keyed on the flights' fingerprints and the fit's settings
@@ -303,11 +331,16 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
     nominal_centred = flights
     theta, centre = _fit_theta(flights, target, method, sweeps, tol, orders, seed)
     flights = [f.centred(centre) for f in flights]
+    scales = None
     if margin == "loo":
-        margin = loo_margin(nominal_centred, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
+        scales = _loo_scales(nominal_centred, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
     elif margin in GROUP_MARGINS:
-        margin = group_loo_margin(nominal_centred, target, method, leave=GROUP_MARGINS[margin], sweeps=sweeps, tol=tol,
-                                  orders=orders, seed=seed)
+        scales = _group_scales(nominal_centred, target, method, leave=GROUP_MARGINS[margin], sweeps=sweeps, tol=tol,
+                               orders=orders, seed=seed)
+    capped = ()
+    if scales is not None:
+        margin = max(s for _, s, _ in scales)
+        capped = tuple(dict.fromkeys(name for name, _, c in scales if c))
     margin = float(margin)
     if not (np.isfinite(margin) and margin >= 1.0):
         raise ValueError(f"margin must be a number >= 1, 'loo', 'group-loo' or 'group-l2o', got {margin}")
@@ -324,7 +357,7 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         rms_deviation_m=float(np.sqrt(np.mean(devs**2))),
         method=method, margin=margin, settled=flights[0].settled, reference_delay_s=flights[0].reference_delay_s,
         centre=dict(zip(flights[0].centre_sources, map(float, centre))),
-        nominal_rms_deviation_m=float(np.sqrt(np.mean(devs_nominal**2))),
+        nominal_rms_deviation_m=float(np.sqrt(np.mean(devs_nominal**2))), margin_capped_flights=capped,
     )
 
 
@@ -341,14 +374,16 @@ def _held_out_report(fit: RangeFit, flight: FlightSensitivity, with_delay: bool 
     """One leave-one-out fold's report on the flight it left out: ``coverage`` of the fold's tubes (measured from the
     fold's centre), ``parametric_coverage`` (the parametric tubes alone, from the nominal), ``mean_radius_over_rms_dev``
     (m / m, over the RMS deviation from the fold's centre), ``mean_radius_over_nominal_rms_dev`` (over the RMS deviation
-    from the nominal closed loop), ``margin``, ``reference_delay_s`` (s; only ``with_delay``) and ``ranges`` of the fold's fit."""
+    from the nominal closed loop), ``margin``, ``margin_capped`` and ``margin_capped_flights``
+    (:attr:`RangeFit.margin_capped_flights`), ``reference_delay_s`` (s; only ``with_delay``) and ``ranges`` of the fold's fit."""
     pc = flight.coverage(np.zeros_like(fit.theta))
     f = fit.held_out(flight)
     r = f.radii(fit.theta).mean()
     out = {"coverage": f.coverage(fit.theta), "parametric_coverage": pc,
            "mean_radius_over_rms_dev": float(r / np.sqrt(np.mean(f.dev_m**2))),
            "mean_radius_over_nominal_rms_dev": float(r / np.sqrt(np.mean(f.dev_nominal_m**2))),
-           "margin": fit.margin}
+           "margin": fit.margin, "margin_capped": fit.margin_capped,
+           "margin_capped_flights": list(fit.margin_capped_flights)}
     if with_delay:
         out["reference_delay_s"] = fit.reference_delay_s
     out["ranges"] = fit.ranges
@@ -401,22 +436,28 @@ def group_loo_margin(flights: list[FlightSensitivity], target: float = 0.95, met
                      **kw) -> float:
     """Cross-validated margin by experiment: the largest, over every choice of ``leave`` groups of
     :func:`flight_group`, of the scale that the ranges fitted on the *other groups* need to reach ``target`` on every
-    flight of the groups left out (≥ 1; at least ``leave`` + 2 groups). ``leave=1`` is ``margin="group-loo"``,
+    flight of the groups left out (≥ 1, at most :data:`MARGIN_CAP`; at least ``leave`` + 2 groups). ``leave=1`` is ``margin="group-loo"``,
     ``leave=2`` ``margin="group-l2o"``: each inner fit then sees one group fewer than the fit it is the margin of, so
     its held-out groups lie farther from its training spread than a new experiment from the full training set's."""
+    return max(s for _, s, _ in _group_scales(flights, target, method, leave, **kw))
+
+
+def _group_scales(flights, target, method, leave, **kw) -> list[tuple[str, float, bool]]:
+    """(held-out flight name, scale, capped) for every flight of every inner fold of :func:`group_loo_margin` (as
+    :func:`_loo_scales`)."""
     groups = group_indices(flights)
     if leave < 1:
         raise ValueError(f"a leave-groups-out margin leaves at least 1 group out, got {leave}")
     if len(groups) < leave + 2:
         raise ValueError(f"a leave-{leave}-groups-out margin needs flights of at least {leave + 2} groups, got "
                          f"{len(groups)} ({', '.join(groups)})")
-    scales = []
+    out = []
     for combo in itertools.combinations(groups.values(), leave):
         held = set().union(*map(set, combo))
         train = [f for i, f in enumerate(flights) if i not in held]
         theta, centre = _fit_theta(train, target, method, **kw)
-        scales += [_needed_scale(flights[i].centred(centre), theta, target) for i in sorted(held)]
-    return float(max(scales))
+        out += [_scale_entry(flights[i].centred(centre), theta, target) for i in sorted(held)]
+    return out
 
 
 #: ``margin`` names of fit_ranges: the cross-validated margins (the number of groups each inner fold leaves out)

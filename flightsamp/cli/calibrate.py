@@ -246,10 +246,18 @@ def _print_fit(args, fit, report, dropped) -> None:
     print(f"mean radius / RMS deviation: {fit.mean_radius_m / fit.rms_deviation_m:.2f}"
           + (f" (from the nominal closed loop: {fit.mean_radius_m / fit.nominal_rms_deviation_m:.2f})" if fit.centre else "")
           + (f" (reference delay {fit.reference_delay_s * 1e3:.0f} ms)" if len(delays) > 1 or delays[0] else ""))
+    if fit.margin_capped:
+        print(_capped_line("the fit on every log", fit.margin, fit.margin_capped_flights))
     n_drop = report["dropped_samples"]["total"]
     print(f"mocap samples dropped (not poses): {n_drop} in total" + ("" if not n_drop else ": " + "; ".join(
         f"{k} {d['total']} (" + ", ".join(f"{r} {n}" for part in ("at_import", "here") for r, n in d[part].items()) + ")"
         for k, d in dropped.items() if d["total"])))
+
+
+def _capped_line(fold: str, margin: float, flights) -> str:
+    """The line saying a cross-validated margin is the search's cap (:data:`~flightsamp.calibration.ranges.MARGIN_CAP`)."""
+    return (f"margin capped at {margin:g} in {fold}: no margin up to it reaches the target on the inner held-out "
+            f"log(s) {', '.join(flights)}")
 
 
 def _folds(cross_validation, args, cands, margin, n_folds, what, error_label):
@@ -295,6 +303,9 @@ def _group_cv(args, cands, flights, margin, report):
     for g, v in gcv.groups.items():
         print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
               f"{v['mean_radius_over_rms_dev']:10.2f} {v['mean_radius_over_nominal_rms_dev']:9.2f}")
+    for g, v in gcv.groups.items():
+        if v["margin_capped"]:
+            print(_capped_line(f"the fold holding out {g}", v["margin"], v["margin_capped_flights"]))
     print(f"leave-one-experiment-out: coverage min {gcv.coverage_min:.3f}, {gcv.flights_at_target}/{len(gcv.flights)} "
           f"flights >= {args.target_coverage:g}, mean radius / RMS deviation {gcv.mean_radius_over_rms_dev:.2f} "
           f"(over the RMS deviation from the nominal closed loop {gcv.mean_radius_over_nominal_rms_dev:.2f}; "
@@ -310,6 +321,9 @@ def _flight_cv(args, cands, flights, margin, report) -> int | None:
     if loo is None:
         return 1
     report["leave_one_out"] = loo
+    for k, v in loo.items():
+        if v["margin_capped"]:
+            print(_capped_line(f"the fold holding out {k}", v["margin"], v["margin_capped_flights"]))
     print("leave-one-out coverage: " + ", ".join(f"{k} {v['coverage']:.3f}" for k, v in loo.items()))
     return None
 

@@ -312,6 +312,10 @@ def print_headline(args, flights, head, gcv) -> None:
     for g, v in gcv.groups.items():
         print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
               f"{v['mean_radius_over_rms_dev']:10.2f} {v['mean_radius_over_nominal_rms_dev']:9.2f} {v['margin']:6.2f}")
+    for g, v in gcv.groups.items():
+        if v["margin_capped"]:
+            print(f"margin capped at {v['margin']:g} in the fold holding out {g}: no margin up to it reaches the target "
+                  f"on {', '.join(v['margin_capped_flights'])}")
     print(f"{'group_cv_coverage_min':34s} {gcv.coverage_min:9.3f}  >= 0.95")
     print(f"{'group_cv_flights_at_target':34s} {gcv.flights_at_target:9d}  {len(flights)}")
     print(f"{'group_cv_mean_radius_over_rms_dev':34s} {gcv.mean_radius_over_rms_dev:9.3f}  <= 2.0")
