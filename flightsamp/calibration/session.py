@@ -298,10 +298,11 @@ def session_calibration(candidates: dict[float, list[FlightSensitivity]], days, 
 
 def session_group_cross_validation(candidates: dict[float, list[FlightSensitivity]], days: dict[str, float],
                                    target: float = 0.95, margin: float | str = "group-loo", progress=None,
-                                   tau_grid=TAU_GRID_DAYS) -> dict:
+                                   tau_grid=TAU_GRID_DAYS, hide_same_day: bool = False) -> dict:
     """Leave each experiment out of :func:`session_calibration` (delay, drift, ranges, margin fitted on the other
-    experiments' flights and dates; same-day flights of other experiments stay visible), judged on the held-out
-    flights from their predicted centres. ``days``: flight name → date (days, :func:`flight_day`).
+    experiments' flights and dates), judged on the held-out flights from their predicted centres. ``days``: flight
+    name → date (days, :func:`flight_day`). Flights of other experiments flown on a held-out flight's calendar day
+    (UTC) stay in the training set, unless ``hide_same_day`` (a new day of flying: they are left out of that fold).
 
     Returns a dict: ``coverage_min``, ``flights_at_target``, ``n_flights``, ``mean_radius_m``, ``rms_deviation_m``
     (from the tubes' centres), ``rms_nominal_deviation_m`` (from the nominal closed loop),
@@ -318,7 +319,9 @@ def session_group_cross_validation(candidates: dict[float, list[FlightSensitivit
     flights_out, groups_out = {}, {}
     R, D, N = [], [], []
     for g, idx in groups.items():
-        keep = [i for i in range(len(base)) if i not in set(idx)]
+        held_days = set(np.floor(all_days[idx]))
+        keep = [i for i in range(len(base)) if i not in set(idx)
+                and not (hide_same_day and np.floor(all_days[i]) in held_days)]
         fit = session_calibration({t: [fl[i] for i in keep] for t, fl in candidates.items()}, all_days[keep], target,
                                   margin, tau_grid)
         r_g, d_g, n_g, cov = [], [], [], []
@@ -342,7 +345,7 @@ def session_group_cross_validation(candidates: dict[float, list[FlightSensitivit
         R.append(r_g)
         D.append(d_g)
         N.append(n_g)
-        groups_out[g] = {"n_flights": len(idx), "coverage_min": float(min(cov)),
+        groups_out[g] = {"n_flights": len(idx), "n_train_flights": len(keep), "coverage_min": float(min(cov)),
                          "flights_at_target": int(sum(c >= target for c in cov)), "mean_radius_m": float(r_g.mean()),
                          "mean_radius_over_rms_dev": float(r_g.mean() / np.sqrt(d_g.mean())),
                          "mean_radius_over_rms_nominal_dev": float(r_g.mean() / np.sqrt(n_g.mean())),

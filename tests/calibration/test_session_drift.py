@@ -179,7 +179,20 @@ def test_the_grouped_cross_validation_predicts_the_held_out_day_and_covers_it():
     fit = fit_session(fl, [days[f.name] for f in fl], 0.95, margin=1.0)
     near, far = fit.posterior(15.5), fit.posterior(400.0)
     assert far.std[0] > 3 * near.std[0] and np.all(far.std >= near.std)
+    assert all(v["n_train_flights"] == len(fl) - 2 for v in out["groups"].values())
     with pytest.raises(ValueError, match="no date"):
         session_group_cross_validation({0.0: fl}, {}, 0.95)
     with pytest.raises(ValueError, match="centre sources"):
         flight_bias(dataclasses.replace(fl[0], centre_sources=(), centre_unit=None))
+
+
+def test_a_new_day_hides_the_other_experiments_of_that_day_and_widens_the_tube():
+    fl, days = drifting_experiments()
+    fl = fl + [flight(f"same{i}/run0", flight_bias(f), seed=99 + i) for i, f in enumerate(fl[4:6])]
+    days.update({f"same{i}/run0": 15.0 + 0.01 * i for i in range(2)})   # another experiment on day 15
+    seen = session_group_cross_validation({0.0: fl}, days, 0.95, margin=1.0)
+    new = session_group_cross_validation({0.0: fl}, days, 0.95, margin=1.0, hide_same_day=True)
+    assert seen["groups"]["exp2"]["n_train_flights"] == len(fl) - 2
+    assert new["groups"]["exp2"]["n_train_flights"] == len(fl) - 4   # its day's other experiment left out
+    f = "exp2/run0"
+    assert new["flights"][f]["posterior_std_N"][0] > 1.5 * seen["flights"][f]["posterior_std_N"][0]

@@ -190,9 +190,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="the parametric sources (m, CoM, J): fitted on the flights as the other sources (mass and CoM "
                     "settled; default: the best model measured on held-out experiments), or the thesis's ranges kept "
                     "as a floor; as flightsamp calibrate --parametric")
-    ap.add_argument("--centre", choices=CENTRE_CHOICES, default="nominal",
+    ap.add_argument("--centre", choices=(*CENTRE_CHOICES, "session"), default="nominal",
                     help="the tubes' centre: the nominal closed loop (default), or moved by a nominal force bias fitted "
-                    "on the training flights (as flightsamp calibrate --centre)")
+                    "on the training flights (as flightsamp calibrate --centre); session: the force bias predicted "
+                    "from the flight's date by the session-drift model (flightsamp.calibration.session; grouped "
+                    "cross-validation only, JSON key session)")
     ap.add_argument("--start", choices=("prior", "observed"), default="prior",
                     help="observed: also report (key start_observed, beside the prior model's headline) the tubes "
                     "conditioned on each flight's measured start: the settled force that holds its deviation over the "
@@ -219,7 +221,7 @@ def candidates(flights, gains, nominal, delays, **model) -> dict:
 def bench_source_model(args) -> dict:
     """The flight_sensitivity keywords of ``--sources``, ``--parametric`` and ``--centre`` (and the centre columns that
     ``--start observed`` needs)."""
-    centre = "fitted" if args.centre == "fitted" or args.start == "observed" else "nominal"
+    centre = "fitted" if args.centre in ("fitted", "session") or args.start == "observed" else "nominal"
     return source_model(args.sources, args.parametric, centre)
 
 
@@ -353,6 +355,30 @@ def print_full(out, main_, rows, ident, n_flights) -> None:
 
 
 
+def session_report(args, flights, cands) -> dict:
+    """``--centre session``: the grouped cross-validation of the session-drift centre (margin group-loo), printed;
+    JSON ``session``. None, with a line on stderr, when a flight has no date."""
+    from flightsamp.calibration.session import flight_day, session_group_cross_validation
+
+    try:
+        days = {f.name: flight_day(f) for f in flights}
+    except ValueError as e:
+        print(e, file=sys.stderr)
+        return None
+    res = session_group_cross_validation(cands, days, args.target, margin="group-loo")
+    print(f"{'held-out experiment':24s} {'flights':>7s} {'cov. min':>8s} {'>= target':>9s} {'radius cm':>9s} "
+          f"{'r/RMS nom.':>10s} {'margin':>6s} {'tau d':>6s}")
+    for g, v in res["groups"].items():
+        print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
+              f"{v['mean_radius_m'] * 100:9.2f} {v['mean_radius_over_rms_nominal_dev']:10.2f} {v['margin']:6.2f} "
+              f"{v['drift']['tau_days']:6.1f}")
+    print(f"session centre: coverage min {res['coverage_min']:.3f}, {res['flights_at_target']}/{res['n_flights']} "
+          f"flights >= target, mean radius {res['mean_radius_m'] * 100:.2f} cm, over the RMS deviation from the tube's "
+          f"centre {res['mean_radius_over_rms_dev']:.2f}, from the nominal closed loop "
+          f"{res['mean_radius_over_rms_nominal_dev']:.2f} (<= 2.0)")
+    return res
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     t0 = time.perf_counter()
@@ -363,6 +389,15 @@ def main(argv=None) -> int:
     out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights]}
     shaped = bench_source_model(args)
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **shaped)
+    if args.centre == "session":
+        if (res := session_report(args, flights, cands)) is None:
+            return 2
+        out = {**out, "centre": "session", "parametric": args.parametric, "sources": args.sources,
+               "reference_delays_s": list(args.delays), "session": res,
+               "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+        print(f"wall {out['wall_s']:.1f} s, cpu {out['cpu_s']:.1f} s")
+        write_json(args.json, out)
+        return 0
     observed_cands = cands if args.start == "observed" else None
     if args.centre == "nominal" and args.start == "observed":
         cands = without_centre(cands)
