@@ -196,3 +196,14 @@ def test_a_new_day_hides_the_other_experiments_of_that_day_and_widens_the_tube()
     assert new["groups"]["exp2"]["n_train_flights"] == len(fl) - 4   # its day's other experiment left out
     f = "exp2/run0"
     assert new["flights"][f]["posterior_std_N"][0] > 1.5 * seen["flights"][f]["posterior_std_N"][0]
+
+
+def test_a_genom3_flight_is_dated_by_its_epoch_time_stamps():
+    """window/SARRTstar/Traj_0 of the repository's flights was flown on 5 December 2023 at 09:46 UTC (its man.log)."""
+    from pathlib import Path
+
+    from flightsamp.logs.genom import read_genom_flight
+
+    folder = Path(__file__).resolve().parents[2] / "data" / "camp-flights" / "window" / "SARRTstar" / "Traj_0"
+    day = flight_day(read_genom_flight(folder))
+    assert np.datetime64(int(round(day * 86400)), "s").astype("datetime64[m]") == np.datetime64("2023-12-05T09:46")
