@@ -16,8 +16,10 @@ coverage min, flights at target, mean radius / RMS deviation, mean radius), ``gr
 ``group_cv_rms_deviation_m`` (pooled, the deviation from each fold's centre). The headline model fits the thesis's
 parametric sources (mass, CoM, inertia) as the other sources (``--parametric fitted``, the default here as in
 ``calibrate``); ``--parametric thesis`` keeps their ranges as a floor, ``--centre fitted`` fits a nominal force bias
-on the training flights; ``--start observed`` adds ``start_observed``: the same grouped cross-validation (and trade-off)
-of the tubes conditioned on each flight's first 0.2 s, beside the prior model's headline. ``--quick`` stops there; otherwise
+on the training flights, ``--centre session`` reports only (key ``session``) the grouped cross-validation of the
+session-drift centre (``flightsamp.calibration.session``: the bias predicted from the flight's date);
+``--start observed`` adds ``start_observed``: the same grouped cross-validation (and trade-off) of the tubes
+conditioned on each flight's first 0.2 s, beside the prior model's headline. ``--quick`` stops there; otherwise
 the keys below follow (the flight leave-one-out ones on every flight, with the ``loo`` margin).
 
 ``group_cv_phases`` (and each held-out flight's ``phases`` in ``group_cv``): coverage and mean radius / RMS deviation
