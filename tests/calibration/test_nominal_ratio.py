@@ -181,6 +181,6 @@ def test_calibrate_and_the_bench_drop_a_copied_flight(tmp_path, capsys):
     assert d["duplicate_flights"] == {"window/RRTstar/Traj_1": "window/RRTstar/Traj_0"}
     assert set(d["coverage"]) == {"window/RRTstar/Traj_0", "window/SARRTstar/Traj_0"}
     assert set(d["dropped_samples"]["flights"]) == set(d["coverage"])
-    flights, dropped, duplicates = read_flights(root)
-    assert [f.name for f in flights] == ["window/RRTstar/Traj_0", "window/SARRTstar/Traj_0"]
-    assert duplicates == {"window/RRTstar/Traj_1": "window/RRTstar/Traj_0"} and set(dropped) == {f.name for f in flights}
+    read = read_flights(root)
+    assert [f.name for f in read.flights] == ["window/RRTstar/Traj_0", "window/SARRTstar/Traj_0"]
+    assert read.duplicates == {"window/RRTstar/Traj_1": "window/RRTstar/Traj_0"} and set(read.dropped) == {f.name for f in read.flights}

@@ -51,6 +51,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -215,10 +216,26 @@ def parse_args(argv=None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def read_flights(root: Path):
-    """``(flights, dropped by flight name, duplicates)``: every Genom3 flight folder under ``root`` read, mocap cleaned,
-    flights whose mocap records repeat an earlier one's dropped (``duplicates``: dropped name → the flight kept, printed
-    on one line); None, with a line on stderr, when there is none."""
+@dataclass(frozen=True)
+class FlightsRead:
+    """The flights a bench reads (:func:`read_flights`).
+
+    Attributes
+    ----------
+    flights : the flights kept, mocap cleaned (:func:`~flightsamp.calibration.flights.clean_mocap`), sorted by folder.
+    dropped : flight name → its mocap records that are not poses (``clean_mocap``'s counts), for the flights kept.
+    duplicates : dropped flight name → the flight kept whose mocap records it repeats
+        (:func:`~flightsamp.calibration.flights.drop_duplicate_flights`).
+    """
+
+    flights: list
+    dropped: dict[str, dict]
+    duplicates: dict[str, str]
+
+
+def read_flights(root: Path) -> FlightsRead | None:
+    """Every Genom3 flight folder under ``root`` read, mocap cleaned, flights whose mocap records repeat an earlier
+    one's dropped (printed on one line); None, with a line on stderr, when there is none."""
     dirs = flight_folders(root)
     if not dirs:
         print(f"no flight folders under {root}", file=sys.stderr)
@@ -229,7 +246,7 @@ def read_flights(root: Path):
         print("duplicate flights dropped (mocap records identical to an earlier flight's): "
               + ", ".join(f"{k} (= {v})" for k, v in duplicates.items()))
     names = {f.name for f in flights}
-    return flights, {c[0].name: c[1] for c in cleaned if c[0].name in names}, duplicates
+    return FlightsRead(flights, {c[0].name: c[1] for c in cleaned if c[0].name in names}, duplicates)
 
 
 def candidates(flights, gains, nominal, delays, **model) -> dict:
@@ -395,8 +412,8 @@ def main(argv=None) -> int:
     c0 = time.process_time()
     if (read := read_flights(args.flights)) is None:
         return 2
-    flights, dropped, duplicates = read
-    out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights], "duplicate_flights": duplicates}
+    flights, dropped = read.flights, read.dropped
+    out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights], "duplicate_flights": read.duplicates}
     shaped = bench_source_model(args)
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **shaped)
     observed_cands = cands if args.start == "observed" else None

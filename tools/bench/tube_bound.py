@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     if (read := read_flights(args.flights)) is None:
         return 2
-    flights = read[0]
+    flights = read.flights
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **source_model("shaped", "thesis", centre="fitted"))
     rows = []
     print(f"{len(flights)} flights under {args.flights}; in-sample tubes shared per experiment, >= {args.target:.0%} of "
