@@ -369,6 +369,13 @@ def drop_duplicate_flights(flights) -> tuple[list, dict[str, str]]:
     return kept, dropped
 
 
+def duplicates_line(duplicates: dict[str, str]) -> str:
+    """The line that ``calibrate`` and the calibration benches print for :func:`drop_duplicate_flights`'s dropped
+    flights (dropped name → the flight kept)."""
+    return ("duplicate flights dropped (mocap records identical to an earlier flight's): "
+            + ", ".join(f"{k} (= {v})" for k, v in duplicates.items()))
+
+
 def clean_mocap(flight):
     """The flight with only the mocap records that are poses (:func:`~flightsamp.logs.flight.valid_pose_mask`, time
     finite), and what was dropped: ``(flight, {"at_import": {...}, "here": {...}, "total": n})``.

@@ -135,7 +135,7 @@ def _flights(args):
     :func:`~flightsamp.calibration.flights.drop_duplicate_flights`, one line printed): ``(flights, dropped by flight
     name, margin, {duplicate flight name: the flight kept})``, or an int exit code for a refused partial log.
     ValueError on bad input."""
-    from flightsamp.calibration.flights import clean_mocap, drop_duplicate_flights, flight_group
+    from flightsamp.calibration.flights import clean_mocap, drop_duplicate_flights, duplicates_line, flight_group
     from flightsamp.cli._logs_common import partial_refusal
 
     _margin(args.margin, len(args.logs))
@@ -152,8 +152,7 @@ def _flights(args):
     flights, duplicates = drop_duplicate_flights(flights)
     if duplicates:
         dropped = {f.name: dropped[f.name] for f in flights}
-        print("duplicate flights dropped (mocap records identical to an earlier flight's): "
-              + ", ".join(f"{k} (= {v})" for k, v in duplicates.items()))
+        print(duplicates_line(duplicates))
         margin = _margin(args.margin, len(flights), len({flight_group(f.name) for f in flights}))
     for f in flights:
         if len(f.mocap) < 2:

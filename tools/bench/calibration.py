@@ -63,6 +63,7 @@ from flightsamp.calibration.flights import (  # noqa: E402
     START_WINDOW_S,
     clean_mocap,
     drop_duplicate_flights,
+    duplicates_line,
     flight_sensitivity,
     observe_start,
 )
@@ -243,8 +244,7 @@ def read_flights(root: Path) -> FlightsRead | None:
     cleaned = [clean_mocap(read_genom_flight(d)) for d in dirs]
     flights, duplicates = drop_duplicate_flights([c[0] for c in cleaned])
     if duplicates:
-        print("duplicate flights dropped (mocap records identical to an earlier flight's): "
-              + ", ".join(f"{k} (= {v})" for k, v in duplicates.items()))
+        print(duplicates_line(duplicates))
     names = {f.name for f in flights}
     return FlightsRead(flights, {c[0].name: c[1] for c in cleaned if c[0].name in names}, duplicates)
 
