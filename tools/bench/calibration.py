@@ -1,8 +1,8 @@
 """Calibration of tubes on the thesis's real flights (issue: tubes that bound real flights).
 
 Flights: every Genom3 flight folder (one holding ``man.log(.xz)``) under ``--flights``, by default the shared
-``../shared/data/camp-flights`` beside the repository when it is there (46 flights), else the repository's
-``data/camp-flights`` (8). The headline is the cross-validation by experiment
+``../shared/data/camp-flights`` beside the repository when it is there (46 flight folders, 45 distinct flights),
+else the repository's ``data/camp-flights`` (8). The headline is the cross-validation by experiment
 (``flightsamp.calibration.crossval.group_cross_validation``: each variant folder, e.g. ``window/SARRTstar``,
 ``rings1/Opti``, ``Perche/1Ring``, left out of the whole pipeline in turn, with the margin chosen the same way on
 the training groups, ``margin="group-loo"``): ``group_cv_coverage_min`` (every flight of every held-out group;
