@@ -1,8 +1,8 @@
 """Calibration of tubes on the thesis's real flights (issue: tubes that bound real flights).
 
 Flights: every Genom3 flight folder (one holding ``man.log(.xz)``) under ``--flights``, by default the shared
-``../shared/data/camp-flights`` beside the repository when it is there (46 flights), else the repository's
-``data/camp-flights`` (8). The headline is the cross-validation by experiment
+``../shared/data/camp-flights`` beside the repository when it is there (46 flight folders, 45 distinct flights),
+else the repository's ``data/camp-flights`` (8). The headline is the cross-validation by experiment
 (``flightsamp.calibration.crossval.group_cross_validation``: each variant folder, e.g. ``window/SARRTstar``,
 ``rings1/Opti``, ``Perche/1Ring``, left out of the whole pipeline in turn, with the margin chosen the same way on
 the training groups, ``margin="group-loo"``): ``group_cv_coverage_min`` (every flight of every held-out group;
@@ -53,6 +53,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -64,6 +65,7 @@ from flightsamp.calibration.flights import (  # noqa: E402
     START_WINDOW_S,
     clean_mocap,
     drop_duplicate_flights,
+    duplicates_line,
     flight_sensitivity,
     observe_start,
 )
@@ -219,10 +221,26 @@ def parse_args(argv=None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def read_flights(root: Path):
-    """``(flights, dropped by flight name, duplicates)``: every Genom3 flight folder under ``root`` read, mocap cleaned,
-    flights whose mocap records repeat an earlier one's dropped (``duplicates``: dropped name → the flight kept, printed
-    on one line); None, with a line on stderr, when there is none."""
+@dataclass(frozen=True)
+class FlightsRead:
+    """The flights a bench reads (:func:`read_flights`).
+
+    Attributes
+    ----------
+    flights : the flights kept, mocap cleaned (:func:`~flightsamp.calibration.flights.clean_mocap`), sorted by folder.
+    dropped : flight name → its mocap records that are not poses (``clean_mocap``'s counts), for the flights kept.
+    duplicates : dropped flight name → the flight kept whose mocap records it repeats
+        (:func:`~flightsamp.calibration.flights.drop_duplicate_flights`).
+    """
+
+    flights: list
+    dropped: dict[str, dict]
+    duplicates: dict[str, str]
+
+
+def read_flights(root: Path) -> FlightsRead | None:
+    """Every Genom3 flight folder under ``root`` read, mocap cleaned, flights whose mocap records repeat an earlier
+    one's dropped (printed on one line); None, with a line on stderr, when there is none."""
     dirs = flight_folders(root)
     if not dirs:
         print(f"no flight folders under {root}", file=sys.stderr)
@@ -230,10 +248,9 @@ def read_flights(root: Path):
     cleaned = [clean_mocap(read_genom_flight(d)) for d in dirs]
     flights, duplicates = drop_duplicate_flights([c[0] for c in cleaned])
     if duplicates:
-        print("duplicate flights dropped (mocap records identical to an earlier flight's): "
-              + ", ".join(f"{k} (= {v})" for k, v in duplicates.items()))
+        print(duplicates_line(duplicates))
     names = {f.name for f in flights}
-    return flights, {c[0].name: c[1] for c in cleaned if c[0].name in names}, duplicates
+    return FlightsRead(flights, {c[0].name: c[1] for c in cleaned if c[0].name in names}, duplicates)
 
 
 def candidates(flights, gains, nominal, delays, **model) -> dict:
@@ -423,8 +440,8 @@ def main(argv=None) -> int:
     c0 = time.process_time()
     if (read := read_flights(args.flights)) is None:
         return 2
-    flights, dropped, duplicates = read
-    out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights], "duplicate_flights": duplicates}
+    flights, dropped = read.flights, read.dropped
+    out: dict = {"flights_dir": str(args.flights), "flights": [f.name for f in flights], "duplicate_flights": read.duplicates}
     shaped = bench_source_model(args)
     cands = candidates(flights, LeeGains(), QuadrotorParams(), args.delays, **shaped)
     if args.centre == "session":
