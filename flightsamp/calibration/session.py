@@ -305,8 +305,8 @@ def session_group_cross_validation(candidates: dict[float, list[FlightSensitivit
     (UTC) stay in the training set, unless ``hide_same_day`` (a new day of flying: they are left out of that fold).
 
     Returns a dict: ``coverage_min``, ``flights_at_target``, ``n_flights``, ``mean_radius_m``, ``rms_deviation_m``
-    (from the tubes' centres), ``rms_nominal_deviation_m`` (from the nominal closed loop),
-    ``mean_radius_over_rms_dev`` and ``mean_radius_over_rms_nominal_dev`` (pooled over samples and axes), per
+    (from the tubes' centres), ``nominal_rms_deviation_m`` (from the nominal closed loop),
+    ``mean_radius_over_rms_dev`` and ``mean_radius_over_nominal_rms_dev`` (pooled over samples and axes), per
     ``groups`` and ``flights``."""
     taus = list(candidates)
     base = candidates[taus[0]]
@@ -333,7 +333,7 @@ def session_group_cross_validation(candidates: dict[float, list[FlightSensitivit
             c = float(np.mean(np.all(np.abs(f.dev_m) <= r, axis=1)))
             flights_out[f0.name] = {"group": g, "day": float(all_days[i]), "coverage": c,
                                     "mean_radius_m": float(r.mean()), "rms_deviation_m": float(np.sqrt(np.mean(f.dev_m**2))),
-                                    "rms_nominal_deviation_m": float(np.sqrt(np.mean(f0.dev_m**2))),
+                                    "nominal_rms_deviation_m": float(np.sqrt(np.mean(f0.dev_m**2))),
                                     "observed_bias_N": [float(x) for x in flight_bias(f0)],
                                     "predicted_bias_N": [float(x) for x in post.mean],
                                     "posterior_std_N": [float(x) for x in post.std]}
@@ -348,7 +348,7 @@ def session_group_cross_validation(candidates: dict[float, list[FlightSensitivit
         groups_out[g] = {"n_flights": len(idx), "n_train_flights": len(keep), "coverage_min": float(min(cov)),
                          "flights_at_target": int(sum(c >= target for c in cov)), "mean_radius_m": float(r_g.mean()),
                          "mean_radius_over_rms_dev": float(r_g.mean() / np.sqrt(d_g.mean())),
-                         "mean_radius_over_rms_nominal_dev": float(r_g.mean() / np.sqrt(n_g.mean())),
+                         "mean_radius_over_nominal_rms_dev": float(r_g.mean() / np.sqrt(n_g.mean())),
                          "margin": fit.margin, "reference_delay_s": fit.reference_delay_s, "drift": fit.drift.as_dict(),
                          "ranges": dict(zip(base[0].groups, map(float, fit.theta * fit.margin)))}
         if progress is not None:
@@ -358,7 +358,7 @@ def session_group_cross_validation(candidates: dict[float, list[FlightSensitivit
     return {"target_coverage": target, "coverage_min": float(min(cov_all)),
             "flights_at_target": int(sum(c >= target for c in cov_all)), "n_flights": len(cov_all),
             "mean_radius_m": float(R.mean()), "rms_deviation_m": float(np.sqrt(D.mean())),
-            "rms_nominal_deviation_m": float(np.sqrt(N.mean())),
+            "nominal_rms_deviation_m": float(np.sqrt(N.mean())),
             "mean_radius_over_rms_dev": float(R.mean() / np.sqrt(D.mean())),
-            "mean_radius_over_rms_nominal_dev": float(R.mean() / np.sqrt(N.mean())),
+            "mean_radius_over_nominal_rms_dev": float(R.mean() / np.sqrt(N.mean())),
             "groups": groups_out, "flights": flights_out}

@@ -425,12 +425,12 @@ def session_report(args, flights, cands) -> dict:
           f"{'r/RMS nom.':>10s} {'margin':>6s} {'tau d':>6s}")
     for g, v in res["groups"].items():
         print(f"{g:24s} {v['n_flights']:7d} {v['coverage_min']:8.3f} {v['flights_at_target']:9d} "
-              f"{v['mean_radius_m'] * 100:9.2f} {v['mean_radius_over_rms_nominal_dev']:10.2f} {v['margin']:6.2f} "
+              f"{v['mean_radius_m'] * 100:9.2f} {v['mean_radius_over_nominal_rms_dev']:10.2f} {v['margin']:6.2f} "
               f"{v['drift']['tau_days']:6.1f}")
     print(f"session centre: coverage min {res['coverage_min']:.3f}, {res['flights_at_target']}/{res['n_flights']} "
           f"flights >= target, mean radius {res['mean_radius_m'] * 100:.2f} cm, over the RMS deviation from the tube's "
           f"centre {res['mean_radius_over_rms_dev']:.2f}, from the nominal closed loop "
-          f"{res['mean_radius_over_rms_nominal_dev']:.2f} (<= 2.0)")
+          f"{res['mean_radius_over_nominal_rms_dev']:.2f} (<= 2.0)")
     return res
 
 
