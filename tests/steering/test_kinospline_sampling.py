@@ -99,7 +99,8 @@ def _check(k: ks.Kinospline, dt: float, yaw_axis: int | None) -> None:
 
 def test_sampling_matches_the_per_axis_evaluation_bit_for_bit():
     rng = np.random.default_rng(20261221)
-    n_checked = 0
+    cut = [0, 0, 0]  # per truncated variant: cases where it is shorter than the kinospline (not the same one)
+    ramps = 0  # zero-jerk variants where some axis took the ramp (truncation mode 1)
     for case in range(120):
         n_axes = (4, 4, 4, 3, 2, 1, 5)[case % 7]
         s, g, lims = _random_edge(rng, n_axes)
@@ -109,8 +110,12 @@ def test_sampling_matches_the_per_axis_evaluation_bit_for_bit():
             dt = (0.05, 0.01, float(rng.uniform(0.005, 0.2)), 0.7 * kv.duration + 1.0)[case % 4]
             yaw_axis = (None, -1, int(rng.integers(n_axes)))[case % 3]
             _check(kv, dt, yaw_axis)
-            n_checked += 1
-    assert n_checked == 480
+        for i, kv in enumerate(variants[1:]):
+            cut[i] += kv.duration < k.duration
+        ramps += sum(bool((np.asarray(getattr(kv, "_truncation_modes", ())) == 1).any()) for kv in variants[2:])
+    # the cuts are exercised: most truncations shorten the edge, and the zero-jerk ramp is sampled on some
+    assert min(cut) >= 60, cut
+    assert ramps >= 20, ramps
 
 
 def test_sampling_ends_on_the_goal_with_a_step_that_divides_the_duration():
