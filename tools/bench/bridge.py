@@ -271,15 +271,24 @@ def _latency_stats(prefix: str, flights: list, out: dict, key_p99: str) -> None:
     """Forwarding latency over flights (:class:`~flightsamp.bridge.mocap.LatencyStats` each, µs): p50/p99 the worst
     flight's (each over its forwarder's window), mean, max and samples over every forwarded frame, in ms."""
     n = sum(s.count for s in flights)
-    out[key_p99] = round(max(s.p99_us for s in flights) * 1e-3, 3)
+    out[key_p99] = _latency_p99_ms(flights)
     out[prefix + "_p50_ms"] = round(max(s.p50_us for s in flights) * 1e-3, 3)
     out[prefix + "_mean_ms"] = round(sum(s.mean_us * s.count for s in flights) / n * 1e-3, 3)
     out[prefix + "_max_ms"] = round(max(s.max_us for s in flights) * 1e-3, 3)
     out[prefix + "_samples"] = int(n)
 
 
+def _latency_p99_ms(flights: list) -> float:
+    """The worst flight's p99 forwarding latency, ms."""
+    return round(max(s.p99_us for s in flights) * 1e-3, 3)
+
+
+def _p99_ms(x: np.ndarray) -> float:
+    return round(float(np.percentile(x, 99)), 3)
+
+
 def _stats(prefix: str, x: np.ndarray, out: dict, key_p99: str) -> None:
-    out[key_p99] = round(float(np.percentile(x, 99)), 3)
+    out[key_p99] = _p99_ms(x)
     out[prefix + "_p50_ms"] = round(float(np.percentile(x, 50)), 3)
     out[prefix + "_max_ms"] = round(float(np.max(x)), 3)
     out[prefix + "_samples"] = int(len(x))
@@ -307,9 +316,9 @@ def main(argv=None) -> int:
             att = np.concatenate([r["period_error_ms"] for r in runs["attitude"]])
             lat = [r["latency"] for m in runs for r in runs[m]]
             if suffix:
-                out[f"position_100hz{suffix}_p99_period_error_ms"] = round(float(np.percentile(pos, 99)), 3)
-                out[f"attitude_250hz{suffix}_p99_period_error_ms"] = round(float(np.percentile(att, 99)), 3)
-                out[f"mocap_to_vision{suffix}_p99_latency_ms"] = round(max(s.p99_us for s in lat) * 1e-3, 3)
+                out[f"position_100hz{suffix}_p99_period_error_ms"] = _p99_ms(pos)
+                out[f"attitude_250hz{suffix}_p99_period_error_ms"] = _p99_ms(att)
+                out[f"mocap_to_vision{suffix}_p99_latency_ms"] = _latency_p99_ms(lat)
             else:
                 for m in ("position", "attitude"):
                     out[f"{m}_state_delay_max_ms"] = round(max(r["state_delay_max_ms"] for r in runs[m]), 2)
