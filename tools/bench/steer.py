@@ -16,7 +16,7 @@ Numbers (µs of process CPU time per call, median over the cases of the best of 
   lasting 1 s or more) at dt = 1/65 s (66 desired states, as an edge sampled at the integrator's step); beside it, in the same run,
   ``ruckig_sample_us`` — 66 ``at_time`` samples of ruckig's trajectory of the same case over its first second, and
   ``numpy_cumsum_us`` — ``np.cumsum`` of a (66, 19) float64 array (the size of the sampled output: a plain numpy
-  operation as the machine's speed unit); ``kinospline_sample_over_numpy`` — the ratio of the first and the last;
+  operation as the machine's speed unit; timed once per 20 of those cases); ``kinospline_sample_over_numpy`` — the ratio of the first and the last;
 * ``dubins_us`` — shortest of the six words + truncation to 1 m + sampling at 0.05 s;
 * ``sync_over_bruteforce_max`` — the synchronised duration of ``steer`` over the smallest common
   duration found by a brute-force scan (``tests/steering/kino_reference.py``: every axis tested on
@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np  # noqa: E402
 
+_NUMPY_REF_EVERY = 20  # numpy_cumsum_us: timed before every this many sampled cases
 
 def _time(fn, repeat: int, inner: int = 10) -> float:
     """Best over ``repeat`` runs of the process CPU time of ``inner`` calls, µs per call.
@@ -180,13 +181,14 @@ def main(argv=None) -> dict:
     ks_sample, rk_sample, np_ref = [], [], []
     for s, g in cases:
         edge = kinospline.steer(s, g, lims).truncated(1.0, zero_jerk=True)
-        if len(edge.sample(dt_sample)) != n_sample:  # a kinospline shorter than 1 s
+        if edge.duration < 1.0:  # a kinospline shorter than 1 s (fewer than 66 samples)
             continue
+        if len(ks_sample) % _NUMPY_REF_EVERY == 0:  # the same array each time: a few timings spread over the run
+            np_ref.append(_time(lambda: np.cumsum(out_like, axis=0), args.repeat))
         ks_sample.append(_time(lambda edge=edge: edge.sample(dt_sample), args.repeat))
         ruckig_solve(s, g)
         end = traj.duration
         rk_sample.append(_time(lambda end=end: [traj.at_time(min(t, end)) for t in t_sample], args.repeat))
-        np_ref.append(_time(lambda: np.cumsum(out_like, axis=0), args.repeat))
 
     dub = []
     for _ in range(args.cases):
