@@ -64,6 +64,12 @@ class ValidationProblem:
     uncertainty : UncertainParameters   p_n and δp the true parameters (and initial-state offsets) are drawn from.
     nominal : QuadrotorParams, DiffDriveParams or None   all nominal parameters (default: the mission's, with p_n).
     q_n, r_q : (N, n_q) or None   the plan's nominal states and state tubes at the desired samples (n_q = 13 or 3).
+    settled : tuple of str   sources among ``uncertainty.names`` that already act while the vehicle hovers before the
+        start (quadrotor): every rollout, and the nominal one, starts at the hover equilibrium its drawn values of these
+        hold (:meth:`~flightsamp.sim.simulator.Simulator.settled_initial_states`), as the calibrated tubes' settled
+        start; () (default): the first desired sample, moved by the drawn initial-state offsets.
+    mirrored : tuple of str   sources among ``uncertainty.names`` drawn on the physical half of the set: p_n + |Δp|
+        (a drag coefficient of nominal 0: a point of the ellipsoid or box mirrored to Δp ≥ 0 stays in it).
     goal_tolerance_m : float or None   success radius at the goal, m (default: the system's
         :attr:`~flightsamp.systems.base.System.goal_tolerance_m`: 0.10 m for the quadrotor after its hold; 0.25 m,
         about half the robot's length, for the differential drive, whose DFL controller with the §4.1.5.1 gains lags
@@ -78,8 +84,14 @@ class ValidationProblem:
     q_n: np.ndarray | None = None
     r_q: np.ndarray | None = None
     goal_tolerance_m: float | None = None
+    settled: tuple[str, ...] = ()
+    mirrored: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        for name in ("settled", "mirrored"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+            if bad := [n for n in getattr(self, name) if n not in self.uncertainty.names]:
+                raise ValueError(f"{name} sources {bad} are not drawn sources of the uncertainty {list(self.uncertainty.names)}")
         if self.goal_tolerance_m is None:
             object.__setattr__(self, "goal_tolerance_m", get_system(self.mission.system).goal_tolerance_m)
         nominal = self.nominal or self.mission.params
@@ -183,8 +195,9 @@ def run_chunk(problem: ValidationProblem, config: MonteCarloConfig, seed: int, s
     desired = problem.desired
     noise = _noise(config.sim, sim, desired, seed, range(start, start + len(P)))
     names = problem.uncertainty.names
-    batch = sim.run(desired, sim.bodies_from_draws(names, P), ring_mass_kg=ring_mass, noise=noise,
-                    x0=sim.initial_states(desired, names, P))
+    x0 = (sim.settled_initial_states(desired, names, P, problem.settled) if problem.settled
+          else sim.initial_states(desired, names, P))
+    batch = sim.run(desired, sim.bodies_from_draws(names, P), ring_mass_kg=ring_mass, noise=noise, x0=x0)
     world = collision_world(problem.mission) if config.check_collisions else None
     pos = problem.state_layout["pos"]
     goal_record = -1 if problem.goal_record is None else int(batch.sample_index[problem.goal_record])
@@ -237,7 +250,12 @@ def draw_rollouts(problem: ValidationProblem, seed: int, start: int, stop: int, 
     if not Ps:
         return np.zeros((0, len(problem.uncertainty.names))), np.zeros((0, len(rings)))
     lo, hi = start - b0 * DRAW_BLOCK, stop - b0 * DRAW_BLOCK
-    return np.concatenate(Ps)[lo:hi], np.concatenate(Ms)[lo:hi]
+    P = np.concatenate(Ps)[lo:hi]
+    if problem.mirrored:
+        unc = problem.uncertainty
+        j = [unc.names.index(n) for n in problem.mirrored]
+        P[:, j] = unc.nominal[j] + np.abs(P[:, j] - unc.nominal[j])
+    return P, np.concatenate(Ms)[lo:hi]
 
 
 # ---------------------------------------------------------------------------------------------- executors
@@ -365,7 +383,9 @@ def run_monte_carlo(problem: ValidationProblem, rollouts: int = 100, seed: int =
     reference = None
     nominal_cfg = replace(config.sim, mocap=type(config.sim.mocap)())
     nom_sim = problem.simulator(nominal_cfg)
-    nom = nom_sim.run(problem.desired, nom_sim.bodies_from_params([problem.nominal]), ring_mass_kg=np.zeros((1, len(rings))))
+    nom_bodies = nom_sim.bodies_from_params([problem.nominal])
+    nom_x0 = nom_sim.hover_states(problem.desired, nom_bodies) if problem.settled else None
+    nom = nom_sim.run(problem.desired, nom_bodies, ring_mass_kg=np.zeros((1, len(rings))), x0=nom_x0)
     if problem.r_q is not None:
         reference = problem.q_n if (config.tube_reference == "plan" and problem.q_n is not None) else nom.q_samples[0]
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from flightsamp.sim import kernels
@@ -248,6 +248,44 @@ class Simulator:
     def initial_state(self, desired: DesiredTrajectory) -> np.ndarray:
         """The state on the first desired sample (as the core engine's S₀): hover-consistent attitude, ω = 0."""
         return quadrotor_state_from_desired(desired.samples[0], self.nominal)
+
+    def hover_states(self, desired: DesiredTrajectory, bodies: np.ndarray, duration_s: float = 10.0) -> np.ndarray:
+        """States (B, 13) after ``duration_s`` (s) of hover on the first desired sample (its velocity, acceleration
+        and yaw rate set to 0) from :meth:`initial_state`, each body flying its own closed loop (this simulator's
+        integration and controller settings, no hold, no mocap errors, no rings): the hover equilibrium a constant
+        disturbance or parameter error of the body holds at the start, as the settled sources of the calibrated tubes
+        assume (:func:`~flightsamp.calibration.sources.settled_conditions`, 10 s there too: the thesis's gains settle
+        in about 3 s). A body whose hover does not settle ends where it is after ``duration_s`` (NaN if it diverged)."""
+        lay = desired.layout
+        q0 = desired.samples[0].copy()
+        for k in ("vel", "acc", "yaw_rate"):
+            q0[lay[k]] = 0.0
+        dt = float(desired.dt_s)
+        n = max(2, int(round(duration_s / dt)))
+        hover = DesiredTrajectory(np.repeat(q0[None], n, axis=0), dt, lay, desired.t0_s - n * dt)
+        sim = Simulator(self.nominal, self.gains, replace(self.config, hold_s=0.0, mocap=MocapModel()),
+                        u_min=self.u_min, u_max=self.u_max)
+        return sim.run(hover, bodies).q[:, -1].copy()
+
+    def settled_initial_states(self, desired: DesiredTrajectory, names, P, settled, duration_s: float = 10.0) -> np.ndarray:
+        """Initial states (B, 13) of draws ``P`` (B, n_p) of the sources ``names``: the hover equilibrium
+        (:meth:`hover_states`) of the body with only the ``settled`` sources at their drawn values (the others at the
+        nominal), then moved by the initial-state offsets among ``names`` (:meth:`initial_states`): the start of the
+        calibrated tubes, whose settled sensitivities start at ∂q*/∂d and the others at the root conditions."""
+        P = np.atleast_2d(np.asarray(P, dtype=float))
+        names = list(names)
+        held = P.copy()
+        for i, n in enumerate(names):
+            if n not in settled and n not in INITIAL_OFFSET_NAMES:
+                held[:, i] = getattr(self.nominal, n)
+        X0 = self.hover_states(desired, self.bodies_from_draws(names, held), duration_s)
+        cols = [i for i, n in enumerate(names) if n in INITIAL_OFFSET_NAMES]
+        if cols:
+            cl = quadrotor_lee()
+            off = [names[i] for i in cols]
+            for b in range(len(P)):
+                X0[b] = cl.apply_offsets(X0[b], off, P[b, cols])
+        return X0
 
     def grid(self, desired: DesiredTrajectory) -> dict:
         """Step counts of a run: steps per sample S, steps, controller and record periods (in steps)."""

@@ -8,7 +8,9 @@ The plan file is read by :func:`flightsamp.planning.plan_file.load_plan`, import
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from flightsamp.cli import args as A
@@ -21,6 +23,13 @@ RATE_HZ = A.float_range(0.0, 100_000.0, lo_open=True, unit="Hz")
 CI_LEVEL = A.float_range(0.5, 1.0, lo_open=True, hi_open=True)
 #: a lower bound of a success probability to reach
 LOWER_BOUND = A.float_range(0.0, 1.0, lo_open=True, hi_open=True)
+#: ``--draw-from``: the uncertainty the rollouts draw from with ``--ranges``
+DRAW_FROM = ("calibrated", "plan")
+#: sources that are positive physical quantities of the simulated body (QuadrotorParams): a range that reaches 0 is
+#: not drawn
+POSITIVE_SOURCES = ("m", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g")
+#: non-negative ones: of nominal 0, drawn as |Δ| (the physical half of the set); 0 < nominal < range: not drawn
+NONNEGATIVE_SOURCES = ("c_drag",)
 
 
 def add_validate_parser(subparsers) -> argparse.ArgumentParser:
@@ -62,8 +71,11 @@ def add_validate_parser(subparsers) -> argparse.ArgumentParser:
                         "or --max-rollouts are spent (docs/validate.md)")
     p.add_argument("--max-rollouts", type=A.positive_int, default=2000, help="budget of --until-ci-lower (default 2000)")
     p.add_argument("--ranges", metavar="RANGES.json", type=A.input_file,
-                   help="judge tube coverage against the tubes of the calibrated model that flightsamp calibrate --json "
-                        "wrote, recomputed on the plan (instead of the plan's tubes; the draws stay parametric: docs/validate.md)")
+                   help="validate the calibrated model that flightsamp calibrate --json wrote: draw its sources and judge "
+                        "tube coverage against its tubes, recomputed on the plan (docs/validate.md)")
+    p.add_argument("--draw-from", choices=DRAW_FROM, default=None,
+                   help="what the rollouts draw with --ranges: the calibrated model's sources (default) or the plan's "
+                        "parametric uncertainty (judged against the calibrated tubes all the same)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=run_validate)
     return p
@@ -114,9 +126,11 @@ def problem_from_plan(plan, plan_path, goal_tolerance_m: float | None = None):
                              q_n=getattr(plan, "q_n", None), r_q=getattr(plan, "r_q", None), goal_tolerance_m=goal_tolerance_m)
 
 
-def calibrated_problem(problem, model, plan=None):
+def calibrated_problem(problem, model, plan=None, draws: str = "calibrated", scale: float = 1.0):
     """``problem`` with its q_n and r_q replaced by the tubes of the calibrated ``model``
-    (:class:`~flightsamp.calibration.model.CalibratedModel`) on the plan's desired trajectory, at the desired samples.
+    (:class:`~flightsamp.calibration.model.CalibratedModel`) on the plan's desired trajectory, at the desired samples,
+    and (``draws="calibrated"``) its uncertainty, nominal and settled start by the model's (:func:`calibrated_draws`,
+    ranges × ``scale``); ``draws="plan"`` keeps the plan's parametric uncertainty.
 
     The fit's reference delay is applied on a grid it divides: the plan's own, or the plan's segments resampled
     finer (:meth:`~flightsamp.calibration.model.CalibratedModel.plan_tubes`); the tubes are computed at the fit's
@@ -132,7 +146,100 @@ def calibrated_problem(problem, model, plan=None):
     res, _ = model.plan_tubes(plan) if plan is not None else model.tubes(problem.desired)
     t = problem.desired.time_s
     interp = lambda a: np.column_stack([np.interp(t, res.time_s, a[:, i]) for i in range(a.shape[1])])  # noqa: E731
-    return dataclasses.replace(problem, q_n=interp(res.q_n), r_q=interp(res.r_q))
+    if draws not in DRAW_FROM:
+        raise ValueError(f"draws must be one of {DRAW_FROM}, got {draws!r}")
+    problem = dataclasses.replace(problem, q_n=interp(res.q_n), r_q=interp(res.r_q))
+    if draws == "plan":
+        return problem
+    cd = calibrated_draws(model, problem.nominal, scale)
+    return dataclasses.replace(problem, uncertainty=cd.uncertainty, nominal=cd.nominal, settled=cd.settled,
+                               mirrored=cd.mirrored)
+
+
+@dataclass(frozen=True)
+class CalibratedDraws:
+    """What the rollouts of ``validate --ranges`` draw: the calibrated model's sources the SIL quadrotor represents.
+
+    Attributes
+    ----------
+    uncertainty : UncertainParameters   the drawn sources: names, centres (the plan's nominal values, moved by the fit's
+        ``centre``; initial-state offsets 0) and ranges (the file's parametric δp and θ_g of every member of a group
+        with a positive range, SI units; one ellipsoid Δpᵀ W⁻¹ Δp ≤ 1, W = diag(θ²), as the calibrated tubes').
+    settled : tuple of str   the drawn sources the fit settles: each rollout starts at the hover equilibrium they hold.
+    mirrored : tuple of str   drawn sources of nominal 0 that are non-negative (the drag c_drag): drawn as |Δ|.
+    nominal : QuadrotorParams   the plan's nominal parameters with the fit's centre (the nominal rollout's body).
+    undrawn : dict   source → why the rollouts do not draw it (``calibrated.undrawn`` of the report).
+    """
+
+    uncertainty: object
+    settled: tuple[str, ...]
+    mirrored: tuple[str, ...]
+    nominal: object
+    undrawn: dict
+
+    def describe(self) -> dict:
+        u = self.uncertainty
+        return {"draws": "calibrated", "drawn": dict(zip(u.names, (float(x) for x in u.delta))),
+                "settled_start": list(self.settled), "mirrored": list(self.mirrored), "undrawn": dict(self.undrawn)}
+
+
+def calibrated_draws(model, nominal, scale: float = 1.0) -> CalibratedDraws:
+    """The sources of the calibrated ``model`` (:class:`~flightsamp.calibration.model.CalibratedModel`) the SIL quadrotor
+    draws, around the plan's ``nominal`` (QuadrotorParams) and ranges × ``scale`` (1: the model's uncertainty set).
+
+    Drawn: the parametric δp of the file and every member of a group with a positive range that is a body parameter of
+    the simulator (mass, CoM, inertia, rotor coefficients, external force f_ext (N, world ENU) and torque (N m, body FLU),
+    linear drag c_drag (N s/m)) or an initial-state offset. Not drawn (``undrawn``): the per-flight pseudo-sources
+    (``ring_mass_kg``, ``k_f_per_volt``: chain rules that a trajectory's tubes leave out), a positive quantity (mass,
+    inertia, k_f) whose range reaches 0 (no rigid body: the rollouts keep its nominal value, a section of the tubes'
+    ellipsoid, inside it), and the reference delay (a fixed shift of the reference, not a range)."""
+    import numpy as np
+
+    from flightsamp.calibration.sources import PSEUDO_SOURCES
+    from flightsamp.dynamics.params import QUADROTOR_INITIAL_OFFSET_NAMES, UncertainParameters
+    from flightsamp.sim.rigid_body import BODY_FIELDS
+
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"the scale of the calibrated ranges must be positive, got {scale!r}")
+    centre = {n: float(v) for n, v in model.fit.centre.items() if v}
+    nominal = nominal.with_values(list(centre), [getattr(nominal, n) + v for n, v in centre.items()]) if centre else nominal
+    names, nom, delta, mirrored, undrawn = [], [], [], [], {}
+
+    def add(n: str, theta: float) -> None:
+        if n in PSEUDO_SOURCES:
+            undrawn[n] = ("a per-flight pseudo-source (the chain rule of parameter columns for a known payload or the "
+                          "battery voltage): a trajectory's tubes leave it out")
+            return
+        offset = n in QUADROTOR_INITIAL_OFFSET_NAMES
+        if not offset and n not in BODY_FIELDS:
+            undrawn[n] = "not a parameter of the SIL quadrotor"
+            return
+        base = 0.0 if offset else float(getattr(nominal, n))
+        if (n in POSITIVE_SOURCES or (n in NONNEGATIVE_SOURCES and base > 0)) and scale * theta >= base:
+            undrawn[n] = (f"its range ±{scale * theta:.4g} reaches {n} {'<' if n in NONNEGATIVE_SOURCES else '≤'} 0 "
+                          f"(nominal {base:.4g}), which no rigid body has: the rollouts keep the nominal value")
+            return
+        if n in NONNEGATIVE_SOURCES and base == 0:
+            mirrored.append(n)
+        names.append(n)
+        nom.append(base)
+        delta.append(scale * float(theta))
+
+    for n, d in zip(model.parametric.names, model.parametric.delta):
+        if d > 0:
+            add(n, float(d))
+    for g, members in model.groups.items():
+        theta = float(model.fit.ranges.get(g, 0.0))
+        if theta > 0:
+            for n in members:
+                add(n, theta)
+    if model.fit.reference_delay_s > 0:
+        undrawn["reference_delay_s"] = ("a fixed delay of the reference, not a range: the rollouts and the nominal "
+                                        "rollout fly the plan's reference undelayed (the tubes' radii are those along "
+                                        "the delayed reference)")
+    unc = UncertainParameters(tuple(names), np.array(nom), np.array(delta))
+    settled = tuple(n for n in model.fit.settled if n in unc.names)
+    return CalibratedDraws(unc, settled, tuple(mirrored), nominal, undrawn)
 
 
 def _ci(d: dict) -> str:
@@ -173,13 +280,20 @@ def run_validate(args) -> int:
         print(f"flightsamp validate: {why}", file=sys.stderr)
         return EXIT_BAD_INPUT
     calibrated = None
+    draw_from = getattr(args, "draw_from", None)
+    if draw_from is not None and not getattr(args, "ranges", None):
+        print("flightsamp validate: --draw-from needs --ranges RANGES.json (without it the rollouts draw the plan's "
+              "uncertainty)", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if getattr(args, "ranges", None) and (calibrated := load_ranges_arg("validate", args.ranges)) is None:
         return EXIT_BAD_INPUT
+    draw_from = draw_from or "calibrated"
     try:
         plan = _load_plan(args.plan)
         problem = problem_from_plan(plan, args.plan, args.goal_tolerance_m)
+        problem_nominal = problem.nominal
         if calibrated is not None:
-            problem = calibrated_problem(problem, calibrated, plan)
+            problem = calibrated_problem(problem, calibrated, plan, draws=draw_from)
         hold_s = default_sim_config(problem.system).hold_s if args.hold_s is None else args.hold_s
         sim = SimConfig(rate_hz=args.rate_hz, integrator=args.integrator, controller_rate_hz=args.controller_rate_hz,
                         motor_tau_s=args.motor_tau_s, hold_s=hold_s,
@@ -209,6 +323,10 @@ def run_validate(args) -> int:
     report.summary["tube_source"] = "plan" if calibrated is None else "calibrated"
     if calibrated is not None:
         report.summary["calibrated"] = calibrated.describe()
+        if draw_from == "calibrated":
+            report.summary["calibrated"].update(calibrated_draws(calibrated, problem_nominal).describe())
+        else:
+            report.summary["calibrated"]["draws"] = "plan"
     if args.json:
         report.to_json(args.json)
     if args.plot:
