@@ -158,7 +158,8 @@ def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(which
         # here it is wider than the plan's
         assert problem.r_q[:, :3].mean() > plan.r_q[:, :3].mean()
     rep = {}
-    for name, extra in (("plan", []), ("calibrated", ["--ranges", str(path)])):
+    for name, extra in (("plan", []), ("calibrated", ["--ranges", str(path), "--draw-from", "plan"]),
+                        ("drawn", ["--ranges", str(path)])):
         out = tmp_path / f"{name}.json"
         assert cli.main(["validate", str(plan_path), "--rollouts", "4", "--executor", "serial", "--no-collisions", "-q",
                          "--json", str(out), *extra]) == 0
@@ -167,6 +168,11 @@ def test_validate_with_ranges_judges_coverage_against_the_calibrated_tubes(which
     assert rep["calibrated"]["tube_source"] == "calibrated" and rep["plan"]["tube_source"] == "plan"
     assert rep["calibrated"]["calibrated"]["reference_delay_s"] == 0.02
     assert rep["calibrated"]["success_rate"] == rep["plan"]["success_rate"]       # the same draws and rollouts
+    assert rep["calibrated"]["uncertainty"] == rep["plan"]["uncertainty"] and rep["calibrated"]["calibrated"]["draws"] == "plan"
+    drawn = rep["drawn"]["calibrated"]      # the default: the calibrated model's sources, from their settled start
+    assert drawn["draws"] == "calibrated" and rep["drawn"]["uncertainty"] == drawn["drawn"]
+    assert set(drawn["drawn"]) | set(drawn["undrawn"]) >= {g for g, v in drawn["ranges"].items() if v > 0}
+    assert "reference_delay_s" in drawn["undrawn"] and set(drawn["settled_start"]) <= set(drawn["settled"])
     if which == "fitted_thesis":
         assert rep["calibrated"]["worst_tube_ratio"] < rep["plan"]["worst_tube_ratio"]  # judged against wider tubes
     else:   # judged against the fitted tubes, which need not contain the plan's parametric tube the draws come from
