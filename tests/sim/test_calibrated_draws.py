@@ -94,3 +94,13 @@ def test_each_drawn_source_reaches_the_simulator_as_its_tube_says(window, source
         assert a == AXIS[source], r
     if source.startswith("f_ext_"):
         assert np.delete(dev, a).max() < 0.1 * dev[a], dev
+
+
+def test_draw_from_without_ranges_is_bad_input(tmp_path, capsys):
+    from flightsamp import cli
+
+    plan = tmp_path / "plan.json"
+    plan.write_text("{}")
+    assert cli.main(["validate", str(plan), "--draw-from", "plan"]) == 2
+    err = capsys.readouterr().err
+    assert "--draw-from needs --ranges" in err and len(err.strip().splitlines()) == 1
