@@ -35,7 +35,7 @@ NONNEGATIVE_SOURCES = ("c_drag",)
 def add_validate_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("validate", help="Monte Carlo validation of a plan in the SIL simulator",
                               description="Simulate a plan under drawn parameters (mass, CoM, inertia, rotor "
-                              "coefficients) with the controller in the loop; report success, collisions, saturation, "
+                              "coefficients; with --ranges, the calibrated model's sources) with the controller in the loop; report success, collisions, saturation, "
                               "rings and tube coverage (docs/validate.md).")
     p.add_argument("plan", type=A.input_file, help="plan file (JSON)")
     p.add_argument("--rollouts", type=A.positive_int, default=100,
@@ -242,6 +242,23 @@ def calibrated_draws(model, nominal, scale: float = 1.0) -> CalibratedDraws:
     return CalibratedDraws(unc, settled, tuple(mirrored), nominal, undrawn)
 
 
+def closed_loop_mismatch(model, problem) -> str | None:
+    """A warning when the calibrated ``model``'s closed loop (nominal mass, Lee gains), which its tubes are computed
+    with, is not the plan's, which the rollouts fly (``problem``: a quadrotor ValidationProblem); None when they agree."""
+    import numpy as np
+
+    diffs = []
+    if not np.isclose(model.nominal.m, problem.nominal.m, rtol=1e-9, atol=0.0):
+        diffs.append(f"nominal mass {model.nominal.m:g} kg vs the plan's {problem.nominal.m:g} kg")
+    if not np.allclose(np.asarray(model.gains.vector(), dtype=float), np.asarray(problem.gains.vector(), dtype=float),
+                       rtol=1e-9, atol=0.0):
+        diffs.append("Lee gains differ from the plan's")
+    if not diffs:
+        return None
+    return ("the calibrated tubes are those of the ranges' closed loop, the rollouts fly the plan's: "
+            + "; ".join(diffs))
+
+
 def _ci(d: dict) -> str:
     return f"{100 * d['level']:g} % CI {100 * d['lower']:.1f}–{100 * d['upper']:.1f} %"
 
@@ -323,6 +340,8 @@ def run_validate(args) -> int:
     report.summary["tube_source"] = "plan" if calibrated is None else "calibrated"
     if calibrated is not None:
         report.summary["calibrated"] = calibrated.describe()
+        if (why := closed_loop_mismatch(calibrated, problem)) is not None:
+            report.summary.setdefault("warnings", []).append(why)
         if draw_from == "calibrated":
             report.summary["calibrated"].update(calibrated_draws(calibrated, problem_nominal).describe())
         else:

@@ -104,3 +104,13 @@ def test_draw_from_without_ranges_is_bad_input(tmp_path, capsys):
     assert cli.main(["validate", str(plan), "--draw-from", "plan"]) == 2
     err = capsys.readouterr().err
     assert "--draw-from needs --ranges" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_ranges_closed_loop_other_than_the_plans_is_warned(window):
+    from flightsamp.cli.validate import closed_loop_mismatch
+
+    assert closed_loop_mismatch(_model(FEW), window) is None           # window.toml: the thesis's mass and gains
+    other = _model(FEW)
+    heavier = type(other)(**{**other.__dict__, "nominal": QuadrotorParams(m=1.3), "gains": LeeGains(k_x=(10.0, 10.0, 10.0))})
+    why = closed_loop_mismatch(heavier, window)
+    assert "nominal mass 1.3 kg vs the plan's 1.113 kg" in why and "gains" in why
