@@ -35,8 +35,8 @@ NONNEGATIVE_SOURCES = ("c_drag",)
 def add_validate_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("validate", help="Monte Carlo validation of a plan in the SIL simulator",
                               description="Simulate a plan under drawn parameters (mass, CoM, inertia, rotor "
-                              "coefficients; with --ranges, the calibrated model's sources) with the controller in the loop; report success, collisions, saturation, "
-                              "rings and tube coverage (docs/validate.md).")
+                              "coefficients; with --ranges, the calibrated model's sources) with the controller in the loop; "
+                              "report success, collisions, saturation, rings and tube coverage (docs/validate.md).")
     p.add_argument("plan", type=A.input_file, help="plan file (JSON)")
     p.add_argument("--rollouts", type=A.positive_int, default=100,
                    help="rollouts (default 100); with --until-ci-lower, the size of each batch")
