@@ -149,9 +149,14 @@ def calibrated_problem(problem, model, plan=None, draws: str = "calibrated", sca
     if draws not in DRAW_FROM:
         raise ValueError(f"draws must be one of {DRAW_FROM}, got {draws!r}")
     problem = dataclasses.replace(problem, q_n=interp(res.q_n), r_q=interp(res.r_q))
-    if draws == "plan":
-        return problem
-    cd = calibrated_draws(model, problem.nominal, scale)
+    return problem if draws == "plan" else with_draws(problem, calibrated_draws(model, problem.nominal, scale))
+
+
+def with_draws(problem, cd: CalibratedDraws):
+    """``problem`` drawing the calibrated sources ``cd`` (:func:`calibrated_draws`): its uncertainty, nominal, settled
+    start and mirrored sources."""
+    import dataclasses
+
     return dataclasses.replace(problem, uncertainty=cd.uncertainty, nominal=cd.nominal, settled=cd.settled,
                                mirrored=cd.mirrored)
 
@@ -308,9 +313,12 @@ def run_validate(args) -> int:
     try:
         plan = _load_plan(args.plan)
         problem = problem_from_plan(plan, args.plan, args.goal_tolerance_m)
-        problem_nominal = problem.nominal
+        draws = None
         if calibrated is not None:
-            problem = calibrated_problem(problem, calibrated, plan, draws=draw_from)
+            problem = calibrated_problem(problem, calibrated, plan, draws="plan")
+            if draw_from == "calibrated":
+                draws = calibrated_draws(calibrated, problem.nominal)
+                problem = with_draws(problem, draws)
         hold_s = default_sim_config(problem.system).hold_s if args.hold_s is None else args.hold_s
         sim = SimConfig(rate_hz=args.rate_hz, integrator=args.integrator, controller_rate_hz=args.controller_rate_hz,
                         motor_tau_s=args.motor_tau_s, hold_s=hold_s,
@@ -342,10 +350,7 @@ def run_validate(args) -> int:
         report.summary["calibrated"] = calibrated.describe()
         if (why := closed_loop_mismatch(calibrated, problem)) is not None:
             report.summary.setdefault("warnings", []).append(why)
-        if draw_from == "calibrated":
-            report.summary["calibrated"].update(calibrated_draws(calibrated, problem_nominal).describe())
-        else:
-            report.summary["calibrated"]["draws"] = "plan"
+        report.summary["calibrated"].update(draws.describe() if draws is not None else {"draws": "plan"})
     if args.json:
         report.to_json(args.json)
     if args.plot:
