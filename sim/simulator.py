@@ -105,14 +105,16 @@ class SimConfig:
 
 
 def initial_states_with_offsets(closed_loop, q0: np.ndarray, names, P) -> np.ndarray:
-    """(B, n_q) copies of q0, each moved by the initial-state offsets among ``names`` (values: rows of P)."""
+    """(B, n_q) copies of q0 (n_q,), or the rows of q0 (B, n_q), each moved by the initial-state offsets among
+    ``names`` (values: rows of P)."""
     P = np.atleast_2d(np.asarray(P, dtype=float))
+    q0 = np.asarray(q0, dtype=float)
     cols = [i for i, n in enumerate(names) if n in INITIAL_OFFSET_NAMES]
-    X0 = np.broadcast_to(np.asarray(q0, dtype=float), (len(P), len(q0))).copy()
+    X0 = np.broadcast_to(q0, (len(P), q0.shape[-1])).copy()
     if cols:
         off = [names[i] for i in cols]
         for b in range(len(P)):
-            X0[b] = closed_loop.apply_offsets(q0, off, P[b, cols])
+            X0[b] = closed_loop.apply_offsets(X0[b], off, P[b, cols])
     return X0
 
 
@@ -279,13 +281,7 @@ class Simulator:
             if n not in settled and n not in INITIAL_OFFSET_NAMES:
                 held[:, i] = getattr(self.nominal, n)
         X0 = self.hover_states(desired, self.bodies_from_draws(names, held), duration_s)
-        cols = [i for i, n in enumerate(names) if n in INITIAL_OFFSET_NAMES]
-        if cols:
-            cl = quadrotor_lee()
-            off = [names[i] for i in cols]
-            for b in range(len(P)):
-                X0[b] = cl.apply_offsets(X0[b], off, P[b, cols])
-        return X0
+        return initial_states_with_offsets(quadrotor_lee(), X0, names, P)
 
     def grid(self, desired: DesiredTrajectory) -> dict:
         """Step counts of a run: steps per sample S, steps, controller and record periods (in steps)."""
