@@ -141,13 +141,13 @@ def calibrated_problem(problem, model, plan=None, draws: str = "calibrated", sca
 
     from flightsamp.systems.registry import get_system
 
+    if draws not in DRAW_FROM:
+        raise ValueError(f"draws must be one of {DRAW_FROM}, got {draws!r}")
     if not isinstance(model.nominal, get_system(problem.system).params_type):
         raise ValueError(f"calibrated ranges are a quadrotor model; this plan is for a {problem.system}")
     res, _ = model.plan_tubes(plan) if plan is not None else model.tubes(problem.desired)
     t = problem.desired.time_s
     interp = lambda a: np.column_stack([np.interp(t, res.time_s, a[:, i]) for i in range(a.shape[1])])  # noqa: E731
-    if draws not in DRAW_FROM:
-        raise ValueError(f"draws must be one of {DRAW_FROM}, got {draws!r}")
     problem = dataclasses.replace(problem, q_n=interp(res.q_n), r_q=interp(res.r_q))
     return problem if draws == "plan" else with_draws(problem, calibrated_draws(model, problem.nominal, scale))
 
