@@ -675,6 +675,9 @@ class Bridge(FlightSession):
         self._pre_sent = 0.0
 
         def stream_for(seconds: float) -> None:
+            # the gate measures the stream from its first setpoint, stamped once sent: the first tick comes before the
+            # deadline is set, so a slow first send (a loaded machine) cannot leave the run short of `seconds`
+            self._stream_tick()
             t_end = self.clock.now() + seconds
             while self.clock.now() < t_end:
                 self._stream_tick()

@@ -58,6 +58,27 @@ def test_offboard_is_not_requested_after_a_short_stream(short_plan):
     assert px4.MAV_CMD_DO_SET_MODE not in [c for c, _ in v.command_log]    # never asked
 
 
+def test_a_slow_first_setpoint_send_does_not_cut_the_stream_short(short_plan, monkeypatch):
+    """The gate measures the stream from its first setpoint, stamped once it is sent; on a loaded machine that first
+    send takes a while (here 30 ms of clock time, lockstep): the bridge still streams its full second before it asks
+    for OFFBOARD, instead of refusing its own stream 30 ms short and failing the flight."""
+    from flightsamp.bridge.fly import Bridge
+
+    tick = Bridge._stream_tick
+    slow = {"first": True}
+
+    def slow_first_send(self):
+        if slow["first"] and self._pre_sp is not None:
+            slow["first"] = False
+            self.clock.sleep_until(self.clock.now() + 0.03)
+        tick(self)
+
+    monkeypatch.setattr(Bridge, "_stream_tick", slow_first_send)
+    res, v = _fly(short_plan, FlyConfig(**BASE))
+    assert not slow["first"]
+    assert res.status is FlightStatus.COMPLETED, (res.message, res.events)
+
+
 # ------------------------------------------------------------------ vision
 def test_a_vision_stream_ekf2_ignores_is_refused(short_plan, monkeypatch):
     """EKF2_EV_CTRL says fuse, the mocap is forwarded at 100 Hz, but EKF2 drops every sample (as with timestamps it
