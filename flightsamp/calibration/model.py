@@ -217,6 +217,12 @@ def ranges_from_dict(d, path: str = "") -> CalibratedModel:
             raise ValueError("'centre' must be an object of source → finite number")
         if bad := [n for n in centre if n not in settled]:
             raise ValueError(f"centre sources {bad} are not settled sources")
+        limits = d.get("range_limits", {})
+        if not isinstance(limits, dict) or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not np.isfinite(x)
+                                               or x < 0 for x in limits.values()):
+            raise ValueError("'range_limits' must be an object of group → finite number >= 0")
+        if bad := [g for g in limits if g not in groups]:
+            raise ValueError(f"range limits of {bad} name no group")
         dt_s = _finite(d, "dt_s", lo_open=True)
         integrator = d["integrator"]
         if integrator not in INTEGRATORS:
@@ -226,7 +232,8 @@ def ranges_from_dict(d, path: str = "") -> CalibratedModel:
                        mean_radius_m=float(d.get("mean_radius_m", float("nan"))),
                        rms_deviation_m=float(d.get("rms_deviation_m", float("nan"))), method=str(d.get("method", "")),
                        margin=float(d.get("margin", 1.0)), settled=tuple(settled),
-                       reference_delay_s=_finite(d, "reference_delay_s"), centre={k: float(x) for k, x in centre.items()})
+                       reference_delay_s=_finite(d, "reference_delay_s"), centre={k: float(x) for k, x in centre.items()},
+                       range_limits={g: float(x) for g, x in limits.items()})
         extend_uncertainty(parametric, nominal, {k: 1.0 for k in groups}, groups)   # every source is one the model knows
     except RangesFileError:
         raise

@@ -17,6 +17,17 @@ scale with which every flight of the training set, left out of an inner fit, rea
 (a cross-validated margin from the spread across flights), ``"group-loo"`` for the same with whole groups
 left out, or ``"group-l2o"`` with every pair of groups left out (each inner fit one group short of the fit it scales).
 
+Physical limits
+---------------
+A source that is a physical parameter with a limit (:data:`PHYSICAL_LIMIT_SOURCES`: mass, inertia and thrust
+coefficient are positive; the centre of mass lies inside the rotors, |x_c| < l) gets an upper bound on its range,
+:func:`physical_range_limits`: θ ≤ :data:`PHYSICAL_RANGE_SHARE` × the distance from its nominal value to that limit
+(the nominal value for m, J, k_f; the arm length l for x_cx, x_cy). The bounds are variable bounds of the linear
+programme (v_g ≤ θ_max²) and of the greedy shrink's start, so the fit is the best under them; the samples no ranges
+under the bounds bring inside count against each flight's 1 − target share. A margin scales the ranges and is then
+capped at the same bounds (``min(s θ, θ_max)`` in the fit and in every inner fold of a cross-validated margin), so a
+file never holds a range past its bound; what the cap costs shows in the coverage.
+
 Flights with centre sources (:attr:`~flightsamp.calibration.flights.FlightSensitivity.centre_sources`) are first
 measured from their fitted centre (:func:`~flightsamp.calibration.flights.fit_centre`, least squares on the flights of
 that fit, refitted in every inner fold of a margin), and the ranges cover the spread around it.
@@ -31,6 +42,50 @@ import numpy as np
 from scipy.optimize import linprog
 
 from flightsamp.calibration.flights import FlightSensitivity, fit_centre, group_indices
+from flightsamp.dynamics.params import QuadrotorParams
+
+#: Largest fitted range of a physically limited source, as a share of the distance from its nominal value to the
+#: limit. 0.5 keeps every drawn value at least half-way from the limit (m, J, k_f ≥ half their nominal; |x_c| ≤ l/2,
+#: the near rotors then carry 3× the far ones' hover thrust) and is 5–7× the thesis's chapter 6 ranges (δm 7 %,
+#: δJ 10 %, δx_c 3 cm = 0.13 l): room for what the logs show beyond the thesis's δp, not a basis for shapes the
+#: position barely sees (a first-order tube is no model of a parameter off by half its value either).
+PHYSICAL_RANGE_SHARE = 0.5
+
+#: Source → how its distance to the physical limit follows from the nominal parameters (SI: kg, kg m², N/(rad/s)², m).
+PHYSICAL_LIMIT_SOURCES: dict[str, str] = {
+    "m": "positive", "J_x": "positive", "J_y": "positive", "J_z": "positive", "k_f": "positive",
+    "x_cx": "inside the arm length l", "x_cy": "inside the arm length l",
+}
+
+
+def physical_range_limits(groups, nominal: QuadrotorParams | None = None,
+                          share: float = PHYSICAL_RANGE_SHARE) -> dict[str, float]:
+    """Upper bound (SI units of the source) on the fitted range of each of ``groups`` named in
+    :data:`PHYSICAL_LIMIT_SOURCES`: ``share`` × nominal value (m, J_x, J_y, J_z, k_f: positive) or ``share`` × arm
+    length l (x_cx, x_cy: the centre of mass inside the rotors); ``nominal`` None: :class:`QuadrotorParams` defaults.
+    Groups not named there have no bound."""
+    nominal = nominal or QuadrotorParams()
+    out = {}
+    for g in groups:
+        kind = PHYSICAL_LIMIT_SOURCES.get(g)
+        if kind == "positive":
+            out[g] = float(share * getattr(nominal, g))
+        elif kind is not None:
+            out[g] = float(share * nominal.l)
+    return out
+
+
+def _upper(groups, limits: dict[str, float] | None) -> np.ndarray:
+    """(G,) upper bounds on θ (inf: none) of ``limits`` (None: :func:`physical_range_limits` of ``groups``)."""
+    limits = physical_range_limits(groups) if limits is None else limits
+    if bad := [g for g, x in limits.items() if not (np.isfinite(x) and x >= 0)]:
+        raise ValueError(f"range limits must be finite and >= 0, got {({g: limits[g] for g in bad})}")
+    return np.array([limits.get(g, np.inf) for g in groups], dtype=float)
+
+
+def _scaled(theta: np.ndarray, s: float, ub: np.ndarray) -> np.ndarray:
+    """Ranges ``theta`` scaled by the margin ``s`` and capped at the bounds ``ub``."""
+    return np.minimum(theta * s, ub)
 
 
 @dataclass(frozen=True)
@@ -60,6 +115,8 @@ class RangeFit:
     margin_capped_flights : the flights left out of the margin's inner folds (``"loo"``, ``"group-loo"``,
         ``"group-l2o"``) on which no scale up to :data:`MARGIN_CAP` reaches the target: the margin is then the cap, not
         a scale that covers them (``margin_capped``). Empty for a fixed margin.
+    range_limits : dict group → the upper bound its range was fitted under (:func:`physical_range_limits`; groups
+        without one absent). ``as_dict`` also reports ``at_range_limit``: the groups whose range is at its bound.
     """
 
     ranges: dict[str, float]
@@ -75,6 +132,7 @@ class RangeFit:
     centre: dict[str, float] = field(default_factory=dict)
     nominal_rms_deviation_m: float = float("nan")
     margin_capped_flights: tuple[str, ...] = ()
+    range_limits: dict[str, float] = field(default_factory=dict)
 
     @property
     def margin_capped(self) -> bool:
@@ -104,6 +162,8 @@ class RangeFit:
             "method": self.method, "margin": self.margin, "margin_capped": self.margin_capped,
             "margin_capped_flights": list(self.margin_capped_flights), "settled": list(self.settled),
             "reference_delay_s": self.reference_delay_s, "centre": dict(self.centre),
+            "range_limits": dict(self.range_limits),
+            "at_range_limit": [g for g, x in self.range_limits.items() if self.ranges.get(g, 0.0) >= x * (1 - 1e-6)],
         }
 
 
@@ -135,13 +195,16 @@ def _shrink(flights, theta, order, target, sweeps, tol):
     return theta
 
 
-def _greedy_theta(flights, target, sweeps, tol, orders, seed):
+def _greedy_theta(flights, target, sweeps, tol, orders, seed, ub):
     groups = flights[0].groups
-    start = np.full(len(groups), 0.01)
+    s = 0.01
+    start = np.minimum(np.full(len(groups), s), ub)
     while _min_coverage(flights, start) < target:
-        start *= 2
-        if start[0] > 1e4:
-            raise ValueError(f"no ranges of the sources {list(groups)} reach {target:.0%} coverage on every flight")
+        s *= 2
+        if s > 1e4 or np.all(start >= ub):
+            raise ValueError(f"no ranges of the sources {list(groups)} reach {target:.0%} coverage on every flight"
+                             + ("" if np.all(np.isinf(ub)) else " under their physical limits"))
+        start = np.minimum(np.full(len(groups), s), ub)
     rng = np.random.default_rng(seed)
     best, best_r = None, np.inf
     for i in range(orders):
@@ -153,8 +216,9 @@ def _greedy_theta(flights, target, sweeps, tol, orders, seed):
     return best
 
 
-def _covering_lp(A: np.ndarray, c: np.ndarray, rows: int = 3000) -> np.ndarray:
-    """argmin c·v subject to A v ≥ 1, v ≥ 0 (A ≥ 0, every row with a positive entry), by HiGHS on a growing subset of
+def _covering_lp(A: np.ndarray, c: np.ndarray, rows: int = 3000, upper: np.ndarray | None = None) -> np.ndarray:
+    """argmin c·v subject to A v ≥ 1, 0 ≤ v ≤ ``upper`` (A ≥ 0, every row with a positive entry; ``upper`` None or
+    inf: no bound; every row satisfiable within the bounds), by HiGHS on a growing subset of
     the rows (constraint generation): the most demanding rows first, then those the last solution violates, until it
     satisfies every row, so it is the whole programme's optimum. Rows are scaled to a largest entry of 1 (the same
     constraints: a row of tiny entries would read as empty)."""
@@ -162,8 +226,10 @@ def _covering_lp(A: np.ndarray, c: np.ndarray, rows: int = 3000) -> np.ndarray:
     An, b = A / rmax[:, None], 1.0 / rmax
     active = np.zeros(len(A), dtype=bool)
     active[np.argsort(-b, kind="stable")[:rows]] = True
+    bounds = ((0, None) if upper is None or np.all(np.isinf(upper))
+              else [(0.0, None if np.isinf(u) else float(u)) for u in upper])
     while True:
-        res = linprog(c, A_ub=-An[active], b_ub=-b[active], bounds=(0, None), method="highs")
+        res = linprog(c, A_ub=-An[active], b_ub=-b[active], bounds=bounds, method="highs")
         if res.status != 0:
             raise ValueError(f"range fit: linear programme failed ({res.message})")
         short = (An @ res.x) < b * (1 - 1e-9)
@@ -175,8 +241,9 @@ def _covering_lp(A: np.ndarray, c: np.ndarray, rows: int = 3000) -> np.ndarray:
         active[idx[np.argsort(-gap[idx], kind="stable")[:rows]]] = True
 
 
-def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
-    """Ranges of the smallest mean radius with ≥ target of every flight's samples inside (see the module doc)."""
+def _lp_theta(flights, target, ub, iters: int = 6, mm_steps: int = 2):
+    """Ranges θ ≤ ``ub`` of the smallest mean radius with ≥ target of every flight's samples inside (see the module
+    doc)."""
     G = len(flights[0].groups)
     P = np.concatenate([f.r2_param.ravel() for f in flights])  # (M,) entries = sample × axis
     B = np.concatenate([f.r2_unit.reshape(G, -1) for f in flights], axis=1).T  # (M, G)
@@ -185,12 +252,16 @@ def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
     flight_of = np.repeat(np.arange(len(flights)), n_s)  # per sample
     allowed = [int(np.floor((1 - target) * n + 1e-9)) for n in n_s]
     excess = D > P
-    coverable = B.max(axis=1) > 0
+    bounded = np.isfinite(ub)
+    coverable = B[:, ~bounded].max(axis=1, initial=0.0) > 0
+    if bounded.any():   # within the bounds: an unbounded source moves it, or the bounded ones at their bounds reach
+        coverable |= P + B[:, bounded] @ (ub[bounded] ** 2 / (1 + 1e-6)) >= D
     never = np.any((excess & ~coverable).reshape(-1, 3), axis=1)  # samples no range can bring inside
     for i, f in enumerate(flights):
         if never[flight_of == i].sum() > allowed[i]:
+            where = "where no source moves the position" if not bounded.any() else "of every range under its physical limit"
             raise ValueError(f"no ranges of the sources {list(f.groups)} reach {target:.0%} coverage on {f.name}: "
-                             f"{never[flight_of == i].sum()} samples lie outside where no source moves the position")
+                             f"{never[flight_of == i].sum()} samples lie outside {where}")
     gap = np.where(excess, D - P, 1.0)
     drop = never.copy()
     best, best_r, seen = None, np.inf, set()
@@ -207,7 +278,8 @@ def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
             if len(A) and live.any():
                 As = A[:, live] / scale[live]
                 cs = c[live] / scale[live]
-                v[live] = _covering_lp(As, cs / cs.max()) / scale[live]
+                up = ub[live] ** 2 * scale[live] / (1 + 1e-6)
+                v[live] = _covering_lp(As, cs / cs.max(), upper=up) / scale[live]
             v *= 1 + 1e-6  # the solver's feasibility tolerance: keep the required samples strictly inside
             r = np.sqrt(P + B @ v)
             w = 1.0 / (2.0 * np.maximum(r, 1e-9))
@@ -238,16 +310,18 @@ def _lp_theta(flights, target, iters: int = 6, mm_steps: int = 2):
 MARGIN_CAP = 10.0
 
 
-def _needed_scale(flight: FlightSensitivity, theta: np.ndarray, target: float, s_max: float = MARGIN_CAP) -> float:
-    """The smallest s ≥ 1 with coverage(s θ) ≥ target (coverage grows with s), at most ``s_max``."""
-    if flight.coverage(theta) >= target:
+def _needed_scale(flight: FlightSensitivity, theta: np.ndarray, target: float, s_max: float = MARGIN_CAP,
+                  ub: np.ndarray | None = None) -> float:
+    """The smallest s ≥ 1 with coverage(min(s θ, ``ub``)) ≥ target (coverage grows with s), at most ``s_max``."""
+    ub = np.full(len(theta), np.inf) if ub is None else ub
+    if flight.coverage(_scaled(theta, 1.0, ub)) >= target:
         return 1.0
-    if flight.coverage(theta * s_max) < target:
+    if flight.coverage(_scaled(theta, s_max, ub)) < target:
         return s_max
     lo, hi = 1.0, s_max
     while hi - lo > 1e-3:
         mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if flight.coverage(theta * mid) >= target else (mid, hi)
+        lo, hi = (lo, mid) if flight.coverage(_scaled(theta, mid, ub)) >= target else (mid, hi)
     return hi
 
 
@@ -267,13 +341,13 @@ def _loo_scales(flights, target, method, **kw) -> list[tuple[str, float, bool]]:
     for i, f in enumerate(flights):
         others = flights[:i] + flights[i + 1 :]
         theta, centre = _fit_theta(others, target, method, **kw)
-        out.append(_scale_entry(f.centred(centre), theta, target))
+        out.append(_scale_entry(f.centred(centre), theta, target, _upper(f.groups, kw.get("limits"))))
     return out
 
 
-def _scale_entry(flight: FlightSensitivity, theta: np.ndarray, target: float) -> tuple[str, float, bool]:
-    s = _needed_scale(flight, theta, target)
-    return flight.name, float(s), bool(s >= MARGIN_CAP and flight.coverage(theta * MARGIN_CAP) < target)
+def _scale_entry(flight: FlightSensitivity, theta: np.ndarray, target: float, ub: np.ndarray) -> tuple[str, float, bool]:
+    s = _needed_scale(flight, theta, target, ub=ub)
+    return flight.name, float(s), bool(s >= MARGIN_CAP and flight.coverage(_scaled(theta, MARGIN_CAP, ub)) < target)
 
 
 #: fits already made in this process, ``(θ, centre)`` keyed on the flights' fingerprints and the fit's settings
@@ -283,12 +357,14 @@ _FITS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 _FITS_MAX = 4096
 
 
-def _fit_theta(flights, target, method, sweeps=4, tol=1e-3, orders=8, seed=0):
+def _fit_theta(flights, target, method, sweeps=4, tol=1e-3, orders=8, seed=0, limits=None):
     """``(θ, centre)``: the ranges of ``flights`` measured from their fitted centre (:func:`fit_centre`: empty, the
-    nominal, without centre sources), zero when the parametric tubes already reach ``target``."""
+    nominal, without centre sources), under the bounds ``limits`` (:func:`_upper`), zero when the parametric tubes
+    already reach ``target``."""
     if method not in ("lp", "greedy"):
         raise ValueError(f"unknown range-fit method {method!r} (lp, greedy)")
-    key = (tuple(f.fingerprint for f in flights), float(target), method, sweeps, tol, orders, seed)
+    ub = _upper(flights[0].groups, limits)
+    key = (tuple(f.fingerprint for f in flights), float(target), method, sweeps, tol, orders, seed, ub.tobytes())
     if key not in _FITS:
         if len(_FITS) >= _FITS_MAX:
             _FITS.clear()
@@ -297,15 +373,16 @@ def _fit_theta(flights, target, method, sweeps=4, tol=1e-3, orders=8, seed=0):
         if _min_coverage(flights, np.zeros(len(flights[0].groups))) >= target:
             theta = np.zeros(len(flights[0].groups))
         else:
-            theta = (_lp_theta(flights, target) if method == "lp"
-                     else _greedy_theta(flights, target, sweeps, tol, orders, seed))
+            theta = (_lp_theta(flights, target, ub) if method == "lp"
+                     else _greedy_theta(flights, target, sweeps, tol, orders, seed, ub))
         _FITS[key] = theta, centre
     theta, centre = _FITS[key]
     return theta.copy(), centre.copy()
 
 
 def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: int = 4, tol: float = 1e-3,
-               orders: int = 8, seed: int = 0, method: str = "lp", margin: float | str = 1.0) -> RangeFit:
+               orders: int = 8, seed: int = 0, method: str = "lp", margin: float | str = 1.0,
+               limits: dict[str, float] | None = None) -> RangeFit:
     """Small group ranges θ whose tubes hold ≥ ``target`` of the deviations of every flight.
 
     ``method``: "lp" (default, smallest mean radius by linear programming, see the module doc) or "greedy"
@@ -314,6 +391,8 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
     ``margin``: a scale ≥ 1 applied to the fitted ranges, "loo" (:func:`loo_margin`), "group-loo"
     (:func:`group_loo_margin`: the groups of :func:`flight_group` left out in turn) or "group-l2o" (every pair of
     groups left out).
+    ``limits``: group → upper bound on its range (SI), enforced in the fit and after the margin (see the module doc);
+    None: :func:`physical_range_limits` of the groups at the default nominal parameters; ``{}``: no bounds.
     Zero ranges when the parametric tubes already reach the target on every flight.
     Raises ValueError when no ranges reach the target (deviations the sources cannot explain, e.g. a flight
     that leaves its reference on purpose).
@@ -329,14 +408,16 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
                          "delays")
     zero = np.zeros(len(groups))
     nominal_centred = flights
-    theta, centre = _fit_theta(flights, target, method, sweeps, tol, orders, seed)
+    ub = _upper(groups, limits)
+    theta, centre = _fit_theta(flights, target, method, sweeps, tol, orders, seed, limits)
     flights = [f.centred(centre) for f in flights]
     scales = None
     if margin == "loo":
-        scales = _loo_scales(nominal_centred, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed)
+        scales = _loo_scales(nominal_centred, target, method, sweeps=sweeps, tol=tol, orders=orders, seed=seed,
+                             limits=limits)
     elif margin in GROUP_MARGINS:
         scales = _group_scales(nominal_centred, target, method, leave=GROUP_MARGINS[margin], sweeps=sweeps, tol=tol,
-                               orders=orders, seed=seed)
+                               orders=orders, seed=seed, limits=limits)
     capped = ()
     if scales is not None:
         margin = max(s for _, s, _ in scales)
@@ -344,7 +425,7 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
     margin = float(margin)
     if not (np.isfinite(margin) and margin >= 1.0):
         raise ValueError(f"margin must be a number >= 1, 'loo', 'group-loo' or 'group-l2o', got {margin}")
-    theta = theta * margin
+    theta = _scaled(theta, margin, ub)
     radii = np.concatenate([f.radii(theta).ravel() for f in flights])
     devs = np.concatenate([f.dev_m.ravel() for f in flights])
     devs_nominal = np.concatenate([f.dev_nominal_m.ravel() for f in flights])
@@ -358,6 +439,7 @@ def fit_ranges(flights: list[FlightSensitivity], target: float = 0.95, sweeps: i
         method=method, margin=margin, settled=flights[0].settled, reference_delay_s=flights[0].reference_delay_s,
         centre=dict(zip(flights[0].centre_sources, map(float, centre))),
         nominal_rms_deviation_m=float(np.sqrt(np.mean(devs_nominal**2))), margin_capped_flights=capped,
+        range_limits={g: float(x) for g, x in zip(groups, ub) if np.isfinite(x)},
     )
 
 
@@ -390,7 +472,8 @@ def _held_out_report(fit: RangeFit, flight: FlightSensitivity, with_delay: bool 
     return out
 
 
-def select_reference_delay(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, method: str = "lp") -> float:
+def select_reference_delay(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, method: str = "lp",
+                           limits: dict[str, float] | None = None) -> float:
     """The reference delay (s) among ``candidates`` (delay → the flights' sensitivities computed with it) whose
     fit without margin has the smallest mean radius: the latency that lets the sources explain the flights best."""
     if not candidates:
@@ -400,7 +483,7 @@ def select_reference_delay(candidates: dict[float, list[FlightSensitivity]], tar
     size = {}
     for tau, flights in candidates.items():
         try:
-            size[tau] = fit_ranges(flights, target, method=method).mean_radius_m
+            size[tau] = fit_ranges(flights, target, method=method, limits=limits).mean_radius_m
         except ValueError:
             continue
     if not size:
@@ -409,10 +492,11 @@ def select_reference_delay(candidates: dict[float, list[FlightSensitivity]], tar
 
 
 def calibrate_ranges(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, method: str = "lp",
-                     margin: float | str = 1.0) -> RangeFit:
-    """:func:`select_reference_delay`, then :func:`fit_ranges` with ``margin`` at the chosen delay."""
-    tau = select_reference_delay(candidates, target, method)
-    return fit_ranges(candidates[tau], target, method=method, margin=margin)
+                     margin: float | str = 1.0, limits: dict[str, float] | None = None) -> RangeFit:
+    """:func:`select_reference_delay`, then :func:`fit_ranges` with ``margin`` at the chosen delay (``limits`` as
+    :func:`fit_ranges`)."""
+    tau = select_reference_delay(candidates, target, method, limits)
+    return fit_ranges(candidates[tau], target, method=method, margin=margin, limits=limits)
 
 
 def leave_one_out_calibration(candidates: dict[float, list[FlightSensitivity]], target: float = 0.95, progress=None,
@@ -456,7 +540,8 @@ def _group_scales(flights, target, method, leave, **kw) -> list[tuple[str, float
         held = set().union(*map(set, combo))
         train = [f for i, f in enumerate(flights) if i not in held]
         theta, centre = _fit_theta(train, target, method, **kw)
-        out += [_scale_entry(flights[i].centred(centre), theta, target) for i in sorted(held)]
+        ub = _upper(flights[0].groups, kw.get("limits"))
+        out += [_scale_entry(flights[i].centred(centre), theta, target, ub) for i in sorted(held)]
     return out
 
 

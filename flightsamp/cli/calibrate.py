@@ -267,6 +267,7 @@ def _folds(cross_validation, args, cands, margin, n_folds, what, error_label):
     try:
         with bar(n_folds, f"calibrate: {what}", unit="fold") as pb:
             return cross_validation(cands, args.target_coverage, method=args.method, margin=margin,
+                                    limits=getattr(args, "range_limits", None),
                                     progress=lambda done, total: pb.update_to(done))
     except ValueError as e:
         print(f"flightsamp calibrate: {error_label}: {e}", file=sys.stderr)
@@ -329,7 +330,7 @@ def _flight_cv(args, cands, flights, margin, report) -> int | None:
 
 def run_calibrate(args) -> int:
     """Read the logs, compute their sensitivities, fit the ranges, report the cross-validation, write the JSON."""
-    from flightsamp.calibration.ranges import calibrate_ranges
+    from flightsamp.calibration.ranges import calibrate_ranges, physical_range_limits
     from flightsamp.calibration.sources import default_parametric, source_model
 
     if args.parametric is None:
@@ -341,13 +342,14 @@ def run_calibrate(args) -> int:
         flights, dropped, margin, duplicates = read
         gains, nominal, ident = _closed_loop(args, flights)
         model = source_model(args.sources, args.parametric, args.centre)
+        args.range_limits = physical_range_limits(model["groups"], nominal)   # the closed loop's nominal parameters
         cands, on_time = _sensitivities(args, flights, gains, nominal, model)
         thesis = _thesis_on_time(args, flights, gains, nominal, on_time)
     except (ValueError, KeyError, OSError) as e:
         print(f"flightsamp calibrate: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     try:
-        fit = calibrate_ranges(cands, args.target_coverage, method=args.method, margin=margin)
+        fit = calibrate_ranges(cands, args.target_coverage, method=args.method, margin=margin, limits=args.range_limits)
     except ValueError as e:
         print(f"flightsamp calibrate: {e}", file=sys.stderr)
         return 1
