@@ -15,6 +15,7 @@ from flightsamp import cli
 from flightsamp.calibration.flights import flight_sensitivity
 from flightsamp.calibration.model import RANGES_FORMAT, RangesFileError, load_ranges
 from flightsamp.calibration.sources import FITTED_PARAMETRIC_SETTLED, FITTED_PARAMETRIC_SOURCES, SETTLED_SOURCES, SHAPED_SOURCES
+from flightsamp.dynamics.params import QuadrotorParams
 from flightsamp.logs.genom import read_genom_flight
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"
@@ -63,6 +64,12 @@ def test_calibrate_writes_what_rebuilds_the_model(which, request):
         assert model.parametric.names == ()
         assert model.groups == {**SHAPED_SOURCES, **FITTED_PARAMETRIC_SOURCES}
         assert model.fit.settled == (*SETTLED_SOURCES, *FITTED_PARAMETRIC_SETTLED)
+        # positive parameters within half their nominal value, the CoM within half the arm length (physical_range_limits)
+        nom = QuadrotorParams(m=rep["nominal_mass_kg"])
+        assert rep["range_limits"] == pytest.approx({**{n: 0.5 * getattr(nom, n) for n in ("m", "J_x", "J_y", "J_z")},
+                                                     "x_cx": 0.5 * nom.l, "x_cy": 0.5 * nom.l})
+        assert all(rep["ranges"][g] <= x * (1 + 1e-9) for g, x in rep["range_limits"].items())
+        assert model.fit.range_limits == rep["range_limits"]
     assert set(rep["ranges"]) == set(model.groups)
     # the report's parametric column is the thesis's parametric tubes alone either way
     assert rep["parametric_coverage_on_time"] == request.getfixturevalue("fitted_thesis")[1]["parametric_coverage_on_time"]
