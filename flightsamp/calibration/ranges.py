@@ -241,9 +241,10 @@ def _covering_lp(A: np.ndarray, c: np.ndarray, rows: int = 3000, upper: np.ndarr
         active[idx[np.argsort(-gap[idx], kind="stable")[:rows]]] = True
 
 
-def _lp_theta(flights, target, ub, iters: int = 6, mm_steps: int = 2):
-    """Ranges θ ≤ ``ub`` of the smallest mean radius with ≥ target of every flight's samples inside (see the module
-    doc)."""
+def _lp_theta(flights, target, ub: np.ndarray | None = None, iters: int = 6, mm_steps: int = 2):
+    """Ranges θ ≤ ``ub`` (G,) of the smallest mean radius with ≥ target of every flight's samples inside (see the
+    module doc; ``ub`` None: :func:`physical_range_limits` of the groups at the default nominal parameters)."""
+    ub = _upper(flights[0].groups, None) if ub is None else ub
     G = len(flights[0].groups)
     P = np.concatenate([f.r2_param.ravel() for f in flights])  # (M,) entries = sample × axis
     B = np.concatenate([f.r2_unit.reshape(G, -1) for f in flights], axis=1).T  # (M, G)
