@@ -25,11 +25,6 @@ CI_LEVEL = A.float_range(0.5, 1.0, lo_open=True, hi_open=True)
 LOWER_BOUND = A.float_range(0.0, 1.0, lo_open=True, hi_open=True)
 #: ``--draw-from``: the uncertainty the rollouts draw from with ``--ranges``
 DRAW_FROM = ("calibrated", "plan")
-#: sources that are positive physical quantities of the simulated body (QuadrotorParams): a range that reaches 0 is
-#: not drawn
-POSITIVE_SOURCES = ("m", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g")
-#: non-negative ones: of nominal 0, drawn as |Δ| (the physical half of the set); 0 < nominal < range: not drawn
-NONNEGATIVE_SOURCES = ("c_drag",)
 
 
 def add_validate_parser(subparsers) -> argparse.ArgumentParser:
@@ -201,7 +196,7 @@ def calibrated_draws(model, nominal, scale: float = 1.0) -> CalibratedDraws:
     import numpy as np
 
     from flightsamp.calibration.sources import PSEUDO_SOURCES
-    from flightsamp.dynamics.params import QUADROTOR_INITIAL_OFFSET_NAMES, UncertainParameters
+    from flightsamp.dynamics.params import QUADROTOR_INITIAL_OFFSET_NAMES, QUADROTOR_NONNEGATIVE_NAMES, QUADROTOR_POSITIVE_NAMES, UncertainParameters
     from flightsamp.sim.rigid_body import BODY_FIELDS
 
     if not (math.isfinite(scale) and scale > 0):
@@ -220,11 +215,14 @@ def calibrated_draws(model, nominal, scale: float = 1.0) -> CalibratedDraws:
             undrawn[n] = "not a parameter of the SIL quadrotor"
             return
         base = 0.0 if offset else float(getattr(nominal, n))
-        if (n in POSITIVE_SOURCES or (n in NONNEGATIVE_SOURCES and base > 0)) and scale * theta >= base:
-            undrawn[n] = (f"its range ±{scale * theta:.4g} reaches {n} {'<' if n in NONNEGATIVE_SOURCES else '≤'} 0 "
+        # a positive quantity (QUADROTOR_POSITIVE_NAMES) whose range reaches 0 is not drawn; a non-negative one of
+        # nominal 0 is drawn as |Δ| (the physical half of the set), of 0 < nominal < range not drawn
+        nonneg = n in QUADROTOR_NONNEGATIVE_NAMES
+        if (n in QUADROTOR_POSITIVE_NAMES or (nonneg and base > 0)) and scale * theta >= base:
+            undrawn[n] = (f"its range ±{scale * theta:.4g} reaches {n} {'<' if nonneg else '≤'} 0 "
                           f"(nominal {base:.4g}), which no rigid body has: the rollouts keep the nominal value")
             return
-        if n in NONNEGATIVE_SOURCES and base == 0:
+        if nonneg and base == 0:
             mirrored.append(n)
         names.append(n)
         nom.append(base)

@@ -39,6 +39,10 @@ QUADROTOR_INITIAL_OFFSET_NAMES = ("x0", "y0", "z0", "vx0", "vy0", "vz0", "roll0"
 #: The simulated body (:mod:`flightsamp.sim.rigid_body`: a ring caught at the perch tip) carries them; the
 #: dynamics (:func:`flightsamp.dynamics.quadrotor.dynamics`) reads them from any params-like object that has them.
 INERTIA_PRODUCT_NAMES = ("J_xy", "J_xz", "J_yz")
+#: The quadrotor's parameters that are positive physical quantities (:class:`QuadrotorParams` rejects ≤ 0).
+QUADROTOR_POSITIVE_NAMES = ("m", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g")
+#: Its non-negative ones (a drag coefficient: 0 allowed, < 0 rejected).
+QUADROTOR_NONNEGATIVE_NAMES = ("c_drag",)
 #: Every uncertainty source of the quadrotor.
 QUADROTOR_UNCERTAIN_SOURCES = QUADROTOR_UNCERTAIN_NAMES + QUADROTOR_DISTURBANCE_NAMES + QUADROTOR_INITIAL_OFFSET_NAMES
 #: Every differential-drive parameter that may be declared uncertain (§3.2.1.1).
@@ -132,15 +136,16 @@ class QuadrotorParams(_Vectorisable):
     c_drag: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("m", "J_x", "J_y", "J_z", "k_f", "k_tau", "l", "g"):
+        for name in QUADROTOR_POSITIVE_NAMES:
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"quadrotor parameter {name} must be positive and finite, got {v}")
         for name in ("x_cx", "x_cy", "x_cz", *QUADROTOR_DISTURBANCE_NAMES):
             if not np.isfinite(getattr(self, name)):
                 raise ValueError(f"quadrotor parameter {name} must be finite")
-        if self.c_drag < 0:
-            raise ValueError(f"quadrotor parameter c_drag must be non-negative, got {self.c_drag}")
+        for name in QUADROTOR_NONNEGATIVE_NAMES:
+            if getattr(self, name) < 0:
+                raise ValueError(f"quadrotor parameter {name} must be non-negative, got {getattr(self, name)}")
 
     @property
     def has_disturbances(self) -> bool:
