@@ -217,16 +217,16 @@ def calibrated_draws(model, nominal, scale: float = 1.0) -> CalibratedDraws:
         base = 0.0 if offset else float(getattr(nominal, n))
         # a positive quantity (QUADROTOR_POSITIVE_NAMES) whose range reaches 0 is not drawn; a non-negative one of
         # nominal 0 is drawn as |Δ| (the physical half of the set), of 0 < nominal < range not drawn
-        nonneg = n in QUADROTOR_NONNEGATIVE_NAMES
-        if (n in QUADROTOR_POSITIVE_NAMES or (nonneg and base > 0)) and scale * theta >= base:
-            undrawn[n] = (f"its range ±{scale * theta:.4g} reaches {n} {'<' if nonneg else '≤'} 0 "
+        nonneg, r = n in QUADROTOR_NONNEGATIVE_NAMES, scale * theta
+        if (n in QUADROTOR_POSITIVE_NAMES or (nonneg and base > 0)) and r >= base:
+            undrawn[n] = (f"its range ±{r:.4g} reaches {n} {'<' if nonneg else '≤'} 0 "
                           f"(nominal {base:.4g}), which no rigid body has: the rollouts keep the nominal value")
             return
         if nonneg and base == 0:
             mirrored.append(n)
         names.append(n)
         nom.append(base)
-        delta.append(scale * float(theta))
+        delta.append(r)
 
     for n, d in zip(model.parametric.names, model.parametric.delta):
         if d > 0:
