@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from genom_edit import copy_with_pom_meas
+from group_flights import GROUPS, grouped_flights
 
 from flightsamp.calibration import crossval as C
 from flightsamp.calibration import ranges as R
@@ -23,7 +24,6 @@ from flightsamp.logs.flight import Series, invalid_pose_reasons
 from flightsamp.logs.genom import flight_name, read_genom_flight
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"
-GROUPS = ("a/X", "a/Y", "b/Z", "b/W")
 
 
 def _dirs():
@@ -48,23 +48,8 @@ def test_grouping_of_the_shipped_flights():
     assert flight_group("flight.mcap") == "flight.mcap"   # no folder: its own group
 
 
-def _synthetic(seed=0, per_group=3, n=120):
-    """Flights of 4 groups: 2 sources, each group with its own steady bias (so groups differ more than flights)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for g in GROUPS:
-        bias = rng.normal(0.0, 0.02, 3)
-        for k in range(per_group):
-            t = np.linspace(0.0, 6.0, n)
-            dev = bias + 0.01 * rng.standard_normal((n, 3)) + 0.01 * np.sin(t)[:, None]
-            unit = np.stack([np.full((n, 3), 0.02**2), (0.03 * np.abs(np.sin(t)) + 0.002)[:, None] ** 2 * np.ones((1, 3))])
-            out.append(FlightSensitivity(name=f"{g}/Traj_{k}", time_s=t, dev_m=dev, r2_param=np.full((n, 3), 0.005**2),
-                                         r2_unit=unit, groups=("bias_N", "drag")))
-    return out
-
-
 def test_group_cv_never_fits_on_the_held_out_group(monkeypatch):
-    flights = _synthetic()
+    flights = grouped_flights()
     cands = {0.0: flights}
     fold = {}
     seen = []
@@ -100,7 +85,7 @@ def test_group_cv_never_fits_on_the_held_out_group(monkeypatch):
 
 
 def test_group_cv_report_fields():
-    flights = _synthetic(seed=3)
+    flights = grouped_flights(seed=3)
     target = 0.9
     cv = group_cross_validation({0.0: flights}, target)
     d = cv.as_dict()
@@ -133,7 +118,7 @@ def test_group_cv_report_fields():
 
 
 def test_group_loo_margin_covers_every_held_out_group():
-    flights = _synthetic(seed=5)
+    flights = grouped_flights(seed=5)
     m = group_loo_margin(flights, 0.9)
     assert m > 1.0
     for idx in group_indices(flights).values():

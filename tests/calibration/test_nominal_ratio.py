@@ -15,37 +15,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from group_flights import grouped_flights
 
 from flightsamp.calibration.crossval import group_cross_validation
-from flightsamp.calibration.flights import FlightSensitivity, drop_duplicate_flights, flight_group, mocap_digest
+from flightsamp.calibration.flights import drop_duplicate_flights, flight_group, mocap_digest
 from flightsamp.calibration.ranges import MARGIN_CAP, fit_ranges, leave_one_out_calibration
 from flightsamp.logs.genom import read_genom_flight
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "data" / "camp-flights"
-GROUPS = ("a/X", "a/Y", "b/Z", "b/W")
-#: position per unit of each centre source, m (one source per axis, constant over the flight)
-CENTRE_GAIN_M = 0.01
 
 
-def _flights(seed=0, per_group=3, n=120, common_bias_m=(0.0, 0.0, 0.0), centre=False, spread=None):
-    """Flights of 4 groups (2 range sources; a reference speed so that every phase has samples), each group with its own
-    steady bias plus ``common_bias_m`` (world, m) shared by all; ``centre``: 3 centre sources, one per axis, each moving
-    the centre by :data:`CENTRE_GAIN_M` m per unit. ``spread``: group → deviation scale, m (default 0.01)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for g in GROUPS:
-        bias = rng.normal(0.0, 0.02, 3) + np.asarray(common_bias_m)
-        s = 0.01 if spread is None else spread[g]
-        for k in range(per_group):
-            t = np.linspace(0.0, 6.0, n)
-            dev = (bias if spread is None else 0.0) + s * rng.standard_normal((n, 3)) + s * np.sin(t)[:, None]
-            unit = np.stack([np.full((n, 3), 0.02**2), (0.03 * np.abs(np.sin(t)) + 0.002)[:, None] ** 2 * np.ones((1, 3))])
-            cu = np.stack([np.broadcast_to(CENTRE_GAIN_M * np.eye(3)[c], (n, 3)).copy() for c in range(3)]) if centre else None
-            out.append(FlightSensitivity(
-                name=f"{g}/Traj_{k}", time_s=t, dev_m=dev, r2_param=np.full((n, 3), 0.005**2), r2_unit=unit,
-                groups=("bias_N", "drag"), ref_speed_m_s=np.abs(np.sin(t)), settled=("fx", "fy", "fz") if centre else (),
-                centre_sources=("fx", "fy", "fz") if centre else (), centre_unit=cu))
-    return out
+def _flights(seed=0, **kw):
+    return grouped_flights(seed, ref_speed=True, **kw)
 
 
 def _phase_ratios(phases):
