@@ -67,6 +67,7 @@ from flightsamp.calibration.flights import (  # noqa: E402
     drop_duplicate_flights,
     duplicates_line,
     flight_sensitivity,
+    group_indices,
     observe_start,
 )
 from flightsamp.calibration.gains import identify_gains  # noqa: E402
@@ -138,23 +139,21 @@ def tradeoff(cands, target, margins) -> list[dict]:
 def group_tradeoff(sens, target, margins=MARGINS_GROUP_TRADEOFF) -> list[dict]:
     """Fixed margins on held-out experiments: each group left out, the margin-1 fit (ranges and centre) on the other
     groups' flights ``sens`` (one reference delay) scaled by m, judged on the group's flights from that fold's centre."""
-    from flightsamp.calibration.flights import group_indices
-
     folds = []
     for idx in group_indices(sens).values():
         held = set(idx)
         fit = fit_ranges([f for i, f in enumerate(sens) if i not in held], target)
         folds.append((fit.theta, [fit.held_out(sens[i]) for i in idx]))
+    # the deviations do not depend on the margin
+    rms = float(np.sqrt(np.concatenate([(f.dev_m**2).ravel() for _, fl in folds for f in fl]).mean()))
+    nominal_rms = float(np.sqrt(np.concatenate([(f.dev_nominal_m**2).ravel() for _, fl in folds for f in fl]).mean()))
     rows = []
     for m in margins:
-        radii = np.concatenate([f.radii(th * m).ravel() for th, fl in folds for f in fl])
-        dev2 = np.concatenate([(f.dev_m**2).ravel() for _, fl in folds for f in fl])
-        nom2 = np.concatenate([(f.dev_nominal_m**2).ravel() for _, fl in folds for f in fl])
+        radius = float(np.concatenate([f.radii(th * m).ravel() for th, fl in folds for f in fl]).mean())
         cov = [f.coverage(th * m) for th, fl in folds for f in fl]
         rows.append({"margin": m, "coverage_min": min(cov), "flights_at_target": int(sum(c >= target for c in cov)),
-                     "mean_radius_over_rms_dev": float(radii.mean() / np.sqrt(dev2.mean())),
-                     "mean_radius_over_nominal_rms_dev": float(radii.mean() / np.sqrt(nom2.mean())),
-                     "mean_radius_m": float(radii.mean()), "rms_deviation_m": float(np.sqrt(dev2.mean()))})
+                     "mean_radius_over_rms_dev": radius / rms, "mean_radius_over_nominal_rms_dev": radius / nominal_rms,
+                     "mean_radius_m": radius, "rms_deviation_m": rms})
     return rows
 
 
