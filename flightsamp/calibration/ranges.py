@@ -312,18 +312,19 @@ MARGIN_CAP = 10.0
 
 
 def _needed_scale(flight: FlightSensitivity, theta: np.ndarray, target: float, s_max: float = MARGIN_CAP,
-                  ub: np.ndarray | None = None) -> float:
-    """The smallest s ≥ 1 with coverage(min(s θ, ``ub``)) ≥ target (coverage grows with s), at most ``s_max``."""
+                  ub: np.ndarray | None = None) -> tuple[float, bool]:
+    """The smallest s ≥ 1 with coverage(min(s θ, ``ub``)) ≥ target (coverage grows with s), at most ``s_max``, and
+    True when even ``s_max`` does not reach the target."""
     ub = np.full(len(theta), np.inf) if ub is None else ub
     if flight.coverage(_scaled(theta, 1.0, ub)) >= target:
-        return 1.0
+        return 1.0, False
     if flight.coverage(_scaled(theta, s_max, ub)) < target:
-        return s_max
+        return s_max, True
     lo, hi = 1.0, s_max
     while hi - lo > 1e-3:
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if flight.coverage(_scaled(theta, mid, ub)) >= target else (mid, hi)
-    return hi
+    return hi, False
 
 
 def loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: str = "lp", **kw) -> float:
@@ -347,8 +348,8 @@ def _loo_scales(flights, target, method, **kw) -> list[tuple[str, float, bool]]:
 
 
 def _scale_entry(flight: FlightSensitivity, theta: np.ndarray, target: float, ub: np.ndarray) -> tuple[str, float, bool]:
-    s = _needed_scale(flight, theta, target, ub=ub)
-    return flight.name, float(s), bool(s >= MARGIN_CAP and flight.coverage(_scaled(theta, MARGIN_CAP, ub)) < target)
+    s, capped = _needed_scale(flight, theta, target, ub=ub)
+    return flight.name, float(s), capped
 
 
 #: fits already made in this process, ``(θ, centre)`` keyed on the flights' fingerprints and the fit's settings
