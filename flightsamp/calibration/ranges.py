@@ -311,20 +311,25 @@ def _lp_theta(flights, target, ub: np.ndarray | None = None, iters: int = 6, mm_
 MARGIN_CAP = 10.0
 
 
-def _needed_scale(flight: FlightSensitivity, theta: np.ndarray, target: float, s_max: float = MARGIN_CAP,
-                  ub: np.ndarray | None = None) -> tuple[float, bool]:
-    """The smallest s ≥ 1 with coverage(min(s θ, ``ub``)) ≥ target (coverage grows with s), at most ``s_max``, and
-    True when even ``s_max`` does not reach the target."""
-    ub = np.full(len(theta), np.inf) if ub is None else ub
-    if flight.coverage(_scaled(theta, 1.0, ub)) >= target:
+def smallest_scale(covers, target: float, s_max: float = MARGIN_CAP) -> tuple[float, bool]:
+    """The smallest s in [1, ``s_max``] with ``covers(s)`` ≥ target (``covers`` grows with s; bisection to 1e-3), and
+    True when even ``s_max`` does not reach the target (s is then ``s_max``)."""
+    if covers(1.0) >= target:
         return 1.0, False
-    if flight.coverage(_scaled(theta, s_max, ub)) < target:
+    if covers(s_max) < target:
         return s_max, True
     lo, hi = 1.0, s_max
     while hi - lo > 1e-3:
         mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if flight.coverage(_scaled(theta, mid, ub)) >= target else (mid, hi)
+        lo, hi = (lo, mid) if covers(mid) >= target else (mid, hi)
     return hi, False
+
+
+def _needed_scale(flight: FlightSensitivity, theta: np.ndarray, target: float, s_max: float = MARGIN_CAP,
+                  ub: np.ndarray | None = None) -> tuple[float, bool]:
+    """:func:`smallest_scale` of coverage(min(s θ, ``ub``))."""
+    ub = np.full(len(theta), np.inf) if ub is None else ub
+    return smallest_scale(lambda s: flight.coverage(_scaled(theta, s, ub)), target, s_max)
 
 
 def loo_margin(flights: list[FlightSensitivity], target: float = 0.95, method: str = "lp", **kw) -> float:

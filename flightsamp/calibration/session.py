@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightsamp.calibration.flights import FlightSensitivity, fit_centre, group_indices
-from flightsamp.calibration.ranges import _lp_theta
+from flightsamp.calibration.ranges import MARGIN_CAP, _lp_theta, smallest_scale
 
 DAY_S = 86400.0
 
@@ -197,17 +197,9 @@ def _coverage(f: FlightSensitivity, theta, scale: float) -> float:
     return float(np.mean(np.all(np.abs(f.dev_m) <= r, axis=1)))
 
 
-def needed_scale(f: FlightSensitivity, theta, target: float, s_max: float = 10.0) -> float:
+def needed_scale(f: FlightSensitivity, theta, target: float, s_max: float = MARGIN_CAP) -> float:
     """The smallest s ≥ 1 (at most ``s_max``) with which the whole radius s · r(θ) holds ``target`` of ``f``."""
-    if _coverage(f, theta, 1.0) >= target:
-        return 1.0
-    if _coverage(f, theta, s_max) < target:
-        return s_max
-    lo, hi = 1.0, s_max
-    while hi - lo > 1e-3:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if _coverage(f, theta, mid) >= target else (mid, hi)
-    return hi
+    return smallest_scale(lambda s: _coverage(f, theta, s), target, s_max)[0]
 
 
 @dataclass(frozen=True)
