@@ -278,11 +278,9 @@ def _group_cv(args, cands, flights, margin, report):
     """The leave-one-experiment-out report merged into ``report`` (its headline keys first), printed; ``(report, exit
     code or None)``. Skipped, with a line saying why, when the logs have too few experiments for it."""
     from flightsamp.calibration.crossval import group_cross_validation
-    from flightsamp.calibration.flights import flight_group
+    from flightsamp.calibration.flights import group_indices
 
-    sizes = {}
-    for f in flights:
-        sizes[flight_group(f.name)] = sizes.get(flight_group(f.name), 0) + 1
+    sizes = {g: len(idx) for g, idx in group_indices(flights).items()}
     if too_few := _fold_shortfall(margin, sizes):
         print(f"leave-one-experiment-out: skipped (it needs {too_few})")
         return report, None
